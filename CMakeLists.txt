@@ -1,0 +1,84 @@
+cmake_minimum_required(VERSION 3.22)
+project(surfstream VERSION 0.1.0 LANGUAGES CXX)
+
+# ---------------------------------------------------------------------------
+# Build policy
+#  * C++20, no compiler extensions.
+#  * Release: -O3 -march=x86-64-v2 (SSE4.2/POPCNT baseline; never -march=native).
+#  * Floating point: IEEE semantics, no -ffast-math, and -ffp-contract=off so the
+#    compiler never fuses a*b+c into an FMA. Together with a fixed summation order
+#    this makes every node value bit-identical for any brick size / thread count.
+# ---------------------------------------------------------------------------
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+set(SURFSTREAM_FP_FLAGS -ffp-contract=off -fno-fast-math -fno-finite-math-only)
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+add_compile_options(-march=x86-64-v2 ${SURFSTREAM_FP_FLAGS} -Wall -Wextra -Wno-unused-parameter)
+
+option(SURFSTREAM_BUILD_TESTS "Build the Catch2 test suite" ON)
+option(SURFSTREAM_BUILD_BENCH "Build benchmarks (needs OpenVDB)" ON)
+option(SURFSTREAM_WITH_MPI "Build the optional MPI component" OFF)
+
+# ---------------------------------------------------------------------------
+# Dependencies (Debian 12 packages)
+# ---------------------------------------------------------------------------
+find_package(TBB REQUIRED)
+find_package(draco CONFIG REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)
+if(SURFSTREAM_BUILD_BENCH)
+  list(APPEND CMAKE_MODULE_PATH "/usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/cmake/OpenVDB")
+  find_package(OpenVDB REQUIRED)
+endif()
+if(SURFSTREAM_WITH_MPI)
+  find_package(MPI REQUIRED COMPONENTS CXX)
+endif()
+
+# ---------------------------------------------------------------------------
+# Layers: engine (pure computation) <- formats (codecs) <- io (files) <- cli
+# Sources are globbed per layer so that adding a file needs no CMake edit.
+# ---------------------------------------------------------------------------
+file(GLOB_RECURSE ENGINE_SOURCES CONFIGURE_DEPENDS engine/*.cpp)
+add_library(surfstream_engine STATIC ${ENGINE_SOURCES})
+target_include_directories(surfstream_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(surfstream_engine PUBLIC TBB::tbb)
+
+file(GLOB_RECURSE FORMATS_SOURCES CONFIGURE_DEPENDS formats/*.cpp)
+add_library(surfstream_formats STATIC ${FORMATS_SOURCES})
+target_link_libraries(surfstream_formats PUBLIC surfstream_engine draco::draco ZLIB::ZLIB)
+
+file(GLOB_RECURSE IO_SOURCES CONFIGURE_DEPENDS io/*.cpp)
+add_library(surfstream_io STATIC ${IO_SOURCES})
+target_link_libraries(surfstream_io PUBLIC surfstream_formats nlohmann_json::nlohmann_json
+  PkgConfig::ZSTD PkgConfig::XXHASH)
+
+file(GLOB_RECURSE CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
+add_executable(surfstream ${CLI_SOURCES})
+target_link_libraries(surfstream PRIVATE surfstream_io CLI11::CLI11)
+
+if(SURFSTREAM_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()
+
+if(SURFSTREAM_BUILD_TESTS)
+  find_package(Catch2 2 REQUIRED)
+  enable_testing()
+  file(GLOB_RECURSE TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
+  add_executable(surfstream_tests ${TEST_SOURCES})
+  target_link_libraries(surfstream_tests PRIVATE surfstream_io Catch2::Catch2)
+  target_compile_definitions(surfstream_tests PRIVATE
+    SURFSTREAM_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
+    SURFSTREAM_CLI_PATH="$<TARGET_FILE:surfstream>")
+  add_dependencies(surfstream_tests surfstream)
+  include(Catch)
+  catch_discover_tests(surfstream_tests)
+endif()

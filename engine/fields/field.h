@@ -1,0 +1,40 @@
+// field.h — the small interface every reconstruction field implements.
+// A field turns the particles near a node box into one value per node (x fastest), with the
+// level-set convention φ < iso inside. Values must depend only on the particles within the
+// method's reach, accumulated in the global particle order (particle_order.h), so every brick
+// computes bit-identical node values. Implementations: zhu_bridson.h (more in fields/).
+#pragma once
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "engine/brick_plan.h"
+#include "engine/particles.h"
+
+namespace surfstream {
+
+/// Reusable scratch memory for one thread's field evaluation (kept across bricks).
+struct FieldWorkspace {
+  std::vector<float> acc;  ///< method-specific accumulators
+  size_t bytes() const { return acc.capacity() * sizeof(float); }
+};
+
+class FieldMethod {
+ public:
+  virtual ~FieldMethod() = default;
+  virtual std::string name() const = 0;
+  /// Iso value of the produced field (inside is φ < iso).
+  virtual float iso() const = 0;
+  /// Halo the method needs; particle_reach in world units.
+  virtual HaloSpec halo() const = 0;
+  /// Fills phi (box.count() values, x fastest) from `particles`, which hold every particle
+  /// within halo().particle_reach of the box, sorted in the global particle order.
+  virtual void evaluate(const Lattice& lattice, const NodeBox& box,
+                        const LatticeParticles& particles, std::span<float> phi,
+                        FieldWorkspace& workspace) const = 0;
+  /// Bytes of accumulator memory evaluate() needs for a box (for the memory budget).
+  virtual size_t workspace_bytes(const NodeBox& box) const = 0;
+};
+
+}  // namespace surfstream

@@ -1,0 +1,34 @@
+// zhu_bridson.h — the averaged-position sphere field φ(x) = |x − x̄(x)| − r.
+// Zhu & Bridson, "Animating sand as a fluid", SIGGRAPH 2005 (methods.md §1): kernel
+// k(s) = max(0, 1 − s²)³ with s = |x − x_i|/R, x̄ the kernel-weighted mean of particle centres.
+// Limits: fills grooves ("webbing") and erodes flat surfaces for large R; cost O(N·(R/Δx)³)
+// kernel evaluations, scattered particle by particle, SIMD over node rows.
+#pragma once
+#include "engine/fields/field.h"
+
+namespace surfstream {
+
+struct ZhuBridsonSettings {
+  double particle_radius = 0.0;  ///< r, world units, > 0 (all particles share it)
+  double support_radius = 0.0;   ///< R, world units; default 4 r. Must exceed r + √3 Δx.
+  /// Value of nodes no particle reaches, world units; 0 means R (bounded, never huge).
+  double far_value = 0.0;
+};
+
+class ZhuBridsonField final : public FieldMethod {
+ public:
+  explicit ZhuBridsonField(const ZhuBridsonSettings& s);
+  std::string name() const override { return "zb05"; }
+  float iso() const override { return 0.0f; }
+  HaloSpec halo() const override { return {0, settings_.support_radius}; }
+  void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
+                std::span<float> phi, FieldWorkspace& workspace) const override;
+  size_t workspace_bytes(const NodeBox& box) const override {
+    return size_t(box.count()) * 4 * sizeof(float);
+  }
+
+ private:
+  ZhuBridsonSettings settings_;
+};
+
+}  // namespace surfstream

@@ -1,0 +1,79 @@
+// Marching cubes over a brick's owned cells. See marching_cubes.h.
+#include "engine/mesh/marching_cubes.h"
+
+#include <algorithm>
+#include <cassert>
+#include <vector>
+
+#include "engine/mesh/marching_cubes_table.h"
+
+namespace surfstream {
+
+void march_cubes(const Lattice& lattice, const NodeBox& box, std::span<const float> phi,
+                 const Index3& cell_lo, const Index3& cell_count, const MeshingSettings& settings,
+                 BrickMesh& out) {
+  out.clear();
+  const mc::CaseTable& table = mc::case_table();
+  const int64_t nx = box.size(0), ny = box.size(1), nz = box.size(2);
+  assert(int64_t(phi.size()) == nx * ny * nz);
+  for (int a = 0; a < 3; ++a) {
+    assert(cell_lo[a] >= box.lo[a] && cell_lo[a] + cell_count[a] <= box.hi[a]);
+    (void)a;
+  }
+  const float iso = settings.iso;
+  const int64_t sx = 1, sy = nx, sz = nx * ny;
+  const int64_t corner_offset[8] = {0, sx, sy, sx + sy, sz, sz + sx, sz + sy, sz + sx + sy};
+  // Local edge id = node index * 3 + axis; ascending local ids are ascending global keys,
+  // because both order (z, y, x, axis) lexicographically.
+  const mc::EdgeDef* edef = table.edge.data();
+  int64_t edge_offset[12];
+  for (int e = 0; e < 12; ++e) edge_offset[e] = corner_offset[edef[e].lower] * 3 + edef[e].axis;
+
+  std::vector<int64_t> tri_edges;  // local edge ids, 3 per triangle
+  const int64_t ox = cell_lo[0] - box.lo[0], oy = cell_lo[1] - box.lo[1],
+                oz = cell_lo[2] - box.lo[2];
+  for (int64_t k = 0; k < cell_count[2]; ++k)
+    for (int64_t j = 0; j < cell_count[1]; ++j) {
+      const int64_t row = (oz + k) * sz + (oy + j) * sy + ox;
+      for (int64_t i = 0; i < cell_count[0]; ++i) {
+        const int64_t n0 = row + i;
+        int cs = 0;
+        for (int c = 0; c < 8; ++c) cs |= int(phi[n0 + corner_offset[c]] < iso) << c;
+        if (cs == 0 || cs == 255) continue;
+        const int8_t* tri = table.tri[cs].data();
+        for (int t = 0; t < 3 * table.count[cs]; ++t)
+          tri_edges.push_back(n0 * 3 + edge_offset[tri[t]]);
+      }
+    }
+  if (tri_edges.empty()) return;
+
+  std::vector<int64_t> edges(tri_edges);
+  std::sort(edges.begin(), edges.end());
+  edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
+
+  const double eps = settings.min_edge_fraction;
+  out.keys.resize(edges.size());
+  out.positions.resize(edges.size() * 3);
+  for (size_t v = 0; v < edges.size(); ++v) {
+    const int64_t node = edges[v] / 3;
+    const int axis = int(edges[v] % 3);
+    const int64_t li = node % nx, lj = (node / nx) % ny, lk = node / (nx * ny);
+    const Index3 g{box.lo[0] + li, box.lo[1] + lj, box.lo[2] + lk};
+    const float fa = phi[node];
+    const float fb = phi[node + (axis == 0 ? sx : axis == 1 ? sy : sz)];
+    double t = (double(iso) - double(fa)) / (double(fb) - double(fa));
+    t = std::clamp(t, eps, 1.0 - eps);
+    out.keys[v] = edge_key(g[0], g[1], g[2], axis);
+    for (int a = 0; a < 3; ++a) {
+      double w = lattice.world(a, g[a]);
+      if (a == axis) w += t * lattice.dx;
+      out.positions[3 * v + a] = float(w);
+    }
+  }
+  out.triangles.resize(tri_edges.size());
+  for (size_t t = 0; t < tri_edges.size(); ++t)
+    out.triangles[t] = uint32_t(std::lower_bound(edges.begin(), edges.end(), tri_edges[t]) -
+                                edges.begin());
+}
+
+}  // namespace surfstream

@@ -1,0 +1,159 @@
+// The per-brick pipeline. See pipeline.h.
+#include "engine/pipeline.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_pipeline.h>
+
+namespace surfstream {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+struct ThreadScratch {
+  LatticeParticles particles;
+  std::vector<float> phi;
+  FieldWorkspace ws;
+};
+
+// Clips the brick's node box to the nodes within reach of the gathered particles. Nodes
+// beyond reach of every particle hold the method's far value and are outside, and a cell with
+// such a corner lies farther than r from every particle, so it never carries surface: skipping
+// those cells changes no triangle, and the result still depends only on node values.
+bool clip_to_particles(const BrickPlan& plan, double reach, const LatticeParticles& p,
+                       NodeBox& box) {
+  if (p.size() == 0) return false;
+  float lo[3] = {p.x[0], p.y[0], p.z[0]}, hi[3] = {p.x[0], p.y[0], p.z[0]};
+  const std::vector<float>* c[3] = {&p.x, &p.y, &p.z};
+  for (int a = 0; a < 3; ++a)
+    for (float v : *c[a]) {
+      lo[a] = std::min(lo[a], v);
+      hi[a] = std::max(hi[a], v);
+    }
+  const double dx = plan.lattice.dx;
+  for (int a = 0; a < 3; ++a) {
+    box.lo[a] = std::max(box.lo[a], int64_t(std::floor((double(lo[a]) - reach) / dx)) - 1);
+    box.hi[a] = std::min(box.hi[a], int64_t(std::ceil((double(hi[a]) + reach) / dx)) + 1);
+    if (box.hi[a] - box.lo[a] < 1) return false;
+  }
+  return true;
+}
+
+void field_and_mesh(const BrickPlan& plan, const FieldMethod& field,
+                    const MeshingSettings& meshing, const LatticeParticles& gathered,
+                    const Index3& brick, ThreadScratch& s, BrickMesh& out, double* field_s,
+                    double* mesh_s) {
+  out.clear();
+  NodeBox box = plan.node_box(brick);
+  if (!clip_to_particles(plan, field.halo().particle_reach, gathered, box)) return;
+  // Owned cells inside the clipped box (a cell needs its far corner too).
+  Index3 c0 = plan.first_cell(brick), n{0, 0, 0};
+  for (int a = 0; a < 3; ++a) {
+    int64_t first = std::max(c0[a], box.lo[a]);
+    int64_t last = std::min(c0[a] + plan.brick_cells - 1, box.hi[a] - 1);
+    if (last < first) return;
+    c0[a] = first;
+    n[a] = last - first + 1;
+  }
+  auto t0 = Clock::now();
+  s.phi.resize(size_t(box.count()));
+  field.evaluate(plan.lattice, box, gathered, s.phi, s.ws);
+  auto t1 = Clock::now();
+  MeshingSettings m = meshing;
+  m.iso = field.iso();
+  march_cubes(plan.lattice, box, s.phi, c0, n, m, out);
+  if (field_s) *field_s += std::chrono::duration<double>(t1 - t0).count();
+  if (mesh_s) *mesh_s += since(t1);
+}
+
+}  // namespace
+
+void mesh_one_brick(const BrickPlan& plan, const FieldMethod& field,
+                    const MeshingSettings& meshing, const LatticeParticles& gathered,
+                    const Index3& brick, BrickMesh& out) {
+  ThreadScratch s;
+  field_and_mesh(plan, field, meshing, gathered, brick, s, out, nullptr, nullptr);
+}
+
+PipelineStats run_bricks(const BrickPlan& plan, const FieldMethod& field,
+                         const MeshingSettings& meshing, const BrickSource& source,
+                         size_t max_in_flight, const PipelineHooks& hooks) {
+  PipelineStats stats;
+  const std::vector<Index3>& bricks = source.bricks();
+  tbb::enumerable_thread_specific<ThreadScratch> scratch;
+  struct Times {
+    double gather = 0, field = 0, mesh = 0, finish = 0;
+    size_t gathered = 0;
+  };
+  tbb::enumerable_thread_specific<Times> times;
+  std::atomic<size_t> in_flight{0}, max_seen{0};
+  size_t next = 0;
+  if (max_in_flight == 0) max_in_flight = 1;
+
+  tbb::parallel_pipeline(
+      max_in_flight,
+      tbb::make_filter<void, BrickResult*>(
+          tbb::filter_mode::serial_in_order,
+          [&](tbb::flow_control& fc) -> BrickResult* {
+            while (next < bricks.size() && hooks.skip && hooks.skip(next)) ++next;
+            if (next >= bricks.size() || (hooks.cancelled && hooks.cancelled())) {
+              if (next < bricks.size()) stats.cancelled = true;
+              fc.stop();
+              return nullptr;
+            }
+            auto* r = new BrickResult;
+            r->index = next;
+            r->brick = bricks[next++];
+            size_t now = ++in_flight;
+            size_t prev = max_seen.load();
+            while (now > prev && !max_seen.compare_exchange_weak(prev, now)) {}
+            return r;
+          }) &
+          tbb::make_filter<BrickResult*, BrickResult*>(
+              tbb::filter_mode::parallel,
+              [&](BrickResult* r) -> BrickResult* {
+                ThreadScratch& s = scratch.local();
+                Times& t = times.local();
+                auto t0 = Clock::now();
+                source.gather(r->index, s.particles);
+                t.gather += since(t0);
+                r->particles = s.particles.size();
+                t.gathered += r->particles;
+                if (r->particles > 0)
+                  field_and_mesh(plan, field, meshing, s.particles, r->brick, s, r->mesh,
+                                 &t.field, &t.mesh);
+                auto t2 = Clock::now();
+                if (hooks.finish) hooks.finish(*r);
+                t.finish += since(t2);
+                return r;
+              }) &
+          tbb::make_filter<BrickResult*, void>(
+              tbb::filter_mode::serial_in_order, [&](BrickResult* r) {
+                std::unique_ptr<BrickResult> owned(r);
+                auto t0 = Clock::now();
+                stats.bricks += 1;
+                if (!r->mesh.empty()) stats.bricks_with_triangles += 1;
+                stats.vertices += r->mesh.vertex_count();
+                stats.triangles += r->mesh.triangle_count();
+                if (hooks.emit) hooks.emit(*r);
+                stats.emit_s += since(t0);
+                --in_flight;
+              }));
+  for (const Times& t : times) {
+    stats.gather_s += t.gather;
+    stats.field_s += t.field;
+    stats.mesh_s += t.mesh;
+    stats.finish_s += t.finish;
+    stats.gathered_particles += t.gathered;
+  }
+  stats.max_in_flight = max_seen.load();
+  return stats;
+}
+
+}  // namespace surfstream

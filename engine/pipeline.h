@@ -1,0 +1,55 @@
+// pipeline.h — the per-brick stages of one frame: gather → field → marching cubes → finish.
+// Bricks run in a TBB parallel_pipeline with at most `max_in_flight` bricks alive; `emit` sees
+// finished bricks serially in brick order, so output never depends on thread count. Every
+// brick runs the same code path; node values are bit-identical wherever a node is computed.
+#pragma once
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+#include "engine/fields/field.h"
+#include "engine/mesh/marching_cubes.h"
+#include "engine/particle_bins.h"
+
+namespace surfstream {
+
+/// One brick's results, passed from the parallel stages to the serial emit stage.
+struct BrickResult {
+  size_t index = 0;          ///< position in BrickSource::bricks()
+  Index3 brick{0, 0, 0};
+  size_t particles = 0;      ///< particles gathered (own + halo)
+  BrickMesh mesh;            ///< owned triangles, canonical order
+  std::vector<uint8_t> payload;  ///< filled by `finish` (e.g. the encoded chunk)
+};
+
+struct PipelineHooks {
+  /// Runs in parallel after meshing (e.g. encoding). May be empty.
+  std::function<void(BrickResult&)> finish;
+  /// Runs serially in brick order. May be empty.
+  std::function<void(BrickResult&)> emit;
+  /// Polled between bricks; returning true stops feeding new bricks.
+  std::function<bool()> cancelled;
+  /// Whether brick i should be skipped (e.g. already done when resuming). May be empty.
+  std::function<bool(size_t)> skip;
+};
+
+/// Per-stage wall time summed over threads (seconds) and counts.
+struct PipelineStats {
+  double gather_s = 0, field_s = 0, mesh_s = 0, finish_s = 0, emit_s = 0;
+  size_t bricks = 0, bricks_with_triangles = 0, max_in_flight = 0;
+  size_t gathered_particles = 0, vertices = 0, triangles = 0;
+  bool cancelled = false;
+};
+
+/// Runs every brick of `source`. max_in_flight ≥ 1 bounds live BrickResults (the budget).
+PipelineStats run_bricks(const BrickPlan& plan, const FieldMethod& field,
+                         const MeshingSettings& meshing, const BrickSource& source,
+                         size_t max_in_flight, const PipelineHooks& hooks);
+
+/// The field and mesh of one brick, outside the pipeline (tests, tools).
+void mesh_one_brick(const BrickPlan& plan, const FieldMethod& field,
+                    const MeshingSettings& meshing, const LatticeParticles& gathered,
+                    const Index3& brick, BrickMesh& out);
+
+}  // namespace surfstream

@@ -1,0 +1,97 @@
+#include "engine/quantization.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+#include <cstring>
+#include <sstream>
+
+#include "engine/error.h"
+
+namespace surfstream {
+
+namespace {
+
+std::string fmt_box(const std::array<double, 3>& lo, const std::array<double, 3>& hi) {
+  std::ostringstream s;
+  s.precision(9);
+  s << "[" << lo[0] << "," << lo[1] << "," << lo[2] << "].." << "[" << hi[0] << "," << hi[1]
+    << "," << hi[2] << "]";
+  return s.str();
+}
+
+}  // namespace
+
+Quantization make_quantization(const Lattice& lattice, std::array<double, 3> domain_lo,
+                               std::array<double, 3> domain_hi) {
+  const double dx = lattice.dx;
+  if (!(dx > 0.0) || !std::isfinite(dx))
+    throw Error(Stage::lattice, "quantization: cell size must be finite and > 0");
+  for (int a = 0; a < 3; ++a) {
+    if (!std::isfinite(domain_lo[a]) || !std::isfinite(domain_hi[a]) ||
+        !(domain_lo[a] <= domain_hi[a]))
+      throw Error(Stage::lattice, "quantization: invalid domain " + fmt_box(domain_lo, domain_hi));
+  }
+
+  // Largest power of two <= dx/256: dx/256 = f·2^e with f in [0.5, 1) -> 2^(e-1). Exact.
+  int e = 0;
+  std::frexp(dx / 256.0, &e);
+  const double step = std::ldexp(1.0, e - 1);
+  if (step < double(std::numeric_limits<float>::min()) ||
+      step > double(std::numeric_limits<float>::max()) / 4)
+    throw Error(Stage::lattice, "quantization: cell size out of float range");
+
+  constexpr double kLimit = 8388608.0;  // 2^23
+  const std::string advice =
+      " — float32 positions would merge quantization steps; limit the domain with --clip-box or "
+      "--domain, or move --anchor next to the particles";
+
+  Quantization q;
+  q.step = float(step);
+  double origin[3];
+  double need = 0.0;  // steps needed above origin on the widest axis
+  for (int a = 0; a < 3; ++a) {
+    const double k = std::floor(domain_lo[a] / step);
+    if (std::fabs(k) >= kLimit)
+      throw Error(Stage::lattice, "quantization: domain " + fmt_box(domain_lo, domain_hi) +
+                                      " lies more than 2^23 steps of " + std::to_string(step) +
+                                      " from the origin" + advice);
+    origin[a] = k * step + 0.0;  // +0.0 turns -0 into +0; exact: |k| < 2^23, step a power of two
+    q.origin[a] = float(origin[a]);
+    need = std::max(need, std::ceil((domain_hi[a] - origin[a]) / step));
+  }
+  int bits = 1;
+  while (bits <= 31 && std::ldexp(1.0, bits) - 1.0 < need) ++bits;
+  if (bits > 30)
+    throw Error(Stage::lattice, "quantization: domain " + fmt_box(domain_lo, domain_hi) +
+                                    " needs more than 30 bits per axis" + advice);
+  const double range = step * (std::ldexp(1.0, bits) - 1.0);
+  for (int a = 0; a < 3; ++a) {
+    if ((std::fabs(origin[a]) + range) / step >= kLimit)
+      throw Error(Stage::lattice,
+                  "quantization: domain " + fmt_box(domain_lo, domain_hi) + " needs " +
+                      std::to_string(bits) + "-bit steps of " + std::to_string(step) +
+                      " at origin " + std::to_string(origin[a]) + " (>= 2^23 steps)" + advice);
+  }
+  q.bits = bits;
+  q.range = float(range);  // exact: 2^bits - 1 < 2^23
+  return q;
+}
+
+bool same(const Quantization& a, const Quantization& b) {
+  return a.bits == b.bits && std::memcmp(&a.range, &b.range, sizeof(float)) == 0 &&
+         std::memcmp(&a.step, &b.step, sizeof(float)) == 0 &&
+         std::memcmp(a.origin.data(), b.origin.data(), sizeof(a.origin)) == 0;
+}
+
+bool contains(const Quantization& q, const std::array<double, 3>& lo,
+              const std::array<double, 3>& hi) {
+  for (int a = 0; a < 3; ++a) {
+    const double o = q.origin[a];
+    if (!(lo[a] >= o) || !(hi[a] <= o + double(q.range)) || !(lo[a] <= hi[a])) return false;
+  }
+  return true;
+}
+
+}  // namespace surfstream

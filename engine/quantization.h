@@ -1,0 +1,38 @@
+// quantization.h — the explicit Draco position quantization grid shared by every chunk of a frame.
+// Reference: Draco AttributeQuantizationTransform (value = origin + q·(range / (2^bits − 1))).
+// Limits: one cube range for all axes; refuses grids needing ≥ 2^23 float steps. Cost: O(1).
+#pragma once
+#include <array>
+
+#include "engine/lattice.h"
+
+namespace surfstream {
+
+/// Positions (world units, same frame as BrickMesh::positions) are stored as
+/// origin + q·step, q ∈ [0, 2^bits − 1] per axis. step is a power of two and origin is an exact
+/// float multiple of step, so every decoded value origin + q·step is exactly representable:
+/// two chunks with the same Quantization decode an identical input float to an identical float.
+struct Quantization {
+  std::array<float, 3> origin{0.f, 0.f, 0.f};
+  float range = 0.f;  ///< step · (2^bits − 1); the same for all three axes
+  int bits = 0;       ///< 1..23 in practice (Draco allows up to 30)
+  float step = 0.f;   ///< largest power of two ≤ Δx/256
+};
+
+/// Grid covering the world box [domain_lo, domain_hi] (inclusive) for a lattice.
+/// step = largest power of two ≤ lattice.dx/256; origin[a] = step·floor(domain_lo[a]/step), which
+/// equals anchor[a] + m·step (m integer) whenever the anchor lies on the step grid; bits is the
+/// smallest count with origin + step·(2^bits − 1) ≥ domain_hi on every axis.
+/// Throws Error(Stage::lattice) for a bad box/Δx, when (|origin| + range)/step ≥ 2^23 on any axis
+/// (float32 could no longer hold every step) or when bits would exceed 30.
+Quantization make_quantization(const Lattice& lattice, std::array<double, 3> domain_lo,
+                               std::array<double, 3> domain_hi);
+
+/// Bitwise-equal grids (origin, range, bits, step).
+bool same(const Quantization& a, const Quantization& b);
+
+/// True when the box [lo, hi] lies inside [origin, origin + range] on every axis.
+bool contains(const Quantization& q, const std::array<double, 3>& lo,
+              const std::array<double, 3>& hi);
+
+}  // namespace surfstream

@@ -1,0 +1,44 @@
+// scenes.h — built-in particle scenes, generated in bounded blocks (never held whole).
+// Lattice-sampled shapes with spacing 2r (r the particle radius): a ball, a torus, a slab
+// pair with a gap, a single particle, and a dam-break-like block with a falling drop and
+// droplets. Used by the demo, tests and benchmarks; cost O(bounding box lattice points).
+#pragma once
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "engine/particles.h"
+
+namespace surfstream {
+
+struct SceneSpec {
+  /// "ball", "torus", "dambreak", "single", "gap", "block".
+  std::string name = "dambreak";
+  /// Approximate particle count (the shape is scaled to it; "single" ignores it).
+  uint64_t count = 200000;
+  /// Particle radius r, world units; spacing is 2r.
+  double radius = 0.01;
+  /// Deterministic jitter amplitude as a fraction of r (0 = exact lattice).
+  double jitter = 0.0;
+  /// Gives every particle an id (its generation index) when true.
+  bool ids = true;
+};
+
+/// Parses "scene:NAME[:COUNT][:jitter=J]" (e.g. "scene:ball:50000"). Throws Error(settings).
+SceneSpec parse_scene(const std::string& text);
+bool is_scene(const std::string& text);
+
+/// Streams the scene's particles; each call fills up to max_count (clears the block first).
+class SceneGenerator {
+ public:
+  explicit SceneGenerator(const SceneSpec& spec);
+  ~SceneGenerator();
+  size_t next(ParticleBlock& block, size_t max_count);
+  const SceneSpec& spec() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace surfstream
