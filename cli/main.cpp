@@ -1,1 +1,205 @@
-int main() { return 0; }
+// surfstream — the command-line front end: parses options, runs a job, prints a summary.
+// Subcommands: reconstruct, export, info, demo. Errors print one line and exit non-zero:
+// 1 for bad input/settings/output, 2 for a malformed command line.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "engine/error.h"
+#include "io/atomic_file.h"
+#include "io/chunk_cache.h"
+#include "io/reconstruct.h"
+
+using namespace surfstream;
+
+namespace {
+
+std::vector<double> parse_numbers(const std::string& text, size_t n, const char* what) {
+  std::vector<double> v;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    try {
+      size_t used = 0;
+      v.push_back(std::stod(item, &used));
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      throw Error(Stage::settings, std::string(what) + ": '" + text + "' is not a number list");
+    }
+  }
+  if (v.size() != n)
+    throw Error(Stage::settings, std::string(what) + " needs " + std::to_string(n) +
+                                     " comma-separated numbers, got '" + text + "'");
+  for (double x : v)
+    if (!std::isfinite(x)) throw Error(Stage::settings, std::string(what) + " must be finite");
+  return v;
+}
+
+Box3 parse_box(const std::string& text, const char* what) {
+  auto v = parse_numbers(text, 6, what);
+  return {{v[0], v[1], v[2]}, {v[3], v[4], v[5]}};
+}
+
+void print_summary(const ReconstructSummary& s, const ReconstructOptions& o) {
+  double secs = s.stats.value("seconds_total", 0.0);
+  std::printf(
+      "surfstream: %zu frame(s), %llu particles -> %llu triangles in %llu chunks, %.2f MB "
+      "(%.2f bytes/triangle), %.2f s, peak RSS %.0f MB -> %s\n",
+      s.frames_done, (unsigned long long)s.particles, (unsigned long long)s.triangles,
+      (unsigned long long)s.chunks, double(s.bytes) / 1e6,
+      s.triangles ? double(s.bytes) / double(s.triangles) : 0.0, secs,
+      double(s.stats.value("peak_rss_bytes", uint64_t(0))) / 1e6, o.outdir.string().c_str());
+  if (s.frames_skipped)
+    std::printf("surfstream: %zu frame(s) skipped (unreadable)\n", s.frames_skipped);
+}
+
+void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& frames,
+                             std::string& clip, std::string& domain, std::string& anchor,
+                             double& smoothing_length, bool input_required) {
+  if (input_required)
+    c->add_option("INPUT", o.input,
+                  "particle file, frame pattern (frame_{:04}.bgeo) or scene:NAME[:COUNT]")
+        ->required();
+  c->add_option("-o,--output", o.outdir, "output cache directory")->required(input_required);
+  c->add_option("--particle-radius,-r", o.particle_radius, "particle radius r (world units)")
+      ->required(input_required);
+  c->add_option("--method", o.method, "field method (zb05)");
+  c->add_option("--kernel-radius", o.kernel_radius, "kernel support radius in multiples of r (4)");
+  c->add_option("--smoothing-length,-l", smoothing_length,
+                "splashsurf-style smoothing length l; support 2·l·r (same as --kernel-radius 2l)");
+  c->add_option("--cell-size,-c", o.cell_size, "marching cubes cell size in multiples of r (0.5)");
+  c->add_option("--iso", o.iso, "iso value (default per method; zb05: 0)");
+  c->add_option("--brick-cells", o.brick_cells, "cells per brick edge (default 32)");
+  c->add_option("--threads", o.threads, "worker threads (0 = all cores)");
+  c->add_option("--frames", frames, "frame range A:B[:step] for a pattern INPUT");
+  c->add_option("--input-format", o.input_format, "force the input format (ply, xyz, xyz64, bgeo)");
+  c->add_option("--clip-box", clip, "drop particles outside x0,y0,z0,x1,y1,z1");
+  c->add_option("--domain", domain, "quantization domain x0,y0,z0,x1,y1,z1 for the sequence");
+  c->add_option("--anchor", anchor, "world position x,y,z of lattice node (0,0,0)");
+  c->add_flag("--drop-invalid", o.drop_invalid, "skip particles with NaN/Inf coordinates");
+  c->add_flag("--strict", o.strict, "a missing or unreadable frame of a sequence is fatal");
+  c->add_flag("--overwrite", o.overwrite, "replace an existing cache in the output directory");
+  c->add_option("--merged", o.merged, "also write the welded mesh (.ply/.obj; {} per frame)");
+  c->add_option("--stats-json", o.stats_json, "write timings, counts and peak RSS as JSON");
+  c->add_flag("--quiet,-q", o.quiet, "no progress or summary output");
+  c->add_option("--units", o.units, "length unit recorded in the manifest (e.g. m)");
+  c->add_option("--up-axis", o.up_axis, "up axis recorded in the manifest (x, y or z)")
+      ->check(CLI::IsMember({"x", "y", "z"}));
+  c->add_option("--fps", o.fps, "frames per second recorded in the manifest");
+}
+
+void finish_options(ReconstructOptions& o, const std::string& frames, const std::string& clip,
+                    const std::string& domain, const std::string& anchor,
+                    double smoothing_length) {
+  if (!frames.empty()) o.frames = parse_frame_range(frames);
+  if (!clip.empty()) o.clip_box = parse_box(clip, "--clip-box");
+  if (!domain.empty()) o.domain = parse_box(domain, "--domain");
+  if (!anchor.empty()) {
+    auto v = parse_numbers(anchor, 3, "--anchor");
+    o.anchor = {v[0], v[1], v[2]};
+  }
+  if (smoothing_length != 0) o.kernel_radius = 2 * smoothing_length;
+}
+
+int run_and_report(const ReconstructOptions& o) {
+  ReconstructSummary s = run_reconstruct(o);
+  if (!o.stats_json.empty()) write_file_atomic(o.stats_json, s.stats.dump(2) + "\n");
+  if (!o.quiet) print_summary(s, o);
+  return 0;
+}
+
+int info(const std::string& dir) {
+  ChunkCacheReader cache(dir);
+  const Manifest& m = cache.manifest();
+  const ManifestHeader& h = m.header;
+  std::printf("surfstream cache %s (format %s v%d)\n", dir.c_str(), kManifestFormat,
+              kManifestVersion);
+  std::printf("  method %s, cell size %g, anchor (%g, %g, %g), brick %d cells\n",
+              h.method.c_str(), h.lattice.dx, h.lattice.anchor[0], h.lattice.anchor[1],
+              h.lattice.anchor[2], h.brick_cells);
+  std::printf("  parameters hash %s\n", parameters_hash(h.parameters).c_str());
+  if (auto q = m.shared_quantization())
+    std::printf("  quantization origin (%g, %g, %g) range %g, %d bits, step %g\n", q->origin[0],
+                q->origin[1], q->origin[2], q->range, q->bits, q->step);
+  std::printf("  %zu frame(s)\n", m.frames.size());
+  for (const FrameRecord& f : m.frames) {
+    uint64_t tris = 0, bytes = 0;
+    for (const ChunkRecord& c : f.chunks) {
+      tris += c.triangles;
+      bytes += c.bytes;
+    }
+    std::printf("  frame %lld: %s, %llu particles, %zu chunks, %zu empty bricks, %llu triangles, "
+                "%.2f MB  (%s)\n",
+                (long long)f.index, f.complete ? "complete" : "INCOMPLETE",
+                (unsigned long long)f.particles, f.chunks.size(), f.empty_bricks.size(),
+                (unsigned long long)tris, double(bytes) / 1e6, f.source.c_str());
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"surfstream: particles to smooth, watertight, streamed triangle mesh caches"};
+  app.require_subcommand(1);
+
+  ReconstructOptions ro;
+  std::string frames, clip, domain, anchor;
+  double smoothing_length = 0;
+  auto* rec = app.add_subcommand("reconstruct", "reconstruct surfaces into a Draco chunk cache");
+  add_reconstruct_options(rec, ro, frames, clip, domain, anchor, smoothing_length, true);
+
+  std::string export_dir, export_out;
+  int64_t export_frame = -1;
+  auto* exp = app.add_subcommand("export", "decode a frame, weld the seams, write .ply/.obj");
+  exp->add_option("OUTDIR", export_dir, "cache directory")->required();
+  exp->add_option("--frame", export_frame, "frame index (default: the first)");
+  exp->add_option("-o,--output", export_out, "output mesh file (.ply or .obj)")->required();
+
+  std::string info_dir;
+  auto* inf = app.add_subcommand("info", "describe a cache");
+  inf->add_option("OUTDIR", info_dir, "cache directory")->required();
+
+  ReconstructOptions demo;
+  demo.input = "scene:dambreak:300000";
+  demo.outdir = "demo_out";
+  demo.particle_radius = 0.01;
+  demo.overwrite = true;
+  auto* dem = app.add_subcommand("demo", "reconstruct the built-in dam-break scene (no input)");
+  dem->add_option("-o,--output", demo.outdir, "output cache directory (default demo_out)");
+  dem->add_option("--scene", demo.input, "scene (default scene:dambreak:300000)");
+  dem->add_option("--merged", demo.merged, "also write the welded mesh (.ply/.obj)");
+  dem->add_option("--stats-json", demo.stats_json, "write stats JSON");
+  dem->add_option("--threads", demo.threads, "worker threads (0 = all cores)");
+  dem->add_flag("--quiet,-q", demo.quiet, "no progress or summary output");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  try {
+    if (rec->parsed()) {
+      finish_options(ro, frames, clip, domain, anchor, smoothing_length);
+      return run_and_report(ro);
+    }
+    if (dem->parsed()) return run_and_report(demo);
+    if (exp->parsed()) {
+      export_mesh(export_dir, export_frame, export_out);
+      return 0;
+    }
+    if (inf->parsed()) return info(info_dir);
+  } catch (const Error& e) {
+    std::fprintf(stderr, "surfstream: %s: %s\n", stage_name(e.stage()), e.what());
+    return 1;
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "surfstream: out of memory\n");
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "surfstream: error: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

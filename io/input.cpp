@@ -1,0 +1,118 @@
+#include "io/input.h"
+
+#include <zlib.h>
+
+#include <cctype>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <system_error>
+
+#include "formats/bgeo_reader.h"
+#include "formats/ply_reader.h"
+#include "formats/xyz_reader.h"
+
+namespace surfstream {
+namespace {
+
+[[noreturn]] void fail(const std::string& path, const std::string& what) {
+  throw Error(Stage::input, path + ": " + what);
+}
+
+// Checks that `path` is a readable, non-empty regular file (or a readable non-directory).
+void check_file(const std::string& path) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  fs::file_status st = fs::status(path, ec);
+  if (ec || !fs::exists(st)) {
+    if (ec && ec != std::errc::no_such_file_or_directory) fail(path, "cannot access: " + ec.message());
+    fail(path, "no such file");
+  }
+  if (fs::is_directory(st)) fail(path, "is a directory, expected a particle file");
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) fail(path, std::string("cannot open: ") + std::strerror(errno));
+  std::fclose(f);
+  if (fs::is_regular_file(st)) {
+    uint64_t size = fs::file_size(path, ec);
+    if (!ec && size == 0) fail(path, "empty file (0 bytes)");
+  }
+}
+
+bool ends_with(const std::string& s, const char* suffix) {
+  size_t n = std::strlen(suffix);
+  if (s.size() < n) return false;
+  for (size_t i = 0; i < n; ++i)
+    if (std::tolower(static_cast<unsigned char>(s[s.size() - n + i])) != suffix[i]) return false;
+  return true;
+}
+
+bool is_nsj(const unsigned char* m, size_t n) {
+  return n >= 4 && m[0] == 0x7f && m[1] == 'N' && m[2] == 'S' && m[3] == 'J';
+}
+
+const char* kUnsupportedBgeo = "bgeo: unsupported BGEO variant (binary JSON / .bgeo.sc)";
+
+}  // namespace
+
+const char* supported_particle_formats() { return "ply, xyz, xyz64, bgeo"; }
+
+std::string detect_particle_format(const std::string& path) {
+  check_file(path);
+  unsigned char m[8] = {};
+  size_t n = 0;
+  {
+    std::FILE* f = std::fopen(path.c_str(), "rb");
+    if (!f) fail(path, std::string("cannot open: ") + std::strerror(errno));
+    n = std::fread(m, 1, sizeof m, f);
+    bool err = std::ferror(f);
+    std::fclose(f);
+    if (err) fail(path, "read error while detecting the format");
+    if (n == 0) fail(path, "empty file (0 bytes)");
+  }
+  if (n >= 4 && std::memcmp(m, "ply", 3) == 0 && (m[3] == '\n' || m[3] == '\r')) return "ply";
+  if (n >= 4 && std::memcmp(m, "Bgeo", 4) == 0) return "bgeo";
+  if (is_nsj(m, n)) fail(path, std::string(kUnsupportedBgeo) + ": binary-JSON magic 7f 4e 53 4a");
+  if (n >= 2 && m[0] == 0x1f && m[1] == 0x8b) {
+    // Peek at the decompressed magic.
+    gzFile gz = gzopen(path.c_str(), "rb");
+    if (!gz) fail(path, "cannot open gzip stream");
+    unsigned char d[4] = {};
+    int got = gzread(gz, d, 4);
+    gzclose_r(gz);
+    if (got == 4 && std::memcmp(d, "Bgeo", 4) == 0) return "bgeo";
+    if (got == 4 && is_nsj(d, 4))
+      fail(path, std::string(kUnsupportedBgeo) + ": gzip-compressed binary-JSON BGEO");
+    if (got == 4 && std::memcmp(d, "ply", 3) == 0)
+      fail(path, "gzip-compressed PLY is not supported; decompress it first");
+    fail(path, std::string("gzip-compressed file of unknown content (not classic BGEO); supported formats: ") +
+                   supported_particle_formats());
+  }
+  if (ends_with(path, ".bgeo.sc") || ends_with(path, ".geo.sc"))
+    fail(path, std::string(kUnsupportedBgeo) + ": .sc (blosc) compression");
+  if (ends_with(path, ".xyz")) return "xyz";
+  if (ends_with(path, ".ply")) return "ply";    // the PLY reader reports what is wrong
+  if (ends_with(path, ".bgeo") || ends_with(path, ".geo")) return "bgeo";  // likewise
+  fail(path, std::string("unknown particle file format (no known magic bytes or extension); supported formats: ") +
+                 supported_particle_formats());
+}
+
+std::unique_ptr<ParticleReader> open_particle_file(const std::string& path, const std::string& format_override) {
+  std::string fmt;
+  if (!format_override.empty()) {
+    if (format_override != "ply" && format_override != "xyz" && format_override != "xyz64" &&
+        format_override != "bgeo")
+      throw Error(Stage::settings, "unknown input format '" + format_override + "'; supported formats: " +
+                                       supported_particle_formats());
+    check_file(path);
+    fmt = format_override;
+  } else {
+    fmt = detect_particle_format(path);
+  }
+  if (fmt == "ply") return open_ply_reader(path);
+  if (fmt == "xyz") return open_xyz_reader(path, false);
+  if (fmt == "xyz64") return open_xyz_reader(path, true);
+  return open_bgeo_reader(path);
+}
+
+}  // namespace surfstream

@@ -1,0 +1,25 @@
+// input.h — opens a particle file with the right reader: by magic bytes first, file extension second, override first of all.
+// Formats: ply (ascii/binary), xyz (raw float32 triples), xyz64 (raw float64 triples), bgeo (classic v5, gzip or plain).
+// Limits/cost: reads at most the first few (decompressed) bytes to detect; all errors are Error(Stage::input, "<path>: ...").
+#pragma once
+#include <memory>
+#include <string>
+
+#include "formats/particle_reader.h"
+
+namespace surfstream {
+
+/// The format names accepted by `format_override` (and detection results): "ply", "xyz", "xyz64", "bgeo".
+const char* supported_particle_formats();  // "ply, xyz, xyz64, bgeo"
+
+/// Detects the format of `path` without opening a reader: returns "ply", "xyz", "bgeo", or throws
+/// Error(Stage::input) for missing/unreadable/empty files, unsupported variants and unknown formats.
+std::string detect_particle_format(const std::string& path);
+
+/// Opens `path` with the reader for its format. `format_override` (one of the supported names)
+/// skips detection; an unknown override throws Error(Stage::settings). Missing file, directory,
+/// unreadable or empty file, unsupported variant or unknown format throw Error(Stage::input).
+std::unique_ptr<ParticleReader> open_particle_file(const std::string& path,
+                                                   const std::string& format_override = "");
+
+}  // namespace surfstream

@@ -1,0 +1,68 @@
+// reconstruct.h — the `surfstream reconstruct` job: frames in, a Draco chunk cache out.
+// Named stages per frame: read → validate/clip → bin → bricks (field, marching cubes, encode)
+// → write chunks → complete frame in the manifest. In-core binning for now; every chunk of a
+// frame shares one quantization grid (the sequence's when the domain is known).
+#pragma once
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "io/sequence.h"
+
+namespace surfstream {
+
+struct Box3 {
+  std::array<double, 3> lo{0, 0, 0}, hi{0, 0, 0};
+};
+
+/// Every option of a reconstruction. Lengths are world units unless stated as multiples of r.
+struct ReconstructOptions {
+  std::string input;               ///< file, frame pattern ("f_{:04}.bgeo") or "scene:NAME[:N]"
+  std::filesystem::path outdir;    ///< the cache directory
+  std::string input_format;        ///< overrides detection ("" = detect)
+  std::optional<FrameRange> frames;///< required for patterns
+  bool strict = false;             ///< a missing/unreadable frame of a sequence is fatal
+  double particle_radius = 0;      ///< r, world units, > 0 (required)
+  std::string method = "zb05";     ///< field method
+  double kernel_radius = 4.0;      ///< support R in multiples of r (splashsurf -l 2 == 4)
+  double cell_size = 0.5;          ///< Δx in multiples of r
+  std::optional<double> iso;       ///< iso value; default per method (zb05: 0)
+  int brick_cells = 0;             ///< B; 0 = default (kDefaultBrickCells)
+  int threads = 0;                 ///< 0 = all cores
+  std::array<double, 3> anchor{0, 0, 0};  ///< world position of lattice node (0,0,0)
+  std::optional<Box3> clip_box;    ///< particles outside are dropped and counted
+  std::optional<Box3> domain;      ///< quantization box for the whole sequence
+  bool drop_invalid = false;       ///< skip NaN/Inf particles instead of failing
+  bool overwrite = false;          ///< replace an existing cache in outdir
+  std::string merged;              ///< also write the welded mesh (.ply/.obj; may hold {})
+  std::string stats_json;          ///< write machine-readable stats here
+  bool quiet = false;              ///< no progress line
+  std::optional<std::string> units, up_axis;
+  std::optional<double> fps;
+  size_t block_particles = size_t(1) << 16;  ///< reader block size (64K fits in cache)
+};
+
+/// Default brick size (cells per edge), chosen by bench/brick_size (see README).
+inline constexpr int kDefaultBrickCells = 32;
+
+struct ReconstructSummary {
+  size_t frames_done = 0, frames_skipped = 0;
+  uint64_t particles = 0, triangles = 0, vertices = 0, chunks = 0, bytes = 0;
+  nlohmann::json stats;  ///< what --stats-json writes
+};
+
+/// Runs the job. Throws surfstream::Error (one-line message) on bad input or settings.
+ReconstructSummary run_reconstruct(const ReconstructOptions& options);
+
+/// The output-affecting parameters (what the manifest hashes; excludes the frame range).
+nlohmann::json output_parameters(const ReconstructOptions& options);
+
+/// Peak resident set size of this process in bytes.
+uint64_t peak_rss_bytes();
+
+}  // namespace surfstream

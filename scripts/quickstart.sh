@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# surfstream quick start: `scripts/quickstart.sh demo` installs the Debian packages, builds the
+# Release tree and runs the demo; `scripts/quickstart.sh test` does the same and runs the whole
+# test suite. Both work as root on a fresh Debian 12 machine (sudo is used when not root).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PACKAGES=(cmake ninja-build g++ pkg-config libopenvdb-dev libboost-iostreams-dev libdraco-dev
+          libtbb-dev libzstd-dev catch2 nlohmann-json3-dev libcli11-dev zlib1g-dev
+          libexpat1-dev libxxhash-dev)
+
+install_packages() {
+  local missing=()
+  for p in "${PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  [ ${#missing[@]} -eq 0 ] && return 0
+  echo "quickstart: installing ${missing[*]}"
+  local SUDO=""
+  [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+}
+
+build() {
+  cmake -S . -B build/release -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
+  ninja -C build/release
+}
+
+case "${1:-demo}" in
+  demo)
+    install_packages
+    build
+    ./build/release/surfstream demo -o demo_out --merged demo_out/demo.ply --stats-json demo_out/stats.json
+    ./build/release/surfstream info demo_out
+    ;;
+  test)
+    install_packages
+    build
+    cd build/release
+    ctest --output-on-failure -j "$(nproc)" --timeout 1200
+    ;;
+  build)
+    install_packages
+    build
+    ;;
+  *)
+    echo "usage: scripts/quickstart.sh demo|test|build" >&2
+    exit 2
+    ;;
+esac

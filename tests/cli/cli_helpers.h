@@ -1,0 +1,67 @@
+// Helpers for tests that run the surfstream CLI as a subprocess (memory and exit-code
+// assertions need a separate process): run a command, capture its exit code and output.
+#pragma once
+#include <array>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+#include <string>
+#include <sys/wait.h>
+#include <unistd.h>
+
+namespace surfstream::testing {
+
+struct RunResult {
+  int code = -1;
+  std::string out, err;
+};
+
+inline std::string slurp(const std::filesystem::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+inline std::filesystem::path fresh_dir(const std::string& name) {
+  static std::mt19937_64 rng(std::random_device{}());
+  auto d = std::filesystem::temp_directory_path() /
+           ("surfstream_test_" + name + "_" + std::to_string(getpid()) + "_" +
+            std::to_string(rng() % 1000000));
+  std::filesystem::remove_all(d);
+  std::filesystem::create_directories(d);
+  return d;
+}
+
+/// Runs `surfstream ARGS` (the built CLI) and captures exit code, stdout and stderr.
+inline RunResult run_cli(const std::string& args) {
+  static std::filesystem::path dir = fresh_dir("cli_io");
+  static int n = 0;
+  auto o = dir / ("out" + std::to_string(n) + ".txt");
+  auto e = dir / ("err" + std::to_string(n++) + ".txt");
+  std::string cmd = std::string(SURFSTREAM_CLI_PATH) + " " + args + " >" + o.string() + " 2>" +
+                    e.string() + " </dev/null";
+  int status = std::system(cmd.c_str());
+  RunResult r;
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  r.out = slurp(o);
+  r.err = slurp(e);
+  return r;
+}
+
+inline size_t count_lines(const std::string& s) {
+  size_t n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+/// Where the real SPlisHSPlasH frames live (SURFSTREAM_DATA_DIR overrides).
+inline std::filesystem::path data_dir() {
+  if (const char* e = std::getenv("SURFSTREAM_DATA_DIR")) return e;
+  return std::filesystem::path(SURFSTREAM_SOURCE_DIR) / ".." / "shared" / "data";
+}
+
+}  // namespace surfstream::testing
