@@ -118,47 +118,25 @@ size_t InCoreBins::bytes() const {
 }
 
 void InCoreBins::gather(size_t index, LatticeParticles& out) const {
-  out.clear();
-  const Index3 b = bricks_[index];
-  std::array<double, 3> lo, hi;
-  plan_.particle_box(b, lo, hi);
-  const int64_t reach = plan_.brick_reach();
-  // Bins are visited in ascending key order; collect (bin, range) then merge by global order.
-  std::vector<std::pair<size_t, size_t>> runs;
-  for (int64_t dz = -reach; dz <= reach; ++dz)
-    for (int64_t dy = -reach; dy <= reach; ++dy)
-      for (int64_t dx = -reach; dx <= reach; ++dx) {
-        uint64_t k = pack_index3({b[0] + dx, b[1] + dy, b[2] + dz});
-        auto it = std::lower_bound(bin_key_.begin(), bin_key_.end(), k);
-        if (it == bin_key_.end() || *it != k) continue;
-        size_t bi = size_t(it - bin_key_.begin());
-        runs.push_back({bin_begin_[bi], bin_begin_[bi + 1]});
-      }
-  std::vector<uint32_t> idx;
-  for (auto [s, e] : runs)
-    for (size_t i = s; i < e; ++i) {
-      const double x = p_.x[i], y = p_.y[i], z = p_.z[i];
-      if (x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1] && z >= lo[2] && z <= hi[2])
-        idx.push_back(uint32_t(i));
-    }
-  // Each run is in global order; one sort of the gathered indices gives the global order.
-  const Lattice& lat = plan_.lattice;
-  std::vector<OrderKey> keys(idx.size());
-  for (size_t i = 0; i < idx.size(); ++i) keys[i] = order_key(lat, p_, idx[i]);
-  std::vector<uint32_t> perm(idx.size());
-  std::iota(perm.begin(), perm.end(), 0u);
-  std::sort(perm.begin(), perm.end(), [&](uint32_t a, uint32_t c) { return keys[a] < keys[c]; });
-  out.x.resize(idx.size());
-  out.y.resize(idx.size());
-  out.z.resize(idx.size());
-  if (!p_.id.empty()) out.id.resize(idx.size());
-  for (size_t i = 0; i < idx.size(); ++i) {
-    const uint32_t s = idx[perm[i]];
-    out.x[i] = p_.x[s];
-    out.y[i] = p_.y[s];
-    out.z[i] = p_.z[s];
-    if (!p_.id.empty()) out.id[i] = p_.id[s];
-  }
+  gather_brick(plan_, bricks_[index], [&](uint64_t k) {
+    ParticleSpan s;
+    auto it = std::lower_bound(bin_key_.begin(), bin_key_.end(), k);
+    if (it == bin_key_.end() || *it != k) return s;
+    const size_t bi = size_t(it - bin_key_.begin()), b0 = bin_begin_[bi];
+    s.x = p_.x.data() + b0;
+    s.y = p_.y.data() + b0;
+    s.z = p_.z.data() + b0;
+    s.id = p_.id.empty() ? nullptr : p_.id.data() + b0;
+    s.size = bin_begin_[bi + 1] - b0;
+    return s;
+  }, out);
 }
+
+Index3 home_brick(const BrickPlan& plan, float x, float y, float z) {
+  const Lattice& l = plan.lattice;
+  return plan.brick_of_cell({l.cell_of(x), l.cell_of(y), l.cell_of(z)});
+}
+
+void sort_gathered(const Lattice& lattice, LatticeParticles& p) { sort_global_order(lattice, p); }
 
 }  // namespace surfstream

@@ -4,6 +4,7 @@
 // taken in the same order in every brick. A brick gathers its own bin plus every particle of
 // the neighbouring bins within its particle box. Cost: O(N log N) to build, O(halo) per gather.
 #pragma once
+#include <array>
 #include <vector>
 
 #include "engine/brick_plan.h"
@@ -18,6 +19,27 @@ Index3 unpack_index3(uint64_t key);
 
 /// Sorts `p` into the global particle order (see above) in place.
 void sort_global_order(const Lattice& lattice, LatticeParticles& p);
+
+/// A read-only view of one bin's particles (any order; id may be null).
+struct ParticleSpan {
+  const float* x = nullptr;
+  const float* y = nullptr;
+  const float* z = nullptr;
+  const int64_t* id = nullptr;
+  size_t size = 0;
+};
+
+/// Home brick of a lattice-relative position.
+Index3 home_brick(const BrickPlan& plan, float x, float y, float z);
+
+/// The one gather every brick source uses: every particle of the bins within brick reach of
+/// `brick` that lies inside its particle box, sorted into the global order. `bin(key)` returns
+/// the bin of the brick with pack_index3 key `key` (size 0 when empty). Result identical for
+/// any split of bins into memory and disk, since only the particle set matters.
+template <class BinLookup>
+void gather_brick(const BrickPlan& plan, const Index3& brick, BinLookup&& bin,
+                  LatticeParticles& out);
+void sort_gathered(const Lattice& lattice, LatticeParticles& p);
 
 /// Where a brick's particles come from: the in-core bins below, or spill files out of core.
 class BrickSource {
@@ -45,5 +67,33 @@ class InCoreBins final : public BrickSource {
   std::vector<size_t> bin_begin_;      // bin_key_.size() + 1 offsets into p_
   std::vector<Index3> bricks_;
 };
+
+template <class BinLookup>
+void gather_brick(const BrickPlan& plan, const Index3& b, BinLookup&& bin, LatticeParticles& out) {
+  out.clear();
+  std::array<double, 3> lo, hi;
+  plan.particle_box(b, lo, hi);
+  const int64_t reach = plan.brick_reach();
+  bool ids = true, any = false;
+  for (int64_t dz = -reach; dz <= reach; ++dz)
+    for (int64_t dy = -reach; dy <= reach; ++dy)
+      for (int64_t dx = -reach; dx <= reach; ++dx) {
+        const ParticleSpan s = bin(pack_index3({b[0] + dx, b[1] + dy, b[2] + dz}));
+        if (s.size == 0) continue;
+        any = true;
+        ids = ids && s.id != nullptr;
+        for (size_t i = 0; i < s.size; ++i) {
+          const double x = s.x[i], y = s.y[i], z = s.z[i];
+          if (x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1] && z >= lo[2] && z <= hi[2]) {
+            out.x.push_back(s.x[i]);
+            out.y.push_back(s.y[i]);
+            out.z.push_back(s.z[i]);
+            out.id.push_back(s.id ? s.id[i] : 0);
+          }
+        }
+      }
+  if (!ids || !any) out.id.clear();
+  sort_gathered(plan.lattice, out);
+}
 
 }  // namespace surfstream

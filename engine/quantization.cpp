@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <cstdio>
 #include <cstring>
 #include <sstream>
 
@@ -19,6 +20,12 @@ std::string fmt_box(const std::array<double, 3>& lo, const std::array<double, 3>
   s << "[" << lo[0] << "," << lo[1] << "," << lo[2] << "].." << "[" << hi[0] << "," << hi[1]
     << "," << hi[2] << "]";
   return s.str();
+}
+
+std::string num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.9g", v);
+  return buf;
 }
 
 }  // namespace
@@ -55,7 +62,7 @@ Quantization make_quantization(const Lattice& lattice, std::array<double, 3> dom
     const double k = std::floor(domain_lo[a] / step);
     if (std::fabs(k) >= kLimit)
       throw Error(Stage::lattice, "quantization: domain " + fmt_box(domain_lo, domain_hi) +
-                                      " lies more than 2^23 steps of " + std::to_string(step) +
+                                      " lies more than 2^23 steps of " + num(step) +
                                       " from the origin" + advice);
     origin[a] = k * step + 0.0;  // +0.0 turns -0 into +0; exact: |k| < 2^23, step a power of two
     q.origin[a] = float(origin[a]);
@@ -71,8 +78,8 @@ Quantization make_quantization(const Lattice& lattice, std::array<double, 3> dom
     if ((std::fabs(origin[a]) + range) / step >= kLimit)
       throw Error(Stage::lattice,
                   "quantization: domain " + fmt_box(domain_lo, domain_hi) + " needs " +
-                      std::to_string(bits) + "-bit steps of " + std::to_string(step) +
-                      " at origin " + std::to_string(origin[a]) + " (>= 2^23 steps)" + advice);
+                      std::to_string(bits) + "-bit steps of " + num(step) +
+                      " at origin " + num(origin[a]) + " (>= 2^23 steps)" + advice);
   }
   q.bits = bits;
   q.range = float(range);  // exact: 2^bits - 1 < 2^23

@@ -10,7 +10,11 @@
 #include <system_error>
 
 #include "formats/bgeo_reader.h"
+#include "formats/csv_reader.h"
 #include "formats/ply_reader.h"
+#include "formats/vdb_points_reader.h"
+#include "formats/vtk_legacy_reader.h"
+#include "formats/vtk_xml_reader.h"
 #include "formats/xyz_reader.h"
 
 namespace surfstream {
@@ -53,9 +57,39 @@ bool is_nsj(const unsigned char* m, size_t n) {
 
 const char* kUnsupportedBgeo = "bgeo: unsupported BGEO variant (binary JSON / .bgeo.sc)";
 
+bool starts_with_ci(const unsigned char* m, size_t n, const char* prefix) {
+  size_t k = std::strlen(prefix);
+  if (n < k) return false;
+  for (size_t i = 0; i < k; ++i)
+    if (std::tolower(m[i]) != std::tolower(static_cast<unsigned char>(prefix[i]))) return false;
+  return true;
+}
+
+// VTK XML: "<?xml" or "<VTKFile" (after an optional UTF-8 BOM and whitespace); the dataset type
+// comes from the VTKFile element's type attribute in the first 4 KiB. Returns "" when not VTK XML.
+std::string detect_vtk_xml(const std::string& path, const unsigned char* m, size_t n) {
+  size_t i = 0;
+  if (n >= 3 && m[0] == 0xEF && m[1] == 0xBB && m[2] == 0xBF) i = 3;
+  while (i < n && std::isspace(m[i])) ++i;
+  if (!starts_with_ci(m + i, n - i, "<?xml") && !starts_with_ci(m + i, n - i, "<VTKFile")) return "";
+  std::string head(4096, '\0');
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) fail(path, std::string("cannot open: ") + std::strerror(errno));
+  head.resize(std::fread(head.data(), 1, head.size(), f));
+  std::fclose(f);
+  size_t at = head.find("<VTKFile");
+  if (at == std::string::npos) fail(path, "XML file without a <VTKFile> element in its first 4 KiB; not a VTK XML file");
+  std::string tag = head.substr(at, head.find('>', at) - at);
+  if (tag.find("type=\"UnstructuredGrid\"") != std::string::npos || tag.find("type='UnstructuredGrid'") != std::string::npos)
+    return "vtu";
+  if (tag.find("type=\"PolyData\"") != std::string::npos || tag.find("type='PolyData'") != std::string::npos)
+    return "vtp";
+  fail(path, "vtu: unsupported VTK XML dataset type in <VTKFile> (supported: UnstructuredGrid, PolyData)");
+}
+
 }  // namespace
 
-const char* supported_particle_formats() { return "ply, xyz, xyz64, bgeo"; }
+const char* supported_particle_formats() { return "ply, xyz, xyz64, bgeo, vtk, vtu, vtp, csv, vdb"; }
 
 std::string detect_particle_format(const std::string& path) {
   check_file(path);
@@ -72,6 +106,9 @@ std::string detect_particle_format(const std::string& path) {
   }
   if (n >= 4 && std::memcmp(m, "ply", 3) == 0 && (m[3] == '\n' || m[3] == '\r')) return "ply";
   if (n >= 4 && std::memcmp(m, "Bgeo", 4) == 0) return "bgeo";
+  if (starts_with_ci(m, n, "# vtk Da")) return "vtk";  // "# vtk DataFile Version x.y"
+  if (n >= 8 && std::memcmp(m, "\x20\x42\x44\x56\0\0\0\0", 8) == 0) return "vdb";  // int64 0x56444220 ("VDB ") LE
+  if (std::string x = detect_vtk_xml(path, m, n); !x.empty()) return x;
   if (is_nsj(m, n)) fail(path, std::string(kUnsupportedBgeo) + ": binary-JSON magic 7f 4e 53 4a");
   if (n >= 2 && m[0] == 0x1f && m[1] == 0x8b) {
     // Peek at the decompressed magic.
@@ -93,6 +130,11 @@ std::string detect_particle_format(const std::string& path) {
   if (ends_with(path, ".xyz")) return "xyz";
   if (ends_with(path, ".ply")) return "ply";    // the PLY reader reports what is wrong
   if (ends_with(path, ".bgeo") || ends_with(path, ".geo")) return "bgeo";  // likewise
+  if (ends_with(path, ".vtk")) return "vtk";  // the readers report what is wrong
+  if (ends_with(path, ".vtu")) return "vtu";
+  if (ends_with(path, ".vtp")) return "vtp";
+  if (ends_with(path, ".csv") || ends_with(path, ".txt")) return "csv";
+  if (ends_with(path, ".vdb")) return "vdb";
   fail(path, std::string("unknown particle file format (no known magic bytes or extension); supported formats: ") +
                  supported_particle_formats());
 }
@@ -101,7 +143,8 @@ std::unique_ptr<ParticleReader> open_particle_file(const std::string& path, cons
   std::string fmt;
   if (!format_override.empty()) {
     if (format_override != "ply" && format_override != "xyz" && format_override != "xyz64" &&
-        format_override != "bgeo")
+        format_override != "bgeo" && format_override != "vtk" && format_override != "vtu" &&
+        format_override != "vtp" && format_override != "csv" && format_override != "vdb")
       throw Error(Stage::settings, "unknown input format '" + format_override + "'; supported formats: " +
                                        supported_particle_formats());
     check_file(path);
@@ -112,6 +155,10 @@ std::unique_ptr<ParticleReader> open_particle_file(const std::string& path, cons
   if (fmt == "ply") return open_ply_reader(path);
   if (fmt == "xyz") return open_xyz_reader(path, false);
   if (fmt == "xyz64") return open_xyz_reader(path, true);
+  if (fmt == "vtk") return open_vtk_legacy_reader(path);
+  if (fmt == "vtu" || fmt == "vtp") return open_vtk_xml_reader(path);
+  if (fmt == "csv") return open_csv_reader(path);
+  if (fmt == "vdb") return open_vdb_points_reader(path);
   return open_bgeo_reader(path);
 }
 

@@ -1,5 +1,6 @@
 // input.h — opens a particle file with the right reader: by magic bytes first, file extension second, override first of all.
-// Formats: ply (ascii/binary), xyz (raw float32 triples), xyz64 (raw float64 triples), bgeo (classic v5, gzip or plain).
+// Formats: ply (ascii/binary), xyz (raw float32 triples), xyz64 (raw float64 triples), bgeo (classic v5, gzip or plain),
+// vtk (legacy), vtu/vtp (VTK XML), csv (delimited text, also .txt), vdb (OpenVDB PointDataGrid).
 // Limits/cost: reads at most the first few (decompressed) bytes to detect; all errors are Error(Stage::input, "<path>: ...").
 #pragma once
 #include <memory>
@@ -9,10 +10,13 @@
 
 namespace surfstream {
 
-/// The format names accepted by `format_override` (and detection results): "ply", "xyz", "xyz64", "bgeo".
-const char* supported_particle_formats();  // "ply, xyz, xyz64, bgeo"
+/// The format names accepted by `format_override` (and detection results):
+/// "ply", "xyz", "xyz64", "bgeo", "vtk", "vtu", "vtp", "csv", "vdb".
+const char* supported_particle_formats();  // "ply, xyz, xyz64, bgeo, vtk, vtu, vtp, csv, vdb"
 
-/// Detects the format of `path` without opening a reader: returns "ply", "xyz", "bgeo", or throws
+/// Detects the format of `path` without opening a reader (magic bytes first: "ply", "Bgeo", "# vtk DataFile",
+/// "<?xml"/"<VTKFile" with type UnstructuredGrid/PolyData, the OpenVDB magic; then the extension
+/// .ply .xyz .bgeo .vtk .vtu .vtp .csv .txt .vdb): returns one of the format names, or throws
 /// Error(Stage::input) for missing/unreadable/empty files, unsupported variants and unknown formats.
 std::string detect_particle_format(const std::string& path);
 

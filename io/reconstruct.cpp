@@ -289,27 +289,31 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     size_t done = 0;
     uint64_t frame_bytes = 0;
     const std::string label = "frame " + std::to_string(index);
+    // Encoding and writing run in parallel; records are collected in brick order.
+    std::vector<std::optional<ChunkRecord>> written(total);
     PipelineHooks hooks;
     hooks.finish = [&](BrickResult& b) {
-      if (!b.mesh.empty()) b.payload = encode_draco_chunk(b.mesh, q);
+      if (b.mesh.empty()) return;
+      b.payload = encode_draco_chunk(b.mesh, q);
+      BBox box;
+      for (int a = 0; a < 3; ++a) {
+        box[0][a] = INFINITY;
+        box[1][a] = -INFINITY;
+      }
+      for (size_t v = 0; v < b.mesh.vertex_count(); ++v)
+        for (int a = 0; a < 3; ++a) {
+          box[0][a] = std::min(box[0][a], double(b.mesh.positions[3 * v + a]));
+          box[1][a] = std::max(box[1][a], double(b.mesh.positions[3 * v + a]));
+        }
+      written[b.index] = cache->write_chunk(index, b.brick, b.payload, b.mesh.vertex_count(),
+                                            b.mesh.triangle_count(), box);
     };
     hooks.emit = [&](BrickResult& b) {
       ++done;
       if (b.mesh.empty()) {
         rec.empty_bricks.push_back(b.brick);
       } else {
-        BBox box;
-        for (int a = 0; a < 3; ++a) {
-          box[0][a] = INFINITY;
-          box[1][a] = -INFINITY;
-        }
-        for (size_t v = 0; v < b.mesh.vertex_count(); ++v)
-          for (int a = 0; a < 3; ++a) {
-            box[0][a] = std::min(box[0][a], double(b.mesh.positions[3 * v + a]));
-            box[1][a] = std::max(box[1][a], double(b.mesh.positions[3 * v + a]));
-          }
-        rec.chunks.push_back(cache->write_chunk(index, b.brick, b.payload, b.mesh.vertex_count(),
-                                                b.mesh.triangle_count(), box));
+        rec.chunks.push_back(std::move(*written[b.index]));
         frame_bytes += b.payload.size();
       }
       progress.update(label, done, total, uint64_t(double(rec.particles) * done / total));
@@ -354,7 +358,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"gather_cpu", ps.gather_s},
                              {"field_cpu", ps.field_s},
                              {"mesh_cpu", ps.mesh_s},
-                             {"encode_cpu", ps.finish_s},
+                             {"encode_write_cpu", ps.finish_s},
                              {"write", ps.emit_s},
                              {"complete", seconds_since(t_done)}}}});
   }

@@ -24,7 +24,7 @@ class ZhuBridsonField final : public FieldMethod {
   void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
                 std::span<float> phi, FieldWorkspace& workspace) const override;
   size_t workspace_bytes(const NodeBox& box) const override {
-    return size_t(box.count()) * 4 * sizeof(float);
+    return size_t(((box.size(0) + 7) / 8 * 8 + 8) * box.size(1) * box.size(2)) * 4 * sizeof(float);
   }
 
  private:

@@ -1,0 +1,19 @@
+// decoded_mesh.h — a plain indexed triangle mesh as read back from the cache (flat arrays).
+// Reference: layout matches BrickMesh without edge keys (positions/normals xyz, 3 indices/tri).
+// Limits: uint32 indices (< 2^32 vertices); 12 B/vertex (+12 with normals) + 12 B/triangle.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace surfstream {
+
+struct DecodedMesh {
+  std::vector<float> positions;     ///< 3 floats per vertex
+  std::vector<float> normals;       ///< empty, or 3 floats per vertex
+  std::vector<uint32_t> triangles;  ///< 3 indices per triangle
+  size_t vertex_count() const { return positions.size() / 3; }
+  size_t triangle_count() const { return triangles.size() / 3; }
+};
+
+}  // namespace surfstream

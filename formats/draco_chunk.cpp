@@ -1,0 +1,178 @@
+#include "formats/draco_chunk.h"
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <string>
+
+#include "draco/compression/config/compression_shared.h"
+#include "draco/compression/decode.h"
+#include "draco/compression/expert_encode.h"
+#include "draco/core/decoder_buffer.h"
+#include "draco/core/encoder_buffer.h"
+#include "draco/core/options.h"
+#include "draco/mesh/mesh.h"
+#include "engine/error.h"
+
+namespace surfstream {
+
+namespace {
+
+// Draco header: "DRACO", major, minor, geometry type, method, uint16 flags.
+constexpr size_t kDracoHeaderBytes = 11;
+
+draco::GeometryAttribute float3_attribute(draco::GeometryAttribute::Type type) {
+  draco::GeometryAttribute att;
+  att.Init(type, nullptr, 3, draco::DT_FLOAT32, false, sizeof(float) * 3, 0);
+  return att;
+}
+
+void copy_float3(const draco::PointAttribute& att, uint32_t num_points, std::vector<float>& out) {
+  out.resize(size_t(num_points) * 3);
+  const bool raw = att.data_type() == draco::DT_FLOAT32 && att.num_components() == 3 &&
+                   att.byte_stride() == 12;
+  for (uint32_t p = 0; p < num_points; ++p) {
+    const draco::AttributeValueIndex avi = att.mapped_index(draco::PointIndex(p));
+    if (raw) {
+      std::memcpy(&out[3 * size_t(p)], att.GetAddress(avi), 12);
+    } else if (!att.ConvertValue<float>(avi, 3, &out[3 * size_t(p)])) {
+      throw Error(Stage::input, "draco chunk: attribute value cannot be read as float");
+    }
+  }
+}
+
+// Draco 1.5.5 keeps encoder options as strings and SetAttributeExplicitQuantization formats the
+// origin and range with std::to_string ("%f", 6 decimals), so e.g. origin -1.050048828125
+// reaches the encoder as -1.050049: the grid silently moves off origin + n·step (and tiny
+// origins/ranges lose all precision). Replace both strings with 17-significant-digit text,
+// which Draco's strtof/atof parse back to the exact floats, and verify the round trip (a
+// non-"C" LC_NUMERIC locale would break Draco's parsing).
+void set_exact_quantization_options(draco::ExpertEncoder& enc, int att_id, const Quantization& q) {
+  const draco::Options* found = enc.options().FindAttributeOptions(att_id);
+  draco::Options opts = found ? *found : draco::Options();
+  char buf[128];
+  std::snprintf(buf, sizeof(buf), "%.17g %.17g %.17g", double(q.origin[0]), double(q.origin[1]),
+                double(q.origin[2]));
+  opts.SetString("quantization_origin", buf);
+  std::snprintf(buf, sizeof(buf), "%.17g", double(q.range));
+  opts.SetString("quantization_range", buf);
+  enc.options().SetAttributeOptions(att_id, opts);
+
+  float origin[3] = {NAN, NAN, NAN};
+  enc.options().GetAttributeVector(att_id, "quantization_origin", 3, origin);
+  const float range = enc.options().GetAttributeFloat(att_id, "quantization_range", NAN);
+  if (std::memcmp(origin, q.origin.data(), sizeof(origin)) != 0 ||
+      std::memcmp(&range, &q.range, sizeof(float)) != 0)
+    throw Error(Stage::encode,
+                "draco chunk: quantization parameters do not survive Draco's option parsing "
+                "(is LC_NUMERIC set to a locale without '.' decimals?)");
+}
+
+}  // namespace
+
+std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q, int speed) {
+  const size_t nv = mesh.positions.size() / 3;
+  const size_t nt = mesh.triangles.size() / 3;
+  if (nv == 0 || nt == 0)
+    throw Error(Stage::encode, "draco chunk: refusing to encode an empty mesh");
+  if (mesh.positions.size() % 3 != 0 || mesh.triangles.size() % 3 != 0 ||
+      (!mesh.normals.empty() && mesh.normals.size() != mesh.positions.size()))
+    throw Error(Stage::encode, "draco chunk: inconsistent mesh array sizes");
+  if (nv > uint32_t(INT32_MAX) || nt > uint32_t(INT32_MAX))
+    throw Error(Stage::encode, "draco chunk: mesh too large for one chunk");
+  if (speed < 0 || speed > 9)
+    throw Error(Stage::encode, "draco chunk: speed must be 0..9 (10 selects sequential coding)");
+  if (q.bits < 1 || q.bits > 30 || !(q.range > 0.f))
+    throw Error(Stage::encode, "draco chunk: invalid quantization");
+  for (uint32_t i : mesh.triangles)
+    if (i >= nv) throw Error(Stage::encode, "draco chunk: triangle index out of range");
+  for (size_t v = 0; v < nv; ++v) {
+    for (int a = 0; a < 3; ++a) {
+      const float x = mesh.positions[3 * v + a];
+      if (!(x >= q.origin[a]) || !(double(x) <= double(q.origin[a]) + double(q.range)))
+        throw Error(Stage::encode, "draco chunk: vertex " + std::to_string(v) +
+                                       " lies outside the quantization box (or is not finite)");
+    }
+  }
+
+  draco::Mesh dm;
+  dm.set_num_points(uint32_t(nv));
+  const int pos_id = dm.AddAttribute(float3_attribute(draco::GeometryAttribute::POSITION), true,
+                                     uint32_t(nv));
+  draco::PointAttribute* pos = dm.attribute(pos_id);
+  for (size_t v = 0; v < nv; ++v)
+    pos->SetAttributeValue(draco::AttributeValueIndex(uint32_t(v)), &mesh.positions[3 * v]);
+  int nrm_id = -1;
+  if (!mesh.normals.empty()) {
+    nrm_id = dm.AddAttribute(float3_attribute(draco::GeometryAttribute::NORMAL), true,
+                             uint32_t(nv));
+    draco::PointAttribute* nrm = dm.attribute(nrm_id);
+    for (size_t v = 0; v < nv; ++v)
+      nrm->SetAttributeValue(draco::AttributeValueIndex(uint32_t(v)), &mesh.normals[3 * v]);
+  }
+  dm.SetNumFaces(nt);
+  for (size_t t = 0; t < nt; ++t) {
+    draco::Mesh::Face f;
+    for (int c = 0; c < 3; ++c) f[c] = draco::PointIndex(mesh.triangles[3 * t + c]);
+    dm.SetFace(draco::FaceIndex(uint32_t(t)), f);
+  }
+
+  draco::ExpertEncoder enc(dm);
+  enc.SetAttributeExplicitQuantization(pos_id, q.bits, 3, q.origin.data(), q.range);
+  set_exact_quantization_options(enc, pos_id, q);
+  if (nrm_id >= 0) enc.SetAttributeQuantization(nrm_id, kDracoNormalBits);
+  enc.SetSpeedOptions(speed, speed);
+  enc.SetEncodingMethod(draco::MESH_EDGEBREAKER_ENCODING);
+  draco::EncoderBuffer buf;
+  const draco::Status st = enc.EncodeToBuffer(&buf);
+  if (!st.ok()) throw Error(Stage::encode, "draco chunk: " + st.error_msg_string());
+  return std::vector<uint8_t>(reinterpret_cast<const uint8_t*>(buf.data()),
+                              reinterpret_cast<const uint8_t*>(buf.data()) + buf.size());
+}
+
+DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes) {
+  if (bytes.size() < kDracoHeaderBytes)
+    throw Error(Stage::input, "draco chunk: " + std::to_string(bytes.size()) +
+                                  " bytes is too short for a Draco file");
+  if (std::memcmp(bytes.data(), "DRACO", 5) != 0)
+    throw Error(Stage::input, "draco chunk: missing DRACO header");
+  if (bytes[5] != 2)
+    throw Error(Stage::input, "draco chunk: unsupported Draco bitstream version " +
+                                  std::to_string(bytes[5]) + "." + std::to_string(bytes[6]));
+  if (bytes[7] != draco::TRIANGULAR_MESH)
+    throw Error(Stage::input, "draco chunk: not a triangle mesh");
+
+  draco::DecoderBuffer buf;
+  buf.Init(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+  draco::Decoder dec;
+  auto decoded = dec.DecodeMeshFromBuffer(&buf);
+  if (!decoded.ok())
+    throw Error(Stage::input, "draco chunk: cannot decode: " + decoded.status().error_msg_string());
+  std::unique_ptr<draco::Mesh> m = std::move(decoded).value();
+  if (!m) throw Error(Stage::input, "draco chunk: cannot decode");
+
+  const draco::PointAttribute* pos = m->GetNamedAttribute(draco::GeometryAttribute::POSITION);
+  if (!pos || pos->num_components() != 3)
+    throw Error(Stage::input, "draco chunk: no 3-component position attribute");
+  DecodedMesh out;
+  const uint32_t np = m->num_points();
+  copy_float3(*pos, np, out.positions);
+  if (const draco::PointAttribute* nrm = m->GetNamedAttribute(draco::GeometryAttribute::NORMAL)) {
+    if (nrm->num_components() != 3)
+      throw Error(Stage::input, "draco chunk: normal attribute is not 3-component");
+    copy_float3(*nrm, np, out.normals);
+  }
+  const uint32_t nf = m->num_faces();
+  out.triangles.resize(size_t(nf) * 3);
+  for (uint32_t f = 0; f < nf; ++f) {
+    const draco::Mesh::Face& face = m->face(draco::FaceIndex(f));
+    for (int c = 0; c < 3; ++c) {
+      const uint32_t p = face[c].value();
+      if (p >= np) throw Error(Stage::input, "draco chunk: face index out of range");
+      out.triangles[3 * size_t(f) + c] = p;
+    }
+  }
+  return out;
+}
+
+}  // namespace surfstream

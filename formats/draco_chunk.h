@@ -1,0 +1,32 @@
+// draco_chunk.h — one brick mesh <-> one Draco (.drc) chunk, Edgebreaker, explicit quantization.
+// Reference: Draco 1.5.5 ExpertEncoder / Decoder; positions use the frame's shared Quantization.
+// Limits: non-empty meshes only; seam-exact only between chunks sharing a Quantization; encode
+// ~3-7 M triangles/s per thread at speed 7, ~0.7-1.9 bytes per triangle (tests: [.draco-bench]).
+#pragma once
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "engine/mesh/brick_mesh.h"
+#include "engine/quantization.h"
+#include "formats/decoded_mesh.h"
+
+namespace surfstream {
+
+/// Draco encoding speed (0 = best compression, 10 = fastest); benchmarked default.
+inline constexpr int kDefaultDracoSpeed = 7;
+/// Octahedral quantization bits for normals.
+inline constexpr int kDracoNormalBits = 11;
+
+/// Encodes positions (explicit quantization q), normals when present, and triangles with
+/// Edgebreaker. Deterministic: the same mesh, q and speed give the same bytes. Every vertex
+/// must lie inside q's box. Throws Error(Stage::encode) for an empty/invalid mesh or a failure.
+std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q,
+                                        int speed = kDefaultDracoSpeed);
+
+/// Decodes a chunk written by encode_draco_chunk (or any Draco triangle mesh). Vertex and
+/// triangle order are Draco's (not the BrickMesh's). Throws Error(Stage::input) for data that
+/// is too short, lacks the "DRACO" header, is not a mesh, or fails to decode.
+DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes);
+
+}  // namespace surfstream

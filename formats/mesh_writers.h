@@ -1,0 +1,18 @@
+// mesh_writers.h — writes a DecodedMesh as binary little-endian PLY or ASCII Wavefront OBJ.
+// Reference: PLY (Turk 1994) "vertex x y z [nx ny nz]" + "face list uchar uint"; OBJ v/vn/f.
+// Limits: stream variants only (io/ wraps them atomically); OBJ ~60 B/vertex, PLY 12-24 B/vertex.
+#pragma once
+#include <ostream>
+
+#include "formats/decoded_mesh.h"
+
+namespace surfstream {
+
+/// Binary little-endian PLY; normals (nx, ny, nz) when mesh.normals is non-empty.
+/// Throws Error(Stage::output, "ply: write failed") when the stream fails.
+void write_ply(std::ostream& out, const DecodedMesh& mesh);
+
+/// ASCII OBJ, shortest round-trip float text; "vn" lines and "f a//a ..." when normals exist.
+void write_obj(std::ostream& out, const DecodedMesh& mesh);
+
+}  // namespace surfstream

@@ -1,0 +1,305 @@
+#include "io/chunk_cache.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+#include <xxhash.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <cstring>
+#include <fstream>
+#include <set>
+
+#include <tbb/parallel_for.h>
+
+#include "engine/error.h"
+#include "engine/mesh/mesh_topology.h"
+#include "formats/draco_chunk.h"
+#include "formats/mesh_writers.h"
+#include "io/atomic_file.h"
+
+namespace surfstream {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::atomic<uint64_t> g_probe_counter{0};
+
+std::string frame_dir_name(int64_t frame) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%06lld", static_cast<long long>(frame));
+  return buf;
+}
+
+bool is_frame_dir_name(const std::string& s) {
+  if (s.empty()) return false;
+  size_t i = s[0] == '-' ? 1 : 0;
+  if (i >= s.size()) return false;
+  for (; i < s.size(); ++i)
+    if (s[i] < '0' || s[i] > '9') return false;
+  return true;
+}
+
+bool is_chunk_name(const std::string& s) {
+  return s.size() > 6 && s.rfind("b_", 0) == 0 && s.ends_with(".drc");
+}
+
+[[noreturn]] void out_err(const fs::path& p, const std::string& what) {
+  throw Error(Stage::output, p.string() + ": " + what);
+}
+
+void remove_file(const fs::path& p) {
+  std::error_code ec;
+  fs::remove(p, ec);
+  if (ec) out_err(p, "cannot remove: " + ec.message());
+}
+
+/// Deletes only what a cache writes: chunk files and temp files in frame dirs, temp files in
+/// OUTDIR, then empty frame dirs, frames/ if empty, and manifest.json last.
+void clean_cache(const fs::path& outdir) {
+  std::error_code ec;
+  const fs::path frames = outdir / "frames";
+  if (fs::is_directory(frames, ec)) {
+    for (const auto& d : fs::directory_iterator(frames, ec)) {
+      const std::string dn = d.path().filename().string();
+      if (!d.is_directory() || !is_frame_dir_name(dn)) continue;
+      for (const auto& f : fs::directory_iterator(d.path(), ec)) {
+        const std::string fn = f.path().filename().string();
+        if (f.is_regular_file() && (is_chunk_name(fn) || is_atomic_temp_name(fn)))
+          remove_file(f.path());
+      }
+      fs::remove(d.path(), ec);  // only succeeds when empty
+    }
+    fs::remove(frames, ec);  // only succeeds when empty
+  }
+  for (const auto& f : fs::directory_iterator(outdir, ec)) {
+    const std::string fn = f.path().filename().string();
+    if (f.is_regular_file() && is_atomic_temp_name(fn)) remove_file(f.path());
+  }
+  remove_file(outdir / kManifestFileName);
+}
+
+std::string ext_lower(const fs::path& p) {
+  std::string e = p.extension().string();
+  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return e;
+}
+
+}  // namespace
+
+std::string chunk_file_name(int64_t frame, const Index3& b) {
+  return "frames/" + frame_dir_name(frame) + "/b_" + std::to_string(b[0]) + "_" +
+         std::to_string(b[1]) + "_" + std::to_string(b[2]) + ".drc";
+}
+
+// ---------------------------------------------------------------------------------------------
+
+ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHeader header)
+    : outdir_(std::move(outdir)) {
+  std::error_code ec;
+  const fs::file_status st = fs::status(outdir_, ec);
+  if (fs::exists(st) && !fs::is_directory(st)) out_err(outdir_, "exists and is not a directory");
+  if (!fs::exists(st)) {
+    fs::create_directories(outdir_, ec);
+    if (ec) out_err(outdir_, "cannot create directory: " + ec.message());
+  }
+  {  // writability probe (named like a temp file so an interrupted probe is cleaned later)
+    const fs::path probe = outdir_ / (".surfstream-probe.tmp." + std::to_string(::getpid()) + "." +
+                                      std::to_string(g_probe_counter.fetch_add(1)));
+    const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+    if (fd < 0) out_err(outdir_, std::string("not writable: ") + std::strerror(errno));
+    ::close(fd);
+    ::unlink(probe.c_str());
+  }
+  if (fs::exists(outdir_ / kManifestFileName, ec)) {
+    if (!overwrite) out_err(outdir_, "already holds a surfstream cache (use --overwrite)");
+    clean_cache(outdir_);
+  }
+  manifest_.header = std::move(header);
+  write_manifest_atomic(outdir_ / kManifestFileName, manifest_);
+}
+
+ChunkRecord ChunkCacheWriter::write_chunk(int64_t frame, Index3 brick,
+                                          std::span<const uint8_t> drc, uint64_t vertices,
+                                          uint64_t triangles, const BBox& bbox) {
+  ChunkRecord rec;
+  rec.brick = brick;
+  rec.file = chunk_file_name(frame, brick);
+  rec.vertices = vertices;
+  rec.triangles = triangles;
+  rec.bytes = drc.size();
+  rec.bbox = bbox;
+  rec.xxh64 = XXH64(drc.data(), drc.size(), 0);
+  const fs::path path = outdir_ / rec.file;
+  std::error_code ec;
+  fs::create_directories(path.parent_path(), ec);
+  if (ec && !fs::is_directory(path.parent_path()))
+    out_err(path.parent_path(), "cannot create directory: " + ec.message());
+  write_file_atomic(path, drc, Sync::deferred);  // complete_frame syncs once for the frame
+  return rec;
+}
+
+void ChunkCacheWriter::complete_frame(FrameRecord rec) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::sort(rec.chunks.begin(), rec.chunks.end(),
+            [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
+  std::sort(rec.empty_bricks.begin(), rec.empty_bricks.end());
+  for (size_t i = 0; i < rec.chunks.size(); ++i) {
+    const ChunkRecord& c = rec.chunks[i];
+    if (i > 0 && rec.chunks[i - 1].brick == c.brick)
+      out_err(outdir_ / c.file, "listed twice in frame " + std::to_string(rec.index));
+    const fs::path p = outdir_ / c.file;
+    std::error_code ec;
+    const uintmax_t size = fs::file_size(p, ec);
+    if (ec) out_err(p, "chunk missing: " + ec.message());
+    if (size != c.bytes)
+      out_err(p, "chunk has " + std::to_string(size) + " bytes, expected " +
+                     std::to_string(c.bytes));
+  }
+  rec.complete = true;
+  // Chunks were written without per-file fsync: make them durable before the manifest that
+  // marks the frame complete can reach the disk.
+  sync_filesystem(outdir_);
+
+  auto it = std::lower_bound(manifest_.frames.begin(), manifest_.frames.end(), rec.index,
+                             [](const FrameRecord& f, int64_t i) { return f.index < i; });
+  std::vector<std::string> orphans;
+  if (it != manifest_.frames.end() && it->index == rec.index) {
+    std::set<std::string> keep;
+    for (const ChunkRecord& c : rec.chunks) keep.insert(c.file);
+    for (const ChunkRecord& c : it->chunks)
+      if (!keep.count(c.file)) orphans.push_back(c.file);
+    *it = std::move(rec);
+  } else {
+    manifest_.frames.insert(it, std::move(rec));
+  }
+  write_manifest_atomic(outdir_ / kManifestFileName, manifest_);
+  for (const std::string& f : orphans) {  // only after the manifest stopped referencing them
+    std::error_code ec;
+    fs::remove(outdir_ / f, ec);
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+
+void canonicalize_triangles(std::vector<uint32_t>& tri) {
+  const size_t n = tri.size() / 3;
+  std::vector<std::array<uint32_t, 3>> t(n);
+  for (size_t i = 0; i < n; ++i) {
+    std::array<uint32_t, 3> a{tri[3 * i], tri[3 * i + 1], tri[3 * i + 2]};
+    std::rotate(a.begin(), std::min_element(a.begin(), a.end()), a.end());  // keeps orientation
+    t[i] = a;
+  }
+  std::sort(t.begin(), t.end());
+  for (size_t i = 0; i < n; ++i)
+    for (int k = 0; k < 3; ++k) tri[3 * i + k] = t[i][k];
+}
+
+ChunkCacheReader::ChunkCacheReader(const fs::path& outdir) { open(outdir); }
+
+void ChunkCacheReader::open(const fs::path& outdir) {
+  std::error_code ec;
+  if (!fs::is_directory(outdir, ec))
+    throw Error(Stage::input, outdir.string() + ": not a directory");
+  if (!fs::exists(outdir / kManifestFileName, ec))
+    throw Error(Stage::input, outdir.string() + ": no surfstream cache here (manifest.json missing)");
+  manifest_ = read_manifest(outdir / kManifestFileName);
+  outdir_ = outdir;
+}
+
+std::vector<uint8_t> ChunkCacheReader::read_chunk_verified(const ChunkRecord& rec) const {
+  const fs::path p = outdir_ / rec.file;
+  std::ifstream in(p, std::ios::binary | std::ios::ate);
+  if (!in) throw Error(Stage::input, p.string() + ": cannot open: " + std::strerror(errno));
+  const std::streamoff size = in.tellg();
+  if (size < 0) throw Error(Stage::input, p.string() + ": cannot read");
+  if (uint64_t(size) != rec.bytes)
+    throw Error(Stage::input, p.string() + ": chunk has " + std::to_string(size) +
+                                  " bytes, manifest says " + std::to_string(rec.bytes));
+  std::vector<uint8_t> bytes(static_cast<size_t>(size));
+  in.seekg(0);
+  in.read(reinterpret_cast<char*>(bytes.data()), size);
+  if (!in) throw Error(Stage::input, p.string() + ": read failed");
+  const uint64_t h = XXH64(bytes.data(), bytes.size(), 0);
+  if (h != rec.xxh64)
+    throw Error(Stage::input, p.string() + ": corrupt chunk (xxh64 " + hex16(h) +
+                                  ", manifest says " + hex16(rec.xxh64) + ")");
+  return bytes;
+}
+
+DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
+  const FrameRecord* f = manifest_.find_frame(index);
+  if (!f)
+    throw Error(Stage::input, outdir_.string() + ": frame " + std::to_string(index) +
+                                  " is not in the cache");
+  if (!f->complete)
+    throw Error(Stage::input, outdir_.string() + ": frame " + std::to_string(index) +
+                                  " is incomplete");
+  std::vector<DecodedMesh> parts(f->chunks.size());
+  tbb::parallel_for(size_t(0), f->chunks.size(), [&](size_t i) {
+    const ChunkRecord& c = f->chunks[i];
+    const std::vector<uint8_t> bytes = read_chunk_verified(c);
+    try {
+      parts[i] = decode_draco_chunk(bytes);
+    } catch (const Error& e) {
+      throw Error(Stage::input, (outdir_ / c.file).string() + ": " + e.what());
+    }
+  });
+  DecodedMesh all;
+  bool normals = !parts.empty();
+  size_t nv = 0, nt = 0;
+  for (const DecodedMesh& p : parts) {
+    normals = normals && !p.normals.empty();
+    nv += p.vertex_count();
+    nt += p.triangle_count();
+  }
+  if (nv >= UINT32_MAX) throw Error(Stage::input, "frame too large for 32-bit indices");
+  all.positions.reserve(nv * 3);
+  all.triangles.reserve(nt * 3);
+  if (normals) all.normals.reserve(nv * 3);
+  for (DecodedMesh& p : parts) {
+    const uint32_t base = uint32_t(all.vertex_count());
+    all.positions.insert(all.positions.end(), p.positions.begin(), p.positions.end());
+    if (normals) all.normals.insert(all.normals.end(), p.normals.begin(), p.normals.end());
+    for (uint32_t i : p.triangles) all.triangles.push_back(base + i);
+    p = DecodedMesh{};
+  }
+  WeldResult w = weld_by_position(all.positions, all.triangles, all.normals);
+  DecodedMesh out;
+  out.positions = std::move(w.positions);
+  out.normals = std::move(w.normals);
+  out.triangles = std::move(w.triangles);
+  canonicalize_triangles(out.triangles);
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+void write_mesh_file(const fs::path& out_file, const DecodedMesh& mesh) {
+  const std::string e = ext_lower(out_file);
+  if (e == ".ply")
+    write_file_atomic(out_file, [&](std::ostream& os) { write_ply(os, mesh); });
+  else if (e == ".obj")
+    write_file_atomic(out_file, [&](std::ostream& os) { write_obj(os, mesh); });
+  else
+    throw Error(Stage::settings,
+                out_file.string() + ": unknown mesh file type (use .ply or .obj)");
+}
+
+void export_mesh(const fs::path& outdir, int64_t frame, const fs::path& out_file) {
+  const std::string e = ext_lower(out_file);
+  if (e != ".ply" && e != ".obj")
+    throw Error(Stage::settings,
+                out_file.string() + ": unknown mesh file type (use .ply or .obj)");
+  ChunkCacheReader reader(outdir);
+  if (frame == -1) {
+    if (reader.manifest().frames.empty())
+      throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
+    frame = reader.manifest().frames.front().index;
+  }
+  write_mesh_file(out_file, reader.load_frame_welded(frame));
+}
+
+}  // namespace surfstream

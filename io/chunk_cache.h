@@ -1,0 +1,87 @@
+// chunk_cache.h — the on-disk mesh cache OUTDIR: frames/<6-digit index>/b_<i>_<j>_<k>.drc Draco
+// chunks plus manifest.json (io/manifest.h), written crash-safely, read back hash-verified.
+// Limits: manifest rewritten per completed frame; load_frame_welded holds the whole frame.
+#pragma once
+#include <cstdint>
+#include <filesystem>
+#include <mutex>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "formats/decoded_mesh.h"
+#include "io/manifest.h"
+
+namespace surfstream {
+
+/// Relative chunk path: "frames/000036/b_1_-2_3.drc" (negative frames: "frames/-00001/...").
+std::string chunk_file_name(int64_t frame, const Index3& brick);
+
+class ChunkCacheWriter {
+ public:
+  /// Opens (creating if needed) OUTDIR and writes an initial manifest with no frames, so the
+  /// directory is recognisable as a cache from the start. Errors, all Error(Stage::output):
+  ///  "<dir>: exists and is not a directory"; "<dir>: cannot create directory: ...";
+  ///  "<dir>: not writable: ..."; "<dir>: already holds a surfstream cache (use --overwrite)"
+  /// when manifest.json exists and !overwrite. With overwrite only the cache's own files are
+  /// deleted (manifest.json, frames/<n>/b_*.drc, *.tmp.* temp files, then empty frame dirs).
+  ChunkCacheWriter(std::filesystem::path outdir, bool overwrite, ManifestHeader header);
+
+  /// Writes one chunk atomically and returns its record (file, bytes, xxh64, counts, bbox).
+  /// Thread-safe: may be called concurrently for different bricks.
+  ChunkRecord write_chunk(int64_t frame, Index3 brick, std::span<const uint8_t> drc,
+                          uint64_t vertices, uint64_t triangles, const BBox& bbox);
+
+  /// Adds or replaces the frame rec.index: checks every chunk file exists with rec's byte size
+  /// (Error(Stage::output) naming the file otherwise), sorts chunks/empty bricks, sets
+  /// complete = true, removes chunk files of a replaced record that rec no longer lists, and
+  /// rewrites manifest.json atomically. Thread-safe (serialised).
+  void complete_frame(FrameRecord rec);
+
+  const Manifest& manifest() const { return manifest_; }
+  const std::filesystem::path& outdir() const { return outdir_; }
+
+ private:
+  std::filesystem::path outdir_;
+  Manifest manifest_;
+  std::mutex mutex_;
+};
+
+class ChunkCacheReader {
+ public:
+  ChunkCacheReader() = default;
+  /// Same as open(outdir).
+  explicit ChunkCacheReader(const std::filesystem::path& outdir);
+  /// Reads OUTDIR/manifest.json; Error(Stage::input) when missing or malformed.
+  void open(const std::filesystem::path& outdir);
+
+  const Manifest& manifest() const { return manifest_; }
+  const std::filesystem::path& outdir() const { return outdir_; }
+
+  /// The chunk's bytes; Error(Stage::input, "<file>: ...") when unreadable, when the size
+  /// differs from rec.bytes or the XXH64 differs from rec.xxh64.
+  std::vector<uint8_t> read_chunk_verified(const ChunkRecord& rec) const;
+  /// Decodes every chunk of a complete frame (in parallel), concatenates them in brick order
+  /// and welds bit-identical positions; normals kept only when every chunk has them.
+  /// Error(Stage::input) when the frame is absent or incomplete.
+  DecodedMesh load_frame_welded(int64_t index) const;
+
+ private:
+  std::filesystem::path outdir_;
+  Manifest manifest_;
+};
+
+/// Rotates each triangle so its smallest index comes first (orientation kept) and sorts them:
+/// welded exports of the same surface are byte-identical whatever the brick split.
+void canonicalize_triangles(std::vector<uint32_t>& triangles);
+
+/// Writes a mesh atomically as .ply (binary) or .obj chosen by extension (case-insensitive);
+/// Error(Stage::settings) for another extension.
+void write_mesh_file(const std::filesystem::path& out_file, const DecodedMesh& mesh);
+
+/// Loads frame `frame` of the cache in outdir (-1: the first frame listed) welded, and writes
+/// it to out_file (.ply/.obj). The extension is checked before anything is read.
+void export_mesh(const std::filesystem::path& outdir, int64_t frame,
+                 const std::filesystem::path& out_file);
+
+}  // namespace surfstream

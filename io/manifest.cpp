@@ -1,0 +1,351 @@
+#include "io/manifest.h"
+
+#include <xxhash.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+#include <fstream>
+#include <numeric>
+#include <sstream>
+
+#include "engine/error.h"
+#include "io/atomic_file.h"
+
+namespace surfstream {
+
+using nlohmann::json;
+
+namespace {
+
+[[noreturn]] void bad(const std::string& where, const std::string& what) {
+  throw Error(Stage::input, "manifest: " + where + ": " + what);
+}
+
+const json& field(const json& obj, const char* key, const std::string& where) {
+  if (!obj.is_object()) bad(where, "expected an object");
+  auto it = obj.find(key);
+  if (it == obj.end()) bad(where.empty() ? std::string(key) : where + "." + key, "missing");
+  return *it;
+}
+
+std::string sub(const std::string& where, const char* key) {
+  return where.empty() ? std::string(key) : where + "." + key;
+}
+
+double get_number(const json& obj, const char* key, const std::string& where) {
+  const json& v = field(obj, key, where);
+  if (!v.is_number()) bad(sub(where, key), "expected a number");
+  return v.get<double>();
+}
+
+int64_t get_int(const json& v, const std::string& where) {
+  if (!v.is_number_integer()) bad(where, "expected an integer");
+  if (v.is_number_unsigned() && v.get<uint64_t>() > uint64_t(INT64_MAX)) bad(where, "too large");
+  return v.get<int64_t>();
+}
+
+uint64_t get_count(const json& obj, const char* key, const std::string& where) {
+  const json& v = field(obj, key, where);
+  if (!v.is_number_integer() || (v.is_number_integer() && !v.is_number_unsigned() &&
+                                 v.get<int64_t>() < 0))
+    bad(sub(where, key), "expected a non-negative integer");
+  return v.get<uint64_t>();
+}
+
+std::string get_string(const json& obj, const char* key, const std::string& where) {
+  const json& v = field(obj, key, where);
+  if (!v.is_string()) bad(sub(where, key), "expected a string");
+  return v.get<std::string>();
+}
+
+std::optional<std::string> get_opt_string(const json& obj, const char* key,
+                                          const std::string& where) {
+  const json& v = field(obj, key, where);
+  if (v.is_null()) return std::nullopt;
+  if (!v.is_string()) bad(sub(where, key), "expected a string or null");
+  return v.get<std::string>();
+}
+
+std::array<double, 3> get_vec3(const json& v, const std::string& where) {
+  if (!v.is_array() || v.size() != 3) bad(where, "expected an array of 3 numbers");
+  std::array<double, 3> out{};
+  for (int a = 0; a < 3; ++a) {
+    if (!v[a].is_number()) bad(where, "expected an array of 3 numbers");
+    out[a] = v[a].get<double>();
+  }
+  return out;
+}
+
+Index3 get_index3(const json& v, const std::string& where) {
+  if (!v.is_array() || v.size() != 3) bad(where, "expected an array of 3 integers");
+  Index3 out{};
+  for (int a = 0; a < 3; ++a) out[a] = get_int(v[a], where);
+  return out;
+}
+
+uint64_t parse_hex16(const std::string& s, const std::string& where) {
+  if (s.size() != 16) bad(where, "expected 16 hex digits");
+  uint64_t v = 0;
+  for (char c : s) {
+    int d;
+    if (c >= '0' && c <= '9') d = c - '0';
+    else if (c >= 'a' && c <= 'f') d = c - 'a' + 10;
+    else if (c >= 'A' && c <= 'F') d = c - 'A' + 10;
+    else bad(where, "expected 16 hex digits");
+    v = (v << 4) | uint64_t(d);
+  }
+  return v;
+}
+
+float exact_float(double d, const std::string& where) {
+  const float f = float(d);
+  if (double(f) != d) bad(where, "not a float32 value");
+  return f;
+}
+
+json quant_to_json(const Quantization& q) {
+  return json{{"origin", {double(q.origin[0]), double(q.origin[1]), double(q.origin[2])}},
+              {"range", double(q.range)},
+              {"bits", q.bits},
+              {"step", double(q.step)}};
+}
+
+Quantization quant_from_json(const json& j, const std::string& where) {
+  Quantization q;
+  const auto o = get_vec3(field(j, "origin", where), sub(where, "origin"));
+  for (int a = 0; a < 3; ++a) q.origin[a] = exact_float(o[a], sub(where, "origin"));
+  q.range = exact_float(get_number(j, "range", where), sub(where, "range"));
+  q.bits = int(get_int(field(j, "bits", where), sub(where, "bits")));
+  q.step = exact_float(get_number(j, "step", where), sub(where, "step"));
+  if (q.bits < 1 || q.bits > 30) bad(sub(where, "bits"), "must be 1..30");
+  if (!(q.step > 0.f) || !(q.range > 0.f)) bad(where, "step and range must be > 0");
+  return q;
+}
+
+bool safe_relative(const std::string& file) {
+  if (file.empty() || file.front() == '/' || file.find('\\') != std::string::npos) return false;
+  std::filesystem::path p(file);
+  for (const auto& part : p)
+    if (part == ".." || part == ".") return false;
+  return true;
+}
+
+json index3_json(const Index3& b) { return json::array({b[0], b[1], b[2]}); }
+
+}  // namespace
+
+std::string hex16(uint64_t v) {
+  char buf[17];
+  std::snprintf(buf, sizeof(buf), "%016llx", static_cast<unsigned long long>(v));
+  return buf;
+}
+
+std::string parameters_hash(const json& parameters) {
+  const std::string s = parameters.dump();
+  return hex16(XXH64(s.data(), s.size(), 0));
+}
+
+const FrameRecord* Manifest::find_frame(int64_t index) const {
+  auto it = std::lower_bound(frames.begin(), frames.end(), index,
+                             [](const FrameRecord& f, int64_t i) { return f.index < i; });
+  return (it != frames.end() && it->index == index) ? &*it : nullptr;
+}
+
+std::optional<Quantization> Manifest::shared_quantization() const {
+  std::optional<Quantization> shared;
+  for (const FrameRecord& f : frames) {
+    if (!f.quantization) continue;
+    if (!shared) shared = f.quantization;
+    else if (!same(*shared, *f.quantization)) return std::nullopt;
+  }
+  return shared;
+}
+
+void to_json(json& j, const Manifest& m) {
+  const ManifestHeader& h = m.header;
+  if (!h.parameters.is_object())
+    throw Error(Stage::output, "manifest: parameters must be a JSON object");
+  j = json::object();
+  j["format"] = kManifestFormat;
+  j["version"] = kManifestVersion;
+  j["units"] = h.units ? json(*h.units) : json(nullptr);
+  j["up_axis"] = h.up_axis ? json(*h.up_axis) : json(nullptr);
+  j["fps"] = h.fps ? json(*h.fps) : json(nullptr);
+  j["lattice"] = {{"anchor", {h.lattice.anchor[0], h.lattice.anchor[1], h.lattice.anchor[2]}},
+                  {"cell_size", h.lattice.dx}};
+  j["brick_cells"] = h.brick_cells;
+  j["method"] = h.method;
+  j["parameters"] = h.parameters;
+  j["parameters_hash"] = parameters_hash(h.parameters);
+  const std::optional<Quantization> shared = m.shared_quantization();
+  if (shared) j["quantization"] = quant_to_json(*shared);
+
+  std::vector<size_t> order(m.frames.size());
+  std::iota(order.begin(), order.end(), size_t(0));
+  std::stable_sort(order.begin(), order.end(),
+                   [&](size_t a, size_t b) { return m.frames[a].index < m.frames[b].index; });
+  json frames = json::array();
+  for (size_t fi : order) {
+    const FrameRecord& f = m.frames[fi];
+    json jf = json::object();
+    jf["index"] = f.index;
+    jf["source"] = f.source;
+    jf["complete"] = f.complete;
+    jf["particles"] = f.particles;
+    jf["dropped_outside_clip"] = f.dropped_outside_clip;
+    jf["dropped_invalid"] = f.dropped_invalid;
+    if (f.quantization && !shared) jf["quantization"] = quant_to_json(*f.quantization);
+    std::vector<const ChunkRecord*> chunks;
+    for (const ChunkRecord& c : f.chunks) chunks.push_back(&c);
+    std::stable_sort(chunks.begin(), chunks.end(),
+                     [](const ChunkRecord* a, const ChunkRecord* b) { return a->brick < b->brick; });
+    json jc = json::array();
+    for (const ChunkRecord* c : chunks) {
+      jc.push_back({{"brick", index3_json(c->brick)},
+                    {"file", c->file},
+                    {"vertices", c->vertices},
+                    {"triangles", c->triangles},
+                    {"bytes", c->bytes},
+                    {"bbox", {{c->bbox[0][0], c->bbox[0][1], c->bbox[0][2]},
+                              {c->bbox[1][0], c->bbox[1][1], c->bbox[1][2]}}},
+                    {"xxh64", hex16(c->xxh64)}});
+    }
+    jf["chunks"] = std::move(jc);
+    std::vector<Index3> empty = f.empty_bricks;
+    std::sort(empty.begin(), empty.end());
+    json je = json::array();
+    for (const Index3& b : empty) je.push_back(index3_json(b));
+    jf["empty_bricks"] = std::move(je);
+    frames.push_back(std::move(jf));
+  }
+  j["frames"] = std::move(frames);
+}
+
+void from_json(const json& j, Manifest& m) {
+  if (!j.is_object()) bad("top level", "expected a JSON object");
+  auto fmt = j.find("format");
+  if (fmt == j.end() || !fmt->is_string() || fmt->get<std::string>() != kManifestFormat)
+    bad("format", std::string("not a surfstream mesh cache (expected \"") + kManifestFormat + "\")");
+  const json& ver = field(j, "version", "");
+  if (!ver.is_number_integer() || ver.get<int64_t>() != kManifestVersion)
+    bad("version", "unsupported version " + ver.dump() + " (this build reads version " +
+                       std::to_string(kManifestVersion) + ")");
+
+  Manifest out;
+  ManifestHeader& h = out.header;
+  h.units = get_opt_string(j, "units", "");
+  h.up_axis = get_opt_string(j, "up_axis", "");
+  {
+    const json& fps = field(j, "fps", "");
+    if (!fps.is_null()) {
+      if (!fps.is_number()) bad("fps", "expected a number or null");
+      h.fps = fps.get<double>();
+    }
+  }
+  const json& lat = field(j, "lattice", "");
+  h.lattice.anchor = get_vec3(field(lat, "anchor", "lattice"), "lattice.anchor");
+  h.lattice.dx = get_number(lat, "cell_size", "lattice");
+  if (!(h.lattice.dx > 0.0)) bad("lattice.cell_size", "must be > 0");
+  const int64_t bc = get_int(field(j, "brick_cells", ""), "brick_cells");
+  if (bc < 1 || bc > (1 << 20)) bad("brick_cells", "must be a positive integer");
+  h.brick_cells = int(bc);
+  h.method = get_string(j, "method", "");
+  h.parameters = field(j, "parameters", "");
+  if (!h.parameters.is_object()) bad("parameters", "expected an object");
+  const std::string hash = get_string(j, "parameters_hash", "");
+  if (hash != parameters_hash(h.parameters))
+    bad("parameters_hash", "does not match parameters (edited or corrupt manifest)");
+
+  std::optional<Quantization> top;
+  if (auto it = j.find("quantization"); it != j.end() && !it->is_null())
+    top = quant_from_json(*it, "quantization");
+
+  const json& frames = field(j, "frames", "");
+  if (!frames.is_array()) bad("frames", "expected an array");
+  for (size_t i = 0; i < frames.size(); ++i) {
+    const json& jf = frames[i];
+    const std::string w = "frames[" + std::to_string(i) + "]";
+    FrameRecord f;
+    f.index = get_int(field(jf, "index", w), w + ".index");
+    f.source = get_string(jf, "source", w);
+    const json& complete = field(jf, "complete", w);
+    if (!complete.is_boolean()) bad(w + ".complete", "expected true or false");
+    f.complete = complete.get<bool>();
+    f.particles = get_count(jf, "particles", w);
+    f.dropped_outside_clip = get_count(jf, "dropped_outside_clip", w);
+    f.dropped_invalid = get_count(jf, "dropped_invalid", w);
+    if (auto it = jf.find("quantization"); it != jf.end() && !it->is_null())
+      f.quantization = quant_from_json(*it, w + ".quantization");
+    else
+      f.quantization = top;
+    const json& chunks = field(jf, "chunks", w);
+    if (!chunks.is_array()) bad(w + ".chunks", "expected an array");
+    for (size_t k = 0; k < chunks.size(); ++k) {
+      const json& jc = chunks[k];
+      const std::string wc = w + ".chunks[" + std::to_string(k) + "]";
+      ChunkRecord c;
+      c.brick = get_index3(field(jc, "brick", wc), wc + ".brick");
+      c.file = get_string(jc, "file", wc);
+      if (!safe_relative(c.file)) bad(wc + ".file", "must be a relative path inside the cache");
+      c.vertices = get_count(jc, "vertices", wc);
+      c.triangles = get_count(jc, "triangles", wc);
+      c.bytes = get_count(jc, "bytes", wc);
+      const json& bb = field(jc, "bbox", wc);
+      if (!bb.is_array() || bb.size() != 2) bad(wc + ".bbox", "expected [[x0,y0,z0],[x1,y1,z1]]");
+      c.bbox[0] = get_vec3(bb[0], wc + ".bbox");
+      c.bbox[1] = get_vec3(bb[1], wc + ".bbox");
+      c.xxh64 = parse_hex16(get_string(jc, "xxh64", wc), wc + ".xxh64");
+      f.chunks.push_back(std::move(c));
+    }
+    std::sort(f.chunks.begin(), f.chunks.end(),
+              [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
+    for (size_t k = 1; k < f.chunks.size(); ++k)
+      if (f.chunks[k].brick == f.chunks[k - 1].brick) bad(w + ".chunks", "duplicate brick");
+    const json& empty = field(jf, "empty_bricks", w);
+    if (!empty.is_array()) bad(w + ".empty_bricks", "expected an array");
+    for (const json& b : empty) f.empty_bricks.push_back(get_index3(b, w + ".empty_bricks"));
+    std::sort(f.empty_bricks.begin(), f.empty_bricks.end());
+    out.frames.push_back(std::move(f));
+  }
+  std::stable_sort(out.frames.begin(), out.frames.end(),
+                   [](const FrameRecord& a, const FrameRecord& b) { return a.index < b.index; });
+  for (size_t i = 1; i < out.frames.size(); ++i)
+    if (out.frames[i].index == out.frames[i - 1].index)
+      bad("frames", "duplicate frame index " + std::to_string(out.frames[i].index));
+  m = std::move(out);
+}
+
+Manifest read_manifest(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(Stage::input, path.string() + ": cannot open: " + std::strerror(errno));
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  if (in.bad()) throw Error(Stage::input, path.string() + ": read failed");
+  json j;
+  try {
+    j = json::parse(ss.str());
+  } catch (const json::exception& e) {
+    std::string msg = e.what();
+    std::replace(msg.begin(), msg.end(), '\n', ' ');
+    throw Error(Stage::input, path.string() + ": not valid JSON: " + msg);
+  }
+  try {
+    Manifest m;
+    from_json(j, m);
+    return m;
+  } catch (const Error& e) {
+    throw Error(Stage::input, path.string() + ": " + e.what());
+  } catch (const json::exception& e) {  // e.g. a number that does not fit the target type
+    throw Error(Stage::input, path.string() + ": manifest: " + e.what());
+  }
+}
+
+void write_manifest_atomic(const std::filesystem::path& path, const Manifest& m) {
+  json j;
+  to_json(j, m);
+  // Invalid UTF-8 in a source path is replaced (U+FFFD) instead of failing the run.
+  write_file_atomic(path, j.dump(1, ' ', false, json::error_handler_t::replace) + "\n");
+}
+
+}  // namespace surfstream

@@ -1,0 +1,80 @@
+// manifest.h — OUTDIR/manifest.json of the mesh cache: versioned JSON describing lattice,
+// method, parameters (+ xxh64), quantization and, per frame, every Draco chunk with its hash.
+// Limits: whole manifest in memory and rewritten per frame (~200 B per chunk record).
+#pragma once
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "engine/lattice.h"
+#include "engine/quantization.h"
+
+namespace surfstream {
+
+inline constexpr const char* kManifestFormat = "surfstream-mesh-cache";
+inline constexpr int kManifestVersion = 1;
+inline constexpr const char* kManifestFileName = "manifest.json";
+
+using BBox = std::array<std::array<double, 3>, 2>;  ///< {{x0,y0,z0},{x1,y1,z1}}
+
+struct ChunkRecord {
+  Index3 brick{0, 0, 0};
+  std::string file;  ///< relative to OUTDIR, '/'-separated: "frames/000036/b_1_-2_3.drc"
+  uint64_t vertices = 0, triangles = 0, bytes = 0;
+  BBox bbox{};         ///< of the chunk's input float positions (values are floats)
+  uint64_t xxh64 = 0;  ///< XXH64 (seed 0) of the file bytes; JSON: 16 lowercase hex digits
+  bool operator==(const ChunkRecord&) const = default;
+};
+
+struct FrameRecord {
+  int64_t index = 0;
+  std::string source;  ///< input path
+  bool complete = false;
+  uint64_t particles = 0, dropped_outside_clip = 0, dropped_invalid = 0;
+  /// The frame's grid. In memory always the effective one (read_manifest fills it from the
+  /// top level when the JSON frame omits it); nullopt only for a frame that never had one.
+  std::optional<Quantization> quantization;
+  std::vector<ChunkRecord> chunks;   ///< sorted by brick, lexicographic (i, j, k)
+  std::vector<Index3> empty_bricks;  ///< sorted lexicographic (i, j, k)
+};
+
+/// Everything in the manifest but the frames.
+struct ManifestHeader {
+  std::optional<std::string> units;    ///< e.g. "m"; JSON null when unknown
+  std::optional<std::string> up_axis;  ///< "x" | "y" | "z"; JSON null when unknown
+  std::optional<double> fps;           ///< JSON null when unknown
+  Lattice lattice;
+  int brick_cells = 32;
+  std::string method;
+  nlohmann::json parameters = nlohmann::json::object();  ///< any JSON object
+};
+
+struct Manifest {
+  ManifestHeader header;
+  std::vector<FrameRecord> frames;  ///< sorted by index, unique indices
+
+  const FrameRecord* find_frame(int64_t index) const;
+  /// The quantization every frame that has one shares (written top-level); nullopt otherwise.
+  std::optional<Quantization> shared_quantization() const;
+};
+
+/// "<16 lowercase hex>" of XXH64(parameters.dump(), seed 0); dump() sorts keys -> canonical.
+std::string parameters_hash(const nlohmann::json& parameters);
+std::string hex16(uint64_t v);
+
+/// nlohmann ADL hooks. from_json throws Error(Stage::input, "manifest: <field>: <problem>")
+/// for a wrong format/version, missing or mistyped fields, bad hashes or unsafe chunk paths.
+void to_json(nlohmann::json& j, const Manifest& m);
+void from_json(const nlohmann::json& j, Manifest& m);
+
+/// Reads and validates; errors are Error(Stage::input, "<path>: <problem>") on one line.
+Manifest read_manifest(const std::filesystem::path& path);
+/// Serializes (sorted frames/chunks) and writes with write_file_atomic.
+void write_manifest_atomic(const std::filesystem::path& path, const Manifest& m);
+
+}  // namespace surfstream
