@@ -26,8 +26,9 @@ struct ThreadScratch {
 // beyond reach of every particle hold the method's far value and are outside, and a cell with
 // such a corner lies farther than r from every particle, so it never carries surface: skipping
 // those cells changes no triangle, and the result still depends only on node values.
-bool clip_to_particles(const BrickPlan& plan, double reach, const LatticeParticles& p,
-                       NodeBox& box) {
+bool clip_to_particles(const BrickPlan& plan, const LatticeParticles& p, NodeBox& box) {
+  // Node stages let a value travel one stencil per pass: pad by the whole node halo too.
+  const double reach = plan.halo.particle_reach + plan.halo.node_halo * plan.lattice.dx;
   if (p.size() == 0) return false;
   float lo[3] = {p.x[0], p.y[0], p.z[0]}, hi[3] = {p.x[0], p.y[0], p.z[0]};
   const std::vector<float>* c[3] = {&p.x, &p.y, &p.z};
@@ -45,13 +46,13 @@ bool clip_to_particles(const BrickPlan& plan, double reach, const LatticeParticl
   return true;
 }
 
-void field_and_mesh(const BrickPlan& plan, const FieldMethod& field,
-                    const MeshingSettings& meshing, const LatticeParticles& gathered,
-                    const Index3& brick, ThreadScratch& s, BrickMesh& out, double* field_s,
-                    double* mesh_s) {
+void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
+                    const LatticeParticles& gathered, const Index3& brick, ThreadScratch& s,
+                    BrickMesh& out, double* field_s, double* mesh_s) {
   out.clear();
+  const FieldMethod& field = *stages.field;
   NodeBox box = plan.node_box(brick);
-  if (!clip_to_particles(plan, field.halo().particle_reach, gathered, box)) return;
+  if (!clip_to_particles(plan, gathered, box)) return;
   // Owned cells inside the clipped box (a cell needs its far corner too).
   Index3 c0 = plan.first_cell(brick), n{0, 0, 0};
   for (int a = 0; a < 3; ++a) {
@@ -64,8 +65,10 @@ void field_and_mesh(const BrickPlan& plan, const FieldMethod& field,
   auto t0 = Clock::now();
   s.phi.resize(size_t(box.count()));
   field.evaluate(plan.lattice, box, gathered, s.phi, s.ws);
+  for (const NodeStage* st : stages.node_stages)
+    st->apply(plan.lattice, box, s.phi, field.iso(), field.outside_value());
   auto t1 = Clock::now();
-  MeshingSettings m = meshing;
+  MeshingSettings m = stages.meshing;
   m.iso = field.iso();
   march_cubes(plan.lattice, box, s.phi, c0, n, m, out);
   if (field_s) *field_s += std::chrono::duration<double>(t1 - t0).count();
@@ -74,16 +77,21 @@ void field_and_mesh(const BrickPlan& plan, const FieldMethod& field,
 
 }  // namespace
 
-void mesh_one_brick(const BrickPlan& plan, const FieldMethod& field,
-                    const MeshingSettings& meshing, const LatticeParticles& gathered,
-                    const Index3& brick, BrickMesh& out) {
-  ThreadScratch s;
-  field_and_mesh(plan, field, meshing, gathered, brick, s, out, nullptr, nullptr);
+HaloSpec derive_halo(const BrickStages& stages) {
+  HaloSpec h = stages.field->halo();
+  for (const NodeStage* st : stages.node_stages) h.node_halo += st->halo();
+  return h;
 }
 
-PipelineStats run_bricks(const BrickPlan& plan, const FieldMethod& field,
-                         const MeshingSettings& meshing, const BrickSource& source,
-                         size_t max_in_flight, const PipelineHooks& hooks) {
+void mesh_one_brick(const BrickPlan& plan, const BrickStages& stages,
+                    const LatticeParticles& gathered, const Index3& brick, BrickMesh& out) {
+  ThreadScratch s;
+  field_and_mesh(plan, stages, gathered, brick, s, out, nullptr, nullptr);
+}
+
+PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
+                         const BrickSource& source, size_t max_in_flight,
+                         const PipelineHooks& hooks) {
   PipelineStats stats;
   const std::vector<Index3>& bricks = source.bricks();
   tbb::enumerable_thread_specific<ThreadScratch> scratch;
@@ -126,8 +134,8 @@ PipelineStats run_bricks(const BrickPlan& plan, const FieldMethod& field,
                 r->particles = s.particles.size();
                 t.gathered += r->particles;
                 if (r->particles > 0)
-                  field_and_mesh(plan, field, meshing, s.particles, r->brick, s, r->mesh,
-                                 &t.field, &t.mesh);
+                  field_and_mesh(plan, stages, s.particles, r->brick, s, r->mesh, &t.field,
+                                 &t.mesh);
                 auto t2 = Clock::now();
                 if (hooks.finish) hooks.finish(*r);
                 t.finish += since(t2);

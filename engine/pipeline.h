@@ -11,6 +11,7 @@
 #include "engine/fields/field.h"
 #include "engine/mesh/marching_cubes.h"
 #include "engine/particle_bins.h"
+#include "engine/smoothing/node_stage.h"
 
 namespace surfstream {
 
@@ -34,6 +35,17 @@ struct PipelineHooks {
   std::function<bool(size_t)> skip;
 };
 
+/// The per-brick computation: a field, node-grid stages in order, then marching cubes.
+/// plan.halo must be derive_halo(stages) (see below).
+struct BrickStages {
+  const FieldMethod* field = nullptr;
+  std::vector<const NodeStage*> node_stages;
+  MeshingSettings meshing;
+};
+
+/// The halo a set of stages needs: the field's particle reach and the sum of node stencils.
+HaloSpec derive_halo(const BrickStages& stages);
+
 /// Per-stage wall time summed over threads (seconds) and counts.
 struct PipelineStats {
   double gather_s = 0, field_s = 0, mesh_s = 0, finish_s = 0, emit_s = 0;
@@ -43,13 +55,12 @@ struct PipelineStats {
 };
 
 /// Runs every brick of `source`. max_in_flight ≥ 1 bounds live BrickResults (the budget).
-PipelineStats run_bricks(const BrickPlan& plan, const FieldMethod& field,
-                         const MeshingSettings& meshing, const BrickSource& source,
-                         size_t max_in_flight, const PipelineHooks& hooks);
+PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
+                         const BrickSource& source, size_t max_in_flight,
+                         const PipelineHooks& hooks);
 
 /// The field and mesh of one brick, outside the pipeline (tests, tools).
-void mesh_one_brick(const BrickPlan& plan, const FieldMethod& field,
-                    const MeshingSettings& meshing, const LatticeParticles& gathered,
-                    const Index3& brick, BrickMesh& out);
+void mesh_one_brick(const BrickPlan& plan, const BrickStages& stages,
+                    const LatticeParticles& gathered, const Index3& brick, BrickMesh& out);
 
 }  // namespace surfstream

@@ -8,7 +8,7 @@
 #include <tbb/info.h>
 
 #include "engine/error.h"
-#include "engine/fields/zhu_bridson.h"
+#include "engine/fields/field_factory.h"
 #include "engine/particle_bins.h"
 #include "engine/pipeline.h"
 #include "engine/quantization.h"
@@ -162,8 +162,6 @@ void validate(const ReconstructOptions& o) {
   if (o.brick_cells != 0 && (o.brick_cells < 4 || o.brick_cells > 1024))
     throw Error(Stage::settings, "--brick-cells must be between 4 and 1024");
   if (o.threads < 0 || o.threads > 4096) throw Error(Stage::settings, "--threads out of range");
-  if (o.method != "zb05")
-    throw Error(Stage::settings, "unknown --method '" + o.method + "' (available: zb05)");
   if (o.iso && !std::isfinite(*o.iso)) throw Error(Stage::settings, "--iso must be finite");
   for (const auto* b : {&o.clip_box, &o.domain})
     if (*b)
@@ -217,9 +215,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   plan.lattice.anchor = o.anchor;
   plan.lattice.dx = o.cell_size * r;
   plan.brick_cells = o.brick_cells ? o.brick_cells : kDefaultBrickCells;
-  ZhuBridsonField field({r, o.kernel_radius * r, 0.0});
-  plan.halo = field.halo();
-  MeshingSettings meshing;
+  std::unique_ptr<FieldMethod> field =
+      make_field(FieldOptions{o.method, r, o.kernel_radius, o.iso});
+  BrickStages stages;
+  stages.field = field.get();
+  plan.halo = derive_halo(stages);
 
   // Frames to process.
   const bool pattern = is_frame_pattern(o.input);
@@ -318,7 +318,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       }
       progress.update(label, done, total, uint64_t(double(rec.particles) * done / total));
     };
-    PipelineStats ps = run_bricks(plan, field, meshing, bins, size_t(2 * nthreads), hooks);
+    PipelineStats ps = run_bricks(plan, stages, bins, size_t(2 * nthreads), hooks);
     const double bricks_s = seconds_since(t_bricks);
 
     // Stage: complete the frame (manifest rewritten atomically).

@@ -26,10 +26,15 @@ class FieldMethod {
   virtual std::string name() const = 0;
   /// Iso value of the produced field (inside is φ < iso).
   virtual float iso() const = 0;
-  /// Halo the method needs; particle_reach in world units.
+  /// Halo the method needs; particle_reach in world units: the kernel support plus the reach
+  /// of any per-particle quantities (densities, distances, anisotropy) the method computes.
   virtual HaloSpec halo() const = 0;
+  /// The value of every node beyond the reach of all particles; it must be "outside" (≥ iso).
+  virtual float outside_value() const = 0;
   /// Fills phi (box.count() values, x fastest) from `particles`, which hold every particle
   /// within halo().particle_reach of the box, sorted in the global particle order.
+  /// Per-particle quantities are computed here from the gathered neighbours (the halo covers
+  /// two supports), in the global order, so every brick computes identical values.
   virtual void evaluate(const Lattice& lattice, const NodeBox& box,
                         const LatticeParticles& particles, std::span<float> phi,
                         FieldWorkspace& workspace) const = 0;

@@ -21,6 +21,7 @@ class ZhuBridsonField final : public FieldMethod {
   std::string name() const override { return "zb05"; }
   float iso() const override { return 0.0f; }
   HaloSpec halo() const override { return {0, settings_.support_radius}; }
+  float outside_value() const override { return float(settings_.far_value); }
   void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
                 std::span<float> phi, FieldWorkspace& workspace) const override;
   size_t workspace_bytes(const NodeBox& box) const override {

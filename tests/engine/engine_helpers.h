@@ -50,7 +50,9 @@ inline KeyedMesh reconstruct_keyed(const World& w, double r, double dx, double R
   plan.brick_cells = brick;
   if (brick >= 4096) plan.brick_origin = {-brick / 2, -brick / 2, -brick / 2};
   ZhuBridsonField field({r, R, 0.0});
-  plan.halo = field.halo();
+  BrickStages stages;
+  stages.field = &field;
+  plan.halo = derive_halo(stages);
   LatticeParticles lp = to_lattice(w, plan.lattice);
   if (!with_ids) lp.id.clear();
   InCoreBins bins(plan, std::move(lp));
@@ -71,7 +73,7 @@ inline KeyedMesh reconstruct_keyed(const World& w, double r, double dx, double R
     }
     if (!m.empty()) out.bricks_with_triangles++;
   };
-  run_bricks(plan, field, MeshingSettings{}, bins, 4, hooks);
+  run_bricks(plan, stages, bins, 4, hooks);
   std::sort(out.triangles.begin(), out.triangles.end());
   std::map<uint64_t, uint32_t> index;
   for (auto& [k, p] : out.vertex) {
