@@ -10,6 +10,7 @@
 #include "engine/error.h"
 #include "io/atomic_file.h"
 #include "io/chunk_cache.h"
+#include "io/memory_budget.h"
 #include "io/reconstruct.h"
 
 using namespace surfstream;
@@ -57,7 +58,8 @@ void print_summary(const ReconstructSummary& s, const ReconstructOptions& o) {
 
 void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& frames,
                              std::string& clip, std::string& domain, std::string& anchor,
-                             double& smoothing_length, bool input_required) {
+                             double& smoothing_length, std::string& memory_limit,
+                             bool input_required) {
   if (input_required)
     c->add_option("INPUT", o.input,
                   "particle file, frame pattern (frame_{:04}.bgeo) or scene:NAME[:COUNT]")
@@ -74,7 +76,7 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--brick-cells", o.brick_cells, "cells per brick edge (default 32)");
   c->add_option("--threads", o.threads, "worker threads (0 = all cores)");
   c->add_option("--frames", frames, "frame range A:B[:step] for a pattern INPUT");
-  c->add_option("--input-format", o.input_format, "force the input format (ply, xyz, xyz64, bgeo)");
+  c->add_option("--input-format", o.input_format, "force the input format (ply, xyz, xyz64, bgeo, vtk, vtu, vtp, csv, vdb)");
   c->add_option("--clip-box", clip, "drop particles outside x0,y0,z0,x1,y1,z1");
   c->add_option("--domain", domain, "quantization domain x0,y0,z0,x1,y1,z1 for the sequence");
   c->add_option("--anchor", anchor, "world position x,y,z of lattice node (0,0,0)");
@@ -84,6 +86,10 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--merged", o.merged, "also write the welded mesh (.ply/.obj; {} per frame)");
   c->add_option("--stats-json", o.stats_json, "write timings, counts and peak RSS as JSON");
   c->add_flag("--quiet,-q", o.quiet, "no progress or summary output");
+  c->add_option("--memory-limit", memory_limit,
+                "hard memory limit, e.g. 512M or 4G (default: half of RAM or the cgroup limit)");
+  c->add_option("--work-dir", o.work_dir, "directory for spill files (default: next to OUTDIR)");
+  c->add_flag("--keep-work", o.keep_work, "keep the spill files after the run");
   c->add_option("--units", o.units, "length unit recorded in the manifest (e.g. m)");
   c->add_option("--up-axis", o.up_axis, "up axis recorded in the manifest (x, y or z)")
       ->check(CLI::IsMember({"x", "y", "z"}));
@@ -92,7 +98,8 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
 
 void finish_options(ReconstructOptions& o, const std::string& frames, const std::string& clip,
                     const std::string& domain, const std::string& anchor,
-                    double smoothing_length) {
+                    double smoothing_length, const std::string& memory_limit) {
+  if (!memory_limit.empty()) o.memory_limit = parse_size(memory_limit);
   if (!frames.empty()) o.frames = parse_frame_range(frames);
   if (!clip.empty()) o.clip_box = parse_box(clip, "--clip-box");
   if (!domain.empty()) o.domain = parse_box(domain, "--domain");
@@ -146,10 +153,11 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
 
   ReconstructOptions ro;
-  std::string frames, clip, domain, anchor;
+  std::string frames, clip, domain, anchor, memory_limit;
   double smoothing_length = 0;
   auto* rec = app.add_subcommand("reconstruct", "reconstruct surfaces into a Draco chunk cache");
-  add_reconstruct_options(rec, ro, frames, clip, domain, anchor, smoothing_length, true);
+  add_reconstruct_options(rec, ro, frames, clip, domain, anchor, smoothing_length, memory_limit,
+                          true);
 
   std::string export_dir, export_out;
   int64_t export_frame = -1;
@@ -182,7 +190,7 @@ int main(int argc, char** argv) {
   }
   try {
     if (rec->parsed()) {
-      finish_options(ro, frames, clip, domain, anchor, smoothing_length);
+      finish_options(ro, frames, clip, domain, anchor, smoothing_length, memory_limit);
       return run_and_report(ro);
     }
     if (dem->parsed()) return run_and_report(demo);

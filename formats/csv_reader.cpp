@@ -187,12 +187,16 @@ class CsvReader final : public ParticleReader {
   }
 
   void detect_delimiter(std::string_view line) {
+    // ',' or ';' when present (the more frequent wins); otherwise tab, otherwise runs of whitespace.
+    // Lines that mix tabs and spaces as separators read as whitespace-delimited.
     size_t best = 0;
     delim_ = ' ';
-    for (char d : {',', ';', '\t'}) {
+    for (char d : {',', ';'}) {
       size_t k = size_t(std::count(line.begin(), line.end(), d));
       if (k > best) { best = k; delim_ = d; }
     }
+    if (best == 0 && line.find('\t') != std::string_view::npos && line.find(' ') == std::string_view::npos)
+      delim_ = '\t';
   }
 
   void split(std::string_view line) {

@@ -19,6 +19,7 @@ namespace {
 using detail::VType;
 using detail::vtype_size;
 
+constexpr size_t kScanBuffer = size_t(64) << 10;  // header scan buffer; binary arrays are seeked past
 constexpr bool kSwap = std::endian::native != std::endian::big;  // legacy VTK binary is big-endian
 
 std::string lower(std::string_view s) {
@@ -88,13 +89,12 @@ class VtkLegacyReader final : public ParticleReader {
  public:
   explicit VtkLegacyReader(const std::string& path) : path_(path), prefix_(path + ": vtk") {
     {
-      detail::FileByteStream scan(path, prefix_);
       std::error_code ec;
       file_size_ = std::filesystem::file_size(path, ec);
       if (ec) file_size_ = UINT64_MAX;
-      scan_ = &scan;
-      parse(scan);
-      scan_ = nullptr;
+      scan_ = std::make_unique<detail::RegionStream>(path, prefix_, 0, UINT64_MAX, kScanBuffer);
+      parse();
+      scan_.reset();
     }
     if (!slots_[S_POS]) fail("no POINTS in file");
     info_.format = "vtk";
@@ -143,7 +143,7 @@ class VtkLegacyReader final : public ParticleReader {
   // ------------------------------------------------------------------------------ header scan
   // Next non-blank line (leading whitespace skipped); false at end of file.
   bool next_line(std::string_view& line) {
-    detail::ByteStream& s = *scan_;
+    detail::RegionStream& s = *scan_;
     for (;;) {
       if (!s.ensure(1)) return false;
       const uint8_t* p = s.data();
@@ -158,7 +158,7 @@ class VtkLegacyReader final : public ParticleReader {
     return raw_line(line);
   }
   bool raw_line(std::string_view& line) {
-    line_start_ = scan_->offset();
+    line_start_ = scan_->file_offset();
     auto st = scan_->read_line(line, 4096);
     if (st == detail::ByteStream::LineStatus::eof) return false;
     ++line_;
@@ -168,7 +168,7 @@ class VtkLegacyReader final : public ParticleReader {
     return true;
   }
 
-  void parse(detail::ByteStream& s) {
+  void parse() {
     std::string_view line;
     if (!raw_line(line)) fail("empty file");
     std::string l0 = lower(line);
@@ -234,7 +234,7 @@ class VtkLegacyReader final : public ParticleReader {
         a.ncomp = 3;
         type(2, a);
         if (a.bit) fail_line("POINTS of type bit");
-        skip_array(s, a);
+        skip_array(a);
         arrays_.push_back(a);
         slots_[S_POS] = arrays_.size();
       } else if (kw == "cells" || kw == "vertices" || kw == "lines" || kw == "polygons" ||
@@ -254,14 +254,14 @@ class VtkLegacyReader final : public ParticleReader {
             a.what = std::string(tok[0]);
             type(1, a);
             a.tuples = cnt[k];
-            skip_array(s, a);
+            skip_array(a);
           }
         } else {
           Array a;
           a.what = std::string(tok[0]);
           a.type = VType::i32;
           a.tuples = size;
-          skip_array(s, a);
+          skip_array(a);
         }
       } else if (kw == "cell_types") {
         need(2);
@@ -269,7 +269,7 @@ class VtkLegacyReader final : public ParticleReader {
         a.what = "CELL_TYPES";
         a.type = VType::i32;
         a.tuples = count(1);
-        skip_array(s, a);
+        skip_array(a);
       } else if (kw == "point_data" || kw == "cell_data") {
         need(2);
         section = kw == "point_data" ? 1 : 2;
@@ -281,16 +281,18 @@ class VtkLegacyReader final : public ParticleReader {
         need(3);
         need_section(section);
         Array a;
-        a.what = "SCALARS '" + std::string(tok[1]) + "'";
+        const std::string name(tok[1]);  // tok views die with the next read
+        a.what = "SCALARS '" + name + "'";
         type(2, a);
         a.ncomp = tok.size() >= 4 ? count(3) : 1;
         a.tuples = section_count;
         // Optional LOOKUP_TABLE line (the data may start right after the SCALARS line).
-        if (!binary_) skip_ws(s);
-        if (s.ensure(12) && lower(std::string_view(reinterpret_cast<const char*>(s.data()), 12)) == "lookup_table")
+        if (!binary_) skip_ws();
+        if (scan_->ensure(12) &&
+            lower(std::string_view(reinterpret_cast<const char*>(scan_->data()), 12)) == "lookup_table")
           raw_line(line);
-        skip_array(s, a);
-        bind(section, tok[1], a);
+        skip_array(a);
+        bind(section, name, a);
       } else if (kw == "color_scalars") {
         need(3);
         need_section(section);
@@ -299,7 +301,7 @@ class VtkLegacyReader final : public ParticleReader {
         a.type = binary_ ? VType::u8 : VType::f32;
         a.ncomp = count(2);
         a.tuples = section_count;
-        skip_array(s, a);
+        skip_array(a);
       } else if (kw == "lookup_table") {
         need(3);
         Array a;
@@ -307,13 +309,14 @@ class VtkLegacyReader final : public ParticleReader {
         a.type = binary_ ? VType::u8 : VType::f32;
         a.ncomp = 4;
         a.tuples = count(2);
-        skip_array(s, a);
+        skip_array(a);
       } else if (kw == "vectors" || kw == "normals" || kw == "tensors" || kw == "tensors6" ||
                  kw == "global_ids" || kw == "pedigree_ids" || kw == "texture_coordinates") {
         need(kw == "texture_coordinates" ? 4 : 3);
         need_section(section);
         Array a;
-        a.what = std::string(tok[0]) + " '" + std::string(tok[1]) + "'";
+        const std::string name(tok[1]);
+        a.what = std::string(tok[0]) + " '" + name + "'";
         a.tuples = section_count;
         if (kw == "texture_coordinates") {
           a.ncomp = count(2);
@@ -322,26 +325,28 @@ class VtkLegacyReader final : public ParticleReader {
           a.ncomp = kw == "tensors" ? 9 : kw == "tensors6" ? 6 : (kw == "vectors" || kw == "normals") ? 3 : 1;
           type(2, a);
         }
-        skip_array(s, a);
-        if (kw == "vectors") bind(section, tok[1], a);
+        skip_array(a);
+        if (kw == "vectors") bind(section, name, a);
       } else if (kw == "field") {
         need(3);
         uint64_t n = count(2);
+        const std::string field(tok[1]);
         for (uint64_t i = 0; i < n; ++i) {
-          if (!next_line(line)) fail("truncated FIELD '" + std::string(tok[1]) + "': expected " + std::to_string(n) +
+          if (!next_line(line)) fail("truncated FIELD '" + field + "': expected " + std::to_string(n) +
                                      " arrays, got " + std::to_string(i));
           auto ft = split_ws(line);
           if (lower(ft[0]) == "metadata") { skip_metadata(); --i; continue; }
           if (ft.size() < 4) fail_line("malformed FIELD array line '" + detail::shorten(line) + "'");
           Array a;
-          a.what = "FIELD array '" + std::string(ft[0]) + "'";
+          const std::string name(ft[0]);
+          a.what = "FIELD array '" + name + "'";
           if (!parse_u64(ft[1], a.ncomp) || !parse_u64(ft[2], a.tuples))
             fail_line("invalid counts in FIELD array line '" + detail::shorten(line) + "'");
           if (!parse_type(lower(ft[3]), a.type, a.bit))
             fail_line("unsupported data type '" + detail::shorten(ft[3]) + "' in FIELD array '" +
                       detail::shorten(ft[0]) + "'");
-          skip_array(s, a);
-          if (section == 1 && have_dataset) bind(section, ft[0], a);
+          skip_array(a);
+          if (section == 1 && have_dataset) bind(section, name, a);
         }
       } else if (kw == "metadata") {
         skip_metadata();
@@ -356,7 +361,8 @@ class VtkLegacyReader final : public ParticleReader {
     if (section == 0) fail_line("attribute data before POINT_DATA or CELL_DATA");
   }
 
-  void skip_ws(detail::ByteStream& s) {
+  void skip_ws() {
+    detail::RegionStream& s = *scan_;
     while (s.ensure(1) && detail::is_space(s.data()[0])) {
       if (s.data()[0] == '\n') ++line_;
       s.advance(1);
@@ -374,21 +380,26 @@ class VtkLegacyReader final : public ParticleReader {
   }
 
   // Records where `a` starts and moves the scan past it.
-  void skip_array(detail::ByteStream& s, Array& a) {
+  void skip_array(Array& a) {
     data_seen_ = true;
+    detail::RegionStream& s = *scan_;
     uint64_t values = detail::mul_sat(a.tuples, a.ncomp);
-    a.offset = s.offset();
+    a.offset = s.file_offset();
     a.lines = line_;
     if (binary_) {
       uint64_t bytes = a.bit ? (values / 8 + (values % 8 ? 1 : 0)) : detail::mul_sat(values, vtype_size(a.type));
-      if (bytes != UINT64_MAX && file_size_ != UINT64_MAX && detail::add_sat(a.offset, bytes) > file_size_)
-        fail(a.what + " needs " + std::to_string(bytes) + " bytes from byte " + std::to_string(a.offset) +
-             " but the file has only " + std::to_string(file_size_) + " bytes (truncated file?)");
-      uint64_t got = s.skip(bytes);
-      if (got != bytes)
-        fail("truncated " + a.what + " data at byte " + std::to_string(a.offset + got) + " (expected " +
-             std::to_string(bytes) + " bytes from byte " + std::to_string(a.offset) + ")");
-      line_start_ = s.offset();
+      uint64_t end = detail::add_sat(a.offset, bytes);
+      if (file_size_ != UINT64_MAX && end > file_size_)
+        fail(a.what + " needs " + (bytes == UINT64_MAX ? std::string("2^64") : std::to_string(bytes)) +
+             " bytes from byte " + std::to_string(a.offset) + " but the file has only " + std::to_string(file_size_) +
+             " bytes (truncated file?)");
+      if (bytes <= s.available()) {
+        s.advance(size_t(bytes));
+      } else {
+        // Seek: reopen the scan stream at the end of the array.
+        scan_ = std::make_unique<detail::RegionStream>(path_, prefix_, end, UINT64_MAX, kScanBuffer);
+      }
+      line_start_ = end;
       return;
     }
     std::string_view tok;
@@ -456,7 +467,7 @@ class VtkLegacyReader final : public ParticleReader {
   }
 
   std::string path_, prefix_;
-  detail::ByteStream* scan_ = nullptr;
+  std::unique_ptr<detail::RegionStream> scan_;
   uint64_t file_size_ = UINT64_MAX;
   bool binary_ = false, version5_ = false, data_seen_ = false;
   uint64_t line_ = 0, line_start_ = 0;

@@ -436,7 +436,7 @@ class VtkXmlReader final : public ParticleReader {
       return;
     }
     if (stack_.size() == 5 && el == "DataArray" && (parent == "Points" || parent == "PointData") &&
-        stack_[2] == "Piece") {
+        stack_[2] == "Piece" && stack_[1] == dataset_ && !pieces_.empty()) {
       XArray a;
       const char* v = attr(atts, "Name");
       a.name = v ? v : "";
@@ -493,7 +493,7 @@ class VtkXmlReader final : public ParticleReader {
         p.slot[slot] = int(arrays_.size() - 1);
       }
     }
-    stack_.pop_back();
+    if (!stack_.empty()) stack_.pop_back();
   }
 
   void scan() {

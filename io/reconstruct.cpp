@@ -6,10 +6,13 @@
 #include <sys/resource.h>
 #include <tbb/global_control.h>
 #include <tbb/info.h>
+#include <unistd.h>
 
 #include "engine/error.h"
 #include "engine/fields/field_factory.h"
 #include "engine/particle_bins.h"
+#include "io/memory_budget.h"
+#include "io/spill_bins.h"
 #include "engine/pipeline.h"
 #include "engine/quantization.h"
 #include "engine/scenes.h"
@@ -20,6 +23,7 @@
 
 namespace surfstream {
 namespace {
+namespace fs = std::filesystem;
 
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t) {
@@ -29,7 +33,10 @@ double seconds_since(Clock::time_point t) {
 /// The built-in scenes behind the ParticleReader interface.
 class SceneReader final : public ParticleReader {
  public:
-  explicit SceneReader(const SceneSpec& s) : gen_(s) { info_.format = "scene"; }
+  explicit SceneReader(const SceneSpec& s) : gen_(s) {
+    info_.format = "scene";
+    info_.attributes.id = s.ids;
+  }
   const ParticleFileInfo& info() const override { return info_; }
   size_t read(ParticleBlock& b, size_t max) override { return gen_.next(b, max); }
 
@@ -49,27 +56,40 @@ std::unique_ptr<ParticleReader> open_input(const std::string& path, const Recons
 
 struct FrameInput {
   std::string source;
-  LatticeParticles particles;
-  uint64_t dropped_clip = 0, dropped_invalid = 0;
+  std::unique_ptr<SpillBins> bins;
+  uint64_t particles = 0, dropped_clip = 0, dropped_invalid = 0;
   std::array<double, 3> lo{}, hi{};  // world bbox of kept particles
-  double read_s = 0;
+  double read_s = 0, bin_s = 0;
 };
 
-FrameInput read_frame(const std::string& path, const ReconstructOptions& o, const Lattice& lat) {
-  auto t0 = Clock::now();
+/// Stage "read + bin": one streaming pass over the input, routing each valid particle to its
+/// home bin (spilled when the buffers exceed their budget) and recording the bounding box.
+FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
+                        const BrickPlan& plan, const SpillSettings& spill) {
   FrameInput f;
   f.source = path;
+  const Lattice& lat = plan.lattice;
   auto reader = open_input(path, o);
-  ParticleBlock b;
-  bool with_id = reader->info().attributes.id;
+  const bool with_id = reader->info().attributes.id;
+  f.bins = std::make_unique<SpillBins>(plan, spill, with_id);
   for (int a = 0; a < 3; ++a) {
     f.lo[a] = INFINITY;
     f.hi[a] = -INFINITY;
   }
-  LatticeParticles& p = f.particles;
-  while (reader->read(b, o.block_particles) > 0) {
-    with_id = with_id && !b.id.empty();
-    for (size_t i = 0; i < b.size(); ++i) {
+  // Every lattice node a particle can touch must fit the documented edge-key range.
+  const double pad = plan.halo.particle_reach / lat.dx + plan.brick_cells + plan.halo.node_halo + 2;
+  const double cell_lo = double(kMinNodeIndex) + pad, cell_hi = double(kMaxNodeIndex) - pad;
+  ParticleBlock b;
+  LatticeParticles keep;
+  for (;;) {
+    auto t0 = Clock::now();
+    const size_t n = reader->read(b, o.block_particles);
+    f.read_s += seconds_since(t0);
+    if (n == 0) break;
+    auto t1 = Clock::now();
+    keep.clear();
+    const bool ids = with_id && !b.id.empty();
+    for (size_t i = 0; i < n; ++i) {
       const double w[3] = {b.x[i], b.y[i], b.z[i]};
       if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2])) {
         ++f.dropped_invalid;
@@ -85,44 +105,69 @@ FrameInput read_frame(const std::string& path, const ReconstructOptions& o, cons
         }
       }
       for (int a = 0; a < 3; ++a) {
+        const double cell = (w[a] - lat.anchor[a]) / lat.dx;
+        if (!(cell > cell_lo && cell < cell_hi))
+          throw Error(Stage::lattice,
+                      path + ": particles span more than the lattice's ±2^19 cells around the "
+                             "anchor; use --clip-box, a larger --cell-size or move --anchor");
         f.lo[a] = std::min(f.lo[a], w[a]);
         f.hi[a] = std::max(f.hi[a], w[a]);
       }
-      p.x.push_back(lat.to_rel(0, w[0]));
-      p.y.push_back(lat.to_rel(1, w[1]));
-      p.z.push_back(lat.to_rel(2, w[2]));
-      if (with_id) p.id.push_back(b.id[i]);
+      keep.x.push_back(lat.to_rel(0, w[0]));
+      keep.y.push_back(lat.to_rel(1, w[1]));
+      keep.z.push_back(lat.to_rel(2, w[2]));
+      if (with_id) keep.id.push_back(ids ? b.id[i] : 0);
     }
+    f.bins->add(keep.x.data(), keep.y.data(), keep.z.data(), with_id ? keep.id.data() : nullptr,
+                keep.size());
+    f.particles += keep.size();
+    f.bin_s += seconds_since(t1);
   }
-  if (!with_id) p.id.clear();
   if (f.dropped_invalid > 0 && !o.drop_invalid)
     throw Error(Stage::input, path + ": " + std::to_string(f.dropped_invalid) +
                                   " particles have NaN/Inf coordinates (use --drop-invalid "
                                   "to skip them)");
-  if (p.size() == 0)
+  if (f.particles == 0)
     throw Error(Stage::input, path + ": no particles" +
                                   (f.dropped_clip ? " inside --clip-box" : std::string()));
-  f.read_s = seconds_since(t0);
   return f;
 }
 
-/// Every lattice node the frame can touch must fit the documented edge-key range.
-void check_lattice_range(const FrameInput& f, const BrickPlan& plan) {
-  const Lattice& lat = plan.lattice;
-  double pad = plan.halo.particle_reach + (plan.brick_cells + plan.halo.node_halo + 2) * lat.dx;
+/// The memory plan of the brick stage: what one brick in flight can need at most.
+struct BrickMemory {
+  uint64_t per_brick = 0, node_bytes = 0, particle_bytes = 0, mesh_bytes = 0;
+};
+
+BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t max_gather,
+                         const FrameInput& f) {
+  BrickMemory m;
+  // A brick's node box, clipped (as the pipeline does) to the frame's particles plus reach.
+  NodeBox box = plan.node_box({0, 0, 0});
+  int64_t cells[3];
   for (int a = 0; a < 3; ++a) {
-    double lo = (f.lo[a] - lat.anchor[a] - pad) / lat.dx;
-    double hi = (f.hi[a] - lat.anchor[a] + pad) / lat.dx;
-    if (!(lo > double(kMinNodeIndex)) || !(hi < double(kMaxNodeIndex)))
-      throw Error(Stage::lattice,
-                  f.source + ": particles span more than the lattice's ±2^19 cells around the "
-                             "anchor; use --clip-box, a larger --cell-size or move --anchor");
+    const double reach = plan.halo.particle_reach / plan.lattice.dx + plan.halo.node_halo + 2;
+    const int64_t span = int64_t(std::ceil((f.hi[a] - f.lo[a]) / plan.lattice.dx + 2 * reach));
+    box.hi[a] = box.lo[a] + std::min<int64_t>(box.size(a) - 1, span);
+    cells[a] = std::min<int64_t>(plan.brick_cells, span);
   }
+  // Field workspace + φ + the marching-cubes edge list.
+  m.node_bytes = field.workspace_bytes(box) + uint64_t(box.count()) * (4 + 8);
+  // Gathered particles plus the sort keys and permutation of the global order.
+  m.particle_bytes = uint64_t(max_gather) * (20 + 32 + 4);
+  // Owned mesh: a surface crossing the brick ~24 B² triangles (folded sheets included), at
+  // ~40 B per triangle with its vertices, plus Draco's encoder at ~4× the raw mesh.
+  const uint64_t face = uint64_t(std::max({cells[0] * cells[1], cells[1] * cells[2],
+                                            cells[0] * cells[2]}));
+  const uint64_t tris = 24ull * face;
+  m.mesh_bytes = tris * 40 * 5;
+  m.per_brick = m.node_bytes + m.particle_bytes + m.mesh_bytes;
+  return m;
 }
 
 /// Quantization box of a frame: its particle box grown by R + 2Δx (vertices lie within
 /// r + Δx of a particle) plus a sequence margin of 25% of the largest extent.
 Quantization frame_quantization(const FrameInput& f, const BrickPlan& plan) {
+  // (f.lo, f.hi) is the world bbox of the kept particles.
   std::array<double, 3> lo, hi;
   double ext = 0;
   for (int a = 0; a < 3; ++a) ext = std::max(ext, f.hi[a] - f.lo[a]);
@@ -244,6 +289,22 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   header.method = o.method;
   header.parameters = output_parameters(o);
 
+  // Memory plan: the limit minus the fixed start-up cost is shared by the binning buffers
+  // (a quarter of it, counted by size: vectors grow by doubling), the decoded-bin cache and
+  // the bricks in flight (whatever is left after the cache: at most 2 per thread).
+  const uint64_t limit = o.memory_limit ? o.memory_limit : default_memory_limit();
+  if (limit <= kFixedOverheadBytes + (8ull << 20))
+    throw Error(Stage::settings, "--memory-limit " + format_size(limit) +
+                                     " is below the fixed start-up cost; use at least " +
+                                     format_size(kFixedOverheadBytes + (64ull << 20)));
+  const uint64_t usable = limit - kFixedOverheadBytes;
+  SpillSettings spill;
+  spill.work_dir = o.work_dir.empty() ? fs::path(o.outdir.string() + ".surfstream-work")
+                                      : o.work_dir / ("surfstream-work-" + std::to_string(getpid()));
+  spill.buffer_budget = usable / 4;  // counted by size; capacity may double it
+  spill.cache_budget = std::min<uint64_t>(64ull << 20, usable / 8);
+  spill.keep_work = o.keep_work;
+
   ReconstructSummary sum;
   nlohmann::json frame_stats = nlohmann::json::array();
   std::unique_ptr<ChunkCacheWriter> cache;
@@ -252,11 +313,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   ProgressLine progress(o.quiet);
 
   for (auto& [index, path] : frames) {
-    // Stage: read (validate, clip).
+    // Stage: read + bin (validate, clip, spill).
     FrameInput in;
     try {
-      in = read_frame(path, o, plan.lattice);
-      check_lattice_range(in, plan);
+      in = read_and_bin(path, o, plan, spill);
     } catch (const Error& e) {
       if (!pattern || o.strict) throw;
       progress.clear();
@@ -265,23 +325,38 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       ++sum.frames_skipped;
       continue;
     }
+    SpillBins& bins = *in.bins;
+    // Stage: memory plan — bricks in flight within the budget, the rest for resident bins.
+    auto t_plan = Clock::now();
+    bins.finish(UINT64_MAX);
+    const BrickMemory bm = brick_memory(plan, *field, bins.max_gather(), in);
+    const uint64_t min_limit = kFixedOverheadBytes + spill.cache_budget + bm.per_brick;
+    if (limit < min_limit)
+      throw Error(Stage::settings, "--memory-limit " + format_size(limit) +
+                                       " is too small for one brick of this frame; the smallest "
+                                       "workable limit is " + format_size(min_limit) +
+                                       " (or use a smaller --brick-cells)");
+    const uint64_t room = usable - spill.cache_budget;
+    size_t in_flight = std::min<uint64_t>(size_t(2 * nthreads), room / bm.per_brick);
+    in_flight = std::max<size_t>(in_flight, 1);
+    const uint64_t resident_budget = room - in_flight * bm.per_brick;
+    bins.finish(resident_budget);
+    const double plan_s = seconds_since(t_plan);
+
     // Stage: quantization grid (the sequence's, unless this frame leaves it).
     if (!seq_q) seq_q = frame_quantization(in, plan);
     const Quantization q = frame_fits(in, plan, *seq_q) ? *seq_q : frame_quantization(in, plan);
     // The cache directory is created only once the first frame has been read successfully.
     if (!cache) cache = std::make_unique<ChunkCacheWriter>(o.outdir, o.overwrite, header);
 
-    // Stage: bin.
-    auto t_bin = Clock::now();
     FrameRecord rec;
     rec.index = index;
     rec.source = path;
-    rec.particles = in.particles.size();
+    rec.particles = in.particles;
     rec.dropped_outside_clip = in.dropped_clip;
     rec.dropped_invalid = in.dropped_invalid;
     rec.quantization = q;
-    InCoreBins bins(plan, std::move(in.particles));
-    const double bin_s = seconds_since(t_bin);
+    const double bin_s = in.bin_s;
 
     // Stage: bricks → chunks.
     auto t_bricks = Clock::now();
@@ -318,7 +393,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       }
       progress.update(label, done, total, uint64_t(double(rec.particles) * done / total));
     };
-    PipelineStats ps = run_bricks(plan, stages, bins, size_t(2 * nthreads), hooks);
+    PipelineStats ps = run_bricks(plan, stages, bins, in_flight, hooks);
     const double bricks_s = seconds_since(t_bricks);
 
     // Stage: complete the frame (manifest rewritten atomically).
@@ -332,14 +407,37 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       export_mesh(o.outdir, index, out);
     }
     ++sum.frames_done;
-    sum.particles += bins.particle_count();
+    const SpillStats ss = bins.stats();
+    const uint64_t budget_high = kFixedOverheadBytes +
+                                 std::max<uint64_t>(ss.buffer_high_water * 2,
+                                                    bins.resident_bytes() + ss.cache_high_water +
+                                                        ps.max_in_flight * bm.per_brick);
+    bins.cleanup();
+    sum.particles += in.particles;
     sum.triangles += ps.triangles;
     sum.vertices += ps.vertices;
     sum.chunks += nchunks;
     sum.bytes += frame_bytes;
     frame_stats.push_back({{"index", index},
                            {"source", path},
-                           {"particles", bins.particle_count()},
+                           {"particles", in.particles},
+                           {"memory",
+                            {{"limit_bytes", limit},
+                             {"budget_high_water_bytes", budget_high},
+                             {"per_brick_bytes", bm.per_brick},
+                             {"bricks_in_flight_allowed", in_flight},
+                             {"resident_bin_bytes", bins.resident_bytes()},
+                             {"bin_buffer_high_water_bytes", ss.buffer_high_water},
+                             {"decoded_cache_high_water_bytes", ss.cache_high_water}}},
+                           {"spill",
+                            {{"flushes", ss.flushes},
+                             {"raw_bytes", ss.raw_bytes},
+                             {"spilled_bytes", ss.spilled_bytes},
+                             {"bytes_per_particle",
+                              in.particles ? double(ss.spilled_bytes) / in.particles : 0.0},
+                             {"bins", ss.bins},
+                             {"max_bin_particles", ss.max_bin},
+                             {"max_gather_particles", ss.max_gather}}},
                            {"dropped_outside_clip", in.dropped_clip},
                            {"dropped_invalid", in.dropped_invalid},
                            {"bricks", ps.bricks},
@@ -353,6 +451,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                            {"quantization", quant_json(q)},
                            {"seconds",
                             {{"read", in.read_s},
+                             {"plan", plan_s},
                              {"bin", bin_s},
                              {"bricks_wall", bricks_s},
                              {"gather_cpu", ps.gather_s},

@@ -44,6 +44,9 @@ struct ReconstructOptions {
   bool quiet = false;              ///< no progress line
   std::optional<std::string> units, up_axis;
   std::optional<double> fps;
+  uint64_t memory_limit = 0;        ///< bytes; 0 = default_memory_limit() (memory_budget.h)
+  std::filesystem::path work_dir;  ///< spill directory ("" = next to outdir)
+  bool keep_work = false;          ///< keep spill files after the run
   size_t block_particles = size_t(1) << 16;  ///< reader block size (64K fits in cache)
 };
 

@@ -497,7 +497,7 @@ TEST_CASE("bad VTK, VTK XML and CSV files throw one-line errors naming the file"
     std::string bin = vtk_legacy(r, o);
     o.binary = false;
     std::string asc = vtk_legacy(r, o);
-    bad("trunc_bin.vtk", bin.substr(0, bin.size() / 3), "POINTS needs 12000 bytes");
+    bad("trunc_bin.vtk", bin.substr(0, 5000), "POINTS needs 12000 bytes");
     bad("trunc_bin2.vtk", bin.substr(0, bin.size() - 100), "truncated file?");
     bad("trunc_asc.vtk", asc.substr(0, asc.size() / 2), "truncated");
     bad("trunc_header.vtk", bin.substr(0, 40), "");
@@ -525,21 +525,24 @@ TEST_CASE("bad VTK, VTK XML and CSV files throw one-line errors naming the file"
     bad("trunc_b64.vtu", b64s.substr(0, b64s.size() / 2), "XML error");
     o.enc = Enc::appended_raw;
     std::string raw = vtk_xml(r, o);
-    bad("trunc_raw.vtu", raw.substr(0, raw.size() - 3000), "truncated data");
+    bad("trunc_raw.vtu", raw.substr(0, raw.size() - 25000), "truncated data");
     o.zlib = true;
     std::string rawz = vtk_xml(r, o);
-    bad("trunc_rawz.vtu", rawz.substr(0, rawz.size() - 3000), "truncated");
+    bad("trunc_rawz.vtu", rawz.substr(0, rawz.size() - 6000), "truncated");
     {
-      std::string s = rawz;  // flip bytes inside the last compressed block of the appended data
-      size_t end = s.rfind("\n  </AppendedData>");
-      for (size_t k = 40; k < 60; ++k) s[end - k] = char(s[end - k] ^ 0x5a);
+      std::string s = rawz;  // flip bytes inside the first compressed block of the 'id' array
+      size_t at = s.find("Name=\"id\"");
+      at = s.find("offset=\"", at) + 8;
+      size_t off = std::stoul(s.substr(at));
+      size_t pos = s.find('_', s.find("<AppendedData")) + 1 + off + 4 * (3 + 4) + 5;  // 4 blocks of 1000 bytes
+      for (size_t k = 0; k < 20; ++k) s[pos + k] = char(s[pos + k] ^ 0x5a);
       bad("corrupt_zlib.vtu", s, "zlib error");
     }
     o.zlib = false;
     o.enc = Enc::binary;
     {
       std::string s = b64s;
-      size_t at = s.find("format=\"binary\">");
+      size_t at = s.find("format=\"binary\">", s.find("Name=\"id\""));
       at = s.find('\n', at) + 10;
       s[at] = '*';
       bad("bad_b64.vtu", s, "invalid base64 character '*'");
@@ -682,7 +685,7 @@ TEST_CASE("real dam-break frame_036.vtk matches frames.txt", "[readers2][data]")
   auto reader = open_particle_file(path);
   CHECK(reader->info().format == "vtk");
   CHECK(reader->info().declared_count == n);
-  CHECK(reader->info().attributes == kAll);
+  REQUIRE(reader->info().attributes == kAll);
   double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
   double v2max = 0, dmin = 1e300, dmax = -1e300;
   int64_t total = 0, min_id = INT64_MAX, max_id = INT64_MIN;

@@ -1,0 +1,92 @@
+// spill_bins.h — particles binned by home brick, in memory while they fit, spilled otherwise.
+// Binning streams blocks once; each bin's buffer is flushed (largest first, when the buffers
+// exceed their budget) as zstd frames of byte-shuffled float SoA, with an xxh64 per frame, into a
+// few segment files with an in-memory index. A brick gathers its bins through the engine's one
+// gather_brick, so the result is identical to the in-core path whatever was spilled.
+#pragma once
+#include <cstdint>
+#include <filesystem>
+#include <list>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <unordered_map>
+#include <vector>
+
+#include "engine/particle_bins.h"
+
+namespace surfstream {
+
+struct SpillSettings {
+  std::filesystem::path work_dir;          ///< segment files go here (created on first flush)
+  uint64_t buffer_budget = 256ull << 20;   ///< bytes of bin buffers before flushing
+  uint64_t cache_budget = 64ull << 20;     ///< bytes of decoded spilled bins kept for gathers
+  uint64_t segment_bytes = 256ull << 20;   ///< rotate segment files at this size
+  int zstd_level = 1;
+  bool keep_work = false;                  ///< keep the work directory on destruction
+};
+
+struct SpillStats {
+  uint64_t particles = 0, flushes = 0, frames = 0, raw_bytes = 0, spilled_bytes = 0;
+  uint64_t buffer_high_water = 0, cache_high_water = 0, decoded_frames = 0;
+  size_t bins = 0, max_bin = 0, max_gather = 0;
+};
+
+class SpillBins final : public BrickSource {
+ public:
+  SpillBins(const BrickPlan& plan, const SpillSettings& settings, bool with_ids);
+  ~SpillBins() override;
+
+  /// Routes a block of lattice-relative particles to their home bins (single-threaded).
+  void add(const float* x, const float* y, const float* z, const int64_t* id, size_t n);
+  /// Ends binning: flushes buffers until the resident ones fit `resident_budget`, and builds
+  /// the brick list. Returns the bytes still resident.
+  uint64_t finish(uint64_t resident_budget);
+
+  const std::vector<Index3>& bricks() const override { return bricks_; }
+  void gather(size_t i, LatticeParticles& out) const override;  // thread-safe
+  /// Upper bound of particles one gather can return (sum of the bins within reach).
+  size_t max_gather() const { return stats_.max_gather; }
+  SpillStats stats() const;
+  uint64_t resident_bytes() const { return resident_; }
+  /// Removes the work directory (unless keep_work).
+  void cleanup();
+
+ private:
+  struct Extent {
+    uint32_t segment;
+    uint64_t offset, size;
+    uint32_t count;
+  };
+  struct Bin {
+    LatticeParticles buffer;   // not yet spilled (after finish: the resident part)
+    std::vector<Extent> extents;
+    size_t total = 0;
+  };
+  struct Decoded;
+  void flush(uint64_t key, Bin& bin);
+  std::shared_ptr<const LatticeParticles> load_extents(uint64_t key, const Bin& bin) const;
+  size_t bytes_per_particle() const { return with_ids_ ? 20 : 12; }
+
+  BrickPlan plan_;
+  SpillSettings settings_;
+  bool with_ids_;
+  std::unordered_map<uint64_t, Bin> bins_;
+  uint64_t buffered_ = 0, resident_ = 0;
+  std::vector<Index3> bricks_;
+  std::vector<int> segment_fds_;
+  uint64_t segment_size_ = 0;
+  bool work_created_ = false;
+  void* cctx_ = nullptr;
+  SpillStats stats_;
+  std::vector<uint8_t> scratch_, packed_;
+
+  // Decoded-bin cache for gathers (LRU, bounded by cache_budget).
+  mutable std::mutex cache_mutex_;
+  mutable std::list<uint64_t> lru_;
+  mutable std::unordered_map<uint64_t, std::pair<std::shared_ptr<const LatticeParticles>,
+                                                 std::list<uint64_t>::iterator>> cache_;
+  mutable uint64_t cache_bytes_ = 0, cache_high_ = 0, decoded_ = 0;
+};
+
+}  // namespace surfstream

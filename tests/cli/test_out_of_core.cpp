@@ -1,0 +1,65 @@
+// Out of core through the CLI: a tight memory limit forces spills and must give chunk files
+// byte-identical to the in-core run; peak RSS stays under the limit; bricks in flight stay
+// within what the budget allows; a too-small limit names the smallest workable one.
+#include <catch2/catch.hpp>
+
+#include <nlohmann/json.hpp>
+
+#include "cli_helpers.h"
+#include "io/chunk_cache.h"
+
+using namespace surfstream;
+using namespace surfstream::testing;
+namespace fs = std::filesystem;
+
+namespace {
+std::vector<std::string> chunk_hashes(const fs::path& dir) {
+  ChunkCacheReader r(dir);
+  std::vector<std::string> h;
+  for (const FrameRecord& f : r.manifest().frames)
+    for (const ChunkRecord& c : f.chunks) h.push_back(c.file + ":" + hex16(c.xxh64));
+  return h;
+}
+}  // namespace
+
+TEST_CASE("cli: out-of-core output equals in-core output under a 128M limit",
+          "[cli][outofcore]") {
+  fs::path d = fresh_dir("ooc");
+  const std::string scene = "scene:ball:1500000:jitter=0.4 -r 0.01 --quiet ";
+  RunResult a = run_cli("reconstruct " + scene + "-o " + (d / "in").string() + " --stats-json " +
+                        (d / "in.json").string());
+  INFO(a.err);
+  REQUIRE(a.code == 0);
+  RunResult b = run_cli("reconstruct " + scene + "-o " + (d / "ooc").string() +
+                        " --memory-limit 128M --stats-json " + (d / "ooc.json").string());
+  INFO(b.err);
+  REQUIRE(b.code == 0);
+  auto hi = chunk_hashes(d / "in");
+  REQUIRE(hi.size() > 100);
+  CHECK(hi == chunk_hashes(d / "ooc"));
+
+  auto in = nlohmann::json::parse(slurp(d / "in.json"));
+  auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  const auto& f = ooc["frames"][0];
+  CHECK(in["frames"][0]["spill"]["flushes"] == 0);
+  CHECK(f["spill"]["flushes"].get<int>() > 10);
+  CHECK(f["max_bricks_in_flight"].get<size_t>() <=
+        f["memory"]["bricks_in_flight_allowed"].get<size_t>());
+  CHECK(f["memory"]["budget_high_water_bytes"].get<uint64_t>() <= (128ull << 20));
+  CHECK(ooc["peak_rss_bytes"].get<uint64_t>() < (128ull << 20));
+  CHECK_FALSE(fs::exists(d / "ooc.surfstream-work"));  // removed on success
+  fs::remove_all(d);
+}
+
+TEST_CASE("cli: a memory limit too small for one brick names the smallest workable limit",
+          "[cli][outofcore]") {
+  fs::path d = fresh_dir("ooc_small");
+  RunResult r = run_cli("reconstruct scene:ball:50000 -r 0.01 --quiet -o " +
+                        (d / "c").string() + " --memory-limit 60M --brick-cells 128");
+  INFO(r.err);
+  CHECK(r.code == 1);
+  CHECK(r.err.find("smallest workable limit is") != std::string::npos);
+  CHECK(count_lines(r.err) == 1);
+  CHECK_FALSE(fs::exists(d / "c" / "manifest.json"));
+  fs::remove_all(d);
+}
