@@ -1,1 +1,6 @@
-# benchmarks
+# Benchmarks (built when SURFSTREAM_BUILD_BENCH=ON; needs OpenVDB — see bench/README.md).
+# openvdb_peer.cpp is the only translation unit that includes OpenVDB headers.
+add_executable(openvdb_peer openvdb_peer.cpp)
+target_link_libraries(openvdb_peer PRIVATE OpenVDB::openvdb surfstream_io)
+# Put it next to the `surfstream` binary so bench scripts find both in one build dir.
+set_target_properties(openvdb_peer PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
