@@ -83,6 +83,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_flag("--drop-invalid", o.drop_invalid, "skip particles with NaN/Inf coordinates");
   c->add_flag("--strict", o.strict, "a missing or unreadable frame of a sequence is fatal");
   c->add_flag("--overwrite", o.overwrite, "replace an existing cache in the output directory");
+  c->add_flag("--resume", o.resume,
+              "continue an interrupted run (or extend a sequence) in an existing cache made with "
+              "the same parameters");
   c->add_option("--merged", o.merged, "also write the welded mesh (.ply/.obj; {} per frame)");
   c->add_option("--stats-json", o.stats_json, "write timings, counts and peak RSS as JSON");
   c->add_flag("--quiet,-q", o.quiet, "no progress or summary output");

@@ -78,6 +78,12 @@ void clean_cache(const fs::path& outdir) {
     const std::string fn = f.path().filename().string();
     if (f.is_regular_file() && is_atomic_temp_name(fn)) remove_file(f.path());
   }
+  const fs::path journal = outdir / "journal";
+  if (fs::is_directory(journal, ec)) {
+    for (const auto& f : fs::directory_iterator(journal, ec))
+      if (f.is_regular_file() && f.path().extension() == ".jsonl") remove_file(f.path());
+    fs::remove(journal, ec);  // only succeeds when empty
+  }
   remove_file(outdir / kManifestFileName);
 }
 
@@ -96,7 +102,8 @@ std::string chunk_file_name(int64_t frame, const Index3& b) {
 
 // ---------------------------------------------------------------------------------------------
 
-ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHeader header)
+ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHeader header,
+                                   bool resume)
     : outdir_(std::move(outdir)) {
   std::error_code ec;
   const fs::file_status st = fs::status(outdir_, ec);
@@ -114,7 +121,26 @@ ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHead
     ::unlink(probe.c_str());
   }
   if (fs::exists(outdir_ / kManifestFileName, ec)) {
-    if (!overwrite) out_err(outdir_, "already holds a surfstream cache (use --overwrite)");
+    if (resume && !overwrite) {
+      Manifest old = read_manifest(outdir_ / kManifestFileName);
+      const std::string a = parameters_hash(old.header.parameters),
+                        b = parameters_hash(header.parameters);
+      if (a != b || old.header.method != header.method ||
+          old.header.brick_cells != header.brick_cells ||
+          old.header.lattice.anchor != header.lattice.anchor ||
+          old.header.lattice.dx != header.lattice.dx)
+        throw Error(Stage::resume, outdir_.string() + ": the cache was made with other "
+                                       "parameters (hash " + a + ", this run " + b +
+                                       "); refusing to resume (use --overwrite to start over)");
+      // Leftover temp files of the interrupted run are never part of the cache.
+      for (const auto& d : fs::recursive_directory_iterator(outdir_, ec))
+        if (d.is_regular_file() && is_atomic_temp_name(d.path().filename().string()))
+          remove_file(d.path());
+      manifest_ = std::move(old);
+      return;
+    }
+    if (!overwrite)
+      out_err(outdir_, "already holds a surfstream cache (use --overwrite, or --resume)");
     clean_cache(outdir_);
   }
   manifest_.header = std::move(header);

@@ -25,7 +25,10 @@ class ChunkCacheWriter {
   ///  "<dir>: not writable: ..."; "<dir>: already holds a surfstream cache (use --overwrite)"
   /// when manifest.json exists and !overwrite. With overwrite only the cache's own files are
   /// deleted (manifest.json, frames/<n>/b_*.drc, *.tmp.* temp files, then empty frame dirs).
-  ChunkCacheWriter(std::filesystem::path outdir, bool overwrite, ManifestHeader header);
+  ///  With `resume`, an existing cache made with the same parameters (hash, method, lattice,
+  ///  brick size) is reopened with its frames kept; other parameters → Error(Stage::resume).
+  ChunkCacheWriter(std::filesystem::path outdir, bool overwrite, ManifestHeader header,
+                   bool resume = false);
 
   /// Writes one chunk atomically and returns its record (file, bytes, xxh64, counts, bbox).
   /// Thread-safe: may be called concurrently for different bricks.

@@ -1,7 +1,10 @@
 // The reconstruct job. See reconstruct.h.
 #include "io/reconstruct.h"
 
+#include <atomic>
 #include <chrono>
+#include <csignal>
+#include <map>
 #include <cmath>
 #include <sys/resource.h>
 #include <tbb/global_control.h>
@@ -19,6 +22,7 @@
 #include "formats/draco_chunk.h"
 #include "io/chunk_cache.h"
 #include "io/input.h"
+#include "io/journal.h"
 #include "io/progress.h"
 
 namespace surfstream {
@@ -26,6 +30,53 @@ namespace {
 namespace fs = std::filesystem;
 
 using Clock = std::chrono::steady_clock;
+
+// SIGINT/SIGTERM: stop feeding bricks, let in-flight ones finish and be journaled, exit non-zero.
+std::atomic<int> g_signal{0};
+extern "C" void on_signal(int sig) { g_signal.store(sig); }
+
+struct SignalGuard {
+  struct sigaction old_int{}, old_term{};
+  SignalGuard() {
+    g_signal.store(0);
+    struct sigaction sa{};
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, &old_int);
+    sigaction(SIGTERM, &sa, &old_term);
+  }
+  ~SignalGuard() {
+    sigaction(SIGINT, &old_int, nullptr);
+    sigaction(SIGTERM, &old_term, nullptr);
+  }
+};
+
+[[noreturn]] void interrupted(const std::string& where) {
+  throw Error(Stage::output, std::string("interrupted by ") +
+                                 (g_signal.load() == SIGINT ? "SIGINT" : "SIGTERM") + " " + where +
+                                 "; rerun with --resume to continue");
+}
+
+/// Deterministic crash points for the crash-safety tests: SURFSTREAM_CRASH_AFTER=chunks:N
+/// (or journal:N) kills the process with SIGKILL right after the N-th chunk (journal) write.
+struct CrashPoint {
+  std::string kind;
+  long after = -1;
+  std::atomic<long> count{0};
+  CrashPoint() {
+    if (const char* e = std::getenv("SURFSTREAM_CRASH_AFTER")) {
+      std::string s(e);
+      size_t c = s.find(':');
+      if (c != std::string::npos) {
+        kind = s.substr(0, c);
+        after = std::atol(s.c_str() + c + 1);
+      }
+    }
+  }
+  void hit(const char* k) {
+    if (after >= 0 && kind == k && ++count == after) ::raise(SIGKILL);
+  }
+};
 double seconds_since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }
@@ -82,6 +133,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   ParticleBlock b;
   LatticeParticles keep;
   for (;;) {
+    if (g_signal.load()) interrupted("while reading " + path);
     auto t0 = Clock::now();
     const size_t n = reader->read(b, o.block_particles);
     f.read_s += seconds_since(t0);
@@ -311,8 +363,24 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   std::optional<Quantization> seq_q;
   if (o.domain) seq_q = make_quantization(plan.lattice, o.domain->lo, o.domain->hi);
   ProgressLine progress(o.quiet);
+  SignalGuard signals;
+  CrashPoint crash;
+
+  // Resuming: reopen the cache now (refusing other parameters) and keep its sequence grid.
+  if (o.resume && fs::exists(o.outdir / kManifestFileName)) {
+    cache = std::make_unique<ChunkCacheWriter>(o.outdir, false, header, true);
+    if (!seq_q && !cache->manifest().frames.empty())
+      seq_q = cache->manifest().frames.front().quantization;
+  }
 
   for (auto& [index, path] : frames) {
+    if (cache) {
+      const FrameRecord* done_frame = cache->manifest().find_frame(index);
+      if (done_frame && done_frame->complete) {
+        ++sum.frames_resumed;
+        continue;
+      }
+    }
     // Stage: read + bin (validate, clip, spill).
     FrameInput in;
     try {
@@ -347,7 +415,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     if (!seq_q) seq_q = frame_quantization(in, plan);
     const Quantization q = frame_fits(in, plan, *seq_q) ? *seq_q : frame_quantization(in, plan);
     // The cache directory is created only once the first frame has been read successfully.
-    if (!cache) cache = std::make_unique<ChunkCacheWriter>(o.outdir, o.overwrite, header);
+    if (!cache)
+      cache = std::make_unique<ChunkCacheWriter>(o.outdir, o.overwrite, header, o.resume);
+    // Resuming a frame: bricks with an intact journal line are not redone.
+    FrameJournal journal(o.outdir, index);
+    const std::map<uint64_t, JournalEntry> done_before =
+        o.resume ? journal.load_valid() : std::map<uint64_t, JournalEntry>{};
 
     FrameRecord rec;
     rec.index = index;
@@ -357,6 +430,17 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     rec.dropped_invalid = in.dropped_invalid;
     rec.quantization = q;
     const double bin_s = in.bin_s;
+    std::vector<bool> skip(bins.bricks().size(), false);
+    size_t resumed_bricks = 0;
+    for (size_t i = 0; i < bins.bricks().size(); ++i) {
+      auto it = done_before.find(pack_index3(bins.bricks()[i]));
+      if (it == done_before.end()) continue;
+      skip[i] = true;
+      ++resumed_bricks;
+      if (it->second.chunk) rec.chunks.push_back(*it->second.chunk);
+      else rec.empty_bricks.push_back(it->second.brick);
+      journal.append(it->second);  // the new journal stays complete for another resume
+    }
 
     // Stage: bricks → chunks.
     auto t_bricks = Clock::now();
@@ -382,24 +466,37 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         }
       written[b.index] = cache->write_chunk(index, b.brick, b.payload, b.mesh.vertex_count(),
                                             b.mesh.triangle_count(), box);
+      crash.hit("chunks");
     };
+    hooks.skip = [&](size_t i) { return bool(skip[i]); };
+    hooks.cancelled = [&] { return g_signal.load() != 0; };
     hooks.emit = [&](BrickResult& b) {
       ++done;
       if (b.mesh.empty()) {
         rec.empty_bricks.push_back(b.brick);
+        journal.append({b.brick, std::nullopt});
       } else {
+        journal.append({b.brick, *written[b.index]});
         rec.chunks.push_back(std::move(*written[b.index]));
         frame_bytes += b.payload.size();
       }
+      crash.hit("journal");
       progress.update(label, done, total, uint64_t(double(rec.particles) * done / total));
     };
     PipelineStats ps = run_bricks(plan, stages, bins, in_flight, hooks);
     const double bricks_s = seconds_since(t_bricks);
+    if (ps.cancelled || g_signal.load())
+      interrupted("in frame " + std::to_string(index) + " after " +
+                  std::to_string(ps.bricks + resumed_bricks) + " of " + std::to_string(total) +
+                  " bricks");
 
     // Stage: complete the frame (manifest rewritten atomically).
     auto t_done = Clock::now();
     const size_t nchunks = rec.chunks.size();
+    frame_bytes = 0;
+    for (const ChunkRecord& c : rec.chunks) frame_bytes += c.bytes;
     cache->complete_frame(std::move(rec));
+    journal.remove();
     progress.clear();
     if (!o.merged.empty()) {
       std::string out = is_frame_pattern(o.merged) ? expand_frame_pattern(o.merged, index)
@@ -441,6 +538,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                            {"dropped_outside_clip", in.dropped_clip},
                            {"dropped_invalid", in.dropped_invalid},
                            {"bricks", ps.bricks},
+                           {"bricks_resumed", resumed_bricks},
                            {"bricks_with_triangles", ps.bricks_with_triangles},
                            {"chunks", nchunks},
                            {"triangles", ps.triangles},
@@ -461,7 +559,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"write", ps.emit_s},
                              {"complete", seconds_since(t_done)}}}});
   }
-  if (sum.frames_done == 0)
+  if (sum.frames_done == 0 && sum.frames_resumed == 0)
     throw Error(Stage::input, "no frame could be read from '" + o.input + "'");
 
   const double total_s = seconds_since(t_start);
@@ -473,6 +571,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                {"cell_size", plan.lattice.dx},
                {"frames_done", sum.frames_done},
                {"frames_skipped", sum.frames_skipped},
+               {"frames_resumed", sum.frames_resumed},
                {"particles", sum.particles},
                {"triangles", sum.triangles},
                {"vertices", sum.vertices},

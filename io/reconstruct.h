@@ -39,6 +39,7 @@ struct ReconstructOptions {
   std::optional<Box3> domain;      ///< quantization box for the whole sequence
   bool drop_invalid = false;       ///< skip NaN/Inf particles instead of failing
   bool overwrite = false;          ///< replace an existing cache in outdir
+  bool resume = false;             ///< continue an interrupted run / extend a sequence
   std::string merged;              ///< also write the welded mesh (.ply/.obj; may hold {})
   std::string stats_json;          ///< write machine-readable stats here
   bool quiet = false;              ///< no progress line
@@ -54,7 +55,7 @@ struct ReconstructOptions {
 inline constexpr int kDefaultBrickCells = 32;
 
 struct ReconstructSummary {
-  size_t frames_done = 0, frames_skipped = 0;
+  size_t frames_done = 0, frames_skipped = 0, frames_resumed = 0;
   uint64_t particles = 0, triangles = 0, vertices = 0, chunks = 0, bytes = 0;
   nlohmann::json stats;  ///< what --stats-json writes
 };

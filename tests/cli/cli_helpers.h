@@ -36,18 +36,38 @@ inline std::filesystem::path fresh_dir(const std::string& name) {
   return d;
 }
 
-/// Runs `surfstream ARGS` (the built CLI) and captures exit code, stdout and stderr.
-inline RunResult run_cli(const std::string& args) {
+/// Runs `ENV surfstream ARGS` (the built CLI) and captures exit code, stdout and stderr.
+/// A process killed by signal S reports code 128 + S.
+inline RunResult run_cli_env(const std::string& env, const std::string& args) {
   static std::filesystem::path dir = fresh_dir("cli_io");
   static int n = 0;
   auto o = dir / ("out" + std::to_string(n) + ".txt");
   auto e = dir / ("err" + std::to_string(n++) + ".txt");
-  std::string cmd = std::string(SURFSTREAM_CLI_PATH) + " " + args + " >" + o.string() + " 2>" +
-                    e.string() + " </dev/null";
+  std::string cmd = "sh -c '" + env + " exec " + std::string(SURFSTREAM_CLI_PATH) + " " + args +
+                    " >" + o.string() + " 2>" + e.string() + " </dev/null'";
   int status = std::system(cmd.c_str());
   RunResult r;
   r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  if (r.code > 128 + 64) r.code = 128 + 9;  // sh reports a killed child as 128 + signal
   r.out = slurp(o);
+  r.err = slurp(e);
+  return r;
+}
+
+inline RunResult run_cli(const std::string& args) { return run_cli_env("", args); }
+
+/// Runs the CLI in the background, sends `signal` after `delay_s` seconds (the run may have
+/// finished by then), and waits for it.
+inline RunResult run_cli_killed(const std::string& args, const char* signal, double delay_s) {
+  static std::filesystem::path dir = fresh_dir("cli_kill");
+  static int n = 0;
+  auto e = dir / ("err" + std::to_string(n++) + ".txt");
+  std::string cmd = "sh -c '" + std::string(SURFSTREAM_CLI_PATH) + " " + args + " >/dev/null 2>" +
+                    e.string() + " </dev/null & pid=$!; sleep " + std::to_string(delay_s) +
+                    "; kill -" + signal + " $pid 2>/dev/null; wait $pid; exit $?'";
+  int status = std::system(cmd.c_str());
+  RunResult r;
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   r.err = slurp(e);
   return r;
 }
