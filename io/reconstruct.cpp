@@ -9,6 +9,7 @@
 #include <sys/resource.h>
 #include <tbb/global_control.h>
 #include <tbb/info.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #include "engine/error.h"
@@ -87,6 +88,7 @@ class SceneReader final : public ParticleReader {
   explicit SceneReader(const SceneSpec& s) : gen_(s) {
     info_.format = "scene";
     info_.attributes.id = s.ids;
+    info_.declared_count = int64_t(s.count);  // approximate: the shape is scaled to it
   }
   const ParticleFileInfo& info() const override { return info_; }
   size_t read(ParticleBlock& b, size_t max) override { return gen_.next(b, max); }
@@ -113,6 +115,34 @@ struct FrameInput {
   double read_s = 0, bin_s = 0;
 };
 
+/// Refuses up front when the disk clearly cannot hold the output: a low estimate of the
+/// cache (4 bytes per particle; real scenes take 10–40) and, when the frame will spill, of
+/// the spill files (6 bytes per particle, zstd of 20 raw). ENOSPC later still fails cleanly.
+void check_free_space(int64_t particles, const ReconstructOptions& o, const SpillSettings& spill) {
+  if (particles <= 0) return;
+  auto free_at = [](fs::path p) -> uint64_t {
+    std::error_code ec;
+    while (!p.empty() && !fs::exists(p, ec)) p = p.parent_path();
+    if (p.empty()) p = ".";
+    struct statvfs sv {};
+    if (statvfs(p.c_str(), &sv) != 0) return UINT64_MAX;
+    return uint64_t(sv.f_bavail) * sv.f_frsize;
+  };
+  const uint64_t n = uint64_t(particles);
+  const uint64_t cache_need = n * 4;
+  const uint64_t spill_need = n * 20 > spill.buffer_budget ? n * 6 : 0;
+  const uint64_t out_free = free_at(fs::absolute(o.outdir));
+  const uint64_t work_free = free_at(fs::absolute(spill.work_dir));
+  if (out_free < cache_need + (out_free == work_free ? spill_need : 0))
+    throw Error(Stage::output, o.outdir.string() + ": not enough free disk space (about " +
+                                   format_size(cache_need + spill_need) + " needed, " +
+                                   format_size(out_free) + " free)");
+  if (work_free < spill_need)
+    throw Error(Stage::output, spill.work_dir.string() + ": not enough free disk space for spill "
+                                   "files (about " + format_size(spill_need) + " needed, " +
+                                   format_size(work_free) + " free; use --work-dir)");
+}
+
 /// Stage "read + bin": one streaming pass over the input, routing each valid particle to its
 /// home bin (spilled when the buffers exceed their budget) and recording the bounding box.
 FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
@@ -122,6 +152,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   const Lattice& lat = plan.lattice;
   auto reader = open_input(path, o);
   const bool with_id = reader->info().attributes.id;
+  check_free_space(reader->info().declared_count, o, spill);
   f.bins = std::make_unique<SpillBins>(plan, spill, with_id);
   for (int a = 0; a < 3; ++a) {
     f.lo[a] = INFINITY;

@@ -63,3 +63,30 @@ TEST_CASE("cli: a memory limit too small for one brick names the smallest workab
   CHECK_FALSE(fs::exists(d / "c" / "manifest.json"));
   fs::remove_all(d);
 }
+
+TEST_CASE("cli: a full disk gives a clear error and no complete frame", "[cli][outofcore][disk]") {
+  fs::path mnt = fresh_dir("tinydisk");
+  if (std::system(("mount -t tmpfs -o size=1M tmpfs " + mnt.string() + " 2>/dev/null").c_str()) !=
+      0) {
+    WARN("SKIP: cannot mount a small tmpfs here (needs root)");
+    return;
+  }
+  // Refused up front (estimate), and a real ENOSPC in the middle of writing chunks.
+  for (std::string scene : {"scene:ball:2000000", "scene:dambreak:200000"}) {
+    fs::path out = mnt / "cache";
+    RunResult r = run_cli("reconstruct " + scene + " -r 0.01 --quiet -o " + out.string() +
+                          " --work-dir " + mnt.string());
+    INFO(scene << ": " << r.err);
+    CHECK(r.code == 1);
+    CHECK(count_lines(r.err) == 1);
+    CHECK((r.err.find("No space left") != std::string::npos ||
+           r.err.find("not enough free disk space") != std::string::npos));
+    if (fs::exists(out / "manifest.json")) {
+      ChunkCacheReader c(out);
+      for (const FrameRecord& f : c.manifest().frames) CHECK_FALSE(f.complete);
+    }
+    fs::remove_all(out);
+  }
+  std::system(("umount " + mnt.string()).c_str());
+  fs::remove_all(mnt);
+}

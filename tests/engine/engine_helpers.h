@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <array>
 #include <map>
+#include <stdexcept>
 #include <tbb/global_control.h>
 #include <vector>
 
@@ -20,12 +21,14 @@ struct World {
 
 struct KeyedMesh {
   std::map<uint64_t, std::array<float, 3>> vertex;   // edge key -> position
+  std::map<uint64_t, std::array<float, 3>> normal;   // edge key -> normal (when requested)
   std::vector<std::array<uint64_t, 3>> triangles;    // canonical rotation, sorted
   std::vector<float> positions;                      // flat, in key order
+  std::vector<float> normals;                        // flat, in key order (or empty)
   std::vector<uint32_t> indices;
   size_t bricks_with_triangles = 0;
   bool operator==(const KeyedMesh& o) const {
-    return vertex == o.vertex && triangles == o.triangles;
+    return vertex == o.vertex && triangles == o.triangles && normal == o.normal;
   }
 };
 
@@ -42,7 +45,9 @@ inline LatticeParticles to_lattice(const World& w, const Lattice& lat) {
 
 inline KeyedMesh reconstruct_keyed(const World& w, double r, double dx, double R, int brick,
                                    std::array<double, 3> anchor = {0, 0, 0}, int threads = 2,
-                                   bool with_ids = false) {
+                                   bool with_ids = false,
+                                   std::vector<const NodeStage*> node_stages = {},
+                                   NormalMode normals = NormalMode::none) {
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
   BrickPlan plan;
   plan.lattice.anchor = anchor;
@@ -52,6 +57,8 @@ inline KeyedMesh reconstruct_keyed(const World& w, double r, double dx, double R
   ZhuBridsonField field({r, R, 0.0});
   BrickStages stages;
   stages.field = &field;
+  stages.node_stages = std::move(node_stages);
+  stages.normals = normals;
   plan.halo = derive_halo(stages);
   LatticeParticles lp = to_lattice(w, plan.lattice);
   if (!with_ids) lp.id.clear();
@@ -64,6 +71,11 @@ inline KeyedMesh reconstruct_keyed(const World& w, double r, double dx, double R
       std::array<float, 3> pos{m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
       auto [it, fresh] = out.vertex.emplace(m.keys[v], pos);
       if (!fresh && it->second != pos) throw std::runtime_error("seam vertex differs");
+      if (!m.normals.empty()) {
+        std::array<float, 3> nrm{m.normals[3 * v], m.normals[3 * v + 1], m.normals[3 * v + 2]};
+        auto [nt, nfresh] = out.normal.emplace(m.keys[v], nrm);
+        if (!nfresh && nt->second != nrm) throw std::runtime_error("seam normal differs");
+      }
     }
     for (size_t t = 0; t < m.triangle_count(); ++t) {
       std::array<uint64_t, 3> k{m.keys[m.triangles[3 * t]], m.keys[m.triangles[3 * t + 1]],
@@ -79,6 +91,8 @@ inline KeyedMesh reconstruct_keyed(const World& w, double r, double dx, double R
   for (auto& [k, p] : out.vertex) {
     index[k] = uint32_t(out.positions.size() / 3);
     out.positions.insert(out.positions.end(), p.begin(), p.end());
+    if (auto nt = out.normal.find(k); nt != out.normal.end())
+      out.normals.insert(out.normals.end(), nt->second.begin(), nt->second.end());
   }
   for (auto& t : out.triangles)
     for (uint64_t k : t) out.indices.push_back(index.at(k));

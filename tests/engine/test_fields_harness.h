@@ -1,0 +1,96 @@
+// Field-method variant of engine_helpers.h's reconstruct_keyed: runs any FieldMethod through
+// the brick pipeline in core and stitches the owned meshes by global edge key (brick ≥ 4096:
+// one brick covers the scene). Kept beside engine_helpers.h (not inside it) so concurrent edits
+// of that header do not collide; it reuses its World / KeyedMesh / to_lattice.
+#pragma once
+#include <cmath>
+#include <random>
+#include <string>
+
+#include "engine/fields/field_factory.h"
+#include "engine_helpers.h"
+
+namespace surfstream::testing {
+
+inline KeyedMesh reconstruct_field(const World& w, const FieldMethod& field, double dx, int brick,
+                                   std::array<double, 3> anchor = {0, 0, 0}, int threads = 2,
+                                   bool with_ids = false) {
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+  BrickPlan plan;
+  plan.lattice.anchor = anchor;
+  plan.lattice.dx = dx;
+  plan.brick_cells = brick;
+  if (brick >= 4096) plan.brick_origin = {-brick / 2, -brick / 2, -brick / 2};
+  BrickStages stages;
+  stages.field = &field;
+  plan.halo = derive_halo(stages);
+  LatticeParticles lp = to_lattice(w, plan.lattice);
+  if (!with_ids) lp.id.clear();
+  InCoreBins bins(plan, std::move(lp));
+  KeyedMesh out;
+  PipelineHooks hooks;
+  hooks.emit = [&](BrickResult& b) {
+    const BrickMesh& m = b.mesh;
+    for (size_t v = 0; v < m.vertex_count(); ++v) {
+      std::array<float, 3> pos{m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
+      auto [it, fresh] = out.vertex.emplace(m.keys[v], pos);
+      if (!fresh && it->second != pos) throw std::runtime_error("seam vertex differs");
+    }
+    for (size_t t = 0; t < m.triangle_count(); ++t) {
+      std::array<uint64_t, 3> k{m.keys[m.triangles[3 * t]], m.keys[m.triangles[3 * t + 1]],
+                                m.keys[m.triangles[3 * t + 2]]};
+      std::rotate(k.begin(), std::min_element(k.begin(), k.end()), k.end());
+      out.triangles.push_back(k);
+    }
+    if (!m.empty()) out.bricks_with_triangles++;
+  };
+  run_bricks(plan, stages, bins, 4, hooks);
+  std::sort(out.triangles.begin(), out.triangles.end());
+  std::map<uint64_t, uint32_t> index;
+  for (auto& [k, p] : out.vertex) {
+    index[k] = uint32_t(out.positions.size() / 3);
+    out.positions.insert(out.positions.end(), p.begin(), p.end());
+  }
+  for (auto& t : out.triangles)
+    for (uint64_t k : t) out.indices.push_back(index.at(k));
+  return out;
+}
+
+/// Field values on an explicit node box from one evaluate() call (no pipeline, no clipping).
+inline std::vector<float> evaluate_box(const FieldMethod& field, const World& w, double dx,
+                                       const NodeBox& box) {
+  Lattice lat;
+  lat.dx = dx;
+  LatticeParticles lp = to_lattice(w, lat);
+  lp.id.clear();
+  sort_global_order(lat, lp);
+  std::vector<float> phi(size_t(box.count()));
+  FieldWorkspace ws;
+  field.evaluate(lat, box, lp, phi, ws);
+  return phi;
+}
+
+inline FieldOptions field_options(const std::string& method, double r, double K = 4.0) {
+  FieldOptions o;
+  o.method = method;
+  o.particle_radius = r;
+  o.kernel_radius = K;
+  return o;
+}
+
+/// A jittered lattice ball plus droplets and particles exactly on brick faces of every tested
+/// brick size: the standard bricked == monolithic scene of the field tests.
+inline World bricks_scene(double r, double dx, double ball, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  World w = from_scene_lattice(2 * r, ball, {0.11 * ball, 0.02 * ball, -0.05 * ball});
+  for (auto& p : w.p)
+    for (double& c : p) c += 0.2 * r * u(rng);
+  for (int i = 0; i < 12; ++i)
+    w.p.push_back({ball * 1.5 + 0.4 * r * i, 0.6 * ball * u(rng), 0.6 * ball * u(rng)});
+  for (int b : {8, 16, 17})
+    for (int s = -2; s <= 2; ++s) w.p.push_back({b * s * dx, 0.5 * ball, b * dx});
+  return w;
+}
+
+}  // namespace surfstream::testing
