@@ -12,6 +12,7 @@
 #include "io/chunk_cache.h"
 #include "io/memory_budget.h"
 #include "io/reconstruct.h"
+#include "io/verify.h"
 
 using namespace surfstream;
 
@@ -169,6 +170,11 @@ int main(int argc, char** argv) {
   exp->add_option("--frame", export_frame, "frame index (default: the first)");
   exp->add_option("-o,--output", export_out, "output mesh file (.ply or .obj)")->required();
 
+  std::string verify_dir;
+  auto* ver = app.add_subcommand(
+      "verify", "check every chunk (checksum, decode, counts, bounds) and every seam");
+  ver->add_option("OUTDIR", verify_dir, "cache directory")->required();
+
   std::string info_dir;
   auto* inf = app.add_subcommand("info", "describe a cache");
   inf->add_option("OUTDIR", info_dir, "cache directory")->required();
@@ -202,6 +208,16 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (inf->parsed()) return info(info_dir);
+    if (ver->parsed()) {
+      VerifyReport rep = verify_cache(verify_dir);
+      for (const VerifyFault& f : rep.faults)
+        std::printf("FAULT %s: %s\n", f.file.c_str(), f.what.c_str());
+      std::printf("surfstream verify: %zu frame(s), %zu chunks, %zu seams (%zu shared vertices): "
+                  "%s\n",
+                  rep.frames, rep.chunks, rep.seams_checked, rep.shared_vertices,
+                  rep.ok() ? "OK" : (std::to_string(rep.faults.size()) + " fault(s)").c_str());
+      return rep.ok() ? 0 : 1;
+    }
   } catch (const Error& e) {
     std::fprintf(stderr, "surfstream: %s: %s\n", stage_name(e.stage()), e.what());
     return 1;

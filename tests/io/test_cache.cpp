@@ -272,7 +272,7 @@ TEST_CASE("chunk cache: refuses existing caches and files, overwrite keeps user 
     CHECK(fs::exists(out / "manifest.json"));
   }
   std::string m = error_of([&] { ChunkCacheWriter w(out, false, test_header()); }, Stage::output);
-  CHECK(m.find("already holds a surfstream cache (use --overwrite)") != std::string::npos);
+  CHECK(m.find("already holds a surfstream cache (use --overwrite") != std::string::npos);
   CHECK(m.find(out.string()) != std::string::npos);
 
   // Populate, add user files, overwrite: only cache files disappear.

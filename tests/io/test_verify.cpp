@@ -244,9 +244,15 @@ TEST_CASE("verify: timing on the real dam-break frame", "[.][verify-data]") {
   auto t2 = std::chrono::steady_clock::now();
   INFO(dump(rep));
   CHECK(rep.ok());
+  VerifyReport one = verify_cache(d / "c", 1);
+  auto t3 = std::chrono::steady_clock::now();
+  CHECK(one.ok());
+  CHECK(one.shared_vertices == rep.shared_vertices);
   const double rs = std::chrono::duration<double>(t1 - t0).count();
   const double vs = std::chrono::duration<double>(t2 - t1).count();
-  WARN("reconstruct " << rs << " s; verify " << vs << " s: " << rep.chunks << " chunks, "
+  const double v1 = std::chrono::duration<double>(t3 - t2).count();
+  WARN("reconstruct " << rs << " s; verify " << vs << " s (1 thread: " << v1 << " s): "
+                      << rep.chunks << " chunks, "
                       << rep.seams_checked << " seams, " << rep.shared_vertices
                       << " shared vertices");
   fs::remove_all(d);
