@@ -76,6 +76,14 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--iso", o.iso, "iso value (default per method; zb05: 0)");
   c->add_option("--brick-cells", o.brick_cells, "cells per brick edge (default 32)");
   c->add_option("--threads", o.threads, "worker threads (0 = all cores)");
+  c->add_option("--grid-smoothing", o.grid_smoothing, "passes of node-grid smoothing (0)");
+  c->add_option("--grid-smoothing-mode", o.grid_smoothing_mode,
+                "box, gaussian or min (keep the smoothed value only where lower)");
+  c->add_option("--pde-smoothing", o.pde_smoothing,
+                "Foster–Fedkiw reinitialisation/smoothing iterations (0)");
+  c->add_option("--pde-sign", o.pde_sign, "PDE smoothed sign: classic or peng");
+  c->add_option("--normals", o.normals,
+                "per-vertex normals: none, field (analytic gradient) or area (grid gradient)");
   c->add_option("--frames", frames, "frame range A:B[:step] for a pattern INPUT");
   c->add_option("--input-format", o.input_format, "force the input format (ply, xyz, xyz64, bgeo, vtk, vtu, vtp, csv, vdb)");
   c->add_option("--clip-box", clip, "drop particles outside x0,y0,z0,x1,y1,z1");

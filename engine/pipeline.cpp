@@ -8,6 +8,8 @@
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_pipeline.h>
 
+#include "engine/error.h"
+
 namespace surfstream {
 namespace {
 
@@ -71,6 +73,14 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
   MeshingSettings m = stages.meshing;
   m.iso = field.iso();
   march_cubes(plan.lattice, box, s.phi, c0, n, m, out);
+  if (stages.normals == NormalMode::grid && out.vertex_count() > 0) {
+    grid_gradient_normals(plan.lattice, box, s.phi, field.iso(), field.outside_value(), out);
+  } else if (stages.normals == NormalMode::field && out.vertex_count() > 0) {
+    out.normals.assign(out.positions.size(), 0.0f);
+    if (!field.vertex_normals(plan.lattice, gathered, out.positions, out.normals))
+      throw Error(Stage::mesh, "method " + field.name() + " has no analytic (field) normals");
+    fix_degenerate_normals(box, s.phi, field.iso(), out);
+  }
   if (field_s) *field_s += std::chrono::duration<double>(t1 - t0).count();
   if (mesh_s) *mesh_s += since(t1);
 }
@@ -80,6 +90,7 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
 HaloSpec derive_halo(const BrickStages& stages) {
   HaloSpec h = stages.field->halo();
   for (const NodeStage* st : stages.node_stages) h.node_halo += st->halo();
+  if (stages.normals == NormalMode::grid) h.node_halo += 1;
   return h;
 }
 

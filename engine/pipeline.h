@@ -10,6 +10,7 @@
 
 #include "engine/fields/field.h"
 #include "engine/mesh/marching_cubes.h"
+#include "engine/mesh/vertex_normals.h"
 #include "engine/particle_bins.h"
 #include "engine/smoothing/node_stage.h"
 
@@ -41,9 +42,14 @@ struct BrickStages {
   const FieldMethod* field = nullptr;
   std::vector<const NodeStage*> node_stages;
   MeshingSettings meshing;
+  /// Per-vertex normals filled into BrickMesh::normals after marching cubes (vertex_normals.h):
+  /// field = FieldMethod::vertex_normals (throws Error(Stage::mesh) if the method has none),
+  /// grid = the node-grid gradient (needs one more node of halo; derive_halo adds it).
+  NormalMode normals = NormalMode::none;
 };
 
-/// The halo a set of stages needs: the field's particle reach and the sum of node stencils.
+/// The halo a set of stages needs: the field's particle reach, the sum of node stencils, and
+/// one node for NormalMode::grid (central differences at the owned edges' endpoints).
 HaloSpec derive_halo(const BrickStages& stages);
 
 /// Per-stage wall time summed over threads (seconds) and counts.

@@ -14,6 +14,8 @@
 
 #include "engine/error.h"
 #include "engine/fields/field_factory.h"
+#include "engine/smoothing/grid_smoothing.h"
+#include "engine/smoothing/pde_reinit.h"
 #include "engine/particle_bins.h"
 #include "io/memory_budget.h"
 #include "io/spill_bins.h"
@@ -297,6 +299,20 @@ void validate(const ReconstructOptions& o) {
         if (!((*b)->lo[a] < (*b)->hi[a]))
           throw Error(Stage::settings, "a box needs min < max on every axis");
   if (o.block_particles == 0) throw Error(Stage::settings, "block size must be positive");
+  if (o.grid_smoothing < 0 || o.grid_smoothing > 64)
+    throw Error(Stage::settings, "--grid-smoothing must be between 0 and 64 passes");
+  if (o.pde_smoothing < 0 || o.pde_smoothing > 256)
+    throw Error(Stage::settings, "--pde-smoothing must be between 0 and 256 iterations");
+  auto one_of = [](const std::string& v, std::initializer_list<const char*> ok, const char* what) {
+    for (const char* k : ok)
+      if (v == k) return;
+    std::string list;
+    for (const char* k : ok) list += (list.empty() ? "" : ", ") + std::string(k);
+    throw Error(Stage::settings, std::string(what) + " '" + v + "' is not one of: " + list);
+  };
+  one_of(o.grid_smoothing_mode, {"box", "gaussian", "min"}, "--grid-smoothing-mode");
+  one_of(o.pde_sign, {"classic", "peng"}, "--pde-sign");
+  one_of(o.normals, {"none", "field", "area"}, "--normals");
 }
 
 nlohmann::json quant_json(const Quantization& q) {
@@ -324,7 +340,12 @@ nlohmann::json output_parameters(const ReconstructOptions& o) {
                       {"anchor", o.anchor},
                       {"drop_invalid", o.drop_invalid},
                       {"min_edge_fraction", MeshingSettings{}.min_edge_fraction},
-                      {"draco_speed", kDefaultDracoSpeed}};
+                      {"draco_speed", kDefaultDracoSpeed},
+                      {"grid_smoothing", o.grid_smoothing},
+                      {"grid_smoothing_mode", o.grid_smoothing_mode},
+                      {"pde_smoothing", o.pde_smoothing},
+                      {"pde_sign", o.pde_sign},
+                      {"normals", o.normals}};
   if (o.clip_box) j["clip_box"] = {o.clip_box->lo, o.clip_box->hi};
   if (o.domain) j["domain"] = {o.domain->lo, o.domain->hi};
   return j;
@@ -347,6 +368,29 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       make_field(FieldOptions{o.method, r, o.kernel_radius, o.iso});
   BrickStages stages;
   stages.field = field.get();
+  // Node stages, in order: grid smoothing, then PDE smoothing.
+  std::optional<GridSmoothing> grid_smooth;
+  std::optional<PdeReinit> pde;
+  if (o.grid_smoothing > 0) {
+    GridSmoothingSettings g;
+    g.passes = o.grid_smoothing;
+    g.mode = o.grid_smoothing_mode == "box"   ? GridSmoothingSettings::Mode::box
+             : o.grid_smoothing_mode == "min" ? GridSmoothingSettings::Mode::min
+                                              : GridSmoothingSettings::Mode::gaussian;
+    grid_smooth.emplace(g);
+    stages.node_stages.push_back(&*grid_smooth);
+  }
+  if (o.pde_smoothing > 0) {
+    PdeReinitSettings ps;
+    ps.iterations = o.pde_smoothing;
+    ps.sign = o.pde_sign == "classic" ? PdeReinitSettings::Sign::classic
+                                      : PdeReinitSettings::Sign::peng;
+    pde.emplace(ps);
+    stages.node_stages.push_back(&*pde);
+  }
+  stages.normals = o.normals == "field"  ? NormalMode::field
+                   : o.normals == "area" ? NormalMode::grid
+                                         : NormalMode::none;
   plan.halo = derive_halo(stages);
 
   // Frames to process.

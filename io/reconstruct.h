@@ -33,6 +33,11 @@ struct ReconstructOptions {
   double cell_size = 0.5;          ///< Δx in multiples of r
   std::optional<double> iso;       ///< iso value; default per method (zb05: 0)
   int brick_cells = 0;             ///< B; 0 = default (kDefaultBrickCells)
+  int grid_smoothing = 0;          ///< passes of node-grid smoothing before meshing
+  std::string grid_smoothing_mode = "gaussian";  ///< box | gaussian | min
+  int pde_smoothing = 0;           ///< Foster–Fedkiw reinitialisation iterations
+  std::string pde_sign = "peng";   ///< classic | peng
+  std::string normals = "none";    ///< none | field | area (grid gradient at the vertex)
   int threads = 0;                 ///< 0 = all cores
   std::array<double, 3> anchor{0, 0, 0};  ///< world position of lattice node (0,0,0)
   std::optional<Box3> clip_box;    ///< particles outside are dropped and counted

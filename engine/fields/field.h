@@ -40,6 +40,16 @@ class FieldMethod {
                         FieldWorkspace& workspace) const = 0;
   /// Bytes of accumulator memory evaluate() needs for a box (for the memory budget).
   virtual size_t workspace_bytes(const NodeBox& box) const = 0;
+  /// Optional analytic normals (--normals field): the unit gradient ∇φ/|∇φ| at each vertex
+  /// (world_positions: 3 floats per vertex, world units; normals the same size), from the same
+  /// gathered particles evaluate() saw, summed in the global order so seam vertices get
+  /// bit-identical normals in every brick. Writes (0,0,0) where the gradient is degenerate.
+  /// Returns false when the method has no analytic gradient (the default).
+  virtual bool vertex_normals(const Lattice& /*lattice*/, const LatticeParticles& /*particles*/,
+                              std::span<const float> /*world_positions*/,
+                              std::span<float> /*normals*/) const {
+    return false;
+  }
 };
 
 }  // namespace surfstream

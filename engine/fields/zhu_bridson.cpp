@@ -14,6 +14,7 @@
 #include <immintrin.h>
 
 #include "engine/error.h"
+#include "engine/mesh/vertex_normals.h"
 
 namespace surfstream {
 namespace {
@@ -158,6 +159,13 @@ void ZhuBridsonField::evaluate(const Lattice& lattice, const NodeBox& box,
       }
       phi[size_t(row * nx + i)] = v;
     }
+}
+
+bool ZhuBridsonField::vertex_normals(const Lattice& lattice, const LatticeParticles& particles,
+                                     std::span<const float> world_positions,
+                                     std::span<float> normals) const {
+  zb05_gradient_normals(lattice, particles, settings_.support_radius, world_positions, normals);
+  return true;
 }
 
 }  // namespace surfstream

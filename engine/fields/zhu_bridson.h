@@ -27,6 +27,10 @@ class ZhuBridsonField final : public FieldMethod {
   size_t workspace_bytes(const NodeBox& box) const override {
     return size_t(((box.size(0) + 7) / 8 * 8 + 8) * box.size(1) * box.size(2)) * 4 * sizeof(float);
   }
+  /// Analytic ZB05 gradient (methods.md §1–2), see zb05_gradient_normals in vertex_normals.h.
+  bool vertex_normals(const Lattice& lattice, const LatticeParticles& particles,
+                      std::span<const float> world_positions,
+                      std::span<float> normals) const override;
 
  private:
   ZhuBridsonSettings settings_;

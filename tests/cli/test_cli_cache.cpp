@@ -158,3 +158,26 @@ TEST_CASE("cli: sequences skip missing frames unless --strict; export and info w
   CHECK(run_cli("export " + out.string() + " --frame 3 -o " + (d / "x.ply").string()).code != 0);
   fs::remove_all(d);
 }
+
+TEST_CASE("cli: smoothing and normals keep bricked == monolithic through the cache",
+          "[cli][cache][smoothing]") {
+  fs::path d = fresh_dir("smooth");
+  const std::string common = "reconstruct scene:dambreak:8000:jitter=0.3 -r 0.01 --quiet "
+                             "--anchor -0.31,-0.2,-0.1 --grid-smoothing 2 --pde-smoothing 2 "
+                             "--normals field ";
+  REQUIRE(run_cli(common + "-o " + (d / "mono").string() + " --brick-cells 1024").code == 0);
+  DecodedMesh ref = welded(d / "mono");
+  require_closed(ref);
+  REQUIRE(ref.normals.size() == ref.positions.size());
+  for (int b : {8, 17}) {
+    INFO("brick " << b);
+    fs::path out = d / ("b" + std::to_string(b));
+    REQUIRE(run_cli(common + "-o " + out.string() + " --brick-cells " + std::to_string(b)).code ==
+            0);
+    DecodedMesh m = welded(out);
+    CHECK(m.positions == ref.positions);
+    CHECK(m.triangles == ref.triangles);
+    CHECK(m.normals == ref.normals);
+  }
+  fs::remove_all(d);
+}

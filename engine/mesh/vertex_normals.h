@@ -1,0 +1,49 @@
+// vertex_normals.h — per-vertex unit normals of a brick's mesh, computed so that a vertex on a
+// brick seam gets bit-identical normals in every brick that emits it.
+//
+// NormalMode (BrickStages::normals; CLI --normals):
+//   none   no normals (BrickMesh::normals stays empty).
+//   field  the field method's analytic gradient at the vertex (FieldMethod::vertex_normals);
+//          for ZB05, ∇φ = (I − J)ᵀ u (methods.md §1–2), from the brick's gathered particles in
+//          the global order. It is the gradient of the *unsmoothed* field: node stages do not
+//          change it. Methods without an analytic gradient make the pipeline throw.
+//   grid   (what --normals area maps to) central-difference gradient of the final node grid
+//          (after the node stages) at the two endpoints of the vertex's lattice edge, linearly
+//          interpolated at the vertex's edge parameter. Area-weighted face normals would need
+//          the triangles of every cell around a seam vertex, which one brick does not own; the
+//          node-grid gradient needs only a 1-node halo (derive_halo adds it) and is seam-exact.
+//   (sph: not implemented.)
+// Every normal is a unit vector pointing outward (towards larger φ). A degenerate gradient
+// (zero or non-finite) is replaced by the vertex's edge axis, oriented towards the outside
+// endpoint, so the rule still depends only on node values.
+#pragma once
+#include <span>
+
+#include "engine/brick_plan.h"
+#include "engine/mesh/brick_mesh.h"
+#include "engine/particles.h"
+
+namespace surfstream {
+
+enum class NormalMode { none, field, grid };
+
+/// Fills mesh.normals from the node grid `phi` over `box` (x fastest; nodes outside read as
+/// `outside`). Each vertex's edge endpoints must lie at least one node inside `box`.
+void grid_gradient_normals(const Lattice& lattice, const NodeBox& box,
+                           std::span<const float> phi, float iso, float outside, BrickMesh& mesh);
+
+/// Replaces degenerate entries of mesh.normals (zero, non-finite) by the oriented edge axis and
+/// normalises the rest in place. `phi` over `box` as for grid_gradient_normals.
+void fix_degenerate_normals(const NodeBox& box, std::span<const float> phi, float iso,
+                            BrickMesh& mesh);
+
+/// The ZB05 analytic gradient ∇φ = u − (1/S) Σ_j ((x_j − x̄)·u) ∇k_j at each world position,
+/// kernel k(s) = (1 − s²)³, support R, with u = (x − x̄)/|x − x̄| and
+/// ∇k_j = −6(1 − s_j²)² (x − x_j)/R² (the closed form of (I − J)ᵀ u; ∇r̄ = 0 for equal radii).
+/// Particles are summed in their array order (the global order), in double, so equal inputs give
+/// bit-identical normals in every brick. Writes unit vectors, or (0,0,0) where degenerate.
+void zb05_gradient_normals(const Lattice& lattice, const LatticeParticles& particles,
+                           double support_radius, std::span<const float> world_positions,
+                           std::span<float> normals);
+
+}  // namespace surfstream
