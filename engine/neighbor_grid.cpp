@@ -1,0 +1,106 @@
+// Uniform neighbour grid. See neighbor_grid.h.
+#include "engine/neighbor_grid.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "engine/error.h"
+
+namespace surfstream {
+
+int64_t NeighborGrid::cell_coord(double v, int axis) const {
+  const double c = std::floor((v - lo_[axis]) * inv_cell_);
+  if (!(c >= 0.0)) return 0;
+  if (c >= double(dim_[axis] - 1)) return dim_[axis] - 1;
+  return int64_t(c);
+}
+
+void NeighborGrid::build(const float* x, const float* y, const float* z, size_t n,
+                         double radius) {
+  if (!(radius > 0.0) || !std::isfinite(radius))
+    throw Error(Stage::settings, "neighbour grid radius must be positive and finite");
+  if (n >= size_t(UINT32_MAX)) throw Error(Stage::settings, "neighbour grid: too many points");
+  x_ = x;
+  y_ = y;
+  z_ = z;
+  n_ = n;
+  radius_ = radius;
+  double hi[3] = {0, 0, 0};
+  const float* c[3] = {x, y, z};
+  for (int a = 0; a < 3; ++a) {
+    lo_[a] = hi[a] = n ? double(c[a][0]) : 0.0;
+    for (size_t i = 1; i < n; ++i) {
+      lo_[a] = std::min(lo_[a], double(c[a][i]));
+      hi[a] = std::max(hi[a], double(c[a][i]));
+    }
+  }
+  // Cells at least the radius wide (a query then spans ≤ 3 cells per axis); widened while the
+  // grid would hold far more cells than points (sparse sets: droplets far apart).
+  cell_ = radius;
+  auto dims = [&](double cell) {
+    double total = 1.0;
+    for (int a = 0; a < 3; ++a) {
+      dim_[a] = int64_t(std::floor((hi[a] - lo_[a]) / cell)) + 1;
+      total *= double(dim_[a]);
+    }
+    return total;
+  };
+  while (dims(cell_) > 2.0 * double(n) + 64.0) cell_ *= 1.5;
+  inv_cell_ = 1.0 / cell_;
+  const size_t cells = size_t(dim_[0] * dim_[1] * dim_[2]);
+  cell_start_.assign(cells + 1, 0);
+  std::vector<uint32_t> cell_of(n);
+  for (size_t i = 0; i < n; ++i) {
+    const size_t cc = size_t((cell_coord(z[i], 2) * dim_[1] + cell_coord(y[i], 1)) * dim_[0] +
+                             cell_coord(x[i], 0));
+    cell_of[i] = uint32_t(cc);
+    cell_start_[cc + 1]++;
+  }
+  for (size_t k = 0; k < cells; ++k) cell_start_[k + 1] += cell_start_[k];
+  order_.resize(n);
+  std::vector<uint32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
+  for (size_t i = 0; i < n; ++i) order_[fill[cell_of[i]]++] = uint32_t(i);  // ascending per cell
+}
+
+void NeighborGrid::query(double qx, double qy, double qz, double radius,
+                         std::vector<uint32_t>& out) const {
+  out.clear();
+  if (n_ == 0) return;
+  // Pad the cell range by a hair so rounding of q ± radius can never drop a neighbour.
+  const double pad = radius + 1e-6 * cell_;
+  const int64_t x0 = cell_coord(qx - pad, 0), x1 = cell_coord(qx + pad, 0);
+  const int64_t y0 = cell_coord(qy - pad, 1), y1 = cell_coord(qy + pad, 1);
+  const int64_t z0 = cell_coord(qz - pad, 2), z1 = cell_coord(qz + pad, 2);
+  const double r2 = radius * radius;
+  bool sorted = true;
+  for (int64_t k = z0; k <= z1; ++k)
+    for (int64_t j = y0; j <= y1; ++j) {
+      const size_t row = size_t((k * dim_[1] + j) * dim_[0]);
+      const uint32_t b = cell_start_[row + size_t(x0)], e = cell_start_[row + size_t(x1) + 1];
+      for (uint32_t t = b; t < e; ++t) {
+        const uint32_t p = order_[t];
+        const double dx = double(x_[p]) - qx, dy = double(y_[p]) - qy, dz = double(z_[p]) - qz;
+        if (dx * dx + dy * dy + dz * dz < r2) {
+          sorted = sorted && (out.empty() || out.back() < p);
+          out.push_back(p);
+        }
+      }
+    }
+  if (!sorted) std::sort(out.begin(), out.end());
+}
+
+double weighted_neighbor_count(const NeighborGrid& grid, size_t i, double R,
+                               std::vector<uint32_t>& scratch) {
+  grid.neighbors(i, R, scratch);
+  const double xi = grid.x()[i], yi = grid.y()[i], zi = grid.z()[i];
+  const double inv_r2 = 1.0 / (R * R);
+  double sum = 0.0;
+  for (uint32_t j : scratch) {
+    if (j == i) continue;
+    const double dx = grid.x()[j] - xi, dy = grid.y()[j] - yi, dz = grid.z()[j] - zi;
+    sum += std::max(0.0, 1.0 - (dx * dx + dy * dy + dz * dz) * inv_r2);
+  }
+  return sum;
+}
+
+}  // namespace surfstream

@@ -1,0 +1,62 @@
+// neighbor_grid.h — a small uniform grid over a particle set for fixed-radius neighbour queries.
+// Cells are at least the query radius wide, so a query visits the 3×3×3 cells around the
+// point. Queries return neighbours in ascending index order: for particles held in the global
+// particle order (particle_bins.h) that is the global order, so a per-particle sum taken over
+// the returned list is the same float operations in every brick that holds the particle and all
+// of its neighbours. Distances are tested in double as |p_j − q|² < radius² from the float
+// positions. Cost: O(n) to build (counting sort), O(candidates + k log k) per query.
+// Memory: 4 bytes per particle plus 4 bytes per cell (cells ≤ 2n + 64, widened when sparse).
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "engine/particles.h"
+
+namespace surfstream {
+
+class NeighborGrid {
+ public:
+  NeighborGrid() = default;
+  /// Bins the n points (x, y, z: lattice-relative floats, kept by pointer: they must outlive
+  /// the grid's use) for queries of radius ≤ `radius` (world units, > 0).
+  void build(const float* x, const float* y, const float* z, size_t n, double radius);
+  void build(const LatticeParticles& p, double radius) {
+    build(p.x.data(), p.y.data(), p.z.data(), p.size(), radius);
+  }
+
+  /// Indices j with |p_j − q|² < radius² (radius ≤ the build radius), ascending, into `out`
+  /// (cleared first). A point of the set itself is included (distance 0).
+  void query(double qx, double qy, double qz, double radius, std::vector<uint32_t>& out) const;
+  /// Neighbours of point i of the set (i itself included).
+  void neighbors(size_t i, double radius, std::vector<uint32_t>& out) const {
+    query(x_[i], y_[i], z_[i], radius, out);
+  }
+
+  double radius() const { return radius_; }
+  size_t size() const { return n_; }
+  const float* x() const { return x_; }
+  const float* y() const { return y_; }
+  const float* z() const { return z_; }
+  size_t bytes() const {
+    return (cell_start_.capacity() + order_.capacity()) * sizeof(uint32_t);
+  }
+
+ private:
+  const float *x_ = nullptr, *y_ = nullptr, *z_ = nullptr;
+  size_t n_ = 0;
+  double radius_ = 0.0, cell_ = 1.0, inv_cell_ = 1.0;
+  double lo_[3] = {0, 0, 0};
+  int64_t dim_[3] = {0, 0, 0};
+  std::vector<uint32_t> cell_start_;  // dim product + 1 offsets into order_
+  std::vector<uint32_t> order_;       // point indices, by cell, ascending within a cell
+  int64_t cell_coord(double v, int axis) const;
+};
+
+/// splashsurf's weighted neighbour count of point i: Σ_{j≠i} max(0, 1 − |x_ij|²/R²) over the
+/// neighbours within R (R ≤ the grid's build radius), in ascending index order, in double.
+/// The point itself is excluded (an isolated particle counts 0). `scratch` is reused.
+double weighted_neighbor_count(const NeighborGrid& grid, size_t i, double R,
+                               std::vector<uint32_t>& scratch);
+
+}  // namespace surfstream
