@@ -10,6 +10,7 @@
 #include "engine/error.h"
 #include "io/atomic_file.h"
 #include "io/chunk_cache.h"
+#include "io/gltf_export.h"
 #include "io/memory_budget.h"
 #include "io/reconstruct.h"
 #include "io/verify.h"
@@ -74,7 +75,7 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "splashsurf-style smoothing length l; support 2·l·r (same as --kernel-radius 2l)");
   c->add_option("--cell-size,-c", o.cell_size, "marching cubes cell size in multiples of r (0.5)");
   c->add_option("--iso", o.iso, "iso value (default per method; zb05: 0)");
-  c->add_option("--brick-cells", o.brick_cells, "cells per brick edge (default 32)");
+  c->add_option("--brick-cells", o.brick_cells, "cells per brick edge (default 64)");
   c->add_option("--threads", o.threads, "worker threads (0 = all cores)");
   c->add_option("--grid-smoothing", o.grid_smoothing, "passes of node-grid smoothing (0)");
   c->add_option("--grid-smoothing-mode", o.grid_smoothing_mode,
@@ -84,6 +85,11 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--pde-sign", o.pde_sign, "PDE smoothed sign: classic or peng");
   c->add_option("--normals", o.normals,
                 "per-vertex normals: none, field (analytic gradient) or area (grid gradient)");
+  c->add_option("--mesh-smoothing", o.mesh_smoothing,
+                "mesh smoothing iterations after marching cubes (0 = off; splashsurf uses 25)");
+  c->add_option("--mesh-smoothing-method", o.mesh_smoothing_method,
+                "laplacian, taubin (lambda 0.5 / mu -0.53, keeps volume) or weighted "
+                "(laplacian weighted by the particle neighbour count)");
   c->add_option("--frames", frames, "frame range A:B[:step] for a pattern INPUT");
   c->add_option("--input-format", o.input_format, "force the input format (ply, xyz, xyz64, bgeo, vtk, vtu, vtp, csv, vdb)");
   c->add_option("--clip-box", clip, "drop particles outside x0,y0,z0,x1,y1,z1");
@@ -173,10 +179,17 @@ int main(int argc, char** argv) {
 
   std::string export_dir, export_out;
   int64_t export_frame = -1;
-  auto* exp = app.add_subcommand("export", "decode a frame, weld the seams, write .ply/.obj");
+  bool export_all = false;
+  auto* exp = app.add_subcommand(
+      "export", "decode a frame, weld the seams, write .ply/.obj; or .glb with the Draco chunks");
   exp->add_option("OUTDIR", export_dir, "cache directory")->required();
-  exp->add_option("--frame", export_frame, "frame index (default: the first)");
-  exp->add_option("-o,--output", export_out, "output mesh file (.ply or .obj)")->required();
+  auto* exp_frame = exp->add_option("--frame", export_frame, "frame index (default: the first)");
+  exp->add_option("-o,--output", export_out,
+                  "output mesh file (.ply, .obj or .glb); with --all-frames a {} frame pattern "
+                  "(frame_{}.glb) or a directory")
+      ->required();
+  exp->add_flag("--all-frames", export_all, "export every frame, one file each")
+      ->excludes(exp_frame);
 
   std::string verify_dir;
   auto* ver = app.add_subcommand(
@@ -212,6 +225,11 @@ int main(int argc, char** argv) {
     }
     if (dem->parsed()) return run_and_report(demo);
     if (exp->parsed()) {
+      if (export_all) {
+        for (const auto& p : export_all_frames(export_dir, export_out))
+          std::printf("surfstream export: %s\n", p.string().c_str());
+        return 0;
+      }
       export_mesh(export_dir, export_frame, export_out);
       return 0;
     }

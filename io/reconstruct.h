@@ -38,6 +38,8 @@ struct ReconstructOptions {
   int pde_smoothing = 0;           ///< Foster–Fedkiw reinitialisation iterations
   std::string pde_sign = "peng";   ///< classic | peng
   std::string normals = "none";    ///< none | field | area (grid gradient at the vertex)
+  int mesh_smoothing = 0;          ///< mesh smoothing iterations N (0 = off), 0..1000
+  std::string mesh_smoothing_method = "laplacian";  ///< laplacian | taubin | weighted
   int threads = 0;                 ///< 0 = all cores
   std::array<double, 3> anchor{0, 0, 0};  ///< world position of lattice node (0,0,0)
   std::optional<Box3> clip_box;    ///< particles outside are dropped and counted
@@ -57,7 +59,7 @@ struct ReconstructOptions {
 };
 
 /// Default brick size (cells per edge), chosen by bench/brick_size (see README).
-inline constexpr int kDefaultBrickCells = 32;
+inline constexpr int kDefaultBrickCells = 64;
 
 struct ReconstructSummary {
   size_t frames_done = 0, frames_skipped = 0, frames_resumed = 0;
