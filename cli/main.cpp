@@ -69,7 +69,16 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("-o,--output", o.outdir, "output cache directory")->required(input_required);
   c->add_option("--particle-radius,-r", o.particle_radius, "particle radius r (world units)")
       ->required(input_required);
-  c->add_option("--method", o.method, "field method (zb05)");
+  c->add_option("--method", o.method, "field method: zb05, ssp07, sph, anisotropic");
+  c->add_option("--ssp-t-low", o.method_options.ssp_t_low, "ssp07: EVmax below keeps full radius (0.4)");
+  c->add_option("--ssp-t-high", o.method_options.ssp_t_high, "ssp07: EVmax at/above removes it (3.5)");
+  c->add_option("--aniso-kr", o.method_options.aniso_kr, "anisotropic: max anisotropy k_r (4)");
+  c->add_option("--aniso-kn", o.method_options.aniso_kn, "anisotropic: sparse isotropic scale k_n (0.5)");
+  c->add_option("--aniso-neighbors", o.method_options.aniso_neighbors,
+                "anisotropic: N_eps, anisotropic above this neighbour count (25)");
+  c->add_option("--aniso-lambda", o.method_options.aniso_lambda, "anisotropic: centre smoothing (0.9)");
+  c->add_option("--aniso-max-stretch", o.method_options.aniso_max_stretch,
+                "anisotropic: clamp on kernel stretch, bounds the halo (0 = Yu-Turk bound)");
   c->add_option("--kernel-radius", o.kernel_radius, "kernel support radius in multiples of r (4)");
   c->add_option("--smoothing-length,-l", smoothing_length,
                 "splashsurf-style smoothing length l; support 2·l·r (same as --kernel-radius 2l)");

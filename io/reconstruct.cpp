@@ -20,6 +20,7 @@
 #include "io/memory_budget.h"
 #include "io/spill_bins.h"
 #include "engine/pipeline.h"
+#include "engine/mesh_smoothing_pass.h"
 #include "engine/quantization.h"
 #include "engine/scenes.h"
 #include "formats/draco_chunk.h"
@@ -313,6 +314,9 @@ void validate(const ReconstructOptions& o) {
   one_of(o.grid_smoothing_mode, {"box", "gaussian", "min"}, "--grid-smoothing-mode");
   one_of(o.pde_sign, {"classic", "peng"}, "--pde-sign");
   one_of(o.normals, {"none", "field", "area"}, "--normals");
+  if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
+    throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
+  one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted"}, "--mesh-smoothing-method");
 }
 
 nlohmann::json quant_json(const Quantization& q) {
@@ -346,8 +350,21 @@ nlohmann::json output_parameters(const ReconstructOptions& o) {
                       {"pde_smoothing", o.pde_smoothing},
                       {"pde_sign", o.pde_sign},
                       {"normals", o.normals}};
+  if (o.method == "ssp07") {
+    j["ssp_t_low"] = o.method_options.ssp_t_low;
+    j["ssp_t_high"] = o.method_options.ssp_t_high;
+  }
+  if (o.method == "anisotropic") {
+    const FieldOptions& a = o.method_options;
+    j["aniso"] = {a.aniso_kr, a.aniso_kn, a.aniso_neighbors, a.aniso_lambda, a.aniso_ks,
+                  a.aniso_max_stretch};
+  }
   if (o.clip_box) j["clip_box"] = {o.clip_box->lo, o.clip_box->hi};
   if (o.domain) j["domain"] = {o.domain->lo, o.domain->hi};
+  if (o.mesh_smoothing > 0) {  // only when on: caches made without it keep their hash
+    j["mesh_smoothing"] = o.mesh_smoothing;
+    j["mesh_smoothing_method"] = o.mesh_smoothing_method;
+  }
   return j;
 }
 
@@ -364,8 +381,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   plan.lattice.anchor = o.anchor;
   plan.lattice.dx = o.cell_size * r;
   plan.brick_cells = o.brick_cells ? o.brick_cells : kDefaultBrickCells;
-  std::unique_ptr<FieldMethod> field =
-      make_field(FieldOptions{o.method, r, o.kernel_radius, o.iso});
+  FieldOptions fo = o.method_options;
+  fo.method = o.method;
+  fo.particle_radius = r;
+  fo.kernel_radius = o.kernel_radius;
+  fo.iso = o.iso;
+  std::unique_ptr<FieldMethod> field = make_field(fo);
   BrickStages stages;
   stages.field = field.get();
   // Node stages, in order: grid smoothing, then PDE smoothing.
@@ -392,6 +413,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                    : o.normals == "area" ? NormalMode::grid
                                          : NormalMode::none;
   plan.halo = derive_halo(stages);
+  // Mesh smoothing runs as a second pass over the bricks' raw meshes (mesh_smoothing_pass.h);
+  // its reach is a brick neighbourhood of mesh, not field halo, so plan.halo is unchanged.
+  MeshSmoothingSettings mesh_smooth;
+  mesh_smooth.iterations = o.mesh_smoothing;
+  mesh_smooth.method = o.mesh_smoothing_method == "taubin"     ? MeshSmoothingMethod::taubin
+                       : o.mesh_smoothing_method == "weighted" ? MeshSmoothingMethod::weighted
+                                                               : MeshSmoothingMethod::laplacian;
 
   // Frames to process.
   const bool pattern = is_frame_pattern(o.input);
@@ -558,7 +586,17 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       crash.hit("journal");
       progress.update(label, done, total, uint64_t(double(rec.particles) * done / total));
     };
-    PipelineStats ps = run_bricks(plan, stages, bins, in_flight, hooks);
+    // With mesh smoothing the same hooks run in pass 2, on the smoothed owned meshes.
+    SmoothedRunStats smoothed;
+    PipelineStats ps;
+    if (mesh_smooth.iterations == 0) {
+      ps = run_bricks(plan, stages, bins, in_flight, hooks);
+    } else {
+      const double count_radius = std::min(o.kernel_radius * r, plan.halo.particle_reach);
+      smoothed = run_bricks_smoothed(plan, stages, bins, mesh_smooth, count_radius, q, in_flight,
+                                     room - bins.resident_bytes(), hooks);
+      ps = smoothed.pipeline;
+    }
     const double bricks_s = seconds_since(t_bricks);
     if (ps.cancelled || g_signal.load())
       interrupted("in frame " + std::to_string(index) + " after " +
@@ -583,7 +621,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const uint64_t budget_high = kFixedOverheadBytes +
                                  std::max<uint64_t>(ss.buffer_high_water * 2,
                                                     bins.resident_bytes() + ss.cache_high_water +
-                                                        ps.max_in_flight * bm.per_brick);
+                                                        ps.max_in_flight * bm.per_brick +
+                                                        smoothed.store_bytes +
+                                                        smoothed.second_in_flight *
+                                                            smoothed.pass_bytes_per_brick);
     bins.cleanup();
     sum.particles += in.particles;
     sum.triangles += ps.triangles;
@@ -633,6 +674,19 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"encode_write_cpu", ps.finish_s},
                              {"write", ps.emit_s},
                              {"complete", seconds_since(t_done)}}}});
+    if (mesh_smooth.iterations > 0)
+      frame_stats.back()["mesh_smoothing"] = {
+          {"iterations", mesh_smooth.iterations},
+          {"method", o.mesh_smoothing_method},
+          {"ring_bricks", mesh_ring_bricks(mesh_smooth, plan.brick_cells)},
+          {"raw_store_bytes", smoothed.store_bytes},
+          {"pass_bytes_per_brick", smoothed.pass_bytes_per_brick},
+          {"bricks_in_flight", smoothed.second_in_flight},
+          {"max_local_vertices", smoothed.max_local_vertices},
+          {"reverted_vertices", smoothed.reverted},
+          {"smooth_cpu_s", smoothed.smooth_s},
+          {"first_pass_wall_s", smoothed.first_pass_wall_s},
+          {"second_pass_wall_s", smoothed.second_pass_wall_s}};
   }
   if (sum.frames_done == 0 && sum.frames_resumed == 0)
     throw Error(Stage::input, "no frame could be read from '" + o.input + "'");

@@ -12,6 +12,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "engine/fields/field_factory.h"
 #include "io/sequence.h"
 
 namespace surfstream {
@@ -31,7 +32,10 @@ struct ReconstructOptions {
   std::string method = "zb05";     ///< field method
   double kernel_radius = 4.0;      ///< support R in multiples of r (splashsurf -l 2 == 4)
   double cell_size = 0.5;          ///< Δx in multiples of r
-  std::optional<double> iso;       ///< iso value; default per method (zb05: 0)
+  std::optional<double> iso;       ///< iso value; default per method (zb05/ssp07: 0, sph: 0.6)
+  /// Method-specific options (ssp07 thresholds, anisotropic parameters; field_factory.h). Its
+  /// method / particle_radius / kernel_radius / iso are taken from the fields above.
+  FieldOptions method_options;
   int brick_cells = 0;             ///< B; 0 = default (kDefaultBrickCells)
   int grid_smoothing = 0;          ///< passes of node-grid smoothing before meshing
   std::string grid_smoothing_mode = "gaussian";  ///< box | gaussian | min

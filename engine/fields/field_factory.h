@@ -1,6 +1,8 @@
 // field_factory.h — builds the field method named by --method from one settings struct.
 // Every method's options live here with their defaults and units, so the CLI, the manifest
-// parameters and the tests agree on them. Methods: zb05 (zhu_bridson.h).
+// parameters and the tests agree on them. Methods: zb05 (zhu_bridson.h), ssp07 (solenthaler.h),
+// sph (sph_color.h), anisotropic (anisotropic.h).
+// New options are appended after `iso` so aggregate initialisation of the first five stays valid.
 #pragma once
 #include <memory>
 #include <optional>
@@ -16,6 +18,27 @@ struct FieldOptions {
   double particle_radius = 0.0;    ///< r, world units, > 0
   double kernel_radius = 4.0;      ///< support R in multiples of r
   std::optional<double> iso;       ///< overrides the method's default iso
+
+  // ssp07 (solenthaler.h): thresholds on EVmax, the largest eigenvalue of (J + Jᵀ)/2.
+  double ssp_t_low = 0.4;   ///< --ssp-t-low: EVmax below this keeps the full radius (f = 1)
+  double ssp_t_high = 3.5;  ///< --ssp-t-high: EVmax at or above this removes it (f = 0)
+
+  // sph (sph_color.h): colour field, φ = iso_c − c, iso() = 0; --iso sets iso_c (default 0.6).
+  /// --smoothing-length l (splashsurf's -l, in multiples of r): when set, the kernel support is
+  /// h_c = 2·l·r and it overrides kernel_radius (K = 2l) for sph and anisotropic (h = l·r);
+  /// unset: h_c = K·r.
+  std::optional<double> smoothing_length;
+
+  // anisotropic (anisotropic.h, Yu & Turk 2013): colour field with the sph sign convention;
+  // smoothing length h = K·r/2, PCA neighbourhood r_i = 2h.
+  double aniso_kr = 4.0;           ///< --aniso-kr: max anisotropy σ1/σ_k (dimensionless, ≥ 1)
+  double aniso_kn = 0.5;           ///< --aniso-kn: isotropic scale for sparse particles (> 0)
+  int aniso_neighbors = 25;        ///< --aniso-neighbors: N_ε, anisotropic when N_i > N_ε
+  double aniso_lambda = 0.9;       ///< --aniso-lambda: centre smoothing λ ∈ [0, 1]
+  double aniso_ks = 1.0 / 0.15;    ///< --aniso-ks: k_s·r_i² (scale-free k_s; interior Σ̃ ≈ I)
+  /// --aniso-max-stretch: clamp on every Σ̃ eigenvalue (dimensionless); it bounds the halo
+  /// (anisotropic.h). 0 = no clamp beyond Yu & Turk's (halo from the bound aniso_ks).
+  double aniso_max_stretch = 0.0;
 };
 
 /// Names accepted by make_field, in documentation order.

@@ -1,0 +1,270 @@
+// Yu–Turk anisotropic colour field. See anisotropic.h.
+//
+// Per brick: the active particles (within the kernel reach of the box on every axis) get their
+// kernel data from a neighbour grid over the gathered particles (radius r_i = 2h; the gather
+// covers kernel reach + r_i, so every active neighbourhood is complete and visited in the global
+// order), in double; then each active particle adds a·P(|Q (x̄_j − x)|) (Q = G_j/2,
+// a = h³ det G_j / ρ̂_j = 1/(ρ̂_j Π Σ̃_k)) to the nodes of its ellipsoid, in the global order, in
+// float; φ = iso_c − c.
+//
+// Normalisation: with W_iso(d) = (N/h_c³) P(|d|/h_c) (sph_kernel.h, h_c = 2h), the kernel that
+// integrates to one with the same shape is W(d, G) = (N/8) det G · P(|G d|/2), so
+// m_j/ρ_j W = (h_c³/(N ρ̂_j))(N/8) det G P(…) = (h³ det G/ρ̂_j) P(|G d|/2); G = I/h gives sph.
+#include "engine/fields/anisotropic.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "engine/error.h"
+#include "engine/fields/scatter.h"
+#include "engine/fields/sph_kernel.h"
+#include "engine/neighbor_grid.h"
+
+namespace surfstream {
+namespace {
+
+namespace k_sse {
+using L = simd::Sse;
+#include "engine/fields/anisotropic_rows.inc"
+}  // namespace k_sse
+#pragma GCC push_options
+#pragma GCC target("avx2")
+namespace k_avx2 {
+using L = simd::Avx2;
+#include "engine/fields/anisotropic_rows.inc"
+}  // namespace k_avx2
+#pragma GCC pop_options
+
+using RowFn = void (*)(float*, const float*, int, int, float, float, float, float, float, float,
+                       float, float);
+
+// Cyclic Jacobi for a symmetric 3×3 matrix: eigenvalues ev (descending) and eigenvectors as the
+// columns of V. Deterministic (fixed sweep order, fixed stopping rule).
+void jacobi3(double A[3][3], double V[3][3], double ev[3]) {
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) V[a][b] = a == b ? 1.0 : 0.0;
+  for (int sweep = 0; sweep < 32; ++sweep) {
+    const double off = A[0][1] * A[0][1] + A[0][2] * A[0][2] + A[1][2] * A[1][2];
+    const double diag = A[0][0] * A[0][0] + A[1][1] * A[1][1] + A[2][2] * A[2][2];
+    if (!(off > 1e-30 * diag)) break;
+    static constexpr int P[3] = {0, 0, 1}, Q[3] = {1, 2, 2};
+    for (int r = 0; r < 3; ++r) {
+      const int p = P[r], q = Q[r];
+      if (A[p][q] == 0.0) continue;
+      const double theta = (A[q][q] - A[p][p]) / (2.0 * A[p][q]);
+      const double t = (theta >= 0 ? 1.0 : -1.0) / (std::abs(theta) + std::sqrt(theta * theta + 1.0));
+      const double c = 1.0 / std::sqrt(t * t + 1.0), s = t * c;
+      for (int k = 0; k < 3; ++k) {  // A ← A J (columns p, q)
+        const double akp = A[k][p], akq = A[k][q];
+        A[k][p] = c * akp - s * akq;
+        A[k][q] = s * akp + c * akq;
+      }
+      for (int k = 0; k < 3; ++k) {  // A ← Jᵀ A (rows p, q)
+        const double apk = A[p][k], aqk = A[q][k];
+        A[p][k] = c * apk - s * aqk;
+        A[q][k] = s * apk + c * aqk;
+      }
+      for (int k = 0; k < 3; ++k) {
+        const double vkp = V[k][p], vkq = V[k][q];
+        V[k][p] = c * vkp - s * vkq;
+        V[k][q] = s * vkp + c * vkq;
+      }
+    }
+  }
+  int order[3] = {0, 1, 2};
+  std::sort(order, order + 3, [&](int a, int b) {
+    return A[a][a] > A[b][b] || (A[a][a] == A[b][b] && a < b);
+  });
+  double W[3][3];
+  for (int k = 0; k < 3; ++k) {
+    ev[k] = A[order[k]][order[k]];
+    for (int a = 0; a < 3; ++a) W[a][k] = V[a][order[k]];
+  }
+  for (int a = 0; a < 3; ++a)
+    for (int k = 0; k < 3; ++k) V[a][k] = W[a][k];
+}
+
+// Kernel data of a particle at xi from its neighbour offsets d_k = x_k − x_i (self included,
+// in the global order): see anisotropic.h.
+template <class Offset>
+AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, const double xi[3],
+                                      size_t count, Offset&& offset) {
+  AnisoParticle out;
+  const double ri = 2.0 * s.h, inv_ri = 1.0 / ri;
+  double sw = 0.0, m[3] = {0, 0, 0};
+  for (size_t t = 0; t < count; ++t) {
+    const std::array<double, 3> d = offset(t);
+    const double dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    const double q = dist * inv_ri;
+    out.rho_hat += cubic_spline_shape(q);
+    const double w = 1.0 - q * q * q;
+    sw += w;
+    for (int a = 0; a < 3; ++a) m[a] += w * d[a];
+  }
+  // The list holds the particle itself once (distance 0); duplicates count as neighbours.
+  out.neighbors = std::max(0, int(count) - 1);
+  double mu[3];
+  for (int a = 0; a < 3; ++a) mu[a] = m[a] / sw;
+  double C[3][3] = {};
+  for (size_t t = 0; t < count; ++t) {
+    const std::array<double, 3> d = offset(t);
+    const double dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    const double q = dist * inv_ri;
+    const double w = 1.0 - q * q * q;
+    const double e[3] = {d[0] - mu[0], d[1] - mu[1], d[2] - mu[2]};
+    for (int a = 0; a < 3; ++a)
+      for (int b = a; b < 3; ++b) C[a][b] += w * e[a] * e[b];
+  }
+  for (int a = 0; a < 3; ++a)
+    for (int b = a; b < 3; ++b) C[b][a] = C[a][b] = C[a][b] / sw;
+  double V[3][3], ev[3];
+  jacobi3(C, V, ev);
+  for (int k = 0; k < 3; ++k) out.sigma[k] = ev[k];
+  out.anisotropic = out.neighbors > s.n_eps && ev[0] > 0.0;
+  if (out.anisotropic) {
+    const double ks = s.kappa * inv_ri * inv_ri;
+    const double floor = ev[0] / s.k_r;
+    out.stretch = {ks * ev[0], ks * std::max(ev[1], floor), ks * std::max(ev[2], floor)};
+    if (s.max_stretch > 0.0)
+      for (double& v : out.stretch) v = std::min(v, s.max_stretch);
+    for (int a = 0; a < 3; ++a)
+      for (int k = 0; k < 3; ++k) out.axes[size_t(3 * a + k)] = V[a][k];
+  } else {
+    out.stretch = {s.k_n, s.k_n, s.k_n};
+    out.axes = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  }
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) {
+      double g = 0.0;
+      for (int k = 0; k < 3; ++k)
+        g += out.axes[size_t(3 * a + k)] * out.axes[size_t(3 * b + k)] / out.stretch[size_t(k)];
+      out.G[size_t(3 * a + b)] = g / s.h;
+    }
+  for (int a = 0; a < 3; ++a) out.centre[size_t(a)] = xi[a] + s.lambda * mu[a];
+  return out;
+}
+
+}  // namespace
+
+AnisotropicField::AnisotropicField(const AnisotropicSettings& s) : settings_(s) {
+  auto finite_pos = [](double v) { return v > 0.0 && std::isfinite(v); };
+  if (!finite_pos(s.particle_radius))
+    throw Error(Stage::settings, "particle radius must be positive and finite");
+  if (!finite_pos(s.h)) throw Error(Stage::settings, "anisotropic: h must be positive and finite");
+  if (!(s.iso_color > 0.0 && s.iso_color <= 1.0))
+    throw Error(Stage::settings, "anisotropic: the colour iso value must lie in (0, 1]");
+  if (!(s.k_r >= 1.0) || !std::isfinite(s.k_r))
+    throw Error(Stage::settings, "--aniso-kr must be at least 1");
+  if (!finite_pos(s.k_n)) throw Error(Stage::settings, "--aniso-kn must be positive");
+  if (s.n_eps < 0) throw Error(Stage::settings, "--aniso-neighbors must be non-negative");
+  if (!(s.lambda >= 0.0 && s.lambda <= 1.0))
+    throw Error(Stage::settings, "--aniso-lambda must lie in [0, 1]");
+  if (!finite_pos(s.kappa)) throw Error(Stage::settings, "--aniso-ks must be positive");
+  if (!(s.max_stretch >= 0.0) || !std::isfinite(s.max_stretch))
+    throw Error(Stage::settings, "--aniso-max-stretch must be non-negative (0 = no clamp)");
+}
+
+double AnisotropicField::max_stretch_bound() const {
+  const double top = settings_.max_stretch > 0.0 ? std::min(settings_.kappa, settings_.max_stretch)
+                                                 : settings_.kappa;
+  return std::max(settings_.k_n, top);
+}
+
+double AnisotropicField::kernel_reach() const {
+  return 2.0 * settings_.h * max_stretch_bound() + settings_.lambda * 2.0 * settings_.h;
+}
+
+size_t AnisotropicField::workspace_bytes(const NodeBox& box) const {
+  return size_t(simd::padded_row(box.size(0)) * box.size(1) * box.size(2)) * sizeof(float);
+}
+
+AnisoParticle AnisotropicField::particle(const std::vector<std::array<double, 3>>& p,
+                                         size_t i) const {
+  const double ri = 2.0 * settings_.h;
+  std::vector<std::array<double, 3>> d{{0.0, 0.0, 0.0}};
+  for (size_t k = 0; k < p.size(); ++k) {
+    if (k == i) continue;
+    const std::array<double, 3> e{p[k][0] - p[i][0], p[k][1] - p[i][1], p[k][2] - p[i][2]};
+    if (e[0] * e[0] + e[1] * e[1] + e[2] * e[2] < ri * ri) d.push_back(e);
+  }
+  return particle_from_neighbors(settings_, p[i].data(), d.size(),
+                                 [&](size_t t) { return d[t]; });
+}
+
+void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,
+                                const LatticeParticles& p, std::span<float> phi,
+                                FieldWorkspace& ws) const {
+  scatter::NodeAxes nodes;
+  scatter::node_axes(lattice, box, nodes);
+  const size_t n = nodes.padded_count();
+  ws.acc.assign(n, 0.0f);
+  float* c = ws.acc.data();
+  const double h = settings_.h, ri = 2.0 * h;
+
+  std::vector<uint32_t> active, nb;
+  scatter::active_particles(lattice, box, p, kernel_reach(), active);
+  if (!active.empty()) {
+    NeighborGrid grid;
+    grid.build(p, ri);
+    static const RowFn row_kernel = simd::use_avx2() ? k_avx2::aniso_row : k_sse::aniso_row;
+    for (const uint32_t j : active) {
+      grid.neighbors(j, ri, nb);
+      const double xj[3] = {p.x[j], p.y[j], p.z[j]};
+      const AnisoParticle a = particle_from_neighbors(settings_, xj, nb.size(), [&](size_t t) {
+        const uint32_t k = nb[t];
+        return std::array<double, 3>{double(p.x[k]) - xj[0], double(p.y[k]) - xj[1],
+                                     double(p.z[k]) - xj[2]};
+      });
+      // Float kernel data: Q = G/2, weight 1/(ρ̂ Π Σ̃), ellipsoid box half-extents
+      // e_a = √((Q⁻²)_aa) = 2h √(Σ_k R_ak² Σ̃_k²).
+      float Q[9];
+      for (int t = 0; t < 9; ++t) Q[t] = float(0.5 * a.G[size_t(t)]);
+      const float weight =
+          float(1.0 / (a.rho_hat * a.stretch[0] * a.stretch[1] * a.stretch[2]));
+      float e[3];
+      for (int ax = 0; ax < 3; ++ax) {
+        double s2 = 0.0;
+        for (int k = 0; k < 3; ++k) {
+          const double rk = a.axes[size_t(3 * ax + k)] * a.stretch[size_t(k)];
+          s2 += rk * rk;
+        }
+        e[ax] = float(2.0 * h * std::sqrt(s2) / lattice.dx);
+      }
+      const float cx = float(a.centre[0]), cy = float(a.centre[1]), cz = float(a.centre[2]);
+      const float ux = cx * nodes.inv_dx - nodes.lo_n[0];
+      const float uy = cy * nodes.inv_dx - nodes.lo_n[1];
+      const float uz = cz * nodes.inv_dx - nodes.lo_n[2];
+      int64_t k0, k1, j0, j1;
+      scatter::node_range(uz, e[2], nodes.nz, k0, k1);
+      scatter::node_range(uy, e[1], nodes.ny, j0, j1);
+      if (k0 > k1 || j0 > j1 || ux + e[0] + 1 < 0 || ux - e[0] - 1 > float(nodes.nx)) continue;
+      const float A = Q[0] * Q[0] + Q[3] * Q[3] + Q[6] * Q[6];  // |Q[:,0]|²
+      const float invA = 1.0f / A;
+      for (int64_t k = k0; k <= k1; ++k) {
+        const float dz = cz - nodes.z[size_t(k)];
+        for (int64_t jj = j0; jj <= j1; ++jj) {
+          const float dy = cy - nodes.y[size_t(jj)];
+          const float c0 = Q[1] * dy + Q[2] * dz, c1 = Q[4] * dy + Q[5] * dz,
+                      c2 = Q[7] * dy + Q[8] * dz;
+          const float B = Q[0] * c0 + Q[3] * c1 + Q[6] * c2;
+          const float C = c0 * c0 + c1 * c1 + c2 * c2;
+          const float disc = B * B - A * (C - 1.0f);
+          if (!(disc > 0.0f)) continue;
+          // Nodes X with ddx = cx − X in [(−B − √disc)/A, (−B + √disc)/A].
+          int64_t i0, i1;
+          scatter::node_range((cx + B * invA) * nodes.inv_dx - nodes.lo_n[0],
+                              std::sqrt(disc) * invA * nodes.inv_dx, nodes.nx, i0, i1);
+          if (i0 > i1) continue;
+          row_kernel(c + nodes.row_offset(jj, k), nodes.x.data(), int(i0), int(i1), cx, Q[0],
+                     Q[3], Q[6], c0, c1, c2, weight);
+        }
+      }
+    }
+  }
+  const float iso_c = float(settings_.iso_color);
+  for (int64_t row = 0; row < nodes.ny * nodes.nz; ++row)
+    for (int64_t i = 0; i < nodes.nx; ++i)
+      phi[size_t(row * nodes.nx + i)] = iso_c - c[size_t(row * nodes.sx + i)];
+}
+
+}  // namespace surfstream

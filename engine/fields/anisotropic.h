@@ -1,0 +1,85 @@
+// anisotropic.h — Yu & Turk 2013 anisotropic kernels ("Reconstructing surfaces of particle-based
+// fluids using anisotropic kernels", methods.md §9) as an SPH colour field:
+//   c(x) = Σ_j (m_j/ρ_j) W(x − x̄_j, G_j),  W(d, G) = σ det(G) P(|G d|),
+// P the cubic spline with support |G d| ≤ 2 (the classic M4 with smoothing length h), so an
+// isotropic G = I/h is exactly the sph method's kernel with support h_c = 2h.
+// Per particle i (neighbours within r_i = 2h, visited in the global order):
+//   w_ij = 1 − (|x_ij|/r_i)³, x_iʷ = Σ w_ij x_j / Σ w_ij, C_i = Σ w_ij (x_j − x_iʷ)(x_j − x_iʷ)ᵀ/Σ w_ij
+//   = R diag(σ1 ≥ σ2 ≥ σ3) Rᵀ (Jacobi, double);
+//   N_i > N_ε: Σ̃ = k_s diag(σ1, max(σ2, σ1/k_r), max(σ3, σ1/k_r)), else Σ̃ = k_n I;
+//   G_i = (1/h) R Σ̃⁻¹ Rᵀ; centre x̄_i = (1 − λ) x_i + λ x_iʷ; ρ_i isotropic (the sph density
+//   with h_c = 2h) at the original positions; smoothed centres are never written back.
+// Parameters (defaults): h = K·r/2 (K = --kernel-radius, 4), r_i = 2h, k_r = 4, k_n = 0.5,
+// N_ε = 25 (neighbours excluding the particle itself), λ = 0.9, scale-free k_s = κ/r_i² with
+// κ = 1/0.15 (a full, uniform neighbourhood has σ = 0.15 r_i², so interior Σ̃ ≈ I, G ≈ I/h).
+//
+// Convention differences from methods.md §9 (whose kernel has support |G d| ≤ 1): with our P
+// the isolated-particle support is 2h·k_n = h (methods.md: h/2) and the major-axis support is
+// 2h·Σ̃1 (methods.md: h·k_s·σ1).
+//
+// Halo (derived, never guessed): σ1 < r_i² (a weighted variance of points within r_i of x_i),
+// so Σ̃ ≤ Σ̃max = max(k_n, min(κ, s_max)) on every axis, s_max = --aniso-max-stretch (an explicit
+// clamp Σ̃_k ← min(Σ̃_k, s_max) applied after Yu & Turk's; default: κ, i.e. no clamp). A particle
+// touches nodes within 2h·Σ̃max of x̄_i, and |x̄_i − x_i| < λ r_i, so
+//   kernel reach = 2h·Σ̃max + λ·r_i,  particle_reach = kernel reach + r_i.
+// With the defaults that is 13.3 h + 1.8 h + 2 h ≈ 34 r: correct for any input, but a wide
+// halo. --aniso-max-stretch 1.5 bounds it at 3 h + 1.8 h + 2 h = 13.6 r.
+//
+// Sign convention and iso: as sph (sph_color.h): φ = iso_c − c, iso() = 0, --iso sets iso_c
+// (default 0.6), outside_value() = iso_c.
+#pragma once
+#include <array>
+#include <vector>
+
+#include "engine/fields/field.h"
+
+namespace surfstream {
+
+struct AnisotropicSettings {
+  double particle_radius = 0.0;  ///< r, world units, > 0
+  double h = 0.0;                ///< smoothing length, world units (K·r/2; default 2 r)
+  double iso_color = 0.6;        ///< iso_c: inside is c > iso_c, in (0, 1]
+  double k_r = 4.0;              ///< --aniso-kr: max ratio σ1/σ_k (≥ 1)
+  double k_n = 0.5;              ///< --aniso-kn: Σ̃ = k_n I for sparse neighbourhoods (> 0)
+  int n_eps = 25;                ///< --aniso-neighbors: N_ε, anisotropic when N > N_ε
+  double lambda = 0.9;           ///< --aniso-lambda: centre smoothing λ ∈ [0, 1]
+  double kappa = 1.0 / 0.15;     ///< --aniso-ks: k_s·r_i² (dimensionless, > 0)
+  double max_stretch = 0.0;      ///< --aniso-max-stretch: clamp on Σ̃_k; 0 = none (κ bound)
+};
+
+/// Per-particle kernel data (double), as the field computes it from a neighbour list.
+struct AnisoParticle {
+  std::array<double, 3> centre{};   ///< x̄_i
+  std::array<double, 9> G{};        ///< row-major, symmetric
+  std::array<double, 3> sigma{};    ///< C's eigenvalues σ1 ≥ σ2 ≥ σ3
+  std::array<double, 3> stretch{};  ///< Σ̃ diagonal (per principal axis)
+  std::array<double, 9> axes{};     ///< columns: principal axes (R), matching sigma
+  double rho_hat = 0.0;             ///< Σ_k P(|x_ik|/2h) (self included)
+  int neighbors = 0;                ///< N_i, excluding i
+  bool anisotropic = false;         ///< N_i > N_ε
+};
+
+class AnisotropicField final : public FieldMethod {
+ public:
+  explicit AnisotropicField(const AnisotropicSettings& s);
+  std::string name() const override { return "anisotropic"; }
+  float iso() const override { return 0.0f; }
+  HaloSpec halo() const override { return {0, kernel_reach() + 2.0 * settings_.h}; }
+  float outside_value() const override { return float(settings_.iso_color); }
+  void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
+                std::span<float> phi, FieldWorkspace& workspace) const override;
+  size_t workspace_bytes(const NodeBox& box) const override;
+  const AnisotropicSettings& settings() const { return settings_; }
+
+  /// Largest Σ̃ eigenvalue any particle can get, and the reach of a particle's kernel from its
+  /// original position (2h·Σ̃max + λ·2h).
+  double max_stretch_bound() const;
+  double kernel_reach() const;
+  /// The kernel data of particle i of `p` from every particle of `p` (brute force, for tests).
+  AnisoParticle particle(const std::vector<std::array<double, 3>>& p, size_t i) const;
+
+ private:
+  AnisotropicSettings settings_;
+};
+
+}  // namespace surfstream

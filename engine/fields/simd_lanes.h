@@ -1,0 +1,73 @@
+// simd_lanes.h — two lane types (SSE: 4 floats, AVX2: 8 floats) with the same static
+// operations, so a row kernel written once (an .inc file, included once per lane type; the
+// AVX2 copy inside `#pragma GCC target("avx2")`) runs on either. Only correctly rounded IEEE
+// single-precision operations are offered (add, sub, mul, div, sqrt, min, max, compare, select),
+// never FMA, so both widths give bit-identical per-lane results and the AVX2 path can be picked
+// at run time (x86-64-v2 stays the baseline). SURFSTREAM_SIMD=sse forces the SSE path.
+#pragma once
+#include <cstdint>
+#include <cstdlib>
+#include <string>
+#include <immintrin.h>
+
+namespace surfstream::simd {
+
+#define SURFSTREAM_LANE_FN static inline __attribute__((always_inline))
+
+struct Sse {
+  using V = __m128;
+  static constexpr int kLanes = 4;
+  SURFSTREAM_LANE_FN V load(const float* p) { return _mm_loadu_ps(p); }
+  SURFSTREAM_LANE_FN void store(float* p, V v) { _mm_storeu_ps(p, v); }
+  SURFSTREAM_LANE_FN V set1(float a) { return _mm_set1_ps(a); }
+  SURFSTREAM_LANE_FN V zero() { return _mm_setzero_ps(); }
+  SURFSTREAM_LANE_FN V add(V a, V b) { return _mm_add_ps(a, b); }
+  SURFSTREAM_LANE_FN V sub(V a, V b) { return _mm_sub_ps(a, b); }
+  SURFSTREAM_LANE_FN V mul(V a, V b) { return _mm_mul_ps(a, b); }
+  SURFSTREAM_LANE_FN V div(V a, V b) { return _mm_div_ps(a, b); }
+  SURFSTREAM_LANE_FN V max(V a, V b) { return _mm_max_ps(a, b); }
+  SURFSTREAM_LANE_FN V min(V a, V b) { return _mm_min_ps(a, b); }
+  SURFSTREAM_LANE_FN V sqrt(V a) { return _mm_sqrt_ps(a); }
+  /// Lane-wise a ≤ b ? x : y.
+  SURFSTREAM_LANE_FN V select_le(V a, V b, V x, V y) {
+    const V m = _mm_cmple_ps(a, b);
+    return _mm_or_ps(_mm_and_ps(m, x), _mm_andnot_ps(m, y));
+  }
+};
+
+#pragma GCC push_options
+#pragma GCC target("avx2")
+struct Avx2 {
+  using V = __m256;
+  static constexpr int kLanes = 8;
+  SURFSTREAM_LANE_FN V load(const float* p) { return _mm256_loadu_ps(p); }
+  SURFSTREAM_LANE_FN void store(float* p, V v) { _mm256_storeu_ps(p, v); }
+  SURFSTREAM_LANE_FN V set1(float a) { return _mm256_set1_ps(a); }
+  SURFSTREAM_LANE_FN V zero() { return _mm256_setzero_ps(); }
+  SURFSTREAM_LANE_FN V add(V a, V b) { return _mm256_add_ps(a, b); }
+  SURFSTREAM_LANE_FN V sub(V a, V b) { return _mm256_sub_ps(a, b); }
+  SURFSTREAM_LANE_FN V mul(V a, V b) { return _mm256_mul_ps(a, b); }
+  SURFSTREAM_LANE_FN V div(V a, V b) { return _mm256_div_ps(a, b); }
+  SURFSTREAM_LANE_FN V max(V a, V b) { return _mm256_max_ps(a, b); }
+  SURFSTREAM_LANE_FN V min(V a, V b) { return _mm256_min_ps(a, b); }
+  SURFSTREAM_LANE_FN V sqrt(V a) { return _mm256_sqrt_ps(a); }
+  SURFSTREAM_LANE_FN V select_le(V a, V b, V x, V y) {
+    return _mm256_blendv_ps(y, x, _mm256_cmp_ps(a, b, _CMP_LE_OQ));
+  }
+};
+#pragma GCC pop_options
+
+#undef SURFSTREAM_LANE_FN
+
+/// Whether the AVX2 row kernels should run (CPU support, not overridden by SURFSTREAM_SIMD=sse).
+inline bool use_avx2() {
+  if (const char* e = std::getenv("SURFSTREAM_SIMD"); e && std::string(e) == "sse") return false;
+  return __builtin_cpu_supports("avx2");
+}
+
+/// Rows of a node box are padded to a multiple of this plus one step, so the widest SIMD step
+/// never leaves its row (padding nodes carry finite coordinates and are never read back).
+inline constexpr int kRowPad = 8;
+inline int64_t padded_row(int64_t nx) { return ((nx + kRowPad - 1) / kRowPad) * kRowPad + kRowPad; }
+
+}  // namespace surfstream::simd

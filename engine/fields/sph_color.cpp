@@ -1,0 +1,87 @@
+// SPH colour field by particle scatter. See sph_color.h.
+//
+// Per brick: the active particles (within h_c of the box on every axis) get ρ̂_j from a
+// neighbour grid over the gathered particles (sph_kernel.h), then each active particle adds
+// P(q)/ρ̂_j to the nodes of its support, in the global order, in float; φ = iso_c − c.
+#include "engine/fields/sph_color.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "engine/error.h"
+#include "engine/fields/scatter.h"
+#include "engine/fields/sph_kernel.h"
+#include "engine/neighbor_grid.h"
+
+namespace surfstream {
+namespace {
+
+namespace k_sse {
+using L = simd::Sse;
+#include "engine/fields/sph_color_rows.inc"
+}  // namespace k_sse
+#pragma GCC push_options
+#pragma GCC target("avx2")
+namespace k_avx2 {
+using L = simd::Avx2;
+#include "engine/fields/sph_color_rows.inc"
+}  // namespace k_avx2
+#pragma GCC pop_options
+
+using RowFn = void (*)(float*, const float*, int, int, float, float, float, float);
+
+}  // namespace
+
+SphColorField::SphColorField(const SphColorSettings& s) : settings_(s) {
+  if (!(s.particle_radius > 0.0) || !std::isfinite(s.particle_radius))
+    throw Error(Stage::settings, "particle radius must be positive and finite");
+  if (!(s.support_radius > 0.0) || !std::isfinite(s.support_radius))
+    throw Error(Stage::settings, "kernel support radius must be positive and finite");
+  if (!(s.iso_color > 0.0 && s.iso_color <= 1.0))
+    throw Error(Stage::settings, "sph: the colour iso value must lie in (0, 1]");
+}
+
+size_t SphColorField::workspace_bytes(const NodeBox& box) const {
+  return size_t(simd::padded_row(box.size(0)) * box.size(1) * box.size(2)) * sizeof(float);
+}
+
+void SphColorField::evaluate(const Lattice& lattice, const NodeBox& box,
+                             const LatticeParticles& p, std::span<float> phi,
+                             FieldWorkspace& ws) const {
+  scatter::NodeAxes nodes;
+  scatter::node_axes(lattice, box, nodes);
+  const size_t n = nodes.padded_count();
+  ws.acc.assign(n, 0.0f);
+  float* c = ws.acc.data();
+  const double h = settings_.support_radius;
+
+  std::vector<uint32_t> active, scratch;
+  scatter::active_particles(lattice, box, p, h, active);
+  if (!active.empty()) {
+    NeighborGrid grid;
+    grid.build(p, h);
+    std::vector<double> rho;
+    sph_densities(p, grid, active, h, rho, scratch);
+
+    const float R2 = float(h * h);
+    const float invH = float(1.0 / h);
+    const float Rn = float(h / lattice.dx);
+    static const RowFn row_kernel = simd::use_avx2() ? k_avx2::sph_row : k_sse::sph_row;
+    for (size_t t = 0; t < active.size(); ++t) {
+      const uint32_t q = active[t];
+      const float px = p.x[q], py = p.y[q], pz = p.z[q];
+      const float weight = float(1.0 / rho[t]);
+      scatter::for_each_sphere_row(nodes, px, py, pz, R2, Rn,
+                                   [&](size_t row, int i0, int i1, float, float, float a) {
+                                     row_kernel(c + row, nodes.x.data(), i0, i1, px, a, invH,
+                                                weight);
+                                   });
+    }
+  }
+  const float iso_c = float(settings_.iso_color);
+  for (int64_t row = 0; row < nodes.ny * nodes.nz; ++row)
+    for (int64_t i = 0; i < nodes.nx; ++i)
+      phi[size_t(row * nodes.nx + i)] = iso_c - c[size_t(row * nodes.sx + i)];
+}
+
+}  // namespace surfstream

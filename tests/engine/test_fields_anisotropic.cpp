@@ -1,0 +1,157 @@
+// Yu & Turk anisotropic kernels (methods.md §9): the lattice interior matches isotropic SPH, a
+// thin slab's smallest axis is its normal (clamped to σ1/k_r), a filament elongates by k_r, a
+// single line and an isolated particle stay isotropic (k_n), the stretch clamp changes nothing
+// where no particle reaches it, and bricked == monolithic.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <random>
+
+#include "engine/fields/anisotropic.h"
+#include "test_fields_harness.h"
+
+using namespace surfstream;
+using namespace surfstream::testing;
+
+namespace {
+std::unique_ptr<FieldMethod> aniso(double r, double K = 4.0, double max_stretch = 0.0) {
+  FieldOptions o = field_options("anisotropic", r, K);
+  o.aniso_max_stretch = max_stretch;
+  return make_field(o);
+}
+const AnisotropicField& as_aniso(const FieldMethod& f) {
+  return dynamic_cast<const AnisotropicField&>(f);
+}
+size_t nearest(const World& w, std::array<double, 3> c) {
+  size_t best = 0;
+  double bd = 1e30;
+  for (size_t i = 0; i < w.p.size(); ++i) {
+    const double d = std::pow(w.p[i][0] - c[0], 2) + std::pow(w.p[i][1] - c[1], 2) +
+                     std::pow(w.p[i][2] - c[2], 2);
+    if (d < bd) bd = d, best = i;
+  }
+  return best;
+}
+}  // namespace
+
+TEST_CASE("anisotropic: halo is derived from the stretch bound", "[fields][anisotropic]") {
+  const double r = 1.0;
+  auto f = aniso(r);
+  const auto& a = as_aniso(*f);
+  // h = 2r, r_i = 4r, Σ̃max = κ = 1/0.15: reach = 2h κ + λ r_i + r_i.
+  CHECK(a.max_stretch_bound() == Approx(1.0 / 0.15));
+  CHECK(f->halo().particle_reach == Approx(4.0 / 0.15 + 0.9 * 4.0 + 4.0));
+  auto g = aniso(r, 4.0, 1.5);
+  CHECK(g->halo().particle_reach == Approx(4.0 * 1.5 + 0.9 * 4.0 + 4.0));
+}
+
+TEST_CASE("anisotropic: the lattice interior matches isotropic SPH", "[fields][anisotropic]") {
+  const double r = 0.5, dp = 2 * r, dx = 0.5 * r;
+  World w;
+  for (int k = -6; k <= 6; ++k)
+    for (int j = -6; j <= 6; ++j)
+      for (int i = -6; i <= 6; ++i) w.p.push_back({i * dp, j * dp, k * dp});
+  auto an = aniso(r);
+  const AnisoParticle c = as_aniso(*an).particle(w.p, nearest(w, {0, 0, 0}));
+  CHECK(c.anisotropic);
+  CHECK(c.neighbors == 26);
+  for (double s : c.stretch) CHECK(std::abs(s - 1.0) < 0.05);  // Σ̃ ≈ I: G ≈ I/h
+  auto sph = make_field(field_options("sph", r));
+  NodeBox box{{-4, -4, -4}, {4, 4, 4}};
+  std::vector<float> pa = evaluate_box(*an, w, dx, box), ps = evaluate_box(*sph, w, dx, box);
+  double dev = 0;
+  for (size_t t = 0; t < pa.size(); ++t) dev = std::max(dev, double(std::abs(pa[t] - ps[t])));
+  INFO("max |c_aniso − c_sph| = " << dev);
+  CHECK(dev < 0.03);
+}
+
+TEST_CASE("anisotropic: a thin slab's smallest axis is its normal, clamped to σ1/k_r",
+          "[fields][anisotropic]") {
+  const double r = 0.5, dp = 2 * r;
+  World w;
+  for (int l = 0; l < 2; ++l)
+    for (int j = -8; j <= 8; ++j)
+      for (int i = -8; i <= 8; ++i) w.p.push_back({i * dp, j * dp, l * dp});
+  auto an = aniso(r, 6.0);  // r_i = 3 spacings: a surface particle has N > N_ε
+  const AnisoParticle c = as_aniso(*an).particle(w.p, nearest(w, {0, 0, 0}));
+  REQUIRE(c.anisotropic);
+  CHECK(std::abs(c.axes[8]) > 0.999);                      // third axis (smallest) ∥ z
+  CHECK(c.sigma[2] < c.sigma[0] / 4.0);                    // below the clamp …
+  CHECK(c.stretch[2] == Approx(c.stretch[0] / 4.0).epsilon(1e-12));  // … so clamped
+  CHECK(c.stretch[1] == Approx(c.stretch[0]).epsilon(0.05));
+}
+
+TEST_CASE("anisotropic: a 3x3 filament elongates by k_r, a single line stays isotropic",
+          "[fields][anisotropic]") {
+  const double r = 0.5, dp = 2 * r;
+  World fil, line;
+  for (int k = -12; k <= 12; ++k) {
+    line.p.push_back({0, 0, k * dp});
+    for (int j = -1; j <= 1; ++j)
+      for (int i = -1; i <= 1; ++i) fil.p.push_back({i * dp, j * dp, k * dp});
+  }
+  auto an = aniso(r, 8.0);  // r_i = 4 spacings along the filament
+  const AnisoParticle c = as_aniso(*an).particle(fil.p, nearest(fil, {0, 0, 0}));
+  REQUIRE(c.anisotropic);
+  CHECK(std::abs(c.axes[6]) > 0.999);  // major axis ∥ z
+  CHECK(c.stretch[0] / c.stretch[1] == Approx(4.0).epsilon(1e-12));
+  CHECK(c.stretch[0] / c.stretch[2] == Approx(4.0).epsilon(1e-12));
+
+  auto an4 = aniso(r);
+  const AnisoParticle l = as_aniso(*an4).particle(line.p, nearest(line, {0, 0, 0}));
+  CHECK(l.neighbors < 25);
+  CHECK_FALSE(l.anisotropic);
+  for (double s : l.stretch) CHECK(s == 0.5);
+}
+
+TEST_CASE("anisotropic: an isolated particle has support 2h k_n = h and peaks at 1/k_n^3",
+          "[fields][anisotropic]") {
+  const double r = 1.0, dx = r / 4, h = 2 * r;
+  auto an = aniso(r);
+  World w;
+  w.p.push_back({0, 0, 0});
+  NodeBox box{{-12, -12, -12}, {12, 12, 12}};
+  std::vector<float> phi = evaluate_box(*an, w, dx, box);
+  const size_t centre = size_t((12 * 25 + 12) * 25 + 12);
+  CHECK(0.6f - phi[centre] == Approx(8.0));
+  for (int64_t k = 0; k < 25; ++k)
+    for (int64_t j = 0; j < 25; ++j)
+      for (int64_t i = 0; i < 25; ++i) {
+        const double d = dx * std::sqrt(double((i - 12) * (i - 12) + (j - 12) * (j - 12) +
+                                               (k - 12) * (k - 12)));
+        const float c = 0.6f - phi[size_t((k * 25 + j) * 25 + i)];
+        if (d >= h * 1.0001) CHECK(c == 0.0f);
+        if (d <= h * 0.99) CHECK(c > 0.0f);
+      }
+}
+
+TEST_CASE("anisotropic: bricked output equals monolithic output bit for bit",
+          "[fields][anisotropic][bricks]") {
+  const double r = 0.05, dx = r;
+  World w = bricks_scene(r, dx, 0.35, 13);
+  for (double ms : {0.0, 1.5}) {
+    auto field = aniso(r, 4.0, ms);
+    INFO("max stretch " << ms);
+    std::mt19937_64 rng(5);
+    const std::array<double, 3> anchor{0.3711, -1.25, 5.1};
+    KeyedMesh mono = reconstruct_field(w, *field, dx, 4096, anchor, 1);
+    REQUIRE(mono.bricks_with_triangles == 1);
+    REQUIRE(mono.triangles.size() > 1000);
+    CHECK(analyze_mesh(mono.positions, mono.indices).closed_manifold);
+    for (int b : {8, 16, 17}) {
+      INFO("brick " << b);
+      KeyedMesh br = reconstruct_field(w, *field, dx, b, anchor, 2);
+      CHECK(br.bricks_with_triangles > 1);
+      CHECK(br == mono);
+    }
+    if (ms == 0.0) {
+      World sh = w;
+      std::shuffle(sh.p.begin(), sh.p.end(), rng);
+      CHECK(reconstruct_field(sh, *field, dx, 16, anchor, 1) == mono);
+    } else {
+      // The clamp is never reached in this scene: same mesh as without it.
+      auto free_field = aniso(r, 4.0, 0.0);
+      CHECK(reconstruct_field(w, *free_field, dx, 16, anchor, 2) == mono);
+    }
+  }
+}
