@@ -122,7 +122,8 @@ SceneGenerator::SceneGenerator(const SceneSpec& spec) : impl_(std::make_unique<I
     box(0, 0, 0, m, 4, m);
     box(0, 3 * h + 3 * h, 0, m, 4, m);
   } else {  // dambreak: a water column, a pool, a drop and droplets.
-    int64_t m = std::max<int64_t>(4, int64_t(std::cbrt(n * 0.55 / 2)));
+    // Column 2m³ + pool ~0.5m³ hold 88% of the count, the drop 12%.
+    int64_t m = std::max<int64_t>(4, int64_t(std::cbrt(n * 0.352)));
     box(0, 0, 0, m, 2 * m, m);                        // column
     box((m + 2) * h, 0, 0, 2 * m, m / 4 + 1, m);      // pool
     double rd = h * std::cbrt(3 * n * 0.12 / (4 * std::numbers::pi));
