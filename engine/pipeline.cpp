@@ -148,6 +148,7 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                   field_and_mesh(plan, stages, s.particles, r->brick, s, r->mesh, &t.field,
                                  &t.mesh);
                 auto t2 = Clock::now();
+                if (hooks.meshed) hooks.meshed(*r, s.particles);
                 if (hooks.finish) hooks.finish(*r);
                 t.finish += since(t2);
                 return r;

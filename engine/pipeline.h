@@ -26,6 +26,9 @@ struct BrickResult {
 };
 
 struct PipelineHooks {
+  /// Runs in parallel right after meshing, with the brick's gathered particles (global order),
+  /// before `finish` (e.g. per-vertex particle quantities). May be empty.
+  std::function<void(BrickResult&, const LatticeParticles&)> meshed;
   /// Runs in parallel after meshing (e.g. encoding). May be empty.
   std::function<void(BrickResult&)> finish;
   /// Runs serially in brick order. May be empty.
@@ -50,6 +53,9 @@ struct BrickStages {
 
 /// The halo a set of stages needs: the field's particle reach, the sum of node stencils, and
 /// one node for NormalMode::grid (central differences at the owned edges' endpoints).
+/// Mesh smoothing adds nothing here: its reach is mesh, not field — mesh_ring_bricks
+/// (mesh_smoothing.h), the brick neighbourhood whose raw meshes the second pass stitches
+/// (run_bricks_smoothed, mesh_smoothing_pass.h). No field value is recomputed for it.
 HaloSpec derive_halo(const BrickStages& stages);
 
 /// Per-stage wall time summed over threads (seconds) and counts.

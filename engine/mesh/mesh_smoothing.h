@@ -1,0 +1,103 @@
+// mesh_smoothing.h — umbrella (Laplacian), Taubin λ|μ and neighbour-weighted vertex smoothing of
+// an edge-keyed triangle mesh, plus the seam-safe quantization collapse rule applied afterwards.
+// Taubin 1995 (λ|μ signal processing smoothing); Löschner, Böttcher, Jeske, Bender 2023
+// (splashsurf: weight = smoothstep(min(n/13, 1)) from the SPH-interpolated neighbour count).
+// Limits: Jacobi iterations, so a vertex's result depends only on its N-ring and is bit-identical
+// in any local mesh that holds that ring; displacement is clamped to a box of
+// max_displacement_cells·Δx per axis around the marching-cubes position. Cost: O(N·E) per call.
+#pragma once
+#include <cstdint>
+#include <functional>
+#include <span>
+#include <vector>
+
+#include "engine/lattice.h"
+#include "engine/mesh/brick_mesh.h"
+#include "engine/particles.h"
+#include "engine/quantization.h"
+
+namespace surfstream {
+
+enum class MeshSmoothingMethod {
+  laplacian,  ///< x ← (1−λ)x + λ·mean(1-ring); shrinks
+  taubin,     ///< alternating λ then μ steps (λ > 0 > μ, |μ| > λ); preserves volume to first order
+  weighted,   ///< laplacian with per-vertex λ·smoothstep(min(n_i/normalization, 1))
+};
+
+struct MeshSmoothingSettings {
+  /// N: Jacobi steps (for taubin each step alternates λ, μ, λ, …, so an even N gives whole λ|μ
+  /// pairs). 0 = off. Range 0..1000.
+  int iterations = 0;
+  MeshSmoothingMethod method = MeshSmoothingMethod::laplacian;
+  /// λ, the umbrella weight of laplacian/weighted steps and of Taubin's shrinking step. (0, 1].
+  double lambda = 0.5;
+  /// μ, Taubin's inflating step, negative with |μ| > λ. Taubin's pass band k = 1/λ + 1/μ ≈ 0.11.
+  double mu = -0.53;
+  /// The weighted neighbour count at which a vertex gets the full weight λ (splashsurf: 13).
+  double count_normalization = 13.0;
+  /// A smoothed vertex stays within this many cells Δx of its marching-cubes position, per axis
+  /// (the clamp bounds which vertices can collide in the collapse rule). (0, 8].
+  double max_displacement_cells = 1.0;
+};
+
+/// Mesh-ring reach: how many cells of raw mesh around a brick's owned cells a brick must see so
+/// that every owned vertex, and every vertex that could quantize onto one after smoothing,
+/// gets its exact N-ring result. N rings reach N cells; the collapse candidates lie within
+/// M = ceil(2·max_displacement_cells) + 1 cells, and their own rings need N + 1 more.
+/// This is NOT field halo: it is the brick neighbourhood of the smoothing pass (no field values).
+int64_t mesh_ring_cells(const MeshSmoothingSettings& s);
+/// Bricks (per axis) of raw mesh the smoothing pass gathers: ceil(mesh_ring_cells / B).
+int64_t mesh_ring_bricks(const MeshSmoothingSettings& s, int brick_cells);
+
+/// A mesh stitched from several bricks' raw meshes: the union of vertices by key (ascending),
+/// triangles concatenated. neighbor_counts: empty or one value per vertex.
+struct LocalMesh {
+  std::vector<uint64_t> keys;
+  std::vector<float> positions;        ///< 3 per vertex, raw (marching-cubes) world positions
+  std::vector<float> neighbor_counts;  ///< n_i per vertex (weighted only), else empty
+  std::vector<uint32_t> triangles;
+};
+
+/// Weighted neighbour count n_i = Σ_j max(0, 1 − |v_i − x_j|²/R²) at each vertex, summed in
+/// double over the particles in their given (global) order. positions are world units,
+/// particles lattice-relative (lattice.h); radius R > 0 in world units. out: one per vertex.
+void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& particles,
+                              double radius, std::span<const float> positions,
+                              std::vector<float>& out);
+
+/// Stitches meshes by edge key into `out` (cleared). counts: empty, or one vector per mesh with
+/// one value per vertex. A triangle is kept when keep_triangle(key0, key1, key2) is true (or
+/// keep_triangle is empty); only vertices of kept triangles enter `out`. Vertices with the
+/// same key must carry the same position (they do: raw meshes are bit-identical on seams).
+using KeepTriangle = std::function<bool(uint64_t, uint64_t, uint64_t)>;
+void stitch_meshes(std::span<const BrickMesh* const> meshes,
+                   std::span<const std::vector<float>* const> counts,
+                   const KeepTriangle& keep_triangle, LocalMesh& out);
+
+/// Smooths mesh.positions with N Jacobi steps. Only vertices flagged in `target` (one byte per
+/// vertex; empty = all) are guaranteed exact, i.e. equal to a smoothing of the whole global
+/// mesh: the caller must make sure `mesh` holds every triangle incident to vertices within
+/// N − 1 rings of a target. Neighbours are visited in ascending key order; sums in double.
+/// out: 3 floats per vertex (positions of non-targets are unspecified), clamped to the
+/// displacement box. dx: the lattice cell size (world units) for the clamp.
+void smooth_mesh(const LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
+                 std::span<const uint8_t> target, std::vector<float>& out);
+
+/// Draco's quantized integer of a coordinate: floor((x − origin)·((2^bits − 1)/range) + 0.5)
+/// evaluated in float exactly as draco::Quantizer does.
+int32_t draco_quantize(const Quantization& q, int axis, float x);
+
+/// The collapse rule, applied after smoothing so that no two distinct vertices decode to the
+/// same point (welding by exact position would merge them): vertex v keeps its smoothed
+/// position s(v) when (a) no other vertex's raw position quantizes with s(v), and (b) v has the
+/// smallest key among the `candidate` vertices satisfying (a) whose s quantizes with s(v);
+/// otherwise it goes back to its raw position (one round, no cascades). Raw positions never quantize together (marching_cubes.h ε), so the
+/// result is collision-free, and the decision reads only vertices within 2·max_displacement of
+/// v. For `decide` vertices (one byte per vertex; empty = all) writes the final position into
+/// out (3 floats per vertex, initialised from smoothed). candidate: one byte per vertex (empty
+/// = all) marking vertices whose smoothed position is exact. Returns the number reverted.
+size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const float> smoothed,
+                                       const Quantization& q, std::span<const uint8_t> candidate,
+                                       std::span<const uint8_t> decide, std::vector<float>& out);
+
+}  // namespace surfstream

@@ -1,0 +1,92 @@
+// mesh_smoothing_pass.h — the second pass of a mesh-smoothed frame: per brick, stitch the raw
+// meshes of the bricks within mesh_ring_bricks, smooth, apply the collapse rule, and hand the
+// brick's own vertices (same keys, order and triangles; new positions) to the usual hooks.
+// Method: mesh_smoothing.h (Taubin 1995; Löschner et al. 2023). Limits: the raw meshes of the
+// whole frame stay in memory (RawMeshStore, counted, not spilled); each brick re-smooths its
+// neighbourhood, so the cost grows with ((B + 2·ring) / B)² · N per vertex. Normals, when
+// requested, stay those computed at the raw (marching-cubes) positions.
+#pragma once
+#include <atomic>
+#include <vector>
+
+#include "engine/mesh/mesh_smoothing.h"
+#include "engine/pipeline.h"
+
+namespace surfstream {
+
+/// Every brick's raw (unsmoothed) mesh of a frame, plus per-vertex neighbour counts for the
+/// weighted method, indexed like BrickSource::bricks(). put() is safe from several threads for
+/// distinct indices; reads are safe once the first pass is over.
+class RawMeshStore {
+ public:
+  explicit RawMeshStore(size_t bricks) : meshes_(bricks), counts_(bricks), bytes_of_(bricks, 0) {}
+  /// Stores brick i's mesh (and its counts: empty or one per vertex).
+  void put(size_t i, BrickMesh mesh, std::vector<float> counts);
+  const BrickMesh& mesh(size_t i) const { return meshes_[i]; }
+  const std::vector<float>& counts(size_t i) const { return counts_[i]; }
+  size_t size() const { return meshes_.size(); }
+  /// Bytes held by brick i's arrays, and by all bricks.
+  uint64_t bytes(size_t i) const { return bytes_of_[i]; }
+  uint64_t bytes() const { return total_.load(); }
+
+ private:
+  std::vector<BrickMesh> meshes_;
+  std::vector<std::vector<float>> counts_;
+  std::vector<uint64_t> bytes_of_;
+  std::atomic<uint64_t> total_{0};
+};
+
+struct MeshSmoothingPassStats {
+  PipelineStats pipeline;      ///< mesh_s = stitch + smooth + collapse CPU time
+  size_t reverted = 0;         ///< owned vertices sent back to raw by the collapse rule
+  size_t max_local_vertices = 0;
+};
+
+/// Working bytes one brick of the pass may need at most: its stitched neighbourhood with the
+/// adjacency, double positions and masks (~5× the neighbourhood's raw bytes) plus its output.
+uint64_t smoothing_pass_bytes_per_brick(const BrickPlan& plan, const MeshSmoothingSettings& s,
+                                        const std::vector<Index3>& bricks,
+                                        const RawMeshStore& store);
+
+/// Runs the pass over `bricks` (ascending by pack_index3, as BrickSource::bricks()) with at most
+/// max_in_flight bricks alive. hooks.finish runs in parallel and hooks.emit serially in brick
+/// order on BrickResults whose mesh is the brick's smoothed owned mesh; skip and cancelled as
+/// in run_bricks; `meshed` is not called. q: the frame's quantization (collapse rule).
+MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
+                                               const MeshSmoothingSettings& s,
+                                               const Quantization& q,
+                                               const std::vector<Index3>& bricks,
+                                               const RawMeshStore& store, size_t max_in_flight,
+                                               const PipelineHooks& hooks);
+
+struct SmoothedRunStats {
+  PipelineStats pipeline;          ///< pass 1 gather/field/mesh, pass 2 counts/finish/emit;
+                                   ///< mesh_s = pass 1 marching cubes + pass 2 smoothing
+  double smooth_s = 0;             ///< pass 2 stitch + smooth + collapse CPU seconds
+  double first_pass_wall_s = 0, second_pass_wall_s = 0;
+  size_t reverted = 0;             ///< owned vertices the collapse rule sent back to raw
+  size_t second_in_flight = 0;     ///< bricks in flight allowed in pass 2
+  size_t max_local_vertices = 0;   ///< largest stitched neighbourhood
+  uint64_t store_bytes = 0;        ///< RawMeshStore size after pass 1
+  uint64_t pass_bytes_per_brick = 0;
+};
+
+/// Both passes of a smoothed frame: run_bricks over `source` keeping each raw mesh (and, for
+/// the weighted method, the neighbour counts with radius count_radius, world units, at its
+/// vertices) in a RawMeshStore, then run_mesh_smoothing_pass with `hooks` (finish, emit, skip;
+/// cancelled is polled in both passes). Pass 2 keeps at most max_in_flight bricks alive, fewer
+/// when budget_bytes − store bytes cannot hold them (never fewer than one).
+SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& stages,
+                                     const BrickSource& source, const MeshSmoothingSettings& s,
+                                     double count_radius, const Quantization& q,
+                                     size_t max_in_flight, uint64_t budget_bytes,
+                                     const PipelineHooks& hooks);
+
+/// One brick of the pass, outside the pipeline (tests): out = brick i's smoothed owned mesh.
+/// Returns the number of owned vertices the collapse rule reverted.
+size_t smooth_one_brick(const BrickPlan& plan, const MeshSmoothingSettings& s,
+                        const Quantization& q, const std::vector<Index3>& bricks,
+                        const RawMeshStore& store, size_t i, BrickMesh& out,
+                        size_t* local_vertices = nullptr);
+
+}  // namespace surfstream

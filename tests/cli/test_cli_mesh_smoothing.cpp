@@ -1,0 +1,100 @@
+// --mesh-smoothing end to end: decoded, welded chunks of bricked runs equal the one-brick run bit
+// for bit and are closed 2-manifolds, for every method; bad settings are refused.
+#include <catch2/catch.hpp>
+
+#include <nlohmann/json.hpp>
+
+#include "cli_helpers.h"
+#include "engine/mesh/mesh_topology.h"
+#include "io/chunk_cache.h"
+
+using namespace surfstream;
+using namespace surfstream::testing;
+namespace fs = std::filesystem;
+
+namespace {
+
+DecodedMesh welded_frame(const fs::path& dir) {
+  ChunkCacheReader r(dir);
+  return r.load_frame_welded(r.manifest().frames.at(0).index);
+}
+
+void require_closed_manifold(const DecodedMesh& m) {
+  MeshReport rep = analyze_mesh(m.positions, m.triangles);
+  INFO("boundary " << rep.boundary_edges << " nonmanifold edges " << rep.nonmanifold_edges
+                   << " nonmanifold vertices " << rep.nonmanifold_vertices);
+  REQUIRE(rep.triangles > 0);
+  CHECK(rep.closed_manifold);
+  CHECK(rep.volume > 0);
+}
+
+struct SmoothCase {
+  std::string method;
+  int iterations;
+  std::vector<int> bricks;
+};
+
+// One-brick (monolithic) run per case, then each brick size; decoded welded meshes compared.
+void check_bricked_equals_monolithic(const std::string& name, const std::vector<SmoothCase>& cases) {
+  fs::path d = fresh_dir(name);
+  const std::string common = "reconstruct scene:dambreak:8000:jitter=0.3 -r 0.01 --quiet "
+                             "--anchor -0.4137,-0.2,-0.35 --overwrite ";
+  auto run = [&](const std::string& extra) {
+    fs::path out = d / "cache";
+    RunResult r = run_cli(common + "-o " + out.string() + " --stats-json " +
+                          (d / "stats.json").string() + " " + extra);
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+    return welded_frame(out);
+  };
+  for (const SmoothCase& c : cases) {
+    const std::string opt = "--mesh-smoothing " + std::to_string(c.iterations) +
+                            " --mesh-smoothing-method " + c.method;
+    INFO(opt);
+    const DecodedMesh ref = run(opt + " --brick-cells 1024");
+    require_closed_manifold(ref);
+    for (int b : c.bricks) {
+      INFO("brick " << b);
+      const DecodedMesh m = run(opt + " --brick-cells " + std::to_string(b));
+      CHECK(m.positions == ref.positions);
+      CHECK(m.triangles == ref.triangles);
+      auto stats = nlohmann::json::parse(slurp(d / "stats.json"));
+      const auto& ms = stats["frames"][0]["mesh_smoothing"];
+      CHECK(ms["iterations"] == c.iterations);
+      CHECK(ms["raw_store_bytes"].get<uint64_t>() > 0);
+    }
+  }
+  fs::remove_all(d);
+}
+
+}  // namespace
+
+TEST_CASE("cli: taubin mesh smoothing, bricks 8/16/17 == monolithic bit for bit, closed",
+          "[cli][meshsmooth]") {
+  check_bricked_equals_monolithic("meshsmooth_taubin", {{"taubin", 3, {8, 16, 17}}});
+}
+
+TEST_CASE("cli: weighted and laplacian mesh smoothing, small bricks == monolithic",
+          "[cli][meshsmooth]") {
+  check_bricked_equals_monolithic("meshsmooth_small",
+                                  {{"weighted", 2, {8}}, {"laplacian", 3, {17}}});
+}
+
+TEST_CASE("cli: 25 mesh smoothing iterations, 64-cell bricks == monolithic bit for bit",
+          "[cli][meshsmooth]") {
+  check_bricked_equals_monolithic(
+      "meshsmooth_25", {{"weighted", 25, {64}}, {"laplacian", 25, {64}}, {"taubin", 25, {64}}});
+}
+
+TEST_CASE("cli: bad mesh smoothing settings are refused", "[cli][meshsmooth]") {
+  fs::path d = fresh_dir("meshsmooth_bad");
+  const std::string common = "reconstruct scene:dambreak:1000 -r 0.01 --quiet -o " +
+                             (d / "x").string();
+  RunResult a = run_cli(common + " --mesh-smoothing 3 --mesh-smoothing-method cotan");
+  CHECK(a.code == 1);
+  CHECK(a.err.find("--mesh-smoothing-method") != std::string::npos);
+  RunResult b = run_cli(common + " --mesh-smoothing -1");
+  CHECK(b.code == 1);
+  CHECK(b.err.find("--mesh-smoothing") != std::string::npos);
+  fs::remove_all(d);
+}

@@ -1,0 +1,310 @@
+// Mesh smoothing (mesh_smoothing.h, mesh_smoothing_pass.h): Taubin keeps a sphere's volume while
+// removing its marching-cubes/particle noise; the weighted method keeps an isolated particle's
+// blob that plain Laplacian shrinks; the collapse rule on a hand-built mesh; and bricked == one
+// brick, bit for bit, with identical seam vertices, through the two-pass pipeline.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <map>
+
+#include "engine/mesh/marching_cubes.h"
+#include "engine/mesh/mesh_smoothing.h"
+#include "engine/mesh_smoothing_pass.h"
+#include "engine_helpers.h"
+
+using namespace surfstream;
+using namespace surfstream::testing;
+
+namespace {
+
+// Deterministic jitter in [-a, a] (no <random> distributions: their output is not portable).
+struct Lcg {
+  uint64_t s = 0x9E3779B97F4A7C15ull;
+  double next(double a) {
+    s = s * 6364136223846793005ull + 1442695040888963407ull;
+    return a * (2.0 * double(s >> 11) / double(1ull << 53) - 1.0);
+  }
+};
+
+World jittered_ball(double spacing, double radius, std::array<double, 3> c, double jitter) {
+  World w = from_scene_lattice(spacing, radius, c);
+  Lcg g;
+  for (auto& p : w.p)
+    for (double& x : p) x += g.next(jitter * spacing);
+  return w;
+}
+
+LocalMesh to_local(const KeyedMesh& k) {
+  LocalMesh m;
+  for (auto& [key, p] : k.vertex) m.keys.push_back(key);
+  m.positions = k.positions;
+  m.triangles = k.indices;
+  return m;
+}
+
+// RMS distance to the algebraic least-squares sphere |x|² = 2c·x + d.
+double sphere_rms(const std::vector<float>& pos) {
+  double A[4][5] = {};
+  const size_t n = pos.size() / 3;
+  for (size_t v = 0; v < n; ++v) {
+    const double x[4] = {pos[3 * v], pos[3 * v + 1], pos[3 * v + 2], 1.0};
+    const double b = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+    const double row[4] = {2 * x[0], 2 * x[1], 2 * x[2], 1.0};
+    for (int i = 0; i < 4; ++i) {
+      for (int j = 0; j < 4; ++j) A[i][j] += row[i] * row[j];
+      A[i][4] += row[i] * b;
+    }
+  }
+  for (int i = 0; i < 4; ++i)
+    for (int k = i + 1; k < 4; ++k) {
+      const double f = A[k][i] / A[i][i];
+      for (int j = i; j < 5; ++j) A[k][j] -= f * A[i][j];
+    }
+  double s[4];
+  for (int i = 3; i >= 0; --i) {
+    double t = A[i][4];
+    for (int j = i + 1; j < 4; ++j) t -= A[i][j] * s[j];
+    s[i] = t / A[i][i];
+  }
+  const double rad = std::sqrt(s[3] + s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
+  double e = 0;
+  for (size_t v = 0; v < n; ++v) {
+    const double d = std::hypot(pos[3 * v] - s[0], pos[3 * v + 1] - s[1], pos[3 * v + 2] - s[2]);
+    e += (d - rad) * (d - rad);
+  }
+  return std::sqrt(e / double(n));
+}
+
+double volume(const std::vector<float>& pos, const std::vector<uint32_t>& tri) {
+  return analyze_mesh(pos, tri).volume;
+}
+
+}  // namespace
+
+TEST_CASE("mesh smoothing: taubin keeps a jittered lattice sphere's volume, halves its noise",
+          "[meshsmooth]") {
+  // Marching cubes of an analytic sphere (radius 10 cells), every vertex jittered by up to
+  // ±0.2 Δx per axis: high-frequency noise on a shape Taubin's pass band keeps.
+  Lattice lat;
+  lat.dx = 0.01;
+  NodeBox box;
+  box.lo = {-14, -14, -14};
+  box.hi = {14, 14, 14};
+  const double c[3] = {0.0013, -0.0021, 0.0007}, rho = 0.1;
+  std::vector<float> phi;
+  for (int64_t k = box.lo[2]; k <= box.hi[2]; ++k)
+    for (int64_t j = box.lo[1]; j <= box.hi[1]; ++j)
+      for (int64_t i = box.lo[0]; i <= box.hi[0]; ++i)
+        phi.push_back(float(std::hypot(lat.world(0, i) - c[0], lat.world(1, j) - c[1],
+                                       lat.world(2, k) - c[2]) - rho));
+  BrickMesh bm;
+  march_cubes(lat, box, phi, box.lo, {28, 28, 28}, MeshingSettings{}, bm);
+  LocalMesh m;
+  m.keys = bm.keys;
+  m.positions = bm.positions;
+  m.triangles = bm.triangles;
+  Lcg g;
+  for (float& x : m.positions) x += float(g.next(0.2 * lat.dx));
+  REQUIRE(analyze_mesh(m.positions, m.triangles).closed_manifold);
+  MeshSmoothingSettings s;
+  s.method = MeshSmoothingMethod::taubin;
+  s.iterations = 20;
+  std::vector<float> out;
+  smooth_mesh(m, s, lat.dx, {}, out);
+  const double v0 = volume(m.positions, m.triangles), v1 = volume(out, m.triangles);
+  const double rms0 = sphere_rms(m.positions), rms1 = sphere_rms(out);
+  INFO("volume " << v0 << " -> " << v1 << ", rms " << rms0 << " -> " << rms1);
+  CHECK(std::abs(v1 / v0 - 1.0) < 0.005);
+  CHECK(rms1 * 2 <= rms0);
+  // Plain Laplacian with as many steps shrinks visibly more.
+  s.method = MeshSmoothingMethod::laplacian;
+  smooth_mesh(m, s, lat.dx, {}, out);
+  const double vl = volume(out, m.triangles);
+  INFO("laplacian volume " << vl);
+  CHECK(vl < v0 * 0.99);
+}
+
+TEST_CASE("mesh smoothing: the weighted method keeps an isolated particle's blob",
+          "[meshsmooth]") {
+  const double r = 0.01, R = 4 * r;
+  World w;
+  w.p.push_back({0.0123, 0.0456, -0.0078});
+  KeyedMesh k = reconstruct_keyed(w, r, 0.5 * r, R, 1 << 12);
+  LocalMesh m = to_local(k);
+  REQUIRE(m.keys.size() > 20);
+  Lattice lat;
+  lat.dx = 0.5 * r;
+  weighted_neighbor_counts(lat, to_lattice(w, lat), R, m.positions, m.neighbor_counts);
+  for (float n : m.neighbor_counts) CHECK((n > 0.8f && n < 1.0f));  // 1 − |v − x|²/R², |v−x| ≈ r
+  MeshSmoothingSettings s;
+  s.iterations = 25;
+  s.method = MeshSmoothingMethod::weighted;
+  std::vector<float> weighted, plain;
+  smooth_mesh(m, s, lat.dx, {}, weighted);
+  s.method = MeshSmoothingMethod::laplacian;
+  smooth_mesh(m, s, lat.dx, {}, plain);
+  const double v0 = volume(m.positions, m.triangles);
+  const double vw = volume(weighted, m.triangles), vl = volume(plain, m.triangles);
+  INFO("volume raw " << v0 << " weighted " << vw << " laplacian " << vl);
+  CHECK(std::abs(vw / v0 - 1.0) < 0.10);
+  CHECK(vl < 0.8 * v0);
+  CHECK(vl < vw);
+}
+
+TEST_CASE("mesh smoothing: the collapse rule on a hand-built tetrahedron", "[meshsmooth]") {
+  // Grid step 1/256 from the origin. Raw positions are distinct grid points; smoothing moved
+  //   v0 (key 10) and v1 (key 20) onto grid point (64, 64, 64): v0 keeps it, v1 goes back;
+  //   v2 (key 30) onto v3's raw point (192, 0, 0): v2 goes back;
+  //   v3 (key 40) stays where it was: keeps it.
+  Quantization q;
+  q.step = 1.0f / 256;
+  q.bits = 16;
+  q.range = q.step * float((1 << 16) - 1);
+  LocalMesh m;
+  m.keys = {10, 20, 30, 40};
+  const float g = q.step;
+  m.positions = {0, 0, 0, 128 * g, 0, 0, 0, 128 * g, 0, 192 * g, 0, 0};
+  m.triangles = {0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3};
+  std::vector<float> smoothed = {64 * g,         64 * g, 64 * g, 64.2f * g, 63.9f * g, 64 * g,
+                                 192.1f * g,     0,      0,      192 * g,   0,         0};
+  std::vector<float> out;
+  CHECK(resolve_quantization_collisions(m, smoothed, q, {}, {}, out) == 2);
+  const std::vector<float> expect = {64 * g, 64 * g, 64 * g, 128 * g, 0, 0,
+                                     0,      128 * g, 0,     192 * g, 0, 0};
+  CHECK(out == expect);
+  // Deciding only v1 reads the same neighbourhood and gives the same answer.
+  std::vector<uint8_t> decide = {0, 1, 0, 0};
+  CHECK(resolve_quantization_collisions(m, smoothed, q, {}, decide, out) == 1);
+  CHECK(out[3] == 128 * g);
+  CHECK(draco_quantize(q, 0, 64.4f * g) == 64);
+  CHECK(draco_quantize(q, 0, 64.5f * g) == 65);
+}
+
+namespace {
+
+// Both passes in core; the smoothed owned meshes stitched by key (seam vertices must agree).
+KeyedMesh smoothed_keyed(const World& w, double r, int brick, const MeshSmoothingSettings& s,
+                         size_t* reverted = nullptr) {
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 2);
+  BrickPlan plan;
+  plan.lattice.anchor = {-0.0371, 0.0113, -0.0052};
+  plan.lattice.dx = 0.5 * r;
+  plan.brick_cells = brick;
+  if (brick >= 4096) plan.brick_origin = {-brick / 2, -brick / 2, -brick / 2};
+  ZhuBridsonField field({r, 4 * r, 0.0});
+  BrickStages stages;
+  stages.field = &field;
+  plan.halo = derive_halo(stages);
+  InCoreBins bins(plan, to_lattice(w, plan.lattice));
+  std::array<double, 3> lo{1e9, 1e9, 1e9}, hi{-1e9, -1e9, -1e9};
+  for (auto& p : w.p)
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], p[a] - 0.1);
+      hi[a] = std::max(hi[a], p[a] + 0.1);
+    }
+  const Quantization q = make_quantization(plan.lattice, lo, hi);
+  KeyedMesh out;
+  PipelineHooks hooks;
+  hooks.emit = [&](BrickResult& b) {
+    const BrickMesh& m = b.mesh;
+    for (size_t v = 0; v < m.vertex_count(); ++v) {
+      std::array<float, 3> pos{m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
+      auto [it, fresh] = out.vertex.emplace(m.keys[v], pos);
+      if (!fresh && it->second != pos) throw std::runtime_error("seam vertex differs");
+    }
+    for (size_t t = 0; t < m.triangle_count(); ++t) {
+      std::array<uint64_t, 3> k{m.keys[m.triangles[3 * t]], m.keys[m.triangles[3 * t + 1]],
+                                m.keys[m.triangles[3 * t + 2]]};
+      std::rotate(k.begin(), std::min_element(k.begin(), k.end()), k.end());
+      out.triangles.push_back(k);
+    }
+  };
+  SmoothedRunStats st =
+      run_bricks_smoothed(plan, stages, bins, s, 4 * r, q, 4, uint64_t(1) << 32, hooks);
+  if (reverted) *reverted = st.reverted;
+  std::sort(out.triangles.begin(), out.triangles.end());
+  std::map<uint64_t, uint32_t> index;
+  for (auto& [k, p] : out.vertex) {
+    index[k] = uint32_t(out.positions.size() / 3);
+    out.positions.insert(out.positions.end(), p.begin(), p.end());
+  }
+  for (auto& t : out.triangles)
+    for (uint64_t k : t) out.indices.push_back(index.at(k));
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("mesh smoothing: bricked == one brick bit for bit through both passes",
+          "[meshsmooth]") {
+  const double r = 0.01;
+  World w = jittered_ball(2 * r, 0.09, {0.0, 0.0, 0.0}, 0.3);
+  // A thin filament and a lone particle: weights vary and blobs shrink under laplacian.
+  for (int i = 0; i < 6; ++i) w.p.push_back({0.12 + 0.02 * i, 0.005, 0.0});
+  w.p.push_back({-0.16, 0.0, 0.03});
+  for (auto method : {MeshSmoothingMethod::laplacian, MeshSmoothingMethod::taubin,
+                      MeshSmoothingMethod::weighted}) {
+    for (int n : {1, 3, 9}) {
+      MeshSmoothingSettings s;
+      s.method = method;
+      s.iterations = n;
+      INFO("method " << int(method) << " iterations " << n);
+      const KeyedMesh ref = smoothed_keyed(w, r, 1 << 12, s);
+      const KeyedMesh raw = reconstruct_keyed(w, r, 0.5 * r, 4 * r, 1 << 12,
+                                              {-0.0371, 0.0113, -0.0052});
+      REQUIRE(ref.triangles == raw.triangles);
+      CHECK(ref.positions != raw.positions);
+      MeshReport rep = analyze_mesh(ref.positions, ref.indices);
+      CHECK(rep.closed_manifold);
+      for (int b : {8, 17}) {
+        INFO("brick " << b);
+        const KeyedMesh m = smoothed_keyed(w, r, b, s);
+        CHECK(m.vertex == ref.vertex);
+        CHECK(m.triangles == ref.triangles);
+      }
+    }
+  }
+}
+
+TEST_CASE("mesh smoothing: the collapse rule keeps a collapsing blob closed after quantization",
+          "[meshsmooth]") {
+  // 150 Laplacian steps pull a lone particle's blob onto its centre until the displacement clamp
+  // stops them: many vertices meet on one quantization grid point.
+  const double r = 0.01;
+  World w;
+  w.p.push_back({0.0123, 0.0456, -0.0078});
+  const std::array<double, 3> anchor{-0.0371, 0.0113, -0.0052};
+  KeyedMesh k = reconstruct_keyed(w, r, 0.5 * r, 4 * r, 1 << 12, anchor);
+  LocalMesh m = to_local(k);
+  Lattice lat;
+  lat.anchor = anchor;
+  lat.dx = 0.5 * r;
+  const Quantization q = make_quantization(lat, {-0.0877, -0.0544, -0.1078},
+                                           {0.1123, 0.1456, 0.0922});
+  MeshSmoothingSettings s;
+  s.iterations = 150;
+  std::vector<float> smoothed, out;
+  smooth_mesh(m, s, lat.dx, {}, smoothed);
+  auto decoded = [&](const std::vector<float>& p) {
+    std::vector<float> d(p.size());
+    for (size_t i = 0; i < p.size(); ++i)
+      d[i] = q.origin[i % 3] + float(draco_quantize(q, int(i % 3), p[i])) * q.step;
+    return d;
+  };
+  WeldResult before = weld_by_position(decoded(smoothed), m.triangles, {}, false);
+  REQUIRE(before.positions.size() / 3 < m.keys.size());  // vertices did meet
+  const size_t reverted = resolve_quantization_collisions(m, smoothed, q, {}, {}, out);
+  CHECK(reverted > 0);
+  WeldResult after = weld_by_position(decoded(out), m.triangles, {}, false);
+  CHECK(after.positions.size() / 3 == m.keys.size());
+  MeshReport rep = analyze_mesh(after.positions, after.triangles);
+  CHECK(rep.closed_manifold);
+  // The same through both passes, bricked and not: identical, with the rule at work.
+  size_t rev_mono = 0, rev_8 = 0;
+  const KeyedMesh mono = smoothed_keyed(w, r, 1 << 12, s, &rev_mono);
+  const KeyedMesh b8 = smoothed_keyed(w, r, 8, s, &rev_8);
+  CHECK(rev_mono == reverted);
+  CHECK(rev_8 >= rev_mono);  // seam vertices are decided (identically) by each brick holding them
+  CHECK(b8.vertex == mono.vertex);
+  CHECK(mono.positions == out);
+}
