@@ -59,7 +59,7 @@ target_link_libraries(surfstream_engine PUBLIC TBB::tbb)
 file(GLOB_RECURSE FORMATS_SOURCES CONFIGURE_DEPENDS formats/*.cpp)
 add_library(surfstream_formats STATIC ${FORMATS_SOURCES})
 target_link_libraries(surfstream_formats PUBLIC surfstream_engine draco::draco ZLIB::ZLIB)
-target_link_libraries(surfstream_formats PRIVATE EXPAT::EXPAT)
+target_link_libraries(surfstream_formats PRIVATE EXPAT::EXPAT nlohmann_json::nlohmann_json)  # json: gltf_writer
 if(OpenVDB_FOUND)
   target_link_libraries(surfstream_formats PRIVATE OpenVDB::openvdb)
   target_compile_definitions(surfstream_formats PRIVATE SURFSTREAM_HAVE_OPENVDB=1)

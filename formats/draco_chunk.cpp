@@ -130,7 +130,7 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
                               reinterpret_cast<const uint8_t*>(buf.data()) + buf.size());
 }
 
-DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes) {
+DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes, DracoAttributeIds* ids) {
   if (bytes.size() < kDracoHeaderBytes)
     throw Error(Stage::input, "draco chunk: " + std::to_string(bytes.size()) +
                                   " bytes is too short for a Draco file");
@@ -161,7 +161,9 @@ DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes) {
     if (nrm->num_components() != 3)
       throw Error(Stage::input, "draco chunk: normal attribute is not 3-component");
     copy_float3(*nrm, np, out.normals);
+    if (ids) ids->normal = int(nrm->unique_id());
   }
+  if (ids) ids->position = int(pos->unique_id());
   const uint32_t nf = m->num_faces();
   out.triangles.resize(size_t(nf) * 3);
   for (uint32_t f = 0; f < nf; ++f) {

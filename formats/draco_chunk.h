@@ -24,9 +24,17 @@ inline constexpr int kDracoNormalBits = 11;
 std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q,
                                         int speed = kDefaultDracoSpeed);
 
+/// Draco attribute unique ids as stored in a chunk's bitstream (what glTF's
+/// KHR_draco_mesh_compression "attributes" map refers to); -1 when the attribute is absent.
+struct DracoAttributeIds {
+  int position = -1;
+  int normal = -1;
+};
+
 /// Decodes a chunk written by encode_draco_chunk (or any Draco triangle mesh). Vertex and
 /// triangle order are Draco's (not the BrickMesh's). Throws Error(Stage::input) for data that
-/// is too short, lacks the "DRACO" header, is not a mesh, or fails to decode.
-DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes);
+/// is too short, lacks the "DRACO" header, is not a mesh, or fails to decode. When `ids` is
+/// given it receives the decoded POSITION / NORMAL attributes' unique ids.
+DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes, DracoAttributeIds* ids = nullptr);
 
 }  // namespace surfstream

@@ -18,6 +18,7 @@
 #include "formats/draco_chunk.h"
 #include "formats/mesh_writers.h"
 #include "io/atomic_file.h"
+#include "io/gltf_export.h"
 
 namespace surfstream {
 
@@ -316,15 +317,16 @@ void write_mesh_file(const fs::path& out_file, const DecodedMesh& mesh) {
 
 void export_mesh(const fs::path& outdir, int64_t frame, const fs::path& out_file) {
   const std::string e = ext_lower(out_file);
-  if (e != ".ply" && e != ".obj")
+  if (e != ".ply" && e != ".obj" && e != ".glb")
     throw Error(Stage::settings,
-                out_file.string() + ": unknown mesh file type (use .ply or .obj)");
+                out_file.string() + ": unknown mesh file type (use .ply, .obj or .glb)");
   ChunkCacheReader reader(outdir);
   if (frame == -1) {
     if (reader.manifest().frames.empty())
       throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
     frame = reader.manifest().frames.front().index;
   }
+  if (e == ".glb") return export_glb(reader, frame, out_file);  // io/gltf_export.h
   write_mesh_file(out_file, reader.load_frame_welded(frame));
 }
 

@@ -83,7 +83,8 @@ void canonicalize_triangles(std::vector<uint32_t>& triangles);
 void write_mesh_file(const std::filesystem::path& out_file, const DecodedMesh& mesh);
 
 /// Loads frame `frame` of the cache in outdir (-1: the first frame listed) welded, and writes
-/// it to out_file (.ply/.obj). The extension is checked before anything is read.
+/// it to out_file (.ply/.obj); .glb embeds the frame's Draco chunks unwelded instead
+/// (io/gltf_export.h). The extension is checked before anything is read.
 void export_mesh(const std::filesystem::path& outdir, int64_t frame,
                  const std::filesystem::path& out_file);
 

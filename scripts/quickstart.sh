@@ -7,7 +7,8 @@ cd "$(dirname "$0")/.."
 
 PACKAGES=(cmake ninja-build g++ pkg-config libopenvdb-dev libboost-iostreams-dev libdraco-dev
           libtbb-dev libzstd-dev catch2 nlohmann-json3-dev libcli11-dev zlib1g-dev
-          libexpat1-dev libxxhash-dev)
+          libexpat1-dev libxxhash-dev
+          clang libclang-rt-14-dev)  # clang + libFuzzer runtime: fuzz/build.sh, fuzz/run_all.sh
 
 install_packages() {
   local missing=()
@@ -20,6 +21,21 @@ install_packages() {
   [ "$(id -u)" -eq 0 ] || SUDO="sudo"
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+}
+
+# Test-only: the Khronos glTF-Validator (npm gltf-validator, pinned in tests/gltf/package-lock.json)
+# that the [gltf] tests run on exported GLBs. Without node or the package they print a SKIP warning.
+install_gltf_validator() {
+  if ! command -v npm >/dev/null 2>&1; then
+    echo "quickstart: installing nodejs npm (for the glTF validator test)"
+    local SUDO=""
+    [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+    $SUDO apt-get update -qq || true
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends nodejs npm >/dev/null ||
+      { echo "quickstart: WARNING: nodejs/npm not installed; the glTF validator test will SKIP" >&2; return 0; }
+  fi
+  npm ci --prefix tests/gltf --no-audit --no-fund --loglevel=error >/dev/null ||
+    echo "quickstart: WARNING: npm ci --prefix tests/gltf failed; the glTF validator test will SKIP" >&2
 }
 
 build() {
@@ -36,9 +52,10 @@ case "${1:-demo}" in
     ;;
   test)
     install_packages
+    install_gltf_validator
     build
-    cd build/release
-    ctest --output-on-failure -j "$(nproc)" --timeout 1200
+    (cd build/release && ctest --output-on-failure -j "$(nproc)" --timeout 1200)
+    fuzz/run_all.sh --quick  # every libFuzzer target, -seed=1 -runs=2000; fails on any crash
     ;;
   build)
     install_packages

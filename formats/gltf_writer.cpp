@@ -1,0 +1,200 @@
+#include "formats/gltf_writer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <limits>
+
+#include <nlohmann/json.hpp>
+
+#include "engine/error.h"
+#include "formats/draco_chunk.h"
+
+namespace surfstream {
+
+namespace {
+
+using json = nlohmann::json;
+
+constexpr uint32_t kGlbMagic = 0x46546C67;      // "glTF"
+constexpr uint32_t kGlbVersion = 2;
+constexpr uint32_t kChunkJson = 0x4E4F534A;     // "JSON"
+constexpr uint32_t kChunkBin = 0x004E4942;      // "BIN\0"
+constexpr int kFloat = 5126, kUnsignedShort = 5123, kUnsignedInt = 5125;
+constexpr int kTriangles = 4;
+constexpr const char* kDraco = "KHR_draco_mesh_compression";
+
+size_t pad4(size_t n) { return (n + 3) & ~size_t(3); }
+
+void put_u32(std::vector<uint8_t>& out, uint32_t v) {
+  for (int i = 0; i < 4; ++i) out.push_back(uint8_t(v >> (8 * i)));
+}
+
+json vec3(const std::array<float, 3>& v) { return json::array({double(v[0]), double(v[1]), double(v[2])}); }
+
+void minmax3(const std::vector<float>& xyz, std::array<float, 3>& lo, std::array<float, 3>& hi) {
+  lo.fill(std::numeric_limits<float>::infinity());
+  hi.fill(-std::numeric_limits<float>::infinity());
+  for (size_t i = 0; i < xyz.size(); i += 3)
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], xyz[i + a]);
+      hi[a] = std::max(hi[a], xyz[i + a]);
+    }
+}
+
+}  // namespace
+
+DracoPrimitiveInfo inspect_draco_chunk(std::span<const uint8_t> drc) {
+  DracoAttributeIds ids;
+  const DecodedMesh m = decode_draco_chunk(drc, &ids);
+  DracoPrimitiveInfo info;
+  info.vertices = m.vertex_count();
+  info.triangles = m.triangle_count();
+  if (info.vertices == 0 || info.triangles == 0)
+    throw Error(Stage::input, "draco chunk: no triangles (a glTF primitive needs at least one)");
+  info.position_id = ids.position;
+  info.normal_id = m.normals.empty() ? -1 : ids.normal;
+  for (float x : m.positions)
+    if (!std::isfinite(x)) throw Error(Stage::input, "draco chunk: non-finite position");
+  minmax3(m.positions, info.position_min, info.position_max);
+  if (info.normal_id >= 0) {
+    for (float x : m.normals)
+      if (!std::isfinite(x)) throw Error(Stage::input, "draco chunk: non-finite normal");
+    minmax3(m.normals, info.normal_min, info.normal_max);
+  }
+  const auto [lo, hi] = std::minmax_element(m.triangles.begin(), m.triangles.end());
+  info.index_min = *lo;
+  info.index_max = *hi;
+  return info;
+}
+
+namespace {
+
+/// Emits the GLB through sink(const void*, size_t); returns the total byte count.
+template <class Sink>
+size_t emit_glb(std::span<const GltfDracoPrimitive> prims, const GltfSceneOptions& options,
+                Sink&& sink) {
+  json buffer_views = json::array(), accessors = json::array(), primitives = json::array();
+  size_t bin_size = 0;
+  for (const GltfDracoPrimitive& p : prims) {
+    const DracoPrimitiveInfo& in = p.info;
+    if (in.position_id < 0 || in.vertices == 0 || in.triangles == 0)
+      throw Error(Stage::output, "glb: primitive '" + p.name + "' has no positions or triangles");
+    const size_t view = buffer_views.size();
+    buffer_views.push_back({{"buffer", 0}, {"byteOffset", bin_size}, {"byteLength", p.drc.size()}});
+    bin_size = pad4(bin_size + p.drc.size());
+
+    json attributes = json::object(), draco_attributes = json::object();
+    attributes["POSITION"] = accessors.size();
+    draco_attributes["POSITION"] = in.position_id;
+    accessors.push_back({{"componentType", kFloat},
+                         {"count", in.vertices},
+                         {"type", "VEC3"},
+                         {"min", vec3(in.position_min)},
+                         {"max", vec3(in.position_max)}});
+    if (in.normal_id >= 0) {
+      attributes["NORMAL"] = accessors.size();
+      draco_attributes["NORMAL"] = in.normal_id;
+      accessors.push_back({{"componentType", kFloat},
+                           {"count", in.vertices},
+                           {"type", "VEC3"},
+                           {"min", vec3(in.normal_min)},
+                           {"max", vec3(in.normal_max)}});
+    }
+    // Index 65535 is the primitive-restart value of UNSIGNED_SHORT, which glTF forbids.
+    const bool short_indices = in.vertices <= 65535;
+    const size_t indices = accessors.size();
+    accessors.push_back({{"componentType", short_indices ? kUnsignedShort : kUnsignedInt},
+                         {"count", 3 * in.triangles},
+                         {"type", "SCALAR"},
+                         {"min", json::array({in.index_min})},
+                         {"max", json::array({in.index_max})}});
+    json prim = {{"attributes", attributes},
+                 {"indices", indices},
+                 {"mode", kTriangles},
+                 {"extensions",
+                  {{kDraco, {{"bufferView", view}, {"attributes", draco_attributes}}}}}};
+    if (!p.name.empty()) prim["extras"] = {{"chunk", p.name}};
+    primitives.push_back(std::move(prim));
+  }
+
+  json asset = {{"version", "2.0"}, {"generator", options.generator}};
+  if (!options.extras_json.empty()) {
+    json extras = json::parse(options.extras_json, nullptr, false);
+    if (!extras.is_object()) throw Error(Stage::output, "glb: extras must be a JSON object");
+    asset["extras"] = std::move(extras);
+  }
+  json node = {{"name", options.name}};
+  constexpr double h = 0.70710678118654752;  // sin(45°) = cos(45°)
+  if (options.up_axis == "z")
+    node["rotation"] = json::array({-h, 0.0, 0.0, h});  // -90° about X: +Z -> +Y
+  else if (options.up_axis == "x")
+    node["rotation"] = json::array({0.0, 0.0, h, h});  // +90° about Z: +X -> +Y
+  json doc = {{"asset", asset},
+              {"scene", 0},
+              {"scenes", json::array({{{"name", options.name}, {"nodes", json::array({0})}}})}};
+  if (!primitives.empty()) {
+    node["mesh"] = 0;
+    doc["meshes"] = json::array({{{"name", options.name}, {"primitives", primitives}}});
+    doc["accessors"] = std::move(accessors);
+    doc["bufferViews"] = std::move(buffer_views);
+    doc["buffers"] = json::array({{{"byteLength", bin_size}}});
+    doc["extensionsUsed"] = json::array({kDraco});
+    doc["extensionsRequired"] = json::array({kDraco});
+  }
+  doc["nodes"] = json::array({node});
+
+  std::string text = doc.dump();
+  text.resize(pad4(text.size()), ' ');  // JSON chunk padding: spaces
+  const size_t total = 12 + 8 + text.size() + (bin_size ? 8 + bin_size : 0);
+  if (total > std::numeric_limits<uint32_t>::max())
+    throw Error(Stage::output, "glb: " + std::to_string(total) +
+                                   " bytes exceeds the GLB limit of 4 GiB (export fewer chunks)");
+  std::vector<uint8_t> head;
+  put_u32(head, kGlbMagic);
+  put_u32(head, kGlbVersion);
+  put_u32(head, uint32_t(total));
+  put_u32(head, uint32_t(text.size()));
+  put_u32(head, kChunkJson);
+  sink(head.data(), head.size());
+  sink(text.data(), text.size());
+  size_t written = head.size() + text.size();
+  if (bin_size) {
+    head.clear();
+    put_u32(head, uint32_t(bin_size));
+    put_u32(head, kChunkBin);
+    sink(head.data(), head.size());
+    written += head.size();
+    static constexpr uint8_t zeros[4] = {0, 0, 0, 0};
+    for (const GltfDracoPrimitive& p : prims) {
+      sink(p.drc.data(), p.drc.size());
+      // Each view starts 4-aligned (the BIN data itself starts at 28 + padded JSON).
+      const size_t pad = pad4(p.drc.size()) - p.drc.size();
+      if (pad) sink(zeros, pad);
+      written += p.drc.size() + pad;
+    }
+  }
+  if (written != total) throw Error(Stage::output, "glb: internal size mismatch");
+  return total;
+}
+
+}  // namespace
+
+std::vector<uint8_t> build_glb_draco(std::span<const GltfDracoPrimitive> prims,
+                                     const GltfSceneOptions& options) {
+  std::vector<uint8_t> out;
+  emit_glb(prims, options, [&](const void* p, size_t n) {
+    out.insert(out.end(), static_cast<const uint8_t*>(p), static_cast<const uint8_t*>(p) + n);
+  });
+  return out;
+}
+
+void write_glb_draco(std::ostream& out, std::span<const GltfDracoPrimitive> prims,
+                     const GltfSceneOptions& options) {
+  emit_glb(prims, options, [&](const void* p, size_t n) {
+    out.write(static_cast<const char*>(p), std::streamsize(n));
+  });
+  if (!out) throw Error(Stage::output, "glb: write failed");
+}
+
+}  // namespace surfstream

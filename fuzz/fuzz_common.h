@@ -1,0 +1,65 @@
+// fuzz_common.h — shared helpers of the libFuzzer targets (fuzz/build.sh builds them).
+// Readers take a path, so each input is written to one per-process temp file and read back
+// through the reader's open_* function; surfstream::Error is the expected rejection.
+#pragma once
+#include <unistd.h>
+
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <memory>
+#include <string>
+
+#include "engine/error.h"
+#include "formats/particle_reader.h"
+
+namespace surfstream::fuzz {
+
+/// Writes the input to $TMPDIR/surfstream_fuzz_<pid>/input<ext> (rewritten per input).
+inline std::string write_temp_input(const uint8_t* data, size_t size, const std::string& ext) {
+  static const std::filesystem::path dir = [] {
+    auto d = std::filesystem::temp_directory_path() /
+             ("surfstream_fuzz_" + std::to_string(::getpid()));
+    std::filesystem::create_directories(d);
+    std::atexit([] {
+      std::error_code ec;
+      std::filesystem::remove_all(std::filesystem::temp_directory_path() /
+                                      ("surfstream_fuzz_" + std::to_string(::getpid())),
+                                  ec);
+    });
+    return d;
+  }();
+  const std::string path = (dir / ("input" + ext)).string();
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  if (!f) std::abort();
+  if (size && std::fwrite(data, 1, size, f) != size) std::abort();
+  std::fclose(f);
+  return path;
+}
+
+/// Reads every block; checks the block invariants the pipeline relies on.
+inline void drain(ParticleReader& r) {
+  ParticleBlock b;
+  for (int guard = 0; guard < (1 << 20); ++guard) {
+    const size_t n = r.read(b, 997);
+    if (n == 0) return;
+    if (n > 997 || b.size() != n || b.y.size() != n || b.z.size() != n) std::abort();
+  }
+}
+
+/// Opens the file with `open` (a callable returning unique_ptr<ParticleReader>) and drains it.
+template <class Open>
+int run_reader(const uint8_t* data, size_t size, const std::string& ext, Open&& open) {
+  const std::string path = write_temp_input(data, size, ext);
+  try {
+    std::unique_ptr<ParticleReader> r = open(path);
+    if (!r) std::abort();
+    (void)r->info();
+    drain(*r);
+  } catch (const Error&) {
+  }
+  return 0;
+}
+
+}  // namespace surfstream::fuzz

@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# fuzz/run_all.sh — runs every libFuzzer target (built by fuzz/build.sh, which this calls).
+#   fuzz/run_all.sh [SECONDS]   fuzz each target for SECONDS (default 60); new inputs go to
+#                               build/fuzz/work/<target>/ (fuzz/corpus/<target>/ is only read)
+#   fuzz/run_all.sh --quick     the test-suite mode: -seed=1 -runs=2000 per target
+# Prints one line per target (executions, crashes, time) and exits 1 when any target crashed
+# (sanitizer report, abort, timeout or out-of-memory); the reproducer lands in
+# build/fuzz/artifacts/<target>/ and its log in build/fuzz/logs/<target>.log.
+set -uo pipefail
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+OUT="$ROOT/build/fuzz"
+TARGETS=(ply xyz bgeo vtk_legacy vtk_xml csv manifest chunk_load draco_header)
+
+mode_args=()
+if [ "${1:-}" = "--quick" ]; then
+  mode_args=(-seed=1 -runs=2000)
+  label="2000 runs"
+else
+  secs="${1:-60}"
+  mode_args=(-max_total_time="$secs")
+  label="${secs}s"
+fi
+
+"$ROOT/fuzz/build.sh" >"$OUT.build.log" 2>&1 || { cat "$OUT.build.log" >&2; echo "fuzz: build failed" >&2; exit 1; }
+export ASAN_OPTIONS="${ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1}"
+export UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}"
+
+failed=0
+for t in "${TARGETS[@]}"; do
+  work="$OUT/work/$t" art="$OUT/artifacts/$t" log="$OUT/logs/$t.log"
+  mkdir -p "$art" "$(dirname "$log")"
+  if [ "${1:-}" = "--quick" ]; then
+    rm -rf "$work.quick" && mkdir -p "$work.quick" && work="$work.quick"  # fresh: reproducible
+  else
+    mkdir -p "$work"
+  fi
+  start=$(date +%s)
+  "$OUT/fuzz_$t" "${mode_args[@]}" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+    -artifact_prefix="$art/" "$work" "$ROOT/fuzz/corpus/$t" >"$log" 2>&1
+  rc=$?
+  secs_used=$(( $(date +%s) - start ))
+  runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
+  [ -n "$runs" ] || runs=$(grep -o 'Done [0-9]* runs' "$log" | grep -o '[0-9]*' | tail -1)
+  cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 | grep -o '[0-9]*')
+  if [ $rc -eq 0 ]; then
+    echo "fuzz_$t: ${runs:-?} executions, 0 crashes, cov ${cov:-?}, ${secs_used}s ($label)"
+  else
+    failed=1
+    what=$(grep -m1 -oE 'ERROR: (AddressSanitizer|LeakSanitizer|libFuzzer): [a-zA-Z -]+|runtime error: .*|deadly signal|out-of-memory|timeout' "$log" | head -1)
+    file=$(grep -oE "Test unit written to [^ ]+" "$log" | tail -1 | sed 's/Test unit written to //')
+    echo "fuzz_$t: CRASH after ${runs:-?} executions (${what:-exit $rc}) input ${file:-?} log $log"
+  fi
+done
+exit $failed

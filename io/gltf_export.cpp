@@ -1,0 +1,108 @@
+#include "io/gltf_export.h"
+
+#include <algorithm>
+#include <cctype>
+
+#include <nlohmann/json.hpp>
+#include <tbb/parallel_for.h>
+
+#include "engine/error.h"
+#include "formats/gltf_writer.h"
+#include "io/atomic_file.h"
+#include "io/sequence.h"
+
+namespace surfstream {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string ext_lower(const fs::path& p) {
+  std::string e = p.extension().string();
+  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return e;
+}
+
+std::string chunk_stem(const std::string& file) {
+  return fs::path(file).stem().string();  // "frames/000001/b_1_-2_3.drc" -> "b_1_-2_3"
+}
+
+}  // namespace
+
+void export_glb(const ChunkCacheReader& reader, int64_t frame, const fs::path& out_file) {
+  const Manifest& m = reader.manifest();
+  if (frame == -1) {
+    if (m.frames.empty())
+      throw Error(Stage::input, reader.outdir().string() + ": the cache holds no frames");
+    frame = m.frames.front().index;
+  }
+  const FrameRecord* f = m.find_frame(frame);
+  if (!f)
+    throw Error(Stage::input, reader.outdir().string() + ": frame " + std::to_string(frame) +
+                                  " is not in the cache");
+  if (!f->complete)
+    throw Error(Stage::input, reader.outdir().string() + ": frame " + std::to_string(frame) +
+                                  " is incomplete");
+  const size_t n = f->chunks.size();
+  std::vector<std::vector<uint8_t>> bytes(n);
+  std::vector<GltfDracoPrimitive> prims(n);
+  tbb::parallel_for(size_t(0), n, [&](size_t i) {
+    const ChunkRecord& c = f->chunks[i];
+    bytes[i] = reader.read_chunk_verified(c);
+    try {
+      prims[i].info = inspect_draco_chunk(bytes[i]);
+    } catch (const Error& e) {
+      throw Error(Stage::input, (reader.outdir() / c.file).string() + ": " + e.what());
+    }
+    prims[i].drc = bytes[i];
+    prims[i].name = chunk_stem(c.file);
+  });
+  GltfSceneOptions opt;
+  opt.name = "surfstream frame " + std::to_string(frame);
+  opt.up_axis = m.header.up_axis;
+  nlohmann::json extras = {{"surfstream_frame", frame},
+                           {"method", m.header.method},
+                           {"source", f->source},
+                           {"units", m.header.units ? nlohmann::json(*m.header.units) : nlohmann::json()},
+                           {"up_axis", m.header.up_axis ? nlohmann::json(*m.header.up_axis)
+                                                        : nlohmann::json()}};
+  opt.extras_json = extras.dump();
+  write_file_atomic(out_file, [&](std::ostream& os) { write_glb_draco(os, prims, opt); });
+}
+
+fs::path frame_export_path(const std::string& out, int64_t frame) {
+  if (is_frame_pattern(out)) return expand_frame_pattern(out, frame);
+  std::error_code ec;
+  if (!out.empty() && (out.back() == '/' || fs::is_directory(out, ec)))
+    return fs::path(out) / expand_frame_pattern("frame_{:06}.glb", frame);
+  throw Error(Stage::settings, out + ": --all-frames needs a {} frame pattern (e.g. frame_{}.glb) "
+                                     "or an output directory");
+}
+
+std::vector<fs::path> export_all_frames(const fs::path& outdir, const std::string& out) {
+  const std::string e = ext_lower(frame_export_path(out, 0));
+  if (e != ".glb" && e != ".ply" && e != ".obj")
+    throw Error(Stage::settings, out + ": unknown mesh file type (use .glb, .ply or .obj)");
+  ChunkCacheReader reader(outdir);
+  const Manifest& m = reader.manifest();
+  if (m.frames.empty()) throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
+  std::vector<fs::path> files;
+  for (const FrameRecord& f : m.frames) {
+    const fs::path p = frame_export_path(out, f.index);
+    if (p.has_parent_path()) {
+      std::error_code ec;
+      fs::create_directories(p.parent_path(), ec);
+      if (ec && !fs::is_directory(p.parent_path()))
+        throw Error(Stage::output, p.parent_path().string() + ": cannot create directory: " +
+                                       ec.message());
+    }
+    if (e == ".glb")
+      export_glb(reader, f.index, p);
+    else
+      write_mesh_file(p, reader.load_frame_welded(f.index));
+    files.push_back(p);
+  }
+  return files;
+}
+
+}  // namespace surfstream
