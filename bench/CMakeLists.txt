@@ -4,3 +4,8 @@ add_executable(openvdb_peer openvdb_peer.cpp)
 target_link_libraries(openvdb_peer PRIVATE OpenVDB::openvdb surfstream_io)
 # Put it next to the `surfstream` binary so bench scripts find both in one build dir.
 set_target_properties(openvdb_peer PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
+
+# gen_xyz: streams a generated scene to a raw float32 .xyz file (inputs for bench_ooc.sh).
+add_executable(gen_xyz gen_xyz.cpp)
+target_link_libraries(gen_xyz PRIVATE surfstream_engine)
+set_target_properties(gen_xyz PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")

@@ -11,7 +11,7 @@
 #                   relative to the repo root; falls back to build/bench if binaries are missing)
 #   --quick         skip the 10M-particle generated scene
 #   --threads N     pass --threads N to both tools (default: all cores)
-#   --tmp DIR       where outputs (cache, PLY) go (default /tmp; /dev/shm takes fsync cost out)
+#   --tmp DIR       where outputs (cache, PLY) go (default /tmp; /dev/shm takes the disk out)
 #   --input S:R     benchmark only these inputs (repeatable); S is a file or scene:NAME:COUNT,
 #                   R the particle radius, e.g. --input scene:dambreak:10000000:0.01
 #   --keep          keep the raw per-run files (printed path) instead of deleting them
@@ -128,6 +128,10 @@ sec = {}
 for fr in s["frames"]:
     for k, v in fr["seconds"].items():
         sec[k] = sec.get(k, 0.0) + v
+# Stats key: "encode_write_cpu" (Draco encode + chunk file write, parallel, CPU summed over
+# threads); older builds wrote "encode_cpu". Normalized to "encode_cpu" here.
+if "encode_cpu" not in sec:
+    sec["encode_cpu"] = sec.get("encode_write_cpu", 0.0)
 rec = {"tool": "surfstream", "input": inp, "radius": float(radius), "run": int(run),
        "particles": s["particles"], "triangles": s["triangles"], "vertices": s["vertices"],
        "bytes": s["bytes"], "bytes_per_triangle": s["bytes_per_triangle"],
@@ -264,7 +268,7 @@ table("surfstream (medians; seconds from --stats-json, RSS from /usr/bin/time -v
     ("read s", "ss_read", "{:.3f}"),
     ("field+MC s", "ss_fmc", "{:.3f}"),
     ("fMC cpu/thr s", "ss_fmc_cpu", "{:.3f}"),
-    ("encode CPU s", "ss_enc", "{:.3f}"),
+    ("enc+write CPU s", "ss_enc", "{:.3f}"),
     ("write s", "ss_write", "{:.3f}"),
     ("triangles", lambda r: None if r.get("ss_tris") is None else int(r["ss_tris"]), "{:,}"),
     ("Mparticles/s", lambda r: r.get("ss_pps") and r["ss_pps"] / 1e6, "{:.3f}"),
@@ -295,16 +299,16 @@ table("ratios (>1 = surfstream faster / smaller)", [
     ("triangles ss/VDB", lambda r: (r["ss_tris"] / r["vdb_tris"]) if r.get("ss_tris") and r.get("vdb_tris") else None, "{:.4f}"),
 ], rows)
 
-print("\nencoder CPU (Draco, summed over threads; not part of field+MC):")
+print("\nencode+chunk-write CPU (Draco encode and chunk file write, summed over threads; not part of field+MC):")
 for r in rows:
     if r.get("ss_enc") is not None:
-        print(f"  {r['input']}: encode_cpu {r['ss_enc']:.3f} s, chunk write (serial emit) {r['ss_write']:.3f} s")
+        print(f"  {r['input']}: encode_write_cpu {r['ss_enc']:.3f} s, serial emit (journal/manifest) {r['ss_write']:.3f} s")
 print("\nnotes:")
 print("  field+MC s = bin + bricks_wall * (gather+field+mesh)/(gather+field+mesh+encode+write),")
 print("               i.e. binning plus the share of the brick pipeline's wall time spent on")
 print("               gather/field/marching cubes (excludes read, Draco encode, chunk write).")
 print("  fMC cpu/thr s = bin + (gather+field+mesh CPU)/threads: the same work if perfectly parallel (a lower bound).")
-print("  write s = serial chunk-write (emit) stage time; encode CPU s = Draco encode summed over threads.")
+print("  write s = serial emit stage (journal + manifest records); enc+write CPU s = Draco encode + chunk file write, summed over threads.")
 print("  OpenVDB raster+mesh s = createPointDataGrid + rasterizeSmoothSpheres + volumeToMesh (excludes read, PLY write).")
 print("  total s = whole job inside the process (surfstream seconds_total; peer seconds.total).")
 loads = [r["loadavg"] for r in recs if "loadavg" in r]

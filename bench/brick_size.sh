@@ -4,7 +4,7 @@
 #
 #   bash bench/brick_size.sh [--runs 3] [--build build/release] [--sizes "16 24 32 48 64 96"]
 #                            [--threads N] [--input SPEC:RADIUS ...] [--tmp DIR]
-#   --tmp DIR: where the caches go (default /tmp; /dev/shm takes fsync cost out)
+#   --tmp DIR: where the caches go (default /tmp; /dev/shm takes the disk out)
 #
 # Inputs (default): scene:dambreak:1000000 (r = 0.01) and the real dam-break frame
 # sph/dambreak/frame_036.bgeo (r = 0.009) from $SURFSTREAM_DATA_DIR or <repo>/../shared/data.
@@ -88,6 +88,10 @@ if rec["ok"]:
     for fr in s["frames"]:
         for k, v in fr["seconds"].items():
             sec[k] = sec.get(k, 0.0) + v
+    # Stats key: "encode_write_cpu" (Draco encode + chunk file write, parallel, CPU summed
+    # over threads); older builds wrote "encode_cpu". Normalized to "encode_cpu" here.
+    if "encode_cpu" not in sec:
+        sec["encode_cpu"] = sec.get("encode_write_cpu", 0.0)
     rec.update(total=s["seconds_total"], rss_self=s["peak_rss_bytes"], triangles=s["triangles"],
                chunks=s["chunks"], bytes=s["bytes"], particles=s["particles"], seconds=sec,
                gathered=sum(fr["gathered_particles"] for fr in s["frames"]),
@@ -114,7 +118,7 @@ for inp in inputs:
     rs = [r for r in recs if r["input"] == inp]
     parts = next((r["particles"] for r in rs if r["ok"]), None)
     print(f"\n{name}  (particles {parts:,})" if parts else f"\n{name}")
-    hdr = ["brick", "total s", "min s", "max s", "bricks_wall s", "field+MC cpu s", "encode cpu s",
+    hdr = ["brick", "total s", "min s", "max s", "bricks_wall s", "field+MC cpu s", "enc+write cpu s",
            "write s", "peak RSS MB", "bricks", "chunks", "gather/particle", "triangles", "bytes/tri", "fails"]
     rows = []
     for b in sorted({r["brick"] for r in rs}):
@@ -146,7 +150,8 @@ loads = [r["loadavg"] for r in recs]
 print(f"\n1-min load average before each run: min {min(loads):.2f}, median {med(loads):.2f}, max {max(loads):.2f}"
       f" on {os.cpu_count()} cores")
 print("columns: total s = seconds_total (median; min/max over runs); bricks_wall = brick pipeline wall;")
-print("  field+MC cpu = gather+field+mesh CPU summed over threads; write = serial chunk-write (emit) stage;")
+print("  field+MC cpu = gather+field+mesh CPU summed over threads; enc+write cpu = Draco encode + chunk file")
+print("  write (encode_write_cpu, summed over threads); write = serial emit stage (journal/manifest);")
 print("  peak RSS from /usr/bin/time -v;")
 print("  gather/particle = particles gathered over all bricks (own + halo) / particles (halo overhead);")
 print("  triangles listed per distinct value (should be one value per size and nearly equal across sizes).")
