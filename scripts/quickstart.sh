@@ -54,8 +54,8 @@ case "${1:-demo}" in
     install_packages
     install_gltf_validator
     build
-    (cd build/release && ctest --output-on-failure -j "$(nproc)" --timeout 1200)
     fuzz/run_all.sh --quick  # every libFuzzer target, -seed=1 -runs=2000; fails on any crash
+    (cd build/release && ctest --output-on-failure -j "$(nproc)" --timeout 1200)
     ;;
   build)
     install_packages
