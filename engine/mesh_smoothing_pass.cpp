@@ -165,26 +165,15 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
     size_t reverted = 0, local = 0;
   };
   tbb::enumerable_thread_specific<Times> times;
-  std::atomic<size_t> in_flight{0}, max_seen{0};
-  size_t next = 0;
+  BrickFeeder feeder(bricks, hooks);
   if (max_in_flight == 0) max_in_flight = 1;
   tbb::parallel_pipeline(
       max_in_flight,
       tbb::make_filter<void, BrickResult*>(
           tbb::filter_mode::serial_in_order,
           [&](tbb::flow_control& fc) -> BrickResult* {
-            while (next < bricks.size() && hooks.skip && hooks.skip(next)) ++next;
-            if (next >= bricks.size() || (hooks.cancelled && hooks.cancelled())) {
-              if (next < bricks.size()) stats.cancelled = true;
-              fc.stop();
-              return nullptr;
-            }
-            auto* r = new BrickResult;
-            r->index = next;
-            r->brick = bricks[next++];
-            size_t now = ++in_flight;
-            size_t prev = max_seen.load();
-            while (now > prev && !max_seen.compare_exchange_weak(prev, now)) {}
+            BrickResult* r = feeder.next();
+            if (!r) fc.stop();
             return r;
           }) &
           tbb::make_filter<BrickResult*, BrickResult*>(
@@ -212,7 +201,7 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                 stats.triangles += r->mesh.triangle_count();
                 if (hooks.emit) hooks.emit(*r);
                 stats.emit_s += since(t0);
-                --in_flight;
+                feeder.release();
               }));
   for (const Times& t : times) {
     stats.mesh_s += t.smooth;
@@ -220,7 +209,8 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
     out.reverted += t.reverted;
     out.max_local_vertices = std::max(out.max_local_vertices, t.local);
   }
-  stats.max_in_flight = max_seen.load();
+  stats.max_in_flight = feeder.max_in_flight();
+  stats.cancelled = feeder.cancelled();
   return out;
 }
 

@@ -87,6 +87,22 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
 
 }  // namespace
 
+BrickResult* BrickFeeder::next() {
+  while (next_ < bricks_.size() && hooks_.skip && hooks_.skip(next_)) ++next_;
+  if (next_ >= bricks_.size()) return nullptr;
+  if (hooks_.cancelled && hooks_.cancelled()) {
+    cancelled_ = true;
+    return nullptr;
+  }
+  auto* r = new BrickResult;
+  r->index = next_;
+  r->brick = bricks_[next_++];
+  const size_t now = ++in_flight_;
+  size_t prev = max_seen_.load();
+  while (now > prev && !max_seen_.compare_exchange_weak(prev, now)) {}
+  return r;
+}
+
 HaloSpec derive_halo(const BrickStages& stages) {
   HaloSpec h = stages.field->halo();
   for (const NodeStage* st : stages.node_stages) h.node_halo += st->halo();
@@ -111,8 +127,7 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
     size_t gathered = 0;
   };
   tbb::enumerable_thread_specific<Times> times;
-  std::atomic<size_t> in_flight{0}, max_seen{0};
-  size_t next = 0;
+  BrickFeeder feeder(bricks, hooks);
   if (max_in_flight == 0) max_in_flight = 1;
 
   tbb::parallel_pipeline(
@@ -120,18 +135,8 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
       tbb::make_filter<void, BrickResult*>(
           tbb::filter_mode::serial_in_order,
           [&](tbb::flow_control& fc) -> BrickResult* {
-            while (next < bricks.size() && hooks.skip && hooks.skip(next)) ++next;
-            if (next >= bricks.size() || (hooks.cancelled && hooks.cancelled())) {
-              if (next < bricks.size()) stats.cancelled = true;
-              fc.stop();
-              return nullptr;
-            }
-            auto* r = new BrickResult;
-            r->index = next;
-            r->brick = bricks[next++];
-            size_t now = ++in_flight;
-            size_t prev = max_seen.load();
-            while (now > prev && !max_seen.compare_exchange_weak(prev, now)) {}
+            BrickResult* r = feeder.next();
+            if (!r) fc.stop();
             return r;
           }) &
           tbb::make_filter<BrickResult*, BrickResult*>(
@@ -163,7 +168,7 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                 stats.triangles += r->mesh.triangle_count();
                 if (hooks.emit) hooks.emit(*r);
                 stats.emit_s += since(t0);
-                --in_flight;
+                feeder.release();
               }));
   for (const Times& t : times) {
     stats.gather_s += t.gather;
@@ -172,7 +177,8 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
     stats.finish_s += t.finish;
     stats.gathered_particles += t.gathered;
   }
-  stats.max_in_flight = max_seen.load();
+  stats.max_in_flight = feeder.max_in_flight();
+  stats.cancelled = feeder.cancelled();
   return stats;
 }
 

@@ -66,6 +66,27 @@ struct PipelineStats {
   bool cancelled = false;
 };
 
+/// The serial first stage every brick pipeline shares: hands out the next brick that is not
+/// skipped, stops when cancelled (recording it), and counts bricks in flight (release() in the
+/// last stage) with their high-water mark.
+class BrickFeeder {
+ public:
+  BrickFeeder(const std::vector<Index3>& bricks, const PipelineHooks& hooks)
+      : bricks_(bricks), hooks_(hooks) {}
+  /// The next brick, or nullptr when done or cancelled.
+  BrickResult* next();
+  void release() { --in_flight_; }
+  bool cancelled() const { return cancelled_; }
+  size_t max_in_flight() const { return max_seen_.load(); }
+
+ private:
+  const std::vector<Index3>& bricks_;
+  const PipelineHooks& hooks_;
+  size_t next_ = 0;
+  bool cancelled_ = false;
+  std::atomic<size_t> in_flight_{0}, max_seen_{0};
+};
+
 /// Runs every brick of `source`. max_in_flight ≥ 1 bounds live BrickResults (the budget).
 PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                          const BrickSource& source, size_t max_in_flight,
