@@ -101,9 +101,18 @@ void SpillBins::cleanup() {
 void SpillBins::add(const float* x, const float* y, const float* z, const int64_t* id,
                     size_t n) {
   const size_t bpp = bytes_per_particle();
+  // Inputs are usually spatially coherent: consecutive particles mostly share a bin, so the
+  // hash lookup is skipped while the key repeats (bins_ never rehashes away a live reference:
+  // unordered_map keeps element addresses stable).
+  uint64_t last_key = ~uint64_t(0);
+  Bin* last = nullptr;
   for (size_t i = 0; i < n; ++i) {
     const uint64_t key = pack_index3(home_brick(plan_, x[i], y[i], z[i]));
-    Bin& b = bins_[key];
+    if (key != last_key || !last) {
+      last = &bins_[key];
+      last_key = key;
+    }
+    Bin& b = *last;
     b.buffer.x.push_back(x[i]);
     b.buffer.y.push_back(y[i]);
     b.buffer.z.push_back(z[i]);
