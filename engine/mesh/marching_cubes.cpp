@@ -47,9 +47,34 @@ void march_cubes(const Lattice& lattice, const NodeBox& box, std::span<const flo
     }
   if (tri_edges.empty()) return;
 
-  std::vector<int64_t> edges(tri_edges);
-  std::sort(edges.begin(), edges.end());
-  edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
+  // One sort of (local edge id, corner slot) pairs numbers the vertices in ascending edge
+  // order and points every triangle corner at its vertex, without a search per corner.
+  const size_t corners = tri_edges.size();
+  int slot_bits = 1, edge_bits = 1;
+  while ((size_t(1) << slot_bits) <= corners) ++slot_bits;
+  while ((uint64_t(1) << edge_bits) <= uint64_t(nx * ny * nz) * 3) ++edge_bits;
+  std::vector<int64_t> edges;
+  out.triangles.resize(corners);
+  if (slot_bits + edge_bits <= 64) {
+    const uint64_t slot_mask = (uint64_t(1) << slot_bits) - 1;
+    std::vector<uint64_t> pairs(corners);
+    for (size_t c = 0; c < corners; ++c)
+      pairs[c] = (uint64_t(tri_edges[c]) << slot_bits) | uint64_t(c);
+    std::sort(pairs.begin(), pairs.end());
+    edges.reserve(corners / 4 + 16);
+    for (size_t c = 0; c < corners; ++c) {
+      const int64_t e = int64_t(pairs[c] >> slot_bits);
+      if (edges.empty() || edges.back() != e) edges.push_back(e);
+      out.triangles[pairs[c] & slot_mask] = uint32_t(edges.size() - 1);
+    }
+  } else {  // enormous boxes: sort the ids, then search each corner
+    edges = tri_edges;
+    std::sort(edges.begin(), edges.end());
+    edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
+    for (size_t c = 0; c < corners; ++c)
+      out.triangles[c] = uint32_t(std::lower_bound(edges.begin(), edges.end(), tri_edges[c]) -
+                                  edges.begin());
+  }
 
   const double eps = settings.min_edge_fraction;
   out.keys.resize(edges.size());
@@ -70,10 +95,6 @@ void march_cubes(const Lattice& lattice, const NodeBox& box, std::span<const flo
       out.positions[3 * v + a] = float(w);
     }
   }
-  out.triangles.resize(tri_edges.size());
-  for (size_t t = 0; t < tri_edges.size(); ++t)
-    out.triangles[t] = uint32_t(std::lower_bound(edges.begin(), edges.end(), tri_edges[t]) -
-                                edges.begin());
 }
 
 }  // namespace surfstream
