@@ -192,17 +192,8 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                 return r;
               }) &
           tbb::make_filter<BrickResult*, void>(
-              tbb::filter_mode::serial_in_order, [&](BrickResult* r) {
-                std::unique_ptr<BrickResult> owned(r);
-                auto t0 = Clock::now();
-                stats.bricks += 1;
-                if (!r->mesh.empty()) stats.bricks_with_triangles += 1;
-                stats.vertices += r->mesh.vertex_count();
-                stats.triangles += r->mesh.triangle_count();
-                if (hooks.emit) hooks.emit(*r);
-                stats.emit_s += since(t0);
-                feeder.release();
-              }));
+              tbb::filter_mode::serial_in_order,
+              [&](BrickResult* r) { feeder.emit(r, stats); }));
   for (const Times& t : times) {
     stats.mesh_s += t.smooth;
     stats.finish_s += t.finish;

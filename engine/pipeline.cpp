@@ -103,6 +103,18 @@ BrickResult* BrickFeeder::next() {
   return r;
 }
 
+void BrickFeeder::emit(BrickResult* r, PipelineStats& stats) {
+  std::unique_ptr<BrickResult> owned(r);
+  auto t0 = Clock::now();
+  stats.bricks += 1;
+  if (!r->mesh.empty()) stats.bricks_with_triangles += 1;
+  stats.vertices += r->mesh.vertex_count();
+  stats.triangles += r->mesh.triangle_count();
+  if (hooks_.emit) hooks_.emit(*r);
+  stats.emit_s += since(t0);
+  --in_flight_;
+}
+
 HaloSpec derive_halo(const BrickStages& stages) {
   HaloSpec h = stages.field->halo();
   for (const NodeStage* st : stages.node_stages) h.node_halo += st->halo();
@@ -159,17 +171,8 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                 return r;
               }) &
           tbb::make_filter<BrickResult*, void>(
-              tbb::filter_mode::serial_in_order, [&](BrickResult* r) {
-                std::unique_ptr<BrickResult> owned(r);
-                auto t0 = Clock::now();
-                stats.bricks += 1;
-                if (!r->mesh.empty()) stats.bricks_with_triangles += 1;
-                stats.vertices += r->mesh.vertex_count();
-                stats.triangles += r->mesh.triangle_count();
-                if (hooks.emit) hooks.emit(*r);
-                stats.emit_s += since(t0);
-                feeder.release();
-              }));
+              tbb::filter_mode::serial_in_order,
+              [&](BrickResult* r) { feeder.emit(r, stats); }));
   for (const Times& t : times) {
     stats.gather_s += t.gather;
     stats.field_s += t.field;

@@ -67,7 +67,7 @@ struct PipelineStats {
 };
 
 /// The serial first stage every brick pipeline shares: hands out the next brick that is not
-/// skipped, stops when cancelled (recording it), and counts bricks in flight (release() in the
+/// skipped, stops when cancelled (recording it), and counts bricks in flight (emit() in the
 /// last stage) with their high-water mark.
 class BrickFeeder {
  public:
@@ -75,7 +75,9 @@ class BrickFeeder {
       : bricks_(bricks), hooks_(hooks) {}
   /// The next brick, or nullptr when done or cancelled.
   BrickResult* next();
-  void release() { --in_flight_; }
+  /// The serial last stage every brick pipeline shares: counts the brick into `stats`, runs
+  /// hooks.emit, frees the result and releases its in-flight slot.
+  void emit(BrickResult* r, PipelineStats& stats);
   bool cancelled() const { return cancelled_; }
   size_t max_in_flight() const { return max_seen_.load(); }
 
