@@ -12,7 +12,7 @@
 //          interpolated at the vertex's edge parameter. Area-weighted face normals would need
 //          the triangles of every cell around a seam vertex, which one brick does not own; the
 //          node-grid gradient needs only a 1-node halo (derive_halo adds it) and is seam-exact.
-//   (sph: not implemented.)
+//   (no sph source is offered; see the smoothing issue)
 // Every normal is a unit vector pointing outward (towards larger φ). A degenerate gradient
 // (zero or non-finite) is replaced by the vertex's edge axis, oriented towards the outside
 // endpoint, so the rule still depends only on node values.
