@@ -2,6 +2,7 @@
 # fuzz/run_all.sh — runs every libFuzzer target (built by fuzz/build.sh, which this calls).
 #   fuzz/run_all.sh [SECONDS]   fuzz each target for SECONDS (default 60); new inputs go to
 #                               build/fuzz/work/<target>/ (fuzz/corpus/<target>/ is only read)
+#   FUZZ_TARGETS="ply csv" fuzz/run_all.sh 600   only those targets
 #   fuzz/run_all.sh --quick     the test-suite mode: -seed=1 -runs=2000 per target
 # Prints one line per target (executions, crashes, time) and exits 1 when any target crashed
 # (sanitizer report, abort, timeout or out-of-memory); the reproducer lands in
@@ -10,6 +11,8 @@ set -uo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 OUT="$ROOT/build/fuzz"
 TARGETS=(ply xyz bgeo vtk_legacy vtk_xml csv manifest chunk_load draco_header)
+# FUZZ_TARGETS="ply csv" limits a run to some targets (long runs can be split across sessions).
+[ -n "${FUZZ_TARGETS:-}" ] && read -r -a TARGETS <<<"$FUZZ_TARGETS"
 
 mode_args=()
 if [ "${1:-}" = "--quick" ]; then
