@@ -2,6 +2,7 @@
 #include "engine/particle_bins.h"
 
 #include <algorithm>
+#include <cmath>
 #include <numeric>
 
 #include "engine/error.h"
@@ -135,6 +136,27 @@ void InCoreBins::gather(size_t index, LatticeParticles& out) const {
 Index3 home_brick(const BrickPlan& plan, float x, float y, float z) {
   const Lattice& l = plan.lattice;
   return plan.brick_of_cell({l.cell_of(x), l.cell_of(y), l.cell_of(z)});
+}
+
+void home_brick_keys(const BrickPlan& plan, const float* x, const float* y, const float* z,
+                     size_t n, uint64_t* keys) {
+  const double dx = plan.lattice.dx;
+  const int64_t B = plan.brick_cells;
+  const double inv_b = 1.0 / double(B);
+  const float* v[3] = {x, y, z};
+  for (size_t i = 0; i < n; ++i) {
+    uint64_t key = 0;
+    for (int a = 0; a < 3; ++a) {
+      // Same cell as Lattice::cell_of, then floor(c / B) exactly: the rounded quotient is off
+      // by at most one for |c| < 2^40, and the integer comparisons correct it.
+      const int64_t c = int64_t(std::floor(double(v[a][i]) / dx)) - plan.brick_origin[a];
+      int64_t q = int64_t(std::floor(double(c) * inv_b));
+      q -= int64_t(q * B > c);
+      q += int64_t((q + 1) * B <= c);
+      key |= uint64_t(q + kPackBias) << (21 * a);
+    }
+    keys[i] = key;
+  }
 }
 
 void sort_gathered(const Lattice& lattice, LatticeParticles& p) { sort_global_order(lattice, p); }

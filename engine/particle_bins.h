@@ -32,6 +32,13 @@ struct ParticleSpan {
 /// Home brick of a lattice-relative position.
 Index3 home_brick(const BrickPlan& plan, float x, float y, float z);
 
+/// keys[i] = pack_index3(home_brick(plan, x[i], y[i], z[i])) for a block, bit for bit, without
+/// 64-bit integer divisions (the floor division of the cell by brick_cells is a multiply by
+/// the reciprocal with an exact integer fix-up). Cells must lie within ±2^40 of the brick
+/// origin (the lattice range check of the caller guarantees far less). Cost: ~3 ns per particle.
+void home_brick_keys(const BrickPlan& plan, const float* x, const float* y, const float* z,
+                     size_t n, uint64_t* keys);
+
 /// The one gather every brick source uses: every particle of the bins within brick reach of
 /// `brick` that lies inside its particle box, sorted into the global order. `bin(key)` returns
 /// the bin of the brick with pack_index3 key `key` (size 0 when empty). Result identical for

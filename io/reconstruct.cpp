@@ -7,7 +7,9 @@
 #include <map>
 #include <cmath>
 #include <sys/resource.h>
+#include <mutex>
 #include <tbb/global_control.h>
+#include <tbb/parallel_pipeline.h>
 #include <tbb/info.h>
 #include <sys/statvfs.h>
 #include <unistd.h>
@@ -34,6 +36,9 @@ namespace {
 namespace fs = std::filesystem;
 
 using Clock = std::chrono::steady_clock;
+
+/// Largest share of the memory budget the binning buffers take (bytes of capacity).
+constexpr uint64_t kBinBufferCap = 64ull << 20;
 
 // SIGINT/SIGTERM: stop feeding bricks, let in-flight ones finish and be journaled, exit non-zero.
 std::atomic<int> g_signal{0};
@@ -148,8 +153,11 @@ void check_free_space(int64_t particles, const ReconstructOptions& o, const Spil
 
 /// Stage "read + bin": one streaming pass over the input, routing each valid particle to its
 /// home bin (spilled when the buffers exceed their budget) and recording the bounding box.
+/// Three pipeline stages: read a block (serial), validate + convert + home-brick keys
+/// (parallel), route into the bins (serial, in input order — so bins and spill files are the
+/// same for any thread count). At most 2·threads + 1 blocks are alive (each ~2 MB at 64K).
 FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
-                        const BrickPlan& plan, const SpillSettings& spill) {
+                        const BrickPlan& plan, const SpillSettings& spill, int nthreads) {
   FrameInput f;
   f.source = path;
   const Lattice& lat = plan.lattice;
@@ -164,51 +172,131 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   // Every lattice node a particle can touch must fit the documented edge-key range.
   const double pad = plan.halo.particle_reach / lat.dx + plan.brick_cells + plan.halo.node_halo + 2;
   const double cell_lo = double(kMinNodeIndex) + pad, cell_hi = double(kMaxNodeIndex) - pad;
-  ParticleBlock b;
-  LatticeParticles keep;
-  for (;;) {
-    if (g_signal.load()) interrupted("while reading " + path);
-    auto t0 = Clock::now();
-    const size_t n = reader->read(b, o.block_particles);
-    f.read_s += seconds_since(t0);
-    if (n == 0) break;
-    auto t1 = Clock::now();
-    keep.clear();
-    const bool ids = with_id && !b.id.empty();
-    for (size_t i = 0; i < n; ++i) {
-      const double w[3] = {b.x[i], b.y[i], b.z[i]};
-      if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2])) {
-        ++f.dropped_invalid;
-        continue;
-      }
-      if (o.clip_box) {
-        const Box3& c = *o.clip_box;
-        bool in = true;
-        for (int a = 0; a < 3; ++a) in = in && w[a] >= c.lo[a] && w[a] <= c.hi[a];
-        if (!in) {
-          ++f.dropped_clip;
-          continue;
-        }
-      }
-      for (int a = 0; a < 3; ++a) {
-        const double cell = (w[a] - lat.anchor[a]) / lat.dx;
-        if (!(cell > cell_lo && cell < cell_hi))
-          throw Error(Stage::lattice,
-                      path + ": particles span more than the lattice's ±2^19 cells around the "
-                             "anchor; use --clip-box, a larger --cell-size or move --anchor");
-        f.lo[a] = std::min(f.lo[a], w[a]);
-        f.hi[a] = std::max(f.hi[a], w[a]);
-      }
-      keep.x.push_back(lat.to_rel(0, w[0]));
-      keep.y.push_back(lat.to_rel(1, w[1]));
-      keep.z.push_back(lat.to_rel(2, w[2]));
-      if (with_id) keep.id.push_back(ids ? b.id[i] : 0);
-    }
-    f.bins->add(keep.x.data(), keep.y.data(), keep.z.data(), with_id ? keep.id.data() : nullptr,
-                keep.size());
-    f.particles += keep.size();
-    f.bin_s += seconds_since(t1);
-  }
+
+  struct Block {
+    ParticleBlock in;
+    LatticeParticles keep;
+    std::vector<uint64_t> keys;
+    uint64_t dropped_clip = 0, dropped_invalid = 0;
+    std::array<double, 3> lo{}, hi{};
+    bool outside_lattice = false;
+  };
+  const size_t tokens = size_t(2 * std::max(nthreads, 1) + 1);
+  std::vector<std::unique_ptr<Block>> owned;  // every block, freed on return or throw
+  std::vector<Block*> free_blocks;
+  std::mutex pool_mutex;
+  auto take = [&]() -> Block* {
+    std::lock_guard<std::mutex> lock(pool_mutex);
+    if (free_blocks.empty()) return owned.emplace_back(std::make_unique<Block>()).get();
+    Block* b = free_blocks.back();
+    free_blocks.pop_back();
+    return b;
+  };
+  auto give = [&](Block* b) {
+    std::lock_guard<std::mutex> lock(pool_mutex);
+    free_blocks.push_back(b);
+  };
+  bool done_reading = false;
+  auto t_pass = Clock::now();
+  tbb::parallel_pipeline(
+        tokens,
+        tbb::make_filter<void, Block*>(
+            tbb::filter_mode::serial_in_order,
+            [&](tbb::flow_control& fc) -> Block* {
+              if (done_reading || g_signal.load()) {
+                fc.stop();
+                return nullptr;
+              }
+              Block* b = take();
+              auto t0 = Clock::now();
+              const size_t n = reader->read(b->in, o.block_particles);
+              f.read_s += seconds_since(t0);
+              if (n == 0) {
+                give(b);
+                done_reading = true;
+                fc.stop();
+                return nullptr;
+              }
+              return b;
+            }) &
+            tbb::make_filter<Block*, Block*>(
+                tbb::filter_mode::parallel,
+                [&](Block* blk) -> Block* {
+                  const ParticleBlock& b = blk->in;
+                  LatticeParticles& keep = blk->keep;
+                  keep.clear();
+                  blk->dropped_clip = blk->dropped_invalid = 0;
+                  blk->outside_lattice = false;
+                  for (int a = 0; a < 3; ++a) {
+                    blk->lo[a] = INFINITY;
+                    blk->hi[a] = -INFINITY;
+                  }
+                  const size_t n = b.size();
+                  const bool ids = with_id && !b.id.empty();
+                  keep.x.reserve(n);
+                  keep.y.reserve(n);
+                  keep.z.reserve(n);
+                  if (with_id) keep.id.reserve(n);
+                  for (size_t i = 0; i < n; ++i) {
+                    const double w[3] = {b.x[i], b.y[i], b.z[i]};
+                    if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2])) {
+                      ++blk->dropped_invalid;
+                      continue;
+                    }
+                    if (o.clip_box) {
+                      const Box3& c = *o.clip_box;
+                      bool in = true;
+                      for (int a = 0; a < 3; ++a) in = in && w[a] >= c.lo[a] && w[a] <= c.hi[a];
+                      if (!in) {
+                        ++blk->dropped_clip;
+                        continue;
+                      }
+                    }
+                    bool inside = true;
+                    for (int a = 0; a < 3; ++a) {
+                      const double cell = (w[a] - lat.anchor[a]) / lat.dx;
+                      inside = inside && cell > cell_lo && cell < cell_hi;
+                      blk->lo[a] = std::min(blk->lo[a], w[a]);
+                      blk->hi[a] = std::max(blk->hi[a], w[a]);
+                    }
+                    if (!inside) {
+                      blk->outside_lattice = true;
+                      break;
+                    }
+                    keep.x.push_back(lat.to_rel(0, w[0]));
+                    keep.y.push_back(lat.to_rel(1, w[1]));
+                    keep.z.push_back(lat.to_rel(2, w[2]));
+                    if (with_id) keep.id.push_back(ids ? b.id[i] : 0);
+                  }
+                  blk->keys.resize(keep.size());
+                  if (!blk->outside_lattice)
+                    home_brick_keys(plan, keep.x.data(), keep.y.data(), keep.z.data(),
+                                    keep.size(), blk->keys.data());
+                  return blk;
+                }) &
+            tbb::make_filter<Block*, void>(
+                tbb::filter_mode::serial_in_order, [&](Block* blk) {
+                  if (blk->outside_lattice)
+                    throw Error(Stage::lattice,
+                                path + ": particles span more than the lattice's ±2^19 cells "
+                                       "around the anchor; use --clip-box, a larger "
+                                       "--cell-size or move --anchor");
+                  const LatticeParticles& keep = blk->keep;
+                  f.bins->add(keep.x.data(), keep.y.data(), keep.z.data(),
+                              with_id ? keep.id.data() : nullptr, keep.size(),
+                              blk->keys.data());
+                  f.particles += keep.size();
+                  f.dropped_clip += blk->dropped_clip;
+                  f.dropped_invalid += blk->dropped_invalid;
+                  for (int a = 0; a < 3; ++a) {
+                    f.lo[a] = std::min(f.lo[a], blk->lo[a]);
+                    f.hi[a] = std::max(f.hi[a], blk->hi[a]);
+                  }
+                  give(blk);
+                }));
+  if (g_signal.load()) interrupted("while reading " + path);
+  // Reading overlaps binning: "bin" is the rest of the pass's wall time, so read + bin is it.
+  f.bin_s = std::max(0.0, seconds_since(t_pass) - f.read_s);
   if (f.dropped_invalid > 0 && !o.drop_invalid)
     throw Error(Stage::input, path + ": " + std::to_string(f.dropped_invalid) +
                                   " particles have NaN/Inf coordinates (use --drop-invalid "
@@ -445,7 +533,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   header.parameters = output_parameters(o);
 
   // Memory plan: the limit minus the fixed start-up cost is shared by the binning buffers
-  // (a quarter of it, counted by size: vectors grow by doubling), the decoded-bin cache and
+  // (a quarter of it, at most kBinBufferCap, counted by capacity), the decoded-bin cache and
   // the bricks in flight (whatever is left after the cache: at most 2 per thread).
   const uint64_t limit = o.memory_limit ? o.memory_limit : default_memory_limit();
   if (limit <= kFixedOverheadBytes + (8ull << 20))
@@ -456,7 +544,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   SpillSettings spill;
   spill.work_dir = o.work_dir.empty() ? fs::path(o.outdir.string() + ".surfstream-work")
                                       : o.work_dir / ("surfstream-work-" + std::to_string(getpid()));
-  spill.buffer_budget = usable / 4;  // counted by size; capacity may double it
+  // Bin buffers (counted by capacity) get a quarter of the budget, at most kBinBufferCap: larger
+  // buffers do not bin faster, and the cap puts inputs beyond ~5M particles on one memory
+  // plateau (peak RSS then no longer grows with the input, see bench/bench_ooc.sh).
+  spill.buffer_budget = std::min<uint64_t>(usable / 4, kBinBufferCap);
   spill.cache_budget = std::min<uint64_t>(64ull << 20, usable / 8);
   spill.keep_work = o.keep_work;
 
@@ -487,7 +578,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // Stage: read + bin (validate, clip, spill).
     FrameInput in;
     try {
-      in = read_and_bin(path, o, plan, spill);
+      in = read_and_bin(path, o, plan, spill, nthreads);
     } catch (const Error& e) {
       if (!pattern || o.strict) throw;
       progress.clear();

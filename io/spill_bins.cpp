@@ -100,33 +100,42 @@ void SpillBins::cleanup() {
 
 void SpillBins::add(const float* x, const float* y, const float* z, const int64_t* id,
                     size_t n) {
+  std::vector<uint64_t> keys(n);
+  home_brick_keys(plan_, x, y, z, n, keys.data());
+  add(x, y, z, id, n, keys.data());
+}
+
+void SpillBins::add(const float* x, const float* y, const float* z, const int64_t* id, size_t n,
+                    const uint64_t* keys) {
   const size_t bpp = bytes_per_particle();
-  // Inputs are usually spatially coherent: consecutive particles mostly share a bin, so the
-  // hash lookup is skipped while the key repeats (bins_ never rehashes away a live reference:
-  // unordered_map keeps element addresses stable).
-  uint64_t last_key = ~uint64_t(0);
-  Bin* last = nullptr;
-  for (size_t i = 0; i < n; ++i) {
-    const uint64_t key = pack_index3(home_brick(plan_, x[i], y[i], z[i]));
-    if (key != last_key || !last) {
-      last = &bins_[key];
-      last_key = key;
+  // Inputs are usually spatially coherent: consecutive particles mostly share a bin, so each
+  // run of equal keys costs one hash lookup and one range append per array (bins_ never
+  // rehashes away a live reference: unordered_map keeps element addresses stable). Buffers are
+  // counted by capacity, so the budget bounds what is really allocated.
+  for (size_t i = 0; i < n;) {
+    const uint64_t key = keys[i];
+    size_t j = i + 1;
+    while (j < n && keys[j] == key) ++j;
+    Bin& b = bins_[key];
+    const size_t cap0 = b.buffer.x.capacity();
+    b.buffer.x.insert(b.buffer.x.end(), x + i, x + j);
+    b.buffer.y.insert(b.buffer.y.end(), y + i, y + j);
+    b.buffer.z.insert(b.buffer.z.end(), z + i, z + j);
+    if (with_ids_) {
+      if (id) b.buffer.id.insert(b.buffer.id.end(), id + i, id + j);
+      else b.buffer.id.resize(b.buffer.id.size() + (j - i), 0);
     }
-    Bin& b = *last;
-    b.buffer.x.push_back(x[i]);
-    b.buffer.y.push_back(y[i]);
-    b.buffer.z.push_back(z[i]);
-    if (with_ids_) b.buffer.id.push_back(id ? id[i] : 0);
-    ++b.total;
+    b.total += j - i;
+    buffered_ += (b.buffer.x.capacity() - cap0) * bpp;
+    i = j;
   }
   stats_.particles += n;
-  buffered_ += n * bpp;
   stats_.buffer_high_water = std::max(stats_.buffer_high_water, buffered_);
   if (buffered_ > settings_.buffer_budget) {
     // Flush the largest buffers until half the budget is free.
     std::vector<std::pair<size_t, uint64_t>> sizes;
     for (auto& [k, b] : bins_)
-      if (b.buffer.size()) sizes.push_back({b.buffer.size(), k});
+      if (b.buffer.size()) sizes.push_back({b.buffer.x.capacity(), k});
     std::sort(sizes.begin(), sizes.end(), std::greater<>());
     for (auto& [sz, k] : sizes) {
       if (buffered_ <= settings_.buffer_budget / 2) break;
@@ -184,7 +193,7 @@ void SpillBins::flush(uint64_t key, Bin& bin) {
   stats_.frames += 1;
   stats_.raw_bytes += scratch_.size();
   stats_.spilled_bytes += total;
-  buffered_ -= n * bytes_per_particle();
+  buffered_ -= bin.buffer.x.capacity() * bytes_per_particle();
   bin.buffer = LatticeParticles{};
 }
 
@@ -192,7 +201,7 @@ uint64_t SpillBins::finish(uint64_t resident_budget) {
   if (buffered_ > resident_budget) {
     std::vector<std::pair<size_t, uint64_t>> sizes;
     for (auto& [k, b] : bins_)
-      if (b.buffer.size()) sizes.push_back({b.buffer.size(), k});
+      if (b.buffer.size()) sizes.push_back({b.buffer.x.capacity(), k});
     std::sort(sizes.begin(), sizes.end(), std::greater<>());
     for (auto& [sz, k] : sizes) {
       if (buffered_ <= resident_budget) break;

@@ -19,7 +19,7 @@ namespace surfstream {
 
 struct SpillSettings {
   std::filesystem::path work_dir;          ///< segment files go here (created on first flush)
-  uint64_t buffer_budget = 256ull << 20;   ///< bytes of bin buffers before flushing
+  uint64_t buffer_budget = 256ull << 20;   ///< bytes of bin buffers (capacity) before flushing
   uint64_t cache_budget = 64ull << 20;     ///< bytes of decoded spilled bins kept for gathers
   uint64_t segment_bytes = 256ull << 20;   ///< rotate segment files at this size
   int zstd_level = 1;
@@ -39,6 +39,9 @@ class SpillBins final : public BrickSource {
 
   /// Routes a block of lattice-relative particles to their home bins (single-threaded).
   void add(const float* x, const float* y, const float* z, const int64_t* id, size_t n);
+  /// The same with keys[i] = home_brick_keys(...) already computed (e.g. in parallel).
+  void add(const float* x, const float* y, const float* z, const int64_t* id, size_t n,
+           const uint64_t* keys);
   /// Ends binning: flushes buffers until the resident ones fit `resident_budget`, and builds
   /// the brick list. Returns the bytes still resident.
   uint64_t finish(uint64_t resident_budget);

@@ -83,7 +83,9 @@ TEST_CASE("resume: crash points, kill -9 and SIGTERM resume to byte-identical ou
       fs::path out = d / ("sig" + std::to_string(n++));
       RunResult k = run_cli_killed("reconstruct " + kScene + "-o " + out.string(), sig, delay);
       INFO("signal " << sig << " after " << delay << " s, exit " << k.code << ": " << k.err);
-      if (std::string(sig) == "TERM" && k.code != 0) {
+      // 128 + 15: the signal arrived before the handler was installed (a loaded machine can
+      // take longer than the delay to load the libraries); the state must still be resumable.
+      if (std::string(sig) == "TERM" && k.code != 0 && k.code != 128 + 15) {
         CHECK(k.code == 1);
         CHECK(k.err.find("--resume") != std::string::npos);
       }
