@@ -172,6 +172,7 @@ echo "data: $DATA; caches and spill files under $WORK"
 echo "load average at start: $(cut -d' ' -f1-3 /proc/loadavg)"
 
 EQ_KEPT=""
+VERIFY_LINES=""
 for size in $SIZES; do
   input="$(input_for "$size")"
   t0=$SECONDS
@@ -182,6 +183,13 @@ for size in $SIZES; do
     run_one "$size" "$size" "$input" ooc "$run" "$WORK/out"
     echo "  done: $size run $run/$RUNS (${SECONDS}s elapsed in script, this run $((SECONDS - t0)) s," \
          "load $(cut -d' ' -f1-3 /proc/loadavg))" >&2
+    # `surfstream verify` on the first run's cache of every size (checksums, decode, counts,
+    # seams): the result is printed after the table.
+    if [[ $run -eq 1 && -f "$WORK/out/manifest.json" ]]; then
+      t0=$SECONDS
+      if "$SURFSTREAM" verify "$WORK/out" > "$WORK/verify.txt" 2>&1; then v="passed"; else v="FAILED"; fi
+      VERIFY_LINES+="verify $size: $v in $((SECONDS - t0)) s: $(tail -1 "$WORK/verify.txt")"$'\n'
+    fi
     # Keep the first limited manifest of the equality input for the equality check.
     if [[ $EQUALITY -eq 1 && "$size" == "$EQ_SIZE" && -z "$EQ_KEPT" && -f "$WORK/out/manifest.json" ]]; then
       cp "$WORK/out/manifest.json" "$WORK/manifest_ooc.json"
@@ -361,4 +369,5 @@ else:
 PY
   rm -rf "$WORK/out_incore"
 fi
+printf '%s' "$VERIFY_LINES"
 echo "load average at end: $(cut -d' ' -f1-3 /proc/loadavg)"
