@@ -3,6 +3,9 @@
 
 #include <algorithm>
 #include <cmath>
+#if defined(__SSE4_1__)
+#include <smmintrin.h>
+#endif
 #include <numeric>
 
 #include "engine/error.h"
@@ -138,24 +141,65 @@ Index3 home_brick(const BrickPlan& plan, float x, float y, float z) {
   return plan.brick_of_cell({l.cell_of(x), l.cell_of(y), l.cell_of(z)});
 }
 
+namespace {
+// One axis of home_brick_keys: out[i] = floor((floor(src[i] / dx) - origin) / B), four at a
+// time with SSE4.1 (the x86-64-v2 baseline). Every step is exact or correctly rounded (packed
+// divide and round, int32 conversions), so the lanes equal the scalar tail bit for bit.
+int32_t brick_of(float v, double dx, int32_t origin, int32_t B, double inv_b) {
+  const int32_t c = int32_t(std::floor(double(v) / dx)) - origin;
+  int32_t q = int32_t(std::floor(double(c) * inv_b));
+  q -= int32_t(q * B > c);
+  q += int32_t((q + 1) * B <= c);
+  return q;
+}
+
+void brick_axis(const float* src, int32_t* out, size_t m, double dx, int32_t origin, int32_t B,
+                double inv_b) {
+  size_t i = 0;
+#if defined(__SSE4_1__)
+  const __m128d vdx = _mm_set1_pd(dx), vinv = _mm_set1_pd(inv_b);
+  const __m128i vorg = _mm_set1_epi32(origin), vb = _mm_set1_epi32(B);
+  const __m128i one = _mm_set1_epi32(1);
+  for (; i + 4 <= m; i += 4) {
+    const __m128 f = _mm_loadu_ps(src + i);
+    const __m128d lo = _mm_floor_pd(_mm_div_pd(_mm_cvtps_pd(f), vdx));
+    const __m128d hi = _mm_floor_pd(_mm_div_pd(_mm_cvtps_pd(_mm_movehl_ps(f, f)), vdx));
+    const __m128i c = _mm_sub_epi32(
+        _mm_unpacklo_epi64(_mm_cvttpd_epi32(lo), _mm_cvttpd_epi32(hi)), vorg);
+    const __m128d qlo = _mm_floor_pd(_mm_mul_pd(_mm_cvtepi32_pd(c), vinv));
+    const __m128d qhi =
+        _mm_floor_pd(_mm_mul_pd(_mm_cvtepi32_pd(_mm_unpackhi_epi64(c, c)), vinv));
+    __m128i q = _mm_unpacklo_epi64(_mm_cvttpd_epi32(qlo), _mm_cvttpd_epi32(qhi));
+    // q -= (q·B > c); q += ((q+1)·B <= c)  (comparison masks are -1 where true)
+    q = _mm_add_epi32(q, _mm_cmpgt_epi32(_mm_mullo_epi32(q, vb), c));
+    const __m128i q1b = _mm_mullo_epi32(_mm_add_epi32(q, one), vb);
+    q = _mm_sub_epi32(q, _mm_andnot_si128(_mm_cmpgt_epi32(q1b, c), _mm_set1_epi32(-1)));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i), q);
+  }
+#endif
+  for (; i < m; ++i) out[i] = brick_of(src[i], dx, origin, B, inv_b);
+}
+}  // namespace
+
 void home_brick_keys(const BrickPlan& plan, const float* x, const float* y, const float* z,
                      size_t n, uint64_t* keys) {
+  // In pieces of kPiece particles, axis by axis, so each loop vectorises (packed divide, round,
+  // convert to int32): the cell is Lattice::cell_of bit for bit; floor(c / B) is a multiply by
+  // the reciprocal, off by at most one for |c| < 2^30, corrected by integer comparisons.
+  constexpr size_t kPiece = 256;
   const double dx = plan.lattice.dx;
-  const int64_t B = plan.brick_cells;
+  const int32_t B = int32_t(plan.brick_cells);
   const double inv_b = 1.0 / double(B);
-  const float* v[3] = {x, y, z};
-  for (size_t i = 0; i < n; ++i) {
-    uint64_t key = 0;
-    for (int a = 0; a < 3; ++a) {
-      // Same cell as Lattice::cell_of, then floor(c / B) exactly: the rounded quotient is off
-      // by at most one for |c| < 2^40, and the integer comparisons correct it.
-      const int64_t c = int64_t(std::floor(double(v[a][i]) / dx)) - plan.brick_origin[a];
-      int64_t q = int64_t(std::floor(double(c) * inv_b));
-      q -= int64_t(q * B > c);
-      q += int64_t((q + 1) * B <= c);
-      key |= uint64_t(q + kPackBias) << (21 * a);
-    }
-    keys[i] = key;
+  alignas(16) int32_t bx[kPiece], by[kPiece], bz[kPiece];
+  for (size_t i0 = 0; i0 < n; i0 += kPiece) {
+    const size_t m = std::min(kPiece, n - i0);
+    brick_axis(x + i0, bx, m, dx, int32_t(plan.brick_origin[0]), B, inv_b);
+    brick_axis(y + i0, by, m, dx, int32_t(plan.brick_origin[1]), B, inv_b);
+    brick_axis(z + i0, bz, m, dx, int32_t(plan.brick_origin[2]), B, inv_b);
+    for (size_t i = 0; i < m; ++i)
+      keys[i0 + i] = (uint64_t(int64_t(bz[i]) + kPackBias) << 42) |
+                     (uint64_t(int64_t(by[i]) + kPackBias) << 21) |
+                     uint64_t(int64_t(bx[i]) + kPackBias);
   }
 }
 

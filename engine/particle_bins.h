@@ -34,8 +34,8 @@ Index3 home_brick(const BrickPlan& plan, float x, float y, float z);
 
 /// keys[i] = pack_index3(home_brick(plan, x[i], y[i], z[i])) for a block, bit for bit, without
 /// 64-bit integer divisions (the floor division of the cell by brick_cells is a multiply by
-/// the reciprocal with an exact integer fix-up). Cells must lie within ±2^40 of the brick
-/// origin (the lattice range check of the caller guarantees far less). Cost: ~3 ns per particle.
+/// the reciprocal with an exact integer fix-up, vectorised). Cells must lie within ±2^30 of the
+/// brick origin (the binning pass's lattice range check guarantees ±2^20).
 void home_brick_keys(const BrickPlan& plan, const float* x, const float* y, const float* z,
                      size_t n, uint64_t* keys);
 
