@@ -9,3 +9,9 @@ set_target_properties(openvdb_peer PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_
 add_executable(gen_xyz gen_xyz.cpp)
 target_link_libraries(gen_xyz PRIVATE surfstream_engine)
 set_target_properties(gen_xyz PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
+
+# quality: accuracy of a reconstructed frame (welded chunks) against the scene's analytic
+# surface (bench/methods_table.sh drives it; see docs/methods.md).
+add_executable(quality quality.cpp)
+target_link_libraries(quality PRIVATE surfstream_io)
+set_target_properties(quality PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")

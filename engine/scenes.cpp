@@ -82,6 +82,22 @@ SceneSpec parse_scene(const std::string& text) {
   return s;
 }
 
+SceneShape scene_shape(const SceneSpec& spec) {
+  SceneShape shape;
+  const double h = 2 * spec.radius;
+  const double n = double(std::max<uint64_t>(spec.count, 1));
+  if (spec.name == "ball") {
+    shape.kind = "ball";
+    shape.a = h * std::cbrt(3 * n / (4 * std::numbers::pi));
+  } else if (spec.name == "torus") {
+    // Major radius 3× minor; volume 2π² a b².
+    shape.kind = "torus";
+    shape.b = h * std::cbrt(n / (6 * std::numbers::pi * std::numbers::pi));
+    shape.a = 3 * shape.b;
+  }
+  return shape;
+}
+
 struct SceneGenerator::Impl {
   SceneSpec spec;
   std::vector<Region> regions;
@@ -107,10 +123,11 @@ SceneGenerator::SceneGenerator(const SceneSpec& spec) : impl_(std::make_unique<I
   if (spec.name == "single") {
     box(0, 0, 0, 1, 1, 1);
   } else if (spec.name == "ball") {
-    ball(0, 0, 0, h * std::cbrt(3 * n / (4 * std::numbers::pi)));
+    const SceneShape shape = scene_shape(spec);
+    ball(shape.cx, shape.cy, shape.cz, shape.a);
   } else if (spec.name == "torus") {
-    // Major radius 3× minor; volume 2π² a b².
-    double b = h * std::cbrt(n / (6 * std::numbers::pi * std::numbers::pi)), a = 3 * b;
+    const SceneShape shape = scene_shape(spec);
+    const double a = shape.a, b = shape.b;
     int64_t mx = int64_t(std::ceil((a + b) / h)), my = int64_t(std::ceil(b / h));
     R.push_back({-mx * h, -my * h, -mx * h, 2 * mx + 1, 2 * my + 1, 2 * mx + 1, 2, 0, 0, 0, a, b});
   } else if (spec.name == "block") {

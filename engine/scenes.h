@@ -24,6 +24,17 @@ struct SceneSpec {
   bool ids = true;
 };
 
+/// The analytic shape a scene's lattice points are selected from (before jitter): a ball
+/// |x − c| ≤ a, or a torus around the y axis through c, (√(dx² + dz²) − a)² + dy² ≤ b².
+/// kind "none" for the other scenes. World units. Used by bench/quality as the reference.
+struct SceneShape {
+  std::string kind = "none";  ///< "ball", "torus" or "none"
+  double cx = 0, cy = 0, cz = 0;
+  double a = 0;  ///< ball radius / torus major radius
+  double b = 0;  ///< torus minor radius (0 for a ball)
+};
+SceneShape scene_shape(const SceneSpec& spec);
+
 /// Parses "scene:NAME[:COUNT][:jitter=J]" (e.g. "scene:ball:50000"). Throws Error(settings).
 SceneSpec parse_scene(const std::string& text);
 bool is_scene(const std::string& text);
