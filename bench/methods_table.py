@@ -202,11 +202,11 @@ def conditions(R, a, mode):
     L = R.loads or [float("nan")]
     return (f"Conditions: {mode}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; commit "
             f"{commit}{' (+ uncommitted changes)' if dirty else ''}; {os.cpu_count()} cores ({cpu}); "
-            f"threads {a.threads or 'all'}; runs per configuration {a.runs} (medians); "
+            f"threads {a.threads or 'all'}; caches written under {a.tmp}; runs per configuration {a.runs} (medians); "
             f"1-min load average before each run min {min(L):.2f} / median "
             f"{statistics.median(L):.2f} / max {max(L):.2f}"
             f"{' — busy shared machine: timings are inflated and noisy, compare ratios' if statistics.median(L) > 1.5 else ''}; "
-            f"elapsed @ELAPSED@. Command: `bash bench/methods_table.sh{' --quick' if a.quick else ''}`.")
+            f"elapsed @ELAPSED@. Command: `bash bench/methods_table.sh{' --quick' if a.quick else ''}{' --tmp ' + a.tmp if a.tmp != '/tmp' else ''}`.")
 
 
 def build_tables(R, a):
@@ -352,34 +352,41 @@ def build_tables(R, a):
                                       f"{'PASS' if tr <= 1.30 else 'FAIL'} (≤ 1.30), peak RSS "
                                       f"{rr:.2f}× {'PASS' if rr <= 1.25 else 'FAIL'} (≤ 1.25)")
         out += [md_table(head, rows), ""]
-        out += ["Suggested recipe per method (rule: among rows costing ≤ 1.30× the unsmoothed time "
-                "and changing the volume by ≤ 1 %, the lowest normal RMS / unsmoothed normal RMS + "
-                "dist std / unsmoothed dist std: equal weight to smoothness and to noise):", ""]
+        out += ["Suggested recipe per method, by this rule: score = normal RMS / unsmoothed normal "
+                "RMS + dist std / unsmoothed dist std (equal weight to smoothness and to noise), "
+                "lowest wins among rows changing the volume by ≤ 1 %; `within cost` also requires "
+                "≤ 1.30× the unsmoothed time and ≤ 1.25× its peak RSS:", ""]
         for sc in sm_scenes:
             for m in methods:
                 base = sm_res.get((m, sc, "none"), {})
                 if "normal_face_rms_deg" not in base:
                     continue
-                best = None
+                best = {}
                 for label, _ in labels:
                     r = sm_res.get((m, sc, label), {})
                     if "normal_face_rms_deg" not in r or "failed" in r:
-                        continue
-                    if r["total"] > 1.30 * base["total"]:
                         continue
                     if abs(r["mesh_volume"] - base["mesh_volume"]) > 0.01 * abs(base["mesh_volume"]):
                         continue
                     score = (r["normal_face_rms_deg"] / base["normal_face_rms_deg"]
                              + r["dist_std_r"] / max(base["dist_std_r"], 1e-9))
-                    if best is None or score < best[0]:
-                        best = (score, label, r)
-                if best:
-                    s, label, r = best
-                    out.append(f"- {m} ({scene_label(sc)}): **{label}** — normal RMS "
-                               f"{base['normal_face_rms_deg']:.2f}° → {r['normal_face_rms_deg']:.2f}°, "
-                               f"dist std {base['dist_std_r']:.3f} → {r['dist_std_r']:.3f} r, "
-                               f"time {r['total'] / base['total']:.2f}×, RSS "
-                               f"{r['rss'] / base['rss']:.2f}×")
+                    cheap = r["total"] <= 1.30 * base["total"] and r["rss"] <= 1.25 * base["rss"]
+                    for key in (("any", "cost") if cheap else ("any",)):
+                        if key not in best or score < best[key][0]:
+                            best[key] = (score, label, r)
+
+                def desc(b):
+                    s_, label, r = b
+                    return (f"**{label}** (score {s_:.2f}; normal RMS {base['normal_face_rms_deg']:.2f}° → "
+                            f"{r['normal_face_rms_deg']:.2f}°, dist std {base['dist_std_r']:.3f} → "
+                            f"{r['dist_std_r']:.3f} r, mean {r['dist_mean_r']:+.3f} r, time "
+                            f"{r['total'] / base['total']:.2f}×, RSS {r['rss'] / base['rss']:.2f}×)")
+                line = f"- {m} ({scene_label(sc)}): best {desc(best['any'])}"
+                if "cost" in best and best["cost"][1] != best["any"][1]:
+                    line += f"; within cost {desc(best['cost'])}"
+                elif "cost" not in best:
+                    line += "; nothing within cost"
+                out.append(line)
         out.append("")
     if checks:
         out += ["Checks:", ""] + [f"- {c}" for c in checks] + [""]

@@ -40,11 +40,14 @@ def main():
     ap.add_argument("--tmp", default="/tmp")
     ap.add_argument("--data-dir", default=os.environ.get("SURFSTREAM_DATA_DIR",
                                                          os.path.join(REPO, "..", "shared", "data")))
+    ap.add_argument("--peer", help="openvdb_peer binary (default: next to surfstream)")
     ap.add_argument("--out")
     ap.add_argument("--update-doc")
     a = ap.parse_args()
     build = a.build if os.path.isabs(a.build) else os.path.join(REPO, a.build)
     ss, peer, quality = (os.path.join(build, b) for b in ("surfstream", "openvdb_peer", "quality"))
+    if a.peer:
+        peer = os.path.abspath(a.peer)
     for b in (ss, peer):
         if not os.access(b, os.X_OK):
             sys.exit(f"sph_speed: need {b} (ninja -C {build} surfstream openvdb_peer quality)")

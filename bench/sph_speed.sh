@@ -5,7 +5,7 @@
 # targets and the splashsurf-derived ratios. See bench/README.md.
 #
 #   bash bench/sph_speed.sh [--runs 3] [--build DIR] [--threads N] [--tmp DIR]
-#        [--data-dir DIR] [--out FILE.md] [--update-doc docs/methods.md]
+#        [--data-dir DIR] [--peer PATH/openvdb_peer] [--out FILE.md] [--update-doc docs/methods.md]
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 case "${1:-}" in -h|--help) awk 'NR>1 && !/^#/{exit} NR>1{sub(/^# ?/,"");print}' "${BASH_SOURCE[0]}"; exit 0 ;; esac
