@@ -40,6 +40,12 @@ SMOOTHING = [
 ]
 
 
+# Rows also run on scenes without an analytic surface (the dam break): volume change and
+# components show what smoothing does to droplets and thin parts.
+NO_REFERENCE_ROWS = {"none", "mesh 25 laplacian", "mesh 25 taubin", "mesh 25 weighted",
+                     "grid 1 + mesh 25 weighted"}
+
+
 def sh(cmd, **kw):
     return subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
@@ -152,7 +158,7 @@ def main():
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--tmp", default="/tmp")
     ap.add_argument("--methods", default=" ".join(ALL_METHODS))
-    ap.add_argument("--smoothing-scenes", default="ball")
+    ap.add_argument("--smoothing-scenes", default="ball dambreak")
     ap.add_argument("--smoothing", default="", help="comma-separated labels to run (default all)")
     ap.add_argument("--no-smoothing", action="store_true")
     ap.add_argument("--out", help="also write the markdown here")
@@ -235,6 +241,8 @@ def build_tables(R, a):
                 for label, extra in labels:
                     if label == "none":
                         sm_res[(m, sc, label)] = res[(m, sc)]
+                        continue
+                    if scene_label(sc) == "dambreak" and label not in NO_REFERENCE_ROWS:
                         continue
                     print(f"  {m} {label} on {sc}", file=sys.stderr)
                     sm_res[(m, sc, label)] = R.run(sc, a.radius, m, extra)
@@ -321,7 +329,7 @@ def build_tables(R, a):
                 "chunks' normals where written.", ""]
         head = ["scene", "method", "smoothing", "total s", "× none", "smooth CPU", "peak RSS MB",
                 "RSS × none", "triangles", "dist mean r", "dist RMS r", "dist std r", "dist max r",
-                "volume err %", "Δvol %", "normal RMS °", "stored n °"]
+                "volume err %", "Δvol %", "normal RMS °", "stored n °", "components"]
         rows = []
         for sc in sm_scenes:
             for m in methods:
@@ -346,7 +354,8 @@ def build_tables(R, a):
                                  f(r.get("dist_max_r"), "{:.3f}"),
                                  f(r.get("volume_error_pct"), "{:+.2f}"), f(dv, "{:+.2f}"),
                                  f(r.get("normal_face_rms_deg"), "{:.2f}"),
-                                 f(r.get("normal_stored_rms_deg"), "{:.2f}")])
+                                 f(r.get("normal_stored_rms_deg"), "{:.2f}"),
+                                 f(r.get("components"), "{:,}")])
                     if label.startswith("mesh 25") and "+" not in label and ok:
                         checks.append(f"{m} {label} on {scene_label(sc)}: time {tr:.2f}× "
                                       f"{'PASS' if tr <= 1.30 else 'FAIL'} (≤ 1.30), peak RSS "
