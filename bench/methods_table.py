@@ -158,6 +158,7 @@ def main():
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--tmp", default="/tmp")
     ap.add_argument("--methods", default=" ".join(ALL_METHODS))
+    ap.add_argument("--scenes", default="ball torus dambreak")
     ap.add_argument("--smoothing-scenes", default="ball dambreak")
     ap.add_argument("--smoothing", default="", help="comma-separated labels to run (default all)")
     ap.add_argument("--no-smoothing", action="store_true")
@@ -224,7 +225,7 @@ def build_tables(R, a):
         else:
             notes.append(f"method `{m}` skipped: `surfstream reconstruct --method {m}` fails here ({msg})")
     j = f":jitter={a.jitter:g}" if a.jitter > 0 else ""
-    scenes = [f"scene:ball:{a.count}{j}", f"scene:torus:{a.count}{j}", f"scene:dambreak:{a.count}{j}"]
+    scenes = [f"scene:{name}:{a.count}{j}" for name in a.scenes.split()]
     mode = (f"{'QUICK mode, ' if a.quick else ''}{a.count:,}-particle scenes (requested count; "
             f"jitter {a.jitter:g} r), r = {a.radius:g}, cell 0.5 r, kernel 4 r, default iso per method")
     res = {}

@@ -6,7 +6,8 @@
 # analytic surface in r, volume error, normal deviation, peak RSS, ratios). See bench/README.md.
 #
 #   bash bench/methods_table.sh [--quick] [--runs N] [--count N] [--jitter J] [--threads N]
-#        [--build DIR] [--tmp DIR] [--methods "zb05 sph"] [--smoothing-scenes "ball torus"]
+#        [--build DIR] [--tmp DIR] [--methods "zb05 sph"] [--scenes "ball torus dambreak"]
+#        [--smoothing-scenes "ball dambreak"]
 #        [--smoothing "mesh 25 weighted,pde 5"] [--no-smoothing] [--out FILE.md]
 #        [--update-doc docs/methods.md]
 #
