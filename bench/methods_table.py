@@ -7,6 +7,7 @@ import json
 import os
 import platform
 import re
+import shlex
 import shutil
 import statistics
 import subprocess
@@ -212,8 +213,8 @@ def conditions(R, a, mode):
             f"threads {a.threads or 'all'}; caches written under {a.tmp}; runs per configuration {a.runs} (medians); "
             f"1-min load average before each run min {min(L):.2f} / median "
             f"{statistics.median(L):.2f} / max {max(L):.2f}"
-            f"{' — busy shared machine: timings are inflated and noisy, compare ratios' if statistics.median(L) > 1.5 else ''}; "
-            f"elapsed @ELAPSED@. Command: `bash bench/methods_table.sh{' --quick' if a.quick else ''}{' --tmp ' + a.tmp if a.tmp != '/tmp' else ''}`.")
+            f"{' — busy shared machine: seconds are inflated and even time ratios are noisy' if statistics.median(L) > 1.5 else ''}; "
+            f"elapsed @ELAPSED@. Command: `bash bench/methods_table.sh {' '.join(shlex.quote(x) for x in sys.argv[1:])}`.")
 
 
 def build_tables(R, a):

@@ -123,7 +123,7 @@ def main():
           f"{os.cpu_count()} cores; threads {a.threads or 'all'}; {a.runs} runs per tool, "
           f"interleaved, medians; 1-min load before each run min {min(L):.2f} / median "
           f"{statistics.median(L):.2f} / max {max(L):.2f}"
-          f"{' — busy shared machine: compare ratios only' if statistics.median(L) > 1.5 else ''}; "
+          f"{' — busy shared machine: seconds are inflated and even ratios are noisy' if statistics.median(L) > 1.5 else ''}; "
           f"elapsed {(time.time() - t0) / 60:.1f} min. Command: `bash bench/sph_speed.sh`.", "",
           "surfstream: `reconstruct FRAME -r R --method sph -l 2 -c 0.5 --iso 0.6` (cache with "
           "Draco chunks written; `to encoder` = read + plan + bin + the pre-encoder share of the "
