@@ -124,7 +124,7 @@ def main():
           f"interleaved, medians; 1-min load before each run min {min(L):.2f} / median "
           f"{statistics.median(L):.2f} / max {max(L):.2f}"
           f"{' — busy shared machine: seconds are inflated and even ratios are noisy' if statistics.median(L) > 1.5 else ''}; "
-          f"elapsed {(time.time() - t0) / 60:.1f} min. Command: `bash bench/sph_speed.sh`.", "",
+          f"elapsed {(time.time() - t0) / 60:.1f} min. Command: `bash bench/sph_speed.sh {' '.join(sys.argv[1:])}`.", "",
           "surfstream: `reconstruct FRAME -r R --method sph -l 2 -c 0.5 --iso 0.6` (cache with "
           "Draco chunks written; `to encoder` = read + plan + bin + the pre-encoder share of the "
           "brick wall, bench_core.sh's rule). OpenVDB: `openvdb_peer FRAME -r R --cell-size 0.5 "
