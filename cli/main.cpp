@@ -69,7 +69,13 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("-o,--output", o.outdir, "output cache directory")->required(input_required);
   c->add_option("--particle-radius,-r", o.particle_radius, "particle radius r (world units)")
       ->required(input_required);
-  c->add_option("--method", o.method, "field method: zb05, ssp07, sph, anisotropic");
+  c->add_option("--method", o.method, "field method: zb05, ssp07, sph, anisotropic, apkg07");
+  c->add_option("--apkg-sweeps", o.method_options.apkg_sweeps,
+                "apkg07: redistancing sweeps after the initialisation (2)");
+  c->add_option("--apkg-d-cap", o.method_options.apkg_d_cap,
+                "apkg07: cap on per-particle distances, multiples of r (kernel radius K)");
+  c->add_flag_callback("--apkg-no-carry", [&o] { o.method_options.apkg_carry = false; },
+                       "apkg07: do not carry d_i between frames by particle id");
   c->add_option("--ssp-t-low", o.method_options.ssp_t_low, "ssp07: EVmax below keeps full radius (0.4)");
   c->add_option("--ssp-t-high", o.method_options.ssp_t_high, "ssp07: EVmax at/above removes it (3.5)");
   c->add_option("--aniso-kr", o.method_options.aniso_kr, "anisotropic: max anisotropy k_r (4)");

@@ -15,6 +15,7 @@
 #include <unistd.h>
 
 #include "engine/error.h"
+#include "engine/fields/adams.h"
 #include "engine/fields/field_factory.h"
 #include "engine/smoothing/grid_smoothing.h"
 #include "engine/smoothing/pde_reinit.h"
@@ -121,6 +122,7 @@ struct FrameInput {
   uint64_t particles = 0, dropped_clip = 0, dropped_invalid = 0;
   std::array<double, 3> lo{}, hi{};  // world bbox of kept particles
   double read_s = 0, bin_s = 0;
+  bool ids = false;  // the input carries particle ids
 };
 
 /// Refuses up front when the disk clearly cannot hold the output: a low estimate of the
@@ -163,6 +165,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   const Lattice& lat = plan.lattice;
   auto reader = open_input(path, o);
   const bool with_id = reader->info().attributes.id;
+  f.ids = with_id;
   check_free_space(reader->info().declared_count, o, spill);
   f.bins = std::make_unique<SpillBins>(plan, spill, with_id);
   for (int a = 0; a < 3; ++a) {
@@ -327,7 +330,7 @@ BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t
   // Field workspace + φ + the marching-cubes edge list.
   m.node_bytes = field.workspace_bytes(box) + uint64_t(box.count()) * (4 + 8);
   // Gathered particles plus the sort keys and permutation of the global order.
-  m.particle_bytes = uint64_t(max_gather) * (20 + 32 + 4);
+  m.particle_bytes = uint64_t(max_gather) * (20 + 32 + 4 + field.bytes_per_gathered_particle());
   // Owned mesh: a surface crossing the brick ~24 B² triangles (folded sheets included), at
   // ~40 B per triangle with its vertices, plus Draco's encoder at ~4× the raw mesh.
   const uint64_t face = uint64_t(std::max({cells[0] * cells[1], cells[1] * cells[2],
@@ -441,6 +444,11 @@ nlohmann::json output_parameters(const ReconstructOptions& o) {
   if (o.method == "ssp07") {
     j["ssp_t_low"] = o.method_options.ssp_t_low;
     j["ssp_t_high"] = o.method_options.ssp_t_high;
+  }
+  if (o.method == "apkg07") {
+    j["apkg_sweeps"] = o.method_options.apkg_sweeps;
+    j["apkg_d_cap_r"] = o.method_options.apkg_d_cap.value_or(o.kernel_radius);
+    j["apkg_carry"] = o.method_options.apkg_carry;
   }
   if (o.method == "anisotropic") {
     const FieldOptions& a = o.method_options;
@@ -567,11 +575,18 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       seq_q = cache->manifest().frames.front().quantization;
   }
 
+  // apkg07 temporal carry (adams.h): the d_i of the previous frame processed in this run, by
+  // particle id, initialise the next frame. It is kept only while frames run in core (no spill)
+  // and the two id tables fit in the budget; out of core the carry is off (stats + a note).
+  AdamsField* apkg = dynamic_cast<AdamsField*>(field.get());
+  std::shared_ptr<const DistanceCarry> carry;
+
   for (auto& [index, path] : frames) {
     if (cache) {
       const FrameRecord* done_frame = cache->manifest().find_frame(index);
       if (done_frame && done_frame->complete) {
         ++sum.frames_resumed;
+        carry.reset();  // a frame not computed in this run leaves no distances to carry
         continue;
       }
     }
@@ -601,9 +616,32 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const uint64_t room = usable - spill.cache_budget;
     size_t in_flight = std::min<uint64_t>(size_t(2 * nthreads), room / bm.per_brick);
     in_flight = std::max<size_t>(in_flight, 1);
-    const uint64_t resident_budget = room - in_flight * bm.per_brick;
+    // apkg07 carry: the previous table plus the recording (≤ 16 B per particle, ×2 for the
+    // duplicates at brick faces and vector growth) must fit beside the bricks in flight.
+    const uint64_t carry_bytes =
+        apkg && in.ids && o.method_options.apkg_carry ? (carry ? carry->bytes() : 0) + in.particles * 16 * 2 : 0;
+    bool carry_fits = carry_bytes > 0 && room > in_flight * bm.per_brick + carry_bytes;
+    const uint64_t resident_budget =
+        room - in_flight * bm.per_brick - (carry_fits ? carry_bytes : 0);
     bins.finish(resident_budget);
     const double plan_s = seconds_since(t_plan);
+    std::string carry_state = "n/a";
+    if (apkg) {
+      const bool spilled = bins.stats().flushes > 0;
+      if (!o.method_options.apkg_carry) carry_state = "off: --apkg-no-carry";
+      else if (!in.ids) carry_state = "off: no particle ids";
+      else if (spilled || !carry_fits) carry_state = "off: out of core";
+      else carry_state = carry ? "on" : "on: first frame";
+      const bool on = carry_state.rfind("on", 0) == 0;
+      apkg->set_carry(on ? carry : nullptr);
+      apkg->set_recording(on);
+      if (!on) carry.reset();
+      if (!on && in.ids && o.method_options.apkg_carry && !o.quiet) {
+        progress.clear();
+        std::fprintf(stderr, "surfstream: frame %lld: apkg07 distance carry is off (out of "
+                     "core); d_i start from the Zhu-Bridson initialisation\n", (long long)index);
+      }
+    }
 
     // Stage: quantization grid (the sequence's, unless this frame leaves it).
     if (!seq_q) seq_q = frame_quantization(in, plan);
@@ -697,6 +735,15 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // Stage: complete the frame (manifest rewritten atomically).
     auto t_done = Clock::now();
     const size_t nchunks = rec.chunks.size();
+    if (apkg) {
+      const bool partial = resumed_bricks > 0;  // skipped bricks recorded nothing
+      DistanceCarry next = apkg->take_recorded();
+      apkg->set_carry(nullptr);
+      if (carry_state.rfind("on", 0) == 0 && !partial)
+        carry = std::make_shared<const DistanceCarry>(std::move(next));
+      else
+        carry.reset();
+    }
     frame_bytes = 0;
     for (const ChunkRecord& c : rec.chunks) frame_bytes += c.bytes;
     cache->complete_frame(std::move(rec));
@@ -713,6 +760,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                                  std::max<uint64_t>(ss.buffer_high_water * 2,
                                                     bins.resident_bytes() + ss.cache_high_water +
                                                         ps.max_in_flight * bm.per_brick +
+                                                        (carry_fits ? carry_bytes : 0) +
                                                         smoothed.store_bytes +
                                                         smoothed.second_in_flight *
                                                             smoothed.pass_bytes_per_brick);
@@ -765,6 +813,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"encode_write_cpu", ps.finish_s},
                              {"write", ps.emit_s},
                              {"complete", seconds_since(t_done)}}}});
+    if (apkg) frame_stats.back()["apkg07_carry"] = carry_state;
     if (mesh_smooth.iterations > 0)
       frame_stats.back()["mesh_smoothing"] = {
           {"iterations", mesh_smooth.iterations},

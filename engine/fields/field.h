@@ -40,6 +40,9 @@ class FieldMethod {
                         FieldWorkspace& workspace) const = 0;
   /// Bytes of accumulator memory evaluate() needs for a box (for the memory budget).
   virtual size_t workspace_bytes(const NodeBox& box) const = 0;
+  /// Bytes evaluate() needs per gathered particle beyond the gather itself (per-particle
+  /// quantities and their scratch), for the memory budget. Default: none.
+  virtual size_t bytes_per_gathered_particle() const { return 0; }
   /// Optional analytic normals (--normals field): the unit gradient ∇φ/|∇φ| at each vertex
   /// (world_positions: 3 floats per vertex, world units; normals the same size), from the same
   /// gathered particles evaluate() saw, summed in the global order so seam vertices get

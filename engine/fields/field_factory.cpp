@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "engine/error.h"
+#include "engine/fields/adams.h"
 #include "engine/fields/anisotropic.h"
 #include "engine/fields/solenthaler.h"
 #include "engine/fields/sph_color.h"
@@ -12,7 +13,7 @@
 namespace surfstream {
 
 const std::vector<std::string>& field_methods() {
-  static const std::vector<std::string> names = {"zb05", "ssp07", "sph", "anisotropic"};
+  static const std::vector<std::string> names = {"zb05", "ssp07", "sph", "anisotropic", "apkg07"};
   return names;
 }
 
@@ -28,6 +29,19 @@ std::unique_ptr<FieldMethod> make_field(const FieldOptions& o) {
       throw Error(Stage::settings, "ssp07 is a distance field: its iso value is 0");
     return std::make_unique<SolenthalerField>(
         SolenthalerSettings{r, o.kernel_radius * r, o.ssp_t_low, o.ssp_t_high, 0.0});
+  }
+  if (o.method == "apkg07") {
+    if (o.iso && *o.iso != 0.0)
+      throw Error(Stage::settings, "apkg07 is a distance field: its iso value is 0");
+    const double cap = o.apkg_d_cap.value_or(o.kernel_radius);
+    if (!(cap > 0.0) || !std::isfinite(cap))
+      throw Error(Stage::settings, "--apkg-d-cap must be positive and finite");
+    AdamsSettings a;
+    a.particle_radius = r;
+    a.support_radius = o.kernel_radius * r;
+    a.sweeps = o.apkg_sweeps;
+    a.d_cap = cap * r;
+    return std::make_unique<AdamsField>(a);
   }
   // Colour-field support h_c in world units: 2·l·r when --smoothing-length is given, else K·r.
   auto color_support = [&]() {

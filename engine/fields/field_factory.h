@@ -1,7 +1,7 @@
 // field_factory.h — builds the field method named by --method from one settings struct.
 // Every method's options live here with their defaults and units, so the CLI, the manifest
 // parameters and the tests agree on them. Methods: zb05 (zhu_bridson.h), ssp07 (solenthaler.h),
-// sph (sph_color.h), anisotropic (anisotropic.h).
+// sph (sph_color.h), anisotropic (anisotropic.h), apkg07 (adams.h).
 // New options are appended after `iso` so aggregate initialisation of the first five stays valid.
 #pragma once
 #include <memory>
@@ -39,6 +39,12 @@ struct FieldOptions {
   /// --aniso-max-stretch: clamp on every Σ̃ eigenvalue (dimensionless); it bounds the halo
   /// (anisotropic.h). 0 = no clamp beyond Yu & Turk's (halo from the bound aniso_ks).
   double aniso_max_stretch = 0.0;
+
+  // apkg07 (adams.h, Adams et al. 2007): per-particle distances d_i, φ = |x − x̄| − d̄, iso 0.
+  int apkg_sweeps = 2;               ///< --apkg-sweeps: redistancing rounds after the init
+  std::optional<double> apkg_d_cap;  ///< --apkg-d-cap: cap on d_i in multiples of r (default K)
+  /// Temporal carry of d_i by particle id between frames (reconstruct.cpp); --apkg-no-carry.
+  bool apkg_carry = true;
 };
 
 /// Names accepted by make_field, in documentation order.

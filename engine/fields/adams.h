@@ -1,0 +1,141 @@
+// adams.h — per-particle distance field of Adams, Pauly, Keiser & Guibas 2007 ("Adaptively
+// sampled particle fluids", methods.md §3):
+//   φ(x) = |x − x̄(x)| − d̄(x),   x̄ = Σ w_j x_j,  d̄ = Σ w_j d_j,  w_j = k_j / Σ k,
+// ZB05's kernel k(s) = max(0, 1 − s²)³, s = |x − x_j|/R, R = K·r (default 4 r, as ZB05: the
+// proposal's r_mc = r_p leaves holes when r_p is half the spacing). d_i ≥ 0 is the distance
+// from particle i's centre to the surface, positive inside. Planes are reproduced exactly.
+//
+// Per-particle distances (apkg07_distances), in double, neighbours visited in the global
+// particle order (NeighborGrid returns ascending indices), so every brick computes the same
+// values for the particles it needs:
+//  1. Initialisation d_i⁰: the carried value of the previous frame (joined by particle id) when
+//     there is one, else −φ_ZB(x_i) = r − |x_i − x̄(x_i)| (ZB05 at the particle); clamped to
+//     [0, d_cap].
+//  2. `sweeps` rounds of redistancing, each from the previous round's d:
+//     - at x_i: φ_i and the full analytic gradient ∇φ = (I − J)ᵀu − ∇d̄ (u = (x − x̄)/|x − x̄|,
+//       J = ∂x̄/∂x as in solenthaler.h, ∇d̄ = (1/S) Σ (d_j − d̄)∇k_j);
+//     - search along σn, n = ∇φ/|∇φ|, σ = +1 when φ_i < 0 (towards the outside) else −1:
+//       f(s) = φ(x_i + σ s n) at s = 0, ℓ/2, ℓ; the first half with a sign change gets one
+//       bisection step, then linear interpolation gives the crossing s*.
+//     SURFACE PARTICLES (documented definition, methods.md §3 "small d_i"): those whose search
+//     finds a crossing within ℓ — they take d_i = s* if inside (σ = +1), else 0 (the clamp
+//     d ≥ 0) — and those outside by more than ℓ (φ_i > 0, no crossing: d_i = 0). They are the
+//     fixed sources of the interior propagation.
+//     ℓ = 2 r (the particle diameter; the issue's "r_p"): a particle of the outer layer of a
+//     lattice of spacing 2r sits exactly r below its surface, so ℓ = r would put that root on
+//     the end of the bracket and rounding would decide whether the layer counts as surface.
+//     MEDIAL particles (x̄ = x_i, or |∇φ| < 1e-4, e.g. an isolated particle): keep the old d
+//     as a tentative value that propagation may still lower.
+//     INTERIOR particles (φ_i < 0, no crossing within ℓ): d_i = min_j (d_j + |x_i − x_j|)
+//     over neighbours within R, propagated inward from the sources by Dijkstra (an
+//     order-independent minimum: float addition is monotone), capped at d_cap; unreached
+//     particles get d_cap. Every d is clamped to [0, d_cap].
+//  3. Node values: ZB05's scatter with one more sum, E = Σ k_j d_j; φ = (|D| − E)/S, nodes no
+//     particle reaches get far_value (R).
+//
+// Reach (derived): a sweep's value at i depends on old d within ℓ + R (φ on the search
+// segment) of the sources within d_cap of i, so one sweep reaches L = R + ℓ + d_cap; the ZB05
+// initialisation reaches R; the node kernel R. particle_reach = R + sweeps·L + R. (The issue's
+// formula sweeps·(K r + r + d_cap) + K r omits the initialisation's support and uses ℓ = r.)
+// In a brick, sweep s recomputes only the particles within R + (sweeps − s)·L + d_cap of the
+// node box (axis-wise boxes); the values of particles within R + (sweeps − s)·L are then those
+// of one global pass, bit for bit, and after the last sweep every particle within R of the box
+// — every particle a node of the box sees — holds its global value (tests/engine/
+// test_fields_apkg07.cpp checks it against a global pass). Bricks never exchange d: each
+// recomputes what it needs from its gather, so bricked == monolithic and out-of-core ==
+// in-core follow from the gather alone.
+//
+// Sign convention and iso: a distance-like field, φ < 0 inside, iso 0 (fixed; --iso other than 0
+// is refused). Temporal carry: see DistanceCarry. Cost per brick: O(gathered · neighbours) for
+// the initialisation and O(zone · 4 · neighbours) per sweep (four φ evaluations per particle)
+// plus a Dijkstra over the gather; ZB05's node scatter with 5 instead of 4 sums.
+#pragma once
+#include <memory>
+#include <mutex>
+#include <span>
+#include <vector>
+
+#include "engine/fields/field.h"
+#include "engine/neighbor_grid.h"
+
+namespace surfstream {
+
+struct AdamsSettings {
+  double particle_radius = 0.0;  ///< r, world units, > 0
+  double support_radius = 0.0;   ///< R, world units; default 4 r (--kernel-radius)
+  int sweeps = 2;                ///< --apkg-sweeps: redistancing rounds (0 … 16)
+  double d_cap = 0.0;            ///< --apkg-d-cap (world units here; the CLI takes multiples of
+                                 ///< r, default K): upper bound of d_i; 0 means R
+  double far_value = 0.0;        ///< value of unreached nodes, world units; 0 means R
+  /// ℓ, the projection search length (world units); 0 means 2 r.
+  double search_length = 0.0;
+};
+
+/// d_i of the previous frame by particle id: ids ascending and unique (the smallest d on a
+/// duplicated id). The field uses it as the next frame's initialisation (d_i = carried value
+/// where the id exists, else ZB05) before the sweeps.
+struct DistanceCarry {
+  std::vector<int64_t> id;
+  std::vector<double> d;
+  size_t bytes() const { return id.capacity() * 8 + d.capacity() * 8; }
+  /// The carried d of `id`, or NaN.
+  double find(int64_t id) const;
+};
+
+/// One sweep's zone: particles within `margin` of the box on every axis (lattice-relative
+/// world coordinates), or every particle when `all`.
+struct DistanceZone {
+  bool all = true;
+  double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  ///< the node box (world, lattice-relative)
+};
+
+/// Per-particle distances of methods.md §3 for the particles of `p` (global order) from a
+/// neighbour grid over them built with radius ≥ R. `init` is empty (ZB05 initialisation) or
+/// p.size() values (NaN where no initial value: ZB05 there). With zone.all = false only the
+/// values of particles within R of the zone box are guaranteed global (see the header comment).
+void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p, const NeighborGrid& grid,
+                      std::span<const double> init, const DistanceZone& zone,
+                      std::vector<double>& d);
+
+class AdamsField final : public FieldMethod {
+ public:
+  explicit AdamsField(const AdamsSettings& s);
+  std::string name() const override { return "apkg07"; }
+  float iso() const override { return 0.0f; }
+  HaloSpec halo() const override { return {0, particle_reach()}; }
+  float outside_value() const override { return float(settings_.far_value); }
+  void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
+                std::span<float> phi, FieldWorkspace& workspace) const override;
+  size_t workspace_bytes(const NodeBox& box) const override;
+  /// Per gathered particle: init, d and sweep arrays, Dijkstra state and the neighbour grid.
+  size_t bytes_per_gathered_particle() const override { return 64; }
+
+  /// The node field from given initial d_i (one per particle of `particles`, NaN = ZB05
+  /// initialisation), then the sweeps (tests: exact-plane initialisation).
+  void evaluate_with_init(const Lattice& lattice, const NodeBox& box,
+                          const LatticeParticles& particles, std::span<const double> init,
+                          std::span<float> phi, FieldWorkspace& workspace) const;
+
+  /// Temporal carry (call between frames, not while bricks run): `previous` initialises the
+  /// particles whose id it holds; nullptr turns it off.
+  void set_carry(std::shared_ptr<const DistanceCarry> previous) { carry_ = std::move(previous); }
+  /// While on, evaluate() records (id, d_i) of every particle inside its node box (each
+  /// particle lies in its home brick's box, with its global value there).
+  void set_recording(bool on);
+  /// The recorded distances, sorted and unique by id (recording is turned off).
+  DistanceCarry take_recorded();
+  /// Bytes the recording holds so far.
+  size_t recorded_bytes() const;
+
+  double particle_reach() const;
+  const AdamsSettings& settings() const { return settings_; }
+
+ private:
+  AdamsSettings settings_;
+  std::shared_ptr<const DistanceCarry> carry_;
+  bool recording_ = false;
+  mutable std::mutex record_mutex_;
+  mutable std::vector<std::pair<int64_t, double>> recorded_;
+};
+
+}  // namespace surfstream
