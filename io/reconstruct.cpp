@@ -653,6 +653,15 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     FrameJournal journal(o.outdir, index);
     const std::map<uint64_t, JournalEntry> done_before =
         o.resume ? journal.load_valid() : std::map<uint64_t, JournalEntry>{};
+    // A frame half done by an earlier run used that run's carried distances, which this run
+    // does not have: finishing it would mix two initialisations across its seams.
+    if (apkg && !done_before.empty() && carry_state.rfind("on", 0) == 0 &&
+        index != frames.front().first)
+      throw Error(Stage::settings,
+                  "cannot resume frame " + std::to_string(index) + " of an apkg07 sequence "
+                  "mid-frame: its bricks used distances carried from the previous frame; "
+                  "remove the partial frame's chunks or rerun (or use --apkg-no-carry from the "
+                  "start)");
 
     FrameRecord rec;
     rec.index = index;

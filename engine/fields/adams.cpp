@@ -99,25 +99,13 @@ void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p, const N
   d.assign(n, cap);
   std::vector<uint32_t> nb;
 
-  // 1. Initialisation on T_0 = box + R + S·L (its ZB05 support lies in the gather).
+  // 1. Initialisation on T_0 = box + R + S·L: the carried value, else r — with d ≡ r the field
+  // is exactly ZB05's, so the first sweep measures each particle's distance to the ZB05
+  // surface along ∇φ_ZB.
   const double m0 = R + S * L;
   for (size_t i = 0; i < n; ++i) {
     if (!in_zone(p, i, zone, m0)) continue;
-    double v = init.empty() ? std::numeric_limits<double>::quiet_NaN() : init[i];
-    if (std::isnan(v)) {
-      grid.neighbors(i, R, nb);
-      const double invR2 = 1.0 / (R * R);
-      double Sk = 0, U[3] = {0, 0, 0};
-      for (uint32_t j : nb) {
-        const double u[3] = {double(p.x[j]) - p.x[i], double(p.y[j]) - p.y[i],
-                             double(p.z[j]) - p.z[i]};
-        const double t = std::max(0.0, 1.0 - (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) * invR2);
-        const double k = t * t * t;
-        Sk += k;
-        for (int a = 0; a < 3; ++a) U[a] += k * u[a];
-      }
-      v = r - std::sqrt(U[0] * U[0] + U[1] * U[1] + U[2] * U[2]) / Sk;  // −φ_ZB(x_i)
-    }
+    const double v = init.empty() || std::isnan(init[i]) ? r : init[i];
     d[i] = std::clamp(v, 0.0, cap);
   }
 
@@ -138,7 +126,11 @@ void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p, const N
       const double gl = std::sqrt(e0.grad[0] * e0.grad[0] + e0.grad[1] * e0.grad[1] +
                                   e0.grad[2] * e0.grad[2]);
       if (e0.degenerate || !(gl >= 1e-4)) {
-        kind[i] = kTentative;  // medial: keep the old d unless propagation lowers it
+        // Medial (no usable gradient: a lattice-exact interior site, a sheet's mid-plane, an
+        // isolated particle): propagated like the interior; unreached, an isolated particle
+        // keeps its old d, any other takes d_cap.
+        kind[i] = nb.size() > 1 ? kInterior : kTentative;
+        dist[i] = kInf;
         continue;
       }
       if (e0.phi == 0.0) {
@@ -185,8 +177,7 @@ void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p, const N
     // Interior: Dijkstra from the sources and tentative values, hops within R, up to d_cap.
     std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
     for (size_t i = 0; i < n; ++i)
-      if ((kind[i] == kSource || kind[i] == kTentative) && dist[i] < cap)
-        heap.push({dist[i], uint32_t(i)});
+      if (kind[i] == kSource && dist[i] < cap) heap.push({dist[i], uint32_t(i)});
     while (!heap.empty()) {
       const auto [di, i] = heap.top();
       heap.pop();
@@ -203,8 +194,11 @@ void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p, const N
         }
       }
     }
-    for (size_t i = 0; i < n; ++i)
-      if (kind[i] != kOutside) d[i] = std::clamp(dist[i], 0.0, cap);
+    for (size_t i = 0; i < n; ++i) {
+      if (kind[i] == kOutside) continue;
+      const double v = kind[i] == kTentative && dist[i] == kInf ? old[i] : dist[i];
+      d[i] = std::clamp(v, 0.0, cap);
+    }
   }
 }
 
@@ -227,7 +221,7 @@ AdamsField::AdamsField(const AdamsSettings& s) : settings_(s) {
 double AdamsField::particle_reach() const {
   const AdamsSettings& s = settings_;
   const double L = s.support_radius + s.search_length + s.d_cap;
-  return s.support_radius + s.sweeps * L + s.support_radius;
+  return s.support_radius + s.sweeps * L;
 }
 
 size_t AdamsField::workspace_bytes(const NodeBox& box) const {

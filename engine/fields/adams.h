@@ -9,8 +9,11 @@
 // particle order (NeighborGrid returns ascending indices), so every brick computes the same
 // values for the particles it needs:
 //  1. Initialisation d_i⁰: the carried value of the previous frame (joined by particle id) when
-//     there is one, else −φ_ZB(x_i) = r − |x_i − x̄(x_i)| (ZB05 at the particle); clamped to
-//     [0, d_cap].
+//     there is one, else r (clamped to [0, d_cap]). With d ≡ r the field is exactly ZB05's
+//     φ_ZB, so the first sweep gives each surface particle its distance to the ZB05 surface
+//     along ∇φ_ZB: the "initialisation from the Zhu–Bridson φ". (The literal d_i⁰ = −φ_ZB(x_i)
+//     = r − |x_i − x̄(x_i)| was tried: φ_ZB is not a distance, so it under-estimates, and the
+//     plane of the tests settles 0.74 r low at R = 2Δp instead of 0.13 r.)
 //  2. `sweeps` rounds of redistancing, each from the previous round's d:
 //     - at x_i: φ_i and the full analytic gradient ∇φ = (I − J)ᵀu − ∇d̄ (u = (x − x̄)/|x − x̄|,
 //       J = ∂x̄/∂x as in solenthaler.h, ∇d̄ = (1/S) Σ (d_j − d̄)∇k_j);
@@ -24,8 +27,9 @@
 //     ℓ = 2 r (the particle diameter; the "r_p"): a particle of the outer layer of a
 //     lattice of spacing 2r sits exactly r below its surface, so ℓ = r would put that root on
 //     the end of the bracket and rounding would decide whether the layer counts as surface.
-//     MEDIAL particles (x̄ = x_i, or |∇φ| < 1e-4, e.g. an isolated particle): keep the old d
-//     as a tentative value that propagation may still lower.
+//     MEDIAL particles (x̄ = x_i, or |∇φ| < 1e-4: lattice-exact interior sites, a sheet's
+//     mid-plane, an isolated particle) are propagated like interior ones; left unreached, an
+//     isolated particle (no neighbour within R) keeps its old d, any other takes d_cap.
 //     INTERIOR particles (φ_i < 0, no crossing within ℓ): d_i = min_j (d_j + |x_i − x_j|)
 //     over neighbours within R, propagated inward from the sources by Dijkstra (an
 //     order-independent minimum: float addition is monotone), capped at d_cap; unreached
@@ -34,9 +38,9 @@
 //     particle reaches get far_value (R).
 //
 // Reach (derived): a sweep's value at i depends on old d within ℓ + R (φ on the search
-// segment) of the sources within d_cap of i, so one sweep reaches L = R + ℓ + d_cap; the ZB05
-// initialisation reaches R; the node kernel R. particle_reach = R + sweeps·L + R. (The issue's
-// formula sweeps·(K r + r + d_cap) + K r omits the initialisation's support and uses ℓ = r.)
+// segment) of the sources within d_cap of i, so one sweep reaches L = R + ℓ + d_cap; the
+// initialisation is per particle; the node kernel reaches R. particle_reach = R + sweeps·L
+// (the sweeps·(K r + r + d_cap) + K r, with ℓ = 2r for r).
 // In a brick, sweep s recomputes only the particles within R + (sweeps − s)·L + d_cap of the
 // node box (axis-wise boxes); the values of particles within R + (sweeps − s)·L are then those
 // of one global pass, bit for bit, and after the last sweep every particle within R of the box
