@@ -508,6 +508,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   stages.normals = o.normals == "field"  ? NormalMode::field
                    : o.normals == "area" ? NormalMode::grid
                                          : NormalMode::none;
+  if (stages.normals == NormalMode::field && dynamic_cast<const AdamsField*>(field.get()))
+    throw Error(Stage::settings, "--normals field: apkg07 has no analytic normals (use --normals "
+                                 "area)");
   plan.halo = derive_halo(stages);
   // Mesh smoothing runs as a second pass over the bricks' raw meshes (mesh_smoothing_pass.h);
   // its reach is a brick neighbourhood of mesh, not field halo, so plan.halo is unchanged.
