@@ -108,7 +108,7 @@ TEST_CASE("cli: apkg07 sequence with ids: bricked == monolithic, the carry chang
   fs::remove_all(d);
 }
 
-TEST_CASE("cli: apkg07 out of core equals in core; the carry is off there, and says so",
+TEST_CASE("cli: apkg07 out of core equals in core, with the carry off there and reported",
           "[cli][apkg07][outofcore]") {
   fs::path d = fresh_dir("apkg_ooc");
   write_frames(d, 26, 0.02);  // ~74k particles: bins ~1.5 MB
