@@ -119,7 +119,7 @@ TEST_CASE("cli: the real dam-break frame gives a closed mesh identical to one br
   fs::remove_all(d);
 }
 
-TEST_CASE("cli: sequences skip missing frames unless --strict; export and info work",
+TEST_CASE("cli: sequences skip missing frames unless --strict, export and info work",
           "[cli][cache][sequence]") {
   fs::path d = fresh_dir("sequence");
   for (int f : {1, 2, 4}) {

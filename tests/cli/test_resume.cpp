@@ -95,7 +95,7 @@ TEST_CASE("resume: crash points, kill -9 and SIGTERM resume to byte-identical ou
   fs::remove_all(d);
 }
 
-TEST_CASE("resume: other parameters are refused; a sequence can be extended",
+TEST_CASE("resume: other parameters are refused, a sequence can be extended",
           "[cli][resume]") {
   fs::path d = fresh_dir("resume2");
   fs::path out = d / "c";

@@ -58,7 +58,7 @@ std::set<std::array<uint32_t, 3>> position_set(const DecodedMesh& m) {
 
 }  // namespace
 
-TEST_CASE("verify: a CLI cache passes; every kind of damage is reported", "[verify]") {
+TEST_CASE("verify: a CLI cache passes, every kind of damage is reported", "[verify]") {
   const fs::path root = fresh_dir("verify");
   const fs::path base = root / "base";
   RunResult r = run_cli("reconstruct scene:dambreak:20000:jitter=0.3 -r 0.01 -o " +
