@@ -117,6 +117,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
               "continue an interrupted run (or extend a sequence) in an existing cache made with "
               "the same parameters");
   c->add_option("--merged", o.merged, "also write the welded mesh (.ply/.obj; {} per frame)");
+  c->add_option("--field-vdb", o.field_vdb,
+                "also write the field's narrow band (|phi| < 3 dx) as an OpenVDB level set "
+                "({} per frame)");
   c->add_option("--stats-json", o.stats_json, "write timings, counts and peak RSS as JSON");
   c->add_flag("--quiet,-q", o.quiet, "no progress or summary output");
   c->add_option("--memory-limit", memory_limit,

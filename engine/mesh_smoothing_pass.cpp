@@ -216,6 +216,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   const bool weighted = s.method == MeshSmoothingMethod::weighted;
   PipelineHooks first;
   first.cancelled = hooks.cancelled;
+  first.nodes = hooks.nodes;  // the field is computed in pass 1
   first.meshed = [&](BrickResult& b, const LatticeParticles& gathered) {
     std::vector<float> counts;
     if (weighted && !b.mesh.empty())

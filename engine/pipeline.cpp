@@ -50,7 +50,8 @@ bool clip_to_particles(const BrickPlan& plan, const LatticeParticles& p, NodeBox
 
 void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
                     const LatticeParticles& gathered, const Index3& brick, ThreadScratch& s,
-                    BrickMesh& out, double* field_s, double* mesh_s) {
+                    BrickMesh& out, double* field_s, double* mesh_s,
+                    const std::function<void(const Index3&, const BrickNodes&)>& nodes) {
   out.clear();
   const FieldMethod& field = *stages.field;
   NodeBox box = plan.node_box(brick);
@@ -69,6 +70,17 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
   field.evaluate(plan.lattice, box, gathered, s.phi, s.ws);
   for (const NodeStage* st : stages.node_stages)
     st->apply(plan.lattice, box, s.phi, field.iso(), field.outside_value());
+  if (nodes) {
+    // Owned nodes [first_cell, first_cell + B) within the box. (A brick without owned cells in
+    // the box has at most owned nodes on the box's far face, beyond reach: outside_value.)
+    BrickNodes bn{box, s.phi, box};
+    const Index3 f = plan.first_cell(brick);
+    for (int a = 0; a < 3; ++a) {
+      bn.owned.lo[a] = std::max(f[a], box.lo[a]);
+      bn.owned.hi[a] = std::min(f[a] + plan.brick_cells - 1, box.hi[a]);
+    }
+    nodes(brick, bn);
+  }
   auto t1 = Clock::now();
   MeshingSettings m = stages.meshing;
   m.iso = field.iso();
@@ -123,9 +135,10 @@ HaloSpec derive_halo(const BrickStages& stages) {
 }
 
 void mesh_one_brick(const BrickPlan& plan, const BrickStages& stages,
-                    const LatticeParticles& gathered, const Index3& brick, BrickMesh& out) {
+                    const LatticeParticles& gathered, const Index3& brick, BrickMesh& out,
+                    const std::function<void(const Index3&, const BrickNodes&)>& nodes) {
   ThreadScratch s;
-  field_and_mesh(plan, stages, gathered, brick, s, out, nullptr, nullptr);
+  field_and_mesh(plan, stages, gathered, brick, s, out, nullptr, nullptr, nodes);
 }
 
 PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
@@ -163,7 +176,7 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                 t.gathered += r->particles;
                 if (r->particles > 0)
                   field_and_mesh(plan, stages, s.particles, r->brick, s, r->mesh, &t.field,
-                                 &t.mesh);
+                                 &t.mesh, hooks.nodes);
                 auto t2 = Clock::now();
                 if (hooks.meshed) hooks.meshed(*r, s.particles);
                 if (hooks.finish) hooks.finish(*r);

@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <span>
 #include <vector>
 
 #include "engine/fields/field.h"
@@ -25,7 +26,20 @@ struct BrickResult {
   std::vector<uint8_t> payload;  ///< filled by `finish` (e.g. the encoded chunk)
 };
 
+/// A brick's final node values (after the node stages: exactly what marching cubes meshes).
+/// Every lattice node is owned by exactly one brick: brick b owns the nodes
+/// [first_cell(b), first_cell(b) + B) per axis (each node is the lower corner of one owned cell).
+struct BrickNodes {
+  NodeBox box;                  ///< nodes the values cover (the node box clipped to the reach
+                                ///< of the gathered particles; nodes outside hold outside_value)
+  std::span<const float> phi;   ///< box.count() values, x fastest
+  NodeBox owned;                ///< the brick's owned nodes within box (inclusive, never empty)
+};
+
 struct PipelineHooks {
+  /// Runs in parallel right after the node stages of a brick that has nodes (not called for
+  /// bricks whose clipped box is empty: all their nodes hold outside_value). May be empty.
+  std::function<void(const Index3& brick, const BrickNodes&)> nodes;
   /// Runs in parallel right after meshing, with the brick's gathered particles (global order),
   /// before `finish` (e.g. per-vertex particle quantities). May be empty.
   std::function<void(BrickResult&, const LatticeParticles&)> meshed;
@@ -95,7 +109,9 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                          const PipelineHooks& hooks);
 
 /// The field and mesh of one brick, outside the pipeline (tests, tools).
+/// `nodes`, when given, sees the brick's final node values as PipelineHooks::nodes does.
 void mesh_one_brick(const BrickPlan& plan, const BrickStages& stages,
-                    const LatticeParticles& gathered, const Index3& brick, BrickMesh& out);
+                    const LatticeParticles& gathered, const Index3& brick, BrickMesh& out,
+                    const std::function<void(const Index3&, const BrickNodes&)>& nodes = {});
 
 }  // namespace surfstream

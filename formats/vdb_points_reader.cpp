@@ -8,8 +8,15 @@
 #include <openvdb/points/PointCount.h>
 #include <openvdb/points/PointDataGrid.h>
 
+#include <sys/mman.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <mutex>
 #include <optional>
+#include <utility>
+#include <vector>
 #endif
 
 namespace surfstream {
@@ -78,6 +85,7 @@ class VdbPointsReader final : public ParticleReader {
     }
     grid_ = openvdb::gridPtrCast<vp::PointDataGrid>(file.readGrid(name));
     file.close();
+    find_mappings(path);
     if (!grid_) fail("grid '" + name + "' is not a PointDataGrid");
     info_.format = "vdb";
     info_.declared_count = int64_t(vp::pointCount(grid_->tree()));
@@ -138,7 +146,32 @@ class VdbPointsReader final : public ParticleReader {
     in_leaf_ = true;
   }
 
+  // Delayed loading reads attribute pages through a read-only shared mapping of the whole file
+  // (openvdb::io::MappedFile). Pages touched stay resident in this process until unmapped, so a
+  // full pass would leave RSS at the file's size; we find the mapping in /proc/self/maps and
+  // drop its pages (MADV_DONTNEED: a later access re-faults them from the page cache, the data
+  // cannot change) every kDropPoints delivered points. No mapping found: nothing to drop.
+  static constexpr uint64_t kDropPoints = 1u << 18;
+  void find_mappings(const std::string& path) {
+    std::error_code ec;
+    const std::string canon = std::filesystem::canonical(path, ec).string();
+    if (ec) return;
+    std::ifstream maps("/proc/self/maps");
+    std::string line;
+    while (std::getline(maps, line)) {
+      const size_t slash = line.find('/');
+      if (slash == std::string::npos || line.compare(slash, std::string::npos, canon) != 0) continue;
+      unsigned long a = 0, b = 0;
+      if (std::sscanf(line.c_str(), "%lx-%lx", &a, &b) == 2 && b > a) maps_.push_back({a, b});
+    }
+  }
+  void drop_mapped_pages() {
+    for (const auto& [a, b] : maps_) ::madvise(reinterpret_cast<void*>(a), b - a, MADV_DONTNEED);
+    since_drop_ = 0;
+  }
+
   void finish_leaf() {
+    if (since_drop_ >= kDropPoints) drop_mapped_pages();
     pos_.reset(); id32_.reset(); id64_.reset(); vel_.reset(); veld_.reset(); den_.reset(); dend_.reset();
     leaf_->clearAttributes(/*updateValueMask=*/false);  // drop this leaf's attribute buffers
     ++leaf_;
@@ -168,6 +201,7 @@ class VdbPointsReader final : public ParticleReader {
         continue;
       }
       const openvdb::Vec3d ijk = leaf.offsetToGlobalCoord(cur_voxel_).asVec3d();
+      since_drop_ += std::min<uint64_t>(end_ - index_, max_count - n);
       for (; index_ < end_ && n < max_count; ++index_, ++n) {
         const openvdb::Vec3d w = xf.indexToWorld(ijk + openvdb::Vec3d(pos_->get(index_)));
         b.x.push_back(w.x()); b.y.push_back(w.y()); b.z.push_back(w.z());
@@ -184,6 +218,8 @@ class VdbPointsReader final : public ParticleReader {
 
   std::string prefix_;
   ParticleFileInfo info_;
+  std::vector<std::pair<unsigned long, unsigned long>> maps_;  // [start, end) of the file's mapping
+  uint64_t since_drop_ = 0;
   vp::PointDataGrid::Ptr grid_;
   vp::PointDataTree::LeafIter leaf_;
   bool in_leaf_ = false;

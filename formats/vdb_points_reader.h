@@ -2,6 +2,14 @@
 // Spec: OpenVDB file format (openvdb::io::File) and OpenVDB Points; this is the only TU with OpenVDB headers.
 // Limits/cost: the grid topology is read at open (delayed loading: attribute buffers are paged in per leaf
 // and dropped after the leaf is delivered); positions are voxel index + voxel-relative "P" → world.
+// What bounds memory: the topology (point offsets, ~2 KB per leaf of 8³ voxels), one leaf's decoded
+// attributes, and the pages of OpenVDB's read-only mapping of the file touched since the last drop: the
+// reader releases them (madvise MADV_DONTNEED on the mapping found in /proc/self/maps) every 2^18
+// points, so they stay near 2^18 × the bytes per point (8 MB at 32 B). Measured on a generated 5M-point,
+// 135 MB file (P, id, v, density; drain at 64K per block; /usr/bin/time -v, loaded 2-core machine):
+// delayed loading without the drop 187 MB peak RSS; with it 66 MB (topology alone: 52 MB, libraries
+// included); no delayed loading 204 MB; readGrid with a clipping bbox (one slab of a quarter of the
+// domain) 202 MB, because OpenVDB reads multi-pass (points) grids whole and clips afterwards (Grid.h).
 #pragma once
 #include <memory>
 #include <string>

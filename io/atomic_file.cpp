@@ -77,6 +77,7 @@ class TempFile {
   }
 
   const std::filesystem::path& target() const { return target_; }
+  const std::filesystem::path& temp() const { return tmp_; }
 
  private:
   std::filesystem::path target_, tmp_;
@@ -158,6 +159,13 @@ void write_file_atomic(const std::filesystem::path& path,
   if (int err = sb.flush_all()) fail(path, err);
   if (!os) throw Error(Stage::output, path.string() + ": write failed");
   f.commit();
+}
+
+void write_file_atomic_by_name(const std::filesystem::path& path,
+                               const std::function<void(const std::filesystem::path&)>& produce) {
+  TempFile f(path);
+  produce(f.temp());
+  f.commit();  // fsyncs the same inode through its own descriptor, then renames
 }
 
 bool is_atomic_temp_name(const std::string& name) {

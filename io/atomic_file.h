@@ -28,6 +28,12 @@ void write_file_atomic(const std::filesystem::path& path, std::string_view text)
 void write_file_atomic(const std::filesystem::path& path,
                        const std::function<void(std::ostream&)>& fill);
 
+/// For libraries that write by file name (OpenVDB): `produce(temp)` writes the temp file (same
+/// naming and directory as above), which is then fsynced and renamed over `path`. If `produce`
+/// throws, the temp file is removed and the exception propagates.
+void write_file_atomic_by_name(const std::filesystem::path& path,
+                               const std::function<void(const std::filesystem::path&)>& produce);
+
 /// True for names produced as temp files by write_file_atomic ("<x>.tmp.<pid>.<n>").
 bool is_atomic_temp_name(const std::string& filename);
 

@@ -27,6 +27,8 @@
 #include "engine/quantization.h"
 #include "engine/scenes.h"
 #include "formats/draco_chunk.h"
+#include "formats/vdb_field_writer.h"
+#include "io/atomic_file.h"
 #include "io/chunk_cache.h"
 #include "io/input.h"
 #include "io/journal.h"
@@ -512,6 +514,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     throw Error(Stage::settings, "--normals field: apkg07 has no analytic normals (use --normals "
                                  "area)");
   plan.halo = derive_halo(stages);
+  // --field-vdb on a colour field: its distance estimate φ/|∇φ| takes central differences at
+  // the owned nodes, one node beyond them (vdb_field_writer.h). Node values do not change.
+  const bool field_vdb = !o.field_vdb.empty();
+  const bool distance_field = o.method == "zb05" || o.method == "ssp07";
+  if (field_vdb && !distance_field) plan.halo.node_halo += colour_gradient_halo();
   // Mesh smoothing runs as a second pass over the bricks' raw meshes (mesh_smoothing_pass.h);
   // its reach is a brick neighbourhood of mesh, not field halo, so plan.halo is unchanged.
   MeshSmoothingSettings mesh_smooth;
@@ -526,6 +533,18 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     throw Error(Stage::settings, "input '" + o.input + "' is a frame pattern: give --frames A:B");
   if (!o.merged.empty() && pattern && o.frames->count() > 1 && !is_frame_pattern(o.merged))
     throw Error(Stage::settings, "--merged needs a {} frame pattern for a sequence");
+  if (field_vdb && pattern && o.frames->count() > 1 && !is_frame_pattern(o.field_vdb))
+    throw Error(Stage::settings, "--field-vdb needs a {} frame pattern for a sequence");
+  if (field_vdb && !field_vdb_supported())
+    throw Error(Stage::settings, "--field-vdb: this build has no OpenVDB support");
+  if (field_vdb) {  // fail before any work when the directory is missing
+    const int64_t f0 = o.frames ? o.frames->first : 0;
+    const fs::path first = is_frame_pattern(o.field_vdb) ? expand_frame_pattern(o.field_vdb, f0)
+                                                         : o.field_vdb;
+    std::error_code ec;
+    if (!first.parent_path().empty() && !fs::is_directory(first.parent_path(), ec))
+      throw Error(Stage::output, first.string() + ": directory does not exist");
+  }
   std::vector<std::pair<int64_t, std::string>> frames;
   if (pattern) {
     for (int64_t f = o.frames->first; f <= o.frames->last; f += o.frames->step)
@@ -609,14 +628,28 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // Stage: memory plan — bricks in flight within the budget, the rest for resident bins.
     auto t_plan = Clock::now();
     bins.finish(UINT64_MAX);
-    const BrickMemory bm = brick_memory(plan, *field, bins.max_gather(), in);
-    const uint64_t min_limit = kFixedOverheadBytes + spill.cache_budget + bm.per_brick;
+    BrickMemory bm = brick_memory(plan, *field, bins.max_gather(), in);
+    // --field-vdb: the grid's share (what the frame's whole node box could need as leaves,
+    // at most a quarter of the budget; the writer fails clearly past it) and, per brick in
+    // flight, its band list (16 bytes per owned node at most).
+    uint64_t vdb_reserve = 0;
+    if (field_vdb) {
+      NodeBox fb;
+      for (int a = 0; a < 3; ++a) {
+        const double reach = plan.halo.particle_reach / plan.lattice.dx + 2;
+        fb.hi[a] = int64_t(std::ceil((in.hi[a] - in.lo[a]) / plan.lattice.dx + 2 * reach));
+      }
+      vdb_reserve = std::min<uint64_t>(field_vdb_bytes_bound(fb), usable / 4);
+      bm.per_brick += uint64_t(plan.brick_cells) * plan.brick_cells * plan.brick_cells * 16;
+    }
+    const uint64_t min_limit =
+        kFixedOverheadBytes + spill.cache_budget + vdb_reserve + bm.per_brick;
     if (limit < min_limit)
       throw Error(Stage::settings, "--memory-limit " + format_size(limit) +
                                        " is too small for one brick of this frame; the smallest "
                                        "workable limit is " + format_size(min_limit) +
                                        " (or use a smaller --brick-cells)");
-    const uint64_t room = usable - spill.cache_budget;
+    const uint64_t room = usable - spill.cache_budget - vdb_reserve;
     size_t in_flight = std::min<uint64_t>(size_t(2 * nthreads), room / bm.per_brick);
     in_flight = std::max<size_t>(in_flight, 1);
     // apkg07 carry: the previous table plus the recording (≤ 16 B per particle, ×2 for the
@@ -654,8 +687,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       cache = std::make_unique<ChunkCacheWriter>(o.outdir, o.overwrite, header, o.resume);
     // Resuming a frame: bricks with an intact journal line are not redone.
     FrameJournal journal(o.outdir, index);
+    // (With --field-vdb every brick is recomputed: the grid needs each brick's field; the
+    // chunks come out byte-identical.)
     const std::map<uint64_t, JournalEntry> done_before =
-        o.resume ? journal.load_valid() : std::map<uint64_t, JournalEntry>{};
+        o.resume && !field_vdb ? journal.load_valid() : std::map<uint64_t, JournalEntry>{};
     // A frame half done by an earlier run used that run's carried distances, which this run
     // does not have: finishing it would mix two initialisations across its seams.
     if (apkg && !done_before.empty() && carry_state.rfind("on", 0) == 0 &&
@@ -713,6 +748,20 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       crash.hit("chunks");
     };
     hooks.skip = [&](size_t i) { return bool(skip[i]); };
+    std::unique_ptr<FieldVdbWriter> vdb;
+    if (field_vdb) {
+      FieldVdbSettings vs;
+      vs.dx = plan.lattice.dx;
+      vs.anchor = plan.lattice.anchor;
+      vs.distance_field = distance_field;
+      vs.iso = field->iso();
+      vs.outside_value = field->outside_value();
+      vs.method = o.method;
+      vs.particle_radius = r;
+      vs.memory_budget = vdb_reserve;
+      vdb = std::make_unique<FieldVdbWriter>(vs);
+      hooks.nodes = [&](const Index3&, const BrickNodes& n) { vdb->add(n.box, n.phi, n.owned); };
+    }
     hooks.cancelled = [&] { return g_signal.load() != 0; };
     hooks.emit = [&](BrickResult& b) {
       ++done;
@@ -744,6 +793,24 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                   std::to_string(ps.bricks + resumed_bricks) + " of " + std::to_string(total) +
                   " bricks");
 
+    // Stage: the field grid, after the frame's chunks and before the frame is marked complete
+    // (a failure leaves no complete frame).
+    auto t_vdb = Clock::now();
+    nlohmann::json vdb_stats;
+    if (vdb) {
+      const std::string out = is_frame_pattern(o.field_vdb)
+                                  ? expand_frame_pattern(o.field_vdb, index)
+                                  : o.field_vdb;
+      write_file_atomic_by_name(out, [&](const fs::path& tmp) { vdb->write(tmp.string()); });
+      vdb_stats = {{"path", out},
+                   {"active_voxels", vdb->active_voxels()},
+                   {"grid_bytes", vdb->memory_bytes()},
+                   {"reserved_bytes", vdb_reserve},
+                   {"band_width", vdb->band_width()},
+                   {"seconds", seconds_since(t_vdb)}};
+      vdb.reset();
+    }
+
     // Stage: complete the frame (manifest rewritten atomically).
     auto t_done = Clock::now();
     const size_t nchunks = rec.chunks.size();
@@ -773,6 +840,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                                                     bins.resident_bytes() + ss.cache_high_water +
                                                         ps.max_in_flight * bm.per_brick +
                                                         (carry_fits ? carry_bytes : 0) +
+                                                        vdb_reserve +
                                                         smoothed.store_bytes +
                                                         smoothed.second_in_flight *
                                                             smoothed.pass_bytes_per_brick);
@@ -826,6 +894,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"write", ps.emit_s},
                              {"complete", seconds_since(t_done)}}}});
     if (apkg) frame_stats.back()["apkg07_carry"] = carry_state;
+    if (!vdb_stats.is_null()) frame_stats.back()["field_vdb"] = vdb_stats;
     if (mesh_smooth.iterations > 0)
       frame_stats.back()["mesh_smoothing"] = {
           {"iterations", mesh_smooth.iterations},

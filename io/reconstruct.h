@@ -52,6 +52,10 @@ struct ReconstructOptions {
   bool overwrite = false;          ///< replace an existing cache in outdir
   bool resume = false;             ///< continue an interrupted run / extend a sequence
   std::string merged;              ///< also write the welded mesh (.ply/.obj; may hold {})
+  /// Also write the field's narrow band as an OpenVDB level set (formats/vdb_field_writer.h;
+  /// may hold {} per frame, required for a sequence). Resuming an interrupted frame with it
+  /// recomputes all of the frame's bricks (the grid needs every brick's field).
+  std::string field_vdb;
   std::string stats_json;          ///< write machine-readable stats here
   bool quiet = false;              ///< no progress line
   std::optional<std::string> units, up_axis;

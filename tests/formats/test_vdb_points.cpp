@@ -11,8 +11,20 @@
 #include <openvdb/points/PointDataGrid.h>
 #include <openvdb/tools/PointIndexGrid.h>
 
+#include <openvdb/tools/Interpolation.h>
+
 #include <cmath>
+#include <cstring>
+#include <algorithm>
 #include <map>
+#include <tuple>
+#include <mutex>
+
+#include "engine/fields/field_factory.h"
+#include "engine/particle_bins.h"
+#include "engine/pipeline.h"
+#include "engine/scenes.h"
+#include "tests/cli/cli_helpers.h"
 
 using namespace readers2;
 
@@ -138,6 +150,284 @@ TEST_CASE("OpenVDB PointDataGrid reader", "[readers2][vdb]") {
     require_error([&] { drain(*open_particle_file(f)); }, "sdf_only.vdb", Stage::input, "no PointDataGrid");
     require_error([&] { open_vdb_points_reader(p, "nope"); }, "points.vdb", Stage::input, "no PointDataGrid named");
   }
+}
+
+namespace {
+
+// Every node of the narrow band as the engine computes it (zb05: d = φ), through the brick
+// pipeline's own node hook, independent of formats/vdb_field_writer.cpp.
+std::map<std::array<int64_t, 3>, float> engine_band(const std::string& scene, double r,
+                                                    double dx, double band) {
+  BrickPlan plan;
+  plan.lattice.dx = dx;
+  plan.brick_cells = 16;
+  FieldOptions fo;
+  fo.method = "zb05";
+  fo.particle_radius = r;
+  auto field = make_field(fo);
+  BrickStages stages;
+  stages.field = field.get();
+  plan.halo = derive_halo(stages);
+  SceneSpec spec = parse_scene(scene);
+  spec.radius = r;
+  SceneGenerator gen(spec);
+  ParticleBlock b;
+  LatticeParticles lp;
+  while (gen.next(b, 4096) > 0)
+    for (size_t i = 0; i < b.size(); ++i) {
+      lp.x.push_back(plan.lattice.to_rel(0, b.x[i]));
+      lp.y.push_back(plan.lattice.to_rel(1, b.y[i]));
+      lp.z.push_back(plan.lattice.to_rel(2, b.z[i]));
+    }
+  InCoreBins bins(plan, std::move(lp));
+  std::map<std::array<int64_t, 3>, float> out;
+  std::mutex m;
+  PipelineHooks hooks;
+  hooks.nodes = [&](const Index3&, const BrickNodes& n) {
+    std::lock_guard<std::mutex> lock(m);
+    const int64_t nx = n.box.size(0), ny = n.box.size(1);
+    for (int64_t k = n.owned.lo[2]; k <= n.owned.hi[2]; ++k)
+      for (int64_t j = n.owned.lo[1]; j <= n.owned.hi[1]; ++j)
+        for (int64_t i = n.owned.lo[0]; i <= n.owned.hi[0]; ++i) {
+          const float v = n.phi[size_t(((k - n.box.lo[2]) * ny + (j - n.box.lo[1])) * nx +
+                                       (i - n.box.lo[0]))];
+          if (std::fabs(v) < band) REQUIRE(out.emplace(std::array<int64_t, 3>{i, j, k}, v).second);
+        }
+  };
+  run_bricks(plan, stages, bins, 2, hooks);
+  return out;
+}
+
+openvdb::FloatGrid::Ptr read_surface(const std::string& path) {
+  openvdb::io::File f(path);
+  f.open();
+  auto g = openvdb::gridPtrCast<openvdb::FloatGrid>(f.readGrid("surface"));
+  f.close();
+  REQUIRE(g);
+  return g;
+}
+
+// Same active voxels, bit-identical values.
+void require_same_grid(const openvdb::FloatGrid& a, const openvdb::FloatGrid& b) {
+  REQUIRE(a.activeVoxelCount() == b.activeVoxelCount());
+  auto acc = b.getConstAccessor();
+  size_t bad = 0;
+  for (auto it = a.cbeginValueOn(); it; ++it) {
+    float v = 0;
+    const bool on = acc.probeValue(it.getCoord(), v);
+    if (!on || std::memcmp(&v, &*it, sizeof v) != 0) ++bad;
+  }
+  CHECK(bad == 0);
+}
+
+}  // namespace
+
+TEST_CASE("--field-vdb writes the field's narrow band as an OpenVDB level set", "[vdb][field_vdb]") {
+  using surfstream::testing::run_cli;
+  using surfstream::testing::RunResult;
+  TempDir dir;
+  const double r = 0.05, dx = 0.5 * r, band = 3 * dx;
+  const std::string scene = "scene:ball:3000";
+  auto run = [&](const std::string& name, const std::string& extra) {
+    const std::string out = dir.file(name);
+    RunResult res = run_cli("reconstruct " + scene + " -o " + out + " -r 0.05 --quiet --field-vdb " +
+                            dir.file(name + ".vdb") + " " + extra);
+    INFO("stderr: " << res.err);
+    REQUIRE(res.code == 0);
+    return read_surface(dir.file(name + ".vdb"));
+  };
+  auto g8 = run("b8", "--brick-cells 8 --merged " + dir.file("b8.ply"));
+  auto g64 = run("b64", "--brick-cells 64");
+
+  CHECK(g8->getGridClass() == openvdb::GRID_LEVEL_SET);
+  CHECK(g8->getName() == "surface");
+  CHECK(g8->voxelSize()[0] == Approx(dx).epsilon(1e-12));
+  CHECK(g8->background() == float(band));
+  CHECK(g8->metaValue<std::string>("surfstream_method") == "zb05");
+  CHECK(g8->metaValue<double>("cell_size") == Approx(dx));
+  // Voxel (i,j,k) is lattice node (i,j,k) at anchor (0) + (i,j,k)·Δx.
+  const openvdb::Vec3d w = g8->indexToWorld(openvdb::Coord(3, -2, 5));
+  CHECK(w.x() == Approx(3 * dx));
+  CHECK(w.y() == Approx(-2 * dx));
+  CHECK(w.z() == Approx(5 * dx));
+  REQUIRE(g8->activeVoxelCount() > 1000);
+  size_t outside_band = 0, inside = 0;
+  for (auto it = g8->cbeginValueOn(); it; ++it) {
+    outside_band += !(std::fabs(*it) < band);
+    inside += *it < 0;
+  }
+  CHECK(outside_band == 0);
+  CHECK(inside > 0);
+
+  SECTION("brick size 8 and 64 give identical grids") { require_same_grid(*g8, *g64); }
+
+  SECTION("active voxels are exactly the engine's narrow-band nodes, with its values") {
+    const auto ref = engine_band(scene, r, dx, band);
+    REQUIRE(ref.size() == g8->activeVoxelCount());
+    auto acc = g8->getConstAccessor();
+    size_t bad = 0;
+    for (const auto& [n, v] : ref) {
+      float got = 0;
+      const bool on = acc.probeValue(openvdb::Coord(int(n[0]), int(n[1]), int(n[2])), got);
+      if (!on || got != v) ++bad;
+    }
+    CHECK(bad == 0);
+  }
+
+  SECTION("the zero crossing lies on the mesh") {
+    auto mesh = open_particle_file(dir.file("b8.ply"));  // the welded mesh's vertices
+    ParticleBlock verts = read_all(*mesh, 4096);
+    REQUIRE(verts.size() > 100);
+    openvdb::tools::GridSampler<openvdb::FloatGrid, openvdb::tools::BoxSampler> s(*g8);
+    double worst = 0;
+    for (size_t i = 0; i < verts.size(); ++i)
+      worst = std::max(worst, std::fabs(double(s.wsSample(openvdb::Vec3d(verts.x[i], verts.y[i], verts.z[i])))));
+    // A vertex is the linear crossing on a lattice edge (parameter clamped to [1/64, 63/64],
+    // positions quantized at ≤ Δx/256), where trilinear sampling is linear along the edge: the
+    // clamp moves a vertex by ≤ |Δφ|/64 ≈ Δx/64 for |∇φ| ≈ 1; 0.1 Δx leaves room for |∇φ| < 6.
+    CHECK(worst < 0.1 * dx);
+  }
+
+  SECTION("colour method (sph): brick-size independent, all values inside the band") {
+    auto s8 = run("s8", "--method sph --brick-cells 8");
+    auto s64 = run("s64", "--method sph --brick-cells 64");
+    REQUIRE(s8->activeVoxelCount() > 1000);
+    require_same_grid(*s8, *s64);
+    size_t outside = 0;
+    for (auto it = s8->cbeginValueOn(); it; ++it) outside += !(std::fabs(*it) < band);
+    CHECK(outside == 0);
+  }
+
+  SECTION("bad FILE: one-line error, no complete frame; sequences need a pattern") {
+    const std::string out = dir.file("bad");
+    fs::create_directories(dir.file("adir"));
+    RunResult res = run_cli("reconstruct " + scene + " -o " + out +
+                            " -r 0.05 --quiet --field-vdb " + dir.file("adir"));
+    CHECK(res.code == 1);
+    CHECK(res.err.rfind("surfstream: output: ", 0) == 0);
+    CHECK(surfstream::testing::count_lines(res.err) == 1);
+    const std::string manifest = read_file(out + "/manifest.json");
+    CHECK(manifest.find("\"complete\": true") == std::string::npos);
+    CHECK(manifest.find("\"complete\":true") == std::string::npos);
+    res = run_cli("reconstruct " + scene + " -o " + dir.file("bad2") + " -r 0.05 --quiet --field-vdb " +
+                  dir.file("nodir/x.vdb"));
+    CHECK(res.code == 1);
+    CHECK(res.err.find("directory does not exist") != std::string::npos);
+    res = run_cli("reconstruct " + dir.file("f_{}.ply") + " --frames 1:2 -o " + dir.file("bad3") +
+                  " -r 0.05 --quiet --field-vdb " + dir.file("one.vdb"));
+    CHECK(res.code == 1);
+    CHECK(res.err.find("--field-vdb needs a {} frame pattern") != std::string::npos);
+  }
+}
+
+namespace {
+
+// A jittered ball of ~2100 particles whose coordinates are multiples of 1/256 (|x| < 1): exact in
+// float32 and in 9 significant decimal digits, so every ASCII format round-trips them exactly.
+Ref ball_on_256_grid() {
+  Ref r;
+  uint64_t s = 12345;
+  auto jitter = [&] {
+    s = s * 6364136223846793005ull + 1442695040888963407ull;
+    return int(s >> 61) - 3;  // -3..4 (1/256 steps)
+  };
+  int n = 0;
+  for (int k = -8; k <= 8; ++k)
+    for (int j = -8; j <= 8; ++j)
+      for (int i = -8; i <= 8; ++i) {
+        if (i * i + j * j + k * k > 64) continue;
+        r.x.push_back(float(16 * i + jitter()) / 256.0f);  // spacing 1/16 = 2r
+        r.y.push_back(float(16 * j + jitter()) / 256.0f + 0.25f);
+        r.z.push_back(float(16 * k + jitter()) / 256.0f - 0.125f);
+        r.id.push_back(n++);
+        r.vx.push_back(0.5f);
+        r.vy.push_back(-1.0f);
+        r.vz.push_back(0.0f);
+        r.density.push_back(1000.0f);
+      }
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("every particle format gives the same mesh", "[vdb][crossformat]") {
+  using surfstream::testing::run_cli;
+  TempDir dir;
+  const Ref r = ball_on_256_grid();
+  REQUIRE(r.size() > 2000);
+  const std::string radius = " -r 0.03125 ";  // r = 1/32: spacing 2r
+  struct File {
+    std::string name, data;
+    bool gz = false;
+  };
+  std::vector<File> files = {{"a.ply", ply_ascii(r)}, {"le.ply", ply_binary_le(r)}, {"be.ply", ply_binary_be(r)}};
+  for (bool bin : {false, true}) {
+    VtkOpt o;
+    o.binary = bin;
+    files.push_back({bin ? "bin.vtk" : "ascii.vtk", vtk_legacy(r, o)});
+  }
+  for (auto [tag, enc, zlib] : {std::tuple{"ascii", Enc::ascii, false}, {"binary", Enc::binary, false},
+                                {"zlib", Enc::binary, true}, {"raw", Enc::appended_raw, false},
+                                {"b64", Enc::appended_b64, false}}) {
+    XmlOpt o;
+    o.enc = enc;
+    o.zlib = zlib;
+    o.pieces = {r.size() / 2, r.size() - r.size() / 2};
+    files.push_back({std::string("u_") + tag + ".vtu", vtk_xml(r, o)});
+  }
+  files.push_back({"plain.bgeo", bgeo(r)});
+  files.push_back({"gz.bgeo", bgeo(r), true});
+  files.push_back({"p.csv", csv(r, 0)});
+  files.push_back({"p.xyz", xyz(r, false)});
+  REQUIRE(files.size() == 14);
+
+  auto mesh_of = [&](const std::string& input, const std::string& tag) {
+    const std::string ply = dir.file(tag + "_mesh.ply");
+    auto res = run_cli("reconstruct " + input + " -o " + dir.file(tag + "_out") + radius +
+                       "--quiet --brick-cells 16 --merged " + ply);
+    INFO(input << ": " << res.err);
+    REQUIRE(res.code == 0);
+    return read_file(ply);
+  };
+  std::string reference_mesh;
+  for (const File& f : files) {
+    const std::string path = dir.file(f.name);
+    if (f.gz) write_gz(path, f.data); else write_file(path, f.data);
+    const std::string mesh = mesh_of(path, f.name);
+    if (reference_mesh.empty()) {
+      reference_mesh = mesh;
+      REQUIRE(mesh.size() > 10000);
+    }
+    INFO(f.name << ": mesh hash " << std::hash<std::string>{}(mesh) << " vs "
+                << std::hash<std::string>{}(reference_mesh));
+    CHECK(mesh == reference_mesh);
+  }
+
+  // OpenVDB points store P relative to the voxel (world = (ijk + p)·voxel, p float), so with a
+  // voxel of 0.1 a position comes back within ~voxel·2^-24 ≈ 6e-9, not exactly. The node values
+  // move by about as much, so a vertex can land one quantization step (Δx/256 here: ≤ 2^-13)
+  // away; we require the same vertex count and every vertex within 2 steps (Δx/128) of one of
+  // the reference mesh's vertices.
+  write_vdb(dir.file("p.vdb"), r, 0.1, true, false);
+  auto ref_rd = open_particle_file(dir.file("a.ply_mesh.ply"));
+  const ParticleBlock ref = read_all(*ref_rd, 4096);
+  mesh_of(dir.file("p.vdb"), "vdb");
+  auto vdb_rd = open_particle_file(dir.file("vdb_mesh.ply"));
+  const ParticleBlock got = read_all(*vdb_rd, 4096);
+  REQUIRE(got.size() == ref.size());
+  const double tol = (0.5 / 32) / 128;
+  std::vector<std::array<double, 3>> sorted;
+  for (size_t i = 0; i < ref.size(); ++i) sorted.push_back({ref.x[i], ref.y[i], ref.z[i]});
+  std::sort(sorted.begin(), sorted.end());
+  size_t unmatched = 0;
+  for (size_t i = 0; i < got.size(); ++i) {
+    auto it = std::lower_bound(sorted.begin(), sorted.end(), std::array<double, 3>{got.x[i] - tol, -1e9, -1e9});
+    bool found = false;
+    for (; it != sorted.end() && (*it)[0] <= got.x[i] + tol && !found; ++it)
+      found = std::fabs((*it)[1] - got.y[i]) <= tol && std::fabs((*it)[2] - got.z[i]) <= tol;
+    unmatched += !found;
+  }
+  CHECK(unmatched == 0);
 }
 
 #else
