@@ -18,7 +18,7 @@ namespace surfstream {
 namespace {
 
 // The node value at `at`, or the far value outside the box (never-computed nodes hold it).
-inline float node_value(const NodeBox& box, std::span<const float> phi, int64_t i, int64_t j,
+[[maybe_unused]] inline float node_value(const NodeBox& box, std::span<const float> phi, int64_t i, int64_t j,
                         int64_t k, float outside) {
   if (i < box.lo[0] || i > box.hi[0] || j < box.lo[1] || j > box.hi[1] || k < box.lo[2] ||
       k > box.hi[2])
@@ -42,6 +42,8 @@ using Tree = openvdb::FloatTree;
 using Leaf = Tree::LeafNodeType;
 using Int1 = Tree::RootNodeType::ChildNodeType::ChildNodeType;  // InternalNode<Leaf, 4>
 using Int2 = Tree::RootNodeType::ChildNodeType;                 // InternalNode<Int1, 5>
+// A leaf's voxel buffer lives on the heap, outside sizeof(Leaf); internal nodes' tables are inline.
+constexpr uint64_t kLeafBytes = sizeof(Leaf) + Leaf::SIZE * sizeof(float);
 }  // namespace
 
 struct FieldVdbWriter::Impl {
@@ -58,7 +60,7 @@ uint64_t field_vdb_bytes_bound(const NodeBox& nodes) {
     for (int a = 0; a < 3; ++a) n *= uint64_t((nodes.size(a) + dim - 1) / dim + 1);
     return n;
   };
-  return tiles(Leaf::DIM) * sizeof(Leaf) + tiles(Int1::DIM) * sizeof(Int1) +
+  return tiles(Leaf::DIM) * kLeafBytes + tiles(Int1::DIM) * sizeof(Int1) +
          tiles(Int2::DIM) * sizeof(Int2) + sizeof(Tree) + 4096;
 }
 
@@ -142,7 +144,7 @@ void FieldVdbWriter::add(const NodeBox& box, std::span<const float> phi, const N
   for (const Voxel& v : band) acc.setValueOn(v.c, v.v);
   impl_->active += band.size();
   const std::vector<openvdb::Index32> n = tree.nodeCount();  // leaves, Int1, Int2, root
-  impl_->bytes = uint64_t(n[0]) * sizeof(Leaf) + uint64_t(n[1]) * sizeof(Int1) +
+  impl_->bytes = uint64_t(n[0]) * kLeafBytes + uint64_t(n[1]) * sizeof(Int1) +
                  uint64_t(n[2]) * sizeof(Int2) + sizeof(Tree);
   if (impl_->bytes > s_.memory_budget)
     throw Error(Stage::output, "--field-vdb: the narrow-band grid needs more than its " +
@@ -152,6 +154,7 @@ void FieldVdbWriter::add(const NodeBox& box, std::span<const float> phi, const N
 
 uint64_t FieldVdbWriter::active_voxels() const { return impl_->active; }
 uint64_t FieldVdbWriter::memory_bytes() const { return impl_->bytes; }
+uint64_t FieldVdbWriter::vdb_mem_usage() const { return impl_->grid->memUsage(); }
 
 void FieldVdbWriter::write(const std::string& path) {
   try {
@@ -188,6 +191,7 @@ bool FieldVdbWriter::band_value(const NodeBox&, std::span<const float>, const In
 void FieldVdbWriter::add(const NodeBox&, std::span<const float>, const NodeBox&) {}
 uint64_t FieldVdbWriter::active_voxels() const { return 0; }
 uint64_t FieldVdbWriter::memory_bytes() const { return 0; }
+uint64_t FieldVdbWriter::vdb_mem_usage() const { return 0; }
 void FieldVdbWriter::write(const std::string&) {}
 
 #endif

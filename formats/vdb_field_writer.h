@@ -81,6 +81,8 @@ class FieldVdbWriter {
   uint64_t active_voxels() const;
   /// Grid bytes as counted against the budget (node counts × node sizes).
   uint64_t memory_bytes() const;
+  /// OpenVDB's own count (Grid::memUsage, a walk over every node), for the stats.
+  uint64_t vdb_mem_usage() const;
   /// Sets the inactive values inside the surface to −w (tools::signedFloodFill) and writes the
   /// grid as a .vdb file at `path` (openvdb::io::File, default compression; the caller makes it
   /// atomic). Throws Error(Stage::output, "<path>: <why>").

@@ -12,9 +12,9 @@ mkdir -p "$OUT"
 command -v "$CXX" >/dev/null || { echo "fuzz/build.sh: $CXX not found (apt-get install clang libclang-rt-14-dev)" >&2; exit 1; }
 
 TARGETS=(ply xyz bgeo vtk_legacy vtk_xml csv manifest chunk_load draco_header)
-# Library sources the targets link (everything in formats/ but the OpenVDB reader, and the
+# Library sources the targets link (everything in formats/ but the OpenVDB reader and field writer, and the
 # io/engine files behind the manifest, the chunk cache reader and the GLB export).
-LIB_SOURCES=($(cd "$ROOT" && ls formats/*.cpp | grep -v vdb_points_reader)
+LIB_SOURCES=($(cd "$ROOT" && ls formats/*.cpp | grep -v vdb_)
              io/manifest.cpp io/atomic_file.cpp io/chunk_cache.cpp io/gltf_export.cpp
              io/sequence.cpp engine/quantization.cpp engine/mesh/mesh_topology.cpp)
 SAN="-fsanitize=address,undefined -fno-sanitize-recover=undefined"

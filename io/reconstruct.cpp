@@ -805,6 +805,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       vdb_stats = {{"path", out},
                    {"active_voxels", vdb->active_voxels()},
                    {"grid_bytes", vdb->memory_bytes()},
+                   {"grid_mem_usage_bytes", vdb->vdb_mem_usage()},
                    {"reserved_bytes", vdb_reserve},
                    {"band_width", vdb->band_width()},
                    {"seconds", seconds_since(t_vdb)}};

@@ -258,10 +258,9 @@ TEST_CASE("--field-vdb writes the field's narrow band as an OpenVDB level set", 
   }
   CHECK(outside_band == 0);
   CHECK(inside > 0);
+  require_same_grid(*g8, *g64);  // brick size 8 and 64 give identical grids
 
-  SECTION("brick size 8 and 64 give identical grids") { require_same_grid(*g8, *g64); }
-
-  SECTION("active voxels are exactly the engine's narrow-band nodes, with its values") {
+  {  // active voxels are exactly the engine's narrow-band nodes, with its values
     const auto ref = engine_band(scene, r, dx, band);
     REQUIRE(ref.size() == g8->activeVoxelCount());
     auto acc = g8->getConstAccessor();
@@ -274,7 +273,7 @@ TEST_CASE("--field-vdb writes the field's narrow band as an OpenVDB level set", 
     CHECK(bad == 0);
   }
 
-  SECTION("the zero crossing lies on the mesh") {
+  {  // the zero crossing lies on the mesh
     auto mesh = open_particle_file(dir.file("b8.ply"));  // the welded mesh's vertices
     ParticleBlock verts = read_all(*mesh, 4096);
     REQUIRE(verts.size() > 100);
@@ -288,7 +287,7 @@ TEST_CASE("--field-vdb writes the field's narrow band as an OpenVDB level set", 
     CHECK(worst < 0.1 * dx);
   }
 
-  SECTION("colour method (sph): brick-size independent, all values inside the band") {
+  {  // colour method (sph): brick-size independent, all values inside the band
     auto s8 = run("s8", "--method sph --brick-cells 8");
     auto s64 = run("s64", "--method sph --brick-cells 64");
     REQUIRE(s8->activeVoxelCount() > 1000);
@@ -298,7 +297,20 @@ TEST_CASE("--field-vdb writes the field's narrow band as an OpenVDB level set", 
     CHECK(outside == 0);
   }
 
-  SECTION("bad FILE: one-line error, no complete frame; sequences need a pattern") {
+  {  // the grid counts against --memory-limit
+    // 64M leaves ~6 MB for the grid (a quarter of what the fixed cost leaves); this ball's
+    // interior is active (zb05's φ ≈ −r = −2Δx there), ~1.3M voxels ≈ 6.5 MB of leaves.
+    const std::string out = dir.file("tight");
+    RunResult res = run_cli("reconstruct scene:ball:20000 -o " + out + " -r 0.05 --quiet --brick-cells 16 "
+                            "--memory-limit 64M --field-vdb " + dir.file("tight.vdb"));
+    INFO(res.err);
+    CHECK(res.code == 1);
+    CHECK(res.err.rfind("surfstream: output: --field-vdb: the narrow-band grid needs more than", 0) == 0);
+    CHECK(surfstream::testing::count_lines(res.err) == 1);
+    CHECK_FALSE(fs::exists(dir.file("tight.vdb")));
+  }
+
+  {  // bad FILE: one-line error, no complete frame; sequences need a pattern
     const std::string out = dir.file("bad");
     fs::create_directories(dir.file("adir"));
     RunResult res = run_cli("reconstruct " + scene + " -o " + out +
