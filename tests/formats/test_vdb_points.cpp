@@ -152,6 +152,38 @@ TEST_CASE("OpenVDB PointDataGrid reader", "[readers2][vdb]") {
   }
 }
 
+TEST_CASE("OpenVDB points reader: files larger than one page-release interval", "[readers2][vdb]") {
+  // 300k points > the 2^18 after which the reader drops the file mapping's pages (madvise):
+  // every point must still come back, with its attributes, after the drops.
+  TempDir dir;
+  Ref r;
+  for (int i = 0; i < 300000; ++i) {
+    r.x.push_back(float(i % 100) / 64.0f);
+    r.y.push_back(float((i / 100) % 60) / 64.0f);
+    r.z.push_back(float(i / 6000) / 64.0f);
+    r.id.push_back(i);
+    r.vx.push_back(float(i % 7));
+    r.vy.push_back(0.0f);
+    r.vz.push_back(-1.0f);
+    r.density.push_back(float(i % 1000));
+  }
+  const std::string p = dir.file("big.vdb");
+  write_vdb(p, r, 0.125, true, false);
+  auto rd = open_particle_file(p);
+  ParticleBlock all = read_all(*rd, 65536);
+  REQUIRE(all.size() == r.size());
+  std::vector<bool> seen(r.size());
+  size_t bad = 0;
+  for (size_t k = 0; k < all.size(); ++k) {
+    const int64_t i = all.id[k];
+    if (i < 0 || i >= int64_t(r.size()) || seen[size_t(i)]) { ++bad; continue; }
+    seen[size_t(i)] = true;
+    bad += !(all.x[k] == r.x[size_t(i)] && all.y[k] == r.y[size_t(i)] && all.z[k] == r.z[size_t(i)] &&
+             all.vx[k] == r.vx[size_t(i)] && all.density[k] == r.density[size_t(i)]);
+  }
+  CHECK(bad == 0);  // voxel 1/8 and positions on a 1/64 grid: voxel-relative P is exact
+}
+
 namespace {
 
 // Every node of the narrow band as the engine computes it (zb05: d = φ), through the brick
