@@ -254,7 +254,7 @@ void require_same_grid(const openvdb::FloatGrid& a, const openvdb::FloatGrid& b)
 
 }  // namespace
 
-TEST_CASE("--field-vdb writes the field's narrow band as an OpenVDB level set", "[vdb][field_vdb]") {
+TEST_CASE("reconstruct --field-vdb writes the field's narrow band as an OpenVDB level set", "[vdb][field_vdb]") {
   using surfstream::testing::run_cli;
   using surfstream::testing::RunResult;
   TempDir dir;
