@@ -231,6 +231,7 @@ std::map<std::array<int64_t, 3>, float> engine_band(const std::string& scene, do
 }
 
 openvdb::FloatGrid::Ptr read_surface(const std::string& path) {
+  openvdb::initialize();  // this test may run alone (ctest runs one test case per process)
   openvdb::io::File f(path);
   f.open();
   auto g = openvdb::gridPtrCast<openvdb::FloatGrid>(f.readGrid("surface"));
