@@ -22,15 +22,15 @@ uint64_t mesh_bytes(const BrickMesh& m, const std::vector<float>& counts) {
          m.triangles.capacity() * 4 + counts.capacity() * 4 + sizeof(BrickMesh);
 }
 
-/// Indices (into bricks) of the non-empty bricks within `reach` of bricks[i], ascending.
-void neighbourhood(const std::vector<uint64_t>& keys, const std::vector<Index3>& bricks,
-                   const RawMeshStore& store, size_t i, int64_t reach, std::vector<size_t>& out) {
+/// Indices (into bricks) of the non-empty bricks in the brick box [lo − reach, hi + reach],
+/// ascending.
+void neighbourhood(const std::vector<uint64_t>& keys, const RawMeshStore& store,
+                   const Index3& lo, const Index3& hi, int64_t reach, std::vector<size_t>& out) {
   out.clear();
-  const Index3 b = bricks[i];
-  for (int64_t dz = -reach; dz <= reach; ++dz)
-    for (int64_t dy = -reach; dy <= reach; ++dy)
-      for (int64_t dx = -reach; dx <= reach; ++dx) {
-        const uint64_t k = pack_index3({b[0] + dx, b[1] + dy, b[2] + dz});
+  for (int64_t z = lo[2] - reach; z <= hi[2] + reach; ++z)
+    for (int64_t y = lo[1] - reach; y <= hi[1] + reach; ++y)
+      for (int64_t x = lo[0] - reach; x <= hi[0] + reach; ++x) {
+        const uint64_t k = pack_index3({x, y, z});
         auto it = std::lower_bound(keys.begin(), keys.end(), k);
         if (it == keys.end() || *it != k) continue;
         const size_t j = size_t(it - keys.begin());
@@ -45,39 +45,83 @@ std::vector<uint64_t> brick_keys(const std::vector<Index3>& bricks) {
   return keys;
 }
 
+/// The pass's work units: groups of up to G³ bricks (G = smoothing_group_bricks), each a cube
+/// of brick indices [G·g, G·g + G). members: indices into bricks, ascending per group; groups
+/// ascending by pack_index3(g).
+struct Groups {
+  int64_t g = 1;
+  std::vector<Index3> cube;                 ///< g per group
+  std::vector<size_t> begin;                ///< cube.size() + 1 offsets into members
+  std::vector<size_t> members;
+};
+
+Groups make_groups(const std::vector<Index3>& bricks, int64_t g) {
+  Groups out;
+  out.g = g;
+  std::vector<std::pair<uint64_t, size_t>> by;  // (group key, brick index)
+  by.reserve(bricks.size());
+  for (size_t i = 0; i < bricks.size(); ++i) {
+    const Index3& b = bricks[i];
+    by.push_back({pack_index3({floor_div(b[0], g), floor_div(b[1], g), floor_div(b[2], g)}), i});
+  }
+  std::sort(by.begin(), by.end());
+  for (size_t k = 0; k < by.size(); ++k) {
+    if (k == 0 || by[k].first != by[k - 1].first) {
+      out.cube.push_back(unpack_index3(by[k].first));
+      out.begin.push_back(k);
+    }
+    out.members.push_back(by[k].second);
+  }
+  out.begin.push_back(by.size());
+  return out;
+}
+
 struct Scratch {
   std::vector<size_t> near;
+  std::vector<const BrickMesh*> meshes;
+  std::vector<const std::vector<float>*> counts;
   LocalMesh local;
   std::vector<uint8_t> target, decide;
   std::vector<float> smoothed, final_pos;
+  std::vector<uint32_t> local_of;
 };
 
-size_t smooth_brick(const BrickPlan& plan, const MeshSmoothingSettings& s, const Quantization& q,
+/// Smooths the neighbourhood of the group cube [G·g, G·g + G) once and writes the smoothed
+/// owned mesh of every brick members[k] into *outs[k]. Returns the number of owned vertices the
+/// collapse rule reverted. Every target vertex's result is exact (mesh_smoothing.h), so the
+/// output does not depend on G.
+size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const Quantization& q,
                     const std::vector<uint64_t>& keys, const std::vector<Index3>& bricks,
-                    const RawMeshStore& store, size_t i, Scratch& w, BrickMesh& out,
-                    size_t* local_vertices) {
-  const BrickMesh& own = store.mesh(i);
-  out = own;
-  if (own.empty() || s.iterations <= 0) return 0;
+                    const RawMeshStore& store, const Index3& cube, int64_t G,
+                    std::span<const size_t> members, std::span<BrickMesh* const> outs,
+                    Scratch& w, size_t* local_vertices) {
+  bool any = false;
+  for (size_t k = 0; k < members.size(); ++k) {
+    *outs[k] = store.mesh(members[k]);
+    any = any || !store.mesh(members[k]).empty();
+  }
+  if (!any || s.iterations <= 0) return 0;
   const int64_t ring = mesh_ring_cells(s);
   const int64_t n = s.iterations, m = ring - n - 1;  // m: the collapse-candidate margin
-  const int64_t B = plan.brick_cells;
-  neighbourhood(keys, bricks, store, i, mesh_ring_bricks(s, plan.brick_cells), w.near);
-  std::vector<const BrickMesh*> meshes;
-  std::vector<const std::vector<float>*> counts;
+  const int64_t B = plan.brick_cells, span = G * B;
+  const Index3 b_lo{cube[0] * G, cube[1] * G, cube[2] * G};
+  const Index3 b_hi{b_lo[0] + G - 1, b_lo[1] + G - 1, b_lo[2] + G - 1};
+  neighbourhood(keys, store, b_lo, b_hi, mesh_ring_bricks(s, plan.brick_cells), w.near);
+  w.meshes.clear();
+  w.counts.clear();
   const bool weighted = s.method == MeshSmoothingMethod::weighted;
   for (size_t j : w.near) {
-    meshes.push_back(&store.mesh(j));
-    if (weighted) counts.push_back(&store.counts(j));
+    w.meshes.push_back(&store.mesh(j));
+    if (weighted) w.counts.push_back(&store.counts(j));
   }
-  // Triangles of every cell within `ring` cells of the owned cells. A triangle's cell c has,
+  // Triangles of every cell within `ring` cells of the cube's cells. A triangle's cell c has,
   // per axis, c or c + 1 as the smallest lower-node index of its vertices' edges: accept that
   // estimate in [lo, hi + 1] (a superset is harmless: every triangle is a real one).
-  const Index3 c0 = plan.first_cell(bricks[i]);
+  const Index3 c0 = plan.first_cell(b_lo);
   Index3 lo, hi;
   for (int a = 0; a < 3; ++a) {
     lo[a] = c0[a] - ring;
-    hi[a] = c0[a] + B - 1 + ring + 1;
+    hi[a] = c0[a] + span - 1 + ring + 1;
   }
   auto keep = [&](uint64_t k0, uint64_t k1, uint64_t k2) {
     const Index3 n0 = edge_key_node(k0), n1 = edge_key_node(k1), n2 = edge_key_node(k2);
@@ -87,31 +131,40 @@ size_t smooth_brick(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     }
     return true;
   };
-  stitch_meshes(meshes, counts, keep, w.local);
+  stitch_meshes(w.meshes, w.counts, keep, w.local);
   const LocalMesh& L = w.local;
   const size_t nv = L.keys.size();
   if (local_vertices) *local_vertices = nv;
   // Exact vertices: every vertex that is owned or could quantize onto an owned one (its edge's
-  // lower node within m + 1 cells of the owned node box [c0, c0 + B]).
+  // lower node within m + 1 cells of the cube's node box [c0, c0 + G·B]).
   w.target.assign(nv, 0);
   for (size_t v = 0; v < nv; ++v) {
     const Index3 nd = edge_key_node(L.keys[v]);
     bool in = true;
-    for (int a = 0; a < 3; ++a) in = in && nd[a] >= c0[a] - m - 1 && nd[a] <= c0[a] + B + m;
+    for (int a = 0; a < 3; ++a) in = in && nd[a] >= c0[a] - m - 1 && nd[a] <= c0[a] + span + m;
     w.target[v] = in;
   }
   smooth_mesh(L, s, plan.lattice.dx, w.target, w.smoothed);
   w.decide.assign(nv, 0);
-  std::vector<uint32_t> local_of(own.vertex_count());
-  for (size_t v = 0; v < own.vertex_count(); ++v) {
-    local_of[v] = uint32_t(std::lower_bound(L.keys.begin(), L.keys.end(), own.keys[v]) -
-                           L.keys.begin());
-    w.decide[local_of[v]] = 1;
+  w.local_of.clear();
+  for (size_t k = 0; k < members.size(); ++k) {
+    const BrickMesh& own = store.mesh(members[k]);
+    for (size_t v = 0; v < own.vertex_count(); ++v) {
+      const uint32_t l = uint32_t(std::lower_bound(L.keys.begin(), L.keys.end(), own.keys[v]) -
+                                  L.keys.begin());
+      w.local_of.push_back(l);
+      w.decide[l] = 1;
+    }
   }
   const size_t reverted =
       resolve_quantization_collisions(L, w.smoothed, q, w.target, w.decide, w.final_pos);
-  for (size_t v = 0; v < own.vertex_count(); ++v)
-    for (int a = 0; a < 3; ++a) out.positions[3 * v + a] = w.final_pos[3 * size_t(local_of[v]) + a];
+  size_t at = 0;
+  for (size_t k = 0; k < members.size(); ++k) {
+    BrickMesh& out = *outs[k];
+    for (size_t v = 0; v < out.vertex_count(); ++v, ++at)
+      for (int a = 0; a < 3; ++a)
+        out.positions[3 * v + a] = w.final_pos[3 * size_t(w.local_of[at]) + a];
+  }
   return reverted;
 }
 
@@ -125,19 +178,32 @@ void RawMeshStore::put(size_t i, BrickMesh mesh, std::vector<float> counts) {
   total_ += b;
 }
 
-uint64_t smoothing_pass_bytes_per_brick(const BrickPlan& plan, const MeshSmoothingSettings& s,
+int64_t smoothing_group_bricks(const MeshSmoothingSettings& s, int brick_cells) {
+  const int64_t ring = mesh_ring_cells(s);
+  if (ring <= 0 || brick_cells <= 0) return 1;
+  return std::clamp<int64_t>((4 * ring + brick_cells - 1) / brick_cells, 1, 4);
+}
+
+uint64_t smoothing_pass_bytes_per_group(const BrickPlan& plan, const MeshSmoothingSettings& s,
                                         const std::vector<Index3>& bricks,
-                                        const RawMeshStore& store) {
+                                        const RawMeshStore& store, int64_t group_bricks) {
   const std::vector<uint64_t> keys = brick_keys(bricks);
+  const Groups groups = make_groups(bricks, std::max<int64_t>(1, group_bricks));
+  const int64_t G = groups.g;
   std::vector<size_t> near;
   uint64_t most = 0;
   const int64_t reach = mesh_ring_bricks(s, plan.brick_cells);
-  for (size_t i = 0; i < bricks.size(); ++i) {
-    if (store.mesh(i).empty()) continue;
-    neighbourhood(keys, bricks, store, i, reach, near);
+  for (size_t gi = 0; gi < groups.cube.size(); ++gi) {
+    uint64_t own = 0;
+    for (size_t k = groups.begin[gi]; k < groups.begin[gi + 1]; ++k)
+      own += store.bytes(groups.members[k]);
+    if (own == 0) continue;
+    const Index3& c = groups.cube[gi];
+    neighbourhood(keys, store, {c[0] * G, c[1] * G, c[2] * G},
+                  {c[0] * G + G - 1, c[1] * G + G - 1, c[2] * G + G - 1}, reach, near);
     uint64_t sum = 0;
     for (size_t j : near) sum += store.bytes(j);
-    most = std::max(most, 5 * sum + 2 * store.bytes(i));
+    most = std::max(most, 5 * sum + 2 * own);
   }
   return most;
 }
@@ -147,7 +213,10 @@ size_t smooth_one_brick(const BrickPlan& plan, const MeshSmoothingSettings& s,
                         const RawMeshStore& store, size_t i, BrickMesh& out,
                         size_t* local_vertices) {
   Scratch w;
-  return smooth_brick(plan, s, q, brick_keys(bricks), bricks, store, i, w, out, local_vertices);
+  const size_t members[1] = {i};
+  BrickMesh* outs[1] = {&out};
+  return smooth_group(plan, s, q, brick_keys(bricks), bricks, store, bricks[i], 1, members, outs,
+                      w, local_vertices);
 }
 
 MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
@@ -155,10 +224,12 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                                                const Quantization& q,
                                                const std::vector<Index3>& bricks,
                                                const RawMeshStore& store, size_t max_in_flight,
-                                               const PipelineHooks& hooks) {
+                                               const PipelineHooks& hooks,
+                                               int64_t group_bricks) {
   MeshSmoothingPassStats out;
   PipelineStats& stats = out.pipeline;
   const std::vector<uint64_t> keys = brick_keys(bricks);
+  const Groups groups = make_groups(bricks, std::max<int64_t>(1, group_bricks));
   tbb::enumerable_thread_specific<Scratch> scratch;
   struct Times {
     double smooth = 0, finish = 0;
@@ -167,33 +238,54 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
   tbb::enumerable_thread_specific<Times> times;
   BrickFeeder feeder(bricks, hooks);
   if (max_in_flight == 0) max_in_flight = 1;
+  struct Unit {
+    size_t group = 0;
+    std::vector<size_t> members;      // bricks of the group that are not skipped
+    std::vector<BrickResult*> results;
+  };
+  size_t next_group = 0;
   tbb::parallel_pipeline(
       max_in_flight,
-      tbb::make_filter<void, BrickResult*>(
+      tbb::make_filter<void, Unit*>(
           tbb::filter_mode::serial_in_order,
-          [&](tbb::flow_control& fc) -> BrickResult* {
-            BrickResult* r = feeder.next();
-            if (!r) fc.stop();
-            return r;
+          [&](tbb::flow_control& fc) -> Unit* {
+            for (; next_group < groups.cube.size(); ++next_group) {
+              auto u = std::make_unique<Unit>();
+              u->group = next_group;
+              for (size_t k = groups.begin[next_group]; k < groups.begin[next_group + 1]; ++k)
+                if (!feeder.skipped(groups.members[k])) u->members.push_back(groups.members[k]);
+              if (u->members.empty()) continue;
+              if (feeder.poll_cancelled()) break;
+              for (size_t i : u->members) u->results.push_back(feeder.take(i));
+              ++next_group;
+              return u.release();
+            }
+            fc.stop();
+            return nullptr;
           }) &
-          tbb::make_filter<BrickResult*, BrickResult*>(
+          tbb::make_filter<Unit*, Unit*>(
               tbb::filter_mode::parallel,
-              [&](BrickResult* r) -> BrickResult* {
+              [&](Unit* u) -> Unit* {
                 Times& t = times.local();
                 auto t0 = Clock::now();
                 size_t local = 0;
-                t.reverted += smooth_brick(plan, s, q, keys, bricks, store, r->index,
-                                           scratch.local(), r->mesh, &local);
+                std::vector<BrickMesh*> outs;
+                for (BrickResult* r : u->results) outs.push_back(&r->mesh);
+                t.reverted += smooth_group(plan, s, q, keys, bricks, store,
+                                           groups.cube[u->group], groups.g, u->members, outs,
+                                           scratch.local(), &local);
                 t.local = std::max(t.local, local);
                 auto t1 = Clock::now();
                 t.smooth += std::chrono::duration<double>(t1 - t0).count();
-                if (hooks.finish) hooks.finish(*r);
+                if (hooks.finish)
+                  for (BrickResult* r : u->results) hooks.finish(*r);
                 t.finish += since(t1);
-                return r;
+                return u;
               }) &
-          tbb::make_filter<BrickResult*, void>(
-              tbb::filter_mode::serial_in_order,
-              [&](BrickResult* r) { feeder.emit(r, stats); }));
+          tbb::make_filter<Unit*, void>(tbb::filter_mode::serial_in_order, [&](Unit* u) {
+            std::unique_ptr<Unit> owned(u);
+            for (BrickResult* r : u->results) feeder.emit(r, stats);
+          }));
   for (const Times& t : times) {
     stats.mesh_s += t.smooth;
     stats.finish_s += t.finish;
@@ -231,14 +323,20 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   PipelineStats& ps = out.pipeline;
   ps = p1;
   if (p1.cancelled) return out;
-  out.pass_bytes_per_brick = std::max<uint64_t>(
-      1, smoothing_pass_bytes_per_brick(plan, s, bricks, store));
+  // The largest group (G bricks per axis) whose working set fits next to the store, down to
+  // single bricks; then as many groups in flight as the room holds.
   const uint64_t room = budget_bytes > out.store_bytes ? budget_bytes - out.store_bytes : 0;
-  out.second_in_flight =
-      std::clamp<size_t>(size_t(room / out.pass_bytes_per_brick), 1, std::max<size_t>(1, max_in_flight));
+  for (int64_t g = smoothing_group_bricks(s, plan.brick_cells);; --g) {
+    out.group_bricks = g;
+    out.pass_bytes_per_group =
+        std::max<uint64_t>(1, smoothing_pass_bytes_per_group(plan, s, bricks, store, g));
+    if (g == 1 || out.pass_bytes_per_group <= room) break;
+  }
+  out.second_in_flight = std::clamp<size_t>(size_t(room / out.pass_bytes_per_group), 1,
+                                            std::max<size_t>(1, max_in_flight));
   auto t1 = Clock::now();
-  const MeshSmoothingPassStats p2 =
-      run_mesh_smoothing_pass(plan, s, q, bricks, store, out.second_in_flight, hooks);
+  const MeshSmoothingPassStats p2 = run_mesh_smoothing_pass(
+      plan, s, q, bricks, store, out.second_in_flight, hooks, out.group_bricks);
   out.second_pass_wall_s = since(t1);
   out.smooth_s = p2.pipeline.mesh_s;
   out.reverted = p2.reverted;

@@ -42,22 +42,31 @@ struct MeshSmoothingPassStats {
   size_t max_local_vertices = 0;
 };
 
-/// Working bytes one brick of the pass may need at most: its stitched neighbourhood with the
-/// adjacency, double positions and masks (~5× the neighbourhood's raw bytes) plus its output.
-uint64_t smoothing_pass_bytes_per_brick(const BrickPlan& plan, const MeshSmoothingSettings& s,
-                                        const std::vector<Index3>& bricks,
-                                        const RawMeshStore& store);
+/// Bricks per axis of the pass's work unit: a group of G³ bricks (the cube [G·g, G·g + G) of
+/// brick indices) stitches and smooths its neighbourhood once, so the redundant ring around it
+/// shrinks relative to the work from ((B + 2·ring)/B)² to ((G·B + 2·ring)/(G·B))².
+/// G = clamp(ceil(4·mesh_ring_cells / B), 1, 4) (1 when smoothing is off).
+int64_t smoothing_group_bricks(const MeshSmoothingSettings& s, int brick_cells);
 
-/// Runs the pass over `bricks` (ascending by pack_index3, as BrickSource::bricks()) with at most
-/// max_in_flight bricks alive. hooks.finish runs in parallel and hooks.emit serially in brick
-/// order on BrickResults whose mesh is the brick's smoothed owned mesh; skip and cancelled as
-/// in run_bricks; `meshed` is not called. q: the frame's quantization (collapse rule).
+/// Working bytes one group of the pass may need at most: its stitched neighbourhood with the
+/// adjacency, double positions and masks (~5× the neighbourhood's raw bytes) plus its output.
+uint64_t smoothing_pass_bytes_per_group(const BrickPlan& plan, const MeshSmoothingSettings& s,
+                                        const std::vector<Index3>& bricks,
+                                        const RawMeshStore& store, int64_t group_bricks);
+
+/// Runs the pass over `bricks` (ascending by pack_index3, as BrickSource::bricks()) in groups
+/// of group_bricks³ bricks, with at most max_in_flight groups alive. hooks.finish runs in
+/// parallel and hooks.emit serially (in group order, bricks ascending within a group) on
+/// BrickResults whose mesh is the brick's smoothed owned mesh; skip and cancelled as in
+/// run_bricks; `meshed` is not called. q: the frame's quantization (collapse rule). The output
+/// is the same for every group_bricks.
 MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                                                const MeshSmoothingSettings& s,
                                                const Quantization& q,
                                                const std::vector<Index3>& bricks,
                                                const RawMeshStore& store, size_t max_in_flight,
-                                               const PipelineHooks& hooks);
+                                               const PipelineHooks& hooks,
+                                               int64_t group_bricks = 1);
 
 struct SmoothedRunStats {
   PipelineStats pipeline;          ///< pass 1 gather/field/mesh, pass 2 counts/finish/emit;
@@ -65,17 +74,20 @@ struct SmoothedRunStats {
   double smooth_s = 0;             ///< pass 2 stitch + smooth + collapse CPU seconds
   double first_pass_wall_s = 0, second_pass_wall_s = 0;
   size_t reverted = 0;             ///< owned vertices the collapse rule sent back to raw
-  size_t second_in_flight = 0;     ///< bricks in flight allowed in pass 2
+  size_t second_in_flight = 0;     ///< groups in flight allowed in pass 2
+  int64_t group_bricks = 1;        ///< G: pass 2 works on groups of G³ bricks
   size_t max_local_vertices = 0;   ///< largest stitched neighbourhood
   uint64_t store_bytes = 0;        ///< RawMeshStore size after pass 1
-  uint64_t pass_bytes_per_brick = 0;
+  uint64_t pass_bytes_per_group = 0;  ///< working bytes of one group in flight
 };
 
 /// Both passes of a smoothed frame: run_bricks over `source` keeping each raw mesh (and, for
 /// the weighted method, the neighbour counts with radius count_radius, world units, at its
 /// vertices) in a RawMeshStore, then run_mesh_smoothing_pass with `hooks` (finish, emit, skip;
-/// cancelled is polled in both passes). Pass 2 keeps at most max_in_flight bricks alive, fewer
-/// when budget_bytes − store bytes cannot hold them (never fewer than one).
+/// cancelled is polled in both passes). Pass 2 uses the largest group size up to
+/// smoothing_group_bricks whose working set fits budget_bytes − store bytes (else 1), and keeps
+/// at most max_in_flight groups alive, fewer when that room cannot hold them (never fewer than
+/// one).
 SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& stages,
                                      const BrickSource& source, const MeshSmoothingSettings& s,
                                      double count_radius, const Quantization& q,

@@ -100,15 +100,21 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
 }  // namespace
 
 BrickResult* BrickFeeder::next() {
-  while (next_ < bricks_.size() && hooks_.skip && hooks_.skip(next_)) ++next_;
+  while (next_ < bricks_.size() && skipped(next_)) ++next_;
   if (next_ >= bricks_.size()) return nullptr;
-  if (hooks_.cancelled && hooks_.cancelled()) {
-    cancelled_ = true;
-    return nullptr;
-  }
+  if (poll_cancelled()) return nullptr;
+  return take(next_++);
+}
+
+bool BrickFeeder::poll_cancelled() {
+  if (hooks_.cancelled && hooks_.cancelled()) cancelled_ = true;
+  return cancelled_;
+}
+
+BrickResult* BrickFeeder::take(size_t i) {
   auto* r = new BrickResult;
-  r->index = next_;
-  r->brick = bricks_[next_++];
+  r->index = i;
+  r->brick = bricks_[i];
   const size_t now = ++in_flight_;
   size_t prev = max_seen_.load();
   while (now > prev && !max_seen_.compare_exchange_weak(prev, now)) {}

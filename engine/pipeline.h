@@ -89,6 +89,12 @@ class BrickFeeder {
       : bricks_(bricks), hooks_(hooks) {}
   /// The next brick, or nullptr when done or cancelled.
   BrickResult* next();
+  /// For stages that pick their own order (the mesh-smoothing pass's groups): whether brick i
+  /// is skipped; whether to stop (polls hooks.cancelled, recording it); a result for brick i,
+  /// counted in flight like next()'s.
+  bool skipped(size_t i) const { return hooks_.skip && hooks_.skip(i); }
+  bool poll_cancelled();
+  BrickResult* take(size_t i);
   /// The serial last stage every brick pipeline shares: counts the brick into `stats`, runs
   /// hooks.emit, frees the result and releases its in-flight slot.
   void emit(BrickResult* r, PipelineStats& stats);

@@ -844,7 +844,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                                                         vdb_reserve +
                                                         smoothed.store_bytes +
                                                         smoothed.second_in_flight *
-                                                            smoothed.pass_bytes_per_brick);
+                                                            smoothed.pass_bytes_per_group);
     bins.cleanup();
     sum.particles += in.particles;
     sum.triangles += ps.triangles;
@@ -902,8 +902,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
           {"method", o.mesh_smoothing_method},
           {"ring_bricks", mesh_ring_bricks(mesh_smooth, plan.brick_cells)},
           {"raw_store_bytes", smoothed.store_bytes},
-          {"pass_bytes_per_brick", smoothed.pass_bytes_per_brick},
-          {"bricks_in_flight", smoothed.second_in_flight},
+          {"group_bricks", smoothed.group_bricks},
+          {"pass_bytes_per_group", smoothed.pass_bytes_per_group},
+          {"groups_in_flight", smoothed.second_in_flight},
           {"max_local_vertices", smoothed.max_local_vertices},
           {"reverted_vertices", smoothed.reverted},
           {"smooth_cpu_s", smoothed.smooth_s},
