@@ -99,7 +99,8 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "Foster–Fedkiw reinitialisation/smoothing iterations (0)");
   c->add_option("--pde-sign", o.pde_sign, "PDE smoothed sign: classic or peng");
   c->add_option("--normals", o.normals,
-                "per-vertex normals: none, field (analytic gradient) or area (grid gradient)");
+                "per-vertex normals: none, field (analytic gradient), area (grid gradient) or "
+                "sph (SPH colour-field gradient)");
   c->add_option("--mesh-smoothing", o.mesh_smoothing,
                 "mesh smoothing iterations after marching cubes (0 = off; splashsurf uses 25)");
   c->add_option("--mesh-smoothing-method", o.mesh_smoothing_method,

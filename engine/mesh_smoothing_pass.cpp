@@ -6,7 +6,10 @@
 #include <memory>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_pipeline.h>
+#include <tbb/global_control.h>
+#include <tbb/task_arena.h>
 
+#include "engine/mesh/brick_mesh_codec.h"
 #include "engine/particle_bins.h"
 
 namespace surfstream {
@@ -17,9 +20,9 @@ double since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
-uint64_t mesh_bytes(const BrickMesh& m, const std::vector<float>& counts) {
-  return m.keys.capacity() * 8 + (m.positions.capacity() + m.normals.capacity()) * 4 +
-         m.triangles.capacity() * 4 + counts.capacity() * 4 + sizeof(BrickMesh);
+uint64_t mesh_bytes(const BrickMesh& m, std::span<const float> counts) {
+  return m.keys.size() * 8 + (m.positions.size() + m.normals.size()) * 4 +
+         m.triangles.size() * 4 + counts.size() * 4 + sizeof(BrickMesh);
 }
 
 /// Indices (into bricks) of the non-empty bricks in the brick box [lo − reach, hi + reach],
@@ -34,7 +37,7 @@ void neighbourhood(const std::vector<uint64_t>& keys, const RawMeshStore& store,
         auto it = std::lower_bound(keys.begin(), keys.end(), k);
         if (it == keys.end() || *it != k) continue;
         const size_t j = size_t(it - keys.begin());
-        if (!store.mesh(j).empty()) out.push_back(j);
+        if (!store.empty(j)) out.push_back(j);
       }
   std::sort(out.begin(), out.end());
 }
@@ -78,6 +81,12 @@ Groups make_groups(const std::vector<Index3>& bricks, int64_t g) {
 
 struct Scratch {
   std::vector<size_t> near;
+  std::vector<BrickMesh> decoded;              // one per neighbour, cut to the ring box
+  std::vector<std::vector<float>> decoded_counts;
+  BrickMesh whole;                             // one neighbour as stored
+  std::vector<float> whole_counts;
+  std::vector<uint32_t> renumber;
+  std::vector<uint8_t> record;
   std::vector<const BrickMesh*> meshes;
   std::vector<const std::vector<float>*> counts;
   LocalMesh local;
@@ -96,9 +105,14 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
                     std::span<const size_t> members, std::span<BrickMesh* const> outs,
                     Scratch& w, size_t* local_vertices) {
   bool any = false;
+  std::vector<float> no_counts;
   for (size_t k = 0; k < members.size(); ++k) {
-    *outs[k] = store.mesh(members[k]);
-    any = any || !store.mesh(members[k]).empty();
+    if (store.empty(members[k])) {
+      outs[k]->clear();
+      continue;
+    }
+    store.get(members[k], *outs[k], no_counts, w.record);
+    any = true;
   }
   if (!any || s.iterations <= 0) return 0;
   const int64_t ring = mesh_ring_cells(s);
@@ -110,10 +124,6 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   w.meshes.clear();
   w.counts.clear();
   const bool weighted = s.method == MeshSmoothingMethod::weighted;
-  for (size_t j : w.near) {
-    w.meshes.push_back(&store.mesh(j));
-    if (weighted) w.counts.push_back(&store.counts(j));
-  }
   // Triangles of every cell within `ring` cells of the cube's cells. A triangle's cell c has,
   // per axis, c or c + 1 as the smallest lower-node index of its vertices' edges: accept that
   // estimate in [lo, hi + 1] (a superset is harmless: every triangle is a real one).
@@ -131,7 +141,40 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     }
     return true;
   };
-  stitch_meshes(w.meshes, w.counts, keep, w.local);
+  // Each neighbour is decoded and cut to its kept triangles (and their vertices, still
+  // ascending) at once, so only the ring's part of the neighbourhood is held; stitching the
+  // cut meshes gives what stitching the whole ones with `keep` would.
+  if (w.decoded.size() < w.near.size()) {
+    w.decoded.resize(w.near.size());
+    w.decoded_counts.resize(w.near.size());
+  }
+  for (size_t t = 0; t < w.near.size(); ++t) {
+    store.get(w.near[t], w.whole, w.whole_counts, w.record);
+    const BrickMesh& wm = w.whole;
+    BrickMesh& cut = w.decoded[t];
+    std::vector<float>& cut_counts = w.decoded_counts[t];
+    cut.clear();
+    cut_counts.clear();
+    w.renumber.assign(wm.vertex_count(), 0);
+    for (size_t f = 0; f < wm.triangle_count(); ++f) {
+      const uint32_t* c = &wm.triangles[3 * f];
+      if (!keep(wm.keys[c[0]], wm.keys[c[1]], wm.keys[c[2]])) continue;
+      cut.triangles.insert(cut.triangles.end(), c, c + 3);
+      for (int k = 0; k < 3; ++k) w.renumber[c[k]] = 1;
+    }
+    uint32_t at = 0;
+    for (size_t v = 0; v < wm.vertex_count(); ++v) {
+      if (!w.renumber[v]) continue;
+      w.renumber[v] = at++;
+      cut.keys.push_back(wm.keys[v]);
+      cut.positions.insert(cut.positions.end(), &wm.positions[3 * v], &wm.positions[3 * v + 3]);
+      if (weighted && !w.whole_counts.empty()) cut_counts.push_back(w.whole_counts[v]);
+    }
+    for (uint32_t& c : cut.triangles) c = w.renumber[c];
+    w.meshes.push_back(&cut);
+    if (weighted) w.counts.push_back(&cut_counts);
+  }
+  stitch_meshes(w.meshes, w.counts, {}, w.local);
   const LocalMesh& L = w.local;
   const size_t nv = L.keys.size();
   if (local_vertices) *local_vertices = nv;
@@ -148,7 +191,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   w.decide.assign(nv, 0);
   w.local_of.clear();
   for (size_t k = 0; k < members.size(); ++k) {
-    const BrickMesh& own = store.mesh(members[k]);
+    const BrickMesh& own = *outs[k];
     for (size_t v = 0; v < own.vertex_count(); ++v) {
       const uint32_t l = uint32_t(std::lower_bound(L.keys.begin(), L.keys.end(), own.keys[v]) -
                                   L.keys.begin());
@@ -170,12 +213,52 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
 
 }  // namespace
 
-void RawMeshStore::put(size_t i, BrickMesh mesh, std::vector<float> counts) {
-  const uint64_t b = mesh_bytes(mesh, counts);
-  meshes_[i] = std::move(mesh);
-  counts_[i] = std::move(counts);
-  bytes_of_[i] = b;
-  total_ += b;
+RawMeshStore::RawMeshStore(const Lattice& lattice, size_t bricks, uint64_t resident_budget,
+                           RawMeshSpill* spill)
+    : lattice_(lattice),
+      resident_budget_(resident_budget),
+      spill_(spill),
+      records_(bricks),
+      on_disk_(bricks, 0),
+      decoded_bytes_(bricks, 0),
+      triangles_(bricks, 0) {}
+
+void RawMeshStore::put(size_t i, const BrickMesh& mesh, std::span<const float> counts) {
+  triangles_[i] = mesh.triangle_count();
+  decoded_bytes_[i] = mesh_bytes(mesh, counts);
+  if (mesh.empty()) return;
+  std::vector<uint8_t> rec;
+  encode_brick_mesh(lattice_, mesh, counts, rec);
+  rec.shrink_to_fit();
+  const uint64_t n = rec.size();
+  // Reserve the bytes first, so concurrent puts never overshoot the budget together.
+  uint64_t now = resident_.load();
+  bool fits;
+  do {
+    fits = !spill_ || now + n <= resident_budget_;
+  } while (fits && !resident_.compare_exchange_weak(now, now + n));
+  if (!fits) {
+    spilled_ += spill_->write(i, rec);
+    ++spilled_records_;
+    on_disk_[i] = 1;
+    return;
+  }
+  records_[i] = std::move(rec);
+}
+
+void RawMeshStore::get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
+                       std::vector<uint8_t>& scratch) const {
+  if (triangles_[i] == 0) {
+    mesh.clear();
+    counts.clear();
+    return;
+  }
+  if (on_disk_[i]) {
+    spill_->read(i, scratch);
+    decode_brick_mesh(lattice_, scratch, mesh, counts);
+  } else {
+    decode_brick_mesh(lattice_, records_[i], mesh, counts);
+  }
 }
 
 int64_t smoothing_group_bricks(const MeshSmoothingSettings& s, int brick_cells) {
@@ -203,7 +286,7 @@ uint64_t smoothing_pass_bytes_per_group(const BrickPlan& plan, const MeshSmoothi
                   {c[0] * G + G - 1, c[1] * G + G - 1, c[2] * G + G - 1}, reach, near);
     uint64_t sum = 0;
     for (size_t j : near) sum += store.bytes(j);
-    most = std::max(most, 5 * sum + 2 * own);
+    most = std::max(most, 6 * sum + 2 * own);
   }
   return most;
 }
@@ -301,10 +384,12 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
                                      const BrickSource& source, const MeshSmoothingSettings& s,
                                      double count_radius, const Quantization& q,
                                      size_t max_in_flight, uint64_t budget_bytes,
-                                     const PipelineHooks& hooks) {
+                                     const PipelineHooks& hooks, uint64_t store_budget,
+                                     RawMeshSpill* spill,
+                                     const std::function<void()>& between_passes) {
   SmoothedRunStats out;
   const std::vector<Index3>& bricks = source.bricks();
-  RawMeshStore store(bricks.size());
+  RawMeshStore store(plan.lattice, bricks.size(), store_budget, spill);
   const bool weighted = s.method == MeshSmoothingMethod::weighted;
   PipelineHooks first;
   first.cancelled = hooks.cancelled;
@@ -313,16 +398,19 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     std::vector<float> counts;
     if (weighted && !b.mesh.empty())
       weighted_neighbor_counts(plan.lattice, gathered, count_radius, b.mesh.positions, counts);
-    store.put(b.index, std::move(b.mesh), std::move(counts));
-    b.mesh.clear();
+    store.put(b.index, b.mesh, counts);
+    b.mesh = BrickMesh();
   };
   auto t0 = Clock::now();
   const PipelineStats p1 = run_bricks(plan, stages, source, max_in_flight, first);
   out.first_pass_wall_s = since(t0);
-  out.store_bytes = store.bytes();
+  out.store_bytes = store.resident_bytes();
+  out.store_spilled_bytes = store.spilled_bytes();
+  out.store_spilled_records = store.spilled_records();
   PipelineStats& ps = out.pipeline;
   ps = p1;
   if (p1.cancelled) return out;
+  if (between_passes) between_passes();
   // The largest group (G bricks per axis) whose working set fits next to the store, down to
   // single bricks; then as many groups in flight as the room holds.
   const uint64_t room = budget_bytes > out.store_bytes ? budget_bytes - out.store_bytes : 0;
@@ -332,8 +420,15 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
         std::max<uint64_t>(1, smoothing_pass_bytes_per_group(plan, s, bricks, store, g));
     if (g == 1 || out.pass_bytes_per_group <= room) break;
   }
-  out.second_in_flight = std::clamp<size_t>(size_t(room / out.pass_bytes_per_group), 1,
-                                            std::max<size_t>(1, max_in_flight));
+  // Pass 2 has no waiting stage (the emit stage is short): one group per thread keeps the
+  // cores busy, and a group's working set is G³ times a brick's.
+  const size_t threads = std::max<size_t>(
+      1, std::min<size_t>(size_t(tbb::this_task_arena::max_concurrency()),
+                          tbb::global_control::active_value(
+                              tbb::global_control::max_allowed_parallelism)));
+  out.second_in_flight =
+      std::clamp<size_t>(size_t(room / out.pass_bytes_per_group), 1,
+                         std::max<size_t>(1, std::min(max_in_flight, threads)));
   auto t1 = Clock::now();
   const MeshSmoothingPassStats p2 = run_mesh_smoothing_pass(
       plan, s, q, bricks, store, out.second_in_flight, hooks, out.group_bricks);

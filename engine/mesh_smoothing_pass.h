@@ -7,6 +7,8 @@
 // requested, stay those computed at the raw (marching-cubes) positions.
 #pragma once
 #include <atomic>
+#include <functional>
+#include <span>
 #include <vector>
 
 #include "engine/mesh/mesh_smoothing.h"
@@ -14,26 +16,53 @@
 
 namespace surfstream {
 
+/// Where RawMeshStore puts the records it cannot keep resident (io/ implements it with
+/// compressed spill files; raw_mesh_spill.h there). Both calls may come from several threads
+/// at once, for distinct i; read(i) only after write(i) returned.
+class RawMeshSpill {
+ public:
+  virtual ~RawMeshSpill() = default;
+  /// Stores brick i's record (brick_mesh_codec.h bytes); returns the bytes it now takes on disk.
+  virtual uint64_t write(size_t i, std::span<const uint8_t> record) = 0;
+  /// Reads back exactly the bytes write(i) got.
+  virtual void read(size_t i, std::vector<uint8_t>& record) const = 0;
+};
+
 /// Every brick's raw (unsmoothed) mesh of a frame, plus per-vertex neighbour counts for the
-/// weighted method, indexed like BrickSource::bricks(). put() is safe from several threads for
-/// distinct indices; reads are safe once the first pass is over.
+/// weighted method, indexed like BrickSource::bricks(), each kept as one brick_mesh_codec.h
+/// record (~14 bytes per vertex). Records stay resident while resident_bytes() stays within
+/// resident_budget; later ones go to `spill` (when given; without one everything stays
+/// resident). The output does not depend on which records were spilled. put() is safe from
+/// several threads for distinct indices; get() once the first pass is over.
 class RawMeshStore {
  public:
-  explicit RawMeshStore(size_t bricks) : meshes_(bricks), counts_(bricks), bytes_of_(bricks, 0) {}
+  RawMeshStore(const Lattice& lattice, size_t bricks, uint64_t resident_budget = UINT64_MAX,
+               RawMeshSpill* spill = nullptr);
   /// Stores brick i's mesh (and its counts: empty or one per vertex).
-  void put(size_t i, BrickMesh mesh, std::vector<float> counts);
-  const BrickMesh& mesh(size_t i) const { return meshes_[i]; }
-  const std::vector<float>& counts(size_t i) const { return counts_[i]; }
-  size_t size() const { return meshes_.size(); }
-  /// Bytes held by brick i's arrays, and by all bricks.
-  uint64_t bytes(size_t i) const { return bytes_of_[i]; }
-  uint64_t bytes() const { return total_.load(); }
+  void put(size_t i, const BrickMesh& mesh, std::span<const float> counts);
+  /// Brick i's mesh and counts, decoded; `scratch` holds a spilled record while decoding.
+  void get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
+           std::vector<uint8_t>& scratch) const;
+  /// Whether brick i's mesh has no triangle.
+  bool empty(size_t i) const { return triangles_[i] == 0; }
+  size_t size() const { return records_.size(); }
+  /// Bytes brick i's decoded arrays take (the working-set estimate of the pass).
+  uint64_t bytes(size_t i) const { return decoded_bytes_[i]; }
+  /// Encoded bytes held in memory (what counts against the budget), and spilled.
+  uint64_t resident_bytes() const { return resident_.load(); }
+  uint64_t spilled_bytes() const { return spilled_.load(); }
+  size_t spilled_records() const { return spilled_records_.load(); }
 
  private:
-  std::vector<BrickMesh> meshes_;
-  std::vector<std::vector<float>> counts_;
-  std::vector<uint64_t> bytes_of_;
-  std::atomic<uint64_t> total_{0};
+  Lattice lattice_;
+  uint64_t resident_budget_;
+  RawMeshSpill* spill_;
+  std::vector<std::vector<uint8_t>> records_;  // empty when spilled (or no mesh)
+  std::vector<uint8_t> on_disk_;
+  std::vector<uint64_t> decoded_bytes_;
+  std::vector<size_t> triangles_;
+  std::atomic<uint64_t> resident_{0}, spilled_{0};
+  std::atomic<size_t> spilled_records_{0};
 };
 
 struct MeshSmoothingPassStats {
@@ -77,7 +106,9 @@ struct SmoothedRunStats {
   size_t second_in_flight = 0;     ///< groups in flight allowed in pass 2
   int64_t group_bricks = 1;        ///< G: pass 2 works on groups of G³ bricks
   size_t max_local_vertices = 0;   ///< largest stitched neighbourhood
-  uint64_t store_bytes = 0;        ///< RawMeshStore size after pass 1
+  uint64_t store_bytes = 0;        ///< RawMeshStore resident (encoded) bytes after pass 1
+  uint64_t store_spilled_bytes = 0;  ///< RawMeshStore bytes written to `spill`
+  size_t store_spilled_records = 0;
   uint64_t pass_bytes_per_group = 0;  ///< working bytes of one group in flight
 };
 
@@ -87,12 +118,17 @@ struct SmoothedRunStats {
 /// cancelled is polled in both passes). Pass 2 uses the largest group size up to
 /// smoothing_group_bricks whose working set fits budget_bytes − store bytes (else 1), and keeps
 /// at most max_in_flight groups alive, fewer when that room cannot hold them (never fewer than
-/// one).
+/// one). The store keeps at most store_budget encoded bytes resident and spills the rest to
+/// `spill` (when given); budget_bytes counts its resident part. between_passes (may be empty)
+/// runs once pass 1 is over, e.g. to free the particles (pass 2 never gathers).
 SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& stages,
                                      const BrickSource& source, const MeshSmoothingSettings& s,
                                      double count_radius, const Quantization& q,
                                      size_t max_in_flight, uint64_t budget_bytes,
-                                     const PipelineHooks& hooks);
+                                     const PipelineHooks& hooks,
+                                     uint64_t store_budget = UINT64_MAX,
+                                     RawMeshSpill* spill = nullptr,
+                                     const std::function<void()>& between_passes = {});
 
 /// One brick of the pass, outside the pipeline (tests): out = brick i's smoothed owned mesh.
 /// Returns the number of owned vertices the collapse rule reverted.

@@ -92,6 +92,11 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
     if (!field.vertex_normals(plan.lattice, gathered, out.positions, out.normals))
       throw Error(Stage::mesh, "method " + field.name() + " has no analytic (field) normals");
     fix_degenerate_normals(box, s.phi, field.iso(), out);
+  } else if (stages.normals == NormalMode::sph && out.vertex_count() > 0) {
+    out.normals.assign(out.positions.size(), 0.0f);
+    sph_gradient_normals(plan.lattice, gathered, stages.normal_support, out.positions,
+                         out.normals);
+    fix_degenerate_normals(box, s.phi, field.iso(), out);
   }
   if (field_s) *field_s += std::chrono::duration<double>(t1 - t0).count();
   if (mesh_s) *mesh_s += since(t1);
@@ -137,6 +142,8 @@ HaloSpec derive_halo(const BrickStages& stages) {
   HaloSpec h = stages.field->halo();
   for (const NodeStage* st : stages.node_stages) h.node_halo += st->halo();
   if (stages.normals == NormalMode::grid) h.node_halo += 1;
+  if (stages.normals == NormalMode::sph)
+    h.particle_reach = std::max(h.particle_reach, 2.0 * stages.normal_support);
   return h;
 }
 

@@ -63,10 +63,14 @@ struct BrickStages {
   /// field = FieldMethod::vertex_normals (throws Error(Stage::mesh) if the method has none),
   /// grid = the node-grid gradient (needs one more node of halo; derive_halo adds it).
   NormalMode normals = NormalMode::none;
+  /// h_c of NormalMode::sph (world units, > 0 when used): the colour field's kernel support.
+  double normal_support = 0.0;
 };
 
 /// The halo a set of stages needs: the field's particle reach, the sum of node stencils, and
-/// one node for NormalMode::grid (central differences at the owned edges' endpoints).
+/// one node for NormalMode::grid (central differences at the owned edges' endpoints); for
+/// NormalMode::sph a particle reach of at least 2·normal_support (the colour field at a
+/// vertex within the owned cells reads particles within h_c, whose densities read h_c more).
 /// Mesh smoothing adds nothing here: its reach is mesh, not field — mesh_ring_bricks
 /// (mesh_smoothing.h), the brick neighbourhood whose raw meshes the second pass stitches
 /// (run_bricks_smoothed, mesh_smoothing_pass.h). No field value is recomputed for it.

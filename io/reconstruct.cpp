@@ -6,6 +6,7 @@
 #include <csignal>
 #include <map>
 #include <cmath>
+#include <malloc.h>
 #include <sys/resource.h>
 #include <mutex>
 #include <tbb/global_control.h>
@@ -21,6 +22,7 @@
 #include "engine/smoothing/pde_reinit.h"
 #include "engine/particle_bins.h"
 #include "io/memory_budget.h"
+#include "io/raw_mesh_spill.h"
 #include "io/spill_bins.h"
 #include "engine/pipeline.h"
 #include "engine/mesh_smoothing_pass.h"
@@ -406,7 +408,7 @@ void validate(const ReconstructOptions& o) {
   };
   one_of(o.grid_smoothing_mode, {"box", "gaussian", "min"}, "--grid-smoothing-mode");
   one_of(o.pde_sign, {"classic", "peng"}, "--pde-sign");
-  one_of(o.normals, {"none", "field", "area"}, "--normals");
+  one_of(o.normals, {"none", "field", "area", "sph"}, "--normals");
   if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
     throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
   one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted"}, "--mesh-smoothing-method");
@@ -509,10 +511,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   }
   stages.normals = o.normals == "field"  ? NormalMode::field
                    : o.normals == "area" ? NormalMode::grid
+                   : o.normals == "sph"  ? NormalMode::sph
                                          : NormalMode::none;
   if (stages.normals == NormalMode::field && dynamic_cast<const AdamsField*>(field.get()))
     throw Error(Stage::settings, "--normals field: apkg07 has no analytic normals (use --normals "
-                                 "area)");
+                                 "area or sph)");
+  stages.normal_support = o.kernel_radius * r;
   plan.halo = derive_halo(stages);
   // --field-vdb on a colour field: its distance estimate φ/|∇φ| takes central differences at
   // the owned nodes, one node beyond them (vdb_field_writer.h). Node values do not change.
@@ -783,8 +787,20 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       ps = run_bricks(plan, stages, bins, in_flight, hooks);
     } else {
       const double count_radius = std::min(o.kernel_radius * r, plan.halo.particle_reach);
+      // The raw-mesh store shares the room left after the resident bins with pass 1's bricks
+      // in flight; what does not fit spills (compressed) to the work directory.
+      const uint64_t budget = room > bins.resident_bytes() ? room - bins.resident_bytes() : 0;
+      const uint64_t pass1 = in_flight * bm.per_brick;
+      RawMeshSpillFile raw_spill(spill.work_dir, bins.bricks().size(), spill.zstd_level,
+                                 spill.keep_work);
       smoothed = run_bricks_smoothed(plan, stages, bins, mesh_smooth, count_radius, q, in_flight,
-                                     room - bins.resident_bytes(), hooks);
+                                     budget, hooks, budget > pass1 ? budget - pass1 : 0,
+                                     &raw_spill, [&] {
+                                       // Pass 2 never gathers: give the particles' pages (and
+                                       // pass 1's freed node grids) back before it starts.
+                                       bins.release_particles();
+                                       malloc_trim(0);
+                                     });
       ps = smoothed.pipeline;
     }
     const double bricks_s = seconds_since(t_bricks);
@@ -902,6 +918,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
           {"method", o.mesh_smoothing_method},
           {"ring_bricks", mesh_ring_bricks(mesh_smooth, plan.brick_cells)},
           {"raw_store_bytes", smoothed.store_bytes},
+          {"raw_store_spilled_bytes", smoothed.store_spilled_bytes},
+          {"raw_store_spilled_bricks", smoothed.store_spilled_records},
           {"group_bricks", smoothed.group_bricks},
           {"pass_bytes_per_group", smoothed.pass_bytes_per_group},
           {"groups_in_flight", smoothed.second_in_flight},

@@ -342,4 +342,12 @@ void SpillBins::gather(size_t index, LatticeParticles& out) const {
   }, out);
 }
 
+void SpillBins::release_particles() {
+  for (auto& [key, bin] : bins_) bin.buffer = LatticeParticles();
+  std::lock_guard<std::mutex> lock(cache_mutex_);
+  cache_.clear();
+  lru_.clear();
+  cache_bytes_ = 0;
+}
+
 }  // namespace surfstream

@@ -54,6 +54,10 @@ class SpillBins final : public BrickSource {
   uint64_t resident_bytes() const { return resident_; }
   /// Removes the work directory (unless keep_work).
   void cleanup();
+  /// Frees the resident particle buffers and the decoded cache once no brick will gather
+  /// again (the mesh-smoothing pass 2 reads meshes only); resident_bytes() keeps its value for
+  /// the stats. gather() must not be called afterwards.
+  void release_particles();
 
  private:
   struct Extent {

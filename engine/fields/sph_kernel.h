@@ -22,6 +22,13 @@ inline double cubic_spline_shape(double q) {
   return 2.0 * u * u * u;
 }
 
+/// dP/dq: 18q² − 12q for q ≤ 1/2, −6(1 − q)² for 1/2 < q ≤ 1, 0 beyond (in double).
+inline double cubic_spline_slope(double q) {
+  if (q <= 0.5) return q * (18.0 * q - 12.0);
+  const double u = std::max(1.0 - q, 0.0);
+  return -6.0 * u * u;
+}
+
 /// The normalisation σ/h_c³ = 8/(π h_c³) of the cubic spline with support h_c.
 inline double cubic_spline_norm(double h_c) { return 8.0 / (M_PI * h_c * h_c * h_c); }
 

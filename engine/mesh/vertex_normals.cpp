@@ -6,6 +6,9 @@
 #include <cstdint>
 #include <vector>
 
+#include "engine/fields/sph_kernel.h"
+#include "engine/neighbor_grid.h"
+
 namespace surfstream {
 namespace {
 
@@ -184,6 +187,49 @@ void zb05_gradient_normals(const Lattice& lattice, const LatticeParticles& p,
     for (int a = 0; a < 3; ++a) g[a] = u[a] - Ju[a] / S;
     if (!normalise(g)) g[0] = g[1] = g[2] = 0.0;
     for (int a = 0; a < 3; ++a) out[a] = float(g[a]);
+  }
+}
+
+void sph_gradient_normals(const Lattice& lattice, const LatticeParticles& p, double h_c,
+                          std::span<const float> world_positions, std::span<float> normals) {
+  const size_t nv = world_positions.size() / 3, np = p.size();
+  std::fill(normals.begin(), normals.end(), 0.0f);
+  if (np == 0 || nv == 0 || !(h_c > 0.0)) return;
+  NeighborGrid grid;
+  grid.build(p, h_c);
+  const double inv_h = 1.0 / h_c;
+  // ρ̂_j on demand (0 = not yet computed; a particle's own term makes ρ̂_j ≥ 1).
+  std::vector<double> rho_hat(np, 0.0);
+  std::vector<uint32_t> near, scratch;
+  for (size_t v = 0; v < nv; ++v) {
+    double x[3];
+    for (int a = 0; a < 3; ++a) x[a] = double(world_positions[3 * v + a]) - lattice.anchor[a];
+    grid.query(x[0], x[1], x[2], h_c, near);
+    // ∇c(x) = Σ_j (1/ρ̂_j) P'(q_j) (x − x_j)/(|x − x_j| h_c), in ascending (global) order.
+    double g[3] = {0, 0, 0};
+    for (uint32_t j : near) {
+      const double d[3] = {x[0] - double(p.x[j]), x[1] - double(p.y[j]), x[2] - double(p.z[j])};
+      const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+      if (!(len > 0.0)) continue;  // the gradient of P at its centre is zero
+      const double dp = cubic_spline_slope(len * inv_h);
+      if (dp == 0.0) continue;
+      if (rho_hat[j] == 0.0) {
+        grid.neighbors(j, h_c, scratch);
+        double s = 0.0;
+        for (uint32_t k : scratch) {
+          const double e[3] = {double(p.x[k]) - double(p.x[j]), double(p.y[k]) - double(p.y[j]),
+                               double(p.z[k]) - double(p.z[j])};
+          s += cubic_spline_shape(std::sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) * inv_h);
+        }
+        rho_hat[j] = s;
+      }
+      const double f = dp / (rho_hat[j] * len * h_c);
+      for (int a = 0; a < 3; ++a) g[a] += f * d[a];
+    }
+    // Outward is where c falls: n = −∇c/|∇c|.
+    for (int a = 0; a < 3; ++a) g[a] = -g[a];
+    if (!normalise(g)) g[0] = g[1] = g[2] = 0.0;
+    for (int a = 0; a < 3; ++a) normals[3 * v + a] = float(g[a]);
   }
 }
 

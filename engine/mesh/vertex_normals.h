@@ -12,7 +12,13 @@
 //          interpolated at the vertex's edge parameter. Area-weighted face normals would need
 //          the triangles of every cell around a seam vertex, which one brick does not own; the
 //          node-grid gradient needs only a 1-node halo (derive_halo adds it) and is seam-exact.
-//   (no sph source is offered; see the smoothing issue)
+//   sph    the SPH-interpolated normalised gradient n = −∇c/|∇c| of the colour field
+//          c(x) = Σ_j (m/ρ_j) W(x − x_j), ρ_j = m Σ_k W(x_j − x_k) (methods.md §10), W the
+//          cubic spline with support h_c = BrickStages::normal_support (the method's kernel
+//          radius, --kernel-radius·r), for every method: densities are always computed (from
+//          the gathered particles; derive_halo widens the particle reach to 2 h_c so they are
+//          complete), so the definition does not depend on whether the method has densities.
+//          m and σ cancel. Evaluated at the raw marching-cubes vertex, in the global order.
 // Every normal is a unit vector pointing outward (towards larger φ). A degenerate gradient
 // (zero or non-finite) is replaced by the vertex's edge axis, oriented towards the outside
 // endpoint, so the rule still depends only on node values.
@@ -25,7 +31,7 @@
 
 namespace surfstream {
 
-enum class NormalMode { none, field, grid };
+enum class NormalMode { none, field, grid, sph };
 
 /// Fills mesh.normals from the node grid `phi` over `box` (x fastest; nodes outside read as
 /// `outside`). Each vertex's edge endpoints must lie at least one node inside `box`.
@@ -36,6 +42,13 @@ void grid_gradient_normals(const Lattice& lattice, const NodeBox& box,
 /// normalises the rest in place. `phi` over `box` as for grid_gradient_normals.
 void fix_degenerate_normals(const NodeBox& box, std::span<const float> phi, float iso,
                             BrickMesh& mesh);
+
+/// The SPH colour-field normal −∇c/|∇c| at each world position (see sph above): c(x) =
+/// Σ_j P(|x − x_j|/h_c)/ρ̂_j with ρ̂_j = Σ_k P(|x_j − x_k|/h_c) (sph_kernel.h), neighbours in
+/// ascending index (= global) order, sums in double. `particles` must hold every particle
+/// within 2 h_c of each position. Writes unit vectors, or (0,0,0) where ∇c vanishes.
+void sph_gradient_normals(const Lattice& lattice, const LatticeParticles& particles, double h_c,
+                          std::span<const float> world_positions, std::span<float> normals);
 
 /// The ZB05 analytic gradient ∇φ = u − (1/S) Σ_j ((x_j − x̄)·u) ∇k_j at each world position,
 /// kernel k(s) = (1 − s²)³, support R, with u = (x − x̄)/|x − x̄| and

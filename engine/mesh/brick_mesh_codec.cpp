@@ -1,0 +1,139 @@
+// Compact raw-mesh encoding. See brick_mesh_codec.h.
+#include "engine/mesh/brick_mesh_codec.h"
+
+#include <cstring>
+
+#include "engine/error.h"
+
+namespace surfstream {
+namespace {
+
+void put_varint(std::vector<uint8_t>& out, uint64_t v) {
+  while (v >= 0x80) {
+    out.push_back(uint8_t(v) | 0x80);
+    v >>= 7;
+  }
+  out.push_back(uint8_t(v));
+}
+
+void put_floats(std::vector<uint8_t>& out, const float* f, size_t n) {
+  const size_t at = out.size();
+  out.resize(at + 4 * n);
+  if (n) std::memcpy(out.data() + at, f, 4 * n);
+}
+
+struct Reader {
+  std::span<const uint8_t> in;
+  size_t at = 0;
+  [[noreturn]] static void bad() { throw Error(Stage::mesh, "corrupt raw mesh record"); }
+  uint64_t varint() {
+    uint64_t v = 0;
+    for (int shift = 0; shift < 64; shift += 7) {
+      if (at >= in.size()) bad();
+      const uint8_t b = in[at++];
+      v |= uint64_t(b & 0x7f) << shift;
+      if (!(b & 0x80)) return v;
+    }
+    bad();
+  }
+  void floats(float* f, size_t n) {
+    if (n > (in.size() - at) / 4) bad();
+    if (n) std::memcpy(f, in.data() + at, 4 * n);
+    at += 4 * n;
+  }
+};
+
+// The two off-axis coordinates marching cubes writes for an edge key.
+float node_coord(const Lattice& lattice, uint64_t key, int a) {
+  return float(lattice.world(a, edge_key_node(key)[a]));
+}
+
+}  // namespace
+
+void encode_brick_mesh(const Lattice& lattice, const BrickMesh& m, std::span<const float> extra,
+                       std::vector<uint8_t>& out) {
+  out.clear();
+  const size_t nv = m.vertex_count(), nt = m.triangle_count();
+  bool compact = true;
+  for (size_t v = 0; v < nv && compact; ++v) {
+    const int axis = edge_key_axis(m.keys[v]);
+    for (int a = 0; a < 3; ++a)
+      if (a != axis && m.positions[3 * v + a] != node_coord(lattice, m.keys[v], a)) compact = false;
+  }
+  bool canonical = true;
+  for (size_t t = 0; t < nt && canonical; ++t) {
+    const uint32_t* c = &m.triangles[3 * t];
+    canonical = c[0] < c[1] && c[0] < c[2] && (t == 0 || c[0] >= m.triangles[3 * t - 3]);
+  }
+  put_varint(out, nv);
+  put_varint(out, nt);
+  put_varint(out, (compact ? 1u : 0u) | (canonical ? 2u : 0u) | (m.normals.empty() ? 0u : 4u) |
+                      (extra.empty() ? 0u : 8u));
+  uint64_t prev = 0;
+  for (size_t v = 0; v < nv; ++v) {
+    put_varint(out, m.keys[v] - prev);
+    prev = m.keys[v];
+  }
+  if (compact) {
+    for (size_t v = 0; v < nv; ++v) put_floats(out, &m.positions[3 * v + edge_key_axis(m.keys[v])], 1);
+  } else {
+    put_floats(out, m.positions.data(), m.positions.size());
+  }
+  uint32_t first = 0;
+  for (size_t t = 0; t < nt; ++t) {
+    const uint32_t* c = &m.triangles[3 * t];
+    if (canonical) {
+      put_varint(out, c[0] - first);
+      first = c[0];
+      put_varint(out, c[1] - c[0]);
+      put_varint(out, c[2] - c[0]);
+    } else {
+      for (int k = 0; k < 3; ++k) put_varint(out, c[k]);
+    }
+  }
+  if (!m.normals.empty()) put_floats(out, m.normals.data(), m.normals.size());
+  if (!extra.empty()) put_floats(out, extra.data(), extra.size());
+}
+
+void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, BrickMesh& m,
+                       std::vector<float>& extra) {
+  Reader r{in};
+  const uint64_t nv = r.varint(), nt = r.varint(), flags = r.varint();
+  // Every vertex and triangle takes at least one byte.
+  if (nv > in.size() || nt > in.size()) Reader::bad();
+  m.keys.resize(nv);
+  m.positions.resize(3 * nv);
+  m.triangles.resize(3 * nt);
+  uint64_t prev = 0;
+  for (size_t v = 0; v < nv; ++v) m.keys[v] = prev = prev + r.varint();
+  if (flags & 1) {
+    for (size_t v = 0; v < nv; ++v) {
+      const int axis = edge_key_axis(m.keys[v]);
+      for (int a = 0; a < 3; ++a)
+        if (a != axis) m.positions[3 * v + a] = node_coord(lattice, m.keys[v], a);
+      r.floats(&m.positions[3 * v + axis], 1);
+    }
+  } else {
+    r.floats(m.positions.data(), 3 * nv);
+  }
+  uint32_t first = 0;
+  for (size_t t = 0; t < nt; ++t) {
+    uint32_t* c = &m.triangles[3 * t];
+    if (flags & 2) {
+      c[0] = first = uint32_t(first + r.varint());
+      c[1] = uint32_t(c[0] + r.varint());
+      c[2] = uint32_t(c[0] + r.varint());
+    } else {
+      for (int k = 0; k < 3; ++k) c[k] = uint32_t(r.varint());
+    }
+    for (int k = 0; k < 3; ++k)
+      if (c[k] >= nv) Reader::bad();
+  }
+  m.normals.resize(flags & 4 ? 3 * nv : 0);
+  r.floats(m.normals.data(), m.normals.size());
+  extra.resize(flags & 8 ? nv : 0);
+  r.floats(extra.data(), extra.size());
+  if (r.at != in.size()) Reader::bad();
+}
+
+}  // namespace surfstream

@@ -1,0 +1,29 @@
+// brick_mesh_codec.h — a compact, lossless byte encoding of a raw marching-cubes BrickMesh (and
+// optional per-vertex floats), for the mesh-smoothing pass's RawMeshStore.
+// Layout: varint counts; keys as ascending deltas (varint); one float per vertex for the
+// coordinate along the vertex's edge axis (the other two are float(lattice.world(a, node)),
+// which marching_cubes.cpp writes, recomputed on decode; a mesh where that does not hold is
+// stored with all three floats); triangles in canonical order (smallest index first, sorted) as
+// the delta of the first index and the other two relative to it (varints); normals and extras
+// as raw floats. Decoding gives back the identical arrays. Typically ~14 bytes per vertex
+// instead of 44. Cost: O(vertices + triangles) each way.
+#pragma once
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "engine/lattice.h"
+#include "engine/mesh/brick_mesh.h"
+
+namespace surfstream {
+
+/// Appends the encoding of (mesh, extra) to out (cleared first). extra: empty or one float per
+/// vertex.
+void encode_brick_mesh(const Lattice& lattice, const BrickMesh& mesh, std::span<const float> extra,
+                       std::vector<uint8_t>& out);
+
+/// Decodes what encode_brick_mesh wrote. Throws Error(Stage::mesh) on a malformed buffer.
+void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, BrickMesh& mesh,
+                       std::vector<float>& extra);
+
+}  // namespace surfstream
