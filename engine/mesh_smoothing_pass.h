@@ -1,10 +1,12 @@
-// mesh_smoothing_pass.h — the second pass of a mesh-smoothed frame: per brick, stitch the raw
-// meshes of the bricks within mesh_ring_bricks, smooth, apply the collapse rule, and hand the
-// brick's own vertices (same keys, order and triangles; new positions) to the usual hooks.
-// Method: mesh_smoothing.h (Taubin 1995; Löschner et al. 2023). Limits: the raw meshes of the
-// whole frame stay in memory (RawMeshStore, counted, not spilled); each brick re-smooths its
-// neighbourhood, so the cost grows with ((B + 2·ring) / B)² · N per vertex. Normals, when
-// requested, stay those computed at the raw (marching-cubes) positions.
+// mesh_smoothing_pass.h — the second pass of a mesh-smoothed frame: per group of G³ bricks,
+// stitch the raw meshes within mesh_ring_cells of the group, smooth, apply the collapse rule,
+// and hand each brick's own vertices (same keys, order and triangles; new positions) to the
+// usual hooks. Method: mesh_smoothing.h (Taubin 1995; Löschner et al. 2023).
+// Memory: the raw meshes of the whole frame are kept as compact records (brick_mesh_codec.h,
+// ~17 bytes per vertex), counted against the budget; beyond the store's budget they spill
+// (zstd) through RawMeshSpill. Cost: each group re-smooths the ring around it, so the work per
+// vertex grows with ((G·B + 2·ring) / (G·B))² · N. Normals, when requested, stay those
+// computed at the raw (marching-cubes) positions.
 #pragma once
 #include <atomic>
 #include <functional>

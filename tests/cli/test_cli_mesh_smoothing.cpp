@@ -86,6 +86,41 @@ TEST_CASE("cli: 25 mesh smoothing iterations, 64-cell bricks == monolithic bit f
       "meshsmooth_25", {{"weighted", 25, {64}}, {"laplacian", 25, {64}}, {"taubin", 25, {64}}});
 }
 
+TEST_CASE("cli: sph normals with taubin smoothing, bricks 16 == monolithic, normals too",
+          "[cli][meshsmooth][normals]") {
+  fs::path d = fresh_dir("meshsmooth_sph_normals");
+  const std::string common = "reconstruct scene:dambreak:8000:jitter=0.3 -r 0.01 --quiet "
+                             "--anchor -0.4137,-0.2,-0.35 --overwrite --normals sph "
+                             "--mesh-smoothing 3 --mesh-smoothing-method taubin ";
+  auto run = [&](int b) {
+    fs::path out = d / ("b" + std::to_string(b));
+    RunResult r = run_cli(common + "-o " + out.string() + " --brick-cells " + std::to_string(b));
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+    return welded_frame(out);
+  };
+  const DecodedMesh ref = run(1024);
+  require_closed_manifold(ref);
+  REQUIRE(ref.normals.size() == ref.positions.size());
+  const DecodedMesh m = run(16);
+  CHECK(m.positions == ref.positions);
+  CHECK(m.triangles == ref.triangles);
+  CHECK(m.normals == ref.normals);
+  // Unit, outward on average (the normals point away from the fluid's centroid mostly).
+  double out = 0;
+  std::array<double, 3> c{0, 0, 0};
+  const size_t nv = ref.positions.size() / 3;
+  for (size_t v = 0; v < nv; ++v)
+    for (int a = 0; a < 3; ++a) c[a] += ref.positions[3 * v + a] / double(nv);
+  for (size_t v = 0; v < nv; ++v) {
+    double dot = 0;
+    for (int a = 0; a < 3; ++a) dot += (ref.positions[3 * v + a] - c[a]) * ref.normals[3 * v + a];
+    out += dot > 0 ? 1 : 0;
+  }
+  CHECK(out > 0.7 * double(nv));
+  fs::remove_all(d);
+}
+
 TEST_CASE("cli: bad mesh smoothing settings are refused", "[cli][meshsmooth]") {
   fs::path d = fresh_dir("meshsmooth_bad");
   const std::string common = "reconstruct scene:dambreak:1000 -r 0.01 --quiet -o " +

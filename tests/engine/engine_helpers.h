@@ -59,6 +59,7 @@ inline KeyedMesh reconstruct_keyed(const World& w, double r, double dx, double R
   stages.field = &field;
   stages.node_stages = std::move(node_stages);
   stages.normals = normals;
+  stages.normal_support = R;  // NormalMode::sph: the colour field's support h_c
   plan.halo = derive_halo(stages);
   LatticeParticles lp = to_lattice(w, plan.lattice);
   if (!with_ids) lp.id.clear();

@@ -5,12 +5,16 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <filesystem>
 #include <map>
+#include <unistd.h>
 
 #include "engine/mesh/marching_cubes.h"
 #include "engine/mesh/mesh_smoothing.h"
 #include "engine/mesh_smoothing_pass.h"
+#include "engine/mesh/brick_mesh_codec.h"
 #include "engine_helpers.h"
+#include "io/raw_mesh_spill.h"
 
 using namespace surfstream;
 using namespace surfstream::testing;
@@ -184,7 +188,8 @@ namespace {
 
 // Both passes in core; the smoothed owned meshes stitched by key (seam vertices must agree).
 KeyedMesh smoothed_keyed(const World& w, double r, int brick, const MeshSmoothingSettings& s,
-                         size_t* reverted = nullptr) {
+                         size_t* reverted = nullptr, uint64_t store_budget = UINT64_MAX,
+                         RawMeshSpill* spill = nullptr, SmoothedRunStats* stats = nullptr) {
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 2);
   BrickPlan plan;
   plan.lattice.anchor = {-0.0371, 0.0113, -0.0052};
@@ -219,9 +224,10 @@ KeyedMesh smoothed_keyed(const World& w, double r, int brick, const MeshSmoothin
       out.triangles.push_back(k);
     }
   };
-  SmoothedRunStats st =
-      run_bricks_smoothed(plan, stages, bins, s, 4 * r, q, 4, uint64_t(1) << 32, hooks);
+  SmoothedRunStats st = run_bricks_smoothed(plan, stages, bins, s, 4 * r, q, 4,
+                                            uint64_t(1) << 32, hooks, store_budget, spill);
   if (reverted) *reverted = st.reverted;
+  if (stats) *stats = st;
   std::sort(out.triangles.begin(), out.triangles.end());
   std::map<uint64_t, uint32_t> index;
   for (auto& [k, p] : out.vertex) {
@@ -307,4 +313,123 @@ TEST_CASE("mesh smoothing: the collapse rule keeps a collapsing blob closed afte
   CHECK(rev_8 >= rev_mono);  // seam vertices are decided (identically) by each brick holding them
   CHECK(b8.vertex == mono.vertex);
   CHECK(mono.positions == out);
+}
+
+TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", "[meshsmooth]") {
+  const double r = 0.01;
+  World w = jittered_ball(2 * r, 0.05, {0.0, 0.0, 0.0}, 0.3);
+  Lattice lat;
+  lat.anchor = {-0.0371, 0.0113, -0.0052};
+  lat.dx = 0.5 * r;
+  KeyedMesh k = reconstruct_keyed(w, r, 0.5 * r, 4 * r, 1 << 12, lat.anchor);
+  BrickMesh m;
+  for (auto& [key, p] : k.vertex) m.keys.push_back(key);
+  m.positions = k.positions;
+  m.triangles = k.indices;  // canonical: sorted, smallest index first
+  REQUIRE(m.vertex_count() > 500);
+  std::vector<float> extra(m.vertex_count());
+  for (size_t v = 0; v < extra.size(); ++v) extra[v] = float(v) * 0.37f;
+  std::vector<uint8_t> rec;
+  BrickMesh back;
+  std::vector<float> back_extra;
+  encode_brick_mesh(lat, m, extra, rec);
+  INFO("bytes per vertex " << double(rec.size()) / m.vertex_count());
+  CHECK(rec.size() < 14 * m.vertex_count() + 4 * extra.size());  // vs 44 + 4 raw
+  decode_brick_mesh(lat, rec, back, back_extra);
+  CHECK(back.keys == m.keys);
+  CHECK(back.positions == m.positions);
+  CHECK(back.triangles == m.triangles);
+  CHECK(back.normals.empty());
+  CHECK(back_extra == extra);
+  // Normals, a moved vertex (no longer on its edge) and non-canonical triangles: still exact.
+  m.normals.assign(m.positions.size(), 0.5f);
+  m.positions[1] += 1e-3f;
+  std::swap(m.triangles[0], m.triangles[1]);
+  encode_brick_mesh(lat, m, {}, rec);
+  decode_brick_mesh(lat, rec, back, back_extra);
+  CHECK(back.positions == m.positions);
+  CHECK(back.triangles == m.triangles);
+  CHECK(back.normals == m.normals);
+  CHECK(back_extra.empty());
+  rec.pop_back();
+  CHECK_THROWS(decode_brick_mesh(lat, rec, back, back_extra));
+}
+
+TEST_CASE("mesh smoothing: a spilled raw mesh store gives the in-memory output bit for bit",
+          "[meshsmooth]") {
+  const double r = 0.01;
+  World w = jittered_ball(2 * r, 0.09, {0.0, 0.0, 0.0}, 0.3);
+  w.p.push_back({-0.16, 0.0, 0.03});
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("surfstream_rawspill_" + std::to_string(getpid()));
+  for (auto method : {MeshSmoothingMethod::taubin, MeshSmoothingMethod::weighted}) {
+    MeshSmoothingSettings s;
+    s.method = method;
+    s.iterations = 4;
+    INFO("method " << int(method));
+    SmoothedRunStats mem, all, part;
+    const KeyedMesh ref = smoothed_keyed(w, r, 8, s, nullptr, UINT64_MAX, nullptr, &mem);
+    CHECK(mem.store_spilled_records == 0);
+    {
+      RawMeshSpillFile spill(dir, 1 << 16);
+      const KeyedMesh m = smoothed_keyed(w, r, 8, s, nullptr, 0, &spill, &all);
+      CHECK(all.store_spilled_records > 0);
+      CHECK(all.store_bytes == 0);
+      CHECK(all.store_spilled_bytes > 0);
+      CHECK(m.vertex == ref.vertex);
+      CHECK(m.triangles == ref.triangles);
+      CHECK(std::filesystem::exists(dir / "raw_meshes.smr"));
+    }
+    CHECK(!std::filesystem::exists(dir));  // removed with the spill
+    {
+      RawMeshSpillFile spill(dir, 1 << 16);
+      const KeyedMesh m = smoothed_keyed(w, r, 8, s, nullptr, mem.store_bytes / 3, &spill, &part);
+      CHECK(part.store_spilled_records > 0);
+      CHECK(part.store_bytes > 0);
+      CHECK(part.store_bytes <= mem.store_bytes / 3);
+      CHECK(m.vertex == ref.vertex);
+    }
+  }
+}
+
+TEST_CASE("mesh smoothing: the pass's groups give each brick its one-brick result",
+          "[meshsmooth]") {
+  // Bricks of 8 cells, 3 iterations (ring 7): the pass runs groups of G = 2 and 3 bricks per
+  // axis here (4 by default); smooth_one_brick uses G = 1.
+  const double r = 0.01;
+  World w = jittered_ball(2 * r, 0.07, {0.0, 0.0, 0.0}, 0.3);
+  BrickPlan plan;
+  plan.lattice.anchor = {-0.0371, 0.0113, -0.0052};
+  plan.lattice.dx = 0.5 * r;
+  plan.brick_cells = 8;
+  ZhuBridsonField field({r, 4 * r, 0.0});
+  BrickStages stages;
+  stages.field = &field;
+  plan.halo = derive_halo(stages);
+  InCoreBins bins(plan, to_lattice(w, plan.lattice));
+  const Quantization q = make_quantization(plan.lattice, {-0.2, -0.2, -0.2}, {0.2, 0.2, 0.2});
+  MeshSmoothingSettings s;
+  s.method = MeshSmoothingMethod::taubin;
+  s.iterations = 3;
+  REQUIRE(smoothing_group_bricks(s, 8) == 4);
+  RawMeshStore store(plan.lattice, bins.bricks().size());
+  PipelineHooks first;
+  first.meshed = [&](BrickResult& b, const LatticeParticles&) { store.put(b.index, b.mesh, {}); };
+  run_bricks(plan, stages, bins, 2, first);
+  for (int64_t g : {2, 3}) {
+    size_t checked = 0;
+    PipelineHooks hooks;
+    hooks.emit = [&](BrickResult& b) {
+      BrickMesh one;
+      smooth_one_brick(plan, s, q, bins.bricks(), store, b.index, one);
+      CHECK(b.mesh.keys == one.keys);
+      CHECK(b.mesh.positions == one.positions);
+      CHECK(b.mesh.triangles == one.triangles);
+      checked += !one.empty();
+    };
+    const MeshSmoothingPassStats st =
+        run_mesh_smoothing_pass(plan, s, q, bins.bricks(), store, 2, hooks, g);
+    CHECK(st.pipeline.bricks == bins.bricks().size());
+    CHECK(checked > 20);
+  }
 }

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <random>
 
+#include "engine/fields/sph_kernel.h"
 #include "engine/fields/zhu_bridson.h"
 #include "engine/mesh/vertex_normals.h"
 #include "engine/smoothing/grid_smoothing.h"
@@ -78,23 +79,28 @@ double rms_against_faces(const KeyedMesh& m) {
   return std::sqrt(sum / double(fn.size()));
 }
 
+const char* mode_name(NormalMode m) {
+  return m == NormalMode::field ? "field" : m == NormalMode::grid ? "grid" : "sph";
+}
+
 }  // namespace
 
 TEST_CASE("normals: single particle sphere, field and grid", "[normals]") {
   const double r = 1.0, dx = r / 8, R = 4 * r;
   World w;
   w.p.push_back({0.3 * dx, -0.17 * dx, 0.41 * dx});
-  for (NormalMode mode : {NormalMode::field, NormalMode::grid}) {
+  for (NormalMode mode : {NormalMode::field, NormalMode::grid, NormalMode::sph}) {
     KeyedMesh m = reconstruct_keyed(w, r, dx, R, 16, {0, 0, 0}, 2, false, {}, mode);
     REQUIRE(m.vertex.size() > 1000);
     REQUIRE(m.normal.size() == m.vertex.size());
     REQUIRE(m.normals.size() == m.positions.size());
     AngleStats s = against_sphere(m, w.p[0]);
     std::printf("[normals] single particle r=8dx, %s: RMS %.4f deg, max %.4f deg (%zu vertices)\n",
-                mode == NormalMode::field ? "field" : "grid", s.rms_deg, s.max_deg, s.n);
+                mode_name(mode), s.rms_deg, s.max_deg, s.n);
     CHECK(s.outward);
     CHECK(s.max_len_err < 1e-6);
-    CHECK(s.rms_deg < (mode == NormalMode::field ? 0.01 : 2.0));
+    // field and sph are gradients of radial functions of the one particle: exact up to float.
+    CHECK(s.rms_deg < (mode == NormalMode::grid ? 2.0 : 0.01));
   }
 }
 
@@ -115,7 +121,7 @@ TEST_CASE("normals: particle ball against its best-fit sphere", "[normals]") {
       w.p.push_back({c[0] + rho * s * std::cos(ph), c[1] + rho * s * std::sin(ph), c[2] + rho * z});
     }
   }
-  for (NormalMode mode : {NormalMode::field, NormalMode::grid}) {
+  for (NormalMode mode : {NormalMode::field, NormalMode::grid, NormalMode::sph}) {
     KeyedMesh m = reconstruct_keyed(w, r, dx, R, 32, {0, 0, 0}, 2, false, {}, mode);
     REQUIRE(m.vertex.size() > 10000);
     MeshReport rep = analyze_mesh(m.positions, m.indices);
@@ -130,7 +136,7 @@ TEST_CASE("normals: particle ball against its best-fit sphere", "[normals]") {
     const double faces = rms_against_faces(m);
     std::printf("[normals] shell ball (%zu particles, fit radius %.3f), %s: vs sphere RMS %.3f deg "
                 "(max %.3f); vs the mesh's area-weighted face normals RMS %.3f deg\n",
-                w.p.size(), rad, mode == NormalMode::field ? "field" : "grid", s.rms_deg,
+                w.p.size(), rad, mode_name(mode), s.rms_deg,
                 s.max_deg, faces);
     CHECK(s.outward);
     CHECK(s.max_len_err < 1e-6);
@@ -171,6 +177,7 @@ TEST_CASE("normals: seam vertices get bit-identical normals, bricked == monolith
     std::vector<const NodeStage*> st;
   };
   for (const Case& cs : {Case{NormalMode::field, {}}, Case{NormalMode::grid, {}},
+                         Case{NormalMode::sph, {}},
                          Case{NormalMode::field, {&gs}}, Case{NormalMode::grid, {&gs, &pr}}}) {
     KeyedMesh mono = reconstruct_keyed(w, r, dx, R, 4096, anchor, 1, false, cs.st, cs.mode);
     REQUIRE(mono.triangles.size() > 5000);
@@ -200,4 +207,45 @@ TEST_CASE("normals: derive_halo adds one node for grid normals", "[normals]") {
   st.normals = NormalMode::grid;
   CHECK(derive_halo(st).node_halo == 4);
   CHECK(derive_halo(st).particle_reach == 2.0);
+  // sph normals read the densities of the particles within h_c of a vertex: reach 2 h_c.
+  st.normals = NormalMode::sph;
+  st.normal_support = 2.0;
+  CHECK(derive_halo(st).node_halo == 3);
+  CHECK(derive_halo(st).particle_reach == 4.0);
+  st.normal_support = 0.5;
+  CHECK(derive_halo(st).particle_reach == 2.0);
+}
+
+TEST_CASE("normals: sph normals are the colour field's gradient direction", "[normals]") {
+  // Two particles: c(x) = P(|x − a|/h)/ρ̂_a + P(|x − b|/h)/ρ̂_b with ρ̂ = P(0) + P(|a − b|/h);
+  // a central difference of c agrees with −n.
+  const double h = 1.0;
+  LatticeParticles p;
+  p.x = {0.0f, 0.6f};
+  p.y = {0.0f, 0.1f};
+  p.z = {0.0f, -0.05f};
+  Lattice lat;
+  const std::vector<float> x = {0.3f, 0.55f, 0.2f, -0.4f, 0.1f, 0.3f};
+  std::vector<float> n(6);
+  sph_gradient_normals(lat, p, h, x, n);
+  const double d = std::hypot(0.6, 0.1, 0.05);
+  const double rho = 1.0 + cubic_spline_shape(d / h);
+  auto c = [&](double a, double b, double e) {
+    double s = 0;
+    for (int j = 0; j < 2; ++j)
+      s += cubic_spline_shape(std::hypot(a - p.x[j], b - p.y[j], e - p.z[j]) / h) / rho;
+    return s;
+  };
+  for (int v = 0; v < 2; ++v) {
+    const double q[3] = {x[3 * v], x[3 * v + 1], x[3 * v + 2]}, eps = 1e-6;
+    double g[3];
+    for (int a = 0; a < 3; ++a) {
+      double hi[3] = {q[0], q[1], q[2]}, lo[3] = {q[0], q[1], q[2]};
+      hi[a] += eps;
+      lo[a] -= eps;
+      g[a] = (c(hi[0], hi[1], hi[2]) - c(lo[0], lo[1], lo[2])) / (2 * eps);
+    }
+    const double gl = std::hypot(g[0], g[1], g[2]);
+    for (int a = 0; a < 3; ++a) CHECK(n[3 * v + a] == Approx(-g[a] / gl).margin(1e-5));
+  }
 }
