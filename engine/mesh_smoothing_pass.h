@@ -3,7 +3,7 @@
 // and hand each brick's own vertices (same keys, order and triangles; new positions) to the
 // usual hooks. Method: mesh_smoothing.h (Taubin 1995; Löschner et al. 2023).
 // Memory: the raw meshes of the whole frame are kept as compact records (brick_mesh_codec.h,
-// ~17 bytes per vertex), counted against the budget; beyond the store's budget they spill
+// 14–18 bytes per vertex), counted against the budget; beyond the store's budget they spill
 // (zstd) through RawMeshSpill. Cost: each group re-smooths the ring around it, so the work per
 // vertex grows with ((G·B + 2·ring) / (G·B))² · N. Normals, when requested, stay those
 // computed at the raw (marching-cubes) positions.
@@ -32,7 +32,7 @@ class RawMeshSpill {
 
 /// Every brick's raw (unsmoothed) mesh of a frame, plus per-vertex neighbour counts for the
 /// weighted method, indexed like BrickSource::bricks(), each kept as one brick_mesh_codec.h
-/// record (~14 bytes per vertex). Records stay resident while resident_bytes() stays within
+/// record (~14–18 bytes per vertex). Records stay resident while resident_bytes() stays within
 /// resident_budget; later ones go to `spill` (when given; without one everything stays
 /// resident). The output does not depend on which records were spilled. put() is safe from
 /// several threads for distinct indices; get() once the first pass is over.

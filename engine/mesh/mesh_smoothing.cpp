@@ -267,10 +267,17 @@ size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const fl
   const size_t nv = mesh.keys.size();
   out.assign(smoothed.begin(), smoothed.end());
   using Q = std::array<int32_t, 3>;
+  // Component-wise comparisons (std::array's == goes through memcmp, a call per compare).
+  auto same = [](const Q& a, const Q& b) { return a[0] == b[0] && a[1] == b[1] && a[2] == b[2]; };
   struct Entry {
     Q q;
     uint32_t v;
-    bool operator<(const Entry& o) const { return q < o.q || (q == o.q && v < o.v); }
+    bool operator<(const Entry& o) const {
+      if (q[0] != o.q[0]) return q[0] < o.q[0];
+      if (q[1] != o.q[1]) return q[1] < o.q[1];
+      if (q[2] != o.q[2]) return q[2] < o.q[2];
+      return v < o.v;
+    }
   };
   auto quant = [&](std::span<const float> p, size_t v) {
     return Q{draco_quantize(q, 0, p[3 * v]), draco_quantize(q, 1, p[3 * v + 1]),
@@ -282,7 +289,7 @@ size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const fl
   // (a): no other vertex's raw position on s(v)'s grid point.
   auto free_of_raw = [&](size_t v, const Q& qs) {
     for (auto it = std::lower_bound(raw.begin(), raw.end(), Entry{qs, 0});
-         it != raw.end() && it->q == qs; ++it)
+         it != raw.end() && same(it->q, qs); ++it)
       if (it->v != v) return false;
     return true;
   };
@@ -299,7 +306,7 @@ size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const fl
     // (b): v satisfies (a) and has the smallest key among the (a)-vertices on its grid point.
     const Q qs = quant(smoothed, v);
     auto it = std::lower_bound(smooth.begin(), smooth.end(), Entry{qs, 0});
-    const bool keep = it != smooth.end() && it->q == qs && it->v == v;
+    const bool keep = it != smooth.end() && same(it->q, qs) && it->v == v;
     if (!keep) {
       ++reverted;
       for (int a = 0; a < 3; ++a) out[3 * v + a] = mesh.positions[3 * v + a];
