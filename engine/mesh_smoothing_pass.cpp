@@ -443,7 +443,9 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   ps.bricks_with_triangles = p2.pipeline.bricks_with_triangles;
   ps.vertices = p2.pipeline.vertices;
   ps.triangles = p2.pipeline.triangles;
-  ps.max_in_flight = std::max(p1.max_in_flight, p2.pipeline.max_in_flight);
+  // Bricks in flight as the brick budget counts them (pass 1's); pass 2's groups are budgeted
+  // separately (second_in_flight × pass_bytes_per_group).
+  ps.max_in_flight = p1.max_in_flight;
   ps.cancelled = p2.pipeline.cancelled;
   return out;
 }
