@@ -106,6 +106,11 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--mesh-smoothing-method", o.mesh_smoothing_method,
                 "laplacian, taubin (lambda 0.5 / mu -0.53, keeps volume) or weighted "
                 "(laplacian weighted by the particle neighbour count)");
+  c->add_option("--attributes", o.attributes,
+                "particle attributes interpolated onto the vertices and stored in the chunks: "
+                "velocity, density (comma-separated)")
+      ->delimiter(',')
+      ->check(CLI::IsMember({"velocity", "density"}));
   c->add_option("--frames", frames, "frame range A:B[:step] for a pattern INPUT");
   c->add_option("--input-format", o.input_format, "force the input format (ply, xyz, xyz64, bgeo, vtk, vtu, vtp, csv, vdb)");
   c->add_option("--clip-box", clip, "drop particles outside x0,y0,z0,x1,y1,z1");
@@ -179,6 +184,14 @@ int info(const std::string& dir) {
                 (long long)f.index, f.complete ? "complete" : "INCOMPLETE",
                 (unsigned long long)f.particles, f.chunks.size(), f.empty_bricks.size(),
                 (unsigned long long)tris, double(bytes) / 1e6, f.source.c_str());
+    for (const AttributeQuantization& a : f.attributes) {
+      std::string origin;
+      for (int c = 0; c < a.components; ++c)
+        origin += (c ? ", " : "") + std::to_string(a.origin[c]);
+      std::printf("    attribute %s: %d component(s), origin (%s) range %g, %d bits, step %g\n",
+                  a.name.c_str(), a.components, origin.c_str(), double(a.range), a.bits,
+                  double(a.step()));
+    }
   }
   return 0;
 }

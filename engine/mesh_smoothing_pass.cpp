@@ -21,8 +21,10 @@ double since(Clock::time_point t0) {
 }
 
 uint64_t mesh_bytes(const BrickMesh& m, std::span<const float> counts) {
+  uint64_t attrs = 0;
+  for (const VertexAttribute& a : m.attributes) attrs += a.values.size() * 4 + sizeof(a);
   return m.keys.size() * 8 + (m.positions.size() + m.normals.size()) * 4 +
-         m.triangles.size() * 4 + counts.size() * 4 + sizeof(BrickMesh);
+         m.triangles.size() * 4 + counts.size() * 4 + attrs + sizeof(BrickMesh);
 }
 
 /// Indices (into bricks) of the non-empty bricks in the brick box [lo − reach, hi + reach],
@@ -395,6 +397,9 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   first.cancelled = hooks.cancelled;
   first.nodes = hooks.nodes;  // the field is computed in pass 1
   first.meshed = [&](BrickResult& b, const LatticeParticles& gathered) {
+    // Per-vertex particle quantities of the caller (e.g. vertex attributes) are taken at the
+    // raw marching-cubes positions and travel with the vertex through pass 2.
+    if (hooks.meshed) hooks.meshed(b, gathered);
     std::vector<float> counts;
     if (weighted && !b.mesh.empty())
       weighted_neighbor_counts(plan.lattice, gathered, count_radius, b.mesh.positions, counts);

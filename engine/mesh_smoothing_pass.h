@@ -6,7 +6,9 @@
 // 14–18 bytes per vertex), counted against the budget; beyond the store's budget they spill
 // (zstd) through RawMeshSpill. Cost: each group re-smooths the ring around it, so the work per
 // vertex grows with ((G·B + 2·ring) / (G·B))² · N. Normals, when requested, stay those
-// computed at the raw (marching-cubes) positions.
+// computed at the raw (marching-cubes) positions; so do vertex
+// attributes (hooks.meshed runs in pass 1 on the raw mesh, and the attributes travel with each
+// vertex through the store).
 #pragma once
 #include <atomic>
 #include <functional>
@@ -117,7 +119,8 @@ struct SmoothedRunStats {
 /// Both passes of a smoothed frame: run_bricks over `source` keeping each raw mesh (and, for
 /// the weighted method, the neighbour counts with radius count_radius, world units, at its
 /// vertices) in a RawMeshStore, then run_mesh_smoothing_pass with `hooks` (finish, emit, skip;
-/// cancelled is polled in both passes). Pass 2 uses the largest group size up to
+/// cancelled is polled in both passes; meshed runs in pass 1 on the raw mesh, before it is
+/// stored, so what it adds to the mesh, e.g. attributes, is kept through pass 2). Pass 2 uses the largest group size up to
 /// smoothing_group_bricks whose working set fits budget_bytes − store bytes (else 1), and keeps
 /// at most max_in_flight groups alive, fewer when that room cannot hold them (never fewer than
 /// one). The store keeps at most store_budget encoded bytes resident and spills the rest to

@@ -2,6 +2,7 @@
 #include "engine/particle_bins.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #if defined(__SSE4_1__)
 #include <smmintrin.h>
@@ -33,9 +34,25 @@ OrderKey order_key(const Lattice& lat, const LatticeParticles& p, size_t i) {
   return {pack_index3(c), p.z[i], p.y[i], p.x[i], p.id.empty() ? 0 : p.id[i]};
 }
 
+// Tie-break of particles whose OrderKeys are equal: their carried attributes, by bit pattern
+// (two particles equal here too are indistinguishable, so their order cannot matter).
+bool attributes_less(const LatticeParticles& p, uint32_t a, uint32_t b) {
+  const std::vector<float>* arr[4] = {&p.vx, &p.vy, &p.vz, &p.density};
+  for (const std::vector<float>* v : arr) {
+    if (v->empty()) continue;
+    const uint32_t ua = std::bit_cast<uint32_t>((*v)[a]), ub = std::bit_cast<uint32_t>((*v)[b]);
+    if (ua != ub) return ua < ub;
+  }
+  return false;
+}
+
+bool carries_attributes(const LatticeParticles& p) { return !p.vx.empty() || !p.density.empty(); }
+
 void permute(LatticeParticles& p, const std::vector<uint32_t>& perm) {
   auto apply = [&](auto& v) {
     if (v.empty()) return;
+    if (v.size() != perm.size())  // attribute arrays are empty or size() long
+      throw Error(Stage::input, "particle arrays of different lengths");
     std::remove_reference_t<decltype(v)> out(v.size());
     for (size_t i = 0; i < perm.size(); ++i) out[i] = v[perm[i]];
     v.swap(out);
@@ -44,6 +61,10 @@ void permute(LatticeParticles& p, const std::vector<uint32_t>& perm) {
   apply(p.y);
   apply(p.z);
   apply(p.id);
+  apply(p.vx);
+  apply(p.vy);
+  apply(p.vz);
+  apply(p.density);
 }
 
 }  // namespace
@@ -64,7 +85,14 @@ void sort_global_order(const Lattice& lattice, LatticeParticles& p) {
   for (size_t i = 0; i < p.size(); ++i) keys[i] = order_key(lattice, p, i);
   std::vector<uint32_t> perm(p.size());
   std::iota(perm.begin(), perm.end(), 0u);
-  std::sort(perm.begin(), perm.end(), [&](uint32_t a, uint32_t b) { return keys[a] < keys[b]; });
+  if (carries_attributes(p))
+    std::sort(perm.begin(), perm.end(), [&](uint32_t a, uint32_t b) {
+      if (keys[a] < keys[b]) return true;
+      if (keys[b] < keys[a]) return false;
+      return attributes_less(p, a, b);
+    });
+  else
+    std::sort(perm.begin(), perm.end(), [&](uint32_t a, uint32_t b) { return keys[a] < keys[b]; });
   permute(p, perm);
 }
 
@@ -86,9 +114,12 @@ InCoreBins::InCoreBins(const BrickPlan& plan, LatticeParticles particles)
   }
   std::vector<uint32_t> perm(p_.size());
   std::iota(perm.begin(), perm.end(), 0u);
+  const bool attrs = carries_attributes(p_);
   std::sort(perm.begin(), perm.end(), [&](uint32_t a, uint32_t b) {
     if (keys[a].brick != keys[b].brick) return keys[a].brick < keys[b].brick;
-    return keys[a].order < keys[b].order;
+    if (keys[a].order < keys[b].order) return true;
+    if (keys[b].order < keys[a].order || !attrs) return false;
+    return attributes_less(p_, a, b);
   });
   permute(p_, perm);
   for (size_t i = 0; i < perm.size(); ++i) {
@@ -117,7 +148,8 @@ InCoreBins::InCoreBins(const BrickPlan& plan, LatticeParticles particles)
 }
 
 size_t InCoreBins::bytes() const {
-  return p_.x.capacity() * 12 + p_.id.capacity() * 8 + bin_key_.capacity() * 16 +
+  return p_.x.capacity() * 12 + p_.id.capacity() * 8 + p_.vx.capacity() * 12 +
+         p_.density.capacity() * 4 + bin_key_.capacity() * 16 +
          bricks_.capacity() * sizeof(Index3);
 }
 
@@ -127,10 +159,17 @@ void InCoreBins::gather(size_t index, LatticeParticles& out) const {
     auto it = std::lower_bound(bin_key_.begin(), bin_key_.end(), k);
     if (it == bin_key_.end() || *it != k) return s;
     const size_t bi = size_t(it - bin_key_.begin()), b0 = bin_begin_[bi];
-    s.x = p_.x.data() + b0;
-    s.y = p_.y.data() + b0;
-    s.z = p_.z.data() + b0;
-    s.id = p_.id.empty() ? nullptr : p_.id.data() + b0;
+    s = span_of(p_);
+    s.x += b0;
+    s.y += b0;
+    s.z += b0;
+    if (s.id) s.id += b0;
+    if (s.vx) {
+      s.vx += b0;
+      s.vy += b0;
+      s.vz += b0;
+    }
+    if (s.density) s.density += b0;
     s.size = bin_begin_[bi + 1] - b0;
     return s;
   }, out);
@@ -204,5 +243,21 @@ void home_brick_keys(const BrickPlan& plan, const float* x, const float* y, cons
 }
 
 void sort_gathered(const Lattice& lattice, LatticeParticles& p) { sort_global_order(lattice, p); }
+
+ParticleSpan span_of(const LatticeParticles& p) {
+  ParticleSpan s;
+  s.x = p.x.data();
+  s.y = p.y.data();
+  s.z = p.z.data();
+  s.id = p.id.empty() ? nullptr : p.id.data();
+  if (p.has_velocity()) {
+    s.vx = p.vx.data();
+    s.vy = p.vy.data();
+    s.vz = p.vz.data();
+  }
+  s.density = p.has_density() ? p.density.data() : nullptr;
+  s.size = p.size();
+  return s;
+}
 
 }  // namespace surfstream

@@ -2,7 +2,10 @@
 // The global order sorts particles by their lattice cell (z, y, x), then position, then id: it
 // depends only on the particles, never on brick size or input order, so every node's sum is
 // taken in the same order in every brick. A brick gathers its own bin plus every particle of
-// the neighbouring bins within its particle box. Cost: O(N log N) to build, O(halo) per gather.
+// the neighbouring bins within its particle box. Carried attributes (velocity, density) travel
+// with their particle; particles equal in cell, position and id are ordered by their attribute
+// bits, so the order is total over everything a particle carries. Cost: O(N log N) to build,
+// O(halo) per gather.
 #pragma once
 #include <array>
 #include <vector>
@@ -20,14 +23,36 @@ Index3 unpack_index3(uint64_t key);
 /// Sorts `p` into the global particle order (see above) in place.
 void sort_global_order(const Lattice& lattice, LatticeParticles& p);
 
-/// A read-only view of one bin's particles (any order; id may be null).
+/// A read-only view of one bin's particles (any order; id and the attributes may be null).
 struct ParticleSpan {
   const float* x = nullptr;
   const float* y = nullptr;
   const float* z = nullptr;
   const int64_t* id = nullptr;
+  const float* vx = nullptr;
+  const float* vy = nullptr;
+  const float* vz = nullptr;
+  const float* density = nullptr;
   size_t size = 0;
 };
+
+/// The span over all of `p` (null pointers for what p does not carry).
+ParticleSpan span_of(const LatticeParticles& p);
+/// Appends particle i of `s` to `out`: position, the id when `ids` (0 when s has none), the
+/// velocity / density when asked (0 when s has none).
+inline void append_particle(const ParticleSpan& s, size_t i, LatticeParticles& out, bool ids,
+                            bool velocity, bool density) {
+  out.x.push_back(s.x[i]);
+  out.y.push_back(s.y[i]);
+  out.z.push_back(s.z[i]);
+  if (ids) out.id.push_back(s.id ? s.id[i] : 0);
+  if (velocity) {
+    out.vx.push_back(s.vx ? s.vx[i] : 0.f);
+    out.vy.push_back(s.vy ? s.vy[i] : 0.f);
+    out.vz.push_back(s.vz ? s.vz[i] : 0.f);
+  }
+  if (density) out.density.push_back(s.density ? s.density[i] : 0.f);
+}
 
 /// Home brick of a lattice-relative position.
 Index3 home_brick(const BrickPlan& plan, float x, float y, float z);
@@ -81,7 +106,9 @@ void gather_brick(const BrickPlan& plan, const Index3& b, BinLookup&& bin, Latti
   std::array<double, 3> lo, hi;
   plan.particle_box(b, lo, hi);
   const int64_t reach = plan.brick_reach();
-  bool ids = true, any = false;
+  // Ids / attributes are kept when every non-empty bin carries them (all bins of one source
+  // carry the same set).
+  bool ids = true, vel = true, dens = true, any = false;
   for (int64_t dz = -reach; dz <= reach; ++dz)
     for (int64_t dy = -reach; dy <= reach; ++dy)
       for (int64_t dx = -reach; dx <= reach; ++dx) {
@@ -89,17 +116,21 @@ void gather_brick(const BrickPlan& plan, const Index3& b, BinLookup&& bin, Latti
         if (s.size == 0) continue;
         any = true;
         ids = ids && s.id != nullptr;
+        vel = vel && s.vx != nullptr;
+        dens = dens && s.density != nullptr;
         for (size_t i = 0; i < s.size; ++i) {
           const double x = s.x[i], y = s.y[i], z = s.z[i];
-          if (x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1] && z >= lo[2] && z <= hi[2]) {
-            out.x.push_back(s.x[i]);
-            out.y.push_back(s.y[i]);
-            out.z.push_back(s.z[i]);
-            out.id.push_back(s.id ? s.id[i] : 0);
-          }
+          if (x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1] && z >= lo[2] && z <= hi[2])
+            append_particle(s, i, out, true, s.vx != nullptr, s.density != nullptr);
         }
       }
   if (!ids || !any) out.id.clear();
+  if (!vel || !any || out.vx.size() != out.x.size()) {
+    out.vx.clear();
+    out.vy.clear();
+    out.vz.clear();
+  }
+  if (!dens || !any || out.density.size() != out.x.size()) out.density.clear();
   sort_gathered(plan.lattice, out);
 }
 

@@ -43,12 +43,25 @@ struct ParticleBlock {
 };
 
 /// Particles in lattice-relative float coordinates: p = float(world - anchor).
-/// This is the only position representation the field code sees.
+/// This is the only position representation the field code sees. The attribute arrays are
+/// carried only when a run asked for them (--attributes; memory): empty, or size() long.
 struct LatticeParticles {
   std::vector<float> x, y, z;
   std::vector<int64_t> id;  ///< empty when the input has no ids
+  std::vector<float> vx, vy, vz;  ///< velocity, world units per second; empty when not carried
+  std::vector<float> density;     ///< empty when not carried
   size_t size() const { return x.size(); }
-  void clear() { x.clear(); y.clear(); z.clear(); id.clear(); }
+  bool has_velocity() const { return !vx.empty(); }
+  bool has_density() const { return !density.empty(); }
+  void clear() {
+    x.clear(); y.clear(); z.clear(); id.clear();
+    vx.clear(); vy.clear(); vz.clear(); density.clear();
+  }
 };
+
+/// Bytes one particle takes in LatticeParticles with the attributes `a` carried.
+inline size_t lattice_particle_bytes(AttributeSet a) {
+  return 12 + (a.id ? 8 : 0) + (a.velocity ? 12 : 0) + (a.density ? 4 : 0);
+}
 
 }  // namespace surfstream

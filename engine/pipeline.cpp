@@ -140,6 +140,7 @@ void BrickFeeder::emit(BrickResult* r, PipelineStats& stats) {
 
 HaloSpec derive_halo(const BrickStages& stages) {
   HaloSpec h = stages.field->halo();
+  h.particle_reach = std::max(h.particle_reach, stages.vertex_query_radius);
   for (const NodeStage* st : stages.node_stages) h.node_halo += st->halo();
   if (stages.normals == NormalMode::grid) h.node_halo += 1;
   if (stages.normals == NormalMode::sph)

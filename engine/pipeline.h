@@ -65,9 +65,14 @@ struct BrickStages {
   NormalMode normals = NormalMode::none;
   /// h_c of NormalMode::sph (world units, > 0 when used): the colour field's kernel support.
   double normal_support = 0.0;
+  /// World radius of the per-vertex particle queries run on the owned mesh (vertex attributes,
+  /// vertex_attributes.h; weighted-smoothing counts): every particle within it of an owned
+  /// vertex must be gathered. 0 = none.
+  double vertex_query_radius = 0.0;
 };
 
-/// The halo a set of stages needs: the field's particle reach, the sum of node stencils, and
+/// The halo a set of stages needs: the field's particle reach (at least vertex_query_radius:
+/// owned vertices lie on owned cells, inside the node box), the sum of node stencils, and
 /// one node for NormalMode::grid (central differences at the owned edges' endpoints); for
 /// NormalMode::sph a particle reach of at least 2·normal_support (the colour field at a
 /// vertex within the owned cells reads particles within h_c, whose densities read h_c more).

@@ -102,3 +102,33 @@ bool contains(const Quantization& q, const std::array<double, 3>& lo,
 }
 
 }  // namespace surfstream
+
+namespace surfstream {
+
+AttributeQuantization make_attribute_quantization(const std::string& name, int components,
+                                                  const std::array<float, 3>& lo,
+                                                  const std::array<float, 3>& hi, int bits) {
+  if (components < 1 || components > 3)
+    throw Error(Stage::encode, "attribute " + name + ": 1..3 components");
+  if (bits < 1 || bits > 30) throw Error(Stage::encode, "attribute " + name + ": bits 1..30");
+  AttributeQuantization q;
+  q.name = name;
+  q.components = components;
+  q.bits = bits;
+  float range = 0.f;
+  for (int c = 0; c < components; ++c) {
+    if (!std::isfinite(lo[c]) || !std::isfinite(hi[c]) || !(lo[c] <= hi[c]))
+      throw Error(Stage::encode, "attribute " + name + ": value range is not finite");
+    q.origin[c] = lo[c] + 0.0f;  // -0 -> +0
+    const float d = hi[c] - lo[c];
+    if (!std::isfinite(d))
+      throw Error(Stage::encode, "attribute " + name + ": value range overflows float");
+    range = std::max(range, d);
+  }
+  q.range = range > 0.f ? std::nextafter(range, INFINITY) : 1.f;
+  if (!std::isfinite(q.range))
+    throw Error(Stage::encode, "attribute " + name + ": value range overflows float");
+  return q;
+}
+
+}  // namespace surfstream

@@ -3,6 +3,7 @@
 // Limits: one cube range for all axes; refuses grids needing ≥ 2^23 float steps. Cost: O(1).
 #pragma once
 #include <array>
+#include <string>
 
 #include "engine/lattice.h"
 
@@ -27,6 +28,33 @@ struct Quantization {
 /// (float32 could no longer hold every step) or when bits would exceed 30.
 Quantization make_quantization(const Lattice& lattice, std::array<double, 3> domain_lo,
                                std::array<double, 3> domain_hi);
+
+/// The explicit Draco quantization of one generic vertex attribute of a frame (vertex
+/// attributes: vertex_attributes.h), shared by every chunk of the frame so that a value that is
+/// bit-identical in two chunks decodes identically in both: value = origin[c] + q·(range/maxq),
+/// q ∈ [0, 2^bits − 1], one range for all components (Draco's rule).
+struct AttributeQuantization {
+  std::string name;        ///< "velocity", "density"
+  int components = 1;      ///< 1..3
+  std::array<float, 3> origin{0.f, 0.f, 0.f};  ///< per component (unused ones 0)
+  float range = 1.f;       ///< > 0
+  int bits = 16;           ///< 1..30
+  bool operator==(const AttributeQuantization&) const = default;
+  /// The largest decoding error of a value inside [origin, origin + range]: half a step.
+  float step() const { return range / float(uint32_t((uint64_t(1) << bits) - 1)); }
+};
+
+/// Bits of every attribute quantization (a run-wide constant, recorded in the manifest).
+inline constexpr int kAttributeQuantizationBits = 16;
+
+/// The quantization covering per-component values [lo[c], hi[c]] (c < components, finite):
+/// origin = lo, range = the largest hi − lo (float, rounded up one ulp so every value
+/// quantizes to ≤ 2^bits − 1), 1 when every component is constant. Error(Stage::encode) for
+/// non-finite bounds or bad bits/components.
+AttributeQuantization make_attribute_quantization(const std::string& name, int components,
+                                                  const std::array<float, 3>& lo,
+                                                  const std::array<float, 3>& hi,
+                                                  int bits = kAttributeQuantizationBits);
 
 /// Bitwise-equal grids (origin, range, bits, step).
 bool same(const Quantization& a, const Quantization& b);

@@ -6,12 +6,17 @@
 #include <cstdint>
 #include <vector>
 
+#include "engine/mesh/brick_mesh.h"
+
 namespace surfstream {
 
 struct DecodedMesh {
   std::vector<float> positions;     ///< 3 floats per vertex
   std::vector<float> normals;       ///< empty, or 3 floats per vertex
   std::vector<uint32_t> triangles;  ///< 3 indices per triangle
+  /// Generic attributes named by Draco attribute metadata ("velocity", "density"), in the
+  /// chunk's order; decoded (dequantized) values, components floats per vertex.
+  std::vector<VertexAttribute> attributes;
   size_t vertex_count() const { return positions.size() / 3; }
   size_t triangle_count() const { return triangles.size() / 3; }
 };

@@ -11,6 +11,7 @@
 #include "draco/core/decoder_buffer.h"
 #include "draco/core/encoder_buffer.h"
 #include "draco/core/options.h"
+#include "draco/metadata/geometry_metadata.h"
 #include "draco/mesh/mesh.h"
 #include "engine/error.h"
 
@@ -21,10 +22,24 @@ namespace {
 // Draco header: "DRACO", major, minor, geometry type, method, uint16 flags.
 constexpr size_t kDracoHeaderBytes = 11;
 
-draco::GeometryAttribute float3_attribute(draco::GeometryAttribute::Type type) {
+draco::GeometryAttribute float_attribute(draco::GeometryAttribute::Type type, int components) {
   draco::GeometryAttribute att;
-  att.Init(type, nullptr, 3, draco::DT_FLOAT32, false, sizeof(float) * 3, 0);
+  att.Init(type, nullptr, int8_t(components), draco::DT_FLOAT32, false,
+           int64_t(sizeof(float)) * components, 0);
   return att;
+}
+draco::GeometryAttribute float3_attribute(draco::GeometryAttribute::Type type) {
+  return float_attribute(type, 3);
+}
+
+void copy_floats(const draco::PointAttribute& att, uint32_t num_points, int comps,
+                 std::vector<float>& out) {
+  out.resize(size_t(num_points) * size_t(comps));
+  for (uint32_t p = 0; p < num_points; ++p) {
+    const draco::AttributeValueIndex avi = att.mapped_index(draco::PointIndex(p));
+    if (!att.ConvertValue<float>(avi, int8_t(comps), &out[size_t(comps) * p]))
+      throw Error(Stage::input, "draco chunk: attribute value cannot be read as float");
+  }
 }
 
 void copy_float3(const draco::PointAttribute& att, uint32_t num_points, std::vector<float>& out) {
@@ -47,22 +62,26 @@ void copy_float3(const draco::PointAttribute& att, uint32_t num_points, std::vec
 // origins/ranges lose all precision). Replace both strings with 17-significant-digit text,
 // which Draco's strtof/atof parse back to the exact floats, and verify the round trip (a
 // non-"C" LC_NUMERIC locale would break Draco's parsing).
-void set_exact_quantization_options(draco::ExpertEncoder& enc, int att_id, const Quantization& q) {
+void set_exact_quantization_options(draco::ExpertEncoder& enc, int att_id, int dims,
+                                    const float* q_origin, float q_range) {
   const draco::Options* found = enc.options().FindAttributeOptions(att_id);
   draco::Options opts = found ? *found : draco::Options();
   char buf[128];
-  std::snprintf(buf, sizeof(buf), "%.17g %.17g %.17g", double(q.origin[0]), double(q.origin[1]),
-                double(q.origin[2]));
-  opts.SetString("quantization_origin", buf);
-  std::snprintf(buf, sizeof(buf), "%.17g", double(q.range));
+  std::string text;
+  for (int c = 0; c < dims; ++c) {
+    std::snprintf(buf, sizeof(buf), "%s%.17g", c ? " " : "", double(q_origin[c]));
+    text += buf;
+  }
+  opts.SetString("quantization_origin", text);
+  std::snprintf(buf, sizeof(buf), "%.17g", double(q_range));
   opts.SetString("quantization_range", buf);
   enc.options().SetAttributeOptions(att_id, opts);
 
   float origin[3] = {NAN, NAN, NAN};
-  enc.options().GetAttributeVector(att_id, "quantization_origin", 3, origin);
+  enc.options().GetAttributeVector(att_id, "quantization_origin", dims, origin);
   const float range = enc.options().GetAttributeFloat(att_id, "quantization_range", NAN);
-  if (std::memcmp(origin, q.origin.data(), sizeof(origin)) != 0 ||
-      std::memcmp(&range, &q.range, sizeof(float)) != 0)
+  if (std::memcmp(origin, q_origin, sizeof(float) * size_t(dims)) != 0 ||
+      std::memcmp(&range, &q_range, sizeof(float)) != 0)
     throw Error(Stage::encode,
                 "draco chunk: quantization parameters do not survive Draco's option parsing "
                 "(is LC_NUMERIC set to a locale without '.' decimals?)");
@@ -70,7 +89,8 @@ void set_exact_quantization_options(draco::ExpertEncoder& enc, int att_id, const
 
 }  // namespace
 
-std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q, int speed) {
+std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q, int speed,
+                                        std::span<const AttributeQuantization> attributes) {
   const size_t nv = mesh.positions.size() / 3;
   const size_t nt = mesh.triangles.size() / 3;
   if (nv == 0 || nt == 0)
@@ -110,6 +130,38 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
     for (size_t v = 0; v < nv; ++v)
       nrm->SetAttributeValue(draco::AttributeValueIndex(uint32_t(v)), &mesh.normals[3 * v]);
   }
+  // Generic attributes, each with its frame-wide explicit quantization and its name.
+  std::vector<std::pair<int, const AttributeQuantization*>> generic;
+  for (const VertexAttribute& a : mesh.attributes) {
+    const AttributeQuantization* aq = nullptr;
+    for (const AttributeQuantization& x : attributes)
+      if (x.name == a.name) aq = &x;
+    if (!aq || aq->components != a.components || a.components < 1 || a.components > 3)
+      throw Error(Stage::encode, "draco chunk: attribute '" + a.name +
+                                     "' has no matching quantization");
+    if (a.values.size() != nv * size_t(a.components))
+      throw Error(Stage::encode, "draco chunk: attribute '" + a.name + "' has the wrong size");
+    if (aq->bits < 1 || aq->bits > 30 || !(aq->range > 0.f))
+      throw Error(Stage::encode, "draco chunk: invalid quantization of '" + a.name + "'");
+    for (size_t i = 0; i < a.values.size(); ++i) {
+      const int c = int(i % size_t(a.components));
+      const float x = a.values[i];
+      if (!(x >= aq->origin[c]) || !(double(x) <= double(aq->origin[c]) + double(aq->range)))
+        throw Error(Stage::encode, "draco chunk: attribute '" + a.name + "' value " +
+                                       std::to_string(x) + " lies outside its quantization range");
+    }
+    const int id = dm.AddAttribute(float_attribute(draco::GeometryAttribute::GENERIC,
+                                                   a.components),
+                                   true, uint32_t(nv));
+    draco::PointAttribute* att = dm.attribute(id);
+    for (size_t v = 0; v < nv; ++v)
+      att->SetAttributeValue(draco::AttributeValueIndex(uint32_t(v)),
+                             &a.values[v * size_t(a.components)]);
+    auto md = std::make_unique<draco::AttributeMetadata>();
+    md->AddEntryString("name", a.name);
+    dm.AddAttributeMetadata(id, std::move(md));
+    generic.push_back({id, aq});
+  }
   dm.SetNumFaces(nt);
   for (size_t t = 0; t < nt; ++t) {
     draco::Mesh::Face f;
@@ -119,8 +171,13 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
 
   draco::ExpertEncoder enc(dm);
   enc.SetAttributeExplicitQuantization(pos_id, q.bits, 3, q.origin.data(), q.range);
-  set_exact_quantization_options(enc, pos_id, q);
+  set_exact_quantization_options(enc, pos_id, 3, q.origin.data(), q.range);
   if (nrm_id >= 0) enc.SetAttributeQuantization(nrm_id, kDracoNormalBits);
+  for (const auto& [id, aq] : generic) {
+    enc.SetAttributeExplicitQuantization(id, aq->bits, aq->components, aq->origin.data(),
+                                         aq->range);
+    set_exact_quantization_options(enc, id, aq->components, aq->origin.data(), aq->range);
+  }
   enc.SetSpeedOptions(speed, speed);
   enc.SetEncodingMethod(draco::MESH_EDGEBREAKER_ENCODING);
   draco::EncoderBuffer buf;
@@ -164,6 +221,23 @@ DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes, DracoAttributeIds
     if (ids) ids->normal = int(nrm->unique_id());
   }
   if (ids) ids->position = int(pos->unique_id());
+  for (int32_t i = 0; i < m->num_attributes(); ++i) {
+    const draco::PointAttribute* att = m->attribute(i);
+    if (att->attribute_type() != draco::GeometryAttribute::GENERIC) continue;
+    const draco::AttributeMetadata* md = m->GetAttributeMetadataByAttributeId(i);
+    std::string name;
+    if (!md || !md->GetEntryString("name", &name) || name.empty()) continue;
+    const int comps = att->num_components();
+    if (comps < 1 || comps > 4)
+      throw Error(Stage::input, "draco chunk: attribute '" + name + "' has " +
+                                    std::to_string(comps) + " components");
+    VertexAttribute a;
+    a.name = name;
+    a.components = comps;
+    copy_floats(*att, np, comps, a.values);
+    out.attributes.push_back(std::move(a));
+    if (ids) ids->generic.push_back(int(att->unique_id()));
+  }
   const uint32_t nf = m->num_faces();
   out.triangles.resize(size_t(nf) * 3);
   for (uint32_t f = 0; f < nf; ++f) {

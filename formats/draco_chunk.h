@@ -1,5 +1,7 @@
 // draco_chunk.h — one brick mesh <-> one Draco (.drc) chunk, Edgebreaker, explicit quantization.
-// Reference: Draco 1.5.5 ExpertEncoder / Decoder; positions use the frame's shared Quantization.
+// Reference: Draco 1.5.5 ExpertEncoder / Decoder; positions use the frame's shared Quantization;
+// vertex attributes (BrickMesh::attributes) are GENERIC float attributes named by attribute
+// metadata entry "name" ("velocity", "density"), each with the frame's AttributeQuantization.
 // Limits: non-empty meshes only; seam-exact only between chunks sharing a Quantization; encode
 // ~3-7 M triangles/s per thread at speed 7, ~0.7-1.9 bytes per triangle (tests: [.draco-bench]).
 #pragma once
@@ -18,23 +20,28 @@ inline constexpr int kDefaultDracoSpeed = 7;
 /// Octahedral quantization bits for normals.
 inline constexpr int kDracoNormalBits = 11;
 
-/// Encodes positions (explicit quantization q), normals when present, and triangles with
-/// Edgebreaker. Deterministic: the same mesh, q and speed give the same bytes. Every vertex
+/// Encodes positions (explicit quantization q), normals when present, every mesh attribute
+/// (explicit quantization: the entry of `attributes` with its name, which must exist with the
+/// same component count, and hold every value) and triangles with Edgebreaker.
+/// Deterministic: the same mesh, q, attributes and speed give the same bytes. Every vertex
 /// must lie inside q's box. Throws Error(Stage::encode) for an empty/invalid mesh or a failure.
 std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q,
-                                        int speed = kDefaultDracoSpeed);
+                                        int speed = kDefaultDracoSpeed,
+                                        std::span<const AttributeQuantization> attributes = {});
 
 /// Draco attribute unique ids as stored in a chunk's bitstream (what glTF's
 /// KHR_draco_mesh_compression "attributes" map refers to); -1 when the attribute is absent.
 struct DracoAttributeIds {
   int position = -1;
   int normal = -1;
+  std::vector<int> generic;  ///< per DecodedMesh::attributes entry
 };
 
 /// Decodes a chunk written by encode_draco_chunk (or any Draco triangle mesh). Vertex and
 /// triangle order are Draco's (not the BrickMesh's). Throws Error(Stage::input) for data that
 /// is too short, lacks the "DRACO" header, is not a mesh, or fails to decode. When `ids` is
-/// given it receives the decoded POSITION / NORMAL attributes' unique ids.
+/// given it receives the decoded POSITION / NORMAL / named generic attributes' unique ids.
+/// GENERIC attributes without a metadata "name" entry are skipped.
 DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes, DracoAttributeIds* ids = nullptr);
 
 }  // namespace surfstream

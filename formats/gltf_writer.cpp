@@ -44,6 +44,12 @@ void minmax3(const std::vector<float>& xyz, std::array<float, 3>& lo, std::array
 
 }  // namespace
 
+std::string gltf_custom_semantic(const std::string& name) {
+  std::string s = "_";
+  for (char c : name) s += (c >= 'a' && c <= 'z') ? char(c - 'a' + 'A') : c;
+  return s;
+}
+
 DracoPrimitiveInfo inspect_draco_chunk(std::span<const uint8_t> drc) {
   DracoAttributeIds ids;
   const DecodedMesh m = decode_draco_chunk(drc, &ids);
@@ -61,6 +67,26 @@ DracoPrimitiveInfo inspect_draco_chunk(std::span<const uint8_t> drc) {
     for (float x : m.normals)
       if (!std::isfinite(x)) throw Error(Stage::input, "draco chunk: non-finite normal");
     minmax3(m.normals, info.normal_min, info.normal_max);
+  }
+  for (size_t k = 0; k < m.attributes.size(); ++k) {
+    const VertexAttribute& a = m.attributes[k];
+    DracoPrimitiveInfo::Custom c;
+    c.semantic = gltf_custom_semantic(a.name);
+    c.id = k < ids.generic.size() ? ids.generic[k] : -1;
+    c.components = a.components;
+    if (c.id < 0 || a.components < 1 || a.components > 4)
+      throw Error(Stage::input, "draco chunk: attribute '" + a.name + "' cannot map to glTF");
+    c.min.assign(size_t(a.components), std::numeric_limits<float>::infinity());
+    c.max.assign(size_t(a.components), -std::numeric_limits<float>::infinity());
+    for (size_t i = 0; i < a.values.size(); ++i) {
+      const float x = a.values[i];
+      if (!std::isfinite(x))
+        throw Error(Stage::input, "draco chunk: non-finite value of attribute '" + a.name + "'");
+      const size_t comp = i % size_t(a.components);
+      c.min[comp] = std::min(c.min[comp], x);
+      c.max[comp] = std::max(c.max[comp], x);
+    }
+    info.custom.push_back(std::move(c));
   }
   const auto [lo, hi] = std::minmax_element(m.triangles.begin(), m.triangles.end());
   info.index_min = *lo;
@@ -100,6 +126,19 @@ size_t emit_glb(std::span<const GltfDracoPrimitive> prims, const GltfSceneOption
                            {"type", "VEC3"},
                            {"min", vec3(in.normal_min)},
                            {"max", vec3(in.normal_max)}});
+    }
+    static const char* const kTypes[] = {"SCALAR", "VEC2", "VEC3", "VEC4"};
+    for (const DracoPrimitiveInfo::Custom& c : in.custom) {
+      attributes[c.semantic] = accessors.size();
+      draco_attributes[c.semantic] = c.id;
+      json mn = json::array(), mx = json::array();
+      for (float x : c.min) mn.push_back(double(x));
+      for (float x : c.max) mx.push_back(double(x));
+      accessors.push_back({{"componentType", kFloat},
+                           {"count", in.vertices},
+                           {"type", kTypes[c.components - 1]},
+                           {"min", mn},
+                           {"max", mx}});
     }
     // Index 65535 is the primitive-restart value of UNSIGNED_SHORT, which glTF forbids.
     const bool short_indices = in.vertices <= 65535;

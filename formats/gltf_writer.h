@@ -1,7 +1,9 @@
 // gltf_writer.h — writes existing Draco chunks as one glTF 2.0 binary (.glb), no re-encoding.
 // Reference: glTF 2.0 §4.4 (GLB container), KHR_draco_mesh_compression (one primitive per chunk:
 // a bufferView holding the .drc bytes verbatim + accessors without bufferView whose count,
-// componentType, type and min/max come from decoding the chunk).
+// componentType, type and min/max come from decoding the chunk). Named generic attributes map to
+// glTF custom attributes "_" + upper-case name (velocity -> _VELOCITY VEC3 float, density ->
+// _DENSITY SCALAR float) in the primitive's and the extension's attribute maps.
 // Limits: the whole GLB (all chunk bytes) is assembled in memory; < 4 GiB (GLB's uint32 length).
 #pragma once
 #include <array>
@@ -23,7 +25,17 @@ struct DracoPrimitiveInfo {
   std::array<float, 3> position_min{}, position_max{};
   std::array<float, 3> normal_min{}, normal_max{};
   uint32_t index_min = 0, index_max = 0;
+  struct Custom {
+    std::string semantic;  ///< "_VELOCITY", "_DENSITY"
+    int id = -1;           ///< Draco unique id
+    int components = 1;    ///< 1..4 (SCALAR, VEC2, VEC3, VEC4)
+    std::vector<float> min, max;
+  };
+  std::vector<Custom> custom;  ///< the chunk's named generic attributes, in chunk order
 };
+
+/// The glTF custom attribute semantic of a vertex attribute name: "_" + upper case.
+std::string gltf_custom_semantic(const std::string& name);
 
 /// Decodes `drc` with decode_draco_chunk (Error(Stage::input) on bad data) and summarises it.
 /// Also Error(Stage::input) for a chunk with no triangles (glTF accessors need count >= 1).

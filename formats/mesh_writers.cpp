@@ -16,6 +16,19 @@ void check_mesh(const DecodedMesh& m) {
   if (m.positions.size() % 3 != 0 || m.triangles.size() % 3 != 0 ||
       (!m.normals.empty() && m.normals.size() != m.positions.size()))
     throw Error(Stage::output, "mesh writer: inconsistent mesh array sizes");
+  for (const VertexAttribute& a : m.attributes)
+    if (a.components < 1 || a.values.size() != m.vertex_count() * size_t(a.components))
+      throw Error(Stage::output, "mesh writer: attribute '" + a.name + "' has the wrong size");
+}
+
+/// PLY vertex property names of an attribute: velocity -> vx vy vz, density -> density,
+/// others -> name (1 component) or name_0, name_1, ...
+std::vector<std::string> ply_names(const VertexAttribute& a) {
+  if (a.name == "velocity" && a.components == 3) return {"vx", "vy", "vz"};
+  if (a.components == 1) return {a.name};
+  std::vector<std::string> n;
+  for (int c = 0; c < a.components; ++c) n.push_back(a.name + "_" + std::to_string(c));
+  return n;
 }
 
 template <class T>
@@ -41,6 +54,8 @@ void write_ply(std::ostream& out, const DecodedMesh& m) {
   h += "element vertex " + std::to_string(m.vertex_count()) + "\n";
   h += "property float x\nproperty float y\nproperty float z\n";
   if (nrm) h += "property float nx\nproperty float ny\nproperty float nz\n";
+  for (const VertexAttribute& a : m.attributes)
+    for (const std::string& n : ply_names(a)) h += "property float " + n + "\n";
   h += "element face " + std::to_string(m.triangle_count()) + "\n";
   h += "property list uchar uint vertex_indices\nend_header\n";
   out.write(h.data(), std::streamsize(h.size()));
@@ -50,6 +65,8 @@ void write_ply(std::ostream& out, const DecodedMesh& m) {
     for (int c = 0; c < 3; ++c) put_le(buf, m.positions[3 * v + c]);
     if (nrm)
       for (int c = 0; c < 3; ++c) put_le(buf, m.normals[3 * v + c]);
+    for (const VertexAttribute& a : m.attributes)
+      for (int c = 0; c < a.components; ++c) put_le(buf, a.values[v * size_t(a.components) + c]);
     if (buf.size() >= (1 << 20) - 64) flush(out, buf, "ply");
   }
   for (size_t t = 0; t < m.triangle_count(); ++t) {

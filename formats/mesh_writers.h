@@ -8,11 +8,13 @@
 
 namespace surfstream {
 
-/// Binary little-endian PLY; normals (nx, ny, nz) when mesh.normals is non-empty.
+/// Binary little-endian PLY; normals (nx, ny, nz) when mesh.normals is non-empty, then one
+/// float property per attribute component (velocity: vx vy vz; density: density).
 /// Throws Error(Stage::output, "ply: write failed") when the stream fails.
 void write_ply(std::ostream& out, const DecodedMesh& mesh);
 
 /// ASCII OBJ, shortest round-trip float text; "vn" lines and "f a//a ..." when normals exist.
+/// Vertex attributes are not written (OBJ has no per-vertex custom properties).
 void write_obj(std::ostream& out, const DecodedMesh& mesh);
 
 }  // namespace surfstream

@@ -282,6 +282,21 @@ DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
     nv += p.vertex_count();
     nt += p.triangle_count();
   }
+  // Attributes: those every chunk carries (same name and components), in the first chunk's
+  // order; a welded vertex keeps the values of its first occurrence (like normals).
+  std::vector<VertexAttribute> attrs;
+  if (!parts.empty())
+    for (const VertexAttribute& a : parts.front().attributes) {
+      bool everywhere = true;
+      for (const DecodedMesh& p : parts) {
+        bool found = false;
+        for (const VertexAttribute& b : p.attributes)
+          found = found || (b.name == a.name && b.components == a.components);
+        everywhere = everywhere && found;
+      }
+      if (everywhere) attrs.push_back({a.name, a.components, {}});
+    }
+  for (VertexAttribute& a : attrs) a.values.reserve(nv * size_t(a.components));
   if (nv >= UINT32_MAX) throw Error(Stage::input, "frame too large for 32-bit indices");
   all.positions.reserve(nv * 3);
   all.triangles.reserve(nt * 3);
@@ -291,6 +306,12 @@ DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
     all.positions.insert(all.positions.end(), p.positions.begin(), p.positions.end());
     if (normals) all.normals.insert(all.normals.end(), p.normals.begin(), p.normals.end());
     for (uint32_t i : p.triangles) all.triangles.push_back(base + i);
+    for (VertexAttribute& a : attrs)
+      for (const VertexAttribute& b : p.attributes)
+        if (b.name == a.name && b.components == a.components) {
+          a.values.insert(a.values.end(), b.values.begin(), b.values.end());
+          break;
+        }
     p = DecodedMesh{};
   }
   WeldResult w = weld_by_position(all.positions, all.triangles, all.normals);
@@ -298,6 +319,24 @@ DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
   out.positions = std::move(w.positions);
   out.normals = std::move(w.normals);
   out.triangles = std::move(w.triangles);
+  if (!attrs.empty()) {  // first occurrence = lowest old index of each welded group
+    const size_t welded = out.vertex_count();
+    std::vector<uint8_t> set(welded, 0);
+    std::vector<uint32_t> first(welded, 0);
+    for (size_t v = 0; v < w.remap.size(); ++v)
+      if (!set[w.remap[v]]) {
+        set[w.remap[v]] = 1;
+        first[w.remap[v]] = uint32_t(v);
+      }
+    for (VertexAttribute& a : attrs) {
+      const size_t c = size_t(a.components);
+      std::vector<float> vals(welded * c);
+      for (size_t v = 0; v < welded; ++v)
+        for (size_t k = 0; k < c; ++k) vals[v * c + k] = a.values[size_t(first[v]) * c + k];
+      a.values = std::move(vals);
+    }
+    out.attributes = std::move(attrs);
+  }
   canonicalize_triangles(out.triangles);
   return out;
 }

@@ -3,6 +3,7 @@
 #include <xxhash.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
@@ -123,6 +124,38 @@ Quantization quant_from_json(const json& j, const std::string& where) {
   return q;
 }
 
+json attribute_to_json(const AttributeQuantization& a) {
+  json origin = json::array();
+  for (int c = 0; c < a.components; ++c) origin.push_back(double(a.origin[c]));
+  return json{{"name", a.name},
+              {"components", a.components},
+              {"origin", origin},
+              {"range", double(a.range)},
+              {"bits", a.bits},
+              {"step", double(a.step())}};
+}
+
+AttributeQuantization attribute_from_json(const json& j, const std::string& where) {
+  AttributeQuantization a;
+  a.name = get_string(j, "name", where);
+  if (a.name.empty()) bad(sub(where, "name"), "must not be empty");
+  const int64_t comps = get_int(field(j, "components", where), sub(where, "components"));
+  if (comps < 1 || comps > 3) bad(sub(where, "components"), "must be 1..3");
+  a.components = int(comps);
+  const json& o = field(j, "origin", where);
+  if (!o.is_array() || o.size() != size_t(comps))
+    bad(sub(where, "origin"), "expected one number per component");
+  for (int c = 0; c < a.components; ++c) {
+    if (!o[c].is_number()) bad(sub(where, "origin"), "expected numbers");
+    a.origin[c] = exact_float(o[c].get<double>(), sub(where, "origin"));
+  }
+  a.range = exact_float(get_number(j, "range", where), sub(where, "range"));
+  if (!(a.range > 0.f) || !std::isfinite(a.range)) bad(sub(where, "range"), "must be > 0");
+  a.bits = int(get_int(field(j, "bits", where), sub(where, "bits")));
+  if (a.bits < 1 || a.bits > 30) bad(sub(where, "bits"), "must be 1..30");
+  return a;
+}
+
 bool safe_relative(const std::string& file) {
   if (file.empty() || file.front() == '/' || file.find('\\') != std::string::npos) return false;
   std::filesystem::path p(file);
@@ -196,6 +229,11 @@ void to_json(json& j, const Manifest& m) {
     jf["dropped_outside_clip"] = f.dropped_outside_clip;
     jf["dropped_invalid"] = f.dropped_invalid;
     if (f.quantization && !shared) jf["quantization"] = quant_to_json(*f.quantization);
+    if (!f.attributes.empty()) {
+      json ja = json::array();
+      for (const AttributeQuantization& a : f.attributes) ja.push_back(attribute_to_json(a));
+      jf["attributes"] = std::move(ja);
+    }
     std::vector<const ChunkRecord*> chunks;
     for (const ChunkRecord& c : f.chunks) chunks.push_back(&c);
     std::stable_sort(chunks.begin(), chunks.end(),
@@ -279,6 +317,15 @@ void from_json(const json& j, Manifest& m) {
       f.quantization = quant_from_json(*it, w + ".quantization");
     else
       f.quantization = top;
+    if (auto it = jf.find("attributes"); it != jf.end() && !it->is_null()) {
+      if (!it->is_array()) bad(w + ".attributes", "expected an array");
+      for (size_t k = 0; k < it->size(); ++k) {
+        const std::string wa = w + ".attributes[" + std::to_string(k) + "]";
+        f.attributes.push_back(attribute_from_json((*it)[k], wa));
+        for (size_t l = 0; l + 1 < f.attributes.size(); ++l)
+          if (f.attributes[l].name == f.attributes.back().name) bad(wa, "duplicate name");
+      }
+    }
     const json& chunks = field(jf, "chunks", w);
     if (!chunks.is_array()) bad(w + ".chunks", "expected an array");
     for (size_t k = 0; k < chunks.size(); ++k) {

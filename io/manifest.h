@@ -39,6 +39,10 @@ struct FrameRecord {
   /// The frame's grid. In memory always the effective one (read_manifest fills it from the
   /// top level when the JSON frame omits it); nullopt only for a frame that never had one.
   std::optional<Quantization> quantization;
+  /// Vertex attributes every chunk of the frame carries (Draco generic attributes named by
+  /// metadata), with the frame's quantization of each. JSON "attributes": omitted when empty
+  /// (manifests without it read as no attributes).
+  std::vector<AttributeQuantization> attributes;
   std::vector<ChunkRecord> chunks;   ///< sorted by brick, lexicographic (i, j, k)
   std::vector<Index3> empty_bricks;  ///< sorted lexicographic (i, j, k)
 };

@@ -1,6 +1,7 @@
 // The reconstruct job. See reconstruct.h.
 #include "io/reconstruct.h"
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <csignal>
@@ -26,6 +27,7 @@
 #include "io/spill_bins.h"
 #include "engine/pipeline.h"
 #include "engine/mesh_smoothing_pass.h"
+#include "engine/mesh/vertex_attributes.h"
 #include "engine/quantization.h"
 #include "engine/scenes.h"
 #include "formats/draco_chunk.h"
@@ -120,19 +122,47 @@ std::unique_ptr<ParticleReader> open_input(const std::string& path, const Recons
   return open_particle_file(path, o.input_format);
 }
 
+/// The attributes a run carries (AttributeSet: velocity / density) from --attributes.
+AttributeSet requested_attributes(const ReconstructOptions& o) {
+  AttributeSet a;
+  for (const std::string& n : o.attributes) {
+    if (n == kVelocityAttribute) a.velocity = true;
+    if (n == kDensityAttribute) a.density = true;
+  }
+  return a;
+}
+
 struct FrameInput {
   std::string source;
   std::unique_ptr<SpillBins> bins;
   uint64_t particles = 0, dropped_clip = 0, dropped_invalid = 0;
   std::array<double, 3> lo{}, hi{};  // world bbox of kept particles
+  // Value range of the carried attributes over the kept particles: vx, vy, vz, density.
+  std::array<float, 4> attr_lo{}, attr_hi{};
   double read_s = 0, bin_s = 0;
   bool ids = false;  // the input carries particle ids
 };
 
+/// The frame's quantization of each carried attribute (canonical order: velocity, density):
+/// the binning pass saw every particle, and interpolated values stay inside their range.
+std::vector<AttributeQuantization> attribute_quantizations(AttributeSet a, const FrameInput& f) {
+  std::vector<AttributeQuantization> out;
+  if (a.velocity)
+    out.push_back(make_attribute_quantization(kVelocityAttribute, 3,
+                                              {f.attr_lo[0], f.attr_lo[1], f.attr_lo[2]},
+                                              {f.attr_hi[0], f.attr_hi[1], f.attr_hi[2]}));
+  if (a.density)
+    out.push_back(make_attribute_quantization(kDensityAttribute, 1, {f.attr_lo[3], 0.f, 0.f},
+                                              {f.attr_hi[3], 0.f, 0.f}));
+  return out;
+}
+
 /// Refuses up front when the disk clearly cannot hold the output: a low estimate of the
 /// cache (4 bytes per particle; real scenes take 10–40) and, when the frame will spill, of
-/// the spill files (6 bytes per particle, zstd of 20 raw). ENOSPC later still fails cleanly.
-void check_free_space(int64_t particles, const ReconstructOptions& o, const SpillSettings& spill) {
+/// the spill files (6 bytes per particle, zstd of 20 raw; proportionally more with carried
+/// attributes). ENOSPC later still fails cleanly.
+void check_free_space(int64_t particles, const ReconstructOptions& o, const SpillSettings& spill,
+                      size_t bytes_per_particle) {
   if (particles <= 0) return;
   auto free_at = [](fs::path p) -> uint64_t {
     std::error_code ec;
@@ -144,7 +174,8 @@ void check_free_space(int64_t particles, const ReconstructOptions& o, const Spil
   };
   const uint64_t n = uint64_t(particles);
   const uint64_t cache_need = n * 4;
-  const uint64_t spill_need = n * 20 > spill.buffer_budget ? n * 6 : 0;
+  const uint64_t raw = n * std::max<uint64_t>(20, bytes_per_particle);
+  const uint64_t spill_need = raw > spill.buffer_budget ? raw * 6 / 20 : 0;
   const uint64_t out_free = free_at(fs::absolute(o.outdir));
   const uint64_t work_free = free_at(fs::absolute(spill.work_dir));
   if (out_free < cache_need + (out_free == work_free ? spill_need : 0))
@@ -170,12 +201,24 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   auto reader = open_input(path, o);
   const bool with_id = reader->info().attributes.id;
   f.ids = with_id;
-  check_free_space(reader->info().declared_count, o, spill);
-  f.bins = std::make_unique<SpillBins>(plan, spill, with_id);
+  const AttributeSet want = requested_attributes(o);
+  auto missing = [&](const char* name) {
+    return Error(Stage::input, path + ": attribute '" + std::string(name) +
+                                   "' requested by --attributes is not in the input (" +
+                                   reader->info().format + ")");
+  };
+  if (want.velocity && !reader->info().attributes.velocity) throw missing(kVelocityAttribute);
+  if (want.density && !reader->info().attributes.density) throw missing(kDensityAttribute);
+  check_free_space(reader->info().declared_count, o, spill,
+                   lattice_particle_bytes({with_id, want.velocity, want.density}));
+  f.bins = std::make_unique<SpillBins>(plan, spill,
+                                       AttributeSet{with_id, want.velocity, want.density});
   for (int a = 0; a < 3; ++a) {
     f.lo[a] = INFINITY;
     f.hi[a] = -INFINITY;
   }
+  f.attr_lo.fill(INFINITY);
+  f.attr_hi.fill(-INFINITY);
   // Every lattice node a particle can touch must fit the documented edge-key range.
   const double pad = plan.halo.particle_reach / lat.dx + plan.brick_cells + plan.halo.node_halo + 2;
   const double cell_lo = double(kMinNodeIndex) + pad, cell_hi = double(kMaxNodeIndex) - pad;
@@ -186,7 +229,8 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
     std::vector<uint64_t> keys;
     uint64_t dropped_clip = 0, dropped_invalid = 0;
     std::array<double, 3> lo{}, hi{};
-    bool outside_lattice = false;
+    std::array<float, 4> attr_lo{}, attr_hi{};  // vx, vy, vz, density of the kept particles
+    bool outside_lattice = false, missing_velocity = false, missing_density = false;
   };
   const size_t tokens = size_t(2 * std::max(nthreads, 1) + 1);
   std::vector<std::unique_ptr<Block>> owned;  // every block, freed on return or throw
@@ -238,7 +282,13 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                     blk->lo[a] = INFINITY;
                     blk->hi[a] = -INFINITY;
                   }
+                  blk->attr_lo.fill(INFINITY);
+                  blk->attr_hi.fill(-INFINITY);
                   const size_t n = b.size();
+                  blk->missing_velocity = want.velocity && (b.vx.size() != n ||
+                                                            b.vy.size() != n || b.vz.size() != n);
+                  blk->missing_density = want.density && b.density.size() != n;
+                  if (blk->missing_velocity || blk->missing_density) return blk;
                   const bool ids = with_id && !b.id.empty();
                   keep.x.reserve(n);
                   keep.y.reserve(n);
@@ -246,7 +296,10 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                   if (with_id) keep.id.reserve(n);
                   for (size_t i = 0; i < n; ++i) {
                     const double w[3] = {b.x[i], b.y[i], b.z[i]};
-                    if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2])) {
+                    if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2]) ||
+                        (want.velocity && !(std::isfinite(b.vx[i]) && std::isfinite(b.vy[i]) &&
+                                            std::isfinite(b.vz[i]))) ||
+                        (want.density && !std::isfinite(b.density[i]))) {
                       ++blk->dropped_invalid;
                       continue;
                     }
@@ -274,6 +327,21 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                     keep.y.push_back(lat.to_rel(1, w[1]));
                     keep.z.push_back(lat.to_rel(2, w[2]));
                     if (with_id) keep.id.push_back(ids ? b.id[i] : 0);
+                    if (want.velocity) {
+                      const float v[3] = {b.vx[i], b.vy[i], b.vz[i]};
+                      for (int c = 0; c < 3; ++c) {
+                        blk->attr_lo[c] = std::min(blk->attr_lo[c], v[c]);
+                        blk->attr_hi[c] = std::max(blk->attr_hi[c], v[c]);
+                      }
+                      keep.vx.push_back(v[0]);
+                      keep.vy.push_back(v[1]);
+                      keep.vz.push_back(v[2]);
+                    }
+                    if (want.density) {
+                      blk->attr_lo[3] = std::min(blk->attr_lo[3], b.density[i]);
+                      blk->attr_hi[3] = std::max(blk->attr_hi[3], b.density[i]);
+                      keep.density.push_back(b.density[i]);
+                    }
                   }
                   blk->keys.resize(keep.size());
                   if (!blk->outside_lattice)
@@ -288,10 +356,19 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                                 path + ": particles span more than the lattice's ±2^19 cells "
                                        "around the anchor; use --clip-box, a larger "
                                        "--cell-size or move --anchor");
+                  if (blk->missing_velocity) throw missing(kVelocityAttribute);
+                  if (blk->missing_density) throw missing(kDensityAttribute);
                   const LatticeParticles& keep = blk->keep;
-                  f.bins->add(keep.x.data(), keep.y.data(), keep.z.data(),
-                              with_id ? keep.id.data() : nullptr, keep.size(),
-                              blk->keys.data());
+                  if (want.velocity || want.density)
+                    f.bins->add(keep, blk->keys.data());
+                  else
+                    f.bins->add(keep.x.data(), keep.y.data(), keep.z.data(),
+                                with_id ? keep.id.data() : nullptr, keep.size(),
+                                blk->keys.data());
+                  for (int c = 0; c < 4; ++c) {
+                    f.attr_lo[c] = std::min(f.attr_lo[c], blk->attr_lo[c]);
+                    f.attr_hi[c] = std::max(f.attr_hi[c], blk->attr_hi[c]);
+                  }
                   f.particles += keep.size();
                   f.dropped_clip += blk->dropped_clip;
                   f.dropped_invalid += blk->dropped_invalid;
@@ -306,8 +383,9 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   f.bin_s = std::max(0.0, seconds_since(t_pass) - f.read_s);
   if (f.dropped_invalid > 0 && !o.drop_invalid)
     throw Error(Stage::input, path + ": " + std::to_string(f.dropped_invalid) +
-                                  " particles have NaN/Inf coordinates (use --drop-invalid "
-                                  "to skip them)");
+                                  " particles have NaN/Inf coordinates" +
+                                  (want.velocity || want.density ? " or attributes" : "") +
+                                  " (use --drop-invalid to skip them)");
   if (f.particles == 0)
     throw Error(Stage::input, path + ": no particles" +
                                   (f.dropped_clip ? " inside --clip-box" : std::string()));
@@ -320,7 +398,11 @@ struct BrickMemory {
 };
 
 BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t max_gather,
-                         const FrameInput& f) {
+                         const FrameInput& f, AttributeSet attrs) {
+  // Carried attributes: 4 B per float per gathered particle (twice: gather + sort permutation),
+  // a neighbour grid (~12 B per particle) for the interpolation, and per vertex their floats
+  // in the mesh and Draco's encoder.
+  const uint64_t attr_floats = (attrs.velocity ? 3 : 0) + (attrs.density ? 1 : 0);
   BrickMemory m;
   // A brick's node box, clipped (as the pipeline does) to the frame's particles plus reach.
   NodeBox box = plan.node_box({0, 0, 0});
@@ -334,13 +416,14 @@ BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t
   // Field workspace + φ + the marching-cubes edge list.
   m.node_bytes = field.workspace_bytes(box) + uint64_t(box.count()) * (4 + 8);
   // Gathered particles plus the sort keys and permutation of the global order.
-  m.particle_bytes = uint64_t(max_gather) * (20 + 32 + 4 + field.bytes_per_gathered_particle());
+  m.particle_bytes = uint64_t(max_gather) * (20 + 32 + 4 + field.bytes_per_gathered_particle() +
+                                            (attr_floats ? 8 * attr_floats + 12 : 0));
   // Owned mesh: a surface crossing the brick ~24 B² triangles (folded sheets included), at
   // ~40 B per triangle with its vertices, plus Draco's encoder at ~4× the raw mesh.
   const uint64_t face = uint64_t(std::max({cells[0] * cells[1], cells[1] * cells[2],
                                             cells[0] * cells[2]}));
   const uint64_t tris = 24ull * face;
-  m.mesh_bytes = tris * 40 * 5;
+  m.mesh_bytes = tris * (40 + 4 * attr_floats) * 5;
   m.per_brick = m.node_bytes + m.particle_bytes + m.mesh_bytes;
   return m;
 }
@@ -412,6 +495,12 @@ void validate(const ReconstructOptions& o) {
   if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
     throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
   one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted"}, "--mesh-smoothing-method");
+  for (size_t i = 0; i < o.attributes.size(); ++i) {
+    one_of(o.attributes[i], {kVelocityAttribute, kDensityAttribute}, "--attributes");
+    for (size_t k = 0; k < i; ++k)
+      if (o.attributes[k] == o.attributes[i])
+        throw Error(Stage::settings, "--attributes names '" + o.attributes[i] + "' twice");
+  }
 }
 
 nlohmann::json quant_json(const Quantization& q) {
@@ -461,6 +550,14 @@ nlohmann::json output_parameters(const ReconstructOptions& o) {
   }
   if (o.clip_box) j["clip_box"] = {o.clip_box->lo, o.clip_box->hi};
   if (o.domain) j["domain"] = {o.domain->lo, o.domain->hi};
+  if (!o.attributes.empty()) {  // only when on: caches made without them keep their hash
+    const AttributeSet a = requested_attributes(o);
+    nlohmann::json names = nlohmann::json::array();
+    if (a.velocity) names.push_back(kVelocityAttribute);
+    if (a.density) names.push_back(kDensityAttribute);
+    j["attributes"] = names;
+    j["attribute_bits"] = kAttributeQuantizationBits;
+  }
   if (o.mesh_smoothing > 0) {  // only when on: caches made without it keep their hash
     j["mesh_smoothing"] = o.mesh_smoothing;
     j["mesh_smoothing_method"] = o.mesh_smoothing_method;
@@ -517,6 +614,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     throw Error(Stage::settings, "--normals field: apkg07 has no analytic normals (use --normals "
                                  "area or sph)");
   stages.normal_support = o.kernel_radius * r;
+  // Vertex attributes: Shepard-normalised cubic-spline weights with the field's kernel
+  // support R = kernel_radius·r (vertex_attributes.h); the halo must gather every particle
+  // within R of an owned vertex (derive_halo takes it into account).
+  const AttributeSet want_attrs = requested_attributes(o);
+  const bool with_attrs = want_attrs.velocity || want_attrs.density;
+  if (with_attrs) stages.vertex_query_radius = o.kernel_radius * r;
   plan.halo = derive_halo(stages);
   // --field-vdb on a colour field: its distance estimate φ/|∇φ| takes central differences at
   // the owned nodes, one node beyond them (vdb_field_writer.h). Node values do not change.
@@ -632,7 +735,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // Stage: memory plan — bricks in flight within the budget, the rest for resident bins.
     auto t_plan = Clock::now();
     bins.finish(UINT64_MAX);
-    BrickMemory bm = brick_memory(plan, *field, bins.max_gather(), in);
+    BrickMemory bm = brick_memory(plan, *field, bins.max_gather(), in, want_attrs);
     // --field-vdb: the grid's share (what the frame's whole node box could need as leaves,
     // at most a quarter of the budget; the writer fails clearly past it) and, per brick in
     // flight, its band list (16 bytes per owned node at most).
@@ -712,6 +815,20 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     rec.dropped_outside_clip = in.dropped_clip;
     rec.dropped_invalid = in.dropped_invalid;
     rec.quantization = q;
+    rec.attributes = attribute_quantizations(want_attrs, in);
+    const std::vector<AttributeQuantization>& attr_q = rec.attributes;
+    VertexAttributeSettings va;
+    va.velocity = want_attrs.velocity;
+    va.density = want_attrs.density;
+    va.support = o.kernel_radius * r;
+    va.fallback_reach = plan.halo.particle_reach;
+    // Fallback for a vertex no particle reaches: 0 clamped into the frame's value range.
+    for (const AttributeQuantization& a : attr_q)
+      for (int c = 0; c < a.components; ++c) {
+        const float v = std::clamp(0.f, a.origin[c], in.attr_hi[a.name == kVelocityAttribute ? c : 3]);
+        if (a.name == kVelocityAttribute) va.velocity_fallback[c] = v;
+        else va.density_fallback = v;
+      }
     const double bin_s = in.bin_s;
     std::vector<bool> skip(bins.bricks().size(), false);
     size_t resumed_bricks = 0;
@@ -734,9 +851,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // Encoding and writing run in parallel; records are collected in brick order.
     std::vector<std::optional<ChunkRecord>> written(total);
     PipelineHooks hooks;
+    if (with_attrs)  // with mesh smoothing: pass 1, at the raw marching-cubes positions
+      hooks.meshed = [&](BrickResult& b, const LatticeParticles& gathered) {
+        if (!b.mesh.empty()) interpolate_vertex_attributes(plan.lattice, gathered, va, b.mesh);
+      };
     hooks.finish = [&](BrickResult& b) {
       if (b.mesh.empty()) return;
-      b.payload = encode_draco_chunk(b.mesh, q);
+      b.payload = encode_draco_chunk(b.mesh, q, kDefaultDracoSpeed, attr_q);
       BBox box;
       for (int a = 0; a < 3; ++a) {
         box[0][a] = INFINITY;

@@ -44,6 +44,9 @@ struct ReconstructOptions {
   std::string normals = "none";    ///< none | field | area (grid gradient at the vertex)
   int mesh_smoothing = 0;          ///< mesh smoothing iterations N (0 = off), 0..1000
   std::string mesh_smoothing_method = "laplacian";  ///< laplacian | taubin | weighted
+  /// Particle attributes interpolated onto the vertices and stored in the chunks
+  /// (vertex_attributes.h): any of "velocity", "density" (each at most once). Empty = none.
+  std::vector<std::string> attributes;
   int threads = 0;                 ///< 0 = all cores
   std::array<double, 3> anchor{0, 0, 0};  ///< world position of lattice node (0,0,0)
   std::optional<Box3> clip_box;    ///< particles outside are dropped and counted

@@ -1,9 +1,10 @@
 // Spill bins. See spill_bins.h.
 //
-// Frame layout (little endian): magic "SSP1", u32 count, u32 flags (1 = ids), u32 raw size,
-// u32 compressed size, u64 brick key, u64 xxh64 of the raw (shuffled) payload, then the zstd
-// frame. The raw payload is byte-shuffled: all bytes 0 of x, y, z floats, then bytes 1, ... then
-// the 8 byte planes of the ids. Shuffling puts the slowly varying exponent bytes together.
+// Frame layout (little endian): magic "SSP1", u32 count, u32 flags (1 = ids, 2 = velocity,
+// 4 = density), u32 raw size, u32 compressed size, u64 brick key, u64 xxh64 of the raw
+// (shuffled) payload, then the zstd frame. The raw payload is byte-shuffled over the float
+// arrays x, y, z[, vx, vy, vz][, density]: all their bytes 0, then bytes 1, ... then the 8 byte
+// planes of the ids. Shuffling puts the slowly varying exponent bytes together.
 #include "io/spill_bins.h"
 
 #include <algorithm>
@@ -33,14 +34,23 @@ void put64(uint8_t* p, uint64_t v) { std::memcpy(p, &v, 8); }
 uint32_t get32(const uint8_t* p) { uint32_t v; std::memcpy(&v, p, 4); return v; }
 uint64_t get64(const uint8_t* p) { uint64_t v; std::memcpy(&v, p, 8); return v; }
 
-void shuffle(const LatticeParticles& p, bool ids, std::vector<uint8_t>& out) {
+uint32_t flags_of(AttributeSet a) {
+  return (a.id ? 1u : 0u) | (a.velocity ? 2u : 0u) | (a.density ? 4u : 0u);
+}
+
+AttributeSet set_of(uint32_t flags) { return {bool(flags & 1), bool(flags & 2), bool(flags & 4)}; }
+
+void shuffle(const LatticeParticles& p, AttributeSet carried, std::vector<uint8_t>& out) {
+  const bool ids = carried.id;
   const size_t n = p.size();
-  out.resize(n * (ids ? 20 : 12));
-  const float* arr[3] = {p.x.data(), p.y.data(), p.z.data()};
+  out.resize(n * lattice_particle_bytes(carried));
+  std::vector<const float*> arr = {p.x.data(), p.y.data(), p.z.data()};
+  if (carried.velocity) arr.insert(arr.end(), {p.vx.data(), p.vy.data(), p.vz.data()});
+  if (carried.density) arr.push_back(p.density.data());
   uint8_t* o = out.data();
   for (int b = 0; b < 4; ++b)
-    for (int a = 0; a < 3; ++a) {
-      const uint8_t* src = reinterpret_cast<const uint8_t*>(arr[a]);
+    for (const float* a : arr) {
+      const uint8_t* src = reinterpret_cast<const uint8_t*>(a);
       for (size_t i = 0; i < n; ++i) *o++ = src[4 * i + b];
     }
   if (ids) {
@@ -50,16 +60,27 @@ void shuffle(const LatticeParticles& p, bool ids, std::vector<uint8_t>& out) {
   }
 }
 
-void unshuffle(const uint8_t* in, size_t n, bool ids, LatticeParticles& p) {
+void unshuffle(const uint8_t* in, size_t n, AttributeSet carried, LatticeParticles& p) {
+  const bool ids = carried.id;
   const size_t base = p.size();
   p.x.resize(base + n);
   p.y.resize(base + n);
   p.z.resize(base + n);
   if (ids) p.id.resize(base + n);
-  float* arr[3] = {p.x.data() + base, p.y.data() + base, p.z.data() + base};
+  std::vector<float*> arr = {p.x.data() + base, p.y.data() + base, p.z.data() + base};
+  if (carried.velocity) {
+    p.vx.resize(base + n);
+    p.vy.resize(base + n);
+    p.vz.resize(base + n);
+    arr.insert(arr.end(), {p.vx.data() + base, p.vy.data() + base, p.vz.data() + base});
+  }
+  if (carried.density) {
+    p.density.resize(base + n);
+    arr.push_back(p.density.data() + base);
+  }
   for (int b = 0; b < 4; ++b)
-    for (int a = 0; a < 3; ++a) {
-      uint8_t* dst = reinterpret_cast<uint8_t*>(arr[a]);
+    for (float* a : arr) {
+      uint8_t* dst = reinterpret_cast<uint8_t*>(a);
       for (size_t i = 0; i < n; ++i) dst[4 * i + b] = *in++;
     }
   if (ids) {
@@ -78,8 +99,8 @@ void unshuffle(const uint8_t* in, size_t n, bool ids, LatticeParticles& p) {
 
 }  // namespace
 
-SpillBins::SpillBins(const BrickPlan& plan, const SpillSettings& s, bool with_ids)
-    : plan_(plan), settings_(s), with_ids_(with_ids) {
+SpillBins::SpillBins(const BrickPlan& plan, const SpillSettings& s, AttributeSet carried)
+    : plan_(plan), settings_(s), carried_(carried) {
   cctx_ = ZSTD_createCCtx();
 }
 
@@ -107,6 +128,30 @@ void SpillBins::add(const float* x, const float* y, const float* z, const int64_
 
 void SpillBins::add(const float* x, const float* y, const float* z, const int64_t* id, size_t n,
                     const uint64_t* keys) {
+  ParticleSpan s;
+  s.x = x;
+  s.y = y;
+  s.z = z;
+  s.id = id;
+  s.size = n;
+  add_span(s, keys);
+}
+
+void SpillBins::add(const LatticeParticles& block, const uint64_t* keys) {
+  std::vector<uint64_t> own;
+  if (!keys) {
+    own.resize(block.size());
+    home_brick_keys(plan_, block.x.data(), block.y.data(), block.z.data(), block.size(),
+                    own.data());
+    keys = own.data();
+  }
+  add_span(span_of(block), keys);
+}
+
+void SpillBins::add_span(const ParticleSpan& s, const uint64_t* keys) {
+  const float *x = s.x, *y = s.y, *z = s.z;
+  const int64_t* id = s.id;
+  const size_t n = s.size;
   const size_t bpp = bytes_per_particle();
   // Inputs are usually spatially coherent: consecutive particles mostly share a bin, so each
   // run of equal keys costs one hash lookup and one range append per array (bins_ never
@@ -121,10 +166,20 @@ void SpillBins::add(const float* x, const float* y, const float* z, const int64_
     b.buffer.x.insert(b.buffer.x.end(), x + i, x + j);
     b.buffer.y.insert(b.buffer.y.end(), y + i, y + j);
     b.buffer.z.insert(b.buffer.z.end(), z + i, z + j);
-    if (with_ids_) {
+    if (carried_.id) {
       if (id) b.buffer.id.insert(b.buffer.id.end(), id + i, id + j);
       else b.buffer.id.resize(b.buffer.id.size() + (j - i), 0);
     }
+    auto put = [&](std::vector<float>& dst, const float* src) {
+      if (src) dst.insert(dst.end(), src + i, src + j);
+      else dst.resize(dst.size() + (j - i), 0.f);
+    };
+    if (carried_.velocity) {
+      put(b.buffer.vx, s.vx);
+      put(b.buffer.vy, s.vy);
+      put(b.buffer.vz, s.vz);
+    }
+    if (carried_.density) put(b.buffer.density, s.density);
     b.total += j - i;
     buffered_ += (b.buffer.x.capacity() - cap0) * bpp;
     i = j;
@@ -161,7 +216,7 @@ void SpillBins::flush(uint64_t key, Bin& bin) {
     segment_fds_.push_back(fd);
     segment_size_ = 0;
   }
-  shuffle(bin.buffer, with_ids_, scratch_);
+  shuffle(bin.buffer, carried_, scratch_);
   const size_t bound = ZSTD_compressBound(scratch_.size());
   packed_.resize(kHeaderBytes + bound);
   const size_t c = ZSTD_compressCCtx(static_cast<ZSTD_CCtx*>(cctx_), packed_.data() + kHeaderBytes,
@@ -171,7 +226,7 @@ void SpillBins::flush(uint64_t key, Bin& bin) {
   uint8_t* h = packed_.data();
   put32(h, kMagic);
   put32(h + 4, uint32_t(n));
-  put32(h + 8, with_ids_ ? 1u : 0u);
+  put32(h + 8, flags_of(carried_));
   put32(h + 12, uint32_t(scratch_.size()));
   put32(h + 16, uint32_t(c));
   put64(h + 20, key);
@@ -272,13 +327,14 @@ std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
     const uint32_t count = get32(h + 4), flags = get32(h + 8), raw_size = get32(h + 12),
                    comp_size = get32(h + 16);
     if (count != e.count || get64(h + 20) != key || comp_size + kHeaderBytes != e.size ||
-        raw_size != count * ((flags & 1) ? 20u : 12u) || bool(flags & 1) != with_ids_)
+        flags != flags_of(carried_) ||
+        uint64_t(raw_size) != uint64_t(count) * lattice_particle_bytes(set_of(flags)))
       throw corrupt("header does not match the index");
     raw.resize(raw_size);
     const size_t d = ZSTD_decompress(raw.data(), raw.size(), h + kHeaderBytes, comp_size);
     if (ZSTD_isError(d) || d != raw_size) throw corrupt("zstd");
     if (XXH64(raw.data(), raw.size(), 0) != get64(h + 28)) throw corrupt("checksum mismatch");
-    unshuffle(raw.data(), count, with_ids_, *out);
+    unshuffle(raw.data(), count, carried_, *out);
   }
   const uint64_t bytes = out->size() * bytes_per_particle();
   std::lock_guard<std::mutex> lock(cache_mutex_);
@@ -312,15 +368,6 @@ void SpillBins::gather(size_t index, LatticeParticles& out) const {
   std::vector<std::shared_ptr<const LatticeParticles>> hold;
   std::vector<std::pair<uint64_t, ParticleSpan>> spans;  // resident part, spilled part
   std::unordered_map<uint64_t, std::pair<ParticleSpan, ParticleSpan>> parts;
-  auto span_of = [](const LatticeParticles& p) {
-    ParticleSpan s;
-    s.x = p.x.data();
-    s.y = p.y.data();
-    s.z = p.z.data();
-    s.id = p.id.empty() ? nullptr : p.id.data();
-    s.size = p.size();
-    return s;
-  };
   // gather_brick visits each bin once; concatenate resident + spilled views into one span by
   // materialising the bin when it has both parts.
   std::vector<std::shared_ptr<LatticeParticles>> merged;
@@ -337,6 +384,10 @@ void SpillBins::gather(size_t index, LatticeParticles& out) const {
     m->y.insert(m->y.end(), b.buffer.y.begin(), b.buffer.y.end());
     m->z.insert(m->z.end(), b.buffer.z.begin(), b.buffer.z.end());
     m->id.insert(m->id.end(), b.buffer.id.begin(), b.buffer.id.end());
+    m->vx.insert(m->vx.end(), b.buffer.vx.begin(), b.buffer.vx.end());
+    m->vy.insert(m->vy.end(), b.buffer.vy.begin(), b.buffer.vy.end());
+    m->vz.insert(m->vz.end(), b.buffer.vz.begin(), b.buffer.vz.end());
+    m->density.insert(m->density.end(), b.buffer.density.begin(), b.buffer.density.end());
     merged.push_back(m);
     return span_of(*m);
   }, out);

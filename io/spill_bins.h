@@ -1,7 +1,9 @@
 // spill_bins.h — particles binned by home brick, in memory while they fit, spilled otherwise.
 // Binning streams blocks once; each bin's buffer is flushed (largest first, when the buffers
 // exceed their budget) as zstd frames of byte-shuffled float SoA, with an xxh64 per frame, into a
-// few segment files with an in-memory index. A brick gathers its bins through the engine's one
+// few segment files with an in-memory index. Carried attributes (velocity, density: only those a
+// run asked for) are more float arrays of the same frame. A brick gathers its bins through the
+// engine's one
 // gather_brick, so the result is identical to the in-core path whatever was spilled.
 #pragma once
 #include <cstdint>
@@ -34,7 +36,10 @@ struct SpillStats {
 
 class SpillBins final : public BrickSource {
  public:
-  SpillBins(const BrickPlan& plan, const SpillSettings& settings, bool with_ids);
+  /// `carried`: what every particle carries besides its position (id, velocity, density).
+  SpillBins(const BrickPlan& plan, const SpillSettings& settings, AttributeSet carried);
+  SpillBins(const BrickPlan& plan, const SpillSettings& settings, bool with_ids)
+      : SpillBins(plan, settings, AttributeSet{with_ids, false, false}) {}
   ~SpillBins() override;
 
   /// Routes a block of lattice-relative particles to their home bins (single-threaded).
@@ -42,6 +47,11 @@ class SpillBins final : public BrickSource {
   /// The same with keys[i] = home_brick_keys(...) already computed (e.g. in parallel).
   void add(const float* x, const float* y, const float* z, const int64_t* id, size_t n,
            const uint64_t* keys);
+  /// Same, for a block carrying the attributes of `carried` (the others are ignored; a missing
+  /// carried array counts as zeros); keys as above, or null to compute them here.
+  void add(const LatticeParticles& block, const uint64_t* keys = nullptr);
+  /// Bytes one buffered particle takes (positions + carried attributes).
+  size_t bytes_per_particle() const { return lattice_particle_bytes(carried_); }
   /// Ends binning: flushes buffers until the resident ones fit `resident_budget`, and builds
   /// the brick list. Returns the bytes still resident.
   uint64_t finish(uint64_t resident_budget);
@@ -72,12 +82,12 @@ class SpillBins final : public BrickSource {
   };
   struct Decoded;
   void flush(uint64_t key, Bin& bin);
+  void add_span(const ParticleSpan& s, const uint64_t* keys);
   std::shared_ptr<const LatticeParticles> load_extents(uint64_t key, const Bin& bin) const;
-  size_t bytes_per_particle() const { return with_ids_ ? 20 : 12; }
 
   BrickPlan plan_;
   SpillSettings settings_;
-  bool with_ids_;
+  AttributeSet carried_;
   std::unordered_map<uint64_t, Bin> bins_;
   uint64_t buffered_ = 0, resident_ = 0;
   std::vector<Index3> bricks_;

@@ -39,10 +39,19 @@ PosKey pos_key(const float* p) {
   return k;
 }
 
+/// An on-face vertex: its position and a hash of its attribute values' bit patterns (0 when
+/// the chunk has no attributes), sorted by (position, hash).
+struct FaceVertex {
+  PosKey p;
+  uint64_t attrs = 0;
+  bool operator<(const FaceVertex& o) const { return p != o.p ? p < o.p : attrs < o.attrs; }
+  bool operator==(const FaceVertex&) const = default;
+};
+
 /// Faces of a brick: 2·axis + side (side 0: the plane at cell b·B, side 1: at (b+1)·B).
 struct ChunkScan {
   bool decoded = false;  ///< decoded with a usable grid: faces are valid for seam checks
-  std::array<std::vector<PosKey>, 6> faces;
+  std::array<std::vector<FaceVertex>, 6> faces;
   std::vector<VerifyFault> faults;
 };
 
@@ -198,6 +207,48 @@ ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec) {
           vec3(own_lo[0], own_lo[1], own_lo[2]) + ".." + vec3(own_hi[0], own_hi[1], own_hi[2]) +
           " (first " + at(first_own) + ")");
 
+  // Attributes: exactly the frame's recorded ones, each value inside its quantization range.
+  {
+    std::string have, want;
+    for (const VertexAttribute& a : m.attributes)
+      have += (have.empty() ? "" : ",") + a.name + "/" + std::to_string(a.components);
+    for (const AttributeQuantization& a : f.attributes)
+      want += (want.empty() ? "" : ",") + a.name + "/" + std::to_string(a.components);
+    if (have != want)
+      fault("attributes: chunk has [" + have + "], manifest says [" + want + "]");
+    else
+      for (size_t k = 0; k < m.attributes.size(); ++k) {
+        const VertexAttribute& a = m.attributes[k];
+        const AttributeQuantization& aq = f.attributes[k];
+        const double tol = double(aq.step());
+        size_t bad = 0;
+        for (size_t i = 0; i < a.values.size(); ++i) {
+          const double x = a.values[i], o = aq.origin[i % size_t(a.components)];
+          if (!(x >= o - tol && x <= o + double(aq.range) + tol)) ++bad;
+        }
+        if (a.values.size() != nv * size_t(a.components))
+          fault("attributes: '" + a.name + "' has the wrong number of values");
+        else if (bad)
+          fault("attributes: " + std::to_string(bad) + " values of '" + a.name +
+                "' outside the manifest's range");
+      }
+  }
+  const bool attrs_ok = [&] {
+    for (const VertexAttribute& a : m.attributes)
+      if (a.values.size() != nv * size_t(a.components)) return false;
+    return true;
+  }();
+  auto attr_hash = [&](size_t v) -> uint64_t {
+    if (m.attributes.empty() || !attrs_ok) return 0;
+    XXH64_state_t* st = XXH64_createState();
+    XXH64_reset(st, 0);
+    for (const VertexAttribute& a : m.attributes)
+      XXH64_update(st, &a.values[v * size_t(a.components)], sizeof(float) * size_t(a.components));
+    const uint64_t h = XXH64_digest(st);
+    XXH64_freeState(st);
+    return h;
+  };
+
   if (!q) return s;  // reported once per frame
   std::array<float, 6> plane;
   for (int a = 0; a < 3; ++a) {
@@ -207,8 +258,8 @@ ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec) {
   for (size_t v = 0; v < nv; ++v) {
     const float* pv = &m.positions[3 * v];
     for (int a = 0; a < 3; ++a) {
-      if (pv[a] == plane[2 * a]) s.faces[2 * a].push_back(pos_key(pv));
-      if (pv[a] == plane[2 * a + 1]) s.faces[2 * a + 1].push_back(pos_key(pv));
+      if (pv[a] == plane[2 * a]) s.faces[2 * a].push_back({pos_key(pv), attr_hash(v)});
+      if (pv[a] == plane[2 * a + 1]) s.faces[2 * a + 1].push_back({pos_key(pv), attr_hash(v)});
     }
   }
   for (auto& face : s.faces) std::sort(face.begin(), face.end());
@@ -216,12 +267,17 @@ ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec) {
   return s;
 }
 
-/// Size of the multiset intersection of two sorted vectors.
-size_t common_count(const std::vector<PosKey>& a, const std::vector<PosKey>& b) {
+/// Size of the multiset intersection of two sorted vectors, comparing positions only
+/// (positions_only) or positions and attribute values.
+size_t common_count(const std::vector<FaceVertex>& a, const std::vector<FaceVertex>& b,
+                    bool positions_only) {
+  auto less = [&](const FaceVertex& x, const FaceVertex& y) {
+    return positions_only ? x.p < y.p : x < y;
+  };
   size_t n = 0, i = 0, j = 0;
   while (i < a.size() && j < b.size()) {
-    if (a[i] < b[j]) ++i;
-    else if (b[j] < a[i]) ++j;
+    if (less(a[i], b[j])) ++i;
+    else if (less(b[j], a[i])) ++j;
     else {
       ++n;
       ++i;
@@ -283,14 +339,15 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
       for (int side = 0; side < 2; ++side) {
         Index3 n = c.brick;
         n[a] += side ? 1 : -1;
-        const std::vector<PosKey>& mine = s.faces[2 * a + side];
+        const std::vector<FaceVertex>& mine = s.faces[2 * a + side];
         auto it = by_brick.find(n);
         if (it != by_brick.end()) {
           if (side == 0) continue;  // each pair once, from its lower brick
           const ChunkScan& o = scans[it->second];
           if (!o.decoded) continue;  // that chunk's own fault says why
-          const std::vector<PosKey>& theirs = o.faces[2 * a];
-          const size_t common = common_count(mine, theirs);
+          const std::vector<FaceVertex>& theirs = o.faces[2 * a];
+          const size_t common = common_count(mine, theirs, true);
+          const size_t same_attrs = common_count(mine, theirs, false);
           ++rep.seams_checked;
           rep.shared_vertices += common;
           const size_t unmatched = mine.size() + theirs.size() - 2 * common;
@@ -301,6 +358,11 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
                              " (this chunk has " + std::to_string(mine.size()) +
                              " on the face, that one " + std::to_string(theirs.size()) + ", " +
                              std::to_string(common) + " in common)"});
+          else if (same_attrs != common)
+            rep.faults.push_back(
+                {c.file, "seam: " + std::to_string(common - same_attrs) +
+                             " shared vertices on the " + kAxis[a] + " face with " +
+                             f.chunks[it->second].file + " decode to different attribute values"});
         } else if (!mine.empty() && empty.count(n)) {
           rep.faults.push_back(
               {c.file, "seam: " + std::to_string(mine.size()) + " vertices on the " +

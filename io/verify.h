@@ -18,7 +18,7 @@ struct VerifyFault {
   std::string file;
   /// One line, starting with a short kind: "manifest: ...", "missing: ...", "size: ...",
   /// "checksum: ...", "decode: ...", "count: ...", "bbox: ...", "owned box: ...", "name: ...",
-  /// "orphan: ...", "seam: ...", "frame: ...".
+  /// "orphan: ...", "seam: ...", "frame: ...", "attributes: ...".
   std::string what;
 };
 
@@ -38,11 +38,14 @@ struct VerifyReport {
 ///    equal the record's, every decoded position lies in the record's bbox widened by one
 ///    quantization step and in the brick's owned cell box widened by one cell, and its file
 ///    name is chunk_file_name(frame, brick);
+///  * a chunk's vertex attributes are exactly the frame's recorded ones (name, components),
+///    every value within the recorded quantization range (± one step);
 ///  * a frame with chunks has a quantization;
 ///  * no b_*.drc file under frames/<n>/ that no frame lists ("orphan");
 ///  * seams: for each pair of face-adjacent chunks, the decoded vertices lying exactly on the
 ///    shared face plane (the float the plane's coordinate decodes to on the frame's grid) form
-///    the same multiset in both chunks (fault: the number unmatched, naming both files); a
+///    the same multiset in both chunks (fault: the number unmatched, naming both files), and
+///    carry bit-identical vertex attribute values in both; a
 ///    chunk with vertices on the face toward a brick the manifest lists as empty is a fault.
 /// Chunks of one frame are read and decoded in parallel (TBB); threads_hint > 0 caps the
 /// thread count, 0 uses the default. Only non-filesystem programmer errors may throw.

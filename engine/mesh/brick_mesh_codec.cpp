@@ -68,7 +68,7 @@ void encode_brick_mesh(const Lattice& lattice, const BrickMesh& m, std::span<con
   put_varint(out, nv);
   put_varint(out, nt);
   put_varint(out, (compact ? 1u : 0u) | (canonical ? 2u : 0u) | (m.normals.empty() ? 0u : 4u) |
-                      (extra.empty() ? 0u : 8u));
+                      (extra.empty() ? 0u : 8u) | (m.attributes.empty() ? 0u : 16u));
   uint64_t prev = 0;
   for (size_t v = 0; v < nv; ++v) {
     put_varint(out, m.keys[v] - prev);
@@ -93,6 +93,15 @@ void encode_brick_mesh(const Lattice& lattice, const BrickMesh& m, std::span<con
   }
   if (!m.normals.empty()) put_floats(out, m.normals.data(), m.normals.size());
   if (!extra.empty()) put_floats(out, extra.data(), extra.size());
+  if (!m.attributes.empty()) {  // vertex attributes: count, then name, components, raw floats
+    put_varint(out, m.attributes.size());
+    for (const VertexAttribute& a : m.attributes) {
+      put_varint(out, a.name.size());
+      for (char ch : a.name) put_varint(out, uint8_t(ch));
+      put_varint(out, uint64_t(a.components));
+      put_floats(out, a.values.data(), a.values.size());
+    }
+  }
 }
 
 void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, BrickMesh& m,
@@ -133,6 +142,23 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   r.floats(m.normals.data(), m.normals.size());
   extra.resize(flags & 8 ? nv : 0);
   r.floats(extra.data(), extra.size());
+  m.attributes.clear();
+  if (flags & 16) {
+    const uint64_t na = r.varint();
+    if (na > 64) Reader::bad();
+    m.attributes.resize(na);
+    for (VertexAttribute& a : m.attributes) {
+      const uint64_t len = r.varint();
+      if (len > 256) Reader::bad();
+      a.name.clear();
+      for (uint64_t k = 0; k < len; ++k) a.name.push_back(char(r.varint()));
+      const uint64_t comps = r.varint();
+      if (comps == 0 || comps > 16 || comps * nv > in.size()) Reader::bad();
+      a.components = int(comps);
+      a.values.resize(comps * nv);
+      r.floats(a.values.data(), a.values.size());
+    }
+  }
   if (r.at != in.size()) Reader::bad();
 }
 

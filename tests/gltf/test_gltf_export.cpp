@@ -7,6 +7,7 @@
 #include <cstring>
 #include <nlohmann/json.hpp>
 
+#include "../cli/attribute_particles.h"
 #include "../cli/cli_helpers.h"
 #include "engine/error.h"
 #include "formats/draco_chunk.h"
@@ -191,6 +192,62 @@ TEST_CASE("gltf: GLB embeds every chunk as a Draco primitive and passes the vali
     glbs.push_back(glb);
   }
   validate_with_khronos(glbs);
+}
+
+TEST_CASE("gltf: vertex attributes map to _VELOCITY / _DENSITY and pass the validator",
+          "[gltf][cli][attributes]") {
+  fs::path d = fresh_dir("gltf_attr");
+  write_attribute_ball(d / "p.ply", 0.12, 0.02,
+                       [](float x, float y, float z) {
+                         return std::array<float, 3>{std::sin(5.f * y), x * z, 1.f - x};
+                       },
+                       true);
+  const fs::path cache = d / "c";
+  RunResult r = run_cli("reconstruct " + (d / "p.ply").string() +
+                        " -r 0.01 --quiet --brick-cells 12 --attributes velocity,density -o " +
+                        cache.string());
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  const fs::path glb = d / "frame.glb";
+  r = run_cli("export " + cache.string() + " -o " + glb.string());
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  check_glb_against_cache(glb, cache, 0, false);
+  const Glb g = parse_glb(slurp(glb));
+  ChunkCacheReader reader(cache);
+  const FrameRecord& f = reader.manifest().frames.at(0);
+  const json& prims = g.doc["meshes"][0]["primitives"];
+  REQUIRE(prims.size() == f.chunks.size());
+  for (size_t i = 0; i < prims.size(); ++i) {
+    DracoAttributeIds ids;
+    const DecodedMesh m = decode_draco_chunk(reader.read_chunk_verified(f.chunks[i]), &ids);
+    REQUIRE(m.attributes.size() == 2);
+    REQUIRE(ids.generic.size() == 2);
+    const json& p = prims[i];
+    const json& ext = p["extensions"]["KHR_draco_mesh_compression"];
+    for (int k = 0; k < 2; ++k) {
+      const std::string sem = k == 0 ? "_VELOCITY" : "_DENSITY";
+      INFO(sem);
+      CHECK(ext["attributes"][sem] == ids.generic[k]);
+      const json& acc = g.doc["accessors"][p["attributes"][sem].get<size_t>()];
+      CHECK(acc["type"] == (k == 0 ? "VEC3" : "SCALAR"));
+      CHECK(acc["componentType"] == 5126);
+      CHECK(acc["count"] == m.vertex_count());
+      CHECK(!acc.contains("bufferView"));
+      const VertexAttribute& a = m.attributes[k];
+      for (int c = 0; c < a.components; ++c) {
+        float lo = INFINITY, hi = -INFINITY;
+        for (size_t v = 0; v < m.vertex_count(); ++v) {
+          lo = std::min(lo, a.values[v * a.components + c]);
+          hi = std::max(hi, a.values[v * a.components + c]);
+        }
+        CHECK(acc["min"][c].get<float>() == lo);
+        CHECK(acc["max"][c].get<float>() == hi);
+      }
+    }
+  }
+  validate_with_khronos({glb});
+  fs::remove_all(d);
 }
 
 TEST_CASE("gltf: --all-frames writes one GLB per frame", "[gltf][cli]") {

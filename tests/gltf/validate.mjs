@@ -1,8 +1,9 @@
 // validate.mjs — validates glTF/GLB files with the Khronos glTF-Validator (npm gltf-validator,
 // pinned in package.json) and, since that validator cannot check KHR_draco_mesh_compression,
 // decodes every Draco primitive of a GLB with Google's own decoder (npm draco3d, pinned): the
-// extension's attribute ids must name POSITION / NORMAL attributes of the bitstream, and the
-// accessors' counts and POSITION min/max must equal what that decoder sees.
+// extension's attribute ids must name POSITION / NORMAL / custom (_VELOCITY, ...) attributes of
+// the bitstream, and the accessors' counts and the min/max of POSITION and custom attributes
+// must equal what that decoder sees.
 // Usage: node tests/gltf/validate.mjs FILE.glb [FILE2.glb ...]
 // Prints per file "gltf-validator <version>: FILE: N error(s), N warning(s), ..." (and every
 // error/warning) and "draco3d: FILE: N primitive(s) decoded, N error(s)"; exits 1 when any file
@@ -52,18 +53,22 @@ function checkDraco(bytes, counts) {
         if (type !== undefined && att.attribute_type() !== type)
           errors.push(`${where}: ${sem}: unique id ${id} is attribute type ${att.attribute_type()}`);
         if (acc.count !== np) errors.push(`${where}: ${sem} count ${acc.count}, draco3d ${np}`);
-        if (sem === 'POSITION') {
+        // min/max of POSITION and of custom attributes (_VELOCITY VEC3, _DENSITY SCALAR, ...).
+        if (sem === 'POSITION' || (sem.startsWith('_') && acc.min !== undefined)) {
+          const nc = { SCALAR: 1, VEC2: 2, VEC3: 3, VEC4: 4 }[acc.type];
+          if (att.num_components() !== nc)
+            errors.push(`${where}: ${sem}: ${att.num_components()} components, accessor ${acc.type}`);
           const arr = new draco.DracoFloat32Array();
           decoder.GetAttributeFloatForAllPoints(m, att, arr);
-          const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
-          for (let i = 0; i < 3 * np; ++i) {
-            const v = arr.GetValue(i), a = i % 3;
+          const lo = Array(nc).fill(Infinity), hi = Array(nc).fill(-Infinity);
+          for (let i = 0; i < nc * np; ++i) {
+            const v = arr.GetValue(i), a = i % nc;
             if (v < lo[a]) lo[a] = v;
             if (v > hi[a]) hi[a] = v;
           }
           draco.destroy(arr);
-          if ([0, 1, 2].some((a) => Math.fround(acc.min[a]) !== lo[a] || Math.fround(acc.max[a]) !== hi[a]))
-            errors.push(`${where}: POSITION min/max ${acc.min}/${acc.max}, draco3d ${lo}/${hi}`);
+          if ([...Array(nc).keys()].some((a) => Math.fround(acc.min[a]) !== lo[a] || Math.fround(acc.max[a]) !== hi[a]))
+            errors.push(`${where}: ${sem} min/max ${acc.min}/${acc.max}, draco3d ${lo}/${hi}`);
         }
       }
       draco.destroy(m);

@@ -104,3 +104,70 @@ TEST_CASE("spill: a corrupted spill frame is detected", "[spill]") {
   }
   CHECK(detected);
 }
+
+TEST_CASE("spill: carried attributes travel with their particles through spilled frames",
+          "[spill][attributes]") {
+  const BrickPlan pl = plan();
+  LatticeParticles all = cloud(30000, 5);
+  all.id.clear();  // no ids: duplicates are ordered by their attributes
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<float> u(-3.0f, 3.0f);
+  for (size_t i = 0; i < all.size(); ++i) {
+    all.vx.push_back(u(rng));
+    all.vy.push_back(u(rng));
+    all.vz.push_back(u(rng));
+    all.density.push_back(1000.f + u(rng));
+  }
+  // Exact duplicates in position with different attributes: the order must not depend on
+  // where the bin came from.
+  for (size_t i = 0; i < 200; ++i) {
+    all.x.push_back(all.x[i]);
+    all.y.push_back(all.y[i]);
+    all.z.push_back(all.z[i]);
+    all.vx.push_back(-all.vx[i]);
+    all.vy.push_back(all.vy[i]);
+    all.vz.push_back(all.vz[i]);
+    all.density.push_back(all.density[i] + 1.f);
+  }
+  InCoreBins ref(pl, all);
+  SpillSettings s;
+  s.work_dir = fs::temp_directory_path() / ("surfstream_spill_attr_" + std::to_string(getpid()));
+  s.buffer_budget = 64 << 10;
+  s.cache_budget = 256 << 10;
+  SpillBins bins(pl, s, AttributeSet{false, true, true});
+  CHECK(bins.bytes_per_particle() == 28);
+  // Feed in reverse order, in blocks: input order must not matter.
+  LatticeParticles block;
+  for (size_t e = all.size(); e > 0;) {
+    const size_t b = e > 999 ? e - 999 : 0;
+    block.clear();
+    for (size_t i = e; i-- > b;) {
+      ParticleSpan sp = span_of(all);
+      append_particle(sp, i, block, false, true, true);
+    }
+    bins.add(block);
+    e = b;
+  }
+  bins.finish(16 << 10);
+  CHECK(bins.stats().flushes > 10);
+  REQUIRE(bins.bricks() == ref.bricks());
+  LatticeParticles a, b;
+  size_t nonempty = 0;
+  for (size_t i = 0; i < ref.bricks().size(); i += 2) {
+    ref.gather(i, a);
+    bins.gather(i, b);
+    INFO("brick " << i);
+    REQUIRE(a.size() == b.size());
+    if (a.size() == 0) continue;
+    ++nonempty;
+    CHECK(same(a, b));
+    CHECK(a.vx == b.vx);
+    CHECK(a.vy == b.vy);
+    CHECK(a.vz == b.vz);
+    CHECK(a.density == b.density);
+    CHECK(a.vx.size() == a.size());
+    CHECK(a.density.size() == a.size());
+  }
+  CHECK(nonempty > 10);
+  bins.cleanup();
+}
