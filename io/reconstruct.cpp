@@ -764,8 +764,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const uint64_t carry_bytes =
         apkg && in.ids && o.method_options.apkg_carry ? (carry ? carry->bytes() : 0) + in.particles * 16 * 2 : 0;
     bool carry_fits = carry_bytes > 0 && room > in_flight * bm.per_brick + carry_bytes;
-    const uint64_t resident_budget =
-        room - in_flight * bm.per_brick - (carry_fits ? carry_bytes : 0);
+    const uint64_t after_bricks = room - in_flight * bm.per_brick - (carry_fits ? carry_bytes : 0);
+    // The field's cross-brick cache of per-particle quantities (anisotropic kernels): at most
+    // half of what the bricks in flight (and the carry) leave; it only saves recomputation,
+    // never changes a value.
+    const uint64_t field_cache = std::min<uint64_t>(field->cache_wanted_bytes(), after_bricks / 2);
+    field->begin_frame_cache(field_cache);
+    const uint64_t resident_budget = after_bricks - field_cache;
     bins.finish(resident_budget);
     const double plan_s = seconds_since(t_plan);
     std::string carry_state = "n/a";
@@ -910,7 +915,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       const double count_radius = std::min(o.kernel_radius * r, plan.halo.particle_reach);
       // The raw-mesh store shares the room left after the resident bins with pass 1's bricks
       // in flight; what does not fit spills (compressed) to the work directory.
-      const uint64_t budget = room > bins.resident_bytes() ? room - bins.resident_bytes() : 0;
+      const uint64_t taken = bins.resident_bytes() + field_cache;
+      const uint64_t budget = room > taken ? room - taken : 0;
       const uint64_t pass1 = in_flight * bm.per_brick;
       RawMeshSpillFile raw_spill(spill.work_dir, bins.bricks().size(), spill.zstd_level,
                                  spill.keep_work);
@@ -979,6 +985,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                                                         ps.max_in_flight * bm.per_brick +
                                                         (carry_fits ? carry_bytes : 0) +
                                                         vdb_reserve +
+                                                        field->cache_high_water_bytes() +
                                                         smoothed.store_bytes +
                                                         smoothed.second_in_flight *
                                                             smoothed.pass_bytes_per_group);
@@ -995,6 +1002,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                             {{"limit_bytes", limit},
                              {"budget_high_water_bytes", budget_high},
                              {"per_brick_bytes", bm.per_brick},
+                             {"field_cache_budget_bytes", field_cache},
+                             {"field_cache_high_water_bytes", field->cache_high_water_bytes()},
                              {"bricks_in_flight_allowed", in_flight},
                              {"resident_bin_bytes", bins.resident_bytes()},
                              {"bin_buffer_high_water_bytes", ss.buffer_high_water},

@@ -1,11 +1,14 @@
 // Yu–Turk anisotropic colour field. See anisotropic.h.
 //
-// Per brick: the active particles (within the kernel reach of the box on every axis) get their
-// kernel data from a neighbour grid over the gathered particles (radius r_i = 2h; the gather
-// covers kernel reach + r_i, so every active neighbourhood is complete and visited in the global
-// order), in double; then each active particle adds a·P(|Q (x̄_j − x)|) (Q = G_j/2,
-// a = h³ det G_j / ρ̂_j = 1/(ρ̂_j Π Σ̃_k)) to the nodes of its ellipsoid, in the global order, in
-// float; φ = iso_c − c.
+// Per brick: the gathered particles are grouped by global tile (side r_i); every tile meeting
+// the box grown by the kernel reach is complete (the gather covers kernel reach + tile + r_i)
+// and gets its kernel data — from the cache, or from a neighbour grid over the gathered
+// particles (radius r_i = 2h, neighbourhoods complete and visited in the global order), in
+// double, rounded once to float. Tiles whose particles' ellipsoid boxes all miss the node box
+// are skipped whole. Then each remaining particle, in the global order, adds a·P(|Q (x̄_j − x)|)
+// (Q = G_j/2, a = h³ det G_j / ρ̂_j = 1/(ρ̂_j Π Σ̃_k)) to the nodes of its ellipsoid, in float;
+// φ = iso_c − c. A particle skipped (or outside every tile taken) adds exactly +0 wherever it
+// would have been evaluated, so the sums are those of the plain loop over all particles.
 //
 // Normalisation: with W_iso(d) = (N/h_c³) P(|d|/h_c) (sph_kernel.h, h_c = 2h), the kernel that
 // integrates to one with the same shape is W(d, G) = (N/8) det G · P(|G d|/2), so
@@ -13,7 +16,11 @@
 #include "engine/fields/anisotropic.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
+#include <list>
+#include <mutex>
+#include <unordered_map>
 
 #include "engine/error.h"
 #include "engine/fields/scatter.h"
@@ -144,9 +151,119 @@ AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, const double
   return out;
 }
 
+// Float kernel data of one particle, exactly as the scatter uses it: centre, Q = G/2, weight
+// 1/(ρ̂ Π Σ̃), and the half-extents of the ellipsoid's box in node units.
+struct KernelRec {
+  float cx, cy, cz;
+  float Q[9];
+  float weight;
+  float e[3];
+};
+static_assert(sizeof(KernelRec) == 64);
+
+KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
+  KernelRec r;
+  // e_a = √((Q⁻²)_aa) = 2h √(Σ_k R_ak² Σ̃_k²).
+  for (int t = 0; t < 9; ++t) r.Q[t] = float(0.5 * a.G[size_t(t)]);
+  r.weight = float(1.0 / (a.rho_hat * a.stretch[0] * a.stretch[1] * a.stretch[2]));
+  for (int ax = 0; ax < 3; ++ax) {
+    double s2 = 0.0;
+    for (int k = 0; k < 3; ++k) {
+      const double rk = a.axes[size_t(3 * ax + k)] * a.stretch[size_t(k)];
+      s2 += rk * rk;
+    }
+    r.e[ax] = float(2.0 * h * std::sqrt(s2) / dx);
+  }
+  r.cx = float(a.centre[0]);
+  r.cy = float(a.centre[1]);
+  r.cz = float(a.centre[2]);
+  return r;
+}
+
+// One tile's kernel data: its particles in the global order, and the union of their
+// ellipsoid boxes (lattice-relative world units, padded by two cells: a conservative bound of
+// the nodes any of them can touch).
+struct Tile {
+  std::vector<KernelRec> recs;
+  double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+  uint64_t bytes() const { return recs.capacity() * sizeof(KernelRec) + sizeof(Tile) + 96; }
+};
+using TilePtr = std::shared_ptr<const Tile>;
+
+// Packed key of a tile (21 bits per axis, offset 2^20); false when out of range (not cached).
+bool tile_key(const int64_t t[3], uint64_t& key) {
+  key = 0;
+  for (int a = 2; a >= 0; --a) {
+    const int64_t u = t[a] + (int64_t(1) << 20);
+    if (u < 0 || u >= (int64_t(1) << 21)) return false;
+    key = (key << 21) | uint64_t(u);
+  }
+  return true;
+}
+
 }  // namespace
 
-AnisotropicField::AnisotropicField(const AnisotropicSettings& s) : settings_(s) {
+struct AnisotropicField::TileCache {
+  struct Entry {
+    TilePtr tile;
+    std::list<uint64_t>::iterator pos;
+  };
+  std::mutex m;
+  uint64_t budget = 0, bytes = 0, high = 0;
+  std::list<uint64_t> lru;  // front: most recently used
+  std::unordered_map<uint64_t, Entry> map;
+  std::atomic<uint64_t> computed{0}, reused{0};
+
+  TilePtr find(uint64_t key) {  // m held
+    auto it = map.find(key);
+    if (it == map.end()) return nullptr;
+    lru.splice(lru.begin(), lru, it->second.pos);
+    return it->second.tile;
+  }
+  void insert(uint64_t key, const TilePtr& t) {  // m held
+    if (budget == 0 || map.count(key)) return;  // a concurrent brick computed the same tile
+    const uint64_t b = t->bytes();
+    if (b > budget) return;
+    while (bytes + b > budget && !lru.empty()) {
+      auto it = map.find(lru.back());
+      bytes -= it->second.tile->bytes();
+      map.erase(it);
+      lru.pop_back();
+    }
+    lru.push_front(key);
+    map.emplace(key, Entry{t, lru.begin()});
+    bytes += b;
+    high = std::max(high, bytes);
+  }
+};
+
+AnisotropicField::~AnisotropicField() = default;
+
+void AnisotropicField::begin_frame_cache(uint64_t budget_bytes) const {
+  std::lock_guard<std::mutex> lock(cache_->m);
+  cache_->map.clear();
+  cache_->lru.clear();
+  cache_->bytes = cache_->high = 0;
+  cache_->budget = budget_bytes;
+  cache_->computed = 0;
+  cache_->reused = 0;
+}
+
+uint64_t AnisotropicField::cache_high_water_bytes() const {
+  std::lock_guard<std::mutex> lock(cache_->m);
+  return cache_->high;
+}
+uint64_t AnisotropicField::tiles_computed() const { return cache_->computed.load(); }
+uint64_t AnisotropicField::tiles_reused() const { return cache_->reused.load(); }
+
+size_t AnisotropicField::bytes_per_gathered_particle() const {
+  // Tile id and grouping (8), record pointer (8), neighbour grid (8), and the kernel data of
+  // tiles held only by this brick (64, when the cache cannot keep them).
+  return 8 + 8 + 8 + sizeof(KernelRec);
+}
+
+AnisotropicField::AnisotropicField(const AnisotropicSettings& s)
+    : settings_(s), cache_(std::make_unique<TileCache>()) {
   auto finite_pos = [](double v) { return v > 0.0 && std::isfinite(v); };
   if (!finite_pos(s.particle_radius))
     throw Error(Stage::settings, "particle radius must be positive and finite");
@@ -199,65 +316,151 @@ void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,
   const size_t n = nodes.padded_count();
   ws.acc.assign(n, 0.0f);
   float* c = ws.acc.data();
-  const double h = settings_.h, ri = 2.0 * h;
+  const double h = settings_.h, ri = 2.0 * h, T = tile_size(), inv_T = 1.0 / T;
+  const double reach = kernel_reach();
 
-  std::vector<uint32_t> active, nb;
-  scatter::active_particles(lattice, box, p, kernel_reach(), active);
-  if (!active.empty()) {
-    NeighborGrid grid;
-    grid.build(p, ri);
-    static const RowFn row_kernel = simd::use_avx2() ? k_avx2::aniso_row : k_sse::aniso_row;
-    for (const uint32_t j : active) {
+  // Tiles meeting the box grown by the kernel reach: [t0, t0 + dim) per axis.
+  double blo[3], bhi[3];
+  int64_t t0[3], dim[3];
+  for (int a = 0; a < 3; ++a) {
+    blo[a] = double(lattice.rel(box.lo[a]));
+    bhi[a] = double(lattice.rel(box.hi[a]));
+    t0[a] = int64_t(std::floor((blo[a] - reach) * inv_T));
+    dim[a] = int64_t(std::floor((bhi[a] + reach) * inv_T)) - t0[a] + 1;
+  }
+  // Group the gathered particles of those tiles, each tile's in the global order.
+  const size_t ntiles = size_t(dim[0] * dim[1] * dim[2]);
+  std::vector<uint32_t> start(ntiles + 1, 0), tile_of(p.size(), UINT32_MAX);
+  for (size_t i = 0; i < p.size(); ++i) {
+    const int64_t tx = int64_t(std::floor(double(p.x[i]) * inv_T)) - t0[0];
+    const int64_t ty = int64_t(std::floor(double(p.y[i]) * inv_T)) - t0[1];
+    const int64_t tz = int64_t(std::floor(double(p.z[i]) * inv_T)) - t0[2];
+    if (tx < 0 || ty < 0 || tz < 0 || tx >= dim[0] || ty >= dim[1] || tz >= dim[2]) continue;
+    const uint32_t t = uint32_t((tz * dim[1] + ty) * dim[0] + tx);
+    tile_of[i] = t;
+    start[t + 1]++;
+  }
+  for (size_t t = 0; t < ntiles; ++t) start[t + 1] += start[t];
+  std::vector<uint32_t> members(start[ntiles]);
+  {
+    std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+    for (size_t i = 0; i < p.size(); ++i)
+      if (tile_of[i] != UINT32_MAX) members[fill[tile_of[i]]++] = uint32_t(i);
+  }
+  std::vector<uint32_t>().swap(tile_of);
+
+  // Kernel data of each non-empty tile: cached, or computed from the gathered neighbours.
+  std::vector<TilePtr> tiles(ntiles);
+  std::vector<uint64_t> keys(ntiles);
+  std::vector<uint8_t> cacheable(ntiles, 0);
+  for (size_t t = 0; t < ntiles; ++t) {
+    if (start[t] == start[t + 1]) continue;
+    const int64_t tc[3] = {t0[0] + int64_t(t % size_t(dim[0])),
+                           t0[1] + int64_t((t / size_t(dim[0])) % size_t(dim[1])),
+                           t0[2] + int64_t(t / size_t(dim[0] * dim[1]))};
+    cacheable[t] = tile_key(tc, keys[t]);
+  }
+  {
+    std::lock_guard<std::mutex> lock(cache_->m);
+    if (cache_->budget > 0)
+      for (size_t t = 0; t < ntiles; ++t)
+        if (cacheable[t]) tiles[t] = cache_->find(keys[t]);
+  }
+  NeighborGrid grid;
+  bool grid_built = false;
+  std::vector<uint32_t> nb;
+  std::vector<size_t> fresh;
+  uint64_t reused = 0, computed = 0;
+  for (size_t t = 0; t < ntiles; ++t) {
+    const size_t count = start[t + 1] - start[t];
+    if (count == 0) continue;
+    if (tiles[t] && tiles[t]->recs.size() == count) {
+      ++reused;
+      continue;
+    }
+    if (!grid_built) {
+      grid.build(p, ri);
+      grid_built = true;
+    }
+    auto tile = std::make_shared<Tile>();
+    tile->recs.reserve(count);
+    for (int a = 0; a < 3; ++a) {
+      tile->lo[a] = INFINITY;
+      tile->hi[a] = -INFINITY;
+    }
+    for (uint32_t m = start[t]; m < start[t + 1]; ++m) {
+      const uint32_t j = members[m];
       grid.neighbors(j, ri, nb);
       const double xj[3] = {p.x[j], p.y[j], p.z[j]};
-      const AnisoParticle a = particle_from_neighbors(settings_, xj, nb.size(), [&](size_t t) {
-        const uint32_t k = nb[t];
+      const AnisoParticle a = particle_from_neighbors(settings_, xj, nb.size(), [&](size_t q) {
+        const uint32_t k = nb[q];
         return std::array<double, 3>{double(p.x[k]) - xj[0], double(p.y[k]) - xj[1],
                                      double(p.z[k]) - xj[2]};
       });
-      // Float kernel data: Q = G/2, weight 1/(ρ̂ Π Σ̃), ellipsoid box half-extents
-      // e_a = √((Q⁻²)_aa) = 2h √(Σ_k R_ak² Σ̃_k²).
-      float Q[9];
-      for (int t = 0; t < 9; ++t) Q[t] = float(0.5 * a.G[size_t(t)]);
-      const float weight =
-          float(1.0 / (a.rho_hat * a.stretch[0] * a.stretch[1] * a.stretch[2]));
-      float e[3];
+      const KernelRec r = kernel_rec(a, h, lattice.dx);
+      const double cen[3] = {r.cx, r.cy, r.cz};
       for (int ax = 0; ax < 3; ++ax) {
-        double s2 = 0.0;
-        for (int k = 0; k < 3; ++k) {
-          const double rk = a.axes[size_t(3 * ax + k)] * a.stretch[size_t(k)];
-          s2 += rk * rk;
-        }
-        e[ax] = float(2.0 * h * std::sqrt(s2) / lattice.dx);
+        const double ext = (double(r.e[ax]) + 2.0) * lattice.dx;
+        tile->lo[ax] = std::min(tile->lo[ax], cen[ax] - ext);
+        tile->hi[ax] = std::max(tile->hi[ax], cen[ax] + ext);
       }
-      const float cx = float(a.centre[0]), cy = float(a.centre[1]), cz = float(a.centre[2]);
-      const float ux = cx * nodes.inv_dx - nodes.lo_n[0];
-      const float uy = cy * nodes.inv_dx - nodes.lo_n[1];
-      const float uz = cz * nodes.inv_dx - nodes.lo_n[2];
-      int64_t k0, k1, j0, j1;
-      scatter::node_range(uz, e[2], nodes.nz, k0, k1);
-      scatter::node_range(uy, e[1], nodes.ny, j0, j1);
-      if (k0 > k1 || j0 > j1 || ux + e[0] + 1 < 0 || ux - e[0] - 1 > float(nodes.nx)) continue;
-      const float A = Q[0] * Q[0] + Q[3] * Q[3] + Q[6] * Q[6];  // |Q[:,0]|²
-      const float invA = 1.0f / A;
-      for (int64_t k = k0; k <= k1; ++k) {
-        const float dz = cz - nodes.z[size_t(k)];
-        for (int64_t jj = j0; jj <= j1; ++jj) {
-          const float dy = cy - nodes.y[size_t(jj)];
-          const float c0 = Q[1] * dy + Q[2] * dz, c1 = Q[4] * dy + Q[5] * dz,
-                      c2 = Q[7] * dy + Q[8] * dz;
-          const float B = Q[0] * c0 + Q[3] * c1 + Q[6] * c2;
-          const float C = c0 * c0 + c1 * c1 + c2 * c2;
-          const float disc = B * B - A * (C - 1.0f);
-          if (!(disc > 0.0f)) continue;
-          // Nodes X with ddx = cx − X in [(−B − √disc)/A, (−B + √disc)/A].
-          int64_t i0, i1;
-          scatter::node_range((cx + B * invA) * nodes.inv_dx - nodes.lo_n[0],
-                              std::sqrt(disc) * invA * nodes.inv_dx, nodes.nx, i0, i1);
-          if (i0 > i1) continue;
-          row_kernel(c + nodes.row_offset(jj, k), nodes.x.data(), int(i0), int(i1), cx, Q[0],
-                     Q[3], Q[6], c0, c1, c2, weight);
-        }
+      tile->recs.push_back(r);
+    }
+    tiles[t] = std::move(tile);
+    ++computed;
+    if (cacheable[t]) fresh.push_back(t);
+  }
+  cache_->computed += computed;
+  cache_->reused += reused;
+  if (!fresh.empty()) {
+    std::lock_guard<std::mutex> lock(cache_->m);
+    if (cache_->budget > 0)
+      for (size_t t : fresh) cache_->insert(keys[t], tiles[t]);
+  }
+
+  // The particles of tiles that reach the node box, then the scatter in the global order.
+  std::vector<const KernelRec*> rec_of(p.size(), nullptr);
+  for (size_t t = 0; t < ntiles; ++t) {
+    const Tile* tile = tiles[t].get();
+    if (!tile) continue;
+    bool hit = true;
+    for (int a = 0; a < 3; ++a) hit = hit && tile->hi[a] >= blo[a] && tile->lo[a] <= bhi[a];
+    if (!hit) continue;
+    for (uint32_t m = start[t]; m < start[t + 1]; ++m)
+      rec_of[members[m]] = &tile->recs[m - start[t]];
+  }
+  static const RowFn row_kernel = simd::use_avx2() ? k_avx2::aniso_row : k_sse::aniso_row;
+  for (size_t j = 0; j < p.size(); ++j) {
+    const KernelRec* r = rec_of[j];
+    if (!r) continue;
+    const float* Q = r->Q;
+    const float cx = r->cx, cy = r->cy, cz = r->cz;
+    const float ux = cx * nodes.inv_dx - nodes.lo_n[0];
+    const float uy = cy * nodes.inv_dx - nodes.lo_n[1];
+    const float uz = cz * nodes.inv_dx - nodes.lo_n[2];
+    int64_t k0, k1, j0, j1;
+    scatter::node_range(uz, r->e[2], nodes.nz, k0, k1);
+    scatter::node_range(uy, r->e[1], nodes.ny, j0, j1);
+    if (k0 > k1 || j0 > j1 || ux + r->e[0] + 1 < 0 || ux - r->e[0] - 1 > float(nodes.nx)) continue;
+    const float A = Q[0] * Q[0] + Q[3] * Q[3] + Q[6] * Q[6];  // |Q[:,0]|²
+    const float invA = 1.0f / A;
+    for (int64_t k = k0; k <= k1; ++k) {
+      const float dz = cz - nodes.z[size_t(k)];
+      for (int64_t jj = j0; jj <= j1; ++jj) {
+        const float dy = cy - nodes.y[size_t(jj)];
+        const float c0 = Q[1] * dy + Q[2] * dz, c1 = Q[4] * dy + Q[5] * dz,
+                    c2 = Q[7] * dy + Q[8] * dz;
+        const float B = Q[0] * c0 + Q[3] * c1 + Q[6] * c2;
+        const float C = c0 * c0 + c1 * c1 + c2 * c2;
+        const float disc = B * B - A * (C - 1.0f);
+        if (!(disc > 0.0f)) continue;
+        // Nodes X with ddx = cx − X in [(−B − √disc)/A, (−B + √disc)/A].
+        int64_t i0, i1;
+        scatter::node_range((cx + B * invA) * nodes.inv_dx - nodes.lo_n[0],
+                            std::sqrt(disc) * invA * nodes.inv_dx, nodes.nx, i0, i1);
+        if (i0 > i1) continue;
+        row_kernel(c + nodes.row_offset(jj, k), nodes.x.data(), int(i0), int(i1), cx, Q[0],
+                   Q[3], Q[6], c0, c1, c2, r->weight);
       }
     }
   }

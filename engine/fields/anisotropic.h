@@ -22,13 +22,25 @@
 // clamp Σ̃_k ← min(Σ̃_k, s_max) applied after Yu & Turk's; default: κ, i.e. no clamp). A particle
 // touches nodes within 2h·Σ̃max of x̄_i, and |x̄_i − x_i| < λ r_i, so
 //   kernel reach = 2h·Σ̃max + λ·r_i,  particle_reach = kernel reach + r_i.
-// With the defaults that is 13.3 h + 1.8 h + 2 h ≈ 34 r: correct for any input, but a wide
-// halo. --aniso-max-stretch 1.5 bounds it at 3 h + 1.8 h + 2 h = 13.6 r.
+// plus one tile (below). With the defaults that is 13.3 h + 1.8 h + 2 h + 2 h ≈ 38 r: correct
+// for any input, but a wide halo. --aniso-max-stretch 1.5 bounds it at 3 h + 1.8 h + 4 h = 17.6 r.
+//
+// Tiles and the kernel-data cache (cost): the particles are grouped in global tiles, cubes of
+// side r_i on the lattice-relative coordinates; a brick takes every tile meeting its box grown
+// by the kernel reach (the extra tile of halo makes each such tile complete, with every
+// particle's r_i neighbourhood gathered) and skips a tile as a whole when the union of its
+// particles' own ellipsoid boxes misses the node box. A tile's kernel data (float: centre, Q,
+// weight, box half-extents; 64 B a particle) is the same whichever brick computes it, so with
+// begin_frame_cache(bytes) > 0 it is computed once and shared through a bounded LRU cache —
+// without it every brick recomputes the PCA of ~25× its own particles. Either way the nodes
+// accumulate the particles in the global order, bit-identical to computing everything afresh.
 //
 // Sign convention and iso: as sph (sph_color.h): φ = iso_c − c, iso() = 0, --iso sets iso_c
 // (default 0.6), outside_value() = iso_c.
 #pragma once
 #include <array>
+#include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "engine/fields/field.h"
@@ -62,14 +74,27 @@ struct AnisoParticle {
 class AnisotropicField final : public FieldMethod {
  public:
   explicit AnisotropicField(const AnisotropicSettings& s);
+  ~AnisotropicField() override;
   std::string name() const override { return "anisotropic"; }
   float iso() const override { return 0.0f; }
-  HaloSpec halo() const override { return {0, kernel_reach() + 2.0 * settings_.h}; }
+  HaloSpec halo() const override {
+    return {0, kernel_reach() + tile_size() + 2.0 * settings_.h};
+  }
   float outside_value() const override { return float(settings_.iso_color); }
   void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
                 std::span<float> phi, FieldWorkspace& workspace) const override;
   size_t workspace_bytes(const NodeBox& box) const override;
+  size_t bytes_per_gathered_particle() const override;
+  void begin_frame_cache(uint64_t budget_bytes) const override;
+  uint64_t cache_wanted_bytes() const override { return uint64_t(512) << 20; }
+  uint64_t cache_high_water_bytes() const override;
   const AnisotropicSettings& settings() const { return settings_; }
+  /// Side of the global tiles (world units): r_i = 2h.
+  double tile_size() const { return 2.0 * settings_.h; }
+  /// Tiles computed (cache misses and uncached) and taken from the cache since the last
+  /// begin_frame_cache (for tests and stats).
+  uint64_t tiles_computed() const;
+  uint64_t tiles_reused() const;
 
   /// Largest Σ̃ eigenvalue any particle can get, and the reach of a particle's kernel from its
   /// original position (2h·Σ̃max + λ·2h).
@@ -79,7 +104,9 @@ class AnisotropicField final : public FieldMethod {
   AnisoParticle particle(const std::vector<std::array<double, 3>>& p, size_t i) const;
 
  private:
+  struct TileCache;
   AnisotropicSettings settings_;
+  std::unique_ptr<TileCache> cache_;
 };
 
 }  // namespace surfstream

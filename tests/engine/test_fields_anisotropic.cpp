@@ -38,11 +38,12 @@ TEST_CASE("anisotropic: halo is derived from the stretch bound", "[fields][aniso
   const double r = 1.0;
   auto f = aniso(r);
   const auto& a = as_aniso(*f);
-  // h = 2r, r_i = 4r, Σ̃max = κ = 1/0.15: reach = 2h κ + λ r_i + r_i.
+  // h = 2r, r_i = 4r, Σ̃max = κ = 1/0.15: reach = 2h κ + λ r_i + tile (r_i) + r_i.
   CHECK(a.max_stretch_bound() == Approx(1.0 / 0.15));
-  CHECK(f->halo().particle_reach == Approx(4.0 / 0.15 + 0.9 * 4.0 + 4.0));
+  CHECK(a.tile_size() == Approx(4.0));
+  CHECK(f->halo().particle_reach == Approx(4.0 / 0.15 + 0.9 * 4.0 + 4.0 + 4.0));
   auto g = aniso(r, 4.0, 1.5);
-  CHECK(g->halo().particle_reach == Approx(4.0 * 1.5 + 0.9 * 4.0 + 4.0));
+  CHECK(g->halo().particle_reach == Approx(4.0 * 1.5 + 0.9 * 4.0 + 4.0 + 4.0));
 }
 
 TEST_CASE("anisotropic: the lattice interior matches isotropic SPH", "[fields][anisotropic]") {
@@ -154,4 +155,88 @@ TEST_CASE("anisotropic: bricked output equals monolithic output bit for bit",
       CHECK(reconstruct_field(w, *free_field, dx, 16, anchor, 2) == mono);
     }
   }
+}
+
+TEST_CASE("anisotropic: node values equal the brute-force sum over every particle",
+          "[fields][anisotropic]") {
+  // A jittered slab, a 5x5 filament leaving it (stretched supports reaching far) and stray
+  // droplets; the node box sits off to one side, so whole tiles are skipped and stretched
+  // kernels from beyond the box must still arrive.
+  const double r = 0.05, dp = 2 * r, dx = 0.5 * r;
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  World w;
+  for (int k = 0; k < 3; ++k)
+    for (int j = -8; j <= 8; ++j)
+      for (int i = -8; i <= 8; ++i)
+        w.p.push_back({i * dp + 0.1 * r * u(rng), j * dp + 0.1 * r * u(rng), k * dp});
+  for (int t = 0; t < 14; ++t)
+    for (int a = -2; a <= 2; ++a)
+      for (int b = -2; b <= 2; ++b) w.p.push_back({a * 0.5 * dp, b * 0.5 * dp, (3 + t) * dp});
+  for (int i = 0; i < 6; ++i) w.p.push_back({2.0 + 0.3 * u(rng), 0.3 * u(rng), 0.5 + 0.3 * u(rng)});
+  auto field = aniso(r);
+  const AnisotropicField& an = as_aniso(*field);
+  const NodeBox box{{-6, -10, 4}, {18, 14, 40}};
+  const std::vector<float> phi = evaluate_box(*field, w, dx, box);
+  std::vector<AnisoParticle> kp;
+  for (size_t i = 0; i < w.p.size(); ++i) kp.push_back(an.particle(w.p, i));
+  auto P = [](double q) {
+    if (q >= 1.0) return 0.0;
+    return q <= 0.5 ? 6.0 * q * q * (q - 1.0) + 1.0 : 2.0 * (1.0 - q) * (1.0 - q) * (1.0 - q);
+  };
+  double worst = 0.0;
+  size_t touched = 0;
+  for (int64_t k = box.lo[2]; k <= box.hi[2]; ++k)
+    for (int64_t j = box.lo[1]; j <= box.hi[1]; ++j)
+      for (int64_t i = box.lo[0]; i <= box.hi[0]; ++i) {
+        const double X[3] = {double(i) * dx, double(j) * dx, double(k) * dx};
+        double c = 0.0;
+        for (const AnisoParticle& a : kp) {
+          double d[3], v[3] = {0, 0, 0};
+          for (int t = 0; t < 3; ++t) d[t] = a.centre[size_t(t)] - X[t];
+          for (int s = 0; s < 3; ++s)
+            for (int t = 0; t < 3; ++t) v[s] += 0.5 * a.G[size_t(3 * s + t)] * d[t];
+          const double q = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+          c += P(q) / (a.rho_hat * a.stretch[0] * a.stretch[1] * a.stretch[2]);
+        }
+        const size_t at = size_t(((k - box.lo[2]) * box.size(1) + (j - box.lo[1])) * box.size(0) +
+                                 (i - box.lo[0]));
+        const double got = 0.6 - double(phi[at]);
+        if (c > 0.0) ++touched;
+        worst = std::max(worst, std::abs(got - c));
+      }
+  INFO("max |c − c_brute| = " << worst << " over " << touched << " touched nodes");
+  CHECK(touched > 1000);
+  CHECK(worst < 2e-4);
+}
+
+TEST_CASE("anisotropic: the cross-brick kernel-data cache changes no value",
+          "[fields][anisotropic][bricks]") {
+  const double r = 0.05, dx = r;
+  World w = bricks_scene(r, dx, 0.35, 13);
+  auto field = aniso(r);
+  const AnisotropicField& an = as_aniso(*field);
+  const std::array<double, 3> anchor{0.3711, -1.25, 5.1};
+  field->begin_frame_cache(0);
+  const KeyedMesh mono = reconstruct_field(w, *field, dx, 4096, anchor, 1);
+  REQUIRE(mono.triangles.size() > 1000);
+  for (int b : {8, 17}) {
+    INFO("brick " << b);
+    field->begin_frame_cache(0);
+    const KeyedMesh plain = reconstruct_field(w, *field, dx, b, anchor, 2);
+    const uint64_t plain_computed = an.tiles_computed();
+    CHECK(an.tiles_reused() == 0);
+    field->begin_frame_cache(uint64_t(64) << 20);
+    const KeyedMesh cached = reconstruct_field(w, *field, dx, b, anchor, 2);
+    CHECK(an.tiles_reused() > 0);
+    CHECK(an.tiles_computed() < plain_computed / 2);
+    CHECK(an.cache_high_water_bytes() > 0);
+    field->begin_frame_cache(40000);  // a few tiles: constant eviction
+    const KeyedMesh tiny = reconstruct_field(w, *field, dx, b, anchor, 2);
+    CHECK(an.cache_high_water_bytes() <= 40000);
+    CHECK(plain == mono);
+    CHECK(cached == mono);
+    CHECK(tiny == mono);
+  }
+  field->begin_frame_cache(0);
 }
