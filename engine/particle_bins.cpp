@@ -83,16 +83,23 @@ Index3 unpack_index3(uint64_t key) {
 void sort_global_order(const Lattice& lattice, LatticeParticles& p) {
   std::vector<OrderKey> keys(p.size());
   for (size_t i = 0; i < p.size(); ++i) keys[i] = order_key(lattice, p, i);
+  // Sort compact (cell, index) pairs in place, falling back to the full key only on equal
+  // cells: the same total order as sorting the keys, with far fewer cache misses.
+  struct CellIndex {
+    uint64_t cell;
+    uint32_t i;
+  };
+  std::vector<CellIndex> ci(p.size());
+  for (size_t i = 0; i < p.size(); ++i) ci[i] = {keys[i].cell, uint32_t(i)};
+  const bool attrs = carries_attributes(p);
+  std::sort(ci.begin(), ci.end(), [&](const CellIndex& a, const CellIndex& b) {
+    if (a.cell != b.cell) return a.cell < b.cell;
+    if (keys[a.i] < keys[b.i]) return true;
+    if (keys[b.i] < keys[a.i]) return false;
+    return attrs && attributes_less(p, a.i, b.i);  // equal keys: by attribute bits
+  });
   std::vector<uint32_t> perm(p.size());
-  std::iota(perm.begin(), perm.end(), 0u);
-  if (carries_attributes(p))
-    std::sort(perm.begin(), perm.end(), [&](uint32_t a, uint32_t b) {
-      if (keys[a] < keys[b]) return true;
-      if (keys[b] < keys[a]) return false;
-      return attributes_less(p, a, b);
-    });
-  else
-    std::sort(perm.begin(), perm.end(), [&](uint32_t a, uint32_t b) { return keys[a] < keys[b]; });
+  for (size_t i = 0; i < p.size(); ++i) perm[i] = ci[i].i;
   permute(p, perm);
 }
 

@@ -444,9 +444,30 @@ void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,
     if (k0 > k1 || j0 > j1 || ux + r->e[0] + 1 < 0 || ux - r->e[0] - 1 > float(nodes.nx)) continue;
     const float A = Q[0] * Q[0] + Q[3] * Q[3] + Q[6] * Q[6];  // |Q[:,0]|²
     const float invA = 1.0f / A;
+    // The ellipsoid's shadow on the (y, z) plane, (dy, dz) S (dy, dz)ᵀ ≤ 1 with S the Schur
+    // complement of M = QᵀQ: per z row only the y rows inside it (grown by 0.1 %, padded by a
+    // node) can have disc > 0. Rows outside would add nothing, so this only saves work.
+    double M[3][3];
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b)
+        M[a][b] = double(Q[a]) * Q[b] + double(Q[3 + a]) * Q[3 + b] + double(Q[6 + a]) * Q[6 + b];
+    const double Syy = M[1][1] - M[0][1] * M[0][1] / M[0][0];
+    const double Syz = M[1][2] - M[0][1] * M[0][2] / M[0][0];
+    const double Szz = M[2][2] - M[0][2] * M[0][2] / M[0][0];
+    const bool shadow = Syy > 0.0 && std::isfinite(Syy) && std::isfinite(Syz) && std::isfinite(Szz);
     for (int64_t k = k0; k <= k1; ++k) {
       const float dz = cz - nodes.z[size_t(k)];
-      for (int64_t jj = j0; jj <= j1; ++jj) {
+      int64_t ja = j0, jb = j1;
+      if (shadow) {
+        const double D = Syz * Syz * double(dz) * dz - Syy * (Szz * double(dz) * dz - 1.002);
+        if (D < 0.0) continue;
+        int64_t y0, y1;
+        scatter::node_range(float((double(cy) + Syz * dz / Syy) * nodes.inv_dx - nodes.lo_n[1]),
+                            float(std::sqrt(D) / Syy * nodes.inv_dx) * 1.001f, nodes.ny, y0, y1);
+        ja = std::max(ja, y0);
+        jb = std::min(jb, y1);
+      }
+      for (int64_t jj = ja; jj <= jb; ++jj) {
         const float dy = cy - nodes.y[size_t(jj)];
         const float c0 = Q[1] * dy + Q[2] * dz, c1 = Q[4] * dy + Q[5] * dz,
                     c2 = Q[7] * dy + Q[8] * dz;

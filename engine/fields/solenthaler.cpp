@@ -1,6 +1,7 @@
 // Solenthaler–Schläfli–Pajarola field by particle scatter. See solenthaler.h.
 //
-// Per node we accumulate, in float, particle by particle in the global order (13 sums):
+// Per node we accumulate, in float, particle by particle in the global order (13 sums, stored
+// row-interleaved: for each node row, its 13 sum rows side by side):
 //   S = Σ k_j, D = Σ k_j d_j, G = Σ g_j d_j, M = Σ g_j d_j d_jᵀ (symmetric, 6 sums),
 // with d_j = x_j − x, k_j = t³, g_j = 6t²/R², t = max(0, 1 − |d_j|²/R²), so ∇k_j = g_j d_j.
 // Then x̄ − x = D/S and, since x_j − x̄ = d_j − D/S,
@@ -114,6 +115,9 @@ void SolenthalerField::evaluate(const Lattice& lattice, const NodeBox& box,
   const size_t n = nodes.padded_count();
   ws.acc.assign(kSums * n, 0.0f);
   float* base = ws.acc.data();
+  // Layout: row by row, the 13 sums of a node row side by side (row-interleaved planes), so a
+  // particle's scatter touches 13 adjacent short rows instead of 13 arrays n floats apart.
+  const size_t sx = size_t(nodes.sx);
 
   const double R = settings_.support_radius;
   const float R2 = float(R * R);
@@ -127,7 +131,8 @@ void SolenthalerField::evaluate(const Lattice& lattice, const NodeBox& box,
     const float px = p.x[q], py = p.y[q], pz = p.z[q];
     scatter::for_each_sphere_row(nodes, px, py, pz, R2, Rn,
                                  [&](size_t row, int i0, int i1, float dy, float dz, float a) {
-                                   for (int s = 0; s < kSums; ++s) acc[s] = base + s * n + row;
+                                   for (int s = 0; s < kSums; ++s)
+                                     acc[s] = base + row * kSums + size_t(s) * sx;
                                    row_kernel(acc, nodes.x.data(), i0, i1, px, dy, dz, a, invR2,
                                               sixInvR2);
                                  });
@@ -141,7 +146,8 @@ void SolenthalerField::evaluate(const Lattice& lattice, const NodeBox& box,
   std::vector<float> out(size_t(nodes.sx));
   const float* rows[kSums];
   for (int64_t row = 0; row < nodes.ny * nodes.nz; ++row) {
-    for (int s = 0; s < kSums; ++s) rows[s] = base + s * n + size_t(row * nodes.sx);
+    for (int s = 0; s < kSums; ++s)
+      rows[s] = base + size_t(row * nodes.sx) * kSums + size_t(s) * sx;
     finish(rows, out.data(), int(nodes.nx), r, far, tl, inv_span);
     std::copy(out.begin(), out.begin() + nodes.nx, phi.begin() + row * nodes.nx);
   }
