@@ -931,6 +931,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       ps = smoothed.pipeline;
     }
     const double bricks_s = seconds_since(t_bricks);
+    // The field's cache is for this frame's particles only: record its peak and free it.
+    const uint64_t field_cache_high = field->cache_high_water_bytes();
+    field->begin_frame_cache(0);
     if (ps.cancelled || g_signal.load())
       interrupted("in frame " + std::to_string(index) + " after " +
                   std::to_string(ps.bricks + resumed_bricks) + " of " + std::to_string(total) +
@@ -985,7 +988,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                                                         ps.max_in_flight * bm.per_brick +
                                                         (carry_fits ? carry_bytes : 0) +
                                                         vdb_reserve +
-                                                        field->cache_high_water_bytes() +
+                                                        field_cache_high +
                                                         smoothed.store_bytes +
                                                         smoothed.second_in_flight *
                                                             smoothed.pass_bytes_per_group);
@@ -1003,7 +1006,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"budget_high_water_bytes", budget_high},
                              {"per_brick_bytes", bm.per_brick},
                              {"field_cache_budget_bytes", field_cache},
-                             {"field_cache_high_water_bytes", field->cache_high_water_bytes()},
+                             {"field_cache_high_water_bytes", field_cache_high},
                              {"bricks_in_flight_allowed", in_flight},
                              {"resident_bin_bytes", bins.resident_bytes()},
                              {"bin_buffer_high_water_bytes", ss.buffer_high_water},
