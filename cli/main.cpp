@@ -81,7 +81,7 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--aniso-kr", o.method_options.aniso_kr, "anisotropic: max anisotropy k_r (4)");
   c->add_option("--aniso-kn", o.method_options.aniso_kn, "anisotropic: sparse isotropic scale k_n (0.5)");
   c->add_option("--aniso-neighbors", o.method_options.aniso_neighbors,
-                "anisotropic: N_eps, anisotropic above this neighbour count (25)");
+                "anisotropic: N_eps, anisotropic above this neighbour count (-1 = scale-free floor(N_full/4): 8 at K=4)");
   c->add_option("--aniso-lambda", o.method_options.aniso_lambda, "anisotropic: centre smoothing (0.9)");
   c->add_option("--aniso-max-stretch", o.method_options.aniso_max_stretch,
                 "anisotropic: clamp on kernel stretch, bounds the halo (0 = Yu-Turk bound)");

@@ -94,16 +94,16 @@ void jacobi3(double A[3][3], double V[3][3], double ev[3]) {
 // Kernel data of a particle at xi from its neighbour offsets d_k = x_k − x_i (self included,
 // in the global order): see anisotropic.h.
 template <class Offset>
-AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, const double xi[3],
+AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, const double xi[3],
                                       size_t count, Offset&& offset) {
   AnisoParticle out;
-  const double ri = 2.0 * s.h, inv_ri = 1.0 / ri;
+  const double ri = s.ri_over_h * s.h, inv_ri = 1.0 / ri, inv_hc = 0.5 / s.h;
   double sw = 0.0, m[3] = {0, 0, 0};
   for (size_t t = 0; t < count; ++t) {
     const std::array<double, 3> d = offset(t);
     const double dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
     const double q = dist * inv_ri;
-    out.rho_hat += cubic_spline_shape(q);
+    out.rho_hat += cubic_spline_shape(dist * inv_hc);  // 0 beyond h_c = 2h
     const double w = 1.0 - q * q * q;
     sw += w;
     for (int a = 0; a < 3; ++a) m[a] += w * d[a];
@@ -127,7 +127,7 @@ AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, const double
   double V[3][3], ev[3];
   jacobi3(C, V, ev);
   for (int k = 0; k < 3; ++k) out.sigma[k] = ev[k];
-  out.anisotropic = out.neighbors > s.n_eps && ev[0] > 0.0;
+  out.anisotropic = out.neighbors > n_eps && ev[0] > 0.0;
   if (out.anisotropic) {
     const double ks = s.kappa * inv_ri * inv_ri;
     const double floor = ev[0] / s.k_r;
@@ -273,7 +273,16 @@ AnisotropicField::AnisotropicField(const AnisotropicSettings& s)
   if (!(s.k_r >= 1.0) || !std::isfinite(s.k_r))
     throw Error(Stage::settings, "--aniso-kr must be at least 1");
   if (!finite_pos(s.k_n)) throw Error(Stage::settings, "--aniso-kn must be positive");
-  if (s.n_eps < 0) throw Error(Stage::settings, "--aniso-neighbors must be non-negative");
+  if (s.n_eps < -1)
+    throw Error(Stage::settings, "--aniso-neighbors must be non-negative (or -1: scale-free)");
+  if (s.n_eps >= 0) {
+    n_eps_ = s.n_eps;
+  } else {
+    const double ratio = s.ri_over_h * s.h / (2.0 * s.particle_radius);  // r_i / 2r
+    const double full = 4.0 * M_PI / 3.0 * ratio * ratio * ratio;
+    if (!(full < 1e9)) throw Error(Stage::settings, "anisotropic: h / r is absurdly large");
+    n_eps_ = int(std::floor(3.0 / 32.0 * full));
+  }
   if (!(s.lambda >= 0.0 && s.lambda <= 1.0))
     throw Error(Stage::settings, "--aniso-lambda must lie in [0, 1]");
   if (!finite_pos(s.kappa)) throw Error(Stage::settings, "--aniso-ks must be positive");
@@ -288,7 +297,7 @@ double AnisotropicField::max_stretch_bound() const {
 }
 
 double AnisotropicField::kernel_reach() const {
-  return 2.0 * settings_.h * max_stretch_bound() + settings_.lambda * 2.0 * settings_.h;
+  return 2.0 * settings_.h * max_stretch_bound() + settings_.lambda * pca_radius();
 }
 
 size_t AnisotropicField::workspace_bytes(const NodeBox& box) const {
@@ -297,14 +306,14 @@ size_t AnisotropicField::workspace_bytes(const NodeBox& box) const {
 
 AnisoParticle AnisotropicField::particle(const std::vector<std::array<double, 3>>& p,
                                          size_t i) const {
-  const double ri = 2.0 * settings_.h;
+  const double ri = pca_radius();
   std::vector<std::array<double, 3>> d{{0.0, 0.0, 0.0}};
   for (size_t k = 0; k < p.size(); ++k) {
     if (k == i) continue;
     const std::array<double, 3> e{p[k][0] - p[i][0], p[k][1] - p[i][1], p[k][2] - p[i][2]};
     if (e[0] * e[0] + e[1] * e[1] + e[2] * e[2] < ri * ri) d.push_back(e);
   }
-  return particle_from_neighbors(settings_, p[i].data(), d.size(),
+  return particle_from_neighbors(settings_, n_eps_, p[i].data(), d.size(),
                                  [&](size_t t) { return d[t]; });
 }
 
@@ -316,7 +325,7 @@ void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,
   const size_t n = nodes.padded_count();
   ws.acc.assign(n, 0.0f);
   float* c = ws.acc.data();
-  const double h = settings_.h, ri = 2.0 * h, T = tile_size(), inv_T = 1.0 / T;
+  const double h = settings_.h, ri = pca_radius(), T = tile_size(), inv_T = 1.0 / T;
   const double reach = kernel_reach();
 
   // Tiles meeting the box grown by the kernel reach: [t0, t0 + dim) per axis.
@@ -392,7 +401,7 @@ void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,
       const uint32_t j = members[m];
       grid.neighbors(j, ri, nb);
       const double xj[3] = {p.x[j], p.y[j], p.z[j]};
-      const AnisoParticle a = particle_from_neighbors(settings_, xj, nb.size(), [&](size_t q) {
+      const AnisoParticle a = particle_from_neighbors(settings_, n_eps_, xj, nb.size(), [&](size_t q) {
         const uint32_t k = nb[q];
         return std::array<double, 3>{double(p.x[k]) - xj[0], double(p.y[k]) - xj[1],
                                      double(p.z[k]) - xj[2]};

@@ -3,30 +3,41 @@
 //   c(x) = Σ_j (m_j/ρ_j) W(x − x̄_j, G_j),  W(d, G) = σ det(G) P(|G d|),
 // P the cubic spline with support |G d| ≤ 2 (the classic M4 with smoothing length h), so an
 // isotropic G = I/h is exactly the sph method's kernel with support h_c = 2h.
-// Per particle i (neighbours within r_i = 2h, visited in the global order):
+// Per particle i (neighbours within r_i = 4h, visited in the global order):
 //   w_ij = 1 − (|x_ij|/r_i)³, x_iʷ = Σ w_ij x_j / Σ w_ij, C_i = Σ w_ij (x_j − x_iʷ)(x_j − x_iʷ)ᵀ/Σ w_ij
 //   = R diag(σ1 ≥ σ2 ≥ σ3) Rᵀ (Jacobi, double);
 //   N_i > N_ε: Σ̃ = k_s diag(σ1, max(σ2, σ1/k_r), max(σ3, σ1/k_r)), else Σ̃ = k_n I;
 //   G_i = (1/h) R Σ̃⁻¹ Rᵀ; centre x̄_i = (1 − λ) x_i + λ x_iʷ; ρ_i isotropic (the sph density
 //   with h_c = 2h) at the original positions; smoothed centres are never written back.
-// Parameters (defaults): h = K·r/2 (K = --kernel-radius, 4), r_i = 2h, k_r = 4, k_n = 0.5,
-// N_ε = 25 (neighbours excluding the particle itself), λ = 0.9, scale-free k_s = κ/r_i² with
-// κ = 1/0.15 (a full, uniform neighbourhood has σ = 0.15 r_i², so interior Σ̃ ≈ I, G ≈ I/h).
+// Parameters (defaults): h = K·r/2 (K = --kernel-radius, 4), r_i = 4h, k_r = 4, k_n = 0.5,
+// λ = 0.9, scale-free k_s = κ/r_i² with κ = 1/0.15 (a full, uniform neighbourhood has
+// σ = 0.15 r_i², so interior Σ̃ ≈ I, G ≈ I/h), scale-free N_ε = ⌊(3/32)·N_full⌋ (neighbours
+// excluding the particle itself; N_full = (4π/3)(r_i/2r)³ at the 2r rest spacing: 25 at K = 4).
+//
+// Issue #4 (why r_i = 4h): methods.md's kernel has support h_m (|G d| ≤ 1) and r_i = 2h_m, so
+// the PCA sees twice the kernel's reach; ours has support 2h, so r_i = 2·2h. The earlier
+// r_i = 2h = 2 spacings held only 26 (lattice) to ~34 neighbours: N_ε = 25 then made every
+// surface particle and, with jitter, random interior ones "sparse" (k_n kernels, half the
+// support, 8× the peak), and the ~30-sample covariances were noisy enough that kernels shrank
+// away from jitter gaps (interior voids). scene:ball:20000:jitter=0.3: 113 components, −7.3 %,
+// 38° RMS normals before; 1 component, 6.2° after (volume: see the README, λ pulls the surface
+// in by ≈ 0.9·0.32·r_i ≈ 2.3 r).
 //
 // Convention differences from methods.md §9 (whose kernel has support |G d| ≤ 1): with our P
 // the isolated-particle support is 2h·k_n = h (methods.md: h/2) and the major-axis support is
-// 2h·Σ̃1 (methods.md: h·k_s·σ1).
+// 2h·Σ̃1 (methods.md: h·k_s·σ1); r_i is rescaled with it (4h here, 2h_m there).
 //
 // Halo (derived, never guessed): σ1 < r_i² (a weighted variance of points within r_i of x_i),
 // so Σ̃ ≤ Σ̃max = max(k_n, min(κ, s_max)) on every axis, s_max = --aniso-max-stretch (an explicit
 // clamp Σ̃_k ← min(Σ̃_k, s_max) applied after Yu & Turk's; default: κ, i.e. no clamp). A particle
 // touches nodes within 2h·Σ̃max of x̄_i, and |x̄_i − x_i| < λ r_i, so
 //   kernel reach = 2h·Σ̃max + λ·r_i,  particle_reach = kernel reach + r_i.
-// plus one tile (below). With the defaults that is 13.3 h + 1.8 h + 2 h + 2 h ≈ 38 r: correct
-// for any input, but a wide halo. --aniso-max-stretch 1.5 bounds it at 3 h + 1.8 h + 4 h = 17.6 r.
+// plus one tile (side 2h, below). With the defaults that is 13.3 h + 3.6 h + 2 h + 4 h ≈ 46 r:
+// correct for any input, but a wide halo. --aniso-max-stretch 1.5 bounds it at
+// 3 h + 3.6 h + 2 h + 4 h = 25.2 r.
 //
 // Tiles and the kernel-data cache (cost): the particles are grouped in global tiles, cubes of
-// side r_i on the lattice-relative coordinates; a brick takes every tile meeting its box grown
+// side 2h on the lattice-relative coordinates; a brick takes every tile meeting its box grown
 // by the kernel reach (the extra tile of halo makes each such tile complete, with every
 // particle's r_i neighbourhood gathered) and skips a tile as a whole when the union of its
 // particles' own ellipsoid boxes misses the node box. A tile's kernel data (float: centre, Q,
@@ -53,10 +64,15 @@ struct AnisotropicSettings {
   double iso_color = 0.6;        ///< iso_c: inside is c > iso_c, in (0, 1]
   double k_r = 4.0;              ///< --aniso-kr: max ratio σ1/σ_k (≥ 1)
   double k_n = 0.5;              ///< --aniso-kn: Σ̃ = k_n I for sparse neighbourhoods (> 0)
-  int n_eps = 25;                ///< --aniso-neighbors: N_ε, anisotropic when N > N_ε
+  /// --aniso-neighbors: N_ε, anisotropic when N > N_ε; −1 (default) = scale-free
+  /// ⌊(3/32)·N_full⌋ with N_full = (4π/3)(r_i/2r)³ (neighbor_threshold(); 25 at K = 4).
+  int n_eps = -1;
   double lambda = 0.9;           ///< --aniso-lambda: centre smoothing λ ∈ [0, 1]
   double kappa = 1.0 / 0.15;     ///< --aniso-ks: k_s·r_i² (dimensionless, > 0)
   double max_stretch = 0.0;      ///< --aniso-max-stretch: clamp on Σ̃_k; 0 = none (κ bound)
+  /// r_i / h: the PCA / centre-smoothing radius r_i = 2·(interior kernel support) = 4h, as in
+  /// methods.md (r_i = 2h there, with their kernel's support h; ours is 2h). Not a CLI option.
+  double ri_over_h = 4.0;
 };
 
 /// Per-particle kernel data (double), as the field computes it from a neighbour list.
@@ -78,7 +94,7 @@ class AnisotropicField final : public FieldMethod {
   std::string name() const override { return "anisotropic"; }
   float iso() const override { return 0.0f; }
   HaloSpec halo() const override {
-    return {0, kernel_reach() + tile_size() + 2.0 * settings_.h};
+    return {0, kernel_reach() + tile_size() + pca_radius()};
   }
   float outside_value() const override { return float(settings_.iso_color); }
   void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
@@ -89,13 +105,19 @@ class AnisotropicField final : public FieldMethod {
   uint64_t cache_wanted_bytes() const override { return uint64_t(512) << 20; }
   uint64_t cache_high_water_bytes() const override;
   const AnisotropicSettings& settings() const { return settings_; }
-  /// Side of the global tiles (world units): r_i = 2h.
+  /// Side of the global tiles (world units): 2h.
   double tile_size() const { return 2.0 * settings_.h; }
+  /// r_i: radius of the PCA / centre-smoothing neighbourhood, world units.
+  double pca_radius() const { return settings_.ri_over_h * settings_.h; }
   /// Tiles computed (cache misses and uncached) and taken from the cache since the last
   /// begin_frame_cache (for tests and stats).
   uint64_t tiles_computed() const;
   uint64_t tiles_reused() const;
 
+  /// N_ε in effect: settings().n_eps, or when it is −1 the scale-free ⌊(3/32)·N_full⌋ with
+  /// N_full = (4π/3)(r_i/2r)³ the neighbours a full neighbourhood holds at the 2r rest spacing
+  /// (K = 4: r_i = 8r, N_full = 268 → Yu & Turk's 25).
+  int neighbor_threshold() const { return n_eps_; }
   /// Largest Σ̃ eigenvalue any particle can get, and the reach of a particle's kernel from its
   /// original position (2h·Σ̃max + λ·2h).
   double max_stretch_bound() const;
@@ -106,6 +128,7 @@ class AnisotropicField final : public FieldMethod {
  private:
   struct TileCache;
   AnisotropicSettings settings_;
+  int n_eps_ = 25;
   std::unique_ptr<TileCache> cache_;
 };
 

@@ -33,7 +33,7 @@ struct FieldOptions {
   // smoothing length h = K·r/2, PCA neighbourhood r_i = 2h.
   double aniso_kr = 4.0;           ///< --aniso-kr: max anisotropy σ1/σ_k (dimensionless, ≥ 1)
   double aniso_kn = 0.5;           ///< --aniso-kn: isotropic scale for sparse particles (> 0)
-  int aniso_neighbors = 25;        ///< --aniso-neighbors: N_ε, anisotropic when N_i > N_ε
+  int aniso_neighbors = -1;        ///< --aniso-neighbors: N_ε, anisotropic when N_i > N_ε; −1: scale-free ⌊N_full/4⌋
   double aniso_lambda = 0.9;       ///< --aniso-lambda: centre smoothing λ ∈ [0, 1]
   double aniso_ks = 1.0 / 0.15;    ///< --aniso-ks: k_s·r_i² (scale-free k_s; interior Σ̃ ≈ I)
   /// --aniso-max-stretch: clamp on every Σ̃ eigenvalue (dimensionless); it bounds the halo

@@ -38,12 +38,13 @@ TEST_CASE("anisotropic: halo is derived from the stretch bound", "[fields][aniso
   const double r = 1.0;
   auto f = aniso(r);
   const auto& a = as_aniso(*f);
-  // h = 2r, r_i = 4r, Σ̃max = κ = 1/0.15: reach = 2h κ + λ r_i + tile (r_i) + r_i.
+  // h = 2r, r_i = 4h = 8r, Σ̃max = κ = 1/0.15: reach = 2h κ + λ r_i + tile (2h) + r_i.
   CHECK(a.max_stretch_bound() == Approx(1.0 / 0.15));
   CHECK(a.tile_size() == Approx(4.0));
-  CHECK(f->halo().particle_reach == Approx(4.0 / 0.15 + 0.9 * 4.0 + 4.0 + 4.0));
+  CHECK(a.pca_radius() == Approx(8.0));
+  CHECK(f->halo().particle_reach == Approx(4.0 / 0.15 + 0.9 * 8.0 + 4.0 + 8.0));
   auto g = aniso(r, 4.0, 1.5);
-  CHECK(g->halo().particle_reach == Approx(4.0 * 1.5 + 0.9 * 4.0 + 4.0 + 4.0));
+  CHECK(g->halo().particle_reach == Approx(4.0 * 1.5 + 0.9 * 8.0 + 4.0 + 8.0));
 }
 
 TEST_CASE("anisotropic: the lattice interior matches isotropic SPH", "[fields][anisotropic]") {
@@ -55,7 +56,7 @@ TEST_CASE("anisotropic: the lattice interior matches isotropic SPH", "[fields][a
   auto an = aniso(r);
   const AnisoParticle c = as_aniso(*an).particle(w.p, nearest(w, {0, 0, 0}));
   CHECK(c.anisotropic);
-  CHECK(c.neighbors == 26);
+  CHECK(c.neighbors == 250);  // r_i = 4h = 4 spacings: lattice points with |v|² < 16
   for (double s : c.stretch) CHECK(std::abs(s - 1.0) < 0.05);  // Σ̃ ≈ I: G ≈ I/h
   auto sph = make_field(field_options("sph", r));
   NodeBox box{{-4, -4, -4}, {4, 4, 4}};
@@ -73,7 +74,7 @@ TEST_CASE("anisotropic: a thin slab's smallest axis is its normal, clamped to σ
   for (int l = 0; l < 2; ++l)
     for (int j = -8; j <= 8; ++j)
       for (int i = -8; i <= 8; ++i) w.p.push_back({i * dp, j * dp, l * dp});
-  auto an = aniso(r, 6.0);  // r_i = 3 spacings: a surface particle has N > N_ε
+  auto an = aniso(r, 6.0);  // r_i = 6 spacings: a surface particle has N > N_ε
   const AnisoParticle c = as_aniso(*an).particle(w.p, nearest(w, {0, 0, 0}));
   REQUIRE(c.anisotropic);
   CHECK(std::abs(c.axes[8]) > 0.999);                      // third axis (smallest) ∥ z
@@ -91,7 +92,7 @@ TEST_CASE("anisotropic: a 3x3 filament elongates by k_r, a single line stays iso
     for (int j = -1; j <= 1; ++j)
       for (int i = -1; i <= 1; ++i) fil.p.push_back({i * dp, j * dp, k * dp});
   }
-  auto an = aniso(r, 8.0);  // r_i = 4 spacings along the filament
+  auto an = aniso(r);  // r_i = 4h = 4 spacings along the filament: N = 62 > N_ε = 25
   const AnisoParticle c = as_aniso(*an).particle(fil.p, nearest(fil, {0, 0, 0}));
   REQUIRE(c.anisotropic);
   CHECK(std::abs(c.axes[6]) > 0.999);  // major axis ∥ z
@@ -239,4 +240,97 @@ TEST_CASE("anisotropic: the cross-brick kernel-data cache changes no value",
     CHECK(tiny == mono);
   }
   field->begin_frame_cache(0);
+}
+
+// Issue #4: the PCA radius was r_i = 2h, equal to our kernel's support (methods.md: r_i = 2h_m,
+// twice theirs). A full neighbourhood then held only 26 (lattice) to ~34 neighbours: N_ε = 25
+// made every surface particle and, with jitter, random interior ones "sparse" (k_n kernels),
+// and the noisy ~30-sample covariances dug interior voids. Now r_i = 4h (268 neighbours at
+// K = 4) and N_ε is scale-free, ⌊(3/32)·N_full⌋ = 25 at K = 4.
+TEST_CASE("anisotropic: r_i is twice the kernel support and N_ε is scale-free",
+          "[fields][anisotropic]") {
+  const double r = 0.5;
+  CHECK(as_aniso(*aniso(r, 4.0)).neighbor_threshold() == 25);  // N_full = 268.1
+  CHECK(as_aniso(*aniso(r, 6.0)).neighbor_threshold() == 84);  // N_full = 904.8
+  {
+    FieldOptions o = field_options("anisotropic", r);
+    o.aniso_neighbors = 7;
+    CHECK(as_aniso(*make_field(o)).neighbor_threshold() == 7);  // explicit values are kept
+  }
+  // A jittered lattice ball (±0.3 r per axis, as scene:ball:N:jitter=0.3): no particle, not
+  // even in the outer layer, falls back to the sparse kernel.
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  World w = from_scene_lattice(2 * r, 7 * 2 * r, {0, 0, 0});
+  for (auto& p : w.p)
+    for (double& c : p) c += 0.3 * r * u(rng);
+  auto an = aniso(r);
+  size_t sparse = 0, surface = 0;
+  for (size_t i = 0; i < w.p.size(); ++i) {
+    const AnisoParticle a = as_aniso(*an).particle(w.p, i);
+    const double R = std::sqrt(w.p[i][0] * w.p[i][0] + w.p[i][1] * w.p[i][1] + w.p[i][2] * w.p[i][2]);
+    surface += R > (7 - 1) * 2 * r;
+    sparse += !a.anisotropic;
+  }
+  INFO(sparse << " sparse of " << w.p.size() << ", " << surface << " in the outer layer");
+  CHECK(surface > 300);
+  CHECK(sparse == 0);  // r_i = 2h: ~600 (the whole outer layer and part of the next)
+}
+
+namespace {
+size_t mesh_components(const KeyedMesh& m) {
+  std::vector<uint32_t> parent(m.positions.size() / 3);
+  for (uint32_t v = 0; v < parent.size(); ++v) parent[v] = v;
+  auto find = [&](uint32_t v) {
+    while (parent[v] != v) v = parent[v] = parent[parent[v]];
+    return v;
+  };
+  for (size_t t = 0; t + 2 < m.indices.size(); t += 3)
+    for (int e = 1; e < 3; ++e) parent[find(m.indices[t + size_t(e)])] = find(m.indices[t]);
+  size_t n = 0;
+  for (uint32_t v = 0; v < parent.size(); ++v) n += find(v) == v;
+  return n;
+}
+}  // namespace
+
+TEST_CASE("anisotropic: a jittered ball is one smooth component", "[fields][anisotropic]") {
+  // scene:ball:N:jitter=0.3 in miniature. With r_i = 2h (the bug) the noisy covariances dug
+  // interior voids (extra components) and the sparse outer layer made the surface bumpy.
+  const double r = 0.5, dx = 0.5 * r, R = 9 * 2 * r;
+  std::mt19937_64 rng(4);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  World w = from_scene_lattice(2 * r, R, {0.03, -0.02, 0.01});
+  for (auto& p : w.p)
+    for (double& c : p) c += 0.3 * r * u(rng);
+  auto run = [&](double ri_over_h, size_t& comps) {
+    AnisotropicSettings s;
+    s.particle_radius = r;
+    s.h = 2 * r;
+    s.ri_over_h = ri_over_h;
+    s.n_eps = 25;
+    const AnisotropicField f(s);
+    const KeyedMesh m = reconstruct_field(w, f, dx, 4096);
+    comps = mesh_components(m);
+    double mean = 0, var = 0;
+    const size_t nv = m.positions.size() / 3;
+    std::vector<double> rad(nv);
+    for (size_t v = 0; v < nv; ++v) {
+      const double x = m.positions[3 * v] - 0.03, y = m.positions[3 * v + 1] + 0.02,
+                   z = m.positions[3 * v + 2] - 0.01;
+      rad[v] = std::sqrt(x * x + y * y + z * z);
+      mean += rad[v] / double(nv);
+    }
+    double outer_var = 0;
+    size_t outer = 0;
+    for (double q : rad)
+      if (q > 0.5 * R) outer_var += (q - mean) * (q - mean), ++outer;
+    (void)var;
+    return std::sqrt(outer_var / double(std::max<size_t>(outer, 1))) / r;
+  };
+  size_t c_now = 0, c_old = 0;
+  const double s_now = run(4.0, c_now), s_old = run(2.0, c_old);
+  INFO("components " << c_now << " (r_i = 2h: " << c_old << "), outer radial spread / r "
+                     << s_now << " (r_i = 2h: " << s_old << ")");
+  CHECK(c_now == 1);
+  CHECK(s_now < 0.5 * s_old);
 }
