@@ -44,8 +44,9 @@ namespace fs = std::filesystem;
 
 using Clock = std::chrono::steady_clock;
 
-/// Largest share of the memory budget the binning buffers take (bytes of capacity).
-constexpr uint64_t kBinBufferCap = 64ull << 20;
+/// Share of the usable memory budget the binning buffers take (bytes of capacity): 1/16, i.e.
+/// 61 MB under --memory-limit 1G, 750 MB under a 12 GB default.
+constexpr uint64_t kBinBufferShare = 16;
 
 // SIGINT/SIGTERM: stop feeding bricks, let in-flight ones finish and be journaled, exit non-zero.
 std::atomic<int> g_signal{0};
@@ -670,7 +671,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   header.parameters = output_parameters(o);
 
   // Memory plan: the limit minus the fixed start-up cost is shared by the binning buffers
-  // (a quarter of it, at most kBinBufferCap, counted by capacity), the decoded-bin cache and
+  // (a sixteenth of it, counted by capacity), the decoded-bin cache and
   // the bricks in flight (whatever is left after the cache: at most 2 per thread).
   const uint64_t limit = o.memory_limit ? o.memory_limit : default_memory_limit();
   if (limit <= kFixedOverheadBytes + (8ull << 20))
@@ -681,10 +682,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   SpillSettings spill;
   spill.work_dir = o.work_dir.empty() ? fs::path(o.outdir.string() + ".surfstream-work")
                                       : o.work_dir / ("surfstream-work-" + std::to_string(getpid()));
-  // Bin buffers (counted by capacity) get a quarter of the budget, at most kBinBufferCap: larger
-  // buffers do not bin faster, and the cap puts inputs beyond ~5M particles on one memory
-  // plateau (peak RSS then no longer grows with the input, see bench/bench_ooc.sh).
-  spill.buffer_budget = std::min<uint64_t>(usable / 4, kBinBufferCap);
+  // Bin buffers (counted by capacity) get a sixteenth of the budget: larger buffers do not bin
+  // faster. A frame that spilled at all is spilled whole when binning ends (below), so every
+  // input too large for the buffers sits on one memory plateau: peak RSS no longer grows with
+  // the particle count (bench/bench_ooc.sh).
+  spill.buffer_budget = usable / kBinBufferShare;
   spill.cache_budget = std::min<uint64_t>(64ull << 20, usable / 8);
   spill.keep_work = o.keep_work;
 
@@ -771,7 +773,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const uint64_t field_cache = std::min<uint64_t>(field->cache_wanted_bytes(), after_bricks / 2);
     field->begin_frame_cache(field_cache);
     const uint64_t resident_budget = after_bricks - field_cache;
-    bins.finish(resident_budget);
+    // A frame that spilled keeps nothing resident (the decoded-bin cache serves the gathers),
+    // and the binning heap goes back to the system: the brick stage's memory is then the same
+    // for 10M particles as for 100M.
+    const bool spilled = bins.stats().flushes > 0;
+    bins.finish(spilled ? 0 : resident_budget);
+    if (spilled) malloc_trim(0);
     const double plan_s = seconds_since(t_plan);
     std::string carry_state = "n/a";
     if (apkg) {
