@@ -3,9 +3,13 @@
 // one brick covers the scene). Kept beside engine_helpers.h (not inside it) so concurrent edits
 // of that header do not collide; it reuses its World / KeyedMesh / to_lattice.
 #pragma once
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <random>
 #include <string>
+
+#include <catch2/catch.hpp>
 
 #include "engine/fields/field_factory.h"
 #include "engine_helpers.h"
@@ -91,6 +95,31 @@ inline World bricks_scene(double r, double dx, double ball, uint64_t seed) {
   for (int b : {8, 16, 17})
     for (int s = -2; s <= 2; ++s) w.p.push_back({b * s * dx, 0.5 * ball, b * dx});
   return w;
+}
+
+/// The bricked == monolithic check every field method runs: bricks_scene(seed) at two anchors,
+/// one brick vs bricks 8/16/17 on 2 threads (bit-identical keyed meshes, closed on one brick),
+/// and shuffled input.
+inline void check_bricked_equals_monolithic(const std::string& method, uint64_t seed) {
+  const double r = 0.05, dx = 0.5 * r;
+  World w = bricks_scene(r, dx, 0.4, seed);
+  auto field = make_field(field_options(method, r));
+  std::mt19937_64 rng(5);
+  for (auto anchor : {std::array<double, 3>{0, 0, 0}, std::array<double, 3>{0.3711, -1.25, 5.1}}) {
+    KeyedMesh mono = reconstruct_field(w, *field, dx, 4096, anchor, 1);
+    REQUIRE(mono.bricks_with_triangles == 1);
+    REQUIRE(mono.triangles.size() > 5000);
+    CHECK(analyze_mesh(mono.positions, mono.indices).closed_manifold);
+    for (int b : {8, 16, 17}) {
+      INFO("brick " << b);
+      KeyedMesh br = reconstruct_field(w, *field, dx, b, anchor, 2);
+      CHECK(br.bricks_with_triangles > 1);
+      CHECK(br == mono);
+    }
+    World sh = w;
+    std::shuffle(sh.p.begin(), sh.p.end(), rng);
+    CHECK(reconstruct_field(sh, *field, dx, 16, anchor, 1) == mono);
+  }
 }
 
 }  // namespace surfstream::testing

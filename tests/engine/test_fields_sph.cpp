@@ -92,23 +92,5 @@ TEST_CASE("sph: a lattice ball is a closed 2-manifold", "[fields][sph]") {
 }
 
 TEST_CASE("sph: bricked output equals monolithic output bit for bit", "[fields][sph][bricks]") {
-  const double r = 0.05, dx = 0.5 * r;
-  World w = bricks_scene(r, dx, 0.4, 9);
-  auto field = make_field(field_options("sph", r));
-  std::mt19937_64 rng(5);
-  for (auto anchor : {std::array<double, 3>{0, 0, 0}, std::array<double, 3>{0.3711, -1.25, 5.1}}) {
-    KeyedMesh mono = reconstruct_field(w, *field, dx, 4096, anchor, 1);
-    REQUIRE(mono.bricks_with_triangles == 1);
-    REQUIRE(mono.triangles.size() > 5000);
-    CHECK(analyze_mesh(mono.positions, mono.indices).closed_manifold);
-    for (int b : {8, 16, 17}) {
-      INFO("brick " << b);
-      KeyedMesh br = reconstruct_field(w, *field, dx, b, anchor, 2);
-      CHECK(br.bricks_with_triangles > 1);
-      CHECK(br == mono);
-    }
-    World sh = w;
-    std::shuffle(sh.p.begin(), sh.p.end(), rng);
-    CHECK(reconstruct_field(sh, *field, dx, 16, anchor, 1) == mono);
-  }
+  check_bricked_equals_monolithic("sph", 9);
 }
