@@ -383,7 +383,7 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
 }
 
 SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& stages,
-                                     const BrickSource& source, const MeshSmoothingSettings& s,
+                                     BrickSource& source, const MeshSmoothingSettings& s,
                                      double count_radius, const Quantization& q,
                                      size_t max_in_flight, uint64_t budget_bytes,
                                      const PipelineHooks& hooks, uint64_t store_budget,

@@ -16,21 +16,10 @@
 #include <vector>
 
 #include "engine/mesh/mesh_smoothing.h"
+#include "engine/record_spill.h"
 #include "engine/pipeline.h"
 
 namespace surfstream {
-
-/// Where RawMeshStore puts the records it cannot keep resident (io/ implements it with
-/// compressed spill files; raw_mesh_spill.h there). Both calls may come from several threads
-/// at once, for distinct i; read(i) only after write(i) returned.
-class RawMeshSpill {
- public:
-  virtual ~RawMeshSpill() = default;
-  /// Stores brick i's record (brick_mesh_codec.h bytes); returns the bytes it now takes on disk.
-  virtual uint64_t write(size_t i, std::span<const uint8_t> record) = 0;
-  /// Reads back exactly the bytes write(i) got.
-  virtual void read(size_t i, std::vector<uint8_t>& record) const = 0;
-};
 
 /// Every brick's raw (unsmoothed) mesh of a frame, plus per-vertex neighbour counts for the
 /// weighted method, indexed like BrickSource::bricks(), each kept as one brick_mesh_codec.h
@@ -127,7 +116,7 @@ struct SmoothedRunStats {
 /// `spill` (when given); budget_bytes counts its resident part. between_passes (may be empty)
 /// runs once pass 1 is over, e.g. to free the particles (pass 2 never gathers).
 SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& stages,
-                                     const BrickSource& source, const MeshSmoothingSettings& s,
+                                     BrickSource& source, const MeshSmoothingSettings& s,
                                      double count_radius, const Quantization& q,
                                      size_t max_in_flight, uint64_t budget_bytes,
                                      const PipelineHooks& hooks,

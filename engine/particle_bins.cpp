@@ -10,6 +10,7 @@
 #include <numeric>
 
 #include "engine/error.h"
+#include "engine/record_spill.h"
 
 namespace surfstream {
 namespace {
@@ -65,6 +66,15 @@ void permute(LatticeParticles& p, const std::vector<uint32_t>& perm) {
   apply(p.vy);
   apply(p.vz);
   apply(p.density);
+  if (!p.quantities.empty()) {
+    const size_t c = p.quantity_channels;
+    if (c == 0 || p.quantities.size() != perm.size() * c)
+      throw Error(Stage::input, "particle quantities of the wrong length");
+    std::vector<float> out(p.quantities.size());
+    for (size_t i = 0; i < perm.size(); ++i)
+      std::copy_n(p.quantities.begin() + perm[i] * c, c, out.begin() + i * c);
+    p.quantities.swap(out);
+  }
 }
 
 }  // namespace
@@ -81,6 +91,10 @@ Index3 unpack_index3(uint64_t key) {
 }
 
 void sort_global_order(const Lattice& lattice, LatticeParticles& p) {
+  permute(p, global_order_permutation(lattice, p));
+}
+
+std::vector<uint32_t> global_order_permutation(const Lattice& lattice, const LatticeParticles& p) {
   std::vector<OrderKey> keys(p.size());
   for (size_t i = 0; i < p.size(); ++i) keys[i] = order_key(lattice, p, i);
   // Sort compact (cell, index) pairs in place, falling back to the full key only on equal
@@ -100,11 +114,13 @@ void sort_global_order(const Lattice& lattice, LatticeParticles& p) {
   });
   std::vector<uint32_t> perm(p.size());
   for (size_t i = 0; i < p.size(); ++i) perm[i] = ci[i].i;
-  permute(p, perm);
+  return perm;
 }
 
 InCoreBins::InCoreBins(const BrickPlan& plan, LatticeParticles particles)
     : plan_(plan), p_(std::move(particles)) {
+  p_.quantities.clear();  // quantities are the source's own (BrickSource), attached by a pass
+  p_.quantity_channels = 0;
   if (p_.size() >= (size_t(1) << 32))
     throw Error(Stage::input, "more than 2^32 particles in one in-core frame");
   const Lattice& lat = plan_.lattice;
@@ -160,26 +176,73 @@ size_t InCoreBins::bytes() const {
          bricks_.capacity() * sizeof(Index3);
 }
 
-void InCoreBins::gather(size_t index, LatticeParticles& out) const {
-  gather_brick(plan_, bricks_[index], [&](uint64_t k) {
-    ParticleSpan s;
-    auto it = std::lower_bound(bin_key_.begin(), bin_key_.end(), k);
-    if (it == bin_key_.end() || *it != k) return s;
-    const size_t bi = size_t(it - bin_key_.begin()), b0 = bin_begin_[bi];
-    s = span_of(p_);
-    s.x += b0;
-    s.y += b0;
-    s.z += b0;
-    if (s.id) s.id += b0;
-    if (s.vx) {
-      s.vx += b0;
-      s.vy += b0;
-      s.vz += b0;
-    }
-    if (s.density) s.density += b0;
-    s.size = bin_begin_[bi + 1] - b0;
-    return s;
+ParticleSpan InCoreBins::bin(size_t bi, BinHold& hold) const {
+  const size_t b0 = bin_begin_[bi];
+  ParticleSpan s = span_of(p_);
+  s.x += b0;
+  s.y += b0;
+  s.z += b0;
+  if (s.id) s.id += b0;
+  if (s.vx) {
+    s.vx += b0;
+    s.vy += b0;
+    s.vz += b0;
+  }
+  if (s.density) s.density += b0;
+  s.size = bin_begin_[bi + 1] - b0;
+  attach_quantities(bi, s, hold);
+  return s;
+}
+
+BrickSource::~BrickSource() = default;
+
+size_t BrickSource::bin_index(uint64_t key) const {
+  const std::vector<uint64_t>& keys = bin_keys();
+  auto it = std::lower_bound(keys.begin(), keys.end(), key);
+  return it == keys.end() || *it != key ? SIZE_MAX : size_t(it - keys.begin());
+}
+
+void BrickSource::gather(const BrickPlan& plan, const Index3& brick, LatticeParticles& out) const {
+  BinHold hold;
+  gather_brick(plan, brick, [&](uint64_t key) {
+    const size_t i = bin_index(key);
+    return i == SIZE_MAX ? ParticleSpan{} : bin(i, hold);
   }, out);
+}
+
+void BrickSource::attach_quantities(size_t i, ParticleSpan& s, BinHold& hold) const {
+  if (!quantities_ || s.size == 0) return;
+  auto q = quantities_->get(i);
+  if (q->size() != s.size * quantities_->channels())
+    throw Error(Stage::field, "per-particle quantities of a bin do not match its particles");
+  s.quantities = q->data();
+  s.quantity_channels = quantities_->channels();
+  hold.push_back(std::move(q));
+}
+
+void BrickSource::begin_quantities(uint32_t channels) {
+  pending_ = std::make_unique<ParticleQuantityStore>(
+      bin_keys().size(), channels, storage_.resident_budget,
+      storage_.make_spill ? storage_.make_spill() : nullptr);
+}
+
+void BrickSource::put_quantities(size_t i, std::span<const float> values) { pending_->put(i, values); }
+
+void BrickSource::commit_quantities(std::string signature) {
+  quantities_ = std::move(pending_);
+  signature_ = std::move(signature);
+}
+
+uint64_t BrickSource::quantity_resident_bytes() const {
+  return quantities_ ? quantities_->resident_bytes() : 0;
+}
+uint64_t BrickSource::quantity_spilled_bytes() const {
+  return quantities_ ? quantities_->spilled_bytes() : 0;
+}
+void BrickSource::release_quantities() {
+  quantities_.reset();
+  pending_.reset();
+  signature_.clear();
 }
 
 Index3 home_brick(const BrickPlan& plan, float x, float y, float z) {

@@ -10,7 +10,12 @@
 #include <array>
 #include <vector>
 
+#include <memory>
+#include <span>
+#include <string>
+
 #include "engine/brick_plan.h"
+#include "engine/particle_quantities.h"
 #include "engine/particles.h"
 
 namespace surfstream {
@@ -22,6 +27,9 @@ Index3 unpack_index3(uint64_t key);
 
 /// Sorts `p` into the global particle order (see above) in place.
 void sort_global_order(const Lattice& lattice, LatticeParticles& p);
+/// The permutation that sorts `p` into the global order: element k of the sorted set is p's
+/// element perm[k].
+std::vector<uint32_t> global_order_permutation(const Lattice& lattice, const LatticeParticles& p);
 
 /// A read-only view of one bin's particles (any order; id and the attributes may be null).
 struct ParticleSpan {
@@ -33,6 +41,8 @@ struct ParticleSpan {
   const float* vy = nullptr;
   const float* vz = nullptr;
   const float* density = nullptr;
+  const float* quantities = nullptr;  ///< quantity_channels floats per particle, or null
+  uint32_t quantity_channels = 0;
   size_t size = 0;
 };
 
@@ -52,6 +62,9 @@ inline void append_particle(const ParticleSpan& s, size_t i, LatticeParticles& o
     out.vz.push_back(s.vz ? s.vz[i] : 0.f);
   }
   if (density) out.density.push_back(s.density ? s.density[i] : 0.f);
+  if (s.quantities)
+    out.quantities.insert(out.quantities.end(), s.quantities + i * s.quantity_channels,
+                          s.quantities + (i + 1) * s.quantity_channels);
 }
 
 /// Home brick of a lattice-relative position.
@@ -73,22 +86,63 @@ void gather_brick(const BrickPlan& plan, const Index3& brick, BinLookup&& bin,
                   LatticeParticles& out);
 void sort_gathered(const Lattice& lattice, LatticeParticles& p);
 
+/// Keeps decoded bins alive while a gather uses their views.
+using BinHold = std::vector<std::shared_ptr<const void>>;
+
 /// Where a brick's particles come from: the in-core bins below, or spill files out of core.
+/// A source also keeps the per-particle quantities of the field method (particle_quantities.h),
+/// per bin in the bin's storage order, and hands them out with its particles.
 class BrickSource {
  public:
-  virtual ~BrickSource() = default;
+  virtual ~BrickSource();
   /// Bricks to process, ascending by pack_index3 (every brick with a particle within reach).
   virtual const std::vector<Index3>& bricks() const = 0;
-  /// Fills `out` with every particle within the plan's particle box of brick `i`, in the
-  /// global order.
-  virtual void gather(size_t i, LatticeParticles& out) const = 0;
+  /// Home-brick keys (pack_index3) of the bins holding particles, ascending.
+  virtual const std::vector<uint64_t>& bin_keys() const = 0;
+  /// Bin bin_keys()[i]'s particles in its storage order (fixed for the source's life), with
+  /// its quantities when attached; `hold` keeps decoded data alive while the view is used.
+  /// Thread-safe.
+  virtual ParticleSpan bin(size_t i, BinHold& hold) const = 0;
+  /// Fills `out` with every particle within `plan`'s particle box of `brick` (default: the
+  /// source's own plan and brick i), in the global order, with its quantities when attached.
+  void gather(const BrickPlan& plan, const Index3& brick, LatticeParticles& out) const;
+  void gather(size_t i, LatticeParticles& out) const { gather(plan(), bricks()[i], out); }
+  virtual const BrickPlan& plan() const = 0;
+
+  /// Per-particle quantities. Until the first commit none are attached (gathers carry none).
+  void set_quantity_storage(QuantityStorage storage) { storage_ = std::move(storage); }
+  /// Opens a pending store of `channels` floats per particle (the next pass writes it).
+  void begin_quantities(uint32_t channels);
+  /// Bin i's values for the pending store (thread-safe for distinct bins).
+  void put_quantities(size_t i, std::span<const float> values);
+  /// The pending store replaces the attached one (its signature: what it holds).
+  void commit_quantities(std::string signature);
+  const std::string& quantity_signature() const { return signature_; }
+  /// Bytes of the attached store held in memory / on disk.
+  uint64_t quantity_resident_bytes() const;
+  uint64_t quantity_spilled_bytes() const;
+  /// Frees the attached store.
+  void release_quantities();
+
+ protected:
+  /// Index of `key` in bin_keys(), or SIZE_MAX.
+  size_t bin_index(uint64_t key) const;
+  /// Attaches bin i's quantities to a view of it (no-op when none are attached).
+  void attach_quantities(size_t i, ParticleSpan& s, BinHold& hold) const;
+
+ private:
+  QuantityStorage storage_;
+  std::unique_ptr<ParticleQuantityStore> quantities_, pending_;
+  std::string signature_;
 };
 
 class InCoreBins final : public BrickSource {
  public:
   InCoreBins(const BrickPlan& plan, LatticeParticles particles);
   const std::vector<Index3>& bricks() const override { return bricks_; }
-  void gather(size_t i, LatticeParticles& out) const override;
+  const std::vector<uint64_t>& bin_keys() const override { return bin_key_; }
+  ParticleSpan bin(size_t i, BinHold& hold) const override;
+  const BrickPlan& plan() const override { return plan_; }
   size_t particle_count() const { return p_.size(); }
   size_t bytes() const;
 
@@ -109,6 +163,7 @@ void gather_brick(const BrickPlan& plan, const Index3& b, BinLookup&& bin, Latti
   // Ids / attributes are kept when every non-empty bin carries them (all bins of one source
   // carry the same set).
   bool ids = true, vel = true, dens = true, any = false;
+  uint32_t channels = UINT32_MAX;  // the quantity channels every non-empty bin carries
   for (int64_t dz = -reach; dz <= reach; ++dz)
     for (int64_t dy = -reach; dy <= reach; ++dy)
       for (int64_t dx = -reach; dx <= reach; ++dx) {
@@ -118,6 +173,8 @@ void gather_brick(const BrickPlan& plan, const Index3& b, BinLookup&& bin, Latti
         ids = ids && s.id != nullptr;
         vel = vel && s.vx != nullptr;
         dens = dens && s.density != nullptr;
+        const uint32_t ch = s.quantities ? s.quantity_channels : 0;
+        channels = channels == UINT32_MAX || channels == ch ? ch : 0;
         for (size_t i = 0; i < s.size; ++i) {
           const double x = s.x[i], y = s.y[i], z = s.z[i];
           if (x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1] && z >= lo[2] && z <= hi[2])
@@ -131,6 +188,11 @@ void gather_brick(const BrickPlan& plan, const Index3& b, BinLookup&& bin, Latti
     out.vz.clear();
   }
   if (!dens || !any || out.density.size() != out.x.size()) out.density.clear();
+  out.quantity_channels = any && channels != UINT32_MAX ? channels : 0;
+  if (out.quantity_channels == 0 || out.quantities.size() != out.x.size() * out.quantity_channels) {
+    out.quantities.clear();
+    out.quantity_channels = 0;
+  }
   sort_gathered(plan.lattice, out);
 }
 

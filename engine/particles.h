@@ -50,12 +50,19 @@ struct LatticeParticles {
   std::vector<int64_t> id;  ///< empty when the input has no ids
   std::vector<float> vx, vy, vz;  ///< velocity, world units per second; empty when not carried
   std::vector<float> density;     ///< empty when not carried
+  /// Per-particle quantities of the field method (particle_quantities.h), computed once per
+  /// particle by the per-particle pass: quantity_channels floats per particle (particle i's at
+  /// [i·channels, (i+1)·channels)), or empty (channels 0) when the method has none.
+  std::vector<float> quantities;
+  uint32_t quantity_channels = 0;
   size_t size() const { return x.size(); }
   bool has_velocity() const { return !vx.empty(); }
   bool has_density() const { return !density.empty(); }
   void clear() {
     x.clear(); y.clear(); z.clear(); id.clear();
     vx.clear(); vy.clear(); vz.clear(); density.clear();
+    quantities.clear();
+    quantity_channels = 0;
   }
 };
 

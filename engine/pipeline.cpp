@@ -156,9 +156,13 @@ void mesh_one_brick(const BrickPlan& plan, const BrickStages& stages,
 }
 
 PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
-                         const BrickSource& source, size_t max_in_flight,
+                         BrickSource& source, size_t max_in_flight,
                          const PipelineHooks& hooks) {
   PipelineStats stats;
+  if (max_in_flight == 0) max_in_flight = 1;
+  // Stage: the field's per-particle quantities, once per particle (particle_quantities.h).
+  if (const ParticleQuantity* q = stages.field->particle_quantity())
+    stats.particle_pass = run_particle_pass(plan, source, *q, max_in_flight);
   const std::vector<Index3>& bricks = source.bricks();
   tbb::enumerable_thread_specific<ThreadScratch> scratch;
   struct Times {
@@ -167,7 +171,6 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
   };
   tbb::enumerable_thread_specific<Times> times;
   BrickFeeder feeder(bricks, hooks);
-  if (max_in_flight == 0) max_in_flight = 1;
 
   tbb::parallel_pipeline(
       max_in_flight,

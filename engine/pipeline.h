@@ -87,6 +87,7 @@ struct PipelineStats {
   size_t bricks = 0, bricks_with_triangles = 0, max_in_flight = 0;
   size_t gathered_particles = 0, vertices = 0, triangles = 0;
   bool cancelled = false;
+  ParticlePassStats particle_pass;  ///< the field's per-particle pass (none: all zero)
 };
 
 /// The serial first stage every brick pipeline shares: hands out the next brick that is not
@@ -119,8 +120,10 @@ class BrickFeeder {
 };
 
 /// Runs every brick of `source`. max_in_flight ≥ 1 bounds live BrickResults (the budget).
+/// When the field has per-particle quantities, first runs their pass over the source's bins
+/// (unless the source already holds them), with at most max_in_flight bins gathered at once.
 PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
-                         const BrickSource& source, size_t max_in_flight,
+                         BrickSource& source, size_t max_in_flight,
                          const PipelineHooks& hooks);
 
 /// The field and mesh of one brick, outside the pipeline (tests, tools).

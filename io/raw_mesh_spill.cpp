@@ -14,9 +14,9 @@ namespace surfstream {
 namespace fs = std::filesystem;
 
 RawMeshSpillFile::RawMeshSpillFile(fs::path work_dir, size_t bricks, int zstd_level,
-                                   bool keep_work)
+                                   bool keep_work, std::string file_name)
     : dir_(std::move(work_dir)), level_(zstd_level), keep_(keep_work), extents_(bricks) {
-  path_ = dir_ / "raw_meshes.smr";
+  path_ = dir_ / file_name;
 }
 
 RawMeshSpillFile::~RawMeshSpillFile() {
@@ -80,7 +80,7 @@ void RawMeshSpillFile::read(size_t i, std::vector<uint8_t>& record) const {
   record.resize(e.raw_size);
   const size_t d = ZSTD_decompress(record.data(), record.size(), comp.data(), comp.size());
   if (ZSTD_isError(d) || d != e.raw_size || XXH64(record.data(), record.size(), 0) != e.hash)
-    throw Error(Stage::input, path_.string() + ": corrupt raw mesh record at byte " +
+    throw Error(Stage::input, path_.string() + ": corrupt spill record at byte " +
                                   std::to_string(e.offset));
 }
 

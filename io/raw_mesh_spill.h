@@ -6,6 +6,7 @@
 #pragma once
 #include <filesystem>
 #include <mutex>
+#include <string>
 #include <vector>
 
 #include "engine/mesh_smoothing_pass.h"
@@ -15,8 +16,9 @@ namespace surfstream {
 class RawMeshSpillFile final : public RawMeshSpill {
  public:
   /// The file is created in work_dir (made if missing) on the first write.
+  /// `file_name`: the spill file's name in work_dir (distinct for stores alive at once).
   RawMeshSpillFile(std::filesystem::path work_dir, size_t bricks, int zstd_level = 1,
-                   bool keep_work = false);
+                   bool keep_work = false, std::string file_name = "raw_meshes.smr");
   ~RawMeshSpillFile() override;
   uint64_t write(size_t i, std::span<const uint8_t> record) override;
   void read(size_t i, std::vector<uint8_t>& record) const override;

@@ -417,7 +417,11 @@ BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t
   // Field workspace + φ + the marching-cubes edge list.
   m.node_bytes = field.workspace_bytes(box) + uint64_t(box.count()) * (4 + 8);
   // Gathered particles plus the sort keys and permutation of the global order.
+  // Per-particle quantities travel with the gathered particles (twice: gather + sort).
+  const ParticleQuantity* pq = field.particle_quantity();
+  const uint64_t quantity_bytes = pq ? 8ull * pq->channels() : 0;
   m.particle_bytes = uint64_t(max_gather) * (20 + 32 + 4 + field.bytes_per_gathered_particle() +
+                                            quantity_bytes +
                                             (attr_floats ? 8 * attr_floats + 12 : 0));
   // Owned mesh: a surface crossing the brick ~24 B² triangles (folded sheets included), at
   // ~40 B per triangle with its vertices, plus Draco's encoder at ~4× the raw mesh.
@@ -779,6 +783,24 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const bool spilled = bins.stats().flushes > 0;
     bins.finish(spilled ? 0 : resident_budget);
     if (spilled) malloc_trim(0);
+    // The field's per-particle quantities (particle_quantities.h; run_bricks computes them
+    // first): resident in what the resident bins leave of their budget, the rest spilled
+    // (compressed) to the work directory.
+    uint64_t quantity_budget = 0;
+    if (const ParticleQuantity* pq = field->particle_quantity()) {
+      const uint64_t want = in.particles * pq->channels() * sizeof(float);
+      const uint64_t left = spilled ? spill.cache_budget / 4
+                            : resident_budget > bins.resident_bytes()
+                                ? resident_budget - bins.resident_bytes()
+                                : 0;
+      quantity_budget = std::min(want, left);
+      bins.set_quantity_storage(
+          {quantity_budget, [&, n = size_t(0)]() mutable -> std::unique_ptr<RawMeshSpill> {
+             return std::make_unique<RawMeshSpillFile>(
+                 spill.work_dir, bins.bin_keys().size(), spill.zstd_level, spill.keep_work,
+                 "quantities_" + std::to_string(n++) + ".spq");
+           }});
+    }
     const double plan_s = seconds_since(t_plan);
     std::string carry_state = "n/a";
     if (apkg) {
@@ -922,7 +944,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       const double count_radius = std::min(o.kernel_radius * r, plan.halo.particle_reach);
       // The raw-mesh store shares the room left after the resident bins with pass 1's bricks
       // in flight; what does not fit spills (compressed) to the work directory.
-      const uint64_t taken = bins.resident_bytes() + field_cache;
+      const uint64_t taken = bins.resident_bytes() + quantity_budget + field_cache;
       const uint64_t budget = room > taken ? room - taken : 0;
       const uint64_t pass1 = in_flight * bm.per_brick;
       RawMeshSpillFile raw_spill(spill.work_dir, bins.bricks().size(), spill.zstd_level,
@@ -992,6 +1014,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const uint64_t budget_high = kFixedOverheadBytes +
                                  std::max<uint64_t>(ss.buffer_high_water * 2,
                                                     bins.resident_bytes() + ss.cache_high_water +
+                                                        ps.particle_pass.resident_bytes +
                                                         ps.max_in_flight * bm.per_brick +
                                                         (carry_fits ? carry_bytes : 0) +
                                                         vdb_reserve +
@@ -1038,6 +1061,16 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                            {"bytes", frame_bytes},
                            {"max_bricks_in_flight", ps.max_in_flight},
                            {"gathered_particles", ps.gathered_particles},
+                           {"particle_pass",
+                            {{"quantity", field->particle_quantity()
+                                              ? field->particle_quantity()->signature()
+                                              : std::string("none")},
+                             {"bins", ps.particle_pass.bins},
+                             {"passes", ps.particle_pass.passes},
+                             {"max_gather_particles", ps.particle_pass.max_gather},
+                             {"resident_bytes", ps.particle_pass.resident_bytes},
+                             {"spilled_bytes", ps.particle_pass.spilled_bytes},
+                             {"seconds", ps.particle_pass.seconds}}},
                            {"quantization", quant_json(q)},
                            {"seconds",
                             {{"read", in.read_s},

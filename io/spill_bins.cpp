@@ -111,6 +111,7 @@ SpillBins::~SpillBins() {
 }
 
 void SpillBins::cleanup() {
+  release_quantities();  // closes (and removes) the quantities' spill files first
   if (work_created_ && !settings_.keep_work) {
     std::error_code ec;
     for (int i = 0; i < int(segment_fds_.size()); ++i)
@@ -291,6 +292,10 @@ uint64_t SpillBins::finish(uint64_t resident_budget) {
     stats_.max_gather = std::max(stats_.max_gather, g);
   }
   stats_.bins = bins_.size();
+  bin_keys_.clear();
+  bin_keys_.reserve(bins_.size());
+  for (auto& [k, b] : bins_) bin_keys_.push_back(k);
+  std::sort(bin_keys_.begin(), bin_keys_.end());
   return resident_;
 }
 
@@ -363,37 +368,39 @@ SpillStats SpillBins::stats() const {
   return s;
 }
 
-void SpillBins::gather(size_t index, LatticeParticles& out) const {
-  // Keep the spilled parts alive for the duration of the gather.
-  std::vector<std::shared_ptr<const LatticeParticles>> hold;
-  std::vector<std::pair<uint64_t, ParticleSpan>> spans;  // resident part, spilled part
-  std::unordered_map<uint64_t, std::pair<ParticleSpan, ParticleSpan>> parts;
-  // gather_brick visits each bin once; concatenate resident + spilled views into one span by
-  // materialising the bin when it has both parts.
-  std::vector<std::shared_ptr<LatticeParticles>> merged;
-  gather_brick(plan_, bricks_[index], [&](uint64_t key) -> ParticleSpan {
-    auto it = bins_.find(key);
-    if (it == bins_.end()) return ParticleSpan{};
-    const Bin& b = it->second;
-    if (b.extents.empty()) return span_of(b.buffer);
+ParticleSpan SpillBins::bin(size_t i, BinHold& hold) const {
+  // A bin's storage order: its spilled extents in order, then its resident buffer (fixed once
+  // binning has finished: finish() only moves buffers to new extents at the end).
+  const uint64_t key = bin_keys_[i];
+  const Bin& b = bins_.at(key);
+  ParticleSpan s;
+  if (b.extents.empty()) {
+    s = span_of(b.buffer);
+  } else {
     auto spilled = load_extents(key, b);
-    hold.push_back(spilled);
-    if (b.buffer.size() == 0) return span_of(*spilled);
-    auto m = std::make_shared<LatticeParticles>(*spilled);
-    m->x.insert(m->x.end(), b.buffer.x.begin(), b.buffer.x.end());
-    m->y.insert(m->y.end(), b.buffer.y.begin(), b.buffer.y.end());
-    m->z.insert(m->z.end(), b.buffer.z.begin(), b.buffer.z.end());
-    m->id.insert(m->id.end(), b.buffer.id.begin(), b.buffer.id.end());
-    m->vx.insert(m->vx.end(), b.buffer.vx.begin(), b.buffer.vx.end());
-    m->vy.insert(m->vy.end(), b.buffer.vy.begin(), b.buffer.vy.end());
-    m->vz.insert(m->vz.end(), b.buffer.vz.begin(), b.buffer.vz.end());
-    m->density.insert(m->density.end(), b.buffer.density.begin(), b.buffer.density.end());
-    merged.push_back(m);
-    return span_of(*m);
-  }, out);
+    if (b.buffer.size() == 0) {
+      s = span_of(*spilled);
+      hold.push_back(std::move(spilled));
+    } else {
+      auto m = std::make_shared<LatticeParticles>(*spilled);
+      m->x.insert(m->x.end(), b.buffer.x.begin(), b.buffer.x.end());
+      m->y.insert(m->y.end(), b.buffer.y.begin(), b.buffer.y.end());
+      m->z.insert(m->z.end(), b.buffer.z.begin(), b.buffer.z.end());
+      m->id.insert(m->id.end(), b.buffer.id.begin(), b.buffer.id.end());
+      m->vx.insert(m->vx.end(), b.buffer.vx.begin(), b.buffer.vx.end());
+      m->vy.insert(m->vy.end(), b.buffer.vy.begin(), b.buffer.vy.end());
+      m->vz.insert(m->vz.end(), b.buffer.vz.begin(), b.buffer.vz.end());
+      m->density.insert(m->density.end(), b.buffer.density.begin(), b.buffer.density.end());
+      s = span_of(*m);
+      hold.push_back(std::move(m));
+    }
+  }
+  attach_quantities(i, s, hold);
+  return s;
 }
 
 void SpillBins::release_particles() {
+  release_quantities();
   for (auto& [key, bin] : bins_) bin.buffer = LatticeParticles();
   std::lock_guard<std::mutex> lock(cache_mutex_);
   cache_.clear();

@@ -57,7 +57,9 @@ class SpillBins final : public BrickSource {
   uint64_t finish(uint64_t resident_budget);
 
   const std::vector<Index3>& bricks() const override { return bricks_; }
-  void gather(size_t i, LatticeParticles& out) const override;  // thread-safe
+  const std::vector<uint64_t>& bin_keys() const override { return bin_keys_; }
+  ParticleSpan bin(size_t i, BinHold& hold) const override;  // thread-safe
+  const BrickPlan& plan() const override { return plan_; }
   /// Upper bound of particles one gather can return (sum of the bins within reach).
   size_t max_gather() const { return stats_.max_gather; }
   SpillStats stats() const;
@@ -91,6 +93,7 @@ class SpillBins final : public BrickSource {
   std::unordered_map<uint64_t, Bin> bins_;
   uint64_t buffered_ = 0, resident_ = 0;
   std::vector<Index3> bricks_;
+  std::vector<uint64_t> bin_keys_;  // sorted keys of bins_ (built by finish)
   std::vector<int> segment_fds_;
   uint64_t segment_size_ = 0;
   bool work_created_ = false;

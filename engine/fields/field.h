@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "engine/brick_plan.h"
+#include "engine/particle_quantities.h"
 #include "engine/particles.h"
 
 namespace surfstream {
@@ -38,6 +39,11 @@ class FieldMethod {
   virtual void evaluate(const Lattice& lattice, const NodeBox& box,
                         const LatticeParticles& particles, std::span<float> phi,
                         FieldWorkspace& workspace) const = 0;
+  /// The per-particle quantities evaluate() reads from LatticeParticles::quantities
+  /// (particle_quantities.h), computed once per particle by the pass run_bricks runs first;
+  /// null (the default) when the method has none. halo() then covers only the node values'
+  /// own reach: the quantities arrive with the gathered particles.
+  virtual const ParticleQuantity* particle_quantity() const { return nullptr; }
   /// Bytes of accumulator memory evaluate() needs for a box (for the memory budget).
   virtual size_t workspace_bytes(const NodeBox& box) const = 0;
   /// Bytes evaluate() needs per gathered particle beyond the gather itself (per-particle

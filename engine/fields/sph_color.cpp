@@ -1,12 +1,13 @@
 // SPH colour field by particle scatter. See sph_color.h.
 //
-// Per brick: the active particles (within h_c of the box on every axis) get ρ̂_j from a
-// neighbour grid over the gathered particles (sph_kernel.h), then each active particle adds
-// P(q)/ρ̂_j to the nodes of its support, in the global order, in float; φ = iso_c − c.
+// Per brick: each active particle (within h_c of the box on every axis) adds P(q)/ρ̂_j to the
+// nodes of its support, in the global order, in float, with 1/ρ̂_j the quantity the
+// per-particle pass computed once (SphInverseDensity, sph_kernel.h); φ = iso_c − c.
 #include "engine/fields/sph_color.h"
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include "engine/error.h"
 #include "engine/fields/scatter.h"
@@ -32,7 +33,24 @@ using RowFn = void (*)(float*, const float*, int, int, float, float, float, floa
 
 }  // namespace
 
-SphColorField::SphColorField(const SphColorSettings& s) : settings_(s) {
+std::string SphInverseDensity::signature() const {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "sph_inverse_density h=%.17g", support_);
+  return buf;
+}
+
+void SphInverseDensity::compute(int, const Lattice&, const LatticeParticles& p,
+                                std::span<const uint32_t> targets, std::span<float> out) const {
+  NeighborGrid grid;
+  grid.build(p, support_);
+  std::vector<uint32_t> active(targets.begin(), targets.end()), scratch;
+  std::vector<double> rho;
+  sph_densities(p, grid, active, support_, rho, scratch);
+  for (size_t t = 0; t < targets.size(); ++t) out[t] = float(1.0 / rho[t]);
+}
+
+SphColorField::SphColorField(const SphColorSettings& s)
+    : settings_(s), density_(s.support_radius) {
   if (!(s.particle_radius > 0.0) || !std::isfinite(s.particle_radius))
     throw Error(Stage::settings, "particle radius must be positive and finite");
   if (!(s.support_radius > 0.0) || !std::isfinite(s.support_radius))
@@ -55,13 +73,12 @@ void SphColorField::evaluate(const Lattice& lattice, const NodeBox& box,
   float* c = ws.acc.data();
   const double h = settings_.support_radius;
 
-  std::vector<uint32_t> active, scratch;
+  std::vector<uint32_t> active;
   scatter::active_particles(lattice, box, p, h, active);
   if (!active.empty()) {
-    NeighborGrid grid;
-    grid.build(p, h);
-    std::vector<double> rho;
-    sph_densities(p, grid, active, h, rho, scratch);
+    if (p.quantity_channels != 1 || p.quantities.size() != p.size())
+      throw Error(Stage::field, "sph: the gathered particles carry no densities (the "
+                                "per-particle pass did not run)");
 
     const float R2 = float(h * h);
     const float invH = float(1.0 / h);
@@ -70,7 +87,7 @@ void SphColorField::evaluate(const Lattice& lattice, const NodeBox& box,
     for (size_t t = 0; t < active.size(); ++t) {
       const uint32_t q = active[t];
       const float px = p.x[q], py = p.y[q], pz = p.z[q];
-      const float weight = float(1.0 / rho[t]);
+      const float weight = p.quantities[q];
       scatter::for_each_sphere_row(nodes, px, py, pz, R2, Rn,
                                    [&](size_t row, int i0, int i1, float, float, float a) {
                                      row_kernel(c + row, nodes.x.data(), i0, i1, px, a, invH,

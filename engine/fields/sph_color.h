@@ -8,19 +8,21 @@
 // 0.6, splashsurf's -t); it must lie in (0, 1]. Unreached nodes hold outside_value() = iso_c
 // (c = 0 far from every particle).
 //
-// Halo: particle_reach = 2 h_c (the kernel support plus the density neighbourhood). evaluate()
-// computes ρ_j for the particles within h_c of the box (axis-wise) from the gathered particles,
-// neighbours visited in the global order, so every brick computes the same ρ_j.
+// Densities: computed once per particle by the per-particle pass (particle_quantities.h) as the
+// quantity 1/ρ̂_j (SphInverseDensity: neighbours within h_c in the global order, summed in
+// double, stored as the float weight the scatter uses), so the halo is the kernel support h_c
+// alone: particle_reach = h_c.
 //
-// Known differences from splashsurf: (1) splashsurf computes densities once over all particles;
-// we compute them per brick from the gathered 2-support halo — the same neighbour sets, hence
-// the same values (to float/double rounding: ours are summed in double in the global order).
+// Known differences from splashsurf: (1) splashsurf computes densities once over all particles,
+// as we do (the same neighbour sets, hence the same values to float/double rounding: ours are
+// summed in double in the global order).
 // (2) splashsurf evaluates c in double (f64 builds) or f32 on its own sparse grid; we scatter in
 // float with the cubic spline evaluated per node as 6q²(q − 1) + 1 / 2(1 − q)³. (3) With the
 // actual ρ_j (both codes) an isolated particle peaks at c = 1 and gives a sphere of radius
 // q*·h_c, P(q*) = iso_c (≈ 0.311 h_c = 1.244 r at the defaults); with a rest density ρ₀ = m/(2r)³
 // it would peak at (2r)³ W(0) = 1/π ≈ 0.32 < 0.6 and vanish (not done here).
-// Cost: per brick O(active · neighbours) density work plus one accumulator per node.
+// Cost: O(neighbours) per particle once (the pass), then per brick one accumulator per node and
+// O(support nodes) per active particle.
 #pragma once
 #include "engine/fields/field.h"
 
@@ -32,12 +34,27 @@ struct SphColorSettings {
   double iso_color = 0.6;        ///< iso_c: inside is c > iso_c; in (0, 1]
 };
 
+/// The per-particle weight of the colour field: float(1/ρ̂_j), ρ̂_j = Σ_k P(|x_j − x_k|/h_c).
+class SphInverseDensity final : public ParticleQuantity {
+ public:
+  explicit SphInverseDensity(double support) : support_(support) {}
+  std::string signature() const override;
+  uint32_t channels() const override { return 1; }
+  double reach() const override { return support_; }
+  void compute(int pass, const Lattice& lattice, const LatticeParticles& p,
+               std::span<const uint32_t> targets, std::span<float> out) const override;
+
+ private:
+  double support_;
+};
+
 class SphColorField final : public FieldMethod {
  public:
   explicit SphColorField(const SphColorSettings& s);
   std::string name() const override { return "sph"; }
   float iso() const override { return 0.0f; }
-  HaloSpec halo() const override { return {0, 2.0 * settings_.support_radius}; }
+  HaloSpec halo() const override { return {0, settings_.support_radius}; }
+  const ParticleQuantity* particle_quantity() const override { return &density_; }
   float outside_value() const override { return float(settings_.iso_color); }
   void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
                 std::span<float> phi, FieldWorkspace& workspace) const override;
@@ -46,6 +63,7 @@ class SphColorField final : public FieldMethod {
 
  private:
   SphColorSettings settings_;
+  SphInverseDensity density_;
 };
 
 }  // namespace surfstream

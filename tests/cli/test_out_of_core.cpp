@@ -51,6 +51,36 @@ TEST_CASE("cli: out-of-core output equals in-core output under a 128M limit",
   fs::remove_all(d);
 }
 
+TEST_CASE("cli: sph out of core equals in core, its per-particle densities spilled too",
+          "[cli][outofcore][perparticle]") {
+  fs::path d = fresh_dir("ooc_sph");
+  const std::string scene = "scene:ball:600000:jitter=0.4 -r 0.01 --method sph --quiet ";
+  RunResult a = run_cli("reconstruct " + scene + "-o " + (d / "in").string() + " --stats-json " +
+                        (d / "in.json").string());
+  INFO(a.err);
+  REQUIRE(a.code == 0);
+  RunResult b = run_cli("reconstruct " + scene + "-o " + (d / "ooc").string() +
+                        " --memory-limit 96M --stats-json " + (d / "ooc.json").string());
+  INFO(b.err);
+  REQUIRE(b.code == 0);
+  auto hi = chunk_hashes(d / "in");
+  REQUIRE(hi.size() > 50);
+  CHECK(hi == chunk_hashes(d / "ooc"));
+  auto in = nlohmann::json::parse(slurp(d / "in.json"));
+  auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  const auto& pi = in["frames"][0]["particle_pass"];
+  const auto& po = ooc["frames"][0]["particle_pass"];
+  CHECK(pi["passes"] == 1);
+  CHECK(pi["spilled_bytes"] == 0);
+  CHECK(pi["resident_bytes"].get<uint64_t>() == in["particles"].get<uint64_t>() * 4);
+  CHECK(ooc["frames"][0]["spill"]["flushes"].get<int>() > 10);
+  CHECK(po["spilled_bytes"].get<uint64_t>() > 0);
+  CHECK(ooc["frames"][0]["memory"]["budget_high_water_bytes"].get<uint64_t>() <= (96ull << 20));
+  CHECK(ooc["peak_rss_bytes"].get<uint64_t>() < (96ull << 20));
+  CHECK_FALSE(fs::exists(d / "ooc.surfstream-work"));
+  fs::remove_all(d);
+}
+
 TEST_CASE("cli: a memory limit too small for one brick names the smallest workable limit",
           "[cli][outofcore]") {
   fs::path d = fresh_dir("ooc_small");

@@ -68,6 +68,8 @@ inline std::vector<float> evaluate_box(const FieldMethod& field, const World& w,
   LatticeParticles lp = to_lattice(w, lat);
   lp.id.clear();
   sort_global_order(lat, lp);
+  // The per-particle quantities over the whole set (the monolithic reference of the pass).
+  if (const ParticleQuantity* q = field.particle_quantity()) compute_particle_quantities(lat, *q, lp);
   std::vector<float> phi(size_t(box.count()));
   FieldWorkspace ws;
   field.evaluate(lat, box, lp, phi, ws);

@@ -30,7 +30,10 @@ TEST_CASE("sph: an isolated particle peaks at c = 1 and gives a sphere of radius
   auto field = make_field(field_options("sph", r));
   CHECK(field->iso() == 0.0f);
   CHECK(field->outside_value() == 0.6f);
-  CHECK(field->halo().particle_reach == 2 * h);
+  // Densities come from the per-particle pass: the halo is the kernel support alone.
+  CHECK(field->halo().particle_reach == h);
+  REQUIRE(field->particle_quantity() != nullptr);
+  CHECK(field->particle_quantity()->reach() == h);
   World w;
   w.p.push_back({0, 0, 0});
   NodeBox box{{-2, -2, -2}, {2, 2, 2}};

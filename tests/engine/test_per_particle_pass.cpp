@@ -1,20 +1,24 @@
-// The per-particle pass mechanism: a quantity that depends on a particle's neighbours (here
-// splashsurf's weighted neighbour count) is computed inside each brick from its two-support
-// gather, in the global particle order, and comes out bit-identical to the one global pass for
-// every particle any brick needs — whatever the brick size.
+// The per-particle pass (particle_quantities.h): a quantity that depends on a particle's
+// neighbours (here splashsurf's weighted neighbour count) is computed once per particle in a
+// pass over the bins, stored beside each bin, and every brick's gather carries it — equal, bit
+// for bit, to the monolithic computation over all particles, whatever the brick size and
+// thread count; the brick halo needs only the kernel's own support.
 #include <catch2/catch.hpp>
+
+#include <tbb/global_control.h>
 
 #include <map>
 #include <random>
 
 #include "engine/neighbor_grid.h"
 #include "engine/particle_bins.h"
+#include "engine/particle_quantities.h"
 
 using namespace surfstream;
 
-TEST_CASE("per-particle pass: brick-local weighted neighbour counts equal the global pass",
-          "[perparticle]") {
-  const double dx = 0.02, R = 0.08;
+namespace {
+
+LatticeParticles pass_scene() {
   std::mt19937_64 rng(11);
   std::uniform_real_distribution<float> u(-1.0f, 1.0f);
   LatticeParticles all;
@@ -30,44 +34,98 @@ TEST_CASE("per-particle pass: brick-local weighted neighbour counts equal the gl
     all.z.push_back(0.0f);
     all.id.push_back(100000 + i);
   }
+  // Particles exactly on the brick faces of every tested brick size (Δx = 0.02).
+  for (int b : {8, 16, 17})
+    for (int s = -2; s <= 2; ++s) {
+      all.x.push_back(float(b * s * 0.02));
+      all.y.push_back(float(b * 0.02));
+      all.z.push_back(0.1f);
+      all.id.push_back(200000 + 10 * b + s);
+    }
+  return all;
+}
+
+/// A two-pass quantity (pass 1 averages pass 0's counts over the neighbours): exercises the
+/// double-buffered passes.
+class SmoothedCount final : public ParticleQuantity {
+ public:
+  explicit SmoothedCount(double R) : R_(R), count_(R) {}
+  std::string signature() const override { return "test smoothed count"; }
+  uint32_t channels() const override { return 1; }
+  double reach() const override { return R_; }
+  int passes() const override { return 2; }
+  void compute(int pass, const Lattice& lat, const LatticeParticles& p,
+               std::span<const uint32_t> targets, std::span<float> out) const override {
+    if (pass == 0) return count_.compute(0, lat, p, targets, out);
+    REQUIRE(p.quantity_channels == 1);
+    NeighborGrid g;
+    g.build(p, R_);
+    std::vector<uint32_t> nb;
+    for (size_t t = 0; t < targets.size(); ++t) {
+      g.neighbors(targets[t], R_, nb);
+      double s = 0;
+      for (uint32_t j : nb) s += p.quantities[j];
+      out[t] = float(s / double(nb.size()));
+    }
+  }
+
+ private:
+  double R_;
+  WeightedNeighborCountQuantity count_;
+};
+
+}  // namespace
+
+TEST_CASE("per-particle pass: every gather carries the monolithic quantities", "[perparticle]") {
+  const double dx = 0.02, R = 0.08;
+  const LatticeParticles all = pass_scene();
   BrickPlan base;
   base.lattice.dx = dx;
-  // Global pass over all particles in the global order.
-  LatticeParticles sorted = all;
-  sort_global_order(base.lattice, sorted);
-  NeighborGrid g;
-  g.build(sorted, R);
-  std::vector<uint32_t> scratch;
-  std::map<int64_t, double> global;
-  for (size_t i = 0; i < sorted.size(); ++i)
-    global[sorted.id[i]] = weighted_neighbor_count(g, i, R, scratch);
-  CHECK(global.at(100003) == 0.0);
-
-  for (int B : {8, 16, 17}) {
-    INFO("brick " << B);
-    BrickPlan plan = base;
-    plan.brick_cells = B;
-    plan.halo.particle_reach = R + R;  // the field's support + the quantity's neighbourhood
-    InCoreBins bins(plan, all);
-    size_t checked = 0;
-    LatticeParticles p;
-    for (size_t b = 0; b < bins.bricks().size(); ++b) {
-      bins.gather(b, p);
-      if (p.size() == 0) continue;
-      NeighborGrid lg;
-      lg.build(p, R);
-      // The particles this brick's nodes can see: within one support R of its node box.
-      const NodeBox nb = plan.node_box(bins.bricks()[b]);
-      for (size_t i = 0; i < p.size(); ++i) {
-        bool needed = true;
-        const float c[3] = {p.x[i], p.y[i], p.z[i]};
-        for (int a = 0; a < 3; ++a)
-          needed = needed && c[a] >= nb.lo[a] * dx - R && c[a] <= nb.hi[a] * dx + R;
-        if (!needed) continue;
-        REQUIRE(weighted_neighbor_count(lg, i, R, scratch) == global.at(p.id[i]));
-        ++checked;
-      }
+  const WeightedNeighborCountQuantity count(R);
+  const SmoothedCount smoothed(R);
+  for (const ParticleQuantity* q : {static_cast<const ParticleQuantity*>(&count),
+                                    static_cast<const ParticleQuantity*>(&smoothed)}) {
+    INFO(q->signature());
+    // Monolithic reference over all particles in the global order.
+    LatticeParticles sorted = all;
+    sort_global_order(base.lattice, sorted);
+    compute_particle_quantities(base.lattice, *q, sorted);
+    REQUIRE(sorted.quantities.size() == sorted.size());
+    std::map<int64_t, float> global;
+    for (size_t i = 0; i < sorted.size(); ++i) global[sorted.id[i]] = sorted.quantities[i];
+    if (q == &count) {
+      CHECK(global.at(100003) == 0.0f);  // an isolated droplet
+      // Spot-check the definition against a direct sum.
+      NeighborGrid g;
+      g.build(sorted, R);
+      std::vector<uint32_t> scratch;
+      CHECK(float(weighted_neighbor_count(g, 17, R, scratch)) == sorted.quantities[17]);
     }
-    CHECK(checked > all.size());  // halo particles are checked in several bricks
+
+    for (int B : {8, 16, 17})
+      for (int threads : {1, 2}) {
+        INFO("brick " << B << ", threads " << threads);
+        tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+        BrickPlan plan = base;
+        plan.brick_cells = B;
+        plan.halo.particle_reach = R;  // the field's own support only
+        InCoreBins bins(plan, all);
+        const ParticlePassStats st = run_particle_pass(plan, bins, *q, 3);
+        CHECK(st.bins == bins.bin_keys().size());
+        CHECK(st.passes == size_t(q->passes()));
+        CHECK(bins.quantity_signature() == q->signature());
+        CHECK(run_particle_pass(plan, bins, *q, 3).passes == 0);  // attached: not redone
+        size_t checked = 0;
+        LatticeParticles p;
+        for (size_t b = 0; b < bins.bricks().size(); ++b) {
+          bins.gather(b, p);
+          if (p.size() == 0) continue;
+          REQUIRE(p.quantity_channels == 1);
+          REQUIRE(p.quantities.size() == p.size());
+          for (size_t i = 0; i < p.size(); ++i) REQUIRE(p.quantities[i] == global.at(p.id[i]));
+          checked += p.size();
+        }
+        CHECK(checked > all.size());  // halo particles are seen by several bricks
+      }
   }
 }

@@ -6,6 +6,8 @@
 #include <random>
 
 #include "engine/error.h"
+#include "engine/particle_quantities.h"
+#include "io/raw_mesh_spill.h"
 #include "io/spill_bins.h"
 
 using namespace surfstream;
@@ -169,5 +171,63 @@ TEST_CASE("spill: carried attributes travel with their particles through spilled
     CHECK(a.density.size() == a.size());
   }
   CHECK(nonempty > 10);
+  bins.cleanup();
+}
+
+TEST_CASE("spill: per-particle quantities computed over spilled bins, spilled themselves, "
+          "equal the in-core pass", "[spill][perparticle]") {
+  BrickPlan pl = plan();
+  LatticeParticles all = cloud(40000, 7);
+  const WeightedNeighborCountQuantity q(0.06);
+  InCoreBins ref(pl, all);
+  run_particle_pass(pl, ref, q, 2);
+  SpillSettings s;
+  s.work_dir = fs::temp_directory_path() / ("surfstream_spill_q_" + std::to_string(getpid()));
+  s.buffer_budget = 32 << 10;
+  s.cache_budget = 128 << 10;
+  SpillBins bins(pl, s, true);
+  bins.add(all.x.data(), all.y.data(), all.z.data(), all.id.data(), all.size());
+  bins.finish(16 << 10);
+  REQUIRE(bins.stats().flushes > 10);
+  // A quarter of the quantities resident, the rest through a compressed spill file.
+  bins.set_quantity_storage({all.size(), [&] {
+                               return std::make_unique<RawMeshSpillFile>(
+                                   s.work_dir, bins.bin_keys().size(), 1, false, "q.spq");
+                             }});
+  const ParticlePassStats st = run_particle_pass(pl, bins, q, 2);
+  CHECK(st.spilled_bytes > 0);
+  CHECK(st.resident_bytes <= all.size());
+  REQUIRE(bins.bricks() == ref.bricks());
+  LatticeParticles a, b;
+  size_t nonzero = 0;
+  for (size_t i = 0; i < ref.bricks().size(); ++i) {
+    ref.gather(i, a);
+    bins.gather(i, b);
+    REQUIRE(same(a, b));
+    REQUIRE(a.quantities.size() == a.size());
+    REQUIRE(a.quantities == b.quantities);
+    for (float v : a.quantities) nonzero += v > 0.0f;
+  }
+  CHECK(nonzero > all.size());
+  // A corrupted quantity record is detected.
+  {
+    std::fstream f(s.work_dir / "q.spq", std::ios::in | std::ios::out | std::ios::binary);
+    REQUIRE(f);
+    f.seekp(40);
+    char c = 0;
+    f.read(&c, 1);
+    c = char(c ^ 0x5a);
+    f.seekp(40);
+    f.write(&c, 1);
+  }
+  bool detected = false;
+  for (size_t i = 0; i < bins.bricks().size() && !detected; ++i) {
+    try {
+      bins.gather(i, b);
+    } catch (const Error& e) {
+      detected = std::string(e.what()).find("q.spq") != std::string::npos;
+    }
+  }
+  CHECK(detected);
   bins.cleanup();
 }

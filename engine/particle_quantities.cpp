@@ -1,0 +1,191 @@
+// Per-particle quantities and the pass that computes them. See particle_quantities.h.
+#include "engine/particle_quantities.h"
+
+#include <tbb/parallel_pipeline.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <sstream>
+
+#include "engine/error.h"
+#include "engine/record_spill.h"
+#include "engine/neighbor_grid.h"
+#include "engine/particle_bins.h"
+
+namespace surfstream {
+
+std::string WeightedNeighborCountQuantity::signature() const {
+  std::ostringstream s;
+  s.precision(17);
+  s << "weighted_neighbor_count R=" << radius_;
+  return s.str();
+}
+
+void WeightedNeighborCountQuantity::compute(int, const Lattice&, const LatticeParticles& p,
+                                            std::span<const uint32_t> targets,
+                                            std::span<float> out) const {
+  NeighborGrid grid;
+  grid.build(p, radius_);
+  std::vector<uint32_t> scratch;
+  for (size_t t = 0; t < targets.size(); ++t)
+    out[t] = float(weighted_neighbor_count(grid, targets[t], radius_, scratch));
+}
+
+ParticleQuantityStore::ParticleQuantityStore(size_t bins, uint32_t channels,
+                                             uint64_t resident_budget,
+                                             std::unique_ptr<RawMeshSpill> spill)
+    : channels_(channels), budget_(resident_budget), spill_(std::move(spill)),
+      resident_(bins), spilled_(bins, 0) {
+  if (channels == 0) throw Error(Stage::field, "a per-particle quantity needs ≥ 1 channel");
+}
+
+ParticleQuantityStore::~ParticleQuantityStore() = default;
+
+void ParticleQuantityStore::put(size_t bin, std::span<const float> values) {
+  const uint64_t bytes = values.size() * sizeof(float);
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!spill_ || resident_bytes_ + bytes <= budget_) {
+      resident_[bin] = std::make_shared<const std::vector<float>>(values.begin(), values.end());
+      resident_bytes_ += bytes;
+      return;
+    }
+  }
+  const uint64_t on_disk = spill_->write(
+      bin, {reinterpret_cast<const uint8_t*>(values.data()), size_t(bytes)});
+  std::lock_guard<std::mutex> lock(mutex_);
+  spilled_[bin] = 1;
+  spilled_bytes_ += on_disk;
+}
+
+std::shared_ptr<const std::vector<float>> ParticleQuantityStore::get(size_t bin) const {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!spilled_[bin])
+      return resident_[bin] ? resident_[bin] : std::make_shared<const std::vector<float>>();
+  }
+  std::vector<uint8_t> raw;
+  spill_->read(bin, raw);
+  if (raw.size() % sizeof(float) != 0)
+    throw Error(Stage::input, "corrupt per-particle quantity record (length)");
+  auto out = std::make_shared<std::vector<float>>(raw.size() / sizeof(float));
+  if (!raw.empty()) std::memcpy(out->data(), raw.data(), raw.size());
+  return out;
+}
+
+uint64_t ParticleQuantityStore::resident_bytes() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return resident_bytes_;
+}
+
+uint64_t ParticleQuantityStore::spilled_bytes() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return spilled_bytes_;
+}
+
+namespace {
+
+/// The targets of a gathered neighbourhood: the particles whose home brick is `brick`
+/// (ascending, i.e. in the global order).
+void home_targets(const BrickPlan& plan, const Index3& brick, const LatticeParticles& p,
+                  std::vector<uint32_t>& out) {
+  out.clear();
+  for (size_t i = 0; i < p.size(); ++i)
+    if (home_brick(plan, p.x[i], p.y[i], p.z[i]) == brick) out.push_back(uint32_t(i));
+}
+
+/// Bin i's particles as a LatticeParticles (positions, id and attributes: what the global
+/// order is defined on).
+void copy_bin(const ParticleSpan& s, LatticeParticles& out) {
+  out.clear();
+  for (size_t k = 0; k < s.size; ++k)
+    append_particle(s, k, out, s.id != nullptr, s.vx != nullptr, s.density != nullptr);
+  out.quantities.clear();
+  out.quantity_channels = 0;
+}
+
+}  // namespace
+
+ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
+                                    const ParticleQuantity& q, size_t max_in_flight) {
+  ParticlePassStats st;
+  const std::string sig = q.signature();
+  if (source.quantity_signature() == sig) return st;  // already attached
+  source.release_quantities();  // another quantity's values: not needed by pass 0
+  const auto t0 = std::chrono::steady_clock::now();
+  const uint32_t ch = q.channels();
+  if (ch == 0 || !(q.reach() > 0.0))
+    throw Error(Stage::field, "per-particle quantity '" + sig + "' has no channels or reach");
+  // The neighbourhood of a bin: its home brick's owned cells widened by the quantity's reach
+  // (particle_box adds one more cell against rounding).
+  BrickPlan pass_plan = plan;
+  pass_plan.halo.node_halo = 0;
+  pass_plan.halo.particle_reach = q.reach();
+  const std::vector<uint64_t>& keys = source.bin_keys();
+  st.bins = keys.size();
+  const size_t tokens = std::max<size_t>(max_in_flight, 1);
+  std::mutex stats_mutex;
+  for (int pass = 0; pass < q.passes(); ++pass) {
+    source.begin_quantities(ch);
+    size_t next = 0;
+    tbb::parallel_pipeline(
+        tokens,
+        tbb::make_filter<void, size_t>(tbb::filter_mode::serial_in_order,
+                                       [&](tbb::flow_control& fc) -> size_t {
+                                         if (next >= keys.size()) {
+                                           fc.stop();
+                                           return 0;
+                                         }
+                                         return next++;
+                                       }) &
+            tbb::make_filter<size_t, void>(tbb::filter_mode::parallel, [&](size_t i) {
+              const Index3 brick = unpack_index3(keys[i]);
+              LatticeParticles nb, own;
+              source.gather(pass_plan, brick, nb);
+              std::vector<uint32_t> targets;
+              home_targets(pass_plan, brick, nb, targets);
+              std::vector<float> sorted_values(targets.size() * ch);
+              q.compute(pass, plan.lattice, nb, targets, sorted_values);
+              // Back to the bin's storage order: its particles sorted into the global order
+              // are exactly the targets, in the same order (particles equal in everything the
+              // order looks at are interchangeable: their quantities are equal too).
+              BinHold hold;
+              copy_bin(source.bin(i, hold), own);
+              if (own.size() != targets.size())
+                throw Error(Stage::field, "per-particle pass: a bin's particles are not its "
+                                          "gathered home particles");
+              const std::vector<uint32_t> perm = global_order_permutation(plan.lattice, own);
+              std::vector<float> values(targets.size() * ch);
+              for (size_t k = 0; k < perm.size(); ++k)
+                std::memcpy(values.data() + size_t(perm[k]) * ch, sorted_values.data() + k * ch,
+                            ch * sizeof(float));
+              source.put_quantities(i, values);
+              std::lock_guard<std::mutex> lock(stats_mutex);
+              st.max_gather = std::max(st.max_gather, nb.size());
+            }));
+    source.commit_quantities(pass + 1 == q.passes() ? sig : sig + " pass " + std::to_string(pass));
+    ++st.passes;
+  }
+  st.resident_bytes = source.quantity_resident_bytes();
+  st.spilled_bytes = source.quantity_spilled_bytes();
+  st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return st;
+}
+
+void compute_particle_quantities(const Lattice& lattice, const ParticleQuantity& q,
+                                 LatticeParticles& p) {
+  const uint32_t ch = q.channels();
+  std::vector<uint32_t> all(p.size());
+  for (size_t i = 0; i < all.size(); ++i) all[i] = uint32_t(i);
+  p.quantities.clear();
+  p.quantity_channels = 0;
+  for (int pass = 0; pass < q.passes(); ++pass) {
+    std::vector<float> values(p.size() * ch);
+    q.compute(pass, lattice, p, all, values);
+    p.quantities.swap(values);
+    p.quantity_channels = ch;
+  }
+}
+
+}  // namespace surfstream
