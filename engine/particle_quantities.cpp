@@ -121,12 +121,12 @@ ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
   // (particle_box adds one more cell against rounding).
   BrickPlan pass_plan = plan;
   pass_plan.halo.node_halo = 0;
-  pass_plan.halo.particle_reach = q.reach();
   const std::vector<uint64_t>& keys = source.bin_keys();
   st.bins = keys.size();
   const size_t tokens = std::max<size_t>(max_in_flight, 1);
   std::mutex stats_mutex;
   for (int pass = 0; pass < q.passes(); ++pass) {
+    pass_plan.halo.particle_reach = std::min(q.pass_reach(pass), q.reach());
     source.begin_quantities(ch);
     size_t next = 0;
     tbb::parallel_pipeline(

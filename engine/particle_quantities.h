@@ -50,6 +50,9 @@ class ParticleQuantity {
   virtual double reach() const = 0;
   /// Passes (≥ 1); pass k > 0 sees pass k − 1's values in LatticeParticles::quantities.
   virtual int passes() const { return 1; }
+  /// The neighbourhood pass k needs (≤ reach(); e.g. an initialisation that reads no
+  /// neighbour needs little).
+  virtual double pass_reach(int /*pass*/) const { return reach(); }
   /// Writes channels() floats per target (out[t·channels ...] for targets[t]) of pass `pass`.
   /// `p` holds, in the global order, every particle within reach() of every target (and their
   /// previous pass's quantities when pass > 0); targets ascend.

@@ -423,6 +423,13 @@ BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t
   m.particle_bytes = uint64_t(max_gather) * (20 + 32 + 4 + field.bytes_per_gathered_particle() +
                                             quantity_bytes +
                                             (attr_floats ? 8 * attr_floats + 12 : 0));
+  // The per-particle pass gathers its quantity's reach around a bin (the same bins in flight):
+  // when that exceeds the brick halo, scale by the volume ratio of the two gathers.
+  if (pq && pq->reach() > plan.halo.particle_reach) {
+    const double w = plan.brick_cells * plan.lattice.dx;
+    const double ratio = (w + 2 * pq->reach()) / (w + 2 * plan.halo.particle_reach);
+    m.particle_bytes = uint64_t(double(m.particle_bytes) * ratio * ratio * ratio);
+  }
   // Owned mesh: a surface crossing the brick ~24 B² triangles (folded sheets included), at
   // ~40 B per triangle with its vertices, plus Draco's encoder at ~4× the raw mesh.
   const uint64_t face = uint64_t(std::max({cells[0] * cells[1], cells[1] * cells[2],

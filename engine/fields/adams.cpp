@@ -8,6 +8,9 @@
 #include "engine/fields/adams.h"
 
 #include <algorithm>
+#include <bit>
+#include <cstdio>
+#include <cstring>
 #include <cmath>
 #include <limits>
 #include <queue>
@@ -218,10 +221,93 @@ AdamsField::AdamsField(const AdamsSettings& s) : settings_(s) {
   if (settings_.search_length <= 0.0) settings_.search_length = 2.0 * settings_.particle_radius;
 }
 
-double AdamsField::particle_reach() const {
+double AdamsField::sweep_reach() const {
   const AdamsSettings& s = settings_;
-  const double L = s.support_radius + s.search_length + s.d_cap;
-  return s.support_radius + s.sweeps * L;
+  return s.support_radius + s.search_length + s.d_cap;
+}
+
+double AdamsField::particle_reach() const {
+  return settings_.support_radius + settings_.sweeps * sweep_reach();
+}
+
+std::string AdamsDistances::signature() const {
+  const AdamsSettings& s = field_.settings_;
+  char buf[256];
+  std::snprintf(buf, sizeof buf, "apkg07_distances R=%.17g sweeps=%d cap=%.17g ell=%.17g "
+                "carry=%llu", s.support_radius, s.sweeps, s.d_cap, s.search_length,
+                (unsigned long long)(field_.carry_ ? field_.carry_generation_ : 0));
+  return buf;
+}
+
+double AdamsDistances::reach() const { return field_.sweep_reach(); }
+int AdamsDistances::passes() const { return field_.settings_.sweeps + 1; }
+double AdamsDistances::pass_reach(int pass) const {
+  return pass == 0 ? field_.settings_.particle_radius : field_.sweep_reach();
+}
+
+double AdamsDistances::distance(const LatticeParticles& p, size_t i) {
+  uint32_t w[2];
+  std::memcpy(w, p.quantities.data() + 2 * i, sizeof w);
+  const uint64_t bits = uint64_t(w[0]) | (uint64_t(w[1]) << 32);
+  return std::bit_cast<double>(bits);
+}
+
+namespace {
+void put_distance(double d, float* out) {
+  const uint64_t bits = std::bit_cast<uint64_t>(d);
+  const uint32_t w[2] = {uint32_t(bits), uint32_t(bits >> 32)};
+  std::memcpy(out, w, sizeof w);
+}
+}  // namespace
+
+void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p,
+                             std::span<const uint32_t> targets, std::span<float> out) const {
+  const AdamsSettings& s = field_.settings_;
+  std::vector<double> d(targets.size());
+  if (pass == 0) {
+    // d_i⁰: the carried value of the previous frame, else r; clamped to [0, d_cap].
+    const DistanceCarry* carry = field_.carry_.get();
+    for (size_t t = 0; t < targets.size(); ++t) {
+      const double c = carry && !p.id.empty() ? carry->find(p.id[targets[t]])
+                                              : std::numeric_limits<double>::quiet_NaN();
+      d[t] = std::clamp(std::isnan(c) ? s.particle_radius : c, 0.0, s.d_cap);
+    }
+  } else {
+    // One sweep from the previous pass's values, on the zone of the targets.
+    if (p.quantity_channels != 2)
+      throw Error(Stage::field, "apkg07: a sweep without the previous distances");
+    std::vector<double> init(p.size());
+    for (size_t i = 0; i < p.size(); ++i) init[i] = distance(p, i);
+    DistanceZone zone;
+    zone.all = false;
+    for (int a = 0; a < 3; ++a) {
+      zone.lo[a] = INFINITY;
+      zone.hi[a] = -INFINITY;
+    }
+    for (uint32_t i : targets) {
+      const double c[3] = {p.x[i], p.y[i], p.z[i]};
+      for (int a = 0; a < 3; ++a) {
+        zone.lo[a] = std::min(zone.lo[a], c[a]);
+        zone.hi[a] = std::max(zone.hi[a], c[a]);
+      }
+    }
+    AdamsSettings one = s;
+    one.sweeps = 1;
+    NeighborGrid grid;
+    grid.build(p, s.support_radius);
+    std::vector<double> all;
+    apkg07_distances(one, p, grid, init, zone, all);
+    for (size_t t = 0; t < targets.size(); ++t) d[t] = all[targets[t]];
+  }
+  for (size_t t = 0; t < targets.size(); ++t) put_distance(d[t], out.data() + 2 * t);
+  if (pass + 1 == passes()) field_.record(p, targets, d);
+}
+
+void AdamsField::record(const LatticeParticles& p, std::span<const uint32_t> targets,
+                        std::span<const double> d) const {
+  std::lock_guard<std::mutex> lock(record_mutex_);
+  if (!recording_ || p.id.empty()) return;
+  for (size_t t = 0; t < targets.size(); ++t) recorded_.push_back({p.id[targets[t]], d[t]});
 }
 
 size_t AdamsField::workspace_bytes(const NodeBox& box) const {
@@ -258,12 +344,10 @@ DistanceCarry AdamsField::take_recorded() {
 
 void AdamsField::evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& p,
                           std::span<float> phi, FieldWorkspace& ws) const {
-  std::vector<double> init;
-  if (carry_ && !p.id.empty()) {
-    init.resize(p.size());
-    for (size_t i = 0; i < p.size(); ++i) init[i] = carry_->find(p.id[i]);
-  }
-  evaluate_with_init(lattice, box, p, init, phi, ws);
+  if (p.size() > 0 && (p.quantity_channels != 2 || p.quantities.size() != 2 * p.size()))
+    throw Error(Stage::field, "apkg07: the gathered particles carry no distances (the "
+                              "per-particle pass did not run)");
+  scatter(lattice, box, p, [&](size_t i) { return AdamsDistances::distance(p, i); }, phi, ws);
 }
 
 void AdamsField::evaluate_with_init(const Lattice& lattice, const NodeBox& box,
@@ -271,6 +355,24 @@ void AdamsField::evaluate_with_init(const Lattice& lattice, const NodeBox& box,
                                     std::span<float> phi, FieldWorkspace& ws) const {
   if (!init.empty() && init.size() != p.size())
     throw Error(Stage::settings, "apkg07: one initial distance per particle expected");
+  std::vector<double> d;
+  if (p.size() > 0) {
+    NeighborGrid grid;
+    grid.build(p, settings_.support_radius);
+    DistanceZone zone;
+    zone.all = false;
+    for (int a = 0; a < 3; ++a) {
+      zone.lo[a] = double(lattice.rel(box.lo[a]));
+      zone.hi[a] = double(lattice.rel(box.hi[a]));
+    }
+    apkg07_distances(settings_, p, grid, init, zone, d);
+  }
+  scatter(lattice, box, p, [&](size_t i) { return d[i]; }, phi, ws);
+}
+
+void AdamsField::scatter(const Lattice& lattice, const NodeBox& box, const LatticeParticles& p,
+                         const std::function<double(size_t)>& d, std::span<float> phi,
+                         FieldWorkspace& ws) const {
   scatter::NodeAxes nodes;
   scatter::node_axes(lattice, box, nodes);
   const size_t n = nodes.padded_count();
@@ -285,36 +387,13 @@ void AdamsField::evaluate_with_init(const Lattice& lattice, const NodeBox& box,
   std::vector<uint32_t> active;
   scatter::active_particles(lattice, box, p, R, active);
   if (!active.empty()) {
-    NeighborGrid grid;
-    grid.build(p, R);
-    DistanceZone zone;
-    zone.all = false;
-    for (int a = 0; a < 3; ++a) {
-      zone.lo[a] = double(lattice.rel(box.lo[a]));
-      zone.hi[a] = double(lattice.rel(box.hi[a]));
-    }
-    std::vector<double> d;
-    apkg07_distances(settings_, p, grid, init, zone, d);
-
-    if (recording_ && !p.id.empty()) {
-      std::vector<std::pair<int64_t, double>> mine;
-      for (size_t i = 0; i < p.size(); ++i) {
-        const double c[3] = {p.x[i], p.y[i], p.z[i]};
-        bool inside = true;
-        for (int a = 0; a < 3; ++a) inside = inside && c[a] >= zone.lo[a] && c[a] <= zone.hi[a];
-        if (inside) mine.push_back({p.id[i], d[i]});
-      }
-      std::lock_guard<std::mutex> lock(record_mutex_);
-      recorded_.insert(recorded_.end(), mine.begin(), mine.end());
-    }
-
     const float R2 = float(R * R);
     const float invR2 = 1.0f / R2;
     const float Rn = float(R / lattice.dx);
     const float* nx = nodes.x.data();
     for (uint32_t q : active) {
       const float px = p.x[q], py = p.y[q], pz = p.z[q];
-      const float dq = float(d[q]);
+      const float dq = float(d(q));
       scatter::for_each_sphere_row(
           nodes, px, py, pz, R2, Rn, [&](size_t row, int i0, int i1, float dy, float dz, float a) {
             float *s = S + row, *ax = Dx + row, *ay = Dy + row, *az = Dz + row, *ae = E + row;

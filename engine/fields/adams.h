@@ -41,19 +41,21 @@
 // segment) of the sources within d_cap of i, so one sweep reaches L = R + ℓ + d_cap; the
 // initialisation is per particle; the node kernel reaches R. particle_reach = R + sweeps·L
 // (the sweeps·(K r + r + d_cap) + K r, with ℓ = 2r for r).
-// In a brick, sweep s recomputes only the particles within R + (sweeps − s)·L + d_cap of the
-// node box (axis-wise boxes); the values of particles within R + (sweeps − s)·L are then those
-// of one global pass, bit for bit, and after the last sweep every particle within R of the box
-// — every particle a node of the box sees — holds its global value (tests/engine/
-// test_fields_apkg07.cpp checks it against a global pass). Bricks never exchange d: each
-// recomputes what it needs from its gather, so bricked == monolithic and out-of-core ==
-// in-core follow from the gather alone.
+// The pipeline computes the d_i once per particle in the per-particle pass (AdamsDistances:
+// sweeps + 1 passes over the bins, each bin gathering L around it), so a brick's halo is the
+// node kernel's R alone and its d_i arrive with its particles: bricked == monolithic and
+// out-of-core == in-core follow from the pass (particle_quantities.h). apkg07_distances on a
+// zone, used by evaluate_with_init and by each pass (one sweep, zone = the bin's particles):
+// sweep s recomputes only the particles within R + (sweeps − s)·L + d_cap of the zone box;
+// the values of particles within R + (sweeps − s)·L are then those of one global pass, bit for
+// bit (tests/engine/test_fields_apkg07.cpp checks it against a global pass).
 //
 // Sign convention and iso: a distance-like field, φ < 0 inside, iso 0 (fixed; --iso other than 0
-// is refused). Temporal carry: see DistanceCarry. Cost per brick: O(gathered · neighbours) for
-// the initialisation and O(zone · 4 · neighbours) per sweep (four φ evaluations per particle)
-// plus a Dijkstra over the gather; ZB05's node scatter with 5 instead of 4 sums.
+// is refused). Temporal carry: see DistanceCarry. Cost: per sweep and bin O(zone · 4 ·
+// neighbours) (four φ evaluations per particle) plus a Dijkstra over the bin's gather (L
+// around it); per brick ZB05's node scatter with 5 instead of 4 sums.
 #pragma once
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <span>
@@ -101,12 +103,40 @@ void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p, const N
                       std::span<const double> init, const DistanceZone& zone,
                       std::vector<double>& d);
 
+class AdamsField;
+
+/// The d_i as a per-particle quantity (particle_quantities.h): pass 0 initialises (the carried
+/// value, else r), passes 1 … sweeps each run one redistancing sweep from the previous pass's
+/// values (reach L = R + ℓ + d_cap: a sweep's value at i reads the kinds of the particles within
+/// d_cap of i, each from φ within ℓ + R of it). The double d_i travels bit for bit as two float
+/// channels. The last pass records (id, d_i) for the temporal carry when recording is on.
+class AdamsDistances final : public ParticleQuantity {
+ public:
+  explicit AdamsDistances(const AdamsField& field) : field_(field) {}
+  std::string signature() const override;
+  uint32_t channels() const override { return 2; }
+  double reach() const override;
+  int passes() const override;
+  double pass_reach(int pass) const override;
+  void compute(int pass, const Lattice& lattice, const LatticeParticles& p,
+               std::span<const uint32_t> targets, std::span<float> out) const override;
+  /// d_i of particle i of `p` (which carries this quantity).
+  static double distance(const LatticeParticles& p, size_t i);
+
+ private:
+  const AdamsField& field_;
+};
+
 class AdamsField final : public FieldMethod {
  public:
   explicit AdamsField(const AdamsSettings& s);
+  AdamsField(const AdamsField&) = delete;
+  AdamsField& operator=(const AdamsField&) = delete;
   std::string name() const override { return "apkg07"; }
   float iso() const override { return 0.0f; }
-  HaloSpec halo() const override { return {0, particle_reach()}; }
+  /// The node field's own reach: the d_i arrive with the particles (AdamsDistances).
+  HaloSpec halo() const override { return {0, settings_.support_radius}; }
+  const ParticleQuantity* particle_quantity() const override { return &distances_; }
   float outside_value() const override { return float(settings_.far_value); }
   void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
                 std::span<float> phi, FieldWorkspace& workspace) const override;
@@ -122,7 +152,10 @@ class AdamsField final : public FieldMethod {
 
   /// Temporal carry (call between frames, not while bricks run): `previous` initialises the
   /// particles whose id it holds; nullptr turns it off.
-  void set_carry(std::shared_ptr<const DistanceCarry> previous) { carry_ = std::move(previous); }
+  void set_carry(std::shared_ptr<const DistanceCarry> previous) {
+    carry_ = std::move(previous);
+    ++carry_generation_;  // a new initialisation: sources must run a new pass
+  }
   /// While on, evaluate() records (id, d_i) of every particle inside its node box (each
   /// particle lies in its home brick's box, with its global value there).
   void set_recording(bool on);
@@ -131,11 +164,24 @@ class AdamsField final : public FieldMethod {
   /// Bytes the recording holds so far.
   size_t recorded_bytes() const;
 
+  /// R + sweeps·L: the reach of every particle's d_i from the particles it depends on (the
+  /// halo a brick computing the d_i itself, as evaluate_with_init does, would need).
   double particle_reach() const;
+  /// L = R + ℓ + d_cap: one sweep's reach.
+  double sweep_reach() const;
   const AdamsSettings& settings() const { return settings_; }
 
  private:
+  friend class AdamsDistances;
+  /// The node scatter from per-particle distances d (one per particle of p).
+  void scatter(const Lattice& lattice, const NodeBox& box, const LatticeParticles& p,
+               const std::function<double(size_t)>& d, std::span<float> phi,
+               FieldWorkspace& ws) const;
+  void record(const LatticeParticles& p, std::span<const uint32_t> targets,
+              std::span<const double> d) const;
   AdamsSettings settings_;
+  AdamsDistances distances_{*this};
+  uint64_t carry_generation_ = 0;
   std::shared_ptr<const DistanceCarry> carry_;
   bool recording_ = false;
   mutable std::mutex record_mutex_;

@@ -111,7 +111,7 @@ TEST_CASE("cli: apkg07 sequence with ids: bricked == monolithic, the carry chang
 TEST_CASE("cli: apkg07 out of core equals in core, with the carry off there and reported",
           "[cli][apkg07][outofcore]") {
   fs::path d = fresh_dir("apkg_ooc");
-  write_frames(d, 26, 0.02);  // ~74k particles: bins ~1.5 MB
+  write_frames(d, 52, 0.02);  // ~74k particles: bins ~2 MB, above the limit's rounding slack
   const std::string common = "reconstruct " + (d / "f_{}.ply").string() +
                              " -r 0.01 --method apkg07 --apkg-sweeps 1 --apkg-d-cap 2 "
                              "--kernel-radius 3 --cell-size 1 --frames 0:1 ";

@@ -135,7 +135,12 @@ TEST_CASE("apkg07: brick-local per-particle distances equal one global pass", "[
   BrickPlan plan;
   plan.lattice.dx = dx;
   plan.brick_cells = 16;
-  plan.halo = field.halo();
+  // The pipeline's halo is the node kernel's R: the d_i come from the per-particle pass.
+  CHECK(field.halo().particle_reach == R);
+  CHECK(field.particle_quantity()->reach() == Approx(R + 1.0 + 1.0));
+  CHECK(field.particle_quantity()->passes() == 3);
+  // A brick computing the d_i itself (evaluate_with_init) needs R + sweeps·L.
+  plan.halo.particle_reach = field.particle_reach();
   REQUIRE(plan.halo.particle_reach == Approx(R + 2 * (R + 1.0 + 1.0)));
 
   LatticeParticles all = to_lattice(w, plan.lattice);
@@ -190,6 +195,27 @@ TEST_CASE("apkg07: brick-local per-particle distances equal one global pass", "[
   CHECK(bricks_partial > 10);
   CHECK(checked > all.size());
   CHECK(boundary_differs > 0);
+
+  // The per-particle pass (the pipeline's way) attaches exactly the global d_i to every
+  // particle of every gather, with the brick halo R alone.
+  for (int B : {8, 16, 17}) {
+    INFO("pass, brick " << B);
+    BrickPlan pp = plan;
+    pp.brick_cells = B;
+    pp.halo = field.halo();
+    InCoreBins pb(pp, all);
+    run_particle_pass(pp, pb, *field.particle_quantity(), 3);
+    size_t seen = 0;
+    for (size_t b = 0; b < pb.bricks().size(); ++b) {
+      pb.gather(b, p);
+      if (p.size() == 0) continue;
+      REQUIRE(p.quantity_channels == 2);
+      for (size_t i = 0; i < p.size(); ++i)
+        REQUIRE(AdamsDistances::distance(p, i) == global.at(p.id[i]));
+      seen += p.size();
+    }
+    CHECK(seen > all.size());
+  }
 }
 
 TEST_CASE("apkg07: bricked output equals monolithic output bit for bit",
