@@ -778,12 +778,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         apkg && in.ids && o.method_options.apkg_carry ? (carry ? carry->bytes() : 0) + in.particles * 16 * 2 : 0;
     bool carry_fits = carry_bytes > 0 && room > in_flight * bm.per_brick + carry_bytes;
     const uint64_t after_bricks = room - in_flight * bm.per_brick - (carry_fits ? carry_bytes : 0);
-    // The field's cross-brick cache of per-particle quantities (anisotropic kernels): at most
-    // half of what the bricks in flight (and the carry) leave; it only saves recomputation,
-    // never changes a value.
-    const uint64_t field_cache = std::min<uint64_t>(field->cache_wanted_bytes(), after_bricks / 2);
-    field->begin_frame_cache(field_cache);
-    const uint64_t resident_budget = after_bricks - field_cache;
+    // What the bricks in flight (and the carry) leave: resident bins, then the field's
+    // per-particle quantities (below).
+    const uint64_t resident_budget = after_bricks;
     // A frame that spilled keeps nothing resident (the decoded-bin cache serves the gathers),
     // and the binning heap goes back to the system: the brick stage's memory is then the same
     // for 10M particles as for 100M.
@@ -951,7 +948,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       const double count_radius = std::min(o.kernel_radius * r, plan.halo.particle_reach);
       // The raw-mesh store shares the room left after the resident bins with pass 1's bricks
       // in flight; what does not fit spills (compressed) to the work directory.
-      const uint64_t taken = bins.resident_bytes() + quantity_budget + field_cache;
+      const uint64_t taken = bins.resident_bytes() + quantity_budget;
       const uint64_t budget = room > taken ? room - taken : 0;
       const uint64_t pass1 = in_flight * bm.per_brick;
       RawMeshSpillFile raw_spill(spill.work_dir, bins.bricks().size(), spill.zstd_level,
@@ -967,9 +964,6 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       ps = smoothed.pipeline;
     }
     const double bricks_s = seconds_since(t_bricks);
-    // The field's cache is for this frame's particles only: record its peak and free it.
-    const uint64_t field_cache_high = field->cache_high_water_bytes();
-    field->begin_frame_cache(0);
     if (ps.cancelled || g_signal.load())
       interrupted("in frame " + std::to_string(index) + " after " +
                   std::to_string(ps.bricks + resumed_bricks) + " of " + std::to_string(total) +
@@ -1025,7 +1019,6 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                                                         ps.max_in_flight * bm.per_brick +
                                                         (carry_fits ? carry_bytes : 0) +
                                                         vdb_reserve +
-                                                        field_cache_high +
                                                         smoothed.store_bytes +
                                                         smoothed.second_in_flight *
                                                             smoothed.pass_bytes_per_group);
@@ -1042,8 +1035,6 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                             {{"limit_bytes", limit},
                              {"budget_high_water_bytes", budget_high},
                              {"per_brick_bytes", bm.per_brick},
-                             {"field_cache_budget_bytes", field_cache},
-                             {"field_cache_high_water_bytes", field_cache_high},
                              {"bricks_in_flight_allowed", in_flight},
                              {"resident_bin_bytes", bins.resident_bytes()},
                              {"bin_buffer_high_water_bytes", ss.buffer_high_water},

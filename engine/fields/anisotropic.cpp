@@ -1,14 +1,10 @@
 // Yu–Turk anisotropic colour field. See anisotropic.h.
 //
-// Per brick: the gathered particles are grouped by global tile (side r_i); every tile meeting
-// the box grown by the kernel reach is complete (the gather covers kernel reach + tile + r_i)
-// and gets its kernel data — from the cache, or from a neighbour grid over the gathered
-// particles (radius r_i = 2h, neighbourhoods complete and visited in the global order), in
-// double, rounded once to float. Tiles whose particles' ellipsoid boxes all miss the node box
-// are skipped whole. Then each remaining particle, in the global order, adds a·P(|Q (x̄_j − x)|)
-// (Q = G_j/2, a = h³ det G_j / ρ̂_j = 1/(ρ̂_j Π Σ̃_k)) to the nodes of its ellipsoid, in float;
-// φ = iso_c − c. A particle skipped (or outside every tile taken) adds exactly +0 wherever it
-// would have been evaluated, so the sums are those of the plain loop over all particles.
+// Kernel data: computed once per particle by the per-particle pass (AnisotropicKernels: its
+// neighbours within r_i, visited in the global order, in double, rounded once to the float
+// record the scatter uses). Per brick, each gathered particle, in the global order, adds
+// a·P(|Q (x̄_j − x)|) (Q = G_j/2, a = h³ det G_j / ρ̂_j = 1/(ρ̂_j Π Σ̃_k)) to the nodes of its
+// ellipsoid, in float; φ = iso_c − c.
 //
 // Normalisation: with W_iso(d) = (N/h_c³) P(|d|/h_c) (sph_kernel.h, h_c = 2h), the kernel that
 // integrates to one with the same shape is W(d, G) = (N/8) det G · P(|G d|/2), so
@@ -16,11 +12,10 @@
 #include "engine/fields/anisotropic.h"
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
-#include <list>
+#include <cstdio>
+#include <cstring>
 #include <mutex>
-#include <unordered_map>
 
 #include "engine/error.h"
 #include "engine/fields/scatter.h"
@@ -159,7 +154,7 @@ struct KernelRec {
   float weight;
   float e[3];
 };
-static_assert(sizeof(KernelRec) == 64);
+static_assert(sizeof(KernelRec) == 4 * kKernelChannels);
 
 KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
   KernelRec r;
@@ -180,90 +175,51 @@ KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
   return r;
 }
 
-// One tile's kernel data: its particles in the global order, and the union of their
-// ellipsoid boxes (lattice-relative world units, padded by two cells: a conservative bound of
-// the nodes any of them can touch).
-struct Tile {
-  std::vector<KernelRec> recs;
-  double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
-  uint64_t bytes() const { return recs.capacity() * sizeof(KernelRec) + sizeof(Tile) + 96; }
-};
-using TilePtr = std::shared_ptr<const Tile>;
-
-// Packed key of a tile (21 bits per axis, offset 2^20); false when out of range (not cached).
-bool tile_key(const int64_t t[3], uint64_t& key) {
-  key = 0;
-  for (int a = 2; a >= 0; --a) {
-    const int64_t u = t[a] + (int64_t(1) << 20);
-    if (u < 0 || u >= (int64_t(1) << 21)) return false;
-    key = (key << 21) | uint64_t(u);
-  }
-  return true;
-}
-
 }  // namespace
-
-struct AnisotropicField::TileCache {
-  struct Entry {
-    TilePtr tile;
-    std::list<uint64_t>::iterator pos;
-  };
-  std::mutex m;
-  uint64_t budget = 0, bytes = 0, high = 0;
-  std::list<uint64_t> lru;  // front: most recently used
-  std::unordered_map<uint64_t, Entry> map;
-  std::atomic<uint64_t> computed{0}, reused{0};
-
-  TilePtr find(uint64_t key) {  // m held
-    auto it = map.find(key);
-    if (it == map.end()) return nullptr;
-    lru.splice(lru.begin(), lru, it->second.pos);
-    return it->second.tile;
-  }
-  void insert(uint64_t key, const TilePtr& t) {  // m held
-    if (budget == 0 || map.count(key)) return;  // a concurrent brick computed the same tile
-    const uint64_t b = t->bytes();
-    if (b > budget) return;
-    while (bytes + b > budget && !lru.empty()) {
-      auto it = map.find(lru.back());
-      bytes -= it->second.tile->bytes();
-      map.erase(it);
-      lru.pop_back();
-    }
-    lru.push_front(key);
-    map.emplace(key, Entry{t, lru.begin()});
-    bytes += b;
-    high = std::max(high, bytes);
-  }
-};
 
 AnisotropicField::~AnisotropicField() = default;
 
-void AnisotropicField::begin_frame_cache(uint64_t budget_bytes) const {
-  std::lock_guard<std::mutex> lock(cache_->m);
-  cache_->map.clear();
-  cache_->lru.clear();
-  cache_->bytes = cache_->high = 0;
-  cache_->budget = budget_bytes;
-  cache_->computed = 0;
-  cache_->reused = 0;
+std::string AnisotropicKernels::signature() const {
+  const AnisotropicSettings& s = field_.settings();
+  char buf[320];
+  std::snprintf(buf, sizeof buf, "anisotropic_kernels h=%.17g r=%.17g kr=%.17g kn=%.17g n=%d "
+                "lambda=%.17g kappa=%.17g max=%.17g ri=%.17g", s.h, s.particle_radius, s.k_r,
+                s.k_n, field_.neighbor_threshold(), s.lambda, s.kappa, s.max_stretch,
+                s.ri_over_h);
+  return buf;
 }
 
-uint64_t AnisotropicField::cache_high_water_bytes() const {
-  std::lock_guard<std::mutex> lock(cache_->m);
-  return cache_->high;
+double AnisotropicKernels::reach() const { return field_.pca_radius(); }
+
+void AnisotropicKernels::compute(int, const Lattice& lattice, const LatticeParticles& p,
+                                 std::span<const uint32_t> targets, std::span<float> out) const {
+  const AnisotropicSettings& s = field_.settings();
+  const double ri = field_.pca_radius();
+  NeighborGrid grid;
+  grid.build(p, ri);
+  std::vector<uint32_t> nb;
+  for (size_t t = 0; t < targets.size(); ++t) {
+    const uint32_t j = targets[t];
+    grid.neighbors(j, ri, nb);
+    const double xj[3] = {p.x[j], p.y[j], p.z[j]};
+    const AnisoParticle a =
+        particle_from_neighbors(s, field_.neighbor_threshold(), xj, nb.size(), [&](size_t q) {
+          const uint32_t k = nb[q];
+          return std::array<double, 3>{double(p.x[k]) - xj[0], double(p.y[k]) - xj[1],
+                                       double(p.z[k]) - xj[2]};
+        });
+    const KernelRec r = kernel_rec(a, s.h, lattice.dx);
+    std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+  }
 }
-uint64_t AnisotropicField::tiles_computed() const { return cache_->computed.load(); }
-uint64_t AnisotropicField::tiles_reused() const { return cache_->reused.load(); }
 
 size_t AnisotropicField::bytes_per_gathered_particle() const {
-  // Tile id and grouping (8), record pointer (8), neighbour grid (8), and the kernel data of
-  // tiles held only by this brick (64, when the cache cannot keep them).
-  return 8 + 8 + 8 + sizeof(KernelRec);
+  // The pass's neighbour grid (8) and result buffers (2 × 64 per bin particle, bounded by this).
+  return 8 + 2 * sizeof(KernelRec);
 }
 
 AnisotropicField::AnisotropicField(const AnisotropicSettings& s)
-    : settings_(s), cache_(std::make_unique<TileCache>()) {
+    : settings_(s), kernels_(*this) {
   auto finite_pos = [](double v) { return v > 0.0 && std::isfinite(v); };
   if (!finite_pos(s.particle_radius))
     throw Error(Stage::settings, "particle radius must be positive and finite");
@@ -325,123 +281,17 @@ void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,
   const size_t n = nodes.padded_count();
   ws.acc.assign(n, 0.0f);
   float* c = ws.acc.data();
-  const double h = settings_.h, ri = pca_radius(), T = tile_size(), inv_T = 1.0 / T;
-  const double reach = kernel_reach();
-
-  // Tiles meeting the box grown by the kernel reach: [t0, t0 + dim) per axis.
-  double blo[3], bhi[3];
-  int64_t t0[3], dim[3];
-  for (int a = 0; a < 3; ++a) {
-    blo[a] = double(lattice.rel(box.lo[a]));
-    bhi[a] = double(lattice.rel(box.hi[a]));
-    t0[a] = int64_t(std::floor((blo[a] - reach) * inv_T));
-    dim[a] = int64_t(std::floor((bhi[a] + reach) * inv_T)) - t0[a] + 1;
-  }
-  // Group the gathered particles of those tiles, each tile's in the global order.
-  const size_t ntiles = size_t(dim[0] * dim[1] * dim[2]);
-  std::vector<uint32_t> start(ntiles + 1, 0), tile_of(p.size(), UINT32_MAX);
-  for (size_t i = 0; i < p.size(); ++i) {
-    const int64_t tx = int64_t(std::floor(double(p.x[i]) * inv_T)) - t0[0];
-    const int64_t ty = int64_t(std::floor(double(p.y[i]) * inv_T)) - t0[1];
-    const int64_t tz = int64_t(std::floor(double(p.z[i]) * inv_T)) - t0[2];
-    if (tx < 0 || ty < 0 || tz < 0 || tx >= dim[0] || ty >= dim[1] || tz >= dim[2]) continue;
-    const uint32_t t = uint32_t((tz * dim[1] + ty) * dim[0] + tx);
-    tile_of[i] = t;
-    start[t + 1]++;
-  }
-  for (size_t t = 0; t < ntiles; ++t) start[t + 1] += start[t];
-  std::vector<uint32_t> members(start[ntiles]);
-  {
-    std::vector<uint32_t> fill(start.begin(), start.end() - 1);
-    for (size_t i = 0; i < p.size(); ++i)
-      if (tile_of[i] != UINT32_MAX) members[fill[tile_of[i]]++] = uint32_t(i);
-  }
-  std::vector<uint32_t>().swap(tile_of);
-
-  // Kernel data of each non-empty tile: cached, or computed from the gathered neighbours.
-  std::vector<TilePtr> tiles(ntiles);
-  std::vector<uint64_t> keys(ntiles);
-  std::vector<uint8_t> cacheable(ntiles, 0);
-  for (size_t t = 0; t < ntiles; ++t) {
-    if (start[t] == start[t + 1]) continue;
-    const int64_t tc[3] = {t0[0] + int64_t(t % size_t(dim[0])),
-                           t0[1] + int64_t((t / size_t(dim[0])) % size_t(dim[1])),
-                           t0[2] + int64_t(t / size_t(dim[0] * dim[1]))};
-    cacheable[t] = tile_key(tc, keys[t]);
-  }
-  {
-    std::lock_guard<std::mutex> lock(cache_->m);
-    if (cache_->budget > 0)
-      for (size_t t = 0; t < ntiles; ++t)
-        if (cacheable[t]) tiles[t] = cache_->find(keys[t]);
-  }
-  NeighborGrid grid;
-  bool grid_built = false;
-  std::vector<uint32_t> nb;
-  std::vector<size_t> fresh;
-  uint64_t reused = 0, computed = 0;
-  for (size_t t = 0; t < ntiles; ++t) {
-    const size_t count = start[t + 1] - start[t];
-    if (count == 0) continue;
-    if (tiles[t] && tiles[t]->recs.size() == count) {
-      ++reused;
-      continue;
-    }
-    if (!grid_built) {
-      grid.build(p, ri);
-      grid_built = true;
-    }
-    auto tile = std::make_shared<Tile>();
-    tile->recs.reserve(count);
-    for (int a = 0; a < 3; ++a) {
-      tile->lo[a] = INFINITY;
-      tile->hi[a] = -INFINITY;
-    }
-    for (uint32_t m = start[t]; m < start[t + 1]; ++m) {
-      const uint32_t j = members[m];
-      grid.neighbors(j, ri, nb);
-      const double xj[3] = {p.x[j], p.y[j], p.z[j]};
-      const AnisoParticle a = particle_from_neighbors(settings_, n_eps_, xj, nb.size(), [&](size_t q) {
-        const uint32_t k = nb[q];
-        return std::array<double, 3>{double(p.x[k]) - xj[0], double(p.y[k]) - xj[1],
-                                     double(p.z[k]) - xj[2]};
-      });
-      const KernelRec r = kernel_rec(a, h, lattice.dx);
-      const double cen[3] = {r.cx, r.cy, r.cz};
-      for (int ax = 0; ax < 3; ++ax) {
-        const double ext = (double(r.e[ax]) + 2.0) * lattice.dx;
-        tile->lo[ax] = std::min(tile->lo[ax], cen[ax] - ext);
-        tile->hi[ax] = std::max(tile->hi[ax], cen[ax] + ext);
-      }
-      tile->recs.push_back(r);
-    }
-    tiles[t] = std::move(tile);
-    ++computed;
-    if (cacheable[t]) fresh.push_back(t);
-  }
-  cache_->computed += computed;
-  cache_->reused += reused;
-  if (!fresh.empty()) {
-    std::lock_guard<std::mutex> lock(cache_->m);
-    if (cache_->budget > 0)
-      for (size_t t : fresh) cache_->insert(keys[t], tiles[t]);
-  }
-
-  // The particles of tiles that reach the node box, then the scatter in the global order.
-  std::vector<const KernelRec*> rec_of(p.size(), nullptr);
-  for (size_t t = 0; t < ntiles; ++t) {
-    const Tile* tile = tiles[t].get();
-    if (!tile) continue;
-    bool hit = true;
-    for (int a = 0; a < 3; ++a) hit = hit && tile->hi[a] >= blo[a] && tile->lo[a] <= bhi[a];
-    if (!hit) continue;
-    for (uint32_t m = start[t]; m < start[t + 1]; ++m)
-      rec_of[members[m]] = &tile->recs[m - start[t]];
-  }
+  if (p.size() > 0 && (p.quantity_channels != kKernelChannels ||
+                       p.quantities.size() != p.size() * kKernelChannels))
+    throw Error(Stage::field, "anisotropic: the gathered particles carry no kernel data (the "
+                              "per-particle pass did not run)");
   static const RowFn row_kernel = simd::use_avx2() ? k_avx2::aniso_row : k_sse::aniso_row;
+  // Every gathered particle in the global order (one whose ellipsoid misses the box is
+  // skipped by the range tests below: it would add exactly +0).
   for (size_t j = 0; j < p.size(); ++j) {
-    const KernelRec* r = rec_of[j];
-    if (!r) continue;
+    KernelRec rec;
+    std::memcpy(&rec, p.quantities.data() + j * kKernelChannels, sizeof rec);
+    const KernelRec* r = &rec;
     const float* Q = r->Q;
     const float cx = r->cx, cy = r->cy, cz = r->cz;
     const float ux = cx * nodes.inv_dx - nodes.lo_n[0];

@@ -31,20 +31,15 @@
 // so Σ̃ ≤ Σ̃max = max(k_n, min(κ, s_max)) on every axis, s_max = --aniso-max-stretch (an explicit
 // clamp Σ̃_k ← min(Σ̃_k, s_max) applied after Yu & Turk's; default: κ, i.e. no clamp). A particle
 // touches nodes within 2h·Σ̃max of x̄_i, and |x̄_i − x_i| < λ r_i, so
-//   kernel reach = 2h·Σ̃max + λ·r_i,  particle_reach = kernel reach + r_i.
-// plus one tile (side 2h, below). With the defaults that is 13.3 h + 3.6 h + 2 h + 4 h ≈ 46 r:
-// correct for any input, but a wide halo. --aniso-max-stretch 1.5 bounds it at
-// 3 h + 3.6 h + 2 h + 4 h = 25.2 r.
+//   particle_reach = kernel reach = 2h·Σ̃max + λ·r_i
+// (13.3 h + 3.6 h ≈ 34 r with the defaults; --aniso-max-stretch 1.5 bounds it at 6.6 h). The
+// kernel data need the neighbours within r_i: they are computed once per particle by the
+// per-particle pass (AnisotropicKernels, reach r_i; particle_quantities.h) and arrive with the
+// gathered particles as 16 floats (centre, Q, weight, box half-extents: 64 B a particle), so
+// the halo no longer adds r_i (it was kernel reach + a tile + r_i ≈ 46 r).
 //
-// Tiles and the kernel-data cache (cost): the particles are grouped in global tiles, cubes of
-// side 2h on the lattice-relative coordinates; a brick takes every tile meeting its box grown
-// by the kernel reach (the extra tile of halo makes each such tile complete, with every
-// particle's r_i neighbourhood gathered) and skips a tile as a whole when the union of its
-// particles' own ellipsoid boxes misses the node box. A tile's kernel data (float: centre, Q,
-// weight, box half-extents; 64 B a particle) is the same whichever brick computes it, so with
-// begin_frame_cache(bytes) > 0 it is computed once and shared through a bounded LRU cache —
-// without it every brick recomputes the PCA of ~25× its own particles. Either way the nodes
-// accumulate the particles in the global order, bit-identical to computing everything afresh.
+// Cost: the pass, O(neighbours within r_i) per particle once; per brick, per gathered
+// particle, the nodes of its ellipsoid.
 //
 // Sign convention and iso: as sph (sph_color.h): φ = iso_c − c, iso() = 0, --iso sets iso_c
 // (default 0.6), outside_value() = iso_c.
@@ -87,49 +82,59 @@ struct AnisoParticle {
   bool anisotropic = false;         ///< N_i > N_ε
 };
 
+class AnisotropicField;
+
+/// Floats per particle of the kernel data (AnisotropicKernels).
+inline constexpr uint32_t kKernelChannels = 16;
+
+/// The kernel data as a per-particle quantity (particle_quantities.h): one pass, reach r_i.
+class AnisotropicKernels final : public ParticleQuantity {
+ public:
+  explicit AnisotropicKernels(const AnisotropicField& field) : field_(field) {}
+  std::string signature() const override;
+  uint32_t channels() const override { return kKernelChannels; }
+  double reach() const override;
+  void compute(int pass, const Lattice& lattice, const LatticeParticles& p,
+               std::span<const uint32_t> targets, std::span<float> out) const override;
+
+ private:
+  const AnisotropicField& field_;
+};
+
 class AnisotropicField final : public FieldMethod {
  public:
   explicit AnisotropicField(const AnisotropicSettings& s);
+  AnisotropicField(const AnisotropicField&) = delete;
+  AnisotropicField& operator=(const AnisotropicField&) = delete;
   ~AnisotropicField() override;
   std::string name() const override { return "anisotropic"; }
   float iso() const override { return 0.0f; }
-  HaloSpec halo() const override {
-    return {0, kernel_reach() + tile_size() + pca_radius()};
-  }
+  HaloSpec halo() const override { return {0, kernel_reach()}; }
+  const ParticleQuantity* particle_quantity() const override { return &kernels_; }
   float outside_value() const override { return float(settings_.iso_color); }
   void evaluate(const Lattice& lattice, const NodeBox& box, const LatticeParticles& particles,
                 std::span<float> phi, FieldWorkspace& workspace) const override;
   size_t workspace_bytes(const NodeBox& box) const override;
   size_t bytes_per_gathered_particle() const override;
-  void begin_frame_cache(uint64_t budget_bytes) const override;
-  uint64_t cache_wanted_bytes() const override { return uint64_t(512) << 20; }
-  uint64_t cache_high_water_bytes() const override;
   const AnisotropicSettings& settings() const { return settings_; }
-  /// Side of the global tiles (world units): 2h.
-  double tile_size() const { return 2.0 * settings_.h; }
   /// r_i: radius of the PCA / centre-smoothing neighbourhood, world units.
   double pca_radius() const { return settings_.ri_over_h * settings_.h; }
-  /// Tiles computed (cache misses and uncached) and taken from the cache since the last
-  /// begin_frame_cache (for tests and stats).
-  uint64_t tiles_computed() const;
-  uint64_t tiles_reused() const;
 
   /// N_ε in effect: settings().n_eps, or when it is −1 the scale-free ⌊(3/32)·N_full⌋ with
   /// N_full = (4π/3)(r_i/2r)³ the neighbours a full neighbourhood holds at the 2r rest spacing
   /// (K = 4: r_i = 8r, N_full = 268 → Yu & Turk's 25).
   int neighbor_threshold() const { return n_eps_; }
   /// Largest Σ̃ eigenvalue any particle can get, and the reach of a particle's kernel from its
-  /// original position (2h·Σ̃max + λ·2h).
+  /// original position (2h·Σ̃max + λ·r_i).
   double max_stretch_bound() const;
   double kernel_reach() const;
   /// The kernel data of particle i of `p` from every particle of `p` (brute force, for tests).
   AnisoParticle particle(const std::vector<std::array<double, 3>>& p, size_t i) const;
 
  private:
-  struct TileCache;
   AnisotropicSettings settings_;
   int n_eps_ = 25;
-  std::unique_ptr<TileCache> cache_;
+  AnisotropicKernels kernels_;
 };
 
 }  // namespace surfstream

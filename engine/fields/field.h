@@ -49,16 +49,6 @@ class FieldMethod {
   /// Bytes evaluate() needs per gathered particle beyond the gather itself (per-particle
   /// quantities and their scratch), for the memory budget. Default: none.
   virtual size_t bytes_per_gathered_particle() const { return 0; }
-  /// A cross-brick cache of per-particle quantities, an optimisation that can never change a
-  /// value (an entry holds exactly what any brick would compute). begin_frame_cache(bytes)
-  /// empties it and allows it at most `bytes` (LRU beyond that); 0, the initial state,
-  /// disables it. Call it before the bricks of each frame: the particle set must not change
-  /// until the next call. Thread-safe with concurrent evaluate() calls of the same frame.
-  virtual void begin_frame_cache(uint64_t /*budget_bytes*/) const {}
-  /// The cache budget the method would use to full effect (0: it has no cache).
-  virtual uint64_t cache_wanted_bytes() const { return 0; }
-  /// Largest number of bytes the cache held since the last begin_frame_cache.
-  virtual uint64_t cache_high_water_bytes() const { return 0; }
   /// Optional analytic normals (--normals field): the unit gradient ∇φ/|∇φ| at each vertex
   /// (world_positions: 3 floats per vertex, world units; normals the same size), from the same
   /// gathered particles evaluate() saw, summed in the global order so seam vertices get

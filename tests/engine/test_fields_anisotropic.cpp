@@ -38,13 +38,14 @@ TEST_CASE("anisotropic: halo is derived from the stretch bound", "[fields][aniso
   const double r = 1.0;
   auto f = aniso(r);
   const auto& a = as_aniso(*f);
-  // h = 2r, r_i = 4h = 8r, Σ̃max = κ = 1/0.15: reach = 2h κ + λ r_i + tile (2h) + r_i.
+  // h = 2r, r_i = 4h = 8r, Σ̃max = κ = 1/0.15: reach = 2h κ + λ r_i (the kernel data's own
+  // neighbourhood r_i is the per-particle pass's reach, not the brick halo's).
   CHECK(a.max_stretch_bound() == Approx(1.0 / 0.15));
-  CHECK(a.tile_size() == Approx(4.0));
   CHECK(a.pca_radius() == Approx(8.0));
-  CHECK(f->halo().particle_reach == Approx(4.0 / 0.15 + 0.9 * 8.0 + 4.0 + 8.0));
+  CHECK(f->halo().particle_reach == Approx(4.0 / 0.15 + 0.9 * 8.0));
+  CHECK(f->particle_quantity()->reach() == Approx(8.0));
   auto g = aniso(r, 4.0, 1.5);
-  CHECK(g->halo().particle_reach == Approx(4.0 * 1.5 + 0.9 * 8.0 + 4.0 + 8.0));
+  CHECK(g->halo().particle_reach == Approx(4.0 * 1.5 + 0.9 * 8.0));
 }
 
 TEST_CASE("anisotropic: the lattice interior matches isotropic SPH", "[fields][anisotropic]") {
@@ -211,35 +212,25 @@ TEST_CASE("anisotropic: node values equal the brute-force sum over every particl
   CHECK(worst < 2e-4);
 }
 
-TEST_CASE("anisotropic: the cross-brick kernel-data cache changes no value",
+TEST_CASE("anisotropic: kernel data from the per-particle pass, bricked == monolithic",
           "[fields][anisotropic][bricks]") {
   const double r = 0.05, dx = r;
   World w = bricks_scene(r, dx, 0.35, 13);
   auto field = aniso(r);
   const AnisotropicField& an = as_aniso(*field);
+  // The halo is the kernel's own reach: the PCA neighbourhood is the pass's.
+  CHECK(field->halo().particle_reach == Approx(an.kernel_reach()));
+  REQUIRE(field->particle_quantity() != nullptr);
+  CHECK(field->particle_quantity()->reach() == Approx(an.pca_radius()));
+  CHECK(field->particle_quantity()->channels() == kKernelChannels);
   const std::array<double, 3> anchor{0.3711, -1.25, 5.1};
-  field->begin_frame_cache(0);
   const KeyedMesh mono = reconstruct_field(w, *field, dx, 4096, anchor, 1);
   REQUIRE(mono.triangles.size() > 1000);
+  CHECK(analyze_mesh(mono.positions, mono.indices).closed_manifold);
   for (int b : {8, 17}) {
     INFO("brick " << b);
-    field->begin_frame_cache(0);
-    const KeyedMesh plain = reconstruct_field(w, *field, dx, b, anchor, 2);
-    const uint64_t plain_computed = an.tiles_computed();
-    CHECK(an.tiles_reused() == 0);
-    field->begin_frame_cache(uint64_t(64) << 20);
-    const KeyedMesh cached = reconstruct_field(w, *field, dx, b, anchor, 2);
-    CHECK(an.tiles_reused() > 0);
-    CHECK(an.tiles_computed() < plain_computed / 2);
-    CHECK(an.cache_high_water_bytes() > 0);
-    field->begin_frame_cache(40000);  // a few tiles: constant eviction
-    const KeyedMesh tiny = reconstruct_field(w, *field, dx, b, anchor, 2);
-    CHECK(an.cache_high_water_bytes() <= 40000);
-    CHECK(plain == mono);
-    CHECK(cached == mono);
-    CHECK(tiny == mono);
+    CHECK(reconstruct_field(w, *field, dx, b, anchor, 2) == mono);
   }
-  field->begin_frame_cache(0);
 }
 
 // Issue #4: the PCA radius was r_i = 2h, equal to our kernel's support (methods.md: r_i = 2h_m,
