@@ -17,9 +17,22 @@
 
 #include "engine/error.h"
 #include "engine/fields/scatter.h"
+#include "engine/fields/simd_lanes.h"
 
 namespace surfstream {
 namespace {
+
+namespace k_sse {
+using L = simd::Sse;
+#include "engine/fields/adams_rows.inc"
+}  // namespace k_sse
+#pragma GCC push_options
+#pragma GCC target("avx2")
+namespace k_avx2 {
+using L = simd::Avx2;
+#include "engine/fields/adams_rows.inc"
+}  // namespace k_avx2
+#pragma GCC pop_options
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
@@ -291,6 +304,14 @@ void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p
         zone.hi[a] = std::max(zone.hi[a], c[a]);
       }
     }
+    // Only the targets' values are needed (not every particle within R of them, as for a
+    // node box): shrinking the zone by R limits the kinds computed to the particles within
+    // d_cap of the targets — the only ones a target's propagation can pass through — and the
+    // initial values to those within L (the box may invert; the zone tests stay right).
+    for (int a = 0; a < 3; ++a) {
+      zone.lo[a] += s.support_radius;
+      zone.hi[a] -= s.support_radius;
+    }
     AdamsSettings one = s;
     one.sweeps = 1;
     NeighborGrid grid;
@@ -391,23 +412,14 @@ void AdamsField::scatter(const Lattice& lattice, const NodeBox& box, const Latti
     const float invR2 = 1.0f / R2;
     const float Rn = float(R / lattice.dx);
     const float* nx = nodes.x.data();
+    static const auto row_kernel = simd::use_avx2() ? k_avx2::adams_row : k_sse::adams_row;
     for (uint32_t q : active) {
       const float px = p.x[q], py = p.y[q], pz = p.z[q];
       const float dq = float(d(q));
       scatter::for_each_sphere_row(
           nodes, px, py, pz, R2, Rn, [&](size_t row, int i0, int i1, float dy, float dz, float a) {
-            float *s = S + row, *ax = Dx + row, *ay = Dy + row, *az = Dz + row, *ae = E + row;
-            for (int i = i0; i <= i1; ++i) {
-              const float ddx = px - nx[i];
-              const float d2 = ddx * ddx + a;
-              const float t = std::max(1.0f - d2 * invR2, 0.0f);
-              const float w = t * t * t;
-              s[i] += w;
-              ax[i] += w * ddx;
-              ay[i] += w * dy;
-              az[i] += w * dz;
-              ae[i] += w * dq;
-            }
+            row_kernel(S + row, Dx + row, Dy + row, Dz + row, E + row, nx, i0, i1, px, dy, dz, a,
+                       invR2, dq);
           });
     }
   }
