@@ -223,7 +223,7 @@ void BrickSource::attach_quantities(size_t i, ParticleSpan& s, BinHold& hold) co
 void BrickSource::begin_quantities(uint32_t channels) {
   pending_ = std::make_unique<ParticleQuantityStore>(
       bin_keys().size(), channels, storage_.resident_budget,
-      storage_.make_spill ? storage_.make_spill() : nullptr);
+      storage_.make_spill ? storage_.make_spill() : nullptr, storage_.cache_budget);
 }
 
 void BrickSource::put_quantities(size_t i, std::span<const float> values) { pending_->put(i, values); }

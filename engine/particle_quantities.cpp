@@ -34,8 +34,10 @@ void WeightedNeighborCountQuantity::compute(int, const Lattice&, const LatticePa
 
 ParticleQuantityStore::ParticleQuantityStore(size_t bins, uint32_t channels,
                                              uint64_t resident_budget,
-                                             std::unique_ptr<RawMeshSpill> spill)
-    : channels_(channels), budget_(resident_budget), spill_(std::move(spill)),
+                                             std::unique_ptr<RawMeshSpill> spill,
+                                             uint64_t cache_budget)
+    : channels_(channels), budget_(resident_budget), cache_budget_(cache_budget),
+      spill_(std::move(spill)),
       resident_(bins), spilled_(bins, 0) {
   if (channels == 0) throw Error(Stage::field, "a per-particle quantity needs ≥ 1 channel");
 }
@@ -64,6 +66,11 @@ std::shared_ptr<const std::vector<float>> ParticleQuantityStore::get(size_t bin)
     std::lock_guard<std::mutex> lock(mutex_);
     if (!spilled_[bin])
       return resident_[bin] ? resident_[bin] : std::make_shared<const std::vector<float>>();
+    auto it = cache_.find(bin);
+    if (it != cache_.end()) {
+      lru_.splice(lru_.begin(), lru_, it->second.second);
+      return it->second.first;
+    }
   }
   std::vector<uint8_t> raw;
   spill_->read(bin, raw);
@@ -71,7 +78,25 @@ std::shared_ptr<const std::vector<float>> ParticleQuantityStore::get(size_t bin)
     throw Error(Stage::input, "corrupt per-particle quantity record (length)");
   auto out = std::make_shared<std::vector<float>>(raw.size() / sizeof(float));
   if (!raw.empty()) std::memcpy(out->data(), raw.data(), raw.size());
+  const uint64_t bytes = raw.size();
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (bytes > cache_budget_ || cache_.count(bin)) return out;
+  while (cache_bytes_ + bytes > cache_budget_ && !lru_.empty()) {
+    auto v = cache_.find(lru_.back());
+    cache_bytes_ -= v->second.first->size() * sizeof(float);
+    cache_.erase(v);
+    lru_.pop_back();
+  }
+  lru_.push_front(bin);
+  cache_[bin] = {out, lru_.begin()};
+  cache_bytes_ += bytes;
+  cache_high_ = std::max(cache_high_, cache_bytes_);
   return out;
+}
+
+uint64_t ParticleQuantityStore::cache_high_water() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return cache_high_;
 }
 
 uint64_t ParticleQuantityStore::resident_bytes() const {

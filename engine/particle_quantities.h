@@ -23,10 +23,12 @@
 #pragma once
 #include <cstdint>
 #include <functional>
+#include <list>
 #include <memory>
 #include <mutex>
 #include <span>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "engine/brick_plan.h"
@@ -77,12 +79,13 @@ class WeightedNeighborCountQuantity final : public ParticleQuantity {
 
 /// One frame's per-particle quantities, per bin (indexed like BrickSource::bin_keys()), in each
 /// bin's storage order. Bins stay resident while the resident bytes stay within the budget;
-/// later ones go to `spill` (when given). put() is safe from several threads for distinct
-/// bins; get() after the bin's put().
+/// later ones go to `spill` (when given), and spilled bins read back are kept in an LRU of at
+/// most cache_budget bytes (neighbouring bricks read the same bins). put() is safe from
+/// several threads for distinct bins; get() after the bin's put().
 class ParticleQuantityStore {
  public:
   ParticleQuantityStore(size_t bins, uint32_t channels, uint64_t resident_budget,
-                        std::unique_ptr<RawMeshSpill> spill);
+                        std::unique_ptr<RawMeshSpill> spill, uint64_t cache_budget = 0);
   ~ParticleQuantityStore();
   void put(size_t bin, std::span<const float> values);
   /// Bin `bin`'s values (channels per particle); empty for a bin never put.
@@ -90,22 +93,31 @@ class ParticleQuantityStore {
   uint32_t channels() const { return channels_; }
   uint64_t resident_bytes() const;
   uint64_t spilled_bytes() const;
+  /// Largest number of bytes the read-back LRU held.
+  uint64_t cache_high_water() const;
 
  private:
   uint32_t channels_;
-  uint64_t budget_;
+  uint64_t budget_, cache_budget_;
   std::unique_ptr<RawMeshSpill> spill_;
   mutable std::mutex mutex_;
   std::vector<std::shared_ptr<const std::vector<float>>> resident_;
   std::vector<uint8_t> spilled_;
   uint64_t resident_bytes_ = 0, spilled_bytes_ = 0;
+  // Read-back LRU of spilled bins: front = most recent.
+  mutable std::list<size_t> lru_;
+  mutable std::unordered_map<size_t, std::pair<std::shared_ptr<const std::vector<float>>,
+                                               std::list<size_t>::iterator>> cache_;
+  mutable uint64_t cache_bytes_ = 0, cache_high_ = 0;
 };
 
-/// Where a source keeps its quantities: the resident budget (bytes) and a factory of the spill
-/// used beyond it (may return null: everything stays resident).
+/// Where a source keeps its quantities: the resident budget (bytes), a factory of the spill
+/// used beyond it (may return null: everything stays resident), and the LRU budget of spilled
+/// bins read back.
 struct QuantityStorage {
   uint64_t resident_budget = UINT64_MAX;
   std::function<std::unique_ptr<RawMeshSpill>()> make_spill;
+  uint64_t cache_budget = 0;
 };
 
 struct ParticlePassStats {

@@ -790,20 +790,28 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // The field's per-particle quantities (particle_quantities.h; run_bricks computes them
     // first): resident in what the resident bins leave of their budget, the rest spilled
     // (compressed) to the work directory.
+    // A spilled frame gives them a fixed share of what the bricks leave (an eighth resident, an
+    // eighth for the LRU of spilled bins read back), so memory stays on the same plateau for
+    // any input size; an in-core frame keeps them beside its bins. A multi-pass quantity holds
+    // two stores at a time (the previous pass's and the one being written): each gets half.
     uint64_t quantity_budget = 0;
     if (const ParticleQuantity* pq = field->particle_quantity()) {
       const uint64_t want = in.particles * pq->channels() * sizeof(float);
-      const uint64_t left = spilled ? spill.cache_budget / 4
+      const uint64_t left = spilled ? after_bricks / 8
                             : resident_budget > bins.resident_bytes()
                                 ? resident_budget - bins.resident_bytes()
                                 : 0;
-      quantity_budget = std::min(want, left);
+      const uint64_t lru = spilled ? std::min(want, after_bricks / 8) : 0;
+      const uint64_t stores = pq->passes() > 1 ? 2 : 1;
+      quantity_budget = std::min(want, left) + lru;
       bins.set_quantity_storage(
-          {quantity_budget, [&, n = size_t(0)]() mutable -> std::unique_ptr<RawMeshSpill> {
+          {std::min(want, left) / stores,
+           [&, n = size_t(0)]() mutable -> std::unique_ptr<RawMeshSpill> {
              return std::make_unique<RawMeshSpillFile>(
                  spill.work_dir, bins.bin_keys().size(), spill.zstd_level, spill.keep_work,
                  "quantities_" + std::to_string(n++) + ".spq");
-           }});
+           },
+           lru / stores});
     }
     const double plan_s = seconds_since(t_plan);
     std::string carry_state = "n/a";
@@ -1015,7 +1023,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const uint64_t budget_high = kFixedOverheadBytes +
                                  std::max<uint64_t>(ss.buffer_high_water * 2,
                                                     bins.resident_bytes() + ss.cache_high_water +
-                                                        ps.particle_pass.resident_bytes +
+                                                        quantity_budget +
                                                         ps.max_in_flight * bm.per_brick +
                                                         (carry_fits ? carry_bytes : 0) +
                                                         vdb_reserve +

@@ -60,7 +60,7 @@ TEST_CASE("cli: sph out of core equals in core, its per-particle densities spill
   INFO(a.err);
   REQUIRE(a.code == 0);
   RunResult b = run_cli("reconstruct " + scene + "-o " + (d / "ooc").string() +
-                        " --memory-limit 96M --stats-json " + (d / "ooc.json").string());
+                        " --memory-limit 80M --stats-json " + (d / "ooc.json").string());
   INFO(b.err);
   REQUIRE(b.code == 0);
   auto hi = chunk_hashes(d / "in");
@@ -75,8 +75,8 @@ TEST_CASE("cli: sph out of core equals in core, its per-particle densities spill
   CHECK(pi["resident_bytes"].get<uint64_t>() == in["particles"].get<uint64_t>() * 4);
   CHECK(ooc["frames"][0]["spill"]["flushes"].get<int>() > 10);
   CHECK(po["spilled_bytes"].get<uint64_t>() > 0);
-  CHECK(ooc["frames"][0]["memory"]["budget_high_water_bytes"].get<uint64_t>() <= (96ull << 20));
-  CHECK(ooc["peak_rss_bytes"].get<uint64_t>() < (96ull << 20));
+  CHECK(ooc["frames"][0]["memory"]["budget_high_water_bytes"].get<uint64_t>() <= (80ull << 20));
+  CHECK(ooc["peak_rss_bytes"].get<uint64_t>() < (80ull << 20));
   CHECK_FALSE(fs::exists(d / "ooc.surfstream-work"));
   fs::remove_all(d);
 }

@@ -189,11 +189,14 @@ TEST_CASE("spill: per-particle quantities computed over spilled bins, spilled th
   bins.add(all.x.data(), all.y.data(), all.z.data(), all.id.data(), all.size());
   bins.finish(16 << 10);
   REQUIRE(bins.stats().flushes > 10);
-  // A quarter of the quantities resident, the rest through a compressed spill file.
-  bins.set_quantity_storage({all.size(), [&] {
+  // A quarter of the quantities resident, the rest through a compressed spill file read back
+  // through a small LRU.
+  bins.set_quantity_storage({all.size(),
+                             [&] {
                                return std::make_unique<RawMeshSpillFile>(
                                    s.work_dir, bins.bin_keys().size(), 1, false, "q.spq");
-                             }});
+                             },
+                             24 << 10});
   const ParticlePassStats st = run_particle_pass(pl, bins, q, 2);
   CHECK(st.spilled_bytes > 0);
   CHECK(st.resident_bytes <= all.size());
