@@ -133,7 +133,8 @@ void copy_bin(const ParticleSpan& s, LatticeParticles& out) {
 }  // namespace
 
 ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
-                                    const ParticleQuantity& q, size_t max_in_flight) {
+                                    const ParticleQuantity& q, size_t max_in_flight,
+                                    const std::function<bool()>& cancelled) {
   ParticlePassStats st;
   const std::string sig = q.signature();
   if (source.quantity_signature() == sig) return st;  // already attached
@@ -158,7 +159,9 @@ ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
         tokens,
         tbb::make_filter<void, size_t>(tbb::filter_mode::serial_in_order,
                                        [&](tbb::flow_control& fc) -> size_t {
-                                         if (next >= keys.size()) {
+                                         if (next >= keys.size() ||
+                                             (cancelled && cancelled())) {
+                                           if (next < keys.size()) st.cancelled = true;
                                            fc.stop();
                                            return 0;
                                          }
@@ -189,6 +192,10 @@ ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
               std::lock_guard<std::mutex> lock(stats_mutex);
               st.max_gather = std::max(st.max_gather, nb.size());
             }));
+    if (st.cancelled) {
+      source.release_quantities();
+      break;
+    }
     source.commit_quantities(pass + 1 == q.passes() ? sig : sig + " pass " + std::to_string(pass));
     ++st.passes;
   }

@@ -125,13 +125,17 @@ struct ParticlePassStats {
   size_t bins = 0, passes = 0;
   size_t max_gather = 0;       ///< largest neighbourhood gathered for one bin
   uint64_t resident_bytes = 0, spilled_bytes = 0;  ///< the final store
+  bool cancelled = false;      ///< stopped by `cancelled`: nothing attached
 };
 
 /// Computes `q` for every particle of `source` (all passes) and attaches it: from then on,
 /// source.gather() carries the quantities. At most max_in_flight bins are gathered at once
 /// (the memory budget). Skips the work when the source already holds q's signature.
+/// `cancelled` (may be empty) is polled between bins; when it returns true the pass stops and
+/// attaches nothing.
 ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
-                                    const ParticleQuantity& q, size_t max_in_flight);
+                                    const ParticleQuantity& q, size_t max_in_flight,
+                                    const std::function<bool()>& cancelled = {});
 
 /// The monolithic reference: q for every particle of `p` (which must be in the global order
 /// and hold every particle that matters), stored in p.quantities. Bit-identical to what

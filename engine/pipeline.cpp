@@ -161,8 +161,13 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
   PipelineStats stats;
   if (max_in_flight == 0) max_in_flight = 1;
   // Stage: the field's per-particle quantities, once per particle (particle_quantities.h).
-  if (const ParticleQuantity* q = stages.field->particle_quantity())
-    stats.particle_pass = run_particle_pass(plan, source, *q, max_in_flight);
+  if (const ParticleQuantity* q = stages.field->particle_quantity()) {
+    stats.particle_pass = run_particle_pass(plan, source, *q, max_in_flight, hooks.cancelled);
+    if (stats.particle_pass.cancelled) {
+      stats.cancelled = true;
+      return stats;
+    }
+  }
   const std::vector<Index3>& bricks = source.bricks();
   tbb::enumerable_thread_specific<ThreadScratch> scratch;
   struct Times {

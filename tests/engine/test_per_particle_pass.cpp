@@ -129,3 +129,24 @@ TEST_CASE("per-particle pass: every gather carries the monolithic quantities", "
       }
   }
 }
+
+TEST_CASE("per-particle pass: a cancelled pass attaches nothing, and run_bricks stops",
+          "[perparticle]") {
+  const LatticeParticles all = pass_scene();
+  BrickPlan plan;
+  plan.lattice.dx = 0.02;
+  plan.brick_cells = 8;
+  plan.halo.particle_reach = 0.08;
+  InCoreBins bins(plan, all);
+  const WeightedNeighborCountQuantity q(0.08);
+  int polls = 0;
+  const ParticlePassStats st = run_particle_pass(plan, bins, q, 2, [&] { return ++polls > 5; });
+  CHECK(st.cancelled);
+  CHECK(bins.quantity_signature().empty());
+  LatticeParticles p;
+  bins.gather(0, p);
+  CHECK(p.quantities.empty());
+  // Uncancelled, the same source gets them.
+  CHECK_FALSE(run_particle_pass(plan, bins, q, 2, [] { return false; }).cancelled);
+  CHECK(bins.quantity_signature() == q.signature());
+}
