@@ -18,6 +18,26 @@
 
 namespace surfstream {
 
+/// Checks the .vdb container with our own code before OpenVDB reads it (OpenVDB trusts the sizes and
+/// offsets stored in the file; Debian's library is not built with sanitizers). Checked: the magic, format
+/// version 222..224, the header UUID, the file metadata and every grid's metadata (each entry inside the
+/// file, fixed-size types of their exact size, OpenVDB's delayed-load table consistent with its size),
+/// the grid descriptors (names and types of bounded length, offsets ordered and inside the file), each
+/// grid's compression flags and transform (a registered map type, of its exact size), and that some grid
+/// is a PointDataGrid. What it does not check: tree topology and leaf buffers (OpenVDB parses those).
+/// Throws Error(Stage::input, "<path>: vdb: <what> at byte N"). Needs no OpenVDB; cost: O(metadata bytes).
+/// open_vdb_points_reader calls it first.
+void check_vdb_points_file(const std::string& path);
+
+namespace detail {
+/// Fuzzing aid (fuzz/fuzz_vdb_points.cpp): when non-null, the reader stores in *vdb_openvdb_call a nonzero
+/// code (see kVdbCall*) while a call into OpenVDB that parses file bytes (or releases what it parsed) runs,
+/// and 0 otherwise, so that a crash in a forked child can be attributed to OpenVDB or to surfstream.
+extern volatile int* vdb_openvdb_call;
+enum : int { kVdbCallOpen = 1, kVdbCallMetadata = 2, kVdbCallReadGrid = 3, kVdbCallPointCount = 4,
+             kVdbCallLeafAttributes = 5, kVdbCallRelease = 6 };
+}  // namespace detail
+
 /// True when this build links OpenVDB (otherwise open_vdb_points_reader throws Error(Stage::input)).
 bool vdb_points_supported();
 

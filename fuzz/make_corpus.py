@@ -2,7 +2,9 @@
 """fuzz/make_corpus.py — regenerates the committed seed corpora under fuzz/corpus/<target>/:
 a few tiny, valid (and some near-valid) inputs per target, a few KB per target in all.
 The chunk_load seed (the fixed tetrahedron chunk of fuzz_seed_chunk.h) is written by the built
-target itself: SURFSTREAM_FUZZ_WRITE_SEED=<file> build/fuzz/fuzz_chunk_load -runs=0."""
+target itself: SURFSTREAM_FUZZ_WRITE_SEED=<file> build/fuzz/fuzz_chunk_load -runs=0.
+The vdb_points seeds (OpenVDB files) are written by OpenVDB itself:
+fuzz/build.sh make_vdb_corpus && build/fuzz/make_vdb_corpus fuzz/corpus/vdb_points."""
 import base64, gzip, json, os, struct, sys, zlib
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "corpus")

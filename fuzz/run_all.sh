@@ -7,10 +7,15 @@
 # Prints one line per target (executions, crashes, time) and exits 1 when any target crashed
 # (sanitizer report, abort, timeout or out-of-memory); the reproducer lands in
 # build/fuzz/artifacts/<target>/ and its log in build/fuzz/logs/<target>.log.
+# vdb_points parses each input OpenVDB-side in a forked child: its line also gives the crashes
+# inside (uninstrumented) OpenVDB, which are reported and saved as
+# build/fuzz/artifacts/vdb_points/openvdb-crash-<xxh64> (+ .log) but do not fail the run; crashes in
+# our code do. --quick also checks that harness: a forced crash inside an OpenVDB call must be
+# counted and not fail, a forced crash in our code must fail.
 set -uo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 OUT="$ROOT/build/fuzz"
-TARGETS=(ply xyz bgeo vtk_legacy vtk_xml csv manifest chunk_load draco_header)
+TARGETS=(ply xyz bgeo vtk_legacy vtk_xml csv manifest chunk_load draco_header vdb_points)
 # FUZZ_TARGETS="ply csv" limits a run to some targets (long runs can be split across sessions).
 [ -n "${FUZZ_TARGETS:-}" ] && read -r -a TARGETS <<<"$FUZZ_TARGETS"
 
@@ -38,20 +43,53 @@ for t in "${TARGETS[@]}"; do
     mkdir -p "$work"
   fi
   start=$(date +%s)
-  "$OUT/fuzz_$t" "${mode_args[@]}" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+  timeout=10
+  [ "$t" = vdb_points ] && timeout=30  # it waits up to 8 s for its child, then re-runs the input
+  "$OUT/fuzz_$t" "${mode_args[@]}" -timeout=$timeout -rss_limit_mb=2048 -print_final_stats=1 \
     -artifact_prefix="$art/" "$work" "$ROOT/fuzz/corpus/$t" >"$log" 2>&1
   rc=$?
   secs_used=$(( $(date +%s) - start ))
   runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
   [ -n "$runs" ] || runs=$(grep -o 'Done [0-9]* runs' "$log" | grep -o '[0-9]*' | tail -1)
   cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 | grep -o '[0-9]*')
+  vdb=""
+  if [ "$t" = vdb_points ]; then
+    line=$(grep -o 'OpenVDB crashes: [0-9]* inputs, [0-9]* distinct' "$log" | tail -1)
+    vdb=", ${line:-OpenVDB crashes: ?} (inside OpenVDB; see build/fuzz/artifacts/vdb_points/openvdb-crash-*)"
+  fi
   if [ $rc -eq 0 ]; then
-    echo "fuzz_$t: ${runs:-?} executions, 0 crashes, cov ${cov:-?}, ${secs_used}s ($label)"
+    echo "fuzz_$t: ${runs:-?} executions, 0 crashes${vdb:+ in our code}${vdb}, cov ${cov:-?}, ${secs_used}s ($label)"
   else
     failed=1
-    what=$(grep -m1 -oE 'ERROR: (AddressSanitizer|LeakSanitizer|libFuzzer): [a-zA-Z -]+|runtime error: .*|deadly signal|out-of-memory|timeout' "$log" | head -1)
+    what=$(grep -v '^fuzz_vdb_points: OpenVDB crash' "$log" |
+           grep -m1 -oE 'ERROR: (AddressSanitizer|LeakSanitizer|libFuzzer): [a-zA-Z -]+|runtime error: .*|deadly signal|out-of-memory|timeout' | head -1)
     file=$(grep -oE "Test unit written to [^ ]+" "$log" | tail -1 | sed 's/Test unit written to //')
     echo "fuzz_$t: CRASH after ${runs:-?} executions (${what:-exit $rc}) input ${file:-?} log $log"
   fi
 done
+
+# The vdb_points harness itself (quick mode): forced crashes on the seed corpus's valid files.
+if [ "${1:-}" = "--quick" ] && [[ " ${TARGETS[*]} " == *" vdb_points "* ]]; then
+  st="$OUT/artifacts/vdb_points.selftest" && rm -rf "$st" && mkdir -p "$st"
+  seeds=("$ROOT"/fuzz/corpus/vdb_points/points_*.vdb)
+  SURFSTREAM_FUZZ_VDB_SELFTEST=openvdb "$OUT/fuzz_vdb_points" -artifact_prefix="$st/" "${seeds[@]}" \
+    >"$OUT/logs/vdb_points.selftest_openvdb.log" 2>&1
+  rc=$?
+  n=$(grep -o 'OpenVDB crashes: [0-9]*' "$OUT/logs/vdb_points.selftest_openvdb.log" | grep -o '[0-9]*$' | tail -1)
+  if [ $rc -ne 0 ] || [ "${n:-0}" -lt "${#seeds[@]}" ] || ! ls "$st"/openvdb-crash-* >/dev/null 2>&1; then
+    failed=1
+    echo "fuzz_vdb_points selftest: a forced crash inside OpenVDB was not reported as one (exit $rc, ${n:-?} of ${#seeds[@]} counted; log $OUT/logs/vdb_points.selftest_openvdb.log)"
+  else
+    echo "fuzz_vdb_points selftest: forced OpenVDB crashes counted (${n} of ${#seeds[@]}), run not failed"
+  fi
+  SURFSTREAM_FUZZ_VDB_SELFTEST=ours "$OUT/fuzz_vdb_points" -artifact_prefix="$st/" "${seeds[0]}" \
+    >"$OUT/logs/vdb_points.selftest_ours.log" 2>&1
+  rc=$?
+  if [ $rc -eq 0 ] || ! grep -q 'deadly signal' "$OUT/logs/vdb_points.selftest_ours.log"; then
+    failed=1
+    echo "fuzz_vdb_points selftest: a forced crash in our code did not fail the target (exit $rc; log $OUT/logs/vdb_points.selftest_ours.log)"
+  else
+    echo "fuzz_vdb_points selftest: a forced crash in our code fails the target (exit $rc)"
+  fi
+fi
 exit $failed

@@ -152,6 +152,42 @@ TEST_CASE("OpenVDB PointDataGrid reader", "[readers2][vdb]") {
   }
 }
 
+TEST_CASE("OpenVDB points reader: container pre-validation names the byte", "[readers2][vdb]") {
+  // check_vdb_points_file runs before OpenVDB sees the file: each damaged copy of a valid file gives one
+  // line naming the file, the format and the byte offset (or the sizes that do not fit).
+  TempDir dir;
+  const std::string p = dir.file("ok.vdb");
+  write_vdb(p, reference(), 0.05, true, true);
+  check_vdb_points_file(p);  // a valid file passes
+  const std::string good = read_file(p);
+  auto damaged = [&](const std::string& name, std::string bytes, const std::string& expect) {
+    INFO(name);
+    const std::string q = dir.file(name);
+    write_file(q, bytes);
+    require_error([&] { check_vdb_points_file(q); }, name + ": vdb: ", Stage::input, expect);
+    require_error([&] { drain(*open_vdb_points_reader(q)); }, name, Stage::input, expect);
+  };
+  damaged("garbage.vdb", "this is not a vdb file at all, just text\n", "not a VDB file (magic at byte 0 is 74 68");
+  damaged("empty.vdb", "", "not a VDB file (0 bytes");
+  damaged("uuid_cut.vdb", good.substr(0, 40), "truncated UUID at byte 21");
+  std::string v = good;
+  v[8] = char(0x2c), v[9] = char(0x01);  // version 300
+  damaged("version.vdb", v, "unsupported VDB format version 300 at byte 8");
+  damaged("half.vdb", good.substr(0, good.size() / 2), "ends at byte " + std::to_string(good.size()));
+  damaged("tail.vdb", good.substr(0, good.size() - 1), "but the file has " + std::to_string(good.size() - 1) + " bytes");
+  // The first "vec3i" metadata entry (file_bbox_max) must hold 12 bytes.
+  const size_t at = good.find("vec3i");
+  REQUIRE(at != std::string::npos);
+  std::string m = good;
+  m[at + 5] = char(13);
+  damaged("meta_size.vdb", m, "size 13 at byte " + std::to_string(at + 5) + ", expected 12");
+  // Header (57 bytes), file metadata count 0 (4), grid count (4), then the first grid's name length.
+  std::string s = good;
+  REQUIRE(s.compare(57, 8, std::string("\0\0\0\0\2\0\0\0", 8)) == 0);
+  s[66] = s[67] = s[68] = char(0xff);
+  damaged("name_len.vdb", s, "grid name of 4294967043 bytes at byte 65 (at most 65536)");
+}
+
 TEST_CASE("OpenVDB points reader: files larger than one page-release interval", "[readers2][vdb]") {
   // 300k points > the 2^18 after which the reader drops the file mapping's pages (madvise):
   // every point must still come back, with its attributes, after the drops.
