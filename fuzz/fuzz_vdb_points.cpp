@@ -41,6 +41,7 @@
 #include <sanitizer/lsan_interface.h>
 #include <tbb/global_control.h>
 
+#include <cctype>
 #include <cerrno>
 #include <chrono>
 #include <cstdint>
@@ -50,6 +51,7 @@
 #include <fstream>
 #include <map>
 #include <memory>
+#include <set>
 #include <sstream>
 #include <string>
 #include <tuple>
@@ -83,11 +85,12 @@ std::string g_artifact_prefix = "./";
 int g_selftest = 0;  // 1 ours, 2 openvdb
 
 struct Stats {
-  uint64_t crashes = 0, leak_check_failures = 0, slow_children = 0;
+  uint64_t leak_check_failures = 0, slow_children = 0;
+  std::set<uint64_t> inputs;  // xxh64 of each input that crashed OpenVDB (libFuzzer may run one twice)
   std::map<std::string, uint64_t> by_signature;
   ~Stats() {
     std::fprintf(stderr, "fuzz_vdb_points: OpenVDB crashes: %llu inputs, %zu distinct\n",
-                 static_cast<unsigned long long>(crashes), by_signature.size());
+                 static_cast<unsigned long long>(inputs.size()), by_signature.size());
     if (slow_children)
       std::fprintf(stderr, "fuzz_vdb_points: %llu children timed out in surfstream code, not reproduced in process\n",
                    static_cast<unsigned long long>(slow_children));
@@ -132,8 +135,8 @@ void parse(const std::string& path) {
       if (n > 997 || b.size() != n || b.y.size() != n || b.z.size() != n) std::abort();
       total += int64_t(n);
     }
-    // Every point declared by the leaves' offsets is delivered once.
-    if (total != info.declared_count) std::abort();
+    // No more points than the leaves' offsets declare (fewer: points in inactive voxels are skipped).
+    if (total > info.declared_count) std::abort();
   } catch (const Error&) {
   }
 }
@@ -183,8 +186,20 @@ std::pair<std::string, std::string> summarize(const std::string& log, const std:
       if (e == std::string::npos) e = line.find("runtime error: ");
       if (e == std::string::npos) e = line.find("deadly signal");
       if (e == std::string::npos) continue;
-      kind = line.substr(e, 100);
-      const size_t on = kind.find(" on ");  // drop addresses
+      // Without addresses and sizes, so one bug gives one signature.
+      std::string k;
+      for (size_t i = e; i < line.size() && k.size() < 100; ++i) {
+        const char c = line[i];
+        if (std::isxdigit(static_cast<unsigned char>(c)) && (std::isdigit(static_cast<unsigned char>(c)) ||
+                                                             (!k.empty() && k.back() == 'N'))) {
+          if (k.empty() || k.back() != 'N') k += 'N';
+          if (c == '0' && i + 1 < line.size() && line[i + 1] == 'x') ++i;
+        } else {
+          k += c;
+        }
+      }
+      kind = k;
+      const size_t on = kind.find(" on ");  // drop "on address ..."
       if (on != std::string::npos) kind.resize(on);
       in_report = true;
       continue;
@@ -199,7 +214,7 @@ std::pair<std::string, std::string> summarize(const std::string& log, const std:
     std::string f = line.substr(rest);
     if (f.compare(0, 3, "in ") == 0) f = f.substr(3);
     static const char* skip[] = {"__sanitizer", "__asan", "__ubsan", "__lsan", "__interceptor", "__GI_", "raise",
-                                 "abort", "libc.so", "child_signal", "__restore_rt", "killpg", "pthread_kill",
+                                 "abort", "libc.so", "child_signal", "__restore_rt", "killpg", "pthread_kill", "__pthread_kill",
                                  "operator new", "malloc", "calloc", "realloc", "posix_memalign", "aligned_alloc"};
     bool skipped = false;
     for (const char* s : skip) skipped = skipped || f.compare(0, std::strlen(s), s) == 0;
@@ -342,10 +357,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   // A crash (or leak) inside OpenVDB: reported and counted, not a failure of this target.
   const std::string signature = how + " | " + kind + " | " + (leak ? "allocated in OpenVDB" : call_name(call)) +
                                 " | " + frame;
-  ++g_stats->crashes;
+  const uint64_t h = XXH64(data, size, 0);
+  if (!g_stats->inputs.insert(h).second) return 0;  // seen (libFuzzer re-runs an input to confirm a leak)
   const bool first = g_stats->by_signature[signature]++ == 0;
   char hash[17];
-  std::snprintf(hash, sizeof hash, "%016llx", static_cast<unsigned long long>(XXH64(data, size, 0)));
+  std::snprintf(hash, sizeof hash, "%016llx", static_cast<unsigned long long>(h));
   if (first) {
     const std::string out = g_artifact_prefix + "openvdb-crash-" + hash;
     write_bytes(out, data, size);

@@ -45,7 +45,12 @@ for t in "${TARGETS[@]}"; do
   start=$(date +%s)
   timeout=10
   [ "$t" = vdb_points ] && timeout=30  # it waits up to 8 s for its child, then re-runs the input
-  "$OUT/fuzz_$t" "${mode_args[@]}" -timeout=$timeout -rss_limit_mb=2048 -print_final_stats=1 \
+  extra=()
+  # vdb_points forks a child for every input that passes our container checks (a few per second on
+  # 2 loaded cores): its quick run caps inputs at 2 KB, so the 2000 runs explore our checks, and the
+  # seeds are parsed in full (child + in process) by the harness checks below.
+  [ "$t" = vdb_points ] && [ "${1:-}" = "--quick" ] && extra=(-max_len=2048)
+  "$OUT/fuzz_$t" "${mode_args[@]}" "${extra[@]}" -timeout=$timeout -rss_limit_mb=2048 -print_final_stats=1 \
     -artifact_prefix="$art/" "$work" "$ROOT/fuzz/corpus/$t" >"$log" 2>&1
   rc=$?
   secs_used=$(( $(date +%s) - start ))
@@ -72,6 +77,16 @@ done
 if [ "${1:-}" = "--quick" ] && [[ " ${TARGETS[*]} " == *" vdb_points "* ]]; then
   st="$OUT/artifacts/vdb_points.selftest" && rm -rf "$st" && mkdir -p "$st"
   seeds=("$ROOT"/fuzz/corpus/vdb_points/points_*.vdb)
+  # Every seed, in full: the valid ones parse in the child and in process, none crashes OpenVDB.
+  "$OUT/fuzz_vdb_points" -artifact_prefix="$st/" "$ROOT"/fuzz/corpus/vdb_points/* \
+    >"$OUT/logs/vdb_points.seeds.log" 2>&1
+  rc=$?
+  if [ $rc -ne 0 ] || ! grep -q 'OpenVDB crashes: 0 inputs' "$OUT/logs/vdb_points.seeds.log"; then
+    failed=1
+    echo "fuzz_vdb_points seeds: FAILED (exit $rc; log $OUT/logs/vdb_points.seeds.log)"
+  else
+    echo "fuzz_vdb_points seeds: every seed parsed (child and in process), no crash"
+  fi
   SURFSTREAM_FUZZ_VDB_SELFTEST=openvdb "$OUT/fuzz_vdb_points" -artifact_prefix="$st/" "${seeds[@]}" \
     >"$OUT/logs/vdb_points.selftest_openvdb.log" 2>&1
   rc=$?
