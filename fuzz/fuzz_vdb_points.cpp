@@ -174,7 +174,7 @@ std::string read_text(const std::string& path) {
 }
 
 // "kind | top frame" from the child's log: the sanitizer's ERROR line (or our signal line) and the
-// first stack frame outside libc and the sanitizer runtime.
+// first stack frame outside libc, libstdc++'s templates and the sanitizer runtime.
 std::pair<std::string, std::string> summarize(const std::string& log, const std::string& fallback) {
   std::string kind = fallback, frame = "?";
   std::istringstream in(log);
@@ -218,8 +218,11 @@ std::pair<std::string, std::string> summarize(const std::string& log, const std:
                                  "operator new", "malloc", "calloc", "realloc", "posix_memalign", "aligned_alloc"};
     bool skipped = false;
     for (const char* s : skip) skipped = skipped || f.compare(0, std::strlen(s), s) == 0;
-    skipped = skipped || f.find("libc.so") != f.npos;
+    skipped = skipped || f.find("libc.so") != f.npos || f.compare(0, 5, "std::") == 0;  // runtime, libstdc++
     if (skipped) continue;
+    // "function (module+0xoffset)": the function is enough (one signature per function).
+    const size_t module = f.find(" (/");
+    if (module != std::string::npos && module > 0 && f[0] != '(') f.resize(module);
     const size_t build_id = f.find(" (BuildId");
     if (build_id != std::string::npos) f.resize(build_id);
     frame = f.substr(0, 160);
