@@ -38,6 +38,11 @@ SMOOTHING = [
     ("mesh 10 taubin", ["--mesh-smoothing", "10", "--mesh-smoothing-method", "taubin"]),
     ("mesh 25 weighted + normals area", ["--mesh-smoothing", "25", "--mesh-smoothing-method",
                                          "weighted", "--normals", "area"]),
+    ("mesh 25 weighted + normals area + normal smoothing 5",
+     ["--mesh-smoothing", "25", "--mesh-smoothing-method", "weighted", "--normals", "area",
+      "--normal-smoothing", "5"]),
+    ("normals area", ["--normals", "area"]),
+    ("normals area + normal smoothing 5", ["--normals", "area", "--normal-smoothing", "5"]),
 ]
 
 

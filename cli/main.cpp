@@ -99,8 +99,12 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "Foster–Fedkiw reinitialisation/smoothing iterations (0)");
   c->add_option("--pde-sign", o.pde_sign, "PDE smoothed sign: classic or peng");
   c->add_option("--normals", o.normals,
-                "per-vertex normals: none, field (analytic gradient), area (grid gradient) or "
-                "sph (SPH colour-field gradient)");
+                "per-vertex normals: none, field (analytic gradient), area (area-weighted face "
+                "normals at the final, smoothed positions), grid (node-grid gradient) or sph "
+                "(SPH colour-field gradient)");
+  c->add_option("--normal-smoothing", o.normal_smoothing,
+                "normal smoothing iterations (each averages a vertex normal with its 1-ring's, "
+                "renormalised; 0 = off; needs --normals)");
   c->add_option("--mesh-smoothing", o.mesh_smoothing,
                 "mesh smoothing iterations after marching cubes (0 = off; splashsurf uses 25)");
   c->add_option("--mesh-smoothing-method", o.mesh_smoothing_method,

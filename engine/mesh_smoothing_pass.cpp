@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <memory>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_pipeline.h>
@@ -10,6 +11,8 @@
 #include <tbb/task_arena.h>
 
 #include "engine/mesh/brick_mesh_codec.h"
+#include "engine/mesh/vertex_adjacency.h"
+#include "engine/mesh/vertex_normals.h"
 #include "engine/particle_bins.h"
 
 namespace surfstream {
@@ -92,8 +95,9 @@ struct Scratch {
   std::vector<const BrickMesh*> meshes;
   std::vector<const std::vector<float>*> counts;
   LocalMesh local;
-  std::vector<uint8_t> target, decide;
-  std::vector<float> smoothed, final_pos;
+  std::vector<uint8_t> target, decide, want;
+  std::vector<uint32_t> delta;
+  std::vector<float> smoothed, final_pos, normals;
   std::vector<uint32_t> local_of;
 };
 
@@ -116,9 +120,16 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     store.get(members[k], *outs[k], no_counts, w.record);
     any = true;
   }
-  if (!any || s.iterations <= 0) return 0;
+  if (!any || !needs_mesh_pass(s)) return 0;
   const int64_t ring = mesh_ring_cells(s);
-  const int64_t n = s.iterations, m = ring - n - 1;  // m: the collapse-candidate margin
+  // Margins (in nodes, around the cube's owned vertices; mesh_ring_cells derives the ring):
+  // K normal-smoothing steps read the normals within K rings; area normals there read the
+  // final positions within P = K + 1 rings; deciding those (collapse rule) reads the exact
+  // smoothed positions within M more.
+  const int64_t n = s.iterations, k_nrm = std::max(0, s.normal_smoothing);
+  const int64_t p_pos = s.area_normals ? k_nrm + 1 : 0;
+  const int64_t m = int64_t(std::ceil(2.0 * s.max_displacement_cells)) + 1 + p_pos;
+  const bool need_raw_normals = !s.area_normals && k_nrm > 0;
   const int64_t B = plan.brick_cells, span = G * B;
   const Index3 b_lo{cube[0] * G, cube[1] * G, cube[2] * G};
   const Index3 b_hi{b_lo[0] + G - 1, b_lo[1] + G - 1, b_lo[2] + G - 1};
@@ -170,6 +181,8 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
       w.renumber[v] = at++;
       cut.keys.push_back(wm.keys[v]);
       cut.positions.insert(cut.positions.end(), &wm.positions[3 * v], &wm.positions[3 * v + 3]);
+      if (need_raw_normals && !wm.normals.empty())
+        cut.normals.insert(cut.normals.end(), &wm.normals[3 * v], &wm.normals[3 * v + 3]);
       if (weighted && !w.whole_counts.empty()) cut_counts.push_back(w.whole_counts[v]);
     }
     for (uint32_t& c : cut.triangles) c = w.renumber[c];
@@ -180,35 +193,81 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   const LocalMesh& L = w.local;
   const size_t nv = L.keys.size();
   if (local_vertices) *local_vertices = nv;
-  // Exact vertices: every vertex that is owned or could quantize onto an owned one (its edge's
-  // lower node within m + 1 cells of the cube's node box [c0, c0 + G·B]).
-  w.target.assign(nv, 0);
+  // δ(v): how many nodes v's edge lies outside the cube's owned vertices, per axis the larger
+  // of (c0 − 1) − node and node − (c0 + span), at least 0 (owned vertices have δ = 0; a 1-ring
+  // neighbour has δ at most one more).
+  w.delta.resize(nv);
   for (size_t v = 0; v < nv; ++v) {
     const Index3 nd = edge_key_node(L.keys[v]);
-    bool in = true;
-    for (int a = 0; a < 3; ++a) in = in && nd[a] >= c0[a] - m - 1 && nd[a] <= c0[a] + span + m;
-    w.target[v] = in;
+    int64_t d = 0;
+    for (int a = 0; a < 3; ++a) d = std::max({d, c0[a] - 1 - nd[a], nd[a] - (c0[a] + span)});
+    w.delta[v] = uint32_t(std::min<int64_t>(d, UINT32_MAX));
   }
-  smooth_mesh(L, s, plan.lattice.dx, w.target, w.smoothed);
-  w.decide.assign(nv, 0);
+  auto within = [&](std::vector<uint8_t>& flag, int64_t d) {
+    flag.resize(nv);
+    for (size_t v = 0; v < nv; ++v) flag[v] = int64_t(w.delta[v]) <= d;
+  };
+  // Local index of every owned vertex, members in order.
   w.local_of.clear();
   for (size_t k = 0; k < members.size(); ++k) {
     const BrickMesh& own = *outs[k];
-    for (size_t v = 0; v < own.vertex_count(); ++v) {
-      const uint32_t l = uint32_t(std::lower_bound(L.keys.begin(), L.keys.end(), own.keys[v]) -
-                                  L.keys.begin());
-      w.local_of.push_back(l);
-      w.decide[l] = 1;
-    }
+    for (size_t v = 0; v < own.vertex_count(); ++v)
+      w.local_of.push_back(uint32_t(
+          std::lower_bound(L.keys.begin(), L.keys.end(), own.keys[v]) - L.keys.begin()));
   }
-  const size_t reverted =
-      resolve_quantization_collisions(L, w.smoothed, q, w.target, w.decide, w.final_pos);
+  const bool smoothing = n > 0;
+  // The largest buffers live only while this group is worked on (the pass's memory is that of
+  // the groups in flight, not of the largest group each thread ever saw).
+  struct Transient {
+    VertexLists adjacency, incident;
+    MeshSmoothingWorkspace smooth_ws;
+    CollisionWorkspace collide_ws;
+  } tw;
+  if (smoothing || k_nrm > 0) build_vertex_neighbours(nv, L.triangles, tw.adjacency);
+  size_t reverted = 0;
+  std::span<const float> final_pos = L.positions;
+  if (smoothing) {
+    // Exact vertices: every vertex whose final position is needed (within P) or that could
+    // quantize onto one (M more).
+    within(w.target, m);
+    smooth_mesh(L, tw.adjacency, s, plan.lattice.dx, w.target, w.smoothed, tw.smooth_ws);
+    tw.smooth_ws = MeshSmoothingWorkspace();
+    if (k_nrm == 0) tw.adjacency = VertexLists();
+    // Decide every vertex within P; count only the owned ones (2 = decide, 1 = also count).
+    within(w.decide, p_pos);
+    for (uint8_t& d : w.decide) d *= 2;
+    for (uint32_t l : w.local_of) w.decide[l] = 1;
+    reverted = resolve_quantization_collisions(L, w.smoothed, q, w.target, w.decide, w.final_pos,
+                                               tw.collide_ws);
+    final_pos = w.final_pos;
+  }
+  // Normals of the vertices within K rings (area: at the final positions, which are decided
+  // within K + 1), then K smoothing steps for the owned ones.
+  const bool normals = s.area_normals || k_nrm > 0;
+  if (s.area_normals) {
+    build_vertex_triangles(nv, L.triangles, tw.incident);
+    w.normals.assign(3 * nv, 0.0f);
+    within(w.want, k_nrm);
+    area_weighted_normals(final_pos, L.triangles, tw.incident, w.want, L.positions, w.normals);
+  } else if (normals) {
+    w.normals.assign(L.normals.begin(), L.normals.end());
+  }
+  const bool with_normals = normals && w.normals.size() == 3 * nv;
+  if (with_normals && k_nrm > 0) {
+    within(w.want, 0);
+    smooth_normals(tw.adjacency, int(k_nrm), w.want, w.normals);
+  }
   size_t at = 0;
   for (size_t k = 0; k < members.size(); ++k) {
     BrickMesh& out = *outs[k];
-    for (size_t v = 0; v < out.vertex_count(); ++v, ++at)
-      for (int a = 0; a < 3; ++a)
-        out.positions[3 * v + a] = w.final_pos[3 * size_t(w.local_of[at]) + a];
+    if (with_normals) out.normals.resize(out.positions.size());
+    for (size_t v = 0; v < out.vertex_count(); ++v, ++at) {
+      const size_t l = w.local_of[at];
+      for (int a = 0; a < 3; ++a) {
+        out.positions[3 * v + a] = final_pos[3 * l + a];
+        if (with_normals) out.normals[3 * v + a] = w.normals[3 * l + a];
+      }
+    }
   }
   return reverted;
 }

@@ -503,7 +503,11 @@ void validate(const ReconstructOptions& o) {
   };
   one_of(o.grid_smoothing_mode, {"box", "gaussian", "min"}, "--grid-smoothing-mode");
   one_of(o.pde_sign, {"classic", "peng"}, "--pde-sign");
-  one_of(o.normals, {"none", "field", "area", "sph"}, "--normals");
+  one_of(o.normals, {"none", "field", "area", "grid", "sph"}, "--normals");
+  if (o.normal_smoothing < 0 || o.normal_smoothing > 1000)
+    throw Error(Stage::settings, "--normal-smoothing must be between 0 and 1000 iterations");
+  if (o.normal_smoothing > 0 && o.normals == "none")
+    throw Error(Stage::settings, "--normal-smoothing needs --normals (field, area, grid or sph)");
   if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
     throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
   one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted"}, "--mesh-smoothing-method");
@@ -574,6 +578,9 @@ nlohmann::json output_parameters(const ReconstructOptions& o) {
     j["mesh_smoothing"] = o.mesh_smoothing;
     j["mesh_smoothing_method"] = o.mesh_smoothing_method;
   }
+  // `area` used to mean the grid gradient: caches written then must not resume as face normals.
+  if (o.normals == "area") j["area_normals"] = "faces";
+  if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;
   return j;
 }
 
@@ -619,7 +626,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     stages.node_stages.push_back(&*pde);
   }
   stages.normals = o.normals == "field"  ? NormalMode::field
-                   : o.normals == "area" ? NormalMode::grid
+                   : o.normals == "area" ? NormalMode::area
+                   : o.normals == "grid" ? NormalMode::grid
                    : o.normals == "sph"  ? NormalMode::sph
                                          : NormalMode::none;
   if (stages.normals == NormalMode::field && dynamic_cast<const AdamsField*>(field.get()))
@@ -645,6 +653,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   mesh_smooth.method = o.mesh_smoothing_method == "taubin"     ? MeshSmoothingMethod::taubin
                        : o.mesh_smoothing_method == "weighted" ? MeshSmoothingMethod::weighted
                                                                : MeshSmoothingMethod::laplacian;
+  // Area normals and normal smoothing run in the same pass (they need the neighbours' meshes).
+  mesh_smooth.area_normals = stages.normals == NormalMode::area;
+  mesh_smooth.normal_smoothing = o.normal_smoothing;
 
   // Frames to process.
   const bool pattern = is_frame_pattern(o.input);
@@ -950,7 +961,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // With mesh smoothing the same hooks run in pass 2, on the smoothed owned meshes.
     SmoothedRunStats smoothed;
     PipelineStats ps;
-    if (mesh_smooth.iterations == 0) {
+    if (!needs_mesh_pass(mesh_smooth)) {
       ps = run_bricks(plan, stages, bins, in_flight, hooks);
     } else {
       const double count_radius = std::min(o.kernel_radius * r, plan.halo.particle_reach);
@@ -1091,10 +1102,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"complete", seconds_since(t_done)}}}});
     if (apkg) frame_stats.back()["apkg07_carry"] = carry_state;
     if (!vdb_stats.is_null()) frame_stats.back()["field_vdb"] = vdb_stats;
-    if (mesh_smooth.iterations > 0)
+    if (needs_mesh_pass(mesh_smooth))
       frame_stats.back()["mesh_smoothing"] = {
           {"iterations", mesh_smooth.iterations},
           {"method", o.mesh_smoothing_method},
+          {"area_normals", mesh_smooth.area_normals},
+          {"normal_smoothing", mesh_smooth.normal_smoothing},
           {"ring_bricks", mesh_ring_bricks(mesh_smooth, plan.brick_cells)},
           {"raw_store_bytes", smoothed.store_bytes},
           {"raw_store_spilled_bytes", smoothed.store_spilled_bytes},

@@ -41,7 +41,10 @@ struct ReconstructOptions {
   std::string grid_smoothing_mode = "gaussian";  ///< box | gaussian | min
   int pde_smoothing = 0;           ///< Foster–Fedkiw reinitialisation iterations
   std::string pde_sign = "peng";   ///< classic | peng
-  std::string normals = "none";    ///< none | field | area (grid gradient at the vertex)
+  /// none | field | area (area-weighted face normals, final positions) | grid (node-grid
+  /// gradient at the vertex) | sph
+  std::string normals = "none";
+  int normal_smoothing = 0;        ///< normal smoothing iterations K (0 = off), 0..1000
   int mesh_smoothing = 0;          ///< mesh smoothing iterations N (0 = off), 0..1000
   std::string mesh_smoothing_method = "laplacian";  ///< laplacian | taubin | weighted
   /// Particle attributes interpolated onto the vertices and stored in the chunks

@@ -238,12 +238,22 @@ ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec) {
       if (a.values.size() != nv * size_t(a.components)) return false;
     return true;
   }();
+  // Normals take part in the seam check like attributes (identical input normals decode to
+  // identical floats: every chunk uses the same octahedral quantization).
+  const bool with_normals = m.normals.size() == 3 * nv && nv > 0;
   auto attr_hash = [&](size_t v) -> uint64_t {
-    if (m.attributes.empty() || !attrs_ok) return 0;
+    if ((m.attributes.empty() || !attrs_ok) && !with_normals) return 0;
     XXH64_state_t* st = XXH64_createState();
     XXH64_reset(st, 0);
-    for (const VertexAttribute& a : m.attributes)
-      XXH64_update(st, &a.values[v * size_t(a.components)], sizeof(float) * size_t(a.components));
+    if (attrs_ok)
+      for (const VertexAttribute& a : m.attributes)
+        XXH64_update(st, &a.values[v * size_t(a.components)],
+                     sizeof(float) * size_t(a.components));
+    if (with_normals) {
+      float nrm[3];
+      for (int a = 0; a < 3; ++a) nrm[a] = m.normals[3 * v + a] == 0.f ? 0.f : m.normals[3 * v + a];
+      XXH64_update(st, nrm, sizeof(nrm));
+    }
     const uint64_t h = XXH64_digest(st);
     XXH64_freeState(st);
     return h;
@@ -362,7 +372,8 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
             rep.faults.push_back(
                 {c.file, "seam: " + std::to_string(common - same_attrs) +
                              " shared vertices on the " + kAxis[a] + " face with " +
-                             f.chunks[it->second].file + " decode to different attribute values"});
+                             f.chunks[it->second].file +
+                             " decode to different attribute values or normals"});
         } else if (!mine.empty() && empty.count(n)) {
           rep.faults.push_back(
               {c.file, "seam: " + std::to_string(mine.size()) + " vertices on the " +

@@ -45,7 +45,7 @@ struct VerifyReport {
 ///  * seams: for each pair of face-adjacent chunks, the decoded vertices lying exactly on the
 ///    shared face plane (the float the plane's coordinate decodes to on the frame's grid) form
 ///    the same multiset in both chunks (fault: the number unmatched, naming both files), and
-///    carry bit-identical vertex attribute values in both; a
+///    carry bit-identical vertex attribute values and normals in both; a
 ///    chunk with vertices on the face toward a brick the manifest lists as empty is a fault.
 /// Chunks of one frame are read and decoded in parallel (TBB); threads_hint > 0 caps the
 /// thread count, 0 uses the default. Only non-filesystem programmer errors may throw.

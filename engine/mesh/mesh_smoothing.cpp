@@ -10,12 +10,21 @@
 #include <cassert>
 #include <cmath>
 
+#include "engine/mesh/vertex_adjacency.h"
+
 namespace surfstream {
 
+bool needs_mesh_pass(const MeshSmoothingSettings& s) {
+  return s.iterations > 0 || s.area_normals || s.normal_smoothing > 0;
+}
+
 int64_t mesh_ring_cells(const MeshSmoothingSettings& s) {
-  if (s.iterations <= 0) return 0;
+  if (!needs_mesh_pass(s)) return 0;
+  const int64_t k = std::max(0, s.normal_smoothing);
+  const int64_t p = s.area_normals ? k + 1 : 0;
+  if (s.iterations <= 0) return std::max(p, k) + 1;
   const int64_t m = int64_t(std::ceil(2.0 * s.max_displacement_cells)) + 1;
-  return int64_t(s.iterations) + m + 1;
+  return std::max(int64_t(s.iterations) + m + 1 + p, k + 1);
 }
 
 int64_t mesh_ring_bricks(const MeshSmoothingSettings& s, int brick_cells) {
@@ -28,8 +37,11 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
   const size_t nv = positions.size() / 3, np = p.size();
   out.assign(nv, 0.0f);
   if (nv == 0 || np == 0) return;
-  // Dense bins of edge ≥ R over the particles' box: the 27 bins around a vertex hold every
-  // particle within R. Bins keep particles in their given order (counting sort).
+  // Dense bins over the particles' box, R/2 wide (widened while far sparser than the
+  // particles), holding copies of the positions in bin order (counting sort, so each bin keeps
+  // the given order). A vertex scans only the bins its R-ball touches, one contiguous run per
+  // row. The bins only find candidates: the hits are summed in particle order, so the result
+  // does not depend on the binning.
   const std::vector<float>* c[3] = {&p.x, &p.y, &p.z};
   double lo[3], hi[3];
   for (int a = 0; a < 3; ++a) {
@@ -37,48 +49,81 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
     lo[a] = *mn;
     hi[a] = *mx;
   }
-  double cs = radius;
-  for (int a = 0; a < 3; ++a) cs = std::max(cs, (hi[a] - lo[a]) / 128.0);
+  double cs = 0.5 * radius;
   int64_t dim[3];
-  for (int a = 0; a < 3; ++a) dim[a] = int64_t(std::floor((hi[a] - lo[a]) / cs)) + 1;
-  auto bin_of = [&](int a, double x) { return int64_t(std::floor((x - lo[a]) / cs)); };
-  std::vector<uint32_t> begin(size_t(dim[0] * dim[1] * dim[2]) + 1, 0), order(np);
-  std::vector<uint32_t> bin(np);
+  auto cells = [&] {
+    double total = 1.0;
+    for (int a = 0; a < 3; ++a) {
+      dim[a] = int64_t(std::floor((hi[a] - lo[a]) / cs)) + 1;
+      total *= double(dim[a]);
+    }
+    return total;
+  };
+  while (cells() > 2.0 * double(np) + 64.0) cs *= 1.5;
+  const double inv_cs = 1.0 / cs;
+  auto bin_of = [&](int a, double x) {
+    const double f = std::floor((x - lo[a]) * inv_cs);
+    return f < 0.0 ? int64_t(-1) : f >= double(dim[a]) ? dim[a] : int64_t(f);
+  };
+  std::vector<uint32_t> begin(size_t(dim[0] * dim[1] * dim[2]) + 1, 0), bin(np);
   for (size_t i = 0; i < np; ++i) {
     int64_t b[3];
-    for (int a = 0; a < 3; ++a)
-      b[a] = std::clamp<int64_t>(bin_of(a, (*c[a])[i]), 0, dim[a] - 1);
+    for (int a = 0; a < 3; ++a) b[a] = std::clamp<int64_t>(bin_of(a, (*c[a])[i]), 0, dim[a] - 1);
     bin[i] = uint32_t((b[2] * dim[1] + b[1]) * dim[0] + b[0]);
     ++begin[bin[i] + 1];
   }
   for (size_t b = 1; b < begin.size(); ++b) begin[b] += begin[b - 1];
+  std::vector<uint32_t> index(np);
+  std::vector<float> bx(np), by(np), bz(np);
   {
     std::vector<uint32_t> fill(begin.begin(), begin.end() - 1);
-    for (size_t i = 0; i < np; ++i) order[fill[bin[i]]++] = uint32_t(i);
+    for (size_t i = 0; i < np; ++i) {
+      const uint32_t at = fill[bin[i]]++;
+      index[at] = uint32_t(i);
+      bx[at] = p.x[i];
+      by[at] = p.y[i];
+      bz[at] = p.z[i];
+    }
   }
   const double r2 = radius * radius;
   std::vector<std::pair<uint32_t, double>> hits;
   for (size_t v = 0; v < nv; ++v) {
     double x[3];
-    int64_t b[3];
+    int64_t b0[3], b1[3];
     for (int a = 0; a < 3; ++a) {
       x[a] = double(positions[3 * v + a]) - lattice.anchor[a];
-      b[a] = bin_of(a, x[a]);
+      b0[a] = std::max<int64_t>(bin_of(a, x[a] - radius), 0);
+      b1[a] = std::min<int64_t>(bin_of(a, x[a] + radius), dim[a] - 1);
     }
     hits.clear();
-    for (int64_t k = std::max<int64_t>(b[2] - 1, 0); k <= std::min(b[2] + 1, dim[2] - 1); ++k)
-      for (int64_t j = std::max<int64_t>(b[1] - 1, 0); j <= std::min(b[1] + 1, dim[1] - 1); ++j)
-        for (int64_t i = std::max<int64_t>(b[0] - 1, 0); i <= std::min(b[0] + 1, dim[0] - 1);
-             ++i) {
-          const size_t cell = size_t((k * dim[1] + j) * dim[0] + i);
-          for (uint32_t q = begin[cell]; q < begin[cell + 1]; ++q) {
-            const uint32_t pi = order[q];
-            const double dx = x[0] - double(p.x[pi]), dy = x[1] - double(p.y[pi]),
-                         dz = x[2] - double(p.z[pi]);
-            const double w = 1.0 - (dx * dx + dy * dy + dz * dz) / r2;
-            if (w > 0) hits.push_back({pi, w});
-          }
+    for (int64_t k = b0[2]; k <= b1[2]; ++k) {
+      // Squared distance from x to bin row (k, j)'s slab, per axis (0 inside it).
+      // (Slabs widened by a hair so rounding never puts a binned particle outside its slab.)
+      const double ez = 1e-9 * (std::abs(lo[2] + double(k) * cs) + cs);
+      const double zl = lo[2] + double(k) * cs - ez, zh = zl + cs + 2 * ez;
+      const double gz = x[2] < zl ? zl - x[2] : x[2] > zh ? x[2] - zh : 0.0;
+      for (int64_t j = b0[1]; j <= b1[1]; ++j) {
+        const double ey = 1e-9 * (std::abs(lo[1] + double(j) * cs) + cs);
+        const double yl = lo[1] + double(j) * cs - ey, yh = yl + cs + 2 * ey;
+        const double gy = x[1] < yl ? yl - x[1] : x[1] > yh ? x[1] - yh : 0.0;
+        const double rest = r2 - gz * gz - gy * gy;
+        if (!(rest > 0.0)) continue;
+        // The bins of this row the ball reaches (a little wider is harmless: every candidate
+        // is tested exactly below).
+        const double xr = std::sqrt(rest) * (1.0 + 1e-9) + 1e-9 * (std::abs(x[0]) + cs);
+        const int64_t i0 = std::max(b0[0], bin_of(0, x[0] - xr));
+        const int64_t i1 = std::min(b1[0], bin_of(0, x[0] + xr));
+        if (i1 < i0) continue;
+        const size_t row = size_t((k * dim[1] + j) * dim[0]);
+        const uint32_t qe = begin[row + size_t(i1) + 1];
+        for (uint32_t q = begin[row + size_t(i0)]; q < qe; ++q) {
+          const double dx = x[0] - double(bx[q]), dy = x[1] - double(by[q]),
+                       dz = x[2] - double(bz[q]);
+          const double w = 1.0 - (dx * dx + dy * dy + dz * dz) / r2;
+          if (w > 0) hits.push_back({index[q], w});
         }
+      }
+    }
     // Sum in the particles' (global) order: the same set in every brick gives the same float.
     std::sort(hits.begin(), hits.end());
     double n = 0;
@@ -132,6 +177,14 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
     run_begin.swap(next);
   }
   const bool with_counts = !counts.empty();
+  // Normals when every mesh that has vertices carries them.
+  bool with_normals = false;
+  for (const BrickMesh* bm : meshes) {
+    if (bm->vertex_count() == 0) continue;
+    with_normals = bm->normals.size() == bm->positions.size();
+    if (!with_normals) break;
+  }
+  out.normals.clear();
   out.keys.reserve(refs.size());
   out.positions.reserve(3 * refs.size());
   for (size_t i = 0; i < refs.size(); ++i) {
@@ -140,6 +193,10 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
       out.keys.push_back(r.key);
       const float* p = &meshes[r.mesh]->positions[3 * size_t(r.vertex)];
       out.positions.insert(out.positions.end(), p, p + 3);
+      if (with_normals) {
+        const float* n = &meshes[r.mesh]->normals[3 * size_t(r.vertex)];
+        out.normals.insert(out.normals.end(), n, n + 3);
+      }
       if (with_counts) out.neighbor_counts.push_back((*counts[r.mesh])[r.vertex]);
     }
     remap[r.mesh][r.vertex] = uint32_t(out.keys.size() - 1);
@@ -159,97 +216,85 @@ double smoothstep01(double x) { return x * x * (3.0 - 2.0 * x); }
 
 void smooth_mesh(const LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
                  std::span<const uint8_t> target, std::vector<float>& out) {
+  VertexLists nbr;
+  if (s.iterations > 0) build_vertex_neighbours(mesh.keys.size(), mesh.triangles, nbr);
+  MeshSmoothingWorkspace ws;
+  smooth_mesh(mesh, nbr, s, dx, target, out, ws);
+}
+
+void smooth_mesh(const LocalMesh& mesh, const VertexLists& adj, const MeshSmoothingSettings& s,
+                 double dx, std::span<const uint8_t> target, std::vector<float>& out,
+                 MeshSmoothingWorkspace& ws) {
   const size_t nv = mesh.keys.size();
   out.assign(mesh.positions.begin(), mesh.positions.end());
   const int n_iter = s.iterations;
   if (nv == 0 || n_iter <= 0) return;
-  // 1-ring adjacency, neighbours ascending by local index (= ascending edge key): bucket the
-  // two other corners of every triangle per vertex, then sort and dedupe each short list.
-  std::vector<uint32_t> first(nv + 1, 0), nbr;
-  const size_t nt = mesh.triangles.size() / 3;
-  for (size_t i = 0; i < 3 * nt; ++i) first[mesh.triangles[i] + 1] += 2;
-  for (size_t v = 0; v < nv; ++v) first[v + 1] += first[v];
-  nbr.resize(first[nv]);
-  {
-    std::vector<uint32_t> fill(first.begin(), first.end() - 1);
-    for (size_t t = 0; t < nt; ++t) {
-      const uint32_t* c = &mesh.triangles[3 * t];
-      for (int e = 0; e < 3; ++e) {
-        nbr[fill[c[e]]++] = c[(e + 1) % 3];
-        nbr[fill[c[e]]++] = c[(e + 2) % 3];
-      }
-    }
+  // Breadth-first rings around the targets: step t updates only the vertices within N − t
+  // rings, which is exactly what the targets' N-step results read; those read N rings.
+  build_vertex_rings(adj, target, n_iter, ws.rings);
+  const std::vector<uint32_t>& order = ws.rings.order;
+  const std::vector<size_t>& ring_end = ws.rings.ring_end;
+  // Work on a compact copy of those vertices, numbered in ring order (targets first), with
+  // their neighbour lists renumbered (same order: ascending key) for the vertices that move.
+  const size_t reach = ring_end[size_t(n_iter)], moving = ring_end[size_t(n_iter - 1)];
+  std::vector<uint32_t>& cid = ws.local;
+  cid.resize(nv);
+  for (size_t i = 0; i < reach; ++i) cid[order[i]] = uint32_t(i);
+  ws.first.resize(moving + 1);
+  ws.nbr.clear();
+  for (size_t i = 0; i < moving; ++i) {
+    ws.first[i] = uint32_t(ws.nbr.size());
+    const uint32_t v = order[i];
+    for (uint32_t q = adj.begin(v); q < adj.end(v); ++q) ws.nbr.push_back(cid[adj.items[q]]);
   }
-  uint32_t w_at = 0;
-  for (size_t v = 0; v < nv; ++v) {
-    const uint32_t b = first[v], e = first[v + 1];
-    std::sort(nbr.begin() + b, nbr.begin() + e);
-    first[v] = w_at;
-    for (uint32_t q = b; q < e; ++q)
-      if ((q == b || nbr[q] != nbr[q - 1]) && nbr[q] != v) nbr[w_at++] = nbr[q];
-  }
-  first[nv] = w_at;
-  nbr.resize(w_at);
-
-  // Breadth-first rings around the targets: step t updates only vertices within N − t rings,
-  // which is exactly what the targets' N-step results read.
-  constexpr uint32_t kFar = UINT32_MAX;
-  std::vector<uint32_t> dist(nv, kFar), order;
-  order.reserve(nv);
-  for (size_t v = 0; v < nv; ++v)
-    if (target.empty() || target[v]) {
-      dist[v] = 0;
-      order.push_back(uint32_t(v));
-    }
-  std::vector<size_t> ring_end{order.size()};  // ring_end[d] = vertices in order within d rings
-  size_t head = 0;
-  for (int d = 0; d + 1 < n_iter; ++d) {
-    const size_t end = order.size();
-    for (; head < end; ++head) {
-      const uint32_t v = order[head];
-      for (uint32_t q = first[v]; q < first[v + 1]; ++q)
-        if (dist[nbr[q]] == kFar) {
-          dist[nbr[q]] = uint32_t(d + 1);
-          order.push_back(nbr[q]);
-        }
-    }
-    ring_end.push_back(order.size());
-  }
-
-  std::vector<double> cur(mesh.positions.begin(), mesh.positions.end()), nxt(cur);
-  std::vector<double> weight;
+  ws.first[moving] = uint32_t(ws.nbr.size());
+  // Two buffers (Jacobi): step t reads the one step t − 1 wrote, for every vertex it reads
+  // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed.
+  ws.a.resize(3 * reach);
+  for (size_t i = 0; i < reach; ++i)
+    for (int c = 0; c < 3; ++c) ws.a[3 * i + c] = mesh.positions[3 * size_t(order[i]) + c];
+  ws.b = ws.a;
+  ws.weight.clear();
   if (s.method == MeshSmoothingMethod::weighted) {
-    weight.resize(nv, 0.0);
-    for (size_t v = 0; v < nv; ++v) {
+    ws.weight.resize(moving, 0.0);
+    for (size_t i = 0; i < moving; ++i) {
+      const size_t v = order[i];
       const double n = v < mesh.neighbor_counts.size() ? double(mesh.neighbor_counts[v]) : 0.0;
-      weight[v] = s.lambda * smoothstep01(std::min(std::max(n, 0.0) / s.count_normalization, 1.0));
+      ws.weight[i] =
+          s.lambda * smoothstep01(std::min(std::max(n, 0.0) / s.count_normalization, 1.0));
     }
   }
+  const uint32_t* first = ws.first.data();
+  const uint32_t* nbr = ws.nbr.data();
+  double* cur = ws.a.data();
+  double* nxt = ws.b.data();
   for (int t = 1; t <= n_iter; ++t) {
     const size_t count = ring_end[size_t(n_iter - t)];
     const double step_w = s.method == MeshSmoothingMethod::taubin && t % 2 == 0 ? s.mu : s.lambda;
     for (size_t i = 0; i < count; ++i) {
-      const uint32_t v = order[i];
-      const uint32_t b = first[v], e = first[v + 1];
+      const uint32_t b = first[i], e = first[i + 1];
       if (b == e) continue;
       double m[3] = {0, 0, 0};
-      for (uint32_t q = b; q < e; ++q)
-        for (int a = 0; a < 3; ++a) m[a] += cur[3 * size_t(nbr[q]) + a];
-      const double w = weight.empty() ? step_w : weight[v];
+      for (uint32_t q = b; q < e; ++q) {
+        const double* p = cur + 3 * size_t(nbr[q]);
+        m[0] += p[0];
+        m[1] += p[1];
+        m[2] += p[2];
+      }
+      const double w = ws.weight.empty() ? step_w : ws.weight[i];
       for (int a = 0; a < 3; ++a) {
         const double mean = m[a] / double(e - b);
-        nxt[3 * size_t(v) + a] = (1.0 - w) * cur[3 * size_t(v) + a] + w * mean;
+        nxt[3 * i + a] = (1.0 - w) * cur[3 * i + a] + w * mean;
       }
     }
-    for (size_t i = 0; i < count; ++i)
-      for (int a = 0; a < 3; ++a) cur[3 * size_t(order[i]) + a] = nxt[3 * size_t(order[i]) + a];
+    std::swap(cur, nxt);
   }
   const double lim = s.max_displacement_cells * dx;
   for (size_t i = 0; i < ring_end[0]; ++i) {
     const size_t v = order[i];
     for (int a = 0; a < 3; ++a) {
       const double raw = mesh.positions[3 * v + a];
-      out[3 * v + a] = float(std::clamp(cur[3 * v + a], raw - lim, raw + lim));
+      out[3 * v + a] = float(std::clamp(cur[3 * i + a], raw - lim, raw + lim));
     }
   }
 }
@@ -261,54 +306,103 @@ int32_t draco_quantize(const Quantization& q, int axis, float x) {
   return int32_t(std::floor(val + 0.5f));
 }
 
+namespace {
+
+// Open-addressing map from a quantized grid point (three int32) to a vertex index
+// (power-of-two capacity, linear probing). Only lookups and first-writer inserts, so the result
+// never depends on the table's layout.
+class GridPointMap {
+ public:
+  using Q = std::array<int32_t, 3>;
+  static constexpr uint32_t kSeveral = UINT32_MAX - 1;
+  void reset(size_t entries, std::vector<Q>& keys, std::vector<uint32_t>& values) {
+    size_t cap = 16;
+    while (cap < 2 * entries) cap *= 2;
+    keys.resize(cap);
+    values.assign(cap, kEmpty);
+    keys_ = keys.data();
+    values_ = values.data();
+    mask_ = cap - 1;
+  }
+  /// The slot of key k (found or empty).
+  size_t slot(const Q& k) const {
+    uint64_t x = uint64_t(uint32_t(k[0])) * 0x9E3779B97F4A7C15ull;
+    x ^= uint64_t(uint32_t(k[1])) * 0xC2B2AE3D27D4EB4Full;
+    x ^= uint64_t(uint32_t(k[2])) * 0x165667B19E3779F9ull;
+    size_t h = size_t(x ^ (x >> 29)) & mask_;
+    while (values_[h] != kEmpty &&
+           !(keys_[h][0] == k[0] && keys_[h][1] == k[1] && keys_[h][2] == k[2]))
+      h = (h + 1) & mask_;
+    return h;
+  }
+  bool found(size_t h) const { return values_[h] != kEmpty; }
+  uint32_t value(size_t h) const { return values_[h]; }
+  void set(size_t h, const Q& k, uint32_t v) {
+    keys_[h] = k;
+    values_[h] = v;
+  }
+
+ private:
+  static constexpr uint32_t kEmpty = UINT32_MAX;
+  Q* keys_ = nullptr;
+  uint32_t* values_ = nullptr;
+  size_t mask_ = 0;
+};
+
+}  // namespace
+
 size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const float> smoothed,
                                        const Quantization& q, std::span<const uint8_t> candidate,
                                        std::span<const uint8_t> decide, std::vector<float>& out) {
+  CollisionWorkspace ws;
+  return resolve_quantization_collisions(mesh, smoothed, q, candidate, decide, out, ws);
+}
+
+size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const float> smoothed,
+                                       const Quantization& q, std::span<const uint8_t> candidate,
+                                       std::span<const uint8_t> decide, std::vector<float>& out,
+                                       CollisionWorkspace& ws) {
   const size_t nv = mesh.keys.size();
   out.assign(smoothed.begin(), smoothed.end());
   using Q = std::array<int32_t, 3>;
-  // Component-wise comparisons (std::array's == goes through memcmp, a call per compare).
-  auto same = [](const Q& a, const Q& b) { return a[0] == b[0] && a[1] == b[1] && a[2] == b[2]; };
-  struct Entry {
-    Q q;
-    uint32_t v;
-    bool operator<(const Entry& o) const {
-      if (q[0] != o.q[0]) return q[0] < o.q[0];
-      if (q[1] != o.q[1]) return q[1] < o.q[1];
-      if (q[2] != o.q[2]) return q[2] < o.q[2];
-      return v < o.v;
-    }
-  };
   auto quant = [&](std::span<const float> p, size_t v) {
     return Q{draco_quantize(q, 0, p[3 * v]), draco_quantize(q, 1, p[3 * v + 1]),
              draco_quantize(q, 2, p[3 * v + 2])};
   };
-  std::vector<Entry> raw(nv), smooth;
-  for (size_t v = 0; v < nv; ++v) raw[v] = {quant(mesh.positions, v), uint32_t(v)};
-  std::sort(raw.begin(), raw.end());
-  // (a): no other vertex's raw position on s(v)'s grid point.
-  auto free_of_raw = [&](size_t v, const Q& qs) {
-    for (auto it = std::lower_bound(raw.begin(), raw.end(), Entry{qs, 0});
-         it != raw.end() && same(it->q, qs); ++it)
-      if (it->v != v) return false;
-    return true;
-  };
-  for (size_t v = 0; v < nv; ++v)
-    if (candidate.empty() || candidate[v]) {
-      const Q qs = quant(smoothed, v);
-      if (free_of_raw(v, qs)) smooth.push_back({qs, uint32_t(v)});
-    }
-  std::sort(smooth.begin(), smooth.end());
+  auto is_candidate = [&](size_t v) { return candidate.empty() || candidate[v] != 0; };
+  size_t n_cand = 0;
+  for (size_t v = 0; v < nv; ++v) n_cand += is_candidate(v);
+  // Raw grid points of the candidates (the caller guarantees that every vertex a decision
+  // reads, i.e. within 2·max_displacement of a decided vertex, is a candidate): the vertex, or
+  // kSeveral where raw positions share a point.
+  GridPointMap raw, smooth;
+  raw.reset(n_cand, ws.raw_keys, ws.raw_values);
+  for (size_t v = 0; v < nv; ++v) {
+    if (!is_candidate(v)) continue;
+    const Q k = quant(mesh.positions, v);
+    const size_t h = raw.slot(k);
+    raw.set(h, k, raw.found(h) ? GridPointMap::kSeveral : uint32_t(v));
+  }
+  // (a): no other vertex's raw position on s(v)'s grid point; the (a)-vertices' smoothed grid
+  // points, each with the smallest vertex index (= key) among them.
+  smooth.reset(n_cand, ws.smooth_keys, ws.smooth_values);
+  for (size_t v = 0; v < nv; ++v) {
+    if (!is_candidate(v)) continue;
+    const Q k = quant(smoothed, v);
+    const size_t hr = raw.slot(k);
+    if (raw.found(hr) && raw.value(hr) != uint32_t(v)) continue;
+    const size_t h = smooth.slot(k);
+    if (!smooth.found(h)) smooth.set(h, k, uint32_t(v));  // v ascending: the first is smallest
+  }
   size_t reverted = 0;
   for (size_t v = 0; v < nv; ++v) {
     if (!decide.empty() && !decide[v]) continue;
-    assert(candidate.empty() || candidate[v]);
+    assert(is_candidate(v));
     // (b): v satisfies (a) and has the smallest key among the (a)-vertices on its grid point.
-    const Q qs = quant(smoothed, v);
-    auto it = std::lower_bound(smooth.begin(), smooth.end(), Entry{qs, 0});
-    const bool keep = it != smooth.end() && same(it->q, qs) && it->v == v;
+    const size_t h = smooth.slot(quant(smoothed, v));
+    const bool keep = smooth.found(h) && smooth.value(h) == uint32_t(v);
     if (!keep) {
-      ++reverted;
+      reverted += decide.empty() || decide[v] == 1;
       for (int a = 0; a < 3; ++a) out[3 * v + a] = mesh.positions[3 * v + a];
     }
   }

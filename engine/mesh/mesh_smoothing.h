@@ -6,6 +6,7 @@
 // in any local mesh that holds that ring; displacement is clamped to a box of
 // max_displacement_cells·Δx per axis around the marching-cubes position. Cost: O(N·E) per call.
 #pragma once
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <span>
@@ -13,6 +14,7 @@
 
 #include "engine/lattice.h"
 #include "engine/mesh/brick_mesh.h"
+#include "engine/mesh/vertex_adjacency.h"
 #include "engine/particles.h"
 #include "engine/quantization.h"
 
@@ -38,12 +40,27 @@ struct MeshSmoothingSettings {
   /// A smoothed vertex stays within this many cells Δx of its marching-cubes position, per axis
   /// (the clamp bounds which vertices can collide in the collapse rule). (0, 8].
   double max_displacement_cells = 1.0;
+  /// The pass computes area-weighted normals (vertex_normals.h, NormalMode::area) at the final
+  /// positions of the owned vertices, replacing the pass-1 normals.
+  bool area_normals = false;
+  /// K: normal-smoothing Jacobi steps (smooth_normals, vertex_normals.h) applied to the final
+  /// normals, whatever their source. 0 = off. Range 0..1000.
+  int normal_smoothing = 0;
 };
 
+/// Whether the second (mesh) pass has anything to do: position smoothing, area normals or
+/// normal smoothing.
+bool needs_mesh_pass(const MeshSmoothingSettings& s);
+
 /// Mesh-ring reach: how many cells of raw mesh around a brick's owned cells a brick must see so
-/// that every owned vertex, and every vertex that could quantize onto one after smoothing,
-/// gets its exact N-ring result. N rings reach N cells; the collapse candidates lie within
-/// M = ceil(2·max_displacement_cells) + 1 cells, and their own rings need N + 1 more.
+/// that every owned vertex gets its exact final position and normal. With N smoothing steps:
+/// the vertices whose final positions are needed (the owned ones, and with area normals the
+/// vertices within P = K + 1 rings of them, K = normal_smoothing: K smoothing steps read K
+/// rings of area normals, each reading its 1-ring's positions) must be decided by the collapse
+/// rule, whose candidates lie within M = ceil(2·max_displacement_cells) + 1 cells of them, and
+/// those candidates' N-ring results need N + 1 more: N + M + 1 + P. Normal smoothing alone
+/// reads K rings of normals and the triangles around K − 1 rings: K + 1. Without position
+/// smoothing the positions are the raw ones: max(P, K) + 1. A ring reaches at most one cell.
 /// This is NOT field halo: it is the brick neighbourhood of the smoothing pass (no field values).
 int64_t mesh_ring_cells(const MeshSmoothingSettings& s);
 /// Bricks (per axis) of raw mesh the smoothing pass gathers: ceil(mesh_ring_cells / B).
@@ -55,6 +72,7 @@ struct LocalMesh {
   std::vector<uint64_t> keys;
   std::vector<float> positions;        ///< 3 per vertex, raw (marching-cubes) world positions
   std::vector<float> neighbor_counts;  ///< n_i per vertex (weighted only), else empty
+  std::vector<float> normals;          ///< empty, or 3 per vertex (the raw meshes' normals)
   std::vector<uint32_t> triangles;
 };
 
@@ -66,7 +84,7 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& pa
                               std::vector<float>& out);
 
 /// Stitches meshes by edge key into `out` (cleared). counts: empty, or one vector per mesh with
-/// one value per vertex. A triangle is kept when keep_triangle(key0, key1, key2) is true (or
+/// one value per vertex. out.normals: filled when every mesh with vertices has normals. A triangle is kept when keep_triangle(key0, key1, key2) is true (or
 /// keep_triangle is empty); only vertices of kept triangles enter `out`. Vertices with the
 /// same key must carry the same position (they do: raw meshes are bit-identical on seams).
 using KeepTriangle = std::function<bool(uint64_t, uint64_t, uint64_t)>;
@@ -82,6 +100,19 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
 /// displacement box. dx: the lattice cell size (world units) for the clamp.
 void smooth_mesh(const LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
                  std::span<const uint8_t> target, std::vector<float>& out);
+/// Reusable buffers of smooth_mesh (keeps their capacity between calls).
+struct MeshSmoothingWorkspace {
+  VertexRings rings;
+  std::vector<uint32_t> local, first, nbr;
+  std::vector<double> a, b, weight;
+};
+/// The same with the mesh's 1-ring adjacency already built (build_vertex_neighbours of
+/// mesh.triangles, vertex_adjacency.h) and a workspace. The N steps run on a compact copy of
+/// the vertices within N rings of the targets, numbered in ring order; step t updates only
+/// those within N − t rings.
+void smooth_mesh(const LocalMesh& mesh, const VertexLists& adjacency,
+                 const MeshSmoothingSettings& s, double dx, std::span<const uint8_t> target,
+                 std::vector<float>& out, MeshSmoothingWorkspace& ws);
 
 /// Draco's quantized integer of a coordinate: floor((x − origin)·((2^bits − 1)/range) + 0.5)
 /// evaluated in float exactly as draco::Quantizer does.
@@ -93,11 +124,25 @@ int32_t draco_quantize(const Quantization& q, int axis, float x);
 /// smallest key among the `candidate` vertices satisfying (a) whose s quantizes with s(v);
 /// otherwise it goes back to its raw position (one round, no cascades). Raw positions never quantize together (marching_cubes.h ε), so the
 /// result is collision-free, and the decision reads only vertices within 2·max_displacement of
-/// v. For `decide` vertices (one byte per vertex; empty = all) writes the final position into
-/// out (3 floats per vertex, initialised from smoothed). candidate: one byte per vertex (empty
-/// = all) marking vertices whose smoothed position is exact. Returns the number reverted.
+/// v. For `decide` vertices (one byte per vertex, non-zero; empty = all) writes the final
+/// position into out (3 floats per vertex, initialised from smoothed). candidate: one byte per
+/// vertex (empty = all) marking vertices whose smoothed position is exact. Returns the number
+/// reverted among the vertices with decide 1 (all when decide is empty; 2 = decide, don't
+/// count).
 size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const float> smoothed,
                                        const Quantization& q, std::span<const uint8_t> candidate,
                                        std::span<const uint8_t> decide, std::vector<float>& out);
+/// Reusable buffers of resolve_quantization_collisions.
+struct CollisionWorkspace {
+  std::vector<std::array<int32_t, 3>> raw_keys, smooth_keys;
+  std::vector<uint32_t> raw_values, smooth_values;
+};
+/// The same with a workspace. Raw positions are read from the candidates only, so the
+/// candidates must include every vertex within 2·max_displacement (+ two grid steps) of every
+/// decided vertex (the pass's target set does; empty = all does).
+size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const float> smoothed,
+                                       const Quantization& q, std::span<const uint8_t> candidate,
+                                       std::span<const uint8_t> decide, std::vector<float>& out,
+                                       CollisionWorkspace& ws);
 
 }  // namespace surfstream

@@ -2,6 +2,7 @@
 #include "engine/mesh/vertex_normals.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <vector>
@@ -230,6 +231,87 @@ void sph_gradient_normals(const Lattice& lattice, const LatticeParticles& p, dou
     for (int a = 0; a < 3; ++a) g[a] = -g[a];
     if (!normalise(g)) g[0] = g[1] = g[2] = 0.0;
     for (int a = 0; a < 3; ++a) normals[3 * v + a] = float(g[a]);
+  }
+}
+
+namespace {
+
+// Σ_t (p1 − p0) × (p2 − p0) over v's triangles in ascending rotated-triple order.
+bool area_sum(std::span<const float> pos, std::span<const uint32_t> triangles,
+              const VertexLists& tris, size_t v, std::vector<std::array<uint32_t, 3>>& rot,
+              double g[3]) {
+  rot.clear();
+  for (uint32_t q = tris.begin(v); q < tris.end(v); ++q) {
+    const uint32_t* c = &triangles[3 * size_t(tris.items[q])];
+    const int m = c[0] < c[1] ? (c[0] < c[2] ? 0 : 2) : (c[1] < c[2] ? 1 : 2);
+    rot.push_back({c[m], c[(m + 1) % 3], c[(m + 2) % 3]});
+  }
+  std::sort(rot.begin(), rot.end());
+  g[0] = g[1] = g[2] = 0.0;
+  for (const auto& t : rot) {
+    const float* p0 = &pos[3 * size_t(t[0])];
+    const float* p1 = &pos[3 * size_t(t[1])];
+    const float* p2 = &pos[3 * size_t(t[2])];
+    const double e1[3] = {double(p1[0]) - p0[0], double(p1[1]) - p0[1], double(p1[2]) - p0[2]};
+    const double e2[3] = {double(p2[0]) - p0[0], double(p2[1]) - p0[1], double(p2[2]) - p0[2]};
+    g[0] += e1[1] * e2[2] - e1[2] * e2[1];
+    g[1] += e1[2] * e2[0] - e1[0] * e2[2];
+    g[2] += e1[0] * e2[1] - e1[1] * e2[0];
+  }
+  return normalise(g);
+}
+
+}  // namespace
+
+void area_weighted_normals(std::span<const float> positions, std::span<const uint32_t> triangles,
+                           const VertexLists& tris, std::span<const uint8_t> want,
+                           std::span<const float> fallback, std::span<float> normals) {
+  const size_t nv = tris.vertices();
+  std::vector<std::array<uint32_t, 3>> rot;
+  for (size_t v = 0; v < nv; ++v) {
+    if (!want.empty() && !want[v]) continue;
+    double g[3];
+    if (!area_sum(positions, triangles, tris, v, rot, g) &&
+        (fallback.empty() || !area_sum(fallback, triangles, tris, v, rot, g))) {
+      g[0] = g[1] = 0.0;
+      g[2] = 1.0;
+    }
+    for (int a = 0; a < 3; ++a) normals[3 * v + a] = float(g[a]);
+  }
+}
+
+void smooth_normals(const VertexLists& nbr, int iterations, std::span<const uint8_t> target,
+                    std::span<float> normals) {
+  const size_t nv = nbr.vertices();
+  if (nv == 0 || iterations <= 0) return;
+  // Step t updates only the vertices within iterations − t rings of a target: exactly what the
+  // targets' results read.
+  VertexRings rings;
+  build_vertex_rings(nbr, target, iterations - 1, rings);
+  // Working copies of every vertex the steps read (within `iterations` rings), in double.
+  std::vector<double> cur(normals.begin(), normals.end()), nxt;
+  nxt = cur;
+  for (int t = 1; t <= iterations; ++t) {
+    const size_t count = rings.ring_end[size_t(iterations - t)];
+    for (size_t i = 0; i < count; ++i) {
+      const uint32_t v = rings.order[i];
+      double g[3] = {cur[3 * size_t(v)], cur[3 * size_t(v) + 1], cur[3 * size_t(v) + 2]};
+      for (uint32_t q = nbr.begin(v); q < nbr.end(v); ++q) {
+        const size_t w = nbr.items[q];
+        for (int a = 0; a < 3; ++a) g[a] += cur[3 * w + a];
+      }
+      if (!normalise(g))
+        for (int a = 0; a < 3; ++a) g[a] = cur[3 * size_t(v) + a];
+      for (int a = 0; a < 3; ++a) nxt[3 * size_t(v) + a] = g[a];
+    }
+    for (size_t i = 0; i < count; ++i) {
+      const size_t v = rings.order[i];
+      for (int a = 0; a < 3; ++a) cur[3 * v + a] = nxt[3 * v + a];
+    }
+  }
+  for (size_t i = 0; i < rings.ring_end[0]; ++i) {
+    const size_t v = rings.order[i];
+    for (int a = 0; a < 3; ++a) normals[3 * v + a] = float(cur[3 * v + a]);
   }
 }
 

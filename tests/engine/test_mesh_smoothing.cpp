@@ -5,6 +5,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <map>
 #include <unistd.h>
@@ -13,6 +14,8 @@
 #include "engine/mesh/mesh_smoothing.h"
 #include "engine/mesh_smoothing_pass.h"
 #include "engine/mesh/brick_mesh_codec.h"
+#include "engine/mesh/vertex_adjacency.h"
+#include "engine/mesh/vertex_normals.h"
 #include "engine_helpers.h"
 #include "io/raw_mesh_spill.h"
 
@@ -189,7 +192,8 @@ namespace {
 // Both passes in core; the smoothed owned meshes stitched by key (seam vertices must agree).
 KeyedMesh smoothed_keyed(const World& w, double r, int brick, const MeshSmoothingSettings& s,
                          size_t* reverted = nullptr, uint64_t store_budget = UINT64_MAX,
-                         RawMeshSpill* spill = nullptr, SmoothedRunStats* stats = nullptr) {
+                         RawMeshSpill* spill = nullptr, SmoothedRunStats* stats = nullptr,
+                         NormalMode normals = NormalMode::none) {
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 2);
   BrickPlan plan;
   plan.lattice.anchor = {-0.0371, 0.0113, -0.0052};
@@ -199,6 +203,8 @@ KeyedMesh smoothed_keyed(const World& w, double r, int brick, const MeshSmoothin
   ZhuBridsonField field({r, 4 * r, 0.0});
   BrickStages stages;
   stages.field = &field;
+  stages.normals = normals;
+  stages.normal_support = 4 * r;
   plan.halo = derive_halo(stages);
   InCoreBins bins(plan, to_lattice(w, plan.lattice));
   std::array<double, 3> lo{1e9, 1e9, 1e9}, hi{-1e9, -1e9, -1e9};
@@ -216,6 +222,11 @@ KeyedMesh smoothed_keyed(const World& w, double r, int brick, const MeshSmoothin
       std::array<float, 3> pos{m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
       auto [it, fresh] = out.vertex.emplace(m.keys[v], pos);
       if (!fresh && it->second != pos) throw std::runtime_error("seam vertex differs");
+      if (!m.normals.empty()) {
+        std::array<float, 3> nrm{m.normals[3 * v], m.normals[3 * v + 1], m.normals[3 * v + 2]};
+        auto [nt, nfresh] = out.normal.emplace(m.keys[v], nrm);
+        if (!nfresh && nt->second != nrm) throw std::runtime_error("seam normal differs");
+      }
     }
     for (size_t t = 0; t < m.triangle_count(); ++t) {
       std::array<uint64_t, 3> k{m.keys[m.triangles[3 * t]], m.keys[m.triangles[3 * t + 1]],
@@ -233,6 +244,8 @@ KeyedMesh smoothed_keyed(const World& w, double r, int brick, const MeshSmoothin
   for (auto& [k, p] : out.vertex) {
     index[k] = uint32_t(out.positions.size() / 3);
     out.positions.insert(out.positions.end(), p.begin(), p.end());
+    if (auto nt = out.normal.find(k); nt != out.normal.end())
+      out.normals.insert(out.normals.end(), nt->second.begin(), nt->second.end());
   }
   for (auto& t : out.triangles)
     for (uint64_t k : t) out.indices.push_back(index.at(k));
@@ -431,5 +444,151 @@ TEST_CASE("mesh smoothing: the pass's groups give each brick its one-brick resul
         run_mesh_smoothing_pass(plan, s, q, bins.bricks(), store, 2, hooks, g);
     CHECK(st.pipeline.bricks == bins.bricks().size());
     CHECK(checked > 20);
+  }
+}
+
+namespace {
+
+// RMS angle (degrees) between per-vertex normals and the sphere's radial directions about c.
+double normal_rms_deg(const std::vector<float>& pos, const std::vector<float>& nrm,
+                      const double c[3]) {
+  double sum = 0;
+  const size_t n = pos.size() / 3;
+  for (size_t v = 0; v < n; ++v) {
+    double d[3], dot = 0, dl = 0, nl = 0;
+    for (int a = 0; a < 3; ++a) {
+      d[a] = pos[3 * v + a] - c[a];
+      dot += d[a] * nrm[3 * v + a];
+      dl += d[a] * d[a];
+      nl += double(nrm[3 * v + a]) * nrm[3 * v + a];
+    }
+    const double ang = std::acos(std::clamp(dot / std::sqrt(dl * nl), -1.0, 1.0)) * 180 / M_PI;
+    sum += ang * ang;
+  }
+  return std::sqrt(sum / double(n));
+}
+
+// Marching cubes of an analytic sphere (radius rho = 10 cells), as a LocalMesh.
+LocalMesh mc_sphere(const Lattice& lat, const double c[3], double rho) {
+  NodeBox box;
+  box.lo = {-14, -14, -14};
+  box.hi = {14, 14, 14};
+  std::vector<float> phi;
+  for (int64_t k = box.lo[2]; k <= box.hi[2]; ++k)
+    for (int64_t j = box.lo[1]; j <= box.hi[1]; ++j)
+      for (int64_t i = box.lo[0]; i <= box.hi[0]; ++i)
+        phi.push_back(float(std::hypot(lat.world(0, i) - c[0], lat.world(1, j) - c[1],
+                                       lat.world(2, k) - c[2]) - rho));
+  BrickMesh bm;
+  march_cubes(lat, box, phi, box.lo, {28, 28, 28}, MeshingSettings{}, bm);
+  LocalMesh m;
+  m.keys = bm.keys;
+  m.positions = bm.positions;
+  m.triangles = bm.triangles;
+  return m;
+}
+
+}  // namespace
+
+TEST_CASE("normals: area-weighted normals of a sphere, and normal smoothing of a jittered one",
+          "[meshsmooth][normals]") {
+  Lattice lat;
+  lat.dx = 0.01;
+  const double c[3] = {0.0013, -0.0021, 0.0007}, rho = 0.1;
+  LocalMesh m = mc_sphere(lat, c, rho);
+  REQUIRE(m.keys.size() > 4000);
+  VertexLists tris, nbr;
+  build_vertex_triangles(m.keys.size(), m.triangles, tris);
+  build_vertex_neighbours(m.keys.size(), m.triangles, nbr);
+  std::vector<float> n(m.positions.size());
+  area_weighted_normals(m.positions, m.triangles, tris, {}, {}, n);
+  const double clean = normal_rms_deg(m.positions, n, c);
+  for (size_t v = 0; v < m.keys.size(); ++v)
+    CHECK(std::abs(std::hypot(n[3 * v], n[3 * v + 1], n[3 * v + 2]) - 1.0) < 1e-6);
+  // Jitter every vertex by up to ±0.2 Δx per axis: noisy face normals.
+  std::vector<float> jit = m.positions;
+  Lcg g;
+  for (float& x : jit) x += float(g.next(0.2 * lat.dx));
+  area_weighted_normals(jit, m.triangles, tris, {}, {}, n);
+  const double noisy = normal_rms_deg(jit, n, c);
+  std::vector<float> s1 = n, s4 = n;
+  smooth_normals(nbr, 1, {}, s1);
+  smooth_normals(nbr, 4, {}, s4);
+  const double one = normal_rms_deg(jit, s1, c), four = normal_rms_deg(jit, s4, c);
+  std::printf("[normals] MC sphere rho = 10 dx: area normals %.3f deg RMS; jittered %.3f deg, "
+              "smoothed 1 step %.3f, 4 steps %.3f\n", clean, noisy, one, four);
+  CHECK(clean < 1.5);
+  CHECK(noisy > 2 * clean);
+  CHECK(one < 0.8 * noisy);
+  CHECK(four < one);
+  // Only the targets are exact: smoothing a subset reads K rings and matches the whole result.
+  std::vector<uint8_t> target(m.keys.size(), 0);
+  for (size_t v = 0; v < target.size(); v += 7) target[v] = 1;
+  std::vector<float> part = n;
+  smooth_normals(nbr, 4, target, part);
+  for (size_t v = 0; v < target.size(); ++v)
+    if (target[v])
+      for (int a = 0; a < 3; ++a) CHECK(part[3 * v + a] == s4[3 * v + a]);
+}
+
+TEST_CASE("normals: area normals and normal smoothing are bricked == monolithic bit for bit",
+          "[meshsmooth][normals][bricks]") {
+  const double r = 0.01;
+  World w = jittered_ball(2 * r, 0.09, {0.0, 0.0, 0.0}, 0.3);
+  for (int i = 0; i < 6; ++i) w.p.push_back({0.12 + 0.02 * i, 0.005, 0.0});
+  w.p.push_back({-0.16, 0.0, 0.03});
+  struct Case {
+    NormalMode mode;
+    int iterations, normal_smoothing;
+  };
+  for (const Case& cs : {Case{NormalMode::area, 0, 0}, Case{NormalMode::area, 3, 0},
+                         Case{NormalMode::area, 2, 2}, Case{NormalMode::area, 0, 3},
+                         Case{NormalMode::field, 0, 2}, Case{NormalMode::sph, 3, 1}}) {
+    MeshSmoothingSettings s;
+    s.method = MeshSmoothingMethod::weighted;
+    s.iterations = cs.iterations;
+    s.area_normals = cs.mode == NormalMode::area;
+    s.normal_smoothing = cs.normal_smoothing;
+    INFO("mode " << int(cs.mode) << " iterations " << cs.iterations << " normal smoothing "
+                 << cs.normal_smoothing);
+    const KeyedMesh ref = smoothed_keyed(w, r, 1 << 12, s, nullptr, UINT64_MAX, nullptr, nullptr,
+                                         cs.mode);
+    REQUIRE(ref.normal.size() == ref.vertex.size());
+    REQUIRE(analyze_mesh(ref.positions, ref.indices).closed_manifold);
+    for (int b : {8, 16, 17}) {
+      INFO("brick " << b);
+      // smoothed_keyed throws "seam normal differs" if two bricks disagree on a vertex.
+      const KeyedMesh m = smoothed_keyed(w, r, b, s, nullptr, UINT64_MAX, nullptr, nullptr,
+                                         cs.mode);
+      CHECK(m == ref);
+    }
+    if (cs.mode == NormalMode::area) {
+      // The stored normals are the final mesh's own area-weighted normals.
+      auto fn = [&](const KeyedMesh& k) {
+        std::vector<double> acc(k.positions.size(), 0.0);
+        for (size_t t = 0; t < k.indices.size(); t += 3) {
+          const float* p[3] = {&k.positions[3 * k.indices[t]], &k.positions[3 * k.indices[t + 1]],
+                               &k.positions[3 * k.indices[t + 2]]};
+          double e1[3], e2[3];
+          for (int a = 0; a < 3; ++a) {
+            e1[a] = double(p[1][a]) - p[0][a];
+            e2[a] = double(p[2][a]) - p[0][a];
+          }
+          const double cr[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                                e1[0] * e2[1] - e1[1] * e2[0]};
+          for (int q = 0; q < 3; ++q)
+            for (int a = 0; a < 3; ++a) acc[3 * k.indices[t + q] + a] += cr[a];
+        }
+        double worst = 0;
+        for (size_t v = 0; v < k.positions.size() / 3; ++v) {
+          const double l = std::hypot(acc[3 * v], acc[3 * v + 1], acc[3 * v + 2]);
+          double dot = 0;
+          for (int a = 0; a < 3; ++a) dot += acc[3 * v + a] / l * k.normals[3 * v + a];
+          worst = std::max(worst, std::acos(std::clamp(dot, -1.0, 1.0)) * 180 / M_PI);
+        }
+        return worst;
+      };
+      if (cs.normal_smoothing == 0) CHECK(fn(ref) < 1e-3);
+    }
   }
 }
