@@ -39,7 +39,7 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
   if (nv == 0 || np == 0) return;
   // Dense bins over the particles' box, R/2 wide (widened while far sparser than the
   // particles), holding copies of the positions in bin order (counting sort, so each bin keeps
-  // the given order). A vertex scans only the bins its R-ball touches, one contiguous run per
+  // the given order). A vertex scans the rows of bins its R-ball reaches, one contiguous run per
   // row. The bins only find candidates: the hits are summed in particle order, so the result
   // does not depend on the binning.
   const std::vector<float>* c[3] = {&p.x, &p.y, &p.z};
@@ -86,6 +86,7 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
     }
   }
   const double r2 = radius * radius;
+  constexpr int64_t kMaxSpan = 8;  // bins per axis a query spans at cs = R/2 (5); wider: no pruning
   std::vector<std::pair<uint32_t, double>> hits;
   for (size_t v = 0; v < nv; ++v) {
     double x[3];
@@ -96,34 +97,32 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
       b1[a] = std::min<int64_t>(bin_of(a, x[a] + radius), dim[a] - 1);
     }
     hits.clear();
-    for (int64_t k = b0[2]; k <= b1[2]; ++k) {
-      // Squared distance from x to bin row (k, j)'s slab, per axis (0 inside it).
-      // (Slabs widened by a hair so rounding never puts a binned particle outside its slab.)
-      const double ez = 1e-9 * (std::abs(lo[2] + double(k) * cs) + cs);
-      const double zl = lo[2] + double(k) * cs - ez, zh = zl + cs + 2 * ez;
-      const double gz = x[2] < zl ? zl - x[2] : x[2] > zh ? x[2] - zh : 0.0;
+    // Squared distance from x to each bin slab along y and z (0 inside it); slabs widened by a
+    // hair so rounding never puts a binned particle outside its slab. A row (k, j) is scanned
+    // whole (one contiguous run) when the ball reaches it.
+    double g2[2][kMaxSpan];
+    bool narrow = true;
+    for (int a = 1; a < 3; ++a) {
+      if (b1[a] - b0[a] + 1 > kMaxSpan) narrow = false;
+      for (int64_t k = b0[a]; narrow && k <= b1[a]; ++k) {
+        const double base = lo[a] + double(k) * cs, e = 1e-9 * (std::abs(base) + cs);
+        const double l = base - e, h = base + cs + e;
+        const double g = x[a] < l ? l - x[a] : x[a] > h ? x[a] - h : 0.0;
+        g2[a - 1][k - b0[a]] = g * g;
+      }
+    }
+    for (int64_t k = b0[2]; k <= b1[2]; ++k)
       for (int64_t j = b0[1]; j <= b1[1]; ++j) {
-        const double ey = 1e-9 * (std::abs(lo[1] + double(j) * cs) + cs);
-        const double yl = lo[1] + double(j) * cs - ey, yh = yl + cs + 2 * ey;
-        const double gy = x[1] < yl ? yl - x[1] : x[1] > yh ? x[1] - yh : 0.0;
-        const double rest = r2 - gz * gz - gy * gy;
-        if (!(rest > 0.0)) continue;
-        // The bins of this row the ball reaches (a little wider is harmless: every candidate
-        // is tested exactly below).
-        const double xr = std::sqrt(rest) * (1.0 + 1e-9) + 1e-9 * (std::abs(x[0]) + cs);
-        const int64_t i0 = std::max(b0[0], bin_of(0, x[0] - xr));
-        const int64_t i1 = std::min(b1[0], bin_of(0, x[0] + xr));
-        if (i1 < i0) continue;
+        if (narrow && !(g2[1][k - b0[2]] + g2[0][j - b0[1]] < r2)) continue;
         const size_t row = size_t((k * dim[1] + j) * dim[0]);
-        const uint32_t qe = begin[row + size_t(i1) + 1];
-        for (uint32_t q = begin[row + size_t(i0)]; q < qe; ++q) {
+        const uint32_t qe = begin[row + size_t(b1[0]) + 1];
+        for (uint32_t q = begin[row + size_t(b0[0])]; q < qe; ++q) {
           const double dx = x[0] - double(bx[q]), dy = x[1] - double(by[q]),
                        dz = x[2] - double(bz[q]);
           const double w = 1.0 - (dx * dx + dy * dy + dz * dz) / r2;
           if (w > 0) hits.push_back({index[q], w});
         }
       }
-    }
     // Sum in the particles' (global) order: the same set in every brick gives the same float.
     std::sort(hits.begin(), hits.end());
     double n = 0;

@@ -468,11 +468,11 @@ double normal_rms_deg(const std::vector<float>& pos, const std::vector<float>& n
   return std::sqrt(sum / double(n));
 }
 
-// Marching cubes of an analytic sphere (radius rho = 10 cells), as a LocalMesh.
-LocalMesh mc_sphere(const Lattice& lat, const double c[3], double rho) {
+// Marching cubes of an analytic sphere of radius rho over nodes [-h, h]³, as a LocalMesh.
+LocalMesh mc_sphere(const Lattice& lat, const double c[3], double rho, int64_t h) {
   NodeBox box;
-  box.lo = {-14, -14, -14};
-  box.hi = {14, 14, 14};
+  box.lo = {-h, -h, -h};
+  box.hi = {h, h, h};
   std::vector<float> phi;
   for (int64_t k = box.lo[2]; k <= box.hi[2]; ++k)
     for (int64_t j = box.lo[1]; j <= box.hi[1]; ++j)
@@ -480,7 +480,7 @@ LocalMesh mc_sphere(const Lattice& lat, const double c[3], double rho) {
         phi.push_back(float(std::hypot(lat.world(0, i) - c[0], lat.world(1, j) - c[1],
                                        lat.world(2, k) - c[2]) - rho));
   BrickMesh bm;
-  march_cubes(lat, box, phi, box.lo, {28, 28, 28}, MeshingSettings{}, bm);
+  march_cubes(lat, box, phi, box.lo, {2 * h, 2 * h, 2 * h}, MeshingSettings{}, bm);
   LocalMesh m;
   m.keys = bm.keys;
   m.positions = bm.positions;
@@ -494,9 +494,10 @@ TEST_CASE("normals: area-weighted normals of a sphere, and normal smoothing of a
           "[meshsmooth][normals]") {
   Lattice lat;
   lat.dx = 0.01;
-  const double c[3] = {0.0013, -0.0021, 0.0007}, rho = 0.1;
-  LocalMesh m = mc_sphere(lat, c, rho);
-  REQUIRE(m.keys.size() > 4000);
+  // rho = 20 cells (at 10 cells the marching-cubes facets alone give 2.2° RMS).
+  const double c[3] = {0.0013, -0.0021, 0.0007}, rho = 0.2;
+  LocalMesh m = mc_sphere(lat, c, rho, 24);
+  REQUIRE(m.keys.size() > 6000);
   VertexLists tris, nbr;
   build_vertex_triangles(m.keys.size(), m.triangles, tris);
   build_vertex_neighbours(m.keys.size(), m.triangles, nbr);
@@ -515,9 +516,9 @@ TEST_CASE("normals: area-weighted normals of a sphere, and normal smoothing of a
   smooth_normals(nbr, 1, {}, s1);
   smooth_normals(nbr, 4, {}, s4);
   const double one = normal_rms_deg(jit, s1, c), four = normal_rms_deg(jit, s4, c);
-  std::printf("[normals] MC sphere rho = 10 dx: area normals %.3f deg RMS; jittered %.3f deg, "
+  std::printf("[normals] MC sphere rho = 20 dx: area normals %.3f deg RMS; jittered %.3f deg, "
               "smoothed 1 step %.3f, 4 steps %.3f\n", clean, noisy, one, four);
-  CHECK(clean < 1.5);
+  CHECK(clean < 1.5);  // the issue's bound for fine meshes: 2–3°
   CHECK(noisy > 2 * clean);
   CHECK(one < 0.8 * noisy);
   CHECK(four < one);
@@ -579,16 +580,15 @@ TEST_CASE("normals: area normals and normal smoothing are bricked == monolithic 
           for (int q = 0; q < 3; ++q)
             for (int a = 0; a < 3; ++a) acc[3 * k.indices[t + q] + a] += cr[a];
         }
-        double worst = 0;
+        double worst = 0;  // largest component difference (acos near 1 is too coarse)
         for (size_t v = 0; v < k.positions.size() / 3; ++v) {
           const double l = std::hypot(acc[3 * v], acc[3 * v + 1], acc[3 * v + 2]);
-          double dot = 0;
-          for (int a = 0; a < 3; ++a) dot += acc[3 * v + a] / l * k.normals[3 * v + a];
-          worst = std::max(worst, std::acos(std::clamp(dot, -1.0, 1.0)) * 180 / M_PI);
+          for (int a = 0; a < 3; ++a)
+            worst = std::max(worst, std::abs(acc[3 * v + a] / l - k.normals[3 * v + a]));
         }
         return worst;
       };
-      if (cs.normal_smoothing == 0) CHECK(fn(ref) < 1e-3);
+      if (cs.normal_smoothing == 0) CHECK(fn(ref) < 1e-6);
     }
   }
 }
