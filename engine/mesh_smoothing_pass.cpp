@@ -190,6 +190,13 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     if (weighted) w.counts.push_back(&cut_counts);
   }
   stitch_meshes(w.meshes, w.counts, {}, w.local);
+  // The cut copies are in the stitched mesh now: free them before the smoothing buffers exist.
+  w.meshes.clear();
+  w.counts.clear();
+  w.decoded.clear();
+  w.decoded_counts.clear();
+  w.whole = BrickMesh();
+  w.whole_counts = {};
   const LocalMesh& L = w.local;
   const size_t nv = L.keys.size();
   if (local_vertices) *local_vertices = nv;

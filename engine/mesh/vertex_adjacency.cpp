@@ -34,6 +34,7 @@ void build_vertex_neighbours(size_t nv, std::span<const uint32_t> triangles, Ver
   }
   first[nv] = at;
   nbr.resize(at);
+  nbr.shrink_to_fit();  // the bucket fill held every corner twice
 }
 
 void build_vertex_triangles(size_t nv, std::span<const uint32_t> triangles, VertexLists& out) {
