@@ -9,6 +9,9 @@
 #include <array>
 #include <cassert>
 #include <cmath>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "engine/mesh/vertex_adjacency.h"
 
@@ -119,7 +122,11 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
         for (uint32_t q = begin[row + size_t(b0[0])]; q < qe; ++q) {
           const double dx = x[0] - double(bx[q]), dy = x[1] - double(by[q]),
                        dz = x[2] - double(bz[q]);
-          const double w = 1.0 - (dx * dx + dy * dy + dz * dz) / r2;
+          const double d2 = dx * dx + dy * dy + dz * dz;
+          // d² < R² is necessary for w > 0 (the quotient of d² ≥ R² is ≥ 1): most candidates
+          // are rejected without the division; the hits get exactly the same w as before.
+          if (!(d2 < r2)) continue;
+          const double w = 1.0 - d2 / r2;
           if (w > 0) hits.push_back({index[q], w});
         }
       }
@@ -248,10 +255,14 @@ void smooth_mesh(const LocalMesh& mesh, const VertexLists& adj, const MeshSmooth
   }
   ws.first[moving] = uint32_t(ws.nbr.size());
   // Two buffers (Jacobi): step t reads the one step t − 1 wrote, for every vertex it reads
-  // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed.
-  ws.a.resize(3 * reach);
-  for (size_t i = 0; i < reach; ++i)
-    for (int c = 0; c < 3; ++c) ws.a[3 * i + c] = mesh.positions[3 * size_t(order[i]) + c];
+  // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed. Four doubles
+  // per vertex (x, y, z, 0) so that SSE2 does x, y and z, 0 in two lanes each: per lane the same
+  // IEEE operations in the same order as the scalar form.
+  ws.a.resize(4 * reach);
+  for (size_t i = 0; i < reach; ++i) {
+    for (int c = 0; c < 3; ++c) ws.a[4 * i + c] = mesh.positions[3 * size_t(order[i]) + c];
+    ws.a[4 * i + 3] = 0.0;
+  }
   ws.b = ws.a;
   ws.weight.clear();
   if (s.method == MeshSmoothingMethod::weighted) {
@@ -273,18 +284,34 @@ void smooth_mesh(const LocalMesh& mesh, const VertexLists& adj, const MeshSmooth
     for (size_t i = 0; i < count; ++i) {
       const uint32_t b = first[i], e = first[i + 1];
       if (b == e) continue;
+      const double w = ws.weight.empty() ? step_w : ws.weight[i];
+      const double deg = double(e - b);
+#if defined(__SSE2__)
+      __m128d sxy = _mm_setzero_pd(), szw = _mm_setzero_pd();
+      for (uint32_t q = b; q < e; ++q) {
+        const double* p = cur + 4 * size_t(nbr[q]);
+        sxy = _mm_add_pd(sxy, _mm_load_pd(p));
+        szw = _mm_add_pd(szw, _mm_load_pd(p + 2));
+      }
+      const __m128d vd = _mm_set1_pd(deg), keep = _mm_set1_pd(1.0 - w), vw = _mm_set1_pd(w);
+      const double* c = cur + 4 * i;
+      _mm_store_pd(nxt + 4 * i, _mm_add_pd(_mm_mul_pd(keep, _mm_load_pd(c)),
+                                           _mm_mul_pd(vw, _mm_div_pd(sxy, vd))));
+      _mm_store_pd(nxt + 4 * i + 2, _mm_add_pd(_mm_mul_pd(keep, _mm_load_pd(c + 2)),
+                                               _mm_mul_pd(vw, _mm_div_pd(szw, vd))));
+#else
       double m[3] = {0, 0, 0};
       for (uint32_t q = b; q < e; ++q) {
-        const double* p = cur + 3 * size_t(nbr[q]);
+        const double* p = cur + 4 * size_t(nbr[q]);
         m[0] += p[0];
         m[1] += p[1];
         m[2] += p[2];
       }
-      const double w = ws.weight.empty() ? step_w : ws.weight[i];
       for (int a = 0; a < 3; ++a) {
-        const double mean = m[a] / double(e - b);
-        nxt[3 * i + a] = (1.0 - w) * cur[3 * i + a] + w * mean;
+        const double mean = m[a] / deg;
+        nxt[4 * i + a] = (1.0 - w) * cur[4 * i + a] + w * mean;
       }
+#endif
     }
     std::swap(cur, nxt);
   }
@@ -293,7 +320,7 @@ void smooth_mesh(const LocalMesh& mesh, const VertexLists& adj, const MeshSmooth
     const size_t v = order[i];
     for (int a = 0; a < 3; ++a) {
       const double raw = mesh.positions[3 * v + a];
-      out[3 * v + a] = float(std::clamp(cur[3 * i + a], raw - lim, raw + lim));
+      out[3 * v + a] = float(std::clamp(cur[4 * i + a], raw - lim, raw + lim));
     }
   }
 }

@@ -133,3 +133,45 @@ TEST_CASE("cli: bad mesh smoothing settings are refused", "[cli][meshsmooth]") {
   CHECK(b.err.find("--mesh-smoothing") != std::string::npos);
   fs::remove_all(d);
 }
+
+TEST_CASE("cli: area normals and normal smoothing, bricks 16 == monolithic, verify passes",
+          "[cli][meshsmooth][normals]") {
+  fs::path d = fresh_dir("meshsmooth_area_normals");
+  const std::string common = "reconstruct scene:dambreak:8000:jitter=0.3 -r 0.01 --quiet "
+                             "--anchor -0.4137,-0.2,-0.35 --overwrite --normals area ";
+  for (const std::string opt : {"", "--normal-smoothing 2",
+                                "--mesh-smoothing 3 --mesh-smoothing-method weighted "
+                                "--normal-smoothing 1"}) {
+    INFO(opt);
+    auto run = [&](int b) {
+      fs::path out = d / ("b" + std::to_string(b));
+      RunResult r = run_cli(common + opt + " -o " + out.string() + " --brick-cells " +
+                            std::to_string(b) + " --stats-json " + (d / "s.json").string());
+      INFO(r.err);
+      REQUIRE(r.code == 0);
+      RunResult v = run_cli("verify " + out.string());
+      INFO(v.out << v.err);
+      CHECK(v.code == 0);
+      return welded_frame(out);
+    };
+    const DecodedMesh ref = run(1024);
+    require_closed_manifold(ref);
+    REQUIRE(ref.normals.size() == ref.positions.size());
+    const DecodedMesh m = run(16);
+    auto stats = nlohmann::json::parse(slurp(d / "s.json"));
+    CHECK(stats["frames"][0]["mesh_smoothing"]["area_normals"] == true);
+    CHECK(m.positions == ref.positions);
+    CHECK(m.triangles == ref.triangles);
+    CHECK(m.normals == ref.normals);
+  }
+  // Normal smoothing needs a normal source; ranges are checked.
+  RunResult a = run_cli("reconstruct scene:dambreak:1000 -r 0.01 --quiet -o " +
+                        (d / "x").string() + " --normal-smoothing 2");
+  CHECK(a.code == 1);
+  CHECK(a.err.find("--normal-smoothing needs --normals") != std::string::npos);
+  RunResult b = run_cli("reconstruct scene:dambreak:1000 -r 0.01 --quiet -o " +
+                        (d / "y").string() + " --normals grid --normal-smoothing -1");
+  CHECK(b.code == 1);
+  CHECK(b.err.find("--normal-smoothing") != std::string::npos);
+  fs::remove_all(d);
+}
