@@ -332,7 +332,9 @@ void RawMeshStore::get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
 int64_t smoothing_group_bricks(const MeshSmoothingSettings& s, int brick_cells) {
   const int64_t ring = mesh_ring_cells(s);
   if (ring <= 0 || brick_cells <= 0) return 1;
-  return std::clamp<int64_t>((4 * ring + brick_cells - 1) / brick_cells, 1, 4);
+  // At least 2: every group decodes its whole brick neighbourhood ((G + 2)³ bricks for a ring
+  // of one brick), so single bricks would decode each neighbour 27 times for a thin ring.
+  return std::clamp<int64_t>((4 * ring + brick_cells - 1) / brick_cells, 2, 4);
 }
 
 uint64_t smoothing_pass_bytes_per_group(const BrickPlan& plan, const MeshSmoothingSettings& s,

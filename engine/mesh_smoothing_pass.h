@@ -67,7 +67,8 @@ struct MeshSmoothingPassStats {
 /// Bricks per axis of the pass's work unit: a group of G³ bricks (the cube [G·g, G·g + G) of
 /// brick indices) stitches and smooths its neighbourhood once, so the redundant ring around it
 /// shrinks relative to the work from ((B + 2·ring)/B)² to ((G·B + 2·ring)/(G·B))².
-/// G = clamp(ceil(4·mesh_ring_cells / B), 1, 4) (1 when smoothing is off).
+/// G = clamp(ceil(4·mesh_ring_cells / B), 2, 4) (1 when the pass is off): at least 2 because a
+/// group decodes its whole (G + 2)³ brick neighbourhood, 27 decodes per brick at G = 1.
 int64_t smoothing_group_bricks(const MeshSmoothingSettings& s, int brick_cells);
 
 /// Working bytes one group of the pass may need at most: its stitched neighbourhood with the
