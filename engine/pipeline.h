@@ -61,7 +61,9 @@ struct BrickStages {
   MeshingSettings meshing;
   /// Per-vertex normals filled into BrickMesh::normals after marching cubes (vertex_normals.h):
   /// field = FieldMethod::vertex_normals (throws Error(Stage::mesh) if the method has none),
-  /// grid = the node-grid gradient (needs one more node of halo; derive_halo adds it).
+  /// grid = the node-grid gradient (needs one more node of halo; derive_halo adds it);
+  /// area = nothing here: the mesh pass computes them at the final positions
+  /// (MeshSmoothingSettings::area_normals, mesh_smoothing_pass.h).
   NormalMode normals = NormalMode::none;
   /// h_c of NormalMode::sph (world units, > 0 when used): the colour field's kernel support.
   double normal_support = 0.0;
