@@ -5,10 +5,12 @@
 // Memory: the raw meshes of the whole frame are kept as compact records (brick_mesh_codec.h,
 // 14–18 bytes per vertex), counted against the budget; beyond the store's budget they spill
 // (zstd) through RawMeshSpill. Cost: each group re-smooths the ring around it, so the work per
-// vertex grows with ((G·B + 2·ring) / (G·B))² · N. Normals, when requested, stay those
-// computed at the raw (marching-cubes) positions; so do vertex
+// vertex grows with ((G·B + 2·ring) / (G·B))² · N. Area normals (NormalMode::area) are computed
+// here at the final positions, and normal smoothing runs here, for any source; field, grid and
+// sph normals are computed at the raw (marching-cubes) positions in pass 1, and so are vertex
 // attributes (hooks.meshed runs in pass 1 on the raw mesh, and the attributes travel with each
-// vertex through the store).
+// vertex through the store). The pass also runs with 0 smoothing iterations when only area
+// normals or normal smoothing are asked for (needs_mesh_pass).
 #pragma once
 #include <atomic>
 #include <functional>
