@@ -10,6 +10,7 @@
 #include <malloc.h>
 #include <sys/resource.h>
 #include <mutex>
+#include <unordered_map>
 #include <tbb/global_control.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/info.h>
@@ -47,6 +48,8 @@ using Clock = std::chrono::steady_clock;
 /// Share of the usable memory budget the binning buffers take (bytes of capacity): 1/16, i.e.
 /// 61 MB under --memory-limit 1G, 750 MB under a 12 GB default.
 constexpr uint64_t kBinBufferShare = 16;
+/// The brick stage returns free heap pages to the system every this many bricks.
+constexpr size_t kTrimEveryBricks = 256;
 
 // SIGINT/SIGTERM: stop feeding bricks, let in-flight ones finish and be journaled, exit non-zero.
 std::atomic<int> g_signal{0};
@@ -758,7 +761,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     SpillBins& bins = *in.bins;
     // Stage: memory plan — bricks in flight within the budget, the rest for resident bins.
     auto t_plan = Clock::now();
-    bins.finish(UINT64_MAX);
+    // A frame that spilled keeps nothing resident (the decoded-bin cache serves the gathers):
+    // flush it whole now. Otherwise everything stays resident for the moment (trimmed to the
+    // plan's budget below).
+    const bool spilled = bins.stats().flushes > 0;
+    bins.finish(spilled ? 0 : UINT64_MAX);
     BrickMemory bm = brick_memory(plan, *field, bins.max_gather(), in, want_attrs);
     // --field-vdb: the grid's share (what the frame's whole node box could need as leaves,
     // at most a quarter of the budget; the writer fails clearly past it) and, per brick in
@@ -792,11 +799,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // What the bricks in flight (and the carry) leave: resident bins, then the field's
     // per-particle quantities (below).
     const uint64_t resident_budget = after_bricks;
-    // A frame that spilled keeps nothing resident (the decoded-bin cache serves the gathers),
-    // and the binning heap goes back to the system: the brick stage's memory is then the same
-    // for 10M particles as for 100M.
-    const bool spilled = bins.stats().flushes > 0;
-    bins.finish(spilled ? 0 : resident_budget);
+    // A spilled frame's binning heap goes back to the system: the brick stage's memory is
+    // then the same for 10M particles as for 100M.
+    if (!spilled) bins.finish(resident_budget);
     if (spilled) malloc_trim(0);
     // The field's per-particle quantities (particle_quantities.h; run_bricks computes them
     // first): resident in what the resident bins leave of their budget, the rest spilled
@@ -905,8 +910,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     size_t done = 0;
     uint64_t frame_bytes = 0;
     const std::string label = "frame " + std::to_string(index);
-    // Encoding and writing run in parallel; records are collected in brick order.
-    std::vector<std::optional<ChunkRecord>> written(total);
+    // Encoding and writing run in parallel; records are collected in brick order. A written
+    // chunk's record waits here (bounded by the bricks in flight) until emit takes it.
+    std::mutex written_mutex;
+    std::unordered_map<size_t, ChunkRecord> written;
     PipelineHooks hooks;
     if (with_attrs)  // with mesh smoothing: pass 1, at the raw marching-cubes positions
       hooks.meshed = [&](BrickResult& b, const LatticeParticles& gathered) {
@@ -925,8 +932,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
           box[0][a] = std::min(box[0][a], double(b.mesh.positions[3 * v + a]));
           box[1][a] = std::max(box[1][a], double(b.mesh.positions[3 * v + a]));
         }
-      written[b.index] = cache->write_chunk(index, b.brick, b.payload, b.mesh.vertex_count(),
-                                            b.mesh.triangle_count(), box);
+      ChunkRecord c = cache->write_chunk(index, b.brick, b.payload, b.mesh.vertex_count(),
+                                         b.mesh.triangle_count(), box);
+      {
+        std::lock_guard<std::mutex> lock(written_mutex);
+        written.emplace(b.index, std::move(c));
+      }
       crash.hit("chunks");
     };
     hooks.skip = [&](size_t i) { return bool(skip[i]); };
@@ -951,11 +962,22 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         rec.empty_bricks.push_back(b.brick);
         journal.append({b.brick, std::nullopt});
       } else {
-        journal.append({b.brick, *written[b.index]});
-        rec.chunks.push_back(std::move(*written[b.index]));
+        ChunkRecord c;
+        {
+          std::lock_guard<std::mutex> lock(written_mutex);
+          auto w = written.find(b.index);
+          c = std::move(w->second);
+          written.erase(w);
+        }
+        journal.append({b.brick, c});
+        rec.chunks.push_back(std::move(c));
         frame_bytes += b.payload.size();
       }
       crash.hit("journal");
+      // Freed gathers, decoded bins and meshes of different sizes, from every thread, leave
+      // free pages scattered through the heaps; hand them back now and then so RSS tracks
+      // what is allocated (a few ms per call).
+      if (done % kTrimEveryBricks == 0) malloc_trim(0);
       progress.update(label, done, total, uint64_t(double(rec.particles) * done / total));
     };
     // With mesh smoothing the same hooks run in pass 2, on the smoothed owned meshes.
@@ -1021,6 +1043,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     }
     frame_bytes = 0;
     for (const ChunkRecord& c : rec.chunks) frame_bytes += c.bytes;
+    // The particles are not needed any more: free them (and the decoded-bin cache) before the
+    // manifest's JSON is built.
+    bins.release_particles();
+    malloc_trim(0);
     cache->complete_frame(std::move(rec));
     journal.remove();
     progress.clear();
@@ -1033,7 +1059,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const SpillStats ss = bins.stats();
     const uint64_t budget_high = kFixedOverheadBytes +
                                  std::max<uint64_t>(ss.buffer_high_water * 2,
-                                                    bins.resident_bytes() + ss.cache_high_water +
+                                                    bins.resident_bytes() + ss.table_bytes +
+                                                        ss.cache_high_water +
                                                         quantity_budget +
                                                         ps.max_in_flight * bm.per_brick +
                                                         (carry_fits ? carry_bytes : 0) +
@@ -1057,6 +1084,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"bricks_in_flight_allowed", in_flight},
                              {"resident_bin_bytes", bins.resident_bytes()},
                              {"bin_buffer_high_water_bytes", ss.buffer_high_water},
+                             {"bin_table_bytes", ss.table_bytes},
                              {"decoded_cache_high_water_bytes", ss.cache_high_water}}},
                            {"spill",
                             {{"flushes", ss.flushes},

@@ -40,14 +40,31 @@ uint32_t flags_of(AttributeSet a) {
 
 AttributeSet set_of(uint32_t flags) { return {bool(flags & 1), bool(flags & 2), bool(flags & 4)}; }
 
-void shuffle(const LatticeParticles& p, AttributeSet carried, std::vector<uint8_t>& out) {
+/// A byte buffer that grows without zero-filling (the flush scratch is overwritten anyway).
+struct ByteBuffer {
+  std::unique_ptr<uint8_t[]> bytes;
+  size_t size = 0, capacity = 0;
+  uint8_t* data() { return bytes.get(); }
+  void resize(size_t n) {  // keeps the first min(size, n) bytes
+    if (n > capacity) {
+      const size_t cap = std::max(n, 2 * capacity);
+      std::unique_ptr<uint8_t[]> b(new uint8_t[cap]);
+      if (size) std::memcpy(b.get(), bytes.get(), size);
+      bytes = std::move(b);
+      capacity = cap;
+    }
+    size = n;
+  }
+};
+
+/// Writes p's shuffled payload (p.size() · lattice_particle_bytes(carried) bytes) to `out`.
+void shuffle(const LatticeParticles& p, AttributeSet carried, uint8_t* out) {
   const bool ids = carried.id;
   const size_t n = p.size();
-  out.resize(n * lattice_particle_bytes(carried));
   std::vector<const float*> arr = {p.x.data(), p.y.data(), p.z.data()};
   if (carried.velocity) arr.insert(arr.end(), {p.vx.data(), p.vy.data(), p.vz.data()});
   if (carried.density) arr.push_back(p.density.data());
-  uint8_t* o = out.data();
+  uint8_t* o = out;
   for (int b = 0; b < 4; ++b)
     for (const float* a : arr) {
       const uint8_t* src = reinterpret_cast<const uint8_t*>(a);
@@ -97,16 +114,149 @@ void unshuffle(const uint8_t* in, size_t n, AttributeSet carried, LatticeParticl
                                                 : ""));
 }
 
+/// Raw bytes of one flush task's batch of bins: large enough for zstd and one pwrite per batch,
+/// small enough that a flush splits into several tasks.
+constexpr uint64_t kBatchBytes = 1ull << 20;
+
 }  // namespace
+
+struct SpillBins::Compressor {
+  ZSTD_CCtx* cctx = ZSTD_createCCtx();
+  ByteBuffer shuffled, packed;
+  ~Compressor() { ZSTD_freeCCtx(cctx); }
+  uint64_t bytes() const { return shuffled.capacity + packed.capacity; }
+};
+
+struct SpillBins::FlushJob {
+  struct Entry {
+    uint64_t key;
+    Chunk* head = nullptr;       // binning: the detached chain ...
+    Chunk* tail = nullptr;
+    uint32_t n = 0, chunks = 0;
+    LatticeParticles particles;  // ... or, after finish(), a resident buffer
+  };
+  std::vector<Entry> bins;       // released once compressed
+  std::vector<FrameRef> frames;  // in the order of `bins`
+  uint64_t raw_bytes = 0, spilled_bytes = 0;
+};
+
+constexpr size_t kChunkParticles = 32;
+constexpr size_t kSlabBytes = size_t(1) << 20;
 
 SpillBins::SpillBins(const BrickPlan& plan, const SpillSettings& s, AttributeSet carried)
     : plan_(plan), settings_(s), carried_(carried) {
-  cctx_ = ZSTD_createCCtx();
+  nfloat_ = 3 + (carried_.velocity ? 3 : 0) + (carried_.density ? 1 : 0);
+  size_t off = (sizeof(Chunk) + 15) / 16 * 16;
+  for (int a = 0; a < nfloat_; ++a) {
+    array_offset_[a] = off;
+    off += 4 * kChunkParticles;
+  }
+  array_offset_[nfloat_] = off;  // ids (8-byte aligned: kChunkParticles is a multiple of 2)
+  if (carried_.id) off += 8 * kChunkParticles;
+  chunk_bytes_ = (off + 15) / 16 * 16;
 }
 
-SpillBins::~SpillBins() {
+SpillBins::Chunk* SpillBins::take_chunk() {
+  // Only add() takes chunks: from its own stack, refilled with everything the flush tasks gave
+  // back (one lock per refill), or from a new slab. The stacks hold pointers, so taking a chunk
+  // does not read its memory.
+  if (route_free_.empty()) {
+    {
+      std::lock_guard<std::mutex> lock(chunk_mutex_);
+      route_free_.swap(free_chunks_);
+    }
+    if (route_free_.empty()) {
+      const size_t per_slab = std::max<size_t>(1, kSlabBytes / chunk_bytes_);
+      std::unique_ptr<uint8_t[]> slab(new uint8_t[per_slab * chunk_bytes_]);
+      for (size_t i = per_slab; i-- > 0;)
+        route_free_.push_back(reinterpret_cast<Chunk*>(slab.get() + i * chunk_bytes_));
+      slab_bytes_ += per_slab * chunk_bytes_;
+      std::lock_guard<std::mutex> lock(chunk_mutex_);
+      slabs_.push_back(std::move(slab));
+    }
+  }
+  Chunk* c = route_free_.back();
+  route_free_.pop_back();
+  c->next = nullptr;
+  c->n = 0;
+  return c;
+}
+
+void SpillBins::give_chain(Chunk* head, Chunk* /*tail*/) {
+  if (!head) return;
+  std::lock_guard<std::mutex> lock(chunk_mutex_);
+  for (Chunk* c = head; c;) {
+    Chunk* next = c->next;
+    free_chunks_.push_back(c);
+    c = next;
+  }
+}
+
+void SpillBins::shuffle_chain(const Chunk* head, size_t n, uint8_t* out) const {
+  // One pass over the chain: each element's bytes go to their planes (plane b of array a
+  // starts at (b·arrays + a)·n; the ids' 8 planes follow the floats' 4·nfloat_).
+  const size_t nf = size_t(nfloat_);
+  size_t pos = 0;
+  for (const Chunk* c = head; c; c = c->next) {
+    const uint32_t cn = c->n;
+    for (size_t a = 0; a < nf; ++a) {
+      uint32_t v[kChunkParticles];
+      std::memcpy(v, array_of(c, int(a)), 4 * cn);
+      uint8_t* o0 = out + (0 * nf + a) * n + pos;
+      uint8_t* o1 = out + (1 * nf + a) * n + pos;
+      uint8_t* o2 = out + (2 * nf + a) * n + pos;
+      uint8_t* o3 = out + (3 * nf + a) * n + pos;
+      for (uint32_t i = 0; i < cn; ++i) {
+        o0[i] = uint8_t(v[i]);
+        o1[i] = uint8_t(v[i] >> 8);
+        o2[i] = uint8_t(v[i] >> 16);
+        o3[i] = uint8_t(v[i] >> 24);
+      }
+    }
+    if (carried_.id) {
+      uint64_t v[kChunkParticles];
+      std::memcpy(v, array_of(c, nfloat_), 8 * cn);
+      uint8_t* base = out + 4 * nf * n + pos;
+      for (int b = 0; b < 8; ++b) {
+        uint8_t* o = base + size_t(b) * n;
+        for (uint32_t i = 0; i < cn; ++i) o[i] = uint8_t(v[i] >> (8 * b));
+      }
+    }
+    pos += cn;
+  }
+}
+
+void SpillBins::chain_to_particles(const Chunk* head, size_t n, LatticeParticles& out) const {
+  std::vector<float>* arr[7] = {&out.x, &out.y, &out.z, nullptr, nullptr, nullptr, nullptr};
+  int k = 3;
+  if (carried_.velocity) {
+    arr[k++] = &out.vx;
+    arr[k++] = &out.vy;
+    arr[k++] = &out.vz;
+  }
+  if (carried_.density) arr[k++] = &out.density;
+  for (int a = 0; a < nfloat_; ++a) {
+    arr[a]->reserve(n);
+    for (const Chunk* c = head; c; c = c->next) {
+      const float* src = reinterpret_cast<const float*>(array_of(c, a));
+      arr[a]->insert(arr[a]->end(), src, src + c->n);
+    }
+  }
+  if (carried_.id) {
+    out.id.reserve(n);
+    for (const Chunk* c = head; c; c = c->next) {
+      const int64_t* src = reinterpret_cast<const int64_t*>(array_of(c, nfloat_));
+      out.id.insert(out.id.end(), src, src + c->n);
+    }
+  }
+}
+
+SpillBins::~SpillBins() noexcept {
+  try {
+    flush_tasks_.wait();
+  } catch (...) {  // a failed flush was reported by drain() already, or nobody is left to tell
+  }
   for (int fd : segment_fds_) ::close(fd);
-  ZSTD_freeCCtx(static_cast<ZSTD_CCtx*>(cctx_));
   if (!settings_.keep_work) cleanup();
 }
 
@@ -149,158 +299,360 @@ void SpillBins::add(const LatticeParticles& block, const uint64_t* keys) {
   add_span(span_of(block), keys);
 }
 
+void SpillBins::note_high_water() {
+  // While binning the slabs are what the buffers allocate (in flight included); afterwards
+  // the resident arrays. The binning map's nodes (the bin table while binning) count too.
+  const uint64_t buffers = std::max<uint64_t>(slab_bytes_.load(), buffered_ + in_flight_.load());
+  const uint64_t table = uint64_t(bins_.size()) * (sizeof(Bin) + 3 * sizeof(void*));
+  stats_.buffer_high_water = std::max(stats_.buffer_high_water, buffers + scratch_.load() + table);
+}
+
 void SpillBins::add_span(const ParticleSpan& s, const uint64_t* keys) {
+  if (!keys_.empty() || !resident_bins_.empty())
+    throw Error(Stage::input, "spill bins: add() after finish()");
   const float *x = s.x, *y = s.y, *z = s.z;
   const int64_t* id = s.id;
   const size_t n = s.size;
-  const size_t bpp = bytes_per_particle();
   // Inputs are usually spatially coherent: consecutive particles mostly share a bin, so each
-  // run of equal keys costs one hash lookup and one range append per array (bins_ never
-  // rehashes away a live reference: unordered_map keeps element addresses stable). Buffers are
-  // counted by capacity, so the budget bounds what is really allocated.
+  // run of equal keys costs one hash lookup (bins_ never rehashes away a live reference:
+  // unordered_map keeps element addresses stable) and a few chunk-sized copies per array.
+  // Buffers are counted by chunk, so the budget bounds what is really allocated.
+  const float* src[7] = {x, y, z, nullptr, nullptr, nullptr, nullptr};
+  int k = 3;
+  if (carried_.velocity) {
+    src[k++] = s.vx;
+    src[k++] = s.vy;
+    src[k++] = s.vz;
+  }
+  if (carried_.density) src[k++] = s.density;
+  uint64_t last_key = 0;
+  Bin* last = nullptr;
   for (size_t i = 0; i < n;) {
     const uint64_t key = keys[i];
     size_t j = i + 1;
     while (j < n && keys[j] == key) ++j;
-    Bin& b = bins_[key];
-    const size_t cap0 = b.buffer.x.capacity();
-    b.buffer.x.insert(b.buffer.x.end(), x + i, x + j);
-    b.buffer.y.insert(b.buffer.y.end(), y + i, y + j);
-    b.buffer.z.insert(b.buffer.z.end(), z + i, z + j);
-    if (carried_.id) {
-      if (id) b.buffer.id.insert(b.buffer.id.end(), id + i, id + j);
-      else b.buffer.id.resize(b.buffer.id.size() + (j - i), 0);
+    if (!last || key != last_key) {
+      last = &bins_[key];
+      last_key = key;
     }
-    auto put = [&](std::vector<float>& dst, const float* src) {
-      if (src) dst.insert(dst.end(), src + i, src + j);
-      else dst.resize(dst.size() + (j - i), 0.f);
-    };
-    if (carried_.velocity) {
-      put(b.buffer.vx, s.vx);
-      put(b.buffer.vy, s.vy);
-      put(b.buffer.vz, s.vz);
+    Bin& b = *last;
+    for (size_t p = i; p < j;) {
+      if (!b.tail || b.tail->n == kChunkParticles) {
+        Chunk* c = take_chunk();
+        if (b.tail) b.tail->next = c;
+        else b.head = c;
+        b.tail = c;
+        ++b.chunks;
+        buffered_ += chunk_bytes_;
+      }
+      Chunk* c = b.tail;
+      const size_t m = std::min<size_t>(kChunkParticles - c->n, j - p);
+      for (int a = 0; a < nfloat_; ++a) {
+        float* dst = reinterpret_cast<float*>(array_of(c, a)) + c->n;
+        if (src[a]) std::memcpy(dst, src[a] + p, m * 4);
+        else std::memset(dst, 0, m * 4);
+      }
+      if (carried_.id) {
+        int64_t* dst = reinterpret_cast<int64_t*>(array_of(c, nfloat_)) + c->n;
+        if (id) std::memcpy(dst, id + p, m * 8);
+        else std::memset(dst, 0, m * 8);
+      }
+      c->n += uint32_t(m);
+      p += m;
     }
-    if (carried_.density) put(b.buffer.density, s.density);
+    b.buffered += uint32_t(j - i);
     b.total += j - i;
-    buffered_ += (b.buffer.x.capacity() - cap0) * bpp;
     i = j;
   }
   stats_.particles += n;
-  stats_.buffer_high_water = std::max(stats_.buffer_high_water, buffered_);
-  if (buffered_ > settings_.buffer_budget) {
-    // Flush the largest buffers until half the budget is free.
-    std::vector<std::pair<size_t, uint64_t>> sizes;
-    for (auto& [k, b] : bins_)
-      if (b.buffer.size()) sizes.push_back({b.buffer.x.capacity(), k});
-    std::sort(sizes.begin(), sizes.end(), std::greater<>());
-    for (auto& [sz, k] : sizes) {
-      if (buffered_ <= settings_.buffer_budget / 2) break;
-      flush(k, bins_[k]);
-    }
-  }
+  note_high_water();
+  // At 2/3 of the budget, flush the largest buffers down to 1/3 (after the previous flush has
+  // been written, so buffered + in flight stays within the budget).
+  if (buffered_ > settings_.buffer_budget / 3 * 2) flush_largest(settings_.buffer_budget / 3);
 }
 
-void SpillBins::flush(uint64_t key, Bin& bin) {
-  const size_t n = bin.buffer.size();
-  if (n == 0) return;
-  if (!work_created_) {
-    std::error_code ec;
-    fs::create_directories(settings_.work_dir, ec);
-    if (ec) throw Error(Stage::output, settings_.work_dir.string() +
-                                           ": cannot create work directory: " + ec.message());
-    work_created_ = true;
+void SpillBins::flush_largest(uint64_t target) {
+  drain();
+  // Largest first, ties by key: the choice depends on the buffers alone.
+  std::vector<std::pair<uint64_t, uint64_t>> sizes;  // (capacity bytes, key)
+  if (!bins_.empty()) {
+    for (auto& [k, b] : bins_)
+      if (b.buffered) sizes.push_back({uint64_t(b.chunks) * chunk_bytes_, k});
+  } else {
+    for (auto& [k, b] : resident_bins_)
+      if (b.size()) sizes.push_back({buffer_bytes(b), k});
   }
-  if (segment_fds_.empty() || segment_size_ >= settings_.segment_bytes) {
-    fs::path p = settings_.work_dir / ("segment_" + std::to_string(segment_fds_.size()) + ".ssp");
-    int fd = ::open(p.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    if (fd < 0) io_fail(p, "cannot create spill segment", errno);
-    segment_fds_.push_back(fd);
-    segment_size_ = 0;
+  std::sort(sizes.begin(), sizes.end(), std::greater<>());
+  std::vector<FlushJob*> issued;
+  FlushJob* job = nullptr;
+  uint64_t job_raw = 0;
+  for (auto& [bytes, k] : sizes) {
+    if (buffered_ <= target) break;
+    if (!job || job_raw >= kBatchBytes) {
+      job = jobs_.emplace_back(std::make_unique<FlushJob>()).get();
+      issued.push_back(job);
+      job_raw = 0;
+    }
+    FlushJob::Entry& e = job->bins.emplace_back();
+    e.key = k;
+    if (!bins_.empty()) {
+      Bin& b = bins_[k];
+      e.head = b.head;
+      e.tail = b.tail;
+      e.n = b.buffered;
+      e.chunks = b.chunks;
+      b.head = b.tail = nullptr;
+      b.buffered = b.chunks = 0;
+    } else {
+      auto it = resident_bins_.find(k);
+      e.n = uint32_t(it->second.size());
+      e.particles = std::move(it->second);
+      resident_bins_.erase(it);
+    }
+    job_raw += uint64_t(e.n) * bytes_per_particle();
+    buffered_ -= bytes;
+    in_flight_ += bytes;
+    stats_.flushes += 1;
   }
-  shuffle(bin.buffer, carried_, scratch_);
-  const size_t bound = ZSTD_compressBound(scratch_.size());
-  packed_.resize(kHeaderBytes + bound);
-  const size_t c = ZSTD_compressCCtx(static_cast<ZSTD_CCtx*>(cctx_), packed_.data() + kHeaderBytes,
-                                     bound, scratch_.data(), scratch_.size(),
-                                     settings_.zstd_level);
-  if (ZSTD_isError(c)) throw Error(Stage::output, std::string("zstd: ") + ZSTD_getErrorName(c));
-  uint8_t* h = packed_.data();
-  put32(h, kMagic);
-  put32(h + 4, uint32_t(n));
-  put32(h + 8, flags_of(carried_));
-  put32(h + 12, uint32_t(scratch_.size()));
-  put32(h + 16, uint32_t(c));
-  put64(h + 20, key);
-  put64(h + 28, XXH64(scratch_.data(), scratch_.size(), 0));
-  const size_t total = kHeaderBytes + c;
-  const int fd = segment_fds_.back();
+  note_high_water();
+  for (FlushJob* j : issued) flush_tasks_.run([this, j] { run_job(*j); });
+}
+
+void SpillBins::drain() { flush_tasks_.wait(); }
+
+void SpillBins::run_job(FlushJob& job) {
+  std::unique_ptr<Compressor> c;
+  {
+    std::lock_guard<std::mutex> lock(pool_mutex_);
+    if (!pool_.empty()) {
+      c = std::move(pool_.back());
+      pool_.pop_back();
+    }
+  }
+  if (!c) c = std::make_unique<Compressor>();
+  uint64_t counted = c->bytes();  // already in scratch_
+  c->packed.size = 0;
+  const uint32_t flags = flags_of(carried_);
+  for (FlushJob::Entry& en : job.bins) {
+    const uint64_t key = en.key;
+    const size_t n = en.n;
+    uint64_t bytes;
+    c->shuffled.resize(n * bytes_per_particle());
+    if (en.head) {
+      shuffle_chain(en.head, n, c->shuffled.data());
+      give_chain(en.head, en.tail);
+      en.head = en.tail = nullptr;
+      bytes = uint64_t(en.chunks) * chunk_bytes_;
+    } else {
+      shuffle(en.particles, carried_, c->shuffled.data());
+      bytes = buffer_bytes(en.particles);
+      en.particles = LatticeParticles{};
+    }
+    const size_t raw_size = c->shuffled.size;
+    const size_t bound = ZSTD_compressBound(raw_size);
+    const size_t at = c->packed.size;
+    c->packed.resize(at + kHeaderBytes + bound);
+    // Scratch growth is counted before the buffer's bytes leave the in-flight count.
+    if (c->bytes() > counted) {
+      scratch_ += c->bytes() - counted;
+      counted = c->bytes();
+    }
+    const size_t comp = ZSTD_compressCCtx(c->cctx, c->packed.data() + at + kHeaderBytes, bound,
+                                          c->shuffled.data(), raw_size,
+                                          settings_.zstd_level);
+    if (ZSTD_isError(comp))
+      throw Error(Stage::output, std::string("zstd: ") + ZSTD_getErrorName(comp));
+    uint8_t* h = c->packed.data() + at;
+    put32(h, kMagic);
+    put32(h + 4, uint32_t(n));
+    put32(h + 8, flags);
+    put32(h + 12, uint32_t(raw_size));
+    put32(h + 16, uint32_t(comp));
+    put64(h + 20, key);
+    put64(h + 28, XXH64(c->shuffled.data(), raw_size, 0));
+    c->packed.resize(at + kHeaderBytes + comp);
+    job.frames.push_back({key, {uint64_t(at), uint32_t(kHeaderBytes + comp), uint32_t(n), 0}});
+    job.raw_bytes += raw_size;
+    in_flight_ -= bytes;
+  }
+  job.bins = {};
+  const size_t total = c->packed.size;
+  int fd = -1;
+  uint32_t segment = 0;
+  uint64_t base = 0;
+  {
+    std::lock_guard<std::mutex> lock(segment_mutex_);
+    if (!work_created_) {
+      std::error_code ec;
+      fs::create_directories(settings_.work_dir, ec);
+      if (ec) throw Error(Stage::output, settings_.work_dir.string() +
+                                             ": cannot create work directory: " + ec.message());
+      work_created_ = true;
+    }
+    if (segment_fds_.empty() || segment_size_ >= settings_.segment_bytes) {
+      fs::path p =
+          settings_.work_dir / ("segment_" + std::to_string(segment_fds_.size()) + ".ssp");
+      int nfd = ::open(p.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+      if (nfd < 0) io_fail(p, "cannot create spill segment", errno);
+      segment_fds_.push_back(nfd);
+      segment_size_ = 0;
+    }
+    fd = segment_fds_.back();
+    segment = uint32_t(segment_fds_.size() - 1);
+    base = segment_size_;
+    segment_size_ += total;
+  }
   size_t done = 0;
   while (done < total) {
-    ssize_t w = ::pwrite(fd, packed_.data() + done, total - done, off_t(segment_size_ + done));
+    ssize_t w = ::pwrite(fd, c->packed.data() + done, total - done, off_t(base + done));
     if (w < 0 && errno == EINTR) continue;
     if (w <= 0)
-      io_fail(settings_.work_dir / ("segment_" + std::to_string(segment_fds_.size() - 1) + ".ssp"),
+      io_fail(settings_.work_dir / ("segment_" + std::to_string(segment) + ".ssp"),
               "spill write failed", w < 0 ? errno : EIO);
     done += size_t(w);
   }
-  bin.extents.push_back({uint32_t(segment_fds_.size() - 1), segment_size_, total, uint32_t(n)});
-  segment_size_ += total;
-  stats_.flushes += 1;
-  stats_.frames += 1;
-  stats_.raw_bytes += scratch_.size();
-  stats_.spilled_bytes += total;
-  buffered_ -= bin.buffer.x.capacity() * bytes_per_particle();
-  bin.buffer = LatticeParticles{};
+  for (FrameRef& f : job.frames) {
+    f.e.offset += base;
+    f.e.segment = segment;
+  }
+  job.spilled_bytes = total;
+  std::lock_guard<std::mutex> lock(pool_mutex_);
+  pool_.push_back(std::move(c));
 }
 
 uint64_t SpillBins::finish(uint64_t resident_budget) {
+  drain();
   if (buffered_ > resident_budget) {
-    std::vector<std::pair<size_t, uint64_t>> sizes;
-    for (auto& [k, b] : bins_)
-      if (b.buffer.size()) sizes.push_back({b.buffer.x.capacity(), k});
-    std::sort(sizes.begin(), sizes.end(), std::greater<>());
-    for (auto& [sz, k] : sizes) {
-      if (buffered_ <= resident_budget) break;
-      flush(k, bins_[k]);
-    }
+    flush_largest(resident_budget);
+    drain();
   }
+  // The flush tasks are done: their scratch goes back now (the brick stage does not need it).
+  {
+    std::lock_guard<std::mutex> lock(pool_mutex_);
+    pool_.clear();
+  }
+  scratch_ = 0;
+  build_table();
   resident_ = buffered_;
-  // Bricks: every brick within reach of a non-empty bin; the largest possible gather.
-  const int64_t reach = plan_.brick_reach();
-  std::vector<uint64_t> cand;
-  for (auto& [k, b] : bins_) {
-    stats_.max_bin = std::max(stats_.max_bin, b.total);
-    Index3 c = unpack_index3(k);
-    for (int64_t dz = -reach; dz <= reach; ++dz)
-      for (int64_t dy = -reach; dy <= reach; ++dy)
-        for (int64_t dx = -reach; dx <= reach; ++dx)
-          cand.push_back(pack_index3({c[0] + dx, c[1] + dy, c[2] + dz}));
-  }
-  std::sort(cand.begin(), cand.end());
-  cand.erase(std::unique(cand.begin(), cand.end()), cand.end());
-  bricks_.clear();
-  for (uint64_t k : cand) {
-    Index3 c = unpack_index3(k);
-    bricks_.push_back(c);
-    size_t g = 0;
-    for (int64_t dz = -reach; dz <= reach; ++dz)
-      for (int64_t dy = -reach; dy <= reach; ++dy)
-        for (int64_t dx = -reach; dx <= reach; ++dx) {
-          auto it = bins_.find(pack_index3({c[0] + dx, c[1] + dy, c[2] + dz}));
-          if (it != bins_.end()) g += it->second.total;
-        }
-    stats_.max_gather = std::max(stats_.max_gather, g);
-  }
-  stats_.bins = bins_.size();
-  bin_keys_.clear();
-  bin_keys_.reserve(bins_.size());
-  for (auto& [k, b] : bins_) bin_keys_.push_back(k);
-  std::sort(bin_keys_.begin(), bin_keys_.end());
   return resident_;
 }
 
+void SpillBins::build_table() {
+  // Bins: from the binning map on the first call, from the table afterwards.
+  if (!bins_.empty()) {
+    keys_.clear();
+    keys_.reserve(bins_.size());
+    for (auto& [k, b] : bins_) keys_.push_back(k);
+    std::sort(keys_.begin(), keys_.end());
+    totals_.assign(keys_.size(), 0);
+    // Chains still buffered become plain arrays (at most the buffer budget), then the slabs
+    // go back whole.
+    buffered_ = 0;
+    for (size_t i = 0; i < keys_.size(); ++i) {
+      Bin& b = bins_.find(keys_[i])->second;
+      totals_[i] = b.total;
+      if (b.buffered) {
+        LatticeParticles& p = resident_bins_[keys_[i]];
+        chain_to_particles(b.head, b.buffered, p);
+        buffered_ += buffer_bytes(p);
+      }
+    }
+    stats_.buffer_high_water =  // the arrays and the slabs are both alive here
+        std::max(stats_.buffer_high_water, slab_bytes_.load() + buffered_);
+    std::unordered_map<uint64_t, Bin>().swap(bins_);
+    std::lock_guard<std::mutex> lock(chunk_mutex_);
+    std::vector<Chunk*>().swap(free_chunks_);
+    std::vector<Chunk*>().swap(route_free_);
+    slabs_.clear();
+    slabs_.shrink_to_fit();
+    slab_bytes_ = 0;
+  }
+  // Frames: every job's list in issue order, grouped by bin (stable: flush order kept).
+  std::vector<FrameRef> all;
+  size_t nframes = extents_.size();
+  for (const auto& j : jobs_) nframes += j->frames.size();
+  all.reserve(nframes);
+  for (size_t i = 0; i < keys_.size(); ++i)  // frames of earlier finish() calls come first
+    for (uint32_t e = first_extent_.empty() ? 0 : first_extent_[i];
+         !first_extent_.empty() && e < first_extent_[i + 1]; ++e)
+      all.push_back({keys_[i], extents_[e]});
+  for (const auto& j : jobs_) {
+    all.insert(all.end(), j->frames.begin(), j->frames.end());
+    stats_.frames += j->frames.size();
+    stats_.raw_bytes += j->raw_bytes;
+    stats_.spilled_bytes += j->spilled_bytes;
+  }
+  jobs_.clear();
+  jobs_.shrink_to_fit();
+  std::stable_sort(all.begin(), all.end(),
+                   [](const FrameRef& a, const FrameRef& b) { return a.key < b.key; });
+  if (all.size() >= UINT32_MAX) throw Error(Stage::output, "spill bins: too many spill frames");
+  extents_.clear();
+  extents_.shrink_to_fit();
+  extents_.reserve(all.size());
+  first_extent_.assign(keys_.size() + 1, 0);
+  size_t f = 0;
+  for (size_t i = 0; i < keys_.size(); ++i) {
+    first_extent_[i] = uint32_t(extents_.size());
+    while (f < all.size() && all[f].key == keys_[i]) extents_.push_back(all[f++].e);
+  }
+  first_extent_[keys_.size()] = uint32_t(extents_.size());
+  std::vector<FrameRef>().swap(all);
+
+  // Bricks: every brick within reach of a non-empty bin, ascending by key, and the largest
+  // possible gather. pack_index3 is a biased bit packing, so shifting every brick by the same
+  // offset d shifts its key by the constant delta(d) and keeps the order: the bricks are the
+  // merge of the (2·reach + 1)^3 shifted copies of the sorted bin keys, taken without building
+  // them. Each copy's element is one bin within reach of that brick.
+  const int64_t reach = plan_.brick_reach();
+  std::vector<int64_t> delta;
+  for (int64_t dz = -reach; dz <= reach; ++dz)
+    for (int64_t dy = -reach; dy <= reach; ++dy)
+      for (int64_t dx = -reach; dx <= reach; ++dx)
+        delta.push_back(int64_t(uint64_t(dz) << 42) + int64_t(uint64_t(dy) << 21) + dx);
+  using Head = std::pair<uint64_t, uint32_t>;  // (shifted key, copy), min-heap
+  std::vector<Head> heap;
+  std::vector<uint32_t> pos(delta.size(), 0);
+  auto push = [&](uint32_t c) {
+    if (pos[c] < keys_.size()) {
+      heap.push_back({uint64_t(int64_t(keys_[pos[c]]) + delta[c]), c});
+      std::push_heap(heap.begin(), heap.end(), std::greater<>());
+    }
+  };
+  for (uint32_t c = 0; c < delta.size(); ++c) push(c);
+  bricks_.clear();
+  stats_.max_gather = 0;
+  while (!heap.empty()) {
+    const uint64_t k = heap.front().first;
+    uint64_t g = 0;
+    while (!heap.empty() && heap.front().first == k) {
+      const uint32_t c = heap.front().second;
+      std::pop_heap(heap.begin(), heap.end(), std::greater<>());
+      heap.pop_back();
+      g += totals_[pos[c]];
+      ++pos[c];
+      push(c);
+    }
+    bricks_.push_back(unpack_index3(k));
+    stats_.max_gather = std::max<size_t>(stats_.max_gather, g);
+  }
+  bricks_.shrink_to_fit();
+  stats_.max_bin = 0;
+  for (uint64_t t : totals_) stats_.max_bin = std::max<size_t>(stats_.max_bin, t);
+  stats_.bins = keys_.size();
+  stats_.table_bytes = keys_.capacity() * 8 + totals_.capacity() * 8 +
+                       first_extent_.capacity() * 4 + extents_.capacity() * sizeof(Extent) +
+                       bricks_.capacity() * sizeof(Index3) +
+                       resident_bins_.size() * (sizeof(LatticeParticles) + 32);
+}
+
+size_t SpillBins::find_bin(uint64_t key) const {
+  auto it = std::lower_bound(keys_.begin(), keys_.end(), key);
+  return it != keys_.end() && *it == key ? size_t(it - keys_.begin()) : SIZE_MAX;
+}
+
 std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
-                                                                const Bin& bin) const {
+                                                                size_t bin) const {
   {
     std::lock_guard<std::mutex> lock(cache_mutex_);
     auto it = cache_.find(key);
@@ -310,8 +662,24 @@ std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
     }
   }
   auto out = std::make_shared<LatticeParticles>();
-  std::vector<uint8_t> comp, raw;
-  for (const Extent& e : bin.extents) {
+  // Exact sizes up front: a bin spilled in many frames must not leave its arrays at up to twice
+  // their size (the cache counts what is allocated).
+  size_t n = 0;
+  for (uint32_t ei = first_extent_[bin]; ei < first_extent_[bin + 1]; ++ei) n += extents_[ei].count;
+  out->x.reserve(n);
+  out->y.reserve(n);
+  out->z.reserve(n);
+  if (carried_.id) out->id.reserve(n);
+  if (carried_.velocity) {
+    out->vx.reserve(n);
+    out->vy.reserve(n);
+    out->vz.reserve(n);
+  }
+  if (carried_.density) out->density.reserve(n);
+  // Per-thread read scratch, reused across loads.
+  thread_local std::vector<uint8_t> comp, raw;
+  for (uint32_t ei = first_extent_[bin]; ei < first_extent_[bin + 1]; ++ei) {
+    const Extent& e = extents_[ei];
     const fs::path seg = settings_.work_dir / ("segment_" + std::to_string(e.segment) + ".ssp");
     comp.resize(e.size);
     size_t done = 0;
@@ -371,26 +739,28 @@ SpillStats SpillBins::stats() const {
 ParticleSpan SpillBins::bin(size_t i, BinHold& hold) const {
   // A bin's storage order: its spilled extents in order, then its resident buffer (fixed once
   // binning has finished: finish() only moves buffers to new extents at the end).
-  const uint64_t key = bin_keys_[i];
-  const Bin& b = bins_.at(key);
+  const uint64_t key = keys_[i];
+  auto rit = resident_bins_.find(key);
+  static const LatticeParticles kNone;
+  const LatticeParticles& b = rit == resident_bins_.end() ? kNone : rit->second;
   ParticleSpan s;
-  if (b.extents.empty()) {
-    s = span_of(b.buffer);
+  if (first_extent_[i] == first_extent_[i + 1]) {
+    s = span_of(b);
   } else {
-    auto spilled = load_extents(key, b);
-    if (b.buffer.size() == 0) {
+    auto spilled = load_extents(key, i);
+    if (b.size() == 0) {
       s = span_of(*spilled);
       hold.push_back(std::move(spilled));
     } else {
       auto m = std::make_shared<LatticeParticles>(*spilled);
-      m->x.insert(m->x.end(), b.buffer.x.begin(), b.buffer.x.end());
-      m->y.insert(m->y.end(), b.buffer.y.begin(), b.buffer.y.end());
-      m->z.insert(m->z.end(), b.buffer.z.begin(), b.buffer.z.end());
-      m->id.insert(m->id.end(), b.buffer.id.begin(), b.buffer.id.end());
-      m->vx.insert(m->vx.end(), b.buffer.vx.begin(), b.buffer.vx.end());
-      m->vy.insert(m->vy.end(), b.buffer.vy.begin(), b.buffer.vy.end());
-      m->vz.insert(m->vz.end(), b.buffer.vz.begin(), b.buffer.vz.end());
-      m->density.insert(m->density.end(), b.buffer.density.begin(), b.buffer.density.end());
+      m->x.insert(m->x.end(), b.x.begin(), b.x.end());
+      m->y.insert(m->y.end(), b.y.begin(), b.y.end());
+      m->z.insert(m->z.end(), b.z.begin(), b.z.end());
+      m->id.insert(m->id.end(), b.id.begin(), b.id.end());
+      m->vx.insert(m->vx.end(), b.vx.begin(), b.vx.end());
+      m->vy.insert(m->vy.end(), b.vy.begin(), b.vy.end());
+      m->vz.insert(m->vz.end(), b.vz.begin(), b.vz.end());
+      m->density.insert(m->density.end(), b.density.begin(), b.density.end());
       s = span_of(*m);
       hold.push_back(std::move(m));
     }
@@ -401,7 +771,7 @@ ParticleSpan SpillBins::bin(size_t i, BinHold& hold) const {
 
 void SpillBins::release_particles() {
   release_quantities();
-  for (auto& [key, bin] : bins_) bin.buffer = LatticeParticles();
+  std::unordered_map<uint64_t, LatticeParticles>().swap(resident_bins_);
   std::lock_guard<std::mutex> lock(cache_mutex_);
   cache_.clear();
   lru_.clear();

@@ -5,7 +5,20 @@
 // run asked for) are more float arrays of the same frame. A brick gathers its bins through the
 // engine's one
 // gather_brick, so the result is identical to the in-core path whatever was spilled.
+//
+// Flushing runs off the caller's thread: add() (called serially, in input order) only decides
+// which buffers to flush and detaches them; shuffling, zstd, xxh64 and the segment writes run as
+// TBB tasks, in batches, beside the binning. Which particles go into which frame is decided by
+// add() alone, so the frames and their per-bin order are the same for any thread count; only
+// where a frame lands in the segment files depends on timing (gathers sort into the global
+// order, so they are identical either way). Detached buffers and the tasks' scratch stay counted
+// until their frames are written: the buffers flush at 2/3 of buffer_budget down to 1/3, and a
+// flush waits for the previous one, so buffered + in flight stays within buffer_budget (plus the
+// per-task scratch, counted in buffer_high_water).
+// After finish() the bins live in a compact table: sorted keys, a CSR list of their frames
+// (24 B each) and, for bins still (partly) in memory, their buffers.
 #pragma once
+#include <atomic>
 #include <cstdint>
 #include <filesystem>
 #include <list>
@@ -14,6 +27,8 @@
 #include <mutex>
 #include <unordered_map>
 #include <vector>
+
+#include <tbb/task_group.h>
 
 #include "engine/particle_bins.h"
 
@@ -30,7 +45,8 @@ struct SpillSettings {
 
 struct SpillStats {
   uint64_t particles = 0, flushes = 0, frames = 0, raw_bytes = 0, spilled_bytes = 0;
-  uint64_t buffer_high_water = 0, cache_high_water = 0, decoded_frames = 0;
+  /// Buffered + detached (in flight) + flush scratch, bytes; and the bin table after finish.
+  uint64_t buffer_high_water = 0, cache_high_water = 0, decoded_frames = 0, table_bytes = 0;
   size_t bins = 0, max_bin = 0, max_gather = 0;
 };
 
@@ -40,7 +56,7 @@ class SpillBins final : public BrickSource {
   SpillBins(const BrickPlan& plan, const SpillSettings& settings, AttributeSet carried);
   SpillBins(const BrickPlan& plan, const SpillSettings& settings, bool with_ids)
       : SpillBins(plan, settings, AttributeSet{with_ids, false, false}) {}
-  ~SpillBins() override;
+  ~SpillBins() noexcept override;
 
   /// Routes a block of lattice-relative particles to their home bins (single-threaded).
   void add(const float* x, const float* y, const float* z, const int64_t* id, size_t n);
@@ -52,12 +68,13 @@ class SpillBins final : public BrickSource {
   void add(const LatticeParticles& block, const uint64_t* keys = nullptr);
   /// Bytes one buffered particle takes (positions + carried attributes).
   size_t bytes_per_particle() const { return lattice_particle_bytes(carried_); }
-  /// Ends binning: flushes buffers until the resident ones fit `resident_budget`, and builds
-  /// the brick list. Returns the bytes still resident.
+  /// Ends binning (may be called again, with a smaller budget): waits for the flush tasks,
+  /// flushes buffers until the resident ones fit `resident_budget`, builds the compact bin
+  /// table and the brick list. Returns the bytes still resident. add() must not follow.
   uint64_t finish(uint64_t resident_budget);
 
   const std::vector<Index3>& bricks() const override { return bricks_; }
-  const std::vector<uint64_t>& bin_keys() const override { return bin_keys_; }
+  const std::vector<uint64_t>& bin_keys() const override { return keys_; }
   ParticleSpan bin(size_t i, BinHold& hold) const override;  // thread-safe
   const BrickPlan& plan() const override { return plan_; }
   /// Upper bound of particles one gather can return (sum of the bins within reach).
@@ -72,34 +89,91 @@ class SpillBins final : public BrickSource {
   void release_particles();
 
  private:
-  struct Extent {
-    uint32_t segment;
-    uint64_t offset, size;
-    uint32_t count;
+  struct Extent {  // one spilled frame of a bin
+    uint64_t offset;
+    uint32_t size, count, segment;
+  };
+  struct FrameRef {
+    uint64_t key;
+    Extent e;
+  };
+  // While binning, a bin's unspilled particles are a chain of fixed-size chunks (SoA arrays of
+  // kChunkParticles) carved from slabs that are freed whole by finish(): appending never
+  // reallocates or copies, and the heap does not fragment into per-bin vectors.
+  struct Chunk {
+    Chunk* next;
+    uint32_t n;
   };
   struct Bin {
-    LatticeParticles buffer;   // not yet spilled (after finish: the resident part)
-    std::vector<Extent> extents;
-    size_t total = 0;
+    Chunk *head = nullptr, *tail = nullptr;
+    uint32_t chunks = 0;       // in the chain
+    uint32_t buffered = 0;     // particles in the chain
+    uint64_t total = 0;
   };
+  struct FlushJob;
+  struct Compressor;
   struct Decoded;
-  void flush(uint64_t key, Bin& bin);
   void add_span(const ParticleSpan& s, const uint64_t* keys);
-  std::shared_ptr<const LatticeParticles> load_extents(uint64_t key, const Bin& bin) const;
+  /// Detaches the largest buffers until the resident ones take at most `target` bytes and
+  /// hands them to flush tasks (batches of about kBatchBytes raw).
+  void flush_largest(uint64_t target);
+  void run_job(FlushJob& job);
+  /// Waits for every flush task; rethrows the first failure.
+  void drain();
+  void build_table();
+  uint64_t buffer_bytes(const LatticeParticles& b) const {
+    return uint64_t(b.x.capacity()) * bytes_per_particle();
+  }
+  Chunk* take_chunk();
+  void give_chain(Chunk* head, Chunk* tail);
+  /// Writes the shuffled payload of a chain of n particles (same layout as shuffle()).
+  void shuffle_chain(const Chunk* head, size_t n, uint8_t* out) const;
+  void chain_to_particles(const Chunk* head, size_t n, LatticeParticles& out) const;
+  uint8_t* array_of(Chunk* c, int a) const { return reinterpret_cast<uint8_t*>(c) + array_offset_[a]; }
+  const uint8_t* array_of(const Chunk* c, int a) const {
+    return reinterpret_cast<const uint8_t*>(c) + array_offset_[a];
+  }
+  /// Index of `key` in keys_, or SIZE_MAX.
+  size_t find_bin(uint64_t key) const;
+  std::shared_ptr<const LatticeParticles> load_extents(uint64_t key, size_t bin) const;
+  void note_high_water();
 
   BrickPlan plan_;
   SpillSettings settings_;
   AttributeSet carried_;
+  // Binning: bins by key (emptied by finish()).
   std::unordered_map<uint64_t, Bin> bins_;
+  // Chunk layout: arrays x, y, z[, vx, vy, vz][, density] (4 B each), then id (8 B), each of
+  // kChunkParticles elements at array_offset_[a]; float arrays first, id last (index nfloat_).
+  int nfloat_ = 3;
+  size_t array_offset_[8] = {};
+  size_t chunk_bytes_ = 0;
+  std::mutex chunk_mutex_;                      // free_chunks_, slabs_
+  std::vector<Chunk*> free_chunks_;             // given back by the flush tasks
+  std::vector<Chunk*> route_free_;              // add()'s own
+  std::vector<std::unique_ptr<uint8_t[]>> slabs_;
+  std::atomic<uint64_t> slab_bytes_{0};
+  // After finish(): the compact table. keys_ sorted; bin i's frames are
+  // extents_[first_extent_[i], first_extent_[i + 1]) in flush order; resident_bins_ holds the
+  // buffers of bins with a part still in memory.
+  std::vector<uint64_t> keys_, totals_;
+  std::vector<uint32_t> first_extent_;
+  std::vector<Extent> extents_;
+  std::unordered_map<uint64_t, LatticeParticles> resident_bins_;
   uint64_t buffered_ = 0, resident_ = 0;
   std::vector<Index3> bricks_;
-  std::vector<uint64_t> bin_keys_;  // sorted keys of bins_ (built by finish)
+  // Flushing: tasks, their jobs in issue order (a finished job keeps only its frame list).
+  tbb::task_group flush_tasks_;
+  std::vector<std::unique_ptr<FlushJob>> jobs_;
+  std::atomic<uint64_t> in_flight_{0};  // detached buffer bytes not yet written
+  std::atomic<uint64_t> scratch_{0};    // the flush tasks' scratch, bytes
+  std::mutex pool_mutex_;
+  std::vector<std::unique_ptr<Compressor>> pool_;  // idle compressors
+  std::mutex segment_mutex_;            // segment_fds_, segment_size_, work_created_
   std::vector<int> segment_fds_;
   uint64_t segment_size_ = 0;
   bool work_created_ = false;
-  void* cctx_ = nullptr;
   SpillStats stats_;
-  std::vector<uint8_t> scratch_, packed_;
 
   // Decoded-bin cache for gathers (LRU, bounded by cache_budget).
   mutable std::mutex cache_mutex_;

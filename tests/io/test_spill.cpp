@@ -5,6 +5,8 @@
 #include <fstream>
 #include <random>
 
+#include <tbb/global_control.h>
+
 #include "engine/error.h"
 #include "engine/particle_quantities.h"
 #include "io/raw_mesh_spill.h"
@@ -233,4 +235,51 @@ TEST_CASE("spill: per-particle quantities computed over spilled bins, spilled th
   }
   CHECK(detected);
   bins.cleanup();
+}
+
+TEST_CASE("spill: flushing off the binning thread gives the same frames for 1 and 2 threads",
+          "[spill]") {
+  // add() alone decides which particles go into which frame; the flush tasks only compress
+  // and write. So the spill is the same (frames, raw and compressed bytes, gathers) whatever
+  // the thread count, and every gather equals the in-core bins.
+  const BrickPlan pl = plan();
+  LatticeParticles all = cloud(80000, 11);
+  InCoreBins ref(pl, all);
+  auto run = [&](int threads, SpillStats& st, std::vector<LatticeParticles>& gathers) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+    SpillSettings s;
+    s.work_dir = fs::temp_directory_path() /
+                 ("surfstream_spill_t" + std::to_string(threads) + "_" + std::to_string(getpid()));
+    s.buffer_budget = 96 << 10;  // many flushes, several tasks each
+    s.cache_budget = 256 << 10;
+    SpillBins bins(pl, s, true);
+    for (size_t b = 0; b < all.size(); b += 4096) {
+      const size_t n = std::min<size_t>(4096, all.size() - b);
+      bins.add(all.x.data() + b, all.y.data() + b, all.z.data() + b, all.id.data() + b, n);
+    }
+    bins.finish(0);
+    st = bins.stats();
+    REQUIRE(bins.bricks() == ref.bricks());
+    gathers.resize(bins.bricks().size());
+    for (size_t i = 0; i < bins.bricks().size(); ++i) bins.gather(i, gathers[i]);
+    bins.cleanup();
+  };
+  SpillStats s1, s2;
+  std::vector<LatticeParticles> g1, g2;
+  run(1, s1, g1);
+  run(2, s2, g2);
+  CHECK(s1.flushes > 100);
+  CHECK(s1.flushes == s2.flushes);
+  CHECK(s1.frames == s2.frames);
+  CHECK(s1.raw_bytes == s2.raw_bytes);
+  CHECK(s1.spilled_bytes == s2.spilled_bytes);
+  CHECK(s1.max_gather == s2.max_gather);
+  CHECK(s1.table_bytes > 0);
+  REQUIRE(g1.size() == g2.size());
+  LatticeParticles a;
+  for (size_t i = 0; i < g1.size(); ++i) {
+    ref.gather(i, a);
+    REQUIRE(same(g1[i], a));
+    REQUIRE(same(g2[i], a));
+  }
 }
