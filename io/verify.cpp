@@ -39,19 +39,25 @@ PosKey pos_key(const float* p) {
   return k;
 }
 
-/// An on-face vertex: its position and a hash of its attribute values' bit patterns (0 when
-/// the chunk has no attributes), sorted by (position, hash).
-struct FaceVertex {
-  PosKey p;
-  uint64_t attrs = 0;
-  bool operator<(const FaceVertex& o) const { return p != o.p ? p < o.p : attrs < o.attrs; }
-  bool operator==(const FaceVertex&) const = default;
+/// An open edge of a chunk (used by exactly one of its non-degenerate triangles), keyed by
+/// its endpoints' decoded positions sorted so (a,b) == (b,a), with each endpoint's hash of
+/// its attribute values and normal (0 when the chunk has neither) and the chunk's index in
+/// the frame. 48 bytes; a frame holds ∝ its seam length of them.
+struct OpenEdge {
+  PosKey a, b;
+  uint64_t ha = 0, hb = 0;
+  uint32_t chunk = 0;
+  bool same_edge(const OpenEdge& o) const { return a == o.a && b == o.b; }
+  bool operator<(const OpenEdge& o) const {
+    if (a != o.a) return a < o.a;
+    if (b != o.b) return b < o.b;
+    return chunk < o.chunk;
+  }
 };
 
-/// Faces of a brick: 2·axis + side (side 0: the plane at cell b·B, side 1: at (b+1)·B).
 struct ChunkScan {
-  bool decoded = false;  ///< decoded with a usable grid: faces are valid for seam checks
-  std::array<std::vector<FaceVertex>, 6> faces;
+  bool decoded = false;  ///< decoded with a usable grid: open edges are valid for seam checks
+  std::vector<OpenEdge> open;  ///< sorted
   std::vector<VerifyFault> faults;
 };
 
@@ -68,21 +74,6 @@ std::string vec3(double x, double y, double z) {
 std::string brick_str(const Index3& b) {
   return "(" + std::to_string(b[0]) + "," + std::to_string(b[1]) + "," + std::to_string(b[2]) +
          ")";
-}
-
-/// The float a vertex lying on lattice plane `cell` of axis a decodes to: the encoder's input
-/// is float(anchor + cell·Δx) (marching cubes), quantized and dequantized exactly as Draco 1.5.5
-/// does (AttributeQuantizationTransform: q = floor((v − origin)·(maxq/range) + 0.5) in float,
-/// value = float(q)·(range/maxq) + origin).
-float decoded_plane(const Quantization& q, const Lattice& lat, int a, int64_t cell) {
-  const float w = float(lat.world(a, cell));
-  const float maxq = float(uint32_t((uint64_t(1) << q.bits) - 1));
-  const float inv_delta = maxq / q.range;
-  const float delta = q.range / maxq;
-  float v = w - q.origin[a];
-  v *= inv_delta;
-  const int32_t qi = int32_t(std::floor(v + 0.5f));
-  return float(qi) * delta + q.origin[a];
 }
 
 bool read_file(const fs::path& p, std::vector<uint8_t>& out, std::string& err) {
@@ -260,48 +251,63 @@ ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec) {
   };
 
   if (!q) return s;  // reported once per frame
-  std::array<float, 6> plane;
-  for (int a = 0; a < 3; ++a) {
-    plane[2 * a] = decoded_plane(*q, lat, a, rec.brick[a] * B);
-    plane[2 * a + 1] = decoded_plane(*q, lat, a, (rec.brick[a] + 1) * B);
-  }
-  for (size_t v = 0; v < nv; ++v) {
-    const float* pv = &m.positions[3 * v];
-    for (int a = 0; a < 3; ++a) {
-      if (pv[a] == plane[2 * a]) s.faces[2 * a].push_back({pos_key(pv), attr_hash(v)});
-      if (pv[a] == plane[2 * a + 1]) s.faces[2 * a + 1].push_back({pos_key(pv), attr_hash(v)});
+  // Open edges: every frame's surface is closed and a chunk holds the triangles of its
+  // brick's cells, so the chunk is open exactly along its seams. Edges are keyed by decoded
+  // positions (Edgebreaker may split vertices; equal positions are one point); a triangle with
+  // two equal positions is degenerate and skipped (its neighbours' edges then pair up).
+  {
+    struct Use {
+      PosKey a, b;
+      uint64_t ha, hb;
+      bool operator<(const Use& o) const { return a != o.a ? a < o.a : b < o.b; }
+    };
+    std::vector<Use> uses;
+    const size_t nt = m.triangle_count();
+    uses.reserve(3 * nt);
+    std::vector<uint64_t> hash(nv);
+    std::vector<PosKey> key(nv);
+    for (size_t v = 0; v < nv; ++v) {
+      hash[v] = attr_hash(v);
+      key[v] = pos_key(&m.positions[3 * v]);
     }
+    size_t bad_index = 0;
+    for (size_t t = 0; t < nt; ++t) {
+      const uint32_t* tv = &m.triangles[3 * t];
+      if (tv[0] >= nv || tv[1] >= nv || tv[2] >= nv) {
+        ++bad_index;
+        continue;
+      }
+      if (key[tv[0]] == key[tv[1]] || key[tv[1]] == key[tv[2]] || key[tv[0]] == key[tv[2]])
+        continue;
+      for (int e = 0; e < 3; ++e) {
+        uint32_t i = tv[e], j = tv[(e + 1) % 3];
+        if (key[j] < key[i]) std::swap(i, j);
+        uses.push_back({key[i], key[j], hash[i], hash[j]});
+      }
+    }
+    if (bad_index) fault("decode: " + std::to_string(bad_index) + " triangles index no vertex");
+    std::sort(uses.begin(), uses.end());
+    size_t non_manifold = 0;
+    for (size_t i = 0; i < uses.size();) {
+      size_t j = i + 1;
+      while (j < uses.size() && uses[j].a == uses[i].a && uses[j].b == uses[i].b) ++j;
+      if (j - i == 1)
+        s.open.push_back({uses[i].a, uses[i].b, uses[i].ha, uses[i].hb, 0});
+      else if (j - i > 2)
+        ++non_manifold;
+      i = j;
+    }
+    if (non_manifold)
+      fault("topology: " + std::to_string(non_manifold) +
+            " edges are used by more than two triangles of this chunk");
   }
-  for (auto& face : s.faces) std::sort(face.begin(), face.end());
   s.decoded = true;
   return s;
-}
-
-/// Size of the multiset intersection of two sorted vectors, comparing positions only
-/// (positions_only) or positions and attribute values.
-size_t common_count(const std::vector<FaceVertex>& a, const std::vector<FaceVertex>& b,
-                    bool positions_only) {
-  auto less = [&](const FaceVertex& x, const FaceVertex& y) {
-    return positions_only ? x.p < y.p : x < y;
-  };
-  size_t n = 0, i = 0, j = 0;
-  while (i < a.size() && j < b.size()) {
-    if (less(a[i], b[j])) ++i;
-    else if (less(b[j], a[i])) ++j;
-    else {
-      ++n;
-      ++i;
-      ++j;
-    }
-  }
-  return n;
 }
 
 bool is_chunk_name(const std::string& s) {
   return s.size() > 6 && s.rfind("b_", 0) == 0 && s.ends_with(".drc");
 }
-
-constexpr const char* kAxis = "xyz";
 
 void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord& f,
                  tbb::task_arena& arena, VerifyReport& rep) {
@@ -337,51 +343,119 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
   }
   const std::set<Index3> empty(f.empty_bricks.begin(), f.empty_bricks.end());
 
+  // Seams by open edges: every open edge of a decoded chunk must be an open edge of exactly one
+  // other chunk of the frame (any neighbour, diagonal ones included), with bit-identical
+  // attribute/normal hashes at both endpoints. An edge found once is a crack (this also covers
+  // a chunk with geometry toward a brick the manifest lists as empty, or a chunk missing from
+  // the manifest), unless it lies within one cell of an undecoded chunk's brick (that chunk's
+  // own fault says why) or the frame is incomplete (chunks not yet listed); in 3+ chunks a
+  // fault. Independent of face planes, so smoothed seams (vertices off the plane, owned
+  // vertices on it) are checked like unsmoothed ones.
+  std::vector<OpenEdge> edges;
+  {
+    size_t total = 0;
+    for (const ChunkScan& s : scans) total += s.open.size();
+    edges.reserve(total);
+    for (size_t i = 0; i < scans.size(); ++i) {
+      for (OpenEdge e : scans[i].open) {
+        e.chunk = uint32_t(i);
+        edges.push_back(e);
+      }
+      scans[i].open = {};
+    }
+  }
+  std::sort(edges.begin(), edges.end());
+  // Owned cell boxes (widened by one cell and one step) of listed chunks that did not decode.
+  std::vector<std::array<double, 6>> excused;
+  {
+    const Lattice& lat = man.header.lattice;
+    const int64_t B = man.header.brick_cells;
+    const double step = f.quantization ? double(f.quantization->step) : 0.0;
+    for (size_t i = 0; i < f.chunks.size(); ++i) {
+      if (scans[i].decoded) continue;
+      std::array<double, 6> box;
+      for (int a = 0; a < 3; ++a) {
+        box[a] = lat.world(a, f.chunks[i].brick[a] * B - 1) - step;
+        box[3 + a] = lat.world(a, (f.chunks[i].brick[a] + 1) * B + 1) + step;
+      }
+      excused.push_back(box);
+    }
+  }
+  auto near_undecoded = [&](const OpenEdge& e) {
+    for (const auto& box : excused) {
+      bool in = true;
+      for (const PosKey* k : {&e.a, &e.b})
+        for (int a = 0; a < 3; ++a) {
+          float x;
+          std::memcpy(&x, &(*k)[a], 4);
+          if (!(double(x) >= box[a] && double(x) <= box[3 + a])) in = false;
+        }
+      if (in) return true;
+    }
+    return false;
+  };
+  std::vector<size_t> cracks(f.chunks.size(), 0), crowded(f.chunks.size(), 0);
+  struct PairCount {
+    uint32_t lo, hi;
+    size_t differ;
+  };
+  std::vector<PairCount> pairs;  // one per matched edge, merged below
+  std::vector<PosKey> shared;    // endpoints of matched edges
+  for (size_t i = 0; i < edges.size();) {
+    size_t j = i + 1;
+    while (j < edges.size() && edges[j].same_edge(edges[i])) ++j;
+    const size_t n = j - i;
+    if (n == 1) {
+      if (f.complete && !near_undecoded(edges[i])) ++cracks[edges[i].chunk];
+    } else if (n > 2) {
+      for (size_t k = i; k < j; ++k) ++crowded[edges[k].chunk];
+    } else {
+      const OpenEdge &x = edges[i], &y = edges[i + 1];
+      pairs.push_back({x.chunk, y.chunk, size_t(x.ha != y.ha) + size_t(x.hb != y.hb)});
+      shared.push_back(x.a);
+      shared.push_back(x.b);
+    }
+    i = j;
+  }
+  edges = {};
+  std::sort(pairs.begin(), pairs.end(), [](const PairCount& x, const PairCount& y) {
+    return x.lo != y.lo ? x.lo < y.lo : x.hi < y.hi;
+  });
+  {
+    size_t w = 0;
+    for (size_t r = 0; r < pairs.size(); ++r) {
+      if (w > 0 && pairs[w - 1].lo == pairs[r].lo && pairs[w - 1].hi == pairs[r].hi)
+        pairs[w - 1].differ += pairs[r].differ;
+      else
+        pairs[w++] = pairs[r];
+    }
+    pairs.resize(w);
+  }
+  std::sort(shared.begin(), shared.end());
+  rep.seams_checked += pairs.size();
+  rep.shared_vertices += size_t(std::unique(shared.begin(), shared.end()) - shared.begin());
+  shared = {};
+
+  size_t next_pair = 0;
   for (size_t i = 0; i < f.chunks.size(); ++i) {
     for (VerifyFault& x : scans[i].faults) rep.faults.push_back(std::move(x));
-    const ChunkScan& s = scans[i];
     const ChunkRecord& c = f.chunks[i];
     if (empty.count(c.brick))
       rep.faults.push_back({c.file, "name: brick " + brick_str(c.brick) +
                                         " is also listed as empty"});
-    if (!s.decoded) continue;
-    for (int a = 0; a < 3; ++a) {
-      for (int side = 0; side < 2; ++side) {
-        Index3 n = c.brick;
-        n[a] += side ? 1 : -1;
-        const std::vector<FaceVertex>& mine = s.faces[2 * a + side];
-        auto it = by_brick.find(n);
-        if (it != by_brick.end()) {
-          if (side == 0) continue;  // each pair once, from its lower brick
-          const ChunkScan& o = scans[it->second];
-          if (!o.decoded) continue;  // that chunk's own fault says why
-          const std::vector<FaceVertex>& theirs = o.faces[2 * a];
-          const size_t common = common_count(mine, theirs, true);
-          const size_t same_attrs = common_count(mine, theirs, false);
-          ++rep.seams_checked;
-          rep.shared_vertices += common;
-          const size_t unmatched = mine.size() + theirs.size() - 2 * common;
-          if (unmatched)
-            rep.faults.push_back(
-                {c.file, "seam: " + std::to_string(unmatched) + " unmatched vertices on the " +
-                             kAxis[a] + " face shared with " + f.chunks[it->second].file +
-                             " (this chunk has " + std::to_string(mine.size()) +
-                             " on the face, that one " + std::to_string(theirs.size()) + ", " +
-                             std::to_string(common) + " in common)"});
-          else if (same_attrs != common)
-            rep.faults.push_back(
-                {c.file, "seam: " + std::to_string(common - same_attrs) +
-                             " shared vertices on the " + kAxis[a] + " face with " +
-                             f.chunks[it->second].file +
-                             " decode to different attribute values or normals"});
-        } else if (!mine.empty() && empty.count(n)) {
-          rep.faults.push_back(
-              {c.file, "seam: " + std::to_string(mine.size()) + " vertices on the " +
-                           std::string(side ? "+" : "-") + kAxis[a] + " face toward brick " +
-                           brick_str(n) + ", which the manifest lists as empty"});
-        }
-      }
-    }
+    if (cracks[i])
+      rep.faults.push_back({c.file, "seam: " + std::to_string(cracks[i]) +
+                                        " open edges of this chunk match no other chunk"});
+    if (crowded[i])
+      rep.faults.push_back({c.file, "seam: " + std::to_string(crowded[i]) +
+                                        " open edges of this chunk are open edges of two or "
+                                        "more other chunks"});
+    for (; next_pair < pairs.size() && pairs[next_pair].lo == i; ++next_pair)
+      if (pairs[next_pair].differ)
+        rep.faults.push_back(
+            {c.file, "seam: " + std::to_string(pairs[next_pair].differ) +
+                         " shared open-edge endpoints with " + f.chunks[pairs[next_pair].hi].file +
+                         " decode to different attribute values or normals"});
   }
 }
 

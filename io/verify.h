@@ -2,7 +2,8 @@
 // hashes, decodability, counts, bounds, completeness, orphans and bit-exact brick seams.
 // Reference: io/manifest.h (records), io/chunk_cache.h (layout), engine/quantization.h (grid).
 // Limits: bricks tile the lattice from cell 0 (BrickPlan::brick_origin = 0, what every run
-// writes); memory ~ one decoded chunk per thread + the on-face vertices of one frame.
+// writes); memory ~ one decoded chunk (+ its edge list) per thread + the open edges (48 bytes
+// each, ∝ seam length) of one frame.
 #pragma once
 #include <cstddef>
 #include <filesystem>
@@ -13,20 +14,24 @@ namespace surfstream {
 
 struct VerifyFault {
   /// Relative to OUTDIR, '/'-separated: a chunk "frames/000036/b_1_0_2.drc", "manifest.json",
-  /// or a frame directory "frames/000036". Seam faults name the lower brick's chunk here and
-  /// the other chunk in `what`.
+  /// or a frame directory "frames/000036". Seam faults name the chunk whose open edges are at
+  /// fault here (attribute mismatches: the lower-listed chunk, the other one in `what`).
   std::string file;
   /// One line, starting with a short kind: "manifest: ...", "missing: ...", "size: ...",
   /// "checksum: ...", "decode: ...", "count: ...", "bbox: ...", "owned box: ...", "name: ...",
-  /// "orphan: ...", "seam: ...", "frame: ...", "attributes: ...".
+  /// "orphan: ...", "seam: ...", "frame: ...", "attributes: ...", "topology: ...".
   std::string what;
 };
 
 struct VerifyReport {
   size_t frames = 0;           ///< frames listed in the manifest
   size_t chunks = 0;           ///< chunk records checked (all frames)
-  size_t seams_checked = 0;    ///< face-adjacent pairs of decoded chunks compared
-  size_t shared_vertices = 0;  ///< on-face vertices found in both chunks, summed over pairs
+  /// Printed as "seams": pairs of decoded chunks (any neighbours, diagonal ones included)
+  /// sharing at least one open edge, summed over frames.
+  size_t seams_checked = 0;
+  /// Printed as "shared vertices": distinct decoded positions that are endpoints of matched
+  /// open edges, summed over frames.
+  size_t shared_vertices = 0;
   std::vector<VerifyFault> faults;  ///< in a deterministic order (frame, brick, check)
   bool ok() const { return faults.empty(); }
 };
@@ -42,11 +47,15 @@ struct VerifyReport {
 ///    every value within the recorded quantization range (± one step);
 ///  * a frame with chunks has a quantization;
 ///  * no b_*.drc file under frames/<n>/ that no frame lists ("orphan");
-///  * seams: for each pair of face-adjacent chunks, the decoded vertices lying exactly on the
-///    shared face plane (the float the plane's coordinate decodes to on the frame's grid) form
-///    the same multiset in both chunks (fault: the number unmatched, naming both files), and
-///    carry bit-identical vertex attribute values and normals in both; a
-///    chunk with vertices on the face toward a brick the manifest lists as empty is a fault.
+///  * seams: a frame's surface is closed and each chunk holds its brick's cells' triangles, so
+///    a chunk is open exactly along its seams. Every open edge of a chunk (used by one of its
+///    non-degenerate triangles; endpoints keyed by exact decoded position) must be an open
+///    edge of exactly one other chunk of the frame, and both chunks' endpoints must carry
+///    bit-identical attribute values and normals. An edge in no other chunk is a crack (this
+///    covers geometry toward a brick listed as empty, or toward a brick with no record); not
+///    reported in an incomplete frame, nor within one cell of a listed chunk that did not
+///    decode (its own fault says why). An edge open in three or more chunks is a fault. No
+///    face planes are involved, so mesh-smoothed caches are checked like unsmoothed ones.
 /// Chunks of one frame are read and decoded in parallel (TBB); threads_hint > 0 caps the
 /// thread count, 0 uses the default. Only non-filesystem programmer errors may throw.
 VerifyReport verify_cache(const std::filesystem::path& outdir, int threads_hint = 0);

@@ -215,16 +215,98 @@ TEST_CASE("verify: a CLI cache passes, every kind of damage is reported", "[veri
     VerifyReport rep = verify_cache(d);
     INFO(dump(rep));
     REQUIRE_FALSE(rep.ok());
-    bool named_both = false;
+    for (const VerifyFault& f : rep.faults) CHECK(f.what.rfind("seam", 0) == 0);
+    // The moved vertex's open edges match nothing, in A and in B alike.
+    CHECK(has_fault(rep, ca.file, "seam: "));
+    CHECK(has_fault(rep, cb.file, "seam: "));
+    for (const VerifyFault& f : rep.faults)
+      if (f.file == ca.file || f.file == cb.file)
+        CHECK(f.what.find("open edges of this chunk match no other chunk") != std::string::npos);
+  }
+  {
+    INFO("case: a chunk dropped from the manifest and the disk (frame still complete)");
+    fs::path d = copy_case("dropped");
+    Manifest m = read_manifest(d / kManifestFileName);
+    REQUIRE(m.frames[0].complete);
+    m.frames[0].chunks.erase(m.frames[0].chunks.begin() + std::ptrdiff_t(frame.chunks.size() / 2));
+    write_manifest_atomic(d / kManifestFileName, m);
+    fs::remove(d / c0.file);
+    VerifyReport rep = verify_cache(d);
+    INFO(dump(rep));
+    REQUIRE_FALSE(rep.ok());
     for (const VerifyFault& f : rep.faults) {
-      CHECK(f.what.rfind("seam", 0) == 0);
-      if (f.file == ca.file && f.what.find(cb.file) != std::string::npos &&
-          f.what.find("seam: 1 unmatched") == 0)
-        named_both = true;
+      CHECK(f.file != c0.file);
+      CHECK(f.what.find("open edges of this chunk match no other chunk") != std::string::npos);
     }
-    CHECK(named_both);
+  }
+  {
+    INFO("case: a chunk replaced by another valid chunk, records fixed up");
+    fs::path d = copy_case("replaced");
+    const size_t ic = frame.chunks.size() / 2, ix = ic == 0 ? 1 : ic - 1;
+    const ChunkRecord& cx = frame.chunks[ix];
+    fs::copy_file(d / cx.file, d / c0.file, fs::copy_options::overwrite_existing);
+    Manifest m = read_manifest(d / kManifestFileName);
+    ChunkRecord& r0 = m.frames[0].chunks[ic];
+    r0.bytes = cx.bytes;
+    r0.xxh64 = cx.xxh64;
+    r0.vertices = cx.vertices;
+    r0.triangles = cx.triangles;
+    r0.bbox = cx.bbox;
+    write_manifest_atomic(d / kManifestFileName, m);
+    VerifyReport rep = verify_cache(d);
+    INFO(dump(rep));
+    REQUIRE_FALSE(rep.ok());
+    // The copy's open edges are now open in three chunks; c0's old neighbours have cracks.
+    bool crowded = false, crack = false;
+    for (const VerifyFault& f : rep.faults) {
+      if (f.what.find("two or more other chunks") != std::string::npos) crowded = true;
+      if (f.file != c0.file && f.what.find("match no other chunk") != std::string::npos)
+        crack = true;
+    }
+    CHECK(crowded);
+    CHECK(crack);
+    CHECK(has_fault(rep, c0.file, "seam: "));
   }
   fs::remove_all(root);
+}
+
+TEST_CASE("verify: a cache written with mesh smoothing passes", "[verify]") {
+  // Weighted smoothing moves owned vertices exactly onto brick face planes here and seam
+  // vertices off them: the face-plane check this replaced reported 2 false seam faults.
+  const fs::path d = fresh_dir("verify_smooth");
+  RunResult r = run_cli("reconstruct scene:dambreak:20000:jitter=0.3 -r 0.01 -o " +
+                        (d / "c").string() +
+                        " --quiet --brick-cells 16 --mesh-smoothing 25"
+                        " --mesh-smoothing-method weighted");
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  VerifyReport rep = verify_cache(d / "c");
+  INFO(dump(rep));
+  CHECK(rep.ok());
+  CHECK(rep.seams_checked > 0);
+  CHECK(rep.shared_vertices > 0);
+  RunResult v = run_cli("verify " + (d / "c").string());
+  INFO(v.out + v.err);
+  CHECK(v.code == 0);
+  fs::remove_all(d);
+}
+
+TEST_CASE("verify: the smoothed real dam-break frame passes", "[.][verify-data]") {
+  fs::path frame = data_dir() / "sph" / "dambreak" / "frame_036.bgeo";
+  if (!fs::exists(frame)) {
+    WARN("SKIP: real SPH data not found at " << frame.string());
+    return;
+  }
+  fs::path d = fresh_dir("verify_data_smooth");
+  RunResult r = run_cli("reconstruct " + frame.string() + " -r 0.009 -o " + (d / "c").string() +
+                        " --quiet --mesh-smoothing 25 --mesh-smoothing-method weighted");
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  VerifyReport rep = verify_cache(d / "c");
+  INFO(dump(rep));
+  CHECK(rep.ok());
+  CHECK(rep.seams_checked > 0);
+  fs::remove_all(d);
 }
 
 TEST_CASE("verify: timing on the real dam-break frame", "[.][verify-data]") {
