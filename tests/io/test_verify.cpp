@@ -291,7 +291,7 @@ TEST_CASE("verify: a cache written with mesh smoothing passes", "[verify]") {
   fs::remove_all(d);
 }
 
-TEST_CASE("verify: the smoothed real dam-break frame passes", "[.][verify-data]") {
+TEST_CASE("verify: the smoothed real dam-break frame passes", "[verify-data]") {
   fs::path frame = data_dir() / "sph" / "dambreak" / "frame_036.bgeo";
   if (!fs::exists(frame)) {
     WARN("SKIP: real SPH data not found at " << frame.string());
