@@ -17,17 +17,8 @@
 namespace surfstream {
 namespace {
 
-namespace k_sse {
-using L = simd::Sse;
-#include "engine/fields/sph_color_rows.inc"
-}  // namespace k_sse
-#pragma GCC push_options
-#pragma GCC target("avx2")
-namespace k_avx2 {
-using L = simd::Avx2;
-#include "engine/fields/sph_color_rows.inc"
-}  // namespace k_avx2
-#pragma GCC pop_options
+#define SURFSTREAM_ROWS "engine/fields/sph_color_rows.inc"
+#include "engine/fields/row_kernels.inc"
 
 using RowFn = void (*)(float*, const float*, int, int, float, float, float, float);
 
