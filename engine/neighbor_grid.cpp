@@ -16,7 +16,7 @@ int64_t NeighborGrid::cell_coord(double v, int axis) const {
 }
 
 void NeighborGrid::build(const float* x, const float* y, const float* z, size_t n,
-                         double radius) {
+                         double radius, int cells_per_radius) {
   if (!(radius > 0.0) || !std::isfinite(radius))
     throw Error(Stage::settings, "neighbour grid radius must be positive and finite");
   if (n >= size_t(UINT32_MAX)) throw Error(Stage::settings, "neighbour grid: too many points");
@@ -36,7 +36,8 @@ void NeighborGrid::build(const float* x, const float* y, const float* z, size_t 
   }
   // Cells at least the radius wide (a query then spans ≤ 3 cells per axis); widened while the
   // grid would hold far more cells than points (sparse sets: droplets far apart).
-  cell_ = radius;
+  if (cells_per_radius < 1) throw Error(Stage::settings, "neighbour grid: cells_per_radius < 1");
+  cell_ = radius / double(cells_per_radius);
   auto dims = [&](double cell) {
     double total = 1.0;
     for (int a = 0; a < 3; ++a) {
@@ -62,10 +63,10 @@ void NeighborGrid::build(const float* x, const float* y, const float* z, size_t 
   for (size_t i = 0; i < n; ++i) order_[fill[cell_of[i]]++] = uint32_t(i);  // ascending per cell
 }
 
-void NeighborGrid::query(double qx, double qy, double qz, double radius,
-                         std::vector<uint32_t>& out) const {
+bool NeighborGrid::collect(double qx, double qy, double qz, double radius,
+                           std::vector<uint32_t>& out) const {
   out.clear();
-  if (n_ == 0) return;
+  if (n_ == 0) return true;
   // Pad the cell range by a hair so rounding of q ± radius can never drop a neighbour.
   const double pad = radius + 1e-6 * cell_;
   const int64_t x0 = cell_coord(qx - pad, 0), x1 = cell_coord(qx + pad, 0);
@@ -73,20 +74,79 @@ void NeighborGrid::query(double qx, double qy, double qz, double radius,
   const int64_t z0 = cell_coord(qz - pad, 2), z1 = cell_coord(qz + pad, 2);
   const double r2 = radius * radius;
   bool sorted = true;
-  for (int64_t k = z0; k <= z1; ++k)
-    for (int64_t j = y0; j <= y1; ++j) {
-      const size_t row = size_t((k * dim_[1] + j) * dim_[0]);
-      const uint32_t b = cell_start_[row + size_t(x0)], e = cell_start_[row + size_t(x1) + 1];
-      for (uint32_t t = b; t < e; ++t) {
-        const uint32_t p = order_[t];
-        const double dx = double(x_[p]) - qx, dy = double(y_[p]) - qy, dz = double(z_[p]) - qz;
-        if (dx * dx + dy * dy + dz * dz < r2) {
-          sorted = sorted && (out.empty() || out.back() < p);
-          out.push_back(p);
-        }
+  auto scan = [&](uint32_t b, uint32_t e) {
+    for (uint32_t t = b; t < e; ++t) {
+      const uint32_t p = order_[t];
+      const double dx = double(x_[p]) - qx, dy = double(y_[p]) - qy, dz = double(z_[p]) - qz;
+      if (dx * dx + dy * dy + dz * dz < r2) {
+        sorted = sorted && (out.empty() || out.back() < p);
+        out.push_back(p);
       }
     }
-  if (!sorted) std::sort(out.begin(), out.end());
+  };
+  if (cell_ >= radius) {  // the 3×3×3 block around q
+    for (int64_t k = z0; k <= z1; ++k)
+      for (int64_t j = y0; j <= y1; ++j) {
+        const size_t row = size_t((k * dim_[1] + j) * dim_[0]);
+        scan(cell_start_[row + size_t(x0)], cell_start_[row + size_t(x1) + 1]);
+      }
+    return sorted;
+  }
+  // Fine cells: only the rows the sphere meets, each clipped to its x span. Every point lies in
+  // its own cell's slab (the grid spans the points' bounding box), so a lower bound of its
+  // distance from q along z (y) is q's distance from the slab, less a hair for rounding.
+  const double slack = 1e-6 * cell_;
+  auto slab_gap = [&](double v, int64_t c, int axis) {
+    const double a = lo_[axis] + double(c) * cell_, b = a + cell_;
+    return std::max(0.0, std::max(a - v, v - b) - slack);
+  };
+  for (int64_t k = z0; k <= z1; ++k) {
+    const double gz = slab_gap(qz, k, 2);
+    const double rz = r2 - gz * gz;
+    if (!(rz > 0.0)) continue;
+    for (int64_t j = y0; j <= y1; ++j) {
+      const double gy = slab_gap(qy, j, 1);
+      const double rem = rz - gy * gy;
+      if (!(rem > 0.0)) continue;
+      const double s = std::sqrt(rem) + slack;
+      const size_t row = size_t((k * dim_[1] + j) * dim_[0]);
+      const int64_t a = std::max(x0, cell_coord(qx - s, 0)), b = std::min(x1, cell_coord(qx + s, 0));
+      if (a > b) continue;
+      scan(cell_start_[row + size_t(a)], cell_start_[row + size_t(b) + 1]);
+    }
+  }
+  return sorted;
+}
+
+void NeighborGrid::query(double qx, double qy, double qz, double radius,
+                         std::vector<uint32_t>& out) const {
+  if (!collect(qx, qy, qz, radius, out)) std::sort(out.begin(), out.end());
+}
+
+void NeighborGrid::query(double qx, double qy, double qz, double radius,
+                         std::vector<uint32_t>& out, std::vector<uint64_t>& bits) const {
+  if (collect(qx, qy, qz, radius, out)) return;
+  uint32_t lo = out[0], hi = out[0];
+  for (uint32_t p : out) {
+    lo = std::min(lo, p);
+    hi = std::max(hi, p);
+  }
+  const size_t w0 = lo >> 6, w1 = hi >> 6;
+  if (w1 - w0 + 1 > 4 * out.size()) {  // a sparse spread: the sort is cheaper
+    std::sort(out.begin(), out.end());
+    return;
+  }
+  if (bits.size() < w1 + 1) bits.resize(w1 + 1, 0);
+  for (uint32_t p : out) bits[p >> 6] |= uint64_t(1) << (p & 63);
+  out.clear();
+  for (size_t w = w0; w <= w1; ++w) {
+    uint64_t v = bits[w];
+    bits[w] = 0;
+    while (v) {
+      out.push_back(uint32_t(w * 64 + size_t(__builtin_ctzll(v))));
+      v &= v - 1;
+    }
+  }
 }
 
 double weighted_neighbor_count(const NeighborGrid& grid, size_t i, double R,

@@ -151,6 +151,8 @@ ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
   st.bins = keys.size();
   const size_t tokens = std::max<size_t>(max_in_flight, 1);
   std::mutex stats_mutex;
+  bool reach_bounded = true;
+  double max_reach = 0.0;
   for (int pass = 0; pass < q.passes(); ++pass) {
     pass_plan.halo.particle_reach = std::min(q.pass_reach(pass), q.reach());
     source.begin_quantities(ch);
@@ -189,8 +191,24 @@ ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
                 std::memcpy(values.data() + size_t(perm[k]) * ch, sorted_values.data() + k * ch,
                             ch * sizeof(float));
               source.put_quantities(i, values);
+              double bin_reach = -1.0;
+              if (pass + 1 == q.passes()) {
+                bin_reach = targets.empty() ? 0.0 : -1.0;
+                bool bounded = true;
+                for (size_t t = 0; t < targets.size() && bounded; ++t) {
+                  const uint32_t k = targets[t];
+                  const double r = q.node_reach(sorted_values.data() + t * ch, nb.x[k], nb.y[k],
+                                                nb.z[k], plan.lattice);
+                  bounded = r >= 0.0;
+                  bin_reach = bounded ? std::max(bin_reach, r) : -1.0;
+                }
+              }
               std::lock_guard<std::mutex> lock(stats_mutex);
               st.max_gather = std::max(st.max_gather, nb.size());
+              if (pass + 1 == q.passes()) {
+                reach_bounded = reach_bounded && bin_reach >= 0.0;
+                max_reach = std::max(max_reach, bin_reach);
+              }
             }));
     if (st.cancelled) {
       source.release_quantities();
@@ -199,6 +217,8 @@ ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
     source.commit_quantities(pass + 1 == q.passes() ? sig : sig + " pass " + std::to_string(pass));
     ++st.passes;
   }
+  if (!st.cancelled && st.passes == size_t(q.passes()) && reach_bounded)
+    st.node_reach = max_reach;
   st.resident_bytes = source.quantity_resident_bytes();
   st.spilled_bytes = source.quantity_spilled_bytes();
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

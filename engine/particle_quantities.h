@@ -60,6 +60,16 @@ class ParticleQuantity {
   /// previous pass's quantities when pass > 0); targets ascend.
   virtual void compute(int pass, const Lattice& lattice, const LatticeParticles& p,
                        std::span<const uint32_t> targets, std::span<float> out) const = 0;
+  /// How far (world units, per axis, from the particle's own lattice-relative position x, y, z)
+  /// the field's node footprint of a particle with the final values `values` reaches: every
+  /// node it can give a non-zero contribution lies within that distance of (x, y, z) on every
+  /// axis. Negative (default): the quantity does not bound it. run_particle_pass takes the
+  /// maximum over the frame (ParticlePassStats::node_reach); run_bricks derives the frame's
+  /// brick halo from it (pipeline.h).
+  virtual double node_reach(const float* /*values*/, float /*x*/, float /*y*/, float /*z*/,
+                            const Lattice& /*lattice*/) const {
+    return -1.0;
+  }
 };
 
 /// splashsurf's weighted neighbour count n_i = Σ_{j≠i} max(0, 1 − |x_ij|²/R²) (one channel),
@@ -126,6 +136,10 @@ struct ParticlePassStats {
   size_t max_gather = 0;       ///< largest neighbourhood gathered for one bin
   uint64_t resident_bytes = 0, spilled_bytes = 0;  ///< the final store
   bool cancelled = false;      ///< stopped by `cancelled`: nothing attached
+  /// max over every particle of ParticleQuantity::node_reach of its final values (a maximum:
+  /// independent of bins, order and threads); negative when the quantity does not bound its
+  /// footprint or the pass did not run (quantities already attached).
+  double node_reach = -1.0;
 };
 
 /// Computes `q` for every particle of `source` (all passes) and attaches it: from then on,

@@ -148,6 +148,17 @@ HaloSpec derive_halo(const BrickStages& stages) {
   return h;
 }
 
+HaloSpec frame_halo(const BrickPlan& plan, const BrickStages& stages,
+                    const ParticlePassStats& pass) {
+  HaloSpec h = plan.halo;
+  if (!(pass.node_reach >= 0.0)) return h;
+  double need = std::max(pass.node_reach, stages.vertex_query_radius);
+  if (stages.normals == NormalMode::sph) need = std::max(need, 2.0 * stages.normal_support);
+  need = std::max(need, stages.min_particle_reach);
+  h.particle_reach = std::min(h.particle_reach, need);
+  return h;
+}
+
 void mesh_one_brick(const BrickPlan& plan, const BrickStages& stages,
                     const LatticeParticles& gathered, const Index3& brick, BrickMesh& out,
                     const std::function<void(const Index3&, const BrickNodes&)>& nodes) {
@@ -168,6 +179,13 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
       return stats;
     }
   }
+  // The gathers use the frame's halo (the brick list stays the source's: a brick the narrower
+  // halo leaves without particles is empty, as it was).
+  // Without a bound from the pass (every method but anisotropic) both are unchanged.
+  BrickPlan frame = plan, frame_source = source.plan();
+  frame.halo = frame_halo(plan, stages, stats.particle_pass);
+  frame_source.halo = frame_halo(frame_source, stages, stats.particle_pass);
+  stats.particle_reach = frame.halo.particle_reach;
   const std::vector<Index3>& bricks = source.bricks();
   tbb::enumerable_thread_specific<ThreadScratch> scratch;
   struct Times {
@@ -192,12 +210,12 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                 ThreadScratch& s = scratch.local();
                 Times& t = times.local();
                 auto t0 = Clock::now();
-                source.gather(r->index, s.particles);
+                source.gather(frame_source, r->brick, s.particles);
                 t.gather += since(t0);
                 r->particles = s.particles.size();
                 t.gathered += r->particles;
                 if (r->particles > 0)
-                  field_and_mesh(plan, stages, s.particles, r->brick, s, r->mesh, &t.field,
+                  field_and_mesh(frame, stages, s.particles, r->brick, s, r->mesh, &t.field,
                                  &t.mesh, hooks.nodes);
                 auto t2 = Clock::now();
                 if (hooks.meshed) hooks.meshed(*r, s.particles);

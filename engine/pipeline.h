@@ -71,6 +71,10 @@ struct BrickStages {
   /// vertex_attributes.h; weighted-smoothing counts): every particle within it of an owned
   /// vertex must be gathered. 0 = none.
   double vertex_query_radius = 0.0;
+  /// World radius that hooks query on the gathered particles beyond vertex_query_radius (the
+  /// vertex-attribute fallback's nearest-particle reach, weighted-smoothing counts): the
+  /// per-frame halo (run_bricks) never drops below it. 0 = none.
+  double min_particle_reach = 0.0;
 };
 
 /// The halo a set of stages needs: the field's particle reach (at least vertex_query_radius:
@@ -90,6 +94,8 @@ struct PipelineStats {
   size_t gathered_particles = 0, vertices = 0, triangles = 0;
   bool cancelled = false;
   ParticlePassStats particle_pass;  ///< the field's per-particle pass (none: all zero)
+  /// The particle reach the bricks were gathered with (frame_halo(): ≤ plan.halo's).
+  double particle_reach = 0.0;
 };
 
 /// The serial first stage every brick pipeline shares: hands out the next brick that is not
@@ -121,9 +127,22 @@ class BrickFeeder {
   std::atomic<size_t> in_flight_{0}, max_seen_{0};
 };
 
+/// The halo a frame's bricks are gathered with, given its per-particle pass: plan.halo, except
+/// that when the pass bounded every particle's node footprint (pass.node_reach ≥ 0,
+/// ParticleQuantity::node_reach) the particle reach is
+///   min(plan.halo.particle_reach, max(pass.node_reach, vertex_query_radius,
+///       2·normal_support for NormalMode::sph, min_particle_reach)):
+/// the reach the frame's particles really have instead of the method's worst-case bound.
+/// Derived from per-particle quantities (a maximum over the frame, independent of bricks and
+/// threads); a particle it leaves out adds exactly +0 to every node of the brick, so the output
+/// is bit-identical to plan.halo's.
+HaloSpec frame_halo(const BrickPlan& plan, const BrickStages& stages,
+                    const ParticlePassStats& pass);
+
 /// Runs every brick of `source`. max_in_flight ≥ 1 bounds live BrickResults (the budget).
 /// When the field has per-particle quantities, first runs their pass over the source's bins
-/// (unless the source already holds them), with at most max_in_flight bins gathered at once.
+/// (unless the source already holds them), with at most max_in_flight bins gathered at once;
+/// the bricks are then gathered with frame_halo() (the brick list stays the source's).
 PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                          BrickSource& source, size_t max_in_flight,
                          const PipelineHooks& hooks);

@@ -659,6 +659,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   // Area normals and normal smoothing run in the same pass (they need the neighbours' meshes).
   mesh_smooth.area_normals = stages.normals == NormalMode::area;
   mesh_smooth.normal_smoothing = o.normal_smoothing;
+  // What the hooks query on the gathered particles keeps the per-frame halo (run_bricks,
+  // pipeline.h) from narrowing below it: the attribute fallback's nearest particle within the
+  // whole particle reach (vertex_attributes.h), weighted-smoothing counts within K·r.
+  if (with_attrs) stages.min_particle_reach = plan.halo.particle_reach;
+  if (mesh_smooth.method == MeshSmoothingMethod::weighted)
+    stages.min_particle_reach = std::max(stages.min_particle_reach,
+                                         std::min(o.kernel_radius * r, plan.halo.particle_reach));
 
   // Frames to process.
   const bool pattern = is_frame_pattern(o.input);
@@ -1115,7 +1122,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"max_gather_particles", ps.particle_pass.max_gather},
                              {"resident_bytes", ps.particle_pass.resident_bytes},
                              {"spilled_bytes", ps.particle_pass.spilled_bytes},
+                             {"node_reach", ps.particle_pass.node_reach},
                              {"seconds", ps.particle_pass.seconds}}},
+                           {"bound_particle_reach", plan.halo.particle_reach},
+                           {"brick_particle_reach", ps.particle_reach},
                            {"quantization", quant_json(q)},
                            {"seconds",
                             {{"read", in.read_s},

@@ -77,14 +77,22 @@ void jacobi3(double A[3][3], double V[3][3], double ev[3]) {
     for (int k = 0; k < 3; ++k) V[a][k] = W[a][k];
 }
 
+// Per-neighbour terms of the first loop, reused by the second (the same doubles: computing
+// them once changes no bit).
+struct NeighborScratch {
+  std::vector<double> w, d;  // w_ij; d_ij (3 per neighbour)
+};
+
 // Kernel data of a particle at xi from its neighbour offsets d_k = x_k − x_i (self included,
 // in the global order): see anisotropic.h.
 template <class Offset>
 AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, const double xi[3],
-                                      size_t count, Offset&& offset) {
+                                      size_t count, Offset&& offset, NeighborScratch& ns) {
   AnisoParticle out;
   const double ri = s.ri_over_h * s.h, inv_ri = 1.0 / ri, inv_hc = 0.5 / s.h;
   double sw = 0.0, m[3] = {0, 0, 0};
+  ns.w.resize(count);
+  ns.d.resize(3 * count);
   for (size_t t = 0; t < count; ++t) {
     const std::array<double, 3> d = offset(t);
     const double dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
@@ -93,6 +101,8 @@ AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, c
     const double w = 1.0 - q * q * q;
     sw += w;
     for (int a = 0; a < 3; ++a) m[a] += w * d[a];
+    ns.w[t] = w;
+    for (int a = 0; a < 3; ++a) ns.d[3 * t + size_t(a)] = d[size_t(a)];
   }
   // The list holds the particle itself once (distance 0); duplicates count as neighbours.
   out.neighbors = std::max(0, int(count) - 1);
@@ -100,10 +110,8 @@ AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, c
   for (int a = 0; a < 3; ++a) mu[a] = m[a] / sw;
   double C[3][3] = {};
   for (size_t t = 0; t < count; ++t) {
-    const std::array<double, 3> d = offset(t);
-    const double dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-    const double q = dist * inv_ri;
-    const double w = 1.0 - q * q * q;
+    const double w = ns.w[t];
+    const double* d = &ns.d[3 * t];
     const double e[3] = {d[0] - mu[0], d[1] - mu[1], d[2] - mu[2]};
     for (int a = 0; a < 3; ++a)
       for (int b = a; b < 3; ++b) C[a][b] += w * e[a] * e[b];
@@ -182,23 +190,43 @@ std::string AnisotropicKernels::signature() const {
 
 double AnisotropicKernels::reach() const { return field_.pca_radius(); }
 
+double AnisotropicKernels::node_reach(const float* values, float x, float y, float z,
+                                      const Lattice& lattice) const {
+  KernelRec r;
+  std::memcpy(&r, values, sizeof r);
+  const double c[3] = {r.cx, r.cy, r.cz}, p[3] = {x, y, z};
+  double reach = 0.0;
+  for (int a = 0; a < 3; ++a) {
+    const double v = std::abs(c[a] - p[a]) + double(r.e[a]) * lattice.dx;
+    if (!(v >= 0.0) || !std::isfinite(v)) return -1.0;  // no bound: keep the method's
+    reach = std::max(reach, v);
+  }
+  return reach * (1.0 + 1e-4);
+}
+
 void AnisotropicKernels::compute(int, const Lattice& lattice, const LatticeParticles& p,
                                  std::span<const uint32_t> targets, std::span<float> out) const {
   const AnisotropicSettings& s = field_.settings();
   const double ri = field_.pca_radius();
+  // Cells r_i/3 wide: the rows of cells a query visits hold ≈ 1.9× the sphere's particles
+  // instead of 6.4× (3×3×3 cells r_i wide); the neighbour lists are the same.
   NeighborGrid grid;
-  grid.build(p, ri);
+  grid.build(p, ri, 3);
   std::vector<uint32_t> nb;
+  std::vector<uint64_t> bits;
+  NeighborScratch ns;
   for (size_t t = 0; t < targets.size(); ++t) {
     const uint32_t j = targets[t];
-    grid.neighbors(j, ri, nb);
+    grid.query(p.x[j], p.y[j], p.z[j], ri, nb, bits);
     const double xj[3] = {p.x[j], p.y[j], p.z[j]};
-    const AnisoParticle a =
-        particle_from_neighbors(s, field_.neighbor_threshold(), xj, nb.size(), [&](size_t q) {
+    const AnisoParticle a = particle_from_neighbors(
+        s, field_.neighbor_threshold(), xj, nb.size(),
+        [&](size_t q) {
           const uint32_t k = nb[q];
           return std::array<double, 3>{double(p.x[k]) - xj[0], double(p.y[k]) - xj[1],
                                        double(p.z[k]) - xj[2]};
-        });
+        },
+        ns);
     const KernelRec r = kernel_rec(a, s.h, lattice.dx);
     std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
   }
@@ -260,8 +288,9 @@ AnisoParticle AnisotropicField::particle(const std::vector<std::array<double, 3>
     const std::array<double, 3> e{p[k][0] - p[i][0], p[k][1] - p[i][1], p[k][2] - p[i][2]};
     if (e[0] * e[0] + e[1] * e[1] + e[2] * e[2] < ri * ri) d.push_back(e);
   }
+  NeighborScratch ns;
   return particle_from_neighbors(settings_, n_eps_, p[i].data(), d.size(),
-                                 [&](size_t t) { return d[t]; });
+                                 [&](size_t t) { return d[t]; }, ns);
 }
 
 void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,

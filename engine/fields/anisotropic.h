@@ -38,6 +38,17 @@
 // gathered particles as 16 floats (centre, Q, weight, box half-extents: 64 B a particle), so
 // the halo no longer adds r_i (it was kernel reach + a tile + r_i ≈ 46 r).
 //
+// Per-frame halo (issue #4): the bound above is what any input could need; the particles of a
+// frame reach far less (1M ball: ≈ 8 r). Each kernel record carries its ellipsoid's box
+// half-extents e (node units), so after the pass the frame's actual reach is derived from the
+// per-particle quantities, never guessed: node_reach_i = max_a (|x̄_i,a − x_i,a| + e_i,a·Δx),
+// widened by 1e-4 against the float rounding of Q, and the frame reach is its maximum over
+// every particle (ParticlePassStats::node_reach: a maximum, so independent of bins, brick size,
+// threads and in-core / out-of-core, since the records are). run_bricks (pipeline.h) gathers
+// each brick with min(bound, max(frame reach, the hooks' query radii)); every particle dropped
+// by the narrower gather adds exactly +0 to every node of the brick, so the chunks are
+// bit-identical to the bound's (tested at several brick sizes against a monolithic run).
+//
 // Cost: the pass, O(neighbours within r_i) per particle once; per brick, per gathered
 // particle, the nodes of its ellipsoid.
 //
@@ -96,6 +107,10 @@ class AnisotropicKernels final : public ParticleQuantity {
   double reach() const override;
   void compute(int pass, const Lattice& lattice, const LatticeParticles& p,
                std::span<const uint32_t> targets, std::span<float> out) const override;
+  /// max_a (|x̄_a − x_a| + e_a·Δx)·(1 + 1e-4): the kernel record's ellipsoid box from the
+  /// particle's position (the frame halo, see the header comment).
+  double node_reach(const float* values, float x, float y, float z,
+                    const Lattice& lattice) const override;
 
  private:
   const AnisotropicField& field_;

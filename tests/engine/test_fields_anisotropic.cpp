@@ -1,7 +1,8 @@
 // Yu & Turk anisotropic kernels (methods.md §9): the lattice interior matches isotropic SPH, a
 // thin slab's smallest axis is its normal (clamped to σ1/k_r), a filament elongates by k_r, a
 // single line and an isolated particle stay isotropic (k_n), the stretch clamp changes nothing
-// where no particle reaches it, and bricked == monolithic.
+// where no particle reaches it, bricked == monolithic, and the per-frame halo is the largest
+// kernel footprint (below the bound), bricked == monolithic with it.
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -324,4 +325,67 @@ TEST_CASE("anisotropic: a jittered ball is one smooth component", "[fields][anis
                      << s_now << " (r_i = 2h: " << s_old << ")");
   CHECK(c_now == 1);
   CHECK(s_now < 0.5 * s_old);
+}
+
+// Issue #4: the bricks are gathered with the frame's own reach, the largest kernel box of any
+// particle (max_a |x̄_a − x_a| + e_a), derived from the kernel records after the pass, instead of
+// the worst-case bound 2h·Σ̃max + λ·r_i. It must cover every particle's footprint (recomputed
+// here from the double kernel data), lie below the bound, and keep bricked == monolithic.
+TEST_CASE("anisotropic: the per-frame halo is the largest kernel footprint, bricked == "
+          "monolithic", "[fields][anisotropic][bricks]") {
+  const double r = 0.05, dx = 0.5 * r;
+  World w = bricks_scene(r, dx, 0.35, 13);
+  // A 3×3 filament leaving the ball (stretched kernels reaching far) and a stray pair.
+  for (int t = 0; t < 12; ++t)
+    for (int a = -1; a <= 1; ++a)
+      for (int b = -1; b <= 1; ++b) w.p.push_back({a * 2 * r, b * 2 * r, 0.4 + t * 2 * r});
+  w.p.push_back({-0.7, 0.0, 0.0});
+  w.p.push_back({-0.7, 0.05, 0.0});
+  auto field = aniso(r);
+  const AnisotropicField& an = as_aniso(*field);
+  const double h = an.settings().h;
+  double footprint = 0.0;
+  for (size_t i = 0; i < w.p.size(); ++i) {
+    const AnisoParticle a = an.particle(w.p, i);
+    for (int ax = 0; ax < 3; ++ax) {
+      double s2 = 0.0;
+      for (int k = 0; k < 3; ++k)
+        s2 += std::pow(a.axes[size_t(3 * ax + k)] * a.stretch[size_t(k)], 2);
+      footprint = std::max(footprint, std::abs(a.centre[size_t(ax)] - w.p[i][size_t(ax)]) +
+                                          2.0 * h * std::sqrt(s2));
+    }
+  }
+  const std::array<double, 3> anchor{0.3711, -1.25, 5.1};
+  PipelineStats mono_stats;
+  const KeyedMesh mono = reconstruct_field(w, *field, dx, 4096, anchor, 1, false, &mono_stats);
+  REQUIRE(mono.triangles.size() > 1000);
+  CHECK(analyze_mesh(mono.positions, mono.indices).closed_manifold);
+  INFO("footprint " << footprint / r << " r, bound " << an.kernel_reach() / r << " r");
+  // Positions are floats in the pass (lattice-relative), doubles here: equal to rounding.
+  CHECK(mono_stats.particle_pass.node_reach >= footprint * (1 - 1e-5));
+  CHECK(mono_stats.particle_pass.node_reach <= footprint * (1 + 2e-4));
+  CHECK(mono_stats.particle_reach == mono_stats.particle_pass.node_reach);
+  CHECK(footprint > 4.0 * r);                       // the filament's kernels are stretched
+  CHECK(footprint < 0.5 * an.kernel_reach());       // far below the bound
+  for (int b : {8, 16, 17}) {
+    INFO("brick " << b);
+    PipelineStats st;
+    CHECK(reconstruct_field(w, *field, dx, b, anchor, 2, false, &st) == mono);
+    CHECK(st.particle_reach == mono_stats.particle_reach);  // the same for every brick size
+  }
+  // Hooks that query the gathered particles keep it from narrowing below their radius.
+  BrickStages stages;
+  stages.field = field.get();
+  BrickPlan plan;
+  plan.halo = derive_halo(stages);
+  ParticlePassStats pass;
+  pass.node_reach = 3.0 * r;
+  CHECK(frame_halo(plan, stages, pass).particle_reach == Approx(3.0 * r));
+  stages.min_particle_reach = 5.0 * r;
+  CHECK(frame_halo(plan, stages, pass).particle_reach == Approx(5.0 * r));
+  stages.normals = NormalMode::sph;
+  stages.normal_support = 4.0 * r;
+  CHECK(frame_halo(plan, stages, pass).particle_reach == Approx(8.0 * r));
+  pass.node_reach = -1.0;  // no bound from the pass: the method's
+  CHECK(frame_halo(plan, stages, pass).particle_reach == plan.halo.particle_reach);
 }

@@ -18,7 +18,7 @@ namespace surfstream::testing {
 
 inline KeyedMesh reconstruct_field(const World& w, const FieldMethod& field, double dx, int brick,
                                    std::array<double, 3> anchor = {0, 0, 0}, int threads = 2,
-                                   bool with_ids = false) {
+                                   bool with_ids = false, PipelineStats* stats = nullptr) {
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
   BrickPlan plan;
   plan.lattice.anchor = anchor;
@@ -48,7 +48,8 @@ inline KeyedMesh reconstruct_field(const World& w, const FieldMethod& field, dou
     }
     if (!m.empty()) out.bricks_with_triangles++;
   };
-  run_bricks(plan, stages, bins, 4, hooks);
+  const PipelineStats ps = run_bricks(plan, stages, bins, 4, hooks);
+  if (stats) *stats = ps;
   std::sort(out.triangles.begin(), out.triangles.end());
   std::map<uint64_t, uint32_t> index;
   for (auto& [k, p] : out.vertex) {

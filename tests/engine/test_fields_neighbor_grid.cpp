@@ -58,3 +58,55 @@ TEST_CASE("neighbor grid: queries equal brute force in ascending order", "[field
   empty.query(0, 0, 0, 1.0, out);
   CHECK(out.empty());
 }
+
+TEST_CASE("neighbor grid: fine cells (cells_per_radius > 1) return the same sorted lists",
+          "[fields][neighbors]") {
+  // Row-clipped queries over cells radius/m wide, sorted by std::sort or the bitmap: the same
+  // neighbours in ascending order as brute force, for points of the set and points anywhere
+  // (beyond the grid too), dense and sparse (widened cells), in shuffled index order.
+  std::mt19937_64 rng(2);
+  std::uniform_real_distribution<float> u(-3.0f, 3.0f);
+  for (int sparse = 0; sparse < 2; ++sparse) {
+    LatticeParticles p;
+    for (int i = 0; i < 3000; ++i) {
+      const float s = sparse ? 30.0f : 1.0f;
+      p.x.push_back(s * u(rng));
+      p.y.push_back(u(rng));
+      p.z.push_back(s * u(rng));
+    }
+    for (int i = 0; i < 40; ++i) {  // exact-radius pairs along each axis
+      p.x.push_back(p.x[size_t(i)] + (i % 3 == 0 ? 0.75f : 0.0f));
+      p.y.push_back(p.y[size_t(i)] + (i % 3 == 1 ? 0.75f : 0.0f));
+      p.z.push_back(p.z[size_t(i)] + (i % 3 == 2 ? 0.75f : 0.0f));
+    }
+    const double R = 0.75;
+    for (int m : {2, 3, 4}) {
+      INFO("sparse " << sparse << " cells per radius " << m);
+      NeighborGrid g;
+      g.build(p, R, m);
+      std::vector<uint32_t> a, b, want;
+      std::vector<uint64_t> bits;
+      for (size_t i = 0; i < p.size() + 200; i += 5) {
+        double q[3];
+        if (i < p.size()) {
+          q[0] = p.x[i], q[1] = p.y[i], q[2] = p.z[i];
+        } else {
+          for (double& c : q) c = 1.5 * u(rng);
+        }
+        for (double rad : {R, 0.4}) {
+          g.query(q[0], q[1], q[2], rad, a);
+          g.query(q[0], q[1], q[2], rad, b, bits);
+          want.clear();
+          for (size_t j = 0; j < p.size(); ++j) {
+            const double dx = double(p.x[j]) - q[0], dy = double(p.y[j]) - q[1],
+                         dz = double(p.z[j]) - q[2];
+            if (dx * dx + dy * dy + dz * dz < rad * rad) want.push_back(uint32_t(j));
+          }
+          REQUIRE(a == want);
+          REQUIRE(b == want);
+        }
+      }
+      for (uint64_t w : bits) REQUIRE(w == 0);  // the bitmap is left clear
+    }
+  }
+}
