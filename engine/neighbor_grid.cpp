@@ -3,6 +3,9 @@
 
 #include <algorithm>
 #include <cmath>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "engine/error.h"
 
@@ -61,6 +64,19 @@ void NeighborGrid::build(const float* x, const float* y, const float* z, size_t 
   order_.resize(n);
   std::vector<uint32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
   for (size_t i = 0; i < n; ++i) order_[fill[cell_of[i]]++] = uint32_t(i);  // ascending per cell
+  xs_.clear();
+  ys_.clear();
+  zs_.clear();
+  if (cell_ < radius) {
+    xs_.resize(n);
+    ys_.resize(n);
+    zs_.resize(n);
+    for (size_t t = 0; t < n; ++t) {
+      xs_[t] = x[order_[t]];
+      ys_[t] = y[order_[t]];
+      zs_[t] = z[order_[t]];
+    }
+  }
 }
 
 bool NeighborGrid::collect(double qx, double qy, double qz, double radius,
@@ -92,6 +108,41 @@ bool NeighborGrid::collect(double qx, double qy, double qz, double radius,
       }
     return sorted;
   }
+  // The same test on the cell-ordered copies, two candidates per step (SSE2 doubles: the
+  // same IEEE operations as the scalar expression, so the same accepted set), appended without
+  // branches (half the candidates are accepted: a branch per candidate mispredicts often).
+  size_t n = 0;
+  auto scan_fine = [&](uint32_t b, uint32_t e) {
+    if (out.size() < n + (e - b) + 2) out.resize(2 * (n + (e - b) + 2));
+    uint32_t* o = out.data();
+    const uint32_t* ord = order_.data();
+    uint32_t t = b;
+#if defined(__SSE2__)
+    const __m128d vqx = _mm_set1_pd(qx), vqy = _mm_set1_pd(qy), vqz = _mm_set1_pd(qz);
+    const __m128d vr2 = _mm_set1_pd(r2);
+    for (; t + 2 <= e; t += 2) {
+      const __m128d px = _mm_cvtps_pd(_mm_castsi128_ps(
+          _mm_loadl_epi64(reinterpret_cast<const __m128i*>(xs_.data() + t))));
+      const __m128d py = _mm_cvtps_pd(_mm_castsi128_ps(
+          _mm_loadl_epi64(reinterpret_cast<const __m128i*>(ys_.data() + t))));
+      const __m128d pz = _mm_cvtps_pd(_mm_castsi128_ps(
+          _mm_loadl_epi64(reinterpret_cast<const __m128i*>(zs_.data() + t))));
+      const __m128d dx = _mm_sub_pd(px, vqx), dy = _mm_sub_pd(py, vqy), dz = _mm_sub_pd(pz, vqz);
+      const __m128d d2 =
+          _mm_add_pd(_mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)), _mm_mul_pd(dz, dz));
+      const int mask = _mm_movemask_pd(_mm_cmplt_pd(d2, vr2));
+      o[n] = ord[t];
+      n += size_t(mask & 1);
+      o[n] = ord[t + 1];
+      n += size_t(mask >> 1);
+    }
+#endif
+    for (; t < e; ++t) {
+      const double dx = double(xs_[t]) - qx, dy = double(ys_[t]) - qy, dz = double(zs_[t]) - qz;
+      o[n] = ord[t];
+      n += size_t(dx * dx + dy * dy + dz * dz < r2);
+    }
+  };
   // Fine cells: only the rows the sphere meets, each clipped to its x span. Every point lies in
   // its own cell's slab (the grid spans the points' bounding box), so a lower bound of its
   // distance from q along z (y) is q's distance from the slab, less a hair for rounding.
@@ -112,9 +163,11 @@ bool NeighborGrid::collect(double qx, double qy, double qz, double radius,
       const size_t row = size_t((k * dim_[1] + j) * dim_[0]);
       const int64_t a = std::max(x0, cell_coord(qx - s, 0)), b = std::min(x1, cell_coord(qx + s, 0));
       if (a > b) continue;
-      scan(cell_start_[row + size_t(a)], cell_start_[row + size_t(b) + 1]);
+      scan_fine(cell_start_[row + size_t(a)], cell_start_[row + size_t(b) + 1]);
     }
   }
+  out.resize(n);
+  for (size_t k = 1; k < n && sorted; ++k) sorted = out[k - 1] < out[k];
   return sorted;
 }
 

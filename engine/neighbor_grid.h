@@ -2,12 +2,15 @@
 // Cells are at least the query radius wide, so a query visits the 3×3×3 cells around the
 // point; or, built with cells_per_radius = m > 1, radius/m wide, and a query visits only the
 // rows of cells (z, y) the sphere meets, each clipped to the x cells it spans (the candidates
-// fall from 6.4× to ≈ 1.9× the sphere's volume at m = 3; the same neighbours are returned). Queries return neighbours in ascending index order: for particles held in the global
+// fall from 6.4× to ≈ 1.9× the sphere's volume at m = 3; the same neighbours are returned),
+// scanning copies of the coordinates held in cell order (the same double distance test, two
+// candidates per SSE2 step). Queries return neighbours in ascending index order: for particles held in the global
 // particle order (particle_bins.h) that is the global order, so a per-particle sum taken over
 // the returned list is the same float operations in every brick that holds the particle and all
 // of its neighbours. Distances are tested in double as |p_j − q|² < radius² from the float
 // positions. Cost: O(n) to build (counting sort), O(candidates + k log k) per query.
-// Memory: 4 bytes per particle plus 4 bytes per cell (cells ≤ 2n + 64, widened when sparse).
+// Memory: 4 bytes per particle plus 4 bytes per cell (cells ≤ 2n + 64, widened when sparse),
+// plus 12 bytes per particle for fine grids.
 #pragma once
 #include <cstddef>
 #include <cstdint>
@@ -47,7 +50,8 @@ class NeighborGrid {
   const float* y() const { return y_; }
   const float* z() const { return z_; }
   size_t bytes() const {
-    return (cell_start_.capacity() + order_.capacity()) * sizeof(uint32_t);
+    return (cell_start_.capacity() + order_.capacity()) * sizeof(uint32_t) +
+           (xs_.capacity() + ys_.capacity() + zs_.capacity()) * sizeof(float);
   }
 
  private:
@@ -58,6 +62,9 @@ class NeighborGrid {
   int64_t dim_[3] = {0, 0, 0};
   std::vector<uint32_t> cell_start_;  // dim product + 1 offsets into order_
   std::vector<uint32_t> order_;       // point indices, by cell, ascending within a cell
+  // Fine grids (cells_per_radius > 1) only: the coordinates in order_'s order, so a row's
+  // candidates are scanned contiguously, two at a time (12 more bytes per point).
+  std::vector<float> xs_, ys_, zs_;
   int64_t cell_coord(double v, int axis) const;
   // Unsorted candidates within radius into out; returns whether they ascend.
   bool collect(double qx, double qy, double qz, double radius, std::vector<uint32_t>& out) const;

@@ -80,11 +80,12 @@ void jacobi3(double A[3][3], double V[3][3], double ev[3]) {
 // Per-neighbour terms of the first loop, reused by the second (the same doubles: computing
 // them once changes no bit).
 struct NeighborScratch {
-  std::vector<double> w, d;  // w_ij; d_ij (3 per neighbour)
+  std::vector<double> w, rho, dx, dy, dz;  // w_ij, P(|x_ij|/2h), d_ij per neighbour
 };
 
 // Kernel data of a particle at xi from its neighbour offsets d_k = x_k − x_i (self included,
-// in the global order): see anisotropic.h.
+// in the global order): see anisotropic.h. The per-neighbour terms are computed first (a loop
+// without sums, which vectorises), then summed in the list's order.
 template <class Offset>
 AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, const double xi[3],
                                       size_t count, Offset&& offset, NeighborScratch& ns) {
@@ -92,17 +93,38 @@ AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, c
   const double ri = s.ri_over_h * s.h, inv_ri = 1.0 / ri, inv_hc = 0.5 / s.h;
   double sw = 0.0, m[3] = {0, 0, 0};
   ns.w.resize(count);
-  ns.d.resize(3 * count);
+  ns.rho.resize(count);
+  ns.dx.resize(count);
+  ns.dy.resize(count);
+  ns.dz.resize(count);
   for (size_t t = 0; t < count; ++t) {
     const std::array<double, 3> d = offset(t);
-    const double dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-    const double q = dist * inv_ri;
-    out.rho_hat += cubic_spline_shape(dist * inv_hc);  // 0 beyond h_c = 2h
-    const double w = 1.0 - q * q * q;
+    ns.dx[t] = d[0];
+    ns.dy[t] = d[1];
+    ns.dz[t] = d[2];
+  }
+  {
+    double* __restrict w = ns.w.data();
+    double* __restrict rho = ns.rho.data();
+    const double* __restrict dx = ns.dx.data();
+    const double* __restrict dy = ns.dy.data();
+    const double* __restrict dz = ns.dz.data();
+    for (size_t t = 0; t < count; ++t) {
+      const double dist = std::sqrt(dx[t] * dx[t] + dy[t] * dy[t] + dz[t] * dz[t]);
+      const double q = dist * inv_ri;
+      const double qc = dist * inv_hc;  // cubic_spline_shape(qc): 0 beyond h_c = 2h
+      const double u = std::max(1.0 - qc, 0.0);
+      rho[t] = qc <= 0.5 ? 6.0 * qc * qc * (qc - 1.0) + 1.0 : 2.0 * u * u * u;
+      w[t] = 1.0 - q * q * q;
+    }
+  }
+  for (size_t t = 0; t < count; ++t) {
+    out.rho_hat += ns.rho[t];
+    const double w = ns.w[t];
     sw += w;
-    for (int a = 0; a < 3; ++a) m[a] += w * d[a];
-    ns.w[t] = w;
-    for (int a = 0; a < 3; ++a) ns.d[3 * t + size_t(a)] = d[size_t(a)];
+    m[0] += w * ns.dx[t];
+    m[1] += w * ns.dy[t];
+    m[2] += w * ns.dz[t];
   }
   // The list holds the particle itself once (distance 0); duplicates count as neighbours.
   out.neighbors = std::max(0, int(count) - 1);
@@ -111,8 +133,7 @@ AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, c
   double C[3][3] = {};
   for (size_t t = 0; t < count; ++t) {
     const double w = ns.w[t];
-    const double* d = &ns.d[3 * t];
-    const double e[3] = {d[0] - mu[0], d[1] - mu[1], d[2] - mu[2]};
+    const double e[3] = {ns.dx[t] - mu[0], ns.dy[t] - mu[1], ns.dz[t] - mu[2]};
     for (int a = 0; a < 3; ++a)
       for (int b = a; b < 3; ++b) C[a][b] += w * e[a] * e[b];
   }
@@ -233,8 +254,9 @@ void AnisotropicKernels::compute(int, const Lattice& lattice, const LatticeParti
 }
 
 size_t AnisotropicField::bytes_per_gathered_particle() const {
-  // The pass's neighbour grid (8) and result buffers (2 × 64 per bin particle, bounded by this).
-  return 8 + 2 * sizeof(KernelRec);
+  // The pass's neighbour grid (8, + 12 for its cell-ordered coordinates) and result buffers
+  // (2 × 64 per bin particle, bounded by this).
+  return 20 + 2 * sizeof(KernelRec);
 }
 
 AnisotropicField::AnisotropicField(const AnisotropicSettings& s)

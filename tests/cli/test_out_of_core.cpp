@@ -81,6 +81,40 @@ TEST_CASE("cli: sph out of core equals in core, its per-particle densities spill
   fs::remove_all(d);
 }
 
+TEST_CASE("cli: anisotropic out of core equals in core, with the per-frame halo",
+          "[cli][outofcore][perparticle][anisotropic]") {
+  // Its kernel records spill too, and the bricks gather with the frame's own reach (the
+  // largest kernel footprint, derived after the pass): the same in both runs, below the bound.
+  fs::path d = fresh_dir("ooc_aniso");
+  const std::string scene =
+      "scene:ball:150000:jitter=0.4 -r 0.01 --method anisotropic --brick-cells 32 --quiet ";
+  RunResult a = run_cli("reconstruct " + scene + "-o " + (d / "in").string() + " --stats-json " +
+                        (d / "in.json").string());
+  INFO(a.err);
+  REQUIRE(a.code == 0);
+  RunResult b = run_cli("reconstruct " + scene + "-o " + (d / "ooc").string() +
+                        " --memory-limit 96M --stats-json " + (d / "ooc.json").string());
+  INFO(b.err);
+  REQUIRE(b.code == 0);
+  auto hi = chunk_hashes(d / "in");
+  REQUIRE(hi.size() > 50);
+  CHECK(hi == chunk_hashes(d / "ooc"));
+  auto in = nlohmann::json::parse(slurp(d / "in.json"));
+  auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  const auto& fi = in["frames"][0];
+  const auto& fo = ooc["frames"][0];
+  CHECK(fo["spill"]["flushes"].get<int>() > 10);
+  CHECK(fo["particle_pass"]["spilled_bytes"].get<uint64_t>() > 0);
+  const double reach = fi["brick_particle_reach"].get<double>();
+  CHECK(reach == fo["brick_particle_reach"].get<double>());
+  CHECK(reach == fi["particle_pass"]["node_reach"].get<double>());
+  CHECK(reach > 0.02);  // > 2 r: at least an interior kernel's support
+  CHECK(reach < 0.5 * fi["bound_particle_reach"].get<double>());
+  CHECK(fo["memory"]["budget_high_water_bytes"].get<uint64_t>() <= (96ull << 20));
+  CHECK_FALSE(fs::exists(d / "ooc.surfstream-work"));
+  fs::remove_all(d);
+}
+
 TEST_CASE("cli: a memory limit too small for one brick names the smallest workable limit",
           "[cli][outofcore]") {
   fs::path d = fresh_dir("ooc_small");
