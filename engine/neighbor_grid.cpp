@@ -171,9 +171,26 @@ bool NeighborGrid::collect(double qx, double qy, double qz, double radius,
   return sorted;
 }
 
+namespace {
+/// Ascending order of an unsorted candidate list: runs ascend per cell, so short lists (a few
+/// dozen neighbours) sort faster by insertion than by std::sort. The same result either way.
+void sort_neighbours(std::vector<uint32_t>& out) {
+  if (out.size() > 96) {
+    std::sort(out.begin(), out.end());
+    return;
+  }
+  for (size_t i = 1; i < out.size(); ++i) {
+    const uint32_t v = out[i];
+    size_t k = i;
+    for (; k > 0 && out[k - 1] > v; --k) out[k] = out[k - 1];
+    out[k] = v;
+  }
+}
+}  // namespace
+
 void NeighborGrid::query(double qx, double qy, double qz, double radius,
                          std::vector<uint32_t>& out) const {
-  if (!collect(qx, qy, qz, radius, out)) std::sort(out.begin(), out.end());
+  if (!collect(qx, qy, qz, radius, out)) sort_neighbours(out);
 }
 
 void NeighborGrid::query(double qx, double qy, double qz, double radius,

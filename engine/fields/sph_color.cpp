@@ -32,8 +32,9 @@ std::string SphInverseDensity::signature() const {
 
 void SphInverseDensity::compute(int, const Lattice&, const LatticeParticles& p,
                                 std::span<const uint32_t> targets, std::span<float> out) const {
+  // Cells of half the support: fewer candidates per query, the same neighbour lists.
   NeighborGrid grid;
-  grid.build(p, support_);
+  grid.build(p, support_, 2);
   std::vector<uint32_t> active(targets.begin(), targets.end()), scratch;
   std::vector<double> rho;
   sph_densities(p, grid, active, support_, rho, scratch);

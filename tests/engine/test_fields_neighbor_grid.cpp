@@ -27,11 +27,19 @@ TEST_CASE("neighbor grid: queries equal brute force in ascending order", "[field
     const double R = 0.5;
     NeighborGrid g;
     g.build(p, R);
-    std::vector<uint32_t> got, want;
+    // Finer cells (subdivision 2, 3) return the same lists: the same set, ascending.
+    NeighborGrid g2, g3;
+    g2.build(p, R, 2);
+    g3.build(p, R, 3);
+    std::vector<uint32_t> got, want, got2;
     double wsum_err = 0;
     for (size_t i = 0; i < p.size(); i += 7) {
       for (double rad : {R, 0.3}) {
+        g2.neighbors(i, rad, got2);
+        g3.neighbors(i, rad, got);
+        REQUIRE(got == got2);
         g.neighbors(i, rad, got);
+        REQUIRE(got == got2);
         want.clear();
         for (size_t j = 0; j < p.size(); ++j) {
           const double dx = double(p.x[j]) - p.x[i], dy = double(p.y[j]) - p.y[i],
@@ -50,6 +58,24 @@ TEST_CASE("neighbor grid: queries equal brute force in ascending order", "[field
       wsum_err = std::max(wsum_err, std::abs(weighted_neighbor_count(g, i, 0.3, got) - w));
     }
     CHECK(wsum_err < 1e-12);
+    // Long lists (hundreds of neighbours: the std::sort branch) at every subdivision.
+    size_t long_lists = 0;
+    for (int s = 1; s <= 2; ++s) {
+      NeighborGrid big;
+      big.build(p, 2.0, s);
+      for (size_t i = 0; i < p.size(); i += 97) {
+        big.neighbors(i, 2.0, got);
+        want.clear();
+        for (size_t j = 0; j < p.size(); ++j) {
+          const double dx = double(p.x[j]) - p.x[i], dy = double(p.y[j]) - p.y[i],
+                       dz = double(p.z[j]) - p.z[i];
+          if (dx * dx + dy * dy + dz * dz < 4.0) want.push_back(uint32_t(j));
+        }
+        REQUIRE(got == want);
+        long_lists += want.size() > 96;
+      }
+    }
+    if (!sparse) CHECK(long_lists > 0);
   }
   NeighborGrid empty;
   LatticeParticles none;
@@ -57,6 +83,8 @@ TEST_CASE("neighbor grid: queries equal brute force in ascending order", "[field
   std::vector<uint32_t> out{1, 2};
   empty.query(0, 0, 0, 1.0, out);
   CHECK(out.empty());
+  NeighborGrid bad;
+  CHECK_THROWS(bad.build(none, 1.0, 0));
 }
 
 TEST_CASE("neighbor grid: fine cells (cells_per_radius > 1) return the same sorted lists",
