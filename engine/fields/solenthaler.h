@@ -32,6 +32,10 @@ struct SolenthalerSettings {
   double t_low = 0.4;            ///< --ssp-t-low: EVmax below this keeps f = 1 (dimensionless)
   double t_high = 3.5;           ///< --ssp-t-high: EVmax at or above this gives f = 0
   double far_value = 0.0;        ///< value of unreached nodes, world units; 0 means R
+  /// Evaluation order (same values either way): true, row by row with each row's sums in
+  /// registers (needs the particles in the global order; otherwise it falls back); false, the
+  /// particle-major scatter (the reference the tests compare against).
+  bool row_major = true;
 };
 
 class SolenthalerField final : public FieldMethod {
@@ -47,6 +51,10 @@ class SolenthalerField final : public FieldMethod {
   const SolenthalerSettings& settings() const { return settings_; }
 
  private:
+  bool evaluate_rows(const Lattice& lattice, const NodeBox& box, const LatticeParticles& p,
+                     std::span<float> phi) const;
+  void evaluate_scatter(const Lattice& lattice, const NodeBox& box, const LatticeParticles& p,
+                        std::span<float> phi, FieldWorkspace& workspace) const;
   SolenthalerSettings settings_;
 };
 

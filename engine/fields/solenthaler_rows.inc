@@ -101,3 +101,73 @@ inline void ssp_finish_row(const float* const* acc, float* __restrict out, int n
     L::store(out + i, L::select_le(S, zero, vfar, v));
   }
 }
+
+// The row-major evaluation (solenthaler.cpp, evaluate_rows): the sums of one node row from the
+// list of particles that touch the row (ascending particle index, each with its padded node
+// range [i0, i1] and dy, dz, a as the scatter computes them), kLanes nodes at a time: each
+// block's 13 sums live in registers while every particle touching the block is added in list
+// order, then are stored once into out[0..12] (a row buffer of 13 rows). A node receives the
+// same float operations in the same order as from ssp_row (lanes of a block outside a
+// particle's [i0, i1] lie beyond its support plus one node, where t = +0 and every term is ±0,
+// which leaves a sum unchanged), so the sums are bit-identical to the scatter's.
+inline void ssp_row_blocks(const SspEntry* entries, size_t count, int n, const float* nodeX,
+                           float* const* out, float invR2, float sixInvR2, SspRowScratch& sc) {
+  const int nblocks = (n + L::kLanes - 1) / L::kLanes;
+  // Each block's entries, ascending (entries are visited in order; block b's list holds at
+  // most `count` of them, at list[b·count, …)).
+  std::vector<uint32_t>& fill = sc.block_start;
+  std::vector<uint32_t>& list = sc.list;
+  fill.assign(size_t(nblocks), 0);
+  if (list.size() < size_t(nblocks) * count) list.resize(size_t(nblocks) * count);
+  for (size_t e = 0; e < count; ++e) {
+    const unsigned b0 = unsigned(entries[e].i0) / unsigned(L::kLanes),
+                   b1 = unsigned(entries[e].i1) / unsigned(L::kLanes);
+    for (unsigned b = b0; b <= b1; ++b) list[b * count + fill[b]++] = uint32_t(e);
+  }
+  const L::V vinv = L::set1(invR2), v6 = L::set1(sixInvR2), one = L::set1(1.0f);
+  const L::V zero = L::zero();
+  for (int b = 0; b < nblocks; ++b) {
+    const int i = b * L::kLanes;
+    const L::V X = L::load(nodeX + i);
+    L::V S = zero, Dx = zero, Dy = zero, Dz = zero, Gx = zero, Gy = zero, Gz = zero;
+    L::V Mxx = zero, Mxy = zero, Mxz = zero, Myy = zero, Myz = zero, Mzz = zero;
+    const uint32_t* bl = list.data() + size_t(b) * count;
+    for (uint32_t t = 0; t < fill[size_t(b)]; ++t) {
+      const SspEntry& en = entries[bl[t]];
+      const L::V vdy = L::set1(en.dy), vdz = L::set1(en.dz);
+      const L::V ddx = L::sub(L::set1(en.px), X);
+      const L::V d2 = L::add(L::mul(ddx, ddx), L::set1(en.a));
+      const L::V tt = L::max(L::sub(one, L::mul(d2, vinv)), zero);
+      const L::V t2 = L::mul(tt, tt);
+      const L::V w = L::mul(t2, tt);
+      const L::V g = L::mul(t2, v6);
+      const L::V gx = L::mul(g, ddx), gy = L::mul(g, vdy), gz = L::mul(g, vdz);
+      S = L::add(S, w);
+      Dx = L::add(Dx, L::mul(w, ddx));
+      Dy = L::add(Dy, L::mul(w, vdy));
+      Dz = L::add(Dz, L::mul(w, vdz));
+      Gx = L::add(Gx, gx);
+      Gy = L::add(Gy, gy);
+      Gz = L::add(Gz, gz);
+      Mxx = L::add(Mxx, L::mul(gx, ddx));
+      Mxy = L::add(Mxy, L::mul(gx, vdy));
+      Mxz = L::add(Mxz, L::mul(gx, vdz));
+      Myy = L::add(Myy, L::mul(gy, vdy));
+      Myz = L::add(Myz, L::mul(gy, vdz));
+      Mzz = L::add(Mzz, L::mul(gz, vdz));
+    }
+    L::store(out[0] + i, S);
+    L::store(out[1] + i, Dx);
+    L::store(out[2] + i, Dy);
+    L::store(out[3] + i, Dz);
+    L::store(out[4] + i, Gx);
+    L::store(out[5] + i, Gy);
+    L::store(out[6] + i, Gz);
+    L::store(out[7] + i, Mxx);
+    L::store(out[8] + i, Mxy);
+    L::store(out[9] + i, Mxz);
+    L::store(out[10] + i, Myy);
+    L::store(out[11] + i, Myz);
+    L::store(out[12] + i, Mzz);
+  }
+}

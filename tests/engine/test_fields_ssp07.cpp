@@ -1,12 +1,16 @@
 // SSP07 (Solenthaler et al. 2007, methods.md §2): the analytic Jacobian, the isolated-particle
 // sphere, the lattice-interior eigenvalue, the gap regression against ZB05, and bricked ==
-// monolithic through the pipeline.
+// monolithic through the pipeline; the row-major evaluation equals the scatter bit for bit.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstring>
 #include <random>
 
 #include "engine/fields/solenthaler.h"
+#include "engine/particle_bins.h"
 #include "test_fields_harness.h"
 
 using namespace surfstream;
@@ -197,4 +201,60 @@ TEST_CASE("ssp07: a 3-spacing gap between slabs stays open (ZB05 bridges it)",
 
 TEST_CASE("ssp07: bricked output equals monolithic output bit for bit", "[fields][ssp07][bricks]") {
   check_bricked_equals_monolithic("ssp07", 7);
+}
+
+TEST_CASE("ssp07: the row-major evaluation equals the particle-major scatter bit for bit",
+          "[fields][ssp07]") {
+  // A jittered ball straddling the lattice origin (negative and positive cells), in the global
+  // order; boxes inside it, across its surface, thin and off to one side.
+  const double r = 0.01;
+  Lattice lat;
+  lat.dx = 0.5 * r;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> jit(-0.3, 0.3);
+  LatticeParticles p;
+  for (int k = -9; k <= 9; ++k)
+    for (int j = -9; j <= 9; ++j)
+      for (int i = -9; i <= 9; ++i) {
+        if (i * i + j * j + k * k > 81) continue;
+        p.x.push_back(float(2 * r * (i + jit(rng)) + 0.013));
+        p.y.push_back(float(2 * r * (j + jit(rng)) - 0.007));
+        p.z.push_back(float(2 * r * (k + jit(rng)) + 0.002));
+      }
+  sort_global_order(lat, p);
+  SolenthalerSettings s;
+  s.particle_radius = r;
+  s.support_radius = 4 * r;
+  SolenthalerSettings ref = s;
+  ref.row_major = false;
+  const SolenthalerField rows(s), scatter(ref);
+  const NodeBox boxes[] = {{{-20, -20, -20}, {20, 20, 20}},  // interior and surface
+                           {{10, -45, -3}, {45, 2, 30}},     // across the surface
+                           {{-50, -50, 0}, {50, 50, 0}},     // one plane
+                           {{60, 60, 60}, {70, 66, 71}},     // no particle reaches it
+                           {{-5, 3, -40}, {-5, 3, 40}}};     // one column
+  size_t crossings = 0;
+  for (const NodeBox& box : boxes) {
+    std::vector<float> a(size_t(box.count())), b(size_t(box.count()), -1.0f);
+    FieldWorkspace wa, wb;
+    rows.evaluate(lat, box, p, a, wa);
+    scatter.evaluate(lat, box, p, b, wb);
+    for (size_t i = 0; i < a.size(); ++i) {
+      REQUIRE(std::bit_cast<uint32_t>(a[i]) == std::bit_cast<uint32_t>(b[i]));
+      crossings += i > 0 && (a[i] < 0) != (a[i - 1] < 0);
+    }
+  }
+  CHECK(crossings > 100);  // the boxes cut the surface
+  // Particles not in the global order: the row-major path falls back to the scatter (whose
+  // sums then follow the given order), so the values still equal the scatter's.
+  LatticeParticles shuffled = p;
+  std::reverse(shuffled.x.begin(), shuffled.x.end());
+  std::reverse(shuffled.y.begin(), shuffled.y.end());
+  std::reverse(shuffled.z.begin(), shuffled.z.end());
+  const NodeBox& box = boxes[0];
+  std::vector<float> a(size_t(box.count())), b(size_t(box.count()));
+  FieldWorkspace wa, wb;
+  rows.evaluate(lat, box, shuffled, a, wa);
+  scatter.evaluate(lat, box, shuffled, b, wb);
+  CHECK(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
 }
