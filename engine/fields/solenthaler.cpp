@@ -13,6 +13,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <numbers>
 
 #include "engine/error.h"
@@ -185,6 +186,7 @@ bool SolenthalerField::evaluate_rows(const Lattice& lattice, const NodeBox& box,
   std::vector<float> pdz(act.size()), pdz2(act.size());
   std::vector<int32_t> pj0(act.size()), pj1(act.size());
   std::vector<SspEntry> entries;
+  std::vector<int64_t> wy(size_t(2 * W + 1));
   SspRowScratch sc;
   std::vector<float> rowbuf(size_t(kSums) * size_t(nodes.sx));
   float* out_rows[kSums];
@@ -217,13 +219,21 @@ bool SolenthalerField::evaluate_rows(const Lattice& lattice, const NodeBox& box,
         pj0[pos] = int32_t(jj0);
         pj1[pos] = int32_t(jj1);
       }
+    // The y window of each z cell shrinks with its distance from the plane (a particle in
+    // cell z is at least |z − kg| − 2 node spacings from it, in node units).
+    for (int64_t z = za; z <= zb; ++z) {
+      const double dzn = std::max<double>(0.0, double(std::llabs(z - kg)) - 2.0);
+      wy[size_t(z - za)] =
+          int64_t(std::ceil(std::sqrt(std::max(0.0, double(Rn) * double(Rn) - dzn * dzn)))) + 4;
+    }
     for (int64_t j = 0; j < ny; ++j) {
       const int64_t jg = box.lo[1] + j;
-      const int64_t ya = std::max(jg - W, y_lo), yb = std::min(jg + W, y_hi);
       const float yj = nodes.y[size_t(j)];
       entries.clear();
-      if (ya <= yb)
-        for (int64_t z = za; z <= zb; ++z) {
+      for (int64_t z = za; z <= zb; ++z) {
+          const int64_t ya = std::max(jg - wy[size_t(z - za)], y_lo),
+                        yb = std::min(jg + wy[size_t(z - za)], y_hi);
+          if (ya > yb) continue;
           const uint32_t b = start[size_t((z - z_lo) * ncy + (ya - y_lo))],
                          e = start[size_t((z - z_lo) * ncy + (yb - y_lo) + 1)];
           for (uint32_t pos = b; pos < e; ++pos) {

@@ -16,8 +16,14 @@
 //
 // Sign convention and iso: a distance-like field, φ < 0 inside, iso 0 (fixed). Nodes that no
 // particle reaches hold far_value (default R). Halo: particle_reach = R (no per-particle
-// quantities). Cost: ZB05's scatter with 13 instead of 4 accumulators per node (S, Σk·d,
-// Σ∇k, Σ∇k⊗d), then one 3×3 eigenvalue per node.
+// quantities). Cost: ZB05's per-(particle, node) work with 13 instead of 4 sums per node (S,
+// Σk·d, Σ∇k, Σ∇k⊗d), then one 3×3 eigenvalue per node. Evaluated row by row (default): the
+// particles touching a node row are listed in the global order from a (cell z, cell y)
+// pencil table, and each block of 8 nodes keeps its 13 sums in registers while they are
+// added (the particle-major scatter stores 13 sums per particle and node: store-bound), then
+// the row is finished at once, so no 13-sum box is held (workspace_bytes still reports that
+// box: the bound of the scatter fallback). Same tests and float operations per (particle,
+// node) as the scatter in the same order, so the values are bit-identical to it.
 #pragma once
 #include <array>
 #include <vector>
