@@ -25,12 +25,6 @@
 namespace surfstream {
 namespace {
 
-#define SURFSTREAM_ROWS "engine/fields/anisotropic_rows.inc"
-#include "engine/fields/row_kernels.inc"
-
-using RowFn = void (*)(float*, const float*, int, int, float, float, float, float, float, float,
-                       float, float);
-
 // Cyclic Jacobi for a symmetric 3×3 matrix: eigenvalues ev (descending) and eigenvectors as the
 // columns of V. Deterministic (fixed sweep order, fixed stopping rule).
 void jacobi3(double A[3][3], double V[3][3], double ev[3]) {
@@ -195,6 +189,11 @@ KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
   return r;
 }
 
+#define SURFSTREAM_ROW_STEP static inline __attribute__((always_inline))
+#define SURFSTREAM_ROWS "engine/fields/anisotropic_rows.inc"
+#include "engine/fields/row_kernels.inc"
+#undef SURFSTREAM_ROW_STEP
+
 }  // namespace
 
 AnisotropicField::~AnisotropicField() = default;
@@ -327,65 +326,12 @@ void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,
                        p.quantities.size() != p.size() * kKernelChannels))
     throw Error(Stage::field, "anisotropic: the gathered particles carry no kernel data (the "
                               "per-particle pass did not run)");
-  static const RowFn row_kernel = simd::use_avx2() ? k_avx2::aniso_row : k_sse::aniso_row;
-  // Every gathered particle in the global order (one whose ellipsoid misses the box is
-  // skipped by the range tests below: it would add exactly +0).
-  for (size_t j = 0; j < p.size(); ++j) {
-    KernelRec rec;
-    std::memcpy(&rec, p.quantities.data() + j * kKernelChannels, sizeof rec);
-    const KernelRec* r = &rec;
-    const float* Q = r->Q;
-    const float cx = r->cx, cy = r->cy, cz = r->cz;
-    const float ux = cx * nodes.inv_dx - nodes.lo_n[0];
-    const float uy = cy * nodes.inv_dx - nodes.lo_n[1];
-    const float uz = cz * nodes.inv_dx - nodes.lo_n[2];
-    int64_t k0, k1, j0, j1;
-    scatter::node_range(uz, r->e[2], nodes.nz, k0, k1);
-    scatter::node_range(uy, r->e[1], nodes.ny, j0, j1);
-    if (k0 > k1 || j0 > j1 || ux + r->e[0] + 1 < 0 || ux - r->e[0] - 1 > float(nodes.nx)) continue;
-    const float A = Q[0] * Q[0] + Q[3] * Q[3] + Q[6] * Q[6];  // |Q[:,0]|²
-    const float invA = 1.0f / A;
-    // The ellipsoid's shadow on the (y, z) plane, (dy, dz) S (dy, dz)ᵀ ≤ 1 with S the Schur
-    // complement of M = QᵀQ: per z row only the y rows inside it (grown by 0.1 %, padded by a
-    // node) can have disc > 0. Rows outside would add nothing, so this only saves work.
-    double M[3][3];
-    for (int a = 0; a < 3; ++a)
-      for (int b = 0; b < 3; ++b)
-        M[a][b] = double(Q[a]) * Q[b] + double(Q[3 + a]) * Q[3 + b] + double(Q[6 + a]) * Q[6 + b];
-    const double Syy = M[1][1] - M[0][1] * M[0][1] / M[0][0];
-    const double Syz = M[1][2] - M[0][1] * M[0][2] / M[0][0];
-    const double Szz = M[2][2] - M[0][2] * M[0][2] / M[0][0];
-    const bool shadow = Syy > 0.0 && std::isfinite(Syy) && std::isfinite(Syz) && std::isfinite(Szz);
-    for (int64_t k = k0; k <= k1; ++k) {
-      const float dz = cz - nodes.z[size_t(k)];
-      int64_t ja = j0, jb = j1;
-      if (shadow) {
-        const double D = Syz * Syz * double(dz) * dz - Syy * (Szz * double(dz) * dz - 1.002);
-        if (D < 0.0) continue;
-        int64_t y0, y1;
-        scatter::node_range(float((double(cy) + Syz * dz / Syy) * nodes.inv_dx - nodes.lo_n[1]),
-                            float(std::sqrt(D) / Syy * nodes.inv_dx) * 1.001f, nodes.ny, y0, y1);
-        ja = std::max(ja, y0);
-        jb = std::min(jb, y1);
-      }
-      for (int64_t jj = ja; jj <= jb; ++jj) {
-        const float dy = cy - nodes.y[size_t(jj)];
-        const float c0 = Q[1] * dy + Q[2] * dz, c1 = Q[4] * dy + Q[5] * dz,
-                    c2 = Q[7] * dy + Q[8] * dz;
-        const float B = Q[0] * c0 + Q[3] * c1 + Q[6] * c2;
-        const float C = c0 * c0 + c1 * c1 + c2 * c2;
-        const float disc = B * B - A * (C - 1.0f);
-        if (!(disc > 0.0f)) continue;
-        // Nodes X with ddx = cx − X in [(−B − √disc)/A, (−B + √disc)/A].
-        int64_t i0, i1;
-        scatter::node_range((cx + B * invA) * nodes.inv_dx - nodes.lo_n[0],
-                            std::sqrt(disc) * invA * nodes.inv_dx, nodes.nx, i0, i1);
-        if (i0 > i1) continue;
-        row_kernel(c + nodes.row_offset(jj, k), nodes.x.data(), int(i0), int(i1), cx, Q[0],
-                   Q[3], Q[6], c0, c1, c2, r->weight);
-      }
-    }
-  }
+  // The whole scatter is compiled per instruction set (anisotropic_rows.inc).
+  static const bool avx2 = simd::use_avx2();
+  if (avx2)
+    k_avx2::aniso_scatter(nodes, p, c);
+  else
+    k_sse::aniso_scatter(nodes, p, c);
   const float iso_c = float(settings_.iso_color);
   for (int64_t row = 0; row < nodes.ny * nodes.nz; ++row)
     for (int64_t i = 0; i < nodes.nx; ++i)
