@@ -33,14 +33,15 @@ struct PointEval {
   bool degenerate = true;  ///< x̄ = x or no support: no usable gradient
 };
 
-// φ at q (and ∇φ when want_grad) from the neighbours within R, with per-particle values d.
-void eval_point(const NeighborGrid& g, double R, const double* d, double far, double qx,
-                double qy, double qz, bool want_grad, std::vector<uint32_t>& nb, PointEval& out) {
-  g.query(qx, qy, qz, R, nb);
+// φ at q (and ∇φ when want_grad) from the neighbours nb (within R of q, ascending), with
+// per-particle values d.
+void eval_neighbors(const float* x, const float* y, const float* z, const std::vector<uint32_t>& nb,
+                    double R, const double* d, double far, double qx, double qy, double qz,
+                    bool want_grad, PointEval& out) {
   const double invR2 = 1.0 / (R * R);
   double S = 0, U[3] = {0, 0, 0}, E = 0, G[3] = {0, 0, 0}, M[9] = {}, F[3] = {0, 0, 0};
   for (uint32_t j : nb) {
-    const double u[3] = {double(g.x()[j]) - qx, double(g.y()[j]) - qy, double(g.z()[j]) - qz};
+    const double u[3] = {double(x[j]) - qx, double(y[j]) - qy, double(z[j]) - qz};
     const double t = std::max(0.0, 1.0 - (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) * invR2);
     const double k = t * t * t;
     S += k;
@@ -76,6 +77,13 @@ void eval_point(const NeighborGrid& g, double R, const double* d, double far, do
   out.degenerate = false;
 }
 
+// φ at q (and ∇φ when want_grad) from the neighbours within R, with per-particle values d.
+void eval_point(const NeighborGrid& g, double R, const double* d, double far, double qx,
+                double qy, double qz, bool want_grad, std::vector<uint32_t>& nb, PointEval& out) {
+  g.query(qx, qy, qz, R, nb);
+  eval_neighbors(g.x(), g.y(), g.z(), nb, R, d, far, qx, qy, qz, want_grad, out);
+}
+
 bool in_zone(const LatticeParticles& p, size_t i, const DistanceZone& z, double margin) {
   if (z.all) return true;
   const double c[3] = {p.x[i], p.y[i], p.z[i]};
@@ -94,9 +102,353 @@ double DistanceCarry::find(int64_t key) const {
   return d[size_t(it - id.begin())];
 }
 
-void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p, const NeighborGrid& grid,
+namespace {
+
+// The sweep's neighbour structure: a uniform grid of cells of h (R/2) over the gathered
+// particles (indices ascending within a cell). A query visits only the cell rows (z, y) its
+// sphere meets and, in each row, the cells of the sphere's chord along x (contiguous in the
+// cell list), every bound padded so that no point within the radius is missed; each candidate
+// then passes NeighborGrid's exact test (|p_j − q|² < ρ² in double from the float positions),
+// so a query returns exactly NeighborGrid's set, z-layer by z-layer (nearly in the global
+// order: sorted by insertion). Per-cell flags mark cells whose particles all hold d = d_cap
+// (the deep-interior test). Cost: O(n) to build; a query of R scans ≈ (R + h)³ instead of 27
+// cells of R.
+class FineGrid {
+ public:
+  void build(const float* x, const float* y, const float* z, size_t n, double h) {
+    x_ = x;
+    y_ = y;
+    z_ = z;
+    double hi[3] = {0, 0, 0};
+    const float* c[3] = {x, y, z};
+    for (int a = 0; a < 3; ++a) {
+      lo_[a] = hi[a] = n ? double(c[a][0]) : 0.0;
+      for (size_t i = 1; i < n; ++i) {
+        lo_[a] = std::min(lo_[a], double(c[a][i]));
+        hi[a] = std::max(hi[a], double(c[a][i]));
+      }
+    }
+    h_ = h;
+    auto dims = [&](double cell) {
+      double total = 1.0;
+      for (int a = 0; a < 3; ++a) {
+        dim_[a] = int64_t(std::floor((hi[a] - lo_[a]) / cell)) + 1;
+        total *= double(dim_[a]);
+      }
+      return total;
+    };
+    while (dims(h_) > 4.0 * double(n) + 64.0) h_ *= 1.25;  // sparse sets: fewer, wider cells
+    inv_ = 1.0 / h_;
+    pad_ = 1e-6 * h_;
+    const size_t cells = size_t(dim_[0] * dim_[1] * dim_[2]);
+    start_.assign(cells + 1, 0);
+    std::vector<uint32_t> cell_of(n);
+    for (size_t i = 0; i < n; ++i) {
+      const size_t cc =
+          size_t((coord(z[i], 2) * dim_[1] + coord(y[i], 1)) * dim_[0] + coord(x[i], 0));
+      cell_of[i] = uint32_t(cc);
+      start_[cc + 1]++;
+    }
+    for (size_t k = 0; k < cells; ++k) start_[k + 1] += start_[k];
+    order_.resize(n);
+    std::vector<uint32_t> fill(start_.begin(), start_.end() - 1);
+    for (size_t i = 0; i < n; ++i) order_[fill[cell_of[i]]++] = uint32_t(i);
+  }
+
+  /// flag[c] = every particle of cell c has d[j] == v (empty cells too).
+  void flag_cells(const double* d, double v) {
+    const size_t cells = start_.size() - 1;
+    flag_.assign(cells, 1);
+    for (size_t c = 0; c < cells; ++c)
+      for (uint32_t t = start_[c]; t < start_[c + 1] && flag_[c]; ++t)
+        flag_[c] = d[order_[t]] == v;
+  }
+
+  /// Visits the cell ranges [b, e) of order_ that can hold points within ρ of q.
+  template <class F>
+  bool rows(double qx, double qy, double qz, double rho, F&& f) const {
+    const double rp = rho + pad_, rp2 = rp * rp;
+    const int64_t z0 = coord(qz - rp, 2), z1 = coord(qz + rp, 2);
+    for (int64_t k = z0; k <= z1; ++k) {
+      const double zl = lo_[2] + double(k) * h_;
+      const double dz = std::max(0.0, std::max(zl - qz, qz - (zl + h_)) - pad_);
+      const double wy2 = rp2 - dz * dz;
+      if (wy2 < 0.0) continue;
+      const double wy = std::sqrt(wy2) + pad_;
+      const int64_t y0 = coord(qy - wy, 1), y1 = coord(qy + wy, 1);
+      for (int64_t j = y0; j <= y1; ++j) {
+        const double yl = lo_[1] + double(j) * h_;
+        const double dy = std::max(0.0, std::max(yl - qy, qy - (yl + h_)) - pad_);
+        const double wx2 = wy2 - dy * dy;
+        if (wx2 < 0.0) continue;
+        const double wx = std::sqrt(wx2) + pad_;
+        const size_t row = size_t((k * dim_[1] + j) * dim_[0]);
+        if (!f(row + size_t(coord(qx - wx, 0)), row + size_t(coord(qx + wx, 0)) + 1))
+          return false;
+      }
+    }
+    return true;
+  }
+
+  /// Indices j with |p_j − q|² < ρ² (NeighborGrid's test), z-layer by z-layer, into `out`.
+  void query(double qx, double qy, double qz, double rho, std::vector<uint32_t>& out) const {
+    out.clear();
+    if (order_.empty()) return;
+    const double r2 = rho * rho;
+    rows(qx, qy, qz, rho, [&](size_t cb, size_t ce) {
+      for (uint32_t t = start_[cb], e = start_[ce]; t < e; ++t) {
+        const uint32_t p = order_[t];
+        const double dx = double(x_[p]) - qx, dy = double(y_[p]) - qy, dz = double(z_[p]) - qz;
+        if (dx * dx + dy * dy + dz * dz < r2) out.push_back(p);
+      }
+      return true;
+    });
+  }
+
+  /// The number of points within ρ of q (NeighborGrid's test), counted up to `limit`.
+  size_t count_within(double qx, double qy, double qz, double rho, size_t limit) const {
+    size_t k = 0;
+    const double r2 = rho * rho;
+    rows(qx, qy, qz, rho, [&](size_t cb, size_t ce) {
+      for (uint32_t t = start_[cb], e = start_[ce]; t < e; ++t) {
+        const uint32_t p = order_[t];
+        const double dx = double(x_[p]) - qx, dy = double(y_[p]) - qy, dz = double(z_[p]) - qz;
+        if (dx * dx + dy * dy + dz * dz < r2 && ++k >= limit) return false;
+      }
+      return true;
+    });
+    return k;
+  }
+
+  /// Whether every cell that can hold points within ρ of q is flagged; `count` receives the
+  /// points those cells hold (a bound on the points within ρ).
+  bool all_flagged(double qx, double qy, double qz, double rho, size_t& count) const {
+    count = 0;
+    return rows(qx, qy, qz, rho, [&](size_t cb, size_t ce) {
+      for (size_t c = cb; c < ce; ++c)
+        if (!flag_[c]) return false;
+      count += start_[ce] - start_[cb];
+      return true;
+    });
+  }
+
+ private:
+  int64_t coord(double v, int a) const {
+    const double c = std::floor((v - lo_[a]) * inv_);
+    if (!(c >= 0.0)) return 0;
+    if (c >= double(dim_[a] - 1)) return dim_[a] - 1;
+    return int64_t(c);
+  }
+  const float *x_ = nullptr, *y_ = nullptr, *z_ = nullptr;
+  double lo_[3] = {0, 0, 0}, h_ = 1.0, inv_ = 1.0, pad_ = 0.0;
+  int64_t dim_[3] = {1, 1, 1};
+  std::vector<uint32_t> start_, order_;
+  std::vector<uint8_t> flag_;
+};
+
+// Ascending order for a query's result (nearly sorted already: cheap by insertion).
+void sort_ascending(std::vector<uint32_t>& v) {
+  uint32_t* a = v.data();
+  for (size_t i = 1; i < v.size(); ++i) {
+    const uint32_t x = a[i];
+    size_t j = i;
+    while (j > 0 && a[j - 1] > x) {
+      a[j] = a[j - 1];
+      --j;
+    }
+    a[j] = x;
+  }
+}
+
+// eval_point on the fine grid: the same neighbour set in the same (ascending) order, hence the
+// same value bit for bit.
+void eval_fine(const FineGrid& g, const LatticeParticles& p, double R, const double* d,
+               double far, double qx, double qy, double qz, bool want_grad,
+               std::vector<uint32_t>& nb, PointEval& out) {
+  g.query(qx, qy, qz, R, nb);
+  sort_ascending(nb);
+  eval_neighbors(p.x.data(), p.y.data(), p.z.data(), nb, R, d, far, qx, qy, qz, want_grad, out);
+}
+
+// One sweep's shared state over a gathered set: the fine grid, the deep-interior test's
+// constants (see apkg07_distances) and scratch.
+struct SweepContext {
+  const AdamsSettings& s;
+  const LatticeParticles& p;
+  FineGrid grid;
+  double rho = 0.0, deep_margin = 0.0;
+  bool deep_ok = false;
+  std::vector<uint32_t> nb;
+  SweepContext(const AdamsSettings& settings, const LatticeParticles& particles)
+      : s(settings), p(particles) {
+    const double R = s.support_radius, ell = s.search_length;
+    grid.build(p.x.data(), p.y.data(), p.z.data(), p.size(), 0.5 * R);
+    // k(ℓ'/R)·(1 − ℓ'/R) against the sums' rounding, ℓ' = ℓ(1 + 1e-9).
+    rho = (R + ell) * (1.0 + 1e-9);
+    const double ellp = ell * (1.0 + 1e-9), tk = 1.0 - (ellp / R) * (ellp / R);
+    deep_margin = ellp < R ? tk * tk * tk * (1.0 - ellp / R) : 0.0;
+    deep_ok = s.d_cap >= R && deep_margin > 0.0;
+  }
+  /// Flags the cells whose particles all hold d_cap in `old` (before a sweep's kinds).
+  void prepare(const double* old) {
+    if (deep_ok) grid.flag_cells(old, s.d_cap);
+  }
+};
+
+// Particle i's kind and first distance for one sweep from the values `old` (methods.md §3, the
+// reference's per-particle step): a source with its crossing distance (0 outside), an interior
+// or medial particle (∞, to be propagated), or a tentative one (an isolated medial particle).
+void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double& dist,
+             DistanceCounts& cnt) {
+  const LatticeParticles& p = c.p;
+  const double R = c.s.support_radius, cap = c.s.d_cap, ell = c.s.search_length;
+  const double far = c.s.far_value;
+  std::vector<uint32_t>& nb = c.nb;
+  ++cnt.kinds;
+  const double xi[3] = {p.x[i], p.y[i], p.z[i]};
+  size_t nc = 0;
+  if (c.deep_ok && c.grid.all_flagged(xi[0], xi[1], xi[2], c.rho, nc) &&
+      c.deep_margin > 64.0 * double(nc) * double(nc) * std::numeric_limits<double>::epsilon() &&
+      c.grid.count_within(xi[0], xi[1], xi[2], R, 2) > 1) {
+    ++cnt.deep_interior;
+    kind = kInterior;
+    dist = kInf;
+    return;
+  }
+  PointEval e0;
+  eval_fine(c.grid, p, R, old, far, xi[0], xi[1], xi[2], true, nb, e0);
+  const double gl = std::sqrt(e0.grad[0] * e0.grad[0] + e0.grad[1] * e0.grad[1] +
+                              e0.grad[2] * e0.grad[2]);
+  if (e0.degenerate || !(gl >= 1e-4)) {
+    kind = nb.size() > 1 ? kInterior : kTentative;
+    dist = kInf;
+    return;
+  }
+  if (e0.phi == 0.0) {
+    kind = kSource;
+    dist = 0.0;
+    return;
+  }
+  const double sigma = e0.phi < 0.0 ? 1.0 : -1.0;
+  const double nrm[3] = {sigma * e0.grad[0] / gl, sigma * e0.grad[1] / gl,
+                         sigma * e0.grad[2] / gl};
+  PointEval e;
+  auto f = [&](double t) {
+    eval_fine(c.grid, p, R, old, far, xi[0] + t * nrm[0], xi[1] + t * nrm[1],
+              xi[2] + t * nrm[2], false, nb, e);
+    return e.phi;
+  };
+  const bool in0 = e0.phi < 0.0;
+  const double f1 = f(0.5 * ell);
+  double a = 0.0, b = 0.0, fa = 0.0, fb = 0.0;
+  bool found = false;
+  if ((f1 < 0.0) != in0) {
+    a = 0.0, fa = e0.phi, b = 0.5 * ell, fb = f1, found = true;
+  } else {
+    const double f2 = f(ell);
+    if ((f2 < 0.0) != in0) a = 0.5 * ell, fa = f1, b = ell, fb = f2, found = true;
+  }
+  if (!found) {
+    kind = in0 ? kInterior : kSource;
+    dist = in0 ? kInf : 0.0;
+    return;
+  }
+  const double m = 0.5 * (a + b), fm = f(m);
+  if ((fm < 0.0) != (fa < 0.0)) b = m, fb = fm;
+  else a = m, fa = fm;
+  const double t = a + (b - a) * (fa / (fa - fb));
+  kind = kSource;
+  dist = sigma > 0.0 ? std::min(t, cap) : 0.0;
+}
+
+// The interior propagation of one sweep: Dijkstra from the sources (dist < d_cap) through the
+// interior and tentative particles, hops within R, up to d_cap (the reference's loop; the
+// neighbours unsorted, as the minimum does not depend on their order).
+void propagate(SweepContext& c, const std::vector<uint8_t>& kind, std::vector<double>& dist) {
+  const LatticeParticles& p = c.p;
+  const double R = c.s.support_radius, cap = c.s.d_cap;
+  using Item = std::pair<double, uint32_t>;
+  std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
+  for (size_t i = 0; i < p.size(); ++i)
+    if (kind[i] == kSource && dist[i] < cap) heap.push({dist[i], uint32_t(i)});
+  std::vector<uint32_t>& nb = c.nb;
+  while (!heap.empty()) {
+    const auto [di, i] = heap.top();
+    heap.pop();
+    if (di != dist[i]) continue;
+    c.grid.query(p.x[i], p.y[i], p.z[i], R, nb);
+    for (uint32_t j : nb) {
+      if (kind[j] != kInterior && kind[j] != kTentative) continue;
+      const double dx = double(p.x[j]) - p.x[i], dy = double(p.y[j]) - p.y[i],
+                   dz = double(p.z[j]) - p.z[i];
+      const double cj = di + std::sqrt(dx * dx + dy * dy + dz * dz);
+      if (cj < dist[j]) {
+        dist[j] = cj;
+        if (cj < cap) heap.push({cj, j});
+      }
+    }
+  }
+}
+
+}  // namespace
+
+// The sweeps as in apkg07_distances_reference (the straightforward form, kept for the tests),
+// with two changes that leave every value bit-identical:
+//  - neighbours from FineGrid (above) instead of NeighborGrid: the same sets, the same order;
+//    the propagation takes them unsorted (its minimum does not depend on the order);
+//  - deep interior: when d_cap ≥ R and every particle within R + ℓ of x_i holds exactly
+//    d_cap, φ < 0 at every point q of the search segment: x̄(q) is a weighted mean of points
+//    within R of q in which x_i (|x_i − q| ≤ ℓ) weighs at least w = k(ℓ/R)/n (n ≥ the points
+//    within R of q), so |q − x̄| ≤ R − w (R − ℓ) < d_cap = d̄, by a margin far above the
+//    rounding of the sums (checked per particle). Such a particle with another neighbour
+//    within R is interior (or medial: propagated alike) whatever its gradient, and skips its
+//    φ evaluations.
+void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p,
                       std::span<const double> init, const DistanceZone& zone,
-                      std::vector<double>& d) {
+                      std::vector<double>& d, DistanceCounts* counts) {
+  const size_t n = p.size();
+  const double R = s.support_radius, r = s.particle_radius, cap = s.d_cap;
+  const double L = R + s.search_length + cap;
+  const int S = s.sweeps;
+  d.assign(n, cap);
+  if (n == 0) return;
+  DistanceCounts local;
+  DistanceCounts& cnt = counts ? *counts : local;
+
+  // 1. Initialisation on T_0 = box + R + S·L: the carried value, else r.
+  const double m0 = R + S * L;
+  for (size_t i = 0; i < n; ++i) {
+    if (!in_zone(p, i, zone, m0)) continue;
+    const double v = init.empty() || std::isnan(init[i]) ? r : init[i];
+    d[i] = std::clamp(v, 0.0, cap);
+  }
+  if (S == 0) return;
+
+  // 2. Sweeps: sweep k recomputes C_k = box + R + (S − k)·L + d_cap.
+  SweepContext ctx(s, p);
+  std::vector<double> old, dist(n);
+  std::vector<uint8_t> kind(n);
+  for (int sweep = 1; sweep <= S; ++sweep) {
+    old = d;
+    ctx.prepare(old.data());
+    const double mc = R + (S - sweep) * L + cap;
+    for (size_t i = 0; i < n; ++i) {
+      kind[i] = kOutside;
+      dist[i] = old[i];
+      if (in_zone(p, i, zone, mc)) kind_of(ctx, old.data(), i, kind[i], dist[i], cnt);
+    }
+    propagate(ctx, kind, dist);
+    for (size_t i = 0; i < n; ++i) {
+      if (kind[i] == kOutside) continue;
+      const double v = kind[i] == kTentative && dist[i] == kInf ? old[i] : dist[i];
+      d[i] = std::clamp(v, 0.0, cap);
+    }
+  }
+}
+
+void apkg07_distances_reference(const AdamsSettings& s, const LatticeParticles& p,
+                                const NeighborGrid& grid, std::span<const double> init,
+                                const DistanceZone& zone, std::vector<double>& d) {
   const size_t n = p.size();
   const double R = s.support_radius, r = s.particle_radius, cap = s.d_cap;
   const double ell = s.search_length;
@@ -244,9 +596,20 @@ std::string AdamsDistances::signature() const {
 }
 
 double AdamsDistances::reach() const { return field_.sweep_reach(); }
+AdamsDistances::Role AdamsDistances::role(int pass) const {
+  if (field_.carry_ != nullptr || field_.settings_.sweeps == 0)
+    return pass == 0 ? Role::init : Role::sweep;
+  return pass == 0 ? Role::first_kinds : pass == 1 ? Role::first_propagation : Role::sweep;
+}
 int AdamsDistances::passes() const { return field_.settings_.sweeps + 1; }
 double AdamsDistances::pass_reach(int pass) const {
-  return pass == 0 ? field_.settings_.particle_radius : field_.sweep_reach();
+  const AdamsSettings& s = field_.settings_;
+  switch (role(pass)) {
+    case Role::init: return s.particle_radius;
+    case Role::first_kinds: return s.support_radius + s.search_length;
+    case Role::first_propagation: return s.d_cap > 0.0 ? s.d_cap : s.particle_radius;
+    default: return field_.sweep_reach();
+  }
 }
 
 double AdamsDistances::distance(const LatticeParticles& p, size_t i) {
@@ -267,8 +630,30 @@ void put_distance(double d, float* out) {
 void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p,
                              std::span<const uint32_t> targets, std::span<float> out) const {
   const AdamsSettings& s = field_.settings_;
+  const double r0 = std::clamp(s.particle_radius, 0.0, s.d_cap);  // d_i⁰ without a carry
   std::vector<double> d(targets.size());
-  if (pass == 0) {
+  // The targets' box (lattice-relative world coordinates).
+  DistanceZone zone;
+  zone.all = false;
+  for (int a = 0; a < 3; ++a) {
+    zone.lo[a] = INFINITY;
+    zone.hi[a] = -INFINITY;
+  }
+  for (uint32_t i : targets) {
+    const double c[3] = {p.x[i], p.y[i], p.z[i]};
+    for (int a = 0; a < 3; ++a) {
+      zone.lo[a] = std::min(zone.lo[a], c[a]);
+      zone.hi[a] = std::max(zone.hi[a], c[a]);
+    }
+  }
+  auto previous = [&](std::vector<double>& v) {
+    if (p.quantity_channels != 2)
+      throw Error(Stage::field, "apkg07: a pass without the previous pass's values");
+    v.resize(p.size());
+    for (size_t i = 0; i < p.size(); ++i) v[i] = distance(p, i);
+  };
+  const Role ro = role(pass);
+  if (ro == Role::init) {
     // d_i⁰: the carried value of the previous frame, else r; clamped to [0, d_cap].
     const DistanceCarry* carry = field_.carry_.get();
     for (size_t t = 0; t < targets.size(); ++t) {
@@ -276,25 +661,45 @@ void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p
                                               : std::numeric_limits<double>::quiet_NaN();
       d[t] = std::clamp(std::isnan(c) ? s.particle_radius : c, 0.0, s.d_cap);
     }
+  } else if (ro == Role::first_kinds) {
+    // The first sweep's kinds from d ≡ d_i⁰ = r, for the targets alone (each particle's kind
+    // once, instead of in every bin within d_cap of it): the crossing distance of a source,
+    // +∞ for an interior or medial particle, −∞ for a tentative one.
+    SweepContext ctx(s, p);
+    const std::vector<double> old(p.size(), r0);
+    ctx.prepare(old.data());
+    DistanceCounts cnt;
+    for (size_t t = 0; t < targets.size(); ++t) {
+      uint8_t k = kOutside;
+      double v = 0.0;
+      kind_of(ctx, old.data(), targets[t], k, v, cnt);
+      d[t] = k == kTentative ? -kInf : k == kInterior ? kInf : v;
+    }
+  } else if (ro == Role::first_propagation) {
+    // The first sweep's propagation from the kinds of the particles within d_cap of the
+    // targets (the only ones a target's propagation passes through), as the sweep's own.
+    std::vector<double> kv;
+    previous(kv);
+    std::vector<double> dist(p.size());
+    std::vector<uint8_t> kind(p.size(), kOutside);
+    for (size_t i = 0; i < p.size(); ++i) {
+      dist[i] = r0;
+      if (!in_zone(p, i, zone, s.d_cap)) continue;
+      const double v = kv[i];
+      kind[i] = v == -kInf ? kTentative : v == kInf ? kInterior : kSource;
+      dist[i] = kind[i] == kSource ? v : kInf;
+    }
+    SweepContext ctx(s, p);
+    propagate(ctx, kind, dist);
+    for (size_t t = 0; t < targets.size(); ++t) {
+      const uint32_t i = targets[t];
+      const double v = kind[i] == kTentative && dist[i] == kInf ? r0 : dist[i];
+      d[t] = std::clamp(v, 0.0, s.d_cap);
+    }
   } else {
     // One sweep from the previous pass's values, on the zone of the targets.
-    if (p.quantity_channels != 2)
-      throw Error(Stage::field, "apkg07: a sweep without the previous distances");
-    std::vector<double> init(p.size());
-    for (size_t i = 0; i < p.size(); ++i) init[i] = distance(p, i);
-    DistanceZone zone;
-    zone.all = false;
-    for (int a = 0; a < 3; ++a) {
-      zone.lo[a] = INFINITY;
-      zone.hi[a] = -INFINITY;
-    }
-    for (uint32_t i : targets) {
-      const double c[3] = {p.x[i], p.y[i], p.z[i]};
-      for (int a = 0; a < 3; ++a) {
-        zone.lo[a] = std::min(zone.lo[a], c[a]);
-        zone.hi[a] = std::max(zone.hi[a], c[a]);
-      }
-    }
+    std::vector<double> init;
+    previous(init);
     // Only the targets' values are needed (not every particle within R of them, as for a
     // node box): shrinking the zone by R limits the kinds computed to the particles within
     // d_cap of the targets — the only ones a target's propagation can pass through — and the
@@ -305,10 +710,8 @@ void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p
     }
     AdamsSettings one = s;
     one.sweeps = 1;
-    NeighborGrid grid;
-    grid.build(p, s.support_radius);
     std::vector<double> all;
-    apkg07_distances(one, p, grid, init, zone, all);
+    apkg07_distances(one, p, init, zone, all);
     for (size_t t = 0; t < targets.size(); ++t) d[t] = all[targets[t]];
   }
   for (size_t t = 0; t < targets.size(); ++t) put_distance(d[t], out.data() + 2 * t);
@@ -369,15 +772,13 @@ void AdamsField::evaluate_with_init(const Lattice& lattice, const NodeBox& box,
     throw Error(Stage::settings, "apkg07: one initial distance per particle expected");
   std::vector<double> d;
   if (p.size() > 0) {
-    NeighborGrid grid;
-    grid.build(p, settings_.support_radius);
     DistanceZone zone;
     zone.all = false;
     for (int a = 0; a < 3; ++a) {
       zone.lo[a] = double(lattice.rel(box.lo[a]));
       zone.hi[a] = double(lattice.rel(box.hi[a]));
     }
-    apkg07_distances(settings_, p, grid, init, zone, d);
+    apkg07_distances(settings_, p, init, zone, d);
   }
   scatter(lattice, box, p, [&](size_t i) { return d[i]; }, phi, ws);
 }

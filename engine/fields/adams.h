@@ -42,7 +42,8 @@
 // initialisation is per particle; the node kernel reaches R. particle_reach = R + sweeps·L
 // (the sweeps·(K r + r + d_cap) + K r, with ℓ = 2r for r).
 // The pipeline computes the d_i once per particle in the per-particle pass (AdamsDistances:
-// sweeps + 1 passes over the bins, each bin gathering L around it), so a brick's halo is the
+// one pass over the bins per sweep, each bin gathering L around it, plus an initialisation
+// pass when a carry is on), so a brick's halo is the
 // node kernel's R alone and its d_i arrive with its particles: bricked == monolithic and
 // out-of-core == in-core follow from the pass (particle_quantities.h). apkg07_distances on a
 // zone, used by evaluate_with_init and by each pass (one sweep, zone = the bin's particles):
@@ -99,15 +100,28 @@ struct DistanceZone {
 /// neighbour grid over them built with radius ≥ R. `init` is empty (ZB05 initialisation) or
 /// p.size() values (NaN where no initial value: ZB05 there). With zone.all = false only the
 /// values of particles within R of the zone box are guaranteed global (see the header comment).
-void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p, const NeighborGrid& grid,
+/// (It builds its own neighbour structure; see adams.cpp for the exact shortcut it takes.)
+/// `counts` (optional) receives how many kinds the sweeps computed and how many of them took
+/// the deep-interior shortcut.
+struct DistanceCounts {
+  size_t kinds = 0, deep_interior = 0;
+};
+void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p,
                       std::span<const double> init, const DistanceZone& zone,
-                      std::vector<double>& d);
+                      std::vector<double>& d, DistanceCounts* counts = nullptr);
+/// The same values by the straightforward computation (a NeighborGrid over p built with radius
+/// ≥ R, four grid queries per particle, no deep-interior shortcut): the tests' reference,
+/// bit-identical to apkg07_distances.
+void apkg07_distances_reference(const AdamsSettings& s, const LatticeParticles& p,
+                                const NeighborGrid& grid, std::span<const double> init,
+                                const DistanceZone& zone, std::vector<double>& d);
 
 class AdamsField;
 
-/// The d_i as a per-particle quantity (particle_quantities.h): pass 0 initialises (the carried
-/// value, else r), passes 1 … sweeps each run one redistancing sweep from the previous pass's
-/// values (reach L = R + ℓ + d_cap: a sweep's value at i reads the kinds of the particles within
+/// The d_i as a per-particle quantity (particle_quantities.h): with a carry (or < 2 sweeps)
+/// pass 0 initialises (the carried value, else r) and passes 1 … sweeps each run one
+/// redistancing sweep from the previous pass's values; otherwise pass k runs sweep k + 1, the
+/// first from d ≡ r (reach L = R + ℓ + d_cap: a sweep's value at i reads the kinds of the particles within
 /// d_cap of i, each from φ within ℓ + R of it). The double d_i travels bit for bit as two float
 /// channels. The last pass records (id, d_i) for the temporal carry when recording is on.
 class AdamsDistances final : public ParticleQuantity {
@@ -124,6 +138,11 @@ class AdamsDistances final : public ParticleQuantity {
   static double distance(const LatticeParticles& p, size_t i);
 
  private:
+  /// What pass k computes. With a carry (or no sweep): pass 0 the initialisation, pass k sweep
+  /// k. Without: pass 0 the first sweep's kinds (from d ≡ r) for the bin's own particles,
+  /// pass 1 that sweep's propagation, pass k ≥ 2 sweep k.
+  enum class Role { init, first_kinds, first_propagation, sweep };
+  Role role(int pass) const;
   const AdamsField& field_;
 };
 

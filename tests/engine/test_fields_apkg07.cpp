@@ -1,10 +1,12 @@
 // APKG07 (Adams et al. 2007, methods.md §3): plane exactness from exact distances for R = 2, 3,
 // 4 Δp; the ZB05 initialisation's plane error does not grow with more sweeps; per-particle
 // distances inside a brick equal one global pass; bricked == monolithic bit for bit; a lattice
-// ball is a closed 2-manifold; the temporal carry is deterministic and changes frame 2.
+// ball is a closed 2-manifold; the temporal carry is deterministic and changes frame 2; the
+// fast sweeps (candidate lists, deep-interior shortcut) equal the reference bit for bit.
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstring>
 #include <map>
 #include <random>
 
@@ -138,7 +140,7 @@ TEST_CASE("apkg07: brick-local per-particle distances equal one global pass", "[
   // The pipeline's halo is the node kernel's R: the d_i come from the per-particle pass.
   CHECK(field.halo().particle_reach == R);
   CHECK(field.particle_quantity()->reach() == Approx(R + 1.0 + 1.0));
-  CHECK(field.particle_quantity()->passes() == 3);
+  CHECK(field.particle_quantity()->passes() == 2);  // no carry: no initialisation pass
   // A brick computing the d_i itself (evaluate_with_init) needs R + sweeps·L.
   plan.halo.particle_reach = field.particle_reach();
   REQUIRE(plan.halo.particle_reach == Approx(R + 2 * (R + 1.0 + 1.0)));
@@ -149,7 +151,7 @@ TEST_CASE("apkg07: brick-local per-particle distances equal one global pass", "[
   NeighborGrid g;
   g.build(sorted, R);
   std::vector<double> gd;
-  apkg07_distances(field.settings(), sorted, g, {}, DistanceZone{}, gd);
+  apkg07_distances_reference(field.settings(), sorted, g, {}, DistanceZone{}, gd);
   std::map<int64_t, double> global;
   size_t capped = 0, zero = 0;
   for (size_t i = 0; i < sorted.size(); ++i) {
@@ -166,8 +168,6 @@ TEST_CASE("apkg07: brick-local per-particle distances equal one global pass", "[
     bins.gather(b, p);
     if (p.size() == 0) continue;
     bricks_partial += p.size() < all.size();
-    NeighborGrid lg;
-    lg.build(p, R);
     const NodeBox nb = plan.node_box(bins.bricks()[b]);
     DistanceZone zone;
     zone.all = false;
@@ -176,7 +176,7 @@ TEST_CASE("apkg07: brick-local per-particle distances equal one global pass", "[
       zone.hi[a] = double(plan.lattice.rel(nb.hi[a]));
     }
     std::vector<double> d;
-    apkg07_distances(field.settings(), p, lg, {}, zone, d);
+    apkg07_distances(field.settings(), p, {}, zone, d);
     for (size_t i = 0; i < p.size(); ++i) {
       bool needed = true;  // every particle a node of the box sees
       const double c[3] = {p.x[i], p.y[i], p.z[i]};
@@ -187,7 +187,7 @@ TEST_CASE("apkg07: brick-local per-particle distances equal one global pass", "[
     }
     if (b % 7 == 0) {  // the zone matters: one unrestricted pass over the gather alone differs
       std::vector<double> whole;
-      apkg07_distances(field.settings(), p, lg, {}, DistanceZone{}, whole);
+      apkg07_distances(field.settings(), p, {}, DistanceZone{}, whole);
       for (size_t i = 0; i < p.size(); ++i) boundary_differs += whole[i] != global.at(p.id[i]);
     }
   }
@@ -298,4 +298,71 @@ TEST_CASE("apkg07: the id carry is deterministic and changes frame 2", "[fields]
   field.set_carry(std::make_shared<const DistanceCarry>(pc));
   CHECK(reconstruct_field(sh, field, dx, 16, {0, 0, 0}, 2, true) == mono);
   field.set_carry(nullptr);
+}
+
+TEST_CASE("apkg07: the fast sweeps equal the reference computation bit for bit",
+          "[fields][apkg07]") {
+  // A jittered block deep enough for capped interiors (the deep-interior shortcut), with a
+  // void, a thin sheet and isolated droplets (medial and tentative particles), d_cap = R (the
+  // default, where the shortcut applies) and d_cap < R (where it does not); from the ZB05
+  // initialisation and from a carried one (every interior particle starting at the cap).
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  World w;
+  for (int k = 0; k < 18; ++k)
+    for (int j = 0; j < 18; ++j)
+      for (int i = 0; i < 18; ++i) {
+        if ((i - 6) * (i - 6) + (j - 11) * (j - 11) + (k - 9) * (k - 9) < 5) continue;
+        w.p.push_back({i + 0.3 * u(rng), j + 0.3 * u(rng), k + 0.3 * u(rng)});
+      }
+  for (int j = 0; j < 10; ++j)
+    for (int i = 0; i < 10; ++i) w.p.push_back({22.0 + i, 3.0 + j, 5.0});  // a one-layer sheet
+  for (int i = 0; i < 6; ++i) w.p.push_back({-6.0 - 5.0 * i, 4.0 * u(rng), 9.0 + u(rng)});
+  Lattice lat;
+  lat.dx = 0.25;
+  LatticeParticles p = to_lattice(w, lat);
+  sort_global_order(lat, p);
+  for (double cap : {0.0, 1.5}) {
+    for (int sweeps : {1, 3}) {
+      AdamsSettings s;
+      s.particle_radius = 0.5;
+      s.support_radius = 2.0;
+      s.d_cap = cap;  // 0: R
+      s.sweeps = sweeps;
+      AdamsField field(s);
+      NeighborGrid g;
+      g.build(p, s.support_radius);
+      std::vector<double> carried;  // previous frame's values as the initialisation
+      apkg07_distances_reference(field.settings(), p, g, {}, DistanceZone{}, carried);
+      for (bool carry : {false, true}) {
+        INFO("cap " << cap << ", sweeps " << sweeps << ", carry " << carry);
+        std::span<const double> init;
+        if (carry) init = carried;
+        std::vector<double> ref, fast;
+        apkg07_distances_reference(field.settings(), p, g, init, DistanceZone{}, ref);
+        DistanceCounts counts;
+        apkg07_distances(field.settings(), p, init, DistanceZone{}, fast, &counts);
+        REQUIRE(fast.size() == ref.size());
+        size_t differ = 0, capped = 0;
+        for (size_t i = 0; i < ref.size(); ++i) {
+          differ += std::memcmp(&fast[i], &ref[i], sizeof(double)) != 0;
+          capped += ref[i] == field.settings().d_cap;
+        }
+        CHECK(differ == 0);
+        CHECK(capped > 200);
+        CHECK(counts.kinds == size_t(sweeps) * p.size());
+        // The shortcut needs d_cap ≥ R and capped neighbourhoods: after one sweep or a carry.
+        if (cap == 0.0 && (carry || sweeps > 1)) CHECK(counts.deep_interior > 100);
+        else CHECK(counts.deep_interior == 0);
+        // A zone (the pass's way) agrees too.
+        DistanceZone zone;
+        zone.all = false;
+        for (int a = 0; a < 3; ++a) zone.lo[a] = 3.0, zone.hi[a] = 6.0;
+        std::vector<double> zr, zf;
+        apkg07_distances_reference(field.settings(), p, g, init, zone, zr);
+        apkg07_distances(field.settings(), p, init, zone, zf);
+        CHECK(std::memcmp(zr.data(), zf.data(), zr.size() * sizeof(double)) == 0);
+      }
+    }
+  }
 }
