@@ -596,19 +596,22 @@ std::string AdamsDistances::signature() const {
 }
 
 double AdamsDistances::reach() const { return field_.sweep_reach(); }
-AdamsDistances::Role AdamsDistances::role(int pass) const {
-  if (field_.carry_ != nullptr || field_.settings_.sweeps == 0)
-    return pass == 0 ? Role::init : Role::sweep;
-  return pass == 0 ? Role::first_kinds : pass == 1 ? Role::first_propagation : Role::sweep;
+bool AdamsDistances::init_pass() const {
+  return field_.carry_ != nullptr || field_.settings_.sweeps == 0;
 }
-int AdamsDistances::passes() const { return field_.settings_.sweeps + 1; }
+AdamsDistances::Role AdamsDistances::role(int pass) const {
+  const int k = pass - (init_pass() ? 1 : 0);
+  return k < 0 ? Role::init : k % 2 == 0 ? Role::kinds : Role::propagation;
+}
+int AdamsDistances::passes() const {
+  return 2 * field_.settings_.sweeps + (init_pass() ? 1 : 0);
+}
 double AdamsDistances::pass_reach(int pass) const {
   const AdamsSettings& s = field_.settings_;
   switch (role(pass)) {
     case Role::init: return s.particle_radius;
-    case Role::first_kinds: return s.support_radius + s.search_length;
-    case Role::first_propagation: return s.d_cap > 0.0 ? s.d_cap : s.particle_radius;
-    default: return field_.sweep_reach();
+    case Role::kinds: return s.support_radius + s.search_length;
+    default: return s.d_cap;
   }
 }
 
@@ -661,58 +664,44 @@ void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p
                                               : std::numeric_limits<double>::quiet_NaN();
       d[t] = std::clamp(std::isnan(c) ? s.particle_radius : c, 0.0, s.d_cap);
     }
-  } else if (ro == Role::first_kinds) {
-    // The first sweep's kinds from d ≡ d_i⁰ = r, for the targets alone (each particle's kind
-    // once, instead of in every bin within d_cap of it): the crossing distance of a source,
-    // +∞ for an interior or medial particle, −∞ for a tentative one.
+  } else if (ro == Role::kinds) {
+    // The sweep's kinds for the targets alone (each particle's kind computed once, instead
+    // of in every bin within d_cap of it), from the previous values (the first sweep without
+    // a carry: d ≡ d_i⁰ = r): a source's crossing distance (≥ +0), +∞ for an interior or
+    // medial particle, −old for a tentative one (sign bit set; its fallback value).
+    std::vector<double> old;
+    if (pass == 0) old.assign(p.size(), r0);
+    else previous(old);
     SweepContext ctx(s, p);
-    const std::vector<double> old(p.size(), r0);
     ctx.prepare(old.data());
     DistanceCounts cnt;
     for (size_t t = 0; t < targets.size(); ++t) {
       uint8_t k = kOutside;
       double v = 0.0;
       kind_of(ctx, old.data(), targets[t], k, v, cnt);
-      d[t] = k == kTentative ? -kInf : k == kInterior ? kInf : v;
+      d[t] = k == kTentative ? -old[targets[t]] : k == kInterior ? kInf : v;
     }
-  } else if (ro == Role::first_propagation) {
-    // The first sweep's propagation from the kinds of the particles within d_cap of the
-    // targets (the only ones a target's propagation passes through), as the sweep's own.
+  } else {
+    // The sweep's propagation from the kinds of the particles within d_cap of the targets
+    // (the only ones a target's propagation passes through).
     std::vector<double> kv;
     previous(kv);
     std::vector<double> dist(p.size());
     std::vector<uint8_t> kind(p.size(), kOutside);
     for (size_t i = 0; i < p.size(); ++i) {
-      dist[i] = r0;
+      dist[i] = 0.0;
       if (!in_zone(p, i, zone, s.d_cap)) continue;
       const double v = kv[i];
-      kind[i] = v == -kInf ? kTentative : v == kInf ? kInterior : kSource;
+      kind[i] = std::signbit(v) ? kTentative : v == kInf ? kInterior : kSource;
       dist[i] = kind[i] == kSource ? v : kInf;
     }
     SweepContext ctx(s, p);
     propagate(ctx, kind, dist);
     for (size_t t = 0; t < targets.size(); ++t) {
       const uint32_t i = targets[t];
-      const double v = kind[i] == kTentative && dist[i] == kInf ? r0 : dist[i];
+      const double v = kind[i] == kTentative && dist[i] == kInf ? -kv[i] : dist[i];
       d[t] = std::clamp(v, 0.0, s.d_cap);
     }
-  } else {
-    // One sweep from the previous pass's values, on the zone of the targets.
-    std::vector<double> init;
-    previous(init);
-    // Only the targets' values are needed (not every particle within R of them, as for a
-    // node box): shrinking the zone by R limits the kinds computed to the particles within
-    // d_cap of the targets — the only ones a target's propagation can pass through — and the
-    // initial values to those within L (the box may invert; the zone tests stay right).
-    for (int a = 0; a < 3; ++a) {
-      zone.lo[a] += s.support_radius;
-      zone.hi[a] -= s.support_radius;
-    }
-    AdamsSettings one = s;
-    one.sweeps = 1;
-    std::vector<double> all;
-    apkg07_distances(one, p, init, zone, all);
-    for (size_t t = 0; t < targets.size(); ++t) d[t] = all[targets[t]];
   }
   for (size_t t = 0; t < targets.size(); ++t) put_distance(d[t], out.data() + 2 * t);
   if (pass + 1 == passes()) field_.record(p, targets, d);

@@ -138,10 +138,11 @@ class AdamsDistances final : public ParticleQuantity {
   static double distance(const LatticeParticles& p, size_t i);
 
  private:
-  /// What pass k computes. With a carry (or no sweep): pass 0 the initialisation, pass k sweep
-  /// k. Without: pass 0 the first sweep's kinds (from d ≡ r) for the bin's own particles,
-  /// pass 1 that sweep's propagation, pass k ≥ 2 sweep k.
-  enum class Role { init, first_kinds, first_propagation, sweep };
+  /// What a pass computes: with a carry (or no sweep) pass 0 initialises; then each sweep
+  /// takes two passes, its kinds for the bin's own particles (reach R + ℓ, from the previous
+  /// values; the first sweep without a carry from d ≡ r) and its propagation (reach d_cap).
+  enum class Role { init, kinds, propagation };
+  bool init_pass() const;
   Role role(int pass) const;
   const AdamsField& field_;
 };
