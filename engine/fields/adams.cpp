@@ -35,8 +35,8 @@ struct PointEval {
 
 // φ at q (and ∇φ when want_grad) from the neighbours nb (within R of q, ascending), with
 // per-particle values d.
-void eval_neighbors(const float* x, const float* y, const float* z, const std::vector<uint32_t>& nb,
-                    double R, const double* d, double far, double qx, double qy, double qz,
+void eval_neighbors(const float* x, const float* y, const float* z,
+                    std::span<const uint32_t> nb, double R, const double* d, double far, double qx, double qy, double qz,
                     bool want_grad, PointEval& out) {
   const double invR2 = 1.0 / (R * R);
   double S = 0, U[3] = {0, 0, 0}, E = 0, G[3] = {0, 0, 0}, M[9] = {}, F[3] = {0, 0, 0};
@@ -113,12 +113,18 @@ namespace {
 // order: sorted by insertion). Per-cell flags mark cells whose particles all hold d = d_cap
 // (the deep-interior test). Cost: O(n) to build; a query of R scans ≈ (R + h)³ instead of 27
 // cells of R.
+// A query's result: hits [0, n) of buf (buf grows to the set's size once, so queries write
+// without bounds checks).
+struct Hits {
+  std::vector<uint32_t> buf;
+  size_t n = 0;
+  std::span<const uint32_t> span() const { return {buf.data(), n}; }
+  size_t size() const { return n; }
+};
+
 class FineGrid {
  public:
   void build(const float* x, const float* y, const float* z, size_t n, double h) {
-    x_ = x;
-    y_ = y;
-    z_ = z;
     double hi[3] = {0, 0, 0};
     const float* c[3] = {x, y, z};
     for (int a = 0; a < 3; ++a) {
@@ -153,6 +159,14 @@ class FineGrid {
     order_.resize(n);
     std::vector<uint32_t> fill(start_.begin(), start_.end() - 1);
     for (size_t i = 0; i < n; ++i) order_[fill[cell_of[i]]++] = uint32_t(i);
+    xs_.resize(n);
+    ys_.resize(n);
+    zs_.resize(n);
+    for (size_t t = 0; t < n; ++t) {
+      xs_[t] = x[order_[t]];
+      ys_[t] = y[order_[t]];
+      zs_[t] = z[order_[t]];
+    }
   }
 
   /// flag[c] = every particle of cell c has d[j] == v (empty cells too).
@@ -191,18 +205,25 @@ class FineGrid {
   }
 
   /// Indices j with |p_j − q|² < ρ² (NeighborGrid's test), z-layer by z-layer, into `out`.
-  void query(double qx, double qy, double qz, double rho, std::vector<uint32_t>& out) const {
-    out.clear();
+  void query(double qx, double qy, double qz, double rho, Hits& out) const {
+    out.n = 0;
     if (order_.empty()) return;
+    if (out.buf.size() < order_.size()) out.buf.resize(order_.size());
     const double r2 = rho * rho;
+    uint32_t* o = out.buf.data();
+    const uint32_t* ord = order_.data();
+    const float *xs = xs_.data(), *ys = ys_.data(), *zs = zs_.data();
+    const uint32_t* st = start_.data();
+    size_t m = 0;
     rows(qx, qy, qz, rho, [&](size_t cb, size_t ce) {
-      for (uint32_t t = start_[cb], e = start_[ce]; t < e; ++t) {
-        const uint32_t p = order_[t];
-        const double dx = double(x_[p]) - qx, dy = double(y_[p]) - qy, dz = double(z_[p]) - qz;
-        if (dx * dx + dy * dy + dz * dz < r2) out.push_back(p);
+      for (uint32_t t = st[cb], e = st[ce]; t < e; ++t) {
+        const double dx = double(xs[t]) - qx, dy = double(ys[t]) - qy, dz = double(zs[t]) - qz;
+        o[m] = ord[t];
+        m += dx * dx + dy * dy + dz * dz < r2 ? 1 : 0;
       }
       return true;
     });
+    out.n = m;
   }
 
   /// The number of points within ρ of q (NeighborGrid's test), counted up to `limit`.
@@ -211,8 +232,8 @@ class FineGrid {
     const double r2 = rho * rho;
     rows(qx, qy, qz, rho, [&](size_t cb, size_t ce) {
       for (uint32_t t = start_[cb], e = start_[ce]; t < e; ++t) {
-        const uint32_t p = order_[t];
-        const double dx = double(x_[p]) - qx, dy = double(y_[p]) - qy, dz = double(z_[p]) - qz;
+        const double dx = double(xs_[t]) - qx, dy = double(ys_[t]) - qy,
+                     dz = double(zs_[t]) - qz;
         if (dx * dx + dy * dy + dz * dz < r2 && ++k >= limit) return false;
       }
       return true;
@@ -239,17 +260,17 @@ class FineGrid {
     if (c >= double(dim_[a] - 1)) return dim_[a] - 1;
     return int64_t(c);
   }
-  const float *x_ = nullptr, *y_ = nullptr, *z_ = nullptr;
   double lo_[3] = {0, 0, 0}, h_ = 1.0, inv_ = 1.0, pad_ = 0.0;
   int64_t dim_[3] = {1, 1, 1};
   std::vector<uint32_t> start_, order_;
+  std::vector<float> xs_, ys_, zs_;  // positions in cell order
   std::vector<uint8_t> flag_;
 };
 
 // Ascending order for a query's result (nearly sorted already: cheap by insertion).
-void sort_ascending(std::vector<uint32_t>& v) {
-  uint32_t* a = v.data();
-  for (size_t i = 1; i < v.size(); ++i) {
+void sort_ascending(Hits& h) {
+  uint32_t* a = h.buf.data();
+  for (size_t i = 1; i < h.n; ++i) {
     const uint32_t x = a[i];
     size_t j = i;
     while (j > 0 && a[j - 1] > x) {
@@ -264,10 +285,11 @@ void sort_ascending(std::vector<uint32_t>& v) {
 // same value bit for bit.
 void eval_fine(const FineGrid& g, const LatticeParticles& p, double R, const double* d,
                double far, double qx, double qy, double qz, bool want_grad,
-               std::vector<uint32_t>& nb, PointEval& out) {
+               Hits& nb, PointEval& out) {
   g.query(qx, qy, qz, R, nb);
   sort_ascending(nb);
-  eval_neighbors(p.x.data(), p.y.data(), p.z.data(), nb, R, d, far, qx, qy, qz, want_grad, out);
+  eval_neighbors(p.x.data(), p.y.data(), p.z.data(), nb.span(), R, d, far, qx, qy, qz,
+                 want_grad, out);
 }
 
 // One sweep's shared state over a gathered set: the fine grid, the deep-interior test's
@@ -278,7 +300,7 @@ struct SweepContext {
   FineGrid grid;
   double rho = 0.0, deep_margin = 0.0;
   bool deep_ok = false;
-  std::vector<uint32_t> nb;
+  Hits nb;
   SweepContext(const AdamsSettings& settings, const LatticeParticles& particles)
       : s(settings), p(particles) {
     const double R = s.support_radius, ell = s.search_length;
@@ -303,7 +325,7 @@ void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double
   const LatticeParticles& p = c.p;
   const double R = c.s.support_radius, cap = c.s.d_cap, ell = c.s.search_length;
   const double far = c.s.far_value;
-  std::vector<uint32_t>& nb = c.nb;
+  Hits& nb = c.nb;
   ++cnt.kinds;
   const double xi[3] = {p.x[i], p.y[i], p.z[i]};
   size_t nc = 0;
@@ -371,13 +393,13 @@ void propagate(SweepContext& c, const std::vector<uint8_t>& kind, std::vector<do
   std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
   for (size_t i = 0; i < p.size(); ++i)
     if (kind[i] == kSource && dist[i] < cap) heap.push({dist[i], uint32_t(i)});
-  std::vector<uint32_t>& nb = c.nb;
+  Hits& nb = c.nb;
   while (!heap.empty()) {
     const auto [di, i] = heap.top();
     heap.pop();
     if (di != dist[i]) continue;
     c.grid.query(p.x[i], p.y[i], p.z[i], R, nb);
-    for (uint32_t j : nb) {
+    for (uint32_t j : nb.span()) {
       if (kind[j] != kInterior && kind[j] != kTentative) continue;
       const double dx = double(p.x[j]) - p.x[i], dy = double(p.y[j]) - p.y[i],
                    dz = double(p.z[j]) - p.z[i];
