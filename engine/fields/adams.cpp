@@ -143,7 +143,7 @@ class FineGrid {
       }
       return total;
     };
-    while (dims(h_) > 4.0 * double(n) + 64.0) h_ *= 1.25;  // sparse sets: fewer, wider cells
+    while (dims(h_) > 2.0 * double(n) + 64.0) h_ *= 1.25;  // sparse sets: fewer, wider cells
     inv_ = 1.0 / h_;
     pad_ = 1e-6 * h_;
     const size_t cells = size_t(dim_[0] * dim_[1] * dim_[2]);
@@ -705,14 +705,22 @@ void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p
     }
   } else {
     // The sweep's propagation from the kinds of the particles within d_cap of the targets
-    // (the only ones a target's propagation passes through).
+    // (the only ones a target's propagation passes through). The zone test is written as
+    // apkg07_distances writes it for one sweep on the targets' box shrunk by R (margin
+    // R + 0·L + d_cap), so exactly the same particles take part as in that computation.
     std::vector<double> kv;
     previous(kv);
+    DistanceZone inner = zone;
+    for (int a = 0; a < 3; ++a) {
+      inner.lo[a] += s.support_radius;
+      inner.hi[a] -= s.support_radius;
+    }
+    const double margin = s.support_radius + 0.0 * field_.sweep_reach() + s.d_cap;
     std::vector<double> dist(p.size());
     std::vector<uint8_t> kind(p.size(), kOutside);
     for (size_t i = 0; i < p.size(); ++i) {
       dist[i] = 0.0;
-      if (!in_zone(p, i, zone, s.d_cap)) continue;
+      if (!in_zone(p, i, inner, margin)) continue;
       const double v = kv[i];
       kind[i] = std::signbit(v) ? kTentative : v == kInf ? kInterior : kSource;
       dist[i] = kind[i] == kSource ? v : kInf;

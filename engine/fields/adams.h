@@ -41,20 +41,27 @@
 // segment) of the sources within d_cap of i, so one sweep reaches L = R + ℓ + d_cap; the
 // initialisation is per particle; the node kernel reaches R. particle_reach = R + sweeps·L
 // (the sweeps·(K r + r + d_cap) + K r, with ℓ = 2r for r).
-// The pipeline computes the d_i once per particle in the per-particle pass (AdamsDistances:
-// one pass over the bins per sweep, each bin gathering L around it, plus an initialisation
-// pass when a carry is on), so a brick's halo is the
-// node kernel's R alone and its d_i arrive with its particles: bricked == monolithic and
-// out-of-core == in-core follow from the pass (particle_quantities.h). apkg07_distances on a
-// zone, used by evaluate_with_init and by each pass (one sweep, zone = the bin's particles):
+// The pipeline computes the d_i once per particle in the per-particle pass (AdamsDistances),
+// so a brick's halo is the node kernel's R alone and its d_i arrive with its particles:
+// bricked == monolithic and out-of-core == in-core follow from the pass
+// (particle_quantities.h). Each sweep takes two passes over the bins: its KINDS for the bin's
+// own particles (gather R + ℓ: φ on the search segment from the previous values; a source's
+// crossing distance, +∞ interior/medial, −old tentative) and its PROPAGATION (gather d_cap: the
+// Dijkstra over the kinds within d_cap of the bin's particles), so each kind is computed once
+// per particle instead of in every bin within d_cap of it; with a carry (or no sweep) a first
+// pass initialises. apkg07_distances runs whole sweeps on a zone (evaluate_with_init, tests):
 // sweep s recomputes only the particles within R + (sweeps − s)·L + d_cap of the zone box;
 // the values of particles within R + (sweeps − s)·L are then those of one global pass, bit for
-// bit (tests/engine/test_fields_apkg07.cpp checks it against a global pass).
+// bit (tests/engine/test_fields_apkg07.cpp checks it, and the pass, against a global pass).
+// Neighbours come from a grid of R/2 cells (the same sets and order as NeighborGrid), and a
+// particle whose neighbours within R + ℓ all hold d_cap (≥ R) is interior without any φ
+// evaluation (proved in adams.cpp; apkg07_distances_reference is the plain form, for tests).
 //
 // Sign convention and iso: a distance-like field, φ < 0 inside, iso 0 (fixed; --iso other than 0
-// is refused). Temporal carry: see DistanceCarry. Cost: per sweep and bin O(zone · 4 ·
-// neighbours) (four φ evaluations per particle) plus a Dijkstra over the bin's gather (L
-// around it); per brick ZB05's node scatter with 5 instead of 4 sums.
+// is refused). Temporal carry: see DistanceCarry. Cost: per sweep O(N · 3–4 · neighbours)
+// (three or four φ evaluations per particle, none for capped deep-interior ones) plus a
+// Dijkstra over the surface layer; per bin and pass a gather of R + ℓ or d_cap around it;
+// per brick ZB05's node scatter with 5 instead of 4 sums.
 #pragma once
 #include <functional>
 #include <memory>

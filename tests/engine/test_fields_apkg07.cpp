@@ -362,6 +362,41 @@ TEST_CASE("apkg07: the fast sweeps equal the reference computation bit for bit",
         apkg07_distances_reference(field.settings(), p, g, init, zone, zr);
         apkg07_distances(field.settings(), p, init, zone, zf);
         CHECK(std::memcmp(zr.data(), zf.data(), zr.size() * sizeof(double)) == 0);
+
+        // The per-particle pass (kinds and propagation passes, an initialisation pass with a
+        // carry) attaches the reference values to every gathered particle.
+        if (cap != 0.0) continue;
+        if (carry) {
+          std::vector<std::pair<int64_t, double>> v;
+          for (size_t i = 0; i < p.size(); ++i) v.push_back({p.id[i], carried[i]});
+          std::sort(v.begin(), v.end());
+          auto table = std::make_shared<DistanceCarry>();
+          for (auto& [id, dv] : v) table->id.push_back(id), table->d.push_back(dv);
+          field.set_carry(table);
+        }
+        const ParticleQuantity& q = *field.particle_quantity();
+        CHECK(q.passes() == 2 * sweeps + (carry ? 1 : 0));
+        std::map<int64_t, double> by_id;
+        for (size_t i = 0; i < p.size(); ++i) by_id[p.id[i]] = ref[i];
+        BrickPlan plan;
+        plan.lattice = lat;
+        plan.brick_cells = 12;  // 3 units: many bins, each gathering part of the scene
+        plan.halo = field.halo();
+        InCoreBins bins(plan, to_lattice(w, lat));
+        run_particle_pass(plan, bins, q, 2);
+        size_t seen = 0, mismatched = 0;
+        LatticeParticles gp;
+        for (size_t b = 0; b < bins.bricks().size(); ++b) {
+          bins.gather(b, gp);
+          for (size_t i = 0; i < gp.size(); ++i) {
+            const double dv = AdamsDistances::distance(gp, i), rv = by_id.at(gp.id[i]);
+            mismatched += std::memcmp(&dv, &rv, sizeof dv) != 0;
+          }
+          seen += gp.size();
+        }
+        CHECK(seen > p.size());
+        CHECK(mismatched == 0);
+        field.set_carry(nullptr);
       }
     }
   }
