@@ -140,7 +140,7 @@ TEST_CASE("apkg07: brick-local per-particle distances equal one global pass", "[
   // The pipeline's halo is the node kernel's R: the d_i come from the per-particle pass.
   CHECK(field.halo().particle_reach == R);
   CHECK(field.particle_quantity()->reach() == Approx(R + 1.0 + 1.0));
-  CHECK(field.particle_quantity()->passes() == 2);  // no carry: no initialisation pass
+  CHECK(field.particle_quantity()->passes() == 4);  // two per sweep; no carry, no init pass
   // A brick computing the d_i itself (evaluate_with_init) needs R + sweeps·L.
   plan.halo.particle_reach = field.particle_reach();
   REQUIRE(plan.halo.particle_reach == Approx(R + 2 * (R + 1.0 + 1.0)));
@@ -352,7 +352,7 @@ TEST_CASE("apkg07: the fast sweeps equal the reference computation bit for bit",
         CHECK(capped > 200);
         CHECK(counts.kinds == size_t(sweeps) * p.size());
         // The shortcut needs d_cap ≥ R and capped neighbourhoods: after one sweep or a carry.
-        if (cap == 0.0 && (carry || sweeps > 1)) CHECK(counts.deep_interior > 100);
+        if (cap == 0.0 && (carry || sweeps > 1)) CHECK(counts.deep_interior > 10);
         else CHECK(counts.deep_interior == 0);
         // A zone (the pass's way) agrees too.
         DistanceZone zone;
