@@ -4,12 +4,17 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <deque>
 #include <memory>
+#include <mutex>
+#include <numeric>
 #include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/global_control.h>
 #include <tbb/task_arena.h>
 
+#include "engine/error.h"
 #include "engine/mesh/brick_mesh_codec.h"
 #include "engine/mesh/vertex_adjacency.h"
 #include "engine/mesh/vertex_normals.h"
@@ -231,15 +236,17 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     CollisionWorkspace collide_ws;
   } tw;
   if (smoothing || k_nrm > 0) build_vertex_neighbours(nv, L.triangles, tw.adjacency);
+  // Only area normals read the stitched triangles again (the owned ones are in outs).
+  if (!s.area_normals) std::vector<uint32_t>().swap(w.local.triangles);
   size_t reverted = 0;
   std::span<const float> final_pos = L.positions;
   if (smoothing) {
     // Exact vertices: every vertex whose final position is needed (within P) or that could
     // quantize onto one (M more).
     within(w.target, m);
-    smooth_mesh(L, tw.adjacency, s, plan.lattice.dx, w.target, w.smoothed, tw.smooth_ws);
+    smooth_mesh(L, tw.adjacency, s, plan.lattice.dx, w.target, w.smoothed, tw.smooth_ws,
+                k_nrm == 0);
     tw.smooth_ws = MeshSmoothingWorkspace();
-    if (k_nrm == 0) tw.adjacency = VertexLists();
     // Decide every vertex within P; count only the owned ones (2 = decide, 1 = also count).
     within(w.decide, p_pos);
     for (uint8_t& d : w.decide) d *= 2;
@@ -289,7 +296,8 @@ RawMeshStore::RawMeshStore(const Lattice& lattice, size_t bricks, uint64_t resid
       records_(bricks),
       on_disk_(bricks, 0),
       decoded_bytes_(bricks, 0),
-      triangles_(bricks, 0) {}
+      triangles_(bricks, 0),
+      released_(bricks, 0) {}
 
 void RawMeshStore::put(size_t i, const BrickMesh& mesh, std::span<const float> counts) {
   triangles_[i] = mesh.triangle_count();
@@ -299,6 +307,7 @@ void RawMeshStore::put(size_t i, const BrickMesh& mesh, std::span<const float> c
   encode_brick_mesh(lattice_, mesh, counts, rec);
   rec.shrink_to_fit();
   const uint64_t n = rec.size();
+  total_ += n;
   // Reserve the bytes first, so concurrent puts never overshoot the budget together.
   uint64_t now = resident_.load();
   bool fits;
@@ -311,7 +320,17 @@ void RawMeshStore::put(size_t i, const BrickMesh& mesh, std::span<const float> c
     on_disk_[i] = 1;
     return;
   }
+  const uint64_t after = now + n;
+  uint64_t peak = peak_.load();
+  while (after > peak && !peak_.compare_exchange_weak(peak, after)) {}
   records_[i] = std::move(rec);
+}
+
+void RawMeshStore::release(size_t i) {
+  released_[i] = 1;
+  if (on_disk_[i] || records_[i].empty()) return;
+  resident_ -= records_[i].size();
+  records_[i] = std::vector<uint8_t>();
 }
 
 void RawMeshStore::get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
@@ -321,6 +340,7 @@ void RawMeshStore::get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
     counts.clear();
     return;
   }
+  if (released_[i]) throw Error(Stage::mesh, "raw mesh store: a released record was read");
   if (on_disk_[i]) {
     spill_->read(i, scratch);
     decode_brick_mesh(lattice_, scratch, mesh, counts);
@@ -461,6 +481,146 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   const std::vector<Index3>& bricks = source.bricks();
   RawMeshStore store(plan.lattice, bricks.size(), store_budget, spill);
   const bool weighted = s.method == MeshSmoothingMethod::weighted;
+  // Single bricks (G = 1): a group of G³ bricks needs (G + 2·ring bricks) layers of raw meshes
+  // alive and a working set ~G² times a brick's, and the passes overlap, so the peak is pass 1's
+  // plus one group's. Larger groups re-smooth less of the ring (fewer instructions: +33 % for
+  // G = 1 on a 100k-particle ball) but on the 1M-particle dam break G = 2 took 1.4× the peak
+  // RSS of G = 1 for the same CPU time.
+  const int64_t G = 1;
+  const int64_t reach = mesh_ring_bricks(s, plan.brick_cells);
+  out.group_bricks = G;
+  const std::vector<uint64_t> keys = brick_keys(bricks);
+  const Groups groups = make_groups(bricks, G);
+  const size_t threads = std::max<size_t>(
+      1, std::min<size_t>(size_t(tbb::this_task_arena::max_concurrency()),
+                          tbb::global_control::active_value(
+                              tbb::global_control::max_allowed_parallelism)));
+  if (max_in_flight == 0) max_in_flight = 1;
+
+  // Slabs: brick layers along the axis with the most of them (z on ties: pack order).
+  int axis = 2;
+  Index3 lo{0, 0, 0}, hi{-1, -1, -1};
+  if (!bricks.empty()) {
+    lo = hi = bricks[0];
+    for (const Index3& b : bricks)
+      for (int a = 0; a < 3; ++a) {
+        lo[a] = std::min(lo[a], b[a]);
+        hi[a] = std::max(hi[a], b[a]);
+      }
+    for (int a : {1, 0})
+      if (hi[a] - lo[a] > hi[axis] - lo[axis]) axis = a;
+  }
+  const size_t layers = bricks.empty() ? 0 : size_t(hi[axis] - lo[axis] + 1);
+  // Pass 1 feeds layer after layer (pack order within one).
+  std::vector<size_t> order(bricks.size());
+  std::iota(order.begin(), order.end(), size_t(0));
+  std::stable_sort(order.begin(), order.end(),
+                   [&](size_t x, size_t y) { return bricks[x][axis] < bricks[y][axis]; });
+  std::vector<size_t> layer_total(layers, 0), layer_done(layers, 0);
+  std::vector<std::vector<size_t>> layer_bricks(layers);
+  for (size_t i : order) {
+    ++layer_total[size_t(bricks[i][axis] - lo[axis])];
+    layer_bricks[size_t(bricks[i][axis] - lo[axis])].push_back(i);
+  }
+  // Group layers: groups whose cube has the same coordinate along the axis (ascending).
+  const int64_t glo = bricks.empty() ? 0 : floor_div(lo[axis], G);
+  const size_t glayers = bricks.empty() ? 0 : size_t(floor_div(hi[axis], G) - glo + 1);
+  std::vector<std::vector<size_t>> glayer_groups(glayers);
+  for (size_t gi = 0; gi < groups.cube.size(); ++gi)
+    glayer_groups[size_t(groups.cube[gi][axis] - glo)].push_back(gi);
+  std::vector<size_t> glayer_done(glayers, 0);
+
+  // Shared state (under `m`): complete = leading brick layers fully meshed; next_gl = next
+  // group layer to queue; gl_complete = leading group layers fully smoothed; released =
+  // leading brick layers whose raw meshes are freed.
+  std::mutex m, emit_m;
+  size_t complete = 0, next_gl = 0, gl_complete = 0, released = 0, active = 0;
+  std::deque<size_t> ready;
+  // Group layer gl needs the brick layers up to (glo + gl)·G + G − 1 + reach.
+  auto queue_ready = [&] {
+    while (next_gl < glayers) {
+      const int64_t need = (glo + int64_t(next_gl)) * G + G - 1 + reach - lo[axis];
+      if (int64_t(complete) <= std::min<int64_t>(need, int64_t(layers) - 1)) break;
+      for (size_t gi : glayer_groups[next_gl]) ready.push_back(gi);
+      ++next_gl;
+    }
+  };
+  // Brick layer l is read by the group layers up to floor((lo + l + reach) / G): free it once
+  // those are all done.
+  auto release_done = [&] {
+    while (gl_complete < glayers && gl_complete < next_gl &&
+           glayer_done[gl_complete] == glayer_groups[gl_complete].size())
+      ++gl_complete;
+    while (released < layers) {
+      const int64_t last = floor_div(lo[axis] + int64_t(released) + reach, G) - glo;
+      if (last >= int64_t(gl_complete)) break;
+      for (size_t i : layer_bricks[released]) store.release(i);
+      ++released;
+    }
+  };
+
+  PipelineStats p2;
+  BrickFeeder feeder(bricks, hooks);
+  tbb::enumerable_thread_specific<Scratch> scratch;
+  struct Times {
+    double smooth = 0, finish = 0;
+    size_t reverted = 0, local = 0;
+  };
+  tbb::enumerable_thread_specific<Times> times;
+  std::atomic<bool> stop{false};
+  // Smooths, finishes and emits group gi (its bricks that are not skipped).
+  auto run_group = [&](size_t gi) {
+    std::vector<size_t> members;
+    for (size_t k = groups.begin[gi]; k < groups.begin[gi + 1]; ++k)
+      if (!feeder.skipped(groups.members[k])) members.push_back(groups.members[k]);
+    if (members.empty()) return;
+    {
+      std::lock_guard<std::mutex> lock(emit_m);
+      if (stop.load() || feeder.poll_cancelled()) {
+        stop = true;
+        return;
+      }
+    }
+    std::vector<BrickResult*> results;
+    std::vector<BrickMesh*> outs;
+    for (size_t i : members) {
+      results.push_back(feeder.take(i));
+      outs.push_back(&results.back()->mesh);
+    }
+    Times& t = times.local();
+    Scratch& w = scratch.local();
+    auto t0 = Clock::now();
+    size_t local = 0;
+    t.reverted += smooth_group(plan, s, q, keys, bricks, store, groups.cube[gi], G, members, outs,
+                               w, &local);
+    t.local = std::max(t.local, local);
+    auto t1 = Clock::now();
+    t.smooth += std::chrono::duration<double>(t1 - t0).count();
+    if (hooks.finish)
+      for (BrickResult* r : results) hooks.finish(*r);
+    t.finish += since(t1);
+    std::lock_guard<std::mutex> lock(emit_m);
+    for (BrickResult* r : results) feeder.emit(r, p2);
+  };
+  // Runs ready groups while fewer than `limit` are active.
+  auto drain = [&](size_t limit) {
+    for (;;) {
+      size_t gi;
+      {
+        std::lock_guard<std::mutex> lock(m);
+        if (ready.empty() || active >= limit) return;
+        gi = ready.front();
+        ready.pop_front();
+        ++active;
+      }
+      run_group(gi);
+      std::lock_guard<std::mutex> lock(m);
+      --active;
+      ++glayer_done[size_t(groups.cube[gi][axis] - glo)];
+      release_done();
+    }
+  };
+
   PipelineHooks first;
   first.cancelled = hooks.cancelled;
   first.nodes = hooks.nodes;  // the field is computed in pass 1
@@ -473,53 +633,67 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
       weighted_neighbor_counts(plan.lattice, gathered, count_radius, b.mesh.positions, counts);
     store.put(b.index, b.mesh, counts);
     b.mesh = BrickMesh();
+    {
+      std::lock_guard<std::mutex> lock(m);
+      ++layer_done[size_t(bricks[b.index][axis] - lo[axis])];
+      while (complete < layers && layer_done[complete] == layer_total[complete]) ++complete;
+      queue_ready();
+      release_done();
+    }
+    // One group at a time beside pass 1: the other threads keep meshing.
+    drain(1);
   };
   auto t0 = Clock::now();
-  const PipelineStats p1 = run_bricks(plan, stages, source, max_in_flight, first);
+  const PipelineStats p1 = run_bricks(plan, stages, source, max_in_flight, first, order);
   out.first_pass_wall_s = since(t0);
-  out.store_bytes = store.resident_bytes();
-  out.store_spilled_bytes = store.spilled_bytes();
-  out.store_spilled_records = store.spilled_records();
   PipelineStats& ps = out.pipeline;
   ps = p1;
-  if (p1.cancelled) return out;
-  if (between_passes) between_passes();
-  // The largest group (G bricks per axis) whose working set fits next to the store, down to
-  // single bricks; then as many groups in flight as the room holds.
-  const uint64_t room = budget_bytes > out.store_bytes ? budget_bytes - out.store_bytes : 0;
-  for (int64_t g = smoothing_group_bricks(s, plan.brick_cells);; --g) {
-    out.group_bricks = g;
-    out.pass_bytes_per_group =
-        std::max<uint64_t>(1, smoothing_pass_bytes_per_group(plan, s, bricks, store, g));
-    if (g == 1 || out.pass_bytes_per_group <= room) break;
+  if (p1.cancelled || stop.load()) {
+    ps.cancelled = true;
+    return out;
   }
-  // Pass 2 has no waiting stage (the emit stage is short): one group per thread keeps the
-  // cores busy, and a group's working set is G³ times a brick's.
-  const size_t threads = std::max<size_t>(
-      1, std::min<size_t>(size_t(tbb::this_task_arena::max_concurrency()),
-                          tbb::global_control::active_value(
-                              tbb::global_control::max_allowed_parallelism)));
+  if (between_passes) between_passes();
+  // The groups left: as many in flight as the room next to the store holds.
+  out.pass_bytes_per_group =
+      std::max<uint64_t>(1, smoothing_pass_bytes_per_group(plan, s, bricks, store, G));
+  const uint64_t resident = store.resident_bytes();
+  const uint64_t room = budget_bytes > resident ? budget_bytes - resident : 0;
   out.second_in_flight =
       std::clamp<size_t>(size_t(room / out.pass_bytes_per_group), 1,
                          std::max<size_t>(1, std::min(max_in_flight, threads)));
   auto t1 = Clock::now();
-  const MeshSmoothingPassStats p2 = run_mesh_smoothing_pass(
-      plan, s, q, bricks, store, out.second_in_flight, hooks, out.group_bricks);
+  {
+    std::lock_guard<std::mutex> lock(m);
+    complete = layers;
+    queue_ready();
+  }
+  // Every group left is queued now; each task runs them until the queue is empty.
+  tbb::parallel_for(size_t(0), out.second_in_flight,
+                    [&](size_t) { drain(out.second_in_flight); });
   out.second_pass_wall_s = since(t1);
-  out.smooth_s = p2.pipeline.mesh_s;
-  out.reverted = p2.reverted;
-  out.max_local_vertices = p2.max_local_vertices;
-  ps.mesh_s = p1.mesh_s + p2.pipeline.mesh_s;
-  ps.finish_s = p2.pipeline.finish_s;
-  ps.emit_s = p2.pipeline.emit_s;
-  ps.bricks = p2.pipeline.bricks;
-  ps.bricks_with_triangles = p2.pipeline.bricks_with_triangles;
-  ps.vertices = p2.pipeline.vertices;
-  ps.triangles = p2.pipeline.triangles;
+  out.store_bytes = store.peak_resident_bytes();
+  out.store_total_bytes = store.total_bytes();
+  out.store_spilled_bytes = store.spilled_bytes();
+  out.store_spilled_records = store.spilled_records();
+  double smooth_s = 0, finish_s = 0;
+  for (const Times& t : times) {
+    smooth_s += t.smooth;
+    finish_s += t.finish;
+    out.reverted += t.reverted;
+    out.max_local_vertices = std::max(out.max_local_vertices, t.local);
+  }
+  out.smooth_s = smooth_s;
+  ps.mesh_s = p1.mesh_s + smooth_s;
+  ps.finish_s = finish_s;
+  ps.emit_s = p2.emit_s;
+  ps.bricks = p2.bricks;
+  ps.bricks_with_triangles = p2.bricks_with_triangles;
+  ps.vertices = p2.vertices;
+  ps.triangles = p2.triangles;
   // Bricks in flight as the brick budget counts them (pass 1's); pass 2's groups are budgeted
   // separately (second_in_flight × pass_bytes_per_group).
   ps.max_in_flight = p1.max_in_flight;
-  ps.cancelled = p2.pipeline.cancelled;
+  ps.cancelled = feeder.cancelled() || stop.load();
   return out;
 }
 

@@ -2,9 +2,10 @@
 // stitch the raw meshes within mesh_ring_cells of the group, smooth, apply the collapse rule,
 // and hand each brick's own vertices (same keys, order and triangles; new positions) to the
 // usual hooks. Method: mesh_smoothing.h (Taubin 1995; Löschner et al. 2023).
-// Memory: the raw meshes of the whole frame are kept as compact records (brick_mesh_codec.h,
-// 14–18 bytes per vertex), counted against the budget; beyond the store's budget they spill
-// (zstd) through RawMeshSpill. Cost: each group re-smooths the ring around it, so the work per
+// Memory: the raw meshes are kept as compact records (brick_mesh_codec.h, 14–22 bytes per
+// vertex), counted against the budget; beyond the store's budget they spill (zstd) through
+// RawMeshSpill. run_bricks_smoothed overlaps the passes (slabs along the longest brick axis),
+// so only a window of a few brick layers of records is alive at once. Cost: each group re-smooths the ring around it, so the work per
 // vertex grows with ((G·B + 2·ring) / (G·B))² · N. Area normals (NormalMode::area) are computed
 // here at the final positions, and normal smoothing runs here, for any source; field, grid and
 // sph normals are computed at the raw (marching-cubes) positions in pass 1, and so are vertex
@@ -43,8 +44,14 @@ class RawMeshStore {
   size_t size() const { return records_.size(); }
   /// Bytes brick i's decoded arrays take (the working-set estimate of the pass).
   uint64_t bytes(size_t i) const { return decoded_bytes_[i]; }
+  /// Frees brick i's resident record once no reader needs it any more (a spilled record stays
+  /// in the spill); get(i) must not be called afterwards. bytes(i) and empty(i) stay valid.
+  void release(size_t i);
   /// Encoded bytes held in memory (what counts against the budget), and spilled.
   uint64_t resident_bytes() const { return resident_.load(); }
+  /// The most encoded bytes ever held in memory at once, and all records' encoded bytes.
+  uint64_t peak_resident_bytes() const { return peak_.load(); }
+  uint64_t total_bytes() const { return total_.load(); }
   uint64_t spilled_bytes() const { return spilled_.load(); }
   size_t spilled_records() const { return spilled_records_.load(); }
 
@@ -56,7 +63,8 @@ class RawMeshStore {
   std::vector<uint8_t> on_disk_;
   std::vector<uint64_t> decoded_bytes_;
   std::vector<size_t> triangles_;
-  std::atomic<uint64_t> resident_{0}, spilled_{0};
+  std::vector<uint8_t> released_;
+  std::atomic<uint64_t> resident_{0}, spilled_{0}, peak_{0}, total_{0};
   std::atomic<size_t> spilled_records_{0};
 };
 
@@ -71,6 +79,8 @@ struct MeshSmoothingPassStats {
 /// shrinks relative to the work from ((B + 2·ring)/B)² to ((G·B + 2·ring)/(G·B))².
 /// G = clamp(ceil(4·mesh_ring_cells / B), 2, 4) (1 when the pass is off): at least 2 because a
 /// group decodes its whole (G + 2)³ brick neighbourhood, 27 decodes per brick at G = 1.
+/// The fewest instructions for run_mesh_smoothing_pass; run_bricks_smoothed, whose passes
+/// overlap, uses G = 1 for the smaller peak memory (see there).
 int64_t smoothing_group_bricks(const MeshSmoothingSettings& s, int brick_cells);
 
 /// Working bytes one group of the pass may need at most: its stitched neighbourhood with the
@@ -102,7 +112,8 @@ struct SmoothedRunStats {
   size_t second_in_flight = 0;     ///< groups in flight allowed in pass 2
   int64_t group_bricks = 1;        ///< G: pass 2 works on groups of G³ bricks
   size_t max_local_vertices = 0;   ///< largest stitched neighbourhood
-  uint64_t store_bytes = 0;        ///< RawMeshStore resident (encoded) bytes after pass 1
+  uint64_t store_bytes = 0;        ///< RawMeshStore resident (encoded) bytes at their peak
+  uint64_t store_total_bytes = 0;  ///< all raw meshes' encoded bytes (what pass 1 produced)
   uint64_t store_spilled_bytes = 0;  ///< RawMeshStore bytes written to `spill`
   size_t store_spilled_records = 0;
   uint64_t pass_bytes_per_group = 0;  ///< working bytes of one group in flight
@@ -110,14 +121,22 @@ struct SmoothedRunStats {
 
 /// Both passes of a smoothed frame: run_bricks over `source` keeping each raw mesh (and, for
 /// the weighted method, the neighbour counts with radius count_radius, world units, at its
-/// vertices) in a RawMeshStore, then run_mesh_smoothing_pass with `hooks` (finish, emit, skip;
-/// cancelled is polled in both passes; meshed runs in pass 1 on the raw mesh, before it is
-/// stored, so what it adds to the mesh, e.g. attributes, is kept through pass 2). Pass 2 uses the largest group size up to
-/// smoothing_group_bricks whose working set fits budget_bytes − store bytes (else 1), and keeps
-/// at most max_in_flight groups alive, fewer when that room cannot hold them (never fewer than
-/// one). The store keeps at most store_budget encoded bytes resident and spills the rest to
-/// `spill` (when given); budget_bytes counts its resident part. between_passes (may be empty)
-/// runs once pass 1 is over, e.g. to free the particles (pass 2 never gathers).
+/// vertices) in a RawMeshStore, and the mesh pass (as run_mesh_smoothing_pass, on single
+/// bricks: G = 1, the smallest working set) with `hooks` (finish, emit, skip; cancelled is polled in both
+/// passes; meshed runs in pass 1 on the raw mesh, before it is stored, so what it adds to the
+/// mesh, e.g. attributes, is kept through pass 2).
+/// The passes overlap: pass 1 feeds its bricks in slabs along the axis with the most bricks
+/// (one brick layer after the other), a group is smoothed as soon as every brick layer within
+/// its mesh ring is meshed (by the thread that finished the last of them, at most one group at
+/// a time while pass 1 runs), and a brick layer's raw meshes are freed once every group that
+/// reads them is done, so the store holds a window of a few layers instead of the frame.
+/// The groups left when pass 1 ends run in parallel, at most max_in_flight, fewer when
+/// budget_bytes − store bytes cannot hold them (never fewer than one). Groups are emitted in the
+/// order they finish (hooks.emit runs serially, under a lock). The store keeps at most
+/// store_budget encoded bytes resident and spills the rest to `spill` (when given);
+/// budget_bytes counts its resident part. between_passes (may be empty) runs once pass 1 is
+/// over, e.g. to free the particles (pass 2 never gathers). The output does not depend on any
+/// of this: every group's vertices are exact.
 SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& stages,
                                      BrickSource& source, const MeshSmoothingSettings& s,
                                      double count_radius, const Quantization& q,

@@ -105,10 +105,11 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
 }  // namespace
 
 BrickResult* BrickFeeder::next() {
-  while (next_ < bricks_.size() && skipped(next_)) ++next_;
+  auto at = [&](size_t k) { return order_.empty() ? k : order_[k]; };
+  while (next_ < bricks_.size() && skipped(at(next_))) ++next_;
   if (next_ >= bricks_.size()) return nullptr;
   if (poll_cancelled()) return nullptr;
-  return take(next_++);
+  return take(at(next_++));
 }
 
 bool BrickFeeder::poll_cancelled() {
@@ -168,7 +169,7 @@ void mesh_one_brick(const BrickPlan& plan, const BrickStages& stages,
 
 PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                          BrickSource& source, size_t max_in_flight,
-                         const PipelineHooks& hooks) {
+                         const PipelineHooks& hooks, std::span<const size_t> order) {
   PipelineStats stats;
   if (max_in_flight == 0) max_in_flight = 1;
   // Stage: the field's per-particle quantities, once per particle (particle_quantities.h).
@@ -193,7 +194,9 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
     size_t gathered = 0;
   };
   tbb::enumerable_thread_specific<Times> times;
-  BrickFeeder feeder(bricks, hooks);
+  if (!order.empty() && order.size() != bricks.size())
+    throw Error(Stage::mesh, "run_bricks: the brick order is not a permutation");
+  BrickFeeder feeder(bricks, hooks, order);
 
   tbb::parallel_pipeline(
       max_in_flight,

@@ -103,8 +103,10 @@ struct PipelineStats {
 /// last stage) with their high-water mark.
 class BrickFeeder {
  public:
-  BrickFeeder(const std::vector<Index3>& bricks, const PipelineHooks& hooks)
-      : bricks_(bricks), hooks_(hooks) {}
+  /// order: the positions in bricks, in the order next() hands them out (empty = ascending).
+  BrickFeeder(const std::vector<Index3>& bricks, const PipelineHooks& hooks,
+              std::span<const size_t> order = {})
+      : bricks_(bricks), hooks_(hooks), order_(order) {}
   /// The next brick, or nullptr when done or cancelled.
   BrickResult* next();
   /// For stages that pick their own order (the mesh-smoothing pass's groups): whether brick i
@@ -122,6 +124,7 @@ class BrickFeeder {
  private:
   const std::vector<Index3>& bricks_;
   const PipelineHooks& hooks_;
+  std::span<const size_t> order_;
   size_t next_ = 0;
   bool cancelled_ = false;
   std::atomic<size_t> in_flight_{0}, max_seen_{0};
@@ -143,9 +146,12 @@ HaloSpec frame_halo(const BrickPlan& plan, const BrickStages& stages,
 /// When the field has per-particle quantities, first runs their pass over the source's bins
 /// (unless the source already holds them), with at most max_in_flight bins gathered at once;
 /// the bricks are then gathered with frame_halo() (the brick list stays the source's).
+/// order: a permutation of the brick positions to feed (and emit) them in; empty = ascending
+/// (the mesh-smoothing pass feeds slabs along its longest axis, mesh_smoothing_pass.h). The
+/// results never depend on it.
 PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                          BrickSource& source, size_t max_in_flight,
-                         const PipelineHooks& hooks);
+                         const PipelineHooks& hooks, std::span<const size_t> order = {});
 
 /// The field and mesh of one brick, outside the pipeline (tests, tools).
 /// `nodes`, when given, sees the brick's final node values as PipelineHooks::nodes does.

@@ -1148,6 +1148,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
           {"normal_smoothing", mesh_smooth.normal_smoothing},
           {"ring_bricks", mesh_ring_bricks(mesh_smooth, plan.brick_cells)},
           {"raw_store_bytes", smoothed.store_bytes},
+          {"raw_store_total_bytes", smoothed.store_total_bytes},
           {"raw_store_spilled_bytes", smoothed.store_spilled_bytes},
           {"raw_store_spilled_bricks", smoothed.store_spilled_records},
           {"group_bricks", smoothed.group_bricks},

@@ -40,17 +40,25 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
   const size_t nv = positions.size() / 3, np = p.size();
   out.assign(nv, 0.0f);
   if (nv == 0 || np == 0) return;
-  // Dense bins over the particles' box, R/2 wide (widened while far sparser than the
-  // particles), holding copies of the positions in bin order (counting sort, so each bin keeps
-  // the given order). A vertex scans the rows of bins its R-ball reaches, one contiguous run per
-  // row. The bins only find candidates: the hits are summed in particle order, so the result
-  // does not depend on the binning.
-  const std::vector<float>* c[3] = {&p.x, &p.y, &p.z};
-  double lo[3], hi[3];
-  for (int a = 0; a < 3; ++a) {
-    auto [mn, mx] = std::minmax_element(c[a]->begin(), c[a]->end());
-    lo[a] = *mn;
-    hi[a] = *mx;
+  // Scatter from the particles onto binned vertices: the particles are visited in their given
+  // (global) order and each adds its weight to the vertices within R, so every vertex sums its
+  // hits in particle order without sorting them (the same float as a sorted per-vertex sum).
+  // The vertices sit in dense bins over their own box, R/2 wide (widened while far sparser
+  // than the vertices), in bin order (counting sort); a particle scans the rows of bins its
+  // R-ball reaches, one contiguous run per row, skipping rows the ball misses. The bins only
+  // find candidates, so the result does not depend on the binning.
+  std::vector<double> vx(nv), vy(nv), vz(nv);
+  double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+  for (size_t v = 0; v < nv; ++v) {
+    const double x = double(positions[3 * v]) - lattice.anchor[0];
+    const double y = double(positions[3 * v + 1]) - lattice.anchor[1];
+    const double z = double(positions[3 * v + 2]) - lattice.anchor[2];
+    vx[v] = x;
+    vy[v] = y;
+    vz[v] = z;
+    lo[0] = std::min(lo[0], x), hi[0] = std::max(hi[0], x);
+    lo[1] = std::min(lo[1], y), hi[1] = std::max(hi[1], y);
+    lo[2] = std::min(lo[2], z), hi[2] = std::max(hi[2], z);
   }
   double cs = 0.5 * radius;
   int64_t dim[3];
@@ -62,47 +70,55 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
     }
     return total;
   };
-  while (cells() > 2.0 * double(np) + 64.0) cs *= 1.5;
+  while (cells() > 2.0 * double(nv) + 64.0) cs *= 1.5;
   const double inv_cs = 1.0 / cs;
   auto bin_of = [&](int a, double x) {
     const double f = std::floor((x - lo[a]) * inv_cs);
     return f < 0.0 ? int64_t(-1) : f >= double(dim[a]) ? dim[a] : int64_t(f);
   };
-  std::vector<uint32_t> begin(size_t(dim[0] * dim[1] * dim[2]) + 1, 0), bin(np);
-  for (size_t i = 0; i < np; ++i) {
+  std::vector<uint32_t> begin(size_t(dim[0] * dim[1] * dim[2]) + 1, 0), bin(nv);
+  const std::vector<double>* vc[3] = {&vx, &vy, &vz};
+  for (size_t v = 0; v < nv; ++v) {
     int64_t b[3];
-    for (int a = 0; a < 3; ++a) b[a] = std::clamp<int64_t>(bin_of(a, (*c[a])[i]), 0, dim[a] - 1);
-    bin[i] = uint32_t((b[2] * dim[1] + b[1]) * dim[0] + b[0]);
-    ++begin[bin[i] + 1];
+    for (int a = 0; a < 3; ++a)
+      b[a] = std::clamp<int64_t>(bin_of(a, (*vc[a])[v]), 0, dim[a] - 1);
+    bin[v] = uint32_t((b[2] * dim[1] + b[1]) * dim[0] + b[0]);
+    ++begin[bin[v] + 1];
   }
   for (size_t b = 1; b < begin.size(); ++b) begin[b] += begin[b - 1];
-  std::vector<uint32_t> index(np);
-  std::vector<float> bx(np), by(np), bz(np);
+  std::vector<uint32_t> index(nv);
+  std::vector<double> bx(nv), by(nv), bz(nv), sum(nv, 0.0);
   {
     std::vector<uint32_t> fill(begin.begin(), begin.end() - 1);
-    for (size_t i = 0; i < np; ++i) {
-      const uint32_t at = fill[bin[i]]++;
-      index[at] = uint32_t(i);
-      bx[at] = p.x[i];
-      by[at] = p.y[i];
-      bz[at] = p.z[i];
+    for (size_t v = 0; v < nv; ++v) {
+      const uint32_t at = fill[bin[v]]++;
+      index[at] = uint32_t(v);
+      bx[at] = vx[v];
+      by[at] = vy[v];
+      bz[at] = vz[v];
     }
   }
+  vx = {};
+  vy = {};
+  vz = {};
+  bin = {};
   const double r2 = radius * radius;
+  // The ball's bin range per axis, widened by a hair so that rounding never drops a vertex
+  // whose coordinate differs from the particle's by less than R.
+  const double reach = radius * (1.0 + 1e-9) + 1e-12;
   constexpr int64_t kMaxSpan = 8;  // bins per axis a query spans at cs = R/2 (5); wider: no pruning
-  std::vector<std::pair<uint32_t, double>> hits;
-  for (size_t v = 0; v < nv; ++v) {
-    double x[3];
+  for (size_t i = 0; i < np; ++i) {
+    const double x[3] = {double(p.x[i]), double(p.y[i]), double(p.z[i])};
     int64_t b0[3], b1[3];
+    bool outside = false;
     for (int a = 0; a < 3; ++a) {
-      x[a] = double(positions[3 * v + a]) - lattice.anchor[a];
-      b0[a] = std::max<int64_t>(bin_of(a, x[a] - radius), 0);
-      b1[a] = std::min<int64_t>(bin_of(a, x[a] + radius), dim[a] - 1);
+      b0[a] = std::max<int64_t>(bin_of(a, x[a] - reach), 0);
+      b1[a] = std::min<int64_t>(bin_of(a, x[a] + reach), dim[a] - 1);
+      outside |= b0[a] > b1[a];
     }
-    hits.clear();
+    if (outside) continue;
     // Squared distance from x to each bin slab along y and z (0 inside it); slabs widened by a
-    // hair so rounding never puts a binned particle outside its slab. A row (k, j) is scanned
-    // whole (one contiguous run) when the ball reaches it.
+    // hair so rounding never puts a binned vertex outside its slab.
     double g2[2][kMaxSpan];
     bool narrow = true;
     for (int a = 1; a < 3; ++a) {
@@ -120,22 +136,17 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
         const size_t row = size_t((k * dim[1] + j) * dim[0]);
         const uint32_t qe = begin[row + size_t(b1[0]) + 1];
         for (uint32_t q = begin[row + size_t(b0[0])]; q < qe; ++q) {
-          const double dx = x[0] - double(bx[q]), dy = x[1] - double(by[q]),
-                       dz = x[2] - double(bz[q]);
+          // Exactly the per-vertex form: vertex minus particle, d² summed x, y, z.
+          const double dx = bx[q] - x[0], dy = by[q] - x[1], dz = bz[q] - x[2];
           const double d2 = dx * dx + dy * dy + dz * dz;
-          // d² < R² is necessary for w > 0 (the quotient of d² ≥ R² is ≥ 1): most candidates
-          // are rejected without the division; the hits get exactly the same w as before.
+          // d² < R² is necessary for w > 0 (the quotient of d² ≥ R² is ≥ 1).
           if (!(d2 < r2)) continue;
           const double w = 1.0 - d2 / r2;
-          if (w > 0) hits.push_back({index[q], w});
+          if (w > 0) sum[q] += w;
         }
       }
-    // Sum in the particles' (global) order: the same set in every brick gives the same float.
-    std::sort(hits.begin(), hits.end());
-    double n = 0;
-    for (auto& h : hits) n += h.second;
-    out[v] = float(n);
   }
+  for (size_t q = 0; q < nv; ++q) out[index[q]] = float(sum[q]);
 }
 
 void stitch_meshes(std::span<const BrickMesh* const> meshes,
@@ -228,13 +239,15 @@ void smooth_mesh(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
   smooth_mesh(mesh, nbr, s, dx, target, out, ws);
 }
 
-void smooth_mesh(const LocalMesh& mesh, const VertexLists& adj, const MeshSmoothingSettings& s,
+void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSettings& s,
                  double dx, std::span<const uint8_t> target, std::vector<float>& out,
-                 MeshSmoothingWorkspace& ws) {
+                 MeshSmoothingWorkspace& ws, bool release_adjacency) {
   const size_t nv = mesh.keys.size();
-  out.assign(mesh.positions.begin(), mesh.positions.end());
   const int n_iter = s.iterations;
-  if (nv == 0 || n_iter <= 0) return;
+  if (nv == 0 || n_iter <= 0) {
+    out.assign(mesh.positions.begin(), mesh.positions.end());
+    return;
+  }
   // Breadth-first rings around the targets: step t updates only the vertices within N − t
   // rings, which is exactly what the targets' N-step results read; those read N rings.
   build_vertex_rings(adj, target, n_iter, ws.rings);
@@ -254,15 +267,18 @@ void smooth_mesh(const LocalMesh& mesh, const VertexLists& adj, const MeshSmooth
     for (uint32_t q = adj.begin(v); q < adj.end(v); ++q) ws.nbr.push_back(cid[adj.items[q]]);
   }
   ws.first[moving] = uint32_t(ws.nbr.size());
+  // The per-vertex maps of the whole local mesh are not needed any more (nor, when the caller
+  // says so, its adjacency): free them before the position buffers exist.
+  ws.local = {};
+  ws.rings.dist = {};
+  if (release_adjacency) adj = VertexLists();
   // Two buffers (Jacobi): step t reads the one step t − 1 wrote, for every vertex it reads
-  // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed. Four doubles
-  // per vertex (x, y, z, 0) so that SSE2 does x, y and z, 0 in two lanes each: per lane the same
-  // IEEE operations in the same order as the scalar form.
-  ws.a.resize(4 * reach);
-  for (size_t i = 0; i < reach; ++i) {
-    for (int c = 0; c < 3; ++c) ws.a[4 * i + c] = mesh.positions[3 * size_t(order[i]) + c];
-    ws.a[4 * i + 3] = 0.0;
-  }
+  // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed. Three
+  // doubles per vertex; SSE2 does x, y in two lanes and z in one: per lane the same IEEE
+  // operations in the same order as the scalar form.
+  ws.a.resize(3 * reach);
+  for (size_t i = 0; i < reach; ++i)
+    for (int c = 0; c < 3; ++c) ws.a[3 * i + c] = mesh.positions[3 * size_t(order[i]) + c];
   ws.b = ws.a;
   ws.weight.clear();
   if (s.method == MeshSmoothingMethod::weighted) {
@@ -287,40 +303,42 @@ void smooth_mesh(const LocalMesh& mesh, const VertexLists& adj, const MeshSmooth
       const double w = ws.weight.empty() ? step_w : ws.weight[i];
       const double deg = double(e - b);
 #if defined(__SSE2__)
-      __m128d sxy = _mm_setzero_pd(), szw = _mm_setzero_pd();
+      __m128d sxy = _mm_setzero_pd(), sz = _mm_setzero_pd();
       for (uint32_t q = b; q < e; ++q) {
-        const double* p = cur + 4 * size_t(nbr[q]);
-        sxy = _mm_add_pd(sxy, _mm_load_pd(p));
-        szw = _mm_add_pd(szw, _mm_load_pd(p + 2));
+        const double* p = cur + 3 * size_t(nbr[q]);
+        sxy = _mm_add_pd(sxy, _mm_loadu_pd(p));
+        sz = _mm_add_sd(sz, _mm_load_sd(p + 2));
       }
       const __m128d vd = _mm_set1_pd(deg), keep = _mm_set1_pd(1.0 - w), vw = _mm_set1_pd(w);
-      const double* c = cur + 4 * i;
-      _mm_store_pd(nxt + 4 * i, _mm_add_pd(_mm_mul_pd(keep, _mm_load_pd(c)),
-                                           _mm_mul_pd(vw, _mm_div_pd(sxy, vd))));
-      _mm_store_pd(nxt + 4 * i + 2, _mm_add_pd(_mm_mul_pd(keep, _mm_load_pd(c + 2)),
-                                               _mm_mul_pd(vw, _mm_div_pd(szw, vd))));
+      const double* c = cur + 3 * i;
+      _mm_storeu_pd(nxt + 3 * i, _mm_add_pd(_mm_mul_pd(keep, _mm_loadu_pd(c)),
+                                            _mm_mul_pd(vw, _mm_div_pd(sxy, vd))));
+      _mm_store_sd(nxt + 3 * i + 2, _mm_add_sd(_mm_mul_sd(keep, _mm_load_sd(c + 2)),
+                                               _mm_mul_sd(vw, _mm_div_sd(sz, vd))));
 #else
       double m[3] = {0, 0, 0};
       for (uint32_t q = b; q < e; ++q) {
-        const double* p = cur + 4 * size_t(nbr[q]);
+        const double* p = cur + 3 * size_t(nbr[q]);
         m[0] += p[0];
         m[1] += p[1];
         m[2] += p[2];
       }
       for (int a = 0; a < 3; ++a) {
         const double mean = m[a] / deg;
-        nxt[4 * i + a] = (1.0 - w) * cur[4 * i + a] + w * mean;
+        nxt[3 * i + a] = (1.0 - w) * cur[3 * i + a] + w * mean;
       }
 #endif
     }
     std::swap(cur, nxt);
   }
+  // Non-targets keep their raw positions (allocated only now: lower peak memory).
+  out.assign(mesh.positions.begin(), mesh.positions.end());
   const double lim = s.max_displacement_cells * dx;
   for (size_t i = 0; i < ring_end[0]; ++i) {
     const size_t v = order[i];
     for (int a = 0; a < 3; ++a) {
       const double raw = mesh.positions[3 * v + a];
-      out[3 * v + a] = float(std::clamp(cur[4 * i + a], raw - lim, raw + lim));
+      out[3 * v + a] = float(std::clamp(cur[3 * i + a], raw - lim, raw + lim));
     }
   }
 }
@@ -335,18 +353,18 @@ int32_t draco_quantize(const Quantization& q, int axis, float x) {
 namespace {
 
 // Open-addressing map from a quantized grid point (three int32) to a vertex index
-// (power-of-two capacity, linear probing). Only lookups and first-writer inserts, so the result
-// never depends on the table's layout.
+// (power-of-two capacity, linear probing). A slot holds only a vertex index; its key is that
+// vertex's grid point in `points` (one per vertex). Only lookups and first-writer inserts, so the
+// result never depends on the table's layout.
 class GridPointMap {
  public:
   using Q = std::array<int32_t, 3>;
-  static constexpr uint32_t kSeveral = UINT32_MAX - 1;
-  void reset(size_t entries, std::vector<Q>& keys, std::vector<uint32_t>& values) {
+  static constexpr uint32_t kSeveral = 0x80000000u;  ///< flag: more vertices share the point
+  void reset(size_t entries, const std::vector<Q>& points, std::vector<uint32_t>& values) {
     size_t cap = 16;
     while (cap < 2 * entries) cap *= 2;
-    keys.resize(cap);
     values.assign(cap, kEmpty);
-    keys_ = keys.data();
+    points_ = points.data();
     values_ = values.data();
     mask_ = cap - 1;
   }
@@ -356,21 +374,23 @@ class GridPointMap {
     x ^= uint64_t(uint32_t(k[1])) * 0xC2B2AE3D27D4EB4Full;
     x ^= uint64_t(uint32_t(k[2])) * 0x165667B19E3779F9ull;
     size_t h = size_t(x ^ (x >> 29)) & mask_;
-    while (values_[h] != kEmpty &&
-           !(keys_[h][0] == k[0] && keys_[h][1] == k[1] && keys_[h][2] == k[2]))
+    while (values_[h] != kEmpty) {
+      const Q& o = points_[values_[h] & ~kSeveral];
+      if (o[0] == k[0] && o[1] == k[1] && o[2] == k[2]) break;
       h = (h + 1) & mask_;
+    }
     return h;
   }
   bool found(size_t h) const { return values_[h] != kEmpty; }
-  uint32_t value(size_t h) const { return values_[h]; }
-  void set(size_t h, const Q& k, uint32_t v) {
-    keys_[h] = k;
-    values_[h] = v;
-  }
+  /// The first vertex stored at slot h (its point is the slot's key).
+  uint32_t vertex(size_t h) const { return values_[h] & ~kSeveral; }
+  bool several(size_t h) const { return (values_[h] & kSeveral) != 0; }
+  void set(size_t h, uint32_t v) { values_[h] = v; }
+  void mark_several(size_t h) { values_[h] |= kSeveral; }
 
  private:
   static constexpr uint32_t kEmpty = UINT32_MAX;
-  Q* keys_ = nullptr;
+  const Q* points_ = nullptr;
   uint32_t* values_ = nullptr;
   size_t mask_ = 0;
 };
@@ -398,35 +418,43 @@ size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const fl
   auto is_candidate = [&](size_t v) { return candidate.empty() || candidate[v] != 0; };
   size_t n_cand = 0;
   for (size_t v = 0; v < nv; ++v) n_cand += is_candidate(v);
+  // Grid points of the candidates' raw and smoothed positions (the keys of the two maps).
+  ws.raw_keys.resize(nv);
+  ws.smooth_keys.resize(nv);
+  for (size_t v = 0; v < nv; ++v) {
+    if (!is_candidate(v)) continue;
+    ws.raw_keys[v] = quant(mesh.positions, v);
+    ws.smooth_keys[v] = quant(smoothed, v);
+  }
   // Raw grid points of the candidates (the caller guarantees that every vertex a decision
-  // reads, i.e. within 2·max_displacement of a decided vertex, is a candidate): the vertex, or
-  // kSeveral where raw positions share a point.
+  // reads, i.e. within 2·max_displacement of a decided vertex, is a candidate): the vertex,
+  // flagged where raw positions share a point.
   GridPointMap raw, smooth;
   raw.reset(n_cand, ws.raw_keys, ws.raw_values);
   for (size_t v = 0; v < nv; ++v) {
     if (!is_candidate(v)) continue;
-    const Q k = quant(mesh.positions, v);
-    const size_t h = raw.slot(k);
-    raw.set(h, k, raw.found(h) ? GridPointMap::kSeveral : uint32_t(v));
+    const size_t h = raw.slot(ws.raw_keys[v]);
+    if (raw.found(h)) raw.mark_several(h);
+    else raw.set(h, uint32_t(v));
   }
   // (a): no other vertex's raw position on s(v)'s grid point; the (a)-vertices' smoothed grid
   // points, each with the smallest vertex index (= key) among them.
   smooth.reset(n_cand, ws.smooth_keys, ws.smooth_values);
   for (size_t v = 0; v < nv; ++v) {
     if (!is_candidate(v)) continue;
-    const Q k = quant(smoothed, v);
+    const Q& k = ws.smooth_keys[v];
     const size_t hr = raw.slot(k);
-    if (raw.found(hr) && raw.value(hr) != uint32_t(v)) continue;
+    if (raw.found(hr) && (raw.several(hr) || raw.vertex(hr) != uint32_t(v))) continue;
     const size_t h = smooth.slot(k);
-    if (!smooth.found(h)) smooth.set(h, k, uint32_t(v));  // v ascending: the first is smallest
+    if (!smooth.found(h)) smooth.set(h, uint32_t(v));  // v ascending: the first is smallest
   }
   size_t reverted = 0;
   for (size_t v = 0; v < nv; ++v) {
     if (!decide.empty() && !decide[v]) continue;
     assert(is_candidate(v));
     // (b): v satisfies (a) and has the smallest key among the (a)-vertices on its grid point.
-    const size_t h = smooth.slot(quant(smoothed, v));
-    const bool keep = smooth.found(h) && smooth.value(h) == uint32_t(v);
+    const size_t h = smooth.slot(is_candidate(v) ? ws.smooth_keys[v] : quant(smoothed, v));
+    const bool keep = smooth.found(h) && smooth.vertex(h) == uint32_t(v);
     if (!keep) {
       reverted += decide.empty() || decide[v] == 1;
       for (int a = 0; a < 3; ++a) out[3 * v + a] = mesh.positions[3 * v + a];

@@ -108,11 +108,13 @@ struct MeshSmoothingWorkspace {
 };
 /// The same with the mesh's 1-ring adjacency already built (build_vertex_neighbours of
 /// mesh.triangles, vertex_adjacency.h) and a workspace. The N steps run on a compact copy of
-/// the vertices within N rings of the targets, numbered in ring order; step t updates only
-/// those within N − t rings.
-void smooth_mesh(const LocalMesh& mesh, const VertexLists& adjacency,
-                 const MeshSmoothingSettings& s, double dx, std::span<const uint8_t> target,
-                 std::vector<float>& out, MeshSmoothingWorkspace& ws);
+/// the vertices within N rings of the targets (three doubles each, two buffers), numbered in
+/// ring order; step t updates only those within N − t rings. release_adjacency: `adjacency` is
+/// freed (left empty) once that copy's neighbour lists are built, before the position buffers
+/// are allocated (lower peak memory for a caller that does not need it afterwards).
+void smooth_mesh(const LocalMesh& mesh, VertexLists& adjacency, const MeshSmoothingSettings& s,
+                 double dx, std::span<const uint8_t> target, std::vector<float>& out,
+                 MeshSmoothingWorkspace& ws, bool release_adjacency = false);
 
 /// Draco's quantized integer of a coordinate: floor((x − origin)·((2^bits − 1)/range) + 0.5)
 /// evaluated in float exactly as draco::Quantizer does.

@@ -158,6 +158,51 @@ TEST_CASE("mesh smoothing: the weighted method keeps an isolated particle's blob
   CHECK(vl < vw);
 }
 
+TEST_CASE("mesh smoothing: weighted neighbour counts equal the sorted per-vertex sum bit for bit",
+          "[meshsmooth]") {
+  // The reference: for every vertex, every particle within R in the particles' given order,
+  // w = 1 − d²/R² summed in double (what the smoothing pass must reproduce in every brick).
+  const double r = 0.01, R = 4 * r;
+  World w = jittered_ball(2 * r, 0.07, {0.003, -0.002, 0.001}, 0.3);
+  for (int i = 0; i < 5; ++i) w.p.push_back({0.09 + 0.015 * i, 0.004, -0.003});  // a filament
+  const std::array<double, 3> anchor{-0.0371, 0.0113, -0.0052};
+  KeyedMesh k = reconstruct_keyed(w, r, 0.5 * r, R, 1 << 12, anchor);
+  LocalMesh m = to_local(k);
+  REQUIRE(m.keys.size() > 1000);
+  Lattice lat;
+  lat.anchor = anchor;
+  lat.dx = 0.5 * r;
+  const LatticeParticles p = to_lattice(w, lat);
+  std::vector<float> fast;
+  weighted_neighbor_counts(lat, p, R, m.positions, fast);
+  REQUIRE(fast.size() == m.keys.size());
+  size_t mismatches = 0, partial = 0;
+  for (size_t v = 0; v < m.keys.size(); ++v) {
+    double x[3], n = 0;
+    for (int a = 0; a < 3; ++a) x[a] = double(m.positions[3 * v + a]) - anchor[a];
+    for (size_t i = 0; i < p.size(); ++i) {
+      const double dx = x[0] - double(p.x[i]), dy = x[1] - double(p.y[i]),
+                   dz = x[2] - double(p.z[i]);
+      const double d2 = dx * dx + dy * dy + dz * dz;
+      if (!(d2 < R * R)) continue;
+      const double wt = 1.0 - d2 / (R * R);
+      if (wt > 0) n += wt;
+    }
+    mismatches += fast[v] != float(n);
+    partial += n > 0 && n < 13;
+  }
+  CHECK(mismatches == 0);
+  CHECK(partial > 100);  // surface vertices: the weights are not all saturated
+  // Particles whose ball misses every vertex, and none at all.
+  World far = w;
+  far.p.push_back({5.0, 5.0, 5.0});
+  std::vector<float> again;
+  weighted_neighbor_counts(lat, to_lattice(far, lat), R, m.positions, again);
+  CHECK(again == fast);
+  weighted_neighbor_counts(lat, LatticeParticles{}, R, m.positions, again);
+  CHECK(again == std::vector<float>(m.keys.size(), 0.0f));
+}
+
 TEST_CASE("mesh smoothing: the collapse rule on a hand-built tetrahedron", "[meshsmooth]") {
   // Grid step 1/256 from the origin. Raw positions are distinct grid points; smoothing moved
   //   v0 (key 10) and v1 (key 20) onto grid point (64, 64, 64): v0 keeps it, v1 goes back;
@@ -402,6 +447,35 @@ TEST_CASE("mesh smoothing: a spilled raw mesh store gives the in-memory output b
       CHECK(part.store_bytes <= mem.store_bytes / 3);
       CHECK(m.vertex == ref.vertex);
     }
+  }
+}
+
+TEST_CASE("mesh smoothing: the overlapped passes keep a window of raw meshes, same output",
+          "[meshsmooth]") {
+  // A rod along x, 25 bricks long: pass 1 feeds brick layers along x, groups are smoothed as
+  // soon as their ring is meshed and the layers behind them are freed, so the store never
+  // holds the whole frame; the output is the one-brick result bit for bit.
+  const double r = 0.01;
+  World w;
+  Lcg g;
+  for (int i = 0; i <= 50; ++i)
+    for (int j = -1; j <= 1; ++j)
+      for (int k = -1; k <= 1; ++k)
+        w.p.push_back({-0.5 + 0.02 * i + g.next(0.006), 0.02 * j + g.next(0.006),
+                       0.02 * k + g.next(0.006)});
+  for (auto method : {MeshSmoothingMethod::laplacian, MeshSmoothingMethod::weighted}) {
+    MeshSmoothingSettings s;
+    s.method = method;
+    s.iterations = 3;
+    INFO("method " << int(method));
+    SmoothedRunStats one, st;
+    const KeyedMesh ref = smoothed_keyed(w, r, 1 << 12, s, nullptr, UINT64_MAX, nullptr, &one);
+    const KeyedMesh m = smoothed_keyed(w, r, 8, s, nullptr, UINT64_MAX, nullptr, &st);
+    CHECK(m.vertex == ref.vertex);
+    CHECK(m.triangles == ref.triangles);
+    CHECK(st.store_total_bytes > 0);
+    CHECK(st.store_bytes * 2 < st.store_total_bytes);
+    CHECK(st.pipeline.bricks_with_triangles > 20);
   }
 }
 
