@@ -650,6 +650,10 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   ps = p1;
   if (p1.cancelled || stop.load()) {
     ps.cancelled = true;
+    ps.bricks = p2.bricks;  // the bricks emitted (by the groups done beside pass 1)
+    ps.bricks_with_triangles = p2.bricks_with_triangles;
+    ps.vertices = p2.vertices;
+    ps.triangles = p2.triangles;
     return out;
   }
   if (between_passes) between_passes();
