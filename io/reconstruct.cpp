@@ -49,7 +49,8 @@ using Clock = std::chrono::steady_clock;
 /// 61 MB under --memory-limit 1G, 750 MB under a 12 GB default.
 constexpr uint64_t kBinBufferShare = 16;
 /// The brick stage returns free heap pages to the system every this many bricks.
-constexpr size_t kTrimEveryBricks = 256;
+constexpr size_t kTrimEveryBricks = 64;
+constexpr size_t kMmapThresholdBytes = size_t(1) << 20;
 
 // SIGINT/SIGTERM: stop feeding bricks, let in-flight ones finish and be journaled, exit non-zero.
 std::atomic<int> g_signal{0};
@@ -531,6 +532,17 @@ nlohmann::json quant_json(const Quantization& q) {
 
 }  // namespace
 
+/// The malloc heap at one moment (glibc mallinfo2, all arenas): bytes in use, free inside the
+/// heaps (fragmentation; the trims give their whole pages back, so not all of it is resident),
+/// and mmapped blocks. Sampled before each periodic trim, for --stats-json.
+struct HeapSample {
+  uint64_t in_use = 0, held_free = 0, mmapped = 0;
+};
+HeapSample heap_sample() {
+  const struct mallinfo2 m = mallinfo2();
+  return {uint64_t(m.uordblks), uint64_t(m.fordblks), uint64_t(m.hblkhd)};
+}
+
 uint64_t peak_rss_bytes() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
@@ -809,7 +821,17 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // A spilled frame's binning heap goes back to the system: the brick stage's memory is
     // then the same for 10M particles as for 100M.
     if (!spilled) bins.finish(resident_budget);
-    if (spilled) malloc_trim(0);
+    if (spilled) {
+      malloc_trim(0);
+      // Out of core, a fixed heap policy from here on: glibc raises its mmap threshold each
+      // time a large block is freed, after which the per-brick buffers (node grids, gathers,
+      // meshes: 1-30 MB) come from the heaps and leave them fragmented, so RSS crept with the
+      // number of bricks (at 100M particles, +19 MB of free but held heap against 10M: peak
+      // +13 %). A fixed threshold keeps blocks of 1 MB and more in their own mappings, given
+      // back when freed: +8.5 % from 10M to 100M, for ~8 % more system time (page faults).
+      // In-core frames keep glibc's default (faster; their RSS is bounded by the frame).
+      mallopt(M_MMAP_THRESHOLD, int(kMmapThresholdBytes));
+    }
     // The field's per-particle quantities (particle_quantities.h; run_bricks computes them
     // first): resident in what the resident bins leave of their budget, the rest spilled
     // (compressed) to the work directory.
@@ -878,6 +900,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                   "start)");
 
     FrameRecord rec;
+    // Every brick adds one chunk record or one empty-brick entry: reserved once, so the records
+    // of a long frame do not regrow (and fragment the heap) while the bricks run.
+    rec.chunks.reserve(bins.bricks().size());
+    rec.empty_bricks.reserve(bins.bricks().size());
+    HeapSample heap_high;  // highest in-use and held-free heap bytes seen at the periodic trims
     rec.index = index;
     rec.source = path;
     rec.particles = in.particles;
@@ -984,7 +1011,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       // Freed gathers, decoded bins and meshes of different sizes, from every thread, leave
       // free pages scattered through the heaps; hand them back now and then so RSS tracks
       // what is allocated (a few ms per call).
-      if (done % kTrimEveryBricks == 0) malloc_trim(0);
+      if (done % kTrimEveryBricks == 0) {
+        const HeapSample h = heap_sample();
+        heap_high.in_use = std::max(heap_high.in_use, h.in_use + h.mmapped);
+        heap_high.held_free = std::max(heap_high.held_free, h.held_free);
+        malloc_trim(0);
+      }
       progress.update(label, done, total, uint64_t(double(rec.particles) * done / total));
     };
     // With mesh smoothing the same hooks run in pass 2, on the smoothed owned meshes.
@@ -1054,6 +1086,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // manifest's JSON is built.
     bins.release_particles();
     malloc_trim(0);
+    rec.chunks.shrink_to_fit();  // the manifest keeps every frame's records
+    rec.empty_bricks.shrink_to_fit();
     cache->complete_frame(std::move(rec));
     journal.remove();
     progress.clear();
@@ -1092,7 +1126,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                              {"resident_bin_bytes", bins.resident_bytes()},
                              {"bin_buffer_high_water_bytes", ss.buffer_high_water},
                              {"bin_table_bytes", ss.table_bytes},
-                             {"decoded_cache_high_water_bytes", ss.cache_high_water}}},
+                             {"decoded_cache_high_water_bytes", ss.cache_high_water},
+                             {"heap_in_use_high_water_bytes", heap_high.in_use},
+                             {"heap_held_free_high_water_bytes", heap_high.held_free}}},
                            {"spill",
                             {{"flushes", ss.flushes},
                              {"raw_bytes", ss.raw_bytes},
