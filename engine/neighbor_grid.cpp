@@ -11,13 +11,6 @@
 
 namespace surfstream {
 
-int64_t NeighborGrid::cell_coord(double v, int axis) const {
-  const double c = std::floor((v - lo_[axis]) * inv_cell_);
-  if (!(c >= 0.0)) return 0;
-  if (c >= double(dim_[axis] - 1)) return dim_[axis] - 1;
-  return int64_t(c);
-}
-
 void NeighborGrid::build(const float* x, const float* y, const float* z, size_t n,
                          double radius, int cells_per_radius) {
   if (!(radius > 0.0) || !std::isfinite(radius))
@@ -83,11 +76,9 @@ bool NeighborGrid::collect(double qx, double qy, double qz, double radius,
                            std::vector<uint32_t>& out) const {
   out.clear();
   if (n_ == 0) return true;
-  // Pad the cell range by a hair so rounding of q ± radius can never drop a neighbour.
-  const double pad = radius + 1e-6 * cell_;
-  const int64_t x0 = cell_coord(qx - pad, 0), x1 = cell_coord(qx + pad, 0);
-  const int64_t y0 = cell_coord(qy - pad, 1), y1 = cell_coord(qy + pad, 1);
-  const int64_t z0 = cell_coord(qz - pad, 2), z1 = cell_coord(qz + pad, 2);
+  int64_t lo[3], hi[3];
+  cell_range(qx, qy, qz, radius, lo, hi);
+  const int64_t x0 = lo[0], x1 = hi[0], y0 = lo[1], y1 = hi[1], z0 = lo[2], z1 = hi[2];
   const double r2 = radius * radius;
   bool sorted = true;
   auto scan = [&](uint32_t b, uint32_t e) {
@@ -108,89 +99,115 @@ bool NeighborGrid::collect(double qx, double qy, double qz, double radius,
       }
     return sorted;
   }
-  // The same test on the cell-ordered copies, two candidates per step (SSE2 doubles: the
-  // same IEEE operations as the scalar expression, so the same accepted set), appended without
-  // branches (half the candidates are accepted: a branch per candidate mispredicts often).
+  // Fine cells: only the rows the sphere meets, each clipped to its x span (visit_cells).
   size_t n = 0;
-  auto scan_fine = [&](uint32_t b, uint32_t e) {
+  visit_cells(qx, qy, qz, radius, [&](size_t c0, size_t c1) {
+    const uint32_t b = cell_start_[c0], e = cell_start_[c1];
     if (out.size() < n + (e - b) + 2) out.resize(2 * (n + (e - b) + 2));
-    uint32_t* o = out.data();
-    const uint32_t* ord = order_.data();
-    uint32_t t = b;
-#if defined(__SSE2__)
-    const __m128d vqx = _mm_set1_pd(qx), vqy = _mm_set1_pd(qy), vqz = _mm_set1_pd(qz);
-    const __m128d vr2 = _mm_set1_pd(r2);
-    for (; t + 2 <= e; t += 2) {
-      const __m128d px = _mm_cvtps_pd(_mm_castsi128_ps(
-          _mm_loadl_epi64(reinterpret_cast<const __m128i*>(xs_.data() + t))));
-      const __m128d py = _mm_cvtps_pd(_mm_castsi128_ps(
-          _mm_loadl_epi64(reinterpret_cast<const __m128i*>(ys_.data() + t))));
-      const __m128d pz = _mm_cvtps_pd(_mm_castsi128_ps(
-          _mm_loadl_epi64(reinterpret_cast<const __m128i*>(zs_.data() + t))));
-      const __m128d dx = _mm_sub_pd(px, vqx), dy = _mm_sub_pd(py, vqy), dz = _mm_sub_pd(pz, vqz);
-      const __m128d d2 =
-          _mm_add_pd(_mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)), _mm_mul_pd(dz, dz));
-      const int mask = _mm_movemask_pd(_mm_cmplt_pd(d2, vr2));
-      o[n] = ord[t];
-      n += size_t(mask & 1);
-      o[n] = ord[t + 1];
-      n += size_t(mask >> 1);
-    }
-#endif
-    for (; t < e; ++t) {
-      const double dx = double(xs_[t]) - qx, dy = double(ys_[t]) - qy, dz = double(zs_[t]) - qz;
-      o[n] = ord[t];
-      n += size_t(dx * dx + dy * dy + dz * dz < r2);
-    }
-  };
-  // Fine cells: only the rows the sphere meets, each clipped to its x span. Every point lies in
-  // its own cell's slab (the grid spans the points' bounding box), so a lower bound of its
-  // distance from q along z (y) is q's distance from the slab, less a hair for rounding.
-  const double slack = 1e-6 * cell_;
-  auto slab_gap = [&](double v, int64_t c, int axis) {
-    const double a = lo_[axis] + double(c) * cell_, b = a + cell_;
-    return std::max(0.0, std::max(a - v, v - b) - slack);
-  };
-  for (int64_t k = z0; k <= z1; ++k) {
-    const double gz = slab_gap(qz, k, 2);
-    const double rz = r2 - gz * gz;
-    if (!(rz > 0.0)) continue;
-    for (int64_t j = y0; j <= y1; ++j) {
-      const double gy = slab_gap(qy, j, 1);
-      const double rem = rz - gy * gy;
-      if (!(rem > 0.0)) continue;
-      const double s = std::sqrt(rem) + slack;
-      const size_t row = size_t((k * dim_[1] + j) * dim_[0]);
-      const int64_t a = std::max(x0, cell_coord(qx - s, 0)), b = std::min(x1, cell_coord(qx + s, 0));
-      if (a > b) continue;
-      scan_fine(cell_start_[row + size_t(a)], cell_start_[row + size_t(b) + 1]);
-    }
-  }
+    n = scan_fine(b, e, qx, qy, qz, r2, out.data(), n);
+    return true;
+  });
   out.resize(n);
   for (size_t k = 1; k < n && sorted; ++k) sorted = out[k - 1] < out[k];
   return sorted;
 }
 
-namespace {
-/// Ascending order of an unsorted candidate list: runs ascend per cell, so short lists (a few
-/// dozen neighbours) sort faster by insertion than by std::sort. The same result either way.
-void sort_neighbours(std::vector<uint32_t>& out) {
-  if (out.size() > 96) {
-    std::sort(out.begin(), out.end());
+// The exact test on the cell-ordered copies, two candidates per step (SSE2 doubles: the same
+// IEEE operations as the scalar expression, so the same accepted set), appended without
+// branches (half the candidates are accepted: a branch per candidate mispredicts often).
+size_t NeighborGrid::scan_fine(uint32_t b, uint32_t e, double qx, double qy, double qz,
+                               double r2, uint32_t* o, size_t n) const {
+  const uint32_t* ord = order_.data();
+  uint32_t t = b;
+#if defined(__SSE2__)
+  const __m128d vqx = _mm_set1_pd(qx), vqy = _mm_set1_pd(qy), vqz = _mm_set1_pd(qz);
+  const __m128d vr2 = _mm_set1_pd(r2);
+  for (; t + 2 <= e; t += 2) {
+    const __m128d px = _mm_cvtps_pd(_mm_castsi128_ps(
+        _mm_loadl_epi64(reinterpret_cast<const __m128i*>(xs_.data() + t))));
+    const __m128d py = _mm_cvtps_pd(_mm_castsi128_ps(
+        _mm_loadl_epi64(reinterpret_cast<const __m128i*>(ys_.data() + t))));
+    const __m128d pz = _mm_cvtps_pd(_mm_castsi128_ps(
+        _mm_loadl_epi64(reinterpret_cast<const __m128i*>(zs_.data() + t))));
+    const __m128d dx = _mm_sub_pd(px, vqx), dy = _mm_sub_pd(py, vqy), dz = _mm_sub_pd(pz, vqz);
+    const __m128d d2 =
+        _mm_add_pd(_mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)), _mm_mul_pd(dz, dz));
+    const int mask = _mm_movemask_pd(_mm_cmplt_pd(d2, vr2));
+    o[n] = ord[t];
+    n += size_t(mask & 1);
+    o[n] = ord[t + 1];
+    n += size_t(mask >> 1);
+  }
+#endif
+  for (; t < e; ++t) {
+    const double dx = double(xs_[t]) - qx, dy = double(ys_[t]) - qy, dz = double(zs_[t]) - qz;
+    o[n] = ord[t];
+    n += size_t(dx * dx + dy * dy + dz * dz < r2);
+  }
+  return n;
+}
+
+size_t NeighborGrid::gather(double qx, double qy, double qz, double radius,
+                            std::vector<uint32_t>& buf) const {
+  if (buf.size() < n_ + 2) buf.resize(n_ + 2);
+  const double r2 = radius * radius;
+  uint32_t* o = buf.data();
+  size_t n = 0;
+  if (xs_.empty()) {  // cells ≥ the build radius (a sparse set): no cell-ordered copies
+    visit_cells(qx, qy, qz, radius, [&](size_t c0, size_t c1) {
+      for (uint32_t t = cell_start_[c0], e = cell_start_[c1]; t < e; ++t) {
+        const uint32_t p = order_[t];
+        const double dx = double(x_[p]) - qx, dy = double(y_[p]) - qy, dz = double(z_[p]) - qz;
+        o[n] = p;
+        n += size_t(dx * dx + dy * dy + dz * dz < r2);
+      }
+      return true;
+    });
+    return n;
+  }
+  visit_cells(qx, qy, qz, radius, [&](size_t c0, size_t c1) {
+    n = scan_fine(cell_start_[c0], cell_start_[c1], qx, qy, qz, r2, o, n);
+    return true;
+  });
+  return n;
+}
+
+size_t NeighborGrid::count_within(double qx, double qy, double qz, double radius,
+                                  size_t limit) const {
+  const double r2 = radius * radius;
+  const bool fine = !xs_.empty();
+  size_t k = 0;
+  visit_cells(qx, qy, qz, radius, [&](size_t c0, size_t c1) {
+    for (uint32_t t = cell_start_[c0], e = cell_start_[c1]; t < e; ++t) {
+      const uint32_t p = order_[t];
+      const double dx = double(fine ? xs_[t] : x_[p]) - qx,
+                   dy = double(fine ? ys_[t] : y_[p]) - qy,
+                   dz = double(fine ? zs_[t] : z_[p]) - qz;
+      if (dx * dx + dy * dy + dz * dz < r2 && ++k >= limit) return false;
+    }
+    return true;
+  });
+  return k;
+}
+
+void NeighborGrid::sort_ascending(uint32_t* a, size_t n) {
+  // Runs ascend per cell, so short lists (a few dozen neighbours) sort faster by insertion
+  // than by std::sort. The same result either way.
+  if (n > 96) {
+    std::sort(a, a + n);
     return;
   }
-  for (size_t i = 1; i < out.size(); ++i) {
-    const uint32_t v = out[i];
+  for (size_t i = 1; i < n; ++i) {
+    const uint32_t v = a[i];
     size_t k = i;
-    for (; k > 0 && out[k - 1] > v; --k) out[k] = out[k - 1];
-    out[k] = v;
+    for (; k > 0 && a[k - 1] > v; --k) a[k] = a[k - 1];
+    a[k] = v;
   }
 }
-}  // namespace
 
 void NeighborGrid::query(double qx, double qy, double qz, double radius,
                          std::vector<uint32_t>& out) const {
-  if (!collect(qx, qy, qz, radius, out)) sort_neighbours(out);
+  if (!collect(qx, qy, qz, radius, out)) sort_ascending(out.data(), out.size());
 }
 
 void NeighborGrid::query(double qx, double qy, double qz, double radius,

@@ -10,10 +10,14 @@
 // of its neighbours. Distances are tested in double as |p_j − q|² < radius² from the float
 // positions. Cost: O(n) to build (counting sort), O(candidates + k log k) per query.
 // Memory: 4 bytes per particle plus 4 bytes per cell (cells ≤ 2n + 64, widened when sparse),
-// plus 12 bytes per particle for fine grids.
+// plus 12 bytes per particle for fine grids. For callers that take neighbours unsorted or work
+// per cell (apkg07's sweeps): gather into a reused buffer, count_within, visit_cells.
 #pragma once
+#include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <span>
 #include <vector>
 
 #include "engine/particles.h"
@@ -39,6 +43,14 @@ class NeighborGrid {
   /// indices, cleared again before returning) instead of std::sort when that is cheaper.
   void query(double qx, double qy, double qz, double radius, std::vector<uint32_t>& out,
              std::vector<uint64_t>& bits) const;
+  /// The same set unsorted (ascending within each cell), into buf[0, k), returning k: `buf`
+  /// grows to size() + 2 once and is never shrunk, so a caller reusing it between queries
+  /// pays no clearing or growth per query.
+  size_t gather(double qx, double qy, double qz, double radius, std::vector<uint32_t>& buf) const;
+  /// The number of points within radius of q (the same test), counted up to `limit`.
+  size_t count_within(double qx, double qy, double qz, double radius, size_t limit) const;
+  /// Ascending order of a gathered list in place (insertion for short lists, else std::sort).
+  static void sort_ascending(uint32_t* a, size_t n);
   /// Neighbours of point i of the set (i itself included).
   void neighbors(size_t i, double radius, std::vector<uint32_t>& out) const {
     query(x_[i], y_[i], z_[i], radius, out);
@@ -49,6 +61,16 @@ class NeighborGrid {
   const float* x() const { return x_; }
   const float* y() const { return y_; }
   const float* z() const { return z_; }
+  /// Cells and their points: cell c holds order()[cell_begin(c), cell_begin(c + 1)).
+  size_t cells() const { return cell_start_.empty() ? 0 : cell_start_.size() - 1; }
+  uint32_t cell_begin(size_t c) const { return cell_start_[c]; }
+  std::span<const uint32_t> order() const { return order_; }
+  /// Visits, as f(c0, c1) over cell index ranges [c0, c1) (each a run of one row along x),
+  /// every cell that can hold a point within `radius` (any radius) of q: only the rows (z, y)
+  /// the sphere meets, each clipped to its chord's x span, every bound padded against
+  /// rounding. Stops early, returning false, when f returns false.
+  template <class F>
+  bool visit_cells(double qx, double qy, double qz, double radius, F&& f) const;
   size_t bytes() const {
     return (cell_start_.capacity() + order_.capacity()) * sizeof(uint32_t) +
            (xs_.capacity() + ys_.capacity() + zs_.capacity()) * sizeof(float);
@@ -65,10 +87,63 @@ class NeighborGrid {
   // Fine grids (cells_per_radius > 1) only: the coordinates in order_'s order, so a row's
   // candidates are scanned contiguously, two at a time (12 more bytes per point).
   std::vector<float> xs_, ys_, zs_;
-  int64_t cell_coord(double v, int axis) const;
+  int64_t cell_coord(double v, int axis) const {
+    const double c = std::floor((v - lo_[axis]) * inv_cell_);
+    if (!(c >= 0.0)) return 0;
+    if (c >= double(dim_[axis] - 1)) return dim_[axis] - 1;
+    return int64_t(c);
+  }
+  // Per axis, the cells [lo, hi] that can hold points within radius of q, the range padded by
+  // a hair so rounding of q ± radius can never drop a neighbour.
+  void cell_range(double qx, double qy, double qz, double radius, int64_t lo[3],
+                  int64_t hi[3]) const {
+    const double pad = radius + 1e-6 * cell_, q[3] = {qx, qy, qz};
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = cell_coord(q[a] - pad, a);
+      hi[a] = cell_coord(q[a] + pad, a);
+    }
+  }
+  // Appends the points of order_[b, e) within r2 of q to o from position n (o holds room for
+  // e − b + 2 more), two per SSE2 step, without branches; returns the new count.
+  size_t scan_fine(uint32_t b, uint32_t e, double qx, double qy, double qz, double r2,
+                   uint32_t* o, size_t n) const;
   // Unsorted candidates within radius into out; returns whether they ascend.
   bool collect(double qx, double qy, double qz, double radius, std::vector<uint32_t>& out) const;
 };
+
+template <class F>
+bool NeighborGrid::visit_cells(double qx, double qy, double qz, double radius, F&& f) const {
+  if (n_ == 0) return true;
+  int64_t lo[3], hi[3];
+  cell_range(qx, qy, qz, radius, lo, hi);
+  const int64_t x0 = lo[0], x1 = hi[0], y0 = lo[1], y1 = hi[1], z0 = lo[2], z1 = hi[2];
+  const double r2 = radius * radius;
+  // Every point lies in its own cell's slab (the grid spans the points' bounding box), so a
+  // lower bound of its distance from q along z (y) is q's distance from the slab, less a hair
+  // for rounding.
+  const double slack = 1e-6 * cell_;
+  auto slab_gap = [&](double v, int64_t c, int axis) {
+    const double a = lo_[axis] + double(c) * cell_, b = a + cell_;
+    return std::max(0.0, std::max(a - v, v - b) - slack);
+  };
+  for (int64_t k = z0; k <= z1; ++k) {
+    const double gz = slab_gap(qz, k, 2);
+    const double rz = r2 - gz * gz;
+    if (!(rz > 0.0)) continue;
+    for (int64_t j = y0; j <= y1; ++j) {
+      const double gy = slab_gap(qy, j, 1);
+      const double rem = rz - gy * gy;
+      if (!(rem > 0.0)) continue;
+      const double s = std::sqrt(rem) + slack;
+      const size_t row = size_t((k * dim_[1] + j) * dim_[0]);
+      const int64_t a = std::max(x0, cell_coord(qx - s, 0));
+      const int64_t b = std::min(x1, cell_coord(qx + s, 0));
+      if (a > b) continue;
+      if (!f(row + size_t(a), row + size_t(b) + 1)) return false;
+    }
+  }
+  return true;
+}
 
 /// splashsurf's weighted neighbour count of point i: Σ_{j≠i} max(0, 1 − |x_ij|²/R²) over the
 /// neighbours within R (R ≤ the grid's build radius), in ascending index order, in double.

@@ -104,17 +104,8 @@ double DistanceCarry::find(int64_t key) const {
 
 namespace {
 
-// The sweep's neighbour structure: a uniform grid of cells of h (R/2) over the gathered
-// particles (indices ascending within a cell). A query visits only the cell rows (z, y) its
-// sphere meets and, in each row, the cells of the sphere's chord along x (contiguous in the
-// cell list), every bound padded so that no point within the radius is missed; each candidate
-// then passes NeighborGrid's exact test (|p_j − q|² < ρ² in double from the float positions),
-// so a query returns exactly NeighborGrid's set, z-layer by z-layer (nearly in the global
-// order: sorted by insertion). Per-cell flags mark cells whose particles all hold d = d_cap
-// (the deep-interior test). Cost: O(n) to build; a query of R scans ≈ (R + h)³ instead of 27
-// cells of R.
-// A query's result: hits [0, n) of buf (buf grows to the set's size once, so queries write
-// without bounds checks).
+// A query's result: hits [0, n) of buf (NeighborGrid::gather grows buf to the set's size
+// once, so queries write without bounds checks or clearing).
 struct Hits {
   std::vector<uint32_t> buf;
   size_t n = 0;
@@ -122,227 +113,32 @@ struct Hits {
   size_t size() const { return n; }
 };
 
-class FineGrid {
- public:
-  void build(const float* x, const float* y, const float* z, size_t n, double h) {
-    double hi[3] = {0, 0, 0};
-    const float* c[3] = {x, y, z};
-    for (int a = 0; a < 3; ++a) {
-      lo_[a] = hi[a] = n ? double(c[a][0]) : 0.0;
-      for (size_t i = 1; i < n; ++i) {
-        lo_[a] = std::min(lo_[a], double(c[a][i]));
-        hi[a] = std::max(hi[a], double(c[a][i]));
-      }
-    }
-    h_ = h;
-    auto dims = [&](double cell) {
-      double total = 1.0;
-      for (int a = 0; a < 3; ++a) {
-        dim_[a] = int64_t(std::floor((hi[a] - lo_[a]) / cell)) + 1;
-        total *= double(dim_[a]);
-      }
-      return total;
-    };
-    while (dims(h_) > 2.0 * double(n) + 64.0) h_ *= 1.25;  // sparse sets: fewer, wider cells
-    inv_ = 1.0 / h_;
-    pad_ = 1e-6 * h_;
-    const size_t cells = size_t(dim_[0] * dim_[1] * dim_[2]);
-    start_.assign(cells + 1, 0);
-    std::vector<uint32_t> cell_of(n);
-    for (size_t i = 0; i < n; ++i) {
-      const size_t cc =
-          size_t((coord(z[i], 2) * dim_[1] + coord(y[i], 1)) * dim_[0] + coord(x[i], 0));
-      cell_of[i] = uint32_t(cc);
-      start_[cc + 1]++;
-    }
-    for (size_t k = 0; k < cells; ++k) start_[k + 1] += start_[k];
-    order_.resize(n);
-    std::vector<uint32_t> fill(start_.begin(), start_.end() - 1);
-    for (size_t i = 0; i < n; ++i) order_[fill[cell_of[i]]++] = uint32_t(i);
-    xs_.resize(n);
-    ys_.resize(n);
-    zs_.resize(n);
-    for (size_t t = 0; t < n; ++t) {
-      xs_[t] = x[order_[t]];
-      ys_[t] = y[order_[t]];
-      zs_[t] = z[order_[t]];
-    }
-  }
-
-  /// flag[c] = every particle of cell c has d[j] == v (empty cells too).
-  void flag_cells(const double* d, double v) {
-    const size_t cells = start_.size() - 1;
-    flag_.assign(cells, 1);
-    for (size_t c = 0; c < cells; ++c)
-      for (uint32_t t = start_[c]; t < start_[c + 1] && flag_[c]; ++t)
-        flag_[c] = d[order_[t]] == v;
-  }
-
-  /// Visits the cell ranges [b, e) of order_ that can hold points within ρ of q.
-  template <class F>
-  bool rows(double qx, double qy, double qz, double rho, F&& f) const {
-    const double rp = rho + pad_, rp2 = rp * rp;
-    const int64_t z0 = coord(qz - rp, 2), z1 = coord(qz + rp, 2);
-    for (int64_t k = z0; k <= z1; ++k) {
-      const double zl = lo_[2] + double(k) * h_;
-      const double dz = std::max(0.0, std::max(zl - qz, qz - (zl + h_)) - pad_);
-      const double wy2 = rp2 - dz * dz;
-      if (wy2 < 0.0) continue;
-      const double wy = std::sqrt(wy2) + pad_;
-      const int64_t y0 = coord(qy - wy, 1), y1 = coord(qy + wy, 1);
-      for (int64_t j = y0; j <= y1; ++j) {
-        const double yl = lo_[1] + double(j) * h_;
-        const double dy = std::max(0.0, std::max(yl - qy, qy - (yl + h_)) - pad_);
-        const double wx2 = wy2 - dy * dy;
-        if (wx2 < 0.0) continue;
-        const double wx = std::sqrt(wx2) + pad_;
-        const size_t row = size_t((k * dim_[1] + j) * dim_[0]);
-        if (!f(row + size_t(coord(qx - wx, 0)), row + size_t(coord(qx + wx, 0)) + 1))
-          return false;
-      }
-    }
-    return true;
-  }
-
-  /// Indices j with |p_j − q|² < ρ² (NeighborGrid's test), z-layer by z-layer, into `out`.
-  void query(double qx, double qy, double qz, double rho, Hits& out) const {
-    out.n = 0;
-    if (order_.empty()) return;
-    if (out.buf.size() < order_.size()) out.buf.resize(order_.size());
-    const double r2 = rho * rho;
-    uint32_t* o = out.buf.data();
-    const uint32_t* ord = order_.data();
-    const float *xs = xs_.data(), *ys = ys_.data(), *zs = zs_.data();
-    const uint32_t* st = start_.data();
-    size_t m = 0;
-    rows(qx, qy, qz, rho, [&](size_t cb, size_t ce) {
-      for (uint32_t t = st[cb], e = st[ce]; t < e; ++t) {
-        const double dx = double(xs[t]) - qx, dy = double(ys[t]) - qy, dz = double(zs[t]) - qz;
-        o[m] = ord[t];
-        m += dx * dx + dy * dy + dz * dz < r2 ? 1 : 0;
-      }
-      return true;
-    });
-    out.n = m;
-  }
-
-  /// The number of points within ρ of q (NeighborGrid's test), counted up to `limit`.
-  size_t count_within(double qx, double qy, double qz, double rho, size_t limit) const {
-    size_t k = 0;
-    const double r2 = rho * rho;
-    rows(qx, qy, qz, rho, [&](size_t cb, size_t ce) {
-      for (uint32_t t = start_[cb], e = start_[ce]; t < e; ++t) {
-        const double dx = double(xs_[t]) - qx, dy = double(ys_[t]) - qy,
-                     dz = double(zs_[t]) - qz;
-        if (dx * dx + dy * dy + dz * dz < r2 && ++k >= limit) return false;
-      }
-      return true;
-    });
-    return k;
-  }
-
-  /// Whether every cell that can hold points within ρ of q is flagged; `count` receives the
-  /// points those cells hold (a bound on the points within ρ).
-  bool all_flagged(double qx, double qy, double qz, double rho, size_t& count) const {
-    count = 0;
-    return rows(qx, qy, qz, rho, [&](size_t cb, size_t ce) {
-      for (size_t c = cb; c < ce; ++c)
-        if (!flag_[c]) return false;
-      count += start_[ce] - start_[cb];
-      return true;
-    });
-  }
-
- private:
-  int64_t coord(double v, int a) const {
-    const double c = std::floor((v - lo_[a]) * inv_);
-    if (!(c >= 0.0)) return 0;
-    if (c >= double(dim_[a] - 1)) return dim_[a] - 1;
-    return int64_t(c);
-  }
-  double lo_[3] = {0, 0, 0}, h_ = 1.0, inv_ = 1.0, pad_ = 0.0;
-  int64_t dim_[3] = {1, 1, 1};
-  std::vector<uint32_t> start_, order_;
-  std::vector<float> xs_, ys_, zs_;  // positions in cell order
-  std::vector<uint8_t> flag_;
-};
-
-// Ascending order for a query's result (nearly sorted already: cheap by insertion).
-void sort_ascending(Hits& h) {
-  uint32_t* a = h.buf.data();
-  for (size_t i = 1; i < h.n; ++i) {
-    const uint32_t x = a[i];
-    size_t j = i;
-    while (j > 0 && a[j - 1] > x) {
-      a[j] = a[j - 1];
-      --j;
-    }
-    a[j] = x;
-  }
-}
-
-// eval_point on the fine grid: the same neighbour set in the same (ascending) order, hence the
+// eval_point on a fine grid's gather (NeighborGrid with cells of R/2: rows clipped to the
+// sphere's chord): the same neighbour set sorted into the same (ascending) order, hence the
 // same value bit for bit.
-void eval_fine(const FineGrid& g, const LatticeParticles& p, double R, const double* d,
-               double far, double qx, double qy, double qz, bool want_grad,
-               Hits& nb, PointEval& out) {
-  g.query(qx, qy, qz, R, nb);
-  sort_ascending(nb);
-  eval_neighbors(p.x.data(), p.y.data(), p.z.data(), nb.span(), R, d, far, qx, qy, qz,
-                 want_grad, out);
+void eval_fine(const NeighborGrid& g, double R, const double* d, double far, double qx,
+               double qy, double qz, bool want_grad, Hits& nb, PointEval& out) {
+  nb.n = g.gather(qx, qy, qz, R, nb.buf);
+  NeighborGrid::sort_ascending(nb.buf.data(), nb.n);
+  eval_neighbors(g.x(), g.y(), g.z(), nb.span(), R, d, far, qx, qy, qz, want_grad, out);
 }
 
-// One sweep's shared state over a gathered set: the fine grid, the deep-interior test's
-// constants (see apkg07_distances) and scratch.
-struct SweepContext {
-  const AdamsSettings& s;
-  const LatticeParticles& p;
-  FineGrid grid;
-  double rho = 0.0, deep_margin = 0.0;
-  bool deep_ok = false;
-  Hits nb;
-  SweepContext(const AdamsSettings& settings, const LatticeParticles& particles)
-      : s(settings), p(particles) {
-    const double R = s.support_radius, ell = s.search_length;
-    grid.build(p.x.data(), p.y.data(), p.z.data(), p.size(), 0.5 * R);
-    // k(ℓ'/R)·(1 − ℓ'/R) against the sums' rounding, ℓ' = ℓ(1 + 1e-9).
-    rho = (R + ell) * (1.0 + 1e-9);
-    const double ellp = ell * (1.0 + 1e-9), tk = 1.0 - (ellp / R) * (ellp / R);
-    deep_margin = ellp < R ? tk * tk * tk * (1.0 - ellp / R) : 0.0;
-    deep_ok = s.d_cap >= R && deep_margin > 0.0;
-  }
-  /// Flags the cells whose particles all hold d_cap in `old` (before a sweep's kinds).
-  void prepare(const double* old) {
-    if (deep_ok) grid.flag_cells(old, s.d_cap);
-  }
-};
-
-// Particle i's kind and first distance for one sweep from the values `old` (methods.md §3, the
-// reference's per-particle step): a source with its crossing distance (0 outside), an interior
-// or medial particle (∞, to be propagated), or a tentative one (an isolated medial particle).
-void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double& dist,
-             DistanceCounts& cnt) {
-  const LatticeParticles& p = c.p;
-  const double R = c.s.support_radius, cap = c.s.d_cap, ell = c.s.search_length;
-  const double far = c.s.far_value;
-  Hits& nb = c.nb;
-  ++cnt.kinds;
-  const double xi[3] = {p.x[i], p.y[i], p.z[i]};
-  size_t nc = 0;
-  if (c.deep_ok && c.grid.all_flagged(xi[0], xi[1], xi[2], c.rho, nc) &&
-      c.deep_margin > 64.0 * double(nc) * double(nc) * std::numeric_limits<double>::epsilon() &&
-      c.grid.count_within(xi[0], xi[1], xi[2], R, 2) > 1) {
-    ++cnt.deep_interior;
-    kind = kInterior;
-    dist = kInf;
-    return;
-  }
+// Particle x's kind and first distance for one sweep (methods.md §3, the reference's
+// per-particle step) from φ evaluations eval(q, want_grad, out), which return the number of
+// neighbours within R of q: a source with its crossing distance (0 outside), an interior or
+// medial particle (∞, to be propagated), or a tentative one (an isolated medial particle).
+template <class Eval>
+void kind_from_phi(Eval&& eval, const double xi[3], double ell, double cap, uint8_t& kind,
+                   double& dist) {
   PointEval e0;
-  eval_fine(c.grid, p, R, old, far, xi[0], xi[1], xi[2], true, nb, e0);
+  const size_t nb0 = eval(xi[0], xi[1], xi[2], true, e0);
   const double gl = std::sqrt(e0.grad[0] * e0.grad[0] + e0.grad[1] * e0.grad[1] +
                               e0.grad[2] * e0.grad[2]);
   if (e0.degenerate || !(gl >= 1e-4)) {
-    kind = nb.size() > 1 ? kInterior : kTentative;
+    // Medial (no usable gradient: a lattice-exact interior site, a sheet's mid-plane, an
+    // isolated particle): propagated like the interior; unreached, an isolated particle
+    // keeps its old d, any other takes d_cap.
+    kind = nb0 > 1 ? kInterior : kTentative;
     dist = kInf;
     return;
   }
@@ -356,8 +152,7 @@ void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double
                          sigma * e0.grad[2] / gl};
   PointEval e;
   auto f = [&](double t) {
-    eval_fine(c.grid, p, R, old, far, xi[0] + t * nrm[0], xi[1] + t * nrm[1],
-              xi[2] + t * nrm[2], false, nb, e);
+    eval(xi[0] + t * nrm[0], xi[1] + t * nrm[1], xi[2] + t * nrm[2], false, e);
     return e.phi;
   };
   const bool in0 = e0.phi < 0.0;
@@ -370,12 +165,12 @@ void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double
     const double f2 = f(ell);
     if ((f2 < 0.0) != in0) a = 0.5 * ell, fa = f1, b = ell, fb = f2, found = true;
   }
-  if (!found) {
+  if (!found) {  // outside: farther than ℓ outside its surface, d < −ℓ, clamped to 0
     kind = in0 ? kInterior : kSource;
     dist = in0 ? kInf : 0.0;
     return;
   }
-  const double m = 0.5 * (a + b), fm = f(m);
+  const double m = 0.5 * (a + b), fm = f(m);  // one bisection step
   if ((fm < 0.0) != (fa < 0.0)) b = m, fb = fm;
   else a = m, fa = fm;
   const double t = a + (b - a) * (fa / (fa - fb));
@@ -383,23 +178,91 @@ void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double
   dist = sigma > 0.0 ? std::min(t, cap) : 0.0;
 }
 
-// The interior propagation of one sweep: Dijkstra from the sources (dist < d_cap) through the
-// interior and tentative particles, hops within R, up to d_cap (the reference's loop; the
-// neighbours unsorted, as the minimum does not depend on their order).
-void propagate(SweepContext& c, const std::vector<uint8_t>& kind, std::vector<double>& dist) {
+// One sweep's shared state over a gathered set: a fine NeighborGrid (cells of R/2; a query of
+// R scans ≈ (R + R/2)³ instead of 27 cells of R), per-cell flags for the deep-interior test
+// (cells whose particles all hold d = d_cap), the test's constants (see apkg07_distances) and
+// scratch.
+struct SweepContext {
+  const AdamsSettings& s;
+  const LatticeParticles& p;
+  NeighborGrid grid;
+  std::vector<uint8_t> capped;  // per cell of grid: every particle holds d_cap (empty: 1)
+  double rho = 0.0, deep_margin = 0.0;
+  bool deep_ok = false;
+  Hits nb;
+  SweepContext(const AdamsSettings& settings, const LatticeParticles& particles)
+      : s(settings), p(particles) {
+    const double R = s.support_radius, ell = s.search_length;
+    grid.build(p, R, 2);
+    // k(ℓ'/R)·(1 − ℓ'/R) against the sums' rounding, ℓ' = ℓ(1 + 1e-9).
+    rho = (R + ell) * (1.0 + 1e-9);
+    const double ellp = ell * (1.0 + 1e-9), tk = 1.0 - (ellp / R) * (ellp / R);
+    deep_margin = ellp < R ? tk * tk * tk * (1.0 - ellp / R) : 0.0;
+    deep_ok = s.d_cap >= R && deep_margin > 0.0;
+  }
+  /// Flags the cells whose particles all hold d_cap in `old` (before a sweep's kinds).
+  void prepare(const double* old) {
+    if (!deep_ok) return;
+    const std::span<const uint32_t> ord = grid.order();
+    capped.assign(grid.cells(), 1);
+    for (size_t c = 0; c < capped.size(); ++c)
+      for (uint32_t t = grid.cell_begin(c); t < grid.cell_begin(c + 1) && capped[c]; ++t)
+        capped[c] = old[ord[t]] == s.d_cap;
+  }
+  /// Whether every cell that can hold points within ρ of q is capped; `count` receives the
+  /// points those cells hold (a bound on the points within ρ).
+  bool all_capped(const double q[3], size_t& count) const {
+    count = 0;
+    return grid.visit_cells(q[0], q[1], q[2], rho, [&](size_t c0, size_t c1) {
+      for (size_t c = c0; c < c1; ++c)
+        if (!capped[c]) return false;
+      count += grid.cell_begin(c1) - grid.cell_begin(c0);
+      return true;
+    });
+  }
+};
+
+// Particle i's kind and first distance for one sweep from the values `old` (kind_from_phi),
+// deep-interior particles (see apkg07_distances) without any φ evaluation.
+void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double& dist,
+             DistanceCounts& cnt) {
   const LatticeParticles& p = c.p;
-  const double R = c.s.support_radius, cap = c.s.d_cap;
+  const double R = c.s.support_radius, far = c.s.far_value;
+  ++cnt.kinds;
+  const double xi[3] = {p.x[i], p.y[i], p.z[i]};
+  size_t nc = 0;
+  if (c.deep_ok && c.all_capped(xi, nc) &&
+      c.deep_margin > 64.0 * double(nc) * double(nc) * std::numeric_limits<double>::epsilon() &&
+      c.grid.count_within(xi[0], xi[1], xi[2], R, 2) > 1) {
+    ++cnt.deep_interior;
+    kind = kInterior;
+    dist = kInf;
+    return;
+  }
+  kind_from_phi(
+      [&](double qx, double qy, double qz, bool want_grad, PointEval& out) {
+        eval_fine(c.grid, R, old, far, qx, qy, qz, want_grad, c.nb, out);
+        return c.nb.size();
+      },
+      xi, c.s.search_length, c.s.d_cap, kind, dist);
+}
+
+// The interior propagation of one sweep: Dijkstra from the sources (dist < d_cap) through the
+// interior and tentative particles, hops within R, up to d_cap (the reference's loop), with
+// neighbours(i) the particles within R of particle i (in any order: the minimum does not
+// depend on it).
+template <class Neighbours>
+void dijkstra(const LatticeParticles& p, double cap, const std::vector<uint8_t>& kind,
+              std::vector<double>& dist, Neighbours&& neighbours) {
   using Item = std::pair<double, uint32_t>;
   std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
   for (size_t i = 0; i < p.size(); ++i)
     if (kind[i] == kSource && dist[i] < cap) heap.push({dist[i], uint32_t(i)});
-  Hits& nb = c.nb;
   while (!heap.empty()) {
     const auto [di, i] = heap.top();
     heap.pop();
-    if (di != dist[i]) continue;
-    c.grid.query(p.x[i], p.y[i], p.z[i], R, nb);
-    for (uint32_t j : nb.span()) {
+    if (di != dist[i]) continue;  // stale
+    for (uint32_t j : neighbours(i)) {
       if (kind[j] != kInterior && kind[j] != kTentative) continue;
       const double dx = double(p.x[j]) - p.x[i], dy = double(p.y[j]) - p.y[i],
                    dz = double(p.z[j]) - p.z[i];
@@ -412,12 +275,33 @@ void propagate(SweepContext& c, const std::vector<uint8_t>& kind, std::vector<do
   }
 }
 
+void propagate(SweepContext& c, const std::vector<uint8_t>& kind, std::vector<double>& dist) {
+  const LatticeParticles& p = c.p;
+  const double R = c.s.support_radius;
+  dijkstra(p, c.s.d_cap, kind, dist, [&](uint32_t i) {
+    c.nb.n = c.grid.gather(p.x[i], p.y[i], p.z[i], R, c.nb.buf);
+    return c.nb.span();
+  });
+}
+
+// A sweep's new values: d_i from its propagated distance, an unreached tentative particle
+// keeping its old value, clamped to [0, d_cap]; outside particles unchanged.
+void finish_sweep(const std::vector<uint8_t>& kind, const std::vector<double>& dist,
+                  const std::vector<double>& old, double cap, std::vector<double>& d) {
+  for (size_t i = 0; i < d.size(); ++i) {
+    if (kind[i] == kOutside) continue;
+    const double v = kind[i] == kTentative && dist[i] == kInf ? old[i] : dist[i];
+    d[i] = std::clamp(v, 0.0, cap);
+  }
+}
+
 }  // namespace
 
 // The sweeps as in apkg07_distances_reference (the straightforward form, kept for the tests),
 // with two changes that leave every value bit-identical:
-//  - neighbours from FineGrid (above) instead of NeighborGrid: the same sets, the same order;
-//    the propagation takes them unsorted (its minimum does not depend on the order);
+//  - neighbours from a fine NeighborGrid (cells of R/2, gathered unsorted, then sorted for
+//    φ): the same sets, the same order; the propagation takes them unsorted (its minimum
+//    does not depend on the order);
 //  - deep interior: when d_cap ≥ R and every particle within R + ℓ of x_i holds exactly
 //    d_cap, φ < 0 at every point q of the search segment: x̄(q) is a weighted mean of points
 //    within R of q in which x_i (|x_i − q| ≤ ℓ) weighs at least w = k(ℓ/R)/n (n ≥ the points
@@ -460,11 +344,7 @@ void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p,
       if (in_zone(p, i, zone, mc)) kind_of(ctx, old.data(), i, kind[i], dist[i], cnt);
     }
     propagate(ctx, kind, dist);
-    for (size_t i = 0; i < n; ++i) {
-      if (kind[i] == kOutside) continue;
-      const double v = kind[i] == kTentative && dist[i] == kInf ? old[i] : dist[i];
-      d[i] = std::clamp(v, 0.0, cap);
-    }
+    finish_sweep(kind, dist, old, cap, d);
   }
 }
 
@@ -493,7 +373,6 @@ void apkg07_distances_reference(const AdamsSettings& s, const LatticeParticles& 
   // 2. Sweeps: sweep k recomputes C_k = box + R + (S − k)·L + d_cap.
   std::vector<double> old, dist(n);
   std::vector<uint8_t> kind(n);
-  using Item = std::pair<double, uint32_t>;
   for (int sweep = 1; sweep <= S; ++sweep) {
     old = d;
     const double mc = R + (S - sweep) * L + cap;
@@ -502,84 +381,19 @@ void apkg07_distances_reference(const AdamsSettings& s, const LatticeParticles& 
       dist[i] = old[i];
       if (!in_zone(p, i, zone, mc)) continue;
       const double xi[3] = {p.x[i], p.y[i], p.z[i]};
-      PointEval e0;
-      eval_point(grid, R, old.data(), far, xi[0], xi[1], xi[2], true, nb, e0);
-      const double gl = std::sqrt(e0.grad[0] * e0.grad[0] + e0.grad[1] * e0.grad[1] +
-                                  e0.grad[2] * e0.grad[2]);
-      if (e0.degenerate || !(gl >= 1e-4)) {
-        // Medial (no usable gradient: a lattice-exact interior site, a sheet's mid-plane, an
-        // isolated particle): propagated like the interior; unreached, an isolated particle
-        // keeps its old d, any other takes d_cap.
-        kind[i] = nb.size() > 1 ? kInterior : kTentative;
-        dist[i] = kInf;
-        continue;
-      }
-      if (e0.phi == 0.0) {
-        kind[i] = kSource;
-        dist[i] = 0.0;
-        continue;
-      }
-      const double sigma = e0.phi < 0.0 ? 1.0 : -1.0;
-      const double nrm[3] = {sigma * e0.grad[0] / gl, sigma * e0.grad[1] / gl,
-                             sigma * e0.grad[2] / gl};
-      PointEval e;
-      auto f = [&](double t) {
-        eval_point(grid, R, old.data(), far, xi[0] + t * nrm[0], xi[1] + t * nrm[1],
-                   xi[2] + t * nrm[2], false, nb, e);
-        return e.phi;
-      };
-      const bool in0 = e0.phi < 0.0;
-      const double f1 = f(0.5 * ell);
-      double a = 0.0, b = 0.0, fa = 0.0, fb = 0.0;
-      bool found = false;
-      if ((f1 < 0.0) != in0) {
-        a = 0.0, fa = e0.phi, b = 0.5 * ell, fb = f1, found = true;
-      } else {
-        const double f2 = f(ell);
-        if ((f2 < 0.0) != in0) a = 0.5 * ell, fa = f1, b = ell, fb = f2, found = true;
-      }
-      if (!found) {
-        if (in0) {
-          kind[i] = kInterior;
-          dist[i] = kInf;
-        } else {
-          kind[i] = kSource;  // farther than ℓ outside its surface: d < −ℓ, clamped to 0
-          dist[i] = 0.0;
-        }
-        continue;
-      }
-      const double m = 0.5 * (a + b), fm = f(m);  // one bisection step
-      if ((fm < 0.0) != (fa < 0.0)) b = m, fb = fm;
-      else a = m, fa = fm;
-      const double t = a + (b - a) * (fa / (fa - fb));
-      kind[i] = kSource;
-      dist[i] = sigma > 0.0 ? std::min(t, cap) : 0.0;
+      kind_from_phi(
+          [&](double qx, double qy, double qz, bool want_grad, PointEval& out) {
+            eval_point(grid, R, old.data(), far, qx, qy, qz, want_grad, nb, out);
+            return nb.size();
+          },
+          xi, ell, cap, kind[i], dist[i]);
     }
     // Interior: Dijkstra from the sources and tentative values, hops within R, up to d_cap.
-    std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
-    for (size_t i = 0; i < n; ++i)
-      if (kind[i] == kSource && dist[i] < cap) heap.push({dist[i], uint32_t(i)});
-    while (!heap.empty()) {
-      const auto [di, i] = heap.top();
-      heap.pop();
-      if (di != dist[i]) continue;  // stale
+    dijkstra(p, cap, kind, dist, [&](uint32_t i) -> const std::vector<uint32_t>& {
       grid.neighbors(i, R, nb);
-      for (uint32_t j : nb) {
-        if (kind[j] != kInterior && kind[j] != kTentative) continue;
-        const double dx = double(p.x[j]) - p.x[i], dy = double(p.y[j]) - p.y[i],
-                     dz = double(p.z[j]) - p.z[i];
-        const double c = di + std::sqrt(dx * dx + dy * dy + dz * dz);
-        if (c < dist[j]) {
-          dist[j] = c;
-          if (c < cap) heap.push({c, j});
-        }
-      }
-    }
-    for (size_t i = 0; i < n; ++i) {
-      if (kind[i] == kOutside) continue;
-      const double v = kind[i] == kTentative && dist[i] == kInf ? old[i] : dist[i];
-      d[i] = std::clamp(v, 0.0, cap);
-    }
+      return nb;
+    });
+    finish_sweep(kind, dist, old, cap, d);
   }
 }
 

@@ -2,6 +2,7 @@
 // and sparse sets; weighted_neighbor_count matches its formula.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <random>
 
 #include "engine/neighbor_grid.h"
@@ -91,7 +92,9 @@ TEST_CASE("neighbor grid: fine cells (cells_per_radius > 1) return the same sort
           "[fields][neighbors]") {
   // Row-clipped queries over cells radius/m wide, sorted by std::sort or the bitmap: the same
   // neighbours in ascending order as brute force, for points of the set and points anywhere
-  // (beyond the grid too), dense and sparse (widened cells), in shuffled index order.
+  // (beyond the grid too), dense and sparse (widened cells), in shuffled index order. The
+  // unsorted gather holds the same set, count_within counts it, and visit_cells reaches the
+  // cells of every point within a radius beyond the build radius (apkg07's uses).
   std::mt19937_64 rng(2);
   std::uniform_real_distribution<float> u(-3.0f, 3.0f);
   for (int sparse = 0; sparse < 2; ++sparse) {
@@ -108,11 +111,15 @@ TEST_CASE("neighbor grid: fine cells (cells_per_radius > 1) return the same sort
       p.z.push_back(p.z[size_t(i)] + (i % 3 == 2 ? 0.75f : 0.0f));
     }
     const double R = 0.75;
-    for (int m : {2, 3, 4}) {
+    for (int m : {1, 2, 3, 4}) {
       INFO("sparse " << sparse << " cells per radius " << m);
       NeighborGrid g;
       g.build(p, R, m);
-      std::vector<uint32_t> a, b, want;
+      std::vector<uint32_t> a, b, want, gathered, cell_of(p.size());
+      for (size_t c = 0; c < g.cells(); ++c)
+        for (uint32_t t = g.cell_begin(c); t < g.cell_begin(c + 1); ++t)
+          cell_of[g.order()[t]] = uint32_t(c);
+      std::vector<uint8_t> seen(g.cells());
       std::vector<uint64_t> bits;
       for (size_t i = 0; i < p.size() + 200; i += 5) {
         double q[3];
@@ -132,6 +139,21 @@ TEST_CASE("neighbor grid: fine cells (cells_per_radius > 1) return the same sort
           }
           REQUIRE(a == want);
           REQUIRE(b == want);
+          const size_t k = g.gather(q[0], q[1], q[2], rad, gathered);
+          NeighborGrid::sort_ascending(gathered.data(), k);
+          REQUIRE(std::vector<uint32_t>(gathered.begin(), gathered.begin() + ptrdiff_t(k)) == want);
+          REQUIRE(g.count_within(q[0], q[1], q[2], rad, 3) == std::min<size_t>(3, want.size()));
+        }
+        const double big = 1.6 * R;
+        std::fill(seen.begin(), seen.end(), 0);
+        g.visit_cells(q[0], q[1], q[2], big, [&](size_t c0, size_t c1) {
+          for (size_t c = c0; c < c1; ++c) seen[c] = 1;
+          return true;
+        });
+        for (size_t j = 0; j < p.size(); ++j) {
+          const double dx = double(p.x[j]) - q[0], dy = double(p.y[j]) - q[1],
+                       dz = double(p.z[j]) - q[2];
+          if (dx * dx + dy * dy + dz * dz < big * big) REQUIRE(seen[cell_of[j]]);
         }
       }
       for (uint64_t w : bits) REQUIRE(w == 0);  // the bitmap is left clear
