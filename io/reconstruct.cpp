@@ -1199,6 +1199,14 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   if (sum.frames_done == 0 && sum.frames_resumed == 0)
     throw Error(Stage::input, "no frame could be read from '" + o.input + "'");
 
+  // The work directory is this run's own (OUTDIR.surfstream-work, or a per-process folder
+  // under --work-dir): every spill file is gone by now, and the directory goes too. (A
+  // multi-pass quantity's second store found the directory made by the first and so left it
+  // behind, empty, after every apkg07 run.) remove() never deletes a non-empty directory.
+  if (!o.keep_work) {
+    std::error_code ec;
+    fs::remove(spill.work_dir, ec);
+  }
   const double total_s = seconds_since(t_start);
   sum.stats = {{"surfstream_stats_version", 1},
                {"input", o.input},

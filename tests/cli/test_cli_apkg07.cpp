@@ -86,6 +86,7 @@ TEST_CASE("cli: apkg07 sequence with ids: bricked == monolithic, the carry chang
   auto mono = run("mono", "--frames 0:1 --brick-cells 1024 --threads 1");
   CHECK(mono["frames"][0]["apkg07_carry"] == "on: first frame");
   CHECK(mono["frames"][1]["apkg07_carry"] == "on");
+  CHECK_FALSE(fs::exists(d / "mono.surfstream-work"));  // removed on success (two stores)
   const DecodedMesh m0 = welded(d / "mono", 0), m1 = welded(d / "mono", 1);
   require_closed(m0);
   require_closed(m1);
