@@ -20,26 +20,35 @@ std::vector<std::string> chunk_hashes(const fs::path& dir) {
     for (const ChunkRecord& c : f.chunks) h.push_back(c.file + ":" + hex16(c.xxh64));
   return h;
 }
+
+/// Reconstructs `scene` (CLI arguments) in core and under --memory-limit `limit` into d/in and
+/// d/ooc, requires both to succeed with identical chunks (more than `min_chunks`), and returns
+/// their stats: {in, ooc}.
+std::pair<nlohmann::json, nlohmann::json> in_core_vs_out_of_core(const fs::path& d,
+                                                                 const std::string& scene,
+                                                                 const std::string& limit,
+                                                                 size_t min_chunks) {
+  RunResult a = run_cli("reconstruct " + scene + "-o " + (d / "in").string() + " --stats-json " +
+                        (d / "in.json").string());
+  INFO(a.err);
+  REQUIRE(a.code == 0);
+  RunResult b = run_cli("reconstruct " + scene + "-o " + (d / "ooc").string() +
+                        " --memory-limit " + limit + " --stats-json " + (d / "ooc.json").string());
+  INFO(b.err);
+  REQUIRE(b.code == 0);
+  auto hi = chunk_hashes(d / "in");
+  REQUIRE(hi.size() > min_chunks);
+  CHECK(hi == chunk_hashes(d / "ooc"));
+  return {nlohmann::json::parse(slurp(d / "in.json")),
+          nlohmann::json::parse(slurp(d / "ooc.json"))};
+}
 }  // namespace
 
 TEST_CASE("cli: out-of-core output equals in-core output under a 128M limit",
           "[cli][outofcore]") {
   fs::path d = fresh_dir("ooc");
   const std::string scene = "scene:ball:1500000:jitter=0.4 -r 0.01 --quiet ";
-  RunResult a = run_cli("reconstruct " + scene + "-o " + (d / "in").string() + " --stats-json " +
-                        (d / "in.json").string());
-  INFO(a.err);
-  REQUIRE(a.code == 0);
-  RunResult b = run_cli("reconstruct " + scene + "-o " + (d / "ooc").string() +
-                        " --memory-limit 128M --stats-json " + (d / "ooc.json").string());
-  INFO(b.err);
-  REQUIRE(b.code == 0);
-  auto hi = chunk_hashes(d / "in");
-  REQUIRE(hi.size() > 100);
-  CHECK(hi == chunk_hashes(d / "ooc"));
-
-  auto in = nlohmann::json::parse(slurp(d / "in.json"));
-  auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  auto [in, ooc] = in_core_vs_out_of_core(d, scene, "128M", 100);
   const auto& f = ooc["frames"][0];
   CHECK(in["frames"][0]["spill"]["flushes"] == 0);
   CHECK(f["spill"]["flushes"].get<int>() > 10);
@@ -55,19 +64,7 @@ TEST_CASE("cli: sph out of core equals in core, its per-particle densities spill
           "[cli][outofcore][perparticle]") {
   fs::path d = fresh_dir("ooc_sph");
   const std::string scene = "scene:ball:600000:jitter=0.4 -r 0.01 --method sph --quiet ";
-  RunResult a = run_cli("reconstruct " + scene + "-o " + (d / "in").string() + " --stats-json " +
-                        (d / "in.json").string());
-  INFO(a.err);
-  REQUIRE(a.code == 0);
-  RunResult b = run_cli("reconstruct " + scene + "-o " + (d / "ooc").string() +
-                        " --memory-limit 80M --stats-json " + (d / "ooc.json").string());
-  INFO(b.err);
-  REQUIRE(b.code == 0);
-  auto hi = chunk_hashes(d / "in");
-  REQUIRE(hi.size() > 50);
-  CHECK(hi == chunk_hashes(d / "ooc"));
-  auto in = nlohmann::json::parse(slurp(d / "in.json"));
-  auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  auto [in, ooc] = in_core_vs_out_of_core(d, scene, "80M", 50);
   const auto& pi = in["frames"][0]["particle_pass"];
   const auto& po = ooc["frames"][0]["particle_pass"];
   CHECK(pi["passes"] == 1);
@@ -88,19 +85,7 @@ TEST_CASE("cli: anisotropic out of core equals in core, with the per-frame halo"
   fs::path d = fresh_dir("ooc_aniso");
   const std::string scene =
       "scene:ball:150000:jitter=0.4 -r 0.01 --method anisotropic --brick-cells 32 --quiet ";
-  RunResult a = run_cli("reconstruct " + scene + "-o " + (d / "in").string() + " --stats-json " +
-                        (d / "in.json").string());
-  INFO(a.err);
-  REQUIRE(a.code == 0);
-  RunResult b = run_cli("reconstruct " + scene + "-o " + (d / "ooc").string() +
-                        " --memory-limit 96M --stats-json " + (d / "ooc.json").string());
-  INFO(b.err);
-  REQUIRE(b.code == 0);
-  auto hi = chunk_hashes(d / "in");
-  REQUIRE(hi.size() > 50);
-  CHECK(hi == chunk_hashes(d / "ooc"));
-  auto in = nlohmann::json::parse(slurp(d / "in.json"));
-  auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  auto [in, ooc] = in_core_vs_out_of_core(d, scene, "96M", 50);
   const auto& fi = in["frames"][0];
   const auto& fo = ooc["frames"][0];
   CHECK(fo["spill"]["flushes"].get<int>() > 10);
