@@ -86,6 +86,26 @@ double volume(const std::vector<float>& pos, const std::vector<uint32_t>& tri) {
   return analyze_mesh(pos, tri).volume;
 }
 
+// Marching cubes of an analytic sphere of radius rho over nodes [-h, h]³, as a LocalMesh.
+LocalMesh mc_sphere(const Lattice& lat, const double c[3], double rho, int64_t h) {
+  NodeBox box;
+  box.lo = {-h, -h, -h};
+  box.hi = {h, h, h};
+  std::vector<float> phi;
+  for (int64_t k = box.lo[2]; k <= box.hi[2]; ++k)
+    for (int64_t j = box.lo[1]; j <= box.hi[1]; ++j)
+      for (int64_t i = box.lo[0]; i <= box.hi[0]; ++i)
+        phi.push_back(float(std::hypot(lat.world(0, i) - c[0], lat.world(1, j) - c[1],
+                                       lat.world(2, k) - c[2]) - rho));
+  BrickMesh bm;
+  march_cubes(lat, box, phi, box.lo, {2 * h, 2 * h, 2 * h}, MeshingSettings{}, bm);
+  LocalMesh m;
+  m.keys = bm.keys;
+  m.positions = bm.positions;
+  m.triangles = bm.triangles;
+  return m;
+}
+
 }  // namespace
 
 TEST_CASE("mesh smoothing: taubin keeps a jittered lattice sphere's volume, halves its noise",
@@ -94,22 +114,8 @@ TEST_CASE("mesh smoothing: taubin keeps a jittered lattice sphere's volume, halv
   // ±0.2 Δx per axis: high-frequency noise on a shape Taubin's pass band keeps.
   Lattice lat;
   lat.dx = 0.01;
-  NodeBox box;
-  box.lo = {-14, -14, -14};
-  box.hi = {14, 14, 14};
   const double c[3] = {0.0013, -0.0021, 0.0007}, rho = 0.1;
-  std::vector<float> phi;
-  for (int64_t k = box.lo[2]; k <= box.hi[2]; ++k)
-    for (int64_t j = box.lo[1]; j <= box.hi[1]; ++j)
-      for (int64_t i = box.lo[0]; i <= box.hi[0]; ++i)
-        phi.push_back(float(std::hypot(lat.world(0, i) - c[0], lat.world(1, j) - c[1],
-                                       lat.world(2, k) - c[2]) - rho));
-  BrickMesh bm;
-  march_cubes(lat, box, phi, box.lo, {28, 28, 28}, MeshingSettings{}, bm);
-  LocalMesh m;
-  m.keys = bm.keys;
-  m.positions = bm.positions;
-  m.triangles = bm.triangles;
+  LocalMesh m = mc_sphere(lat, c, rho, 14);
   Lcg g;
   for (float& x : m.positions) x += float(g.next(0.2 * lat.dx));
   REQUIRE(analyze_mesh(m.positions, m.triangles).closed_manifold);
@@ -542,25 +548,6 @@ double normal_rms_deg(const std::vector<float>& pos, const std::vector<float>& n
   return std::sqrt(sum / double(n));
 }
 
-// Marching cubes of an analytic sphere of radius rho over nodes [-h, h]³, as a LocalMesh.
-LocalMesh mc_sphere(const Lattice& lat, const double c[3], double rho, int64_t h) {
-  NodeBox box;
-  box.lo = {-h, -h, -h};
-  box.hi = {h, h, h};
-  std::vector<float> phi;
-  for (int64_t k = box.lo[2]; k <= box.hi[2]; ++k)
-    for (int64_t j = box.lo[1]; j <= box.hi[1]; ++j)
-      for (int64_t i = box.lo[0]; i <= box.hi[0]; ++i)
-        phi.push_back(float(std::hypot(lat.world(0, i) - c[0], lat.world(1, j) - c[1],
-                                       lat.world(2, k) - c[2]) - rho));
-  BrickMesh bm;
-  march_cubes(lat, box, phi, box.lo, {2 * h, 2 * h, 2 * h}, MeshingSettings{}, bm);
-  LocalMesh m;
-  m.keys = bm.keys;
-  m.positions = bm.positions;
-  m.triangles = bm.triangles;
-  return m;
-}
 
 }  // namespace
 
