@@ -56,6 +56,14 @@ std::set<std::array<uint32_t, 3>> position_set(const DecodedMesh& m) {
   return s;
 }
 
+/// The real dam-break frame 36, or an empty path (with a SKIP warning) where the data is absent.
+fs::path real_dambreak_frame() {
+  fs::path frame = data_dir() / "sph" / "dambreak" / "frame_036.bgeo";
+  if (fs::exists(frame)) return frame;
+  WARN("SKIP: real SPH data not found at " << frame.string());
+  return {};
+}
+
 }  // namespace
 
 TEST_CASE("verify: a CLI cache passes, every kind of damage is reported", "[verify]") {
@@ -292,11 +300,8 @@ TEST_CASE("verify: a cache written with mesh smoothing passes", "[verify]") {
 }
 
 TEST_CASE("verify: the smoothed real dam-break frame passes", "[verify-data]") {
-  fs::path frame = data_dir() / "sph" / "dambreak" / "frame_036.bgeo";
-  if (!fs::exists(frame)) {
-    WARN("SKIP: real SPH data not found at " << frame.string());
-    return;
-  }
+  const fs::path frame = real_dambreak_frame();
+  if (frame.empty()) return;
   fs::path d = fresh_dir("verify_data_smooth");
   RunResult r = run_cli("reconstruct " + frame.string() + " -r 0.009 -o " + (d / "c").string() +
                         " --quiet --mesh-smoothing 25 --mesh-smoothing-method weighted");
@@ -310,11 +315,8 @@ TEST_CASE("verify: the smoothed real dam-break frame passes", "[verify-data]") {
 }
 
 TEST_CASE("verify: timing on the real dam-break frame", "[.][verify-data]") {
-  fs::path frame = data_dir() / "sph" / "dambreak" / "frame_036.bgeo";
-  if (!fs::exists(frame)) {
-    WARN("SKIP: real SPH data not found at " << frame.string());
-    return;
-  }
+  const fs::path frame = real_dambreak_frame();
+  if (frame.empty()) return;
   fs::path d = fresh_dir("verify_data");
   auto t0 = std::chrono::steady_clock::now();
   RunResult r = run_cli("reconstruct " + frame.string() + " -r 0.009 -o " + (d / "c").string() +
