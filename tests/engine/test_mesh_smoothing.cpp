@@ -548,7 +548,6 @@ double normal_rms_deg(const std::vector<float>& pos, const std::vector<float>& n
   return std::sqrt(sum / double(n));
 }
 
-
 }  // namespace
 
 TEST_CASE("normals: area-weighted normals of a sphere, and normal smoothing of a jittered one",

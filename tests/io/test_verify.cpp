@@ -56,6 +56,19 @@ std::set<std::array<uint32_t, 3>> position_set(const DecodedMesh& m) {
   return s;
 }
 
+/// Reconstructs `args` (input and options) into d/c, requires success, and checks that
+/// verify_cache passes with seams checked; returns its report.
+VerifyReport reconstruct_and_verify(const fs::path& d, const std::string& args) {
+  RunResult r = run_cli("reconstruct " + args + " -o " + (d / "c").string() + " --quiet");
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  VerifyReport rep = verify_cache(d / "c");
+  INFO(dump(rep));
+  CHECK(rep.ok());
+  CHECK(rep.seams_checked > 0);
+  return rep;
+}
+
 /// The real dam-break frame 36, or an empty path (with a SKIP warning) where the data is absent.
 fs::path real_dambreak_frame() {
   fs::path frame = data_dir() / "sph" / "dambreak" / "frame_036.bgeo";
@@ -282,16 +295,9 @@ TEST_CASE("verify: a cache written with mesh smoothing passes", "[verify]") {
   // Weighted smoothing moves owned vertices exactly onto brick face planes here and seam
   // vertices off them: the face-plane check this replaced reported 2 false seam faults.
   const fs::path d = fresh_dir("verify_smooth");
-  RunResult r = run_cli("reconstruct scene:dambreak:20000:jitter=0.3 -r 0.01 -o " +
-                        (d / "c").string() +
-                        " --quiet --brick-cells 16 --mesh-smoothing 25"
-                        " --mesh-smoothing-method weighted");
-  INFO(r.err);
-  REQUIRE(r.code == 0);
-  VerifyReport rep = verify_cache(d / "c");
-  INFO(dump(rep));
-  CHECK(rep.ok());
-  CHECK(rep.seams_checked > 0);
+  const VerifyReport rep = reconstruct_and_verify(
+      d, "scene:dambreak:20000:jitter=0.3 -r 0.01 --brick-cells 16 --mesh-smoothing 25"
+         " --mesh-smoothing-method weighted");
   CHECK(rep.shared_vertices > 0);
   RunResult v = run_cli("verify " + (d / "c").string());
   INFO(v.out + v.err);
@@ -303,14 +309,8 @@ TEST_CASE("verify: the smoothed real dam-break frame passes", "[verify-data]") {
   const fs::path frame = real_dambreak_frame();
   if (frame.empty()) return;
   fs::path d = fresh_dir("verify_data_smooth");
-  RunResult r = run_cli("reconstruct " + frame.string() + " -r 0.009 -o " + (d / "c").string() +
-                        " --quiet --mesh-smoothing 25 --mesh-smoothing-method weighted");
-  INFO(r.err);
-  REQUIRE(r.code == 0);
-  VerifyReport rep = verify_cache(d / "c");
-  INFO(dump(rep));
-  CHECK(rep.ok());
-  CHECK(rep.seams_checked > 0);
+  reconstruct_and_verify(
+      d, frame.string() + " -r 0.009 --mesh-smoothing 25 --mesh-smoothing-method weighted");
   fs::remove_all(d);
 }
 
