@@ -900,10 +900,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                   "start)");
 
     FrameRecord rec;
-    // Every brick adds one chunk record or one empty-brick entry: reserved once, so the records
-    // of a long frame do not regrow (and fragment the heap) while the bricks run.
-    rec.chunks.reserve(bins.bricks().size());
-    rec.empty_bricks.reserve(bins.bricks().size());
+    // Every brick adds one chunk record or one empty-brick entry. Not reserved for every brick:
+    // most bricks of a large frame are empty or interior (80 % of the 100M dam break's), and a
+    // reserve for all of them held 5 MB of records that never came. Past the mmap threshold
+    // (fixed at 1 MB once a frame spills) the vectors regrow by mremap, off the heap.
     HeapSample heap_high;  // highest in-use and held-free heap bytes seen at the periodic trims
     rec.index = index;
     rec.source = path;

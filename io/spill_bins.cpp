@@ -8,6 +8,7 @@
 #include "io/spill_bins.h"
 
 #include <algorithm>
+#include <bit>
 #include <cerrno>
 #include <cstring>
 #include <fcntl.h>
@@ -646,6 +647,14 @@ void SpillBins::build_table() {
                        resident_bins_.size() * (sizeof(LatticeParticles) + 32);
 }
 
+namespace {
+/// The particle count a decoded bin's arrays are allocated for (see load_extents).
+size_t size_class(size_t n) {
+  if (n <= 1024) return std::bit_ceil(std::max<size_t>(n, 1));
+  return (n + 1023) / 1024 * 1024;
+}
+}  // namespace
+
 size_t SpillBins::find_bin(uint64_t key) const {
   auto it = std::lower_bound(keys_.begin(), keys_.end(), key);
   return it != keys_.end() && *it == key ? size_t(it - keys_.begin()) : SIZE_MAX;
@@ -666,6 +675,10 @@ std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
   // their size (the cache counts what is allocated).
   size_t n = 0;
   for (uint32_t ei = first_extent_[bin]; ei < first_extent_[bin + 1]; ++ei) n += extents_[ei].count;
+  // ... rounded up to a few size classes (powers of two up to 1024 particles, then multiples of
+  // 1024: 4 KB per float array), so a block the LRU evicts fits the next decode of its class
+  // instead of leaving an odd-sized hole in the heap (the count is what the cache charges).
+  n = size_class(n);
   out->x.reserve(n);
   out->y.reserve(n);
   out->z.reserve(n);
@@ -709,7 +722,7 @@ std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
     if (XXH64(raw.data(), raw.size(), 0) != get64(h + 28)) throw corrupt("checksum mismatch");
     unshuffle(raw.data(), count, carried_, *out);
   }
-  const uint64_t bytes = out->size() * bytes_per_particle();
+  const uint64_t bytes = n * bytes_per_particle();  // what is allocated
   std::lock_guard<std::mutex> lock(cache_mutex_);
   ++decoded_;
   auto it = cache_.find(key);
@@ -721,7 +734,7 @@ std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
     uint64_t victim = lru_.back();
     lru_.pop_back();
     auto v = cache_.find(victim);
-    cache_bytes_ -= v->second.first->size() * bytes_per_particle();
+    cache_bytes_ -= v->second.first->x.capacity() * bytes_per_particle();
     cache_.erase(v);
   }
   cache_high_ = std::max(cache_high_, cache_bytes_);
