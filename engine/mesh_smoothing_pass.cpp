@@ -93,10 +93,8 @@ struct Scratch {
   std::vector<size_t> near;
   std::vector<BrickMesh> decoded;              // one per neighbour, cut to the ring box
   std::vector<std::vector<float>> decoded_counts;
-  BrickMesh whole;                             // one neighbour as stored
-  std::vector<float> whole_counts;
-  std::vector<uint32_t> renumber;
   std::vector<uint8_t> record;
+  BrickMeshCutScratch cut;
   std::vector<const BrickMesh*> meshes;
   std::vector<const std::vector<float>*> counts;
   LocalMesh local;
@@ -151,46 +149,18 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     lo[a] = c0[a] - ring;
     hi[a] = c0[a] + span - 1 + ring + 1;
   }
-  auto keep = [&](uint64_t k0, uint64_t k1, uint64_t k2) {
-    const Index3 n0 = edge_key_node(k0), n1 = edge_key_node(k1), n2 = edge_key_node(k2);
-    for (int a = 0; a < 3; ++a) {
-      const int64_t e = std::min({n0[a], n1[a], n2[a]});
-      if (e < lo[a] || e > hi[a]) return false;
-    }
-    return true;
-  };
-  // Each neighbour is decoded and cut to its kept triangles (and their vertices, still
-  // ascending) at once, so only the ring's part of the neighbourhood is held; stitching the
-  // cut meshes gives what stitching the whole ones with `keep` would.
+  // Each neighbour is decoded already cut to its kept triangles (and their vertices, still
+  // ascending), so only the ring's part of the neighbourhood is held; stitching the cut meshes
+  // gives what stitching the whole ones with that triangle test would.
   if (w.decoded.size() < w.near.size()) {
     w.decoded.resize(w.near.size());
     w.decoded_counts.resize(w.near.size());
   }
   for (size_t t = 0; t < w.near.size(); ++t) {
-    store.get(w.near[t], w.whole, w.whole_counts, w.record);
-    const BrickMesh& wm = w.whole;
     BrickMesh& cut = w.decoded[t];
     std::vector<float>& cut_counts = w.decoded_counts[t];
-    cut.clear();
-    cut_counts.clear();
-    w.renumber.assign(wm.vertex_count(), 0);
-    for (size_t f = 0; f < wm.triangle_count(); ++f) {
-      const uint32_t* c = &wm.triangles[3 * f];
-      if (!keep(wm.keys[c[0]], wm.keys[c[1]], wm.keys[c[2]])) continue;
-      cut.triangles.insert(cut.triangles.end(), c, c + 3);
-      for (int k = 0; k < 3; ++k) w.renumber[c[k]] = 1;
-    }
-    uint32_t at = 0;
-    for (size_t v = 0; v < wm.vertex_count(); ++v) {
-      if (!w.renumber[v]) continue;
-      w.renumber[v] = at++;
-      cut.keys.push_back(wm.keys[v]);
-      cut.positions.insert(cut.positions.end(), &wm.positions[3 * v], &wm.positions[3 * v + 3]);
-      if (need_raw_normals && !wm.normals.empty())
-        cut.normals.insert(cut.normals.end(), &wm.normals[3 * v], &wm.normals[3 * v + 3]);
-      if (weighted && !w.whole_counts.empty()) cut_counts.push_back(w.whole_counts[v]);
-    }
-    for (uint32_t& c : cut.triangles) c = w.renumber[c];
+    store.get_cut(w.near[t], lo, hi, need_raw_normals, cut, cut_counts, w.record, w.cut);
+    if (!weighted) cut_counts.clear();
     w.meshes.push_back(&cut);
     if (weighted) w.counts.push_back(&cut_counts);
   }
@@ -200,8 +170,6 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   w.counts.clear();
   w.decoded.clear();
   w.decoded_counts.clear();
-  w.whole = BrickMesh();
-  w.whole_counts = {};
   const LocalMesh& L = w.local;
   const size_t nv = L.keys.size();
   if (local_vertices) *local_vertices = nv;
@@ -346,6 +314,24 @@ void RawMeshStore::get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
     decode_brick_mesh(lattice_, scratch, mesh, counts);
   } else {
     decode_brick_mesh(lattice_, records_[i], mesh, counts);
+  }
+}
+
+void RawMeshStore::get_cut(size_t i, const Index3& lo, const Index3& hi, bool normals,
+                           BrickMesh& mesh, std::vector<float>& counts,
+                           std::vector<uint8_t>& scratch, BrickMeshCutScratch& cut) const {
+  if (triangles_[i] == 0) {
+    mesh.clear();
+    counts.clear();
+    return;
+  }
+  if (released_[i]) throw Error(Stage::mesh, "raw mesh store: a released record was read");
+  const bool with_counts = true;  // the record holds counts only for the weighted method
+  if (on_disk_[i]) {
+    spill_->read(i, scratch);
+    decode_brick_mesh_cut(lattice_, scratch, lo, hi, normals, with_counts, mesh, counts, cut);
+  } else {
+    decode_brick_mesh_cut(lattice_, records_[i], lo, hi, normals, with_counts, mesh, counts, cut);
   }
 }
 
@@ -563,11 +549,11 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   BrickFeeder feeder(bricks, hooks);
   tbb::enumerable_thread_specific<Scratch> scratch;
   struct Times {
-    double smooth = 0, finish = 0;
-    size_t reverted = 0, local = 0;
+    double smooth = 0, finish = 0, smooth_second = 0;
+    size_t reverted = 0, local = 0, groups = 0, groups_second = 0;
   };
   tbb::enumerable_thread_specific<Times> times;
-  std::atomic<bool> stop{false};
+  std::atomic<bool> stop{false}, second{false};
   // Smooths, finishes and emits group gi (its bricks that are not skipped).
   auto run_group = [&](size_t gi) {
     std::vector<size_t> members;
@@ -596,19 +582,28 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     t.local = std::max(t.local, local);
     auto t1 = Clock::now();
     t.smooth += std::chrono::duration<double>(t1 - t0).count();
+    ++t.groups;
+    if (second.load()) {
+      t.smooth_second += std::chrono::duration<double>(t1 - t0).count();
+      ++t.groups_second;
+    }
     if (hooks.finish)
       for (BrickResult* r : results) hooks.finish(*r);
     t.finish += since(t1);
     std::lock_guard<std::mutex> lock(emit_m);
     for (BrickResult* r : results) feeder.emit(r, p2);
   };
-  // Runs ready groups while fewer than `limit` are active.
-  auto drain = [&](size_t limit) {
+  // Runs ready groups while fewer than `limit` are active. Beside pass 1 (beside_first) a
+  // thread stops taking groups once every brick is meshed: the groups left then (the last
+  // brick layers' and their ring's, which become ready all at once) run in parallel after
+  // run_bricks returns, instead of one after the other on the thread that meshed the last brick
+  // while the others wait for it.
+  auto drain = [&](size_t limit, bool beside_first) {
     for (;;) {
       size_t gi;
       {
         std::lock_guard<std::mutex> lock(m);
-        if (ready.empty() || active >= limit) return;
+        if (ready.empty() || active >= limit || (beside_first && complete == layers)) return;
         gi = ready.front();
         ready.pop_front();
         ++active;
@@ -641,7 +636,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
       release_done();
     }
     // One group at a time beside pass 1: the other threads keep meshing.
-    drain(1);
+    drain(1, true);
   };
   auto t0 = Clock::now();
   const PipelineStats p1 = run_bricks(plan, stages, source, max_in_flight, first, order);
@@ -671,9 +666,10 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     complete = layers;
     queue_ready();
   }
+  second = true;
   // Every group left is queued now; each task runs them until the queue is empty.
   tbb::parallel_for(size_t(0), out.second_in_flight,
-                    [&](size_t) { drain(out.second_in_flight); });
+                    [&](size_t) { drain(out.second_in_flight, false); });
   out.second_pass_wall_s = since(t1);
   out.store_bytes = store.peak_resident_bytes();
   out.store_total_bytes = store.total_bytes();
@@ -683,6 +679,9 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   for (const Times& t : times) {
     smooth_s += t.smooth;
     finish_s += t.finish;
+    out.second_pass_smooth_s += t.smooth_second;
+    out.groups += t.groups;
+    out.second_pass_groups += t.groups_second;
     out.reverted += t.reverted;
     out.max_local_vertices = std::max(out.max_local_vertices, t.local);
   }

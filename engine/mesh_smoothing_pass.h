@@ -18,6 +18,7 @@
 #include <span>
 #include <vector>
 
+#include "engine/mesh/brick_mesh_codec.h"
 #include "engine/mesh/mesh_smoothing.h"
 #include "engine/record_spill.h"
 #include "engine/pipeline.h"
@@ -39,6 +40,11 @@ class RawMeshStore {
   /// Brick i's mesh and counts, decoded; `scratch` holds a spilled record while decoding.
   void get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
            std::vector<uint8_t>& scratch) const;
+  /// Only the part of brick i's mesh (and counts) that the cell box [lo, hi] keeps, as
+  /// decode_brick_mesh_cut (brick_mesh_codec.h); normals when `normals`.
+  void get_cut(size_t i, const Index3& lo, const Index3& hi, bool normals, BrickMesh& mesh,
+               std::vector<float>& counts, std::vector<uint8_t>& scratch,
+               BrickMeshCutScratch& cut) const;
   /// Whether brick i's mesh has no triangle.
   bool empty(size_t i) const { return triangles_[i] == 0; }
   size_t size() const { return records_.size(); }
@@ -108,6 +114,8 @@ struct SmoothedRunStats {
                                    ///< mesh_s = pass 1 marching cubes + pass 2 smoothing
   double smooth_s = 0;             ///< pass 2 stitch + smooth + collapse CPU seconds
   double first_pass_wall_s = 0, second_pass_wall_s = 0;
+  double second_pass_smooth_s = 0;  ///< smooth_s of the groups run after pass 1 (in parallel)
+  size_t groups = 0, second_pass_groups = 0;  ///< groups smoothed; those run after pass 1
   size_t reverted = 0;             ///< owned vertices the collapse rule sent back to raw
   size_t second_in_flight = 0;     ///< groups in flight allowed in pass 2
   int64_t group_bricks = 1;        ///< G: pass 2 works on groups of G³ bricks

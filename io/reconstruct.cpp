@@ -1194,7 +1194,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
           {"reverted_vertices", smoothed.reverted},
           {"smooth_cpu_s", smoothed.smooth_s},
           {"first_pass_wall_s", smoothed.first_pass_wall_s},
-          {"second_pass_wall_s", smoothed.second_pass_wall_s}};
+          {"second_pass_wall_s", smoothed.second_pass_wall_s},
+          {"second_pass_smooth_cpu_s", smoothed.second_pass_smooth_s},
+          {"groups", smoothed.groups},
+          {"second_pass_groups", smoothed.second_pass_groups}};
   }
   if (sum.frames_done == 0 && sum.frames_resumed == 0)
     throw Error(Stage::input, "no frame could be read from '" + o.input + "'");

@@ -162,4 +162,103 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   if (r.at != in.size()) Reader::bad();
 }
 
+void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, const Index3& lo,
+                           const Index3& hi, bool normals, bool with_extra, BrickMesh& m,
+                           std::vector<float>& extra, BrickMeshCutScratch& scratch) {
+  Reader r{in};
+  const uint64_t nv = r.varint(), nt = r.varint(), flags = r.varint();
+  if (nv > in.size() || nt > in.size()) Reader::bad();
+  m.clear();
+  extra.clear();
+  // Per vertex: bit a (a < 3) = its node is <= hi[a]; bit 3 = its node is >= lo on every axis.
+  // A triangle's smallest node per axis is >= lo when all three are, <= hi when one is.
+  std::vector<uint64_t>& keys = scratch.keys;
+  std::vector<uint32_t>& fl = scratch.flags;
+  keys.resize(nv);
+  fl.resize(nv);
+  uint64_t prev = 0;
+  for (size_t v = 0; v < nv; ++v) {
+    keys[v] = prev = prev + r.varint();
+    const Index3 n = edge_key_node(prev);
+    uint32_t f = (n[0] >= lo[0] && n[1] >= lo[1] && n[2] >= lo[2]) ? 8u : 0u;
+    for (int a = 0; a < 3; ++a) f |= n[a] <= hi[a] ? 1u << a : 0u;
+    fl[v] = f;
+  }
+  const bool compact = flags & 1;
+  const size_t pos_at = r.at, pos_bytes = (compact ? 4 : 12) * size_t(nv);
+  if (pos_bytes > in.size() - r.at) Reader::bad();
+  r.at += pos_bytes;
+  constexpr uint32_t kUsed = 16;
+  uint32_t first = 0;
+  for (size_t t = 0; t < nt; ++t) {
+    uint32_t c[3];
+    if (flags & 2) {
+      c[0] = first = uint32_t(first + r.varint());
+      c[1] = uint32_t(c[0] + r.varint());
+      c[2] = uint32_t(c[0] + r.varint());
+    } else {
+      for (int k = 0; k < 3; ++k) c[k] = uint32_t(r.varint());
+    }
+    for (int k = 0; k < 3; ++k)
+      if (c[k] >= nv) Reader::bad();
+    const uint32_t f0 = fl[c[0]], f1 = fl[c[1]], f2 = fl[c[2]];
+    if (!(f0 & f1 & f2 & 8u) || ((f0 | f1 | f2) & 7u) != 7u) continue;
+    m.triangles.insert(m.triangles.end(), c, c + 3);
+    fl[c[0]] |= kUsed;
+    fl[c[1]] |= kUsed;
+    fl[c[2]] |= kUsed;
+  }
+  const size_t nrm_at = r.at, nrm_bytes = flags & 4 ? 12 * size_t(nv) : 0;
+  if (nrm_bytes > in.size() - r.at) Reader::bad();
+  r.at += nrm_bytes;
+  const size_t ext_at = r.at, ext_bytes = flags & 8 ? 4 * size_t(nv) : 0;
+  if (ext_bytes > in.size() - r.at) Reader::bad();
+  r.at += ext_bytes;
+  if (flags & 16) {  // attributes: checked and skipped
+    const uint64_t na = r.varint();
+    if (na > 64) Reader::bad();
+    for (uint64_t i = 0; i < na; ++i) {
+      const uint64_t len = r.varint();
+      if (len > 256) Reader::bad();
+      for (uint64_t k = 0; k < len; ++k) r.varint();
+      const uint64_t comps = r.varint();
+      if (comps == 0 || comps > 16 || comps * nv > in.size()) Reader::bad();
+      if (4 * comps * nv > in.size() - r.at) Reader::bad();
+      r.at += 4 * comps * nv;
+    }
+  }
+  if (r.at != in.size()) Reader::bad();
+  const bool with_normals = normals && (flags & 4);
+  with_extra = with_extra && (flags & 8);
+  uint32_t at = 0;
+  const uint8_t* base = in.data();
+  for (size_t v = 0; v < nv; ++v) {
+    if (!(fl[v] & kUsed)) continue;
+    fl[v] = at++;
+    const uint64_t key = keys[v];
+    m.keys.push_back(key);
+    float p[3];
+    if (compact) {
+      const int axis = edge_key_axis(key);
+      for (int a = 0; a < 3; ++a)
+        if (a != axis) p[a] = node_coord(lattice, key, a);
+      std::memcpy(&p[axis], base + pos_at + 4 * v, 4);
+    } else {
+      std::memcpy(p, base + pos_at + 12 * v, 12);
+    }
+    m.positions.insert(m.positions.end(), p, p + 3);
+    if (with_normals) {
+      float n[3];
+      std::memcpy(n, base + nrm_at + 12 * v, 12);
+      m.normals.insert(m.normals.end(), n, n + 3);
+    }
+    if (with_extra) {
+      float e;
+      std::memcpy(&e, base + ext_at + 4 * v, 4);
+      extra.push_back(e);
+    }
+  }
+  for (uint32_t& c : m.triangles) c = fl[c];
+}
+
 }  // namespace surfstream

@@ -26,4 +26,19 @@ void encode_brick_mesh(const Lattice& lattice, const BrickMesh& mesh, std::span<
 void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, BrickMesh& mesh,
                        std::vector<float>& extra);
 
+/// Decodes only what a cell box keeps of a record: the triangles whose smallest lower-node
+/// index over their three vertices' edge keys (edge_key_node) lies in [lo, hi] on every axis,
+/// in stored order, and the vertices they use (ascending, as stored), renumbered. Normals when
+/// `normals` and the record has them (else empty); extra when `with_extra` and the record has
+/// it (else empty); attributes are not decoded (left empty). The same arrays as
+/// decode_brick_mesh followed by that cut, without building the rest (positions are read only
+/// for the kept vertices). scratch: reused buffers. Throws as decode_brick_mesh.
+struct BrickMeshCutScratch {
+  std::vector<uint64_t> keys;
+  std::vector<uint32_t> flags;
+};
+void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, const Index3& lo,
+                           const Index3& hi, bool normals, bool with_extra, BrickMesh& mesh,
+                           std::vector<float>& extra, BrickMeshCutScratch& scratch);
+
 }  // namespace surfstream
