@@ -9,7 +9,12 @@
 #include <array>
 #include <cassert>
 #include <cmath>
-#if defined(__SSE2__)
+#include <cstdint>
+#include <cstdlib>
+#include <string>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#elif defined(__SSE2__)
 #include <emmintrin.h>
 #endif
 
@@ -229,6 +234,96 @@ namespace {
 
 double smoothstep01(double x) { return x * x * (3.0 - 2.0 * x); }
 
+// One Jacobi step over the first `count` compact vertices: nxt_i = (1 − w)·cur_i + w·(Σ cur_j)/d
+// over the neighbour list nbr[first[i] .. first[i + 1]) (d entries, summed in list order), w =
+// weight[i] or step_w; a vertex without neighbours is left as it is. Positions are four doubles
+// per vertex (x, y, z, unused). Every variant does per coordinate the same IEEE double
+// operations in the same order (no FMA), so they agree bit for bit.
+constexpr size_t kStride = 4;
+
+void jacobi_step_scalar(size_t count, const uint32_t* first, const uint32_t* nbr,
+                        const double* weight, double step_w, const double* cur, double* nxt) {
+  for (size_t i = 0; i < count; ++i) {
+    const uint32_t b = first[i], e = first[i + 1];
+    if (b == e) continue;
+    const double w = weight ? weight[i] : step_w;
+    const double deg = double(e - b);
+    double m[3] = {0, 0, 0};
+    for (uint32_t q = b; q < e; ++q) {
+      const double* p = cur + kStride * size_t(nbr[q]);
+      m[0] += p[0];
+      m[1] += p[1];
+      m[2] += p[2];
+    }
+    for (int a = 0; a < 3; ++a) {
+      const double mean = m[a] / deg;
+      nxt[kStride * i + a] = (1.0 - w) * cur[kStride * i + a] + w * mean;
+    }
+  }
+}
+
+#if defined(__x86_64__)
+#pragma GCC push_options
+#pragma GCC target("avx2")
+// x, y, z (and the unused fourth double) in the four lanes of one register.
+void jacobi_step_avx2(size_t count, const uint32_t* first, const uint32_t* nbr,
+                      const double* weight, double step_w, const double* cur, double* nxt) {
+  for (size_t i = 0; i < count; ++i) {
+    const uint32_t b = first[i], e = first[i + 1];
+    if (b == e) continue;
+    const double w = weight ? weight[i] : step_w;
+    __m256d sum = _mm256_setzero_pd();
+    for (uint32_t q = b; q < e; ++q)
+      sum = _mm256_add_pd(sum, _mm256_load_pd(cur + kStride * size_t(nbr[q])));
+    const __m256d vd = _mm256_set1_pd(double(e - b)), keep = _mm256_set1_pd(1.0 - w),
+                  vw = _mm256_set1_pd(w);
+    _mm256_store_pd(nxt + kStride * i,
+                    _mm256_add_pd(_mm256_mul_pd(keep, _mm256_load_pd(cur + kStride * i)),
+                                  _mm256_mul_pd(vw, _mm256_div_pd(sum, vd))));
+  }
+}
+#pragma GCC pop_options
+#endif
+
+#if defined(__SSE2__)
+// x, y in two lanes, z in a third.
+void jacobi_step_sse2(size_t count, const uint32_t* first, const uint32_t* nbr,
+                      const double* weight, double step_w, const double* cur, double* nxt) {
+  for (size_t i = 0; i < count; ++i) {
+    const uint32_t b = first[i], e = first[i + 1];
+    if (b == e) continue;
+    const double w = weight ? weight[i] : step_w;
+    const double deg = double(e - b);
+    __m128d sxy = _mm_setzero_pd(), sz = _mm_setzero_pd();
+    for (uint32_t q = b; q < e; ++q) {
+      const double* p = cur + kStride * size_t(nbr[q]);
+      sxy = _mm_add_pd(sxy, _mm_load_pd(p));
+      sz = _mm_add_sd(sz, _mm_load_sd(p + 2));
+    }
+    const __m128d vd = _mm_set1_pd(deg), keep = _mm_set1_pd(1.0 - w), vw = _mm_set1_pd(w);
+    const double* c = cur + kStride * i;
+    _mm_store_pd(nxt + kStride * i, _mm_add_pd(_mm_mul_pd(keep, _mm_load_pd(c)),
+                                               _mm_mul_pd(vw, _mm_div_pd(sxy, vd))));
+    _mm_store_sd(nxt + kStride * i + 2, _mm_add_sd(_mm_mul_sd(keep, _mm_load_sd(c + 2)),
+                                                   _mm_mul_sd(vw, _mm_div_sd(sz, vd))));
+  }
+}
+#endif
+
+using JacobiStep = void (*)(size_t, const uint32_t*, const uint32_t*, const double*, double,
+                            const double*, double*);
+JacobiStep pick_jacobi_step() {
+  const char* e = std::getenv("SURFSTREAM_SIMD");
+  const std::string mode = e ? e : "";
+#if defined(__x86_64__)
+  if (mode != "sse" && mode != "scalar" && __builtin_cpu_supports("avx2")) return jacobi_step_avx2;
+#endif
+#if defined(__SSE2__)
+  if (mode != "scalar") return jacobi_step_sse2;
+#endif
+  return jacobi_step_scalar;
+}
+
 }  // namespace
 
 void smooth_mesh(const LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
@@ -273,13 +368,19 @@ void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSet
   ws.rings.dist = {};
   if (release_adjacency) adj = VertexLists();
   // Two buffers (Jacobi): step t reads the one step t − 1 wrote, for every vertex it reads
-  // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed. Three
-  // doubles per vertex; SSE2 does x, y in two lanes and z in one: per lane the same IEEE
-  // operations in the same order as the scalar form.
-  ws.a.resize(3 * reach);
+  // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed. Four
+  // doubles per vertex (x, y, z, unused; 32-byte aligned): one AVX2 register, or SSE2 x, y in
+  // two lanes and z in one; per lane the same IEEE operations in the same order as the scalar
+  // form (SURFSTREAM_SIMD=sse or scalar picks those).
+  ws.a.assign(kStride * reach + kStride, 0.0);
+  double* cur = ws.a.data();
+  while (reinterpret_cast<uintptr_t>(cur) % 32 != 0) ++cur;  // vector<double>: 8- or 16-aligned
   for (size_t i = 0; i < reach; ++i)
-    for (int c = 0; c < 3; ++c) ws.a[3 * i + c] = mesh.positions[3 * size_t(order[i]) + c];
-  ws.b = ws.a;
+    for (int c = 0; c < 3; ++c) cur[kStride * i + c] = mesh.positions[3 * size_t(order[i]) + c];
+  ws.b.assign(kStride * reach + kStride, 0.0);
+  double* nxt = ws.b.data();
+  while (reinterpret_cast<uintptr_t>(nxt) % 32 != 0) ++nxt;
+  std::copy(cur, cur + kStride * reach, nxt);
   ws.weight.clear();
   if (s.method == MeshSmoothingMethod::weighted) {
     ws.weight.resize(moving, 0.0);
@@ -290,45 +391,14 @@ void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSet
           s.lambda * smoothstep01(std::min(std::max(n, 0.0) / s.count_normalization, 1.0));
     }
   }
+  static const JacobiStep step = pick_jacobi_step();
   const uint32_t* first = ws.first.data();
   const uint32_t* nbr = ws.nbr.data();
-  double* cur = ws.a.data();
-  double* nxt = ws.b.data();
+  const double* weight = ws.weight.empty() ? nullptr : ws.weight.data();
   for (int t = 1; t <= n_iter; ++t) {
     const size_t count = ring_end[size_t(n_iter - t)];
     const double step_w = s.method == MeshSmoothingMethod::taubin && t % 2 == 0 ? s.mu : s.lambda;
-    for (size_t i = 0; i < count; ++i) {
-      const uint32_t b = first[i], e = first[i + 1];
-      if (b == e) continue;
-      const double w = ws.weight.empty() ? step_w : ws.weight[i];
-      const double deg = double(e - b);
-#if defined(__SSE2__)
-      __m128d sxy = _mm_setzero_pd(), sz = _mm_setzero_pd();
-      for (uint32_t q = b; q < e; ++q) {
-        const double* p = cur + 3 * size_t(nbr[q]);
-        sxy = _mm_add_pd(sxy, _mm_loadu_pd(p));
-        sz = _mm_add_sd(sz, _mm_load_sd(p + 2));
-      }
-      const __m128d vd = _mm_set1_pd(deg), keep = _mm_set1_pd(1.0 - w), vw = _mm_set1_pd(w);
-      const double* c = cur + 3 * i;
-      _mm_storeu_pd(nxt + 3 * i, _mm_add_pd(_mm_mul_pd(keep, _mm_loadu_pd(c)),
-                                            _mm_mul_pd(vw, _mm_div_pd(sxy, vd))));
-      _mm_store_sd(nxt + 3 * i + 2, _mm_add_sd(_mm_mul_sd(keep, _mm_load_sd(c + 2)),
-                                               _mm_mul_sd(vw, _mm_div_sd(sz, vd))));
-#else
-      double m[3] = {0, 0, 0};
-      for (uint32_t q = b; q < e; ++q) {
-        const double* p = cur + 3 * size_t(nbr[q]);
-        m[0] += p[0];
-        m[1] += p[1];
-        m[2] += p[2];
-      }
-      for (int a = 0; a < 3; ++a) {
-        const double mean = m[a] / deg;
-        nxt[3 * i + a] = (1.0 - w) * cur[3 * i + a] + w * mean;
-      }
-#endif
-    }
+    step(count, first, nbr, weight, step_w, cur, nxt);
     std::swap(cur, nxt);
   }
   // Non-targets keep their raw positions (allocated only now: lower peak memory).
@@ -338,7 +408,7 @@ void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSet
     const size_t v = order[i];
     for (int a = 0; a < 3; ++a) {
       const double raw = mesh.positions[3 * v + a];
-      out[3 * v + a] = float(std::clamp(cur[3 * i + a], raw - lim, raw + lim));
+      out[3 * v + a] = float(std::clamp(cur[kStride * i + a], raw - lim, raw + lim));
     }
   }
 }

@@ -108,7 +108,7 @@ struct MeshSmoothingWorkspace {
 };
 /// The same with the mesh's 1-ring adjacency already built (build_vertex_neighbours of
 /// mesh.triangles, vertex_adjacency.h) and a workspace. The N steps run on a compact copy of
-/// the vertices within N rings of the targets (three doubles each, two buffers), numbered in
+/// the vertices within N rings of the targets (four doubles each, two buffers), numbered in
 /// ring order; step t updates only those within N − t rings. release_adjacency: `adjacency` is
 /// freed (left empty) once that copy's neighbour lists are built, before the position buffers
 /// are allocated (lower peak memory for a caller that does not need it afterwards).
