@@ -36,6 +36,11 @@ struct Reader {
     }
     bad();
   }
+  /// varint() with the common one-byte case first.
+  uint64_t small() {
+    if (at < in.size() && in[at] < 0x80) return in[at++];
+    return varint();
+  }
   void floats(float* f, size_t n) {
     if (n > (in.size() - at) / 4) bad();
     if (n) std::memcpy(f, in.data() + at, 4 * n);
@@ -114,7 +119,7 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   m.positions.resize(3 * nv);
   m.triangles.resize(3 * nt);
   uint64_t prev = 0;
-  for (size_t v = 0; v < nv; ++v) m.keys[v] = prev = prev + r.varint();
+  for (size_t v = 0; v < nv; ++v) m.keys[v] = prev = prev + r.small();
   if (flags & 1) {
     for (size_t v = 0; v < nv; ++v) {
       const int axis = edge_key_axis(m.keys[v]);
@@ -129,9 +134,9 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   for (size_t t = 0; t < nt; ++t) {
     uint32_t* c = &m.triangles[3 * t];
     if (flags & 2) {
-      c[0] = first = uint32_t(first + r.varint());
-      c[1] = uint32_t(c[0] + r.varint());
-      c[2] = uint32_t(c[0] + r.varint());
+      c[0] = first = uint32_t(first + r.small());
+      c[1] = uint32_t(c[0] + r.small());
+      c[2] = uint32_t(c[0] + r.small());
     } else {
       for (int k = 0; k < 3; ++k) c[k] = uint32_t(r.varint());
     }
@@ -178,7 +183,7 @@ void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, 
   fl.resize(nv);
   uint64_t prev = 0;
   for (size_t v = 0; v < nv; ++v) {
-    keys[v] = prev = prev + r.varint();
+    keys[v] = prev = prev + r.small();
     const Index3 n = edge_key_node(prev);
     uint32_t f = (n[0] >= lo[0] && n[1] >= lo[1] && n[2] >= lo[2]) ? 8u : 0u;
     for (int a = 0; a < 3; ++a) f |= n[a] <= hi[a] ? 1u << a : 0u;
@@ -193,9 +198,9 @@ void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, 
   for (size_t t = 0; t < nt; ++t) {
     uint32_t c[3];
     if (flags & 2) {
-      c[0] = first = uint32_t(first + r.varint());
-      c[1] = uint32_t(c[0] + r.varint());
-      c[2] = uint32_t(c[0] + r.varint());
+      c[0] = first = uint32_t(first + r.small());
+      c[1] = uint32_t(c[0] + r.small());
+      c[2] = uint32_t(c[0] + r.small());
     } else {
       for (int k = 0; k < 3; ++k) c[k] = uint32_t(r.varint());
     }
