@@ -138,7 +138,9 @@ struct SmoothedRunStats {
 /// its mesh ring is meshed (by the thread that finished the last of them, at most one group at
 /// a time while pass 1 runs), and a brick layer's raw meshes are freed once every group that
 /// reads them is done, so the store holds a window of a few layers instead of the frame.
-/// The groups left when pass 1 ends run in parallel, at most max_in_flight, fewer when
+/// No group is started beside pass 1 once every brick is meshed: the groups left then (those
+/// of the last brick layers, which all become ready with the last brick) run in parallel after
+/// pass 1, at most max_in_flight, fewer when
 /// budget_bytes − store bytes cannot hold them (never fewer than one). Groups are emitted in the
 /// order they finish (hooks.emit runs serially, under a lock). The store keeps at most
 /// store_budget encoded bytes resident and spills the rest to `spill` (when given);
