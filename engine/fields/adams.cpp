@@ -33,25 +33,27 @@ struct PointEval {
   bool degenerate = true;  ///< x̄ = x or no support: no usable gradient
 };
 
-// φ at q (and ∇φ when want_grad) from the neighbours nb (within R of q, ascending), with
-// per-particle values d.
-void eval_neighbors(const float* x, const float* y, const float* z,
-                    std::span<const uint32_t> nb, double R, const double* d, double far, double qx, double qy, double qz,
-                    bool want_grad, PointEval& out) {
+// φ at q (and ∇φ when want_grad) from n neighbours within R of q (ascending global order):
+// at(k, px, py, pz, dj) gives the k-th one's position (double of its float) and value d.
+template <class At>
+void eval_sum(size_t n, At&& at, double R, double far, double qx, double qy, double qz,
+              bool want_grad, PointEval& out) {
   const double invR2 = 1.0 / (R * R);
   double S = 0, U[3] = {0, 0, 0}, E = 0, G[3] = {0, 0, 0}, M[9] = {}, F[3] = {0, 0, 0};
-  for (uint32_t j : nb) {
-    const double u[3] = {double(x[j]) - qx, double(y[j]) - qy, double(z[j]) - qz};
+  for (size_t k = 0; k < n; ++k) {
+    double px, py, pz, dj;
+    at(k, px, py, pz, dj);
+    const double u[3] = {px - qx, py - qy, pz - qz};
     const double t = std::max(0.0, 1.0 - (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) * invR2);
-    const double k = t * t * t;
-    S += k;
-    E += k * d[j];
-    for (int a = 0; a < 3; ++a) U[a] += k * u[a];
+    const double kk = t * t * t;
+    S += kk;
+    E += kk * dj;
+    for (int a = 0; a < 3; ++a) U[a] += kk * u[a];
     if (want_grad) {
       const double gw = 6.0 * t * t * invR2;
       for (int a = 0; a < 3; ++a) {
         G[a] += gw * u[a];
-        F[a] += gw * u[a] * d[j];
+        F[a] += gw * u[a] * dj;
         for (int b = 0; b < 3; ++b) M[3 * a + b] += gw * u[a] * u[b];
       }
     }
@@ -75,6 +77,20 @@ void eval_neighbors(const float* x, const float* y, const float* z,
     out.grad[b] = u[b] - jt - grad_dbar;
   }
   out.degenerate = false;
+}
+
+// φ at q (and ∇φ when want_grad) from the neighbours nb (within R of q, ascending), with
+// per-particle values d.
+void eval_neighbors(const float* x, const float* y, const float* z,
+                    std::span<const uint32_t> nb, double R, const double* d, double far, double qx, double qy, double qz,
+                    bool want_grad, PointEval& out) {
+  eval_sum(
+      nb.size(),
+      [&](size_t k, double& px, double& py, double& pz, double& dj) {
+        const uint32_t j = nb[k];
+        px = x[j], py = y[j], pz = z[j], dj = d[j];
+      },
+      R, far, qx, qy, qz, want_grad, out);
 }
 
 // φ at q (and ∇φ when want_grad) from the neighbours within R, with per-particle values d.
@@ -112,16 +128,6 @@ struct Hits {
   std::span<const uint32_t> span() const { return {buf.data(), n}; }
   size_t size() const { return n; }
 };
-
-// eval_point on a fine grid's gather (NeighborGrid with cells of R/2: rows clipped to the
-// sphere's chord): the same neighbour set sorted into the same (ascending) order, hence the
-// same value bit for bit.
-void eval_fine(const NeighborGrid& g, double R, const double* d, double far, double qx,
-               double qy, double qz, bool want_grad, Hits& nb, PointEval& out) {
-  nb.n = g.gather(qx, qy, qz, R, nb.buf);
-  NeighborGrid::sort_ascending(nb.buf.data(), nb.n);
-  eval_neighbors(g.x(), g.y(), g.z(), nb.span(), R, d, far, qx, qy, qz, want_grad, out);
-}
 
 // Particle x's kind and first distance for one sweep (methods.md §3, the reference's
 // per-particle step) from φ evaluations eval(q, want_grad, out), which return the number of
@@ -190,6 +196,9 @@ struct SweepContext {
   double rho = 0.0, deep_margin = 0.0;
   bool deep_ok = false;
   Hits nb;
+  std::vector<double> loc;   // kind_of: the superset's (x, y, z, old d), ascending
+  std::vector<uint32_t> sel;  // kind_of: one evaluation's neighbours (indices into loc)
+  std::vector<uint64_t> bits;  // sort_gathered's bitmap (all zero between calls)
   SweepContext(const AdamsSettings& settings, const LatticeParticles& particles)
       : s(settings), p(particles) {
     const double R = s.support_radius, ell = s.search_length;
@@ -199,6 +208,32 @@ struct SweepContext {
     const double ellp = ell * (1.0 + 1e-9), tk = 1.0 - (ellp / R) * (ellp / R);
     deep_margin = ellp < R ? tk * tk * tk * (1.0 - ellp / R) : 0.0;
     deep_ok = s.d_cap >= R && deep_margin > 0.0;
+  }
+  /// Sorts nb's hits ascending: through the bitmap `bits` (over the set's indices, cleared
+  /// again) when their index span is narrow (a ball's gather spans a few thousand indices
+  /// of the global order), else std::sort. The same result either way.
+  void sort_gathered() {
+    uint32_t* a = nb.buf.data();
+    const size_t n = nb.n;
+    if (n < 2) return;
+    uint32_t lo = a[0], hi = a[0];
+    for (size_t k = 1; k < n; ++k) lo = std::min(lo, a[k]), hi = std::max(hi, a[k]);
+    const size_t w0 = lo >> 6, w1 = hi >> 6;
+    if (w1 - w0 + 1 > 4 * n) {
+      std::sort(a, a + n);
+      return;
+    }
+    if (bits.size() < w1 + 1) bits.resize(w1 + 1, 0);
+    for (size_t k = 0; k < n; ++k) bits[a[k] >> 6] |= uint64_t(1) << (a[k] & 63);
+    size_t o = 0;
+    for (size_t w = w0; w <= w1; ++w) {
+      uint64_t v = bits[w];
+      bits[w] = 0;
+      while (v) {
+        a[o++] = uint32_t(w * 64 + size_t(std::countr_zero(v)));
+        v &= v - 1;
+      }
+    }
   }
   /// Flags the cells whose particles all hold d_cap in `old` (before a sweep's kinds).
   void prepare(const double* old) {
@@ -239,10 +274,40 @@ void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double
     dist = kInf;
     return;
   }
+  // Every point φ is evaluated at lies within ℓ of x_i (|n| = 1 up to rounding), so its
+  // neighbours within R are among those within ρ = (R + ℓ)(1 + 1e-9) of x_i: gathered and
+  // sorted once, with their coordinates and values side by side; each evaluation keeps those
+  // within R of its point by the grid's own test (the same double expression), so it sees
+  // the set a query would return, in the same ascending order: the same value bit for bit.
+  c.nb.n = c.grid.gather(xi[0], xi[1], xi[2], c.rho, c.nb.buf);
+  c.sort_gathered();
+  const size_t m = c.nb.n;
+  if (c.loc.size() < 4 * m) c.loc.resize(4 * m);
+  if (c.sel.size() < m + 1) c.sel.resize(m + 1);
+  double* loc = c.loc.data();
+  uint32_t* sel = c.sel.data();
+  for (size_t k = 0; k < m; ++k) {
+    const uint32_t j = c.nb.buf[k];
+    loc[4 * k] = p.x[j], loc[4 * k + 1] = p.y[j], loc[4 * k + 2] = p.z[j];
+    loc[4 * k + 3] = old[j];
+  }
+  const double R2 = R * R;
   kind_from_phi(
       [&](double qx, double qy, double qz, bool want_grad, PointEval& out) {
-        eval_fine(c.grid, R, old, far, qx, qy, qz, want_grad, c.nb, out);
-        return c.nb.size();
+        size_t n = 0;
+        for (size_t k = 0; k < m; ++k) {
+          const double dx = loc[4 * k] - qx, dy = loc[4 * k + 1] - qy, dz = loc[4 * k + 2] - qz;
+          sel[n] = uint32_t(k);
+          n += size_t(dx * dx + dy * dy + dz * dz < R2);
+        }
+        eval_sum(
+            n,
+            [&](size_t t, double& px, double& py, double& pz, double& dj) {
+              const double* e = loc + 4 * size_t(sel[t]);
+              px = e[0], py = e[1], pz = e[2], dj = e[3];
+            },
+            R, far, qx, qy, qz, want_grad, out);
+        return n;
       },
       xi, c.s.search_length, c.s.d_cap, kind, dist);
 }
