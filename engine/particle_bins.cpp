@@ -103,17 +103,71 @@ std::vector<uint32_t> global_order_permutation(const Lattice& lattice, const Lat
     uint64_t cell;
     uint32_t i;
   };
-  std::vector<CellIndex> ci(p.size());
-  for (size_t i = 0; i < p.size(); ++i) ci[i] = {keys[i].cell, uint32_t(i)};
+  const size_t n = p.size();
+  std::vector<CellIndex> ci(n);
+  for (size_t i = 0; i < n; ++i) ci[i] = {keys[i].cell, uint32_t(i)};
   const bool attrs = carries_attributes(p);
-  std::sort(ci.begin(), ci.end(), [&](const CellIndex& a, const CellIndex& b) {
+  auto less = [&](const CellIndex& a, const CellIndex& b) {
     if (a.cell != b.cell) return a.cell < b.cell;
     if (keys[a.i] < keys[b.i]) return true;
     if (keys[b.i] < keys[a.i]) return false;
     return attrs && attributes_less(p, a.i, b.i);  // equal keys: by attribute bits
-  });
-  std::vector<uint32_t> perm(p.size());
-  for (size_t i = 0; i < p.size(); ++i) perm[i] = ci[i].i;
+  };
+  // A set spanning a compact box of cells (a gather: a brick and its halo) is sorted by its
+  // cells' rank in that box (the packed cell's (z, y, x) order) with a stable LSD radix sort,
+  // then each run of one cell by the full comparison: the same order as sorting with `less`
+  // (elements it cannot tell apart are indistinguishable). Otherwise, or when small, std::sort.
+  std::vector<uint32_t> perm(n);
+  constexpr uint64_t m21 = (uint64_t(1) << 21) - 1;
+  uint64_t lo[3] = {m21, m21, m21}, hi[3] = {0, 0, 0};
+  for (size_t i = 0; i < n; ++i)
+    for (int a = 0; a < 3; ++a) {
+      const uint64_t c = (ci[i].cell >> (21 * a)) & m21;
+      lo[a] = std::min(lo[a], c);
+      hi[a] = std::max(hi[a], c);
+    }
+  const uint64_t ext[3] = {hi[0] - lo[0] + 1, hi[1] - lo[1] + 1, hi[2] - lo[2] + 1};
+  const double box = n ? double(ext[0]) * double(ext[1]) * double(ext[2]) : 0.0;
+  if (n < 256 || box > double(uint64_t(1) << 33)) {
+    std::sort(ci.begin(), ci.end(), less);
+    for (size_t i = 0; i < n; ++i) perm[i] = ci[i].i;
+    return perm;
+  }
+  // Cell ranks, then 11-bit digits (one histogram pass per digit, stable scatter).
+  std::vector<CellIndex> a(n), b(n);
+  for (size_t i = 0; i < n; ++i) {
+    const uint64_t c = ci[i].cell;
+    const uint64_t r = (((c >> 42) & m21) - lo[2]) * ext[1] * ext[0] +
+                       (((c >> 21) & m21) - lo[1]) * ext[0] + ((c & m21) - lo[0]);
+    a[i] = {r, uint32_t(i)};
+  }
+  const int bits = std::max(1, int(std::bit_width(uint64_t(box) - 1)));
+  constexpr int kDigit = 11;
+  std::vector<uint32_t> count(size_t(1) << kDigit);
+  for (int shift = 0; shift < bits; shift += kDigit) {
+    std::fill(count.begin(), count.end(), 0u);
+    const uint64_t mask = (uint64_t(1) << kDigit) - 1;
+    for (size_t i = 0; i < n; ++i) ++count[(a[i].cell >> shift) & mask];
+    uint32_t sum = 0;
+    for (uint32_t& c : count) {
+      const uint32_t v = c;
+      c = sum;
+      sum += v;
+    }
+    for (size_t i = 0; i < n; ++i) b[count[(a[i].cell >> shift) & mask]++] = a[i];
+    a.swap(b);
+  }
+  // Runs of one cell (rare: cells are far smaller than the particle spacing) by `less`.
+  for (size_t i = 0; i < n;) {
+    size_t j = i + 1;
+    while (j < n && a[j].cell == a[i].cell) ++j;
+    if (j - i > 1) {
+      for (size_t k = i; k < j; ++k) a[k].cell = ci[a[k].i].cell;
+      std::sort(a.begin() + ptrdiff_t(i), a.begin() + ptrdiff_t(j), less);
+    }
+    i = j;
+  }
+  for (size_t i = 0; i < n; ++i) perm[i] = a[i].i;
   return perm;
 }
 

@@ -15,6 +15,8 @@
 #include <limits>
 #include <queue>
 
+#include <immintrin.h>
+
 #include "engine/error.h"
 #include "engine/fields/scatter.h"
 #include "engine/fields/simd_lanes.h"
@@ -184,6 +186,48 @@ void kind_from_phi(Eval&& eval, const double xi[3], double ell, double cap, uint
   dist = sigma > 0.0 ? std::min(t, cap) : 0.0;
 }
 
+// The k < m with |(x, y, z)_k − q|² < R2 (the grid's test: the same double expression),
+// ascending, into sel (room for m); returns their number.
+size_t filter_within(const double* x, const double* y, const double* z, size_t m, double qx,
+                     double qy, double qz, double R2, uint32_t* sel) {
+  size_t n = 0;
+  for (size_t k = 0; k < m; ++k) {
+    const double dx = x[k] - qx, dy = y[k] - qy, dz = z[k] - qz;
+    sel[n] = uint32_t(k);
+    n += size_t(dx * dx + dy * dy + dz * dz < R2);
+  }
+  return n;
+}
+
+// The same, four candidates per AVX2 step (m a multiple of 4): lane-wise the same IEEE
+// operations, so the same set.
+#pragma GCC push_options
+#pragma GCC target("avx2")
+size_t filter_within_avx2(const double* x, const double* y, const double* z, size_t m,
+                          double qx, double qy, double qz, double R2, uint32_t* sel) {
+  const __m256d vqx = _mm256_set1_pd(qx), vqy = _mm256_set1_pd(qy), vqz = _mm256_set1_pd(qz);
+  const __m256d vr2 = _mm256_set1_pd(R2);
+  size_t n = 0;
+  for (size_t k = 0; k < m; k += 4) {
+    const __m256d dx = _mm256_sub_pd(_mm256_loadu_pd(x + k), vqx);
+    const __m256d dy = _mm256_sub_pd(_mm256_loadu_pd(y + k), vqy);
+    const __m256d dz = _mm256_sub_pd(_mm256_loadu_pd(z + k), vqz);
+    const __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+                                     _mm256_mul_pd(dz, dz));
+    const unsigned mask = unsigned(_mm256_movemask_pd(_mm256_cmp_pd(d2, vr2, _CMP_LT_OQ)));
+    sel[n] = uint32_t(k);
+    n += mask & 1u;
+    sel[n] = uint32_t(k + 1);
+    n += (mask >> 1) & 1u;
+    sel[n] = uint32_t(k + 2);
+    n += (mask >> 2) & 1u;
+    sel[n] = uint32_t(k + 3);
+    n += mask >> 3;
+  }
+  return n;
+}
+#pragma GCC pop_options
+
 // One sweep's shared state over a gathered set: a fine NeighborGrid (cells of R/2; a query of
 // R scans ≈ (R + R/2)³ instead of 27 cells of R), per-cell flags for the deep-interior test
 // (cells whose particles all hold d = d_cap), the test's constants (see apkg07_distances) and
@@ -196,7 +240,7 @@ struct SweepContext {
   double rho = 0.0, deep_margin = 0.0;
   bool deep_ok = false;
   Hits nb;
-  std::vector<double> loc;   // kind_of: the superset's (x, y, z, old d), ascending
+  std::vector<double> loc;   // kind_of: the superset's x, y, z and old d (SoA, padded), ascending
   std::vector<uint32_t> sel;  // kind_of: one evaluation's neighbours (indices into loc)
   std::vector<uint64_t> bits;  // sort_gathered's bitmap (all zero between calls)
   SweepContext(const AdamsSettings& settings, const LatticeParticles& particles)
@@ -281,30 +325,27 @@ void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double
   // the set a query would return, in the same ascending order: the same value bit for bit.
   c.nb.n = c.grid.gather(xi[0], xi[1], xi[2], c.rho, c.nb.buf);
   c.sort_gathered();
-  const size_t m = c.nb.n;
-  if (c.loc.size() < 4 * m) c.loc.resize(4 * m);
-  if (c.sel.size() < m + 1) c.sel.resize(m + 1);
-  double* loc = c.loc.data();
+  const size_t m = c.nb.n, mp = (m + 3) & ~size_t(3);  // padded to whole AVX2 steps
+  if (c.loc.size() < 4 * mp) c.loc.resize(4 * mp);
+  if (c.sel.size() < mp + 1) c.sel.resize(mp + 1);
+  double* lx = c.loc.data();
+  double *ly = lx + mp, *lz = ly + mp, *ld = lz + mp;
   uint32_t* sel = c.sel.data();
   for (size_t k = 0; k < m; ++k) {
     const uint32_t j = c.nb.buf[k];
-    loc[4 * k] = p.x[j], loc[4 * k + 1] = p.y[j], loc[4 * k + 2] = p.z[j];
-    loc[4 * k + 3] = old[j];
+    lx[k] = p.x[j], ly[k] = p.y[j], lz[k] = p.z[j], ld[k] = old[j];
   }
+  for (size_t k = m; k < mp; ++k) lx[k] = ly[k] = lz[k] = kInf, ld[k] = 0.0;  // never within R
   const double R2 = R * R;
+  static const auto filter = simd::use_avx2() ? filter_within_avx2 : filter_within;
   kind_from_phi(
       [&](double qx, double qy, double qz, bool want_grad, PointEval& out) {
-        size_t n = 0;
-        for (size_t k = 0; k < m; ++k) {
-          const double dx = loc[4 * k] - qx, dy = loc[4 * k + 1] - qy, dz = loc[4 * k + 2] - qz;
-          sel[n] = uint32_t(k);
-          n += size_t(dx * dx + dy * dy + dz * dz < R2);
-        }
+        const size_t n = filter(lx, ly, lz, mp, qx, qy, qz, R2, sel);
         eval_sum(
             n,
             [&](size_t t, double& px, double& py, double& pz, double& dj) {
-              const double* e = loc + 4 * size_t(sel[t]);
-              px = e[0], py = e[1], pz = e[2], dj = e[3];
+              const size_t k = sel[t];
+              px = lx[k], py = ly[k], pz = lz[k], dj = ld[k];
             },
             R, far, qx, qy, qz, want_grad, out);
         return n;
