@@ -405,8 +405,9 @@ void finish_sweep(const std::vector<uint8_t>& kind, const std::vector<double>& d
 
 // The sweeps as in apkg07_distances_reference (the straightforward form, kept for the tests),
 // with two changes that leave every value bit-identical:
-//  - neighbours from a fine NeighborGrid (cells of R/2, gathered unsorted, then sorted for
-//    φ): the same sets, the same order; the propagation takes them unsorted (its minimum
+//  - neighbours from a fine NeighborGrid (cells of R/2): for φ one gather of R + ℓ per
+//    particle, sorted, which each evaluation filters to R (kind_of): the same sets, the same
+//    order; the propagation takes them unsorted (its minimum
 //    does not depend on the order);
 //  - deep interior: when d_cap ≥ R and every particle within R + ℓ of x_i holds exactly
 //    d_cap, φ < 0 at every point q of the search segment: x̄(q) is a weighted mean of points
