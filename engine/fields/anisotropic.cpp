@@ -124,15 +124,32 @@ AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, c
   out.neighbors = std::max(0, int(count) - 1);
   double mu[3];
   for (int a = 0; a < 3; ++a) mu[a] = m[a] / sw;
-  double C[3][3] = {};
-  for (size_t t = 0; t < count; ++t) {
-    const double w = ns.w[t];
-    const double e[3] = {ns.dx[t] - mu[0], ns.dy[t] - mu[1], ns.dz[t] - mu[2]};
-    for (int a = 0; a < 3; ++a)
-      for (int b = a; b < 3; ++b) C[a][b] += w * e[a] * e[b];
+  // C_ab += (w e_a) e_b, six accumulators held in registers (an array here was spilled and
+  // reloaded across two stores every step: a store-forwarding stall per neighbour).
+  double c00 = 0, c01 = 0, c02 = 0, c11 = 0, c12 = 0, c22 = 0;
+  {
+    const double* __restrict wv = ns.w.data();
+    const double* __restrict dx = ns.dx.data();
+    const double* __restrict dy = ns.dy.data();
+    const double* __restrict dz = ns.dz.data();
+    for (size_t t = 0; t < count; ++t) {
+      const double e0 = dx[t] - mu[0], e1 = dy[t] - mu[1], e2 = dz[t] - mu[2];
+      const double we0 = wv[t] * e0, we1 = wv[t] * e1, we2 = wv[t] * e2;
+      c00 += we0 * e0;
+      c01 += we0 * e1;
+      c02 += we0 * e2;
+      c11 += we1 * e1;
+      c12 += we1 * e2;
+      c22 += we2 * e2;
+    }
   }
-  for (int a = 0; a < 3; ++a)
-    for (int b = a; b < 3; ++b) C[b][a] = C[a][b] = C[a][b] / sw;
+  double C[3][3];
+  C[0][0] = c00 / sw;
+  C[0][1] = C[1][0] = c01 / sw;
+  C[0][2] = C[2][0] = c02 / sw;
+  C[1][1] = c11 / sw;
+  C[1][2] = C[2][1] = c12 / sw;
+  C[2][2] = c22 / sw;
   double V[3][3], ev[3];
   jacobi3(C, V, ev);
   for (int k = 0; k < 3; ++k) out.sigma[k] = ev[k];
