@@ -208,6 +208,7 @@ KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
 
 #define SURFSTREAM_ROW_STEP static inline __attribute__((always_inline))
 #define SURFSTREAM_ROWS "engine/fields/anisotropic_rows.inc"
+#define SURFSTREAM_ROWS_AVX512
 #include "engine/fields/row_kernels.inc"
 #undef SURFSTREAM_ROW_STEP
 
@@ -344,8 +345,10 @@ void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,
     throw Error(Stage::field, "anisotropic: the gathered particles carry no kernel data (the "
                               "per-particle pass did not run)");
   // The whole scatter is compiled per instruction set (anisotropic_rows.inc).
-  static const bool avx2 = simd::use_avx2();
-  if (avx2)
+  static const bool avx512 = simd::use_avx512(), avx2 = simd::use_avx2();
+  if (avx512)
+    k_avx512::aniso_scatter(nodes, p, c);
+  else if (avx2)
     k_avx2::aniso_scatter(nodes, p, c);
   else
     k_sse::aniso_scatter(nodes, p, c);

@@ -1,9 +1,14 @@
-// simd_lanes.h — two lane types (SSE: 4 floats, AVX2: 8 floats) with the same static
-// operations, so a row kernel written once (an .inc file, included once per lane type; the
-// AVX2 copy inside `#pragma GCC target("avx2")`) runs on either. Only correctly rounded IEEE
-// single-precision operations are offered (add, sub, mul, div, sqrt, min, max, compare, select),
-// never FMA, so both widths give bit-identical per-lane results and the AVX2 path can be picked
-// at run time (x86-64-v2 stays the baseline). SURFSTREAM_SIMD=sse forces the SSE path.
+// simd_lanes.h — lane types (SSE: 4 floats, AVX2: 8 floats, AVX-512: 16 floats) with the same
+// static operations, so a row kernel written once (an .inc file, included once per lane type;
+// the AVX2 / AVX-512 copies inside `#pragma GCC target(...)`) runs on any. Only correctly
+// rounded IEEE single-precision operations are offered (add, sub, mul, div, sqrt, min, max,
+// compare, select), never FMA, so every width gives bit-identical per-lane results and the wider
+// paths can be picked at run time (x86-64-v2 stays the baseline). SURFSTREAM_SIMD=sse forces
+// the SSE path, SURFSTREAM_SIMD=avx2 at most AVX2.
+// Tail masks: tail(n) names the first min(n, kLanes) lanes of a step; load_m / store_m read and
+// write only those (AVX-512: masked, so a step never touches memory beyond them; SSE / AVX2:
+// the whole step, as load / store). A kernel whose lanes beyond its range add exactly +0 gives
+// the same bits either way.
 #pragma once
 #include <cstdint>
 #include <cstdlib>
@@ -33,6 +38,10 @@ struct Sse {
     const V m = _mm_cmple_ps(a, b);
     return _mm_or_ps(_mm_and_ps(m, x), _mm_andnot_ps(m, y));
   }
+  using M = int;
+  SURFSTREAM_LANE_FN M tail(int) { return 0; }
+  SURFSTREAM_LANE_FN V load_m(const float* p, M) { return load(p); }
+  SURFSTREAM_LANE_FN void store_m(float* p, M, V v) { store(p, v); }
 };
 
 #pragma GCC push_options
@@ -54,6 +63,37 @@ struct Avx2 {
   SURFSTREAM_LANE_FN V select_le(V a, V b, V x, V y) {
     return _mm256_blendv_ps(y, x, _mm256_cmp_ps(a, b, _CMP_LE_OQ));
   }
+  using M = int;
+  SURFSTREAM_LANE_FN M tail(int) { return 0; }
+  SURFSTREAM_LANE_FN V load_m(const float* p, M) { return load(p); }
+  SURFSTREAM_LANE_FN void store_m(float* p, M, V v) { store(p, v); }
+};
+#pragma GCC pop_options
+
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512vl,avx512bw,avx512dq")
+struct Avx512 {
+  using V = __m512;
+  static constexpr int kLanes = 16;
+  SURFSTREAM_LANE_FN V load(const float* p) { return _mm512_loadu_ps(p); }
+  SURFSTREAM_LANE_FN void store(float* p, V v) { _mm512_storeu_ps(p, v); }
+  SURFSTREAM_LANE_FN V set1(float a) { return _mm512_set1_ps(a); }
+  SURFSTREAM_LANE_FN V zero() { return _mm512_setzero_ps(); }
+  SURFSTREAM_LANE_FN V add(V a, V b) { return _mm512_add_ps(a, b); }
+  SURFSTREAM_LANE_FN V sub(V a, V b) { return _mm512_sub_ps(a, b); }
+  SURFSTREAM_LANE_FN V mul(V a, V b) { return _mm512_mul_ps(a, b); }
+  SURFSTREAM_LANE_FN V div(V a, V b) { return _mm512_div_ps(a, b); }
+  SURFSTREAM_LANE_FN V max(V a, V b) { return _mm512_max_ps(a, b); }
+  SURFSTREAM_LANE_FN V min(V a, V b) { return _mm512_min_ps(a, b); }
+  SURFSTREAM_LANE_FN V sqrt(V a) { return _mm512_sqrt_ps(a); }
+  SURFSTREAM_LANE_FN V select_le(V a, V b, V x, V y) {
+    return _mm512_mask_blend_ps(_mm512_cmp_ps_mask(a, b, _CMP_LE_OQ), y, x);
+  }
+  using M = __mmask16;
+  /// The first min(n, 16) lanes (n ≥ 1).
+  SURFSTREAM_LANE_FN M tail(int n) { return n >= 16 ? M(0xffff) : M((1u << n) - 1u); }
+  SURFSTREAM_LANE_FN V load_m(const float* p, M m) { return _mm512_maskz_loadu_ps(m, p); }
+  SURFSTREAM_LANE_FN void store_m(float* p, M m, V v) { _mm512_mask_storeu_ps(p, m, v); }
 };
 #pragma GCC pop_options
 
@@ -63,6 +103,16 @@ struct Avx2 {
 inline bool use_avx2() {
   if (const char* e = std::getenv("SURFSTREAM_SIMD"); e && std::string(e) == "sse") return false;
   return __builtin_cpu_supports("avx2");
+}
+
+/// Whether the AVX-512 kernels (AVX-512 F/VL/BW/DQ) should run (CPU support, not overridden by
+/// SURFSTREAM_SIMD=sse or =avx2).
+inline bool use_avx512() {
+  if (const char* e = std::getenv("SURFSTREAM_SIMD");
+      e && (std::string(e) == "sse" || std::string(e) == "avx2"))
+    return false;
+  return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
+         __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512dq");
 }
 
 /// Rows of a node box are padded to a multiple of this plus one step, so the widest SIMD step
