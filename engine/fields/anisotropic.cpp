@@ -77,6 +77,94 @@ struct NeighborScratch {
   std::vector<double> w, rho, dx, dy, dz;  // w_ij, P(|x_ij|/2h), d_ij per neighbour
 };
 
+// Per neighbour t: dist = |d_t|, w_t = 1 − (dist/r_i)³ and ρ_t = P(dist/h_c) (the cubic spline
+// shape: 0 beyond h_c = 2h). The scalar expressions, lane by lane (SSE2 doubles; 8 lanes with
+// AVX-512 where the CPU has it): the same correctly rounded operations, so the same bits;
+// _mm_max_pd(b, a) is std::max(a, b) exactly (a < b ? b : a, NaN and signed zeros included).
+// Intrinsics rather than a plain loop because std::sqrt's errno path keeps GCC from
+// vectorising it.
+struct TermsSse2 {
+  static constexpr size_t kLanes = 2;
+  static __m128d load(const double* p) { return _mm_loadu_pd(p); }
+  static void store(double* p, __m128d v) { _mm_storeu_pd(p, v); }
+  static __m128d set1(double a) { return _mm_set1_pd(a); }
+  static __m128d add(__m128d a, __m128d b) { return _mm_add_pd(a, b); }
+  static __m128d sub(__m128d a, __m128d b) { return _mm_sub_pd(a, b); }
+  static __m128d mul(__m128d a, __m128d b) { return _mm_mul_pd(a, b); }
+  static __m128d sqrt(__m128d a) { return _mm_sqrt_pd(a); }
+  static __m128d max(__m128d a, __m128d b) { return _mm_max_pd(b, a); }
+  static __m128d select_le(__m128d a, __m128d b, __m128d x, __m128d y) {
+    const __m128d m = _mm_cmple_pd(a, b);
+    return _mm_or_pd(_mm_and_pd(m, x), _mm_andnot_pd(m, y));
+  }
+};
+
+// (Always inlined into a function of the lane type's instruction set: no vector crosses a call,
+// so GCC's note on the AVX-512 calling convention does not apply.)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+template <class Ops>
+inline __attribute__((always_inline)) void neighbor_terms_lanes(
+    const double* __restrict dx, const double* __restrict dy, const double* __restrict dz,
+    size_t count, double inv_ri, double inv_hc, double* __restrict w, double* __restrict rho,
+    size_t& t) {
+  using O = Ops;
+  const auto vri = O::set1(inv_ri), vhc = O::set1(inv_hc), one = O::set1(1.0),
+             zero = O::set1(0.0), half = O::set1(0.5), six = O::set1(6.0), two = O::set1(2.0);
+  for (; t + O::kLanes <= count; t += O::kLanes) {
+    const auto x = O::load(dx + t), y = O::load(dy + t), z = O::load(dz + t);
+    const auto dist = O::sqrt(O::add(O::add(O::mul(x, x), O::mul(y, y)), O::mul(z, z)));
+    const auto q = O::mul(dist, vri), qc = O::mul(dist, vhc);
+    const auto u = O::max(O::sub(one, qc), zero);
+    const auto inner = O::add(O::mul(O::mul(O::mul(six, qc), qc), O::sub(qc, one)), one);
+    const auto outer = O::mul(O::mul(O::mul(two, u), u), u);
+    O::store(rho + t, O::select_le(qc, half, inner, outer));
+    O::store(w + t, O::sub(one, O::mul(O::mul(q, q), q)));
+  }
+}
+#pragma GCC diagnostic pop
+
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512vl,avx512bw,avx512dq")
+struct TermsAvx512 {
+  static constexpr size_t kLanes = 8;
+  static __m512d load(const double* p) { return _mm512_loadu_pd(p); }
+  static void store(double* p, __m512d v) { _mm512_storeu_pd(p, v); }
+  static __m512d set1(double a) { return _mm512_set1_pd(a); }
+  static __m512d add(__m512d a, __m512d b) { return _mm512_add_pd(a, b); }
+  static __m512d sub(__m512d a, __m512d b) { return _mm512_sub_pd(a, b); }
+  static __m512d mul(__m512d a, __m512d b) { return _mm512_mul_pd(a, b); }
+  static __m512d sqrt(__m512d a) { return _mm512_sqrt_pd(a); }
+  static __m512d max(__m512d a, __m512d b) { return _mm512_max_pd(b, a); }
+  static __m512d select_le(__m512d a, __m512d b, __m512d x, __m512d y) {
+    return _mm512_mask_blend_pd(_mm512_cmp_pd_mask(a, b, _CMP_LE_OQ), y, x);
+  }
+};
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+void neighbor_terms_avx512(const double* dx, const double* dy, const double* dz, size_t count,
+                           double inv_ri, double inv_hc, double* w, double* rho, size_t& t) {
+  neighbor_terms_lanes<TermsAvx512>(dx, dy, dz, count, inv_ri, inv_hc, w, rho, t);
+}
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+
+void neighbor_terms(const double* dx, const double* dy, const double* dz, size_t count,
+                    double inv_ri, double inv_hc, double* w, double* rho) {
+  static const bool avx512 = simd::use_avx512();
+  size_t t = 0;
+  if (avx512) neighbor_terms_avx512(dx, dy, dz, count, inv_ri, inv_hc, w, rho, t);
+  neighbor_terms_lanes<TermsSse2>(dx, dy, dz, count, inv_ri, inv_hc, w, rho, t);
+  for (; t < count; ++t) {
+    const double dist = std::sqrt(dx[t] * dx[t] + dy[t] * dy[t] + dz[t] * dz[t]);
+    const double q = dist * inv_ri;
+    const double qc = dist * inv_hc;
+    const double u = std::max(1.0 - qc, 0.0);
+    rho[t] = qc <= 0.5 ? 6.0 * qc * qc * (qc - 1.0) + 1.0 : 2.0 * u * u * u;
+    w[t] = 1.0 - q * q * q;
+  }
+}
+
 // Kernel data of a particle at xi from its neighbour offsets d_k = x_k − x_i (self included,
 // in the global order): see anisotropic.h. The per-neighbour terms are computed first (a loop
 // without sums, which vectorises), then summed in the list's order.
@@ -97,21 +185,8 @@ AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, c
     ns.dy[t] = d[1];
     ns.dz[t] = d[2];
   }
-  {
-    double* __restrict w = ns.w.data();
-    double* __restrict rho = ns.rho.data();
-    const double* __restrict dx = ns.dx.data();
-    const double* __restrict dy = ns.dy.data();
-    const double* __restrict dz = ns.dz.data();
-    for (size_t t = 0; t < count; ++t) {
-      const double dist = std::sqrt(dx[t] * dx[t] + dy[t] * dy[t] + dz[t] * dz[t]);
-      const double q = dist * inv_ri;
-      const double qc = dist * inv_hc;  // cubic_spline_shape(qc): 0 beyond h_c = 2h
-      const double u = std::max(1.0 - qc, 0.0);
-      rho[t] = qc <= 0.5 ? 6.0 * qc * qc * (qc - 1.0) + 1.0 : 2.0 * u * u * u;
-      w[t] = 1.0 - q * q * q;
-    }
-  }
+  neighbor_terms(ns.dx.data(), ns.dy.data(), ns.dz.data(), count, inv_ri, inv_hc, ns.w.data(),
+                 ns.rho.data());
   for (size_t t = 0; t < count; ++t) {
     out.rho_hat += ns.rho[t];
     const double w = ns.w[t];
