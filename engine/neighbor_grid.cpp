@@ -3,9 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
-#if defined(__SSE2__)
-#include <emmintrin.h>
-#endif
+#include <immintrin.h>
 
 #include "engine/error.h"
 
@@ -115,10 +113,41 @@ bool NeighborGrid::collect(double qx, double qy, double qz, double radius,
 // The exact test on the cell-ordered copies, two candidates per step (SSE2 doubles: the same
 // IEEE operations as the scalar expression, so the same accepted set), appended without
 // branches (half the candidates are accepted: a branch per candidate mispredicts often).
+// AVX-512 (F + VL): eight candidates a step, the accepted indices packed in a register and
+// stored as a whole step (o has room for e − b + 2 more, and a step stores 8 ≤ e − t).
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512vl")
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+static uint32_t scan_fine_avx512(const float* xs, const float* ys, const float* zs,
+                                 const uint32_t* ord, uint32_t t, uint32_t e, double qx,
+                                 double qy, double qz, double r2, uint32_t* o, size_t& n) {
+  const __m512d vqx = _mm512_set1_pd(qx), vqy = _mm512_set1_pd(qy), vqz = _mm512_set1_pd(qz);
+  const __m512d vr2 = _mm512_set1_pd(r2);
+  for (; t + 8 <= e; t += 8) {
+    const __m512d dx = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_loadu_ps(xs + t)), vqx);
+    const __m512d dy = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_loadu_ps(ys + t)), vqy);
+    const __m512d dz = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_loadu_ps(zs + t)), vqz);
+    const __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
+                                     _mm512_mul_pd(dz, dz));
+    const __mmask8 m = _mm512_cmp_pd_mask(d2, vr2, _CMP_LT_OQ);
+    const __m256i idx = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(ord + t));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(o + n), _mm256_maskz_compress_epi32(m, idx));
+    n += size_t(__builtin_popcount(unsigned(m)));
+  }
+  return t;
+}
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+
 size_t NeighborGrid::scan_fine(uint32_t b, uint32_t e, double qx, double qy, double qz,
                                double r2, uint32_t* o, size_t n) const {
   const uint32_t* ord = order_.data();
   uint32_t t = b;
+  static const bool avx512 = __builtin_cpu_supports("avx512f") &&
+                             __builtin_cpu_supports("avx512vl");
+  if (avx512 && e - t >= 8)
+    t = scan_fine_avx512(xs_.data(), ys_.data(), zs_.data(), ord, t, e, qx, qy, qz, r2, o, n);
 #if defined(__SSE2__)
   const __m128d vqx = _mm_set1_pd(qx), vqy = _mm_set1_pd(qy), vqz = _mm_set1_pd(qz);
   const __m128d vr2 = _mm_set1_pd(r2);

@@ -4,10 +4,10 @@
 // rows of cells (z, y) the sphere meets, each clipped to the x cells it spans (the candidates
 // fall from 6.4× to ≈ 1.9× the sphere's volume at m = 3; the same neighbours are returned),
 // scanning copies of the coordinates held in cell order (the same double distance test, two
-// candidates per SSE2 step). Queries return neighbours in ascending index order: for particles held in the global
-// particle order (particle_bins.h) that is the global order, so a per-particle sum taken over
-// the returned list is the same float operations in every brick that holds the particle and all
-// of its neighbours. Distances are tested in double as |p_j − q|² < radius² from the float
+// candidates per SSE2 step, eight with AVX-512). Queries return neighbours in ascending index
+// order: for particles held in the global particle order (particle_bins.h) that is the global
+// order, so a per-particle sum taken over the returned list is the same float operations in
+// every brick that holds the particle and all of its neighbours. Distances are tested in double as |p_j − q|² < radius² from the float
 // positions. Cost: O(n) to build (counting sort), O(candidates + k log k) per query.
 // Memory: 4 bytes per particle plus 4 bytes per cell (cells ≤ 2n + 64, widened when sparse),
 // plus 12 bytes per particle for fine grids. For callers that take neighbours unsorted or work
@@ -104,7 +104,8 @@ class NeighborGrid {
     }
   }
   // Appends the points of order_[b, e) within r2 of q to o from position n (o holds room for
-  // e − b + 2 more), two per SSE2 step, without branches; returns the new count.
+  // e − b + 2 more), two per SSE2 step (eight with AVX-512), without branches; returns the new
+  // count.
   size_t scan_fine(uint32_t b, uint32_t e, double qx, double qy, double qz, double r2,
                    uint32_t* o, size_t n) const;
   // Unsorted candidates within radius into out; returns whether they ascend.
