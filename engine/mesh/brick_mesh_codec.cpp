@@ -49,6 +49,21 @@ struct Reader {
 };
 
 // The two off-axis coordinates marching cubes writes for an edge key.
+/// One triangle's three corners: the first delta-coded against the previous triangle's first
+/// corner and the others against it (flags bit 2), or three plain varints; each must be one of
+/// the record's nv vertices.
+void read_triangle(Reader& r, uint64_t flags, uint64_t nv, uint32_t& first, uint32_t* c) {
+  if (flags & 2) {
+    c[0] = first = uint32_t(first + r.small());
+    c[1] = uint32_t(c[0] + r.small());
+    c[2] = uint32_t(c[0] + r.small());
+  } else {
+    for (int k = 0; k < 3; ++k) c[k] = uint32_t(r.varint());
+  }
+  for (int k = 0; k < 3; ++k)
+    if (c[k] >= nv) Reader::bad();
+}
+
 float node_coord(const Lattice& lattice, uint64_t key, int a) {
   return float(lattice.world(a, edge_key_node(key)[a]));
 }
@@ -132,16 +147,7 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   }
   uint32_t first = 0;
   for (size_t t = 0; t < nt; ++t) {
-    uint32_t* c = &m.triangles[3 * t];
-    if (flags & 2) {
-      c[0] = first = uint32_t(first + r.small());
-      c[1] = uint32_t(c[0] + r.small());
-      c[2] = uint32_t(c[0] + r.small());
-    } else {
-      for (int k = 0; k < 3; ++k) c[k] = uint32_t(r.varint());
-    }
-    for (int k = 0; k < 3; ++k)
-      if (c[k] >= nv) Reader::bad();
+    read_triangle(r, flags, nv, first, &m.triangles[3 * t]);
   }
   m.normals.resize(flags & 4 ? 3 * nv : 0);
   r.floats(m.normals.data(), m.normals.size());
@@ -197,15 +203,7 @@ void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, 
   uint32_t first = 0;
   for (size_t t = 0; t < nt; ++t) {
     uint32_t c[3];
-    if (flags & 2) {
-      c[0] = first = uint32_t(first + r.small());
-      c[1] = uint32_t(c[0] + r.small());
-      c[2] = uint32_t(c[0] + r.small());
-    } else {
-      for (int k = 0; k < 3; ++k) c[k] = uint32_t(r.varint());
-    }
-    for (int k = 0; k < 3; ++k)
-      if (c[k] >= nv) Reader::bad();
+    read_triangle(r, flags, nv, first, c);
     const uint32_t f0 = fl[c[0]], f1 = fl[c[1]], f2 = fl[c[2]];
     if (!(f0 & f1 & f2 & 8u) || ((f0 | f1 | f2) & 7u) != 7u) continue;
     m.triangles.insert(m.triangles.end(), c, c + 3);
