@@ -734,7 +734,7 @@ std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
     uint64_t victim = lru_.back();
     lru_.pop_back();
     auto v = cache_.find(victim);
-    cache_bytes_ -= v->second.first->x.capacity() * bytes_per_particle();
+    cache_bytes_ -= size_class(v->second.first->size()) * bytes_per_particle();  // as charged
     cache_.erase(v);
   }
   cache_high_ = std::max(cache_high_, cache_bytes_);
