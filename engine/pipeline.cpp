@@ -226,8 +226,12 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                 t.finish += since(t2);
                 return r;
               }) &
+          // Without an emit hook nothing depends on the emission order: out of order, a brick
+          // that takes long in the parallel stage (e.g. a mesh-smoothing group run beside pass
+          // 1) does not hold back the tokens of the bricks behind it.
           tbb::make_filter<BrickResult*, void>(
-              tbb::filter_mode::serial_in_order,
+              hooks.emit ? tbb::filter_mode::serial_in_order
+                         : tbb::filter_mode::serial_out_of_order,
               [&](BrickResult* r) { feeder.emit(r, stats); }));
   for (const Times& t : times) {
     stats.gather_s += t.gather;
