@@ -12,6 +12,8 @@
 #include <cerrno>
 #include <cstring>
 #include <fcntl.h>
+#include <span>
+#include <sys/mman.h>
 #include <unistd.h>
 #include <xxhash.h>
 #include <zstd.h>
@@ -78,31 +80,16 @@ void shuffle(const LatticeParticles& p, AttributeSet carried, uint8_t* out) {
   }
 }
 
-void unshuffle(const uint8_t* in, size_t n, AttributeSet carried, LatticeParticles& p) {
-  const bool ids = carried.id;
-  const size_t base = p.size();
-  p.x.resize(base + n);
-  p.y.resize(base + n);
-  p.z.resize(base + n);
-  if (ids) p.id.resize(base + n);
-  std::vector<float*> arr = {p.x.data() + base, p.y.data() + base, p.z.data() + base};
-  if (carried.velocity) {
-    p.vx.resize(base + n);
-    p.vy.resize(base + n);
-    p.vz.resize(base + n);
-    arr.insert(arr.end(), {p.vx.data() + base, p.vy.data() + base, p.vz.data() + base});
-  }
-  if (carried.density) {
-    p.density.resize(base + n);
-    arr.push_back(p.density.data() + base);
-  }
+/// Unshuffles n particles into the arrays at `floats` (x, y, z[, vx, vy, vz][, density]: the
+/// carried ones, in that order) and `id` (when carried).
+void unshuffle_to(const uint8_t* in, size_t n, std::span<float* const> floats, int64_t* id) {
   for (int b = 0; b < 4; ++b)
-    for (float* a : arr) {
+    for (float* a : floats) {
       uint8_t* dst = reinterpret_cast<uint8_t*>(a);
       for (size_t i = 0; i < n; ++i) dst[4 * i + b] = *in++;
     }
-  if (ids) {
-    uint8_t* dst = reinterpret_cast<uint8_t*>(p.id.data() + base);
+  if (id) {
+    uint8_t* dst = reinterpret_cast<uint8_t*>(id);
     for (int b = 0; b < 8; ++b)
       for (size_t i = 0; i < n; ++i) dst[8 * i + b] = *in++;
   }
@@ -144,8 +131,80 @@ struct SpillBins::FlushJob {
 constexpr size_t kChunkParticles = 32;
 constexpr size_t kSlabBytes = size_t(1) << 20;
 
+/// Anonymous mappings of decoded bins, outside the malloc heap. In the heap, the decoded
+/// cache's churn of 4–60 KB blocks over a long frame fragmented it: at 100M particles the heap
+/// held 21–29 MB of free memory (10 MB at 10M), most of the growth of the peak RSS with the
+/// input size. A mapping's pages go back to the system when it is unmapped. Released mappings
+/// are kept for reuse up to `cap` bytes (a bin's successor is usually within a page or two of
+/// its size), which saves the map/unmap calls and the page faults of the next decodes.
+class SpillBins::MappingPool {
+ public:
+  explicit MappingPool(uint64_t cap) : cap_(cap) {}
+  MappingPool(const MappingPool&) = delete;
+  MappingPool& operator=(const MappingPool&) = delete;
+  ~MappingPool() {
+    for (auto& [bytes, p] : free_) ::munmap(p, bytes);
+  }
+  /// A mapping of at least `bytes` (whole pages; at most a quarter more when reused), and its
+  /// size.
+  std::pair<void*, size_t> get(size_t bytes) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      auto it = free_.lower_bound(bytes);
+      if (it != free_.end() && it->first <= bytes + bytes / 4) {
+        std::pair<void*, size_t> out{it->second, it->first};
+        held_ -= it->first;
+        free_.erase(it);
+        return out;
+      }
+    }
+    void* p = ::mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED)
+      throw Error(Stage::input, "spill: cannot map " + std::to_string(bytes) +
+                                    " bytes for a decoded bin: " + std::strerror(errno));
+    return {p, bytes};
+  }
+  void put(void* p, size_t bytes) noexcept {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (held_ + bytes <= cap_) {
+        free_.emplace(bytes, p);
+        held_ += bytes;
+        return;
+      }
+    }
+    ::munmap(p, bytes);
+  }
+  uint64_t cap() const { return cap_; }
+
+ private:
+  std::mutex mutex_;
+  std::multimap<size_t, void*> free_;
+  uint64_t held_ = 0;
+  const uint64_t cap_;
+};
+
+/// A decoded spilled bin in a mapping of the pool, given back when the last holder lets go of
+/// it. Layout: the carried float arrays (x, y, z[, vx, vy, vz][, density]), then the ids, each
+/// starting on an 8-byte boundary.
+struct SpillBins::DecodedBin {
+  std::shared_ptr<MappingPool> pool;
+  void* block = nullptr;
+  size_t bytes = 0;  ///< mapped bytes (whole pages): what the cache charges
+  ParticleSpan span;
+  DecodedBin() = default;
+  DecodedBin(const DecodedBin&) = delete;
+  DecodedBin& operator=(const DecodedBin&) = delete;
+  ~DecodedBin() {
+    if (block) pool->put(block, bytes);
+  }
+};
+
 SpillBins::SpillBins(const BrickPlan& plan, const SpillSettings& s, AttributeSet carried)
-    : plan_(plan), settings_(s), carried_(carried) {
+    : plan_(plan),
+      settings_(s),
+      carried_(carried),
+      mappings_(std::make_shared<MappingPool>(s.cache_budget / 16)) {
   nfloat_ = 3 + (carried_.velocity ? 3 : 0) + (carried_.density ? 1 : 0);
   size_t off = (sizeof(Chunk) + 15) / 16 * 16;
   for (int a = 0; a < nfloat_; ++a) {
@@ -647,21 +706,8 @@ void SpillBins::build_table() {
                        resident_bins_.size() * (sizeof(LatticeParticles) + 32);
 }
 
-namespace {
-/// The particle count a decoded bin's arrays are allocated for (see load_extents).
-size_t size_class(size_t n) {
-  if (n <= 1024) return std::bit_ceil(std::max<size_t>(n, 1));
-  return (n + 1023) / 1024 * 1024;
-}
-}  // namespace
-
-size_t SpillBins::find_bin(uint64_t key) const {
-  auto it = std::lower_bound(keys_.begin(), keys_.end(), key);
-  return it != keys_.end() && *it == key ? size_t(it - keys_.begin()) : SIZE_MAX;
-}
-
-std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
-                                                                size_t bin) const {
+std::shared_ptr<const SpillBins::DecodedBin> SpillBins::load_extents(uint64_t key,
+                                                                     size_t bin) const {
   {
     std::lock_guard<std::mutex> lock(cache_mutex_);
     auto it = cache_.find(key);
@@ -670,27 +716,36 @@ std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
       return it->second.first;
     }
   }
-  auto out = std::make_shared<LatticeParticles>();
-  // Exact sizes up front: a bin spilled in many frames must not leave its arrays at up to twice
-  // their size (the cache counts what is allocated).
   size_t n = 0;
   for (uint32_t ei = first_extent_[bin]; ei < first_extent_[bin + 1]; ++ei) n += extents_[ei].count;
-  // ... rounded up to a few size classes (powers of two up to 1024 particles, then multiples of
-  // 1024: 4 KB per float array), so a block the LRU evicts fits the next decode of its class
-  // instead of leaving an odd-sized hole in the heap (the count is what the cache charges).
-  n = size_class(n);
-  out->x.reserve(n);
-  out->y.reserve(n);
-  out->z.reserve(n);
-  if (carried_.id) out->id.reserve(n);
+  const size_t stride = (n * sizeof(float) + 7) / 8 * 8;  // one float array, 8-byte aligned
+  const size_t nf = 3 + (carried_.velocity ? 3 : 0) + (carried_.density ? 1 : 0);
+  const size_t want = std::max<size_t>(1, nf * stride + (carried_.id ? n * sizeof(int64_t) : 0));
+  static const size_t page = size_t(::sysconf(_SC_PAGESIZE));
+  auto out = std::make_shared<DecodedBin>();
+  out->pool = mappings_;
+  const auto [block, mapped] = mappings_->get((want + page - 1) / page * page);
+  out->block = block;
+  out->bytes = mapped;
+  uint8_t* base = static_cast<uint8_t*>(block);
+  float* floats[7] = {};
+  for (size_t a = 0; a < nf; ++a) floats[a] = reinterpret_cast<float*>(base + a * stride);
+  int64_t* ids = carried_.id ? reinterpret_cast<int64_t*>(base + nf * stride) : nullptr;
+  ParticleSpan& sp = out->span;
+  sp.x = floats[0];
+  sp.y = floats[1];
+  sp.z = floats[2];
   if (carried_.velocity) {
-    out->vx.reserve(n);
-    out->vy.reserve(n);
-    out->vz.reserve(n);
+    sp.vx = floats[3];
+    sp.vy = floats[4];
+    sp.vz = floats[5];
   }
-  if (carried_.density) out->density.reserve(n);
+  if (carried_.density) sp.density = floats[nf - 1];
+  sp.id = ids;
+  sp.size = n;
   // Per-thread read scratch, reused across loads.
   thread_local std::vector<uint8_t> comp, raw;
+  size_t done_particles = 0;
   for (uint32_t ei = first_extent_[bin]; ei < first_extent_[bin + 1]; ++ei) {
     const Extent& e = extents_[ei];
     const fs::path seg = settings_.work_dir / ("segment_" + std::to_string(e.segment) + ".ssp");
@@ -720,9 +775,13 @@ std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
     const size_t d = ZSTD_decompress(raw.data(), raw.size(), h + kHeaderBytes, comp_size);
     if (ZSTD_isError(d) || d != raw_size) throw corrupt("zstd");
     if (XXH64(raw.data(), raw.size(), 0) != get64(h + 28)) throw corrupt("checksum mismatch");
-    unshuffle(raw.data(), count, carried_, *out);
+    float* at[7];
+    for (size_t a = 0; a < nf; ++a) at[a] = floats[a] + done_particles;
+    unshuffle_to(raw.data(), count, std::span<float* const>(at, nf),
+                 ids ? ids + done_particles : nullptr);
+    done_particles += count;
   }
-  const uint64_t bytes = n * bytes_per_particle();  // what is allocated
+  const uint64_t bytes = out->bytes;  // what is mapped
   std::lock_guard<std::mutex> lock(cache_mutex_);
   ++decoded_;
   auto it = cache_.find(key);
@@ -730,11 +789,12 @@ std::shared_ptr<const LatticeParticles> SpillBins::load_extents(uint64_t key,
   lru_.push_front(key);
   cache_[key] = {out, lru_.begin()};
   cache_bytes_ += bytes;
-  while (cache_bytes_ > settings_.cache_budget && lru_.size() > 1) {
+  // The pool's idle mappings count against the same budget.
+  while (cache_bytes_ + mappings_->cap() > settings_.cache_budget && lru_.size() > 1) {
     uint64_t victim = lru_.back();
     lru_.pop_back();
     auto v = cache_.find(victim);
-    cache_bytes_ -= size_class(v->second.first->size()) * bytes_per_particle();  // as charged
+    cache_bytes_ -= v->second.first->bytes;  // as charged
     cache_.erase(v);
   }
   cache_high_ = std::max(cache_high_, cache_bytes_);
@@ -762,10 +822,22 @@ ParticleSpan SpillBins::bin(size_t i, BinHold& hold) const {
   } else {
     auto spilled = load_extents(key, i);
     if (b.size() == 0) {
-      s = span_of(*spilled);
+      s = spilled->span;
       hold.push_back(std::move(spilled));
     } else {
-      auto m = std::make_shared<LatticeParticles>(*spilled);
+      auto m = std::make_shared<LatticeParticles>();
+      const ParticleSpan& d = spilled->span;
+      auto copy = [&](std::vector<float>& v, const float* a) {
+        if (a) v.assign(a, a + d.size);
+      };
+      copy(m->x, d.x);
+      copy(m->y, d.y);
+      copy(m->z, d.z);
+      copy(m->vx, d.vx);
+      copy(m->vy, d.vy);
+      copy(m->vz, d.vz);
+      copy(m->density, d.density);
+      if (d.id) m->id.assign(d.id, d.id + d.size);
       m->x.insert(m->x.end(), b.x.begin(), b.x.end());
       m->y.insert(m->y.end(), b.y.begin(), b.y.end());
       m->z.insert(m->z.end(), b.z.begin(), b.z.end());

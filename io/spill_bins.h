@@ -135,7 +135,9 @@ class SpillBins final : public BrickSource {
   }
   /// Index of `key` in keys_, or SIZE_MAX.
   size_t find_bin(uint64_t key) const;
-  std::shared_ptr<const LatticeParticles> load_extents(uint64_t key, size_t bin) const;
+  class MappingPool;
+  struct DecodedBin;
+  std::shared_ptr<const DecodedBin> load_extents(uint64_t key, size_t bin) const;
   void note_high_water();
 
   BrickPlan plan_;
@@ -176,9 +178,10 @@ class SpillBins final : public BrickSource {
   SpillStats stats_;
 
   // Decoded-bin cache for gathers (LRU, bounded by cache_budget).
+  std::shared_ptr<MappingPool> mappings_;  // the decoded bins' memory (1/16 of the cache budget)
   mutable std::mutex cache_mutex_;
   mutable std::list<uint64_t> lru_;
-  mutable std::unordered_map<uint64_t, std::pair<std::shared_ptr<const LatticeParticles>,
+  mutable std::unordered_map<uint64_t, std::pair<std::shared_ptr<const DecodedBin>,
                                                  std::list<uint64_t>::iterator>> cache_;
   mutable uint64_t cache_bytes_ = 0, cache_high_ = 0, decoded_ = 0;
 };
