@@ -2,6 +2,7 @@
 #include "io/reconstruct.h"
 
 #include <algorithm>
+#include <deque>
 #include <atomic>
 #include <chrono>
 #include <csignal>
@@ -927,14 +928,19 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       }
     const double bin_s = in.bin_s;
     std::vector<bool> skip(bins.bricks().size(), false);
+    // The frame's records while its bricks run: chunks in a deque (no doubling reallocation: at
+    // 100M particles 8k records, ~1.5 MB), empty bricks as one flag per brick (40k bricks at
+    // 100M would be ~1 MB of Index3); both go into `rec` once the particles are freed.
+    std::deque<ChunkRecord> frame_chunks;
+    std::vector<bool> brick_empty(bins.bricks().size(), false);
     size_t resumed_bricks = 0;
     for (size_t i = 0; i < bins.bricks().size(); ++i) {
       auto it = done_before.find(pack_index3(bins.bricks()[i]));
       if (it == done_before.end()) continue;
       skip[i] = true;
       ++resumed_bricks;
-      if (it->second.chunk) rec.chunks.push_back(*it->second.chunk);
-      else rec.empty_bricks.push_back(it->second.brick);
+      if (it->second.chunk) frame_chunks.push_back(*it->second.chunk);
+      else brick_empty[i] = true;
       journal.append(it->second);  // the new journal stays complete for another resume
     }
 
@@ -993,7 +999,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     hooks.emit = [&](BrickResult& b) {
       ++done;
       if (b.mesh.empty()) {
-        rec.empty_bricks.push_back(b.brick);
+        brick_empty[b.index] = true;
         journal.append({b.brick, std::nullopt});
       } else {
         ChunkRecord c;
@@ -1004,7 +1010,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
           written.erase(w);
         }
         journal.append({b.brick, c});
-        rec.chunks.push_back(std::move(c));
+        frame_chunks.push_back(std::move(c));
         frame_bytes += b.payload.size();
       }
       crash.hit("journal");
@@ -1070,7 +1076,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
 
     // Stage: complete the frame (manifest rewritten atomically).
     auto t_done = Clock::now();
-    const size_t nchunks = rec.chunks.size();
+    const size_t nchunks = frame_chunks.size();
     if (apkg) {
       const bool partial = resumed_bricks > 0;  // skipped bricks recorded nothing
       DistanceCarry next = apkg->take_recorded();
@@ -1081,13 +1087,17 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         carry.reset();
     }
     frame_bytes = 0;
-    for (const ChunkRecord& c : rec.chunks) frame_bytes += c.bytes;
+    for (const ChunkRecord& c : frame_chunks) frame_bytes += c.bytes;
     // The particles are not needed any more: free them (and the decoded-bin cache) before the
-    // manifest's JSON is built.
+    // manifest's records and JSON are built.
     bins.release_particles();
     malloc_trim(0);
-    rec.chunks.shrink_to_fit();  // the manifest keeps every frame's records
-    rec.empty_bricks.shrink_to_fit();
+    rec.chunks.reserve(frame_chunks.size());  // the manifest keeps every frame's records
+    for (ChunkRecord& c : frame_chunks) rec.chunks.push_back(std::move(c));
+    std::deque<ChunkRecord>().swap(frame_chunks);
+    rec.empty_bricks.reserve(size_t(std::count(brick_empty.begin(), brick_empty.end(), true)));
+    for (size_t i = 0; i < brick_empty.size(); ++i)
+      if (brick_empty[i]) rec.empty_bricks.push_back(bins.bricks()[i]);
     cache->complete_frame(std::move(rec));
     journal.remove();
     progress.clear();
