@@ -4,6 +4,7 @@
 #include <tbb/parallel_pipeline.h>
 
 #include <algorithm>
+#include <bit>
 #include <chrono>
 #include <cstring>
 #include <sstream>
@@ -130,6 +131,29 @@ void copy_bin(const ParticleSpan& s, LatticeParticles& out) {
   out.quantity_channels = 0;
 }
 
+/// Whether bin view `s` holds exactly nb's particles `targets`, in their order, bit for bit in
+/// everything copy_bin carries (position, and the id and attributes where s has them): then
+/// each of its particles is the target at its position (or one indistinguishable from it).
+bool bin_is_targets(const ParticleSpan& s, const LatticeParticles& nb,
+                    std::span<const uint32_t> targets) {
+  if (s.size != targets.size() || (s.id && nb.id.size() != nb.size()) ||
+      (s.vx && nb.vx.size() != nb.size()) || (s.density && nb.density.size() != nb.size()))
+    return false;
+  auto same = [](float a, float b) {
+    return std::bit_cast<uint32_t>(a) == std::bit_cast<uint32_t>(b);
+  };
+  for (size_t k = 0; k < s.size; ++k) {
+    const uint32_t t = targets[k];
+    if (!same(s.x[k], nb.x[t]) || !same(s.y[k], nb.y[t]) || !same(s.z[k], nb.z[t]) ||
+        (s.id && s.id[k] != nb.id[t]) ||
+        (s.vx && (!same(s.vx[k], nb.vx[t]) || !same(s.vy[k], nb.vy[t]) ||
+                  !same(s.vz[k], nb.vz[t]))) ||
+        (s.density && !same(s.density[k], nb.density[t])))
+      return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
@@ -179,18 +203,24 @@ ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
               q.compute(pass, plan.lattice, nb, targets, sorted_values);
               // Back to the bin's storage order: its particles sorted into the global order
               // are exactly the targets, in the same order (particles equal in everything the
-              // order looks at are interchangeable: their quantities are equal too).
+              // order looks at are interchangeable: their quantities are equal too). A bin
+              // already stored in that order (in-core bins are) needs no sort.
               BinHold hold;
-              copy_bin(source.bin(i, hold), own);
-              if (own.size() != targets.size())
-                throw Error(Stage::field, "per-particle pass: a bin's particles are not its "
-                                          "gathered home particles");
-              const std::vector<uint32_t> perm = global_order_permutation(plan.lattice, own);
-              std::vector<float> values(targets.size() * ch);
-              for (size_t k = 0; k < perm.size(); ++k)
-                std::memcpy(values.data() + size_t(perm[k]) * ch, sorted_values.data() + k * ch,
-                            ch * sizeof(float));
-              source.put_quantities(i, values);
+              const ParticleSpan bin_view = source.bin(i, hold);
+              if (bin_is_targets(bin_view, nb, targets)) {
+                source.put_quantities(i, sorted_values);
+              } else {
+                copy_bin(bin_view, own);
+                if (own.size() != targets.size())
+                  throw Error(Stage::field, "per-particle pass: a bin's particles are not its "
+                                            "gathered home particles");
+                const std::vector<uint32_t> perm = global_order_permutation(plan.lattice, own);
+                std::vector<float> values(targets.size() * ch);
+                for (size_t k = 0; k < perm.size(); ++k)
+                  std::memcpy(values.data() + size_t(perm[k]) * ch,
+                              sorted_values.data() + k * ch, ch * sizeof(float));
+                source.put_quantities(i, values);
+              }
               double bin_reach = -1.0;
               if (pass + 1 == q.passes()) {
                 bin_reach = targets.empty() ? 0.0 : -1.0;

@@ -240,9 +240,15 @@ struct SweepContext {
   double rho = 0.0, deep_margin = 0.0;
   bool deep_ok = false;
   Hits nb;
-  std::vector<double> loc;   // kind_of: the superset's x, y, z and old d (SoA, padded), ascending
-  std::vector<uint32_t> sel;  // kind_of: one evaluation's neighbours (indices into loc)
+  std::vector<double> loc;   // one particle's neighbours within ρ: x, y, z, old d (SoA, padded)
+  std::vector<uint32_t> sel;  // one filter's picks (indices into the superset or loc)
   std::vector<uint64_t> bits;  // sort_gathered's bitmap (all zero between calls)
+  // kinds_of: the block grid over the particles whose kinds are computed, their coordinates,
+  // one block's members that need φ, and its superset (SoA x, y, z, old d, padded).
+  NeighborGrid blocks;
+  std::vector<float> bx, by, bz;
+  std::vector<uint32_t> pending;
+  std::vector<double> sup;
   SweepContext(const AdamsSettings& settings, const LatticeParticles& particles)
       : s(settings), p(particles) {
     const double R = s.support_radius, ell = s.search_length;
@@ -288,11 +294,12 @@ struct SweepContext {
       for (uint32_t t = grid.cell_begin(c); t < grid.cell_begin(c + 1) && capped[c]; ++t)
         capped[c] = old[ord[t]] == s.d_cap;
   }
-  /// Whether every cell that can hold points within ρ of q is capped; `count` receives the
-  /// points those cells hold (a bound on the points within ρ).
-  bool all_capped(const double q[3], size_t& count) const {
+  /// Whether every cell that can hold points within `radius` (ρ by default) of q is capped;
+  /// `count` receives the points those cells hold (a bound on the points within it).
+  bool all_capped(const double q[3], size_t& count, double radius = 0.0) const {
     count = 0;
-    return grid.visit_cells(q[0], q[1], q[2], rho, [&](size_t c0, size_t c1) {
+    return grid.visit_cells(q[0], q[1], q[2], radius > 0.0 ? radius : rho,
+                            [&](size_t c0, size_t c1) {
       for (size_t c = c0; c < c1; ++c)
         if (!capped[c]) return false;
       count += grid.cell_begin(c1) - grid.cell_begin(c0);
@@ -301,46 +308,58 @@ struct SweepContext {
   }
 };
 
-// Particle i's kind and first distance for one sweep from the values `old` (kind_from_phi),
-// deep-interior particles (see apkg07_distances) without any φ evaluation.
-void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double& dist,
-             DistanceCounts& cnt) {
+// The deep-interior bound's rounding margin holds for `nc` points within ρ (see
+// apkg07_distances).
+bool deep_margin_holds(const SweepContext& c, size_t nc) {
+  return c.deep_margin > 64.0 * double(nc) * double(nc) * std::numeric_limits<double>::epsilon();
+}
+
+// Whether particle i is deep interior (see apkg07_distances): interior without any φ
+// evaluation. `capped_around`: the caller has shown that every particle within ρ of it holds
+// d_cap, with the margin (a bound over a block containing it).
+bool deep_interior(const SweepContext& c, size_t i, bool capped_around = false) {
   const LatticeParticles& p = c.p;
-  const double R = c.s.support_radius, far = c.s.far_value;
-  ++cnt.kinds;
   const double xi[3] = {p.x[i], p.y[i], p.z[i]};
   size_t nc = 0;
-  if (c.deep_ok && c.all_capped(xi, nc) &&
-      c.deep_margin > 64.0 * double(nc) * double(nc) * std::numeric_limits<double>::epsilon() &&
-      c.grid.count_within(xi[0], xi[1], xi[2], R, 2) > 1) {
-    ++cnt.deep_interior;
-    kind = kInterior;
-    dist = kInf;
-    return;
-  }
-  // Every point φ is evaluated at lies within ℓ of x_i (|n| = 1 up to rounding), so its
-  // neighbours within R are among those within ρ = (R + ℓ)(1 + 1e-9) of x_i: gathered and
-  // sorted once, with their coordinates and values side by side; each evaluation keeps those
-  // within R of its point by the grid's own test (the same double expression), so it sees
-  // the set a query would return, in the same ascending order: the same value bit for bit.
-  c.nb.n = c.grid.gather(xi[0], xi[1], xi[2], c.rho, c.nb.buf);
-  c.sort_gathered();
-  const size_t m = c.nb.n, mp = (m + 3) & ~size_t(3);  // padded to whole AVX2 steps
-  if (c.loc.size() < 4 * mp) c.loc.resize(4 * mp);
+  return c.deep_ok && (capped_around || (c.all_capped(xi, nc) && deep_margin_holds(c, nc))) &&
+         c.grid.count_within(xi[0], xi[1], xi[2], c.s.support_radius, 2) > 1;
+}
+
+// Particle i's kind and first distance for one sweep (kind_from_phi) from `sup`, the
+// coordinates and old values of an ascending superset of its neighbours within ρ (SoA x, y, z,
+// d, each of mp entries, padded with +∞ coordinates).
+//
+// Every point φ is evaluated at lies within ℓ of x_i (|n| = 1 up to rounding), so its
+// neighbours within R are among those within ρ = (R + ℓ)(1 + 1e-9) of x_i: they are picked
+// from the superset by the grid's own test (the same double expression, so the very set a
+// grid query of ρ returns, in ascending order) and held side by side; each evaluation keeps
+// those within R of its point by that test again, so it sees the set a query would return, in
+// the same ascending order: the same value bit for bit.
+void kind_from_superset(SweepContext& c, size_t i, const double* sup, size_t mp,
+                        uint8_t& kind, double& dist) {
+  using Filter = size_t (*)(const double*, const double*, const double*, size_t, double, double,
+                            double, double, uint32_t*);
+  static const Filter filter = simd::use_avx2() ? filter_within_avx2 : filter_within;
+  const LatticeParticles& p = c.p;
+  const double R = c.s.support_radius, far = c.s.far_value;
+  const double xi[3] = {p.x[i], p.y[i], p.z[i]};
+  const double *sx = sup, *sy = sx + mp, *sz = sy + mp, *sd = sz + mp;
   if (c.sel.size() < mp + 1) c.sel.resize(mp + 1);
-  double* lx = c.loc.data();
-  double *ly = lx + mp, *lz = ly + mp, *ld = lz + mp;
   uint32_t* sel = c.sel.data();
+  const size_t m = filter(sx, sy, sz, mp, xi[0], xi[1], xi[2], c.rho * c.rho, sel);
+  const size_t lp = (m + 3) & ~size_t(3);  // padded to whole AVX2 steps
+  if (c.loc.size() < 4 * lp) c.loc.resize(4 * lp);
+  double* lx = c.loc.data();
+  double *ly = lx + lp, *lz = ly + lp, *ld = lz + lp;
   for (size_t k = 0; k < m; ++k) {
-    const uint32_t j = c.nb.buf[k];
-    lx[k] = p.x[j], ly[k] = p.y[j], lz[k] = p.z[j], ld[k] = old[j];
+    const uint32_t j = sel[k];
+    lx[k] = sx[j], ly[k] = sy[j], lz[k] = sz[j], ld[k] = sd[j];
   }
-  for (size_t k = m; k < mp; ++k) lx[k] = ly[k] = lz[k] = kInf, ld[k] = 0.0;  // never within R
+  for (size_t k = m; k < lp; ++k) lx[k] = ly[k] = lz[k] = kInf, ld[k] = 0.0;  // never within R
   const double R2 = R * R;
-  static const auto filter = simd::use_avx2() ? filter_within_avx2 : filter_within;
   kind_from_phi(
       [&](double qx, double qy, double qz, bool want_grad, PointEval& out) {
-        const size_t n = filter(lx, ly, lz, mp, qx, qy, qz, R2, sel);
+        const size_t n = filter(lx, ly, lz, lp, qx, qy, qz, R2, sel);
         eval_sum(
             n,
             [&](size_t t, double& px, double& py, double& pz, double& dj) {
@@ -351,6 +370,82 @@ void kind_of(SweepContext& c, const double* old, size_t i, uint8_t& kind, double
         return n;
       },
       xi, c.s.search_length, c.s.d_cap, kind, dist);
+}
+
+// The kinds and first distances of the particles idx[u] (any order, distinct) for one sweep
+// from the values `old`, into kind[u], dist[u]: deep-interior particles without any φ
+// evaluation, the others (kind_from_superset) in blocks of neighbours — the cells of a grid
+// over them, kBlock·ρ wide — that share one gather of the superset within ρ + h of their box's
+// centre (h: the box's half diagonal; every neighbour within ρ of a member lies within it,
+// with a margin far above rounding), sorted and copied once. Each value is the same as from
+// the member's own gather: blocks only change how the superset is found.
+constexpr double kBlock = 0.67;
+void kinds_of(SweepContext& c, const double* old, std::span<const uint32_t> idx, uint8_t* kind,
+              double* dist, DistanceCounts& cnt) {
+  const LatticeParticles& p = c.p;
+  const size_t m = idx.size();
+  if (m == 0) return;
+  c.bx.resize(m), c.by.resize(m), c.bz.resize(m);
+  for (size_t u = 0; u < m; ++u) {
+    const uint32_t i = idx[u];
+    c.bx[u] = p.x[i], c.by[u] = p.y[i], c.bz[u] = p.z[i];
+  }
+  c.blocks.build(c.bx.data(), c.by.data(), c.bz.data(), m, kBlock * c.rho);
+  const std::span<const uint32_t> ord = c.blocks.order();
+  // The box of the particles idx[ord[t]], t in [t0, t1), its centre and half diagonal h.
+  auto box_of = [&](auto&& member, size_t count, double centre[3], double& h) {
+    double lo[3] = {kInf, kInf, kInf}, hi[3] = {-kInf, -kInf, -kInf};
+    for (size_t k = 0; k < count; ++k) {
+      const uint32_t i = idx[member(k)];
+      const double q[3] = {p.x[i], p.y[i], p.z[i]};
+      for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], q[a]), hi[a] = std::max(hi[a], q[a]);
+    }
+    const double e[3] = {hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]};
+    h = 0.5 * std::sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+    for (int a = 0; a < 3; ++a) centre[a] = 0.5 * (lo[a] + hi[a]);
+  };
+  for (size_t b = 0; b < c.blocks.cells(); ++b) {
+    c.pending.clear();
+    const uint32_t t0 = c.blocks.cell_begin(b), t1 = c.blocks.cell_begin(b + 1);
+    if (t0 == t1) continue;
+    // Every cell within ρ + h of the block's centre capped (with the margin for the points
+    // they hold): every particle within ρ of each member holds d_cap.
+    bool block_capped = false;
+    if (c.deep_ok) {
+      double centre[3], h = 0.0;
+      box_of([&](size_t k) { return ord[t0 + k]; }, t1 - t0, centre, h);
+      size_t nc = 0;
+      block_capped = c.all_capped(centre, nc, (c.rho + h) * (1.0 + 1e-6)) &&
+                     deep_margin_holds(c, nc);
+    }
+    for (uint32_t t = t0; t < t1; ++t) {
+      const uint32_t u = ord[t], i = idx[u];
+      ++cnt.kinds;
+      if (deep_interior(c, i, block_capped)) {
+        ++cnt.deep_interior;
+        kind[u] = kInterior;
+        dist[u] = kInf;
+        continue;
+      }
+      c.pending.push_back(u);
+    }
+    if (c.pending.empty()) continue;
+    double centre[3], h = 0.0;
+    box_of([&](size_t k) { return c.pending[k]; }, c.pending.size(), centre, h);
+    c.nb.n = c.grid.gather(centre[0], centre[1], centre[2], (c.rho + h) * (1.0 + 1e-6),
+                           c.nb.buf);
+    c.sort_gathered();
+    const size_t n = c.nb.n, mp = (n + 3) & ~size_t(3);
+    if (c.sup.size() < 4 * mp) c.sup.resize(4 * mp);
+    double* sx = c.sup.data();
+    double *sy = sx + mp, *sz = sy + mp, *sd = sz + mp;
+    for (size_t k = 0; k < n; ++k) {
+      const uint32_t j = c.nb.buf[k];
+      sx[k] = p.x[j], sy[k] = p.y[j], sz[k] = p.z[j], sd[k] = old[j];
+    }
+    for (size_t k = n; k < mp; ++k) sx[k] = sy[k] = sz[k] = kInf, sd[k] = 0.0;  // never within
+    for (const uint32_t u : c.pending) kind_from_superset(c, idx[u], c.sup.data(), mp, kind[u], dist[u]);
+  }
 }
 
 // The interior propagation of one sweep: Dijkstra from the sources (dist < d_cap) through the
@@ -405,10 +500,10 @@ void finish_sweep(const std::vector<uint8_t>& kind, const std::vector<double>& d
 
 // The sweeps as in apkg07_distances_reference (the straightforward form, kept for the tests),
 // with two changes that leave every value bit-identical:
-//  - neighbours from a fine NeighborGrid (cells of R/2): for φ one gather of R + ℓ per
-//    particle, sorted, which each evaluation filters to R (kind_of): the same sets, the same
-//    order; the propagation takes them unsorted (its minimum
-//    does not depend on the order);
+//  - neighbours from a fine NeighborGrid (cells of R/2): for φ the set within R + ℓ of each
+//    particle, picked from one sorted gather shared by a block of neighbouring particles
+//    (kinds_of), which each evaluation filters to R: the same sets, the same order; the
+//    propagation takes them unsorted (its minimum does not depend on the order);
 //  - deep interior: when d_cap ≥ R and every particle within R + ℓ of x_i holds exactly
 //    d_cap, φ < 0 at every point q of the search segment: x̄(q) is a weighted mean of points
 //    within R of q in which x_i (|x_i − q| ≤ ℓ) weighs at least w = k(ℓ/R)/n (n ≥ the points
@@ -439,17 +534,24 @@ void apkg07_distances(const AdamsSettings& s, const LatticeParticles& p,
 
   // 2. Sweeps: sweep k recomputes C_k = box + R + (S − k)·L + d_cap.
   SweepContext ctx(s, p);
-  std::vector<double> old, dist(n);
-  std::vector<uint8_t> kind(n);
+  std::vector<double> old, dist(n), mdist;
+  std::vector<uint8_t> kind(n), mkind;
+  std::vector<uint32_t> members;
   for (int sweep = 1; sweep <= S; ++sweep) {
     old = d;
     ctx.prepare(old.data());
     const double mc = R + (S - sweep) * L + cap;
+    members.clear();
     for (size_t i = 0; i < n; ++i) {
       kind[i] = kOutside;
       dist[i] = old[i];
-      if (in_zone(p, i, zone, mc)) kind_of(ctx, old.data(), i, kind[i], dist[i], cnt);
+      if (in_zone(p, i, zone, mc)) members.push_back(uint32_t(i));
     }
+    mkind.resize(members.size());
+    mdist.resize(members.size());
+    kinds_of(ctx, old.data(), members, mkind.data(), mdist.data(), cnt);
+    for (size_t u = 0; u < members.size(); ++u)
+      kind[members[u]] = mkind[u], dist[members[u]] = mdist[u];
     propagate(ctx, kind, dist);
     finish_sweep(kind, dist, old, cap, d);
   }
@@ -618,11 +720,11 @@ void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p
     SweepContext ctx(s, p);
     ctx.prepare(old.data());
     DistanceCounts cnt;
+    std::vector<uint8_t> kind(targets.size(), kOutside);
+    kinds_of(ctx, old.data(), targets, kind.data(), d.data(), cnt);
     for (size_t t = 0; t < targets.size(); ++t) {
-      uint8_t k = kOutside;
-      double v = 0.0;
-      kind_of(ctx, old.data(), targets[t], k, v, cnt);
-      d[t] = k == kTentative ? -old[targets[t]] : k == kInterior ? kInf : v;
+      const uint8_t k = kind[t];
+      d[t] = k == kTentative ? -old[targets[t]] : k == kInterior ? kInf : d[t];
     }
   } else {
     // The sweep's propagation from the kinds of the particles within d_cap of the targets
