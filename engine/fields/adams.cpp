@@ -379,7 +379,7 @@ void kind_from_superset(SweepContext& c, size_t i, const double* sup, size_t mp,
 // centre (h: the box's half diagonal; every neighbour within ρ of a member lies within it,
 // with a margin far above rounding), sorted and copied once. Each value is the same as from
 // the member's own gather: blocks only change how the superset is found.
-constexpr double kBlock = 0.67;
+constexpr double kBlock = 1.0;
 void kinds_of(SweepContext& c, const double* old, std::span<const uint32_t> idx, uint8_t* kind,
               double* dist, DistanceCounts& cnt) {
   const LatticeParticles& p = c.p;

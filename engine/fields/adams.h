@@ -53,8 +53,9 @@
 // sweep s recomputes only the particles within R + (sweeps − s)·L + d_cap of the zone box;
 // the values of particles within R + (sweeps − s)·L are then those of one global pass, bit for
 // bit (tests/engine/test_fields_apkg07.cpp checks it, and the pass, against a global pass).
-// Neighbours come from a fine NeighborGrid (cells of R/2; the same sets and order: one gather
-// of R + ℓ per particle, which each of its φ evaluations filters to R), and a
+// Neighbours come from a fine NeighborGrid (cells of R/2; the same sets and order: each
+// particle's set within R + ℓ, picked from one sorted gather shared by a block of neighbouring
+// particles, which each of its φ evaluations filters to R), and a
 // particle whose neighbours within R + ℓ all hold d_cap (≥ R) is interior without any φ
 // evaluation (proved in adams.cpp; apkg07_distances_reference is the plain form, for tests).
 //
