@@ -165,25 +165,71 @@ void neighbor_terms(const double* dx, const double* dy, const double* dz, size_t
   }
 }
 
-// Kernel data of a particle at xi from its neighbour offsets d_k = x_k − x_i (self included,
-// in the global order): see anisotropic.h. The per-neighbour terms are computed first (a loop
-// without sums, which vectorises), then summed in the list's order.
-template <class Offset>
-AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, const double xi[3],
-                                      size_t count, Offset&& offset, NeighborScratch& ns) {
+// The neighbours of a target among a candidate list (positions xs/ys/zs in ascending index
+// order, a superset of the target's neighbours): every candidate t in [b, e) with
+// |d|² < r2, d = x_t − q in double from the float positions (NeighborGrid's test, the same
+// operations), appended in order as offsets d to ox/oy/oz from n (room for e − b + 8 more);
+// returns the new count. AVX-512: eight candidates a step, the accepted offsets packed in
+// registers (vcompresspd) and stored as a whole step.
+size_t scan_window_scalar(const float* xs, const float* ys, const float* zs, size_t t, size_t e,
+                          double qx, double qy, double qz, double r2, double* ox, double* oy,
+                          double* oz, size_t n) {
+  for (; t < e; ++t) {
+    const double dx = double(xs[t]) - qx, dy = double(ys[t]) - qy, dz = double(zs[t]) - qz;
+    ox[n] = dx;
+    oy[n] = dy;
+    oz[n] = dz;
+    n += size_t(dx * dx + dy * dy + dz * dz < r2);
+  }
+  return n;
+}
+
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512vl,avx512bw,avx512dq")
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+size_t scan_window_avx512(const float* xs, const float* ys, const float* zs, size_t t, size_t e,
+                          double qx, double qy, double qz, double r2, double* ox, double* oy,
+                          double* oz, size_t n) {
+  const __m512d vqx = _mm512_set1_pd(qx), vqy = _mm512_set1_pd(qy), vqz = _mm512_set1_pd(qz);
+  const __m512d vr2 = _mm512_set1_pd(r2);
+  for (; t < e; t += 8) {
+    const __mmask8 live = e - t >= 8 ? __mmask8(0xff) : __mmask8((1u << (e - t)) - 1u);
+    const __m512d dx = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_maskz_loadu_ps(live, xs + t)), vqx);
+    const __m512d dy = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_maskz_loadu_ps(live, ys + t)), vqy);
+    const __m512d dz = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_maskz_loadu_ps(live, zs + t)), vqz);
+    const __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
+                                     _mm512_mul_pd(dz, dz));
+    const __mmask8 m = _mm512_mask_cmp_pd_mask(live, d2, vr2, _CMP_LT_OQ);
+    _mm512_storeu_pd(ox + n, _mm512_maskz_compress_pd(m, dx));
+    _mm512_storeu_pd(oy + n, _mm512_maskz_compress_pd(m, dy));
+    _mm512_storeu_pd(oz + n, _mm512_maskz_compress_pd(m, dz));
+    n += size_t(__builtin_popcount(unsigned(m)));
+  }
+  return n;
+}
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+
+size_t scan_window(const float* xs, const float* ys, const float* zs, size_t b, size_t e,
+                   double qx, double qy, double qz, double r2, double* ox, double* oy, double* oz) {
+  static const bool avx512 = simd::use_avx512();
+  return avx512 ? scan_window_avx512(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, 0)
+                : scan_window_scalar(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, 0);
+}
+
+// Kernel data of a particle at xi from its n neighbour offsets d_k = x_k − x_i, already in
+// ns.dx/dy/dz[0, n) (self included, in the global order): see anisotropic.h. The
+// per-neighbour terms are computed first (a loop without sums, which vectorises), then summed
+// in the list's order.
+AnisoParticle particle_from_offsets(const AnisotropicSettings& s, int n_eps, const double xi[3],
+                                    size_t count, NeighborScratch& ns) {
   AnisoParticle out;
   const double ri = s.ri_over_h * s.h, inv_ri = 1.0 / ri, inv_hc = 0.5 / s.h;
   double sw = 0.0, m[3] = {0, 0, 0};
-  ns.w.resize(count);
-  ns.rho.resize(count);
-  ns.dx.resize(count);
-  ns.dy.resize(count);
-  ns.dz.resize(count);
-  for (size_t t = 0; t < count; ++t) {
-    const std::array<double, 3> d = offset(t);
-    ns.dx[t] = d[0];
-    ns.dy[t] = d[1];
-    ns.dz[t] = d[2];
+  if (ns.w.size() < count) {
+    ns.w.resize(count);
+    ns.rho.resize(count);
   }
   neighbor_terms(ns.dx.data(), ns.dy.data(), ns.dz.data(), count, inv_ri, inv_hc, ns.w.data(),
                  ns.rho.data());
@@ -250,6 +296,24 @@ AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, c
     }
   for (int a = 0; a < 3; ++a) out.centre[size_t(a)] = xi[a] + s.lambda * mu[a];
   return out;
+}
+
+// The same from offsets given by offset(t), t < count.
+template <class Offset>
+AnisoParticle particle_from_neighbors(const AnisotropicSettings& s, int n_eps, const double xi[3],
+                                      size_t count, Offset&& offset, NeighborScratch& ns) {
+  if (ns.dx.size() < count) {
+    ns.dx.resize(count);
+    ns.dy.resize(count);
+    ns.dz.resize(count);
+  }
+  for (size_t t = 0; t < count; ++t) {
+    const std::array<double, 3> d = offset(t);
+    ns.dx[t] = d[0];
+    ns.dy[t] = d[1];
+    ns.dz[t] = d[2];
+  }
+  return particle_from_offsets(s, n_eps, xi, count, ns);
 }
 
 // Float kernel data of one particle, exactly as the scatter uses it: centre, Q = G/2, weight
@@ -320,28 +384,138 @@ double AnisotropicKernels::node_reach(const float* values, float x, float y, flo
 void AnisotropicKernels::compute(int, const Lattice& lattice, const LatticeParticles& p,
                                  std::span<const uint32_t> targets, std::span<float> out) const {
   const AnisotropicSettings& s = field_.settings();
-  const double ri = field_.pca_radius();
-  // Cells r_i/3 wide: the rows of cells a query visits hold ≈ 1.9× the sphere's particles
-  // instead of 6.4× (3×3×3 cells r_i wide); the neighbour lists are the same.
+  const double ri = field_.pca_radius(), r2 = ri * ri;
+  // Targets are taken in groups, those in one cube gw = 0.9 r_i wide: one sorted query of the
+  // grid gives the candidates within r_i + (half the group's diagonal) of the group's centre,
+  // a superset of every member's neighbours in ascending order, and each member's list is
+  // that superset filtered by the grid's own exact test (scan_window), restricted to the run
+  // of candidates whose z can lie within r_i. The same neighbour lists as a query per target
+  // (every particle within r_i of a member lies within r_i + |member − centre| of the centre),
+  // without its per-target rows of cells and sort. (gw and the grid's cells, build radius / 6
+  // ≈ 0.3 r_i, were tuned on the 1M ball: 0.35–1.1 r_i and 3–8 cells per radius tried; the
+  // smaller groups share a superset among too few members.)
+  const double gw = 0.9 * ri;
+  const double pad = 1e-6 * ri;
+  const double build_radius = ri + gw * std::sqrt(3.0) * 0.5 * 1.01 + 2.0 * pad;
   NeighborGrid grid;
-  grid.build(p, ri, 3);
+  grid.build(p, build_radius, 6);
+  NeighborScratch ns;
   std::vector<uint32_t> nb;
   std::vector<uint64_t> bits;
-  NeighborScratch ns;
-  for (size_t t = 0; t < targets.size(); ++t) {
-    const uint32_t j = targets[t];
-    grid.query(p.x[j], p.y[j], p.z[j], ri, nb, bits);
-    const double xj[3] = {p.x[j], p.y[j], p.z[j]};
-    const AnisoParticle a = particle_from_neighbors(
-        s, field_.neighbor_threshold(), xj, nb.size(),
-        [&](size_t q) {
-          const uint32_t k = nb[q];
-          return std::array<double, 3>{double(p.x[k]) - xj[0], double(p.y[k]) - xj[1],
-                                       double(p.z[k]) - xj[2]};
-        },
-        ns);
+  auto finish = [&](size_t t, const double xj[3], size_t count) {
+    const AnisoParticle a = particle_from_offsets(s, field_.neighbor_threshold(), xj, count, ns);
     const KernelRec r = kernel_rec(a, s.h, lattice.dx);
     std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+  };
+  if (targets.empty()) return;
+  // Group key of each target (cube coordinates from the targets' lower corner), targets
+  // ordered by (key, position in targets): the order only decides which members share a
+  // superset, never a list.
+  double lo[3];
+  const float* c[3] = {p.x.data(), p.y.data(), p.z.data()};
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = c[a][targets[0]];
+    for (uint32_t j : targets) lo[a] = std::min(lo[a], double(c[a][j]));
+  }
+  std::vector<std::pair<uint64_t, uint32_t>> order(targets.size());
+  for (size_t t = 0; t < targets.size(); ++t) {
+    uint64_t key = 0;
+    for (int a = 2; a >= 0; --a) {
+      const double g = std::floor((double(c[a][targets[t]]) - lo[a]) / gw);
+      key = (key << 21) | uint64_t(std::clamp(g, 0.0, double((1 << 21) - 1)));
+    }
+    order[t] = {key, uint32_t(t)};
+  }
+  std::sort(order.begin(), order.end());
+  std::vector<float> sx, sy, sz, zmax, zmin;
+  for (size_t g0 = 0; g0 < order.size();) {
+    size_t g1 = g0 + 1;
+    while (g1 < order.size() && order[g1].first == order[g0].first) ++g1;
+    double blo[3], bhi[3];
+    for (int a = 0; a < 3; ++a) blo[a] = bhi[a] = c[a][targets[order[g0].second]];
+    for (size_t u = g0; u < g1; ++u)
+      for (int a = 0; a < 3; ++a) {
+        const double v = c[a][targets[order[u].second]];
+        blo[a] = std::min(blo[a], v);
+        bhi[a] = std::max(bhi[a], v);
+      }
+    double centre[3], diag2 = 0.0;
+    for (int a = 0; a < 3; ++a) {
+      centre[a] = 0.5 * (blo[a] + bhi[a]);
+      diag2 += (bhi[a] - blo[a]) * (bhi[a] - blo[a]);
+    }
+    const double R = ri + 0.5 * std::sqrt(diag2) + pad;
+    if (!(R <= grid.radius())) {  // not expected (cubes gw wide): a query per target
+      for (size_t u = g0; u < g1; ++u) {
+        const size_t t = order[u].second;
+        const uint32_t j = targets[t];
+        grid.query(p.x[j], p.y[j], p.z[j], ri, nb, bits);
+        const double xj[3] = {p.x[j], p.y[j], p.z[j]};
+        if (ns.dx.size() < nb.size()) {
+          ns.dx.resize(nb.size());
+          ns.dy.resize(nb.size());
+          ns.dz.resize(nb.size());
+        }
+        for (size_t q = 0; q < nb.size(); ++q) {
+          const uint32_t k = nb[q];
+          ns.dx[q] = double(p.x[k]) - xj[0];
+          ns.dy[q] = double(p.y[k]) - xj[1];
+          ns.dz[q] = double(p.z[k]) - xj[2];
+        }
+        finish(t, xj, nb.size());
+      }
+      g0 = g1;
+      continue;
+    }
+    grid.query(centre[0], centre[1], centre[2], R, nb, bits);
+    const size_t n = nb.size();
+    sx.resize(n);
+    sy.resize(n);
+    sz.resize(n);
+    zmax.resize(n);
+    zmin.resize(n);
+    for (size_t q = 0; q < n; ++q) {
+      sx[q] = p.x[nb[q]];
+      sy[q] = p.y[nb[q]];
+      sz[q] = p.z[nb[q]];
+    }
+    // zmax[q] = max z of [0, q], zmin[q] = min z of [q, n): both ascend.
+    // (Running values held in registers: through the arrays, each step waited on the
+    // store of the last.)
+    if (n > 0) {
+      const float* __restrict z = sz.data();
+      float* __restrict hi = zmax.data();
+      float* __restrict lo = zmin.data();
+      float run = z[0];
+      for (size_t q = 0; q < n; ++q) hi[q] = run = std::max(run, z[q]);
+      run = z[n - 1];
+      for (size_t q = n; q-- > 0;) lo[q] = run = std::min(run, z[q]);
+    }
+    if (ns.dx.size() < n + 8) {
+      ns.dx.resize(n + 8);
+      ns.dy.resize(n + 8);
+      ns.dz.resize(n + 8);
+    }
+    for (size_t u = g0; u < g1; ++u) {
+      const size_t t = order[u].second;
+      const uint32_t j = targets[t];
+      const double xj[3] = {p.x[j], p.y[j], p.z[j]};
+      // Candidates before b have z ≤ zmax[b − 1] ≤ z_j − r_i − pad, those from e on
+      // z ≥ zmin[e] ≥ z_j + r_i + pad: |dz| > r_i, outside the test.
+      const double zlo = xj[2] - ri - pad, zhi = xj[2] + ri + pad;
+      const size_t b = size_t(std::partition_point(zmax.begin(), zmax.end(),
+                                                   [&](float v) { return double(v) <= zlo; }) -
+                              zmax.begin());
+      const size_t e = size_t(std::partition_point(zmin.begin(), zmin.end(),
+                                                   [&](float v) { return double(v) < zhi; }) -
+                              zmin.begin());
+      const size_t count =
+          b < e ? scan_window(sx.data(), sy.data(), sz.data(), b, e, xj[0], xj[1], xj[2], r2,
+                              ns.dx.data(), ns.dy.data(), ns.dz.data())
+                : 0;
+      finish(t, xj, count);
+    }
+    g0 = g1;
   }
 }
 
