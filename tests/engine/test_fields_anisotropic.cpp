@@ -6,9 +6,11 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstring>
 #include <random>
 
 #include "engine/fields/anisotropic.h"
+#include "engine/particle_bins.h"
 #include "test_fields_harness.h"
 
 using namespace surfstream;
@@ -388,4 +390,61 @@ TEST_CASE("anisotropic: the per-frame halo is the largest kernel footprint, bric
   CHECK(frame_halo(plan, stages, pass).particle_reach == Approx(8.0 * r));
   pass.node_reach = -1.0;  // no bound from the pass: the method's
   CHECK(frame_halo(plan, stages, pass).particle_reach == plan.halo.particle_reach);
+}
+
+// The pass finds each target's neighbours from a superset shared by the targets of one group
+// (AnisotropicKernels::compute). A target computed alone is a group of one, whose superset is
+// its own neighbourhood (radius r_i + a hair), so the records of every particle computed in
+// one call over all of them (groups of tens, cut by the scene's gaps and edges) must equal,
+// bit for bit, those computed one target per call, in any order of the targets.
+TEST_CASE("anisotropic: grouped neighbour search gives the per-target kernel records",
+          "[fields][anisotropic]") {
+  const double r = 0.05, dp = 2 * r;
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  LatticeParticles p;
+  auto add = [&](double x, double y, double z) {
+    p.x.push_back(float(x));
+    p.y.push_back(float(y));
+    p.z.push_back(float(z));
+  };
+  for (int k = 0; k < 9; ++k)  // a jittered block
+    for (int j = 0; j < 12; ++j)
+      for (int i = 0; i < 12; ++i)
+        add(i * dp + 0.3 * dp * u(rng), j * dp + 0.3 * dp * u(rng), k * dp + 0.3 * dp * u(rng));
+  for (int t = 0; t < 12; ++t) add(0.6, 0.6, 1.0 + t * 0.5 * dp);  // a line leaving it
+  for (int i = 0; i < 40; ++i)  // droplets, some in pairs
+    add(2.0 + 0.8 * u(rng), 0.6 + 0.8 * u(rng), 0.4 + 0.8 * u(rng));
+  add(2.9, 0.1, 0.1);
+  add(2.9, 0.1, 0.1);  // a duplicate
+  Lattice lat;
+  lat.dx = 0.5 * r;
+  sort_global_order(lat, p);
+  auto field = aniso(r);
+  const ParticleQuantity& q = *field->particle_quantity();
+  const size_t n = p.size(), ch = q.channels();
+  std::vector<uint32_t> all(n);
+  for (size_t i = 0; i < n; ++i) all[i] = uint32_t(i);
+  std::vector<float> grouped(n * ch);
+  q.compute(0, lat, p, all, grouped);
+  // Reversed order, every third particle: other groups (other members, bounding boxes).
+  std::vector<uint32_t> some;
+  for (size_t i = n; i-- > 0;)
+    if (i % 3 == 1) some.push_back(uint32_t(i));
+  std::vector<float> subset(some.size() * ch);
+  q.compute(0, lat, p, some, subset);
+  size_t mismatched = 0, alone_checked = 0;
+  for (size_t t = 0; t < some.size(); ++t)
+    mismatched += std::memcmp(&subset[t * ch], &grouped[size_t(some[t]) * ch], ch * 4) != 0;
+  for (size_t i = 0; i < n; i += 5) {
+    std::vector<float> one(ch);
+    const uint32_t target = uint32_t(i);
+    q.compute(0, lat, p, std::span<const uint32_t>(&target, 1), one);
+    mismatched += std::memcmp(one.data(), &grouped[i * ch], ch * 4) != 0;
+    ++alone_checked;
+  }
+  INFO(mismatched << " records differ (" << some.size() << " in the subset, " << alone_checked
+                  << " alone)");
+  CHECK(mismatched == 0);
+  CHECK(alone_checked > 250);
 }
