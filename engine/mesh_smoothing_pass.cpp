@@ -203,17 +203,25 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     MeshSmoothingWorkspace smooth_ws;
     CollisionWorkspace collide_ws;
   } tw;
-  if (smoothing || k_nrm > 0) build_vertex_neighbours(nv, L.triangles, tw.adjacency);
+  // Without normal smoothing nothing reads the adjacency after smoothing: the smoothing takes
+  // the 1-rings of only the vertices that move, from the triangles.
+  const bool lazy = smoothing && k_nrm == 0;
+  if ((smoothing || k_nrm > 0) && !lazy) build_vertex_neighbours(nv, L.triangles, tw.adjacency);
   // Only area normals read the stitched triangles again (the owned ones are in outs).
-  if (!s.area_normals) std::vector<uint32_t>().swap(w.local.triangles);
+  if (!s.area_normals && !lazy) std::vector<uint32_t>().swap(w.local.triangles);
   size_t reverted = 0;
   std::span<const float> final_pos = L.positions;
   if (smoothing) {
     // Exact vertices: every vertex whose final position is needed (within P) or that could
     // quantize onto one (M more).
     within(w.target, m);
-    smooth_mesh(L, tw.adjacency, s, plan.lattice.dx, w.target, w.smoothed, tw.smooth_ws,
-                k_nrm == 0);
+    if (lazy) {
+      smooth_mesh_from_triangles(w.local, s, plan.lattice.dx, w.target, w.smoothed, tw.smooth_ws,
+                                 !s.area_normals);
+    } else {
+      smooth_mesh(L, tw.adjacency, s, plan.lattice.dx, w.target, w.smoothed, tw.smooth_ws,
+                  k_nrm == 0);
+    }
     tw.smooth_ws = MeshSmoothingWorkspace();
     // Decide every vertex within P; count only the owned ones (2 = decide, 1 = also count).
     within(w.decide, p_pos);

@@ -334,39 +334,15 @@ void smooth_mesh(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
   smooth_mesh(mesh, nbr, s, dx, target, out, ws);
 }
 
-void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSettings& s,
-                 double dx, std::span<const uint8_t> target, std::vector<float>& out,
-                 MeshSmoothingWorkspace& ws, bool release_adjacency) {
-  const size_t nv = mesh.keys.size();
+namespace {
+// The N steps on the compact copy (ws.rings.order / ring_end, ws.first / ws.nbr renumbered),
+// then the clamp into out.
+void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
+                 MeshSmoothingWorkspace& ws, std::vector<float>& out) {
   const int n_iter = s.iterations;
-  if (nv == 0 || n_iter <= 0) {
-    out.assign(mesh.positions.begin(), mesh.positions.end());
-    return;
-  }
-  // Breadth-first rings around the targets: step t updates only the vertices within N − t
-  // rings, which is exactly what the targets' N-step results read; those read N rings.
-  build_vertex_rings(adj, target, n_iter, ws.rings);
   const std::vector<uint32_t>& order = ws.rings.order;
   const std::vector<size_t>& ring_end = ws.rings.ring_end;
-  // Work on a compact copy of those vertices, numbered in ring order (targets first), with
-  // their neighbour lists renumbered (same order: ascending key) for the vertices that move.
   const size_t reach = ring_end[size_t(n_iter)], moving = ring_end[size_t(n_iter - 1)];
-  std::vector<uint32_t>& cid = ws.local;
-  cid.resize(nv);
-  for (size_t i = 0; i < reach; ++i) cid[order[i]] = uint32_t(i);
-  ws.first.resize(moving + 1);
-  ws.nbr.clear();
-  for (size_t i = 0; i < moving; ++i) {
-    ws.first[i] = uint32_t(ws.nbr.size());
-    const uint32_t v = order[i];
-    for (uint32_t q = adj.begin(v); q < adj.end(v); ++q) ws.nbr.push_back(cid[adj.items[q]]);
-  }
-  ws.first[moving] = uint32_t(ws.nbr.size());
-  // The per-vertex maps of the whole local mesh are not needed any more (nor, when the caller
-  // says so, its adjacency): free them before the position buffers exist.
-  ws.local = {};
-  ws.rings.dist = {};
-  if (release_adjacency) adj = VertexLists();
   // Two buffers (Jacobi): step t reads the one step t − 1 wrote, for every vertex it reads
   // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed. Four
   // doubles per vertex (x, y, z, unused; 32-byte aligned): one AVX2 register, or SSE2 x, y in
@@ -411,6 +387,126 @@ void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSet
       out[3 * v + a] = float(std::clamp(cur[kStride * i + a], raw - lim, raw + lim));
     }
   }
+}
+
+}  // namespace
+
+void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSettings& s,
+                 double dx, std::span<const uint8_t> target, std::vector<float>& out,
+                 MeshSmoothingWorkspace& ws, bool release_adjacency) {
+  const size_t nv = mesh.keys.size();
+  const int n_iter = s.iterations;
+  if (nv == 0 || n_iter <= 0) {
+    out.assign(mesh.positions.begin(), mesh.positions.end());
+    return;
+  }
+  // Breadth-first rings around the targets: step t updates only the vertices within N − t
+  // rings, which is exactly what the targets' N-step results read; those read N rings.
+  build_vertex_rings(adj, target, n_iter, ws.rings);
+  const std::vector<uint32_t>& order = ws.rings.order;
+  const std::vector<size_t>& ring_end = ws.rings.ring_end;
+  // Work on a compact copy of those vertices, numbered in ring order (targets first), with
+  // their neighbour lists renumbered (same order: ascending key) for the vertices that move.
+  const size_t reach = ring_end[size_t(n_iter)], moving = ring_end[size_t(n_iter - 1)];
+  std::vector<uint32_t>& cid = ws.local;
+  cid.resize(nv);
+  for (size_t i = 0; i < reach; ++i) cid[order[i]] = uint32_t(i);
+  ws.first.resize(moving + 1);
+  ws.nbr.clear();
+  for (size_t i = 0; i < moving; ++i) {
+    ws.first[i] = uint32_t(ws.nbr.size());
+    const uint32_t v = order[i];
+    for (uint32_t q = adj.begin(v); q < adj.end(v); ++q) ws.nbr.push_back(cid[adj.items[q]]);
+  }
+  ws.first[moving] = uint32_t(ws.nbr.size());
+  // The per-vertex maps of the whole local mesh are not needed any more (nor, when the caller
+  // says so, its adjacency): free them before the position buffers exist.
+  ws.local = {};
+  ws.rings.dist = {};
+  if (release_adjacency) adj = VertexLists();
+  cone_jacobi(mesh, s, dx, ws, out);
+}
+
+void smooth_mesh_from_triangles(LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
+                                std::span<const uint8_t> target, std::vector<float>& out,
+                                MeshSmoothingWorkspace& ws, bool release_triangles) {
+  const size_t nv = mesh.keys.size();
+  const int n_iter = s.iterations;
+  if (nv == 0 || n_iter <= 0) {
+    out.assign(mesh.positions.begin(), mesh.positions.end());
+    return;
+  }
+  // The triangles around every vertex (ascending), from which the 1-ring of a vertex is taken
+  // only when the breadth-first search reaches it within N − 1 rings (the vertices that move);
+  // the list is that of build_vertex_neighbours: distinct, ascending, without the vertex.
+  build_vertex_triangles(nv, mesh.triangles, ws.incident);
+  constexpr uint32_t kFar = UINT32_MAX;
+  std::vector<uint32_t>& dist = ws.rings.dist;
+  std::vector<uint32_t>& order = ws.rings.order;
+  std::vector<size_t>& ring_end = ws.rings.ring_end;
+  std::vector<uint32_t>& seen = ws.local;  // seen[u] == v + 1: u is in v's list already
+  dist.assign(nv, kFar);
+  seen.assign(nv, 0);
+  order.clear();
+  ring_end.clear();
+  for (size_t v = 0; v < nv; ++v)
+    if (target.empty() || target[v]) {
+      dist[v] = 0;
+      order.push_back(uint32_t(v));
+    }
+  ring_end.push_back(order.size());
+  ws.first.clear();
+  ws.nbr.clear();
+  const uint32_t* tri = mesh.triangles.data();
+  const uint32_t* inc_first = ws.incident.first.data();
+  const uint32_t* inc = ws.incident.items.data();
+  size_t head = 0;
+  for (int d = 0; d < n_iter; ++d) {
+    const size_t end = order.size();
+    for (; head < end; ++head) {
+      const uint32_t v = order[head];
+      const uint32_t stamp = v + 1;
+      seen[v] = stamp;
+      const size_t b = ws.nbr.size();
+      ws.first.push_back(uint32_t(b));
+      for (uint32_t q = inc_first[v]; q < inc_first[v + 1]; ++q) {
+        const uint32_t* c = tri + 3 * size_t(inc[q]);
+        for (int k = 0; k < 3; ++k) {
+          const uint32_t u = c[k];
+          if (seen[u] == stamp) continue;
+          seen[u] = stamp;
+          // Insertion into the ascending list (a vertex has few neighbours).
+          ws.nbr.push_back(u);
+          size_t at = ws.nbr.size() - 1;
+          while (at > b && ws.nbr[at - 1] > u) {
+            ws.nbr[at] = ws.nbr[at - 1];
+            --at;
+          }
+          ws.nbr[at] = u;
+        }
+      }
+      for (size_t q = b; q < ws.nbr.size(); ++q) {
+        const uint32_t u = ws.nbr[q];
+        if (dist[u] == kFar) {
+          dist[u] = uint32_t(d + 1);
+          order.push_back(u);
+        }
+      }
+    }
+    ring_end.push_back(order.size());
+  }
+  ws.incident = VertexLists();
+  if (release_triangles) std::vector<uint32_t>().swap(mesh.triangles);
+  if (ws.nbr.capacity() > ws.nbr.size() + ws.nbr.size() / 4) ws.nbr.shrink_to_fit();
+  // Renumber the lists to the compact (ring-order) numbering.
+  const size_t reach = ring_end[size_t(n_iter)];
+  ws.first.push_back(uint32_t(ws.nbr.size()));
+  std::vector<uint32_t>& cid = seen;
+  for (size_t i = 0; i < reach; ++i) cid[order[i]] = uint32_t(i);
+  for (uint32_t& u : ws.nbr) u = cid[u];
+  ws.local = {};
+  ws.rings.dist = {};
+  cone_jacobi(mesh, s, dx, ws, out);
 }
 
 int32_t draco_quantize(const Quantization& q, int axis, float x) {

@@ -103,6 +103,7 @@ void smooth_mesh(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
 /// Reusable buffers of smooth_mesh (keeps their capacity between calls).
 struct MeshSmoothingWorkspace {
   VertexRings rings;
+  VertexLists incident;
   std::vector<uint32_t> local, first, nbr;
   std::vector<double> a, b, weight;
 };
@@ -115,6 +116,16 @@ struct MeshSmoothingWorkspace {
 void smooth_mesh(const LocalMesh& mesh, VertexLists& adjacency, const MeshSmoothingSettings& s,
                  double dx, std::span<const uint8_t> target, std::vector<float>& out,
                  MeshSmoothingWorkspace& ws, bool release_adjacency = false);
+
+/// The same as smooth_mesh with build_vertex_neighbours(mesh.triangles) (bit for bit), without
+/// building the adjacency of the whole mesh: the 1-ring of a vertex is taken from its incident
+/// triangles only when the breadth-first search reaches it within N − 1 rings of the targets
+/// (the vertices that move), straight into the compact copy. For a caller that needs no
+/// adjacency afterwards. release_triangles: mesh.triangles is freed (left empty) once the
+/// neighbour lists are built, before the position buffers are allocated.
+void smooth_mesh_from_triangles(LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
+                                std::span<const uint8_t> target, std::vector<float>& out,
+                                MeshSmoothingWorkspace& ws, bool release_triangles = false);
 
 /// Draco's quantized integer of a coordinate: floor((x − origin)·((2^bits − 1)/range) + 0.5)
 /// evaluated in float exactly as draco::Quantizer does.

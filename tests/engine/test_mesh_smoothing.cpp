@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <map>
 #include <unistd.h>
@@ -135,6 +136,52 @@ TEST_CASE("mesh smoothing: taubin keeps a jittered lattice sphere's volume, halv
   const double vl = volume(out, m.triangles);
   INFO("laplacian volume " << vl);
   CHECK(vl < v0 * 0.99);
+}
+
+TEST_CASE("mesh smoothing: 1-rings taken from the triangles give the adjacency path bit for bit",
+          "[meshsmooth]") {
+  // A jittered marching-cubes sphere, targets = a cap of it (the cone of Jacobi steps then
+  // stops inside the mesh), every method: smooth_mesh_from_triangles (the pass's path without
+  // normal smoothing) == smooth_mesh with the whole mesh's adjacency, on every target.
+  Lattice lat;
+  lat.dx = 0.01;
+  const double c[3] = {0.0013, -0.0021, 0.0007}, rho = 0.1;
+  LocalMesh m = mc_sphere(lat, c, rho, 14);
+  Lcg g;
+  for (float& x : m.positions) x += float(g.next(0.2 * lat.dx));
+  for (size_t v = 0; v < m.keys.size(); ++v) m.neighbor_counts.push_back(float(v % 17));
+  std::vector<uint8_t> target(m.keys.size(), 0);
+  size_t targets = 0;
+  for (size_t v = 0; v < m.keys.size(); ++v)
+    if (m.positions[3 * v + 2] > c[2] + 0.6 * rho) target[v] = 1, ++targets;
+  REQUIRE(targets > 20);
+  REQUIRE(targets < m.keys.size() / 4);
+  for (MeshSmoothingMethod method :
+       {MeshSmoothingMethod::laplacian, MeshSmoothingMethod::taubin, MeshSmoothingMethod::weighted}) {
+    MeshSmoothingSettings s;
+    s.method = method;
+    s.iterations = 7;
+    VertexLists adj;
+    build_vertex_neighbours(m.keys.size(), m.triangles, adj);
+    MeshSmoothingWorkspace ws;
+    std::vector<float> ref, lazy;
+    smooth_mesh(m, adj, s, lat.dx, target, ref, ws);
+    LocalMesh copy = m;
+    smooth_mesh_from_triangles(copy, s, lat.dx, target, lazy, ws, true);
+    CHECK(copy.triangles.empty());  // released
+    size_t moved = 0, same = 0;
+    for (size_t v = 0; v < m.keys.size(); ++v) {
+      if (!target[v]) continue;
+      bool eq = true;
+      for (int a = 0; a < 3; ++a) {
+        eq = eq && std::memcmp(&ref[3 * v + a], &lazy[3 * v + a], 4) == 0;
+        moved += ref[3 * v + a] != m.positions[3 * v + a];
+      }
+      same += eq;
+    }
+    CHECK(same == targets);
+    CHECK(moved > targets);
+  }
 }
 
 TEST_CASE("mesh smoothing: the weighted method keeps an isolated particle's blob",
