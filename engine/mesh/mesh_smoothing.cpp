@@ -167,36 +167,48 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
   };
   std::vector<Ref> refs;
   std::vector<size_t> run_begin;                      // refs of mesh m: one ascending run
-  std::vector<std::pair<uint32_t, uint32_t>> kept;    // (mesh, triangle)
+  std::vector<std::pair<uint32_t, uint32_t>> kept;    // (mesh, triangle), with keep_triangle
   std::vector<std::vector<uint32_t>> remap(meshes.size());
+  size_t total = 0;
+  for (const BrickMesh* bm : meshes) total += bm->vertex_count();
+  refs.reserve(total);
   for (size_t m = 0; m < meshes.size(); ++m) {
     const BrickMesh& bm = *meshes[m];
     std::vector<uint32_t>& used = remap[m];
     used.assign(bm.vertex_count(), 0);
-    for (size_t t = 0; t < bm.triangle_count(); ++t) {
-      const uint32_t* tri = &bm.triangles[3 * t];
-      if (keep_triangle && !keep_triangle(bm.keys[tri[0]], bm.keys[tri[1]], bm.keys[tri[2]]))
-        continue;
-      kept.push_back({uint32_t(m), uint32_t(t)});
-      for (int c = 0; c < 3; ++c) used[tri[c]] = 1;
+    if (keep_triangle) {
+      for (size_t t = 0; t < bm.triangle_count(); ++t) {
+        const uint32_t* tri = &bm.triangles[3 * t];
+        if (!keep_triangle(bm.keys[tri[0]], bm.keys[tri[1]], bm.keys[tri[2]])) continue;
+        kept.push_back({uint32_t(m), uint32_t(t)});
+        for (int c = 0; c < 3; ++c) used[tri[c]] = 1;
+      }
+    } else {
+      for (uint32_t c : bm.triangles) used[c] = 1;
     }
     run_begin.push_back(refs.size());
     for (size_t v = 0; v < bm.vertex_count(); ++v)
       if (used[v]) refs.push_back({bm.keys[v], uint32_t(m), uint32_t(v)});
   }
   run_begin.push_back(refs.size());
-  // Merge the per-mesh ascending runs pairwise (stable: equal keys stay in mesh order).
+  // Merge the per-mesh ascending runs pairwise, between two buffers (stable: equal keys stay in
+  // mesh order).
   auto by_key = [](const Ref& a, const Ref& b) { return a.key < b.key; };
-  while (run_begin.size() > 2) {
-    std::vector<size_t> next{0};
-    for (size_t r = 0; r + 1 < run_begin.size(); r += 2) {
-      const size_t lo = run_begin[r], mid = run_begin[r + 1];
-      const size_t hi = r + 2 < run_begin.size() ? run_begin[r + 2] : mid;
-      std::inplace_merge(refs.begin() + lo, refs.begin() + mid, refs.begin() + hi, by_key);
-      next.push_back(hi);
+  if (run_begin.size() > 2) {
+    std::vector<Ref> other(refs.size());
+    while (run_begin.size() > 2) {
+      std::vector<size_t> next{0};
+      for (size_t r = 0; r + 1 < run_begin.size(); r += 2) {
+        const size_t lo = run_begin[r], mid = run_begin[r + 1];
+        const size_t hi = r + 2 < run_begin.size() ? run_begin[r + 2] : mid;
+        std::merge(refs.begin() + lo, refs.begin() + mid, refs.begin() + mid, refs.begin() + hi,
+                   other.begin() + lo, by_key);
+        next.push_back(hi);
+      }
+      if (next.back() != refs.size()) next.push_back(refs.size());
+      run_begin.swap(next);
+      refs.swap(other);
     }
-    if (next.back() != refs.size()) next.push_back(refs.size());
-    run_begin.swap(next);
   }
   const bool with_counts = !counts.empty();
   // Normals when every mesh that has vertices carries them.
@@ -209,6 +221,7 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
   out.normals.clear();
   out.keys.reserve(refs.size());
   out.positions.reserve(3 * refs.size());
+  if (with_counts) out.neighbor_counts.reserve(refs.size());
   for (size_t i = 0; i < refs.size(); ++i) {
     const Ref& r = refs[i];
     if (i == 0 || r.key != refs[i - 1].key) {
@@ -223,10 +236,21 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
     }
     remap[r.mesh][r.vertex] = uint32_t(out.keys.size() - 1);
   }
-  out.triangles.resize(3 * kept.size());
-  for (size_t i = 0; i < kept.size(); ++i) {
-    const uint32_t* tri = &meshes[kept[i].first]->triangles[3 * size_t(kept[i].second)];
-    for (int c = 0; c < 3; ++c) out.triangles[3 * i + c] = remap[kept[i].first][tri[c]];
+  if (keep_triangle) {
+    out.triangles.resize(3 * kept.size());
+    for (size_t i = 0; i < kept.size(); ++i) {
+      const uint32_t* tri = &meshes[kept[i].first]->triangles[3 * size_t(kept[i].second)];
+      for (int c = 0; c < 3; ++c) out.triangles[3 * i + c] = remap[kept[i].first][tri[c]];
+    }
+    return;
+  }
+  size_t corners = 0;
+  for (const BrickMesh* bm : meshes) corners += bm->triangles.size();
+  out.triangles.resize(corners);
+  size_t at = 0;
+  for (size_t m = 0; m < meshes.size(); ++m) {
+    const std::vector<uint32_t>& map = remap[m];
+    for (uint32_t c : meshes[m]->triangles) out.triangles[at++] = map[c];
   }
 }
 
