@@ -1,6 +1,8 @@
 // Compact raw-mesh encoding. See brick_mesh_codec.h.
 #include "engine/mesh/brick_mesh_codec.h"
 
+#include <algorithm>
+#include <cstdint>
 #include <cstring>
 
 #include "engine/error.h"
@@ -85,32 +87,116 @@ void encode_brick_mesh(const Lattice& lattice, const BrickMesh& m, std::span<con
     const uint32_t* c = &m.triangles[3 * t];
     canonical = c[0] < c[1] && c[0] < c[2] && (t == 0 || c[0] >= m.triangles[3 * t - 3]);
   }
+  // Keys and triangles are encoded apart first: the header carries a z-plane index into both
+  // streams (see decode_brick_mesh_cut). tz(t): the smallest node z over triangle t's corners.
+  // Per plane z_p = zmin + p: V = the first vertex with z >= z_p (its key's byte offset and the
+  // key before it); Tlo = the first triangle whose running max of tz reaches z_p (its byte
+  // offset and the smallest corner before it, for canonical deltas); Thi = the first triangle
+  // from which on every tz is >= z_p; C = 1 + the largest corner of the triangles with
+  // tz <= z_p. Valid for any triangle order; marching cubes' cell order makes it tight.
+  const bool indexed = nv > 0;
+  std::vector<uint8_t> keys_buf, tris_buf;
+  int64_t zmin = 0;
+  size_t planes = 0;
+  std::vector<uint64_t> v_at, key_off, key_prev, t_lo, tri_off, tri_prev, t_hi, c_max;
+  if (indexed) {
+    zmin = edge_key_node(m.keys.front())[2];
+    planes = size_t(edge_key_node(m.keys.back())[2] - zmin + 1);
+  }
+  uint64_t prev = 0;
+  for (size_t v = 0; v < nv; ++v) {
+    if (indexed) {
+      const int64_t z = edge_key_node(m.keys[v])[2];
+      while (int64_t(v_at.size()) <= z - zmin) {  // the planes up to z start at v
+        v_at.push_back(v);
+        key_off.push_back(keys_buf.size());
+        key_prev.push_back(prev);
+      }
+    }
+    put_varint(keys_buf, m.keys[v] - prev);
+    prev = m.keys[v];
+  }
+  std::vector<int64_t> tz;
+  if (indexed) {
+    tz.resize(nt);
+    c_max.assign(planes, 0);
+    for (size_t t = 0; t < nt; ++t) {
+      const uint32_t* c = &m.triangles[3 * t];
+      int64_t z = INT64_MAX;
+      uint64_t cm = 0;
+      for (int k = 0; k < 3; ++k) {
+        z = std::min(z, edge_key_node(m.keys[c[k]])[2]);
+        cm = std::max<uint64_t>(cm, uint64_t(c[k]) + 1);
+      }
+      tz[t] = z - zmin;  // in [0, planes)
+      c_max[size_t(tz[t])] = std::max(c_max[size_t(tz[t])], cm);
+    }
+    for (size_t p = 1; p < planes; ++p) c_max[p] = std::max(c_max[p], c_max[p - 1]);
+    // Thi from the suffix minima (non-decreasing in t).
+    std::vector<int64_t> suffix(nt);
+    int64_t low = INT64_MAX;
+    for (size_t t = nt; t-- > 0;) suffix[t] = low = std::min(low, tz[t]);
+    t_hi.resize(planes);
+    size_t t = 0;
+    for (size_t p = 0; p < planes; ++p) {
+      while (t < nt && suffix[t] < int64_t(p)) ++t;
+      t_hi[p] = t;
+    }
+  }
+  uint32_t first = 0;
+  int64_t running = -1;
+  for (size_t t = 0; t < nt; ++t) {
+    const uint32_t* c = &m.triangles[3 * t];
+    if (indexed) {
+      running = std::max(running, tz[t]);
+      while (int64_t(t_lo.size()) <= running) {  // the planes up to the running max start at t
+        t_lo.push_back(t);
+        tri_off.push_back(tris_buf.size());
+        tri_prev.push_back(first);
+      }
+    }
+    if (canonical) {
+      put_varint(tris_buf, c[0] - first);
+      first = c[0];
+      put_varint(tris_buf, c[1] - c[0]);
+      put_varint(tris_buf, c[2] - c[0]);
+    } else {
+      for (int k = 0; k < 3; ++k) put_varint(tris_buf, c[k]);
+    }
+  }
+  while (indexed && t_lo.size() < planes) {
+    t_lo.push_back(nt);
+    tri_off.push_back(tris_buf.size());
+    tri_prev.push_back(first);
+  }
   put_varint(out, nv);
   put_varint(out, nt);
   put_varint(out, (compact ? 1u : 0u) | (canonical ? 2u : 0u) | (m.normals.empty() ? 0u : 4u) |
-                      (extra.empty() ? 0u : 8u) | (m.attributes.empty() ? 0u : 16u));
-  uint64_t prev = 0;
-  for (size_t v = 0; v < nv; ++v) {
-    put_varint(out, m.keys[v] - prev);
-    prev = m.keys[v];
+                      (extra.empty() ? 0u : 8u) | (m.attributes.empty() ? 0u : 16u) |
+                      (indexed ? 32u : 0u));
+  if (indexed) {
+    put_varint(out, keys_buf.size());
+    put_varint(out, tris_buf.size());
+    put_varint(out, uint64_t(zmin + kEdgeKeyBias));
+    put_varint(out, planes);
+    for (size_t i = 0; i < planes; ++i) {
+      put_varint(out, v_at[i] - (i ? v_at[i - 1] : 0));
+      put_varint(out, key_off[i] - (i ? key_off[i - 1] : 0));
+      put_varint(out, key_prev[i]);
+      put_varint(out, t_lo[i] - (i ? t_lo[i - 1] : 0));
+      put_varint(out, tri_off[i] - (i ? tri_off[i - 1] : 0));
+      put_varint(out, tri_prev[i]);
+      put_varint(out, t_hi[i] - (i ? t_hi[i - 1] : 0));
+      put_varint(out, c_max[i] - (i ? c_max[i - 1] : 0));
+    }
   }
+  out.insert(out.end(), keys_buf.begin(), keys_buf.end());
   if (compact) {
     for (size_t v = 0; v < nv; ++v) put_floats(out, &m.positions[3 * v + edge_key_axis(m.keys[v])], 1);
   } else {
     put_floats(out, m.positions.data(), m.positions.size());
   }
-  uint32_t first = 0;
-  for (size_t t = 0; t < nt; ++t) {
-    const uint32_t* c = &m.triangles[3 * t];
-    if (canonical) {
-      put_varint(out, c[0] - first);
-      first = c[0];
-      put_varint(out, c[1] - c[0]);
-      put_varint(out, c[2] - c[0]);
-    } else {
-      for (int k = 0; k < 3; ++k) put_varint(out, c[k]);
-    }
-  }
+  out.insert(out.end(), tris_buf.begin(), tris_buf.end());
   if (!m.normals.empty()) put_floats(out, m.normals.data(), m.normals.size());
   if (!extra.empty()) put_floats(out, extra.data(), extra.size());
   if (!m.attributes.empty()) {  // vertex attributes: count, then name, components, raw floats
@@ -130,6 +216,14 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   const uint64_t nv = r.varint(), nt = r.varint(), flags = r.varint();
   // Every vertex and triangle takes at least one byte.
   if (nv > in.size() || nt > in.size()) Reader::bad();
+  if (flags & 32) {  // the z-plane index (decode_brick_mesh_cut): skipped
+    r.varint();
+    r.varint();
+    r.varint();
+    const uint64_t planes = r.varint();
+    if (planes > in.size()) Reader::bad();
+    for (uint64_t p = 0; p < 8 * planes; ++p) r.varint();
+  }
   m.keys.resize(nv);
   m.positions.resize(3 * nv);
   m.triangles.resize(3 * nt);
@@ -181,35 +275,95 @@ void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, 
   if (nv > in.size() || nt > in.size()) Reader::bad();
   m.clear();
   extra.clear();
+  // The vertices [v0, v1) and triangles [t0, t1) that can hold a kept triangle, starting at
+  // key byte k_at (previous key k_prev) and triangle byte t_at (previous first corner t_prev).
+  // A kept triangle has every corner at z >= lo_z and its smallest corner z (tz) <= hi_z: with
+  // the z-plane index only the keys from lo_z's plane to the largest corner of the triangles
+  // with tz <= hi_z, and the triangles from the first whose running max of tz reaches lo_z to
+  // the first from which on every tz exceeds hi_z, are read.
+  uint64_t v0 = 0, v1 = nv, t0 = 0, t1 = nt, k_prev = 0, t_prev = 0;
+  size_t keys_at = 0, keys_bytes = 0, tris_bytes = 0, k_at = 0, t_at = 0;
+  const bool indexed = flags & 32;
+  if (indexed) {
+    keys_bytes = r.varint();
+    tris_bytes = r.varint();
+    const int64_t zmin = int64_t(r.varint()) - kEdgeKeyBias;
+    const uint64_t planes = r.varint();
+    if (planes > in.size() || keys_bytes > in.size() || tris_bytes > in.size()) Reader::bad();
+    // Per plane (see encode_brick_mesh): from the plane of lo_z on the vertices and the
+    // triangles can matter; the triangles end at Thi of hi_z + 1, the vertices at C of hi_z.
+    const int64_t p_lo = lo[2] - zmin, p_end = hi[2] + 1 - zmin, p_c = hi[2] - zmin;
+    if (p_lo >= int64_t(planes)) v0 = nv, t0 = nt, k_at = keys_bytes, t_at = tris_bytes;
+    if (p_end <= 0) t1 = 0;
+    if (p_c < 0) v1 = 0;
+    uint64_t v = 0, ko = 0, t = 0, to = 0, th = 0, cm = 0;
+    for (uint64_t i = 0; i < planes; ++i) {
+      v += r.varint();
+      ko += r.varint();
+      const uint64_t kp = r.varint();
+      t += r.varint();
+      to += r.varint();
+      const uint64_t tp = r.varint();
+      th += r.varint();
+      cm += r.varint();
+      const int64_t pi = int64_t(i);
+      if (pi == std::max<int64_t>(p_lo, 0) && p_lo < int64_t(planes))
+        v0 = v, k_at = ko, k_prev = kp, t0 = t, t_at = to, t_prev = tp;
+      if (pi == p_end) t1 = th;
+      if (pi == p_c) v1 = cm;
+    }
+    if (v1 < v0) v1 = v0;
+    if (t1 < t0) t1 = t0;
+    if (v1 > nv || t1 > nt || k_at > keys_bytes || t_at > tris_bytes) Reader::bad();
+    keys_at = r.at;
+  }
   // Per vertex: bit a (a < 3) = its node is <= hi[a]; bit 3 = its node is >= lo on every axis.
   // A triangle's smallest node per axis is >= lo when all three are, <= hi when one is.
   std::vector<uint64_t>& keys = scratch.keys;
   std::vector<uint32_t>& fl = scratch.flags;
-  keys.resize(nv);
-  fl.resize(nv);
-  uint64_t prev = 0;
-  for (size_t v = 0; v < nv; ++v) {
-    keys[v] = prev = prev + r.small();
+  const size_t nk = size_t(v1 - v0);
+  keys.resize(nk);
+  fl.resize(nk);
+  if (indexed) r.at = keys_at + k_at;
+  uint64_t prev = k_prev;
+  for (size_t i = 0; i < nk; ++i) {
+    keys[i] = prev = prev + r.small();
     const Index3 n = edge_key_node(prev);
     uint32_t f = (n[0] >= lo[0] && n[1] >= lo[1] && n[2] >= lo[2]) ? 8u : 0u;
     for (int a = 0; a < 3; ++a) f |= n[a] <= hi[a] ? 1u << a : 0u;
-    fl[v] = f;
+    fl[i] = f;
   }
   const bool compact = flags & 1;
+  if (indexed) {
+    if (r.at > keys_at + keys_bytes) Reader::bad();
+    r.at = keys_at + keys_bytes;
+  }
   const size_t pos_at = r.at, pos_bytes = (compact ? 4 : 12) * size_t(nv);
   if (pos_bytes > in.size() - r.at) Reader::bad();
   r.at += pos_bytes;
+  const size_t tris_at = r.at;
+  if (indexed) {
+    if (tris_bytes > in.size() - r.at) Reader::bad();
+    r.at = tris_at + t_at;
+  }
   constexpr uint32_t kUsed = 16;
-  uint32_t first = 0;
-  for (size_t t = 0; t < nt; ++t) {
+  uint32_t first = uint32_t(t_prev);
+  for (size_t t = t0; t < t1; ++t) {
     uint32_t c[3];
     read_triangle(r, flags, nv, first, c);
+    // A corner outside [v0, v1): the triangle lies outside the box (the index guarantees it).
+    if (c[0] < v0 || c[1] < v0 || c[2] < v0 || c[0] >= v1 || c[1] >= v1 || c[2] >= v1) continue;
+    for (uint32_t& x : c) x -= uint32_t(v0);
     const uint32_t f0 = fl[c[0]], f1 = fl[c[1]], f2 = fl[c[2]];
     if (!(f0 & f1 & f2 & 8u) || ((f0 | f1 | f2) & 7u) != 7u) continue;
     m.triangles.insert(m.triangles.end(), c, c + 3);
     fl[c[0]] |= kUsed;
     fl[c[1]] |= kUsed;
     fl[c[2]] |= kUsed;
+  }
+  if (indexed) {
+    if (r.at > tris_at + tris_bytes) Reader::bad();
+    r.at = tris_at + tris_bytes;
   }
   const size_t nrm_at = r.at, nrm_bytes = flags & 4 ? 12 * size_t(nv) : 0;
   if (nrm_bytes > in.size() - r.at) Reader::bad();
@@ -233,14 +387,22 @@ void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, 
   if (r.at != in.size()) Reader::bad();
   const bool with_normals = normals && (flags & 4);
   with_extra = with_extra && (flags & 8);
+  // The kept vertices, ascending, each array sized once.
+  size_t used = 0;
+  for (size_t i = 0; i < nk; ++i) used += (fl[i] & kUsed) != 0;
+  m.keys.resize(used);
+  m.positions.resize(3 * used);
+  if (with_normals) m.normals.resize(3 * used);
+  if (with_extra) extra.resize(used);
   uint32_t at = 0;
   const uint8_t* base = in.data();
-  for (size_t v = 0; v < nv; ++v) {
-    if (!(fl[v] & kUsed)) continue;
-    fl[v] = at++;
-    const uint64_t key = keys[v];
-    m.keys.push_back(key);
-    float p[3];
+  for (size_t i = 0; i < nk; ++i) {
+    if (!(fl[i] & kUsed)) continue;
+    const size_t v = v0 + i;
+    fl[i] = at;
+    const uint64_t key = keys[i];
+    m.keys[at] = key;
+    float* p = &m.positions[3 * size_t(at)];
     if (compact) {
       const int axis = edge_key_axis(key);
       for (int a = 0; a < 3; ++a)
@@ -249,17 +411,9 @@ void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, 
     } else {
       std::memcpy(p, base + pos_at + 12 * v, 12);
     }
-    m.positions.insert(m.positions.end(), p, p + 3);
-    if (with_normals) {
-      float n[3];
-      std::memcpy(n, base + nrm_at + 12 * v, 12);
-      m.normals.insert(m.normals.end(), n, n + 3);
-    }
-    if (with_extra) {
-      float e;
-      std::memcpy(&e, base + ext_at + 4 * v, 4);
-      extra.push_back(e);
-    }
+    if (with_normals) std::memcpy(&m.normals[3 * size_t(at)], base + nrm_at + 12 * v, 12);
+    if (with_extra) std::memcpy(&extra[at], base + ext_at + 4 * v, 4);
+    ++at;
   }
   for (uint32_t& c : m.triangles) c = fl[c];
 }

@@ -5,7 +5,10 @@
 // which marching_cubes.cpp writes, recomputed on decode; a mesh where that does not hold is
 // stored with all three floats); triangles in canonical order (smallest index first, sorted) as
 // the delta of the first index and the other two relative to it (varints); normals and extras
-// as raw floats; vertex attributes (name, components, raw floats). Decoding gives back the identical arrays. Typically 14–18 bytes per vertex
+// as raw floats; vertex attributes (name, components, raw floats). The header carries a z-plane
+// index (per plane: first vertex and key offset, the triangle range whose smallest corner can lie
+// at or beyond it, the largest corner below it; ~16 bytes per plane) so that the cut decode
+// reads only the planes its box can keep. Decoding gives back the identical arrays. Typically 14–18 bytes per vertex
 // instead of 44. Cost: O(vertices + triangles) each way.
 #pragma once
 #include <cstdint>

@@ -464,11 +464,13 @@ TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", 
   }
   BrickMeshCutScratch cut_scratch;
   size_t partial = 0;
-  for (int box = 0; box < 4; ++box) {
+  for (int box = 0; box < 6; ++box) {
     Index3 lo = nlo, hi = nhi;
-    if (box >= 1) lo[0] = (nlo[0] + nhi[0]) / 2;  // half along x
-    if (box >= 2) hi[2] = (nlo[2] + nhi[2]) / 2;  // and along z
+    if (box >= 1 && box <= 3) lo[0] = (nlo[0] + nhi[0]) / 2;  // half along x
+    if (box >= 2 && box <= 3) hi[2] = (nlo[2] + nhi[2]) / 2;  // and along z
     if (box == 3) lo = hi = {nhi[0] + 1, nhi[1], nhi[2]};  // nothing
+    if (box == 4) lo[2] = (nlo[2] + nhi[2]) / 2;  // the upper half along z
+    if (box == 5) lo[2] = hi[2] = (nlo[2] + nhi[2]) / 2;  // one z-plane of smallest nodes
     for (int with = 0; with < 2; ++with) {
       BrickMesh want, got;
       std::vector<float> want_extra, got_extra;
@@ -504,11 +506,11 @@ TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", 
       CHECK(got.triangles == want.triangles);
       CHECK(got.normals == want.normals);
       CHECK(got_extra == want_extra);
-      if (box == 1 || box == 2)
+      if (box == 1 || box == 2 || box == 4 || box == 5)
         partial += got.vertex_count() > 0 && got.vertex_count() < m.vertex_count();
     }
   }
-  CHECK(partial == 4);  // the half boxes really cut
+  CHECK(partial == 8);  // the half boxes really cut
   m.normals.clear();
   // Normals, a moved vertex (no longer on its edge) and non-canonical triangles: still exact.
   m.normals.assign(m.positions.size(), 0.5f);
