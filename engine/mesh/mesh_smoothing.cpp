@@ -167,36 +167,48 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
   };
   std::vector<Ref> refs;
   std::vector<size_t> run_begin;                      // refs of mesh m: one ascending run
-  std::vector<std::pair<uint32_t, uint32_t>> kept;    // (mesh, triangle)
+  std::vector<std::pair<uint32_t, uint32_t>> kept;    // (mesh, triangle), with keep_triangle
   std::vector<std::vector<uint32_t>> remap(meshes.size());
+  size_t total = 0;
+  for (const BrickMesh* bm : meshes) total += bm->vertex_count();
+  refs.reserve(total);
   for (size_t m = 0; m < meshes.size(); ++m) {
     const BrickMesh& bm = *meshes[m];
     std::vector<uint32_t>& used = remap[m];
     used.assign(bm.vertex_count(), 0);
-    for (size_t t = 0; t < bm.triangle_count(); ++t) {
-      const uint32_t* tri = &bm.triangles[3 * t];
-      if (keep_triangle && !keep_triangle(bm.keys[tri[0]], bm.keys[tri[1]], bm.keys[tri[2]]))
-        continue;
-      kept.push_back({uint32_t(m), uint32_t(t)});
-      for (int c = 0; c < 3; ++c) used[tri[c]] = 1;
+    if (keep_triangle) {
+      for (size_t t = 0; t < bm.triangle_count(); ++t) {
+        const uint32_t* tri = &bm.triangles[3 * t];
+        if (!keep_triangle(bm.keys[tri[0]], bm.keys[tri[1]], bm.keys[tri[2]])) continue;
+        kept.push_back({uint32_t(m), uint32_t(t)});
+        for (int c = 0; c < 3; ++c) used[tri[c]] = 1;
+      }
+    } else {
+      for (uint32_t c : bm.triangles) used[c] = 1;
     }
     run_begin.push_back(refs.size());
     for (size_t v = 0; v < bm.vertex_count(); ++v)
       if (used[v]) refs.push_back({bm.keys[v], uint32_t(m), uint32_t(v)});
   }
   run_begin.push_back(refs.size());
-  // Merge the per-mesh ascending runs pairwise (stable: equal keys stay in mesh order).
+  // Merge the per-mesh ascending runs pairwise, between two buffers (stable: equal keys stay in
+  // mesh order).
   auto by_key = [](const Ref& a, const Ref& b) { return a.key < b.key; };
-  while (run_begin.size() > 2) {
-    std::vector<size_t> next{0};
-    for (size_t r = 0; r + 1 < run_begin.size(); r += 2) {
-      const size_t lo = run_begin[r], mid = run_begin[r + 1];
-      const size_t hi = r + 2 < run_begin.size() ? run_begin[r + 2] : mid;
-      std::inplace_merge(refs.begin() + lo, refs.begin() + mid, refs.begin() + hi, by_key);
-      next.push_back(hi);
+  if (run_begin.size() > 2) {
+    std::vector<Ref> other(refs.size());
+    while (run_begin.size() > 2) {
+      std::vector<size_t> next{0};
+      for (size_t r = 0; r + 1 < run_begin.size(); r += 2) {
+        const size_t lo = run_begin[r], mid = run_begin[r + 1];
+        const size_t hi = r + 2 < run_begin.size() ? run_begin[r + 2] : mid;
+        std::merge(refs.begin() + lo, refs.begin() + mid, refs.begin() + mid, refs.begin() + hi,
+                   other.begin() + lo, by_key);
+        next.push_back(hi);
+      }
+      if (next.back() != refs.size()) next.push_back(refs.size());
+      run_begin.swap(next);
+      refs.swap(other);
     }
-    if (next.back() != refs.size()) next.push_back(refs.size());
-    run_begin.swap(next);
   }
   const bool with_counts = !counts.empty();
   // Normals when every mesh that has vertices carries them.
@@ -209,6 +221,7 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
   out.normals.clear();
   out.keys.reserve(refs.size());
   out.positions.reserve(3 * refs.size());
+  if (with_counts) out.neighbor_counts.reserve(refs.size());
   for (size_t i = 0; i < refs.size(); ++i) {
     const Ref& r = refs[i];
     if (i == 0 || r.key != refs[i - 1].key) {
@@ -223,10 +236,21 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
     }
     remap[r.mesh][r.vertex] = uint32_t(out.keys.size() - 1);
   }
-  out.triangles.resize(3 * kept.size());
-  for (size_t i = 0; i < kept.size(); ++i) {
-    const uint32_t* tri = &meshes[kept[i].first]->triangles[3 * size_t(kept[i].second)];
-    for (int c = 0; c < 3; ++c) out.triangles[3 * i + c] = remap[kept[i].first][tri[c]];
+  if (keep_triangle) {
+    out.triangles.resize(3 * kept.size());
+    for (size_t i = 0; i < kept.size(); ++i) {
+      const uint32_t* tri = &meshes[kept[i].first]->triangles[3 * size_t(kept[i].second)];
+      for (int c = 0; c < 3; ++c) out.triangles[3 * i + c] = remap[kept[i].first][tri[c]];
+    }
+    return;
+  }
+  size_t corners = 0;
+  for (const BrickMesh* bm : meshes) corners += bm->triangles.size();
+  out.triangles.resize(corners);
+  size_t at = 0;
+  for (size_t m = 0; m < meshes.size(); ++m) {
+    const std::vector<uint32_t>& map = remap[m];
+    for (uint32_t c : meshes[m]->triangles) out.triangles[at++] = map[c];
   }
 }
 
@@ -334,39 +358,15 @@ void smooth_mesh(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
   smooth_mesh(mesh, nbr, s, dx, target, out, ws);
 }
 
-void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSettings& s,
-                 double dx, std::span<const uint8_t> target, std::vector<float>& out,
-                 MeshSmoothingWorkspace& ws, bool release_adjacency) {
-  const size_t nv = mesh.keys.size();
+namespace {
+// The N steps on the compact copy (ws.rings.order / ring_end, ws.first / ws.nbr renumbered),
+// then the clamp into out.
+void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
+                 MeshSmoothingWorkspace& ws, std::vector<float>& out) {
   const int n_iter = s.iterations;
-  if (nv == 0 || n_iter <= 0) {
-    out.assign(mesh.positions.begin(), mesh.positions.end());
-    return;
-  }
-  // Breadth-first rings around the targets: step t updates only the vertices within N − t
-  // rings, which is exactly what the targets' N-step results read; those read N rings.
-  build_vertex_rings(adj, target, n_iter, ws.rings);
   const std::vector<uint32_t>& order = ws.rings.order;
   const std::vector<size_t>& ring_end = ws.rings.ring_end;
-  // Work on a compact copy of those vertices, numbered in ring order (targets first), with
-  // their neighbour lists renumbered (same order: ascending key) for the vertices that move.
   const size_t reach = ring_end[size_t(n_iter)], moving = ring_end[size_t(n_iter - 1)];
-  std::vector<uint32_t>& cid = ws.local;
-  cid.resize(nv);
-  for (size_t i = 0; i < reach; ++i) cid[order[i]] = uint32_t(i);
-  ws.first.resize(moving + 1);
-  ws.nbr.clear();
-  for (size_t i = 0; i < moving; ++i) {
-    ws.first[i] = uint32_t(ws.nbr.size());
-    const uint32_t v = order[i];
-    for (uint32_t q = adj.begin(v); q < adj.end(v); ++q) ws.nbr.push_back(cid[adj.items[q]]);
-  }
-  ws.first[moving] = uint32_t(ws.nbr.size());
-  // The per-vertex maps of the whole local mesh are not needed any more (nor, when the caller
-  // says so, its adjacency): free them before the position buffers exist.
-  ws.local = {};
-  ws.rings.dist = {};
-  if (release_adjacency) adj = VertexLists();
   // Two buffers (Jacobi): step t reads the one step t − 1 wrote, for every vertex it reads
   // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed. Four
   // doubles per vertex (x, y, z, unused; 32-byte aligned): one AVX2 register, or SSE2 x, y in
@@ -411,6 +411,126 @@ void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSet
       out[3 * v + a] = float(std::clamp(cur[kStride * i + a], raw - lim, raw + lim));
     }
   }
+}
+
+}  // namespace
+
+void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSettings& s,
+                 double dx, std::span<const uint8_t> target, std::vector<float>& out,
+                 MeshSmoothingWorkspace& ws, bool release_adjacency) {
+  const size_t nv = mesh.keys.size();
+  const int n_iter = s.iterations;
+  if (nv == 0 || n_iter <= 0) {
+    out.assign(mesh.positions.begin(), mesh.positions.end());
+    return;
+  }
+  // Breadth-first rings around the targets: step t updates only the vertices within N − t
+  // rings, which is exactly what the targets' N-step results read; those read N rings.
+  build_vertex_rings(adj, target, n_iter, ws.rings);
+  const std::vector<uint32_t>& order = ws.rings.order;
+  const std::vector<size_t>& ring_end = ws.rings.ring_end;
+  // Work on a compact copy of those vertices, numbered in ring order (targets first), with
+  // their neighbour lists renumbered (same order: ascending key) for the vertices that move.
+  const size_t reach = ring_end[size_t(n_iter)], moving = ring_end[size_t(n_iter - 1)];
+  std::vector<uint32_t>& cid = ws.local;
+  cid.resize(nv);
+  for (size_t i = 0; i < reach; ++i) cid[order[i]] = uint32_t(i);
+  ws.first.resize(moving + 1);
+  ws.nbr.clear();
+  for (size_t i = 0; i < moving; ++i) {
+    ws.first[i] = uint32_t(ws.nbr.size());
+    const uint32_t v = order[i];
+    for (uint32_t q = adj.begin(v); q < adj.end(v); ++q) ws.nbr.push_back(cid[adj.items[q]]);
+  }
+  ws.first[moving] = uint32_t(ws.nbr.size());
+  // The per-vertex maps of the whole local mesh are not needed any more (nor, when the caller
+  // says so, its adjacency): free them before the position buffers exist.
+  ws.local = {};
+  ws.rings.dist = {};
+  if (release_adjacency) adj = VertexLists();
+  cone_jacobi(mesh, s, dx, ws, out);
+}
+
+void smooth_mesh_from_triangles(LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
+                                std::span<const uint8_t> target, std::vector<float>& out,
+                                MeshSmoothingWorkspace& ws, bool release_triangles) {
+  const size_t nv = mesh.keys.size();
+  const int n_iter = s.iterations;
+  if (nv == 0 || n_iter <= 0) {
+    out.assign(mesh.positions.begin(), mesh.positions.end());
+    return;
+  }
+  // The triangles around every vertex (ascending), from which the 1-ring of a vertex is taken
+  // only when the breadth-first search reaches it within N − 1 rings (the vertices that move);
+  // the list is that of build_vertex_neighbours: distinct, ascending, without the vertex.
+  build_vertex_triangles(nv, mesh.triangles, ws.incident);
+  constexpr uint32_t kFar = UINT32_MAX;
+  std::vector<uint32_t>& dist = ws.rings.dist;
+  std::vector<uint32_t>& order = ws.rings.order;
+  std::vector<size_t>& ring_end = ws.rings.ring_end;
+  std::vector<uint32_t>& seen = ws.local;  // seen[u] == v + 1: u is in v's list already
+  dist.assign(nv, kFar);
+  seen.assign(nv, 0);
+  order.clear();
+  ring_end.clear();
+  for (size_t v = 0; v < nv; ++v)
+    if (target.empty() || target[v]) {
+      dist[v] = 0;
+      order.push_back(uint32_t(v));
+    }
+  ring_end.push_back(order.size());
+  ws.first.clear();
+  ws.nbr.clear();
+  const uint32_t* tri = mesh.triangles.data();
+  const uint32_t* inc_first = ws.incident.first.data();
+  const uint32_t* inc = ws.incident.items.data();
+  size_t head = 0;
+  for (int d = 0; d < n_iter; ++d) {
+    const size_t end = order.size();
+    for (; head < end; ++head) {
+      const uint32_t v = order[head];
+      const uint32_t stamp = v + 1;
+      seen[v] = stamp;
+      const size_t b = ws.nbr.size();
+      ws.first.push_back(uint32_t(b));
+      for (uint32_t q = inc_first[v]; q < inc_first[v + 1]; ++q) {
+        const uint32_t* c = tri + 3 * size_t(inc[q]);
+        for (int k = 0; k < 3; ++k) {
+          const uint32_t u = c[k];
+          if (seen[u] == stamp) continue;
+          seen[u] = stamp;
+          // Insertion into the ascending list (a vertex has few neighbours).
+          ws.nbr.push_back(u);
+          size_t at = ws.nbr.size() - 1;
+          while (at > b && ws.nbr[at - 1] > u) {
+            ws.nbr[at] = ws.nbr[at - 1];
+            --at;
+          }
+          ws.nbr[at] = u;
+        }
+      }
+      for (size_t q = b; q < ws.nbr.size(); ++q) {
+        const uint32_t u = ws.nbr[q];
+        if (dist[u] == kFar) {
+          dist[u] = uint32_t(d + 1);
+          order.push_back(u);
+        }
+      }
+    }
+    ring_end.push_back(order.size());
+  }
+  ws.incident = VertexLists();
+  if (release_triangles) std::vector<uint32_t>().swap(mesh.triangles);
+  if (ws.nbr.capacity() > ws.nbr.size() + ws.nbr.size() / 4) ws.nbr.shrink_to_fit();
+  // Renumber the lists to the compact (ring-order) numbering.
+  const size_t reach = ring_end[size_t(n_iter)];
+  ws.first.push_back(uint32_t(ws.nbr.size()));
+  std::vector<uint32_t>& cid = seen;
+  for (size_t i = 0; i < reach; ++i) cid[order[i]] = uint32_t(i);
+  for (uint32_t& u : ws.nbr) u = cid[u];
+  ws.local = {};
+  ws.rings.dist = {};
+  cone_jacobi(mesh, s, dx, ws, out);
 }
 
 int32_t draco_quantize(const Quantization& q, int axis, float x) {
