@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <deque>
 #include <memory>
 #include <mutex>
@@ -528,6 +529,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   // group layer to queue; gl_complete = leading group layers fully smoothed; released =
   // leading brick layers whose raw meshes are freed.
   std::mutex m, emit_m;
+  std::condition_variable group_done;  // under m: a group finished (active, released changed)
   size_t complete = 0, next_gl = 0, gl_complete = 0, released = 0, active = 0;
   std::deque<size_t> ready;
   // Group layer gl needs the brick layers up to (glo + gl)·G + G − 1 + reach.
@@ -621,6 +623,26 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
       --active;
       ++glayer_done[size_t(groups.cube[gi][axis] - glo)];
       release_done();
+      group_done.notify_all();
+    }
+  };
+  // Beside pass 1 one thread smooths at a time while the others mesh. When the meshing runs
+  // ahead of the smoothing (more complete brick layers alive in the store than the 2·reach + 1
+  // a group layer reads, plus one), a thread that has finished a brick waits for the smoothing
+  // before it takes the next one: the store's window stays a few layers wide instead of
+  // growing towards the whole frame, and only one group's working set is alive beside pass 1.
+  const size_t window = size_t(2 * reach + 2);
+  auto smooth_beside_first = [&] {
+    for (;;) {
+      drain(1, true);
+      std::unique_lock<std::mutex> lock(m);
+      auto caught_up = [&] {
+        return complete - released <= window || complete == layers || stop.load();
+      };
+      if (caught_up() || (active == 0 && ready.empty())) return;
+      if (active == 0) continue;  // a group is ready: smooth it here
+      group_done.wait(lock, [&] { return caught_up() || active == 0; });
+      if (caught_up()) return;
     }
   };
 
@@ -644,7 +666,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
       release_done();
     }
     // One group at a time beside pass 1: the other threads keep meshing.
-    drain(1, true);
+    smooth_beside_first();
   };
   auto t0 = Clock::now();
   const PipelineStats p1 = run_bricks(plan, stages, source, max_in_flight, first, order);
