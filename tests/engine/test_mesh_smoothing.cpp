@@ -107,6 +107,20 @@ LocalMesh mc_sphere(const Lattice& lat, const double c[3], double rho, int64_t h
   return m;
 }
 
+/// The jittered sphere's centre and radius (world units).
+constexpr double kJitterCentre[3] = {0.0013, -0.0021, 0.0007}, kJitterRadius = 0.1;
+/// Marching cubes of an analytic sphere (radius 10 cells), every vertex jittered by up to
+/// ±0.2 Δx per axis (lattice Δx = 0.01).
+LocalMesh jittered_sphere(Lattice& lat) {
+  lat.dx = 0.01;
+  const double* c = kJitterCentre;
+  const double rho = kJitterRadius;
+  LocalMesh m = mc_sphere(lat, c, rho, 14);
+  Lcg g;
+  for (float& x : m.positions) x += float(g.next(0.2 * lat.dx));
+  return m;
+}
+
 }  // namespace
 
 TEST_CASE("mesh smoothing: taubin keeps a jittered lattice sphere's volume, halves its noise",
@@ -114,11 +128,7 @@ TEST_CASE("mesh smoothing: taubin keeps a jittered lattice sphere's volume, halv
   // Marching cubes of an analytic sphere (radius 10 cells), every vertex jittered by up to
   // ±0.2 Δx per axis: high-frequency noise on a shape Taubin's pass band keeps.
   Lattice lat;
-  lat.dx = 0.01;
-  const double c[3] = {0.0013, -0.0021, 0.0007}, rho = 0.1;
-  LocalMesh m = mc_sphere(lat, c, rho, 14);
-  Lcg g;
-  for (float& x : m.positions) x += float(g.next(0.2 * lat.dx));
+  LocalMesh m = jittered_sphere(lat);
   REQUIRE(analyze_mesh(m.positions, m.triangles).closed_manifold);
   MeshSmoothingSettings s;
   s.method = MeshSmoothingMethod::taubin;
@@ -144,16 +154,12 @@ TEST_CASE("mesh smoothing: 1-rings taken from the triangles give the adjacency p
   // stops inside the mesh), every method: smooth_mesh_from_triangles (the pass's path without
   // normal smoothing) == smooth_mesh with the whole mesh's adjacency, on every target.
   Lattice lat;
-  lat.dx = 0.01;
-  const double c[3] = {0.0013, -0.0021, 0.0007}, rho = 0.1;
-  LocalMesh m = mc_sphere(lat, c, rho, 14);
-  Lcg g;
-  for (float& x : m.positions) x += float(g.next(0.2 * lat.dx));
+  LocalMesh m = jittered_sphere(lat);
   for (size_t v = 0; v < m.keys.size(); ++v) m.neighbor_counts.push_back(float(v % 17));
   std::vector<uint8_t> target(m.keys.size(), 0);
   size_t targets = 0;
   for (size_t v = 0; v < m.keys.size(); ++v)
-    if (m.positions[3 * v + 2] > c[2] + 0.6 * rho) target[v] = 1, ++targets;
+    if (m.positions[3 * v + 2] > kJitterCentre[2] + 0.6 * kJitterRadius) target[v] = 1, ++targets;
   REQUIRE(targets > 20);
   REQUIRE(targets < m.keys.size() / 4);
   for (MeshSmoothingMethod method :
