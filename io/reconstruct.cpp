@@ -901,10 +901,6 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                   "start)");
 
     FrameRecord rec;
-    // Every brick adds one chunk record or one empty-brick entry. Not reserved for every brick:
-    // most bricks of a large frame are empty or interior (80 % of the 100M dam break's), and a
-    // reserve for all of them held 5 MB of records that never came. Past the mmap threshold
-    // (fixed at 1 MB once a frame spills) the vectors regrow by mremap, off the heap.
     HeapSample heap_high;  // highest in-use and held-free heap bytes seen at the periodic trims
     rec.index = index;
     rec.source = path;
@@ -928,9 +924,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       }
     const double bin_s = in.bin_s;
     std::vector<bool> skip(bins.bricks().size(), false);
-    // The frame's records while its bricks run: chunks in a deque (no doubling reallocation: at
-    // 100M particles 8k records, ~1.5 MB), empty bricks as one flag per brick (40k bricks at
-    // 100M would be ~1 MB of Index3); both go into `rec` once the particles are freed.
+    // Every brick adds one chunk record or one empty-brick entry. While the bricks run, chunks
+    // go into a deque (no doubling reallocation: at 100M particles 8k records, ~1.5 MB) and
+    // empty bricks are one flag per brick (40k bricks at 100M would be ~1 MB of Index3; most
+    // bricks of a large frame are empty or interior, so nothing is reserved per brick); both go
+    // into `rec` once the particles are freed.
     std::deque<ChunkRecord> frame_chunks;
     std::vector<bool> brick_empty(bins.bricks().size(), false);
     size_t resumed_bricks = 0;

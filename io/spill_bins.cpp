@@ -8,7 +8,6 @@
 #include "io/spill_bins.h"
 
 #include <algorithm>
-#include <bit>
 #include <cerrno>
 #include <cstring>
 #include <fcntl.h>
@@ -719,7 +718,7 @@ std::shared_ptr<const SpillBins::DecodedBin> SpillBins::load_extents(uint64_t ke
   size_t n = 0;
   for (uint32_t ei = first_extent_[bin]; ei < first_extent_[bin + 1]; ++ei) n += extents_[ei].count;
   const size_t stride = (n * sizeof(float) + 7) / 8 * 8;  // one float array, 8-byte aligned
-  const size_t nf = 3 + (carried_.velocity ? 3 : 0) + (carried_.density ? 1 : 0);
+  const size_t nf = size_t(nfloat_);
   const size_t want = std::max<size_t>(1, nf * stride + (carried_.id ? n * sizeof(int64_t) : 0));
   static const size_t page = size_t(::sysconf(_SC_PAGESIZE));
   auto out = std::make_shared<DecodedBin>();

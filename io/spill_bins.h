@@ -133,8 +133,6 @@ class SpillBins final : public BrickSource {
   const uint8_t* array_of(const Chunk* c, int a) const {
     return reinterpret_cast<const uint8_t*>(c) + array_offset_[a];
   }
-  /// Index of `key` in keys_, or SIZE_MAX.
-  size_t find_bin(uint64_t key) const;
   class MappingPool;
   struct DecodedBin;
   std::shared_ptr<const DecodedBin> load_extents(uint64_t key, size_t bin) const;
