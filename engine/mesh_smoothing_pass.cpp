@@ -310,38 +310,36 @@ void RawMeshStore::release(size_t i) {
   records_[i] = std::vector<uint8_t>();
 }
 
+std::span<const uint8_t> RawMeshStore::record(size_t i, std::vector<uint8_t>& scratch) const {
+  if (triangles_[i] == 0) return {};
+  if (released_[i]) throw Error(Stage::mesh, "raw mesh store: a released record was read");
+  if (!on_disk_[i]) return records_[i];
+  spill_->read(i, scratch);
+  return scratch;
+}
+
 void RawMeshStore::get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
                        std::vector<uint8_t>& scratch) const {
-  if (triangles_[i] == 0) {
+  const std::span<const uint8_t> rec = record(i, scratch);
+  if (rec.empty()) {
     mesh.clear();
     counts.clear();
     return;
   }
-  if (released_[i]) throw Error(Stage::mesh, "raw mesh store: a released record was read");
-  if (on_disk_[i]) {
-    spill_->read(i, scratch);
-    decode_brick_mesh(lattice_, scratch, mesh, counts);
-  } else {
-    decode_brick_mesh(lattice_, records_[i], mesh, counts);
-  }
+  decode_brick_mesh(lattice_, rec, mesh, counts);
 }
 
 void RawMeshStore::get_cut(size_t i, const Index3& lo, const Index3& hi, bool normals,
                            BrickMesh& mesh, std::vector<float>& counts,
                            std::vector<uint8_t>& scratch, BrickMeshCutScratch& cut) const {
-  if (triangles_[i] == 0) {
+  const std::span<const uint8_t> rec = record(i, scratch);
+  if (rec.empty()) {
     mesh.clear();
     counts.clear();
     return;
   }
-  if (released_[i]) throw Error(Stage::mesh, "raw mesh store: a released record was read");
-  const bool with_counts = true;  // the record holds counts only for the weighted method
-  if (on_disk_[i]) {
-    spill_->read(i, scratch);
-    decode_brick_mesh_cut(lattice_, scratch, lo, hi, normals, with_counts, mesh, counts, cut);
-  } else {
-    decode_brick_mesh_cut(lattice_, records_[i], lo, hi, normals, with_counts, mesh, counts, cut);
-  }
+  // Counts are always asked for: the record holds them only for the weighted method.
+  decode_brick_mesh_cut(lattice_, rec, lo, hi, normals, true, mesh, counts, cut);
 }
 
 int64_t smoothing_group_bricks(const MeshSmoothingSettings& s, int brick_cells) {
@@ -531,6 +529,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   std::mutex m, emit_m;
   std::condition_variable group_done;  // under m: a group finished (active, released changed)
   size_t complete = 0, next_gl = 0, gl_complete = 0, released = 0, active = 0;
+  size_t stored = 0;  // brick layers up to the farthest one with a stored (meshed) brick
   std::deque<size_t> ready;
   // Group layer gl needs the brick layers up to (glo + gl)·G + G − 1 + reach.
   auto queue_ready = [&] {
@@ -627,22 +626,29 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     }
   };
   // Beside pass 1 one thread smooths at a time while the others mesh. When the meshing runs
-  // ahead of the smoothing (more complete brick layers alive in the store than the 2·reach + 1
-  // a group layer reads, plus one), a thread that has finished a brick waits for the smoothing
-  // before it takes the next one: the store's window stays a few layers wide instead of
-  // growing towards the whole frame, and only one group's working set is alive beside pass 1.
+  // ahead (more brick layers alive in the store, up to the farthest one with a stored brick,
+  // than the 2·reach + 1 a group layer reads, plus one being filled; the emit stage runs out of
+  // order, so one slow brick no longer holds the others back), a thread that has finished a
+  // brick waits for a group or a brick to finish before it takes the next one: the store's
+  // window stays a few layers wide instead of growing towards the whole frame, and only one
+  // group's working set is alive beside pass 1. The wait is bounded (a safety valve: a thread
+  // that times out goes back to meshing).
   const size_t window = size_t(2 * reach + 2);
   auto smooth_beside_first = [&] {
     for (;;) {
       drain(1, true);
       std::unique_lock<std::mutex> lock(m);
       auto caught_up = [&] {
-        return complete - released <= window || complete == layers || stop.load();
+        return stored - released <= window || complete == layers || stop.load();
       };
-      if (caught_up() || (active == 0 && ready.empty())) return;
-      if (active == 0) continue;  // a group is ready: smooth it here
-      group_done.wait(lock, [&] { return caught_up() || active == 0; });
       if (caught_up()) return;
+      if (active == 0 && !ready.empty()) continue;  // a group is ready: smooth it here
+      const size_t seen_complete = complete, seen_released = released;
+      if (!group_done.wait_for(lock, std::chrono::milliseconds(50), [&] {
+            return caught_up() || complete != seen_complete || released != seen_released ||
+                   (active == 0 && !ready.empty());
+          }))
+        return;
     }
   };
 
@@ -660,10 +666,13 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     b.mesh = BrickMesh();
     {
       std::lock_guard<std::mutex> lock(m);
-      ++layer_done[size_t(bricks[b.index][axis] - lo[axis])];
+      const size_t layer = size_t(bricks[b.index][axis] - lo[axis]);
+      ++layer_done[layer];
+      stored = std::max(stored, layer + 1);
       while (complete < layers && layer_done[complete] == layer_total[complete]) ++complete;
       queue_ready();
       release_done();
+      group_done.notify_all();
     }
     // One group at a time beside pass 1: the other threads keep meshing.
     smooth_beside_first();

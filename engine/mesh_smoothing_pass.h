@@ -62,6 +62,9 @@ class RawMeshStore {
   size_t spilled_records() const { return spilled_records_.load(); }
 
  private:
+  /// Brick i's encoded record (read into `scratch` when spilled); empty when it has no mesh.
+  std::span<const uint8_t> record(size_t i, std::vector<uint8_t>& scratch) const;
+
   Lattice lattice_;
   uint64_t resident_budget_;
   RawMeshSpill* spill_;
