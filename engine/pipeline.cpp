@@ -222,6 +222,7 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                                  &t.mesh, hooks.nodes);
                 auto t2 = Clock::now();
                 if (hooks.meshed) hooks.meshed(*r, s.particles);
+                if (hooks.release_scratch && hooks.release_scratch(*r)) s = ThreadScratch();
                 if (hooks.finish) hooks.finish(*r);
                 t.finish += since(t2);
                 return r;

@@ -43,6 +43,11 @@ struct PipelineHooks {
   /// Runs in parallel right after meshing, with the brick's gathered particles (global order),
   /// before `finish` (e.g. per-vertex particle quantities). May be empty.
   std::function<void(BrickResult&, const LatticeParticles&)> meshed;
+  /// Asked in parallel after `meshed`, before `finish`: when it returns true, the thread's
+  /// gather and field buffers are freed (their whole capacity) before `finish` runs, for a
+  /// `finish` about to do other memory-heavy work (a mesh-smoothing group beside pass 1) that
+  /// should not sit on top of them. They grow again with the thread's next brick. May be empty.
+  std::function<bool(const BrickResult&)> release_scratch;
   /// Runs in parallel after meshing (e.g. encoding). May be empty.
   std::function<void(BrickResult&)> finish;
   /// Runs serially in brick order. May be empty.
