@@ -36,21 +36,28 @@ uint64_t mesh_bytes(const BrickMesh& m, std::span<const float> counts) {
          m.triangles.size() * 4 + counts.size() * 4 + attrs + sizeof(BrickMesh);
 }
 
-/// Indices (into bricks) of the non-empty bricks in the brick box [lo − reach, hi + reach],
-/// ascending.
-void neighbourhood(const std::vector<uint64_t>& keys, const RawMeshStore& store,
-                   const Index3& lo, const Index3& hi, int64_t reach, std::vector<size_t>& out) {
+/// Indices (into bricks, keys = their pack_index3 keys) of the bricks in the brick box
+/// [lo, hi], ascending.
+void bricks_in_box(const std::vector<uint64_t>& keys, const Index3& lo, const Index3& hi,
+                   std::vector<size_t>& out) {
   out.clear();
-  for (int64_t z = lo[2] - reach; z <= hi[2] + reach; ++z)
-    for (int64_t y = lo[1] - reach; y <= hi[1] + reach; ++y)
-      for (int64_t x = lo[0] - reach; x <= hi[0] + reach; ++x) {
+  for (int64_t z = lo[2]; z <= hi[2]; ++z)
+    for (int64_t y = lo[1]; y <= hi[1]; ++y)
+      for (int64_t x = lo[0]; x <= hi[0]; ++x) {
         const uint64_t k = pack_index3({x, y, z});
         auto it = std::lower_bound(keys.begin(), keys.end(), k);
-        if (it == keys.end() || *it != k) continue;
-        const size_t j = size_t(it - keys.begin());
-        if (!store.empty(j)) out.push_back(j);
+        if (it != keys.end() && *it == k) out.push_back(size_t(it - keys.begin()));
       }
   std::sort(out.begin(), out.end());
+}
+
+/// The non-empty ones of the bricks in the brick box [lo − reach, hi + reach], ascending.
+void neighbourhood(const std::vector<uint64_t>& keys, const RawMeshStore& store,
+                   const Index3& lo, const Index3& hi, int64_t reach, std::vector<size_t>& out) {
+  bricks_in_box(keys, {lo[0] - reach, lo[1] - reach, lo[2] - reach},
+                {hi[0] + reach, hi[1] + reach, hi[2] + reach}, out);
+  out.erase(std::remove_if(out.begin(), out.end(), [&](size_t j) { return store.empty(j); }),
+            out.end());
 }
 
 std::vector<uint64_t> brick_keys(const std::vector<Index3>& bricks) {
@@ -103,6 +110,7 @@ struct Scratch {
   std::vector<uint32_t> delta;
   std::vector<float> smoothed, final_pos, normals;
   std::vector<uint32_t> local_of;
+  std::vector<size_t> trim;  // bricks to trim after a group (run_bricks_smoothed)
 };
 
 /// Smooths the neighbourhood of the group cube [G·g, G·g + G) once and writes the smoothed
@@ -300,27 +308,63 @@ void RawMeshStore::put(size_t i, const BrickMesh& mesh, std::span<const float> c
   const uint64_t after = now + n;
   uint64_t peak = peak_.load();
   while (after > peak && !peak_.compare_exchange_weak(peak, after)) {}
-  records_[i] = std::move(rec);
+  auto held = std::make_shared<const std::vector<uint8_t>>(std::move(rec));
+  std::lock_guard<std::mutex> lock(records_m_);
+  records_[i] = std::move(held);
 }
 
 void RawMeshStore::release(size_t i) {
   released_[i] = 1;
-  if (on_disk_[i] || records_[i].empty()) return;
-  resident_ -= records_[i].size();
-  records_[i] = std::vector<uint8_t>();
+  if (on_disk_[i]) return;
+  Record gone;
+  std::lock_guard<std::mutex> lock(records_m_);
+  if (!records_[i]) return;
+  resident_ -= records_[i]->size();
+  gone = std::move(records_[i]);
 }
 
-std::span<const uint8_t> RawMeshStore::record(size_t i, std::vector<uint8_t>& scratch) const {
+void RawMeshStore::trim(size_t i, const Index3& lo, const Index3& hi,
+                        BrickMeshCutScratch& scratch) {
+  if (triangles_[i] == 0 || on_disk_[i]) return;
+  Record old;
+  {
+    std::lock_guard<std::mutex> lock(records_m_);
+    old = records_[i];
+  }
+  if (!old) return;
+  BrickMesh cut;
+  std::vector<float> extra;
+  decode_brick_mesh_cut(lattice_, *old, lo, hi, true, true, cut, extra, scratch);
+  std::vector<uint8_t> rec;
+  // A cut without triangles keeps an empty mesh's record (nothing to read; get_cut decodes it
+  // to the same empty arrays).
+  encode_brick_mesh(lattice_, cut, extra, rec);
+  if (rec.size() >= old->size()) return;
+  rec.shrink_to_fit();
+  auto smaller = std::make_shared<const std::vector<uint8_t>>(std::move(rec));
+  std::lock_guard<std::mutex> lock(records_m_);
+  if (records_[i] != old) return;
+  resident_ -= old->size() - smaller->size();
+  records_[i] = std::move(smaller);
+}
+
+std::span<const uint8_t> RawMeshStore::record(size_t i, std::vector<uint8_t>& scratch,
+                                              Record& hold) const {
   if (triangles_[i] == 0) return {};
   if (released_[i]) throw Error(Stage::mesh, "raw mesh store: a released record was read");
-  if (!on_disk_[i]) return records_[i];
+  if (!on_disk_[i]) {
+    std::lock_guard<std::mutex> lock(records_m_);
+    hold = records_[i];
+    return hold ? std::span<const uint8_t>(*hold) : std::span<const uint8_t>();
+  }
   spill_->read(i, scratch);
   return scratch;
 }
 
 void RawMeshStore::get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
                        std::vector<uint8_t>& scratch) const {
-  const std::span<const uint8_t> rec = record(i, scratch);
+  Record hold;
+  const std::span<const uint8_t> rec = record(i, scratch, hold);
   if (rec.empty()) {
     mesh.clear();
     counts.clear();
@@ -332,7 +376,8 @@ void RawMeshStore::get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
 void RawMeshStore::get_cut(size_t i, const Index3& lo, const Index3& hi, bool normals,
                            BrickMesh& mesh, std::vector<float>& counts,
                            std::vector<uint8_t>& scratch, BrickMeshCutScratch& cut) const {
-  const std::span<const uint8_t> rec = record(i, scratch);
+  Record hold;
+  const std::span<const uint8_t> rec = record(i, scratch, hold);
   if (rec.empty()) {
     mesh.clear();
     counts.clear();
@@ -521,14 +566,36 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   std::vector<std::vector<size_t>> glayer_groups(glayers);
   for (size_t gi = 0; gi < groups.cube.size(); ++gi)
     glayer_groups[size_t(groups.cube[gi][axis] - glo)].push_back(gi);
-  std::vector<size_t> glayer_done(glayers, 0);
+
+  // Readers of brick j: the groups whose brick neighbourhood (the cube ± reach) holds it;
+  // `below`: those of them whose lowest brick layer is j's or an earlier one. Once its below
+  // readers are done, j's record is trimmed to what the later ones cut from it (their cell
+  // boxes all start at or beyond the next brick layer's first cell − ring), and once all are,
+  // it is freed: the store's window is a few layers of bricks, each freed as soon as the groups
+  // around it are done, not when the whole next group layer is.
+  const int64_t ring = mesh_ring_cells(s);
+  std::vector<uint32_t> readers(bricks.size(), 0), below(bricks.size(), 0);
+  std::vector<size_t> around;
+  auto group_bricks_around = [&](size_t gi, std::vector<size_t>& out) {
+    const Index3& c = groups.cube[gi];
+    bricks_in_box(keys, {c[0] * G - reach, c[1] * G - reach, c[2] * G - reach},
+                  {c[0] * G + G - 1 + reach, c[1] * G + G - 1 + reach, c[2] * G + G - 1 + reach},
+                  out);
+  };
+  for (size_t gi = 0; gi < groups.cube.size(); ++gi) {
+    group_bricks_around(gi, around);
+    for (size_t j : around) {
+      ++readers[j];
+      if (groups.cube[gi][axis] * G <= bricks[j][axis]) ++below[j];
+    }
+  }
+  std::vector<size_t> layer_released(layers, 0);
 
   // Shared state (under `m`): complete = leading brick layers fully meshed; next_gl = next
-  // group layer to queue; gl_complete = leading group layers fully smoothed; released =
-  // leading brick layers whose raw meshes are freed.
+  // group layer to queue; released = leading brick layers whose raw meshes are all freed.
   std::mutex m, emit_m;
   std::condition_variable group_done;  // under m: a group finished (active, released changed)
-  size_t complete = 0, next_gl = 0, gl_complete = 0, released = 0, active = 0;
+  size_t complete = 0, next_gl = 0, released = 0, active = 0;
   size_t stored = 0;  // brick layers up to the farthest one with a stored (meshed) brick
   std::deque<size_t> ready;
   // Group layer gl needs the brick layers up to (glo + gl)·G + G − 1 + reach.
@@ -540,17 +607,34 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
       ++next_gl;
     }
   };
-  // Brick layer l is read by the group layers up to floor((lo + l + reach) / G): free it once
-  // those are all done.
-  auto release_done = [&] {
-    while (gl_complete < glayers && gl_complete < next_gl &&
-           glayer_done[gl_complete] == glayer_groups[gl_complete].size())
-      ++gl_complete;
-    while (released < layers) {
-      const int64_t last = floor_div(lo[axis] + int64_t(released) + reach, G) - glo;
-      if (last >= int64_t(gl_complete)) break;
-      for (size_t i : layer_bricks[released]) store.release(i);
-      ++released;
+  // Group gi is done (under m): its bricks around lose a reader; those left with only later
+  // readers go to `trim` (trimmed by the caller, outside the lock), those left with none are
+  // freed.
+  auto group_finished = [&](size_t gi, std::vector<size_t>& trim) {
+    group_bricks_around(gi, around);
+    for (size_t j : around) {
+      if (groups.cube[gi][axis] * G <= bricks[j][axis] && --below[j] == 0 && readers[j] > 1)
+        trim.push_back(j);
+      if (--readers[j] > 0) continue;
+      store.release(j);
+      ++layer_released[size_t(bricks[j][axis] - lo[axis])];
+    }
+    while (released < layers && layer_released[released] == layer_total[released]) ++released;
+  };
+  // Keeps of brick j what the groups of later layers cut: from the next brick layer's first
+  // cell − ring along the axis (the whole brick across it).
+  auto trim = [&](const std::vector<size_t>& js, BrickMeshCutScratch& cut) {
+    for (size_t j : js) {
+      Index3 next = bricks[j];
+      ++next[axis];
+      const Index3 c0 = plan.first_cell(bricks[j]);
+      Index3 box_lo, box_hi;
+      for (int a = 0; a < 3; ++a) {
+        box_lo[a] = c0[a] - 1;
+        box_hi[a] = c0[a] + plan.brick_cells + 1;
+      }
+      box_lo[axis] = plan.first_cell(next)[axis] - ring;
+      store.trim(j, box_lo, box_hi, cut);
     }
   };
 
@@ -618,11 +702,15 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
         ++active;
       }
       run_group(gi);
-      std::lock_guard<std::mutex> lock(m);
-      --active;
-      ++glayer_done[size_t(groups.cube[gi][axis] - glo)];
-      release_done();
-      group_done.notify_all();
+      Scratch& w = scratch.local();
+      w.trim.clear();
+      {
+        std::lock_guard<std::mutex> lock(m);
+        --active;
+        group_finished(gi, w.trim);
+        group_done.notify_all();
+      }
+      trim(w.trim, w.cut);
     }
   };
   // Beside pass 1 one thread smooths at a time while the others mesh. When the meshing runs
@@ -671,12 +759,24 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
       stored = std::max(stored, layer + 1);
       while (complete < layers && layer_done[complete] == layer_total[complete]) ++complete;
       queue_ready();
-      release_done();
       group_done.notify_all();
     }
-    // One group at a time beside pass 1: the other threads keep meshing.
-    smooth_beside_first();
   };
+  // A thread about to smooth a group beside pass 1, or to wait for the smoothing to catch up,
+  // first frees its gather and field buffers: they would sit idle under the group's working set
+  // (on the 1M dam break ~6 MB per thread, a quarter of what smoothing adds to the peak).
+  first.release_scratch = [&](const BrickResult&) {
+    std::lock_guard<std::mutex> lock(m);
+    if (complete == layers || stop.load()) return false;
+    if (stored - released > window) return true;
+    if (active > 0) return false;
+    for (size_t gi : ready)
+      for (size_t k = groups.begin[gi]; k < groups.begin[gi + 1]; ++k)
+        if (!store.empty(groups.members[k])) return true;
+    return false;
+  };
+  // One group at a time beside pass 1: the other threads keep meshing.
+  first.finish = [&](BrickResult&) { smooth_beside_first(); };
   auto t0 = Clock::now();
   const PipelineStats p1 = run_bricks(plan, stages, source, max_in_flight, first, order);
   out.first_pass_wall_s = since(t0);

@@ -15,6 +15,8 @@
 #pragma once
 #include <atomic>
 #include <functional>
+#include <memory>
+#include <mutex>
 #include <span>
 #include <vector>
 
@@ -53,6 +55,14 @@ class RawMeshStore {
   /// Frees brick i's resident record once no reader needs it any more (a spilled record stays
   /// in the spill); get(i) must not be called afterwards. bytes(i) and empty(i) stay valid.
   void release(size_t i);
+  /// Shrinks brick i's resident record to what the cell box [lo, hi] keeps (the cut of
+  /// decode_brick_mesh_cut, re-encoded), once every later reader asks only for cuts inside that
+  /// box: get_cut(i) with such a box then decodes the identical arrays (the cut of a cut by a
+  /// smaller box is the cut by that box: triangles are kept one by one by their own keys, in
+  /// stored order, and their vertices stay ascending). get(i) must not be called afterwards.
+  /// Safe while other threads read brick i. A spilled or released record is left as it is.
+  /// scratch: the decode's reused buffers.
+  void trim(size_t i, const Index3& lo, const Index3& hi, BrickMeshCutScratch& scratch);
   /// Encoded bytes held in memory (what counts against the budget), and spilled.
   uint64_t resident_bytes() const { return resident_.load(); }
   /// The most encoded bytes ever held in memory at once, and all records' encoded bytes.
@@ -62,13 +72,16 @@ class RawMeshStore {
   size_t spilled_records() const { return spilled_records_.load(); }
 
  private:
-  /// Brick i's encoded record (read into `scratch` when spilled); empty when it has no mesh.
-  std::span<const uint8_t> record(size_t i, std::vector<uint8_t>& scratch) const;
+  using Record = std::shared_ptr<const std::vector<uint8_t>>;
+  /// Brick i's encoded record: resident (`hold` keeps it alive while it is read, as trim may
+  /// replace it meanwhile) or read into `scratch` when spilled; empty when it has no mesh.
+  std::span<const uint8_t> record(size_t i, std::vector<uint8_t>& scratch, Record& hold) const;
 
   Lattice lattice_;
   uint64_t resident_budget_;
   RawMeshSpill* spill_;
-  std::vector<std::vector<uint8_t>> records_;  // empty when spilled (or no mesh)
+  std::vector<Record> records_;  // null when spilled (or no mesh); replaced under records_m_
+  mutable std::mutex records_m_;
   std::vector<uint8_t> on_disk_;
   std::vector<uint64_t> decoded_bytes_;
   std::vector<size_t> triangles_;

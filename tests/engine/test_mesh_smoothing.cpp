@@ -1,3 +1,4 @@
+#include <atomic>
 // Mesh smoothing (mesh_smoothing.h, mesh_smoothing_pass.h): Taubin keeps a sphere's volume while
 // removing its marching-cubes/particle noise; the weighted method keeps an isolated particle's
 // blob that plain Laplacian shrinks; the collapse rule on a hand-built mesh; and bricked == one
@@ -580,6 +581,72 @@ TEST_CASE("mesh smoothing: a spilled raw mesh store gives the in-memory output b
   }
 }
 
+TEST_CASE("mesh smoothing: a trimmed raw mesh record cuts like the whole one", "[meshsmooth]") {
+  // RawMeshStore::trim keeps what a box cuts; every later cut by a box inside it must decode the
+  // arrays the untrimmed record gives (counts and normals included), and the record shrinks.
+  const double r = 0.01;
+  World w = jittered_ball(2 * r, 0.05, {0.0, 0.0, 0.0}, 0.3);
+  Lattice lat;
+  lat.anchor = {-0.0371, 0.0113, -0.0052};
+  lat.dx = 0.5 * r;
+  KeyedMesh k = reconstruct_keyed(w, r, 0.5 * r, 4 * r, 1 << 12, lat.anchor);
+  BrickMesh m;
+  for (auto& [key, p] : k.vertex) m.keys.push_back(key);
+  m.positions = k.positions;
+  m.triangles = k.indices;
+  m.normals.resize(m.positions.size());
+  for (size_t v = 0; v < m.normals.size(); ++v) m.normals[v] = float(v) * 0.01f;
+  std::vector<float> counts(m.vertex_count());
+  for (size_t v = 0; v < counts.size(); ++v) counts[v] = float(v) * 0.37f;
+  REQUIRE(m.vertex_count() > 500);
+  Index3 nlo = edge_key_node(m.keys.front()), nhi = nlo;
+  for (uint64_t key : m.keys) {
+    const Index3 n = edge_key_node(key);
+    for (int a = 0; a < 3; ++a) nlo[a] = std::min(nlo[a], n[a]), nhi[a] = std::max(nhi[a], n[a]);
+  }
+  for (int axis = 0; axis < 3; ++axis) {
+    INFO("axis " << axis);
+    RawMeshStore whole(lat, 1), trimmed(lat, 1);
+    whole.put(0, m, counts);
+    trimmed.put(0, m, counts);
+    Index3 lo = nlo, hi = nhi;
+    lo[axis] = (nlo[axis] + nhi[axis]) / 2;
+    BrickMeshCutScratch cut;
+    trimmed.trim(0, lo, hi, cut);
+    CHECK(trimmed.resident_bytes() < whole.resident_bytes());
+    CHECK(trimmed.resident_bytes() > 0);
+    for (int sub = 0; sub < 3; ++sub) {
+      Index3 a = lo, b = hi;
+      if (sub == 1) a[axis] += 2;                          // a thinner slab
+      if (sub == 2) b[(axis + 1) % 3] = (lo[(axis + 1) % 3] + hi[(axis + 1) % 3]) / 2;  // and half
+      BrickMesh want, got;
+      std::vector<float> want_counts, got_counts;
+      std::vector<uint8_t> scratch;
+      whole.get_cut(0, a, b, true, want, want_counts, scratch, cut);
+      trimmed.get_cut(0, a, b, true, got, got_counts, scratch, cut);
+      CHECK(want.vertex_count() > 0);
+      CHECK(want.vertex_count() < m.vertex_count());
+      CHECK(got.keys == want.keys);
+      CHECK(got.positions == want.positions);
+      CHECK(got.triangles == want.triangles);
+      CHECK(got.normals == want.normals);
+      CHECK(got_counts == want_counts);
+    }
+    // A box beyond every triangle leaves a record that cuts to nothing.
+    trimmed.trim(0, {nhi[0] + 5, nhi[1] + 5, nhi[2] + 5}, {nhi[0] + 6, nhi[1] + 6, nhi[2] + 6},
+                 cut);
+    BrickMesh none;
+    std::vector<float> none_counts;
+    std::vector<uint8_t> scratch;
+    trimmed.get_cut(0, lo, hi, true, none, none_counts, scratch, cut);
+    CHECK(none.vertex_count() == 0);
+    CHECK(none.triangle_count() == 0);
+    CHECK(none_counts.empty());
+    trimmed.release(0);
+    CHECK(trimmed.resident_bytes() == 0);
+  }
+}
+
 TEST_CASE("mesh smoothing: the overlapped passes keep a window of raw meshes, same output",
           "[meshsmooth]") {
   // A rod along x, 25 bricks long: pass 1 feeds brick layers along x, groups are smoothed as
@@ -649,6 +716,40 @@ TEST_CASE("mesh smoothing: the pass's groups give each brick its one-brick resul
     CHECK(st.pipeline.bricks == bins.bricks().size());
     CHECK(checked > 20);
   }
+}
+
+TEST_CASE("pipeline: freeing a thread's scratch after a brick changes no mesh", "[meshsmooth]") {
+  // PipelineHooks::release_scratch frees the gather and field buffers between meshed and
+  // finish (what a mesh-smoothing group beside pass 1 asks for); the next brick on that thread
+  // grows them again, and every mesh stays the same.
+  const double r = 0.01;
+  World w = jittered_ball(2 * r, 0.07, {0.0, 0.0, 0.0}, 0.3);
+  BrickPlan plan;
+  plan.lattice.anchor = {-0.0371, 0.0113, -0.0052};
+  plan.lattice.dx = 0.5 * r;
+  plan.brick_cells = 8;
+  ZhuBridsonField field({r, 4 * r, 0.0});
+  BrickStages stages;
+  stages.field = &field;
+  plan.halo = derive_halo(stages);
+  InCoreBins bins(plan, to_lattice(w, plan.lattice));
+  std::vector<BrickMesh> plain(bins.bricks().size()), freed(bins.bricks().size());
+  PipelineHooks a, b;
+  a.meshed = [&](BrickResult& br, const LatticeParticles&) { plain[br.index] = br.mesh; };
+  std::atomic<size_t> released{0};
+  b.release_scratch = [&](const BrickResult& br) { return ++released % 2 == br.index % 2; };
+  b.finish = [&](BrickResult& br) { freed[br.index] = br.mesh; };
+  run_bricks(plan, stages, bins, 2, a);
+  run_bricks(plan, stages, bins, 2, b);
+  CHECK(released.load() == bins.bricks().size());
+  size_t with = 0;
+  for (size_t i = 0; i < plain.size(); ++i) {
+    CHECK(freed[i].keys == plain[i].keys);
+    CHECK(freed[i].positions == plain[i].positions);
+    CHECK(freed[i].triangles == plain[i].triangles);
+    with += !plain[i].empty();
+  }
+  CHECK(with > 20);
 }
 
 namespace {
