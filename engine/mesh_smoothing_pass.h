@@ -152,8 +152,10 @@ struct SmoothedRunStats {
 /// The passes overlap: pass 1 feeds its bricks in slabs along the axis with the most bricks
 /// (one brick layer after the other), a group is smoothed as soon as every brick layer within
 /// its mesh ring is meshed (by the thread that finished the last of them, at most one group at
-/// a time while pass 1 runs), and a brick layer's raw meshes are freed once every group that
-/// reads them is done, so the store holds a window of a few layers instead of the frame.
+/// a time while pass 1 runs; its thread first frees its gather and field buffers), a brick's
+/// raw mesh is trimmed to what the later layers' groups cut from it once the groups of its own
+/// and earlier layers around it are done, and freed once all around it are, so the store holds
+/// a window of a few layers instead of the frame.
 /// No group is started beside pass 1 once every brick is meshed: the groups left then (those
 /// of the last brick layers, which all become ready with the last brick) run in parallel after
 /// pass 1, at most max_in_flight, fewer when
