@@ -10,6 +10,7 @@
 #include <mutex>
 #include <numeric>
 #include <tbb/enumerable_thread_specific.h>
+#include <cstdlib>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/global_control.h>
@@ -691,22 +692,39 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   // brick layers' and their ring's, which become ready all at once) run in parallel after
   // run_bricks returns, instead of one after the other on the thread that meshed the last brick
   // while the others wait for it.
-  auto drain = [&](size_t limit, bool beside_first) {
+  // `second`: a group may start beside a running one only if both are estimated to need no
+  // more than the largest group run so far alone (estimate: the decoded bytes of the raw meshes
+  // around the group, which its working set grows with).
+  uint64_t running_estimate = 0, largest_estimate = 0;  // under m
+  std::vector<size_t> near_estimate;                    // under m
+  auto drain = [&](size_t limit, bool beside_first, bool second) {
+    size_t ran = 0;
     for (;;) {
       size_t gi;
+      uint64_t estimate = 0;
       {
         std::lock_guard<std::mutex> lock(m);
-        if (ready.empty() || active >= limit || (beside_first && complete == layers)) return;
+        if (ready.empty() || active >= limit || (beside_first && complete == layers)) return ran;
         gi = ready.front();
+        const Index3& c = groups.cube[gi];
+        neighbourhood(keys, store, {c[0] * G, c[1] * G, c[2] * G},
+                      {c[0] * G + G - 1, c[1] * G + G - 1, c[2] * G + G - 1}, reach,
+                      near_estimate);
+        for (size_t j : near_estimate) estimate += store.bytes(j);
+        if (second && active > 0 && running_estimate + estimate > largest_estimate) return ran;
         ready.pop_front();
         ++active;
+        running_estimate += estimate;
+        largest_estimate = std::max(largest_estimate, estimate);
       }
       run_group(gi);
+      ++ran;
       Scratch& w = scratch.local();
       w.trim.clear();
       {
         std::lock_guard<std::mutex> lock(m);
         --active;
+        running_estimate -= estimate;
         group_finished(gi, w.trim);
         group_done.notify_all();
       }
@@ -722,15 +740,23 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   // group's working set is alive beside pass 1. The wait is bounded (a safety valve: a thread
   // that times out goes back to meshing).
   const size_t window = size_t(2 * reach + 2);
+  const bool second_beside_first = std::getenv("SS_NO_SECOND") == nullptr;
   auto smooth_beside_first = [&] {
     for (;;) {
-      drain(1, true);
+      drain(1, true, false);
       std::unique_lock<std::mutex> lock(m);
       auto caught_up = [&] {
         return stored - released <= window || complete == layers || stop.load();
       };
       if (caught_up()) return;
       if (active == 0 && !ready.empty()) continue;  // a group is ready: smooth it here
+      if (second_beside_first && !ready.empty()) {
+        // Rather than wait, smooth a second group if it is small enough.
+        lock.unlock();
+        if (drain(2, true, true) > 0) continue;
+        lock.lock();
+        if (caught_up()) return;
+      }
       const size_t seen_complete = complete, seen_released = released;
       if (!group_done.wait_for(lock, std::chrono::milliseconds(50), [&] {
             return caught_up() || complete != seen_complete || released != seen_released ||
@@ -808,7 +834,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   second = true;
   // Every group left is queued now; each task runs them until the queue is empty.
   tbb::parallel_for(size_t(0), out.second_in_flight,
-                    [&](size_t) { drain(out.second_in_flight, false); });
+                    [&](size_t) { drain(out.second_in_flight, false, false); });
   out.second_pass_wall_s = since(t1);
   out.store_bytes = store.peak_resident_bytes();
   out.store_total_bytes = store.total_bytes();

@@ -2,16 +2,17 @@
 // stitch the raw meshes within mesh_ring_cells of the group, smooth, apply the collapse rule,
 // and hand each brick's own vertices (same keys, order and triangles; new positions) to the
 // usual hooks. Method: mesh_smoothing.h (Taubin 1995; Löschner et al. 2023).
-// Memory: the raw meshes are kept as compact records (brick_mesh_codec.h, 14–22 bytes per
-// vertex), counted against the budget; beyond the store's budget they spill (zstd) through
-// RawMeshSpill. run_bricks_smoothed overlaps the passes (slabs along the longest brick axis),
-// so only a window of a few brick layers of records is alive at once. Cost: each group re-smooths the ring around it, so the work per
-// vertex grows with ((G·B + 2·ring) / (G·B))² · N. Area normals (NormalMode::area) are computed
-// here at the final positions, and normal smoothing runs here, for any source; field, grid and
-// sph normals are computed at the raw (marching-cubes) positions in pass 1, and so are vertex
-// attributes (hooks.meshed runs in pass 1 on the raw mesh, and the attributes travel with each
-// vertex through the store). The pass also runs with 0 smoothing iterations when only area
-// normals or normal smoothing are asked for (needs_mesh_pass).
+// Memory: the raw meshes are kept as compact records (brick_mesh_codec.h, ~12 bytes per vertex, 4
+// more with the weighted method's counts), counted against the budget; beyond the store's budget
+// they spill (zstd) through RawMeshSpill. run_bricks_smoothed overlaps the passes (slabs along the
+// longest brick axis), so only a window of a few brick layers of records is alive at once. Cost:
+// each group re-smooths the ring around it, so the work per vertex grows with ((G·B + 2·ring) /
+// (G·B))² · N. Area normals (NormalMode::area) are computed here at the final positions, and normal
+// smoothing runs here, for any source; field, grid and sph normals are computed at the raw
+// (marching-cubes) positions in pass 1, and so are vertex attributes (hooks.meshed runs in pass 1
+// on the raw mesh, and the attributes travel with each vertex through the store). The pass also
+// runs with 0 smoothing iterations when only area normals or normal smoothing are asked for
+// (needs_mesh_pass).
 #pragma once
 #include <atomic>
 #include <functional>
@@ -29,7 +30,7 @@ namespace surfstream {
 
 /// Every brick's raw (unsmoothed) mesh of a frame, plus per-vertex neighbour counts for the
 /// weighted method, indexed like BrickSource::bricks(), each kept as one brick_mesh_codec.h
-/// record (~14–18 bytes per vertex). Records stay resident while resident_bytes() stays within
+/// record (~12 bytes per vertex). Records stay resident while resident_bytes() stays within
 /// resident_budget; later ones go to `spill` (when given; without one everything stays
 /// resident). The output does not depend on which records were spilled. put() is safe from
 /// several threads for distinct indices; get() once the first pass is over.

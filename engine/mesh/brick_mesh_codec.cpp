@@ -51,16 +51,25 @@ struct Reader {
 };
 
 // The two off-axis coordinates marching cubes writes for an edge key.
-/// One triangle's three corners: the first delta-coded against the previous triangle's first
-/// corner and the others against it (flags bit 2), or three plain varints; each must be one of
-/// the record's nv vertices.
+/// One triangle's three corners: canonical triangles (flags bit 2) as the first corner
+/// delta-coded against the previous triangle's first corner and the others against it; any
+/// other order (marching cubes' cell order) as the smallest corner against the previous
+/// triangle's smallest one (zigzag, times 3 plus the corner's position in the triangle) and the
+/// next two corners in cyclic order against it. `first`: the previous triangle's first
+/// (smallest) corner. Each must be one of the record's nv vertices.
 void read_triangle(Reader& r, uint64_t flags, uint64_t nv, uint32_t& first, uint32_t* c) {
   if (flags & 2) {
     c[0] = first = uint32_t(first + r.small());
     c[1] = uint32_t(c[0] + r.small());
     c[2] = uint32_t(c[0] + r.small());
   } else {
-    for (int k = 0; k < 3; ++k) c[k] = uint32_t(r.varint());
+    const uint64_t v = r.varint();
+    const uint32_t rot = uint32_t(v % 3), z = uint32_t(v / 3);
+    const uint32_t cm = first + ((z & 1) ? ~(z >> 1) : (z >> 1));  // + zigzag⁻¹, mod 2³²
+    first = cm;
+    c[rot] = cm;
+    c[(rot + 1) % 3] = uint32_t(cm + r.small());
+    c[(rot + 2) % 3] = uint32_t(cm + r.small());
   }
   for (int k = 0; k < 3; ++k)
     if (c[k] >= nv) Reader::bad();
@@ -161,7 +170,16 @@ void encode_brick_mesh(const Lattice& lattice, const BrickMesh& m, std::span<con
       put_varint(tris_buf, c[1] - c[0]);
       put_varint(tris_buf, c[2] - c[0]);
     } else {
-      for (int k = 0; k < 3; ++k) put_varint(tris_buf, c[k]);
+      // The smallest corner (the first of equal ones) and its position; the triangle's corner
+      // order is kept: the decoder puts the two others back after it in cyclic order.
+      const int rot = c[0] <= c[1] ? (c[0] <= c[2] ? 0 : 2) : (c[1] <= c[2] ? 1 : 2);
+      const uint32_t cm = c[rot];
+      const uint32_t d = cm - first;  // mod 2³², zigzag: small for nearby cells
+      const uint32_t z = (d << 1) ^ uint32_t(int32_t(d) >> 31);
+      put_varint(tris_buf, uint64_t(z) * 3 + uint64_t(rot));
+      put_varint(tris_buf, c[(rot + 1) % 3] - cm);
+      put_varint(tris_buf, c[(rot + 2) % 3] - cm);
+      first = cm;
     }
   }
   while (indexed && t_lo.size() < planes) {

@@ -3,13 +3,17 @@
 // Layout: varint counts; keys as ascending deltas (varint); one float per vertex for the
 // coordinate along the vertex's edge axis (the other two are float(lattice.world(a, node)),
 // which marching_cubes.cpp writes, recomputed on decode; a mesh where that does not hold is
-// stored with all three floats); triangles in canonical order (smallest index first, sorted) as
-// the delta of the first index and the other two relative to it (varints); normals and extras
-// as raw floats; vertex attributes (name, components, raw floats). The header carries a z-plane
-// index (per plane: first vertex and key offset, the triangle range whose smallest corner can lie
-// at or beyond it, the largest corner below it; ~16 bytes per plane) so that the cut decode
-// reads only the planes its box can keep. Decoding gives back the identical arrays. Typically 14–18 bytes per vertex
-// instead of 44. Cost: O(vertices + triangles) each way.
+// stored with all three floats); triangles in their stored order: canonical ones (smallest
+// index first, sorted) as the delta of the first index and the other two relative to it, any
+// other order (marching cubes writes them cell by cell) as the smallest corner against the
+// previous triangle's (zigzag, ×3 + its position in the triangle) and the next two corners in
+// cyclic order relative to it (varints, ~6 bytes per vertex instead of ~11.5 as plain indices);
+// normals and extras as raw floats; vertex attributes (name, components, raw floats). The header
+// carries a z-plane index (per plane: first vertex and key offset, the triangle range whose
+// smallest corner can lie at or beyond it, the largest corner below it; ~16 bytes per plane) so
+// that the cut decode reads only the planes its box can keep. Decoding gives back the identical
+// arrays. Typically ~12 bytes per vertex (1M-particle dam break) instead of 44. Cost:
+// O(vertices + triangles) each way.
 #pragma once
 #include <cstdint>
 #include <span>

@@ -461,63 +461,90 @@ TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", 
   CHECK(back_extra == extra);
   // The cut decode (what the smoothing pass reads of a neighbour) equals the full decode
   // followed by the cut: triangles whose smallest node per axis lies in a box, their vertices.
+  // Twice: canonical triangles, then in another order with each triangle's corners rotated
+  // (marching cubes' cell order is not canonical; such records code the smallest corner and
+  // its position).
   m.normals.assign(m.positions.size(), 0.25f);
   for (size_t v = 0; v < m.normals.size(); ++v) m.normals[v] = float(v) * 0.01f;
-  encode_brick_mesh(lat, m, extra, rec);
   Index3 nlo = edge_key_node(m.keys.front()), nhi = nlo;
   for (uint64_t key : m.keys) {
     const Index3 n = edge_key_node(key);
     for (int a = 0; a < 3; ++a) nlo[a] = std::min(nlo[a], n[a]), nhi[a] = std::max(nhi[a], n[a]);
   }
   BrickMeshCutScratch cut_scratch;
-  size_t partial = 0;
-  for (int box = 0; box < 6; ++box) {
-    Index3 lo = nlo, hi = nhi;
-    if (box >= 1 && box <= 3) lo[0] = (nlo[0] + nhi[0]) / 2;  // half along x
-    if (box >= 2 && box <= 3) hi[2] = (nlo[2] + nhi[2]) / 2;  // and along z
-    if (box == 3) lo = hi = {nhi[0] + 1, nhi[1], nhi[2]};  // nothing
-    if (box == 4) lo[2] = (nlo[2] + nhi[2]) / 2;  // the upper half along z
-    if (box == 5) lo[2] = hi[2] = (nlo[2] + nhi[2]) / 2;  // one z-plane of smallest nodes
-    for (int with = 0; with < 2; ++with) {
-      BrickMesh want, got;
-      std::vector<float> want_extra, got_extra;
-      std::vector<uint32_t> renumber(m.vertex_count(), 0);
-      for (size_t f = 0; f < m.triangle_count(); ++f) {
+  for (int order = 0; order < 2; ++order) {
+    INFO("order " << order);
+    if (order == 1) {
+      std::vector<uint32_t> tris;
+      const size_t nt = m.triangle_count();
+      for (size_t k = 0; k < nt; ++k) {
+        const size_t f = (k * 7919) % nt;  // a permutation (nt is not a multiple of 7919)
         const uint32_t* c = &m.triangles[3 * f];
-        bool in = true;
-        for (int a = 0; a < 3; ++a) {
-          const int64_t e = std::min({edge_key_node(m.keys[c[0]])[a],
-                                      edge_key_node(m.keys[c[1]])[a],
-                                      edge_key_node(m.keys[c[2]])[a]});
-          in = in && e >= lo[a] && e <= hi[a];
-        }
-        if (!in) continue;
-        want.triangles.insert(want.triangles.end(), c, c + 3);
-        for (int k = 0; k < 3; ++k) renumber[c[k]] = 1;
+        const int rot = int(k % 3);
+        for (int j = 0; j < 3; ++j) tris.push_back(c[(j + rot) % 3]);
       }
-      uint32_t at = 0;
-      for (size_t v = 0; v < m.vertex_count(); ++v) {
-        if (!renumber[v]) continue;
-        renumber[v] = at++;
-        want.keys.push_back(m.keys[v]);
-        want.positions.insert(want.positions.end(), &m.positions[3 * v], &m.positions[3 * v + 3]);
-        if (with) {
-          want.normals.insert(want.normals.end(), &m.normals[3 * v], &m.normals[3 * v + 3]);
-          want_extra.push_back(extra[v]);
-        }
-      }
-      for (uint32_t& c : want.triangles) c = renumber[c];
-      decode_brick_mesh_cut(lat, rec, lo, hi, with == 1, with == 1, got, got_extra, cut_scratch);
-      CHECK(got.keys == want.keys);
-      CHECK(got.positions == want.positions);
-      CHECK(got.triangles == want.triangles);
-      CHECK(got.normals == want.normals);
-      CHECK(got_extra == want_extra);
-      if (box == 1 || box == 2 || box == 4 || box == 5)
-        partial += got.vertex_count() > 0 && got.vertex_count() < m.vertex_count();
+      REQUIRE(nt % 7919 != 0);
+      m.triangles = tris;
+      encode_brick_mesh(lat, m, {}, rec);
+      const size_t with_keys = rec.size();
+      decode_brick_mesh(lat, rec, back, back_extra);
+      CHECK(back.triangles == m.triangles);
+      CHECK(back.keys == m.keys);
+      CHECK(back.positions == m.positions);
+      CHECK(back.normals == m.normals);
+      INFO("bytes per vertex, normals included " << double(with_keys) / m.vertex_count());
+      CHECK(with_keys < (14 + 12) * m.vertex_count());
     }
+    encode_brick_mesh(lat, m, extra, rec);
+    size_t partial = 0;
+    for (int box = 0; box < 6; ++box) {
+      Index3 lo = nlo, hi = nhi;
+      if (box >= 1 && box <= 3) lo[0] = (nlo[0] + nhi[0]) / 2;  // half along x
+      if (box >= 2 && box <= 3) hi[2] = (nlo[2] + nhi[2]) / 2;  // and along z
+      if (box == 3) lo = hi = {nhi[0] + 1, nhi[1], nhi[2]};  // nothing
+      if (box == 4) lo[2] = (nlo[2] + nhi[2]) / 2;  // the upper half along z
+      if (box == 5) lo[2] = hi[2] = (nlo[2] + nhi[2]) / 2;  // one z-plane of smallest nodes
+      for (int with = 0; with < 2; ++with) {
+        BrickMesh want, got;
+        std::vector<float> want_extra, got_extra;
+        std::vector<uint32_t> renumber(m.vertex_count(), 0);
+        for (size_t f = 0; f < m.triangle_count(); ++f) {
+          const uint32_t* c = &m.triangles[3 * f];
+          bool in = true;
+          for (int a = 0; a < 3; ++a) {
+            const int64_t e = std::min({edge_key_node(m.keys[c[0]])[a],
+                                        edge_key_node(m.keys[c[1]])[a],
+                                        edge_key_node(m.keys[c[2]])[a]});
+            in = in && e >= lo[a] && e <= hi[a];
+          }
+          if (!in) continue;
+          want.triangles.insert(want.triangles.end(), c, c + 3);
+          for (int k = 0; k < 3; ++k) renumber[c[k]] = 1;
+        }
+        uint32_t at = 0;
+        for (size_t v = 0; v < m.vertex_count(); ++v) {
+          if (!renumber[v]) continue;
+          renumber[v] = at++;
+          want.keys.push_back(m.keys[v]);
+          want.positions.insert(want.positions.end(), &m.positions[3 * v], &m.positions[3 * v + 3]);
+          if (with) {
+            want.normals.insert(want.normals.end(), &m.normals[3 * v], &m.normals[3 * v + 3]);
+            want_extra.push_back(extra[v]);
+          }
+        }
+        for (uint32_t& c : want.triangles) c = renumber[c];
+        decode_brick_mesh_cut(lat, rec, lo, hi, with == 1, with == 1, got, got_extra, cut_scratch);
+        CHECK(got.keys == want.keys);
+        CHECK(got.positions == want.positions);
+        CHECK(got.triangles == want.triangles);
+        CHECK(got.normals == want.normals);
+        CHECK(got_extra == want_extra);
+        if (box == 1 || box == 2 || box == 4 || box == 5)
+          partial += got.vertex_count() > 0 && got.vertex_count() < m.vertex_count();
+      }
+    }
+    CHECK(partial == 8);  // the half boxes really cut
   }
-  CHECK(partial == 8);  // the half boxes really cut
   m.normals.clear();
   // Normals, a moved vertex (no longer on its edge) and non-canonical triangles: still exact.
   m.normals.assign(m.positions.size(), 0.5f);
