@@ -10,7 +10,6 @@
 #include <mutex>
 #include <numeric>
 #include <tbb/enumerable_thread_specific.h>
-#include <cstdlib>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/global_control.h>
@@ -735,12 +734,12 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   // ahead (more brick layers alive in the store, up to the farthest one with a stored brick,
   // than the 2·reach + 1 a group layer reads, plus one being filled; the emit stage runs out of
   // order, so one slow brick no longer holds the others back), a thread that has finished a
-  // brick waits for a group or a brick to finish before it takes the next one: the store's
-  // window stays a few layers wide instead of growing towards the whole frame, and only one
-  // group's working set is alive beside pass 1. The wait is bounded (a safety valve: a thread
-  // that times out goes back to meshing).
+  // brick smooths a second group instead, if that group and the running one are estimated to
+  // need no more than the largest group so far (its field buffers are freed: release_scratch),
+  // or else waits for a group or a brick to finish before it takes the next one: the store's
+  // window stays a few layers wide instead of growing towards the whole frame. The wait is
+  // bounded (a safety valve: a thread that times out goes back to meshing).
   const size_t window = size_t(2 * reach + 2);
-  const bool second_beside_first = std::getenv("SS_NO_SECOND") == nullptr;
   auto smooth_beside_first = [&] {
     for (;;) {
       drain(1, true, false);
@@ -750,7 +749,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
       };
       if (caught_up()) return;
       if (active == 0 && !ready.empty()) continue;  // a group is ready: smooth it here
-      if (second_beside_first && !ready.empty()) {
+      if (!ready.empty()) {
         // Rather than wait, smooth a second group if it is small enough.
         lock.unlock();
         if (drain(2, true, true) > 0) continue;
