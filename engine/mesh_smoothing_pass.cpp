@@ -485,6 +485,7 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                 t.reverted += smooth_group(plan, s, q, keys, bricks, store,
                                            groups.cube[u->group], groups.g, u->members, outs,
                                            scratch.local(), &local);
+                scratch.local() = Scratch();  // as in run_bricks_smoothed
                 t.local = std::max(t.local, local);
                 auto t1 = Clock::now();
                 t.smooth += std::chrono::duration<double>(t1 - t0).count();
@@ -672,6 +673,10 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     size_t local = 0;
     t.reverted += smooth_group(plan, s, q, keys, bricks, store, groups.cube[gi], G, members, outs,
                                w, &local);
+    // The group's stitched mesh and position buffers go with it: kept per thread, the largest
+    // group each thread ever saw stayed allocated under the encodes and under pass 1's bricks
+    // (~7 MB of peak on the 1M dam break).
+    w = Scratch();
     t.local = std::max(t.local, local);
     auto t1 = Clock::now();
     t.smooth += std::chrono::duration<double>(t1 - t0).count();
