@@ -97,14 +97,13 @@ Groups make_groups(const std::vector<Index3>& bricks, int64_t g) {
   return out;
 }
 
+/// A thread's buffers for smooth_group. All but `near` are sized by the group's stitched
+/// neighbourhood and released when the group is done (release_group_buffers): kept, they would
+/// sit beside the next group's adjacency buffers (its peak) and beside the thread's pass-1 work.
 struct Scratch {
   std::vector<size_t> near;
-  std::vector<BrickMesh> decoded;              // one per neighbour, cut to the ring box
-  std::vector<std::vector<float>> decoded_counts;
   std::vector<uint8_t> record;
   BrickMeshCutScratch cut;
-  std::vector<const BrickMesh*> meshes;
-  std::vector<const std::vector<float>*> counts;
   LocalMesh local;
   std::vector<uint8_t> target, decide, want;
   std::vector<uint32_t> delta;
@@ -146,8 +145,6 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   const Index3 b_lo{cube[0] * G, cube[1] * G, cube[2] * G};
   const Index3 b_hi{b_lo[0] + G - 1, b_lo[1] + G - 1, b_lo[2] + G - 1};
   neighbourhood(keys, store, b_lo, b_hi, mesh_ring_bricks(s, plan.brick_cells), w.near);
-  w.meshes.clear();
-  w.counts.clear();
   const bool weighted = s.method == MeshSmoothingMethod::weighted;
   // Triangles of every cell within `ring` cells of the cube's cells. A triangle's cell c has,
   // per axis, c or c + 1 as the smallest lower-node index of its vertices' edges: accept that
@@ -161,24 +158,26 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   // Each neighbour is decoded already cut to its kept triangles (and their vertices, still
   // ascending), so only the ring's part of the neighbourhood is held; stitching the cut meshes
   // gives what stitching the whole ones with that triangle test would.
-  if (w.decoded.size() < w.near.size()) {
-    w.decoded.resize(w.near.size());
-    w.decoded_counts.resize(w.near.size());
+  // The cuts are appended one after the other into one set of arrays (no copy per neighbour),
+  // then merged by key (stitch_mesh_parts: the same stitched mesh as stitch_meshes of the
+  // separate cuts).
+  {
+    MeshParts parts;
+    bool all_normals = need_raw_normals;
+    for (size_t t = 0; t < w.near.size(); ++t) {
+      const size_t before = parts.mesh.keys.size();
+      const unsigned has = store.append_cut(w.near[t], lo, hi, need_raw_normals, weighted,
+                                            parts.mesh, parts.counts, w.record, w.cut);
+      if (parts.mesh.keys.size() > before && !(has & 1)) all_normals = false;
+      parts.begin.push_back(uint32_t(parts.mesh.keys.size()));
+    }
+    // Normals when every cut with vertices has them (as stitch_meshes).
+    bool any = false;
+    for (size_t t = 0; t + 1 < parts.begin.size(); ++t) any |= parts.begin[t + 1] > parts.begin[t];
+    stitch_mesh_parts(parts, all_normals && any, weighted, w.local);
+    // The cuts are in the stitched mesh now: freed (end of scope) before the smoothing
+    // buffers exist.
   }
-  for (size_t t = 0; t < w.near.size(); ++t) {
-    BrickMesh& cut = w.decoded[t];
-    std::vector<float>& cut_counts = w.decoded_counts[t];
-    store.get_cut(w.near[t], lo, hi, need_raw_normals, cut, cut_counts, w.record, w.cut);
-    if (!weighted) cut_counts.clear();
-    w.meshes.push_back(&cut);
-    if (weighted) w.counts.push_back(&cut_counts);
-  }
-  stitch_meshes(w.meshes, w.counts, {}, w.local);
-  // The cut copies are in the stitched mesh now: free them before the smoothing buffers exist.
-  w.meshes.clear();
-  w.counts.clear();
-  w.decoded.clear();
-  w.decoded_counts.clear();
   const LocalMesh& L = w.local;
   const size_t nv = L.keys.size();
   if (local_vertices) *local_vertices = nv;
@@ -371,6 +370,15 @@ void RawMeshStore::get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
     return;
   }
   decode_brick_mesh(lattice_, rec, mesh, counts);
+}
+
+unsigned RawMeshStore::append_cut(size_t i, const Index3& lo, const Index3& hi, bool normals,
+                                  bool counts, BrickMesh& mesh, std::vector<float>& out_counts,
+                                  std::vector<uint8_t>& scratch, BrickMeshCutScratch& cut) const {
+  Record hold;
+  const std::span<const uint8_t> rec = record(i, scratch, hold);
+  if (rec.empty()) return 0;
+  return append_brick_mesh_cut(lattice_, rec, lo, hi, normals, counts, mesh, out_counts, cut);
 }
 
 void RawMeshStore::get_cut(size_t i, const Index3& lo, const Index3& hi, bool normals,

@@ -48,6 +48,12 @@ class RawMeshStore {
   void get_cut(size_t i, const Index3& lo, const Index3& hi, bool normals, BrickMesh& mesh,
                std::vector<float>& counts, std::vector<uint8_t>& scratch,
                BrickMeshCutScratch& cut) const;
+  /// The same cut appended to mesh and out_counts (append_brick_mesh_cut, brick_mesh_codec.h;
+  /// counts when `counts`); returns its bits (normals, counts present). Nothing for an empty
+  /// brick (returns 0).
+  unsigned append_cut(size_t i, const Index3& lo, const Index3& hi, bool normals, bool counts,
+                      BrickMesh& mesh, std::vector<float>& out_counts,
+                      std::vector<uint8_t>& scratch, BrickMeshCutScratch& cut) const;
   /// Whether brick i's mesh has no triangle.
   bool empty(size_t i) const { return triangles_[i] == 0; }
   size_t size() const { return records_.size(); }

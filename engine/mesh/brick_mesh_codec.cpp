@@ -288,11 +288,22 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
 void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, const Index3& lo,
                            const Index3& hi, bool normals, bool with_extra, BrickMesh& m,
                            std::vector<float>& extra, BrickMeshCutScratch& scratch) {
+  m.clear();
+  extra.clear();
+  const unsigned has = append_brick_mesh_cut(lattice, in, lo, hi, normals, with_extra, m, extra,
+                                             scratch);
+  if (!(has & 1)) m.normals.clear();
+  if (!(has & 2)) extra.clear();
+}
+
+unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in,
+                               const Index3& lo, const Index3& hi, bool normals, bool with_extra,
+                               BrickMesh& m, std::vector<float>& extra,
+                               BrickMeshCutScratch& scratch) {
   Reader r{in};
   const uint64_t nv = r.varint(), nt = r.varint(), flags = r.varint();
   if (nv > in.size() || nt > in.size()) Reader::bad();
-  m.clear();
-  extra.clear();
+  const size_t v_base = m.keys.size(), t_base = m.triangles.size();
   // The vertices [v0, v1) and triangles [t0, t1) that can hold a kept triangle, starting at
   // key byte k_at (previous key k_prev) and triangle byte t_at (previous first corner t_prev).
   // A kept triangle has every corner at z >= lo_z and its smallest corner z (tz) <= hi_z: with
@@ -404,15 +415,16 @@ void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, 
   }
   if (r.at != in.size()) Reader::bad();
   const bool with_normals = normals && (flags & 4);
-  with_extra = with_extra && (flags & 8);
-  // The kept vertices, ascending, each array sized once.
+  const bool has_extra = with_extra && (flags & 8);
+  // The kept vertices, ascending, each array sized once (asked-for arrays the record lacks are
+  // zero-filled, so that they stay aligned with the keys).
   size_t used = 0;
   for (size_t i = 0; i < nk; ++i) used += (fl[i] & kUsed) != 0;
-  m.keys.resize(used);
-  m.positions.resize(3 * used);
-  if (with_normals) m.normals.resize(3 * used);
-  if (with_extra) extra.resize(used);
-  uint32_t at = 0;
+  m.keys.resize(v_base + used);
+  m.positions.resize(3 * (v_base + used));
+  if (normals) m.normals.resize(3 * (v_base + used), 0.0f);
+  if (with_extra) extra.resize(v_base + used, 0.0f);
+  uint32_t at = uint32_t(v_base);
   const uint8_t* base = in.data();
   for (size_t i = 0; i < nk; ++i) {
     if (!(fl[i] & kUsed)) continue;
@@ -430,10 +442,11 @@ void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, 
       std::memcpy(p, base + pos_at + 12 * v, 12);
     }
     if (with_normals) std::memcpy(&m.normals[3 * size_t(at)], base + nrm_at + 12 * v, 12);
-    if (with_extra) std::memcpy(&extra[at], base + ext_at + 4 * v, 4);
+    if (has_extra) std::memcpy(&extra[at], base + ext_at + 4 * v, 4);
     ++at;
   }
-  for (uint32_t& c : m.triangles) c = fl[c];
+  for (size_t c = t_base; c < m.triangles.size(); ++c) m.triangles[c] = fl[m.triangles[c]];
+  return (with_normals ? 1u : 0u) | (has_extra ? 2u : 0u);
 }
 
 }  // namespace surfstream

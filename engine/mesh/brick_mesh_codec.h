@@ -47,5 +47,14 @@ struct BrickMeshCutScratch {
 void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, const Index3& lo,
                            const Index3& hi, bool normals, bool with_extra, BrickMesh& mesh,
                            std::vector<float>& extra, BrickMeshCutScratch& scratch);
+/// The same cut appended to mesh and extra (for stitching several records without a copy per
+/// record): keys, positions and triangles (indices offset by the vertex count before) are
+/// appended; normals when `normals` and extra when `with_extra`, zero-filled for the kept
+/// vertices where the record has none (so every array stays one entry per vertex). Returns
+/// bit 0: the record had normals (when asked for), bit 1: it had extra (when asked for).
+unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in,
+                               const Index3& lo, const Index3& hi, bool normals, bool with_extra,
+                               BrickMesh& mesh, std::vector<float>& extra,
+                               BrickMeshCutScratch& scratch);
 
 }  // namespace surfstream

@@ -254,16 +254,89 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
   }
 }
 
+void stitch_mesh_parts(const MeshParts& parts, bool with_normals, bool with_counts, LocalMesh& out) {
+  out.keys.clear();
+  out.positions.clear();
+  out.neighbor_counts.clear();
+  out.normals.clear();
+  out.triangles.clear();
+  const std::vector<uint32_t>& begin = parts.begin;
+  const size_t n_parts = begin.empty() ? 0 : begin.size() - 1;
+  const size_t refs = parts.mesh.keys.size();
+  const uint64_t* key = parts.mesh.keys.data();
+  const float* pos = parts.mesh.positions.data();
+  const float* nrm = parts.mesh.normals.data();
+  const float* cnt = parts.counts.data();
+  // Min-heap of the parts' heads by (key, part): equal keys leave in part order, so a key's
+  // first reference is that of the first part holding it (stitch_meshes' stable merge).
+  std::vector<uint32_t> head(n_parts), heap;
+  heap.reserve(n_parts);
+  for (size_t p = 0; p < n_parts; ++p) {
+    head[p] = begin[p];
+    if (begin[p] < begin[p + 1]) heap.push_back(uint32_t(p));
+  }
+  auto before = [&](uint32_t a, uint32_t b) {
+    const uint64_t ka = key[head[a]], kb = key[head[b]];
+    return ka < kb || (ka == kb && a < b);
+  };
+  auto sift_down = [&](size_t i) {
+    const size_t n = heap.size();
+    const uint32_t x = heap[i];
+    for (;;) {
+      size_t c = 2 * i + 1;
+      if (c >= n) break;
+      if (c + 1 < n && before(heap[c + 1], heap[c])) ++c;
+      if (!before(heap[c], x)) break;
+      heap[i] = heap[c];
+      i = c;
+    }
+    heap[i] = x;
+  };
+  for (size_t i = heap.size() / 2; i-- > 0;) sift_down(i);
+  std::vector<uint32_t> remap(refs);
+  out.keys.reserve(refs);
+  out.positions.reserve(3 * refs);
+  if (with_normals) out.normals.reserve(3 * refs);
+  if (with_counts) out.neighbor_counts.reserve(refs);
+  uint64_t last = 0;
+  while (!heap.empty()) {
+    const uint32_t p = heap[0];
+    const uint32_t r = head[p];
+    const uint64_t k = key[r];
+    if (out.keys.empty() || k != last) {
+      out.keys.push_back(k);
+      last = k;
+      out.positions.insert(out.positions.end(), pos + 3 * size_t(r), pos + 3 * size_t(r) + 3);
+      if (with_normals)
+        out.normals.insert(out.normals.end(), nrm + 3 * size_t(r), nrm + 3 * size_t(r) + 3);
+      if (with_counts) out.neighbor_counts.push_back(cnt[r]);
+    }
+    remap[r] = uint32_t(out.keys.size() - 1);
+    if (++head[p] == begin[p + 1]) {
+      heap[0] = heap.back();
+      heap.pop_back();
+      if (heap.empty()) break;
+    }
+    sift_down(0);
+  }
+  // Renumbered into an array of the exact size (the parts' grew geometrically).
+  const std::vector<uint32_t>& tris = parts.mesh.triangles;
+  out.triangles.resize(tris.size());
+  for (size_t i = 0; i < tris.size(); ++i) out.triangles[i] = remap[tris[i]];
+}
+
 namespace {
 
 double smoothstep01(double x) { return x * x * (3.0 - 2.0 * x); }
 
 // One Jacobi step over the first `count` compact vertices: nxt_i = (1 − w)·cur_i + w·(Σ cur_j)/d
 // over the neighbour list nbr[first[i] .. first[i + 1]) (d entries, summed in list order), w =
-// weight[i] or step_w; a vertex without neighbours is left as it is. Positions are four doubles
-// per vertex (x, y, z, unused). Every variant does per coordinate the same IEEE double
-// operations in the same order (no FMA), so they agree bit for bit.
-constexpr size_t kStride = 4;
+// weight[i] or step_w; a vertex without neighbours is left as it is. Positions are three
+// doubles per vertex (x, y, z), the buffers one double longer than the vertices need (a vector
+// load of a vertex reads the next vertex's x, or that pad, into a lane whose result is never
+// stored). Every variant does per coordinate the same IEEE double operations in the same order
+// (no FMA), so they agree bit for bit.
+constexpr size_t kStride = 3;
 
 void jacobi_step_scalar(size_t count, const uint32_t* first, const uint32_t* nbr,
                         const double* weight, double step_w, const double* cur, double* nxt) {
@@ -289,7 +362,8 @@ void jacobi_step_scalar(size_t count, const uint32_t* first, const uint32_t* nbr
 #if defined(__x86_64__)
 #pragma GCC push_options
 #pragma GCC target("avx2")
-// x, y, z (and the unused fourth double) in the four lanes of one register.
+// x, y, z (and the next vertex's x, unused) in the four lanes of one register; x, y and z are
+// stored (two stores: the fourth lane would overwrite the next vertex).
 void jacobi_step_avx2(size_t count, const uint32_t* first, const uint32_t* nbr,
                       const double* weight, double step_w, const double* cur, double* nxt) {
   for (size_t i = 0; i < count; ++i) {
@@ -298,12 +372,13 @@ void jacobi_step_avx2(size_t count, const uint32_t* first, const uint32_t* nbr,
     const double w = weight ? weight[i] : step_w;
     __m256d sum = _mm256_setzero_pd();
     for (uint32_t q = b; q < e; ++q)
-      sum = _mm256_add_pd(sum, _mm256_load_pd(cur + kStride * size_t(nbr[q])));
+      sum = _mm256_add_pd(sum, _mm256_loadu_pd(cur + kStride * size_t(nbr[q])));
     const __m256d vd = _mm256_set1_pd(double(e - b)), keep = _mm256_set1_pd(1.0 - w),
                   vw = _mm256_set1_pd(w);
-    _mm256_store_pd(nxt + kStride * i,
-                    _mm256_add_pd(_mm256_mul_pd(keep, _mm256_load_pd(cur + kStride * i)),
-                                  _mm256_mul_pd(vw, _mm256_div_pd(sum, vd))));
+    const __m256d r = _mm256_add_pd(_mm256_mul_pd(keep, _mm256_loadu_pd(cur + kStride * i)),
+                                    _mm256_mul_pd(vw, _mm256_div_pd(sum, vd)));
+    _mm_storeu_pd(nxt + kStride * i, _mm256_castpd256_pd128(r));
+    _mm_store_sd(nxt + kStride * i + 2, _mm256_extractf128_pd(r, 1));
   }
 }
 #pragma GCC pop_options
@@ -321,13 +396,13 @@ void jacobi_step_sse2(size_t count, const uint32_t* first, const uint32_t* nbr,
     __m128d sxy = _mm_setzero_pd(), sz = _mm_setzero_pd();
     for (uint32_t q = b; q < e; ++q) {
       const double* p = cur + kStride * size_t(nbr[q]);
-      sxy = _mm_add_pd(sxy, _mm_load_pd(p));
+      sxy = _mm_add_pd(sxy, _mm_loadu_pd(p));
       sz = _mm_add_sd(sz, _mm_load_sd(p + 2));
     }
     const __m128d vd = _mm_set1_pd(deg), keep = _mm_set1_pd(1.0 - w), vw = _mm_set1_pd(w);
     const double* c = cur + kStride * i;
-    _mm_store_pd(nxt + kStride * i, _mm_add_pd(_mm_mul_pd(keep, _mm_load_pd(c)),
-                                               _mm_mul_pd(vw, _mm_div_pd(sxy, vd))));
+    _mm_storeu_pd(nxt + kStride * i, _mm_add_pd(_mm_mul_pd(keep, _mm_loadu_pd(c)),
+                                                _mm_mul_pd(vw, _mm_div_pd(sxy, vd))));
     _mm_store_sd(nxt + kStride * i + 2, _mm_add_sd(_mm_mul_sd(keep, _mm_load_sd(c + 2)),
                                                    _mm_mul_sd(vw, _mm_div_sd(sz, vd))));
   }
@@ -368,19 +443,17 @@ void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
   const std::vector<size_t>& ring_end = ws.rings.ring_end;
   const size_t reach = ring_end[size_t(n_iter)], moving = ring_end[size_t(n_iter - 1)];
   // Two buffers (Jacobi): step t reads the one step t − 1 wrote, for every vertex it reads
-  // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed. Four
-  // doubles per vertex (x, y, z, unused; 32-byte aligned): one AVX2 register, or SSE2 x, y in
-  // two lanes and z in one; per lane the same IEEE operations in the same order as the scalar
-  // form (SURFSTREAM_SIMD=sse or scalar picks those).
-  ws.a.assign(kStride * reach + kStride, 0.0);
+  // (within N − t + 1 rings, all written at step t − 1), so no copy-back is needed. Three
+  // doubles per vertex and one pad (a 4-lane load of the last vertex): AVX2 loads x, y, z and
+  // an unused lane, SSE2 x, y in two lanes and z in one; per lane the same IEEE operations in
+  // the same order as the scalar form (SURFSTREAM_SIMD=sse or scalar picks those).
+  ws.a.resize(kStride * reach + 1);
   double* cur = ws.a.data();
-  while (reinterpret_cast<uintptr_t>(cur) % 32 != 0) ++cur;  // vector<double>: 8- or 16-aligned
   for (size_t i = 0; i < reach; ++i)
     for (int c = 0; c < 3; ++c) cur[kStride * i + c] = mesh.positions[3 * size_t(order[i]) + c];
-  ws.b.assign(kStride * reach + kStride, 0.0);
+  cur[kStride * reach] = 0.0;
+  ws.b.assign(ws.a.begin(), ws.a.end());
   double* nxt = ws.b.data();
-  while (reinterpret_cast<uintptr_t>(nxt) % 32 != 0) ++nxt;
-  std::copy(cur, cur + kStride * reach, nxt);
   ws.weight.clear();
   if (s.method == MeshSmoothingMethod::weighted) {
     ws.weight.resize(moving, 0.0);

@@ -92,6 +92,20 @@ void stitch_meshes(std::span<const BrickMesh* const> meshes,
                    std::span<const std::vector<float>* const> counts,
                    const KeepTriangle& keep_triangle, LocalMesh& out);
 
+/// Cut meshes of several bricks appended one after the other (append_brick_mesh_cut,
+/// brick_mesh_codec.h): part p holds the vertices [begin[p], begin[p + 1]), keys ascending
+/// within a part, every vertex used by a triangle; triangles index the appended vertices.
+struct MeshParts {
+  BrickMesh mesh;              ///< keys, positions, normals (empty or 3 per vertex), triangles
+  std::vector<float> counts;   ///< empty or one per vertex
+  std::vector<uint32_t> begin{0};  ///< part offsets into the vertices (parts + 1)
+};
+/// stitch_meshes of the parts without keep_triangle (the same LocalMesh bit for bit: keys
+/// ascending, each vertex's data from the first part holding its key, triangles in part order),
+/// in one k-way merge of the parts' key runs instead of copies and pairwise merges. out.normals when with_normals (parts.mesh.normals then
+/// holds 3 per vertex), out.neighbor_counts when with_counts (parts.counts one per vertex).
+void stitch_mesh_parts(const MeshParts& parts, bool with_normals, bool with_counts, LocalMesh& out);
+
 /// Smooths mesh.positions with N Jacobi steps. Only vertices flagged in `target` (one byte per
 /// vertex; empty = all) are guaranteed exact, i.e. equal to a smoothing of the whole global
 /// mesh: the caller must make sure `mesh` holds every triangle incident to vertices within
@@ -109,7 +123,7 @@ struct MeshSmoothingWorkspace {
 };
 /// The same with the mesh's 1-ring adjacency already built (build_vertex_neighbours of
 /// mesh.triangles, vertex_adjacency.h) and a workspace. The N steps run on a compact copy of
-/// the vertices within N rings of the targets (four doubles each, two buffers), numbered in
+/// the vertices within N rings of the targets (three doubles each, two buffers), numbered in
 /// ring order; step t updates only those within N − t rings. release_adjacency: `adjacency` is
 /// freed (left empty) once that copy's neighbour lists are built, before the position buffers
 /// are allocated (lower peak memory for a caller that does not need it afterwards).
@@ -145,7 +159,7 @@ int32_t draco_quantize(const Quantization& q, int axis, float x);
 size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const float> smoothed,
                                        const Quantization& q, std::span<const uint8_t> candidate,
                                        std::span<const uint8_t> decide, std::vector<float>& out);
-/// Reusable buffers of resolve_quantization_collisions.
+/// Reusable buffers of resolve_quantization_collisions (grid points: one per candidate).
 struct CollisionWorkspace {
   std::vector<std::array<int32_t, 3>> raw_keys, smooth_keys;
   std::vector<uint32_t> raw_values, smooth_values;
