@@ -545,6 +545,7 @@ void smooth_mesh_from_triangles(LocalMesh& mesh, const MeshSmoothingSettings& s,
   dist.assign(nv, kFar);
   seen.assign(nv, 0);
   order.clear();
+  order.reserve(nv);
   ring_end.clear();
   for (size_t v = 0; v < nv; ++v)
     if (target.empty() || target[v]) {
@@ -554,6 +555,10 @@ void smooth_mesh_from_triangles(LocalMesh& mesh, const MeshSmoothingSettings& s,
   ring_end.push_back(order.size());
   ws.first.clear();
   ws.nbr.clear();
+  // The lists hold about one entry per incident corner of the vertices that move (a manifold
+  // vertex has as many neighbours as incident triangles, one more on a boundary): reserving
+  // the corner count avoids the growth steps (up to three times the lists while one moves).
+  ws.nbr.reserve(mesh.triangles.size());
   const uint32_t* tri = mesh.triangles.data();
   const uint32_t* inc_first = ws.incident.first.data();
   const uint32_t* inc = ws.incident.items.data();
@@ -679,49 +684,60 @@ size_t resolve_quantization_collisions(const LocalMesh& mesh, std::span<const fl
              draco_quantize(q, 2, p[3 * v + 2])};
   };
   auto is_candidate = [&](size_t v) { return candidate.empty() || candidate[v] != 0; };
-  size_t n_cand = 0;
-  for (size_t v = 0; v < nv; ++v) n_cand += is_candidate(v);
-  // Grid points of the candidates' raw and smoothed positions (the keys of the two maps).
-  ws.raw_keys.resize(nv);
-  ws.smooth_keys.resize(nv);
+  // Grid points of the candidates' raw and smoothed positions (the keys of the two maps), one
+  // entry per candidate in ascending vertex order: the maps hold candidate numbers, which
+  // order like the vertices.
+  size_t candidates = 0;
+  for (size_t v = 0; v < nv; ++v) candidates += is_candidate(v);
+  ws.raw_keys.clear();
+  ws.smooth_keys.clear();
+  ws.raw_keys.reserve(candidates);
+  ws.smooth_keys.reserve(candidates);
   for (size_t v = 0; v < nv; ++v) {
     if (!is_candidate(v)) continue;
-    ws.raw_keys[v] = quant(mesh.positions, v);
-    ws.smooth_keys[v] = quant(smoothed, v);
+    ws.raw_keys.push_back(quant(mesh.positions, v));
+    ws.smooth_keys.push_back(quant(smoothed, v));
   }
+  const size_t n_cand = ws.raw_keys.size();
   // Raw grid points of the candidates (the caller guarantees that every vertex a decision
   // reads, i.e. within 2·max_displacement of a decided vertex, is a candidate): the vertex,
   // flagged where raw positions share a point.
   GridPointMap raw, smooth;
   raw.reset(n_cand, ws.raw_keys, ws.raw_values);
-  for (size_t v = 0; v < nv; ++v) {
-    if (!is_candidate(v)) continue;
-    const size_t h = raw.slot(ws.raw_keys[v]);
+  for (size_t c = 0; c < n_cand; ++c) {
+    const size_t h = raw.slot(ws.raw_keys[c]);
     if (raw.found(h)) raw.mark_several(h);
-    else raw.set(h, uint32_t(v));
+    else raw.set(h, uint32_t(c));
   }
   // (a): no other vertex's raw position on s(v)'s grid point; the (a)-vertices' smoothed grid
   // points, each with the smallest vertex index (= key) among them.
   smooth.reset(n_cand, ws.smooth_keys, ws.smooth_values);
-  for (size_t v = 0; v < nv; ++v) {
-    if (!is_candidate(v)) continue;
-    const Q& k = ws.smooth_keys[v];
+  for (size_t c = 0; c < n_cand; ++c) {
+    const Q& k = ws.smooth_keys[c];
     const size_t hr = raw.slot(k);
-    if (raw.found(hr) && (raw.several(hr) || raw.vertex(hr) != uint32_t(v))) continue;
+    if (raw.found(hr) && (raw.several(hr) || raw.vertex(hr) != uint32_t(c))) continue;
     const size_t h = smooth.slot(k);
-    if (!smooth.found(h)) smooth.set(h, uint32_t(v));  // v ascending: the first is smallest
+    if (!smooth.found(h)) smooth.set(h, uint32_t(c));  // c ascending: the first is smallest
   }
   size_t reverted = 0;
+  size_t c = 0;  // candidate number of v (candidates before v)
   for (size_t v = 0; v < nv; ++v) {
-    if (!decide.empty() && !decide[v]) continue;
-    assert(is_candidate(v));
-    // (b): v satisfies (a) and has the smallest key among the (a)-vertices on its grid point.
-    const size_t h = smooth.slot(is_candidate(v) ? ws.smooth_keys[v] : quant(smoothed, v));
-    const bool keep = smooth.found(h) && smooth.vertex(h) == uint32_t(v);
-    if (!keep) {
-      reverted += decide.empty() || decide[v] == 1;
-      for (int a = 0; a < 3; ++a) out[3 * v + a] = mesh.positions[3 * v + a];
+    const bool cand = is_candidate(v);
+    if (decide.empty() || decide[v]) {
+      assert(cand);
+      // (b): v satisfies (a) and has the smallest key among the (a)-vertices on its grid point
+      // (a non-candidate is on no map: it reverts).
+      bool keep = false;
+      if (cand) {
+        const size_t h = smooth.slot(ws.smooth_keys[c]);
+        keep = smooth.found(h) && smooth.vertex(h) == uint32_t(c);
+      }
+      if (!keep) {
+        reverted += decide.empty() || decide[v] == 1;
+        for (int a = 0; a < 3; ++a) out[3 * v + a] = mesh.positions[3 * v + a];
+      }
     }
+    c += cand;
   }
   return reverted;
 }
