@@ -97,9 +97,6 @@ Groups make_groups(const std::vector<Index3>& bricks, int64_t g) {
   return out;
 }
 
-/// A thread's buffers for smooth_group. All but `near` are sized by the group's stitched
-/// neighbourhood and released when the group is done (release_group_buffers): kept, they would
-/// sit beside the next group's adjacency buffers (its peak) and beside the thread's pass-1 work.
 struct Scratch {
   std::vector<size_t> near;
   std::vector<uint8_t> record;
@@ -198,10 +195,13 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   // Local index of every owned vertex, members in order.
   w.local_of.clear();
   for (size_t k = 0; k < members.size(); ++k) {
+    // The owned keys ascend, as the stitched ones: one forward scan per member.
     const BrickMesh& own = *outs[k];
-    for (size_t v = 0; v < own.vertex_count(); ++v)
-      w.local_of.push_back(uint32_t(
-          std::lower_bound(L.keys.begin(), L.keys.end(), own.keys[v]) - L.keys.begin()));
+    size_t l = 0;
+    for (size_t v = 0; v < own.vertex_count(); ++v) {
+      while (l < nv && L.keys[l] < own.keys[v]) ++l;
+      w.local_of.push_back(uint32_t(l));
+    }
   }
   const bool smoothing = n > 0;
   // The largest buffers live only while this group is worked on (the pass's memory is that of
