@@ -544,6 +544,48 @@ TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", 
       }
     }
     CHECK(partial == 8);  // the half boxes really cut
+    {  // Overlapping cuts (shared vertices, as on brick seams) appended into one set of arrays
+       // and stitched give what stitching the separate cut meshes gives.
+      const int64_t mid_x = (nlo[0] + nhi[0]) / 2, mid_z = (nlo[2] + nhi[2]) / 2;
+      const std::array<std::pair<Index3, Index3>, 4> boxes = {{
+          {{mid_x, nlo[1], nlo[2]}, nhi},                 // upper half along x
+          {{nhi[0] + 1, nhi[1], nhi[2]}, nhi},            // nothing
+          {nlo, {mid_x + 2, nhi[1], mid_z}},              // overlaps the first
+          {{nlo[0], nlo[1], mid_z - 1}, nhi},             // overlaps both
+      }};
+      for (int with = 0; with < 2; ++with) {
+        std::vector<BrickMesh> cuts(boxes.size());
+        std::vector<std::vector<float>> cut_extra(boxes.size());
+        std::vector<const BrickMesh*> ptr;
+        std::vector<const std::vector<float>*> cnt;
+        MeshParts parts;
+        bool all_normals = true;
+        for (size_t b = 0; b < boxes.size(); ++b) {
+          decode_brick_mesh_cut(lat, rec, boxes[b].first, boxes[b].second, with == 1, with == 1,
+                                cuts[b], cut_extra[b], cut_scratch);
+          ptr.push_back(&cuts[b]);
+          if (with) cnt.push_back(&cut_extra[b]);
+          const size_t before = parts.mesh.keys.size();
+          const unsigned has = append_brick_mesh_cut(lat, rec, boxes[b].first, boxes[b].second,
+                                                     with == 1, with == 1, parts.mesh,
+                                                     parts.counts, cut_scratch);
+          CHECK(has == (with ? 3u : 0u));
+          CHECK(parts.mesh.keys.size() - before == cuts[b].vertex_count());
+          if (parts.mesh.keys.size() > before && !(has & 1)) all_normals = false;
+          parts.begin.push_back(uint32_t(parts.mesh.keys.size()));
+        }
+        LocalMesh want, got;
+        stitch_meshes(ptr, cnt, {}, want);
+        stitch_mesh_parts(parts, with == 1 && all_normals, with == 1, got);
+        CHECK(want.keys.size() < parts.mesh.keys.size());  // the overlaps were merged
+        CHECK(got.keys == want.keys);
+        CHECK(got.positions == want.positions);
+        CHECK(got.normals == want.normals);
+        CHECK(got.neighbor_counts == want.neighbor_counts);
+        CHECK(got.triangles == want.triangles);
+        CHECK(want.normals.size() == (with ? want.positions.size() : 0));
+      }
+    }
   }
   m.normals.clear();
   // Normals, a moved vertex (no longer on its edge) and non-canonical triangles: still exact.
