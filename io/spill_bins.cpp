@@ -530,7 +530,7 @@ void SpillBins::run_job(FlushJob& job) {
     put64(h + 20, key);
     put64(h + 28, XXH64(c->shuffled.data(), raw_size, 0));
     c->packed.resize(at + kHeaderBytes + comp);
-    job.frames.push_back({key, {uint64_t(at), uint32_t(kHeaderBytes + comp), uint32_t(n), 0}});
+    job.frames.push_back({key, {uint64_t(at), uint32_t(kHeaderBytes + comp), uint32_t(n)}});
     job.raw_bytes += raw_size;
     in_flight_ -= bytes;
   }
@@ -570,10 +570,11 @@ void SpillBins::run_job(FlushJob& job) {
               "spill write failed", w < 0 ? errno : EIO);
     done += size_t(w);
   }
-  for (FrameRef& f : job.frames) {
-    f.e.offset += base;
-    f.e.segment = segment;
-  }
+  if (base + total >= (uint64_t(1) << Extent::kOffsetBits) ||
+      segment >= (uint32_t(1) << (64 - Extent::kOffsetBits)))
+    throw Error(Stage::output, "spill bins: segment too large or too many segments");
+  for (FrameRef& f : job.frames)
+    f.e.place = (f.e.place + base) | uint64_t(segment) << Extent::kOffsetBits;
   job.spilled_bytes = total;
   std::lock_guard<std::mutex> lock(pool_mutex_);
   pool_.push_back(std::move(c));
@@ -609,7 +610,8 @@ void SpillBins::build_table() {
     buffered_ = 0;
     for (size_t i = 0; i < keys_.size(); ++i) {
       Bin& b = bins_.find(keys_[i])->second;
-      totals_[i] = b.total;
+      if (b.total > UINT32_MAX) throw Error(Stage::output, "spill bins: a bin over 2^32 particles");
+      totals_[i] = uint32_t(b.total);
       if (b.buffered) {
         LatticeParticles& p = resident_bins_[keys_[i]];
         chain_to_particles(b.head, b.buffered, p);
@@ -697,9 +699,9 @@ void SpillBins::build_table() {
   }
   bricks_.shrink_to_fit();
   stats_.max_bin = 0;
-  for (uint64_t t : totals_) stats_.max_bin = std::max<size_t>(stats_.max_bin, t);
+  for (uint32_t t : totals_) stats_.max_bin = std::max<size_t>(stats_.max_bin, t);
   stats_.bins = keys_.size();
-  stats_.table_bytes = keys_.capacity() * 8 + totals_.capacity() * 8 +
+  stats_.table_bytes = keys_.capacity() * 8 + totals_.capacity() * 4 +
                        first_extent_.capacity() * 4 + extents_.capacity() * sizeof(Extent) +
                        bricks_.capacity() * sizeof(Index3) +
                        resident_bins_.size() * (sizeof(LatticeParticles) + 32);
@@ -747,21 +749,21 @@ std::shared_ptr<const SpillBins::DecodedBin> SpillBins::load_extents(uint64_t ke
   size_t done_particles = 0;
   for (uint32_t ei = first_extent_[bin]; ei < first_extent_[bin + 1]; ++ei) {
     const Extent& e = extents_[ei];
-    const fs::path seg = settings_.work_dir / ("segment_" + std::to_string(e.segment) + ".ssp");
+    const fs::path seg = settings_.work_dir / ("segment_" + std::to_string(e.segment()) + ".ssp");
     comp.resize(e.size);
     size_t done = 0;
     while (done < e.size) {
-      ssize_t r = ::pread(segment_fds_[e.segment], comp.data() + done, e.size - done,
-                          off_t(e.offset + done));
+      ssize_t r = ::pread(segment_fds_[e.segment()], comp.data() + done, e.size - done,
+                          off_t(e.offset() + done));
       if (r < 0 && errno == EINTR) continue;
       if (r <= 0) throw Error(Stage::input, seg.string() + ": spill read failed at byte " +
-                                                std::to_string(e.offset));
+                                                std::to_string(e.offset()));
       done += size_t(r);
     }
     const uint8_t* h = comp.data();
     auto corrupt = [&](const char* what) {
       return Error(Stage::input, seg.string() + ": corrupt spill frame at byte " +
-                                     std::to_string(e.offset) + " (" + what + ")");
+                                     std::to_string(e.offset()) + " (" + what + ")");
     };
     if (e.size < kHeaderBytes || get32(h) != kMagic) throw corrupt("bad header");
     const uint32_t count = get32(h + 4), flags = get32(h + 8), raw_size = get32(h + 12),

@@ -16,7 +16,7 @@
 // flush waits for the previous one, so buffered + in flight stays within buffer_budget (plus the
 // per-task scratch, counted in buffer_high_water).
 // After finish() the bins live in a compact table: sorted keys, a CSR list of their frames
-// (24 B each) and, for bins still (partly) in memory, their buffers.
+// (16 B each) and, for bins still (partly) in memory, their buffers.
 #pragma once
 #include <atomic>
 #include <cstdint>
@@ -89,9 +89,12 @@ class SpillBins final : public BrickSource {
   void release_particles();
 
  private:
-  struct Extent {  // one spilled frame of a bin
-    uint64_t offset;
-    uint32_t size, count, segment;
+  struct Extent {  // one spilled frame of a bin, 16 B (the table holds one per frame)
+    static constexpr int kOffsetBits = 40;  // 1 TiB per segment, 16M segments
+    uint64_t place;                         // offset in its segment | segment << kOffsetBits
+    uint32_t size, count;
+    uint64_t offset() const { return place & ((uint64_t(1) << kOffsetBits) - 1); }
+    uint32_t segment() const { return uint32_t(place >> kOffsetBits); }
   };
   struct FrameRef {
     uint64_t key;
@@ -156,7 +159,8 @@ class SpillBins final : public BrickSource {
   // After finish(): the compact table. keys_ sorted; bin i's frames are
   // extents_[first_extent_[i], first_extent_[i + 1]) in flush order; resident_bins_ holds the
   // buffers of bins with a part still in memory.
-  std::vector<uint64_t> keys_, totals_;
+  std::vector<uint64_t> keys_;
+  std::vector<uint32_t> totals_;  // particles per bin
   std::vector<uint32_t> first_extent_;
   std::vector<Extent> extents_;
   std::unordered_map<uint64_t, LatticeParticles> resident_bins_;
