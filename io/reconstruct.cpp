@@ -2,11 +2,11 @@
 #include "io/reconstruct.h"
 
 #include <algorithm>
-#include <deque>
 #include <atomic>
 #include <chrono>
 #include <csignal>
 #include <map>
+#include <memory>
 #include <cmath>
 #include <malloc.h>
 #include <sys/resource.h>
@@ -524,6 +524,81 @@ void validate(const ReconstructOptions& o) {
   }
 }
 
+/// The chunk records of a frame while its bricks run. A record is kept packed (56 B: brick
+/// key, counts, hash and the float bounding box, in blocks of 1024 records) and becomes a
+/// ChunkRecord (~200 B with its file name on the heap) only when the frame completes: at 100M
+/// particles the frame's 8k records take ~0.45 MB instead of ~1.6 MB, and no per-record string
+/// stays allocated among the bricks' buffers. A record the packing cannot hold exactly (a file
+/// name other than chunk_file_name(frame, brick), a count over 32 bits, a box value that is
+/// not a float, a brick outside the key range) is kept whole.
+class FrameChunkRecords {
+ public:
+  explicit FrameChunkRecords(int64_t frame) : frame_(frame) {}
+
+  void add(const ChunkRecord& c) {
+    bytes_ += c.bytes;
+    Packed p;
+    p.key = pack_index3(c.brick);
+    p.xxh64 = c.xxh64;
+    p.bytes = c.bytes;
+    p.vertices = uint32_t(c.vertices);
+    p.triangles = uint32_t(c.triangles);
+    bool exact = unpack_index3(p.key) == c.brick && p.vertices == c.vertices &&
+                 p.triangles == c.triangles;
+    for (int k = 0; k < 2; ++k)
+      for (int a = 0; a < 3; ++a) {
+        p.bbox[3 * k + a] = float(c.bbox[k][a]);
+        exact = exact && double(p.bbox[3 * k + a]) == c.bbox[k][a];
+      }
+    if (!exact || c.file != chunk_file_name(frame_, c.brick)) {
+      whole_.push_back(c);
+      return;
+    }
+    if (n_ % kBlock == 0) blocks_.push_back(std::make_unique<Packed[]>(kBlock));
+    blocks_[n_ / kBlock][n_ % kBlock] = p;
+    ++n_;
+  }
+  size_t size() const { return n_ + whole_.size(); }
+  /// Sum of the records' chunk bytes.
+  uint64_t bytes() const { return bytes_; }
+  /// Every record, unpacked (packed ones first, each group in the order added); empties this.
+  std::vector<ChunkRecord> take() {
+    std::vector<ChunkRecord> out;
+    out.reserve(size());
+    for (size_t i = 0; i < n_; ++i) {
+      const Packed& p = blocks_[i / kBlock][i % kBlock];
+      ChunkRecord& c = out.emplace_back();
+      c.brick = unpack_index3(p.key);
+      c.file = chunk_file_name(frame_, c.brick);
+      c.vertices = p.vertices;
+      c.triangles = p.triangles;
+      c.bytes = p.bytes;
+      for (int k = 0; k < 2; ++k)
+        for (int a = 0; a < 3; ++a) c.bbox[k][a] = double(p.bbox[3 * k + a]);
+      c.xxh64 = p.xxh64;
+    }
+    for (ChunkRecord& c : whole_) out.push_back(std::move(c));
+    blocks_.clear();
+    std::vector<ChunkRecord>().swap(whole_);
+    n_ = 0;
+    bytes_ = 0;
+    return out;
+  }
+
+ private:
+  struct Packed {
+    uint64_t key, xxh64, bytes;
+    uint32_t vertices, triangles;
+    float bbox[6];  // lo x, y, z, hi x, y, z
+  };
+  static constexpr size_t kBlock = 1024;
+  int64_t frame_;
+  std::vector<std::unique_ptr<Packed[]>> blocks_;
+  size_t n_ = 0;
+  uint64_t bytes_ = 0;
+  std::vector<ChunkRecord> whole_;
+};
+
 nlohmann::json quant_json(const Quantization& q) {
   return {{"origin", {q.origin[0], q.origin[1], q.origin[2]}},
           {"range", q.range},
@@ -925,11 +1000,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const double bin_s = in.bin_s;
     std::vector<bool> skip(bins.bricks().size(), false);
     // Every brick adds one chunk record or one empty-brick entry. While the bricks run, chunks
-    // go into a deque (no doubling reallocation: at 100M particles 8k records, ~1.5 MB) and
+    // are packed records (FrameChunkRecords: at 100M particles 8k records, ~0.45 MB) and
     // empty bricks are one flag per brick (40k bricks at 100M would be ~1 MB of Index3; most
     // bricks of a large frame are empty or interior, so nothing is reserved per brick); both go
     // into `rec` once the particles are freed.
-    std::deque<ChunkRecord> frame_chunks;
+    FrameChunkRecords frame_chunks(index);
     std::vector<bool> brick_empty(bins.bricks().size(), false);
     size_t resumed_bricks = 0;
     for (size_t i = 0; i < bins.bricks().size(); ++i) {
@@ -937,7 +1012,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       if (it == done_before.end()) continue;
       skip[i] = true;
       ++resumed_bricks;
-      if (it->second.chunk) frame_chunks.push_back(*it->second.chunk);
+      if (it->second.chunk) frame_chunks.add(*it->second.chunk);
       else brick_empty[i] = true;
       journal.append(it->second);  // the new journal stays complete for another resume
     }
@@ -1008,7 +1083,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
           written.erase(w);
         }
         journal.append({b.brick, c});
-        frame_chunks.push_back(std::move(c));
+        frame_chunks.add(c);
         frame_bytes += b.payload.size();
       }
       crash.hit("journal");
@@ -1084,15 +1159,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       else
         carry.reset();
     }
-    frame_bytes = 0;
-    for (const ChunkRecord& c : frame_chunks) frame_bytes += c.bytes;
+    frame_bytes = frame_chunks.bytes();
     // The particles are not needed any more: free them (and the decoded-bin cache) before the
     // manifest's records and JSON are built.
     bins.release_particles();
     malloc_trim(0);
-    rec.chunks.reserve(frame_chunks.size());  // the manifest keeps every frame's records
-    for (ChunkRecord& c : frame_chunks) rec.chunks.push_back(std::move(c));
-    std::deque<ChunkRecord>().swap(frame_chunks);
+    rec.chunks = frame_chunks.take();  // the manifest keeps every frame's records
     rec.empty_bricks.reserve(size_t(std::count(brick_empty.begin(), brick_empty.end(), true)));
     for (size_t i = 0; i < brick_empty.size(); ++i)
       if (brick_empty[i]) rec.empty_bricks.push_back(bins.bricks()[i]);
