@@ -497,8 +497,7 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                 t.local = std::max(t.local, local);
                 auto t1 = Clock::now();
                 t.smooth += std::chrono::duration<double>(t1 - t0).count();
-                if (hooks.finish)
-                  for (BrickResult* r : u->results) hooks.finish(*r);
+                for (BrickResult* r : u->results) feeder.finish(*r);
                 t.finish += since(t1);
                 return u;
               }) &
@@ -693,8 +692,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
       t.smooth_second += std::chrono::duration<double>(t1 - t0).count();
       ++t.groups_second;
     }
-    if (hooks.finish)
-      for (BrickResult* r : results) hooks.finish(*r);
+    for (BrickResult* r : results) feeder.finish(*r);
     t.finish += since(t1);
     std::lock_guard<std::mutex> lock(emit_m);
     for (BrickResult* r : results) feeder.emit(r, p2);

@@ -127,13 +127,19 @@ BrickResult* BrickFeeder::take(size_t i) {
   return r;
 }
 
+void BrickFeeder::finish(BrickResult& r) const {
+  r.vertices = r.mesh.vertex_count();
+  r.triangles = r.mesh.triangle_count();
+  if (hooks_.finish) hooks_.finish(r);
+}
+
 void BrickFeeder::emit(BrickResult* r, PipelineStats& stats) {
   std::unique_ptr<BrickResult> owned(r);
   auto t0 = Clock::now();
   stats.bricks += 1;
-  if (!r->mesh.empty()) stats.bricks_with_triangles += 1;
-  stats.vertices += r->mesh.vertex_count();
-  stats.triangles += r->mesh.triangle_count();
+  if (r->triangles > 0) stats.bricks_with_triangles += 1;
+  stats.vertices += r->vertices;
+  stats.triangles += r->triangles;
   if (hooks_.emit) hooks_.emit(*r);
   stats.emit_s += since(t0);
   --in_flight_;
@@ -223,7 +229,7 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
                 auto t2 = Clock::now();
                 if (hooks.meshed) hooks.meshed(*r, s.particles);
                 if (hooks.release_scratch && hooks.release_scratch(*r)) s = ThreadScratch();
-                if (hooks.finish) hooks.finish(*r);
+                feeder.finish(*r);
                 t.finish += since(t2);
                 return r;
               }) &

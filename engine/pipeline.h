@@ -24,6 +24,10 @@ struct BrickResult {
   size_t particles = 0;      ///< particles gathered (own + halo)
   BrickMesh mesh;            ///< owned triangles, canonical order
   std::vector<uint8_t> payload;  ///< filled by `finish` (e.g. the encoded chunk)
+  /// The mesh's counts as `finish` got it (BrickFeeder::finish records them): what the emit
+  /// stage counts, so a `finish` that has written the chunk may free the mesh and payload
+  /// instead of holding them while the brick waits for its turn to be emitted.
+  size_t vertices = 0, triangles = 0;
 };
 
 /// A brick's final node values (after the node stages: exactly what marching cubes meshes).
@@ -48,7 +52,8 @@ struct PipelineHooks {
   /// `finish` about to do other memory-heavy work (a mesh-smoothing group beside pass 1) that
   /// should not sit on top of them. They grow again with the thread's next brick. May be empty.
   std::function<bool(const BrickResult&)> release_scratch;
-  /// Runs in parallel after meshing (e.g. encoding). May be empty.
+  /// Runs in parallel after meshing (e.g. encoding); may release the mesh and payload (the
+  /// counts stay in BrickResult::vertices/triangles). May be empty.
   std::function<void(BrickResult&)> finish;
   /// Runs serially in brick order. May be empty.
   std::function<void(BrickResult&)> emit;
@@ -120,8 +125,10 @@ class BrickFeeder {
   bool skipped(size_t i) const { return hooks_.skip && hooks_.skip(i); }
   bool poll_cancelled();
   BrickResult* take(size_t i);
-  /// The serial last stage every brick pipeline shares: counts the brick into `stats`, runs
-  /// hooks.emit, frees the result and releases its in-flight slot.
+  /// Records the mesh's counts in r, then runs hooks.finish (when set). Thread-safe.
+  void finish(BrickResult& r) const;
+  /// The serial last stage every brick pipeline shares: counts the brick into `stats` (from the
+  /// counts finish() recorded), runs hooks.emit, frees the result and releases its slot.
   void emit(BrickResult* r, PipelineStats& stats);
   bool cancelled() const { return cancelled_; }
   size_t max_in_flight() const { return max_seen_.load(); }

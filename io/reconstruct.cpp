@@ -1051,6 +1051,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         std::lock_guard<std::mutex> lock(written_mutex);
         written.emplace(b.index, std::move(c));
       }
+      // The chunk is on disk: its mesh and payload go now, not when the brick's turn to be
+      // emitted comes (behind a slow brick, up to in-flight − threads finished bricks wait,
+      // often large ones next to each other).
+      b.mesh = BrickMesh();
+      std::vector<uint8_t>().swap(b.payload);
       crash.hit("chunks");
     };
     hooks.skip = [&](size_t i) { return bool(skip[i]); };
@@ -1071,7 +1076,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     hooks.cancelled = [&] { return g_signal.load() != 0; };
     hooks.emit = [&](BrickResult& b) {
       ++done;
-      if (b.mesh.empty()) {
+      if (b.triangles == 0) {
         brick_empty[b.index] = true;
         journal.append({b.brick, std::nullopt});
       } else {
@@ -1083,8 +1088,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
           written.erase(w);
         }
         journal.append({b.brick, c});
+        frame_bytes += c.bytes;
         frame_chunks.add(c);
-        frame_bytes += b.payload.size();
       }
       crash.hit("journal");
       // Freed gathers, decoded bins and meshes of different sizes, from every thread, leave
