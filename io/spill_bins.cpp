@@ -491,6 +491,8 @@ void SpillBins::run_job(FlushJob& job) {
   if (!c) c = std::make_unique<Compressor>();
   uint64_t counted = c->bytes();  // already in scratch_
   c->packed.size = 0;
+  // One frame per bin: the list is kept (until finish()) at its exact size, not doubled.
+  job.frames.reserve(job.bins.size());
   const uint32_t flags = flags_of(carried_);
   for (FlushJob::Entry& en : job.bins) {
     const uint64_t key = en.key;
