@@ -52,6 +52,10 @@ constexpr uint64_t kBinBufferShare = 16;
 /// The brick stage returns free heap pages to the system every this many bricks.
 constexpr size_t kTrimEveryBricks = 64;
 constexpr size_t kMmapThresholdBytes = size_t(1) << 20;
+/// Draco's encoder takes about 4x the raw mesh: chunks over this many triangles are encoded
+/// one at a time, so two of the largest never encode together (in a dam break 2.5 % of the
+/// chunks, 7 % of the triangles; a full flat brick of 64 cells has ~8k).
+constexpr size_t kLargeEncodeTriangles = 16384;
 
 // SIGINT/SIGTERM: stop feeding bricks, let in-flight ones finish and be journaled, exit non-zero.
 std::atomic<int> g_signal{0};
@@ -1032,9 +1036,15 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       hooks.meshed = [&](BrickResult& b, const LatticeParticles& gathered) {
         if (!b.mesh.empty()) interpolate_vertex_attributes(plan.lattice, gathered, va, b.mesh);
       };
+    std::mutex large_encode;
     hooks.finish = [&](BrickResult& b) {
       if (b.mesh.empty()) return;
-      b.payload = encode_draco_chunk(b.mesh, q, kDefaultDracoSpeed, attr_q);
+      {
+        std::unique_lock<std::mutex> one_large;
+        if (b.mesh.triangle_count() > kLargeEncodeTriangles)
+          one_large = std::unique_lock<std::mutex>(large_encode);
+        b.payload = encode_draco_chunk(b.mesh, q, kDefaultDracoSpeed, attr_q);
+      }
       BBox box;
       for (int a = 0; a < 3; ++a) {
         box[0][a] = INFINITY;
