@@ -115,12 +115,14 @@ struct SpillBins::Compressor {
 };
 
 struct SpillBins::FlushJob {
+  // 40 B: a flush detaches thousands of bins at once (every bin with a buffer when a spilled
+  // frame's binning ends: 30k at 100M particles), so a resident buffer is held out of line.
   struct Entry {
     uint64_t key;
     Chunk* head = nullptr;       // binning: the detached chain ...
     Chunk* tail = nullptr;
     uint32_t n = 0, chunks = 0;
-    LatticeParticles particles;  // ... or, after finish(), a resident buffer
+    std::unique_ptr<LatticeParticles> particles;  // ... or, after finish(), a resident buffer
   };
   std::vector<Entry> bins;       // released once compressed
   std::vector<FrameRef> frames;  // in the order of `bins`
@@ -465,7 +467,7 @@ void SpillBins::flush_largest(uint64_t target) {
     } else {
       auto it = resident_bins_.find(k);
       e.n = uint32_t(it->second.size());
-      e.particles = std::move(it->second);
+      e.particles = std::make_unique<LatticeParticles>(std::move(it->second));
       resident_bins_.erase(it);
     }
     job_raw += uint64_t(e.n) * bytes_per_particle();
@@ -505,9 +507,9 @@ void SpillBins::run_job(FlushJob& job) {
       en.head = en.tail = nullptr;
       bytes = uint64_t(en.chunks) * chunk_bytes_;
     } else {
-      shuffle(en.particles, carried_, c->shuffled.data());
-      bytes = buffer_bytes(en.particles);
-      en.particles = LatticeParticles{};
+      shuffle(*en.particles, carried_, c->shuffled.data());
+      bytes = buffer_bytes(*en.particles);
+      en.particles.reset();
     }
     const size_t raw_size = c->shuffled.size;
     const size_t bound = ZSTD_compressBound(raw_size);
@@ -536,7 +538,7 @@ void SpillBins::run_job(FlushJob& job) {
     job.raw_bytes += raw_size;
     in_flight_ -= bytes;
   }
-  job.bins = {};
+  std::vector<FlushJob::Entry>().swap(job.bins);
   const size_t total = c->packed.size;
   int fd = -1;
   uint32_t segment = 0;
