@@ -95,22 +95,27 @@ void sort_global_order(const Lattice& lattice, LatticeParticles& p) {
 }
 
 std::vector<uint32_t> global_order_permutation(const Lattice& lattice, const LatticeParticles& p) {
-  std::vector<OrderKey> keys(p.size());
-  for (size_t i = 0; i < p.size(); ++i) keys[i] = order_key(lattice, p, i);
-  // Sort compact (cell, index) pairs in place, falling back to the full key only on equal
-  // cells: the same total order as sorting the keys, with far fewer cache misses.
+  // Sort compact (cell, index) pairs, falling back to the full key (computed again from the
+  // particle, not stored: 32 B per particle less) only on equal cells: the same total order as
+  // sorting the keys, with far fewer cache misses. A gather's sort is its largest transient
+  // (36 B per gathered particle: the pairs twice and the permutation), up to 4 MB per brick.
   struct CellIndex {
     uint64_t cell;
     uint32_t i;
   };
   const size_t n = p.size();
-  std::vector<CellIndex> ci(n);
-  for (size_t i = 0; i < n; ++i) ci[i] = {keys[i].cell, uint32_t(i)};
   const bool attrs = carries_attributes(p);
+  auto cell_of = [&](size_t i) {  // the cell of order_key(lattice, p, i)
+    return pack_index3(
+        {lattice.cell_of(p.x[i]), lattice.cell_of(p.y[i]), lattice.cell_of(p.z[i])});
+  };
+  // Pairs carrying their particle's cell, in full order: by cell, then the rest of the key,
+  // then the attribute bits.
   auto less = [&](const CellIndex& a, const CellIndex& b) {
     if (a.cell != b.cell) return a.cell < b.cell;
-    if (keys[a.i] < keys[b.i]) return true;
-    if (keys[b.i] < keys[a.i]) return false;
+    const OrderKey ka = order_key(lattice, p, a.i), kb = order_key(lattice, p, b.i);
+    if (ka < kb) return true;
+    if (kb < ka) return false;
     return attrs && attributes_less(p, a.i, b.i);  // equal keys: by attribute bits
   };
   // A set spanning a compact box of cells (a gather: a brick and its halo) is sorted by its
@@ -118,29 +123,32 @@ std::vector<uint32_t> global_order_permutation(const Lattice& lattice, const Lat
   // then each run of one cell by the full comparison: the same order as sorting with `less`
   // (elements it cannot tell apart are indistinguishable). Otherwise, or when small, std::sort.
   std::vector<uint32_t> perm(n);
+  std::vector<CellIndex> a(n);
   constexpr uint64_t m21 = (uint64_t(1) << 21) - 1;
   uint64_t lo[3] = {m21, m21, m21}, hi[3] = {0, 0, 0};
-  for (size_t i = 0; i < n; ++i)
-    for (int a = 0; a < 3; ++a) {
-      const uint64_t c = (ci[i].cell >> (21 * a)) & m21;
-      lo[a] = std::min(lo[a], c);
-      hi[a] = std::max(hi[a], c);
+  for (size_t i = 0; i < n; ++i) {
+    a[i] = {cell_of(i), uint32_t(i)};
+    for (int k = 0; k < 3; ++k) {
+      const uint64_t c = (a[i].cell >> (21 * k)) & m21;
+      lo[k] = std::min(lo[k], c);
+      hi[k] = std::max(hi[k], c);
     }
+  }
   const uint64_t ext[3] = {hi[0] - lo[0] + 1, hi[1] - lo[1] + 1, hi[2] - lo[2] + 1};
   const double box = n ? double(ext[0]) * double(ext[1]) * double(ext[2]) : 0.0;
   if (n < 256 || box > double(uint64_t(1) << 33)) {
-    std::sort(ci.begin(), ci.end(), less);
-    for (size_t i = 0; i < n; ++i) perm[i] = ci[i].i;
+    std::sort(a.begin(), a.end(), less);
+    for (size_t i = 0; i < n; ++i) perm[i] = a[i].i;
     return perm;
   }
-  // Cell ranks, then 11-bit digits (one histogram pass per digit, stable scatter).
-  std::vector<CellIndex> a(n), b(n);
+  // Cell ranks (in place of the cells), then 11-bit digits (one histogram pass per digit,
+  // stable scatter).
   for (size_t i = 0; i < n; ++i) {
-    const uint64_t c = ci[i].cell;
-    const uint64_t r = (((c >> 42) & m21) - lo[2]) * ext[1] * ext[0] +
-                       (((c >> 21) & m21) - lo[1]) * ext[0] + ((c & m21) - lo[0]);
-    a[i] = {r, uint32_t(i)};
+    const uint64_t c = a[i].cell;
+    a[i].cell = (((c >> 42) & m21) - lo[2]) * ext[1] * ext[0] +
+                (((c >> 21) & m21) - lo[1]) * ext[0] + ((c & m21) - lo[0]);
   }
+  std::vector<CellIndex> b(n);
   const int bits = std::max(1, int(std::bit_width(uint64_t(box) - 1)));
   constexpr int kDigit = 11;
   std::vector<uint32_t> count(size_t(1) << kDigit);
@@ -162,7 +170,7 @@ std::vector<uint32_t> global_order_permutation(const Lattice& lattice, const Lat
     size_t j = i + 1;
     while (j < n && a[j].cell == a[i].cell) ++j;
     if (j - i > 1) {
-      for (size_t k = i; k < j; ++k) a[k].cell = ci[a[k].i].cell;
+      for (size_t k = i; k < j; ++k) a[k].cell = cell_of(a[k].i);
       std::sort(a.begin() + ptrdiff_t(i), a.begin() + ptrdiff_t(j), less);
     }
     i = j;
