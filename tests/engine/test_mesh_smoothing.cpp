@@ -433,10 +433,13 @@ TEST_CASE("mesh smoothing: the collapse rule keeps a collapsing blob closed afte
   CHECK(mono.positions == out);
 }
 
-TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", "[meshsmooth]") {
+namespace {
+
+// A raw marching-cubes mesh of a small jittered ball (one brick, canonical triangles) on `lat`,
+// for the raw mesh codec and store tests; nlo/nhi: the box of its vertices' edge nodes.
+BrickMesh codec_ball(Lattice& lat, Index3& nlo, Index3& nhi) {
   const double r = 0.01;
   World w = jittered_ball(2 * r, 0.05, {0.0, 0.0, 0.0}, 0.3);
-  Lattice lat;
   lat.anchor = {-0.0371, 0.0113, -0.0052};
   lat.dx = 0.5 * r;
   KeyedMesh k = reconstruct_keyed(w, r, 0.5 * r, 4 * r, 1 << 12, lat.anchor);
@@ -444,6 +447,20 @@ TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", 
   for (auto& [key, p] : k.vertex) m.keys.push_back(key);
   m.positions = k.positions;
   m.triangles = k.indices;  // canonical: sorted, smallest index first
+  nlo = nhi = edge_key_node(m.keys.front());
+  for (uint64_t key : m.keys) {
+    const Index3 n = edge_key_node(key);
+    for (int a = 0; a < 3; ++a) nlo[a] = std::min(nlo[a], n[a]), nhi[a] = std::max(nhi[a], n[a]);
+  }
+  return m;
+}
+
+}  // namespace
+
+TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", "[meshsmooth]") {
+  Lattice lat;
+  Index3 nlo, nhi;
+  BrickMesh m = codec_ball(lat, nlo, nhi);
   REQUIRE(m.vertex_count() > 500);
   std::vector<float> extra(m.vertex_count());
   for (size_t v = 0; v < extra.size(); ++v) extra[v] = float(v) * 0.37f;
@@ -466,11 +483,6 @@ TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", 
   // its position).
   m.normals.assign(m.positions.size(), 0.25f);
   for (size_t v = 0; v < m.normals.size(); ++v) m.normals[v] = float(v) * 0.01f;
-  Index3 nlo = edge_key_node(m.keys.front()), nhi = nlo;
-  for (uint64_t key : m.keys) {
-    const Index3 n = edge_key_node(key);
-    for (int a = 0; a < 3; ++a) nlo[a] = std::min(nlo[a], n[a]), nhi[a] = std::max(nhi[a], n[a]);
-  }
   BrickMeshCutScratch cut_scratch;
   for (int order = 0; order < 2; ++order) {
     INFO("order " << order);
@@ -653,26 +665,14 @@ TEST_CASE("mesh smoothing: a spilled raw mesh store gives the in-memory output b
 TEST_CASE("mesh smoothing: a trimmed raw mesh record cuts like the whole one", "[meshsmooth]") {
   // RawMeshStore::trim keeps what a box cuts; every later cut by a box inside it must decode the
   // arrays the untrimmed record gives (counts and normals included), and the record shrinks.
-  const double r = 0.01;
-  World w = jittered_ball(2 * r, 0.05, {0.0, 0.0, 0.0}, 0.3);
   Lattice lat;
-  lat.anchor = {-0.0371, 0.0113, -0.0052};
-  lat.dx = 0.5 * r;
-  KeyedMesh k = reconstruct_keyed(w, r, 0.5 * r, 4 * r, 1 << 12, lat.anchor);
-  BrickMesh m;
-  for (auto& [key, p] : k.vertex) m.keys.push_back(key);
-  m.positions = k.positions;
-  m.triangles = k.indices;
+  Index3 nlo, nhi;
+  BrickMesh m = codec_ball(lat, nlo, nhi);
   m.normals.resize(m.positions.size());
   for (size_t v = 0; v < m.normals.size(); ++v) m.normals[v] = float(v) * 0.01f;
   std::vector<float> counts(m.vertex_count());
   for (size_t v = 0; v < counts.size(); ++v) counts[v] = float(v) * 0.37f;
   REQUIRE(m.vertex_count() > 500);
-  Index3 nlo = edge_key_node(m.keys.front()), nhi = nlo;
-  for (uint64_t key : m.keys) {
-    const Index3 n = edge_key_node(key);
-    for (int a = 0; a < 3; ++a) nlo[a] = std::min(nlo[a], n[a]), nhi[a] = std::max(nhi[a], n[a]);
-  }
   for (int axis = 0; axis < 3; ++axis) {
     INFO("axis " << axis);
     RawMeshStore whole(lat, 1), trimmed(lat, 1);
@@ -745,7 +745,8 @@ TEST_CASE("mesh smoothing: the overlapped passes keep a window of raw meshes, sa
   }
 }
 
-TEST_CASE("mesh smoothing: the pass's groups give each brick its one-brick result",
+TEST_CASE("mesh smoothing: the pass's groups give each brick its one-brick result (and pass 1 "
+          "freeing its scratch changes no mesh)",
           "[meshsmooth]") {
   // Bricks of 8 cells, 3 iterations (ring 7): the pass runs groups of G = 2 and 3 bricks per
   // axis here (4 by default); smooth_one_brick uses G = 1.
@@ -767,8 +768,32 @@ TEST_CASE("mesh smoothing: the pass's groups give each brick its one-brick resul
   REQUIRE(smoothing_group_bricks(s, 8) == 4);
   RawMeshStore store(plan.lattice, bins.bricks().size());
   PipelineHooks first;
-  first.meshed = [&](BrickResult& b, const LatticeParticles&) { store.put(b.index, b.mesh, {}); };
+  std::vector<BrickMesh> plain(bins.bricks().size());
+  first.meshed = [&](BrickResult& b, const LatticeParticles&) {
+    store.put(b.index, b.mesh, {});
+    plain[b.index] = b.mesh;
+  };
   run_bricks(plan, stages, bins, 2, first);
+  {
+    // PipelineHooks::release_scratch frees the gather and field buffers between meshed and
+    // finish (what a group smoothed beside pass 1 asks for); the next brick on that thread grows
+    // them again, and every mesh stays the same.
+    std::vector<BrickMesh> freed(bins.bricks().size());
+    PipelineHooks again;
+    std::atomic<size_t> asked{0};
+    again.release_scratch = [&](const BrickResult& br) { return ++asked % 2 == br.index % 2; };
+    again.finish = [&](BrickResult& br) { freed[br.index] = br.mesh; };
+    run_bricks(plan, stages, bins, 2, again);
+    CHECK(asked.load() == bins.bricks().size());
+    size_t with = 0;
+    for (size_t i = 0; i < plain.size(); ++i) {
+      CHECK(freed[i].keys == plain[i].keys);
+      CHECK(freed[i].positions == plain[i].positions);
+      CHECK(freed[i].triangles == plain[i].triangles);
+      with += !plain[i].empty();
+    }
+    CHECK(with > 20);
+  }
   for (int64_t g : {2, 3}) {
     size_t checked = 0;
     PipelineHooks hooks;
@@ -785,40 +810,6 @@ TEST_CASE("mesh smoothing: the pass's groups give each brick its one-brick resul
     CHECK(st.pipeline.bricks == bins.bricks().size());
     CHECK(checked > 20);
   }
-}
-
-TEST_CASE("pipeline: freeing a thread's scratch after a brick changes no mesh", "[meshsmooth]") {
-  // PipelineHooks::release_scratch frees the gather and field buffers between meshed and
-  // finish (what a mesh-smoothing group beside pass 1 asks for); the next brick on that thread
-  // grows them again, and every mesh stays the same.
-  const double r = 0.01;
-  World w = jittered_ball(2 * r, 0.07, {0.0, 0.0, 0.0}, 0.3);
-  BrickPlan plan;
-  plan.lattice.anchor = {-0.0371, 0.0113, -0.0052};
-  plan.lattice.dx = 0.5 * r;
-  plan.brick_cells = 8;
-  ZhuBridsonField field({r, 4 * r, 0.0});
-  BrickStages stages;
-  stages.field = &field;
-  plan.halo = derive_halo(stages);
-  InCoreBins bins(plan, to_lattice(w, plan.lattice));
-  std::vector<BrickMesh> plain(bins.bricks().size()), freed(bins.bricks().size());
-  PipelineHooks a, b;
-  a.meshed = [&](BrickResult& br, const LatticeParticles&) { plain[br.index] = br.mesh; };
-  std::atomic<size_t> released{0};
-  b.release_scratch = [&](const BrickResult& br) { return ++released % 2 == br.index % 2; };
-  b.finish = [&](BrickResult& br) { freed[br.index] = br.mesh; };
-  run_bricks(plan, stages, bins, 2, a);
-  run_bricks(plan, stages, bins, 2, b);
-  CHECK(released.load() == bins.bricks().size());
-  size_t with = 0;
-  for (size_t i = 0; i < plain.size(); ++i) {
-    CHECK(freed[i].keys == plain[i].keys);
-    CHECK(freed[i].positions == plain[i].positions);
-    CHECK(freed[i].triangles == plain[i].triangles);
-    with += !plain[i].empty();
-  }
-  CHECK(with > 20);
 }
 
 namespace {
