@@ -40,6 +40,66 @@ int64_t mesh_ring_bricks(const MeshSmoothingSettings& s, int brick_cells) {
   return (d + brick_cells - 1) / brick_cells;
 }
 
+namespace {
+
+// One particle's weights onto the binned vertices [b, e): for each, d² = (vertex − particle)²
+// summed x, y, z, and w = 1 − d²/R² added to sum[q] when d² < R² and w > 0. The arrays hold
+// three readable entries past the last vertex (the AVX2 form reads whole registers).
+void count_run_scalar(uint32_t b, uint32_t e, const double* bx, const double* by,
+                      const double* bz, const double* x, double r2, double* sum) {
+  for (uint32_t q = b; q < e; ++q) {
+    // Exactly the per-vertex form: vertex minus particle, d² summed x, y, z.
+    const double dx = bx[q] - x[0], dy = by[q] - x[1], dz = bz[q] - x[2];
+    const double d2 = dx * dx + dy * dy + dz * dz;
+    // d² < R² is necessary for w > 0 (the quotient of d² ≥ R² is ≥ 1).
+    if (!(d2 < r2)) continue;
+    const double w = 1.0 - d2 / r2;
+    if (w > 0) sum[q] += w;
+  }
+}
+
+#if defined(__x86_64__)
+#pragma GCC push_options
+#pragma GCC target("avx2")
+// Four vertices per step, branch-free: the same IEEE operations per lane as the scalar form
+// (no FMA); a lane that adds nothing adds +0.0, which leaves a sum of non-negative terms
+// unchanged bit for bit (it starts at +0.0). Lanes past e are masked off.
+void count_run_avx2(uint32_t b, uint32_t e, const double* bx, const double* by,
+                    const double* bz, const double* x, double r2, double* sum) {
+  const __m256d px = _mm256_set1_pd(x[0]), py = _mm256_set1_pd(x[1]), pz = _mm256_set1_pd(x[2]);
+  const __m256d vr2 = _mm256_set1_pd(r2), one = _mm256_set1_pd(1.0), zero = _mm256_setzero_pd();
+  const __m256i lane = _mm256_set_epi64x(3, 2, 1, 0);
+  for (uint32_t q = b; q < e; q += 4) {
+    const __m256d dx = _mm256_sub_pd(_mm256_loadu_pd(bx + q), px);
+    const __m256d dy = _mm256_sub_pd(_mm256_loadu_pd(by + q), py);
+    const __m256d dz = _mm256_sub_pd(_mm256_loadu_pd(bz + q), pz);
+    const __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+                                     _mm256_mul_pd(dz, dz));
+    const __m256d w = _mm256_sub_pd(one, _mm256_div_pd(d2, vr2));
+    const __m256i left = _mm256_set1_epi64x(int64_t(e - q));
+    const __m256d in = _mm256_castsi256_pd(_mm256_cmpgt_epi64(left, lane));
+    const __m256d keep = _mm256_and_pd(
+        in, _mm256_and_pd(_mm256_cmp_pd(d2, vr2, _CMP_LT_OQ), _mm256_cmp_pd(w, zero, _CMP_GT_OQ)));
+    if (_mm256_movemask_pd(keep) == 0) continue;
+    _mm256_storeu_pd(sum + q, _mm256_add_pd(_mm256_loadu_pd(sum + q), _mm256_and_pd(keep, w)));
+  }
+}
+#pragma GCC pop_options
+#endif
+
+using CountRun = void (*)(uint32_t, uint32_t, const double*, const double*, const double*,
+                          const double*, double, double*);
+CountRun pick_count_run() {
+#if defined(__x86_64__)
+  const char* e = std::getenv("SURFSTREAM_SIMD");
+  const std::string mode = e ? e : "";
+  if (mode != "sse" && mode != "scalar" && __builtin_cpu_supports("avx2")) return count_run_avx2;
+#endif
+  return count_run_scalar;
+}
+
+}  // namespace
+
 void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p, double radius,
                               std::span<const float> positions, std::vector<float>& out) {
   const size_t nv = positions.size() / 3, np = p.size();
@@ -92,7 +152,8 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
   }
   for (size_t b = 1; b < begin.size(); ++b) begin[b] += begin[b - 1];
   std::vector<uint32_t> index(nv);
-  std::vector<double> bx(nv), by(nv), bz(nv), sum(nv, 0.0);
+  // Three entries of padding (count_run_avx2 reads whole registers; they are never summed).
+  std::vector<double> bx(nv + 3, 0.0), by(nv + 3, 0.0), bz(nv + 3, 0.0), sum(nv + 3, 0.0);
   {
     std::vector<uint32_t> fill(begin.begin(), begin.end() - 1);
     for (size_t v = 0; v < nv; ++v) {
@@ -111,6 +172,7 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
   // The ball's bin range per axis, widened by a hair so that rounding never drops a vertex
   // whose coordinate differs from the particle's by less than R.
   const double reach = radius * (1.0 + 1e-9) + 1e-12;
+  static const CountRun run = pick_count_run();
   constexpr int64_t kMaxSpan = 8;  // bins per axis a query spans at cs = R/2 (5); wider: no pruning
   for (size_t i = 0; i < np; ++i) {
     const double x[3] = {double(p.x[i]), double(p.y[i]), double(p.z[i])};
@@ -139,16 +201,8 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
       for (int64_t j = b0[1]; j <= b1[1]; ++j) {
         if (narrow && !(g2[1][k - b0[2]] + g2[0][j - b0[1]] < r2)) continue;
         const size_t row = size_t((k * dim[1] + j) * dim[0]);
-        const uint32_t qe = begin[row + size_t(b1[0]) + 1];
-        for (uint32_t q = begin[row + size_t(b0[0])]; q < qe; ++q) {
-          // Exactly the per-vertex form: vertex minus particle, d² summed x, y, z.
-          const double dx = bx[q] - x[0], dy = by[q] - x[1], dz = bz[q] - x[2];
-          const double d2 = dx * dx + dy * dy + dz * dz;
-          // d² < R² is necessary for w > 0 (the quotient of d² ≥ R² is ≥ 1).
-          if (!(d2 < r2)) continue;
-          const double w = 1.0 - d2 / r2;
-          if (w > 0) sum[q] += w;
-        }
+        run(begin[row + size_t(b0[0])], begin[row + size_t(b1[0]) + 1], bx.data(), by.data(),
+            bz.data(), x, r2, sum.data());
       }
   }
   for (size_t q = 0; q < nv; ++q) out[index[q]] = float(sum[q]);
