@@ -75,6 +75,66 @@ void read_triangle(Reader& r, uint64_t flags, uint64_t nv, uint32_t& first, uint
     if (c[k] >= nv) Reader::bad();
 }
 
+/// One varint from [p, end), the one-byte case first; a value past end (or over 64 bits) is a
+/// corrupt record.
+inline uint64_t next_varint(const uint8_t*& p, const uint8_t* end) {
+  if (p < end && *p < 0x80) return *p++;
+  uint64_t v = 0;
+  for (int shift = 0; shift < 64; shift += 7) {
+    if (p >= end) Reader::bad();
+    const uint8_t b = *p++;
+    v |= uint64_t(b & 0x7f) << shift;
+    if (!(b & 0x80)) return v;
+  }
+  Reader::bad();
+}
+
+/// The cut's triangle loop (append_brick_mesh_cut): reads `count` triangles from [p, end) as
+/// read_triangle does (kCanonical: flags bit 2), keeps those whose corners all lie in the
+/// window [v0, v0 + nk) and pass the box test on the window's flags fl (bit 3 of all three,
+/// bits 0–2 of any), writes them renumbered to the window into out, marks their corners with
+/// kUsed. Returns the kept count. Corners outside [0, nv) are a corrupt record.
+template <bool kCanonical>
+size_t cut_triangles(const uint8_t*& p, const uint8_t* end, size_t count, uint32_t first,
+                     uint32_t nv, uint32_t v0, uint32_t nk, uint32_t* fl, uint32_t used_bit,
+                     uint32_t* out) {
+  uint32_t* o = out;
+  for (size_t t = 0; t < count; ++t) {
+    uint32_t c[3];
+    if constexpr (kCanonical) {
+      c[0] = first = uint32_t(first + next_varint(p, end));
+      c[1] = uint32_t(c[0] + next_varint(p, end));
+      c[2] = uint32_t(c[0] + next_varint(p, end));
+    } else {
+      const uint64_t v = next_varint(p, end);
+      const uint32_t rot = uint32_t(v % 3), z = uint32_t(v / 3);
+      const uint32_t cm = first + ((z & 1) ? ~(z >> 1) : (z >> 1));  // + zigzag⁻¹, mod 2³²
+      first = cm;
+      const uint32_t e1 = cm + uint32_t(next_varint(p, end));
+      const uint32_t e2 = cm + uint32_t(next_varint(p, end));
+      // c[rot] = cm, c[rot + 1] = e1, c[rot + 2] = e2 (mod 3), as selects: a store at a
+      // variable index followed by the loads below stalls store forwarding.
+      c[0] = rot == 0 ? cm : rot == 1 ? e2 : e1;
+      c[1] = rot == 0 ? e1 : rot == 1 ? cm : e2;
+      c[2] = rot == 0 ? e2 : rot == 1 ? e1 : cm;
+    }
+    if (c[0] >= nv || c[1] >= nv || c[2] >= nv) Reader::bad();
+    // A corner outside the window (wraps to >= nk): the triangle lies outside the box.
+    const uint32_t a0 = c[0] - v0, a1 = c[1] - v0, a2 = c[2] - v0;
+    if (a0 >= nk || a1 >= nk || a2 >= nk) continue;
+    const uint32_t f0 = fl[a0], f1 = fl[a1], f2 = fl[a2];
+    if (!(f0 & f1 & f2 & 8u) || ((f0 | f1 | f2) & 7u) != 7u) continue;
+    o[0] = a0;
+    o[1] = a1;
+    o[2] = a2;
+    o += 3;
+    fl[a0] |= used_bit;
+    fl[a1] |= used_bit;
+    fl[a2] |= used_bit;
+  }
+  return size_t(o - out) / 3;
+}
+
 float node_coord(const Lattice& lattice, uint64_t key, int a) {
   return float(lattice.world(a, edge_key_node(key)[a]));
 }
@@ -376,19 +436,23 @@ unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> 
     r.at = tris_at + t_at;
   }
   constexpr uint32_t kUsed = 16;
-  uint32_t first = uint32_t(t_prev);
-  for (size_t t = t0; t < t1; ++t) {
-    uint32_t c[3];
-    read_triangle(r, flags, nv, first, c);
-    // A corner outside [v0, v1): the triangle lies outside the box (the index guarantees it).
-    if (c[0] < v0 || c[1] < v0 || c[2] < v0 || c[0] >= v1 || c[1] >= v1 || c[2] >= v1) continue;
-    for (uint32_t& x : c) x -= uint32_t(v0);
-    const uint32_t f0 = fl[c[0]], f1 = fl[c[1]], f2 = fl[c[2]];
-    if (!(f0 & f1 & f2 & 8u) || ((f0 | f1 | f2) & 7u) != 7u) continue;
-    m.triangles.insert(m.triangles.end(), c, c + 3);
-    fl[c[0]] |= kUsed;
-    fl[c[1]] |= kUsed;
-    fl[c[2]] |= kUsed;
+  {
+    // Room for every triangle read, cut back to the kept ones (the capacity is a transient of
+    // the caller's arrays).
+    const size_t count = size_t(t1 - t0);
+    m.triangles.resize(t_base + 3 * count);
+    const uint8_t* p = in.data() + r.at;
+    const uint8_t* const end = in.data() + in.size();
+    const uint32_t first = uint32_t(t_prev);
+    const size_t kept =
+        (flags & 2) ? cut_triangles<true>(p, end, count, first, uint32_t(nv), uint32_t(v0),
+                                          uint32_t(nk), fl.data(), kUsed,
+                                          m.triangles.data() + t_base)
+                    : cut_triangles<false>(p, end, count, first, uint32_t(nv), uint32_t(v0),
+                                           uint32_t(nk), fl.data(), kUsed,
+                                           m.triangles.data() + t_base);
+    m.triangles.resize(t_base + 3 * kept);
+    r.at = size_t(p - in.data());
   }
   if (indexed) {
     if (r.at > tris_at + tris_bytes) Reader::bad();
