@@ -617,6 +617,7 @@ void smooth_mesh_from_triangles(LocalMesh& mesh, const MeshSmoothingSettings& s,
   const uint32_t* inc_first = ws.incident.first.data();
   const uint32_t* inc = ws.incident.items.data();
   size_t head = 0;
+  std::vector<uint32_t> fan;  // one vertex's corners (3 per incident triangle)
   for (int d = 0; d < n_iter; ++d) {
     const size_t end = order.size();
     for (; head < end; ++head) {
@@ -625,24 +626,31 @@ void smooth_mesh_from_triangles(LocalMesh& mesh, const MeshSmoothingSettings& s,
       seen[v] = stamp;
       const size_t b = ws.nbr.size();
       ws.first.push_back(uint32_t(b));
-      for (uint32_t q = inc_first[v]; q < inc_first[v + 1]; ++q) {
+      // The distinct corners of v's triangles but v: each corner is written, the end advanced
+      // only for a first sight (no branch on the stamp, which a fan of triangles, every
+      // neighbour seen twice, made unpredictable); then sorted ascending (a vertex has few).
+      const uint32_t qb = inc_first[v], qe = inc_first[v + 1];
+      if (fan.size() < 3 * size_t(qe - qb)) fan.resize(3 * size_t(qe - qb));
+      uint32_t* f = fan.data();
+      size_t n = 0;
+      for (uint32_t q = qb; q < qe; ++q) {
         const uint32_t* c = tri + 3 * size_t(inc[q]);
         for (int k = 0; k < 3; ++k) {
           const uint32_t u = c[k];
-          if (seen[u] == stamp) continue;
+          f[n] = u;
+          n += seen[u] != stamp;
           seen[u] = stamp;
-          // Insertion into the ascending list (a vertex has few neighbours).
-          ws.nbr.push_back(u);
-          size_t at = ws.nbr.size() - 1;
-          while (at > b && ws.nbr[at - 1] > u) {
-            ws.nbr[at] = ws.nbr[at - 1];
-            --at;
-          }
-          ws.nbr[at] = u;
         }
       }
-      for (size_t q = b; q < ws.nbr.size(); ++q) {
-        const uint32_t u = ws.nbr[q];
+      for (size_t i = 1; i < n; ++i) {
+        const uint32_t u = f[i];
+        size_t at = i;
+        for (; at > 0 && f[at - 1] > u; --at) f[at] = f[at - 1];
+        f[at] = u;
+      }
+      ws.nbr.insert(ws.nbr.end(), f, f + n);
+      for (size_t q = 0; q < n; ++q) {
+        const uint32_t u = f[q];
         if (dist[u] == kFar) {
           dist[u] = uint32_t(d + 1);
           order.push_back(u);
