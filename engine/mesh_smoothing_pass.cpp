@@ -160,6 +160,19 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   // separate cuts).
   {
     MeshParts parts;
+    {
+      // Room for every neighbour's whole mesh up front: the cuts then append without growth
+      // copies. The cuts keep about 0.6 of that; the unused capacity is never written, so its
+      // pages are not touched.
+      size_t nv = 0, nt = 0;
+      for (size_t j : w.near) nv += store.vertex_count(j), nt += store.triangle_count(j);
+      parts.mesh.keys.reserve(nv);
+      parts.mesh.positions.reserve(3 * nv);
+      if (need_raw_normals) parts.mesh.normals.reserve(3 * nv);
+      if (weighted) parts.counts.reserve(nv);
+      parts.mesh.triangles.reserve(3 * nt);
+      parts.begin.reserve(w.near.size() + 1);
+    }
     bool all_normals = need_raw_normals;
     for (size_t t = 0; t < w.near.size(); ++t) {
       const size_t before = parts.mesh.keys.size();
@@ -280,10 +293,12 @@ RawMeshStore::RawMeshStore(const Lattice& lattice, size_t bricks, uint64_t resid
       records_(bricks),
       on_disk_(bricks, 0),
       decoded_bytes_(bricks, 0),
+      vertices_(bricks, 0),
       triangles_(bricks, 0),
       released_(bricks, 0) {}
 
 void RawMeshStore::put(size_t i, const BrickMesh& mesh, std::span<const float> counts) {
+  vertices_[i] = mesh.vertex_count();
   triangles_[i] = mesh.triangle_count();
   decoded_bytes_[i] = mesh_bytes(mesh, counts);
   if (mesh.empty()) return;

@@ -56,6 +56,9 @@ class RawMeshStore {
                       std::vector<uint8_t>& scratch, BrickMeshCutScratch& cut) const;
   /// Whether brick i's mesh has no triangle.
   bool empty(size_t i) const { return triangles_[i] == 0; }
+  /// Brick i's vertex and triangle counts as put (a cut holds at most these).
+  size_t vertex_count(size_t i) const { return vertices_[i]; }
+  size_t triangle_count(size_t i) const { return triangles_[i]; }
   size_t size() const { return records_.size(); }
   /// Bytes brick i's decoded arrays take (the working-set estimate of the pass).
   uint64_t bytes(size_t i) const { return decoded_bytes_[i]; }
@@ -91,7 +94,7 @@ class RawMeshStore {
   mutable std::mutex records_m_;
   std::vector<uint8_t> on_disk_;
   std::vector<uint64_t> decoded_bytes_;
-  std::vector<size_t> triangles_;
+  std::vector<size_t> vertices_, triangles_;
   std::vector<uint8_t> released_;
   std::atomic<uint64_t> resident_{0}, spilled_{0}, peak_{0}, total_{0};
   std::atomic<size_t> spilled_records_{0};
