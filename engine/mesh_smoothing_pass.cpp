@@ -51,13 +51,30 @@ void bricks_in_box(const std::vector<uint64_t>& keys, const Index3& lo, const In
   std::sort(out.begin(), out.end());
 }
 
-/// The non-empty ones of the bricks in the brick box [lo − reach, hi + reach], ascending.
-void neighbourhood(const std::vector<uint64_t>& keys, const RawMeshStore& store,
-                   const Index3& lo, const Index3& hi, int64_t reach, std::vector<size_t>& out) {
-  bricks_in_box(keys, {lo[0] - reach, lo[1] - reach, lo[2] - reach},
-                {hi[0] + reach, hi[1] + reach, hi[2] + reach}, out);
+/// The bricks (indices into bricks, ascending) of the box around group cube c, whose bricks are
+/// [G·c, G·c + G) per axis, widened by `reach` bricks: those whose raw meshes the group reads.
+void group_bricks_around(const std::vector<uint64_t>& keys, const Index3& c, int64_t G,
+                         int64_t reach, std::vector<size_t>& out) {
+  bricks_in_box(keys, {c[0] * G - reach, c[1] * G - reach, c[2] * G - reach},
+                {c[0] * G + G - 1 + reach, c[1] * G + G - 1 + reach, c[2] * G + G - 1 + reach},
+                out);
+}
+
+/// The non-empty ones of group_bricks_around.
+void neighbourhood(const std::vector<uint64_t>& keys, const RawMeshStore& store, const Index3& c,
+                   int64_t G, int64_t reach, std::vector<size_t>& out) {
+  group_bricks_around(keys, c, G, reach, out);
   out.erase(std::remove_if(out.begin(), out.end(), [&](size_t j) { return store.empty(j); }),
             out.end());
+}
+
+/// The working-set estimate of group cube c: the decoded bytes of the raw meshes around it.
+uint64_t neighbourhood_bytes(const std::vector<uint64_t>& keys, const RawMeshStore& store,
+                             const Index3& c, int64_t G, int64_t reach, std::vector<size_t>& near) {
+  neighbourhood(keys, store, c, G, reach, near);
+  uint64_t sum = 0;
+  for (size_t j : near) sum += store.bytes(j);
+  return sum;
 }
 
 std::vector<uint64_t> brick_keys(const std::vector<Index3>& bricks) {
@@ -140,8 +157,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   const bool need_raw_normals = !s.area_normals && k_nrm > 0;
   const int64_t B = plan.brick_cells, span = G * B;
   const Index3 b_lo{cube[0] * G, cube[1] * G, cube[2] * G};
-  const Index3 b_hi{b_lo[0] + G - 1, b_lo[1] + G - 1, b_lo[2] + G - 1};
-  neighbourhood(keys, store, b_lo, b_hi, mesh_ring_bricks(s, plan.brick_cells), w.near);
+  neighbourhood(keys, store, cube, G, mesh_ring_bricks(s, plan.brick_cells), w.near);
   const bool weighted = s.method == MeshSmoothingMethod::weighted;
   // Triangles of every cell within `ring` cells of the cube's cells. A triangle's cell c has,
   // per axis, c or c + 1 as the smallest lower-node index of its vertices' edges: accept that
@@ -432,11 +448,7 @@ uint64_t smoothing_pass_bytes_per_group(const BrickPlan& plan, const MeshSmoothi
     for (size_t k = groups.begin[gi]; k < groups.begin[gi + 1]; ++k)
       own += store.bytes(groups.members[k]);
     if (own == 0) continue;
-    const Index3& c = groups.cube[gi];
-    neighbourhood(keys, store, {c[0] * G, c[1] * G, c[2] * G},
-                  {c[0] * G + G - 1, c[1] * G + G - 1, c[2] * G + G - 1}, reach, near);
-    uint64_t sum = 0;
-    for (size_t j : near) sum += store.bytes(j);
+    const uint64_t sum = neighbourhood_bytes(keys, store, groups.cube[gi], G, reach, near);
     most = std::max(most, 6 * sum + 2 * own);
   }
   return most;
@@ -599,14 +611,8 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   const int64_t ring = mesh_ring_cells(s);
   std::vector<uint32_t> readers(bricks.size(), 0), below(bricks.size(), 0);
   std::vector<size_t> around;
-  auto group_bricks_around = [&](size_t gi, std::vector<size_t>& out) {
-    const Index3& c = groups.cube[gi];
-    bricks_in_box(keys, {c[0] * G - reach, c[1] * G - reach, c[2] * G - reach},
-                  {c[0] * G + G - 1 + reach, c[1] * G + G - 1 + reach, c[2] * G + G - 1 + reach},
-                  out);
-  };
   for (size_t gi = 0; gi < groups.cube.size(); ++gi) {
-    group_bricks_around(gi, around);
+    group_bricks_around(keys, groups.cube[gi], G, reach, around);
     for (size_t j : around) {
       ++readers[j];
       if (groups.cube[gi][axis] * G <= bricks[j][axis]) ++below[j];
@@ -634,7 +640,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   // readers go to `trim` (trimmed by the caller, outside the lock), those left with none are
   // freed.
   auto group_finished = [&](size_t gi, std::vector<size_t>& trim) {
-    group_bricks_around(gi, around);
+    group_bricks_around(keys, groups.cube[gi], G, reach, around);
     for (size_t j : around) {
       if (groups.cube[gi][axis] * G <= bricks[j][axis] && --below[j] == 0 && readers[j] > 1)
         trim.push_back(j);
@@ -731,11 +737,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
         std::lock_guard<std::mutex> lock(m);
         if (ready.empty() || active >= limit || (beside_first && complete == layers)) return ran;
         gi = ready.front();
-        const Index3& c = groups.cube[gi];
-        neighbourhood(keys, store, {c[0] * G, c[1] * G, c[2] * G},
-                      {c[0] * G + G - 1, c[1] * G + G - 1, c[2] * G + G - 1}, reach,
-                      near_estimate);
-        for (size_t j : near_estimate) estimate += store.bytes(j);
+        estimate = neighbourhood_bytes(keys, store, groups.cube[gi], G, reach, near_estimate);
         if (second && active > 0 && running_estimate + estimate > largest_estimate) return ran;
         ready.pop_front();
         ++active;
