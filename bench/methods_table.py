@@ -121,7 +121,8 @@ def parse_stats(s):
             sec[k] = sec.get(k, 0.0) + v
     smooth = sum(fr.get("mesh_smoothing", {}).get("smooth_cpu_s", 0.0) for fr in s["frames"])
     enc = sec.get("encode_write_cpu", sec.get("encode_cpu", 0.0))
-    work = sec["gather_cpu"] + sec["field_cpu"] + sec["mesh_cpu"] + smooth
+    # mesh_cpu already holds the mesh-smoothing pass's seconds (smooth_cpu_s is its share).
+    work = sec["gather_cpu"] + sec["field_cpu"] + sec["mesh_cpu"]
     other = enc + sec["write"]
     share = work / (work + other) if work + other > 0 else 1.0
     return {
