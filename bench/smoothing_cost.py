@@ -4,7 +4,9 @@ cost targets: 25 iterations ≤ 1.30× the unsmoothed time, ≤ 1.25× its peak 
 the configurations interleaved: after one discarded warm-up run, round i runs every
 configuration of a scene once before round i + 1 starts, so a drift of the machine's speed (a shared VM's clock varies by ±10 % from one
 minute to the next) falls on all of them alike instead of on whichever ran last. Medians over
-the rounds; ratios are per scene against its unsmoothed run. Prints a markdown table and one
+the rounds; ratios are per scene against its unsmoothed run (× none: of the medians, the
+PASS/FAIL measure; per round: each round's run against the same round's unsmoothed run, which
+cancels the drift between rounds, with its median and range). Prints a markdown table and one
 PASS/FAIL line per smoothed configuration.
 
   python3 bench/smoothing_cost.py [--build DIR] [--tmp DIR] [--rounds N] [--count N]
@@ -94,8 +96,8 @@ def main():
         f"{min(loads):.2f}–{max(loads):.2f}, elapsed {(time.time() - t0) / 60:.1f} min. Command: "
         f"`python3 bench/smoothing_cost.py --rounds {a.rounds} --scenes '{a.scenes}' "
         f"--smoothing '{a.smoothing}'`.", "",
-        "| scene | smoothing | total s (runs) | × none | peak RSS MiB | RSS × none |",
-        "|---|---|---|---|---|---|"]
+        "| scene | smoothing | total s (runs) | × none | × none per round (median; range) | peak RSS MiB | RSS × none |",
+        "|---|---|---|---|---|---|---|"]
     checks = []
     for scene in a.scenes.split():
         t_none = statistics.median(t for t, _ in runs[(scene, "none")])
@@ -104,14 +106,19 @@ def main():
             ts = [t for t, _ in runs[(scene, c)]]
             t = statistics.median(ts)
             m = statistics.median(mm for _, mm in runs[(scene, c)])
+            # Paired: each round's run against that round's unsmoothed run (the drift of the
+            # VM's speed from one round to the next cancels).
+            per = [x / n for x, (n, _) in zip(ts, runs[(scene, "none")])]
             lines.append(f"| {scene} | {c} | {t:.2f} ({', '.join(f'{x:.2f}' for x in ts)}) | "
-                         f"{t / t_none:.2f} | {m:.0f} | {m / m_none:.2f} |")
+                         f"{t / t_none:.2f} | {statistics.median(per):.2f}; "
+                         f"{min(per):.2f}–{max(per):.2f} | {m:.0f} | {m / m_none:.2f} |")
             if c != "none":
                 ok_t, ok_m = t / t_none <= TIME_TARGET, m / m_none <= RSS_TARGET
                 checks.append(f"- {a.method} {c} on {scene}: time {t / t_none:.2f}× "
                               f"{'PASS' if ok_t else 'FAIL'} (≤ {TIME_TARGET:.2f}), peak RSS "
                               f"{m / m_none:.2f}× {'PASS' if ok_m else 'FAIL'} "
-                              f"(≤ {RSS_TARGET:.2f})")
+                              f"(≤ {RSS_TARGET:.2f}); per-round time ratio median "
+                              f"{statistics.median(per):.2f}×")
     text = "\n".join(lines + ["", "Checks:", ""] + checks) + "\n"
     print(text)
     if a.out:
