@@ -306,7 +306,10 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   m.positions.resize(3 * nv);
   m.triangles.resize(3 * nt);
   uint64_t prev = 0;
-  for (size_t v = 0; v < nv; ++v) m.keys[v] = prev = prev + r.small();
+  for (size_t v = 0; v < nv; ++v) {
+    m.keys[v] = prev = prev + r.small();
+    if (edge_key_axis(prev) > 2) Reader::bad();  // an edge runs along x, y or z
+  }
   if (flags & 1) {
     for (size_t v = 0; v < nv; ++v) {
       const int axis = edge_key_axis(m.keys[v]);
@@ -417,6 +420,7 @@ unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> 
   uint64_t prev = k_prev;
   for (size_t i = 0; i < nk; ++i) {
     keys[i] = prev = prev + r.small();
+    if (edge_key_axis(prev) > 2) Reader::bad();  // an edge runs along x, y or z
     const Index3 n = edge_key_node(prev);
     uint32_t f = (n[0] >= lo[0] && n[1] >= lo[1] && n[2] >= lo[2]) ? 8u : 0u;
     for (int a = 0; a < 3; ++a) f |= n[a] <= hi[a] ? 1u << a : 0u;

@@ -5,6 +5,7 @@
 // brick, bit for bit, with identical seam vertices, through the two-pass pipeline.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -15,6 +16,7 @@
 #include "engine/mesh/marching_cubes.h"
 #include "engine/mesh/mesh_smoothing.h"
 #include "engine/mesh_smoothing_pass.h"
+#include "engine/error.h"
 #include "engine/mesh/brick_mesh_codec.h"
 #include "engine/mesh/vertex_adjacency.h"
 #include "engine/mesh/vertex_normals.h"
@@ -623,6 +625,70 @@ TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", 
   CHECK_THROWS(decode_brick_mesh(lat, rec, back, back_extra));
   CHECK_THROWS(decode_brick_mesh_cut(lat, rec, nlo, nhi, true, true, back, back_extra,
                                      cut_scratch));
+}
+
+TEST_CASE("mesh smoothing: a damaged raw mesh record is an error and never a crash",
+          "[meshsmooth]") {
+  // A spilled record read back from a damaged work file: every truncation and single-byte
+  // change must decode (the damage may land in a float) or throw surfstream::Error, in the
+  // whole and in the cut decoder, for both triangle codings (canonical; marching cubes' order).
+  Lattice lat;
+  Index3 nlo, nhi;
+  BrickMesh m = codec_ball(lat, nlo, nhi);
+  std::vector<float> extra(m.vertex_count(), 0.5f);
+  Index3 lo = nlo, hi = nhi;
+  for (int a = 0; a < 3; ++a) lo[a] = (2 * nlo[a] + nhi[a]) / 3, hi[a] = (nlo[a] + 2 * nhi[a]) / 3;
+  for (int coding = 0; coding < 2; ++coding) {
+    if (coding == 1)  // not canonical: every triangle's corners rotated once
+      for (size_t t = 0; t < m.triangle_count(); ++t)
+        std::rotate(&m.triangles[3 * t], &m.triangles[3 * t + 1], &m.triangles[3 * t + 3]);
+    std::vector<uint8_t> rec;
+    encode_brick_mesh(lat, m, extra, rec);
+    BrickMesh out;
+    std::vector<float> out_extra;
+    BrickMeshCutScratch cut;
+    size_t errors = 0, decoded = 0, bad_corners = 0;
+    auto both = [&](std::span<const uint8_t> bytes) {
+      for (int which = 0; which < 2; ++which) {
+        try {
+          if (which == 0) decode_brick_mesh(lat, bytes, out, out_extra);
+          else decode_brick_mesh_cut(lat, bytes, lo, hi, false, true, out, out_extra, cut);
+          ++decoded;
+          // What decodes is well-formed: every corner indexes a vertex.
+          for (uint32_t c : out.triangles) bad_corners += c >= out.vertex_count();
+        } catch (const Error&) {
+          ++errors;
+        }
+      }
+    };
+    for (size_t n = 0; n < rec.size(); n += 1 + n / 64) both(std::span(rec.data(), n));
+    uint64_t state = 12345 + coding;
+    for (int k = 0; k < 3000; ++k) {
+      state = state * 6364136223846793005ull + 1442695040888963407ull;
+      std::vector<uint8_t> bad = rec;
+      bad[(state >> 33) % bad.size()] ^= uint8_t(1 + (state >> 20) % 255);
+      both(bad);
+    }
+    INFO("coding " << coding << ": " << errors << " errors, " << decoded << " decoded");
+    CHECK(errors > 0);
+    CHECK(decoded > 0);
+    CHECK(bad_corners == 0);
+  }
+  // A key whose axis bits say 3 (no such edge; a compact record would place the vertex's
+  // stored float there, past its three coordinates): an error in both decoders.
+  BrickMesh odd;
+  odd.keys = {edge_key(1, 1, 1, 0), edge_key(1, 1, 1, 0) | 3u, edge_key(2, 1, 1, 1)};
+  odd.positions = {0.1f, 0.2f, 0.3f, 0.4f, 0.5f, 0.6f, 0.7f, 0.8f, 0.9f};  // not on the nodes
+  odd.triangles = {0, 1, 2};
+  std::vector<uint8_t> rec;
+  encode_brick_mesh(lat, odd, {}, rec);
+  BrickMesh out;
+  std::vector<float> out_extra;
+  BrickMeshCutScratch cut;
+  CHECK_THROWS_AS(decode_brick_mesh(lat, rec, out, out_extra), Error);
+  CHECK_THROWS_AS(decode_brick_mesh_cut(lat, rec, {0, 0, 0}, {4, 4, 4}, false, false, out,
+                                        out_extra, cut),
+                  Error);
 }
 
 TEST_CASE("mesh smoothing: a spilled raw mesh store gives the in-memory output bit for bit",
