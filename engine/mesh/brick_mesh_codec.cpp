@@ -24,56 +24,7 @@ void put_floats(std::vector<uint8_t>& out, const float* f, size_t n) {
   if (n) std::memcpy(out.data() + at, f, 4 * n);
 }
 
-struct Reader {
-  std::span<const uint8_t> in;
-  size_t at = 0;
-  [[noreturn]] static void bad() { throw Error(Stage::mesh, "corrupt raw mesh record"); }
-  uint64_t varint() {
-    uint64_t v = 0;
-    for (int shift = 0; shift < 64; shift += 7) {
-      if (at >= in.size()) bad();
-      const uint8_t b = in[at++];
-      v |= uint64_t(b & 0x7f) << shift;
-      if (!(b & 0x80)) return v;
-    }
-    bad();
-  }
-  /// varint() with the common one-byte case first.
-  uint64_t small() {
-    if (at < in.size() && in[at] < 0x80) return in[at++];
-    return varint();
-  }
-  void floats(float* f, size_t n) {
-    if (n > (in.size() - at) / 4) bad();
-    if (n) std::memcpy(f, in.data() + at, 4 * n);
-    at += 4 * n;
-  }
-};
-
-// The two off-axis coordinates marching cubes writes for an edge key.
-/// One triangle's three corners: canonical triangles (flags bit 2) as the first corner
-/// delta-coded against the previous triangle's first corner and the others against it; any
-/// other order (marching cubes' cell order) as the smallest corner against the previous
-/// triangle's smallest one (zigzag, times 3 plus the corner's position in the triangle) and the
-/// next two corners in cyclic order against it. `first`: the previous triangle's first
-/// (smallest) corner. Each must be one of the record's nv vertices.
-void read_triangle(Reader& r, uint64_t flags, uint64_t nv, uint32_t& first, uint32_t* c) {
-  if (flags & 2) {
-    c[0] = first = uint32_t(first + r.small());
-    c[1] = uint32_t(c[0] + r.small());
-    c[2] = uint32_t(c[0] + r.small());
-  } else {
-    const uint64_t v = r.varint();
-    const uint32_t rot = uint32_t(v % 3), z = uint32_t(v / 3);
-    const uint32_t cm = first + ((z & 1) ? ~(z >> 1) : (z >> 1));  // + zigzag⁻¹, mod 2³²
-    first = cm;
-    c[rot] = cm;
-    c[(rot + 1) % 3] = uint32_t(cm + r.small());
-    c[(rot + 2) % 3] = uint32_t(cm + r.small());
-  }
-  for (int k = 0; k < 3; ++k)
-    if (c[k] >= nv) Reader::bad();
-}
+[[noreturn]] void corrupt() { throw Error(Stage::mesh, "corrupt raw mesh record"); }
 
 /// One varint from [p, end), the one-byte case first; a value past end (or over 64 bits) is a
 /// corrupt record.
@@ -81,19 +32,74 @@ inline uint64_t next_varint(const uint8_t*& p, const uint8_t* end) {
   if (p < end && *p < 0x80) return *p++;
   uint64_t v = 0;
   for (int shift = 0; shift < 64; shift += 7) {
-    if (p >= end) Reader::bad();
+    if (p >= end) corrupt();
     const uint8_t b = *p++;
     v |= uint64_t(b & 0x7f) << shift;
     if (!(b & 0x80)) return v;
   }
-  Reader::bad();
+  corrupt();
+}
+
+struct Reader {
+  std::span<const uint8_t> in;
+  size_t at = 0;
+  uint64_t varint() {
+    const uint8_t* p = in.data() + at;
+    const uint64_t v = next_varint(p, in.data() + in.size());
+    at = size_t(p - in.data());
+    return v;
+  }
+  void floats(float* f, size_t n) {
+    if (n > (in.size() - at) / 4) corrupt();
+    if (n) std::memcpy(f, in.data() + at, 4 * n);
+    at += 4 * n;
+  }
+};
+
+/// One triangle's three corners from [p, end): canonical triangles (kCanonical: flags bit 2)
+/// as the first corner delta-coded against the previous triangle's first corner and the others
+/// against it; any other order (marching cubes' cell order) as the smallest corner against the
+/// previous triangle's smallest one (zigzag, times 3 plus the corner's position in the triangle)
+/// and the next two corners in cyclic order against it. `first`: the previous triangle's first
+/// (smallest) corner. The caller checks the corners against the vertex count.
+template <bool kCanonical>
+inline void next_triangle(const uint8_t*& p, const uint8_t* end, uint32_t& first, uint32_t* c) {
+  if constexpr (kCanonical) {
+    c[0] = first = uint32_t(first + next_varint(p, end));
+    c[1] = uint32_t(c[0] + next_varint(p, end));
+    c[2] = uint32_t(c[0] + next_varint(p, end));
+  } else {
+    const uint64_t v = next_varint(p, end);
+    const uint32_t rot = uint32_t(v % 3), z = uint32_t(v / 3);
+    const uint32_t cm = first + ((z & 1) ? ~(z >> 1) : (z >> 1));  // + zigzag⁻¹, mod 2³²
+    first = cm;
+    const uint32_t e1 = cm + uint32_t(next_varint(p, end));
+    const uint32_t e2 = cm + uint32_t(next_varint(p, end));
+    // c[rot] = cm, c[rot + 1] = e1, c[rot + 2] = e2 (mod 3), as selects: a store at a variable
+    // index followed by loads of the corners stalls store forwarding.
+    c[0] = rot == 0 ? cm : rot == 1 ? e2 : e1;
+    c[1] = rot == 0 ? e1 : rot == 1 ? cm : e2;
+    c[2] = rot == 0 ? e2 : rot == 1 ? e1 : cm;
+  }
+}
+
+/// The whole decode's triangle loop: `count` triangles from [p, end) into out, each corner one
+/// of the record's nv vertices.
+template <bool kCanonical>
+void read_triangles(const uint8_t*& p, const uint8_t* end, size_t count, uint32_t nv,
+                    uint32_t* out) {
+  uint32_t first = 0;
+  for (size_t t = 0; t < count; ++t, out += 3) {
+    next_triangle<kCanonical>(p, end, first, out);
+    if (out[0] >= nv || out[1] >= nv || out[2] >= nv) corrupt();
+  }
 }
 
 /// The cut's triangle loop (append_brick_mesh_cut): reads `count` triangles from [p, end) as
-/// read_triangle does (kCanonical: flags bit 2), keeps those whose corners all lie in the
-/// window [v0, v0 + nk) and pass the box test on the window's flags fl (bit 3 of all three,
-/// bits 0–2 of any), writes them renumbered to the window into out, marks their corners with
-/// kUsed. Returns the kept count. Corners outside [0, nv) are a corrupt record.
+/// next_triangle does, keeps those whose corners all lie in the window [v0, v0 + nk) and pass
+/// the box test on the window's flags fl (bit 3 of all three, bits 0–2 of any), writes them
+/// renumbered to the window into out, marks their corners with used_bit. Returns the kept
+/// count. Corners outside [0, nv) are a corrupt record.
 template <bool kCanonical>
 size_t cut_triangles(const uint8_t*& p, const uint8_t* end, size_t count, uint32_t first,
                      uint32_t nv, uint32_t v0, uint32_t nk, uint32_t* fl, uint32_t used_bit,
@@ -101,24 +107,8 @@ size_t cut_triangles(const uint8_t*& p, const uint8_t* end, size_t count, uint32
   uint32_t* o = out;
   for (size_t t = 0; t < count; ++t) {
     uint32_t c[3];
-    if constexpr (kCanonical) {
-      c[0] = first = uint32_t(first + next_varint(p, end));
-      c[1] = uint32_t(c[0] + next_varint(p, end));
-      c[2] = uint32_t(c[0] + next_varint(p, end));
-    } else {
-      const uint64_t v = next_varint(p, end);
-      const uint32_t rot = uint32_t(v % 3), z = uint32_t(v / 3);
-      const uint32_t cm = first + ((z & 1) ? ~(z >> 1) : (z >> 1));  // + zigzag⁻¹, mod 2³²
-      first = cm;
-      const uint32_t e1 = cm + uint32_t(next_varint(p, end));
-      const uint32_t e2 = cm + uint32_t(next_varint(p, end));
-      // c[rot] = cm, c[rot + 1] = e1, c[rot + 2] = e2 (mod 3), as selects: a store at a
-      // variable index followed by the loads below stalls store forwarding.
-      c[0] = rot == 0 ? cm : rot == 1 ? e2 : e1;
-      c[1] = rot == 0 ? e1 : rot == 1 ? cm : e2;
-      c[2] = rot == 0 ? e2 : rot == 1 ? e1 : cm;
-    }
-    if (c[0] >= nv || c[1] >= nv || c[2] >= nv) Reader::bad();
+    next_triangle<kCanonical>(p, end, first, c);
+    if (c[0] >= nv || c[1] >= nv || c[2] >= nv) corrupt();
     // A corner outside the window (wraps to >= nk): the triangle lies outside the box.
     const uint32_t a0 = c[0] - v0, a1 = c[1] - v0, a2 = c[2] - v0;
     if (a0 >= nk || a1 >= nk || a2 >= nk) continue;
@@ -135,6 +125,7 @@ size_t cut_triangles(const uint8_t*& p, const uint8_t* end, size_t count, uint32
   return size_t(o - out) / 3;
 }
 
+/// The two off-axis coordinates marching cubes writes for an edge key.
 float node_coord(const Lattice& lattice, uint64_t key, int a) {
   return float(lattice.world(a, edge_key_node(key)[a]));
 }
@@ -293,13 +284,13 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   Reader r{in};
   const uint64_t nv = r.varint(), nt = r.varint(), flags = r.varint();
   // Every vertex and triangle takes at least one byte.
-  if (nv > in.size() || nt > in.size()) Reader::bad();
+  if (nv > in.size() || nt > in.size()) corrupt();
   if (flags & 32) {  // the z-plane index (decode_brick_mesh_cut): skipped
     r.varint();
     r.varint();
     r.varint();
     const uint64_t planes = r.varint();
-    if (planes > in.size()) Reader::bad();
+    if (planes > in.size()) corrupt();
     for (uint64_t p = 0; p < 8 * planes; ++p) r.varint();
   }
   m.keys.resize(nv);
@@ -307,8 +298,8 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   m.triangles.resize(3 * nt);
   uint64_t prev = 0;
   for (size_t v = 0; v < nv; ++v) {
-    m.keys[v] = prev = prev + r.small();
-    if (edge_key_axis(prev) > 2) Reader::bad();  // an edge runs along x, y or z
+    m.keys[v] = prev = prev + r.varint();
+    if (edge_key_axis(prev) > 2) corrupt();  // an edge runs along x, y or z
   }
   if (flags & 1) {
     for (size_t v = 0; v < nv; ++v) {
@@ -320,9 +311,12 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   } else {
     r.floats(m.positions.data(), 3 * nv);
   }
-  uint32_t first = 0;
-  for (size_t t = 0; t < nt; ++t) {
-    read_triangle(r, flags, nv, first, &m.triangles[3 * t]);
+  {
+    const uint8_t* p = in.data() + r.at;
+    const uint8_t* const end = in.data() + in.size();
+    if (flags & 2) read_triangles<true>(p, end, nt, uint32_t(nv), m.triangles.data());
+    else read_triangles<false>(p, end, nt, uint32_t(nv), m.triangles.data());
+    r.at = size_t(p - in.data());
   }
   m.normals.resize(flags & 4 ? 3 * nv : 0);
   r.floats(m.normals.data(), m.normals.size());
@@ -331,21 +325,21 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   m.attributes.clear();
   if (flags & 16) {
     const uint64_t na = r.varint();
-    if (na > 64) Reader::bad();
+    if (na > 64) corrupt();
     m.attributes.resize(na);
     for (VertexAttribute& a : m.attributes) {
       const uint64_t len = r.varint();
-      if (len > 256) Reader::bad();
+      if (len > 256) corrupt();
       a.name.clear();
       for (uint64_t k = 0; k < len; ++k) a.name.push_back(char(r.varint()));
       const uint64_t comps = r.varint();
-      if (comps == 0 || comps > 16 || comps * nv > in.size()) Reader::bad();
+      if (comps == 0 || comps > 16 || comps * nv > in.size()) corrupt();
       a.components = int(comps);
       a.values.resize(comps * nv);
       r.floats(a.values.data(), a.values.size());
     }
   }
-  if (r.at != in.size()) Reader::bad();
+  if (r.at != in.size()) corrupt();
 }
 
 void decode_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> in, const Index3& lo,
@@ -365,7 +359,7 @@ unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> 
                                BrickMeshCutScratch& scratch) {
   Reader r{in};
   const uint64_t nv = r.varint(), nt = r.varint(), flags = r.varint();
-  if (nv > in.size() || nt > in.size()) Reader::bad();
+  if (nv > in.size() || nt > in.size()) corrupt();
   const size_t v_base = m.keys.size(), t_base = m.triangles.size();
   // The vertices [v0, v1) and triangles [t0, t1) that can hold a kept triangle, starting at
   // key byte k_at (previous key k_prev) and triangle byte t_at (previous first corner t_prev).
@@ -381,7 +375,7 @@ unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> 
     tris_bytes = r.varint();
     const int64_t zmin = int64_t(r.varint()) - kEdgeKeyBias;
     const uint64_t planes = r.varint();
-    if (planes > in.size() || keys_bytes > in.size() || tris_bytes > in.size()) Reader::bad();
+    if (planes > in.size() || keys_bytes > in.size() || tris_bytes > in.size()) corrupt();
     // Per plane (see encode_brick_mesh): from the plane of lo_z on the vertices and the
     // triangles can matter; the triangles end at Thi of hi_z + 1, the vertices at C of hi_z.
     const int64_t p_lo = lo[2] - zmin, p_end = hi[2] + 1 - zmin, p_c = hi[2] - zmin;
@@ -406,7 +400,7 @@ unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> 
     }
     if (v1 < v0) v1 = v0;
     if (t1 < t0) t1 = t0;
-    if (v1 > nv || t1 > nt || k_at > keys_bytes || t_at > tris_bytes) Reader::bad();
+    if (v1 > nv || t1 > nt || k_at > keys_bytes || t_at > tris_bytes) corrupt();
     keys_at = r.at;
   }
   // Per vertex: bit a (a < 3) = its node is <= hi[a]; bit 3 = its node is >= lo on every axis.
@@ -419,8 +413,8 @@ unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> 
   if (indexed) r.at = keys_at + k_at;
   uint64_t prev = k_prev;
   for (size_t i = 0; i < nk; ++i) {
-    keys[i] = prev = prev + r.small();
-    if (edge_key_axis(prev) > 2) Reader::bad();  // an edge runs along x, y or z
+    keys[i] = prev = prev + r.varint();
+    if (edge_key_axis(prev) > 2) corrupt();  // an edge runs along x, y or z
     const Index3 n = edge_key_node(prev);
     uint32_t f = (n[0] >= lo[0] && n[1] >= lo[1] && n[2] >= lo[2]) ? 8u : 0u;
     for (int a = 0; a < 3; ++a) f |= n[a] <= hi[a] ? 1u << a : 0u;
@@ -428,15 +422,15 @@ unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> 
   }
   const bool compact = flags & 1;
   if (indexed) {
-    if (r.at > keys_at + keys_bytes) Reader::bad();
+    if (r.at > keys_at + keys_bytes) corrupt();
     r.at = keys_at + keys_bytes;
   }
   const size_t pos_at = r.at, pos_bytes = (compact ? 4 : 12) * size_t(nv);
-  if (pos_bytes > in.size() - r.at) Reader::bad();
+  if (pos_bytes > in.size() - r.at) corrupt();
   r.at += pos_bytes;
   const size_t tris_at = r.at;
   if (indexed) {
-    if (tris_bytes > in.size() - r.at) Reader::bad();
+    if (tris_bytes > in.size() - r.at) corrupt();
     r.at = tris_at + t_at;
   }
   constexpr uint32_t kUsed = 16;
@@ -459,29 +453,29 @@ unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> 
     r.at = size_t(p - in.data());
   }
   if (indexed) {
-    if (r.at > tris_at + tris_bytes) Reader::bad();
+    if (r.at > tris_at + tris_bytes) corrupt();
     r.at = tris_at + tris_bytes;
   }
   const size_t nrm_at = r.at, nrm_bytes = flags & 4 ? 12 * size_t(nv) : 0;
-  if (nrm_bytes > in.size() - r.at) Reader::bad();
+  if (nrm_bytes > in.size() - r.at) corrupt();
   r.at += nrm_bytes;
   const size_t ext_at = r.at, ext_bytes = flags & 8 ? 4 * size_t(nv) : 0;
-  if (ext_bytes > in.size() - r.at) Reader::bad();
+  if (ext_bytes > in.size() - r.at) corrupt();
   r.at += ext_bytes;
   if (flags & 16) {  // attributes: checked and skipped
     const uint64_t na = r.varint();
-    if (na > 64) Reader::bad();
+    if (na > 64) corrupt();
     for (uint64_t i = 0; i < na; ++i) {
       const uint64_t len = r.varint();
-      if (len > 256) Reader::bad();
+      if (len > 256) corrupt();
       for (uint64_t k = 0; k < len; ++k) r.varint();
       const uint64_t comps = r.varint();
-      if (comps == 0 || comps > 16 || comps * nv > in.size()) Reader::bad();
-      if (4 * comps * nv > in.size() - r.at) Reader::bad();
+      if (comps == 0 || comps > 16 || comps * nv > in.size()) corrupt();
+      if (4 * comps * nv > in.size() - r.at) corrupt();
       r.at += 4 * comps * nv;
     }
   }
-  if (r.at != in.size()) Reader::bad();
+  if (r.at != in.size()) corrupt();
   const bool with_normals = normals && (flags & 4);
   const bool has_extra = with_extra && (flags & 8);
   // The kept vertices, ascending, each array sized once (asked-for arrays the record lacks are
