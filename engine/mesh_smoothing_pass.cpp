@@ -172,8 +172,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   // ascending), so only the ring's part of the neighbourhood is held; stitching the cut meshes
   // gives what stitching the whole ones with that triangle test would.
   // The cuts are appended one after the other into one set of arrays (no copy per neighbour),
-  // then merged by key (stitch_mesh_parts: the same stitched mesh as stitch_meshes of the
-  // separate cuts).
+  // then merged by key (stitch_mesh_parts).
   {
     MeshParts parts;
     {
@@ -197,7 +196,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
       if (parts.mesh.keys.size() > before && !(has & 1)) all_normals = false;
       parts.begin.push_back(uint32_t(parts.mesh.keys.size()));
     }
-    // Normals when every cut with vertices has them (as stitch_meshes).
+    // Normals when every cut with vertices has them.
     bool any = false;
     for (size_t t = 0; t + 1 < parts.begin.size(); ++t) any |= parts.begin[t + 1] > parts.begin[t];
     stitch_mesh_parts(parts, all_normals && any, weighted, w.local);
@@ -366,7 +365,7 @@ void RawMeshStore::trim(size_t i, const Index3& lo, const Index3& hi,
   std::vector<float> extra;
   decode_brick_mesh_cut(lattice_, *old, lo, hi, true, true, cut, extra, scratch);
   std::vector<uint8_t> rec;
-  // A cut without triangles keeps an empty mesh's record (nothing to read; get_cut decodes it
+  // A cut without triangles keeps an empty mesh's record (nothing to read; a cut decodes it
   // to the same empty arrays).
   encode_brick_mesh(lattice_, cut, extra, rec);
   if (rec.size() >= old->size()) return;
@@ -410,20 +409,6 @@ unsigned RawMeshStore::append_cut(size_t i, const Index3& lo, const Index3& hi, 
   const std::span<const uint8_t> rec = record(i, scratch, hold);
   if (rec.empty()) return 0;
   return append_brick_mesh_cut(lattice_, rec, lo, hi, normals, counts, mesh, out_counts, cut);
-}
-
-void RawMeshStore::get_cut(size_t i, const Index3& lo, const Index3& hi, bool normals,
-                           BrickMesh& mesh, std::vector<float>& counts,
-                           std::vector<uint8_t>& scratch, BrickMeshCutScratch& cut) const {
-  Record hold;
-  const std::span<const uint8_t> rec = record(i, scratch, hold);
-  if (rec.empty()) {
-    mesh.clear();
-    counts.clear();
-    return;
-  }
-  // Counts are always asked for: the record holds them only for the weighted method.
-  decode_brick_mesh_cut(lattice_, rec, lo, hi, normals, true, mesh, counts, cut);
 }
 
 int64_t smoothing_group_bricks(const MeshSmoothingSettings& s, int brick_cells) {

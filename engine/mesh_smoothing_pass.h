@@ -43,12 +43,8 @@ class RawMeshStore {
   /// Brick i's mesh and counts, decoded; `scratch` holds a spilled record while decoding.
   void get(size_t i, BrickMesh& mesh, std::vector<float>& counts,
            std::vector<uint8_t>& scratch) const;
-  /// Only the part of brick i's mesh (and counts) that the cell box [lo, hi] keeps, as
-  /// decode_brick_mesh_cut (brick_mesh_codec.h); normals when `normals`.
-  void get_cut(size_t i, const Index3& lo, const Index3& hi, bool normals, BrickMesh& mesh,
-               std::vector<float>& counts, std::vector<uint8_t>& scratch,
-               BrickMeshCutScratch& cut) const;
-  /// The same cut appended to mesh and out_counts (append_brick_mesh_cut, brick_mesh_codec.h;
+  /// Only the part of brick i's mesh (and counts) that the cell box [lo, hi] keeps, appended to
+  /// mesh and out_counts (append_brick_mesh_cut, brick_mesh_codec.h; normals when `normals`,
   /// counts when `counts`); returns its bits (normals, counts present). Nothing for an empty
   /// brick (returns 0).
   unsigned append_cut(size_t i, const Index3& lo, const Index3& hi, bool normals, bool counts,
@@ -67,7 +63,7 @@ class RawMeshStore {
   void release(size_t i);
   /// Shrinks brick i's resident record to what the cell box [lo, hi] keeps (the cut of
   /// decode_brick_mesh_cut, re-encoded), once every later reader asks only for cuts inside that
-  /// box: get_cut(i) with such a box then decodes the identical arrays (the cut of a cut by a
+  /// box: append_cut(i) with such a box then decodes the identical arrays (the cut of a cut by a
   /// smaller box is the cut by that box: triangles are kept one by one by their own keys, in
   /// stored order, and their vertices stay ascending). get(i) must not be called afterwards.
   /// Safe while other threads read brick i. A spilled or released record is left as it is.

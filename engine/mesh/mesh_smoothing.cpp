@@ -42,6 +42,23 @@ int64_t mesh_ring_bricks(const MeshSmoothingSettings& s, int brick_cells) {
 
 namespace {
 
+/// SURFSTREAM_SIMD as the kernel picks read it: "sse" or "scalar" hold the kernels of this file
+/// below AVX2 (and "scalar" below SSE2); anything else lets the CPU decide.
+std::string simd_override() {
+  const char* e = std::getenv("SURFSTREAM_SIMD");
+  return e ? e : "";
+}
+
+/// Whether this file's AVX2 kernels run.
+[[maybe_unused]] bool avx2_kernels() {
+#if defined(__x86_64__)
+  const std::string mode = simd_override();
+  return mode != "sse" && mode != "scalar" && __builtin_cpu_supports("avx2");
+#else
+  return false;
+#endif
+}
+
 // One particle's weights onto the binned vertices [b, e): for each, d² = (vertex − particle)²
 // summed x, y, z, and w = 1 − d²/R² added to sum[q] when d² < R² and w > 0. The arrays hold
 // three readable entries past the last vertex (the AVX2 form reads whole registers).
@@ -91,9 +108,7 @@ using CountRun = void (*)(uint32_t, uint32_t, const double*, const double*, cons
                           const double*, double, double*);
 CountRun pick_count_run() {
 #if defined(__x86_64__)
-  const char* e = std::getenv("SURFSTREAM_SIMD");
-  const std::string mode = e ? e : "";
-  if (mode != "sse" && mode != "scalar" && __builtin_cpu_supports("avx2")) return count_run_avx2;
+  if (avx2_kernels()) return count_run_avx2;
 #endif
   return count_run_scalar;
 }
@@ -208,106 +223,6 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& p,
   for (size_t q = 0; q < nv; ++q) out[index[q]] = float(sum[q]);
 }
 
-void stitch_meshes(std::span<const BrickMesh* const> meshes,
-                   std::span<const std::vector<float>* const> counts,
-                   const KeepTriangle& keep_triangle, LocalMesh& out) {
-  out.keys.clear();
-  out.positions.clear();
-  out.neighbor_counts.clear();
-  out.triangles.clear();
-  struct Ref {
-    uint64_t key;
-    uint32_t mesh, vertex;
-  };
-  std::vector<Ref> refs;
-  std::vector<size_t> run_begin;                      // refs of mesh m: one ascending run
-  std::vector<std::pair<uint32_t, uint32_t>> kept;    // (mesh, triangle), with keep_triangle
-  std::vector<std::vector<uint32_t>> remap(meshes.size());
-  size_t total = 0;
-  for (const BrickMesh* bm : meshes) total += bm->vertex_count();
-  refs.reserve(total);
-  for (size_t m = 0; m < meshes.size(); ++m) {
-    const BrickMesh& bm = *meshes[m];
-    std::vector<uint32_t>& used = remap[m];
-    used.assign(bm.vertex_count(), 0);
-    if (keep_triangle) {
-      for (size_t t = 0; t < bm.triangle_count(); ++t) {
-        const uint32_t* tri = &bm.triangles[3 * t];
-        if (!keep_triangle(bm.keys[tri[0]], bm.keys[tri[1]], bm.keys[tri[2]])) continue;
-        kept.push_back({uint32_t(m), uint32_t(t)});
-        for (int c = 0; c < 3; ++c) used[tri[c]] = 1;
-      }
-    } else {
-      for (uint32_t c : bm.triangles) used[c] = 1;
-    }
-    run_begin.push_back(refs.size());
-    for (size_t v = 0; v < bm.vertex_count(); ++v)
-      if (used[v]) refs.push_back({bm.keys[v], uint32_t(m), uint32_t(v)});
-  }
-  run_begin.push_back(refs.size());
-  // Merge the per-mesh ascending runs pairwise, between two buffers (stable: equal keys stay in
-  // mesh order).
-  auto by_key = [](const Ref& a, const Ref& b) { return a.key < b.key; };
-  if (run_begin.size() > 2) {
-    std::vector<Ref> other(refs.size());
-    while (run_begin.size() > 2) {
-      std::vector<size_t> next{0};
-      for (size_t r = 0; r + 1 < run_begin.size(); r += 2) {
-        const size_t lo = run_begin[r], mid = run_begin[r + 1];
-        const size_t hi = r + 2 < run_begin.size() ? run_begin[r + 2] : mid;
-        std::merge(refs.begin() + lo, refs.begin() + mid, refs.begin() + mid, refs.begin() + hi,
-                   other.begin() + lo, by_key);
-        next.push_back(hi);
-      }
-      if (next.back() != refs.size()) next.push_back(refs.size());
-      run_begin.swap(next);
-      refs.swap(other);
-    }
-  }
-  const bool with_counts = !counts.empty();
-  // Normals when every mesh that has vertices carries them.
-  bool with_normals = false;
-  for (const BrickMesh* bm : meshes) {
-    if (bm->vertex_count() == 0) continue;
-    with_normals = bm->normals.size() == bm->positions.size();
-    if (!with_normals) break;
-  }
-  out.normals.clear();
-  out.keys.reserve(refs.size());
-  out.positions.reserve(3 * refs.size());
-  if (with_counts) out.neighbor_counts.reserve(refs.size());
-  for (size_t i = 0; i < refs.size(); ++i) {
-    const Ref& r = refs[i];
-    if (i == 0 || r.key != refs[i - 1].key) {
-      out.keys.push_back(r.key);
-      const float* p = &meshes[r.mesh]->positions[3 * size_t(r.vertex)];
-      out.positions.insert(out.positions.end(), p, p + 3);
-      if (with_normals) {
-        const float* n = &meshes[r.mesh]->normals[3 * size_t(r.vertex)];
-        out.normals.insert(out.normals.end(), n, n + 3);
-      }
-      if (with_counts) out.neighbor_counts.push_back((*counts[r.mesh])[r.vertex]);
-    }
-    remap[r.mesh][r.vertex] = uint32_t(out.keys.size() - 1);
-  }
-  if (keep_triangle) {
-    out.triangles.resize(3 * kept.size());
-    for (size_t i = 0; i < kept.size(); ++i) {
-      const uint32_t* tri = &meshes[kept[i].first]->triangles[3 * size_t(kept[i].second)];
-      for (int c = 0; c < 3; ++c) out.triangles[3 * i + c] = remap[kept[i].first][tri[c]];
-    }
-    return;
-  }
-  size_t corners = 0;
-  for (const BrickMesh* bm : meshes) corners += bm->triangles.size();
-  out.triangles.resize(corners);
-  size_t at = 0;
-  for (size_t m = 0; m < meshes.size(); ++m) {
-    const std::vector<uint32_t>& map = remap[m];
-    for (uint32_t c : meshes[m]->triangles) out.triangles[at++] = map[c];
-  }
-}
-
 void stitch_mesh_parts(const MeshParts& parts, bool with_normals, bool with_counts, LocalMesh& out) {
   out.keys.clear();
   out.positions.clear();
@@ -322,7 +237,7 @@ void stitch_mesh_parts(const MeshParts& parts, bool with_normals, bool with_coun
   const float* nrm = parts.mesh.normals.data();
   const float* cnt = parts.counts.data();
   // Min-heap of the parts' heads by (key, part): equal keys leave in part order, so a key's
-  // first reference is that of the first part holding it (stitch_meshes' stable merge).
+  // first reference is that of the first part holding it.
   std::vector<uint32_t> head(n_parts), heap;
   heap.reserve(n_parts);
   for (size_t p = 0; p < n_parts; ++p) {
@@ -466,13 +381,11 @@ void jacobi_step_sse2(size_t count, const uint32_t* first, const uint32_t* nbr,
 using JacobiStep = void (*)(size_t, const uint32_t*, const uint32_t*, const double*, double,
                             const double*, double*);
 JacobiStep pick_jacobi_step() {
-  const char* e = std::getenv("SURFSTREAM_SIMD");
-  const std::string mode = e ? e : "";
 #if defined(__x86_64__)
-  if (mode != "sse" && mode != "scalar" && __builtin_cpu_supports("avx2")) return jacobi_step_avx2;
+  if (avx2_kernels()) return jacobi_step_avx2;
 #endif
 #if defined(__SSE2__)
-  if (mode != "scalar") return jacobi_step_sse2;
+  if (simd_override() != "scalar") return jacobi_step_sse2;
 #endif
   return jacobi_step_scalar;
 }

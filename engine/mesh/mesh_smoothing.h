@@ -8,7 +8,6 @@
 #pragma once
 #include <array>
 #include <cstdint>
-#include <functional>
 #include <span>
 #include <vector>
 
@@ -83,15 +82,6 @@ void weighted_neighbor_counts(const Lattice& lattice, const LatticeParticles& pa
                               double radius, std::span<const float> positions,
                               std::vector<float>& out);
 
-/// Stitches meshes by edge key into `out` (cleared). counts: empty, or one vector per mesh with
-/// one value per vertex. out.normals: filled when every mesh with vertices has normals. A triangle is kept when keep_triangle(key0, key1, key2) is true (or
-/// keep_triangle is empty); only vertices of kept triangles enter `out`. Vertices with the
-/// same key must carry the same position (they do: raw meshes are bit-identical on seams).
-using KeepTriangle = std::function<bool(uint64_t, uint64_t, uint64_t)>;
-void stitch_meshes(std::span<const BrickMesh* const> meshes,
-                   std::span<const std::vector<float>* const> counts,
-                   const KeepTriangle& keep_triangle, LocalMesh& out);
-
 /// Cut meshes of several bricks appended one after the other (append_brick_mesh_cut,
 /// brick_mesh_codec.h): part p holds the vertices [begin[p], begin[p + 1]), keys ascending
 /// within a part, every vertex used by a triangle; triangles index the appended vertices.
@@ -100,10 +90,11 @@ struct MeshParts {
   std::vector<float> counts;   ///< empty or one per vertex
   std::vector<uint32_t> begin{0};  ///< part offsets into the vertices (parts + 1)
 };
-/// stitch_meshes of the parts without keep_triangle (the same LocalMesh bit for bit: keys
-/// ascending, each vertex's data from the first part holding its key, triangles in part order),
-/// in one k-way merge of the parts' key runs instead of copies and pairwise merges. out.normals when with_normals (parts.mesh.normals then
-/// holds 3 per vertex), out.neighbor_counts when with_counts (parts.counts one per vertex).
+/// Stitches the parts by edge key into `out` (cleared): keys ascending, each vertex's data from
+/// the first part holding its key (vertices with the same key carry the same position: raw
+/// meshes are bit-identical on seams), triangles in part order, renumbered; one k-way merge of
+/// the parts' key runs. out.normals when with_normals (parts.mesh.normals then holds 3 per
+/// vertex), out.neighbor_counts when with_counts (parts.counts one per vertex).
 void stitch_mesh_parts(const MeshParts& parts, bool with_normals, bool with_counts, LocalMesh& out);
 
 /// Smooths mesh.positions with N Jacobi steps. Only vertices flagged in `target` (one byte per

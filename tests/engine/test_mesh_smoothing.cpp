@@ -439,6 +439,39 @@ namespace {
 
 // A raw marching-cubes mesh of a small jittered ball (one brick, canonical triangles) on `lat`,
 // for the raw mesh codec and store tests; nlo/nhi: the box of its vertices' edge nodes.
+// The reference for stitch_mesh_parts: the meshes stitched by edge key, one vertex per key
+// (ascending; its data from the first mesh holding it), only vertices some triangle uses,
+// triangles concatenated in mesh order and renumbered; normals when every mesh with vertices
+// has them; counts (one vector per mesh) when given.
+LocalMesh reference_stitch(const std::vector<const BrickMesh*>& meshes,
+                           const std::vector<const std::vector<float>*>& counts) {
+  std::map<uint64_t, std::pair<size_t, uint32_t>> first;  // key -> (mesh, vertex)
+  for (size_t m = 0; m < meshes.size(); ++m)
+    for (uint32_t c : meshes[m]->triangles) first.emplace(meshes[m]->keys[c], std::pair{m, c});
+  bool normals = false;
+  for (const BrickMesh* bm : meshes) {
+    if (bm->vertex_count() == 0) continue;
+    normals = bm->normals.size() == bm->positions.size();
+    if (!normals) break;
+  }
+  LocalMesh out;
+  std::map<uint64_t, uint32_t> index;
+  for (const auto& [key, at] : first) {
+    const BrickMesh& bm = *meshes[at.first];
+    index[key] = uint32_t(out.keys.size());
+    out.keys.push_back(key);
+    out.positions.insert(out.positions.end(), &bm.positions[3 * at.second],
+                         &bm.positions[3 * at.second] + 3);
+    if (normals)
+      out.normals.insert(out.normals.end(), &bm.normals[3 * at.second],
+                         &bm.normals[3 * at.second] + 3);
+    if (!counts.empty()) out.neighbor_counts.push_back((*counts[at.first])[at.second]);
+  }
+  for (const BrickMesh* bm : meshes)
+    for (uint32_t c : bm->triangles) out.triangles.push_back(index.at(bm->keys[c]));
+  return out;
+}
+
 BrickMesh codec_ball(Lattice& lat, Index3& nlo, Index3& nhi) {
   const double r = 0.01;
   World w = jittered_ball(2 * r, 0.05, {0.0, 0.0, 0.0}, 0.3);
@@ -588,8 +621,8 @@ TEST_CASE("mesh smoothing: the raw mesh codec gives back the identical arrays", 
           if (parts.mesh.keys.size() > before && !(has & 1)) all_normals = false;
           parts.begin.push_back(uint32_t(parts.mesh.keys.size()));
         }
-        LocalMesh want, got;
-        stitch_meshes(ptr, cnt, {}, want);
+        LocalMesh got;
+        const LocalMesh want = reference_stitch(ptr, cnt);
         stitch_mesh_parts(parts, with == 1 && all_normals, with == 1, got);
         CHECK(want.keys.size() < parts.mesh.keys.size());  // the overlaps were merged
         CHECK(got.keys == want.keys);
@@ -757,8 +790,8 @@ TEST_CASE("mesh smoothing: a trimmed raw mesh record cuts like the whole one", "
       BrickMesh want, got;
       std::vector<float> want_counts, got_counts;
       std::vector<uint8_t> scratch;
-      whole.get_cut(0, a, b, true, want, want_counts, scratch, cut);
-      trimmed.get_cut(0, a, b, true, got, got_counts, scratch, cut);
+      CHECK(whole.append_cut(0, a, b, true, true, want, want_counts, scratch, cut) == 3u);
+      CHECK(trimmed.append_cut(0, a, b, true, true, got, got_counts, scratch, cut) == 3u);
       CHECK(want.vertex_count() > 0);
       CHECK(want.vertex_count() < m.vertex_count());
       CHECK(got.keys == want.keys);
@@ -773,7 +806,7 @@ TEST_CASE("mesh smoothing: a trimmed raw mesh record cuts like the whole one", "
     BrickMesh none;
     std::vector<float> none_counts;
     std::vector<uint8_t> scratch;
-    trimmed.get_cut(0, lo, hi, true, none, none_counts, scratch, cut);
+    trimmed.append_cut(0, lo, hi, true, true, none, none_counts, scratch, cut);
     CHECK(none.vertex_count() == 0);
     CHECK(none.triangle_count() == 0);
     CHECK(none_counts.empty());
