@@ -65,7 +65,7 @@ class ParticleQuantity {
   /// node it can give a non-zero contribution lies within that distance of (x, y, z) on every
   /// axis. Negative (default): the quantity does not bound it. run_particle_pass takes the
   /// maximum over the frame (ParticlePassStats::node_reach); run_bricks derives the frame's
-  /// brick halo from it (pipeline.h).
+  /// brick halo from it (brick_pipeline.h).
   virtual double node_reach(const float* /*values*/, float /*x*/, float /*y*/, float /*z*/,
                             const Lattice& /*lattice*/) const {
     return -1.0;

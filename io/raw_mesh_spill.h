@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/mesh_smoothing_pass.h"
+#include "engine/pipeline/mesh_smoothing_pass.h"
 
 namespace surfstream {
 

@@ -21,14 +21,14 @@
 #include "engine/error.h"
 #include "engine/fields/adams.h"
 #include "engine/fields/field_factory.h"
-#include "engine/smoothing/grid_smoothing.h"
-#include "engine/smoothing/pde_reinit.h"
+#include "engine/node_stages/grid_smoothing.h"
+#include "engine/node_stages/pde_reinit.h"
 #include "engine/particle_bins.h"
 #include "io/memory_budget.h"
 #include "io/raw_mesh_spill.h"
 #include "io/spill_bins.h"
-#include "engine/pipeline.h"
-#include "engine/mesh_smoothing_pass.h"
+#include "engine/pipeline/brick_pipeline.h"
+#include "engine/pipeline/mesh_smoothing_pass.h"
 #include "engine/mesh/vertex_attributes.h"
 #include "engine/quantization.h"
 #include "engine/scenes.h"
@@ -752,7 +752,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   mesh_smooth.area_normals = stages.normals == NormalMode::area;
   mesh_smooth.normal_smoothing = o.normal_smoothing;
   // What the hooks query on the gathered particles keeps the per-frame halo (run_bricks,
-  // pipeline.h) from narrowing below it: the attribute fallback's nearest particle within the
+  // brick_pipeline.h) from narrowing below it: the attribute fallback's nearest particle within the
   // whole particle reach (vertex_attributes.h), weighted-smoothing counts within K·r.
   if (with_attrs) stages.min_particle_reach = plan.halo.particle_reach;
   if (mesh_smooth.method == MeshSmoothingMethod::weighted)

@@ -19,7 +19,7 @@
 
 #include "engine/error.h"
 #include "engine/fields/scatter.h"
-#include "engine/fields/sph_kernel.h"
+#include "engine/kernels/sph_kernel.h"
 #include "engine/neighbor_grid.h"
 
 namespace surfstream {

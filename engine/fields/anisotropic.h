@@ -44,7 +44,7 @@
 // per-particle quantities, never guessed: node_reach_i = max_a (|x̄_i,a − x_i,a| + e_i,a·Δx),
 // widened by 1e-4 against the float rounding of Q, and the frame reach is its maximum over
 // every particle (ParticlePassStats::node_reach: a maximum, so independent of bins, brick size,
-// threads and in-core / out-of-core, since the records are). run_bricks (pipeline.h) gathers
+// threads and in-core / out-of-core, since the records are). run_bricks (brick_pipeline.h) gathers
 // each brick with min(bound, max(frame reach, the hooks' query radii)); every particle dropped
 // by the narrower gather adds exactly +0 to every node of the brick, so the chunks are
 // bit-identical to the bound's (tested at several brick sizes against a monolithic run).

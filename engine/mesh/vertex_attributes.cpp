@@ -5,7 +5,7 @@
 #include <cmath>
 
 #include "engine/error.h"
-#include "engine/fields/sph_kernel.h"
+#include "engine/kernels/sph_kernel.h"
 #include "engine/neighbor_grid.h"
 
 namespace surfstream {

@@ -6,7 +6,7 @@
 // The sum runs over the brick's gathered particles within h of v (neighbor_grid.h: ascending
 // index = the global particle order), in double, so a vertex shared by two bricks gets the same
 // float in both as long as both gathered every particle within h of it: derive_halo
-// (pipeline.h) makes the particle reach ≥ h (BrickStages::vertex_query_radius). The result is a
+// (brick_pipeline.h) makes the particle reach ≥ h (BrickStages::vertex_query_radius). The result is a
 // convex combination, so it is clamped to [min_j a_j, max_j a_j] of the contributing particles
 // (rounding can never leave the frame's value range, which the chunk quantization relies on).
 // Fallback when Σw = 0 (no particle within h): the value of the nearest gathered particle

@@ -7,7 +7,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "engine/fields/sph_kernel.h"
+#include "engine/kernels/sph_kernel.h"
 #include "engine/neighbor_grid.h"
 
 namespace surfstream {

@@ -11,7 +11,7 @@
 #include "engine/fields/zhu_bridson.h"
 #include "engine/mesh/mesh_topology.h"
 #include "engine/particle_bins.h"
-#include "engine/pipeline.h"
+#include "engine/pipeline/brick_pipeline.h"
 
 namespace surfstream::testing {
 

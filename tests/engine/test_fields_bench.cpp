@@ -12,7 +12,7 @@
 
 #include "engine/fields/field_factory.h"
 #include "engine/particle_bins.h"
-#include "engine/pipeline.h"
+#include "engine/pipeline/brick_pipeline.h"
 #include "engine/scenes.h"
 #include "tbb/global_control.h"
 

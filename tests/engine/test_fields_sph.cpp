@@ -6,7 +6,7 @@
 #include <random>
 
 #include "engine/fields/sph_color.h"
-#include "engine/fields/sph_kernel.h"
+#include "engine/kernels/sph_kernel.h"
 #include "test_fields_harness.h"
 
 using namespace surfstream;

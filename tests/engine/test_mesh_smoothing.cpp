@@ -15,7 +15,7 @@
 
 #include "engine/mesh/marching_cubes.h"
 #include "engine/mesh/mesh_smoothing.h"
-#include "engine/mesh_smoothing_pass.h"
+#include "engine/pipeline/mesh_smoothing_pass.h"
 #include "engine/error.h"
 #include "engine/mesh/brick_mesh_codec.h"
 #include "engine/mesh/vertex_adjacency.h"

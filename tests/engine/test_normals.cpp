@@ -6,11 +6,11 @@
 #include <cstdio>
 #include <random>
 
-#include "engine/fields/sph_kernel.h"
+#include "engine/kernels/sph_kernel.h"
 #include "engine/fields/zhu_bridson.h"
 #include "engine/mesh/vertex_normals.h"
-#include "engine/smoothing/grid_smoothing.h"
-#include "engine/smoothing/pde_reinit.h"
+#include "engine/node_stages/grid_smoothing.h"
+#include "engine/node_stages/pde_reinit.h"
 #include "engine_helpers.h"
 
 using namespace surfstream;

@@ -8,8 +8,8 @@
 #include <functional>
 #include <random>
 
-#include "engine/smoothing/grid_smoothing.h"
-#include "engine/smoothing/pde_reinit.h"
+#include "engine/node_stages/grid_smoothing.h"
+#include "engine/node_stages/pde_reinit.h"
 #include "engine_helpers.h"
 
 using namespace surfstream;

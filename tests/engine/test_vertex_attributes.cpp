@@ -11,7 +11,7 @@
 #include "engine/fields/field_factory.h"
 #include "engine/mesh/vertex_attributes.h"
 #include "engine/particle_bins.h"
-#include "engine/pipeline.h"
+#include "engine/pipeline/brick_pipeline.h"
 
 using namespace surfstream;
 

@@ -1,5 +1,5 @@
 // The mesh-smoothing pass. See mesh_smoothing_pass.h.
-#include "engine/mesh_smoothing_pass.h"
+#include "engine/pipeline/mesh_smoothing_pass.h"
 
 #include <algorithm>
 #include <chrono>

@@ -1,5 +1,5 @@
-// The per-brick pipeline. See pipeline.h.
-#include "engine/pipeline.h"
+// The per-brick pipeline. See brick_pipeline.h.
+#include "engine/pipeline/brick_pipeline.h"
 
 #include <algorithm>
 #include <chrono>

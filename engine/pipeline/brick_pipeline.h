@@ -1,4 +1,4 @@
-// pipeline.h — the per-brick stages of one frame: gather → field → marching cubes → finish.
+// brick_pipeline.h — the per-brick stages of one frame: gather → field → marching cubes → finish.
 // Bricks run in a TBB parallel_pipeline with at most `max_in_flight` bricks alive; `emit` sees
 // finished bricks serially in brick order, so output never depends on thread count. Every
 // brick runs the same code path; node values are bit-identical wherever a node is computed.
@@ -13,7 +13,7 @@
 #include "engine/mesh/marching_cubes.h"
 #include "engine/mesh/vertex_normals.h"
 #include "engine/particle_bins.h"
-#include "engine/smoothing/node_stage.h"
+#include "engine/node_stages/node_stage.h"
 
 namespace surfstream {
 

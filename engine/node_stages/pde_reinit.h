@@ -29,7 +29,7 @@
 // Determinism: fixed per-node operation order, Jacobi sweeps, no reductions across nodes.
 // Cost: O(iterations · box nodes); three box-sized float buffers.
 #pragma once
-#include "engine/smoothing/node_stage.h"
+#include "engine/node_stages/node_stage.h"
 
 namespace surfstream {
 

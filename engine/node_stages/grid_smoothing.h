@@ -8,7 +8,7 @@
 // from the same neighbours ((a + b) + c) · (1/3), or ((a + 2b) + c) · 0.25), so it is identical
 // in every brick whose box holds the node's stencil. Cost: O(passes · box nodes), two buffers.
 #pragma once
-#include "engine/smoothing/node_stage.h"
+#include "engine/node_stages/node_stage.h"
 
 namespace surfstream {
 

@@ -2,7 +2,7 @@
 //
 // All arithmetic per node is double, in a fixed order, from the node's 6 face neighbours; the
 // result is rounded to float once per step, so every brick computes identical values.
-#include "engine/smoothing/pde_reinit.h"
+#include "engine/node_stages/pde_reinit.h"
 
 #include <algorithm>
 #include <cmath>

@@ -24,7 +24,7 @@
 #include "engine/mesh/brick_mesh_codec.h"
 #include "engine/mesh/mesh_smoothing.h"
 #include "engine/record_spill.h"
-#include "engine/pipeline.h"
+#include "engine/pipeline/brick_pipeline.h"
 
 namespace surfstream {
 

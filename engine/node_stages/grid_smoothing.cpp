@@ -1,5 +1,5 @@
 // Separable grid smoothing. See grid_smoothing.h.
-#include "engine/smoothing/grid_smoothing.h"
+#include "engine/node_stages/grid_smoothing.h"
 
 #include <algorithm>
 #include <vector>
