@@ -35,7 +35,7 @@ void WeightedNeighborCountQuantity::compute(int, const Lattice&, const LatticePa
 
 ParticleQuantityStore::ParticleQuantityStore(size_t bins, uint32_t channels,
                                              uint64_t resident_budget,
-                                             std::unique_ptr<RawMeshSpill> spill,
+                                             std::unique_ptr<RecordSpill> spill,
                                              uint64_t cache_budget)
     : channels_(channels), budget_(resident_budget), cache_budget_(cache_budget),
       spill_(std::move(spill)),

@@ -6,7 +6,7 @@
 // brick that gathers the particle, from a halo twice as wide. Instead, run_particle_pass visits
 // every bin (a home brick's particles): it gathers the particles within the quantity's reach of
 // the bin, sorted into the global particle order, computes the quantity for the bin's own
-// particles, and stores it beside the bin — in memory, or spilled through RawMeshSpill (the io
+// particles, and stores it beside the bin — in memory, or spilled through RecordSpill (the io
 // layer compresses it to the work directory) when it exceeds its budget. Gathers then carry
 // each particle's quantities with it (LatticeParticles::quantities), and the brick halo only
 // needs the kernel's own support.
@@ -95,7 +95,7 @@ class WeightedNeighborCountQuantity final : public ParticleQuantity {
 class ParticleQuantityStore {
  public:
   ParticleQuantityStore(size_t bins, uint32_t channels, uint64_t resident_budget,
-                        std::unique_ptr<RawMeshSpill> spill, uint64_t cache_budget = 0);
+                        std::unique_ptr<RecordSpill> spill, uint64_t cache_budget = 0);
   ~ParticleQuantityStore();
   void put(size_t bin, std::span<const float> values);
   /// Bin `bin`'s values (channels per particle); empty for a bin never put.
@@ -109,7 +109,7 @@ class ParticleQuantityStore {
  private:
   uint32_t channels_;
   uint64_t budget_, cache_budget_;
-  std::unique_ptr<RawMeshSpill> spill_;
+  std::unique_ptr<RecordSpill> spill_;
   mutable std::mutex mutex_;
   std::vector<std::shared_ptr<const std::vector<float>>> resident_;
   std::vector<uint8_t> spilled_;
@@ -126,7 +126,7 @@ class ParticleQuantityStore {
 /// bins read back.
 struct QuantityStorage {
   uint64_t resident_budget = UINT64_MAX;
-  std::function<std::unique_ptr<RawMeshSpill>()> make_spill;
+  std::function<std::unique_ptr<RecordSpill>()> make_spill;
   uint64_t cache_budget = 0;
 };
 

@@ -25,7 +25,7 @@
 #include "engine/node_stages/pde_reinit.h"
 #include "engine/particle_bins.h"
 #include "io/memory_budget.h"
-#include "io/raw_mesh_spill.h"
+#include "io/record_spill_file.h"
 #include "io/spill_bins.h"
 #include "engine/pipeline/brick_pipeline.h"
 #include "engine/pipeline/mesh_smoothing_pass.h"
@@ -931,8 +931,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       quantity_budget = std::min(want, left) + lru;
       bins.set_quantity_storage(
           {std::min(want, left) / stores,
-           [&, n = size_t(0)]() mutable -> std::unique_ptr<RawMeshSpill> {
-             return std::make_unique<RawMeshSpillFile>(
+           [&, n = size_t(0)]() mutable -> std::unique_ptr<RecordSpill> {
+             return std::make_unique<RecordSpillFile>(
                  spill.work_dir, bins.bin_keys().size(), spill.zstd_level, spill.keep_work,
                  "quantities_" + std::to_string(n++) + ".spq");
            },
@@ -1125,7 +1125,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       const uint64_t taken = bins.resident_bytes() + quantity_budget;
       const uint64_t budget = room > taken ? room - taken : 0;
       const uint64_t pass1 = in_flight * bm.per_brick;
-      RawMeshSpillFile raw_spill(spill.work_dir, bins.bricks().size(), spill.zstd_level,
+      RecordSpillFile raw_spill(spill.work_dir, bins.bricks().size(), spill.zstd_level,
                                  spill.keep_work);
       smoothed = run_bricks_smoothed(plan, stages, bins, mesh_smooth, count_radius, q, in_flight,
                                      budget, hooks, budget > pass1 ? budget - pass1 : 0,

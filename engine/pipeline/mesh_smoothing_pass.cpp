@@ -301,7 +301,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
 }  // namespace
 
 RawMeshStore::RawMeshStore(const Lattice& lattice, size_t bricks, uint64_t resident_budget,
-                           RawMeshSpill* spill)
+                           RecordSpill* spill)
     : lattice_(lattice),
       resident_budget_(resident_budget),
       spill_(spill),
@@ -533,7 +533,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
                                      double count_radius, const Quantization& q,
                                      size_t max_in_flight, uint64_t budget_bytes,
                                      const PipelineHooks& hooks, uint64_t store_budget,
-                                     RawMeshSpill* spill,
+                                     RecordSpill* spill,
                                      const std::function<void()>& between_passes) {
   SmoothedRunStats out;
   const std::vector<Index3>& bricks = source.bricks();

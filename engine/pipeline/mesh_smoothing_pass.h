@@ -4,7 +4,7 @@
 // usual hooks. Method: mesh_smoothing.h (Taubin 1995; Löschner et al. 2023).
 // Memory: the raw meshes are kept as compact records (brick_mesh_codec.h, ~12 bytes per vertex, 4
 // more with the weighted method's counts), counted against the budget; beyond the store's budget
-// they spill (zstd) through RawMeshSpill. run_bricks_smoothed overlaps the passes (slabs along the
+// they spill (zstd) through RecordSpill. run_bricks_smoothed overlaps the passes (slabs along the
 // longest brick axis), so only a window of a few brick layers of records is alive at once. Cost:
 // each group re-smooths the ring around it, so the work per vertex grows with ((G·B + 2·ring) /
 // (G·B))² · N. Area normals (NormalMode::area) are computed here at the final positions, and normal
@@ -37,7 +37,7 @@ namespace surfstream {
 class RawMeshStore {
  public:
   RawMeshStore(const Lattice& lattice, size_t bricks, uint64_t resident_budget = UINT64_MAX,
-               RawMeshSpill* spill = nullptr);
+               RecordSpill* spill = nullptr);
   /// Stores brick i's mesh (and its counts: empty or one per vertex).
   void put(size_t i, const BrickMesh& mesh, std::span<const float> counts);
   /// Brick i's mesh and counts, decoded; `scratch` holds a spilled record while decoding.
@@ -85,7 +85,7 @@ class RawMeshStore {
 
   Lattice lattice_;
   uint64_t resident_budget_;
-  RawMeshSpill* spill_;
+  RecordSpill* spill_;
   std::vector<Record> records_;  // null when spilled (or no mesh); replaced under records_m_
   mutable std::mutex records_m_;
   std::vector<uint8_t> on_disk_;
@@ -177,7 +177,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
                                      size_t max_in_flight, uint64_t budget_bytes,
                                      const PipelineHooks& hooks,
                                      uint64_t store_budget = UINT64_MAX,
-                                     RawMeshSpill* spill = nullptr,
+                                     RecordSpill* spill = nullptr,
                                      const std::function<void()>& between_passes = {});
 
 /// One brick of the pass, outside the pipeline (tests): out = brick i's smoothed owned mesh.

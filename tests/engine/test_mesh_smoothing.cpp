@@ -21,7 +21,7 @@
 #include "engine/mesh/vertex_adjacency.h"
 #include "engine/mesh/vertex_normals.h"
 #include "engine_helpers.h"
-#include "io/raw_mesh_spill.h"
+#include "io/record_spill_file.h"
 
 using namespace surfstream;
 using namespace surfstream::testing;
@@ -299,7 +299,7 @@ namespace {
 // Both passes in core; the smoothed owned meshes stitched by key (seam vertices must agree).
 KeyedMesh smoothed_keyed(const World& w, double r, int brick, const MeshSmoothingSettings& s,
                          size_t* reverted = nullptr, uint64_t store_budget = UINT64_MAX,
-                         RawMeshSpill* spill = nullptr, SmoothedRunStats* stats = nullptr,
+                         RecordSpill* spill = nullptr, SmoothedRunStats* stats = nullptr,
                          NormalMode normals = NormalMode::none) {
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 2);
   BrickPlan plan;
@@ -740,7 +740,7 @@ TEST_CASE("mesh smoothing: a spilled raw mesh store gives the in-memory output b
     const KeyedMesh ref = smoothed_keyed(w, r, 8, s, nullptr, UINT64_MAX, nullptr, &mem);
     CHECK(mem.store_spilled_records == 0);
     {
-      RawMeshSpillFile spill(dir, 1 << 16);
+      RecordSpillFile spill(dir, 1 << 16);
       const KeyedMesh m = smoothed_keyed(w, r, 8, s, nullptr, 0, &spill, &all);
       CHECK(all.store_spilled_records > 0);
       CHECK(all.store_bytes == 0);
@@ -751,7 +751,7 @@ TEST_CASE("mesh smoothing: a spilled raw mesh store gives the in-memory output b
     }
     CHECK(!std::filesystem::exists(dir));  // removed with the spill
     {
-      RawMeshSpillFile spill(dir, 1 << 16);
+      RecordSpillFile spill(dir, 1 << 16);
       const KeyedMesh m = smoothed_keyed(w, r, 8, s, nullptr, mem.store_bytes / 3, &spill, &part);
       CHECK(part.store_spilled_records > 0);
       CHECK(part.store_bytes > 0);

@@ -9,7 +9,7 @@
 
 #include "engine/error.h"
 #include "engine/particle_quantities.h"
-#include "io/raw_mesh_spill.h"
+#include "io/record_spill_file.h"
 #include "io/spill_bins.h"
 
 using namespace surfstream;
@@ -195,7 +195,7 @@ TEST_CASE("spill: per-particle quantities computed over spilled bins, spilled th
   // through a small LRU.
   bins.set_quantity_storage({all.size(),
                              [&] {
-                               return std::make_unique<RawMeshSpillFile>(
+                               return std::make_unique<RecordSpillFile>(
                                    s.work_dir, bins.bin_keys().size(), 1, false, "q.spq");
                              },
                              24 << 10});

@@ -1,5 +1,5 @@
-// The raw-mesh spill file. See raw_mesh_spill.h.
-#include "io/raw_mesh_spill.h"
+// The raw-mesh spill file. See record_spill_file.h.
+#include "io/record_spill_file.h"
 
 #include <cerrno>
 #include <cstring>
@@ -13,13 +13,13 @@
 namespace surfstream {
 namespace fs = std::filesystem;
 
-RawMeshSpillFile::RawMeshSpillFile(fs::path work_dir, size_t bricks, int zstd_level,
+RecordSpillFile::RecordSpillFile(fs::path work_dir, size_t bricks, int zstd_level,
                                    bool keep_work, std::string file_name)
     : dir_(std::move(work_dir)), level_(zstd_level), keep_(keep_work), extents_(bricks) {
   path_ = dir_ / file_name;
 }
 
-RawMeshSpillFile::~RawMeshSpillFile() {
+RecordSpillFile::~RecordSpillFile() {
   if (fd_ >= 0) ::close(fd_);
   if (fd_ >= 0 && !keep_) {
     std::error_code ec;
@@ -28,7 +28,7 @@ RawMeshSpillFile::~RawMeshSpillFile() {
   }
 }
 
-uint64_t RawMeshSpillFile::write(size_t i, std::span<const uint8_t> record) {
+uint64_t RecordSpillFile::write(size_t i, std::span<const uint8_t> record) {
   std::vector<uint8_t> comp(ZSTD_compressBound(record.size()));
   const size_t c = ZSTD_compress(comp.data(), comp.size(), record.data(), record.size(), level_);
   if (ZSTD_isError(c)) throw Error(Stage::output, std::string("zstd: ") + ZSTD_getErrorName(c));
@@ -65,7 +65,7 @@ uint64_t RawMeshSpillFile::write(size_t i, std::span<const uint8_t> record) {
   return c;
 }
 
-void RawMeshSpillFile::read(size_t i, std::vector<uint8_t>& record) const {
+void RecordSpillFile::read(size_t i, std::vector<uint8_t>& record) const {
   const Extent& e = extents_[i];
   std::vector<uint8_t> comp(e.size);
   size_t done = 0;
