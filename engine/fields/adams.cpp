@@ -871,4 +871,61 @@ void AdamsField::scatter(const Lattice& lattice, const NodeBox& box, const Latti
     }
 }
 
+uint64_t AdamsField::frame_state_bytes(uint64_t particles, bool has_ids) const {
+  // The previous table plus the recording (≤ 16 B per particle, ×2 for the duplicates at
+  // brick faces and vector growth) must fit beside the bricks in flight.
+  if (!settings_.carry || !has_ids) return 0;
+  return (held_ ? held_->bytes() : 0) + particles * 16 * 2;
+}
+
+FrameState AdamsField::begin_frame(const FrameStart& start) {
+  FrameState st;
+  st.stat_key = "apkg07_carry";
+  if (!settings_.carry) st.label = "off: --apkg-no-carry";
+  else if (!start.has_ids) st.label = "off: no particle ids";
+  else if (start.out_of_core) st.label = "off: out of core";
+  else st.label = held_ ? "on" : "on: first frame";
+  carrying_ = st.label.rfind("on", 0) == 0;
+  st.carried = carrying_;
+  set_carry(carrying_ ? held_ : nullptr);
+  set_recording(carrying_);
+  if (!carrying_) held_.reset();
+  if (!carrying_ && start.has_ids && settings_.carry)
+    st.note = "apkg07 distance carry is off (out of core); d_i start from the Zhu-Bridson "
+              "initialisation";
+  st.no_mid_frame_resume =
+      "of an apkg07 sequence mid-frame: its bricks used distances carried from the previous "
+      "frame; remove the partial frame's chunks or rerun (or use --apkg-no-carry from the "
+      "start)";
+  return st;
+}
+
+void AdamsField::end_frame(bool partial) {
+  DistanceCarry next = take_recorded();  // skipped bricks recorded nothing
+  set_carry(nullptr);
+  if (carrying_ && !partial)
+    held_ = std::make_shared<const DistanceCarry>(std::move(next));
+  else
+    held_.reset();
+}
+
+std::unique_ptr<FieldMethod> make_apkg07_field(const FieldOptions& o, const FieldScale& s) {
+  if (o.iso && *o.iso != 0.0)
+    throw Error(Stage::settings, "apkg07 is a distance field: its iso value is 0");
+  const double cap = o.apkg_d_cap.value_or(o.kernel_radius);
+  if (!(cap > 0.0) || !std::isfinite(cap))
+    throw Error(Stage::settings, "--apkg-d-cap must be positive and finite");
+  AdamsSettings a;
+  a.particle_radius = s.particle_radius;
+  a.support_radius = s.support_radius;
+  a.sweeps = o.apkg_sweeps;
+  a.d_cap = cap * s.particle_radius;
+  a.carry = o.apkg_carry;
+  auto f = std::make_unique<AdamsField>(a);
+  f->set_parameters({{"apkg_sweeps", {int64_t(o.apkg_sweeps)}},
+                    {"apkg_d_cap_r", {cap}},
+                    {"apkg_carry", {o.apkg_carry}}});
+  return f;
+}
+
 }  // namespace surfstream

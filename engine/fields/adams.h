@@ -72,6 +72,7 @@
 #include <vector>
 
 #include "engine/fields/field.h"
+#include "engine/fields/field_factory.h"
 #include "engine/neighbor_grid.h"
 
 namespace surfstream {
@@ -85,6 +86,8 @@ struct AdamsSettings {
   double far_value = 0.0;        ///< value of unreached nodes, world units; 0 means R
   /// ℓ, the projection search length (world units); 0 means 2 r.
   double search_length = 0.0;
+  /// Temporal carry of d_i between frames by particle id (begin_frame; --apkg-no-carry).
+  bool carry = true;
 };
 
 /// d_i of the previous frame by particle id: ids ascending and unique (the smallest d on a
@@ -193,6 +196,16 @@ class AdamsField final : public FieldMethod {
   /// Bytes the recording holds so far.
   size_t recorded_bytes() const;
 
+  /// The carry policy between the frames of a run: the d_i of the previous frame computed in
+  /// this run initialise the next one, while frames run in core (no spill), carry ids, and the
+  /// previous table plus the recording fit the memory plan (frame_state_bytes); otherwise the
+  /// carry is off for the frame (FrameState: "apkg07_carry" in the frame stats, and a note).
+  /// A frame resumed mid-way, or not computed in this run, leaves nothing to carry.
+  uint64_t frame_state_bytes(uint64_t particles, bool has_ids) const override;
+  FrameState begin_frame(const FrameStart& start) override;
+  void end_frame(bool partial) override;
+  void skip_frame() override { held_.reset(); }
+
   /// R + sweeps·L: the reach of every particle's d_i from the particles it depends on (the
   /// halo a brick computing the d_i itself, as evaluate_with_init does, would need).
   double particle_reach() const;
@@ -212,9 +225,14 @@ class AdamsField final : public FieldMethod {
   AdamsDistances distances_{*this};
   uint64_t carry_generation_ = 0;
   std::shared_ptr<const DistanceCarry> carry_;
+  std::shared_ptr<const DistanceCarry> held_;  ///< the last frame's d_i, for the next frame
+  bool carrying_ = false;                      ///< this frame's carry is on
   bool recording_ = false;
   mutable std::mutex record_mutex_;
   mutable std::vector<std::pair<int64_t, double>> recorded_;
 };
+
+/// The --method apkg07 entry of the field registry (field_factory.cpp).
+std::unique_ptr<FieldMethod> make_apkg07_field(const FieldOptions& o, const FieldScale& s);
 
 }  // namespace surfstream

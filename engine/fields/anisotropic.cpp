@@ -607,4 +607,23 @@ void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,
       phi[size_t(row * nodes.nx + i)] = iso_c - c[size_t(row * nodes.sx + i)];
 }
 
+std::unique_ptr<FieldMethod> make_anisotropic_field(const FieldOptions& o, const FieldScale& s) {
+  AnisotropicSettings a;
+  a.particle_radius = s.particle_radius;
+  a.h = 0.5 * s.support_radius;
+  a.iso_color = o.iso.value_or(0.6);
+  a.k_r = o.aniso_kr;
+  a.k_n = o.aniso_kn;
+  a.n_eps = o.aniso_neighbors;
+  a.lambda = o.aniso_lambda;
+  a.kappa = o.aniso_ks;
+  a.max_stretch = o.aniso_max_stretch;
+  auto f = std::make_unique<AnisotropicField>(a);
+  f->set_parameters({{"aniso",
+                     {o.aniso_kr, o.aniso_kn, int64_t(o.aniso_neighbors), o.aniso_lambda,
+                      o.aniso_ks, o.aniso_max_stretch},
+                     true}});
+  return f;
+}
+
 }  // namespace surfstream

@@ -1,7 +1,5 @@
-// Field method factory. See field_factory.h.
+// Field method factory and registry. See field_factory.h.
 #include "engine/fields/field_factory.h"
-
-#include <cmath>
 
 #include "engine/error.h"
 #include "engine/fields/adams.h"
@@ -11,62 +9,37 @@
 #include "engine/fields/zhu_bridson.h"
 
 namespace surfstream {
+namespace {
+
+struct FieldEntry {
+  const char* name;
+  std::unique_ptr<FieldMethod> (*make)(const FieldOptions&, const FieldScale&);
+};
+
+/// The registry, in documentation order: one line per method.
+constexpr FieldEntry kFields[] = {
+    {"zb05", make_zb05_field},
+    {"ssp07", make_ssp07_field},
+    {"sph", make_sph_field},
+    {"anisotropic", make_anisotropic_field},
+    {"apkg07", make_apkg07_field},
+};
+
+}  // namespace
 
 const std::vector<std::string>& field_methods() {
-  static const std::vector<std::string> names = {"zb05", "ssp07", "sph", "anisotropic", "apkg07"};
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> v;
+    for (const FieldEntry& e : kFields) v.push_back(e.name);
+    return v;
+  }();
   return names;
 }
 
 std::unique_ptr<FieldMethod> make_field(const FieldOptions& o) {
-  const double r = o.particle_radius;
-  if (o.method == "zb05") {
-    if (o.iso && *o.iso != 0.0)
-      throw Error(Stage::settings, "zb05 is a distance field: its iso value is 0");
-    return std::make_unique<ZhuBridsonField>(ZhuBridsonSettings{r, o.kernel_radius * r, 0.0});
-  }
-  if (o.method == "ssp07") {
-    if (o.iso && *o.iso != 0.0)
-      throw Error(Stage::settings, "ssp07 is a distance field: its iso value is 0");
-    return std::make_unique<SolenthalerField>(
-        SolenthalerSettings{r, o.kernel_radius * r, o.ssp_t_low, o.ssp_t_high, 0.0});
-  }
-  if (o.method == "apkg07") {
-    if (o.iso && *o.iso != 0.0)
-      throw Error(Stage::settings, "apkg07 is a distance field: its iso value is 0");
-    const double cap = o.apkg_d_cap.value_or(o.kernel_radius);
-    if (!(cap > 0.0) || !std::isfinite(cap))
-      throw Error(Stage::settings, "--apkg-d-cap must be positive and finite");
-    AdamsSettings a;
-    a.particle_radius = r;
-    a.support_radius = o.kernel_radius * r;
-    a.sweeps = o.apkg_sweeps;
-    a.d_cap = cap * r;
-    return std::make_unique<AdamsField>(a);
-  }
-  // Colour-field support h_c in world units: 2·l·r when --smoothing-length is given, else K·r.
-  auto color_support = [&]() {
-    if (o.smoothing_length) {
-      if (!(*o.smoothing_length > 0.0) || !std::isfinite(*o.smoothing_length))
-        throw Error(Stage::settings, "--smoothing-length must be positive and finite");
-      return 2.0 * *o.smoothing_length * r;
-    }
-    return o.kernel_radius * r;
-  };
-  if (o.method == "sph")
-    return std::make_unique<SphColorField>(SphColorSettings{r, color_support(), o.iso.value_or(0.6)});
-  if (o.method == "anisotropic") {
-    AnisotropicSettings a;
-    a.particle_radius = r;
-    a.h = 0.5 * color_support();
-    a.iso_color = o.iso.value_or(0.6);
-    a.k_r = o.aniso_kr;
-    a.k_n = o.aniso_kn;
-    a.n_eps = o.aniso_neighbors;
-    a.lambda = o.aniso_lambda;
-    a.kappa = o.aniso_ks;
-    a.max_stretch = o.aniso_max_stretch;
-    return std::make_unique<AnisotropicField>(a);
-  }
+  const FieldScale scale{o.particle_radius, o.kernel_radius * o.particle_radius};
+  for (const FieldEntry& e : kFields)
+    if (o.method == e.name) return e.make(o, scale);
   std::string known;
   for (const std::string& m : field_methods()) known += (known.empty() ? "" : ", ") + m;
   throw Error(Stage::settings, "unknown --method '" + o.method + "' (available: " + known + ")");

@@ -1,8 +1,9 @@
 // field_factory.h — builds the field method named by --method from one settings struct.
 // Every method's options live here with their defaults and units, so the CLI, the manifest
 // parameters and the tests agree on them. Methods: zb05 (zhu_bridson.h), ssp07 (solenthaler.h),
-// sph (sph_color.h), anisotropic (anisotropic.h), apkg07 (adams.h).
-// New options are appended after `iso` so aggregate initialisation of the first five stays valid.
+// sph (sph_color.h), anisotropic (anisotropic.h), apkg07 (adams.h); each registers one line in
+// field_factory.cpp, its make_*_field in its own file. Lengths are resolved to world units once,
+// here (FieldScale); a method's own constructor sees only world units.
 #pragma once
 #include <memory>
 #include <optional>
@@ -23,11 +24,8 @@ struct FieldOptions {
   double ssp_t_low = 0.4;   ///< --ssp-t-low: EVmax below this keeps the full radius (f = 1)
   double ssp_t_high = 3.5;  ///< --ssp-t-high: EVmax at or above this removes it (f = 0)
 
-  // sph (sph_color.h): colour field, φ = iso_c − c, iso() = 0; --iso sets iso_c (default 0.6).
-  /// --smoothing-length l (splashsurf's -l, in multiples of r): when set, the kernel support is
-  /// h_c = 2·l·r and it overrides kernel_radius (K = 2l) for sph and anisotropic (h = l·r);
-  /// unset: h_c = K·r.
-  std::optional<double> smoothing_length;
+  // sph (sph_color.h): colour field, φ = iso_c − c, iso() = 0; --iso sets iso_c (default 0.6),
+  // kernel support h_c = K·r (the CLI's --smoothing-length l sets K = 2l).
 
   // anisotropic (anisotropic.h, Yu & Turk 2013): colour field with the sph sign convention;
   // smoothing length h = K·r/2, PCA neighbourhood r_i = 2h.
@@ -43,8 +41,15 @@ struct FieldOptions {
   // apkg07 (adams.h, Adams et al. 2007): per-particle distances d_i, φ = |x − x̄| − d̄, iso 0.
   int apkg_sweeps = 2;               ///< --apkg-sweeps: redistancing rounds after the init
   std::optional<double> apkg_d_cap;  ///< --apkg-d-cap: cap on d_i in multiples of r (default K)
-  /// Temporal carry of d_i by particle id between frames (reconstruct.cpp); --apkg-no-carry.
+  /// Temporal carry of d_i by particle id between frames (AdamsField::begin_frame);
+  /// --apkg-no-carry.
   bool apkg_carry = true;
+};
+
+/// The world lengths every method derives from: r and the kernel support R = K·r.
+struct FieldScale {
+  double particle_radius = 0.0;  ///< r, world units
+  double support_radius = 0.0;   ///< R = kernel_radius · r, world units
 };
 
 /// Names accepted by make_field, in documentation order.

@@ -308,4 +308,13 @@ void SolenthalerField::evaluate_scatter(const Lattice& lattice, const NodeBox& b
   }
 }
 
+std::unique_ptr<FieldMethod> make_ssp07_field(const FieldOptions& o, const FieldScale& s) {
+  if (o.iso && *o.iso != 0.0)
+    throw Error(Stage::settings, "ssp07 is a distance field: its iso value is 0");
+  auto f = std::make_unique<SolenthalerField>(SolenthalerSettings{
+      s.particle_radius, s.support_radius, o.ssp_t_low, o.ssp_t_high, 0.0});
+  f->set_parameters({{"ssp_t_low", {o.ssp_t_low}}, {"ssp_t_high", {o.ssp_t_high}}});
+  return f;
+}
+
 }  // namespace surfstream

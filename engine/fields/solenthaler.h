@@ -29,6 +29,7 @@
 #include <vector>
 
 #include "engine/fields/field.h"
+#include "engine/fields/field_factory.h"
 
 namespace surfstream {
 
@@ -48,6 +49,7 @@ class SolenthalerField final : public FieldMethod {
  public:
   explicit SolenthalerField(const SolenthalerSettings& s);
   std::string name() const override { return "ssp07"; }
+  bool distance_field() const override { return true; }
   float iso() const override { return 0.0f; }
   HaloSpec halo() const override { return {0, settings_.support_radius}; }
   float outside_value() const override { return float(settings_.far_value); }
@@ -78,5 +80,8 @@ SspPointValue ssp07_reference(const std::array<double, 3>& x,
 double ssp07_ev_max(const std::array<double, 9>& J);
 /// The correction factor f(EVmax) ∈ [0, 1].
 double ssp07_factor(double ev_max, double t_low, double t_high);
+
+/// The --method ssp07 entry of the field registry (field_factory.cpp).
+std::unique_ptr<FieldMethod> make_ssp07_field(const FieldOptions& o, const FieldScale& s);
 
 }  // namespace surfstream

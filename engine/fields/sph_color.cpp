@@ -93,4 +93,9 @@ void SphColorField::evaluate(const Lattice& lattice, const NodeBox& box,
       phi[size_t(row * nodes.nx + i)] = iso_c - c[size_t(row * nodes.sx + i)];
 }
 
+std::unique_ptr<FieldMethod> make_sph_field(const FieldOptions& o, const FieldScale& s) {
+  return std::make_unique<SphColorField>(
+      SphColorSettings{s.particle_radius, s.support_radius, o.iso.value_or(0.6)});
+}
+
 }  // namespace surfstream

@@ -25,6 +25,7 @@
 // O(support nodes) per active particle.
 #pragma once
 #include "engine/fields/field.h"
+#include "engine/fields/field_factory.h"
 
 namespace surfstream {
 
@@ -65,5 +66,8 @@ class SphColorField final : public FieldMethod {
   SphColorSettings settings_;
   SphInverseDensity density_;
 };
+
+/// The --method sph entry of the field registry (field_factory.cpp).
+std::unique_ptr<FieldMethod> make_sph_field(const FieldOptions& o, const FieldScale& s);
 
 }  // namespace surfstream

@@ -168,4 +168,11 @@ bool ZhuBridsonField::vertex_normals(const Lattice& lattice, const LatticePartic
   return true;
 }
 
+std::unique_ptr<FieldMethod> make_zb05_field(const FieldOptions& o, const FieldScale& s) {
+  if (o.iso && *o.iso != 0.0)
+    throw Error(Stage::settings, "zb05 is a distance field: its iso value is 0");
+  return std::make_unique<ZhuBridsonField>(
+      ZhuBridsonSettings{s.particle_radius, s.support_radius, 0.0});
+}
+
 }  // namespace surfstream

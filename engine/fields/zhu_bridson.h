@@ -5,6 +5,7 @@
 // kernel evaluations, scattered particle by particle, SIMD over node rows.
 #pragma once
 #include "engine/fields/field.h"
+#include "engine/fields/field_factory.h"
 
 namespace surfstream {
 
@@ -19,6 +20,8 @@ class ZhuBridsonField final : public FieldMethod {
  public:
   explicit ZhuBridsonField(const ZhuBridsonSettings& s);
   std::string name() const override { return "zb05"; }
+  bool distance_field() const override { return true; }
+  bool analytic_normals() const override { return true; }
   float iso() const override { return 0.0f; }
   HaloSpec halo() const override { return {0, settings_.support_radius}; }
   float outside_value() const override { return float(settings_.far_value); }
@@ -35,5 +38,8 @@ class ZhuBridsonField final : public FieldMethod {
  private:
   ZhuBridsonSettings settings_;
 };
+
+/// The --method zb05 entry of the field registry (field_factory.cpp).
+std::unique_ptr<FieldMethod> make_zb05_field(const FieldOptions& o, const FieldScale& s);
 
 }  // namespace surfstream
