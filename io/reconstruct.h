@@ -1,7 +1,8 @@
 // reconstruct.h — the `surfstream reconstruct` job: frames in, a Draco chunk cache out.
-// Named stages per frame: read → validate/clip → bin → bricks (field, marching cubes, encode)
-// → write chunks → complete frame in the manifest. In-core binning for now; every chunk of a
-// frame shares one quantization grid (the sequence's when the domain is known).
+// Stages per frame: read + bin (spilled past the memory budget) → memory plan → bricks
+// (gather → field → node stages → marching cubes) → mesh pass → encode → write chunks →
+// complete the frame in the manifest (io/job/, docs/architecture.md). Every chunk of a frame
+// shares one quantization grid (the sequence's when the domain is known).
 #pragma once
 #include <array>
 #include <cstdint>
@@ -72,7 +73,7 @@ struct ReconstructOptions {
   size_t block_particles = size_t(1) << 16;  ///< reader block size (64K fits in cache)
 };
 
-/// Default brick size (cells per edge), chosen by bench/brick_size (see README).
+/// Default brick size (cells per edge), chosen by bench/brick_size.sh (docs/history.md).
 inline constexpr int kDefaultBrickCells = 64;
 
 struct ReconstructSummary {
@@ -83,9 +84,6 @@ struct ReconstructSummary {
 
 /// Runs the job. Throws surfstream::Error (one-line message) on bad input or settings.
 ReconstructSummary run_reconstruct(const ReconstructOptions& options);
-
-/// The output-affecting parameters (what the manifest hashes; excludes the frame range).
-nlohmann::json output_parameters(const ReconstructOptions& options);
 
 /// Peak resident set size of this process in bytes.
 uint64_t peak_rss_bytes();

@@ -1,0 +1,55 @@
+// The manifest's parameters. See manifest_parameters.h.
+#include "io/job/manifest_parameters.h"
+
+#include <variant>
+
+#include "engine/mesh/marching_cubes.h"
+#include "engine/mesh/vertex_attributes.h"
+#include "formats/draco_chunk.h"
+#include "io/job/settings.h"
+
+namespace surfstream {
+
+nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod& field) {
+  nlohmann::json j = {{"method", o.method},
+                      {"particle_radius", o.particle_radius},
+                      {"kernel_radius_r", o.kernel_radius},
+                      {"cell_size_r", o.cell_size},
+                      {"iso", o.iso ? *o.iso : 0.0},
+                      {"brick_cells", o.brick_cells ? o.brick_cells : kDefaultBrickCells},
+                      {"anchor", o.anchor},
+                      {"drop_invalid", o.drop_invalid},
+                      {"min_edge_fraction", MeshingSettings{}.min_edge_fraction},
+                      {"draco_speed", kDefaultDracoSpeed},
+                      {"grid_smoothing", o.grid_smoothing},
+                      {"grid_smoothing_mode", o.grid_smoothing_mode},
+                      {"pde_smoothing", o.pde_smoothing},
+                      {"pde_sign", o.pde_sign},
+                      {"normals", o.normals}};
+  for (const MethodParameter& p : field.parameters()) {
+    nlohmann::json v = nlohmann::json::array();
+    for (const MethodParameter::Value& x : p.values)
+      std::visit([&v](auto value) { v.push_back(value); }, x);
+    j[p.name] = p.list || p.values.size() != 1 ? v : v[0];
+  }
+  if (o.clip_box) j["clip_box"] = {o.clip_box->lo, o.clip_box->hi};
+  if (o.domain) j["domain"] = {o.domain->lo, o.domain->hi};
+  if (!o.attributes.empty()) {  // only when on: caches made without them keep their hash
+    const AttributeSet a = requested_attributes(o);
+    nlohmann::json names = nlohmann::json::array();
+    if (a.velocity) names.push_back(kVelocityAttribute);
+    if (a.density) names.push_back(kDensityAttribute);
+    j["attributes"] = names;
+    j["attribute_bits"] = kAttributeQuantizationBits;
+  }
+  if (o.mesh_smoothing > 0) {  // only when on: caches made without it keep their hash
+    j["mesh_smoothing"] = o.mesh_smoothing;
+    j["mesh_smoothing_method"] = o.mesh_smoothing_method;
+  }
+  // `area` used to mean the grid gradient: caches written then must not resume as face normals.
+  if (o.normals == "area") j["area_normals"] = "faces";
+  if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;
+  return j;
+}
+
+}  // namespace surfstream

@@ -1,0 +1,290 @@
+// The read-and-bin stage and the frame's quantization grids. See read_and_bin.h.
+#include "io/job/read_and_bin.h"
+
+#include <algorithm>
+#include <cmath>
+#include <mutex>
+#include <tbb/parallel_pipeline.h>
+
+#include "engine/error.h"
+#include "engine/mesh/vertex_attributes.h"
+#include "engine/scenes.h"
+#include "io/input.h"
+#include "io/job/free_space.h"
+#include "io/job/signals.h"
+#include "io/job/timing.h"
+
+namespace surfstream {
+namespace {
+
+using Clock = JobClock;
+
+/// The built-in scenes behind the ParticleReader interface.
+class SceneReader final : public ParticleReader {
+ public:
+  explicit SceneReader(const SceneSpec& s) : gen_(s) {
+    info_.format = "scene";
+    info_.attributes.id = s.ids;
+    info_.declared_count = int64_t(s.count);  // approximate: the shape is scaled to it
+  }
+  const ParticleFileInfo& info() const override { return info_; }
+  size_t read(ParticleBlock& b, size_t max) override { return gen_.next(b, max); }
+
+ private:
+  SceneGenerator gen_;
+  ParticleFileInfo info_;
+};
+
+std::unique_ptr<ParticleReader> open_input(const std::string& path, const std::string& format,
+                                           double particle_radius) {
+  if (is_scene(path)) {
+    SceneSpec s = parse_scene(path);
+    s.radius = particle_radius;
+    return std::make_unique<SceneReader>(s);
+  }
+  return open_particle_file(path, format);
+}
+
+}  // namespace
+
+FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
+                        const JobSettings& s, const BrickPlan& plan) {
+  const SpillSettings& spill = s.spill;
+  const int nthreads = s.threads;
+  FrameInput f;
+  f.source = path;
+  const Lattice& lat = plan.lattice;
+  auto reader = open_input(path, o.input_format, s.particle_radius);
+  const bool with_id = reader->info().attributes.id;
+  f.ids = with_id;
+  const AttributeSet want = s.attributes;
+  auto missing = [&](const char* name) {
+    return Error(Stage::input, path + ": attribute '" + std::string(name) +
+                                   "' requested by --attributes is not in the input (" +
+                                   reader->info().format + ")");
+  };
+  if (want.velocity && !reader->info().attributes.velocity) throw missing(kVelocityAttribute);
+  if (want.density && !reader->info().attributes.density) throw missing(kDensityAttribute);
+  check_free_space(reader->info().declared_count, o.outdir, spill,
+                   lattice_particle_bytes({with_id, want.velocity, want.density}));
+  f.bins = std::make_unique<SpillBins>(plan, spill,
+                                       AttributeSet{with_id, want.velocity, want.density});
+  for (int a = 0; a < 3; ++a) {
+    f.lo[a] = INFINITY;
+    f.hi[a] = -INFINITY;
+  }
+  f.attr_lo.fill(INFINITY);
+  f.attr_hi.fill(-INFINITY);
+  // Every lattice node a particle can touch must fit the documented edge-key range.
+  const double pad = plan.halo.particle_reach / lat.dx + plan.brick_cells + plan.halo.node_halo + 2;
+  const double cell_lo = double(kMinNodeIndex) + pad, cell_hi = double(kMaxNodeIndex) - pad;
+
+  struct Block {
+    ParticleBlock in;
+    LatticeParticles keep;
+    std::vector<uint64_t> keys;
+    uint64_t dropped_clip = 0, dropped_invalid = 0;
+    std::array<double, 3> lo{}, hi{};
+    std::array<float, 4> attr_lo{}, attr_hi{};  // vx, vy, vz, density of the kept particles
+    bool outside_lattice = false, missing_velocity = false, missing_density = false;
+  };
+  const size_t tokens = size_t(2 * std::max(nthreads, 1) + 1);
+  std::vector<std::unique_ptr<Block>> owned;  // every block, freed on return or throw
+  std::vector<Block*> free_blocks;
+  std::mutex pool_mutex;
+  auto take = [&]() -> Block* {
+    std::lock_guard<std::mutex> lock(pool_mutex);
+    if (free_blocks.empty()) return owned.emplace_back(std::make_unique<Block>()).get();
+    Block* b = free_blocks.back();
+    free_blocks.pop_back();
+    return b;
+  };
+  auto give = [&](Block* b) {
+    std::lock_guard<std::mutex> lock(pool_mutex);
+    free_blocks.push_back(b);
+  };
+  bool done_reading = false;
+  auto t_pass = Clock::now();
+  tbb::parallel_pipeline(
+        tokens,
+        tbb::make_filter<void, Block*>(
+            tbb::filter_mode::serial_in_order,
+            [&](tbb::flow_control& fc) -> Block* {
+              if (done_reading || stop_requested()) {
+                fc.stop();
+                return nullptr;
+              }
+              Block* b = take();
+              auto t0 = Clock::now();
+              const size_t n = reader->read(b->in, o.block_particles);
+              f.read_s += seconds_since(t0);
+              if (n == 0) {
+                give(b);
+                done_reading = true;
+                fc.stop();
+                return nullptr;
+              }
+              return b;
+            }) &
+            tbb::make_filter<Block*, Block*>(
+                tbb::filter_mode::parallel,
+                [&](Block* blk) -> Block* {
+                  const ParticleBlock& b = blk->in;
+                  LatticeParticles& keep = blk->keep;
+                  keep.clear();
+                  blk->dropped_clip = blk->dropped_invalid = 0;
+                  blk->outside_lattice = false;
+                  for (int a = 0; a < 3; ++a) {
+                    blk->lo[a] = INFINITY;
+                    blk->hi[a] = -INFINITY;
+                  }
+                  blk->attr_lo.fill(INFINITY);
+                  blk->attr_hi.fill(-INFINITY);
+                  const size_t n = b.size();
+                  blk->missing_velocity = want.velocity && (b.vx.size() != n ||
+                                                            b.vy.size() != n || b.vz.size() != n);
+                  blk->missing_density = want.density && b.density.size() != n;
+                  if (blk->missing_velocity || blk->missing_density) return blk;
+                  const bool ids = with_id && !b.id.empty();
+                  keep.x.reserve(n);
+                  keep.y.reserve(n);
+                  keep.z.reserve(n);
+                  if (with_id) keep.id.reserve(n);
+                  for (size_t i = 0; i < n; ++i) {
+                    const double w[3] = {b.x[i], b.y[i], b.z[i]};
+                    if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2]) ||
+                        (want.velocity && !(std::isfinite(b.vx[i]) && std::isfinite(b.vy[i]) &&
+                                            std::isfinite(b.vz[i]))) ||
+                        (want.density && !std::isfinite(b.density[i]))) {
+                      ++blk->dropped_invalid;
+                      continue;
+                    }
+                    if (o.clip_box) {
+                      const Box3& c = *o.clip_box;
+                      bool in = true;
+                      for (int a = 0; a < 3; ++a) in = in && w[a] >= c.lo[a] && w[a] <= c.hi[a];
+                      if (!in) {
+                        ++blk->dropped_clip;
+                        continue;
+                      }
+                    }
+                    bool inside = true;
+                    for (int a = 0; a < 3; ++a) {
+                      const double cell = (w[a] - lat.anchor[a]) / lat.dx;
+                      inside = inside && cell > cell_lo && cell < cell_hi;
+                      blk->lo[a] = std::min(blk->lo[a], w[a]);
+                      blk->hi[a] = std::max(blk->hi[a], w[a]);
+                    }
+                    if (!inside) {
+                      blk->outside_lattice = true;
+                      break;
+                    }
+                    keep.x.push_back(lat.to_rel(0, w[0]));
+                    keep.y.push_back(lat.to_rel(1, w[1]));
+                    keep.z.push_back(lat.to_rel(2, w[2]));
+                    if (with_id) keep.id.push_back(ids ? b.id[i] : 0);
+                    if (want.velocity) {
+                      const float v[3] = {b.vx[i], b.vy[i], b.vz[i]};
+                      for (int c = 0; c < 3; ++c) {
+                        blk->attr_lo[c] = std::min(blk->attr_lo[c], v[c]);
+                        blk->attr_hi[c] = std::max(blk->attr_hi[c], v[c]);
+                      }
+                      keep.vx.push_back(v[0]);
+                      keep.vy.push_back(v[1]);
+                      keep.vz.push_back(v[2]);
+                    }
+                    if (want.density) {
+                      blk->attr_lo[3] = std::min(blk->attr_lo[3], b.density[i]);
+                      blk->attr_hi[3] = std::max(blk->attr_hi[3], b.density[i]);
+                      keep.density.push_back(b.density[i]);
+                    }
+                  }
+                  blk->keys.resize(keep.size());
+                  if (!blk->outside_lattice)
+                    home_brick_keys(plan, keep.x.data(), keep.y.data(), keep.z.data(),
+                                    keep.size(), blk->keys.data());
+                  return blk;
+                }) &
+            tbb::make_filter<Block*, void>(
+                tbb::filter_mode::serial_in_order, [&](Block* blk) {
+                  if (blk->outside_lattice)
+                    throw Error(Stage::lattice,
+                                path + ": particles span more than the lattice's ±2^19 cells "
+                                       "around the anchor; use --clip-box, a larger "
+                                       "--cell-size or move --anchor");
+                  if (blk->missing_velocity) throw missing(kVelocityAttribute);
+                  if (blk->missing_density) throw missing(kDensityAttribute);
+                  const LatticeParticles& keep = blk->keep;
+                  if (want.velocity || want.density)
+                    f.bins->add(keep, blk->keys.data());
+                  else
+                    f.bins->add(keep.x.data(), keep.y.data(), keep.z.data(),
+                                with_id ? keep.id.data() : nullptr, keep.size(),
+                                blk->keys.data());
+                  for (int c = 0; c < 4; ++c) {
+                    f.attr_lo[c] = std::min(f.attr_lo[c], blk->attr_lo[c]);
+                    f.attr_hi[c] = std::max(f.attr_hi[c], blk->attr_hi[c]);
+                  }
+                  f.particles += keep.size();
+                  f.dropped_clip += blk->dropped_clip;
+                  f.dropped_invalid += blk->dropped_invalid;
+                  for (int a = 0; a < 3; ++a) {
+                    f.lo[a] = std::min(f.lo[a], blk->lo[a]);
+                    f.hi[a] = std::max(f.hi[a], blk->hi[a]);
+                  }
+                  give(blk);
+                }));
+  if (stop_requested()) interrupted("while reading " + path);
+  // Reading overlaps binning: "bin" is the rest of the pass's wall time, so read + bin is it.
+  f.bin_s = std::max(0.0, seconds_since(t_pass) - f.read_s);
+  if (f.dropped_invalid > 0 && !o.drop_invalid)
+    throw Error(Stage::input, path + ": " + std::to_string(f.dropped_invalid) +
+                                  " particles have NaN/Inf coordinates" +
+                                  (want.velocity || want.density ? " or attributes" : "") +
+                                  " (use --drop-invalid to skip them)");
+  if (f.particles == 0)
+    throw Error(Stage::input, path + ": no particles" +
+                                  (f.dropped_clip ? " inside --clip-box" : std::string()));
+  return f;
+}
+
+/// The frame's quantization of each carried attribute (canonical order: velocity, density):
+/// the binning pass saw every particle, and interpolated values stay inside their range.
+std::vector<AttributeQuantization> attribute_quantizations(AttributeSet a, const FrameInput& f) {
+  std::vector<AttributeQuantization> out;
+  if (a.velocity)
+    out.push_back(make_attribute_quantization(kVelocityAttribute, 3,
+                                              {f.attr_lo[0], f.attr_lo[1], f.attr_lo[2]},
+                                              {f.attr_hi[0], f.attr_hi[1], f.attr_hi[2]}));
+  if (a.density)
+    out.push_back(make_attribute_quantization(kDensityAttribute, 1, {f.attr_lo[3], 0.f, 0.f},
+                                              {f.attr_hi[3], 0.f, 0.f}));
+  return out;
+}
+
+/// Quantization box of a frame: its particle box grown by R + 2Δx (vertices lie within
+/// r + Δx of a particle) plus a sequence margin of 25% of the largest extent.
+Quantization frame_quantization(const FrameInput& f, const BrickPlan& plan) {
+  // (f.lo, f.hi) is the world bbox of the kept particles.
+  std::array<double, 3> lo, hi;
+  double ext = 0;
+  for (int a = 0; a < 3; ++a) ext = std::max(ext, f.hi[a] - f.lo[a]);
+  double margin = plan.halo.particle_reach + 2 * plan.lattice.dx + 0.25 * ext;
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = f.lo[a] - margin;
+    hi[a] = f.hi[a] + margin;
+  }
+  return make_quantization(plan.lattice, lo, hi);
+}
+
+bool frame_fits(const FrameInput& f, const BrickPlan& plan, const Quantization& q) {
+  std::array<double, 3> lo, hi;
+  double m = plan.halo.particle_reach + 2 * plan.lattice.dx;
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = f.lo[a] - m;
+    hi[a] = f.hi[a] + m;
+  }
+  return contains(q, lo, hi);
+}
+
+}  // namespace surfstream

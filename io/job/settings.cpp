@@ -1,0 +1,181 @@
+// Resolving and validating a job's settings. See settings.h.
+#include "io/job/settings.h"
+
+#include <tbb/info.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <initializer_list>
+
+#include "engine/error.h"
+#include "engine/mesh/vertex_attributes.h"
+#include "formats/vdb_field_writer.h"
+#include "io/memory_budget.h"
+#include "io/sequence.h"
+
+namespace surfstream {
+namespace {
+namespace fs = std::filesystem;
+
+/// Share of the usable memory budget the binning buffers take (bytes of capacity): 1/16, i.e.
+/// 61 MB under --memory-limit 1G, 750 MB under a 12 GB default.
+constexpr uint64_t kBinBufferShare = 16;
+
+void validate(const ReconstructOptions& o) {
+  auto positive = [](double v) { return v > 0 && std::isfinite(v); };
+  if (!positive(o.particle_radius))
+    throw Error(Stage::settings, "--particle-radius must be a positive number");
+  if (!positive(o.cell_size)) throw Error(Stage::settings, "--cell-size must be positive");
+  if (!positive(o.kernel_radius)) throw Error(Stage::settings, "--kernel-radius must be positive");
+  if (o.kernel_radius > 64) throw Error(Stage::settings, "--kernel-radius above 64 r is absurd");
+  if (o.cell_size > o.kernel_radius)
+    throw Error(Stage::settings, "--cell-size larger than --kernel-radius samples nothing");
+  if (o.kernel_radius / o.cell_size > 256)
+    throw Error(Stage::settings, "--kernel-radius / --cell-size above 256 cells is absurd");
+  if (o.kernel_radius < 1.0 + std::sqrt(3.0) * o.cell_size)
+    throw Error(Stage::settings,
+                "--kernel-radius must be at least 1 + sqrt(3)·cell-size (in r) so every "
+                "surface-crossing edge has two supported endpoints");
+  if (o.brick_cells != 0 && (o.brick_cells < 4 || o.brick_cells > 1024))
+    throw Error(Stage::settings, "--brick-cells must be between 4 and 1024");
+  if (o.threads < 0 || o.threads > 4096) throw Error(Stage::settings, "--threads out of range");
+  if (o.iso && !std::isfinite(*o.iso)) throw Error(Stage::settings, "--iso must be finite");
+  for (const auto* b : {&o.clip_box, &o.domain})
+    if (*b)
+      for (int a = 0; a < 3; ++a)
+        if (!((*b)->lo[a] < (*b)->hi[a]))
+          throw Error(Stage::settings, "a box needs min < max on every axis");
+  if (o.block_particles == 0) throw Error(Stage::settings, "block size must be positive");
+  if (o.grid_smoothing < 0 || o.grid_smoothing > 64)
+    throw Error(Stage::settings, "--grid-smoothing must be between 0 and 64 passes");
+  if (o.pde_smoothing < 0 || o.pde_smoothing > 256)
+    throw Error(Stage::settings, "--pde-smoothing must be between 0 and 256 iterations");
+  auto one_of = [](const std::string& v, std::initializer_list<const char*> ok, const char* what) {
+    for (const char* k : ok)
+      if (v == k) return;
+    std::string list;
+    for (const char* k : ok) list += (list.empty() ? "" : ", ") + std::string(k);
+    throw Error(Stage::settings, std::string(what) + " '" + v + "' is not one of: " + list);
+  };
+  one_of(o.grid_smoothing_mode, {"box", "gaussian", "min"}, "--grid-smoothing-mode");
+  one_of(o.pde_sign, {"classic", "peng"}, "--pde-sign");
+  one_of(o.normals, {"none", "field", "area", "grid", "sph"}, "--normals");
+  if (o.normal_smoothing < 0 || o.normal_smoothing > 1000)
+    throw Error(Stage::settings, "--normal-smoothing must be between 0 and 1000 iterations");
+  if (o.normal_smoothing > 0 && o.normals == "none")
+    throw Error(Stage::settings, "--normal-smoothing needs --normals (field, area, grid or sph)");
+  if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
+    throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
+  one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted"}, "--mesh-smoothing-method");
+  for (size_t i = 0; i < o.attributes.size(); ++i) {
+    one_of(o.attributes[i], {kVelocityAttribute, kDensityAttribute}, "--attributes");
+    for (size_t k = 0; k < i; ++k)
+      if (o.attributes[k] == o.attributes[i])
+        throw Error(Stage::settings, "--attributes names '" + o.attributes[i] + "' twice");
+  }
+}
+
+}  // namespace
+
+AttributeSet requested_attributes(const ReconstructOptions& o) {
+  AttributeSet a;
+  for (const std::string& n : o.attributes) {
+    if (n == kVelocityAttribute) a.velocity = true;
+    if (n == kDensityAttribute) a.density = true;
+  }
+  return a;
+}
+
+JobSettings resolve_settings(const ReconstructOptions& o) {
+  validate(o);
+  JobSettings s;
+  const double r = o.particle_radius;
+  s.particle_radius = r;
+  s.support_radius = o.kernel_radius * r;
+  s.lattice.anchor = o.anchor;
+  s.lattice.dx = o.cell_size * r;
+  s.brick_cells = o.brick_cells ? o.brick_cells : kDefaultBrickCells;
+  s.field = o.method_options;
+  s.field.method = o.method;
+  s.field.particle_radius = r;
+  s.field.kernel_radius = o.kernel_radius;
+  s.field.iso = o.iso;
+  if (o.grid_smoothing > 0) {
+    GridSmoothingSettings g;
+    g.passes = o.grid_smoothing;
+    g.mode = o.grid_smoothing_mode == "box"   ? GridSmoothingSettings::Mode::box
+             : o.grid_smoothing_mode == "min" ? GridSmoothingSettings::Mode::min
+                                              : GridSmoothingSettings::Mode::gaussian;
+    s.grid_smoothing = g;
+  }
+  if (o.pde_smoothing > 0) {
+    PdeReinitSettings p;
+    p.iterations = o.pde_smoothing;
+    p.sign =
+        o.pde_sign == "classic" ? PdeReinitSettings::Sign::classic : PdeReinitSettings::Sign::peng;
+    s.pde_smoothing = p;
+  }
+  s.normals = o.normals == "field"  ? NormalMode::field
+              : o.normals == "area" ? NormalMode::area
+              : o.normals == "grid" ? NormalMode::grid
+              : o.normals == "sph"  ? NormalMode::sph
+                                    : NormalMode::none;
+  MeshSmoothingSettings& m = s.mesh_smoothing;
+  m.iterations = o.mesh_smoothing;
+  m.method = o.mesh_smoothing_method == "taubin"     ? MeshSmoothingMethod::taubin
+             : o.mesh_smoothing_method == "weighted" ? MeshSmoothingMethod::weighted
+                                                     : MeshSmoothingMethod::laplacian;
+  // Area normals and normal smoothing run in the mesh pass (they need the neighbours' meshes).
+  m.area_normals = s.normals == NormalMode::area;
+  m.normal_smoothing = o.normal_smoothing;
+  s.attributes = requested_attributes(o);
+  s.threads = o.threads > 0 ? o.threads : tbb::info::default_concurrency();
+
+  // Frames to process.
+  s.pattern = is_frame_pattern(o.input);
+  s.field_vdb = !o.field_vdb.empty();
+  if (s.pattern && !o.frames)
+    throw Error(Stage::settings, "input '" + o.input + "' is a frame pattern: give --frames A:B");
+  if (!o.merged.empty() && s.pattern && o.frames->count() > 1 && !is_frame_pattern(o.merged))
+    throw Error(Stage::settings, "--merged needs a {} frame pattern for a sequence");
+  if (s.field_vdb && s.pattern && o.frames->count() > 1 && !is_frame_pattern(o.field_vdb))
+    throw Error(Stage::settings, "--field-vdb needs a {} frame pattern for a sequence");
+  if (s.field_vdb && !field_vdb_supported())
+    throw Error(Stage::settings, "--field-vdb: this build has no OpenVDB support");
+  if (s.field_vdb) {  // fail before any work when the directory is missing
+    const int64_t f0 = o.frames ? o.frames->first : 0;
+    const fs::path first =
+        is_frame_pattern(o.field_vdb) ? expand_frame_pattern(o.field_vdb, f0) : o.field_vdb;
+    std::error_code ec;
+    if (!first.parent_path().empty() && !fs::is_directory(first.parent_path(), ec))
+      throw Error(Stage::output, first.string() + ": directory does not exist");
+  }
+  if (s.pattern) {
+    for (int64_t f = o.frames->first; f <= o.frames->last; f += o.frames->step)
+      s.frames.push_back({f, expand_frame_pattern(o.input, f)});
+  } else {
+    s.frames.push_back({o.frames ? o.frames->first : 0, o.input});
+  }
+
+  // Memory: the limit minus the fixed start-up cost is shared by the binning buffers (a
+  // sixteenth of it, counted by capacity: larger buffers do not bin faster), the decoded-bin
+  // cache and the bricks in flight (memory_plan.h). A frame that spilled at all is spilled
+  // whole when binning ends, so every input too large for the buffers sits on one memory
+  // plateau: peak RSS no longer grows with the particle count (bench/bench_ooc.sh).
+  s.memory_limit = o.memory_limit ? o.memory_limit : default_memory_limit();
+  if (s.memory_limit <= kFixedOverheadBytes + (8ull << 20))
+    throw Error(Stage::settings, "--memory-limit " + format_size(s.memory_limit) +
+                                     " is below the fixed start-up cost; use at least " +
+                                     format_size(kFixedOverheadBytes + (64ull << 20)));
+  s.usable_memory = s.memory_limit - kFixedOverheadBytes;
+  s.spill.work_dir = o.work_dir.empty()
+                         ? fs::path(o.outdir.string() + ".surfstream-work")
+                         : o.work_dir / ("surfstream-work-" + std::to_string(getpid()));
+  s.spill.buffer_budget = s.usable_memory / kBinBufferShare;
+  s.spill.cache_budget = std::min<uint64_t>(64ull << 20, s.usable_memory / 8);
+  s.spill.keep_work = o.keep_work;
+  return s;
+}
+
+}  // namespace surfstream

@@ -1,0 +1,55 @@
+// settings.h — a reconstruct job's settings, resolved once at the edge: the CLI's options (lengths
+// in multiples of r, names of modes) become world units and enums here, every option is
+// validated here with a one-line Error(Stage::settings), and the stages read this struct.
+// Nothing downstream multiplies by r again (the field factory resolves its own FieldScale from
+// the same FieldOptions, field_factory.h).
+#pragma once
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "engine/fields/field_factory.h"
+#include "engine/lattice.h"
+#include "engine/mesh/mesh_smoothing.h"
+#include "engine/mesh/vertex_normals.h"
+#include "engine/node_stages/grid_smoothing.h"
+#include "engine/node_stages/pde_reinit.h"
+#include "engine/particles.h"
+#include "io/reconstruct.h"
+#include "io/spill_bins.h"
+
+namespace surfstream {
+
+struct JobSettings {
+  double particle_radius = 0;  ///< r, world units
+  /// R = kernel_radius · r, world units: the kernel support the SPH normals, the vertex
+  /// attributes and the weighted smoothing's neighbour counts use.
+  double support_radius = 0;
+  Lattice lattice;  ///< anchor and Δx = cell_size · r
+  int brick_cells = kDefaultBrickCells;
+  FieldOptions field;                                   ///< the method and its options (make_field)
+  std::optional<GridSmoothingSettings> grid_smoothing;  ///< first node stage (passes > 0)
+  std::optional<PdeReinitSettings> pde_smoothing;       ///< second node stage (iterations > 0)
+  NormalMode normals = NormalMode::none;
+  /// The mesh pass: position smoothing, area normals and normal smoothing.
+  MeshSmoothingSettings mesh_smoothing;
+  AttributeSet attributes;  ///< what --attributes carries onto the vertices (id unused)
+  int threads = 1;          ///< worker threads (0 resolved to all cores)
+  bool pattern = false;     ///< the input is a frame pattern
+  std::vector<std::pair<int64_t, std::string>> frames;  ///< (index, path) to process
+  bool field_vdb = false;                               ///< --field-vdb asked for
+  uint64_t memory_limit = 0;   ///< bytes (default_memory_limit() when not given)
+  uint64_t usable_memory = 0;  ///< the limit minus the fixed start-up cost
+  SpillSettings spill;         ///< work directory and the binning budgets
+};
+
+/// Validates every option (Error(Stage::settings) or, for a missing output directory,
+/// Error(Stage::output)) and resolves them.
+JobSettings resolve_settings(const ReconstructOptions& options);
+
+/// The attributes --attributes names (AttributeSet::id is false).
+AttributeSet requested_attributes(const ReconstructOptions& options);
+
+}  // namespace surfstream
