@@ -2,7 +2,7 @@
 # identity_check.sh — runs two surfstream binaries on the same jobs (every field method, every
 # smoothing option, every normals mode, attributes, out of core) with every output-affecting
 # option pinned, and compares chunk files, manifests (byte for byte) and stats keys.
-# Usage: scripts/identity_check.sh BEFORE_BINARY AFTER_BINARY [WORKDIR]
+# Usage: [CASES=regex] scripts/identity_check.sh BEFORE_BINARY AFTER_BINARY [WORKDIR]
 # Needs ../shared/data/sph/dambreak (skips those cases visibly without it). Exit 0 = identical.
 set -euo pipefail
 before=$(readlink -f "$1"); after=$(readlink -f "$2")
@@ -57,6 +57,7 @@ PY
 }
 for c in "${cases[@]}"; do
   name=${c%%|*}; args=${c#*|}
+  if [[ -n "${CASES:-}" && ! "$name" =~ $CASES ]]; then continue; fi  # CASES: a name regex
   if [[ "$args" == *"$data"* && ! -d "$data" ]]; then echo "SKIP $name (no $data)"; continue; fi
   for side in before after; do
     bin=$before; [ $side = after ] && bin=$after
@@ -68,7 +69,11 @@ for c in "${cases[@]}"; do
       echo "FAIL $name: $side run failed: $(tail -1 "$d/log")"; fail=1; continue 2
     fi
     (cd "$d/out" && find . -type f | sort | xargs sha256sum) >"$d/hashes"
-    [ -f "$d/field.vdb" ] && sha256sum <"$d/field.vdb" | sed 's/-$/field.vdb/' >>"$d/hashes"
+    # An OpenVDB file holds a fresh UUID per write: hash it with the UUID masked.
+    [ -f "$d/field.vdb" ] && $py -c 'import hashlib, re, sys
+b = re.sub(rb"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}", b"0" * 36,
+           open(sys.argv[1], "rb").read())
+print(hashlib.sha256(b).hexdigest() + "  field.vdb (uuid masked)")' "$d/field.vdb" >>"$d/hashes"
     stats_keys "$d/stats.json" >"$d/stats_keys"
   done
   b="$work/$name/before"; a="$work/$name/after"
