@@ -22,7 +22,6 @@ add_compile_options(-march=x86-64-v2 ${SURFSTREAM_FP_FLAGS} -Wall -Wextra -Wno-u
 
 option(SURFSTREAM_BUILD_TESTS "Build the Catch2 test suite" ON)
 option(SURFSTREAM_BUILD_BENCH "Build benchmarks (needs OpenVDB)" ON)
-option(SURFSTREAM_WITH_MPI "Build the optional MPI component" OFF)
 
 # ---------------------------------------------------------------------------
 # Dependencies (Debian 12 packages)
@@ -42,9 +41,6 @@ if(SURFSTREAM_BUILD_BENCH)
   find_package(OpenVDB REQUIRED)
 else()
   find_package(OpenVDB)
-endif()
-if(SURFSTREAM_WITH_MPI)
-  find_package(MPI REQUIRED COMPONENTS CXX)
 endif()
 
 # ---------------------------------------------------------------------------

@@ -10,8 +10,8 @@
 #include "engine/error.h"
 #include "io/atomic_file.h"
 #include "io/chunk_cache.h"
-#include "io/gltf_export.h"
 #include "io/memory_budget.h"
+#include "io/mesh_export.h"
 #include "io/reconstruct.h"
 #include "io/verify.h"
 

@@ -1,25 +1,9 @@
-// particle_quantities.h — per-particle quantities computed once per particle, in a pass over
-// the bins before the bricks (the out-of-core issue's "per-particle pass").
-//
-// Methods whose node values need quantities of each particle that depend on its own neighbours
-// (SPH densities, Adams distances, anisotropy matrices) would otherwise recompute them in every
-// brick that gathers the particle, from a halo twice as wide. Instead, run_particle_pass visits
-// every bin (a home brick's particles): it gathers the particles within the quantity's reach of
-// the bin, sorted into the global particle order, computes the quantity for the bin's own
-// particles, and stores it beside the bin — in memory, or spilled through RecordSpill (the io
-// layer compresses it to the work directory) when it exceeds its budget. Gathers then carry
-// each particle's quantities with it (LatticeParticles::quantities), and the brick halo only
-// needs the kernel's own support.
-//
-// Determinism: a particle's quantity depends only on the particles within reach of it, visited
-// in the global order (NeighborGrid returns ascending indices of a globally ordered set), so it
-// is the same for any brick size, thread count, input order, and in core or out of core; and
-// it is computed once. compute_particle_quantities() is the monolithic reference (every
-// particle a target), bit-identical to the pass. Multi-pass quantities (pass k reads pass
-// k − 1's values of the neighbours) double-buffer: a pass writes a pending store that
-// replaces the current one only when every bin is done.
-// Cost: per bin, one gather of (B·Δx + 2·reach)³ and the quantity's work for its particles;
-// memory: channels·4 bytes per particle (resident or spilled) plus the bins in flight.
+// particle_quantities.h — per-particle quantities a field method computes once per particle
+// (SPH densities, Adams distances, anisotropy matrices), and the store that keeps them beside
+// the bins: resident within a budget, spilled through RecordSpill beyond it. The pass that
+// computes them over the bins is engine/pipeline/particle_pass.h; gathers then carry each
+// particle's quantities with it (LatticeParticles::quantities), so a brick's halo only needs
+// the kernel's own support. Memory: channels·4 bytes per particle, resident or spilled.
 #pragma once
 #include <cstdint>
 #include <functional>
@@ -36,8 +20,6 @@
 #include "engine/record_spill.h"
 
 namespace surfstream {
-
-class BrickSource;
 
 /// What a field method computes per particle. Implementations are stateless and thread-safe.
 class ParticleQuantity {
@@ -129,32 +111,5 @@ struct QuantityStorage {
   std::function<std::unique_ptr<RecordSpill>()> make_spill;
   uint64_t cache_budget = 0;
 };
-
-struct ParticlePassStats {
-  double seconds = 0.0;        ///< wall time of all passes
-  size_t bins = 0, passes = 0;
-  size_t max_gather = 0;       ///< largest neighbourhood gathered for one bin
-  uint64_t resident_bytes = 0, spilled_bytes = 0;  ///< the final store
-  bool cancelled = false;      ///< stopped by `cancelled`: nothing attached
-  /// max over every particle of ParticleQuantity::node_reach of its final values (a maximum:
-  /// independent of bins, order and threads); negative when the quantity does not bound its
-  /// footprint or the pass did not run (quantities already attached).
-  double node_reach = -1.0;
-};
-
-/// Computes `q` for every particle of `source` (all passes) and attaches it: from then on,
-/// source.gather() carries the quantities. At most max_in_flight bins are gathered at once
-/// (the memory budget). Skips the work when the source already holds q's signature.
-/// `cancelled` (may be empty) is polled between bins; when it returns true the pass stops and
-/// attaches nothing.
-ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
-                                    const ParticleQuantity& q, size_t max_in_flight,
-                                    const std::function<bool()>& cancelled = {});
-
-/// The monolithic reference: q for every particle of `p` (which must be in the global order
-/// and hold every particle that matters), stored in p.quantities. Bit-identical to what
-/// run_particle_pass attaches to each particle.
-void compute_particle_quantities(const Lattice& lattice, const ParticleQuantity& q,
-                                 LatticeParticles& p);
 
 }  // namespace surfstream

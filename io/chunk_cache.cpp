@@ -16,9 +16,7 @@
 #include "engine/error.h"
 #include "engine/mesh/mesh_topology.h"
 #include "formats/draco_chunk.h"
-#include "formats/mesh_writers.h"
 #include "io/atomic_file.h"
-#include "io/gltf_export.h"
 
 namespace surfstream {
 
@@ -86,12 +84,6 @@ void clean_cache(const fs::path& outdir) {
     fs::remove(journal, ec);  // only succeeds when empty
   }
   remove_file(outdir / kManifestFileName);
-}
-
-std::string ext_lower(const fs::path& p) {
-  std::string e = p.extension().string();
-  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
-  return e;
 }
 
 }  // namespace
@@ -339,34 +331,6 @@ DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
   }
   canonicalize_triangles(out.triangles);
   return out;
-}
-
-// ---------------------------------------------------------------------------------------------
-
-void write_mesh_file(const fs::path& out_file, const DecodedMesh& mesh) {
-  const std::string e = ext_lower(out_file);
-  if (e == ".ply")
-    write_file_atomic(out_file, [&](std::ostream& os) { write_ply(os, mesh); });
-  else if (e == ".obj")
-    write_file_atomic(out_file, [&](std::ostream& os) { write_obj(os, mesh); });
-  else
-    throw Error(Stage::settings,
-                out_file.string() + ": unknown mesh file type (use .ply or .obj)");
-}
-
-void export_mesh(const fs::path& outdir, int64_t frame, const fs::path& out_file) {
-  const std::string e = ext_lower(out_file);
-  if (e != ".ply" && e != ".obj" && e != ".glb")
-    throw Error(Stage::settings,
-                out_file.string() + ": unknown mesh file type (use .ply, .obj or .glb)");
-  ChunkCacheReader reader(outdir);
-  if (frame == -1) {
-    if (reader.manifest().frames.empty())
-      throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
-    frame = reader.manifest().frames.front().index;
-  }
-  if (e == ".glb") return export_glb(reader, frame, out_file);  // io/gltf_export.h
-  write_mesh_file(out_file, reader.load_frame_welded(frame));
 }
 
 }  // namespace surfstream

@@ -78,14 +78,4 @@ class ChunkCacheReader {
 /// welded exports of the same surface are byte-identical whatever the brick split.
 void canonicalize_triangles(std::vector<uint32_t>& triangles);
 
-/// Writes a mesh atomically as .ply (binary) or .obj chosen by extension (case-insensitive);
-/// Error(Stage::settings) for another extension.
-void write_mesh_file(const std::filesystem::path& out_file, const DecodedMesh& mesh);
-
-/// Loads frame `frame` of the cache in outdir (-1: the first frame listed) welded, and writes
-/// it to out_file (.ply/.obj); .glb embeds the frame's Draco chunks unwelded instead
-/// (io/gltf_export.h). The extension is checked before anything is read.
-void export_mesh(const std::filesystem::path& outdir, int64_t frame,
-                 const std::filesystem::path& out_file);
-
 }  // namespace surfstream

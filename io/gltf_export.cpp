@@ -17,12 +17,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string ext_lower(const fs::path& p) {
-  std::string e = p.extension().string();
-  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
-  return e;
-}
-
 std::string chunk_stem(const std::string& file) {
   return fs::path(file).stem().string();  // "frames/000001/b_1_-2_3.drc" -> "b_1_-2_3"
 }
@@ -68,41 +62,6 @@ void export_glb(const ChunkCacheReader& reader, int64_t frame, const fs::path& o
                                                         : nlohmann::json()}};
   opt.extras_json = extras.dump();
   write_file_atomic(out_file, [&](std::ostream& os) { write_glb_draco(os, prims, opt); });
-}
-
-fs::path frame_export_path(const std::string& out, int64_t frame) {
-  if (is_frame_pattern(out)) return expand_frame_pattern(out, frame);
-  std::error_code ec;
-  if (!out.empty() && (out.back() == '/' || fs::is_directory(out, ec)))
-    return fs::path(out) / expand_frame_pattern("frame_{:06}.glb", frame);
-  throw Error(Stage::settings, out + ": --all-frames needs a {} frame pattern (e.g. frame_{}.glb) "
-                                     "or an output directory");
-}
-
-std::vector<fs::path> export_all_frames(const fs::path& outdir, const std::string& out) {
-  const std::string e = ext_lower(frame_export_path(out, 0));
-  if (e != ".glb" && e != ".ply" && e != ".obj")
-    throw Error(Stage::settings, out + ": unknown mesh file type (use .glb, .ply or .obj)");
-  ChunkCacheReader reader(outdir);
-  const Manifest& m = reader.manifest();
-  if (m.frames.empty()) throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
-  std::vector<fs::path> files;
-  for (const FrameRecord& f : m.frames) {
-    const fs::path p = frame_export_path(out, f.index);
-    if (p.has_parent_path()) {
-      std::error_code ec;
-      fs::create_directories(p.parent_path(), ec);
-      if (ec && !fs::is_directory(p.parent_path()))
-        throw Error(Stage::output, p.parent_path().string() + ": cannot create directory: " +
-                                       ec.message());
-    }
-    if (e == ".glb")
-      export_glb(reader, f.index, p);
-    else
-      write_mesh_file(p, reader.load_frame_welded(f.index));
-    files.push_back(p);
-  }
-  return files;
 }
 
 }  // namespace surfstream

@@ -22,6 +22,7 @@
 #include "io/job/signals.h"
 #include "io/job/stages.h"
 #include "io/job/timing.h"
+#include "io/mesh_export.h"
 #include "io/sequence.h"
 
 namespace surfstream {

@@ -30,7 +30,7 @@ class ZhuBridsonField final : public FieldMethod {
   size_t workspace_bytes(const NodeBox& box) const override {
     return size_t(((box.size(0) + 7) / 8 * 8 + 8) * box.size(1) * box.size(2)) * 4 * sizeof(float);
   }
-  /// Analytic ZB05 gradient (methods.md §1–2), see zb05_gradient_normals in vertex_normals.h.
+  /// Analytic ZB05 gradient (methods.md §1–2), see zb05_gradient_normals below.
   bool vertex_normals(const Lattice& lattice, const LatticeParticles& particles,
                       std::span<const float> world_positions,
                       std::span<float> normals) const override;
@@ -38,6 +38,15 @@ class ZhuBridsonField final : public FieldMethod {
  private:
   ZhuBridsonSettings settings_;
 };
+
+/// The ZB05 analytic gradient ∇φ = u − (1/S) Σ_j ((x_j − x̄)·u) ∇k_j at each world position,
+/// kernel k(s) = (1 − s²)³, support R, with u = (x − x̄)/|x − x̄| and
+/// ∇k_j = −6(1 − s_j²)² (x − x_j)/R² (the closed form of (I − J)ᵀ u; ∇r̄ = 0 for equal radii).
+/// Particles are summed in their array order (the global order), in double, so equal inputs give
+/// bit-identical normals in every brick. Writes unit vectors, or (0,0,0) where degenerate.
+void zb05_gradient_normals(const Lattice& lattice, const LatticeParticles& particles,
+                           double support_radius, std::span<const float> world_positions,
+                           std::span<float> normals);
 
 /// The --method zb05 entry of the field registry (field_factory.cpp).
 std::unique_ptr<FieldMethod> make_zb05_field(const FieldOptions& o, const FieldScale& s);

@@ -14,6 +14,7 @@
 #include "engine/mesh/vertex_normals.h"
 #include "engine/particle_bins.h"
 #include "engine/node_stages/node_stage.h"
+#include "engine/pipeline/particle_pass.h"
 
 namespace surfstream {
 

@@ -11,6 +11,7 @@
 
 #include "engine/fields/anisotropic.h"
 #include "engine/particle_bins.h"
+#include "engine/pipeline/particle_pass.h"
 #include "test_fields_harness.h"
 
 using namespace surfstream;

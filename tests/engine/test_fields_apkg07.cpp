@@ -11,6 +11,7 @@
 #include <random>
 
 #include "engine/fields/adams.h"
+#include "engine/pipeline/particle_pass.h"
 #include "test_fields_harness.h"
 
 using namespace surfstream;

@@ -12,6 +12,7 @@
 #include <catch2/catch.hpp>
 
 #include "engine/fields/field_factory.h"
+#include "engine/pipeline/particle_pass.h"
 #include "engine_helpers.h"
 
 namespace surfstream::testing {

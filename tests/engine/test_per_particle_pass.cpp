@@ -13,6 +13,7 @@
 #include "engine/neighbor_grid.h"
 #include "engine/particle_bins.h"
 #include "engine/particle_quantities.h"
+#include "engine/pipeline/particle_pass.h"
 
 using namespace surfstream;
 

@@ -17,6 +17,7 @@
 #include "io/atomic_file.h"
 #include "io/chunk_cache.h"
 #include "io/manifest.h"
+#include "io/mesh_export.h"
 #include "tests/io/cache_test_meshes.h"
 
 using namespace surfstream;

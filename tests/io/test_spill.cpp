@@ -9,6 +9,7 @@
 
 #include "engine/error.h"
 #include "engine/particle_quantities.h"
+#include "engine/pipeline/particle_pass.h"
 #include "io/record_spill_file.h"
 #include "io/spill_bins.h"
 

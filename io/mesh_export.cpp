@@ -1,0 +1,87 @@
+// Mesh exports of a cache. See mesh_export.h.
+#include "io/mesh_export.h"
+
+#include <algorithm>
+#include <cctype>
+
+#include "engine/error.h"
+#include "formats/mesh_writers.h"
+#include "io/atomic_file.h"
+#include "io/chunk_cache.h"
+#include "io/gltf_export.h"
+#include "io/sequence.h"
+
+namespace surfstream {
+namespace fs = std::filesystem;
+namespace {
+
+std::string ext_lower(const fs::path& p) {
+  std::string e = p.extension().string();
+  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return e;
+}
+
+}  // namespace
+
+void write_mesh_file(const fs::path& out_file, const DecodedMesh& mesh) {
+  const std::string e = ext_lower(out_file);
+  if (e == ".ply")
+    write_file_atomic(out_file, [&](std::ostream& os) { write_ply(os, mesh); });
+  else if (e == ".obj")
+    write_file_atomic(out_file, [&](std::ostream& os) { write_obj(os, mesh); });
+  else
+    throw Error(Stage::settings,
+                out_file.string() + ": unknown mesh file type (use .ply or .obj)");
+}
+
+void export_mesh(const fs::path& outdir, int64_t frame, const fs::path& out_file) {
+  const std::string e = ext_lower(out_file);
+  if (e != ".ply" && e != ".obj" && e != ".glb")
+    throw Error(Stage::settings,
+                out_file.string() + ": unknown mesh file type (use .ply, .obj or .glb)");
+  ChunkCacheReader reader(outdir);
+  if (frame == -1) {
+    if (reader.manifest().frames.empty())
+      throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
+    frame = reader.manifest().frames.front().index;
+  }
+  if (e == ".glb") return export_glb(reader, frame, out_file);  // io/gltf_export.h
+  write_mesh_file(out_file, reader.load_frame_welded(frame));
+}
+
+fs::path frame_export_path(const std::string& out, int64_t frame) {
+  if (is_frame_pattern(out)) return expand_frame_pattern(out, frame);
+  std::error_code ec;
+  if (!out.empty() && (out.back() == '/' || fs::is_directory(out, ec)))
+    return fs::path(out) / expand_frame_pattern("frame_{:06}.glb", frame);
+  throw Error(Stage::settings, out + ": --all-frames needs a {} frame pattern (e.g. frame_{}.glb) "
+                                     "or an output directory");
+}
+
+std::vector<fs::path> export_all_frames(const fs::path& outdir, const std::string& out) {
+  const std::string e = ext_lower(frame_export_path(out, 0));
+  if (e != ".glb" && e != ".ply" && e != ".obj")
+    throw Error(Stage::settings, out + ": unknown mesh file type (use .glb, .ply or .obj)");
+  ChunkCacheReader reader(outdir);
+  const Manifest& m = reader.manifest();
+  if (m.frames.empty()) throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
+  std::vector<fs::path> files;
+  for (const FrameRecord& f : m.frames) {
+    const fs::path p = frame_export_path(out, f.index);
+    if (p.has_parent_path()) {
+      std::error_code ec;
+      fs::create_directories(p.parent_path(), ec);
+      if (ec && !fs::is_directory(p.parent_path()))
+        throw Error(Stage::output, p.parent_path().string() + ": cannot create directory: " +
+                                       ec.message());
+    }
+    if (e == ".glb")
+      export_glb(reader, f.index, p);
+    else
+      write_mesh_file(p, reader.load_frame_welded(f.index));
+    files.push_back(p);
+  }
+  return files;
+}
+
+}  // namespace surfstream
