@@ -1,17 +1,11 @@
-// neighbor_grid.h — a small uniform grid over a particle set for fixed-radius neighbour queries.
-// Cells are at least the query radius wide, so a query visits the 3×3×3 cells around the
-// point; or, built with cells_per_radius = m > 1, radius/m wide, and a query visits only the
-// rows of cells (z, y) the sphere meets, each clipped to the x cells it spans (the candidates
-// fall from 6.4× to ≈ 1.9× the sphere's volume at m = 3; the same neighbours are returned),
-// scanning copies of the coordinates held in cell order (the same double distance test, two
-// candidates per SSE2 step, eight with AVX-512). Queries return neighbours in ascending index
-// order: for particles held in the global particle order (particle_bins.h) that is the global
-// order, so a per-particle sum taken over the returned list is the same float operations in
-// every brick that holds the particle and all of its neighbours. Distances are tested in double as |p_j − q|² < radius² from the float
-// positions. Cost: O(n) to build (counting sort), O(candidates + k log k) per query.
-// Memory: 4 bytes per particle plus 4 bytes per cell (cells ≤ 2n + 64, widened when sparse),
-// plus 12 bytes per particle for fine grids. For callers that take neighbours unsorted or work
-// per cell (apkg07's sweeps): gather into a reused buffer, count_within, visit_cells.
+// neighbor_grid.h — a small uniform grid over a particle set for fixed-radius neighbour queries:
+// cells at least the radius wide (3×3×3 cells per query) or radius/m wide (only the cell rows
+// the sphere meets; the same neighbours, ≈ 1.9× instead of 6.4× the sphere's candidates at
+// m = 3). Queries return neighbours in ascending index order — the global order for particles
+// held in it (particle_bins.h) — so a per-particle sum is the same float operations in every
+// brick; distances tested in double from the float positions.
+// Cost: O(n) to build (counting sort), O(candidates + k log k) per query. Memory: 4 B per
+// particle + 4 B per cell (+12 B per particle for fine grids).
 #pragma once
 #include <algorithm>
 #include <cmath>

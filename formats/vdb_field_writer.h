@@ -1,34 +1,13 @@
 // vdb_field_writer.h — the reconstruction field's narrow band as an OpenVDB level-set grid
-// (`reconstruct --field-vdb FILE`), built brick by brick, with no dense global grid.
-//
-// What it stores: one openvdb::FloatGrid named "surface", class GRID_LEVEL_SET, with a linear
-// transform of voxel size Δx translated by the lattice anchor, so voxel (i,j,k) is lattice node
-// (i,j,k) at anchor + (i,j,k)·Δx (VDB voxel centres sit at index·voxelSize). Active voxels are
-// the nodes with |d| < w, where d is a distance-like value (world units, negative inside) of the
-// final node value φ (after grid/PDE smoothing: exactly what marching cubes meshed) and
-//   w = 3Δx                                   (colour methods sph, anisotropic)
-//   w = min(3Δx, 0.99·(outside_value − iso))  (distance methods zb05, ssp07),
-// so a node no particle reaches (it holds the far value) is never active, whichever brick
-// computed it; the background is w, and before writing inactive values inside the surface are
-// set to −w (signedFloodFill), as OpenVDB level sets expect. Note that zb05's φ is not a
-// distance deep inside the fluid: it tends to −r there (|−r| < 3Δx at the default cell size
-// 0.5 r), so for zb05 the whole interior is active; --pde-smoothing reinitialises φ towards a
-// distance first.
-//   distance methods: d = φ − iso (φ is already a signed distance-like field, φ < iso inside).
-//   colour methods (φ = iso_c − c): d = φ / |∇φ|, ∇φ by central differences of the node grid
-//     (a first-order distance estimate: exact for a colour field that is linear across the
-//     surface); nodes with |∇φ| = 0 are inactive. It needs one node beyond the owned ones, which
-//     reconstruct adds to the node halo (colour_gradient_halo()).
-// Metadata: surfstream_method, particle_radius, cell_size (Δx), iso, narrow_band_width (w),
-// distance_estimate (the rule above, as text).
-//
-// Each lattice node is owned by exactly one brick (nodes [first_cell, first_cell + B) per axis)
-// and each brick adds only its owned nodes, so the grid is identical for every brick size and
-// thread count. add() is serialised by a mutex (one grid, OpenVDB accessors are not
-// thread-safe); insertion order does not change the tree. Memory: the grid's bytes (from its
-// node counts, O(internal nodes) per add) are checked against a budget after each brick;
-// exceeding it throws Error(Stage::output). Cost: O(owned nodes) per brick plus one tree write
-// per active voxel. This header is free of OpenVDB includes (only vdb_field_writer.cpp has them).
+// (`reconstruct --field-vdb FILE`), built brick by brick with no dense global grid: one
+// FloatGrid "surface" (GRID_LEVEL_SET, voxel (i,j,k) = lattice node (i,j,k)), active where
+// |d| < w of the final node values: d = φ − iso for distance fields (w = min(3Δx,
+// 0.99·(outside − iso))), d = φ/|∇φ| by central differences for colour fields (w = 3Δx; one
+// more node of halo, colour_gradient_halo()). Each brick adds only its owned nodes, so the grid
+// is the same for every brick size and thread count; add() is serialised. Memory: checked
+// against a budget after each brick (Error(Stage::output) past it). Cost: O(owned nodes) per
+// brick plus one tree write per active voxel. Free of OpenVDB includes. Details:
+// docs/methods.md.
 #pragma once
 #include <array>
 #include <cstdint>

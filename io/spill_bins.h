@@ -1,22 +1,12 @@
 // spill_bins.h — particles binned by home brick, in memory while they fit, spilled otherwise.
-// Binning streams blocks once; each bin's buffer is flushed (largest first, when the buffers
-// exceed their budget) as zstd frames of byte-shuffled float SoA, with an xxh64 per frame, into a
-// few segment files with an in-memory index. Carried attributes (velocity, density: only those a
-// run asked for) are more float arrays of the same frame. A brick gathers its bins through the
-// engine's one
-// gather_brick, so the result is identical to the in-core path whatever was spilled.
-//
-// Flushing runs off the caller's thread: add() (called serially, in input order) only decides
-// which buffers to flush and detaches them; shuffling, zstd, xxh64 and the segment writes run as
-// TBB tasks, in batches, beside the binning. Which particles go into which frame is decided by
-// add() alone, so the frames and their per-bin order are the same for any thread count; only
-// where a frame lands in the segment files depends on timing (gathers sort into the global
-// order, so they are identical either way). Detached buffers and the tasks' scratch stay counted
-// until their frames are written: the buffers flush at 2/3 of buffer_budget down to 1/3, and a
-// flush waits for the previous one, so buffered + in flight stays within buffer_budget (plus the
-// per-task scratch, counted in buffer_high_water).
-// After finish() the bins live in a compact table: sorted keys, a CSR list of their frames
-// (16 B each) and, for bins still (partly) in memory, their buffers.
+// Binning streams blocks once; when the buffers exceed their budget the largest bins are
+// detached (at 2/3 of it, down to 1/3) and written by TBB tasks as zstd frames of byte-shuffled
+// float SoA (xxh64 each) into a few segment files with an in-memory index. Which particles go
+// into which frame is decided by add() alone (serial, input order), so frames are the same for
+// any thread count; a brick gathers through the engine's one gather_brick, identical to the
+// in-core path whatever was spilled. Everything buffered or in flight counts against the
+// budget. After finish() the bins are a compact table (sorted keys, a CSR list of 16-byte
+// frame extents, buffers of bins still in memory). Details: docs/guide.md.
 #pragma once
 #include <atomic>
 #include <cstdint>

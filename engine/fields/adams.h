@@ -1,69 +1,13 @@
 // adams.h — per-particle distance field of Adams, Pauly, Keiser & Guibas 2007 ("Adaptively
-// sampled particle fluids", methods.md §3):
-//   φ(x) = |x − x̄(x)| − d̄(x),   x̄ = Σ w_j x_j,  d̄ = Σ w_j d_j,  w_j = k_j / Σ k,
-// ZB05's kernel k(s) = max(0, 1 − s²)³, s = |x − x_j|/R, R = K·r (default 4 r, as ZB05: the
-// proposal's r_mc = r_p leaves holes when r_p is half the spacing). d_i ≥ 0 is the distance
-// from particle i's centre to the surface, positive inside. Planes are reproduced exactly.
-//
-// Per-particle distances (apkg07_distances), in double, neighbours visited in the global
-// particle order (NeighborGrid returns ascending indices), so every brick computes the same
-// values for the particles it needs:
-//  1. Initialisation d_i⁰: the carried value of the previous frame (joined by particle id) when
-//     there is one, else r (clamped to [0, d_cap]). With d ≡ r the field is exactly ZB05's
-//     φ_ZB, so the first sweep gives each surface particle its distance to the ZB05 surface
-//     along ∇φ_ZB: the "initialisation from the Zhu–Bridson φ". (The literal d_i⁰ = −φ_ZB(x_i)
-//     = r − |x_i − x̄(x_i)| was tried: φ_ZB is not a distance, so it under-estimates, and the
-//     plane of the tests settles 0.74 r low at R = 2Δp instead of 0.13 r.)
-//  2. `sweeps` rounds of redistancing, each from the previous round's d:
-//     - at x_i: φ_i and the full analytic gradient ∇φ = (I − J)ᵀu − ∇d̄ (u = (x − x̄)/|x − x̄|,
-//       J = ∂x̄/∂x as in solenthaler.h, ∇d̄ = (1/S) Σ (d_j − d̄)∇k_j);
-//     - search along σn, n = ∇φ/|∇φ|, σ = +1 when φ_i < 0 (towards the outside) else −1:
-//       f(s) = φ(x_i + σ s n) at s = 0, ℓ/2, ℓ; the first half with a sign change gets one
-//       bisection step, then linear interpolation gives the crossing s*.
-//     SURFACE PARTICLES (documented definition, methods.md §3 "small d_i"): those whose search
-//     finds a crossing within ℓ — they take d_i = s* if inside (σ = +1), else 0 (the clamp
-//     d ≥ 0) — and those outside by more than ℓ (φ_i > 0, no crossing: d_i = 0). They are the
-//     fixed sources of the interior propagation.
-//     ℓ = 2 r (the particle diameter; the issue's "r_p"): a particle of the outer layer of a
-//     lattice of spacing 2r sits exactly r below its surface, so ℓ = r would put that root on
-//     the end of the bracket and rounding would decide whether the layer counts as surface.
-//     MEDIAL particles (x̄ = x_i, or |∇φ| < 1e-4: lattice-exact interior sites, a sheet's
-//     mid-plane, an isolated particle) are propagated like interior ones; left unreached, an
-//     isolated particle (no neighbour within R) keeps its old d, any other takes d_cap.
-//     INTERIOR particles (φ_i < 0, no crossing within ℓ): d_i = min_j (d_j + |x_i − x_j|)
-//     over neighbours within R, propagated inward from the sources by Dijkstra (an
-//     order-independent minimum: float addition is monotone), capped at d_cap; unreached
-//     particles get d_cap. Every d is clamped to [0, d_cap].
-//  3. Node values: ZB05's scatter with one more sum, E = Σ k_j d_j; φ = (|D| − E)/S, nodes no
-//     particle reaches get far_value (R).
-//
-// Reach (derived): a sweep's value at i depends on old d within ℓ + R (φ on the search
-// segment) of the sources within d_cap of i, so one sweep reaches L = R + ℓ + d_cap; the
-// initialisation is per particle; the node kernel reaches R. particle_reach = R + sweeps·L
-// (the issue's sweeps·(K r + r + d_cap) + K r, with ℓ = 2r for r).
-// The pipeline computes the d_i once per particle in the per-particle pass (AdamsDistances),
-// so a brick's halo is the node kernel's R alone and its d_i arrive with its particles:
-// bricked == monolithic and out-of-core == in-core follow from the pass
-// (particle_quantities.h). Each sweep takes two passes over the bins: its KINDS for the bin's
-// own particles (gather R + ℓ: φ on the search segment from the previous values; a source's
-// crossing distance, +∞ interior/medial, −old tentative) and its PROPAGATION (gather d_cap: the
-// Dijkstra over the kinds within d_cap of the bin's particles), so each kind is computed once
-// per particle instead of in every bin within d_cap of it; with a carry (or no sweep) a first
-// pass initialises. apkg07_distances runs whole sweeps on a zone (evaluate_with_init, tests):
-// sweep s recomputes only the particles within R + (sweeps − s)·L + d_cap of the zone box;
-// the values of particles within R + (sweeps − s)·L are then those of one global pass, bit for
-// bit (tests/engine/test_fields_apkg07.cpp checks it, and the pass, against a global pass).
-// Neighbours come from a fine NeighborGrid (cells of R/2; the same sets and order: each
-// particle's set within R + ℓ, picked from one sorted gather shared by a block of neighbouring
-// particles, which each of its φ evaluations filters to R), and a
-// particle whose neighbours within R + ℓ all hold d_cap (≥ R) is interior without any φ
-// evaluation (proved in adams.cpp; apkg07_distances_reference is the plain form, for tests).
-//
-// Sign convention and iso: a distance-like field, φ < 0 inside, iso 0 (fixed; --iso other than 0
-// is refused). Temporal carry: see DistanceCarry. Cost: per sweep O(N · 3–4 · neighbours)
-// (three or four φ evaluations per particle, none for capped deep-interior ones) plus a
-// Dijkstra over the surface layer; per bin and pass a gather of R + ℓ or d_cap around it;
-// per brick ZB05's node scatter with 5 instead of 4 sums.
+// sampled particle fluids", methods.md §3): φ(x) = |x − x̄(x)| − d̄(x), x̄ and d̄ the ZB05-kernel
+// means (support R = K·r) of the positions and of per-particle distances d_i ≥ 0 to the surface.
+// d_i: the previous frame's value by particle id (the carry, begin_frame) or r, then `sweeps`
+// rounds of redistancing (surface particles by a projection search along ∇φ within ℓ = 2r,
+// interior ones by a Dijkstra propagation capped at d_cap), in double, neighbours in the global
+// order, once per particle in the per-particle pass (AdamsDistances): bricked == monolithic.
+// Halo: the node kernel's R (the d_i arrive with the particles). φ < 0 inside, iso 0.
+// Cost: per sweep O(N · 3–4 φ evaluations) plus a Dijkstra over the surface layer; per brick
+// ZB05's scatter with one more sum. Derivations and measurements: docs/methods.md.
 #pragma once
 #include <functional>
 #include <memory>

@@ -1,59 +1,13 @@
 // anisotropic.h — Yu & Turk 2013 anisotropic kernels ("Reconstructing surfaces of particle-based
 // fluids using anisotropic kernels", methods.md §9) as an SPH colour field:
-//   c(x) = Σ_j (m_j/ρ_j) W(x − x̄_j, G_j),  W(d, G) = σ det(G) P(|G d|),
-// P the cubic spline with support |G d| ≤ 2 (the classic M4 with smoothing length h), so an
-// isotropic G = I/h is exactly the sph method's kernel with support h_c = 2h.
-// Per particle i (neighbours within r_i = 4h, visited in the global order):
-//   w_ij = 1 − (|x_ij|/r_i)³, x_iʷ = Σ w_ij x_j / Σ w_ij, C_i = Σ w_ij (x_j − x_iʷ)(x_j − x_iʷ)ᵀ/Σ w_ij
-//   = R diag(σ1 ≥ σ2 ≥ σ3) Rᵀ (Jacobi, double);
-//   N_i > N_ε: Σ̃ = k_s diag(σ1, max(σ2, σ1/k_r), max(σ3, σ1/k_r)), else Σ̃ = k_n I;
-//   G_i = (1/h) R Σ̃⁻¹ Rᵀ; centre x̄_i = (1 − λ) x_i + λ x_iʷ; ρ_i isotropic (the sph density
-//   with h_c = 2h) at the original positions; smoothed centres are never written back.
-// Parameters (defaults): h = K·r/2 (K = --kernel-radius, 4), r_i = 4h, k_r = 4, k_n = 0.5,
-// λ = 0.9, scale-free k_s = κ/r_i² with κ = 1/0.15 (a full, uniform neighbourhood has
-// σ = 0.15 r_i², so interior Σ̃ ≈ I, G ≈ I/h), scale-free N_ε = ⌊(3/32)·N_full⌋ (neighbours
-// excluding the particle itself; N_full = (4π/3)(r_i/2r)³ at the 2r rest spacing: 25 at K = 4).
-//
-// Issue #4 (why r_i = 4h): methods.md's kernel has support h_m (|G d| ≤ 1) and r_i = 2h_m, so
-// the PCA sees twice the kernel's reach; ours has support 2h, so r_i = 2·2h. The earlier
-// r_i = 2h = 2 spacings held only 26 (lattice) to ~34 neighbours: N_ε = 25 then made every
-// surface particle and, with jitter, random interior ones "sparse" (k_n kernels, half the
-// support, 8× the peak), and the ~30-sample covariances were noisy enough that kernels shrank
-// away from jitter gaps (interior voids). scene:ball:20000:jitter=0.3: 113 components, −7.3 %,
-// 38° RMS normals before; 1 component, 6.2° after (volume: see the README, λ pulls the surface
-// in by ≈ 0.9·0.32·r_i ≈ 2.3 r).
-//
-// Convention differences from methods.md §9 (whose kernel has support |G d| ≤ 1): with our P
-// the isolated-particle support is 2h·k_n = h (methods.md: h/2) and the major-axis support is
-// 2h·Σ̃1 (methods.md: h·k_s·σ1); r_i is rescaled with it (4h here, 2h_m there).
-//
-// Halo (derived, never guessed): σ1 < r_i² (a weighted variance of points within r_i of x_i),
-// so Σ̃ ≤ Σ̃max = max(k_n, min(κ, s_max)) on every axis, s_max = --aniso-max-stretch (an explicit
-// clamp Σ̃_k ← min(Σ̃_k, s_max) applied after Yu & Turk's; default: κ, i.e. no clamp). A particle
-// touches nodes within 2h·Σ̃max of x̄_i, and |x̄_i − x_i| < λ r_i, so
-//   particle_reach = kernel reach = 2h·Σ̃max + λ·r_i
-// (13.3 h + 3.6 h ≈ 34 r with the defaults; --aniso-max-stretch 1.5 bounds it at 6.6 h). The
-// kernel data need the neighbours within r_i: they are computed once per particle by the
-// per-particle pass (AnisotropicKernels, reach r_i; particle_quantities.h) and arrive with the
-// gathered particles as 16 floats (centre, Q, weight, box half-extents: 64 B a particle), so
-// the halo no longer adds r_i (it was kernel reach + a tile + r_i ≈ 46 r).
-//
-// Per-frame halo (issue #4): the bound above is what any input could need; the particles of a
-// frame reach far less (1M ball: ≈ 8 r). Each kernel record carries its ellipsoid's box
-// half-extents e (node units), so after the pass the frame's actual reach is derived from the
-// per-particle quantities, never guessed: node_reach_i = max_a (|x̄_i,a − x_i,a| + e_i,a·Δx),
-// widened by 1e-4 against the float rounding of Q, and the frame reach is its maximum over
-// every particle (ParticlePassStats::node_reach: a maximum, so independent of bins, brick size,
-// threads and in-core / out-of-core, since the records are). run_bricks (brick_pipeline.h) gathers
-// each brick with min(bound, max(frame reach, the hooks' query radii)); every particle dropped
-// by the narrower gather adds exactly +0 to every node of the brick, so the chunks are
-// bit-identical to the bound's (tested at several brick sizes against a monolithic run).
-//
-// Cost: the pass, O(neighbours within r_i) per particle once; per brick, per gathered
-// particle, the nodes of its ellipsoid.
-//
-// Sign convention and iso: as sph (sph_color.h): φ = iso_c − c, iso() = 0, --iso sets iso_c
-// (default 0.6), outside_value() = iso_c.
+//   c(x) = Σ_j (m_j/ρ_j) W(x − x̄_j, G_j),  W(d, G) = σ det(G) P(|G d|),  P the cubic spline;
+// G_j from a weighted PCA of the neighbours within r_i = 4h (h = K·r/2), stretched at most k_r,
+// isotropic k_n for sparse particles, centres smoothed by λ; computed once per particle by the
+// per-particle pass (AnisotropicKernels, 16 floats) and carried with the gathered particles.
+// Halo (derived): 2h·Σ̃max + λ·r_i, narrowed per frame to the kernels' actual reach (bit-identical).
+// Sign as sph (sph_color.h): φ = iso_c − c, iso() = 0, --iso sets iso_c (0.6).
+// Cost: the pass, O(neighbours within r_i) per particle once; per brick, per gathered particle,
+// the nodes of its ellipsoid. Parameters, conventions, history: docs/methods.md.
 #pragma once
 #include <array>
 #include <cstdint>

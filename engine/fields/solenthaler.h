@@ -1,29 +1,13 @@
 // solenthaler.h — ZB05 with the Jacobian correction of Solenthaler, Schläfli & Pajarola 2007
 // ("A unified particle model for fluid–solid interactions", methods.md §2):
-//   φ(x) = |x − x̄(x)| − r·f(EVmax(J)),   J = ∂x̄/∂x,
-// with ZB05's kernel k(s) = max(0, 1 − s²)³, s = |x − x_j|/R, x̄ the normalised kernel mean.
-// J = (1/S) Σ_j (x_j − x̄) ∇k_jᵀ, ∇k_j = −6(1 − s_j²)² (x − x_j)/R², S = Σ_j k_j.
-// f = 1 if EVmax < t_low, else f = γ³ − 3γ² + 3γ with γ = (t_high − EVmax)/(t_high − t_low),
-// clamped to [0, 1]. Where x̄ moves fast with x (concave gaps, the ZB05 "webbing"), EVmax is
-// large, f → 0 and the spurious surface is removed; interior J ≈ I (f ≈ 0.99).
-//
-// EVmax (documented choice): the largest eigenvalue of the symmetric part (J + Jᵀ)/2, by the
-// analytic (trigonometric) formula for symmetric 3×3 matrices — in the field, in float SIMD with
-// cos(acos(ρ)/3) as a polynomial (error 1e-7); in ssp07_ev_max, in double. It is real and never
-// below the largest real part of J's eigenvalues (the numerical range of J contains them), so
-// f is never larger than with the "largest real part" choice. For the symmetric-dominated J of
-// particle fields the two agree closely (the lattice interior and gap values of methods.md §2).
-//
-// Sign convention and iso: a distance-like field, φ < 0 inside, iso 0 (fixed). Nodes that no
-// particle reaches hold far_value (default R). Halo: particle_reach = R (no per-particle
-// quantities). Cost: ZB05's per-(particle, node) work with 13 instead of 4 sums per node (S,
-// Σk·d, Σ∇k, Σ∇k⊗d), then one 3×3 eigenvalue per node. Evaluated row by row (default): the
-// particles touching a node row are listed in the global order from a (cell z, cell y)
-// pencil table, and each block of 8 nodes keeps its 13 sums in registers while they are
-// added (the particle-major scatter stores 13 sums per particle and node: store-bound), then
-// the row is finished at once, so no 13-sum box is held (workspace_bytes still reports that
-// box: the bound of the scatter fallback). Same tests and float operations per (particle,
-// node) as the scatter in the same order, so the values are bit-identical to it.
+//   φ(x) = |x − x̄(x)| − r·f(EVmax(J)),   J = ∂x̄/∂x,  ZB05's kernel (support R = K·r),
+// f = 1 below t_low, 0 from t_high, a smooth cubic between: where x̄ moves fast with x (the
+// ZB05 "webbing" in concave gaps) EVmax is large and the spurious surface goes. EVmax: the
+// largest eigenvalue of (J + Jᵀ)/2 (analytic 3×3 formula; float SIMD in the field).
+// Distance-like, φ < 0 inside, iso 0; unreached nodes hold R. Halo: particle_reach = R.
+// Cost: ZB05's per-(particle, node) work with 13 sums instead of 4, then one eigenvalue per
+// node; evaluated row by row, bit-identical to the particle-major scatter. Notes:
+// docs/methods.md.
 #pragma once
 #include <array>
 #include <vector>

@@ -1,28 +1,10 @@
 // sph_color.h — the SPH colour field splashsurf reconstructs (methods.md §10):
 //   c(x) = Σ_j (m/ρ_j) W(x − x_j),  ρ_j = m Σ_k W(x_j − x_k),
-// W the cubic spline with compact support h_c = K·r (sph_kernel.h; K = --kernel-radius, so
-// splashsurf's -l L is K = 2L and its default -l 2 is our default K = 4). m cancels.
-//
-// Sign convention (documented): the engine meshes φ < iso as inside, the colour field is inside
-// where c > iso_c, so the node value is φ = iso_c − c and iso() = 0. --iso sets iso_c (default
-// 0.6, splashsurf's -t); it must lie in (0, 1]. Unreached nodes hold outside_value() = iso_c
-// (c = 0 far from every particle).
-//
-// Densities: computed once per particle by the per-particle pass (particle_quantities.h) as the
-// quantity 1/ρ̂_j (SphInverseDensity: neighbours within h_c in the global order, summed in
-// double, stored as the float weight the scatter uses), so the halo is the kernel support h_c
-// alone: particle_reach = h_c.
-//
-// Known differences from splashsurf: (1) splashsurf computes densities once over all particles,
-// as we do (the same neighbour sets, hence the same values to float/double rounding: ours are
-// summed in double in the global order).
-// (2) splashsurf evaluates c in double (f64 builds) or f32 on its own sparse grid; we scatter in
-// float with the cubic spline evaluated per node as 6q²(q − 1) + 1 / 2(1 − q)³. (3) With the
-// actual ρ_j (both codes) an isolated particle peaks at c = 1 and gives a sphere of radius
-// q*·h_c, P(q*) = iso_c (≈ 0.311 h_c = 1.244 r at the defaults); with a rest density ρ₀ = m/(2r)³
-// it would peak at (2r)³ W(0) = 1/π ≈ 0.32 < 0.6 and vanish (not done here).
-// Cost: O(neighbours) per particle once (the pass), then per brick one accumulator per node and
-// O(support nodes) per active particle.
+// W the cubic spline with support h_c = K·r (splashsurf's -l L is K = 2L). φ = iso_c − c,
+// iso() = 0, --iso sets iso_c in (0, 1] (default 0.6); unreached nodes hold iso_c.
+// Densities once per particle in the per-particle pass (SphInverseDensity, summed in double in
+// the global order), so the halo is h_c alone. Differences from splashsurf: docs/methods.md.
+// Cost: O(neighbours) per particle once, then per brick O(support nodes) per active particle.
 #pragma once
 #include "engine/fields/field.h"
 #include "engine/fields/field_factory.h"

@@ -1,19 +1,10 @@
 // brick_mesh_codec.h — a compact, lossless byte encoding of a raw marching-cubes BrickMesh (and
-// optional per-vertex floats), for the mesh-smoothing pass's RawMeshStore.
-// Layout: varint counts; keys as ascending deltas (varint); one float per vertex for the
-// coordinate along the vertex's edge axis (the other two are float(lattice.world(a, node)),
-// which marching_cubes.cpp writes, recomputed on decode; a mesh where that does not hold is
-// stored with all three floats); triangles in their stored order: canonical ones (smallest
-// index first, sorted) as the delta of the first index and the other two relative to it, any
-// other order (marching cubes writes them cell by cell) as the smallest corner against the
-// previous triangle's (zigzag, ×3 + its position in the triangle) and the next two corners in
-// cyclic order relative to it (varints, ~6 bytes per vertex instead of ~11.5 as plain indices);
-// normals and extras as raw floats; vertex attributes (name, components, raw floats). The header
-// carries a z-plane index (per plane: first vertex and key offset, the triangle range whose
-// smallest corner can lie at or beyond it, the largest corner below it; ~16 bytes per plane) so
-// that the cut decode reads only the planes its box can keep. Decoding gives back the identical
-// arrays. Typically ~12 bytes per vertex (1M-particle dam break) instead of 44. Cost:
-// O(vertices + triangles) each way.
+// optional per-vertex floats) for the mesh pass's RawMeshStore: varint counts, edge keys as
+// ascending deltas, one float per vertex along its edge axis (the other two are recomputed from
+// the lattice), triangles as small relative varints, normals, extras and attributes as raw
+// floats, and a z-plane index so a cut decode reads only the planes its box keeps. Decoding
+// gives back the identical arrays. Typically ~12 bytes per vertex (1M-particle dam break)
+// instead of 44. Cost: O(vertices + triangles) each way. Layout in full: docs/methods.md.
 #pragma once
 #include <cstdint>
 #include <span>

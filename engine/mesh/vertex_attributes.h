@@ -1,17 +1,10 @@
 // vertex_attributes.h — particle attributes (velocity, density) interpolated onto mesh vertices
-// with Shepard-normalised SPH weights:
-//   a(v) = Σ_j W(|v − x_j|) a_j / Σ_j W(|v − x_j|),
-//   W = the cubic spline shape P(q), q = |v − x_j| / h (sph_kernel.h; compact, P(0) = 1, the
-//   normalisation σ/h³ cancels), h = the field method's kernel support radius (--kernel-radius·r).
-// The sum runs over the brick's gathered particles within h of v (neighbor_grid.h: ascending
-// index = the global particle order), in double, so a vertex shared by two bricks gets the same
-// float in both as long as both gathered every particle within h of it: derive_halo
-// (brick_pipeline.h) makes the particle reach ≥ h (BrickStages::vertex_query_radius). The result is a
-// convex combination, so it is clamped to [min_j a_j, max_j a_j] of the contributing particles
-// (rounding can never leave the frame's value range, which the chunk quantization relies on).
-// Fallback when Σw = 0 (no particle within h): the value of the nearest gathered particle
-// within `fallback_reach` (the plan's particle reach: every such particle is gathered by every
-// brick that owns v; ties to the lower index), else the per-attribute `fallback` constant.
+// with Shepard-normalised SPH weights a(v) = Σ_j W(|v − x_j|) a_j / Σ_j W(|v − x_j|), W the
+// cubic spline shape P(|v − x_j|/h), h the method's kernel support (sph_kernel.h). Summed in
+// double over the gathered particles within h in the global order, so a seam vertex gets the
+// same float in every brick (derive_halo makes the reach ≥ h); clamped to the contributing
+// particles' range. Where no particle is within h: the nearest gathered particle within
+// `fallback_reach`, else the per-attribute fallback constant.
 // Cost: O(n) grid build per brick + O(candidates) per vertex; 4 B/particle + 4 B/cell scratch.
 #pragma once
 #include <array>

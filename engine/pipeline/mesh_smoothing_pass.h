@@ -1,18 +1,12 @@
 // mesh_smoothing_pass.h — the second pass of a mesh-smoothed frame: per group of G³ bricks,
-// stitch the raw meshes within mesh_ring_cells of the group, smooth, apply the collapse rule,
-// and hand each brick's own vertices (same keys, order and triangles; new positions) to the
-// usual hooks. Method: mesh_smoothing.h (Taubin 1995; Löschner et al. 2023).
-// Memory: the raw meshes are kept as compact records (brick_mesh_codec.h, ~12 bytes per vertex, 4
-// more with the weighted method's counts), counted against the budget; beyond the store's budget
-// they spill (zstd) through RecordSpill. run_bricks_smoothed overlaps the passes (slabs along the
-// longest brick axis), so only a window of a few brick layers of records is alive at once. Cost:
-// each group re-smooths the ring around it, so the work per vertex grows with ((G·B + 2·ring) /
-// (G·B))² · N. Area normals (NormalMode::area) are computed here at the final positions, and normal
-// smoothing runs here, for any source; field, grid and sph normals are computed at the raw
-// (marching-cubes) positions in pass 1, and so are vertex attributes (hooks.meshed runs in pass 1
-// on the raw mesh, and the attributes travel with each vertex through the store). The pass also
-// runs with 0 smoothing iterations when only area normals or normal smoothing are asked for
-// (needs_mesh_pass).
+// stitch the raw meshes within mesh_ring_cells of the group, smooth (mesh_smoothing.h: Taubin
+// 1995; Löschner et al. 2023), apply the collapse rule, compute area normals and normal
+// smoothing, and hand each brick's own vertices (same keys, order and triangles) to the usual
+// hooks. Field, grid and sph normals and vertex attributes come from pass 1 at the raw
+// positions. Memory: raw meshes as brick_mesh_codec.h records (~12 B per vertex) counted
+// against the budget, spilled through RecordSpill beyond it; the passes overlap in slabs along
+// the longest brick axis. Cost: each group re-smooths its ring, work per vertex
+// ∝ ((G·B + 2·ring)/(G·B))² · N. Runs with 0 iterations for normals only (needs_mesh_pass).
 #pragma once
 #include <atomic>
 #include <functional>
