@@ -18,6 +18,7 @@
 #include <immintrin.h>
 
 #include "engine/error.h"
+#include "engine/fields/field_factory.h"
 #include "engine/fields/scatter.h"
 #include "engine/fields/simd_lanes.h"
 

@@ -16,7 +16,6 @@
 #include <vector>
 
 #include "engine/fields/field.h"
-#include "engine/fields/field_factory.h"
 #include "engine/neighbor_grid.h"
 
 namespace surfstream {
@@ -175,8 +174,5 @@ class AdamsField final : public FieldMethod {
   mutable std::mutex record_mutex_;
   mutable std::vector<std::pair<int64_t, double>> recorded_;
 };
-
-/// The --method apkg07 entry of the field registry (field_factory.cpp).
-std::unique_ptr<FieldMethod> make_apkg07_field(const FieldOptions& o, const FieldScale& s);
 
 }  // namespace surfstream

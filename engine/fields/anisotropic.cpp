@@ -18,6 +18,7 @@
 #include <mutex>
 
 #include "engine/error.h"
+#include "engine/fields/field_factory.h"
 #include "engine/fields/scatter.h"
 #include "engine/kernels/sph_kernel.h"
 #include "engine/neighbor_grid.h"

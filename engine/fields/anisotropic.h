@@ -15,7 +15,6 @@
 #include <vector>
 
 #include "engine/fields/field.h"
-#include "engine/fields/field_factory.h"
 
 namespace surfstream {
 
@@ -106,8 +105,5 @@ class AnisotropicField final : public FieldMethod {
   int n_eps_ = 25;
   AnisotropicKernels kernels_;
 };
-
-/// The --method anisotropic entry of the field registry (field_factory.cpp).
-std::unique_ptr<FieldMethod> make_anisotropic_field(const FieldOptions& o, const FieldScale& s);
 
 }  // namespace surfstream

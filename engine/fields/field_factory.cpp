@@ -2,11 +2,6 @@
 #include "engine/fields/field_factory.h"
 
 #include "engine/error.h"
-#include "engine/fields/adams.h"
-#include "engine/fields/anisotropic.h"
-#include "engine/fields/solenthaler.h"
-#include "engine/fields/sph_color.h"
-#include "engine/fields/zhu_bridson.h"
 
 namespace surfstream {
 namespace {

@@ -52,6 +52,15 @@ struct FieldScale {
   double support_radius = 0.0;   ///< R = kernel_radius · r, world units
 };
 
+/// The registry's entries (kFields, field_factory.cpp), each defined in its method's own file
+/// (zhu_bridson.cpp, solenthaler.cpp, sph_color.cpp, anisotropic.cpp, adams.cpp): validates the
+/// method's options, builds it in world units and sets its manifest parameters.
+std::unique_ptr<FieldMethod> make_zb05_field(const FieldOptions&, const FieldScale&);
+std::unique_ptr<FieldMethod> make_ssp07_field(const FieldOptions&, const FieldScale&);
+std::unique_ptr<FieldMethod> make_sph_field(const FieldOptions&, const FieldScale&);
+std::unique_ptr<FieldMethod> make_anisotropic_field(const FieldOptions&, const FieldScale&);
+std::unique_ptr<FieldMethod> make_apkg07_field(const FieldOptions&, const FieldScale&);
+
 /// Names accepted by make_field, in documentation order.
 const std::vector<std::string>& field_methods();
 

@@ -17,6 +17,7 @@
 #include <numbers>
 
 #include "engine/error.h"
+#include "engine/fields/field_factory.h"
 #include "engine/fields/scatter.h"
 
 namespace surfstream {

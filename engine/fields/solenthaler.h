@@ -13,7 +13,6 @@
 #include <vector>
 
 #include "engine/fields/field.h"
-#include "engine/fields/field_factory.h"
 
 namespace surfstream {
 
@@ -64,8 +63,5 @@ SspPointValue ssp07_reference(const std::array<double, 3>& x,
 double ssp07_ev_max(const std::array<double, 9>& J);
 /// The correction factor f(EVmax) ∈ [0, 1].
 double ssp07_factor(double ev_max, double t_low, double t_high);
-
-/// The --method ssp07 entry of the field registry (field_factory.cpp).
-std::unique_ptr<FieldMethod> make_ssp07_field(const FieldOptions& o, const FieldScale& s);
 
 }  // namespace surfstream

@@ -7,7 +7,6 @@
 // Cost: O(neighbours) per particle once, then per brick O(support nodes) per active particle.
 #pragma once
 #include "engine/fields/field.h"
-#include "engine/fields/field_factory.h"
 
 namespace surfstream {
 
@@ -48,8 +47,5 @@ class SphColorField final : public FieldMethod {
   SphColorSettings settings_;
   SphInverseDensity density_;
 };
-
-/// The --method sph entry of the field registry (field_factory.cpp).
-std::unique_ptr<FieldMethod> make_sph_field(const FieldOptions& o, const FieldScale& s);
 
 }  // namespace surfstream

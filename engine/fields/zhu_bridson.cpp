@@ -15,6 +15,7 @@
 #include <immintrin.h>
 
 #include "engine/error.h"
+#include "engine/fields/field_factory.h"
 
 namespace surfstream {
 namespace {

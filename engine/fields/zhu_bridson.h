@@ -5,7 +5,6 @@
 // kernel evaluations, scattered particle by particle, SIMD over node rows.
 #pragma once
 #include "engine/fields/field.h"
-#include "engine/fields/field_factory.h"
 
 namespace surfstream {
 
@@ -47,8 +46,5 @@ class ZhuBridsonField final : public FieldMethod {
 void zb05_gradient_normals(const Lattice& lattice, const LatticeParticles& particles,
                            double support_radius, std::span<const float> world_positions,
                            std::span<float> normals);
-
-/// The --method zb05 entry of the field registry (field_factory.cpp).
-std::unique_ptr<FieldMethod> make_zb05_field(const FieldOptions& o, const FieldScale& s);
 
 }  // namespace surfstream

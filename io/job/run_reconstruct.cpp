@@ -1,5 +1,5 @@
-// The reconstruct job: the orchestrator of its stages. See reconstruct.h; the stages are in
-// io/job/ (docs/architecture.md has the picture).
+// The reconstruct job (io/reconstruct.h): the orchestrator of its stages, which live beside it
+// in io/job/ (docs/architecture.md has the picture).
 #include "io/reconstruct.h"
 
 #include <tbb/global_control.h>
