@@ -110,6 +110,14 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--mesh-smoothing-method", o.mesh_smoothing_method,
                 "laplacian, taubin (lambda 0.5 / mu -0.53, keeps volume) or weighted "
                 "(laplacian weighted by the particle neighbour count)");
+  c->add_option("--constrained-smoothing", o.constrained_smoothing,
+                "mesh smoothing iterations kept between the particles' envelopes: each step is "
+                "projected back to >= --envelope-inner from every particle and <= "
+                "--envelope-outer from the nearest (0 = off)");
+  c->add_option("--envelope-inner", o.envelope_inner,
+                "constrained smoothing: inner envelope radius in multiples of r (0.5)");
+  c->add_option("--envelope-outer", o.envelope_outer,
+                "constrained smoothing: outer envelope radius in multiples of r (2.0)");
   c->add_option("--attributes", o.attributes,
                 "particle attributes interpolated onto the vertices and stored in the chunks: "
                 "velocity, density (comma-separated)")

@@ -17,6 +17,7 @@
 
 #include "engine/error.h"
 #include "engine/mesh/brick_mesh_codec.h"
+#include "engine/mesh/constrained_smoothing.h"
 #include "engine/mesh/vertex_adjacency.h"
 #include "engine/mesh/vertex_normals.h"
 #include "engine/particle_bins.h"
@@ -134,7 +135,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
                     const std::vector<uint64_t>& keys, const std::vector<Index3>& bricks,
                     const RawMeshStore& store, const Index3& cube, int64_t G,
                     std::span<const size_t> members, std::span<BrickMesh* const> outs,
-                    Scratch& w, size_t* local_vertices) {
+                    Scratch& w, size_t* local_vertices, const BrickSource* particles) {
   bool any = false;
   std::vector<float> no_counts;
   for (size_t k = 0; k < members.size(); ++k) {
@@ -251,6 +252,16 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     // Exact vertices: every vertex whose final position is needed (within P) or that could
     // quantize onto one (M more).
     within(w.target, m);
+    // Constrained smoothing: the particles near every vertex that moves (those lie within
+    // N − 1 rings of the targets, so δ ≤ M + N − 1).
+    EnvelopeParticles envelope;
+    if (constrained_smoothing(s)) {
+      if (!particles)
+        throw Error(Stage::mesh, "constrained smoothing needs the frame's particles");
+      within(w.want, m + n);
+      gather_envelope_particles(*particles, plan, s, L.positions, w.want, envelope);
+      tw.smooth_ws.envelope = &envelope;
+    }
     if (lazy) {
       smooth_mesh_from_triangles(w.local, s, plan.lattice.dx, w.target, w.smoothed, tw.smooth_ws,
                                  !s.area_normals);
@@ -259,6 +270,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
                   k_nrm == 0);
     }
     tw.smooth_ws = MeshSmoothingWorkspace();
+    envelope = EnvelopeParticles();
     // Decide every vertex within P; count only the owned ones (2 = decide, 1 = also count).
     within(w.decide, p_pos);
     for (uint8_t& d : w.decide) d *= 2;
@@ -434,7 +446,10 @@ uint64_t smoothing_pass_bytes_per_group(const BrickPlan& plan, const MeshSmoothi
       own += store.bytes(groups.members[k]);
     if (own == 0) continue;
     const uint64_t sum = neighbourhood_bytes(keys, store, groups.cube[gi], G, reach, near);
-    most = std::max(most, 6 * sum + 2 * own);
+    // Constrained smoothing adds per moving vertex its candidates (~16 × 4 B), raw double
+    // position and violation (32 B) and the particles near it: ~3× the raw mesh's bytes.
+    const uint64_t envelope = constrained_smoothing(s) ? 3 * sum : 0;
+    most = std::max(most, 6 * sum + 2 * own + envelope);
   }
   return most;
 }
@@ -442,12 +457,12 @@ uint64_t smoothing_pass_bytes_per_group(const BrickPlan& plan, const MeshSmoothi
 size_t smooth_one_brick(const BrickPlan& plan, const MeshSmoothingSettings& s,
                         const Quantization& q, const std::vector<Index3>& bricks,
                         const RawMeshStore& store, size_t i, BrickMesh& out,
-                        size_t* local_vertices) {
+                        size_t* local_vertices, const BrickSource* particles) {
   Scratch w;
   const size_t members[1] = {i};
   BrickMesh* outs[1] = {&out};
   return smooth_group(plan, s, q, brick_keys(bricks), bricks, store, bricks[i], 1, members, outs,
-                      w, local_vertices);
+                      w, local_vertices, particles);
 }
 
 MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
@@ -456,7 +471,8 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                                                const std::vector<Index3>& bricks,
                                                const RawMeshStore& store, size_t max_in_flight,
                                                const PipelineHooks& hooks,
-                                               int64_t group_bricks) {
+                                               int64_t group_bricks,
+                                               const BrickSource* particles) {
   MeshSmoothingPassStats out;
   PipelineStats& stats = out.pipeline;
   const std::vector<uint64_t> keys = brick_keys(bricks);
@@ -504,7 +520,7 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                 for (BrickResult* r : u->results) outs.push_back(&r->mesh);
                 t.reverted += smooth_group(plan, s, q, keys, bricks, store,
                                            groups.cube[u->group], groups.g, u->members, outs,
-                                           scratch.local(), &local);
+                                           scratch.local(), &local, particles);
                 scratch.local() = Scratch();  // as in run_bricks_smoothed
                 t.local = std::max(t.local, local);
                 auto t1 = Clock::now();
@@ -685,7 +701,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     auto t0 = Clock::now();
     size_t local = 0;
     t.reverted += smooth_group(plan, s, q, keys, bricks, store, groups.cube[gi], G, members, outs,
-                               w, &local);
+                               w, &local, &source);
     // The group's stitched mesh and position buffers go with it: kept per thread, the largest
     // group each thread ever saw stayed allocated under the encodes and under pass 1's bricks
     // (~7 MB of peak on the 1M dam break).

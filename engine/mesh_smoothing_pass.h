@@ -112,7 +112,8 @@ struct MeshSmoothingPassStats {
 int64_t smoothing_group_bricks(const MeshSmoothingSettings& s, int brick_cells);
 
 /// Working bytes one group of the pass may need at most: its stitched neighbourhood with the
-/// adjacency, double positions and masks (~5× the neighbourhood's raw bytes) plus its output.
+/// adjacency, double positions and masks (~5× the neighbourhood's raw bytes) plus its output,
+/// and with constrained smoothing its particles and candidates (~3× more).
 uint64_t smoothing_pass_bytes_per_group(const BrickPlan& plan, const MeshSmoothingSettings& s,
                                         const std::vector<Index3>& bricks,
                                         const RawMeshStore& store, int64_t group_bricks);
@@ -122,14 +123,16 @@ uint64_t smoothing_pass_bytes_per_group(const BrickPlan& plan, const MeshSmoothi
 /// parallel and hooks.emit serially (in group order, bricks ascending within a group) on
 /// BrickResults whose mesh is the brick's smoothed owned mesh; skip and cancelled as in
 /// run_bricks; `meshed` is not called. q: the frame's quantization (collapse rule). The output
-/// is the same for every group_bricks.
+/// is the same for every group_bricks. particles: the frame's particles, read by constrained
+/// smoothing (constrained_smoothing.h; required then, else unused).
 MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                                                const MeshSmoothingSettings& s,
                                                const Quantization& q,
                                                const std::vector<Index3>& bricks,
                                                const RawMeshStore& store, size_t max_in_flight,
                                                const PipelineHooks& hooks,
-                                               int64_t group_bricks = 1);
+                                               int64_t group_bricks = 1,
+                                               const BrickSource* particles = nullptr);
 
 struct SmoothedRunStats {
   PipelineStats pipeline;          ///< pass 1 gather/field/mesh, pass 2 counts/finish/emit;
@@ -169,7 +172,8 @@ struct SmoothedRunStats {
 /// order they finish (hooks.emit runs serially, under a lock). The store keeps at most
 /// store_budget encoded bytes resident and spills the rest to `spill` (when given);
 /// budget_bytes counts its resident part. between_passes (may be empty) runs once pass 1 is
-/// over, e.g. to free the particles (pass 2 never gathers). The output does not depend on any
+/// over, e.g. to free the particles (pass 2 gathers only for constrained smoothing: keep them
+/// then). The output does not depend on any
 /// of this: every group's vertices are exact.
 SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& stages,
                                      BrickSource& source, const MeshSmoothingSettings& s,
@@ -185,6 +189,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
 size_t smooth_one_brick(const BrickPlan& plan, const MeshSmoothingSettings& s,
                         const Quantization& q, const std::vector<Index3>& bricks,
                         const RawMeshStore& store, size_t i, BrickMesh& out,
-                        size_t* local_vertices = nullptr);
+                        size_t* local_vertices = nullptr,
+                        const BrickSource* particles = nullptr);
 
 }  // namespace surfstream

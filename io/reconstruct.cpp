@@ -520,6 +520,12 @@ void validate(const ReconstructOptions& o) {
   if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
     throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
   one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted"}, "--mesh-smoothing-method");
+  if (o.constrained_smoothing < 0 || o.constrained_smoothing > 1000)
+    throw Error(Stage::settings, "--constrained-smoothing must be between 0 and 1000 iterations");
+  if (o.constrained_smoothing > 0 && o.mesh_smoothing > 0)
+    throw Error(Stage::settings, "give either --mesh-smoothing or --constrained-smoothing");
+  if (!(o.envelope_inner >= 0 && o.envelope_inner < o.envelope_outer && o.envelope_outer <= 8))
+    throw Error(Stage::settings, "envelopes need 0 <= --envelope-inner < --envelope-outer <= 8");
   for (size_t i = 0; i < o.attributes.size(); ++i) {
     one_of(o.attributes[i], {kVelocityAttribute, kDensityAttribute}, "--attributes");
     for (size_t k = 0; k < i; ++k)
@@ -673,6 +679,12 @@ nlohmann::json output_parameters(const ReconstructOptions& o) {
     j["mesh_smoothing"] = o.mesh_smoothing;
     j["mesh_smoothing_method"] = o.mesh_smoothing_method;
   }
+  if (o.constrained_smoothing > 0) {  // likewise
+    j["constrained_smoothing"] = o.constrained_smoothing;
+    j["mesh_smoothing_method"] = o.mesh_smoothing_method;
+    j["envelope"] = {o.envelope_inner, o.envelope_outer, kEnvelopeDisplacementCells,
+                     kEnvelopeLambda};
+  }
   // `area` used to mean the grid gradient: caches written then must not resume as face normals.
   if (o.normals == "area") j["area_normals"] = "faces";
   if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;
@@ -745,9 +757,17 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   // its reach is a brick neighbourhood of mesh, not field halo, so plan.halo is unchanged.
   MeshSmoothingSettings mesh_smooth;
   mesh_smooth.iterations = o.mesh_smoothing;
+  if (o.constrained_smoothing > 0) {  // constrained_smoothing.h: the pass gathers particles
+    mesh_smooth.iterations = o.constrained_smoothing;
+    mesh_smooth.envelope_inner = o.envelope_inner * r;
+    mesh_smooth.envelope_outer = o.envelope_outer * r;
+    mesh_smooth.max_displacement_cells = kEnvelopeDisplacementCells;
+  }
   mesh_smooth.method = o.mesh_smoothing_method == "taubin"     ? MeshSmoothingMethod::taubin
                        : o.mesh_smoothing_method == "weighted" ? MeshSmoothingMethod::weighted
                                                                : MeshSmoothingMethod::laplacian;
+  if (o.constrained_smoothing > 0 && mesh_smooth.method != MeshSmoothingMethod::taubin)
+    mesh_smooth.lambda = kEnvelopeLambda;
   // Area normals and normal smoothing run in the same pass (they need the neighbours' meshes).
   mesh_smooth.area_normals = stages.normals == NormalMode::area;
   mesh_smooth.normal_smoothing = o.normal_smoothing;
@@ -1130,9 +1150,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       smoothed = run_bricks_smoothed(plan, stages, bins, mesh_smooth, count_radius, q, in_flight,
                                      budget, hooks, budget > pass1 ? budget - pass1 : 0,
                                      &raw_spill, [&] {
-                                       // Pass 2 never gathers: give the particles' pages (and
-                                       // pass 1's freed node grids) back before it starts.
-                                       bins.release_particles();
+                                       // Pass 2 gathers only for constrained smoothing:
+                                       // else give the particles' pages (and pass 1's freed
+                                       // node grids) back before it starts.
+                                       if (constrained_smoothing(mesh_smooth))
+                                         bins.release_quantities();
+                                       else
+                                         bins.release_particles();
                                        malloc_trim(0);
                                      });
       ps = smoothed.pipeline;
@@ -1275,6 +1299,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       frame_stats.back()["mesh_smoothing"] = {
           {"iterations", mesh_smooth.iterations},
           {"method", o.mesh_smoothing_method},
+          {"constrained", constrained_smoothing(mesh_smooth)},
           {"area_normals", mesh_smooth.area_normals},
           {"normal_smoothing", mesh_smooth.normal_smoothing},
           {"ring_bricks", mesh_ring_bricks(mesh_smooth, plan.brick_cells)},

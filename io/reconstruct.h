@@ -47,6 +47,12 @@ struct ReconstructOptions {
   int normal_smoothing = 0;        ///< normal smoothing iterations K (0 = off), 0..1000
   int mesh_smoothing = 0;          ///< mesh smoothing iterations N (0 = off), 0..1000
   std::string mesh_smoothing_method = "laplacian";  ///< laplacian | taubin | weighted
+  /// Constrained smoothing (constrained_smoothing.h): N mesh-smoothing steps (method above),
+  /// each followed by the projection into the particles' envelope band (0 = off), 0..1000;
+  /// excludes mesh_smoothing.
+  int constrained_smoothing = 0;
+  double envelope_inner = 0.5;     ///< r_in in multiples of r, [0, envelope_outer)
+  double envelope_outer = 2.0;     ///< r_out in multiples of r, (envelope_inner, 8]
   /// Particle attributes interpolated onto the vertices and stored in the chunks
   /// (vertex_attributes.h): any of "velocity", "density" (each at most once). Empty = none.
   std::vector<std::string> attributes;

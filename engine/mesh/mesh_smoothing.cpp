@@ -435,12 +435,21 @@ void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
   const uint32_t* first = ws.first.data();
   const uint32_t* nbr = ws.nbr.data();
   const double* weight = ws.weight.empty() ? nullptr : ws.weight.data();
+  // Constrained: every moving vertex's candidates from its raw position (constrained_smoothing.h).
+  const bool envelope = ws.envelope && constrained_smoothing(s);
+  if (envelope) {
+    ws.raw.assign(cur, cur + kStride * moving);
+    build_envelope_state(*ws.envelope, ws.raw, moving, ws.envelope_state);
+  }
   for (int t = 1; t <= n_iter; ++t) {
     const size_t count = ring_end[size_t(n_iter - t)];
     const double step_w = s.method == MeshSmoothingMethod::taubin && t % 2 == 0 ? s.mu : s.lambda;
     step(count, first, nbr, weight, step_w, cur, nxt);
+    if (envelope) project_into_envelope(*ws.envelope, ws.envelope_state, ws.raw, count, cur, nxt);
     std::swap(cur, nxt);
   }
+  ws.envelope_state = EnvelopeState();
+  ws.raw = {};
   // Non-targets keep their raw positions (allocated only now: lower peak memory).
   out.assign(mesh.positions.begin(), mesh.positions.end());
   const double lim = s.max_displacement_cells * dx;

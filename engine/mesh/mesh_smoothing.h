@@ -13,6 +13,7 @@
 
 #include "engine/lattice.h"
 #include "engine/mesh/brick_mesh.h"
+#include "engine/mesh/constrained_smoothing.h"
 #include "engine/mesh/vertex_adjacency.h"
 #include "engine/particles.h"
 #include "engine/quantization.h"
@@ -42,6 +43,12 @@ struct MeshSmoothingSettings {
   /// The pass computes area-weighted normals (vertex_normals.h, NormalMode::area) at the final
   /// positions of the owned vertices, replacing the pass-1 normals.
   bool area_normals = false;
+  /// Constrained smoothing (constrained_smoothing.h, Williams 2008): when envelope_outer > 0,
+  /// every step ends by clamping each moving vertex to its displacement box and projecting it
+  /// into the band envelope_inner ≤ distance to the nearest particle centre ≤ envelope_outer
+  /// (world units; the pass gathers the particles). 0 = off; else 0 ≤ inner < outer.
+  double envelope_inner = 0.0;
+  double envelope_outer = 0.0;
   /// K: normal-smoothing Jacobi steps (smooth_normals, vertex_normals.h) applied to the final
   /// normals, whatever their source. 0 = off. Range 0..1000.
   int normal_smoothing = 0;
@@ -111,6 +118,12 @@ struct MeshSmoothingWorkspace {
   VertexLists incident;
   std::vector<uint32_t> local, first, nbr;
   std::vector<double> a, b, weight;
+  /// Constrained smoothing: the particles near the moving vertices (set by the caller when
+  /// constrained_smoothing(s); must hold every moving vertex's candidates), the per-vertex
+  /// candidates and the raw positions of the compact copy.
+  const EnvelopeParticles* envelope = nullptr;
+  EnvelopeState envelope_state;
+  std::vector<double> raw;
 };
 /// The same with the mesh's 1-ring adjacency already built (build_vertex_neighbours of
 /// mesh.triangles, vertex_adjacency.h) and a workspace. The N steps run on a compact copy of

@@ -1,0 +1,334 @@
+// Constrained smoothing (constrained_smoothing.h): every output vertex stays in the envelope
+// band (checked against the particles by an independent grid search in this file), a jittered
+// slab comes out flat at its top layer + half a spacing, features survive (a lone particle, a
+// one-layer sheet, a gap, a torus), and bricked == monolithic bit for bit through both passes.
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <unordered_map>
+
+#include "engine/error.h"
+#include "engine/fields/solenthaler.h"
+#include "engine/mesh/constrained_smoothing.h"
+#include "engine/mesh/mesh_smoothing.h"
+#include "engine/mesh_smoothing_pass.h"
+#include "engine_helpers.h"
+
+using namespace surfstream;
+using namespace surfstream::testing;
+
+namespace {
+
+constexpr double kR = 0.01;  // particle radius; lattice spacing 2r, Δx = r/2
+
+struct Lcg {
+  uint64_t s = 0x2545F4914F6CDD1Dull;
+  double next(double a) {
+    s = s * 6364136223846793005ull + 1442695040888963407ull;
+    return a * (2.0 * double(s >> 11) / double(1ull << 53) - 1.0);
+  }
+};
+
+void jitter(World& w, double amount) {
+  Lcg g;
+  for (auto& p : w.p)
+    for (double& x : p) x += g.next(amount);
+}
+
+MeshSmoothingSettings constrained(int iterations) {
+  MeshSmoothingSettings s;
+  s.iterations = iterations;
+  s.method = MeshSmoothingMethod::laplacian;
+  s.envelope_inner = 0.5 * kR;
+  s.envelope_outer = 2.0 * kR;
+  s.lambda = kEnvelopeLambda;
+  s.max_displacement_cells = kEnvelopeDisplacementCells;
+  return s;
+}
+
+// Both passes over an in-core source, owned meshes welded by edge key (seam vertices must agree).
+KeyedMesh run_constrained(const World& w, int brick, const MeshSmoothingSettings& s,
+                          bool ssp07 = false) {
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 2);
+  BrickPlan plan;
+  plan.lattice.anchor = {-0.0371, 0.0113, -0.0052};
+  plan.lattice.dx = 0.5 * kR;
+  plan.brick_cells = brick;
+  if (brick >= 4096) plan.brick_origin = {-brick / 2, -brick / 2, -brick / 2};
+  ZhuBridsonField zb05({kR, 4 * kR, 0.0});
+  SolenthalerSettings ss;
+  ss.particle_radius = kR;
+  ss.support_radius = 4 * kR;
+  SolenthalerField solenthaler(ss);
+  BrickStages stages;
+  stages.field = ssp07 ? static_cast<const FieldMethod*>(&solenthaler) : &zb05;
+  plan.halo = derive_halo(stages);
+  InCoreBins bins(plan, to_lattice(w, plan.lattice));
+  std::array<double, 3> lo{1e9, 1e9, 1e9}, hi{-1e9, -1e9, -1e9};
+  for (auto& p : w.p)
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], p[a] - 0.1);
+      hi[a] = std::max(hi[a], p[a] + 0.1);
+    }
+  const Quantization q = make_quantization(plan.lattice, lo, hi);
+  KeyedMesh out;
+  PipelineHooks hooks;
+  hooks.emit = [&](BrickResult& b) {
+    const BrickMesh& m = b.mesh;
+    for (size_t v = 0; v < m.vertex_count(); ++v) {
+      std::array<float, 3> pos{m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
+      auto [it, fresh] = out.vertex.emplace(m.keys[v], pos);
+      if (!fresh && it->second != pos) throw std::runtime_error("seam vertex differs");
+    }
+    for (size_t t = 0; t < m.triangle_count(); ++t) {
+      std::array<uint64_t, 3> k{m.keys[m.triangles[3 * t]], m.keys[m.triangles[3 * t + 1]],
+                                m.keys[m.triangles[3 * t + 2]]};
+      std::rotate(k.begin(), std::min_element(k.begin(), k.end()), k.end());
+      out.triangles.push_back(k);
+    }
+  };
+  run_bricks_smoothed(plan, stages, bins, s, 4 * kR, q, 4, uint64_t(1) << 32, hooks);
+  std::sort(out.triangles.begin(), out.triangles.end());
+  std::map<uint64_t, uint32_t> index;
+  for (auto& [k, p] : out.vertex) {
+    index[k] = uint32_t(out.positions.size() / 3);
+    out.positions.insert(out.positions.end(), p.begin(), p.end());
+  }
+  for (auto& t : out.triangles)
+    for (uint64_t k : t) out.indices.push_back(index.at(k));
+  return out;
+}
+
+// Independent nearest-particle distance: a hash grid of 2r cells searched ring by ring.
+class NearestParticle {
+ public:
+  explicit NearestParticle(const std::vector<std::array<double, 3>>& p, double cell)
+      : p_(p), cell_(cell) {
+    for (size_t i = 0; i < p.size(); ++i) grid_[key(cell_of(p[i]))].push_back(i);
+  }
+  double distance(const std::array<double, 3>& x) const {
+    const auto c = cell_of(x);
+    double best = INFINITY;
+    for (int64_t ring = 0; ring < 64; ++ring) {
+      for (int64_t k = -ring; k <= ring; ++k)
+        for (int64_t j = -ring; j <= ring; ++j)
+          for (int64_t i = -ring; i <= ring; ++i) {
+            if (std::max({std::abs(i), std::abs(j), std::abs(k)}) != ring) continue;
+            auto it = grid_.find(key({c[0] + i, c[1] + j, c[2] + k}));
+            if (it == grid_.end()) continue;
+            for (size_t q : it->second)
+              best = std::min(best, std::hypot(x[0] - p_[q][0], x[1] - p_[q][1], x[2] - p_[q][2]));
+          }
+      // Everything beyond this ring is at least ring·cell away.
+      if (best <= double(ring) * cell_) break;
+    }
+    return best;
+  }
+
+ private:
+  std::array<int64_t, 3> cell_of(const std::array<double, 3>& x) const {
+    return {int64_t(std::floor(x[0] / cell_)), int64_t(std::floor(x[1] / cell_)),
+            int64_t(std::floor(x[2] / cell_))};
+  }
+  static uint64_t key(const std::array<int64_t, 3>& c) {
+    return (uint64_t(c[0] & 0x1FFFFF) << 42) | (uint64_t(c[1] & 0x1FFFFF) << 21) |
+           uint64_t(c[2] & 0x1FFFFF);
+  }
+  const std::vector<std::array<double, 3>>& p_;
+  double cell_;
+  std::unordered_map<uint64_t, std::vector<size_t>> grid_;
+};
+
+// Every vertex at least r_in from every particle and at most r_out from the nearest (a relative
+// hair of float rounding allowed); returns the smallest and largest distance.
+std::pair<double, double> require_in_band(const KeyedMesh& m, const World& w,
+                                          const MeshSmoothingSettings& s) {
+  NearestParticle np(w.p, 2 * kR);
+  double dmin = INFINITY, dmax = 0;
+  size_t outside = 0;
+  for (size_t v = 0; v < m.positions.size() / 3; ++v) {
+    const double d = np.distance(
+        {m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]});
+    dmin = std::min(dmin, d);
+    dmax = std::max(dmax, d);
+    outside += d < s.envelope_inner * (1 - 1e-4) || d > s.envelope_outer * (1 + 1e-4);
+  }
+  INFO("nearest-particle distance in [" << dmin / kR << ", " << dmax / kR << "] r");
+  CHECK(outside == 0);
+  return {dmin, dmax};
+}
+
+World lattice_box(int nx, int ny, int nz, std::array<double, 3> o) {
+  World w;
+  for (int k = 0; k < nz; ++k)
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i)
+        w.p.push_back({o[0] + 2 * kR * i, o[1] + 2 * kR * j, o[2] + 2 * kR * k});
+  return w;
+}
+
+}  // namespace
+
+TEST_CASE("constrained smoothing: a jittered slab is flat at its top layer + half a spacing",
+          "[constrained]") {
+  // 24 × 24 × 4 particles, jitter ±0.3 r (the quality bench's); top layer nominally at z = 6r.
+  World w = lattice_box(24, 24, 4, {0, 0, 0});
+  jitter(w, 0.3 * kR);
+  double top = 0;
+  size_t n_top = 0;
+  for (auto& p : w.p)
+    if (p[2] > 5 * kR) top += p[2], ++n_top;
+  top /= double(n_top);
+  const KeyedMesh raw = run_constrained(w, 1 << 12, constrained(0));
+  const KeyedMesh m25 = run_constrained(w, 1 << 12, constrained(25));
+  // Flat to 0.05 r takes ~100 steps (the bumps' wavelength is the kernel's, ~4 r: a diffusion
+  // length of sqrt(λN) edges; docs/methods.md).
+  const MeshSmoothingSettings s = constrained(100);
+  const KeyedMesh m = run_constrained(w, 1 << 12, s);
+  CHECK(analyze_mesh(m.positions, m.indices).closed_manifold);
+  require_in_band(m, w, s);
+  // The top face away from the rims (8 r from every side).
+  auto stats = [&](const KeyedMesh& k) {
+    double sum = 0, sum2 = 0;
+    size_t n = 0;
+    for (size_t v = 0; v < k.positions.size() / 3; ++v) {
+      const double x = k.positions[3 * v], y = k.positions[3 * v + 1], z = k.positions[3 * v + 2];
+      if (x < 8 * kR || x > 38 * kR || y < 8 * kR || y > 38 * kR || z < top) continue;
+      const double h = (z - (top + kR)) / kR;
+      sum += h, sum2 += h * h, ++n;
+    }
+    const double mean = sum / double(n);
+    return std::pair{mean, std::sqrt(std::max(0.0, sum2 / double(n) - mean * mean))};
+  };
+  const auto [raw_mean, raw_std] = stats(raw);
+  const auto [mean25, std25] = stats(m25);
+  const auto [mean, std] = stats(m);
+  INFO("raw: mean " << raw_mean << " r, std " << raw_std << " r; 25 steps: mean " << mean25
+                    << " r, std " << std25 << " r; 100 steps: mean " << mean << " r, std " << std
+                    << " r");
+  CHECK(std <= 0.05);
+  CHECK(std::abs(mean) <= 0.15);
+  CHECK(std25 < 0.7 * raw_std);
+  CHECK(std::abs(mean25 - raw_mean) < 0.01);  // the flat surface neither sinks nor rises
+}
+
+TEST_CASE("constrained smoothing: a single particle gives one closed sphere inside the band",
+          "[constrained]") {
+  World w;
+  w.p.push_back({0.0013, -0.0021, 0.0007});
+  const MeshSmoothingSettings s = constrained(25);
+  const KeyedMesh m = run_constrained(w, 1 << 12, s);
+  const MeshReport rep = analyze_mesh(m.positions, m.indices);
+  CHECK(rep.closed_manifold);
+  CHECK(rep.components == 1);
+  CHECK(rep.euler == 2);
+  require_in_band(m, w, s);
+}
+
+TEST_CASE("constrained smoothing: a jittered ball stays in the band, bricked == monolithic",
+          "[constrained]") {
+  World w = from_scene_lattice(2 * kR, 0.09, {0.0, 0.0, 0.0});
+  jitter(w, 0.6 * kR);
+  w.p.push_back({-0.16, 0.0, 0.03});  // a lone particle: its own closed droplet
+  for (int n : {3, 25}) {
+    INFO("iterations " << n);
+    const MeshSmoothingSettings s = constrained(n);
+    const KeyedMesh ref = run_constrained(w, 1 << 12, s);
+    const MeshReport rep = analyze_mesh(ref.positions, ref.indices);
+    CHECK(rep.closed_manifold);
+    CHECK(rep.components == 2);
+    require_in_band(ref, w, s);
+    for (int b : n == 3 ? std::vector<int>{8, 16, 17} : std::vector<int>{64}) {
+      INFO("brick " << b);
+      const KeyedMesh m = run_constrained(w, b, s);
+      CHECK(m.vertex == ref.vertex);
+      CHECK(m.triangles == ref.triangles);
+    }
+  }
+}
+
+TEST_CASE("constrained smoothing: a one-layer sheet stays closed, a gap stays two components, "
+          "a torus keeps genus 1",
+          "[constrained]") {
+  const MeshSmoothingSettings s = constrained(25);
+  {
+    World sheet = lattice_box(16, 16, 1, {0, 0, 0});
+    jitter(sheet, 0.2 * kR);
+    const KeyedMesh m = run_constrained(sheet, 1 << 12, s);
+    const MeshReport rep = analyze_mesh(m.positions, m.indices);
+    CHECK(rep.closed_manifold);
+    CHECK(rep.components == 1);
+    CHECK(rep.euler == 2);
+    require_in_band(m, sheet, s);
+  }
+  {
+    // Two 3-layer slabs whose facing layers lie 6 r apart (the outer envelopes leave 2 r).
+    // ssp07: zb05 puts a spurious sheet into such a gap (methods.md §1), 3 r from every
+    // particle, which no smoothing inside a displacement box can bring into the band.
+    World gap = lattice_box(12, 12, 3, {0, 0, 0});
+    World upper = lattice_box(12, 12, 3, {0, 0, 10 * kR});
+    gap.p.insert(gap.p.end(), upper.p.begin(), upper.p.end());
+    const KeyedMesh m = run_constrained(gap, 1 << 12, s, true);
+    const MeshReport rep = analyze_mesh(m.positions, m.indices);
+    CHECK(rep.closed_manifold);
+    CHECK(rep.components == 2);
+    // Not bridged: nothing of the surface within 1 r of the gap's mid-plane z = 7 r.
+    size_t in_gap = 0;
+    for (size_t v = 0; v < m.positions.size() / 3; ++v)
+      in_gap += std::abs(m.positions[3 * v + 2] - 7 * kR) < kR;
+    CHECK(in_gap == 0);
+    require_in_band(m, gap, s);
+  }
+  {
+    World torus;
+    const double a = 10 * kR, b = 4 * kR;
+    for (int k = -8; k <= 8; ++k)
+      for (int j = -4; j <= 4; ++j)
+        for (int i = -8; i <= 8; ++i) {
+          const double x = 2 * kR * i, y = 2 * kR * j, z = 2 * kR * k;
+          const double q = std::hypot(x, z) - a;
+          if (q * q + y * y <= b * b) torus.p.push_back({x, y, z});
+        }
+    jitter(torus, 0.3 * kR);
+    const KeyedMesh m = run_constrained(torus, 1 << 12, s);
+    const MeshReport rep = analyze_mesh(m.positions, m.indices);
+    CHECK(rep.closed_manifold);
+    CHECK(rep.components == 1);
+    CHECK(rep.euler == 0);
+    require_in_band(m, torus, s);
+  }
+}
+
+TEST_CASE("constrained smoothing: settings without particles are an error", "[constrained]") {
+  // The pass needs the particles: smooth_one_brick without a source refuses instead of
+  // smoothing unconstrained.
+  World w = from_scene_lattice(2 * kR, 0.03, {0.0, 0.0, 0.0});
+  BrickPlan plan;
+  plan.lattice.dx = 0.5 * kR;
+  plan.brick_cells = 16;
+  ZhuBridsonField field({kR, 4 * kR, 0.0});
+  BrickStages stages;
+  stages.field = &field;
+  plan.halo = derive_halo(stages);
+  InCoreBins bins(plan, to_lattice(w, plan.lattice));
+  RawMeshStore store(plan.lattice, bins.bricks().size());
+  for (size_t i = 0; i < bins.bricks().size(); ++i) {
+    LatticeParticles g;
+    bins.gather(i, g);
+    BrickMesh mesh;
+    mesh_one_brick(plan, stages, g, bins.bricks()[i], mesh);
+    store.put(i, mesh, {});
+  }
+  const Quantization q = make_quantization(plan.lattice, {-1, -1, -1}, {1, 1, 1});
+  size_t some = 0;
+  while (some < bins.bricks().size() && store.empty(some)) ++some;
+  REQUIRE(some < bins.bricks().size());
+  BrickMesh out;
+  CHECK_THROWS_AS(
+      smooth_one_brick(plan, constrained(3), q, bins.bricks(), store, some, out), Error);
+  CHECK_NOTHROW(
+      smooth_one_brick(plan, constrained(3), q, bins.bricks(), store, some, out, nullptr, &bins));
+  CHECK(out.vertex_count() > 0);
+}
