@@ -13,7 +13,9 @@ PASS/FAIL line per smoothed configuration.
       [--scenes "ball dambreak"] [--method zb05]
       [--smoothing "mesh 25 laplacian,mesh 25 taubin,mesh 25 weighted"] [--out FILE.md]
 
-Each smoothing entry is "mesh N METHOD" (--mesh-smoothing N --mesh-smoothing-method METHOD).
+Each smoothing entry is "mesh N METHOD" (--mesh-smoothing N --mesh-smoothing-method METHOD) or
+"constrained N METHOD" (--constrained-smoothing N with that method; issue #17's targets: ≤ 1.50×
+the unsmoothed time, ≤ 1.25× its peak RSS).
 """
 import argparse
 import json
@@ -26,15 +28,20 @@ import tempfile
 import time
 
 TIME_TARGET, RSS_TARGET = 1.30, 1.25
+CONSTRAINED_TIME_TARGET = 1.50
+
+
+def time_target(entry):
+    return CONSTRAINED_TIME_TARGET if entry.startswith("constrained") else TIME_TARGET
 
 
 def config_args(entry):
     words = entry.split()
     if not words or words[0] == "none":
         return []
-    if len(words) != 3 or words[0] != "mesh":
-        sys.exit(f"smoothing_cost: cannot parse '{entry}' (want 'mesh N METHOD')")
-    return ["--mesh-smoothing", words[1], "--mesh-smoothing-method", words[2]]
+    if len(words) != 3 or words[0] not in ("mesh", "constrained"):
+        sys.exit(f"smoothing_cost: cannot parse '{entry}' (want 'mesh|constrained N METHOD')")
+    return [f"--{words[0]}-smoothing", words[1], "--mesh-smoothing-method", words[2]]
 
 
 def main():
@@ -113,9 +120,9 @@ def main():
                          f"{t / t_none:.2f} | {statistics.median(per):.2f}; "
                          f"{min(per):.2f}–{max(per):.2f} | {m:.0f} | {m / m_none:.2f} |")
             if c != "none":
-                ok_t, ok_m = t / t_none <= TIME_TARGET, m / m_none <= RSS_TARGET
+                ok_t, ok_m = t / t_none <= time_target(c), m / m_none <= RSS_TARGET
                 checks.append(f"- {a.method} {c} on {scene}: time {t / t_none:.2f}× "
-                              f"{'PASS' if ok_t else 'FAIL'} (≤ {TIME_TARGET:.2f}), peak RSS "
+                              f"{'PASS' if ok_t else 'FAIL'} (≤ {time_target(c):.2f}), peak RSS "
                               f"{m / m_none:.2f}× {'PASS' if ok_m else 'FAIL'} "
                               f"(≤ {RSS_TARGET:.2f}); per-round time ratio median "
                               f"{statistics.median(per):.2f}×")

@@ -214,6 +214,8 @@ void build_envelope_state(const EnvelopeParticles& p, std::span<const double> ra
   st.first.assign(count + 1, 0);
   st.items.clear();
   st.violation.assign(count, 0.0);
+  st.inside_at.assign(raw.begin(), raw.begin() + 3 * count);
+  st.inside_d.assign(count, -1.0);
   const double r2 = p.search * p.search;
   for (size_t i = 0; i < count; ++i) {
     st.first[i] = uint32_t(st.items.size());
@@ -241,6 +243,7 @@ void build_envelope_state(const EnvelopeParticles& p, std::span<const double> ra
     const uint32_t n = uint32_t(st.items.size() - b);
     nearest(p, st.items.data() + b, n, y, d);
     st.violation[i] = violation_of(p, d, n > 0);
+    if (n > 0 && st.violation[i] == 0) st.inside_d[i] = d;
   }
   st.first[count] = uint32_t(st.items.size());
 }
@@ -259,6 +262,19 @@ void project_into_envelope(const EnvelopeParticles& p, EnvelopeState& st,
     for (int a = 0; a < 3; ++a) {
       yw[a] = std::clamp(w[a], r[a] - p.limit, r[a] + p.limit);
       y[a] = yw[a] - p.anchor[a];
+    }
+    // Within the margin of the last point found inside the band: inside, as the search would
+    // find (the margin is shrunk by a hair against rounding).
+    if (st.inside_d[i] >= 0) {
+      const double* a = &st.inside_at[3 * i];
+      const double m2 = (yw[0] - a[0]) * (yw[0] - a[0]) + (yw[1] - a[1]) * (yw[1] - a[1]) +
+                        (yw[2] - a[2]) * (yw[2] - a[2]);
+      const double margin =
+          std::min(st.inside_d[i] - p.inner, p.outer - st.inside_d[i]) - 1e-9 * p.outer;
+      if (margin > 0 && m2 <= margin * margin) {
+        for (int a3 = 0; a3 < 3; ++a3) w[a3] = yw[a3];
+        continue;
+      }
     }
     double d = 0;
     bool moved = false;  // by the projection
@@ -285,6 +301,10 @@ void project_into_envelope(const EnvelopeParticles& p, EnvelopeState& st,
     if (v <= st.violation[i]) {
       st.violation[i] = v;
       for (int a = 0; a < 3; ++a) w[a] = yw[a];
+      if (n > 0 && v == 0) {
+        for (int a = 0; a < 3; ++a) st.inside_at[3 * i + a] = yw[a];
+        st.inside_d[i] = d;
+      }
     } else {
       for (int a = 0; a < 3; ++a) w[a] = cur[3 * i + a];
     }

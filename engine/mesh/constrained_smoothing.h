@@ -61,10 +61,14 @@ void envelope_particles_from(const Lattice& lattice, const MeshSmoothingSettings
                              std::span<const float> positions, std::span<const uint8_t> wanted,
                              std::span<const float> particles, EnvelopeParticles& out);
 
-/// Per-vertex candidates (CSR over the compact vertices [0, count)) and band violations.
+/// Per-vertex candidates (CSR over the compact vertices [0, count)) and band violations, and
+/// where each vertex was last found inside the band (world, 3 per vertex) with its distance
+/// there (< 0: not known to be inside): a step that stays within the margin of that point
+/// (|y − a| ≤ min(d − r_in, r_out − d)) is inside too and needs no search (the nearest distance
+/// is 1-Lipschitz).
 struct EnvelopeState {
   std::vector<uint32_t> first, items;
-  std::vector<double> violation;
+  std::vector<double> violation, inside_at, inside_d;
 };
 /// Candidates of compact vertex i = the particles within R_c of raw[3i..3i+2] (world), in
 /// position order, and the violation of the raw position.
