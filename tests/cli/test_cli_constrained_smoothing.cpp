@@ -167,3 +167,26 @@ TEST_CASE("cli: bad constrained smoothing settings are refused", "[cli][constrai
   }
   fs::remove_all(d);
 }
+
+TEST_CASE("cli: constrained smoothing resumes to byte-identical chunks, refuses other envelopes",
+          "[cli][constrained][resume]") {
+  fs::path d = fresh_dir("constrained_resume");
+  const std::string scene = "reconstruct scene:dambreak:60000:jitter=0.3 -r 0.01 --quiet "
+                            "--brick-cells 24 --constrained-smoothing 5 ";
+  RunResult a = run_cli(scene + "-o " + (d / "ref").string());
+  INFO(a.err);
+  REQUIRE(a.code == 0);
+  const auto ref = chunk_hashes(d / "ref");
+  REQUIRE(ref.size() > 20);
+  const fs::path out = d / "crash";
+  CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=chunks:10", scene + "-o " + out.string()).code ==
+        128 + 9);
+  // Another envelope is another cache: refused.
+  RunResult other = run_cli(scene + "--envelope-outer 2.5 -o " + out.string() + " --resume");
+  CHECK(other.code != 0);
+  RunResult r = run_cli(scene + "-o " + out.string() + " --resume");
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  CHECK(chunk_hashes(out) == ref);
+  fs::remove_all(d);
+}
