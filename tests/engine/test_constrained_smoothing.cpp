@@ -15,6 +15,7 @@
 #include "engine/mesh/mesh_smoothing.h"
 #include "engine/mesh_smoothing_pass.h"
 #include "engine_helpers.h"
+#include "smoothed_run.h"
 #include "../nearest_particle.h"
 
 using namespace surfstream;
@@ -49,57 +50,15 @@ MeshSmoothingSettings constrained(int iterations) {
   return s;
 }
 
-// Both passes over an in-core source, owned meshes welded by edge key (seam vertices must agree).
+// Both passes in core (smoothed_run.h), with zb05 or ssp07 (support 4 r).
 KeyedMesh run_constrained(const World& w, int brick, const MeshSmoothingSettings& s,
                           bool ssp07 = false) {
-  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 2);
-  BrickPlan plan;
-  plan.lattice.anchor = {-0.0371, 0.0113, -0.0052};
-  plan.lattice.dx = 0.5 * kR;
-  plan.brick_cells = brick;
-  if (brick >= 4096) plan.brick_origin = {-brick / 2, -brick / 2, -brick / 2};
-  ZhuBridsonField zb05({kR, 4 * kR, 0.0});
   SolenthalerSettings ss;
   ss.particle_radius = kR;
   ss.support_radius = 4 * kR;
   SolenthalerField solenthaler(ss);
-  BrickStages stages;
-  stages.field = ssp07 ? static_cast<const FieldMethod*>(&solenthaler) : &zb05;
-  plan.halo = derive_halo(stages);
-  InCoreBins bins(plan, to_lattice(w, plan.lattice));
-  std::array<double, 3> lo{1e9, 1e9, 1e9}, hi{-1e9, -1e9, -1e9};
-  for (auto& p : w.p)
-    for (int a = 0; a < 3; ++a) {
-      lo[a] = std::min(lo[a], p[a] - 0.1);
-      hi[a] = std::max(hi[a], p[a] + 0.1);
-    }
-  const Quantization q = make_quantization(plan.lattice, lo, hi);
-  KeyedMesh out;
-  PipelineHooks hooks;
-  hooks.emit = [&](BrickResult& b) {
-    const BrickMesh& m = b.mesh;
-    for (size_t v = 0; v < m.vertex_count(); ++v) {
-      std::array<float, 3> pos{m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
-      auto [it, fresh] = out.vertex.emplace(m.keys[v], pos);
-      if (!fresh && it->second != pos) throw std::runtime_error("seam vertex differs");
-    }
-    for (size_t t = 0; t < m.triangle_count(); ++t) {
-      std::array<uint64_t, 3> k{m.keys[m.triangles[3 * t]], m.keys[m.triangles[3 * t + 1]],
-                                m.keys[m.triangles[3 * t + 2]]};
-      std::rotate(k.begin(), std::min_element(k.begin(), k.end()), k.end());
-      out.triangles.push_back(k);
-    }
-  };
-  run_bricks_smoothed(plan, stages, bins, s, 4 * kR, q, 4, uint64_t(1) << 32, hooks);
-  std::sort(out.triangles.begin(), out.triangles.end());
-  std::map<uint64_t, uint32_t> index;
-  for (auto& [k, p] : out.vertex) {
-    index[k] = uint32_t(out.positions.size() / 3);
-    out.positions.insert(out.positions.end(), p.begin(), p.end());
-  }
-  for (auto& t : out.triangles)
-    for (uint64_t k : t) out.indices.push_back(index.at(k));
-  return out;
+  return smoothed_keyed(w, kR, brick, s, nullptr, UINT64_MAX, nullptr, nullptr, NormalMode::none,
+                        ssp07 ? &solenthaler : nullptr);
 }
 
 // Every vertex at least r_in from every particle and at most r_out from the nearest (a relative

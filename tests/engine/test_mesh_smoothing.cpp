@@ -21,6 +21,7 @@
 #include "engine/mesh/vertex_adjacency.h"
 #include "engine/mesh/vertex_normals.h"
 #include "engine_helpers.h"
+#include "smoothed_run.h"
 #include "io/raw_mesh_spill.h"
 
 using namespace surfstream;
@@ -294,72 +295,6 @@ TEST_CASE("mesh smoothing: the collapse rule on a hand-built tetrahedron", "[mes
   CHECK(draco_quantize(q, 0, 64.5f * g) == 65);
 }
 
-namespace {
-
-// Both passes in core; the smoothed owned meshes stitched by key (seam vertices must agree).
-KeyedMesh smoothed_keyed(const World& w, double r, int brick, const MeshSmoothingSettings& s,
-                         size_t* reverted = nullptr, uint64_t store_budget = UINT64_MAX,
-                         RawMeshSpill* spill = nullptr, SmoothedRunStats* stats = nullptr,
-                         NormalMode normals = NormalMode::none) {
-  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 2);
-  BrickPlan plan;
-  plan.lattice.anchor = {-0.0371, 0.0113, -0.0052};
-  plan.lattice.dx = 0.5 * r;
-  plan.brick_cells = brick;
-  if (brick >= 4096) plan.brick_origin = {-brick / 2, -brick / 2, -brick / 2};
-  ZhuBridsonField field({r, 4 * r, 0.0});
-  BrickStages stages;
-  stages.field = &field;
-  stages.normals = normals;
-  stages.normal_support = 4 * r;
-  plan.halo = derive_halo(stages);
-  InCoreBins bins(plan, to_lattice(w, plan.lattice));
-  std::array<double, 3> lo{1e9, 1e9, 1e9}, hi{-1e9, -1e9, -1e9};
-  for (auto& p : w.p)
-    for (int a = 0; a < 3; ++a) {
-      lo[a] = std::min(lo[a], p[a] - 0.1);
-      hi[a] = std::max(hi[a], p[a] + 0.1);
-    }
-  const Quantization q = make_quantization(plan.lattice, lo, hi);
-  KeyedMesh out;
-  PipelineHooks hooks;
-  hooks.emit = [&](BrickResult& b) {
-    const BrickMesh& m = b.mesh;
-    for (size_t v = 0; v < m.vertex_count(); ++v) {
-      std::array<float, 3> pos{m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
-      auto [it, fresh] = out.vertex.emplace(m.keys[v], pos);
-      if (!fresh && it->second != pos) throw std::runtime_error("seam vertex differs");
-      if (!m.normals.empty()) {
-        std::array<float, 3> nrm{m.normals[3 * v], m.normals[3 * v + 1], m.normals[3 * v + 2]};
-        auto [nt, nfresh] = out.normal.emplace(m.keys[v], nrm);
-        if (!nfresh && nt->second != nrm) throw std::runtime_error("seam normal differs");
-      }
-    }
-    for (size_t t = 0; t < m.triangle_count(); ++t) {
-      std::array<uint64_t, 3> k{m.keys[m.triangles[3 * t]], m.keys[m.triangles[3 * t + 1]],
-                                m.keys[m.triangles[3 * t + 2]]};
-      std::rotate(k.begin(), std::min_element(k.begin(), k.end()), k.end());
-      out.triangles.push_back(k);
-    }
-  };
-  SmoothedRunStats st = run_bricks_smoothed(plan, stages, bins, s, 4 * r, q, 4,
-                                            uint64_t(1) << 32, hooks, store_budget, spill);
-  if (reverted) *reverted = st.reverted;
-  if (stats) *stats = st;
-  std::sort(out.triangles.begin(), out.triangles.end());
-  std::map<uint64_t, uint32_t> index;
-  for (auto& [k, p] : out.vertex) {
-    index[k] = uint32_t(out.positions.size() / 3);
-    out.positions.insert(out.positions.end(), p.begin(), p.end());
-    if (auto nt = out.normal.find(k); nt != out.normal.end())
-      out.normals.insert(out.normals.end(), nt->second.begin(), nt->second.end());
-  }
-  for (auto& t : out.triangles)
-    for (uint64_t k : t) out.indices.push_back(index.at(k));
-  return out;
-}
-
-}  // namespace
 
 TEST_CASE("mesh smoothing: bricked == one brick bit for bit through both passes",
           "[meshsmooth]") {
