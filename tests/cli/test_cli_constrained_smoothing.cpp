@@ -54,7 +54,7 @@ TEST_CASE("cli: constrained smoothing, bricks 8/16/17 (3 steps) and 64 (25) == m
     const DecodedMesh ref = welded(d / "c");
     MeshReport rep = analyze_mesh(ref.positions, ref.triangles);
     CHECK(rep.closed_manifold);
-    reconstruct(common + "--brick-cells 1024");
+    reconstruct(common + "--brick-cells 1024 --constrained-smoothing 0");
     CHECK((welded(d / "c").positions != ref.positions));  // it smooths
     for (int b : n == 3 ? std::vector<int>{8, 16, 17} : std::vector<int>{64}) {
       INFO("brick " << b);
@@ -118,8 +118,8 @@ TEST_CASE("cli: constrained smoothing brings the real dam break into the envelop
   // The decoded chunks are quantized (the frame's grid step, ~0.002 r here): allow it.
   const double tol = 2e-3 * r;
   // The unsmoothed run, measured the same way.
-  reconstruct(file.string() + " -r 0.009 --clip-box 1.3,0,-0.8,2,2.5,0.8 -o " +
-              (d / "raw").string());
+  reconstruct(file.string() + " -r 0.009 --clip-box 1.3,0,-0.8,2,2.5,0.8 "
+              "--constrained-smoothing 0 -o " + (d / "raw").string());
   const DecodedMesh raw = welded(d / "raw");
   auto band = [&](const DecodedMesh& mesh, double& dmin, double& dmax) {
     size_t out = 0;
