@@ -611,6 +611,8 @@ AdamsField::AdamsField(const AdamsSettings& s) : settings_(s) {
     throw Error(Stage::settings, "particle radius must be positive and finite");
   if (!(s.support_radius > 0.0) || !std::isfinite(s.support_radius))
     throw Error(Stage::settings, "kernel support radius must be positive and finite");
+  if (!(s.carry_weight >= 0.0 && s.carry_weight < 1.0))
+    throw Error(Stage::settings, "apkg07: the carry weight must lie in [0, 1)");
   if (s.sweeps < 0 || s.sweeps > 16)
     throw Error(Stage::settings, "--apkg-sweeps must be between 0 and 16");
   if (!(s.d_cap >= 0.0) || !std::isfinite(s.d_cap))
@@ -641,9 +643,7 @@ std::string AdamsDistances::signature() const {
 }
 
 double AdamsDistances::reach() const { return field_.sweep_reach(); }
-bool AdamsDistances::init_pass() const {
-  return field_.carry_ != nullptr || field_.settings_.sweeps == 0;
-}
+bool AdamsDistances::init_pass() const { return field_.settings_.sweeps == 0; }
 AdamsDistances::Role AdamsDistances::role(int pass) const {
   const int k = pass - (init_pass() ? 1 : 0);
   return k < 0 ? Role::init : k % 2 == 0 ? Role::kinds : Role::propagation;
@@ -702,13 +702,7 @@ void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p
   };
   const Role ro = role(pass);
   if (ro == Role::init) {
-    // d_i⁰: the carried value of the previous frame, else r; clamped to [0, d_cap].
-    const DistanceCarry* carry = field_.carry_.get();
-    for (size_t t = 0; t < targets.size(); ++t) {
-      const double c = carry && !p.id.empty() ? carry->find(p.id[targets[t]])
-                                              : std::numeric_limits<double>::quiet_NaN();
-      d[t] = std::clamp(std::isnan(c) ? s.particle_radius : c, 0.0, s.d_cap);
-    }
+    for (size_t t = 0; t < targets.size(); ++t) d[t] = r0;  // d_i⁰ = r (no sweep)
   } else if (ro == Role::kinds) {
     // The sweep's kinds for the targets alone (each particle's kind computed once, instead
     // of in every bin within d_cap of it), from the previous values (the first sweep without
@@ -756,8 +750,19 @@ void AdamsDistances::compute(int pass, const Lattice&, const LatticeParticles& p
       d[t] = std::clamp(v, 0.0, s.d_cap);
     }
   }
+  if (pass + 1 == passes()) {
+    // The temporal carry relaxes towards this frame's cold-start value (see adams.h):
+    // d_i = d_cold + α (d_prev − d_cold), clamped to [0, d_cap].
+    const DistanceCarry* carry = field_.carry_.get();
+    const double aw = s.carry_weight;
+    if (carry && !p.id.empty() && aw > 0.0)
+      for (size_t t = 0; t < targets.size(); ++t) {
+        const double c = carry->find(p.id[targets[t]]);
+        if (!std::isnan(c)) d[t] = std::clamp(d[t] + aw * (c - d[t]), 0.0, s.d_cap);
+      }
+    field_.record(p, targets, d);
+  }
   for (size_t t = 0; t < targets.size(); ++t) put_distance(d[t], out.data() + 2 * t);
-  if (pass + 1 == passes()) field_.record(p, targets, d);
 }
 
 void AdamsField::record(const LatticeParticles& p, std::span<const uint32_t> targets,

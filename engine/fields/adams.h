@@ -8,8 +8,8 @@
 // Per-particle distances (apkg07_distances), in double, neighbours visited in the global
 // particle order (NeighborGrid returns ascending indices), so every brick computes the same
 // values for the particles it needs:
-//  1. Initialisation d_i⁰: the carried value of the previous frame (joined by particle id) when
-//     there is one, else r (clamped to [0, d_cap]). With d ≡ r the field is exactly ZB05's
+//  1. Initialisation d_i⁰ = r (clamped to [0, d_cap]; apkg07_distances also takes given
+//     values, for tests: NaN = r). With d ≡ r the field is exactly ZB05's
 //     φ_ZB, so the first sweep gives each surface particle its distance to the ZB05 surface
 //     along ∇φ_ZB: the "initialisation from the Zhu–Bridson φ". (The literal d_i⁰ = −φ_ZB(x_i)
 //     = r − |x_i − x̄(x_i)| was tried: φ_ZB is not a distance, so it under-estimates, and the
@@ -48,7 +48,7 @@
 // own particles (gather R + ℓ: φ on the search segment from the previous values; a source's
 // crossing distance, +∞ interior/medial, −old tentative) and its PROPAGATION (gather d_cap: the
 // Dijkstra over the kinds within d_cap of the bin's particles), so each kind is computed once
-// per particle instead of in every bin within d_cap of it; with a carry (or no sweep) a first
+// per particle instead of in every bin within d_cap of it; without a sweep a first
 // pass initialises. apkg07_distances runs whole sweeps on a zone (evaluate_with_init, tests):
 // sweep s recomputes only the particles within R + (sweeps − s)·L + d_cap of the zone box;
 // the values of particles within R + (sweeps − s)·L are then those of one global pass, bit for
@@ -59,6 +59,14 @@
 // particle whose neighbours within R + ℓ all hold d_cap (≥ R) is interior without any φ
 // evaluation (proved in adams.cpp; apkg07_distances_reference is the plain form, for tests).
 //
+// Temporal carry (issue #18): the sweeps are not a contraction towards one surface (d + c is
+// nearly a fixed point, planes exactly, and each sweep shrinks convex parts like a curvature
+// flow), so the previous frame's d_i as the next frame's d_i⁰ drifted: 16 sweeps over 8 dam
+// break frames lost 13 % of the area and 57 % of the components. The carry is therefore a
+// relaxation towards this frame's cold start instead: d_i = d_cold + α (d_prev − d_cold)
+// (AdamsSettings::carry_weight, default 0.5), whose only fixed point is d_cold (a static scene
+// gives the cold-start surface bit for bit from the second frame on) and which low-passes the
+// per-particle jitter of d_cold in time (lag α/(1 − α) frames).
 // Sign convention and iso: a distance-like field, φ < 0 inside, iso 0 (fixed; --iso other than 0
 // is refused). Temporal carry: see DistanceCarry. Cost: per sweep O(N · 3–4 · neighbours)
 // (three or four φ evaluations per particle, none for capped deep-interior ones) plus a
@@ -85,11 +93,14 @@ struct AdamsSettings {
   double far_value = 0.0;        ///< value of unreached nodes, world units; 0 means R
   /// ℓ, the projection search length (world units); 0 means 2 r.
   double search_length = 0.0;
+  /// α, the weight of the carried d_i (temporal carry, DistanceCarry) in [0, 1): the frame's
+  /// d_i = d_cold + α (d_prev − d_cold), d_cold this frame's cold start (d ≡ r, then the sweeps).
+  double carry_weight = 0.5;
 };
 
 /// d_i of the previous frame by particle id: ids ascending and unique (the smallest d on a
-/// duplicated id). The field uses it as the next frame's initialisation (d_i = carried value
-/// where the id exists, else ZB05) before the sweeps.
+/// duplicated id). The field relaxes the next frame's cold-start values towards it
+/// (d_cold + α (d_prev − d_cold) where the id exists, else d_cold).
 struct DistanceCarry {
   std::vector<int64_t> id;
   std::vector<double> d;
@@ -127,12 +138,11 @@ void apkg07_distances_reference(const AdamsSettings& s, const LatticeParticles& 
 
 class AdamsField;
 
-/// The d_i as a per-particle quantity (particle_quantities.h): with a carry (or < 2 sweeps)
-/// pass 0 initialises (the carried value, else r) and passes 1 … sweeps each run one
-/// redistancing sweep from the previous pass's values; otherwise pass k runs sweep k + 1, the
-/// first from d ≡ r (reach L = R + ℓ + d_cap: a sweep's value at i reads the kinds of the particles within
+/// The d_i as a per-particle quantity (particle_quantities.h): without sweeps one pass
+/// initialises (d ≡ r); otherwise each sweep takes two passes (below), the first from d ≡ r (reach L = R + ℓ + d_cap: a sweep's value at i reads the kinds of the particles within
 /// d_cap of i, each from φ within ℓ + R of it). The double d_i travels bit for bit as two float
-/// channels. The last pass records (id, d_i) for the temporal carry when recording is on.
+/// channels. The last pass relaxes d_i towards the carried value (a carry set) and records
+/// (id, d_i) for the next frame when recording is on.
 class AdamsDistances final : public ParticleQuantity {
  public:
   explicit AdamsDistances(const AdamsField& field) : field_(field) {}
@@ -147,9 +157,9 @@ class AdamsDistances final : public ParticleQuantity {
   static double distance(const LatticeParticles& p, size_t i);
 
  private:
-  /// What a pass computes: with a carry (or no sweep) pass 0 initialises; then each sweep
+  /// What a pass computes: with no sweep one pass initialises; else each sweep
   /// takes two passes, its kinds for the bin's own particles (reach R + ℓ, from the previous
-  /// values; the first sweep without a carry from d ≡ r) and its propagation (reach d_cap).
+  /// values; the first sweep from d ≡ r) and its propagation (reach d_cap).
   enum class Role { init, kinds, propagation };
   bool init_pass() const;
   Role role(int pass) const;
@@ -179,11 +189,11 @@ class AdamsField final : public FieldMethod {
                           const LatticeParticles& particles, std::span<const double> init,
                           std::span<float> phi, FieldWorkspace& workspace) const;
 
-  /// Temporal carry (call between frames, not while bricks run): `previous` initialises the
-  /// particles whose id it holds; nullptr turns it off.
+  /// Temporal carry (call between frames, not while bricks run): the particles whose id
+  /// `previous` holds relax towards its values; nullptr turns it off.
   void set_carry(std::shared_ptr<const DistanceCarry> previous) {
     carry_ = std::move(previous);
-    ++carry_generation_;  // a new initialisation: sources must run a new pass
+    ++carry_generation_;  // new carried values: sources must run a new pass
   }
   /// While on, evaluate() records (id, d_i) of every particle inside its node box (each
   /// particle lies in its home brick's box, with its global value there).

@@ -147,3 +147,49 @@ TEST_CASE("cli: apkg07 out of core equals in core, with the carry off there and 
   }
   fs::remove_all(d);
 }
+
+// Issue #18 part 3: on the shared dam break (frames 32–36, coarse cells to stay quick) the
+// area jerk mean |A(t+1) − 2A(t) + A(t−1)| / A(t) with the carry must not exceed the no-carry
+// run's. (Before the fix the carry initialised the sweeps and drifted: 5.2 % against 0.86 %
+// here, 2.9 % against 0.63 % on 32–39 at cell 0.5 r; now 0.69 % here.)
+TEST_CASE("cli: apkg07 with the carry on the shared dam break: area jerk <= no carry",
+          "[cli][apkg07][data]") {
+  const fs::path frames = data_dir() / "sph" / "dambreak";
+  for (int f = 32; f <= 36; ++f)
+    if (!fs::exists(frames / ("frame_0" + std::to_string(f) + ".bgeo"))) {
+      WARN("SKIP: shared dam break frames 32-36 not found under " << frames.string());
+      return;
+    }
+  fs::path d = fresh_dir("apkg_jerk");
+  auto jerk = [&](const std::string& name, const std::string& extra) {
+    RunResult r = run_cli("reconstruct " + (frames / "frame_{:03}.bgeo").string() +
+                          " --frames 32:36 -r 0.009 --cell-size 1 --method apkg07 --quiet -o " +
+                          (d / name).string() + " " + extra);
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+    std::vector<double> area;
+    for (int64_t f = 32; f <= 36; ++f) {
+      const DecodedMesh m = welded(d / name, f);
+      double a = 0.0;
+      for (size_t t = 0; t < m.triangle_count(); ++t) {
+        const float* p[3];
+        for (int k = 0; k < 3; ++k) p[k] = &m.positions[3 * size_t(m.triangles[3 * t + k])];
+        const double u[3] = {p[1][0] - p[0][0], p[1][1] - p[0][1], p[1][2] - p[0][2]};
+        const double v[3] = {p[2][0] - p[0][0], p[2][1] - p[0][1], p[2][2] - p[0][2]};
+        const double c[3] = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
+                             u[0] * v[1] - u[1] * v[0]};
+        a += 0.5 * std::sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+      }
+      REQUIRE(a > 0.0);
+      area.push_back(a);
+    }
+    double j = 0.0;
+    for (size_t t = 1; t + 1 < area.size(); ++t)
+      j += std::abs(area[t + 1] - 2.0 * area[t] + area[t - 1]) / area[t];
+    return j / double(area.size() - 2);
+  };
+  const double carried = jerk("carry", ""), cold = jerk("cold", "--apkg-no-carry");
+  INFO("area jerk with the carry " << 100 * carried << " %, without " << 100 * cold << " %");
+  CHECK(carried <= cold);
+  fs::remove_all(d);
+}

@@ -300,6 +300,30 @@ TEST_CASE("apkg07: the id carry is deterministic and changes frame 2", "[fields]
   field.set_carry(nullptr);
 }
 
+// Issue #18: the carry used to initialise the sweeps, which are no contraction (d + c is nearly
+// a fixed point, convex parts shrink each sweep), so a sequence drifted away from the cold-start
+// surface frame after frame. Now it relaxes the cold start towards the carried values: on a
+// static scene the carried run gives the cold-start mesh in every frame, and on a moving one it
+// stays between the carried values and the cold start.
+TEST_CASE("apkg07: the carry converges to the cold-start surface, it does not drift",
+          "[fields][apkg07][carry]") {
+  const double r = 0.05, dx = 0.5 * r;
+  World w = bricks_scene(r, dx, 0.4, 11);
+  AdamsSettings s;
+  s.particle_radius = r;
+  s.support_radius = 4 * r;
+  AdamsField field(s);
+  const KeyedMesh cold = reconstruct_field(w, field, dx, 4096, {0, 0, 0}, 2, true);
+  for (int frame = 0; frame < 4; ++frame) {
+    field.set_recording(true);
+    const KeyedMesh m = reconstruct_field(w, field, dx, 16, {0, 0, 0}, 2, true);
+    INFO("frame " << frame);
+    CHECK(m == cold);
+    field.set_carry(std::make_shared<const DistanceCarry>(field.take_recorded()));
+  }
+  field.set_carry(nullptr);
+}
+
 TEST_CASE("apkg07: the fast sweeps equal the reference computation bit for bit",
           "[fields][apkg07]") {
   // A jittered block deep enough for capped interiors (the deep-interior shortcut), with a
@@ -363,10 +387,18 @@ TEST_CASE("apkg07: the fast sweeps equal the reference computation bit for bit",
         apkg07_distances(field.settings(), p, init, zone, zf);
         CHECK(std::memcmp(zr.data(), zf.data(), zr.size() * sizeof(double)) == 0);
 
-        // The per-particle pass (kinds and propagation passes, an initialisation pass with a
-        // carry) attaches the reference values to every gathered particle.
+        // The per-particle pass (kinds and propagation passes from the cold start) attaches
+        // the reference values to every gathered particle; with a carry, the cold values
+        // relaxed towards the carried ones: d_cold + α (d_prev − d_cold).
         if (cap != 0.0) continue;
+        std::vector<double> expect;
+        apkg07_distances_reference(field.settings(), p, g, {}, DistanceZone{}, expect);
         if (carry) {
+          const double alpha = field.settings().carry_weight;
+          REQUIRE(alpha > 0.0);
+          for (size_t i = 0; i < p.size(); ++i)
+            expect[i] = std::clamp(expect[i] + alpha * (carried[i] - expect[i]), 0.0,
+                                   field.settings().d_cap);
           std::vector<std::pair<int64_t, double>> v;
           for (size_t i = 0; i < p.size(); ++i) v.push_back({p.id[i], carried[i]});
           std::sort(v.begin(), v.end());
@@ -375,9 +407,9 @@ TEST_CASE("apkg07: the fast sweeps equal the reference computation bit for bit",
           field.set_carry(table);
         }
         const ParticleQuantity& q = *field.particle_quantity();
-        CHECK(q.passes() == 2 * sweeps + (carry ? 1 : 0));
+        CHECK(q.passes() == 2 * sweeps);
         std::map<int64_t, double> by_id;
-        for (size_t i = 0; i < p.size(); ++i) by_id[p.id[i]] = ref[i];
+        for (size_t i = 0; i < p.size(); ++i) by_id[p.id[i]] = expect[i];
         BrickPlan plan;
         plan.lattice = lat;
         plan.brick_cells = 12;  // 3 units: many bins, each gathering part of the scene
