@@ -85,6 +85,8 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--aniso-lambda", o.method_options.aniso_lambda, "anisotropic: centre smoothing (0.9)");
   c->add_option("--aniso-max-stretch", o.method_options.aniso_max_stretch,
                 "anisotropic: clamp on kernel stretch, bounds the halo (0 = Yu-Turk bound)");
+  c->add_flag_callback("--aniso-no-compensation", [&o] { o.method_options.aniso_compensate = false; },
+                       "anisotropic: plain Yu-Turk centre smoothing (surface ~2.3 r inside)");
   c->add_option("--kernel-radius", o.kernel_radius, "kernel support radius in multiples of r (4)");
   c->add_option("--smoothing-length,-l", smoothing_length,
                 "splashsurf-style smoothing length l; support 2·l·r (same as --kernel-radius 2l)");

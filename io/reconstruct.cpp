@@ -658,6 +658,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o) {
     const FieldOptions& a = o.method_options;
     j["aniso"] = {a.aniso_kr, a.aniso_kn, a.aniso_neighbors, a.aniso_lambda, a.aniso_ks,
                   a.aniso_max_stretch};
+    if (!a.aniso_compensate) j["aniso_no_compensation"] = true;
   }
   if (o.clip_box) j["clip_box"] = {o.clip_box->lo, o.clip_box->hi};
   if (o.domain) j["domain"] = {o.domain->lo, o.domain->hi};

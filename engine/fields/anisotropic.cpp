@@ -15,6 +15,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <cstdlib>
 #include <mutex>
 
 #include "engine/error.h"
@@ -294,6 +295,7 @@ AnisoParticle particle_from_offsets(const AnisotropicSettings& s, int n_eps, con
         g += out.axes[size_t(3 * a + k)] * out.axes[size_t(3 * b + k)] / out.stretch[size_t(k)];
       out.G[size_t(3 * a + b)] = g / s.h;
     }
+  for (int a = 0; a < 3; ++a) out.mean_offset[size_t(a)] = mu[a];
   for (int a = 0; a < 3; ++a) out.centre[size_t(a)] = xi[a] + s.lambda * mu[a];
   return out;
 }
@@ -359,9 +361,9 @@ std::string AnisotropicKernels::signature() const {
   const AnisotropicSettings& s = field_.settings();
   char buf[320];
   std::snprintf(buf, sizeof buf, "anisotropic_kernels h=%.17g r=%.17g kr=%.17g kn=%.17g n=%d "
-                "lambda=%.17g kappa=%.17g max=%.17g ri=%.17g", s.h, s.particle_radius, s.k_r,
-                s.k_n, field_.neighbor_threshold(), s.lambda, s.kappa, s.max_stretch,
-                s.ri_over_h);
+                "lambda=%.17g kappa=%.17g max=%.17g ri=%.17g comp=%d", s.h, s.particle_radius,
+                s.k_r, s.k_n, field_.neighbor_threshold(), s.lambda, s.kappa, s.max_stretch,
+                s.ri_over_h, int(s.compensate));
   return buf;
 }
 
@@ -381,10 +383,79 @@ double AnisotropicKernels::node_reach(const float* values, float x, float y, flo
   return reach * (1.0 + 1e-4);
 }
 
-void AnisotropicKernels::compute(int, const Lattice& lattice, const LatticeParticles& p,
+int AnisotropicKernels::passes() const { return field_.compensation_gain() > 0.0 ? 3 : 1; }
+
+void AnisotropicKernels::compute(int pass, const Lattice& lattice, const LatticeParticles& p,
                                  std::span<const uint32_t> targets, std::span<float> out) const {
   const AnisotropicSettings& s = field_.settings();
   const double ri = field_.pca_radius(), r2 = ri * ri;
+  if (pass == 2) {
+    // Volumes at the compensated centres: weight × ρ̂(x) / ρ̂(x̃), both isotropic densities
+    // (h_c = 2h) over the same neighbours.
+    const double inv_hc = 0.5 / s.h;
+    NeighborGrid grid;
+    grid.build(p, ri, 3);
+    std::vector<uint32_t> nb;
+    std::vector<uint64_t> bits;
+    const auto P = &AnisotropicField::density_shape;
+    for (size_t t = 0; t < targets.size(); ++t) {
+      const uint32_t i = targets[t];
+      KernelRec r;
+      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
+      const double xi[3] = {p.x[i], p.y[i], p.z[i]};
+      const double ci[3] = {r.cx, r.cy, r.cz};
+      grid.query(xi[0], xi[1], xi[2], ri, nb, bits);
+      double r0 = 0.0, r1 = 0.0;
+      for (uint32_t j : nb) {
+        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
+        double d0 = 0.0, d1 = 0.0;
+        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
+        for (int a = 0; a < 3; ++a) {
+          d0 += (pj[a] - xi[a]) * (pj[a] - xi[a]);
+          d1 += (double(cj[a]) - ci[a]) * (double(cj[a]) - ci[a]);
+        }
+        r0 += P(std::sqrt(d0) * inv_hc);
+        r1 += P(std::sqrt(d1) * inv_hc);
+      }
+      if (r1 > 0.0) r.weight = float(double(r.weight) * r0 / r1);
+      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+    }
+    return;
+  }
+  if (pass == 1) {
+    // Boundary compensation: x̃_i = x̄_i − g Σ_j w_ij (x̄_j − x_j) / Σ_j w_ij (the same weights
+    // and neighbours as the first pass, in the global order).
+    if (p.quantity_channels != kKernelChannels)
+      throw Error(Stage::field, "anisotropic: the compensation pass needs the kernel records");
+    NeighborGrid grid;
+    grid.build(p, ri, 3);
+    std::vector<uint32_t> nb;
+    std::vector<uint64_t> bits;
+    for (size_t t = 0; t < targets.size(); ++t) {
+      const uint32_t i = targets[t];
+      KernelRec r;
+      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
+      const double xi[3] = {p.x[i], p.y[i], p.z[i]};
+      grid.query(xi[0], xi[1], xi[2], ri, nb, bits);
+      double sw = 0.0, m[3] = {0, 0, 0};
+      for (uint32_t j : nb) {
+        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
+        const double d[3] = {pj[0] - xi[0], pj[1] - xi[1], pj[2] - xi[2]};
+        const double q = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / ri;
+        const double w = 1.0 - q * q * q;
+        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
+        sw += w;
+        for (int a = 0; a < 3; ++a) m[a] += w * (double(cj[a]) - pj[a]);
+      }
+      const double ci[3] = {r.cx, r.cy, r.cz};
+      const std::array<double, 3> x = field_.compensated(xi, ci, sw, m);
+      r.cx = float(x[0]);
+      r.cy = float(x[1]);
+      r.cz = float(x[2]);
+      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+    }
+    return;
+  }
   // Targets are taken in groups, those in one cube gw = 0.9 r_i wide: one sorted query of the
   // grid gives the candidates within r_i + (half the group's diagonal) of the group's centre,
   // a superset of every member's neighbours in ascending order, and each member's list is
@@ -551,6 +622,45 @@ AnisotropicField::AnisotropicField(const AnisotropicSettings& s)
   if (!finite_pos(s.kappa)) throw Error(Stage::settings, "--aniso-ks must be positive");
   if (!(s.max_stretch >= 0.0) || !std::isfinite(s.max_stretch))
     throw Error(Stage::settings, "--aniso-max-stretch must be non-negative (0 = no clamp)");
+  // The compensation gain g = f₀ / m̄₀ on a flat lattice of the rest spacing 2r: a particle k
+  // layers below its top sees every lattice point within r_i no more than k layers above it;
+  // f_k = |μ| there (inward), and the top layer's neighbour mean of μ is m̄₀ = Σ w f_{−l} / Σ w
+  // over its neighbours (l ≤ 0 their layer offsets), so x̄ − g m̄ keeps the top layer in place.
+  if (s.compensate && s.lambda > 0.0) {
+    const double sp = 2.0 * s.particle_radius, ri = pca_radius();
+    const int m = int(std::ceil(ri / sp));
+    std::vector<std::array<double, 3>> ball;
+    for (int l = -m; l <= m; ++l)
+      for (int j = -m; j <= m; ++j)
+        for (int i = -m; i <= m; ++i) {
+          const std::array<double, 3> v{i * sp, j * sp, l * sp};
+          if (v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < ri * ri) ball.push_back(v);
+        }
+    NeighborScratch ns;
+    std::vector<double> f(size_t(m) + 1, 0.0);
+    for (int k = 0; k < m; ++k) {
+      std::vector<std::array<double, 3>> d;
+      for (const auto& v : ball)
+        if (v[2] <= k * sp) d.push_back(v);
+      const double o[3] = {0, 0, 0};
+      const AnisoParticle q = particle_from_neighbors(settings_, n_eps_, o, d.size(),
+                                                      [&](size_t t) { return d[t]; }, ns);
+      f[size_t(k)] = -q.mean_offset[2];
+    }
+    double a = 0.0, b = 0.0;
+    for (const auto& v : ball) {
+      const int l = int(std::lround(v[2] / sp));
+      if (l > 0) continue;
+      const double q = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / ri;
+      const double w = 1.0 - q * q * q;
+      a += w * f[size_t(std::min(-l, m))];
+      b += w;
+    }
+    if (a > 0.0 && f[0] > 0.0) {
+      gain_ = f[0] / (a / b);
+      cap_ = f[0];
+    }
+  }
 }
 
 double AnisotropicField::max_stretch_bound() const {
@@ -579,6 +689,65 @@ AnisoParticle AnisotropicField::particle(const std::vector<std::array<double, 3>
   NeighborScratch ns;
   return particle_from_neighbors(settings_, n_eps_, p[i].data(), d.size(),
                                  [&](size_t t) { return d[t]; }, ns);
+}
+
+std::vector<AnisoParticle> AnisotropicField::particles(
+    const std::vector<std::array<double, 3>>& p) const {
+  std::vector<AnisoParticle> out(p.size());
+  for (size_t i = 0; i < p.size(); ++i) out[i] = particle(p, i);
+  if (!(gain_ > 0.0)) return out;
+  const double ri = pca_radius(), inv_hc = 0.5 / settings_.h;
+  auto dist = [](const std::array<double, 3>& a, const std::array<double, 3>& b) {
+    return std::sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
+                     (a[2] - b[2]) * (a[2] - b[2]));
+  };
+  std::vector<std::array<double, 3>> comp(p.size());
+  for (size_t i = 0; i < p.size(); ++i) {
+    double sw = 0.0, m[3] = {0, 0, 0};
+    for (size_t j = 0; j < p.size(); ++j) {
+      const double q = dist(p[j], p[i]) / ri;
+      if (!(q < 1.0)) continue;
+      const double w = 1.0 - q * q * q;
+      sw += w;
+      for (int a = 0; a < 3; ++a) m[a] += w * (out[j].centre[size_t(a)] - p[j][size_t(a)]);
+    }
+    comp[i] = compensated(p[i].data(), out[i].centre.data(), sw, m);
+  }
+  for (size_t i = 0; i < p.size(); ++i) {
+    double r0 = 0.0, r1 = 0.0;
+    for (size_t j = 0; j < p.size(); ++j) {
+      if (!(dist(p[j], p[i]) < ri)) continue;
+      r0 += density_shape(dist(p[j], p[i]) * inv_hc);
+      r1 += density_shape(dist(comp[j], comp[i]) * inv_hc);
+    }
+    out[i].centre = comp[i];
+    if (r1 > 0.0) out[i].rho_hat *= r1 / r0;
+  }
+  return out;
+}
+
+std::array<double, 3> AnisotropicField::compensated(const double x[3], const double c[3],
+                                                     double sw, const double m[3]) const {
+  // c = min(f₀, g |⟨μ⟩|) along ⟨μ⟩ = m / (λ Σw); x̃ = x̄ − λ c ⟨μ⟩/|⟨μ⟩|, |x̃ − x| ≤ λ r_i.
+  const double lambda = settings_.lambda;
+  const double ml = std::sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2]);
+  const double mu_bar = sw > 0.0 ? ml / (sw * lambda) : 0.0;
+  const double cc = std::min(cap_, gain_ * mu_bar);
+  const double k0 = ml > 0.0 ? lambda * cc / ml : 0.0;
+  double move[3], len = 0.0;
+  for (int a = 0; a < 3; ++a) {
+    move[a] = c[a] - x[a] - k0 * m[a];
+    len += move[a] * move[a];
+  }
+  len = std::sqrt(len);
+  const double cap = lambda * pca_radius();
+  const double k = len > cap ? cap / len : 1.0;
+  return {x[0] + k * move[0], x[1] + k * move[1], x[2] + k * move[2]};
+}
+
+double AnisotropicField::density_shape(double qc) {
+  const double u = std::max(1.0 - qc, 0.0);
+  return qc <= 0.5 ? 6.0 * qc * qc * (qc - 1.0) + 1.0 : 2.0 * u * u * u;
 }
 
 void AnisotropicField::evaluate(const Lattice& lattice, const NodeBox& box,

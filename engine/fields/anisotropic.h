@@ -20,8 +20,8 @@
 // surface particle and, with jitter, random interior ones "sparse" (k_n kernels, half the
 // support, 8× the peak), and the ~30-sample covariances were noisy enough that kernels shrank
 // away from jitter gaps (interior voids). scene:ball:20000:jitter=0.3: 113 components, −7.3 %,
-// 38° RMS normals before; 1 component, 6.2° after (volume: see the README, λ pulls the surface
-// in by ≈ 0.9·0.32·r_i ≈ 2.3 r).
+// 38° RMS normals before; 1 component, 6.2° after (λ pulled the surface in by ≈ 2 r: see the
+// boundary compensation below).
 //
 // Convention differences from methods.md §9 (whose kernel has support |G d| ≤ 1): with our P
 // the isolated-particle support is 2h·k_n = h (methods.md: h/2) and the major-axis support is
@@ -49,11 +49,24 @@
 // by the narrower gather adds exactly +0 to every node of the brick, so the chunks are
 // bit-identical to the bound's (tested at several brick sizes against a monolithic run).
 //
-// Cost: the pass, O(neighbours within r_i) per particle once; per brick, per gathered
-// particle, the nodes of its ellipsoid.
+// Cost: the pass, O(neighbours within r_i) per particle once (three times with the
+// compensation: 1.5× the dam break frame's time); per brick, per gathered particle, the nodes
+// of its ellipsoid.
 //
+// Boundary compensation (issue #17; on by default, --aniso-no-compensation is Yu & Turk's
+// plain smoothing): x̄ pulls a surface particle in by λ|μ| ≈ λ·0.32 r_i (≈ 2 r), the centroid
+// of its half neighbourhood, which shrank every surface by ≈ 2 r. That shift cannot be undone
+// per particle (|μ| also carries the depth variation whose compression is the smoothing), so a
+// second pass moves each centre out along the neighbour mean of the shifts,
+//   x̃_i = x̄_i − λ c ⟨μ⟩/|⟨μ⟩|,  c = min(f₀, g |⟨μ⟩|),  ⟨μ⟩ = Σ w_ij μ_j / Σ w_ij,
+// f₀ = |μ| of a flat lattice's top layer (rest spacing 2r, this r_i) and g = f₀ / ⟨μ⟩ there:
+// that top layer keeps its height, and ⟨μ⟩ (a mean over ~250 particles) barely follows one
+// particle's jitter, so the layers below keep their relative compression. A third pass divides
+// the weight by ρ̂ at the new centres (× ρ̂(x)/ρ̂(x̃)) against the voids the slower shift of
+// deeper layers leaves. |x̃ − x| is clamped to λ r_i (the halo bound). The colour iso is then
+// 1/2, the boundary level of a normalised colour (0.6 without the compensation).
 // Sign convention and iso: as sph (sph_color.h): φ = iso_c − c, iso() = 0, --iso sets iso_c
-// (default 0.6), outside_value() = iso_c.
+// (default 0.5; 0.6 with --aniso-no-compensation), outside_value() = iso_c.
 #pragma once
 #include <array>
 #include <cstdint>
@@ -67,7 +80,7 @@ namespace surfstream {
 struct AnisotropicSettings {
   double particle_radius = 0.0;  ///< r, world units, > 0
   double h = 0.0;                ///< smoothing length, world units (K·r/2; default 2 r)
-  double iso_color = 0.6;        ///< iso_c: inside is c > iso_c, in (0, 1]
+  double iso_color = 0.5;        ///< iso_c: inside is c > iso_c, in (0, 1] (0.6 uncompensated)
   double k_r = 4.0;              ///< --aniso-kr: max ratio σ1/σ_k (≥ 1)
   double k_n = 0.5;              ///< --aniso-kn: Σ̃ = k_n I for sparse neighbourhoods (> 0)
   /// --aniso-neighbors: N_ε, anisotropic when N > N_ε; −1 (default) = scale-free
@@ -79,7 +92,11 @@ struct AnisotropicSettings {
   /// r_i / h: the PCA / centre-smoothing radius r_i = 2·(interior kernel support) = 4h, as in
   /// methods.md (r_i = 2h there, with their kernel's support h; ours is 2h). Not a CLI option.
   double ri_over_h = 4.0;
+  /// Boundary compensation of the centre smoothing (see the header comment); false
+  /// (--aniso-no-compensation) is Yu & Turk's plain x̄ = x + λμ, whose surface lies ≈ 2 r inside.
+  bool compensate = true;
 };
+
 
 /// Per-particle kernel data (double), as the field computes it from a neighbour list.
 struct AnisoParticle {
@@ -88,6 +105,7 @@ struct AnisoParticle {
   std::array<double, 3> sigma{};    ///< C's eigenvalues σ1 ≥ σ2 ≥ σ3
   std::array<double, 3> stretch{};  ///< Σ̃ diagonal (per principal axis)
   std::array<double, 9> axes{};     ///< columns: principal axes (R), matching sigma
+  std::array<double, 3> mean_offset{};  ///< μ = x_iʷ − x_i
   double rho_hat = 0.0;             ///< Σ_k P(|x_ik|/2h) (self included)
   int neighbors = 0;                ///< N_i, excluding i
   bool anisotropic = false;         ///< N_i > N_ε
@@ -105,6 +123,7 @@ class AnisotropicKernels final : public ParticleQuantity {
   std::string signature() const override;
   uint32_t channels() const override { return kKernelChannels; }
   double reach() const override;
+  int passes() const override;
   void compute(int pass, const Lattice& lattice, const LatticeParticles& p,
                std::span<const uint32_t> targets, std::span<float> out) const override;
   /// max_a (|x̄_a − x_a| + e_a·Δx)·(1 + 1e-4): the kernel record's ellipsoid box from the
@@ -143,11 +162,23 @@ class AnisotropicField final : public FieldMethod {
   /// original position (2h·Σ̃max + λ·r_i).
   double max_stretch_bound() const;
   double kernel_reach() const;
-  /// The kernel data of particle i of `p` from every particle of `p` (brute force, for tests).
+  /// The kernel data of particle i of `p` from every particle of `p` before the boundary
+  /// compensation (Yu & Turk's, brute force, for tests).
   AnisoParticle particle(const std::vector<std::array<double, 3>>& p, size_t i) const;
+  /// The final kernel data of every particle of `p` (compensated centres; rho_hat is the
+  /// density the weight divides by, ρ̂(x)·ρ̂(x̃)/ρ̂(x)), brute force, for tests.
+  std::vector<AnisoParticle> particles(const std::vector<std::array<double, 3>>& p) const;
+  /// g of the boundary compensation (f₀ / m̄₀ of a flat lattice), 0 when it is off.
+  double compensation_gain() const { return gain_; }
+  /// x̃ from x, x̄ and the neighbour sums Σw, m = Σ w (x̄_j − x_j) (see the header comment).
+  std::array<double, 3> compensated(const double x[3], const double c[3], double sw,
+                                    const double m[3]) const;
+  /// The cubic spline shape P(q) of ρ̂ (support q < 1).
+  static double density_shape(double qc);
 
  private:
   AnisotropicSettings settings_;
+  double gain_ = 0.0, cap_ = 0.0;
   int n_eps_ = 25;
   AnisotropicKernels kernels_;
 };

@@ -58,13 +58,16 @@ std::unique_ptr<FieldMethod> make_field(const FieldOptions& o) {
     AnisotropicSettings a;
     a.particle_radius = r;
     a.h = 0.5 * color_support();
-    a.iso_color = o.iso.value_or(0.6);
+    // 1/2, the boundary level of a normalised colour, once the centres keep the boundary in
+    // place; Yu & Turk's plain smoothing keeps sph's 0.6 (the old output).
+    a.iso_color = o.iso.value_or(o.aniso_compensate ? 0.5 : 0.6);
     a.k_r = o.aniso_kr;
     a.k_n = o.aniso_kn;
     a.n_eps = o.aniso_neighbors;
     a.lambda = o.aniso_lambda;
     a.kappa = o.aniso_ks;
     a.max_stretch = o.aniso_max_stretch;
+    a.compensate = o.aniso_compensate;
     return std::make_unique<AnisotropicField>(a);
   }
   std::string known;

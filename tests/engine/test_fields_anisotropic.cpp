@@ -66,7 +66,9 @@ TEST_CASE("anisotropic: the lattice interior matches isotropic SPH", "[fields][a
   NodeBox box{{-4, -4, -4}, {4, 4, 4}};
   std::vector<float> pa = evaluate_box(*an, w, dx, box), ps = evaluate_box(*sph, w, dx, box);
   double dev = 0;
-  for (size_t t = 0; t < pa.size(); ++t) dev = std::max(dev, double(std::abs(pa[t] - ps[t])));
+  for (size_t t = 0; t < pa.size(); ++t)  // colours c = iso_c − φ
+    dev = std::max(dev, double(std::abs((an->outside_value() - pa[t]) -
+                                        (sph->outside_value() - ps[t]))));
   INFO("max |c_aniso − c_sph| = " << dev);
   CHECK(dev < 0.03);
 }
@@ -119,13 +121,13 @@ TEST_CASE("anisotropic: an isolated particle has support 2h k_n = h and peaks at
   NodeBox box{{-12, -12, -12}, {12, 12, 12}};
   std::vector<float> phi = evaluate_box(*an, w, dx, box);
   const size_t centre = size_t((12 * 25 + 12) * 25 + 12);
-  CHECK(0.6f - phi[centre] == Approx(8.0));
+  CHECK(an->outside_value() - phi[centre] == Approx(8.0));
   for (int64_t k = 0; k < 25; ++k)
     for (int64_t j = 0; j < 25; ++j)
       for (int64_t i = 0; i < 25; ++i) {
         const double d = dx * std::sqrt(double((i - 12) * (i - 12) + (j - 12) * (j - 12) +
                                                (k - 12) * (k - 12)));
-        const float c = 0.6f - phi[size_t((k * 25 + j) * 25 + i)];
+        const float c = an->outside_value() - phi[size_t((k * 25 + j) * 25 + i)];
         if (d >= h * 1.0001) CHECK(c == 0.0f);
         if (d <= h * 0.99) CHECK(c > 0.0f);
       }
@@ -183,8 +185,7 @@ TEST_CASE("anisotropic: node values equal the brute-force sum over every particl
   const AnisotropicField& an = as_aniso(*field);
   const NodeBox box{{-6, -10, 4}, {18, 14, 40}};
   const std::vector<float> phi = evaluate_box(*field, w, dx, box);
-  std::vector<AnisoParticle> kp;
-  for (size_t i = 0; i < w.p.size(); ++i) kp.push_back(an.particle(w.p, i));
+  const std::vector<AnisoParticle> kp = an.particles(w.p);
   auto P = [](double q) {
     if (q >= 1.0) return 0.0;
     return q <= 0.5 ? 6.0 * q * q * (q - 1.0) + 1.0 : 2.0 * (1.0 - q) * (1.0 - q) * (1.0 - q);
@@ -206,7 +207,7 @@ TEST_CASE("anisotropic: node values equal the brute-force sum over every particl
         }
         const size_t at = size_t(((k - box.lo[2]) * box.size(1) + (j - box.lo[1])) * box.size(0) +
                                  (i - box.lo[0]));
-        const double got = 0.6 - double(phi[at]);
+        const double got = double(field->outside_value()) - double(phi[at]);
         if (c > 0.0) ++touched;
         worst = std::max(worst, std::abs(got - c));
       }
@@ -347,8 +348,9 @@ TEST_CASE("anisotropic: the per-frame halo is the largest kernel footprint, bric
   const AnisotropicField& an = as_aniso(*field);
   const double h = an.settings().h;
   double footprint = 0.0;
+  const std::vector<AnisoParticle> all = an.particles(w.p);
   for (size_t i = 0; i < w.p.size(); ++i) {
-    const AnisoParticle a = an.particle(w.p, i);
+    const AnisoParticle& a = all[i];
     for (int ax = 0; ax < 3; ++ax) {
       double s2 = 0.0;
       for (int k = 0; k < 3; ++k)
@@ -447,4 +449,88 @@ TEST_CASE("anisotropic: grouped neighbour search gives the per-target kernel rec
                   << " alone)");
   CHECK(mismatched == 0);
   CHECK(alone_checked > 250);
+}
+
+namespace {
+// Mean and spread of the heights of a mesh's vertices above z0 inside |x|, |y| ≤ half.
+std::pair<double, double> top_face(const KeyedMesh& m, double half, double z0) {
+  double s = 0.0, s2 = 0.0;
+  size_t n = 0;
+  for (size_t v = 0; v < m.positions.size() / 3; ++v) {
+    const double x = m.positions[3 * v], y = m.positions[3 * v + 1], z = m.positions[3 * v + 2];
+    if (std::abs(x) > half || std::abs(y) > half || z < z0) continue;
+    s += z, s2 += z * z, ++n;
+  }
+  const double mean = s / double(std::max<size_t>(n, 1));
+  return {mean, std::sqrt(std::max(0.0, s2 / double(std::max<size_t>(n, 1)) - mean * mean))};
+}
+}  // namespace
+
+// Issue #17: Yu & Turk's centre smoothing pulls a surface in by ≈ λ·0.32 r_i (≈ 2 r); the
+// boundary compensation keeps a flat lattice's top layer in place, so its surface lies at the
+// top layer + half a spacing, and the smoothing still flattens the jitter (the spread of the
+// top face stays far below that of no centre smoothing, λ = 0).
+TEST_CASE("anisotropic: a jittered slab's surface lies at its top layer + half a spacing",
+          "[fields][anisotropic]") {
+  const double r = 0.05, dp = 2 * r, dx = 0.5 * r;
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  World w;
+  const int layers = 8;
+  for (int k = 0; k < layers; ++k)
+    for (int j = -12; j <= 12; ++j)
+      for (int i = -12; i <= 12; ++i)
+        w.p.push_back({(i + 0.2 * u(rng)) * dp, (j + 0.2 * u(rng)) * dp, (k + 0.2 * u(rng)) * dp});
+  const double top = (layers - 1) * dp + r;  // the top layer + half a spacing
+  auto run = [&](bool compensate, double lambda = 0.9) {
+    FieldOptions o = field_options("anisotropic", r);
+    o.aniso_compensate = compensate;
+    o.aniso_lambda = lambda;
+    const KeyedMesh m = reconstruct_field(w, *make_field(o), dx, 4096);
+    CHECK(analyze_mesh(m.positions, m.indices).closed_manifold);
+    return top_face(m, 5 * dp, 0.5 * layers * dp);
+  };
+  const auto [mean, spread] = run(true);
+  const auto [mean_old, spread_old] = run(false);
+  const auto [mean_raw, spread_raw] = run(true, 0.0);
+  INFO("top face − (top layer + r): " << (mean - top) / r << " r (plain Yu & Turk "
+       << (mean_old - top) / r << " r, λ = 0 " << (mean_raw - top) / r << " r); spread "
+       << spread / r << " r (" << spread_old / r << " r, " << spread_raw / r << " r)");
+  CHECK(std::abs(mean - top) <= 0.3 * r);
+  CHECK(mean_old - top < -1.5 * r);  // what the compensation removes
+  CHECK(spread < 0.5 * spread_raw);
+}
+
+// The same on a jittered lattice ball against the volume-equivalent sphere (radius
+// ∛(3N/4π)·2r), one closed component.
+TEST_CASE("anisotropic: a jittered ball keeps the volume-equivalent radius",
+          "[fields][anisotropic]") {
+  const double r = 0.05, dp = 2 * r, dx = 0.5 * r, R = 15 * dp;
+  std::mt19937_64 rng(19);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  World w = from_scene_lattice(dp, R, {0.01, 0.02, -0.03});
+  for (auto& p : w.p)
+    for (double& c : p) c += 0.2 * dp * u(rng);
+  const double RV = dp * std::cbrt(3.0 * double(w.p.size()) / (4.0 * M_PI));
+  auto bias = [&](bool compensate, size_t& comps) {
+    FieldOptions o = field_options("anisotropic", r);
+    o.aniso_compensate = compensate;
+    const KeyedMesh m = reconstruct_field(w, *make_field(o), dx, 4096);
+    comps = mesh_components(m);
+    double s = 0.0;
+    const size_t nv = m.positions.size() / 3;
+    for (size_t v = 0; v < nv; ++v) {
+      const double x = m.positions[3 * v] - 0.01, y = m.positions[3 * v + 1] - 0.02,
+                   z = m.positions[3 * v + 2] + 0.03;
+      s += std::sqrt(x * x + y * y + z * z);
+    }
+    return (s / double(nv) - RV) / r;
+  };
+  size_t c_new = 0, c_old = 0;
+  const double b_new = bias(true, c_new), b_old = bias(false, c_old);
+  INFO("bias " << b_new << " r (plain Yu & Turk " << b_old << " r), components " << c_new
+       << " (" << c_old << "), " << w.p.size() << " particles");
+  CHECK(std::abs(b_new) <= 0.4);
+  CHECK(b_old < -1.5);
+  CHECK(c_new == 1);
 }
