@@ -54,7 +54,7 @@
 // of its ellipsoid.
 //
 // Boundary compensation (issue #17; on by default, --aniso-no-compensation is Yu & Turk's
-// plain smoothing): x̄ pulls a surface particle in by λ|μ| ≈ λ·0.32 r_i (≈ 2 r), the centroid
+// plain smoothing): x̄ pulls a surface particle in by λ|μ| ≈ λ·0.26 r_i (≈ 2 r), the centroid
 // of its half neighbourhood, which shrank every surface by ≈ 2 r. That shift cannot be undone
 // per particle (|μ| also carries the depth variation whose compression is the smoothing), so a
 // second pass moves each centre out along the neighbour mean of the shifts,

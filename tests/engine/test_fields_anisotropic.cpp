@@ -466,7 +466,7 @@ std::pair<double, double> top_face(const KeyedMesh& m, double half, double z0) {
 }
 }  // namespace
 
-// Issue #17: Yu & Turk's centre smoothing pulls a surface in by ≈ λ·0.32 r_i (≈ 2 r); the
+// Issue #17: Yu & Turk's centre smoothing pulls a surface in by ≈ λ·0.26 r_i (≈ 2 r); the
 // boundary compensation keeps a flat lattice's top layer in place, so its surface lies at the
 // top layer + half a spacing, and the smoothing still flattens the jitter (the spread of the
 // top face stays far below that of no centre smoothing, λ = 0).
