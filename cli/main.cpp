@@ -85,6 +85,8 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--aniso-lambda", o.method_options.aniso_lambda, "anisotropic: centre smoothing (0.9)");
   c->add_option("--aniso-max-stretch", o.method_options.aniso_max_stretch,
                 "anisotropic: clamp on kernel stretch, bounds the halo (0 = Yu-Turk bound)");
+  c->add_flag_callback("--aniso-no-compensation", [&o] { o.method_options.aniso_compensate = false; },
+                       "anisotropic: plain Yu-Turk centre smoothing (surface ~2.3 r inside)");
   c->add_option("--kernel-radius", o.kernel_radius, "kernel support radius in multiples of r (4)");
   c->add_option("--smoothing-length,-l", smoothing_length,
                 "splashsurf-style smoothing length l; support 2·l·r (same as --kernel-radius 2l)");
@@ -110,6 +112,14 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--mesh-smoothing-method", o.mesh_smoothing_method,
                 "laplacian, taubin (lambda 0.5 / mu -0.53, keeps volume) or weighted "
                 "(laplacian weighted by the particle neighbour count)");
+  c->add_option("--constrained-smoothing", o.constrained_smoothing,
+                "mesh smoothing iterations kept between the particles' envelopes: each step is "
+                "projected back to >= --envelope-inner from every particle and <= "
+                "--envelope-outer from the nearest (0 = off)");
+  c->add_option("--envelope-inner", o.envelope_inner,
+                "constrained smoothing: inner envelope radius in multiples of r (0.5)");
+  c->add_option("--envelope-outer", o.envelope_outer,
+                "constrained smoothing: outer envelope radius in multiples of r (2.0)");
   c->add_option("--attributes", o.attributes,
                 "particle attributes interpolated onto the vertices and stored in the chunks: "
                 "velocity, density (comma-separated)")

@@ -1,10 +1,11 @@
 // adams.h — per-particle distance field of Adams, Pauly, Keiser & Guibas 2007 ("Adaptively
 // sampled particle fluids", methods.md §3): φ(x) = |x − x̄(x)| − d̄(x), x̄ and d̄ the ZB05-kernel
 // means (support R = K·r) of the positions and of per-particle distances d_i ≥ 0 to the surface.
-// d_i: the previous frame's value by particle id (the carry, begin_frame) or r, then `sweeps`
-// rounds of redistancing (surface particles by a projection search along ∇φ within ℓ = 2r,
+// d_i: r, then `sweeps` rounds of redistancing (surface particles by a projection search along ∇φ within ℓ = 2r,
 // interior ones by a Dijkstra propagation capped at d_cap), in double, neighbours in the global
 // order, once per particle in the per-particle pass (AdamsDistances): bricked == monolithic.
+// Carry (begin_frame): each frame's cold start is relaxed toward the previous frame's d_i by
+// particle id, d = d_cold + α(d_prev − d_cold); its only fixed point is the cold start.
 // Halo: the node kernel's R (the d_i arrive with the particles). φ < 0 inside, iso 0.
 // Cost: per sweep O(N · 3–4 φ evaluations) plus a Dijkstra over the surface layer; per brick
 // ZB05's scatter with one more sum. Derivations and measurements: docs/methods.md.
@@ -31,11 +32,14 @@ struct AdamsSettings {
   double search_length = 0.0;
   /// Temporal carry of d_i between frames by particle id (begin_frame; --apkg-no-carry).
   bool carry = true;
+  /// α, the weight of the carried d_i (temporal carry, DistanceCarry) in [0, 1): the frame's
+  /// d_i = d_cold + α (d_prev − d_cold), d_cold this frame's cold start (d ≡ r, then the sweeps).
+  double carry_weight = 0.5;
 };
 
 /// d_i of the previous frame by particle id: ids ascending and unique (the smallest d on a
-/// duplicated id). The field uses it as the next frame's initialisation (d_i = carried value
-/// where the id exists, else ZB05) before the sweeps.
+/// duplicated id). The field relaxes the next frame's cold-start values towards it
+/// (d_cold + α (d_prev − d_cold) where the id exists, else d_cold).
 struct DistanceCarry {
   std::vector<int64_t> id;
   std::vector<double> d;
@@ -73,12 +77,11 @@ void apkg07_distances_reference(const AdamsSettings& s, const LatticeParticles& 
 
 class AdamsField;
 
-/// The d_i as a per-particle quantity (particle_quantities.h): with a carry (or < 2 sweeps)
-/// pass 0 initialises (the carried value, else r) and passes 1 … sweeps each run one
-/// redistancing sweep from the previous pass's values; otherwise pass k runs sweep k + 1, the
-/// first from d ≡ r (reach L = R + ℓ + d_cap: a sweep's value at i reads the kinds of the particles within
+/// The d_i as a per-particle quantity (particle_quantities.h): without sweeps one pass
+/// initialises (d ≡ r); otherwise each sweep takes two passes (below), the first from d ≡ r (reach L = R + ℓ + d_cap: a sweep's value at i reads the kinds of the particles within
 /// d_cap of i, each from φ within ℓ + R of it). The double d_i travels bit for bit as two float
-/// channels. The last pass records (id, d_i) for the temporal carry when recording is on.
+/// channels. The last pass relaxes d_i towards the carried value (a carry set) and records
+/// (id, d_i) for the next frame when recording is on.
 class AdamsDistances final : public ParticleQuantity {
  public:
   explicit AdamsDistances(const AdamsField& field) : field_(field) {}
@@ -93,9 +96,9 @@ class AdamsDistances final : public ParticleQuantity {
   static double distance(const LatticeParticles& p, size_t i);
 
  private:
-  /// What a pass computes: with a carry (or no sweep) pass 0 initialises; then each sweep
+  /// What a pass computes: with no sweep one pass initialises; else each sweep
   /// takes two passes, its kinds for the bin's own particles (reach R + ℓ, from the previous
-  /// values; the first sweep without a carry from d ≡ r) and its propagation (reach d_cap).
+  /// values; the first sweep from d ≡ r) and its propagation (reach d_cap).
   enum class Role { init, kinds, propagation };
   bool init_pass() const;
   Role role(int pass) const;
@@ -125,11 +128,11 @@ class AdamsField final : public FieldMethod {
                           const LatticeParticles& particles, std::span<const double> init,
                           std::span<float> phi, FieldWorkspace& workspace) const;
 
-  /// Temporal carry (call between frames, not while bricks run): `previous` initialises the
-  /// particles whose id it holds; nullptr turns it off.
+  /// Temporal carry (call between frames, not while bricks run): the particles whose id
+  /// `previous` holds relax towards its values; nullptr turns it off.
   void set_carry(std::shared_ptr<const DistanceCarry> previous) {
     carry_ = std::move(previous);
-    ++carry_generation_;  // a new initialisation: sources must run a new pass
+    ++carry_generation_;  // new carried values: sources must run a new pass
   }
   /// While on, evaluate() records (id, d_i) of every particle inside its node box (each
   /// particle lies in its home brick's box, with its global value there).

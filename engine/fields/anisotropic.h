@@ -4,8 +4,11 @@
 // G_j from a weighted PCA of the neighbours within r_i = 4h (h = K·r/2), stretched at most k_r,
 // isotropic k_n for sparse particles, centres smoothed by λ; computed once per particle by the
 // per-particle pass (AnisotropicKernels, 16 floats) and carried with the gathered particles.
+// Boundary compensation (default): centres moved back out along the neighbour mean of the
+// smoothing shifts so a flat lattice keeps its top layer + half a spacing; iso_c 0.5
+// (--aniso-no-compensation: Yu & Turk's plain smoothing, iso_c 0.6, ≈ 2 r inside).
 // Halo (derived): 2h·Σ̃max + λ·r_i, narrowed per frame to the kernels' actual reach (bit-identical).
-// Sign as sph (sph_color.h): φ = iso_c − c, iso() = 0, --iso sets iso_c (0.6).
+// Sign as sph (sph_color.h): φ = iso_c − c, iso() = 0, --iso sets iso_c.
 // Cost: the pass, O(neighbours within r_i) per particle once; per brick, per gathered particle,
 // the nodes of its ellipsoid. Parameters, conventions, history: docs/methods.md.
 #pragma once
@@ -21,7 +24,7 @@ namespace surfstream {
 struct AnisotropicSettings {
   double particle_radius = 0.0;  ///< r, world units, > 0
   double h = 0.0;                ///< smoothing length, world units (K·r/2; default 2 r)
-  double iso_color = 0.6;        ///< iso_c: inside is c > iso_c, in (0, 1]
+  double iso_color = 0.5;        ///< iso_c: inside is c > iso_c, in (0, 1] (0.6 uncompensated)
   double k_r = 4.0;              ///< --aniso-kr: max ratio σ1/σ_k (≥ 1)
   double k_n = 0.5;              ///< --aniso-kn: Σ̃ = k_n I for sparse neighbourhoods (> 0)
   /// --aniso-neighbors: N_ε, anisotropic when N > N_ε; −1 (default) = scale-free
@@ -33,7 +36,11 @@ struct AnisotropicSettings {
   /// r_i / h: the PCA / centre-smoothing radius r_i = 2·(interior kernel support) = 4h, as in
   /// methods.md (r_i = 2h there, with their kernel's support h; ours is 2h). Not a CLI option.
   double ri_over_h = 4.0;
+  /// Boundary compensation of the centre smoothing (see the header comment); false
+  /// (--aniso-no-compensation) is Yu & Turk's plain x̄ = x + λμ, whose surface lies ≈ 2 r inside.
+  bool compensate = true;
 };
+
 
 /// Per-particle kernel data (double), as the field computes it from a neighbour list.
 struct AnisoParticle {
@@ -42,6 +49,7 @@ struct AnisoParticle {
   std::array<double, 3> sigma{};    ///< C's eigenvalues σ1 ≥ σ2 ≥ σ3
   std::array<double, 3> stretch{};  ///< Σ̃ diagonal (per principal axis)
   std::array<double, 9> axes{};     ///< columns: principal axes (R), matching sigma
+  std::array<double, 3> mean_offset{};  ///< μ = x_iʷ − x_i
   double rho_hat = 0.0;             ///< Σ_k P(|x_ik|/2h) (self included)
   int neighbors = 0;                ///< N_i, excluding i
   bool anisotropic = false;         ///< N_i > N_ε
@@ -59,6 +67,7 @@ class AnisotropicKernels final : public ParticleQuantity {
   std::string signature() const override;
   uint32_t channels() const override { return kKernelChannels; }
   double reach() const override;
+  int passes() const override;
   void compute(int pass, const Lattice& lattice, const LatticeParticles& p,
                std::span<const uint32_t> targets, std::span<float> out) const override;
   /// max_a (|x̄_a − x_a| + e_a·Δx)·(1 + 1e-4): the kernel record's ellipsoid box from the
@@ -97,11 +106,23 @@ class AnisotropicField final : public FieldMethod {
   /// original position (2h·Σ̃max + λ·r_i).
   double max_stretch_bound() const;
   double kernel_reach() const;
-  /// The kernel data of particle i of `p` from every particle of `p` (brute force, for tests).
+  /// The kernel data of particle i of `p` from every particle of `p` before the boundary
+  /// compensation (Yu & Turk's, brute force, for tests).
   AnisoParticle particle(const std::vector<std::array<double, 3>>& p, size_t i) const;
+  /// The final kernel data of every particle of `p` (compensated centres; rho_hat is the
+  /// density the weight divides by, ρ̂(x)·ρ̂(x̃)/ρ̂(x)), brute force, for tests.
+  std::vector<AnisoParticle> particles(const std::vector<std::array<double, 3>>& p) const;
+  /// g of the boundary compensation (f₀ / m̄₀ of a flat lattice), 0 when it is off.
+  double compensation_gain() const { return gain_; }
+  /// x̃ from x, x̄ and the neighbour sums Σw, m = Σ w (x̄_j − x_j) (see the header comment).
+  std::array<double, 3> compensated(const double x[3], const double c[3], double sw,
+                                    const double m[3]) const;
+  /// The cubic spline shape P(q) of ρ̂ (support q < 1).
+  static double density_shape(double qc);
 
  private:
   AnisotropicSettings settings_;
+  double gain_ = 0.0, cap_ = 0.0;
   int n_eps_ = 25;
   AnisotropicKernels kernels_;
 };

@@ -6,6 +6,7 @@
 #include <mutex>
 #include <unordered_map>
 
+#include "engine/mesh/constrained_smoothing.h"
 #include "engine/mesh/vertex_attributes.h"
 #include "formats/draco_chunk.h"
 #include "formats/vdb_field_writer.h"
@@ -186,9 +187,13 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
     smoothed = run_bricks_smoothed(plan, stages, bins, s.mesh_smoothing, c.stages.count_radius(), q,
                                    mem.in_flight, budget, hooks,
                                    budget > pass1 ? budget - pass1 : 0, &raw_spill, [&] {
-                                     // Pass 2 never gathers: give the particles' pages (and
-                                     // pass 1's freed node grids) back before it starts.
-                                     bins.release_particles();
+                                     // Pass 2 gathers only for constrained smoothing:
+                                     // else give the particles' pages (and pass 1's freed
+                                     // node grids) back before it starts.
+                                     if (constrained_smoothing(s.mesh_smoothing))
+                                       bins.release_quantities();
+                                     else
+                                       bins.release_particles();
                                      trim_heap();
                                    });
     ps = smoothed.pipeline;

@@ -3,6 +3,8 @@
 
 #include <sys/resource.h>
 
+#include "engine/mesh/constrained_smoothing.h"
+
 namespace surfstream {
 
 nlohmann::json quant_json(const Quantization& q) {
@@ -84,6 +86,7 @@ nlohmann::json frame_stats(const FrameStatsInput& f) {
   if (needs_mesh_pass(mesh_smooth))
     j["mesh_smoothing"] = {{"iterations", mesh_smooth.iterations},
                            {"method", f.frame.options.mesh_smoothing_method},
+                           {"constrained", constrained_smoothing(mesh_smooth)},
                            {"area_normals", mesh_smooth.area_normals},
                            {"normal_smoothing", mesh_smooth.normal_smoothing},
                            {"ring_bricks", mesh_ring_bricks(mesh_smooth, plan.brick_cells)},

@@ -3,6 +3,7 @@
 
 #include <variant>
 
+#include "engine/mesh/constrained_smoothing.h"
 #include "engine/mesh/marching_cubes.h"
 #include "engine/mesh/vertex_attributes.h"
 #include "formats/draco_chunk.h"
@@ -45,6 +46,12 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   if (o.mesh_smoothing > 0) {  // only when on: caches made without it keep their hash
     j["mesh_smoothing"] = o.mesh_smoothing;
     j["mesh_smoothing_method"] = o.mesh_smoothing_method;
+  }
+  if (o.constrained_smoothing > 0) {  // likewise
+    j["constrained_smoothing"] = o.constrained_smoothing;
+    j["mesh_smoothing_method"] = o.mesh_smoothing_method;
+    j["envelope"] = {o.envelope_inner, o.envelope_outer, kEnvelopeDisplacementCells,
+                     kEnvelopeLambda};
   }
   // `area` used to mean the grid gradient: caches written then must not resume as face normals.
   if (o.normals == "area") j["area_normals"] = "faces";

@@ -9,6 +9,7 @@
 #include <initializer_list>
 
 #include "engine/error.h"
+#include "engine/mesh/constrained_smoothing.h"
 #include "engine/mesh/vertex_attributes.h"
 #include "formats/vdb_field_writer.h"
 #include "io/memory_budget.h"
@@ -68,6 +69,12 @@ void validate(const ReconstructOptions& o) {
   if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
     throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
   one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted"}, "--mesh-smoothing-method");
+  if (o.constrained_smoothing < 0 || o.constrained_smoothing > 1000)
+    throw Error(Stage::settings, "--constrained-smoothing must be between 0 and 1000 iterations");
+  if (o.constrained_smoothing > 0 && o.mesh_smoothing > 0)
+    throw Error(Stage::settings, "give either --mesh-smoothing or --constrained-smoothing");
+  if (!(o.envelope_inner >= 0 && o.envelope_inner < o.envelope_outer && o.envelope_outer <= 8))
+    throw Error(Stage::settings, "envelopes need 0 <= --envelope-inner < --envelope-outer <= 8");
   for (size_t i = 0; i < o.attributes.size(); ++i) {
     one_of(o.attributes[i], {kVelocityAttribute, kDensityAttribute}, "--attributes");
     for (size_t k = 0; k < i; ++k)
@@ -123,9 +130,17 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
                                     : NormalMode::none;
   MeshSmoothingSettings& m = s.mesh_smoothing;
   m.iterations = o.mesh_smoothing;
+  if (o.constrained_smoothing > 0) {  // constrained_smoothing.h: the pass gathers particles
+    m.iterations = o.constrained_smoothing;
+    m.envelope_inner = o.envelope_inner * r;
+    m.envelope_outer = o.envelope_outer * r;
+    m.max_displacement_cells = kEnvelopeDisplacementCells;
+  }
   m.method = o.mesh_smoothing_method == "taubin"     ? MeshSmoothingMethod::taubin
              : o.mesh_smoothing_method == "weighted" ? MeshSmoothingMethod::weighted
                                                      : MeshSmoothingMethod::laplacian;
+  if (o.constrained_smoothing > 0 && m.method != MeshSmoothingMethod::taubin)
+    m.lambda = kEnvelopeLambda;
   // Area normals and normal smoothing run in the mesh pass (they need the neighbours' meshes).
   m.area_normals = s.normals == NormalMode::area;
   m.normal_smoothing = o.normal_smoothing;
