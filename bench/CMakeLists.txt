@@ -15,3 +15,26 @@ set_target_properties(gen_xyz PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINAR
 add_executable(quality quality.cpp)
 target_link_libraries(quality PRIVATE surfstream_io)
 set_target_properties(quality PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
+
+# bench/quality.py's tests (ctest): known-answer tests of every metric (quality_metrics.py) and
+# `quality.py --quick` end to end. Debian's /usr/bin/python3 with python3-numpy / python3-scipy
+# (scripts/quickstart.sh); without them the tests print SKIP and ctest reports them skipped.
+if(SURFSTREAM_BUILD_TESTS)
+  enable_testing()
+  find_program(SURFSTREAM_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+  if(NOT SURFSTREAM_PYTHON3)
+    find_program(SURFSTREAM_PYTHON3 python3)
+  endif()
+  if(SURFSTREAM_PYTHON3)
+    add_test(NAME bench_quality_metrics
+             COMMAND ${SURFSTREAM_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/bench/test_quality_metrics.py)
+    add_test(NAME bench_quality_quick
+             COMMAND ${SURFSTREAM_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/bench/test_quality_quick.py
+                     ${CMAKE_BINARY_DIR})
+    set_tests_properties(bench_quality_metrics bench_quality_quick PROPERTIES
+                         SKIP_REGULAR_EXPRESSION "SKIP:" TIMEOUT 300)
+  else()
+    add_test(NAME bench_quality_metrics COMMAND ${CMAKE_COMMAND} -E echo "SKIP: no python3")
+    set_tests_properties(bench_quality_metrics PROPERTIES SKIP_REGULAR_EXPRESSION "SKIP:")
+  endif()
+endif()

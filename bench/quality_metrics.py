@@ -176,10 +176,15 @@ class Box:
 # ----------------------------------------------------------------------------------------------
 # Mesh measures
 # ----------------------------------------------------------------------------------------------
+def _cross(a, b):
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
 def face_geometry(V, F):
     """Per-face doubled-area normal (a × b), area, centroid."""
     p0, p1, p2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    an = np.cross(p1 - p0, p2 - p0)
+    an = _cross(p1 - p0, p2 - p0)
     return an, 0.5 * np.linalg.norm(an, axis=1), (p0 + p1 + p2) / 3.0
 
 
@@ -209,10 +214,10 @@ def components(V, F):
     return len(uniq), out
 
 
-def topology(V, F):
+def topology(V, F, comps=None):
     """components, boundary / non-manifold edge counts, Euler characteristic, closed, genus
-    (of a closed single-component mesh, else None)."""
-    ncomp, _ = components(V, F)
+    (sum over components of a closed mesh, else None). comps: components(V, F) if known."""
+    ncomp, _ = comps or components(V, F)
     e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     _, counts = np.unique(e[:, 0] * (len(V) + 1) + e[:, 1], return_counts=True)
     used = len(np.unique(F.ravel())) if len(F) else 0
@@ -230,11 +235,11 @@ def area_volume(V, F):
     """Total area and enclosed (signed, divergence theorem) volume."""
     if len(F) == 0:
         return 0.0, 0.0
-    c = V.mean(axis=0)
-    p0, p1, p2 = V[F[:, 0]] - c, V[F[:, 1]] - c, V[F[:, 2]] - c
-    vol = np.einsum("ij,ij->i", p0, np.cross(p1, p2)).sum() / 6.0
-    _, area, _ = face_geometry(V, F)
-    return float(area.sum()), float(vol)
+    Vc = V - V.mean(axis=0)
+    p0 = Vc[F[:, 0]]
+    an = _cross(Vc[F[:, 1]] - p0, Vc[F[:, 2]] - p0)  # p0·(e1 × e2) = p0·(p1 × p2)
+    vol = np.einsum("ij,ij->i", p0, an).sum() / 6.0
+    return float(0.5 * np.linalg.norm(an, axis=1).sum()), float(vol)
 
 
 def component_volumes(V, F):
@@ -243,7 +248,7 @@ def component_volumes(V, F):
     fl = lab[F[:, 0]]
     c = V.mean(axis=0)
     p0, p1, p2 = V[F[:, 0]] - c, V[F[:, 1]] - c, V[F[:, 2]] - c
-    v = np.einsum("ij,ij->i", p0, np.cross(p1, p2)) / 6.0
+    v = np.einsum("ij,ij->i", p0, _cross(p1, p2)) / 6.0
     return fl, np.bincount(fl, weights=v, minlength=n)
 
 
@@ -373,16 +378,20 @@ def particle_clusters(P, support):
     return connected_components(g, directed=False)[1]
 
 
-def mesh_components_per_cluster(V, F, P, cluster):
+def mesh_components_per_cluster(V, F, P, cluster, comps=None, stride=8):
     """Number of mesh components assigned to each particle cluster: a component belongs to the
-    cluster of the particles nearest to its vertices (majority; every vertex of a particle
-    surface lies within the kernel support of its particles)."""
+    cluster of the particles nearest to its vertices (majority over every stride-th vertex and
+    the first vertex of each component; every vertex of a particle surface lies within the
+    kernel support of its particles). comps: components(V, F) if known."""
     ncl = int(cluster.max()) + 1 if len(cluster) else 0
     out = np.zeros(ncl, dtype=np.int64)
-    nc, lab = components(V, F)
+    nc, lab = comps or components(V, F)
     if nc == 0:
         return out
     used = lab >= 0
+    used &= (np.arange(len(V)) % stride == 0)
+    _, firsts = np.unique(lab, return_index=True)
+    used[firsts[lab[firsts] >= 0]] = True
     _, nearest = cKDTree(P).query(V[used], k=1)
     key = lab[used].astype(np.int64) * ncl + cluster[nearest]
     uniq, cnt = np.unique(key, return_counts=True)
@@ -408,18 +417,18 @@ def _stable_links(ids0, cl0, ids1, cl1, keep=0.95):
     return dict(zip(ka[ok].tolist(), kb[ok].tolist()))
 
 
-def blinks(frames, support, max_run=2):
+def blinks(frames, support, max_run=2, clusters=None, comps=None):
     """Spurious component blinks over a sequence. frames: list of (P, ids, V, F). For every
     particle cluster tracked by id through frames t-1 .. t+L (L <= max_run) without splitting
     or merging, a blink is a run of L frames whose count of mesh components differs from the
     (equal) counts at t-1 and t+L; it counts max |difference| over the run. Real splits and
-    merges of clusters break the track and are not counted. Returns (total, list of events
-    (frame t, run length L, cluster size))."""
-    cls, counts = [], []
-    for P, ids, V, F in frames:
-        c = particle_clusters(P, support)
-        cls.append(c)
-        counts.append(mesh_components_per_cluster(V, F, P, c))
+    merges of clusters break the track and are not counted. clusters: the frames' particle
+    cluster labels when already computed (particle_clusters); comps: the meshes' components().
+    Returns (total, list of events (frame t, run length L, cluster size))."""
+    cls = clusters or [particle_clusters(P, support) for P, _, _, _ in frames]
+    comps = comps or [None] * len(frames)
+    counts = [mesh_components_per_cluster(V, F, P, c, k)
+              for (P, _, V, F), c, k in zip(frames, cls, comps)]
     links = [_stable_links(frames[t][1], cls[t], frames[t + 1][1], cls[t + 1])
              for t in range(len(frames) - 1)]
     total, events = 0, []

@@ -1,0 +1,538 @@
+#!/usr/bin/python3
+"""quality.py — issue #16's quality and temporal-coherence bench, one command.
+
+Runs pinned `surfstream reconstruct` recipes (and the OpenVDB peer, and splashsurf when it is
+on PATH) on deterministic scenes and sequences written as binary PLY by numpy, welds every
+frame through `surfstream export` (the cache's chunks, io/chunk_cache.h) and measures in units
+of the particle radius r: accuracy against the volume-equivalent reference and the particle
+envelope, flicker of the wobbling sphere, rigid-motion residual, feature keeping, and sequence
+statistics with spurious blinks on the real dam break; time and peak RSS beside every row.
+
+  /usr/bin/python3 bench/quality.py [--quick] [--build build/release] [--threads 2]
+      [--recipes zb05,sph/taubin25,...] [--scenes sphere,wobble,...] [--json OUT.json]
+      [--md OUT.md] [--update-doc docs/quality.md] [--pictures DIR] [--keep DIR]
+
+--quick: the zb05 recipe on a small jittered sphere and a static 3-frame sequence (< 1 min;
+tests/bench/test_quality_quick.py checks its values). Full mode: every recipe on every scene
+(~15 min on 2 cores). Metrics: bench/quality_metrics.py; scenes: make_scenes() below; the doc
+and its figures: docs/quality.md.
+"""
+import argparse
+import glob
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import quality_metrics as qm  # noqa: E402
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MB = 1024.0 * 1024.0
+
+# ----------------------------------------------------------------------------------------------
+# Recipes: a plain list, pinned (every parameter that decides the surface is spelled out, so a
+# later change of a default does not silently change a row). Add a line to add a row.
+# ----------------------------------------------------------------------------------------------
+COMMON = ["--kernel-radius", "4", "--cell-size", "0.5"]
+METHODS = [  # (name, arguments)
+    ("zb05", ["--method", "zb05", "--iso", "0"]),
+    ("ssp07", ["--method", "ssp07", "--iso", "0"]),
+    ("sph", ["--method", "sph", "--iso", "0.6"]),
+    ("anisotropic", ["--method", "anisotropic", "--iso", "0.6"]),
+    ("apkg07", ["--method", "apkg07", "--iso", "0"]),
+]
+SMOOTHING = [  # (suffix, arguments)
+    ("", ["--mesh-smoothing", "0"]),
+    ("taubin25", ["--mesh-smoothing", "25", "--mesh-smoothing-method", "taubin"]),
+    ("weighted25", ["--mesh-smoothing", "25", "--mesh-smoothing-method", "weighted"]),
+]
+RECIPES = [{"name": m + ("/" + s if s else ""), "tool": "surfstream", "method": m,
+            "smoothing": s or "none", "args": a + sa + COMMON}
+           for m, a in METHODS for s, sa in SMOOTHING]
+PEERS = [
+    {"name": "openvdb", "tool": "openvdb_peer", "method": "openvdb", "smoothing": "none",
+     "args": ["--cell-size", "0.5", "--kernel-radius", "4"]},
+    {"name": "splashsurf", "tool": "splashsurf", "method": "splashsurf", "smoothing": "none",
+     "args": ["-l", "2", "-c", "0.5", "-t", "0.6"]},
+    {"name": "splashsurf/weighted25", "tool": "splashsurf", "method": "splashsurf",
+     "smoothing": "weighted25", "args": ["-l", "2", "-c", "0.5", "-t", "0.6",
+                                         "--mesh-smoothing-iters=25",
+                                         "--mesh-smoothing-weights=on"]},
+]
+QUICK_RECIPES = ["zb05"]
+
+# splashsurf 0.14 cannot be built here (no crates registry): its figures as issue #16 quotes
+# them, measured on this machine kind (r units; area jerk of the dam break 32-39).
+SPLASHSURF_QUOTED = [
+    {"recipe": "splashsurf (issue #16)", "sphere_bumps_r": 0.363, "flicker_r": 0.047,
+     "dambreak_area_jerk_pct": 0.44},
+    {"recipe": "splashsurf/weighted25 (issue #16)", "sphere_bumps_r": 0.247, "flicker_r": 0.035,
+     "dambreak_area_jerk_pct": 0.44},
+]
+
+R = 0.01       # particle radius of the generated scenes (world units); spacing h = 2r
+H = 2 * R
+
+
+# ----------------------------------------------------------------------------------------------
+# Scenes (deterministic: fixed seeds). Each: frames [(P, ids)], radius, what to measure.
+# ----------------------------------------------------------------------------------------------
+def lattice(lo, hi):
+    """Lattice points i·h for integer i in [lo, hi] per axis (inclusive)."""
+    ax = [np.arange(lo[k], hi[k] + 1) * H for k in range(3)]
+    return np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)
+
+
+def ball_points(radius_h, jitter_h, seed):
+    m = int(np.ceil(radius_h))
+    P = lattice([-m] * 3, [m] * 3)
+    P = P[np.linalg.norm(P, axis=1) <= radius_h * H]
+    if jitter_h:
+        P = P + np.random.default_rng(seed).uniform(-jitter_h * H, jitter_h * H, P.shape)
+    return P
+
+
+def rotation(axis, angle):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def ball_reference(n, radius_h):
+    rv = np.cbrt(3 * n * H ** 3 / (4 * np.pi))
+    return {"ref": qm.Ball((0, 0, 0), rv), "env": qm.Ball((0, 0, 0), radius_h * H + R)}
+
+
+def box_reference(lo_i, hi_i):
+    """Flat lattice faces: the outer layer + half a spacing (= the envelope, as h/2 = r)."""
+    lo, hi = np.asarray(lo_i) * H - H / 2, np.asarray(hi_i) * H + H / 2
+    return {"ref": qm.Box(lo, hi), "env": qm.Box(lo - H / 2 + R, hi + H / 2 - R)}
+
+
+def make_scenes(quick):
+    S = {}
+    single = lambda P, **kw: dict(frames=[(P, np.arange(len(P)))], r=R, **kw)  # noqa: E731
+    if quick:
+        P = ball_points(8, 0.2, seed=7)
+        S["quick_sphere"] = single(P, measure="accuracy", **ball_reference(len(P), 8),
+                                   what="jittered lattice ball, radius 8 h, jitter ±0.2 h")
+        S["static"] = dict(frames=[(P, np.arange(len(P)))] * 3, r=R, measure="flicker",
+                           centre=(0, 0, 0), what="the quick sphere, 3 identical frames")
+        return S
+    P = ball_points(12.5, 0.2, seed=1)  # ~50 r across: the issue's jittered sphere
+    S["sphere"] = single(P, measure="accuracy", **ball_reference(len(P), 12.5),
+                         what="jittered lattice ball, radius 12.5 h (50 r across), jitter ±0.2 h")
+    # torus about the y axis, major 15 h, minor 5 h, jittered
+    m = 21
+    T = lattice([-m, -6, -m], [m, 6, m])
+    q = np.hypot(T[:, 0], T[:, 2]) - 15 * H
+    T = T[q * q + T[:, 1] ** 2 <= (5 * H) ** 2]
+    T = T + np.random.default_rng(2).uniform(-0.2 * H, 0.2 * H, T.shape)
+    bv = np.sqrt(len(T) * H ** 3 / (2 * np.pi ** 2 * 15 * H))
+    S["torus"] = single(T, measure="accuracy", ref=qm.Torus((0, 0, 0), 15 * H, bv),
+                        env=qm.Torus((0, 0, 0), 15 * H, 5 * H + R), expect_genus=1,
+                        what="jittered torus, major 15 h, minor 5 h (genus 1)")
+    S["box"] = single(lattice([0] * 3, [15] * 3), measure="accuracy",
+                      **box_reference([0] * 3, [15] * 3), what="16³ lattice cube (edges, corners)")
+    S["sheet"] = single(lattice([0, 0, 0], [39, 0, 39]), measure="accuracy",
+                        **box_reference([0, 0, 0], [39, 0, 39]), expect_components=1,
+                        expect_genus=0, what="one-layer sheet 40×40 (closed, unbroken)")
+    S["filament"] = single(lattice([0, 0, 0], [2, 2, 39]), measure="accuracy",
+                           **box_reference([0, 0, 0], [2, 2, 39]), expect_components=1,
+                           expect_genus=0, what="filament 3×3 particles wide, 40 long (not cut)")
+    G = np.concatenate([lattice([0, 0, 0], [29, 3, 29]), lattice([0, 7, 0], [29, 10, 29])])
+    S["gap"] = single(G, measure="topology", expect_components=2,
+                      what="two 4-layer slabs, facing layers 3 spacings apart (two components)")
+    slab = lattice([0, 0, 0], [29, 2, 29])
+    drops = np.array([[3 + 6 * i, 7, 3 + 6 * k] for i in range(4) for k in range(4)], float) * H
+    S["spray"] = single(np.concatenate([slab, drops]), measure="droplets",
+                        droplets=np.arange(len(slab), len(slab) + len(drops)),
+                        expect_components=1 + len(drops),
+                        what="16 isolated particles 5 spacings over a slab (droplet volume)")
+    # wobbling sphere: lattice ball, each particle offset 0.15 h sin(0.3 f + phase) per axis
+    B = ball_points(12.5, 0, seed=0)
+    ph = np.random.default_rng(3).uniform(0, 2 * np.pi, B.shape)
+    S["wobble"] = dict(frames=[(B + 0.15 * H * np.sin(0.3 * f + ph), np.arange(len(B)))
+                               for f in range(8)], r=R, measure="flicker", centre=(0, 0, 0),
+                       what="lattice ball radius 12.5 h, 8 frames, offsets 0.15 h·sin(0.3 f + φ)")
+    d = np.array([0.37, 0.11, 0.05]) * H
+    S["translate"] = dict(frames=[(P + f * d, np.arange(len(P))) for f in range(6)], r=R,
+                          measure="rigid", motions=[(lambda X: X + d, lambda X: X - d)] * 5,
+                          what="the jittered sphere moved by (0.37, 0.11, 0.05) h per frame")
+    Rm = rotation((1, 2, 3), np.radians(5))
+    S["rotate"] = dict(frames=[(P @ np.linalg.matrix_power(Rm, f).T, np.arange(len(P)))
+                               for f in range(6)], r=R, measure="rigid",
+                       motions=[(lambda X: X @ Rm.T, lambda X: X @ Rm)] * 5,
+                       what="the jittered sphere rotated 5° per frame about (1, 2, 3)")
+    return S
+
+
+def data_dir():
+    return os.environ.get("SURFSTREAM_DATA_DIR", os.path.join(REPO, "..", "shared", "data"))
+
+
+def real_scenes(skips):
+    S = {}
+    dd = data_dir()
+    db = [os.path.join(dd, "sph", "dambreak", f"frame_{f:03d}.bgeo") for f in range(32, 40)]
+    if all(os.path.exists(p) for p in db):
+        S["dambreak"] = dict(files=db, first=32, r=0.009, measure="sequence",
+                             pattern=os.path.join(dd, "sph", "dambreak", "frame_{:03}.bgeo"),
+                             what="SPlisHSPlasH dam break frames 32-39 (166k particles, ids)")
+    else:
+        skips.append(f"SKIP dambreak: {db[0]} .. frame_039.bgeo not found")
+    drop = os.path.join(dd, "sph", "drop", "frame_016.bgeo")
+    if os.path.exists(drop):
+        S["drop"] = dict(files=[drop], first=16, r=0.0052, measure="sequence", pattern=drop,
+                         what="SPlisHSPlasH drop frame 16 (1M particles)")
+    else:
+        skips.append(f"SKIP drop: {drop} not found")
+    return S
+
+
+# ----------------------------------------------------------------------------------------------
+# Running the tools
+# ----------------------------------------------------------------------------------------------
+def sh(cmd):
+    return subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+class Runner:
+    def __init__(self, a):
+        self.a = a
+        self.ss = os.path.join(a.build, "surfstream")
+        self.vdb = os.path.join(a.build, "openvdb_peer")
+        if not os.access(self.ss, os.X_OK):
+            sys.exit(f"quality.py: need {self.ss} (ninja -C {a.build} surfstream openvdb_peer)")
+        self.work = tempfile.mkdtemp(prefix="surfstream_quality.", dir=a.tmp)
+
+    def available(self, recipe):
+        if recipe["tool"] == "openvdb_peer":
+            return os.access(self.vdb, os.X_OK)
+        if recipe["tool"] == "splashsurf":
+            return shutil.which("splashsurf") is not None
+        return True
+
+    def scene_inputs(self, name, scene):
+        """Writes the scene's frames as binary PLY once; returns (pattern, [files], first)."""
+        if "files" in scene:
+            return scene["pattern"], scene["files"], scene["first"]
+        d = os.path.join(self.work, "scenes", name)
+        files = [os.path.join(d, f"frame_{i}.ply") for i in range(len(scene["frames"]))]
+        if not os.path.isdir(d):
+            os.makedirs(d)
+            for f, (P, ids) in zip(files, scene["frames"]):
+                qm.write_ply_particles(f, P, ids)
+        return os.path.join(d, "frame_{}.ply"), files, 0
+
+    def run(self, recipe, name, scene):
+        """Reconstructs every frame; returns (list of (V, F), seconds, peak RSS MB, out dir)."""
+        pattern, files, first = self.scene_inputs(name, scene)
+        r = str(scene["r"])
+        out = os.path.join(self.work, "runs", recipe["name"].replace("/", "_"), name)
+        shutil.rmtree(out, ignore_errors=True)
+        os.makedirs(out)
+        meshes_paths, secs, rss = [], 0.0, 0.0
+        if recipe["tool"] == "surfstream":
+            cache, stats = os.path.join(out, "cache"), os.path.join(out, "stats.json")
+            cmd = [self.ss, "reconstruct", pattern if len(files) > 1 else files[0], "-o", cache,
+                   "-r", r, "--overwrite", "--quiet", "--stats-json", stats,
+                   "--threads", str(self.a.threads)] + recipe["args"]
+            if len(files) > 1:
+                cmd += ["--frames", f"{first}:{first + len(files) - 1}"]
+            p = sh(cmd)
+            if p.returncode != 0:
+                raise RuntimeError(f"{' '.join(cmd)}: {p.stderr.strip()}")
+            st = json.load(open(stats))
+            secs, rss = st["seconds_total"], st["peak_rss_bytes"] / MB
+            p = sh([self.ss, "export", cache, "--all-frames", "-o",
+                    os.path.join(out, "mesh_{}.ply")])
+            if p.returncode != 0:
+                raise RuntimeError(f"export {cache}: {p.stderr.strip()}")
+            shutil.rmtree(cache)
+            meshes_paths = sorted(glob.glob(os.path.join(out, "mesh_*.ply")),
+                                  key=lambda q: int(re.findall(r"(-?\d+)\.ply$", q)[0]))
+            if len(meshes_paths) != len(files):
+                raise RuntimeError(f"export {cache}: {len(meshes_paths)} meshes for "
+                                   f"{len(files)} frames")
+        else:
+            for i, f in enumerate(files):
+                mp = os.path.join(out, f"mesh_{first + i}.ply")
+                if recipe["tool"] == "openvdb_peer":
+                    cmd = [self.vdb, f, "--particle-radius", r, "--threads", str(self.a.threads),
+                           "-o", mp] + recipe["args"]
+                else:
+                    cmd = ["/usr/bin/time", "-f", "RSSKB %M", "splashsurf", "reconstruct", f,
+                           "-r", r, "-o", mp] + recipe["args"]
+                t0 = time.monotonic()
+                p = sh(cmd)
+                wall = time.monotonic() - t0
+                if p.returncode != 0:
+                    raise RuntimeError(f"{' '.join(cmd)}: {p.stderr.strip()[-400:]}")
+                if recipe["tool"] == "openvdb_peer":
+                    js = json.loads(p.stdout.strip().splitlines()[-1])
+                    secs += js["seconds"]["total"]
+                    rss = max(rss, js["peak_rss_bytes"] / MB)
+                else:
+                    secs += wall
+                    m = re.search(r"RSSKB (\d+)", p.stderr)
+                    rss = max(rss, int(m.group(1)) / 1024 if m else 0)
+                meshes_paths.append(mp)
+        meshes = [qm.read_ply_mesh(mp) for mp in meshes_paths]
+        return meshes, secs, rss, out
+
+
+# ----------------------------------------------------------------------------------------------
+# Measuring
+# ----------------------------------------------------------------------------------------------
+def particles_of(scene, i):
+    if "files" in scene:
+        return qm.read_bgeo(scene["files"][i])
+    return scene["frames"][i]
+
+
+def measure(name, scene, meshes):
+    r = scene["r"]
+    row = {}
+    V, F = meshes[0]
+    comps = [qm.components(Vm, Fm) for Vm, Fm in meshes]
+    topo = qm.topology(V, F, comps[0])
+    area, vol = qm.area_volume(V, F)
+    row.update(triangles=int(len(F)), components=topo["components"], closed=topo["closed"],
+               genus=topo["genus"], euler=topo["euler"])
+    kind = scene["measure"]
+    if kind == "accuracy":
+        acc = qm.accuracy(V, F, scene["ref"])
+        env = qm.accuracy(V, F, scene["env"])
+        nvol = len(scene["frames"][0][0]) * H ** 3
+        row.update(bias_r=acc["mean"] / r, bumps_r=acc["std"] / r, max_r=acc["max"] / r,
+                   normal_rms_deg=acc["normal_rms_deg"], env_bias_r=env["mean"] / r,
+                   env_bumps_r=env["std"] / r, volume_err_pct=100 * (vol - nvol) / nvol)
+    if kind == "droplets":
+        P = scene["frames"][0][0]
+        fl, vols = qm.component_volumes(V, F)
+        _, lab = qm.components(V, F)
+        used = lab >= 0
+        _, near = qm.cKDTree(P).query(V[used], k=1)
+        is_drop = np.isin(near, scene["droplets"])
+        comp_drop = np.zeros(len(vols), bool)
+        comp_drop[np.unique(lab[used][is_drop])] = True
+        dv = vols[comp_drop]
+        row.update(droplets_kept=int(comp_drop.sum()), droplets=len(scene["droplets"]),
+                   droplet_volume_h3=float(dv.mean() / H ** 3) if len(dv) else 0.0,
+                   droplet_radius_r=float(np.cbrt(3 * dv.mean() / (4 * np.pi)) / r)
+                   if len(dv) else 0.0)
+    for key in ("expect_components", "expect_genus"):
+        if key in scene:
+            got = row["components"] if key == "expect_components" else row["genus"]
+            row.setdefault("feature_ok", True)
+            row["feature_ok"] = bool(row["feature_ok"] and got == scene[key] and topo["closed"])
+    if kind == "flicker":
+        bins = [qm.radial_bins(Vm, Fm, scene["centre"]) for Vm, Fm in meshes]
+        fl, per = qm.flicker(bins)
+        row.update(flicker_r=fl / r, flicker_pairs_r=[v / r for v in per])
+    if kind == "rigid":
+        res, per = qm.rigid_residual(meshes, scene["motions"])
+        row.update(rigid_r=res / r, rigid_pairs_r=[v / r for v in per])
+    if kind == "sequence":
+        av = [qm.area_volume(Vm, Fm) for Vm, Fm in meshes]
+        row.update(frames=len(meshes), area=[a for a, _ in av], volume=[v for _, v in av],
+                   components_per_frame=[int(c[0]) for c in comps],
+                   area_jerk_pct=100 * qm.jerk([a for a, _ in av]),
+                   volume_jerk_pct=100 * qm.jerk([v for _, v in av]))
+        if len(meshes) >= 3:
+            if "particles" not in scene:  # read and cluster once per scene, not per recipe
+                scene["particles"] = [particles_of(scene, i) for i in range(len(meshes))]
+                scene["clusters"] = [qm.particle_clusters(P, 4 * r) for P, _ in scene["particles"]]
+            frames = [(*scene["particles"][i], *meshes[i]) for i in range(len(meshes))]
+            n, ev = qm.blinks(frames, support=4 * r, clusters=scene["clusters"], comps=comps)
+            row.update(blinks=n, blink_events=ev[:20])
+    return row
+
+
+# ----------------------------------------------------------------------------------------------
+# Output
+# ----------------------------------------------------------------------------------------------
+def fmt(v, nd=3):
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "**NO**"
+    if isinstance(v, float):
+        if v != v:
+            return "–"
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+TABLES = [  # (title, scenes, columns (key, header, digits))
+    ("Accuracy (units of r; reference = volume-equivalent surface, env = particle envelope)",
+     ["quick_sphere", "sphere", "torus", "box", "sheet", "filament"],
+     [("bias_r", "bias", 3), ("bumps_r", "bumps", 3), ("max_r", "max", 2),
+      ("normal_rms_deg", "normal RMS °", 1), ("env_bias_r", "env bias", 2),
+      ("volume_err_pct", "vol err %", 1), ("components", "comp", 0), ("genus", "genus", 0),
+      ("feature_ok", "feature ok", 0)]),
+    ("Temporal coherence (units of r)",
+     ["static", "wobble", "translate", "rotate"],
+     [("flicker_r", "flicker", 4), ("rigid_r", "rigid residual", 4),
+      ("components", "comp (frame 0)", 0)]),
+    ("Feature keeping", ["gap", "spray"],
+     [("components", "comp", 0), ("feature_ok", "feature ok", 0),
+      ("droplets_kept", "droplets kept", 0), ("droplet_volume_h3", "droplet vol / h³", 2),
+      ("droplet_radius_r", "droplet radius r", 2)]),
+    ("Real data (dam break 32-39: sequence statistics; drop frame 16)", ["dambreak", "drop"],
+     [("frames", "frames", 0), ("components_mean", "comp mean", 1),
+      ("area_jerk_pct", "area jerk %", 3), ("volume_jerk_pct", "volume jerk %", 3),
+      ("blinks", "blinks", 0), ("triangles", "tri (first)", 0)]),
+]
+
+
+def markdown(rows, meta):
+    out = [f"Measured {meta['date']} on {meta['commit']} ({meta['machine']}), threads "
+           f"{meta['threads']}, mode {meta['mode']}; `{meta['command']}`.", ""]
+    for s in meta["skips"]:
+        out.append(f"- {s}")
+    if meta["skips"]:
+        out.append("")
+    for title, scenes, cols in TABLES:
+        sel = [r for r in rows if r["scene"] in scenes]
+        if not sel:
+            continue
+        out += [f"#### {title}", "",
+                "| scene | recipe | " + " | ".join(c[1] for c in cols) + " | time s | RSS MB |",
+                "|---|---|" + "---:|" * (len(cols) + 2)]
+        for sc in scenes:
+            for r in [x for x in sel if x["scene"] == sc]:
+                if "error" in r:
+                    out.append(f"| {sc} | {r['recipe']} | error: {r['error'][:80]} |")
+                    continue
+                cells = [fmt(r.get(k), d) for k, _, d in cols]
+                out.append(f"| {sc} | {r['recipe']} | " + " | ".join(cells) +
+                           f" | {r['seconds']:.2f} | {r['peak_rss_mb']:.0f} |")
+        out.append("")
+    if meta["mode"] == "full":
+        out += ["#### splashsurf (not on PATH here: issue #16's figures, same machine kind)", "",
+                "| recipe | sphere bumps r | wobble flicker r | dam break area jerk % |",
+                "|---|---:|---:|---:|"]
+        for q in SPLASHSURF_QUOTED:
+            out.append(f"| {q['recipe']} | {q['sphere_bumps_r']:.3f} | {q['flicker_r']:.3f} | "
+                       f"{q['dambreak_area_jerk_pct']:.2f} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def update_doc(path, md):
+    text = open(path).read()
+    b, e = "<!-- quality:begin -->", "<!-- quality:end -->"
+    if b not in text or e not in text:
+        sys.exit(f"quality.py: {path} has no {b} ... {e} block")
+    head, rest = text.split(b, 1)
+    _, tail = rest.split(e, 1)
+    with open(path, "w") as f:
+        f.write(head + b + "\n" + md + "\n" + e + tail)
+
+
+def git_commit():
+    p = sh(["git", "-C", REPO, "rev-parse", "--short", "HEAD"])
+    dirty = sh(["git", "-C", REPO, "status", "--porcelain", "--untracked-files=no"]).stdout.strip()
+    return (p.stdout.strip() or "unknown") + ("+dirty" if dirty else "")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--build", default=os.path.join(REPO, "build", "release"))
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--recipes", default="", help="comma list of recipe names (default all)")
+    ap.add_argument("--scenes", default="", help="comma list of scenes (default all)")
+    ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--json", default="")
+    ap.add_argument("--md", default="")
+    ap.add_argument("--update-doc", default="")
+    ap.add_argument("--pictures", default="", help="render close-ups and plots into DIR")
+    ap.add_argument("--keep", default="", help="keep the meshes (runs/RECIPE/SCENE/mesh_F.ply)")
+    ap.add_argument("--tmp", default=tempfile.gettempdir())
+    a = ap.parse_args()
+    t_start = time.monotonic()
+    skips = []
+    scenes = make_scenes(a.quick)
+    if not a.quick:
+        scenes.update(real_scenes(skips))
+    if a.scenes:
+        want = a.scenes.split(",")
+        scenes = {k: v for k, v in scenes.items() if k in want}
+    recipes = [r for r in RECIPES if r["name"] in QUICK_RECIPES] if a.quick else list(RECIPES)
+    if not a.quick and not a.no_peers:
+        recipes += PEERS
+    if a.recipes:
+        want = a.recipes.split(",")
+        recipes = [r for r in RECIPES + PEERS if r["name"] in want]
+    run = Runner(a)
+    live = []
+    for rc in recipes:
+        if run.available(rc):
+            live.append(rc)
+        else:
+            skips.append(f"SKIP {rc['name']}: `{rc['tool']}` not found")
+    for s in skips:
+        print(s, file=sys.stderr)
+    rows = []
+    try:
+        for name, sc in scenes.items():
+            for rc in live:
+                row = {"scene": name, "recipe": rc["name"], "method": rc["method"],
+                       "smoothing": rc["smoothing"], "command": rc["args"]}
+                try:
+                    t0 = time.monotonic()
+                    meshes, secs, rss, out = run.run(rc, name, sc)
+                    t1 = time.monotonic()
+                    row.update(seconds=secs, peak_rss_mb=rss)
+                    row.update(measure(name, sc, meshes))
+                    row.update(wall_run_s=t1 - t0, wall_measure_s=time.monotonic() - t1)
+                    if "components_per_frame" in row:
+                        row["components_mean"] = float(np.mean(row["components_per_frame"]))
+                    if a.keep:
+                        dst = os.path.join(a.keep, rc["name"].replace("/", "_"), name)
+                        shutil.rmtree(dst, ignore_errors=True)
+                        shutil.copytree(out, dst)
+                    shutil.rmtree(out, ignore_errors=True)
+                except RuntimeError as e:
+                    row["error"] = str(e)
+                rows.append(row)
+                brief = {k: row[k] for k in ("bumps_r", "flicker_r", "rigid_r", "area_jerk_pct",
+                                             "blinks", "components", "seconds", "wall_run_s",
+                                             "wall_measure_s", "error")
+                         if k in row}
+                print(f"{name:12s} {rc['name']:22s} " +
+                      " ".join(f"{k}={fmt(v, 4)}" for k, v in brief.items()), file=sys.stderr)
+    finally:
+        shutil.rmtree(run.work, ignore_errors=True)
+    meta = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "commit": git_commit(),
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "threads": a.threads,
+            "mode": "quick" if a.quick else "full", "skips": skips,
+            "command": "bench/quality.py" + (" --quick" if a.quick else ""),
+            "seconds": time.monotonic() - t_start}
+    md = markdown(rows, meta)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"meta": meta, "rows": rows}, f, indent=1)
+    if a.md:
+        with open(a.md, "w") as f:
+            f.write(md + "\n")
+    if a.update_doc:
+        update_doc(a.update_doc, md)
+    print(md)
+    print(f"quality.py: {len(rows)} rows in {meta['seconds']:.0f} s", file=sys.stderr)
+    return 1 if any("error" in r for r in rows) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
