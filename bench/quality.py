@@ -68,6 +68,9 @@ PEERS = [
                                          "--mesh-smoothing-weights=on"]},
 ]
 QUICK_RECIPES = ["zb05"]
+PICTURE_FRAMES = {"sphere": 0, "dambreak": 36}  # scene -> frame whose mesh --keep keeps
+# recipes pictured in docs/quality.md (every method unsmoothed, the peer, one smoothed)
+PICTURE_RECIPES = [m for m, _ in METHODS] + ["openvdb", "zb05/weighted25"]
 
 # splashsurf 0.14 cannot be built here (no crates registry): its figures as issue #16 quotes
 # them, measured on this machine kind (r units; area jerk of the dam break 32-39).
@@ -192,6 +195,7 @@ def real_scenes(skips):
     drop = os.path.join(dd, "sph", "drop", "frame_016.bgeo")
     if os.path.exists(drop):
         S["drop"] = dict(files=[drop], first=16, r=0.0052, measure="sequence", pattern=drop,
+                         unsmoothed_only=True,  # 1M particles: keeps the full run short
                          what="SPlisHSPlasH drop frame 16 (1M particles)")
     else:
         skips.append(f"SKIP drop: {drop} not found")
@@ -441,9 +445,33 @@ def update_doc(path, md):
 
 
 def git_commit():
-    p = sh(["git", "-C", REPO, "rev-parse", "--short", "HEAD"])
-    dirty = sh(["git", "-C", REPO, "status", "--porcelain", "--untracked-files=no"]).stdout.strip()
-    return (p.stdout.strip() or "unknown") + ("+dirty" if dirty else "")
+    """The last commit that changed what the binaries compute (not bench/, docs/, tests/)."""
+    src = ["engine", "io", "formats", "cli", "CMakeLists.txt"]
+    p = sh(["git", "-C", REPO, "log", "-1", "--format=%h", "--"] + src)
+    dirty = sh(["git", "-C", REPO, "status", "--porcelain", "--untracked-files=no", "--"] + src)
+    return (p.stdout.strip() or "unknown") + ("+dirty" if dirty.stdout.strip() else "")
+
+
+def pictures(rows, keep, outdir):
+    """Shaded close-ups (one per pictured recipe and scene) and the sequence plot."""
+    import quality_render as qr
+    os.makedirs(outdir, exist_ok=True)
+    made = []
+    for scene in PICTURE_FRAMES:
+        for name in PICTURE_RECIPES:
+            src = os.path.join(keep, f"{name.replace('/', '_')}.{scene}.ply")
+            if not os.path.exists(src):
+                continue
+            V, F = qm.read_ply_mesh(src)
+            png = os.path.join(outdir, f"{scene}_{name.replace('/', '_')}.png")
+            qr.save_png(png, qr.render(V, F, **qr.VIEWS[scene]))
+            made.append(png)
+    if any(r["scene"] in ("dambreak", "wobble") for r in rows):
+        png = os.path.join(outdir, "sequences.png")
+        qr.plot_sequences(rows, png)
+        made.append(png)
+    for m in made:
+        print(f"quality.py: wrote {m} ({os.path.getsize(m) // 1024} KB)", file=sys.stderr)
 
 
 def main():
@@ -458,9 +486,17 @@ def main():
     ap.add_argument("--md", default="")
     ap.add_argument("--update-doc", default="")
     ap.add_argument("--pictures", default="", help="render close-ups and plots into DIR")
-    ap.add_argument("--keep", default="", help="keep the meshes (runs/RECIPE/SCENE/mesh_F.ply)")
-    ap.add_argument("--tmp", default=tempfile.gettempdir())
+    ap.add_argument("--from-json", default="", help="no runs: tables / doc / plots from a "
+                    "previous --json (pictures from --keep DIR)")
+    ap.add_argument("--keep", default="", help="keep the meshes of the pictures' frames in DIR "
+                    "(RECIPE.SCENE.ply: sphere frame 0, dam break frame 36)")
+    ap.add_argument("--tmp", default="/dev/shm" if os.access("/dev/shm", os.W_OK)
+                    else tempfile.gettempdir(), help="work directory (default /dev/shm: tmpfs "
+                    "keeps the disk's syncfs out of the times)")
     a = ap.parse_args()
+    if a.from_json:
+        saved = json.load(open(a.from_json))
+        return finish(a, saved["rows"], saved["meta"], a.keep)
     t_start = time.monotonic()
     skips = []
     scenes = make_scenes(a.quick)
@@ -476,6 +512,7 @@ def main():
         want = a.recipes.split(",")
         recipes = [r for r in RECIPES + PEERS if r["name"] in want]
     run = Runner(a)
+    keep = a.keep or (os.path.join(run.work, "keep") if a.pictures else "")
     live = []
     for rc in recipes:
         if run.available(rc):
@@ -488,6 +525,8 @@ def main():
     try:
         for name, sc in scenes.items():
             for rc in live:
+                if sc.get("unsmoothed_only") and rc["smoothing"] != "none":
+                    continue
                 row = {"scene": name, "recipe": rc["name"], "method": rc["method"],
                        "smoothing": rc["smoothing"], "command": rc["args"]}
                 try:
@@ -499,10 +538,11 @@ def main():
                     row.update(wall_run_s=t1 - t0, wall_measure_s=time.monotonic() - t1)
                     if "components_per_frame" in row:
                         row["components_mean"] = float(np.mean(row["components_per_frame"]))
-                    if a.keep:
-                        dst = os.path.join(a.keep, rc["name"].replace("/", "_"), name)
-                        shutil.rmtree(dst, ignore_errors=True)
-                        shutil.copytree(out, dst)
+                    if keep and name in PICTURE_FRAMES:
+                        os.makedirs(keep, exist_ok=True)
+                        src = os.path.join(out, f"mesh_{PICTURE_FRAMES[name]}.ply")
+                        shutil.copy(src, os.path.join(
+                            keep, f"{rc['name'].replace('/', '_')}.{name}.ply"))
                     shutil.rmtree(out, ignore_errors=True)
                 except RuntimeError as e:
                     row["error"] = str(e)
@@ -513,13 +553,18 @@ def main():
                          if k in row}
                 print(f"{name:12s} {rc['name']:22s} " +
                       " ".join(f"{k}={fmt(v, 4)}" for k, v in brief.items()), file=sys.stderr)
+        meta = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                "commit": git_commit(), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+                "threads": a.threads, "mode": "quick" if a.quick else "full", "skips": skips,
+                "command": "bench/quality.py" + (" --quick" if a.quick else ""),
+                "seconds": time.monotonic() - t_start,
+                "load_avg": open("/proc/loadavg").read().split()[:3]}
+        return finish(a, rows, meta, keep)
     finally:
         shutil.rmtree(run.work, ignore_errors=True)
-    meta = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "commit": git_commit(),
-            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "threads": a.threads,
-            "mode": "quick" if a.quick else "full", "skips": skips,
-            "command": "bench/quality.py" + (" --quick" if a.quick else ""),
-            "seconds": time.monotonic() - t_start}
+
+
+def finish(a, rows, meta, keep):
     md = markdown(rows, meta)
     if a.json:
         with open(a.json, "w") as f:
@@ -529,6 +574,8 @@ def main():
             f.write(md + "\n")
     if a.update_doc:
         update_doc(a.update_doc, md)
+    if a.pictures and keep:
+        pictures(rows, keep, a.pictures)
     print(md)
     print(f"quality.py: {len(rows)} rows in {meta['seconds']:.0f} s", file=sys.stderr)
     return 1 if any("error" in r for r in rows) else 0
