@@ -344,7 +344,7 @@ def measure(name, scene, meshes):
         fl, per = qm.flicker(bins)
         row.update(flicker_r=fl / r, flicker_pairs_r=[v / r for v in per])
     if kind == "rigid":
-        res, per = qm.rigid_residual(meshes, scene["motions"])
+        res, per = qm.rigid_residual(meshes, scene["motions"], stride=4)  # 25k points a frame
         row.update(rigid_r=res / r, rigid_pairs_r=[v / r for v in per])
     if kind == "sequence":
         av = [qm.area_volume(Vm, Fm) for Vm, Fm in meshes]

@@ -343,17 +343,17 @@ def point_mesh_distance(Q, V, F, k=12):
     return best
 
 
-def rigid_residual(meshes, motions):
+def rigid_residual(meshes, motions, stride=1):
     """RMS distance between consecutive surfaces after removing the known motion:
     motions[i] maps frame i's points to frame i+1 (a function on (n,3) arrays). Both
-    directions (frame i moved onto i+1 and frame i+1 moved back) enter the RMS of each pair;
-    returns (mean over pairs, per-pair values)."""
+    directions (frame i moved onto i+1 and frame i+1 moved back) enter the RMS of each pair,
+    from every stride-th vertex; returns (mean over pairs, per-pair values)."""
     vals = []
     for i in range(len(meshes) - 1):
         (V0, F0), (V1, F1) = meshes[i], meshes[i + 1]
         fwd, inv = motions[i]
-        d1 = point_mesh_distance(fwd(V0[np.unique(F0.ravel())]), V1, F1)
-        d2 = point_mesh_distance(inv(V1[np.unique(F1.ravel())]), V0, F0)
+        d1 = point_mesh_distance(fwd(V0[np.unique(F0.ravel())[::stride]]), V1, F1)
+        d2 = point_mesh_distance(inv(V1[np.unique(F1.ravel())[::stride]]), V0, F0)
         d = np.concatenate([d1, d2])
         vals.append(float(np.sqrt(np.mean(d * d))))
     return float(np.mean(vals)), vals
@@ -378,28 +378,20 @@ def particle_clusters(P, support):
     return connected_components(g, directed=False)[1]
 
 
-def mesh_components_per_cluster(V, F, P, cluster, comps=None, stride=8):
-    """Number of mesh components assigned to each particle cluster: a component belongs to the
-    cluster of the particles nearest to its vertices (majority over every stride-th vertex and
-    the first vertex of each component; every vertex of a particle surface lies within the
-    kernel support of its particles). comps: components(V, F) if known."""
+def mesh_components_per_cluster(V, F, P, cluster, comps=None):
+    """Number of mesh components touching each particle cluster: a component maps to the
+    clusters of the particles nearest to its vertices (every vertex of a particle surface lies
+    within the kernel support of its particles); a component bridging two clusters counts for
+    both. comps: components(V, F) if known."""
     ncl = int(cluster.max()) + 1 if len(cluster) else 0
     out = np.zeros(ncl, dtype=np.int64)
     nc, lab = comps or components(V, F)
     if nc == 0:
         return out
     used = lab >= 0
-    used &= (np.arange(len(V)) % stride == 0)
-    _, firsts = np.unique(lab, return_index=True)
-    used[firsts[lab[firsts] >= 0]] = True
     _, nearest = cKDTree(P).query(V[used], k=1)
-    key = lab[used].astype(np.int64) * ncl + cluster[nearest]
-    uniq, cnt = np.unique(key, return_counts=True)
-    comp, cl = uniq // ncl, uniq % ncl
-    order = np.lexsort((-cnt, comp))
-    first = np.ones(len(order), bool)
-    first[1:] = comp[order][1:] != comp[order][:-1]
-    np.add.at(out, cl[order][first], 1)
+    key = np.unique(lab[used].astype(np.int64) * ncl + cluster[nearest])
+    np.add.at(out, key % ncl, 1)
     return out
 
 

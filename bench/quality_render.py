@@ -27,7 +27,6 @@ def render(V, F, eye, target, up=(0, 1, 0), fov_deg=30.0, size=(360, 270), ss=2,
     """RGB image (h, w, 3) float in [0, 1] of the mesh seen from eye towards target."""
     W, H = size[0] * ss, size[1] * ss
     eye, Rc = look_at(eye, target, up)
-    N = qm.vertex_normals(V, F)
     Pc = (V - eye) @ Rc.T
     z = -Pc[:, 2]
     foc = 0.5 * H / np.tan(np.radians(fov_deg) / 2)
@@ -39,6 +38,7 @@ def render(V, F, eye, target, up=(0, 1, 0), fov_deg=30.0, size=(360, 270), ss=2,
     keep = (fz > 1e-9).all(1) & (fx.max(1) >= 0) & (fx.min(1) < W) & (fy.max(1) >= 0) & \
            (fy.min(1) < H)
     F = F[keep]
+    N = qm.vertex_normals(V, F)  # from the faces in view (the others are not drawn)
     fx, fy = px[F], py[F]
     ext = np.maximum(np.ptp(fx, axis=1), np.ptp(fy, axis=1))
     nsub = np.clip(np.ceil(ext * 1.1).astype(int), 1, 96)
@@ -96,8 +96,8 @@ def save_png(path, img):
 VIEWS = {
     # the jittered sphere (radius 12.5 h = 0.25 at r = 0.01): its upper-left quarter
     "sphere": dict(eye=(-0.45, 0.5, 0.55), target=(-0.06, 0.08, 0.05), fov_deg=34.0),
-    # dam break frame 36: the front of the wave (r = 0.009)
-    "dambreak": dict(eye=(1.2, 0.9, 1.6), target=(0.55, 0.25, 0.35), fov_deg=30.0),
+    # dam break frame 36: the splash of the wave against the wall (r = 0.009)
+    "dambreak": dict(eye=(0.2, 1.5, 2.8), target=(-1.25, 0.75, 0.0), fov_deg=30.0),
 }
 
 

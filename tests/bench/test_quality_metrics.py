@@ -189,6 +189,15 @@ class Metrics(unittest.TestCase):
         frames = [(P, ids, *both), (P, ids, *three), (P, ids, *both)]
         self.assertEqual(qm.blinks(frames, support=0.04)[0], 1)
 
+    def test_bridge_counts_for_both_clusters(self):
+        P, ids = self._two_blobs(0.5)
+        V, F = icosphere(2, 0.3, (0.26, 0.01, 0.01))  # one surface around both blobs
+        cl = qm.particle_clusters(P, 0.04)
+        self.assertEqual(len(np.unique(cl)), 2)
+        V = np.concatenate([V, P[:1] + 0.005, P[8:9] + 0.005])  # vertices near each blob
+        F = np.concatenate([F, [[len(V) - 2, len(V) - 1, 0]]])
+        self.assertEqual(sorted(qm.mesh_components_per_cluster(V, F, P, cl).tolist()), [1, 1])
+
     def test_real_merge_is_not_a_blink(self):
         far, near = self._two_blobs(0.5), self._two_blobs(0.04)
         c0 = (0.01, 0.01, 0.01)
