@@ -291,6 +291,9 @@ class Runner:
                     rss = max(rss, int(m.group(1)) / 1024 if m else 0)
                 meshes_paths.append(mp)
         meshes = [qm.read_ply_mesh(mp) for mp in meshes_paths]
+        if recipe["tool"] != "surfstream":  # openvdb_peer writes inward-facing triangles
+            meshes = [(V, F[:, ::-1].copy() if qm.area_volume(V, F)[1] < 0 else F)
+                      for V, F in meshes]
         return meshes, secs, rss, out
 
 
@@ -400,8 +403,12 @@ TABLES = [  # (title, scenes, columns (key, header, digits))
 
 
 def markdown(rows, meta):
-    out = [f"Measured {meta['date']} on {meta['commit']} ({meta['machine']}), threads "
-           f"{meta['threads']}, mode {meta['mode']}; `{meta['command']}`.", ""]
+    run = meta.get("merged_from") or meta
+    out = [f"Measured {run['date']} on main {meta['commit']} ({meta['machine']}, shared), "
+           f"threads {meta['threads']}, mode {meta['mode']}: `{meta['command']}` took "
+           f"{run['seconds'] / 60:.0f} min, load average {' '.join(run.get('load_avg', []))} "
+           f"at the end" + (f"; rows re-run {meta['date']} replaced theirs" if
+                            meta.get("merged_from") else "") + ".", ""]
     for s in meta["skips"]:
         out.append(f"- {s}")
     if meta["skips"]:
@@ -488,6 +495,8 @@ def main():
     ap.add_argument("--pictures", default="", help="render close-ups and plots into DIR")
     ap.add_argument("--from-json", default="", help="no runs: tables / doc / plots from a "
                     "previous --json (pictures from --keep DIR)")
+    ap.add_argument("--merge-json", default="", help="start from this --json's rows: the rows "
+                    "run now replace those of the same scene and recipe")
     ap.add_argument("--keep", default="", help="keep the meshes of the pictures' frames in DIR "
                     "(RECIPE.SCENE.ply: sphere frame 0, dam break frame 36)")
     ap.add_argument("--tmp", default="/dev/shm" if os.access("/dev/shm", os.W_OK)
@@ -553,12 +562,19 @@ def main():
                          if k in row}
                 print(f"{name:12s} {rc['name']:22s} " +
                       " ".join(f"{k}={fmt(v, 4)}" for k, v in brief.items()), file=sys.stderr)
+        if a.merge_json:
+            old = json.load(open(a.merge_json))
+            new_keys = {(r["scene"], r["recipe"]) for r in rows}
+            rows = [r for r in old["rows"] if (r["scene"], r["recipe"]) not in new_keys] + rows
+            skips = sorted(set(old["meta"]["skips"]) | set(skips))
         meta = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                 "commit": git_commit(), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
                 "threads": a.threads, "mode": "quick" if a.quick else "full", "skips": skips,
                 "command": "bench/quality.py" + (" --quick" if a.quick else ""),
                 "seconds": time.monotonic() - t_start,
                 "load_avg": open("/proc/loadavg").read().split()[:3]}
+        if a.merge_json:
+            meta["merged_from"] = {k: old["meta"].get(k) for k in ("date", "seconds", "load_avg")}
         return finish(a, rows, meta, keep)
     finally:
         shutil.rmtree(run.work, ignore_errors=True)
