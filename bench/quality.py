@@ -209,6 +209,13 @@ def sh(cmd):
     return subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def sh_tool(cmd):
+    """Runs a measured tool through an intermediate sh: Linux records the forking process's
+    memory high-water mark into the exec'd child's ru_maxrss, so a tool spawned straight from
+    this (large) Python process would report Python's peak RSS as its own."""
+    return sh(["sh", "-c", '"$@"; exit $?', "sh"] + cmd)
+
+
 class Runner:
     def __init__(self, a):
         self.a = a
@@ -252,7 +259,7 @@ class Runner:
                    "--threads", str(self.a.threads)] + recipe["args"]
             if len(files) > 1:
                 cmd += ["--frames", f"{first}:{first + len(files) - 1}"]
-            p = sh(cmd)
+            p = sh_tool(cmd)
             if p.returncode != 0:
                 raise RuntimeError(f"{' '.join(cmd)}: {p.stderr.strip()}")
             st = json.load(open(stats))
@@ -277,7 +284,7 @@ class Runner:
                     cmd = ["/usr/bin/time", "-f", "RSSKB %M", "splashsurf", "reconstruct", f,
                            "-r", r, "-o", mp] + recipe["args"]
                 t0 = time.monotonic()
-                p = sh(cmd)
+                p = sh_tool(cmd)
                 wall = time.monotonic() - t0
                 if p.returncode != 0:
                     raise RuntimeError(f"{' '.join(cmd)}: {p.stderr.strip()[-400:]}")
