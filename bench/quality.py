@@ -581,7 +581,8 @@ def main():
                 "seconds": time.monotonic() - t_start,
                 "load_avg": open("/proc/loadavg").read().split()[:3]}
         if a.merge_json:
-            meta["merged_from"] = {k: old["meta"].get(k) for k in ("date", "seconds", "load_avg")}
+            meta["merged_from"] = old["meta"].get("merged_from") or {
+                k: old["meta"].get(k) for k in ("date", "seconds", "load_avg")}
         return finish(a, rows, meta, keep)
     finally:
         shutil.rmtree(run.work, ignore_errors=True)
