@@ -46,13 +46,17 @@ METHODS = [  # (name, arguments)
     ("zb05", ["--method", "zb05", "--iso", "0"]),
     ("ssp07", ["--method", "ssp07", "--iso", "0"]),
     ("sph", ["--method", "sph", "--iso", "0.6"]),
-    ("anisotropic", ["--method", "anisotropic", "--iso", "0.6"]),
+    ("anisotropic", ["--method", "anisotropic", "--iso", "0.5"]),  # boundary compensation on
+    ("anisotropic-yt", ["--method", "anisotropic", "--aniso-no-compensation", "--iso", "0.6"]),
     ("apkg07", ["--method", "apkg07", "--iso", "0"]),
 ]
 SMOOTHING = [  # (suffix, arguments)
     ("", ["--mesh-smoothing", "0"]),
     ("taubin25", ["--mesh-smoothing", "25", "--mesh-smoothing-method", "taubin"]),
     ("weighted25", ["--mesh-smoothing", "25", "--mesh-smoothing-method", "weighted"]),
+    ("constrained25", ["--mesh-smoothing", "0", "--constrained-smoothing", "25",
+                       "--mesh-smoothing-method", "laplacian", "--envelope-inner", "0.5",
+                       "--envelope-outer", "2.0"]),
 ]
 RECIPES = [{"name": m + ("/" + s if s else ""), "tool": "surfstream", "method": m,
             "smoothing": s or "none", "args": a + sa + COMMON}
@@ -70,7 +74,7 @@ PEERS = [
 QUICK_RECIPES = ["zb05"]
 PICTURE_FRAMES = {"sphere": 0, "dambreak": 36}  # scene -> frame whose mesh --keep keeps
 # recipes pictured in docs/quality.md (every method unsmoothed, the peer, one smoothed)
-PICTURE_RECIPES = [m for m, _ in METHODS] + ["openvdb", "zb05/weighted25"]
+PICTURE_RECIPES = [m for m, _ in METHODS] + ["openvdb", "zb05/weighted25", "zb05/constrained25"]
 
 # splashsurf 0.14 cannot be built here (no crates registry): its figures as issue #16 quotes
 # them, measured on this machine kind (r units; area jerk of the dam break 32-39).

@@ -25,6 +25,8 @@ cases=(
   "mesh-laplacian|$one --method zb05 ${pin/--mesh-smoothing 0/--mesh-smoothing 10 --mesh-smoothing-method laplacian}"
   "mesh-taubin|$one --method zb05 ${pin/--mesh-smoothing 0/--mesh-smoothing 10 --mesh-smoothing-method taubin}"
   "mesh-weighted|$one --method zb05 ${pin/--mesh-smoothing 0/--mesh-smoothing 10 --mesh-smoothing-method weighted}"
+  "mesh-constrained|$one --method zb05 ${pin/--mesh-smoothing 0/--mesh-smoothing 0 --constrained-smoothing 10 --mesh-smoothing-method laplacian --envelope-inner 0.5 --envelope-outer 2}"
+  "seq-anisotropic-yt|$seq --method anisotropic --aniso-no-compensation ${pin/--iso 0/--iso 0.6}"
   "grid-gaussian|$one --method zb05 ${pin/--grid-smoothing 0/--grid-smoothing 2 --grid-smoothing-mode gaussian}"
   "grid-min|$one --method sph ${pin/--iso 0 --grid-smoothing 0/--iso 0.6 --grid-smoothing 1 --grid-smoothing-mode min}"
   "pde-peng|$one --method zb05 ${pin/--pde-smoothing 0/--pde-smoothing 4 --pde-sign peng}"

@@ -1,14 +1,11 @@
-// simd_lanes.h — lane types (SSE: 4 floats, AVX2: 8 floats, AVX-512: 16 floats) with the same
-// static operations, so a row kernel written once (an .inc file, included once per lane type;
-// the AVX2 / AVX-512 copies inside `#pragma GCC target(...)`) runs on any. Only correctly
-// rounded IEEE single-precision operations are offered (add, sub, mul, div, sqrt, min, max,
-// compare, select), never FMA, so every width gives bit-identical per-lane results and the wider
-// paths can be picked at run time (x86-64-v2 stays the baseline). SURFSTREAM_SIMD=sse forces
-// the SSE path, SURFSTREAM_SIMD=avx2 at most AVX2.
-// Tail masks: tail(n) names the first min(n, kLanes) lanes of a step; load_m / store_m read and
-// write only those (AVX-512: masked, so a step never touches memory beyond them; SSE / AVX2:
-// the whole step, as load / store). A kernel whose lanes beyond its range add exactly +0 gives
-// the same bits either way.
+// simd_lanes.h — lane types (SSE 4, AVX2 8, AVX-512 16 floats) with the same static operations,
+// so a row kernel written once (an .inc included once per lane type, the wider copies inside
+// `#pragma GCC target(...)`) runs on any. Only correctly rounded IEEE single-precision operations
+// (add, sub, mul, div, sqrt, min, max, compare, select), never FMA: every width gives bit-identical
+// per-lane results, so the path is picked at run time (SURFSTREAM_SIMD=sse|avx2 caps it).
+// Tails: tail(n) names the first min(n, kLanes) lanes; load_m / store_m touch only those on
+// AVX-512 (masked) and the whole step on SSE / AVX2; a kernel whose extra lanes add exactly +0
+// gives the same bits either way.
 #pragma once
 #include <cstdint>
 #include <cstdlib>
