@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <random>
 
+#include "cache_helpers.h"
 #include "cli_helpers.h"
 #include "engine/mesh/mesh_topology.h"
 #include "io/chunk_cache.h"
@@ -17,20 +18,6 @@ using namespace surfstream::testing;
 namespace fs = std::filesystem;
 
 namespace {
-
-DecodedMesh welded(const fs::path& dir, int64_t frame) {
-  ChunkCacheReader r(dir);
-  return r.load_frame_welded(frame);
-}
-
-std::vector<std::string> chunk_hashes(const fs::path& dir, int64_t frame) {
-  ChunkCacheReader r(dir);
-  std::vector<std::string> h;
-  for (const FrameRecord& f : r.manifest().frames)
-    if (f.index == frame)
-      for (const ChunkRecord& c : f.chunks) h.push_back(c.file + ":" + hex16(c.xxh64));
-  return h;
-}
 
 // Two frames of a jittered lattice ball with ids (binary little-endian PLY); frame 1 moved.
 void write_frames(const fs::path& dir, int n_side, double spacing) {

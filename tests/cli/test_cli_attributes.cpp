@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "attribute_particles.h"
+#include "cache_helpers.h"
 #include "cli_helpers.h"
 #include "formats/draco_chunk.h"
 #include "io/chunk_cache.h"
@@ -40,19 +41,6 @@ std::vector<DecodedMesh> decoded_chunks(const fs::path& dir) {
   for (const ChunkRecord& c : r.manifest().frames.at(0).chunks)
     out.push_back(decode_draco_chunk(r.read_chunk_verified(c)));
   return out;
-}
-
-DecodedMesh welded(const fs::path& dir) {
-  ChunkCacheReader r(dir);
-  return r.load_frame_welded(r.manifest().frames.at(0).index);
-}
-
-std::vector<std::string> chunk_hashes(const fs::path& dir) {
-  ChunkCacheReader r(dir);
-  std::vector<std::string> h;
-  for (const FrameRecord& f : r.manifest().frames)
-    for (const ChunkRecord& c : f.chunks) h.push_back(c.file + ":" + hex16(c.xxh64));
-  return h;
 }
 
 std::array<float, 3> swirl(float x, float y, float z) {

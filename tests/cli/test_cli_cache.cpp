@@ -5,6 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cache_helpers.h"
 #include "cli_helpers.h"
 #include "engine/mesh/mesh_topology.h"
 #include "io/chunk_cache.h"
@@ -14,20 +15,6 @@ using namespace surfstream::testing;
 namespace fs = std::filesystem;
 
 namespace {
-
-DecodedMesh welded(const fs::path& dir, int64_t frame = -1) {
-  ChunkCacheReader r(dir);
-  if (frame < 0) frame = r.manifest().frames.at(0).index;
-  return r.load_frame_welded(frame);
-}
-
-std::vector<std::string> chunk_hashes(const fs::path& dir) {
-  ChunkCacheReader r(dir);
-  std::vector<std::string> h;
-  for (const FrameRecord& f : r.manifest().frames)
-    for (const ChunkRecord& c : f.chunks) h.push_back(c.file + ":" + hex16(c.xxh64));
-  return h;
-}
 
 void require_closed(const DecodedMesh& m) {
   MeshReport rep = analyze_mesh(m.positions, m.triangles);

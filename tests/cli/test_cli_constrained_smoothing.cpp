@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "../nearest_particle.h"
+#include "cache_helpers.h"
 #include "cli_helpers.h"
 #include "engine/mesh/mesh_topology.h"
 #include "io/input.h"
@@ -18,19 +19,6 @@ using namespace surfstream::testing;
 namespace fs = std::filesystem;
 
 namespace {
-
-DecodedMesh welded(const fs::path& dir) {
-  ChunkCacheReader r(dir);
-  return r.load_frame_welded(r.manifest().frames.at(0).index);
-}
-
-std::vector<std::string> chunk_hashes(const fs::path& dir) {
-  ChunkCacheReader r(dir);
-  std::vector<std::string> h;
-  for (const FrameRecord& f : r.manifest().frames)
-    for (const ChunkRecord& c : f.chunks) h.push_back(c.file + ":" + hex16(c.xxh64));
-  return h;
-}
 
 RunResult reconstruct(const std::string& args) {
   RunResult r = run_cli("reconstruct --quiet --overwrite " + args);

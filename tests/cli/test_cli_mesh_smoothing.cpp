@@ -4,6 +4,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cache_helpers.h"
 #include "cli_helpers.h"
 #include "engine/mesh/mesh_topology.h"
 #include "io/chunk_cache.h"
@@ -13,11 +14,6 @@ using namespace surfstream::testing;
 namespace fs = std::filesystem;
 
 namespace {
-
-DecodedMesh welded_frame(const fs::path& dir) {
-  ChunkCacheReader r(dir);
-  return r.load_frame_welded(r.manifest().frames.at(0).index);
-}
 
 void require_closed_manifold(const DecodedMesh& m) {
   MeshReport rep = analyze_mesh(m.positions, m.triangles);
@@ -45,7 +41,7 @@ void check_bricked_equals_monolithic(const std::string& name, const std::vector<
                           (d / "stats.json").string() + " " + extra);
     INFO(r.err);
     REQUIRE(r.code == 0);
-    return welded_frame(out);
+    return welded(out);
   };
   for (const SmoothCase& c : cases) {
     const std::string opt = "--mesh-smoothing " + std::to_string(c.iterations) +
@@ -97,7 +93,7 @@ TEST_CASE("cli: sph normals with taubin smoothing, bricks 16 == monolithic, norm
     RunResult r = run_cli(common + "-o " + out.string() + " --brick-cells " + std::to_string(b));
     INFO(r.err);
     REQUIRE(r.code == 0);
-    return welded_frame(out);
+    return welded(out);
   };
   const DecodedMesh ref = run(1024);
   require_closed_manifold(ref);
@@ -152,7 +148,7 @@ TEST_CASE("cli: area normals and normal smoothing, bricks 16 == monolithic, veri
       RunResult v = run_cli("verify " + out.string());
       INFO(v.out << v.err);
       CHECK(v.code == 0);
-      return welded_frame(out);
+      return welded(out);
     };
     const DecodedMesh ref = run(1024);
     require_closed_manifold(ref);

@@ -5,6 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cache_helpers.h"
 #include "cli_helpers.h"
 #include "io/chunk_cache.h"
 
@@ -13,14 +14,6 @@ using namespace surfstream::testing;
 namespace fs = std::filesystem;
 
 namespace {
-std::vector<std::string> chunk_hashes(const fs::path& dir) {
-  ChunkCacheReader r(dir);
-  std::vector<std::string> h;
-  for (const FrameRecord& f : r.manifest().frames)
-    for (const ChunkRecord& c : f.chunks) h.push_back(c.file + ":" + hex16(c.xxh64));
-  return h;
-}
-
 /// Reconstructs `scene` (CLI arguments) in core and under --memory-limit `limit` into d/in and
 /// d/ooc, requires both to succeed with identical chunks (more than `min_chunks`), and returns
 /// their stats: {in, ooc}.
