@@ -41,38 +41,13 @@ inline KeyedMesh smoothed_keyed(const World& w, double r, int brick,
   KeyedMesh out;
   PipelineHooks hooks;
   hooks.emit = [&](BrickResult& b) {
-    const BrickMesh& m = b.mesh;
-    for (size_t v = 0; v < m.vertex_count(); ++v) {
-      std::array<float, 3> pos{m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
-      auto [it, fresh] = out.vertex.emplace(m.keys[v], pos);
-      if (!fresh && it->second != pos) throw std::runtime_error("seam vertex differs");
-      if (!m.normals.empty()) {
-        std::array<float, 3> nrm{m.normals[3 * v], m.normals[3 * v + 1], m.normals[3 * v + 2]};
-        auto [nt, nfresh] = out.normal.emplace(m.keys[v], nrm);
-        if (!nfresh && nt->second != nrm) throw std::runtime_error("seam normal differs");
-      }
-    }
-    for (size_t t = 0; t < m.triangle_count(); ++t) {
-      std::array<uint64_t, 3> k{m.keys[m.triangles[3 * t]], m.keys[m.triangles[3 * t + 1]],
-                                m.keys[m.triangles[3 * t + 2]]};
-      std::rotate(k.begin(), std::min_element(k.begin(), k.end()), k.end());
-      out.triangles.push_back(k);
-    }
+    add_keyed(out, b.mesh);
   };
   SmoothedRunStats st = run_bricks_smoothed(plan, stages, bins, s, 4 * r, q, 4,
                                             uint64_t(1) << 32, hooks, store_budget, spill);
   if (reverted) *reverted = st.reverted;
   if (stats) *stats = st;
-  std::sort(out.triangles.begin(), out.triangles.end());
-  std::map<uint64_t, uint32_t> index;
-  for (auto& [k, p] : out.vertex) {
-    index[k] = uint32_t(out.positions.size() / 3);
-    out.positions.insert(out.positions.end(), p.begin(), p.end());
-    if (auto nt = out.normal.find(k); nt != out.normal.end())
-      out.normals.insert(out.normals.end(), nt->second.begin(), nt->second.end());
-  }
-  for (auto& t : out.triangles)
-    for (uint64_t k : t) out.indices.push_back(index.at(k));
+  finish_keyed(out);
   return out;
 }
 
