@@ -61,6 +61,12 @@ SMOOTHING = [  # (suffix, arguments)
 RECIPES = [{"name": m + ("/" + s if s else ""), "tool": "surfstream", "method": m,
             "smoothing": s or "none", "args": a + sa + COMMON}
            for m, a in METHODS for s, sa in SMOOTHING]
+# --temporal (issue #18): the alpha-beta position filter by id, its settings pinned.
+TEMPORAL = ["--temporal", "--temporal-alpha", "0.35", "--temporal-beta", "0.05",
+            "--temporal-bound", "0.5", "--temporal-velocity", "estimate"]
+TEMPORAL_BASES = ["zb05", "zb05/weighted25", "sph", "sph/weighted25"]
+RECIPES += [dict(r, name=r["name"] + "+temporal", args=r["args"] + TEMPORAL)
+            for r in list(RECIPES) if r["name"] in TEMPORAL_BASES]
 PEERS = [
     {"name": "openvdb", "tool": "openvdb_peer", "method": "openvdb", "smoothing": "none",
      "args": ["--cell-size", "0.5", "--kernel-radius", "4"]},
@@ -220,6 +226,21 @@ def sh_tool(cmd):
     return sh(["sh", "-c", '"$@"; exit $?', "sh"] + cmd)
 
 
+def with_extra(args, extra):
+    """args with --extra's options: "--opt value" replaces the recipe's value of --opt, others
+    are appended (a flag is an option not followed by a value)."""
+    args, ex = list(args), extra.split()
+    i = 0
+    while i < len(ex):
+        opt, has_val = ex[i], i + 1 < len(ex) and not ex[i + 1].startswith("--")
+        if opt in args and has_val:
+            args[args.index(opt) + 1] = ex[i + 1]
+        elif opt not in args:
+            args += ex[i:i + 1 + has_val]
+        i += 1 + has_val
+    return args
+
+
 class Runner:
     def __init__(self, a):
         self.a = a
@@ -260,7 +281,7 @@ class Runner:
             cache, stats = os.path.join(out, "cache"), os.path.join(out, "stats.json")
             cmd = [self.ss, "reconstruct", pattern if len(files) > 1 else files[0], "-o", cache,
                    "-r", r, "--overwrite", "--quiet", "--stats-json", stats,
-                   "--threads", str(self.a.threads)] + recipe["args"]
+                   "--threads", str(self.a.threads)] + with_extra(recipe["args"], self.a.extra)
             if len(files) > 1:
                 cmd += ["--frames", f"{first}:{first + len(files) - 1}"]
             p = sh_tool(cmd)
@@ -500,6 +521,8 @@ def main():
     ap.add_argument("--recipes", default="", help="comma list of recipe names (default all)")
     ap.add_argument("--scenes", default="", help="comma list of scenes (default all)")
     ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--extra", default="", help="arguments appended to every surfstream "
+                    "recipe (exploring settings; rows are not comparable with the pinned ones)")
     ap.add_argument("--json", default="")
     ap.add_argument("--md", default="")
     ap.add_argument("--update-doc", default="")

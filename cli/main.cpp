@@ -136,6 +136,19 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_flag("--resume", o.resume,
               "continue an interrupted run (or extend a sequence) in an existing cache made with "
               "the same parameters");
+  c->add_flag("--temporal", o.temporal,
+              "filter particle positions by id across frames (alpha-beta filter; needs ids; "
+              "state kept in OUTDIR/state)");
+  c->add_option("--temporal-alpha", o.temporal_alpha,
+                "--temporal: weight of the measured position, (0, 1] (0.35)");
+  c->add_option("--temporal-beta", o.temporal_beta,
+                "--temporal: weight of the velocity correction, [0, 1) (0.05)");
+  c->add_option("--temporal-bound", o.temporal_bound,
+                "--temporal: max distance of a filtered position from the measured one, "
+                "multiples of r (0.5)");
+  c->add_option("--temporal-velocity", o.temporal_velocity,
+                "--temporal: estimate (trend of the filtered positions) or input (the velocity "
+                "attribute; needs --fps)");
   c->add_option("--merged", o.merged, "also write the welded mesh (.ply/.obj; {} per frame)");
   c->add_option("--field-vdb", o.field_vdb,
                 "also write the field's narrow band (|phi| < 3 dx) as an OpenVDB level set "

@@ -77,6 +77,15 @@ void clean_cache(const fs::path& outdir) {
     const std::string fn = f.path().filename().string();
     if (f.is_regular_file() && is_atomic_temp_name(fn)) remove_file(f.path());
   }
+  const fs::path state = outdir / "state";  // carried cross-frame state (io/job/carried_state.h)
+  if (fs::is_directory(state, ec)) {
+    for (const auto& f : fs::directory_iterator(state, ec)) {
+      const std::string fn = f.path().filename().string();
+      if (f.is_regular_file() && (f.path().extension() == ".state" || is_atomic_temp_name(fn)))
+        remove_file(f.path());
+    }
+    fs::remove(state, ec);  // only succeeds when empty
+  }
   const fs::path journal = outdir / "journal";
   if (fs::is_directory(journal, ec)) {
     for (const auto& f : fs::directory_iterator(journal, ec))

@@ -76,6 +76,14 @@ struct ReconstructOptions {
   uint64_t memory_limit = 0;        ///< bytes; 0 = default_memory_limit() (memory_budget.h)
   std::filesystem::path work_dir;  ///< spill directory ("" = next to outdir)
   bool keep_work = false;          ///< keep spill files after the run
+  /// --temporal: per-particle position filtering by id across frames (temporal_filter.h);
+  /// needs ids. Carried in OUTDIR/state/ (carried_state.h).
+  bool temporal = false;
+  double temporal_alpha = 0.35;    ///< weight of the measured position, (0, 1]
+  double temporal_beta = 0.05;     ///< weight of the velocity (trend) correction, [0, 1)
+  double temporal_bound = 0.5;     ///< max |filtered − measured| position, multiples of r
+  /// estimate (trend from filtered positions) | input (the velocity attribute, Δt = step / --fps)
+  std::string temporal_velocity = "estimate";
   size_t block_particles = size_t(1) << 16;  ///< reader block size (64K fits in cache)
 };
 

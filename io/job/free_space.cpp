@@ -7,13 +7,14 @@
 #include <string>
 
 #include "engine/error.h"
+#include "io/job/carried_state.h"
 #include "io/memory_budget.h"
 
 namespace surfstream {
 namespace fs = std::filesystem;
 
 void check_free_space(int64_t particles, const fs::path& outdir, const SpillSettings& spill,
-                      size_t bytes_per_particle) {
+                      size_t bytes_per_particle, uint64_t state_bytes_per_particle) {
   if (particles <= 0) return;
   auto free_at = [](fs::path p) -> uint64_t {
     std::error_code ec;
@@ -24,7 +25,9 @@ void check_free_space(int64_t particles, const fs::path& outdir, const SpillSett
     return uint64_t(sv.f_bavail) * sv.f_frsize;
   };
   const uint64_t n = uint64_t(particles);
-  const uint64_t cache_need = n * 4;
+  // The cache, plus two frames' state files (the old one goes once the new frame is complete).
+  const uint64_t cache_need =
+      n * 4 + (state_bytes_per_particle ? carried_state_disk_bound(n * state_bytes_per_particle) : 0);
   const uint64_t raw = n * std::max<uint64_t>(20, bytes_per_particle);
   const uint64_t spill_need = raw > spill.buffer_budget ? raw * 6 / 20 : 0;
   const uint64_t out_free = free_at(fs::absolute(outdir));

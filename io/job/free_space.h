@@ -12,7 +12,9 @@ namespace surfstream {
 
 /// Throws Error(Stage::output) naming the directory that lacks room. particles ≤ 0: unknown
 /// count, nothing checked. bytes_per_particle: the binned particle's raw size.
+/// state_bytes_per_particle: the carried cross-frame state's raw size (carried_state.h; 0 = none).
 void check_free_space(int64_t particles, const std::filesystem::path& outdir,
-                      const SpillSettings& spill, size_t bytes_per_particle);
+                      const SpillSettings& spill, size_t bytes_per_particle,
+                      uint64_t state_bytes_per_particle = 0);
 
 }  // namespace surfstream

@@ -108,6 +108,21 @@ nlohmann::json frame_stats(const FrameStatsInput& f) {
   return j;
 }
 
+nlohmann::json temporal_frame_stats(const TemporalFrameStats& t, const std::string& state,
+                                    uint64_t resident_bytes, uint64_t read_high_water_bytes,
+                                    uint64_t file_bytes, double particle_radius) {
+  const uint64_t n = t.carried + t.fresh;
+  return {{"state", state},
+          {"carried", t.carried},
+          {"fresh", t.fresh},
+          {"clamped", t.clamped},
+          {"duplicate_ids", t.duplicates},
+          {"mean_correction_r", n ? t.sum_correction / double(n) / particle_radius : 0.0},
+          {"state_bytes", resident_bytes},
+          {"read_high_water_bytes", read_high_water_bytes},
+          {"state_file_bytes", file_bytes}};
+}
+
 uint64_t peak_rss_bytes() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);

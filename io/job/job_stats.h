@@ -31,4 +31,10 @@ nlohmann::json run_stats(const ReconstructOptions& o, const JobSettings& s,
 
 nlohmann::json quant_json(const Quantization& q);
 
+/// --temporal's figures for one frame: where its state came from (fresh, carried, loaded,
+/// reset_gap), particles carried / new / clamped, mean correction (r), state bytes.
+nlohmann::json temporal_frame_stats(const TemporalFrameStats& t, const std::string& state,
+                                    uint64_t resident_bytes, uint64_t read_high_water_bytes,
+                                    uint64_t file_bytes, double particle_radius);
+
 }  // namespace surfstream

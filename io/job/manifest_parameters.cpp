@@ -1,6 +1,8 @@
 // The manifest's parameters. See manifest_parameters.h.
 #include "io/job/manifest_parameters.h"
 
+#include <xxhash.h>
+
 #include <variant>
 
 #include "engine/mesh/constrained_smoothing.h"
@@ -10,6 +12,24 @@
 #include "io/job/settings.h"
 
 namespace surfstream {
+
+nlohmann::json temporal_parameters(const ReconstructOptions& o) {
+  nlohmann::json t = {{"filter", "alpha-beta"},
+                      {"alpha", o.temporal_alpha},
+                      {"beta", o.temporal_beta},
+                      {"bound_r", o.temporal_bound},
+                      {"velocity", o.temporal_velocity}};
+  if (o.temporal_velocity == "input") t["fps"] = o.fps ? *o.fps : 0.0;
+  return t;
+}
+
+uint64_t carried_state_hash(const ReconstructOptions& o) {
+  nlohmann::json j = {{"particle_radius", o.particle_radius}, {"drop_invalid", o.drop_invalid}};
+  if (o.temporal) j["temporal"] = temporal_parameters(o);
+  if (o.clip_box) j["clip_box"] = {o.clip_box->lo, o.clip_box->hi};
+  const std::string d = j.dump();
+  return XXH64(d.data(), d.size(), 0);
+}
 
 nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod& field) {
   nlohmann::json j = {{"method", o.method},
@@ -56,6 +76,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   // `area` used to mean the grid gradient: caches written then must not resume as face normals.
   if (o.normals == "area") j["area_normals"] = "faces";
   if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;
+  if (o.temporal) j["temporal"] = temporal_parameters(o);
   return j;
 }
 

@@ -11,6 +11,13 @@
 
 namespace surfstream {
 
+/// --temporal's settings as the manifest records them (also hashed into its state files).
+nlohmann::json temporal_parameters(const ReconstructOptions& options);
+
+/// Hash of the parameters the carried cross-frame state depends on (what filters and keeps
+/// particles; not the lattice or brick size): the header of OUTDIR/state files.
+uint64_t carried_state_hash(const ReconstructOptions& options);
+
 nlohmann::json output_parameters(const ReconstructOptions& options, const FieldMethod& field);
 
 }  // namespace surfstream

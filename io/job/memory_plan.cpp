@@ -62,7 +62,8 @@ BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t
 }
 
 FrameMemoryPlan plan_frame_memory(const JobSettings& s, const BrickPlan& plan,
-                                  const FieldMethod& field, const FrameInput& in) {
+                                  const FieldMethod& field, const FrameInput& in,
+                                  uint64_t carried_bytes) {
   SpillBins& bins = *in.bins;
   const SpillSettings& spill = s.spill;
   const uint64_t limit = s.memory_limit, usable = s.usable_memory;
@@ -85,14 +86,20 @@ FrameMemoryPlan plan_frame_memory(const JobSettings& s, const BrickPlan& plan,
     m.vdb_reserve = std::min<uint64_t>(field_vdb_bytes_bound(fb), usable / 4);
     m.brick.per_brick += uint64_t(plan.brick_cells) * plan.brick_cells * plan.brick_cells * 16;
   }
-  const uint64_t min_limit =
-      kFixedOverheadBytes + spill.cache_budget + m.vdb_reserve + m.brick.per_brick;
+  m.carried_bytes = carried_bytes;
+  const uint64_t min_limit = kFixedOverheadBytes + spill.cache_budget + m.vdb_reserve +
+                             m.brick.per_brick + carried_bytes;
+  if (carried_bytes > 0 && limit < min_limit)
+    throw Error(Stage::settings, "--memory-limit " + format_size(limit) +
+                                     " cannot hold --temporal's state of this frame (" +
+                                     format_size(carried_bytes) + ") and one brick; the "
+                                     "smallest workable limit is " + format_size(min_limit));
   if (limit < min_limit)
     throw Error(Stage::settings, "--memory-limit " + format_size(limit) +
                                      " is too small for one brick of this frame; the smallest "
                                      "workable limit is " +
                                      format_size(min_limit) + " (or use a smaller --brick-cells)");
-  m.room = usable - spill.cache_budget - m.vdb_reserve;
+  m.room = usable - spill.cache_budget - m.vdb_reserve - carried_bytes;
   m.in_flight = std::min<uint64_t>(size_t(2 * s.threads), m.room / m.brick.per_brick);
   m.in_flight = std::max<size_t>(m.in_flight, 1);
   // The method's cross-frame state (apkg07's carry) must fit beside the bricks in flight.
@@ -154,6 +161,7 @@ uint64_t budget_high_water(const FrameMemoryPlan& m, const SpillBins& bins, cons
                             bins.resident_bytes() + ss.table_bytes + ss.cache_high_water +
                                 m.quantity_budget + ps.max_in_flight * m.brick.per_brick +
                                 (m.state_fits ? m.state_bytes : 0) + m.vdb_reserve +
+                                m.carried_bytes +
                                 smoothed.store_bytes +
                                 smoothed.second_in_flight * smoothed.pass_bytes_per_group);
 }

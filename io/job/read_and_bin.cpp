@@ -48,7 +48,7 @@ std::unique_ptr<ParticleReader> open_input(const std::string& path, const std::s
 }  // namespace
 
 FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
-                        const JobSettings& s, const BrickPlan& plan) {
+                        const JobSettings& s, const BrickPlan& plan, TemporalFilter* temporal) {
   const SpillSettings& spill = s.spill;
   const int nthreads = s.threads;
   FrameInput f;
@@ -63,10 +63,16 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                                    "' requested by --attributes is not in the input (" +
                                    reader->info().format + ")");
   };
+  if (temporal && !with_id)
+    throw Error(Stage::input, path + ": --temporal needs particle ids (an id attribute; " +
+                                  reader->info().format + " input has none)");
+  if (temporal && s.temporal->input_dt > 0 && !reader->info().attributes.velocity)
+    throw Error(Stage::input, path + ": --temporal-velocity input needs a velocity attribute");
   if (want.velocity && !reader->info().attributes.velocity) throw missing(kVelocityAttribute);
   if (want.density && !reader->info().attributes.density) throw missing(kDensityAttribute);
   check_free_space(reader->info().declared_count, o.outdir, spill,
-                   lattice_particle_bytes({with_id, want.velocity, want.density}));
+                   lattice_particle_bytes({with_id, want.velocity, want.density}),
+                   temporal ? TemporalFilter::state_file_bytes_per_particle : 0);
   f.bins = std::make_unique<SpillBins>(plan, spill,
                                        AttributeSet{with_id, want.velocity, want.density});
   for (int a = 0; a < 3; ++a) {
@@ -86,6 +92,8 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
     uint64_t dropped_clip = 0, dropped_invalid = 0;
     std::array<double, 3> lo{}, hi{};
     std::array<float, 4> attr_lo{}, attr_hi{};  // vx, vy, vz, density of the kept particles
+    std::vector<TemporalRecord> carry;          // --temporal: the kept particles' next state
+    TemporalFrameStats tstats;
     bool outside_lattice = false, missing_velocity = false, missing_density = false;
   };
   const size_t tokens = size_t(2 * std::max(nthreads, 1) + 1);
@@ -150,8 +158,11 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                   keep.y.reserve(n);
                   keep.z.reserve(n);
                   if (with_id) keep.id.reserve(n);
+                  blk->carry.clear();
+                  blk->tstats = {};
+                  const bool vin = b.vx.size() == n && b.vy.size() == n && b.vz.size() == n;
                   for (size_t i = 0; i < n; ++i) {
-                    const double w[3] = {b.x[i], b.y[i], b.z[i]};
+                    double w[3] = {b.x[i], b.y[i], b.z[i]};
                     if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2]) ||
                         (want.velocity && !(std::isfinite(b.vx[i]) && std::isfinite(b.vy[i]) &&
                                             std::isfinite(b.vz[i]))) ||
@@ -167,6 +178,17 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                         ++blk->dropped_clip;
                         continue;
                       }
+                    }
+                    if (temporal) {  // filtered by id before binning (temporal_filter.h)
+                      const float v[3] = {vin ? b.vx[i] : 0.f, vin ? b.vy[i] : 0.f,
+                                          vin ? b.vz[i] : 0.f};
+                      TemporalRecord& rec = blk->carry.emplace_back();
+                      const TemporalFilter::Result tr =
+                          temporal->filter(ids ? b.id[i] : 0, w, vin ? v : nullptr, rec);
+                      TemporalFrameStats& ts = blk->tstats;
+                      ++(tr.carried ? ts.carried : ts.fresh);
+                      ts.clamped += tr.clamped;
+                      ts.sum_correction += tr.correction;
                     }
                     bool inside = true;
                     for (int a = 0; a < 3; ++a) {
@@ -226,6 +248,14 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                     f.attr_hi[c] = std::max(f.attr_hi[c], blk->attr_hi[c]);
                   }
                   f.particles += keep.size();
+                  if (temporal) {
+                    temporal->append(blk->carry);
+                    TemporalFrameStats& ts = f.temporal;
+                    ts.carried += blk->tstats.carried;
+                    ts.fresh += blk->tstats.fresh;
+                    ts.clamped += blk->tstats.clamped;
+                    ts.sum_correction += blk->tstats.sum_correction;
+                  }
                   f.dropped_clip += blk->dropped_clip;
                   f.dropped_invalid += blk->dropped_invalid;
                   for (int a = 0; a < 3; ++a) {

@@ -13,6 +13,7 @@
 
 #include "engine/brick_plan.h"
 #include "engine/quantization.h"
+#include "engine/temporal_filter.h"
 #include "io/job/settings.h"
 #include "io/manifest.h"
 #include "io/spill_bins.h"
@@ -28,14 +29,17 @@ struct FrameInput {
   std::array<float, 4> attr_lo{}, attr_hi{};
   double read_s = 0, bin_s = 0;
   bool ids = false;  ///< the input carries particle ids
+  TemporalFrameStats temporal;  ///< what --temporal's filter did to this frame
 };
 
 /// Reads and bins frame `path` (a file or "scene:…"). Throws Error(Stage::input) for unreadable
 /// input, invalid particles (unless --drop-invalid), missing attributes or no particles;
 /// Error(Stage::lattice) when the particles leave the lattice's key range; interrupted() on a
-/// signal.
+/// signal. With `temporal` (--temporal) every kept particle's position is filtered by id
+/// against the filter's previous state before binning, and the filter's next state is built
+/// (finish_frame is the caller's); the input must carry ids.
 FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o, const JobSettings& s,
-                        const BrickPlan& plan);
+                        const BrickPlan& plan, TemporalFilter* temporal = nullptr);
 
 /// The frame's quantization of each carried attribute (canonical order: velocity, density):
 /// the binning pass saw every particle, and interpolated values stay inside their range.

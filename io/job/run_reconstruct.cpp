@@ -13,6 +13,7 @@
 
 #include "engine/error.h"
 #include "io/chunk_cache.h"
+#include "io/job/carried_state.h"
 #include "io/job/frame_bricks.h"
 #include "io/job/job_stats.h"
 #include "io/job/manifest_parameters.h"
@@ -22,6 +23,7 @@
 #include "io/job/signals.h"
 #include "io/job/stages.h"
 #include "io/job/timing.h"
+#include "io/memory_budget.h"
 #include "io/mesh_export.h"
 #include "io/sequence.h"
 
@@ -57,6 +59,15 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   SignalGuard signals;
   CrashPoint crash;
 
+  // The job's carried cross-frame state (carried_state.h): --temporal's position filter.
+  // `carried_frame` is the frame whose end the carriers hold (none: nothing carried).
+  std::unique_ptr<TemporalFilter> temporal;
+  if (s.temporal) temporal = std::make_unique<TemporalFilter>(*s.temporal);
+  const uint64_t state_hash = carried_state_hash(o);
+  constexpr int64_t kNoFrame = INT64_MIN;
+  int64_t carried_frame = kNoFrame;
+  size_t temporal_resets = 0;
+
   // Resuming: reopen the cache now (refusing other parameters) and keep its sequence grid.
   if (o.resume && fs::exists(o.outdir / kManifestFileName)) {
     cache = std::make_unique<ChunkCacheWriter>(o.outdir, false, header, true);
@@ -73,11 +84,58 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         continue;
       }
     }
-    // Stage: read + bin (validate, clip, spill). A bad frame of a sequence is skipped.
+    // The carried state this frame starts from: the previous frame's (kept, or loaded from
+    // OUTDIR/state when that frame was completed by an earlier run); none for the job's first
+    // frame; a gap (the previous frame missing or skipped) resets it.
+    std::string carried_label;
+    if (temporal) {
+      const int64_t pred = index - s.frame_step;
+      const FrameRecord* pred_rec = cache ? cache->manifest().find_frame(pred) : nullptr;
+      if (carried_frame != kNoFrame && carried_frame == pred) {
+        carried_label = "carried";
+      } else if (pred_rec && pred_rec->complete) {
+        const CarriedState st = read_carried_state(o.outdir, pred, state_hash);
+        const auto sec = st.sections.find("temporal");
+        if (sec == st.sections.end())
+          throw Error(Stage::resume, carried_state_path(o.outdir, pred).string() +
+                                         ": no temporal section in the state file");
+        try {
+          temporal->load(sec->second);
+        } catch (const std::exception& e) {
+          throw Error(Stage::resume, carried_state_path(o.outdir, pred).string() +
+                                         ": corrupt temporal section (" + e.what() + ")");
+        }
+        carried_label = "loaded";
+      } else if (index == s.frames.front().first) {
+        temporal->reset();
+        carried_label = "fresh";
+      } else {
+        temporal->reset();
+        carried_label = "reset_gap";
+        ++temporal_resets;
+        progress.clear();
+        std::fprintf(stderr,
+                     "surfstream: frame %lld: temporal state reset: frame %lld is missing "
+                     "(a gap in the sequence)\n",
+                     (long long)index, (long long)pred);
+      }
+    }
+    // Stage: read + bin (validate, clip, filter by id with --temporal, spill). A bad frame of
+    // a sequence is skipped.
     FrameInput in;
+    uint64_t temporal_read_bytes = 0;
     try {
-      in = read_and_bin(path, o, s, plan);
+      in = read_and_bin(path, o, s, plan, temporal.get());
+      if (temporal) {
+        temporal_read_bytes = temporal->resident_bytes();
+        temporal->finish_frame(in.temporal);
+        carried_frame = index;
+      }
     } catch (const Error& e) {
+      if (temporal) {  // the half-built state is gone; the next frame sees a gap
+        temporal->reset();
+        carried_frame = kNoFrame;
+      }
       if (!s.pattern || o.strict) throw;
       progress.clear();
       if (!o.quiet)
@@ -90,7 +148,15 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // Stage: memory plan (bricks in flight, resident bins, quantities), then the method's
     // cross-frame state (begin_frame: e.g. apkg07's distance carry, off out of core).
     const auto t_plan = JobClock::now();
-    const FrameMemoryPlan mem = plan_frame_memory(s, plan, field, in);
+    const uint64_t carried_bytes = temporal ? temporal->resident_bytes() : 0;
+    if (temporal && temporal_read_bytes + s.spill.buffer_budget + kFixedOverheadBytes > s.memory_limit)
+      throw Error(Stage::settings,
+                  "--memory-limit " + format_size(s.memory_limit) + " cannot hold --temporal's "
+                  "state while frame " + std::to_string(index) + " is read (" +
+                  format_size(temporal_read_bytes) + "); use at least " +
+                  format_size(temporal_read_bytes + s.spill.buffer_budget + kFixedOverheadBytes +
+                              (64ull << 20)));
+    const FrameMemoryPlan mem = plan_frame_memory(s, plan, field, in, carried_bytes);
     const double plan_s = seconds_since(t_plan);
     const FrameState state = field.begin_frame({in.ids, mem.out_of_core});
     if (!state.note.empty() && !o.quiet) {
@@ -144,7 +210,19 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     rec.empty_bricks.reserve(size_t(std::count(empty.begin(), empty.end(), true)));
     for (size_t i = 0; i < empty.size(); ++i)
       if (empty[i]) rec.empty_bricks.push_back(bins.bricks()[i]);
+    // The carried state goes to disk (durably) before the manifest marks the frame complete; the
+    // previous frame's file only once it is (a crash between the two resumes from either).
+    uint64_t state_file_bytes = 0;
+    if (temporal) {
+      CarriedState cs;
+      cs.frame = index;
+      cs.params_hash = state_hash;
+      cs.sections["temporal"] = temporal->save();
+      state_file_bytes = write_carried_state(o.outdir, cs);
+      crash.hit("state");
+    }
     cache->complete_frame(std::move(rec));
+    if (temporal) remove_other_carried_states(o.outdir, index);
     journal.remove();
     progress.clear();
     if (!o.merged.empty())
@@ -162,9 +240,14 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     sum.vertices += bricks.pipeline.vertices;
     sum.chunks += nchunks;
     sum.bytes += frame_bytes;
-    frame_stats_list.push_back(
+    nlohmann::json fs_json =
         frame_stats({frame, bricks, state, path, spill_stats, resident_bin_bytes, budget_high,
-                     nchunks, frame_bytes, plan_s, seconds_since(t_done)}));
+                     nchunks, frame_bytes, plan_s, seconds_since(t_done)});
+    if (temporal)
+      fs_json["temporal"] = temporal_frame_stats(in.temporal, carried_label, carried_bytes,
+                                                 temporal_read_bytes, state_file_bytes,
+                                                 s.particle_radius);
+    frame_stats_list.push_back(std::move(fs_json));
   }
   if (sum.frames_done == 0 && sum.frames_resumed == 0)
     throw Error(Stage::input, "no frame could be read from '" + o.input + "'");
@@ -177,6 +260,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     fs::remove(s.spill.work_dir, ec);
   }
   sum.stats = run_stats(o, s, sum, std::move(frame_stats_list), seconds_since(t_start));
+  if (temporal) sum.stats["temporal_resets"] = temporal_resets;
   return sum;
 }
 

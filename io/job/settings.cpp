@@ -75,6 +75,17 @@ void validate(const ReconstructOptions& o) {
     throw Error(Stage::settings, "give either --mesh-smoothing or --constrained-smoothing");
   if (!(o.envelope_inner >= 0 && o.envelope_inner < o.envelope_outer && o.envelope_outer <= 8))
     throw Error(Stage::settings, "envelopes need 0 <= --envelope-inner < --envelope-outer <= 8");
+  if (o.temporal) {
+    if (!(o.temporal_alpha > 0 && o.temporal_alpha <= 1))
+      throw Error(Stage::settings, "--temporal-alpha must be in (0, 1]");
+    if (!(o.temporal_beta >= 0 && o.temporal_beta < 1))
+      throw Error(Stage::settings, "--temporal-beta must be in [0, 1)");
+    if (!(o.temporal_bound >= 0 && o.temporal_bound <= 8))
+      throw Error(Stage::settings, "--temporal-bound must be between 0 and 8 (multiples of r)");
+    one_of(o.temporal_velocity, {"estimate", "input"}, "--temporal-velocity");
+    if (o.temporal_velocity == "input" && !(o.fps && *o.fps > 0))
+      throw Error(Stage::settings, "--temporal-velocity input needs --fps (Δt = step / fps)");
+  }
   for (size_t i = 0; i < o.attributes.size(); ++i) {
     one_of(o.attributes[i], {kVelocityAttribute, kDensityAttribute}, "--attributes");
     for (size_t k = 0; k < i; ++k)
@@ -190,6 +201,15 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
   s.spill.buffer_budget = s.usable_memory / kBinBufferShare;
   s.spill.cache_budget = std::min<uint64_t>(64ull << 20, s.usable_memory / 8);
   s.spill.keep_work = o.keep_work;
+  s.frame_step = o.frames ? o.frames->step : 1;
+  if (o.temporal) {
+    TemporalSettings t;
+    t.alpha = o.temporal_alpha;
+    t.beta = o.temporal_beta;
+    t.bound = o.temporal_bound * r;
+    if (o.temporal_velocity == "input") t.input_dt = double(s.frame_step) / *o.fps;
+    s.temporal = t;
+  }
   return s;
 }
 

@@ -17,6 +17,7 @@
 #include "engine/node_stages/grid_smoothing.h"
 #include "engine/node_stages/pde_reinit.h"
 #include "engine/particles.h"
+#include "engine/temporal_filter.h"
 #include "io/reconstruct.h"
 #include "io/spill_bins.h"
 
@@ -43,6 +44,9 @@ struct JobSettings {
   uint64_t memory_limit = 0;   ///< bytes (default_memory_limit() when not given)
   uint64_t usable_memory = 0;  ///< the limit minus the fixed start-up cost
   SpillSettings spill;         ///< work directory and the binning budgets
+  /// --temporal: the position filter's settings in world units (bound), none when off.
+  std::optional<TemporalSettings> temporal;
+  int64_t frame_step = 1;      ///< the frame range's step (a gap is a missing predecessor)
 };
 
 /// Validates every option (Error(Stage::settings) or, for a missing output directory,
