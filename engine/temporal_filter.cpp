@@ -23,6 +23,11 @@ TemporalFilter::Result TemporalFilter::filter(int64_t id, double x[3], const flo
     return r;
   }
   r.carried = true;
+  out.age = it->age == UINT32_MAX ? it->age : it->age + 1;
+  if (it->age == 0 && !use_input) {  // second sighting: the trend from the raw difference
+    for (int a = 0; a < 3; ++a) out.v[a] = float(x[a] - it->x[a]), out.x[a] = x[a];
+    return r;
+  }
   double f[3], res[3];
   for (int a = 0; a < 3; ++a) {
     // Prediction: the carried trend, or the input velocity (trapezoid of the two frames').
@@ -74,7 +79,7 @@ void TemporalFilter::reset() {
 
 std::vector<uint8_t> TemporalFilter::save() const {
   const size_t n = prev_.size();
-  std::vector<uint8_t> out(8 + n * (8 + 24 + 12));
+  std::vector<uint8_t> out(8 + n * state_file_bytes_per_particle);
   uint8_t* p = out.data();
   const uint64_t count = n;
   std::memcpy(p, &count, 8);
@@ -84,6 +89,7 @@ std::vector<uint8_t> TemporalFilter::save() const {
     for (const TemporalRecord& r : prev_) std::memcpy(p, &r.x[a], 8), p += 8;
   for (int a = 0; a < 3; ++a)
     for (const TemporalRecord& r : prev_) std::memcpy(p, &r.v[a], 4), p += 4;
+  for (const TemporalRecord& r : prev_) std::memcpy(p, &r.age, 4), p += 4;
   return out;
 }
 
@@ -91,7 +97,7 @@ void TemporalFilter::load(std::span<const uint8_t> in) {
   uint64_t n = 0;
   if (in.size() < 8) throw std::runtime_error("temporal section too short");
   std::memcpy(&n, in.data(), 8);
-  if (in.size() != 8 + n * 44) throw std::runtime_error("temporal section has the wrong size");
+  if (in.size() != 8 + n * state_file_bytes_per_particle) throw std::runtime_error("temporal section has the wrong size");
   std::vector<TemporalRecord> v(n);
   const uint8_t* p = in.data() + 8;
   for (TemporalRecord& r : v) std::memcpy(&r.id, p, 8), p += 8;
@@ -99,6 +105,7 @@ void TemporalFilter::load(std::span<const uint8_t> in) {
     for (TemporalRecord& r : v) std::memcpy(&r.x[a], p, 8), p += 8;
   for (int a = 0; a < 3; ++a)
     for (TemporalRecord& r : v) std::memcpy(&r.v[a], p, 4), p += 4;
+  for (TemporalRecord& r : v) std::memcpy(&r.age, p, 4), p += 4;
   for (size_t i = 1; i < v.size(); ++i)
     if (!(v[i - 1].id < v[i].id)) throw std::runtime_error("temporal section is not sorted");
   prev_ = std::move(v);

@@ -1,11 +1,11 @@
 // temporal_filter.h — per-particle position filtering by id across frames (--temporal): an
 // alpha-beta (Holt double-exponential) filter, p = x̃' + ṽ', x̃ = p + a (x − p), ṽ = ṽ' + b (x − p)
 // (per frame), the correction clamped to |x̃ − x| ≤ bound so splashes stay sharp and lag is
-// bounded; particles new this frame start at x with ṽ = 0 (or the input velocity). Zero lag
-// under constant-velocity motion once ṽ has converged. Deterministic: the output depends only on
+// bounded; particles new this frame start at x with ṽ = 0 (or the input velocity), and at their
+// second frame take ṽ = x − x' unfiltered, so constant-velocity motion has zero lag from then on. Deterministic: the output depends only on
 // the particle's id and the previous frame's state (sorted by id, looked up by binary search), so
 // it is the same for any brick size, thread count or memory limit. Cost: O(log N) per particle,
-// 44 bytes per particle of state (two frames' worth while a frame is read).
+// 48 bytes per particle of state (two frames' worth while a frame is read).
 #pragma once
 #include <cstdint>
 #include <span>
@@ -27,6 +27,7 @@ struct TemporalRecord {
   int64_t id = 0;
   double x[3] = {0, 0, 0};  ///< filtered position, world units
   float v[3] = {0, 0, 0};   ///< filtered velocity, world units per frame
+  uint32_t age = 0;         ///< frames seen before this one (saturating)
 };
 
 /// What filtering a frame did (for --stats-json).
@@ -62,7 +63,7 @@ class TemporalFilter {
     return (prev_.capacity() + next_.capacity()) * sizeof(TemporalRecord);
   }
   static constexpr uint64_t bytes_per_particle = sizeof(TemporalRecord);
-  static constexpr uint64_t state_file_bytes_per_particle = 44;  ///< save(), before zstd
+  static constexpr uint64_t state_file_bytes_per_particle = 48;  ///< save(), before zstd
 
   /// The previous state as bytes (SoA: ids, positions, velocities; deterministic) and back.
   std::vector<uint8_t> save() const;

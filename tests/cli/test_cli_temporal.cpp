@@ -1,0 +1,283 @@
+// --temporal end to end: a rigidly translating body whose particles jitter anew every frame
+// moves rigidly with the filter and measurably not without; the carried state (OUTDIR/state)
+// makes resumes after kill -9 / SIGTERM, A:M + --resume to B, bricks 16 vs 64 and a spilled
+// run byte-identical to the uninterrupted run; a damaged or missing state file is a one-line
+// error; a gap in the frames resets the state and says so.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <random>
+
+#include "cache_helpers.h"
+#include "cli_helpers.h"
+
+using namespace surfstream;
+using namespace surfstream::testing;
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr double kR = 0.01, kH = 2 * kR;  // particle radius, lattice spacing
+const double kStep[3] = {0.37 * kH, 0.11 * kH, 0.05 * kH};  // translation per frame
+
+// Frames 0..n-1 of a lattice ball (radius `rad` h, fixed 0.2 h jitter) translated by kStep per
+// frame, every particle jittered anew each frame by ±`noise` h; ids; binary PLY. Frames in
+// `skip` are not written (a gap).
+void write_frames(const fs::path& dir, int n, double noise, std::vector<int> skip = {},
+                  double rad = 5.5) {
+  const int m = int(rad) + 1;
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<std::array<double, 3>> base;
+  for (int k = -m; k <= m; ++k)
+    for (int j = -m; j <= m; ++j)
+      for (int i = -m; i <= m; ++i)
+        if (i * i + j * j + k * k <= rad * rad)
+          base.push_back({(i + 0.2 * u(rng)) * kH, (j + 0.2 * u(rng)) * kH, (k + 0.2 * u(rng)) * kH});
+  for (int f = 0; f < n; ++f) {
+    std::vector<std::array<float, 3>> p(base.size());
+    for (size_t i = 0; i < base.size(); ++i)
+      for (int a = 0; a < 3; ++a) p[i][a] = float(base[i][a] + f * kStep[a] + noise * kH * u(rng));
+    if (std::find(skip.begin(), skip.end(), f) != skip.end()) continue;
+    std::ofstream o(dir / ("f_" + std::to_string(f) + ".ply"), std::ios::binary);
+    o << "ply\nformat binary_little_endian 1.0\nelement vertex " << p.size()
+      << "\nproperty float x\nproperty float y\nproperty float z\nproperty int id\nend_header\n";
+    for (size_t i = 0; i < p.size(); ++i) {
+      const int32_t id = int32_t(i);
+      o.write(reinterpret_cast<const char*>(p[i].data()), 12);
+      o.write(reinterpret_cast<const char*>(&id), 4);
+    }
+  }
+}
+
+// Mean surface radius about the body's known centre in 8 (z) × 16 (azimuth) direction bins.
+std::vector<double> radial_profile(const DecodedMesh& m, int frame) {
+  std::vector<double> sum(128, 0), cnt(128, 0);
+  for (size_t v = 0; v < m.vertex_count(); ++v) {
+    double d[3];
+    for (int a = 0; a < 3; ++a) d[a] = m.positions[3 * v + a] - frame * kStep[a];
+    const double rad = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    const int zb = std::clamp(int((d[2] / rad + 1) * 4), 0, 7);
+    const int ab = std::clamp(int((std::atan2(d[1], d[0]) + M_PI) / (2 * M_PI) * 16), 0, 15);
+    sum[zb * 16 + ab] += rad;
+    cnt[zb * 16 + ab] += 1;
+  }
+  for (int b = 0; b < 128; ++b) sum[b] = cnt[b] > 0 ? sum[b] / cnt[b] : NAN;
+  return sum;
+}
+
+// Mean over frame pairs (f-1, f), f = 2..n-1, of the RMS change of the radial profile after
+// removing the known motion, in units of r: 0 for a surface that moves rigidly.
+double shape_change_r(const fs::path& cache, int n) {
+  double total = 0;
+  std::vector<double> prev = radial_profile(welded(cache, 1), 1);
+  for (int f = 2; f < n; ++f) {
+    const std::vector<double> cur = radial_profile(welded(cache, f), f);
+    double s = 0;
+    int k = 0;
+    for (int b = 0; b < 128; ++b)
+      if (!std::isnan(cur[b]) && !std::isnan(prev[b])) s += (cur[b] - prev[b]) * (cur[b] - prev[b]), ++k;
+    total += std::sqrt(s / k);
+    prev = cur;
+  }
+  return total / (n - 2) / kR;
+}
+
+// Every file under frames/ and state/ with its bytes.
+std::map<std::string, std::string> snapshot(const fs::path& dir) {
+  std::map<std::string, std::string> files;
+  for (const char* sub : {"frames", "state"})
+    if (fs::exists(dir / sub))
+      for (const auto& e : fs::recursive_directory_iterator(dir / sub))
+        if (e.is_regular_file()) files[fs::relative(e.path(), dir).string()] = slurp(e.path());
+  return files;
+}
+
+std::string state_file(const fs::path& cache, int frame) {
+  return slurp(cache / "state" / ("frame_" + std::to_string(frame) + ".state"));
+}
+
+struct Seq {
+  fs::path d;
+  std::string in;
+  RunResult run(const std::string& name, const std::string& extra, const std::string& env = "") {
+    RunResult r = run_cli_env(env, "reconstruct " + in + " -o " + (d / name).string() +
+                                       " --stats-json " + (d / (name + ".json")).string() + " " +
+                                       extra);
+    return r;
+  }
+  nlohmann::json stats(const std::string& name) {
+    return nlohmann::json::parse(slurp(d / (name + ".json")));
+  }
+};
+
+Seq make_seq(const std::string& tag, int n, double noise, std::vector<int> skip = {},
+             double rad = 5.5) {
+  Seq s{fresh_dir(tag), ""};
+  write_frames(s.d, n, noise, skip, rad);
+  s.in = (s.d / "f_{}.ply").string() + " -r 0.01 --quiet --frames 0:" + std::to_string(n - 1);
+  return s;
+}
+
+}  // namespace
+
+TEST_CASE("temporal: a jittered rigidly translating body moves rigidly with --temporal",
+          "[cli][temporal]") {
+  Seq s = make_seq("temporal_rigid", 6, 0.08);
+  REQUIRE(s.run("plain", "--brick-cells 1024").code == 0);
+  RunResult t = s.run("filtered", "--brick-cells 1024 --temporal");
+  INFO(t.err);
+  REQUIRE(t.code == 0);
+  const double plain = shape_change_r(s.d / "plain", 6);
+  const double filtered = shape_change_r(s.d / "filtered", 6);
+  INFO("shape change per frame: plain " << plain << " r, --temporal " << filtered << " r");
+  CHECK(plain > 0.05);               // the jitter re-shapes the plain surface every frame
+  CHECK(filtered < 0.5 * plain);     // the filter removes most of it
+  // The filtered body is not left behind: its centroid follows the motion within 0.1 r.
+  const DecodedMesh m = welded(s.d / "filtered", 5);
+  double c[3] = {0, 0, 0};
+  for (size_t v = 0; v < m.vertex_count(); ++v)
+    for (int a = 0; a < 3; ++a) c[a] += m.positions[3 * v + a] / double(m.vertex_count());
+  for (int a = 0; a < 3; ++a) CHECK(std::abs(c[a] - 5 * kStep[a]) < 0.1 * kR);
+  const nlohmann::json st = s.stats("filtered");
+  CHECK(st["frames"][0]["temporal"]["state"] == "fresh");
+  CHECK(st["frames"][3]["temporal"]["state"] == "carried");
+  CHECK(st["frames"][3]["temporal"]["carried"].get<int>() > 500);
+  CHECK(st["temporal_resets"] == 0);
+  // Off, the option leaves no state behind and the manifest does not name it.
+  CHECK_FALSE(fs::exists(s.d / "plain" / "state"));
+  CHECK(slurp(s.d / "plain" / "manifest.json").find("\"temporal\"") == std::string::npos);
+  CHECK(slurp(s.d / "filtered" / "manifest.json").find("\"temporal\"") != std::string::npos);
+  fs::remove_all(s.d);
+}
+
+TEST_CASE("temporal: bricks 16 vs 64, a spilled run and resumes give identical output",
+          "[cli][temporal][resume]") {
+  Seq s = make_seq("temporal_resume", 5, 0.08);
+  const std::string opts = "--temporal --brick-cells 16 ";
+  REQUIRE(s.run("ref", opts).code == 0);
+  const auto ref = snapshot(s.d / "ref");
+  REQUIRE(ref.count("state/frame_4.state") == 1);
+  CHECK(ref.size() > 5 * 8);
+  // Only the last frame's state is kept.
+  size_t states = 0;
+  for (const auto& [name, bytes] : ref) states += name.rfind("state/", 0) == 0;
+  CHECK(states == 1);
+
+  SECTION("bricks 64: the same welded meshes and the same state") {
+    REQUIRE(s.run("b64", "--temporal --brick-cells 64").code == 0);
+    for (int f = 0; f < 5; ++f) {
+      const DecodedMesh a = welded(s.d / "ref", f), b = welded(s.d / "b64", f);
+      CHECK(a.positions == b.positions);
+      CHECK(a.triangles == b.triangles);
+    }
+    CHECK(state_file(s.d / "b64", 4) == state_file(s.d / "ref", 4));
+  }
+  SECTION("spilled under a small --memory-limit: chunk for chunk") {
+    Seq big = make_seq("temporal_ooc", 3, 0.08, {}, 22);  // 45k particles: the bins spill
+    REQUIRE(big.run("in", opts).code == 0);
+    RunResult r = big.run("ooc", opts + "--memory-limit 49M --threads 2");
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+    const nlohmann::json st = big.stats("ooc");
+    CHECK(st["frames"][2]["spill"]["flushes"].get<int>() > 0);
+    CHECK(st["frames"][2]["temporal"]["carried"].get<int>() > 40000);
+    CHECK(snapshot(big.d / "ooc") == snapshot(big.d / "in"));
+    fs::remove_all(big.d);
+  }
+  SECTION("kill -9 mid-frame, between the state write and the manifest, and SIGTERM") {
+    for (std::string point : {"chunks:30", "state:2", "journal:61"}) {
+      INFO("crash point " << point);
+      const std::string name = "crash_" + point.substr(0, point.find(':'));
+      CHECK(s.run(name, opts, "SURFSTREAM_CRASH_AFTER=" + point).code == 128 + 9);
+      RunResult r = s.run(name, opts + "--resume");
+      INFO(r.err);
+      REQUIRE(r.code == 0);
+      CHECK(snapshot(s.d / name) == ref);
+      if (point == "state:2") {  // frame 0 complete, frame 1's bricks all journaled
+        const nlohmann::json st = s.stats(name);
+        CHECK(st["frames_resumed"] == 1);
+        CHECK(st["frames"][0]["temporal"]["state"] == "loaded");
+        CHECK(st["frames"][0]["bricks_resumed"].get<int>() > 0);
+      }
+    }
+    for (double delay : {0.3, 0.8}) {
+      const std::string name = "term" + std::to_string(int(delay * 10));
+      RunResult k = run_cli_killed("reconstruct " + s.in + " -o " + (s.d / name).string() + " " +
+                                       opts, "TERM", delay);
+      if (!fs::exists(s.d / name / "manifest.json")) continue;
+      INFO("SIGTERM after " << delay << " s, exit " << k.code);
+      REQUIRE(s.run(name, opts + "--resume").code == 0);
+      CHECK(snapshot(s.d / name) == ref);
+    }
+  }
+  SECTION("frames 0:2, then --resume to 0:4, equals 0:4") {
+    const std::string in_all = s.in;
+    s.in = (s.d / "f_{}.ply").string() + " -r 0.01 --quiet --frames 0:2";
+    REQUIRE(s.run("ext", opts).code == 0);
+    CHECK(fs::exists(s.d / "ext" / "state" / "frame_2.state"));
+    s.in = in_all;
+    RunResult r = s.run("ext", opts + "--resume");
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+    CHECK(snapshot(s.d / "ext") == ref);
+
+    SECTION("a damaged or missing state file is a one-line error") {
+      s.in = (s.d / "f_{}.ply").string() + " -r 0.01 --quiet --frames 0:2";
+      REQUIRE(s.run("bad", opts).code == 0);
+      s.in = in_all;
+      const fs::path st = s.d / "bad" / "state" / "frame_2.state";
+      std::string bytes = slurp(st);
+      bytes[bytes.size() / 2] ^= 0x5a;
+      std::ofstream(st, std::ios::binary | std::ios::trunc) << bytes;
+      RunResult b = s.run("bad", opts + "--resume");
+      CHECK(b.code == 1);
+      CHECK(count_lines(b.err) == 1);
+      CHECK(b.err.find("corrupt state file") != std::string::npos);
+      fs::remove(st);
+      RunResult m = s.run("bad", opts + "--resume");
+      CHECK(m.code == 1);
+      CHECK(count_lines(m.err) == 1);
+      CHECK(m.err.find("is missing") != std::string::npos);
+    }
+  }
+  fs::remove_all(s.d);
+}
+
+TEST_CASE("temporal: a gap in the frames resets the state and says so", "[cli][temporal]") {
+  Seq s = make_seq("temporal_gap", 6, 0.08, {3});
+  // One quantization grid for both runs below (a run's grid is its first frame's otherwise).
+  const std::string opts = "--temporal --brick-cells 1024 --domain -0.3,-0.3,-0.3,0.5,0.5,0.5";
+  s.in = (s.d / "f_{}.ply").string() + " -r 0.01 --frames 0:5";  // not quiet: the notes
+  RunResult r = s.run("gap", opts);
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  CHECK(r.err.find("frame 4: temporal state reset: frame 3 is missing") != std::string::npos);
+  const nlohmann::json st = s.stats("gap");
+  CHECK(st["temporal_resets"] == 1);
+  CHECK(st["frames"][3]["index"] == 4);
+  CHECK(st["frames"][3]["temporal"]["state"] == "reset_gap");
+  CHECK(st["frames"][3]["temporal"]["carried"] == 0);
+  // After the reset frame 4 is what a run starting at frame 4 makes.
+  s.in = (s.d / "f_{}.ply").string() + " -r 0.01 --quiet --frames 4:5";
+  REQUIRE(s.run("alone", opts).code == 0);
+  CHECK(chunk_hashes(s.d / "gap", 4) == chunk_hashes(s.d / "alone", 4));
+  CHECK(chunk_hashes(s.d / "gap", 5) == chunk_hashes(s.d / "alone", 5));
+  // Input without ids cannot be filtered: a one-line error.
+  {
+    std::ofstream xyz(s.d / "p.xyz", std::ios::binary);
+    for (int i = 0; i < 300; ++i) {
+      const float p[3] = {0.02f * (i % 7), 0.02f * (i / 7 % 7), 0.02f * (i / 49)};
+      xyz.write(reinterpret_cast<const char*>(p), 12);
+    }
+  }
+  RunResult n = run_cli("reconstruct " + (s.d / "p.xyz").string() +
+                        " -r 0.01 --quiet --temporal -o " + (s.d / "noid").string());
+  CHECK(n.code == 1);
+  CHECK(count_lines(n.err) == 1);
+  CHECK(n.err.find("--temporal needs particle ids") != std::string::npos);
+  fs::remove_all(s.d);
+}
