@@ -57,6 +57,9 @@ SMOOTHING = [  # (suffix, arguments)
     ("constrained25", ["--mesh-smoothing", "0", "--constrained-smoothing", "25",
                        "--mesh-smoothing-method", "laplacian", "--envelope-inner", "0.5",
                        "--envelope-outer", "2.0"]),
+    ("chebyshev48", ["--mesh-smoothing", "0", "--constrained-smoothing", "48",
+                     "--mesh-smoothing-method", "chebyshev", "--envelope-inner", "0.5",
+                     "--envelope-outer", "2.0"]),
 ]
 RECIPES = [{"name": m + ("/" + s if s else ""), "tool": "surfstream", "method": m,
             "smoothing": s or "none", "args": a + sa + COMMON}

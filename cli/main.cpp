@@ -110,8 +110,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--mesh-smoothing", o.mesh_smoothing,
                 "mesh smoothing iterations after marching cubes (0 = off; splashsurf uses 25)");
   c->add_option("--mesh-smoothing-method", o.mesh_smoothing_method,
-                "laplacian, taubin (lambda 0.5 / mu -0.53, keeps volume) or weighted "
-                "(laplacian weighted by the particle neighbour count)");
+                "laplacian, taubin (lambda 0.5 / mu -0.53, keeps volume), weighted "
+                "(laplacian weighted by the particle neighbour count) or chebyshev (twiced "
+                "Chebyshev low-pass: long waves, no shrinkage)");
   c->add_option("--constrained-smoothing", o.constrained_smoothing,
                 "mesh smoothing iterations kept between the particles' envelopes: each step is "
                 "projected back to >= --envelope-inner from every particle and <= "

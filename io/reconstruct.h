@@ -47,7 +47,7 @@ struct ReconstructOptions {
   std::string normals = "none";
   int normal_smoothing = 0;        ///< normal smoothing iterations K (0 = off), 0..1000
   int mesh_smoothing = 0;          ///< mesh smoothing iterations N (0 = off), 0..1000
-  std::string mesh_smoothing_method = "laplacian";  ///< laplacian | taubin | weighted
+  std::string mesh_smoothing_method = "laplacian";  ///< laplacian | taubin | weighted | chebyshev
   /// Constrained smoothing (constrained_smoothing.h): N mesh-smoothing steps (method above),
   /// each followed by the projection into the particles' envelope band (0 = off), 0..1000;
   /// excludes mesh_smoothing.

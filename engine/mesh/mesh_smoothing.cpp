@@ -10,7 +10,6 @@
 #include <cassert>
 #include <cmath>
 #include <cstdint>
-#include <cstdlib>
 #include <string>
 #if defined(__x86_64__)
 #include <immintrin.h>
@@ -24,6 +23,11 @@ namespace surfstream {
 
 bool needs_mesh_pass(const MeshSmoothingSettings& s) {
   return s.iterations > 0 || s.area_normals || s.normal_smoothing > 0;
+}
+
+bool uses_neighbor_counts(const MeshSmoothingSettings& s) {
+  return s.iterations > 0 && (s.method == MeshSmoothingMethod::weighted ||
+                              s.method == MeshSmoothingMethod::chebyshev);
 }
 
 int64_t mesh_ring_cells(const MeshSmoothingSettings& s) {
@@ -401,6 +405,50 @@ void smooth_mesh(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
 }
 
 namespace {
+
+// One Chebyshev semi-iteration step (docs/methods.md, constrained smoothing): over the first
+// `count` compact vertices nxt = a·Z(cur) − b·prev with Z(y) = (k_c·y + 2·mean(1-ring))/(2 − k_c),
+// the k-th step of the polynomial T_k(Z)/T_k(σ) (σ = Z at k = 0) of the umbrella operator
+// K = I − mean(1-ring), scaled per vertex by weight (diag(w)·K, eigenvalues still in [0, 2]);
+// per coordinate the same IEEE operations in the same order for every vertex (no FMA).
+void chebyshev_step(size_t count, const uint32_t* first, const uint32_t* nbr, const double* weight,
+                    double kc, double a, double b, const double* prev, const double* cur,
+                    double* nxt) {
+  const double zd = 2.0 - kc;
+  for (size_t i = 0; i < count; ++i) {
+    const uint32_t q0 = first[i], q1 = first[i + 1];
+    const double* c = cur + kStride * i;
+    double* o = nxt + kStride * i;
+    if (q0 == q1) {
+      for (int k = 0; k < 3; ++k) o[k] = c[k];
+      continue;
+    }
+    const double deg = double(q1 - q0);
+    double m[3] = {0, 0, 0};
+    for (uint32_t q = q0; q < q1; ++q) {
+      const double* p = cur + kStride * size_t(nbr[q]);
+      m[0] += p[0];
+      m[1] += p[1];
+      m[2] += p[2];
+    }
+    const double w = weight ? weight[i] : 1.0;
+    for (int k = 0; k < 3; ++k) {
+      const double mean = c[k] + w * (m[k] / deg - c[k]);  // the operator diag(w)·K
+      const double z = (kc * c[k] + 2.0 * mean) / zd;
+      o[k] = a * z - b * prev[kStride * i + k];
+    }
+  }
+}
+
+}  // namespace
+
+double chebyshev_cutoff(int degree) {
+  // T_n(1 + ε) = 1/δ at ε ≈ (acosh(1/δ)/n)²/2: the band [k_c, 2] is damped to δ = kChebyshevDamping.
+  const double g = std::acosh(1.0 / kChebyshevDamping) / double(std::max(degree, 1));
+  return 0.5 * g * g;
+}
+
+namespace {
 // The N steps on the compact copy (ws.rings.order / ring_end, ws.first / ws.nbr renumbered),
 // then the clamp into out.
 void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
@@ -422,13 +470,15 @@ void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
   ws.b.assign(ws.a.begin(), ws.a.end());
   double* nxt = ws.b.data();
   ws.weight.clear();
-  if (s.method == MeshSmoothingMethod::weighted) {
+  if (uses_neighbor_counts(s)) {
     ws.weight.resize(moving, 0.0);
     for (size_t i = 0; i < moving; ++i) {
       const size_t v = order[i];
       const double n = v < mesh.neighbor_counts.size() ? double(mesh.neighbor_counts[v]) : 0.0;
       ws.weight[i] =
-          s.lambda * smoothstep01(std::min(std::max(n, 0.0) / s.count_normalization, 1.0));
+          s.method == MeshSmoothingMethod::chebyshev
+              ? smoothstep01(std::clamp((n - kChebyshevCountZero) / kChebyshevCountRamp, 0.0, 1.0))
+              : s.lambda * smoothstep01(std::min(std::max(n, 0.0) / s.count_normalization, 1.0));
     }
   }
   static const JacobiStep step = pick_jacobi_step();
@@ -441,12 +491,65 @@ void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
     ws.raw.assign(cur, cur + kStride * moving);
     build_envelope_state(*ws.envelope, ws.raw, moving, ws.envelope_state);
   }
-  for (int t = 1; t <= n_iter; ++t) {
-    const size_t count = ring_end[size_t(n_iter - t)];
-    const double step_w = s.method == MeshSmoothingMethod::taubin && t % 2 == 0 ? s.mu : s.lambda;
-    step(count, first, nbr, weight, step_w, cur, nxt);
-    if (envelope) project_into_envelope(*ws.envelope, ws.envelope_state, ws.raw, count, cur, nxt);
-    std::swap(cur, nxt);
+  if (s.method == MeshSmoothingMethod::chebyshev) {
+    // Twiced Chebyshev low-pass q = 2p − p² = p(2x − p(x)): pass 1 (n1 = N/2 steps) gives
+    // y = p(x); pass 2 (N − n1 steps) smooths 2x − y, its last step projected into the
+    // envelope. A third buffer holds the recurrence's previous iterate.
+    ws.c.assign(ws.a.begin(), ws.a.end());
+    double* prev = ws.c.data();
+    const int n1 = n_iter / 2;
+    int t = 0;
+    for (int pass = 0; pass < 2; ++pass) {
+      const int deg = pass == 0 ? n1 : n_iter - n1;
+      if (deg == 0) continue;
+      if (pass == 1) {
+        // 2x − y for the vertices pass 2 reads (within N − n1 rings; x = the raw copy in prev).
+        const size_t count = ring_end[size_t(n_iter - t)];
+        for (size_t i = 0; i < kStride * count; ++i) cur[i] = 2.0 * prev[i] - cur[i];
+      }
+      const double kc = chebyshev_cutoff(deg);
+      const double sigma = (2.0 + kc) / (2.0 - kc);
+      double c_prev = 1.0, c_cur = sigma;  // T_{k−1}(σ), T_k(σ)
+      for (int k = 0; k < deg; ++k) {
+        ++t;
+        const size_t count = ring_end[size_t(n_iter - t)];
+        // Step 1: y_1 = Z(y_0)/σ; then y_{k+1} = (2c_k/c_{k+1})·Z(y_k) − (c_{k−1}/c_{k+1})·y_{k−1}.
+        double a, b;
+        if (k == 0) {
+          a = 1.0 / sigma;
+          b = 0.0;
+        } else {
+          const double c_next = 2.0 * sigma * c_cur - c_prev;
+          a = 2.0 * c_cur / c_next;
+          b = c_prev / c_next;
+          c_prev = c_cur;
+          c_cur = c_next;
+        }
+        chebyshev_step(count, first, nbr, weight, kc, a, b, prev, cur, nxt);
+        // The envelope projection only after the last step: projecting the iterates of the
+        // recurrence (its momentum carries every correction on) left 1.5× the bumps.
+        if (envelope && t == n_iter)
+          project_into_envelope(*ws.envelope, ws.envelope_state, ws.raw, count, cur, nxt);
+        // Rotate: prev ← cur, cur ← nxt (nxt's old contents, two steps back, are not read again).
+        double* old_prev = prev;
+        prev = cur;
+        cur = nxt;
+        nxt = old_prev;
+      }
+      if (pass == 0) {
+        // Pass 2 needs x again: the compact raw copy (the positions of the mesh).
+        for (size_t i = 0; i < ring_end[size_t(n_iter - t)]; ++i)
+          for (int c = 0; c < 3; ++c) prev[kStride * i + c] = mesh.positions[3 * size_t(order[i]) + c];
+      }
+    }
+  } else {
+    for (int t = 1; t <= n_iter; ++t) {
+      const size_t count = ring_end[size_t(n_iter - t)];
+      const double step_w = s.method == MeshSmoothingMethod::taubin && t % 2 == 0 ? s.mu : s.lambda;
+      step(count, first, nbr, weight, step_w, cur, nxt);
+      if (envelope) project_into_envelope(*ws.envelope, ws.envelope_state, ws.raw, count, cur, nxt);
+      std::swap(cur, nxt);
+    }
   }
   ws.envelope_state = EnvelopeState();
   ws.raw = {};

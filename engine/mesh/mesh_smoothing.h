@@ -24,7 +24,22 @@ enum class MeshSmoothingMethod {
   laplacian,  ///< x ← (1−λ)x + λ·mean(1-ring); shrinks
   taubin,     ///< alternating λ then μ steps (λ > 0 > μ, |μ| > λ); preserves volume to first order
   weighted,   ///< laplacian with per-vertex λ·smoothstep(min(n_i/normalization, 1))
+  /// Twiced Chebyshev low-pass of the umbrella operator: q = 2p − p², p the degree-N/2
+  /// Chebyshev polynomial damping the band [k_c, 2] to kChebyshevDamping (N/2 steps, then N/2
+  /// more on 2x − p(x)); reaches ~N/2 rings' wavelengths without Laplacian shrinkage
+  /// (1 − q ~ k², not k). With constrained smoothing only the second half is projected.
+  chebyshev,
 };
+
+/// chebyshev's per-vertex weight smoothstep(clamp((n − zero)/ramp, 0, 1)) of the weighted
+/// neighbour count n: a vertex with n ≤ zero (a droplet of one or two particles) does not move.
+constexpr double kChebyshevCountZero = 2.0;
+constexpr double kChebyshevCountRamp = 4.0;
+/// δ: the damping of the Chebyshev polynomial over its stop band [k_c, 2].
+constexpr double kChebyshevDamping = 0.1;
+/// k_c of a degree-n Chebyshev pass: the smallest umbrella eigenvalue (of I − mean(1-ring))
+/// damped to kChebyshevDamping, T_n((2 + k_c)/(2 − k_c)) ≈ 1/δ.
+double chebyshev_cutoff(int degree);
 
 struct MeshSmoothingSettings {
   /// N: Jacobi steps (for taubin each step alternates λ, μ, λ, …, so an even N gives whole λ|μ
@@ -53,6 +68,9 @@ struct MeshSmoothingSettings {
   /// normals, whatever their source. 0 = off. Range 0..1000.
   int normal_smoothing = 0;
 };
+
+/// Whether the method reads the weighted neighbour counts (weighted, chebyshev).
+bool uses_neighbor_counts(const MeshSmoothingSettings& s);
 
 /// Whether the second (mesh) pass has anything to do: position smoothing, area normals or
 /// normal smoothing.
@@ -117,7 +135,7 @@ struct MeshSmoothingWorkspace {
   VertexRings rings;
   VertexLists incident;
   std::vector<uint32_t> local, first, nbr;
-  std::vector<double> a, b, weight;
+  std::vector<double> a, b, c, weight;  ///< c: chebyshev's third buffer
   /// Constrained smoothing: the particles near the moving vertices (set by the caller when
   /// constrained_smoothing(s); must hold every moving vertex's candidates), the per-vertex
   /// candidates and the raw positions of the compact copy.

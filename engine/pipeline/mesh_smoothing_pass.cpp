@@ -159,7 +159,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   const int64_t B = plan.brick_cells, span = G * B;
   const Index3 b_lo{cube[0] * G, cube[1] * G, cube[2] * G};
   neighbourhood(keys, store, cube, G, mesh_ring_bricks(s, plan.brick_cells), w.near);
-  const bool weighted = s.method == MeshSmoothingMethod::weighted;
+  const bool weighted = uses_neighbor_counts(s);
   // Triangles of every cell within `ring` cells of the cube's cells. A triangle's cell c has,
   // per axis, c or c + 1 as the smallest lower-node index of its vertices' edges: accept that
   // estimate in [lo, hi + 1] (a superset is harmless: every triangle is a real one).
@@ -554,7 +554,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   SmoothedRunStats out;
   const std::vector<Index3>& bricks = source.bricks();
   RawMeshStore store(plan.lattice, bricks.size(), store_budget, spill);
-  const bool weighted = s.method == MeshSmoothingMethod::weighted;
+  const bool weighted = uses_neighbor_counts(s);
   // Single bricks (G = 1): a group of G³ bricks needs (G + 2·ring bricks) layers of raw meshes
   // alive and a working set ~G² times a brick's, and the passes overlap, so the peak is pass 1's
   // plus one group's. Larger groups re-smooth less of the ring (fewer instructions: +33 % for

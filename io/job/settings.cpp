@@ -68,7 +68,7 @@ void validate(const ReconstructOptions& o) {
     throw Error(Stage::settings, "--normal-smoothing needs --normals (field, area, grid or sph)");
   if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
     throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
-  one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted"}, "--mesh-smoothing-method");
+  one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted", "chebyshev"}, "--mesh-smoothing-method");
   if (o.constrained_smoothing < 0 || o.constrained_smoothing > 1000)
     throw Error(Stage::settings, "--constrained-smoothing must be between 0 and 1000 iterations");
   if (o.constrained_smoothing > 0 && o.mesh_smoothing > 0)
@@ -138,6 +138,7 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
   }
   m.method = o.mesh_smoothing_method == "taubin"     ? MeshSmoothingMethod::taubin
              : o.mesh_smoothing_method == "weighted" ? MeshSmoothingMethod::weighted
+             : o.mesh_smoothing_method == "chebyshev" ? MeshSmoothingMethod::chebyshev
                                                      : MeshSmoothingMethod::laplacian;
   if (o.constrained_smoothing > 0 && m.method != MeshSmoothingMethod::taubin)
     m.lambda = kEnvelopeLambda;

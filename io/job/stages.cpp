@@ -35,7 +35,7 @@ JobStages::JobStages(const JobSettings& s) : support_radius_(s.support_radius) {
   // brick_pipeline.h) from narrowing below it: the attribute fallback's nearest particle within
   // the whole particle reach (vertex_attributes.h), weighted-smoothing counts within R.
   if (with_attrs) stages_.min_particle_reach = plan_.halo.particle_reach;
-  if (s.mesh_smoothing.method == MeshSmoothingMethod::weighted)
+  if (uses_neighbor_counts(s.mesh_smoothing))
     stages_.min_particle_reach = std::max(stages_.min_particle_reach, count_radius());
 }
 
