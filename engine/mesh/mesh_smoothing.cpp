@@ -528,8 +528,10 @@ void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
         chebyshev_step(count, first, nbr, weight, kc, a, b, prev, cur, nxt);
         // The envelope projection only after the last step: projecting the iterates of the
         // recurrence (its momentum carries every correction on) left 1.5× the bumps.
+        // A vertex the projection cannot bring in (its box) falls back to its raw position.
         if (envelope && t == n_iter)
-          project_into_envelope(*ws.envelope, ws.envelope_state, ws.raw, count, cur, nxt);
+          project_into_envelope(*ws.envelope, ws.envelope_state, ws.raw, count, ws.raw.data(),
+                                nxt);
         // Rotate: prev ← cur, cur ← nxt (nxt's old contents, two steps back, are not read again).
         double* old_prev = prev;
         prev = cur;

@@ -178,3 +178,33 @@ TEST_CASE("cli: constrained smoothing resumes to byte-identical chunks, refuses 
   CHECK(chunk_hashes(out) == ref);
   fs::remove_all(d);
 }
+
+TEST_CASE("cli: constrained chebyshev, bricks 8/16/17 (4 steps) and 64 (48) == monolithic, "
+          "out of core == in core",
+          "[cli][constrained][chebyshev]") {
+  fs::path d = fresh_dir("constrained_cheb");
+  const std::string common = "scene:dambreak:8000:jitter=0.3 -r 0.01 --anchor -0.4137,-0.2,-0.35 "
+                             "--mesh-smoothing-method chebyshev -o " + (d / "c").string() + " ";
+  for (int n : {4, 48}) {
+    const std::string opt = common + "--constrained-smoothing " + std::to_string(n);
+    INFO(opt);
+    reconstruct(opt + " --brick-cells 1024");
+    const DecodedMesh ref = welded(d / "c");
+    CHECK(analyze_mesh(ref.positions, ref.triangles).closed_manifold);
+    for (int b : n == 4 ? std::vector<int>{8, 16, 17} : std::vector<int>{64}) {
+      INFO("brick " << b);
+      reconstruct(opt + " --brick-cells " + std::to_string(b));
+      const DecodedMesh m = welded(d / "c");
+      CHECK((m.positions == ref.positions));
+      CHECK((m.triangles == ref.triangles));
+    }
+  }
+  const std::string scene = "scene:ball:150000:jitter=0.3 -r 0.01 --brick-cells 32 "
+                            "--mesh-smoothing-method chebyshev --constrained-smoothing 10 ";
+  reconstruct(scene + "-o " + (d / "in").string());
+  reconstruct(scene + "-o " + (d / "ooc").string() + " --memory-limit 96M");
+  const auto hi = chunk_hashes(d / "in");
+  REQUIRE(hi.size() > 50);
+  CHECK(hi == chunk_hashes(d / "ooc"));
+  fs::remove_all(d);
+}

@@ -50,6 +50,13 @@ MeshSmoothingSettings constrained(int iterations) {
   return s;
 }
 
+// The twiced Chebyshev low-pass (mesh_smoothing.h, chebyshev) between the same envelopes.
+MeshSmoothingSettings chebyshev(int iterations) {
+  MeshSmoothingSettings s = constrained(iterations);
+  s.method = MeshSmoothingMethod::chebyshev;
+  return s;
+}
+
 // Both passes in core (smoothed_run.h), with zb05 or ssp07 (support 4 r).
 KeyedMesh run_constrained(const World& w, int brick, const MeshSmoothingSettings& s,
                           bool ssp07 = false) {
@@ -78,6 +85,18 @@ std::pair<double, double> require_in_band(const KeyedMesh& m, const World& w,
   INFO("nearest-particle distance in [" << dmin / kR << ", " << dmax / kR << "] r");
   CHECK(outside == 0);
   return {dmin, dmax};
+}
+
+// The vertices out of the band (same test and tolerance as require_in_band).
+size_t out_of_band(const KeyedMesh& m, const World& w, const MeshSmoothingSettings& s) {
+  NearestParticle np(w.p, 2 * kR);
+  size_t outside = 0;
+  for (size_t v = 0; v < m.positions.size() / 3; ++v) {
+    const double d = np.distance(
+        {m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]});
+    outside += d < s.envelope_inner * (1 - 1e-4) || d > s.envelope_outer * (1 + 1e-4);
+  }
+  return outside;
 }
 
 World lattice_box(int nx, int ny, int nz, std::array<double, 3> o) {
@@ -251,4 +270,87 @@ TEST_CASE("constrained smoothing: settings without particles are an error", "[co
   CHECK_NOTHROW(
       smooth_one_brick(plan, constrained(3), q, bins.bricks(), store, some, out, nullptr, &bins));
   CHECK(out.vertex_count() > 0);
+}
+
+TEST_CASE("constrained chebyshev: a jittered slab's top stays at its top layer + half a spacing",
+          "[constrained][chebyshev]") {
+  // The slab of the Laplacian case above. Known limit (docs/methods.md): the twiced pass reaches
+  // ~N/2 rings and 2x − p(x) carries the rims' rounding into the top, so it is NOT flat to
+  // 0.05 r (std 0.124 → 0.141 r at 48 steps); its mean lies at the top layer + half a spacing.
+  World w = lattice_box(24, 24, 4, {0, 0, 0});
+  jitter(w, 0.3 * kR);
+  double top = 0;
+  size_t n_top = 0;
+  for (auto& p : w.p)
+    if (p[2] > 5 * kR) top += p[2], ++n_top;
+  top /= double(n_top);
+  auto stats = [&](const KeyedMesh& k) {
+    double sum = 0, sum2 = 0;
+    size_t n = 0;
+    for (size_t v = 0; v < k.positions.size() / 3; ++v) {
+      const double x = k.positions[3 * v], y = k.positions[3 * v + 1], z = k.positions[3 * v + 2];
+      if (x < 8 * kR || x > 38 * kR || y < 8 * kR || y > 38 * kR || z < top) continue;
+      const double h = (z - (top + kR)) / kR;
+      sum += h, sum2 += h * h, ++n;
+    }
+    REQUIRE(n > 100);
+    const double mean = sum / double(n);
+    return std::pair{mean, std::sqrt(std::max(0.0, sum2 / double(n) - mean * mean))};
+  };
+  const MeshSmoothingSettings s = chebyshev(48);
+  const KeyedMesh m = run_constrained(w, 1 << 12, s);
+  CHECK(analyze_mesh(m.positions, m.indices).closed_manifold);
+  const auto [raw_mean, raw_std] = stats(run_constrained(w, 1 << 12, chebyshev(0)));
+  const auto [mean, std] = stats(m);
+  INFO("raw: mean " << raw_mean << " r, std " << raw_std << " r; 48 steps: mean " << mean
+                    << " r, std " << std << " r");
+  CHECK(std::abs(mean) <= 0.15);
+  CHECK(std::abs(mean) < std::abs(raw_mean));
+}
+
+TEST_CASE("constrained chebyshev: a single particle stays one closed droplet of its raw size",
+          "[constrained][chebyshev]") {
+  World w;
+  w.p.push_back({0.0013, -0.0021, 0.0007});
+  const MeshSmoothingSettings s = chebyshev(48);
+  const KeyedMesh raw = run_constrained(w, 1 << 12, chebyshev(0));
+  const KeyedMesh m = run_constrained(w, 1 << 12, s);
+  const MeshReport rep = analyze_mesh(m.positions, m.indices);
+  CHECK(rep.closed_manifold);
+  CHECK(rep.components == 1);
+  CHECK(rep.euler == 2);
+  const auto [dmin, dmax] = require_in_band(m, w, s);
+  // The Laplacian flow shrinks a droplet onto the inner envelope; the neighbour-count weight
+  // keeps this one where marching cubes put it (~0.94 r).
+  const auto [rmin, rmax] = require_in_band(raw, w, s);
+  CHECK(dmin >= 0.99 * rmin);
+  CHECK(dmax <= 1.01 * rmax);
+}
+
+TEST_CASE("constrained chebyshev: a jittered ball stays in the band, bricked == monolithic",
+          "[constrained][chebyshev]") {
+  World w = from_scene_lattice(2 * kR, 0.09, {0.0, 0.0, 0.0});
+  jitter(w, 0.6 * kR);
+  w.p.push_back({-0.16, 0.0, 0.03});  // a lone particle: its own closed droplet
+  for (int n : {4, 48}) {
+    INFO("iterations " << n);
+    const MeshSmoothingSettings s = chebyshev(n);
+    const KeyedMesh ref = run_constrained(w, 1 << 12, s);
+    const MeshReport rep = analyze_mesh(ref.positions, ref.indices);
+    CHECK(rep.closed_manifold);
+    CHECK(rep.components == 2);
+    // One projection after the last step, within the displacement box, a vertex it cannot bring
+    // in going back to its raw position: no more vertices out of the band than marching cubes
+    // left there (the Laplacian form brings them all in over its steps).
+    const size_t raw_out = out_of_band(run_constrained(w, 1 << 12, chebyshev(0)), w, s);
+    const size_t out = out_of_band(ref, w, s);
+    INFO("out of the band: raw " << raw_out << ", smoothed " << out);
+    CHECK(out <= raw_out);
+    for (int b : n == 4 ? std::vector<int>{8, 16, 17} : std::vector<int>{64}) {
+      INFO("brick " << b);
+      const KeyedMesh m = run_constrained(w, b, s);
+      CHECK(m.vertex == ref.vertex);
+      CHECK(m.triangles == ref.triangles);
+    }
+  }
 }
