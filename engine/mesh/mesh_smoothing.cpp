@@ -311,6 +311,17 @@ double smoothstep01(double x) { return x * x * (3.0 - 2.0 * x); }
 // (no FMA), so they agree bit for bit.
 constexpr size_t kStride = 3;
 
+// Σ cur_j over the neighbour list nbr[b .. e), per coordinate in list order.
+inline void ring_sum(const uint32_t* nbr, uint32_t b, uint32_t e, const double* cur, double* m) {
+  m[0] = m[1] = m[2] = 0.0;
+  for (uint32_t q = b; q < e; ++q) {
+    const double* p = cur + kStride * size_t(nbr[q]);
+    m[0] += p[0];
+    m[1] += p[1];
+    m[2] += p[2];
+  }
+}
+
 void jacobi_step_scalar(size_t count, const uint32_t* first, const uint32_t* nbr,
                         const double* weight, double step_w, const double* cur, double* nxt) {
   for (size_t i = 0; i < count; ++i) {
@@ -318,13 +329,8 @@ void jacobi_step_scalar(size_t count, const uint32_t* first, const uint32_t* nbr
     if (b == e) continue;
     const double w = weight ? weight[i] : step_w;
     const double deg = double(e - b);
-    double m[3] = {0, 0, 0};
-    for (uint32_t q = b; q < e; ++q) {
-      const double* p = cur + kStride * size_t(nbr[q]);
-      m[0] += p[0];
-      m[1] += p[1];
-      m[2] += p[2];
-    }
+    double m[3];
+    ring_sum(nbr, b, e, cur, m);
     for (int a = 0; a < 3; ++a) {
       const double mean = m[a] / deg;
       nxt[kStride * i + a] = (1.0 - w) * cur[kStride * i + a] + w * mean;
@@ -424,13 +430,8 @@ void chebyshev_step(size_t count, const uint32_t* first, const uint32_t* nbr, co
       continue;
     }
     const double deg = double(q1 - q0);
-    double m[3] = {0, 0, 0};
-    for (uint32_t q = q0; q < q1; ++q) {
-      const double* p = cur + kStride * size_t(nbr[q]);
-      m[0] += p[0];
-      m[1] += p[1];
-      m[2] += p[2];
-    }
+    double m[3];
+    ring_sum(nbr, q0, q1, cur, m);
     const double w = weight ? weight[i] : 1.0;
     for (int k = 0; k < 3; ++k) {
       const double mean = c[k] + w * (m[k] / deg - c[k]);  // the operator diag(w)·K

@@ -99,6 +99,22 @@ size_t out_of_band(const KeyedMesh& m, const World& w, const MeshSmoothingSettin
   return outside;
 }
 
+// Mean and std (units of r) of the top-face heights against top + half a spacing, away from
+// the rims (8 r from every side of the 24 × 24 slab).
+std::pair<double, double> top_face_stats(const KeyedMesh& k, double top) {
+  double sum = 0, sum2 = 0;
+  size_t n = 0;
+  for (size_t v = 0; v < k.positions.size() / 3; ++v) {
+    const double x = k.positions[3 * v], y = k.positions[3 * v + 1], z = k.positions[3 * v + 2];
+    if (x < 8 * kR || x > 38 * kR || y < 8 * kR || y > 38 * kR || z < top) continue;
+    const double h = (z - (top + kR)) / kR;
+    sum += h, sum2 += h * h, ++n;
+  }
+  REQUIRE(n > 100);
+  const double mean = sum / double(n);
+  return {mean, std::sqrt(std::max(0.0, sum2 / double(n) - mean * mean))};
+}
+
 World lattice_box(int nx, int ny, int nz, std::array<double, 3> o) {
   World w;
   for (int k = 0; k < nz; ++k)
@@ -128,19 +144,7 @@ TEST_CASE("constrained smoothing: a jittered slab is flat at its top layer + hal
   const KeyedMesh m = run_constrained(w, 1 << 12, s);
   CHECK(analyze_mesh(m.positions, m.indices).closed_manifold);
   require_in_band(m, w, s);
-  // The top face away from the rims (8 r from every side).
-  auto stats = [&](const KeyedMesh& k) {
-    double sum = 0, sum2 = 0;
-    size_t n = 0;
-    for (size_t v = 0; v < k.positions.size() / 3; ++v) {
-      const double x = k.positions[3 * v], y = k.positions[3 * v + 1], z = k.positions[3 * v + 2];
-      if (x < 8 * kR || x > 38 * kR || y < 8 * kR || y > 38 * kR || z < top) continue;
-      const double h = (z - (top + kR)) / kR;
-      sum += h, sum2 += h * h, ++n;
-    }
-    const double mean = sum / double(n);
-    return std::pair{mean, std::sqrt(std::max(0.0, sum2 / double(n) - mean * mean))};
-  };
+  auto stats = [&](const KeyedMesh& k) { return top_face_stats(k, top); };
   const auto [raw_mean, raw_std] = stats(raw);
   const auto [mean25, std25] = stats(m25);
   const auto [mean, std] = stats(m);
@@ -284,19 +288,7 @@ TEST_CASE("constrained chebyshev: a jittered slab's top stays at its top layer +
   for (auto& p : w.p)
     if (p[2] > 5 * kR) top += p[2], ++n_top;
   top /= double(n_top);
-  auto stats = [&](const KeyedMesh& k) {
-    double sum = 0, sum2 = 0;
-    size_t n = 0;
-    for (size_t v = 0; v < k.positions.size() / 3; ++v) {
-      const double x = k.positions[3 * v], y = k.positions[3 * v + 1], z = k.positions[3 * v + 2];
-      if (x < 8 * kR || x > 38 * kR || y < 8 * kR || y > 38 * kR || z < top) continue;
-      const double h = (z - (top + kR)) / kR;
-      sum += h, sum2 += h * h, ++n;
-    }
-    REQUIRE(n > 100);
-    const double mean = sum / double(n);
-    return std::pair{mean, std::sqrt(std::max(0.0, sum2 / double(n) - mean * mean))};
-  };
+  auto stats = [&](const KeyedMesh& k) { return top_face_stats(k, top); };
   const MeshSmoothingSettings s = chebyshev(48);
   const KeyedMesh m = run_constrained(w, 1 << 12, s);
   CHECK(analyze_mesh(m.positions, m.indices).closed_manifold);
