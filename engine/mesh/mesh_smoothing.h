@@ -1,7 +1,8 @@
 // mesh_smoothing.h — umbrella (Laplacian), Taubin λ|μ and neighbour-weighted vertex smoothing of
 // an edge-keyed triangle mesh, plus the seam-safe quantization collapse rule applied afterwards.
 // Taubin 1995 (λ|μ signal processing smoothing); Löschner, Böttcher, Jeske, Bender 2023
-// (splashsurf: weight = smoothstep(min(n/13, 1)) from the SPH-interpolated neighbour count).
+// (splashsurf: weight = smoothstep(min(n/13, 1)) from the SPH-interpolated neighbour count);
+// a twiced (Tukey) Chebyshev semi-iteration low-pass (Golub & Varga 1961) of the same operator.
 // Limits: Jacobi iterations, so a vertex's result depends only on its N-ring and is bit-identical
 // in any local mesh that holds that ring; displacement is clamped to a box of
 // max_displacement_cells·Δx per axis around the marching-cubes position. Cost: O(N·E) per call.
