@@ -2,12 +2,12 @@
 """Where are the bumps of a surface of the jittered lattice sphere (bench/quality.py "sphere")?
 
 Reconstructs the sphere with a surfstream recipe and splits the radial deviation d(v) of every
-welded vertex from its area-weighted mean into scales: the mean of d over the vertices within
-a ball of radius rho (rho = 1, 2, 4, 8 r) is the part of the bumps longer than rho; the std of
-each band (d_rho1 − d_rho2) tells which wavelengths hold the energy. It also reports what the
-envelope band allows: for every vertex direction the interval of radii [a, b] where a point
-is ≥ r_in from every particle and ≤ r_out from the nearest, and the std of the best radial
-profile a perfectly smooth sphere could take (the clamp of R_mean into [a, b]).
+welded vertex from its mean into scales: the mean of d over equal-area direction bins (z = cos θ
+× azimuth) of side ρ (1, 2, 4, 8, 16 r) is the part longer than ρ; the std of the difference of
+consecutive scales tells which wavelengths hold the bumps. It also reports what the envelope
+band allows: per vertex direction the radii [a, b] outside the last inner sphere (r_in) on the
+ray and inside the outer union (r_out), and the bias and bumps of the volume-equivalent sphere
+clamped into [a, b] (a smooth surface the band admits). Figures: docs/methods.md.
 
   /usr/bin/python3 bench/bump_spectrum.py [--build build/release] [-- recipe args...]
 """
