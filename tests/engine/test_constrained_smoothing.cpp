@@ -124,18 +124,44 @@ World lattice_box(int nx, int ny, int nz, std::array<double, 3> o) {
   return w;
 }
 
+// 24 × 24 × 4 particles, jitter ±0.3 r (the quality bench's); top = the top layer's mean height.
+World jittered_slab(double& top) {
+  World w = lattice_box(24, 24, 4, {0, 0, 0});
+  jitter(w, 0.3 * kR);
+  top = 0;
+  size_t n_top = 0;
+  for (auto& p : w.p)
+    if (p[2] > 5 * kR) top += p[2], ++n_top;
+  top /= double(n_top);
+  return w;
+}
+
+// A jittered lattice ball (radius 0.09) and a lone particle beside it (its own closed droplet).
+World jittered_ball_and_droplet() {
+  World w = from_scene_lattice(2 * kR, 0.09, {0.0, 0.0, 0.0});
+  jitter(w, 0.6 * kR);
+  w.p.push_back({-0.16, 0.0, 0.03});
+  return w;
+}
+
+// Bricked runs equal the monolithic `ref` bit for bit.
+void check_bricked(const World& w, const MeshSmoothingSettings& s, const std::vector<int>& bricks,
+                   const KeyedMesh& ref) {
+  for (int b : bricks) {
+    INFO("brick " << b);
+    const KeyedMesh m = run_constrained(w, b, s);
+    CHECK(m.vertex == ref.vertex);
+    CHECK(m.triangles == ref.triangles);
+  }
+}
+
 }  // namespace
 
 TEST_CASE("constrained smoothing: a jittered slab is flat at its top layer + half a spacing",
           "[constrained]") {
   // 24 × 24 × 4 particles, jitter ±0.3 r (the quality bench's); top layer nominally at z = 6r.
-  World w = lattice_box(24, 24, 4, {0, 0, 0});
-  jitter(w, 0.3 * kR);
   double top = 0;
-  size_t n_top = 0;
-  for (auto& p : w.p)
-    if (p[2] > 5 * kR) top += p[2], ++n_top;
-  top /= double(n_top);
+  const World w = jittered_slab(top);
   const KeyedMesh raw = run_constrained(w, 1 << 12, constrained(0));
   const KeyedMesh m25 = run_constrained(w, 1 << 12, constrained(25));
   // Flat to 0.05 r takes ~100 steps (the bumps' wavelength is the kernel's, ~4 r: a diffusion
@@ -172,9 +198,7 @@ TEST_CASE("constrained smoothing: a single particle gives one closed sphere insi
 
 TEST_CASE("constrained smoothing: a jittered ball stays in the band, bricked == monolithic",
           "[constrained]") {
-  World w = from_scene_lattice(2 * kR, 0.09, {0.0, 0.0, 0.0});
-  jitter(w, 0.6 * kR);
-  w.p.push_back({-0.16, 0.0, 0.03});  // a lone particle: its own closed droplet
+  const World w = jittered_ball_and_droplet();
   for (int n : {3, 25}) {
     INFO("iterations " << n);
     const MeshSmoothingSettings s = constrained(n);
@@ -183,12 +207,7 @@ TEST_CASE("constrained smoothing: a jittered ball stays in the band, bricked == 
     CHECK(rep.closed_manifold);
     CHECK(rep.components == 2);
     require_in_band(ref, w, s);
-    for (int b : n == 3 ? std::vector<int>{8, 16, 17} : std::vector<int>{64}) {
-      INFO("brick " << b);
-      const KeyedMesh m = run_constrained(w, b, s);
-      CHECK(m.vertex == ref.vertex);
-      CHECK(m.triangles == ref.triangles);
-    }
+    check_bricked(w, s, n == 3 ? std::vector<int>{8, 16, 17} : std::vector<int>{64}, ref);
   }
 }
 
@@ -281,13 +300,8 @@ TEST_CASE("constrained chebyshev: a jittered slab's top stays at its top layer +
   // The slab of the Laplacian case above. Known limit (docs/methods.md): the twiced pass reaches
   // ~N/2 rings and 2x − p(x) carries the rims' rounding into the top, so it is NOT flat to
   // 0.05 r (std 0.124 → 0.141 r at 48 steps); its mean lies at the top layer + half a spacing.
-  World w = lattice_box(24, 24, 4, {0, 0, 0});
-  jitter(w, 0.3 * kR);
   double top = 0;
-  size_t n_top = 0;
-  for (auto& p : w.p)
-    if (p[2] > 5 * kR) top += p[2], ++n_top;
-  top /= double(n_top);
+  const World w = jittered_slab(top);
   auto stats = [&](const KeyedMesh& k) { return top_face_stats(k, top); };
   const MeshSmoothingSettings s = chebyshev(48);
   const KeyedMesh m = run_constrained(w, 1 << 12, s);
@@ -321,9 +335,7 @@ TEST_CASE("constrained chebyshev: a single particle stays one closed droplet of 
 
 TEST_CASE("constrained chebyshev: a jittered ball stays in the band, bricked == monolithic",
           "[constrained][chebyshev]") {
-  World w = from_scene_lattice(2 * kR, 0.09, {0.0, 0.0, 0.0});
-  jitter(w, 0.6 * kR);
-  w.p.push_back({-0.16, 0.0, 0.03});  // a lone particle: its own closed droplet
+  const World w = jittered_ball_and_droplet();
   for (int n : {4, 48}) {
     INFO("iterations " << n);
     const MeshSmoothingSettings s = chebyshev(n);
@@ -338,11 +350,6 @@ TEST_CASE("constrained chebyshev: a jittered ball stays in the band, bricked == 
     const size_t out = out_of_band(ref, w, s);
     INFO("out of the band: raw " << raw_out << ", smoothed " << out);
     CHECK(out <= raw_out);
-    for (int b : n == 4 ? std::vector<int>{8, 16, 17} : std::vector<int>{64}) {
-      INFO("brick " << b);
-      const KeyedMesh m = run_constrained(w, b, s);
-      CHECK(m.vertex == ref.vertex);
-      CHECK(m.triangles == ref.triangles);
-    }
+    check_bricked(w, s, n == 4 ? std::vector<int>{8, 16, 17} : std::vector<int>{64}, ref);
   }
 }
