@@ -111,6 +111,7 @@ class BrickSource {
 
   /// Per-particle quantities. Until the first commit none are attached (gathers carry none).
   void set_quantity_storage(QuantityStorage storage) { storage_ = std::move(storage); }
+  const QuantityStorage& quantity_storage() const { return storage_; }
   /// Opens a pending store of `channels` floats per particle (the next pass writes it).
   void begin_quantities(uint32_t channels);
   /// Bin i's values for the pending store (thread-safe for distinct bins).
