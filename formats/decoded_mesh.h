@@ -21,4 +21,14 @@ struct DecodedMesh {
   size_t triangle_count() const { return triangles.size() / 3; }
 };
 
+/// A point set (spray particles) as stored in a point chunk: positions (the frame's grid),
+/// radius, and velocity / id when the input carries them (empty otherwise).
+struct PointSet {
+  std::vector<float> positions;  ///< 3 floats per point
+  std::vector<float> radius;     ///< 1 float per point
+  std::vector<float> velocity;   ///< empty, or 3 floats per point
+  std::vector<int64_t> id;       ///< empty, or 1 per point
+  size_t size() const { return positions.size() / 3; }
+};
+
 }  // namespace surfstream

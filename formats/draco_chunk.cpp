@@ -13,6 +13,7 @@
 #include "draco/core/options.h"
 #include "draco/metadata/geometry_metadata.h"
 #include "draco/mesh/mesh.h"
+#include "draco/point_cloud/point_cloud.h"
 #include "engine/error.h"
 
 namespace surfstream {
@@ -185,6 +186,119 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
   if (!st.ok()) throw Error(Stage::encode, "draco chunk: " + st.error_msg_string());
   return std::vector<uint8_t>(reinterpret_cast<const uint8_t*>(buf.data()),
                               reinterpret_cast<const uint8_t*>(buf.data()) + buf.size());
+}
+
+std::vector<uint8_t> encode_draco_points(const PointSet& p, const Quantization& q) {
+  const size_t n = p.size();
+  if (n == 0) throw Error(Stage::encode, "draco points: refusing to encode an empty point set");
+  if (p.positions.size() != 3 * n || p.radius.size() != n ||
+      (!p.velocity.empty() && p.velocity.size() != 3 * n) || (!p.id.empty() && p.id.size() != n))
+    throw Error(Stage::encode, "draco points: inconsistent array sizes");
+  if (n > uint32_t(INT32_MAX)) throw Error(Stage::encode, "draco points: too many points");
+  if (q.bits < 1 || q.bits > 30 || !(q.range > 0.f))
+    throw Error(Stage::encode, "draco points: invalid quantization");
+  for (size_t v = 0; v < n; ++v)
+    for (int a = 0; a < 3; ++a) {
+      const float x = p.positions[3 * v + a];
+      if (!(x >= q.origin[a]) || !(double(x) <= double(q.origin[a]) + double(q.range)))
+        throw Error(Stage::encode, "draco points: point " + std::to_string(v) +
+                                       " lies outside the quantization box (or is not finite)");
+    }
+  draco::PointCloud pc;
+  pc.set_num_points(uint32_t(n));
+  auto add = [&](draco::GeometryAttribute::Type type, draco::DataType dt, int comps,
+                 const void* data, size_t elem_bytes, const char* name) {
+    draco::GeometryAttribute ga;
+    ga.Init(type, nullptr, int8_t(comps), dt, false, int64_t(elem_bytes) * comps, 0);
+    const int id = pc.AddAttribute(ga, true, uint32_t(n));
+    draco::PointAttribute* att = pc.attribute(id);
+    const uint8_t* bytes = static_cast<const uint8_t*>(data);
+    for (size_t v = 0; v < n; ++v)
+      att->SetAttributeValue(draco::AttributeValueIndex(uint32_t(v)),
+                             bytes + v * elem_bytes * size_t(comps));
+    if (name) {
+      auto md = std::make_unique<draco::AttributeMetadata>();
+      md->AddEntryString("name", name);
+      pc.AddAttributeMetadata(id, std::move(md));
+    }
+    return id;
+  };
+  const int pos_id = add(draco::GeometryAttribute::POSITION, draco::DT_FLOAT32, 3,
+                         p.positions.data(), 4, nullptr);
+  add(draco::GeometryAttribute::GENERIC, draco::DT_FLOAT32, 1, p.radius.data(), 4, "radius");
+  if (!p.velocity.empty())
+    add(draco::GeometryAttribute::GENERIC, draco::DT_FLOAT32, 3, p.velocity.data(), 4, "velocity");
+  int id_id = -1;
+  if (!p.id.empty()) {
+    // Four 16-bit words, low first: Draco's entropy coder sizes a histogram by the largest
+    // symbol, so 32-bit words of large ids fail in 1.5.5.
+    std::vector<uint16_t> words(4 * n);
+    for (size_t v = 0; v < n; ++v)
+      for (int w = 0; w < 4; ++w) words[4 * v + w] = uint16_t(uint64_t(p.id[v]) >> (16 * w));
+    id_id = add(draco::GeometryAttribute::GENERIC, draco::DT_UINT16, 4, words.data(), 2, "id");
+  }
+  draco::ExpertEncoder enc(pc);
+  enc.SetAttributeExplicitQuantization(pos_id, q.bits, 3, q.origin.data(), q.range);
+  set_exact_quantization_options(enc, pos_id, 3, q.origin.data(), q.range);
+  if (id_id >= 0) enc.SetAttributePredictionScheme(id_id, draco::PREDICTION_NONE);
+  enc.SetSpeedOptions(kDefaultDracoSpeed, kDefaultDracoSpeed);
+  enc.SetEncodingMethod(draco::POINT_CLOUD_SEQUENTIAL_ENCODING);
+  draco::EncoderBuffer buf;
+  const draco::Status st = enc.EncodeToBuffer(&buf);
+  if (!st.ok()) throw Error(Stage::encode, "draco points: " + st.error_msg_string());
+  return std::vector<uint8_t>(reinterpret_cast<const uint8_t*>(buf.data()),
+                              reinterpret_cast<const uint8_t*>(buf.data()) + buf.size());
+}
+
+PointSet decode_draco_points(std::span<const uint8_t> bytes, DracoAttributeIds* ids) {
+  if (bytes.size() < kDracoHeaderBytes)
+    throw Error(Stage::input, "draco points: " + std::to_string(bytes.size()) +
+                                  " bytes is too short for a Draco file");
+  if (std::memcmp(bytes.data(), "DRACO", 5) != 0)
+    throw Error(Stage::input, "draco points: missing DRACO header");
+  if (bytes[7] != draco::POINT_CLOUD) throw Error(Stage::input, "draco points: not a point cloud");
+  draco::DecoderBuffer buf;
+  buf.Init(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+  draco::Decoder dec;
+  auto decoded = dec.DecodePointCloudFromBuffer(&buf);
+  if (!decoded.ok())
+    throw Error(Stage::input, "draco points: cannot decode: " + decoded.status().error_msg_string());
+  std::unique_ptr<draco::PointCloud> pc = std::move(decoded).value();
+  if (!pc) throw Error(Stage::input, "draco points: cannot decode");
+  const draco::PointAttribute* pos = pc->GetNamedAttribute(draco::GeometryAttribute::POSITION);
+  if (!pos || pos->num_components() != 3)
+    throw Error(Stage::input, "draco points: no 3-component position attribute");
+  PointSet out;
+  const uint32_t np = pc->num_points();
+  copy_float3(*pos, np, out.positions);
+  if (ids) ids->position = int(pos->unique_id());
+  for (int32_t i = 0; i < pc->num_attributes(); ++i) {
+    const draco::PointAttribute* att = pc->attribute(i);
+    if (att->attribute_type() != draco::GeometryAttribute::GENERIC) continue;
+    const draco::AttributeMetadata* md = pc->GetAttributeMetadataByAttributeId(i);
+    std::string name;
+    if (!md || !md->GetEntryString("name", &name)) continue;
+    if (name == "radius" && att->num_components() == 1) {
+      copy_floats(*att, np, 1, out.radius);
+      if (ids) ids->generic.push_back(int(att->unique_id()));
+    } else if (name == "velocity" && att->num_components() == 3) {
+      copy_floats(*att, np, 3, out.velocity);
+      if (ids) ids->generic.push_back(int(att->unique_id()));
+    } else if (name == "id" && att->num_components() == 4) {
+      out.id.resize(np);
+      for (uint32_t v = 0; v < np; ++v) {
+        uint16_t w[4];
+        if (!att->ConvertValue<uint16_t>(att->mapped_index(draco::PointIndex(v)), 4, w))
+          throw Error(Stage::input, "draco points: id cannot be read");
+        uint64_t u = 0;
+        for (int k = 0; k < 4; ++k) u |= uint64_t(w[k]) << (16 * k);
+        out.id[v] = int64_t(u);
+      }
+    }
+  }
+  if (out.radius.size() != np)
+    throw Error(Stage::input, "draco points: no radius attribute");
+  return out;
 }
 
 DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes, DracoAttributeIds* ids) {

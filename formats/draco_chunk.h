@@ -44,4 +44,16 @@ struct DracoAttributeIds {
 /// GENERIC attributes without a metadata "name" entry are skipped.
 DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes, DracoAttributeIds* ids = nullptr);
 
+/// Encodes a point set as a Draco point cloud (sequential coding, which keeps the point order):
+/// POSITION with the explicit quantization q (every point inside q's box), GENERIC float
+/// "radius" and "velocity" stored exactly, "id" as four uint16 words (low first) without
+/// prediction; names in attribute metadata. Deterministic. Error(Stage::encode) for an empty
+/// set (Draco 1.5.5 cannot code 0 points), inconsistent sizes or a point outside q.
+std::vector<uint8_t> encode_draco_points(const PointSet& points, const Quantization& q);
+
+/// Decodes a chunk written by encode_draco_points, in its point order. Error(Stage::input) for
+/// data that is too short, lacks the header, is not a point cloud or fails to decode. `ids`
+/// (optional) receives POSITION's and the named generics' unique ids (radius, velocity).
+PointSet decode_draco_points(std::span<const uint8_t> bytes, DracoAttributeIds* ids = nullptr);
+
 }  // namespace surfstream

@@ -157,6 +157,38 @@ size_t emit_glb(std::span<const GltfDracoPrimitive> prims, const GltfSceneOption
     primitives.push_back(std::move(prim));
   }
 
+  // Spray points: plain float views after the Draco chunks.
+  const PointSet* pts = options.points && options.points->size() > 0 ? options.points : nullptr;
+  std::vector<std::span<const float>> raw;
+  json point_attributes = json::object();
+  if (pts) {
+    const size_t n = pts->size();
+    auto add_view = [&](const std::vector<float>& v, int comps, const char* type,
+                        const char* semantic) {
+      std::vector<double> mn(size_t(comps), INFINITY), mx(size_t(comps), -INFINITY);
+      for (size_t i = 0; i < v.size(); ++i) {
+        if (!std::isfinite(v[i]))
+          throw Error(Stage::output, std::string("glb: non-finite point ") + semantic);
+        mn[i % size_t(comps)] = std::min(mn[i % size_t(comps)], double(v[i]));
+        mx[i % size_t(comps)] = std::max(mx[i % size_t(comps)], double(v[i]));
+      }
+      const size_t view = buffer_views.size();
+      buffer_views.push_back(
+          {{"buffer", 0}, {"byteOffset", bin_size}, {"byteLength", v.size() * sizeof(float)}});
+      bin_size = pad4(bin_size + v.size() * sizeof(float));
+      point_attributes[semantic] = accessors.size();
+      accessors.push_back({{"bufferView", view},
+                           {"componentType", kFloat},
+                           {"count", n},
+                           {"type", type},
+                           {"min", mn},
+                           {"max", mx}});
+      raw.push_back(v);
+    };
+    add_view(pts->positions, 3, "VEC3", "POSITION");
+    add_view(pts->radius, 1, "SCALAR", "_RADIUS");
+    if (!pts->velocity.empty()) add_view(pts->velocity, 3, "VEC3", "_VELOCITY");
+  }
   json asset = {{"version", "2.0"}, {"generator", options.generator}};
   if (!options.extras_json.empty()) {
     json extras = json::parse(options.extras_json, nullptr, false);
@@ -169,19 +201,36 @@ size_t emit_glb(std::span<const GltfDracoPrimitive> prims, const GltfSceneOption
     node["rotation"] = json::array({-h, 0.0, 0.0, h});  // -90° about X: +Z -> +Y
   else if (options.up_axis == "x")
     node["rotation"] = json::array({0.0, 0.0, h, h});  // +90° about Z: +X -> +Y
+  json scene_nodes = json::array({0});
+  if (pts) scene_nodes.push_back(1);
   json doc = {{"asset", asset},
               {"scene", 0},
-              {"scenes", json::array({{{"name", options.name}, {"nodes", json::array({0})}}})}};
+              {"scenes", json::array({{{"name", options.name}, {"nodes", scene_nodes}}})}};
+  json meshes = json::array();
+  json nodes = json::array();
   if (!primitives.empty()) {
-    node["mesh"] = 0;
-    doc["meshes"] = json::array({{{"name", options.name}, {"primitives", primitives}}});
-    doc["accessors"] = std::move(accessors);
-    doc["bufferViews"] = std::move(buffer_views);
-    doc["buffers"] = json::array({{{"byteLength", bin_size}}});
+    node["mesh"] = meshes.size();
+    meshes.push_back({{"name", options.name}, {"primitives", primitives}});
     doc["extensionsUsed"] = json::array({kDraco});
     doc["extensionsRequired"] = json::array({kDraco});
   }
-  doc["nodes"] = json::array({node});
+  nodes.push_back(node);
+  if (pts) {
+    json pnode = node;
+    pnode["name"] = options.name + " spray";
+    pnode["mesh"] = meshes.size();
+    meshes.push_back({{"name", options.name + " spray"},
+                      {"primitives", json::array({{{"attributes", point_attributes},
+                                                   {"mode", 0}}})}});  // POINTS
+    nodes.push_back(std::move(pnode));
+  }
+  if (!meshes.empty()) {
+    doc["meshes"] = std::move(meshes);
+    doc["accessors"] = std::move(accessors);
+    doc["bufferViews"] = std::move(buffer_views);
+    doc["buffers"] = json::array({{{"byteLength", bin_size}}});
+  }
+  doc["nodes"] = std::move(nodes);
 
   std::string text = doc.dump();
   text.resize(pad4(text.size()), ' ');  // JSON chunk padding: spaces
@@ -211,6 +260,13 @@ size_t emit_glb(std::span<const GltfDracoPrimitive> prims, const GltfSceneOption
       const size_t pad = pad4(p.drc.size()) - p.drc.size();
       if (pad) sink(zeros, pad);
       written += p.drc.size() + pad;
+    }
+    for (std::span<const float> v : raw) {
+      const size_t bytes = v.size() * sizeof(float);
+      sink(v.data(), bytes);
+      const size_t pad = pad4(bytes) - bytes;
+      if (pad) sink(zeros, pad);
+      written += bytes + pad;
     }
   }
   if (written != total) throw Error(Stage::output, "glb: internal size mismatch");

@@ -14,6 +14,8 @@
 #include <string>
 #include <vector>
 
+#include "formats/decoded_mesh.h"
+
 namespace surfstream {
 
 /// What a glTF primitive needs to know about one Draco chunk, from decoding it once.
@@ -54,6 +56,10 @@ struct GltfSceneOptions {
   std::optional<std::string> up_axis;
   std::string generator = "surfstream";
   std::string extras_json;  ///< optional JSON object text stored as the asset's extras
+  /// Spray points (optional): a second node and mesh "spray" with one POINTS primitive whose
+  /// accessors are plain float arrays (POSITION, _RADIUS, _VELOCITY when present; Draco's glTF
+  /// extension covers triangles only). Ids are not exported (glTF has no 64-bit attributes).
+  const PointSet* points = nullptr;
 };
 
 /// Writes the GLB: header (magic "glTF", version 2), JSON chunk (space padded) and BIN chunk

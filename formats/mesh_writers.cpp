@@ -77,6 +77,32 @@ void write_ply(std::ostream& out, const DecodedMesh& m) {
   flush(out, buf, "ply");
 }
 
+void write_points_ply(std::ostream& out, const PointSet& p) {
+  const size_t n = p.size();
+  const bool vel = !p.velocity.empty(), ids = !p.id.empty();
+  std::string h = "ply\nformat binary_little_endian 1.0\ncomment surfstream spray points\n";
+  h += "element vertex " + std::to_string(n) + "\n";
+  h += "property float x\nproperty float y\nproperty float z\nproperty float radius\n";
+  if (vel) h += "property float vx\nproperty float vy\nproperty float vz\n";
+  if (ids) h += "property uint id_lo\nproperty uint id_hi\n";
+  h += "end_header\n";
+  out.write(h.data(), std::streamsize(h.size()));
+  std::vector<char> buf;
+  buf.reserve(1 << 20);
+  for (size_t v = 0; v < n; ++v) {
+    for (int c = 0; c < 3; ++c) put_le(buf, p.positions[3 * v + c]);
+    put_le(buf, p.radius[v]);
+    if (vel)
+      for (int c = 0; c < 3; ++c) put_le(buf, p.velocity[3 * v + c]);
+    if (ids) {
+      put_le(buf, uint32_t(uint64_t(p.id[v])));
+      put_le(buf, uint32_t(uint64_t(p.id[v]) >> 32));
+    }
+    if (buf.size() >= (1 << 20) - 64) flush(out, buf, "ply");
+  }
+  flush(out, buf, "ply");
+}
+
 void write_obj(std::ostream& out, const DecodedMesh& m) {
   check_mesh(m);
   const bool nrm = !m.normals.empty();

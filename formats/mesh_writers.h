@@ -13,6 +13,10 @@ namespace surfstream {
 /// Throws Error(Stage::output, "ply: write failed") when the stream fails.
 void write_ply(std::ostream& out, const DecodedMesh& mesh);
 
+/// Binary little-endian PLY of points only: "vertex x y z radius [vx vy vz] [id (int64 as
+/// two uint: id_lo id_hi)]", no faces. Error(Stage::output) when the stream fails.
+void write_points_ply(std::ostream& out, const PointSet& points);
+
 /// ASCII OBJ, shortest round-trip float text; "vn" lines and "f a//a ..." when normals exist.
 /// Vertex attributes are not written (OBJ has no per-vertex custom properties).
 void write_obj(std::ostream& out, const DecodedMesh& mesh);

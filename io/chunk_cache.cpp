@@ -42,7 +42,7 @@ bool is_frame_dir_name(const std::string& s) {
 }
 
 bool is_chunk_name(const std::string& s) {
-  return s.size() > 6 && s.rfind("b_", 0) == 0 && s.ends_with(".drc");
+  return s.size() > 6 && (s.rfind("b_", 0) == 0 || s.rfind("p_", 0) == 0) && s.ends_with(".drc");
 }
 
 [[noreturn]] void out_err(const fs::path& p, const std::string& what) {
@@ -88,9 +88,18 @@ void clean_cache(const fs::path& outdir) {
 
 }  // namespace
 
-std::string chunk_file_name(int64_t frame, const Index3& b) {
-  return "frames/" + frame_dir_name(frame) + "/b_" + std::to_string(b[0]) + "_" +
+namespace {
+std::string brick_file_name(int64_t frame, const char* prefix, const Index3& b) {
+  return "frames/" + frame_dir_name(frame) + "/" + prefix + std::to_string(b[0]) + "_" +
          std::to_string(b[1]) + "_" + std::to_string(b[2]) + ".drc";
+}
+}  // namespace
+
+std::string chunk_file_name(int64_t frame, const Index3& b) {
+  return brick_file_name(frame, "b_", b);
+}
+std::string point_file_name(int64_t frame, const Index3& b) {
+  return brick_file_name(frame, "p_", b);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -140,12 +149,20 @@ ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHead
   write_manifest_atomic(outdir_ / kManifestFileName, manifest_);
 }
 
+ChunkRecord ChunkCacheWriter::write_points(int64_t frame, Index3 brick,
+                                           std::span<const uint8_t> drc, uint64_t points,
+                                           const BBox& bbox) {
+  ChunkRecord rec = write_chunk(frame, brick, drc, points, 0, bbox, point_file_name(frame, brick));
+  return rec;
+}
+
 ChunkRecord ChunkCacheWriter::write_chunk(int64_t frame, Index3 brick,
                                           std::span<const uint8_t> drc, uint64_t vertices,
-                                          uint64_t triangles, const BBox& bbox) {
+                                          uint64_t triangles, const BBox& bbox,
+                                          std::string file) {
   ChunkRecord rec;
   rec.brick = brick;
-  rec.file = chunk_file_name(frame, brick);
+  rec.file = file.empty() ? chunk_file_name(frame, brick) : std::move(file);
   rec.vertices = vertices;
   rec.triangles = triangles;
   rec.bytes = drc.size();
@@ -165,9 +182,12 @@ void ChunkCacheWriter::complete_frame(FrameRecord rec) {
   std::sort(rec.chunks.begin(), rec.chunks.end(),
             [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
   std::sort(rec.empty_bricks.begin(), rec.empty_bricks.end());
-  for (size_t i = 0; i < rec.chunks.size(); ++i) {
-    const ChunkRecord& c = rec.chunks[i];
-    if (i > 0 && rec.chunks[i - 1].brick == c.brick)
+  std::sort(rec.points.begin(), rec.points.end(),
+            [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
+  for (const std::vector<ChunkRecord>* list : {&rec.chunks, &rec.points})
+  for (size_t i = 0; i < list->size(); ++i) {
+    const ChunkRecord& c = (*list)[i];
+    if (i > 0 && (*list)[i - 1].brick == c.brick)
       out_err(outdir_ / c.file, "listed twice in frame " + std::to_string(rec.index));
     const fs::path p = outdir_ / c.file;
     std::error_code ec;
@@ -188,8 +208,10 @@ void ChunkCacheWriter::complete_frame(FrameRecord rec) {
   if (it != manifest_.frames.end() && it->index == rec.index) {
     std::set<std::string> keep;
     for (const ChunkRecord& c : rec.chunks) keep.insert(c.file);
-    for (const ChunkRecord& c : it->chunks)
-      if (!keep.count(c.file)) orphans.push_back(c.file);
+    for (const ChunkRecord& c : rec.points) keep.insert(c.file);
+    for (const std::vector<ChunkRecord>* old : {&it->chunks, &it->points})
+      for (const ChunkRecord& c : *old)
+        if (!keep.count(c.file)) orphans.push_back(c.file);
     *it = std::move(rec);
   } else {
     manifest_.frames.insert(it, std::move(rec));
@@ -246,6 +268,31 @@ std::vector<uint8_t> ChunkCacheReader::read_chunk_verified(const ChunkRecord& re
     throw Error(Stage::input, p.string() + ": corrupt chunk (xxh64 " + hex16(h) +
                                   ", manifest says " + hex16(rec.xxh64) + ")");
   return bytes;
+}
+
+PointSet ChunkCacheReader::load_frame_points(int64_t index) const {
+  const FrameRecord* f = manifest_.find_frame(index);
+  if (!f || !f->complete)
+    throw Error(Stage::input, outdir_.string() + ": frame " + std::to_string(index) +
+                                  (f ? " is incomplete" : " is not in the cache"));
+  PointSet all;
+  for (const ChunkRecord& c : f->points) {
+    PointSet p;
+    try {
+      p = decode_draco_points(read_chunk_verified(c));
+    } catch (const Error& e) {
+      throw Error(Stage::input, (outdir_ / c.file).string() + ": " + e.what());
+    }
+    // Velocity / id only when every chunk has them (one run writes the same set everywhere).
+    const bool first = all.size() == 0;
+    if (!first && p.velocity.empty() != all.velocity.empty()) p.velocity.clear(), all.velocity.clear();
+    if (!first && p.id.empty() != all.id.empty()) p.id.clear(), all.id.clear();
+    all.positions.insert(all.positions.end(), p.positions.begin(), p.positions.end());
+    all.radius.insert(all.radius.end(), p.radius.begin(), p.radius.end());
+    all.velocity.insert(all.velocity.end(), p.velocity.begin(), p.velocity.end());
+    all.id.insert(all.id.end(), p.id.begin(), p.id.end());
+  }
+  return all;
 }
 
 DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {

@@ -16,6 +16,8 @@ namespace surfstream {
 
 /// Relative chunk path: "frames/000036/b_1_-2_3.drc" (negative frames: "frames/-00001/...").
 std::string chunk_file_name(int64_t frame, const Index3& brick);
+/// Relative spray point chunk path: "frames/000036/p_1_-2_3.drc".
+std::string point_file_name(int64_t frame, const Index3& brick);
 
 class ChunkCacheWriter {
  public:
@@ -33,7 +35,12 @@ class ChunkCacheWriter {
   /// Writes one chunk atomically and returns its record (file, bytes, xxh64, counts, bbox).
   /// Thread-safe: may be called concurrently for different bricks.
   ChunkRecord write_chunk(int64_t frame, Index3 brick, std::span<const uint8_t> drc,
-                          uint64_t vertices, uint64_t triangles, const BBox& bbox);
+                          uint64_t vertices, uint64_t triangles, const BBox& bbox,
+                          std::string file = {});
+
+  /// Writes one spray point chunk atomically (file point_file_name, vertices = points).
+  ChunkRecord write_points(int64_t frame, Index3 brick, std::span<const uint8_t> drc,
+                           uint64_t points, const BBox& bbox);
 
   /// Adds or replaces the frame rec.index: checks every chunk file exists with rec's byte size
   /// (Error(Stage::output) naming the file otherwise), sorts chunks/empty bricks, sets
@@ -68,6 +75,10 @@ class ChunkCacheReader {
   /// and welds bit-identical positions; normals kept only when every chunk has them.
   /// Error(Stage::input) when the frame is absent or incomplete.
   DecodedMesh load_frame_welded(int64_t index) const;
+
+  /// The spray points of a complete frame (every point chunk decoded, in brick order; empty
+  /// when the frame has none). Error(Stage::input) like load_frame_welded.
+  PointSet load_frame_points(int64_t index) const;
 
  private:
   std::filesystem::path outdir_;

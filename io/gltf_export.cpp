@@ -61,6 +61,8 @@ void export_glb(const ChunkCacheReader& reader, int64_t frame, const fs::path& o
                            {"up_axis", m.header.up_axis ? nlohmann::json(*m.header.up_axis)
                                                         : nlohmann::json()}};
   opt.extras_json = extras.dump();
+  const PointSet points = reader.load_frame_points(frame);  // spray (--spray), often none
+  opt.points = &points;
   write_file_atomic(out_file, [&](std::ostream& os) { write_glb_draco(os, prims, opt); });
 }
 

@@ -201,7 +201,9 @@ void to_json(json& j, const Manifest& m) {
     throw Error(Stage::output, "manifest: parameters must be a JSON object");
   j = json::object();
   j["format"] = kManifestFormat;
-  j["version"] = kManifestVersion;
+  bool points = false;
+  for (const FrameRecord& f : m.frames) points = points || !f.points.empty();
+  j["version"] = points ? kManifestVersionPoints : kManifestVersion;
   j["units"] = h.units ? json(*h.units) : json(nullptr);
   j["up_axis"] = h.up_axis ? json(*h.up_axis) : json(nullptr);
   j["fps"] = h.fps ? json(*h.fps) : json(nullptr);
@@ -250,6 +252,23 @@ void to_json(json& j, const Manifest& m) {
                     {"xxh64", hex16(c->xxh64)}});
     }
     jf["chunks"] = std::move(jc);
+    if (!f.points.empty()) {
+      std::vector<const ChunkRecord*> pts;
+      for (const ChunkRecord& c : f.points) pts.push_back(&c);
+      std::stable_sort(pts.begin(), pts.end(), [](const ChunkRecord* a, const ChunkRecord* b) {
+        return a->brick < b->brick;
+      });
+      json jp = json::array();
+      for (const ChunkRecord* c : pts)
+        jp.push_back({{"brick", index3_json(c->brick)},
+                      {"file", c->file},
+                      {"points", c->vertices},
+                      {"bytes", c->bytes},
+                      {"bbox", {{c->bbox[0][0], c->bbox[0][1], c->bbox[0][2]},
+                                {c->bbox[1][0], c->bbox[1][1], c->bbox[1][2]}}},
+                      {"xxh64", hex16(c->xxh64)}});
+      jf["points"] = std::move(jp);
+    }
     std::vector<Index3> empty = f.empty_bricks;
     std::sort(empty.begin(), empty.end());
     json je = json::array();
@@ -266,9 +285,11 @@ void from_json(const json& j, Manifest& m) {
   if (fmt == j.end() || !fmt->is_string() || fmt->get<std::string>() != kManifestFormat)
     bad("format", std::string("not a surfstream mesh cache (expected \"") + kManifestFormat + "\")");
   const json& ver = field(j, "version", "");
-  if (!ver.is_number_integer() || ver.get<int64_t>() != kManifestVersion)
-    bad("version", "unsupported version " + ver.dump() + " (this build reads version " +
-                       std::to_string(kManifestVersion) + ")");
+  if (!ver.is_number_integer() ||
+      (ver.get<int64_t>() != kManifestVersion && ver.get<int64_t>() != kManifestVersionPoints))
+    bad("version", "unsupported version " + ver.dump() + " (this build reads versions " +
+                       std::to_string(kManifestVersion) + " and " +
+                       std::to_string(kManifestVersionPoints) + ")");
 
   Manifest out;
   ManifestHeader& h = out.header;
@@ -349,6 +370,29 @@ void from_json(const json& j, Manifest& m) {
               [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
     for (size_t k = 1; k < f.chunks.size(); ++k)
       if (f.chunks[k].brick == f.chunks[k - 1].brick) bad(w + ".chunks", "duplicate brick");
+    if (auto it = jf.find("points"); it != jf.end() && !it->is_null()) {
+      if (!it->is_array()) bad(w + ".points", "expected an array");
+      for (size_t k = 0; k < it->size(); ++k) {
+        const json& jc = (*it)[k];
+        const std::string wc = w + ".points[" + std::to_string(k) + "]";
+        ChunkRecord c;
+        c.brick = get_index3(field(jc, "brick", wc), wc + ".brick");
+        c.file = get_string(jc, "file", wc);
+        if (!safe_relative(c.file)) bad(wc + ".file", "must be a relative path inside the cache");
+        c.vertices = get_count(jc, "points", wc);
+        c.bytes = get_count(jc, "bytes", wc);
+        const json& bb = field(jc, "bbox", wc);
+        if (!bb.is_array() || bb.size() != 2) bad(wc + ".bbox", "expected [[x0,y0,z0],[x1,y1,z1]]");
+        c.bbox[0] = get_vec3(bb[0], wc + ".bbox");
+        c.bbox[1] = get_vec3(bb[1], wc + ".bbox");
+        c.xxh64 = parse_hex16(get_string(jc, "xxh64", wc), wc + ".xxh64");
+        f.points.push_back(std::move(c));
+      }
+      std::sort(f.points.begin(), f.points.end(),
+                [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
+      for (size_t k = 1; k < f.points.size(); ++k)
+        if (f.points[k].brick == f.points[k - 1].brick) bad(w + ".points", "duplicate brick");
+    }
     const json& empty = field(jf, "empty_bricks", w);
     if (!empty.is_array()) bad(w + ".empty_bricks", "expected an array");
     for (const json& b : empty) f.empty_bricks.push_back(get_index3(b, w + ".empty_bricks"));

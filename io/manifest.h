@@ -18,6 +18,8 @@ namespace surfstream {
 
 inline constexpr const char* kManifestFormat = "surfstream-mesh-cache";
 inline constexpr int kManifestVersion = 1;
+/// Written when a frame lists point chunks ("points"); version 1 caches are read as before.
+inline constexpr int kManifestVersionPoints = 2;
 inline constexpr const char* kManifestFileName = "manifest.json";
 
 using BBox = std::array<std::array<double, 3>, 2>;  ///< {{x0,y0,z0},{x1,y1,z1}}
@@ -45,6 +47,10 @@ struct FrameRecord {
   std::vector<AttributeQuantization> attributes;
   std::vector<ChunkRecord> chunks;   ///< sorted by brick, lexicographic (i, j, k)
   std::vector<Index3> empty_bricks;  ///< sorted lexicographic (i, j, k)
+  /// Spray point chunks (--spray), one per owner brick holding spray: `vertices` is the point
+  /// count, `triangles` 0, file "frames/<frame>/p_i_j_k.drc". JSON "points" (version 2),
+  /// omitted when empty.
+  std::vector<ChunkRecord> points;
 };
 
 /// Everything in the manifest but the frames.

@@ -23,6 +23,20 @@ std::string ext_lower(const fs::path& p) {
 
 }  // namespace
 
+fs::path points_file_beside(const fs::path& mesh_file) {
+  fs::path p = mesh_file;
+  p.replace_extension(".points.ply");
+  return p;
+}
+
+void write_points_beside(const ChunkCacheReader& reader, int64_t frame, const fs::path& mesh_file) {
+  const FrameRecord* f = reader.manifest().find_frame(frame);
+  if (!f || f->points.empty()) return;
+  const PointSet points = reader.load_frame_points(frame);
+  write_file_atomic(points_file_beside(mesh_file),
+                    [&](std::ostream& os) { write_points_ply(os, points); });
+}
+
 void write_mesh_file(const fs::path& out_file, const DecodedMesh& mesh) {
   const std::string e = ext_lower(out_file);
   if (e == ".ply")
@@ -47,6 +61,7 @@ void export_mesh(const fs::path& outdir, int64_t frame, const fs::path& out_file
   }
   if (e == ".glb") return export_glb(reader, frame, out_file);  // io/gltf_export.h
   write_mesh_file(out_file, reader.load_frame_welded(frame));
+  write_points_beside(reader, frame, out_file);
 }
 
 fs::path frame_export_path(const std::string& out, int64_t frame) {
@@ -80,6 +95,10 @@ std::vector<fs::path> export_all_frames(const fs::path& outdir, const std::strin
     else
       write_mesh_file(p, reader.load_frame_welded(f.index));
     files.push_back(p);
+    if (e != ".glb" && !f.points.empty()) {
+      write_points_beside(reader, f.index, p);
+      files.push_back(points_file_beside(p));
+    }
   }
   return files;
 }

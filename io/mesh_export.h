@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "formats/decoded_mesh.h"
+#include "io/chunk_cache.h"
 
 namespace surfstream {
 
@@ -21,6 +22,12 @@ void write_mesh_file(const std::filesystem::path& out_file, const DecodedMesh& m
 /// (io/gltf_export.h). The extension is checked before anything is read.
 void export_mesh(const std::filesystem::path& outdir, int64_t frame,
                  const std::filesystem::path& out_file);
+
+/// Where the spray points of a .ply/.obj export go: "mesh.ply" -> "mesh.points.ply".
+std::filesystem::path points_file_beside(const std::filesystem::path& mesh_file);
+/// Writes frame `frame`'s spray points (if it has any) as binary PLY points beside mesh_file.
+void write_points_beside(const ChunkCacheReader& reader, int64_t frame,
+                         const std::filesystem::path& mesh_file);
 
 /// The file frame `frame` goes to when exporting all frames to `out`: a {} frame pattern
 /// (io/sequence.h: "frame_{}.glb", "f{:04}.ply") is expanded; an existing directory or a

@@ -306,7 +306,56 @@ ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec) {
 }
 
 bool is_chunk_name(const std::string& s) {
-  return s.size() > 6 && s.rfind("b_", 0) == 0 && s.ends_with(".drc");
+  return s.size() > 6 && (s.rfind("b_", 0) == 0 || s.rfind("p_", 0) == 0) && s.ends_with(".drc");
+}
+
+/// A spray point chunk: name, size, hash, decoding, count, every point finite, in the record's
+/// bbox (± one step) and in its owner brick's cells (± one step).
+void check_points(const FrameContext& ctx, const ChunkRecord& rec, VerifyReport& rep) {
+  auto fault = [&](std::string what) { rep.faults.push_back({rec.file, std::move(what)}); };
+  const FrameRecord& f = *ctx.frame;
+  if (rec.file != point_file_name(f.index, rec.brick))
+    fault("name: points of brick " + brick_str(rec.brick) + " should be stored as " +
+          point_file_name(f.index, rec.brick));
+  const fs::path p = *ctx.outdir / rec.file;
+  std::error_code ec;
+  if (!fs::is_regular_file(p, ec)) {
+    if (f.complete) fault("missing: point chunk not found (frame is marked complete)");
+    return;
+  }
+  std::vector<uint8_t> bytes;
+  std::string err;
+  if (!read_file(p, bytes, err)) return fault("missing: cannot read: " + err);
+  if (bytes.size() != rec.bytes)
+    return fault("size: " + std::to_string(bytes.size()) + " bytes, manifest says " +
+                 std::to_string(rec.bytes));
+  const uint64_t h = XXH64(bytes.data(), bytes.size(), 0);
+  if (h != rec.xxh64) return fault("checksum: xxh64 " + hex16(h) + ", manifest says " + hex16(rec.xxh64));
+  PointSet pts;
+  try {
+    pts = decode_draco_points(bytes);
+  } catch (const std::exception& e) {
+    return fault(std::string("decode: ") + e.what());
+  }
+  if (pts.size() != rec.vertices)
+    fault("count: " + std::to_string(pts.size()) + " points decoded, manifest says " +
+          std::to_string(rec.vertices));
+  const double step = f.quantization ? double(f.quantization->step) : 0.0;
+  const Lattice& lat = *ctx.lattice;
+  const int64_t B = ctx.brick_cells;
+  size_t bad = 0;
+  for (size_t v = 0; v < pts.size(); ++v)
+    for (int a = 0; a < 3; ++a) {
+      const double x = pts.positions[3 * v + a];
+      if (!(x >= rec.bbox[0][a] - step && x <= rec.bbox[1][a] + step &&
+            x >= lat.world(a, rec.brick[a] * B) - step &&
+            x <= lat.world(a, (rec.brick[a] + 1) * B) + step)) {
+        ++bad;
+        break;
+      }
+    }
+  if (bad)
+    fault("bbox: " + std::to_string(bad) + " points outside the manifest bbox or their brick");
 }
 
 void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord& f,
@@ -332,6 +381,9 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
                       tbb::simple_partitioner());
   });
   rep.chunks += f.chunks.size();
+  for (const ChunkRecord& pr : f.points) check_points(ctx, pr, rep);
+  rep.point_chunks += f.points.size();
+  for (const ChunkRecord& pr : f.points) rep.points += pr.vertices;
 
   std::map<Index3, size_t> by_brick;
   for (size_t i = 0; i < f.chunks.size(); ++i) {
@@ -462,7 +514,8 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
 void check_orphans(const fs::path& outdir, const Manifest& man, VerifyReport& rep) {
   std::set<std::string> listed;
   for (const FrameRecord& f : man.frames)
-    for (const ChunkRecord& c : f.chunks) listed.insert(c.file);
+    for (const std::vector<ChunkRecord>* list : {&f.chunks, &f.points})
+      for (const ChunkRecord& c : *list) listed.insert(c.file);
   std::vector<std::string> orphans;
   std::error_code ec;
   const fs::path frames = outdir / "frames";

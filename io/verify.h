@@ -26,6 +26,8 @@ struct VerifyFault {
 struct VerifyReport {
   size_t frames = 0;           ///< frames listed in the manifest
   size_t chunks = 0;           ///< chunk records checked (all frames)
+  size_t point_chunks = 0;     ///< spray point chunks checked (all frames)
+  uint64_t points = 0;         ///< points they list
   /// Printed as "seams": pairs of decoded chunks (any neighbours, diagonal ones included)
   /// sharing at least one open edge, summed over frames.
   size_t seams_checked = 0;
@@ -45,6 +47,8 @@ struct VerifyReport {
 ///    name is chunk_file_name(frame, brick);
 ///  * a chunk's vertex attributes are exactly the frame's recorded ones (name, components),
 ///    every value within the recorded quantization range (± one step);
+///  * every spray point chunk ("points"): name, size, XXH64, decoding, count, and every point
+///    inside its record's bbox and its owner brick's cells (± one quantization step);
 ///  * a frame with chunks has a quantization;
 ///  * no b_*.drc file under frames/<n>/ that no frame lists ("orphan");
 ///  * seams: a frame's surface is closed and each chunk holds its brick's cells' triangles, so
