@@ -54,6 +54,13 @@ void print_summary(const ReconstructSummary& s, const ReconstructOptions& o) {
       (unsigned long long)s.chunks, double(s.bytes) / 1e6,
       s.triangles ? double(s.bytes) / double(s.triangles) : 0.0, secs,
       double(s.stats.value("peak_rss_bytes", uint64_t(0))) / 1e6, o.outdir.string().c_str());
+  if (!o.spray.empty())
+    std::printf("surfstream: spray: %llu particles (%.2f %%) -> %llu points, %llu clusters "
+                "merged across bricks%s\n",
+                (unsigned long long)s.spray_particles,
+                s.particles ? 100.0 * double(s.spray_particles) / double(s.particles) : 0.0,
+                (unsigned long long)s.spray_points_written, (unsigned long long)s.spray_merged,
+                o.spray == "keep" ? " (kept in the surface)" : "");
   if (s.frames_skipped)
     std::printf("surfstream: %zu frame(s) skipped (unreadable)\n", s.frames_skipped);
 }
@@ -140,6 +147,16 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--field-vdb", o.field_vdb,
                 "also write the field's narrow band (|phi| < 3 dx) as an OpenVDB level set "
                 "({} per frame)");
+  c->add_option("--spray", o.spray,
+                "spray extraction: particles in clusters smaller than --spray-min-cluster become "
+                "point chunks; 'remove' (the default when given alone) takes them out of the "
+                "surface, 'keep' leaves them in")
+      ->expected(0, 1)
+      ->default_str("remove");
+  c->add_option("--spray-min-cluster", o.spray_min_cluster,
+                "clusters with fewer particles are spray (16)");
+  c->add_option("--spray-link", o.spray_link,
+                "spray: particles closer than this (multiples of r) are linked (kernel support)");
   c->add_option("--stats-json", o.stats_json, "write timings, counts and peak RSS as JSON");
   c->add_flag("--quiet,-q", o.quiet, "no progress or summary output");
   c->add_option("--memory-limit", memory_limit,
@@ -177,8 +194,10 @@ int info(const std::string& dir) {
   ChunkCacheReader cache(dir);
   const Manifest& m = cache.manifest();
   const ManifestHeader& h = m.header;
+  bool has_points = false;
+  for (const FrameRecord& f : m.frames) has_points = has_points || !f.points.empty();
   std::printf("surfstream cache %s (format %s v%d)\n", dir.c_str(), kManifestFormat,
-              kManifestVersion);
+              has_points ? kManifestVersionPoints : kManifestVersion);
   std::printf("  method %s, cell size %g, anchor (%g, %g, %g), brick %d cells\n",
               h.method.c_str(), h.lattice.dx, h.lattice.anchor[0], h.lattice.anchor[1],
               h.lattice.anchor[2], h.brick_cells);
@@ -198,6 +217,15 @@ int info(const std::string& dir) {
                 (long long)f.index, f.complete ? "complete" : "INCOMPLETE",
                 (unsigned long long)f.particles, f.chunks.size(), f.empty_bricks.size(),
                 (unsigned long long)tris, double(bytes) / 1e6, f.source.c_str());
+    if (!f.points.empty()) {
+      uint64_t points = 0, pbytes = 0;
+      for (const ChunkRecord& c : f.points) {
+        points += c.vertices;
+        pbytes += c.bytes;
+      }
+      std::printf("    spray: %llu points in %zu point chunks, %.3f MB\n",
+                  (unsigned long long)points, f.points.size(), double(pbytes) / 1e6);
+    }
     for (const AttributeQuantization& a : f.attributes) {
       std::string origin;
       for (int c = 0; c < a.components; ++c)
@@ -284,6 +312,9 @@ int main(int argc, char** argv) {
       VerifyReport rep = verify_cache(verify_dir);
       for (const VerifyFault& f : rep.faults)
         std::printf("FAULT %s: %s\n", f.file.c_str(), f.what.c_str());
+      if (rep.point_chunks)
+        std::printf("surfstream verify: %zu spray point chunks, %llu points\n", rep.point_chunks,
+                    (unsigned long long)rep.points);
       std::printf("surfstream verify: %zu frame(s), %zu chunks, %zu seams (%zu shared vertices): "
                   "%s\n",
                   rep.frames, rep.chunks, rep.seams_checked, rep.shared_vertices,

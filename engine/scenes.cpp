@@ -58,12 +58,12 @@ SceneSpec parse_scene(const std::string& text) {
     pos = c + 1;
   }
   s.name = parts[0];
-  static const char* names[] = {"ball", "torus", "dambreak", "single", "gap", "block"};
+  static const char* names[] = {"ball", "torus", "dambreak", "single", "gap", "block", "spray"};
   bool known = false;
   for (const char* n : names) known |= s.name == n;
   if (!known)
     throw Error(Stage::settings, "unknown scene '" + s.name +
-                                     "' (known: ball, torus, dambreak, single, gap, block)");
+                                     "' (known: ball, torus, dambreak, single, gap, block, spray)");
   for (size_t i = 1; i < parts.size(); ++i) {
     const std::string& p = parts[i];
     try {
@@ -138,6 +138,13 @@ SceneGenerator::SceneGenerator(const SceneSpec& spec) : impl_(std::make_unique<I
     int64_t m = std::max<int64_t>(4, int64_t(std::sqrt(n / 8)));
     box(0, 0, 0, m, 4, m);
     box(0, 3 * h + 3 * h, 0, m, 4, m);
+  } else if (spec.name == "spray") {
+    // A 3-layer slab m × m and isolated particles 5 spacings above its top layer, one every
+    // 6 spacings (bench/quality.py's 'spray' scene at m = 30).
+    int64_t m = std::max<int64_t>(8, int64_t(std::sqrt(n / 3)));
+    box(0, 0, 0, m, 3, m);
+    for (int64_t i = 0; 3 + 6 * i < m; ++i)
+      for (int64_t k = 0; 3 + 6 * k < m; ++k) box((3 + 6 * i) * h, 7 * h, (3 + 6 * k) * h, 1, 1, 1);
   } else {  // dambreak: a water column, a pool, a drop and droplets.
     // Column 2m³ + pool ~0.5m³ hold 88% of the count, the drop 12%.
     int64_t m = std::max<int64_t>(4, int64_t(std::cbrt(n * 0.352)));

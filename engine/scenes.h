@@ -1,7 +1,7 @@
 // scenes.h — built-in particle scenes, generated in bounded blocks (never held whole).
 // Lattice-sampled shapes with spacing 2r (r the particle radius): a ball, a torus, a slab
-// pair with a gap, a single particle, and a dam-break-like block with a falling drop and
-// droplets. Used by the demo, tests and benchmarks; cost O(bounding box lattice points).
+// pair with a gap, a single particle, a slab with isolated particles above it (spray), and a
+// dam-break-like block with a falling drop and droplets. Used by the demo, tests and benchmarks; cost O(bounding box lattice points).
 #pragma once
 #include <cstdint>
 #include <memory>
@@ -12,7 +12,7 @@
 namespace surfstream {
 
 struct SceneSpec {
-  /// "ball", "torus", "dambreak", "single", "gap", "block".
+  /// "ball", "torus", "dambreak", "single", "gap", "block", "spray".
   std::string name = "dambreak";
   /// Approximate particle count (the shape is scaled to it; "single" ignores it).
   uint64_t count = 200000;

@@ -69,6 +69,11 @@ struct ReconstructOptions {
   /// may hold {} per frame, required for a sequence). Resuming an interrupted frame with it
   /// recomputes all of the frame's bricks (the grid needs every brick's field).
   std::string field_vdb;
+  /// Spray extraction (engine/spray_classification.h): "" off, "remove" (spray particles leave
+  /// the surface's field and become point chunks), "keep" (point chunks, the field keeps them).
+  std::string spray;
+  uint32_t spray_min_cluster = 0;  ///< clusters with fewer particles are spray; 0 = default
+  double spray_link = 0;           ///< link distance, multiples of r; 0 = the kernel support
   std::string stats_json;          ///< write machine-readable stats here
   bool quiet = false;              ///< no progress line
   std::optional<std::string> units, up_axis;
@@ -85,6 +90,7 @@ inline constexpr int kDefaultBrickCells = 64;
 struct ReconstructSummary {
   size_t frames_done = 0, frames_skipped = 0, frames_resumed = 0;
   uint64_t particles = 0, triangles = 0, vertices = 0, chunks = 0, bytes = 0;
+  uint64_t spray_particles = 0, spray_points_written = 0, spray_merged = 0;  ///< --spray
   nlohmann::json stats;  ///< what --stats-json writes
 };
 

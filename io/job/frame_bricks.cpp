@@ -36,6 +36,7 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
   const BrickStages& stages = c.stages.stages();
   const FieldMethod& field = c.stages.field();
   SpillBins& bins = *c.input.bins;
+  BrickSource& source = c.source ? *c.source : bins;
   const FrameInput& in = c.input;
   const Quantization& q = c.quantization;
   const std::vector<AttributeQuantization>& attr_q = c.attributes;
@@ -175,7 +176,7 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
   const FrameMemoryPlan& mem = c.memory;
   const SpillSettings& spill = s.spill;
   if (!needs_mesh_pass(s.mesh_smoothing)) {
-    ps = run_bricks(plan, stages, bins, mem.in_flight, hooks);
+    ps = run_bricks(plan, stages, source, mem.in_flight, hooks);
   } else {
     // The raw-mesh store shares the room left after the resident bins with pass 1's bricks
     // in flight; what does not fit spills (compressed) to the work directory.
@@ -184,14 +185,14 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
     const uint64_t pass1 = mem.in_flight * mem.brick.per_brick;
     RecordSpillFile raw_spill(spill.work_dir, bins.bricks().size(), spill.zstd_level,
                               spill.keep_work);
-    smoothed = run_bricks_smoothed(plan, stages, bins, s.mesh_smoothing, c.stages.count_radius(), q,
+    smoothed = run_bricks_smoothed(plan, stages, source, s.mesh_smoothing, c.stages.count_radius(), q,
                                    mem.in_flight, budget, hooks,
                                    budget > pass1 ? budget - pass1 : 0, &raw_spill, [&] {
                                      // Pass 2 gathers only for constrained smoothing:
                                      // else give the particles' pages (and pass 1's freed
                                      // node grids) back before it starts.
                                      if (constrained_smoothing(s.mesh_smoothing))
-                                       bins.release_quantities();
+                                       source.release_quantities();
                                      else
                                        bins.release_particles();
                                      trim_heap();

@@ -38,6 +38,8 @@ struct FrameBricks {
   FrameJournal& journal;
   CrashPoint& crash;
   ProgressLine& progress;
+  /// Where the bricks gather (default: the input's bins; --spray remove: without spray).
+  BrickSource* source = nullptr;
 };
 
 struct FrameBricksResult {

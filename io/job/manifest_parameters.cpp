@@ -56,6 +56,11 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   // `area` used to mean the grid gradient: caches written then must not resume as face normals.
   if (o.normals == "area") j["area_normals"] = "faces";
   if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;
+  if (!o.spray.empty()) {  // only when on: caches made without it keep their hash
+    j["spray"] = o.spray;
+    j["spray_min_cluster"] = o.spray_min_cluster ? o.spray_min_cluster : kDefaultSprayMinCluster;
+    j["spray_link_r"] = o.spray_link > 0 ? o.spray_link : o.kernel_radius;
+  }
   return j;
 }
 

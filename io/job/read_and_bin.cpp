@@ -57,7 +57,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   auto reader = open_input(path, o.input_format, s.particle_radius);
   const bool with_id = reader->info().attributes.id;
   f.ids = with_id;
-  const AttributeSet want = s.attributes;
+  AttributeSet want = s.attributes;
   auto missing = [&](const char* name) {
     return Error(Stage::input, path + ": attribute '" + std::string(name) +
                                    "' requested by --attributes is not in the input (" +
@@ -65,6 +65,8 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   };
   if (want.velocity && !reader->info().attributes.velocity) throw missing(kVelocityAttribute);
   if (want.density && !reader->info().attributes.density) throw missing(kDensityAttribute);
+  // Spray points carry the input's velocity (the surface's vertices only with --attributes).
+  if (s.spray.on && reader->info().attributes.velocity) want.velocity = true;
   check_free_space(reader->info().declared_count, o.outdir, spill,
                    lattice_particle_bytes({with_id, want.velocity, want.density}));
   f.bins = std::make_unique<SpillBins>(plan, spill,

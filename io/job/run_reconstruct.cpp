@@ -20,6 +20,7 @@
 #include "io/job/read_and_bin.h"
 #include "io/job/settings.h"
 #include "io/job/signals.h"
+#include "io/job/spray_stage.h"
 #include "io/job/stages.h"
 #include "io/job/timing.h"
 #include "io/mesh_export.h"
@@ -124,10 +125,19 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     rec.quantization = q;
     rec.attributes = attribute_quantizations(s.attributes, in);
 
+    // Stage: spray (--spray): classify, write the point chunks, and with `remove` the bricks
+    // gather without the spray particles.
+    std::optional<SprayFrame> spray;
+    if (s.spray.on) {
+      spray = run_spray_stage(s, bins, q, *cache, index);
+      rec.points = spray->points;
+    }
+
     // Stage: bricks (gather → field → node stages → marching cubes → attributes), the mesh
     // pass when asked for, then encode → write chunk → journal, streamed brick by brick.
     const FrameBricks frame{o,     s,           stages, in,      mem,   q,       rec.attributes,
-                            index, done_before, *cache, journal, crash, progress};
+                            index, done_before, *cache, journal, crash, progress,
+                            spray && spray->filtered ? spray->filtered.get() : nullptr};
     FrameBricksResult bricks = run_frame_bricks(frame);
 
     // Stage: complete the frame (manifest rewritten atomically).
@@ -165,6 +175,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     frame_stats_list.push_back(
         frame_stats({frame, bricks, state, path, spill_stats, resident_bin_bytes, budget_high,
                      nchunks, frame_bytes, plan_s, seconds_since(t_done)}));
+    if (spray) {
+      frame_stats_list.back()["spray"] = spray->stats();
+      sum.spray_particles += spray->classes->spray_particles;
+      sum.spray_points_written += spray->written;
+      sum.spray_merged += spray->classes->merged;
+    }
   }
   if (sum.frames_done == 0 && sum.frames_resumed == 0)
     throw Error(Stage::input, "no frame could be read from '" + o.input + "'");
@@ -177,6 +193,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     fs::remove(s.spill.work_dir, ec);
   }
   sum.stats = run_stats(o, s, sum, std::move(frame_stats_list), seconds_since(t_start));
+  if (s.spray.on)
+    sum.stats["spray"] = {{"mode", o.spray},
+                          {"min_cluster", s.spray.min_cluster},
+                          {"link_distance", s.spray.link},
+                          {"spray_particles", sum.spray_particles},
+                          {"points_written", sum.spray_points_written},
+                          {"clusters_merged", sum.spray_merged}};
   return sum;
 }
 

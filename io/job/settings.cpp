@@ -145,6 +145,18 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
   m.area_normals = s.normals == NormalMode::area;
   m.normal_smoothing = o.normal_smoothing;
   s.attributes = requested_attributes(o);
+  if (!o.spray.empty()) {
+    if (o.spray != "remove" && o.spray != "keep")
+      throw Error(Stage::settings, "--spray must be 'remove' or 'keep', not '" + o.spray + "'");
+    if (o.spray_link < 0 || o.spray_link > 64 || !std::isfinite(o.spray_link))
+      throw Error(Stage::settings, "--spray-link must be in (0, 64] multiples of r");
+    if (o.spray_min_cluster > 1000000)
+      throw Error(Stage::settings, "--spray-min-cluster above 10^6 is absurd");
+    s.spray.on = true;
+    s.spray.remove = o.spray == "remove";
+    s.spray.link = (o.spray_link > 0 ? o.spray_link : o.kernel_radius) * r;
+    s.spray.min_cluster = o.spray_min_cluster ? o.spray_min_cluster : kDefaultSprayMinCluster;
+  }
   s.threads = o.threads > 0 ? o.threads : tbb::info::default_concurrency();
 
   // Frames to process.

@@ -43,7 +43,18 @@ struct JobSettings {
   uint64_t memory_limit = 0;   ///< bytes (default_memory_limit() when not given)
   uint64_t usable_memory = 0;  ///< the limit minus the fixed start-up cost
   SpillSettings spill;         ///< work directory and the binning budgets
+  /// --spray: classification on (link distance in world units), and whether spray leaves the
+  /// surface's field.
+  struct Spray {
+    bool on = false;
+    bool remove = true;
+    double link = 0;           ///< world units
+    uint32_t min_cluster = 0;  ///< N
+  } spray;
 };
+
+/// Default --spray-min-cluster (chosen on the shared dam break, docs/quality.md).
+inline constexpr uint32_t kDefaultSprayMinCluster = 16;
 
 /// Validates every option (Error(Stage::settings) or, for a missing output directory,
 /// Error(Stage::output)) and resolves them.

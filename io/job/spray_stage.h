@@ -1,0 +1,35 @@
+// spray_stage.h — stage "spray" of a frame (--spray): classifies the binned particles
+// (engine/spray_classification.h), writes each owner brick's spray particles as one Draco point
+// chunk (positions on the frame's quantization grid, radius, velocity / id when carried; points
+// sorted by (z, y, x, id), so the bytes do not depend on input order or spilling) and, with
+// --spray remove, hands the brick stage a view of the bins without them. A resumed frame
+// classifies again and rewrites the same chunks. Memory: the classification's per-bin labels
+// and boundary particles, plus the spray particles.
+#pragma once
+#include <cstdint>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <vector>
+
+#include "engine/quantization.h"
+#include "engine/spray_classification.h"
+#include "io/chunk_cache.h"
+#include "io/job/settings.h"
+#include "io/spill_bins.h"
+
+namespace surfstream {
+
+struct SprayFrame {
+  std::unique_ptr<SprayClassification> classes;
+  std::unique_ptr<SprayFilteredSource> filtered;  ///< the bins without spray (remove mode)
+  std::vector<ChunkRecord> points;                ///< one per owner brick holding spray
+  uint64_t written = 0;                           ///< points in the chunks
+  double seconds = 0;
+  nlohmann::json stats() const;
+};
+
+/// Runs the stage for frame `frame`; interrupted() on a signal.
+SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantization& q,
+                           ChunkCacheWriter& cache, int64_t frame);
+
+}  // namespace surfstream
