@@ -306,3 +306,39 @@ TEST_CASE("gltf: a frame without chunks is a valid GLB with an empty node", "[gl
   const std::vector<uint8_t> bad{'D', 'R', 'A', 'C', 'O'};
   CHECK_THROWS_AS(inspect_draco_chunk(bad), surfstream::Error);
 }
+
+TEST_CASE("gltf: --spray points are a POINTS primitive with plain accessors, validator passes",
+          "[gltf][cli][spray]") {
+  const fs::path d = fresh_dir("gltf_spray");
+  const fs::path cache = reconstruct(d, "c", "--spray");
+  ChunkCacheReader reader(cache);
+  const int64_t frame = reader.manifest().frames.at(0).index;
+  const PointSet pts = reader.load_frame_points(frame);
+  REQUIRE(pts.size() > 5);
+  const fs::path glb = d / "f.glb";
+  REQUIRE(run_cli("export " + cache.string() + " -o " + glb.string()).code == 0);
+  Glb g = parse_glb(slurp(glb));
+  const json& doc = g.doc;
+  REQUIRE(doc["nodes"].size() == 2);
+  REQUIRE(doc["meshes"].size() == 2);
+  CHECK(doc["scenes"][0]["nodes"] == json::array({0, 1}));
+  CHECK(doc["nodes"][1]["mesh"] == 1);
+  const json& prim = doc["meshes"][1]["primitives"][0];
+  CHECK(prim["mode"] == 0);
+  CHECK(!prim.contains("extensions"));
+  CHECK(!prim.contains("indices"));
+  // The accessors are the decoded points, verbatim.
+  auto floats = [&](const char* semantic) {
+    const json& acc = doc["accessors"][prim["attributes"][semantic].get<size_t>()];
+    const json& view = doc["bufferViews"][acc["bufferView"].get<size_t>()];
+    CHECK(acc["count"] == pts.size());
+    std::vector<float> v(view["byteLength"].get<size_t>() / 4);
+    std::memcpy(v.data(), g.bin.data() + view["byteOffset"].get<size_t>(), v.size() * 4);
+    return v;
+  };
+  CHECK(floats("POSITION") == pts.positions);
+  CHECK(floats("_RADIUS") == pts.radius);
+  CHECK(!prim["attributes"].contains("_VELOCITY"));  // the built-in scenes carry none
+  validate_with_khronos({glb});
+  fs::remove_all(d);
+}

@@ -27,6 +27,8 @@ function checkDraco(bytes, counts) {
     for (const [pi, prim] of mesh.primitives.entries()) {
       const where = `/meshes/${mi}/primitives/${pi}`;
       const ext = prim.extensions?.KHR_draco_mesh_compression;
+      // Spray points (mode 0, POINTS) are plain accessors: the Khronos validator checks them.
+      if (!ext && prim.mode === 0 && prim.indices === undefined) continue;
       if (!ext) { errors.push(`${where}: no KHR_draco_mesh_compression`); continue; }
       const view = doc.bufferViews[ext.bufferView];
       const data = bytes.subarray(binStart + (view.byteOffset ?? 0),
