@@ -61,6 +61,11 @@ SMOOTHING = [  # (suffix, arguments)
 RECIPES = [{"name": m + ("/" + s if s else ""), "tool": "surfstream", "method": m,
             "smoothing": s or "none", "args": a + sa + COMMON}
            for m, a in METHODS for s, sa in SMOOTHING]
+# +spray: isolated particles and small clusters become point chunks (issue #19), default N.
+SPRAY = ["--spray", "remove", "--spray-min-cluster", "16", "--spray-link", "4"]
+RECIPES += [{"name": m + "+spray", "tool": "surfstream", "method": m, "smoothing": "none",
+             "spray": True, "args": a + SMOOTHING[0][1] + SPRAY + COMMON}
+            for m, a in METHODS if m in ("zb05", "sph")]
 PEERS = [
     {"name": "openvdb", "tool": "openvdb_peer", "method": "openvdb", "smoothing": "none",
      "args": ["--cell-size", "0.5", "--kernel-radius", "4"]},
@@ -273,7 +278,11 @@ class Runner:
             if p.returncode != 0:
                 raise RuntimeError(f"export {cache}: {p.stderr.strip()}")
             shutil.rmtree(cache)
-            meshes_paths = sorted(glob.glob(os.path.join(out, "mesh_*.ply")),
+            self.spray = [f.get("spray") for f in st["frames"]]
+            self.points = sorted(glob.glob(os.path.join(out, "mesh_*.points.ply")),
+                                 key=lambda q: int(re.findall(r"(-?\d+)\.points\.ply$", q)[0]))
+            meshes_paths = sorted((q for q in glob.glob(os.path.join(out, "mesh_*.ply"))
+                                   if not q.endswith(".points.ply")),
                                   key=lambda q: int(re.findall(r"(-?\d+)\.ply$", q)[0]))
             if len(meshes_paths) != len(files):
                 raise RuntimeError(f"export {cache}: {len(meshes_paths)} meshes for "
@@ -315,6 +324,49 @@ def particles_of(scene, i):
     if "files" in scene:
         return qm.read_bgeo(scene["files"][i])
     return scene["frames"][i]
+
+
+def read_points_ply(path):
+    """(positions, ids or None) of a `surfstream export` spray points PLY."""
+    data = open(path, "rb").read()
+    head, body = data.split(b"end_header\n", 1)
+    n = int(re.search(rb"element vertex (\d+)", head).group(1))
+    props = re.findall(rb"property (\w+) (\w+)", head)
+    dt = np.dtype([(name.decode(), "<f4" if t == b"float" else "<u4") for t, name in props])
+    a = np.frombuffer(body, dt, count=n)
+    ids = None
+    if "id_lo" in dt.names:
+        ids = a["id_lo"].astype(np.int64) | (a["id_hi"].astype(np.int64) << 32)
+    return np.stack([a["x"], a["y"], a["z"]], 1), ids
+
+
+def spray_measure(stats, points, scene):
+    """Spray figures of a +spray run: per-frame spray counts, % of the particles, removed ==
+    written, and (with ids, over the frames) class flips."""
+    row = {}
+    s = [f or {} for f in stats]
+    row["spray_per_frame"] = [int(f.get("spray_particles", 0)) for f in s]
+    row["clusters_merged_per_frame"] = [int(f.get("clusters_merged", 0)) for f in s]
+    row["spray_seconds"] = float(sum(f.get("seconds", 0.0) for f in s))
+    row["removed_eq_written"] = all(f.get("removed_from_surface") == f.get("points_written")
+                                    for f in s)
+    n = []
+    for i in range(len(s)):
+        if "files" in scene:
+            n.append(len(qm.read_bgeo(scene["files"][i])[0]))
+        else:
+            n.append(len(scene["frames"][i][0]))
+    row["spray_pct"] = float(100 * np.max(np.array(row["spray_per_frame"]) / np.array(n)))
+    ids = [read_points_ply(p)[1] for p in points] if points else []
+    if len(ids) >= 2 and all(x is not None for x in ids):
+        flips = {}
+        sets = [set(x.tolist()) for x in ids]
+        for a, b in zip(sets, sets[1:]):
+            for i in a ^ b:
+                flips[i] = flips.get(i, 0) + 1
+        row["class_flips"] = int(sum(flips.values()))
+        row["flipping_more_than_once"] = int(sum(1 for v in flips.values() if v > 1))
+    return row
 
 
 def measure(name, scene, meshes):
@@ -408,6 +460,8 @@ TABLES = [  # (title, scenes, columns (key, header, digits))
       ("droplet_radius_r", "droplet radius r", 2)]),
     ("Real data (dam break 32-39: sequence statistics; drop frame 16)", ["dambreak", "drop"],
      [("frames", "frames", 0), ("components_mean", "comp mean", 1),
+      ("components_max", "comp max", 0), ("spray_pct", "spray % (max)", 2),
+      ("class_flips", "class flips", 0), ("flipping_more_than_once", "flip > 1", 0),
       ("area_jerk_pct", "area jerk %", 3), ("volume_jerk_pct", "volume jerk %", 3),
       ("blinks", "blinks", 0), ("triangles", "tri (first)", 0)]),
 ]
@@ -558,6 +612,13 @@ def main():
                     row.update(wall_run_s=t1 - t0, wall_measure_s=time.monotonic() - t1)
                     if "components_per_frame" in row:
                         row["components_mean"] = float(np.mean(row["components_per_frame"]))
+                        row["components_max"] = int(np.max(row["components_per_frame"]))
+                    if rc.get("spray"):
+                        row.update(spray_measure(run.spray, run.points, sc))
+                        if name == "spray":  # the droplets are points now: one component
+                            row["feature_ok"] = bool(row["components"] == 1 and row["closed"] and
+                                                     row["spray_per_frame"][0] ==
+                                                     len(sc["droplets"]))
                     if keep and name in PICTURE_FRAMES:
                         os.makedirs(keep, exist_ok=True)
                         src = os.path.join(out, f"mesh_{PICTURE_FRAMES[name]}.ply")
