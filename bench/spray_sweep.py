@@ -4,7 +4,8 @@ share of spray particles on the shared dam break (frames 32-39) for a list of N,
 spray, for one method; also the spray stage's time and the whole run's.
 
   /usr/bin/python3 bench/spray_sweep.py [--build build/release] [--method zb05|sph]
-      [--n 8,12,16,20,30] [--threads 2] [--frames 32:39]
+      [--n 8,12,16,20,30] [--threads 2] [--frames 32:39] [--link 4] [--hysteresis 1]
+      [--no-baseline] [--json OUT]
 """
 import argparse
 import glob
@@ -35,7 +36,8 @@ def run(a, n, work):
            "--quiet", "--threads", str(a.threads), "--kernel-radius", "4", "--cell-size", "0.5",
            "--stats-json", stats] + METHOD_ARGS[a.method]
     if n:
-        cmd += ["--spray", "remove", "--spray-min-cluster", str(n)]
+        cmd += ["--spray", "remove", "--spray-min-cluster", str(n), "--spray-link", str(a.link),
+                "--spray-hysteresis", str(a.hysteresis)]
     subprocess.run(cmd, check=True)
     subprocess.run([ss, "export", cache, "--all-frames", "-o", os.path.join(out, "m_{}.ply")],
                    check=True)
@@ -80,16 +82,19 @@ def main():
     ap.add_argument("--n", default="8,12,16,20,30")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--frames", default="32:39")
+    ap.add_argument("--link", type=float, default=4.0, help="--spray-link, multiples of r")
+    ap.add_argument("--hysteresis", type=int, default=1, help="--spray-hysteresis K")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the run without spray")
     ap.add_argument("--json", default="")
     a = ap.parse_args()
     work = tempfile.mkdtemp(prefix="surfstream_spray.", dir="/dev/shm" if os.access(
         "/dev/shm", os.W_OK) else None)
     rows = []
     try:
-        for n in [0] + [int(x) for x in a.n.split(",")]:
+        for n in ([] if a.no_baseline else [0]) + [int(x) for x in a.n.split(",")]:
             r = run(a, n, work)
             rows.append(r)
-            print(f"{a.method} N={n or '-':>3}: components/frame {r['comps']} (max "
+            print(f"{a.method} L={a.link:g} K={a.hysteresis} N={n or '-':>3}: components/frame {r['comps']} (max "
                   f"{max(r['comps'])}), spray {r['spray_pct_max']:.2f} % max, removed == written "
                   f"{r['removed_eq_written']}, class flips {r['flips']} ({r['flip_more_than_once']}"
                   f" more than once), {r['seconds']:.1f} s (spray stage {r['spray_seconds']:.2f} s)",

@@ -17,6 +17,7 @@
 #include "engine/node_stages/grid_smoothing.h"
 #include "engine/node_stages/pde_reinit.h"
 #include "engine/particles.h"
+#include "engine/temporal_filter.h"
 #include "io/reconstruct.h"
 #include "io/spill_bins.h"
 
@@ -50,7 +51,11 @@ struct JobSettings {
     bool remove = true;
     double link = 0;           ///< world units
     uint32_t min_cluster = 0;  ///< N
+    uint32_t hysteresis = 2;   ///< K (1: off)
   } spray;
+  /// --temporal: the position filter's settings in world units (bound), none when off.
+  std::optional<TemporalSettings> temporal;
+  int64_t frame_step = 1;      ///< the frame range's step (a gap is a missing predecessor)
 };
 
 /// Default --spray-min-cluster (chosen on the shared dam break, docs/quality.md).

@@ -25,11 +25,18 @@ nlohmann::json SprayFrame::stats() const {
           {"clusters_merged", c.merged},
           {"boundary_particles", c.boundary_particles},
           {"removed_from_surface", filtered ? c.spray_particles : 0},
+          {"raw_spray_particles", raw_spray},
+          {"hysteresis", hysteresis ? nlohmann::json{{"held_fluid", hysteresis->held_fluid},
+                                                     {"held_spray", hysteresis->held_spray},
+                                                     {"switched", hysteresis->switched}}
+                                    : nlohmann::json(hysteresis_note.empty()
+                                                         ? "off" : hysteresis_note)},
           {"seconds", seconds}};
 }
 
 SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantization& q,
-                           ChunkCacheWriter& cache, int64_t frame) {
+                           ChunkCacheWriter& cache, int64_t frame, SprayHistory* history,
+                           bool ids) {
   const auto t0 = JobClock::now();
   SprayFrame out;
   SpraySettings ss;
@@ -42,6 +49,11 @@ SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantiza
     if (stop_requested()) interrupted("in the spray stage of frame " + std::to_string(frame));
     throw;
   }
+  out.raw_spray = out.classes->spray_particles;
+  if (history && ids)
+    out.hysteresis = apply_spray_hysteresis(bins, *out.classes, s.spray.hysteresis, *history);
+  else if (history)
+    out.hysteresis_note = "off: the input has no particle ids";
   const SprayClassification& c = *out.classes;
   if (stop_requested()) interrupted("in the spray stage of frame " + std::to_string(frame));
 

@@ -8,11 +8,14 @@
 #pragma once
 #include <cstdint>
 #include <memory>
+#include <optional>
+#include <string>
 #include <nlohmann/json.hpp>
 #include <vector>
 
 #include "engine/quantization.h"
 #include "engine/spray_classification.h"
+#include "engine/spray_hysteresis.h"
 #include "io/chunk_cache.h"
 #include "io/job/settings.h"
 #include "io/spill_bins.h"
@@ -24,12 +27,18 @@ struct SprayFrame {
   std::unique_ptr<SprayFilteredSource> filtered;  ///< the bins without spray (remove mode)
   std::vector<ChunkRecord> points;                ///< one per owner brick holding spray
   uint64_t written = 0;                           ///< points in the chunks
+  uint64_t raw_spray = 0;                         ///< before hysteresis
+  std::optional<HysteresisStats> hysteresis;      ///< when applied
+  std::string hysteresis_note;                    ///< why not, when asked for and not applied
   double seconds = 0;
   nlohmann::json stats() const;
 };
 
-/// Runs the stage for frame `frame`; interrupted() on a signal.
+/// Runs the stage for frame `frame`; interrupted() on a signal. With `history` (hysteresis,
+/// K = s.spray.hysteresis) and particle ids the classes are stabilised by id and `history`
+/// advances to this frame; without ids the raw classes are used (stats say so).
 SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantization& q,
-                           ChunkCacheWriter& cache, int64_t frame);
+                           ChunkCacheWriter& cache, int64_t frame, SprayHistory* history,
+                           bool ids);
 
 }  // namespace surfstream

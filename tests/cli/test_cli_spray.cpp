@@ -153,3 +153,56 @@ TEST_CASE("cli: --spray out of core and resumed equals in core", "[cli][spray][o
   CHECK(run_cli("verify " + (d / "r").string()).code == 0);
   fs::remove_all(d);
 }
+
+TEST_CASE("cli: --spray-hysteresis by id over a sequence, resumed after crashes",
+          "[cli][spray][resume]") {
+  fs::path d = fresh_dir("spray_hyst");
+  // Frames 0-5: a 16 × 16 slab and 4 particles that are, frame by frame, just above it
+  // (fluid) or 15 r above it (spray): patterns 0 1 0 1 0 1 / 0 1 1 0 0 1 / 1 1 1 0 0 0 / ...
+  const int raw[4][6] = {{0, 1, 0, 1, 0, 1}, {0, 1, 1, 0, 0, 1}, {1, 1, 1, 0, 0, 0},
+                         {0, 0, 1, 1, 1, 1}};
+  for (int f = 0; f < 6; ++f) {
+    std::ofstream o(d / ("f_" + std::to_string(f) + ".ply"));
+    o << "ply\nformat ascii 1.0\nelement vertex " << 256 + 4
+      << "\nproperty float x\nproperty float y\nproperty float z\nproperty int id\nend_header\n";
+    for (int i = 0; i < 16; ++i)
+      for (int k = 0; k < 16; ++k) o << 0.02 * i << " 0 " << 0.02 * k << " " << 100 + 16 * i + k << "\n";
+    for (int p = 0; p < 4; ++p)
+      o << 0.01 + 0.08 * p << " " << (raw[p][f] ? 0.15 : 0.02) << " 0.1 " << p << "\n";
+  }
+  const std::string seq = "'" + (d / "f_{}.ply").string() + "' --frames 0:5 -r 0.01 --quiet --spray ";
+  RunResult a = run_cli("reconstruct " + seq + "-o " + (d / "a").string());
+  INFO(a.err);
+  REQUIRE(a.code == 0);
+  // Expected classes (K = 2): the first frame's raw class, then a change after 2 frames.
+  ChunkCacheReader r(d / "a");
+  for (int p = 0; p < 4; ++p) {
+    int cls = raw[p][0], run = 0;
+    for (int f = 0; f < 6; ++f) {
+      if (f > 0) {
+        if (raw[p][f] != cls) {
+          if (++run >= 2) cls = raw[p][f], run = 0;
+        } else {
+          run = 0;
+        }
+      }
+      const PointSet pts = r.load_frame_points(f);
+      const bool spray = std::find(pts.id.begin(), pts.id.end(), p) != pts.id.end();
+      INFO("particle " << p << " frame " << f);
+      CHECK(spray == bool(cls));
+    }
+  }
+  const auto pts = point_hashes(d / "a"), mesh = chunk_hashes(d / "a");
+  for (std::string point : {"state:3", "chunks:3"}) {
+    INFO("crash point " << point);
+    const fs::path out = d / ("c_" + point.substr(0, point.find(':')));
+    CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=" + point, "reconstruct " + seq + "-o " +
+                      out.string()).code == 128 + 9);
+    RunResult res = run_cli("reconstruct " + seq + "-o " + out.string() + " --resume");
+    INFO(res.err);
+    REQUIRE(res.code == 0);
+    CHECK(point_hashes(out) == pts);
+    CHECK(chunk_hashes(out) == mesh);
+  }
+  fs::remove_all(d);
+}

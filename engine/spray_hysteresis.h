@@ -1,0 +1,38 @@
+// spray_hysteresis.h — spray classes stabilised over frames by particle id (issue #19): a
+// particle's class changes only after the other class (spray_classification.h's raw class) has
+// held for K consecutive frames. The history keeps one byte per id that is spray or on its way
+// to switching (class bit + frames of the other class), nothing for settled fluid particles;
+// it serialises sorted by id (9 bytes per entry), so the bytes depend on the classes alone.
+// Cost: one hash lookup per particle per frame. With no history (first frame, a gap) the raw
+// classes are taken as they are.
+#pragma once
+#include <cstdint>
+#include <span>
+#include <unordered_map>
+#include <vector>
+
+#include "engine/spray_classification.h"
+
+namespace surfstream {
+
+struct SprayHistory {
+  bool valid = false;  ///< false: no previous frame (raw classes are used)
+  std::unordered_map<int64_t, uint8_t> state;  ///< bit 0: spray; bits 1-7: other-class frames
+};
+
+struct HysteresisStats {
+  uint64_t held_fluid = 0;  ///< raw spray kept as fluid (not yet K frames)
+  uint64_t held_spray = 0;  ///< raw fluid kept as spray
+  uint64_t switched = 0;    ///< particles whose class changed this frame
+};
+
+/// Replaces c.spray (and c.spray_particles) by the hysteresis classes of `source`'s particles
+/// (which must carry ids) and advances `h` to this frame. k ≥ 1 (1: no hysteresis).
+HysteresisStats apply_spray_hysteresis(const BrickSource& source, SprayClassification& c,
+                                       uint32_t k, SprayHistory& h);
+
+std::vector<uint8_t> encode_spray_history(const SprayHistory& h);
+/// Error(Stage::resume) for bytes that are not an encoded history.
+SprayHistory decode_spray_history(std::span<const uint8_t> bytes);
+
+}  // namespace surfstream
