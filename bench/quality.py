@@ -62,7 +62,8 @@ RECIPES = [{"name": m + ("/" + s if s else ""), "tool": "surfstream", "method": 
             "smoothing": s or "none", "args": a + sa + COMMON}
            for m, a in METHODS for s, sa in SMOOTHING]
 # +spray: isolated particles and small clusters become point chunks (issue #19), default N.
-SPRAY = ["--spray", "remove", "--spray-min-cluster", "16", "--spray-link", "4"]
+SPRAY = ["--spray", "remove", "--spray-min-cluster", "16", "--spray-link", "4",
+         "--spray-hysteresis", "2"]
 RECIPES += [{"name": m + "+spray", "tool": "surfstream", "method": m, "smoothing": "none",
              "spray": True, "args": a + SMOOTHING[0][1] + SPRAY + COMMON}
             for m, a in METHODS if m in ("zb05", "sph")]
@@ -85,7 +86,8 @@ PEERS = [
 QUICK_RECIPES = ["zb05"]
 PICTURE_FRAMES = {"sphere": 0, "dambreak": 36}  # scene -> frame whose mesh --keep keeps
 # recipes pictured in docs/quality.md (every method unsmoothed, the peer, one smoothed)
-PICTURE_RECIPES = [m for m, _ in METHODS] + ["openvdb", "zb05/weighted25", "zb05/constrained25"]
+PICTURE_RECIPES = [m for m, _ in METHODS] + ["openvdb", "zb05/weighted25", "zb05/constrained25",
+                                              "zb05+spray", "sph+spray"]
 
 # splashsurf 0.14 cannot be built here (no crates registry): its figures as issue #16 quotes
 # them, measured on this machine kind (r units; area jerk of the dam break 32-39).

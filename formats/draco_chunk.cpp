@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <cstring>
 #include <string>
+#include <type_traits>
 
 #include "draco/compression/config/compression_shared.h"
 #include "draco/compression/decode.h"
@@ -86,6 +87,36 @@ void set_exact_quantization_options(draco::ExpertEncoder& enc, int att_id, int d
     throw Error(Stage::encode,
                 "draco chunk: quantization parameters do not survive Draco's option parsing "
                 "(is LC_NUMERIC set to a locale without '.' decimals?)");
+}
+
+/// Header checks (length, magic, bitstream version, geometry type), then Draco's decoder.
+template <class Geometry>
+std::unique_ptr<Geometry> decode_geometry(std::span<const uint8_t> bytes, const std::string& what) {
+  constexpr bool mesh = std::is_same_v<Geometry, draco::Mesh>;
+  if (bytes.size() < kDracoHeaderBytes)
+    throw Error(Stage::input, what + ": " + std::to_string(bytes.size()) +
+                                  " bytes is too short for a Draco file");
+  if (std::memcmp(bytes.data(), "DRACO", 5) != 0)
+    throw Error(Stage::input, what + ": missing DRACO header");
+  if (bytes[5] != 2)
+    throw Error(Stage::input, what + ": unsupported Draco bitstream version " +
+                                  std::to_string(bytes[5]) + "." + std::to_string(bytes[6]));
+  if (bytes[7] != (mesh ? draco::TRIANGULAR_MESH : draco::POINT_CLOUD))
+    throw Error(Stage::input, what + (mesh ? ": not a triangle mesh" : ": not a point cloud"));
+  draco::DecoderBuffer buf;
+  buf.Init(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+  draco::Decoder dec;
+  auto decoded = [&] {
+    if constexpr (mesh)
+      return dec.DecodeMeshFromBuffer(&buf);
+    else
+      return dec.DecodePointCloudFromBuffer(&buf);
+  }();
+  if (!decoded.ok())
+    throw Error(Stage::input, what + ": cannot decode: " + decoded.status().error_msg_string());
+  std::unique_ptr<Geometry> g = std::move(decoded).value();
+  if (!g) throw Error(Stage::input, what + ": cannot decode");
+  return g;
 }
 
 }  // namespace
@@ -251,20 +282,8 @@ std::vector<uint8_t> encode_draco_points(const PointSet& p, const Quantization& 
 }
 
 PointSet decode_draco_points(std::span<const uint8_t> bytes, DracoAttributeIds* ids) {
-  if (bytes.size() < kDracoHeaderBytes)
-    throw Error(Stage::input, "draco points: " + std::to_string(bytes.size()) +
-                                  " bytes is too short for a Draco file");
-  if (std::memcmp(bytes.data(), "DRACO", 5) != 0)
-    throw Error(Stage::input, "draco points: missing DRACO header");
-  if (bytes[7] != draco::POINT_CLOUD) throw Error(Stage::input, "draco points: not a point cloud");
-  draco::DecoderBuffer buf;
-  buf.Init(reinterpret_cast<const char*>(bytes.data()), bytes.size());
-  draco::Decoder dec;
-  auto decoded = dec.DecodePointCloudFromBuffer(&buf);
-  if (!decoded.ok())
-    throw Error(Stage::input, "draco points: cannot decode: " + decoded.status().error_msg_string());
-  std::unique_ptr<draco::PointCloud> pc = std::move(decoded).value();
-  if (!pc) throw Error(Stage::input, "draco points: cannot decode");
+  const std::unique_ptr<draco::PointCloud> pc =
+      decode_geometry<draco::PointCloud>(bytes, "draco points");
   const draco::PointAttribute* pos = pc->GetNamedAttribute(draco::GeometryAttribute::POSITION);
   if (!pos || pos->num_components() != 3)
     throw Error(Stage::input, "draco points: no 3-component position attribute");
@@ -302,25 +321,7 @@ PointSet decode_draco_points(std::span<const uint8_t> bytes, DracoAttributeIds* 
 }
 
 DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes, DracoAttributeIds* ids) {
-  if (bytes.size() < kDracoHeaderBytes)
-    throw Error(Stage::input, "draco chunk: " + std::to_string(bytes.size()) +
-                                  " bytes is too short for a Draco file");
-  if (std::memcmp(bytes.data(), "DRACO", 5) != 0)
-    throw Error(Stage::input, "draco chunk: missing DRACO header");
-  if (bytes[5] != 2)
-    throw Error(Stage::input, "draco chunk: unsupported Draco bitstream version " +
-                                  std::to_string(bytes[5]) + "." + std::to_string(bytes[6]));
-  if (bytes[7] != draco::TRIANGULAR_MESH)
-    throw Error(Stage::input, "draco chunk: not a triangle mesh");
-
-  draco::DecoderBuffer buf;
-  buf.Init(reinterpret_cast<const char*>(bytes.data()), bytes.size());
-  draco::Decoder dec;
-  auto decoded = dec.DecodeMeshFromBuffer(&buf);
-  if (!decoded.ok())
-    throw Error(Stage::input, "draco chunk: cannot decode: " + decoded.status().error_msg_string());
-  std::unique_ptr<draco::Mesh> m = std::move(decoded).value();
-  if (!m) throw Error(Stage::input, "draco chunk: cannot decode");
+  const std::unique_ptr<draco::Mesh> m = decode_geometry<draco::Mesh>(bytes, "draco chunk");
 
   const draco::PointAttribute* pos = m->GetNamedAttribute(draco::GeometryAttribute::POSITION);
   if (!pos || pos->num_components() != 3)

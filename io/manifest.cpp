@@ -166,6 +166,47 @@ bool safe_relative(const std::string& file) {
 
 json index3_json(const Index3& b) { return json::array({b[0], b[1], b[2]}); }
 
+/// A "chunks" (mesh) or "points" (spray) array of records, sorted by brick, unique bricks.
+void read_records(const json& arr, const std::string& where, bool points,
+                  std::vector<ChunkRecord>& out) {
+  if (!arr.is_array()) bad(where, "expected an array");
+  for (size_t k = 0; k < arr.size(); ++k) {
+    const json& jc = arr[k];
+    const std::string wc = where + "[" + std::to_string(k) + "]";
+    ChunkRecord c;
+    c.brick = get_index3(field(jc, "brick", wc), wc + ".brick");
+    c.file = get_string(jc, "file", wc);
+    if (!safe_relative(c.file)) bad(wc + ".file", "must be a relative path inside the cache");
+    c.vertices = get_count(jc, points ? "points" : "vertices", wc);
+    if (!points) c.triangles = get_count(jc, "triangles", wc);
+    c.bytes = get_count(jc, "bytes", wc);
+    const json& bb = field(jc, "bbox", wc);
+    if (!bb.is_array() || bb.size() != 2) bad(wc + ".bbox", "expected [[x0,y0,z0],[x1,y1,z1]]");
+    c.bbox[0] = get_vec3(bb[0], wc + ".bbox");
+    c.bbox[1] = get_vec3(bb[1], wc + ".bbox");
+    c.xxh64 = parse_hex16(get_string(jc, "xxh64", wc), wc + ".xxh64");
+    out.push_back(std::move(c));
+  }
+  std::sort(out.begin(), out.end(),
+            [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
+  for (size_t k = 1; k < out.size(); ++k)
+    if (out[k].brick == out[k - 1].brick) bad(where, "duplicate brick");
+}
+
+json record_json(const ChunkRecord& c, bool points) {
+  json j = {{"brick", index3_json(c.brick)}, {"file", c.file}};
+  if (points) {
+    j["points"] = c.vertices;
+  } else {
+    j["vertices"] = c.vertices;
+    j["triangles"] = c.triangles;
+  }
+  j["bytes"] = c.bytes;
+  j["bbox"] = {{c.bbox[0][0], c.bbox[0][1], c.bbox[0][2]}, {c.bbox[1][0], c.bbox[1][1], c.bbox[1][2]}};
+  j["xxh64"] = hex16(c.xxh64);
+  return j;
+}
+
 }  // namespace
 
 std::string hex16(uint64_t v) {
@@ -241,16 +282,7 @@ void to_json(json& j, const Manifest& m) {
     std::stable_sort(chunks.begin(), chunks.end(),
                      [](const ChunkRecord* a, const ChunkRecord* b) { return a->brick < b->brick; });
     json jc = json::array();
-    for (const ChunkRecord* c : chunks) {
-      jc.push_back({{"brick", index3_json(c->brick)},
-                    {"file", c->file},
-                    {"vertices", c->vertices},
-                    {"triangles", c->triangles},
-                    {"bytes", c->bytes},
-                    {"bbox", {{c->bbox[0][0], c->bbox[0][1], c->bbox[0][2]},
-                              {c->bbox[1][0], c->bbox[1][1], c->bbox[1][2]}}},
-                    {"xxh64", hex16(c->xxh64)}});
-    }
+    for (const ChunkRecord* c : chunks) jc.push_back(record_json(*c, false));
     jf["chunks"] = std::move(jc);
     if (!f.points.empty()) {
       std::vector<const ChunkRecord*> pts;
@@ -259,14 +291,7 @@ void to_json(json& j, const Manifest& m) {
         return a->brick < b->brick;
       });
       json jp = json::array();
-      for (const ChunkRecord* c : pts)
-        jp.push_back({{"brick", index3_json(c->brick)},
-                      {"file", c->file},
-                      {"points", c->vertices},
-                      {"bytes", c->bytes},
-                      {"bbox", {{c->bbox[0][0], c->bbox[0][1], c->bbox[0][2]},
-                                {c->bbox[1][0], c->bbox[1][1], c->bbox[1][2]}}},
-                      {"xxh64", hex16(c->xxh64)}});
+      for (const ChunkRecord* c : pts) jp.push_back(record_json(*c, true));
       jf["points"] = std::move(jp);
     }
     std::vector<Index3> empty = f.empty_bricks;
@@ -347,52 +372,9 @@ void from_json(const json& j, Manifest& m) {
           if (f.attributes[l].name == f.attributes.back().name) bad(wa, "duplicate name");
       }
     }
-    const json& chunks = field(jf, "chunks", w);
-    if (!chunks.is_array()) bad(w + ".chunks", "expected an array");
-    for (size_t k = 0; k < chunks.size(); ++k) {
-      const json& jc = chunks[k];
-      const std::string wc = w + ".chunks[" + std::to_string(k) + "]";
-      ChunkRecord c;
-      c.brick = get_index3(field(jc, "brick", wc), wc + ".brick");
-      c.file = get_string(jc, "file", wc);
-      if (!safe_relative(c.file)) bad(wc + ".file", "must be a relative path inside the cache");
-      c.vertices = get_count(jc, "vertices", wc);
-      c.triangles = get_count(jc, "triangles", wc);
-      c.bytes = get_count(jc, "bytes", wc);
-      const json& bb = field(jc, "bbox", wc);
-      if (!bb.is_array() || bb.size() != 2) bad(wc + ".bbox", "expected [[x0,y0,z0],[x1,y1,z1]]");
-      c.bbox[0] = get_vec3(bb[0], wc + ".bbox");
-      c.bbox[1] = get_vec3(bb[1], wc + ".bbox");
-      c.xxh64 = parse_hex16(get_string(jc, "xxh64", wc), wc + ".xxh64");
-      f.chunks.push_back(std::move(c));
-    }
-    std::sort(f.chunks.begin(), f.chunks.end(),
-              [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
-    for (size_t k = 1; k < f.chunks.size(); ++k)
-      if (f.chunks[k].brick == f.chunks[k - 1].brick) bad(w + ".chunks", "duplicate brick");
-    if (auto it = jf.find("points"); it != jf.end() && !it->is_null()) {
-      if (!it->is_array()) bad(w + ".points", "expected an array");
-      for (size_t k = 0; k < it->size(); ++k) {
-        const json& jc = (*it)[k];
-        const std::string wc = w + ".points[" + std::to_string(k) + "]";
-        ChunkRecord c;
-        c.brick = get_index3(field(jc, "brick", wc), wc + ".brick");
-        c.file = get_string(jc, "file", wc);
-        if (!safe_relative(c.file)) bad(wc + ".file", "must be a relative path inside the cache");
-        c.vertices = get_count(jc, "points", wc);
-        c.bytes = get_count(jc, "bytes", wc);
-        const json& bb = field(jc, "bbox", wc);
-        if (!bb.is_array() || bb.size() != 2) bad(wc + ".bbox", "expected [[x0,y0,z0],[x1,y1,z1]]");
-        c.bbox[0] = get_vec3(bb[0], wc + ".bbox");
-        c.bbox[1] = get_vec3(bb[1], wc + ".bbox");
-        c.xxh64 = parse_hex16(get_string(jc, "xxh64", wc), wc + ".xxh64");
-        f.points.push_back(std::move(c));
-      }
-      std::sort(f.points.begin(), f.points.end(),
-                [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
-      for (size_t k = 1; k < f.points.size(); ++k)
-        if (f.points[k].brick == f.points[k - 1].brick) bad(w + ".points", "duplicate brick");
-    }
+    read_records(field(jf, "chunks", w), w + ".chunks", false, f.chunks);
+    if (auto it = jf.find("points"); it != jf.end() && !it->is_null())
+      read_records(*it, w + ".points", true, f.points);
     const json& empty = field(jf, "empty_bricks", w);
     if (!empty.is_array()) bad(w + ".empty_bricks", "expected an array");
     for (const json& b : empty) f.empty_bricks.push_back(get_index3(b, w + ".empty_bricks"));

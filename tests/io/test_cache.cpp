@@ -247,7 +247,7 @@ TEST_CASE("manifest: malformed files give one-line input errors", "[cache][manif
   expect("[]", "expected a JSON object");
   expect(edited([](json& j) { j["format"] = "something-else"; }), "not a surfstream mesh cache");
   expect(edited([](json& j) { j.erase("format"); }), "format");
-  expect(edited([](json& j) { j["version"] = 2; }), "unsupported version 2");
+  expect(edited([](json& j) { j["version"] = 3; }), "unsupported version 3");  // 2: points
   expect(edited([](json& j) { j["lattice"].erase("cell_size"); }), "lattice.cell_size: missing");
   expect(edited([](json& j) { j["lattice"]["anchor"] = {1, 2}; }), "lattice.anchor");
   expect(edited([](json& j) { j["parameters"]["radius"] = 0.5; }), "parameters_hash");

@@ -15,13 +15,7 @@ using namespace surfstream;
 
 namespace {
 
-BrickPlan plan() {
-  BrickPlan pl;
-  pl.lattice.dx = 0.5;
-  pl.brick_cells = 8;
-  pl.halo.particle_reach = 4;
-  return pl;
-}
+BrickPlan plan() { return BrickPlan{.lattice = {{0, 0, 0}, 0.5}, .brick_cells = 8, .halo = {0, 4.0}}; }
 
 /// A 20 × 20 slab (ids 1000+) and particle k (id k) at x = 5k + 1, either just above the slab
 /// (linked: fluid) or 20 above it (alone: spray).
