@@ -89,6 +89,20 @@ void set_exact_quantization_options(draco::ExpertEncoder& enc, int att_id, int d
                 "(is LC_NUMERIC set to a locale without '.' decimals?)");
 }
 
+/// A valid grid, and every position inside its box (and finite); `what` starts the message.
+void check_positions(const std::vector<float>& pos, const Quantization& q, const std::string& what) {
+  const std::string kind = what.substr(0, what.find(':'));
+  if (q.bits < 1 || q.bits > 30 || !(q.range > 0.f))
+    throw Error(Stage::encode, kind + ": invalid quantization");
+  for (size_t i = 0; i < pos.size(); ++i) {
+    const int a = int(i % 3);
+    const float x = pos[i];
+    if (!(x >= q.origin[a]) || !(double(x) <= double(q.origin[a]) + double(q.range)))
+      throw Error(Stage::encode, what + std::to_string(i / 3) +
+                                     " lies outside the quantization box (or is not finite)");
+  }
+}
+
 /// Header checks (length, magic, bitstream version, geometry type), then Draco's decoder.
 template <class Geometry>
 std::unique_ptr<Geometry> decode_geometry(std::span<const uint8_t> bytes, const std::string& what) {
@@ -134,18 +148,9 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
     throw Error(Stage::encode, "draco chunk: mesh too large for one chunk");
   if (speed < 0 || speed > 9)
     throw Error(Stage::encode, "draco chunk: speed must be 0..9 (10 selects sequential coding)");
-  if (q.bits < 1 || q.bits > 30 || !(q.range > 0.f))
-    throw Error(Stage::encode, "draco chunk: invalid quantization");
   for (uint32_t i : mesh.triangles)
     if (i >= nv) throw Error(Stage::encode, "draco chunk: triangle index out of range");
-  for (size_t v = 0; v < nv; ++v) {
-    for (int a = 0; a < 3; ++a) {
-      const float x = mesh.positions[3 * v + a];
-      if (!(x >= q.origin[a]) || !(double(x) <= double(q.origin[a]) + double(q.range)))
-        throw Error(Stage::encode, "draco chunk: vertex " + std::to_string(v) +
-                                       " lies outside the quantization box (or is not finite)");
-    }
-  }
+  check_positions(mesh.positions, q, "draco chunk: vertex ");
 
   draco::Mesh dm;
   dm.set_num_points(uint32_t(nv));
@@ -226,15 +231,7 @@ std::vector<uint8_t> encode_draco_points(const PointSet& p, const Quantization& 
       (!p.velocity.empty() && p.velocity.size() != 3 * n) || (!p.id.empty() && p.id.size() != n))
     throw Error(Stage::encode, "draco points: inconsistent array sizes");
   if (n > uint32_t(INT32_MAX)) throw Error(Stage::encode, "draco points: too many points");
-  if (q.bits < 1 || q.bits > 30 || !(q.range > 0.f))
-    throw Error(Stage::encode, "draco points: invalid quantization");
-  for (size_t v = 0; v < n; ++v)
-    for (int a = 0; a < 3; ++a) {
-      const float x = p.positions[3 * v + a];
-      if (!(x >= q.origin[a]) || !(double(x) <= double(q.origin[a]) + double(q.range)))
-        throw Error(Stage::encode, "draco points: point " + std::to_string(v) +
-                                       " lies outside the quantization box (or is not finite)");
-    }
+  check_positions(p.positions, q, "draco points: point ");
   draco::PointCloud pc;
   pc.set_num_points(uint32_t(n));
   auto add = [&](draco::GeometryAttribute::Type type, draco::DataType dt, int comps,
