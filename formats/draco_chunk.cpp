@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <cstring>
 #include <string>
+#include <type_traits>
 
 #include "draco/compression/config/compression_shared.h"
 #include "draco/compression/decode.h"
@@ -13,6 +14,7 @@
 #include "draco/core/options.h"
 #include "draco/metadata/geometry_metadata.h"
 #include "draco/mesh/mesh.h"
+#include "draco/point_cloud/point_cloud.h"
 #include "engine/error.h"
 
 namespace surfstream {
@@ -87,6 +89,50 @@ void set_exact_quantization_options(draco::ExpertEncoder& enc, int att_id, int d
                 "(is LC_NUMERIC set to a locale without '.' decimals?)");
 }
 
+/// A valid grid, and every position inside its box (and finite); `what` starts the message.
+void check_positions(const std::vector<float>& pos, const Quantization& q, const std::string& what) {
+  const std::string kind = what.substr(0, what.find(':'));
+  if (q.bits < 1 || q.bits > 30 || !(q.range > 0.f))
+    throw Error(Stage::encode, kind + ": invalid quantization");
+  for (size_t i = 0; i < pos.size(); ++i) {
+    const int a = int(i % 3);
+    const float x = pos[i];
+    if (!(x >= q.origin[a]) || !(double(x) <= double(q.origin[a]) + double(q.range)))
+      throw Error(Stage::encode, what + std::to_string(i / 3) +
+                                     " lies outside the quantization box (or is not finite)");
+  }
+}
+
+/// Header checks (length, magic, bitstream version, geometry type), then Draco's decoder.
+template <class Geometry>
+std::unique_ptr<Geometry> decode_geometry(std::span<const uint8_t> bytes, const std::string& what) {
+  constexpr bool mesh = std::is_same_v<Geometry, draco::Mesh>;
+  if (bytes.size() < kDracoHeaderBytes)
+    throw Error(Stage::input, what + ": " + std::to_string(bytes.size()) +
+                                  " bytes is too short for a Draco file");
+  if (std::memcmp(bytes.data(), "DRACO", 5) != 0)
+    throw Error(Stage::input, what + ": missing DRACO header");
+  if (bytes[5] != 2)
+    throw Error(Stage::input, what + ": unsupported Draco bitstream version " +
+                                  std::to_string(bytes[5]) + "." + std::to_string(bytes[6]));
+  if (bytes[7] != (mesh ? draco::TRIANGULAR_MESH : draco::POINT_CLOUD))
+    throw Error(Stage::input, what + (mesh ? ": not a triangle mesh" : ": not a point cloud"));
+  draco::DecoderBuffer buf;
+  buf.Init(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+  draco::Decoder dec;
+  auto decoded = [&] {
+    if constexpr (mesh)
+      return dec.DecodeMeshFromBuffer(&buf);
+    else
+      return dec.DecodePointCloudFromBuffer(&buf);
+  }();
+  if (!decoded.ok())
+    throw Error(Stage::input, what + ": cannot decode: " + decoded.status().error_msg_string());
+  std::unique_ptr<Geometry> g = std::move(decoded).value();
+  if (!g) throw Error(Stage::input, what + ": cannot decode");
+  return g;
+}
+
 }  // namespace
 
 std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q, int speed,
@@ -102,18 +148,9 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
     throw Error(Stage::encode, "draco chunk: mesh too large for one chunk");
   if (speed < 0 || speed > 9)
     throw Error(Stage::encode, "draco chunk: speed must be 0..9 (10 selects sequential coding)");
-  if (q.bits < 1 || q.bits > 30 || !(q.range > 0.f))
-    throw Error(Stage::encode, "draco chunk: invalid quantization");
   for (uint32_t i : mesh.triangles)
     if (i >= nv) throw Error(Stage::encode, "draco chunk: triangle index out of range");
-  for (size_t v = 0; v < nv; ++v) {
-    for (int a = 0; a < 3; ++a) {
-      const float x = mesh.positions[3 * v + a];
-      if (!(x >= q.origin[a]) || !(double(x) <= double(q.origin[a]) + double(q.range)))
-        throw Error(Stage::encode, "draco chunk: vertex " + std::to_string(v) +
-                                       " lies outside the quantization box (or is not finite)");
-    }
-  }
+  check_positions(mesh.positions, q, "draco chunk: vertex ");
 
   draco::Mesh dm;
   dm.set_num_points(uint32_t(nv));
@@ -187,26 +224,101 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
                               reinterpret_cast<const uint8_t*>(buf.data()) + buf.size());
 }
 
-DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes, DracoAttributeIds* ids) {
-  if (bytes.size() < kDracoHeaderBytes)
-    throw Error(Stage::input, "draco chunk: " + std::to_string(bytes.size()) +
-                                  " bytes is too short for a Draco file");
-  if (std::memcmp(bytes.data(), "DRACO", 5) != 0)
-    throw Error(Stage::input, "draco chunk: missing DRACO header");
-  if (bytes[5] != 2)
-    throw Error(Stage::input, "draco chunk: unsupported Draco bitstream version " +
-                                  std::to_string(bytes[5]) + "." + std::to_string(bytes[6]));
-  if (bytes[7] != draco::TRIANGULAR_MESH)
-    throw Error(Stage::input, "draco chunk: not a triangle mesh");
+std::vector<uint8_t> encode_draco_points(const PointSet& p, const Quantization& q) {
+  const size_t n = p.size();
+  if (n == 0) throw Error(Stage::encode, "draco points: refusing to encode an empty point set");
+  if (p.positions.size() != 3 * n || p.radius.size() != n ||
+      (!p.velocity.empty() && p.velocity.size() != 3 * n) || (!p.id.empty() && p.id.size() != n))
+    throw Error(Stage::encode, "draco points: inconsistent array sizes");
+  if (n > uint32_t(INT32_MAX)) throw Error(Stage::encode, "draco points: too many points");
+  check_positions(p.positions, q, "draco points: point ");
+  draco::PointCloud pc;
+  pc.set_num_points(uint32_t(n));
+  auto add = [&](draco::GeometryAttribute::Type type, draco::DataType dt, int comps,
+                 const void* data, size_t elem_bytes, const char* name) {
+    draco::GeometryAttribute ga;
+    ga.Init(type, nullptr, int8_t(comps), dt, false, int64_t(elem_bytes) * comps, 0);
+    const int id = pc.AddAttribute(ga, true, uint32_t(n));
+    draco::PointAttribute* att = pc.attribute(id);
+    const uint8_t* bytes = static_cast<const uint8_t*>(data);
+    for (size_t v = 0; v < n; ++v)
+      att->SetAttributeValue(draco::AttributeValueIndex(uint32_t(v)),
+                             bytes + v * elem_bytes * size_t(comps));
+    if (name) {
+      auto md = std::make_unique<draco::AttributeMetadata>();
+      md->AddEntryString("name", name);
+      pc.AddAttributeMetadata(id, std::move(md));
+    }
+    return id;
+  };
+  const int pos_id = add(draco::GeometryAttribute::POSITION, draco::DT_FLOAT32, 3,
+                         p.positions.data(), 4, nullptr);
+  add(draco::GeometryAttribute::GENERIC, draco::DT_FLOAT32, 1, p.radius.data(), 4, "radius");
+  if (!p.velocity.empty())
+    add(draco::GeometryAttribute::GENERIC, draco::DT_FLOAT32, 3, p.velocity.data(), 4, "velocity");
+  int id_id = -1;
+  if (!p.id.empty()) {
+    // Four 16-bit words, low first: Draco's entropy coder sizes a histogram by the largest
+    // symbol, so 32-bit words of large ids fail in 1.5.5.
+    std::vector<uint16_t> words(4 * n);
+    for (size_t v = 0; v < n; ++v)
+      for (int w = 0; w < 4; ++w) words[4 * v + w] = uint16_t(uint64_t(p.id[v]) >> (16 * w));
+    id_id = add(draco::GeometryAttribute::GENERIC, draco::DT_UINT16, 4, words.data(), 2, "id");
+  }
+  draco::ExpertEncoder enc(pc);
+  enc.SetAttributeExplicitQuantization(pos_id, q.bits, 3, q.origin.data(), q.range);
+  set_exact_quantization_options(enc, pos_id, 3, q.origin.data(), q.range);
+  if (id_id >= 0) enc.SetAttributePredictionScheme(id_id, draco::PREDICTION_NONE);
+  enc.SetSpeedOptions(kDefaultDracoSpeed, kDefaultDracoSpeed);
+  enc.SetEncodingMethod(draco::POINT_CLOUD_SEQUENTIAL_ENCODING);
+  draco::EncoderBuffer buf;
+  const draco::Status st = enc.EncodeToBuffer(&buf);
+  if (!st.ok()) throw Error(Stage::encode, "draco points: " + st.error_msg_string());
+  return std::vector<uint8_t>(reinterpret_cast<const uint8_t*>(buf.data()),
+                              reinterpret_cast<const uint8_t*>(buf.data()) + buf.size());
+}
 
-  draco::DecoderBuffer buf;
-  buf.Init(reinterpret_cast<const char*>(bytes.data()), bytes.size());
-  draco::Decoder dec;
-  auto decoded = dec.DecodeMeshFromBuffer(&buf);
-  if (!decoded.ok())
-    throw Error(Stage::input, "draco chunk: cannot decode: " + decoded.status().error_msg_string());
-  std::unique_ptr<draco::Mesh> m = std::move(decoded).value();
-  if (!m) throw Error(Stage::input, "draco chunk: cannot decode");
+PointSet decode_draco_points(std::span<const uint8_t> bytes, DracoAttributeIds* ids) {
+  const std::unique_ptr<draco::PointCloud> pc =
+      decode_geometry<draco::PointCloud>(bytes, "draco points");
+  const draco::PointAttribute* pos = pc->GetNamedAttribute(draco::GeometryAttribute::POSITION);
+  if (!pos || pos->num_components() != 3)
+    throw Error(Stage::input, "draco points: no 3-component position attribute");
+  PointSet out;
+  const uint32_t np = pc->num_points();
+  copy_float3(*pos, np, out.positions);
+  if (ids) ids->position = int(pos->unique_id());
+  for (int32_t i = 0; i < pc->num_attributes(); ++i) {
+    const draco::PointAttribute* att = pc->attribute(i);
+    if (att->attribute_type() != draco::GeometryAttribute::GENERIC) continue;
+    const draco::AttributeMetadata* md = pc->GetAttributeMetadataByAttributeId(i);
+    std::string name;
+    if (!md || !md->GetEntryString("name", &name)) continue;
+    if (name == "radius" && att->num_components() == 1) {
+      copy_floats(*att, np, 1, out.radius);
+      if (ids) ids->generic.push_back(int(att->unique_id()));
+    } else if (name == "velocity" && att->num_components() == 3) {
+      copy_floats(*att, np, 3, out.velocity);
+      if (ids) ids->generic.push_back(int(att->unique_id()));
+    } else if (name == "id" && att->num_components() == 4) {
+      out.id.resize(np);
+      for (uint32_t v = 0; v < np; ++v) {
+        uint16_t w[4];
+        if (!att->ConvertValue<uint16_t>(att->mapped_index(draco::PointIndex(v)), 4, w))
+          throw Error(Stage::input, "draco points: id cannot be read");
+        uint64_t u = 0;
+        for (int k = 0; k < 4; ++k) u |= uint64_t(w[k]) << (16 * k);
+        out.id[v] = int64_t(u);
+      }
+    }
+  }
+  if (out.radius.size() != np)
+    throw Error(Stage::input, "draco points: no radius attribute");
+  return out;
+}
+
+DecodedMesh decode_draco_chunk(std::span<const uint8_t> bytes, DracoAttributeIds* ids) {
+  const std::unique_ptr<draco::Mesh> m = decode_geometry<draco::Mesh>(bytes, "draco chunk");
 
   const draco::PointAttribute* pos = m->GetNamedAttribute(draco::GeometryAttribute::POSITION);
   if (!pos || pos->num_components() != 3)

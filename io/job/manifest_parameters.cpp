@@ -23,9 +23,18 @@ nlohmann::json temporal_parameters(const ReconstructOptions& o) {
   return t;
 }
 
+nlohmann::json spray_parameters(const ReconstructOptions& o) {
+  return {{"mode", o.spray},
+          {"min_cluster", o.spray_min_cluster ? o.spray_min_cluster : kDefaultSprayMinCluster},
+          {"link_r", o.spray_link > 0 ? o.spray_link : o.kernel_radius},
+          {"hysteresis", o.spray_hysteresis}};
+}
+
 uint64_t carried_state_hash(const ReconstructOptions& o) {
   nlohmann::json j = {{"particle_radius", o.particle_radius}, {"drop_invalid", o.drop_invalid}};
   if (o.temporal) j["temporal"] = temporal_parameters(o);
+  if (!o.spray.empty() && o.spray_hysteresis != 1)  // the per-id classes depend on these
+    j["spray"] = spray_parameters(o);
   if (o.clip_box) j["clip_box"] = {o.clip_box->lo, o.clip_box->hi};
   const std::string d = j.dump();
   return XXH64(d.data(), d.size(), 0);
@@ -76,6 +85,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   // `area` used to mean the grid gradient: caches written then must not resume as face normals.
   if (o.normals == "area") j["area_normals"] = "faces";
   if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;
+  if (!o.spray.empty()) j["spray"] = spray_parameters(o);  // only when on: hashes unchanged
   if (o.temporal) j["temporal"] = temporal_parameters(o);
   return j;
 }

@@ -13,6 +13,7 @@
 
 #include "engine/error.h"
 #include "io/chunk_cache.h"
+#include "engine/spray_hysteresis.h"
 #include "io/job/carried_state.h"
 #include "io/job/frame_bricks.h"
 #include "io/job/job_stats.h"
@@ -21,6 +22,7 @@
 #include "io/job/read_and_bin.h"
 #include "io/job/settings.h"
 #include "io/job/signals.h"
+#include "io/job/spray_stage.h"
 #include "io/job/stages.h"
 #include "io/job/timing.h"
 #include "io/memory_budget.h"
@@ -63,6 +65,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   // `carried_frame` is the frame whose end the carriers hold (none: nothing carried).
   std::unique_ptr<TemporalFilter> temporal;
   if (s.temporal) temporal = std::make_unique<TemporalFilter>(*s.temporal);
+  // --spray hysteresis (K > 1): the per-id classes (spray_hysteresis.h), section "spray".
+  std::unique_ptr<SprayHistory> spray_hist;
+  if (s.spray.on && s.spray.hysteresis > 1) spray_hist = std::make_unique<SprayHistory>();
+  const bool carriers = temporal || spray_hist;
   const uint64_t state_hash = carried_state_hash(o);
   constexpr int64_t kNoFrame = INT64_MIN;
   int64_t carried_frame = kNoFrame;
@@ -88,29 +94,39 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // OUTDIR/state when that frame was completed by an earlier run); none for the job's first
     // frame; a gap (the previous frame missing or skipped) resets it.
     std::string carried_label;
-    if (temporal) {
+    auto reset_carriers = [&] {
+      if (temporal) temporal->reset();
+      if (spray_hist) *spray_hist = SprayHistory();
+    };
+    if (carriers) {
       const int64_t pred = index - s.frame_step;
       const FrameRecord* pred_rec = cache ? cache->manifest().find_frame(pred) : nullptr;
       if (carried_frame != kNoFrame && carried_frame == pred) {
         carried_label = "carried";
       } else if (pred_rec && pred_rec->complete) {
         const CarriedState st = read_carried_state(o.outdir, pred, state_hash);
-        const auto sec = st.sections.find("temporal");
-        if (sec == st.sections.end())
-          throw Error(Stage::resume, carried_state_path(o.outdir, pred).string() +
-                                         ": no temporal section in the state file");
+        auto section = [&](const char* name) -> const std::vector<uint8_t>& {
+          const auto sec = st.sections.find(name);
+          if (sec == st.sections.end())
+            throw Error(Stage::resume, carried_state_path(o.outdir, pred).string() + ": no " +
+                                           name + " section in the state file");
+          return sec->second;
+        };
         try {
-          temporal->load(sec->second);
+          if (temporal) temporal->load(section("temporal"));
+          if (spray_hist) *spray_hist = decode_spray_history(section("spray"));
+        } catch (const Error&) {
+          throw;
         } catch (const std::exception& e) {
           throw Error(Stage::resume, carried_state_path(o.outdir, pred).string() +
-                                         ": corrupt temporal section (" + e.what() + ")");
+                                         ": corrupt state section (" + e.what() + ")");
         }
         carried_label = "loaded";
       } else if (index == s.frames.front().first) {
-        temporal->reset();
+        reset_carriers();
         carried_label = "fresh";
       } else {
-        temporal->reset();
+        reset_carriers();
         carried_label = "reset_gap";
         ++temporal_resets;
         progress.clear();
@@ -129,11 +145,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       if (temporal) {
         temporal_read_bytes = temporal->resident_bytes();
         temporal->finish_frame(in.temporal);
-        carried_frame = index;
       }
+      if (carriers) carried_frame = index;  // spray_hist advances in the spray stage below
     } catch (const Error& e) {
-      if (temporal) {  // the half-built state is gone; the next frame sees a gap
-        temporal->reset();
+      if (carriers) {  // the half-built state is gone; the next frame sees a gap
+        reset_carriers();
         carried_frame = kNoFrame;
       }
       if (!s.pattern || o.strict) throw;
@@ -190,10 +206,19 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     rec.quantization = q;
     rec.attributes = attribute_quantizations(s.attributes, in);
 
+    // Stage: spray (--spray): classify, write the point chunks, and with `remove` the bricks
+    // gather without the spray particles.
+    std::optional<SprayFrame> spray;
+    if (s.spray.on) {
+      spray = run_spray_stage(s, bins, q, *cache, index, spray_hist.get(), in.ids);
+      rec.points = spray->points;
+    }
+
     // Stage: bricks (gather → field → node stages → marching cubes → attributes), the mesh
     // pass when asked for, then encode → write chunk → journal, streamed brick by brick.
     const FrameBricks frame{o,     s,           stages, in,      mem,   q,       rec.attributes,
-                            index, done_before, *cache, journal, crash, progress};
+                            index, done_before, *cache, journal, crash, progress,
+                            spray && spray->filtered ? spray->filtered.get() : nullptr};
     FrameBricksResult bricks = run_frame_bricks(frame);
 
     // Stage: complete the frame (manifest rewritten atomically).
@@ -213,16 +238,17 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // The carried state goes to disk (durably) before the manifest marks the frame complete; the
     // previous frame's file only once it is (a crash between the two resumes from either).
     uint64_t state_file_bytes = 0;
-    if (temporal) {
+    if (carriers) {
       CarriedState cs;
       cs.frame = index;
       cs.params_hash = state_hash;
-      cs.sections["temporal"] = temporal->save();
+      if (temporal) cs.sections["temporal"] = temporal->save();
+      if (spray_hist) cs.sections["spray"] = encode_spray_history(*spray_hist);
       state_file_bytes = write_carried_state(o.outdir, cs);
       crash.hit("state");
     }
     cache->complete_frame(std::move(rec));
-    if (temporal) remove_other_carried_states(o.outdir, index);
+    if (carriers) remove_other_carried_states(o.outdir, index);
     journal.remove();
     progress.clear();
     if (!o.merged.empty())
@@ -247,6 +273,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       fs_json["temporal"] = temporal_frame_stats(in.temporal, carried_label, carried_bytes,
                                                  temporal_read_bytes, state_file_bytes,
                                                  s.particle_radius);
+    if (spray) {
+      fs_json["spray"] = spray->stats();
+      sum.spray_particles += spray->classes->spray_particles;
+      sum.spray_points_written += spray->written;
+      sum.spray_merged += spray->classes->merged;
+    }
     frame_stats_list.push_back(std::move(fs_json));
   }
   if (sum.frames_done == 0 && sum.frames_resumed == 0)
@@ -260,6 +292,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     fs::remove(s.spill.work_dir, ec);
   }
   sum.stats = run_stats(o, s, sum, std::move(frame_stats_list), seconds_since(t_start));
+  if (s.spray.on)
+    sum.stats["spray"] = {{"mode", o.spray},
+                          {"min_cluster", s.spray.min_cluster},
+                          {"link_distance", s.spray.link},
+                          {"spray_particles", sum.spray_particles},
+                          {"points_written", sum.spray_points_written},
+                          {"clusters_merged", sum.spray_merged}};
   if (temporal) sum.stats["temporal_resets"] = temporal_resets;
   return sum;
 }
