@@ -495,10 +495,10 @@ TABLES = [  # (title, scenes, columns (key, header, digits))
 
 def markdown(rows, meta):
     run = meta.get("merged_from") or meta
-    out = [f"Measured {run['date']} on main {meta['commit']} ({meta['machine']}, shared), "
+    out = [f"Measured {run['date']} on {run.get('commit', meta['commit'])} ({meta['machine']}, shared), "
            f"threads {meta['threads']}, mode {meta['mode']}: `{meta['command']}` took "
            f"{run['seconds'] / 60:.0f} min, load average {' '.join(run.get('load_avg', []))} "
-           f"at the end" + (f"; rows re-run {meta['date']} replaced theirs" if
+           f"at the end" + (f"; rows re-run up to {meta['date']} (last on {meta['commit']}) replaced theirs" if
                             meta.get("merged_from") else "") + ".", ""]
     for s in meta["skips"]:
         out.append(f"- {s}")
@@ -675,7 +675,7 @@ def main():
                 "load_avg": open("/proc/loadavg").read().split()[:3]}
         if a.merge_json:
             meta["merged_from"] = old["meta"].get("merged_from") or {
-                k: old["meta"].get(k) for k in ("date", "seconds", "load_avg")}
+                k: old["meta"].get(k) for k in ("date", "commit", "seconds", "load_avg")}
         return finish(a, rows, meta, keep)
     finally:
         shutil.rmtree(run.work, ignore_errors=True)
