@@ -63,7 +63,7 @@ RECIPES = [{"name": m + ("/" + s if s else ""), "tool": "surfstream", "method": 
            for m, a in METHODS for s, sa in SMOOTHING]
 # --temporal (issue #18): the alpha-beta position filter by id, its settings pinned.
 TEMPORAL = ["--temporal", "--temporal-alpha", "0.35", "--temporal-beta", "0.05",
-            "--temporal-bound", "0.5", "--temporal-velocity", "estimate"]
+            "--temporal-gamma", "0", "--temporal-bound", "0.5", "--temporal-velocity", "auto"]
 TEMPORAL_BASES = ["zb05", "zb05/weighted25", "sph", "sph/weighted25"]
 RECIPES += [dict(r, name=r["name"] + "+temporal", args=r["args"] + TEMPORAL)
             for r in list(RECIPES) if r["name"] in TEMPORAL_BASES]
@@ -199,6 +199,9 @@ def real_scenes(skips):
     if all(os.path.exists(p) for p in db):
         S["dambreak"] = dict(files=db, first=32, r=0.009, measure="sequence",
                              pattern=os.path.join(dd, "sph", "dambreak", "frame_{:03}.bgeo"),
+                             # the simulation's frame rate (data README): --temporal's
+                             # prediction uses the files' velocities with it
+                             surfstream_args=["--fps", "30"],
                              what="SPlisHSPlasH dam break frames 32-39 (166k particles, ids)")
     else:
         skips.append(f"SKIP dambreak: {db[0]} .. frame_039.bgeo not found")
@@ -281,7 +284,8 @@ class Runner:
             cache, stats = os.path.join(out, "cache"), os.path.join(out, "stats.json")
             cmd = [self.ss, "reconstruct", pattern if len(files) > 1 else files[0], "-o", cache,
                    "-r", r, "--overwrite", "--quiet", "--stats-json", stats,
-                   "--threads", str(self.a.threads)] + with_extra(recipe["args"], self.a.extra)
+                   "--threads", str(self.a.threads)] + scene.get("surfstream_args", []) + \
+                with_extra(recipe["args"], self.a.extra)
             if len(files) > 1:
                 cmd += ["--frames", f"{first}:{first + len(files) - 1}"]
             p = sh_tool(cmd)

@@ -143,12 +143,15 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "--temporal: weight of the measured position, (0, 1] (0.35)");
   c->add_option("--temporal-beta", o.temporal_beta,
                 "--temporal: weight of the velocity correction, [0, 1) (0.05)");
+  c->add_option("--temporal-gamma", o.temporal_gamma,
+                "--temporal: weight of the acceleration correction, [0, 1); 0 = alpha-beta (0)");
   c->add_option("--temporal-bound", o.temporal_bound,
                 "--temporal: max distance of a filtered position from the measured one, "
                 "multiples of r (0.5)");
   c->add_option("--temporal-velocity", o.temporal_velocity,
-                "--temporal: estimate (trend of the filtered positions) or input (the velocity "
-                "attribute; needs --fps)");
+                "--temporal: what predicts the next position: auto (the velocity attribute when "
+                "present and --fps is given, else estimate), estimate (trend of the filtered "
+                "positions) or input (the velocity attribute; needs --fps) (auto)");
   c->add_option("--merged", o.merged, "also write the welded mesh (.ply/.obj; {} per frame)");
   c->add_option("--field-vdb", o.field_vdb,
                 "also write the field's narrow band (|phi| < 3 dx) as an OpenVDB level set "

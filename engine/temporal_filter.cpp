@@ -24,18 +24,26 @@ TemporalFilter::Result TemporalFilter::filter(int64_t id, double x[3], const flo
   }
   r.carried = true;
   out.age = it->age == UINT32_MAX ? it->age : it->age + 1;
-  if (it->age == 0 && !use_input) {  // second sighting: the trend from the raw difference
-    for (int a = 0; a < 3; ++a) out.v[a] = float(x[a] - it->x[a]), out.x[a] = x[a];
+  // Second sighting: the trend from the raw difference; third (with gamma): the acceleration.
+  if (!use_input && (it->age == 0 || (it->age == 1 && s_.gamma > 0))) {
+    for (int a = 0; a < 3; ++a) {
+      out.v[a] = float(x[a] - it->x[a]);
+      out.acc[a] = it->age == 1 ? out.v[a] - it->v[a] : 0.f;
+      out.x[a] = x[a];
+    }
     return r;
   }
   double f[3], res[3];
   for (int a = 0; a < 3; ++a) {
-    // Prediction: the carried trend, or the input velocity (trapezoid of the two frames').
+    // Prediction: the carried trend (+ acceleration), or the input velocity (trapezoid of the
+    // two frames').
     const double v = use_input ? 0.5 * (double(it->v[a]) + vin[a] * s_.input_dt) : it->v[a];
-    const double p = it->x[a] + v;
+    const double acc = use_input ? 0.0 : it->acc[a];
+    const double p = it->x[a] + v + 0.5 * acc;
     res[a] = x[a] - p;
     f[a] = p + s_.alpha * res[a];
-    out.v[a] = use_input ? float(vin[a] * s_.input_dt) : float(v + s_.beta * res[a]);
+    out.v[a] = use_input ? float(vin[a] * s_.input_dt) : float(v + acc + s_.beta * res[a]);
+    out.acc[a] = use_input ? 0.f : float(acc + 2 * s_.gamma * res[a]);
   }
   const double d[3] = {f[0] - x[0], f[1] - x[1], f[2] - x[2]};
   const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
@@ -89,6 +97,8 @@ std::vector<uint8_t> TemporalFilter::save() const {
     for (const TemporalRecord& r : prev_) std::memcpy(p, &r.x[a], 8), p += 8;
   for (int a = 0; a < 3; ++a)
     for (const TemporalRecord& r : prev_) std::memcpy(p, &r.v[a], 4), p += 4;
+  for (int a = 0; a < 3; ++a)
+    for (const TemporalRecord& r : prev_) std::memcpy(p, &r.acc[a], 4), p += 4;
   for (const TemporalRecord& r : prev_) std::memcpy(p, &r.age, 4), p += 4;
   return out;
 }
@@ -105,6 +115,8 @@ void TemporalFilter::load(std::span<const uint8_t> in) {
     for (TemporalRecord& r : v) std::memcpy(&r.x[a], p, 8), p += 8;
   for (int a = 0; a < 3; ++a)
     for (TemporalRecord& r : v) std::memcpy(&r.v[a], p, 4), p += 4;
+  for (int a = 0; a < 3; ++a)
+    for (TemporalRecord& r : v) std::memcpy(&r.acc[a], p, 4), p += 4;
   for (TemporalRecord& r : v) std::memcpy(&r.age, p, 4), p += 4;
   for (size_t i = 1; i < v.size(); ++i)
     if (!(v[i - 1].id < v[i].id)) throw std::runtime_error("temporal section is not sorted");

@@ -2,10 +2,11 @@
 // alpha-beta (Holt double-exponential) filter, p = x̃' + ṽ', x̃ = p + a (x − p), ṽ = ṽ' + b (x − p)
 // (per frame), the correction clamped to |x̃ − x| ≤ bound so splashes stay sharp and lag is
 // bounded; particles new this frame start at x with ṽ = 0 (or the input velocity), and at their
-// second frame take ṽ = x − x' unfiltered, so constant-velocity motion has zero lag from then on. Deterministic: the output depends only on
+// second frame take ṽ = x − x' unfiltered, so constant-velocity motion has zero lag from then on;
+// with gamma > 0 an acceleration term (alpha-beta-gamma) taken at the third frame likewise. Deterministic: the output depends only on
 // the particle's id and the previous frame's state (sorted by id, looked up by binary search), so
 // it is the same for any brick size, thread count or memory limit. Cost: O(log N) per particle,
-// 48 bytes per particle of state (two frames' worth while a frame is read).
+// 64 bytes per particle in memory, 60 on disk before zstd (two frames' worth while reading).
 #pragma once
 #include <cstdint>
 #include <span>
@@ -16,10 +17,14 @@ namespace surfstream {
 struct TemporalSettings {
   double alpha = 0.35;  ///< weight of the measured position, (0, 1]; 1 = no filtering
   double beta = 0.05;   ///< weight of the velocity correction, [0, 1); 0 = no trend (plain EMA)
+  /// weight of the acceleration correction, [0, 1); 0 = alpha-beta. > 0: alpha-beta-gamma
+  /// (constant acceleration: rotation and gravity without lag, from a particle's third frame)
+  double gamma = 0;
   double bound = 0;     ///< max |x̃ − x|, world units (0.5 r by default, settings.cpp)
   /// Input velocities (world units per second) with Δt per frame > 0: the prediction uses them
   /// instead of the estimated trend; 0 = estimate from filtered positions.
   double input_dt = 0;
+  bool require_input = false;  ///< input_dt > 0 and the input must have velocities (else: if any)
 };
 
 /// One particle's carried state.
@@ -27,6 +32,7 @@ struct TemporalRecord {
   int64_t id = 0;
   double x[3] = {0, 0, 0};  ///< filtered position, world units
   float v[3] = {0, 0, 0};   ///< filtered velocity, world units per frame
+  float acc[3] = {0, 0, 0}; ///< filtered acceleration, world units per frame² (gamma > 0)
   uint32_t age = 0;         ///< frames seen before this one (saturating)
 };
 
@@ -63,7 +69,7 @@ class TemporalFilter {
     return (prev_.capacity() + next_.capacity()) * sizeof(TemporalRecord);
   }
   static constexpr uint64_t bytes_per_particle = sizeof(TemporalRecord);
-  static constexpr uint64_t state_file_bytes_per_particle = 48;  ///< save(), before zstd
+  static constexpr uint64_t state_file_bytes_per_particle = 60;  ///< save(), before zstd
 
   /// The previous state as bytes (SoA: ids, positions, velocities; deterministic) and back.
   std::vector<uint8_t> save() const;

@@ -81,9 +81,12 @@ struct ReconstructOptions {
   bool temporal = false;
   double temporal_alpha = 0.35;    ///< weight of the measured position, (0, 1]
   double temporal_beta = 0.05;     ///< weight of the velocity (trend) correction, [0, 1)
+  double temporal_gamma = 0;       ///< weight of the acceleration correction, [0, 1); 0 = off
   double temporal_bound = 0.5;     ///< max |filtered − measured| position, multiples of r
-  /// estimate (trend from filtered positions) | input (the velocity attribute, Δt = step / --fps)
-  std::string temporal_velocity = "estimate";
+  /// What predicts a particle's next position: auto (input when the input has velocities and
+  /// --fps is given, else estimate) | estimate (the trend of the filtered positions) | input
+  /// (the velocity attribute, Δt = step / --fps; required)
+  std::string temporal_velocity = "auto";
   size_t block_particles = size_t(1) << 16;  ///< reader block size (64K fits in cache)
 };
 

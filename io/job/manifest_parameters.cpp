@@ -17,9 +17,10 @@ nlohmann::json temporal_parameters(const ReconstructOptions& o) {
   nlohmann::json t = {{"filter", "alpha-beta"},
                       {"alpha", o.temporal_alpha},
                       {"beta", o.temporal_beta},
+                      {"gamma", o.temporal_gamma},
                       {"bound_r", o.temporal_bound},
                       {"velocity", o.temporal_velocity}};
-  if (o.temporal_velocity == "input") t["fps"] = o.fps ? *o.fps : 0.0;
+  if (o.temporal_velocity != "estimate" && o.fps) t["fps"] = *o.fps;
   return t;
 }
 

@@ -66,8 +66,11 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   if (temporal && !with_id)
     throw Error(Stage::input, path + ": --temporal needs particle ids (an id attribute; " +
                                   reader->info().format + " input has none)");
-  if (temporal && s.temporal->input_dt > 0 && !reader->info().attributes.velocity)
+  if (temporal && s.temporal->require_input && !reader->info().attributes.velocity)
     throw Error(Stage::input, path + ": --temporal-velocity input needs a velocity attribute");
+  // --temporal predicts with the input's velocities when it has them (and --fps is given).
+  const bool temporal_vin =
+      temporal && s.temporal->input_dt > 0 && reader->info().attributes.velocity;
   if (want.velocity && !reader->info().attributes.velocity) throw missing(kVelocityAttribute);
   if (want.density && !reader->info().attributes.density) throw missing(kDensityAttribute);
   check_free_space(reader->info().declared_count, o.outdir, spill,
@@ -160,7 +163,8 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                   if (with_id) keep.id.reserve(n);
                   blk->carry.clear();
                   blk->tstats = {};
-                  const bool vin = b.vx.size() == n && b.vy.size() == n && b.vz.size() == n;
+                  const bool vin = temporal_vin && b.vx.size() == n && b.vy.size() == n &&
+                                   b.vz.size() == n;
                   for (size_t i = 0; i < n; ++i) {
                     double w[3] = {b.x[i], b.y[i], b.z[i]};
                     if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2]) ||

@@ -80,9 +80,11 @@ void validate(const ReconstructOptions& o) {
       throw Error(Stage::settings, "--temporal-alpha must be in (0, 1]");
     if (!(o.temporal_beta >= 0 && o.temporal_beta < 1))
       throw Error(Stage::settings, "--temporal-beta must be in [0, 1)");
+    if (!(o.temporal_gamma >= 0 && o.temporal_gamma < 1))
+      throw Error(Stage::settings, "--temporal-gamma must be in [0, 1)");
     if (!(o.temporal_bound >= 0 && o.temporal_bound <= 8))
       throw Error(Stage::settings, "--temporal-bound must be between 0 and 8 (multiples of r)");
-    one_of(o.temporal_velocity, {"estimate", "input"}, "--temporal-velocity");
+    one_of(o.temporal_velocity, {"auto", "estimate", "input"}, "--temporal-velocity");
     if (o.temporal_velocity == "input" && !(o.fps && *o.fps > 0))
       throw Error(Stage::settings, "--temporal-velocity input needs --fps (Δt = step / fps)");
   }
@@ -206,8 +208,12 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
     TemporalSettings t;
     t.alpha = o.temporal_alpha;
     t.beta = o.temporal_beta;
+    t.gamma = o.temporal_gamma;
     t.bound = o.temporal_bound * r;
-    if (o.temporal_velocity == "input") t.input_dt = double(s.frame_step) / *o.fps;
+    const bool fps = o.fps && *o.fps > 0;
+    if (o.temporal_velocity == "input" || (o.temporal_velocity == "auto" && fps))
+      t.input_dt = double(s.frame_step) / *o.fps;
+    t.require_input = o.temporal_velocity == "input";
     s.temporal = t;
   }
   return s;
