@@ -465,6 +465,7 @@ def markdown(rows, meta):
                 out.append(f"| {sc} | {r['recipe']} | " + " | ".join(cells) +
                            f" | {r['seconds']:.2f} | {r['peak_rss_mb']:.0f} |")
         out.append("")
+    out += temporal_table(rows)
     if meta["mode"] == "full":
         out += ["#### splashsurf (not on PATH here: issue #16's figures, same machine kind)", "",
                 "| recipe | sphere bumps r | wobble flicker r | dam break area jerk % |",
@@ -474,6 +475,32 @@ def markdown(rows, meta):
                        f"{q['dambreak_area_jerk_pct']:.2f} |")
         out.append("")
     return "\n".join(out)
+
+
+def temporal_table(rows):
+    """Each recipe with a +temporal twin: the temporal figures with and without the option and
+    the time ratio (summed over the scenes both ran)."""
+    by = {(r["scene"], r["recipe"]): r for r in rows if "error" not in r}
+    bases = [b for b in dict.fromkeys(r["recipe"][:-len("+temporal")] for r in rows
+                                      if r["recipe"].endswith("+temporal"))]
+    if not bases:
+        return []
+    cols = [("wobble", "flicker_r", "flicker r", 4), ("translate", "rigid_r", "rigid r", 4),
+            ("rotate", "rigid_r", "rotate r", 4), ("dambreak", "area_jerk_pct", "area jerk %", 3),
+            ("dambreak", "volume_jerk_pct", "volume jerk %", 3), ("dambreak", "blinks", "blinks", 0)]
+    out = ["#### --temporal: each recipe with and without it (targets: flicker ≤ 0.012 r, "
+           "rigid ≤ 0.010 r, area jerk ≤ 0.22 %, blinks 0, time ≤ 1.3×)", "",
+           "| recipe | " + " | ".join(c[2] for c in cols) + " | time ratio |",
+           "|---|" + "---:|" * (len(cols) + 1)]
+    for b in bases:
+        for name in (b, b + "+temporal"):
+            cells = [fmt(by.get((sc, name), {}).get(k), d) for sc, k, _, d in cols]
+            both = [sc for sc in ("wobble", "translate", "rotate", "dambreak")
+                    if (sc, b) in by and (sc, b + "+temporal") in by]
+            ratio = (sum(by[(sc, name)]["seconds"] for sc in both) /
+                     sum(by[(sc, b)]["seconds"] for sc in both)) if both else None
+            out.append(f"| {name} | " + " | ".join(cells) + f" | {fmt(ratio, 2)} |")
+    return out + [""]
 
 
 def update_doc(path, md):
@@ -511,7 +538,11 @@ def pictures(rows, keep, outdir):
             made.append(png)
     if any(r["scene"] in ("dambreak", "wobble") for r in rows):
         png = os.path.join(outdir, "sequences.png")
-        qr.plot_sequences(rows, png)
+        qr.plot_sequences([r for r in rows if not r["recipe"].endswith("+temporal")], png)
+        made.append(png)
+    if any(r["recipe"].endswith("+temporal") for r in rows):
+        png = os.path.join(outdir, "temporal.png")
+        qr.plot_temporal(rows, png)
         made.append(png)
     for m in made:
         print(f"quality.py: wrote {m} ({os.path.getsize(m) // 1024} KB)", file=sys.stderr)

@@ -101,6 +101,19 @@ VIEWS = {
 }
 
 
+def finish_sequence_axes(plt, fig, ax, path):
+    """Titles, grid and legend of the three sequence panels; writes the figure."""
+    ax[0].set(title="dam break: area / area(32)", xlabel="frame")
+    ax[1].set(title="dam break: |A(t+1) − 2A(t) + A(t−1)| / A(t)  [%]", xlabel="frame")
+    ax[2].set(title="wobbling sphere: flicker per frame pair [r]", xlabel="frame pair")
+    for x in ax:
+        x.grid(alpha=0.3)
+    ax[0].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def plot_sequences(rows, path):
     """Area over the dam-break frames (relative to the first) and its frame-to-frame second
     difference, and the wobbling sphere's flicker per frame pair, one line per recipe."""
@@ -122,12 +135,31 @@ def plot_sequences(rows, path):
         style = "--" if r["smoothing"] != "none" else "-"
         ax[2].plot(np.arange(len(r["flicker_pairs_r"])) + 0.5, r["flicker_pairs_r"], style,
                    lw=1.2, label=r["recipe"])
-    ax[0].set(title="dam break: area / area(32)", xlabel="frame")
-    ax[1].set(title="dam break: |A(t+1) − 2A(t) + A(t−1)| / A(t)  [%]", xlabel="frame")
-    ax[2].set(title="wobbling sphere: flicker per frame pair [r]", xlabel="frame pair")
-    for x in ax:
-        x.grid(alpha=0.3)
-    ax[0].legend(fontsize=6, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    finish_sequence_axes(plt, fig, ax, path)
+
+
+def plot_temporal(rows, path):
+    """--temporal against the same recipe without it: dam-break area, its second difference and
+    the wobbling sphere's flicker per frame pair (solid: without, dashed: with)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    bases = list(dict.fromkeys(r["recipe"][:-len("+temporal")] for r in rows
+                               if r["recipe"].endswith("+temporal")))
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8), dpi=80)
+    for i, b in enumerate(bases):
+        c = f"C{i}"
+        for name, style in ((b, "-"), (b + "+temporal", "--")):
+            for r in rows:
+                if r["recipe"] != name:
+                    continue
+                if r["scene"] == "dambreak" and "area" in r:
+                    a = np.asarray(r["area"])
+                    t = np.arange(32, 32 + len(a))
+                    ax[0].plot(t, a / a[0], style, color=c, label=name, lw=1.2)
+                    ax[1].plot(t[1:-1], 100 * np.abs(a[2:] - 2 * a[1:-1] + a[:-2]) / a[1:-1],
+                               style, color=c, lw=1.2)
+                if r["scene"] == "wobble" and "flicker_pairs_r" in r:
+                    ax[2].plot(np.arange(len(r["flicker_pairs_r"])) + 0.5, r["flicker_pairs_r"],
+                               style, color=c, lw=1.2, label=name)
+    finish_sequence_axes(plt, fig, ax, path)
