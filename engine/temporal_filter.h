@@ -1,12 +1,12 @@
 // temporal_filter.h — per-particle position filtering by id across frames (--temporal): an
-// alpha-beta (Holt double-exponential) filter, p = x̃' + ṽ', x̃ = p + a (x − p), ṽ = ṽ' + b (x − p)
-// (per frame), the correction clamped to |x̃ − x| ≤ bound so splashes stay sharp and lag is
-// bounded; particles new this frame start at x with ṽ = 0 (or the input velocity), and at their
-// second frame take ṽ = x − x' unfiltered, so constant-velocity motion has zero lag from then on;
-// with gamma > 0 an acceleration term (alpha-beta-gamma) taken at the third frame likewise. Deterministic: the output depends only on
-// the particle's id and the previous frame's state (sorted by id, looked up by binary search), so
-// it is the same for any brick size, thread count or memory limit. Cost: O(log N) per particle,
-// 64 bytes per particle in memory, 60 on disk before zstd (two frames' worth while reading).
+// alpha-beta (Holt) filter, p = x̃' + ṽ', x̃ = p + a (x − p), ṽ = ṽ' + b (x − p) per frame, the
+// correction clamped to |x̃ − x| ≤ bound (splashes stay sharp, lag is bounded). New particles
+// start at x; at their second frame ṽ = x − x' unfiltered, so constant velocity has zero lag
+// (gamma > 0: an acceleration term from the third frame; input velocities replace the trend).
+// Deterministic: the output depends only on the particle's id and the previous frame's state
+// (sorted by id, binary search), the same for any brick size, thread count or memory limit.
+// Cost: O(log N) per particle; 64 bytes per particle in memory (two frames' worth while a frame
+// is read), 60 on disk before zstd.
 #pragma once
 #include <cstdint>
 #include <span>
