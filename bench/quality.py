@@ -72,7 +72,7 @@ RECIPES += [{"name": m + "+spray", "tool": "surfstream", "method": m, "smoothing
             for m, a in METHODS if m in ("zb05", "sph")]
 # --temporal (issue #18): the alpha-beta position filter by id, its settings pinned.
 TEMPORAL = ["--temporal", "--temporal-alpha", "0.35", "--temporal-beta", "0.05",
-            "--temporal-bound", "0.5", "--temporal-velocity", "estimate"]
+            "--temporal-gamma", "0", "--temporal-bound", "0.5", "--temporal-velocity", "auto"]
 TEMPORAL_BASES = ["zb05", "zb05/weighted25", "sph", "sph/weighted25"]
 RECIPES += [dict(r, name=r["name"] + "+temporal", args=r["args"] + TEMPORAL)
             for r in list(RECIPES) if r["name"] in TEMPORAL_BASES]
@@ -209,6 +209,9 @@ def real_scenes(skips):
     if all(os.path.exists(p) for p in db):
         S["dambreak"] = dict(files=db, first=32, r=0.009, measure="sequence",
                              pattern=os.path.join(dd, "sph", "dambreak", "frame_{:03}.bgeo"),
+                             # the simulation's frame rate (data README): --temporal's
+                             # prediction uses the files' velocities with it
+                             surfstream_args=["--fps", "30"],
                              what="SPlisHSPlasH dam break frames 32-39 (166k particles, ids)")
     else:
         skips.append(f"SKIP dambreak: {db[0]} .. frame_039.bgeo not found")
@@ -291,7 +294,8 @@ class Runner:
             cache, stats = os.path.join(out, "cache"), os.path.join(out, "stats.json")
             cmd = [self.ss, "reconstruct", pattern if len(files) > 1 else files[0], "-o", cache,
                    "-r", r, "--overwrite", "--quiet", "--stats-json", stats,
-                   "--threads", str(self.a.threads)] + with_extra(recipe["args"], self.a.extra)
+                   "--threads", str(self.a.threads)] + scene.get("surfstream_args", []) + \
+                with_extra(recipe["args"], self.a.extra)
             if len(files) > 1:
                 cmd += ["--frames", f"{first}:{first + len(files) - 1}"]
             p = sh_tool(cmd)
@@ -520,6 +524,7 @@ def markdown(rows, meta):
                 out.append(f"| {sc} | {r['recipe']} | " + " | ".join(cells) +
                            f" | {r['seconds']:.2f} | {r['peak_rss_mb']:.0f} |")
         out.append("")
+    out += temporal_table(rows)
     if meta["mode"] == "full":
         out += ["#### splashsurf (not on PATH here: issue #16's figures, same machine kind)", "",
                 "| recipe | sphere bumps r | wobble flicker r | dam break area jerk % |",
@@ -529,6 +534,32 @@ def markdown(rows, meta):
                        f"{q['dambreak_area_jerk_pct']:.2f} |")
         out.append("")
     return "\n".join(out)
+
+
+def temporal_table(rows):
+    """Each recipe with a +temporal twin: the temporal figures with and without the option and
+    the time ratio (summed over the scenes both ran)."""
+    by = {(r["scene"], r["recipe"]): r for r in rows if "error" not in r}
+    bases = [b for b in dict.fromkeys(r["recipe"][:-len("+temporal")] for r in rows
+                                      if r["recipe"].endswith("+temporal"))]
+    if not bases:
+        return []
+    cols = [("wobble", "flicker_r", "flicker r", 4), ("translate", "rigid_r", "rigid r", 4),
+            ("rotate", "rigid_r", "rotate r", 4), ("dambreak", "area_jerk_pct", "area jerk %", 3),
+            ("dambreak", "volume_jerk_pct", "volume jerk %", 3), ("dambreak", "blinks", "blinks", 0)]
+    out = ["#### --temporal: each recipe with and without it (targets: flicker ≤ 0.012 r, "
+           "rigid ≤ 0.010 r, area jerk ≤ 0.22 %, blinks 0, time ≤ 1.3×)", "",
+           "| recipe | " + " | ".join(c[2] for c in cols) + " | time ratio |",
+           "|---|" + "---:|" * (len(cols) + 1)]
+    for b in bases:
+        for name in (b, b + "+temporal"):
+            cells = [fmt(by.get((sc, name), {}).get(k), d) for sc, k, _, d in cols]
+            both = [sc for sc in ("wobble", "translate", "rotate", "dambreak")
+                    if (sc, b) in by and (sc, b + "+temporal") in by]
+            ratio = (sum(by[(sc, name)]["seconds"] for sc in both) /
+                     sum(by[(sc, b)]["seconds"] for sc in both)) if both else None
+            out.append(f"| {name} | " + " | ".join(cells) + f" | {fmt(ratio, 2)} |")
+    return out + [""]
 
 
 def update_doc(path, md):
@@ -566,7 +597,11 @@ def pictures(rows, keep, outdir):
             made.append(png)
     if any(r["scene"] in ("dambreak", "wobble") for r in rows):
         png = os.path.join(outdir, "sequences.png")
-        qr.plot_sequences(rows, png)
+        qr.plot_sequences([r for r in rows if not r["recipe"].endswith("+temporal")], png)
+        made.append(png)
+    if any(r["recipe"].endswith("+temporal") for r in rows):
+        png = os.path.join(outdir, "temporal.png")
+        qr.plot_temporal(rows, png)
         made.append(png)
     for m in made:
         print(f"quality.py: wrote {m} ({os.path.getsize(m) // 1024} KB)", file=sys.stderr)
