@@ -38,14 +38,36 @@ inline std::string write_temp_input(const uint8_t* data, size_t size, const std:
   return path;
 }
 
-/// Reads every block; checks the block invariants the pipeline relies on.
-inline void drain(ParticleReader& r) {
+[[noreturn]] inline void invariant_failed(const char* what) {
+  std::fprintf(stderr, "fuzz reader: invariant violated: %s\n", what);
+  std::abort();
+}
+
+/// Reads every block; checks the invariants the pipeline relies on: each block's arrays have
+/// one entry per particle (attribute arrays exactly for the attributes info() declares), and
+/// a reader that reaches the end of its data without an error delivered exactly the particle
+/// count its header declared (when it declared one). Returns the count delivered.
+inline uint64_t drain(ParticleReader& r) {
+  const ParticleFileInfo& info = r.info();
+  const AttributeSet want = info.attributes;
   ParticleBlock b;
+  uint64_t total = 0;
   for (int guard = 0; guard < (1 << 20); ++guard) {
     const size_t n = r.read(b, 997);
-    if (n == 0) return;
-    if (n > 997 || b.size() != n || b.y.size() != n || b.z.size() != n) std::abort();
+    if (n == 0) break;
+    if (n > 997 || b.size() != n || b.y.size() != n || b.z.size() != n)
+      invariant_failed("position arrays differ from the block count");
+    if (b.id.size() != (want.id ? n : 0)) invariant_failed("id array vs declared attributes");
+    const size_t nv = want.velocity ? n : 0;
+    if (b.vx.size() != nv || b.vy.size() != nv || b.vz.size() != nv)
+      invariant_failed("velocity arrays vs declared attributes");
+    if (b.density.size() != (want.density ? n : 0))
+      invariant_failed("density array vs declared attributes");
+    total += n;
   }
+  if (info.declared_count >= 0 && total != uint64_t(info.declared_count))
+    invariant_failed("particles delivered differ from the header's declared count");
+  return total;
 }
 
 /// Opens the file with `open` (a callable returning unique_ptr<ParticleReader>) and drains it.
@@ -55,8 +77,7 @@ int run_reader(const uint8_t* data, size_t size, const std::string& ext, Open&& 
   try {
     std::unique_ptr<ParticleReader> r = open(path);
     if (!r) std::abort();
-    (void)r->info();
-    drain(*r);
+    (void)drain(*r);
   } catch (const Error&) {
   }
   return 0;

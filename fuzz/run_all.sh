@@ -2,6 +2,7 @@
 # fuzz/run_all.sh — runs every libFuzzer target (built by fuzz/build.sh, which this calls).
 #   fuzz/run_all.sh [SECONDS]   fuzz each target for SECONDS (default 60); new inputs go to
 #                               build/fuzz/work/<target>/ (fuzz/corpus/<target>/ is only read)
+#   fuzz/run_all.sh --minutes M  the same, M minutes per target
 #   FUZZ_TARGETS="ply csv" fuzz/run_all.sh 600   only those targets
 #   fuzz/run_all.sh --quick     the test-suite mode: -seed=1 -runs=2000 per target
 # Prints one line per target (executions, crashes, time) and exits 1 when any target crashed
@@ -15,7 +16,7 @@
 set -uo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 OUT="$ROOT/build/fuzz"
-TARGETS=(ply xyz bgeo vtk_legacy vtk_xml csv manifest chunk_load draco_header vdb_points)
+TARGETS=(ply xyz bgeo vtk_legacy vtk_xml csv manifest cache_state chunk_load chunk_decode draco_header vdb_points)
 # FUZZ_TARGETS="ply csv" limits a run to some targets (long runs can be split across sessions).
 [ -n "${FUZZ_TARGETS:-}" ] && read -r -a TARGETS <<<"$FUZZ_TARGETS"
 
@@ -24,7 +25,12 @@ if [ "${1:-}" = "--quick" ]; then
   mode_args=(-seed=1 -runs=2000)
   label="2000 runs"
 else
-  secs="${1:-60}"
+  if [ "${1:-}" = "--minutes" ]; then
+    [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "usage: fuzz/run_all.sh --minutes M" >&2; exit 2; }
+    secs=$(( $2 * 60 ))
+  else
+    secs="${1:-60}"
+  fi
   mode_args=(-max_total_time="$secs")
   label="${secs}s"
 fi
