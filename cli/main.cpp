@@ -1,7 +1,9 @@
 // surfstream — the command-line front end: parses options, runs a job, prints a summary.
-// Subcommands: reconstruct, export, info, demo. Errors print one line and exit non-zero:
-// 1 for bad input/settings/output, 2 for a malformed command line.
+// Subcommands: reconstruct, export, info, demo. Errors print one line "surfstream: <stage>: …"
+// and exit 1 for bad input/settings/output, 2 for a malformed command line ("usage"), and
+// 130/143 after SIGINT/SIGTERM (the cache is resumable).
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -262,7 +264,12 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help
+    // A malformed command line: one line, exit 2.
+    std::string what = e.what();
+    std::replace(what.begin(), what.end(), '\n', ' ');
+    std::fprintf(stderr, "surfstream: usage: %s (see surfstream --help)\n", what.c_str());
+    return 2;
   }
   try {
     if (rec->parsed()) {
@@ -290,11 +297,14 @@ int main(int argc, char** argv) {
                   rep.ok() ? "OK" : (std::to_string(rep.faults.size()) + " fault(s)").c_str());
       return rep.ok() ? 0 : 1;
     }
+  } catch (const Interrupted& e) {
+    std::fprintf(stderr, "surfstream: %s: %s\n", stage_name(e.stage()), e.what());
+    return 128 + e.signal();
   } catch (const Error& e) {
     std::fprintf(stderr, "surfstream: %s: %s\n", stage_name(e.stage()), e.what());
     return 1;
   } catch (const std::bad_alloc&) {
-    std::fprintf(stderr, "surfstream: out of memory\n");
+    std::fprintf(stderr, "surfstream: memory: out of memory\n");
     return 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "surfstream: error: %s\n", e.what());

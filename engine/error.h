@@ -1,6 +1,7 @@
 // error.h — the one exception type surfstream throws for bad input or bad settings.
 // Every layer throws `surfstream::Error` with a stage tag and a one-line message; the CLI
-// prints "surfstream: <stage>: <message>" and exits non-zero. Programmer errors use assert.
+// prints "surfstream: <stage>: <message>" and exits 1 (Interrupted: 128 + the signal).
+// Programmer errors use assert.
 #pragma once
 #include <stdexcept>
 #include <string>
@@ -31,6 +32,17 @@ class Error : public std::runtime_error {
 
  private:
   Stage stage_;
+};
+
+/// A job stopped by SIGINT/SIGTERM with its state resumable: the CLI exits 128 + signal().
+class Interrupted : public Error {
+ public:
+  Interrupted(int signal, const std::string& message)
+      : Error(Stage::output, message), signal_(signal) {}
+  int signal() const { return signal_; }
+
+ private:
+  int signal_;
 };
 
 }  // namespace surfstream

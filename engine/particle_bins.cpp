@@ -15,8 +15,6 @@
 namespace surfstream {
 namespace {
 
-constexpr int64_t kPackBias = int64_t(1) << 20;
-
 struct OrderKey {
   uint64_t cell;
   float z, y, x;
@@ -78,17 +76,6 @@ void permute(LatticeParticles& p, const std::vector<uint32_t>& perm) {
 }
 
 }  // namespace
-
-uint64_t pack_index3(const Index3& b) {
-  return (uint64_t(b[2] + kPackBias) << 42) | (uint64_t(b[1] + kPackBias) << 21) |
-         uint64_t(b[0] + kPackBias);
-}
-
-Index3 unpack_index3(uint64_t key) {
-  const uint64_t m = (uint64_t(1) << 21) - 1;
-  return {int64_t(key & m) - kPackBias, int64_t((key >> 21) & m) - kPackBias,
-          int64_t((key >> 42) & m) - kPackBias};
-}
 
 void sort_global_order(const Lattice& lattice, LatticeParticles& p) {
   permute(p, global_order_permutation(lattice, p));

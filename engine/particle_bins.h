@@ -22,8 +22,16 @@ namespace surfstream {
 
 /// Packs a brick (or cell) triple into a sortable key, z-major; each index must fit 21 bits
 /// signed. Used for ordering only, never stored in the cache.
-uint64_t pack_index3(const Index3& b);
-Index3 unpack_index3(uint64_t key);
+inline constexpr int64_t kPackBias = int64_t(1) << 20;
+inline uint64_t pack_index3(const Index3& b) {
+  return (uint64_t(b[2] + kPackBias) << 42) | (uint64_t(b[1] + kPackBias) << 21) |
+         uint64_t(b[0] + kPackBias);
+}
+inline Index3 unpack_index3(uint64_t key) {
+  const uint64_t m = (uint64_t(1) << 21) - 1;
+  return {int64_t(key & m) - kPackBias, int64_t((key >> 21) & m) - kPackBias,
+          int64_t((key >> 42) & m) - kPackBias};
+}
 
 /// Sorts `p` into the global particle order (see above) in place.
 void sort_global_order(const Lattice& lattice, LatticeParticles& p);

@@ -32,14 +32,30 @@ draco::GeometryAttribute float3_attribute(draco::GeometryAttribute::Type type) {
   return float_attribute(type, 3);
 }
 
+// A point's value index, checked against the attribute's stored values (a corrupt bitstream
+// may map a point past them).
+draco::AttributeValueIndex checked_value_index(const draco::PointAttribute& att, uint32_t p) {
+  const draco::AttributeValueIndex avi = att.mapped_index(draco::PointIndex(p));
+  if (avi.value() >= att.size())
+    throw Error(Stage::input, "draco chunk: attribute value index out of range");
+  return avi;
+}
+
+// Decoded values are finite (a corrupt quantization origin or range can make them Inf/NaN).
+void require_finite(const std::vector<float>& v) {
+  for (float x : v)
+    if (!std::isfinite(x)) throw Error(Stage::input, "draco chunk: non-finite attribute value");
+}
+
 void copy_floats(const draco::PointAttribute& att, uint32_t num_points, int comps,
                  std::vector<float>& out) {
   out.resize(size_t(num_points) * size_t(comps));
   for (uint32_t p = 0; p < num_points; ++p) {
-    const draco::AttributeValueIndex avi = att.mapped_index(draco::PointIndex(p));
+    const draco::AttributeValueIndex avi = checked_value_index(att, p);
     if (!att.ConvertValue<float>(avi, int8_t(comps), &out[size_t(comps) * p]))
       throw Error(Stage::input, "draco chunk: attribute value cannot be read as float");
   }
+  require_finite(out);
 }
 
 void copy_float3(const draco::PointAttribute& att, uint32_t num_points, std::vector<float>& out) {
@@ -47,13 +63,14 @@ void copy_float3(const draco::PointAttribute& att, uint32_t num_points, std::vec
   const bool raw = att.data_type() == draco::DT_FLOAT32 && att.num_components() == 3 &&
                    att.byte_stride() == 12;
   for (uint32_t p = 0; p < num_points; ++p) {
-    const draco::AttributeValueIndex avi = att.mapped_index(draco::PointIndex(p));
+    const draco::AttributeValueIndex avi = checked_value_index(att, p);
     if (raw) {
       std::memcpy(&out[3 * size_t(p)], att.GetAddress(avi), 12);
     } else if (!att.ConvertValue<float>(avi, 3, &out[3 * size_t(p)])) {
       throw Error(Stage::input, "draco chunk: attribute value cannot be read as float");
     }
   }
+  require_finite(out);
 }
 
 // Draco 1.5.5 keeps encoder options as strings and SetAttributeExplicitQuantization formats the

@@ -15,6 +15,16 @@
 #include <openvdb/points/PointDataGrid.h>
 
 #include <sys/mman.h>
+#include <sys/resource.h>
+#include <unistd.h>
+
+#if defined(__SANITIZE_ADDRESS__)
+#define SURFSTREAM_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define SURFSTREAM_ASAN 1
+#endif
+#endif
 
 #include <cstdio>
 #include <filesystem>
@@ -345,7 +355,61 @@ class VdbPointsReader final : public ParticleReader {
     }
   }
 
+  // OpenVDB trusts the tree's sizes: a 12 KB file can make readGrid allocate (and touch)
+  // 20 GB for minutes (fuzz/README.md, timeout-readGrid). While it parses the tree, the
+  // address space is capped at what the process has mapped plus 512 MB + 64 bytes per file
+  // byte (a legitimate tree's nodes take at most ~35x their masks' bytes), so such a file
+  // ends in bad_alloc at once. Not under AddressSanitizer, whose shadow mappings dominate.
+  class AddressSpaceCap {
+   public:
+    explicit AddressSpaceCap(uint64_t file_bytes) {
+#ifndef SURFSTREAM_ASAN
+      uint64_t pages = 0;
+      if (std::FILE* f = std::fopen("/proc/self/statm", "r")) {
+        unsigned long long vm = 0;
+        if (std::fscanf(f, "%llu", &vm) == 1) pages = vm;
+        std::fclose(f);
+      }
+      if (pages == 0 || getrlimit(RLIMIT_AS, &old_) != 0) return;
+      cap_ = pages * uint64_t(sysconf(_SC_PAGESIZE)) + (512ull << 20) + 64 * file_bytes;
+      rlimit r = old_;
+      if (r.rlim_cur != RLIM_INFINITY && r.rlim_cur <= cap_) return;
+      r.rlim_cur = rlim_t(cap_);
+      set_ = setrlimit(RLIMIT_AS, &r) == 0;
+#else
+      (void)file_bytes;
+#endif
+    }
+    ~AddressSpaceCap() {
+      if (set_) setrlimit(RLIMIT_AS, &old_);
+    }
+    AddressSpaceCap(const AddressSpaceCap&) = delete;
+    AddressSpaceCap& operator=(const AddressSpaceCap&) = delete;
+    uint64_t cap() const { return set_ ? cap_ : 0; }
+
+   private:
+    rlimit old_{};
+    uint64_t cap_ = 0;
+    bool set_ = false;
+  };
+
   void open(const std::string& path, const std::string& grid_name) {
+    std::error_code size_ec;
+    const uint64_t file_bytes = std::filesystem::file_size(path, size_ec);
+    std::optional<AddressSpaceCap> as_cap(std::in_place, size_ec ? 0 : file_bytes);
+    try {
+      open_capped(path, grid_name);
+    } catch (const std::bad_alloc&) {
+      const uint64_t cap = as_cap->cap();
+      as_cap.reset();
+      if (cap == 0) throw;
+      fail("OpenVDB ran out of memory parsing the tree (address space capped at " +
+           std::to_string(cap >> 20) + " MB for a " + std::to_string(file_bytes) +
+           "-byte file): a malformed tree?");
+    }
+  }
+
+  void open_capped(const std::string& path, const std::string& grid_name) {
     OpenVdbCall call(detail::kVdbCallOpen);
     std::optional<openvdb::io::File> file(std::in_place, path);
     file->setCopyMaxBytes(0);  // never copy the file to a temp dir for delayed loading

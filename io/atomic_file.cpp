@@ -1,4 +1,5 @@
 #include "io/atomic_file.h"
+#include "io/crash_point.h"
 
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -62,6 +63,8 @@ class TempFile {
     const int fd = fd_;
     fd_ = -1;
     if (::close(fd) != 0) fail(target_, errno);
+    if (target_.filename() == "manifest.json") crash_point("manifest");
+    if (target_.extension() == ".vdb") crash_point("vdb");
     if (::rename(tmp_.c_str(), target_.c_str()) != 0) fail(target_, errno);
     committed_ = true;
     if (sync == Sync::deferred) return;

@@ -2,9 +2,11 @@
 #include "io/journal.h"
 
 #include <cerrno>
+#include <cmath>
 #include <cstring>
 #include <fcntl.h>
 #include <fstream>
+#include <stdexcept>
 #include <unistd.h>
 #include <xxhash.h>
 
@@ -12,16 +14,39 @@
 
 #include "engine/error.h"
 #include "engine/particle_bins.h"
+#include "io/chunk_cache.h"
 
 namespace surfstream {
 namespace fs = std::filesystem;
 
 FrameJournal::FrameJournal(const fs::path& outdir, int64_t frame)
-    : outdir_(outdir), path_(outdir / "journal" / (std::to_string(frame) + ".jsonl")) {}
+    : outdir_(outdir),
+      path_(outdir / "journal" / (std::to_string(frame) + ".jsonl")),
+      frame_(frame) {}
 
 FrameJournal::~FrameJournal() {
   if (fd_ >= 0) ::close(fd_);
 }
+
+namespace {
+
+// Typed reads of a journal line's numbers: a value of another type (a float where an integer
+// belongs: converting it would be undefined) makes the line foreign.
+int64_t journal_int(const nlohmann::json& v) {
+  if (!v.is_number_integer() || (v.is_number_unsigned() && v.get<uint64_t>() > (1u << 20)))
+    throw std::invalid_argument("journal: not a brick index");
+  const int64_t i = v.get<int64_t>();
+  if (i < -(int64_t(1) << 20) || i > (int64_t(1) << 20))
+    throw std::invalid_argument("journal: brick index out of range");
+  return i;
+}
+
+uint64_t journal_count(const nlohmann::json& v) {
+  if (!v.is_number_unsigned()) throw std::invalid_argument("journal: not a count");
+  return v.get<uint64_t>();
+}
+
+}  // namespace
 
 std::map<uint64_t, JournalEntry> FrameJournal::load_valid() const {
   std::map<uint64_t, JournalEntry> out;
@@ -33,19 +58,26 @@ std::map<uint64_t, JournalEntry> FrameJournal::load_valid() const {
     try {
       j = nlohmann::json::parse(line);
       JournalEntry e;
-      e.brick = {j.at("b")[0].get<int64_t>(), j.at("b")[1].get<int64_t>(),
-                 j.at("b")[2].get<int64_t>()};
+      const nlohmann::json& b = j.at("b");
+      if (!b.is_array() || b.size() != 3) continue;
+      for (int a = 0; a < 3; ++a) e.brick[a] = journal_int(b[a]);
       if (!j.value("empty", false)) {
         ChunkRecord c;
         c.brick = e.brick;
         c.file = j.at("file").get<std::string>();
-        c.vertices = j.at("v").get<uint64_t>();
-        c.triangles = j.at("t").get<uint64_t>();
-        c.bytes = j.at("n").get<uint64_t>();
+        c.vertices = journal_count(j.at("v"));
+        c.triangles = journal_count(j.at("t"));
+        c.bytes = journal_count(j.at("n"));
         c.xxh64 = std::stoull(j.at("x").get<std::string>(), nullptr, 16);
         for (int k = 0; k < 2; ++k)
-          for (int a = 0; a < 3; ++a) c.bbox[k][a] = j.at("bb")[k][a].get<double>();
-        // Only an intact chunk counts as done.
+          for (int a = 0; a < 3; ++a) c.bbox[k][a] = j.at("bb").at(k).at(a).get<double>();
+        // Only the brick's own chunk file (a line naming another file, e.g. one outside the
+        // cache, is foreign), with a finite bbox, intact, counts as done.
+        if (c.file != chunk_file_name(frame_, e.brick)) continue;
+        bool finite = true;
+        for (const auto& corner : c.bbox)
+          for (double x : corner) finite = finite && std::isfinite(x);
+        if (!finite) continue;
         std::ifstream f(outdir_ / c.file, std::ios::binary);
         if (!f) continue;
         bytes.assign(std::istreambuf_iterator<char>(f), {});

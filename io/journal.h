@@ -25,7 +25,9 @@ class FrameJournal {
   FrameJournal(const FrameJournal&) = delete;
   FrameJournal& operator=(const FrameJournal&) = delete;
 
-  /// Entries of an earlier run whose chunk files are intact, keyed by pack_index3(brick).
+  /// Entries of an earlier run whose chunk files are intact, keyed by pack_index3(brick); a
+  /// chunk line counts only when it names its brick's own file (chunk_file_name) with a finite
+  /// bbox.
   std::map<uint64_t, JournalEntry> load_valid() const;
   /// Appends one line (opens the file on first use). Not fsynced: it is ordered after the
   /// chunk's rename, which is what a process crash needs; power loss is covered by the
@@ -37,6 +39,7 @@ class FrameJournal {
 
  private:
   std::filesystem::path outdir_, path_;
+  int64_t frame_ = 0;
   int fd_ = -1;
   size_t appended_ = 0;
 };

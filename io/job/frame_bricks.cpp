@@ -187,6 +187,7 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
     smoothed = run_bricks_smoothed(plan, stages, bins, s.mesh_smoothing, c.stages.count_radius(), q,
                                    mem.in_flight, budget, hooks,
                                    budget > pass1 ? budget - pass1 : 0, &raw_spill, [&] {
+                                     c.crash.hit("pass1");  // raw meshes all stored
                                      // Pass 2 gathers only for constrained smoothing:
                                      // else give the particles' pages (and pass 1's freed
                                      // node grids) back before it starts.

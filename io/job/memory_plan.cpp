@@ -61,37 +61,62 @@ BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t
   return m;
 }
 
-FrameMemoryPlan plan_frame_memory(const JobSettings& s, const BrickPlan& plan,
-                                  const FieldMethod& field, const FrameInput& in) {
-  SpillBins& bins = *in.bins;
-  const SpillSettings& spill = s.spill;
-  const uint64_t limit = s.memory_limit, usable = s.usable_memory;
-  FrameMemoryPlan m;
-  // A frame that spilled keeps nothing resident (the decoded-bin cache serves the gathers):
-  // flush it whole now. Otherwise everything stays resident for the moment (trimmed to the
-  // plan's budget below).
-  const bool spilled = bins.stats().flushes > 0;
-  bins.finish(spilled ? 0 : UINT64_MAX);
-  m.brick = brick_memory(plan, field, bins.max_gather(), in, s.attributes);
-  // --field-vdb: the grid's share (what the frame's whole node box could need as leaves,
-  // at most a quarter of the budget; the writer fails clearly past it) and, per brick in
-  // flight, its band list (16 bytes per owned node at most).
+namespace {
+
+// The bound for one brick of the frame: brick_memory, plus under --field-vdb its band list
+// (16 bytes per owned node at most); and the grid's share (what the frame's whole node box
+// could need as leaves, at most a quarter of the budget; the writer fails clearly past it).
+BrickMemory frame_brick_memory(const JobSettings& s, const BrickPlan& plan, const FieldMethod& field,
+                               size_t max_gather, const FrameInput& in, uint64_t* vdb_reserve) {
+  BrickMemory b = brick_memory(plan, field, max_gather, in, s.attributes);
+  *vdb_reserve = 0;
   if (s.field_vdb) {
     NodeBox fb;
     for (int a = 0; a < 3; ++a) {
       const double reach = plan.halo.particle_reach / plan.lattice.dx + 2;
       fb.hi[a] = int64_t(std::ceil((in.hi[a] - in.lo[a]) / plan.lattice.dx + 2 * reach));
     }
-    m.vdb_reserve = std::min<uint64_t>(field_vdb_bytes_bound(fb), usable / 4);
-    m.brick.per_brick += uint64_t(plan.brick_cells) * plan.brick_cells * plan.brick_cells * 16;
+    *vdb_reserve = std::min<uint64_t>(field_vdb_bytes_bound(fb), s.usable_memory / 4);
+    b.per_brick += uint64_t(plan.brick_cells) * plan.brick_cells * plan.brick_cells * 16;
   }
-  const uint64_t min_limit =
-      kFixedOverheadBytes + spill.cache_budget + m.vdb_reserve + m.brick.per_brick;
-  if (limit < min_limit)
-    throw Error(Stage::settings, "--memory-limit " + format_size(limit) +
-                                     " is too small for one brick of this frame; the smallest "
-                                     "workable limit is " +
-                                     format_size(min_limit) + " (or use a smaller --brick-cells)");
+  return b;
+}
+
+void require_one_brick(const JobSettings& s, uint64_t per_brick, uint64_t vdb_reserve,
+                       const char* which) {
+  const uint64_t min_limit = kFixedOverheadBytes + s.spill.cache_budget + vdb_reserve + per_brick;
+  if (s.memory_limit < min_limit)
+    throw Error(Stage::settings, "--memory-limit " + format_size(s.memory_limit) +
+                                     " is too small for one brick of " + which +
+                                     "; the smallest workable limit is " + format_size(min_limit) +
+                                     " (or use a smaller --brick-cells)");
+}
+
+}  // namespace
+
+void check_memory_before_input(const JobSettings& s, const BrickPlan& plan,
+                               const FieldMethod& field) {
+  // The smallest brick any input can give: one particle (a frame's bbox a point), so the
+  // node box is clipped to the particle's reach; its mesh and field workspace alone.
+  FrameInput point;
+  uint64_t vdb_reserve = 0;
+  const BrickMemory b = frame_brick_memory(s, plan, field, 1, point, &vdb_reserve);
+  require_one_brick(s, b.per_brick, vdb_reserve, "any input (checked before reading)");
+}
+
+FrameMemoryPlan plan_frame_memory(const JobSettings& s, const BrickPlan& plan,
+                                  const FieldMethod& field, const FrameInput& in) {
+  SpillBins& bins = *in.bins;
+  const SpillSettings& spill = s.spill;
+  const uint64_t usable = s.usable_memory;
+  FrameMemoryPlan m;
+  // A frame that spilled keeps nothing resident (the decoded-bin cache serves the gathers):
+  // flush it whole now. Otherwise everything stays resident for the moment (trimmed to the
+  // plan's budget below).
+  const bool spilled = bins.stats().flushes > 0;
+  bins.finish(spilled ? 0 : UINT64_MAX);
+  m.brick = frame_brick_memory(s, plan, field, bins.max_gather(), in, &m.vdb_reserve);
+  require_one_brick(s, m.brick.per_brick, m.vdb_reserve, "this frame");
   m.room = usable - spill.cache_budget - m.vdb_reserve;
   m.in_flight = std::min<uint64_t>(size_t(2 * s.threads), m.room / m.brick.per_brick);
   m.in_flight = std::max<size_t>(m.in_flight, 1);

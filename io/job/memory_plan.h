@@ -36,6 +36,12 @@ struct FrameMemoryPlan {
   bool out_of_core = false;
 };
 
+/// Before any input is read: Error(Stage::settings) when the limit cannot hold the fixed
+/// costs and the smallest brick any input could give (one particle). Larger bricks are
+/// bounded by plan_frame_memory once binning knows the largest gather.
+void check_memory_before_input(const JobSettings& s, const BrickPlan& plan,
+                               const FieldMethod& field);
+
 /// Plans the frame after read_and_bin: finishes the bins (a spilled frame flushed whole, an
 /// in-core one trimmed to what the bricks leave), fixes the heap policy out of core, sets up
 /// the per-particle quantities' storage (resident share, spill files in the work directory).

@@ -18,6 +18,7 @@
 #include "io/job/manifest_parameters.h"
 #include "io/job/memory_plan.h"
 #include "io/job/read_and_bin.h"
+#include "io/job/resume_check.h"
 #include "io/job/settings.h"
 #include "io/job/signals.h"
 #include "io/job/stages.h"
@@ -38,6 +39,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   JobStages stages(s);
   FieldMethod& field = stages.field();
   const BrickPlan& plan = stages.plan();
+  check_memory_before_input(s, plan, field);  // a limit no brick fits: refused before reading
 
   ManifestHeader header;
   header.units = o.units;
@@ -60,6 +62,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   // Resuming: reopen the cache now (refusing other parameters) and keep its sequence grid.
   if (o.resume && fs::exists(o.outdir / kManifestFileName)) {
     cache = std::make_unique<ChunkCacheWriter>(o.outdir, false, header, true);
+    check_resumable(o, s, field, cache->manifest());  // options that cannot resume: now
     if (!seq_q && !cache->manifest().frames.empty())
       seq_q = cache->manifest().frames.front().quantization;
   }
@@ -107,13 +110,15 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // every brick is recomputed: the grid needs each brick's field; the chunks come out
     // byte-identical.)
     FrameJournal journal(o.outdir, index);
-    const std::map<uint64_t, JournalEntry> done_before =
+    std::map<uint64_t, JournalEntry> done_before =
         o.resume && !s.field_vdb ? journal.load_valid() : std::map<uint64_t, JournalEntry>{};
     // A frame half done by an earlier run used that run's carried state, which this run does
     // not have: finishing it would mix two initialisations across its seams.
     if (state.carried && !done_before.empty() && index != s.frames.front().first)
       throw Error(Stage::settings,
                   "cannot resume frame " + std::to_string(index) + " " + state.no_mid_frame_resume);
+    // The next frame carries state recorded by every brick of this one: recompute them all.
+    if (state.carried && index != s.frames.back().first) done_before.clear();
 
     FrameRecord rec;
     rec.index = index;

@@ -4,6 +4,7 @@
 #include <cstdlib>
 
 #include "engine/error.h"
+#include "io/crash_point.h"
 
 namespace surfstream {
 namespace {
@@ -28,24 +29,11 @@ SignalGuard::~SignalGuard() {
 bool stop_requested() { return g_signal.load() != 0; }
 
 void interrupted(const std::string& where) {
-  throw Error(Stage::output, std::string("interrupted by ") +
-                                 (g_signal.load() == SIGINT ? "SIGINT" : "SIGTERM") + " " + where +
-                                 "; rerun with --resume to continue");
+  const int sig = g_signal.load() == SIGINT ? SIGINT : SIGTERM;
+  throw Interrupted(sig, std::string("interrupted by ") + (sig == SIGINT ? "SIGINT" : "SIGTERM") +
+                             " " + where + "; rerun with --resume to continue");
 }
 
-CrashPoint::CrashPoint() {
-  if (const char* e = std::getenv("SURFSTREAM_CRASH_AFTER")) {
-    std::string s(e);
-    size_t c = s.find(':');
-    if (c != std::string::npos) {
-      kind_ = s.substr(0, c);
-      after_ = std::atol(s.c_str() + c + 1);
-    }
-  }
-}
-
-void CrashPoint::hit(const char* k) {
-  if (after_ >= 0 && kind_ == k && ++count_ == after_) ::raise(SIGKILL);
-}
+void CrashPoint::hit(const char* k) { crash_point(k); }
 
 }  // namespace surfstream

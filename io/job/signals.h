@@ -1,7 +1,7 @@
 // signals.h — stopping a job cleanly and crashing it on purpose. SIGINT/SIGTERM set a flag:
 // the job stops feeding bricks, lets the bricks in flight finish and be journaled, and exits
-// non-zero (interrupted()). Crash points (SURFSTREAM_CRASH_AFTER=chunks:N or journal:N) kill the
-// process with SIGKILL right after the N-th chunk (journal) write, for the crash-safety tests.
+// 128 + signal (interrupted()). Crash points (io/crash_point.h, SURFSTREAM_CRASH_AFTER) kill
+// the process at a chosen write, for the crash-safety tests.
 #pragma once
 #include <atomic>
 #include <csignal>
@@ -26,20 +26,15 @@ class SignalGuard {
 /// Whether SIGINT or SIGTERM arrived since the guard was installed.
 bool stop_requested();
 
-/// Throws Error(Stage::output) "interrupted by SIG… <where>; rerun with --resume to continue".
+/// Throws Interrupted (an Error(Stage::output); the CLI exits 130 or 143) "interrupted by
+/// SIG… <where>; rerun with --resume to continue".
 [[noreturn]] void interrupted(const std::string& where);
 
-/// The crash point named by SURFSTREAM_CRASH_AFTER (none when unset).
+/// The crash points of io/crash_point.h (SURFSTREAM_CRASH_AFTER=KIND:N[:SIG]).
 class CrashPoint {
  public:
-  CrashPoint();
-  /// Counts one write of kind `k` ("chunks" or "journal"); raises SIGKILL at the N-th.
+  /// Counts one event of kind `k` ("chunks", "journal", "pass1", ...); see crash_point().
   void hit(const char* k);
-
- private:
-  std::string kind_;
-  long after_ = -1;
-  std::atomic<long> count_{0};
 };
 
 }  // namespace surfstream

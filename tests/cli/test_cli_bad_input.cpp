@@ -1,5 +1,5 @@
-// Bad input through the real CLI: every case exits non-zero with one clear line on stderr and
-// leaves no complete-looking cache behind.
+// Bad input through the real CLI: every case exits 1 with one line "surfstream: <stage>: ..."
+// on stderr and leaves no complete-looking cache behind.
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -39,13 +39,20 @@ bool has_complete_frame(const fs::path& out) {
          slurp(out / "manifest.json").find("\"complete\":true") != std::string::npos;
 }
 
+// "surfstream: <stage>: " with one of engine/error.h's stages.
+bool has_stage_prefix(const std::string& err) {
+  for (const char* stage : {"settings", "input", "lattice", "field", "mesh", "encode", "output",
+                            "resume"})
+    if (err.rfind(std::string("surfstream: ") + stage + ": ", 0) == 0) return true;
+  return false;
+}
+
 void expect_clean_failure(const std::string& args, const fs::path& out, const std::string& needle) {
   RunResult r = run_cli(args);
   INFO("args: " << args << "\nstderr: " << r.err);
-  CHECK(r.code != 0);
-  CHECK(r.code < 128);  // no crash
+  CHECK(r.code == 1);  // a runtime or input error (2 is a malformed command line)
   CHECK(count_lines(r.err) == 1);
-  CHECK(r.err.rfind("surfstream: ", 0) == 0);
+  CHECK(has_stage_prefix(r.err));
   CHECK(r.err.find(needle) != std::string::npos);
   CHECK_FALSE(has_complete_frame(out));
 }
@@ -128,7 +135,8 @@ TEST_CASE("cli: bad input gives one line, non-zero exit and no cache", "[cli][ba
   REQUIRE(run_cli(in + "-r 0.01").code == 0);
   REQUIRE(has_complete_frame(out));
   RunResult again = run_cli(in + "-r 0.01");
-  CHECK(again.code != 0);
+  CHECK(again.code == 1);
+  CHECK(has_stage_prefix(again.err));
   CHECK(again.err.find("--overwrite") != std::string::npos);
   CHECK(count_lines(again.err) == 1);
   CHECK(run_cli(in + "-r 0.01 --overwrite").code == 0);

@@ -1,0 +1,108 @@
+// Exact exit codes and messages through the real CLI: 0 success, 1 a runtime or input error
+// ("surfstream: <stage>: ..."), 2 a malformed command line ("surfstream: usage: ..."), 130/143
+// after SIGINT/SIGTERM (tests/cli/test_resume_matrix.cpp); the OpenVDB crash and stall inputs of
+// fuzz/README.md give one line and exit 1 quickly; a memory limit below the start-up cost or
+// below any brick is refused before the input is read.
+#include <catch2/catch.hpp>
+
+#include <chrono>
+
+#include "cli_helpers.h"
+
+using namespace surfstream::testing;
+namespace fs = std::filesystem;
+
+namespace {
+
+void expect(const std::string& args, int code, const std::string& prefix, const std::string& needle) {
+  RunResult r = run_cli(args);
+  INFO("args: " << args << "\nstderr: " << r.err);
+  CHECK(r.code == code);
+  CHECK(count_lines(r.err) == 1);
+  CHECK(r.err.rfind(prefix, 0) == 0);
+  CHECK(r.err.find(needle) != std::string::npos);
+}
+
+}  // namespace
+
+TEST_CASE("cli: a malformed command line exits 2 with one usage line", "[cli][exitcode]") {
+  expect("", 2, "surfstream: usage: ", "subcommand");
+  expect("frobnicate", 2, "surfstream: usage: ", "subcommand");
+  expect("reconstruct scene:ball -o /tmp/x", 2, "surfstream: usage: ", "--particle-radius");
+  expect("reconstruct scene:ball -r 0.01 -o /tmp/x --no-such-option", 2, "surfstream: usage: ",
+         "--no-such-option");
+  expect("reconstruct scene:ball -r abc -o /tmp/x", 2, "surfstream: usage: ", "abc");
+  expect("export /tmp/x", 2, "surfstream: usage: ", "--output");
+  expect("export /tmp/x -o a.ply --frame 1 --all-frames", 2, "surfstream: usage: ", "excludes");
+  RunResult help = run_cli("--help");
+  CHECK(help.code == 0);
+}
+
+TEST_CASE("cli: runtime errors exit 1 with their stage", "[cli][exitcode]") {
+  fs::path d = fresh_dir("exitcodes");
+  const std::string o = " -o " + (d / "c").string() + " --quiet";
+  expect("reconstruct " + (d / "missing.ply").string() + o + " -r 0.01", 1, "surfstream: input: ",
+         "missing.ply");
+  expect("reconstruct scene:ball:1000" + o + " -r 0", 1, "surfstream: settings: ",
+         "particle-radius");
+  expect("info " + (d / "nothing").string(), 1, "surfstream: input: ", "not a directory");
+  RunResult v = run_cli("verify " + (d / "nothing").string());  // faults go to stdout
+  CHECK(v.code == 1);
+  CHECK(v.out.find("FAULT") != std::string::npos);
+  REQUIRE(run_cli("reconstruct scene:ball:2000 -r 0.01" + o).code == 0);
+  expect("reconstruct scene:ball:2000 -r 0.01" + o, 1, "surfstream: output: ", "--overwrite");
+  expect("reconstruct scene:ball:2000 -r 0.01 --cell-size 0.6 --resume" + o, 1,
+         "surfstream: resume: ", "refusing to resume");
+  expect("export " + (d / "c").string() + " --frame 7 -o " + (d / "m.ply").string(), 1,
+         "surfstream: input: ", "frame 7");
+  fs::remove_all(d);
+}
+
+TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within 10 s",
+          "[cli][exitcode][vdb]") {
+  const fs::path crashes = fs::path(SURFSTREAM_SOURCE_DIR) / "fuzz" / "openvdb_crashes";
+  fs::path d = fresh_dir("vdb_crashes");
+  size_t n = 0;
+  for (const auto& e : fs::directory_iterator(crashes)) {
+    if (e.path().extension() != ".vdb") continue;
+    ++n;
+    const auto t0 = std::chrono::steady_clock::now();
+    // The stall input needed 3 min 50 s and 20 GB before the address-space cap; `timeout`
+    // bounds a regression (SIGKILL: exit 137).
+    const fs::path err = d / "err.txt";
+    const int status = std::system(("timeout -s KILL 60 " + std::string(SURFSTREAM_CLI_PATH) +
+                                    " reconstruct " + e.path().string() + " -o " +
+                                    (d / "c").string() + " -r 0.01 --quiet >/dev/null 2>" +
+                                    err.string() + " </dev/null")
+                                       .c_str());
+    RunResult r;
+    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    r.err = slurp(err);
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    INFO(e.path().filename().string() << ": exit " << r.code << " after " << s << " s: " << r.err);
+    CHECK(r.code == 1);
+    CHECK(count_lines(r.err) == 1);
+    CHECK(r.err.rfind("surfstream: input: ", 0) == 0);
+    CHECK(r.err.find("vdb") != std::string::npos);
+    CHECK(s < 10.0);
+    CHECK_FALSE(fs::exists(d / "c" / "manifest.json"));
+  }
+  CHECK(n == 4);
+  fs::remove_all(d);
+}
+
+TEST_CASE("cli: a memory limit below the start-up cost or any brick is refused before reading",
+          "[cli][exitcode][memory]") {
+  fs::path d = fresh_dir("memlimit");
+  // The input does not exist: a refusal that names the memory limit came before reading it.
+  const std::string in = "reconstruct " + (d / "missing.ply").string() + " -r 0.01 --quiet -o " +
+                         (d / "c").string();
+  expect(in + " --memory-limit 40M", 1, "surfstream: settings: ", "below the fixed start-up cost");
+  expect(in + " --memory-limit 1K", 1, "surfstream: settings: ", "below the fixed start-up cost");
+  expect(in + " --memory-limit 49M --cell-size 0.05 --brick-cells 256", 1, "surfstream: settings: ",
+         "too small for one brick of any input (checked before reading)");
+  CHECK_FALSE(fs::exists(d / "c"));
+  // A workable limit gets as far as the input.
+  expect(in + " --memory-limit 256M", 1, "surfstream: input: ", "missing.ply");
+  fs::remove_all(d);
+}
