@@ -18,6 +18,7 @@
 #include <limits>
 
 #include "fuzz_common.h"
+#include "fuzz_manifest_check.h"
 #include "io/chunk_cache.h"
 #include "engine/particle_bins.h"
 #include "io/journal.h"
@@ -34,17 +35,7 @@ namespace {
 }
 
 const fs::path& dir() {
-  static const fs::path d = [] {
-    fs::path p = fs::temp_directory_path() / ("surfstream_fuzz_state_" + std::to_string(::getpid()));
-    fs::create_directories(p);
-    std::atexit([] {
-      std::error_code ec;
-      fs::remove_all(fs::temp_directory_path() /
-                         ("surfstream_fuzz_state_" + std::to_string(::getpid())),
-                     ec);
-    });
-    return p;
-  }();
+  static const fs::path d = fuzz::scratch_dir("state");
   return d;
 }
 
@@ -189,17 +180,7 @@ void check_manifest(const Manifest& m) {
           if (!std::isfinite(x)) fail("chunk bbox not finite");
     }
   }
-  nlohmann::json a;
-  to_json(a, m);
-  Manifest m2;
-  try {
-    from_json(a, m2);
-  } catch (const std::exception& e) {
-    fail(std::string("accepted manifest does not re-parse: ") + e.what());
-  }
-  nlohmann::json b;
-  to_json(b, m2);
-  if (a.dump() != b.dump()) fail("manifest round trip changed");
+  fuzz::check_manifest_round_trip(m);
 }
 
 void fuzz_manifest(FuzzedDataProvider& p) {

@@ -36,27 +36,9 @@ struct Fixed {
 Fixed& fixed() {
   static Fixed* f = [] {
     auto* c = new Fixed;
-    c->dir = fs::temp_directory_path() / ("surfstream_fuzz_decode_" + std::to_string(::getpid()));
-    ManifestHeader h;
-    h.lattice.dx = 0.25;
-    h.brick_cells = 32;
-    h.method = "zb05";
-    ChunkCacheWriter w(c->dir, /*overwrite=*/true, h);
+    c->dir = fuzz::scratch_dir("decode");
+    c->manifest = fuzz::write_seed_cache(c->dir);
     c->seed = fuzz::seed_chunk();
-    const DecodedMesh d = decode_draco_chunk(c->seed);
-    FrameRecord fr;
-    fr.index = 0;
-    fr.quantization = fuzz::seed_quantization();
-    fr.chunks.push_back(w.write_chunk(0, {0, 0, 0}, c->seed, d.vertex_count(), d.triangle_count(),
-                                      BBox{{{0, 0, 0}, {1, 1, 1}}}));
-    w.complete_frame(fr);
-    c->manifest = read_manifest(c->dir / kManifestFileName);
-    std::atexit([] {
-      std::error_code ec;
-      fs::remove_all(fs::temp_directory_path() /
-                         ("surfstream_fuzz_decode_" + std::to_string(::getpid())),
-                     ec);
-    });
     return c;
   }();
   return *f;

@@ -28,28 +28,10 @@ struct FixedCache {
 FixedCache& cache() {
   static FixedCache* c = [] {
     auto* fc = new FixedCache;
-    fc->dir = fs::temp_directory_path() / ("surfstream_fuzz_cache_" + std::to_string(::getpid()));
-    ManifestHeader h;
-    h.lattice.dx = 0.25;
-    h.brick_cells = 32;
-    h.method = "zb05";
-    ChunkCacheWriter w(fc->dir, /*overwrite=*/true, h);
-    const std::vector<uint8_t> drc = fuzz::seed_chunk();
-    const DecodedMesh d = decode_draco_chunk(drc);
-    FrameRecord f;
-    f.index = 0;
-    f.quantization = fuzz::seed_quantization();
-    f.chunks.push_back(w.write_chunk(0, {0, 0, 0}, drc, d.vertex_count(), d.triangle_count(),
-                                     BBox{{{0, 0, 0}, {1, 1, 1}}}));
-    w.complete_frame(f);
+    fc->dir = fuzz::scratch_dir("cache");
+    fuzz::write_seed_cache(fc->dir);
     fc->reader.open(fc->dir);
     fc->rec = fc->reader.manifest().frames.at(0).chunks.at(0);
-    std::atexit([] {
-      std::error_code ec;
-      fs::remove_all(fs::temp_directory_path() /
-                         ("surfstream_fuzz_cache_" + std::to_string(::getpid())),
-                     ec);
-    });
     return fc;
   }();
   return *c;

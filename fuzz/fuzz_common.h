@@ -10,26 +10,36 @@
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "engine/error.h"
 #include "formats/particle_reader.h"
 
 namespace surfstream::fuzz {
 
-/// Writes the input to $TMPDIR/surfstream_fuzz_<pid>/input<ext> (rewritten per input).
-inline std::string write_temp_input(const uint8_t* data, size_t size, const std::string& ext) {
-  static const std::filesystem::path dir = [] {
-    auto d = std::filesystem::temp_directory_path() /
-             ("surfstream_fuzz_" + std::to_string(::getpid()));
-    std::filesystem::create_directories(d);
+/// $TMPDIR/surfstream_fuzz_<name>_<pid>, created now and removed at exit (call once per name:
+/// keep the result in a static).
+inline std::filesystem::path scratch_dir(const std::string& name) {
+  static std::vector<std::filesystem::path>* dirs = [] {
+    auto* v = new std::vector<std::filesystem::path>;
     std::atexit([] {
-      std::error_code ec;
-      std::filesystem::remove_all(std::filesystem::temp_directory_path() /
-                                      ("surfstream_fuzz_" + std::to_string(::getpid())),
-                                  ec);
+      for (const auto& d : *dirs) {
+        std::error_code ec;
+        std::filesystem::remove_all(d, ec);
+      }
     });
-    return d;
+    return v;
   }();
+  auto d = std::filesystem::temp_directory_path() /
+           ("surfstream_fuzz_" + name + "_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(d);
+  dirs->push_back(d);
+  return d;
+}
+
+/// Writes the input to $TMPDIR/surfstream_fuzz_input_<pid>/input<ext> (rewritten per input).
+inline std::string write_temp_input(const uint8_t* data, size_t size, const std::string& ext) {
+  static const std::filesystem::path dir = scratch_dir("input");
   const std::string path = (dir / ("input" + ext)).string();
   std::FILE* f = std::fopen(path.c_str(), "wb");
   if (!f) std::abort();

@@ -5,6 +5,7 @@
 
 #include "engine/error.h"
 #include "fuzz_common.h"
+#include "fuzz_manifest_check.h"
 #include "io/manifest.h"
 
 using namespace surfstream;
@@ -25,20 +26,6 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   } catch (const nlohmann::json::exception&) {  // read_manifest wraps these into Error
     return 0;
   }
-  nlohmann::json a;
-  to_json(a, m);
-  Manifest m2;
-  try {
-    from_json(a, m2);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "accepted manifest does not re-parse after to_json: %s\n", e.what());
-    std::abort();
-  }
-  nlohmann::json b;
-  to_json(b, m2);
-  if (a.dump() != b.dump()) {
-    std::fprintf(stderr, "manifest round trip changed:\n%s\n%s\n", a.dump().c_str(), b.dump().c_str());
-    std::abort();
-  }
+  fuzz::check_manifest_round_trip(m);
   return 0;
 }
