@@ -135,6 +135,15 @@ class VdbContainerCheck {
         fail(which + ": unknown compression flags " + std::to_string(comp) + " at byte " + std::to_string(comp_at));
       metadata("metadata of " + which);
       transform(which, /*nested=*/false);
+      // The tree's topology starts with its buffer count; OpenVDB warns on anything but 1 and
+      // goes on reading (a fuzzed 9 KB file then ran for minutes).
+      if (type == "Tree_ptdataidx32_5_4_3") {
+        const uint64_t buffers_at = pos_;
+        const uint32_t buffers = u32("tree buffer count");
+        if (buffers != 1)
+          fail(which + ": tree buffer count " + std::to_string(buffers) + " at byte " +
+               std::to_string(buffers_at) + " (multi-buffer trees are not supported)");
+      }
       limit_ = size_;
       pos_ = uint64_t(end_pos);
     }

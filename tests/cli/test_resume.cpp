@@ -83,11 +83,15 @@ TEST_CASE("resume: crash points, kill -9 and SIGTERM resume to byte-identical ou
       fs::path out = d / ("sig" + std::to_string(n++));
       RunResult k = run_cli_killed("reconstruct " + kScene + "-o " + out.string(), sig, delay);
       INFO("signal " << sig << " after " << delay << " s, exit " << k.code << ": " << k.err);
-      // 128 + 15: the signal arrived before the handler was installed (a loaded machine can
-      // take longer than the delay to load the libraries); the state must still be resumable.
-      if (std::string(sig) == "TERM" && k.code != 0 && k.code != 128 + 15) {
-        CHECK(k.code == 1);
-        CHECK(k.err.find("--resume") != std::string::npos);
+      // SIGTERM: 143 whether the handler stopped the job cleanly (one line naming --resume) or
+      // the signal arrived before it was installed (a loaded machine can take longer than the
+      // delay to load the libraries); 0 when the run finished first. Resumable either way.
+      if (std::string(sig) == "TERM") {
+        CHECK((k.code == 0 || k.code == 128 + 15));
+        if (k.code == 128 + 15 && !k.err.empty()) {
+          CHECK(count_lines(k.err) == 1);
+          CHECK(k.err.find("--resume") != std::string::npos);
+        }
       }
       if (fs::exists(out / "manifest.json")) check_resume(out);
     }
