@@ -59,7 +59,7 @@ void expect_clean_failure(const std::string& args, const fs::path& out, const st
 
 }  // namespace
 
-TEST_CASE("cli: bad input gives one line, non-zero exit and no cache", "[cli][badinput]") {
+TEST_CASE("cli: bad input gives one line, exit 1 and no cache", "[cli][badinput]") {
   fs::path d = fresh_dir("badinput");
   fs::path out = d / "cache";
   const std::string o = " -o " + out.string() + " --quiet ";
