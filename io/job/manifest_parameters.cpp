@@ -91,4 +91,11 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   return j;
 }
 
+ManifestHeader manifest_header(const ReconstructOptions& o, const BrickPlan& plan,
+                               const FieldMethod& field) {
+  return {.units = o.units, .up_axis = o.up_axis, .fps = o.fps, .lattice = plan.lattice,
+          .brick_cells = plan.brick_cells, .method = o.method,
+          .parameters = output_parameters(o, field)};
+}
+
 }  // namespace surfstream

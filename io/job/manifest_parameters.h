@@ -6,7 +6,9 @@
 #pragma once
 #include <nlohmann/json.hpp>
 
+#include "engine/brick_plan.h"
 #include "engine/fields/field.h"
+#include "io/manifest.h"
 #include "io/reconstruct.h"
 
 namespace surfstream {
@@ -21,5 +23,10 @@ uint64_t carried_state_hash(const ReconstructOptions& options);
 nlohmann::json spray_parameters(const ReconstructOptions& options);
 
 nlohmann::json output_parameters(const ReconstructOptions& options, const FieldMethod& field);
+
+/// The manifest's header for the job: units, up axis, fps, lattice, brick size, method and
+/// output_parameters.
+ManifestHeader manifest_header(const ReconstructOptions& options, const BrickPlan& plan,
+                               const FieldMethod& field);
 
 }  // namespace surfstream

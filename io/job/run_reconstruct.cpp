@@ -13,9 +13,8 @@
 
 #include "engine/error.h"
 #include "io/chunk_cache.h"
-#include "engine/spray_hysteresis.h"
-#include "io/job/carried_state.h"
 #include "io/job/frame_bricks.h"
+#include "io/job/frame_carriers.h"
 #include "io/job/job_stats.h"
 #include "io/job/manifest_parameters.h"
 #include "io/job/memory_plan.h"
@@ -26,7 +25,6 @@
 #include "io/job/spray_stage.h"
 #include "io/job/stages.h"
 #include "io/job/timing.h"
-#include "io/memory_budget.h"
 #include "io/mesh_export.h"
 #include "io/sequence.h"
 
@@ -45,14 +43,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   const BrickPlan& plan = stages.plan();
   check_memory_before_input(s, plan, field);  // a limit no brick fits: refused before reading
 
-  ManifestHeader header;
-  header.units = o.units;
-  header.up_axis = o.up_axis;
-  header.fps = o.fps;
-  header.lattice = plan.lattice;
-  header.brick_cells = plan.brick_cells;
-  header.method = o.method;
-  header.parameters = output_parameters(o, field);
+  const ManifestHeader header = manifest_header(o, plan, field);
 
   ReconstructSummary sum;
   nlohmann::json frame_stats_list = nlohmann::json::array();
@@ -63,18 +54,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   SignalGuard signals;
   CrashPoint crash;
 
-  // The job's carried cross-frame state (carried_state.h): --temporal's position filter.
-  // `carried_frame` is the frame whose end the carriers hold (none: nothing carried).
-  std::unique_ptr<TemporalFilter> temporal;
-  if (s.temporal) temporal = std::make_unique<TemporalFilter>(*s.temporal);
-  // --spray hysteresis (K > 1): the per-id classes (spray_hysteresis.h), section "spray".
-  std::unique_ptr<SprayHistory> spray_hist;
-  if (s.spray.on && s.spray.hysteresis > 1) spray_hist = std::make_unique<SprayHistory>();
-  const bool carriers = temporal || spray_hist;
-  const uint64_t state_hash = carried_state_hash(o);
-  constexpr int64_t kNoFrame = INT64_MIN;
-  int64_t carried_frame = kNoFrame;
-  size_t temporal_resets = 0;
+  // Stage: the carriers, the cross-frame state (--temporal, --spray hysteresis) kept in
+  // OUTDIR/state (frame_carriers.h).
+  FrameCarriers carriers(o, s);
 
   // Resuming: reopen the cache now (refusing other parameters) and keep its sequence grid.
   if (o.resume && fs::exists(o.outdir / kManifestFileName)) {
@@ -93,68 +75,16 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         continue;
       }
     }
-    // The carried state this frame starts from: the previous frame's (kept, or loaded from
-    // OUTDIR/state when that frame was completed by an earlier run); none for the job's first
-    // frame; a gap (the previous frame missing or skipped) resets it.
-    std::string carried_label;
-    auto reset_carriers = [&] {
-      if (temporal) temporal->reset();
-      if (spray_hist) *spray_hist = SprayHistory();
-    };
-    if (carriers) {
-      const int64_t pred = index - s.frame_step;
-      const FrameRecord* pred_rec = cache ? cache->manifest().find_frame(pred) : nullptr;
-      if (carried_frame != kNoFrame && carried_frame == pred) {
-        carried_label = "carried";
-      } else if (pred_rec && pred_rec->complete) {
-        const CarriedState st = read_carried_state(o.outdir, pred, state_hash);
-        auto section = [&](const char* name) -> const std::vector<uint8_t>& {
-          const auto sec = st.sections.find(name);
-          if (sec == st.sections.end())
-            throw Error(Stage::resume, carried_state_path(o.outdir, pred).string() + ": no " +
-                                           name + " section in the state file");
-          return sec->second;
-        };
-        try {
-          if (temporal) temporal->load(section("temporal"));
-          if (spray_hist) *spray_hist = decode_spray_history(section("spray"));
-        } catch (const Error&) {
-          throw;
-        } catch (const std::exception& e) {
-          throw Error(Stage::resume, carried_state_path(o.outdir, pred).string() +
-                                         ": corrupt state section (" + e.what() + ")");
-        }
-        carried_label = "loaded";
-      } else if (index == s.frames.front().first) {
-        reset_carriers();
-        carried_label = "fresh";
-      } else {
-        reset_carriers();
-        carried_label = "reset_gap";
-        ++temporal_resets;
-        progress.clear();
-        std::fprintf(stderr,
-                     "surfstream: frame %lld: temporal state reset: frame %lld is missing "
-                     "(a gap in the sequence)\n",
-                     (long long)index, (long long)pred);
-      }
-    }
+    // Stage: the carriers' state this frame starts from (kept, loaded, fresh, reset on a gap).
+    carriers.begin_frame(index, cache.get(), progress);
     // Stage: read + bin (validate, clip, filter by id with --temporal, spill). A bad frame of
     // a sequence is skipped.
     FrameInput in;
-    uint64_t temporal_read_bytes = 0;
     try {
-      in = read_and_bin(path, o, s, plan, temporal.get());
-      if (temporal) {
-        temporal_read_bytes = temporal->resident_bytes();
-        temporal->finish_frame(in.temporal);
-      }
-      if (carriers) carried_frame = index;  // spray_hist advances in the spray stage below
+      in = read_and_bin(path, o, s, plan, carriers.temporal());
+      carriers.frame_read(index, in.temporal);
     } catch (const Error& e) {
-      if (carriers) {  // the half-built state is gone; the next frame sees a gap
-        reset_carriers();
-        carried_frame = kNoFrame;
-      }
+      carriers.frame_failed();
       if (!s.pattern || o.strict) throw;
       progress.clear();
       if (!o.quiet)
@@ -164,17 +94,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     }
     SpillBins& bins = *in.bins;
 
-    // Stage: memory plan (bricks in flight, resident bins, quantities), then the method's
-    // cross-frame state (begin_frame: e.g. apkg07's distance carry, off out of core).
+    // Stage: memory plan (the carriers' state, bricks in flight, resident bins, quantities),
+    // then the method's cross-frame state (begin_frame: e.g. apkg07's distance carry, off out
+    // of core).
     const auto t_plan = JobClock::now();
-    const uint64_t carried_bytes = temporal ? temporal->resident_bytes() : 0;
-    if (temporal && temporal_read_bytes + s.spill.buffer_budget + kFixedOverheadBytes > s.memory_limit)
-      throw Error(Stage::settings,
-                  "--memory-limit " + format_size(s.memory_limit) + " cannot hold --temporal's "
-                  "state while frame " + std::to_string(index) + " is read (" +
-                  format_size(temporal_read_bytes) + "); use at least " +
-                  format_size(temporal_read_bytes + s.spill.buffer_budget + kFixedOverheadBytes +
-                              (64ull << 20)));
+    const uint64_t carried_bytes = carriers.check_memory(index);
     const FrameMemoryPlan mem = plan_frame_memory(s, plan, field, in, carried_bytes);
     const double plan_s = seconds_since(t_plan);
     const FrameState state = field.begin_frame({in.ids, mem.out_of_core});
@@ -215,7 +139,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // gather without the spray particles.
     std::optional<SprayFrame> spray;
     if (s.spray.on) {
-      spray = run_spray_stage(s, bins, q, *cache, index, spray_hist.get(), in.ids);
+      spray = run_spray_stage(s, bins, q, *cache, index, carriers.spray_history(), in.ids);
       rec.points = spray->points;
     }
 
@@ -240,20 +164,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     rec.empty_bricks.reserve(size_t(std::count(empty.begin(), empty.end(), true)));
     for (size_t i = 0; i < empty.size(); ++i)
       if (empty[i]) rec.empty_bricks.push_back(bins.bricks()[i]);
-    // The carried state goes to disk (durably) before the manifest marks the frame complete; the
-    // previous frame's file only once it is (a crash between the two resumes from either).
-    uint64_t state_file_bytes = 0;
-    if (carriers) {
-      CarriedState cs;
-      cs.frame = index;
-      cs.params_hash = state_hash;
-      if (temporal) cs.sections["temporal"] = temporal->save();
-      if (spray_hist) cs.sections["spray"] = encode_spray_history(*spray_hist);
-      state_file_bytes = write_carried_state(o.outdir, cs);
-      crash.hit("state");
-    }
+    carriers.save(index, crash);  // before the manifest marks the frame complete
     cache->complete_frame(std::move(rec));
-    if (carriers) remove_other_carried_states(o.outdir, index);
+    carriers.frame_completed(index);
     journal.remove();
     progress.clear();
     if (!o.merged.empty())
@@ -274,15 +187,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     nlohmann::json fs_json =
         frame_stats({frame, bricks, state, path, spill_stats, resident_bin_bytes, budget_high,
                      nchunks, frame_bytes, plan_s, seconds_since(t_done)});
-    if (temporal)
-      fs_json["temporal"] = temporal_frame_stats(in.temporal, carried_label, carried_bytes,
-                                                 temporal_read_bytes, state_file_bytes,
-                                                 s.particle_radius);
+    carriers.add_frame_stats(fs_json, in.temporal);
     if (spray) {
       fs_json["spray"] = spray->stats();
-      sum.spray_particles += spray->classes->spray_particles;
-      sum.spray_points_written += spray->written;
-      sum.spray_merged += spray->classes->merged;
+      spray->add_totals(sum);
     }
     frame_stats_list.push_back(std::move(fs_json));
   }
@@ -297,14 +205,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     fs::remove(s.spill.work_dir, ec);
   }
   sum.stats = run_stats(o, s, sum, std::move(frame_stats_list), seconds_since(t_start));
-  if (s.spray.on)
-    sum.stats["spray"] = {{"mode", o.spray},
-                          {"min_cluster", s.spray.min_cluster},
-                          {"link_distance", s.spray.link},
-                          {"spray_particles", sum.spray_particles},
-                          {"points_written", sum.spray_points_written},
-                          {"clusters_merged", sum.spray_merged}};
-  if (temporal) sum.stats["temporal_resets"] = temporal_resets;
+  if (s.spray.on) sum.stats["spray"] = spray_run_stats(o, s, sum);
+  carriers.add_run_stats(sum.stats);
   return sum;
 }
 

@@ -34,6 +34,22 @@ nlohmann::json SprayFrame::stats() const {
           {"seconds", seconds}};
 }
 
+void SprayFrame::add_totals(ReconstructSummary& sum) const {
+  sum.spray_particles += classes->spray_particles;
+  sum.spray_points_written += written;
+  sum.spray_merged += classes->merged;
+}
+
+nlohmann::json spray_run_stats(const ReconstructOptions& o, const JobSettings& s,
+                               const ReconstructSummary& sum) {
+  return {{"mode", o.spray},
+          {"min_cluster", s.spray.min_cluster},
+          {"link_distance", s.spray.link},
+          {"spray_particles", sum.spray_particles},
+          {"points_written", sum.spray_points_written},
+          {"clusters_merged", sum.spray_merged}};
+}
+
 SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantization& q,
                            ChunkCacheWriter& cache, int64_t frame, SprayHistory* history,
                            bool ids) {

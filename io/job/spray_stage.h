@@ -32,7 +32,13 @@ struct SprayFrame {
   std::string hysteresis_note;                    ///< why not, when asked for and not applied
   double seconds = 0;
   nlohmann::json stats() const;
+  /// Adds the frame's spray figures to the job's totals.
+  void add_totals(ReconstructSummary& sum) const;
 };
+
+/// The job's "spray" stats (with --spray): the settings and the totals.
+nlohmann::json spray_run_stats(const ReconstructOptions& o, const JobSettings& s,
+                               const ReconstructSummary& sum);
 
 /// Runs the stage for frame `frame`; interrupted() on a signal. With `history` (hysteresis,
 /// K = s.spray.hysteresis) and particle ids the classes are stabilised by id and `history`

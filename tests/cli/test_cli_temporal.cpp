@@ -13,6 +13,7 @@
 
 #include "cache_helpers.h"
 #include "cli_helpers.h"
+#include "io/job/carried_state.h"
 
 using namespace surfstream;
 using namespace surfstream::testing;
@@ -230,13 +231,28 @@ TEST_CASE("temporal: bricks 16 vs 64, a spilled run and resumes give identical o
       REQUIRE(s.run("bad", opts).code == 0);
       s.in = in_all;
       const fs::path st = s.d / "bad" / "state" / "frame_2.state";
-      std::string bytes = slurp(st);
+      const std::string good = slurp(st);
+      std::string bytes = good;
       bytes[bytes.size() / 2] ^= 0x5a;
       std::ofstream(st, std::ios::binary | std::ios::trunc) << bytes;
       RunResult b = s.run("bad", opts + "--resume");
       CHECK(b.code == 1);
       CHECK(count_lines(b.err) == 1);
       CHECK(b.err.find("corrupt state file") != std::string::npos);
+      // An intact file whose temporal section is missing, or does not parse.
+      CarriedState cs = decode_carried_state(
+          std::span(reinterpret_cast<const uint8_t*>(good.data()), good.size()), "state");
+      for (const bool drop : {true, false}) {
+        if (drop) cs.sections.erase("temporal");
+        else cs.sections["temporal"] = {1, 2, 3};
+        write_carried_state(s.d / "bad", cs);
+        RunResult c = s.run("bad", opts + "--resume");
+        CHECK(c.code == 1);
+        CHECK(count_lines(c.err) == 1);
+        CHECK(c.err.find(drop ? "frame_2.state: no temporal section in the state file"
+                              : "frame_2.state: corrupt state section (temporal section too "
+                                "short)") != std::string::npos);
+      }
       fs::remove(st);
       RunResult m = s.run("bad", opts + "--resume");
       CHECK(m.code == 1);

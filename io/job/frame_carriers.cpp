@@ -1,0 +1,128 @@
+// The job's cross-frame carriers. See frame_carriers.h.
+#include "io/job/frame_carriers.h"
+
+#include <cstdio>
+#include <exception>
+#include <vector>
+
+#include "engine/error.h"
+#include "io/job/carried_state.h"
+#include "io/job/job_stats.h"
+#include "io/job/manifest_parameters.h"
+#include "io/memory_budget.h"
+
+namespace surfstream {
+
+FrameCarriers::FrameCarriers(const ReconstructOptions& o, const JobSettings& s) : o_(o), s_(s) {
+  if (s.temporal) temporal_ = std::make_unique<TemporalFilter>(*s.temporal);
+  // --spray hysteresis (K > 1): the per-id classes (spray_hysteresis.h), section "spray".
+  if (s.spray.on && s.spray.hysteresis > 1) spray_ = std::make_unique<SprayHistory>();
+  on_ = temporal_ || spray_;
+  state_hash_ = carried_state_hash(o);
+}
+
+void FrameCarriers::reset() {
+  if (temporal_) temporal_->reset();
+  if (spray_) *spray_ = SprayHistory();
+}
+
+void FrameCarriers::begin_frame(int64_t index, const ChunkCacheWriter* cache,
+                                ProgressLine& progress) {
+  label_.clear();
+  read_bytes_ = carried_bytes_ = file_bytes_ = 0;
+  if (!on_) return;
+  // The carried state this frame starts from: the previous frame's (kept, or loaded from
+  // OUTDIR/state when that frame was completed by an earlier run); none for the job's first
+  // frame; a gap (the previous frame missing or skipped) resets it.
+  const int64_t pred = index - s_.frame_step;
+  const FrameRecord* pred_rec = cache ? cache->manifest().find_frame(pred) : nullptr;
+  if (carried_frame_ != kNoFrame && carried_frame_ == pred) {
+    label_ = "carried";
+  } else if (pred_rec && pred_rec->complete) {
+    const CarriedState st = read_carried_state(o_.outdir, pred, state_hash_);
+    auto section = [&](const char* name) -> const std::vector<uint8_t>& {
+      const auto sec = st.sections.find(name);
+      if (sec == st.sections.end())
+        throw Error(Stage::resume, carried_state_path(o_.outdir, pred).string() + ": no " +
+                                       name + " section in the state file");
+      return sec->second;
+    };
+    try {
+      if (temporal_) temporal_->load(section("temporal"));
+      if (spray_) *spray_ = decode_spray_history(section("spray"));
+    } catch (const Error&) {
+      throw;
+    } catch (const std::exception& e) {
+      throw Error(Stage::resume, carried_state_path(o_.outdir, pred).string() +
+                                     ": corrupt state section (" + e.what() + ")");
+    }
+    label_ = "loaded";
+  } else if (index == s_.frames.front().first) {
+    reset();
+    label_ = "fresh";
+  } else {
+    reset();
+    label_ = "reset_gap";
+    ++resets_;
+    progress.clear();
+    std::fprintf(stderr,
+                 "surfstream: frame %lld: temporal state reset: frame %lld is missing "
+                 "(a gap in the sequence)\n",
+                 (long long)index, (long long)pred);
+  }
+}
+
+void FrameCarriers::frame_read(int64_t index, TemporalFrameStats& t) {
+  if (temporal_) {
+    read_bytes_ = temporal_->resident_bytes();
+    temporal_->finish_frame(t);
+  }
+  if (on_) carried_frame_ = index;
+}
+
+void FrameCarriers::frame_failed() {
+  if (!on_) return;
+  reset();
+  carried_frame_ = kNoFrame;
+}
+
+uint64_t FrameCarriers::check_memory(int64_t index) {
+  carried_bytes_ = temporal_ ? temporal_->resident_bytes() : 0;
+  const uint64_t need = read_bytes_ + s_.spill.buffer_budget + kFixedOverheadBytes;
+  if (temporal_ && need > s_.memory_limit)
+    throw Error(Stage::settings,
+                "--memory-limit " + format_size(s_.memory_limit) + " cannot hold --temporal's "
+                "state while frame " + std::to_string(index) + " is read (" +
+                format_size(read_bytes_) + "); use at least " + format_size(need + (64ull << 20)));
+  return carried_bytes_;
+}
+
+void FrameCarriers::save(int64_t index, CrashPoint& crash) {
+  // The carried state goes to disk (durably) before the manifest marks the frame complete; the
+  // previous frame's file only once it is (a crash between the two resumes from either).
+  if (!on_) return;
+  CarriedState cs;
+  cs.frame = index;
+  cs.params_hash = state_hash_;
+  if (temporal_) cs.sections["temporal"] = temporal_->save();
+  if (spray_) cs.sections["spray"] = encode_spray_history(*spray_);
+  file_bytes_ = write_carried_state(o_.outdir, cs);
+  crash.hit("state");
+}
+
+void FrameCarriers::frame_completed(int64_t index) {
+  if (on_) remove_other_carried_states(o_.outdir, index);
+}
+
+void FrameCarriers::add_frame_stats(nlohmann::json& frame_stats,
+                                    const TemporalFrameStats& t) const {
+  if (temporal_)
+    frame_stats["temporal"] = temporal_frame_stats(t, label_, carried_bytes_, read_bytes_,
+                                                   file_bytes_, s_.particle_radius);
+}
+
+void FrameCarriers::add_run_stats(nlohmann::json& stats) const {
+  if (temporal_) stats["temporal_resets"] = resets_;
+}
+
+}  // namespace surfstream

@@ -1,0 +1,69 @@
+// frame_carriers.h — stage "carriers" of a job: the cross-frame state carried from frame to
+// frame (--temporal's TemporalFilter; --spray's hysteresis SprayHistory with K > 1). Per frame
+// it decides where the state comes from (carried from the frame before, loaded from OUTDIR/state
+// when that frame was completed by an earlier run, fresh for the job's first frame, reset on a
+// gap), checks that --memory-limit holds it, writes it (carried_state.h) before the manifest
+// marks the frame complete and removes the older files once it does. Cost: the carriers' own
+// memory, one state file write per frame.
+#pragma once
+#include <cstdint>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "engine/spray_hysteresis.h"
+#include "engine/temporal_filter.h"
+#include "io/chunk_cache.h"
+#include "io/job/settings.h"
+#include "io/job/signals.h"
+#include "io/progress.h"
+#include "io/reconstruct.h"
+
+namespace surfstream {
+
+/// The job's carriers; the orchestrator calls one method per named point of each frame.
+class FrameCarriers {
+ public:
+  FrameCarriers(const ReconstructOptions& o, const JobSettings& s);
+
+  TemporalFilter* temporal() { return temporal_.get(); }  ///< null without --temporal
+  SprayHistory* spray_history() { return spray_.get(); }  ///< null without hysteresis
+
+  /// Before frame `index` is read: brings in the state it starts from (kept, loaded from
+  /// OUTDIR/state, fresh, or reset on a gap, which is reported on stderr).
+  void begin_frame(int64_t index, const ChunkCacheWriter* cache, ProgressLine& progress);
+  /// The frame was read (the temporal filter saw every particle): it finishes the filter's
+  /// frame; the spray history advances in the spray stage.
+  void frame_read(int64_t index, TemporalFrameStats& t);
+  /// The frame could not be read: the half-built state is gone; the next frame sees a gap.
+  void frame_failed();
+  /// The carried state's resident bytes for the memory plan; Error(Stage::settings) when
+  /// --memory-limit cannot hold it while frame `index` is read.
+  uint64_t check_memory(int64_t index);
+  /// Writes frame `index`'s state (durably), before the manifest marks the frame complete.
+  void save(int64_t index, CrashPoint& crash);
+  /// The frame is complete: the older state files go.
+  void frame_completed(int64_t index);
+  /// The frame's "temporal" stats (with --temporal).
+  void add_frame_stats(nlohmann::json& frame_stats, const TemporalFrameStats& t) const;
+  /// The job's "temporal_resets" (with --temporal).
+  void add_run_stats(nlohmann::json& stats) const;
+
+ private:
+  void reset();
+
+  const ReconstructOptions& o_;
+  const JobSettings& s_;
+  std::unique_ptr<TemporalFilter> temporal_;
+  std::unique_ptr<SprayHistory> spray_;
+  bool on_ = false;
+  uint64_t state_hash_ = 0;
+  static constexpr int64_t kNoFrame = INT64_MIN;
+  int64_t carried_frame_ = kNoFrame;  ///< the frame whose end the carriers hold
+  size_t resets_ = 0;
+  // This frame's figures, for its stats.
+  std::string label_;
+  uint64_t read_bytes_ = 0, carried_bytes_ = 0, file_bytes_ = 0;
+};
+
+}  // namespace surfstream
