@@ -150,6 +150,15 @@ std::unique_ptr<Geometry> decode_geometry(std::span<const uint8_t> bytes, const 
   return g;
 }
 
+// Runs a configured encoder: its bytes, or a one-line encode error prefixed by `what`.
+std::vector<uint8_t> encode_to_bytes(draco::ExpertEncoder& enc, const char* what) {
+  draco::EncoderBuffer buf;
+  const draco::Status st = enc.EncodeToBuffer(&buf);
+  if (!st.ok()) throw Error(Stage::encode, what + st.error_msg_string());
+  return std::vector<uint8_t>(reinterpret_cast<const uint8_t*>(buf.data()),
+                              reinterpret_cast<const uint8_t*>(buf.data()) + buf.size());
+}
+
 }  // namespace
 
 std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q, int speed,
@@ -234,11 +243,7 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
   }
   enc.SetSpeedOptions(speed, speed);
   enc.SetEncodingMethod(draco::MESH_EDGEBREAKER_ENCODING);
-  draco::EncoderBuffer buf;
-  const draco::Status st = enc.EncodeToBuffer(&buf);
-  if (!st.ok()) throw Error(Stage::encode, "draco chunk: " + st.error_msg_string());
-  return std::vector<uint8_t>(reinterpret_cast<const uint8_t*>(buf.data()),
-                              reinterpret_cast<const uint8_t*>(buf.data()) + buf.size());
+  return encode_to_bytes(enc, "draco chunk: ");
 }
 
 std::vector<uint8_t> encode_draco_points(const PointSet& p, const Quantization& q) {
@@ -288,11 +293,7 @@ std::vector<uint8_t> encode_draco_points(const PointSet& p, const Quantization& 
   if (id_id >= 0) enc.SetAttributePredictionScheme(id_id, draco::PREDICTION_NONE);
   enc.SetSpeedOptions(kDefaultDracoSpeed, kDefaultDracoSpeed);
   enc.SetEncodingMethod(draco::POINT_CLOUD_SEQUENTIAL_ENCODING);
-  draco::EncoderBuffer buf;
-  const draco::Status st = enc.EncodeToBuffer(&buf);
-  if (!st.ok()) throw Error(Stage::encode, "draco points: " + st.error_msg_string());
-  return std::vector<uint8_t>(reinterpret_cast<const uint8_t*>(buf.data()),
-                              reinterpret_cast<const uint8_t*>(buf.data()) + buf.size());
+  return encode_to_bytes(enc, "draco points: ");
 }
 
 PointSet decode_draco_points(std::span<const uint8_t> bytes, DracoAttributeIds* ids) {
