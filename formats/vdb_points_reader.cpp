@@ -13,6 +13,7 @@
 #include <openvdb/points/AttributeArray.h>
 #include <openvdb/points/PointCount.h>
 #include <openvdb/points/PointDataGrid.h>
+#include <tbb/task_arena.h>
 
 #include <sys/mman.h>
 #include <sys/resource.h>
@@ -143,6 +144,13 @@ class VdbContainerCheck {
         if (buffers != 1)
           fail(which + ": tree buffer count " + std::to_string(buffers) + " at byte " +
                std::to_string(buffers_at) + " (multi-buffer trees are not supported)");
+        // The root's background value follows. OpenVDB builds every leaf with it and asserts
+        // (abort) when it is not zero: PointDataLeafNode values are point offsets.
+        const uint64_t background_at = pos_;
+        const uint32_t background = u32("tree background value");
+        if (background != 0)
+          fail(which + ": tree background value " + std::to_string(background) + " at byte " +
+               std::to_string(background_at) + " (a PointDataGrid's background is 0)");
       }
       limit_ = size_;
       pos_ = uint64_t(end_pos);
@@ -407,7 +415,10 @@ class VdbPointsReader final : public ParticleReader {
     const uint64_t file_bytes = std::filesystem::file_size(path, size_ec);
     std::optional<AddressSpaceCap> as_cap(std::in_place, size_ec ? 0 : file_bytes);
     try {
-      open_capped(path, grid_name);
+      // One thread while capped: a new TBB worker's stack may not fit under the cap, and
+      // OpenVDB's parallel tree teardown after a failed read would then terminate.
+      tbb::task_arena serial(1, 1);
+      serial.execute([&] { open_capped(path, grid_name); });
     } catch (const std::bad_alloc&) {
       const uint64_t cap = as_cap->cap();
       as_cap.reset();

@@ -87,7 +87,7 @@ TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within
     CHECK(s < 10.0);
     CHECK_FALSE(fs::exists(d / "c" / "manifest.json"));
   }
-  CHECK(n == 5);
+  CHECK(n == 8);
   fs::remove_all(d);
 }
 
