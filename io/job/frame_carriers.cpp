@@ -65,10 +65,13 @@ void FrameCarriers::begin_frame(int64_t index, const ChunkCacheWriter* cache,
     label_ = "reset_gap";
     ++resets_;
     progress.clear();
+    const char* what = temporal_ && spray_ ? "temporal state and spray hysteresis"
+                       : temporal_         ? "temporal state"
+                                           : "spray hysteresis";
     std::fprintf(stderr,
-                 "surfstream: frame %lld: temporal state reset: frame %lld is missing "
+                 "surfstream: frame %lld: %s reset: frame %lld is missing "
                  "(a gap in the sequence)\n",
-                 (long long)index, (long long)pred);
+                 (long long)index, what, (long long)pred);
   }
 }
 

@@ -282,6 +282,12 @@ TEST_CASE("temporal: a gap in the frames resets the state and says so", "[cli][t
   REQUIRE(s.run("alone", opts).code == 0);
   CHECK(chunk_hashes(s.d / "gap", 4) == chunk_hashes(s.d / "alone", 4));
   CHECK(chunk_hashes(s.d / "gap", 5) == chunk_hashes(s.d / "alone", 5));
+  // The note names what is reset: only the spray hysteresis here.
+  s.in = (s.d / "f_{}.ply").string() + " -r 0.01 --frames 0:5";
+  RunResult sp = s.run("spray_gap", "--spray --spray-hysteresis 2 --brick-cells 1024");
+  INFO(sp.err);
+  REQUIRE(sp.code == 0);
+  CHECK(sp.err.find("frame 4: spray hysteresis reset: frame 3 is missing") != std::string::npos);
   // Input without ids cannot be filtered: a one-line error.
   {
     std::ofstream xyz(s.d / "p.xyz", std::ios::binary);
