@@ -9,6 +9,7 @@
 #include "io/job/carried_state.h"
 #include "io/job/job_stats.h"
 #include "io/job/manifest_parameters.h"
+#include "io/job/memory_plan.h"
 #include "io/memory_budget.h"
 
 namespace surfstream {
@@ -91,12 +92,8 @@ void FrameCarriers::frame_failed() {
 
 uint64_t FrameCarriers::check_memory(int64_t index) {
   carried_bytes_ = temporal_ ? temporal_->resident_bytes() : 0;
-  const uint64_t need = read_bytes_ + s_.spill.buffer_budget + kFixedOverheadBytes;
-  if (temporal_ && need > s_.memory_limit)
-    throw Error(Stage::settings,
-                "--memory-limit " + format_size(s_.memory_limit) + " cannot hold --temporal's "
-                "state while frame " + std::to_string(index) + " is read (" +
-                format_size(read_bytes_) + "); use at least " + format_size(need + (64ull << 20)));
+  // Already refused before reading where the input's header gives the particle count.
+  if (temporal_) check_carried_state_while_reading(s_, read_bytes_, std::to_string(index));
   return carried_bytes_;
 }
 

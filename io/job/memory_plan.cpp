@@ -100,6 +100,16 @@ void require_one_brick(const JobSettings& s, uint64_t per_brick, uint64_t vdb_re
 
 }  // namespace
 
+void check_carried_state_while_reading(const JobSettings& s, uint64_t state_bytes,
+                                       const std::string& frame) {
+  const uint64_t need = state_bytes + s.spill.buffer_budget + kFixedOverheadBytes;
+  if (need > s.memory_limit)
+    throw Error(Stage::settings,
+                "--memory-limit " + format_size(s.memory_limit) + " cannot hold --temporal's "
+                "state while frame " + frame + " is read (" + format_size(state_bytes) +
+                "); use at least " + format_size(need + (64ull << 20)));
+}
+
 void check_memory_before_input(const JobSettings& s, const BrickPlan& plan,
                                const FieldMethod& field) {
   // The smallest brick any input can give: one particle (a frame's bbox a point), so the

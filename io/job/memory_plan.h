@@ -5,6 +5,7 @@
 // quantities, in that order. Every buffer counts; what does not fit spills.
 #pragma once
 #include <cstdint>
+#include <string>
 
 #include "engine/fields/field.h"
 #include "engine/pipeline/mesh_smoothing_pass.h"
@@ -42,6 +43,12 @@ struct FrameMemoryPlan {
 /// bounded by plan_frame_memory once binning knows the largest gather.
 void check_memory_before_input(const JobSettings& s, const BrickPlan& plan,
                                const FieldMethod& field);
+
+/// Error(Stage::settings) when --memory-limit cannot hold --temporal's state (`state_bytes`:
+/// the previous frame's and the next one's) beside the binning buffers while `frame` is read.
+/// Called before reading when the header gives the particle count, after it otherwise.
+void check_carried_state_while_reading(const JobSettings& s, uint64_t state_bytes,
+                                       const std::string& frame);
 
 /// Plans the frame after read_and_bin: finishes the bins (a spilled frame flushed whole, an
 /// in-core one trimmed to what the bricks leave), fixes the heap policy out of core, sets up

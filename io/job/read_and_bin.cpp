@@ -11,6 +11,7 @@
 #include "engine/scenes.h"
 #include "io/input.h"
 #include "io/job/free_space.h"
+#include "io/job/memory_plan.h"
 #include "io/job/signals.h"
 #include "io/job/timing.h"
 
@@ -75,6 +76,13 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   if (want.density && !reader->info().attributes.density) throw missing(kDensityAttribute);
   // Spray points carry the input's velocity (the surface's vertices only with --attributes).
   if (s.spray.on && reader->info().attributes.velocity) want.velocity = true;
+  // The filter holds the previous frame's state and builds the next while reading: refused
+  // before reading when the header gives the count (after it otherwise, by FrameCarriers).
+  if (temporal && reader->info().declared_count > 0)
+    check_carried_state_while_reading(
+        s, temporal->resident_bytes() +
+               uint64_t(reader->info().declared_count) * TemporalFilter::bytes_per_particle,
+        path);
   check_free_space(reader->info().declared_count, o.outdir, spill,
                    lattice_particle_bytes({with_id, want.velocity, want.density}),
                    temporal ? TemporalFilter::state_file_bytes_per_particle : 0);

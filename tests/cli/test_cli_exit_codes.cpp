@@ -104,5 +104,20 @@ TEST_CASE("cli: a memory limit below the start-up cost or any brick is refused b
   CHECK_FALSE(fs::exists(d / "c"));
   // A workable limit gets as far as the input.
   expect(in + " --memory-limit 256M", 1, "surfstream: input: ", "missing.ply");
+  // --temporal's state for the particle count a header declares is refused before reading: the
+  // file is sparse (its 3M particles are never read; reading them would take seconds).
+  {
+    const fs::path big = d / "big.ply";
+    const std::string h =
+        "ply\nformat binary_little_endian 1.0\nelement vertex 3000000\nproperty float x\n"
+        "property float y\nproperty float z\nproperty int id\nend_header\n";
+    { std::ofstream(big, std::ios::binary) << h; }
+    fs::resize_file(big, h.size() + 16ull * 3000000);
+    const std::string t = "reconstruct " + big.string() + " -r 0.01 --quiet --temporal -o " +
+                          (d / "c").string();
+    expect(t + " --memory-limit 100M", 1, "surfstream: settings: ",
+           "cannot hold --temporal's state while frame " + big.string() + " is read");
+    CHECK_FALSE(fs::exists(d / "c" / "manifest.json"));
+  }
   fs::remove_all(d);
 }
