@@ -83,6 +83,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     try {
       in = read_and_bin(path, o, s, plan, carriers.temporal());
       carriers.frame_read(index, in.temporal);
+    } catch (const Interrupted&) {
+      throw;  // a signal stops the job; it is not a bad frame to skip
     } catch (const Error& e) {
       carriers.frame_failed();
       if (!s.pattern || o.strict) throw;

@@ -168,3 +168,44 @@ TEST_CASE("resume matrix: apkg07 resumes its first frame, refuses a later half-d
   CHECK(refused.err.find("before any work") != std::string::npos);
   fs::remove_all(d);
 }
+
+TEST_CASE("resume matrix: a signal between the frames of a sequence stops it, skips nothing",
+          "[cli][resume][matrix][exitcode]") {
+  fs::path d = fresh_dir("resume_seq_signal");
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<std::array<double, 3>> pts;
+  while (pts.size() < 3000) {
+    std::array<double, 3> p{u(rng), u(rng), u(rng)};
+    if (p[0] * p[0] + p[1] * p[1] + p[2] * p[2] <= 1.0) pts.push_back(p);
+  }
+  for (int f : {1, 2, 3}) {
+    std::ofstream ply(d / ("f_" + std::to_string(f) + ".ply"));
+    ply << "ply\nformat ascii 1.0\nelement vertex " << pts.size()
+        << "\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+    for (const auto& p : pts)
+      ply << 0.1 * p[0] + 0.005 * f << " " << 0.1 * p[1] << " " << 0.1 * p[2] << "\n";
+  }
+  const std::string in =
+      (d / "f_{}.ply").string() + " --frames 1:3 -r 0.01 --quiet --brick-cells 16 -o ";
+  const fs::path ref = d / "ref", out = d / "run";
+  REQUIRE(run_cli("reconstruct " + in + ref.string()).code == 0);
+  // SIGINT while frame 1's manifest is written (manifest 1 is the empty initial one): frame 1
+  // completes, the read of frame 2 stops the job. A signal is not a bad frame to skip.
+  RunResult r = run_cli_env("SURFSTREAM_CRASH_AFTER=manifest:2:INT", "reconstruct " + in + out.string());
+  INFO(r.err);
+  CHECK(r.code == 130);
+  CHECK(r.err.find("interrupted by SIGINT") != std::string::npos);
+  CHECK(r.err.find("skipping frame") == std::string::npos);
+  {
+    ChunkCacheReader rc(out);
+    REQUIRE(rc.manifest().frames.size() == 1);
+    CHECK(rc.manifest().frames[0].index == 1);
+    CHECK(rc.manifest().frames[0].complete);
+  }
+  RunResult resumed = run_cli("reconstruct " + in + out.string() + " --resume");
+  INFO(resumed.err);
+  REQUIRE(resumed.code == 0);
+  CHECK(snapshot(out) == snapshot(ref));
+  fs::remove_all(d);
+}
