@@ -9,6 +9,7 @@
 #include <tbb/parallel_pipeline.h>
 
 #include "engine/error.h"
+#include "engine/pipeline/thread_cpu_clock.h"
 
 namespace surfstream {
 namespace {
@@ -65,7 +66,7 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
     c0[a] = first;
     n[a] = last - first + 1;
   }
-  auto t0 = Clock::now();
+  const double t0 = thread_cpu_seconds();
   s.phi.resize(size_t(box.count()));
   field.evaluate(plan.lattice, box, gathered, s.phi, s.ws);
   for (const NodeStage* st : stages.node_stages)
@@ -81,7 +82,7 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
     }
     nodes(brick, bn);
   }
-  auto t1 = Clock::now();
+  const double t1 = thread_cpu_seconds();
   MeshingSettings m = stages.meshing;
   m.iso = field.iso();
   march_cubes(plan.lattice, box, s.phi, c0, n, m, out);
@@ -98,8 +99,8 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
                          out.normals);
     fix_degenerate_normals(box, s.phi, field.iso(), out);
   }
-  if (field_s) *field_s += std::chrono::duration<double>(t1 - t0).count();
-  if (mesh_s) *mesh_s += since(t1);
+  if (field_s) *field_s += t1 - t0;
+  if (mesh_s) *mesh_s += thread_cpu_seconds() - t1;
 }
 
 }  // namespace
@@ -218,19 +219,19 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
               [&](BrickResult* r) -> BrickResult* {
                 ThreadScratch& s = scratch.local();
                 Times& t = times.local();
-                auto t0 = Clock::now();
+                const double t0 = thread_cpu_seconds();
                 source.gather(frame_source, r->brick, s.particles);
-                t.gather += since(t0);
+                t.gather += thread_cpu_seconds() - t0;
                 r->particles = s.particles.size();
                 t.gathered += r->particles;
                 if (r->particles > 0)
                   field_and_mesh(frame, stages, s.particles, r->brick, s, r->mesh, &t.field,
                                  &t.mesh, hooks.nodes);
-                auto t2 = Clock::now();
+                const double t2 = thread_cpu_seconds();
                 if (hooks.meshed) hooks.meshed(*r, s.particles);
                 if (hooks.release_scratch && hooks.release_scratch(*r)) s = ThreadScratch();
                 feeder.finish(*r);
-                t.finish += since(t2);
+                t.finish += thread_cpu_seconds() - t2;
                 return r;
               }) &
           // Without an emit hook nothing depends on the emission order: out of order, a brick

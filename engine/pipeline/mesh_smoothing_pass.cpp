@@ -21,6 +21,7 @@
 #include "engine/mesh/vertex_adjacency.h"
 #include "engine/mesh/vertex_normals.h"
 #include "engine/particle_bins.h"
+#include "engine/pipeline/thread_cpu_clock.h"
 
 namespace surfstream {
 namespace {
@@ -514,7 +515,7 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
               tbb::filter_mode::parallel,
               [&](Unit* u) -> Unit* {
                 Times& t = times.local();
-                auto t0 = Clock::now();
+                const double t0 = thread_cpu_seconds();
                 size_t local = 0;
                 std::vector<BrickMesh*> outs;
                 for (BrickResult* r : u->results) outs.push_back(&r->mesh);
@@ -523,10 +524,10 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                                            scratch.local(), &local, particles);
                 scratch.local() = Scratch();  // as in run_bricks_smoothed
                 t.local = std::max(t.local, local);
-                auto t1 = Clock::now();
-                t.smooth += std::chrono::duration<double>(t1 - t0).count();
+                const double t1 = thread_cpu_seconds();
+                t.smooth += t1 - t0;
                 for (BrickResult* r : u->results) feeder.finish(*r);
-                t.finish += since(t1);
+                t.finish += thread_cpu_seconds() - t1;
                 return u;
               }) &
           tbb::make_filter<Unit*, void>(tbb::filter_mode::serial_in_order, [&](Unit* u) {
@@ -698,7 +699,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     }
     Times& t = times.local();
     Scratch& w = scratch.local();
-    auto t0 = Clock::now();
+    const double t0 = thread_cpu_seconds();
     size_t local = 0;
     t.reverted += smooth_group(plan, s, q, keys, bricks, store, groups.cube[gi], G, members, outs,
                                w, &local, &source);
@@ -707,15 +708,15 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     // (~7 MB of peak on the 1M dam break).
     w = Scratch();
     t.local = std::max(t.local, local);
-    auto t1 = Clock::now();
-    t.smooth += std::chrono::duration<double>(t1 - t0).count();
+    const double t1 = thread_cpu_seconds();
+    t.smooth += t1 - t0;
     ++t.groups;
     if (second.load()) {
-      t.smooth_second += std::chrono::duration<double>(t1 - t0).count();
+      t.smooth_second += t1 - t0;
       ++t.groups_second;
     }
     for (BrickResult* r : results) feeder.finish(*r);
-    t.finish += since(t1);
+    t.finish += thread_cpu_seconds() - t1;
     std::lock_guard<std::mutex> lock(emit_m);
     for (BrickResult* r : results) feeder.emit(r, p2);
   };
