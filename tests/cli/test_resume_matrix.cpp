@@ -120,25 +120,32 @@ TEST_CASE("resume matrix: options x crash points resume byte-identical", "[cli][
   fs::remove_all(d);
 }
 
-TEST_CASE("resume matrix: apkg07 resumes its first frame, refuses a later half-done one at start",
-          "[cli][resume][matrix][apkg07]") {
-  fs::path d = fresh_dir("resume_apkg");
-  // Two frames of a jittered ball with particle ids (the carry needs them), moving slightly.
-  std::mt19937 rng(5);
+// Frames d/f_<f>.ply (ascii, with ids) of `n` random points in a ball of `radius` moved by
+// `step` along x per frame.
+static void write_ball_sequence(const fs::path& d, size_t n, unsigned seed,
+                                std::initializer_list<int> frames, double radius, double step) {
+  std::mt19937 rng(seed);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   std::vector<std::array<double, 3>> pts;
-  while (pts.size() < 6000) {
+  while (pts.size() < n) {
     std::array<double, 3> p{u(rng), u(rng), u(rng)};
     if (p[0] * p[0] + p[1] * p[1] + p[2] * p[2] <= 1.0) pts.push_back(p);
   }
-  for (int f : {1, 2}) {
+  for (int f : frames) {
     std::ofstream ply(d / ("f_" + std::to_string(f) + ".ply"));
     ply << "ply\nformat ascii 1.0\nelement vertex " << pts.size()
         << "\nproperty float x\nproperty float y\nproperty float z\nproperty int id\nend_header\n";
     for (size_t i = 0; i < pts.size(); ++i)
-      ply << 0.12 * pts[i][0] + 0.004 * f << " " << 0.12 * pts[i][1] << " " << 0.12 * pts[i][2]
-          << " " << i << "\n";
+      ply << radius * pts[i][0] + step * f << " " << radius * pts[i][1] << " "
+          << radius * pts[i][2] << " " << i << "\n";
   }
+}
+
+TEST_CASE("resume matrix: apkg07 resumes its first frame, refuses a later half-done one at start",
+          "[cli][resume][matrix][apkg07]") {
+  fs::path d = fresh_dir("resume_apkg");
+  // Two frames of a jittered ball with particle ids (the carry needs them), moving slightly.
+  write_ball_sequence(d, 6000, 5, {1, 2}, 0.12, 0.004);
   const std::string in = (d / "f_{}.ply").string() +
                          " --frames 1:2 -r 0.01 --method apkg07 --quiet --brick-cells 16 -o ";
   const fs::path ref = d / "ref", out = d / "run";
@@ -172,20 +179,7 @@ TEST_CASE("resume matrix: apkg07 resumes its first frame, refuses a later half-d
 TEST_CASE("resume matrix: a signal between the frames of a sequence stops it, skips nothing",
           "[cli][resume][matrix][exitcode]") {
   fs::path d = fresh_dir("resume_seq_signal");
-  std::mt19937 rng(7);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  std::vector<std::array<double, 3>> pts;
-  while (pts.size() < 3000) {
-    std::array<double, 3> p{u(rng), u(rng), u(rng)};
-    if (p[0] * p[0] + p[1] * p[1] + p[2] * p[2] <= 1.0) pts.push_back(p);
-  }
-  for (int f : {1, 2, 3}) {
-    std::ofstream ply(d / ("f_" + std::to_string(f) + ".ply"));
-    ply << "ply\nformat ascii 1.0\nelement vertex " << pts.size()
-        << "\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
-    for (const auto& p : pts)
-      ply << 0.1 * p[0] + 0.005 * f << " " << 0.1 * p[1] << " " << 0.1 * p[2] << "\n";
-  }
+  write_ball_sequence(d, 3000, 7, {1, 2, 3}, 0.1, 0.005);
   const std::string in =
       (d / "f_{}.ply").string() + " --frames 1:3 -r 0.01 --quiet --brick-cells 16 -o ";
   const fs::path ref = d / "ref", out = d / "run";
