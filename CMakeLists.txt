@@ -34,6 +34,7 @@ find_package(CLI11 CONFIG REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)  # `serve` (io/cache_server.cpp)
 find_package(EXPAT REQUIRED)
 # OpenVDB: formats/vdb_points_reader.cpp (the one OpenVDB TU of the library) and the benchmarks.
 list(APPEND CMAKE_MODULE_PATH "/usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/cmake/OpenVDB")
@@ -65,10 +66,12 @@ file(GLOB_RECURSE IO_SOURCES CONFIGURE_DEPENDS io/*.cpp)
 add_library(surfstream_io STATIC ${IO_SOURCES})
 target_link_libraries(surfstream_io PUBLIC surfstream_formats nlohmann_json::nlohmann_json
   PkgConfig::ZSTD PkgConfig::XXHASH)
+target_link_libraries(surfstream_io PRIVATE PkgConfig::HTTPLIB)
 
 file(GLOB_RECURSE CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
 add_executable(surfstream ${CLI_SOURCES})
 target_link_libraries(surfstream PRIVATE surfstream_io CLI11::CLI11)
+add_subdirectory(viewer)  # the web player: where `serve` finds it, install rules
 
 if(SURFSTREAM_BUILD_BENCH)
   add_subdirectory(bench)
@@ -79,7 +82,7 @@ if(SURFSTREAM_BUILD_TESTS)
   enable_testing()
   file(GLOB_RECURSE TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
   add_executable(surfstream_tests ${TEST_SOURCES})
-  target_link_libraries(surfstream_tests PRIVATE surfstream_io Catch2::Catch2)
+  target_link_libraries(surfstream_tests PRIVATE surfstream_io Catch2::Catch2 PkgConfig::HTTPLIB)
   if(OpenVDB_FOUND)  # tests/formats/test_vdb_points.cpp writes PointDataGrids
     target_link_libraries(surfstream_tests PRIVATE OpenVDB::openvdb)
     target_compile_definitions(surfstream_tests PRIVATE SURFSTREAM_HAVE_OPENVDB=1)
@@ -97,4 +100,9 @@ if(SURFSTREAM_BUILD_TESTS)
     endif()
   endforeach()
   catch_discover_tests(surfstream_tests)
+  # The web player in headless chromium + puppeteer-core (viewer/test/player_test.mjs, docs/player.md);
+  # prints SKIP and exits 77 without chromium, node or `npm ci --prefix viewer`.
+  add_test(NAME player_browser
+           COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/viewer/test/player_test.sh $<TARGET_FILE:surfstream>)
+  set_tests_properties(player_browser PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600 LABELS browser)
 endif()

@@ -1,5 +1,5 @@
 // surfstream — the command-line front end: parses options, runs a job, prints a summary.
-// Subcommands: reconstruct, export, info, demo. Errors print one line "surfstream: <stage>: …"
+// Subcommands: reconstruct, export, info, verify, demo, serve (cli/serve_command.h). Errors print one line "surfstream: <stage>: …"
 // and exit 1 for bad input/settings/output, 2 for a malformed command line ("usage"), and
 // 130/143 after SIGINT/SIGTERM (the cache is resumable).
 #include <CLI/CLI.hpp>
@@ -9,6 +9,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "cli/serve_command.h"
 #include "engine/error.h"
 #include "io/atomic_file.h"
 #include "io/chunk_cache.h"
@@ -308,6 +309,14 @@ int main(int argc, char** argv) {
   dem->add_option("--stats-json", demo.stats_json, "write stats JSON");
   dem->add_option("--threads", demo.threads, "worker threads (0 = all cores)");
   dem->add_flag("--quiet,-q", demo.quiet, "no progress or summary output");
+  int64_t demo_frames = 1;
+  dem->add_option("--frames", demo_frames,
+                  "animate N frames at 24 fps (scene frame=0..N-1; default scene then "
+                  "scene:dambreak:100000) to play with `surfstream serve` (1)")
+      ->check(CLI::Range(int64_t(1), int64_t(10000)));
+
+  ServeCommand serve;
+  add_serve_command(app, serve);
 
   try {
     app.parse(argc, argv);
@@ -324,7 +333,20 @@ int main(int argc, char** argv) {
       finish_options(ro, frames, clip, domain, anchor, smoothing_length, memory_limit);
       return run_and_report(ro);
     }
-    if (dem->parsed()) return run_and_report(demo);
+    if (dem->parsed()) {
+      if (demo_frames > 1) {  // one static frame (the default) keeps the input name and bytes
+        if (dem->count("--scene") == 0) demo.input = "scene:dambreak:100000";
+        demo.input += ":frame={}";
+        demo.frames = FrameRange{0, demo_frames - 1, 1};
+        demo.fps = 24;
+      }
+      const int rc = run_and_report(demo);
+      if (!demo.quiet)
+        std::printf("surfstream demo: watch it: surfstream serve %s  (then open the printed URL)\n",
+                    demo.outdir.string().c_str());
+      return rc;
+    }
+    if (serve.app->parsed()) return run_serve(serve);
     if (exp->parsed()) {
       if (export_all) {
         for (const auto& p : export_all_frames(export_dir, export_out))

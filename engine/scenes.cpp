@@ -17,6 +17,9 @@ struct Region {
   int64_t nx, ny, nz;       // lattice points per axis
   int kind;                 // 0 box, 1 ball, 2 torus
   double cx, cy, cz, a, b;  // centre and radii (ball: a; torus: major a, minor b)
+  // Animation (moved only): p' = (ox + sx·(x − ox) + k·(y − oy) + tx, oy + sy·(y − oy) + ty, z).
+  bool moved = false;
+  double k = 0, sx = 1, sy = 1, tx = 0, ty = 0;
 };
 
 bool member(const Region& g, double x, double y, double z) {
@@ -69,6 +72,11 @@ SceneSpec parse_scene(const std::string& text) {
     try {
       if (p.rfind("jitter=", 0) == 0) {
         s.jitter = std::stod(p.substr(7));
+      } else if (p.rfind("frame=", 0) == 0) {
+        size_t used = 0;
+        const long long f = std::stoll(p.substr(6), &used);
+        if (used != p.size() - 6 || f < 0 || f > 1000000) throw std::invalid_argument(p);
+        s.frame = f;
       } else {
         size_t used = 0;
         double v = std::stod(p, &used);
@@ -158,6 +166,34 @@ SceneGenerator::SceneGenerator(const SceneSpec& spec) : impl_(std::make_unique<I
       int64_t s = 1 + d % 3;
       box(x, y, z, s, (d % 4 == 0) ? 2 : 1, 1);
     }
+    if (spec.frame >= 0) {
+      // 24 frames per second. The column shears and sinks (area-preserving in x-y) over the
+      // first second; the drop falls from rest and stops half sunk into the pool; the droplets
+      // fly ballistic arcs and stop at the pool's height.
+      const double t = double(spec.frame) / 24.0, H = 2.0 * m * h;
+      const double u = std::min(t, 1.0), e = u * u * (3 - 2 * u);  // smoothstep
+      Region& col = R[0];
+      col.moved = true;
+      col.sy = 1.0 - 0.45 * e;
+      col.sx = 1.0 / col.sy;
+      col.k = 0.6 * e;
+      const double pool_top = (m / 4) * h, y0 = (m + 6) * h + rd;
+      const double g = 2.0 * (y0 - pool_top) / (0.75 * 0.75);  // the drop lands at t = 0.75 s
+      Region& drop = R[2];
+      drop.moved = true;
+      drop.ty = -std::min(0.5 * g * t * t, y0 - pool_top);
+      for (size_t d = 3; d < R.size(); ++d) {
+        Region& q = R[d];
+        q.moved = true;
+        const double vx = (double(d % 5) - 2.0) * 0.2 * H, vy = 0.3 * H + 0.1 * H * double(d % 3);
+        const double fall = q.oy - pool_top;  // time to come back down to the pool's height
+        double tt = t;
+        const double t_land = (vy + std::sqrt(vy * vy + 2 * g * fall)) / g;
+        tt = std::min(tt, t_land);
+        q.tx = vx * tt;
+        q.ty = vy * tt - 0.5 * g * tt * tt;
+      }
+    }
   }
 }
 
@@ -185,6 +221,11 @@ size_t SceneGenerator::next(ParticleBlock& block, size_t max_count) {
       x += jit * unit(key);
       y += jit * unit(mix(key + 1));
       z += jit * unit(mix(key + 2));
+    }
+    if (g.moved) {
+      const double ux = x - g.ox, uy = y - g.oy;
+      x = g.ox + g.sx * ux + g.k * uy + g.tx;
+      y = g.oy + g.sy * uy + g.ty;
     }
     block.x.push_back(x);
     block.y.push_back(y);

@@ -1,7 +1,9 @@
 // scenes.h — built-in particle scenes, generated in bounded blocks (never held whole).
 // Lattice-sampled shapes with spacing 2r (r the particle radius): a ball, a torus, a slab
 // pair with a gap, a single particle, a slab with isolated particles above it (spray), and a
-// dam-break-like block with a falling drop and droplets. Used by the demo, tests and benchmarks; cost O(bounding box lattice points).
+// dam-break-like block with a falling drop and droplets (animated with :frame=N: the column
+// shears, the drop falls). Used by the demo, tests and benchmarks; cost O(bounding box lattice
+// points).
 #pragma once
 #include <cstdint>
 #include <memory>
@@ -22,6 +24,9 @@ struct SceneSpec {
   double jitter = 0.0;
   /// Gives every particle an id (its generation index) when true.
   bool ids = true;
+  /// Animation frame (24 per second) of the dambreak scene, ":frame=N"; -1 = the static scene.
+  /// Frame 0 has the static scene's shape; ids are the same in every frame.
+  int64_t frame = -1;
 };
 
 /// The analytic shape a scene's lattice points are selected from (before jitter): a ball
@@ -35,7 +40,7 @@ struct SceneShape {
 };
 SceneShape scene_shape(const SceneSpec& spec);
 
-/// Parses "scene:NAME[:COUNT][:jitter=J]" (e.g. "scene:ball:50000"). Throws Error(settings).
+/// Parses "scene:NAME[:COUNT][:jitter=J][:frame=N]" (e.g. "scene:ball:50000"). Throws Error(settings).
 SceneSpec parse_scene(const std::string& text);
 bool is_scene(const std::string& text);
 

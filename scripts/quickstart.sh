@@ -8,6 +8,7 @@ cd "$(dirname "$0")/.."
 PACKAGES=(cmake ninja-build g++ pkg-config libopenvdb-dev libboost-iostreams-dev libdraco-dev
           libtbb-dev libzstd-dev catch2 nlohmann-json3-dev libcli11-dev zlib1g-dev
           libexpat1-dev libxxhash-dev
+          libcpp-httplib-dev  # surfstream serve; the player's nodejs npm chromium: install_player
           python3-numpy python3-scipy python3-matplotlib  # bench/quality.py and its ctest tests
           clang libclang-rt-14-dev)  # clang + libFuzzer runtime: fuzz/build.sh, fuzz/run_all.sh
 
@@ -39,6 +40,24 @@ install_gltf_validator() {
     echo "quickstart: WARNING: npm ci --prefix tests/gltf failed; the glTF validator test will SKIP" >&2
 }
 
+# The web player's three.js (viewer/package-lock.json; `--omit=dev`: no puppeteer) and, with
+# `test`, puppeteer-core plus Debian's chromium for the headless player test (else it SKIPs).
+install_player() {
+  local dev="--omit=dev" SUDO=""
+  [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  command -v npm >/dev/null 2>&1 ||  # only when missing: a NodeSource nodejs bundles npm
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends nodejs npm >/dev/null ||
+    { echo "quickstart: WARNING: nodejs/npm not installed; serve has no player" >&2; return 0; }
+  if [ "${1:-}" = test ]; then
+    dev=""
+    dpkg-query -W -f='${Status}' chromium 2>/dev/null | grep -q "install ok installed" ||
+      DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null ||
+      echo "quickstart: WARNING: chromium not installed; the player browser test will SKIP" >&2
+  fi
+  npm ci --prefix viewer $dev --no-audit --no-fund --loglevel=error >/dev/null ||
+    echo "quickstart: WARNING: npm ci --prefix viewer failed; serve has no player (test SKIPs)" >&2
+}
+
 build() {
   cmake -S . -B build/release -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
   ninja -C build/release
@@ -47,13 +66,16 @@ build() {
 case "${1:-demo}" in
   demo)
     install_packages
+    install_player
     build
     ./build/release/surfstream demo -o demo_out --merged demo_out/demo.ply --stats-json demo_out/stats.json
     ./build/release/surfstream info demo_out
+    echo "quickstart: watch it: ./build/release/surfstream serve demo_out (animated: demo --frames 24)"
     ;;
   test)
     install_packages
     install_gltf_validator
+    install_player test
     build
     fuzz/run_all.sh --quick  # every libFuzzer target, -seed=1 -runs=2000; fails on any crash
     (cd build/release && ctest --output-on-failure -j "$(nproc)" --timeout 1200)

@@ -1,0 +1,358 @@
+// player.js — surfstream's web player: opens a cache by URL (?cache=…, default "cache/" as
+// `surfstream serve` lays it out), draws one frame's bricks (culled by their manifest boxes,
+// one level of detail each), plays / scrubs / steps, and keeps a prefetch ring of the next frames
+// within a memory cap. window.surfstream exposes state and controls for tests and benches.
+import * as THREE from 'three';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { loadManifest, chooseLevel, levelBytes, ChunkStore } from './cache.js';
+
+const params = new URLSearchParams(location.search);
+const num = (k, d) => (params.has(k) && params.get(k) !== '' && isFinite(+params.get(k)) ? +params.get(k) : d);
+const opts = {
+  cache: params.get('cache') ?? 'cache/',
+  memMB: num('mem', 512),        // decoded-chunk memory cap
+  ring: num('ring', 8),          // frames prefetched ahead
+  lod: params.has('lod') ? num('lod', 0) : null,  // force a level; else by projected error
+  lodPx: num('lodpx', 1.0),      // largest projected level error, pixels
+  fps: params.has('fps') ? num('fps', 24) : null,
+  autoplay: params.get('autoplay') === '1',
+  loop: params.get('loop') !== '0',
+  workers: num('workers', Math.min(8, Math.max(2, navigator.hardwareConcurrency || 4))),
+};
+
+const canvas = document.getElementById('view');
+const overlay = document.getElementById('overlay');
+const ui = {
+  play: document.getElementById('play'), prev: document.getElementById('prev'),
+  next: document.getElementById('next'), scrub: document.getElementById('scrub'),
+  label: document.getElementById('label'), fps: document.getElementById('fps'),
+};
+
+const state = {
+  ready: false, error: null, errors: [], manifest: null, store: null,
+  shown: -1,            // frame position on screen (index into manifest.frames)
+  target: 0,            // frame position wanted
+  playing: false, fps: 24, lastAdvance: 0, stalls: 0, stalled: false,
+  drawn: { triangles: 0, points: 0, calls: 0, bricks: 0, culled: 0 },
+  lastLoad: null,       // {frame, ms, decodeMs, bytes, triangles} of the last frame shown after a wait
+  requestedAt: new Map(),  // position -> when it became the target (seek or playback)
+  fpsTimes: [], levels: new Map(),
+  shownAt: 0, shownKey: -1, shownFiles: new Set(),
+  dirty: true, renders: 0, overlayAt: 0, overlayShown: -2,
+};
+window.addEventListener('error', (e) => state.errors.push(String(e.message)));
+window.addEventListener('unhandledrejection', (e) => state.errors.push(String(e.reason?.message ?? e.reason)));
+
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
+renderer.setPixelRatio(Math.min(2, window.devicePixelRatio || 1));
+renderer.setClearColor(0x1d2127);
+const scene = new THREE.Scene();
+const camera = new THREE.PerspectiveCamera(40, 1, 0.001, 1000);
+const controls = new OrbitControls(camera, canvas);
+controls.addEventListener('change', () => { state.dirty = true; });
+scene.add(new THREE.HemisphereLight(0xdde8ff, 0x303030, 1.4));
+const sun = new THREE.DirectionalLight(0xffffff, 2.0);
+sun.position.set(0.5, 1, 0.3);
+camera.add(sun);
+scene.add(camera);
+const meshMaterial = new THREE.MeshPhongMaterial({ color: 0x4f9bd9, specular: 0x333333, shininess: 40 });
+let pointMaterial = null;
+const group = new THREE.Group();
+scene.add(group);
+const frustum = new THREE.Frustum();
+const projView = new THREE.Matrix4();
+
+function resize() {
+  const w = canvas.clientWidth || window.innerWidth, h = canvas.clientHeight || window.innerHeight;
+  renderer.setSize(w, h, false);
+  camera.aspect = w / h;
+  camera.updateProjectionMatrix();
+  state.dirty = true;
+}
+window.addEventListener('resize', resize);
+
+function pointSprite(radius) {
+  const c = document.createElement('canvas');
+  c.width = c.height = 64;
+  const g = c.getContext('2d');
+  const grad = g.createRadialGradient(32, 32, 0, 32, 32, 32);
+  grad.addColorStop(0, 'rgba(255,255,255,1)');
+  grad.addColorStop(0.7, 'rgba(255,255,255,0.9)');
+  grad.addColorStop(1, 'rgba(255,255,255,0)');
+  g.fillStyle = grad;
+  g.fillRect(0, 0, 64, 64);
+  return new THREE.PointsMaterial({ size: 2 * radius, sizeAttenuation: true, color: 0xbfe3ff,
+                                    map: new THREE.CanvasTexture(c), alphaTest: 0.3, transparent: false });
+}
+
+function fitCamera(box, up) {
+  const c = box.getCenter(new THREE.Vector3());
+  const r = Math.max(box.getSize(new THREE.Vector3()).length() / 2, 1e-6);
+  if (up === 'z') camera.up.set(0, 0, 1);
+  else if (up === 'x') camera.up.set(1, 0, 0);
+  const d = r / Math.sin(THREE.MathUtils.degToRad(camera.fov) / 2) * 1.05;
+  const dir = up === 'z' ? new THREE.Vector3(0.6, -1, 0.5) : new THREE.Vector3(0.6, 0.5, 1);
+  camera.position.copy(c).addScaledVector(dir.normalize(), d);
+  camera.near = d / 1000;
+  camera.far = d * 10;
+  camera.updateProjectionMatrix();
+  controls.target.copy(c);
+  controls.update();
+}
+
+/// The bricks of frame position `p` in view, each with its chosen level: [{rec, lv}].
+function plan(p) {
+  const f = state.manifest.frames[p];
+  camera.updateMatrixWorld();
+  projView.multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse);
+  frustum.setFromProjectionMatrix(projView);
+  const h = renderer.domElement.height;
+  const out = [];
+  let culled = 0;
+  for (const rec of [...f.chunks, ...f.points]) {
+    if (!frustum.intersectsBox(rec.box)) { culled++; continue; }
+    const l = rec.kind === 'mesh' ? chooseLevel(rec, camera, h, opts.lodPx, opts.lod) : 0;
+    out.push({ rec, lv: rec.levels[l] });
+  }
+  out.culled = culled;
+  return out;
+}
+
+/// Requests what frame `p` needs (its bricks in view, at their levels); returns whether all of
+/// it is settled and a key of the choice (it changes when the view brings other bricks or levels).
+function want(p, keep) {
+  const store = state.store;
+  let ready = true, key = 0x811c9dc5;
+  for (const { rec, lv } of plan(p)) {
+    const e = store.request(lv, rec.kind);
+    keep.add(lv.file);
+    if (e.state === 'loading') ready = false;
+    key = Math.imul(key ^ (rec.id * 8 + lv.level), 16777619) >>> 0;
+  }
+  return { ready, key };
+}
+
+function estimate(p) {
+  let b = 0;
+  for (const { rec, lv } of plan(p)) if (!state.store.entries.has(lv.file)) b += levelBytes(lv, rec.kind);
+  return b;
+}
+
+/// Puts frame position `p` on screen (its entries are all settled).
+function show(p, key) {
+  group.clear();
+  state.shownKey = key;
+  state.shownFiles = new Set();
+  const store = state.store;
+  const pl = plan(p);
+  const levels = new Map();
+  let tris = 0, loadMs = 0, decodeMs = 0, bytes = 0;
+  for (const { rec, lv } of pl) {
+    const e = store.get(lv.file);
+    if (!e || e.state !== 'ready') continue;
+    let obj;
+    if (rec.kind === 'mesh') {
+      obj = new THREE.Mesh(e.geometry, meshMaterial);
+      tris += lv.triangles;
+      levels.set(lv.level, (levels.get(lv.level) ?? 0) + 1);
+    } else {
+      pointMaterial ??= pointSprite(state.manifest.radius);
+      obj = new THREE.Points(e.geometry, pointMaterial);
+    }
+    obj.frustumCulled = false;  // culled here, by the manifest's boxes
+    obj.matrixAutoUpdate = false;
+    obj.userData.box = rec.box;
+    group.add(obj);
+    state.shownFiles.add(lv.file);
+    loadMs = Math.max(loadMs, e.loadMs ?? 0);
+    decodeMs += e.decodeMs ?? 0;
+    bytes += lv.bytes;
+  }
+  const now = performance.now();
+  const t0 = state.requestedAt.get(p);
+  if (t0 !== undefined) {
+    state.lastLoad = { frame: state.manifest.frames[p].index, ms: now - t0, decodeMs, bytes, triangles: tris };
+    state.requestedAt.delete(p);
+  }
+  state.levels = levels;
+  state.drawn.bricks = pl.length;
+  state.drawn.culled = pl.culled;
+  state.shown = p;
+  state.shownAt = now;
+  state.dirty = true;
+  state.fpsTimes.push(now);
+  if (state.fpsTimes.length > 48) state.fpsTimes.shift();
+  ui.scrub.value = String(p);
+  ui.label.textContent = `frame ${state.manifest.frames[p].index} (${p + 1}/${state.manifest.frames.length})`;
+}
+
+/// One step of the loop: choose the target, load, swap when ready, prefetch, draw.
+function update(now) {
+  const m = state.manifest, n = m.frames.length;
+  if (state.playing && state.shown === state.target && now - state.lastAdvance >= 1000 / state.fps) {
+    const next = state.target + 1;
+    if (next < n || opts.loop) { seek(next); state.stalled = false; }
+    else pause();
+    state.lastAdvance = now;
+  }
+  const keep = new Set(state.shownFiles);
+  const t = want(state.target, keep);
+  if (t.ready && (state.shown !== state.target || t.key !== state.shownKey)) show(state.target, t.key);
+  else if (!t.ready && state.playing && !state.stalled && now - state.lastAdvance >= 1000 / state.fps) {
+    state.stalls++;  // the frame's time came and it is not decoded yet
+    state.stalled = true;
+  }
+  // Prefetch ring: the next frames, in order, while their estimated size fits the cap.
+  let budget = state.store.cap - state.store.bytes;
+  for (let k = 1; k <= Math.min(opts.ring, n - 1); ++k) {
+    const p = opts.loop ? (state.target + k) % n : state.target + k;
+    if (p >= n) break;
+    const need = estimate(p);
+    if (need > budget) break;
+    budget -= need;
+    want(p, keep);
+  }
+  state.store.evict(keep);
+  // The frame on screen follows the camera: bricks outside the view are not drawn.
+  camera.updateMatrixWorld();
+  projView.multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse);
+  frustum.setFromProjectionMatrix(projView);
+  let culled = 0;
+  for (const obj of group.children) {
+    const v = frustum.intersectsBox(obj.userData.box);
+    if (v !== obj.visible) { obj.visible = v; state.dirty = true; }
+    culled += !v;
+  }
+  state.drawn.hidden = culled;
+  if (state.dirty) {  // render on demand: software GL would spend every core redrawing
+    state.dirty = false;
+    renderer.render(scene, camera);
+    state.drawn.triangles = renderer.info.render.triangles;
+    state.drawn.points = renderer.info.render.points;
+    state.drawn.calls = renderer.info.render.calls;
+    state.renders++;
+  }
+  if (now - state.overlayAt > 250 || state.shown !== state.overlayShown) {
+    state.overlayAt = now;
+    state.overlayShown = state.shown;
+    drawOverlay();
+  }
+}
+
+function drawOverlay() {
+  const m = state.manifest, s = state.store.stats, f = m.frames[Math.max(state.shown, 0)];
+  const ts = state.fpsTimes;
+  const fps = ts.length > 1 ? (1000 * (ts.length - 1)) / (ts[ts.length - 1] - ts[0]) : 0;
+  const ll = state.lastLoad;
+  const mbps = s.busyMs > 0 ? s.fetchBytes / 1e6 / (s.busyMs / 1000) : 0;
+  const tps = s.decodeBusyMs > 0 ? s.decodeTriangles / (s.decodeBusyMs / 1000) : 0;
+  const lv = [...state.levels.entries()].sort((a, b) => a[0] - b[0]).map(([l, c]) => `L${l}×${c}`).join(' ');
+  overlay.textContent = [
+    `frame ${f.index}  (${state.shown + 1}/${m.frames.length})${state.playing ? '  ▶' : ''}`,
+    `triangles ${state.drawn.triangles.toLocaleString()}  of ${f.triangles.toLocaleString()}` +
+      (state.drawn.points ? `   points ${state.drawn.points.toLocaleString()}` : ''),
+    `bricks ${state.drawn.bricks} drawn, ${state.drawn.culled} culled   ${lv}`,
+    ll ? `last load ${ll.ms.toFixed(0)} ms (decode ${ll.decodeMs.toFixed(0)} ms summed), ${(ll.bytes / 1e6).toFixed(2)} MB`
+       : 'last load –',
+    `decode ${(tps / 1e6).toFixed(2)} M tri/s (${opts.workers} workers), ${mbps.toFixed(1)} MB/s of chunks loaded, ${s.decoded} chunks`,
+    `fps ${fps.toFixed(1)} / ${state.fps}   stalls ${state.stalls}   memory ${(state.store.bytes / 1e6).toFixed(0)} / ${opts.memMB} MB` +
+      (s.errors ? `   errors ${s.errors}` : ''),
+  ].join('\n');
+}
+
+function play() { state.playing = true; state.lastAdvance = performance.now(); ui.play.textContent = '❚❚'; }
+function pause() { state.playing = false; ui.play.textContent = '▶'; }
+function seek(p) {
+  const n = state.manifest.frames.length;
+  state.target = ((p % n) + n) % n;
+  state.requestedAt.clear();
+  if (state.target !== state.shown) state.requestedAt.set(state.target, performance.now());
+}
+
+/// Resolves once frame position `p` is on screen and drawn (for tests and benches).
+function drawnFrame(p) {
+  return new Promise((resolve) => {
+    const check = () => (state.shown === p ? requestAnimationFrame(() => resolve(snapshot())) : requestAnimationFrame(check));
+    check();
+  });
+}
+
+function snapshot() {
+  const m = state.manifest, f = m.frames[state.shown];
+  return {
+    position: state.shown, frame: f.index, manifestTriangles: f.triangles, manifestPoints: f.pointCount,
+    drawnTriangles: state.drawn.triangles, drawnPoints: state.drawn.points, bricks: state.drawn.bricks,
+    culled: state.drawn.culled, levels: Object.fromEntries(state.levels), lastLoad: state.lastLoad,
+    stalls: state.stalls, store: { ...state.store.stats, bytes: state.store.bytes },
+  };
+}
+
+/// Pixel statistics of a fresh render: fraction of pixels differing from the background.
+function pixelStats() {
+  renderer.render(scene, camera);
+  const gl = renderer.getContext();
+  const w = gl.drawingBufferWidth, h = gl.drawingBufferHeight;
+  const px = new Uint8Array(w * h * 4);
+  gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, px);
+  let lit = 0, sum = 0, sum2 = 0;
+  for (let i = 0; i < px.length; i += 4) {
+    const d = Math.abs(px[i] - 0x1d) + Math.abs(px[i + 1] - 0x21) + Math.abs(px[i + 2] - 0x27);
+    if (d > 12) lit++;
+    const y = 0.299 * px[i] + 0.587 * px[i + 1] + 0.114 * px[i + 2];
+    sum += y; sum2 += y * y;
+  }
+  const n = w * h, mean = sum / n;
+  return { width: w, height: h, litFraction: lit / n, mean, stddev: Math.sqrt(Math.max(0, sum2 / n - mean * mean)) };
+}
+
+function loop(now) {
+  try { update(now); } catch (err) { state.errors.push(String(err?.message ?? err)); console.error(err); }
+  requestAnimationFrame(loop);
+}
+
+async function main() {
+  resize();
+  const base = new URL(opts.cache, location.href).href;
+  const manifest = await loadManifest(base);
+  if (manifest.frames.length === 0) throw new Error('the cache has no complete frame');
+  state.manifest = manifest;
+  state.fps = opts.fps ?? manifest.fps ?? 24;
+  ui.fps.value = String(state.fps);
+  const decoder = new URL('node_modules/three/examples/jsm/libs/draco/', import.meta.url).href;
+  state.store = new ChunkStore(manifest.base, decoder, opts.workers, opts.memMB * 1e6);
+  fitCamera(manifest.box, manifest.upAxis);
+  ui.scrub.max = String(manifest.frames.length - 1);
+  ui.play.onclick = () => (state.playing ? pause() : play());
+  ui.prev.onclick = () => { pause(); seek(state.target - 1); };
+  ui.next.onclick = () => { pause(); seek(state.target + 1); };
+  ui.scrub.oninput = () => seek(+ui.scrub.value);
+  ui.fps.onchange = () => { state.fps = Math.max(1, +ui.fps.value || 24); };
+  window.addEventListener('keydown', (e) => {
+    if (e.target === ui.fps) return;
+    if (e.key === ' ') { e.preventDefault(); ui.play.onclick(); }
+    else if (e.key === 'ArrowLeft') ui.prev.onclick();
+    else if (e.key === 'ArrowRight') ui.next.onclick();
+  });
+  state.ready = true;
+  if (opts.autoplay) play();
+  requestAnimationFrame(loop);
+}
+
+window.surfstream = {
+  state, opts,
+  get manifest() { return state.manifest; },
+  seek: (p) => { pause(); seek(p); return drawnFrame(state.target); },
+  seekFrame: (index) => {
+    const p = state.manifest.frames.findIndex((f) => f.index === index);
+    if (p < 0) throw new Error(`no frame ${index}`);
+    return window.surfstream.seek(p);
+  },
+  play, pause, snapshot, pixelStats,
+  fps: () => { const ts = state.fpsTimes; return ts.length > 1 ? (1000 * (ts.length - 1)) / (ts[ts.length - 1] - ts[0]) : 0; },
+};
+
+main().catch((err) => {
+  state.error = String(err?.message ?? err);
+  overlay.textContent = `surfstream player: ${state.error}`;
+  console.error(err);
+});

@@ -1,0 +1,125 @@
+// player_test.mjs — the headless browser test of the web player (ctest player_browser):
+// `surfstream demo` writes a short animated cache, `surfstream serve --port 0` serves it on a free
+// loopback port, Debian's chromium (SwiftShader WebGL) driven by puppeteer-core opens the player;
+// checks: the page loads without errors, the canvas is not blank, the drawn triangle count of a
+// frame equals the manifest's, scrubbing to another frame changes it (to that frame's count).
+// Usage: node viewer/test/player_test.mjs SURFSTREAM_BINARY [--cache DIR] [--keep]
+// Exit 0 pass, 1 fail, 77 skip (no chromium or no `npm ci --prefix viewer`): prints SKIP.
+import { spawn, spawnSync } from 'node:child_process';
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+
+const here = path.dirname(fileURLToPath(import.meta.url));
+const viewer = path.resolve(here, '..');
+const args = process.argv.slice(2);
+const bin = args[0];
+const opt = (k) => { const i = args.indexOf(k); return i >= 0 ? args[i + 1] : undefined; };
+const chromium = process.env.CHROMIUM ?? '/usr/bin/chromium';
+
+function skip(why) { console.log(`SKIP player_browser: ${why}`); process.exit(77); }
+function fail(why) { console.error(`FAIL player_browser: ${why}`); process.exitCode = 1; throw new Error(why); }
+function check(cond, what) { if (!cond) fail(what); console.log(`ok   ${what}`); }
+
+if (!bin || !fs.existsSync(bin)) { console.error('usage: player_test.mjs SURFSTREAM_BINARY'); process.exit(2); }
+if (!fs.existsSync(chromium)) skip(`${chromium} not found (apt-get install chromium)`);
+if (!fs.existsSync(path.join(viewer, 'node_modules/puppeteer-core')) ||
+    !fs.existsSync(path.join(viewer, 'node_modules/three/build/three.module.js')))
+  skip('viewer/node_modules missing (npm ci --prefix viewer)');
+const { default: puppeteer } = await import('puppeteer-core');
+
+let cache = opt('--cache');
+let tmp = null;
+if (!cache) {
+  tmp = fs.mkdtempSync(path.join(os.tmpdir(), 'surfstream_player_'));
+  cache = path.join(tmp, 'demo_out');
+  const t0 = Date.now();
+  const r = spawnSync(bin, ['demo', '-o', cache, '--frames', '6', '--scene', 'scene:dambreak:12000',
+                            '--threads', '2', '--quiet'], { encoding: 'utf8' });
+  if (r.status !== 0) fail(`surfstream demo failed: ${r.stderr}`);
+  console.log(`demo cache: 6 frames in ${((Date.now() - t0) / 1000).toFixed(1)} s`);
+}
+const manifest = JSON.parse(fs.readFileSync(path.join(cache, 'manifest.json'), 'utf8'));
+const triangles = manifest.frames.map((f) => f.chunks.reduce((s, c) => s + c.triangles, 0));
+
+const server = spawn(bin, ['serve', cache, '--port', '0', '--viewer', viewer], { stdio: ['ignore', 'pipe', 'pipe'] });
+let serverOut = '';
+const url = await new Promise((resolve, reject) => {
+  const t = setTimeout(() => reject(new Error(`serve printed no URL: ${serverOut}`)), 15000);
+  server.stdout.on('data', (d) => {
+    serverOut += d;
+    const m = /http:\/\/127\.0\.0\.1:(\d+)\//.exec(serverOut);
+    if (m) { clearTimeout(t); resolve(m[0]); }
+  });
+  server.stderr.on('data', (d) => { serverOut += d; });
+  server.on('exit', (c) => reject(new Error(`serve exited ${c}: ${serverOut}`)));
+});
+console.log(`serving at ${url}`);
+
+const browser = await puppeteer.launch({
+  executablePath: chromium,
+  headless: true,
+  args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
+         '--disable-dev-shm-usage', '--window-size=960,640'],
+  defaultViewport: { width: 960, height: 640 },
+});
+const pageErrors = [];
+const benign = /deprecat|GPU stall due to ReadPixels|GroupMarkerNotSet|Automatic fallback to software WebGL/i;
+try {
+  const page = await browser.newPage();
+  page.on('pageerror', (e) => pageErrors.push(`pageerror: ${e.message}`));
+  page.on('console', (m) => {
+    if (m.type() === 'error' && !benign.test(m.text())) pageErrors.push(`console.error: ${m.text()}`);
+  });
+  page.on('requestfailed', (r) => pageErrors.push(`request failed: ${r.url()} ${r.failure()?.errorText}`));
+  page.on('response', (r) => { if (r.status() >= 400) pageErrors.push(`HTTP ${r.status()}: ${r.url()}`); });
+  const t0 = Date.now();
+  await page.goto(url, { waitUntil: 'load' });
+  await page.waitForFunction(() => window.surfstream?.state.ready || window.surfstream?.state.error, { timeout: 30000 });
+  const err = await page.evaluate(() => window.surfstream.state.error);
+  check(!err, `the player opened the cache (${err ?? 'no error'})`);
+
+  const k = Math.min(2, manifest.frames.length - 1);
+  let j = manifest.frames.findIndex((f, i) => i !== k && triangles[i] !== triangles[k]);
+  check(j >= 0, `the demo's frames differ in triangle count (${triangles.join(', ')})`);
+  const a = await page.evaluate((p) => window.surfstream.seek(p), k);
+  console.log(`first frame drawn ${Date.now() - t0} ms after navigation`);
+  check(a.frame === manifest.frames[k].index, `frame position ${k} is frame ${a.frame}`);
+  check(a.drawnTriangles === triangles[k],
+        `frame ${a.frame}: drawn triangles ${a.drawnTriangles} = manifest ${triangles[k]}`);
+  const px = await page.evaluate(() => window.surfstream.pixelStats());
+  check(px.litFraction > 0.02 && px.stddev > 2,
+        `canvas not blank: ${(100 * px.litFraction).toFixed(1)} % of ${px.width}x${px.height} pixels drawn, luma sd ${px.stddev.toFixed(1)}`);
+  const b = await page.evaluate((p) => window.surfstream.seek(p), j);
+  check(b.drawnTriangles !== a.drawnTriangles && b.drawnTriangles === triangles[j],
+        `scrub to frame ${b.frame}: drawn triangles ${b.drawnTriangles} (manifest ${triangles[j]}) != ${a.drawnTriangles}`);
+  // Play the whole sequence once from the prefetch ring.
+  const play = await page.evaluate(async () => {
+    const s = window.surfstream;
+    await s.seek(0);
+    const stalls0 = s.state.stalls, t0 = performance.now();
+    s.play();
+    const n = s.manifest.frames.length;
+    await new Promise((r) => { const c = () => (s.state.shown === n - 1 ? r() : setTimeout(c, 5)); c(); });
+    s.pause();
+    return { frames: n, seconds: (performance.now() - t0) / 1000, stalls: s.state.stalls - stalls0, fps: s.fps() };
+  });
+  const st = b.store;
+  console.log(`decode: ${st.decoded} chunks, ${st.decodeTriangles} triangles, ${(st.fetchBytes / 1e6).toFixed(2)} MB; ` +
+              `${(st.decodeTriangles / Math.max(st.decodeBusyMs, 1e-3) / 1e3).toFixed(2)} M triangles/s decoded (pool wall time), ` +
+              `${(st.fetchBytes / 1e3 / Math.max(st.busyMs, 1e-3)).toFixed(1)} MB/s loaded, ` +
+              `scrub-to-drawn ${b.lastLoad?.ms?.toFixed(0)} ms`);
+  console.log(`playback: ${play.frames} frames in ${play.seconds.toFixed(2)} s, ${play.fps.toFixed(1)} fps, ${play.stalls} stall(s)`);
+  const pe = await page.evaluate(() => window.surfstream.state.errors);
+  pageErrors.push(...pe);
+  check(pageErrors.length === 0, `no page errors${pageErrors.length ? ': ' + pageErrors.join(' | ') : ''}`);
+} catch (e) {
+  if (!process.exitCode) { console.error(`FAIL player_browser: ${e.stack ?? e}`); process.exitCode = 1; }
+} finally {
+  await browser.close();
+  server.kill('SIGTERM');
+  await new Promise((r) => server.on('exit', r));
+  if (tmp && !args.includes('--keep')) fs.rmSync(tmp, { recursive: true, force: true });
+}
+if (!process.exitCode) console.log('PASS player_browser');
