@@ -100,9 +100,10 @@ if(SURFSTREAM_BUILD_TESTS)
     endif()
   endforeach()
   catch_discover_tests(surfstream_tests)
-  # The web player in headless chromium + puppeteer-core (viewer/test/player_test.mjs, docs/player.md);
-  # prints SKIP and exits 77 without chromium, node or `npm ci --prefix viewer`.
-  add_test(NAME player_browser
-           COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/viewer/test/player_test.sh $<TARGET_FILE:surfstream>)
-  set_tests_properties(player_browser PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600 LABELS browser)
+  # The web player: in headless chromium + puppeteer-core, and its level choice in node
+  # (viewer/test/*.mjs, docs/player.md); SKIP (77) without chromium, node or `npm ci --prefix viewer`.
+  add_test(NAME player_browser COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/viewer/test/node_test.sh
+           player_test $<TARGET_FILE:surfstream>)
+  add_test(NAME player_lod COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/viewer/test/node_test.sh lod_test)
+  set_tests_properties(player_browser player_lod PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600 LABELS player)
 endif()

@@ -10,7 +10,11 @@ export async function loadManifest(base) {
   if (!base.endsWith('/')) base += '/';
   const res = await fetch(base + 'manifest.json', { cache: 'no-cache' });
   if (!res.ok) throw new Error(`${base}manifest.json: HTTP ${res.status}`);
-  const json = await res.json();
+  return parseManifest(await res.json(), base);
+}
+
+/// The player's view of a parsed manifest.json (see loadManifest).
+export function parseManifest(json, base = '') {
   if (json.format !== 'surfstream-mesh-cache') throw new Error('not a surfstream mesh cache');
   if (typeof json.version !== 'number' || json.version < 1)
     throw new Error(`unsupported manifest version ${json.version}`);
@@ -37,32 +41,33 @@ export async function loadManifest(base) {
 }
 
 /// One brick's record: its bounding box and its levels, level 0 first. Level 0 is the chunk
-/// itself; coarser levels come from a "lods" array of {level, file, vertices, triangles, bytes,
-/// error (Δx)} where the manifest has one (issue 21 part 3). Each level's error is in world units.
+/// itself; coarser levels come from its "lod" array (`reconstruct --lod N`, docs/player.md):
+/// {level, file, vertices, triangles, bytes, bbox, xxh64, error_dx}, error_dx the measured
+/// Hausdorff distance to level 0 in cells. Levels weld with any level of the neighbours, so
+/// each brick picks its own. Errors here are in world units.
 function brickRecord(c, kind, dx, id) {
   const [lo, hi] = c.bbox;
   const levels = [{ level: 0, file: c.file, vertices: c.vertices ?? c.points ?? 0,
                     triangles: c.triangles ?? 0, bytes: c.bytes ?? 0, error: 0 }];
-  for (const l of (Array.isArray(c.lods) ? c.lods : [])) {
-    if (typeof l?.file !== 'string') continue;
-    levels.push({ level: l.level ?? levels.length, file: l.file, vertices: l.vertices ?? 0,
+  for (const l of (Array.isArray(c.lod) ? c.lod : [])) {
+    if (typeof l?.file !== 'string' || !(l.level > 0)) continue;  // unknown shapes: ignored
+    levels.push({ level: l.level, file: l.file, vertices: l.vertices ?? 0,
                   triangles: l.triangles ?? 0, bytes: l.bytes ?? 0,
-                  error: (Number(l.error ?? l.error_dx ?? l.hausdorff_dx) || 0) * dx });
+                  error: (Number(l.error_dx) || 0) * dx });
   }
   levels.sort((a, b) => a.level - b.level);
   return { id, kind, brick: c.brick, box: new THREE.Box3(new THREE.Vector3(...lo), new THREE.Vector3(...hi)), levels };
 }
 
-const _center = new THREE.Vector3();
-
-/// The level to draw for a brick: `forced` when given (clamped), else the coarsest whose error
-/// projects to at most `maxErrorPx` pixels at the brick's nearest point to the camera.
+/// The level (index into rec.levels) to draw for a brick: `forced` when given (clamped), else the
+/// coarsest whose error projects to at most `maxErrorPx` pixels at the brick's point nearest to
+/// the camera (a perspective camera; inside the box: level 0).
 export function chooseLevel(rec, camera, viewportHeight, maxErrorPx, forced) {
   const n = rec.levels.length;
   if (n === 1) return 0;
   if (forced !== null && forced !== undefined) return Math.max(0, Math.min(n - 1, forced));
-  rec.box.getCenter(_center);
-  const d = Math.max(rec.box.distanceToPoint(camera.position), 1e-9);
+  const d = rec.box.distanceToPoint(camera.position);
+  if (!(d > 0)) return 0;
   const pxPerUnit = viewportHeight / (2 * d * Math.tan(THREE.MathUtils.degToRad(camera.fov) / 2));
   let pick = 0;
   for (let i = 1; i < n; ++i) if (rec.levels[i].error * pxPerUnit <= maxErrorPx) pick = i;

@@ -43,18 +43,23 @@ if (!cache) {
 const manifest = JSON.parse(fs.readFileSync(path.join(cache, 'manifest.json'), 'utf8'));
 const triangles = manifest.frames.map((f) => f.chunks.reduce((s, c) => s + c.triangles, 0));
 
-const server = spawn(bin, ['serve', cache, '--port', '0', '--viewer', viewer], { stdio: ['ignore', 'pipe', 'pipe'] });
-let serverOut = '';
-const url = await new Promise((resolve, reject) => {
-  const t = setTimeout(() => reject(new Error(`serve printed no URL: ${serverOut}`)), 15000);
-  server.stdout.on('data', (d) => {
-    serverOut += d;
-    const m = /http:\/\/127\.0\.0\.1:(\d+)\//.exec(serverOut);
-    if (m) { clearTimeout(t); resolve(m[0]); }
+const servers = [];
+async function serve(dir) {
+  const server = spawn(bin, ['serve', dir, '--port', '0', '--viewer', viewer], { stdio: ['ignore', 'pipe', 'pipe'] });
+  servers.push(server);
+  let out = '';
+  return new Promise((resolve, reject) => {
+    const t = setTimeout(() => reject(new Error(`serve printed no URL: ${out}`)), 15000);
+    server.stdout.on('data', (d) => {
+      out += d;
+      const m = /http:\/\/127\.0\.0\.1:(\d+)\//.exec(out);
+      if (m) { clearTimeout(t); resolve(m[0]); }
+    });
+    server.stderr.on('data', (d) => { out += d; });
+    server.on('exit', (c) => reject(new Error(`serve exited ${c}: ${out}`)));
   });
-  server.stderr.on('data', (d) => { serverOut += d; });
-  server.on('exit', (c) => reject(new Error(`serve exited ${c}: ${serverOut}`)));
-});
+}
+const url = await serve(cache);
 console.log(`serving at ${url}`);
 
 const browser = await puppeteer.launch({
@@ -111,15 +116,48 @@ try {
               `${(st.fetchBytes / 1e3 / Math.max(st.busyMs, 1e-3)).toFixed(1)} MB/s loaded, ` +
               `scrub-to-drawn ${b.lastLoad?.ms?.toFixed(0)} ms`);
   console.log(`playback: ${play.frames} frames in ${play.seconds.toFixed(2)} s, ${play.fps.toFixed(1)} fps, ${play.stalls} stall(s)`);
-  const pe = await page.evaluate(() => window.surfstream.state.errors);
-  pageErrors.push(...pe);
+  pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
+
+  // Levels of detail: a copy of the cache whose chunks list a level 1 (a copy of level 0, so the
+  // counts stay checkable): forced, and chosen by the projected-error bound (0 px: level 0).
+  const lodCache = path.join(tmp ?? fs.mkdtempSync(path.join(os.tmpdir(), 'surfstream_player_')), 'lod');
+  fs.cpSync(cache, lodCache, { recursive: true });
+  const text = fs.readFileSync(path.join(lodCache, 'manifest.json'), 'utf8');
+  const lm = JSON.parse(text);
+  for (const f of lm.frames) for (const c of f.chunks) {
+    const l1 = c.file.replace(/\.drc$/, '.l1.drc');
+    fs.copyFileSync(path.join(lodCache, c.file), path.join(lodCache, l1));
+    c.lod = [{ level: 1, file: l1, vertices: c.vertices, triangles: c.triangles, bytes: c.bytes,
+               bbox: c.bbox, xxh64: c.xxh64, error_dx: 0.4 }];
+  }
+  // The parameters keep their text: their hash is over nlohmann's dump (0.0 stays 0.0).
+  const at = text.indexOf('"parameters"'), open = text.indexOf('{', at);
+  let depth = 0, end = open;
+  for (; end < text.length; ++end) if (text[end] === '{') depth++; else if (text[end] === '}' && --depth === 0) break;
+  lm.parameters = '@PARAMETERS@';
+  fs.writeFileSync(path.join(lodCache, 'manifest.json'),
+                   JSON.stringify(lm).replace('"@PARAMETERS@"', text.slice(open, end + 1)));
+  const lodUrl = await serve(lodCache);
+  for (const [query, level] of [['lod=1', 1], ['lodpx=1e9', 1], ['lodpx=0', 0]]) {
+    await page.goto(`${lodUrl}?${query}`, { waitUntil: 'load' });
+    await page.waitForFunction(() => window.surfstream?.state.ready || window.surfstream?.state.error, { timeout: 30000 });
+    const s = await page.evaluate((p) => window.surfstream.seek(p), k);
+    const n = lm.frames[k].chunks.length;
+    check(s.levels[level] === n && s.drawnTriangles === triangles[k],
+          `LOD ?${query}: ${JSON.stringify(s.levels)} (level ${level} for all ${n} bricks), ${s.drawnTriangles} triangles`);
+  }
+  pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
   check(pageErrors.length === 0, `no page errors${pageErrors.length ? ': ' + pageErrors.join(' | ') : ''}`);
 } catch (e) {
   if (!process.exitCode) { console.error(`FAIL player_browser: ${e.stack ?? e}`); process.exitCode = 1; }
 } finally {
   await browser.close();
-  server.kill('SIGTERM');
-  await new Promise((r) => server.on('exit', r));
+  for (const server of servers) {
+    if (server.exitCode !== null) continue;
+    const gone = new Promise((r) => server.on('exit', r));
+    server.kill('SIGTERM');
+    await gone;
+  }
   if (tmp && !args.includes('--keep')) fs.rmSync(tmp, { recursive: true, force: true });
 }
 if (!process.exitCode) console.log('PASS player_browser');

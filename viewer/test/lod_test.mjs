@@ -1,0 +1,64 @@
+// lod_test.mjs — node unit test of the player's manifest reading and level choice (no browser):
+// level records from a chunk's "lod" array, errors in world units, the coarsest level whose
+// error projects to <= the pixel bound, nearer bricks finer, forced levels clamped, unknown
+// chunk kinds and malformed level records ignored. Exit 0 pass, 1 fail, 77 skip (no three).
+import fs from 'node:fs';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+
+const viewer = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
+if (!fs.existsSync(path.join(viewer, 'node_modules/three/build/three.module.js'))) {
+  console.log('SKIP player_lod: viewer/node_modules missing (npm ci --prefix viewer)');
+  process.exit(77);
+}
+const THREE = await import('three');
+const { parseManifest, chooseLevel } = await import('../cache.js');
+
+let failed = 0;
+const check = (c, what) => { console.log(`${c ? 'ok  ' : 'FAIL'} ${what}`); if (!c) failed++; };
+
+const dx = 0.01;
+const chunk = (i, lod) => ({ brick: [i, 0, 0], file: `frames/000000/b_${i}_0_0.drc`, vertices: 100,
+  triangles: 196, bytes: 900, bbox: [[i * 0.64, 0, 0], [(i + 1) * 0.64, 0.64, 0.64]], xxh64: '0'.repeat(16), lod });
+const levels = (i) => [
+  { level: 2, file: `frames/000000/b_${i}_0_0.l2.drc`, vertices: 10, triangles: 16, bytes: 90, error_dx: 2.0 },
+  { level: 1, file: `frames/000000/b_${i}_0_0.l1.drc`, vertices: 40, triangles: 60, bytes: 300, error_dx: 0.4 },
+  { level: 3, triangles: 1 },  // no file: ignored
+];
+const json = {
+  format: 'surfstream-mesh-cache', version: 2, fps: 24, up_axis: null, lattice: { cell_size: dx, anchor: [0, 0, 0] },
+  parameters: { particle_radius: 0.02 },
+  frames: [
+    { index: 7, complete: true, chunks: [chunk(0, levels(0)), chunk(1)], points: [
+      { brick: [0, 0, 0], file: 'frames/000007/p_0_0_0.drc', points: 5, bytes: 60, bbox: [[0, 0, 0], [0.1, 0.1, 0.1]] }],
+      volumes: [{ file: 'frames/000007/v.bin' }], empty_bricks: [] },
+    { index: 3, complete: true, chunks: [chunk(0)], empty_bricks: [] },
+    { index: 9, complete: false, chunks: [chunk(0)], empty_bricks: [] },
+  ],
+};
+const m = parseManifest(json, 'http://x/cache/');
+check(m.frames.map((f) => f.index).join() === '3,7', 'complete frames only, sorted by index');
+const f7 = m.frames[1];
+check(f7.chunks.length === 2 && f7.points.length === 1, 'mesh and point chunks read, unknown kinds ignored');
+check(f7.triangles === 392 && f7.pointCount === 5, 'frame totals are level 0 triangles and points');
+const r = f7.chunks[0];
+check(r.levels.map((l) => l.level).join() === '0,1,2', 'levels sorted 0,1,2; a record without a file ignored');
+check(Math.abs(r.levels[1].error - 0.4 * dx) < 1e-12 && r.levels[0].error === 0, 'error_dx in world units');
+check(f7.chunks[1].levels.length === 1, 'a chunk without lod has level 0 only');
+check(m.radius === 0.02 && m.fps === 24, 'particle radius and fps from the manifest');
+
+const cam = new THREE.PerspectiveCamera(40, 1.5, 0.01, 100);
+const H = 640;
+const pxPerUnitAt = (d) => H / (2 * d * Math.tan(THREE.MathUtils.degToRad(40) / 2));
+const at = (d) => { cam.position.set(0.32, 0.32, 0.64 + d); cam.updateMatrixWorld(); return chooseLevel(r, cam, H, 1.0, null); };
+// Level 1 (0.004 world units) projects to 1 px at d1, level 2 (0.02) at d2.
+const d1 = 0.004 * H / (2 * Math.tan(THREE.MathUtils.degToRad(40) / 2)), d2 = 5 * d1;
+check(at(d1 * 0.9) === 0 && at(d1 * 1.1) === 1, `level 1 from ${d1.toFixed(2)} world units away (1 px error)`);
+check(at(d2 * 0.9) === 1 && at(d2 * 1.1) === 2, `level 2 from ${d2.toFixed(2)}`);
+check(Math.abs(0.004 * pxPerUnitAt(d1) - 1) < 1e-9, 'projected error formula');
+cam.position.set(0.3, 0.3, 0.3);
+check(chooseLevel(r, cam, H, 1.0, null) === 0, 'camera inside the brick: level 0');
+check(chooseLevel(r, cam, H, 1.0, 1) === 1 && chooseLevel(r, cam, H, 1.0, 9) === 2 &&
+      chooseLevel(f7.chunks[1], cam, H, 1.0, 2) === 0, 'forced levels clamp to what a brick has');
+if (failed) { console.log(`FAIL player_lod: ${failed} check(s)`); process.exit(1); }
+console.log('PASS player_lod');
