@@ -43,7 +43,20 @@ const state = {
 window.addEventListener('error', (e) => state.errors.push(String(e.message)));
 window.addEventListener('unhandledrejection', (e) => state.errors.push(String(e.reason?.message ?? e.reason)));
 
-const renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
+/// Whether WebGL is software (SwiftShader, llvmpipe): multisampling then doubles the draw time.
+function softwareGL() {
+  try {
+    const gl = document.createElement('canvas').getContext('webgl2');
+    if (!gl) return false;
+    const info = gl.getExtension('WEBGL_debug_renderer_info');
+    const name = String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+    gl.getExtension('WEBGL_lose_context')?.loseContext();
+    return /swiftshader|llvmpipe|software/i.test(name);
+  } catch { return false; }
+}
+const antialias = params.has('aa') ? params.get('aa') !== '0' : !softwareGL();
+opts.antialias = antialias;
+const renderer = new THREE.WebGLRenderer({ canvas, antialias });
 renderer.setPixelRatio(Math.min(2, window.devicePixelRatio || 1));
 renderer.setClearColor(0x1d2127);
 const scene = new THREE.Scene();
@@ -256,6 +269,7 @@ function drawOverlay() {
        : 'last load –',
     `decode ${(tps / 1e6).toFixed(2)} M tri/s (${opts.workers} workers), ${mbps.toFixed(1)} MB/s of chunks loaded, ${s.decoded} chunks`,
     `fps ${fps.toFixed(1)} / ${state.fps}   stalls ${state.stalls}   memory ${(state.store.bytes / 1e6).toFixed(0)} / ${opts.memMB} MB` +
+      (opts.antialias ? '' : '   no MSAA') +
       (s.errors ? `   errors ${s.errors}` : ''),
   ].join('\n');
 }
@@ -348,6 +362,17 @@ window.surfstream = {
     return window.surfstream.seek(p);
   },
   play, pause, snapshot, pixelStats,
+  /// Drops every decoded chunk and the frame on screen (benches: the next seek loads cold).
+  flush: () => {
+    group.clear();
+    for (const e of state.store.entries.values()) e.geometry?.dispose();
+    state.store.entries.clear();
+    state.store.bytes = 0;
+    state.shown = -1;
+    state.shownKey = -1;
+    state.shownFiles = new Set();
+    state.dirty = true;
+  },
   fps: () => { const ts = state.fpsTimes; return ts.length > 1 ? (1000 * (ts.length - 1)) / (ts[ts.length - 1] - ts[0]) : 0; },
 };
 
