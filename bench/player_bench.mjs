@@ -2,7 +2,7 @@
 // are a floor): time from a scrub to the frame drawn (cold: nothing decoded; LOD 0 and, when the
 // cache has levels, the coarsest), decode throughput in the page (triangles/s over the worker
 // pool's busy time) and, for a sequence, playback fps and stalls from the prefetch ring.
-// Usage: nice node bench/player_bench.mjs SURFSTREAM_BINARY CACHE_DIR [--runs N] [--query 'aa=0']
+// Usage: nice node bench/player_bench.mjs SURFSTREAM_BINARY CACHE_DIR [--runs N] [--query 'aa=1']
 // Needs `npm ci --prefix viewer` and /usr/bin/chromium (CHROMIUM overrides). docs/player.md.
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
@@ -34,6 +34,24 @@ const browser = await puppeteer.launch({
   protocolTimeout: 600000,
 });
 const median = (v) => [...v].sort((a, b) => a - b)[v.length >> 1];
+/// CPU seconds used so far by the browser's process tree (Linux /proc; clock ticks of 1/100 s):
+/// on a shared machine the CPU a scrub costs says more than its wall time.
+function browserCpu() {
+  const root = browser.process()?.pid;
+  const procs = new Map();
+  for (const d of fs.readdirSync('/proc')) {
+    if (!/^\d+$/.test(d)) continue;
+    try {
+      const st = fs.readFileSync(`/proc/${d}/stat`, 'utf8');
+      const f = st.slice(st.lastIndexOf(')') + 2).split(' ');  // fields from 3 (state) on
+      procs.set(+d, { ppid: +f[1], cpu: (+f[11] + +f[12]) / 100 });
+    } catch { /* gone */ }
+  }
+  let sum = 0;
+  const inTree = (pid) => { for (let p = pid, k = 0; p > 1 && k < 64; p = procs.get(p)?.ppid ?? 0, ++k) if (p === root) return true; return false; };
+  for (const [pid, p] of procs) if (inTree(pid)) sum += p.cpu;
+  return sum;
+}
 try {
   const page = await browser.newPage();
   page.on('pageerror', (e) => console.error('pageerror:', e.message));
@@ -49,8 +67,10 @@ try {
     await page.evaluate(() => window.surfstream.seek(0));  // warm: workers and decoder compiled
     const times = [], rates = [];
     let snap;
+    const cpus = [];
     for (let r = 0; r < runs; ++r) {
       const p = n > 1 ? 1 + (r % (n - 1)) : 0;
+      const cpu0 = browserCpu();
       const res = await page.evaluate(async (p) => {
         const s = window.surfstream;
         s.flush();
@@ -63,14 +83,17 @@ try {
                  bytes: st.fetchBytes - st0.fetchBytes };
       }, p);
       times.push(res.ms);
+      cpus.push(browserCpu() - cpu0);
       rates.push(res.tris / (res.busy / 1000));
       snap = res.snap;
-      console.log(`  LOD ${level} run ${r + 1}: frame ${res.snap.frame} scrub-to-drawn ${res.ms.toFixed(0)} ms, ` +
+      console.log(`  LOD ${level} run ${r + 1}: frame ${res.snap.frame} scrub-to-drawn ${res.ms.toFixed(0)} ms ` +
+                  `(decoded at ${res.snap.lastLoad?.ms?.toFixed(0)} ms, then drawn), ` +
                   `${res.snap.drawnTriangles.toLocaleString()} triangles drawn, ${(res.bytes / 1e6).toFixed(2)} MB, ` +
-                  `decode ${(res.tris / (res.busy / 1000) / 1e6).toFixed(2)} M triangles/s`);
+                  `decode ${(res.tris / (res.busy / 1000) / 1e6).toFixed(2)} M triangles/s, browser CPU ${cpus[r].toFixed(1)} s`);
     }
     console.log(`LOD ${level}: scrub-to-drawn median ${median(times).toFixed(0)} ms over ${runs}, decode median ` +
-                `${(median(rates) / 1e6).toFixed(2)} M triangles/s (${snap.drawnTriangles.toLocaleString()} triangles, ` +
+                `${(median(rates) / 1e6).toFixed(2)} M triangles/s, browser CPU median ${median(cpus).toFixed(1)} s ` +
+                `(${snap.drawnTriangles.toLocaleString()} triangles, ` +
                 `${snap.bricks} bricks, ${await page.evaluate(() => `${window.surfstream.opts.workers} workers, MSAA ${window.surfstream.opts.antialias ? 'on' : 'off'}`)})`);
   }
   if (n > 1) {

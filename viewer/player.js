@@ -32,7 +32,7 @@ const state = {
   ready: false, error: null, errors: [], manifest: null, store: null,
   shown: -1,            // frame position on screen (index into manifest.frames)
   target: 0,            // frame position wanted
-  playing: false, fps: 24, lastAdvance: 0, stalls: 0, stalled: false,
+  playing: false, fps: 24, lastAdvance: 0, stalls: 0, stalled: false, due: false,
   drawn: { triangles: 0, points: 0, calls: 0, bricks: 0, culled: 0 },
   lastLoad: null,       // {frame, ms, decodeMs, bytes, triangles} of the last frame shown after a wait
   requestedAt: new Map(),  // position -> when it became the target (seek or playback)
@@ -204,16 +204,19 @@ function update(now) {
   const m = state.manifest, n = m.frames.length;
   if (state.playing && state.shown === state.target && now - state.lastAdvance >= 1000 / state.fps) {
     const next = state.target + 1;
-    if (next < n || opts.loop) { seek(next); state.stalled = false; }
+    if (next < n || opts.loop) { seek(next); state.due = true; }
     else pause();
     state.lastAdvance = now;
   }
   const keep = new Set(state.shownFiles);
   const t = want(state.target, keep);
-  if (t.ready && (state.shown !== state.target || t.key !== state.shownKey)) show(state.target, t.key);
-  else if (!t.ready && state.playing && !state.stalled && now - state.lastAdvance >= 1000 / state.fps) {
-    state.stalls++;  // the frame's time came and it is not decoded yet
-    state.stalled = true;
+  if (state.due) {  // a playback step: its frame should be decoded (prefetched) by now
+    state.due = false;
+    if (!t.ready) { state.stalls++; state.stalled = true; }
+  }
+  if (t.ready && (state.shown !== state.target || t.key !== state.shownKey)) {
+    show(state.target, t.key);
+    if (state.stalled) { state.stalled = false; state.lastAdvance = now; }  // a full period after a wait
   }
   // Prefetch ring: the next frames, in order, while their estimated size fits the cap.
   let budget = state.store.cap - state.store.bytes;
@@ -245,7 +248,7 @@ function update(now) {
     state.drawn.calls = renderer.info.render.calls;
     state.renders++;
   }
-  if (now - state.overlayAt > 250 || state.shown !== state.overlayShown) {
+  if (now - state.overlayAt > 1000 || state.shown !== state.overlayShown) {  // each change re-composites
     state.overlayAt = now;
     state.overlayShown = state.shown;
     drawOverlay();

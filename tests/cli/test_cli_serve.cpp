@@ -201,18 +201,15 @@ TEST_CASE("serve: over HTTP, loopback by default, SIGTERM exits 0", "[serve][cli
   CHECK(beyond->status == 416);
 
   // What must not be served, sent verbatim (no client-side normalisation).
-  CHECK(get_status(port, "/cache/../secret.txt") == 400);
-  CHECK(get_status(port, "/cache/%2e%2e/secret.txt") == 400);
-  CHECK(get_status(port, "/../../../../etc/passwd") == 400);
-  CHECK(get_status(port, "//etc/passwd") == 400);
-  CHECK(get_status(port, "/cache/%2Fetc%2Fpasswd") == 400);
-  CHECK(get_status(port, "/cache/secret.txt") == 404);
-  CHECK(get_status(port, "/secret.txt") == 404);
-  CHECK(get_status(port, "/files.txt") == 404);
-  CHECK(get_status(port, "/cache/frames/") == 400);
-  CHECK(get_status(port, "/cache/frames") == 404);
-  CHECK(get_status(port, "/cache/") == 400);
-  CHECK(get_status(port, "/") == 200);
+  const std::pair<const char*, int> expected[] = {
+      {"/cache/../secret.txt", 400}, {"/cache/%2e%2e/secret.txt", 400},
+      {"/../../../../etc/passwd", 400}, {"//etc/passwd", 400}, {"/cache/%2Fetc%2Fpasswd", 400},
+      {"/cache/frames/", 400}, {"/cache/", 400}, {"/cache/secret.txt", 404}, {"/secret.txt", 404},
+      {"/files.txt", 404}, {"/cache/frames", 404}, {"/", 200}};
+  for (const auto& [target, status] : expected) {
+    INFO(target);
+    CHECK(get_status(port, target) == status);
+  }
   CHECK(raw_status(port, "POST /cache/manifest.json HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                          "Content-Length: 0\r\nConnection: close\r\n\r\n") != 200);
   CHECK(raw_status(port, "GET / HTTP/1.1\r\nHost: attacker.example\r\nConnection: close\r\n\r\n") ==
