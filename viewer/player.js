@@ -268,8 +268,7 @@ function drawOverlay() {
     `triangles ${state.drawn.triangles.toLocaleString()}  of ${f.triangles.toLocaleString()}` +
       (state.drawn.points ? `   points ${state.drawn.points.toLocaleString()}` : ''),
     `bricks ${state.drawn.bricks} drawn, ${state.drawn.culled} culled   ${lv}`,
-    ll ? `last load ${ll.ms.toFixed(0)} ms (decode ${ll.decodeMs.toFixed(0)} ms summed), ${(ll.bytes / 1e6).toFixed(2)} MB`
-       : 'last load –',
+    ll ? `last wait ${ll.ms.toFixed(0)} ms for frame ${ll.frame} (${(ll.bytes / 1e6).toFixed(2)} MB)` : 'last wait –',
     `decode ${(tps / 1e6).toFixed(2)} M tri/s (${opts.workers} workers), ${mbps.toFixed(1)} MB/s of chunks loaded, ${s.decoded} chunks`,
     `fps ${fps.toFixed(1)} / ${state.fps}   stalls ${state.stalls}   memory ${(state.store.bytes / 1e6).toFixed(0)} / ${opts.memMB} MB` +
       (opts.antialias ? '' : '   no MSAA') +

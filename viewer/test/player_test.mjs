@@ -2,7 +2,8 @@
 // `surfstream demo` writes a short animated cache, `surfstream serve --port 0` serves it on a free
 // loopback port, Debian's chromium (SwiftShader WebGL) driven by puppeteer-core opens the player;
 // checks: the page loads without errors, the canvas is not blank, the drawn triangle count of a
-// frame equals the manifest's, scrubbing to another frame changes it (to that frame's count).
+// frame equals the manifest's, scrubbing to another frame changes it (to that frame's count);
+// levels of detail from chunks' "lod" arrays; spray point chunks drawn as points.
 // Usage: node viewer/test/player_test.mjs SURFSTREAM_BINARY [--cache DIR] [--keep]
 // Exit 0 pass, 1 fail, 77 skip (no chromium or no `npm ci --prefix viewer`): prints SKIP.
 import { spawn, spawnSync } from 'node:child_process';
@@ -146,6 +147,21 @@ try {
     check(s.levels[level] === n && s.drawnTriangles === triangles[k],
           `LOD ?${query}: ${JSON.stringify(s.levels)} (level ${level} for all ${n} bricks), ${s.drawnTriangles} triangles`);
   }
+  pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
+
+  // Spray: a version-2 cache with point chunks draws them as points, beside the surface.
+  const sprayCache = path.join(path.dirname(lodCache), 'spray');
+  const sr = spawnSync(bin, ['reconstruct', 'scene:spray:3000', '-r', '0.01', '--spray', '-o', sprayCache,
+                             '--threads', '2', '--quiet'], { encoding: 'utf8' });
+  if (sr.status !== 0) fail(`reconstruct --spray failed: ${sr.stderr}`);
+  const sm = JSON.parse(fs.readFileSync(path.join(sprayCache, 'manifest.json'), 'utf8'));
+  const sprayPoints = sm.frames[0].points.reduce((a, c) => a + c.points, 0);
+  await page.goto(await serve(sprayCache), { waitUntil: 'load' });
+  await page.waitForFunction(() => window.surfstream?.state.ready || window.surfstream?.state.error, { timeout: 30000 });
+  const sp = await page.evaluate(() => window.surfstream.seek(0));
+  check(sm.version === 2 && sprayPoints > 0 && sp.drawnPoints === sprayPoints &&
+        sp.drawnTriangles === sm.frames[0].chunks.reduce((a, c) => a + c.triangles, 0),
+        `spray: ${sp.drawnPoints} points drawn = manifest ${sprayPoints}, ${sp.drawnTriangles} triangles`);
   pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
   check(pageErrors.length === 0, `no page errors${pageErrors.length ? ': ' + pageErrors.join(' | ') : ''}`);
 } catch (e) {
