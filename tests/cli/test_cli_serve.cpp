@@ -126,11 +126,21 @@ TEST_CASE("serve: the resolver serves listed files only", "[serve]") {
                         "/cache/frames/../manifest.json", "/lib\\app.js", "etc/passwd", ""})
     CHECK(status(p) == 400);
   CHECK(status("/cache/" + fx.chunk + "/..") == 400);
+  // A cache rewritten under a running server: the new manifest's files are served.
+  RunResult r = run_cli("reconstruct scene:ball:3000 -r 0.01 --brick-cells 8 --quiet --overwrite -o " +
+                        fx.cache.string());
+  REQUIRE(r.code == 0);
+  const Manifest m2 = read_manifest(fx.cache / kManifestFileName);
+  const std::string added = m2.frames[0].chunks.back().file;
+  REQUIRE(!fs::exists(fx.cache / fx.chunk));
+  CHECK(status("/cache/" + added) == 200);
+  CHECK(status("/cache/" + fx.chunk) == 404);
   // A chunk replaced by a symlink is not followed.
-  fs::path target = fx.cache / fx.chunk;
+  const std::string linked = m2.frames[0].chunks.front().file;
+  fs::path target = fx.cache / linked;
   fs::rename(target, fx.dir / "moved.drc");
   fs::create_symlink(fx.dir / "moved.drc", target);
-  CHECK(status("/cache/" + fx.chunk) == 404);
+  CHECK(status("/cache/" + linked) == 404);
 }
 
 TEST_CASE("serve: refuses a directory that is not a cache or has no player list", "[serve]") {
