@@ -1,7 +1,7 @@
 // surfstream — the command-line front end: parses options, runs a job, prints a summary.
-// Subcommands: reconstruct, export, info, verify, demo, serve (cli/serve_command.h). Errors print one line "surfstream: <stage>: …"
-// and exit 1 for bad input/settings/output, 2 for a malformed command line ("usage"), and
-// 130/143 after SIGINT/SIGTERM (the cache is resumable).
+// Subcommands: reconstruct, export, info, verify, demo, serve (cli/serve_command.h). Errors
+// print one line "surfstream: <stage>: …" and exit 1 for bad input/settings/output, 2 for a
+// malformed command line ("usage"), and 130/143 after SIGINT/SIGTERM (the cache is resumable).
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <cstdio>
