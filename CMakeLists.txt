@@ -35,6 +35,9 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)
 find_package(EXPAT REQUIRED)
+pkg_check_modules(LZ4 REQUIRED IMPORTED_TARGET liblz4)    # VTK XML vtkLZ4DataCompressor
+pkg_check_modules(LZMA REQUIRED IMPORTED_TARGET liblzma)  # VTK XML vtkLZMADataCompressor
+pkg_check_modules(HDF5 REQUIRED IMPORTED_TARGET hdf5-serial)  # formats/hdf5_reader.cpp (H5Part)
 # OpenVDB: formats/vdb_points_reader.cpp (the one OpenVDB TU of the library) and the benchmarks.
 list(APPEND CMAKE_MODULE_PATH "/usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/cmake/OpenVDB")
 if(SURFSTREAM_BUILD_BENCH)
@@ -56,6 +59,7 @@ file(GLOB_RECURSE FORMATS_SOURCES CONFIGURE_DEPENDS formats/*.cpp)
 add_library(surfstream_formats STATIC ${FORMATS_SOURCES})
 target_link_libraries(surfstream_formats PUBLIC surfstream_engine draco::draco ZLIB::ZLIB)
 target_link_libraries(surfstream_formats PRIVATE EXPAT::EXPAT nlohmann_json::nlohmann_json)  # json: gltf_writer
+target_link_libraries(surfstream_formats PRIVATE PkgConfig::LZ4 PkgConfig::LZMA PkgConfig::HDF5)
 if(OpenVDB_FOUND)
   target_link_libraries(surfstream_formats PRIVATE OpenVDB::openvdb)
   target_compile_definitions(surfstream_formats PRIVATE SURFSTREAM_HAVE_OPENVDB=1)
@@ -96,5 +100,6 @@ if(SURFSTREAM_BUILD_TESTS)
       message(FATAL_ERROR "${src}: a Catch2 test name contains ';' (CTest would skip it): ${bad_names}")
     endif()
   endforeach()
-  catch_discover_tests(surfstream_tests)
+  # A test that WARNs "ctest-skip:" (a missing optional tool) is reported as skipped.
+  catch_discover_tests(surfstream_tests PROPERTIES SKIP_REGULAR_EXPRESSION "ctest-skip:")
 endif()

@@ -136,7 +136,12 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
       ->delimiter(',')
       ->check(CLI::IsMember({"velocity", "density"}));
   c->add_option("--frames", frames, "frame range A:B[:step] for a pattern INPUT");
-  c->add_option("--input-format", o.input_format, "force the input format (ply, xyz, xyz64, bgeo, vtk, vtu, vtp, csv, vdb)");
+  c->add_option("--input-format", o.input_format, "force the input format (ply, xyz, xyz64, bgeo, vtk, vtu, vtp, "
+                 "pvtu, pvtp, pvd, csv, vdb, npy, npz, hdf5)");
+  c->add_option("--npz-key", o.npz_key, "the .npz member holding the N×3 positions (default: pos, positions, "
+                "points, xyz or x, else the only N×3 array)");
+  c->add_option("--h5-path", o.h5_path, "HDF5: the group (x, y, z datasets) or N×3 dataset to read "
+                "(default: every Step#N group of an H5Part file, as a sequence)");
   c->add_option("--clip-box", clip, "drop particles outside x0,y0,z0,x1,y1,z1");
   c->add_option("--domain", domain, "quantization domain x0,y0,z0,x1,y1,z1 for the sequence");
   c->add_option("--anchor", anchor, "world position x,y,z of lattice node (0,0,0)");

@@ -1,6 +1,8 @@
 #include "formats/vtk_xml_reader.h"
 
 #include <expat.h>
+#include <lz4.h>
+#include <lzma.h>
 #include <zlib.h>
 
 #include <algorithm>
@@ -52,6 +54,41 @@ bool parse_u64(std::string_view s, uint64_t& v) {
 }
 
 enum class Fmt { ascii, binary, appended };
+enum class Codec { none, zlib, lz4, lzma };
+
+// Decompresses one VTK compressor block (VTK's own calls: uncompress, LZ4_decompress_safe,
+// lzma_stream_buffer_decode). Returns "" on success with exactly `out.size()` bytes, else why.
+std::string decompress_block(Codec c, const std::vector<uint8_t>& in, std::vector<uint8_t>& out) {
+  if (c == Codec::zlib) {
+    uLongf len = uLongf(out.size());
+    int rc = uncompress(out.data(), &len, in.data(), uLong(in.size()));
+    if (rc != Z_OK) return std::string("zlib: ") + zError(rc);
+    if (len != out.size()) return "zlib: size " + std::to_string(len) + ", expected " + std::to_string(out.size());
+    return "";
+  }
+  if (c == Codec::lz4) {
+    if (in.size() > size_t(INT32_MAX) || out.size() > size_t(INT32_MAX)) return "lz4: block too large";
+    int n = LZ4_decompress_safe(reinterpret_cast<const char*>(in.data()), reinterpret_cast<char*>(out.data()),
+                                int(in.size()), int(out.size()));
+    if (n < 0) return "lz4: malformed block";
+    if (size_t(n) != out.size()) return "lz4: size " + std::to_string(n) + ", expected " + std::to_string(out.size());
+    return "";
+  }
+  uint64_t memlimit = uint64_t(1) << 30;
+  size_t in_pos = 0, out_pos = 0;
+  lzma_ret rc = lzma_stream_buffer_decode(&memlimit, 0, nullptr, in.data(), &in_pos, in.size(), out.data(), &out_pos,
+                                          out.size());
+  if (rc != LZMA_OK) return "lzma: error " + std::to_string(int(rc));
+  if (out_pos != out.size()) return "lzma: size " + std::to_string(out_pos) + ", expected " + std::to_string(out.size());
+  return "";
+}
+
+// An upper bound of a compressed block of `n` bytes for each compressor (with slack).
+uint64_t compressed_bound(Codec c, uint64_t n) {
+  if (c == Codec::lz4) return n + n / 255 + 16 + 64;
+  if (c == Codec::lzma) return lzma_stream_buffer_bound(size_t(n)) + 64;
+  return compressBound(uLong(n)) + 64;
+}
 
 struct XArray {
   std::string name;
@@ -196,10 +233,11 @@ class Base64Source final : public ByteSource {
 class Payload {
  public:
   Payload(std::string prefix, std::string what, std::unique_ptr<ByteSource> src, size_t hsize, bool swap,
-          bool compressed, uint64_t expect, uint64_t raw_limit)
-      : prefix_(std::move(prefix)), what_(std::move(what)), src_(std::move(src)), hsize_(hsize), swap_(swap) {
+          Codec codec, uint64_t expect, uint64_t raw_limit)
+      : prefix_(std::move(prefix)), what_(std::move(what)), src_(std::move(src)), hsize_(hsize), swap_(swap),
+        codec_(codec) {
     uint64_t at = src_->where();
-    if (!compressed) {
+    if (codec == Codec::none) {
       uint64_t nbytes = header("byte count");
       if (nbytes < expect)
         fail("array holds " + std::to_string(nbytes) + " bytes, expected " + std::to_string(expect) +
@@ -228,7 +266,7 @@ class Payload {
     uint64_t sum = 0;
     for (auto& c : csize_) {
       c = header("compressed block size");
-      if (c > compressBound(uLong(block_)) + 64) fail("implausible compressed block size " + std::to_string(c));
+      if (c > compressed_bound(codec_, block_)) fail("implausible compressed block size " + std::to_string(c));
       sum += c;
     }
     if (raw_limit != UINT64_MAX && detail::add_sat(src_->where(), sum) > raw_limit)
@@ -273,12 +311,8 @@ class Payload {
     if (src_->read(cbuf_.data(), cbuf_.size()) != cbuf_.size())
       fail("truncated compressed block " + std::to_string(bi_) + " at byte " + std::to_string(src_->where()));
     ubuf_.resize(usize);
-    uLongf len = uLongf(usize);
-    int rc = uncompress(ubuf_.data(), &len, cbuf_.data(), uLong(cbuf_.size()));
-    if (rc != Z_OK || len != usize)
-      fail("zlib error in compressed block " + std::to_string(bi_) + " at byte " + std::to_string(at) + " (" +
-           (rc != Z_OK ? std::string(zError(rc)) : "size " + std::to_string(len) + ", expected " +
-                                                       std::to_string(usize)) + ")");
+    if (std::string why = decompress_block(codec_, cbuf_, ubuf_); !why.empty())
+      fail("bad compressed block " + std::to_string(bi_) + " at byte " + std::to_string(at) + " (" + why + ")");
     upos_ = 0;
     ++bi_;
   }
@@ -287,6 +321,7 @@ class Payload {
   std::unique_ptr<ByteSource> src_;
   size_t hsize_;
   bool swap_;
+  Codec codec_ = Codec::none;
   bool compressed_ = false;
   uint64_t left_ = 0;
   uint64_t block_ = 0, last_ = 0;
@@ -386,10 +421,38 @@ class VtkXmlReader final : public ParticleReader {
     return nullptr;
   }
 
+  // Text directly inside a DataArray: a child element (InformationKey, Value, ...) splits it into
+  // segments; the array's data is the one segment holding non-whitespace text.
+  static void on_text(void* ud, const XML_Char* s, int len) {
+    auto* r = static_cast<VtkXmlReader*>(ud);
+    if (!r->in_array_ || r->stack_.size() != 5 || r->seg_text_) return;
+    for (int i = 0; i < len; ++i)
+      if (!detail::is_space(uint8_t(s[i]))) { r->seg_text_ = true; return; }
+  }
+  // Closes the current text segment of the DataArray at byte `end`.
+  void close_segment(uint64_t end) {
+    if (!seg_text_) return;
+    if (seg_found_) return error("DataArray '" + detail::shorten(cur_array_.name) + "' has data in two places");
+    seg_found_ = true;
+    cur_array_.begin = seg_begin_;
+    cur_array_.line = seg_line_;
+    cur_array_.end = std::max(seg_begin_, end);
+  }
+  uint64_t event_end() const {
+    return uint64_t(XML_GetCurrentByteIndex(parser_)) + uint64_t(XML_GetCurrentByteCount(parser_));
+  }
+
   void start(const char* name, const XML_Char** atts) {
     std::string_view el(name);
     std::string parent = stack_.empty() ? "" : stack_.back();
     stack_.emplace_back(el);
+    if (in_array_) {
+      if (stack_.size() == 6) {  // a child element inside the DataArray
+        close_segment(uint64_t(XML_GetCurrentByteIndex(parser_)));
+        child_tag_end_ = event_end();
+      }
+      return;
+    }
     if (stack_.size() == 1) {
       if (el != "VTKFile") return error("root element is <" + detail::shorten(el) + ">, expected <VTKFile>");
       const char* t = attr(atts, "type");
@@ -409,10 +472,12 @@ class VtkXmlReader final : public ParticleReader {
         return error(std::string("unsupported header_type '") + detail::shorten(ht) + "'");
       const char* c = attr(atts, "compressor");
       if (c && *c) {
-        if (std::strcmp(c, "vtkZLibDataCompressor") != 0)
+        if (std::strcmp(c, "vtkZLibDataCompressor") == 0) codec_ = Codec::zlib;
+        else if (std::strcmp(c, "vtkLZ4DataCompressor") == 0) codec_ = Codec::lz4;
+        else if (std::strcmp(c, "vtkLZMADataCompressor") == 0) codec_ = Codec::lzma;
+        else
           return error(std::string("unsupported compressor '") + detail::shorten(c) +
-                       "' (supported: vtkZLibDataCompressor)");
-        compressed_ = true;
+                       "' (supported: vtkZLibDataCompressor, vtkLZ4DataCompressor, vtkLZMADataCompressor)");
       }
       return;
     }
@@ -456,22 +521,28 @@ class VtkXmlReader final : public ParticleReader {
       } else {
         return error("unknown DataArray format '" + detail::shorten(f) + "'");
       }
-      a.begin = uint64_t(XML_GetCurrentByteIndex(parser_)) + uint64_t(XML_GetCurrentByteCount(parser_));
+      a.begin = a.end = event_end();
       a.line = uint64_t(XML_GetCurrentLineNumber(parser_));
       cur_array_ = a;
       in_array_ = parent == "Points" ? 1 : 2;
+      seg_begin_ = a.begin;
+      seg_line_ = a.line;
+      seg_text_ = seg_found_ = false;
     }
   }
 
   void end(const char*) {
     if (stack_.size() == 6 && in_array_) {
-      // A child element (InformationKey) inside a DataArray: inline data follows it.
-      cur_array_.begin = uint64_t(XML_GetCurrentByteIndex(parser_)) + uint64_t(XML_GetCurrentByteCount(parser_));
-      cur_array_.line = uint64_t(XML_GetCurrentLineNumber(parser_));
+      // The end of a child element inside a DataArray: a new text segment starts after it
+      // (an empty element's end event has no bytes of its own: its start tag ends it).
+      seg_begin_ = XML_GetCurrentByteCount(parser_) > 0 ? event_end() : child_tag_end_;
+      seg_line_ = uint64_t(XML_GetCurrentLineNumber(parser_));
+      seg_text_ = false;
     }
     if (stack_.size() == 5 && in_array_) {
+      close_segment(uint64_t(XML_GetCurrentByteIndex(parser_)));
+      if (!err_.empty()) return;
       XArray a = cur_array_;
-      a.end = std::max<uint64_t>(a.begin, uint64_t(XML_GetCurrentByteIndex(parser_)));
       Piece& p = pieces_.back();
       int slot = -1;
       std::string n = lower(a.name);
@@ -502,6 +573,7 @@ class VtkXmlReader final : public ParticleReader {
     struct Free { XML_Parser p; ~Free() { XML_ParserFree(p); } } guard{parser_};
     XML_SetUserData(parser_, this);
     XML_SetElementHandler(parser_, on_start, on_end);
+    XML_SetCharacterDataHandler(parser_, on_text);
     detail::FileByteStream in(path_, prefix_, size_t(64) << 10);
     for (;;) {
       size_t n = 0;
@@ -570,7 +642,7 @@ class VtkXmlReader final : public ParticleReader {
         src = std::make_unique<RawSource>(path_, prefix_, appended_base_ + a.offset, UINT64_MAX);
         limit = file_size_;
       }
-      c.bin = std::make_unique<Payload>(prefix_, what, std::move(src), hsize_, swap, compressed_, expect, limit);
+      c.bin = std::make_unique<Payload>(prefix_, what, std::move(src), hsize_, swap, codec_, expect, limit);
     }
   }
 
@@ -620,12 +692,15 @@ class VtkXmlReader final : public ParticleReader {
   std::string err_;
   std::vector<std::string> stack_;
   std::string dataset_;
-  bool big_endian_ = false, compressed_ = false;
+  bool big_endian_ = false;
+  Codec codec_ = Codec::none;
   size_t hsize_ = 4;
   bool have_appended_ = false, appended_b64_ = false;
   uint64_t appended_tag_end_ = 0, appended_base_ = 0;
   XArray cur_array_;
   int in_array_ = 0;
+  uint64_t seg_begin_ = 0, seg_line_ = 0, child_tag_end_ = 0;  // the DataArray's current text segment
+  bool seg_text_ = false, seg_found_ = false;
   std::vector<XArray> arrays_;
   std::vector<Piece> pieces_;
   size_t piece_ = 0;

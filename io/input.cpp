@@ -11,8 +11,11 @@
 
 #include "formats/bgeo_reader.h"
 #include "formats/csv_reader.h"
+#include "formats/hdf5_reader.h"
+#include "formats/numpy_reader.h"
 #include "formats/ply_reader.h"
 #include "formats/vdb_points_reader.h"
+#include "formats/vtk_collection.h"
 #include "formats/vtk_legacy_reader.h"
 #include "formats/vtk_xml_reader.h"
 #include "formats/xyz_reader.h"
@@ -84,12 +87,19 @@ std::string detect_vtk_xml(const std::string& path, const unsigned char* m, size
     return "vtu";
   if (tag.find("type=\"PolyData\"") != std::string::npos || tag.find("type='PolyData'") != std::string::npos)
     return "vtp";
-  fail(path, "vtu: unsupported VTK XML dataset type in <VTKFile> (supported: UnstructuredGrid, PolyData)");
+  for (auto [type, fmt] : {std::pair{"PUnstructuredGrid", "pvtu"}, {"PPolyData", "pvtp"}, {"Collection", "pvd"}})
+    if (tag.find(std::string("type=\"") + type + "\"") != std::string::npos ||
+        tag.find(std::string("type='") + type + "'") != std::string::npos)
+      return fmt;
+  fail(path, "vtu: unsupported VTK XML dataset type in <VTKFile> (supported: UnstructuredGrid, PolyData, "
+             "PUnstructuredGrid, PPolyData, Collection)");
 }
 
 }  // namespace
 
-const char* supported_particle_formats() { return "ply, xyz, xyz64, bgeo, vtk, vtu, vtp, csv, vdb"; }
+const char* supported_particle_formats() {
+  return "ply, xyz, xyz64, bgeo, vtk, vtu, vtp, pvtu, pvtp, pvd, csv, vdb, npy, npz, hdf5";
+}
 
 std::string detect_particle_format(const std::string& path) {
   check_file(path);
@@ -109,6 +119,9 @@ std::string detect_particle_format(const std::string& path) {
   if (starts_with_ci(m, n, "# vtk Da")) return "vtk";  // "# vtk DataFile Version x.y"
   if (n >= 8 && std::memcmp(m, "\x20\x42\x44\x56\0\0\0\0", 8) == 0) return "vdb";  // int64 0x56444220 ("VDB ") LE
   if (std::string x = detect_vtk_xml(path, m, n); !x.empty()) return x;
+  if (n >= 6 && std::memcmp(m, "\x93NUMPY", 6) == 0) return "npy";
+  if (n >= 4 && std::memcmp(m, "PK\x03\x04", 4) == 0) return "npz";  // a zip: NumPy's savez
+  if (has_hdf5_signature(path)) return "hdf5";
   if (is_nsj(m, n)) fail(path, std::string(kUnsupportedBgeo) + ": binary-JSON magic 7f 4e 53 4a");
   if (n >= 2 && m[0] == 0x1f && m[1] == 0x8b) {
     // Peek at the decompressed magic.
@@ -135,16 +148,27 @@ std::string detect_particle_format(const std::string& path) {
   if (ends_with(path, ".vtp")) return "vtp";
   if (ends_with(path, ".csv") || ends_with(path, ".txt")) return "csv";
   if (ends_with(path, ".vdb")) return "vdb";
+  for (const char* e : {"pvtu", "pvtp", "pvd", "npy", "npz"})
+    if (ends_with(path, ("." + std::string(e)).c_str())) return e;
+  if (ends_with(path, ".h5part") || ends_with(path, ".h5") || ends_with(path, ".hdf5")) return "hdf5";
   fail(path, std::string("unknown particle file format (no known magic bytes or extension); supported formats: ") +
                  supported_particle_formats());
 }
 
-std::unique_ptr<ParticleReader> open_particle_file(const std::string& path, const std::string& format_override) {
+std::unique_ptr<ParticleReader> open_particle_file(const std::string& path, const std::string& format_override,
+                                                   const ParticleInputOptions& opt) {
+  if (size_t at = path.rfind("::"); at != std::string::npos && at + 2 < path.size() && opt.h5_path.empty()) {
+    std::error_code ec;
+    if (std::filesystem::is_regular_file(path.substr(0, at), ec)) {
+      ParticleInputOptions o = opt;
+      o.h5_path = path.substr(at + 2);
+      return open_particle_file(path.substr(0, at), format_override.empty() ? "hdf5" : format_override, o);
+    }
+  }
   std::string fmt;
   if (!format_override.empty()) {
-    if (format_override != "ply" && format_override != "xyz" && format_override != "xyz64" &&
-        format_override != "bgeo" && format_override != "vtk" && format_override != "vtu" &&
-        format_override != "vtp" && format_override != "csv" && format_override != "vdb")
+    const std::string known = std::string(", ") + supported_particle_formats() + ",";
+    if (known.find(", " + format_override + ",") == std::string::npos)
       throw Error(Stage::settings, "unknown input format '" + format_override + "'; supported formats: " +
                                        supported_particle_formats());
     check_file(path);
@@ -159,6 +183,16 @@ std::unique_ptr<ParticleReader> open_particle_file(const std::string& path, cons
   if (fmt == "vtu" || fmt == "vtp") return open_vtk_xml_reader(path);
   if (fmt == "csv") return open_csv_reader(path);
   if (fmt == "vdb") return open_vdb_points_reader(path);
+  if (fmt == "pvtu" || fmt == "pvtp") return open_vtk_parallel_reader(path);
+  if (fmt == "npy") return open_npy_reader(path);
+  if (fmt == "npz") return open_npz_reader(path, opt.npz_key);
+  if (fmt == "hdf5") return open_hdf5_reader(path, opt.h5_path);
+  if (fmt == "pvd") {
+    std::vector<PvdEntry> e = read_pvd(path);
+    if (e.size() != 1)
+      fail(path, "pvd: a time series of " + std::to_string(e.size()) + " frames; reconstruct it as a sequence");
+    return open_particle_file(e[0].file, "", opt);
+  }
   return open_bgeo_reader(path);
 }
 

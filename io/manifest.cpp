@@ -268,6 +268,7 @@ void to_json(json& j, const Manifest& m) {
     jf["index"] = f.index;
     jf["source"] = f.source;
     jf["complete"] = f.complete;
+    if (f.time) jf["time"] = *f.time;
     jf["particles"] = f.particles;
     jf["dropped_outside_clip"] = f.dropped_outside_clip;
     jf["dropped_invalid"] = f.dropped_invalid;
@@ -356,6 +357,10 @@ void from_json(const json& j, Manifest& m) {
     const json& complete = field(jf, "complete", w);
     if (!complete.is_boolean()) bad(w + ".complete", "expected true or false");
     f.complete = complete.get<bool>();
+    if (auto it = jf.find("time"); it != jf.end() && !it->is_null()) {
+      if (!it->is_number()) bad(w + ".time", "expected a number");
+      f.time = it->get<double>();
+    }
     f.particles = get_count(jf, "particles", w);
     f.dropped_outside_clip = get_count(jf, "dropped_outside_clip", w);
     f.dropped_invalid = get_count(jf, "dropped_invalid", w);

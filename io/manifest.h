@@ -37,6 +37,7 @@ struct FrameRecord {
   int64_t index = 0;
   std::string source;  ///< input path
   bool complete = false;
+  std::optional<double> time;  ///< the input's time of the frame (.pvd timestep); JSON "time", omitted when none
   uint64_t particles = 0, dropped_outside_clip = 0, dropped_invalid = 0;
   /// The frame's grid. In memory always the effective one (read_manifest fills it from the
   /// top level when the JSON frame omits it); nullopt only for a frame that never had one.

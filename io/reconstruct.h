@@ -27,6 +27,8 @@ struct ReconstructOptions {
   std::string input;               ///< file, frame pattern ("f_{:04}.bgeo") or "scene:NAME[:N]"
   std::filesystem::path outdir;    ///< the cache directory
   std::string input_format;        ///< overrides detection ("" = detect)
+  std::string npz_key;             ///< --npz-key: the .npz member with the positions ("" = by name)
+  std::string h5_path;             ///< --h5-path: HDF5 group or N×3 dataset ("" = every Step#N)
   std::optional<FrameRange> frames;///< required for patterns
   bool strict = false;             ///< a missing/unreadable frame of a sequence is fatal
   double particle_radius = 0;      ///< r, world units, > 0 (required)

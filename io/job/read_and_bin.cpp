@@ -36,13 +36,13 @@ class SceneReader final : public ParticleReader {
 };
 
 std::unique_ptr<ParticleReader> open_input(const std::string& path, const std::string& format,
-                                           double particle_radius) {
+                                           double particle_radius, const ParticleInputOptions& opt) {
   if (is_scene(path)) {
     SceneSpec s = parse_scene(path);
     s.radius = particle_radius;
     return std::make_unique<SceneReader>(s);
   }
-  return open_particle_file(path, format);
+  return open_particle_file(path, format, opt);
 }
 
 }  // namespace
@@ -54,7 +54,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   FrameInput f;
   f.source = path;
   const Lattice& lat = plan.lattice;
-  auto reader = open_input(path, o.input_format, s.particle_radius);
+  auto reader = open_input(path, o.input_format, s.particle_radius, {o.npz_key, o.h5_path});
   const bool with_id = reader->info().attributes.id;
   f.ids = with_id;
   AttributeSet want = s.attributes;

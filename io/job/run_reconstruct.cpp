@@ -129,6 +129,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     FrameRecord rec;
     rec.index = index;
     rec.source = path;
+    for (const auto& [fi, t] : s.frame_times)
+      if (fi == index) rec.time = t;
     rec.particles = in.particles;
     rec.dropped_outside_clip = in.dropped_clip;
     rec.dropped_invalid = in.dropped_invalid;

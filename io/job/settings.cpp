@@ -4,6 +4,7 @@
 #include <tbb/info.h>
 #include <unistd.h>
 
+#include <cctype>
 #include <cmath>
 #include <filesystem>
 #include <initializer_list>
@@ -12,6 +13,8 @@
 #include "engine/mesh/constrained_smoothing.h"
 #include "engine/mesh/vertex_attributes.h"
 #include "formats/vdb_field_writer.h"
+#include "formats/hdf5_reader.h"
+#include "formats/vtk_collection.h"
 #include "io/memory_budget.h"
 #include "io/sequence.h"
 
@@ -22,6 +25,23 @@ namespace fs = std::filesystem;
 /// Share of the usable memory budget the binning buffers take (bytes of capacity): 1/16, i.e.
 /// 61 MB under --memory-limit 1G, 750 MB under a 12 GB default.
 constexpr uint64_t kBinBufferShare = 16;
+
+// A .pvd input (by extension or --input-format pvd) is a sequence of its DataSets.
+bool is_pvd_input(const ReconstructOptions& o) {
+  if (o.input_format == "pvd") return true;
+  if (!o.input_format.empty() || o.input.size() < 4) return false;
+  std::string ext = o.input.substr(o.input.size() - 4);
+  for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+  return ext == ".pvd";
+}
+
+// An H5Part input without --h5-path is the sequence of its Step#N groups.
+bool is_h5part_input(const ReconstructOptions& o) {
+  if (!o.h5_path.empty() || (!o.input_format.empty() && o.input_format != "hdf5") || o.input.size() < 7) return false;
+  std::string ext = o.input.substr(o.input.size() - 7);
+  for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+  return ext == ".h5part";
+}
 
 void validate(const ReconstructOptions& o) {
   auto positive = [](double v) { return v > 0 && std::isfinite(v); };
@@ -198,6 +218,26 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
   if (s.pattern) {
     for (int64_t f = o.frames->first; f <= o.frames->last; f += o.frames->step)
       s.frames.push_back({f, expand_frame_pattern(o.input, f)});
+  } else if (is_h5part_input(o)) {  // every Step#N group (N the frame index), or those --frames selects
+    for (int64_t f : list_h5part_steps(o.input))
+      if (!o.frames || (f >= o.frames->first && f <= o.frames->last && (f - o.frames->first) % o.frames->step == 0))
+        s.frames.push_back({f, o.input + "::Step#" + std::to_string(f)});
+    if (s.frames.empty()) throw Error(Stage::settings, o.input + ": no Step#N group (or none that --frames selects)");
+    s.pattern = true;  // a sequence: a bad frame is skipped (unless --strict)
+    if (s.frames.size() > 1 && !o.merged.empty() && !is_frame_pattern(o.merged))
+      throw Error(Stage::settings, "--merged needs a {} frame pattern for a sequence");
+  } else if (is_pvd_input(o)) {  // a ParaView time series: frame i is the i-th DataSet
+    const std::vector<PvdEntry> e = read_pvd(o.input);
+    for (int64_t f = 0; f < int64_t(e.size()); ++f) {
+      if (o.frames && (f < o.frames->first || f > o.frames->last || (f - o.frames->first) % o.frames->step)) continue;
+      s.frames.push_back({f, e[size_t(f)].file});
+      s.frame_times.push_back({f, e[size_t(f)].time});
+    }
+    if (s.frames.empty()) throw Error(Stage::settings, o.input + ": --frames selects none of its " +
+                                                           std::to_string(e.size()) + " frames");
+    s.pattern = true;  // a sequence: a bad frame is skipped (unless --strict)
+    if (s.frames.size() > 1 && !o.merged.empty() && !is_frame_pattern(o.merged))
+      throw Error(Stage::settings, "--merged needs a {} frame pattern for a sequence");
   } else {
     s.frames.push_back({o.frames ? o.frames->first : 0, o.input});
   }

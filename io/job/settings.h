@@ -40,6 +40,7 @@ struct JobSettings {
   int threads = 1;          ///< worker threads (0 resolved to all cores)
   bool pattern = false;     ///< the input is a frame pattern
   std::vector<std::pair<int64_t, std::string>> frames;  ///< (index, path) to process
+  std::vector<std::pair<int64_t, double>> frame_times;  ///< (index, time) of a .pvd's frames
   bool field_vdb = false;                               ///< --field-vdb asked for
   uint64_t memory_limit = 0;   ///< bytes (default_memory_limit() when not given)
   uint64_t usable_memory = 0;  ///< the limit minus the fixed start-up cost

@@ -612,4 +612,30 @@ inline std::string csv(const Ref& r, int variant) {
   return o.str();
 }
 
+// A jittered ball of ~2100 particles whose coordinates are multiples of 1/256 (|x| < 1): exact in
+// float32 and in 9 significant decimal digits, so every ASCII format round-trips them exactly.
+inline Ref ball_on_256_grid() {
+  Ref r;
+  uint64_t s = 12345;
+  auto jitter = [&] {
+    s = s * 6364136223846793005ull + 1442695040888963407ull;
+    return int(s >> 61) - 3;  // -3..4 (1/256 steps)
+  };
+  int n = 0;
+  for (int k = -8; k <= 8; ++k)
+    for (int j = -8; j <= 8; ++j)
+      for (int i = -8; i <= 8; ++i) {
+        if (i * i + j * j + k * k > 64) continue;
+        r.x.push_back(float(16 * i + jitter()) / 256.0f);  // spacing 1/16 = 2r
+        r.y.push_back(float(16 * j + jitter()) / 256.0f + 0.25f);
+        r.z.push_back(float(16 * k + jitter()) / 256.0f - 0.125f);
+        r.id.push_back(n++);
+        r.vx.push_back(0.5f);
+        r.vy.push_back(-1.0f);
+        r.vz.push_back(0.0f);
+        r.density.push_back(1000.0f);
+      }
+  return r;
+}
+
 }  // namespace readers2

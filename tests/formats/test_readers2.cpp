@@ -221,7 +221,7 @@ TEST_CASE("bad VTK, VTK XML and CSV files throw one-line errors naming the file"
       size_t off = std::stoul(s.substr(at));
       size_t pos = s.find('_', s.find("<AppendedData")) + 1 + off + 4 * (3 + 4) + 5;  // 4 blocks of 1000 bytes
       for (size_t k = 0; k < 20; ++k) s[pos + k] = char(s[pos + k] ^ 0x5a);
-      bad("corrupt_zlib.vtu", s, "zlib error");
+      bad("corrupt_zlib.vtu", s, "zlib: data error");
     }
     o.zlib = false;
     o.enc = Enc::binary;
@@ -241,8 +241,8 @@ TEST_CASE("bad VTK, VTK XML and CSV files throw one-line errors naming the file"
     {
       std::string s = b64s;
       size_t at = s.find("header_type=\"UInt32\"");
-      s.replace(at, 20, "compressor=\"vtkLZ4DataCompressor\"");
-      bad("lz4.vtu", s, "unsupported compressor");
+      s.replace(at, 20, "compressor=\"vtkBloscDataCompressor\"");
+      bad("blosc.vtu", s, "unsupported compressor");
     }
     {
       std::string s = b64s;
