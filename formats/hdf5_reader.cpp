@@ -262,10 +262,28 @@ bool has_hdf5_signature(const std::string& path) {
   return ok;
 }
 
-std::vector<int64_t> list_h5part_steps(const std::string& path) {
+std::vector<H5PartStep> list_h5part_steps(const std::string& path) {
   const std::string prefix = path + ": hdf5";
   Hid f = open_file(path, prefix);
-  return steps_of(f.id, prefix);
+  std::vector<H5PartStep> out;
+  for (int64_t n : steps_of(f.id, prefix)) {
+    H5PartStep st;
+    st.step = n;
+    const std::string g = "Step#" + std::to_string(n);
+    for (const char* name : {"TimeValue", "time"}) {
+      if (H5Aexists_by_name(f.id, g.c_str(), name, H5P_DEFAULT) <= 0) continue;
+      Hid a(H5Aopen_by_name(f.id, g.c_str(), name, H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
+      Hid sp(a ? H5Aget_space(a.id) : -1, H5Sclose);
+      double v = 0;
+      if (sp && H5Sget_simple_extent_npoints(sp.id) == 1 && H5Aread(a.id, H5T_NATIVE_DOUBLE, &v) >= 0) {
+        st.time = v;
+        break;
+      }
+    }
+    H5Eclear2(H5E_DEFAULT);
+    out.push_back(st);
+  }
+  return out;
 }
 
 std::unique_ptr<ParticleReader> open_hdf5_reader(const std::string& path, const std::string& object) {

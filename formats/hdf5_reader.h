@@ -6,6 +6,7 @@
 #pragma once
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -16,8 +17,12 @@ namespace surfstream {
 /// True when the file starts with the HDF5 signature (at byte 0, 512, 1024, ... as the spec allows).
 bool has_hdf5_signature(const std::string& path);
 
-/// The N of every H5Part group "Step#N" at the file's root, ascending.
-std::vector<int64_t> list_h5part_steps(const std::string& path);
+struct H5PartStep {
+  int64_t step = 0;           ///< N of "Step#N"
+  std::optional<double> time; ///< the group's scalar attribute TimeValue (or time), when present
+};
+/// Every H5Part group "Step#N" at the file's root, ascending N.
+std::vector<H5PartStep> list_h5part_steps(const std::string& path);
 
 /// Opens `object` in `path`: a group (H5Part step: x, y, z datasets and optional id, vx/vy/vz,
 /// density/rho) or an N×3 dataset of positions. `object` empty: the file's only Step#N group.

@@ -14,15 +14,15 @@ CXX="${CXX_FUZZ:-clang++}"
 mkdir -p "$OUT"
 command -v "$CXX" >/dev/null || { echo "fuzz/build.sh: $CXX not found (apt-get install clang libclang-rt-14-dev)" >&2; exit 1; }
 
-TARGETS=(ply xyz bgeo vtk_legacy vtk_xml csv manifest cache_state chunk_load chunk_decode draco_header vdb_points)
+TARGETS=(ply xyz bgeo vtk_legacy vtk_xml vtk_collection numpy hdf5 csv manifest cache_state chunk_load chunk_decode draco_header vdb_points)
 # Library sources the targets link (everything in formats/ but the OpenVDB reader and field writer, and the
 # io/engine files behind the manifest, the chunk cache reader and the GLB export).
 LIB_SOURCES=($(cd "$ROOT" && ls formats/*.cpp | grep -v vdb_)
              io/manifest.cpp io/atomic_file.cpp io/chunk_cache.cpp io/gltf_export.cpp io/journal.cpp io/verify.cpp io/crash_point.cpp
              io/sequence.cpp engine/quantization.cpp engine/mesh/mesh_topology.cpp)
 SAN="-fsanitize=address,undefined -fno-sanitize-recover=undefined"
-CXXFLAGS="-std=c++20 -O1 -g -fno-omit-frame-pointer -ffp-contract=off $SAN -I$ROOT -I$ROOT/fuzz"
-LIBS="-ldraco -lz -lexpat -ltbb -lxxhash -lzstd -lpthread"
+CXXFLAGS="-std=c++20 -O1 -g -fno-omit-frame-pointer -ffp-contract=off $SAN -I$ROOT -I$ROOT/fuzz -I/usr/include/hdf5/serial"
+LIBS="-ldraco -lz -llz4 -llzma -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -lexpat -ltbb -lxxhash -lzstd -lpthread"
 VDB_FLAGS="-DSURFSTREAM_HAVE_OPENVDB=1 -I/usr/include/Imath"
 VDB_LIBS="-lopenvdb -ltbb -lImath-3_1"
 

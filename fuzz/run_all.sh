@@ -16,7 +16,7 @@
 set -uo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 OUT="$ROOT/build/fuzz"
-TARGETS=(ply xyz bgeo vtk_legacy vtk_xml csv manifest cache_state chunk_load chunk_decode draco_header vdb_points)
+TARGETS=(ply xyz bgeo vtk_legacy vtk_xml vtk_collection numpy hdf5 csv manifest cache_state chunk_load chunk_decode draco_header vdb_points)
 # FUZZ_TARGETS="ply csv" limits a run to some targets (long runs can be split across sessions).
 [ -n "${FUZZ_TARGETS:-}" ] && read -r -a TARGETS <<<"$FUZZ_TARGETS"
 

@@ -159,7 +159,7 @@ std::unique_ptr<ParticleReader> open_particle_file(const std::string& path, cons
                                                    const ParticleInputOptions& opt) {
   if (size_t at = path.rfind("::"); at != std::string::npos && at + 2 < path.size() && opt.h5_path.empty()) {
     std::error_code ec;
-    if (std::filesystem::is_regular_file(path.substr(0, at), ec)) {
+    if (!std::filesystem::exists(path, ec) && std::filesystem::is_regular_file(path.substr(0, at), ec)) {
       ParticleInputOptions o = opt;
       o.h5_path = path.substr(at + 2);
       return open_particle_file(path.substr(0, at), format_override.empty() ? "hdf5" : format_override, o);

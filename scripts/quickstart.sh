@@ -9,6 +9,8 @@ PACKAGES=(cmake ninja-build g++ pkg-config libopenvdb-dev libboost-iostreams-dev
           libtbb-dev libzstd-dev catch2 nlohmann-json3-dev libcli11-dev zlib1g-dev
           libexpat1-dev libxxhash-dev
           python3-numpy python3-scipy python3-matplotlib  # bench/quality.py and its ctest tests
+          liblz4-dev liblzma-dev libhdf5-dev  # VTK XML lz4/lzma compressors, HDF5/H5Part input
+          python3-vtk9 python3-h5py  # tests/formats/test_real_writers.cpp: files written by VTK and h5py
           clang libclang-rt-14-dev)  # clang + libFuzzer runtime: fuzz/build.sh, fuzz/run_all.sh
 
 install_packages() {

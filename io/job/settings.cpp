@@ -219,9 +219,12 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
     for (int64_t f = o.frames->first; f <= o.frames->last; f += o.frames->step)
       s.frames.push_back({f, expand_frame_pattern(o.input, f)});
   } else if (is_h5part_input(o)) {  // every Step#N group (N the frame index), or those --frames selects
-    for (int64_t f : list_h5part_steps(o.input))
-      if (!o.frames || (f >= o.frames->first && f <= o.frames->last && (f - o.frames->first) % o.frames->step == 0))
-        s.frames.push_back({f, o.input + "::Step#" + std::to_string(f)});
+    for (const H5PartStep& st : list_h5part_steps(o.input)) {
+      const int64_t f = st.step;
+      if (o.frames && (f < o.frames->first || f > o.frames->last || (f - o.frames->first) % o.frames->step)) continue;
+      s.frames.push_back({f, o.input + "::Step#" + std::to_string(f)});
+      if (st.time) s.frame_times.push_back({f, *st.time});
+    }
     if (s.frames.empty()) throw Error(Stage::settings, o.input + ": no Step#N group (or none that --frames selects)");
     s.pattern = true;  // a sequence: a bad frame is skipped (unless --strict)
     if (s.frames.size() > 1 && !o.merged.empty() && !is_frame_pattern(o.merged))

@@ -144,6 +144,20 @@ void check_damaged(const TempDir& dir, const std::string& path, bool attrs, cons
   CHECK(errors > 0);
 }
 
+// Reconstructs frames 1 and 2 of the sequence `input`: both merged meshes must be `ref`, frame 0
+// is not made. Returns the manifest's text.
+std::string sequence_1_2(const TempDir& dir, const std::string& input, const std::string& tag, const std::string& ref) {
+  auto res = surfstream::testing::run_cli("reconstruct " + input + " -o " + dir.file(tag + "_out") +
+                                          " -r 0.03125 --quiet --brick-cells 16 --frames 1:2 --merged " +
+                                          dir.file(tag + "_{}.ply"));
+  INFO(res.err);
+  REQUIRE(res.code == 0);
+  CHECK(read_file(dir.file(tag + "_1.ply")) == ref);
+  CHECK(read_file(dir.file(tag + "_2.ply")) == ref);
+  CHECK_FALSE(fs::exists(dir.file(tag + "_0.ply")));
+  return read_file(dir.file(tag + "_out/manifest.json"));
+}
+
 // The CLI on a damaged copy (`data` cut to `keep` bytes, or with byte `flip` inverted): exit 1, one
 // line "surfstream: input: ...", and no frame marked complete.
 void cli_rejects(const TempDir& dir, const std::string& path, size_t keep, size_t flip, const std::string& extra = "") {
@@ -189,15 +203,7 @@ TEST_CASE("VTK-written .vtp/.vtu/.pvtu/.pvd files give the PLY input's particles
     CHECK(mesh_of(dir, dir.file(f), f) == ref);
   }
   // The .pvd is a sequence of 3 frames with the DataSets' timesteps in the manifest.
-  auto res = surfstream::testing::run_cli("reconstruct " + dir.file("series.pvd") + " -o " + dir.file("pvd_out") +
-                                          " -r 0.03125 --quiet --brick-cells 16 --frames 1:2 --merged " +
-                                          dir.file("pvd_{}.ply"));
-  INFO(res.err);
-  REQUIRE(res.code == 0);
-  CHECK(read_file(dir.file("pvd_1.ply")) == ref);
-  CHECK(read_file(dir.file("pvd_2.ply")) == ref);
-  CHECK_FALSE(fs::exists(dir.file("pvd_0.ply")));  // frame 0 not selected
-  const std::string manifest = read_file(dir.file("pvd_out/manifest.json"));
+  const std::string manifest = sequence_1_2(dir, dir.file("series.pvd"), "pvd", ref);
   CHECK(manifest.find("\"time\": 0.5") != std::string::npos);
   CHECK(manifest.find("\"time\": 1.0") != std::string::npos);
   CHECK(manifest.find("series_2.vtu") != std::string::npos);
@@ -264,15 +270,9 @@ TEST_CASE("h5py-written H5Part and HDF5 files give the PLY input's particles and
   const std::string ref = mesh_of(dir, dir.file("base.ply"), "ply");
   CHECK(mesh_of(dir, plain, "plain", " --h5-path particles/pos64") == ref);
   // All steps as a sequence; --frames picks steps by N.
-  auto res = surfstream::testing::run_cli("reconstruct " + h5part + " -o " + dir.file("h5_out") +
-                                          " -r 0.03125 --quiet --brick-cells 16 --frames 1:2 --merged " +
-                                          dir.file("h5_{}.ply"));
-  INFO(res.err);
-  REQUIRE(res.code == 0);
-  CHECK(read_file(dir.file("h5_1.ply")) == ref);
-  CHECK(read_file(dir.file("h5_2.ply")) == ref);
-  CHECK_FALSE(fs::exists(dir.file("h5_0.ply")));
-  CHECK(read_file(dir.file("h5_out/manifest.json")).find("sim.h5part::Step#2") != std::string::npos);
+  const std::string manifest = sequence_1_2(dir, h5part, "h5", ref);
+  CHECK(manifest.find("sim.h5part::Step#2") != std::string::npos);
+  CHECK(manifest.find("\"time\": 1.0") != std::string::npos);  // Step#2's TimeValue
   cli_rejects(dir, plain, fs::file_size(plain) / 2, SIZE_MAX, " --h5-path positions");
   check_damaged(dir, plain, false, "particles/pos64");
   check_damaged(dir, h5part, true, "Step#1");
