@@ -17,3 +17,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     return surfstream::open_hdf5_reader(p, "");
   });
 }
+
+// libhdf5 1.10 leaks a few internal allocations on some corrupt files' error paths (LeakSanitizer:
+// direct leaks allocated inside libhdf5_serial.so, nothing of ours): reported as such, not as ours.
+extern "C" const char* __lsan_default_suppressions() { return "leak:libhdf5_serial.so\n"; }
+// libhdf5 mallocs sizes read from the file (H5C_protect: 2^63 seen); in a release build malloc
+// returns null and libhdf5 reports an error (the CLI gives one line), so here too.
+extern "C" const char* __asan_default_options() { return "allocator_may_return_null=1"; }

@@ -53,13 +53,14 @@ struct Written {
 Written write_group(const TempDir& dir, const std::string& group) {
   write_file(dir.file("in.bin"), raw_input(particles()));
   const std::string list = dir.file(group + ".list");
-  const std::string cmd = "/usr/bin/python3 " + std::string(SURFSTREAM_SOURCE_DIR) +
+  const char* py = std::getenv("SURFSTREAM_TEST_PYTHON");  // default: Debian's, with python3-vtk9 & co
+  const std::string cmd = std::string(py && *py ? py : "/usr/bin/python3") + " " + std::string(SURFSTREAM_SOURCE_DIR) +
                           "/tests/formats/real/write_real_files.py " + group + " " + dir.file("in.bin") + " " +
                           dir.path.string() + " >" + list + " 2>" + dir.file(group + ".err");
   int st = std::system(cmd.c_str());
   Written w;
   if (!WIFEXITED(st) || WEXITSTATUS(st) == 3 || WEXITSTATUS(st) == 127) {
-    WARN("ctest-skip: /usr/bin/python3 lacks the package for '" << group << "' ("
+    WARN("ctest-skip: the Python interpreter lacks the package for '" << group << "' ("
                                                                  << read_file(dir.file(group + ".err")) << ")");
     w.skipped = true;
     return w;
