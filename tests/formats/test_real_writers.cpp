@@ -209,6 +209,20 @@ TEST_CASE("VTK-written .vtp/.vtu/.pvtu/.pvd files give the PLY input's particles
   CHECK(manifest.find("\"time\": 1.0") != std::string::npos);
   CHECK(manifest.find("series_2.vtu") != std::string::npos);
 
+  // A .pvtu whose piece is missing, a .pvtu or .pvd cut short: one line, exit 1, nothing complete.
+  fs::create_directories(dir.path / "two");
+  for (const char* f : {"par.pvtu", "par_0.vtu", "par_2.vtu"}) fs::copy_file(dir.file(f), dir.path / "two" / f);
+  {
+    auto res = surfstream::testing::run_cli("reconstruct " + (dir.path / "two/par.pvtu").string() + " -o " +
+                                            dir.file("two_out") + " -r 0.03125 --quiet");
+    INFO(res.err);
+    CHECK(res.code == 1);
+    CHECK(surfstream::testing::count_lines(res.err) == 1);
+    CHECK(res.err.find("par_1.vtu does not exist") != std::string::npos);
+    CHECK(read_file(dir.file("two_out/manifest.json")).find("\"complete\": true") == std::string::npos);
+  }
+  cli_rejects(dir, dir.file("par.pvtu"), fs::file_size(dir.file("par.pvtu")) / 2, SIZE_MAX);
+  cli_rejects(dir, dir.file("series.pvd"), fs::file_size(dir.file("series.pvd")) - 30, SIZE_MAX);
   const std::string lz4 = dir.file("vtp_appended_raw_lz4_h32.vtp");
   cli_rejects(dir, lz4, fs::file_size(lz4) / 2, SIZE_MAX);
   cli_rejects(dir, dir.file("vtu_binary_zlib_h64.vtu"), SIZE_MAX, fs::file_size(dir.file("vtu_binary_zlib_h64.vtu")) / 2);
