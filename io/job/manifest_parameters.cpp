@@ -65,6 +65,9 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   }
   if (o.clip_box) j["clip_box"] = {o.clip_box->lo, o.clip_box->hi};
   if (o.domain) j["domain"] = {o.domain->lo, o.domain->hi};
+  // Which array of the input is read (only when given: other caches keep their hash).
+  if (!o.npz_key.empty()) j["npz_key"] = o.npz_key;
+  if (!o.h5_path.empty()) j["h5_path"] = o.h5_path;
   if (!o.attributes.empty()) {  // only when on: caches made without them keep their hash
     const AttributeSet a = requested_attributes(o);
     nlohmann::json names = nlohmann::json::array();

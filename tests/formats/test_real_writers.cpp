@@ -256,6 +256,14 @@ TEST_CASE("NumPy-written .npy/.npz files give the PLY input's particles and mesh
     CHECK(mesh_of(dir, dir.file(f), f) == ref);
   }
   CHECK(mesh_of(dir, dir.file("keyed.npz"), "keyed", " --npz-key b") == ref);
+  {  // the array read is part of the cache's parameters: a resume reading another is refused
+    auto res = surfstream::testing::run_cli("reconstruct " + dir.file("keyed.npz") + " -o " +
+                                            dir.file("keyed_out") +
+                                            " -r 0.03125 --quiet --brick-cells 16 --npz-key a --resume");
+    INFO(res.err);
+    CHECK(res.code == 1);
+    CHECK(res.err.find("surfstream: resume: ") == 0);
+  }
   cli_rejects(dir, dir.file("pos_bef8_F.npy"), fs::file_size(dir.file("pos_bef8_F.npy")) - 8, SIZE_MAX);
   cli_rejects(dir, dir.file("deflated.npz"), fs::file_size(dir.file("deflated.npz")) - 30, SIZE_MAX);
   for (const char* f : {"pos_lef4_C.npy", "pos_bef8_F.npy", "stored.npz", "deflated.npz"})
