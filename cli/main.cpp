@@ -116,6 +116,11 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--normal-smoothing", o.normal_smoothing,
                 "normal smoothing iterations (each averages a vertex normal with its 1-ring's, "
                 "renormalised; 0 = off; needs --normals)");
+  c->add_option("--sharp-features", o.sharp_features,
+                "Extended Marching Cubes: feature vertices where normals spread beyond ANGLE "
+                "degrees (default 30 when given without a value; off without the option)")
+      ->expected(0, 1)
+      ->default_str("30");
   c->add_option("--mesh-smoothing", o.mesh_smoothing,
                 "mesh smoothing iterations after marching cubes (0 = off; splashsurf uses 25)");
   c->add_option("--mesh-smoothing-method", o.mesh_smoothing_method,

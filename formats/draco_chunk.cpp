@@ -1,5 +1,6 @@
 #include "formats/draco_chunk.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -242,7 +243,13 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
     set_exact_quantization_options(enc, id, aq->components, aq->origin.data(), aq->range);
   }
   enc.SetSpeedOptions(speed, speed);
-  enc.SetEncodingMethod(draco::MESH_EDGEBREAKER_ENCODING);
+  // A brick with Extended-MC feature vertices (edge-key axis 3) can hold a neighbour cell's
+  // feature vertex in several separate fans (its flipped triangles): edgebreaker would split
+  // it into copies, so such bricks keep their vertices with the sequential coder.
+  const bool features = std::any_of(mesh.keys.begin(), mesh.keys.end(),
+                                    [](uint64_t k) { return (k & 3u) == 3u; });
+  enc.SetEncodingMethod(features ? draco::MESH_SEQUENTIAL_ENCODING
+                                 : draco::MESH_EDGEBREAKER_ENCODING);
   return encode_to_bytes(enc, "draco chunk: ");
 }
 

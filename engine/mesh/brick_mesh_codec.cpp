@@ -299,7 +299,9 @@ void decode_brick_mesh(const Lattice& lattice, std::span<const uint8_t> in, Bric
   uint64_t prev = 0;
   for (size_t v = 0; v < nv; ++v) {
     m.keys[v] = prev = prev + r.varint();
-    if (edge_key_axis(prev) > 2) corrupt();  // an edge runs along x, y or z
+    // An edge runs along x, y or z; axis 3 keys a cell's feature vertex (sharp_features.h),
+    // stored with all three coordinates.
+    if (edge_key_axis(prev) > 2 && (flags & 1)) corrupt();
   }
   if (flags & 1) {
     for (size_t v = 0; v < nv; ++v) {
@@ -414,7 +416,7 @@ unsigned append_brick_mesh_cut(const Lattice& lattice, std::span<const uint8_t> 
   uint64_t prev = k_prev;
   for (size_t i = 0; i < nk; ++i) {
     keys[i] = prev = prev + r.varint();
-    if (edge_key_axis(prev) > 2) corrupt();  // an edge runs along x, y or z
+    if (edge_key_axis(prev) > 2 && (flags & 1)) corrupt();  // as decode_brick_mesh
     const Index3 n = edge_key_node(prev);
     uint32_t f = (n[0] >= lo[0] && n[1] >= lo[1] && n[2] >= lo[2]) ? 8u : 0u;
     for (int a = 0; a < 3; ++a) f |= n[a] <= hi[a] ? 1u << a : 0u;

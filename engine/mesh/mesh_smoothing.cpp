@@ -450,6 +450,29 @@ double chebyshev_cutoff(int degree) {
 }
 
 namespace {
+// Feature vertices (edge-key axis 3, sharp_features.h) keep their position so smoothing cannot
+// round a crease away: their neighbour lists are emptied (a vertex without neighbours is left
+// as it is by every step). A pure function of the keys: bricked == monolithic still holds.
+void pin_feature_vertices(const LocalMesh& mesh, MeshSmoothingWorkspace& ws) {
+  const std::vector<uint32_t>& order = ws.rings.order;
+  const size_t moving = ws.first.size() - 1;
+  bool any = false;
+  for (size_t i = 0; i < moving && !any; ++i) any = edge_key_axis(mesh.keys[order[i]]) == 3;
+  if (!any) return;
+  uint32_t w = 0, b = ws.first[0];
+  for (size_t i = 0; i < moving; ++i) {
+    const uint32_t e = ws.first[i + 1];
+    ws.first[i] = w;
+    if (edge_key_axis(mesh.keys[order[i]]) != 3)
+      for (uint32_t q = b; q < e; ++q) ws.nbr[w++] = ws.nbr[q];
+    b = e;
+  }
+  ws.first[moving] = w;
+  ws.nbr.resize(w);
+}
+}  // namespace
+
+namespace {
 // The N steps on the compact copy (ws.rings.order / ring_end, ws.first / ws.nbr renumbered),
 // then the clamp into out.
 void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double dx,
@@ -598,6 +621,7 @@ void smooth_mesh(const LocalMesh& mesh, VertexLists& adj, const MeshSmoothingSet
     for (uint32_t q = adj.begin(v); q < adj.end(v); ++q) ws.nbr.push_back(cid[adj.items[q]]);
   }
   ws.first[moving] = uint32_t(ws.nbr.size());
+  pin_feature_vertices(mesh, ws);
   // The per-vertex maps of the whole local mesh are not needed any more (nor, when the caller
   // says so, its adjacency): free them before the position buffers exist.
   ws.local = {};
@@ -693,6 +717,7 @@ void smooth_mesh_from_triangles(LocalMesh& mesh, const MeshSmoothingSettings& s,
   // Renumber the lists to the compact (ring-order) numbering.
   const size_t reach = ring_end[size_t(n_iter)];
   ws.first.push_back(uint32_t(ws.nbr.size()));
+  pin_feature_vertices(mesh, ws);
   std::vector<uint32_t>& cid = seen;
   for (size_t i = 0; i < reach; ++i) cid[order[i]] = uint32_t(i);
   for (uint32_t& u : ws.nbr) u = cid[u];

@@ -48,13 +48,29 @@ void grid_gradient_normals(const Lattice& lattice, const NodeBox& box,
       g[a] = 0.5 * (at(hi) - at(lo));
     }
   };
-  (void)lattice;
   const size_t nv = mesh.vertex_count();
   mesh.normals.assign(3 * nv, 0.0f);
   for (size_t v = 0; v < nv; ++v) {
     int64_t pa[3];
     int axis;
     node_of_key(box, mesh.keys[v], pa, axis);
+    if (axis == 3) {  // a feature vertex (sharp_features.h): trilinear in its cell
+      double f[3], g[3] = {0, 0, 0};
+      for (int a = 0; a < 3; ++a)
+        f[a] = std::clamp((double(mesh.positions[3 * v + a]) - lattice.world(a, box.lo[a] + pa[a])) /
+                              lattice.dx, 0.0, 1.0);
+      for (int c = 0; c < 8; ++c) {
+        const int64_t pc[3] = {pa[0] + (c & 1), pa[1] + ((c >> 1) & 1), pa[2] + ((c >> 2) & 1)};
+        double gc[3];
+        grad(pc, gc);
+        const double w = (c & 1 ? f[0] : 1 - f[0]) * (c & 2 ? f[1] : 1 - f[1]) *
+                         (c & 4 ? f[2] : 1 - f[2]);
+        for (int a = 0; a < 3; ++a) g[a] += w * gc[a];
+      }
+      if (!normalise(g)) g[0] = g[1] = g[2] = 0.0;
+      for (int a = 0; a < 3; ++a) mesh.normals[3 * v + a] = float(g[a]);
+      continue;
+    }
     int64_t pb[3] = {pa[0], pa[1], pa[2]};
     pb[axis] += 1;
     const double fa = at(pa), fb = at(pb);
@@ -86,6 +102,11 @@ void fix_degenerate_normals(const NodeBox& box, std::span<const float> phi, floa
     int64_t p[3];
     int axis;
     node_of_key(box, mesh.keys[v], p, axis);
+    for (int a = 0; a < 3; ++a) nrm[a] = 0.0f;
+    if (axis == 3) {  // a feature vertex: no edge to fall back on
+      nrm[2] = 1.0f;
+      continue;
+    }
     const size_t m = size_t(p[0] * stride[0] + p[1] * stride[1] + p[2] * stride[2]);
     // Marching cubes put a vertex here, so exactly one endpoint is inside (φ < iso).
     const bool lower_inside = phi[m] < iso;

@@ -9,6 +9,7 @@
 #include <tbb/parallel_pipeline.h>
 
 #include "engine/error.h"
+#include "engine/mesh/sharp_features.h"
 
 namespace surfstream {
 namespace {
@@ -84,7 +85,14 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
   auto t1 = Clock::now();
   MeshingSettings m = stages.meshing;
   m.iso = field.iso();
-  march_cubes(plan.lattice, box, s.phi, c0, n, m, out);
+  if (stages.sharp_angle > 0.0) {
+    SharpFeatureSettings sharp;
+    sharp.angle_deg = stages.sharp_angle;
+    sharp.outside = field.outside_value();
+    march_cubes_sharp(plan.lattice, box, s.phi, c0, n, m, sharp, out);
+  } else {
+    march_cubes(plan.lattice, box, s.phi, c0, n, m, out);
+  }
   if (stages.normals == NormalMode::grid && out.vertex_count() > 0) {
     grid_gradient_normals(plan.lattice, box, s.phi, field.iso(), field.outside_value(), out);
   } else if (stages.normals == NormalMode::field && out.vertex_count() > 0) {
@@ -150,6 +158,7 @@ HaloSpec derive_halo(const BrickStages& stages) {
   h.particle_reach = std::max(h.particle_reach, stages.vertex_query_radius);
   for (const NodeStage* st : stages.node_stages) h.node_halo += st->halo();
   if (stages.normals == NormalMode::grid) h.node_halo += 1;
+  if (stages.sharp_angle > 0.0) h.node_halo += kSharpFeatureNodeHalo;
   if (stages.normals == NormalMode::sph)
     h.particle_reach = std::max(h.particle_reach, 2.0 * stages.normal_support);
   return h;

@@ -78,6 +78,9 @@ struct BrickStages {
   NormalMode normals = NormalMode::none;
   /// h_c of NormalMode::sph (world units, > 0 when used): the colour field's kernel support.
   double normal_support = 0.0;
+  /// Extended Marching Cubes (sharp_features.h): θ_sharp in degrees, 0 = plain marching cubes.
+  /// Hermite normals from the node grid; needs kSharpFeatureNodeHalo more nodes (derive_halo).
+  double sharp_angle = 0.0;
   /// World radius of the per-vertex particle queries run on the owned mesh (vertex attributes,
   /// vertex_attributes.h; weighted-smoothing counts): every particle within it of an owned
   /// vertex must be gathered. 0 = none.

@@ -86,6 +86,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   // `area` used to mean the grid gradient: caches written then must not resume as face normals.
   if (o.normals == "area") j["area_normals"] = "faces";
   if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;
+  if (o.sharp_features > 0) j["sharp_features"] = o.sharp_features;  // only when on
   if (!o.spray.empty()) j["spray"] = spray_parameters(o);  // only when on: hashes unchanged
   if (o.temporal) j["temporal"] = temporal_parameters(o);
   return j;

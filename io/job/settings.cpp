@@ -62,6 +62,8 @@ void validate(const ReconstructOptions& o) {
   one_of(o.grid_smoothing_mode, {"box", "gaussian", "min"}, "--grid-smoothing-mode");
   one_of(o.pde_sign, {"classic", "peng"}, "--pde-sign");
   one_of(o.normals, {"none", "field", "area", "grid", "sph"}, "--normals");
+  if (!(o.sharp_features >= 0 && o.sharp_features < 180))
+    throw Error(Stage::settings, "--sharp-features angle must be in (0, 180) degrees");
   if (o.normal_smoothing < 0 || o.normal_smoothing > 1000)
     throw Error(Stage::settings, "--normal-smoothing must be between 0 and 1000 iterations");
   if (o.normal_smoothing > 0 && o.normals == "none")
@@ -141,6 +143,7 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
               : o.normals == "grid" ? NormalMode::grid
               : o.normals == "sph"  ? NormalMode::sph
                                     : NormalMode::none;
+  s.sharp_angle = o.sharp_features;
   MeshSmoothingSettings& m = s.mesh_smoothing;
   m.iterations = o.mesh_smoothing;
   if (o.constrained_smoothing > 0) {  // constrained_smoothing.h: the pass gathers particles

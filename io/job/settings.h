@@ -34,6 +34,7 @@ struct JobSettings {
   std::optional<GridSmoothingSettings> grid_smoothing;  ///< first node stage (passes > 0)
   std::optional<PdeReinitSettings> pde_smoothing;       ///< second node stage (iterations > 0)
   NormalMode normals = NormalMode::none;
+  double sharp_angle = 0;  ///< --sharp-features θ_sharp, degrees (0 = plain marching cubes)
   /// The mesh pass: position smoothing, area normals and normal smoothing.
   MeshSmoothingSettings mesh_smoothing;
   AttributeSet attributes;  ///< what --attributes carries onto the vertices (id unused)

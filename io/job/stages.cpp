@@ -16,6 +16,7 @@ JobStages::JobStages(const JobSettings& s) : support_radius_(s.support_radius) {
   if (s.grid_smoothing) stages_.node_stages.push_back(&grid_smoothing_.emplace(*s.grid_smoothing));
   if (s.pde_smoothing) stages_.node_stages.push_back(&pde_.emplace(*s.pde_smoothing));
   stages_.normals = s.normals;
+  stages_.sharp_angle = s.sharp_angle;
   if (s.normals == NormalMode::field && !field_->analytic_normals())
     throw Error(Stage::settings, "--normals field: " + field_->name() +
                                      " has no analytic normals (use --normals area or sph)");

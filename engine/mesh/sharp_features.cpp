@@ -1,0 +1,427 @@
+// Extended Marching Cubes. See sharp_features.h.
+#include "engine/mesh/sharp_features.h"
+
+#include <algorithm>
+#include <array>
+#include <cassert>
+#include <cmath>
+#include <vector>
+
+#include "engine/mesh/marching_cubes_table.h"
+
+namespace surfstream {
+namespace {
+
+struct Vec {
+  double v[3] = {0, 0, 0};
+};
+
+double dot3(const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+bool normalise3(double* g) {
+  const double len = std::sqrt(dot3(g, g));
+  if (!(len > 0.0) || !std::isfinite(len)) return false;
+  for (int a = 0; a < 3; ++a) g[a] /= len;
+  return true;
+}
+
+// Eigen-decomposition of a symmetric 3×3 matrix by cyclic Jacobi rotations (a fixed sequence
+// of IEEE operations: deterministic). Eigenvalues in w (descending), eigenvectors as columns
+// of v.
+void symmetric_eigen3(double a[3][3], double w[3], double v[3][3]) {
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) v[i][j] = i == j ? 1.0 : 0.0;
+  for (int sweep = 0; sweep < 50; ++sweep) {
+    const double off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
+    if (!(off > 1e-30 * (a[0][0] * a[0][0] + a[1][1] * a[1][1] + a[2][2] * a[2][2]))) break;
+    for (int p = 0; p < 2; ++p)
+      for (int q = p + 1; q < 3; ++q) {
+        if (a[p][q] == 0.0) continue;
+        const double theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+        const double t = (theta >= 0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
+        const double c = 1.0 / std::sqrt(t * t + 1.0), s = t * c;
+        for (int k = 0; k < 3; ++k) {  // A ← Jᵀ A J
+          const double akp = a[k][p], akq = a[k][q];
+          a[k][p] = c * akp - s * akq;
+          a[k][q] = s * akp + c * akq;
+        }
+        for (int k = 0; k < 3; ++k) {
+          const double apk = a[p][k], aqk = a[q][k];
+          a[p][k] = c * apk - s * aqk;
+          a[q][k] = s * apk + c * aqk;
+        }
+        for (int k = 0; k < 3; ++k) {
+          const double vkp = v[k][p], vkq = v[k][q];
+          v[k][p] = c * vkp - s * vkq;
+          v[k][q] = s * vkp + c * vkq;
+        }
+      }
+  }
+  int idx[3] = {0, 1, 2};
+  std::sort(idx, idx + 3, [&](int x, int y) { return a[x][x] > a[y][y] || (a[x][x] == a[y][y] && x < y); });
+  double vv[3][3];
+  for (int k = 0; k < 3; ++k) {
+    w[k] = a[idx[k]][idx[k]];
+    for (int i = 0; i < 3; ++i) vv[i][k] = v[i][idx[k]];
+  }
+  for (int i = 0; i < 3; ++i)
+    for (int k = 0; k < 3; ++k) v[i][k] = vv[i][k];
+}
+
+// One cell's Extended-MC data.
+struct CellEval {
+  int cs = 0;
+  bool feature = false;     // exactly one polygon, and its normals spread beyond the angle
+  float F[3] = {0, 0, 0};   // feature vertex, world
+  int boundary = 0;         // directed boundary edges of the polygon (cell edge ids)
+  int8_t bnd[24] = {};
+};
+
+class Extractor {
+ public:
+  Extractor(const Lattice& lattice, const NodeBox& box, std::span<const float> phi,
+            const MeshingSettings& m, const SharpFeatureSettings& s)
+      : L_(lattice), box_(box), phi_(phi), iso_(m.iso), eps_(m.min_edge_fraction), s_(s),
+        table_(mc::case_table()) {
+    nx_ = box.size(0);
+    ny_ = box.size(1);
+    nz_ = box.size(2);
+    const double th = s.angle_deg * M_PI / 180.0;
+    cos_sharp_ = std::cos(th);
+    sin_sharp_ = std::sin(th);
+  }
+
+  double at(int64_t i, int64_t j, int64_t k) const {
+    i -= box_.lo[0];
+    j -= box_.lo[1];
+    k -= box_.lo[2];
+    if (i < 0 || j < 0 || k < 0 || i >= nx_ || j >= ny_ || k >= nz_) return s_.outside;
+    return phi_[size_t((k * ny_ + j) * nx_ + i)];
+  }
+
+  int case_of(const Index3& c) const {
+    int cs = 0;
+    for (int q = 0; q < 8; ++q)
+      cs |= int(at(c[0] + (q & 1), c[1] + ((q >> 1) & 1), c[2] + ((q >> 2) & 1)) < iso_) << q;
+    return cs;
+  }
+
+  // Lower node and axis of cell edge e of cell c.
+  void edge_node(const Index3& c, int e, Index3& g, int& axis) const {
+    const mc::EdgeDef& d = table_.edge[size_t(e)];
+    axis = d.axis;
+    g = {c[0] + (d.lower & 1), c[1] + ((d.lower >> 1) & 1), c[2] + ((d.lower >> 2) & 1)};
+  }
+
+  // The crossing parameter along a lattice edge (marching_cubes.cpp's arithmetic without a
+  // value callback), unclamped.
+  double crossing(const Index3& g, int axis) const {
+    Index3 h = g;
+    h[size_t(axis)] += 1;
+    const double fa = at(g[0], g[1], g[2]), fb = at(h[0], h[1], h[2]);
+    const double linear = (double(iso_) - fa) / (fb - fa);
+    if (!s_.value) return linear;
+    double w[3];
+    for (int a = 0; a < 3; ++a) w[a] = L_.world(a, g[size_t(a)]);
+    auto f = [&](double t) {
+      double p[3] = {w[0], w[1], w[2]};
+      p[axis] += t * L_.dx;
+      return s_.value(p) - double(iso_);
+    };
+    double t0 = 0.0, t1 = 1.0, f0 = f(0.0), f1 = f(1.0);
+    if (!((f0 < 0) != (f1 < 0)) || !std::isfinite(f0) || !std::isfinite(f1)) return linear;
+    int side = 0;
+    for (int it = 0; it < 60 && t1 - t0 > 1e-12; ++it) {  // Illinois regula falsi
+      double t = (t0 * f1 - t1 * f0) / (f1 - f0);
+      if (!(t > t0 && t < t1)) t = 0.5 * (t0 + t1);
+      const double ft = f(t);
+      if (ft == 0.0) return t;
+      if ((ft < 0) == (f0 < 0)) {
+        t0 = t;
+        f0 = ft;
+        if (side == -1) f1 *= 0.5;
+        side = -1;
+      } else {
+        t1 = t;
+        f1 = ft;
+        if (side == 1) f0 *= 0.5;
+        side = 1;
+      }
+    }
+    return 0.5 * (t0 + t1);
+  }
+
+  // The vertex on that edge: marching_cubes.cpp's, ε-clamped.
+  void edge_vertex(const Index3& g, int axis, float out[3]) const {
+    double t = crossing(g, axis);
+    t = std::clamp(t, eps_, 1.0 - eps_);
+    for (int a = 0; a < 3; ++a) {
+      double w = L_.world(a, g[size_t(a)]);
+      if (a == axis) w += t * L_.dx;
+      out[a] = float(w);
+    }
+  }
+
+  void node_grad(int64_t i, int64_t j, int64_t k, double g[3]) const {
+    g[0] = 0.5 * (at(i + 1, j, k) - at(i - 1, j, k));
+    g[1] = 0.5 * (at(i, j + 1, k) - at(i, j - 1, k));
+    g[2] = 0.5 * (at(i, j, k + 1) - at(i, j, k - 1));
+  }
+
+  // Unit normal at the crossing of a lattice edge; false when degenerate.
+  bool edge_normal(const Index3& g, int axis, double t, double n[3]) const {
+    t = std::clamp(t, 0.0, 1.0);
+    if (s_.gradient) {
+      double w[3];
+      for (int a = 0; a < 3; ++a) w[a] = L_.world(a, g[size_t(a)]) + (a == axis ? t * L_.dx : 0.0);
+      if (s_.gradient(w, n) && normalise3(n)) return true;
+    }
+    Index3 h = g;
+    h[size_t(axis)] += 1;
+    double ga[3], gb[3];
+    node_grad(g[0], g[1], g[2], ga);
+    node_grad(h[0], h[1], h[2], gb);
+    for (int a = 0; a < 3; ++a) n[a] = (1.0 - t) * ga[a] + t * gb[a];
+    return normalise3(n);
+  }
+
+  CellEval eval(const Index3& c) const {
+    CellEval r;
+    r.cs = case_of(c);
+    if (r.cs == 0 || r.cs == 255) return r;
+    const int nt = table_.count[size_t(r.cs)];
+    const int8_t* tri = table_.tri[size_t(r.cs)].data();
+    // One polygon: the triangles connected through shared cell edges.
+    int parent[12];
+    for (int e = 0; e < 12; ++e) parent[e] = e;
+    auto find = [&](int e) {
+      while (parent[e] != e) e = parent[e] = parent[parent[e]];
+      return e;
+    };
+    for (int t = 0; t < nt; ++t) {
+      const int r0 = find(tri[3 * t]);
+      for (int q = 1; q < 3; ++q) {
+        const int rq = find(tri[3 * t + q]);
+        if (rq != r0) parent[rq] = r0;
+      }
+    }
+    const int root = find(tri[0]);
+    for (int q = 0; q < 3 * nt; ++q)
+      if (find(tri[q]) != root) return r;  // several polygons: plain marching cubes
+    // Hermite data of the polygon's edges, in cell-local units (Δx, origin at the cell corner).
+    bool used[12] = {};
+    for (int q = 0; q < 3 * nt; ++q) used[tri[q]] = true;
+    double p[12][3], n[12][3];
+    int m = 0;
+    for (int e = 0; e < 12; ++e) {
+      if (!used[e]) continue;
+      Index3 g;
+      int axis;
+      edge_node(c, e, g, axis);
+      const double t = crossing(g, axis);
+      if (!edge_normal(g, axis, t, n[m])) continue;
+      for (int a = 0; a < 3; ++a) p[m][a] = double(g[size_t(a)] - c[size_t(a)]);
+      p[m][axis] += std::clamp(t, 0.0, 1.0);
+      ++m;
+    }
+    if (m < 2) return r;
+    // The widest pair of normals.
+    double cmin = 2.0;
+    int ia = 0, ib = 0;
+    for (int x = 0; x < m; ++x)
+      for (int y = x + 1; y < m; ++y) {
+        const double d = dot3(n[x], n[y]);
+        if (d < cmin) {
+          cmin = d;
+          ia = x;
+          ib = y;
+        }
+      }
+    if (!(cmin < cos_sharp_)) return r;
+    double ns[3] = {n[ia][1] * n[ib][2] - n[ia][2] * n[ib][1],
+                    n[ia][2] * n[ib][0] - n[ia][0] * n[ib][2],
+                    n[ia][0] * n[ib][1] - n[ia][1] * n[ib][0]};
+    bool corner = true;
+    if (normalise3(ns)) {
+      double cmax = 0.0;
+      for (int x = 0; x < m; ++x) cmax = std::max(cmax, std::fabs(dot3(ns, n[x])));
+      corner = !(cmax < sin_sharp_);
+    }
+    // QEF about the mass point: minimise Σ (n_iᵀ(x − p_i))², pseudo-inverse of Σ n nᵀ truncated
+    // to rank 2 on an edge (the free direction along the crease stays at the mass point).
+    double mp[3] = {0, 0, 0};
+    for (int x = 0; x < m; ++x)
+      for (int a = 0; a < 3; ++a) mp[a] += p[x][a];
+    for (int a = 0; a < 3; ++a) mp[a] /= double(m);
+    double A[3][3] = {}, b[3] = {0, 0, 0};
+    for (int x = 0; x < m; ++x) {
+      double d[3] = {p[x][0] - mp[0], p[x][1] - mp[1], p[x][2] - mp[2]};
+      const double nd = dot3(n[x], d);
+      for (int i = 0; i < 3; ++i) {
+        b[i] += n[x][i] * nd;
+        for (int j = 0; j < 3; ++j) A[i][j] += n[x][i] * n[x][j];
+      }
+    }
+    double w[3], V[3][3];
+    symmetric_eigen3(A, w, V);
+    const int rank = corner ? 3 : 2;
+    double x[3] = {mp[0], mp[1], mp[2]};
+    for (int k = 0; k < rank; ++k) {
+      if (!(w[k] > 1e-3 * w[0])) break;  // truncate small singular values (σ² relative)
+      double vk[3] = {V[0][k], V[1][k], V[2][k]};
+      const double f = dot3(vk, b) / w[k];
+      for (int a = 0; a < 3; ++a) x[a] += f * vk[a];
+    }
+    for (int a = 0; a < 3; ++a) {
+      const double f = std::clamp(std::isfinite(x[a]) ? x[a] : mp[a], eps_, 1.0 - eps_);
+      r.F[a] = float(L_.world(a, c[size_t(a)]) + f * L_.dx);
+    }
+    // The polygon's boundary: directed triangle edges whose reverse is not in the polygon.
+    for (int t = 0; t < nt; ++t)
+      for (int q = 0; q < 3; ++q) {
+        const int8_t ea = tri[3 * t + q], eb = tri[3 * t + (q + 1) % 3];
+        bool inner = false;
+        for (int u = 0; u < nt && !inner; ++u)
+          for (int v = 0; v < 3; ++v)
+            if (tri[3 * u + v] == eb && tri[3 * u + (v + 1) % 3] == ea) inner = true;
+        if (!inner) {
+          r.bnd[2 * r.boundary] = ea;
+          r.bnd[2 * r.boundary + 1] = eb;
+          ++r.boundary;
+        }
+      }
+    r.feature = true;
+    return r;
+  }
+
+  // The face (axis u, side s) both cell edges lie on; false if none.
+  bool common_face(int ea, int eb, int& u, int& side) const {
+    const mc::EdgeDef& a = table_.edge[size_t(ea)];
+    const mc::EdgeDef& b = table_.edge[size_t(eb)];
+    for (u = 0; u < 3; ++u) {
+      if (a.axis == u || b.axis == u) continue;
+      const int sa = (a.lower >> u) & 1, sb = (b.lower >> u) & 1;
+      if (sa == sb) {
+        side = sa;
+        return true;
+      }
+    }
+    return false;
+  }
+
+  // Sign changes on the cell's face (u, side): 2 = the face holds exactly one segment.
+  int face_crossings(int cs, int u, int side) const {
+    int count = 0;
+    for (int e = 0; e < 12; ++e) {
+      const mc::EdgeDef& d = table_.edge[size_t(e)];
+      if (d.axis == u || ((d.lower >> u) & 1) != side) continue;
+      const int hi = d.lower | (1 << d.axis);
+      count += ((cs >> d.lower) & 1) != ((cs >> hi) & 1);
+    }
+    return count;
+  }
+
+  uint64_t edge_vertex_key(const Index3& c, int e) const {
+    Index3 g;
+    int axis;
+    edge_node(c, e, g, axis);
+    return edge_key(g[0], g[1], g[2], axis);
+  }
+
+  const mc::CaseTable& table() const { return table_; }
+
+ private:
+  const Lattice& L_;
+  const NodeBox& box_;
+  std::span<const float> phi_;
+  float iso_;
+  double eps_;
+  const SharpFeatureSettings& s_;
+  const mc::CaseTable& table_;
+  int64_t nx_, ny_, nz_;
+  double cos_sharp_, sin_sharp_;
+};
+
+}  // namespace
+
+size_t count_feature_vertices(const BrickMesh& mesh) {
+  size_t n = 0;
+  for (uint64_t k : mesh.keys) n += is_feature_key(k);
+  return n;
+}
+
+void march_cubes_sharp(const Lattice& lattice, const NodeBox& box, std::span<const float> phi,
+                       const Index3& cell_lo, const Index3& cell_count,
+                       const MeshingSettings& settings, const SharpFeatureSettings& sharp,
+                       BrickMesh& out) {
+  out.clear();
+  assert(int64_t(phi.size()) == box.count());
+  Extractor ex(lattice, box, phi, settings, sharp);
+  const mc::CaseTable& table = ex.table();
+  std::vector<uint64_t> corners;  // vertex keys, 3 per triangle
+  struct Feature {
+    uint64_t key;
+    float p[3];
+  };
+  std::vector<Feature> features;
+  for (int64_t k = 0; k < cell_count[2]; ++k)
+    for (int64_t j = 0; j < cell_count[1]; ++j)
+      for (int64_t i = 0; i < cell_count[0]; ++i) {
+        const Index3 c{cell_lo[0] + i, cell_lo[1] + j, cell_lo[2] + k};
+        const CellEval ce = ex.eval(c);
+        if (ce.cs == 0 || ce.cs == 255) continue;
+        if (!ce.feature) {
+          const int8_t* tri = table.tri[size_t(ce.cs)].data();
+          for (int t = 0; t < 3 * table.count[size_t(ce.cs)]; ++t)
+            corners.push_back(ex.edge_vertex_key(c, tri[t]));
+          continue;
+        }
+        const uint64_t fk = edge_key(c[0], c[1], c[2], kFeatureAxis);
+        features.push_back({fk, {ce.F[0], ce.F[1], ce.F[2]}});
+        for (int q = 0; q < ce.boundary; ++q) {
+          const int ea = ce.bnd[2 * q], eb = ce.bnd[2 * q + 1];
+          const uint64_t ka = ex.edge_vertex_key(c, ea);
+          uint64_t third = ex.edge_vertex_key(c, eb);
+          int u, side;
+          // Flip: the fan edge (a, b) on a face with one segment whose other cell is a
+          // feature cell too becomes the edge between the two feature vertices. Both cells
+          // decide alike (the test is symmetric), each emitting its half (F_C, a, F_D).
+          if (ex.common_face(ea, eb, u, side) && ex.face_crossings(ce.cs, u, side) == 2) {
+            Index3 d = c;
+            d[size_t(u)] += side ? 1 : -1;
+            const CellEval de = ex.eval(d);
+            if (de.feature) {
+              third = edge_key(d[0], d[1], d[2], kFeatureAxis);
+              features.push_back({third, {de.F[0], de.F[1], de.F[2]}});
+            }
+          }
+          corners.push_back(fk);
+          corners.push_back(ka);
+          corners.push_back(third);
+        }
+      }
+  if (corners.empty()) return;
+  std::vector<uint64_t> keys = corners;
+  std::sort(keys.begin(), keys.end());
+  keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+  std::sort(features.begin(), features.end(),
+            [](const Feature& a, const Feature& b) { return a.key < b.key; });
+  out.keys = keys;
+  out.positions.resize(keys.size() * 3);
+  size_t f = 0;
+  for (size_t v = 0; v < keys.size(); ++v) {
+    const int axis = edge_key_axis(keys[v]);
+    if (axis == kFeatureAxis) {
+      while (features[f].key != keys[v]) ++f;
+      for (int a = 0; a < 3; ++a) out.positions[3 * v + a] = features[f].p[a];
+    } else {
+      ex.edge_vertex(edge_key_node(keys[v]), axis, &out.positions[3 * v]);
+    }
+  }
+  out.triangles.resize(corners.size());
+  for (size_t q = 0; q < corners.size(); ++q)
+    out.triangles[q] =
+        uint32_t(std::lower_bound(keys.begin(), keys.end(), corners[q]) - keys.begin());
+}
+
+}  // namespace surfstream
