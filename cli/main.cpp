@@ -121,6 +121,11 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "degrees (default 30 when given without a value; off without the option)")
       ->expected(0, 1)
       ->default_str("30");
+  c->add_option("--boundary", o.boundary, "solid walls: box:x0,y0,z0,x1,y1,z1 (fluid stays inside)");
+  c->add_option("--boundary-vdb", o.boundary_vdb,
+                "solid obstacles: an OpenVDB FloatGrid level set (negative inside the solid)");
+  c->add_option("--boundary-mode", o.boundary_mode,
+                "closed (keep the faces on the wall) or open (drop them, for rendering)");
   c->add_option("--mesh-smoothing", o.mesh_smoothing,
                 "mesh smoothing iterations after marching cubes (0 = off; splashsurf uses 25)");
   c->add_option("--mesh-smoothing-method", o.mesh_smoothing_method,

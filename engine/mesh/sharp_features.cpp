@@ -91,12 +91,47 @@ class Extractor {
     sin_sharp_ = std::sin(th);
   }
 
-  double at(int64_t i, int64_t j, int64_t k) const {
+  // The node value as stored (the fluid field).
+  double raw(int64_t i, int64_t j, int64_t k) const {
     i -= box_.lo[0];
     j -= box_.lo[1];
     k -= box_.lo[2];
     if (i < 0 || j < 0 || k < 0 || i >= nx_ || j >= ny_ || k >= nz_) return s_.outside;
     return phi_[size_t((k * ny_ + j) * nx_ + i)];
+  }
+  // The solid's term iso − k·s at a world position.
+  double solid_term(const double* w) const {
+    return double(iso_) - s_.solid->scale * s_.solid->distance(w);
+  }
+  // The node value meshed: the fluid field, cut by the solid.
+  double at(int64_t i, int64_t j, int64_t k) const {
+    const double v = raw(i, j, k);
+    if (!s_.solid) return v;
+    const double w[3] = {L_.world(0, i), L_.world(1, j), L_.world(2, k)};
+    return std::max(v, double(float(solid_term(w))));
+  }
+  // Trilinear interpolation of the stored nodes at a world position (global lattice units:
+  // the same bits in every brick).
+  double trilinear(const double* w) const {
+    double f[3];
+    int64_t c[3];
+    for (int a = 0; a < 3; ++a) {
+      const double y = (w[a] - L_.anchor[a]) / L_.dx, cy = std::floor(y);
+      f[a] = y - cy;
+      c[a] = int64_t(cy);
+    }
+    double v = 0.0;
+    for (int q = 0; q < 8; ++q) {
+      const double wt = (q & 1 ? f[0] : 1 - f[0]) * (q & 2 ? f[1] : 1 - f[1]) *
+                        (q & 4 ? f[2] : 1 - f[2]);
+      v += wt * raw(c[0] + (q & 1), c[1] + ((q >> 1) & 1), c[2] + ((q >> 2) & 1));
+    }
+    return v;
+  }
+  double continuous(const double* w) const {
+    if (s_.value) return s_.value(w);
+    const double v = trilinear(w);
+    return s_.solid ? std::max(v, solid_term(w)) : v;
   }
 
   int case_of(const Index3& c) const {
@@ -120,13 +155,13 @@ class Extractor {
     h[size_t(axis)] += 1;
     const double fa = at(g[0], g[1], g[2]), fb = at(h[0], h[1], h[2]);
     const double linear = (double(iso_) - fa) / (fb - fa);
-    if (!s_.value) return linear;
+    if (!s_.value && !s_.solid) return linear;
     double w[3];
     for (int a = 0; a < 3; ++a) w[a] = L_.world(a, g[size_t(a)]);
     auto f = [&](double t) {
       double p[3] = {w[0], w[1], w[2]};
       p[axis] += t * L_.dx;
-      return s_.value(p) - double(iso_);
+      return continuous(p) - double(iso_);
     };
     double t0 = 0.0, t1 = 1.0, f0 = f(0.0), f1 = f(1.0);
     if (!((f0 < 0) != (f1 < 0)) || !std::isfinite(f0) || !std::isfinite(f1)) return linear;
@@ -163,9 +198,9 @@ class Extractor {
   }
 
   void node_grad(int64_t i, int64_t j, int64_t k, double g[3]) const {
-    g[0] = 0.5 * (at(i + 1, j, k) - at(i - 1, j, k));
-    g[1] = 0.5 * (at(i, j + 1, k) - at(i, j - 1, k));
-    g[2] = 0.5 * (at(i, j, k + 1) - at(i, j, k - 1));
+    g[0] = 0.5 * (raw(i + 1, j, k) - raw(i - 1, j, k));
+    g[1] = 0.5 * (raw(i, j + 1, k) - raw(i, j - 1, k));
+    g[2] = 0.5 * (raw(i, j, k + 1) - raw(i, j, k - 1));
   }
 
   // Unit normal at the crossing of a lattice edge; false when degenerate.
@@ -175,6 +210,15 @@ class Extractor {
       double w[3];
       for (int a = 0; a < 3; ++a) w[a] = L_.world(a, g[size_t(a)]) + (a == axis ? t * L_.dx : 0.0);
       if (s_.gradient(w, n) && normalise3(n)) return true;
+    }
+    if (s_.solid) {  // the solid's normal where its term is the larger (−∇s: out of the fluid)
+      double w[3];
+      for (int a = 0; a < 3; ++a) w[a] = L_.world(a, g[size_t(a)]) + (a == axis ? t * L_.dx : 0.0);
+      if (solid_term(w) >= trilinear(w)) {
+        s_.solid->gradient(w, n);
+        for (int a = 0; a < 3; ++a) n[a] = -n[a];
+        if (normalise3(n)) return true;
+      }
     }
     Index3 h = g;
     h[size_t(axis)] += 1;
@@ -188,7 +232,7 @@ class Extractor {
   CellEval eval(const Index3& c) const {
     CellEval r;
     r.cs = case_of(c);
-    if (r.cs == 0 || r.cs == 255) return r;
+    if (r.cs == 0 || r.cs == 255 || !(s_.angle_deg > 0.0)) return r;
     const int nt = table_.count[size_t(r.cs)];
     const int8_t* tri = table_.tri[size_t(r.cs)].data();
     // One polygon: the triangles connected through shared cell edges.

@@ -11,6 +11,7 @@
 #include <span>
 
 #include "engine/mesh/marching_cubes.h"
+#include "engine/node_stages/solid_boundary.h"
 
 namespace surfstream {
 
@@ -30,6 +31,10 @@ struct SharpFeatureSettings {
   /// node values linearly (as marching_cubes does); given, they are found by safeguarded
   /// regula falsi on it (KBSS01's exact crossings), the node signs still deciding the case.
   std::function<double(const double world[3])> value;
+  /// A solid boundary (solid_boundary.h): the node values are the extended fluid field φ, the
+  /// mesher cuts it, ψ = max(φ, iso − k·s); crossings by regula falsi on max(trilinear φ,
+  /// iso − k·s), normals the solid's where its term is the larger. May be null.
+  const SolidBoundary* solid = nullptr;
 };
 
 /// Node halo the sharp-feature extraction adds beyond the owned cells' corners.

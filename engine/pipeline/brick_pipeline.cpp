@@ -85,11 +85,13 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
   auto t1 = Clock::now();
   MeshingSettings m = stages.meshing;
   m.iso = field.iso();
-  if (stages.sharp_angle > 0.0) {
+  if (stages.sharp_angle > 0.0 || stages.boundary) {
     SharpFeatureSettings sharp;
     sharp.angle_deg = stages.sharp_angle;
     sharp.outside = field.outside_value();
+    sharp.solid = stages.boundary;
     march_cubes_sharp(plan.lattice, box, s.phi, c0, n, m, sharp, out);
+    if (stages.boundary && stages.boundary->open) drop_wall_faces(*stages.boundary, plan.lattice.dx, out);
   } else {
     march_cubes(plan.lattice, box, s.phi, c0, n, m, out);
   }

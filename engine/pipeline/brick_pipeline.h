@@ -14,6 +14,7 @@
 #include "engine/mesh/vertex_normals.h"
 #include "engine/particle_bins.h"
 #include "engine/node_stages/node_stage.h"
+#include "engine/node_stages/solid_boundary.h"
 #include "engine/pipeline/particle_pass.h"
 
 namespace surfstream {
@@ -81,6 +82,9 @@ struct BrickStages {
   /// Extended Marching Cubes (sharp_features.h): θ_sharp in degrees, 0 = plain marching cubes.
   /// Hermite normals from the node grid; needs kSharpFeatureNodeHalo more nodes (derive_halo).
   double sharp_angle = 0.0;
+  /// A solid boundary (solid_boundary.h; its BoundaryExtension stage is the last node stage):
+  /// meshed through march_cubes_sharp with the cut, wall faces dropped in open mode. May be null.
+  const SolidBoundary* boundary = nullptr;
   /// World radius of the per-vertex particle queries run on the owned mesh (vertex attributes,
   /// vertex_attributes.h; weighted-smoothing counts): every particle within it of an owned
   /// vertex must be gathered. 0 = none.

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <filesystem>
 #include <initializer_list>
+#include <sstream>
 
 #include "engine/error.h"
 #include "engine/mesh/constrained_smoothing.h"
@@ -109,6 +110,46 @@ AttributeSet requested_attributes(const ReconstructOptions& o) {
   return a;
 }
 
+namespace {
+// --boundary box:x0,y0,z0,x1,y1,z1 | --boundary-vdb FILE, --boundary-mode closed|open.
+JobSettings::Boundary resolve_boundary(const ReconstructOptions& o, double r, double dx) {
+  JobSettings::Boundary b;
+  if (o.boundary_mode != "closed" && o.boundary_mode != "open")
+    throw Error(Stage::settings, "--boundary-mode must be 'closed' or 'open'");
+  if (o.boundary.empty() && o.boundary_vdb.empty()) return b;
+  if (!o.boundary.empty() && !o.boundary_vdb.empty())
+    throw Error(Stage::settings, "give --boundary or --boundary-vdb, not both");
+  b.on = true;
+  b.open = o.boundary_mode == "open";
+  b.extension = 2.0 * r;  // one particle spacing: past the wall's first particle layer
+  b.depth = 2.0 * dx;     // the cells the cut crosses inside the solid
+  if (!o.boundary_vdb.empty()) {
+    b.vdb = o.boundary_vdb;
+    return b;
+  }
+  const std::string prefix = "box:";
+  if (o.boundary.rfind(prefix, 0) != 0)
+    throw Error(Stage::settings, "--boundary must be box:x0,y0,z0,x1,y1,z1");
+  std::array<double, 6> v{};
+  std::stringstream ss(o.boundary.substr(prefix.size()));
+  std::string item;
+  size_t n = 0;
+  while (std::getline(ss, item, ',')) {
+    char* end = nullptr;
+    const double x = std::strtod(item.c_str(), &end);
+    if (n >= 6 || item.empty() || *end != 0 || !std::isfinite(x))
+      throw Error(Stage::settings, "--boundary must be box:x0,y0,z0,x1,y1,z1 (six numbers)");
+    v[n++] = x;
+  }
+  if (n != 6) throw Error(Stage::settings, "--boundary must be box:x0,y0,z0,x1,y1,z1 (six numbers)");
+  for (int a = 0; a < 3; ++a)
+    if (!(v[size_t(a)] < v[size_t(a) + 3]))
+      throw Error(Stage::settings, "--boundary box needs min < max on every axis");
+  b.box = v;
+  return b;
+}
+}  // namespace
+
 JobSettings resolve_settings(const ReconstructOptions& o) {
   validate(o);
   JobSettings s;
@@ -144,6 +185,7 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
               : o.normals == "sph"  ? NormalMode::sph
                                     : NormalMode::none;
   s.sharp_angle = o.sharp_features;
+  s.boundary = resolve_boundary(o, r, s.lattice.dx);
   MeshSmoothingSettings& m = s.mesh_smoothing;
   m.iterations = o.mesh_smoothing;
   if (o.constrained_smoothing > 0) {  // constrained_smoothing.h: the pass gathers particles

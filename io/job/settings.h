@@ -35,6 +35,15 @@ struct JobSettings {
   std::optional<PdeReinitSettings> pde_smoothing;       ///< second node stage (iterations > 0)
   NormalMode normals = NormalMode::none;
   double sharp_angle = 0;  ///< --sharp-features θ_sharp, degrees (0 = plain marching cubes)
+  /// --boundary / --boundary-vdb (solid_boundary.h): the box (world units) or the VDB path,
+  /// open mode, and the extension distance and depth (world units).
+  struct Boundary {
+    bool on = false;
+    std::optional<std::array<double, 6>> box;
+    std::string vdb;
+    bool open = false;
+    double extension = 0, depth = 0;
+  } boundary;
   /// The mesh pass: position smoothing, area normals and normal smoothing.
   MeshSmoothingSettings mesh_smoothing;
   AttributeSet attributes;  ///< what --attributes carries onto the vertices (id unused)

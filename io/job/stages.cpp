@@ -2,8 +2,10 @@
 #include "io/job/stages.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include "engine/error.h"
+#include "formats/vdb_boundary.h"
 #include "formats/vdb_field_writer.h"
 
 namespace surfstream {
@@ -17,6 +19,23 @@ JobStages::JobStages(const JobSettings& s) : support_radius_(s.support_radius) {
   if (s.pde_smoothing) stages_.node_stages.push_back(&pde_.emplace(*s.pde_smoothing));
   stages_.normals = s.normals;
   stages_.sharp_angle = s.sharp_angle;
+  if (s.boundary.on) {  // solid_boundary.h: the extension is the last node stage
+    const auto& b = s.boundary;
+    SolidBoundary& solid = solid_.emplace(
+        b.box ? box_boundary({(*b.box)[0], (*b.box)[1], (*b.box)[2]},
+                             {(*b.box)[3], (*b.box)[4], (*b.box)[5]})
+              : load_vdb_boundary(b.vdb));
+    solid.extension = b.extension;
+    solid.depth = b.depth;
+    solid.open = b.open;
+    // k: a distance field is in world units; a colour field reaches its far value 2 Δx deep.
+    solid.scale = field_->distance_field()
+                      ? 1.0
+                      : std::max(1e-6, double(std::fabs(field_->outside_value() - field_->iso()))) /
+                            (2.0 * s.lattice.dx);
+    stages_.node_stages.push_back(&extension_.emplace(solid, s.lattice.dx));
+    stages_.boundary = &solid;
+  }
   if (s.normals == NormalMode::field && !field_->analytic_normals())
     throw Error(Stage::settings, "--normals field: " + field_->name() +
                                      " has no analytic normals (use --normals area or sph)");

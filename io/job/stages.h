@@ -31,6 +31,8 @@ class JobStages {
   std::unique_ptr<FieldMethod> field_;
   std::optional<GridSmoothing> grid_smoothing_;
   std::optional<PdeReinit> pde_;
+  std::optional<SolidBoundary> solid_;
+  std::optional<BoundaryExtension> extension_;
   BrickStages stages_;
   BrickPlan plan_;
   double support_radius_ = 0;

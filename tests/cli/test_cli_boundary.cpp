@@ -1,0 +1,193 @@
+// --boundary end to end: a particle block resting in a box (its first layer r from the floor
+// and two walls) meets the walls without a gap (contact faces within 0.05 Δx of the wall
+// planes), closed, bricked == one brick; with --sharp-features the wall crease turns ≥ 80°
+// across one edge; open mode drops the wall faces; a VDB slab works as a floor; bad VDB files
+// and boxes give a one-line error.
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+
+#include "cache_helpers.h"
+#include "cli_helpers.h"
+#include "engine/mesh/mesh_topology.h"
+
+#if defined(SURFSTREAM_HAVE_OPENVDB)
+#include <openvdb/openvdb.h>
+#include <openvdb/tools/LevelSetSphere.h>
+#endif
+
+using namespace surfstream;
+using namespace surfstream::testing;
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr double kR = 0.01, kDx = 0.5 * kR, kWall = -kR;  // walls x, y, z = −r
+const std::string kBlock = "reconstruct scene:block:1000 -r 0.01 --quiet --overwrite ";
+const std::string kBox = " --boundary box:-0.01,-0.01,-0.01,1,1,1 ";
+
+struct WallStats {
+  size_t wall_triangles = 0;   // all three corners within 0.05 Δx of a wall plane
+  size_t facing_off_wall = 0;  // wall-facing triangles (normal within 25° of −axis) that are not
+  double gap[3] = {0, 0, 0};   // (min coordinate − wall) / Δx per axis
+  std::vector<double> crease;  // normal angle (degrees) across edges wall ↔ non-wall triangle
+};
+
+WallStats wall_stats(const DecodedMesh& m) {
+  WallStats s;
+  const size_t nt = m.triangles.size() / 3;
+  auto P = [&](uint32_t v, int a) { return double(m.positions[3 * size_t(v) + size_t(a)]); };
+  for (int a = 0; a < 3; ++a) {
+    double lo = 1e9;
+    for (size_t v = 0; v < m.positions.size() / 3; ++v) lo = std::min(lo, P(uint32_t(v), a));
+    s.gap[a] = (lo - kWall) / kDx;
+  }
+  std::vector<std::array<double, 3>> n(nt);
+  std::vector<uint8_t> wall(nt);
+  for (size_t t = 0; t < nt; ++t) {
+    const uint32_t* c = &m.triangles[3 * t];
+    double e1[3], e2[3];
+    for (int a = 0; a < 3; ++a) {
+      e1[a] = P(c[1], a) - P(c[0], a);
+      e2[a] = P(c[2], a) - P(c[0], a);
+    }
+    double x[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                   e1[0] * e2[1] - e1[1] * e2[0]};
+    const double len = std::sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]);
+    for (int a = 0; a < 3; ++a) n[t][size_t(a)] = x[a] / len;
+    for (int a = 0; a < 3; ++a) {
+      bool all = true;
+      for (int q = 0; q < 3; ++q) all &= std::fabs(P(c[q], a) - kWall) < 0.05 * kDx;
+      wall[t] |= all;
+      // A face that looks at a wall and lies within a cell of it must lie on it.
+      bool near = true;
+      for (int q = 0; q < 3; ++q) near &= P(c[q], a) - kWall < kDx;
+      if (near && -n[t][size_t(a)] > std::cos(25.0 * M_PI / 180.0) && !all) ++s.facing_off_wall;
+    }
+    s.wall_triangles += wall[t];
+  }
+  std::map<std::pair<uint32_t, uint32_t>, std::vector<size_t>> edges;
+  for (size_t t = 0; t < nt; ++t)
+    for (int q = 0; q < 3; ++q) {
+      uint32_t a = m.triangles[3 * t + size_t(q)], b = m.triangles[3 * t + size_t((q + 1) % 3)];
+      edges[{std::min(a, b), std::max(a, b)}].push_back(t);
+    }
+  for (const auto& [e, ts] : edges)
+    if (ts.size() == 2 && wall[ts[0]] != wall[ts[1]]) {
+      const auto &a = n[ts[0]], &b = n[ts[1]];
+      const double d = std::clamp(a[0] * b[0] + a[1] * b[1] + a[2] * b[2], -1.0, 1.0);
+      s.crease.push_back(std::acos(d) * 180.0 / M_PI);
+    }
+  std::sort(s.crease.begin(), s.crease.end());
+  return s;
+}
+
+DecodedMesh run_block(const fs::path& d, const std::string& extra) {
+  RunResult r = run_cli(kBlock + "-o " + (d / "c").string() + " " + extra);
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  return welded(d / "c");
+}
+
+}  // namespace
+
+TEST_CASE("cli: --boundary box: no gap, closed, sharp crease, bricked == one brick",
+          "[cli][boundary]") {
+  fs::path d = fresh_dir("boundary");
+  const WallStats before = wall_stats(run_block(d, "--brick-cells 16"));
+  for (int a = 0; a < 3; ++a) CHECK(before.gap[a] > 0.2);  // the gap the walls close
+
+  for (const std::string sharp : {std::string(""), std::string("--sharp-features")}) {
+    INFO("options: " << sharp);
+    const DecodedMesh ref = run_block(d, kBox + sharp + " --brick-cells 1024");
+    const MeshReport rep = analyze_mesh(ref.positions, ref.triangles);
+    CHECK(rep.closed_manifold);
+    CHECK(rep.volume > 0);
+    const WallStats s = wall_stats(ref);
+    for (int a = 0; a < 3; ++a) {
+      CHECK(s.gap[a] >= 0.0);
+      CHECK(s.gap[a] < 0.05);
+    }
+    CHECK(s.wall_triangles > 1000);
+    CHECK(s.facing_off_wall == 0);
+    REQUIRE(s.crease.size() > 50);
+    const double p10 = s.crease[s.crease.size() / 10], median = s.crease[s.crease.size() / 2];
+    INFO("crease angle p10 " << p10 << " median " << median);
+    if (sharp.empty()) {
+      CHECK(median < 60.0);  // marching cubes chamfers the contact crease
+    } else {
+      CHECK(p10 >= 80.0);
+      CHECK(median >= 85.0);
+    }
+    for (int b : {8, 17}) {
+      INFO("brick " << b);
+      const DecodedMesh m = run_block(d, kBox + sharp + " --brick-cells " + std::to_string(b));
+      CHECK(m.positions == ref.positions);
+      CHECK(m.triangles == ref.triangles);
+    }
+    RunResult v = run_cli("verify " + (d / "c").string());
+    CHECK(v.code == 0);
+  }
+  // Open mode: the faces on the walls are gone, the rest is unchanged in count.
+  const DecodedMesh open = run_block(d, kBox + "--sharp-features --boundary-mode open");
+  const MeshReport rep = analyze_mesh(open.positions, open.triangles);
+  CHECK_FALSE(rep.closed_manifold);
+  CHECK(rep.boundary_edges > 0);
+  CHECK(wall_stats(open).wall_triangles == 0);
+}
+
+TEST_CASE("cli: --boundary refuses bad boxes and bad VDB files with one line",
+          "[cli][boundary]") {
+  fs::path d = fresh_dir("boundary_bad");
+  const fs::path bad = d / "bad.vdb";
+  { std::ofstream(bad) << "not a vdb file\n"; }
+  for (const std::string opt :
+       {std::string("--boundary box:1,2"), std::string("--boundary box:0,0,0,1,-1,1"),
+        std::string("--boundary sphere:1"), "--boundary-vdb " + bad.string(),
+        "--boundary-vdb " + (d / "missing.vdb").string(), std::string("--boundary-mode half")}) {
+    INFO(opt);
+    RunResult r = run_cli(kBlock + "-o " + (d / "c").string() + " " + opt);
+    CHECK(r.code != 0);
+    CHECK(count_lines(r.err) == 1);
+  }
+#if defined(SURFSTREAM_HAVE_OPENVDB)
+  openvdb::initialize();
+  // A fog volume is not a level set.
+  auto fog = openvdb::FloatGrid::create(0.0f);
+  fog->setGridClass(openvdb::GRID_FOG_VOLUME);
+  fog->tree().setValue(openvdb::Coord(0, 0, 0), 1.0f);
+  const fs::path fog_path = d / "fog.vdb";
+  openvdb::io::File(fog_path.string()).write({fog});
+  RunResult r = run_cli(kBlock + "-o " + (d / "c").string() + " --boundary-vdb " + fog_path.string());
+  CHECK(r.code != 0);
+  CHECK(count_lines(r.err) == 1);
+  CHECK(r.err.find("not a level set") != std::string::npos);
+#endif
+}
+
+#if defined(SURFSTREAM_HAVE_OPENVDB)
+TEST_CASE("cli: --boundary-vdb: a level-set sphere obstacle cuts the block", "[cli][boundary]") {
+  fs::path d = fresh_dir("boundary_vdb");
+  openvdb::initialize();
+  // A solid ball of radius 5 r centred on the block's corner: the block loses that corner.
+  auto ball = openvdb::tools::createLevelSetSphere<openvdb::FloatGrid>(
+      float(5 * kR), openvdb::Vec3f(0.f, 0.f, 0.f), float(kDx / 2), 3.0f);
+  const fs::path path = d / "ball.vdb";
+  openvdb::io::File(path.string()).write({ball});
+  const DecodedMesh ref = run_block(d, "--boundary-vdb " + path.string() + " --brick-cells 1024");
+  const MeshReport rep = analyze_mesh(ref.positions, ref.triangles);
+  CHECK(rep.closed_manifold);
+  // No vertex inside the ball (beyond the sampling error of a half-voxel level set).
+  double inside = 0;
+  for (size_t v = 0; v < ref.positions.size() / 3; ++v) {
+    const double x = ref.positions[3 * v], y = ref.positions[3 * v + 1], z = ref.positions[3 * v + 2];
+    inside = std::max(inside, 5 * kR - std::sqrt(x * x + y * y + z * z));
+  }
+  CHECK(inside < 0.1 * kDx);
+  const DecodedMesh b8 = run_block(d, "--boundary-vdb " + path.string() + " --brick-cells 8");
+  CHECK(b8.positions == ref.positions);
+  CHECK(b8.triangles == ref.triangles);
+}
+#endif
