@@ -7,14 +7,11 @@
 #include <cmath>
 #include <vector>
 
+#include "engine/eigen3.h"
 #include "engine/mesh/marching_cubes_table.h"
 
 namespace surfstream {
 namespace {
-
-struct Vec {
-  double v[3] = {0, 0, 0};
-};
 
 double dot3(const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
@@ -23,49 +20,6 @@ bool normalise3(double* g) {
   if (!(len > 0.0) || !std::isfinite(len)) return false;
   for (int a = 0; a < 3; ++a) g[a] /= len;
   return true;
-}
-
-// Eigen-decomposition of a symmetric 3×3 matrix by cyclic Jacobi rotations (a fixed sequence
-// of IEEE operations: deterministic). Eigenvalues in w (descending), eigenvectors as columns
-// of v.
-void symmetric_eigen3(double a[3][3], double w[3], double v[3][3]) {
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) v[i][j] = i == j ? 1.0 : 0.0;
-  for (int sweep = 0; sweep < 50; ++sweep) {
-    const double off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
-    if (!(off > 1e-30 * (a[0][0] * a[0][0] + a[1][1] * a[1][1] + a[2][2] * a[2][2]))) break;
-    for (int p = 0; p < 2; ++p)
-      for (int q = p + 1; q < 3; ++q) {
-        if (a[p][q] == 0.0) continue;
-        const double theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-        const double t = (theta >= 0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
-        const double c = 1.0 / std::sqrt(t * t + 1.0), s = t * c;
-        for (int k = 0; k < 3; ++k) {  // A ← Jᵀ A J
-          const double akp = a[k][p], akq = a[k][q];
-          a[k][p] = c * akp - s * akq;
-          a[k][q] = s * akp + c * akq;
-        }
-        for (int k = 0; k < 3; ++k) {
-          const double apk = a[p][k], aqk = a[q][k];
-          a[p][k] = c * apk - s * aqk;
-          a[q][k] = s * apk + c * aqk;
-        }
-        for (int k = 0; k < 3; ++k) {
-          const double vkp = v[k][p], vkq = v[k][q];
-          v[k][p] = c * vkp - s * vkq;
-          v[k][q] = s * vkp + c * vkq;
-        }
-      }
-  }
-  int idx[3] = {0, 1, 2};
-  std::sort(idx, idx + 3, [&](int x, int y) { return a[x][x] > a[y][y] || (a[x][x] == a[y][y] && x < y); });
-  double vv[3][3];
-  for (int k = 0; k < 3; ++k) {
-    w[k] = a[idx[k]][idx[k]];
-    for (int i = 0; i < 3; ++i) vv[i][k] = v[i][idx[k]];
-  }
-  for (int i = 0; i < 3; ++i)
-    for (int k = 0; k < 3; ++k) v[i][k] = vv[i][k];
 }
 
 // One cell's Extended-MC data.
@@ -307,7 +261,7 @@ class Extractor {
       }
     }
     double w[3], V[3][3];
-    symmetric_eigen3(A, w, V);
+    jacobi3(A, V, w);
     const int rank = corner ? 3 : 2;
     double x[3] = {mp[0], mp[1], mp[2]};
     for (int k = 0; k < rank; ++k) {

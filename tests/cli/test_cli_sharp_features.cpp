@@ -22,9 +22,7 @@ TEST_CASE("cli: --sharp-features bricked == one brick, closed, verified", "[cli]
     RunResult r = run_cli(common + "-o " + out.string() + " " + extra);
     INFO(r.err);
     REQUIRE(r.code == 0);
-    RunResult v = run_cli("verify " + out.string());
-    INFO(v.out << v.err);
-    CHECK(v.code == 0);
+    CHECK(run_cli("verify " + out.string()).code == 0);  // chunk counts and seams
     return welded(out);
   };
   for (const std::string opt : {std::string("--sharp-features"),
