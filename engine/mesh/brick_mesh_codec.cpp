@@ -139,6 +139,7 @@ void encode_brick_mesh(const Lattice& lattice, const BrickMesh& m, std::span<con
   bool compact = true;
   for (size_t v = 0; v < nv && compact; ++v) {
     const int axis = edge_key_axis(m.keys[v]);
+    if (axis > 2) compact = false;  // a feature vertex: three coordinates stored
     for (int a = 0; a < 3; ++a)
       if (a != axis && m.positions[3 * v + a] != node_coord(lattice, m.keys[v], a)) compact = false;
   }

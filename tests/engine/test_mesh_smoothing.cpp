@@ -642,8 +642,8 @@ TEST_CASE("mesh smoothing: a damaged raw mesh record is an error and never a cra
     CHECK(decoded > 0);
     CHECK(bad_corners == 0);
   }
-  // A key whose axis bits say 3 (no such edge; a compact record would place the vertex's
-  // stored float there, past its three coordinates): an error in both decoders.
+  // A key whose axis bits say 3 keys a cell's feature vertex (sharp_features.h): valid in a
+  // record that stores all three coordinates, decoded as it was written ...
   BrickMesh odd;
   odd.keys = {edge_key(1, 1, 1, 0), edge_key(1, 1, 1, 0) | 3u, edge_key(2, 1, 1, 1)};
   odd.positions = {0.1f, 0.2f, 0.3f, 0.4f, 0.5f, 0.6f, 0.7f, 0.8f, 0.9f};  // not on the nodes
@@ -653,6 +653,15 @@ TEST_CASE("mesh smoothing: a damaged raw mesh record is an error and never a cra
   BrickMesh out;
   std::vector<float> out_extra;
   BrickMeshCutScratch cut;
+  decode_brick_mesh(lat, rec, out, out_extra);
+  CHECK(out.keys == odd.keys);
+  CHECK(out.positions == odd.positions);
+  // ... but an error in a compact record (one stored float per vertex, along an edge axis:
+  // the float would land past the vertex's three coordinates), in both decoders.
+  // (The encoder never writes one: the record's flags are forged, nv, nt < 128 fit a byte.)
+  REQUIRE(rec[0] == 3);
+  REQUIRE(rec[1] == 1);
+  rec[2] |= 1u;
   CHECK_THROWS_AS(decode_brick_mesh(lat, rec, out, out_extra), Error);
   CHECK_THROWS_AS(decode_brick_mesh_cut(lat, rec, {0, 0, 0}, {4, 4, 4}, false, false, out,
                                         out_extra, cut),
