@@ -162,6 +162,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "--temporal: what predicts the next position: auto (the velocity attribute when "
                 "present and --fps is given, else estimate), estimate (trend of the filtered "
                 "positions) or input (the velocity attribute; needs --fps) (auto)");
+  c->add_option("--lod", o.lod,
+                "also store N coarser levels of detail per chunk (meshoptimizer, brick borders "
+                "kept; measured error in the manifest) (0 = off, up to 8)");
   c->add_option("--merged", o.merged, "also write the welded mesh (.ply/.obj; {} per frame)");
   c->add_option("--field-vdb", o.field_vdb,
                 "also write the field's narrow band (|phi| < 3 dx) as an OpenVDB level set "
@@ -277,15 +280,19 @@ int main(int argc, char** argv) {
   int64_t export_frame = -1;
   bool export_all = false;
   auto* exp = app.add_subcommand(
-      "export", "decode a frame, weld the seams, write .ply/.obj; or .glb with the Draco chunks");
+      "export", "decode a frame, weld the seams, write .ply/.obj/.usda/.usdz; or .glb with the Draco "
+      "chunks");
   exp->add_option("OUTDIR", export_dir, "cache directory")->required();
   auto* exp_frame = exp->add_option("--frame", export_frame, "frame index (default: the first)");
   exp->add_option("-o,--output", export_out,
-                  "output mesh file (.ply, .obj or .glb); with --all-frames a {} frame pattern "
-                  "(frame_{}.glb) or a directory")
+                  "output mesh file (.ply, .obj, .glb, .usda or .usdz); with --all-frames a {} "
+                  "frame pattern (frame_{}.glb), a directory or one .usda stage")
       ->required();
-  exp->add_flag("--all-frames", export_all, "export every frame, one file each")
+  exp->add_flag("--all-frames", export_all,
+                "export every frame, one file each (one time-sampled stage for a .usda)")
       ->excludes(exp_frame);
+  int export_lod = 0;
+  exp->add_option("--lod", export_lod, "level of detail to export (reconstruct --lod; 0 = full)");
 
   std::string verify_dir;
   auto* ver = app.add_subcommand(
@@ -327,11 +334,11 @@ int main(int argc, char** argv) {
     if (dem->parsed()) return run_and_report(demo);
     if (exp->parsed()) {
       if (export_all) {
-        for (const auto& p : export_all_frames(export_dir, export_out))
+        for (const auto& p : export_all_frames(export_dir, export_out, export_lod))
           std::printf("surfstream export: %s\n", p.string().c_str());
         return 0;
       }
-      export_mesh(export_dir, export_frame, export_out);
+      export_mesh(export_dir, export_frame, export_out, export_lod);
       return 0;
     }
     if (inf->parsed()) return info(info_dir);
@@ -339,6 +346,8 @@ int main(int argc, char** argv) {
       VerifyReport rep = verify_cache(verify_dir);
       for (const VerifyFault& f : rep.faults)
         std::printf("FAULT %s: %s\n", f.file.c_str(), f.what.c_str());
+      if (rep.lod_chunks)
+        std::printf("surfstream verify: %zu level-of-detail chunk checks\n", rep.lod_chunks);
       if (rep.point_chunks)
         std::printf("surfstream verify: %zu spray point chunks, %llu points\n", rep.point_chunks,
                     (unsigned long long)rep.points);

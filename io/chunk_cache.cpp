@@ -107,6 +107,10 @@ std::string brick_file_name(int64_t frame, const char* prefix, const Index3& b) 
 std::string chunk_file_name(int64_t frame, const Index3& b) {
   return brick_file_name(frame, "b_", b);
 }
+std::string lod_file_name(int64_t frame, const Index3& b, int level) {
+  std::string f = chunk_file_name(frame, b);
+  return f.insert(f.size() - 4, ".l" + std::to_string(level));
+}
 std::string point_file_name(int64_t frame, const Index3& b) {
   return brick_file_name(frame, "p_", b);
 }
@@ -198,13 +202,17 @@ void ChunkCacheWriter::complete_frame(FrameRecord rec) {
     const ChunkRecord& c = (*list)[i];
     if (i > 0 && (*list)[i - 1].brick == c.brick)
       out_err(outdir_ / c.file, "listed twice in frame " + std::to_string(rec.index));
-    const fs::path p = outdir_ / c.file;
-    std::error_code ec;
-    const uintmax_t size = fs::file_size(p, ec);
-    if (ec) out_err(p, "chunk missing: " + ec.message());
-    if (size != c.bytes)
-      out_err(p, "chunk has " + std::to_string(size) + " bytes, expected " +
-                     std::to_string(c.bytes));
+    std::vector<std::pair<const std::string*, uint64_t>> files = {{&c.file, c.bytes}};
+    for (const LodRecord& l : c.lod) files.push_back({&l.file, l.bytes});
+    for (const auto& [file, bytes] : files) {
+      const fs::path p = outdir_ / *file;
+      std::error_code ec;
+      const uintmax_t size = fs::file_size(p, ec);
+      if (ec) out_err(p, "chunk missing: " + ec.message());
+      if (size != bytes)
+        out_err(p, "chunk has " + std::to_string(size) + " bytes, expected " +
+                       std::to_string(bytes));
+    }
   }
   rec.complete = true;
   // Chunks were written without per-file fsync: make them durable before the manifest that
@@ -216,11 +224,17 @@ void ChunkCacheWriter::complete_frame(FrameRecord rec) {
   std::vector<std::string> orphans;
   if (it != manifest_.frames.end() && it->index == rec.index) {
     std::set<std::string> keep;
-    for (const ChunkRecord& c : rec.chunks) keep.insert(c.file);
+    for (const ChunkRecord& c : rec.chunks) {
+      keep.insert(c.file);
+      for (const LodRecord& l : c.lod) keep.insert(l.file);
+    }
     for (const ChunkRecord& c : rec.points) keep.insert(c.file);
     for (const std::vector<ChunkRecord>* old : {&it->chunks, &it->points})
-      for (const ChunkRecord& c : *old)
+      for (const ChunkRecord& c : *old) {
         if (!keep.count(c.file)) orphans.push_back(c.file);
+        for (const LodRecord& l : c.lod)
+          if (!keep.count(l.file)) orphans.push_back(l.file);
+      }
     *it = std::move(rec);
   } else {
     manifest_.frames.insert(it, std::move(rec));
@@ -302,6 +316,12 @@ PointSet ChunkCacheReader::load_frame_points(int64_t index) const {
     all.id.insert(all.id.end(), p.id.begin(), p.id.end());
   }
   return all;
+}
+
+void ChunkCacheReader::select_lod(int level) {
+  if (level == 0) return;
+  for (FrameRecord& f : manifest_.frames)
+    for (ChunkRecord& c : f.chunks) c = lod_chunk(c, level);
 }
 
 DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {

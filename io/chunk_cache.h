@@ -16,6 +16,8 @@ namespace surfstream {
 
 /// Relative chunk path: "frames/000036/b_1_-2_3.drc" (negative frames: "frames/-00001/...").
 std::string chunk_file_name(int64_t frame, const Index3& brick);
+/// Relative path of a chunk's level of detail (reconstruct --lod): "frames/000036/b_1_-2_3.l2.drc".
+std::string lod_file_name(int64_t frame, const Index3& brick, int level);
 /// Relative spray point chunk path: "frames/000036/p_1_-2_3.drc".
 std::string point_file_name(int64_t frame, const Index3& brick);
 
@@ -67,6 +69,9 @@ class ChunkCacheReader {
 
   const Manifest& manifest() const { return manifest_; }
   const std::filesystem::path& outdir() const { return outdir_; }
+  /// From now on every mesh chunk record is its level `level` (lod_chunk; 0: unchanged), so
+  /// loads and exports read that level. Error(Stage::input) when a chunk lacks it.
+  void select_lod(int level);
 
   /// The chunk's bytes; Error(Stage::input, "<file>: ...") when unreadable, when the size
   /// differs from rec.bytes or the XXH64 differs from rec.xxh64.

@@ -74,14 +74,33 @@ std::map<uint64_t, JournalEntry> FrameJournal::load_valid() const {
         // Only the brick's own chunk file (a line naming another file, e.g. one outside the
         // cache, is foreign), with a finite bbox, intact, counts as done.
         if (c.file != chunk_file_name(frame_, e.brick)) continue;
+        if (auto l = j.find("lod"); l != j.end())
+          for (const nlohmann::json& jl : *l) {
+            LodRecord r;
+            r.level = int(c.lod.size() + 1);
+            r.file = lod_file_name(frame_, e.brick, r.level);
+            r.vertices = journal_count(jl.at("v"));
+            r.triangles = journal_count(jl.at("t"));
+            r.bytes = journal_count(jl.at("n"));
+            r.xxh64 = std::stoull(jl.at("x").get<std::string>(), nullptr, 16);
+            for (int k = 0; k < 2; ++k)
+              for (int a = 0; a < 3; ++a) r.bbox[k][a] = jl.at("bb").at(k).at(a).get<double>();
+            r.error_dx = jl.at("e").get<double>();
+            c.lod.push_back(std::move(r));
+          }
         bool finite = true;
         for (const auto& corner : c.bbox)
           for (double x : corner) finite = finite && std::isfinite(x);
         if (!finite) continue;
-        std::ifstream f(outdir_ / c.file, std::ios::binary);
-        if (!f) continue;
-        bytes.assign(std::istreambuf_iterator<char>(f), {});
-        if (bytes.size() != c.bytes || XXH64(bytes.data(), bytes.size(), 0) != c.xxh64) continue;
+        auto intact = [&](const std::string& file, uint64_t n, uint64_t x) {
+          std::ifstream f(outdir_ / file, std::ios::binary);
+          if (!f) return false;
+          bytes.assign(std::istreambuf_iterator<char>(f), {});
+          return bytes.size() == n && XXH64(bytes.data(), bytes.size(), 0) == x;
+        };
+        bool ok = intact(c.file, c.bytes, c.xxh64);
+        for (const LodRecord& r : c.lod) ok = ok && intact(r.file, r.bytes, r.xxh64);
+        if (!ok) continue;
         e.chunk = c;
       }
       out[pack_index3(e.brick)] = e;
@@ -111,6 +130,15 @@ void FrameJournal::append(const JournalEntry& e) {
     j["n"] = c.bytes;
     j["x"] = hex16(c.xxh64);
     j["bb"] = {{c.bbox[0][0], c.bbox[0][1], c.bbox[0][2]}, {c.bbox[1][0], c.bbox[1][1], c.bbox[1][2]}};
+    if (!c.lod.empty()) {  // levels 1..N in order (their files are lod_file_name)
+      nlohmann::json jl = nlohmann::json::array();
+      for (const LodRecord& r : c.lod)
+        jl.push_back({{"v", r.vertices}, {"t", r.triangles}, {"n", r.bytes}, {"x", hex16(r.xxh64)},
+                      {"bb", {{r.bbox[0][0], r.bbox[0][1], r.bbox[0][2]},
+                              {r.bbox[1][0], r.bbox[1][1], r.bbox[1][2]}}},
+                      {"e", r.error_dx}});
+      j["lod"] = std::move(jl);
+    }
   }
   const std::string line = j.dump() + "\n";
   size_t done = 0;

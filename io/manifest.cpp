@@ -166,6 +166,41 @@ bool safe_relative(const std::string& file) {
 
 json index3_json(const Index3& b) { return json::array({b[0], b[1], b[2]}); }
 
+BBox get_bbox(const json& jc, const std::string& wc) {
+  const json& bb = field(jc, "bbox", wc);
+  if (!bb.is_array() || bb.size() != 2) bad(wc + ".bbox", "expected [[x0,y0,z0],[x1,y1,z1]]");
+  return {get_vec3(bb[0], wc + ".bbox"), get_vec3(bb[1], wc + ".bbox")};
+}
+
+json bbox_json(const BBox& b) {
+  return {{b[0][0], b[0][1], b[0][2]}, {b[1][0], b[1][1], b[1][2]}};
+}
+
+/// A chunk's "lod" array: levels 1..N in order.
+std::vector<LodRecord> read_lod_records(const json& arr, const std::string& where) {
+  if (!arr.is_array()) bad(where, "expected an array");
+  std::vector<LodRecord> out;
+  for (size_t k = 0; k < arr.size(); ++k) {
+    const json& jl = arr[k];
+    const std::string wl = where + "[" + std::to_string(k) + "]";
+    LodRecord l;
+    l.level = int(get_int(field(jl, "level", wl), wl + ".level"));
+    if (l.level != int(k) + 1) bad(wl + ".level", "expected " + std::to_string(k + 1));
+    l.file = get_string(jl, "file", wl);
+    if (!safe_relative(l.file)) bad(wl + ".file", "must be a relative path inside the cache");
+    l.vertices = get_count(jl, "vertices", wl);
+    l.triangles = get_count(jl, "triangles", wl);
+    l.bytes = get_count(jl, "bytes", wl);
+    l.bbox = get_bbox(jl, wl);
+    l.xxh64 = parse_hex16(get_string(jl, "xxh64", wl), wl + ".xxh64");
+    l.error_dx = get_number(jl, "error_dx", wl);
+    if (!(l.error_dx >= 0) || !std::isfinite(l.error_dx))
+      bad(wl + ".error_dx", "must be a finite number >= 0");
+    out.push_back(std::move(l));
+  }
+  return out;
+}
+
 /// A "chunks" (mesh) or "points" (spray) array of records, sorted by brick, unique bricks.
 void read_records(const json& arr, const std::string& where, bool points,
                   std::vector<ChunkRecord>& out) {
@@ -180,11 +215,10 @@ void read_records(const json& arr, const std::string& where, bool points,
     c.vertices = get_count(jc, points ? "points" : "vertices", wc);
     if (!points) c.triangles = get_count(jc, "triangles", wc);
     c.bytes = get_count(jc, "bytes", wc);
-    const json& bb = field(jc, "bbox", wc);
-    if (!bb.is_array() || bb.size() != 2) bad(wc + ".bbox", "expected [[x0,y0,z0],[x1,y1,z1]]");
-    c.bbox[0] = get_vec3(bb[0], wc + ".bbox");
-    c.bbox[1] = get_vec3(bb[1], wc + ".bbox");
+    c.bbox = get_bbox(jc, wc);
     c.xxh64 = parse_hex16(get_string(jc, "xxh64", wc), wc + ".xxh64");
+    if (auto it = jc.find("lod"); !points && it != jc.end() && !it->is_null())
+      c.lod = read_lod_records(*it, wc + ".lod");
     out.push_back(std::move(c));
   }
   std::sort(out.begin(), out.end(),
@@ -202,8 +236,16 @@ json record_json(const ChunkRecord& c, bool points) {
     j["triangles"] = c.triangles;
   }
   j["bytes"] = c.bytes;
-  j["bbox"] = {{c.bbox[0][0], c.bbox[0][1], c.bbox[0][2]}, {c.bbox[1][0], c.bbox[1][1], c.bbox[1][2]}};
+  j["bbox"] = bbox_json(c.bbox);
   j["xxh64"] = hex16(c.xxh64);
+  if (!c.lod.empty()) {
+    json jl = json::array();
+    for (const LodRecord& l : c.lod)
+      jl.push_back({{"level", l.level}, {"file", l.file}, {"vertices", l.vertices},
+                    {"triangles", l.triangles}, {"bytes", l.bytes}, {"bbox", bbox_json(l.bbox)},
+                    {"xxh64", hex16(l.xxh64)}, {"error_dx", l.error_dx}});
+    j["lod"] = std::move(jl);
+  }
   return j;
 }
 
@@ -218,6 +260,30 @@ std::string hex16(uint64_t v) {
 std::string parameters_hash(const json& parameters) {
   const std::string s = parameters.dump();
   return hex16(XXH64(s.data(), s.size(), 0));
+}
+
+ChunkRecord lod_chunk(const ChunkRecord& c, int level) {
+  ChunkRecord r = c;
+  r.lod.clear();
+  if (level == 0) return r;
+  if (level < 0 || size_t(level) > c.lod.size())
+    throw Error(Stage::input, c.file + ": has no level of detail " + std::to_string(level) +
+                                  " (levels: 0.." + std::to_string(c.lod.size()) + ")");
+  const LodRecord& l = c.lod[size_t(level) - 1];
+  r.file = l.file;
+  r.vertices = l.vertices;
+  r.triangles = l.triangles;
+  r.bytes = l.bytes;
+  r.bbox = l.bbox;
+  r.xxh64 = l.xxh64;
+  return r;
+}
+
+int frame_lod_levels(const FrameRecord& f) {
+  if (f.chunks.empty()) return 0;
+  size_t n = SIZE_MAX;
+  for (const ChunkRecord& c : f.chunks) n = std::min(n, c.lod.size());
+  return int(n);
 }
 
 const FrameRecord* Manifest::find_frame(int64_t index) const {

@@ -24,12 +24,26 @@ inline constexpr const char* kManifestFileName = "manifest.json";
 
 using BBox = std::array<std::array<double, 3>, 2>;  ///< {{x0,y0,z0},{x1,y1,z1}}
 
+/// A coarser level of a mesh chunk (reconstruct --lod, engine/mesh/mesh_lod.h): the same
+/// brick simplified, vertices a subset of level 0's, brick-face border kept exactly.
+/// JSON: an entry of the chunk's "lod" array (omitted when the chunk has none).
+struct LodRecord {
+  int level = 1;       ///< 1..N, the array sorted by level
+  std::string file;    ///< lod_file_name(frame, brick, level): "frames/000036/b_1_-2_3.l1.drc"
+  uint64_t vertices = 0, triangles = 0, bytes = 0;
+  BBox bbox{};
+  uint64_t xxh64 = 0;
+  double error_dx = 0;  ///< measured sampled two-sided Hausdorff distance to level 0, in Δx
+  bool operator==(const LodRecord&) const = default;
+};
+
 struct ChunkRecord {
   Index3 brick{0, 0, 0};
   std::string file;  ///< relative to OUTDIR, '/'-separated: "frames/000036/b_1_-2_3.drc"
   uint64_t vertices = 0, triangles = 0, bytes = 0;
   BBox bbox{};         ///< of the chunk's input float positions (values are floats)
   uint64_t xxh64 = 0;  ///< XXH64 (seed 0) of the file bytes; JSON: 16 lowercase hex digits
+  std::vector<LodRecord> lod;  ///< coarser levels 1..N (mesh chunks with --lod only)
   bool operator==(const ChunkRecord&) const = default;
 };
 
@@ -52,6 +66,12 @@ struct FrameRecord {
   /// omitted when empty.
   std::vector<ChunkRecord> points;
 };
+
+/// Level `level` of chunk c as a plain record (brick and level's file, counts, bbox, hash; no
+/// levels); level 0 is c itself without its levels. Error(Stage::input) when c lacks it.
+ChunkRecord lod_chunk(const ChunkRecord& c, int level);
+/// The coarsest level every mesh chunk of the frame has (0 without --lod).
+int frame_lod_levels(const FrameRecord& f);
 
 /// Everything in the manifest but the frames.
 struct ManifestHeader {

@@ -10,6 +10,7 @@
 #include "io/chunk_cache.h"
 #include "io/gltf_export.h"
 #include "io/sequence.h"
+#include "io/usd_export.h"
 
 namespace surfstream {
 namespace fs = std::filesystem;
@@ -48,18 +49,20 @@ void write_mesh_file(const fs::path& out_file, const DecodedMesh& mesh) {
                 out_file.string() + ": unknown mesh file type (use .ply or .obj)");
 }
 
-void export_mesh(const fs::path& outdir, int64_t frame, const fs::path& out_file) {
+void export_mesh(const fs::path& outdir, int64_t frame, const fs::path& out_file, int lod) {
   const std::string e = ext_lower(out_file);
-  if (e != ".ply" && e != ".obj" && e != ".glb")
-    throw Error(Stage::settings,
-                out_file.string() + ": unknown mesh file type (use .ply, .obj or .glb)");
+  if (e != ".ply" && e != ".obj" && e != ".glb" && e != ".usda" && e != ".usdz")
+    throw Error(Stage::settings, out_file.string() +
+                                     ": unknown mesh file type (use .ply, .obj, .glb, .usda or .usdz)");
   ChunkCacheReader reader(outdir);
+  reader.select_lod(lod);
   if (frame == -1) {
     if (reader.manifest().frames.empty())
       throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
     frame = reader.manifest().frames.front().index;
   }
   if (e == ".glb") return export_glb(reader, frame, out_file);  // io/gltf_export.h
+  if (e == ".usda" || e == ".usdz") return export_usd(reader, {frame}, out_file);
   write_mesh_file(out_file, reader.load_frame_welded(frame));
   write_points_beside(reader, frame, out_file);
 }
@@ -73,11 +76,21 @@ fs::path frame_export_path(const std::string& out, int64_t frame) {
                                      "or an output directory");
 }
 
-std::vector<fs::path> export_all_frames(const fs::path& outdir, const std::string& out) {
+std::vector<fs::path> export_all_frames(const fs::path& outdir, const std::string& out, int lod) {
+  if (!is_frame_pattern(out) && (ext_lower(out) == ".usda" || ext_lower(out) == ".usdz")) {
+    ChunkCacheReader reader(outdir);
+    reader.select_lod(lod);
+    std::vector<int64_t> frames;
+    for (const FrameRecord& f : reader.manifest().frames) frames.push_back(f.index);
+    if (frames.empty()) throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
+    export_usd(reader, frames, out, true);
+    return {out};
+  }
   const std::string e = ext_lower(frame_export_path(out, 0));
   if (e != ".glb" && e != ".ply" && e != ".obj")
     throw Error(Stage::settings, out + ": unknown mesh file type (use .glb, .ply or .obj)");
   ChunkCacheReader reader(outdir);
+  reader.select_lod(lod);
   const Manifest& m = reader.manifest();
   if (m.frames.empty()) throw Error(Stage::input, outdir.string() + ": the cache holds no frames");
   std::vector<fs::path> files;

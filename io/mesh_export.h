@@ -20,8 +20,10 @@ void write_mesh_file(const std::filesystem::path& out_file, const DecodedMesh& m
 /// Loads frame `frame` of the cache in outdir (-1: the first frame listed) welded, and writes
 /// it to out_file (.ply/.obj); .glb embeds the frame's Draco chunks unwelded instead
 /// (io/gltf_export.h). The extension is checked before anything is read.
+/// `lod` > 0 exports that level of detail of every chunk (reconstruct --lod; ChunkCacheReader::
+/// select_lod). .usda / .usdz write a one-frame USD stage (io/usd_export.h).
 void export_mesh(const std::filesystem::path& outdir, int64_t frame,
-                 const std::filesystem::path& out_file);
+                 const std::filesystem::path& out_file, int lod = 0);
 
 /// Where the spray points of a .ply/.obj export go: "mesh.ply" -> "mesh.points.ply".
 std::filesystem::path points_file_beside(const std::filesystem::path& mesh_file);
@@ -37,7 +39,8 @@ std::filesystem::path frame_export_path(const std::string& out, int64_t frame);
 /// Exports every frame of the cache in outdir (by extension: .glb, .ply, .obj) to
 /// frame_export_path(out, index); returns the files written. Extension and pattern are checked
 /// before anything is written; an incomplete frame is an error (Error(Stage::input)).
+/// A plain `.usda` out (no pattern) gets every frame as time samples of one USD stage.
 std::vector<std::filesystem::path> export_all_frames(const std::filesystem::path& outdir,
-                                                     const std::string& out);
+                                                     const std::string& out, int lod = 0);
 
 }  // namespace surfstream

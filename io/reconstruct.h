@@ -46,6 +46,7 @@ struct ReconstructOptions {
   /// gradient at the vertex) | sph
   std::string normals = "none";
   int normal_smoothing = 0;        ///< normal smoothing iterations K (0 = off), 0..1000
+  int lod = 0;                     ///< coarser levels of detail per chunk (0 = off), 0..8
   int mesh_smoothing = 0;          ///< mesh smoothing iterations N (0 = off), 0..1000
   std::string mesh_smoothing_method = "laplacian";  ///< laplacian | taubin | weighted | chebyshev
   /// Constrained smoothing (constrained_smoothing.h): N mesh-smoothing steps (method above),

@@ -104,14 +104,18 @@ struct FrameContext {
   const FrameRecord* frame;
 };
 
-ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec) {
+/// `level`: the record is that level of detail of its brick (lod_chunk).
+ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec, int level = 0) {
   ChunkScan s;
   auto fault = [&](std::string what) { s.faults.push_back({rec.file, std::move(what)}); };
   const FrameRecord& f = *ctx.frame;
 
-  if (rec.file != chunk_file_name(f.index, rec.brick))
+  const std::string name =
+      level ? lod_file_name(f.index, rec.brick, level) : chunk_file_name(f.index, rec.brick);
+  if (rec.file != name)
     fault("name: brick " + brick_str(rec.brick) + " of frame " + std::to_string(f.index) +
-          " should be stored as " + chunk_file_name(f.index, rec.brick));
+          (level ? " level " + std::to_string(level) : std::string()) + " should be stored as " +
+          name);
 
   const fs::path p = *ctx.outdir / rec.file;
   std::error_code ec;
@@ -358,8 +362,10 @@ void check_points(const FrameContext& ctx, const ChunkRecord& rec, VerifyReport&
     fault("bbox: " + std::to_string(bad) + " points outside the manifest bbox or their brick");
 }
 
+/// `levels` (null: every chunk at level 0) gives each chunk's level of detail: f's records
+/// are then those levels (lod_chunk) and its point chunks are not checked again.
 void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord& f,
-                 tbb::task_arena& arena, VerifyReport& rep) {
+                 tbb::task_arena& arena, VerifyReport& rep, const std::vector<int>* levels = nullptr) {
   const std::string frame_dir = fs::path(chunk_file_name(f.index, {0, 0, 0})).parent_path().generic_string();
   if (!f.chunks.empty() && !f.quantization)
     rep.faults.push_back({frame_dir, "frame: " + std::to_string(f.index) +
@@ -371,7 +377,7 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
     tbb::parallel_for(size_t(0), f.chunks.size(),
                       [&](size_t i) {
                         try {
-                          scans[i] = scan_chunk(ctx, f.chunks[i]);
+                          scans[i] = scan_chunk(ctx, f.chunks[i], levels ? (*levels)[i] : 0);
                         } catch (const std::exception& e) {  // e.g. out of memory
                           scans[i] = ChunkScan{};
                           scans[i].faults.push_back(
@@ -380,10 +386,14 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
                       },
                       tbb::simple_partitioner());
   });
-  rep.chunks += f.chunks.size();
-  for (const ChunkRecord& pr : f.points) check_points(ctx, pr, rep);
-  rep.point_chunks += f.points.size();
-  for (const ChunkRecord& pr : f.points) rep.points += pr.vertices;
+  if (levels) {
+    for (int l : *levels) rep.lod_chunks += l > 0;
+  } else {
+    rep.chunks += f.chunks.size();
+    for (const ChunkRecord& pr : f.points) check_points(ctx, pr, rep);
+    rep.point_chunks += f.points.size();
+    for (const ChunkRecord& pr : f.points) rep.points += pr.vertices;
+  }
 
   std::map<Index3, size_t> by_brick;
   for (size_t i = 0; i < f.chunks.size(); ++i) {
@@ -511,11 +521,49 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
   }
 }
 
+/// Levels of detail: every chunk of the frame has the same number of levels, each inside its
+/// level 0's bbox; then each level is checked as a frame of its own (seams closed at every
+/// level), and one mix (brick (i,j,k) at level (i+j+k+L) mod (N+1), so face neighbours differ)
+/// per level L checks that levels of neighbouring bricks weld too.
+void check_lod(const fs::path& outdir, const Manifest& man, const FrameRecord& f,
+               tbb::task_arena& arena, VerifyReport& rep) {
+  size_t most = 0;
+  for (const ChunkRecord& c : f.chunks) most = std::max(most, c.lod.size());
+  if (most == 0) return;
+  const int n = frame_lod_levels(f);
+  for (const ChunkRecord& c : f.chunks) {
+    if (c.lod.size() != most)
+      rep.faults.push_back({c.file, "lod: " + std::to_string(c.lod.size()) +
+                                        " levels of detail, other chunks of the frame have " +
+                                        std::to_string(most)});
+    for (const LodRecord& l : c.lod)
+      for (int a = 0; a < 3; ++a)
+        if (!(l.bbox[0][a] >= c.bbox[0][a] && l.bbox[1][a] <= c.bbox[1][a])) {
+          rep.faults.push_back({l.file, "lod: bbox outside level 0's"});
+          break;
+        }
+  }
+  for (int mix = 0; mix < 2; ++mix)
+    for (int level = 1; level <= n; ++level) {
+      FrameRecord view = f;
+      std::vector<int> levels(f.chunks.size());
+      for (size_t i = 0; i < f.chunks.size(); ++i) {
+        const Index3& b = f.chunks[i].brick;
+        levels[i] = mix ? int((((b[0] + b[1] + b[2] + level) % (n + 1)) + n + 1) % (n + 1)) : level;
+        view.chunks[i] = lod_chunk(f.chunks[i], levels[i]);
+      }
+      check_frame(outdir, man, view, arena, rep, &levels);
+    }
+}
+
 void check_orphans(const fs::path& outdir, const Manifest& man, VerifyReport& rep) {
   std::set<std::string> listed;
   for (const FrameRecord& f : man.frames)
     for (const std::vector<ChunkRecord>* list : {&f.chunks, &f.points})
-      for (const ChunkRecord& c : *list) listed.insert(c.file);
+      for (const ChunkRecord& c : *list) {
+        listed.insert(c.file);
+        for (const LodRecord& l : c.lod) listed.insert(l.file);
+      }
   std::vector<std::string> orphans;
   std::error_code ec;
   const fs::path frames = outdir / "frames";
@@ -553,6 +601,7 @@ VerifyReport verify_cache(const fs::path& outdir, int threads_hint) {
   for (const FrameRecord& f : man.frames) {
     ++rep.frames;
     check_frame(outdir, man, f, arena, rep);
+    check_lod(outdir, man, f, arena, rep);
   }
   check_orphans(outdir, man, rep);
   return rep;

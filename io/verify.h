@@ -26,6 +26,7 @@ struct VerifyFault {
 struct VerifyReport {
   size_t frames = 0;           ///< frames listed in the manifest
   size_t chunks = 0;           ///< chunk records checked (all frames)
+  size_t lod_chunks = 0;       ///< level-of-detail chunk checks (every level, and the mixes)
   size_t point_chunks = 0;     ///< spray point chunks checked (all frames)
   uint64_t points = 0;         ///< points they list
   /// Printed as "seams": pairs of decoded chunks (any neighbours, diagonal ones included)
@@ -51,6 +52,9 @@ struct VerifyReport {
 ///    inside its record's bbox and its owner brick's cells (± one quantization step);
 ///  * a frame with chunks has a quantization;
 ///  * no b_*.drc file under frames/<n>/ that no frame lists ("orphan");
+///  * levels of detail (--lod): every chunk has as many as the others, each level passes the
+///    chunk checks above (name lod_file_name) and the seam check as a frame of its own, and so
+///    does a mix of levels in which face neighbours differ ("lod: ..." for the level counts);
 ///  * seams: a frame's surface is closed and each chunk holds its brick's cells' triangles, so
 ///    a chunk is open exactly along its seams. Every open edge of a chunk (used by one of its
 ///    non-degenerate triangles; endpoints keyed by exact decoded position) must be an open

@@ -8,6 +8,7 @@ cd "$(dirname "$0")/.."
 PACKAGES=(cmake ninja-build g++ pkg-config libopenvdb-dev libboost-iostreams-dev libdraco-dev
           libtbb-dev libzstd-dev catch2 nlohmann-json3-dev libcli11-dev zlib1g-dev
           libexpat1-dev libxxhash-dev
+          libmeshoptimizer-dev  # reconstruct --lod: engine/mesh/mesh_lod.cpp (meshoptimizer 0.18)
           python3-numpy python3-scipy python3-matplotlib  # bench/quality.py and its ctest tests
           clang libclang-rt-14-dev)  # clang + libFuzzer runtime: fuzz/build.sh, fuzz/run_all.sh
 

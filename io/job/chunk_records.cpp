@@ -21,7 +21,7 @@ void FrameChunkRecords::add(const ChunkRecord& c) {
       p.bbox[3 * k + a] = float(c.bbox[k][a]);
       exact = exact && double(p.bbox[3 * k + a]) == c.bbox[k][a];
     }
-  if (!exact || c.file != chunk_file_name(frame_, c.brick)) {
+  if (!exact || !c.lod.empty() || c.file != chunk_file_name(frame_, c.brick)) {
     whole_.push_back(c);
     return;
   }

@@ -4,7 +4,7 @@
 // frame's 8k records take ~0.45 MB instead of ~1.6 MB, and no per-record string stays allocated
 // among the bricks' buffers. A record the packing cannot hold exactly (a file name other than
 // chunk_file_name(frame, brick), a count over 32 bits, a box value that is not a float, a brick
-// outside the key range) is kept whole.
+// outside the key range, one with levels of detail) is kept whole.
 #pragma once
 #include <cstdint>
 #include <memory>

@@ -7,6 +7,7 @@
 #include <unordered_map>
 
 #include "engine/mesh/constrained_smoothing.h"
+#include "engine/mesh/mesh_lod.h"
 #include "engine/mesh/vertex_attributes.h"
 #include "formats/draco_chunk.h"
 #include "formats/vdb_field_writer.h"
@@ -26,6 +27,20 @@ constexpr size_t kTrimEveryBricks = 64;
 /// one at a time, so two of the largest never encode together (in a dam break 2.5 % of the
 /// chunks, 7 % of the triangles; a full flat brick of 64 cells has ~8k).
 constexpr size_t kLargeEncodeTriangles = 16384;
+
+BBox bbox_of(const BrickMesh& m) {
+  BBox box;
+  for (int a = 0; a < 3; ++a) {
+    box[0][a] = INFINITY;
+    box[1][a] = -INFINITY;
+  }
+  for (size_t v = 0; v < m.vertex_count(); ++v)
+    for (int a = 0; a < 3; ++a) {
+      box[0][a] = std::min(box[0][a], double(m.positions[3 * v + a]));
+      box[1][a] = std::max(box[1][a], double(m.positions[3 * v + a]));
+    }
+  return box;
+}
 
 }  // namespace
 
@@ -103,18 +118,25 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
         one_large = std::unique_lock<std::mutex>(large_encode);
       b.payload = encode_draco_chunk(b.mesh, q, kDefaultDracoSpeed, attr_q);
     }
-    BBox box;
-    for (int a = 0; a < 3; ++a) {
-      box[0][a] = INFINITY;
-      box[1][a] = -INFINITY;
-    }
-    for (size_t v = 0; v < b.mesh.vertex_count(); ++v)
-      for (int a = 0; a < 3; ++a) {
-        box[0][a] = std::min(box[0][a], double(b.mesh.positions[3 * v + a]));
-        box[1][a] = std::max(box[1][a], double(b.mesh.positions[3 * v + a]));
-      }
     ChunkRecord rec = c.cache.write_chunk(index, b.brick, b.payload, b.mesh.vertex_count(),
-                                          b.mesh.triangle_count(), box);
+                                          b.mesh.triangle_count(), bbox_of(b.mesh));
+    if (s.lod > 0) {  // --lod: the coarser levels, each its own chunk beside level 0
+      std::vector<uint8_t>().swap(b.payload);
+      std::unique_lock<std::mutex> one_large;
+      if (b.mesh.triangle_count() > kLargeEncodeTriangles)
+        one_large = std::unique_lock<std::mutex>(large_encode);
+      const std::vector<LodLevel> levels =
+          build_lod_levels(b.mesh, {.levels = s.lod, .dx = plan.lattice.dx});
+      for (size_t k = 0; k < levels.size(); ++k) {
+        const BrickMesh& m = levels[k].mesh;
+        const int level = int(k) + 1;
+        const ChunkRecord l = c.cache.write_chunk(
+            index, b.brick, encode_draco_chunk(m, q, kDefaultDracoSpeed, attr_q),
+            m.vertex_count(), m.triangle_count(), bbox_of(m), lod_file_name(index, b.brick, level));
+        rec.lod.push_back({level, l.file, l.vertices, l.triangles, l.bytes, l.bbox, l.xxh64,
+                           levels[k].error / plan.lattice.dx});
+      }
+    }
     {
       std::lock_guard<std::mutex> lock(written_mutex);
       written.emplace(b.index, std::move(rec));

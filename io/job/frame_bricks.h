@@ -2,9 +2,10 @@
 // the node stages run, marching cubes meshes it (brick_pipeline.h); with mesh smoothing, area
 // normals or normal smoothing the mesh pass follows (mesh_smoothing_pass.h); each owned mesh
 // gets its vertex attributes, is Draco-encoded on the frame's quantization grid and written as
-// one chunk, and its record is journaled in brick order (bricks journaled by an interrupted run
-// are replayed, not recomputed). With --field-vdb the final node values also go into the
-// frame's level set, written once the bricks are done (before the frame is marked complete).
+// one chunk (--lod: plus one per coarser level, mesh_lod.h), and its record is journaled in
+// brick order (bricks journaled by an interrupted run are replayed, not recomputed). With
+// --field-vdb the final node values also go into the frame's level set, written once the
+// bricks are done (before the frame is marked complete).
 #pragma once
 #include <cstdint>
 #include <map>

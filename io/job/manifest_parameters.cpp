@@ -88,6 +88,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;
   if (!o.spray.empty()) j["spray"] = spray_parameters(o);  // only when on: hashes unchanged
   if (o.temporal) j["temporal"] = temporal_parameters(o);
+  if (o.lod > 0) j["lod"] = o.lod;  // only when on: hashes unchanged
   return j;
 }
 

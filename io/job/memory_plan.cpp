@@ -79,6 +79,13 @@ BrickMemory frame_brick_memory(const JobSettings& s, const BrickPlan& plan, cons
     *vdb_reserve = std::min<uint64_t>(field_vdb_bytes_bound(fb), s.usable_memory / 4);
     b.per_brick += uint64_t(plan.brick_cells) * plan.brick_cells * plan.brick_cells * 16;
   }
+  // --lod: meshoptimizer's working arrays, the topology checks and the error grids, a level
+  // mesh and its encoder (the level-0 payload is freed first): about the owned mesh again.
+  if (s.lod > 0) {
+    const uint64_t lod_bytes = b.mesh_bytes;
+    b.mesh_bytes += lod_bytes;
+    b.per_brick += lod_bytes;
+  }
   return b;
 }
 

@@ -10,6 +10,7 @@
 
 #include "engine/error.h"
 #include "engine/mesh/constrained_smoothing.h"
+#include "engine/mesh/mesh_lod.h"
 #include "engine/mesh/vertex_attributes.h"
 #include "formats/vdb_field_writer.h"
 #include "io/memory_budget.h"
@@ -66,6 +67,8 @@ void validate(const ReconstructOptions& o) {
     throw Error(Stage::settings, "--normal-smoothing must be between 0 and 1000 iterations");
   if (o.normal_smoothing > 0 && o.normals == "none")
     throw Error(Stage::settings, "--normal-smoothing needs --normals (field, area, grid or sph)");
+  if (o.lod < 0 || o.lod > kMaxLodLevels)
+    throw Error(Stage::settings, "--lod must be between 0 and " + std::to_string(kMaxLodLevels));
   if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
     throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
   one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted", "chebyshev"}, "--mesh-smoothing-method");
@@ -159,6 +162,7 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
   m.area_normals = s.normals == NormalMode::area;
   m.normal_smoothing = o.normal_smoothing;
   s.attributes = requested_attributes(o);
+  s.lod = o.lod;
   if (!o.spray.empty()) {
     if (o.spray != "remove" && o.spray != "keep")
       throw Error(Stage::settings, "--spray must be 'remove' or 'keep', not '" + o.spray + "'");

@@ -37,6 +37,7 @@ struct JobSettings {
   /// The mesh pass: position smoothing, area normals and normal smoothing.
   MeshSmoothingSettings mesh_smoothing;
   AttributeSet attributes;  ///< what --attributes carries onto the vertices (id unused)
+  int lod = 0;              ///< --lod: coarser levels per chunk (engine/mesh/mesh_lod.h)
   int threads = 1;          ///< worker threads (0 resolved to all cores)
   bool pattern = false;     ///< the input is a frame pattern
   std::vector<std::pair<int64_t, std::string>> frames;  ///< (index, path) to process

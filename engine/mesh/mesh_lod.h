@@ -1,0 +1,41 @@
+// mesh_lod.h — coarser levels of one brick mesh (meshoptimizer 0.18 meshopt_simplify with
+// meshopt_SimplifyLockBorder) and their measured, sampled Hausdorff distance to level 0.
+// Invariants: a level's vertices are a subset of level 0's (positions, keys, normals and
+// attributes copied, never moved), the brick's open border (its brick-face vertices and edges)
+// is kept exactly, so any level welds with any level of a neighbour; canonical order as
+// BrickMesh; deterministic. A level that would break the border or manifoldness is retried less
+// aggressively and falls back to the previous level. Cost: O(T log T) per level.
+#pragma once
+#include <cstddef>
+#include <vector>
+
+#include "engine/mesh/brick_mesh.h"
+
+namespace surfstream {
+
+struct LodSettings {
+  int levels = 0;             ///< coarser levels wanted (1..kMaxLodLevels)
+  double dx = 1;              ///< lattice cell size Δx, world units
+  double first_ratio = 0.25;  ///< level 1's triangle target, fraction of level 0
+  double ratio = 0.5;         ///< each further level's target, fraction of the previous
+  double error_dx = 0.4;      ///< level 1's meshopt error budget in Δx, doubled per level
+};
+
+inline constexpr int kMaxLodLevels = 8;
+
+struct LodLevel {
+  BrickMesh mesh;
+  double error = 0;  ///< measured two-sided sampled Hausdorff distance to level 0, world units
+};
+
+/// Levels 1..s.levels of `level0` (a canonical, non-empty BrickMesh). Level k is simplified
+/// from level k−1; a level that cannot simplify further repeats the previous one.
+std::vector<LodLevel> build_lod_levels(const BrickMesh& level0, const LodSettings& s);
+
+/// Two-sided sampled Hausdorff distance (world units) between the surfaces of a and b: every
+/// vertex of each, plus the centroid and edge midpoints of every triangle of each, to the
+/// other's nearest triangle point. `cell` sizes the search grid (Δx). 0 for two empty meshes,
+/// infinity when exactly one is empty.
+double sampled_hausdorff(const BrickMesh& a, const BrickMesh& b, double cell);
+
+}  // namespace surfstream
