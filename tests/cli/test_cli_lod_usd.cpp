@@ -223,3 +223,25 @@ TEST_CASE("usd: a stage with one time sample per frame, and a one-frame usdz", "
   CHECK(r.err.find("a .usdz holds one frame") != std::string::npos);
   fs::remove_all(d);
 }
+
+TEST_CASE("lod: a crashed --lod run resumes to the same files and manifest; other --lod refused",
+          "[lod][cli][resume]") {
+  const fs::path d = fresh_dir("lod_resume");
+  const std::string job = "reconstruct scene:ball:20000:jitter=0.3 -r 0.01 --quiet --brick-cells 8 "
+                          "--threads 2 --lod 2 -o ";
+  REQUIRE(run_cli(job + (d / "ref").string()).code == 0);
+  const fs::path out = d / "crash";
+  CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=journal:9", job + out.string()).code == 128 + 9);
+  const RunResult r = run_cli(job + out.string() + " --resume");
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  CHECK(slurp(out / "manifest.json") == slurp(d / "ref" / "manifest.json"));
+  ChunkCacheReader ref(d / "ref");
+  for (const ChunkRecord& c : ref.manifest().frames.at(0).chunks)
+    for (const LodRecord& l : c.lod) CHECK(slurp(out / l.file) == slurp(d / "ref" / l.file));
+  const RunResult other = run_cli("reconstruct scene:ball:20000:jitter=0.3 -r 0.01 --quiet "
+                                  "--brick-cells 8 --threads 2 --lod 1 --resume -o " + out.string());
+  CHECK(other.code == 1);
+  CHECK(other.err.find("refusing to resume") != std::string::npos);
+  fs::remove_all(d);
+}
