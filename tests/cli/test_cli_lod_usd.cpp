@@ -217,6 +217,31 @@ TEST_CASE("usd: a stage with one time sample per frame, and a one-frame usdz", "
   CHECK(lines[0]["time"].is_null());
   CHECK(lines[0]["points"] == m1.vertex_count());
   CHECK(lines[0]["triangles"] == m1.triangle_count());
+  // three.js's USDLoader (node, tests/usd/package-lock.json) reads the .usdz, and the .usda's
+  // first time sample, with the frames' triangle counts (it de-indexes: 3 vertices each).
+  const fs::path usd_dir = fs::path(SURFSTREAM_SOURCE_DIR) / "tests" / "usd";
+  if (std::system("node --version >/dev/null 2>&1") != 0) {
+    WARN("SKIP three.js USDLoader: node is not installed (apt-get install nodejs npm)");
+  } else if (!fs::exists(usd_dir / "node_modules" / "three" / "package.json")) {
+    WARN("SKIP three.js USDLoader: not installed (npm ci --prefix tests/usd)");
+  } else {
+    auto three = [&](const fs::path& file) {
+      const fs::path outp = d / (file.filename().string() + ".three");
+      const int rc = std::system(("node " + (usd_dir / "load_usd.mjs").string() + " " +
+                                  file.string() + " > " + outp.string() + " 2>&1").c_str());
+      const std::string text = slurp(outp);
+      INFO(text);
+      CHECK(rc == 0);
+      return text;
+    };
+    const DecodedMesh m0 = reader.load_frame_welded(0);
+    const auto expect = [](const DecodedMesh& m) {
+      return "total vertices " + std::to_string(3 * m.triangle_count()) + " triangles " +
+             std::to_string(m.triangle_count()) + "\n";
+    };
+    CHECK(three(usdz).find(expect(m1)) != std::string::npos);
+    CHECK(three(usda).find(expect(m0)) != std::string::npos);
+  }
   // Several frames do not fit a .usdz.
   r = run_cli("export " + cache.string() + " --all-frames -o " + (d / "all.usdz").string());
   CHECK(r.code == 1);
