@@ -101,6 +101,15 @@ class TriangleGrid {
           for (int64_t x = c[0] - r; x <= c[0] + r; ++x) {
             if (std::max({std::abs(x - c[0]), std::abs(y - c[1]), std::abs(z - c[2])}) != r)
               continue;  // inner shells are done
+            // Cells whose box lies farther than the best distance so far hold nothing closer.
+            const int64_t q[3] = {x, y, z};
+            double box_d2 = 0;
+            for (int a = 0; a < 3; ++a) {
+              const double lo = double(q[a]) * h_, hi = lo + h_;
+              const double d = p[a] < lo ? lo - p[a] : p[a] > hi ? p[a] - hi : 0;
+              box_d2 += d * d;
+            }
+            if (box_d2 >= best) continue;
             auto it = ranges_.find(key(x, y, z));
             if (it == ranges_.end()) continue;
             for (uint32_t i = it->second.first; i < it->second.second; ++i) {
@@ -129,13 +138,13 @@ class TriangleGrid {
   std::unordered_map<uint64_t, std::pair<uint32_t, uint32_t>> ranges_;
 };
 
-/// Largest distance from the samples of `from` (vertices, triangle centroids and edge
-/// midpoints) to the surface of `to`.
-double one_sided(const BrickMesh& from, const TriangleGrid& to) {
+/// Largest distance from the samples of `from` (vertices; with `faces` also the triangle
+/// centroids and edge midpoints) to the surface of `to`.
+double one_sided(const BrickMesh& from, const TriangleGrid& to, bool faces = true) {
   double worst = 0;
   for (size_t v = 0; v < from.vertex_count(); ++v)
     worst = std::max(worst, to.distance(vertex(from.positions, uint32_t(v))));
-  for (size_t t = 0; t < from.triangle_count(); ++t) {
+  for (size_t t = 0; faces && t < from.triangle_count(); ++t) {
     const V3 a = vertex(from.positions, from.triangles[3 * t]),
              b = vertex(from.positions, from.triangles[3 * t + 1]),
              c = vertex(from.positions, from.triangles[3 * t + 2]);
@@ -238,11 +247,13 @@ bool same_topology(const MeshReport& a, const MeshReport& b) {
 /// are: meshoptimizer may collapse them away whatever the error limit.
 constexpr size_t kKeepComponentTriangles = 48;
 
-/// One component (triangles `tri` indexing level 0's vertices) simplified toward `ratio` of
-/// its triangles within error `error` (world units); unchanged when that breaks its topology
-/// after three retries that halve the reduction and the error.
+/// One component (triangles `tri` indexing level 0's vertices; `fine`: the component at level
+/// 0, compacted) simplified toward `ratio` of its triangles within meshoptimizer error `error`
+/// (world units); unchanged when every try breaks its topology or measures farther than
+/// `max_error` from `fine` (three retries halve the reduction and the error).
 std::vector<uint32_t> simplify_component(const BrickMesh& l0, const std::vector<uint32_t>& tri,
-                                         double ratio, double error) {
+                                         const BrickMesh& fine, double ratio, double error,
+                                         double max_error, double cell) {
   // Local vertices, so meshoptimizer's O(vertices) set-up is this component's only.
   std::vector<uint32_t> global;
   std::unordered_map<uint32_t, uint32_t> local;
@@ -287,7 +298,7 @@ std::vector<uint32_t> simplify_component(const BrickMesh& l0, const std::vector<
     cand.insert(cand.end(), dest.begin(), dest.begin() + n);
     if (same_topology(base, analyze_mesh(pos, cand)) && border_edges(cand) == border) {
       for (uint32_t& i : cand) i = global[i];
-      return cand;
+      if (sampled_hausdorff(fine, compact(l0, cand), cell) <= max_error) return cand;
     }
     t = (t + double(tri.size() / 3)) / 2;
     e /= 2;
@@ -300,31 +311,33 @@ std::vector<uint32_t> simplify_component(const BrickMesh& l0, const std::vector<
 std::vector<LodLevel> build_lod_levels(const BrickMesh& level0, const LodSettings& s) {
   std::vector<LodLevel> out;
   if (level0.empty() || s.levels <= 0) return out;
-  const TriangleGrid grid0(level0, 2 * s.dx);
   // Each component is simplified on its own (each keeps its topology and cannot vanish).
   std::vector<std::vector<uint32_t>> parts = components(level0.triangles, level0.vertex_count());
-  double error = s.error_dx * s.dx;
+  std::vector<BrickMesh> fine(parts.size());
+  for (size_t i = 0; i < parts.size(); ++i) fine[i] = compact(level0, parts[i]);
+  double error = s.error_dx * s.dx, max_error = s.max_error_dx * s.dx;
   for (int k = 1; k <= s.levels; ++k) {
     const double ratio = k == 1 ? s.first_ratio : s.ratio;
-    if (k > 1) error *= 2;
+    if (k > 1) error *= 2, max_error *= 2;
     std::vector<uint32_t> all;
-    for (std::vector<uint32_t>& p : parts) {
-      p = simplify_component(level0, p, ratio, error);
-      all.insert(all.end(), p.begin(), p.end());
+    for (size_t i = 0; i < parts.size(); ++i) {
+      parts[i] = simplify_component(level0, parts[i], fine[i], ratio, error, max_error, s.dx);
+      all.insert(all.end(), parts[i].begin(), parts[i].end());
     }
     LodLevel& level = out.emplace_back();
     level.mesh = compact(level0, all);
-    const TriangleGrid grid_k(level.mesh, 2 * s.dx);
-    level.error = std::max(one_sided(level0, grid_k), one_sided(level.mesh, grid0));
+    level.error = sampled_hausdorff(level0, level.mesh, s.dx);
   }
   return out;
 }
 
-double sampled_hausdorff(const BrickMesh& a, const BrickMesh& b, double cell) {
-  if (a.empty() && b.empty()) return 0;
-  if (a.empty() || b.empty()) return INFINITY;
-  const TriangleGrid ga(a, 2 * cell), gb(b, 2 * cell);
-  return std::max(one_sided(a, gb), one_sided(b, ga));
+double sampled_hausdorff(const BrickMesh& fine, const BrickMesh& coarse, double cell) {
+  if (fine.empty() && coarse.empty()) return 0;
+  if (fine.empty() || coarse.empty()) return INFINITY;
+  // The fine mesh's triangles are under a cell wide: its vertices sample it; the coarse one's
+  // larger faces are sampled at centroids and edge midpoints too.
+  const TriangleGrid gf(fine, cell), gc(coarse, 2 * cell);
+  return std::max(one_sided(fine, gc, false), one_sided(coarse, gf));
 }
 
 }  // namespace surfstream

@@ -16,9 +16,12 @@ namespace surfstream {
 struct LodSettings {
   int levels = 0;             ///< coarser levels wanted (1..kMaxLodLevels)
   double dx = 1;              ///< lattice cell size Δx, world units
-  double first_ratio = 0.25;  ///< level 1's triangle target, fraction of level 0
+  double first_ratio = 0.1;   ///< level 1's triangle target, fraction of level 0
   double ratio = 0.5;         ///< each further level's target, fraction of the previous
-  double error_dx = 0.4;      ///< level 1's meshopt error budget in Δx, doubled per level
+  double error_dx = 0.15;     ///< level 1's meshopt error budget in Δx, doubled per level
+  /// A component whose simplification measures farther than this from level 0 (Δx; doubled
+  /// per level) is retried closer to the previous level, finally kept as it was.
+  double max_error_dx = 0.5;
 };
 
 inline constexpr int kMaxLodLevels = 8;
@@ -32,10 +35,10 @@ struct LodLevel {
 /// from level k−1; a level that cannot simplify further repeats the previous one.
 std::vector<LodLevel> build_lod_levels(const BrickMesh& level0, const LodSettings& s);
 
-/// Two-sided sampled Hausdorff distance (world units) between the surfaces of a and b: every
-/// vertex of each, plus the centroid and edge midpoints of every triangle of each, to the
-/// other's nearest triangle point. `cell` sizes the search grid (Δx). 0 for two empty meshes,
-/// infinity when exactly one is empty.
-double sampled_hausdorff(const BrickMesh& a, const BrickMesh& b, double cell);
+/// Two-sided sampled Hausdorff distance (world units) between the surfaces of `fine` (level 0:
+/// triangles under a cell wide) and `coarse`: every vertex of fine, and every vertex, triangle
+/// centroid and edge midpoint of coarse, to the other's nearest triangle point. `cell` sizes
+/// the search grids (Δx). 0 for two empty meshes, infinity when exactly one is empty.
+double sampled_hausdorff(const BrickMesh& fine, const BrickMesh& coarse, double cell);
 
 }  // namespace surfstream

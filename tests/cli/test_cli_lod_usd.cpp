@@ -80,9 +80,11 @@ TEST_CASE("lod: every level of a bricked ball welds closed, errors hold, triangl
         CHECK(l.file == lod_file_name(f.index, c.brick, level));
         tris[size_t(level)] += l.triangles;
         // The bound in the manifest (measured on the encoder's input) holds for the decoded
-        // chunks, up to their quantization (half a step each way, a step in all).
-        const double e = sampled_hausdorff(l0, as_brick_mesh(decode(reader, lod_chunk(c, level))), dx) / dx;
-        CHECK(e <= l.error_dx + step_dx + 1e-9);
+        // chunks, up to their quantization (each point moves up to √3/2 step: √3 in all).
+        const double e =
+            sampled_hausdorff(l0, as_brick_mesh(decode(reader, lod_chunk(c, level))), dx) / dx;
+        CHECK(e <= l.error_dx + 2 * step_dx + 1e-9);
+        CHECK(l.error_dx <= 0.5 * (1 << (level - 1)) + 1e-12);  // LodSettings::max_error_dx
         CHECK(std::isfinite(l.error_dx));
       }
     }
