@@ -46,6 +46,17 @@ uint64_t journal_count(const nlohmann::json& v) {
   return v.get<uint64_t>();
 }
 
+/// Counts, size, hash and bbox of a chunk or level-of-detail line ("v", "t", "n", "x", "bb").
+template <class Record>
+void read_counts(const nlohmann::json& j, Record& c) {
+  c.vertices = journal_count(j.at("v"));
+  c.triangles = journal_count(j.at("t"));
+  c.bytes = journal_count(j.at("n"));
+  c.xxh64 = std::stoull(j.at("x").get<std::string>(), nullptr, 16);
+  for (int k = 0; k < 2; ++k)
+    for (int a = 0; a < 3; ++a) c.bbox[k][a] = j.at("bb").at(k).at(a).get<double>();
+}
+
 }  // namespace
 
 std::map<uint64_t, JournalEntry> FrameJournal::load_valid() const {
@@ -65,12 +76,7 @@ std::map<uint64_t, JournalEntry> FrameJournal::load_valid() const {
         ChunkRecord c;
         c.brick = e.brick;
         c.file = j.at("file").get<std::string>();
-        c.vertices = journal_count(j.at("v"));
-        c.triangles = journal_count(j.at("t"));
-        c.bytes = journal_count(j.at("n"));
-        c.xxh64 = std::stoull(j.at("x").get<std::string>(), nullptr, 16);
-        for (int k = 0; k < 2; ++k)
-          for (int a = 0; a < 3; ++a) c.bbox[k][a] = j.at("bb").at(k).at(a).get<double>();
+        read_counts(j, c);
         // Only the brick's own chunk file (a line naming another file, e.g. one outside the
         // cache, is foreign), with a finite bbox, intact, counts as done.
         if (c.file != chunk_file_name(frame_, e.brick)) continue;
@@ -79,12 +85,7 @@ std::map<uint64_t, JournalEntry> FrameJournal::load_valid() const {
             LodRecord r;
             r.level = int(c.lod.size() + 1);
             r.file = lod_file_name(frame_, e.brick, r.level);
-            r.vertices = journal_count(jl.at("v"));
-            r.triangles = journal_count(jl.at("t"));
-            r.bytes = journal_count(jl.at("n"));
-            r.xxh64 = std::stoull(jl.at("x").get<std::string>(), nullptr, 16);
-            for (int k = 0; k < 2; ++k)
-              for (int a = 0; a < 3; ++a) r.bbox[k][a] = jl.at("bb").at(k).at(a).get<double>();
+            read_counts(jl, r);
             r.error_dx = jl.at("e").get<double>();
             c.lod.push_back(std::move(r));
           }

@@ -246,11 +246,13 @@ bool same_topology(const MeshReport& a, const MeshReport& b) {
 /// Closed components under this many triangles (droplets a few cells wide) are kept as they
 /// are: meshoptimizer may collapse them away whatever the error limit.
 constexpr size_t kKeepComponentTriangles = 48;
+/// Tries per component and level, each closer to the previous level than the last.
+constexpr int kTries = 6;
 
 /// One component (triangles `tri` indexing level 0's vertices; `fine`: the component at level
 /// 0, compacted) simplified toward `ratio` of its triangles within meshoptimizer error `error`
 /// (world units); unchanged when every try breaks its topology or measures farther than
-/// `max_error` from `fine` (three retries halve the reduction and the error).
+/// `max_error` from `fine` (kTries tries, each doubling the target and scaling the error by 0.7).
 std::vector<uint32_t> simplify_component(const BrickMesh& l0, const std::vector<uint32_t>& tri,
                                          const BrickMesh& fine, double ratio, double error,
                                          double max_error, double cell) {
@@ -287,7 +289,7 @@ std::vector<uint32_t> simplify_component(const BrickMesh& l0, const std::vector<
   if (!(scale > 0)) return tri;
   std::vector<uint32_t> dest(inner.size());
   double t = ratio * double(tri.size() / 3), e = error;
-  for (int attempt = 0; attempt < 4; ++attempt) {
+  for (int attempt = 0; attempt < kTries; ++attempt) {
     const double want_inner = std::max(1.0, t - double(ring.size() / 3));
     const size_t want = 3 * size_t(std::llround(want_inner));
     const size_t n = meshopt_simplify(dest.data(), inner.data(), inner.size(), pos.data(),
@@ -300,8 +302,8 @@ std::vector<uint32_t> simplify_component(const BrickMesh& l0, const std::vector<
       for (uint32_t& i : cand) i = global[i];
       if (sampled_hausdorff(fine, compact(l0, cand), cell) <= max_error) return cand;
     }
-    t = (t + double(tri.size() / 3)) / 2;
-    e /= 2;
+    t = std::min(2 * t, double(tri.size() / 3));
+    e *= 0.7;
   }
   return tri;
 }

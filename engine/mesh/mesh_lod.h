@@ -3,8 +3,9 @@
 // Invariants: a level's vertices are a subset of level 0's (positions, keys, normals and
 // attributes copied, never moved), the brick's open border (its brick-face vertices and edges)
 // is kept exactly, so any level welds with any level of a neighbour; canonical order as
-// BrickMesh; deterministic. A level that would break the border or manifoldness is retried less
-// aggressively and falls back to the previous level. Cost: O(T log T) per level.
+// BrickMesh; deterministic. Per component: the ring touching the border is kept; a result that
+// breaks topology or measures past max_error_dx is retried less aggressively, else kept as it
+// was. Docs: docs/export.md. Cost: O(T log T) per level, ~7 µs per level-0 triangle (3 levels).
 #pragma once
 #include <cstddef>
 #include <vector>
@@ -16,7 +17,7 @@ namespace surfstream {
 struct LodSettings {
   int levels = 0;             ///< coarser levels wanted (1..kMaxLodLevels)
   double dx = 1;              ///< lattice cell size Δx, world units
-  double first_ratio = 0.1;   ///< level 1's triangle target, fraction of level 0
+  double first_ratio = 0.05;  ///< level 1's triangle target, fraction of level 0
   double ratio = 0.5;         ///< each further level's target, fraction of the previous
   double error_dx = 0.15;     ///< level 1's meshopt error budget in Δx, doubled per level
   /// A component whose simplification measures farther than this from level 0 (Δx; doubled
