@@ -242,6 +242,17 @@ int info(const std::string& dir) {
                 (long long)f.index, f.complete ? "complete" : "INCOMPLETE",
                 (unsigned long long)f.particles, f.chunks.size(), f.empty_bricks.size(),
                 (unsigned long long)tris, double(bytes) / 1e6, f.source.c_str());
+    for (int l = 1; l <= frame_lod_levels(f); ++l) {  // reconstruct --lod
+      uint64_t lt = 0, lb = 0;
+      double err = 0;
+      for (const ChunkRecord& c : f.chunks) {
+        lt += c.lod[size_t(l) - 1].triangles;
+        lb += c.lod[size_t(l) - 1].bytes;
+        err = std::max(err, c.lod[size_t(l) - 1].error_dx);
+      }
+      std::printf("    level %d: %llu triangles, %.2f MB, error <= %.3f dx\n", l,
+                  (unsigned long long)lt, double(lb) / 1e6, err);
+    }
     if (!f.points.empty()) {
       uint64_t points = 0, pbytes = 0;
       for (const ChunkRecord& c : f.points) {

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <numeric>
 #include <sstream>
+#include <tuple>
 
 #include "engine/error.h"
 #include "io/atomic_file.h"
@@ -271,11 +272,8 @@ ChunkRecord lod_chunk(const ChunkRecord& c, int level) {
                                   " (levels: 0.." + std::to_string(c.lod.size()) + ")");
   const LodRecord& l = c.lod[size_t(level) - 1];
   r.file = l.file;
-  r.vertices = l.vertices;
-  r.triangles = l.triangles;
-  r.bytes = l.bytes;
-  r.bbox = l.bbox;
-  r.xxh64 = l.xxh64;
+  std::tie(r.vertices, r.triangles, r.bytes, r.bbox, r.xxh64) =
+      std::tie(l.vertices, l.triangles, l.bytes, l.bbox, l.xxh64);
   return r;
 }
 

@@ -38,6 +38,9 @@ install_gltf_validator() {
   fi
   npm ci --prefix tests/gltf --no-audit --no-fund --loglevel=error >/dev/null ||
     echo "quickstart: WARNING: npm ci --prefix tests/gltf failed; the glTF validator test will SKIP" >&2
+  # three.js (pinned in tests/usd/package-lock.json): the [usd] test loads exports with USDLoader.
+  npm ci --prefix tests/usd --no-audit --no-fund --loglevel=error >/dev/null ||
+    echo "quickstart: WARNING: npm ci --prefix tests/usd failed; the three.js USD check will SKIP" >&2
 }
 
 build() {
