@@ -39,6 +39,7 @@ find_package(EXPAT REQUIRED)
 pkg_check_modules(LZ4 REQUIRED IMPORTED_TARGET liblz4)    # VTK XML vtkLZ4DataCompressor
 pkg_check_modules(LZMA REQUIRED IMPORTED_TARGET liblzma)  # VTK XML vtkLZMADataCompressor
 pkg_check_modules(HDF5 REQUIRED IMPORTED_TARGET hdf5-serial)  # formats/hdf5_reader.cpp (H5Part)
+find_package(meshoptimizer CONFIG REQUIRED)  # engine/mesh/mesh_lod.cpp (Debian libmeshoptimizer-dev)
 # OpenVDB: formats/vdb_points_reader.cpp (the one OpenVDB TU of the library) and the benchmarks.
 list(APPEND CMAKE_MODULE_PATH "/usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/cmake/OpenVDB")
 if(SURFSTREAM_BUILD_BENCH)
@@ -55,6 +56,7 @@ file(GLOB_RECURSE ENGINE_SOURCES CONFIGURE_DEPENDS engine/*.cpp)
 add_library(surfstream_engine STATIC ${ENGINE_SOURCES})
 target_include_directories(surfstream_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(surfstream_engine PUBLIC TBB::tbb)
+target_link_libraries(surfstream_engine PRIVATE meshoptimizer::meshoptimizer)
 
 file(GLOB_RECURSE FORMATS_SOURCES CONFIGURE_DEPENDS formats/*.cpp)
 add_library(surfstream_formats STATIC ${FORMATS_SOURCES})

@@ -178,6 +178,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "--temporal: what predicts the next position: auto (the velocity attribute when "
                 "present and --fps is given, else estimate), estimate (trend of the filtered "
                 "positions) or input (the velocity attribute; needs --fps) (auto)");
+  c->add_option("--lod", o.lod,
+                "also store N coarser levels of detail per chunk (meshoptimizer, brick borders "
+                "kept; measured error in the manifest) (0 = off, up to 8)");
   c->add_option("--merged", o.merged, "also write the welded mesh (.ply/.obj; {} per frame)");
   c->add_option("--field-vdb", o.field_vdb,
                 "also write the field's narrow band (|phi| < 3 dx) as an OpenVDB level set "
@@ -255,6 +258,17 @@ int info(const std::string& dir) {
                 (long long)f.index, f.complete ? "complete" : "INCOMPLETE",
                 (unsigned long long)f.particles, f.chunks.size(), f.empty_bricks.size(),
                 (unsigned long long)tris, double(bytes) / 1e6, f.source.c_str());
+    for (int l = 1; l <= frame_lod_levels(f); ++l) {  // reconstruct --lod
+      uint64_t lt = 0, lb = 0;
+      double err = 0;
+      for (const ChunkRecord& c : f.chunks) {
+        lt += c.lod[size_t(l) - 1].triangles;
+        lb += c.lod[size_t(l) - 1].bytes;
+        err = std::max(err, c.lod[size_t(l) - 1].error_dx);
+      }
+      std::printf("    level %d: %llu triangles, %.2f MB, error <= %.3f dx\n", l,
+                  (unsigned long long)lt, double(lb) / 1e6, err);
+    }
     if (!f.points.empty()) {
       uint64_t points = 0, pbytes = 0;
       for (const ChunkRecord& c : f.points) {
@@ -293,15 +307,19 @@ int main(int argc, char** argv) {
   int64_t export_frame = -1;
   bool export_all = false;
   auto* exp = app.add_subcommand(
-      "export", "decode a frame, weld the seams, write .ply/.obj; or .glb with the Draco chunks");
+      "export", "decode a frame, weld the seams, write .ply/.obj/.usda/.usdz; or .glb with the Draco "
+      "chunks");
   exp->add_option("OUTDIR", export_dir, "cache directory")->required();
   auto* exp_frame = exp->add_option("--frame", export_frame, "frame index (default: the first)");
   exp->add_option("-o,--output", export_out,
-                  "output mesh file (.ply, .obj or .glb); with --all-frames a {} frame pattern "
-                  "(frame_{}.glb) or a directory")
+                  "output mesh file (.ply, .obj, .glb, .usda or .usdz); with --all-frames a {} "
+                  "frame pattern (frame_{}.glb), a directory or one .usda stage")
       ->required();
-  exp->add_flag("--all-frames", export_all, "export every frame, one file each")
+  exp->add_flag("--all-frames", export_all,
+                "export every frame, one file each (one time-sampled stage for a .usda)")
       ->excludes(exp_frame);
+  int export_lod = 0;
+  exp->add_option("--lod", export_lod, "level of detail to export (reconstruct --lod; 0 = full)");
 
   std::string verify_dir;
   auto* ver = app.add_subcommand(
@@ -364,11 +382,11 @@ int main(int argc, char** argv) {
     if (serve.app->parsed()) return run_serve(serve);
     if (exp->parsed()) {
       if (export_all) {
-        for (const auto& p : export_all_frames(export_dir, export_out))
+        for (const auto& p : export_all_frames(export_dir, export_out, export_lod))
           std::printf("surfstream export: %s\n", p.string().c_str());
         return 0;
       }
-      export_mesh(export_dir, export_frame, export_out);
+      export_mesh(export_dir, export_frame, export_out, export_lod);
       return 0;
     }
     if (inf->parsed()) return info(info_dir);
@@ -376,6 +394,8 @@ int main(int argc, char** argv) {
       VerifyReport rep = verify_cache(verify_dir);
       for (const VerifyFault& f : rep.faults)
         std::printf("FAULT %s: %s\n", f.file.c_str(), f.what.c_str());
+      if (rep.lod_chunks)
+        std::printf("surfstream verify: %zu level-of-detail chunk checks\n", rep.lod_chunks);
       if (rep.point_chunks)
         std::printf("surfstream verify: %zu spray point chunks, %llu points\n", rep.point_chunks,
                     (unsigned long long)rep.points);

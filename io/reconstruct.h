@@ -52,6 +52,7 @@ struct ReconstructOptions {
   std::string boundary;            ///< solid boundary "box:x0,y0,z0,x1,y1,z1" (fluid inside)
   std::string boundary_vdb;        ///< solid boundary: OpenVDB level set (negative in solid)
   std::string boundary_mode = "closed";  ///< closed (keep wall faces) | open (drop them)
+  int lod = 0;                     ///< coarser levels of detail per chunk (0 = off), 0..8
   int mesh_smoothing = 0;          ///< mesh smoothing iterations N (0 = off), 0..1000
   std::string mesh_smoothing_method = "laplacian";  ///< laplacian | taubin | weighted | chebyshev
   /// Constrained smoothing (constrained_smoothing.h): N mesh-smoothing steps (method above),

@@ -9,6 +9,7 @@ PACKAGES=(cmake ninja-build g++ pkg-config libopenvdb-dev libboost-iostreams-dev
           libtbb-dev libzstd-dev catch2 nlohmann-json3-dev libcli11-dev zlib1g-dev
           libexpat1-dev libxxhash-dev
           libcpp-httplib-dev  # surfstream serve; the player's nodejs npm chromium: install_player
+          libmeshoptimizer-dev  # reconstruct --lod: engine/mesh/mesh_lod.cpp (meshoptimizer 0.18)
           python3-numpy python3-scipy python3-matplotlib  # bench/quality.py and its ctest tests
           liblz4-dev liblzma-dev libhdf5-dev  # VTK XML lz4/lzma compressors, HDF5/H5Part input
           python3-vtk9 python3-h5py  # tests/formats/test_real_writers.cpp: files written by VTK and h5py
@@ -40,6 +41,9 @@ install_gltf_validator() {
   fi
   npm ci --prefix tests/gltf --no-audit --no-fund --loglevel=error >/dev/null ||
     echo "quickstart: WARNING: npm ci --prefix tests/gltf failed; the glTF validator test will SKIP" >&2
+  # three.js (pinned in tests/usd/package-lock.json): the [usd] test loads exports with USDLoader.
+  npm ci --prefix tests/usd --no-audit --no-fund --loglevel=error >/dev/null ||
+    echo "quickstart: WARNING: npm ci --prefix tests/usd failed; the three.js USD check will SKIP" >&2
 }
 
 # The web player's three.js (viewer/package-lock.json; `--omit=dev`: no puppeteer) and, with

@@ -95,6 +95,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
                      {"mode", o.boundary_mode}, {"extension_r", 2.0}, {"depth_dx", 2.0}};
   if (!o.spray.empty()) j["spray"] = spray_parameters(o);  // only when on: hashes unchanged
   if (o.temporal) j["temporal"] = temporal_parameters(o);
+  if (o.lod > 0) j["lod"] = o.lod;  // only when on: hashes unchanged
   return j;
 }
 
