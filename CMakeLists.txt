@@ -66,6 +66,19 @@ add_library(surfstream_io STATIC ${IO_SOURCES})
 target_link_libraries(surfstream_io PUBLIC surfstream_formats nlohmann_json::nlohmann_json
   PkgConfig::ZSTD PkgConfig::XXHASH)
 
+# MPI (io/mpi/): `mpirun -n K surfstream reconstruct …` ranks meet at a barrier per frame and
+# rank 0 composes the manifest. Off or not found: ranks still shard via mpirun's environment.
+option(SURFSTREAM_WITH_MPI "Link MPI where found (Debian: libopenmpi-dev)" ON)
+if(SURFSTREAM_WITH_MPI)
+  set(MPI_CXX_SKIP_MPICXX ON)  # the C API only (no deprecated C++ bindings)
+  find_package(MPI COMPONENTS CXX QUIET)
+  if(MPI_CXX_FOUND)
+    message(STATUS "MPI: ${MPI_CXX_LIBRARIES}")
+    target_link_libraries(surfstream_io PRIVATE MPI::MPI_CXX)
+    target_compile_definitions(surfstream_io PRIVATE SURFSTREAM_HAVE_MPI=1)
+  endif()
+endif()
+
 file(GLOB_RECURSE CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
 add_executable(surfstream ${CLI_SOURCES})
 target_link_libraries(surfstream PRIVATE surfstream_io CLI11::CLI11)

@@ -12,6 +12,8 @@
 #include "engine/error.h"
 #include "io/atomic_file.h"
 #include "io/chunk_cache.h"
+#include "io/job/shard.h"
+#include "io/mpi/mpi_session.h"
 #include "io/memory_budget.h"
 #include "io/mesh_export.h"
 #include "io/reconstruct.h"
@@ -146,6 +148,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_flag("--resume", o.resume,
               "continue an interrupted run (or extend a sequence) in an existing cache made with "
               "the same parameters");
+  c->add_option("--shard", o.shard,
+                "I/N or auto (Slurm array task / mpirun rank): compute shard I of N's bricks; "
+                "the last shard composes manifest.json (docs/cluster.md)");
   c->add_flag("--temporal", o.temporal,
               "filter particle positions by id across frames (alpha-beta filter; needs ids; "
               "state kept in OUTDIR/state)");
@@ -262,7 +267,7 @@ int info(const std::string& dir) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int run_main(int argc, char** argv) {
   CLI::App app{"surfstream: particles to smooth, watertight, streamed triangle mesh caches"};
   app.require_subcommand(1);
 
@@ -291,6 +296,10 @@ int main(int argc, char** argv) {
   auto* ver = app.add_subcommand(
       "verify", "check every chunk (checksum, decode, counts, bounds) and every seam");
   ver->add_option("OUTDIR", verify_dir, "cache directory")->required();
+
+  std::string merge_dir;
+  auto* mrg = app.add_subcommand("merge", "compose manifest.json from --shard fragments");
+  mrg->add_option("OUTDIR", merge_dir, "cache directory")->required();
 
   std::string info_dir;
   auto* inf = app.add_subcommand("info", "describe a cache");
@@ -335,6 +344,13 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (inf->parsed()) return info(info_dir);
+    if (mrg->parsed()) {
+      const MergeReport rep = merge_shards(merge_dir);
+      for (const std::string& m : rep.missing) std::printf("surfstream merge: %s\n", m.c_str());
+      std::printf("surfstream merge: %zu frame(s) composed%s\n", rep.frames,
+                  rep.missing.empty() ? "" : ", some shards missing");
+      return rep.missing.empty() ? 0 : 1;
+    }
     if (ver->parsed()) {
       VerifyReport rep = verify_cache(verify_dir);
       for (const VerifyFault& f : rep.faults)
@@ -362,4 +378,11 @@ int main(int argc, char** argv) {
     return 1;
   }
   return 0;
+}
+
+int main(int argc, char** argv) {
+  mpi_start_if_launched(&argc, &argv);  // only under mpirun with more than one rank
+  const int code = run_main(argc, argv);
+  mpi_finish(code);
+  return code;
 }

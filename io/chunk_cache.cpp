@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
@@ -17,6 +18,7 @@
 #include "engine/mesh/mesh_topology.h"
 #include "formats/draco_chunk.h"
 #include "io/atomic_file.h"
+#include "io/cache_lock.h"
 
 namespace surfstream {
 
@@ -86,6 +88,15 @@ void clean_cache(const fs::path& outdir) {
     }
     fs::remove(state, ec);  // only succeeds when empty
   }
+  const fs::path shards = outdir / "shards";  // shard fragments (io/job/shard.h)
+  if (fs::is_directory(shards, ec)) {
+    for (const auto& f : fs::directory_iterator(shards, ec)) {
+      const std::string fn = f.path().filename().string();
+      if (f.is_regular_file() && (f.path().extension() == ".json" || is_atomic_temp_name(fn)))
+        remove_file(f.path());
+    }
+    fs::remove(shards, ec);  // only succeeds when empty
+  }
   const fs::path journal = outdir / "journal";
   if (fs::is_directory(journal, ec)) {
     for (const auto& f : fs::directory_iterator(journal, ec))
@@ -114,7 +125,7 @@ std::string point_file_name(int64_t frame, const Index3& b) {
 // ---------------------------------------------------------------------------------------------
 
 ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHeader header,
-                                   bool resume)
+                                   bool resume, bool shared)
     : outdir_(std::move(outdir)) {
   std::error_code ec;
   const fs::file_status st = fs::status(outdir_, ec);
@@ -143,10 +154,15 @@ ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHead
         throw Error(Stage::resume, outdir_.string() + ": the cache was made with other "
                                        "parameters (hash " + a + ", this run " + b +
                                        "); refusing to resume (use --overwrite to start over)");
-      // Leftover temp files of the interrupted run are never part of the cache.
-      for (const auto& d : fs::recursive_directory_iterator(outdir_, ec))
-        if (d.is_regular_file() && is_atomic_temp_name(d.path().filename().string()))
-          remove_file(d.path());
+      // Leftover temp files of the interrupted run are never part of the cache. One written
+      // in the last minutes may be another writer's, in flight (a job array's tasks resuming
+      // one cache): kept; shared writers remove none.
+      const auto stale = fs::file_time_type::clock::now() - std::chrono::minutes(10);
+      if (!shared)
+        for (const auto& d : fs::recursive_directory_iterator(outdir_, ec))
+          if (d.is_regular_file() && is_atomic_temp_name(d.path().filename().string()) &&
+              fs::last_write_time(d.path(), ec) < stale)
+            remove_file(d.path());
       manifest_ = std::move(old);
       return;
     }
@@ -155,7 +171,25 @@ ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHead
     clean_cache(outdir_);
   }
   manifest_.header = std::move(header);
+  CacheLock lock(outdir_);
+  if (fs::exists(outdir_ / kManifestFileName, ec)) {  // another writer created it meanwhile
+    if (!shared && !resume) out_err(outdir_, "another run created a cache here meanwhile");
+    reload_frames_locked();
+    return;
+  }
   write_manifest_atomic(outdir_ / kManifestFileName, manifest_);
+}
+
+void ChunkCacheWriter::reload_frames_locked() {
+  std::error_code ec;
+  if (!fs::exists(outdir_ / kManifestFileName, ec)) return;
+  Manifest disk = read_manifest(outdir_ / kManifestFileName);
+  if (parameters_hash(disk.header.parameters) != parameters_hash(manifest_.header.parameters) ||
+      disk.header.method != manifest_.header.method ||
+      disk.header.brick_cells != manifest_.header.brick_cells)
+    throw Error(Stage::output, (outdir_ / kManifestFileName).string() +
+                                   ": rewritten by another run with other parameters");
+  manifest_.frames = std::move(disk.frames);
 }
 
 ChunkRecord ChunkCacheWriter::write_points(int64_t frame, Index3 brick,
@@ -187,7 +221,16 @@ ChunkRecord ChunkCacheWriter::write_chunk(int64_t frame, Index3 brick,
 }
 
 void ChunkCacheWriter::complete_frame(FrameRecord rec) {
+  complete_frame_from([&] { return std::optional<FrameRecord>(std::move(rec)); });
+}
+
+bool ChunkCacheWriter::complete_frame_from(
+    const std::function<std::optional<FrameRecord>()>& compose) {
   std::lock_guard<std::mutex> lock(mutex_);
+  CacheLock cache_lock(outdir_);
+  std::optional<FrameRecord> composed = compose();
+  if (!composed) return false;
+  FrameRecord rec = std::move(*composed);
   std::sort(rec.chunks.begin(), rec.chunks.end(),
             [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
   std::sort(rec.empty_bricks.begin(), rec.empty_bricks.end());
@@ -211,6 +254,7 @@ void ChunkCacheWriter::complete_frame(FrameRecord rec) {
   // marks the frame complete can reach the disk.
   sync_filesystem(outdir_);
 
+  reload_frames_locked();  // frames other writers completed meanwhile
   auto it = std::lower_bound(manifest_.frames.begin(), manifest_.frames.end(), rec.index,
                              [](const FrameRecord& f, int64_t i) { return f.index < i; });
   std::vector<std::string> orphans;
@@ -230,6 +274,7 @@ void ChunkCacheWriter::complete_frame(FrameRecord rec) {
     std::error_code ec;
     fs::remove(outdir_ / f, ec);
   }
+  return true;
 }
 
 // ---------------------------------------------------------------------------------------------

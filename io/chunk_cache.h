@@ -4,6 +4,8 @@
 #pragma once
 #include <cstdint>
 #include <filesystem>
+#include <functional>
+#include <optional>
 #include <mutex>
 #include <span>
 #include <string>
@@ -29,8 +31,13 @@ class ChunkCacheWriter {
   /// deleted (manifest.json, frames/<n>/b_*.drc, *.tmp.* temp files, then empty frame dirs).
   ///  With `resume`, an existing cache made with the same parameters (hash, method, lattice,
   ///  brick size) is reopened with its frames kept; other parameters → Error(Stage::resume).
+  ///  `shared`: other processes may write this cache at the same time (--shard, job arrays):
+  ///  the leftover temp files of an interrupted run are not removed on reopening (they may be
+  ///  another writer's), and the initial manifest is written only where none exists.
+  ///  Every manifest write, shared or not, happens under CacheLock (io/cache_lock.h) and
+  ///  first takes the frames another writer added to manifest.json meanwhile.
   ChunkCacheWriter(std::filesystem::path outdir, bool overwrite, ManifestHeader header,
-                   bool resume = false);
+                   bool resume = false, bool shared = false);
 
   /// Writes one chunk atomically and returns its record (file, bytes, xxh64, counts, bbox).
   /// Thread-safe: may be called concurrently for different bricks.
@@ -47,6 +54,9 @@ class ChunkCacheWriter {
   /// complete = true, removes chunk files of a replaced record that rec no longer lists, and
   /// rewrites manifest.json atomically. Thread-safe (serialised).
   void complete_frame(FrameRecord rec);
+  /// As complete_frame with the record `compose` returns, called while the cache lock is held
+  /// (so it sees every shard fragment written before); nullopt: nothing written, false.
+  bool complete_frame_from(const std::function<std::optional<FrameRecord>()>& compose);
 
   const Manifest& manifest() const { return manifest_; }
   const std::filesystem::path& outdir() const { return outdir_; }
@@ -55,6 +65,8 @@ class ChunkCacheWriter {
   std::filesystem::path outdir_;
   Manifest manifest_;
   std::mutex mutex_;
+  /// Under the cache lock: manifest_.frames = manifest.json's (another writer's frames kept).
+  void reload_frames_locked();
 };
 
 class ChunkCacheReader {

@@ -19,9 +19,9 @@
 namespace surfstream {
 namespace fs = std::filesystem;
 
-FrameJournal::FrameJournal(const fs::path& outdir, int64_t frame)
+FrameJournal::FrameJournal(const fs::path& outdir, int64_t frame, const std::string& tag)
     : outdir_(outdir),
-      path_(outdir / "journal" / (std::to_string(frame) + ".jsonl")),
+      path_(outdir / "journal" / (std::to_string(frame) + tag + ".jsonl")),
       frame_(frame) {}
 
 FrameJournal::~FrameJournal() {

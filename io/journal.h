@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <map>
 #include <optional>
+#include <string>
 
 #include "io/manifest.h"
 
@@ -20,7 +21,8 @@ struct JournalEntry {
 
 class FrameJournal {
  public:
-  FrameJournal(const std::filesystem::path& outdir, int64_t frame);
+  /// `tag` names a shard's own journal: journal/<frame><tag>.jsonl (io/job/shard.h).
+  FrameJournal(const std::filesystem::path& outdir, int64_t frame, const std::string& tag = {});
   ~FrameJournal();
   FrameJournal(const FrameJournal&) = delete;
   FrameJournal& operator=(const FrameJournal&) = delete;

@@ -95,6 +95,9 @@ struct ReconstructOptions {
   /// --fps is given, else estimate) | estimate (the trend of the filtered positions) | input
   /// (the velocity attribute, Δt = step / --fps; required)
   std::string temporal_velocity = "auto";
+  /// --shard I/N | auto: run only shard I of N's bricks (io/job/shard.h); "" = all of them
+  /// (under mpirun with more than one rank: the rank's shard).
+  std::string shard;
   size_t block_particles = size_t(1) << 16;  ///< reader block size (64K fits in cache)
 };
 

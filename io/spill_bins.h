@@ -66,6 +66,8 @@ class SpillBins final : public BrickSource {
   const std::vector<Index3>& bricks() const override { return bricks_; }
   const std::vector<uint64_t>& bin_keys() const override { return keys_; }
   ParticleSpan bin(size_t i, BinHold& hold) const override;  // thread-safe
+  /// Particles of bin bin_keys()[i] (after finish()).
+  uint32_t bin_particles(size_t i) const { return totals_[i]; }
   const BrickPlan& plan() const override { return plan_; }
   /// Upper bound of particles one gather can return (sum of the bins within reach).
   size_t max_gather() const { return stats_.max_gather; }

@@ -9,6 +9,7 @@ PACKAGES=(cmake ninja-build g++ pkg-config libopenvdb-dev libboost-iostreams-dev
           libtbb-dev libzstd-dev catch2 nlohmann-json3-dev libcli11-dev zlib1g-dev
           libexpat1-dev libxxhash-dev
           python3-numpy python3-scipy python3-matplotlib  # bench/quality.py and its ctest tests
+          libopenmpi-dev openmpi-bin  # MPI: mpirun -n K surfstream (docs/cluster.md; its tests)
           clang libclang-rt-14-dev)  # clang + libFuzzer runtime: fuzz/build.sh, fuzz/run_all.sh
 
 install_packages() {

@@ -59,6 +59,8 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
         va.density_fallback = v;
     }
   std::vector<bool> skip(bins.bricks().size(), false);
+  if (c.owned)
+    for (size_t i = 0; i < skip.size(); ++i) skip[i] = !(*c.owned)[i];  // another shard's
   // Every brick adds one chunk record or one empty-brick entry. While the bricks run, chunks
   // are packed records (FrameChunkRecords: at 100M particles 8k records, ~0.45 MB) and
   // empty bricks are one flag per brick (40k bricks at 100M would be ~1 MB of Index3; most

@@ -40,6 +40,8 @@ struct FrameBricks {
   ProgressLine& progress;
   /// Where the bricks gather (default: the input's bins; --spray remove: without spray).
   BrickSource* source = nullptr;
+  /// --shard: per brick of the input's bins, whether this shard computes it (null: all).
+  const std::vector<bool>* owned = nullptr;
 };
 
 struct FrameBricksResult {

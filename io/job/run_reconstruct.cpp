@@ -21,6 +21,8 @@
 #include "io/job/read_and_bin.h"
 #include "io/job/resume_check.h"
 #include "io/job/settings.h"
+#include "io/job/shard.h"
+#include "io/mpi/mpi_session.h"
 #include "io/job/signals.h"
 #include "io/job/spray_stage.h"
 #include "io/job/stages.h"
@@ -33,7 +35,10 @@ namespace fs = std::filesystem;
 
 ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   // Stage: settings, resolved once (world units, enums, frames, memory limit, work directory).
-  const JobSettings s = resolve_settings(o);
+  JobSettings settings = resolve_settings(o);
+  const ShardSpec shard = resolve_shard(o, settings);  // --shard / mpirun rank: some bricks only
+  if (shard.on()) settings.spill.work_dir += shard.tag();  // each shard spills on its own
+  const JobSettings s = std::move(settings);
   const auto t_start = JobClock::now();
   std::optional<tbb::global_control> threads;
   if (o.threads > 0) threads.emplace(tbb::global_control::max_allowed_parallelism, o.threads);
@@ -66,6 +71,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       seq_q = cache->manifest().frames.front().quantization;
   }
 
+  if (shard.on()) mpi_barrier();  // MPI: every rank has seen the cache as it was at the start
   for (const auto& [index, path] : s.frames) {
     if (cache) {
       const FrameRecord* done_frame = cache->manifest().find_frame(index);
@@ -74,6 +80,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         field.skip_frame();  // a frame not computed in this run leaves no state to carry
         continue;
       }
+    }
+    if (shard.on() && o.resume && fragment_done(o.outdir, header, index, shard)) {
+      if (!cache) cache = std::make_unique<ChunkCacheWriter>(o.outdir, false, header, true, true);
+      finish_shard_frame(*cache, index, shard);  // it may have died before composing
+      ++sum.frames_resumed;
+      field.skip_frame();
+      continue;
     }
     // Stage: the carriers' state this frame starts from (kept, loaded, fresh, reset on a gap).
     carriers.begin_frame(index, cache.get(), progress);
@@ -111,11 +124,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     if (!seq_q) seq_q = frame_quantization(in, plan);
     const Quantization q = frame_fits(in, plan, *seq_q) ? *seq_q : frame_quantization(in, plan);
     // The cache directory is created only once the first frame has been read successfully.
-    if (!cache) cache = std::make_unique<ChunkCacheWriter>(o.outdir, o.overwrite, header, o.resume);
+    if (!cache)
+      cache = std::make_unique<ChunkCacheWriter>(o.outdir, o.overwrite, header,
+                                                 o.resume || shard.on(), shard.on());
     // Resuming a frame: bricks with an intact journal line are not redone. (With --field-vdb
     // every brick is recomputed: the grid needs each brick's field; the chunks come out
     // byte-identical.)
-    FrameJournal journal(o.outdir, index);
+    FrameJournal journal(o.outdir, index, shard.on() ? shard.tag() : std::string());
     std::map<uint64_t, JournalEntry> done_before =
         o.resume && !s.field_vdb ? journal.load_valid() : std::map<uint64_t, JournalEntry>{};
     // A frame half done by an earlier run used that run's carried state, which this run does
@@ -145,9 +160,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
 
     // Stage: bricks (gather → field → node stages → marching cubes → attributes), the mesh
     // pass when asked for, then encode → write chunk → journal, streamed brick by brick.
-    const FrameBricks frame{o,     s,           stages, in,      mem,   q,       rec.attributes,
+    FrameBricks frame{o,     s,           stages, in,      mem,   q,       rec.attributes,
                             index, done_before, *cache, journal, crash, progress,
                             spray && spray->filtered ? spray->filtered.get() : nullptr};
+    const std::vector<bool> owned = shard_bricks(bins, shard);
+    if (shard.on()) frame.owned = &owned;
     FrameBricksResult bricks = run_frame_bricks(frame);
 
     // Stage: complete the frame (manifest rewritten atomically).
@@ -165,7 +182,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     for (size_t i = 0; i < empty.size(); ++i)
       if (empty[i]) rec.empty_bricks.push_back(bins.bricks()[i]);
     carriers.save(index, crash);  // before the manifest marks the frame complete
-    cache->complete_frame(std::move(rec));
+    if (shard.on())
+      complete_shard_frame(*cache, rec, shard);  // the fragment; the last shard composes
+    else
+      cache->complete_frame(std::move(rec));
     carriers.frame_completed(index);
     journal.remove();
     progress.clear();
@@ -188,6 +208,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         frame_stats({frame, bricks, state, path, spill_stats, resident_bin_bytes, budget_high,
                      nchunks, frame_bytes, plan_s, seconds_since(t_done)});
     carriers.add_frame_stats(fs_json, in.temporal);
+    if (shard.on())
+      fs_json["shard"] = {{"index", shard.index},
+                          {"count", shard.count},
+                          {"bricks", std::count(owned.begin(), owned.end(), true)},
+                          {"of_bricks", owned.size()}};
     if (spray) {
       fs_json["spray"] = spray->stats();
       spray->add_totals(sum);

@@ -1,0 +1,27 @@
+// mpi_session.h — MPI for `mpirun -n K surfstream …`, started only when a launcher set the
+// rank variables (OMPI_COMM_WORLD_SIZE, PMI_SIZE) to more than one rank, so a plain run pays
+// no MPI start-up. Ranks run as shards (io/job/shard.h): after each frame they meet at a
+// barrier and rank 0 composes manifest.json. Built without MPI (SURFSTREAM_WITH_MPI off or no
+// MPI found) these are no-ops and mpirun ranks still shard through the same variables, the
+// last rank to finish composing under the cache lock. A failing rank aborts the job.
+#pragma once
+#include <optional>
+
+namespace surfstream {
+
+struct MpiWorld {
+  int rank = 0, size = 1;
+};
+
+/// MPI_Init when launched by mpirun with more than one rank (and built with MPI).
+void mpi_start_if_launched(int* argc, char*** argv);
+/// The running world (nullopt: MPI not started).
+std::optional<MpiWorld> mpi_world();
+/// MPI_Barrier on the world (no-op without MPI).
+void mpi_barrier();
+/// Exit path: MPI_Finalize after success, MPI_Abort(code) otherwise (no-op without MPI).
+void mpi_finish(int code);
+/// Whether this binary was built with MPI.
+bool mpi_built();
+
+}  // namespace surfstream

@@ -1,0 +1,226 @@
+// Distributed runs (io/job/shard.h, io/cache_lock.h): a frame split into shards run one after
+// another, at the same time, killed and resumed, or as mpirun ranks composes a cache
+// byte-identical to one process (chunk files and manifest.json), `verify` passes; two
+// processes writing different frames of one cache at the same time keep both; what cannot be
+// sharded is refused with one line.
+#include <catch2/catch.hpp>
+
+#include <map>
+
+#include "cache_helpers.h"
+#include "cli_helpers.h"
+
+using namespace surfstream;
+using namespace surfstream::testing;
+namespace fs = std::filesystem;
+
+namespace {
+
+// Every file under frames/ plus manifest.json, with its bytes.
+std::map<std::string, std::string> cache_files(const fs::path& dir) {
+  std::map<std::string, std::string> files;
+  for (const auto& e : fs::recursive_directory_iterator(dir / "frames"))
+    if (e.is_regular_file()) files[fs::relative(e.path(), dir).string()] = slurp(e.path());
+  files["manifest.json"] = slurp(dir / "manifest.json");
+  return files;
+}
+
+/// Runs every command at the same time (sh background jobs) and returns the exit codes.
+std::vector<int> run_together(const std::vector<std::string>& args, const std::string& env = "") {
+  static fs::path dir = fresh_dir("shard_codes");
+  static int n = 0;
+  std::string cmd;
+  std::vector<fs::path> codes;
+  for (const std::string& a : args) {
+    codes.push_back(dir / ("code" + std::to_string(n++)));
+    cmd += "(" + env + " " + std::string(SURFSTREAM_CLI_PATH) + " " + a +
+           " >/dev/null 2>&1 </dev/null; echo $? > " + codes.back().string() + ") & ";
+  }
+  cmd += "wait";
+  REQUIRE(std::system(("sh -c '" + cmd + "'").c_str()) == 0);
+  std::vector<int> out;
+  for (const fs::path& c : codes) out.push_back(std::stoi(slurp(c)));
+  return out;
+}
+
+bool verify_ok(const fs::path& dir) {
+  const RunResult v = run_cli("verify " + dir.string());
+  INFO(v.out);
+  return v.code == 0 && v.out.find(": OK") != std::string::npos;
+}
+
+const std::string kScene =
+    "reconstruct scene:dambreak:60000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 --threads 1 ";
+
+}  // namespace
+
+TEST_CASE("shard: 3 shards in turn, at once, or killed and resumed equal one process",
+          "[cli][shard]") {
+  const fs::path d = fresh_dir("shard");
+  REQUIRE(run_cli(kScene + "-o " + (d / "one").string()).code == 0);
+  const auto ref = cache_files(d / "one");
+  REQUIRE(ref.size() > 100);
+
+  // In turn: no manifest lists the frame until the last shard has written its fragment.
+  const fs::path seq = d / "seq";
+  for (int i = 0; i < 3; ++i) {
+    const RunResult r =
+        run_cli(kScene + "-o " + seq.string() + " --shard " + std::to_string(i) + "/3");
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+    if (i < 2) CHECK(ChunkCacheReader(seq).manifest().frames.empty());
+  }
+  CHECK(cache_files(seq) == ref);
+  CHECK(verify_ok(seq));
+  // `merge` by hand composes the same bytes again.
+  const RunResult m = run_cli("merge " + seq.string());
+  CHECK(m.code == 0);
+  CHECK(cache_files(seq) == ref);
+
+  // At once (the last one to finish composes, under the cache lock).
+  const fs::path par = d / "par";
+  std::vector<std::string> args;
+  for (int i = 0; i < 3; ++i)
+    args.push_back(kScene + "-o " + par.string() + " --shard " + std::to_string(i) + "/3");
+  for (int code : run_together(args)) CHECK(code == 0);
+  CHECK(cache_files(par) == ref);
+  CHECK(verify_ok(par));
+
+  // Shard 1 killed after 5 chunks: the others finish, the frame stays incomplete, `merge`
+  // names the missing shard; shard 1 rerun alone with --resume completes it.
+  const fs::path kill = d / "kill";
+  CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=chunks:5",
+                    kScene + "-o " + kill.string() + " --shard 1/3").code == 128 + 9);
+  for (int i : {0, 2})
+    CHECK(run_cli(kScene + "-o " + kill.string() + " --shard " + std::to_string(i) + "/3").code ==
+          0);
+  CHECK(ChunkCacheReader(kill).manifest().frames.empty());
+  const RunResult part = run_cli("merge " + kill.string());
+  CHECK(part.code == 1);
+  CHECK(part.out.find("shard(s) 1 of 3 missing") != std::string::npos);
+  const RunResult res = run_cli(kScene + "-o " + kill.string() + " --shard 1/3 --resume");
+  INFO(res.err);
+  CHECK(res.code == 0);
+  CHECK(cache_files(kill) == ref);
+  CHECK(verify_ok(kill));
+  fs::remove_all(d);
+}
+
+TEST_CASE("shard: sph with mesh smoothing out of core, and Slurm's array variables",
+          "[cli][shard]") {
+  const fs::path d = fresh_dir("shard_sph");
+  const std::string sph = "reconstruct scene:ball:60000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 "
+                          "--method sph --mesh-smoothing 4 --mesh-smoothing-method taubin ";
+  REQUIRE(run_cli(sph + "-o " + (d / "one").string()).code == 0);
+  const auto ref = cache_files(d / "one");
+  // Array 4-6: task 5 is shard 1 of 3 (SLURM_ARRAY_TASK_MIN handled).
+  for (int id : {6, 4, 5}) {
+    const RunResult r = run_cli_env(
+        "SLURM_ARRAY_TASK_ID=" + std::to_string(id) +
+            " SLURM_ARRAY_TASK_MIN=4 SLURM_ARRAY_TASK_COUNT=3",
+        sph + "-o " + (d / "sh").string() + " --shard auto --memory-limit 64M --stats-json " +
+            (d / ("s" + std::to_string(id) + ".json")).string());
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+  }
+  CHECK(fs::exists(d / "sh/shards/000000.1-of-3.json"));
+  auto st = nlohmann::json::parse(slurp(d / "s5.json"));
+  CHECK(st["frames"][0]["spill"]["flushes"].get<int>() > 0);  // the limit forced spilling
+  CHECK(cache_files(d / "sh") == ref);
+  CHECK(verify_ok(d / "sh"));
+  fs::remove_all(d);
+}
+
+TEST_CASE("shard: what carries state across frames or needs every brick is refused",
+          "[cli][shard]") {
+  const fs::path d = fresh_dir("shard_refuse");
+  const std::string in = "reconstruct scene:ball:3000 -r 0.01 -o " + (d / "c").string() + " ";
+  auto refused = [&](const std::string& args, const std::string& what) {
+    const RunResult r = run_cli(in + args);
+    INFO(args << ": " << r.err);
+    CHECK(r.code == 1);
+    CHECK(count_lines(r.err) == 1);
+    CHECK(r.err.find(what) != std::string::npos);
+  };
+  refused("--shard 3/3", "0 <= I < N");
+  refused("--shard 1-3", "is not I/N or auto");
+  refused("--shard auto", "neither a Slurm array task");
+  refused("--shard 0/2 --temporal", "--temporal carries per-particle state");
+  refused("--shard 0/2 --spray remove", "--spray hysteresis");
+  refused("--shard 0/2 --overwrite", "--overwrite would delete");
+  refused("--shard 0/2 --merged " + (d / "m.ply").string(), "export after the merge");
+  fs::remove_all(d);
+}
+
+TEST_CASE("cache: two processes writing different frames at once keep both",
+          "[cli][shard][cache]") {
+  const fs::path d = fresh_dir("frame_ranges");
+  for (int f = 1; f <= 4; ++f) {
+    std::ofstream ply(d / ("f_" + std::to_string(f) + ".ply"));
+    ply << "ply\nformat ascii 1.0\nelement vertex 512\nproperty float x\nproperty float y\n"
+           "property float z\nend_header\n";
+    for (int k = 0; k < 8; ++k)
+      for (int j = 0; j < 8; ++j)
+        for (int i = 0; i < 8; ++i)
+          ply << 0.012 * i + 0.003 * f << " " << 0.012 * j << " " << 0.011 * k << "\n";
+  }
+  // The domain pins every frame's quantization grid (else each range starts its own).
+  const std::string in = "reconstruct " + (d / "f_{}.ply").string() +
+                         " -r 0.01 --quiet --brick-cells 8 --domain -0.1,-0.1,-0.1,0.3,0.3,0.3 ";
+  REQUIRE(run_cli(in + "--frames 1:4 -o " + (d / "one").string()).code == 0);
+  const auto ref = cache_files(d / "one");
+  for (int round = 0; round < 2; ++round) {
+    const fs::path two = d / ("two" + std::to_string(round));
+    for (int code : run_together({in + "--frames 1:2 --resume -o " + two.string(),
+                                  in + "--frames 3:4 --resume -o " + two.string()}))
+      CHECK(code == 0);
+    CHECK(ChunkCacheReader(two).manifest().frames.size() == 4);
+    CHECK(cache_files(two) == ref);
+    CHECK(verify_ok(two));
+  }
+  fs::remove_all(d);
+}
+
+TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks equal one process, spilling under a rank limit",
+          "[cli][shard][mpi]") {
+  if (std::system("command -v mpirun >/dev/null 2>&1") != 0) {
+    WARN("mpirun not found (Debian: openmpi-bin): the MPI runs are not tested");
+    return;
+  }
+  const fs::path d = fresh_dir("mpi");
+  const std::string ball = "reconstruct scene:ball:60000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 "
+                           "--threads 1 ";
+  const std::vector<std::pair<std::string, std::vector<int>>> cases = {
+      {kScene + "--method zb05 ", {2, 3}},
+      {ball + "--method sph ", {3}},
+      {ball + "--mesh-smoothing 4 --mesh-smoothing-method taubin ", {2}}};
+  int k = 0;
+  for (const auto& [args, ranks] : cases) {
+    const fs::path one = d / ("one" + std::to_string(k));
+    REQUIRE(run_cli(args + "-o " + one.string()).code == 0);
+    const auto ref = cache_files(one);
+    for (int n : ranks) {
+      const fs::path out = d / ("mpi" + std::to_string(k) + "_" + std::to_string(n));
+      const fs::path st = d / ("st" + std::to_string(k) + "_" + std::to_string(n) + ".json");
+      const std::string cmd =
+          "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+          "mpirun -n " + std::to_string(n) + " --oversubscribe " + SURFSTREAM_CLI_PATH + " " + args +
+          "-o " + out.string() + " --memory-limit 64M --stats-json " + st.string() +
+          " >" + (d / "mpi.log").string() + " 2>&1";
+      const int code = std::system(cmd.c_str());
+      INFO(args << " on " << n << " ranks: " << slurp(d / "mpi.log"));
+      REQUIRE(code == 0);
+      CHECK(cache_files(out) == ref);
+      CHECK(verify_ok(out));
+      // Every rank wrote its fragment; the last rank's stats show its shard and the spilling.
+      for (int i = 0; i < n; ++i)
+        CHECK(fs::exists(out / "shards" /
+                         ("000000." + std::to_string(i) + "-of-" + std::to_string(n) + ".json")));
+      const auto s = nlohmann::json::parse(slurp(st));
+      CHECK(s["frames"][0]["shard"]["count"].get<int>() == n);
+      CHECK(s["frames"][0]["spill"]["flushes"].get<int>() > 0);
+    }
+    ++k;
+  }
+  fs::remove_all(d);
+}
