@@ -1,26 +1,31 @@
 // cache_lock.h — the cache's writer lock: an exclusive POSIX record lock (fcntl F_SETLKW) on
-// OUTDIR/.manifest.lock, held while a writer re-reads manifest.json, adds its frame and renames
-// the new manifest over it. fcntl locks work across processes and across machines on NFS (v3
-// with lockd, v4 natively) and on Lustre/GPFS mounted with locking; flock() is not used (it
-// is local-only on some NFS clients). The lock file is empty and never removed. Cost: one
-// open + lock syscall per manifest write.
+// OUTDIR/manifest.json itself, held while a writer re-reads it, adds its frame and renames the
+// new manifest over it. Writers replace the file while holding the lock, so a lock is valid
+// only once the locked file is still the one the name points to (same device and inode; else
+// it retries on the new file). fcntl locks work across processes and machines on NFS (v3 with
+// lockd, v4) and on Lustre/GPFS mounted with locking; flock() is not used. No extra file.
+// Cost: open + lock + two stats per manifest write.
 #pragma once
 #include <filesystem>
 
+#include "io/manifest.h"
+
 namespace surfstream {
 
-class CacheLock {
+class ManifestLock {
  public:
-  /// Blocks until the lock on `outdir`/.manifest.lock is held; Error(Stage::output) on failure.
-  explicit CacheLock(const std::filesystem::path& outdir);
-  ~CacheLock();
-  CacheLock(const CacheLock&) = delete;
-  CacheLock& operator=(const CacheLock&) = delete;
+  /// Blocks until `manifest` (which must exist) is locked; Error(Stage::output) on failure.
+  explicit ManifestLock(const std::filesystem::path& manifest);
+  ~ManifestLock();
+  ManifestLock(const ManifestLock&) = delete;
+  ManifestLock& operator=(const ManifestLock&) = delete;
 
  private:
   int fd_ = -1;
 };
 
-inline constexpr const char* kCacheLockFileName = ".manifest.lock";
+/// Writes `m` to `path` only if no file is there (a complete temp file hard-linked to the name:
+/// atomic on NFS too). False when `path` already existed (nothing written).
+bool create_manifest_exclusive(const std::filesystem::path& path, const Manifest& m);
 
 }  // namespace surfstream

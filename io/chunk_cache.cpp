@@ -171,13 +171,11 @@ ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHead
     clean_cache(outdir_);
   }
   manifest_.header = std::move(header);
-  CacheLock lock(outdir_);
-  if (fs::exists(outdir_ / kManifestFileName, ec)) {  // another writer created it meanwhile
-    if (!shared && !resume) out_err(outdir_, "another run created a cache here meanwhile");
-    reload_frames_locked();
-    return;
-  }
-  write_manifest_atomic(outdir_ / kManifestFileName, manifest_);
+  if (create_manifest_exclusive(outdir_ / kManifestFileName, manifest_)) return;
+  // Another writer created it since the check above.
+  if (!shared && !resume) out_err(outdir_, "another run created a cache here meanwhile");
+  ManifestLock lock(outdir_ / kManifestFileName);
+  reload_frames_locked();
 }
 
 void ChunkCacheWriter::reload_frames_locked() {
@@ -227,7 +225,7 @@ void ChunkCacheWriter::complete_frame(FrameRecord rec) {
 bool ChunkCacheWriter::complete_frame_from(
     const std::function<std::optional<FrameRecord>()>& compose) {
   std::lock_guard<std::mutex> lock(mutex_);
-  CacheLock cache_lock(outdir_);
+  ManifestLock manifest_lock(outdir_ / kManifestFileName);
   std::optional<FrameRecord> composed = compose();
   if (!composed) return false;
   FrameRecord rec = std::move(*composed);

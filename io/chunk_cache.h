@@ -34,7 +34,7 @@ class ChunkCacheWriter {
   ///  `shared`: other processes may write this cache at the same time (--shard, job arrays):
   ///  the leftover temp files of an interrupted run are not removed on reopening (they may be
   ///  another writer's), and the initial manifest is written only where none exists.
-  ///  Every manifest write, shared or not, happens under CacheLock (io/cache_lock.h) and
+  ///  Every manifest write, shared or not, happens under ManifestLock (io/cache_lock.h) and
   ///  first takes the frames another writer added to manifest.json meanwhile.
   ChunkCacheWriter(std::filesystem::path outdir, bool overwrite, ManifestHeader header,
                    bool resume = false, bool shared = false);

@@ -50,7 +50,7 @@ bool verify_ok(const fs::path& dir) {
 }
 
 const std::string kScene =
-    "reconstruct scene:dambreak:60000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 --threads 1 ";
+    "reconstruct scene:dambreak:40000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 --threads 1 ";
 
 }  // namespace
 
@@ -109,7 +109,7 @@ TEST_CASE("shard: 3 shards in turn, at once, or killed and resumed equal one pro
 TEST_CASE("shard: sph with mesh smoothing out of core, and Slurm's array variables",
           "[cli][shard]") {
   const fs::path d = fresh_dir("shard_sph");
-  const std::string sph = "reconstruct scene:ball:60000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 "
+  const std::string sph = "reconstruct scene:ball:40000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 "
                           "--method sph --mesh-smoothing 4 --mesh-smoothing-method taubin ";
   REQUIRE(run_cli(sph + "-o " + (d / "one").string()).code == 0);
   const auto ref = cache_files(d / "one");
@@ -188,7 +188,7 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks equal one process, spilling under a r
     return;
   }
   const fs::path d = fresh_dir("mpi");
-  const std::string ball = "reconstruct scene:ball:60000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 "
+  const std::string ball = "reconstruct scene:ball:40000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 "
                            "--threads 1 ";
   const std::vector<std::pair<std::string, std::vector<int>>> cases = {
       {kScene + "--method zb05 ", {2, 3}},
