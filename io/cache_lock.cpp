@@ -43,6 +43,26 @@ ManifestLock::ManifestLock(const std::filesystem::path& p) {
   }
 }
 
+Manifest ManifestLock::read() const {
+  std::string text;
+  char buf[1 << 16];
+  for (off_t at = 0;;) {
+    const ssize_t n = ::pread(fd_, buf, sizeof(buf), at);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) throw Error(Stage::input, std::string("manifest: read failed: ") + std::strerror(errno));
+    if (n == 0) break;
+    text.append(buf, size_t(n));
+    at += n;
+  }
+  Manifest m;
+  try {
+    from_json(nlohmann::json::parse(text), m);
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(Stage::input, std::string("manifest: ") + e.what());
+  }
+  return m;
+}
+
 ManifestLock::~ManifestLock() {
   if (fd_ >= 0) ::close(fd_);  // closing releases the record lock
 }

@@ -4,7 +4,8 @@
 // only once the locked file is still the one the name points to (same device and inode; else
 // it retries on the new file). fcntl locks work across processes and machines on NFS (v3 with
 // lockd, v4) and on Lustre/GPFS mounted with locking; flock() is not used. No extra file.
-// Cost: open + lock + two stats per manifest write.
+// POSIX locks belong to the process and go with ANY close of the file: while locked, the
+// manifest is read only through read(). Cost: open + lock + two stats per manifest write.
 #pragma once
 #include <filesystem>
 
@@ -19,6 +20,9 @@ class ManifestLock {
   ~ManifestLock();
   ManifestLock(const ManifestLock&) = delete;
   ManifestLock& operator=(const ManifestLock&) = delete;
+  /// The locked manifest, parsed through the locked descriptor (opening the file again and
+  /// closing it would release the process's fcntl locks on it). Error(Stage::input) if bad.
+  Manifest read() const;
 
  private:
   int fd_ = -1;

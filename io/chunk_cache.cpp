@@ -175,13 +175,11 @@ ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHead
   // Another writer created it since the check above.
   if (!shared && !resume) out_err(outdir_, "another run created a cache here meanwhile");
   ManifestLock lock(outdir_ / kManifestFileName);
-  reload_frames_locked();
+  reload_frames_locked(lock);
 }
 
-void ChunkCacheWriter::reload_frames_locked() {
-  std::error_code ec;
-  if (!fs::exists(outdir_ / kManifestFileName, ec)) return;
-  Manifest disk = read_manifest(outdir_ / kManifestFileName);
+void ChunkCacheWriter::reload_frames_locked(const ManifestLock& lock) {
+  Manifest disk = lock.read();
   if (parameters_hash(disk.header.parameters) != parameters_hash(manifest_.header.parameters) ||
       disk.header.method != manifest_.header.method ||
       disk.header.brick_cells != manifest_.header.brick_cells)
@@ -252,7 +250,7 @@ bool ChunkCacheWriter::complete_frame_from(
   // marks the frame complete can reach the disk.
   sync_filesystem(outdir_);
 
-  reload_frames_locked();  // frames other writers completed meanwhile
+  reload_frames_locked(manifest_lock);  // frames other writers completed meanwhile
   auto it = std::lower_bound(manifest_.frames.begin(), manifest_.frames.end(), rec.index,
                              [](const FrameRecord& f, int64_t i) { return f.index < i; });
   std::vector<std::string> orphans;

@@ -21,6 +21,8 @@ std::string chunk_file_name(int64_t frame, const Index3& brick);
 /// Relative spray point chunk path: "frames/000036/p_1_-2_3.drc".
 std::string point_file_name(int64_t frame, const Index3& brick);
 
+class ManifestLock;  // io/cache_lock.h
+
 class ChunkCacheWriter {
  public:
   /// Opens (creating if needed) OUTDIR and writes an initial manifest with no frames, so the
@@ -66,7 +68,7 @@ class ChunkCacheWriter {
   Manifest manifest_;
   std::mutex mutex_;
   /// Under the cache lock: manifest_.frames = manifest.json's (another writer's frames kept).
-  void reload_frames_locked();
+  void reload_frames_locked(const ManifestLock& lock);
 };
 
 class ChunkCacheReader {

@@ -149,8 +149,10 @@ std::vector<bool> shard_bricks(const SpillBins& bins, const ShardSpec& shard) {
   const std::vector<uint64_t>& keys = bins.bin_keys();
   std::vector<bool> owned(bricks.size(), true);
   if (!shard.on() || shard.count == 1 || bricks.empty()) return owned;
-  // Weight: the brick's home-bin particles + 1 (both lists ascend by pack_index3).
-  std::vector<uint64_t> weight(bricks.size(), 1);
+  // Weight: the brick's home-bin particles (the field's cost) plus 1.5× the mean per brick
+  // (meshing and encoding, which follow the surface, not the particles: about as much on the
+  // dam break); scaled by 2·bricks to stay integer. Both lists ascend by pack_index3.
+  std::vector<uint64_t> weight(bricks.size(), 0);
   Index3 lo = bricks.front();
   for (size_t i = 0, k = 0; i < bricks.size(); ++i) {
     const uint64_t key = pack_index3(bricks[i]);
@@ -158,6 +160,9 @@ std::vector<bool> shard_bricks(const SpillBins& bins, const ShardSpec& shard) {
     if (k < keys.size() && keys[k] == key) weight[i] += bins.bin_particles(k);
     for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], bricks[i][a]);
   }
+  uint64_t particles = 0;
+  for (uint64_t w : weight) particles += w;
+  for (uint64_t& w : weight) w = 2 * w * bricks.size() + 3 * particles + 1;
   std::vector<uint64_t> morton(bricks.size());
   for (size_t i = 0; i < bricks.size(); ++i)
     morton[i] = spread_bits(uint64_t(bricks[i][0] - lo[0])) |

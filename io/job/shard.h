@@ -1,7 +1,8 @@
 // shard.h — one frame split across processes (--shard I/N, Slurm arrays, mpirun ranks) into one
 // cache, byte-identical to a single process. Every shard reads and bins the whole frame (same
 // bins, quantization and counts everywhere), orders the source's bricks by Morton code and cuts
-// them into N contiguous ranges balanced by binned particles (+1 per brick), computes only its
+// them into N contiguous ranges balanced by binned particles plus a per-brick share (meshing
+// and encoding follow the surface), computes only its
 // range, and writes its chunks plus a fragment OUTDIR/shards/<frame>.<I>-of-<N>.json (a
 // manifest holding the frame with its own chunks). The writer that finds all N fragments under
 // the cache lock (cache_lock.h) composes the frame into manifest.json; `surfstream merge` does
