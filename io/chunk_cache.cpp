@@ -6,7 +6,7 @@
 
 #include <algorithm>
 #include <atomic>
-#include <chrono>
+#include <csignal>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
@@ -57,6 +57,26 @@ void remove_file(const fs::path& p) {
   if (ec) out_err(p, "cannot remove: " + ec.message());
 }
 
+/// Whether the process named by a temp file ("<x>.tmp.<pid>.<n>") is alive on this host.
+bool temp_writer_alive(const std::string& name) {
+  const size_t p = name.rfind(".tmp.");
+  const long pid = std::strtol(name.c_str() + p + 5, nullptr, 10);
+  if (pid <= 0 || pid == long(::getpid())) return false;
+  return ::kill(pid_t(pid), 0) == 0 || errno == EPERM;
+}
+
+/// Removes the files of `dir` ending in `ext` and temp files, then `dir` if it is empty.
+void clean_subdir(const fs::path& dir, const char* ext) {
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return;
+  for (const auto& f : fs::directory_iterator(dir, ec)) {
+    const std::string fn = f.path().filename().string();
+    if (f.is_regular_file() && (f.path().extension() == ext || is_atomic_temp_name(fn)))
+      remove_file(f.path());
+  }
+  fs::remove(dir, ec);  // only succeeds when empty
+}
+
 /// Deletes only what a cache writes: chunk files and temp files in frame dirs, temp files in
 /// OUTDIR, then empty frame dirs, frames/ if empty, and manifest.json last.
 void clean_cache(const fs::path& outdir) {
@@ -79,24 +99,8 @@ void clean_cache(const fs::path& outdir) {
     const std::string fn = f.path().filename().string();
     if (f.is_regular_file() && is_atomic_temp_name(fn)) remove_file(f.path());
   }
-  const fs::path state = outdir / "state";  // carried cross-frame state (io/job/carried_state.h)
-  if (fs::is_directory(state, ec)) {
-    for (const auto& f : fs::directory_iterator(state, ec)) {
-      const std::string fn = f.path().filename().string();
-      if (f.is_regular_file() && (f.path().extension() == ".state" || is_atomic_temp_name(fn)))
-        remove_file(f.path());
-    }
-    fs::remove(state, ec);  // only succeeds when empty
-  }
-  const fs::path shards = outdir / "shards";  // shard fragments (io/job/shard.h)
-  if (fs::is_directory(shards, ec)) {
-    for (const auto& f : fs::directory_iterator(shards, ec)) {
-      const std::string fn = f.path().filename().string();
-      if (f.is_regular_file() && (f.path().extension() == ".json" || is_atomic_temp_name(fn)))
-        remove_file(f.path());
-    }
-    fs::remove(shards, ec);  // only succeeds when empty
-  }
+  clean_subdir(outdir / "state", ".state");  // carried cross-frame state (carried_state.h)
+  clean_subdir(outdir / "shards", ".json");  // shard fragments (io/job/shard.h)
   const fs::path journal = outdir / "journal";
   if (fs::is_directory(journal, ec)) {
     for (const auto& f : fs::directory_iterator(journal, ec))
@@ -154,14 +158,13 @@ ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHead
         throw Error(Stage::resume, outdir_.string() + ": the cache was made with other "
                                        "parameters (hash " + a + ", this run " + b +
                                        "); refusing to resume (use --overwrite to start over)");
-      // Leftover temp files of the interrupted run are never part of the cache. One written
-      // in the last minutes may be another writer's, in flight (a job array's tasks resuming
+      // Leftover temp files of the interrupted run are never part of the cache. One whose
+      // writer is alive on this host is another writer's, in flight (job-array tasks resuming
       // one cache): kept; shared writers remove none.
-      const auto stale = fs::file_time_type::clock::now() - std::chrono::minutes(10);
       if (!shared)
         for (const auto& d : fs::recursive_directory_iterator(outdir_, ec))
           if (d.is_regular_file() && is_atomic_temp_name(d.path().filename().string()) &&
-              fs::last_write_time(d.path(), ec) < stale)
+              !temp_writer_alive(d.path().filename().string()))
             remove_file(d.path());
       manifest_ = std::move(old);
       return;
