@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <csignal>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
@@ -17,6 +18,7 @@
 #include "engine/mesh/mesh_topology.h"
 #include "formats/draco_chunk.h"
 #include "io/atomic_file.h"
+#include "io/cache_lock.h"
 
 namespace surfstream {
 
@@ -55,6 +57,26 @@ void remove_file(const fs::path& p) {
   if (ec) out_err(p, "cannot remove: " + ec.message());
 }
 
+/// Whether the process named by a temp file ("<x>.tmp.<pid>.<n>") is alive on this host.
+bool temp_writer_alive(const std::string& name) {
+  const size_t p = name.rfind(".tmp.");
+  const long pid = std::strtol(name.c_str() + p + 5, nullptr, 10);
+  if (pid <= 0 || pid == long(::getpid())) return false;
+  return ::kill(pid_t(pid), 0) == 0 || errno == EPERM;
+}
+
+/// Removes the files of `dir` ending in `ext` and temp files, then `dir` if it is empty.
+void clean_subdir(const fs::path& dir, const char* ext) {
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return;
+  for (const auto& f : fs::directory_iterator(dir, ec)) {
+    const std::string fn = f.path().filename().string();
+    if (f.is_regular_file() && (f.path().extension() == ext || is_atomic_temp_name(fn)))
+      remove_file(f.path());
+  }
+  fs::remove(dir, ec);  // only succeeds when empty
+}
+
 /// Deletes only what a cache writes: chunk files and temp files in frame dirs, temp files in
 /// OUTDIR, then empty frame dirs, frames/ if empty, and manifest.json last.
 void clean_cache(const fs::path& outdir) {
@@ -77,15 +99,8 @@ void clean_cache(const fs::path& outdir) {
     const std::string fn = f.path().filename().string();
     if (f.is_regular_file() && is_atomic_temp_name(fn)) remove_file(f.path());
   }
-  const fs::path state = outdir / "state";  // carried cross-frame state (io/job/carried_state.h)
-  if (fs::is_directory(state, ec)) {
-    for (const auto& f : fs::directory_iterator(state, ec)) {
-      const std::string fn = f.path().filename().string();
-      if (f.is_regular_file() && (f.path().extension() == ".state" || is_atomic_temp_name(fn)))
-        remove_file(f.path());
-    }
-    fs::remove(state, ec);  // only succeeds when empty
-  }
+  clean_subdir(outdir / "state", ".state");  // carried cross-frame state (carried_state.h)
+  clean_subdir(outdir / "shards", ".json");  // shard fragments (io/job/shard.h)
   const fs::path journal = outdir / "journal";
   if (fs::is_directory(journal, ec)) {
     for (const auto& f : fs::directory_iterator(journal, ec))
@@ -118,7 +133,7 @@ std::string point_file_name(int64_t frame, const Index3& b) {
 // ---------------------------------------------------------------------------------------------
 
 ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHeader header,
-                                   bool resume)
+                                   bool resume, bool shared)
     : outdir_(std::move(outdir)) {
   std::error_code ec;
   const fs::file_status st = fs::status(outdir_, ec);
@@ -147,10 +162,14 @@ ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHead
         throw Error(Stage::resume, outdir_.string() + ": the cache was made with other "
                                        "parameters (hash " + a + ", this run " + b +
                                        "); refusing to resume (use --overwrite to start over)");
-      // Leftover temp files of the interrupted run are never part of the cache.
-      for (const auto& d : fs::recursive_directory_iterator(outdir_, ec))
-        if (d.is_regular_file() && is_atomic_temp_name(d.path().filename().string()))
-          remove_file(d.path());
+      // Leftover temp files of the interrupted run are never part of the cache. One whose
+      // writer is alive on this host is another writer's, in flight (job-array tasks resuming
+      // one cache): kept; shared writers remove none.
+      if (!shared)
+        for (const auto& d : fs::recursive_directory_iterator(outdir_, ec))
+          if (d.is_regular_file() && is_atomic_temp_name(d.path().filename().string()) &&
+              !temp_writer_alive(d.path().filename().string()))
+            remove_file(d.path());
       manifest_ = std::move(old);
       return;
     }
@@ -159,7 +178,21 @@ ChunkCacheWriter::ChunkCacheWriter(fs::path outdir, bool overwrite, ManifestHead
     clean_cache(outdir_);
   }
   manifest_.header = std::move(header);
-  write_manifest_atomic(outdir_ / kManifestFileName, manifest_);
+  if (create_manifest_exclusive(outdir_ / kManifestFileName, manifest_)) return;
+  // Another writer created it since the check above.
+  if (!shared && !resume) out_err(outdir_, "another run created a cache here meanwhile");
+  ManifestLock lock(outdir_ / kManifestFileName);
+  reload_frames_locked(lock);
+}
+
+void ChunkCacheWriter::reload_frames_locked(const ManifestLock& lock) {
+  Manifest disk = lock.read();
+  if (parameters_hash(disk.header.parameters) != parameters_hash(manifest_.header.parameters) ||
+      disk.header.method != manifest_.header.method ||
+      disk.header.brick_cells != manifest_.header.brick_cells)
+    throw Error(Stage::output, (outdir_ / kManifestFileName).string() +
+                                   ": rewritten by another run with other parameters");
+  manifest_.frames = std::move(disk.frames);
 }
 
 ChunkRecord ChunkCacheWriter::write_points(int64_t frame, Index3 brick,
@@ -191,7 +224,16 @@ ChunkRecord ChunkCacheWriter::write_chunk(int64_t frame, Index3 brick,
 }
 
 void ChunkCacheWriter::complete_frame(FrameRecord rec) {
+  complete_frame_from([&] { return std::optional<FrameRecord>(std::move(rec)); });
+}
+
+bool ChunkCacheWriter::complete_frame_from(
+    const std::function<std::optional<FrameRecord>()>& compose) {
   std::lock_guard<std::mutex> lock(mutex_);
+  ManifestLock manifest_lock(outdir_ / kManifestFileName);
+  std::optional<FrameRecord> composed = compose();
+  if (!composed) return false;
+  FrameRecord rec = std::move(*composed);
   std::sort(rec.chunks.begin(), rec.chunks.end(),
             [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
   std::sort(rec.empty_bricks.begin(), rec.empty_bricks.end());
@@ -219,6 +261,7 @@ void ChunkCacheWriter::complete_frame(FrameRecord rec) {
   // marks the frame complete can reach the disk.
   sync_filesystem(outdir_);
 
+  reload_frames_locked(manifest_lock);  // frames other writers completed meanwhile
   auto it = std::lower_bound(manifest_.frames.begin(), manifest_.frames.end(), rec.index,
                              [](const FrameRecord& f, int64_t i) { return f.index < i; });
   std::vector<std::string> orphans;
@@ -244,6 +287,7 @@ void ChunkCacheWriter::complete_frame(FrameRecord rec) {
     std::error_code ec;
     fs::remove(outdir_ / f, ec);
   }
+  return true;
 }
 
 // ---------------------------------------------------------------------------------------------
