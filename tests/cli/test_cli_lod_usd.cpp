@@ -251,7 +251,7 @@ TEST_CASE("usd: a stage with one time sample per frame, and a one-frame usdz", "
   fs::remove_all(d);
 }
 
-TEST_CASE("lod: a crashed --lod run resumes to the same files and manifest; other --lod refused",
+TEST_CASE("lod: a crashed --lod run resumes to the same files and manifest, other --lod refused",
           "[lod][cli][resume]") {
   const fs::path d = fresh_dir("lod_resume");
   const std::string job = "reconstruct scene:ball:20000:jitter=0.3 -r 0.01 --quiet --brick-cells 8 "
