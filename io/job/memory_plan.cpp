@@ -20,7 +20,7 @@ constexpr size_t kMmapThresholdBytes = size_t(1) << 20;
 }  // namespace
 
 BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t max_gather,
-                         const FrameInput& f, AttributeSet attrs) {
+                         const FrameInput& f, AttributeSet attrs, int node_stage_floats) {
   // Carried attributes: 4 B per float per gathered particle (twice: gather + sort permutation),
   // a neighbour grid (~12 B per particle) for the interpolation, and per vertex their floats
   // in the mesh and Draco's encoder.
@@ -36,7 +36,7 @@ BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t
     cells[a] = std::min<int64_t>(plan.brick_cells, span);
   }
   // Field workspace + φ + the marching-cubes edge list.
-  m.node_bytes = field.workspace_bytes(box) + uint64_t(box.count()) * (4 + 8);
+  m.node_bytes = field.workspace_bytes(box) + uint64_t(box.count()) * (4 + 8 + 4 * node_stage_floats);
   // Gathered particles plus the sort keys and permutation of the global order.
   // Per-particle quantities travel with the gathered particles (twice: gather + sort).
   const ParticleQuantity* pq = field.particle_quantity();
@@ -68,7 +68,11 @@ namespace {
 // could need as leaves, at most a quarter of the budget; the writer fails clearly past it).
 BrickMemory frame_brick_memory(const JobSettings& s, const BrickPlan& plan, const FieldMethod& field,
                                size_t max_gather, const FrameInput& in, uint64_t* vdb_reserve) {
-  BrickMemory b = brick_memory(plan, field, max_gather, in, s.attributes);
+  // The node stages run one after another on the brick's grid; the largest working copy
+  // counts: grid smoothing 2 floats per node, PDE reinitialisation 5, the solid boundary 1.
+  const int stage_floats = std::max({s.grid_smoothing ? 2 : 0, s.pde_smoothing ? 5 : 0,
+                                     s.boundary.on ? 1 : 0});
+  BrickMemory b = brick_memory(plan, field, max_gather, in, s.attributes, stage_floats);
   *vdb_reserve = 0;
   if (s.field_vdb) {
     NodeBox fb;

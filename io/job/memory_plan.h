@@ -21,8 +21,9 @@ struct BrickMemory {
 
 /// The bound for the frame's bricks: node workspace, gathered particles (with quantities and
 /// attributes), the owned mesh and Draco's encoder.
+/// `node_stage_floats`: the node stages' working copies, floats per node (the largest stage).
 BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t max_gather,
-                         const FrameInput& f, AttributeSet attrs);
+                         const FrameInput& f, AttributeSet attrs, int node_stage_floats = 0);
 
 struct FrameMemoryPlan {
   BrickMemory brick;
