@@ -18,7 +18,7 @@ TARGETS=(ply xyz bgeo vtk_legacy vtk_xml vtk_collection numpy hdf5 csv manifest 
 # Library sources the targets link (everything in formats/ but the OpenVDB reader and field writer, and the
 # io/engine files behind the manifest, the chunk cache reader and the GLB export).
 LIB_SOURCES=($(cd "$ROOT" && ls formats/*.cpp | grep -v vdb_)
-             io/manifest.cpp io/atomic_file.cpp io/chunk_cache.cpp io/gltf_export.cpp io/journal.cpp io/verify.cpp io/crash_point.cpp
+             io/manifest.cpp io/atomic_file.cpp io/cache_lock.cpp io/chunk_cache.cpp io/gltf_export.cpp io/journal.cpp io/verify.cpp io/crash_point.cpp
              io/sequence.cpp engine/quantization.cpp engine/mesh/mesh_topology.cpp)
 SAN="-fsanitize=address,undefined -fno-sanitize-recover=undefined"
 CXXFLAGS="-std=c++20 -O1 -g -fno-omit-frame-pointer -ffp-contract=off $SAN -I$ROOT -I$ROOT/fuzz -I/usr/include/hdf5/serial"
