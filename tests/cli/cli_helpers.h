@@ -6,6 +6,8 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <initializer_list>
+#include <map>
 #include <random>
 #include <sstream>
 #include <string>
@@ -24,6 +26,21 @@ inline std::string slurp(const std::filesystem::path& p) {
   std::stringstream ss;
   ss << f.rdbuf();
   return ss.str();
+}
+
+/// Every file under the cache's subfolders `subs` (relative path → bytes), for byte-for-byte
+/// comparisons between runs. A missing subfolder throws unless `skip_missing`.
+inline std::map<std::string, std::string> cache_file_bytes(
+    const std::filesystem::path& dir, std::initializer_list<const char*> subs = {"frames"},
+    bool skip_missing = false) {
+  std::map<std::string, std::string> files;
+  for (const char* sub : subs) {
+    if (skip_missing && !std::filesystem::exists(dir / sub)) continue;
+    for (const auto& e : std::filesystem::recursive_directory_iterator(dir / sub))
+      if (e.is_regular_file())
+        files[std::filesystem::relative(e.path(), dir).string()] = slurp(e.path());
+  }
+  return files;
 }
 
 inline std::filesystem::path fresh_dir(const std::string& name) {

@@ -18,9 +18,7 @@ namespace {
 
 // Every file under frames/ plus manifest.json, with its bytes.
 std::map<std::string, std::string> cache_files(const fs::path& dir) {
-  std::map<std::string, std::string> files;
-  for (const auto& e : fs::recursive_directory_iterator(dir / "frames"))
-    if (e.is_regular_file()) files[fs::relative(e.path(), dir).string()] = slurp(e.path());
+  std::map<std::string, std::string> files = cache_file_bytes(dir);
   files["manifest.json"] = slurp(dir / "manifest.json");
   return files;
 }

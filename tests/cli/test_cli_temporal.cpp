@@ -89,12 +89,7 @@ double shape_change_r(const fs::path& cache, int n) {
 
 // Every file under frames/ and state/ with its bytes.
 std::map<std::string, std::string> snapshot(const fs::path& dir) {
-  std::map<std::string, std::string> files;
-  for (const char* sub : {"frames", "state"})
-    if (fs::exists(dir / sub))
-      for (const auto& e : fs::recursive_directory_iterator(dir / sub))
-        if (e.is_regular_file()) files[fs::relative(e.path(), dir).string()] = slurp(e.path());
-  return files;
+  return cache_file_bytes(dir, {"frames", "state"}, /*skip_missing=*/true);
 }
 
 std::string state_file(const fs::path& cache, int frame) {

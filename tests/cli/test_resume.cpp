@@ -17,12 +17,7 @@ namespace {
 const std::string kScene = "scene:dambreak:200000:jitter=0.3 -r 0.01 --quiet --brick-cells 24 ";
 
 // Every file under frames/ with its bytes: byte-identical caches have equal snapshots.
-std::map<std::string, std::string> snapshot(const fs::path& dir) {
-  std::map<std::string, std::string> files;
-  for (const auto& e : fs::recursive_directory_iterator(dir / "frames"))
-    if (e.is_regular_file()) files[fs::relative(e.path(), dir).string()] = slurp(e.path());
-  return files;
-}
+std::map<std::string, std::string> snapshot(const fs::path& dir) { return cache_file_bytes(dir); }
 
 std::vector<std::string> manifest_chunks(const fs::path& dir) {
   ChunkCacheReader r(dir);

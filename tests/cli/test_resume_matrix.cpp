@@ -24,9 +24,7 @@ const std::string kScene = "scene:dambreak:40000:jitter=0.3 -r 0.01 --quiet --br
 // snapshots.
 std::map<std::string, std::string> snapshot(const fs::path& dir,
                                             const std::vector<fs::path>& extra = {}) {
-  std::map<std::string, std::string> files;
-  for (const auto& e : fs::recursive_directory_iterator(dir / "frames"))
-    if (e.is_regular_file()) files[fs::relative(e.path(), dir).string()] = slurp(e.path());
+  std::map<std::string, std::string> files = cache_file_bytes(dir);
   ChunkCacheReader r(dir);
   for (const FrameRecord& f : r.manifest().frames) {
     std::string list = f.complete ? "complete" : "INCOMPLETE";
