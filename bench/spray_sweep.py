@@ -5,7 +5,7 @@ spray, for one method; also the spray stage's time and the whole run's.
 
   /usr/bin/python3 bench/spray_sweep.py [--build build/release] [--method zb05|sph]
       [--n 8,12,16,20,30] [--threads 2] [--frames 32:39] [--link 4] [--hysteresis 1]
-      [--no-baseline] [--json OUT]
+      [--rejoin L_IN] [--no-baseline] [--json OUT]
 """
 import argparse
 import glob
@@ -38,6 +38,8 @@ def run(a, n, work):
     if n:
         cmd += ["--spray", "remove", "--spray-min-cluster", str(n), "--spray-link", str(a.link),
                 "--spray-hysteresis", str(a.hysteresis)]
+        if a.rejoin:
+            cmd += ["--spray-rejoin-link", str(a.rejoin)]
     subprocess.run(cmd, check=True)
     subprocess.run([ss, "export", cache, "--all-frames", "-o", os.path.join(out, "m_{}.ply")],
                    check=True)
@@ -84,6 +86,8 @@ def main():
     ap.add_argument("--frames", default="32:39")
     ap.add_argument("--link", type=float, default=4.0, help="--spray-link, multiples of r")
     ap.add_argument("--hysteresis", type=int, default=1, help="--spray-hysteresis K")
+    ap.add_argument("--rejoin", type=float, default=0,
+                    help="--spray-rejoin-link, multiples of r (0: the default, 2.5)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the run without spray")
     ap.add_argument("--json", default="")
     a = ap.parse_args()
@@ -94,7 +98,8 @@ def main():
         for n in ([] if a.no_baseline else [0]) + [int(x) for x in a.n.split(",")]:
             r = run(a, n, work)
             rows.append(r)
-            print(f"{a.method} L={a.link:g} K={a.hysteresis} N={n or '-':>3}: components/frame {r['comps']} (max "
+            print(f"{a.method} L={a.link:g} K={a.hysteresis} L_in={a.rejoin or 'default'} "
+                  f"N={n or '-':>3}: components/frame {r['comps']} (max "
                   f"{max(r['comps'])}), spray {r['spray_pct_max']:.2f} % max, removed == written "
                   f"{r['removed_eq_written']}, class flips {r['flips']} ({r['flip_more_than_once']}"
                   f" more than once), {r['seconds']:.1f} s (spray stage {r['spray_seconds']:.2f} s)",

@@ -203,6 +203,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "consecutive frames (by id; 1 = off) (2)");
   c->add_option("--spray-link", o.spray_link,
                 "spray: particles closer than this (multiples of r) are linked (kernel support)");
+  c->add_option("--spray-rejoin-link", o.spray_rejoin_link,
+                "spray (with hysteresis): a spray particle rejoins the fluid only in a cluster "
+                "of N at this shorter link (multiples of r; = --spray-link: off) (2.5)");
   c->add_option("--stats-json", o.stats_json, "write timings, counts and peak RSS as JSON");
   c->add_flag("--quiet,-q", o.quiet, "no progress or summary output");
   c->add_option("--memory-limit", memory_limit,

@@ -11,7 +11,7 @@
 namespace surfstream {
 
 HysteresisStats apply_spray_hysteresis(const BrickSource& src, SprayClassification& c, uint32_t k,
-                                       SprayHistory& h) {
+                                       SprayHistory& h, const SprayClassification* rejoin) {
   if (k < 1 || k > 100) throw Error(Stage::settings, "--spray-hysteresis must be 1..100");
   const size_t nb = src.bin_keys().size();
   struct Out {
@@ -26,18 +26,25 @@ HysteresisStats apply_spray_hysteresis(const BrickSource& src, SprayClassificati
     if (s.size && !s.id) throw Error(Stage::settings, "--spray-hysteresis needs particle ids");
     Out& o = out[i];
     const std::vector<uint32_t>& raw = c.spray[i];
-    size_t next_raw = 0;
+    const std::vector<uint32_t>& loose = rejoin ? rejoin->spray[i] : raw;  // not attached
+    size_t next_raw = 0, next_loose = 0;
     for (size_t p = 0; p < s.size; ++p) {
-      const bool r = next_raw < raw.size() && raw[next_raw] == p;
-      if (r) ++next_raw;
+      const bool out_raw = next_raw < raw.size() && raw[next_raw] == p;
+      if (out_raw) ++next_raw;
+      while (next_loose < loose.size() && loose[next_loose] < p) ++next_loose;
+      const bool attached = !(next_loose < loose.size() && loose[next_loose] == p);
       uint8_t old = 0;  // settled fluid
       if (h.valid) {
         auto it = h.state.find(s.id[p]);
         if (it != h.state.end()) old = it->second;
       } else {
-        old = r ? 1 : 0;  // no history: the raw class
+        old = out_raw ? 1 : 0;  // no history: the raw class
       }
       const bool cls = old & 1;
+      // The evidence for this frame: fluid leaves only out of a cluster < N at L, spray comes
+      // back only attached at L_in (between the two it keeps its class).
+      const bool r = cls ? !attached : out_raw;
+      if (cls && !out_raw && !attached) ++o.st.loose;
       uint8_t now;
       if (r == cls) {
         now = uint8_t(cls);
@@ -69,9 +76,16 @@ HysteresisStats apply_spray_hysteresis(const BrickSource& src, SprayClassificati
     st.held_fluid += out[i].st.held_fluid;
     st.held_spray += out[i].st.held_spray;
     st.switched += out[i].st.switched;
+    st.loose += out[i].st.loose;
   }
   h = std::move(next);
   return st;
+}
+
+uint64_t spray_history_bytes(const SprayHistory& h) {
+  // A node holds the pair and the next pointer (and the cached hash on some libraries).
+  constexpr uint64_t node = sizeof(void*) + sizeof(std::pair<const int64_t, uint8_t>) + 8;
+  return h.state.size() * node + h.state.bucket_count() * sizeof(void*);
 }
 
 std::vector<uint8_t> encode_spray_history(const SprayHistory& h) {

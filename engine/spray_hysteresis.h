@@ -1,10 +1,10 @@
 // spray_hysteresis.h — spray classes stabilised over frames by particle id (issue #19): a
-// particle's class changes only after the other class (spray_classification.h's raw class) has
-// held for K consecutive frames. The history keeps one byte per id that is spray or on its way
-// to switching (class bit + frames of the other class), nothing for settled fluid particles;
-// it serialises sorted by id (9 bytes per entry), so the bytes depend on the classes alone.
-// Cost: one hash lookup per particle per frame. With no history (first frame, a gap) the raw
-// classes are taken as they are.
+// Schmitt trigger in space and time. Fluid turns spray after K consecutive frames in a cluster
+// < N at link L; spray rejoins after K consecutive frames firmly attached: in a cluster >= N at
+// a shorter link L_in (classes of `rejoin`; without it the same test at L). The history keeps
+// one byte per id that is spray or on its way to switching (class bit + frames of the other
+// class), nothing for settled fluid; sorted by id (9 bytes per entry). Cost: one hash lookup per
+// particle per frame. With no history (first frame, a gap) the raw classes at L are taken.
 #pragma once
 #include <cstdint>
 #include <span>
@@ -24,12 +24,19 @@ struct HysteresisStats {
   uint64_t held_fluid = 0;  ///< raw spray kept as fluid (not yet K frames)
   uint64_t held_spray = 0;  ///< raw fluid kept as spray
   uint64_t switched = 0;    ///< particles whose class changed this frame
+  uint64_t loose = 0;       ///< spray kept as spray: linked at L but not attached at L_in
 };
 
 /// Replaces c.spray (and c.spray_particles) by the hysteresis classes of `source`'s particles
-/// (which must carry ids) and advances `h` to this frame. k ≥ 1 (1: no hysteresis).
+/// (which must carry ids) and advances `h` to this frame. k ≥ 1 (1: no hysteresis). `rejoin`
+/// (optional): the classification of the same source at L_in ≤ L (its spray ⊇ c's): a spray
+/// particle counts as attached only outside its spray.
 HysteresisStats apply_spray_hysteresis(const BrickSource& source, SprayClassification& c,
-                                       uint32_t k, SprayHistory& h);
+                                       uint32_t k, SprayHistory& h,
+                                       const SprayClassification* rejoin = nullptr);
+
+/// The history's heap bytes (hash nodes and buckets), for the memory plan.
+uint64_t spray_history_bytes(const SprayHistory& h);
 
 std::vector<uint8_t> encode_spray_history(const SprayHistory& h);
 /// Error(Stage::resume) for bytes that are not an encoded history.

@@ -84,6 +84,9 @@ struct ReconstructOptions {
   /// A particle's class changes only after the other class held K consecutive frames (by id;
   /// 1 = off). Needs ids; carried in OUTDIR/state (section "spray").
   uint32_t spray_hysteresis = 2;
+  /// With hysteresis, spray rejoins the fluid only when attached at this shorter link (multiples
+  /// of r, ≤ --spray-link; 0 = kDefaultSprayRejoinLink, at most the link).
+  double spray_rejoin_link = 0;
   std::string stats_json;          ///< write machine-readable stats here
   bool quiet = false;              ///< no progress line
   std::optional<std::string> units, up_axis;

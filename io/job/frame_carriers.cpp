@@ -94,7 +94,7 @@ uint64_t FrameCarriers::check_memory(int64_t index) {
   carried_bytes_ = temporal_ ? temporal_->resident_bytes() : 0;
   // Already refused before reading where the input's header gives the particle count.
   if (temporal_) check_carried_state_while_reading(s_, read_bytes_, std::to_string(index));
-  return carried_bytes_;
+  return carried_bytes_ + (spray_ ? spray_history_bytes(*spray_) : 0);
 }
 
 void FrameCarriers::save(int64_t index, CrashPoint& crash) {

@@ -3,6 +3,7 @@
 
 #include <xxhash.h>
 
+#include <algorithm>
 #include <variant>
 
 #include "engine/mesh/constrained_smoothing.h"
@@ -25,10 +26,16 @@ nlohmann::json temporal_parameters(const ReconstructOptions& o) {
 }
 
 nlohmann::json spray_parameters(const ReconstructOptions& o) {
-  return {{"mode", o.spray},
-          {"min_cluster", o.spray_min_cluster ? o.spray_min_cluster : kDefaultSprayMinCluster},
-          {"link_r", o.spray_link > 0 ? o.spray_link : o.kernel_radius},
-          {"hysteresis", o.spray_hysteresis}};
+  const double link_r = o.spray_link > 0 ? o.spray_link : o.kernel_radius;
+  nlohmann::json j = {
+      {"mode", o.spray},
+      {"min_cluster", o.spray_min_cluster ? o.spray_min_cluster : kDefaultSprayMinCluster},
+      {"link_r", link_r},
+      {"hysteresis", o.spray_hysteresis}};
+  if (o.spray_hysteresis != 1)  // the rejoin link acts through the hysteresis only
+    j["rejoin_link_r"] = o.spray_rejoin_link > 0 ? o.spray_rejoin_link
+                                                 : std::min(kDefaultSprayRejoinLink, link_r);
+  return j;
 }
 
 uint64_t carried_state_hash(const ReconstructOptions& o) {

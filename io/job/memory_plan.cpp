@@ -98,10 +98,11 @@ void require_one_brick(const JobSettings& s, uint64_t per_brick, uint64_t vdb_re
   const uint64_t min_limit =
       kFixedOverheadBytes + s.spill.cache_budget + vdb_reserve + per_brick + carried_bytes;
   if (carried_bytes > 0 && s.memory_limit < min_limit)
-    throw Error(Stage::settings, "--memory-limit " + format_size(s.memory_limit) +
-                                     " cannot hold --temporal's state of this frame (" +
-                                     format_size(carried_bytes) + ") and one brick; the "
-                                     "smallest workable limit is " + format_size(min_limit));
+    throw Error(Stage::settings,
+                "--memory-limit " + format_size(s.memory_limit) +
+                    " cannot hold the carried state (--temporal, --spray hysteresis) of this "
+                    "frame (" + format_size(carried_bytes) + ") and one brick; the smallest "
+                    "workable limit is " + format_size(min_limit));
   if (s.memory_limit < min_limit)
     throw Error(Stage::settings, "--memory-limit " + format_size(s.memory_limit) +
                                      " is too small for one brick of " + which +

@@ -31,7 +31,7 @@ struct FrameMemoryPlan {
   uint64_t room = 0;             ///< usable − decoded-bin cache − vdb_reserve
   size_t in_flight = 1;          ///< bricks in flight allowed
   uint64_t state_bytes = 0;      ///< the method's cross-frame state (0 = none)
-  uint64_t carried_bytes = 0;    ///< the job's carried state (--temporal), resident, budgeted
+  uint64_t carried_bytes = 0;    ///< the job's carried state (--temporal, spray history), budgeted
   bool state_fits = false;       ///< it fits beside the bricks in flight
   uint64_t after_bricks = 0;     ///< what the bricks and the state leave
   uint64_t quantity_budget = 0;  ///< the per-particle quantities' resident + LRU bytes
@@ -54,8 +54,9 @@ void check_carried_state_while_reading(const JobSettings& s, uint64_t state_byte
 /// Plans the frame after read_and_bin: finishes the bins (a spilled frame flushed whole, an
 /// in-core one trimmed to what the bricks leave), fixes the heap policy out of core, sets up
 /// the per-particle quantities' storage (resident share, spill files in the work directory).
-/// `carried_bytes`: the job's cross-frame state held through the frame (--temporal's filter),
-/// taken off the top. Throws Error(Stage::settings) when the limit cannot hold it and one brick.
+/// `carried_bytes`: the job's cross-frame state held through the frame (--temporal's filter,
+/// the spray history), taken off the top. Throws Error(Stage::settings) when the limit cannot
+/// hold it and one brick.
 FrameMemoryPlan plan_frame_memory(const JobSettings& s, const BrickPlan& plan,
                                   const FieldMethod& field, const FrameInput& in,
                                   uint64_t carried_bytes = 0);

@@ -64,6 +64,7 @@ struct JobSettings {
     double link = 0;           ///< world units
     uint32_t min_cluster = 0;  ///< N
     uint32_t hysteresis = 2;   ///< K (1: off)
+    double rejoin_link = 0;    ///< L_in ≤ link, world units (== link: no spatial hysteresis)
   } spray;
   /// --temporal: the position filter's settings in world units (bound), none when off.
   std::optional<TemporalSettings> temporal;
@@ -72,6 +73,9 @@ struct JobSettings {
 
 /// Default --spray-min-cluster (chosen on the shared dam break, docs/quality.md).
 inline constexpr uint32_t kDefaultSprayMinCluster = 16;
+/// Default --spray-rejoin-link, multiples of r (docs/quality.md): a spray particle rejoins when
+/// it is in a cluster of N at 2.5 r, about touching distance (2 r) plus a margin.
+inline constexpr double kDefaultSprayRejoinLink = 2.5;
 
 /// Validates every option (Error(Stage::settings) or, for a missing output directory,
 /// Error(Stage::output)) and resolves them.

@@ -28,7 +28,9 @@ nlohmann::json SprayFrame::stats() const {
           {"raw_spray_particles", raw_spray},
           {"hysteresis", hysteresis ? nlohmann::json{{"held_fluid", hysteresis->held_fluid},
                                                      {"held_spray", hysteresis->held_spray},
-                                                     {"switched", hysteresis->switched}}
+                                                     {"switched", hysteresis->switched},
+                                                     {"loose", hysteresis->loose},
+                                                     {"unattached", loose_candidates}}
                                     : nlohmann::json(hysteresis_note.empty()
                                                          ? "off" : hysteresis_note)},
           {"seconds", seconds}};
@@ -45,6 +47,7 @@ nlohmann::json spray_run_stats(const ReconstructOptions& o, const JobSettings& s
   return {{"mode", o.spray},
           {"min_cluster", s.spray.min_cluster},
           {"link_distance", s.spray.link},
+          {"rejoin_link_distance", s.spray.rejoin_link},
           {"spray_particles", sum.spray_particles},
           {"points_written", sum.spray_points_written},
           {"clusters_merged", sum.spray_merged}};
@@ -66,9 +69,24 @@ SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantiza
     throw;
   }
   out.raw_spray = out.classes->spray_particles;
-  if (history && ids)
-    out.hysteresis = apply_spray_hysteresis(bins, *out.classes, s.spray.hysteresis, *history);
-  else if (history)
+  if (history && ids) {
+    // With a previous frame, spray rejoins only attached at L_in: the classes at L_in too.
+    std::unique_ptr<SprayClassification> rejoin;
+    if (history->valid && s.spray.rejoin_link < s.spray.link) {
+      SpraySettings si = ss;
+      si.link_distance = s.spray.rejoin_link;
+      try {
+        rejoin = std::make_unique<SprayClassification>(
+            classify_spray(bins, si, [] { return stop_requested(); }));
+      } catch (const Error&) {
+        if (stop_requested()) interrupted("in the spray stage of frame " + std::to_string(frame));
+        throw;
+      }
+      out.loose_candidates = rejoin->spray_particles;
+    }
+    out.hysteresis =
+        apply_spray_hysteresis(bins, *out.classes, s.spray.hysteresis, *history, rejoin.get());
+  } else if (history)
     out.hysteresis_note = "off: the input has no particle ids";
   const SprayClassification& c = *out.classes;
   if (stop_requested()) interrupted("in the spray stage of frame " + std::to_string(frame));

@@ -4,7 +4,9 @@
 // sorted by (z, y, x, id), so the bytes do not depend on input order or spilling) and, with
 // --spray remove, hands the brick stage a view of the bins without them. A resumed frame
 // classifies again and rewrites the same chunks. Memory: the classification's per-bin labels
-// and boundary particles, plus the spray particles.
+// and boundary particles, plus the spray particles. With hysteresis and a previous frame the
+// particles are classified a second time at the rejoin link (spray_hysteresis.h's Schmitt
+// trigger), one classification at a time.
 #pragma once
 #include <cstdint>
 #include <memory>
@@ -28,6 +30,7 @@ struct SprayFrame {
   std::vector<ChunkRecord> points;                ///< one per owner brick holding spray
   uint64_t written = 0;                           ///< points in the chunks
   uint64_t raw_spray = 0;                         ///< before hysteresis
+  uint64_t loose_candidates = 0;  ///< particles not attached at the rejoin link (when classified)
   std::optional<HysteresisStats> hysteresis;      ///< when applied
   std::string hysteresis_note;                    ///< why not, when asked for and not applied
   double seconds = 0;

@@ -98,3 +98,93 @@ TEST_CASE("spray hysteresis: a class changes only after the other held K frames"
   }
   CHECK_THROWS_AS(decode_spray_history(std::vector<uint8_t>{1, 2, 3}), Error);
 }
+
+namespace {
+
+/// Heights above the slab of frame_at()'s particle k (the nearest slab particle at √(2 + y²)).
+constexpr float kFar = 20.f;     // alone: spray at L = 4
+constexpr float kBand = 3.f;     // 3.32 from the slab: linked at L = 4, not at L_in = 2.5
+constexpr float kAttached = 1.5f;  // 2.06: linked at L_in too
+
+LatticeParticles frame_at(const std::vector<float>& height) {
+  LatticeParticles p = frame(std::vector<bool>(height.size(), false));
+  for (size_t k = 0; k < height.size(); ++k) {  // x = 4k + 1: above the slab (x ≤ 38)
+    p.x[400 + k] = float(4 * k + 1);
+    p.y[400 + k] = height[k];
+  }
+  return p;
+}
+
+}  // namespace
+
+TEST_CASE("spray hysteresis: spray rejoins only attached at the rejoin link", "[spray]") {
+  constexpr size_t kFrames = 30;
+  // Particle 0 oscillates across L (far / band), 1 across L_in (band / attached), 2 far /
+  // attached every frame, 3 far / attached in runs of 3, 4..8 random among the three heights.
+  const float heights[3] = {kFar, kBand, kAttached};
+  std::mt19937 rng(5);
+  std::vector<std::vector<float>> y(kFrames, std::vector<float>(9));
+  for (size_t f = 0; f < kFrames; ++f) {
+    y[f][0] = f % 2 ? kBand : kFar;
+    y[f][1] = f % 2 ? kBand : kAttached;
+    y[f][2] = f % 2 ? kFar : kAttached;
+    y[f][3] = (f / 3) % 2 ? kFar : kAttached;
+    for (size_t k = 4; k < 9; ++k) y[f][k] = heights[rng() % 3];
+  }
+  SpraySettings st, in;
+  st.link_distance = 4;
+  st.min_cluster = in.min_cluster = 8;
+  in.link_distance = 2.5;
+  for (uint32_t K : {1u, 2u, 3u}) {
+    INFO("K = " << K);
+    SprayHistory h;
+    std::vector<std::vector<bool>> cls(kFrames, std::vector<bool>(9));
+    std::vector<int> model(9), run(9, 0);
+    for (size_t f = 0; f < kFrames; ++f) {
+      InCoreBins bins(plan(), frame_at(y[f]));
+      SprayClassification c = classify_spray(bins, st);
+      const SprayClassification r = classify_spray(bins, in);
+      REQUIRE(c.spray_particles == size_t(std::count(y[f].begin(), y[f].end(), kFar)));
+      REQUIRE(r.spray_particles == size_t(9 - std::count(y[f].begin(), y[f].end(), kAttached)));
+      if (f == 7) h = decode_spray_history(encode_spray_history(h));
+      const HysteresisStats hs = apply_spray_hysteresis(bins, c, K, h, &r);
+      for (size_t i = 0; i < bins.bin_keys().size(); ++i) {
+        BinHold hold;
+        const ParticleSpan s = bins.bin(i, hold);
+        for (uint32_t k : c.spray[i]) {
+          REQUIRE(s.id[k] < 9);
+          cls[f][size_t(s.id[k])] = true;
+        }
+      }
+      // The rule: fluid leaves when far for K frames, spray comes back when attached for K
+      // frames, the band keeps either class (and restarts the count).
+      uint64_t loose = 0;
+      for (size_t k = 0; k < 9; ++k) {
+        if (f == 0) {
+          model[k] = y[f][k] == kFar;
+        } else {
+          const bool other = model[k] ? y[f][k] == kAttached : y[f][k] == kFar;
+          loose += model[k] && y[f][k] == kBand;
+          if (!other) run[k] = 0;
+          else if (++run[k] >= int(K)) model[k] = !model[k], run[k] = 0;
+        }
+        CHECK(cls[f][k] == bool(model[k]));
+      }
+      if (f > 0) CHECK(hs.loose == loose);
+    }
+    // A particle oscillating across one threshold changes class once at most: 0 turns spray
+    // and stays, 1 stays fluid; one crossing both changes once per K frames at most.
+    for (size_t k = 0; k < 9; ++k) {
+      size_t changes = 0, start = 0;
+      for (size_t f = 1; f < kFrames; ++f)
+        if (cls[f][k] != cls[f - 1][k]) {
+          if (changes++ > 0) CHECK(f - start >= K);
+          start = f;
+        }
+      if (k < 2) CHECK(changes <= 1);
+      if (k == 0) CHECK(cls[kFrames - 1][0]);
+      if (k == 1) CHECK(!cls[kFrames - 1][1]);
+      if (k == 2 && K >= 2) CHECK(changes == 0);
+    }
+  }
+}
