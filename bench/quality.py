@@ -66,7 +66,7 @@ RECIPES = [{"name": m + ("/" + s if s else ""), "tool": "surfstream", "method": 
            for m, a in METHODS for s, sa in SMOOTHING]
 # +spray: isolated particles and small clusters become point chunks (issue #19), default N.
 SPRAY = ["--spray", "remove", "--spray-min-cluster", "16", "--spray-link", "4",
-         "--spray-hysteresis", "2"]
+         "--spray-hysteresis", "2", "--spray-rejoin-link", "2.5"]
 RECIPES += [{"name": m + "+spray", "tool": "surfstream", "method": m, "smoothing": "none",
              "spray": True, "args": a + SMOOTHING[0][1] + SPRAY + COMMON}
             for m, a in METHODS if m in ("zb05", "sph")]

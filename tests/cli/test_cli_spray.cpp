@@ -195,6 +195,18 @@ TEST_CASE("cli: --spray-hysteresis by id over a sequence, resumed after crashes"
       CHECK(spray == bool(cls));
     }
   }
+  // Another brick size and thread count: the same spray ids in every frame.
+  RunResult b = run_cli("reconstruct " + seq + "-o " + (d / "b").string() +
+                        " --brick-cells 8 --threads 1");
+  INFO(b.err);
+  REQUIRE(b.code == 0);
+  ChunkCacheReader rb(d / "b");
+  for (int f = 0; f < 6; ++f) {
+    std::vector<int64_t> ia = r.load_frame_points(f).id, ib = rb.load_frame_points(f).id;
+    std::sort(ia.begin(), ia.end());
+    std::sort(ib.begin(), ib.end());
+    CHECK(ia == ib);
+  }
   const auto pts = point_hashes(d / "a"), mesh = chunk_hashes(d / "a");
   for (std::string point : {"state:3", "chunks:3"}) {
     INFO("crash point " << point);
