@@ -242,10 +242,11 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
     if (o.spray_hysteresis < 1 || o.spray_hysteresis > 100)
       throw Error(Stage::settings, "--spray-hysteresis must be 1..100");
     s.spray.hysteresis = o.spray_hysteresis;
-    const double link_r = s.spray.link / r;
+    const double link_r = o.spray_link > 0 ? o.spray_link : o.kernel_radius;
     if (o.spray_rejoin_link < 0 || o.spray_rejoin_link > link_r ||
         !std::isfinite(o.spray_rejoin_link))
-      throw Error(Stage::settings, "--spray-rejoin-link must be in (0, --spray-link] multiples of r");
+      throw Error(Stage::settings,
+                  "--spray-rejoin-link must be in (0, --spray-link] multiples of r");
     s.spray.rejoin_link =
         o.spray_rejoin_link > 0 ? o.spray_rejoin_link * r
                                 : std::min(kDefaultSprayRejoinLink * r, s.spray.link);

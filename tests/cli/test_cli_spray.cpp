@@ -195,6 +195,11 @@ TEST_CASE("cli: --spray-hysteresis by id over a sequence, resumed after crashes"
       CHECK(spray == bool(cls));
     }
   }
+  // A rejoin link beyond the link is refused before anything runs.
+  RunResult bad = run_cli("reconstruct " + seq + "-o " + (d / "bad").string() +
+                          " --spray-link 3 --spray-rejoin-link 3.5");
+  CHECK(bad.code == 1);
+  CHECK(bad.err.find("--spray-rejoin-link must be in (0, --spray-link]") != std::string::npos);
   // Another brick size and thread count: the same spray ids in every frame.
   RunResult b = run_cli("reconstruct " + seq + "-o " + (d / "b").string() +
                         " --brick-cells 8 --threads 1");
