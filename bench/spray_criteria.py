@@ -9,6 +9,11 @@ spacing 2 r (an isolated particle: 0.32).
   /usr/bin/python3 bench/spray_criteria.py [--build build/release] [--frame 36]
       [--criteria 'c4<16,c4<16|rho<0.4,c2<8,...'] [--threads 2]
 A criterion is terms joined by '|': cL<N (cluster at link L r smaller than N), rho<T.
+
+  /usr/bin/python3 bench/spray_criteria.py --schmitt [--k 2,3] [--rejoin 4,3,2.5,2] [--n 16]
+simulates --spray-hysteresis K with --spray-rejoin-link L_IN on the raw classes of frames
+32-39 by id (no meshing): class flips, particles flipping more than once, of them the ones going
+spray -> fluid -> spray, and the largest spray share.
 """
 import argparse
 import os
@@ -76,14 +81,52 @@ class Features:
         return m
 
 
+def schmitt(a, data):
+    frames = range(32, 40)
+    feats = {}
+    for f in frames:
+        P, ids = qm.read_bgeo(os.path.join(data, "sph", "dambreak", f"frame_{f:03}.bgeo"))
+        feats[f] = Features(P[np.argsort(ids)])  # by id: the rows line up across frames
+    for k in (int(x) for x in a.k.split(",")):
+        for lin in (float(x) for x in a.rejoin.split(",")):
+            cls, run, sets = None, None, []
+            for f in frames:
+                out_raw = feats[f].size(4.0) < a.n
+                attached = feats[f].size(lin) >= a.n
+                if cls is None:
+                    cls, run = out_raw.copy(), np.zeros(len(out_raw), int)
+                else:
+                    run = np.where(np.where(cls, attached, out_raw), run + 1, 0)
+                    sw = run >= k
+                    cls, run[sw] = cls ^ sw, 0
+                sets.append(cls.copy())
+            S = np.stack(sets)
+            flips = np.sum(S[1:] ^ S[:-1], axis=0)
+            back = sum(1 for i in np.where(flips > 1)[0]
+                       if re.search(r"S\.+S", "".join("S" if v else "." for v in S[:, i])))
+            print(f"K {k} L_in {lin:g} r: flips {int(flips.sum())}, flipping more than once "
+                  f"{int((flips > 1).sum())} (spray -> fluid -> spray {back}), spray "
+                  f"{100 * S.mean(axis=1).max():.2f} % max", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--build", default=os.path.join(REPO, "build", "release"))
     ap.add_argument("--frame", type=int, default=36)
     ap.add_argument("--criteria", default=DEFAULT)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--schmitt", action="store_true", help="simulate the hysteresis instead")
+    ap.add_argument("--k", default="2,3")
+    ap.add_argument("--rejoin", default="4,3,2.5,2")
+    ap.add_argument("--n", type=int, default=16)
     a = ap.parse_args()
     data = os.environ.get("SURFSTREAM_DATA_DIR", os.path.join(REPO, "..", "shared", "data"))
+    if a.schmitt:
+        if not os.path.isdir(os.path.join(data, "sph", "dambreak")):
+            print("SKIP the shared dam break not found")
+            return
+        schmitt(a, data)
+        return
     path = os.path.join(data, "sph", "dambreak", f"frame_{a.frame:03}.bgeo")
     if not os.path.exists(path):
         print(f"SKIP {path} not found")
