@@ -91,6 +91,56 @@ void BoundaryExtension::apply(const Lattice& lattice, const NodeBox& box, std::s
       }
 }
 
+void cut_field(const SolidBoundary& solid, const Lattice& lattice, const NodeBox& box,
+               std::span<float> phi, float iso) {
+  const int64_t nx = box.size(0), ny = box.size(1), nz = box.size(2);
+  for (int64_t k = 0; k < nz; ++k)
+    for (int64_t j = 0; j < ny; ++j)
+      for (int64_t i = 0; i < nx; ++i) {
+        const double x[3] = {lattice.world(0, box.lo[0] + i), lattice.world(1, box.lo[1] + j),
+                             lattice.world(2, box.lo[2] + k)};
+        float& v = phi[size_t((k * ny + j) * nx + i)];
+        const double cut = std::max(double(v), double(float(double(iso) - solid.scale * solid.distance(x))));
+        v = float(cut);
+      }
+}
+
+void wall_normals(const SolidBoundary& solid, const Lattice& lattice, const NodeBox& box,
+                  std::span<const float> phi, float iso, float outside, BrickMesh& m) {
+  const int64_t nx = box.size(0), ny = box.size(1), nz = box.size(2);
+  auto node = [&](int64_t i, int64_t j, int64_t k) -> double {
+    i -= box.lo[0];
+    j -= box.lo[1];
+    k -= box.lo[2];
+    if (i < 0 || j < 0 || k < 0 || i >= nx || j >= ny || k >= nz) return outside;
+    return phi[size_t((k * ny + j) * nx + i)];
+  };
+  const size_t nv = m.vertex_count();
+  if (m.normals.size() != 3 * nv) return;
+  for (size_t v = 0; v < nv; ++v) {
+    const double w[3] = {m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
+    double f[3];
+    int64_t c[3];
+    for (int a = 0; a < 3; ++a) {  // global lattice units: the same bits in every brick
+      const double y = (w[a] - lattice.anchor[a]) / lattice.dx, cy = std::floor(y);
+      f[a] = y - cy;
+      c[a] = int64_t(cy);
+    }
+    double phi_w = 0.0;
+    for (int q = 0; q < 8; ++q) {
+      const double wt = (q & 1 ? f[0] : 1 - f[0]) * (q & 2 ? f[1] : 1 - f[1]) *
+                        (q & 4 ? f[2] : 1 - f[2]);
+      phi_w += wt * node(c[0] + (q & 1), c[1] + ((q >> 1) & 1), c[2] + ((q >> 2) & 1));
+    }
+    if (double(iso) - solid.scale * solid.distance(w) < phi_w) continue;
+    double g[3];
+    solid.gradient(w, g);
+    const double len = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+    if (!(len > 0.0)) continue;
+    for (int a = 0; a < 3; ++a) m.normals[3 * v + size_t(a)] = float(-g[a] / len);
+  }
+}
+
 void drop_wall_faces(const SolidBoundary& solid, double dx, BrickMesh& m) {
   const size_t nv = m.vertex_count();
   std::vector<uint8_t> wall(nv);

@@ -9,6 +9,7 @@
 #pragma once
 #include <array>
 #include <functional>
+#include <span>
 
 #include "engine/mesh/brick_mesh.h"
 #include "engine/node_stages/node_stage.h"
@@ -42,6 +43,17 @@ class BoundaryExtension final : public NodeStage {
   const SolidBoundary& solid_;
   int halo_;
 };
+
+/// The field as the mesher cuts it, in place over `box`: ψ = max(φ, float(iso − k·s)) per node
+/// (sharp_features.cpp's node values, bit for bit): what --field-vdb writes.
+void cut_field(const SolidBoundary& solid, const Lattice& lattice, const NodeBox& box,
+               std::span<float> phi, float iso);
+
+/// The solid's unit normal (−∇s, out of the fluid) for every vertex where the solid's term is
+/// the larger, iso − k·s ≥ trilinear φ (the mesher's rule for its edge normals); other
+/// normals untouched. `phi` is the uncut field over `box`, `outside` its value beyond.
+void wall_normals(const SolidBoundary& solid, const Lattice& lattice, const NodeBox& box,
+                  std::span<const float> phi, float iso, float outside, BrickMesh& mesh);
 
 /// Open mode: removes the triangles whose three vertices lie on the wall, then the vertices no
 /// triangle uses (keys stay ascending; the rest keeps its order).

@@ -72,17 +72,6 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
   field.evaluate(plan.lattice, box, gathered, s.phi, s.ws);
   for (const NodeStage* st : stages.node_stages)
     st->apply(plan.lattice, box, s.phi, field.iso(), field.outside_value());
-  if (nodes) {
-    // Owned nodes [first_cell, first_cell + B) within the box. (A brick without owned cells in
-    // the box has at most owned nodes on the box's far face, beyond reach: outside_value.)
-    BrickNodes bn{box, s.phi, box};
-    const Index3 f = plan.first_cell(brick);
-    for (int a = 0; a < 3; ++a) {
-      bn.owned.lo[a] = std::max(f[a], box.lo[a]);
-      bn.owned.hi[a] = std::min(f[a] + plan.brick_cells - 1, box.hi[a]);
-    }
-    nodes(brick, bn);
-  }
   const double t1 = thread_cpu_seconds();
   MeshingSettings m = stages.meshing;
   m.iso = field.iso();
@@ -109,8 +98,26 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
                          out.normals);
     fix_degenerate_normals(box, s.phi, field.iso(), out);
   }
-  if (field_s) *field_s += t1 - t0;
-  if (mesh_s) *mesh_s += thread_cpu_seconds() - t1;
+  // At a solid wall the surface is the wall: its normal, not the extended field's gradient.
+  if (stages.boundary && !out.normals.empty())
+    wall_normals(*stages.boundary, plan.lattice, box, s.phi, field.iso(), field.outside_value(),
+                 out);
+  const double t2 = thread_cpu_seconds();
+  if (nodes) {
+    // The nodes as meshed (cut by the solid), after the mesh and its normals used the uncut ones.
+    if (stages.boundary) cut_field(*stages.boundary, plan.lattice, box, s.phi, field.iso());
+    // Owned nodes [first_cell, first_cell + B) within the box. (A brick without owned cells in
+    // the box has at most owned nodes on the box's far face, beyond reach: outside_value.)
+    BrickNodes bn{box, s.phi, box};
+    const Index3 f = plan.first_cell(brick);
+    for (int a = 0; a < 3; ++a) {
+      bn.owned.lo[a] = std::max(f[a], box.lo[a]);
+      bn.owned.hi[a] = std::min(f[a] + plan.brick_cells - 1, box.hi[a]);
+    }
+    nodes(brick, bn);
+  }
+  if (field_s) *field_s += t1 - t0 + (thread_cpu_seconds() - t2);
+  if (mesh_s) *mesh_s += t2 - t1;
 }
 
 }  // namespace

@@ -10,7 +10,6 @@
 #include "io/job/job_stats.h"
 #include "io/job/manifest_parameters.h"
 #include "io/job/memory_plan.h"
-#include "io/memory_budget.h"
 
 namespace surfstream {
 

@@ -99,7 +99,7 @@ TEST_CASE("cli: --boundary box: no gap, closed, sharp crease, bricked == one bri
   const WallStats before = wall_stats(run_block(d, "--brick-cells 16"));
   for (int a = 0; a < 3; ++a) CHECK(before.gap[a] > 0.2);  // the gap the walls close
 
-  for (const std::string sharp : {std::string(""), std::string("--sharp-features")}) {
+  for (const std::string& sharp : {std::string(""), std::string("--sharp-features")}) {
     INFO("options: " << sharp);
     const DecodedMesh ref = run_block(d, kBox + sharp + " --brick-cells 1024");
     const MeshReport rep = analyze_mesh(ref.positions, ref.triangles);
@@ -143,7 +143,7 @@ TEST_CASE("cli: --boundary refuses bad boxes and bad VDB files with one line",
   fs::path d = fresh_dir("boundary_bad");
   const fs::path bad = d / "bad.vdb";
   { std::ofstream(bad) << "not a vdb file\n"; }
-  for (const std::string opt :
+  for (const std::string& opt :
        {std::string("--boundary box:1,2"), std::string("--boundary box:0,0,0,1,-1,1"),
         std::string("--boundary sphere:1"), "--boundary-vdb " + bad.string(),
         "--boundary-vdb " + (d / "missing.vdb").string(), std::string("--boundary-mode half")}) {
@@ -189,5 +189,70 @@ TEST_CASE("cli: --boundary-vdb: a level-set sphere obstacle cuts the block", "[c
   const DecodedMesh b8 = run_block(d, "--boundary-vdb " + path.string() + " --brick-cells 8");
   CHECK(b8.positions == ref.positions);
   CHECK(b8.triangles == ref.triangles);
+}
+#endif
+
+// Every normal mode on a wall: the surface there is the wall, so the stored normal is the wall's
+// (out of the fluid: −axis for the walls at −r), not the gradient of the field extended into it.
+TEST_CASE("cli: --boundary: wall vertices carry the wall's normal in every normal mode",
+          "[cli][boundary]") {
+  fs::path d = fresh_dir("boundary_normals");
+  for (const std::string mode : {"grid", "sph"}) {
+    INFO("--normals " << mode);
+    const DecodedMesh m = run_block(d, kBox + "--normals " + mode);
+    REQUIRE(m.normals.size() == m.positions.size());
+    size_t wall = 0, off = 0;
+    double worst = 1.0;
+    for (size_t v = 0; v < m.vertex_count(); ++v)
+      for (int a = 0; a < 3; ++a) {
+        // On one wall only and a cell away from the others (crease vertices excepted).
+        if (std::fabs(m.positions[3 * v + size_t(a)] - kWall) > 0.05 * kDx) continue;
+        bool crease = false;
+        for (int b = 0; b < 3; ++b)
+          crease |= b != a && m.positions[3 * v + size_t(b)] - kWall < kDx;
+        if (crease) continue;
+        ++wall;
+        const double dot = -m.normals[3 * v + size_t(a)];
+        worst = std::min(worst, dot);
+        off += dot < 0.9999;
+      }
+    INFO("wall vertices " << wall << ", worst cos " << worst);
+    CHECK(wall > 500);
+    CHECK(off == 0);
+  }
+  // (Before the fix: grid normals of the extended field reached cos −1 on the walls, sph 0.81.)
+}
+
+#if defined(SURFSTREAM_HAVE_OPENVDB)
+// --field-vdb writes the field as meshed: inside the solid it is outside the liquid, where the
+// extension stage left the fluid's (negative) values for the cut to remove.
+TEST_CASE("cli: --boundary with --field-vdb writes the cut field", "[cli][boundary][field_vdb]") {
+  fs::path d = fresh_dir("boundary_fieldvdb");
+  const fs::path vdb = d / "f.vdb";
+  const DecodedMesh m = run_block(d, kBox + "--field-vdb " + vdb.string());
+  openvdb::initialize();
+  openvdb::io::File f(vdb.string());
+  f.open();
+  auto g = openvdb::gridPtrCast<openvdb::FloatGrid>(f.readGrid("surface"));
+  f.close();
+  REQUIRE(g);
+  // Every active voxel in the solid (more than half a cell beyond a wall) reads outside.
+  size_t solid = 0, wrong = 0, liquid = 0;
+  for (auto it = g->cbeginValueOn(); it; ++it) {
+    const openvdb::Vec3d w = g->indexToWorld(it.getCoord());
+    const bool in_solid = w.x() < kWall - 0.5 * kDx || w.y() < kWall - 0.5 * kDx ||
+                          w.z() < kWall - 0.5 * kDx;
+    if (in_solid) {
+      ++solid;
+      wrong += *it <= 0.0f;
+    } else {
+      liquid += *it < 0.0f;
+    }
+  }
+  INFO("solid voxels " << solid << ", inside-valued " << wrong);
+  CHECK(solid > 100);
+  CHECK(liquid > 100);
+  CHECK(wrong == 0);
+  CHECK(m.vertex_count() > 0);
 }
 #endif
