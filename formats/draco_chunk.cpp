@@ -163,7 +163,8 @@ std::vector<uint8_t> encode_to_bytes(draco::ExpertEncoder& enc, const char* what
 }  // namespace
 
 std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q, int speed,
-                                        std::span<const AttributeQuantization> attributes) {
+                                        std::span<const AttributeQuantization> attributes,
+                                        size_t* encoded_vertices) {
   const size_t nv = mesh.positions.size() / 3;
   const size_t nt = mesh.triangles.size() / 3;
   if (nv == 0 || nt == 0)
@@ -243,14 +244,19 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
     set_exact_quantization_options(enc, id, aq->components, aq->origin.data(), aq->range);
   }
   enc.SetSpeedOptions(speed, speed);
-  // A brick with Extended-MC feature vertices (edge-key axis 3) can hold a neighbour cell's
-  // feature vertex in several separate fans (its flipped triangles): edgebreaker would split
-  // it into copies, so such bricks keep their vertices with the sequential coder.
-  const bool features = std::any_of(mesh.keys.begin(), mesh.keys.end(),
-                                    [](uint64_t k) { return (k & 3u) == 3u; });
-  enc.SetEncodingMethod(features ? draco::MESH_SEQUENTIAL_ENCODING
-                                 : draco::MESH_EDGEBREAKER_ENCODING);
-  return encode_to_bytes(enc, "draco chunk: ");
+  // Edgebreaker. A brick with Extended-MC feature vertices can hold a neighbour cell's feature
+  // vertex in separate fans (its flipped triangles), which edgebreaker splits into copies at
+  // the same position (the weld by exact position joins them again): the chunk then decodes to
+  // more vertices than the mesh had, and *encoded_vertices says how many (Draco 1.5.5's
+  // ExpertEncoder does not report it: such chunks are decoded once to count).
+  enc.SetEncodingMethod(draco::MESH_EDGEBREAKER_ENCODING);
+  std::vector<uint8_t> bytes = encode_to_bytes(enc, "draco chunk: ");
+  if (encoded_vertices) {
+    const bool features = std::any_of(mesh.keys.begin(), mesh.keys.end(),
+                                      [](uint64_t k) { return (k & 3u) == 3u; });
+    *encoded_vertices = features ? decode_draco_chunk(bytes).vertex_count() : nv;
+  }
+  return bytes;
 }
 
 std::vector<uint8_t> encode_draco_points(const PointSet& p, const Quantization& q) {

@@ -25,9 +25,13 @@ inline constexpr int kDracoNormalBits = 11;
 /// same component count, and hold every value) and triangles with Edgebreaker.
 /// Deterministic: the same mesh, q, attributes and speed give the same bytes. Every vertex
 /// must lie inside q's box. Throws Error(Stage::encode) for an empty/invalid mesh or a failure.
+/// `encoded_vertices` (optional) receives the vertex count the chunk decodes to: the mesh's,
+/// plus a copy per extra fan of a vertex whose triangles are not one fan (edgebreaker splits
+/// it; the copies decode to the same position).
 std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q,
                                         int speed = kDefaultDracoSpeed,
-                                        std::span<const AttributeQuantization> attributes = {});
+                                        std::span<const AttributeQuantization> attributes = {},
+                                        size_t* encoded_vertices = nullptr);
 
 /// Draco attribute unique ids as stored in a chunk's bitstream (what glTF's
 /// KHR_draco_mesh_compression "attributes" map refers to); -1 when the attribute is absent.

@@ -114,13 +114,14 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
   std::mutex large_encode;
   hooks.finish = [&](BrickResult& b) {
     if (b.mesh.empty()) return;
+    size_t decoded_vertices = 0;
     {
       std::unique_lock<std::mutex> one_large;
       if (b.mesh.triangle_count() > kLargeEncodeTriangles)
         one_large = std::unique_lock<std::mutex>(large_encode);
-      b.payload = encode_draco_chunk(b.mesh, q, kDefaultDracoSpeed, attr_q);
+      b.payload = encode_draco_chunk(b.mesh, q, kDefaultDracoSpeed, attr_q, &decoded_vertices);
     }
-    ChunkRecord rec = c.cache.write_chunk(index, b.brick, b.payload, b.mesh.vertex_count(),
+    ChunkRecord rec = c.cache.write_chunk(index, b.brick, b.payload, decoded_vertices,
                                           b.mesh.triangle_count(), bbox_of(b.mesh));
     if (s.lod > 0) {  // --lod: the coarser levels, each its own chunk beside level 0
       std::vector<uint8_t>().swap(b.payload);
@@ -132,9 +133,11 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
       for (size_t k = 0; k < levels.size(); ++k) {
         const BrickMesh& m = levels[k].mesh;
         const int level = int(k) + 1;
-        const ChunkRecord l = c.cache.write_chunk(
-            index, b.brick, encode_draco_chunk(m, q, kDefaultDracoSpeed, attr_q),
-            m.vertex_count(), m.triangle_count(), bbox_of(m), lod_file_name(index, b.brick, level));
+        size_t level_vertices = 0;
+        std::vector<uint8_t> drc = encode_draco_chunk(m, q, kDefaultDracoSpeed, attr_q, &level_vertices);
+        const ChunkRecord l = c.cache.write_chunk(index, b.brick, drc, level_vertices,
+                                                  m.triangle_count(), bbox_of(m),
+                                                  lod_file_name(index, b.brick, level));
         rec.lod.push_back({level, l.file, l.vertices, l.triangles, l.bytes, l.bbox, l.xxh64,
                            levels[k].error / plan.lattice.dx});
       }
