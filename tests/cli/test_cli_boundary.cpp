@@ -256,3 +256,51 @@ TEST_CASE("cli: --boundary with --field-vdb writes the cut field", "[cli][bounda
   CHECK(m.vertex_count() > 0);
 }
 #endif
+
+// The options with every field method, with mesh smoothing and through a crash and --resume.
+TEST_CASE("cli: --boundary --sharp-features with every method, smoothing and resume",
+          "[cli][boundary][sharp]") {
+  fs::path d = fresh_dir("boundary_methods");
+  const std::string both = kBox + "--sharp-features ";
+  for (const std::string& opt :
+       {std::string("--method ssp07"), std::string("--method sph"),
+        std::string("--method anisotropic"), std::string("--method apkg07"),
+        std::string("--mesh-smoothing 10 --mesh-smoothing-method taubin"),
+        std::string("--method sph --mesh-smoothing 10 --mesh-smoothing-method weighted")}) {
+    INFO(opt);
+    const DecodedMesh ref = run_block(d, both + opt + " --brick-cells 1024");
+    const MeshReport rep = analyze_mesh(ref.positions, ref.triangles);
+    CHECK(rep.closed_manifold);
+    CHECK(rep.volume > 0);
+    const WallStats s = wall_stats(ref);
+    for (int a = 0; a < 3; ++a) {
+      CHECK(s.gap[a] >= 0.0);
+      CHECK(s.gap[a] < 0.05);
+    }
+    CHECK(s.wall_triangles > 500);
+    REQUIRE(s.crease.size() > 50);
+    const double p10 = s.crease[s.crease.size() / 10], median = s.crease[s.crease.size() / 2];
+    INFO("crease p10 " << p10 << " median " << median);
+    CHECK(median >= 85.0);
+    // anisotropic and apkg07 round the block's rim within the 2 r the extension reads from (p10
+    // 63 / 61 degrees, median 88 / 90): the crease is sharp, the field's own surface bends.
+    const bool rounds_rim = opt.find("anisotropic") != std::string::npos ||
+                            opt.find("apkg07") != std::string::npos;
+    CHECK(p10 >= (rounds_rim ? 55.0 : 80.0));
+    const DecodedMesh b8 = run_block(d, both + opt + " --brick-cells 8");
+    CHECK(b8.positions == ref.positions);
+    CHECK(b8.triangles == ref.triangles);
+  }
+  // A crash after 5 chunks, then --resume: the same chunks as the uninterrupted run.
+  const std::string job = kBlock + both + "--method sph --brick-cells 8 -o ";
+  REQUIRE(run_cli(job + (d / "ref").string()).code == 0);
+  const auto ref = chunk_hashes(d / "ref");
+  REQUIRE(ref.size() > 10);
+  CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=chunks:5", job + (d / "crash").string()).code ==
+        128 + 9);
+  RunResult r = run_cli(job + (d / "crash").string() + " --resume");
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  CHECK(chunk_hashes(d / "crash") == ref);
+  CHECK(run_cli("verify " + (d / "crash").string()).code == 0);
+}
