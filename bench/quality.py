@@ -64,6 +64,16 @@ SMOOTHING = [  # (suffix, arguments)
 RECIPES = [{"name": m + ("/" + s if s else ""), "tool": "surfstream", "method": m,
             "smoothing": s or "none", "args": a + sa + COMMON}
            for m, a in METHODS for s, sa in SMOOTHING]
+# Issue #17's candidate default recipe (docs/quality.md, "Default recipe": every surface target
+# met, the cost ones missed, so not the CLI default) and its field alone: anisotropic with the
+# curvature-compensating cap and iso 0.4.
+ANISO_C115 = ["--method", "anisotropic", "--iso", "0.4", "--aniso-compensation-cap", "1.15"]
+RECIPES += [{"name": "anisotropic-c115/chebyshev24", "tool": "surfstream", "method": "anisotropic",
+             "smoothing": "chebyshev24",
+             "args": ANISO_C115 + ["--mesh-smoothing", "24", "--mesh-smoothing-method",
+                                   "chebyshev"] + COMMON},
+            {"name": "anisotropic-c115", "tool": "surfstream", "method": "anisotropic",
+             "smoothing": "none", "args": ANISO_C115 + SMOOTHING[0][1] + COMMON}]
 # +spray: isolated particles and small clusters become point chunks (issue #19), default N.
 SPRAY = ["--spray", "remove", "--spray-min-cluster", "16", "--spray-link", "4",
          "--spray-hysteresis", "2"]
@@ -617,6 +627,9 @@ def main():
     ap.add_argument("--no-peers", action="store_true")
     ap.add_argument("--extra", default="", help="arguments appended to every surfstream "
                     "recipe (exploring settings; rows are not comparable with the pinned ones)")
+    ap.add_argument("--define", action="append", default=[], metavar="NAME=ARGS",
+                    help="an ad-hoc surfstream recipe (exploring settings): NAME=\"--method ...\"; "
+                    "COMMON is appended; select it with --recipes like a pinned one")
     ap.add_argument("--json", default="")
     ap.add_argument("--md", default="")
     ap.add_argument("--update-doc", default="")
@@ -631,6 +644,12 @@ def main():
                     else tempfile.gettempdir(), help="work directory (default /dev/shm: tmpfs "
                     "keeps the disk's syncfs out of the times)")
     a = ap.parse_args()
+    for d in a.define:
+        name, _, args = d.partition("=")
+        argv = args.split()
+        method = argv[argv.index("--method") + 1] if "--method" in argv else "zb05"
+        RECIPES.append({"name": name, "tool": "surfstream", "method": method,
+                        "smoothing": "defined", "args": argv + COMMON})
     if a.from_json:
         saved = json.load(open(a.from_json))
         return finish(a, saved["rows"], saved["meta"], a.keep)

@@ -99,6 +99,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "anisotropic: clamp on kernel stretch, bounds the halo (0 = Yu-Turk bound)");
   c->add_flag_callback("--aniso-no-compensation", [&o] { o.method_options.aniso_compensate = false; },
                        "anisotropic: plain Yu-Turk centre smoothing (surface ~2.3 r inside)");
+  c->add_option("--aniso-compensation-cap", o.method_options.aniso_compensation_cap,
+                "anisotropic: compensation at most this multiple of a flat lattice's shift "
+                "(1; 1.15 also takes back the curvature shrink)");
   c->add_option("--kernel-radius", o.kernel_radius, "kernel support radius in multiples of r (4)");
   c->add_option("--smoothing-length,-l", smoothing_length,
                 "splashsurf-style smoothing length l; support 2·l·r (same as --kernel-radius 2l)");

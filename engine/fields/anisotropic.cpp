@@ -576,6 +576,8 @@ AnisotropicField::AnisotropicField(const AnisotropicSettings& s)
   if (!(s.lambda >= 0.0 && s.lambda <= 1.0))
     throw Error(Stage::settings, "--aniso-lambda must lie in [0, 1]");
   if (!finite_pos(s.kappa)) throw Error(Stage::settings, "--aniso-ks must be positive");
+  if (!(s.compensation_cap >= 1.0 && s.compensation_cap <= 4.0))
+    throw Error(Stage::settings, "--aniso-compensation-cap must lie in [1, 4]");
   if (!(s.max_stretch >= 0.0) || !std::isfinite(s.max_stretch))
     throw Error(Stage::settings, "--aniso-max-stretch must be non-negative (0 = no clamp)");
   // The compensation gain g = f₀ / m̄₀ on a flat lattice of the rest spacing 2r: a particle k
@@ -614,7 +616,7 @@ AnisotropicField::AnisotropicField(const AnisotropicSettings& s)
     }
     if (a > 0.0 && f[0] > 0.0) {
       gain_ = f[0] / (a / b);
-      cap_ = f[0];
+      cap_ = s.compensation_cap * f[0];
     }
   }
 }
@@ -746,6 +748,7 @@ std::unique_ptr<FieldMethod> make_anisotropic_field(const FieldOptions& o, const
   a.kappa = o.aniso_ks;
   a.max_stretch = o.aniso_max_stretch;
   a.compensate = o.aniso_compensate;
+  a.compensation_cap = o.aniso_compensation_cap;
   auto f = std::make_unique<AnisotropicField>(a);
   std::vector<MethodParameter> params = {
       {"aniso",
@@ -753,6 +756,9 @@ std::unique_ptr<FieldMethod> make_anisotropic_field(const FieldOptions& o, const
         o.aniso_max_stretch},
        true}};
   if (!o.aniso_compensate) params.push_back({"aniso_no_compensation", {true}, false});
+  // Recorded only when not 1 (caches written before the option keep their parameters).
+  if (o.aniso_compensate && o.aniso_compensation_cap != 1.0)
+    params.push_back({"aniso_compensation_cap", {o.aniso_compensation_cap}, false});
   f->set_parameters(params);
   return f;
 }

@@ -39,6 +39,10 @@ struct AnisotropicSettings {
   /// Boundary compensation of the centre smoothing (see the header comment); false
   /// (--aniso-no-compensation) is Yu & Turk's plain x̄ = x + λμ, whose surface lies ≈ 2 r inside.
   bool compensate = true;
+  /// --aniso-compensation-cap: the compensation per particle is at most this multiple of the
+  /// flat lattice's shift f₀ (1: a flat top stays, curved surfaces keep the centre smoothing's
+  /// curvature shrink, sphere R = 25 r −0.36 r; 1.15 takes that shrink back, −0.02 r). [1, 4].
+  double compensation_cap = 1.0;
 };
 
 

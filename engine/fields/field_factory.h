@@ -39,6 +39,8 @@ struct FieldOptions {
   double aniso_max_stretch = 0.0;
   /// --aniso-no-compensation sets false: plain Yu & Turk centre smoothing (surface ≈ 2.3 r in).
   bool aniso_compensate = true;
+  /// --aniso-compensation-cap: compensation ≤ this × the flat lattice's shift (anisotropic.h).
+  double aniso_compensation_cap = 1.0;
 
   // apkg07 (adams.h, Adams et al. 2007): per-particle distances d_i, φ = |x − x̄| − d̄, iso 0.
   int apkg_sweeps = 2;               ///< --apkg-sweeps: redistancing rounds after the init
