@@ -7,6 +7,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <optional>
 #include <random>
 
 #include "engine/fields/anisotropic.h"
@@ -503,7 +504,7 @@ TEST_CASE("anisotropic: a jittered slab's surface lies at its top layer + half a
 }
 
 // The same on a jittered lattice ball against the volume-equivalent sphere (radius
-// ∛(3N/4π)·2r), one closed component.
+// ∛(3N/4π)·2r), one closed component; with --aniso-compensation-cap 1.15 nearer still.
 TEST_CASE("anisotropic: a jittered ball keeps the volume-equivalent radius",
           "[fields][anisotropic]") {
   const double r = 0.05, dp = 2 * r, dx = 0.5 * r, R = 15 * dp;
@@ -513,9 +514,12 @@ TEST_CASE("anisotropic: a jittered ball keeps the volume-equivalent radius",
   for (auto& p : w.p)
     for (double& c : p) c += 0.2 * dp * u(rng);
   const double RV = dp * std::cbrt(3.0 * double(w.p.size()) / (4.0 * M_PI));
-  auto bias = [&](bool compensate, size_t& comps) {
+  auto bias = [&](bool compensate, size_t& comps, double cap = 1.0,
+                  std::optional<double> iso = std::nullopt) {
     FieldOptions o = field_options("anisotropic", r);
     o.aniso_compensate = compensate;
+    o.aniso_compensation_cap = cap;
+    o.iso = iso;
     const KeyedMesh m = reconstruct_field(w, *make_field(o), dx, 4096);
     comps = mesh_components(m);
     double s = 0.0;
@@ -534,41 +538,14 @@ TEST_CASE("anisotropic: a jittered ball keeps the volume-equivalent radius",
   CHECK(std::abs(b_new) <= 0.4);
   CHECK(b_old < -1.5);
   CHECK(c_new == 1);
-}
-
-// --aniso-compensation-cap: the cap at the flat lattice's shift f₀ keeps the curvature part of
-// the centre smoothing (a ball sits inside); 1.15 f₀ takes it back without moving a flat top
-// (where the cap does not bind) and keeps one component. Cap 1 is the default output.
-TEST_CASE("anisotropic: a compensation cap of 1.15 keeps a ball at the volume-equivalent radius",
-          "[fields][anisotropic]") {
-  const double r = 0.05, dp = 2 * r, dx = 0.5 * r, R = 15 * dp;
-  std::mt19937_64 rng(19);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  World w = from_scene_lattice(dp, R, {0.01, 0.02, -0.03});
-  for (auto& p : w.p)
-    for (double& c : p) c += 0.2 * dp * u(rng);
-  const double RV = dp * std::cbrt(3.0 * double(w.p.size()) / (4.0 * M_PI));
-  auto bias = [&](double cap, double iso, size_t& comps) {
-    FieldOptions o = field_options("anisotropic", r);
-    o.aniso_compensation_cap = cap;
-    o.iso = iso;
-    const KeyedMesh m = reconstruct_field(w, *make_field(o), dx, 4096);
-    comps = mesh_components(m);
-    double s = 0.0;
-    const size_t nv = m.positions.size() / 3;
-    for (size_t v = 0; v < nv; ++v) {
-      const double x = m.positions[3 * v] - 0.01, y = m.positions[3 * v + 1] - 0.02,
-                   z = m.positions[3 * v + 2] + 0.03;
-      s += std::sqrt(x * x + y * y + z * z);
-    }
-    return (s / double(nv) - RV) / r;
-  };
-  size_t c1 = 0, c115 = 0;
-  const double b1 = bias(1.0, 0.5, c1), b115 = bias(1.15, 0.4, c115);
-  INFO("bias: cap 1 (iso 0.5) " << b1 << " r, cap 1.15 (iso 0.4) " << b115 << " r");
-  CHECK(b1 < -0.2);
-  CHECK(std::abs(b115) <= 0.15);
-  CHECK(c115 == 1);
+  // --aniso-compensation-cap: the cap at the flat lattice's shift f₀ keeps the curvature part
+  // of the centre smoothing (the ball sits inside); 1.15 f₀ (iso 0.4) takes it back.
+  size_t c_cap = 0;
+  const double b_cap = bias(true, c_cap, 1.15, 0.4);
+  INFO("cap 1.15, iso 0.4: bias " << b_cap << " r, components " << c_cap);
+  CHECK(b_new < -0.2);
+  CHECK(std::abs(b_cap) <= 0.15);
+  CHECK(c_cap == 1);
   FieldOptions bad = field_options("anisotropic", r);
   bad.aniso_compensation_cap = 0.9;
   CHECK_THROWS(make_field(bad));
