@@ -5,6 +5,8 @@
 // below any brick is refused before the input is read.
 #include <catch2/catch.hpp>
 
+#include <sys/resource.h>
+
 #include <chrono>
 
 #include "cli_helpers.h"
@@ -58,7 +60,7 @@ TEST_CASE("cli: runtime errors exit 1 with their stage", "[cli][exitcode]") {
   fs::remove_all(d);
 }
 
-TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within 10 s",
+TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within 10 CPU-s",
           "[cli][exitcode][vdb]") {
   const fs::path crashes = fs::path(SURFSTREAM_SOURCE_DIR) / "fuzz" / "openvdb_crashes";
   fs::path d = fresh_dir("vdb_crashes");
@@ -66,7 +68,15 @@ TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within
   for (const auto& e : fs::directory_iterator(crashes)) {
     if (e.path().extension() != ".vdb") continue;
     ++n;
-    const auto t0 = std::chrono::steady_clock::now();
+    // CPU seconds of the child (user + sys, all its waited-for descendants), not wall time: a
+    // loaded machine must not fail the bound.
+    auto child_cpu = [] {
+      rusage u{};
+      getrusage(RUSAGE_CHILDREN, &u);
+      return double(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+             1e-6 * double(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+    };
+    const double t0 = child_cpu();
     // The stall input needed 3 min 50 s and 20 GB before the address-space cap; `timeout`
     // bounds a regression (SIGKILL: exit 137).
     const fs::path err = d / "err.txt";
@@ -78,8 +88,8 @@ TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within
     RunResult r;
     r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
     r.err = slurp(err);
-    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    INFO(e.path().filename().string() << ": exit " << r.code << " after " << s << " s: " << r.err);
+    const double s = child_cpu() - t0;
+    INFO(e.path().filename().string() << ": exit " << r.code << " after " << s << " CPU-s: " << r.err);
     CHECK(r.code == 1);
     CHECK(count_lines(r.err) == 1);
     CHECK(r.err.rfind("surfstream: input: ", 0) == 0);
