@@ -43,6 +43,22 @@ class Extractor {
     const double th = s.angle_deg * M_PI / 180.0;
     cos_sharp_ = std::cos(th);
     sin_sharp_ = std::sin(th);
+    if (s.solid) {
+      // Per node, once: the cut value (as at() computed it per cell corner) and whether the
+      // wall is farther than Δx, so that no edge from the node reaches the solid's term.
+      cut_.resize(size_t(box.count()));
+      far_.resize(size_t(box.count()));
+      size_t n = 0;
+      for (int64_t k = box.lo[2]; k <= box.hi[2]; ++k)
+        for (int64_t j = box.lo[1]; j <= box.hi[1]; ++j)
+          for (int64_t i = box.lo[0]; i <= box.hi[0]; ++i, ++n) {
+            const double w[3] = {L_.world(0, i), L_.world(1, j), L_.world(2, k)};
+            const double d = s.solid->distance(w);
+            const double term = double(iso_) - s.solid->scale * d;
+            cut_[n] = float(std::max(double(phi[n]), double(float(term))));
+            far_[n] = d > L_.dx;
+          }
+    }
   }
 
   // The node value as stored (the fluid field).
@@ -57,10 +73,26 @@ class Extractor {
   double solid_term(const double* w) const {
     return double(iso_) - s_.solid->scale * s_.solid->distance(w);
   }
+  // Index of a node in the box, or -1 outside it.
+  int64_t local(int64_t i, int64_t j, int64_t k) const {
+    i -= box_.lo[0];
+    j -= box_.lo[1];
+    k -= box_.lo[2];
+    if (i < 0 || j < 0 || k < 0 || i >= nx_ || j >= ny_ || k >= nz_) return -1;
+    return (k * ny_ + j) * nx_ + i;
+  }
+  // Both ends of a lattice edge more than Δx from the solid: the solid's term iso − k·s stays
+  // below iso along it (s is 1-Lipschitz), so the cut does not move the edge's crossing.
+  bool far_edge(const Index3& g, const Index3& h) const {
+    if (!s_.solid) return true;
+    const int64_t a = local(g[0], g[1], g[2]), b = local(h[0], h[1], h[2]);
+    return a >= 0 && b >= 0 && far_[size_t(a)] && far_[size_t(b)];
+  }
   // The node value meshed: the fluid field, cut by the solid.
   double at(int64_t i, int64_t j, int64_t k) const {
+    if (!s_.solid) return raw(i, j, k);
+    if (const int64_t n = local(i, j, k); n >= 0) return cut_[size_t(n)];
     const double v = raw(i, j, k);
-    if (!s_.solid) return v;
     const double w[3] = {L_.world(0, i), L_.world(1, j), L_.world(2, k)};
     return std::max(v, double(float(solid_term(w))));
   }
@@ -110,6 +142,13 @@ class Extractor {
     const double fa = at(g[0], g[1], g[2]), fb = at(h[0], h[1], h[2]);
     const double linear = (double(iso_) - fa) / (fb - fa);
     if (!s_.value && !s_.solid) return linear;
+    if (!s_.value && far_edge(g, h)) {
+      // The crossing of the uncut field: trilinear along a lattice edge is linear in t, so
+      // this is the root regula falsi would converge to (the sign of the case agrees: the
+      // solid's term is below iso at both ends).
+      const double ra = raw(g[0], g[1], g[2]), rb = raw(h[0], h[1], h[2]);
+      return (double(iso_) - ra) / (rb - ra);
+    }
     double w[3];
     for (int a = 0; a < 3; ++a) w[a] = L_.world(a, g[size_t(a)]);
     auto f = [&](double t) {
@@ -165,7 +204,9 @@ class Extractor {
       for (int a = 0; a < 3; ++a) w[a] = L_.world(a, g[size_t(a)]) + (a == axis ? t * L_.dx : 0.0);
       if (s_.gradient(w, n) && normalise3(n)) return true;
     }
-    if (s_.solid) {  // the solid's normal where its term is the larger (−∇s: out of the fluid)
+    Index3 h = g;
+    h[size_t(axis)] += 1;
+    if (s_.solid && !far_edge(g, h)) {  // the solid's normal where its term is the larger (−∇s)
       double w[3];
       for (int a = 0; a < 3; ++a) w[a] = L_.world(a, g[size_t(a)]) + (a == axis ? t * L_.dx : 0.0);
       if (solid_term(w) >= trilinear(w)) {
@@ -174,8 +215,6 @@ class Extractor {
         if (normalise3(n)) return true;
       }
     }
-    Index3 h = g;
-    h[size_t(axis)] += 1;
     double ga[3], gb[3];
     node_grad(g[0], g[1], g[2], ga);
     node_grad(h[0], h[1], h[2], gb);
@@ -338,6 +377,8 @@ class Extractor {
   const mc::CaseTable& table_;
   int64_t nx_, ny_, nz_;
   double cos_sharp_, sin_sharp_;
+  std::vector<float> cut_;     // with a solid: the cut node values
+  std::vector<uint8_t> far_;   // with a solid: node more than Δx from it
 };
 
 }  // namespace

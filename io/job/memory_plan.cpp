@@ -69,9 +69,10 @@ namespace {
 BrickMemory frame_brick_memory(const JobSettings& s, const BrickPlan& plan, const FieldMethod& field,
                                size_t max_gather, const FrameInput& in, uint64_t* vdb_reserve) {
   // The node stages run one after another on the brick's grid; the largest working copy
-  // counts: grid smoothing 2 floats per node, PDE reinitialisation 5, the solid boundary 1.
+  // counts: grid smoothing 2 floats per node, PDE reinitialisation 5, the solid boundary 1
+  // (its cut mesher's per-node cut value and wall flag after it: 5 bytes, 2 floats' room).
   const int stage_floats = std::max({s.grid_smoothing ? 2 : 0, s.pde_smoothing ? 5 : 0,
-                                     s.boundary.on ? 1 : 0});
+                                     s.boundary.on ? 2 : 0});
   BrickMemory b = brick_memory(plan, field, max_gather, in, s.attributes, stage_floats);
   *vdb_reserve = 0;
   if (s.field_vdb) {
