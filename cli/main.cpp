@@ -179,6 +179,15 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--temporal-bound", o.temporal_bound,
                 "--temporal: max distance of a filtered position from the measured one, "
                 "multiples of r (0.5)");
+  c->add_option("--temporal-predict", o.temporal_predict,
+                "--temporal: what predicts a particle's next position: neighbours (the affine "
+                "motion fitted to its neighbours' displacements: jitter damped, rigid motion "
+                "without lag) or particle (its own alpha-beta trend) (neighbours)");
+  c->add_option("--temporal-radius", o.temporal_radius,
+                "--temporal neighbours: support radius of the motion fit, multiples of r (8)");
+  c->add_option("--temporal-gradient-alpha", o.temporal_gradient_alpha,
+                "--temporal neighbours: weight of this frame's fitted motion gradient against the "
+                "carried one, (0, 1] (1)");
   c->add_option("--temporal-velocity", o.temporal_velocity,
                 "--temporal: what predicts the next position: auto (the velocity attribute when "
                 "present and --fps is given, else estimate), estimate (trend of the filtered "

@@ -1,12 +1,12 @@
-// temporal_filter.h — per-particle position filtering by id across frames (--temporal): an
-// alpha-beta (Holt) filter, p = x̃' + ṽ', x̃ = p + a (x − p), ṽ = ṽ' + b (x − p) per frame, the
-// correction clamped to |x̃ − x| ≤ bound (splashes stay sharp, lag is bounded). New particles
-// start at x; at their second frame ṽ = x − x' unfiltered, so constant velocity has zero lag
-// (gamma > 0: an acceleration term from the third frame; input velocities replace the trend).
-// Deterministic: the output depends only on the particle's id and the previous frame's state
-// (sorted by id, binary search), the same for any brick size, thread count or memory limit.
-// Cost: O(log N) per particle; 64 bytes per particle in memory (two frames' worth while a frame
-// is read), 60 on disk before zstd.
+// temporal_filter.h — per-particle position filtering by id across frames (--temporal). Default
+// (predict = neighbours): each particle's prediction p = x̃' + a + B (x̃' − x') applies the affine
+// motion (a, B) fitted by weighted least squares to its neighbours' displacements x − x' by id
+// (or their input velocities), x̃ = p + α (x − p), |x̃ − x| ≤ bound: rigid and affine motion is
+// followed exactly, jitter against the neighbourhood is damped. predict = particle: the older
+// alpha-beta(-gamma) filter on the particle's own trend. Deterministic: a particle's output
+// depends on the previous state (sorted by id) and its neighbours in ascending id order — any
+// brick size, thread count or memory limit. Cost: neighbours mode reads a frame twice (collect,
+// then bin) and fits a 4×4 system per particle; 120 B per particle held, +64 B while solving.
 #pragma once
 #include <cstdint>
 #include <span>
@@ -15,7 +15,15 @@
 namespace surfstream {
 
 struct TemporalSettings {
+  /// What predicts a particle's next position: its neighbours' affine motion (the default) or
+  /// its own trend (the alpha-beta filter).
+  enum class Predict { neighbours, particle };
+  Predict predict = Predict::neighbours;
+  double radius = 0;    ///< neighbours mode: the fit's support radius, world units (> 0)
   double alpha = 0.35;  ///< weight of the measured position, (0, 1]; 1 = no filtering
+  /// neighbours mode: weight of this frame's fitted motion gradient B against the carried one,
+  /// (0, 1]; 1 = no smoothing (B is constant for rigid rotation and steady shear)
+  double gradient_alpha = 1;
   double beta = 0.05;   ///< weight of the velocity correction, [0, 1); 0 = no trend (plain EMA)
   /// weight of the acceleration correction, [0, 1); 0 = alpha-beta. > 0: alpha-beta-gamma
   /// (constant acceleration: rotation and gravity without lag, from a particle's third frame)
@@ -31,15 +39,18 @@ struct TemporalSettings {
 struct TemporalRecord {
   int64_t id = 0;
   double x[3] = {0, 0, 0};  ///< filtered position, world units
+  double xr[3] = {0, 0, 0}; ///< measured (raw) position, world units
   float v[3] = {0, 0, 0};   ///< filtered velocity, world units per frame
   float acc[3] = {0, 0, 0}; ///< filtered acceleration, world units per frame² (gamma > 0)
   uint32_t age = 0;         ///< frames seen before this one (saturating)
+  float grad[9] = {};       ///< neighbours mode: smoothed motion gradient ∂d_c/∂y_m at [3m + c]
 };
 
 /// What filtering a frame did (for --stats-json).
 struct TemporalFrameStats {
   uint64_t carried = 0, fresh = 0, clamped = 0, duplicates = 0;
   double sum_correction = 0;  ///< Σ |x̃ − x|, world units
+  double solve_s = 0;         ///< neighbours mode: the solve's wall time
 };
 
 class TemporalFilter {
@@ -60,16 +71,28 @@ class TemporalFilter {
   /// (the first of duplicate ids wins), counts duplicates and makes it the previous state.
   void append(std::span<const TemporalRecord> records);
   void finish_frame(TemporalFrameStats& stats);
+
+  /// Neighbours mode, between a frame's two reads: the appended records hold (id, measured
+  /// position xr, input velocity per frame in v); sorts them (duplicates: the first wins) and
+  /// computes every filtered position x against the previous state (parallel, deterministic).
+  void solve(TemporalFrameStats& stats);
+  /// Neighbours mode, after solve(): x (the measured position of a particle with this id) is
+  /// replaced by its filtered position (shifted by the first one's correction for a duplicate
+  /// id); unchanged for an unknown id.
+  void filtered_position(int64_t id, double x[3]) const;
+  bool neighbours() const { return s_.predict == TemporalSettings::Predict::neighbours; }
   /// Drops every carried particle (first frame, a gap in the frames).
   void reset();
 
   size_t previous_size() const { return prev_.size(); }
   /// Bytes held now (previous state + the one being built).
   uint64_t resident_bytes() const {
-    return (prev_.capacity() + next_.capacity()) * sizeof(TemporalRecord);
+    return (prev_.capacity() + next_.capacity()) * sizeof(TemporalRecord) + scratch_bytes_;
   }
-  static constexpr uint64_t bytes_per_particle = sizeof(TemporalRecord);
-  static constexpr uint64_t state_file_bytes_per_particle = 60;  ///< save(), before zstd
+  /// Per particle of a frame: its record, and solve()'s scratch (previous index, displacement,
+  /// float position, neighbour grid).
+  static constexpr uint64_t bytes_per_particle = sizeof(TemporalRecord) + 64;
+  static constexpr uint64_t state_file_bytes_per_particle = 120;  ///< save(), before zstd
 
   /// The previous state as bytes (SoA: ids, positions, velocities; deterministic) and back.
   std::vector<uint8_t> save() const;
@@ -78,6 +101,9 @@ class TemporalFilter {
  private:
   TemporalSettings s_;
   std::vector<TemporalRecord> prev_, next_;
+  bool next_sorted_ = false;  ///< solve() sorted next_ already
+  uint64_t scratch_bytes_ = 0;  ///< solve()'s scratch high water, until finish_frame
+  void sort_next(TemporalFrameStats& stats);
 };
 
 }  // namespace surfstream

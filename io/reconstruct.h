@@ -98,6 +98,11 @@ struct ReconstructOptions {
   double temporal_beta = 0.05;     ///< weight of the velocity (trend) correction, [0, 1)
   double temporal_gamma = 0;       ///< weight of the acceleration correction, [0, 1); 0 = off
   double temporal_bound = 0.5;     ///< max |filtered − measured| position, multiples of r
+  /// What predicts a particle's position: neighbours (the affine motion fitted to the
+  /// neighbours' displacements; the default) | particle (its own alpha-beta trend)
+  std::string temporal_predict = "neighbours";
+  double temporal_radius = 8;      ///< neighbours: the fit's support radius, multiples of r
+  double temporal_gradient_alpha = 1;  ///< neighbours: weight of this frame's motion gradient
   /// What predicts a particle's next position: auto (input when the input has velocities and
   /// --fps is given, else estimate) | estimate (the trend of the filtered positions) | input
   /// (the velocity attribute, Δt = step / --fps; required)

@@ -120,7 +120,8 @@ nlohmann::json temporal_frame_stats(const TemporalFrameStats& t, const std::stri
           {"mean_correction_r", n ? t.sum_correction / double(n) / particle_radius : 0.0},
           {"state_bytes", resident_bytes},
           {"read_high_water_bytes", read_high_water_bytes},
-          {"state_file_bytes", file_bytes}};
+          {"state_file_bytes", file_bytes},
+          {"solve_s", t.solve_s}};
 }
 
 uint64_t peak_rss_bytes() {

@@ -14,6 +14,16 @@
 namespace surfstream {
 
 nlohmann::json temporal_parameters(const ReconstructOptions& o) {
+  if (o.temporal_predict == "neighbours") {
+    nlohmann::json t = {{"filter", "neighbours-affine"},
+                        {"alpha", o.temporal_alpha},
+                        {"radius_r", o.temporal_radius},
+                        {"gradient_alpha", o.temporal_gradient_alpha},
+                        {"bound_r", o.temporal_bound},
+                        {"velocity", o.temporal_velocity}};
+    if (o.temporal_velocity == "input" && o.fps) t["fps"] = *o.fps;
+    return t;
+  }
   nlohmann::json t = {{"filter", "alpha-beta"},
                       {"alpha", o.temporal_alpha},
                       {"beta", o.temporal_beta},

@@ -56,6 +56,11 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   f.source = path;
   const Lattice& lat = plan.lattice;
   auto reader = open_input(path, o.input_format, s.particle_radius, {o.npz_key, o.h5_path});
+  // --temporal's neighbours mode reads the frame twice: the first pass only collects every
+  // particle's (id, position, velocity) for the filter's solve (temporal_filter.h), the second
+  // bins the filtered positions.
+  const bool two_pass = temporal && temporal->neighbours();
+  bool collecting = two_pass;
   const bool with_id = reader->info().attributes.id;
   f.ids = with_id;
   AttributeSet want = s.attributes;
@@ -86,8 +91,11 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   check_free_space(reader->info().declared_count, o.outdir, spill,
                    lattice_particle_bytes({with_id, want.velocity, want.density}),
                    temporal ? TemporalFilter::state_file_bytes_per_particle : 0);
-  f.bins = std::make_unique<SpillBins>(plan, spill,
-                                       AttributeSet{with_id, want.velocity, want.density});
+  auto make_bins = [&] {
+    f.bins = std::make_unique<SpillBins>(plan, spill,
+                                         AttributeSet{with_id, want.velocity, want.density});
+  };
+  if (!two_pass) make_bins();
   for (int a = 0; a < 3; ++a) {
     f.lo[a] = INFINITY;
     f.hi[a] = -INFINITY;
@@ -126,6 +134,8 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   };
   bool done_reading = false;
   auto t_pass = Clock::now();
+  auto run_pass = [&] {
+  done_reading = false;
   tbb::parallel_pipeline(
         tokens,
         tbb::make_filter<void, Block*>(
@@ -193,7 +203,19 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                         continue;
                       }
                     }
-                    if (temporal) {  // filtered by id before binning (temporal_filter.h)
+                    if (collecting) {  // first pass: the filter's input only
+                      TemporalRecord& rec = blk->carry.emplace_back();
+                      rec.id = ids ? b.id[i] : 0;
+                      for (int a = 0; a < 3; ++a) rec.xr[a] = w[a];
+                      if (vin) {
+                        const float v[3] = {b.vx[i], b.vy[i], b.vz[i]};
+                        for (int a = 0; a < 3; ++a) rec.v[a] = float(v[a] * s.temporal->input_dt);
+                      }
+                      continue;
+                    }
+                    if (two_pass) {
+                      temporal->filtered_position(ids ? b.id[i] : 0, w);
+                    } else if (temporal) {  // filtered by id before binning (temporal_filter.h)
                       const float v[3] = {vin ? b.vx[i] : 0.f, vin ? b.vy[i] : 0.f,
                                           vin ? b.vz[i] : 0.f};
                       TemporalRecord& rec = blk->carry.emplace_back();
@@ -250,6 +272,11 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                                        "--cell-size or move --anchor");
                   if (blk->missing_velocity) throw missing(kVelocityAttribute);
                   if (blk->missing_density) throw missing(kDensityAttribute);
+                  if (collecting) {
+                    temporal->append(blk->carry);
+                    give(blk);
+                    return;
+                  }
                   const LatticeParticles& keep = blk->keep;
                   if (want.velocity || want.density)
                     f.bins->add(keep, blk->keys.data());
@@ -262,7 +289,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                     f.attr_hi[c] = std::max(f.attr_hi[c], blk->attr_hi[c]);
                   }
                   f.particles += keep.size();
-                  if (temporal) {
+                  if (temporal && !two_pass) {
                     temporal->append(blk->carry);
                     TemporalFrameStats& ts = f.temporal;
                     ts.carried += blk->tstats.carried;
@@ -278,6 +305,18 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                   }
                   give(blk);
                 }));
+  };
+  if (two_pass) {
+    run_pass();
+    if (stop_requested()) interrupted("while reading " + path);
+    auto t_solve = Clock::now();
+    temporal->solve(f.temporal);
+    f.temporal.solve_s = seconds_since(t_solve);
+    collecting = false;
+    reader = open_input(path, o.input_format, s.particle_radius, {o.npz_key, o.h5_path});
+    make_bins();
+  }
+  run_pass();
   if (stop_requested()) interrupted("while reading " + path);
   // Reading overlaps binning: "bin" is the rest of the pass's wall time, so read + bin is it.
   f.bin_s = std::max(0.0, seconds_since(t_pass) - f.read_s);

@@ -37,7 +37,8 @@ struct FrameInput {
 /// Error(Stage::lattice) when the particles leave the lattice's key range; interrupted() on a
 /// signal. With `temporal` (--temporal) every kept particle's position is filtered by id
 /// against the filter's previous state before binning, and the filter's next state is built
-/// (finish_frame is the caller's); the input must carry ids.
+/// (finish_frame is the caller's); the input must carry ids. Neighbours mode reads the input
+/// twice: collect (id, position, velocity), solve, then bin the filtered positions.
 FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o, const JobSettings& s,
                         const BrickPlan& plan, TemporalFilter* temporal = nullptr);
 

@@ -111,6 +111,11 @@ void validate(const ReconstructOptions& o) {
     if (!(o.temporal_bound >= 0 && o.temporal_bound <= 8))
       throw Error(Stage::settings, "--temporal-bound must be between 0 and 8 (multiples of r)");
     one_of(o.temporal_velocity, {"auto", "estimate", "input"}, "--temporal-velocity");
+    one_of(o.temporal_predict, {"neighbours", "particle"}, "--temporal-predict");
+    if (!(o.temporal_gradient_alpha > 0 && o.temporal_gradient_alpha <= 1))
+      throw Error(Stage::settings, "--temporal-gradient-alpha must be in (0, 1]");
+    if (!(o.temporal_radius >= 1 && o.temporal_radius <= 32))
+      throw Error(Stage::settings, "--temporal-radius must be between 1 and 32 (multiples of r)");
     if (o.temporal_velocity == "input" && !(o.fps && *o.fps > 0))
       throw Error(Stage::settings, "--temporal-velocity input needs --fps (Δt = step / fps)");
   }
@@ -319,7 +324,14 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
     t.gamma = o.temporal_gamma;
     t.bound = o.temporal_bound * r;
     const bool fps = o.fps && *o.fps > 0;
-    if (o.temporal_velocity == "input" || (o.temporal_velocity == "auto" && fps))
+    const bool neighbours = o.temporal_predict == "neighbours";
+    t.predict = neighbours ? TemporalSettings::Predict::neighbours
+                           : TemporalSettings::Predict::particle;
+    t.radius = o.temporal_radius * r;
+    t.gradient_alpha = o.temporal_gradient_alpha;
+    // Neighbours mode measures displacements by id (exact); auto uses velocities only for the
+    // particle filter.
+    if (o.temporal_velocity == "input" || (o.temporal_velocity == "auto" && fps && !neighbours))
       t.input_dt = double(s.frame_step) / *o.fps;
     t.require_input = o.temporal_velocity == "input";
     s.temporal = t;

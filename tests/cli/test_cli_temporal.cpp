@@ -6,6 +6,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -54,12 +55,60 @@ void write_frames(const fs::path& dir, int n, double noise, std::vector<int> ski
   }
 }
 
+// Frames 0..n-1 of the same jittered ball (no per-frame noise) rotated by `deg` degrees per
+// frame about (1, 2, 3) through the origin.
+std::array<double, 9> rotation_matrix(double deg) {
+  const double l = std::sqrt(14.0), a[3] = {1 / l, 2 / l, 3 / l}, t = deg * M_PI / 180;
+  const double c = std::cos(t), s = std::sin(t), C = 1 - c;
+  return {c + a[0] * a[0] * C,        a[0] * a[1] * C - a[2] * s, a[0] * a[2] * C + a[1] * s,
+          a[1] * a[0] * C + a[2] * s, c + a[1] * a[1] * C,        a[1] * a[2] * C - a[0] * s,
+          a[2] * a[0] * C - a[1] * s, a[2] * a[1] * C + a[0] * s, c + a[2] * a[2] * C};
+}
+
+void write_rotating(const fs::path& dir, int n, double deg, double rad = 5.5) {
+  const int m = int(rad) + 1;
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<std::array<double, 3>> p;
+  for (int k = -m; k <= m; ++k)
+    for (int j = -m; j <= m; ++j)
+      for (int i = -m; i <= m; ++i)
+        if (i * i + j * j + k * k <= rad * rad)
+          p.push_back({(i + 0.2 * u(rng)) * kH, (j + 0.2 * u(rng)) * kH, (k + 0.2 * u(rng)) * kH});
+  const std::array<double, 9> R = rotation_matrix(deg);
+  for (int f = 0; f < n; ++f) {
+    std::ofstream o(dir / ("f_" + std::to_string(f) + ".ply"), std::ios::binary);
+    o << "ply\nformat binary_little_endian 1.0\nelement vertex " << p.size()
+      << "\nproperty double x\nproperty double y\nproperty double z\nproperty int id\n"
+         "end_header\n";
+    for (size_t i = 0; i < p.size(); ++i) {
+      const int32_t id = int32_t(i);
+      o.write(reinterpret_cast<const char*>(p[i].data()), 24);
+      o.write(reinterpret_cast<const char*>(&id), 4);
+      std::array<double, 3> q{};
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) q[r] += R[3 * r + c] * p[i][c];
+      p[i] = q;
+    }
+  }
+}
+
 // Mean surface radius about the body's known centre in 8 (z) × 16 (azimuth) direction bins.
-std::vector<double> radial_profile(const DecodedMesh& m, int frame) {
+// With `body` (row-major rotation matrices per frame), the vertices are rotated back by the
+// frame's transposed rotation instead of translated back.
+std::vector<double> radial_profile(const DecodedMesh& m, int frame,
+                                   const std::vector<std::array<double, 9>>* body = nullptr) {
   std::vector<double> sum(128, 0), cnt(128, 0);
   for (size_t v = 0; v < m.vertex_count(); ++v) {
     double d[3];
-    for (int a = 0; a < 3; ++a) d[a] = m.positions[3 * v + a] - frame * kStep[a];
+    for (int a = 0; a < 3; ++a) d[a] = m.positions[3 * v + a] - (body ? 0.0 : frame * kStep[a]);
+    if (body) {
+      const std::array<double, 9>& R = (*body)[size_t(frame)];
+      double q[3] = {0, 0, 0};
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) q[r] += R[3 * c + r] * d[c];
+      std::memcpy(d, q, sizeof d);
+    }
     const double rad = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
     const int zb = std::clamp(int((d[2] / rad + 1) * 4), 0, 7);
     const int ab = std::clamp(int((std::atan2(d[1], d[0]) + M_PI) / (2 * M_PI) * 16), 0, 15);
@@ -72,11 +121,12 @@ std::vector<double> radial_profile(const DecodedMesh& m, int frame) {
 
 // Mean over frame pairs (f-1, f), f = 2..n-1, of the RMS change of the radial profile after
 // removing the known motion, in units of r: 0 for a surface that moves rigidly.
-double shape_change_r(const fs::path& cache, int n) {
+double shape_change_r(const fs::path& cache, int n,
+                      const std::vector<std::array<double, 9>>* body = nullptr) {
   double total = 0;
-  std::vector<double> prev = radial_profile(welded(cache, 1), 1);
+  std::vector<double> prev = radial_profile(welded(cache, 1), 1, body);
   for (int f = 2; f < n; ++f) {
-    const std::vector<double> cur = radial_profile(welded(cache, f), f);
+    const std::vector<double> cur = radial_profile(welded(cache, f), f, body);
     double s = 0;
     int k = 0;
     for (int b = 0; b < 128; ++b)
@@ -148,6 +198,37 @@ TEST_CASE("temporal: a jittered rigidly translating body moves rigidly with --te
   CHECK(slurp(s.d / "plain" / "manifest.json").find("\"temporal\"") == std::string::npos);
   CHECK(slurp(s.d / "filtered" / "manifest.json").find("\"temporal\"") != std::string::npos);
   fs::remove_all(s.d);
+}
+
+TEST_CASE("temporal: a rotating body turns without lag (the particle filter lags)",
+          "[cli][temporal]") {
+  const fs::path d = fresh_dir("temporal_rotate");
+  constexpr int n = 6;
+  write_rotating(d, n, 5.0);
+  std::vector<std::array<double, 9>> body(n);
+  const std::array<double, 9> R = rotation_matrix(5.0);
+  body[0] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  for (int f = 1; f < n; ++f) {
+    body[f] = {};
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c)
+        for (int k = 0; k < 3; ++k) body[f][3 * r + c] += R[3 * r + k] * body[f - 1][3 * k + c];
+  }
+  const std::string in = (d / "f_{}.ply").string() + " -r 0.01 --quiet --brick-cells 1024 " +
+                         "--frames 0:" + std::to_string(n - 1) + " -o ";
+  double change[3];
+  const char* opts[3] = {"", "--temporal", "--temporal --temporal-predict particle"};
+  for (int k = 0; k < 3; ++k) {
+    RunResult r = run_cli("reconstruct " + in + (d / std::to_string(k)).string() + " " + opts[k]);
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+    change[k] = shape_change_r(d / std::to_string(k), n, &body);
+  }
+  INFO("shape change per frame in the body frame: plain " << change[0] << " r, --temporal "
+       << change[1] << " r, particle filter " << change[2] << " r");
+  CHECK(change[1] < change[0] + 0.002);  // the neighbours' affine motion is the rotation
+  CHECK(change[2] > 2 * change[0]);      // the particle's own trend lags the turn
+  fs::remove_all(d);
 }
 
 TEST_CASE("temporal: bricks 16 vs 64, a spilled run and resumes give identical output",
