@@ -70,9 +70,13 @@ SPRAY = ["--spray", "remove", "--spray-min-cluster", "16", "--spray-link", "4",
 RECIPES += [{"name": m + "+spray", "tool": "surfstream", "method": m, "smoothing": "none",
              "spray": True, "args": a + SMOOTHING[0][1] + SPRAY + COMMON}
             for m, a in METHODS if m in ("zb05", "sph")]
-# --temporal (issue #18): the alpha-beta position filter by id, its settings pinned.
-TEMPORAL = ["--temporal", "--temporal-alpha", "0.35", "--temporal-beta", "0.05",
-            "--temporal-gamma", "0", "--temporal-bound", "0.5", "--temporal-velocity", "auto"]
+# --temporal (issue #18): the position filter by id. --temporal-predict auto: the neighbours'
+# affine motion (alpha 0.05, bound 1 r, radius 10 r: the defaults of that mode) where the scene
+# has no velocities; the particle's own input velocity (alpha-beta, alpha 0.35, beta 0.05, bound
+# 0.5 r) with --fps, i.e. the dam break. alpha and bound are the modes' defaults (not pinned: one
+# recipe runs both modes).
+TEMPORAL = ["--temporal", "--temporal-predict", "auto", "--temporal-radius", "10",
+            "--temporal-beta", "0.05", "--temporal-gamma", "0", "--temporal-velocity", "auto"]
 TEMPORAL_BASES = ["zb05", "zb05/weighted25", "sph", "sph/weighted25"]
 RECIPES += [dict(r, name=r["name"] + "+temporal", args=r["args"] + TEMPORAL)
             for r in list(RECIPES) if r["name"] in TEMPORAL_BASES]

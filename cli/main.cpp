@@ -168,26 +168,25 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "I/N or auto (Slurm array task / mpirun rank): compute shard I of N's bricks; "
                 "the last shard composes manifest.json (docs/cluster.md)");
   c->add_flag("--temporal", o.temporal,
-              "filter particle positions by id across frames (alpha-beta filter; needs ids; "
-              "state kept in OUTDIR/state)");
+              "filter particle positions by id across frames (predicted by the neighbours' "
+              "motion or the particle's own; needs ids; state kept in OUTDIR/state)");
   c->add_option("--temporal-alpha", o.temporal_alpha,
-                "--temporal: weight of the measured position, (0, 1] (0.35)");
+                "--temporal: weight of the measured position, (0, 1] (0.05 neighbours, 0.35 "
+                "particle)");
   c->add_option("--temporal-beta", o.temporal_beta,
                 "--temporal: weight of the velocity correction, [0, 1) (0.05)");
   c->add_option("--temporal-gamma", o.temporal_gamma,
                 "--temporal: weight of the acceleration correction, [0, 1); 0 = alpha-beta (0)");
   c->add_option("--temporal-bound", o.temporal_bound,
                 "--temporal: max distance of a filtered position from the measured one, "
-                "multiples of r (0.5)");
+                "multiples of r (1 neighbours, 0.5 particle)");
   c->add_option("--temporal-predict", o.temporal_predict,
                 "--temporal: what predicts a particle's next position: neighbours (the affine "
-                "motion fitted to its neighbours' displacements: jitter damped, rigid motion "
-                "without lag) or particle (its own alpha-beta trend) (neighbours)");
+                "motion fitted to its neighbours' displacements by id: jitter damped, rigid "
+                "motion without lag), particle (its own alpha-beta trend or input velocity) or "
+                "auto (particle with --fps and input velocities, else neighbours) (auto)");
   c->add_option("--temporal-radius", o.temporal_radius,
-                "--temporal neighbours: support radius of the motion fit, multiples of r (8)");
-  c->add_option("--temporal-gradient-alpha", o.temporal_gradient_alpha,
-                "--temporal neighbours: weight of this frame's fitted motion gradient against the "
-                "carried one, (0, 1] (1)");
+                "--temporal neighbours: support radius of the motion fit, multiples of r (10)");
   c->add_option("--temporal-velocity", o.temporal_velocity,
                 "--temporal: what predicts the next position: auto (the velocity attribute when "
                 "present and --fps is given, else estimate), estimate (trend of the filtered "

@@ -148,7 +148,7 @@ void TemporalFilter::solve(TemporalFrameStats& stats) {
   const size_t m = carried.size();
   const bool use_input = s_.input_dt > 0;
   std::vector<float> gx(m), gy(m), gz(m);
-  std::vector<double> disp(3 * m);
+  std::vector<double> disp(3 * m), pos(3 * m);  // displacement, previous measured position
   double origin[3] = {0, 0, 0};
   if (m) std::memcpy(origin, prev_[prev_of[carried[0]]].xr, sizeof origin);
   for (size_t c = 0; c < m; ++c) {
@@ -157,6 +157,7 @@ void TemporalFilter::solve(TemporalFrameStats& stats) {
     gx[c] = float(old.xr[0] - origin[0]);
     gy[c] = float(old.xr[1] - origin[1]);
     gz[c] = float(old.xr[2] - origin[2]);
+    for (int a = 0; a < 3; ++a) pos[3 * c + a] = old.xr[a];
     for (int a = 0; a < 3; ++a)
       disp[3 * c + a] = use_input ? 0.5 * (double(old.v[a]) + double(cur.v[a]))
                                   : cur.xr[a] - old.xr[a];
@@ -165,7 +166,7 @@ void TemporalFilter::solve(TemporalFrameStats& stats) {
   NeighborGrid grid;
   if (m) grid.build(gx.data(), gy.data(), gz.data(), m, R, 2);
   scratch_bytes_ = prev_of.capacity() * 4 + carried.capacity() * 4 + 3 * m * 4 +
-                   disp.capacity() * 8 + grid.bytes() + 8 * m;
+                   (disp.capacity() + pos.capacity()) * 8 + grid.bytes() + 8 * n;
   std::atomic<uint64_t> n_clamped{0};
   std::vector<double> correction(n, 0.0);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, m, 256), [&](const tbb::blocked_range<size_t>& rg) {
@@ -184,8 +185,8 @@ void TemporalFilter::solve(TemporalFrameStats& stats) {
       double M[4][4] = {}, b[4][3] = {};
       for (size_t t = 0; t < nk; ++t) {
         const uint32_t k = nb[t];
-        const TemporalRecord& ok = prev_[prev_of[carried[k]]];
-        const double dy[3] = {ok.xr[0] - old.xr[0], ok.xr[1] - old.xr[1], ok.xr[2] - old.xr[2]};
+        const double* yk = &pos[3 * k];
+        const double dy[3] = {yk[0] - old.xr[0], yk[1] - old.xr[1], yk[2] - old.xr[2]};
         const double q = 1 - (dy[0] * dy[0] + dy[1] * dy[1] + dy[2] * dy[2]) / R2;
         if (!(q > 0)) continue;
         const double w = q;
@@ -201,26 +202,9 @@ void TemporalFilter::solve(TemporalFrameStats& stats) {
       for (int i = 1; i < 4; ++i) M[i][i] += ridge;
       double p[3];
       const double e[3] = {old.x[0] - old.xr[0], old.x[1] - old.xr[1], old.x[2] - old.xr[2]};
-      // The weighted centroid's offset: the fit is best determined there.
-      const double cen[3] = {M[0][1] / M[0][0], M[0][2] / M[0][0], M[0][3] / M[0][0]};
       if (solve4(M, b)) {
-        // p = x̃' + d(centroid) + B̂ (x̃' − centroid), B̂ the gradient smoothed over frames (a
-        // particle's first fit starts it): the extrapolation from the centroid to a surface
-        // particle is what carries the fit's noise.
-        for (int m = 0; m < 3; ++m)
-          for (int a = 0; a < 3; ++a) {
-            const double g = b[1 + m][a];
-            rec.grad[3 * m + a] =
-                old.age == 0 ? float(g)
-                             : float(old.grad[3 * m + a] +
-                                     s_.gradient_alpha * (g - double(old.grad[3 * m + a])));
-          }
-        for (int a = 0; a < 3; ++a) {
-          double v = b[0][a];
-          for (int m = 0; m < 3; ++m)
-            v += b[1 + m][a] * cen[m] + double(rec.grad[3 * m + a]) * (e[m] - cen[m]);
-          p[a] = old.x[a] + v;
-        }
+        for (int a = 0; a < 3; ++a)
+          p[a] = old.x[a] + b[0][a] + b[1][a] * e[0] + b[2][a] * e[1] + b[3][a] * e[2];
       } else {  // degenerate (cannot happen with the particle itself at weight 1): own motion
         for (int a = 0; a < 3; ++a) p[a] = old.x[a] + disp[3 * c + a];
       }
@@ -282,8 +266,6 @@ std::vector<uint8_t> TemporalFilter::save() const {
     for (const TemporalRecord& r : prev_) std::memcpy(p, &r.x[a], 8), p += 8;
   for (int a = 0; a < 3; ++a)
     for (const TemporalRecord& r : prev_) std::memcpy(p, &r.xr[a], 8), p += 8;
-  for (int a = 0; a < 9; ++a)
-    for (const TemporalRecord& r : prev_) std::memcpy(p, &r.grad[a], 4), p += 4;
   for (int a = 0; a < 3; ++a)
     for (const TemporalRecord& r : prev_) std::memcpy(p, &r.v[a], 4), p += 4;
   for (int a = 0; a < 3; ++a)
@@ -304,8 +286,6 @@ void TemporalFilter::load(std::span<const uint8_t> in) {
     for (TemporalRecord& r : v) std::memcpy(&r.x[a], p, 8), p += 8;
   for (int a = 0; a < 3; ++a)
     for (TemporalRecord& r : v) std::memcpy(&r.xr[a], p, 8), p += 8;
-  for (int a = 0; a < 9; ++a)
-    for (TemporalRecord& r : v) std::memcpy(&r.grad[a], p, 4), p += 4;
   for (int a = 0; a < 3; ++a)
     for (TemporalRecord& r : v) std::memcpy(&r.v[a], p, 4), p += 4;
   for (int a = 0; a < 3; ++a)

@@ -6,7 +6,8 @@
 // alpha-beta(-gamma) filter on the particle's own trend. Deterministic: a particle's output
 // depends on the previous state (sorted by id) and its neighbours in ascending id order — any
 // brick size, thread count or memory limit. Cost: neighbours mode reads a frame twice (collect,
-// then bin) and fits a 4×4 system per particle; 120 B per particle held, +64 B while solving.
+// then bin) and fits a 4×4 system per particle; 88 B per particle held, +104 B while solving
+// (before the bins fill).
 #pragma once
 #include <cstdint>
 #include <span>
@@ -21,9 +22,6 @@ struct TemporalSettings {
   Predict predict = Predict::neighbours;
   double radius = 0;    ///< neighbours mode: the fit's support radius, world units (> 0)
   double alpha = 0.35;  ///< weight of the measured position, (0, 1]; 1 = no filtering
-  /// neighbours mode: weight of this frame's fitted motion gradient B against the carried one,
-  /// (0, 1]; 1 = no smoothing (B is constant for rigid rotation and steady shear)
-  double gradient_alpha = 1;
   double beta = 0.05;   ///< weight of the velocity correction, [0, 1); 0 = no trend (plain EMA)
   /// weight of the acceleration correction, [0, 1); 0 = alpha-beta. > 0: alpha-beta-gamma
   /// (constant acceleration: rotation and gravity without lag, from a particle's third frame)
@@ -43,7 +41,6 @@ struct TemporalRecord {
   float v[3] = {0, 0, 0};   ///< filtered velocity, world units per frame
   float acc[3] = {0, 0, 0}; ///< filtered acceleration, world units per frame² (gamma > 0)
   uint32_t age = 0;         ///< frames seen before this one (saturating)
-  float grad[9] = {};       ///< neighbours mode: smoothed motion gradient ∂d_c/∂y_m at [3m + c]
 };
 
 /// What filtering a frame did (for --stats-json).
@@ -87,12 +84,15 @@ class TemporalFilter {
   size_t previous_size() const { return prev_.size(); }
   /// Bytes held now (previous state + the one being built).
   uint64_t resident_bytes() const {
-    return (prev_.capacity() + next_.capacity()) * sizeof(TemporalRecord) + scratch_bytes_;
+    return (prev_.capacity() + next_.capacity()) * sizeof(TemporalRecord);
   }
-  /// Per particle of a frame: its record, and solve()'s scratch (previous index, displacement,
-  /// float position, neighbour grid).
-  static constexpr uint64_t bytes_per_particle = sizeof(TemporalRecord) + 64;
-  static constexpr uint64_t state_file_bytes_per_particle = 120;  ///< save(), before zstd
+  /// The last solve()'s scratch (freed before the frame's bins fill), until finish_frame.
+  uint64_t scratch_bytes() const { return scratch_bytes_; }
+  /// Per particle of a frame: its record; solve()'s scratch (previous index, displacement,
+  /// float position, neighbour grid), alive before the bins are.
+  static constexpr uint64_t bytes_per_particle = sizeof(TemporalRecord);
+  static constexpr uint64_t solve_scratch_bytes_per_particle = 104;
+  static constexpr uint64_t state_file_bytes_per_particle = 84;  ///< save(), before zstd
 
   /// The previous state as bytes (SoA: ids, positions, velocities; deterministic) and back.
   std::vector<uint8_t> save() const;

@@ -94,15 +94,17 @@ struct ReconstructOptions {
   /// --temporal: per-particle position filtering by id across frames (temporal_filter.h);
   /// needs ids. Carried in OUTDIR/state/ (carried_state.h).
   bool temporal = false;
-  double temporal_alpha = 0.35;    ///< weight of the measured position, (0, 1]
+  /// weight of the measured position, (0, 1]; unset: 0.05 (neighbours), 0.35 (particle)
+  std::optional<double> temporal_alpha;
   double temporal_beta = 0.05;     ///< weight of the velocity (trend) correction, [0, 1)
   double temporal_gamma = 0;       ///< weight of the acceleration correction, [0, 1); 0 = off
-  double temporal_bound = 0.5;     ///< max |filtered − measured| position, multiples of r
+  /// max |filtered − measured| position, multiples of r; unset: 1 (neighbours), 0.5 (particle)
+  std::optional<double> temporal_bound;
   /// What predicts a particle's position: neighbours (the affine motion fitted to the
-  /// neighbours' displacements; the default) | particle (its own alpha-beta trend)
-  std::string temporal_predict = "neighbours";
-  double temporal_radius = 8;      ///< neighbours: the fit's support radius, multiples of r
-  double temporal_gradient_alpha = 1;  ///< neighbours: weight of this frame's motion gradient
+  /// neighbours' displacements) | particle (its own alpha-beta trend, or its input velocity)
+  /// | auto (particle when --fps is given and the velocity is not "estimate", else neighbours)
+  std::string temporal_predict = "auto";
+  double temporal_radius = 10;     ///< neighbours: the fit's support radius, multiples of r
   /// What predicts a particle's next position: auto (input when the input has velocities and
   /// --fps is given, else estimate) | estimate (the trend of the filtered positions) | input
   /// (the velocity attribute, Δt = step / --fps; required)

@@ -30,7 +30,7 @@ void FrameCarriers::reset() {
 void FrameCarriers::begin_frame(int64_t index, const ChunkCacheWriter* cache,
                                 ProgressLine& progress) {
   label_.clear();
-  read_bytes_ = carried_bytes_ = file_bytes_ = 0;
+  read_bytes_ = carried_bytes_ = file_bytes_ = scratch_bytes_ = 0;
   if (!on_) return;
   // The carried state this frame starts from: the previous frame's (kept, or loaded from
   // OUTDIR/state when that frame was completed by an earlier run); none for the job's first
@@ -79,6 +79,7 @@ void FrameCarriers::begin_frame(int64_t index, const ChunkCacheWriter* cache,
 void FrameCarriers::frame_read(int64_t index, TemporalFrameStats& t) {
   if (temporal_) {
     read_bytes_ = temporal_->resident_bytes();
+    scratch_bytes_ = temporal_->scratch_bytes();
     temporal_->finish_frame(t);
   }
   if (on_) carried_frame_ = index;
@@ -93,7 +94,8 @@ void FrameCarriers::frame_failed() {
 uint64_t FrameCarriers::check_memory(int64_t index) {
   carried_bytes_ = temporal_ ? temporal_->resident_bytes() : 0;
   // Already refused before reading where the input's header gives the particle count.
-  if (temporal_) check_carried_state_while_reading(s_, read_bytes_, std::to_string(index));
+  if (temporal_)
+    check_carried_state_while_reading(s_, read_bytes_, std::to_string(index), scratch_bytes_);
   return carried_bytes_;
 }
 

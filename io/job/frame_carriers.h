@@ -63,7 +63,7 @@ class FrameCarriers {
   size_t resets_ = 0;
   // This frame's figures, for its stats.
   std::string label_;
-  uint64_t read_bytes_ = 0, carried_bytes_ = 0, file_bytes_ = 0;
+  uint64_t read_bytes_ = 0, carried_bytes_ = 0, file_bytes_ = 0, scratch_bytes_ = 0;
 };
 
 }  // namespace surfstream

@@ -14,21 +14,20 @@
 namespace surfstream {
 
 nlohmann::json temporal_parameters(const ReconstructOptions& o) {
-  if (o.temporal_predict == "neighbours") {
+  if (temporal_neighbours(o)) {
     nlohmann::json t = {{"filter", "neighbours-affine"},
-                        {"alpha", o.temporal_alpha},
+                        {"alpha", temporal_alpha(o)},
                         {"radius_r", o.temporal_radius},
-                        {"gradient_alpha", o.temporal_gradient_alpha},
-                        {"bound_r", o.temporal_bound},
+                        {"bound_r", temporal_bound(o)},
                         {"velocity", o.temporal_velocity}};
     if (o.temporal_velocity == "input" && o.fps) t["fps"] = *o.fps;
     return t;
   }
   nlohmann::json t = {{"filter", "alpha-beta"},
-                      {"alpha", o.temporal_alpha},
+                      {"alpha", temporal_alpha(o)},
                       {"beta", o.temporal_beta},
                       {"gamma", o.temporal_gamma},
-                      {"bound_r", o.temporal_bound},
+                      {"bound_r", temporal_bound(o)},
                       {"velocity", o.temporal_velocity}};
   if (o.temporal_velocity != "estimate" && o.fps) t["fps"] = *o.fps;
   return t;

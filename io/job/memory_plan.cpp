@@ -112,8 +112,9 @@ void require_one_brick(const JobSettings& s, uint64_t per_brick, uint64_t vdb_re
 }  // namespace
 
 void check_carried_state_while_reading(const JobSettings& s, uint64_t state_bytes,
-                                       const std::string& frame) {
-  const uint64_t need = state_bytes + s.spill.buffer_budget + kFixedOverheadBytes;
+                                       const std::string& frame, uint64_t scratch_bytes) {
+  const uint64_t need =
+      state_bytes + std::max(scratch_bytes, s.spill.buffer_budget) + kFixedOverheadBytes;
   if (need > s.memory_limit)
     throw Error(Stage::settings,
                 "--memory-limit " + format_size(s.memory_limit) + " cannot hold --temporal's "

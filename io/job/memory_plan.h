@@ -48,8 +48,9 @@ void check_memory_before_input(const JobSettings& s, const BrickPlan& plan,
 /// Error(Stage::settings) when --memory-limit cannot hold --temporal's state (`state_bytes`:
 /// the previous frame's and the next one's) beside the binning buffers while `frame` is read.
 /// Called before reading when the header gives the particle count, after it otherwise.
+/// `scratch_bytes`: the filter's solve scratch, alive before the binning buffers are.
 void check_carried_state_while_reading(const JobSettings& s, uint64_t state_bytes,
-                                       const std::string& frame);
+                                       const std::string& frame, uint64_t scratch_bytes = 0);
 
 /// Plans the frame after read_and_bin: finishes the bins (a spilled frame flushed whole, an
 /// in-core one trimmed to what the bricks leave), fixes the heap policy out of core, sets up

@@ -87,7 +87,10 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
     check_carried_state_while_reading(
         s, temporal->resident_bytes() +
                uint64_t(reader->info().declared_count) * TemporalFilter::bytes_per_particle,
-        path);
+        path,
+        temporal->neighbours() ? uint64_t(reader->info().declared_count) *
+                                     TemporalFilter::solve_scratch_bytes_per_particle
+                               : 0);
   check_free_space(reader->info().declared_count, o.outdir, spill,
                    lattice_particle_bytes({with_id, want.velocity, want.density}),
                    temporal ? TemporalFilter::state_file_bytes_per_particle : 0);

@@ -102,18 +102,16 @@ void validate(const ReconstructOptions& o) {
   if (!(o.envelope_inner >= 0 && o.envelope_inner < o.envelope_outer && o.envelope_outer <= 8))
     throw Error(Stage::settings, "envelopes need 0 <= --envelope-inner < --envelope-outer <= 8");
   if (o.temporal) {
-    if (!(o.temporal_alpha > 0 && o.temporal_alpha <= 1))
+    if (o.temporal_alpha && !(*o.temporal_alpha > 0 && *o.temporal_alpha <= 1))
       throw Error(Stage::settings, "--temporal-alpha must be in (0, 1]");
     if (!(o.temporal_beta >= 0 && o.temporal_beta < 1))
       throw Error(Stage::settings, "--temporal-beta must be in [0, 1)");
     if (!(o.temporal_gamma >= 0 && o.temporal_gamma < 1))
       throw Error(Stage::settings, "--temporal-gamma must be in [0, 1)");
-    if (!(o.temporal_bound >= 0 && o.temporal_bound <= 8))
+    if (o.temporal_bound && !(*o.temporal_bound >= 0 && *o.temporal_bound <= 8))
       throw Error(Stage::settings, "--temporal-bound must be between 0 and 8 (multiples of r)");
     one_of(o.temporal_velocity, {"auto", "estimate", "input"}, "--temporal-velocity");
-    one_of(o.temporal_predict, {"neighbours", "particle"}, "--temporal-predict");
-    if (!(o.temporal_gradient_alpha > 0 && o.temporal_gradient_alpha <= 1))
-      throw Error(Stage::settings, "--temporal-gradient-alpha must be in (0, 1]");
+    one_of(o.temporal_predict, {"auto", "neighbours", "particle"}, "--temporal-predict");
     if (!(o.temporal_radius >= 1 && o.temporal_radius <= 32))
       throw Error(Stage::settings, "--temporal-radius must be between 1 and 32 (multiples of r)");
     if (o.temporal_velocity == "input" && !(o.fps && *o.fps > 0))
@@ -177,6 +175,20 @@ JobSettings::Boundary resolve_boundary(const ReconstructOptions& o, double r, do
   return b;
 }
 }  // namespace
+
+bool temporal_neighbours(const ReconstructOptions& o) {
+  if (o.temporal_predict == "auto")
+    return !(o.fps && *o.fps > 0 && o.temporal_velocity != "estimate");
+  return o.temporal_predict == "neighbours";
+}
+
+double temporal_alpha(const ReconstructOptions& o) {
+  return o.temporal_alpha ? *o.temporal_alpha : temporal_neighbours(o) ? 0.05 : 0.35;
+}
+
+double temporal_bound(const ReconstructOptions& o) {
+  return o.temporal_bound ? *o.temporal_bound : temporal_neighbours(o) ? 1.0 : 0.5;
+}
 
 JobSettings resolve_settings(const ReconstructOptions& o) {
   validate(o);
@@ -319,16 +331,15 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
   s.frame_step = o.frames ? o.frames->step : 1;
   if (o.temporal) {
     TemporalSettings t;
-    t.alpha = o.temporal_alpha;
+    t.alpha = temporal_alpha(o);
     t.beta = o.temporal_beta;
     t.gamma = o.temporal_gamma;
-    t.bound = o.temporal_bound * r;
+    t.bound = temporal_bound(o) * r;
     const bool fps = o.fps && *o.fps > 0;
-    const bool neighbours = o.temporal_predict == "neighbours";
+    const bool neighbours = temporal_neighbours(o);
     t.predict = neighbours ? TemporalSettings::Predict::neighbours
                            : TemporalSettings::Predict::particle;
     t.radius = o.temporal_radius * r;
-    t.gradient_alpha = o.temporal_gradient_alpha;
     // Neighbours mode measures displacements by id (exact); auto uses velocities only for the
     // particle filter.
     if (o.temporal_velocity == "input" || (o.temporal_velocity == "auto" && fps && !neighbours))

@@ -77,6 +77,12 @@ inline constexpr uint32_t kDefaultSprayMinCluster = 16;
 /// Error(Stage::output)) and resolves them.
 JobSettings resolve_settings(const ReconstructOptions& options);
 
+/// --temporal: whether the neighbours' motion predicts (--temporal-predict, auto resolved:
+/// particle when --fps is given and --temporal-velocity is not estimate), and the alpha used.
+bool temporal_neighbours(const ReconstructOptions& options);
+double temporal_alpha(const ReconstructOptions& options);
+double temporal_bound(const ReconstructOptions& options);  ///< multiples of r
+
 /// The attributes --attributes names (AttributeSet::id is false).
 AttributeSet requested_attributes(const ReconstructOptions& options);
 

@@ -256,7 +256,7 @@ TEST_CASE("temporal: bricks 16 vs 64, a spilled run and resumes give identical o
   SECTION("spilled under a small --memory-limit: chunk for chunk") {
     Seq big = make_seq("temporal_ooc", 3, 0.08, {}, 22);  // 45k particles: the bins spill
     REQUIRE(big.run("in", opts).code == 0);
-    RunResult r = big.run("ooc", opts + "--memory-limit 49M --threads 2");
+    RunResult r = big.run("ooc", opts + "--memory-limit 53M --threads 2");
     INFO(r.err);
     REQUIRE(r.code == 0);
     const nlohmann::json st = big.stats("ooc");
