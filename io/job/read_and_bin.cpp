@@ -138,176 +138,176 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   bool done_reading = false;
   auto t_pass = Clock::now();
   auto run_pass = [&] {
-  done_reading = false;
-  tbb::parallel_pipeline(
-        tokens,
-        tbb::make_filter<void, Block*>(
-            tbb::filter_mode::serial_in_order,
-            [&](tbb::flow_control& fc) -> Block* {
-              if (done_reading || stop_requested()) {
-                fc.stop();
-                return nullptr;
-              }
-              Block* b = take();
-              auto t0 = Clock::now();
-              const size_t n = reader->read(b->in, o.block_particles);
-              f.read_s += seconds_since(t0);
-              if (n == 0) {
-                give(b);
-                done_reading = true;
-                fc.stop();
-                return nullptr;
-              }
-              return b;
-            }) &
-            tbb::make_filter<Block*, Block*>(
-                tbb::filter_mode::parallel,
-                [&](Block* blk) -> Block* {
-                  const ParticleBlock& b = blk->in;
-                  LatticeParticles& keep = blk->keep;
-                  keep.clear();
-                  blk->dropped_clip = blk->dropped_invalid = 0;
-                  blk->outside_lattice = false;
-                  for (int a = 0; a < 3; ++a) {
-                    blk->lo[a] = INFINITY;
-                    blk->hi[a] = -INFINITY;
-                  }
-                  blk->attr_lo.fill(INFINITY);
-                  blk->attr_hi.fill(-INFINITY);
-                  const size_t n = b.size();
-                  blk->missing_velocity = want.velocity && (b.vx.size() != n ||
-                                                            b.vy.size() != n || b.vz.size() != n);
-                  blk->missing_density = want.density && b.density.size() != n;
-                  if (blk->missing_velocity || blk->missing_density) return blk;
-                  const bool ids = with_id && !b.id.empty();
-                  keep.x.reserve(n);
-                  keep.y.reserve(n);
-                  keep.z.reserve(n);
-                  if (with_id) keep.id.reserve(n);
-                  blk->carry.clear();
-                  blk->tstats = {};
-                  const bool vin = temporal_vin && b.vx.size() == n && b.vy.size() == n &&
-                                   b.vz.size() == n;
-                  for (size_t i = 0; i < n; ++i) {
-                    double w[3] = {b.x[i], b.y[i], b.z[i]};
-                    if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2]) ||
-                        (want.velocity && !(std::isfinite(b.vx[i]) && std::isfinite(b.vy[i]) &&
-                                            std::isfinite(b.vz[i]))) ||
-                        (want.density && !std::isfinite(b.density[i]))) {
-                      ++blk->dropped_invalid;
-                      continue;
+    done_reading = false;
+    tbb::parallel_pipeline(
+          tokens,
+          tbb::make_filter<void, Block*>(
+              tbb::filter_mode::serial_in_order,
+              [&](tbb::flow_control& fc) -> Block* {
+                if (done_reading || stop_requested()) {
+                  fc.stop();
+                  return nullptr;
+                }
+                Block* b = take();
+                auto t0 = Clock::now();
+                const size_t n = reader->read(b->in, o.block_particles);
+                f.read_s += seconds_since(t0);
+                if (n == 0) {
+                  give(b);
+                  done_reading = true;
+                  fc.stop();
+                  return nullptr;
+                }
+                return b;
+              }) &
+              tbb::make_filter<Block*, Block*>(
+                  tbb::filter_mode::parallel,
+                  [&](Block* blk) -> Block* {
+                    const ParticleBlock& b = blk->in;
+                    LatticeParticles& keep = blk->keep;
+                    keep.clear();
+                    blk->dropped_clip = blk->dropped_invalid = 0;
+                    blk->outside_lattice = false;
+                    for (int a = 0; a < 3; ++a) {
+                      blk->lo[a] = INFINITY;
+                      blk->hi[a] = -INFINITY;
                     }
-                    if (o.clip_box) {
-                      const Box3& c = *o.clip_box;
-                      bool in = true;
-                      for (int a = 0; a < 3; ++a) in = in && w[a] >= c.lo[a] && w[a] <= c.hi[a];
-                      if (!in) {
-                        ++blk->dropped_clip;
+                    blk->attr_lo.fill(INFINITY);
+                    blk->attr_hi.fill(-INFINITY);
+                    const size_t n = b.size();
+                    blk->missing_velocity = want.velocity && (b.vx.size() != n ||
+                                                              b.vy.size() != n || b.vz.size() != n);
+                    blk->missing_density = want.density && b.density.size() != n;
+                    if (blk->missing_velocity || blk->missing_density) return blk;
+                    const bool ids = with_id && !b.id.empty();
+                    keep.x.reserve(n);
+                    keep.y.reserve(n);
+                    keep.z.reserve(n);
+                    if (with_id) keep.id.reserve(n);
+                    blk->carry.clear();
+                    blk->tstats = {};
+                    const bool vin = temporal_vin && b.vx.size() == n && b.vy.size() == n &&
+                                     b.vz.size() == n;
+                    for (size_t i = 0; i < n; ++i) {
+                      double w[3] = {b.x[i], b.y[i], b.z[i]};
+                      if (!std::isfinite(w[0]) || !std::isfinite(w[1]) || !std::isfinite(w[2]) ||
+                          (want.velocity && !(std::isfinite(b.vx[i]) && std::isfinite(b.vy[i]) &&
+                                              std::isfinite(b.vz[i]))) ||
+                          (want.density && !std::isfinite(b.density[i]))) {
+                        ++blk->dropped_invalid;
                         continue;
                       }
-                    }
-                    if (collecting) {  // first pass: the filter's input only
-                      TemporalRecord& rec = blk->carry.emplace_back();
-                      rec.id = ids ? b.id[i] : 0;
-                      for (int a = 0; a < 3; ++a) rec.xr[a] = w[a];
-                      if (vin) {
+                      if (o.clip_box) {
+                        const Box3& c = *o.clip_box;
+                        bool in = true;
+                        for (int a = 0; a < 3; ++a) in = in && w[a] >= c.lo[a] && w[a] <= c.hi[a];
+                        if (!in) {
+                          ++blk->dropped_clip;
+                          continue;
+                        }
+                      }
+                      if (collecting) {  // first pass: the filter's input only
+                        TemporalRecord& rec = blk->carry.emplace_back();
+                        rec.id = ids ? b.id[i] : 0;
+                        for (int a = 0; a < 3; ++a) rec.xr[a] = w[a];
+                        if (vin) {
+                          const float v[3] = {b.vx[i], b.vy[i], b.vz[i]};
+                          for (int a = 0; a < 3; ++a) rec.v[a] = float(v[a] * s.temporal->input_dt);
+                        }
+                        continue;
+                      }
+                      if (two_pass) {
+                        temporal->filtered_position(ids ? b.id[i] : 0, w);
+                      } else if (temporal) {  // filtered by id before binning (temporal_filter.h)
+                        const float v[3] = {vin ? b.vx[i] : 0.f, vin ? b.vy[i] : 0.f,
+                                            vin ? b.vz[i] : 0.f};
+                        TemporalRecord& rec = blk->carry.emplace_back();
+                        const TemporalFilter::Result tr =
+                            temporal->filter(ids ? b.id[i] : 0, w, vin ? v : nullptr, rec);
+                        TemporalFrameStats& ts = blk->tstats;
+                        ++(tr.carried ? ts.carried : ts.fresh);
+                        ts.clamped += tr.clamped;
+                        ts.sum_correction += tr.correction;
+                      }
+                      bool inside = true;
+                      for (int a = 0; a < 3; ++a) {
+                        const double cell = (w[a] - lat.anchor[a]) / lat.dx;
+                        inside = inside && cell > cell_lo && cell < cell_hi;
+                        blk->lo[a] = std::min(blk->lo[a], w[a]);
+                        blk->hi[a] = std::max(blk->hi[a], w[a]);
+                      }
+                      if (!inside) {
+                        blk->outside_lattice = true;
+                        break;
+                      }
+                      keep.x.push_back(lat.to_rel(0, w[0]));
+                      keep.y.push_back(lat.to_rel(1, w[1]));
+                      keep.z.push_back(lat.to_rel(2, w[2]));
+                      if (with_id) keep.id.push_back(ids ? b.id[i] : 0);
+                      if (want.velocity) {
                         const float v[3] = {b.vx[i], b.vy[i], b.vz[i]};
-                        for (int a = 0; a < 3; ++a) rec.v[a] = float(v[a] * s.temporal->input_dt);
+                        for (int c = 0; c < 3; ++c) {
+                          blk->attr_lo[c] = std::min(blk->attr_lo[c], v[c]);
+                          blk->attr_hi[c] = std::max(blk->attr_hi[c], v[c]);
+                        }
+                        keep.vx.push_back(v[0]);
+                        keep.vy.push_back(v[1]);
+                        keep.vz.push_back(v[2]);
                       }
-                      continue;
+                      if (want.density) {
+                        blk->attr_lo[3] = std::min(blk->attr_lo[3], b.density[i]);
+                        blk->attr_hi[3] = std::max(blk->attr_hi[3], b.density[i]);
+                        keep.density.push_back(b.density[i]);
+                      }
                     }
-                    if (two_pass) {
-                      temporal->filtered_position(ids ? b.id[i] : 0, w);
-                    } else if (temporal) {  // filtered by id before binning (temporal_filter.h)
-                      const float v[3] = {vin ? b.vx[i] : 0.f, vin ? b.vy[i] : 0.f,
-                                          vin ? b.vz[i] : 0.f};
-                      TemporalRecord& rec = blk->carry.emplace_back();
-                      const TemporalFilter::Result tr =
-                          temporal->filter(ids ? b.id[i] : 0, w, vin ? v : nullptr, rec);
-                      TemporalFrameStats& ts = blk->tstats;
-                      ++(tr.carried ? ts.carried : ts.fresh);
-                      ts.clamped += tr.clamped;
-                      ts.sum_correction += tr.correction;
+                    blk->keys.resize(keep.size());
+                    if (!blk->outside_lattice)
+                      home_brick_keys(plan, keep.x.data(), keep.y.data(), keep.z.data(),
+                                      keep.size(), blk->keys.data());
+                    return blk;
+                  }) &
+              tbb::make_filter<Block*, void>(
+                  tbb::filter_mode::serial_in_order, [&](Block* blk) {
+                    if (blk->outside_lattice)
+                      throw Error(Stage::lattice,
+                                  path + ": particles span more than the lattice's ±2^19 cells "
+                                         "around the anchor; use --clip-box, a larger "
+                                         "--cell-size or move --anchor");
+                    if (blk->missing_velocity) throw missing(kVelocityAttribute);
+                    if (blk->missing_density) throw missing(kDensityAttribute);
+                    if (collecting) {
+                      temporal->append(blk->carry);
+                      give(blk);
+                      return;
                     }
-                    bool inside = true;
+                    const LatticeParticles& keep = blk->keep;
+                    if (want.velocity || want.density)
+                      f.bins->add(keep, blk->keys.data());
+                    else
+                      f.bins->add(keep.x.data(), keep.y.data(), keep.z.data(),
+                                  with_id ? keep.id.data() : nullptr, keep.size(),
+                                  blk->keys.data());
+                    for (int c = 0; c < 4; ++c) {
+                      f.attr_lo[c] = std::min(f.attr_lo[c], blk->attr_lo[c]);
+                      f.attr_hi[c] = std::max(f.attr_hi[c], blk->attr_hi[c]);
+                    }
+                    f.particles += keep.size();
+                    if (temporal && !two_pass) {
+                      temporal->append(blk->carry);
+                      TemporalFrameStats& ts = f.temporal;
+                      ts.carried += blk->tstats.carried;
+                      ts.fresh += blk->tstats.fresh;
+                      ts.clamped += blk->tstats.clamped;
+                      ts.sum_correction += blk->tstats.sum_correction;
+                    }
+                    f.dropped_clip += blk->dropped_clip;
+                    f.dropped_invalid += blk->dropped_invalid;
                     for (int a = 0; a < 3; ++a) {
-                      const double cell = (w[a] - lat.anchor[a]) / lat.dx;
-                      inside = inside && cell > cell_lo && cell < cell_hi;
-                      blk->lo[a] = std::min(blk->lo[a], w[a]);
-                      blk->hi[a] = std::max(blk->hi[a], w[a]);
+                      f.lo[a] = std::min(f.lo[a], blk->lo[a]);
+                      f.hi[a] = std::max(f.hi[a], blk->hi[a]);
                     }
-                    if (!inside) {
-                      blk->outside_lattice = true;
-                      break;
-                    }
-                    keep.x.push_back(lat.to_rel(0, w[0]));
-                    keep.y.push_back(lat.to_rel(1, w[1]));
-                    keep.z.push_back(lat.to_rel(2, w[2]));
-                    if (with_id) keep.id.push_back(ids ? b.id[i] : 0);
-                    if (want.velocity) {
-                      const float v[3] = {b.vx[i], b.vy[i], b.vz[i]};
-                      for (int c = 0; c < 3; ++c) {
-                        blk->attr_lo[c] = std::min(blk->attr_lo[c], v[c]);
-                        blk->attr_hi[c] = std::max(blk->attr_hi[c], v[c]);
-                      }
-                      keep.vx.push_back(v[0]);
-                      keep.vy.push_back(v[1]);
-                      keep.vz.push_back(v[2]);
-                    }
-                    if (want.density) {
-                      blk->attr_lo[3] = std::min(blk->attr_lo[3], b.density[i]);
-                      blk->attr_hi[3] = std::max(blk->attr_hi[3], b.density[i]);
-                      keep.density.push_back(b.density[i]);
-                    }
-                  }
-                  blk->keys.resize(keep.size());
-                  if (!blk->outside_lattice)
-                    home_brick_keys(plan, keep.x.data(), keep.y.data(), keep.z.data(),
-                                    keep.size(), blk->keys.data());
-                  return blk;
-                }) &
-            tbb::make_filter<Block*, void>(
-                tbb::filter_mode::serial_in_order, [&](Block* blk) {
-                  if (blk->outside_lattice)
-                    throw Error(Stage::lattice,
-                                path + ": particles span more than the lattice's ±2^19 cells "
-                                       "around the anchor; use --clip-box, a larger "
-                                       "--cell-size or move --anchor");
-                  if (blk->missing_velocity) throw missing(kVelocityAttribute);
-                  if (blk->missing_density) throw missing(kDensityAttribute);
-                  if (collecting) {
-                    temporal->append(blk->carry);
                     give(blk);
-                    return;
-                  }
-                  const LatticeParticles& keep = blk->keep;
-                  if (want.velocity || want.density)
-                    f.bins->add(keep, blk->keys.data());
-                  else
-                    f.bins->add(keep.x.data(), keep.y.data(), keep.z.data(),
-                                with_id ? keep.id.data() : nullptr, keep.size(),
-                                blk->keys.data());
-                  for (int c = 0; c < 4; ++c) {
-                    f.attr_lo[c] = std::min(f.attr_lo[c], blk->attr_lo[c]);
-                    f.attr_hi[c] = std::max(f.attr_hi[c], blk->attr_hi[c]);
-                  }
-                  f.particles += keep.size();
-                  if (temporal && !two_pass) {
-                    temporal->append(blk->carry);
-                    TemporalFrameStats& ts = f.temporal;
-                    ts.carried += blk->tstats.carried;
-                    ts.fresh += blk->tstats.fresh;
-                    ts.clamped += blk->tstats.clamped;
-                    ts.sum_correction += blk->tstats.sum_correction;
-                  }
-                  f.dropped_clip += blk->dropped_clip;
-                  f.dropped_invalid += blk->dropped_invalid;
-                  for (int a = 0; a < 3; ++a) {
-                    f.lo[a] = std::min(f.lo[a], blk->lo[a]);
-                    f.hi[a] = std::max(f.hi[a], blk->hi[a]);
-                  }
-                  give(blk);
-                }));
+                  }));
   };
   if (two_pass) {
     run_pass();
