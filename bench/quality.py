@@ -71,7 +71,7 @@ RECIPES += [{"name": m + "+spray", "tool": "surfstream", "method": m, "smoothing
              "spray": True, "args": a + SMOOTHING[0][1] + SPRAY + COMMON}
             for m, a in METHODS if m in ("zb05", "sph")]
 # --temporal (issue #18): the position filter by id. --temporal-predict auto: the neighbours'
-# affine motion (alpha 0.05, bound 1 r, radius 10 r: the defaults of that mode) where the scene
+# affine motion (alpha 0.03, bound 1 r, radius 10 r: the defaults of that mode) where the scene
 # has no velocities; the particle's own input velocity (alpha-beta, alpha 0.35, beta 0.05, bound
 # 0.5 r) with --fps, i.e. the dam break. alpha and bound are the modes' defaults (not pinned: one
 # recipe runs both modes).

@@ -171,7 +171,7 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
               "filter particle positions by id across frames (predicted by the neighbours' "
               "motion or the particle's own; needs ids; state kept in OUTDIR/state)");
   c->add_option("--temporal-alpha", o.temporal_alpha,
-                "--temporal: weight of the measured position, (0, 1] (0.05 neighbours, 0.35 "
+                "--temporal: weight of the measured position, (0, 1] (0.03 neighbours, 0.35 "
                 "particle)");
   c->add_option("--temporal-beta", o.temporal_beta,
                 "--temporal: weight of the velocity correction, [0, 1) (0.05)");

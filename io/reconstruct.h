@@ -94,7 +94,7 @@ struct ReconstructOptions {
   /// --temporal: per-particle position filtering by id across frames (temporal_filter.h);
   /// needs ids. Carried in OUTDIR/state/ (carried_state.h).
   bool temporal = false;
-  /// weight of the measured position, (0, 1]; unset: 0.05 (neighbours), 0.35 (particle)
+  /// weight of the measured position, (0, 1]; unset: 0.03 (neighbours), 0.35 (particle)
   std::optional<double> temporal_alpha;
   double temporal_beta = 0.05;     ///< weight of the velocity (trend) correction, [0, 1)
   double temporal_gamma = 0;       ///< weight of the acceleration correction, [0, 1); 0 = off

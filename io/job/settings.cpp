@@ -183,7 +183,7 @@ bool temporal_neighbours(const ReconstructOptions& o) {
 }
 
 double temporal_alpha(const ReconstructOptions& o) {
-  return o.temporal_alpha ? *o.temporal_alpha : temporal_neighbours(o) ? 0.05 : 0.35;
+  return o.temporal_alpha ? *o.temporal_alpha : temporal_neighbours(o) ? 0.03 : 0.35;
 }
 
 double temporal_bound(const ReconstructOptions& o) {

@@ -28,10 +28,9 @@ const double kStep[3] = {0.37 * kH, 0.11 * kH, 0.05 * kH};  // translation per f
 // Frames 0..n-1 of a lattice ball (radius `rad` h, fixed 0.2 h jitter) translated by kStep per
 // frame, every particle jittered anew each frame by ±`noise` h; ids; binary PLY. Frames in
 // `skip` are not written (a gap).
-void write_frames(const fs::path& dir, int n, double noise, std::vector<int> skip = {},
-                  double rad = 5.5) {
+// A lattice ball of radius `rad` h, each particle jittered by ±0.2 h (draws from `rng`).
+std::vector<std::array<double, 3>> jittered_ball(double rad, std::mt19937_64& rng) {
   const int m = int(rad) + 1;
-  std::mt19937_64 rng(7);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   std::vector<std::array<double, 3>> base;
   for (int k = -m; k <= m; ++k)
@@ -39,6 +38,14 @@ void write_frames(const fs::path& dir, int n, double noise, std::vector<int> ski
       for (int i = -m; i <= m; ++i)
         if (i * i + j * j + k * k <= rad * rad)
           base.push_back({(i + 0.2 * u(rng)) * kH, (j + 0.2 * u(rng)) * kH, (k + 0.2 * u(rng)) * kH});
+  return base;
+}
+
+void write_frames(const fs::path& dir, int n, double noise, std::vector<int> skip = {},
+                  double rad = 5.5) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const std::vector<std::array<double, 3>> base = jittered_ball(rad, rng);
   for (int f = 0; f < n; ++f) {
     std::vector<std::array<float, 3>> p(base.size());
     for (size_t i = 0; i < base.size(); ++i)
@@ -66,15 +73,8 @@ std::array<double, 9> rotation_matrix(double deg) {
 }
 
 void write_rotating(const fs::path& dir, int n, double deg, double rad = 5.5) {
-  const int m = int(rad) + 1;
   std::mt19937_64 rng(7);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  std::vector<std::array<double, 3>> p;
-  for (int k = -m; k <= m; ++k)
-    for (int j = -m; j <= m; ++j)
-      for (int i = -m; i <= m; ++i)
-        if (i * i + j * j + k * k <= rad * rad)
-          p.push_back({(i + 0.2 * u(rng)) * kH, (j + 0.2 * u(rng)) * kH, (k + 0.2 * u(rng)) * kH});
+  std::vector<std::array<double, 3>> p = jittered_ball(rad, rng);
   const std::array<double, 9> R = rotation_matrix(deg);
   for (int f = 0; f < n; ++f) {
     std::ofstream o(dir / ("f_" + std::to_string(f) + ".ply"), std::ios::binary);
