@@ -1,11 +1,11 @@
-// temporal_filter.h — per-particle position filtering by id across frames (--temporal). Default
-// (predict = neighbours): each particle's prediction p = x̃' + a + B (x̃' − x') applies the affine
+// temporal_filter.h — per-particle position filtering by id across frames (--temporal).
+// predict = neighbours: each particle's prediction p = x̃' + a + B (x̃' − x') applies the affine
 // motion (a, B) fitted by weighted least squares to its neighbours' displacements x − x' by id
 // (or their input velocities), x̃ = p + α (x − p), |x̃ − x| ≤ bound: rigid and affine motion is
 // followed exactly, jitter against the neighbourhood is damped. predict = particle: the older
 // alpha-beta(-gamma) filter on the particle's own trend. Deterministic: a particle's output
-// depends on the previous state (sorted by id) and its neighbours in ascending id order — any
-// brick size, thread count or memory limit. Cost: neighbours mode reads a frame twice (collect,
+// depends on the previous state (sorted by id) and its neighbours in the grid's fixed order —
+// any brick size, thread count or memory limit. Cost: neighbours mode reads a frame twice (collect,
 // then bin) and fits a 4×4 system per particle; 88 B per particle held, +104 B while solving
 // (before the bins fill).
 #pragma once
