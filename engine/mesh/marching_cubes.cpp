@@ -29,16 +29,30 @@ void march_cubes(const Lattice& lattice, const NodeBox& box, std::span<const flo
   int64_t edge_offset[12];
   for (int e = 0; e < 12; ++e) edge_offset[e] = corner_offset[edef[e].lower] * 3 + edef[e].axis;
 
-  std::vector<int64_t> tri_edges;  // local edge ids, 3 per triangle
+  // Per-thread buffers, reused brick after brick (no allocation once they have grown).
+  thread_local std::vector<int64_t> tri_edges;  // local edge ids, 3 per triangle
+  thread_local std::vector<uint64_t> pairs;
+  thread_local std::vector<int64_t> edges;
+  tri_edges.clear();
   const int64_t ox = cell_lo[0] - box.lo[0], oy = cell_lo[1] - box.lo[1],
                 oz = cell_lo[2] - box.lo[2];
+  const float* f = phi.data();
+  // The 4 corners of a cell's x-face at node n: bits 0, 2, 4, 6 (corners 0, 2, 4, 6 are the
+  // lower-x face, 1, 3, 5, 7 the same positions at x + 1), so a cell's case is its lower
+  // face's bits | its upper face's bits << 1, and the upper face is the next cell's lower one.
+  auto face = [&](int64_t n) {
+    return int(f[n] < iso) | int(f[n + sy] < iso) << 2 | int(f[n + sz] < iso) << 4 |
+           int(f[n + sy + sz] < iso) << 6;
+  };
   for (int64_t k = 0; k < cell_count[2]; ++k)
     for (int64_t j = 0; j < cell_count[1]; ++j) {
       const int64_t row = (oz + k) * sz + (oy + j) * sy + ox;
+      int lower = face(row);
       for (int64_t i = 0; i < cell_count[0]; ++i) {
         const int64_t n0 = row + i;
-        int cs = 0;
-        for (int c = 0; c < 8; ++c) cs |= int(phi[n0 + corner_offset[c]] < iso) << c;
+        const int upper = face(n0 + sx);
+        const int cs = lower | upper << 1;
+        lower = upper;
         if (cs == 0 || cs == 255) continue;
         const int8_t* tri = table.tri[cs].data();
         for (int t = 0; t < 3 * table.count[cs]; ++t)
@@ -53,11 +67,11 @@ void march_cubes(const Lattice& lattice, const NodeBox& box, std::span<const flo
   int slot_bits = 1, edge_bits = 1;
   while ((size_t(1) << slot_bits) <= corners) ++slot_bits;
   while ((uint64_t(1) << edge_bits) <= uint64_t(nx * ny * nz) * 3) ++edge_bits;
-  std::vector<int64_t> edges;
+  edges.clear();
   out.triangles.resize(corners);
   if (slot_bits + edge_bits <= 64) {
     const uint64_t slot_mask = (uint64_t(1) << slot_bits) - 1;
-    std::vector<uint64_t> pairs(corners);
+    pairs.resize(corners);
     for (size_t c = 0; c < corners; ++c)
       pairs[c] = (uint64_t(tri_edges[c]) << slot_bits) | uint64_t(c);
     std::sort(pairs.begin(), pairs.end());
@@ -68,7 +82,7 @@ void march_cubes(const Lattice& lattice, const NodeBox& box, std::span<const flo
       out.triangles[pairs[c] & slot_mask] = uint32_t(edges.size() - 1);
     }
   } else {  // enormous boxes: sort the ids, then search each corner
-    edges = tri_edges;
+    edges.assign(tri_edges.begin(), tri_edges.end());
     std::sort(edges.begin(), edges.end());
     edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
     for (size_t c = 0; c < corners; ++c)
@@ -94,6 +108,14 @@ void march_cubes(const Lattice& lattice, const NodeBox& box, std::span<const flo
       if (a == axis) w += t * lattice.dx;
       out.positions[3 * v + a] = float(w);
     }
+  }
+  // A rare huge brick does not pin its buffers for the rest of the run (budgeted bricks keep
+  // them well below this: ~30k triangles, 0.7 MB per buffer).
+  constexpr size_t kKeep = size_t(1) << 20;
+  if (tri_edges.capacity() > kKeep || pairs.capacity() > kKeep || edges.capacity() > kKeep) {
+    std::vector<int64_t>().swap(tri_edges);
+    std::vector<uint64_t>().swap(pairs);
+    std::vector<int64_t>().swap(edges);
   }
 }
 
