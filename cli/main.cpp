@@ -203,7 +203,7 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "consecutive frames (by id; 1 = off) (2)");
   c->add_option("--spray-link", o.spray_link,
                 "spray: particles closer than this (multiples of r) are linked (kernel support)");
-  c->add_option("--stats-json", o.stats_json, "write timings, counts and peak RSS as JSON");
+  c->add_option("--stats-json", o.stats_json, "write timings, counts and peak RSS as JSON ({rank}: the MPI rank)");
   c->add_flag("--quiet,-q", o.quiet, "no progress or summary output");
   c->add_option("--memory-limit", memory_limit,
                 "hard memory limit, e.g. 512M or 4G (default: half of RAM or the cgroup limit)");
@@ -231,7 +231,14 @@ void finish_options(ReconstructOptions& o, const std::string& frames, const std:
 
 int run_and_report(const ReconstructOptions& o) {
   ReconstructSummary s = run_reconstruct(o);
-  if (!o.stats_json.empty()) write_file_atomic(o.stats_json, s.stats.dump(2) + "\n");
+  if (!o.stats_json.empty()) {
+    // Under mpirun "{rank}" in the path becomes the rank (else the ranks share one file).
+    std::string path = o.stats_json;
+    const size_t at = path.find("{rank}");
+    if (at != std::string::npos)
+      path.replace(at, 6, std::to_string(mpi_world() ? mpi_world()->rank : 0));
+    write_file_atomic(path, s.stats.dump(2) + "\n");
+  }
   if (!o.quiet) print_summary(s, o);
   return 0;
 }

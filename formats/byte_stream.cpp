@@ -58,6 +58,19 @@ uint64_t ByteStream::skip(uint64_t n) {
   return done;
 }
 
+bool ByteStream::seek_forward(uint64_t off) {
+  if (off < offset()) return false;
+  if (off <= base_ + end_) {  // inside the buffer
+    pos_ = size_t(off - base_);
+    return true;
+  }
+  if (!raw_seek(off)) return false;
+  base_ = off;
+  pos_ = end_ = 0;
+  eof_ = false;
+  return true;
+}
+
 ByteStream::LineStatus ByteStream::read_line(std::string_view& line, size_t max_len) {
   size_t scanned = 0;
   for (;;) {
@@ -109,6 +122,10 @@ size_t FileByteStream::raw_read(uint8_t* dst, size_t n) {
     fail(error_prefix(), "read error at byte " + std::to_string(offset() + available()) + ": " +
                              std::strerror(errno));
   return got;
+}
+
+bool FileByteStream::raw_seek(uint64_t off) {
+  return off <= uint64_t(INT64_MAX) && fseeko(f_, off_t(off), SEEK_SET) == 0;
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -40,6 +40,9 @@ class ByteStream {
   uint64_t skip(uint64_t n);
   /// True when no byte is left.
   bool at_end() { return !ensure(1); }
+  /// Moves to absolute offset `off` (at or past the current one) without reading what lies
+  /// between, where the source can seek (plain files); false (nothing moved) otherwise.
+  bool seek_forward(uint64_t off);
 
   enum class LineStatus { ok, eof, too_long };
   /// Reads the next line (without '\n' and a trailing '\r'). The view stays valid until the
@@ -53,6 +56,8 @@ class ByteStream {
  protected:
   /// Reads up to n bytes into dst; returns 0 only at end of stream; throws on I/O error.
   virtual size_t raw_read(uint8_t* dst, size_t n) = 0;
+  /// Positions the source so that the next raw_read starts at `off`; false: cannot seek.
+  virtual bool raw_seek(uint64_t /*off*/) { return false; }
 
  private:
   bool refill(size_t n);
@@ -74,6 +79,7 @@ class FileByteStream final : public ByteStream {
 
  protected:
   size_t raw_read(uint8_t* dst, size_t n) override;
+  bool raw_seek(uint64_t off) override;
 
  private:
   std::FILE* f_ = nullptr;

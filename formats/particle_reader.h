@@ -25,6 +25,11 @@ class ParticleReader {
   /// Returns the number read; 0 means end of data. A file that ends before its header's
   /// declared count, or holds garbage, throws surfstream::Error (Stage::input).
   virtual size_t read(ParticleBlock& block, size_t max_count) = 0;
+  /// Before the first read: restricts the reader to particles [first, first + count) of the
+  /// declared count, without reading the others, where the format stores fixed-size records at
+  /// a known offset (raw xyz, binary PLY with fixed vertex records); false (nothing changed)
+  /// otherwise. Distributed runs read disjoint ranges this way (io/mpi/exchange.h).
+  virtual bool select_range(uint64_t /*first*/, uint64_t /*count*/) { return false; }
 };
 
 }  // namespace surfstream

@@ -114,10 +114,20 @@ class PlyReader final : public ParticleReader {
 
   const ParticleFileInfo& info() const override { return info_; }
 
+  bool select_range(uint64_t first, uint64_t count) override {
+    const Element& v = elements_[vertex_index_];
+    if (format_ == PlyFormat::ascii || !v.fixed || done_ != 0 || first > v.count ||
+        count > v.count - first || !stream_.seek_forward(stream_.offset() + first * v.stride))
+      return false;
+    done_ = first;
+    end_ = first + count;
+    return true;
+  }
+
   size_t read(ParticleBlock& block, size_t max_count) override {
     block.clear();
     const Element& v = elements_[vertex_index_];
-    uint64_t left = v.count - done_;
+    uint64_t left = std::min(v.count, end_) - done_;
     size_t goal = size_t(left < max_count ? left : max_count);
     if (goal == 0) return 0;
     const AttributeSet& a = info_.attributes;
@@ -479,6 +489,7 @@ class PlyReader final : public ParticleReader {
   uint64_t header_end_ = 0;
   uint64_t line_ = 0;          // lines consumed so far (ascii line numbers are 1-based)
   uint64_t done_ = 0;
+  uint64_t end_ = UINT64_MAX;  // select_range: the vertex after the last one read
   size_t cur_ = 0;             // index within the current ascii block (for messages)
   ParticleFileInfo info_;
 };

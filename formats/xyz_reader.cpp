@@ -32,6 +32,15 @@ class XyzReader final : public ParticleReader {
 
   const ParticleFileInfo& info() const override { return info_; }
 
+  bool select_range(uint64_t first, uint64_t count) override {
+    if (done_ != 0 || first > total_ || count > total_ - first ||
+        !stream_.seek_forward(first * stride_))
+      return false;
+    done_ = first;
+    total_ = first + count;
+    return true;
+  }
+
   size_t read(ParticleBlock& block, size_t max_count) override {
     block.clear();
     uint64_t left = total_ - done_;

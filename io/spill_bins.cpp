@@ -664,12 +664,25 @@ void SpillBins::build_table() {
   first_extent_[keys_.size()] = uint32_t(extents_.size());
   std::vector<FrameRef>().swap(all);
 
-  // Bricks: every brick within reach of a non-empty bin, ascending by key, and the largest
-  // possible gather. pack_index3 is a biased bit packing, so shifting every brick by the same
-  // offset d shifts its key by the constant delta(d) and keeps the order: the bricks are the
-  // merge of the (2·reach + 1)^3 shifted copies of the sorted bin keys, taken without building
-  // them. Each copy's element is one bin within reach of that brick.
-  const int64_t reach = plan_.brick_reach();
+  bricks_ = bricks_within_reach(keys_, totals_, plan_.brick_reach(), &stats_.max_gather);
+  bricks_.shrink_to_fit();
+  stats_.max_bin = 0;
+  for (uint32_t t : totals_) stats_.max_bin = std::max<size_t>(stats_.max_bin, t);
+  stats_.bins = keys_.size();
+  stats_.table_bytes = keys_.capacity() * 8 + totals_.capacity() * 4 +
+                       first_extent_.capacity() * 4 + extents_.capacity() * sizeof(Extent) +
+                       bricks_.capacity() * sizeof(Index3) +
+                       resident_bins_.size() * (sizeof(LatticeParticles) + 32);
+}
+
+std::vector<Index3> bricks_within_reach(const std::vector<uint64_t>& keys,
+                                       const std::vector<uint32_t>& totals, int64_t reach,
+                                       size_t* max_gather) {
+  // Every brick within reach of a non-empty bin, ascending by key, and the largest possible
+  // gather. pack_index3 is a biased bit packing, so shifting every brick by the same offset d
+  // shifts its key by the constant delta(d) and keeps the order: the bricks are the merge of
+  // the (2·reach + 1)^3 shifted copies of the sorted bin keys, taken without building them.
+  // Each copy's element is one bin within reach of that brick.
   std::vector<int64_t> delta;
   for (int64_t dz = -reach; dz <= reach; ++dz)
     for (int64_t dy = -reach; dy <= reach; ++dy)
@@ -679,14 +692,14 @@ void SpillBins::build_table() {
   std::vector<Head> heap;
   std::vector<uint32_t> pos(delta.size(), 0);
   auto push = [&](uint32_t c) {
-    if (pos[c] < keys_.size()) {
-      heap.push_back({uint64_t(int64_t(keys_[pos[c]]) + delta[c]), c});
+    if (pos[c] < keys.size()) {
+      heap.push_back({uint64_t(int64_t(keys[pos[c]]) + delta[c]), c});
       std::push_heap(heap.begin(), heap.end(), std::greater<>());
     }
   };
   for (uint32_t c = 0; c < delta.size(); ++c) push(c);
-  bricks_.clear();
-  stats_.max_gather = 0;
+  std::vector<Index3> bricks;
+  size_t most = 0;
   while (!heap.empty()) {
     const uint64_t k = heap.front().first;
     uint64_t g = 0;
@@ -694,21 +707,15 @@ void SpillBins::build_table() {
       const uint32_t c = heap.front().second;
       std::pop_heap(heap.begin(), heap.end(), std::greater<>());
       heap.pop_back();
-      g += totals_[pos[c]];
+      g += totals[pos[c]];
       ++pos[c];
       push(c);
     }
-    bricks_.push_back(unpack_index3(k));
-    stats_.max_gather = std::max<size_t>(stats_.max_gather, g);
+    bricks.push_back(unpack_index3(k));
+    most = std::max<size_t>(most, g);
   }
-  bricks_.shrink_to_fit();
-  stats_.max_bin = 0;
-  for (uint32_t t : totals_) stats_.max_bin = std::max<size_t>(stats_.max_bin, t);
-  stats_.bins = keys_.size();
-  stats_.table_bytes = keys_.capacity() * 8 + totals_.capacity() * 4 +
-                       first_extent_.capacity() * 4 + extents_.capacity() * sizeof(Extent) +
-                       bricks_.capacity() * sizeof(Index3) +
-                       resident_bins_.size() * (sizeof(LatticeParticles) + 32);
+  if (max_gather) *max_gather = most;
+  return bricks;
 }
 
 std::shared_ptr<const SpillBins::DecodedBin> SpillBins::load_extents(uint64_t key,

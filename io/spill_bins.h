@@ -40,6 +40,13 @@ struct SpillStats {
   size_t bins = 0, max_bin = 0, max_gather = 0;
 };
 
+/// Every brick within `reach` bricks (per axis) of a bin of `keys` (ascending pack_index3 keys,
+/// `totals` particles each), ascending by key; max_gather (may be null): the most particles
+/// the bins within reach of one brick hold. SpillBins::bricks() is this of its bins.
+std::vector<Index3> bricks_within_reach(const std::vector<uint64_t>& keys,
+                                       const std::vector<uint32_t>& totals, int64_t reach,
+                                       size_t* max_gather = nullptr);
+
 class SpillBins final : public BrickSource {
  public:
   /// `carried`: what every particle carries besides its position (id, velocity, density).

@@ -192,11 +192,14 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
   if (max_in_flight == 0) max_in_flight = 1;
   // Stage: the field's per-particle quantities, once per particle (particle_quantities.h).
   if (const ParticleQuantity* q = stages.field->particle_quantity()) {
-    stats.particle_pass = run_particle_pass(plan, source, *q, max_in_flight, hooks.cancelled);
+    stats.particle_pass =
+        run_particle_pass(plan, source, *q, max_in_flight, hooks.cancelled, hooks.particle_bin);
     if (stats.particle_pass.cancelled) {
       stats.cancelled = true;
       return stats;
     }
+    if (hooks.reduce_node_reach)
+      stats.particle_pass.node_reach = hooks.reduce_node_reach(stats.particle_pass.node_reach);
   }
   // The gathers use the frame's halo (the brick list stays the source's: a brick the narrower
   // halo leaves without particles is empty, as it was).

@@ -63,6 +63,14 @@ struct PipelineHooks {
   std::function<bool()> cancelled;
   /// Whether brick i should be skipped (e.g. already done when resuming). May be empty.
   std::function<bool(size_t)> skip;
+  /// Distributed runs (may be empty): whether pass k of the per-particle pass computes bin i
+  /// (run_particle_pass's compute_bin); the node reach the pass found here combined with the
+  /// other processes' (their maximum, negative when any is unbounded), so every process gathers
+  /// with the frame's halo; and whether pass 1 of run_bricks_smoothed skips brick i (no brick
+  /// that is not skipped reads its raw mesh).
+  std::function<bool(int, size_t)> particle_bin;
+  std::function<double(double)> reduce_node_reach;
+  std::function<bool(size_t)> skip_raw;
 };
 
 /// The per-brick computation: a field, node-grid stages in order, then marching cubes.

@@ -594,6 +594,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   std::vector<size_t> layer_total(layers, 0), layer_done(layers, 0);
   std::vector<std::vector<size_t>> layer_bricks(layers);
   for (size_t i : order) {
+    if (hooks.skip_raw && hooks.skip_raw(i)) continue;  // never meshed: no layer waits for it
     ++layer_total[size_t(bricks[i][axis] - lo[axis])];
     layer_bricks[size_t(bricks[i][axis] - lo[axis])].push_back(i);
   }
@@ -648,7 +649,8 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
         trim.push_back(j);
       if (--readers[j] > 0) continue;
       store.release(j);
-      ++layer_released[size_t(bricks[j][axis] - lo[axis])];
+      if (!(hooks.skip_raw && hooks.skip_raw(j)))  // a skipped brick is in no layer's total
+        ++layer_released[size_t(bricks[j][axis] - lo[axis])];
     }
     while (released < layers && layer_released[released] == layer_total[released]) ++released;
   };
@@ -797,6 +799,9 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
 
   PipelineHooks first;
   first.cancelled = hooks.cancelled;
+  first.skip = hooks.skip_raw;
+  first.particle_bin = hooks.particle_bin;
+  first.reduce_node_reach = hooks.reduce_node_reach;
   first.nodes = hooks.nodes;  // the field is computed in pass 1
   first.meshed = [&](BrickResult& b, const LatticeParticles& gathered) {
     // Per-vertex particle quantities of the caller (e.g. vertex attributes) are taken at the

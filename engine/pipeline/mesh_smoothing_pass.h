@@ -149,7 +149,8 @@ struct SmoothedRunStats {
 /// Both passes of a smoothed frame: run_bricks over `source` keeping each raw mesh (and, for
 /// the weighted method, the neighbour counts with radius count_radius, world units, at its
 /// vertices) in a RawMeshStore, and the mesh pass (as run_mesh_smoothing_pass, on single
-/// bricks: G = 1, the smallest working set) with `hooks` (finish, emit, skip; cancelled is polled in both
+/// bricks: G = 1, the smallest working set) with `hooks` (finish, emit, skip; skip_raw, particle_bin
+/// and reduce_node_reach apply to pass 1; cancelled is polled in both
 /// passes; meshed runs in pass 1 on the raw mesh, before it is stored, so what it adds to the
 /// mesh, e.g. attributes, is kept through pass 2).
 /// The passes overlap: pass 1 feeds its bricks in slabs along the axis with the most bricks

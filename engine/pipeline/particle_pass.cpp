@@ -62,7 +62,8 @@ bool bin_is_targets(const ParticleSpan& s, const LatticeParticles& nb,
 
 ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
                                     const ParticleQuantity& q, size_t max_in_flight,
-                                    const std::function<bool()>& cancelled) {
+                                    const std::function<bool()>& cancelled,
+                                    const std::function<bool(int, size_t)>& compute_bin) {
   ParticlePassStats st;
   const std::string sig = q.signature();
   if (source.quantity_signature() == sig) return st;  // already attached
@@ -89,6 +90,9 @@ ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
         tokens,
         tbb::make_filter<void, size_t>(tbb::filter_mode::serial_in_order,
                                        [&](tbb::flow_control& fc) -> size_t {
+                                         while (compute_bin && next < keys.size() &&
+                                                !compute_bin(pass, next))
+                                           ++next;
                                          if (next >= keys.size() ||
                                              (cancelled && cancelled())) {
                                            if (next < keys.size()) st.cancelled = true;

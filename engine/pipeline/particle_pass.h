@@ -33,10 +33,13 @@ struct ParticlePassStats {
 /// source.gather() carries the quantities. At most max_in_flight bins are gathered at once
 /// (the memory budget). Skips the work when the source already holds q's signature.
 /// `cancelled` (may be empty) is polled between bins; when it returns true the pass stops and
-/// attaches nothing.
+/// attaches nothing. `compute_bin` (may be empty: every bin) restricts pass k to the bins i it
+/// returns true for (a distributed run's rank computes only the bins its bricks need, through
+/// their neighbourhoods); the others get no values, and gathering one of them then throws.
 ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
                                     const ParticleQuantity& q, size_t max_in_flight,
-                                    const std::function<bool()>& cancelled = {});
+                                    const std::function<bool()>& cancelled = {},
+                                    const std::function<bool(int, size_t)>& compute_bin = {});
 
 /// The monolithic reference: q for every particle of `p` (which must be in the global order
 /// and hold every particle that matters), stored in p.quantities. Bit-identical to what

@@ -151,6 +151,12 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
     c.crash.hit("chunks");
   };
   hooks.skip = [&](size_t i) { return bool(skip[i]); };
+  if (c.needed) hooks.skip_raw = [&](size_t i) { return !(*c.needed)[i]; };
+  if (c.pass_bins)
+    hooks.particle_bin = [&](int pass, size_t i) {
+      return size_t(pass) < c.pass_bins->size() && (*c.pass_bins)[size_t(pass)][i];
+    };
+  hooks.reduce_node_reach = c.reduce_node_reach;
   std::unique_ptr<FieldVdbWriter> vdb;
   if (s.field_vdb) {
     FieldVdbSettings vs;

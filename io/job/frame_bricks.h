@@ -8,6 +8,7 @@
 // bricks are done (before the frame is marked complete).
 #pragma once
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <vector>
@@ -43,6 +44,12 @@ struct FrameBricks {
   BrickSource* source = nullptr;
   /// --shard: per brick of the input's bins, whether this shard computes it (null: all).
   const std::vector<bool>* owned = nullptr;
+  /// MPI exchange (io/mpi/exchange.h; null / empty otherwise): per brick, whether it is meshed
+  /// here (with mesh smoothing pass 1 skips the others); per pass of the per-particle pass,
+  /// per bin, whether it is computed here; the ranks' combined node reach.
+  const std::vector<bool>* needed = nullptr;
+  const std::vector<std::vector<bool>>* pass_bins = nullptr;
+  std::function<double(double)> reduce_node_reach;
 };
 
 struct FrameBricksResult {

@@ -36,6 +36,20 @@ class SceneReader final : public ParticleReader {
   ParticleFileInfo info_;
 };
 
+/// A process's share of an input that only rank 0 reads: the header's info, no particles.
+class NoParticles final : public ParticleReader {
+ public:
+  explicit NoParticles(const ParticleFileInfo& info) : info_(info) {}
+  const ParticleFileInfo& info() const override { return info_; }
+  size_t read(ParticleBlock& b, size_t) override {
+    b.clear();
+    return 0;
+  }
+
+ private:
+  ParticleFileInfo info_;
+};
+
 std::unique_ptr<ParticleReader> open_input(const std::string& path, const std::string& format,
                                            double particle_radius, const ParticleInputOptions& opt) {
   if (is_scene(path)) {
@@ -49,13 +63,22 @@ std::unique_ptr<ParticleReader> open_input(const std::string& path, const std::s
 }  // namespace
 
 FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
-                        const JobSettings& s, const BrickPlan& plan, TemporalFilter* temporal) {
+                        const JobSettings& s, const BrickPlan& plan, TemporalFilter* temporal,
+                        const ReadShare* share) {
   const SpillSettings& spill = s.spill;
   const int nthreads = s.threads;
   FrameInput f;
   f.source = path;
   const Lattice& lat = plan.lattice;
   auto reader = open_input(path, o.input_format, s.particle_radius, {o.npz_key, o.h5_path});
+  if (share && share->ranks > 1) {
+    const int64_t n = reader->info().declared_count;
+    const uint64_t first = n > 0 ? uint64_t(n) * share->rank / share->ranks : 0;
+    const uint64_t last = n > 0 ? uint64_t(n) * (share->rank + 1) / share->ranks : 0;
+    const bool ranged = n > 0 && reader->select_range(first, last - first);
+    f.read_mode = ranged ? "ranges" : "rank 0";
+    if (!ranged && share->rank != 0) reader = std::make_unique<NoParticles>(reader->info());
+  }
   const bool with_id = reader->info().attributes.id;
   f.ids = with_id;
   AttributeSet want = s.attributes;
@@ -139,6 +162,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
               auto t0 = Clock::now();
               const size_t n = reader->read(b->in, o.block_particles);
               f.read_s += seconds_since(t0);
+              f.read_particles += n;
               if (n == 0) {
                 give(b);
                 done_reading = true;
@@ -286,7 +310,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                                   " particles have NaN/Inf coordinates" +
                                   (want.velocity || want.density ? " or attributes" : "") +
                                   " (use --drop-invalid to skip them)");
-  if (f.particles == 0)
+  if (f.particles == 0 && !share)
     throw Error(Stage::input, path + ": no particles" +
                                   (f.dropped_clip ? " inside --clip-box" : std::string()));
   return f;

@@ -30,6 +30,17 @@ struct FrameInput {
   double read_s = 0, bin_s = 0;
   bool ids = false;  ///< the input carries particle ids
   TemporalFrameStats temporal;  ///< what --temporal's filter did to this frame
+  /// A distributed read (ReadShare): "ranges" (each process read its own particle range) or
+  /// "rank 0" (the format has no fixed-size records: rank 0 read everything); empty otherwise.
+  std::string read_mode;
+  uint64_t read_particles = 0;  ///< particles this process read (kept or not)
+};
+
+/// This process's share of a frame's input in a distributed run (io/mpi/exchange.h): process
+/// `rank` of `ranks` reads particles [N·rank/ranks, N·(rank+1)/ranks) where the reader can
+/// select a range (ParticleReader::select_range), else rank 0 reads all and the others none.
+struct ReadShare {
+  int rank = 0, ranks = 1;
 };
 
 /// Reads and bins frame `path` (a file or "scene:…"). Throws Error(Stage::input) for unreadable
@@ -37,9 +48,12 @@ struct FrameInput {
 /// Error(Stage::lattice) when the particles leave the lattice's key range; interrupted() on a
 /// signal. With `temporal` (--temporal) every kept particle's position is filtered by id
 /// against the filter's previous state before binning, and the filter's next state is built
-/// (finish_frame is the caller's); the input must carry ids.
+/// (finish_frame is the caller's); the input must carry ids. With `share`, only this process's
+/// share is read, and a share without particles is no error (the counts are the caller's to
+/// combine).
 FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o, const JobSettings& s,
-                        const BrickPlan& plan, TemporalFilter* temporal = nullptr);
+                        const BrickPlan& plan, TemporalFilter* temporal = nullptr,
+                        const ReadShare* share = nullptr);
 
 /// The frame's quantization of each carried attribute (canonical order: velocity, density):
 /// the binning pass saw every particle, and interpolated values stay inside their range.

@@ -22,6 +22,7 @@
 #include "io/job/resume_check.h"
 #include "io/job/settings.h"
 #include "io/job/shard.h"
+#include "io/mpi/exchange.h"
 #include "io/mpi/mpi_session.h"
 #include "io/job/signals.h"
 #include "io/job/spray_stage.h"
@@ -72,6 +73,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   }
 
   if (shard.on()) mpi_barrier();  // MPI: every rank has seen the cache as it was at the start
+  // MPI ranks exchange particles (io/mpi/exchange.h) unless the options span the frame.
+  const bool exchange = shard.on() && mpi_world() && o.shard.empty() && exchange_supported(s);
   for (const auto& [index, path] : s.frames) {
     if (cache) {
       const FrameRecord* done_frame = cache->manifest().find_frame(index);
@@ -81,7 +84,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
         continue;
       }
     }
-    if (shard.on() && o.resume && fragment_done(o.outdir, header, index, shard)) {
+    bool fragment = shard.on() && o.resume && fragment_done(o.outdir, header, index, shard);
+    if (exchange) {  // the ranks skip a frame together or compute it together
+      uint64_t missing = shard.on() && o.resume ? !fragment : 1;
+      mpi_sum(&missing, 1);
+      fragment = missing == 0;
+    }
+    if (fragment) {
       if (!cache) cache = std::make_unique<ChunkCacheWriter>(o.outdir, false, header, true, true);
       finish_shard_frame(*cache, index, shard);  // it may have died before composing
       ++sum.frames_resumed;
@@ -93,14 +102,20 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // Stage: read + bin (validate, clip, filter by id with --temporal, spill). A bad frame of
     // a sequence is skipped.
     FrameInput in;
+    std::optional<DistributedFrame> dist;
     try {
-      in = read_and_bin(path, o, s, plan, carriers.temporal());
+      if (exchange) {
+        dist.emplace(read_and_exchange(path, o, s, stages, shard));
+        in = std::move(dist->input);
+      } else {
+        in = read_and_bin(path, o, s, plan, carriers.temporal());
+      }
       carriers.frame_read(index, in.temporal);
     } catch (const Interrupted&) {
       throw;  // a signal stops the job; it is not a bad frame to skip
     } catch (const Error& e) {
       carriers.frame_failed();
-      if (!s.pattern || o.strict) throw;
+      if (!s.pattern || o.strict || exchange) throw;  // exchanging ranks fail together
       progress.clear();
       if (!o.quiet)
         std::fprintf(stderr, "surfstream: skipping frame %lld: %s\n", (long long)index, e.what());
@@ -167,8 +182,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     FrameBricks frame{o,     s,           stages, in,      mem,   q,       rec.attributes,
                             index, done_before, *cache, journal, crash, progress,
                             spray && spray->filtered ? spray->filtered.get() : nullptr};
-    const std::vector<bool> owned = shard_bricks(bins, shard);
+    const std::vector<bool> owned = dist ? dist->owned : shard_bricks(bins, shard);
     if (shard.on()) frame.owned = &owned;
+    if (dist) {  // this rank's bricks, their rings, and the per-particle pass's bins only
+      frame.needed = &dist->needed;
+      frame.pass_bins = &dist->pass_bins;
+      frame.reduce_node_reach = reduce_node_reach;
+    }
     FrameBricksResult bricks = run_frame_bricks(frame);
 
     // Stage: complete the frame (manifest rewritten atomically).
@@ -217,6 +237,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                           {"count", shard.count},
                           {"bricks", std::count(owned.begin(), owned.end(), true)},
                           {"of_bricks", owned.size()}};
+    if (dist) fs_json["exchange"] = dist->stats.json();
     if (spray) {
       fs_json["spray"] = spray->stats();
       spray->add_totals(sum);

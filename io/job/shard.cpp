@@ -144,11 +144,11 @@ ShardSpec resolve_shard(const ReconstructOptions& o, const JobSettings& s) {
   return shard;
 }
 
-std::vector<bool> shard_bricks(const SpillBins& bins, const ShardSpec& shard) {
-  const std::vector<Index3>& bricks = bins.bricks();
-  const std::vector<uint64_t>& keys = bins.bin_keys();
-  std::vector<bool> owned(bricks.size(), true);
-  if (!shard.on() || shard.count == 1 || bricks.empty()) return owned;
+std::vector<int> brick_shards(const std::vector<Index3>& bricks,
+                              const std::vector<uint64_t>& keys,
+                              const std::vector<uint32_t>& totals, int count) {
+  std::vector<int> shard_of(bricks.size(), 0);
+  if (count <= 1 || bricks.empty()) return shard_of;
   // Weight: the brick's home-bin particles (the field's cost) plus 1.5× the mean per brick
   // (meshing and encoding, which follow the surface, not the particles: about as much on the
   // dam break); scaled by 2·bricks to stay integer. Both lists ascend by pack_index3.
@@ -157,7 +157,7 @@ std::vector<bool> shard_bricks(const SpillBins& bins, const ShardSpec& shard) {
   for (size_t i = 0, k = 0; i < bricks.size(); ++i) {
     const uint64_t key = pack_index3(bricks[i]);
     while (k < keys.size() && keys[k] < key) ++k;
-    if (k < keys.size() && keys[k] == key) weight[i] += bins.bin_particles(k);
+    if (k < keys.size() && keys[k] == key) weight[i] += totals[k];
     for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], bricks[i][a]);
   }
   uint64_t particles = 0;
@@ -179,10 +179,20 @@ std::vector<bool> shard_bricks(const SpillBins& bins, const ShardSpec& shard) {
   unsigned __int128 before = 0;
   for (size_t i : order) {
     const unsigned __int128 mid2 = 2 * before + weight[i];
-    const uint64_t s = uint64_t(mid2 * unsigned(shard.count) / (2 * total));
-    owned[i] = std::min<uint64_t>(s, uint64_t(shard.count - 1)) == uint64_t(shard.index);
+    const uint64_t s = uint64_t(mid2 * unsigned(count) / (2 * total));
+    shard_of[i] = int(std::min<uint64_t>(s, uint64_t(count - 1)));
     before += weight[i];
   }
+  return shard_of;
+}
+
+std::vector<bool> shard_bricks(const SpillBins& bins, const ShardSpec& shard) {
+  std::vector<bool> owned(bins.bricks().size(), true);
+  if (!shard.on() || shard.count == 1) return owned;
+  std::vector<uint32_t> totals(bins.bin_keys().size());
+  for (size_t k = 0; k < totals.size(); ++k) totals[k] = bins.bin_particles(k);
+  const std::vector<int> of = brick_shards(bins.bricks(), bins.bin_keys(), totals, shard.count);
+  for (size_t i = 0; i < of.size(); ++i) owned[i] = of[i] == shard.index;
   return owned;
 }
 

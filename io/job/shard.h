@@ -38,6 +38,11 @@ ShardSpec parse_shard(const std::string& text);
 /// --spray hysteresis, apkg07's carry over several frames), --field-vdb, --merged, --overwrite.
 ShardSpec resolve_shard(const ReconstructOptions& o, const JobSettings& s);
 
+/// The partition itself: per brick of `bricks` (ascending by pack_index3), the shard of
+/// `count` computing it, from the bins' keys (ascending) and particle totals.
+std::vector<int> brick_shards(const std::vector<Index3>& bricks,
+                              const std::vector<uint64_t>& keys,
+                              const std::vector<uint32_t>& totals, int count);
 /// Per brick of bins.bricks(): whether `shard` computes it. The same on every shard.
 std::vector<bool> shard_bricks(const SpillBins& bins, const ShardSpec& shard);
 

@@ -5,7 +5,9 @@
 // MPI found) these are no-ops and mpirun ranks still shard through the same variables, the
 // last rank to finish composing under the cache lock. A failing rank aborts the job.
 #pragma once
+#include <cstdint>
 #include <optional>
+#include <vector>
 
 namespace surfstream {
 
@@ -23,5 +25,18 @@ void mpi_barrier();
 void mpi_finish(int code);
 /// Whether this binary was built with MPI.
 bool mpi_built();
+
+/// Collectives on the world, for io/mpi/exchange.h (every rank calls them in the same order;
+/// without a started world they act on this process alone). Element-wise, in place: sums,
+/// minima, maxima (doubles hold floats exactly).
+void mpi_sum(uint64_t* v, int n);
+void mpi_min(double* v, int n);
+void mpi_max(double* v, int n);
+/// Every rank's bytes, concatenated in rank order; `counts` gets each rank's byte count.
+std::vector<uint8_t> mpi_allgather(const std::vector<uint8_t>& mine, std::vector<uint64_t>& counts);
+/// MPI_Alltoallv of bytes: send holds send_counts[d] bytes for rank d, in rank order; recv gets
+/// recv_counts[s] bytes from rank s, in rank order. Every count and total below 2^31.
+void mpi_alltoallv(const std::vector<uint8_t>& send, const std::vector<uint64_t>& send_counts,
+                   std::vector<uint8_t>& recv, std::vector<uint64_t>& recv_counts);
 
 }  // namespace surfstream

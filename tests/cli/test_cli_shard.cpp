@@ -5,7 +5,10 @@
 // sharded is refused with one line.
 #include <catch2/catch.hpp>
 
+#include <array>
+#include <fstream>
 #include <map>
+#include <random>
 
 #include "cache_helpers.h"
 #include "cli_helpers.h"
@@ -191,6 +194,7 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks equal one process, spilling under a r
   const std::vector<std::pair<std::string, std::vector<int>>> cases = {
       {kScene + "--method zb05 ", {2, 3}},
       {ball + "--method sph ", {3}},
+      {ball + "--method anisotropic ", {2}},
       {ball + "--mesh-smoothing 4 --mesh-smoothing-method taubin ", {2}}};
   int k = 0;
   for (const auto& [args, ranks] : cases) {
@@ -202,8 +206,9 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks equal one process, spilling under a r
       const fs::path st = d / ("st" + std::to_string(k) + "_" + std::to_string(n) + ".json");
       const std::string cmd =
           "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+          "SURFSTREAM_EXCHANGE_ROUND_BYTES=65536 "
           "mpirun -n " + std::to_string(n) + " --oversubscribe " + SURFSTREAM_CLI_PATH + " " + args +
-          "-o " + out.string() + " --memory-limit 64M --stats-json " + st.string() +
+          "-o " + out.string() + " --memory-limit 64M --stats-json " + st.string() + "{rank}" +
           " >" + (d / "mpi.log").string() + " 2>&1";
       const int code = std::system(cmd.c_str());
       INFO(args << " on " << n << " ranks: " << slurp(d / "mpi.log"));
@@ -214,10 +219,109 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks equal one process, spilling under a r
       for (int i = 0; i < n; ++i)
         CHECK(fs::exists(out / "shards" /
                          ("000000." + std::to_string(i) + "-of-" + std::to_string(n) + ".json")));
-      const auto s = nlohmann::json::parse(slurp(st));
-      CHECK(s["frames"][0]["shard"]["count"].get<int>() == n);
-      CHECK(s["frames"][0]["spill"]["flushes"].get<int>() > 0);
+      // Every rank's stats: its shard, the spilling, and the exchange (the scenes have no
+      // byte ranges: rank 0 reads and scatters, in several rounds under 64M).
+      uint64_t read = 0, held = 0, sent = 0, received = 0;
+      for (int i = 0; i < n; ++i) {
+        const auto s = nlohmann::json::parse(slurp(st.string() + std::to_string(i)));
+        const auto& f = s["frames"][0];
+        CHECK(f["shard"]["count"].get<int>() == n);
+        CHECK(f["shard"]["index"].get<int>() == i);
+        CHECK(f["spill"]["flushes"].get<int>() > 0);
+        const auto& x = f["exchange"];
+        CHECK(x["read_mode"] == "rank 0");
+        CHECK(x["rounds"].get<int>() > 1);
+        CHECK(x["held_particles"].get<uint64_t>() < f["particles"].get<uint64_t>());
+        read += x["read_particles"].get<uint64_t>();
+        held += x["held_particles"].get<uint64_t>();
+        sent += x["sent_particles"].get<uint64_t>();
+        received += x["received_particles"].get<uint64_t>();
+      }
+      CHECK(sent == received);
+      CHECK(held >= read);  // the halos hold some particles on several ranks
     }
+    ++k;
+  }
+  fs::remove_all(d);
+}
+
+namespace {
+
+// A jittered ball (~n_side^3 · 4.2 particles) as raw float32 xyz, and as binary PLY with ids
+// and velocities.
+void write_ball_inputs(const fs::path& dir, int n_side, double spacing) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<std::array<float, 3>> p;
+  const double rad = n_side * spacing;
+  for (int k = -n_side; k <= n_side; ++k)
+    for (int j = -n_side; j <= n_side; ++j)
+      for (int i = -n_side; i <= n_side; ++i) {
+        const double x = i * spacing, y = j * spacing, z = k * spacing;
+        if (x * x + y * y + z * z > rad * rad) continue;
+        p.push_back({float(x + 0.3 * spacing * u(rng)), float(y + 0.3 * spacing * u(rng)),
+                     float(z + 0.3 * spacing * u(rng))});
+      }
+  std::ofstream xyz(dir / "ball.xyz", std::ios::binary);
+  for (const auto& q : p) xyz.write(reinterpret_cast<const char*>(q.data()), 12);
+  std::ofstream ply(dir / "ball.ply", std::ios::binary);
+  ply << "ply\nformat binary_little_endian 1.0\nelement vertex " << p.size()
+      << "\nproperty float x\nproperty float y\nproperty float z\nproperty int id\n"
+         "property float vx\nproperty float vy\nproperty float vz\nend_header\n";
+  for (size_t i = 0; i < p.size(); ++i) {
+    const int32_t id = int32_t(i);
+    const float v[3] = {p[i][1], -p[i][0], float(0.1 * u(rng))};
+    ply.write(reinterpret_cast<const char*>(p[i].data()), 12);
+    ply.write(reinterpret_cast<const char*>(&id), 4);
+    ply.write(reinterpret_cast<const char*>(v), 12);
+  }
+}
+
+}  // namespace
+
+TEST_CASE("mpi: ranks read disjoint ranges of xyz and binary PLY, equal to one process",
+          "[cli][shard][mpi]") {
+  if (std::system("command -v mpirun >/dev/null 2>&1") != 0) {
+    WARN("mpirun not found (Debian: openmpi-bin): the MPI runs are not tested");
+    return;
+  }
+  const fs::path d = fresh_dir("mpi_ranges");
+  write_ball_inputs(d, 22, 0.01);
+  const std::string common = " -r 0.01 --quiet --brick-cells 16 --threads 1 ";
+  const std::vector<std::pair<std::string, int>> cases = {
+      {"reconstruct " + (d / "ball.xyz").string() + common + "--method zb05 ", 3},
+      {"reconstruct " + (d / "ball.ply").string() + common +
+           "--method sph --attributes velocity --mesh-smoothing 2 ",
+       2}};
+  int k = 0;
+  for (const auto& [args, n] : cases) {
+    const fs::path one = d / ("one" + std::to_string(k));
+    REQUIRE(run_cli(args + "-o " + one.string()).code == 0);
+    const auto ref = cache_files(one);
+    const fs::path out = d / ("mpi" + std::to_string(k));
+    const std::string st = (d / ("st" + std::to_string(k) + "_")).string();
+    const std::string cmd =
+        "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+        "mpirun -n " + std::to_string(n) + " --oversubscribe " + SURFSTREAM_CLI_PATH + " " + args +
+        "-o " + out.string() + " --memory-limit 64M --stats-json " + st + "{rank}" + " >" +
+        (d / "mpi.log").string() + " 2>&1";
+    const int code = std::system(cmd.c_str());
+    INFO(args << " on " << n << " ranks: " << slurp(d / "mpi.log"));
+    REQUIRE(code == 0);
+    CHECK(cache_files(out) == ref);
+    CHECK(verify_ok(out));
+    uint64_t read = 0, total = 0;
+    for (int i = 0; i < n; ++i) {
+      const auto s = nlohmann::json::parse(slurp(st + std::to_string(i)));
+      const auto& x = s["frames"][0]["exchange"];
+      CHECK(x["read_mode"] == "ranges");
+      total = s["frames"][0]["particles"].get<uint64_t>();
+      const uint64_t r = x["read_particles"].get<uint64_t>();
+      CHECK(r <= total / n + 1);  // each rank read its own range only
+      read += r;
+      CHECK(x["sent_bytes"].get<uint64_t>() > 0);
+    }
+    CHECK(read == total);
     ++k;
   }
   fs::remove_all(d);

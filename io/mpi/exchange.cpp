@@ -1,0 +1,350 @@
+// The particle exchange of a frame split across MPI ranks. See exchange.h.
+#include "io/mpi/exchange.h"
+
+#include <algorithm>
+#include <cstdlib>
+#include <cstring>
+
+#include "engine/error.h"
+#include "engine/mesh/mesh_smoothing.h"
+#include "engine/particle_bins.h"
+#include "io/job/timing.h"
+#include "io/mpi/mpi_session.h"
+#include "io/spill_bins.h"
+
+namespace surfstream {
+namespace {
+
+/// One particle on the wire: x, y, z (float), then id (int64), velocity (3 float), density
+/// (float) as carried.
+struct Wire {
+  bool ids = false, velocity = false, density = false;
+  size_t bytes() const { return 12 + (ids ? 8 : 0) + (velocity ? 12 : 0) + (density ? 4 : 0); }
+  void pack(const ParticleSpan& s, size_t i, uint8_t* out) const {
+    auto put = [&](const void* v, size_t n) {
+      std::memcpy(out, v, n);
+      out += n;
+    };
+    put(&s.x[i], 4);
+    put(&s.y[i], 4);
+    put(&s.z[i], 4);
+    if (ids) {
+      const int64_t id = s.id ? s.id[i] : 0;
+      put(&id, 8);
+    }
+    if (velocity) {
+      const float v[3] = {s.vx ? s.vx[i] : 0.f, s.vy ? s.vy[i] : 0.f, s.vz ? s.vz[i] : 0.f};
+      put(v, 12);
+    }
+    if (density) {
+      const float d = s.density ? s.density[i] : 0.f;
+      put(&d, 4);
+    }
+  }
+  void unpack(const uint8_t* in, size_t n, LatticeParticles& out) const {
+    out.clear();
+    auto get = [&](void* v, size_t k) {
+      std::memcpy(v, in, k);
+      in += k;
+    };
+    for (size_t i = 0; i < n; ++i) {
+      float p[3];
+      get(p, 12);
+      out.x.push_back(p[0]);
+      out.y.push_back(p[1]);
+      out.z.push_back(p[2]);
+      if (ids) {
+        int64_t id;
+        get(&id, 8);
+        out.id.push_back(id);
+      }
+      if (velocity) {
+        float v[3];
+        get(v, 12);
+        out.vx.push_back(v[0]);
+        out.vy.push_back(v[1]);
+        out.vz.push_back(v[2]);
+      }
+      if (density) {
+        float d;
+        get(&d, 4);
+        out.density.push_back(d);
+      }
+    }
+  }
+};
+
+size_t find_key(const std::vector<uint64_t>& keys, uint64_t key) {
+  auto it = std::lower_bound(keys.begin(), keys.end(), key);
+  return it == keys.end() || *it != key ? SIZE_MAX : size_t(it - keys.begin());
+}
+
+/// Calls f(key, chebyshev distance) for every brick within `reach` of b.
+template <class F>
+void around(const Index3& b, int64_t reach, F&& f) {
+  for (int64_t dz = -reach; dz <= reach; ++dz)
+    for (int64_t dy = -reach; dy <= reach; ++dy)
+      for (int64_t dx = -reach; dx <= reach; ++dx)
+        f(pack_index3({b[0] + dx, b[1] + dy, b[2] + dz}),
+          std::max({std::abs(dx), std::abs(dy), std::abs(dz)}));
+}
+
+}  // namespace
+
+nlohmann::json ExchangeStats::json() const {
+  return {{"read_mode", read_mode},
+          {"read_particles", read_particles},
+          {"sent_particles", sent_particles},
+          {"sent_bytes", sent_bytes},
+          {"received_particles", received_particles},
+          {"received_bytes", received_bytes},
+          {"kept_particles", kept_particles},
+          {"held_particles", held_particles},
+          {"rounds", rounds},
+          {"round_bytes", round_bytes},
+          {"bins", bins},
+          {"held_bins", held_bins},
+          {"bricks", bricks},
+          {"owned_bricks", owned_bricks},
+          {"needed_bricks", needed_bricks},
+          {"halo_bricks", halo_bricks},
+          {"seconds", seconds}};
+}
+
+bool exchange_supported(const JobSettings& s) {
+  const char* env = std::getenv("SURFSTREAM_MPI_EXCHANGE");
+  if (env && std::string(env) == "0") return false;
+  return !s.temporal && !s.spray.on && !constrained_smoothing(s.mesh_smoothing) && !s.field_vdb;
+}
+
+double reduce_node_reach(double mine) {
+  double v[2] = {mine < 0.0 ? 1.0 : 0.0, mine};
+  mpi_max(v, 2);
+  return v[0] > 0.0 ? -1.0 : v[1];
+}
+
+DistributedFrame read_and_exchange(const std::string& path, const ReconstructOptions& o,
+                                   const JobSettings& s, const JobStages& stages,
+                                   const ShardSpec& shard) {
+  const auto t0 = JobClock::now();
+  const BrickPlan& plan = stages.plan();
+  const int K = shard.count, me = shard.index;
+  DistributedFrame out;
+  ExchangeStats& st = out.stats;
+
+  // 1. This rank's share into staging bins (their own spill directory).
+  JobSettings staging = s;
+  staging.spill.work_dir /= "staging";
+  const ReadShare share{me, K};
+  FrameInput in = read_and_bin(path, o, staging, plan, nullptr, &share);
+  st.read_mode = in.read_mode;
+  st.read_particles = in.read_particles;
+  SpillBins& sb = *in.bins;
+  sb.finish(UINT64_MAX);
+
+  // 2. The frame's counts, boxes and ranges.
+  uint64_t counts[4] = {in.particles, in.dropped_clip, in.dropped_invalid, in.read_particles};
+  mpi_sum(counts, 4);
+  double lo[7], hi[7];
+  for (int a = 0; a < 3; ++a) lo[a] = in.lo[a], hi[a] = in.hi[a];
+  for (int c = 0; c < 4; ++c) lo[3 + c] = in.attr_lo[c], hi[3 + c] = in.attr_hi[c];
+  mpi_min(lo, 7);
+  mpi_max(hi, 7);
+  in.particles = counts[0];
+  in.dropped_clip = counts[1];
+  in.dropped_invalid = counts[2];
+  for (int a = 0; a < 3; ++a) in.lo[a] = lo[a], in.hi[a] = hi[a];
+  for (int c = 0; c < 4; ++c) in.attr_lo[c] = float(lo[3 + c]), in.attr_hi[c] = float(hi[3 + c]);
+  if (in.particles == 0)
+    throw Error(Stage::input, path + ": no particles" +
+                                  (in.dropped_clip ? " inside --clip-box" : std::string()));
+
+  // 3. The frame's bins (keys and totals summed over the ranks), bricks and partition: what
+  // one process binning the whole frame has.
+  std::vector<uint8_t> mine(sb.bin_keys().size() * 12);
+  for (size_t k = 0; k < sb.bin_keys().size(); ++k) {
+    const uint32_t n = sb.bin_particles(k);
+    std::memcpy(&mine[12 * k], &sb.bin_keys()[k], 8);
+    std::memcpy(&mine[12 * k + 8], &n, 4);
+  }
+  std::vector<uint64_t> byte_counts;
+  const std::vector<uint8_t> all = mpi_allgather(mine, byte_counts);
+  std::vector<std::pair<uint64_t, uint64_t>> pairs(all.size() / 12);
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    uint32_t n;
+    std::memcpy(&pairs[k].first, &all[12 * k], 8);
+    std::memcpy(&n, &all[12 * k + 8], 4);
+    pairs[k].second = n;
+  }
+  std::sort(pairs.begin(), pairs.end());
+  std::vector<uint64_t> gkeys;
+  std::vector<uint32_t> gtotals;
+  for (const auto& [key, n] : pairs) {
+    if (!gkeys.empty() && gkeys.back() == key) {
+      gtotals.back() += uint32_t(n);
+    } else {
+      gkeys.push_back(key);
+      gtotals.push_back(uint32_t(n));
+    }
+  }
+  const std::vector<Index3> gbricks = bricks_within_reach(gkeys, gtotals, plan.brick_reach());
+  std::vector<uint64_t> gbrick_keys(gbricks.size());
+  for (size_t i = 0; i < gbricks.size(); ++i) gbrick_keys[i] = pack_index3(gbricks[i]);
+  const std::vector<int> shard_of = brick_shards(gbricks, gkeys, gtotals, K);
+  st.bins = gkeys.size();
+  st.bricks = gbricks.size();
+
+  // 4. The halo, derived. Rank r meshes its bricks and, with mesh smoothing, every brick
+  // within the mesh ring of one (pass 2 stitches their raw meshes). A brick gathers the bins
+  // within brick_reach(); the per-particle pass's pass p computes a bin from the bins within
+  // its own reach r_p, reading pass p − 1's values there: so pass p must be right on the bins
+  // within brick_reach() + Σ_{q>p} r_q of a meshed brick, and the rank holds the bins within
+  // brick_reach() + Σ_p r_p.
+  const int64_t ring =
+      needs_mesh_pass(s.mesh_smoothing) ? mesh_ring_bricks(s.mesh_smoothing, plan.brick_cells) : 0;
+  std::vector<int64_t> pass_reach;
+  if (const ParticleQuantity* q = stages.field().particle_quantity()) {
+    for (int p = 0; p < q->passes(); ++p) {
+      BrickPlan pp = plan;
+      pp.halo.node_halo = 0;
+      pp.halo.particle_reach = std::min(q->pass_reach(p), q->reach());
+      pass_reach.push_back(pp.brick_reach());
+    }
+  }
+  int64_t depth_total = plan.brick_reach();
+  for (int64_t r : pass_reach) depth_total += r;
+  st.halo_bricks = depth_total;
+  if (depth_total >= 255) throw Error(Stage::settings, "MPI exchange: a halo of 255 bricks or more");
+  // dests[g]: the ranks holding global bin g.
+  std::vector<std::vector<int>> dests(gkeys.size());
+  std::vector<uint8_t> my_depth(gkeys.size(), 255), my_needed(gbricks.size(), 0);
+  for (int r = 0; r < K; ++r) {
+    std::vector<uint8_t> needed(gbricks.size(), 0);
+    for (size_t i = 0; i < gbricks.size(); ++i)
+      if (shard_of[i] == r)
+        around(gbricks[i], ring, [&](uint64_t key, int64_t) {
+          if (const size_t j = find_key(gbrick_keys, key); j != SIZE_MAX) needed[j] = 1;
+        });
+    std::vector<uint8_t> depth(gkeys.size(), 255);
+    for (size_t i = 0; i < gbricks.size(); ++i)
+      if (needed[i])
+        around(gbricks[i], depth_total, [&](uint64_t key, int64_t d) {
+          if (const size_t g = find_key(gkeys, key); g != SIZE_MAX)
+            depth[g] = uint8_t(std::min<int64_t>(depth[g], d));
+        });
+    for (size_t g = 0; g < gkeys.size(); ++g)
+      if (depth[g] != 255) dests[g].push_back(r);
+    if (r == me) {
+      my_depth = std::move(depth);
+      my_needed = std::move(needed);
+    }
+  }
+
+  // 5. The exchange, in rounds: each round a rank sends at most round_bytes / (2K) to each
+  // rank, so it sends and receives at most round_bytes.
+  const Wire wire{in.ids, s.attributes.velocity, s.attributes.density};
+  const size_t bpp = wire.bytes();
+  // The round shares the limit with the staging and the held bins' buffers (a sixteenth each):
+  // nothing else is alive yet. SURFSTREAM_EXCHANGE_ROUND_BYTES overrides it (tests: many rounds).
+  st.round_bytes = std::max<uint64_t>(256ull << 10, s.usable_memory / 16);
+  if (const char* env = std::getenv("SURFSTREAM_EXCHANGE_ROUND_BYTES"))
+    st.round_bytes = std::max<uint64_t>(bpp * 2 * uint64_t(K), std::strtoull(env, nullptr, 10));
+  const size_t per_pair = std::max<size_t>(1, size_t(st.round_bytes / (2 * uint64_t(K)) / bpp));
+  std::vector<std::vector<size_t>> out_bins(static_cast<size_t>(K));  // per rank: local bins it gets
+  for (size_t i = 0; i < sb.bin_keys().size(); ++i) {
+    const size_t g = find_key(gkeys, sb.bin_keys()[i]);
+    for (int r : dests[g]) out_bins[size_t(r)].push_back(i);
+  }
+  auto held = std::make_unique<SpillBins>(
+      plan, s.spill, AttributeSet{in.ids, s.attributes.velocity, s.attributes.density});
+  struct Cursor {
+    size_t bin = 0, at = 0;
+  };
+  std::vector<Cursor> cur(static_cast<size_t>(K));
+  std::vector<uint8_t> send, recv;
+  std::vector<uint64_t> send_counts(static_cast<size_t>(K)), recv_counts;
+  LatticeParticles block;
+  for (;;) {
+    send.clear();
+    uint64_t more = 0;
+    for (int r = 0; r < K; ++r) {
+      Cursor& c = cur[size_t(r)];
+      const std::vector<size_t>& list = out_bins[size_t(r)];
+      size_t n = 0;
+      const size_t start = send.size();
+      while (n < per_pair && c.bin < list.size()) {
+        BinHold hold;
+        const ParticleSpan span = sb.bin(list[c.bin], hold);
+        const size_t take = std::min(per_pair - n, span.size - c.at);
+        send.resize(send.size() + take * bpp);
+        uint8_t* w = send.data() + send.size() - take * bpp;
+        for (size_t k = 0; k < take; ++k) wire.pack(span, c.at + k, w + k * bpp);
+        n += take;
+        c.at += take;
+        if (c.at == span.size) {
+          ++c.bin;
+          c.at = 0;
+        }
+      }
+      send_counts[size_t(r)] = send.size() - start;
+      if (c.bin < list.size()) more = 1;
+      if (r == me) {
+        st.kept_particles += n;
+      } else {
+        st.sent_particles += n;
+        st.sent_bytes += n * bpp;
+      }
+    }
+    mpi_alltoallv(send, send_counts, recv, recv_counts);
+    size_t at = 0;
+    for (int r = 0; r < K; ++r) {
+      const size_t n = size_t(recv_counts[size_t(r)] / bpp);
+      if (r != me) {
+        st.received_particles += n;
+        st.received_bytes += recv_counts[size_t(r)];
+      }
+      if (n > 0) {
+        wire.unpack(recv.data() + at, n, block);
+        held->add(block);
+      }
+      at += size_t(recv_counts[size_t(r)]);
+    }
+    ++st.rounds;
+    mpi_sum(&more, 1);
+    if (more == 0) break;
+  }
+  std::vector<uint8_t>().swap(send);
+  std::vector<uint8_t>().swap(recv);
+  in.bins.reset();  // the staging bins and their spill files
+  held->finish(UINT64_MAX);
+  in.bins = std::move(held);
+
+  // 6. Per brick and bin of the held bins: what this rank computes.
+  const SpillBins& hb = *in.bins;
+  out.owned.assign(hb.bricks().size(), false);
+  out.needed.assign(hb.bricks().size(), false);
+  for (size_t i = 0; i < hb.bricks().size(); ++i) {
+    const size_t j = find_key(gbrick_keys, pack_index3(hb.bricks()[i]));
+    if (j == SIZE_MAX) throw Error(Stage::output, "MPI exchange: a held brick is not the frame's");
+    out.owned[i] = shard_of[j] == me;
+    out.needed[i] = my_needed[j] != 0;
+    st.owned_bricks += out.owned[i];
+    st.needed_bricks += out.needed[i];
+  }
+  out.pass_bins.assign(pass_reach.size(), std::vector<bool>(hb.bin_keys().size(), false));
+  for (size_t p = 0; p < pass_reach.size(); ++p) {
+    int64_t limit = plan.brick_reach();
+    for (size_t q = p + 1; q < pass_reach.size(); ++q) limit += pass_reach[q];
+    for (size_t i = 0; i < hb.bin_keys().size(); ++i) {
+      const size_t g = find_key(gkeys, hb.bin_keys()[i]);
+      out.pass_bins[p][i] = g != SIZE_MAX && int64_t(my_depth[g]) <= limit;
+    }
+  }
+  st.held_bins = hb.bin_keys().size();
+  for (size_t i = 0; i < hb.bin_keys().size(); ++i) st.held_particles += hb.bin_particles(i);
+  st.seconds = seconds_since(t0);
+  out.input = std::move(in);
+  return out;
+}
+
+}  // namespace surfstream

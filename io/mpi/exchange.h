@@ -1,0 +1,62 @@
+// exchange.h — one frame split across MPI ranks with the particles exchanged: each rank reads
+// its share of the input (read_and_bin's ReadShare: a disjoint particle range where the format
+// allows it, else rank 0 everything) into staging bins; the ranks sum their per-bin counts
+// (one allgather), derive the same brick partition as --shard (shard.h), and send every bin to
+// the ranks whose bricks need it — in MPI_Alltoallv rounds of at most round_bytes per rank.
+// A rank needs its owned bricks, their mesh ring (mesh smoothing), and the bins within the
+// bricks' gather reach plus every per-particle pass's reach (halo derived, never guessed), so
+// each particle's quantities and each brick are computed from exactly the particles one
+// process would use: output byte-identical to one process (docs/cluster.md).
+#pragma once
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "io/job/read_and_bin.h"
+#include "io/job/shard.h"
+#include "io/job/stages.h"
+
+namespace surfstream {
+
+struct ExchangeStats {
+  std::string read_mode;  ///< "ranges" or "rank 0" (FrameInput::read_mode)
+  uint64_t read_particles = 0;         ///< particles this rank read
+  uint64_t sent_particles = 0, sent_bytes = 0;  ///< to other ranks (copies to itself excluded)
+  uint64_t received_particles = 0, received_bytes = 0;
+  uint64_t kept_particles = 0;         ///< this rank's own particles it keeps
+  uint64_t held_particles = 0;         ///< particles in the bins it holds afterwards
+  size_t rounds = 0;
+  uint64_t round_bytes = 0;            ///< bound on one round's send + receive buffers
+  size_t bins = 0, held_bins = 0, bricks = 0, owned_bricks = 0, needed_bricks = 0;
+  int64_t halo_bricks = 0;             ///< bins held within this many bricks of a needed one
+  double seconds = 0;
+  nlohmann::json json() const;
+};
+
+/// A rank's part of a frame after the exchange.
+struct DistributedFrame {
+  FrameInput input;  ///< bins: the particles this rank holds; counts, boxes, ranges: the frame's
+  std::vector<bool> owned;   ///< per brick of input.bins->bricks(): this rank writes its chunk
+  std::vector<bool> needed;  ///< per brick: meshed here (owned, or in an owned brick's ring)
+  /// Per pass of the field's per-particle quantity, per bin of input.bins: computed here.
+  std::vector<std::vector<bool>> pass_bins;
+  ExchangeStats stats;
+};
+
+/// Whether this run's options can be exchanged (else every rank reads the whole frame):
+/// no --temporal, --spray, constrained smoothing (their state or reads span the frame), and
+/// not disabled by SURFSTREAM_MPI_EXCHANGE=0.
+bool exchange_supported(const JobSettings& s);
+
+/// Reads this rank's share of `path`, exchanges and returns the rank's part. Collective: every
+/// rank calls it for the same frame. Throws what read_and_bin throws (for the whole frame's
+/// counts: "no particles" on every rank alike).
+DistributedFrame read_and_exchange(const std::string& path, const ReconstructOptions& o,
+                                   const JobSettings& s, const JobStages& stages,
+                                   const ShardSpec& shard);
+
+/// The combined node reach of the ranks' per-particle passes (PipelineHooks::reduce_node_reach).
+double reduce_node_reach(double mine);
+
+}  // namespace surfstream
