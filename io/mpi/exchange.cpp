@@ -100,6 +100,7 @@ nlohmann::json ExchangeStats::json() const {
           {"received_bytes", received_bytes},
           {"kept_particles", kept_particles},
           {"held_particles", held_particles},
+          {"staging_flushes", staging_flushes},
           {"rounds", rounds},
           {"round_bytes", round_bytes},
           {"bins", bins},
@@ -141,6 +142,7 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   st.read_particles = in.read_particles;
   SpillBins& sb = *in.bins;
   sb.finish(UINT64_MAX);
+  st.staging_flushes = sb.stats().flushes;
 
   // 2. The frame's counts, boxes and ranges.
   uint64_t counts[4] = {in.particles, in.dropped_clip, in.dropped_invalid, in.read_particles};

@@ -26,6 +26,7 @@ struct ExchangeStats {
   uint64_t received_particles = 0, received_bytes = 0;
   uint64_t kept_particles = 0;         ///< this rank's own particles it keeps
   uint64_t held_particles = 0;         ///< particles in the bins it holds afterwards
+  size_t staging_flushes = 0;          ///< the staging bins spilled this often under the limit
   size_t rounds = 0;
   uint64_t round_bytes = 0;            ///< bound on one round's send + receive buffers
   size_t bins = 0, held_bins = 0, bricks = 0, owned_bricks = 0, needed_bricks = 0;

@@ -182,7 +182,7 @@ TEST_CASE("cache: two processes writing different frames at once keep both",
   fs::remove_all(d);
 }
 
-TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks equal one process, spilling under a rank limit",
+TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks exchanging particles equal one process, spilling",
           "[cli][shard][mpi]") {
   if (std::system("command -v mpirun >/dev/null 2>&1") != 0) {
     WARN("mpirun not found (Debian: openmpi-bin): the MPI runs are not tested");
@@ -192,7 +192,9 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks equal one process, spilling under a r
   const std::string ball = "reconstruct scene:ball:40000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 "
                            "--threads 1 ";
   const std::vector<std::pair<std::string, std::vector<int>>> cases = {
-      {kScene + "--method zb05 ", {2, 3}},
+      {"reconstruct scene:dambreak:80000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 --threads 1 "
+       "--method zb05 ",
+       {2, 3}},
       {ball + "--method sph ", {3}},
       {ball + "--method anisotropic ", {2}},
       {ball + "--mesh-smoothing 4 --mesh-smoothing-method taubin ", {2}}};
@@ -208,7 +210,7 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks equal one process, spilling under a r
           "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
           "SURFSTREAM_EXCHANGE_ROUND_BYTES=65536 "
           "mpirun -n " + std::to_string(n) + " --oversubscribe " + SURFSTREAM_CLI_PATH + " " + args +
-          "-o " + out.string() + " --memory-limit 64M --stats-json " + st.string() + "{rank}" +
+          "-o " + out.string() + " --memory-limit 56M --stats-json " + st.string() + "{rank}" +
           " >" + (d / "mpi.log").string() + " 2>&1";
       const int code = std::system(cmd.c_str());
       INFO(args << " on " << n << " ranks: " << slurp(d / "mpi.log"));
@@ -227,11 +229,14 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks equal one process, spilling under a r
         const auto& f = s["frames"][0];
         CHECK(f["shard"]["count"].get<int>() == n);
         CHECK(f["shard"]["index"].get<int>() == i);
-        CHECK(f["spill"]["flushes"].get<int>() > 0);
         const auto& x = f["exchange"];
+        CHECK(f["spill"]["flushes"].get<int>() + x["staging_flushes"].get<int>() > 0);
         CHECK(x["read_mode"] == "rank 0");
         CHECK(x["rounds"].get<int>() > 1);
-        CHECK(x["held_particles"].get<uint64_t>() < f["particles"].get<uint64_t>());
+        // anisotropic's halo is its worst-case kernel stretch (11 bricks of 16 cells here):
+        // every rank holds the whole ball.
+        if (args.find("anisotropic") == std::string::npos)
+          CHECK(x["held_particles"].get<uint64_t>() < f["particles"].get<uint64_t>());
         read += x["read_particles"].get<uint64_t>();
         held += x["held_particles"].get<uint64_t>();
         sent += x["sent_particles"].get<uint64_t>();
