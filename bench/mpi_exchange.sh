@@ -67,20 +67,8 @@ run_mpi() {  # run_mpi NAME: 2 ranks, 1 thread each
   echo "$(date +%s.%N) - $t0" | bc > "$WORK/$1.wall"
 }
 
-for p in $(seq 1 "$PAIRS"); do
-  if (( p % 2 == 1 )); then run_one "one_$p"; run_mpi "mpi_$p"; else run_mpi "mpi_$p"; run_one "one_$p"; fi
-  if [[ $p == 1 ]]; then
-    if diff -rq "$WORK/one_1/frames" "$WORK/mpi_1/frames" >/dev/null &&
-       cmp -s "$WORK/one_1/manifest.json" "$WORK/mpi_1/manifest.json"; then
-      echo "identical: chunks and manifest.json of 2 ranks == 1 process"
-    else
-      echo "DIFFERENT: 2 ranks != 1 process"
-    fi
-  fi
-  rm -rf "$WORK/one_$p" "$WORK/mpi_$p"
-done
-
-/usr/bin/python3 - "$WORK" "$PAIRS" "$LIMIT" <<'EOF'
+summary() {  # summary PAIRS: the figures of the pairs done so far
+/usr/bin/python3 - "$WORK" "$1" "$LIMIT" <<'EOF'
 import json, sys, statistics
 work, pairs, limit = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 unit = {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30}
@@ -118,3 +106,19 @@ for p in range(1, pairs + 1):
     ratios.append(w2 / w1)
 print(f"median ratio over {pairs} interleaved pairs: {statistics.median(ratios):.3f} (target <= 1.25)")
 EOF
+}
+
+for p in $(seq 1 "$PAIRS"); do
+  if (( p % 2 == 1 )); then run_one "one_$p"; run_mpi "mpi_$p"; else run_mpi "mpi_$p"; run_one "one_$p"; fi
+  if [[ $p == 1 ]]; then
+    if diff -rq "$WORK/one_1/frames" "$WORK/mpi_1/frames" >/dev/null &&
+       cmp -s "$WORK/one_1/manifest.json" "$WORK/mpi_1/manifest.json"; then
+      echo "identical: chunks and manifest.json of 2 ranks == 1 process"
+    else
+      echo "DIFFERENT: 2 ranks != 1 process"
+    fi
+  fi
+  rm -rf "$WORK/one_$p" "$WORK/mpi_$p"
+  summary "$p"
+done
+

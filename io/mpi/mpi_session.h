@@ -1,7 +1,8 @@
 // mpi_session.h — MPI for `mpirun -n K surfstream …`, started only when a launcher set the
 // rank variables (OMPI_COMM_WORLD_SIZE, PMI_SIZE) to more than one rank, so a plain run pays
-// no MPI start-up. Ranks run as shards (io/job/shard.h): after each frame they meet at a
-// barrier and rank 0 composes manifest.json. Built without MPI (SURFSTREAM_WITH_MPI off or no
+// no MPI start-up. Ranks run as shards (io/job/shard.h) that exchange particles (exchange.h,
+// with the collectives below): after each frame they meet at a barrier and rank 0 composes
+// manifest.json. Built without MPI (SURFSTREAM_WITH_MPI off or no
 // MPI found) these are no-ops and mpirun ranks still shard through the same variables, the
 // last rank to finish composing under the cache lock. A failing rank aborts the job.
 #pragma once
