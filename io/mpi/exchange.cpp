@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
+#include <initializer_list>
 
 #include "engine/error.h"
 #include "engine/mesh/mesh_smoothing.h"
@@ -47,29 +48,22 @@ struct Wire {
       std::memcpy(v, in, k);
       in += k;
     };
+    auto floats = [&](std::initializer_list<std::vector<float>*> to) {
+      for (std::vector<float>* v : to) {
+        float f;
+        get(&f, 4);
+        v->push_back(f);
+      }
+    };
     for (size_t i = 0; i < n; ++i) {
-      float p[3];
-      get(p, 12);
-      out.x.push_back(p[0]);
-      out.y.push_back(p[1]);
-      out.z.push_back(p[2]);
+      floats({&out.x, &out.y, &out.z});
       if (ids) {
         int64_t id;
         get(&id, 8);
         out.id.push_back(id);
       }
-      if (velocity) {
-        float v[3];
-        get(v, 12);
-        out.vx.push_back(v[0]);
-        out.vy.push_back(v[1]);
-        out.vz.push_back(v[2]);
-      }
-      if (density) {
-        float d;
-        get(&d, 4);
-        out.density.push_back(d);
-      }
+      if (velocity) floats({&out.vx, &out.vy, &out.vz});
+      if (density) floats({&out.density});
     }
   }
 };

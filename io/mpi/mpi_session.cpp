@@ -86,29 +86,22 @@ std::vector<int> int_counts(const std::vector<uint64_t>& c, std::vector<int>& di
 
 }  // namespace
 
-void mpi_sum(uint64_t* v, int n) {
+namespace {
+/// In-place MPI_Allreduce; `op` 0 sum (uint64), 1 min, 2 max (double).
+void allreduce(void* v, int n, int op) {
 #ifdef SURFSTREAM_HAVE_MPI
-  if (g_world) MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_UINT64_T, MPI_SUM, MPI_COMM_WORLD);
+  if (g_world)
+    MPI_Allreduce(MPI_IN_PLACE, v, n, op == 0 ? MPI_UINT64_T : MPI_DOUBLE,
+                  op == 0 ? MPI_SUM : op == 1 ? MPI_MIN : MPI_MAX, MPI_COMM_WORLD);
 #else
-  (void)v, (void)n;
+  (void)v, (void)n, (void)op;
 #endif
 }
+}  // namespace
 
-void mpi_min(double* v, int n) {
-#ifdef SURFSTREAM_HAVE_MPI
-  if (g_world) MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MIN, MPI_COMM_WORLD);
-#else
-  (void)v, (void)n;
-#endif
-}
-
-void mpi_max(double* v, int n) {
-#ifdef SURFSTREAM_HAVE_MPI
-  if (g_world) MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, MPI_COMM_WORLD);
-#else
-  (void)v, (void)n;
-#endif
-}
+void mpi_sum(uint64_t* v, int n) { allreduce(v, n, 0); }
+void mpi_min(double* v, int n) { allreduce(v, n, 1); }
+void mpi_max(double* v, int n) { allreduce(v, n, 2); }
 
 std::vector<uint8_t> mpi_allgather(const std::vector<uint8_t>& mine, std::vector<uint64_t>& counts) {
   const int size = g_world ? g_world->size : 1;

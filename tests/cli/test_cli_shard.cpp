@@ -50,6 +50,12 @@ bool verify_ok(const fs::path& dir) {
   return v.code == 0 && v.out.find(": OK") != std::string::npos;
 }
 
+bool have_mpirun() {
+  if (std::system("command -v mpirun >/dev/null 2>&1") == 0) return true;
+  WARN("mpirun not found (Debian: openmpi-bin): the MPI runs are not tested");
+  return false;
+}
+
 const std::string kScene =
     "reconstruct scene:dambreak:40000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 --threads 1 ";
 
@@ -184,10 +190,7 @@ TEST_CASE("cache: two processes writing different frames at once keep both",
 
 TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks exchanging particles equal one process, spilling",
           "[cli][shard][mpi]") {
-  if (std::system("command -v mpirun >/dev/null 2>&1") != 0) {
-    WARN("mpirun not found (Debian: openmpi-bin): the MPI runs are not tested");
-    return;
-  }
+  if (!have_mpirun()) return;
   const fs::path d = fresh_dir("mpi");
   const std::string ball = "reconstruct scene:ball:40000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 "
                            "--threads 1 ";
@@ -286,10 +289,7 @@ void write_ball_inputs(const fs::path& dir, int n_side, double spacing) {
 
 TEST_CASE("mpi: ranks read disjoint ranges of xyz and binary PLY, equal to one process",
           "[cli][shard][mpi]") {
-  if (std::system("command -v mpirun >/dev/null 2>&1") != 0) {
-    WARN("mpirun not found (Debian: openmpi-bin): the MPI runs are not tested");
-    return;
-  }
+  if (!have_mpirun()) return;
   const fs::path d = fresh_dir("mpi_ranges");
   write_ball_inputs(d, 22, 0.01);
   const std::string common = " -r 0.01 --quiet --brick-cells 16 --threads 1 ";
