@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # mpi_exchange.sh — issue 22's MPI bench: 2 ranks × 1 thread (mpirun, particles exchanged,
 # io/mpi/exchange.h) against 1 process × 2 threads on the same 2 cores, on a generated scene.
-# Prints per run: wall s, read + bin s, exchange s, bricks s, peak RSS per rank against its
-# --memory-limit, bytes exchanged; then the time ratio of each interleaved pair (the machine is
-# shared: A B, then B A, ...) and their median; checks the caches are byte-identical.
+# Prints per run: wall s, CPU s (user + sys of all ranks), exchange s, peak RSS per rank
+# against its --memory-limit, bytes exchanged; then the wall and CPU ratios of each interleaved
+# pair (the machine is shared: A B, then B A, ...) and their medians; checks the caches are
+# byte-identical.
 #
 #   bash bench/mpi_exchange.sh [--size 30M] [--pairs 2] [--build build/release]
 #                              [--data-dir /tmp/surfstream_mpi] [--tmp /tmp]
@@ -55,14 +56,14 @@ ARGS="reconstruct $IN -r $RADIUS --quiet --memory-limit $LIMIT"
 run_one() {  # run_one NAME: one process, 2 threads
   rm -rf "$WORK/$1"
   local t0=$(date +%s.%N)
-  taskset -c "$CPUS" "$BIN" $ARGS --threads 2 -o "$WORK/$1" --work-dir "$WORK" \
+  /usr/bin/time -f "%e %U %S" -o "$WORK/$1.time" taskset -c "$CPUS" "$BIN" $ARGS --threads 2 -o "$WORK/$1" --work-dir "$WORK" \
     --stats-json "$WORK/$1.json"
   echo "$(date +%s.%N) - $t0" | bc > "$WORK/$1.wall"
 }
 run_mpi() {  # run_mpi NAME: 2 ranks, 1 thread each
   rm -rf "$WORK/$1"
   local t0=$(date +%s.%N)
-  taskset -c "$CPUS" mpirun -n 2 --oversubscribe --bind-to none "$BIN" $ARGS --threads 1 \
+  /usr/bin/time -f "%e %U %S" -o "$WORK/$1.time" taskset -c "$CPUS" mpirun -n 2 --oversubscribe --bind-to none "$BIN" $ARGS --threads 1 \
     -o "$WORK/$1" --work-dir "$WORK" --stats-json "$WORK/$1.{rank}.json"
   echo "$(date +%s.%N) - $t0" | bc > "$WORK/$1.wall"
 }
@@ -81,7 +82,7 @@ def rss(s):
     for k in ("peak_rss_bytes", "max_rss_bytes"):
         if k in s: return s[k]
     return s.get("memory", {}).get("peak_rss_bytes", 0)
-ratios = []
+ratios, cpu_ratios = [], []
 for p in range(1, pairs + 1):
     one = load(f"{work}/one_{p}.json")
     ranks = [load(f"{work}/mpi_{p}.{r}.json") for r in range(2)]
@@ -102,9 +103,17 @@ for p in range(1, pairs + 1):
               + ("" if rss(s) <= lim else "  OVER LIMIT"))
     print(f"  2 ranks: wall {w2:.1f} s, bytes exchanged {sent/2**20:.1f} MiB ({sent/n:.2f} B/particle)")
     print(f"  ratio 2 ranks / 1 process: {w2 / w1:.3f}")
+    try:
+        c1, c2 = (sum(map(float, open(f"{work}/{k}_{p}.time").read().split()[1:3])) for k in ("one", "mpi"))
+        print(f"  CPU s: 1 process {c1:.1f}, 2 ranks {c2:.1f}, ratio {c2 / c1:.3f}")
+        cpu_ratios.append(c2 / c1)
+    except (OSError, ValueError):
+        pass
     print(f"  1 process: {2 * w1 / n * 1e6:.2f} core-us/particle")
     ratios.append(w2 / w1)
 print(f"median ratio over {pairs} interleaved pairs: {statistics.median(ratios):.3f} (target <= 1.25)")
+if cpu_ratios:
+    print(f"median CPU ratio: {statistics.median(cpu_ratios):.3f}")
 EOF
 }
 
