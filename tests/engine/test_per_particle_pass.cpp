@@ -151,3 +151,68 @@ TEST_CASE("per-particle pass: a cancelled pass attaches nothing, and run_bricks 
   CHECK_FALSE(run_particle_pass(plan, bins, q, 2, [] { return false; }).cancelled);
   CHECK(bins.quantity_signature() == q.signature());
 }
+
+TEST_CASE("per-particle pass: one rank's bins and derived halo give the monolithic values",
+          "[perparticle][mpi]") {
+  // What an MPI rank does (io/mpi/exchange.h): it holds only the bins within brick_reach +
+  // Σ_p r_p of its bricks and computes pass p only within brick_reach + Σ_{q>p} r_q; its
+  // bricks' gathers then carry exactly the monolithic quantities. One brick less of depth
+  // for the passes fails loudly (a gather meets a bin without values).
+  const LatticeParticles all = pass_scene();
+  BrickPlan plan;
+  plan.lattice.dx = 0.02;
+  plan.brick_cells = 8;
+  plan.halo.particle_reach = 0.08;
+  const WeightedNeighborCountQuantity count(0.08);
+  const SmoothedCount smoothed(0.08);
+  for (const ParticleQuantity* q : {static_cast<const ParticleQuantity*>(&count),
+                                    static_cast<const ParticleQuantity*>(&smoothed)}) {
+    INFO(q->signature());
+    LatticeParticles sorted = all;
+    sort_global_order(plan.lattice, sorted);
+    compute_particle_quantities(plan.lattice, *q, sorted);
+    std::map<int64_t, float> global;
+    for (size_t i = 0; i < sorted.size(); ++i) global[sorted.id[i]] = sorted.quantities[i];
+    std::vector<int64_t> r;  // r_p in bricks
+    for (int p = 0; p < q->passes(); ++p) {
+      BrickPlan pp = plan;
+      pp.halo.node_halo = 0;
+      pp.halo.particle_reach = std::min(q->pass_reach(p), q->reach());
+      r.push_back(pp.brick_reach());
+    }
+    int64_t total = plan.brick_reach();
+    for (int64_t x : r) total += x;
+    // The rank's bricks: x index below 0. Depth of a brick = its x distance from them (the
+    // Chebyshev distance to the half-space).
+    auto depth = [&](const Index3& b) { return std::max<int64_t>(0, b[0] + 1); };
+    LatticeParticles held;
+    for (size_t i = 0; i < all.size(); ++i)
+      if (depth(home_brick(plan, all.x[i], all.y[i], all.z[i])) <= total)
+        append_particle(span_of(all), i, held, true, false, false);
+    REQUIRE(held.size() < all.size());
+    for (int64_t slack : {0, 1}) {
+      InCoreBins bins(plan, held);
+      auto compute = [&](int pass, size_t i) {
+        int64_t limit = plan.brick_reach() - slack;
+        for (size_t p = size_t(pass) + 1; p < r.size(); ++p) limit += r[p];
+        return depth(unpack_index3(bins.bin_keys()[i])) <= limit;
+      };
+      auto run = [&] {
+        run_particle_pass(plan, bins, *q, 2, {}, compute);
+        LatticeParticles p;
+        size_t checked = 0;
+        for (size_t b = 0; b < bins.bricks().size(); ++b) {
+          if (depth(bins.bricks()[b]) > 0) continue;  // another rank's brick
+          bins.gather(b, p);
+          for (size_t i = 0; i < p.size(); ++i) REQUIRE(p.quantities[i] == global.at(p.id[i]));
+          checked += p.size();
+        }
+        return checked;
+      };
+      if (slack == 0)
+        CHECK(run() > 0);
+      else
+        CHECK_THROWS(run());
+    }
+  }
+}
