@@ -217,7 +217,8 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--spray-rejoin-link", o.spray_rejoin_link,
                 "spray (with hysteresis): a spray particle rejoins the fluid only in a cluster "
                 "of N at this shorter link (multiples of r; = --spray-link: off) (2.5)");
-  c->add_option("--stats-json", o.stats_json, "write timings, counts and peak RSS as JSON");
+  c->add_option("--stats-json", o.stats_json,
+                "write timings, counts and peak RSS as JSON ({rank}: the MPI rank)");
   c->add_flag("--quiet,-q", o.quiet, "no progress or summary output");
   c->add_option("--memory-limit", memory_limit,
                 "hard memory limit, e.g. 512M or 4G (default: half of RAM or the cgroup limit)");
@@ -245,7 +246,14 @@ void finish_options(ReconstructOptions& o, const std::string& frames, const std:
 
 int run_and_report(const ReconstructOptions& o) {
   ReconstructSummary s = run_reconstruct(o);
-  if (!o.stats_json.empty()) write_file_atomic(o.stats_json, s.stats.dump(2) + "\n");
+  if (!o.stats_json.empty()) {
+    // Under mpirun "{rank}" in the path becomes the rank (else the ranks share one file).
+    std::string path = o.stats_json;
+    const size_t at = path.find("{rank}");
+    if (at != std::string::npos)
+      path.replace(at, 6, std::to_string(mpi_world() ? mpi_world()->rank : 0));
+    write_file_atomic(path, s.stats.dump(2) + "\n");
+  }
   if (!o.quiet) print_summary(s, o);
   return 0;
 }

@@ -36,6 +36,20 @@ class SceneReader final : public ParticleReader {
   ParticleFileInfo info_;
 };
 
+/// A process's share of an input that only rank 0 reads: the header's info, no particles.
+class NoParticles final : public ParticleReader {
+ public:
+  explicit NoParticles(const ParticleFileInfo& info) : info_(info) {}
+  const ParticleFileInfo& info() const override { return info_; }
+  size_t read(ParticleBlock& b, size_t) override {
+    b.clear();
+    return 0;
+  }
+
+ private:
+  ParticleFileInfo info_;
+};
+
 std::unique_ptr<ParticleReader> open_input(const std::string& path, const std::string& format,
                                            double particle_radius, const ParticleInputOptions& opt) {
   if (is_scene(path)) {
@@ -49,13 +63,28 @@ std::unique_ptr<ParticleReader> open_input(const std::string& path, const std::s
 }  // namespace
 
 FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
-                        const JobSettings& s, const BrickPlan& plan, TemporalFilter* temporal) {
+                        const JobSettings& s, const BrickPlan& plan, TemporalFilter* temporal,
+                        const ReadShare* share) {
   const SpillSettings& spill = s.spill;
   const int nthreads = s.threads;
   FrameInput f;
   f.source = path;
   const Lattice& lat = plan.lattice;
   auto reader = open_input(path, o.input_format, s.particle_radius, {o.npz_key, o.h5_path});
+  // This process's share of the input (MPI ranks): a byte range where the reader can seek,
+  // else all of it on rank 0 and nothing elsewhere.
+  auto select_share = [&](std::unique_ptr<ParticleReader> r) {
+    if (share && share->ranks > 1) {
+      const int64_t n = r->info().declared_count;
+      const uint64_t first = n > 0 ? uint64_t(n) * share->rank / share->ranks : 0;
+      const uint64_t last = n > 0 ? uint64_t(n) * (share->rank + 1) / share->ranks : 0;
+      const bool ranged = n > 0 && r->select_range(first, last - first);
+      f.read_mode = ranged ? "ranges" : "rank 0";
+      if (!ranged && share->rank != 0) r = std::make_unique<NoParticles>(r->info());
+    }
+    return r;
+  };
+  reader = select_share(std::move(reader));
   // --temporal's neighbours mode reads the frame twice: the first pass only collects every
   // particle's (id, position, velocity) for the filter's solve (temporal_filter.h), the second
   // bins the filtered positions.
@@ -152,6 +181,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                 auto t0 = Clock::now();
                 const size_t n = reader->read(b->in, o.block_particles);
                 f.read_s += seconds_since(t0);
+                if (!collecting) f.read_particles += n;
                 if (n == 0) {
                   give(b);
                   done_reading = true;
@@ -316,7 +346,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
     temporal->solve(f.temporal);
     f.temporal.solve_s = seconds_since(t_solve);
     collecting = false;
-    reader = open_input(path, o.input_format, s.particle_radius, {o.npz_key, o.h5_path});
+    reader = select_share(open_input(path, o.input_format, s.particle_radius, {o.npz_key, o.h5_path}));
     make_bins();
   }
   run_pass();
@@ -328,7 +358,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                                   " particles have NaN/Inf coordinates" +
                                   (want.velocity || want.density ? " or attributes" : "") +
                                   " (use --drop-invalid to skip them)");
-  if (f.particles == 0)
+  if (f.particles == 0 && !share)
     throw Error(Stage::input, path + ": no particles" +
                                   (f.dropped_clip ? " inside --clip-box" : std::string()));
   return f;
