@@ -346,7 +346,8 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
     temporal->solve(f.temporal);
     f.temporal.solve_s = seconds_since(t_solve);
     collecting = false;
-    reader = select_share(open_input(path, o.input_format, s.particle_radius, {o.npz_key, o.h5_path}));
+    reader = select_share(
+        open_input(path, o.input_format, s.particle_radius, {o.npz_key, o.h5_path}));
     make_bins();
   }
   run_pass();
