@@ -175,6 +175,52 @@ size_t scan_window(const float* xs, const float* ys, const float* zs, size_t b, 
                 : scan_window_scalar(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, 0);
 }
 
+// The same test appending the accepted candidates' indices idx[t] to o (room for e − b + 8).
+size_t scan_window_index_scalar(const float* xs, const float* ys, const float* zs,
+                                const uint32_t* idx, size_t t, size_t e, double qx, double qy,
+                                double qz, double r2, uint32_t* o, size_t n) {
+  for (; t < e; ++t) {
+    const double dx = double(xs[t]) - qx, dy = double(ys[t]) - qy, dz = double(zs[t]) - qz;
+    o[n] = idx[t];
+    n += size_t(dx * dx + dy * dy + dz * dz < r2);
+  }
+  return n;
+}
+
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512vl,avx512bw,avx512dq")
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+size_t scan_window_index_avx512(const float* xs, const float* ys, const float* zs,
+                                const uint32_t* idx, size_t t, size_t e, double qx, double qy,
+                                double qz, double r2, uint32_t* o, size_t n) {
+  const __m512d vqx = _mm512_set1_pd(qx), vqy = _mm512_set1_pd(qy), vqz = _mm512_set1_pd(qz);
+  const __m512d vr2 = _mm512_set1_pd(r2);
+  for (; t < e; t += 8) {
+    const __mmask8 live = e - t >= 8 ? __mmask8(0xff) : __mmask8((1u << (e - t)) - 1u);
+    const __m512d dx = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_maskz_loadu_ps(live, xs + t)), vqx);
+    const __m512d dy = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_maskz_loadu_ps(live, ys + t)), vqy);
+    const __m512d dz = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_maskz_loadu_ps(live, zs + t)), vqz);
+    const __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
+                                     _mm512_mul_pd(dz, dz));
+    const __mmask8 m = _mm512_mask_cmp_pd_mask(live, d2, vr2, _CMP_LT_OQ);
+    const __m256i iv = _mm256_maskz_loadu_epi32(live, idx + t);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(o + n), _mm256_maskz_compress_epi32(m, iv));
+    n += size_t(__builtin_popcount(unsigned(m)));
+  }
+  return n;
+}
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+
+size_t scan_window_index(const float* xs, const float* ys, const float* zs, const uint32_t* idx,
+                         size_t b, size_t e, double qx, double qy, double qz, double r2,
+                         uint32_t* o) {
+  static const bool avx512 = simd::use_avx512();
+  return avx512 ? scan_window_index_avx512(xs, ys, zs, idx, b, e, qx, qy, qz, r2, o, 0)
+                : scan_window_index_scalar(xs, ys, zs, idx, b, e, qx, qy, qz, r2, o, 0);
+}
+
 // Kernel data of a particle at xi from its n neighbour offsets d_k = x_k − x_i, already in
 // ns.dx/dy/dz[0, n) (self included, in the global order): see anisotropic.h. The
 // per-neighbour terms are computed first (a loop without sums, which vectorises), then summed
@@ -303,115 +349,15 @@ KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
   return r;
 }
 
-#define SURFSTREAM_ROW_STEP static inline __attribute__((always_inline))
-#define SURFSTREAM_ROWS "engine/fields/anisotropic_rows.inc"
-#define SURFSTREAM_ROWS_AVX512
-#include "engine/fields/row_kernels.inc"
-#undef SURFSTREAM_ROW_STEP
-
-}  // namespace
-
-AnisotropicField::~AnisotropicField() = default;
-
-std::string AnisotropicKernels::signature() const {
-  const AnisotropicSettings& s = field_.settings();
-  char buf[320];
-  std::snprintf(buf, sizeof buf, "anisotropic_kernels h=%.17g r=%.17g kr=%.17g kn=%.17g n=%d "
-                "lambda=%.17g kappa=%.17g max=%.17g ri=%.17g comp=%d", s.h, s.particle_radius,
-                s.k_r, s.k_n, field_.neighbor_threshold(), s.lambda, s.kappa, s.max_stretch,
-                s.ri_over_h, int(s.compensate));
-  return buf;
-}
-
-double AnisotropicKernels::reach() const { return field_.pca_radius(); }
-
-double AnisotropicKernels::node_reach(const float* values, float x, float y, float z,
-                                      const Lattice& lattice) const {
-  KernelRec r;
-  std::memcpy(&r, values, sizeof r);
-  const double c[3] = {r.cx, r.cy, r.cz}, p[3] = {x, y, z};
-  double reach = 0.0;
-  for (int a = 0; a < 3; ++a) {
-    const double v = std::abs(c[a] - p[a]) + double(r.e[a]) * lattice.dx;
-    if (!(v >= 0.0) || !std::isfinite(v)) return -1.0;  // no bound: keep the method's
-    reach = std::max(reach, v);
-  }
-  return reach * (1.0 + 1e-4);
-}
-
-int AnisotropicKernels::passes() const { return field_.compensation_gain() > 0.0 ? 3 : 1; }
-
-void AnisotropicKernels::compute(int pass, const Lattice& lattice, const LatticeParticles& p,
-                                 std::span<const uint32_t> targets, std::span<float> out) const {
-  const AnisotropicSettings& s = field_.settings();
-  const double ri = field_.pca_radius(), r2 = ri * ri;
-  if (pass == 2) {
-    // Volumes at the compensated centres: weight × ρ̂(x) / ρ̂(x̃), both isotropic densities
-    // (h_c = 2h) over the same neighbours.
-    const double inv_hc = 0.5 / s.h;
-    NeighborGrid grid;
-    grid.build(p, ri, 3);
-    std::vector<uint32_t> nb;
-    std::vector<uint64_t> bits;
-    const auto P = &AnisotropicField::density_shape;
-    for (size_t t = 0; t < targets.size(); ++t) {
-      const uint32_t i = targets[t];
-      KernelRec r;
-      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
-      const double xi[3] = {p.x[i], p.y[i], p.z[i]};
-      const double ci[3] = {r.cx, r.cy, r.cz};
-      grid.query(xi[0], xi[1], xi[2], ri, nb, bits);
-      double r0 = 0.0, r1 = 0.0;
-      for (uint32_t j : nb) {
-        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
-        double d0 = 0.0, d1 = 0.0;
-        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
-        for (int a = 0; a < 3; ++a) {
-          d0 += (pj[a] - xi[a]) * (pj[a] - xi[a]);
-          d1 += (double(cj[a]) - ci[a]) * (double(cj[a]) - ci[a]);
-        }
-        r0 += P(std::sqrt(d0) * inv_hc);
-        r1 += P(std::sqrt(d1) * inv_hc);
-      }
-      if (r1 > 0.0) r.weight = float(double(r.weight) * r0 / r1);
-      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
-    }
-    return;
-  }
-  if (pass == 1) {
-    // Boundary compensation: x̃_i = x̄_i − g Σ_j w_ij (x̄_j − x_j) / Σ_j w_ij (the same weights
-    // and neighbours as the first pass, in the global order).
-    if (p.quantity_channels != kKernelChannels)
-      throw Error(Stage::field, "anisotropic: the compensation pass needs the kernel records");
-    NeighborGrid grid;
-    grid.build(p, ri, 3);
-    std::vector<uint32_t> nb;
-    std::vector<uint64_t> bits;
-    for (size_t t = 0; t < targets.size(); ++t) {
-      const uint32_t i = targets[t];
-      KernelRec r;
-      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
-      const double xi[3] = {p.x[i], p.y[i], p.z[i]};
-      grid.query(xi[0], xi[1], xi[2], ri, nb, bits);
-      double sw = 0.0, m[3] = {0, 0, 0};
-      for (uint32_t j : nb) {
-        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
-        const double d[3] = {pj[0] - xi[0], pj[1] - xi[1], pj[2] - xi[2]};
-        const double q = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / ri;
-        const double w = 1.0 - q * q * q;
-        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
-        sw += w;
-        for (int a = 0; a < 3; ++a) m[a] += w * (double(cj[a]) - pj[a]);
-      }
-      const double ci[3] = {r.cx, r.cy, r.cz};
-      const std::array<double, 3> x = field_.compensated(xi, ci, sw, m);
-      r.cx = float(x[0]);
-      r.cy = float(x[1]);
-      r.cz = float(x[2]);
-      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
-    }
-    return;
-  }
+// The neighbour lists within r_i of every target of p: finish(t, x_t, count) per target, with
+// its neighbours (self included, ascending: the global order) as offsets d = x_k − x_t in
+// ns.dx/dy/dz[0, count) (kOffsets) or as indices in list[0, count): exactly the lists of
+// NeighborGrid::query(x_t, r_i) per target, the targets in an order only the grouping decides.
+template <bool kOffsets, class Finish>
+void for_each_neighbor_list(const LatticeParticles& p, std::span<const uint32_t> targets,
+                            double ri, NeighborScratch& ns, std::vector<uint32_t>& list,
+                            Finish&& finish) {
+  const double r2 = ri * ri;
   // Targets are taken in groups, those in one cube gw = 0.9 r_i wide: one sorted query of the
   // grid gives the candidates within r_i + (half the group's diagonal) of the group's centre,
   // a superset of every member's neighbours in ascending order, and each member's list is
@@ -426,14 +372,8 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
   const double build_radius = ri + gw * std::sqrt(3.0) * 0.5 * 1.01 + 2.0 * pad;
   NeighborGrid grid;
   grid.build(p, build_radius, 6);
-  NeighborScratch ns;
   std::vector<uint32_t> nb;
   std::vector<uint64_t> bits;
-  auto finish = [&](size_t t, const double xj[3], size_t count) {
-    const AnisoParticle a = particle_from_offsets(s, field_.neighbor_threshold(), xj, count, ns);
-    const KernelRec r = kernel_rec(a, s.h, lattice.dx);
-    std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
-  };
   if (targets.empty()) return;
   // Group key of each target (cube coordinates from the targets' lower corner), targets
   // ordered by (key, position in targets): the order only decides which members share a
@@ -478,16 +418,20 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
         const uint32_t j = targets[t];
         grid.query(p.x[j], p.y[j], p.z[j], ri, nb, bits);
         const double xj[3] = {p.x[j], p.y[j], p.z[j]};
-        if (ns.dx.size() < nb.size()) {
-          ns.dx.resize(nb.size());
-          ns.dy.resize(nb.size());
-          ns.dz.resize(nb.size());
-        }
-        for (size_t q = 0; q < nb.size(); ++q) {
-          const uint32_t k = nb[q];
-          ns.dx[q] = double(p.x[k]) - xj[0];
-          ns.dy[q] = double(p.y[k]) - xj[1];
-          ns.dz[q] = double(p.z[k]) - xj[2];
+        if constexpr (kOffsets) {
+          if (ns.dx.size() < nb.size()) {
+            ns.dx.resize(nb.size());
+            ns.dy.resize(nb.size());
+            ns.dz.resize(nb.size());
+          }
+          for (size_t q = 0; q < nb.size(); ++q) {
+            const uint32_t k = nb[q];
+            ns.dx[q] = double(p.x[k]) - xj[0];
+            ns.dy[q] = double(p.y[k]) - xj[1];
+            ns.dz[q] = double(p.z[k]) - xj[2];
+          }
+        } else {
+          list.assign(nb.begin(), nb.end());
         }
         finish(t, xj, nb.size());
       }
@@ -518,10 +462,14 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
       run = z[n - 1];
       for (size_t q = n; q-- > 0;) lo[q] = run = std::min(run, z[q]);
     }
-    if (ns.dx.size() < n + 8) {
-      ns.dx.resize(n + 8);
-      ns.dy.resize(n + 8);
-      ns.dz.resize(n + 8);
+    if constexpr (kOffsets) {
+      if (ns.dx.size() < n + 8) {
+        ns.dx.resize(n + 8);
+        ns.dy.resize(n + 8);
+        ns.dz.resize(n + 8);
+      }
+    } else if (list.size() < n + 8) {
+      list.resize(n + 8);
     }
     for (size_t u = g0; u < g1; ++u) {
       const size_t t = order[u].second;
@@ -536,14 +484,132 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
       const size_t e = size_t(std::partition_point(zmin.begin(), zmin.end(),
                                                    [&](float v) { return double(v) < zhi; }) -
                               zmin.begin());
-      const size_t count =
-          b < e ? scan_window(sx.data(), sy.data(), sz.data(), b, e, xj[0], xj[1], xj[2], r2,
-                              ns.dx.data(), ns.dy.data(), ns.dz.data())
-                : 0;
+      size_t count = 0;
+      if (b < e) {
+        if constexpr (kOffsets)
+          count = scan_window(sx.data(), sy.data(), sz.data(), b, e, xj[0], xj[1], xj[2], r2,
+                              ns.dx.data(), ns.dy.data(), ns.dz.data());
+        else
+          count = scan_window_index(sx.data(), sy.data(), sz.data(), nb.data(), b, e, xj[0],
+                                    xj[1], xj[2], r2, list.data());
+      }
       finish(t, xj, count);
     }
     g0 = g1;
   }
+}
+
+#define SURFSTREAM_ROW_STEP static inline __attribute__((always_inline))
+#define SURFSTREAM_ROWS "engine/fields/anisotropic_rows.inc"
+#define SURFSTREAM_ROWS_AVX512
+#include "engine/fields/row_kernels.inc"
+#undef SURFSTREAM_ROW_STEP
+
+}  // namespace
+
+AnisotropicField::~AnisotropicField() = default;
+
+std::string AnisotropicKernels::signature() const {
+  const AnisotropicSettings& s = field_.settings();
+  char buf[320];
+  std::snprintf(buf, sizeof buf, "anisotropic_kernels h=%.17g r=%.17g kr=%.17g kn=%.17g n=%d "
+                "lambda=%.17g kappa=%.17g max=%.17g ri=%.17g comp=%d", s.h, s.particle_radius,
+                s.k_r, s.k_n, field_.neighbor_threshold(), s.lambda, s.kappa, s.max_stretch,
+                s.ri_over_h, int(s.compensate));
+  return buf;
+}
+
+double AnisotropicKernels::reach() const { return field_.pca_radius(); }
+
+double AnisotropicKernels::node_reach(const float* values, float x, float y, float z,
+                                      const Lattice& lattice) const {
+  KernelRec r;
+  std::memcpy(&r, values, sizeof r);
+  const double c[3] = {r.cx, r.cy, r.cz}, p[3] = {x, y, z};
+  double reach = 0.0;
+  for (int a = 0; a < 3; ++a) {
+    const double v = std::abs(c[a] - p[a]) + double(r.e[a]) * lattice.dx;
+    if (!(v >= 0.0) || !std::isfinite(v)) return -1.0;  // no bound: keep the method's
+    reach = std::max(reach, v);
+  }
+  return reach * (1.0 + 1e-4);
+}
+
+int AnisotropicKernels::passes() const { return field_.compensation_gain() > 0.0 ? 3 : 1; }
+
+void AnisotropicKernels::compute(int pass, const Lattice& lattice, const LatticeParticles& p,
+                                 std::span<const uint32_t> targets, std::span<float> out) const {
+  const AnisotropicSettings& s = field_.settings();
+  const double ri = field_.pca_radius();
+  // Passes 1 and 2 visit the same neighbour lists as pass 0 (for_each_neighbor_list), as
+  // indices.
+  NeighborScratch ns;
+  std::vector<uint32_t> nb;
+  if (pass == 2) {
+    // Volumes at the compensated centres: weight × ρ̂(x) / ρ̂(x̃), both isotropic densities
+    // (h_c = 2h) over the same neighbours.
+    const double inv_hc = 0.5 / s.h;
+    const auto P = &AnisotropicField::density_shape;
+    for_each_neighbor_list<false>(p, targets, ri, ns, nb,
+                                  [&](size_t t, const double xi[3], size_t count) {
+      const uint32_t i = targets[t];
+      KernelRec r;
+      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
+      const double ci[3] = {r.cx, r.cy, r.cz};
+      double r0 = 0.0, r1 = 0.0;
+      for (size_t u = 0; u < count; ++u) {
+        const uint32_t j = nb[u];
+        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
+        double d0 = 0.0, d1 = 0.0;
+        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
+        for (int a = 0; a < 3; ++a) {
+          d0 += (pj[a] - xi[a]) * (pj[a] - xi[a]);
+          d1 += (double(cj[a]) - ci[a]) * (double(cj[a]) - ci[a]);
+        }
+        r0 += P(std::sqrt(d0) * inv_hc);
+        r1 += P(std::sqrt(d1) * inv_hc);
+      }
+      if (r1 > 0.0) r.weight = float(double(r.weight) * r0 / r1);
+      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+    });
+    return;
+  }
+  if (pass == 1) {
+    // Boundary compensation: x̃_i = x̄_i − g Σ_j w_ij (x̄_j − x_j) / Σ_j w_ij (the same weights
+    // and neighbours as the first pass, in the global order).
+    if (p.quantity_channels != kKernelChannels)
+      throw Error(Stage::field, "anisotropic: the compensation pass needs the kernel records");
+    for_each_neighbor_list<false>(p, targets, ri, ns, nb,
+                                  [&](size_t t, const double xi[3], size_t count) {
+      const uint32_t i = targets[t];
+      KernelRec r;
+      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
+      double sw = 0.0, m[3] = {0, 0, 0};
+      for (size_t u = 0; u < count; ++u) {
+        const uint32_t j = nb[u];
+        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
+        const double d[3] = {pj[0] - xi[0], pj[1] - xi[1], pj[2] - xi[2]};
+        const double q = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / ri;
+        const double w = 1.0 - q * q * q;
+        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
+        sw += w;
+        for (int a = 0; a < 3; ++a) m[a] += w * (double(cj[a]) - pj[a]);
+      }
+      const double ci[3] = {r.cx, r.cy, r.cz};
+      const std::array<double, 3> x = field_.compensated(xi, ci, sw, m);
+      r.cx = float(x[0]);
+      r.cy = float(x[1]);
+      r.cz = float(x[2]);
+      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+    });
+    return;
+  }
+  for_each_neighbor_list<true>(p, targets, ri, ns, nb,
+                               [&](size_t t, const double xj[3], size_t count) {
+    const AnisoParticle a = particle_from_offsets(s, field_.neighbor_threshold(), xj, count, ns);
+    const KernelRec r = kernel_rec(a, s.h, lattice.dx);
+    std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+  });
 }
 
 size_t AnisotropicField::bytes_per_gathered_particle() const {
