@@ -32,6 +32,18 @@ namespace {
 // them once changes no bit).
 struct NeighborScratch {
   std::vector<double> w, rho, dx, dy, dz;  // w_ij, P(|x_ij|/2h), d_ij per neighbour
+  std::vector<double> t0, t1, t2;          // passes 1 and 2's further terms
+  void terms(size_t count) {               // room for count terms and a step of eight
+    if (w.size() < count + 8) {
+      w.resize(count + 8);
+      rho.resize(count + 8);
+    }
+    if (t0.size() < count + 8) {
+      t0.resize(count + 8);
+      t1.resize(count + 8);
+      t2.resize(count + 8);
+    }
+  }
 };
 
 // Per neighbour t: dist = |d_t|, w_t = 1 − (dist/r_i)³ and ρ_t = P(dist/h_c) (the cubic spline
@@ -60,22 +72,32 @@ struct TermsSse2 {
 // so GCC's note on the AVX-512 calling convention does not apply.)
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wpsabi"
+// density_shape(qc) lane by lane: qc ≤ 1/2 ? 6 qc² (qc − 1) + 1 : 2 max(1 − qc, 0)³.
+// (By reference: no vector crosses a call boundary.)
+template <class O, class V>
+inline __attribute__((always_inline)) void density_shape_lanes(const V& qc, V& out) {
+  const auto one = O::set1(1.0), zero = O::set1(0.0), half = O::set1(0.5), six = O::set1(6.0),
+             two = O::set1(2.0);
+  const auto u = O::max(O::sub(one, qc), zero);
+  const auto inner = O::add(O::mul(O::mul(O::mul(six, qc), qc), O::sub(qc, one)), one);
+  const auto outer = O::mul(O::mul(O::mul(two, u), u), u);
+  out = O::select_le(qc, half, inner, outer);
+}
+
 template <class Ops>
 inline __attribute__((always_inline)) void neighbor_terms_lanes(
     const double* __restrict dx, const double* __restrict dy, const double* __restrict dz,
     size_t count, double inv_ri, double inv_hc, double* __restrict w, double* __restrict rho,
     size_t& t) {
   using O = Ops;
-  const auto vri = O::set1(inv_ri), vhc = O::set1(inv_hc), one = O::set1(1.0),
-             zero = O::set1(0.0), half = O::set1(0.5), six = O::set1(6.0), two = O::set1(2.0);
+  const auto vri = O::set1(inv_ri), vhc = O::set1(inv_hc), one = O::set1(1.0);
   for (; t + O::kLanes <= count; t += O::kLanes) {
     const auto x = O::load(dx + t), y = O::load(dy + t), z = O::load(dz + t);
     const auto dist = O::sqrt(O::add(O::add(O::mul(x, x), O::mul(y, y)), O::mul(z, z)));
     const auto q = O::mul(dist, vri), qc = O::mul(dist, vhc);
-    const auto u = O::max(O::sub(one, qc), zero);
-    const auto inner = O::add(O::mul(O::mul(O::mul(six, qc), qc), O::sub(qc, one)), one);
-    const auto outer = O::mul(O::mul(O::mul(two, u), u), u);
-    O::store(rho + t, O::select_le(qc, half, inner, outer));
+    auto r = qc;
+    density_shape_lanes<O>(qc, r);
+    O::store(rho + t, r);
     O::store(w + t, O::sub(one, O::mul(O::mul(q, q), q)));
   }
 }
@@ -103,6 +125,67 @@ void neighbor_terms_avx512(const double* dx, const double* dy, const double* dz,
                            double inv_ri, double inv_hc, double* w, double* rho, size_t& t) {
   neighbor_terms_lanes<TermsAvx512>(dx, dy, dz, count, inv_ri, inv_hc, w, rho, t);
 }
+
+// Passes 1 and 2's per-neighbour terms, eight neighbours a step, the scalar loops' operations
+// lane by lane (so the same bits); their sums stay sequential in the list's order. Neighbour
+// u of the list: offset d_u (= x_j − x_i), j = nb[u], x̄_j the first three floats of rec[16 j].
+// Pass 1: w_u = 1 − q³ (q = |d_u| / r_i), t_a = w_u (x̄_j,a − x_j,a).
+void compensation_terms_avx512(const double* dx, const double* dy, const double* dz,
+                               const uint32_t* nb, size_t count, const LatticeParticles& p,
+                               double ri, double* w, double* t0, double* t1, double* t2) {
+  using O = TermsAvx512;
+  const __m512d vri = O::set1(ri), one = O::set1(1.0);
+  const float* rec = p.quantities.data();
+  for (size_t u = 0; u < count; u += 8) {
+    const __mmask8 live = count - u >= 8 ? __mmask8(0xff) : __mmask8((1u << (count - u)) - 1u);
+    const __m512d x = _mm512_maskz_loadu_pd(live, dx + u), y = _mm512_maskz_loadu_pd(live, dy + u),
+                  z = _mm512_maskz_loadu_pd(live, dz + u);
+    const __m512d q = _mm512_div_pd(O::sqrt(O::add(O::add(O::mul(x, x), O::mul(y, y)),
+                                                   O::mul(z, z))), vri);
+    const __m512d wv = O::sub(one, O::mul(O::mul(q, q), q));
+    const __m256i j = _mm256_maskz_loadu_epi32(live, nb + u);
+    const __m256i j16 = _mm256_slli_epi32(j, 4);
+    const __m256 zf = _mm256_setzero_ps();
+    auto term = [&](const float* pos, int a) {
+      const __m512d pj = _mm512_cvtps_pd(_mm256_mmask_i32gather_ps(zf, live, j, pos, 4));
+      const __m512d cj = _mm512_cvtps_pd(_mm256_mmask_i32gather_ps(zf, live, j16, rec + a, 4));
+      return O::mul(wv, O::sub(cj, pj));
+    };
+    _mm512_mask_storeu_pd(w + u, live, wv);
+    _mm512_mask_storeu_pd(t0 + u, live, term(p.x.data(), 0));
+    _mm512_mask_storeu_pd(t1 + u, live, term(p.y.data(), 1));
+    _mm512_mask_storeu_pd(t2 + u, live, term(p.z.data(), 2));
+  }
+}
+
+// Pass 2: r0_u = P(|d_u| / h_c), r1_u = P(|x̄_j − x̄_i| / h_c).
+void volume_terms_avx512(const double* dx, const double* dy, const double* dz,
+                         const uint32_t* nb, size_t count, const LatticeParticles& p,
+                         const double ci[3], double inv_hc, double* r0, double* r1) {
+  using O = TermsAvx512;
+  const __m512d vhc = O::set1(inv_hc);
+  const float* rec = p.quantities.data();
+  const __m512d c0 = O::set1(ci[0]), c1 = O::set1(ci[1]), c2 = O::set1(ci[2]);
+  for (size_t u = 0; u < count; u += 8) {
+    const __mmask8 live = count - u >= 8 ? __mmask8(0xff) : __mmask8((1u << (count - u)) - 1u);
+    const __m512d x = _mm512_maskz_loadu_pd(live, dx + u), y = _mm512_maskz_loadu_pd(live, dy + u),
+                  z = _mm512_maskz_loadu_pd(live, dz + u);
+    const __m512d d0 = O::add(O::add(O::mul(x, x), O::mul(y, y)), O::mul(z, z));
+    const __m256i j16 = _mm256_slli_epi32(_mm256_maskz_loadu_epi32(live, nb + u), 4);
+    const __m256 zf = _mm256_setzero_ps();
+    auto e = [&](int a, __m512d c) {
+      return O::sub(_mm512_cvtps_pd(_mm256_mmask_i32gather_ps(zf, live, j16, rec + a, 4)), c);
+    };
+    const __m512d e0 = e(0, c0), e1 = e(1, c1), e2 = e(2, c2);
+    const __m512d d1 = O::add(O::add(O::mul(e0, e0), O::mul(e1, e1)), O::mul(e2, e2));
+    const __m512d q0 = O::mul(O::sqrt(d0), vhc), q1 = O::mul(O::sqrt(d1), vhc);
+    __m512d p0, p1;
+    density_shape_lanes<O>(q0, p0);
+    density_shape_lanes<O>(q1, p1);
+    _mm512_mask_storeu_pd(r0 + u, live, p0);
+    _mm512_mask_storeu_pd(r1 + u, live, p1);
+  }
+}
 #pragma GCC diagnostic pop
 #pragma GCC pop_options
 
@@ -126,16 +209,20 @@ void neighbor_terms(const double* dx, const double* dy, const double* dz, size_t
 // order, a superset of the target's neighbours): every candidate t in [b, e) with
 // |d|² < r2, d = x_t − q in double from the float positions (NeighborGrid's test, the same
 // operations), appended in order as offsets d to ox/oy/oz from n (room for e − b + 8 more);
-// returns the new count. AVX-512: eight candidates a step, the accepted offsets packed in
-// registers (vcompresspd) and stored as a whole step.
+// returns the new count; with oi, also their indices idx[t] to oi (ox null: indices only).
+// AVX-512: eight candidates a step, the accepted offsets packed in registers (vcompresspd)
+// and stored as a whole step.
 size_t scan_window_scalar(const float* xs, const float* ys, const float* zs, size_t t, size_t e,
                           double qx, double qy, double qz, double r2, double* ox, double* oy,
-                          double* oz, size_t n) {
+                          double* oz, const uint32_t* idx, uint32_t* oi, size_t n) {
   for (; t < e; ++t) {
     const double dx = double(xs[t]) - qx, dy = double(ys[t]) - qy, dz = double(zs[t]) - qz;
-    ox[n] = dx;
-    oy[n] = dy;
-    oz[n] = dz;
+    if (ox) {
+      ox[n] = dx;
+      oy[n] = dy;
+      oz[n] = dz;
+    }
+    if (oi) oi[n] = idx[t];
     n += size_t(dx * dx + dy * dy + dz * dz < r2);
   }
   return n;
@@ -147,7 +234,7 @@ size_t scan_window_scalar(const float* xs, const float* ys, const float* zs, siz
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 size_t scan_window_avx512(const float* xs, const float* ys, const float* zs, size_t t, size_t e,
                           double qx, double qy, double qz, double r2, double* ox, double* oy,
-                          double* oz, size_t n) {
+                          double* oz, const uint32_t* idx, uint32_t* oi, size_t n) {
   const __m512d vqx = _mm512_set1_pd(qx), vqy = _mm512_set1_pd(qy), vqz = _mm512_set1_pd(qz);
   const __m512d vr2 = _mm512_set1_pd(r2);
   for (; t < e; t += 8) {
@@ -158,9 +245,15 @@ size_t scan_window_avx512(const float* xs, const float* ys, const float* zs, siz
     const __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
                                      _mm512_mul_pd(dz, dz));
     const __mmask8 m = _mm512_mask_cmp_pd_mask(live, d2, vr2, _CMP_LT_OQ);
-    _mm512_storeu_pd(ox + n, _mm512_maskz_compress_pd(m, dx));
-    _mm512_storeu_pd(oy + n, _mm512_maskz_compress_pd(m, dy));
-    _mm512_storeu_pd(oz + n, _mm512_maskz_compress_pd(m, dz));
+    if (ox) {
+      _mm512_storeu_pd(ox + n, _mm512_maskz_compress_pd(m, dx));
+      _mm512_storeu_pd(oy + n, _mm512_maskz_compress_pd(m, dy));
+      _mm512_storeu_pd(oz + n, _mm512_maskz_compress_pd(m, dz));
+    }
+    if (oi) {
+      const __m256i iv = _mm256_maskz_loadu_epi32(live, idx + t);
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(oi + n), _mm256_maskz_compress_epi32(m, iv));
+    }
     n += size_t(__builtin_popcount(unsigned(m)));
   }
   return n;
@@ -169,57 +262,13 @@ size_t scan_window_avx512(const float* xs, const float* ys, const float* zs, siz
 #pragma GCC pop_options
 
 size_t scan_window(const float* xs, const float* ys, const float* zs, size_t b, size_t e,
-                   double qx, double qy, double qz, double r2, double* ox, double* oy, double* oz) {
+                   double qx, double qy, double qz, double r2, double* ox, double* oy, double* oz,
+                   const uint32_t* idx, uint32_t* oi) {
   static const bool avx512 = simd::use_avx512();
-  return avx512 ? scan_window_avx512(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, 0)
-                : scan_window_scalar(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, 0);
+  return avx512 ? scan_window_avx512(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, idx, oi, 0)
+                : scan_window_scalar(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, idx, oi, 0);
 }
 
-// The same test appending the accepted candidates' indices idx[t] to o (room for e − b + 8).
-size_t scan_window_index_scalar(const float* xs, const float* ys, const float* zs,
-                                const uint32_t* idx, size_t t, size_t e, double qx, double qy,
-                                double qz, double r2, uint32_t* o, size_t n) {
-  for (; t < e; ++t) {
-    const double dx = double(xs[t]) - qx, dy = double(ys[t]) - qy, dz = double(zs[t]) - qz;
-    o[n] = idx[t];
-    n += size_t(dx * dx + dy * dy + dz * dz < r2);
-  }
-  return n;
-}
-
-#pragma GCC push_options
-#pragma GCC target("avx512f,avx512vl,avx512bw,avx512dq")
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-size_t scan_window_index_avx512(const float* xs, const float* ys, const float* zs,
-                                const uint32_t* idx, size_t t, size_t e, double qx, double qy,
-                                double qz, double r2, uint32_t* o, size_t n) {
-  const __m512d vqx = _mm512_set1_pd(qx), vqy = _mm512_set1_pd(qy), vqz = _mm512_set1_pd(qz);
-  const __m512d vr2 = _mm512_set1_pd(r2);
-  for (; t < e; t += 8) {
-    const __mmask8 live = e - t >= 8 ? __mmask8(0xff) : __mmask8((1u << (e - t)) - 1u);
-    const __m512d dx = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_maskz_loadu_ps(live, xs + t)), vqx);
-    const __m512d dy = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_maskz_loadu_ps(live, ys + t)), vqy);
-    const __m512d dz = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_maskz_loadu_ps(live, zs + t)), vqz);
-    const __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
-                                     _mm512_mul_pd(dz, dz));
-    const __mmask8 m = _mm512_mask_cmp_pd_mask(live, d2, vr2, _CMP_LT_OQ);
-    const __m256i iv = _mm256_maskz_loadu_epi32(live, idx + t);
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(o + n), _mm256_maskz_compress_epi32(m, iv));
-    n += size_t(__builtin_popcount(unsigned(m)));
-  }
-  return n;
-}
-#pragma GCC diagnostic pop
-#pragma GCC pop_options
-
-size_t scan_window_index(const float* xs, const float* ys, const float* zs, const uint32_t* idx,
-                         size_t b, size_t e, double qx, double qy, double qz, double r2,
-                         uint32_t* o) {
-  static const bool avx512 = simd::use_avx512();
-  return avx512 ? scan_window_index_avx512(xs, ys, zs, idx, b, e, qx, qy, qz, r2, o, 0)
-                : scan_window_index_scalar(xs, ys, zs, idx, b, e, qx, qy, qz, r2, o, 0);
-}
 
 // Kernel data of a particle at xi from its n neighbour offsets d_k = x_k − x_i, already in
 // ns.dx/dy/dz[0, n) (self included, in the global order): see anisotropic.h. The
@@ -351,9 +400,10 @@ KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
 
 // The neighbour lists within r_i of every target of p: finish(t, x_t, count) per target, with
 // its neighbours (self included, ascending: the global order) as offsets d = x_k − x_t in
-// ns.dx/dy/dz[0, count) (kOffsets) or as indices in list[0, count): exactly the lists of
-// NeighborGrid::query(x_t, r_i) per target, the targets in an order only the grouping decides.
-template <bool kOffsets, class Finish>
+// ns.dx/dy/dz[0, count) (kOffsets) and/or as indices in list[0, count) (kIndices): exactly the
+// lists of NeighborGrid::query(x_t, r_i) per target, the targets in an order only the grouping
+// decides.
+template <bool kOffsets, bool kIndices, class Finish>
 void for_each_neighbor_list(const LatticeParticles& p, std::span<const uint32_t> targets,
                             double ri, NeighborScratch& ns, std::vector<uint32_t>& list,
                             Finish&& finish) {
@@ -430,9 +480,8 @@ void for_each_neighbor_list(const LatticeParticles& p, std::span<const uint32_t>
             ns.dy[q] = double(p.y[k]) - xj[1];
             ns.dz[q] = double(p.z[k]) - xj[2];
           }
-        } else {
-          list.assign(nb.begin(), nb.end());
         }
+        if constexpr (kIndices) list.assign(nb.begin(), nb.end());
         finish(t, xj, nb.size());
       }
       g0 = g1;
@@ -468,9 +517,8 @@ void for_each_neighbor_list(const LatticeParticles& p, std::span<const uint32_t>
         ns.dy.resize(n + 8);
         ns.dz.resize(n + 8);
       }
-    } else if (list.size() < n + 8) {
-      list.resize(n + 8);
     }
+    if (kIndices && list.size() < n + 8) list.resize(n + 8);
     for (size_t u = g0; u < g1; ++u) {
       const size_t t = order[u].second;
       const uint32_t j = targets[t];
@@ -484,15 +532,11 @@ void for_each_neighbor_list(const LatticeParticles& p, std::span<const uint32_t>
       const size_t e = size_t(std::partition_point(zmin.begin(), zmin.end(),
                                                    [&](float v) { return double(v) < zhi; }) -
                               zmin.begin());
-      size_t count = 0;
-      if (b < e) {
-        if constexpr (kOffsets)
-          count = scan_window(sx.data(), sy.data(), sz.data(), b, e, xj[0], xj[1], xj[2], r2,
-                              ns.dx.data(), ns.dy.data(), ns.dz.data());
-        else
-          count = scan_window_index(sx.data(), sy.data(), sz.data(), nb.data(), b, e, xj[0],
-                                    xj[1], xj[2], r2, list.data());
-      }
+      const size_t count =
+          b < e ? scan_window(sx.data(), sy.data(), sz.data(), b, e, xj[0], xj[1], xj[2], r2,
+                              kOffsets ? ns.dx.data() : nullptr, ns.dy.data(), ns.dz.data(),
+                              nb.data(), kIndices ? list.data() : nullptr)
+                : 0;
       finish(t, xj, count);
     }
     g0 = g1;
@@ -545,18 +589,31 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
   // indices.
   NeighborScratch ns;
   std::vector<uint32_t> nb;
+  // AVX-512 terms (gathers of the records by 32-bit element index).
+  static const bool avx512 = simd::use_avx512();
+  const bool vector_terms = avx512 && p.size() < (size_t(1) << 26) &&
+                            p.quantity_channels == kKernelChannels;
   if (pass == 2) {
     // Volumes at the compensated centres: weight × ρ̂(x) / ρ̂(x̃), both isotropic densities
     // (h_c = 2h) over the same neighbours.
     const double inv_hc = 0.5 / s.h;
     const auto P = &AnisotropicField::density_shape;
-    for_each_neighbor_list<false>(p, targets, ri, ns, nb,
+    for_each_neighbor_list<true, true>(p, targets, ri, ns, nb,
                                   [&](size_t t, const double xi[3], size_t count) {
       const uint32_t i = targets[t];
       KernelRec r;
       std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
       const double ci[3] = {r.cx, r.cy, r.cz};
       double r0 = 0.0, r1 = 0.0;
+      if (vector_terms) {
+        ns.terms(count);
+        volume_terms_avx512(ns.dx.data(), ns.dy.data(), ns.dz.data(), nb.data(), count, p, ci,
+                            inv_hc, ns.t0.data(), ns.t1.data());
+        for (size_t u = 0; u < count; ++u) {
+          r0 += ns.t0[u];
+          r1 += ns.t1[u];
+        }
+      } else
       for (size_t u = 0; u < count; ++u) {
         const uint32_t j = nb[u];
         const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
@@ -579,12 +636,23 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
     // and neighbours as the first pass, in the global order).
     if (p.quantity_channels != kKernelChannels)
       throw Error(Stage::field, "anisotropic: the compensation pass needs the kernel records");
-    for_each_neighbor_list<false>(p, targets, ri, ns, nb,
+    for_each_neighbor_list<true, true>(p, targets, ri, ns, nb,
                                   [&](size_t t, const double xi[3], size_t count) {
       const uint32_t i = targets[t];
       KernelRec r;
       std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
       double sw = 0.0, m[3] = {0, 0, 0};
+      if (vector_terms) {
+        ns.terms(count);
+        compensation_terms_avx512(ns.dx.data(), ns.dy.data(), ns.dz.data(), nb.data(), count, p,
+                                  ri, ns.w.data(), ns.t0.data(), ns.t1.data(), ns.t2.data());
+        for (size_t u = 0; u < count; ++u) {
+          sw += ns.w[u];
+          m[0] += ns.t0[u];
+          m[1] += ns.t1[u];
+          m[2] += ns.t2[u];
+        }
+      } else
       for (size_t u = 0; u < count; ++u) {
         const uint32_t j = nb[u];
         const double pj[3] = {p.x[j], p.y[j], p.z[j]};
@@ -604,7 +672,7 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
     });
     return;
   }
-  for_each_neighbor_list<true>(p, targets, ri, ns, nb,
+  for_each_neighbor_list<true, false>(p, targets, ri, ns, nb,
                                [&](size_t t, const double xj[3], size_t count) {
     const AnisoParticle a = particle_from_offsets(s, field_.neighbor_threshold(), xj, count, ns);
     const KernelRec r = kernel_rec(a, s.h, lattice.dx);
