@@ -128,7 +128,7 @@ void neighbor_terms_avx512(const double* dx, const double* dy, const double* dz,
 
 // Passes 1 and 2's per-neighbour terms, eight neighbours a step, the scalar loops' operations
 // lane by lane (so the same bits); their sums stay sequential in the list's order. Neighbour
-// u of the list: offset d_u (= x_j − x_i), j = nb[u], x̄_j the first three floats of rec[16 j].
+// u of the list: offset d_u (= x_j − x_i), j = nb[u], x̄_j the first three floats of its record.
 // Pass 1: w_u = 1 − q³ (q = |d_u| / r_i), t_a = w_u (x̄_j,a − x_j,a).
 void compensation_terms_avx512(const double* dx, const double* dy, const double* dz,
                                const uint32_t* nb, size_t count, const LatticeParticles& p,
@@ -144,7 +144,7 @@ void compensation_terms_avx512(const double* dx, const double* dy, const double*
                                                    O::mul(z, z))), vri);
     const __m512d wv = O::sub(one, O::mul(O::mul(q, q), q));
     const __m256i j = _mm256_maskz_loadu_epi32(live, nb + u);
-    const __m256i j16 = _mm256_slli_epi32(j, 4);
+    const __m256i j16 = _mm256_mullo_epi32(j, _mm256_set1_epi32(int(kKernelChannels)));
     const __m256 zf = _mm256_setzero_ps();
     auto term = [&](const float* pos, int a) {
       const __m512d pj = _mm512_cvtps_pd(_mm256_mmask_i32gather_ps(zf, live, j, pos, 4));
@@ -171,7 +171,8 @@ void volume_terms_avx512(const double* dx, const double* dy, const double* dz,
     const __m512d x = _mm512_maskz_loadu_pd(live, dx + u), y = _mm512_maskz_loadu_pd(live, dy + u),
                   z = _mm512_maskz_loadu_pd(live, dz + u);
     const __m512d d0 = O::add(O::add(O::mul(x, x), O::mul(y, y)), O::mul(z, z));
-    const __m256i j16 = _mm256_slli_epi32(_mm256_maskz_loadu_epi32(live, nb + u), 4);
+    const __m256i j16 = _mm256_mullo_epi32(_mm256_maskz_loadu_epi32(live, nb + u),
+                                           _mm256_set1_epi32(int(kKernelChannels)));
     const __m256 zf = _mm256_setzero_ps();
     auto e = [&](int a, __m512d c) {
       return O::sub(_mm512_cvtps_pd(_mm256_mmask_i32gather_ps(zf, live, j16, rec + a, 4)), c);
@@ -377,7 +378,33 @@ struct KernelRec {
   float weight;
   float e[3];
 };
-static_assert(sizeof(KernelRec) == 4 * kKernelChannels);
+
+// The record as stored (kKernelChannels floats): the centre first, then Q's upper triangle
+// (Q00 Q01 Q02 Q11 Q12 Q22), the weight and e. Q is symmetric bit for bit (G_ab and G_ba are
+// the same products in the same order), so the expanded record is the computed one.
+constexpr int kUpper[9] = {0, 1, 2, 1, 3, 4, 2, 4, 5};  // Q[t] = stored q[kUpper[t]]
+static_assert(kKernelChannels == 13);
+
+KernelRec load_rec(const float* v) {
+  KernelRec r;
+  r.cx = v[0];
+  r.cy = v[1];
+  r.cz = v[2];
+  for (int t = 0; t < 9; ++t) r.Q[t] = v[3 + kUpper[t]];
+  r.weight = v[9];
+  for (int a = 0; a < 3; ++a) r.e[a] = v[10 + a];
+  return r;
+}
+
+void store_rec(const KernelRec& r, float* v) {
+  v[0] = r.cx;
+  v[1] = r.cy;
+  v[2] = r.cz;
+  const int upper[6] = {0, 1, 2, 4, 5, 8};
+  for (int t = 0; t < 6; ++t) v[3 + t] = r.Q[upper[t]];
+  v[9] = r.weight;
+  for (int a = 0; a < 3; ++a) v[10 + a] = r.e[a];
+}
 
 KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
   KernelRec r;
@@ -567,8 +594,7 @@ double AnisotropicKernels::reach() const { return field_.pca_radius(); }
 
 double AnisotropicKernels::node_reach(const float* values, float x, float y, float z,
                                       const Lattice& lattice) const {
-  KernelRec r;
-  std::memcpy(&r, values, sizeof r);
+  const KernelRec r = load_rec(values);
   const double c[3] = {r.cx, r.cy, r.cz}, p[3] = {x, y, z};
   double reach = 0.0;
   for (int a = 0; a < 3; ++a) {
@@ -601,8 +627,7 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
     for_each_neighbor_list<true, true>(p, targets, ri, ns, nb,
                                   [&](size_t t, const double xi[3], size_t count) {
       const uint32_t i = targets[t];
-      KernelRec r;
-      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
+      KernelRec r = load_rec(p.quantities.data() + size_t(i) * kKernelChannels);
       const double ci[3] = {r.cx, r.cy, r.cz};
       double r0 = 0.0, r1 = 0.0;
       if (vector_terms) {
@@ -627,7 +652,7 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
         r1 += P(std::sqrt(d1) * inv_hc);
       }
       if (r1 > 0.0) r.weight = float(double(r.weight) * r0 / r1);
-      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+      store_rec(r, out.data() + t * kKernelChannels);
     });
     return;
   }
@@ -639,8 +664,7 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
     for_each_neighbor_list<true, true>(p, targets, ri, ns, nb,
                                   [&](size_t t, const double xi[3], size_t count) {
       const uint32_t i = targets[t];
-      KernelRec r;
-      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
+      KernelRec r = load_rec(p.quantities.data() + size_t(i) * kKernelChannels);
       double sw = 0.0, m[3] = {0, 0, 0};
       if (vector_terms) {
         ns.terms(count);
@@ -668,22 +692,21 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
       r.cx = float(x[0]);
       r.cy = float(x[1]);
       r.cz = float(x[2]);
-      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+      store_rec(r, out.data() + t * kKernelChannels);
     });
     return;
   }
   for_each_neighbor_list<true, false>(p, targets, ri, ns, nb,
                                [&](size_t t, const double xj[3], size_t count) {
     const AnisoParticle a = particle_from_offsets(s, field_.neighbor_threshold(), xj, count, ns);
-    const KernelRec r = kernel_rec(a, s.h, lattice.dx);
-    std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
+    store_rec(kernel_rec(a, s.h, lattice.dx), out.data() + t * kKernelChannels);
   });
 }
 
 size_t AnisotropicField::bytes_per_gathered_particle() const {
   // The pass's neighbour grid (8, + 12 for its cell-ordered coordinates) and result buffers
   // (2 × 64 per bin particle, bounded by this).
-  return 20 + 2 * sizeof(KernelRec);
+  return 20 + 2 * sizeof(KernelRec);  // (a bound: the stored records are 52 bytes)
 }
 
 AnisotropicField::AnisotropicField(const AnisotropicSettings& s)

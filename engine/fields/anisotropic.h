@@ -3,7 +3,7 @@
 //   c(x) = Σ_j (m_j/ρ_j) W(x − x̄_j, G_j),  W(d, G) = σ det(G) P(|G d|),  P the cubic spline;
 // G_j from a weighted PCA of the neighbours within r_i = 4h (h = K·r/2), stretched at most k_r,
 // isotropic k_n for sparse particles, centres smoothed by λ; computed once per particle by the
-// per-particle pass (AnisotropicKernels, 16 floats) and carried with the gathered particles.
+// per-particle pass (AnisotropicKernels, 13 floats) and carried with the gathered particles.
 // Boundary compensation (default): centres moved back out along the neighbour mean of the
 // smoothing shifts so a flat lattice keeps its top layer + half a spacing; iso_c 0.5
 // (--aniso-no-compensation: Yu & Turk's plain smoothing, iso_c 0.6, ≈ 2 r inside).
@@ -58,7 +58,7 @@ struct AnisoParticle {
 class AnisotropicField;
 
 /// Floats per particle of the kernel data (AnisotropicKernels).
-inline constexpr uint32_t kKernelChannels = 16;
+inline constexpr uint32_t kKernelChannels = 13;
 
 /// The kernel data as a per-particle quantity (particle_quantities.h): one pass, reach r_i.
 class AnisotropicKernels final : public ParticleQuantity {

@@ -54,8 +54,7 @@ inline void aniso_scatter(const scatter::NodeAxes& nodes, const LatticeParticles
   std::vector<AnisoStep> steps(kFlush + plane_max);
   AnisoStep* st = steps.data();
   for (size_t j = 0; j < p.size(); ++j) {
-    KernelRec rec;
-    std::memcpy(&rec, p.quantities.data() + j * kKernelChannels, sizeof rec);
+    const KernelRec rec = load_rec(p.quantities.data() + j * kKernelChannels);
     const KernelRec* r = &rec;
     const float* Q = r->Q;
     const float cx = r->cx, cy = r->cy, cz = r->cz;
