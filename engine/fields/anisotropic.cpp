@@ -625,7 +625,7 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
     const double inv_hc = 0.5 / s.h;
     const auto P = &AnisotropicField::density_shape;
     for_each_neighbor_list<true, true>(p, targets, ri, ns, nb,
-                                  [&](size_t t, const double xi[3], size_t count) {
+                                       [&](size_t t, const double xi[3], size_t count) {
       const uint32_t i = targets[t];
       KernelRec r = load_rec(p.quantities.data() + size_t(i) * kKernelChannels);
       const double ci[3] = {r.cx, r.cy, r.cz};
@@ -638,18 +638,19 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
           r0 += ns.t0[u];
           r1 += ns.t1[u];
         }
-      } else
-      for (size_t u = 0; u < count; ++u) {
-        const uint32_t j = nb[u];
-        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
-        double d0 = 0.0, d1 = 0.0;
-        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
-        for (int a = 0; a < 3; ++a) {
-          d0 += (pj[a] - xi[a]) * (pj[a] - xi[a]);
-          d1 += (double(cj[a]) - ci[a]) * (double(cj[a]) - ci[a]);
+      } else {
+        for (size_t u = 0; u < count; ++u) {
+          const uint32_t j = nb[u];
+          const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
+          double d0 = 0.0, d1 = 0.0;
+          const double pj[3] = {p.x[j], p.y[j], p.z[j]};
+          for (int a = 0; a < 3; ++a) {
+            d0 += (pj[a] - xi[a]) * (pj[a] - xi[a]);
+            d1 += (double(cj[a]) - ci[a]) * (double(cj[a]) - ci[a]);
+          }
+          r0 += P(std::sqrt(d0) * inv_hc);
+          r1 += P(std::sqrt(d1) * inv_hc);
         }
-        r0 += P(std::sqrt(d0) * inv_hc);
-        r1 += P(std::sqrt(d1) * inv_hc);
       }
       if (r1 > 0.0) r.weight = float(double(r.weight) * r0 / r1);
       store_rec(r, out.data() + t * kKernelChannels);
@@ -662,7 +663,7 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
     if (p.quantity_channels != kKernelChannels)
       throw Error(Stage::field, "anisotropic: the compensation pass needs the kernel records");
     for_each_neighbor_list<true, true>(p, targets, ri, ns, nb,
-                                  [&](size_t t, const double xi[3], size_t count) {
+                                       [&](size_t t, const double xi[3], size_t count) {
       const uint32_t i = targets[t];
       KernelRec r = load_rec(p.quantities.data() + size_t(i) * kKernelChannels);
       double sw = 0.0, m[3] = {0, 0, 0};
@@ -676,16 +677,17 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
           m[1] += ns.t1[u];
           m[2] += ns.t2[u];
         }
-      } else
-      for (size_t u = 0; u < count; ++u) {
-        const uint32_t j = nb[u];
-        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
-        const double d[3] = {pj[0] - xi[0], pj[1] - xi[1], pj[2] - xi[2]};
-        const double q = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / ri;
-        const double w = 1.0 - q * q * q;
-        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
-        sw += w;
-        for (int a = 0; a < 3; ++a) m[a] += w * (double(cj[a]) - pj[a]);
+      } else {
+        for (size_t u = 0; u < count; ++u) {
+          const uint32_t j = nb[u];
+          const double pj[3] = {p.x[j], p.y[j], p.z[j]};
+          const double d[3] = {pj[0] - xi[0], pj[1] - xi[1], pj[2] - xi[2]};
+          const double q = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / ri;
+          const double w = 1.0 - q * q * q;
+          const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
+          sw += w;
+          for (int a = 0; a < 3; ++a) m[a] += w * (double(cj[a]) - pj[a]);
+        }
       }
       const double ci[3] = {r.cx, r.cy, r.cz};
       const std::array<double, 3> x = field_.compensated(xi, ci, sw, m);
@@ -697,7 +699,7 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
     return;
   }
   for_each_neighbor_list<true, false>(p, targets, ri, ns, nb,
-                               [&](size_t t, const double xj[3], size_t count) {
+                                      [&](size_t t, const double xj[3], size_t count) {
     const AnisoParticle a = particle_from_offsets(s, field_.neighbor_threshold(), xj, count, ns);
     store_rec(kernel_rec(a, s.h, lattice.dx), out.data() + t * kKernelChannels);
   });
