@@ -32,6 +32,18 @@ namespace {
 // them once changes no bit).
 struct NeighborScratch {
   std::vector<double> w, rho, dx, dy, dz;  // w_ij, P(|x_ij|/2h), d_ij per neighbour
+  std::vector<double> t0, t1, t2;          // passes 1 and 2's further terms
+  void terms(size_t count) {               // room for count terms and a step of eight
+    if (w.size() < count + 8) {
+      w.resize(count + 8);
+      rho.resize(count + 8);
+    }
+    if (t0.size() < count + 8) {
+      t0.resize(count + 8);
+      t1.resize(count + 8);
+      t2.resize(count + 8);
+    }
+  }
 };
 
 // Per neighbour t: dist = |d_t|, w_t = 1 − (dist/r_i)³ and ρ_t = P(dist/h_c) (the cubic spline
@@ -60,22 +72,32 @@ struct TermsSse2 {
 // so GCC's note on the AVX-512 calling convention does not apply.)
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wpsabi"
+// density_shape(qc) lane by lane: qc ≤ 1/2 ? 6 qc² (qc − 1) + 1 : 2 max(1 − qc, 0)³.
+// (By reference: no vector crosses a call boundary.)
+template <class O, class V>
+inline __attribute__((always_inline)) void density_shape_lanes(const V& qc, V& out) {
+  const auto one = O::set1(1.0), zero = O::set1(0.0), half = O::set1(0.5), six = O::set1(6.0),
+             two = O::set1(2.0);
+  const auto u = O::max(O::sub(one, qc), zero);
+  const auto inner = O::add(O::mul(O::mul(O::mul(six, qc), qc), O::sub(qc, one)), one);
+  const auto outer = O::mul(O::mul(O::mul(two, u), u), u);
+  out = O::select_le(qc, half, inner, outer);
+}
+
 template <class Ops>
 inline __attribute__((always_inline)) void neighbor_terms_lanes(
     const double* __restrict dx, const double* __restrict dy, const double* __restrict dz,
     size_t count, double inv_ri, double inv_hc, double* __restrict w, double* __restrict rho,
     size_t& t) {
   using O = Ops;
-  const auto vri = O::set1(inv_ri), vhc = O::set1(inv_hc), one = O::set1(1.0),
-             zero = O::set1(0.0), half = O::set1(0.5), six = O::set1(6.0), two = O::set1(2.0);
+  const auto vri = O::set1(inv_ri), vhc = O::set1(inv_hc), one = O::set1(1.0);
   for (; t + O::kLanes <= count; t += O::kLanes) {
     const auto x = O::load(dx + t), y = O::load(dy + t), z = O::load(dz + t);
     const auto dist = O::sqrt(O::add(O::add(O::mul(x, x), O::mul(y, y)), O::mul(z, z)));
     const auto q = O::mul(dist, vri), qc = O::mul(dist, vhc);
-    const auto u = O::max(O::sub(one, qc), zero);
-    const auto inner = O::add(O::mul(O::mul(O::mul(six, qc), qc), O::sub(qc, one)), one);
-    const auto outer = O::mul(O::mul(O::mul(two, u), u), u);
-    O::store(rho + t, O::select_le(qc, half, inner, outer));
+    auto r = qc;
+    density_shape_lanes<O>(qc, r);
+    O::store(rho + t, r);
     O::store(w + t, O::sub(one, O::mul(O::mul(q, q), q)));
   }
 }
@@ -103,6 +125,68 @@ void neighbor_terms_avx512(const double* dx, const double* dy, const double* dz,
                            double inv_ri, double inv_hc, double* w, double* rho, size_t& t) {
   neighbor_terms_lanes<TermsAvx512>(dx, dy, dz, count, inv_ri, inv_hc, w, rho, t);
 }
+
+// Passes 1 and 2's per-neighbour terms, eight neighbours a step, the scalar loops' operations
+// lane by lane (so the same bits); their sums stay sequential in the list's order. Neighbour
+// u of the list: offset d_u (= x_j − x_i), j = nb[u], x̄_j the first three floats of its record.
+// Pass 1: w_u = 1 − q³ (q = |d_u| / r_i), t_a = w_u (x̄_j,a − x_j,a).
+void compensation_terms_avx512(const double* dx, const double* dy, const double* dz,
+                               const uint32_t* nb, size_t count, const LatticeParticles& p,
+                               double ri, double* w, double* t0, double* t1, double* t2) {
+  using O = TermsAvx512;
+  const __m512d vri = O::set1(ri), one = O::set1(1.0);
+  const float* rec = p.quantities.data();
+  for (size_t u = 0; u < count; u += 8) {
+    const __mmask8 live = count - u >= 8 ? __mmask8(0xff) : __mmask8((1u << (count - u)) - 1u);
+    const __m512d x = _mm512_maskz_loadu_pd(live, dx + u), y = _mm512_maskz_loadu_pd(live, dy + u),
+                  z = _mm512_maskz_loadu_pd(live, dz + u);
+    const __m512d q = _mm512_div_pd(O::sqrt(O::add(O::add(O::mul(x, x), O::mul(y, y)),
+                                                   O::mul(z, z))), vri);
+    const __m512d wv = O::sub(one, O::mul(O::mul(q, q), q));
+    const __m256i j = _mm256_maskz_loadu_epi32(live, nb + u);
+    const __m256i j16 = _mm256_mullo_epi32(j, _mm256_set1_epi32(int(kKernelChannels)));
+    const __m256 zf = _mm256_setzero_ps();
+    auto term = [&](const float* pos, int a) {
+      const __m512d pj = _mm512_cvtps_pd(_mm256_mmask_i32gather_ps(zf, live, j, pos, 4));
+      const __m512d cj = _mm512_cvtps_pd(_mm256_mmask_i32gather_ps(zf, live, j16, rec + a, 4));
+      return O::mul(wv, O::sub(cj, pj));
+    };
+    _mm512_mask_storeu_pd(w + u, live, wv);
+    _mm512_mask_storeu_pd(t0 + u, live, term(p.x.data(), 0));
+    _mm512_mask_storeu_pd(t1 + u, live, term(p.y.data(), 1));
+    _mm512_mask_storeu_pd(t2 + u, live, term(p.z.data(), 2));
+  }
+}
+
+// Pass 2: r0_u = P(|d_u| / h_c), r1_u = P(|x̄_j − x̄_i| / h_c).
+void volume_terms_avx512(const double* dx, const double* dy, const double* dz,
+                         const uint32_t* nb, size_t count, const LatticeParticles& p,
+                         const double ci[3], double inv_hc, double* r0, double* r1) {
+  using O = TermsAvx512;
+  const __m512d vhc = O::set1(inv_hc);
+  const float* rec = p.quantities.data();
+  const __m512d c0 = O::set1(ci[0]), c1 = O::set1(ci[1]), c2 = O::set1(ci[2]);
+  for (size_t u = 0; u < count; u += 8) {
+    const __mmask8 live = count - u >= 8 ? __mmask8(0xff) : __mmask8((1u << (count - u)) - 1u);
+    const __m512d x = _mm512_maskz_loadu_pd(live, dx + u), y = _mm512_maskz_loadu_pd(live, dy + u),
+                  z = _mm512_maskz_loadu_pd(live, dz + u);
+    const __m512d d0 = O::add(O::add(O::mul(x, x), O::mul(y, y)), O::mul(z, z));
+    const __m256i j16 = _mm256_mullo_epi32(_mm256_maskz_loadu_epi32(live, nb + u),
+                                           _mm256_set1_epi32(int(kKernelChannels)));
+    const __m256 zf = _mm256_setzero_ps();
+    auto e = [&](int a, __m512d c) {
+      return O::sub(_mm512_cvtps_pd(_mm256_mmask_i32gather_ps(zf, live, j16, rec + a, 4)), c);
+    };
+    const __m512d e0 = e(0, c0), e1 = e(1, c1), e2 = e(2, c2);
+    const __m512d d1 = O::add(O::add(O::mul(e0, e0), O::mul(e1, e1)), O::mul(e2, e2));
+    const __m512d q0 = O::mul(O::sqrt(d0), vhc), q1 = O::mul(O::sqrt(d1), vhc);
+    __m512d p0, p1;
+    density_shape_lanes<O>(q0, p0);
+    density_shape_lanes<O>(q1, p1);
+    _mm512_mask_storeu_pd(r0 + u, live, p0);
+    _mm512_mask_storeu_pd(r1 + u, live, p1);
+  }
+}
 #pragma GCC diagnostic pop
 #pragma GCC pop_options
 
@@ -126,16 +210,20 @@ void neighbor_terms(const double* dx, const double* dy, const double* dz, size_t
 // order, a superset of the target's neighbours): every candidate t in [b, e) with
 // |d|² < r2, d = x_t − q in double from the float positions (NeighborGrid's test, the same
 // operations), appended in order as offsets d to ox/oy/oz from n (room for e − b + 8 more);
-// returns the new count. AVX-512: eight candidates a step, the accepted offsets packed in
-// registers (vcompresspd) and stored as a whole step.
+// returns the new count; with oi, also their indices idx[t] to oi (ox null: indices only).
+// AVX-512: eight candidates a step, the accepted offsets packed in registers (vcompresspd)
+// and stored as a whole step.
 size_t scan_window_scalar(const float* xs, const float* ys, const float* zs, size_t t, size_t e,
                           double qx, double qy, double qz, double r2, double* ox, double* oy,
-                          double* oz, size_t n) {
+                          double* oz, const uint32_t* idx, uint32_t* oi, size_t n) {
   for (; t < e; ++t) {
     const double dx = double(xs[t]) - qx, dy = double(ys[t]) - qy, dz = double(zs[t]) - qz;
-    ox[n] = dx;
-    oy[n] = dy;
-    oz[n] = dz;
+    if (ox) {
+      ox[n] = dx;
+      oy[n] = dy;
+      oz[n] = dz;
+    }
+    if (oi) oi[n] = idx[t];
     n += size_t(dx * dx + dy * dy + dz * dz < r2);
   }
   return n;
@@ -147,7 +235,7 @@ size_t scan_window_scalar(const float* xs, const float* ys, const float* zs, siz
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 size_t scan_window_avx512(const float* xs, const float* ys, const float* zs, size_t t, size_t e,
                           double qx, double qy, double qz, double r2, double* ox, double* oy,
-                          double* oz, size_t n) {
+                          double* oz, const uint32_t* idx, uint32_t* oi, size_t n) {
   const __m512d vqx = _mm512_set1_pd(qx), vqy = _mm512_set1_pd(qy), vqz = _mm512_set1_pd(qz);
   const __m512d vr2 = _mm512_set1_pd(r2);
   for (; t < e; t += 8) {
@@ -158,9 +246,15 @@ size_t scan_window_avx512(const float* xs, const float* ys, const float* zs, siz
     const __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
                                      _mm512_mul_pd(dz, dz));
     const __mmask8 m = _mm512_mask_cmp_pd_mask(live, d2, vr2, _CMP_LT_OQ);
-    _mm512_storeu_pd(ox + n, _mm512_maskz_compress_pd(m, dx));
-    _mm512_storeu_pd(oy + n, _mm512_maskz_compress_pd(m, dy));
-    _mm512_storeu_pd(oz + n, _mm512_maskz_compress_pd(m, dz));
+    if (ox) {
+      _mm512_storeu_pd(ox + n, _mm512_maskz_compress_pd(m, dx));
+      _mm512_storeu_pd(oy + n, _mm512_maskz_compress_pd(m, dy));
+      _mm512_storeu_pd(oz + n, _mm512_maskz_compress_pd(m, dz));
+    }
+    if (oi) {
+      const __m256i iv = _mm256_maskz_loadu_epi32(live, idx + t);
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(oi + n), _mm256_maskz_compress_epi32(m, iv));
+    }
     n += size_t(__builtin_popcount(unsigned(m)));
   }
   return n;
@@ -169,11 +263,13 @@ size_t scan_window_avx512(const float* xs, const float* ys, const float* zs, siz
 #pragma GCC pop_options
 
 size_t scan_window(const float* xs, const float* ys, const float* zs, size_t b, size_t e,
-                   double qx, double qy, double qz, double r2, double* ox, double* oy, double* oz) {
+                   double qx, double qy, double qz, double r2, double* ox, double* oy, double* oz,
+                   const uint32_t* idx, uint32_t* oi) {
   static const bool avx512 = simd::use_avx512();
-  return avx512 ? scan_window_avx512(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, 0)
-                : scan_window_scalar(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, 0);
+  return avx512 ? scan_window_avx512(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, idx, oi, 0)
+                : scan_window_scalar(xs, ys, zs, b, e, qx, qy, qz, r2, ox, oy, oz, idx, oi, 0);
 }
+
 
 // Kernel data of a particle at xi from its n neighbour offsets d_k = x_k − x_i, already in
 // ns.dx/dy/dz[0, n) (self included, in the global order): see anisotropic.h. The
@@ -282,7 +378,33 @@ struct KernelRec {
   float weight;
   float e[3];
 };
-static_assert(sizeof(KernelRec) == 4 * kKernelChannels);
+
+// The record as stored (kKernelChannels floats): the centre first, then Q's upper triangle
+// (Q00 Q01 Q02 Q11 Q12 Q22), the weight and e. Q is symmetric bit for bit (G_ab and G_ba are
+// the same products in the same order), so the expanded record is the computed one.
+constexpr int kUpper[9] = {0, 1, 2, 1, 3, 4, 2, 4, 5};  // Q[t] = stored q[kUpper[t]]
+static_assert(kKernelChannels == 13);
+
+KernelRec load_rec(const float* v) {
+  KernelRec r;
+  r.cx = v[0];
+  r.cy = v[1];
+  r.cz = v[2];
+  for (int t = 0; t < 9; ++t) r.Q[t] = v[3 + kUpper[t]];
+  r.weight = v[9];
+  for (int a = 0; a < 3; ++a) r.e[a] = v[10 + a];
+  return r;
+}
+
+void store_rec(const KernelRec& r, float* v) {
+  v[0] = r.cx;
+  v[1] = r.cy;
+  v[2] = r.cz;
+  const int upper[6] = {0, 1, 2, 4, 5, 8};
+  for (int t = 0; t < 6; ++t) v[3 + t] = r.Q[upper[t]];
+  v[9] = r.weight;
+  for (int a = 0; a < 3; ++a) v[10 + a] = r.e[a];
+}
 
 KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
   KernelRec r;
@@ -303,115 +425,16 @@ KernelRec kernel_rec(const AnisoParticle& a, double h, double dx) {
   return r;
 }
 
-#define SURFSTREAM_ROW_STEP static inline __attribute__((always_inline))
-#define SURFSTREAM_ROWS "engine/fields/anisotropic_rows.inc"
-#define SURFSTREAM_ROWS_AVX512
-#include "engine/fields/row_kernels.inc"
-#undef SURFSTREAM_ROW_STEP
-
-}  // namespace
-
-AnisotropicField::~AnisotropicField() = default;
-
-std::string AnisotropicKernels::signature() const {
-  const AnisotropicSettings& s = field_.settings();
-  char buf[320];
-  std::snprintf(buf, sizeof buf, "anisotropic_kernels h=%.17g r=%.17g kr=%.17g kn=%.17g n=%d "
-                "lambda=%.17g kappa=%.17g max=%.17g ri=%.17g comp=%d", s.h, s.particle_radius,
-                s.k_r, s.k_n, field_.neighbor_threshold(), s.lambda, s.kappa, s.max_stretch,
-                s.ri_over_h, int(s.compensate));
-  return buf;
-}
-
-double AnisotropicKernels::reach() const { return field_.pca_radius(); }
-
-double AnisotropicKernels::node_reach(const float* values, float x, float y, float z,
-                                      const Lattice& lattice) const {
-  KernelRec r;
-  std::memcpy(&r, values, sizeof r);
-  const double c[3] = {r.cx, r.cy, r.cz}, p[3] = {x, y, z};
-  double reach = 0.0;
-  for (int a = 0; a < 3; ++a) {
-    const double v = std::abs(c[a] - p[a]) + double(r.e[a]) * lattice.dx;
-    if (!(v >= 0.0) || !std::isfinite(v)) return -1.0;  // no bound: keep the method's
-    reach = std::max(reach, v);
-  }
-  return reach * (1.0 + 1e-4);
-}
-
-int AnisotropicKernels::passes() const { return field_.compensation_gain() > 0.0 ? 3 : 1; }
-
-void AnisotropicKernels::compute(int pass, const Lattice& lattice, const LatticeParticles& p,
-                                 std::span<const uint32_t> targets, std::span<float> out) const {
-  const AnisotropicSettings& s = field_.settings();
-  const double ri = field_.pca_radius(), r2 = ri * ri;
-  if (pass == 2) {
-    // Volumes at the compensated centres: weight × ρ̂(x) / ρ̂(x̃), both isotropic densities
-    // (h_c = 2h) over the same neighbours.
-    const double inv_hc = 0.5 / s.h;
-    NeighborGrid grid;
-    grid.build(p, ri, 3);
-    std::vector<uint32_t> nb;
-    std::vector<uint64_t> bits;
-    const auto P = &AnisotropicField::density_shape;
-    for (size_t t = 0; t < targets.size(); ++t) {
-      const uint32_t i = targets[t];
-      KernelRec r;
-      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
-      const double xi[3] = {p.x[i], p.y[i], p.z[i]};
-      const double ci[3] = {r.cx, r.cy, r.cz};
-      grid.query(xi[0], xi[1], xi[2], ri, nb, bits);
-      double r0 = 0.0, r1 = 0.0;
-      for (uint32_t j : nb) {
-        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
-        double d0 = 0.0, d1 = 0.0;
-        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
-        for (int a = 0; a < 3; ++a) {
-          d0 += (pj[a] - xi[a]) * (pj[a] - xi[a]);
-          d1 += (double(cj[a]) - ci[a]) * (double(cj[a]) - ci[a]);
-        }
-        r0 += P(std::sqrt(d0) * inv_hc);
-        r1 += P(std::sqrt(d1) * inv_hc);
-      }
-      if (r1 > 0.0) r.weight = float(double(r.weight) * r0 / r1);
-      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
-    }
-    return;
-  }
-  if (pass == 1) {
-    // Boundary compensation: x̃_i = x̄_i − g Σ_j w_ij (x̄_j − x_j) / Σ_j w_ij (the same weights
-    // and neighbours as the first pass, in the global order).
-    if (p.quantity_channels != kKernelChannels)
-      throw Error(Stage::field, "anisotropic: the compensation pass needs the kernel records");
-    NeighborGrid grid;
-    grid.build(p, ri, 3);
-    std::vector<uint32_t> nb;
-    std::vector<uint64_t> bits;
-    for (size_t t = 0; t < targets.size(); ++t) {
-      const uint32_t i = targets[t];
-      KernelRec r;
-      std::memcpy(&r, p.quantities.data() + size_t(i) * kKernelChannels, sizeof r);
-      const double xi[3] = {p.x[i], p.y[i], p.z[i]};
-      grid.query(xi[0], xi[1], xi[2], ri, nb, bits);
-      double sw = 0.0, m[3] = {0, 0, 0};
-      for (uint32_t j : nb) {
-        const double pj[3] = {p.x[j], p.y[j], p.z[j]};
-        const double d[3] = {pj[0] - xi[0], pj[1] - xi[1], pj[2] - xi[2]};
-        const double q = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / ri;
-        const double w = 1.0 - q * q * q;
-        const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
-        sw += w;
-        for (int a = 0; a < 3; ++a) m[a] += w * (double(cj[a]) - pj[a]);
-      }
-      const double ci[3] = {r.cx, r.cy, r.cz};
-      const std::array<double, 3> x = field_.compensated(xi, ci, sw, m);
-      r.cx = float(x[0]);
-      r.cy = float(x[1]);
-      r.cz = float(x[2]);
-      std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
-    }
-    return;
-  }
+// The neighbour lists within r_i of every target of p: finish(t, x_t, count) per target, with
+// its neighbours (self included, ascending: the global order) as offsets d = x_k − x_t in
+// ns.dx/dy/dz[0, count) (kOffsets) and/or as indices in list[0, count) (kIndices): exactly the
+// lists of NeighborGrid::query(x_t, r_i) per target, the targets in an order only the grouping
+// decides.
+template <bool kOffsets, bool kIndices, class Finish>
+void for_each_neighbor_list(const LatticeParticles& p, std::span<const uint32_t> targets,
+                            double ri, NeighborScratch& ns, std::vector<uint32_t>& list,
+                            Finish&& finish) {
+  const double r2 = ri * ri;
   // Targets are taken in groups, those in one cube gw = 0.9 r_i wide: one sorted query of the
   // grid gives the candidates within r_i + (half the group's diagonal) of the group's centre,
   // a superset of every member's neighbours in ascending order, and each member's list is
@@ -426,14 +449,8 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
   const double build_radius = ri + gw * std::sqrt(3.0) * 0.5 * 1.01 + 2.0 * pad;
   NeighborGrid grid;
   grid.build(p, build_radius, 6);
-  NeighborScratch ns;
   std::vector<uint32_t> nb;
   std::vector<uint64_t> bits;
-  auto finish = [&](size_t t, const double xj[3], size_t count) {
-    const AnisoParticle a = particle_from_offsets(s, field_.neighbor_threshold(), xj, count, ns);
-    const KernelRec r = kernel_rec(a, s.h, lattice.dx);
-    std::memcpy(out.data() + t * kKernelChannels, &r, sizeof r);
-  };
   if (targets.empty()) return;
   // Group key of each target (cube coordinates from the targets' lower corner), targets
   // ordered by (key, position in targets): the order only decides which members share a
@@ -478,17 +495,20 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
         const uint32_t j = targets[t];
         grid.query(p.x[j], p.y[j], p.z[j], ri, nb, bits);
         const double xj[3] = {p.x[j], p.y[j], p.z[j]};
-        if (ns.dx.size() < nb.size()) {
-          ns.dx.resize(nb.size());
-          ns.dy.resize(nb.size());
-          ns.dz.resize(nb.size());
+        if constexpr (kOffsets) {
+          if (ns.dx.size() < nb.size()) {
+            ns.dx.resize(nb.size());
+            ns.dy.resize(nb.size());
+            ns.dz.resize(nb.size());
+          }
+          for (size_t q = 0; q < nb.size(); ++q) {
+            const uint32_t k = nb[q];
+            ns.dx[q] = double(p.x[k]) - xj[0];
+            ns.dy[q] = double(p.y[k]) - xj[1];
+            ns.dz[q] = double(p.z[k]) - xj[2];
+          }
         }
-        for (size_t q = 0; q < nb.size(); ++q) {
-          const uint32_t k = nb[q];
-          ns.dx[q] = double(p.x[k]) - xj[0];
-          ns.dy[q] = double(p.y[k]) - xj[1];
-          ns.dz[q] = double(p.z[k]) - xj[2];
-        }
+        if constexpr (kIndices) list.assign(nb.begin(), nb.end());
         finish(t, xj, nb.size());
       }
       g0 = g1;
@@ -518,11 +538,14 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
       run = z[n - 1];
       for (size_t q = n; q-- > 0;) lo[q] = run = std::min(run, z[q]);
     }
-    if (ns.dx.size() < n + 8) {
-      ns.dx.resize(n + 8);
-      ns.dy.resize(n + 8);
-      ns.dz.resize(n + 8);
+    if constexpr (kOffsets) {
+      if (ns.dx.size() < n + 8) {
+        ns.dx.resize(n + 8);
+        ns.dy.resize(n + 8);
+        ns.dz.resize(n + 8);
+      }
     }
+    if (kIndices && list.size() < n + 8) list.resize(n + 8);
     for (size_t u = g0; u < g1; ++u) {
       const size_t t = order[u].second;
       const uint32_t j = targets[t];
@@ -538,7 +561,8 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
                               zmin.begin());
       const size_t count =
           b < e ? scan_window(sx.data(), sy.data(), sz.data(), b, e, xj[0], xj[1], xj[2], r2,
-                              ns.dx.data(), ns.dy.data(), ns.dz.data())
+                              kOffsets ? ns.dx.data() : nullptr, ns.dy.data(), ns.dz.data(),
+                              nb.data(), kIndices ? list.data() : nullptr)
                 : 0;
       finish(t, xj, count);
     }
@@ -546,10 +570,145 @@ void AnisotropicKernels::compute(int pass, const Lattice& lattice, const Lattice
   }
 }
 
+#define SURFSTREAM_ROW_STEP static inline __attribute__((always_inline))
+#define SURFSTREAM_ROWS "engine/fields/anisotropic_rows.inc"
+#define SURFSTREAM_ROWS_AVX512
+#include "engine/fields/row_kernels.inc"
+#undef SURFSTREAM_ROW_STEP
+
+}  // namespace
+
+AnisotropicField::~AnisotropicField() = default;
+
+std::string AnisotropicKernels::signature() const {
+  const AnisotropicSettings& s = field_.settings();
+  char buf[320];
+  std::snprintf(buf, sizeof buf, "anisotropic_kernels h=%.17g r=%.17g kr=%.17g kn=%.17g n=%d "
+                "lambda=%.17g kappa=%.17g max=%.17g ri=%.17g comp=%d", s.h, s.particle_radius,
+                s.k_r, s.k_n, field_.neighbor_threshold(), s.lambda, s.kappa, s.max_stretch,
+                s.ri_over_h, int(s.compensate));
+  return buf;
+}
+
+double AnisotropicKernels::reach() const { return field_.pca_radius(); }
+
+double AnisotropicKernels::node_reach(const float* values, float x, float y, float z,
+                                      const Lattice& lattice) const {
+  const KernelRec r = load_rec(values);
+  const double c[3] = {r.cx, r.cy, r.cz}, p[3] = {x, y, z};
+  double reach = 0.0;
+  for (int a = 0; a < 3; ++a) {
+    const double v = std::abs(c[a] - p[a]) + double(r.e[a]) * lattice.dx;
+    if (!(v >= 0.0) || !std::isfinite(v)) return -1.0;  // no bound: keep the method's
+    reach = std::max(reach, v);
+  }
+  return reach * (1.0 + 1e-4);
+}
+
+int AnisotropicKernels::passes() const { return field_.compensation_gain() > 0.0 ? 3 : 1; }
+
+void AnisotropicKernels::compute(int pass, const Lattice& lattice, const LatticeParticles& p,
+                                 std::span<const uint32_t> targets, std::span<float> out) const {
+  const AnisotropicSettings& s = field_.settings();
+  const double ri = field_.pca_radius();
+  // Passes 1 and 2 visit the same neighbour lists as pass 0 (for_each_neighbor_list), as
+  // indices.
+  NeighborScratch ns;
+  std::vector<uint32_t> nb;
+  // AVX-512 terms (gathers of the records by 32-bit element index).
+  static const bool avx512 = simd::use_avx512();
+  const bool vector_terms = avx512 && p.size() < (size_t(1) << 26) &&
+                            p.quantity_channels == kKernelChannels;
+  if (pass == 2) {
+    // Volumes at the compensated centres: weight × ρ̂(x) / ρ̂(x̃), both isotropic densities
+    // (h_c = 2h) over the same neighbours.
+    const double inv_hc = 0.5 / s.h;
+    const auto P = &AnisotropicField::density_shape;
+    for_each_neighbor_list<true, true>(p, targets, ri, ns, nb,
+                                       [&](size_t t, const double xi[3], size_t count) {
+      const uint32_t i = targets[t];
+      KernelRec r = load_rec(p.quantities.data() + size_t(i) * kKernelChannels);
+      const double ci[3] = {r.cx, r.cy, r.cz};
+      double r0 = 0.0, r1 = 0.0;
+      if (vector_terms) {
+        ns.terms(count);
+        volume_terms_avx512(ns.dx.data(), ns.dy.data(), ns.dz.data(), nb.data(), count, p, ci,
+                            inv_hc, ns.t0.data(), ns.t1.data());
+        for (size_t u = 0; u < count; ++u) {
+          r0 += ns.t0[u];
+          r1 += ns.t1[u];
+        }
+      } else {
+        for (size_t u = 0; u < count; ++u) {
+          const uint32_t j = nb[u];
+          const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
+          double d0 = 0.0, d1 = 0.0;
+          const double pj[3] = {p.x[j], p.y[j], p.z[j]};
+          for (int a = 0; a < 3; ++a) {
+            d0 += (pj[a] - xi[a]) * (pj[a] - xi[a]);
+            d1 += (double(cj[a]) - ci[a]) * (double(cj[a]) - ci[a]);
+          }
+          r0 += P(std::sqrt(d0) * inv_hc);
+          r1 += P(std::sqrt(d1) * inv_hc);
+        }
+      }
+      if (r1 > 0.0) r.weight = float(double(r.weight) * r0 / r1);
+      store_rec(r, out.data() + t * kKernelChannels);
+    });
+    return;
+  }
+  if (pass == 1) {
+    // Boundary compensation: x̃_i = x̄_i − g Σ_j w_ij (x̄_j − x_j) / Σ_j w_ij (the same weights
+    // and neighbours as the first pass, in the global order).
+    if (p.quantity_channels != kKernelChannels)
+      throw Error(Stage::field, "anisotropic: the compensation pass needs the kernel records");
+    for_each_neighbor_list<true, true>(p, targets, ri, ns, nb,
+                                       [&](size_t t, const double xi[3], size_t count) {
+      const uint32_t i = targets[t];
+      KernelRec r = load_rec(p.quantities.data() + size_t(i) * kKernelChannels);
+      double sw = 0.0, m[3] = {0, 0, 0};
+      if (vector_terms) {
+        ns.terms(count);
+        compensation_terms_avx512(ns.dx.data(), ns.dy.data(), ns.dz.data(), nb.data(), count, p,
+                                  ri, ns.w.data(), ns.t0.data(), ns.t1.data(), ns.t2.data());
+        for (size_t u = 0; u < count; ++u) {
+          sw += ns.w[u];
+          m[0] += ns.t0[u];
+          m[1] += ns.t1[u];
+          m[2] += ns.t2[u];
+        }
+      } else {
+        for (size_t u = 0; u < count; ++u) {
+          const uint32_t j = nb[u];
+          const double pj[3] = {p.x[j], p.y[j], p.z[j]};
+          const double d[3] = {pj[0] - xi[0], pj[1] - xi[1], pj[2] - xi[2]};
+          const double q = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / ri;
+          const double w = 1.0 - q * q * q;
+          const float* cj = p.quantities.data() + size_t(j) * kKernelChannels;
+          sw += w;
+          for (int a = 0; a < 3; ++a) m[a] += w * (double(cj[a]) - pj[a]);
+        }
+      }
+      const double ci[3] = {r.cx, r.cy, r.cz};
+      const std::array<double, 3> x = field_.compensated(xi, ci, sw, m);
+      r.cx = float(x[0]);
+      r.cy = float(x[1]);
+      r.cz = float(x[2]);
+      store_rec(r, out.data() + t * kKernelChannels);
+    });
+    return;
+  }
+  for_each_neighbor_list<true, false>(p, targets, ri, ns, nb,
+                                      [&](size_t t, const double xj[3], size_t count) {
+    const AnisoParticle a = particle_from_offsets(s, field_.neighbor_threshold(), xj, count, ns);
+    store_rec(kernel_rec(a, s.h, lattice.dx), out.data() + t * kKernelChannels);
+  });
+}
+
 size_t AnisotropicField::bytes_per_gathered_particle() const {
   // The pass's neighbour grid (8, + 12 for its cell-ordered coordinates) and result buffers
   // (2 × 64 per bin particle, bounded by this).
-  return 20 + 2 * sizeof(KernelRec);
+  return 20 + 2 * sizeof(KernelRec);  // (a bound: the stored records are 52 bytes)
 }
 
 AnisotropicField::AnisotropicField(const AnisotropicSettings& s)
