@@ -91,6 +91,19 @@ DecodedMesh run_block(const fs::path& d, const std::string& extra) {
   return welded(d / "c");
 }
 
+// A closed mesh of positive volume lying on the three walls (gap < 0.05 Δx); its wall stats.
+WallStats closed_on_the_walls(const DecodedMesh& m) {
+  const MeshReport rep = analyze_mesh(m.positions, m.triangles);
+  CHECK(rep.closed_manifold);
+  CHECK(rep.volume > 0);
+  const WallStats s = wall_stats(m);
+  for (int a = 0; a < 3; ++a) {
+    CHECK(s.gap[a] >= 0.0);
+    CHECK(s.gap[a] < 0.05);
+  }
+  return s;
+}
+
 }  // namespace
 
 TEST_CASE("cli: --boundary box: no gap, closed, sharp crease, bricked == one brick",
@@ -102,14 +115,7 @@ TEST_CASE("cli: --boundary box: no gap, closed, sharp crease, bricked == one bri
   for (const std::string& sharp : {std::string(""), std::string("--sharp-features")}) {
     INFO("options: " << sharp);
     const DecodedMesh ref = run_block(d, kBox + sharp + " --brick-cells 1024");
-    const MeshReport rep = analyze_mesh(ref.positions, ref.triangles);
-    CHECK(rep.closed_manifold);
-    CHECK(rep.volume > 0);
-    const WallStats s = wall_stats(ref);
-    for (int a = 0; a < 3; ++a) {
-      CHECK(s.gap[a] >= 0.0);
-      CHECK(s.gap[a] < 0.05);
-    }
+    const WallStats s = closed_on_the_walls(ref);
     CHECK(s.wall_triangles > 1000);
     CHECK(s.facing_off_wall == 0);
     REQUIRE(s.crease.size() > 50);
@@ -269,14 +275,7 @@ TEST_CASE("cli: --boundary --sharp-features with every method, smoothing and res
         std::string("--method sph --mesh-smoothing 10 --mesh-smoothing-method weighted")}) {
     INFO(opt);
     const DecodedMesh ref = run_block(d, both + opt + " --brick-cells 1024");
-    const MeshReport rep = analyze_mesh(ref.positions, ref.triangles);
-    CHECK(rep.closed_manifold);
-    CHECK(rep.volume > 0);
-    const WallStats s = wall_stats(ref);
-    for (int a = 0; a < 3; ++a) {
-      CHECK(s.gap[a] >= 0.0);
-      CHECK(s.gap[a] < 0.05);
-    }
+    const WallStats s = closed_on_the_walls(ref);
     CHECK(s.wall_triangles > 500);
     REQUIRE(s.crease.size() > 50);
     const double p10 = s.crease[s.crease.size() / 10], median = s.crease[s.crease.size() / 2];
