@@ -17,6 +17,7 @@
 #include "draco/mesh/mesh.h"
 #include "draco/point_cloud/point_cloud.h"
 #include "engine/error.h"
+#include "engine/mesh/sharp_features.h"
 
 namespace surfstream {
 
@@ -253,7 +254,7 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
   std::vector<uint8_t> bytes = encode_to_bytes(enc, "draco chunk: ");
   if (encoded_vertices) {
     const bool features = std::any_of(mesh.keys.begin(), mesh.keys.end(),
-                                      [](uint64_t k) { return (k & 3u) == 3u; });
+                                      is_feature_key);
     *encoded_vertices = features ? decode_draco_chunk(bytes).vertex_count() : nv;
   }
   return bytes;
