@@ -87,7 +87,7 @@ RECIPES += [{"name": m + "+spray", "tool": "surfstream", "method": m, "smoothing
 # recipe runs both modes).
 TEMPORAL = ["--temporal", "--temporal-predict", "auto", "--temporal-radius", "10",
             "--temporal-beta", "0.05", "--temporal-gamma", "0", "--temporal-velocity", "auto"]
-TEMPORAL_BASES = ["zb05", "zb05/weighted25", "sph", "sph/weighted25"]
+TEMPORAL_BASES = ["zb05", "zb05/weighted25", "sph", "sph/weighted25", "apkg07"]
 RECIPES += [dict(r, name=r["name"] + "+temporal", args=r["args"] + TEMPORAL)
             for r in list(RECIPES) if r["name"] in TEMPORAL_BASES]
 PEERS = [
