@@ -55,9 +55,15 @@ def main():
     ap.add_argument("--r-in", type=float, default=0.5)
     ap.add_argument("--r-out", type=float, default=2.0)
     ap.add_argument("--mesh", default="", help="analyse this welded PLY instead of running")
+    ap.add_argument("--radius-h", type=float, default=12.5,
+                    help="ball radius in spacings h = 2 r (12.5: bench/quality.py sphere; 25: "
+                         "its ball50, issue #17's R = 50 r)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--no-band", action="store_true", help="skip the envelope band (slow: "
+                    "minutes on the R = 50 r ball)")
     ap.add_argument("args", nargs="*")
     a = ap.parse_args()
-    P = q.ball_points(12.5, 0.2, seed=1)
+    P = q.ball_points(a.radius_h, 0.2, seed=a.seed)
     R, H = q.R, q.H
     rv = np.cbrt(3 * len(P) * H ** 3 / (4 * np.pi))
     work = tempfile.mkdtemp(prefix="bumps.", dir="/dev/shm")
@@ -81,7 +87,7 @@ def main():
     u = V / rad[:, None]
     phi = np.arctan2(u[:, 1], u[:, 0])
     prev, prev_rho = d, 0
-    for rho in (1, 2, 4, 8, 16):
+    for rho in (1, 2, 4, 8, 16, 32):
         n = max(1, int(round(np.pi * rv / (rho * R))))  # bins along a meridian
         iz = np.minimum(((u[:, 2] + 1) / 2 * n).astype(int), n - 1)
         ip = np.minimum(((phi + np.pi) / (2 * np.pi) * 2 * n).astype(int), 2 * n - 1)
@@ -91,8 +97,15 @@ def main():
         sm = (sums / cnt)[key]
         print(f"  scale {prev_rho:>2}-{rho:>2} r: std {(prev - sm).std() / R:.3f} r")
         prev, prev_rho = sm, rho
-    print(f"  longer than 16 r: std {prev.std() / R:.3f} r")
+    print(f"  longer than 32 r: std {prev.std() / R:.3f} r")
     u = V / rad[:, None]
+    zc = u[:, 2]
+    for lo_z, hi_z in ((0.95, 1.0), (0.6, 0.8), (0.5, 0.6)):
+        m = (np.abs(zc) >= lo_z) & (np.abs(zc) < hi_z)
+        print(f"  |cos θ| in [{lo_z},{hi_z}): mesh − R_ve {(rad[m] - rv).mean() / R:+.3f} r"
+              f" (std {rad[m].std() / R:.3f} r)")
+    if a.no_band:
+        return
     lo, hi = band_interval(P, u, a.r_in * R, a.r_out * R, rv, 3 * R)
     ok = ~np.isnan(lo)
     best = np.clip(rv, lo[ok], hi[ok])

@@ -167,6 +167,10 @@ def make_scenes(quick):
     P = ball_points(12.5, 0.2, seed=1)  # ~50 r across: the issue's jittered sphere
     S["sphere"] = single(P, measure="accuracy", **ball_reference(len(P), 12.5),
                          what="jittered lattice ball, radius 12.5 h (50 r across), jitter ±0.2 h")
+    # issue #17's target sphere: R = 50 r (25 h), ~65k particles (scene:ball:65000:jitter=0.4)
+    P50 = ball_points(25, 0.2, seed=4)
+    S["ball50"] = single(P50, measure="accuracy", **ball_reference(len(P50), 25),
+                         what="jittered lattice ball, radius 25 h (R = 50 r), jitter ±0.2 h")
     # torus about the y axis, major 15 h, minor 5 h, jittered
     m = 21
     T = lattice([-m, -6, -m], [m, 6, m])
@@ -489,7 +493,7 @@ def fmt(v, nd=3):
 
 TABLES = [  # (title, scenes, columns (key, header, digits))
     ("Accuracy (units of r; reference = volume-equivalent surface, env = particle envelope)",
-     ["quick_sphere", "sphere", "torus", "box", "sheet", "filament"],
+     ["quick_sphere", "sphere", "ball50", "torus", "box", "sheet", "filament"],
      [("bias_r", "bias", 3), ("bumps_r", "bumps", 3), ("max_r", "max", 2),
       ("normal_rms_deg", "normal RMS °", 1), ("env_bias_r", "env bias", 2),
       ("volume_err_pct", "vol err %", 1), ("components", "comp", 0), ("genus", "genus", 0),
