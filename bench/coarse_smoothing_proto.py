@@ -1,17 +1,20 @@
 #!/usr/bin/python3
 """Prototype (issue #17): a two-level smoother for the long waves that a mesh-ring smoother
-cannot reach (the lattice facets of a large ball, ~sqrt(2 R h) wide).
+cannot reach (the lattice facets of a large ball, ~sqrt(2 R h) wide). Python, not seam-safe: it
+measures what the method would give, not what it costs (docs/quality.md, session 13).
 
-After a surfstream recipe (e.g. zb05 + constrained Chebyshev), the welded mesh's vertices are
-binned into coarse cells of side C (global lattice); per cell the vertex-count-weighted mean
-position m_c and the mean unit normal ñ_c (length ≤ 1: opposite faces of a sheet cancel). The
-means get a twiced Chebyshev low-pass over the coarse 26-neighbour graph (edge weight
-max(0, ñ_c·ñ_d): facing surfaces do not talk), each cell's correction is its normal part
-((s_c − m_c)·ñ_c) ñ_c, every vertex moves by the trilinear interpolation of the corrections,
-clamped to a box of one cell Δx and projected into the envelope band [r_in, r_out]. Python,
-not seam-safe: it measures what the method would give, not what it costs.
+After a surfstream recipe (default figures: zb05 + --mesh-smoothing 24 chebyshev), the welded
+mesh's vertices are binned into coarse cells of side C (2 r); per cell the vertex mean m_c and
+the mean unit normal ñ_c (length ≤ 1: opposite faces of a sheet cancel). Per cell a weighted
+least-squares quadric h(u, v) over the cells within ρ in the frame of ñ_c (weights
+count·(ñ_c·ñ_d)₊^p·(1 − d²/ρ²)²), ρ = clamp(min(α·sqrt(2h/|H|), β/κ_max), ρ_min, ρ_max) with H,
+κ_max from a first fit at ρ0; the cell's correction is its normal offset to the quadric; every
+vertex moves by the trilinear interpolation of the corrections, clamped to a box of one cell Δx
+and projected into the envelope band [r_in, r_out]. --rho 0: a twiced Chebyshev low-pass over
+the coarse 26-neighbour graph instead (shrinks curved parts).
 
-  /usr/bin/python3 bench/coarse_smoothing_proto.py --scene SCENE [--coarse 4] [--steps 8] [-- recipe]
+  /usr/bin/python3 bench/coarse_smoothing_proto.py --scene ball50 -- --method zb05 --iso 0 \
+      --mesh-smoothing 24 --mesh-smoothing-method chebyshev
 """
 import argparse
 import os
@@ -59,6 +62,7 @@ def chebyshev_lowpass(X, W, deg):
 
 
 BETA = 0.0   # ρ ≤ BETA/κ_max when > 0
+RHO0 = 8.0   # the curvature pass's radius (r)
 POWER = 1.0  # normal weight (ñ_c·ñ_d)₊^POWER
 
 
@@ -69,7 +73,8 @@ def mls_correction(M, Ns, cnt, rho, alpha=0.0, rho_min=0.0):
     tree = cKDTree(M)
     D = np.zeros_like(M)
     rho_i = np.full(len(M), rho)
-    if alpha > 0:  # facets of a lattice surface of curvature κ are ~sqrt(2 h/κ) wide
+    if alpha > 0:
+        rho_i[:] = RHO0 * q.R  # facets of a lattice surface of curvature κ are ~sqrt(2 h/κ) wide
         K = np.zeros((len(M), 2))
         mls_fit(M, Ns, cnt, tree, rho_i, D, K)
         rho_i = alpha * np.sqrt(2 * q.H / np.maximum(K[:, 0], 1e-9))
@@ -78,6 +83,10 @@ def mls_correction(M, Ns, cnt, rho, alpha=0.0, rho_min=0.0):
         rho_i = np.clip(rho_i, rho_min, rho)
         D[:] = 0
     mls_fit(M, Ns, cnt, tree, rho_i, D, None)
+    reads = sum(len(tree.query_ball_point(M[i], rho_i[i])) for i in range(0, len(M), 50)) * 50
+    print(f"  coarse cells {len(M)} for {int(cnt.sum())} vertices; final fit reads {reads} "
+          f"cells ({reads / max(len(M), 1):.0f} per cell); rho median {np.median(rho_i) / q.R:.1f} r",
+          file=sys.stderr)
     return D
 
 
@@ -108,7 +117,9 @@ def mls_fit(M, Ns, cnt, tree, rho_i, D, K):
             K[i, 1] = np.abs(np.linalg.eigvalsh(hess)).max()  # largest |principal curvature|
 
 
-def coarse_correction(V, N, C, steps, rho=0.0, alpha=0.0, rho_min=0.0):
+def coarse_correction(V, N, C, steps, rho=0.0, alpha=0.0, rho_min=0.0, at=None):
+    """Cell statistics from V (normals N), the correction interpolated at `at` (default V)."""
+    at = V if at is None else at
     key = np.floor(V / C).astype(np.int64)
     uk, inv = np.unique(key, axis=0, return_inverse=True)
     inv = inv.ravel()
@@ -119,7 +130,7 @@ def coarse_correction(V, N, C, steps, rho=0.0, alpha=0.0, rho_min=0.0):
     index = {tuple(k): i for i, k in enumerate(uk)}
     if rho > 0:
         D = mls_correction(M, Ns, cnt, rho, alpha, rho_min)
-        return interpolate(V, C, index, D)
+        return interpolate(at, C, index, D)
     rows, cols, ws = [], [], []
     for i, k in enumerate(uk):
         for dx in (-1, 0, 1):
@@ -171,22 +182,27 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", default="ball50")
     ap.add_argument("--build", default=os.path.join(q.REPO, "build", "release"))
-    ap.add_argument("--coarse", type=float, default=4.0, help="coarse cell side in r")
+    ap.add_argument("--coarse", type=float, default=2.0, help="coarse cell side in r")
     ap.add_argument("--steps", type=int, default=8)
-    ap.add_argument("--rho", type=float, default=0.0, help="MLS quadric radius in r (0: "
+    ap.add_argument("--rho", type=float, default=32.0, help="MLS quadric radius in r (0: "
                     "Chebyshev over the coarse graph instead)")
-    ap.add_argument("--alpha", type=float, default=0.0, help="MLS radius per cell "
+    ap.add_argument("--alpha", type=float, default=2.5, help="MLS radius per cell "
                     "alpha·sqrt(2 h/|H|) within [--rho-min, --rho] (0: --rho everywhere)")
-    ap.add_argument("--rho-min", type=float, default=8.0)
-    ap.add_argument("--beta", type=float, default=0.0)
-    ap.add_argument("--power", type=float, default=1.0)
+    ap.add_argument("--rho-min", type=float, default=4.0)
+    ap.add_argument("--beta", type=float, default=0.8)
+    ap.add_argument("--rho0", type=float, default=8.0)
+    ap.add_argument("--power", type=float, default=4.0)
     ap.add_argument("--r-in", type=float, default=0.5)
     ap.add_argument("--r-out", type=float, default=2.0)
     ap.add_argument("--lim", type=float, default=1.0, help="displacement box in cells (0.5 r)")
+    ap.add_argument("--stats-raw", action="store_true", help="coarse cell sums from the raw "
+                    "(unsmoothed) mesh of the same field, corrections applied to the recipe's")
+    ap.add_argument("--fine-after", type=int, default=0, help="coarse correction of the "
+                    "recipe's mesh first, then this many Chebyshev steps (Python, unit weights)")
     ap.add_argument("args", nargs="*")
     a = ap.parse_args()
-    global BETA, POWER
-    BETA, POWER = a.beta, a.power
+    global BETA, POWER, RHO0
+    BETA, POWER, RHO0 = a.beta, a.power, a.rho0
     sc = q.make_scenes(False)[a.scene]
     P, ids = sc["frames"][0]
     work = tempfile.mkdtemp(prefix="coarse.", dir="/dev/shm")
@@ -199,13 +215,26 @@ def main():
     subprocess.run([ss, "export", work + "/c", "-o", work + "/m.ply"], check=True)
     V, F = qm.read_ply_mesh(work + "/m.ply")
     R = q.R
+    Vs = V
+    if a.stats_raw:
+        raw = [x for x in a.args]
+        for opt in ("--constrained-smoothing", "--mesh-smoothing"):
+            if opt in raw:
+                raw[raw.index(opt) + 1] = "0"
+        subprocess.run([ss, "reconstruct", pf, "-o", work + "/r", "-r", str(q.R), "--quiet",
+                        "--overwrite", "--kernel-radius", "4", "--cell-size", "0.5"] + raw,
+                       check=True)
+        subprocess.run([ss, "export", work + "/r", "-o", work + "/r.ply"], check=True)
+        Vs, Fs = qm.read_ply_mesh(work + "/r.ply")
+    else:
+        Fs = F
 
     def report(tag, X):
         row = {}
         if sc["measure"] == "accuracy":
             acc = qm.accuracy(X, F, sc["ref"])
             row = {"bias": acc["mean"], "bumps": acc["std"], "max": acc["max"],
-                   "normal": acc["normal_rms_deg"] * R}
+                   "normal_deg": acc["normal_rms_deg"]}
         comps = qm.components(X, F)
         topo = qm.topology(X, F, comps)
         vol = qm.area_volume(X, F)
@@ -216,8 +245,15 @@ def main():
               f"closed={topo.get('closed')} vol={vol[1] / (len(P) * q.H ** 3):.3f}·N h³")
     report("input", V)
     if a.steps > 0:
-        N = qm.vertex_normals(V, F)
-        X = V + coarse_correction(V, N, a.coarse * R, a.steps, a.rho * R, a.alpha, a.rho_min * R)
+        N = qm.vertex_normals(Vs, Fs)
+        X = V + coarse_correction(Vs, N, a.coarse * R, a.steps, a.rho * R, a.alpha, a.rho_min * R,
+                                  at=V)
+        if a.fine_after:
+            rows = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
+            cols = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
+            W = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(V), len(V))).tocsr()
+            W.data[:] = 1.0
+            X = chebyshev_lowpass(X, W, a.fine_after)
         X = project(X, V, P, a.r_in * R, a.r_out * R, a.lim * 0.5 * R)
         report(f"C{a.coarse:g}x{a.steps}" + (f"q{a.rho:g}" if a.rho else "") + (f"a{a.alpha:g}" if a.alpha else "") + (f"b{a.beta:g}" if a.beta else "") + (f"p{a.power:g}" if a.power != 1 else ""), X)
 
