@@ -180,7 +180,8 @@ def project(V, raw, P, r_in, r_out, lim):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--scene", default="ball50")
+    ap.add_argument("--scene", default="ball50", help="a bench/quality.py scene, or "
+                    "ball:RADIUS_H:SEED (jittered lattice ball)")
     ap.add_argument("--build", default=os.path.join(q.REPO, "build", "release"))
     ap.add_argument("--coarse", type=float, default=2.0, help="coarse cell side in r")
     ap.add_argument("--steps", type=int, default=8)
@@ -203,7 +204,13 @@ def main():
     a = ap.parse_args()
     global BETA, POWER, RHO0
     BETA, POWER, RHO0 = a.beta, a.power, a.rho0
-    sc = q.make_scenes(False)[a.scene]
+    if a.scene.startswith("ball:"):  # ball:RADIUS_H:SEED, jitter ±0.2 h
+        _, rh, seed = a.scene.split(":")
+        Pb = q.ball_points(float(rh), 0.2, seed=int(seed))
+        sc = dict(frames=[(Pb, np.arange(len(Pb)))], measure="accuracy",
+                  **q.ball_reference(len(Pb), float(rh)))
+    else:
+        sc = q.make_scenes(False)[a.scene]
     P, ids = sc["frames"][0]
     work = tempfile.mkdtemp(prefix="coarse.", dir="/dev/shm")
     pf = os.path.join(work, "p.ply")
