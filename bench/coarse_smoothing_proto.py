@@ -18,6 +18,7 @@ the coarse 26-neighbour graph instead (shrinks curved parts).
 """
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -211,8 +212,15 @@ def main():
                   **q.ball_reference(len(Pb), float(rh)))
     else:
         sc = q.make_scenes(False)[a.scene]
-    P, ids = sc["frames"][0]
     work = tempfile.mkdtemp(prefix="coarse.", dir="/dev/shm")
+    try:
+        run(a, sc, work)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def run(a, sc, work):
+    P, ids = sc["frames"][0]
     pf = os.path.join(work, "p.ply")
     qm.write_ply_particles(pf, P, ids)
     ss = os.path.join(a.build, "surfstream")
