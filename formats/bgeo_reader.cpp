@@ -125,9 +125,19 @@ class BgeoReader final : public ParticleReader {
 
   const ParticleFileInfo& info() const override { return info_; }
 
+  /// Uncompressed files only: the point records have a fixed stride from points_at_.
+  bool select_range(uint64_t first, uint64_t count) override {
+    if (gz_ || done_ != 0 || first > n_points_ || count > n_points_ - first ||
+        !stream_.seek_forward(points_at_ + first * stride_))
+      return false;
+    done_ = first;
+    end_ = first + count;
+    return true;
+  }
+
   size_t read(ParticleBlock& b, size_t max_count) override {
     b.clear();
-    uint64_t left = n_points_ - done_;
+    uint64_t left = std::min(n_points_, end_) - done_;
     size_t goal = size_t(left < max_count ? left : max_count);
     if (goal == 0) return 0;
     b.x.resize(goal); b.y.resize(goal); b.z.resize(goal);
@@ -195,6 +205,7 @@ class BgeoReader final : public ParticleReader {
   detail::GzByteStream stream_;
   bool gz_ = false;
   uint64_t n_points_ = 0, done_ = 0;
+  uint64_t end_ = UINT64_MAX;  // select_range: the point after the last one read
   uint64_t points_at_ = 0;
   size_t stride_ = 16;
   std::vector<Column> cols_;

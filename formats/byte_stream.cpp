@@ -146,6 +146,13 @@ GzByteStream::~GzByteStream() {
 
 bool GzByteStream::direct() const { return gzdirect(static_cast<gzFile>(gz_)) != 0; }
 
+bool GzByteStream::raw_seek(uint64_t off) {
+  // zlib seeks a file it passes through (gzdirect) with lseek; a compressed one it would
+  // decompress up to `off`: declined.
+  if (!direct() || off > uint64_t(INT64_MAX)) return false;
+  return gzseek(static_cast<gzFile>(gz_), z_off_t(off), SEEK_SET) == z_off_t(off);
+}
+
 size_t GzByteStream::raw_read(uint8_t* dst, size_t n) {
   unsigned want = n > (size_t(1) << 30) ? (1u << 30) : unsigned(n);
   int got = gzread(static_cast<gzFile>(gz_), dst, want);

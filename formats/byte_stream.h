@@ -95,6 +95,7 @@ class GzByteStream final : public ByteStream {
 
  protected:
   size_t raw_read(uint8_t* dst, size_t n) override;
+  bool raw_seek(uint64_t off) override;  ///< plain (not gzip) files only
 
  private:
   void* gz_ = nullptr;  // gzFile

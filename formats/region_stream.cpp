@@ -33,6 +33,13 @@ size_t RegionStream::raw_read(uint8_t* dst, size_t n) {
   return got;
 }
 
+bool RegionStream::raw_seek(uint64_t off) {
+  const uint64_t at = detail::add_sat(start_, off);
+  if (at > end_ || at > uint64_t(INT64_MAX) || fseeko(f_, off_t(at), SEEK_SET) != 0) return false;
+  next_ = at;
+  return true;
+}
+
 const char* vtype_name(VType t) {
   switch (t) {
     case VType::i8: return "int8";

@@ -24,6 +24,7 @@ class RegionStream final : public ByteStream {
 
  protected:
   size_t raw_read(uint8_t* dst, size_t n) override;
+  bool raw_seek(uint64_t off) override;  ///< `off` counts from `start` (seek_forward)
 
  private:
   std::FILE* f_ = nullptr;

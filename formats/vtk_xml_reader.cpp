@@ -118,6 +118,8 @@ class ByteSource {
   virtual size_t read(uint8_t* dst, size_t n) = 0;
   /// File byte offset of the next unread input byte (for messages).
   virtual uint64_t where() const = 0;
+  /// Skips n bytes without reading them where the source can seek (raw bytes); false otherwise.
+  virtual bool skip(uint64_t /*n*/) { return false; }
 };
 
 class RawSource final : public ByteSource {
@@ -136,6 +138,7 @@ class RawSource final : public ByteSource {
     return done;
   }
   uint64_t where() const override { return s_.file_offset(); }
+  bool skip(uint64_t n) override { return s_.seek_forward(detail::add_sat(s_.offset(), n)); }
 
  private:
   detail::RegionStream s_;
@@ -275,6 +278,13 @@ class Payload {
     left_ = expect;
   }
 
+  /// Skips the next n payload bytes without reading them (uncompressed raw bytes only).
+  bool skip(uint64_t n) {
+    if (compressed_ || n > left_ || !src_->skip(n)) return false;
+    left_ -= n;
+    return true;
+  }
+
   /// Copies the next n payload bytes into dst.
   void read(uint8_t* dst, size_t n) {
     if (n > left_) fail("read past the end of the array");
@@ -368,19 +378,37 @@ class VtkXmlReader final : public ParticleReader {
 
   const ParticleFileInfo& info() const override { return info_; }
 
+  /// Uncompressed appended raw data only: every array the reader uses seeks to the range's
+  /// part of each piece (the other ranks' bytes are never read).
+  bool select_range(uint64_t first, uint64_t count) override {
+    const uint64_t total = uint64_t(info_.declared_count);
+    if (started_ || codec_ != Codec::none || appended_b64_ || first > total || count > total - first)
+      return false;
+    for (const Piece& p : pieces_)
+      for (int sl = 0; sl < S_COUNT && p.n > 0; ++sl)
+        if (p.slot[sl] >= 0 && used(sl) && arrays_[size_t(p.slot[sl])].fmt != Fmt::appended) return false;
+    range_first_ = first;
+    range_end_ = first + count;
+    piece_ = 0;
+    piece_base_ = 0;
+    open_piece();
+    return true;
+  }
+
   size_t read(ParticleBlock& b, size_t max_count) override {
     b.clear();
+    started_ = true;
     const AttributeSet& a = info_.attributes;
     size_t n = 0;
     while (n < max_count && piece_ < pieces_.size()) {
       const Piece& p = pieces_[piece_];
-      if (done_ == p.n) {
+      if (done_ == hi_) {
+        piece_base_ += p.n;
         ++piece_;
-        done_ = 0;
         open_piece();
         continue;
       }
-      size_t k = size_t(std::min<uint64_t>(p.n - done_, max_count - n));
+      size_t k = size_t(std::min<uint64_t>(hi_ - done_, max_count - n));
       size_t m = n + k;
       b.x.resize(m); b.y.resize(m); b.z.resize(m);
       if (a.id) b.id.resize(m);
@@ -611,17 +639,26 @@ class VtkXmlReader final : public ParticleReader {
   }
 
   // ------------------------------------------------------------------------------ data
+  bool used(int s) const {
+    return s == S_POS || (s == S_ID && info_.attributes.id) || (s == S_VEL && info_.attributes.velocity) ||
+           (s == S_DEN && info_.attributes.density);
+  }
+
+  // Opens piece_'s cursors at the first particle of the selected range in it (lo_); a piece
+  // outside the range opens none (lo_ == hi_).
   void open_piece() {
     for (Cursor& c : cur_) c = Cursor();
+    done_ = lo_ = hi_ = 0;
     if (piece_ >= pieces_.size()) return;
     const Piece& p = pieces_[piece_];
-    if (p.n == 0) return;
+    const auto local = [&](uint64_t g) { return g <= piece_base_ ? 0 : std::min(p.n, g - piece_base_); };
+    lo_ = local(range_first_);
+    hi_ = std::max(lo_, local(range_end_));
+    done_ = lo_;
+    if (lo_ == hi_) return;
     const bool swap = big_endian_ != (std::endian::native == std::endian::big);
     for (int s = 0; s < S_COUNT; ++s) {
-      if (p.slot[s] < 0) continue;
-      if (s == S_ID && !info_.attributes.id) continue;
-      if (s == S_VEL && !info_.attributes.velocity) continue;
-      if (s == S_DEN && !info_.attributes.density) continue;
+      if (p.slot[s] < 0 || !used(s)) continue;
       const XArray& a = arrays_[size_t(p.slot[s])];
       Cursor& c = cur_[s];
       c.a = &a;
@@ -643,6 +680,8 @@ class VtkXmlReader final : public ParticleReader {
         limit = file_size_;
       }
       c.bin = std::make_unique<Payload>(prefix_, what, std::move(src), hsize_, swap, codec_, expect, limit);
+      if (lo_ > 0 && !c.bin->skip(detail::mul_sat(lo_, a.ncomp * vtype_size(a.type))))
+        fail(what + ": cannot seek to particle " + std::to_string(lo_) + " of the piece");
     }
   }
 
@@ -704,7 +743,11 @@ class VtkXmlReader final : public ParticleReader {
   std::vector<XArray> arrays_;
   std::vector<Piece> pieces_;
   size_t piece_ = 0;
-  uint64_t done_ = 0;
+  uint64_t done_ = 0;            // particles of piece_ consumed (from its start)
+  uint64_t lo_ = 0, hi_ = 0;     // the selected range's part of piece_: [lo_, hi_)
+  uint64_t piece_base_ = 0;      // particles in the pieces before piece_
+  uint64_t range_first_ = 0, range_end_ = UINT64_MAX;  // select_range, over all pieces
+  bool started_ = false;
   Cursor cur_[S_COUNT];
   ParticleFileInfo info_;
 };

@@ -5,8 +5,11 @@
 // sharded is refused with one line.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <array>
+#include <cstring>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <random>
 
@@ -255,12 +258,21 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks exchanging particles equal one proces
 
 namespace {
 
-// A jittered ball (~n_side^3 · 4.2 particles) as raw float32 xyz, and as binary PLY with ids
-// and velocities.
+// Big-endian scalars (BGEO).
+template <class T>
+void put_be(std::ofstream& f, T v) {
+  char b[sizeof(T)];
+  std::memcpy(b, &v, sizeof(T));
+  std::reverse(b, b + sizeof(T));
+  f.write(b, sizeof(T));
+}
+
+// A jittered ball (~n_side^3 · 4.2 particles) as raw float32 xyz, and as binary PLY, uncompressed
+// BGEO and ball.bin (the input of tests/formats/real/write_real_files.py) with ids and velocities.
 void write_ball_inputs(const fs::path& dir, int n_side, double spacing) {
   std::mt19937_64 rng(7);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  std::vector<std::array<float, 3>> p;
+  std::vector<std::array<float, 3>> p, vel;
   const double rad = n_side * spacing;
   for (int k = -n_side; k <= n_side; ++k)
     for (int j = -n_side; j <= n_side; ++j)
@@ -282,22 +294,76 @@ void write_ball_inputs(const fs::path& dir, int n_side, double spacing) {
     ply.write(reinterpret_cast<const char*>(p[i].data()), 12);
     ply.write(reinterpret_cast<const char*>(&id), 4);
     ply.write(reinterpret_cast<const char*>(v), 12);
+    vel.push_back({v[0], v[1], v[2]});
   }
+  std::ofstream bgeo(dir / "ball.bgeo", std::ios::binary);
+  bgeo << "BgeoV";
+  put_be(bgeo, int32_t(5));
+  for (int32_t c : {int32_t(p.size()), 0, 0, 0, 2, 0, 0, 0}) put_be(bgeo, c);
+  auto attr = [&](const std::string& name, uint16_t comps, int32_t type) {
+    put_be(bgeo, uint16_t(name.size()));
+    bgeo << name;
+    put_be(bgeo, comps);
+    put_be(bgeo, type);
+    for (uint16_t c = 0; c < comps; ++c) put_be(bgeo, int32_t(0));
+  };
+  attr("id", 1, 1);
+  attr("velocity", 3, 5);
+  for (size_t i = 0; i < p.size(); ++i) {
+    for (float c : {p[i][0], p[i][1], p[i][2], 1.0f}) put_be(bgeo, c);
+    put_be(bgeo, int32_t(i));
+    for (float c : vel[i]) put_be(bgeo, c);
+  }
+  std::ofstream bin(dir / "ball.bin", std::ios::binary);
+  const int64_t n = int64_t(p.size());
+  bin.write(reinterpret_cast<const char*>(&n), 8);
+  for (const auto& q : p) bin.write(reinterpret_cast<const char*>(q.data()), 12);
+  for (int32_t i = 0; i < int32_t(n); ++i) bin.write(reinterpret_cast<const char*>(&i), 4);
+  for (const auto& v : vel) bin.write(reinterpret_cast<const char*>(v.data()), 12);
+  for (int64_t i = 0; i < n; ++i) {
+    const float rho = 1000.0f + float(i % 13);
+    bin.write(reinterpret_cast<const char*>(&rho), 4);
+  }
+}
+
+// ball.vtp and ball.vtu written by VTK itself (appended raw data); false, with a visible
+// skip, when /usr/bin/python3 has no vtk.
+bool write_vtk_ball(const fs::path& dir) {
+  const std::string cmd = "/usr/bin/python3 " + std::string(SURFSTREAM_SOURCE_DIR) +
+                          "/tests/formats/real/write_real_files.py vtk_appended " +
+                          (dir / "ball.bin").string() + " " + dir.string() + " >/dev/null 2>" +
+                          (dir / "vtk.err").string();
+  const int st = std::system(cmd.c_str());
+  if (!WIFEXITED(st) || WEXITSTATUS(st) == 3 || WEXITSTATUS(st) == 127) {
+    WARN("ctest-skip: /usr/bin/python3 lacks vtk: the VTK XML ranges are not tested ("
+         << slurp(dir / "vtk.err") << ")");
+    return false;
+  }
+  INFO(slurp(dir / "vtk.err"));
+  REQUIRE(WEXITSTATUS(st) == 0);
+  return true;
 }
 
 }  // namespace
 
-TEST_CASE("mpi: ranks read disjoint ranges of xyz and binary PLY, equal to one process",
+TEST_CASE("mpi: ranks read disjoint ranges of xyz, binary PLY, BGEO and VTK XML, equal to one process",
           "[cli][shard][mpi]") {
   if (!have_mpirun()) return;
   const fs::path d = fresh_dir("mpi_ranges");
   write_ball_inputs(d, 22, 0.01);
   const std::string common = " -r 0.01 --quiet --brick-cells 16 --threads 1 ";
-  const std::vector<std::pair<std::string, int>> cases = {
+  std::vector<std::pair<std::string, int>> cases = {
       {"reconstruct " + (d / "ball.xyz").string() + common + "--method zb05 ", 3},
       {"reconstruct " + (d / "ball.ply").string() + common +
            "--method sph --attributes velocity --mesh-smoothing 2 ",
-       2}};
+       2},
+      {"reconstruct " + (d / "ball.bgeo").string() + common + "--method sph --attributes velocity ", 3}};
+  if (write_vtk_ball(d)) {
+    cases.push_back({"reconstruct " + (d / "ball.vtp").string() + common + "--method zb05 ", 3});
+    cases.push_back({"reconstruct " + (d / "ball.vtu").string() + common +
+                         "--attributes velocity,density --mesh-smoothing 2 ",
+                     2});
+  }
   int k = 0;
   for (const auto& [args, n] : cases) {
     const fs::path one = d / ("one" + std::to_string(k));
@@ -331,3 +397,4 @@ TEST_CASE("mpi: ranks read disjoint ranges of xyz and binary PLY, equal to one p
   }
   fs::remove_all(d);
 }
+

@@ -2,7 +2,7 @@
 """Writes particle files with the real libraries (VTK, NumPy, h5py) for tests/formats/test_real_writers.cpp.
 
 Usage: write_real_files.py GROUP IN.bin OUTDIR
-  GROUP: vtk | numpy | h5py.  IN.bin: N, then N float32 x, y, z, N int32 ids, N×3 float32 velocities,
+  GROUP: vtk | vtk_appended | numpy | h5py.  IN.bin: N, then N float32 x, y, z, N int32 ids, N×3 float32 velocities,
   N float32 densities (little endian). Prints one written file name a line; exit 3 when the group's
   Python package is missing (the test then skips visibly).
 """
@@ -144,6 +144,44 @@ def vtk_group(pos, ids, vel, rho, out):
     print("series.pvd")
 
 
+def vtk_appended_group(pos, ids, vel, rho, out):
+    """ball.vtp and ball.vtu: uncompressed appended raw data (UInt32 and UInt64 headers), the
+    layout MPI ranks read disjoint ranges of (tests/cli/test_cli_shard.cpp)."""
+    import numpy as np
+    import vtk
+    from vtk.util import numpy_support as ns
+    for kind, h64 in (("vtp", False), ("vtu", True)):
+        pts = vtk.vtkPoints()
+        pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(pos, dtype=np.float32), deep=True))
+        d = vtk.vtkPolyData() if kind == "vtp" else vtk.vtkUnstructuredGrid()
+        d.SetPoints(pts)
+        cells = vtk.vtkCellArray()
+        for k in range(len(pos)):
+            cells.InsertNextCell(1)
+            cells.InsertCellPoint(k)
+        if kind == "vtp":
+            d.SetVerts(cells)
+        else:
+            d.SetCells(vtk.VTK_VERTEX, cells)
+        for name, arr in (("velocity", vel), ("id", ids), ("density", rho)):
+            a = ns.numpy_to_vtk(np.ascontiguousarray(arr), deep=True)
+            a.SetName(name)
+            d.GetPointData().AddArray(a)
+        w = vtk.vtkXMLPolyDataWriter() if kind == "vtp" else vtk.vtkXMLUnstructuredGridWriter()
+        w.SetFileName(os.path.join(out, "ball." + kind))
+        w.SetInputData(d)
+        w.SetDataModeToAppended()
+        w.SetEncodeAppendedData(0)
+        w.SetCompressorTypeToNone()
+        if h64:
+            w.SetHeaderTypeToUInt64()
+        else:
+            w.SetHeaderTypeToUInt32()
+        if w.Write() != 1:
+            raise SystemExit("VTK failed to write ball." + kind)
+        print("ball." + kind)
+
+
 def numpy_group(pos, ids, vel, rho, out):
     import numpy as np
     for dt in ("<f4", ">f4", "<f8", ">f8"):
@@ -187,7 +225,7 @@ def main():
     group, src, out = sys.argv[1:4]
     try:
         import numpy  # noqa: F401
-        if group == "vtk":
+        if group in ("vtk", "vtk_appended"):
             import vtk  # noqa: F401
         if group == "h5py":
             import h5py  # noqa: F401
@@ -195,7 +233,7 @@ def main():
         sys.stderr.write("missing Python package: %s\n" % e)
         sys.exit(3)
     pos, ids, vel, rho = load(src)
-    {"vtk": vtk_group, "numpy": numpy_group, "h5py": h5py_group}[group](pos, ids, vel, rho, out)
+    {"vtk": vtk_group, "vtk_appended": vtk_appended_group, "numpy": numpy_group, "h5py": h5py_group}[group](pos, ids, vel, rho, out)
 
 
 if __name__ == "__main__":
