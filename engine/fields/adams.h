@@ -151,6 +151,10 @@ class AdamsField final : public FieldMethod {
   FrameState begin_frame(const FrameStart& start) override;
   void end_frame(bool partial) override;
   void skip_frame() override { held_.reset(); }
+  /// The d_i kept for the next frame (null: none), and its replacement: distributed runs
+  /// route it to the ranks holding those ids between frames (io/mpi/exchange.h).
+  std::shared_ptr<const DistanceCarry> held() const { return held_; }
+  void set_held(std::shared_ptr<const DistanceCarry> h) { held_ = std::move(h); }
 
   /// R + sweeps·L: the reach of every particle's d_i from the particles it depends on (the
   /// halo a brick computing the d_i itself, as evaluate_with_init does, would need).

@@ -115,7 +115,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       throw;  // a signal stops the job; it is not a bad frame to skip
     } catch (const Error& e) {
       carriers.frame_failed();
-      if (!s.pattern || o.strict || exchange) throw;  // exchanging ranks fail together
+      // Exchanging ranks agree on a bad frame (read_and_exchange): an input error is every
+      // rank's, and they skip it together; anything else stops them all.
+      if (!s.pattern || o.strict || (exchange && e.stage() != Stage::input)) throw;
       progress.clear();
       if (!o.quiet)
         std::fprintf(stderr, "surfstream: skipping frame %lld: %s\n", (long long)index, e.what());
@@ -131,7 +133,15 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const uint64_t carried_bytes = carriers.check_memory(index);
     const FrameMemoryPlan mem = plan_frame_memory(s, plan, field, in, carried_bytes);
     const double plan_s = seconds_since(t_plan);
-    const FrameState state = field.begin_frame({in.ids, mem.out_of_core});
+    bool out_of_core = mem.out_of_core;
+    if (dist) {  // the ranks agree (a method's cross-frame state is on everywhere or nowhere),
+      uint64_t any = out_of_core ? 1 : 0;  // and apkg07's carry goes to the ranks holding its ids
+      mpi_sum(&any, 1);
+      out_of_core = any > 0;
+      dist->stats.carry_bytes =
+          exchange_carry(field, bins, in.ids, out_of_core, dist->stats.round_bytes, shard);
+    }
+    const FrameState state = field.begin_frame({in.ids, out_of_core});
     if (!state.note.empty() && !o.quiet) {
       progress.clear();
       std::fprintf(stderr, "surfstream: frame %lld: %s\n", (long long)index, state.note.c_str());

@@ -1,6 +1,8 @@
 // Shards of a frame. See shard.h.
 #include "io/job/shard.h"
 
+#include "io/mpi/exchange.h"
+
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -130,7 +132,10 @@ ShardSpec resolve_shard(const ReconstructOptions& o, const JobSettings& s) {
   const char* carried = nullptr;
   if (s.temporal) carried = "--temporal";
   if (s.spray.on && s.spray.hysteresis > 1) carried = "--spray hysteresis (use --spray-hysteresis 1)";
-  if (s.field.method == "apkg07" && s.field.apkg_carry && s.frames.size() > 1)
+  // MPI ranks exchanging particles route apkg07's carry by id (exchange_carry); shards
+  // (--shard, or ranks reading whole frames) cannot.
+  const bool exchanging = o.shard.empty() && mpi_world() && exchange_supported(s);
+  if (s.field.method == "apkg07" && s.field.apkg_carry && s.frames.size() > 1 && !exchanging)
     carried = "apkg07's carry (add --apkg-no-carry, or one frame per job)";
   if (carried)
     shard_error(std::string(carried) +

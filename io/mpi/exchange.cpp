@@ -2,11 +2,16 @@
 #include "io/mpi/exchange.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <cstring>
+#include <exception>
 #include <initializer_list>
+#include <limits>
+#include <memory>
 
 #include "engine/error.h"
+#include "engine/fields/adams.h"
 #include "engine/mesh/mesh_smoothing.h"
 #include "engine/particle_bins.h"
 #include "io/job/timing.h"
@@ -103,19 +108,144 @@ nlohmann::json ExchangeStats::json() const {
           {"owned_bricks", owned_bricks},
           {"needed_bricks", needed_bricks},
           {"halo_bricks", halo_bricks},
+          {"carry_bytes", carry_bytes},
           {"seconds", seconds}};
 }
 
 bool exchange_supported(const JobSettings& s) {
   const char* env = std::getenv("SURFSTREAM_MPI_EXCHANGE");
   if (env && std::string(env) == "0") return false;
-  return !s.temporal && !s.spray.on && !constrained_smoothing(s.mesh_smoothing) && !s.field_vdb;
+  return !s.temporal && !s.spray.on && !s.field_vdb;
 }
 
 double reduce_node_reach(double mine) {
   double v[2] = {mine < 0.0 ? 1.0 : 0.0, mine};
   mpi_max(v, 2);
   return v[0] > 0.0 ? -1.0 : v[1];
+}
+
+namespace {
+
+/// Sends lists[d] (indices into the caller's records, `rec` bytes each, packed by pack(i, out))
+/// to every rank d in MPI_Alltoallv rounds of at most per_pair records per pair; each round's
+/// received bytes go to on_round(recv, recv_counts, sent_per_dest) before the next one.
+template <class Pack, class OnRound>
+uint64_t alltoall_rounds(const std::vector<std::vector<uint32_t>>& lists, size_t rec,
+                         size_t per_pair, Pack&& pack, OnRound&& on_round) {
+  const size_t K = lists.size();
+  std::vector<size_t> at(K, 0);
+  std::vector<uint8_t> send, recv;
+  std::vector<uint64_t> send_counts(K), recv_counts;
+  uint64_t sent = 0;
+  for (;;) {
+    send.clear();
+    uint64_t more = 0;
+    std::vector<std::pair<size_t, size_t>> sent_range(K);  // per dest: [from, to) of lists[d]
+    for (size_t d = 0; d < K; ++d) {
+      const size_t from = at[d], to = std::min(lists[d].size(), from + per_pair);
+      send.resize(send.size() + (to - from) * rec);
+      uint8_t* w = send.data() + send.size() - (to - from) * rec;
+      for (size_t k = from; k < to; ++k) pack(lists[d][k], w + (k - from) * rec);
+      send_counts[d] = (to - from) * rec;
+      sent_range[d] = {from, to};
+      at[d] = to;
+      if (to < lists[d].size()) more = 1;
+    }
+    sent += send.size();
+    mpi_alltoallv(send, send_counts, recv, recv_counts);
+    on_round(recv, recv_counts, sent_range);
+    mpi_sum(&more, 1);
+    if (more == 0) break;
+  }
+  return sent;
+}
+
+size_t owner_of(int64_t id, size_t K) { return size_t(uint64_t(id) % K); }
+
+}  // namespace
+
+uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, bool out_of_core,
+                        uint64_t round_bytes, const ShardSpec& shard) {
+  auto* a = dynamic_cast<AdamsField*>(&field);
+  if (!a || !a->settings().carry || !ids || out_of_core) return 0;  // alike on every rank
+  uint64_t missing = a->held() ? 0 : 1;
+  mpi_sum(&missing, 1);
+  if (missing > 0) {  // some rank's last frame left nothing to carry: one process has none
+    a->set_held(nullptr);
+    return 0;
+  }
+  const size_t K = size_t(shard.count);
+  uint64_t sent = 0;
+  // 1. The recorded d_i to their owners.
+  std::vector<std::pair<int64_t, double>> mine;  // the ids this rank owns: (id, d), merged
+  {
+    std::shared_ptr<const DistanceCarry> rec = a->held();
+    a->set_held(nullptr);
+    std::vector<std::vector<uint32_t>> lists(K);
+    for (size_t i = 0; i < rec->id.size(); ++i) lists[owner_of(rec->id[i], K)].push_back(uint32_t(i));
+    const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 16));
+    sent += alltoall_rounds(
+        lists, 16, per_pair,
+        [&](uint32_t i, uint8_t* w) {
+          std::memcpy(w, &rec->id[i], 8);
+          std::memcpy(w + 8, &rec->d[i], 8);
+        },
+        [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>&, const auto&) {
+          for (size_t at = 0; at + 16 <= recv.size(); at += 16) {
+            std::pair<int64_t, double> e;
+            std::memcpy(&e.first, &recv[at], 8);
+            std::memcpy(&e.second, &recv[at + 8], 8);
+            mine.push_back(e);
+          }
+        });
+  }
+  std::sort(mine.begin(), mine.end());  // the smallest d first on a duplicated id
+  DistanceCarry table;  // the owned ids' d_i, unique
+  for (const auto& [id, d] : mine)
+    if (table.id.empty() || table.id.back() != id) {
+      table.id.push_back(id);
+      table.d.push_back(d);
+    }
+  std::vector<std::pair<int64_t, double>>().swap(mine);
+  // 2. The d_i of the ids this rank holds, from their owners (a request round answered in it).
+  std::vector<int64_t> want;
+  for (size_t b = 0; b < held.bin_keys().size(); ++b) {
+    BinHold hold;
+    const ParticleSpan p = held.bin(b, hold);
+    if (p.id) want.insert(want.end(), p.id, p.id + p.size);
+  }
+  std::sort(want.begin(), want.end());
+  want.erase(std::unique(want.begin(), want.end()), want.end());
+  std::vector<double> got(want.size(), std::numeric_limits<double>::quiet_NaN());
+  std::vector<std::vector<uint32_t>> lists(K);
+  for (size_t i = 0; i < want.size(); ++i) lists[owner_of(want[i], K)].push_back(uint32_t(i));
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 8));
+  sent += alltoall_rounds(
+      lists, 8, per_pair, [&](uint32_t i, uint8_t* w) { std::memcpy(w, &want[i], 8); },
+      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>& recv_counts,
+          const std::vector<std::pair<size_t, size_t>>& sent_range) {
+        std::vector<uint8_t> answer(recv.size()), back;
+        for (size_t at = 0; at + 8 <= recv.size(); at += 8) {
+          int64_t id;
+          std::memcpy(&id, &recv[at], 8);
+          const double d = table.find(id);
+          std::memcpy(&answer[at], &d, 8);
+        }
+        std::vector<uint64_t> back_counts;
+        mpi_alltoallv(answer, recv_counts, back, back_counts);
+        size_t at = 0;
+        for (size_t d = 0; d < K; ++d)
+          for (size_t k = sent_range[d].first; k < sent_range[d].second; ++k, at += 8)
+            std::memcpy(&got[lists[d][k]], &back[at], 8);
+      });
+  auto next = std::make_shared<DistanceCarry>();
+  for (size_t i = 0; i < want.size(); ++i)
+    if (!std::isnan(got[i])) {
+      next->id.push_back(want[i]);
+      next->d.push_back(got[i]);
+    }
+  a->set_held(std::move(next));
+  return sent;
 }
 
 DistributedFrame read_and_exchange(const std::string& path, const ReconstructOptions& o,
@@ -131,7 +261,39 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   JobSettings staging = s;
   staging.spill.work_dir /= "staging";
   const ReadShare share{me, K};
-  FrameInput in = read_and_bin(path, o, staging, plan, nullptr, &share);
+  // The ranks agree on whether the frame was read before any of them goes on: a share that
+  // cannot be read (Stage::input: a bad file, NaNs in this rank's range, …) makes every rank
+  // throw an input error, so a sequence skips the frame on all of them as one process does; any
+  // other failure (spill disk, memory) stops every rank.
+  FrameInput in;
+  uint64_t failed[2] = {0, 0};  // ranks whose read failed with an input error / otherwise
+  std::exception_ptr mine_failed;
+  try {
+    in = read_and_bin(path, o, staging, plan, nullptr, &share);
+  } catch (const Interrupted&) {
+    throw;  // a signal stops the job (every rank gets it from the launcher)
+  } catch (const Error& e) {
+    failed[e.stage() == Stage::input ? 0 : 1] = 1;
+    mine_failed = std::current_exception();
+  } catch (...) {
+    failed[1] = 1;
+    mine_failed = std::current_exception();
+  }
+  mpi_sum(failed, 2);
+  if (failed[0] + failed[1] > 0) {
+    const bool skippable = failed[1] == 0;
+    if (mine_failed && skippable) std::rethrow_exception(mine_failed);
+    if (mine_failed) {
+      try {
+        std::rethrow_exception(mine_failed);
+      } catch (const Error& e) {
+        throw Error(Stage::output, e.what());  // not skippable: the job stops
+      }
+    }
+    throw Error(skippable ? Stage::input : Stage::output,
+                path + ": " + std::to_string(failed[0] + failed[1]) + " of " + std::to_string(K) +
+                    " ranks could not read their share of this frame");
+  }
   st.read_mode = in.read_mode;
   st.read_particles = in.read_particles;
   SpillBins& sb = *in.bins;
@@ -209,6 +371,17 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   }
   int64_t depth_total = plan.brick_reach();
   for (int64_t r : pass_reach) depth_total += r;
+  // Constrained smoothing's pass 2 reads the particles (positions only) in the occupancy cells
+  // of edge R_c around every moving vertex (constrained_smoothing.cpp: a particle kept lies in
+  // a vertex's cell or a neighbour, < 2·R_c per axis away); a vertex lies in its meshed brick's
+  // box. So the rank also holds the bins within ⌈(2·R_c + Δx) / brick⌉ + 1 bricks of a meshed
+  // brick (their particles need no per-particle values).
+  if (constrained_smoothing(s.mesh_smoothing)) {
+    const double brick = double(plan.brick_cells) * plan.lattice.dx;
+    const double env = 2.0 * envelope_search_radius(s.mesh_smoothing, plan.lattice.dx) * (1.0 + 1e-6) +
+                       plan.lattice.dx;
+    depth_total = std::max<int64_t>(depth_total, int64_t(std::ceil(env / brick)) + 1);
+  }
   st.halo_bricks = depth_total;
   if (depth_total >= 255) throw Error(Stage::settings, "MPI exchange: a halo of 255 bricks or more");
   // dests[g]: the ranks holding global bin g.

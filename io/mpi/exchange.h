@@ -31,6 +31,7 @@ struct ExchangeStats {
   uint64_t round_bytes = 0;            ///< bound on one round's send + receive buffers
   size_t bins = 0, held_bins = 0, bricks = 0, owned_bricks = 0, needed_bricks = 0;
   int64_t halo_bricks = 0;             ///< bins held within this many bricks of a needed one
+  uint64_t carry_bytes = 0;            ///< apkg07's carry sent to other ranks (exchange_carry)
   double seconds = 0;
   nlohmann::json json() const;
 };
@@ -46,8 +47,8 @@ struct DistributedFrame {
 };
 
 /// Whether this run's options can be exchanged (else every rank reads the whole frame):
-/// no --temporal, --spray, constrained smoothing (their state or reads span the frame), and
-/// not disabled by SURFSTREAM_MPI_EXCHANGE=0.
+/// no --spray (a classification over the whole frame; --temporal is refused under mpirun),
+/// and not disabled by SURFSTREAM_MPI_EXCHANGE=0.
 bool exchange_supported(const JobSettings& s);
 
 /// Reads this rank's share of `path`, exchanges and returns the rank's part. Collective: every
@@ -56,6 +57,18 @@ bool exchange_supported(const JobSettings& s);
 DistributedFrame read_and_exchange(const std::string& path, const ReconstructOptions& o,
                                    const JobSettings& s, const JobStages& stages,
                                    const ShardSpec& shard);
+
+/// apkg07's distance carry under the exchange (collective, every frame, before begin_frame):
+/// the d_i each rank recorded for the bricks it computed last frame go to their ids' owner
+/// ranks (id mod K; the smallest d on a duplicated id, as one process keeps), then every rank
+/// fetches the d_i of the ids in its held bins: the carry its per-particle pass reads is the
+/// one a single process holds, restricted to those ids. In MPI_Alltoallv rounds of at most
+/// round_bytes (ExchangeStats). Off (nothing sent) unless the field is apkg07 with its carry
+/// on, the frame has ids and no rank is out of core (`out_of_core`: agreed by the caller);
+/// when a rank has no table (its previous frame was partial, or not computed) every rank drops
+/// its table. Returns the bytes this rank sent.
+uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, bool out_of_core,
+                        uint64_t round_bytes, const ShardSpec& shard);
 
 /// The combined node reach of the ranks' per-particle passes (PipelineHooks::reduce_node_reach).
 double reduce_node_reach(double mine);

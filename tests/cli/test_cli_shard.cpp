@@ -203,7 +203,9 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks exchanging particles equal one proces
        {2, 3}},
       {ball + "--method sph ", {3}},
       {ball + "--method anisotropic ", {2}},
-      {ball + "--mesh-smoothing 4 --mesh-smoothing-method taubin ", {2}}};
+      {ball + "--mesh-smoothing 4 --mesh-smoothing-method taubin ", {2}},
+      // pass 2 reads the particles near every moving vertex: the halo covers 2·R_c
+      {ball + "--constrained-smoothing 3 ", {2}}};
   int k = 0;
   for (const auto& [args, ranks] : cases) {
     const fs::path one = d / ("one" + std::to_string(k));
@@ -398,3 +400,108 @@ TEST_CASE("mpi: ranks read disjoint ranges of xyz, binary PLY, BGEO and VTK XML,
   fs::remove_all(d);
 }
 
+TEST_CASE("mpi: a sequence frame one rank cannot read is skipped by every rank, as one process",
+          "[cli][shard][mpi]") {
+  if (!have_mpirun()) return;
+  const fs::path d = fresh_dir("mpi_skip");
+  write_ball_inputs(d, 10, 0.01);
+  const std::string ply = slurp(d / "ball.ply");
+  for (int f : {1, 3, 5}) std::ofstream(d / ("f_" + std::to_string(f) + ".ply"), std::ios::binary) << ply;
+  // Frame 2: a NaN in the last particle, in rank 1's byte range only (rank 0's half is clean).
+  std::string nan = ply;
+  const float bad = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(&nan[nan.size() - 28], &bad, 4);
+  std::ofstream(d / "f_2.ply", std::ios::binary) << nan;
+  // Frame 4: ASCII PLY (rank 0 reads it all, rank 1 nothing) with garbage half-way.
+  {
+    std::ofstream a(d / "f_4.ply");
+    a << "ply\nformat ascii 1.0\nelement vertex 100\nproperty float x\nproperty float y\n"
+         "property float z\nend_header\n";
+    for (int i = 0; i < 50; ++i) a << 0.01 * i << " 0 0\n";
+    a << "not a number\n";
+  }
+  const std::string args = "reconstruct " + (d / "f_{}.ply").string() +
+                           " --frames 1:5 -r 0.01 --brick-cells 16 --threads 1 --method sph ";
+  const RunResult one = run_cli(args + "--quiet -o " + (d / "one").string());
+  REQUIRE(one.code == 0);
+  const auto ref = cache_files(d / "one");
+  REQUIRE(ChunkCacheReader(d / "one").manifest().frames.size() == 3);
+  const std::string cmd =
+      "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+      "mpirun -n 2 --oversubscribe " + std::string(SURFSTREAM_CLI_PATH) + " " + args + "-o " +
+      (d / "mpi").string() + " --stats-json " + (d / "st").string() + "{rank} >" +
+      (d / "mpi.log").string() + " 2>&1";
+  const int code = std::system(cmd.c_str());
+  const std::string log = slurp(d / "mpi.log");
+  INFO(log);
+  REQUIRE(code == 0);
+  CHECK(cache_files(d / "mpi") == ref);
+  CHECK(verify_ok(d / "mpi"));
+  CHECK(log.find("skipping frame 2") != std::string::npos);
+  CHECK(log.find("skipping frame 4") != std::string::npos);
+  for (int i = 0; i < 2; ++i) {
+    const auto s = nlohmann::json::parse(slurp((d / "st").string() + std::to_string(i)));
+    REQUIRE(s["frames"].size() == 3);
+    CHECK(s["frames"][0]["exchange"]["read_mode"] == "ranges");
+  }
+  fs::remove_all(d);
+}
+
+TEST_CASE("mpi: apkg07's carry travels by id between frames, with --resume, as one process",
+          "[cli][shard][mpi]") {
+  if (!have_mpirun()) return;
+  const fs::path d = fresh_dir("mpi_carry");
+  write_ball_inputs(d, 8, 0.02);  // r = 0.01: spacing 2r
+  // Frames 0..2: the ball's binary PLY (28-byte records after the header), frames 1 and 2
+  // jittered (so the carried d_i change their meshes).
+  const std::string ply = slurp(d / "ball.ply");
+  const size_t body = ply.find("end_header\n") + 11;
+  for (int f = 0; f < 3; ++f) {
+    std::string b = ply;
+    std::mt19937_64 rng(uint64_t(f) + 11);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (size_t at = body; f > 0 && at + 28 <= b.size(); at += 28)
+      for (int c = 0; c < 3; ++c) {
+        float x;
+        std::memcpy(&x, &b[at + 4 * size_t(c)], 4);
+        x += float(0.12 * 0.02 * u(rng) + 0.05 * 0.02);
+        std::memcpy(&b[at + 4 * size_t(c)], &x, 4);
+      }
+    std::ofstream(d / ("f_" + std::to_string(f) + ".ply"), std::ios::binary) << b;
+  }
+  const std::string args = "reconstruct " + (d / "f_{}.ply").string() +
+                           " -r 0.01 --method apkg07 --quiet --brick-cells 16 --threads 1 ";
+  auto mpi = [&](const std::string& extra, const fs::path& out) {
+    const std::string cmd =
+        "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+        "SURFSTREAM_EXCHANGE_ROUND_BYTES=4096 mpirun -n 2 --oversubscribe " +
+        std::string(SURFSTREAM_CLI_PATH) + " " + args + extra + " -o " + out.string() +
+        " --stats-json " + (d / "st").string() + "{rank} >" + (d / "mpi.log").string() + " 2>&1";
+    const int code = std::system(cmd.c_str());
+    INFO(slurp(d / "mpi.log"));
+    REQUIRE(code == 0);
+  };
+  REQUIRE(run_cli(args + "--frames 0:2 -o " + (d / "one").string()).code == 0);
+  mpi("--frames 0:2", d / "mpi");
+  CHECK(cache_files(d / "mpi") == cache_files(d / "one"));
+  CHECK(verify_ok(d / "mpi"));
+  uint64_t carried = 0;
+  for (int i = 0; i < 2; ++i) {
+    const auto s = nlohmann::json::parse(slurp((d / "st").string() + std::to_string(i)));
+    REQUIRE(s["frames"].size() == 3);
+    CHECK(s["frames"][0]["apkg07_carry"] == "on: first frame");
+    CHECK(s["frames"][2]["apkg07_carry"] == "on");
+    CHECK(s["frames"][2]["exchange"]["read_mode"] == "ranges");
+    carried += s["frames"][2]["exchange"]["carry_bytes"].get<uint64_t>();
+  }
+  CHECK(carried > 0);
+  // Frames 0-1, then 0-2 resumed: frame 2 starts without a carry in both.
+  REQUIRE(run_cli(args + "--frames 0:1 -o " + (d / "oner").string()).code == 0);
+  REQUIRE(run_cli(args + "--frames 0:2 --resume -o " + (d / "oner").string()).code == 0);
+  mpi("--frames 0:1", d / "mpir");
+  mpi("--frames 0:2 --resume", d / "mpir");
+  CHECK(cache_files(d / "mpir") == cache_files(d / "oner"));
+  CHECK(cache_files(d / "mpir") != cache_files(d / "one"));  // frame 2 had no carry
+  CHECK(verify_ok(d / "mpir"));
+  fs::remove_all(d);
+}
