@@ -25,56 +25,63 @@ def load(path):
     return a, ids, vel, rho
 
 
-def vtk_group(pos, ids, vel, rho, out):
+def vtk_dataset(kind, p, i, v, r, double=False):
     import numpy as np
     import vtk
     from vtk.util import numpy_support as ns
+    pts = vtk.vtkPoints()
+    pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(p, dtype=np.float64 if double else np.float32), deep=True))
+    d = vtk.vtkPolyData() if kind == "vtp" else vtk.vtkUnstructuredGrid()
+    d.SetPoints(pts)
+    cells = vtk.vtkCellArray()
+    for k in range(len(p)):
+        cells.InsertNextCell(1)
+        cells.InsertCellPoint(k)
+    if kind == "vtp":
+        d.SetVerts(cells)
+    else:
+        d.SetCells(vtk.VTK_VERTEX, cells)
+    # Arrays added in an order unlike the reader's slots (density first).
+    for name, arr in (("density", r), ("velocity", v), ("id", i)):
+        a = ns.numpy_to_vtk(np.ascontiguousarray(arr), deep=True)
+        a.SetName(name)
+        d.GetPointData().AddArray(a)
+    return d
 
-    def dataset(kind, p, i, v, r, double=False):
-        pts = vtk.vtkPoints()
-        pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(p, dtype=np.float64 if double else np.float32), deep=True))
-        d = vtk.vtkPolyData() if kind == "vtp" else vtk.vtkUnstructuredGrid()
-        d.SetPoints(pts)
-        cells = vtk.vtkCellArray()
-        for k in range(len(p)):
-            cells.InsertNextCell(1)
-            cells.InsertCellPoint(k)
-        if kind == "vtp":
-            d.SetVerts(cells)
-        else:
-            d.SetCells(vtk.VTK_VERTEX, cells)
-        # Arrays added in an order unlike the reader's slots (density first).
-        for name, arr in (("density", r), ("velocity", v), ("id", i)):
-            a = ns.numpy_to_vtk(np.ascontiguousarray(arr), deep=True)
-            a.SetName(name)
-            d.GetPointData().AddArray(a)
-        return d
+
+def vtk_write(w, d, out, name, mode, comp, header64):
+    w.SetFileName(os.path.join(out, name))
+    w.SetInputData(d)
+    if mode == "ascii":
+        w.SetDataModeToAscii()
+    elif mode == "binary":
+        w.SetDataModeToBinary()
+    else:
+        w.SetDataModeToAppended()
+        w.SetEncodeAppendedData(1 if mode == "appended_b64" else 0)
+    if comp == "none":
+        w.SetCompressorTypeToNone()
+    elif comp == "zlib":
+        w.SetCompressorTypeToZLib()
+    elif comp == "lz4":
+        w.SetCompressorTypeToLZ4()
+    elif comp == "lzma":
+        w.SetCompressorTypeToLZMA()
+    if header64:
+        w.SetHeaderTypeToUInt64()
+    else:
+        w.SetHeaderTypeToUInt32()
+    if w.Write() != 1:
+        raise SystemExit("VTK failed to write " + name)
+    print(name)
+
+
+def vtk_group(pos, ids, vel, rho, out):
+    import vtk
+    dataset = vtk_dataset
 
     def write(w, d, name, mode, comp, header64):
-        w.SetFileName(os.path.join(out, name))
-        w.SetInputData(d)
-        if mode == "ascii":
-            w.SetDataModeToAscii()
-        elif mode == "binary":
-            w.SetDataModeToBinary()
-        else:
-            w.SetDataModeToAppended()
-            w.SetEncodeAppendedData(1 if mode == "appended_b64" else 0)
-        if comp == "none":
-            w.SetCompressorTypeToNone()
-        elif comp == "zlib":
-            w.SetCompressorTypeToZLib()
-        elif comp == "lz4":
-            w.SetCompressorTypeToLZ4()
-        elif comp == "lzma":
-            w.SetCompressorTypeToLZMA()
-        if header64:
-            w.SetHeaderTypeToUInt64()
-        else:
-            w.SetHeaderTypeToUInt32()
-        if w.Write() != 1:
-            raise SystemExit("VTK failed to write " + name)
-        print(name)
+        vtk_write(w, d, out, name, mode, comp, header64)
 
     for kind in ("vtp", "vtu"):
         for mode in ("ascii", "binary", "appended_raw", "appended_b64"):
@@ -147,39 +154,10 @@ def vtk_group(pos, ids, vel, rho, out):
 def vtk_appended_group(pos, ids, vel, rho, out):
     """ball.vtp and ball.vtu: uncompressed appended raw data (UInt32 and UInt64 headers), the
     layout MPI ranks read disjoint ranges of (tests/cli/test_cli_shard.cpp)."""
-    import numpy as np
     import vtk
-    from vtk.util import numpy_support as ns
     for kind, h64 in (("vtp", False), ("vtu", True)):
-        pts = vtk.vtkPoints()
-        pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(pos, dtype=np.float32), deep=True))
-        d = vtk.vtkPolyData() if kind == "vtp" else vtk.vtkUnstructuredGrid()
-        d.SetPoints(pts)
-        cells = vtk.vtkCellArray()
-        for k in range(len(pos)):
-            cells.InsertNextCell(1)
-            cells.InsertCellPoint(k)
-        if kind == "vtp":
-            d.SetVerts(cells)
-        else:
-            d.SetCells(vtk.VTK_VERTEX, cells)
-        for name, arr in (("velocity", vel), ("id", ids), ("density", rho)):
-            a = ns.numpy_to_vtk(np.ascontiguousarray(arr), deep=True)
-            a.SetName(name)
-            d.GetPointData().AddArray(a)
         w = vtk.vtkXMLPolyDataWriter() if kind == "vtp" else vtk.vtkXMLUnstructuredGridWriter()
-        w.SetFileName(os.path.join(out, "ball." + kind))
-        w.SetInputData(d)
-        w.SetDataModeToAppended()
-        w.SetEncodeAppendedData(0)
-        w.SetCompressorTypeToNone()
-        if h64:
-            w.SetHeaderTypeToUInt64()
-        else:
-            w.SetHeaderTypeToUInt32()
-        if w.Write() != 1:
-            raise SystemExit("VTK failed to write ball." + kind)
-        print("ball." + kind)
+        vtk_write(w, vtk_dataset(kind, pos, ids, vel, rho), out, "ball." + kind, "appended_raw", "none", h64)
 
 
 def numpy_group(pos, ids, vel, rho, out):
