@@ -111,7 +111,7 @@ std::string vtp_bytes(bool b64) {
 
 }  // namespace
 
-TEST_CASE("select_range: BGEO and VTK XML appended raw read their range; gzip and base64 decline",
+TEST_CASE("select_range: BGEO and VTK XML appended raw read their range, gzip and base64 decline",
           "[formats][select_range]") {
   const fs::path d = temp_dir();
   const int n = 1000;
