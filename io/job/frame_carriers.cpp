@@ -101,7 +101,7 @@ uint64_t FrameCarriers::check_memory(int64_t index) {
 void FrameCarriers::save(int64_t index, CrashPoint& crash) {
   // The carried state goes to disk (durably) before the manifest marks the frame complete; the
   // previous frame's file only once it is (a crash between the two resumes from either).
-  if (!on_) return;
+  if (!on_ || !writer_) return;  // MPI ranks but rank 0: rank 0 writes the same bytes
   CarriedState cs;
   cs.frame = index;
   cs.params_hash = state_hash_;
@@ -112,7 +112,7 @@ void FrameCarriers::save(int64_t index, CrashPoint& crash) {
 }
 
 void FrameCarriers::frame_completed(int64_t index) {
-  if (on_) remove_other_carried_states(o_.outdir, index);
+  if (on_ && writer_) remove_other_carried_states(o_.outdir, index);
 }
 
 void FrameCarriers::add_frame_stats(nlohmann::json& frame_stats,

@@ -48,6 +48,9 @@ class FrameCarriers {
   void add_frame_stats(nlohmann::json& frame_stats, const TemporalFrameStats& t) const;
   /// The job's "temporal_resets" (with --temporal).
   void add_run_stats(nlohmann::json& stats) const;
+  /// Whether this process writes and removes OUTDIR/state files (default true; MPI ranks:
+  /// rank 0 only, the others hold the same state).
+  void set_state_writer(bool on) { writer_ = on; }
 
  private:
   void reset();
@@ -57,6 +60,7 @@ class FrameCarriers {
   std::unique_ptr<TemporalFilter> temporal_;
   std::unique_ptr<SprayHistory> spray_;
   bool on_ = false;
+  bool writer_ = true;
   uint64_t state_hash_ = 0;
   static constexpr int64_t kNoFrame = INT64_MIN;
   int64_t carried_frame_ = kNoFrame;  ///< the frame whose end the carriers hold

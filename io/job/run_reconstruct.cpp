@@ -63,6 +63,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   // Stage: the carriers, the cross-frame state (--temporal, --spray hysteresis) kept in
   // OUTDIR/state (frame_carriers.h).
   FrameCarriers carriers(o, s);
+  carriers.set_state_writer(!(shard.on() && mpi_world()) || shard.index == 0);
 
   // Resuming: reopen the cache now (refusing other parameters) and keep its sequence grid.
   if (o.resume && fs::exists(o.outdir / kManifestFileName)) {

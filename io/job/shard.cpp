@@ -130,8 +130,12 @@ ShardSpec resolve_shard(const ReconstructOptions& o, const JobSettings& s) {
   }
   if (!shard.on()) return shard;
   const char* carried = nullptr;
-  if (s.temporal) carried = "--temporal";
-  if (s.spray.on && s.spray.hysteresis > 1) carried = "--spray hysteresis (use --spray-hysteresis 1)";
+  // MPI ranks run in lockstep (a barrier per frame) and read whole frames with --temporal or
+  // --spray (exchange_supported): every rank builds the same per-id state; rank 0 writes it.
+  const bool mpi_ranks = o.shard.empty() && mpi_world();
+  if (s.temporal && !mpi_ranks) carried = "--temporal";
+  if (s.spray.on && s.spray.hysteresis > 1 && !mpi_ranks)
+    carried = "--spray hysteresis (use --spray-hysteresis 1)";
   // MPI ranks exchanging particles route apkg07's carry by id (exchange_carry); shards
   // (--shard, or ranks reading whole frames) cannot.
   const bool exchanging = o.shard.empty() && mpi_world() && exchange_supported(s);

@@ -505,3 +505,71 @@ TEST_CASE("mpi: apkg07's carry travels by id between frames, with --resume, as o
   CHECK(verify_ok(d / "mpir"));
   fs::remove_all(d);
 }
+
+TEST_CASE("mpi: --temporal and --spray hysteresis read whole frames on every rank, as one process",
+          "[cli][shard][mpi]") {
+  if (!have_mpirun()) return;
+  const fs::path d = fresh_dir("mpi_temporal");
+  auto mpi = [&](const std::string& args) {
+    const std::string cmd =
+        "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+        "mpirun -n 2 --oversubscribe " + std::string(SURFSTREAM_CLI_PATH) + " " + args + " >" +
+        (d / "mpi.log").string() + " 2>&1";
+    const int code = std::system(cmd.c_str());
+    INFO(args << ": " << slurp(d / "mpi.log"));
+    REQUIRE(code == 0);
+  };
+  // The state files too: rank 0 writes the ones one process writes.
+  auto with_state = [](const fs::path& dir) {
+    auto files = cache_files(dir);
+    for (const auto& e : fs::directory_iterator(dir / "state")) files[e.path().filename().string()] = slurp(e.path());
+    return files;
+  };
+  // --temporal over 3 jittered frames of a ball with ids; and frames 0-1, then 0-2 resumed
+  // (the state of frame 1 comes from OUTDIR/state): all equal to one process over 0-2.
+  write_ball_inputs(d, 8, 0.02);
+  const std::string ply = slurp(d / "ball.ply");
+  const size_t body = ply.find("end_header\n") + 11;
+  for (int f = 0; f < 3; ++f) {
+    std::string b = ply;
+    std::mt19937_64 rng(uint64_t(f) + 5);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (size_t at = body; at + 28 <= b.size(); at += 28)
+      for (int c = 0; c < 3; ++c) {
+        float x;
+        std::memcpy(&x, &b[at + 4 * size_t(c)], 4);
+        x += float(0.2 * 0.02 * u(rng) + 0.01 * f);
+        std::memcpy(&b[at + 4 * size_t(c)], &x, 4);
+      }
+    std::ofstream(d / ("f_" + std::to_string(f) + ".ply"), std::ios::binary) << b;
+  }
+  const std::string t = "reconstruct " + (d / "f_{}.ply").string() +
+                        " -r 0.01 --temporal --quiet --brick-cells 16 --threads 1 ";
+  REQUIRE(run_cli(t + "--frames 0:2 -o " + (d / "one").string()).code == 0);
+  const auto ref = with_state(d / "one");
+  mpi(t + "--frames 0:2 -o " + (d / "mpi").string());
+  CHECK(with_state(d / "mpi") == ref);
+  CHECK(verify_ok(d / "mpi"));
+  mpi(t + "--frames 0:1 -o " + (d / "mpir").string());
+  mpi(t + "--frames 0:2 --resume -o " + (d / "mpir").string());
+  CHECK(with_state(d / "mpir") == ref);
+  // --spray with hysteresis (K = 2) on test_cli_spray's slab and 6 particles that switch.
+  const int raw[6][6] = {{0, 1, 0, 1, 0, 1}, {0, 1, 1, 0, 0, 1}, {1, 1, 1, 0, 0, 0},
+                         {0, 0, 1, 1, 1, 1}, {1, 2, 2, 0, 0, 2}, {1, 2, 1, 2, 0, 2}};
+  const double height[3] = {0.02, 0.15, 0.03};
+  for (int f = 0; f < 6; ++f) {
+    std::ofstream o(d / ("s_" + std::to_string(f) + ".ply"));
+    o << "ply\nformat ascii 1.0\nelement vertex " << 256 + 6
+      << "\nproperty float x\nproperty float y\nproperty float z\nproperty int id\nend_header\n";
+    for (int i = 0; i < 16; ++i)
+      for (int k = 0; k < 16; ++k) o << 0.02 * i << " 0 " << 0.02 * k << " " << 100 + 16 * i + k << "\n";
+    for (int p = 0; p < 6; ++p) o << 0.01 + 0.05 * p << " " << height[raw[p][f]] << " 0.1 " << p << "\n";
+  }
+  const std::string sp = "reconstruct " + (d / "s_{}.ply").string() +
+                         " --frames 0:5 -r 0.01 --quiet --spray --brick-cells 8 --threads 1 ";
+  REQUIRE(run_cli(sp + "-o " + (d / "sone").string()).code == 0);
+  mpi(sp + "-o " + (d / "smpi").string());
+  CHECK(with_state(d / "smpi") == with_state(d / "sone"));
+  CHECK(verify_ok(d / "smpi"));
+  fs::remove_all(d);
+}
