@@ -15,6 +15,7 @@
 
 #include "cache_helpers.h"
 #include "cli_helpers.h"
+#include "spray_slab.h"
 
 using namespace surfstream;
 using namespace surfstream::testing;
@@ -328,6 +329,27 @@ void write_ball_inputs(const fs::path& dir, int n_side, double spacing) {
   }
 }
 
+// Frames 0..n-1 as dir/PREFIX<f>.ply: ball.ply (28-byte records after the header) with every
+// coordinate of frame f moved by jitter(f)·u + shift(f), u uniform in [-1, 1] (seed + f).
+void write_moving_frames(const fs::path& dir, const std::string& prefix, int n, uint64_t seed,
+                         double (*jitter)(int), double (*shift)(int)) {
+  const std::string ply = slurp(dir / "ball.ply");
+  const size_t body = ply.find("end_header\n") + 11;
+  for (int f = 0; f < n; ++f) {
+    std::string b = ply;
+    std::mt19937_64 rng(seed + uint64_t(f));
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (size_t at = body; at + 28 <= b.size(); at += 28)
+      for (int c = 0; c < 3; ++c) {
+        float x;
+        std::memcpy(&x, &b[at + 4 * size_t(c)], 4);
+        x += float(jitter(f) * u(rng) + shift(f));
+        std::memcpy(&b[at + 4 * size_t(c)], &x, 4);
+      }
+    std::ofstream(dir / (prefix + std::to_string(f) + ".ply"), std::ios::binary) << b;
+  }
+}
+
 // ball.vtp and ball.vtu written by VTK itself (appended raw data); false, with a visible
 // skip, when /usr/bin/python3 has no vtk.
 bool write_vtk_ball(const fs::path& dir) {
@@ -452,23 +474,10 @@ TEST_CASE("mpi: apkg07's carry travels by id between frames, with --resume, as o
   if (!have_mpirun()) return;
   const fs::path d = fresh_dir("mpi_carry");
   write_ball_inputs(d, 8, 0.02);  // r = 0.01: spacing 2r
-  // Frames 0..2: the ball's binary PLY (28-byte records after the header), frames 1 and 2
-  // jittered (so the carried d_i change their meshes).
-  const std::string ply = slurp(d / "ball.ply");
-  const size_t body = ply.find("end_header\n") + 11;
-  for (int f = 0; f < 3; ++f) {
-    std::string b = ply;
-    std::mt19937_64 rng(uint64_t(f) + 11);
-    std::uniform_real_distribution<double> u(-1.0, 1.0);
-    for (size_t at = body; f > 0 && at + 28 <= b.size(); at += 28)
-      for (int c = 0; c < 3; ++c) {
-        float x;
-        std::memcpy(&x, &b[at + 4 * size_t(c)], 4);
-        x += float(0.12 * 0.02 * u(rng) + 0.05 * 0.02);
-        std::memcpy(&b[at + 4 * size_t(c)], &x, 4);
-      }
-    std::ofstream(d / ("f_" + std::to_string(f) + ".ply"), std::ios::binary) << b;
-  }
+  // Frames 0..2: the ball, frames 1 and 2 jittered (so the carried d_i change their meshes).
+  write_moving_frames(
+      d, "f_", 3, 11, [](int f) { return f > 0 ? 0.12 * 0.02 : 0.0; },
+      [](int f) { return f > 0 ? 0.05 * 0.02 : 0.0; });
   const std::string args = "reconstruct " + (d / "f_{}.ply").string() +
                            " -r 0.01 --method apkg07 --quiet --brick-cells 16 --threads 1 ";
   auto mpi = [&](const std::string& extra, const fs::path& out) {
@@ -528,21 +537,7 @@ TEST_CASE("mpi: --temporal and --spray hysteresis read whole frames on every ran
   // --temporal over 3 jittered frames of a ball with ids; and frames 0-1, then 0-2 resumed
   // (the state of frame 1 comes from OUTDIR/state): all equal to one process over 0-2.
   write_ball_inputs(d, 8, 0.02);
-  const std::string ply = slurp(d / "ball.ply");
-  const size_t body = ply.find("end_header\n") + 11;
-  for (int f = 0; f < 3; ++f) {
-    std::string b = ply;
-    std::mt19937_64 rng(uint64_t(f) + 5);
-    std::uniform_real_distribution<double> u(-1.0, 1.0);
-    for (size_t at = body; at + 28 <= b.size(); at += 28)
-      for (int c = 0; c < 3; ++c) {
-        float x;
-        std::memcpy(&x, &b[at + 4 * size_t(c)], 4);
-        x += float(0.2 * 0.02 * u(rng) + 0.01 * f);
-        std::memcpy(&b[at + 4 * size_t(c)], &x, 4);
-      }
-    std::ofstream(d / ("f_" + std::to_string(f) + ".ply"), std::ios::binary) << b;
-  }
+  write_moving_frames(d, "f_", 3, 5, [](int) { return 0.2 * 0.02; }, [](int f) { return 0.01 * f; });
   const std::string t = "reconstruct " + (d / "f_{}.ply").string() +
                         " -r 0.01 --temporal --quiet --brick-cells 16 --threads 1 ";
   REQUIRE(run_cli(t + "--frames 0:2 -o " + (d / "one").string()).code == 0);
@@ -554,17 +549,7 @@ TEST_CASE("mpi: --temporal and --spray hysteresis read whole frames on every ran
   mpi(t + "--frames 0:2 --resume -o " + (d / "mpir").string());
   CHECK(with_state(d / "mpir") == ref);
   // --spray with hysteresis (K = 2) on test_cli_spray's slab and 6 particles that switch.
-  const int raw[6][6] = {{0, 1, 0, 1, 0, 1}, {0, 1, 1, 0, 0, 1}, {1, 1, 1, 0, 0, 0},
-                         {0, 0, 1, 1, 1, 1}, {1, 2, 2, 0, 0, 2}, {1, 2, 1, 2, 0, 2}};
-  const double height[3] = {0.02, 0.15, 0.03};
-  for (int f = 0; f < 6; ++f) {
-    std::ofstream o(d / ("s_" + std::to_string(f) + ".ply"));
-    o << "ply\nformat ascii 1.0\nelement vertex " << 256 + 6
-      << "\nproperty float x\nproperty float y\nproperty float z\nproperty int id\nend_header\n";
-    for (int i = 0; i < 16; ++i)
-      for (int k = 0; k < 16; ++k) o << 0.02 * i << " 0 " << 0.02 * k << " " << 100 + 16 * i + k << "\n";
-    for (int p = 0; p < 6; ++p) o << 0.01 + 0.05 * p << " " << height[raw[p][f]] << " 0.1 " << p << "\n";
-  }
+  write_spray_slab(d, "s_");
   const std::string sp = "reconstruct " + (d / "s_{}.ply").string() +
                          " --frames 0:5 -r 0.01 --quiet --spray --brick-cells 8 --threads 1 ";
   REQUIRE(run_cli(sp + "-o " + (d / "sone").string()).code == 0);

@@ -12,6 +12,7 @@
 
 #include "cache_helpers.h"
 #include "cli_helpers.h"
+#include "spray_slab.h"
 #include "engine/mesh/mesh_topology.h"
 #include "engine/scenes.h"
 #include "io/chunk_cache.h"
@@ -157,21 +158,8 @@ TEST_CASE("cli: --spray out of core and resumed equals in core", "[cli][spray][o
 TEST_CASE("cli: --spray-hysteresis by id over a sequence, resumed after crashes",
           "[cli][spray][resume]") {
   fs::path d = fresh_dir("spray_hyst");
-  // Frames 0-5: a 16 × 16 slab and 6 particles that are, frame by frame, attached to it (0:
-  // 2.2 r from the nearest slab particle), 15 r above it (1: spray) or in the band between the
-  // rejoin link and the link (2: 3.2 r; linked at 4 r, not at 2.5 r).
-  const int raw[6][6] = {{0, 1, 0, 1, 0, 1}, {0, 1, 1, 0, 0, 1}, {1, 1, 1, 0, 0, 0},
-                         {0, 0, 1, 1, 1, 1}, {1, 2, 2, 0, 0, 2}, {1, 2, 1, 2, 0, 2}};
-  const double height[3] = {0.02, 0.15, 0.03};
-  for (int f = 0; f < 6; ++f) {
-    std::ofstream o(d / ("f_" + std::to_string(f) + ".ply"));
-    o << "ply\nformat ascii 1.0\nelement vertex " << 256 + 6
-      << "\nproperty float x\nproperty float y\nproperty float z\nproperty int id\nend_header\n";
-    for (int i = 0; i < 16; ++i)
-      for (int k = 0; k < 16; ++k) o << 0.02 * i << " 0 " << 0.02 * k << " " << 100 + 16 * i + k << "\n";
-    for (int p = 0; p < 6; ++p)
-      o << 0.01 + 0.05 * p << " " << height[raw[p][f]] << " 0.1 " << p << "\n";
-  }
+  // Frames 0-5: the switching slab (cli_helpers.h: attached, spray, or in the band).
+  write_spray_slab(d, "f_");
   const std::string seq = "'" + (d / "f_{}.ply").string() + "' --frames 0:5 -r 0.01 --quiet --spray ";
   RunResult a = run_cli("reconstruct " + seq + "-o " + (d / "a").string());
   INFO(a.err);
@@ -180,10 +168,10 @@ TEST_CASE("cli: --spray-hysteresis by id over a sequence, resumed after crashes"
   // other class: spray for fluid, attached for spray (the band keeps either).
   ChunkCacheReader r(d / "a");
   for (int p = 0; p < 6; ++p) {
-    int cls = raw[p][0] == 1, run = 0;
+    int cls = spray_slab_class(p, 0) == 1, run = 0;
     for (int f = 0; f < 6; ++f) {
       if (f > 0) {
-        if (raw[p][f] == (cls ? 0 : 1)) {
+        if (spray_slab_class(p, f) == (cls ? 0 : 1)) {
           if (++run >= 2) cls = !cls, run = 0;
         } else {
           run = 0;
