@@ -1,6 +1,8 @@
 // Shards of a frame. See shard.h.
 #include "io/job/shard.h"
 
+#include "io/mpi/exchange.h"
+
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -128,9 +130,16 @@ ShardSpec resolve_shard(const ReconstructOptions& o, const JobSettings& s) {
   }
   if (!shard.on()) return shard;
   const char* carried = nullptr;
-  if (s.temporal) carried = "--temporal";
-  if (s.spray.on && s.spray.hysteresis > 1) carried = "--spray hysteresis (use --spray-hysteresis 1)";
-  if (s.field.method == "apkg07" && s.field.apkg_carry && s.frames.size() > 1)
+  // MPI ranks run in lockstep (a barrier per frame) and read whole frames with --temporal or
+  // --spray (exchange_supported): every rank builds the same per-id state; rank 0 writes it.
+  const bool mpi_ranks = o.shard.empty() && mpi_world();
+  if (s.temporal && !mpi_ranks) carried = "--temporal";
+  if (s.spray.on && s.spray.hysteresis > 1 && !mpi_ranks)
+    carried = "--spray hysteresis (use --spray-hysteresis 1)";
+  // MPI ranks exchanging particles route apkg07's carry by id (exchange_carry); shards
+  // (--shard, or ranks reading whole frames) cannot.
+  const bool exchanging = o.shard.empty() && mpi_world() && exchange_supported(s);
+  if (s.field.method == "apkg07" && s.field.apkg_carry && s.frames.size() > 1 && !exchanging)
     carried = "apkg07's carry (add --apkg-no-carry, or one frame per job)";
   if (carried)
     shard_error(std::string(carried) +

@@ -5,13 +5,17 @@
 // sharded is refused with one line.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <array>
+#include <cstring>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <random>
 
 #include "cache_helpers.h"
 #include "cli_helpers.h"
+#include "spray_slab.h"
 
 using namespace surfstream;
 using namespace surfstream::testing;
@@ -200,7 +204,9 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks exchanging particles equal one proces
        {2, 3}},
       {ball + "--method sph ", {3}},
       {ball + "--method anisotropic ", {2}},
-      {ball + "--mesh-smoothing 4 --mesh-smoothing-method taubin ", {2}}};
+      {ball + "--mesh-smoothing 4 --mesh-smoothing-method taubin ", {2}},
+      // pass 2 reads the particles near every moving vertex: the halo covers 2·R_c
+      {ball + "--constrained-smoothing 3 ", {2}}};
   int k = 0;
   for (const auto& [args, ranks] : cases) {
     const fs::path one = d / ("one" + std::to_string(k));
@@ -255,12 +261,21 @@ TEST_CASE("mpi: mpirun -n 2 and -n 3 ranks exchanging particles equal one proces
 
 namespace {
 
-// A jittered ball (~n_side^3 · 4.2 particles) as raw float32 xyz, and as binary PLY with ids
-// and velocities.
+// Big-endian scalars (BGEO).
+template <class T>
+void put_be(std::ofstream& f, T v) {
+  char b[sizeof(T)];
+  std::memcpy(b, &v, sizeof(T));
+  std::reverse(b, b + sizeof(T));
+  f.write(b, sizeof(T));
+}
+
+// A jittered ball (~n_side^3 · 4.2 particles) as raw float32 xyz, and as binary PLY, uncompressed
+// BGEO and ball.bin (the input of tests/formats/real/write_real_files.py) with ids and velocities.
 void write_ball_inputs(const fs::path& dir, int n_side, double spacing) {
   std::mt19937_64 rng(7);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  std::vector<std::array<float, 3>> p;
+  std::vector<std::array<float, 3>> p, vel;
   const double rad = n_side * spacing;
   for (int k = -n_side; k <= n_side; ++k)
     for (int j = -n_side; j <= n_side; ++j)
@@ -282,22 +297,97 @@ void write_ball_inputs(const fs::path& dir, int n_side, double spacing) {
     ply.write(reinterpret_cast<const char*>(p[i].data()), 12);
     ply.write(reinterpret_cast<const char*>(&id), 4);
     ply.write(reinterpret_cast<const char*>(v), 12);
+    vel.push_back({v[0], v[1], v[2]});
   }
+  std::ofstream bgeo(dir / "ball.bgeo", std::ios::binary);
+  bgeo << "BgeoV";
+  put_be(bgeo, int32_t(5));
+  for (int32_t c : {int32_t(p.size()), 0, 0, 0, 2, 0, 0, 0}) put_be(bgeo, c);
+  auto attr = [&](const std::string& name, uint16_t comps, int32_t type) {
+    put_be(bgeo, uint16_t(name.size()));
+    bgeo << name;
+    put_be(bgeo, comps);
+    put_be(bgeo, type);
+    for (uint16_t c = 0; c < comps; ++c) put_be(bgeo, int32_t(0));
+  };
+  attr("id", 1, 1);
+  attr("velocity", 3, 5);
+  for (size_t i = 0; i < p.size(); ++i) {
+    for (float c : {p[i][0], p[i][1], p[i][2], 1.0f}) put_be(bgeo, c);
+    put_be(bgeo, int32_t(i));
+    for (float c : vel[i]) put_be(bgeo, c);
+  }
+  std::ofstream bin(dir / "ball.bin", std::ios::binary);
+  const int64_t n = int64_t(p.size());
+  bin.write(reinterpret_cast<const char*>(&n), 8);
+  for (const auto& q : p) bin.write(reinterpret_cast<const char*>(q.data()), 12);
+  for (int32_t i = 0; i < int32_t(n); ++i) bin.write(reinterpret_cast<const char*>(&i), 4);
+  for (const auto& v : vel) bin.write(reinterpret_cast<const char*>(v.data()), 12);
+  for (int64_t i = 0; i < n; ++i) {
+    const float rho = 1000.0f + float(i % 13);
+    bin.write(reinterpret_cast<const char*>(&rho), 4);
+  }
+}
+
+// Frames 0..n-1 as dir/PREFIX<f>.ply: ball.ply (28-byte records after the header) with every
+// coordinate of frame f moved by jitter(f)·u + shift(f), u uniform in [-1, 1] (seed + f).
+void write_moving_frames(const fs::path& dir, const std::string& prefix, int n, uint64_t seed,
+                         double (*jitter)(int), double (*shift)(int)) {
+  const std::string ply = slurp(dir / "ball.ply");
+  const size_t body = ply.find("end_header\n") + 11;
+  for (int f = 0; f < n; ++f) {
+    std::string b = ply;
+    std::mt19937_64 rng(seed + uint64_t(f));
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (size_t at = body; at + 28 <= b.size(); at += 28)
+      for (int c = 0; c < 3; ++c) {
+        float x;
+        std::memcpy(&x, &b[at + 4 * size_t(c)], 4);
+        x += float(jitter(f) * u(rng) + shift(f));
+        std::memcpy(&b[at + 4 * size_t(c)], &x, 4);
+      }
+    std::ofstream(dir / (prefix + std::to_string(f) + ".ply"), std::ios::binary) << b;
+  }
+}
+
+// ball.vtp and ball.vtu written by VTK itself (appended raw data); false, with a visible
+// skip, when /usr/bin/python3 has no vtk.
+bool write_vtk_ball(const fs::path& dir) {
+  const std::string cmd = "/usr/bin/python3 " + std::string(SURFSTREAM_SOURCE_DIR) +
+                          "/tests/formats/real/write_real_files.py vtk_appended " +
+                          (dir / "ball.bin").string() + " " + dir.string() + " >/dev/null 2>" +
+                          (dir / "vtk.err").string();
+  const int st = std::system(cmd.c_str());
+  if (!WIFEXITED(st) || WEXITSTATUS(st) == 3 || WEXITSTATUS(st) == 127) {
+    WARN("ctest-skip: /usr/bin/python3 lacks vtk: the VTK XML ranges are not tested ("
+         << slurp(dir / "vtk.err") << ")");
+    return false;
+  }
+  INFO(slurp(dir / "vtk.err"));
+  REQUIRE(WEXITSTATUS(st) == 0);
+  return true;
 }
 
 }  // namespace
 
-TEST_CASE("mpi: ranks read disjoint ranges of xyz and binary PLY, equal to one process",
+TEST_CASE("mpi: ranks read disjoint ranges of xyz, binary PLY, BGEO and VTK XML, equal to one process",
           "[cli][shard][mpi]") {
   if (!have_mpirun()) return;
   const fs::path d = fresh_dir("mpi_ranges");
   write_ball_inputs(d, 22, 0.01);
   const std::string common = " -r 0.01 --quiet --brick-cells 16 --threads 1 ";
-  const std::vector<std::pair<std::string, int>> cases = {
+  std::vector<std::pair<std::string, int>> cases = {
       {"reconstruct " + (d / "ball.xyz").string() + common + "--method zb05 ", 3},
       {"reconstruct " + (d / "ball.ply").string() + common +
            "--method sph --attributes velocity --mesh-smoothing 2 ",
-       2}};
+       2},
+      {"reconstruct " + (d / "ball.bgeo").string() + common + "--method sph --attributes velocity ", 3}};
+  if (write_vtk_ball(d)) {
+    cases.push_back({"reconstruct " + (d / "ball.vtp").string() + common + "--method zb05 ", 3});
+    cases.push_back({"reconstruct " + (d / "ball.vtu").string() + common +
+                         "--attributes velocity,density --mesh-smoothing 2 ",
+                     2});
+  }
   int k = 0;
   for (const auto& [args, n] : cases) {
     const fs::path one = d / ("one" + std::to_string(k));
@@ -329,5 +419,142 @@ TEST_CASE("mpi: ranks read disjoint ranges of xyz and binary PLY, equal to one p
     CHECK(read == total);
     ++k;
   }
+  fs::remove_all(d);
+}
+
+TEST_CASE("mpi: a sequence frame one rank cannot read is skipped by every rank, as one process",
+          "[cli][shard][mpi]") {
+  if (!have_mpirun()) return;
+  const fs::path d = fresh_dir("mpi_skip");
+  write_ball_inputs(d, 10, 0.01);
+  const std::string ply = slurp(d / "ball.ply");
+  for (int f : {1, 3, 5}) std::ofstream(d / ("f_" + std::to_string(f) + ".ply"), std::ios::binary) << ply;
+  // Frame 2: a NaN in the last particle, in rank 1's byte range only (rank 0's half is clean).
+  std::string nan = ply;
+  const float bad = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(&nan[nan.size() - 28], &bad, 4);
+  std::ofstream(d / "f_2.ply", std::ios::binary) << nan;
+  // Frame 4: ASCII PLY (rank 0 reads it all, rank 1 nothing) with garbage half-way.
+  {
+    std::ofstream a(d / "f_4.ply");
+    a << "ply\nformat ascii 1.0\nelement vertex 100\nproperty float x\nproperty float y\n"
+         "property float z\nend_header\n";
+    for (int i = 0; i < 50; ++i) a << 0.01 * i << " 0 0\n";
+    a << "not a number\n";
+  }
+  const std::string args = "reconstruct " + (d / "f_{}.ply").string() +
+                           " --frames 1:5 -r 0.01 --brick-cells 16 --threads 1 --method sph ";
+  const RunResult one = run_cli(args + "--quiet -o " + (d / "one").string());
+  REQUIRE(one.code == 0);
+  const auto ref = cache_files(d / "one");
+  REQUIRE(ChunkCacheReader(d / "one").manifest().frames.size() == 3);
+  const std::string cmd =
+      "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+      "mpirun -n 2 --oversubscribe " + std::string(SURFSTREAM_CLI_PATH) + " " + args + "-o " +
+      (d / "mpi").string() + " --stats-json " + (d / "st").string() + "{rank} >" +
+      (d / "mpi.log").string() + " 2>&1";
+  const int code = std::system(cmd.c_str());
+  const std::string log = slurp(d / "mpi.log");
+  INFO(log);
+  REQUIRE(code == 0);
+  CHECK(cache_files(d / "mpi") == ref);
+  CHECK(verify_ok(d / "mpi"));
+  CHECK(log.find("skipping frame 2") != std::string::npos);
+  CHECK(log.find("skipping frame 4") != std::string::npos);
+  for (int i = 0; i < 2; ++i) {
+    const auto s = nlohmann::json::parse(slurp((d / "st").string() + std::to_string(i)));
+    REQUIRE(s["frames"].size() == 3);
+    CHECK(s["frames"][0]["exchange"]["read_mode"] == "ranges");
+  }
+  fs::remove_all(d);
+}
+
+TEST_CASE("mpi: apkg07's carry travels by id between frames, with --resume, as one process",
+          "[cli][shard][mpi]") {
+  if (!have_mpirun()) return;
+  const fs::path d = fresh_dir("mpi_carry");
+  write_ball_inputs(d, 8, 0.02);  // r = 0.01: spacing 2r
+  // Frames 0..2: the ball, frames 1 and 2 jittered (so the carried d_i change their meshes).
+  write_moving_frames(
+      d, "f_", 3, 11, [](int f) { return f > 0 ? 0.12 * 0.02 : 0.0; },
+      [](int f) { return f > 0 ? 0.05 * 0.02 : 0.0; });
+  const std::string args = "reconstruct " + (d / "f_{}.ply").string() +
+                           " -r 0.01 --method apkg07 --quiet --brick-cells 16 --threads 1 ";
+  auto mpi = [&](const std::string& extra, const fs::path& out) {
+    const std::string cmd =
+        "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+        "SURFSTREAM_EXCHANGE_ROUND_BYTES=4096 mpirun -n 2 --oversubscribe " +
+        std::string(SURFSTREAM_CLI_PATH) + " " + args + extra + " -o " + out.string() +
+        " --stats-json " + (d / "st").string() + "{rank} >" + (d / "mpi.log").string() + " 2>&1";
+    const int code = std::system(cmd.c_str());
+    INFO(slurp(d / "mpi.log"));
+    REQUIRE(code == 0);
+  };
+  REQUIRE(run_cli(args + "--frames 0:2 -o " + (d / "one").string()).code == 0);
+  mpi("--frames 0:2", d / "mpi");
+  CHECK(cache_files(d / "mpi") == cache_files(d / "one"));
+  CHECK(verify_ok(d / "mpi"));
+  uint64_t carried = 0;
+  for (int i = 0; i < 2; ++i) {
+    const auto s = nlohmann::json::parse(slurp((d / "st").string() + std::to_string(i)));
+    REQUIRE(s["frames"].size() == 3);
+    CHECK(s["frames"][0]["apkg07_carry"] == "on: first frame");
+    CHECK(s["frames"][2]["apkg07_carry"] == "on");
+    CHECK(s["frames"][2]["exchange"]["read_mode"] == "ranges");
+    carried += s["frames"][2]["exchange"]["carry_bytes"].get<uint64_t>();
+  }
+  CHECK(carried > 0);
+  // Frames 0-1, then 0-2 resumed: frame 2 starts without a carry in both.
+  REQUIRE(run_cli(args + "--frames 0:1 -o " + (d / "oner").string()).code == 0);
+  REQUIRE(run_cli(args + "--frames 0:2 --resume -o " + (d / "oner").string()).code == 0);
+  mpi("--frames 0:1", d / "mpir");
+  mpi("--frames 0:2 --resume", d / "mpir");
+  CHECK(cache_files(d / "mpir") == cache_files(d / "oner"));
+  CHECK(cache_files(d / "mpir") != cache_files(d / "one"));  // frame 2 had no carry
+  CHECK(verify_ok(d / "mpir"));
+  fs::remove_all(d);
+}
+
+TEST_CASE("mpi: --temporal and --spray hysteresis read whole frames on every rank, as one process",
+          "[cli][shard][mpi]") {
+  if (!have_mpirun()) return;
+  const fs::path d = fresh_dir("mpi_temporal");
+  auto mpi = [&](const std::string& args) {
+    const std::string cmd =
+        "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+        "mpirun -n 2 --oversubscribe " + std::string(SURFSTREAM_CLI_PATH) + " " + args + " >" +
+        (d / "mpi.log").string() + " 2>&1";
+    const int code = std::system(cmd.c_str());
+    INFO(args << ": " << slurp(d / "mpi.log"));
+    REQUIRE(code == 0);
+  };
+  // The state files too: rank 0 writes the ones one process writes.
+  auto with_state = [](const fs::path& dir) {
+    auto files = cache_files(dir);
+    for (const auto& e : fs::directory_iterator(dir / "state")) files[e.path().filename().string()] = slurp(e.path());
+    return files;
+  };
+  // --temporal over 3 jittered frames of a ball with ids; and frames 0-1, then 0-2 resumed
+  // (the state of frame 1 comes from OUTDIR/state): all equal to one process over 0-2.
+  write_ball_inputs(d, 8, 0.02);
+  write_moving_frames(d, "f_", 3, 5, [](int) { return 0.2 * 0.02; }, [](int f) { return 0.01 * f; });
+  const std::string t = "reconstruct " + (d / "f_{}.ply").string() +
+                        " -r 0.01 --temporal --quiet --brick-cells 16 --threads 1 ";
+  REQUIRE(run_cli(t + "--frames 0:2 -o " + (d / "one").string()).code == 0);
+  const auto ref = with_state(d / "one");
+  mpi(t + "--frames 0:2 -o " + (d / "mpi").string());
+  CHECK(with_state(d / "mpi") == ref);
+  CHECK(verify_ok(d / "mpi"));
+  mpi(t + "--frames 0:1 -o " + (d / "mpir").string());
+  mpi(t + "--frames 0:2 --resume -o " + (d / "mpir").string());
+  CHECK(with_state(d / "mpir") == ref);
+  // --spray with hysteresis (K = 2) on test_cli_spray's slab and 6 particles that switch.
+  write_spray_slab(d, "s_");
+  const std::string sp = "reconstruct " + (d / "s_{}.ply").string() +
+                         " --frames 0:5 -r 0.01 --quiet --spray --brick-cells 8 --threads 1 ";
+  REQUIRE(run_cli(sp + "-o " + (d / "sone").string()).code == 0);
+  mpi(sp + "-o " + (d / "smpi").string());
+  CHECK(with_state(d / "smpi") == with_state(d / "sone"));
+  CHECK(verify_ok(d / "smpi"));
   fs::remove_all(d);
 }

@@ -2,7 +2,7 @@
 """Writes particle files with the real libraries (VTK, NumPy, h5py) for tests/formats/test_real_writers.cpp.
 
 Usage: write_real_files.py GROUP IN.bin OUTDIR
-  GROUP: vtk | numpy | h5py.  IN.bin: N, then N float32 x, y, z, N int32 ids, N×3 float32 velocities,
+  GROUP: vtk | vtk_appended | numpy | h5py.  IN.bin: N, then N float32 x, y, z, N int32 ids, N×3 float32 velocities,
   N float32 densities (little endian). Prints one written file name a line; exit 3 when the group's
   Python package is missing (the test then skips visibly).
 """
@@ -25,56 +25,63 @@ def load(path):
     return a, ids, vel, rho
 
 
-def vtk_group(pos, ids, vel, rho, out):
+def vtk_dataset(kind, p, i, v, r, double=False):
     import numpy as np
     import vtk
     from vtk.util import numpy_support as ns
+    pts = vtk.vtkPoints()
+    pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(p, dtype=np.float64 if double else np.float32), deep=True))
+    d = vtk.vtkPolyData() if kind == "vtp" else vtk.vtkUnstructuredGrid()
+    d.SetPoints(pts)
+    cells = vtk.vtkCellArray()
+    for k in range(len(p)):
+        cells.InsertNextCell(1)
+        cells.InsertCellPoint(k)
+    if kind == "vtp":
+        d.SetVerts(cells)
+    else:
+        d.SetCells(vtk.VTK_VERTEX, cells)
+    # Arrays added in an order unlike the reader's slots (density first).
+    for name, arr in (("density", r), ("velocity", v), ("id", i)):
+        a = ns.numpy_to_vtk(np.ascontiguousarray(arr), deep=True)
+        a.SetName(name)
+        d.GetPointData().AddArray(a)
+    return d
 
-    def dataset(kind, p, i, v, r, double=False):
-        pts = vtk.vtkPoints()
-        pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(p, dtype=np.float64 if double else np.float32), deep=True))
-        d = vtk.vtkPolyData() if kind == "vtp" else vtk.vtkUnstructuredGrid()
-        d.SetPoints(pts)
-        cells = vtk.vtkCellArray()
-        for k in range(len(p)):
-            cells.InsertNextCell(1)
-            cells.InsertCellPoint(k)
-        if kind == "vtp":
-            d.SetVerts(cells)
-        else:
-            d.SetCells(vtk.VTK_VERTEX, cells)
-        # Arrays added in an order unlike the reader's slots (density first).
-        for name, arr in (("density", r), ("velocity", v), ("id", i)):
-            a = ns.numpy_to_vtk(np.ascontiguousarray(arr), deep=True)
-            a.SetName(name)
-            d.GetPointData().AddArray(a)
-        return d
+
+def vtk_write(w, d, out, name, mode, comp, header64):
+    w.SetFileName(os.path.join(out, name))
+    w.SetInputData(d)
+    if mode == "ascii":
+        w.SetDataModeToAscii()
+    elif mode == "binary":
+        w.SetDataModeToBinary()
+    else:
+        w.SetDataModeToAppended()
+        w.SetEncodeAppendedData(1 if mode == "appended_b64" else 0)
+    if comp == "none":
+        w.SetCompressorTypeToNone()
+    elif comp == "zlib":
+        w.SetCompressorTypeToZLib()
+    elif comp == "lz4":
+        w.SetCompressorTypeToLZ4()
+    elif comp == "lzma":
+        w.SetCompressorTypeToLZMA()
+    if header64:
+        w.SetHeaderTypeToUInt64()
+    else:
+        w.SetHeaderTypeToUInt32()
+    if w.Write() != 1:
+        raise SystemExit("VTK failed to write " + name)
+    print(name)
+
+
+def vtk_group(pos, ids, vel, rho, out):
+    import vtk
+    dataset = vtk_dataset
 
     def write(w, d, name, mode, comp, header64):
-        w.SetFileName(os.path.join(out, name))
-        w.SetInputData(d)
-        if mode == "ascii":
-            w.SetDataModeToAscii()
-        elif mode == "binary":
-            w.SetDataModeToBinary()
-        else:
-            w.SetDataModeToAppended()
-            w.SetEncodeAppendedData(1 if mode == "appended_b64" else 0)
-        if comp == "none":
-            w.SetCompressorTypeToNone()
-        elif comp == "zlib":
-            w.SetCompressorTypeToZLib()
-        elif comp == "lz4":
-            w.SetCompressorTypeToLZ4()
-        elif comp == "lzma":
-            w.SetCompressorTypeToLZMA()
-        if header64:
-            w.SetHeaderTypeToUInt64()
-        else:
-            w.SetHeaderTypeToUInt32()
-        if w.Write() != 1:
-            raise SystemExit("VTK failed to write " + name)
-        print(name)
+        vtk_write(w, d, out, name, mode, comp, header64)
 
     for kind in ("vtp", "vtu"):
         for mode in ("ascii", "binary", "appended_raw", "appended_b64"):
@@ -144,6 +151,15 @@ def vtk_group(pos, ids, vel, rho, out):
     print("series.pvd")
 
 
+def vtk_appended_group(pos, ids, vel, rho, out):
+    """ball.vtp and ball.vtu: uncompressed appended raw data (UInt32 and UInt64 headers), the
+    layout MPI ranks read disjoint ranges of (tests/cli/test_cli_shard.cpp)."""
+    import vtk
+    for kind, h64 in (("vtp", False), ("vtu", True)):
+        w = vtk.vtkXMLPolyDataWriter() if kind == "vtp" else vtk.vtkXMLUnstructuredGridWriter()
+        vtk_write(w, vtk_dataset(kind, pos, ids, vel, rho), out, "ball." + kind, "appended_raw", "none", h64)
+
+
 def numpy_group(pos, ids, vel, rho, out):
     import numpy as np
     for dt in ("<f4", ">f4", "<f8", ">f8"):
@@ -187,7 +203,7 @@ def main():
     group, src, out = sys.argv[1:4]
     try:
         import numpy  # noqa: F401
-        if group == "vtk":
+        if group in ("vtk", "vtk_appended"):
             import vtk  # noqa: F401
         if group == "h5py":
             import h5py  # noqa: F401
@@ -195,7 +211,7 @@ def main():
         sys.stderr.write("missing Python package: %s\n" % e)
         sys.exit(3)
     pos, ids, vel, rho = load(src)
-    {"vtk": vtk_group, "numpy": numpy_group, "h5py": h5py_group}[group](pos, ids, vel, rho, out)
+    {"vtk": vtk_group, "vtk_appended": vtk_appended_group, "numpy": numpy_group, "h5py": h5py_group}[group](pos, ids, vel, rho, out)
 
 
 if __name__ == "__main__":
