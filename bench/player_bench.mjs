@@ -2,21 +2,24 @@
 // are a floor): time from a scrub to the frame drawn (cold: nothing decoded; LOD 0 and, when the
 // cache has levels, the coarsest), decode throughput in the page (triangles/s over the worker
 // pool's busy time) and, for a sequence, playback fps and stalls from the prefetch ring.
-// Usage: nice node bench/player_bench.mjs SURFSTREAM_BINARY CACHE_DIR [--runs N] [--query 'aa=1']
+// Usage: nice node bench/player_bench.mjs SURFSTREAM_BINARY CACHE_DIR [--runs N] [--query 'aa=1'] [--viewer DIR]
 // Needs `npm ci --prefix viewer` and /usr/bin/chromium (CHROMIUM overrides). docs/player.md.
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 
-const viewer = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../viewer');
 const args = process.argv.slice(2);
+const optArg = (k) => { const i = args.indexOf(k); return i >= 0 ? args[i + 1] : undefined; };
+// --viewer DIR: another player (e.g. main's, for a before/after on the same machine state).
+const viewer = path.resolve(optArg('--viewer') ?? path.join(path.dirname(fileURLToPath(import.meta.url)), '../viewer'));
+const puppeteerDir = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../viewer');
 const [bin, cache] = args;
 const opt = (k, d) => { const i = args.indexOf(k); return i >= 0 ? args[i + 1] : d; };
 const runs = +opt('--runs', 3);
 const extra = opt('--query', '');
 if (!bin || !cache) { console.error('usage: player_bench.mjs SURFSTREAM_BINARY CACHE_DIR [--runs N] [--query Q]'); process.exit(2); }
-const { default: puppeteer } = await import(path.join(viewer, 'node_modules/puppeteer-core/lib/esm/puppeteer/puppeteer-core.js'));
+const { default: puppeteer } = await import(path.join(puppeteerDir, 'node_modules/puppeteer-core/lib/esm/puppeteer/puppeteer-core.js'));
 
 const manifest = JSON.parse(fs.readFileSync(path.join(cache, 'manifest.json'), 'utf8'));
 const maxLevel = Math.max(0, ...manifest.frames.flatMap((f) => f.chunks.flatMap((c) => (c.lod ?? []).map((l) => l.level))));
@@ -35,7 +38,8 @@ const browser = await puppeteer.launch({
 });
 const median = (v) => [...v].sort((a, b) => a - b)[v.length >> 1];
 /// CPU seconds used so far by the browser's process tree (Linux /proc; clock ticks of 1/100 s):
-/// on a shared machine the CPU a scrub costs says more than its wall time.
+/// on a shared machine the CPU a scrub costs says more than its wall time. `.byType`: per process
+/// type (gpu-process, renderer, utility = network service, browser).
 function browserCpu() {
   const root = browser.process()?.pid;
   const procs = new Map();
@@ -44,14 +48,39 @@ function browserCpu() {
     try {
       const st = fs.readFileSync(`/proc/${d}/stat`, 'utf8');
       const f = st.slice(st.lastIndexOf(')') + 2).split(' ');  // fields from 3 (state) on
-      procs.set(+d, { ppid: +f[1], cpu: (+f[11] + +f[12]) / 100 });
+      procs.set(+d, { ppid: +f[1], cpu: (+f[11] + +f[12]) / 100, pid: +d });
     } catch { /* gone */ }
   }
   let sum = 0;
+  const byType = {};
   const inTree = (pid) => { for (let p = pid, k = 0; p > 1 && k < 64; p = procs.get(p)?.ppid ?? 0, ++k) if (p === root) return true; return false; };
-  for (const [pid, p] of procs) if (inTree(pid)) sum += p.cpu;
-  return sum;
+  for (const [pid, p] of procs) {
+    if (!inTree(pid)) continue;
+    sum += p.cpu;
+    let type = 'browser';
+    try { type = /--type=([\w-]+)/.exec(fs.readFileSync(`/proc/${pid}/cmdline`, 'utf8'))?.[1] ?? 'browser'; } catch { /* gone */ }
+    byType[type] = (byType[type] ?? 0) + p.cpu;
+    if (process.env.THREADS) {  // THREADS=1: per thread name too ("renderer/DedicatedWorker")
+      try {
+        for (const t of fs.readdirSync(`/proc/${pid}/task`)) {
+          const st = fs.readFileSync(`/proc/${pid}/task/${t}/stat`, 'utf8');
+          const name = st.slice(st.indexOf('(') + 1, st.lastIndexOf(')')).replace(/[\d:]+$/, '');
+          const f = st.slice(st.lastIndexOf(')') + 2).split(' ');
+          const k = `${type}/${name}`;
+          byType[k] = (byType[k] ?? 0) + (+f[11] + +f[12]) / 100;
+        }
+      } catch { /* gone */ }
+    }
+  }
+  return { sum, byType };
 }
+const cpuDelta = (a, b) => {
+  const t = {};
+  for (const k of new Set([...Object.keys(a.byType), ...Object.keys(b.byType)])) t[k] = (b.byType[k] ?? 0) - (a.byType[k] ?? 0);
+  return { sum: b.sum - a.sum, byType: t };
+};
+const fmtTypes = (t) => Object.entries(t).filter(([, v]) => v > 0.005).sort((a, b) => b[1] - a[1])
+  .map(([k, v]) => `${k} ${v.toFixed(2)}`).join(', ');
 try {
   const page = await browser.newPage();
   page.on('pageerror', (e) => console.error('pageerror:', e.message));
@@ -67,7 +96,7 @@ try {
     await page.evaluate(() => window.surfstream.seek(0));  // warm: workers and decoder compiled
     const times = [], rates = [];
     let snap;
-    const cpus = [];
+    const cpus = [], types = [];
     for (let r = 0; r < runs; ++r) {
       const p = n > 1 ? 1 + (r % (n - 1)) : 0;
       const cpu0 = browserCpu();
@@ -83,16 +112,19 @@ try {
                  bytes: st.fetchBytes - st0.fetchBytes };
       }, p);
       times.push(res.ms);
-      cpus.push(browserCpu() - cpu0);
+      const cd = cpuDelta(cpu0, browserCpu());
+      cpus.push(cd.sum);
+      types.push(cd.byType);
       rates.push(res.tris / (res.busy / 1000));
       snap = res.snap;
       console.log(`  LOD ${level} run ${r + 1}: frame ${res.snap.frame} scrub-to-drawn ${res.ms.toFixed(0)} ms ` +
                   `(decoded at ${res.snap.lastLoad?.ms?.toFixed(0)} ms, then drawn), ` +
                   `${res.snap.drawnTriangles.toLocaleString()} triangles drawn, ${(res.bytes / 1e6).toFixed(2)} MB, ` +
-                  `decode ${(res.tris / (res.busy / 1000) / 1e6).toFixed(2)} M triangles/s, browser CPU ${cpus[r].toFixed(1)} s`);
+                  `decode ${(res.tris / (res.busy / 1000) / 1e6).toFixed(2)} M triangles/s, browser CPU ${cpus[r].toFixed(2)} s ` +
+                  `(${fmtTypes(types[r])}), ${res.snap.calls} draw calls, ${res.snap.groups} groups`);
     }
     console.log(`LOD ${level}: scrub-to-drawn median ${median(times).toFixed(0)} ms over ${runs}, decode median ` +
-                `${(median(rates) / 1e6).toFixed(2)} M triangles/s, browser CPU median ${median(cpus).toFixed(1)} s ` +
+                `${(median(rates) / 1e6).toFixed(2)} M triangles/s, browser CPU median ${median(cpus).toFixed(2)} s ` +
                 `(${snap.drawnTriangles.toLocaleString()} triangles, ` +
                 `${snap.bricks} bricks, ${await page.evaluate(() => `${window.surfstream.opts.workers} workers, MSAA ${window.surfstream.opts.antialias ? 'on' : 'off'}`)})`);
   }

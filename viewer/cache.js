@@ -1,8 +1,8 @@
 // cache.js — the surfstream chunk cache seen from the browser: the manifest (io/manifest.h),
 // per brick its levels of detail, a level choice by projected size, and a memory-capped store of
-// decoded chunks (fetch + DRACOLoader's worker pool) that the player's prefetch ring fills.
+// decoded chunks (draco_worker.js: chunks fetched and decoded in batches, one message and one set
+// of arrays per batch) that the player's prefetch ring fills; bricks merged into few geometries.
 import * as THREE from 'three';
-import { DRACOLoader } from 'three/addons/loaders/DRACOLoader.js';
 
 /// Reads `base`/manifest.json; returns the frames with their chunk records (meshes and spray
 /// points; unknown arrays are ignored) and the scene bounds.
@@ -23,8 +23,8 @@ export function parseManifest(json, base = '') {
   const frames = [];
   for (const f of json.frames ?? []) {
     if (!f.complete) continue;  // a frame still being written
-    const chunks = (f.chunks ?? []).map((c, i) => brickRecord(c, 'mesh', dx, i));
-    const points = (f.points ?? []).map((c, i) => brickRecord(c, 'points', dx, chunks.length + i));
+    const chunks = (f.chunks ?? []).map((c, i) => brickRecord(c, 'mesh', dx, i, f.index));
+    const points = (f.points ?? []).map((c, i) => brickRecord(c, 'points', dx, chunks.length + i, f.index));
     for (const c of chunks) box.union(c.box);
     for (const c of points) box.union(c.box);
     frames.push({
@@ -45,7 +45,7 @@ export function parseManifest(json, base = '') {
 /// {level, file, vertices, triangles, bytes, bbox, xxh64, error_dx}, error_dx the measured
 /// Hausdorff distance to level 0 in cells. Levels weld with any level of the neighbours, so
 /// each brick picks its own. Errors here are in world units.
-function brickRecord(c, kind, dx, id) {
+function brickRecord(c, kind, dx, id, frame) {
   const [lo, hi] = c.bbox;
   const levels = [{ level: 0, file: c.file, vertices: c.vertices ?? c.points ?? 0,
                     triangles: c.triangles ?? 0, bytes: c.bytes ?? 0, error: 0 }];
@@ -56,7 +56,7 @@ function brickRecord(c, kind, dx, id) {
                   error: (Number(l.error_dx) || 0) * dx });
   }
   levels.sort((a, b) => a.level - b.level);
-  return { id, kind, brick: c.brick, box: new THREE.Box3(new THREE.Vector3(...lo), new THREE.Vector3(...hi)), levels };
+  return { id, kind, frame, brick: Array.isArray(c.brick) ? c.brick : [0, 0, 0], box: new THREE.Box3(new THREE.Vector3(...lo), new THREE.Vector3(...hi)), levels };
 }
 
 /// The level (index into rec.levels) to draw for a brick: `forced` when given (clamped), else the
@@ -79,22 +79,82 @@ export function levelBytes(lv, kind) {
   return kind === 'points' ? lv.vertices * 12 : lv.vertices * 24 + lv.triangles * 12;
 }
 
+/// The draw group of a brick: bricks of one frame and kind within the same `size`³ block of
+/// bricks are fetched and decoded as one batch and drawn as one geometry (culled by the union
+/// of their boxes). size 1: one geometry per brick (as before batching).
+export function groupKey(rec, size) {
+  const [x, y, z] = rec.brick;
+  const g = (v) => Math.floor(v / size);
+  return `${rec.kind}:${rec.frame}:${g(x)},${g(y)},${g(z)}`;
+}
+
+/// One geometry's arrays for the decoded chunks `parts` ([{batch, c}], c a chunk record of its
+/// batch: vStart, vCount, iStart, iCount, normals): the batch's own arrays when `parts` are
+/// exactly that batch's chunks in order (no copy), else a merged copy with indices rebased.
+/// Normals only when every part has them.
+export function mergeChunks(parts) {
+  if (parts.length === 0) return { positions: new Float32Array(0), normals: null, indices: null, copied: false };
+  const b0 = parts[0].batch;
+  const normals = parts.every((p) => p.c.normals);
+  if (parts.length === b0.chunks.length && parts.every((p, k) => p.batch === b0 && p.c === b0.chunks[k]))
+    return { positions: b0.positions, normals: normals ? b0.normals : null, indices: b0.indices, copied: false };
+  let nv = 0, ni = 0;
+  for (const { c } of parts) { nv += c.vCount; ni += c.iCount; }
+  const positions = new Float32Array(nv * 3);
+  const nrm = normals ? new Float32Array(nv * 3) : null;
+  const indices = b0.indices ? new Uint32Array(ni) : null;
+  let v = 0, i = 0;
+  for (const { batch, c } of parts) {
+    positions.set(batch.positions.subarray(c.vStart * 3, (c.vStart + c.vCount) * 3), v * 3);
+    if (nrm) nrm.set(batch.normals.subarray(c.vStart * 3, (c.vStart + c.vCount) * 3), v * 3);
+    if (indices) {
+      const src = batch.indices, d = v - c.vStart;
+      for (let q = 0; q < c.iCount; ++q) indices[i + q] = src[c.iStart + q] + d;
+    }
+    v += c.vCount;
+    i += c.iCount;
+  }
+  return { positions, normals: nrm, indices, copied: true };
+}
+
 /// Decoded chunks keyed by file, least recently used evicted beyond `capBytes` (entries in use by
-/// the frame on screen or requested are pinned by the caller through `keep`).
+/// the frame on screen or requested are pinned by the caller through `keep`). Requests made in
+/// one task are batched by draw group (groupKey) and sent to the worker with the least queued.
 export class ChunkStore {
-  constructor(base, decoderPath, workers, capBytes) {
+  /// `decoder`: URL of three's libs/draco/ folder (draco_wasm_wrapper.js, draco_decoder.wasm).
+  constructor(base, decoder, workers, capBytes, groupSize = 4) {
     this.base = base;
     this.cap = capBytes;
-    this.loader = new DRACOLoader().setDecoderPath(decoderPath).setWorkerLimit(workers);
-    this.loader.preload();
-    this.entries = new Map();  // file -> {state, geometry, bytes, promise, used, kind}
+    this.groupSize = groupSize;
+    this.entries = new Map();  // file -> {state, batch, c, bytes, used, kind, triangles, promise}
     this.bytes = 0;            // decoded bytes held (ready + estimated for pending)
-    // decodeMs / fetchMs: summed per chunk (queueing included); busyMs / decodeBusyMs: wall time
+    // decodeMs / fetchMs: summed per batch (queueing included); busyMs / decodeBusyMs: wall time
     // with any load / any decode in flight (throughput = amount / busy time).
     this.stats = { fetched: 0, fetchBytes: 0, decoded: 0, decodeTriangles: 0, decodePoints: 0,
-                   errors: 0, decodeMs: 0, fetchMs: 0, busyMs: 0, decodeBusyMs: 0 };
-    this.inflight = { load: 0, decode: 0, loadSince: 0, decodeSince: 0 };
+                   errors: 0, decodeMs: 0, fetchMs: 0, busyMs: 0, decodeBusyMs: 0, batches: 0 };
+    this.inflight = { load: 0, loadSince: 0 };
+    this.decodeUntil = 0;  // end of the decode interval union so far (page clock)
     this.tick = 0;
+    this.pending = new Map();  // group key -> [{lv, e}] not yet sent
+    this.jobs = new Map();     // batch id -> {items, worker, cost, resolve}
+    this.nextId = 1;
+    const wrapperUrl = new URL('draco_wasm_wrapper.js', decoder).href;
+    const workerUrl = new URL('draco_worker.js', import.meta.url).href;
+    this.workers = [];
+    const wasm = fetch(new URL('draco_decoder.wasm', decoder).href).then((r) => {
+      if (!r.ok) throw new Error(`draco_decoder.wasm: HTTP ${r.status}`);
+      return r.arrayBuffer();
+    });
+    for (let k = 0; k < workers; ++k) {
+      const w = new Worker(workerUrl);
+      w.queued = 0;
+      w.onmessage = (ev) => this.#done(ev.data);
+      w.onerror = (ev) => console.error('surfstream player: decoder worker:', ev.message);
+      this.workers.push(w);
+    }
+    this.started = wasm.then((bin) => {
+      for (const w of this.workers) w.postMessage({ type: 'init', wrapperUrl, wasmBinary: bin.slice(0) });
+    });
   }
 
   get(file) {
@@ -103,64 +163,103 @@ export class ChunkStore {
     return e;
   }
 
-  /// Starts loading `lv` of a record unless held; returns the entry.
-  request(lv, kind) {
+  /// Starts loading level `lv` of brick record `rec` unless held; returns the entry.
+  request(rec, lv) {
     let e = this.get(lv.file);
     if (e) return e;
-    e = { state: 'loading', geometry: null, bytes: levelBytes(lv, kind), used: ++this.tick, kind,
-          triangles: lv.triangles, t0: performance.now() };
+    e = { state: 'loading', batch: null, c: null, bytes: levelBytes(lv, rec.kind), used: ++this.tick,
+          kind: rec.kind, triangles: lv.triangles, t0: performance.now() };
+    e.promise = new Promise((resolve) => { e.settle = resolve; });
     this.entries.set(lv.file, e);
     this.bytes += e.bytes;
-    e.promise = this.#load(lv.file, e);
+    const key = groupKey(rec, this.groupSize);
+    if (this.pending.size === 0) queueMicrotask(() => this.#dispatch());
+    if (!this.pending.has(key)) this.pending.set(key, []);
+    this.pending.get(key).push({ lv, e, kind: rec.kind });
     return e;
   }
 
-  #begin(kind) {
-    if (this.inflight[kind]++ === 0) this.inflight[kind + 'Since'] = performance.now();
-  }
-
-  #end(kind, stat) {
-    if (--this.inflight[kind] === 0) this.stats[stat] += performance.now() - this.inflight[kind + 'Since'];
-  }
-
-  async #load(file, e) {
-    this.#begin('load');
-    try {
-      const t0 = performance.now();
-      const res = await fetch(this.base + file);
-      if (!res.ok) throw new Error(`${file}: HTTP ${res.status}`);
-      const buf = await res.arrayBuffer();
-      const t1 = performance.now();
-      this.stats.fetched++;
-      this.stats.fetchBytes += buf.byteLength;
-      this.stats.fetchMs += t1 - t0;
-      this.#begin('decode');
-      const geometry = await new Promise((resolve, reject) =>
-        this.loader.decodeDracoFile(buf, resolve, null, null, THREE.LinearSRGBColorSpace, reject))
-        .finally(() => this.#end('decode', 'decodeBusyMs'));
-      const t2 = performance.now();
-      e.decodeMs = t2 - t1;
-      e.loadMs = t2 - t0;
-      this.stats.decoded++;
-      this.stats.decodeMs += t2 - t1;
-      if (geometry.index) {
-        this.stats.decodeTriangles += geometry.index.count / 3;
-        if (!geometry.getAttribute('normal')) geometry.computeVertexNormals();
-      } else {
-        this.stats.decodePoints += geometry.getAttribute('position')?.count ?? 0;
-      }
-      if (!this.entries.has(file) || this.entries.get(file) !== e) { geometry.dispose(); return e; }
-      e.geometry = geometry;
-      e.state = 'ready';
-    } catch (err) {
-      e.state = 'error';
-      e.error = String(err?.message ?? err);
-      this.stats.errors++;
-      console.error('surfstream player:', e.error);
-    } finally {
-      this.#end('load', 'busyMs');
+  /// Sends the pending requests, one batch per draw group, in request order.
+  #dispatch() {
+    const groups = [...this.pending.values()];
+    this.pending.clear();
+    for (const items of groups) {
+      const id = this.nextId++;
+      // Cost: triangles plus a fixed per-chunk overhead (fetch, decoder setup).
+      const cost = items.reduce((s, it) => s + it.lv.triangles + it.lv.vertices + 2000, 0);
+      const w = this.workers.reduce((a, b) => (b.queued < a.queued ? b : a));
+      w.queued += cost;
+      this.jobs.set(id, { items, worker: w, cost });
+      if (this.inflight.load++ === 0) this.inflight.loadSince = performance.now();
+      const msg = { type: 'batch', id, base: this.base, kind: items[0].kind,
+                    items: items.map((it) => ({ file: it.lv.file, vertices: it.lv.vertices, triangles: it.lv.triangles })) };
+      this.started.then(() => w.postMessage(msg), (err) => this.#done({ id, error: String(err?.message ?? err) }));
     }
-    return e;
+  }
+
+  #done(r) {
+    const job = this.jobs.get(r.id);
+    if (!job) return;
+    this.jobs.delete(r.id);
+    job.worker.queued -= job.cost;
+    const now = performance.now();
+    if (--this.inflight.load === 0) this.stats.busyMs += now - this.inflight.loadSince;
+    this.stats.batches++;
+    if (!r.error) {
+      // Decode interval on the page's clock; busy time is the union of the workers' intervals.
+      const t0 = r.decodeStart - performance.timeOrigin, t1 = r.decodeEnd - performance.timeOrigin;
+      this.stats.decodeBusyMs += Math.max(0, t1 - Math.max(t0, this.decodeUntil));
+      this.decodeUntil = Math.max(this.decodeUntil, t1);
+      this.stats.decodeMs += t1 - t0;
+      this.stats.fetchMs += r.fetchMs;
+      this.stats.fetchBytes += r.fetchBytes;
+    }
+    const byFile = new Map((r.chunks ?? []).map((c) => [c.file, c]));
+    const batch = r.error ? null : { positions: r.positions, normals: r.normals, indices: r.indices,
+                                      chunks: r.chunks.filter((c) => !c.error), live: 0, geometry: null };
+    for (const { lv, e } of job.items) {
+      const c = byFile.get(lv.file);
+      const err = r.error ?? c?.error ?? (c ? null : `${lv.file}: not decoded`);
+      e.loadMs = now - e.t0;
+      if (err) {
+        e.state = 'error';
+        e.error = err;
+        this.stats.errors++;
+        console.error('surfstream player:', err);
+      } else {
+        this.stats.fetched++;
+        this.stats.decoded++;
+        if (e.kind === 'mesh') this.stats.decodeTriangles += c.iCount / 3;
+        else this.stats.decodePoints += c.vCount;
+        e.decodeMs = (r.decodeEnd - r.decodeStart) * (c.vCount / Math.max(1, r.positions.length / 3));
+        if (this.entries.get(lv.file) === e) {
+          e.batch = batch;
+          e.c = c;
+          batch.live++;
+          e.state = 'ready';
+        }
+      }
+      e.settle(e);
+    }
+  }
+
+  /// The BufferGeometry of decoded parts (mergeChunks; the batch's own, cached, when they are
+  /// exactly one batch). `copied`: the geometry is the caller's to dispose.
+  geometry(parts) {
+    const m = mergeChunks(parts);
+    if (!m.copied && parts[0].batch.geometry) return { geometry: parts[0].batch.geometry, copied: false };
+    const g = new THREE.BufferGeometry();
+    g.setAttribute('position', new THREE.BufferAttribute(m.positions, 3));
+    if (m.normals) g.setAttribute('normal', new THREE.BufferAttribute(m.normals, 3));
+    if (m.indices) g.setIndex(new THREE.BufferAttribute(m.indices, 1));
+    if (!m.copied) parts[0].batch.geometry = g;
+    return { geometry: g, copied: m.copied };
+  }
+
+  #drop(f, e) {
+    this.entries.delete(f);
+    this.bytes -= e.bytes;
+    if (e.batch && --e.batch.live === 0) { e.batch.geometry?.dispose(); e.batch.geometry = null; }
   }
 
   /// Frees least recently used entries not in `keep` (a Set of files) until under the cap.
@@ -170,9 +269,12 @@ export class ChunkStore {
       .sort((a, b) => a[1].used - b[1].used);
     for (const [f, e] of order) {
       if (this.bytes <= this.cap) break;
-      this.entries.delete(f);
-      this.bytes -= e.bytes;
-      e.geometry?.dispose();
+      this.#drop(f, e);
     }
+  }
+
+  /// Drops every settled entry (benches: the next request loads cold); loading ones stay.
+  clear() {
+    for (const [f, e] of [...this.entries.entries()]) if (e.state !== 'loading') this.#drop(f, e);
   }
 }

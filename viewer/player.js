@@ -4,7 +4,7 @@
 // within a memory cap. window.surfstream exposes state and controls for tests and benches.
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
-import { loadManifest, chooseLevel, levelBytes, ChunkStore } from './cache.js';
+import { loadManifest, chooseLevel, levelBytes, groupKey, ChunkStore } from './cache.js';
 
 const params = new URLSearchParams(location.search);
 const num = (k, d) => (params.has(k) && params.get(k) !== '' && isFinite(+params.get(k)) ? +params.get(k) : d);
@@ -18,6 +18,8 @@ const opts = {
   autoplay: params.get('autoplay') === '1',
   loop: params.get('loop') !== '0',
   workers: num('workers', Math.min(8, Math.max(2, navigator.hardwareConcurrency || 4))),
+  group: Math.max(1, Math.round(num('group', 4))),  // bricks per draw group and batch: group³
+  normals: params.get('normals') === 'compute' ? 'compute' : 'flat',  // chunks without normals
 };
 
 const canvas = document.getElementById('view');
@@ -37,7 +39,7 @@ const state = {
   lastLoad: null,       // {frame, ms, decodeMs, bytes, triangles} of the last frame shown after a wait
   requestedAt: new Map(),  // position -> when it became the target (seek or playback)
   fpsTimes: [], levels: new Map(),
-  shownAt: 0, shownKey: -1, shownFiles: new Set(),
+  shownAt: 0, shownKey: -1, shownFiles: new Set(), shownGeometries: [],
   dirty: true, renders: 0, overlayAt: 0, overlayShown: -2,
 };
 window.addEventListener('error', (e) => state.errors.push(String(e.message)));
@@ -69,6 +71,9 @@ sun.position.set(0.5, 1, 0.3);
 camera.add(sun);
 scene.add(camera);
 const meshMaterial = new THREE.MeshPhongMaterial({ color: 0x4f9bd9, specular: 0x333333, shininess: 40 });
+// Chunks stored without normals: flat shading from screen-space derivatives (no normal attribute
+// to compute, upload or interpolate); `normals=compute` computes vertex normals per group instead.
+const flatMaterial = new THREE.MeshPhongMaterial({ color: 0x4f9bd9, specular: 0x333333, shininess: 40, flatShading: true });
 let pointMaterial = null;
 const group = new THREE.Group();
 scene.add(group);
@@ -137,7 +142,7 @@ function want(p, keep) {
   const store = state.store;
   let ready = true, key = 0x811c9dc5;
   for (const { rec, lv } of plan(p)) {
-    const e = store.request(lv, rec.kind);
+    const e = store.request(rec, lv);
     keep.add(lv.file);
     if (e.state === 'loading') ready = false;
     key = Math.imul(key ^ (rec.id * 8 + lv.level), 16777619) >>> 0;
@@ -151,36 +156,57 @@ function estimate(p) {
   return b;
 }
 
-/// Puts frame position `p` on screen (its entries are all settled).
+/// Puts frame position `p` on screen (its entries are all settled): one geometry per draw group
+/// (groupKey), the batch's own arrays when the group was decoded as one batch.
 function show(p, key) {
   group.clear();
+  const old = state.shownGeometries;
+  state.shownGeometries = [];
   state.shownKey = key;
   state.shownFiles = new Set();
   const store = state.store;
   const pl = plan(p);
   const levels = new Map();
+  const groups = new Map();  // group key -> {kind, box, parts}
   let tris = 0, loadMs = 0, decodeMs = 0, bytes = 0;
   for (const { rec, lv } of pl) {
     const e = store.get(lv.file);
     if (!e || e.state !== 'ready') continue;
-    let obj;
+    const k = groupKey(rec, opts.group);
+    let g = groups.get(k);
+    if (!g) groups.set(k, g = { kind: rec.kind, box: new THREE.Box3(), parts: [] });
+    g.parts.push({ batch: e.batch, c: e.c });
+    g.box.union(rec.box);
     if (rec.kind === 'mesh') {
-      obj = new THREE.Mesh(e.geometry, meshMaterial);
       tris += lv.triangles;
       levels.set(lv.level, (levels.get(lv.level) ?? 0) + 1);
-    } else {
-      pointMaterial ??= pointSprite(state.manifest.radius);
-      obj = new THREE.Points(e.geometry, pointMaterial);
     }
-    obj.frustumCulled = false;  // culled here, by the manifest's boxes
-    obj.matrixAutoUpdate = false;
-    obj.userData.box = rec.box;
-    group.add(obj);
     state.shownFiles.add(lv.file);
     loadMs = Math.max(loadMs, e.loadMs ?? 0);
     decodeMs += e.decodeMs ?? 0;
     bytes += lv.bytes;
   }
+  const keepGeo = new Set();
+  for (const g of groups.values()) {
+    const { geometry, copied } = store.geometry(g.parts);
+    if (g.kind === 'mesh' && !geometry.getAttribute('normal') && opts.normals === 'compute') geometry.computeVertexNormals();
+    let obj;
+    if (g.kind === 'mesh') {
+      obj = new THREE.Mesh(geometry, geometry.getAttribute('normal') ? meshMaterial : flatMaterial);
+    } else {
+      pointMaterial ??= pointSprite(state.manifest.radius);
+      obj = new THREE.Points(geometry, pointMaterial);
+    }
+    obj.frustumCulled = false;  // culled here, by the manifest's boxes
+    obj.matrixAutoUpdate = false;
+    obj.userData.box = g.box;
+    group.add(obj);
+    keepGeo.add(geometry);
+    state.shownGeometries.push({ geometry, copied });
+  }
+  // Geometries of the previous frame not shown now: GPU buffers freed (a batch's own stays
+  // cached on the CPU side for a later show; merged copies are dropped).
+  for (const o of old) if (!keepGeo.has(o.geometry)) o.geometry.dispose();
   const now = performance.now();
   const t0 = state.requestedAt.get(p);
   if (t0 !== undefined) {
@@ -190,6 +216,7 @@ function show(p, key) {
   state.levels = levels;
   state.drawn.bricks = pl.length;
   state.drawn.culled = pl.culled;
+  state.drawn.groups = groups.size;
   state.shown = p;
   state.shownAt = now;
   state.dirty = true;
@@ -267,7 +294,7 @@ function drawOverlay() {
     `frame ${f.index}  (${state.shown + 1}/${m.frames.length})${state.playing ? '  ▶' : ''}`,
     `triangles ${state.drawn.triangles.toLocaleString()}  of ${f.triangles.toLocaleString()}` +
       (state.drawn.points ? `   points ${state.drawn.points.toLocaleString()}` : ''),
-    `bricks ${state.drawn.bricks} drawn, ${state.drawn.culled} culled   ${lv}`,
+    `bricks ${state.drawn.bricks} drawn in ${state.drawn.groups ?? 0} groups, ${state.drawn.culled} culled   ${lv}`,
     ll ? `last wait ${ll.ms.toFixed(0)} ms for frame ${ll.frame} (${(ll.bytes / 1e6).toFixed(2)} MB)` : 'last wait –',
     `decode ${(tps / 1e6).toFixed(2)} M tri/s (${opts.workers} workers), ${mbps.toFixed(1)} MB/s of chunks loaded, ${s.decoded} chunks`,
     `fps ${fps.toFixed(1)} / ${state.fps}   stalls ${state.stalls}   memory ${(state.store.bytes / 1e6).toFixed(0)} / ${opts.memMB} MB` +
@@ -298,7 +325,7 @@ function snapshot() {
   return {
     position: state.shown, frame: f.index, manifestTriangles: f.triangles, manifestPoints: f.pointCount,
     drawnTriangles: state.drawn.triangles, drawnPoints: state.drawn.points, bricks: state.drawn.bricks,
-    culled: state.drawn.culled, levels: Object.fromEntries(state.levels), lastLoad: state.lastLoad,
+    culled: state.drawn.culled, groups: state.drawn.groups, calls: state.drawn.calls, levels: Object.fromEntries(state.levels), lastLoad: state.lastLoad,
     stalls: state.stalls, store: { ...state.store.stats, bytes: state.store.bytes },
   };
 }
@@ -335,7 +362,7 @@ async function main() {
   state.fps = opts.fps ?? manifest.fps ?? 24;
   ui.fps.value = String(state.fps);
   const decoder = new URL('node_modules/three/examples/jsm/libs/draco/', import.meta.url).href;
-  state.store = new ChunkStore(manifest.base, decoder, opts.workers, opts.memMB * 1e6);
+  state.store = new ChunkStore(manifest.base, decoder, opts.workers, opts.memMB * 1e6, opts.group);
   fitCamera(manifest.box, manifest.upAxis);
   ui.scrub.max = String(manifest.frames.length - 1);
   ui.play.onclick = () => (state.playing ? pause() : play());
@@ -367,9 +394,9 @@ window.surfstream = {
   /// Drops every decoded chunk and the frame on screen (benches: the next seek loads cold).
   flush: () => {
     group.clear();
-    for (const e of state.store.entries.values()) e.geometry?.dispose();
-    state.store.entries.clear();
-    state.store.bytes = 0;
+    for (const o of state.shownGeometries) o.geometry.dispose();
+    state.shownGeometries = [];
+    state.store.clear();
     state.shown = -1;
     state.shownKey = -1;
     state.shownFiles = new Set();

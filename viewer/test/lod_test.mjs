@@ -12,7 +12,7 @@ if (!fs.existsSync(path.join(viewer, 'node_modules/three/build/three.module.js')
   process.exit(77);
 }
 const THREE = await import('three');
-const { parseManifest, chooseLevel } = await import('../cache.js');
+const { parseManifest, chooseLevel, groupKey, mergeChunks } = await import('../cache.js');
 
 let failed = 0;
 const check = (c, what) => { console.log(`${c ? 'ok  ' : 'FAIL'} ${what}`); if (!c) failed++; };
@@ -60,5 +60,36 @@ cam.position.set(0.3, 0.3, 0.3);
 check(chooseLevel(r, cam, H, 1.0, null) === 0, 'camera inside the brick: level 0');
 check(chooseLevel(r, cam, H, 1.0, 1) === 1 && chooseLevel(r, cam, H, 1.0, 9) === 2 &&
       chooseLevel(f7.chunks[1], cam, H, 1.0, 2) === 0, 'forced levels clamp to what a brick has');
+
+// Draw groups: bricks of one frame and kind in the same size³ block (negative indices floor).
+const rb = (brick, kind = 'mesh', frame = 7) => ({ brick, kind, frame });
+check(groupKey(rb([0, 0, 0]), 4) === groupKey(rb([3, 3, 3]), 4) && groupKey(rb([-1, 0, 0]), 4) !== groupKey(rb([0, 0, 0]), 4) &&
+      groupKey(rb([-4, 0, 0]), 4) === groupKey(rb([-1, 0, 0]), 4) && groupKey(rb([0, 0, 0], 'points'), 4) !== groupKey(rb([0, 0, 0]), 4) &&
+      groupKey(rb([0, 0, 0], 'mesh', 8), 4) !== groupKey(rb([0, 0, 0]), 4) && groupKey(rb([1, 0, 0]), 1) !== groupKey(rb([0, 0, 0]), 1),
+      'group keys: 4³ blocks of bricks per frame and kind (floored for negative bricks)');
+// A batch as draco_worker.js returns it: two chunks, indices rebased to the batch.
+const batch = {
+  positions: new Float32Array([0, 0, 0, 1, 0, 0, 0, 1, 0, /* chunk 2 */ 5, 5, 5, 6, 5, 5, 5, 6, 5, 6, 6, 5]),
+  normals: null,
+  indices: new Uint32Array([0, 1, 2, /* chunk 2 */ 3, 4, 5, 4, 6, 5]),
+  chunks: [{ vStart: 0, vCount: 3, iStart: 0, iCount: 3, normals: false },
+           { vStart: 3, vCount: 4, iStart: 3, iCount: 6, normals: false }],
+};
+const whole = mergeChunks(batch.chunks.map((c) => ({ batch, c })));
+check(!whole.copied && whole.positions === batch.positions && whole.indices === batch.indices && whole.normals === null,
+      'a whole batch in order is drawn from its own arrays (no copy)');
+const second = mergeChunks([{ batch, c: batch.chunks[1] }]);
+check(second.copied && second.positions.length === 12 && second.positions[0] === 5 &&
+      second.indices.join() === '0,1,2,1,3,2', 'a part of a batch is copied with indices rebased to 0');
+const batch2 = { ...batch, normals: new Float32Array(21).fill(1), chunks: batch.chunks.map((c) => ({ ...c, normals: true })) };
+const mixed = mergeChunks([{ batch: batch2, c: batch2.chunks[1] }, { batch, c: batch.chunks[0] }]);
+check(mixed.copied && mixed.indices.join() === '0,1,2,1,3,2,4,5,6' && mixed.normals === null &&
+      mixed.positions.slice(12).join() === '0,0,0,1,0,0,0,1,0',
+      'chunks of two batches merge (reordered, rebased); normals only when every part has them');
+const both = mergeChunks([{ batch: batch2, c: batch2.chunks[0] }, { batch: batch2, c: batch2.chunks[1] }]);
+check(!both.copied && both.normals === batch2.normals, 'normals kept when every part has them');
+let tri = 0;
+for (const m of [whole, second, mixed]) for (const i of m.indices) tri = Math.max(tri, i < m.positions.length / 3 ? tri : Infinity);
+check(tri !== Infinity, 'every merged index addresses a vertex of its geometry');
 if (failed) { console.log(`FAIL player_lod: ${failed} check(s)`); process.exit(1); }
 console.log('PASS player_lod');

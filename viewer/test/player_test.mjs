@@ -100,6 +100,8 @@ try {
   const b = await page.evaluate((p) => window.surfstream.seek(p), j);
   check(b.drawnTriangles !== a.drawnTriangles && b.drawnTriangles === triangles[j],
         `scrub to frame ${b.frame}: drawn triangles ${b.drawnTriangles} (manifest ${triangles[j]}) != ${a.drawnTriangles}`);
+  check(a.groups > 0 && a.calls === a.groups && a.groups < a.bricks,
+        `frame ${a.frame}: ${a.bricks} bricks drawn as ${a.groups} merged geometries in ${a.calls} draw calls`);
   // Play the whole sequence once from the prefetch ring.
   const play = await page.evaluate(async () => {
     const s = window.surfstream;
@@ -118,6 +120,16 @@ try {
               `scrub-to-drawn ${b.lastLoad?.ms?.toFixed(0)} ms`);
   console.log(`playback: ${play.frames} frames in ${play.seconds.toFixed(2)} s, ${play.fps.toFixed(1)} fps, ${play.stalls} stall(s)`);
   pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
+
+  // One geometry per brick (group=1) and computed normals draw the same triangles.
+  for (const query of ['group=1', 'normals=compute&workers=1']) {
+    await page.goto(`${url}?${query}`, { waitUntil: 'load' });
+    await page.waitForFunction(() => window.surfstream?.state.ready || window.surfstream?.state.error, { timeout: 30000 });
+    const s = await page.evaluate((p) => window.surfstream.seek(p), k);
+    check(s.drawnTriangles === triangles[k] && (query !== 'group=1' || s.groups === s.bricks),
+          `?${query}: ${s.drawnTriangles} triangles in ${s.groups} geometries for ${s.bricks} bricks`);
+    pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
+  }
 
   // Levels of detail: a copy of the cache whose chunks list a level 1 (a copy of level 0, so the
   // counts stay checkable): forced, and chosen by the projected-error bound (0 px: level 0).

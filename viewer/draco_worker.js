@@ -1,0 +1,119 @@
+// draco_worker.js — the player's decoder worker (classic worker; cache.js starts `workers` of
+// them): a batch message names several chunk files of one kind with their manifest counts; the
+// worker fetches them (in parallel, keep-alive), decodes each with the Draco decoder (wasm from
+// the `three` package) straight into one set of preallocated typed arrays for the whole batch
+// (positions, normals when a chunk has them, indices rebased to the batch) and posts them back in
+// one message (transferred). One round trip per batch instead of per chunk; no per-chunk arrays.
+/* global DracoDecoderModule */
+let draco = null;
+let ready = null;
+let chain = Promise.resolve();  // decodes run one after another; fetches overlap them
+
+self.onmessage = (e) => {
+  const m = e.data;
+  if (m.type === 'init') {
+    importScripts(m.wrapperUrl);
+    ready = new Promise((resolve) => {
+      DracoDecoderModule({ wasmBinary: m.wasmBinary, onModuleLoaded: (d) => { draco = d; resolve(); } });
+    });
+    return;
+  }
+  if (m.type === 'batch') {
+    const t0 = now();
+    // Start every fetch at once: the network stack pipelines them over its connections.
+    const bodies = m.items.map((it) => fetch(m.base + it.file).then(async (res) => {
+      if (!res.ok) throw new Error(`${it.file}: HTTP ${res.status}`);
+      return new Int8Array(await res.arrayBuffer());
+    }).then((b) => ({ b }), (err) => ({ err: String(err?.message ?? err) })));
+    const job = Promise.all([ready, Promise.all(bodies)]).then(([, got]) => {
+      const t1 = now();
+      const out = decodeBatch(m.kind, m.items, got);
+      out.fetchMs = t1 - t0;
+      out.decodeStart = t1;
+      out.decodeEnd = now();
+      out.id = m.id;
+      const transfer = [out.positions.buffer];
+      if (out.normals) transfer.push(out.normals.buffer);
+      if (out.indices) transfer.push(out.indices.buffer);
+      self.postMessage(out, transfer);
+    }).catch((err) => self.postMessage({ id: m.id, error: String(err?.message ?? err) }));
+    chain = chain.then(() => job);
+  }
+};
+
+/// Absolute time (ms since the epoch, fractional): comparable across the page and its workers.
+function now() { return performance.timeOrigin + performance.now(); }
+
+/// Decodes the fetched chunks `got` (aligned with `items`) into one set of arrays, sized by the
+/// manifest's counts (grown if a chunk holds more). Per chunk: its vertex and index ranges.
+function decodeBatch(kind, items, got) {
+  let nv = 0, ni = 0;
+  for (const it of items) { nv += it.vertices; ni += 3 * it.triangles; }
+  let positions = new Float32Array(nv * 3);
+  let normals = null;
+  let indices = kind === 'mesh' ? new Uint32Array(ni) : null;
+  let fetchBytes = 0;
+  const chunks = [];
+  let v = 0, i = 0;
+  const decoder = new draco.Decoder();
+  try {
+    for (let k = 0; k < items.length; ++k) {
+      const g = got[k];
+      if (g.err) { chunks.push({ file: items[k].file, error: g.err }); continue; }
+      fetchBytes += g.b.byteLength;
+      const type = decoder.GetEncodedGeometryType(g.b);
+      const geo = type === draco.TRIANGULAR_MESH ? new draco.Mesh() : new draco.PointCloud();
+      try {
+        const st = type === draco.TRIANGULAR_MESH ? decoder.DecodeArrayToMesh(g.b, g.b.byteLength, geo)
+                                                  : decoder.DecodeArrayToPointCloud(g.b, g.b.byteLength, geo);
+        if (!st.ok() || geo.ptr === 0) throw new Error(`${items[k].file}: Draco: ${st.error_msg()}`);
+        const cv = geo.num_points();
+        const ct = type === draco.TRIANGULAR_MESH ? geo.num_faces() : 0;
+        if (indices === null && ct > 0) throw new Error(`${items[k].file}: a mesh in a point batch`);
+        if ((v + cv) * 3 > positions.length) positions = grow(positions, (v + cv) * 3);
+        if (normals && (v + cv) * 3 > normals.length) normals = grow(normals, (v + cv) * 3);
+        if (indices && i + 3 * ct > indices.length) indices = grow(indices, i + 3 * ct);
+        readFloats(decoder, geo, draco.POSITION, cv, positions, v * 3);
+        const hasNormals = decoder.GetAttributeId(geo, draco.NORMAL) >= 0;
+        if (hasNormals) {
+          normals ??= new Float32Array(positions.length);
+          readFloats(decoder, geo, draco.NORMAL, cv, normals, v * 3);
+        }
+        if (indices) {
+          const bytes = ct * 12, ptr = draco._malloc(bytes);
+          decoder.GetTrianglesUInt32Array(geo, bytes, ptr);
+          const src = new Uint32Array(draco.HEAPF32.buffer, ptr, ct * 3);
+          for (let q = 0; q < src.length; ++q) indices[i + q] = src[q] + v;
+          draco._free(ptr);
+        }
+        chunks.push({ file: items[k].file, vStart: v, vCount: cv, iStart: i, iCount: 3 * ct, normals: hasNormals,
+                      bytes: g.b.byteLength });
+        v += cv;
+        i += 3 * ct;
+      } catch (err) {
+        chunks.push({ file: items[k].file, error: String(err?.message ?? err) });
+      } finally {
+        draco.destroy(geo);
+      }
+    }
+  } finally {
+    draco.destroy(decoder);
+  }
+  // Exact lengths (counts differing from the manifest's leave a tail otherwise).
+  if (positions.length !== v * 3) positions = positions.slice(0, v * 3);
+  if (normals && normals.length !== v * 3) normals = normals.slice(0, v * 3);
+  if (indices && indices.length !== i) indices = indices.slice(0, i);
+  return { kind, positions, normals, indices, chunks, fetchBytes };
+}
+
+function grow(a, n) { const b = new a.constructor(Math.max(n, a.length * 2)); b.set(a); return b; }
+
+/// Attribute `which` (draco.POSITION / NORMAL, 3 floats) of `geo` into dst at float offset `at`.
+function readFloats(decoder, geo, which, count, dst, at) {
+  const attr = decoder.GetAttribute(geo, decoder.GetAttributeId(geo, which));
+  if (attr.num_components() !== 3) throw new Error('attribute with other than 3 components');
+  const bytes = count * 12, ptr = draco._malloc(bytes);
+  decoder.GetAttributeDataArrayForAllPoints(geo, attr, draco.DT_FLOAT32, bytes, ptr);
+  dst.set(new Float32Array(draco.HEAPF32.buffer, ptr, count * 3), at);
+  draco._free(ptr);
+}
