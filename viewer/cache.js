@@ -138,6 +138,10 @@ export class ChunkStore {
     this.pending = new Map();  // group key -> [{lv, e}] not yet sent
     this.jobs = new Map();     // batch id -> {items, worker, cost, resolve}
     this.nextId = 1;
+    // Chunks are fetched past the HTTP cache ('no-store': the store above is the cache; each
+    // response written to chromium's disk cache costs the network service CPU).
+    this.cacheMode = 'no-store';
+    this.arrived = [];         // batches decoded since the caller last took them (GPU staging)
     const wrapperUrl = new URL('draco_wasm_wrapper.js', decoder).href;
     const workerUrl = new URL('draco_worker.js', import.meta.url).href;
     this.workers = [];
@@ -191,7 +195,7 @@ export class ChunkStore {
       w.queued += cost;
       this.jobs.set(id, { items, worker: w, cost });
       if (this.inflight.load++ === 0) this.inflight.loadSince = performance.now();
-      const msg = { type: 'batch', id, base: this.base, kind: items[0].kind,
+      const msg = { type: 'batch', id, base: this.base, kind: items[0].kind, cacheMode: this.cacheMode,
                     items: items.map((it) => ({ file: it.lv.file, vertices: it.lv.vertices, triangles: it.lv.triangles })) };
       this.started.then(() => w.postMessage(msg), (err) => this.#done({ id, error: String(err?.message ?? err) }));
     }
@@ -217,6 +221,7 @@ export class ChunkStore {
     const byFile = new Map((r.chunks ?? []).map((c) => [c.file, c]));
     const batch = r.error ? null : { positions: r.positions, normals: r.normals, indices: r.indices,
                                       chunks: r.chunks.filter((c) => !c.error), live: 0, geometry: null };
+    if (batch && batch.chunks.length) this.arrived.push(batch);
     for (const { lv, e } of job.items) {
       const c = byFile.get(lv.file);
       const err = r.error ?? c?.error ?? (c ? null : `${lv.file}: not decoded`);

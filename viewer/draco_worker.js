@@ -21,7 +21,7 @@ self.onmessage = (e) => {
   if (m.type === 'batch') {
     const t0 = now();
     // Start every fetch at once: the network stack pipelines them over its connections.
-    const bodies = m.items.map((it) => fetch(m.base + it.file).then(async (res) => {
+    const bodies = m.items.map((it) => fetch(m.base + it.file, { cache: m.cacheMode }).then(async (res) => {
       if (!res.ok) throw new Error(`${it.file}: HTTP ${res.status}`);
       return new Int8Array(await res.arrayBuffer());
     }).then((b) => ({ b }), (err) => ({ err: String(err?.message ?? err) })));

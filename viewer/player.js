@@ -20,6 +20,7 @@ const opts = {
   workers: num('workers', Math.min(8, Math.max(2, navigator.hardwareConcurrency || 4))),
   group: Math.max(1, Math.round(num('group', 4))),  // bricks per draw group and batch: group³
   normals: params.get('normals') === 'compute' ? 'compute' : 'flat',  // chunks without normals
+  httpCache: params.get('httpcache') ?? 'no-store',  // fetch()'s cache mode for chunks
 };
 
 const canvas = document.getElementById('view');
@@ -61,6 +62,12 @@ opts.antialias = antialias;
 const renderer = new THREE.WebGLRenderer({ canvas, antialias });
 renderer.setPixelRatio(Math.min(2, window.devicePixelRatio || 1));
 renderer.setClearColor(0x1d2127);
+renderer.sortObjects = false;  // one opaque material: no sort, no bounding spheres to compute
+// GPU staging: each batch's geometry is uploaded as soon as it is decoded, while the workers
+// decode the rest, by "rendering" it with an invisible material into a 1×1 target (three.js
+// uploads the buffers of every object it visits; nothing is drawn). ?stage=0 turns it off.
+const stage = { on: params.get('stage') !== '0', scene: new THREE.Scene(),
+                target: new THREE.WebGLRenderTarget(1, 1), material: new THREE.MeshBasicMaterial({ visible: false }) };
 const scene = new THREE.Scene();
 const camera = new THREE.PerspectiveCamera(40, 1, 0.001, 1000);
 const controls = new OrbitControls(camera, canvas);
@@ -226,6 +233,26 @@ function show(p, key) {
   ui.label.textContent = `frame ${state.manifest.frames[p].index} (${p + 1}/${state.manifest.frames.length})`;
 }
 
+/// Uploads the batches decoded since the last step (see `stage`).
+function uploadArrived() {
+  const store = state.store;
+  if (store.arrived.length === 0) return;
+  const batches = store.arrived.splice(0);
+  if (!stage.on) return;
+  for (const batch of batches) {
+    if (batch.live === 0) continue;  // evicted or flushed already
+    const { geometry } = store.geometry(batch.chunks.map((c) => ({ batch, c })));
+    const obj = new THREE.Mesh(geometry, stage.material);
+    obj.frustumCulled = false;
+    stage.scene.add(obj);
+  }
+  renderer.setRenderTarget(stage.target);
+  renderer.render(stage.scene, camera);
+  renderer.setRenderTarget(null);
+  stage.scene.clear();
+  state.staged = (state.staged ?? 0) + batches.length;
+}
+
 /// One step of the loop: choose the target, load, swap when ready, prefetch, draw.
 function update(now) {
   const m = state.manifest, n = m.frames.length;
@@ -237,6 +264,7 @@ function update(now) {
   }
   const keep = new Set(state.shownFiles);
   const t = want(state.target, keep);
+  uploadArrived();
   if (state.due) {  // a playback step: its frame should be decoded (prefetched) by now
     state.due = false;
     if (!t.ready) { state.stalls++; state.stalled = true; }
@@ -363,6 +391,7 @@ async function main() {
   ui.fps.value = String(state.fps);
   const decoder = new URL('node_modules/three/examples/jsm/libs/draco/', import.meta.url).href;
   state.store = new ChunkStore(manifest.base, decoder, opts.workers, opts.memMB * 1e6, opts.group);
+  state.store.cacheMode = opts.httpCache;
   fitCamera(manifest.box, manifest.upAxis);
   ui.scrub.max = String(manifest.frames.length - 1);
   ui.play.onclick = () => (state.playing ? pause() : play());
