@@ -25,28 +25,28 @@ self.onmessage = (e) => {
       if (!res.ok) throw new Error(`${it.file}: HTTP ${res.status}`);
       return new Int8Array(await res.arrayBuffer());
     }).then((b) => ({ b }), (err) => ({ err: String(err?.message ?? err) })));
-    const job = Promise.all([ready, Promise.all(bodies)]).then(([, got]) => {
-      const t1 = now();
-      const out = decodeBatch(m.kind, m.items, got);
-      out.fetchMs = t1 - t0;
-      out.decodeStart = t1;
+    // Each chunk is decoded as soon as it and the chunks before it have arrived (in order), while
+    // the rest are still in flight; batches decode one after another.
+    const job = chain.then(() => ready).then(() => decodeBatch(m.kind, m.items, bodies)).then((out) => {
+      out.fetchMs = out.firstBody - t0;
       out.decodeEnd = now();
+      out.decodeStart = out.decodeEnd - out.decodeMs;
       out.id = m.id;
       const transfer = [out.positions.buffer];
       if (out.normals) transfer.push(out.normals.buffer);
       if (out.indices) transfer.push(out.indices.buffer);
       self.postMessage(out, transfer);
     }).catch((err) => self.postMessage({ id: m.id, error: String(err?.message ?? err) }));
-    chain = chain.then(() => job);
+    chain = job;
   }
 };
 
 /// Absolute time (ms since the epoch, fractional): comparable across the page and its workers.
 function now() { return performance.timeOrigin + performance.now(); }
 
-/// Decodes the fetched chunks `got` (aligned with `items`) into one set of arrays, sized by the
-/// manifest's counts (grown if a chunk holds more). Per chunk: its vertex and index ranges.
-function decodeBatch(kind, items, got) {
+/// Decodes the chunks `bodies` (promises aligned with `items`) into one set of arrays, sized by
+/// the manifest's counts (grown if a chunk holds more). Per chunk: its vertex and index ranges.
+async function decodeBatch(kind, items, bodies) {
   let nv = 0, ni = 0;
   for (const it of items) { nv += it.vertices; ni += 3 * it.triangles; }
   let positions = new Float32Array(nv * 3);
@@ -55,10 +55,13 @@ function decodeBatch(kind, items, got) {
   let fetchBytes = 0;
   const chunks = [];
   let v = 0, i = 0;
+  let decodeMs = 0, firstBody = 0;
   const decoder = new draco.Decoder();
   try {
     for (let k = 0; k < items.length; ++k) {
-      const g = got[k];
+      const g = await bodies[k];
+      const td = now();
+      if (k === 0) firstBody = td;
       if (g.err) { chunks.push({ file: items[k].file, error: g.err }); continue; }
       fetchBytes += g.b.byteLength;
       const type = decoder.GetEncodedGeometryType(g.b);
@@ -94,6 +97,7 @@ function decodeBatch(kind, items, got) {
         chunks.push({ file: items[k].file, error: String(err?.message ?? err) });
       } finally {
         draco.destroy(geo);
+        decodeMs += now() - td;
       }
     }
   } finally {
@@ -103,7 +107,7 @@ function decodeBatch(kind, items, got) {
   if (positions.length !== v * 3) positions = positions.slice(0, v * 3);
   if (normals && normals.length !== v * 3) normals = normals.slice(0, v * 3);
   if (indices && indices.length !== i) indices = indices.slice(0, i);
-  return { kind, positions, normals, indices, chunks, fetchBytes };
+  return { kind, positions, normals, indices, chunks, fetchBytes, decodeMs, firstBody };
 }
 
 function grow(a, n) { const b = new a.constructor(Math.max(n, a.length * 2)); b.set(a); return b; }
