@@ -366,6 +366,7 @@ int run_main(int argc, char** argv) {
   demo.outdir = "demo_out";
   demo.particle_radius = 0.01;
   demo.overwrite = true;
+  demo.normals = "area";  // stored, seam-consistent normals: the player shades it smooth
   auto* dem = app.add_subcommand("demo", "reconstruct the built-in dam-break scene (no input)");
   dem->add_option("-o,--output", demo.outdir, "output cache directory (default demo_out)");
   dem->add_option("--scene", demo.input, "scene (default scene:dambreak:300000)");
