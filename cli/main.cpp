@@ -127,6 +127,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "degrees (default 30 when given without a value; off without the option)")
       ->expected(0, 1)
       ->default_str("30");
+  c->add_option("--sharp-gradients", o.sharp_gradients,
+                "Hermite normals of --sharp-features: grid (node-grid gradient) or field (the "
+                "method's analytic gradient, zb05)");
   c->add_option("--boundary", o.boundary, "solid walls: box:x0,y0,z0,x1,y1,z1 (fluid stays inside)");
   c->add_option("--boundary-vdb", o.boundary_vdb,
                 "solid obstacles: an OpenVDB FloatGrid level set (negative inside the solid)");

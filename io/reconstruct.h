@@ -49,6 +49,7 @@ struct ReconstructOptions {
   std::string normals = "none";
   int normal_smoothing = 0;        ///< normal smoothing iterations K (0 = off), 0..1000
   double sharp_features = 0;       ///< Extended MC feature angle θ_sharp in degrees (0 = off)
+  std::string sharp_gradients = "grid";  ///< Hermite normals: grid | field (analytic gradient)
   std::string boundary;            ///< solid boundary "box:x0,y0,z0,x1,y1,z1" (fluid inside)
   std::string boundary_vdb;        ///< solid boundary: OpenVDB level set (negative in solid)
   std::string boundary_mode = "closed";  ///< closed (keep wall faces) | open (drop them)

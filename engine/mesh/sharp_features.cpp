@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "engine/eigen3.h"
+#include "engine/lattice_trilinear.h"
 #include "engine/mesh/marching_cubes_table.h"
 
 namespace surfstream {
@@ -43,11 +44,13 @@ class Extractor {
     const double th = s.angle_deg * M_PI / 180.0;
     cos_sharp_ = std::cos(th);
     sin_sharp_ = std::sin(th);
+    cos_candidate_ = std::cos(0.5 * th);
     if (s.solid) {
       // Per node, once: the cut value (as at() computed it per cell corner) and whether the
       // wall is farther than Δx, so that no edge from the node reaches the solid's term.
       cut_.resize(size_t(box.count()));
       far_.resize(size_t(box.count()));
+      raw_.resize(size_t(box.count()));
       size_t n = 0;
       for (int64_t k = box.lo[2]; k <= box.hi[2]; ++k)
         for (int64_t j = box.lo[1]; j <= box.hi[1]; ++j)
@@ -57,6 +60,7 @@ class Extractor {
             const double term = double(iso_) - s.solid->scale * d;
             cut_[n] = float(std::max(double(phi[n]), double(float(term))));
             far_[n] = d > L_.dx;
+            raw_[n] = d >= s.solid->extension;  // BoundaryExtension left the node as it was
           }
     }
   }
@@ -99,20 +103,7 @@ class Extractor {
   // Trilinear interpolation of the stored nodes at a world position (global lattice units:
   // the same bits in every brick).
   double trilinear(const double* w) const {
-    double f[3];
-    int64_t c[3];
-    for (int a = 0; a < 3; ++a) {
-      const double y = (w[a] - L_.anchor[a]) / L_.dx, cy = std::floor(y);
-      f[a] = y - cy;
-      c[a] = int64_t(cy);
-    }
-    double v = 0.0;
-    for (int q = 0; q < 8; ++q) {
-      const double wt = (q & 1 ? f[0] : 1 - f[0]) * (q & 2 ? f[1] : 1 - f[1]) *
-                        (q & 4 ? f[2] : 1 - f[2]);
-      v += wt * raw(c[0] + (q & 1), c[1] + ((q >> 1) & 1), c[2] + ((q >> 2) & 1));
-    }
-    return v;
+    return trilinear_nodes(L_, w, [this](int64_t i, int64_t j, int64_t k) { return raw(i, j, k); });
   }
   double continuous(const double* w) const {
     if (s_.value) return s_.value(w);
@@ -196,8 +187,19 @@ class Extractor {
     g[2] = 0.5 * (raw(i, j, k + 1) - raw(i, j, k - 1));
   }
 
-  // Unit normal at the crossing of a lattice edge; false when degenerate.
-  bool edge_normal(const Index3& g, int axis, double t, double n[3]) const {
+  // The analytic gradient applies to the edge: no solid, or both nodes left unextended (the
+  // crossing is then the fluid field's own).
+  bool analytic_edge(const Index3& g, int axis) const {
+    if (!s_.solid) return true;
+    Index3 h = g;
+    h[size_t(axis)] += 1;
+    const int64_t a = local(g[0], g[1], g[2]), b = local(h[0], h[1], h[2]);
+    return a >= 0 && b >= 0 && raw_[size_t(a)] && raw_[size_t(b)];
+  }
+
+  // Unit normal at the crossing of a lattice edge; false when degenerate. `analytic`: take the
+  // batched analytic gradient (prepare_analytic) where it has one.
+  bool edge_normal(const Index3& g, int axis, double t, double n[3], bool analytic = false) const {
     t = std::clamp(t, 0.0, 1.0);
     if (s_.gradient) {
       double w[3];
@@ -215,11 +217,100 @@ class Extractor {
         if (normalise3(n)) return true;
       }
     }
+    if (analytic) {
+      const uint64_t key = edge_key(g[0], g[1], g[2], axis);
+      const auto it = std::lower_bound(akeys_.begin(), akeys_.end(), key);
+      if (it != akeys_.end() && *it == key) {
+        const float* a = &anorm_[3 * size_t(it - akeys_.begin())];
+        for (int q = 0; q < 3; ++q) n[q] = double(a[q]);
+        if (normalise3(n)) return true;
+      }
+    }
     double ga[3], gb[3];
     node_grad(g[0], g[1], g[2], ga);
     node_grad(h[0], h[1], h[2], gb);
     for (int a = 0; a < 3; ++a) n[a] = (1.0 - t) * ga[a] + t * gb[a];
     return normalise3(n);
+  }
+
+  // Hermite data (crossing points in cell-local units, unit normals) of the cell's edges in
+  // `used`, ascending by cell edge id, skipping degenerate normals; returns their number.
+  int hermite(const Index3& c, const bool used[12], double p[12][3], double n[12][3],
+              bool analytic) const {
+    int m = 0;
+    for (int e = 0; e < 12; ++e) {
+      if (!used[e]) continue;
+      Index3 g;
+      int axis;
+      edge_node(c, e, g, axis);
+      const double t = crossing(g, axis);
+      if (!edge_normal(g, axis, t, n[m], analytic)) continue;
+      for (int a = 0; a < 3; ++a) p[m][a] = double(g[size_t(a)] - c[size_t(a)]);
+      p[m][axis] += std::clamp(t, 0.0, 1.0);
+      ++m;
+    }
+    return m;
+  }
+
+  // The smallest cosine between two of the m normals, and that pair.
+  static double widest(const double n[12][3], int m, int& ia, int& ib) {
+    double cmin = 2.0;
+    ia = ib = 0;
+    for (int x = 0; x < m; ++x)
+      for (int y = x + 1; y < m; ++y) {
+        const double d = dot3(n[x], n[y]);
+        if (d < cmin) {
+          cmin = d;
+          ia = x;
+          ib = y;
+        }
+      }
+    return cmin;
+  }
+
+  // The batched analytic gradients: every edge of the candidate cells (grid normals spreading
+  // beyond θ/2) among the cells [lo − 1, lo + count] (the owned cells and the face neighbours
+  // the flips evaluate), evaluated in one call at their crossings. Which cells are candidates
+  // depends on each cell's own nodes only, so every brick that evaluates a cell gives it the
+  // same normals; returns the number of points evaluated.
+  size_t prepare_analytic(const Index3& lo, const Index3& count) {
+    if (!s_.gradients || !(s_.angle_deg > 0.0)) return 0;
+    std::vector<uint64_t> keys;
+    for (int64_t k = lo[2] - 1; k <= lo[2] + count[2]; ++k)
+      for (int64_t j = lo[1] - 1; j <= lo[1] + count[1]; ++j)
+        for (int64_t i = lo[0] - 1; i <= lo[0] + count[0]; ++i) {
+          const Index3 c{i, j, k};
+          const int cs = case_of(c);
+          if (cs == 0 || cs == 255) continue;
+          bool used[12] = {};
+          const int8_t* tri = table_.tri[size_t(cs)].data();
+          for (int q = 0; q < 3 * table_.count[size_t(cs)]; ++q) used[tri[q]] = true;
+          double p[12][3], n[12][3];
+          const int m = hermite(c, used, p, n, false);
+          int ia, ib;
+          if (m < 2 || !(widest(n, m, ia, ib) < cos_candidate_)) continue;
+          for (int e = 0; e < 12; ++e) {
+            if (!used[e]) continue;
+            Index3 g;
+            int axis;
+            edge_node(c, e, g, axis);
+            if (analytic_edge(g, axis)) keys.push_back(edge_key(g[0], g[1], g[2], axis));
+          }
+        }
+    std::sort(keys.begin(), keys.end());
+    keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+    std::vector<float> pos(3 * keys.size());
+    for (size_t q = 0; q < keys.size(); ++q) {
+      const Index3 g = edge_key_node(keys[q]);
+      const int axis = edge_key_axis(keys[q]);
+      const double t = std::clamp(crossing(g, axis), 0.0, 1.0);
+      for (int a = 0; a < 3; ++a)
+        pos[3 * q + size_t(a)] = float(L_.world(a, g[size_t(a)]) + (a == axis ? t * L_.dx : 0.0));
+    }
+    anorm_.assign(pos.size(), 0.0f);
+    if (!keys.empty()) s_.gradients(pos, anorm_);
+    akeys_ = std::move(keys);
+    return akeys_.size();
   }
 
   CellEval eval(const Index3& c) const {
@@ -249,32 +340,22 @@ class Extractor {
     bool used[12] = {};
     for (int q = 0; q < 3 * nt; ++q) used[tri[q]] = true;
     double p[12][3], n[12][3];
-    int m = 0;
-    for (int e = 0; e < 12; ++e) {
-      if (!used[e]) continue;
-      Index3 g;
-      int axis;
-      edge_node(c, e, g, axis);
-      const double t = crossing(g, axis);
-      if (!edge_normal(g, axis, t, n[m])) continue;
-      for (int a = 0; a < 3; ++a) p[m][a] = double(g[size_t(a)] - c[size_t(a)]);
-      p[m][axis] += std::clamp(t, 0.0, 1.0);
-      ++m;
-    }
+    int m = hermite(c, used, p, n, false);
     if (m < 2) return r;
     // The widest pair of normals.
-    double cmin = 2.0;
     int ia = 0, ib = 0;
-    for (int x = 0; x < m; ++x)
-      for (int y = x + 1; y < m; ++y) {
-        const double d = dot3(n[x], n[y]);
-        if (d < cmin) {
-          cmin = d;
-          ia = x;
-          ib = y;
-        }
-      }
-    if (!(cmin < cos_sharp_)) return r;
+    double cmin = widest(n, m, ia, ib);
+    if (!s_.gradients || akeys_.empty()) {
+      if (!(cmin < cos_sharp_)) return r;
+    } else {
+      // A candidate cell (grid spread beyond θ/2, prepare_analytic's rule) takes the analytic
+      // normals; any other stays plain, whatever its neighbours' edges hold.
+      if (!(cmin < cos_candidate_)) return r;
+      m = hermite(c, used, p, n, true);
+      if (m < 2) return r;
+      cmin = widest(n, m, ia, ib);
+      if (!(cmin < cos_sharp_)) return r;
+    }
     double ns[3] = {n[ia][1] * n[ib][2] - n[ia][2] * n[ib][1],
                     n[ia][2] * n[ib][0] - n[ia][0] * n[ib][2],
                     n[ia][0] * n[ib][1] - n[ia][1] * n[ib][0]};
@@ -376,9 +457,12 @@ class Extractor {
   const SharpFeatureSettings& s_;
   const mc::CaseTable& table_;
   int64_t nx_, ny_, nz_;
-  double cos_sharp_, sin_sharp_;
+  double cos_sharp_, sin_sharp_, cos_candidate_;
   std::vector<float> cut_;     // with a solid: the cut node values
   std::vector<uint8_t> far_;   // with a solid: node more than Δx from it
+  std::vector<uint8_t> raw_;   // with a solid: node at least the extension from it (unchanged)
+  std::vector<uint64_t> akeys_;  // edges with a batched analytic gradient, ascending
+  std::vector<float> anorm_;     // their unit normals, 3 per key
 };
 
 }  // namespace
@@ -396,6 +480,7 @@ void march_cubes_sharp(const Lattice& lattice, const NodeBox& box, std::span<con
   out.clear();
   assert(int64_t(phi.size()) == box.count());
   Extractor ex(lattice, box, phi, settings, sharp);
+  ex.prepare_analytic(cell_lo, cell_count);
   const mc::CaseTable& table = ex.table();
   std::vector<uint64_t> corners;  // vertex keys, 3 per triangle
   struct Feature {

@@ -27,6 +27,13 @@ struct SharpFeatureSettings {
   /// Field gradient at a world position (g unnormalised; false = use the grid's). May be empty:
   /// central differences of the node grid, linearly interpolated along the edge.
   std::function<bool(const double world[3], double g[3])> gradient;
+  /// Batched analytic unit gradients (FieldMethod::vertex_normals): called once per brick with
+  /// the edge crossings (3 floats each, world) of the candidate cells — owned cells and their
+  /// face neighbours whose grid normals spread beyond θ_sharp/2 — writing unit normals, or
+  /// (0,0,0) where degenerate (the grid's then). The same point must give the same bits in
+  /// every brick. With a solid, used only on edges whose nodes the extension left unchanged.
+  /// May be empty (grid gradients).
+  std::function<void(std::span<const float> world, std::span<float> normals)> gradients;
   /// The continuous field at a world position. May be empty: crossings interpolate the two
   /// node values linearly (as marching_cubes does); given, they are found by safeguarded
   /// regula falsi on it (KBSS01's exact crossings), the node signs still deciding the case.

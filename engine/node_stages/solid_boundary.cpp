@@ -5,6 +5,8 @@
 #include <cmath>
 #include <vector>
 
+#include "engine/lattice_trilinear.h"
+
 namespace surfstream {
 
 SolidBoundary box_boundary(const std::array<double, 3>& lo, const std::array<double, 3>& hi) {
@@ -58,7 +60,7 @@ void BoundaryExtension::apply(const Lattice& lattice, const NodeBox& box, std::s
     if (i < 0 || j < 0 || k < 0 || i >= nx || j >= ny || k >= nz) return outside;
     return src[size_t((k * ny + j) * nx + i)];
   };
-  const double dx = lattice.dx, ext = solid_.extension, depth = solid_.depth;
+  const double ext = solid_.extension, depth = solid_.depth;
   for (int64_t k = 0; k < nz; ++k)
     for (int64_t j = 0; j < ny; ++j)
       for (int64_t i = 0; i < nx; ++i) {
@@ -71,21 +73,11 @@ void BoundaryExtension::apply(const Lattice& lattice, const NodeBox& box, std::s
         const double len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
         if (!(len > 0.0)) continue;
         // The field where the wall no longer thins it, trilinear in the source nodes.
-        double f[3];
-        int64_t c[3];
-        for (int a = 0; a < 3; ++a) {
-          // In global lattice units (the same bits in every brick), then local.
-          const double y = (x[a] + (ext - s) * n[a] / len - lattice.anchor[a]) / dx;
-          const double cy = std::floor(y);
-          f[a] = y - cy;
-          c[a] = int64_t(cy) - box.lo[a];
-        }
-        double v = 0.0;
-        for (int q = 0; q < 8; ++q) {
-          const double w = (q & 1 ? f[0] : 1 - f[0]) * (q & 2 ? f[1] : 1 - f[1]) *
-                           (q & 4 ? f[2] : 1 - f[2]);
-          v += w * node(c[0] + (q & 1), c[1] + ((q >> 1) & 1), c[2] + ((q >> 2) & 1));
-        }
+        double w[3];
+        for (int a = 0; a < 3; ++a) w[a] = x[a] + (ext - s) * n[a] / len;
+        const double v = trilinear_nodes(lattice, w, [&](int64_t gi, int64_t gj, int64_t gk) {
+          return node(gi - box.lo[0], gj - box.lo[1], gk - box.lo[2]);
+        });
         float& out = phi[size_t((k * ny + j) * nx + i)];
         out = std::min(out, float(v));
       }
@@ -119,19 +111,7 @@ void wall_normals(const SolidBoundary& solid, const Lattice& lattice, const Node
   if (m.normals.size() != 3 * nv) return;
   for (size_t v = 0; v < nv; ++v) {
     const double w[3] = {m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]};
-    double f[3];
-    int64_t c[3];
-    for (int a = 0; a < 3; ++a) {  // global lattice units: the same bits in every brick
-      const double y = (w[a] - lattice.anchor[a]) / lattice.dx, cy = std::floor(y);
-      f[a] = y - cy;
-      c[a] = int64_t(cy);
-    }
-    double phi_w = 0.0;
-    for (int q = 0; q < 8; ++q) {
-      const double wt = (q & 1 ? f[0] : 1 - f[0]) * (q & 2 ? f[1] : 1 - f[1]) *
-                        (q & 4 ? f[2] : 1 - f[2]);
-      phi_w += wt * node(c[0] + (q & 1), c[1] + ((q >> 1) & 1), c[2] + ((q >> 2) & 1));
-    }
+    const double phi_w = trilinear_nodes(lattice, w, node);
     if (double(iso) - solid.scale * solid.distance(w) < phi_w) continue;
     double g[3];
     solid.gradient(w, g);

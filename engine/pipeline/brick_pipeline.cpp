@@ -80,6 +80,10 @@ void field_and_mesh(const BrickPlan& plan, const BrickStages& stages,
     sharp.angle_deg = stages.sharp_angle;
     sharp.outside = field.outside_value();
     sharp.solid = stages.boundary;
+    if (stages.sharp_analytic && stages.sharp_angle > 0.0 && field.analytic_normals())
+      sharp.gradients = [&](std::span<const float> w, std::span<float> g) {
+        if (!field.vertex_normals(plan.lattice, gathered, w, g)) std::fill(g.begin(), g.end(), 0.0f);
+      };
     march_cubes_sharp(plan.lattice, box, s.phi, c0, n, m, sharp, out);
     if (stages.boundary && stages.boundary->open) drop_wall_faces(*stages.boundary, plan.lattice.dx, out);
   } else {

@@ -90,6 +90,12 @@ struct BrickStages {
   /// Extended Marching Cubes (sharp_features.h): θ_sharp in degrees, 0 = plain marching cubes.
   /// Hermite normals from the node grid; needs kSharpFeatureNodeHalo more nodes (derive_halo).
   double sharp_angle = 0.0;
+  /// Hermite normals from the method's analytic gradient (FieldMethod::vertex_normals, batched
+  /// per brick at the candidate cells' crossings; grid gradients where it is degenerate or the
+  /// solid's extension changed the nodes) instead of the node grid's. Needs
+  /// field->analytic_normals(); the gathered particles cover its support (the method's own
+  /// halo: every crossing lies in the node box).
+  bool sharp_analytic = false;
   /// A solid boundary (solid_boundary.h; its BoundaryExtension stage is the last node stage):
   /// meshed through march_cubes_sharp with the cut, wall faces dropped in open mode. May be null.
   const SolidBoundary* boundary = nullptr;

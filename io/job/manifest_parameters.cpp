@@ -106,6 +106,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   if (o.normals == "area") j["area_normals"] = "faces";
   if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;
   if (o.sharp_features > 0) j["sharp_features"] = o.sharp_features;  // only when on
+  if (o.sharp_features > 0 && o.sharp_gradients != "grid") j["sharp_gradients"] = o.sharp_gradients;
   if (!o.boundary.empty() || !o.boundary_vdb.empty())  // likewise
     j["boundary"] = {{"solid", o.boundary.empty() ? "vdb:" + o.boundary_vdb : o.boundary},
                      {"mode", o.boundary_mode}, {"extension_r", 2.0}, {"depth_dx", 2.0}};

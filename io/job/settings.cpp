@@ -84,6 +84,7 @@ void validate(const ReconstructOptions& o) {
   one_of(o.grid_smoothing_mode, {"box", "gaussian", "min"}, "--grid-smoothing-mode");
   one_of(o.pde_sign, {"classic", "peng"}, "--pde-sign");
   one_of(o.normals, {"none", "field", "area", "grid", "sph"}, "--normals");
+  one_of(o.sharp_gradients, {"grid", "field"}, "--sharp-gradients");
   if (!(o.sharp_features >= 0 && o.sharp_features < 180))
     throw Error(Stage::settings, "--sharp-features angle must be in (0, 180) degrees");
   if (o.normal_smoothing < 0 || o.normal_smoothing > 1000)
@@ -225,6 +226,7 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
               : o.normals == "sph"  ? NormalMode::sph
                                     : NormalMode::none;
   s.sharp_angle = o.sharp_features;
+  s.sharp_analytic = o.sharp_features > 0 && o.sharp_gradients == "field";
   s.boundary = resolve_boundary(o, r, s.lattice.dx);
   MeshSmoothingSettings& m = s.mesh_smoothing;
   m.iterations = o.mesh_smoothing;

@@ -35,6 +35,7 @@ struct JobSettings {
   std::optional<PdeReinitSettings> pde_smoothing;       ///< second node stage (iterations > 0)
   NormalMode normals = NormalMode::none;
   double sharp_angle = 0;  ///< --sharp-features θ_sharp, degrees (0 = plain marching cubes)
+  bool sharp_analytic = false;  ///< --sharp-gradients field: the method's analytic Hermite normals
   /// --boundary / --boundary-vdb (solid_boundary.h): the box (world units) or the VDB path,
   /// open mode, and the extension distance and depth (world units).
   struct Boundary {

@@ -19,6 +19,7 @@ JobStages::JobStages(const JobSettings& s) : support_radius_(s.support_radius) {
   if (s.pde_smoothing) stages_.node_stages.push_back(&pde_.emplace(*s.pde_smoothing));
   stages_.normals = s.normals;
   stages_.sharp_angle = s.sharp_angle;
+  stages_.sharp_analytic = s.sharp_analytic;
   if (s.boundary.on) {  // solid_boundary.h: the extension is the last node stage
     const auto& b = s.boundary;
     SolidBoundary& solid = solid_.emplace(
@@ -39,6 +40,9 @@ JobStages::JobStages(const JobSettings& s) : support_radius_(s.support_radius) {
   if (s.normals == NormalMode::field && !field_->analytic_normals())
     throw Error(Stage::settings, "--normals field: " + field_->name() +
                                      " has no analytic normals (use --normals area or sph)");
+  if (s.sharp_analytic && !field_->analytic_normals())
+    throw Error(Stage::settings, "--sharp-gradients field: " + field_->name() +
+                                     " has no analytic gradient (use --sharp-gradients grid)");
   stages_.normal_support = s.support_radius;
   // Vertex attributes: Shepard-normalised cubic-spline weights with the field's kernel
   // support R (vertex_attributes.h); the halo must gather every particle within R of an owned

@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <nlohmann/json.hpp>
 
 #include "cache_helpers.h"
 #include "cli_helpers.h"
@@ -269,7 +270,8 @@ TEST_CASE("cli: --boundary --sharp-features with every method, smoothing and res
   fs::path d = fresh_dir("boundary_methods");
   const std::string both = kBox + "--sharp-features ";
   for (const std::string& opt :
-       {std::string("--method ssp07"), std::string("--method sph"),
+       {std::string("--method ssp07"), std::string("--sharp-gradients field"),
+        std::string("--method sph"),
         std::string("--method anisotropic"), std::string("--method apkg07"),
         std::string("--mesh-smoothing 10 --mesh-smoothing-method taubin"),
         std::string("--method sph --mesh-smoothing 10 --mesh-smoothing-method weighted")}) {
@@ -302,4 +304,35 @@ TEST_CASE("cli: --boundary --sharp-features with every method, smoothing and res
   REQUIRE(r.code == 0);
   CHECK(chunk_hashes(d / "crash") == ref);
   CHECK(run_cli("verify " + (d / "crash").string()).code == 0);
+}
+
+// Out of core: a memory limit that holds one brick but not the bins spills them; the chunks are
+// the in-core run's, byte for byte (the boundary's node stage and the cut mesher read only the
+// gathered particles and the solid, which do not depend on spilling).
+TEST_CASE("cli: --boundary --sharp-features out of core equals in core",
+          "[cli][boundary][outofcore]") {
+  fs::path d = fresh_dir("boundary_ooc");
+  const std::string job = "reconstruct scene:block:27000 -r 0.01 --quiet --overwrite " + kBox +
+                          "--sharp-features --brick-cells 16 ";
+  RunResult a = run_cli(job + "-o " + (d / "in").string() + " --stats-json " +
+                        (d / "in.json").string());
+  INFO(a.err);
+  REQUIRE(a.code == 0);
+  const auto in = nlohmann::json::parse(slurp(d / "in.json"));
+  const uint64_t pb = in["frames"][0]["memory"]["per_brick_bytes"].get<uint64_t>();
+  // The planner's room (7/8 of the limit − 40 MiB) holds one brick plus 0.1 MB: less than the
+  // 27,000 particles' bins (test_cli_attributes.cpp's rule).
+  const uint64_t limit = (40ull << 20) + (pb + 100000) * 8 / 7 + 8;
+  RunResult b = run_cli(job + "-o " + (d / "ooc").string() + " --memory-limit " +
+                        std::to_string(limit) + " --stats-json " + (d / "ooc.json").string());
+  INFO(b.err);
+  REQUIRE(b.code == 0);
+  const auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  CHECK(in["frames"][0]["spill"]["flushes"] == 0);
+  CHECK(ooc["frames"][0]["spill"]["flushes"].get<int>() > 0);
+  const auto h = chunk_hashes(d / "in");
+  REQUIRE(h.size() > 10);
+  CHECK(h == chunk_hashes(d / "ooc"));
+  CHECK(run_cli("verify " + (d / "ooc").string()).code == 0);
+  fs::remove_all(d);
 }

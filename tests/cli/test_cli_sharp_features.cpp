@@ -27,7 +27,8 @@ TEST_CASE("cli: --sharp-features bricked == one brick, closed, verified", "[cli]
   };
   for (const std::string opt : {std::string("--sharp-features"),
                                 std::string("--sharp-features 40 --mesh-smoothing 10 "
-                                            "--mesh-smoothing-method taubin --normals area")}) {
+                                            "--mesh-smoothing-method taubin --normals area"),
+                                std::string("--sharp-features --sharp-gradients field")}) {
     INFO(opt);
     const DecodedMesh ref = run(opt + " --brick-cells 1024", "ref");
     const MeshReport rep = analyze_mesh(ref.positions, ref.triangles);
@@ -37,7 +38,9 @@ TEST_CASE("cli: --sharp-features bricked == one brick, closed, verified", "[cli]
     CHECK(rep.volume > 0);
     auto manifest = nlohmann::json::parse(slurp(d / "ref" / "manifest.json"));
     CHECK(manifest["parameters"]["sharp_features"].get<double>() ==
-          (opt == "--sharp-features" ? 30.0 : 40.0));
+          (opt.find("40") == std::string::npos ? 30.0 : 40.0));
+    CHECK(manifest["parameters"].contains("sharp_gradients") ==
+          (opt.find("field") != std::string::npos));
     for (int b : {8, 17}) {
       INFO("brick " << b);
       const DecodedMesh m = run(opt + " --brick-cells " + std::to_string(b), "b");
@@ -58,4 +61,14 @@ TEST_CASE("cli: --sharp-features refuses a bad angle", "[cli][sharp]") {
   CHECK(r.code != 0);
   CHECK(count_lines(r.err) == 1);
   CHECK(r.err.find("--sharp-features") != std::string::npos);
+  // Analytic Hermite normals need a method that has them (zb05 does, ssp07 does not).
+  for (const std::string& bad : {std::string("--method ssp07 --sharp-gradients field"),
+                                 std::string("--sharp-gradients exact")}) {
+    INFO(bad);
+    r = run_cli("reconstruct scene:ball:500 -r 0.01 --quiet -o " + (d / "c").string() +
+                " --sharp-features " + bad);
+    CHECK(r.code == 1);
+    CHECK(count_lines(r.err) == 1);
+    CHECK(r.err.find("--sharp-gradients") != std::string::npos);
+  }
 }

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <span>
 
 #include "engine/mesh/sharp_features.h"
 #include "engine_helpers.h"
@@ -145,12 +146,27 @@ std::vector<float> sample(const Shape& s, const NodeBox& b) {
 
 // The shape meshed in bricks of B cells (B = kCells: one brick), each sampled on its owned
 // cells plus the stated halo only, stitched by key.
-KeyedMesh mesh_shape(const Shape& s, int64_t B, bool sharp, bool analytic = true) {
+// batched: the analytic gradient through SharpFeatureSettings::gradients (one call per brick,
+// at the candidate cells' crossings, as the pipeline feeds FieldMethod::vertex_normals), with
+// the node values' linear crossings (no value callback).
+KeyedMesh mesh_shape(const Shape& s, int64_t B, bool sharp, bool analytic = true,
+                     bool batched = false, size_t* points = nullptr) {
   KeyedMesh km;
   SharpFeatureSettings fs;
   fs.angle_deg = 30.0;
   fs.outside = 1e3f;
-  if (analytic) {
+  if (batched) {
+    fs.gradients = [&s, points](std::span<const float> w, std::span<float> g) {
+      for (size_t q = 0; q < w.size() / 3; ++q) {
+        const double p[3] = {w[3 * q], w[3 * q + 1], w[3 * q + 2]};
+        double d[3];
+        s.grad(p, d);
+        const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        for (int a = 0; a < 3; ++a) g[3 * q + size_t(a)] = float(d[a] / len);
+      }
+      if (points) *points += w.size() / 3;
+    };
+  } else if (analytic) {
     fs.gradient = [&s](const double* w, double* g) {
       s.grad(w, g);
       return true;
@@ -240,6 +256,24 @@ void check_shape(const Shape& s, const char* name) {
   const KeyedMesh grid = mesh_shape(s, kCells, true, false);
   CHECK(analyze_mesh(grid.positions, grid.indices).closed_manifold);
   CHECK(mesh_shape(s, 8, true, false) == grid);
+  // Batched analytic gradients (the pipeline's path) on the grid's crossings: closed, bricked
+  // == one brick, and the crease at least as close as with grid gradients.
+  size_t points = 0;
+  const KeyedMesh batched = mesh_shape(s, kCells, true, false, true, &points);
+  const MeshReport rb = analyze_mesh(batched.positions, batched.indices);
+  CHECK(rb.closed_manifold);
+  CHECK(rb.degenerate_triangles == 0);
+  const double e_grid = crease_rms(s, grid), e_batched = crease_rms(s, batched);
+  INFO("crease RMS grid gradients " << e_grid << " batched analytic " << e_batched
+       << " (points " << points << ")");
+  CHECK(e_batched <= e_grid);
+  CHECK(points > 0);
+  for (int64_t B : {8, 17}) {
+    INFO("batched B = " << B);
+    CHECK(mesh_shape(s, B, true, false, true) == batched);
+  }
+  WARN(name << ": crease RMS plain " << e_plain << " grid " << e_grid << " batched " << e_batched
+            << " callback " << e_sharp << " points " << points);
 }
 
 }  // namespace
