@@ -26,7 +26,9 @@ bool normalise3(double* g) {
 // One cell's Extended-MC data.
 struct CellEval {
   int cs = 0;
-  bool feature = false;     // exactly one polygon, and its normals spread beyond the angle
+  bool feature = false;     // a polygon whose normals spread beyond the angle
+  int8_t comp = -1;         // that polygon: the first such one (in table order)
+  int8_t comp_of[12] = {};  // polygon of each cell edge (-1: no crossing), numbered in table order
   float F[3] = {0, 0, 0};   // feature vertex, world
   int boundary = 0;         // directed boundary edges of the polygon (cell edge ids)
   int8_t bnd[24] = {};
@@ -333,29 +335,50 @@ class Extractor {
         if (rq != r0) parent[rq] = r0;
       }
     }
-    const int root = find(tri[0]);
-    for (int q = 0; q < 3 * nt; ++q)
-      if (find(tri[q]) != root) return r;  // several polygons: plain marching cubes
+    // Polygons numbered by first appearance in the table's triangles.
+    int ncomp = 0, root_of[4] = {-1, -1, -1, -1};
+    for (int e = 0; e < 12; ++e) r.comp_of[e] = -1;
+    for (int q = 0; q < 3 * nt; ++q) {
+      const int root = find(tri[q]);
+      int k = 0;
+      while (k < ncomp && root_of[k] != root) ++k;
+      if (k == ncomp) root_of[ncomp++] = root;
+      r.comp_of[tri[q]] = int8_t(k);
+    }
+    bool analytic = false;
+    if (s_.gradients && !akeys_.empty()) {
+      // A candidate cell (grid spread over all its edges beyond θ/2, prepare_analytic's rule)
+      // takes the analytic normals; any other stays plain, whatever its neighbours' edges hold.
+      bool all[12] = {};
+      for (int q = 0; q < 3 * nt; ++q) all[tri[q]] = true;
+      double p[12][3], n[12][3];
+      const int m = hermite(c, all, p, n, false);
+      int ia, ib;
+      if (m < 2 || !(widest(n, m, ia, ib) < cos_candidate_)) return r;
+      analytic = true;
+    }
+    // Each polygon on its own (KBSS01): the first whose normals spread beyond the angle gets
+    // the cell's feature vertex (one key per cell), the others stay plain marching cubes.
+    for (int k = 0; k < ncomp; ++k)
+      if (feature_polygon(c, r, k, analytic)) break;
+    return r;
+  }
+
+  // Extended MC on polygon k of cell c (its edges: r.comp_of == k): sets r's feature fields
+  // and returns true when its normals spread beyond the angle.
+  bool feature_polygon(const Index3& c, CellEval& r, int k, bool analytic) const {
+    const int nt = table_.count[size_t(r.cs)];
+    const int8_t* tri = table_.tri[size_t(r.cs)].data();
     // Hermite data of the polygon's edges, in cell-local units (Δx, origin at the cell corner).
     bool used[12] = {};
-    for (int q = 0; q < 3 * nt; ++q) used[tri[q]] = true;
+    for (int e = 0; e < 12; ++e) used[e] = r.comp_of[e] == k;
     double p[12][3], n[12][3];
-    int m = hermite(c, used, p, n, false);
-    if (m < 2) return r;
+    const int m = hermite(c, used, p, n, analytic);
+    if (m < 2) return false;
     // The widest pair of normals.
     int ia = 0, ib = 0;
-    double cmin = widest(n, m, ia, ib);
-    if (!s_.gradients || akeys_.empty()) {
-      if (!(cmin < cos_sharp_)) return r;
-    } else {
-      // A candidate cell (grid spread beyond θ/2, prepare_analytic's rule) takes the analytic
-      // normals; any other stays plain, whatever its neighbours' edges hold.
-      if (!(cmin < cos_candidate_)) return r;
-      m = hermite(c, used, p, n, true);
-      if (m < 2) return r;
-      cmin = widest(n, m, ia, ib);
-      if (!(cmin < cos_sharp_)) return r;
-    }
+    const double cmin = widest(n, m, ia, ib);
+    if (!(cmin < cos_sharp_)) return false;
     double ns[3] = {n[ia][1] * n[ib][2] - n[ia][2] * n[ib][1],
                     n[ia][2] * n[ib][0] - n[ia][0] * n[ib][2],
                     n[ia][0] * n[ib][1] - n[ia][1] * n[ib][0]};
@@ -396,7 +419,7 @@ class Extractor {
     }
     // The polygon's boundary: directed triangle edges whose reverse is not in the polygon.
     for (int t = 0; t < nt; ++t)
-      for (int q = 0; q < 3; ++q) {
+      for (int q = 0; q < 3 && r.comp_of[tri[3 * t]] == k; ++q) {
         const int8_t ea = tri[3 * t + q], eb = tri[3 * t + (q + 1) % 3];
         bool inner = false;
         for (int u = 0; u < nt && !inner; ++u)
@@ -409,7 +432,8 @@ class Extractor {
         }
       }
     r.feature = true;
-    return r;
+    r.comp = int8_t(k);
+    return true;
   }
 
   // The face (axis u, side s) both cell edges lie on; false if none.
@@ -500,6 +524,12 @@ void march_cubes_sharp(const Lattice& lattice, const NodeBox& box, std::span<con
             corners.push_back(ex.edge_vertex_key(c, tri[t]));
           continue;
         }
+        {  // the cell's other polygons: plain marching cubes
+          const int8_t* tri = table.tri[size_t(ce.cs)].data();
+          for (int t = 0; t < table.count[size_t(ce.cs)]; ++t)
+            if (ce.comp_of[tri[3 * t]] != ce.comp)
+              for (int q = 0; q < 3; ++q) corners.push_back(ex.edge_vertex_key(c, tri[3 * t + q]));
+        }
         const uint64_t fk = edge_key(c[0], c[1], c[2], kFeatureAxis);
         features.push_back({fk, {ce.F[0], ce.F[1], ce.F[2]}});
         for (int q = 0; q < ce.boundary; ++q) {
@@ -514,7 +544,11 @@ void march_cubes_sharp(const Lattice& lattice, const NodeBox& box, std::span<con
             Index3 d = c;
             d[size_t(u)] += side ? 1 : -1;
             const CellEval de = ex.eval(d);
-            if (de.feature) {
+            // The segment's polygon in d must be d's feature polygon (the test is symmetric).
+            bool same = false;
+            for (int e = 0; e < 12 && de.feature; ++e)
+              if (de.comp_of[e] == de.comp && ex.edge_vertex_key(d, e) == ka) same = true;
+            if (same) {
               third = edge_key(d[0], d[1], d[2], kFeatureAxis);
               features.push_back({third, {de.F[0], de.F[1], de.F[2]}});
             }

@@ -272,8 +272,6 @@ void check_shape(const Shape& s, const char* name) {
     INFO("batched B = " << B);
     CHECK(mesh_shape(s, B, true, false, true) == batched);
   }
-  WARN(name << ": crease RMS plain " << e_plain << " grid " << e_grid << " batched " << e_batched
-            << " callback " << e_sharp << " points " << points);
 }
 
 }  // namespace
@@ -300,5 +298,49 @@ TEST_CASE("sharp features: a sphere has no feature vertices", "[sharp]") {
     for (const auto& kv : m.vertex) features += is_feature_key(kv.first);
     CHECK(features == 0);
     if (!analytic) CHECK(m == mesh_shape(s, kCells, false));  // same crossings: plain MC
+  }
+}
+
+TEST_CASE("sharp features: a cell with two polygons near creases", "[sharp]") {
+  // Two cubes whose corners (0.3, 0.3, 0.3) and (0.7, 0.7, 0.7) lie in cell (0, 0, 0): nodes 0
+  // and 7 of that cell inside, two polygons (one per corner), each spreading 90°.
+  auto eval = [](const double* p, double* g) {
+    const double ca[3] = {-3.2, -3.2, -3.2}, cb[3] = {4.2, 4.2, 4.2};
+    double qa[3], qb[3], ga[3], gb[3];
+    for (int a = 0; a < 3; ++a) {
+      qa[a] = p[a] - ca[a];
+      qb[a] = p[a] - cb[a];
+    }
+    const double da = box_sdf(qa, ga, 3.5), db = box_sdf(qb, gb, 3.5);
+    for (int a = 0; a < 3; ++a) g[a] = da <= db ? ga[a] : gb[a];
+    return std::min(da, db);
+  };
+  Shape s;
+  s.sdf = [eval](const double* p) {
+    double g[3];
+    return eval(p, g);
+  };
+  s.grad = [eval](const double* p, double* g) { eval(p, g); };
+  s.near_feature = [](const double*) { return true; };
+  const uint64_t key = edge_key(0, 0, 0, kFeatureAxis);
+  for (bool analytic : {true, false}) {
+    INFO("analytic " << analytic);
+    const KeyedMesh m = mesh_shape(s, kCells, true, analytic);
+    const MeshReport r = analyze_mesh(m.positions, m.indices);
+    CHECK(r.closed_manifold);
+    CHECK(r.degenerate_triangles == 0);
+    CHECK(r.euler == 4);  // two spheres
+    // With exact normals the cell's first polygon (table order) carries the cell's feature
+    // vertex, on its corner (grid normals there mix both cubes and spread less).
+    if (analytic) {
+      REQUIRE(m.vertex.count(key) == 1);
+      const auto& f = m.vertex.at(key);
+      const double corner = std::fabs(f[0] - 0.3) < 0.1 ? 0.3 : 0.7;
+      for (int a = 0; a < 3; ++a) CHECK(std::fabs(f[size_t(a)] - corner) < 1e-3);
+    }
+    for (int64_t B : {8, 11, 17}) {
+      INFO("B = " << B);
+      CHECK(mesh_shape(s, B, true, analytic) == m);
+    }
   }
 }
