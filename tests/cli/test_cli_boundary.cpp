@@ -306,33 +306,45 @@ TEST_CASE("cli: --boundary --sharp-features with every method, smoothing and res
   CHECK(run_cli("verify " + (d / "crash").string()).code == 0);
 }
 
-// Out of core: a memory limit that holds one brick but not the bins spills them; the chunks are
+// Out of core: the smallest workable memory limit spills the bins; the chunks are
 // the in-core run's, byte for byte (the boundary's node stage and the cut mesher read only the
 // gathered particles and the solid, which do not depend on spilling).
 TEST_CASE("cli: --boundary --sharp-features out of core equals in core",
           "[cli][boundary][outofcore]") {
   fs::path d = fresh_dir("boundary_ooc");
-  const std::string job = "reconstruct scene:block:27000 -r 0.01 --quiet --overwrite " + kBox +
+  const std::string job = "reconstruct scene:block:64000 -r 0.01 --quiet --overwrite " + kBox +
                           "--sharp-features --brick-cells 16 ";
   RunResult a = run_cli(job + "-o " + (d / "in").string() + " --stats-json " +
                         (d / "in.json").string());
   INFO(a.err);
   REQUIRE(a.code == 0);
   const auto in = nlohmann::json::parse(slurp(d / "in.json"));
-  const uint64_t pb = in["frames"][0]["memory"]["per_brick_bytes"].get<uint64_t>();
-  // The planner's room (7/8 of the limit − 40 MiB) holds one brick plus 0.1 MB: less than the
-  // 27,000 particles' bins (test_cli_attributes.cpp's rule).
-  const uint64_t limit = (40ull << 20) + (pb + 100000) * 8 / 7 + 8;
-  RunResult b = run_cli(job + "-o " + (d / "ooc").string() + " --memory-limit " +
-                        std::to_string(limit) + " --stats-json " + (d / "ooc.json").string());
+  // The smallest workable limit (test_cli_apkg07.cpp's probe) leaves (almost) nothing for
+  // resident bins: they spill.
+  std::string limit = "49M";
+  RunResult b;
+  for (int i = 0; i < 6; ++i) {
+    b = run_cli(job + "-o " + (d / "ooc").string() + " --memory-limit " + limit +
+                " --stats-json " + (d / "ooc.json").string());
+    size_t at = b.err.find("smallest workable limit is ");
+    size_t skip = 27;
+    if (at == std::string::npos) {
+      at = b.err.find("use at least ");
+      skip = 13;
+    }
+    if (b.code == 0 || at == std::string::npos) break;
+    limit = b.err.substr(at + skip);
+    limit = limit.substr(0, limit.find_first_of(" \n;"));
+  }
   INFO(b.err);
   REQUIRE(b.code == 0);
-  const auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
-  CHECK(in["frames"][0]["spill"]["flushes"] == 0);
-  CHECK(ooc["frames"][0]["spill"]["flushes"].get<int>() > 0);
   const auto h = chunk_hashes(d / "in");
   REQUIRE(h.size() > 10);
   CHECK(h == chunk_hashes(d / "ooc"));
   CHECK(run_cli("verify " + (d / "ooc").string()).code == 0);
+  // The limited run spilled, the other did not.
+  const auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  CHECK(ooc["frames"][0]["spill"]["flushes"].get<int>() > 0);
+  CHECK(in["frames"][0]["spill"]["flushes"] == 0);
   fs::remove_all(d);
 }
