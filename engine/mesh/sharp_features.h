@@ -1,11 +1,11 @@
 // sharp_features.h — Extended Marching Cubes (Kobbelt, Botsch, Schwanecke, Seidel 2001).
-// Per cell with one MC polygon whose edge normals spread beyond the angle: a feature vertex at
-// the QEF minimiser (SVD, rank 2 on edges, 3 at corners, about the mass point), clamped to
-// [ε, 1 − ε]·Δx inside the cell (marching_cubes.h's margin), keyed edge_key(cell, 3); the
-// polygon is fanned around it, and a fan edge between two feature cells is flipped (each cell
+// Per cell, the first MC polygon whose edge normals (grid, or batched analytic) spread beyond
+// the angle gets a feature vertex at the QEF minimiser (SVD, rank 2 on edges, 3 at corners,
+// about the mass point), clamped to [ε, 1 − ε]·Δx inside the cell, keyed edge_key(cell, 3); the
+// polygon is fanned around it, and a fan edge between two feature polygons is flipped (each cell
 // emits its half, decided from both cells' nodes alone: bricked == monolithic bit for bit).
 // Needs 2 nodes of halo beyond the owned cells (the neighbour ring and its gradient stencil).
-// Cost: plain MC plus O(feature cells · 7 cell evaluations).
+// Cost: plain MC plus O(feature cells · 7 cell evaluations) (+ one batched gradient call).
 #pragma once
 #include <functional>
 #include <span>
