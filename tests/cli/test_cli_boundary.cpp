@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <nlohmann/json.hpp>
 
 #include "cache_helpers.h"
 #include "cli_helpers.h"
@@ -269,7 +270,8 @@ TEST_CASE("cli: --boundary --sharp-features with every method, smoothing and res
   fs::path d = fresh_dir("boundary_methods");
   const std::string both = kBox + "--sharp-features ";
   for (const std::string& opt :
-       {std::string("--method ssp07"), std::string("--method sph"),
+       {std::string("--method ssp07"), std::string("--sharp-gradients field"),
+        std::string("--method sph"),
         std::string("--method anisotropic"), std::string("--method apkg07"),
         std::string("--mesh-smoothing 10 --mesh-smoothing-method taubin"),
         std::string("--method sph --mesh-smoothing 10 --mesh-smoothing-method weighted")}) {
@@ -302,4 +304,47 @@ TEST_CASE("cli: --boundary --sharp-features with every method, smoothing and res
   REQUIRE(r.code == 0);
   CHECK(chunk_hashes(d / "crash") == ref);
   CHECK(run_cli("verify " + (d / "crash").string()).code == 0);
+}
+
+// Out of core: the smallest workable memory limit spills the bins; the chunks are
+// the in-core run's, byte for byte (the boundary's node stage and the cut mesher read only the
+// gathered particles and the solid, which do not depend on spilling).
+TEST_CASE("cli: --boundary --sharp-features out of core equals in core",
+          "[cli][boundary][outofcore]") {
+  fs::path d = fresh_dir("boundary_ooc");
+  const std::string job = "reconstruct scene:block:64000 -r 0.01 --quiet --overwrite " + kBox +
+                          "--sharp-features --brick-cells 16 ";
+  RunResult a = run_cli(job + "-o " + (d / "in").string() + " --stats-json " +
+                        (d / "in.json").string());
+  INFO(a.err);
+  REQUIRE(a.code == 0);
+  const auto in = nlohmann::json::parse(slurp(d / "in.json"));
+  // The smallest workable limit (test_cli_apkg07.cpp's probe) leaves (almost) nothing for
+  // resident bins: they spill.
+  std::string limit = "49M";
+  RunResult b;
+  for (int i = 0; i < 6; ++i) {
+    b = run_cli(job + "-o " + (d / "ooc").string() + " --memory-limit " + limit +
+                " --stats-json " + (d / "ooc.json").string());
+    size_t at = b.err.find("smallest workable limit is ");
+    size_t skip = 27;
+    if (at == std::string::npos) {
+      at = b.err.find("use at least ");
+      skip = 13;
+    }
+    if (b.code == 0 || at == std::string::npos) break;
+    limit = b.err.substr(at + skip);
+    limit = limit.substr(0, limit.find_first_of(" \n;"));
+  }
+  INFO(b.err);
+  REQUIRE(b.code == 0);
+  const auto h = chunk_hashes(d / "in");
+  REQUIRE(h.size() > 10);
+  CHECK(h == chunk_hashes(d / "ooc"));
+  CHECK(run_cli("verify " + (d / "ooc").string()).code == 0);
+  // The limited run spilled, the other did not.
+  const auto ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  CHECK(ooc["frames"][0]["spill"]["flushes"].get<int>() > 0);
+  CHECK(in["frames"][0]["spill"]["flushes"] == 0);
+  fs::remove_all(d);
 }

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <span>
 
 #include "engine/mesh/sharp_features.h"
 #include "engine_helpers.h"
@@ -145,12 +146,27 @@ std::vector<float> sample(const Shape& s, const NodeBox& b) {
 
 // The shape meshed in bricks of B cells (B = kCells: one brick), each sampled on its owned
 // cells plus the stated halo only, stitched by key.
-KeyedMesh mesh_shape(const Shape& s, int64_t B, bool sharp, bool analytic = true) {
+// batched: the analytic gradient through SharpFeatureSettings::gradients (one call per brick,
+// at the candidate cells' crossings, as the pipeline feeds FieldMethod::vertex_normals), with
+// the node values' linear crossings (no value callback).
+KeyedMesh mesh_shape(const Shape& s, int64_t B, bool sharp, bool analytic = true,
+                     bool batched = false, size_t* points = nullptr) {
   KeyedMesh km;
   SharpFeatureSettings fs;
   fs.angle_deg = 30.0;
   fs.outside = 1e3f;
-  if (analytic) {
+  if (batched) {
+    fs.gradients = [&s, points](std::span<const float> w, std::span<float> g) {
+      for (size_t q = 0; q < w.size() / 3; ++q) {
+        const double p[3] = {w[3 * q], w[3 * q + 1], w[3 * q + 2]};
+        double d[3];
+        s.grad(p, d);
+        const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        for (int a = 0; a < 3; ++a) g[3 * q + size_t(a)] = float(d[a] / len);
+      }
+      if (points) *points += w.size() / 3;
+    };
+  } else if (analytic) {
     fs.gradient = [&s](const double* w, double* g) {
       s.grad(w, g);
       return true;
@@ -240,6 +256,22 @@ void check_shape(const Shape& s, const char* name) {
   const KeyedMesh grid = mesh_shape(s, kCells, true, false);
   CHECK(analyze_mesh(grid.positions, grid.indices).closed_manifold);
   CHECK(mesh_shape(s, 8, true, false) == grid);
+  // Batched analytic gradients (the pipeline's path) on the grid's crossings: closed, bricked
+  // == one brick, and the crease at least as close as with grid gradients.
+  size_t points = 0;
+  const KeyedMesh batched = mesh_shape(s, kCells, true, false, true, &points);
+  const MeshReport rb = analyze_mesh(batched.positions, batched.indices);
+  CHECK(rb.closed_manifold);
+  CHECK(rb.degenerate_triangles == 0);
+  const double e_grid = crease_rms(s, grid), e_batched = crease_rms(s, batched);
+  INFO("crease RMS grid gradients " << e_grid << " batched analytic " << e_batched
+       << " (points " << points << ")");
+  CHECK(e_batched <= e_grid);
+  CHECK(points > 0);
+  for (int64_t B : {8, 17}) {
+    INFO("batched B = " << B);
+    CHECK(mesh_shape(s, B, true, false, true) == batched);
+  }
 }
 
 }  // namespace
@@ -266,5 +298,49 @@ TEST_CASE("sharp features: a sphere has no feature vertices", "[sharp]") {
     for (const auto& kv : m.vertex) features += is_feature_key(kv.first);
     CHECK(features == 0);
     if (!analytic) CHECK(m == mesh_shape(s, kCells, false));  // same crossings: plain MC
+  }
+}
+
+TEST_CASE("sharp features: a cell with two polygons near creases", "[sharp]") {
+  // Two cubes whose corners (0.3, 0.3, 0.3) and (0.7, 0.7, 0.7) lie in cell (0, 0, 0): nodes 0
+  // and 7 of that cell inside, two polygons (one per corner), each spreading 90°.
+  auto eval = [](const double* p, double* g) {
+    const double ca[3] = {-3.2, -3.2, -3.2}, cb[3] = {4.2, 4.2, 4.2};
+    double qa[3], qb[3], ga[3], gb[3];
+    for (int a = 0; a < 3; ++a) {
+      qa[a] = p[a] - ca[a];
+      qb[a] = p[a] - cb[a];
+    }
+    const double da = box_sdf(qa, ga, 3.5), db = box_sdf(qb, gb, 3.5);
+    for (int a = 0; a < 3; ++a) g[a] = da <= db ? ga[a] : gb[a];
+    return std::min(da, db);
+  };
+  Shape s;
+  s.sdf = [eval](const double* p) {
+    double g[3];
+    return eval(p, g);
+  };
+  s.grad = [eval](const double* p, double* g) { eval(p, g); };
+  s.near_feature = [](const double*) { return true; };
+  const uint64_t key = edge_key(0, 0, 0, kFeatureAxis);
+  for (bool analytic : {true, false}) {
+    INFO("analytic " << analytic);
+    const KeyedMesh m = mesh_shape(s, kCells, true, analytic);
+    const MeshReport r = analyze_mesh(m.positions, m.indices);
+    CHECK(r.closed_manifold);
+    CHECK(r.degenerate_triangles == 0);
+    CHECK(r.euler == 4);  // two spheres
+    // With exact normals the cell's first polygon (table order) carries the cell's feature
+    // vertex, on its corner (grid normals there mix both cubes and spread less).
+    if (analytic) {
+      REQUIRE(m.vertex.count(key) == 1);
+      const auto& f = m.vertex.at(key);
+      const double corner = std::fabs(f[0] - 0.3) < 0.1 ? 0.3 : 0.7;
+      for (int a = 0; a < 3; ++a) CHECK(std::fabs(f[size_t(a)] - corner) < 1e-3);
+    }
+    for (int64_t B : {8, 11, 17}) {
+      INFO("B = " << B);
+      CHECK(mesh_shape(s, B, true, analytic) == m);
+    }
   }
 }
