@@ -38,3 +38,9 @@ if(SURFSTREAM_BUILD_TESTS)
     set_tests_properties(bench_quality_metrics PROPERTIES SKIP_REGULAR_EXPRESSION "SKIP:")
   endif()
 endif()
+
+# draco_sweep: bytes against encoder CPU for Draco settings on a real cache's chunks
+# (docs/performance.md).
+add_executable(draco_sweep draco_sweep.cpp)
+target_link_libraries(draco_sweep PRIVATE surfstream_io)
+set_target_properties(draco_sweep PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")

@@ -41,9 +41,9 @@ Quantization make_quantization(const Lattice& lattice, std::array<double, 3> dom
       throw Error(Stage::lattice, "quantization: invalid domain " + fmt_box(domain_lo, domain_hi));
   }
 
-  // Largest power of two <= dx/256: dx/256 = f·2^e with f in [0.5, 1) -> 2^(e-1). Exact.
+  // Largest power of two <= dx/D: dx/D = f·2^e with f in [0.5, 1) -> 2^(e-1). Exact.
   int e = 0;
-  std::frexp(dx / 256.0, &e);
+  std::frexp(dx / kQuantizationCellDivisor, &e);
   const double step = std::ldexp(1.0, e - 1);
   if (step < double(std::numeric_limits<float>::min()) ||
       step > double(std::numeric_limits<float>::max()) / 4)

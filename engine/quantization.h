@@ -17,11 +17,16 @@ struct Quantization {
   std::array<float, 3> origin{0.f, 0.f, 0.f};
   float range = 0.f;  ///< step · (2^bits − 1); the same for all three axes
   int bits = 0;       ///< 1..23 in practice (Draco allows up to 30)
-  float step = 0.f;   ///< largest power of two ≤ Δx/256
+  float step = 0.f;   ///< largest power of two ≤ Δx/kQuantizationCellDivisor
 };
 
+/// Positions' step is the largest power of two ≤ Δx/32, so in (Δx/64, Δx/32]: a vertex is off
+/// by at most Δx/64 (it was Δx/256 until 2026-12-25; docs/performance.md has bytes against
+/// step). MeshingSettings::min_edge_fraction (1/16) keeps raw vertices ≥ 2 steps apart.
+inline constexpr double kQuantizationCellDivisor = 32.0;
+
 /// Grid covering the world box [domain_lo, domain_hi] (inclusive) for a lattice.
-/// step = largest power of two ≤ lattice.dx/256; origin[a] = step·floor(domain_lo[a]/step), which
+/// step = largest power of two ≤ lattice.dx/kQuantizationCellDivisor; origin[a] = step·floor(domain_lo[a]/step), which
 /// equals anchor[a] + m·step (m integer) whenever the anchor lies on the step grid; bits is the
 /// smallest count with origin + step·(2^bits − 1) ≥ domain_hi on every axis.
 /// Throws Error(Stage::lattice) for a bad box/Δx, when (|origin| + range)/step ≥ 2^23 on any axis

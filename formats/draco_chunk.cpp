@@ -165,6 +165,15 @@ std::vector<uint8_t> encode_to_bytes(draco::ExpertEncoder& enc, const char* what
 std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q, int speed,
                                         std::span<const AttributeQuantization> attributes,
                                         size_t* encoded_vertices) {
+  return encode_draco_chunk(mesh, q, DracoEncoderSettings{.speed = speed}, attributes,
+                            encoded_vertices);
+}
+
+std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q,
+                                        const DracoEncoderSettings& settings,
+                                        std::span<const AttributeQuantization> attributes,
+                                        size_t* encoded_vertices) {
+  const int speed = settings.speed;
   const size_t nv = mesh.positions.size() / 3;
   const size_t nt = mesh.triangles.size() / 3;
   if (nv == 0 || nt == 0)
@@ -244,6 +253,10 @@ std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantizatio
     set_exact_quantization_options(enc, id, aq->components, aq->origin.data(), aq->range);
   }
   enc.SetSpeedOptions(speed, speed);
+  if (settings.edgebreaker >= 0)
+    enc.options().SetGlobalInt("edgebreaker_method", settings.edgebreaker);
+  if (settings.position_prediction >= 0)
+    enc.SetAttributePredictionScheme(pos_id, settings.position_prediction);
   // Edgebreaker. A brick with Extended-MC feature vertices can hold a neighbour cell's feature
   // vertex in separate fans (its flipped triangles), which edgebreaker splits into copies at
   // the same position (the weld by exact position joins them again): the chunk then decodes to
@@ -304,7 +317,7 @@ std::vector<uint8_t> encode_draco_points(const PointSet& p, const Quantization& 
   enc.SetAttributeExplicitQuantization(pos_id, q.bits, 3, q.origin.data(), q.range);
   set_exact_quantization_options(enc, pos_id, 3, q.origin.data(), q.range);
   if (id_id >= 0) enc.SetAttributePredictionScheme(id_id, draco::PREDICTION_NONE);
-  enc.SetSpeedOptions(kDefaultDracoSpeed, kDefaultDracoSpeed);
+  enc.SetSpeedOptions(kDracoPointSpeed, kDracoPointSpeed);
   enc.SetEncodingMethod(draco::POINT_CLOUD_SEQUENTIAL_ENCODING);
   return encode_to_bytes(enc, "draco points: ");
 }

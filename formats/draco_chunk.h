@@ -2,8 +2,9 @@
 // Reference: Draco 1.5.5 ExpertEncoder / Decoder; positions use the frame's shared Quantization;
 // vertex attributes (BrickMesh::attributes) are GENERIC float attributes named by attribute
 // metadata entry "name" ("velocity", "density"), each with the frame's AttributeQuantization.
-// Limits: non-empty meshes only; seam-exact only between chunks sharing a Quantization; encode
-// ~3-7 M triangles/s per thread at speed 7, ~0.7-1.9 bytes per triangle (tests: [.draco-bench]).
+// Limits: non-empty meshes only; seam-exact only between chunks sharing a Quantization. Cost
+// (kDracoMeshEncoder, dam break 036): ~4.7 M triangles/s per thread, ~1.0 byte per triangle
+// (bench/draco_sweep, docs/performance.md).
 #pragma once
 #include <cstdint>
 #include <span>
@@ -15,10 +16,24 @@
 
 namespace surfstream {
 
-/// Draco encoding speed (0 = best compression, 10 = fastest); benchmarked default.
-inline constexpr int kDefaultDracoSpeed = 7;
+/// Draco encoding speed of point chunks (0 = best compression, 10 = fastest).
+inline constexpr int kDracoPointSpeed = 7;
 /// Octahedral quantization bits for normals.
 inline constexpr int kDracoNormalBits = 11;
+
+/// Draco encoder choices for a mesh chunk (what the bitstream looks like; every decoder reads
+/// every combination). -1 keeps Draco's choice for `speed`.
+struct DracoEncoderSettings {
+  int speed = 7;                 ///< 0..9 (Draco's encoding and decoding speed)
+  int edgebreaker = -1;          ///< 0 standard, 2 valence (MeshEdgebreakerConnectivityEncodingMethod)
+  int position_prediction = -1;  ///< POSITION's PredictionSchemeMethod: 0 difference,
+                                 ///< 1 parallelogram, 4 constrained multi-parallelogram
+};
+
+/// The mesh chunks' encoder: speed 9 with valence edgebreaker and difference prediction of
+/// positions — on marching-cubes meshes smaller than speed 7's parallelogram prediction and
+/// faster (docs/performance.md has the measurements).
+inline constexpr DracoEncoderSettings kDracoMeshEncoder{9, 2, 0};
 
 /// Encodes positions (explicit quantization q), normals when present, every mesh attribute
 /// (explicit quantization: the entry of `attributes` with its name, which must exist with the
@@ -29,7 +44,11 @@ inline constexpr int kDracoNormalBits = 11;
 /// plus a copy per extra fan of a vertex whose triangles are not one fan (edgebreaker splits
 /// it; the copies decode to the same position).
 std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q,
-                                        int speed = kDefaultDracoSpeed,
+                                        const DracoEncoderSettings& settings = kDracoMeshEncoder,
+                                        std::span<const AttributeQuantization> attributes = {},
+                                        size_t* encoded_vertices = nullptr);
+/// The same at Draco's own choices for `speed` (0..9).
+std::vector<uint8_t> encode_draco_chunk(const BrickMesh& mesh, const Quantization& q, int speed,
                                         std::span<const AttributeQuantization> attributes = {},
                                         size_t* encoded_vertices = nullptr);
 

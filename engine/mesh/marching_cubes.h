@@ -16,9 +16,10 @@ struct MeshingSettings {
   /// Iso value of the field; inside is φ < iso. Units: those of the field.
   float iso = 0.0f;
   /// ε, the smallest crossing parameter along an edge, as a fraction of Δx. The default is
-  /// 4 quantization steps at the cache's coarsest step (Δx/256), so welding decoded chunks by
-  /// exact position can never merge two vertices. Range (0, 0.25).
-  double min_edge_fraction = 1.0 / 64.0;
+  /// 2–4 quantization steps (the cache's step lies in (Δx/64, Δx/32], quantization.h), so
+  /// two raw vertices never quantize together and welding decoded chunks by exact position can
+  /// never merge them. Range (0, 0.25).
+  double min_edge_fraction = 1.0 / 16.0;
 };
 
 /// Meshes cells [cell_lo, cell_lo + cell_count) of the node grid `phi` (x fastest, over

@@ -119,7 +119,7 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
       std::unique_lock<std::mutex> one_large;
       if (b.mesh.triangle_count() > kLargeEncodeTriangles)
         one_large = std::unique_lock<std::mutex>(large_encode);
-      b.payload = encode_draco_chunk(b.mesh, q, kDefaultDracoSpeed, attr_q, &decoded_vertices);
+      b.payload = encode_draco_chunk(b.mesh, q, kDracoMeshEncoder, attr_q, &decoded_vertices);
     }
     ChunkRecord rec = c.cache.write_chunk(index, b.brick, b.payload, decoded_vertices,
                                           b.mesh.triangle_count(), bbox_of(b.mesh));
@@ -134,7 +134,7 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
         const BrickMesh& m = levels[k].mesh;
         const int level = int(k) + 1;
         size_t level_vertices = 0;
-        std::vector<uint8_t> drc = encode_draco_chunk(m, q, kDefaultDracoSpeed, attr_q, &level_vertices);
+        std::vector<uint8_t> drc = encode_draco_chunk(m, q, kDracoMeshEncoder, attr_q, &level_vertices);
         const ChunkRecord l = c.cache.write_chunk(index, b.brick, drc, level_vertices,
                                                   m.triangle_count(), bbox_of(m),
                                                   lod_file_name(index, b.brick, level));

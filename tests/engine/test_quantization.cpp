@@ -6,6 +6,7 @@
 #include <random>
 
 #include "engine/error.h"
+#include "engine/mesh/marching_cubes.h"
 #include "engine/quantization.h"
 
 using namespace surfstream;
@@ -17,14 +18,17 @@ bool is_pow2(double x) {
 }
 }  // namespace
 
-TEST_CASE("quantization: step is the largest power of two <= dx/256", "[cache][quantization]") {
+TEST_CASE("quantization: step is the largest power of two <= dx/32", "[cache][quantization]") {
+  CHECK(kQuantizationCellDivisor == 32.0);
   for (double dx : {0.01, 0.1, 1.0, 0.3, 1.0 / 256, 0.0123456, 7.5}) {
     Lattice lat{{0, 0, 0}, dx};
     Quantization q = make_quantization(lat, {0, 0, 0}, {1, 1, 1});
     INFO("dx = " << dx);
     CHECK(is_pow2(q.step));
-    CHECK(double(q.step) <= dx / 256);
-    CHECK(double(q.step) * 2 > dx / 256);
+    CHECK(double(q.step) <= dx / 32);
+    CHECK(double(q.step) * 2 > dx / 32);
+    // Raw marching-cubes vertices stay >= 2 steps apart (marching_cubes.h).
+    CHECK(MeshingSettings{}.min_edge_fraction * dx >= 2.0 * double(q.step));
   }
 }
 
@@ -64,7 +68,7 @@ TEST_CASE("quantization: origin on the step grid, box covered, bits minimal",
 }
 
 TEST_CASE("quantization: refuses domains that need 2^23 float steps", "[cache][quantization]") {
-  // Huge domain: 2000 units at step 2^-18.
+  // Huge domain: 2000 units at step 2^-15.
   Lattice lat{{0, 0, 0}, 0.001};
   try {
     make_quantization(lat, {-1000, -1000, -1000}, {1000, 1000, 1000});

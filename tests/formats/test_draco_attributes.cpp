@@ -47,7 +47,7 @@ TEST_CASE("draco: vertex attributes decode exactly on the frame's attribute grid
   CHECK(aq[0].range > 0.7f - -1.5f);
   CHECK(aq[0].range < 2.2f * (1.f + 1e-6f));
   CHECK(aq[0].origin == std::array<float, 3>{-1.1f, -1.5f, -0.9f});
-  const std::vector<uint8_t> drc = encode_draco_chunk(m, q, kDefaultDracoSpeed, aq);
+  const std::vector<uint8_t> drc = encode_draco_chunk(m, q, kDracoMeshEncoder, aq);
   DracoAttributeIds ids;
   const DecodedMesh d = decode_draco_chunk(drc, &ids);
   REQUIRE(d.vertex_count() == nv);
@@ -82,10 +82,10 @@ TEST_CASE("draco: vertex attributes decode exactly on the frame's attribute grid
   }
   CHECK(checked == 4 * nv);
   // Deterministic bytes; a mesh without attributes is unchanged by passing quantizations.
-  CHECK(encode_draco_chunk(m, q, kDefaultDracoSpeed, aq) == drc);
+  CHECK(encode_draco_chunk(m, q, kDracoMeshEncoder, aq) == drc);
   BrickMesh plain = m;
   plain.attributes.clear();
-  CHECK(encode_draco_chunk(plain, q, kDefaultDracoSpeed, aq) == encode_draco_chunk(plain, q));
+  CHECK(encode_draco_chunk(plain, q, kDracoMeshEncoder, aq) == encode_draco_chunk(plain, q));
   CHECK(decode_draco_chunk(encode_draco_chunk(plain, q)).attributes.empty());
 }
 
@@ -98,13 +98,13 @@ TEST_CASE("draco: attributes without a quantization or outside it are refused",
   CHECK_THROWS_AS(encode_draco_chunk(m, q), Error);  // no quantization for "density"
   std::vector<AttributeQuantization> aq = {
       make_attribute_quantization("density", 1, {990.f, 0, 0}, {999.f, 0, 0})};
-  CHECK_THROWS_AS(encode_draco_chunk(m, q, kDefaultDracoSpeed, aq), Error);  // 1000 > 999
+  CHECK_THROWS_AS(encode_draco_chunk(m, q, kDracoMeshEncoder, aq), Error);  // 1000 > 999
   aq = {make_attribute_quantization("density", 1, {1000.f, 0, 0}, {1000.f, 0, 0})};
   CHECK(aq[0].range == 1.f);  // constant: range 1, the value decodes exactly
-  const DecodedMesh d = decode_draco_chunk(encode_draco_chunk(m, q, kDefaultDracoSpeed, aq));
+  const DecodedMesh d = decode_draco_chunk(encode_draco_chunk(m, q, kDracoMeshEncoder, aq));
   REQUIRE(d.attributes.size() == 1);
   for (float x : d.attributes[0].values) REQUIRE(x == 1000.f);
   m.attributes[0].values.pop_back();
-  CHECK_THROWS_AS(encode_draco_chunk(m, q, kDefaultDracoSpeed, aq), Error);  // wrong size
+  CHECK_THROWS_AS(encode_draco_chunk(m, q, kDracoMeshEncoder, aq), Error);  // wrong size
   CHECK_THROWS_AS(make_attribute_quantization("v", 3, {0.f, NAN, 0.f}, {1.f, 1.f, 1.f}), Error);
 }

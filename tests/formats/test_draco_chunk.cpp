@@ -165,7 +165,7 @@ TEST_CASE("draco: encoding is deterministic", "[cache][draco]") {
   SimpleMesh s = torus(40, 20);
   Quantization q = quant_for(s.positions, 0.05);
   BrickMesh m1 = to_brick(s), m2 = to_brick(s);
-  for (int speed : {0, 5, kDefaultDracoSpeed, 9}) {
+  for (int speed : {0, 5, 7, 9}) {
     std::vector<uint8_t> a = encode_draco_chunk(m1, q, speed);
     std::vector<uint8_t> b = encode_draco_chunk(m2, q, speed);
     CHECK(a == b);
@@ -289,7 +289,7 @@ TEST_CASE("draco: encode throughput by speed (about 1M triangles)", "[.draco-ben
     for (float& x : s.positions) x += u(rng);
   }
   BrickMesh m = to_brick(s);
-  Quantization q = quant_for(s.positions, 1.0 / 256);  // ~512 cells across, step 2^-16
+  Quantization q = quant_for(s.positions, 1.0 / 256);  // ~512 cells across, step 2^-13
   std::printf("mesh (%s): %zu vertices, %zu triangles, quantization bits %d step %g\n",
               jitter ? "jittered" : "smooth", m.vertex_count(), m.triangle_count(), q.bits,
               double(q.step));
