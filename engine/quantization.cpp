@@ -86,6 +86,14 @@ Quantization make_quantization(const Lattice& lattice, std::array<double, 3> dom
   return q;
 }
 
+double quantization_step(double dx) {
+  int e = 0;
+  std::frexp(dx / kQuantizationCellDivisor, &e);
+  return std::ldexp(1.0, e - 1);
+}
+
+double min_edge_fraction_for(double dx) { return 1.25 * quantization_step(dx) / dx; }
+
 bool same(const Quantization& a, const Quantization& b) {
   return a.bits == b.bits && std::memcmp(&a.range, &b.range, sizeof(float)) == 0 &&
          std::memcmp(&a.step, &b.step, sizeof(float)) == 0 &&

@@ -22,8 +22,15 @@ struct Quantization {
 
 /// Positions' step is the largest power of two ≤ Δx/32, so in (Δx/64, Δx/32]: a vertex is off
 /// by at most Δx/64 (it was Δx/256 until 2026-12-25; docs/performance.md has bytes against
-/// step). MeshingSettings::min_edge_fraction (1/16) keeps raw vertices ≥ 2 steps apart.
+/// step). min_edge_fraction_for(dx) keeps raw vertices ≥ 1.25 steps apart.
 inline constexpr double kQuantizationCellDivisor = 32.0;
+
+/// The step make_quantization uses for cell size dx (the largest power of two ≤ dx/32).
+double quantization_step(double dx);
+/// The marching-cubes clamp ε (MeshingSettings::min_edge_fraction) a job uses: 1.25 steps as a
+/// fraction of dx, in (0.0195, 0.039], so raw vertices on distinct edges lie ≥ 1.25 steps apart
+/// and never quantize together, while a clamped vertex moves by < 0.04 dx.
+double min_edge_fraction_for(double dx);
 
 /// Grid covering the world box [domain_lo, domain_hi] (inclusive) for a lattice.
 /// step = largest power of two ≤ lattice.dx/kQuantizationCellDivisor; origin[a] = step·floor(domain_lo[a]/step), which

@@ -7,6 +7,7 @@
 #include <variant>
 
 #include "engine/mesh/constrained_smoothing.h"
+#include "engine/quantization.h"
 #include "engine/mesh/marching_cubes.h"
 #include "engine/mesh/vertex_attributes.h"
 #include "formats/draco_chunk.h"
@@ -66,7 +67,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
                       {"brick_cells", o.brick_cells ? o.brick_cells : kDefaultBrickCells},
                       {"anchor", o.anchor},
                       {"drop_invalid", o.drop_invalid},
-                      {"min_edge_fraction", MeshingSettings{}.min_edge_fraction},
+                      {"min_edge_fraction", min_edge_fraction_for(o.cell_size * o.particle_radius)},
                       {"draco_speed", kDracoMeshEncoder.speed},
                       {"draco_edgebreaker", kDracoMeshEncoder.edgebreaker},
                       {"draco_position_prediction", kDracoMeshEncoder.position_prediction},

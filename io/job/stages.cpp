@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "engine/error.h"
+#include "engine/quantization.h"
 #include "formats/vdb_boundary.h"
 #include "formats/vdb_field_writer.h"
 
@@ -18,6 +19,7 @@ JobStages::JobStages(const JobSettings& s) : support_radius_(s.support_radius) {
   if (s.grid_smoothing) stages_.node_stages.push_back(&grid_smoothing_.emplace(*s.grid_smoothing));
   if (s.pde_smoothing) stages_.node_stages.push_back(&pde_.emplace(*s.pde_smoothing));
   stages_.normals = s.normals;
+  stages_.meshing.min_edge_fraction = min_edge_fraction_for(s.lattice.dx);
   stages_.sharp_angle = s.sharp_angle;
   if (s.boundary.on) {  // solid_boundary.h: the extension is the last node stage
     const auto& b = s.boundary;

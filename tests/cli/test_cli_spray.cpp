@@ -37,14 +37,15 @@ std::vector<std::string> point_hashes(const fs::path& dir) {
   return h;
 }
 
-/// Every point of a cache frame as a world position (rounded to 1e-4) set.
+/// Every point of a cache frame as a world position (rounded to 1e-3: positions are quantized
+/// at Δx/64 … Δx/32, here 2^-13, and the droplets sit ≥ 4e-4 from a rounding boundary) set.
 std::set<std::array<long, 3>> point_set(const fs::path& dir) {
   ChunkCacheReader r(dir);
   const PointSet p = r.load_frame_points(r.manifest().frames.at(0).index);
   std::set<std::array<long, 3>> s;
   for (size_t i = 0; i < p.size(); ++i)
-    s.insert({std::lround(p.positions[3 * i] * 1e4), std::lround(p.positions[3 * i + 1] * 1e4),
-              std::lround(p.positions[3 * i + 2] * 1e4)});
+    s.insert({std::lround(p.positions[3 * i] * 1e3), std::lround(p.positions[3 * i + 1] * 1e3),
+              std::lround(p.positions[3 * i + 2] * 1e3)});
   return s;
 }
 
@@ -63,8 +64,8 @@ TEST_CASE("cli: --spray on the spray scene: one mesh component, every droplet a 
     while (g.next(b, 4096))
       for (size_t i = 0; i < b.size(); ++i)
         if (b.y[i] > 0.1)
-          droplets.insert({std::lround(b.x[i] * 1e4), std::lround(b.y[i] * 1e4),
-                           std::lround(b.z[i] * 1e4)});
+          droplets.insert({std::lround(b.x[i] * 1e3), std::lround(b.y[i] * 1e3),
+                           std::lround(b.z[i] * 1e3)});
   }
   REQUIRE(droplets.size() == 25);
 

@@ -108,7 +108,8 @@ TEST_CASE("cli: a memory limit too small for one brick names the smallest workab
 
 TEST_CASE("cli: a full disk gives a clear error and no complete frame", "[cli][outofcore][disk]") {
   fs::path mnt = fresh_dir("tinydisk");
-  if (std::system(("mount -t tmpfs -o size=1M tmpfs " + mnt.string() + " 2>/dev/null").c_str()) !=
+  // 512 KiB: the 200k dam break's cache (~0.8 MB since the Δx/32 quantization) must not fit.
+  if (std::system(("mount -t tmpfs -o size=512k tmpfs " + mnt.string() + " 2>/dev/null").c_str()) !=
       0) {
     WARN("SKIP: cannot mount a small tmpfs here (needs root)");
     return;

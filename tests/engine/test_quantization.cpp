@@ -27,8 +27,12 @@ TEST_CASE("quantization: step is the largest power of two <= dx/32", "[cache][qu
     CHECK(is_pow2(q.step));
     CHECK(double(q.step) <= dx / 32);
     CHECK(double(q.step) * 2 > dx / 32);
-    // Raw marching-cubes vertices stay >= 2 steps apart (marching_cubes.h).
-    CHECK(MeshingSettings{}.min_edge_fraction * dx >= 2.0 * double(q.step));
+    CHECK(quantization_step(dx) == double(q.step));
+    // Raw marching-cubes vertices stay >= 1.25 steps apart (a job's clamp), >= 1 step at the
+    // engine default; a clamped vertex moves < 0.04 dx.
+    CHECK(min_edge_fraction_for(dx) * dx >= 1.2499 * double(q.step));
+    CHECK(min_edge_fraction_for(dx) <= 1.25 / 32);
+    CHECK(MeshingSettings{}.min_edge_fraction * dx >= double(q.step));
   }
 }
 

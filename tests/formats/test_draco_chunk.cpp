@@ -82,7 +82,7 @@ TEST_CASE("draco: tiny steps and offsets stay on the exact grid", "[cache][draco
   // step 2^-22 < 1e-6: Draco 1.5.5's own "%f" formatting of the explicit origin/range would
   // move the grid by several steps; encode_draco_chunk must pass them exactly.
   SimpleMesh s = sphere(6, 0.002f, {0.0123457f, -0.0071f, 0.33333f});
-  Quantization q = quant_for(s.positions, 1e-4);
+  Quantization q = quant_for(s.positions, 1e-5);
   REQUIRE(q.step < 1e-6f);
   DecodedMesh d = decode_draco_chunk(encode_draco_chunk(to_brick(s), q));
   std::set<P3> expect;
