@@ -103,8 +103,9 @@ TEST_CASE("cli: constrained smoothing brings the real dam break into the envelop
         p.push_back(x);
     }
   NearestParticle np(p, 2 * r);
-  // The decoded chunks are quantized (the frame's grid step, ~0.002 r here): allow it.
-  const double tol = 2e-3 * r;
+  // The decoded chunks are quantized (half the frame's grid step, 2^-14 = 0.0068 r here):
+  // allow it.
+  const double tol = 1e-2 * r;
   // The unsmoothed run, measured the same way.
   reconstruct(file.string() + " -r 0.009 --clip-box 1.3,0,-0.8,2,2.5,0.8 "
               "--constrained-smoothing 0 -o " + (d / "raw").string());
@@ -134,8 +135,8 @@ TEST_CASE("cli: constrained smoothing brings the real dam break into the envelop
   // box allows, or were sent back to raw by the collapse rule (docs/methods.md).
   CHECK(raw_out > 0);
   CHECK(out * 3 < raw_out);
-  CHECK(dmin >= raw_min);
-  CHECK(dmax <= raw_max);
+  CHECK(dmin >= raw_min - tol);
+  CHECK(dmax <= raw_max + tol);
   fs::remove_all(d);
 }
 
