@@ -48,14 +48,13 @@ def loadavg():
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--build", default="build/release")
-    ap.add_argument("--threads", type=int, default=0)
-    ap.add_argument("--tmp", default="/tmp")
-    ap.add_argument("--data-dir", default=os.environ.get("SURFSTREAM_DATA_DIR",
-                                                         os.path.join(REPO, "..", "shared", "data")))
-    ap.add_argument("--frames", default="", help="comma-separated subset of frame names")
-    ap.add_argument("--json", help="write the raw per-run records here")
+    data = os.environ.get("SURFSTREAM_DATA_DIR", os.path.join(REPO, "..", "shared", "data"))
+    for flag, kw in (("--runs", {"type": int, "default": 3}), ("--build", {"default": "build/release"}),
+                     ("--threads", {"type": int, "default": 0}), ("--tmp", {"default": "/tmp"}),
+                     ("--data-dir", {"default": data}),
+                     ("--frames", {"default": "", "help": "comma-separated subset of frame names"}),
+                     ("--json", {"help": "write the raw per-run records here"})):
+        ap.add_argument(flag, **kw)
     a = ap.parse_args()
     build = a.build if os.path.isabs(a.build) else os.path.join(REPO, a.build)
     ss, peer = (os.path.join(build, b) for b in ("surfstream", "openvdb_peer"))
