@@ -2,7 +2,8 @@
 //
 //   draco_sweep OUTDIR [--frame F] [--reps 5] [--order pipeline|decoded]
 //               CONFIG...     CONFIG = speed[/eb[/pred[/div]]] (eb, pred: -1 = Draco's
-//               choice; div: position step = the largest power of two <= dx/div, default 32)
+//               choice; div: position step = dx/div on the lattice-aligned grid, default N;
+//               the source cache's own grid must be finer than div's for a fair figure)
 //
 // Decodes every mesh chunk of the frame once, restores the pipeline's vertex order (ascending
 // lattice edge, rebuilt from the decoded positions; `--order decoded` keeps Draco's), then per
@@ -136,7 +137,8 @@ int main(int argc, char** argv) {
                                  q0.origin[2] + q0.range};
   for (const Config& c : configs) {
     Lattice scaled = lat;
-    scaled.dx = lat.dx * kQuantizationCellDivisor / c.div;  // make_quantization: pow2 <= dx/D
+    scaled.dx = lat.dx * kQuantizationCellDivisor / c.div;  // make_quantization: step dx/D
+    scaled.anchor = lat.anchor;
     const Quantization q = make_quantization(scaled, lo, hi);
     double best = 1e300;
     size_t bytes = 0;

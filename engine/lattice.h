@@ -17,7 +17,7 @@ using Index3 = std::array<int64_t, 3>;
 ///   bits 22..41  y index of the lower endpoint + 2^19
 ///   bits 42..61  z index of the lower endpoint + 2^19
 /// so node indices must lie in [-2^19, 2^19 - 2]. Sorting keys orders edges z-major.
-/// The quantization limit (2^23 float steps of at most Δx/32) is tighter than this range,
+/// The quantization limit (2^23 float steps of Δx/80) is tighter than this range,
 /// so a valid configuration always fits; Lattice::check_range enforces it anyway.
 inline constexpr int kEdgeKeyBitsPerAxis = 20;
 inline constexpr int64_t kEdgeKeyBias = int64_t(1) << (kEdgeKeyBitsPerAxis - 1);

@@ -41,10 +41,7 @@ Quantization make_quantization(const Lattice& lattice, std::array<double, 3> dom
       throw Error(Stage::lattice, "quantization: invalid domain " + fmt_box(domain_lo, domain_hi));
   }
 
-  // Largest power of two <= dx/D: dx/D = f·2^e with f in [0.5, 1) -> 2^(e-1). Exact.
-  int e = 0;
-  std::frexp(dx / kQuantizationCellDivisor, &e);
-  const double step = std::ldexp(1.0, e - 1);
+  const double step = quantization_step(dx);
   if (step < double(std::numeric_limits<float>::min()) ||
       step > double(std::numeric_limits<float>::max()) / 4)
     throw Error(Stage::lattice, "quantization: cell size out of float range");
@@ -54,19 +51,21 @@ Quantization make_quantization(const Lattice& lattice, std::array<double, 3> dom
       " — float32 positions would merge quantization steps; limit the domain with --clip-box or "
       "--domain, or move --anchor next to the particles";
 
+  // The grid holds every lattice plane anchor + i·dx exactly (i·N steps from the anchor).
   Quantization q;
   q.step = float(step);
   double origin[3];
   double need = 0.0;  // steps needed above origin on the widest axis
   for (int a = 0; a < 3; ++a) {
-    const double k = std::floor(domain_lo[a] / step);
-    if (std::fabs(k) >= kLimit)
+    const double k = std::floor((domain_lo[a] - lattice.anchor[a]) / step);
+    origin[a] = lattice.anchor[a] + k * step;
+    if (std::fabs(origin[a] / step) >= kLimit)
       throw Error(Stage::lattice, "quantization: domain " + fmt_box(domain_lo, domain_hi) +
                                       " lies more than 2^23 steps of " + num(step) +
                                       " from the origin" + advice);
-    origin[a] = k * step + 0.0;  // +0.0 turns -0 into +0; exact: |k| < 2^23, step a power of two
-    q.origin[a] = float(origin[a]);
-    need = std::max(need, std::ceil((domain_hi[a] - origin[a]) / step));
+    q.origin[a] = float(origin[a]) + 0.0f;  // +0.0 turns -0 into +0
+    if (double(q.origin[a]) > origin[a]) q.origin[a] = std::nextafter(q.origin[a], -INFINITY);
+    need = std::max(need, std::ceil((domain_hi[a] - double(q.origin[a])) / step) + 1.0);
   }
   int bits = 1;
   while (bits <= 31 && std::ldexp(1.0, bits) - 1.0 < need) ++bits;
@@ -82,17 +81,17 @@ Quantization make_quantization(const Lattice& lattice, std::array<double, 3> dom
                       " at origin " + num(origin[a]) + " (>= 2^23 steps)" + advice);
   }
   q.bits = bits;
-  q.range = float(range);  // exact: 2^bits - 1 < 2^23
+  q.range = float(range);
   return q;
 }
 
 double quantization_step(double dx) {
-  int e = 0;
-  std::frexp(dx / kQuantizationCellDivisor, &e);
-  return std::ldexp(1.0, e - 1);
+  return dx / kQuantizationCellDivisor;
 }
 
-double min_edge_fraction_for(double dx) { return 1.25 * quantization_step(dx) / dx; }
+double min_edge_fraction_for(double dx) {
+  return std::max(1.0 / 64.0, 0.75 * quantization_step(dx) / dx);
+}
 
 bool same(const Quantization& a, const Quantization& b) {
   return a.bits == b.bits && std::memcmp(&a.range, &b.range, sizeof(float)) == 0 &&

@@ -10,32 +10,35 @@
 namespace surfstream {
 
 /// Positions (world units, same frame as BrickMesh::positions) are stored as
-/// origin + q·step, q ∈ [0, 2^bits − 1] per axis. step is a power of two and origin is an exact
-/// float multiple of step, so every decoded value origin + q·step is exactly representable:
+/// origin + q·step, q ∈ [0, 2^bits − 1] per axis. step = Δx/N exactly and origin lies on the
+/// lattice's step grid (anchor + m·step), so every lattice plane anchor + i·Δx is a grid value
+/// (q = i·N − m): the two coordinates of a marching-cubes vertex that lie on lattice planes are
+/// quantized without error. Decoding is Draco's float arithmetic on (q, origin, range) alone, so
 /// two chunks with the same Quantization decode an identical input float to an identical float.
 struct Quantization {
   std::array<float, 3> origin{0.f, 0.f, 0.f};
   float range = 0.f;  ///< step · (2^bits − 1); the same for all three axes
   int bits = 0;       ///< 1..23 in practice (Draco allows up to 30)
-  float step = 0.f;   ///< largest power of two ≤ Δx/kQuantizationCellDivisor
+  float step = 0.f;   ///< Δx/kQuantizationCellDivisor (rounded to float; informational)
 };
 
-/// Positions' step is the largest power of two ≤ Δx/32, so in (Δx/64, Δx/32]: a vertex is off
-/// by at most Δx/64 (it was Δx/256 until 2026-12-25; docs/performance.md has bytes against
-/// step). min_edge_fraction_for(dx) keeps raw vertices ≥ 1.25 steps apart.
-inline constexpr double kQuantizationCellDivisor = 32.0;
+/// N: positions' step is Δx/N, so a vertex is off by at most Δx/160 along its lattice edge and
+/// not at all across it (the grid was the largest power of two ≤ Δx/256 until 2026-12-25:
+/// docs/performance.md has bytes and the rigid-motion residual against the step).
+inline constexpr double kQuantizationCellDivisor = 80.0;
 
-/// The step make_quantization uses for cell size dx (the largest power of two ≤ dx/32).
+/// The step make_quantization uses for cell size dx: dx/N.
 double quantization_step(double dx);
-/// The marching-cubes clamp ε (MeshingSettings::min_edge_fraction) a job uses: 1.25 steps as a
-/// fraction of dx, in (0.0195, 0.039], so raw vertices on distinct edges lie ≥ 1.25 steps apart
-/// and never quantize together, while a clamped vertex moves by < 0.04 dx.
+/// The marching-cubes clamp ε (MeshingSettings::min_edge_fraction) a job uses: 1/64 (the
+/// engine default), at least 0.75 steps. Raw vertices on distinct edges that share a node then
+/// differ by ≥ ε > half a step in a coordinate the other holds on a lattice plane, so they never
+/// quantize together (welding by exact position and the smoothing collapse rule rely on it).
 double min_edge_fraction_for(double dx);
 
 /// Grid covering the world box [domain_lo, domain_hi] (inclusive) for a lattice.
-/// step = largest power of two ≤ lattice.dx/kQuantizationCellDivisor; origin[a] = step·floor(domain_lo[a]/step), which
-/// equals anchor[a] + m·step (m integer) whenever the anchor lies on the step grid; bits is the
-/// smallest count with origin + step·(2^bits − 1) ≥ domain_hi on every axis.
+/// step = lattice.dx/kQuantizationCellDivisor; origin[a] = anchor[a] + step·floor((domain_lo[a] −
+/// anchor[a])/step) (as float); bits is the smallest count with origin + step·(2^bits − 2) ≥
+/// domain_hi on every axis (one step of margin for the float origin and range).
 /// Throws Error(Stage::lattice) for a bad box/Δx, when (|origin| + range)/step ≥ 2^23 on any axis
 /// (float32 could no longer hold every step) or when bits would exceed 30.
 Quantization make_quantization(const Lattice& lattice, std::array<double, 3> domain_lo,

@@ -16,10 +16,11 @@ struct MeshingSettings {
   /// Iso value of the field; inside is φ < iso. Units: those of the field.
   float iso = 0.0f;
   /// ε, the smallest crossing parameter along an edge, as a fraction of Δx. Jobs use
-  /// min_edge_fraction_for(Δx) (quantization.h): 1.25 quantization steps, so two raw vertices
-  /// never quantize together and welding decoded chunks by exact position can never merge
-  /// them. The default, 1/32, is ≥ 1 step for any Δx. Range (0, 0.25).
-  double min_edge_fraction = 1.0 / 32.0;
+  /// min_edge_fraction_for(Δx) (quantization.h), which is this default, 1/64 — 1.25 steps of the
+  /// Δx/80 grid, which holds the lattice planes exactly: two raw vertices on distinct edges,
+  /// ≥ ε from the node they share, never quantize together, so welding decoded chunks by exact
+  /// position can never merge them. Range (0, 0.25).
+  double min_edge_fraction = 1.0 / 64.0;
 };
 
 /// Meshes cells [cell_lo, cell_lo + cell_count) of the node grid `phi` (x fastest, over

@@ -1,5 +1,6 @@
-// Quantization grid math: power-of-two steps, exact float grid, Draco-compatible range, and the
-// 2^23-step refusal for huge domains or far anchors.
+// Quantization grid math: the step Δx/N on the lattice-aligned grid (lattice planes quantize
+// exactly), Draco-compatible range, the clamp ε, and the 2^23-step refusal for huge domains or
+// far anchors.
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -12,31 +13,30 @@
 using namespace surfstream;
 
 namespace {
-bool is_pow2(double x) {
-  int e;
-  return std::frexp(x, &e) == 0.5;
+// Draco's quantizer (AttributeQuantizationTransform / Quantizer::QuantizeFloat), in float.
+double draco_scaled(const Quantization& q, int axis, float x) {
+  const float inverse_delta = float((uint32_t(1) << q.bits) - 1) / q.range;
+  return double((x - q.origin[axis]) * inverse_delta);
 }
 }  // namespace
 
-TEST_CASE("quantization: step is the largest power of two <= dx/32", "[cache][quantization]") {
-  CHECK(kQuantizationCellDivisor == 32.0);
-  for (double dx : {0.01, 0.1, 1.0, 0.3, 1.0 / 256, 0.0123456, 7.5}) {
+TEST_CASE("quantization: step is dx/80, the clamp keeps raw vertices apart",
+          "[cache][quantization]") {
+  CHECK(kQuantizationCellDivisor == 80.0);
+  for (double dx : {0.01, 0.1, 1.0, 0.3, 1.0 / 256, 0.0123456, 7.5, 0.0045}) {
     Lattice lat{{0, 0, 0}, dx};
     Quantization q = make_quantization(lat, {0, 0, 0}, {1, 1, 1});
     INFO("dx = " << dx);
-    CHECK(is_pow2(q.step));
-    CHECK(double(q.step) <= dx / 32);
-    CHECK(double(q.step) * 2 > dx / 32);
-    CHECK(quantization_step(dx) == double(q.step));
-    // Raw marching-cubes vertices stay >= 1.25 steps apart (a job's clamp), >= 1 step at the
-    // engine default; a clamped vertex moves < 0.04 dx.
-    CHECK(min_edge_fraction_for(dx) * dx >= 1.2499 * double(q.step));
-    CHECK(min_edge_fraction_for(dx) <= 1.25 / 32);
-    CHECK(MeshingSettings{}.min_edge_fraction * dx >= double(q.step));
+    CHECK(q.step == float(dx / 80));
+    CHECK(quantization_step(dx) == dx / 80);
+    // The job's clamp is the engine default, > 0.75 steps: raw vertices on distinct edges
+    // differ by more than half a step where the other lies on a lattice plane.
+    CHECK(min_edge_fraction_for(dx) == MeshingSettings{}.min_edge_fraction);
+    CHECK(min_edge_fraction_for(dx) * dx >= 0.75 * double(q.step));
   }
 }
 
-TEST_CASE("quantization: origin on the step grid, box covered, bits minimal",
+TEST_CASE("quantization: origin on the lattice's step grid, planes exact, box covered",
           "[cache][quantization]") {
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> u(-50, 50), w(0, 20);
@@ -45,28 +45,27 @@ TEST_CASE("quantization: origin on the step grid, box covered, bits minimal",
     std::array<double, 3> lo{u(rng), u(rng), u(rng)}, hi;
     for (int a = 0; a < 3; ++a) hi[a] = lo[a] + w(rng) * (a + 1) / 3;
     Quantization q = make_quantization(lat, lo, hi);
-    const double step = q.step;
+    const double step = lat.dx / kQuantizationCellDivisor;
     bool needs_all_bits = false;
     for (int a = 0; a < 3; ++a) {
       const double o = q.origin[a];
       CHECK(o <= lo[a]);
-      CHECK(o > lo[a] - step);
-      CHECK(std::floor(o / step) == o / step);  // exact multiple of step
+      CHECK(o > lo[a] - step * 1.001);
+      const double m = (o - lat.anchor[a]) / step;  // the anchor is on the grid
+      CHECK(std::fabs(m - std::round(m)) < 1e-2);
       CHECK(o + double(q.range) >= hi[a]);
-      if (o + step * (std::ldexp(1.0, q.bits - 1) - 1) < hi[a]) needs_all_bits = true;
+      if (o + step * (std::ldexp(1.0, q.bits - 1) - 2) < hi[a]) needs_all_bits = true;
+      // Every lattice plane inside the box quantizes (Draco's float arithmetic) to within
+      // 1 % of a step of an integer: its coordinate is exact on the grid.
+      for (int64_t i = int64_t(std::ceil((lo[a] - lat.anchor[a]) / lat.dx));
+           lat.world(a, i) <= hi[a]; i += 7) {
+        const double s = draco_scaled(q, a, float(lat.world(a, i)));
+        CHECK(std::fabs(s - std::round(s)) < 1e-2);
+      }
     }
     CHECK((q.bits == 1 || needs_all_bits));
-    CHECK(double(q.range) == step * (std::ldexp(1.0, q.bits) - 1));
-    // Draco's dequantizer: delta = range / (2^bits - 1) (float) must be exactly step.
-    const float delta = q.range / float((1u << q.bits) - 1);
-    CHECK(delta == q.step);
-    // Every grid value origin + n·step is exactly a float.
-    std::uniform_int_distribution<uint32_t> n(0, (1u << q.bits) - 1);
-    for (int k = 0; k < 20; ++k) {
-      const uint32_t m = n(rng);
-      const float f = float(m) * delta + q.origin[0];
-      CHECK(double(f) == double(q.origin[0]) + double(m) * step);
-    }
+    CHECK(std::fabs(double(q.range) - step * (std::ldexp(1.0, q.bits) - 1)) <=
+          1e-6 * double(q.range));
     CHECK(contains(q, lo, hi));
   }
 }

@@ -79,8 +79,8 @@ TEST_CASE("draco: closed mesh round trip within step/2 and closed after welding"
 }
 
 TEST_CASE("draco: tiny steps and offsets stay on the exact grid", "[cache][draco]") {
-  // step 2^-22 < 1e-6: Draco 1.5.5's own "%f" formatting of the explicit origin/range would
-  // move the grid by several steps; encode_draco_chunk must pass them exactly.
+  // step dx/80 = 1.25e-7 < 1e-6: Draco 1.5.5's own "%f" formatting of the explicit
+  // origin/range would move the grid by several steps; encode_draco_chunk must pass them exactly.
   SimpleMesh s = sphere(6, 0.002f, {0.0123457f, -0.0071f, 0.33333f});
   Quantization q = quant_for(s.positions, 1e-5);
   REQUIRE(q.step < 1e-6f);
@@ -92,7 +92,7 @@ TEST_CASE("draco: tiny steps and offsets stay on the exact grid", "[cache][draco
   CHECK(position_set(d.positions) == expect);
   for (size_t i = 0; i < d.positions.size(); ++i) {
     const double n = (double(d.positions[i]) - double(q.origin[i % 3])) / double(q.step);
-    CHECK(n == std::floor(n));
+    CHECK(std::fabs(n - std::round(n)) < 1e-3);
   }
 }
 
