@@ -52,8 +52,10 @@ inline void node_range(float u, float hw, int64_t count, int64_t& lo, int64_t& h
 /// Calls row(offset, i0, i1, dy, dz, a) for every node row (j, k) of the box that the sphere of
 /// radius R (world, R2 = R·R as float) around (px, py, pz) touches; dy = py − y_j, dz = pz − z_k,
 /// a = dy² + dz² (float), [i0, i1] the padded x range. Same bounds logic as the ZB05 scatter.
+/// Always inlined, so a row lambda compiled for a wider SIMD target (row_kernels.inc) inlines
+/// into it in turn.
 template <class Row>
-inline void for_each_sphere_row(const NodeAxes& n, float px, float py, float pz, float R2,
+__attribute__((always_inline)) inline void for_each_sphere_row(const NodeAxes& n, float px, float py, float pz, float R2,
                                 float Rn, Row&& row) {
   const float ux = px * n.inv_dx - n.lo_n[0], uy = py * n.inv_dx - n.lo_n[1],
               uz = pz * n.inv_dx - n.lo_n[2];

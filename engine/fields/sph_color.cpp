@@ -21,7 +21,8 @@ namespace {
 #define SURFSTREAM_ROWS "engine/fields/sph_color_rows.inc"
 #include "engine/fields/row_kernels.inc"
 
-using RowFn = void (*)(float*, const float*, int, int, float, float, float, float);
+using ScatterFn = void (*)(float*, const scatter::NodeAxes&, const LatticeParticles&,
+                          const std::vector<uint32_t>&, float, float, float);
 
 }  // namespace
 
@@ -76,17 +77,8 @@ void SphColorField::evaluate(const Lattice& lattice, const NodeBox& box,
     const float R2 = float(h * h);
     const float invH = float(1.0 / h);
     const float Rn = float(h / lattice.dx);
-    static const RowFn row_kernel = simd::use_avx2() ? k_avx2::sph_row : k_sse::sph_row;
-    for (size_t t = 0; t < active.size(); ++t) {
-      const uint32_t q = active[t];
-      const float px = p.x[q], py = p.y[q], pz = p.z[q];
-      const float weight = p.quantities[q];
-      scatter::for_each_sphere_row(nodes, px, py, pz, R2, Rn,
-                                   [&](size_t row, int i0, int i1, float, float, float a) {
-                                     row_kernel(c + row, nodes.x.data(), i0, i1, px, a, invH,
-                                                weight);
-                                   });
-    }
+    static const ScatterFn scatter_all = simd::use_avx2() ? k_avx2::sph_scatter : k_sse::sph_scatter;
+    scatter_all(c, nodes, p, active, R2, Rn, invH);
   }
   const float iso_c = float(settings_.iso_color);
   for (int64_t row = 0; row < nodes.ny * nodes.nz; ++row)
