@@ -103,7 +103,7 @@ TEST_CASE("cli: constrained smoothing brings the real dam break into the envelop
         p.push_back(x);
     }
   NearestParticle np(p, 2 * r);
-  // The decoded chunks are quantized (half the frame's grid step, 2^-14 = 0.0068 r here):
+  // The decoded chunks are quantized (half the frame's grid step Δx/80 along an edge):
   // allow it.
   const double tol = 1e-2 * r;
   // The unsmoothed run, measured the same way.

@@ -38,7 +38,7 @@ std::vector<std::string> point_hashes(const fs::path& dir) {
 }
 
 /// Every point of a cache frame as a world position (rounded to 1e-3: positions are quantized
-/// at Δx/64 … Δx/32, here 2^-13, and the droplets sit ≥ 4e-4 from a rounding boundary) set.
+/// at Δx/80, and the droplets sit ≥ 4e-4 from a rounding boundary) set.
 std::set<std::array<long, 3>> point_set(const fs::path& dir) {
   ChunkCacheReader r(dir);
   const PointSet p = r.load_frame_points(r.manifest().frames.at(0).index);

@@ -50,17 +50,21 @@ TEST_CASE("quantization: origin on the lattice's step grid, planes exact, box co
     for (int a = 0; a < 3; ++a) {
       const double o = q.origin[a];
       CHECK(o <= lo[a]);
-      CHECK(o > lo[a] - step * 1.001);
-      const double m = (o - lat.anchor[a]) / step;  // the anchor is on the grid
-      CHECK(std::fabs(m - std::round(m)) < 1e-2);
+      // float origin: within float resolution (one float ulp, |o| < 64 here) of the anchor's
+      // step grid.
+      const double res = 4e-6;
+      CHECK(o > lo[a] - step - res);
+      const double m = (o - lat.anchor[a]) / step;
+      CHECK(std::fabs(m - std::round(m)) * step <= res);
       CHECK(o + double(q.range) >= hi[a]);
       if (o + step * (std::ldexp(1.0, q.bits - 1) - 2) < hi[a]) needs_all_bits = true;
-      // Every lattice plane inside the box quantizes (Draco's float arithmetic) to within
-      // 1 % of a step of an integer: its coordinate is exact on the grid.
+      // Every lattice plane inside the box quantizes (Draco's float arithmetic) to an integer
+      // up to float resolution (the plane's float coordinate, the float origin and Draco's
+      // float product each round): far from half a step, so it lands exactly on its grid value.
       for (int64_t i = int64_t(std::ceil((lo[a] - lat.anchor[a]) / lat.dx));
            lat.world(a, i) <= hi[a]; i += 7) {
         const double s = draco_scaled(q, a, float(lat.world(a, i)));
-        CHECK(std::fabs(s - std::round(s)) < 1e-2);
+        CHECK(std::fabs(s - std::round(s)) < 0.25);
       }
     }
     CHECK((q.bits == 1 || needs_all_bits));
