@@ -39,7 +39,11 @@ TEST_CASE("draco points: exact quantized positions and attributes", "[draco][spr
       const int32_t k = int32_t(std::floor((p.positions[i] - q.origin[a]) * inv + 0.5f));
       wrong += d.positions[i] != float(k) * delta + q.origin[a];
       const double g = (double(d.positions[i]) - double(q.origin[a])) / double(q.step);
-      off_grid += g != std::round(g);
+      // The Δx/80 step is not a power of two: a decoded value is its grid value up to float
+      // rounding of q·delta + origin (about one ulp of each).
+      const auto ulp = [](float x) { return double(std::nextafter(std::fabs(x), INFINITY)) - std::fabs(x); };
+      off_grid += std::fabs(g - std::round(g)) * double(q.step) >
+                  2.0 * (ulp(d.positions[i]) + ulp(q.origin[a]));
       far += std::abs(double(d.positions[i]) - double(p.positions[i])) > q.step;
     }
     CHECK(wrong == 0);
