@@ -30,10 +30,10 @@ struct DracoEncoderSettings {
                                  ///< 1 parallelogram, 4 constrained multi-parallelogram
 };
 
-/// The mesh chunks' encoder: speed 9 with valence edgebreaker and constrained multi-parallelogram
-/// prediction of positions — on the lattice-aligned grid (quantization.h) ~10 % smaller than
-/// difference prediction for ~2× the encoder's CPU (docs/performance.md has the measurements).
-inline constexpr DracoEncoderSettings kDracoMeshEncoder{9, 2, 4};
+/// The mesh chunks' encoder: speed 9 with valence edgebreaker and difference prediction of
+/// positions on the lattice-aligned grid (quantization.h). Constrained multi-parallelogram ({9, 2,
+/// 4}) is ~9 % smaller for ~2× the encoder's CPU: not taken (docs/performance.md).
+inline constexpr DracoEncoderSettings kDracoMeshEncoder{9, 2, 0};
 
 /// Encodes positions (explicit quantization q), normals when present, every mesh attribute
 /// (explicit quantization: the entry of `attributes` with its name, which must exist with the
