@@ -13,6 +13,7 @@
 #include "cache_helpers.h"
 #include "cli_helpers.h"
 #include "engine/mesh/mesh_topology.h"
+#include "../slab_top.h"
 
 using namespace surfstream;
 using namespace surfstream::testing;
@@ -89,17 +90,7 @@ TEST_CASE("cli: the quality recipe: a jittered slab comes out with a flat top",
     reconstruct((d / "slab.ply").string() + " -r 0.01 -o " + (d / "c").string() + args);
     const DecodedMesh m = welded(d / "c");
     CHECK(analyze_mesh(m.positions, m.triangles).closed_manifold);
-    double sum = 0, sum2 = 0;
-    size_t n = 0;
-    for (size_t v = 0; v < m.positions.size() / 3; ++v) {  // 8 r from every rim
-      const double x = m.positions[3 * v], y = m.positions[3 * v + 1], z = m.positions[3 * v + 2];
-      if (x < 8 * kR || x > 38 * kR || y < 8 * kR || y > 38 * kR || z < top) continue;
-      const double h = (z - (top + kR)) / kR;
-      sum += h, sum2 += h * h, ++n;
-    }
-    REQUIRE(n > 100);
-    const double mean = sum / double(n);
-    return std::pair{mean, std::sqrt(std::max(0.0, sum2 / double(n) - mean * mean))};
+    return testing::slab_top_stats(m.positions, top, kR);
   };
   const auto [mean, std] = stats(kRecipe);
   const auto [zmean, zstd] = stats(" --method zb05");

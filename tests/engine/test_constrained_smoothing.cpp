@@ -17,6 +17,7 @@
 #include "engine_helpers.h"
 #include "smoothed_run.h"
 #include "../nearest_particle.h"
+#include "../slab_top.h"
 
 using namespace surfstream;
 using namespace surfstream::testing;
@@ -99,22 +100,6 @@ size_t out_of_band(const KeyedMesh& m, const World& w, const MeshSmoothingSettin
   return outside;
 }
 
-// Mean and std (units of r) of the top-face heights against top + half a spacing, away from
-// the rims (8 r from every side of the 24 × 24 slab).
-std::pair<double, double> top_face_stats(const KeyedMesh& k, double top) {
-  double sum = 0, sum2 = 0;
-  size_t n = 0;
-  for (size_t v = 0; v < k.positions.size() / 3; ++v) {
-    const double x = k.positions[3 * v], y = k.positions[3 * v + 1], z = k.positions[3 * v + 2];
-    if (x < 8 * kR || x > 38 * kR || y < 8 * kR || y > 38 * kR || z < top) continue;
-    const double h = (z - (top + kR)) / kR;
-    sum += h, sum2 += h * h, ++n;
-  }
-  REQUIRE(n > 100);
-  const double mean = sum / double(n);
-  return {mean, std::sqrt(std::max(0.0, sum2 / double(n) - mean * mean))};
-}
-
 World lattice_box(int nx, int ny, int nz, std::array<double, 3> o) {
   World w;
   for (int k = 0; k < nz; ++k)
@@ -170,7 +155,7 @@ TEST_CASE("constrained smoothing: a jittered slab is flat at its top layer + hal
   const KeyedMesh m = run_constrained(w, 1 << 12, s);
   CHECK(analyze_mesh(m.positions, m.indices).closed_manifold);
   require_in_band(m, w, s);
-  auto stats = [&](const KeyedMesh& k) { return top_face_stats(k, top); };
+  auto stats = [&](const KeyedMesh& k) { return testing::slab_top_stats(k.positions, top, kR); };
   const auto [raw_mean, raw_std] = stats(raw);
   const auto [mean25, std25] = stats(m25);
   const auto [mean, std] = stats(m);
@@ -302,7 +287,7 @@ TEST_CASE("constrained chebyshev: a jittered slab's top stays at its top layer +
   // 0.05 r (std 0.124 → 0.141 r at 48 steps); its mean lies at the top layer + half a spacing.
   double top = 0;
   const World w = jittered_slab(top);
-  auto stats = [&](const KeyedMesh& k) { return top_face_stats(k, top); };
+  auto stats = [&](const KeyedMesh& k) { return testing::slab_top_stats(k.positions, top, kR); };
   const MeshSmoothingSettings s = chebyshev(48);
   const KeyedMesh m = run_constrained(w, 1 << 12, s);
   CHECK(analyze_mesh(m.positions, m.indices).closed_manifold);
