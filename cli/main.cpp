@@ -1,7 +1,8 @@
 // surfstream — the command-line front end: parses options, runs a job, prints a summary.
 // Subcommands: reconstruct, export, info, verify, demo, serve (cli/serve_command.h). Errors
 // print one line "surfstream: <stage>: …" and exit 1 for bad input/settings/output, 2 for a
-// malformed command line ("usage"), and 130/143 after SIGINT/SIGTERM (the cache is resumable).
+// malformed command line ("usage"), and 130/143 after SIGINT/SIGTERM (the cache is resumable);
+// an input that crashes libhdf5 or OpenVDB gives one "surfstream: input:" line and exit 1.
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <cstdio>
@@ -14,6 +15,7 @@
 #include "io/atomic_file.h"
 #include "io/chunk_cache.h"
 #include "io/job/shard.h"
+#include "io/job/signals.h"
 #include "io/mpi/mpi_session.h"
 #include "io/memory_budget.h"
 #include "io/mesh_export.h"
@@ -465,6 +467,7 @@ int run_main(int argc, char** argv) {
 
 int main(int argc, char** argv) {
   mpi_start_if_launched(&argc, &argv);  // only under mpirun with more than one rank
+  install_fatal_signal_report();         // a library crashing on an input: one line, exit 1
   const int code = run_main(argc, argv);
   mpi_finish(code);
   return code;

@@ -9,6 +9,7 @@
 
 #include "formats/byte_stream.h"
 #include "formats/region_stream.h"
+#include "formats/upstream_call.h"
 
 namespace surfstream {
 namespace {
@@ -107,7 +108,9 @@ struct Column {
 
 class Hdf5Reader final : public ParticleReader {
  public:
-  Hdf5Reader(const std::string& path, const std::string& object) : path_(path), prefix_(path + ": hdf5") {
+  Hdf5Reader(const std::string& path, const std::string& object)
+      : path_(path), prefix_(path + ": hdf5"), report_(upstream_call_line("libhdf5", prefix_)) {
+    UpstreamCall span(report_);
     file_ = open_file(path, prefix_);
     std::string obj = object;
     if (obj.empty()) {
@@ -158,6 +161,7 @@ class Hdf5Reader final : public ParticleReader {
   const ParticleFileInfo& info() const override { return info_; }
 
   size_t read(ParticleBlock& b, size_t max_count) override {
+    UpstreamCall span(report_);
     b.clear();
     const uint64_t n = pos_[0].rows;
     const size_t k = size_t(std::min<uint64_t>(std::min<uint64_t>(max_count, n - done_), uint64_t(1) << 20));
@@ -238,7 +242,7 @@ class Hdf5Reader final : public ParticleReader {
       h5fail(prefix_, "cannot read rows " + std::to_string(done_) + ".." + std::to_string(done_ + k) + " of " + c.name);
   }
 
-  std::string path_, prefix_, where_;
+  std::string path_, prefix_, report_, where_;
   Hid file_;
   Column pos_[3], id_, vel_[3], den_;
   bool interleaved_ = false;
@@ -264,6 +268,8 @@ bool has_hdf5_signature(const std::string& path) {
 
 std::vector<H5PartStep> list_h5part_steps(const std::string& path) {
   const std::string prefix = path + ": hdf5";
+  const std::string report = upstream_call_line("libhdf5", prefix);
+  UpstreamCall span(report);
   Hid f = open_file(path, prefix);
   std::vector<H5PartStep> out;
   for (int64_t n : steps_of(f.id, prefix)) {

@@ -1,6 +1,7 @@
 #include "formats/vdb_points_reader.h"
 
 #include "formats/byte_stream.h"
+#include "formats/upstream_call.h"
 
 #include <cctype>
 #include <cerrno>
@@ -324,13 +325,15 @@ std::string one_line(std::string s) {
 
 class VdbPointsReader final : public ParticleReader {
  public:
-  VdbPointsReader(const std::string& path, const std::string& grid_name) : prefix_(path + ": vdb") {
+  VdbPointsReader(const std::string& path, const std::string& grid_name)
+      : prefix_(path + ": vdb"), report_(upstream_call_line("OpenVDB", prefix_)) {
     check_vdb_points_file(path);  // our own checks first: OpenVDB trusts the file's sizes and offsets
     static std::once_flag once;
     std::call_once(once, [] { openvdb::initialize(); });
     guard([&] { open(path, grid_name); });
   }
   ~VdbPointsReader() override {
+    UpstreamCall span(report_);
     OpenVdbCall call(detail::kVdbCallRelease);
     pos_.reset(); id32_.reset(); id64_.reset(); vel_.reset(); veld_.reset(); den_.reset(); dend_.reset();
     grid_.reset();
@@ -363,6 +366,7 @@ class VdbPointsReader final : public ParticleReader {
 
   template <class F>
   void guard(F&& f) {
+    UpstreamCall span(report_);
     try {
       f();
     } catch (const Error&) {
@@ -618,6 +622,7 @@ class VdbPointsReader final : public ParticleReader {
   }
 
   std::string prefix_;
+  std::string report_;  // the line a fatal signal inside OpenVDB reports (formats/upstream_call.h)
   ParticleFileInfo info_;
   std::vector<std::pair<unsigned long, unsigned long>> maps_;  // [start, end) of the file's mapping
   uint64_t since_drop_ = 0;

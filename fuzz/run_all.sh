@@ -8,11 +8,11 @@
 # Prints one line per target (executions, crashes, time) and exits 1 when any target crashed
 # (sanitizer report, abort, timeout or out-of-memory); the reproducer lands in
 # build/fuzz/artifacts/<target>/ and its log in build/fuzz/logs/<target>.log.
-# vdb_points parses each input OpenVDB-side in a forked child: its line also gives the crashes
-# inside (uninstrumented) OpenVDB, which are reported and saved as
-# build/fuzz/artifacts/vdb_points/openvdb-crash-<xxh64> (+ .log) but do not fail the run; crashes in
-# our code do. --quick also checks that harness: a forced crash inside an OpenVDB call must be
-# counted and not fail, a forced crash in our code must fail.
+# vdb_points and hdf5 parse each input in a forked child (fuzz/forked_parse.h): their lines also
+# give the crashes inside the uninstrumented library (OpenVDB, libhdf5), which are reported and
+# saved as build/fuzz/artifacts/<target>/<lib>-crash-<xxh64> (+ .log) but do not fail the run;
+# crashes in our code do. --quick also checks that harness: a forced crash inside the library must
+# be counted and not fail, a forced crash in our code must fail.
 set -uo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 OUT="$ROOT/build/fuzz"
@@ -39,6 +39,11 @@ fi
 export ASAN_OPTIONS="${ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1}"
 export UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}"
 
+# The targets parsing in a forked child: the library's name in their summary line, and the prefix
+# of the inputs they save.
+forked_lib() { case "$1" in vdb_points) echo OpenVDB ;; hdf5) echo libhdf5 ;; esac; }
+forked_prefix() { case "$1" in vdb_points) echo openvdb-crash- ;; hdf5) echo hdf5-crash- ;; esac; }
+
 failed=0
 for t in "${TARGETS[@]}"; do
   work="$OUT/work/$t" art="$OUT/artifacts/$t" log="$OUT/logs/$t.log"
@@ -64,53 +69,59 @@ for t in "${TARGETS[@]}"; do
   [ -n "$runs" ] || runs=$(grep -o 'Done [0-9]* runs' "$log" | grep -o '[0-9]*' | tail -1)
   cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 | grep -o '[0-9]*')
   vdb=""
-  if [ "$t" = vdb_points ]; then
-    line=$(grep -o 'OpenVDB crashes: [0-9]* inputs, [0-9]* distinct' "$log" | tail -1)
-    vdb=", ${line:-OpenVDB crashes: ?} (inside OpenVDB; see build/fuzz/artifacts/vdb_points/openvdb-crash-*)"
+  lib=$(forked_lib "$t")
+  if [ -n "$lib" ]; then
+    line=$(grep -o "$lib crashes: [0-9]* inputs, [0-9]* distinct" "$log" | tail -1)
+    vdb=", ${line:-$lib crashes: ?} (inside $lib; see build/fuzz/artifacts/$t/$(forked_prefix "$t")*)"
   fi
   if [ $rc -eq 0 ]; then
     echo "fuzz_$t: ${runs:-?} executions, 0 crashes${vdb:+ in our code}${vdb}, cov ${cov:-?}, ${secs_used}s ($label)"
   else
     failed=1
-    what=$(grep -v '^fuzz_vdb_points: OpenVDB crash' "$log" |
+    what=$(grep -v "^fuzz_$t: ${lib:-none} crash" "$log" |
            grep -m1 -oE 'ERROR: (AddressSanitizer|LeakSanitizer|libFuzzer): [a-zA-Z -]+|runtime error: .*|deadly signal|out-of-memory|timeout' | head -1)
     file=$(grep -oE "Test unit written to [^ ]+" "$log" | tail -1 | sed 's/Test unit written to //')
     echo "fuzz_$t: CRASH after ${runs:-?} executions (${what:-exit $rc}) input ${file:-?} log $log"
   fi
 done
 
-# The vdb_points harness itself (quick mode): forced crashes on the seed corpus's valid files.
-if [ "${1:-}" = "--quick" ] && [[ " ${TARGETS[*]} " == *" vdb_points "* ]]; then
-  st="$OUT/artifacts/vdb_points.selftest" && rm -rf "$st" && mkdir -p "$st"
-  seeds=("$ROOT"/fuzz/corpus/vdb_points/points_*.vdb)
-  # Every seed, in full: the valid ones parse in the child and in process, none crashes OpenVDB.
-  "$OUT/fuzz_vdb_points" -artifact_prefix="$st/" "$ROOT"/fuzz/corpus/vdb_points/* \
-    >"$OUT/logs/vdb_points.seeds.log" 2>&1
+# The forked harness itself (quick mode): every seed parses in the child and in process, and forced
+# crashes on the seed corpus's valid files are told apart (inside the library: counted; ours: fail).
+selftest() {  # target, seed glob of valid files
+  local t=$1 lib prefix st n rc
+  lib=$(forked_lib "$t") prefix=$(forked_prefix "$t")
+  st="$OUT/artifacts/$t.selftest" && rm -rf "$st" && mkdir -p "$st"
+  local seeds=($2)
+  "$OUT/fuzz_$t" -artifact_prefix="$st/" "$ROOT"/fuzz/corpus/"$t"/* >"$OUT/logs/$t.seeds.log" 2>&1
   rc=$?
-  if [ $rc -ne 0 ] || ! grep -q 'OpenVDB crashes: 0 inputs' "$OUT/logs/vdb_points.seeds.log"; then
+  if [ $rc -ne 0 ] || ! grep -q "$lib crashes: 0 inputs" "$OUT/logs/$t.seeds.log"; then
     failed=1
-    echo "fuzz_vdb_points seeds: FAILED (exit $rc; log $OUT/logs/vdb_points.seeds.log)"
+    echo "fuzz_$t seeds: FAILED (exit $rc; log $OUT/logs/$t.seeds.log)"
   else
-    echo "fuzz_vdb_points seeds: every seed parsed (child and in process), no crash"
+    echo "fuzz_$t seeds: every seed parsed (child and in process), no crash"
   fi
-  SURFSTREAM_FUZZ_VDB_SELFTEST=openvdb "$OUT/fuzz_vdb_points" -artifact_prefix="$st/" "${seeds[@]}" \
-    >"$OUT/logs/vdb_points.selftest_openvdb.log" 2>&1
+  SURFSTREAM_FUZZ_SELFTEST=library "$OUT/fuzz_$t" -artifact_prefix="$st/" "${seeds[@]}" \
+    >"$OUT/logs/$t.selftest_library.log" 2>&1
   rc=$?
-  n=$(grep -o 'OpenVDB crashes: [0-9]*' "$OUT/logs/vdb_points.selftest_openvdb.log" | grep -o '[0-9]*$' | tail -1)
-  if [ $rc -ne 0 ] || [ "${n:-0}" -lt "${#seeds[@]}" ] || ! ls "$st"/openvdb-crash-* >/dev/null 2>&1; then
+  n=$(grep -o "$lib crashes: [0-9]*" "$OUT/logs/$t.selftest_library.log" | grep -o '[0-9]*$' | tail -1)
+  if [ $rc -ne 0 ] || [ "${n:-0}" -lt "${#seeds[@]}" ] || ! ls "$st"/"$prefix"* >/dev/null 2>&1; then
     failed=1
-    echo "fuzz_vdb_points selftest: a forced crash inside OpenVDB was not reported as one (exit $rc, ${n:-?} of ${#seeds[@]} counted; log $OUT/logs/vdb_points.selftest_openvdb.log)"
+    echo "fuzz_$t selftest: a forced crash inside $lib was not reported as one (exit $rc, ${n:-?} of ${#seeds[@]} counted; log $OUT/logs/$t.selftest_library.log)"
   else
-    echo "fuzz_vdb_points selftest: forced OpenVDB crashes counted (${n} of ${#seeds[@]}), run not failed"
+    echo "fuzz_$t selftest: forced $lib crashes counted (${n} of ${#seeds[@]}), run not failed"
   fi
-  SURFSTREAM_FUZZ_VDB_SELFTEST=ours "$OUT/fuzz_vdb_points" -artifact_prefix="$st/" "${seeds[0]}" \
-    >"$OUT/logs/vdb_points.selftest_ours.log" 2>&1
+  SURFSTREAM_FUZZ_SELFTEST=ours "$OUT/fuzz_$t" -artifact_prefix="$st/" "${seeds[0]}" \
+    >"$OUT/logs/$t.selftest_ours.log" 2>&1
   rc=$?
-  if [ $rc -eq 0 ] || ! grep -q 'deadly signal' "$OUT/logs/vdb_points.selftest_ours.log"; then
+  if [ $rc -eq 0 ] || ! grep -q 'deadly signal' "$OUT/logs/$t.selftest_ours.log"; then
     failed=1
-    echo "fuzz_vdb_points selftest: a forced crash in our code did not fail the target (exit $rc; log $OUT/logs/vdb_points.selftest_ours.log)"
+    echo "fuzz_$t selftest: a forced crash in our code did not fail the target (exit $rc; log $OUT/logs/$t.selftest_ours.log)"
   else
-    echo "fuzz_vdb_points selftest: a forced crash in our code fails the target (exit $rc)"
+    echo "fuzz_$t selftest: a forced crash in our code fails the target (exit $rc)"
   fi
+}
+if [ "${1:-}" = "--quick" ]; then
+  [[ " ${TARGETS[*]} " == *" vdb_points "* ]] && selftest vdb_points "$ROOT/fuzz/corpus/vdb_points/points_*.vdb"
+  [[ " ${TARGETS[*]} " == *" hdf5 "* ]] && selftest hdf5 "$ROOT/fuzz/corpus/hdf5/*"
 fi
 exit $failed

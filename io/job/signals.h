@@ -23,6 +23,13 @@ class SignalGuard {
   }, old_term_{};
 };
 
+/// For the process's lifetime: a fatal signal (SIGSEGV, SIGBUS, SIGFPE, SIGILL) inside an
+/// uninstrumented library parsing an input (formats/upstream_call.h) prints that span's one line
+/// ("surfstream: input: FILE: libhdf5 crashed while parsing this file ...") and exits 1; anywhere
+/// else it prints "surfstream: internal error: fatal signal …" and dies by the signal (a bug).
+/// The cache stays as a crash leaves it: incomplete frames are not in the manifest.
+void install_fatal_signal_report();
+
 /// Whether SIGINT or SIGTERM arrived since the guard was installed.
 bool stop_requested();
 

@@ -101,6 +101,33 @@ TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within
   fs::remove_all(d);
 }
 
+TEST_CASE("cli: an input that crashes libhdf5 gives one input line and exit 1, no cache",
+          "[cli][exitcode][hdf5]") {
+  // fuzz/hdf5_crashes/: files found by fuzz_hdf5 on which Debian's libhdf5 1.10 dies (a null read
+  // in H5F__accum_read while listing the root group); the CLI's fatal-signal report names the file.
+  const fs::path crashes = fs::path(SURFSTREAM_SOURCE_DIR) / "fuzz" / "hdf5_crashes";
+  fs::path d = fresh_dir("hdf5_crashes");
+  size_t n = 0;
+  for (const auto& e : fs::directory_iterator(crashes)) {
+    ++n;
+    const fs::path err = d / "err.txt";
+    const int status = std::system((std::string(SURFSTREAM_CLI_PATH) + " reconstruct " + e.path().string() +
+                                    " -o " + (d / "c").string() + " -r 0.01 --quiet >/dev/null 2>" +
+                                    err.string() + " </dev/null")
+                                       .c_str());
+    const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    const std::string text = slurp(err);
+    INFO(e.path().filename().string() << ": exit " << code << ": " << text);
+    CHECK(code == 1);
+    CHECK(count_lines(text) == 1);
+    CHECK(text.rfind("surfstream: input: " + e.path().string() + ": hdf5: ", 0) == 0);
+    CHECK(text.find("libhdf5 crashed while parsing this file") != std::string::npos);
+    CHECK_FALSE(fs::exists(d / "c" / "manifest.json"));
+  }
+  CHECK(n >= 1);
+  fs::remove_all(d);
+}
+
 TEST_CASE("cli: a memory limit below the start-up cost or any brick is refused before reading",
           "[cli][exitcode][memory]") {
   fs::path d = fresh_dir("memlimit");
