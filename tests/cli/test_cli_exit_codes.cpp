@@ -60,13 +60,16 @@ TEST_CASE("cli: runtime errors exit 1 with their stage", "[cli][exitcode]") {
   fs::remove_all(d);
 }
 
-TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within 10 CPU-s",
-          "[cli][exitcode][vdb]") {
-  const fs::path crashes = fs::path(SURFSTREAM_SOURCE_DIR) / "fuzz" / "openvdb_crashes";
-  fs::path d = fresh_dir("vdb_crashes");
+// Runs `reconstruct` on every file with extension `ext` in fuzz/<dir>/ (inputs that crash or stall
+// an upstream library): each gives exit 1, one "surfstream: input: FILE: <tag>: " line containing
+// `says`, within 10 CPU-s, and no manifest. Returns the number of files.
+static size_t check_upstream_crash_inputs(const std::string& dir, const std::string& ext, const std::string& tag,
+                                          const std::string& says) {
+  const fs::path crashes = fs::path(SURFSTREAM_SOURCE_DIR) / "fuzz" / dir;
+  fs::path d = fresh_dir(dir);
   size_t n = 0;
   for (const auto& e : fs::directory_iterator(crashes)) {
-    if (e.path().extension() != ".vdb") continue;
+    if (e.path().extension() != ext) continue;
     ++n;
     // CPU seconds of the child (user + sys, all its waited-for descendants), not wall time: a
     // loaded machine must not fail the bound.
@@ -77,7 +80,7 @@ TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within
              1e-6 * double(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
     };
     const double t0 = child_cpu();
-    // The stall input needed 3 min 50 s and 20 GB before the address-space cap; `timeout`
+    // A stall input needed 3 min 50 s and 20 GB before the address-space cap; `timeout`
     // bounds a regression (SIGKILL: exit 137).
     const fs::path err = d / "err.txt";
     const int status = std::system(("timeout -s KILL 60 " + std::string(SURFSTREAM_CLI_PATH) +
@@ -92,40 +95,26 @@ TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within
     INFO(e.path().filename().string() << ": exit " << r.code << " after " << s << " CPU-s: " << r.err);
     CHECK(r.code == 1);
     CHECK(count_lines(r.err) == 1);
-    CHECK(r.err.rfind("surfstream: input: ", 0) == 0);
-    CHECK(r.err.find("vdb") != std::string::npos);
+    CHECK(r.err.rfind("surfstream: input: " + e.path().string() + ": " + tag + ": ", 0) == 0);
+    CHECK(r.err.find(says) != std::string::npos);
     CHECK(s < 10.0);
     CHECK_FALSE(fs::exists(d / "c" / "manifest.json"));
   }
-  CHECK(n == 8);
   fs::remove_all(d);
+  return n;
+}
+
+TEST_CASE("cli: the OpenVDB crash and stall inputs give one line, exit 1, within 10 CPU-s",
+          "[cli][exitcode][vdb]") {
+  CHECK(check_upstream_crash_inputs("openvdb_crashes", ".vdb", "vdb", "") == 8);
 }
 
 TEST_CASE("cli: an input that crashes libhdf5 gives one input line and exit 1, no cache",
           "[cli][exitcode][hdf5]") {
   // fuzz/hdf5_crashes/: files found by fuzz_hdf5 on which Debian's libhdf5 1.10 dies (a null read
   // in H5F__accum_read while listing the root group); the CLI's fatal-signal report names the file.
-  const fs::path crashes = fs::path(SURFSTREAM_SOURCE_DIR) / "fuzz" / "hdf5_crashes";
-  fs::path d = fresh_dir("hdf5_crashes");
-  size_t n = 0;
-  for (const auto& e : fs::directory_iterator(crashes)) {
-    ++n;
-    const fs::path err = d / "err.txt";
-    const int status = std::system((std::string(SURFSTREAM_CLI_PATH) + " reconstruct " + e.path().string() +
-                                    " -o " + (d / "c").string() + " -r 0.01 --quiet >/dev/null 2>" +
-                                    err.string() + " </dev/null")
-                                       .c_str());
-    const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-    const std::string text = slurp(err);
-    INFO(e.path().filename().string() << ": exit " << code << ": " << text);
-    CHECK(code == 1);
-    CHECK(count_lines(text) == 1);
-    CHECK(text.rfind("surfstream: input: " + e.path().string() + ": hdf5: ", 0) == 0);
-    CHECK(text.find("libhdf5 crashed while parsing this file") != std::string::npos);
-    CHECK_FALSE(fs::exists(d / "c" / "manifest.json"));
-  }
-  CHECK(n >= 1);
-  fs::remove_all(d);
+  CHECK(check_upstream_crash_inputs("hdf5_crashes", ".h5part", "hdf5",
+                                    "libhdf5 crashed while parsing this file") >= 1);
 }
 
 TEST_CASE("cli: a memory limit below the start-up cost or any brick is refused before reading",
