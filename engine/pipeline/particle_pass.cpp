@@ -178,4 +178,15 @@ void compute_particle_quantities(const Lattice& lattice, const ParticleQuantity&
   }
 }
 
+std::vector<int64_t> pass_reach_bricks(const BrickPlan& plan, const ParticleQuantity& q) {
+  std::vector<int64_t> r;
+  for (int p = 0; p < q.passes(); ++p) {
+    BrickPlan pp = plan;
+    pp.halo.node_halo = 0;
+    pp.halo.particle_reach = std::min(q.pass_reach(p), q.reach());
+    r.push_back(pp.brick_reach());
+  }
+  return r;
+}
+
 }  // namespace surfstream

@@ -9,6 +9,7 @@
 // Cost: per bin, one gather of (B·Δx + 2·reach)³ and the quantity's work for its particles.
 #pragma once
 #include <functional>
+#include <vector>
 
 #include "engine/brick_plan.h"
 #include "engine/particle_quantities.h"
@@ -40,6 +41,12 @@ ParticlePassStats run_particle_pass(const BrickPlan& plan, BrickSource& source,
                                     const ParticleQuantity& q, size_t max_in_flight,
                                     const std::function<bool()>& cancelled = {},
                                     const std::function<bool(int, size_t)>& compute_bin = {});
+
+/// r_p for each pass p of q, in bricks: the reach of pass p's gather (its own particle reach,
+/// capped at q.reach(), without a node halo). A distributed run holds the bins within
+/// plan.brick_reach() + Σ_p r_p of its bricks and computes pass p on the bins within
+/// plan.brick_reach() + Σ_{q>p} r_q of them (io/mpi/exchange.cpp).
+std::vector<int64_t> pass_reach_bricks(const BrickPlan& plan, const ParticleQuantity& q);
 
 /// The monolithic reference: q for every particle of `p` (which must be in the global order
 /// and hold every particle that matters), stored in p.quantities. Bit-identical to what

@@ -14,6 +14,7 @@
 #include "engine/fields/adams.h"
 #include "engine/mesh/mesh_smoothing.h"
 #include "engine/particle_bins.h"
+#include "engine/pipeline/particle_pass.h"
 #include "io/job/timing.h"
 #include "io/mpi/mpi_session.h"
 #include "io/spill_bins.h"
@@ -361,14 +362,7 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   const int64_t ring =
       needs_mesh_pass(s.mesh_smoothing) ? mesh_ring_bricks(s.mesh_smoothing, plan.brick_cells) : 0;
   std::vector<int64_t> pass_reach;
-  if (const ParticleQuantity* q = stages.field().particle_quantity()) {
-    for (int p = 0; p < q->passes(); ++p) {
-      BrickPlan pp = plan;
-      pp.halo.node_halo = 0;
-      pp.halo.particle_reach = std::min(q->pass_reach(p), q->reach());
-      pass_reach.push_back(pp.brick_reach());
-    }
-  }
+  if (const ParticleQuantity* q = stages.field().particle_quantity()) pass_reach = pass_reach_bricks(plan, *q);
   int64_t depth_total = plan.brick_reach();
   for (int64_t r : pass_reach) depth_total += r;
   // Constrained smoothing's pass 2 reads the particles (positions only) in the occupancy cells

@@ -173,13 +173,7 @@ TEST_CASE("per-particle pass: one rank's bins and derived halo give the monolith
     compute_particle_quantities(plan.lattice, *q, sorted);
     std::map<int64_t, float> global;
     for (size_t i = 0; i < sorted.size(); ++i) global[sorted.id[i]] = sorted.quantities[i];
-    std::vector<int64_t> r;  // r_p in bricks
-    for (int p = 0; p < q->passes(); ++p) {
-      BrickPlan pp = plan;
-      pp.halo.node_halo = 0;
-      pp.halo.particle_reach = std::min(q->pass_reach(p), q->reach());
-      r.push_back(pp.brick_reach());
-    }
+    const std::vector<int64_t> r = pass_reach_bricks(plan, *q);  // r_p in bricks
     int64_t total = plan.brick_reach();
     for (int64_t x : r) total += x;
     // The rank's bricks: x index below 0. Depth of a brick = its x distance from them (the
