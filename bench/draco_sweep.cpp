@@ -117,9 +117,11 @@ int main(int argc, char** argv) {
   const Lattice& lat = man.header.lattice;
   const Quantization& q0 = *fr->quantization;
   std::vector<BrickMesh> meshes;
-  size_t tris = 0;
+  size_t tris = 0, decoded_vertices = 0, manifest_vertices = 0;
   for (const ChunkRecord& c : fr->chunks) {
     const DecodedMesh d = decode_draco_chunk(reader.read_chunk_verified(c));
+    decoded_vertices += d.positions.size() / 3;
+    manifest_vertices += c.vertices;
     if (decoded_order) {
       BrickMesh m;
       m.positions = d.positions;
@@ -132,6 +134,9 @@ int main(int argc, char** argv) {
     }
     tris += meshes.back().triangle_count();
   }
+  // Draco splits non-manifold vertices (a fan cut by the brick boundary) into copies.
+  std::fprintf(stderr, "draco_sweep: %zu vertices decode to %zu\n", manifest_vertices,
+               decoded_vertices);
   const std::array<double, 3> lo{q0.origin[0], q0.origin[1], q0.origin[2]};
   const std::array<double, 3> hi{q0.origin[0] + q0.range, q0.origin[1] + q0.range,
                                  q0.origin[2] + q0.range};

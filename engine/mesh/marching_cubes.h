@@ -2,7 +2,7 @@
 // Lorensen & Cline 1987 with the consistent generated table (marching_cubes_table.h); inside is
 // strictly phi < iso; a vertex lies on a lattice edge at t = (iso − φa)/(φb − φa) from the
 // lower-index endpoint a, clamped to [ε, 1 − ε] so that distinct vertices never quantize
-// together. Cost: O(owned cells) (4 node reads per cell) plus one sort of the triangle corners
+// together. Cost: O(owned cells) (4 node reads per cell) plus one radix sort of the triangle corners
 // by edge, which numbers the vertices; the buffers are per thread, reused across bricks.
 #pragma once
 #include <span>
