@@ -194,12 +194,14 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
     c.crash.hit("journal");
     // Freed gathers, decoded bins and meshes of different sizes, from every thread, leave
     // free pages scattered through the heaps; hand them back now and then so RSS tracks
-    // what is allocated (a few ms per call).
+    // what is allocated (a few ms per call). In core, only once they exceed one brick's
+    // budget: every page handed back is faulted in again by the next bricks (dam break 036
+    // sph: 21k → 9.6k page faults, −0.1 CPU-s; docs/performance.md).
     if (done % kTrimEveryBricks == 0) {
       const HeapSample h = heap_sample();
       out.heap_high.in_use = std::max(out.heap_high.in_use, h.in_use + h.mmapped);
       out.heap_high.held_free = std::max(out.heap_high.held_free, h.held_free);
-      trim_heap();
+      if (c.memory.out_of_core || h.held_free > c.memory.brick.per_brick) trim_heap();
     }
     c.progress.update(label, done, total, uint64_t(double(in.particles) * done / total));
   };
