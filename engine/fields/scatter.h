@@ -17,6 +17,10 @@
 
 namespace surfstream::scatter {
 
+/// y holds this many nodes past the box (finite, never a row of it), so a block of rows'
+/// ranges (sphere_rows_lanes.inc, up to 16 lanes) loads whole.
+inline constexpr int64_t kRowBlockPad = 16;
+
 struct NodeAxes {
   int64_t nx = 0, ny = 0, nz = 0;
   int64_t sx = 0;  ///< padded row length (simd::padded_row(nx))
@@ -33,10 +37,10 @@ inline void node_axes(const Lattice& lattice, const NodeBox& box, NodeAxes& a) {
   a.nz = box.size(2);
   a.sx = simd::padded_row(a.nx);
   a.x.resize(size_t(a.sx));
-  a.y.resize(size_t(a.ny));
+  a.y.resize(size_t(a.ny + kRowBlockPad));
   a.z.resize(size_t(a.nz));
   for (int64_t i = 0; i < a.sx; ++i) a.x[size_t(i)] = lattice.rel(box.lo[0] + i);
-  for (int64_t j = 0; j < a.ny; ++j) a.y[size_t(j)] = lattice.rel(box.lo[1] + j);
+  for (int64_t j = 0; j < a.ny + kRowBlockPad; ++j) a.y[size_t(j)] = lattice.rel(box.lo[1] + j);
   for (int64_t k = 0; k < a.nz; ++k) a.z[size_t(k)] = lattice.rel(box.lo[2] + k);
   for (int d = 0; d < 3; ++d) a.lo_n[d] = float(box.lo[d]);
   a.inv_dx = float(1.0 / lattice.dx);

@@ -1,7 +1,7 @@
 // simd_lanes.h — lane types (SSE 4, AVX2 8, AVX-512 16 floats) with the same static operations,
 // so a row kernel written once (an .inc included once per lane type, the wider copies inside
 // `#pragma GCC target(...)`) runs on any. Only correctly rounded IEEE single-precision operations
-// (add, sub, mul, div, sqrt, min, max, compare, select), never FMA: every width gives bit-identical
+// (add, sub, mul, div, sqrt, floor, ceil, min, max, compare, select), never FMA: every width gives bit-identical
 // per-lane results, so the path is picked at run time (SURFSTREAM_SIMD=sse|avx2 caps it).
 // Tails: tail(n) names the first min(n, kLanes) lanes; load_m / store_m touch only those on
 // AVX-512 (masked) and the whole step on SSE / AVX2; a kernel whose extra lanes add exactly +0
@@ -30,6 +30,8 @@ struct Sse {
   SURFSTREAM_LANE_FN V max(V a, V b) { return _mm_max_ps(a, b); }
   SURFSTREAM_LANE_FN V min(V a, V b) { return _mm_min_ps(a, b); }
   SURFSTREAM_LANE_FN V sqrt(V a) { return _mm_sqrt_ps(a); }
+  SURFSTREAM_LANE_FN V floor(V a) { return _mm_floor_ps(a); }
+  SURFSTREAM_LANE_FN V ceil(V a) { return _mm_ceil_ps(a); }
   /// Lane-wise a ≤ b ? x : y.
   SURFSTREAM_LANE_FN V select_le(V a, V b, V x, V y) {
     const V m = _mm_cmple_ps(a, b);
@@ -57,6 +59,8 @@ struct Avx2 {
   SURFSTREAM_LANE_FN V max(V a, V b) { return _mm256_max_ps(a, b); }
   SURFSTREAM_LANE_FN V min(V a, V b) { return _mm256_min_ps(a, b); }
   SURFSTREAM_LANE_FN V sqrt(V a) { return _mm256_sqrt_ps(a); }
+  SURFSTREAM_LANE_FN V floor(V a) { return _mm256_floor_ps(a); }
+  SURFSTREAM_LANE_FN V ceil(V a) { return _mm256_ceil_ps(a); }
   SURFSTREAM_LANE_FN V select_le(V a, V b, V x, V y) {
     return _mm256_blendv_ps(y, x, _mm256_cmp_ps(a, b, _CMP_LE_OQ));
   }
@@ -83,6 +87,12 @@ struct Avx512 {
   SURFSTREAM_LANE_FN V max(V a, V b) { return _mm512_max_ps(a, b); }
   SURFSTREAM_LANE_FN V min(V a, V b) { return _mm512_min_ps(a, b); }
   SURFSTREAM_LANE_FN V sqrt(V a) { return _mm512_sqrt_ps(a); }
+  SURFSTREAM_LANE_FN V floor(V a) {
+    return _mm512_roundscale_ps(a, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC);
+  }
+  SURFSTREAM_LANE_FN V ceil(V a) {
+    return _mm512_roundscale_ps(a, _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC);
+  }
   SURFSTREAM_LANE_FN V select_le(V a, V b, V x, V y) {
     return _mm512_mask_blend_ps(_mm512_cmp_ps_mask(a, b, _CMP_LE_OQ), y, x);
   }

@@ -1,8 +1,10 @@
 // SPH colour scatter, included once per lane type L (simd_lanes.h) by sph_color.cpp: every active
 // particle adds weight · P(q) to the nodes of its support rows, q = |x_j − x|/h_c, P the cubic
 // spline (sph_kernel.h); for q ≥ 1 the clamped u = max(1 − q, 0) is 0 and the term is +0, so
-// nodes outside the support are unchanged. The rows come from scatter::for_each_sphere_row; the
+// nodes outside the support are unchanged. The rows come from for_each_sphere_row_lanes; the
 // row body is inlined there and the constants are set once per particle (not per row).
+#include "engine/fields/sphere_rows_lanes.inc"
+
 inline void sph_scatter(float* __restrict c, const scatter::NodeAxes& nodes,
                         const LatticeParticles& p, const std::vector<uint32_t>& active, float R2,
                         float Rn, float invH) {
@@ -12,7 +14,7 @@ inline void sph_scatter(float* __restrict c, const scatter::NodeAxes& nodes,
   for (const uint32_t q : active) {
     const float px = p.x[q], py = p.y[q], pz = p.z[q];
     const L::V vpx = L::set1(px), vw = L::set1(p.quantities[q]);
-    scatter::for_each_sphere_row(
+    for_each_sphere_row_lanes(
         nodes, px, py, pz, R2, Rn,
         [&](size_t row, int i0, int i1, float, float, float a2) {
           float* __restrict cr = c + row;

@@ -1,7 +1,9 @@
 // ZB05 scatter, included once per lane type L (simd_lanes.h) by zhu_bridson.cpp: every particle,
 // in the global order, adds k = max(0, 1 − d²/R²)³ to S and k·(x_j − x) to D at the nodes of its
-// support rows (scatter::for_each_sphere_row, the row body inlined there; constants set once per
+// support rows (for_each_sphere_row_lanes, the row body inlined there; constants set once per
 // scatter, px once per particle). Outside the support k is exactly 0 and the terms are +0.
+#include "engine/fields/sphere_rows_lanes.inc"
+
 inline void zb_scatter(float* __restrict S, float* __restrict Dx, float* __restrict Dy,
                        float* __restrict Dz, const scatter::NodeAxes& nodes,
                        const LatticeParticles& p, float R2, float Rn, float invR2) {
@@ -10,7 +12,7 @@ inline void zb_scatter(float* __restrict S, float* __restrict Dx, float* __restr
   for (size_t q = 0; q < p.size(); ++q) {
     const float px = p.x[q], py = p.y[q], pz = p.z[q];
     const L::V vpx = L::set1(px);
-    scatter::for_each_sphere_row(
+    for_each_sphere_row_lanes(
         nodes, px, py, pz, R2, Rn, [&](size_t row, int i0, int i1, float dy, float dz, float a) {
           float* __restrict s = S + row;
           float* __restrict ax = Dx + row;
