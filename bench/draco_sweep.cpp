@@ -9,7 +9,8 @@
 // lattice edge, rebuilt from the decoded positions; `--order decoded` keeps Draco's), then per
 // CONFIG encodes all chunks --reps times on one thread and prints bytes/triangle, the minimum
 // thread CPU seconds over the repetitions, triangles/s, one decode's CPU and the largest
-// position error (half a step) in units of dx. One JSON line per CONFIG. See bench/README.md.
+// position error (half a step) in units of dx. One JSON line per CONFIG; on stderr first, how many
+// vertices the chunks decode to (Draco copies a vertex it splits). See bench/README.md.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
