@@ -254,23 +254,23 @@ void TemporalFilter::reset() {
   scratch_bytes_ = 0;
 }
 
-std::vector<uint8_t> TemporalFilter::save() const {
-  const size_t n = prev_.size();
+std::vector<uint8_t> TemporalFilter::save_records(std::span<const TemporalRecord> records) {
+  const size_t n = records.size();
   std::vector<uint8_t> out(8 + n * state_file_bytes_per_particle);
   uint8_t* p = out.data();
   const uint64_t count = n;
   std::memcpy(p, &count, 8);
   p += 8;
-  for (const TemporalRecord& r : prev_) std::memcpy(p, &r.id, 8), p += 8;
+  for (const TemporalRecord& r : records) std::memcpy(p, &r.id, 8), p += 8;
   for (int a = 0; a < 3; ++a)
-    for (const TemporalRecord& r : prev_) std::memcpy(p, &r.x[a], 8), p += 8;
+    for (const TemporalRecord& r : records) std::memcpy(p, &r.x[a], 8), p += 8;
   for (int a = 0; a < 3; ++a)
-    for (const TemporalRecord& r : prev_) std::memcpy(p, &r.xr[a], 8), p += 8;
+    for (const TemporalRecord& r : records) std::memcpy(p, &r.xr[a], 8), p += 8;
   for (int a = 0; a < 3; ++a)
-    for (const TemporalRecord& r : prev_) std::memcpy(p, &r.v[a], 4), p += 4;
+    for (const TemporalRecord& r : records) std::memcpy(p, &r.v[a], 4), p += 4;
   for (int a = 0; a < 3; ++a)
-    for (const TemporalRecord& r : prev_) std::memcpy(p, &r.acc[a], 4), p += 4;
-  for (const TemporalRecord& r : prev_) std::memcpy(p, &r.age, 4), p += 4;
+    for (const TemporalRecord& r : records) std::memcpy(p, &r.acc[a], 4), p += 4;
+  for (const TemporalRecord& r : records) std::memcpy(p, &r.age, 4), p += 4;
   return out;
 }
 

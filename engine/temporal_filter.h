@@ -11,6 +11,7 @@
 #pragma once
 #include <cstdint>
 #include <span>
+#include <utility>
 #include <vector>
 
 namespace surfstream {
@@ -95,8 +96,25 @@ class TemporalFilter {
   static constexpr uint64_t state_file_bytes_per_particle = 84;  ///< save(), before zstd
 
   /// The previous state as bytes (SoA: ids, positions, velocities; deterministic) and back.
-  std::vector<uint8_t> save() const;
+  std::vector<uint8_t> save() const { return save_records(prev_); }
   void load(std::span<const uint8_t> bytes);  ///< throws std::runtime_error when malformed
+  /// save()'s bytes of records sorted by id (unique).
+  static std::vector<uint8_t> save_records(std::span<const TemporalRecord> records);
+
+  /// A distributed run (io/mpi/exchange.h) moves the state by id between processes: the
+  /// previous state (sorted by id, unique) out and in; the next one as appended (input order)
+  /// out, and back sorted by id and unique (finish_frame then keeps it as it is).
+  const std::vector<TemporalRecord>& previous() const { return prev_; }
+  std::vector<TemporalRecord> take_previous() { return std::exchange(prev_, {}); }
+  void set_previous(std::vector<TemporalRecord> sorted) { prev_ = std::move(sorted); }
+  std::vector<TemporalRecord> take_next() {
+    next_sorted_ = false;
+    return std::exchange(next_, {});
+  }
+  void set_next_sorted(std::vector<TemporalRecord> sorted) {
+    next_ = std::move(sorted);
+    next_sorted_ = true;
+  }
 
  private:
   TemporalSettings s_;

@@ -5,6 +5,7 @@
 #include <zstd.h>
 
 #include <cstring>
+#include <exception>
 #include <fstream>
 #include <iterator>
 
@@ -153,6 +154,30 @@ void remove_other_carried_states(const fs::path& outdir, int64_t keep) {
   for (const auto& e : fs::directory_iterator(dir, ec)) {
     const std::string n = e.path().filename().string();
     if (n != keep_name && (n.rfind("frame_", 0) == 0)) gone.push_back(e.path());
+  }
+  for (const fs::path& p : gone) fs::remove(p, ec);
+}
+
+void remove_older_carried_states(const fs::path& outdir, int64_t keep) {
+  const fs::path dir = outdir / kStateDirName;
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return;
+  std::vector<fs::path> gone;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string n = e.path().filename().string();
+    constexpr size_t kPre = 6, kSuf = 6;  // "frame_", ".state"
+    if (n.size() <= kPre + kSuf || n.rfind("frame_", 0) != 0 ||
+        n.compare(n.size() - kSuf, kSuf, ".state") != 0)
+      continue;
+    const std::string num = n.substr(kPre, n.size() - kPre - kSuf);
+    size_t used = 0;
+    long long k = 0;
+    try {
+      k = std::stoll(num, &used);
+    } catch (const std::exception&) {
+      continue;
+    }
+    if (used == num.size() && k < keep) gone.push_back(e.path());
   }
   for (const fs::path& p : gone) fs::remove(p, ec);
 }

@@ -46,6 +46,10 @@ CarriedState read_carried_state(const std::filesystem::path& outdir, int64_t fra
 /// Removes every state file (and stale temp file) in OUTDIR/state except frame `keep`'s.
 void remove_other_carried_states(const std::filesystem::path& outdir, int64_t keep);
 
+/// Removes the state files (frame_<k>.state, nothing else) of the frames k < `keep` (shards:
+/// other shards' files of later frames and their temp files stay).
+void remove_older_carried_states(const std::filesystem::path& outdir, int64_t keep);
+
 /// Disk the state directory can need at once for `raw_bytes` of state: two frames' files,
 /// uncompressed bound (for the free-space check).
 inline uint64_t carried_state_disk_bound(uint64_t raw_bytes) { return 2 * raw_bytes + 8192; }

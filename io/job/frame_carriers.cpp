@@ -10,6 +10,7 @@
 #include "io/job/job_stats.h"
 #include "io/job/manifest_parameters.h"
 #include "io/job/memory_plan.h"
+#include "io/mpi/exchange.h"
 
 namespace surfstream {
 
@@ -38,7 +39,7 @@ void FrameCarriers::begin_frame(int64_t index, const ChunkCacheWriter* cache,
   const FrameRecord* pred_rec = cache ? cache->manifest().find_frame(pred) : nullptr;
   if (carried_frame_ != kNoFrame && carried_frame_ == pred) {
     label_ = "carried";
-  } else if (pred_rec && pred_rec->complete) {
+  } else if ((pred_rec && pred_rec->complete) || on_disk_frame_ == pred) {
     const CarriedState st = read_carried_state(o_.outdir, pred, state_hash_);
     auto section = [&](const char* name) -> const std::vector<uint8_t>& {
       const auto sec = st.sections.find(name);
@@ -49,6 +50,14 @@ void FrameCarriers::begin_frame(int64_t index, const ChunkCacheWriter* cache,
     };
     try {
       if (temporal_) temporal_->load(section("temporal"));
+      if (temporal_ && dist_) {  // this rank keeps the ids it owns
+        std::vector<TemporalRecord> all = temporal_->take_previous();
+        std::erase_if(all, [&](const TemporalRecord& r) {
+          return state_owner(r.id, size_t(dist_->count)) != size_t(dist_->index);
+        });
+        all.shrink_to_fit();
+        temporal_->set_previous(std::move(all));
+      }
       if (spray_) *spray_ = decode_spray_history(section("spray"));
     } catch (const Error&) {
       throw;
@@ -101,18 +110,28 @@ uint64_t FrameCarriers::check_memory(int64_t index) {
 void FrameCarriers::save(int64_t index, CrashPoint& crash) {
   // The carried state goes to disk (durably) before the manifest marks the frame complete; the
   // previous frame's file only once it is (a crash between the two resumes from either).
-  if (!on_ || !writer_) return;  // MPI ranks but rank 0: rank 0 writes the same bytes
+  if (!on_) return;
+  std::vector<TemporalRecord> gathered;  // distributed: every rank's owned records, on rank 0
+  if (temporal_ && dist_)
+    gathered = gather_temporal_state(temporal_->previous(), dist_round_, *dist_);
+  if (!writer_) return;  // MPI ranks but rank 0: rank 0 writes the same bytes
   CarriedState cs;
   cs.frame = index;
   cs.params_hash = state_hash_;
-  if (temporal_) cs.sections["temporal"] = temporal_->save();
+  if (temporal_)
+    cs.sections["temporal"] =
+        dist_ ? TemporalFilter::save_records(gathered) : temporal_->save();
   if (spray_) cs.sections["spray"] = encode_spray_history(*spray_);
   file_bytes_ = write_carried_state(o_.outdir, cs);
   crash.hit("state");
 }
 
-void FrameCarriers::frame_completed(int64_t index) {
-  if (on_ && writer_) remove_other_carried_states(o_.outdir, index);
+void FrameCarriers::frame_completed(int64_t index, bool shard, bool composed) {
+  if (!on_ || !writer_) return;
+  if (!shard)
+    remove_other_carried_states(o_.outdir, index);
+  else if (composed)
+    remove_older_carried_states(o_.outdir, index);
 }
 
 void FrameCarriers::add_frame_stats(nlohmann::json& frame_stats,

@@ -9,12 +9,14 @@
 #include <cstdint>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 
 #include "engine/spray_hysteresis.h"
 #include "engine/temporal_filter.h"
 #include "io/chunk_cache.h"
 #include "io/job/settings.h"
+#include "io/job/shard.h"
 #include "io/job/signals.h"
 #include "io/progress.h"
 #include "io/reconstruct.h"
@@ -42,8 +44,13 @@ class FrameCarriers {
   uint64_t check_memory(int64_t index);
   /// Writes frame `index`'s state (durably), before the manifest marks the frame complete.
   void save(int64_t index, CrashPoint& crash);
-  /// The frame is complete: the older state files go.
-  void frame_completed(int64_t index);
+  /// The frame is complete: the older state files go. Shards (`shard`): only frames before
+  /// `index`, and only when this process composed the frame (`composed`): another shard may
+  /// still be writing a later frame's file, and a shard resumes from its own last fragment's.
+  void frame_completed(int64_t index, bool shard = false, bool composed = true);
+  /// Shards resuming: this process's fragment of frame `index` is done, so OUTDIR/state holds
+  /// that frame's state (written before the fragment) even while the manifest lacks it.
+  void frame_on_disk(int64_t index) { on_disk_frame_ = index; }
   /// The frame's "temporal" stats (with --temporal).
   void add_frame_stats(nlohmann::json& frame_stats, const TemporalFrameStats& t) const;
   /// The job's "temporal_resets" (with --temporal).
@@ -51,6 +58,13 @@ class FrameCarriers {
   /// Whether this process writes and removes OUTDIR/state files (default true; MPI ranks:
   /// rank 0 only, the others hold the same state).
   void set_state_writer(bool on) { writer_ = on; }
+  /// MPI ranks exchanging --temporal's state by id (io/mpi/exchange.h): the filter holds the
+  /// ids rank `shard.index` owns; a loaded state keeps those, save() gathers every rank's on
+  /// rank 0 (collective; rounds of at most `round_bytes`).
+  void set_distributed(const ShardSpec& shard, uint64_t round_bytes) {
+    dist_ = shard;
+    dist_round_ = round_bytes;
+  }
 
  private:
   void reset();
@@ -61,9 +75,12 @@ class FrameCarriers {
   std::unique_ptr<SprayHistory> spray_;
   bool on_ = false;
   bool writer_ = true;
+  std::optional<ShardSpec> dist_;
+  uint64_t dist_round_ = 0;
   uint64_t state_hash_ = 0;
   static constexpr int64_t kNoFrame = INT64_MIN;
   int64_t carried_frame_ = kNoFrame;  ///< the frame whose end the carriers hold
+  int64_t on_disk_frame_ = kNoFrame;  ///< frame_on_disk()
   size_t resets_ = 0;
   // This frame's figures, for its stats.
   std::string label_;

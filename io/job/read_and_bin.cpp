@@ -88,8 +88,9 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   // --temporal's neighbours mode reads the frame twice: the first pass only collects every
   // particle's (id, position, velocity) for the filter's solve (temporal_filter.h), the second
   // bins the filtered positions.
-  const bool two_pass = temporal && temporal->neighbours();
-  bool collecting = two_pass;
+  const bool ids_only = share && share->ids_only;
+  const bool two_pass = temporal && temporal->neighbours() && !ids_only;
+  bool collecting = two_pass || ids_only;
   const bool with_id = reader->info().attributes.id;
   f.ids = with_id;
   AttributeSet want = s.attributes;
@@ -127,7 +128,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
     f.bins = std::make_unique<SpillBins>(plan, spill,
                                          AttributeSet{with_id, want.velocity, want.density});
   };
-  if (!two_pass) make_bins();
+  if (!two_pass && !ids_only) make_bins();
   for (int a = 0; a < 3; ++a) {
     f.lo[a] = INFINITY;
     f.hi[a] = -INFINITY;
@@ -305,6 +306,11 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                                          "--cell-size or move --anchor");
                     if (blk->missing_velocity) throw missing(kVelocityAttribute);
                     if (blk->missing_density) throw missing(kDensityAttribute);
+                    if (ids_only) {
+                      for (const TemporalRecord& r : blk->carry) share->ids_only->push_back(r.id);
+                      give(blk);
+                      return;
+                    }
                     if (collecting) {
                       temporal->append(blk->carry);
                       give(blk);
@@ -352,6 +358,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   }
   run_pass();
   if (stop_requested()) interrupted("while reading " + path);
+  if (ids_only) return f;
   // Reading overlaps binning: "bin" is the rest of the pass's wall time, so read + bin is it.
   f.bin_s = std::max(0.0, seconds_since(t_pass) - f.read_s);
   if (f.dropped_invalid > 0 && !o.drop_invalid)

@@ -41,6 +41,9 @@ struct FrameInput {
 /// select a range (ParticleReader::select_range), else rank 0 reads all and the others none.
 struct ReadShare {
   int rank = 0, ranks = 1;
+  /// Set: only the kept particles' ids are collected here, in input order (no bins): the
+  /// pass before a distributed --temporal read fetches the ids' state (exchange.h).
+  std::vector<int64_t>* ids_only = nullptr;
 };
 
 /// Reads and bins frame `path` (a file or "scene:…"). Throws Error(Stage::input) for unreadable

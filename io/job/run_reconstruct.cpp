@@ -76,6 +76,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   if (shard.on()) mpi_barrier();  // MPI: every rank has seen the cache as it was at the start
   // MPI ranks exchange particles (io/mpi/exchange.h) unless the options span the frame.
   const bool exchange = shard.on() && mpi_world() && o.shard.empty() && exchange_supported(s);
+  // --temporal (by id alone) under the exchange: each rank keeps the state of the ids it owns.
+  if (exchange && carriers.temporal())
+    carriers.set_distributed(shard, exchange_round_bytes(s, 2 * uint64_t(shard.count) * 88));
   for (const auto& [index, path] : s.frames) {
     if (cache) {
       const FrameRecord* done_frame = cache->manifest().find_frame(index);
@@ -94,6 +97,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     if (fragment) {
       if (!cache) cache = std::make_unique<ChunkCacheWriter>(o.outdir, false, header, true, true);
       finish_shard_frame(*cache, index, shard);  // it may have died before composing
+      carriers.frame_on_disk(index);  // its state was written before the fragment
       ++sum.frames_resumed;
       field.skip_frame();
       continue;
@@ -106,7 +110,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     std::optional<DistributedFrame> dist;
     try {
       if (exchange) {
-        dist.emplace(read_and_exchange(path, o, s, stages, shard));
+        dist.emplace(read_and_exchange(path, o, s, stages, shard, carriers.temporal()));
         in = std::move(dist->input);
       } else {
         in = read_and_bin(path, o, s, plan, carriers.temporal());
@@ -217,11 +221,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     for (size_t i = 0; i < empty.size(); ++i)
       if (empty[i]) rec.empty_bricks.push_back(bins.bricks()[i]);
     carriers.save(index, crash);  // before the manifest marks the frame complete
+    bool composed = true;
     if (shard.on())
-      complete_shard_frame(*cache, rec, shard);  // the fragment; the last shard composes
+      composed = complete_shard_frame(*cache, rec, shard);  // the fragment; the last composes
     else
       cache->complete_frame(std::move(rec));
-    carriers.frame_completed(index);
+    carriers.frame_completed(index, shard.on(), composed);
     journal.remove();
     progress.clear();
     if (!o.merged.empty())

@@ -130,21 +130,19 @@ ShardSpec resolve_shard(const ReconstructOptions& o, const JobSettings& s) {
   }
   if (!shard.on()) return shard;
   const char* carried = nullptr;
-  // MPI ranks run in lockstep (a barrier per frame) and read whole frames with --temporal or
-  // --spray (exchange_supported): every rank builds the same per-id state; rank 0 writes it.
-  const bool mpi_ranks = o.shard.empty() && mpi_world();
-  if (s.temporal && !mpi_ranks) carried = "--temporal";
-  if (s.spray.on && s.spray.hysteresis > 1 && !mpi_ranks)
-    carried = "--spray hysteresis (use --spray-hysteresis 1)";
-  // MPI ranks exchanging particles route apkg07's carry by id (exchange_carry); shards
-  // (--shard, or ranks reading whole frames) cannot.
+  // --temporal and --spray hysteresis are computed over the whole frame before binning or
+  // classified over every bin: every shard (which reads and bins the whole frame) builds the
+  // same per-id state as one process and writes the same OUTDIR/state files (frame_carriers.h);
+  // MPI ranks exchange --temporal's state by id (exchange.h) or read whole frames too.
+  // apkg07's carry is recorded per computed brick: MPI ranks exchanging particles route it by
+  // id (exchange_carry); shards (--shard, or ranks reading whole frames) cannot.
   const bool exchanging = o.shard.empty() && mpi_world() && exchange_supported(s);
   if (s.field.method == "apkg07" && s.field.apkg_carry && s.frames.size() > 1 && !exchanging)
     carried = "apkg07's carry (add --apkg-no-carry, or one frame per job)";
   if (carried)
     shard_error(std::string(carried) +
                 " carries per-particle state from frame to frame over every brick; run the "
-                "frame range in one process");
+                "frame range in one process or under mpirun");
   if (s.field_vdb) shard_error("--field-vdb needs every brick's field in one process");
   if (!o.merged.empty())
     shard_error("--merged: export after the merge (surfstream export OUTDIR -o FILE)");

@@ -109,13 +109,24 @@ nlohmann::json ExchangeStats::json() const {
           {"needed_bricks", needed_bricks},
           {"halo_bricks", halo_bricks},
           {"carry_bytes", carry_bytes},
+          {"state_bytes", state_bytes},
           {"seconds", seconds}};
 }
 
 bool exchange_supported(const JobSettings& s) {
   const char* env = std::getenv("SURFSTREAM_MPI_EXCHANGE");
   if (env && std::string(env) == "0") return false;
-  return !s.temporal && !s.spray.on && !s.field_vdb;
+  const bool neighbours = s.temporal && s.temporal->predict == TemporalSettings::Predict::neighbours;
+  return !neighbours && !s.spray.on && !s.field_vdb;
+}
+
+uint64_t exchange_round_bytes(const JobSettings& s, uint64_t min_bytes) {
+  // The round shares the limit with the staging and the held bins' buffers (a sixteenth each):
+  // nothing else is alive yet. SURFSTREAM_EXCHANGE_ROUND_BYTES overrides it (tests: many rounds).
+  uint64_t b = std::max<uint64_t>(256ull << 10, s.usable_memory / 16);
+  if (const char* env = std::getenv("SURFSTREAM_EXCHANGE_ROUND_BYTES"))
+    b = std::strtoull(env, nullptr, 10);
+  return std::max(b, min_bytes);
 }
 
 double reduce_node_reach(double mine) {
@@ -160,7 +171,125 @@ uint64_t alltoall_rounds(const std::vector<std::vector<uint32_t>>& lists, size_t
   return sent;
 }
 
-size_t owner_of(int64_t id, size_t K) { return size_t(uint64_t(id) % K); }
+size_t owner_of(int64_t id, size_t K) { return state_owner(id, K); }
+
+// A temporal record on the wire: id, x, xr (double), v, acc (float), age: 84 B.
+constexpr size_t kRecordBytes = 84;
+void pack_record(const TemporalRecord& r, uint8_t* w) {
+  std::memcpy(w, &r.id, 8);
+  std::memcpy(w + 8, r.x, 24);
+  std::memcpy(w + 32, r.xr, 24);
+  std::memcpy(w + 56, r.v, 12);
+  std::memcpy(w + 68, r.acc, 12);
+  std::memcpy(w + 80, &r.age, 4);
+}
+TemporalRecord unpack_record(const uint8_t* w) {
+  TemporalRecord r;
+  std::memcpy(&r.id, w, 8);
+  std::memcpy(r.x, w + 8, 24);
+  std::memcpy(r.xr, w + 32, 24);
+  std::memcpy(r.v, w + 56, 12);
+  std::memcpy(r.acc, w + 68, 12);
+  std::memcpy(&r.age, w + 80, 4);
+  return r;
+}
+bool by_id(const TemporalRecord& a, const TemporalRecord& b) { return a.id < b.id; }
+
+// Before a distributed read: the filter's owned state answers every rank's requests for the
+// ids it read (sorted, unique); the filter then holds the records of this rank's ids (those
+// with a previous record), sorted by id. Returns the bytes this rank sent.
+uint64_t fetch_temporal_state(TemporalFilter& t, std::vector<int64_t> want, uint64_t round_bytes,
+                              size_t K) {
+  const std::vector<TemporalRecord> owned = t.take_previous();
+  std::sort(want.begin(), want.end());
+  want.erase(std::unique(want.begin(), want.end()), want.end());
+  std::vector<std::vector<uint32_t>> lists(K);
+  for (size_t i = 0; i < want.size(); ++i) lists[owner_of(want[i], K)].push_back(uint32_t(i));
+  constexpr size_t kAnswer = 4 + kRecordBytes;  // found flag, record
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / kAnswer));
+  std::vector<TemporalRecord> got(want.size());
+  std::vector<uint8_t> found(want.size(), 0);
+  uint64_t sent = 0;
+  sent += alltoall_rounds(
+      lists, 8, per_pair, [&](uint32_t i, uint8_t* w) { std::memcpy(w, &want[i], 8); },
+      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>& recv_counts,
+          const std::vector<std::pair<size_t, size_t>>& sent_range) {
+        const size_t n = recv.size() / 8;
+        std::vector<uint8_t> answer(n * kAnswer, 0), back;
+        for (size_t k = 0; k < n; ++k) {
+          int64_t id;
+          std::memcpy(&id, &recv[8 * k], 8);
+          TemporalRecord key;
+          key.id = id;
+          auto it = std::lower_bound(owned.begin(), owned.end(), key, by_id);
+          if (it == owned.end() || it->id != id) continue;
+          const uint32_t one = 1;
+          std::memcpy(&answer[k * kAnswer], &one, 4);
+          pack_record(*it, &answer[k * kAnswer + 4]);
+        }
+        std::vector<uint64_t> answer_counts(K), back_counts;
+        for (size_t d = 0; d < K; ++d) answer_counts[d] = recv_counts[d] / 8 * kAnswer;
+        sent += answer.size();
+        mpi_alltoallv(answer, answer_counts, back, back_counts);
+        size_t at = 0;
+        for (size_t d = 0; d < K; ++d)
+          for (size_t k = sent_range[d].first; k < sent_range[d].second; ++k, at += kAnswer) {
+            uint32_t flag;
+            std::memcpy(&flag, &back[at], 4);
+            if (!flag) continue;
+            found[lists[d][k]] = 1;
+            got[lists[d][k]] = unpack_record(&back[at + 4]);
+          }
+      });
+  std::vector<TemporalRecord> mine;
+  mine.reserve(size_t(std::count(found.begin(), found.end(), 1)));
+  for (size_t i = 0; i < want.size(); ++i)
+    if (found[i]) mine.push_back(got[i]);
+  t.set_previous(std::move(mine));  // ascending by id, as `want`
+  return sent;
+}
+
+// After a distributed read: the records this rank built (input order) go to their owners,
+// which keep the first of a duplicated id in the frame's input order (the lowest rank's first:
+// the ranks read consecutive ranges) as the filter's next state. Returns the bytes sent.
+uint64_t route_temporal_state(TemporalFilter& t, uint64_t round_bytes, size_t K,
+                              TemporalFrameStats& stats) {
+  std::vector<TemporalRecord> next = t.take_next();
+  std::stable_sort(next.begin(), next.end(), by_id);
+  auto last = std::unique(next.begin(), next.end(),
+                          [](const TemporalRecord& a, const TemporalRecord& b) { return a.id == b.id; });
+  stats.duplicates += uint64_t(next.end() - last);
+  next.erase(last, next.end());
+  std::vector<std::vector<uint32_t>> lists(K);
+  for (size_t i = 0; i < next.size(); ++i) lists[owner_of(next[i].id, K)].push_back(uint32_t(i));
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / kRecordBytes));
+  std::vector<std::pair<uint32_t, TemporalRecord>> got;  // (source rank, record)
+  const uint64_t sent = alltoall_rounds(
+      lists, kRecordBytes, per_pair,
+      [&](uint32_t i, uint8_t* w) { pack_record(next[i], w); },
+      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>& recv_counts,
+          const auto&) {
+        size_t at = 0;
+        for (size_t src = 0; src < K; ++src)
+          for (uint64_t k = 0; k < recv_counts[src] / kRecordBytes; ++k, at += kRecordBytes)
+            got.emplace_back(uint32_t(src), unpack_record(&recv[at]));
+      });
+  std::vector<TemporalRecord>().swap(next);
+  std::sort(got.begin(), got.end(), [](const auto& a, const auto& b) {
+    return a.second.id != b.second.id ? a.second.id < b.second.id : a.first < b.first;
+  });
+  std::vector<TemporalRecord> owned;
+  owned.reserve(got.size());
+  for (const auto& [src, r] : got) {
+    if (!owned.empty() && owned.back().id == r.id) {
+      ++stats.duplicates;
+      continue;
+    }
+    owned.push_back(r);
+  }
+  t.set_next_sorted(std::move(owned));
+  return sent;
+}
 
 }  // namespace
 
@@ -250,7 +379,7 @@ uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, boo
 
 DistributedFrame read_and_exchange(const std::string& path, const ReconstructOptions& o,
                                    const JobSettings& s, const JobStages& stages,
-                                   const ShardSpec& shard) {
+                                   const ShardSpec& shard, TemporalFilter* temporal) {
   const auto t0 = JobClock::now();
   const BrickPlan& plan = stages.plan();
   const int K = shard.count, me = shard.index;
@@ -265,35 +394,49 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   // cannot be read (Stage::input: a bad file, NaNs in this rank's range, …) makes every rank
   // throw an input error, so a sequence skips the frame on all of them as one process does; any
   // other failure (spill disk, memory) stops every rank.
-  FrameInput in;
-  uint64_t failed[2] = {0, 0};  // ranks whose read failed with an input error / otherwise
-  std::exception_ptr mine_failed;
-  try {
-    in = read_and_bin(path, o, staging, plan, nullptr, &share);
-  } catch (const Interrupted&) {
-    throw;  // a signal stops the job (every rank gets it from the launcher)
-  } catch (const Error& e) {
-    failed[e.stage() == Stage::input ? 0 : 1] = 1;
-    mine_failed = std::current_exception();
-  } catch (...) {
-    failed[1] = 1;
-    mine_failed = std::current_exception();
-  }
-  mpi_sum(failed, 2);
-  if (failed[0] + failed[1] > 0) {
-    const bool skippable = failed[1] == 0;
-    if (mine_failed && skippable) std::rethrow_exception(mine_failed);
-    if (mine_failed) {
-      try {
-        std::rethrow_exception(mine_failed);
-      } catch (const Error& e) {
-        throw Error(Stage::output, e.what());  // not skippable: the job stops
-      }
+  // The agreement runs after each read of the share (two with a distributed --temporal).
+  auto agreed_read = [&](ReadShare rs) {
+    FrameInput got;
+    uint64_t failed[2] = {0, 0};  // ranks whose read failed with an input error / otherwise
+    std::exception_ptr mine_failed;
+    try {
+      got = read_and_bin(path, o, staging, plan, temporal, &rs);
+    } catch (const Interrupted&) {
+      throw;  // a signal stops the job (every rank gets it from the launcher)
+    } catch (const Error& e) {
+      failed[e.stage() == Stage::input ? 0 : 1] = 1;
+      mine_failed = std::current_exception();
+    } catch (...) {
+      failed[1] = 1;
+      mine_failed = std::current_exception();
     }
-    throw Error(skippable ? Stage::input : Stage::output,
-                path + ": " + std::to_string(failed[0] + failed[1]) + " of " + std::to_string(K) +
-                    " ranks could not read their share of this frame");
+    mpi_sum(failed, 2);
+    if (failed[0] + failed[1] > 0) {
+      const bool skippable = failed[1] == 0;
+      if (mine_failed && skippable) std::rethrow_exception(mine_failed);
+      if (mine_failed) {
+        try {
+          std::rethrow_exception(mine_failed);
+        } catch (const Error& e) {
+          throw Error(Stage::output, e.what());  // not skippable: the job stops
+        }
+      }
+      throw Error(skippable ? Stage::input : Stage::output,
+                  path + ": " + std::to_string(failed[0] + failed[1]) + " of " +
+                      std::to_string(K) + " ranks could not read their share of this frame");
+    }
+    return got;
+  };
+  // --temporal (by id alone): the ids of the share first, their records from their owners.
+  const uint64_t state_round = exchange_round_bytes(s, 2 * uint64_t(K) * (4 + kRecordBytes));
+  if (temporal) {
+    std::vector<int64_t> ids;
+    agreed_read(ReadShare{me, K, &ids});
+    st.state_bytes += fetch_temporal_state(*temporal, std::move(ids), state_round, size_t(K));
   }
+  FrameInput in = agreed_read(share);
+  if (temporal)  // the next state to the ids' owners
+    st.state_bytes += route_temporal_state(*temporal, state_round, size_t(K), in.temporal);
   st.read_mode = in.read_mode;
   st.read_particles = in.read_particles;
   SpillBins& sb = *in.bins;
@@ -413,11 +556,7 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   // rank, so it sends and receives at most round_bytes.
   const Wire wire{in.ids, s.attributes.velocity, s.attributes.density};
   const size_t bpp = wire.bytes();
-  // The round shares the limit with the staging and the held bins' buffers (a sixteenth each):
-  // nothing else is alive yet. SURFSTREAM_EXCHANGE_ROUND_BYTES overrides it (tests: many rounds).
-  st.round_bytes = std::max<uint64_t>(256ull << 10, s.usable_memory / 16);
-  if (const char* env = std::getenv("SURFSTREAM_EXCHANGE_ROUND_BYTES"))
-    st.round_bytes = std::max<uint64_t>(bpp * 2 * uint64_t(K), std::strtoull(env, nullptr, 10));
+  st.round_bytes = exchange_round_bytes(s, bpp * 2 * uint64_t(K));
   const size_t per_pair = std::max<size_t>(1, size_t(st.round_bytes / (2 * uint64_t(K)) / bpp));
   std::vector<std::vector<size_t>> out_bins(static_cast<size_t>(K));  // per rank: local bins it gets
   for (size_t i = 0; i < sb.bin_keys().size(); ++i) {
@@ -514,6 +653,24 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   st.seconds = seconds_since(t0);
   out.input = std::move(in);
   return out;
+}
+
+std::vector<TemporalRecord> gather_temporal_state(const std::vector<TemporalRecord>& mine,
+                                                  uint64_t round_bytes, const ShardSpec& shard) {
+  const size_t K = size_t(shard.count);
+  std::vector<std::vector<uint32_t>> lists(K);
+  lists[0].resize(mine.size());
+  for (size_t i = 0; i < mine.size(); ++i) lists[0][i] = uint32_t(i);
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / kRecordBytes));
+  std::vector<TemporalRecord> all;
+  alltoall_rounds(
+      lists, kRecordBytes, per_pair, [&](uint32_t i, uint8_t* w) { pack_record(mine[i], w); },
+      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>&, const auto&) {
+        for (size_t at = 0; at + kRecordBytes <= recv.size(); at += kRecordBytes)
+          all.push_back(unpack_record(&recv[at]));
+      });
+  std::sort(all.begin(), all.end(), by_id);  // the owners' ids are disjoint
+  return all;
 }
 
 }  // namespace surfstream

@@ -32,6 +32,7 @@ struct ExchangeStats {
   size_t bins = 0, held_bins = 0, bricks = 0, owned_bricks = 0, needed_bricks = 0;
   int64_t halo_bricks = 0;             ///< bins held within this many bricks of a needed one
   uint64_t carry_bytes = 0;            ///< apkg07's carry sent to other ranks (exchange_carry)
+  uint64_t state_bytes = 0;            ///< --temporal's per-id state sent (fetch + route)
   double seconds = 0;
   nlohmann::json json() const;
 };
@@ -47,16 +48,34 @@ struct DistributedFrame {
 };
 
 /// Whether this run's options can be exchanged (else every rank reads the whole frame):
-/// no --spray (a classification over the whole frame; --temporal is refused under mpirun),
-/// and not disabled by SURFSTREAM_MPI_EXCHANGE=0.
+/// no --spray (a classification over the whole frame), no --temporal in neighbours mode (its
+/// fit reads every neighbour's displacement; --temporal-predict particle is exchanged), no
+/// --field-vdb, and not disabled by SURFSTREAM_MPI_EXCHANGE=0.
 bool exchange_supported(const JobSettings& s);
+
+/// Bound on one round's send + receive buffers per rank: max(256 KiB, usable memory / 16),
+/// or SURFSTREAM_EXCHANGE_ROUND_BYTES (tests), at least `min_bytes`.
+uint64_t exchange_round_bytes(const JobSettings& s, uint64_t min_bytes);
+
+/// The rank that keeps the carried per-id state of `id` between frames: id mod K.
+inline size_t state_owner(int64_t id, size_t K) { return size_t(uint64_t(id) % K); }
 
 /// Reads this rank's share of `path`, exchanges and returns the rank's part. Collective: every
 /// rank calls it for the same frame. Throws what read_and_bin throws (for the whole frame's
-/// counts: "no particles" on every rank alike).
+/// counts: "no particles" on every rank alike). With `temporal` (--temporal-predict particle:
+/// a filter by id alone) the filter holds the state of the ids this rank owns (state_owner);
+/// the share is read twice: its ids first, whose records are fetched from their owners, then
+/// filtered and binned as one process does; the next state goes back to the owners (the first
+/// in input order of a duplicated id wins, as in one process). MPI_Alltoallv rounds of at
+/// most round_bytes; 8 B a request, 88 B an answer, 84 B a routed record (state_bytes).
 DistributedFrame read_and_exchange(const std::string& path, const ReconstructOptions& o,
                                    const JobSettings& s, const JobStages& stages,
-                                   const ShardSpec& shard);
+                                   const ShardSpec& shard, TemporalFilter* temporal = nullptr);
+
+/// The owned temporal states of every rank, merged by id on rank 0 (empty elsewhere), for
+/// OUTDIR/state: the records one process keeps. Collective; rounds of at most round_bytes.
+std::vector<TemporalRecord> gather_temporal_state(const std::vector<TemporalRecord>& mine,
+                                                  uint64_t round_bytes, const ShardSpec& shard);
 
 /// apkg07's distance carry under the exchange (collective, every frame, before begin_frame):
 /// the d_i each rank recorded for the bricks it computed last frame go to their ids' owner

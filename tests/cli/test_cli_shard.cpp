@@ -63,6 +63,14 @@ bool have_mpirun() {
 const std::string kScene =
     "reconstruct scene:dambreak:40000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 --threads 1 ";
 
+// The cache's files plus OUTDIR/state's (the carried state one process leaves).
+std::map<std::string, std::string> cache_with_state(const fs::path& dir) {
+  auto files = cache_files(dir);
+  for (const auto& e : fs::directory_iterator(dir / "state"))
+    files["state/" + e.path().filename().string()] = slurp(e.path());
+  return files;
+}
+
 }  // namespace
 
 TEST_CASE("shard: 3 shards in turn, at once, or killed and resumed equal one process",
@@ -156,8 +164,6 @@ TEST_CASE("shard: what carries state across frames or needs every brick is refus
   refused("--shard 3/3", "0 <= I < N");
   refused("--shard 1-3", "is not I/N or auto");
   refused("--shard auto", "neither a Slurm array task");
-  refused("--shard 0/2 --temporal", "--temporal carries per-particle state");
-  refused("--shard 0/2 --spray remove", "--spray hysteresis");
   refused("--shard 0/2 --overwrite", "--overwrite would delete");
   refused("--shard 0/2 --merged " + (d / "m.ply").string(), "export after the merge");
   fs::remove_all(d);
@@ -529,11 +535,7 @@ TEST_CASE("mpi: --temporal and --spray hysteresis read whole frames on every ran
     REQUIRE(code == 0);
   };
   // The state files too: rank 0 writes the ones one process writes.
-  auto with_state = [](const fs::path& dir) {
-    auto files = cache_files(dir);
-    for (const auto& e : fs::directory_iterator(dir / "state")) files[e.path().filename().string()] = slurp(e.path());
-    return files;
-  };
+  const auto with_state = cache_with_state;
   // --temporal over 3 jittered frames of a ball with ids; and frames 0-1, then 0-2 resumed
   // (the state of frame 1 comes from OUTDIR/state): all equal to one process over 0-2.
   write_ball_inputs(d, 8, 0.02);
@@ -556,5 +558,131 @@ TEST_CASE("mpi: --temporal and --spray hysteresis read whole frames on every ran
   mpi(sp + "-o " + (d / "smpi").string());
   CHECK(with_state(d / "smpi") == with_state(d / "sone"));
   CHECK(verify_ok(d / "smpi"));
+  fs::remove_all(d);
+}
+
+TEST_CASE("mpi: --temporal by id travels with the exchange, spilling, with --resume",
+          "[cli][shard][mpi]") {
+  if (!have_mpirun()) return;
+  const fs::path d = fresh_dir("mpi_temporal_id");
+  auto mpi = [&](int n, const std::string& args, const fs::path& st) {
+    const std::string cmd =
+        "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+        "SURFSTREAM_EXCHANGE_ROUND_BYTES=8192 mpirun -n " + std::to_string(n) + " --oversubscribe " +
+        std::string(SURFSTREAM_CLI_PATH) + " " + args + " --stats-json " + st.string() + "{rank} >" +
+        (d / "mpi.log").string() + " 2>&1";
+    const int code = std::system(cmd.c_str());
+    INFO(args << ": " << slurp(d / "mpi.log"));
+    REQUIRE(code == 0);
+  };
+  const auto with_state = cache_with_state;
+  // A jittered, drifting ball (~33k particles with ids and velocities), 3 frames; the last
+  // 40 records of each file repeat ids of the first 40 (duplicates across the ranks' ranges:
+  // the first in input order wins, as in one process).
+  write_ball_inputs(d, 20, 0.02);
+  write_moving_frames(d, "f_", 3, 5, [](int) { return 0.2 * 0.02; }, [](int f) { return 0.01 * f; });
+  for (int f = 0; f < 3; ++f) {
+    const fs::path p = d / ("f_" + std::to_string(f) + ".ply");
+    std::string b = slurp(p);
+    const size_t body = b.find("end_header\n") + 11, n = (b.size() - body) / 28;
+    for (size_t i = 0; i < 40; ++i) {
+      const int32_t id = int32_t(i);
+      std::memcpy(&b[body + 28 * (n - 1 - i) + 12], &id, 4);
+    }
+    std::ofstream(p, std::ios::binary) << b;
+  }
+  const std::string base = "reconstruct " + (d / "f_{}.ply").string() +
+                           " -r 0.01 --quiet --brick-cells 16 --threads 1 --memory-limit 49M ";
+  const std::vector<std::pair<std::string, std::vector<int>>> cases = {
+      {"--temporal --temporal-predict particle --temporal-gamma 0.02 ", {2, 3}},
+      {"--temporal --fps 24 ", {2}}};  // auto: the input velocities, by id alone
+  int k = 0;
+  for (const auto& [opt, ranks] : cases) {
+    const fs::path one = d / ("one" + std::to_string(k));
+    REQUIRE(run_cli(base + opt + "--frames 0:2 -o " + one.string()).code == 0);
+    const auto ref = with_state(one);
+    for (int n : ranks) {
+      const fs::path out = d / ("mpi" + std::to_string(k) + "_" + std::to_string(n));
+      const fs::path st = d / ("st" + std::to_string(k) + "_" + std::to_string(n));
+      mpi(n, base + opt + "--frames 0:2 -o " + out.string(), st);
+      CHECK(with_state(out) == ref);
+      CHECK(verify_ok(out));
+      uint64_t state_bytes = 0, read = 0, dups = 0;
+      bool spilled = false;
+      for (int i = 0; i < n; ++i) {
+        const auto s = nlohmann::json::parse(slurp(st.string() + std::to_string(i)));
+        REQUIRE(s["frames"].size() == 3);
+        const auto& f = s["frames"][2];
+        CHECK(f["exchange"]["read_mode"] == "ranges");
+        CHECK(f["exchange"]["held_particles"].get<uint64_t>() < f["particles"].get<uint64_t>());
+        spilled = spilled || f["spill"]["flushes"].get<int>() +
+                                     f["exchange"]["staging_flushes"].get<int>() > 0;
+        state_bytes += f["exchange"]["state_bytes"].get<uint64_t>();
+        read += f["exchange"]["read_particles"].get<uint64_t>();
+        dups += f["temporal"]["duplicate_ids"].get<uint64_t>();
+        CHECK(f["temporal"]["state"] == "carried");
+      }
+      CHECK(spilled);
+      CHECK(state_bytes > 0);
+      CHECK(dups == 40);
+      CHECK(read == nlohmann::json::parse(slurp(st.string() + "0"))["frames"][2]["particles"]);
+    }
+    ++k;
+  }
+  // Frames 0-1, then 0-2 resumed on 2 ranks: frame 2 starts from OUTDIR/state (each rank keeps
+  // the ids it owns): the cache and the state equal one process over 0-2.
+  const std::string opt = cases[0].first;
+  mpi(2, base + opt + "--frames 0:1 -o " + (d / "mpir").string(), d / "str");
+  mpi(2, base + opt + "--frames 0:2 --resume -o " + (d / "mpir").string(), d / "str");
+  CHECK(with_state(d / "mpir") == with_state(d / "one0"));
+  const auto s = nlohmann::json::parse(slurp((d / "str").string() + "1"));
+  CHECK(s["frames"][0]["temporal"]["state"] == "loaded");
+  fs::remove_all(d);
+}
+
+TEST_CASE("shard: --temporal and --spray hysteresis over frames: in turn, at once, resumed",
+          "[cli][shard]") {
+  // Every shard reads the whole frame, so it filters and classifies it as one process does
+  // and carries the same per-id state; each writes the same OUTDIR/state files.
+  const fs::path d = fresh_dir("shard_state");
+  write_ball_inputs(d, 8, 0.02);
+  write_moving_frames(d, "f_", 3, 5, [](int) { return 0.2 * 0.02; }, [](int f) { return 0.01 * f; });
+  write_spray_slab(d, "s_");
+  const std::vector<std::string> cases = {
+      "reconstruct " + (d / "f_{}.ply").string() +
+          " --frames 0:2 -r 0.01 --temporal --quiet --brick-cells 16 --threads 1 ",
+      "reconstruct " + (d / "s_{}.ply").string() +
+          " --frames 0:5 -r 0.01 --quiet --spray --brick-cells 8 --threads 1 "};
+  int k = 0;
+  for (const std::string& args : cases) {
+    const std::string tag = std::to_string(k++);
+    REQUIRE(run_cli(args + "-o " + (d / ("one" + tag)).string()).code == 0);
+    const auto ref = cache_with_state(d / ("one" + tag));
+    const fs::path seq = d / ("seq" + tag), par = d / ("par" + tag), kill = d / ("kill" + tag);
+    for (int i = 0; i < 3; ++i) {
+      const RunResult r = run_cli(args + "-o " + seq.string() + " --shard " + std::to_string(i) + "/3");
+      INFO(r.err);
+      REQUIRE(r.code == 0);
+    }
+    CHECK(cache_with_state(seq) == ref);
+    CHECK(verify_ok(seq));
+    std::vector<std::string> together;
+    for (int i = 0; i < 3; ++i)
+      together.push_back(args + "-o " + par.string() + " --shard " + std::to_string(i) + "/3");
+    for (int code : run_together(together)) CHECK(code == 0);
+    CHECK(cache_with_state(par) == ref);
+    // Shard 1 killed right after writing frame 1's state (before its fragment); the others
+    // finish; shard 1 resumed alone loads frame 0's state and completes frames 1 and later.
+    CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=state:2",
+                      args + "-o " + kill.string() + " --shard 1/3").code == 128 + 9);
+    for (int i : {0, 2})
+      CHECK(run_cli(args + "-o " + kill.string() + " --shard " + std::to_string(i) + "/3").code ==
+            0);
+    const RunResult res = run_cli(args + "-o " + kill.string() + " --shard 1/3 --resume");
+    INFO(res.err);
+    CHECK(res.code == 0);
+    CHECK(cache_with_state(kill) == ref);
+    CHECK(verify_ok(kill));
+  }
   fs::remove_all(d);
 }
