@@ -11,7 +11,8 @@
 namespace surfstream {
 
 HysteresisStats apply_spray_hysteresis(const BrickSource& src, SprayClassification& c, uint32_t k,
-                                       SprayHistory& h, const SprayClassification* rejoin) {
+                                       SprayHistory& h, const SprayClassification* rejoin,
+                                       const std::vector<bool>* record) {
   if (k < 1 || k > 100) throw Error(Stage::settings, "--spray-hysteresis must be 1..100");
   const size_t nb = src.bin_keys().size();
   struct Out {
@@ -69,6 +70,7 @@ HysteresisStats apply_spray_hysteresis(const BrickSource& src, SprayClassificati
   for (size_t i = 0; i < nb; ++i) {
     c.spray[i] = std::move(out[i].spray);
     c.spray_particles += c.spray[i].size();
+    if (record && !(*record)[i]) out[i].next.clear();
     for (const auto& [id, v] : out[i].next) {
       uint8_t& e = next.state[id];
       e = std::max(e, v);  // a duplicated id: the same result whatever the order

@@ -30,10 +30,13 @@ struct HysteresisStats {
 /// Replaces c.spray (and c.spray_particles) by the hysteresis classes of `source`'s particles
 /// (which must carry ids) and advances `h` to this frame. k ≥ 1 (1: no hysteresis). `rejoin`
 /// (optional): the classification of the same source at L_in ≤ L (its spray ⊇ c's): a spray
-/// particle counts as attached only outside its spray.
+/// particle counts as attached only outside its spray. `record` (optional, per bin of
+/// `source`): only those bins' particles enter the advanced history (a distributed run: the
+/// bins a process owns; its halo bins' classes serve the gathers only).
 HysteresisStats apply_spray_hysteresis(const BrickSource& source, SprayClassification& c,
                                        uint32_t k, SprayHistory& h,
-                                       const SprayClassification* rejoin = nullptr);
+                                       const SprayClassification* rejoin = nullptr,
+                                       const std::vector<bool>* record = nullptr);
 
 /// The history's heap bytes (hash nodes and buckets), for the memory plan.
 uint64_t spray_history_bytes(const SprayHistory& h);

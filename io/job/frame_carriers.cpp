@@ -59,6 +59,10 @@ void FrameCarriers::begin_frame(int64_t index, const ChunkCacheWriter* cache,
         temporal_->set_previous(std::move(all));
       }
       if (spray_) *spray_ = decode_spray_history(section("spray"));
+      if (spray_ && dist_)  // this rank keeps the ids it owns
+        std::erase_if(spray_->state, [&](const auto& e) {
+          return state_owner(e.first, size_t(dist_->count)) != size_t(dist_->index);
+        });
     } catch (const Error&) {
       throw;
     } catch (const std::exception& e) {
@@ -114,6 +118,8 @@ void FrameCarriers::save(int64_t index, CrashPoint& crash) {
   std::vector<TemporalRecord> gathered;  // distributed: every rank's owned records, on rank 0
   if (temporal_ && dist_)
     gathered = gather_temporal_state(temporal_->previous(), dist_round_, *dist_);
+  SprayHistory spray_all;  // distributed: every rank's owned entries, on rank 0
+  if (spray_ && dist_) spray_all = gather_spray_history(*spray_, dist_round_, *dist_);
   if (!writer_) return;  // MPI ranks but rank 0: rank 0 writes the same bytes
   CarriedState cs;
   cs.frame = index;
@@ -121,7 +127,7 @@ void FrameCarriers::save(int64_t index, CrashPoint& crash) {
   if (temporal_)
     cs.sections["temporal"] =
         dist_ ? TemporalFilter::save_records(gathered) : temporal_->save();
-  if (spray_) cs.sections["spray"] = encode_spray_history(*spray_);
+  if (spray_) cs.sections["spray"] = encode_spray_history(dist_ ? spray_all : *spray_);
   file_bytes_ = write_carried_state(o_.outdir, cs);
   crash.hit("state");
 }

@@ -58,9 +58,10 @@ class FrameCarriers {
   /// Whether this process writes and removes OUTDIR/state files (default true; MPI ranks:
   /// rank 0 only, the others hold the same state).
   void set_state_writer(bool on) { writer_ = on; }
-  /// MPI ranks exchanging --temporal's state by id (io/mpi/exchange.h): the filter holds the
-  /// ids rank `shard.index` owns; a loaded state keeps those, save() gathers every rank's on
-  /// rank 0 (collective; rounds of at most `round_bytes`).
+  /// MPI ranks exchanging the per-id state (--temporal by id, spray hysteresis;
+  /// io/mpi/exchange.h): the carriers hold the ids rank `shard.index` owns; a loaded state
+  /// keeps those, save() gathers every rank's on rank 0 (collective; rounds of at most
+  /// `round_bytes`).
   void set_distributed(const ShardSpec& shard, uint64_t round_bytes) {
     dist_ = shard;
     dist_round_ = round_bytes;

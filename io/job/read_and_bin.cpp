@@ -111,6 +111,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
   if (want.density && !reader->info().attributes.density) throw missing(kDensityAttribute);
   // Spray points carry the input's velocity (the surface's vertices only with --attributes).
   if (s.spray.on && reader->info().attributes.velocity) want.velocity = true;
+  f.carried = {with_id, want.velocity, want.density};
   // The filter holds the previous frame's state and builds the next while reading: refused
   // before reading when the header gives the count (after it otherwise, by FrameCarriers).
   if (temporal && reader->info().declared_count > 0)

@@ -29,6 +29,7 @@ struct FrameInput {
   std::array<float, 4> attr_lo{}, attr_hi{};
   double read_s = 0, bin_s = 0;
   bool ids = false;  ///< the input carries particle ids
+  AttributeSet carried;  ///< what the bins carry besides positions (spray: the velocity)
   TemporalFrameStats temporal;  ///< what --temporal's filter did to this frame
   /// A distributed read (ReadShare): "ranges" (each process read its own particle range) or
   /// "rank 0" (the format has no fixed-size records: rank 0 read everything); empty otherwise.

@@ -76,8 +76,9 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   if (shard.on()) mpi_barrier();  // MPI: every rank has seen the cache as it was at the start
   // MPI ranks exchange particles (io/mpi/exchange.h) unless the options span the frame.
   const bool exchange = shard.on() && mpi_world() && o.shard.empty() && exchange_supported(s);
-  // --temporal (by id alone) under the exchange: each rank keeps the state of the ids it owns.
-  if (exchange && carriers.temporal())
+  // --temporal (by id alone) and spray hysteresis under the exchange: each rank keeps the
+  // state of the ids it owns.
+  if (exchange && (carriers.temporal() || carriers.spray_history()))
     carriers.set_distributed(shard, exchange_round_bytes(s, 2 * uint64_t(shard.count) * 88));
   for (const auto& [index, path] : s.frames) {
     if (cache) {
@@ -188,7 +189,22 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // gather without the spray particles.
     std::optional<SprayFrame> spray;
     if (s.spray.on) {
-      spray = run_spray_stage(s, bins, q, *cache, index, carriers.spray_history(), in.ids);
+      SprayHistory* history = carriers.spray_history();
+      if (dist) {  // exchanging: this rank's bins' point chunks; the history by id
+        std::vector<bool> own_bins = owned_bins(bins, dist->owned);
+        SprayHistory local;
+        const bool by_id = history && in.ids;
+        if (by_id)
+          dist->stats.state_bytes +=
+              fetch_spray_history(*history, bins, dist->stats.round_bytes, shard, local);
+        spray = run_spray_stage(s, bins, q, *cache, index, by_id ? &local : history, in.ids,
+                                &own_bins);
+        if (by_id)
+          dist->stats.state_bytes +=
+              route_spray_history(local, dist->stats.round_bytes, shard, *history);
+      } else {
+        spray = run_spray_stage(s, bins, q, *cache, index, history, in.ids);
+      }
       rec.points = spray->points;
     }
 

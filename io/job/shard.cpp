@@ -244,12 +244,25 @@ bool compose_shard_frame(ChunkCacheWriter& cache, int64_t frame, int count) {
       if (f.source != out->source || f.particles != out->particles ||
           f.dropped_outside_clip != out->dropped_outside_clip ||
           f.dropped_invalid != out->dropped_invalid || !same_grid(f.quantization, out->quantization) ||
-          f.attributes != out->attributes || f.points != out->points)
+          f.attributes != out->attributes)
         throw Error(Stage::input, p.string() + ": disagrees with shard 0 on the frame's input "
                                                "(the shards read different data?)");
       out->chunks.insert(out->chunks.end(), f.chunks.begin(), f.chunks.end());
       out->empty_bricks.insert(out->empty_bricks.end(), f.empty_bricks.begin(),
                                f.empty_bricks.end());
+      // Spray point chunks: every shard lists all (whole-frame classification), an MPI rank
+      // exchanging particles its own bricks': their union, in brick order as one process.
+      out->points.insert(out->points.end(), f.points.begin(), f.points.end());
+    }
+    if (out) {
+      auto key = [](const ChunkRecord& r) { return pack_index3(r.brick); };
+      std::stable_sort(out->points.begin(), out->points.end(),
+                       [&](const ChunkRecord& a, const ChunkRecord& b) { return key(a) < key(b); });
+      for (size_t i = 1; i < out->points.size(); ++i)
+        if (key(out->points[i]) == key(out->points[i - 1]) && out->points[i] != out->points[i - 1])
+          throw Error(Stage::input, "frame " + std::to_string(frame) +
+                                        ": the shards' fragments disagree on a spray point chunk");
+      out->points.erase(std::unique(out->points.begin(), out->points.end()), out->points.end());
     }
     return out;
   });

@@ -55,7 +55,7 @@ nlohmann::json spray_run_stats(const ReconstructOptions& o, const JobSettings& s
 
 SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantization& q,
                            ChunkCacheWriter& cache, int64_t frame, SprayHistory* history,
-                           bool ids) {
+                           bool ids, const std::vector<bool>* own) {
   const auto t0 = JobClock::now();
   SprayFrame out;
   SpraySettings ss;
@@ -85,7 +85,7 @@ SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantiza
       out.loose_candidates = rejoin->spray_particles;
     }
     out.hysteresis =
-        apply_spray_hysteresis(bins, *out.classes, s.spray.hysteresis, *history, rejoin.get());
+        apply_spray_hysteresis(bins, *out.classes, s.spray.hysteresis, *history, rejoin.get(), own);
   } else if (history)
     out.hysteresis_note = "off: the input has no particle ids";
   const SprayClassification& c = *out.classes;
@@ -94,7 +94,7 @@ SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantiza
   const Lattice& lat = bins.plan().lattice;
   std::vector<size_t> with_spray;
   for (size_t i = 0; i < c.spray.size(); ++i)
-    if (!c.spray[i].empty()) with_spray.push_back(i);
+    if (!c.spray[i].empty() && (!own || (*own)[i])) with_spray.push_back(i);
   std::vector<ChunkRecord> recs(with_spray.size());
   tbb::parallel_for(size_t(0), with_spray.size(), [&](size_t w) {
     const size_t i = with_spray[w];

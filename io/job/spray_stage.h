@@ -46,8 +46,10 @@ nlohmann::json spray_run_stats(const ReconstructOptions& o, const JobSettings& s
 /// Runs the stage for frame `frame`; interrupted() on a signal. With `history` (hysteresis,
 /// K = s.spray.hysteresis) and particle ids the classes are stabilised by id and `history`
 /// advances to this frame; without ids the raw classes are used (stats say so).
+/// `own` (optional, per bin of `bins`: an MPI rank's bins): only those bins' point chunks are
+/// written and only their particles advance `history`.
 SprayFrame run_spray_stage(const JobSettings& s, SpillBins& bins, const Quantization& q,
                            ChunkCacheWriter& cache, int64_t frame, SprayHistory* history,
-                           bool ids);
+                           bool ids, const std::vector<bool>* own = nullptr);
 
 }  // namespace surfstream

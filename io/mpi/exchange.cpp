@@ -14,6 +14,7 @@
 #include "engine/fields/adams.h"
 #include "engine/mesh/mesh_smoothing.h"
 #include "engine/particle_bins.h"
+#include "engine/spray_hysteresis.h"
 #include "io/job/timing.h"
 #include "io/mpi/mpi_session.h"
 #include "io/spill_bins.h"
@@ -117,7 +118,7 @@ bool exchange_supported(const JobSettings& s) {
   const char* env = std::getenv("SURFSTREAM_MPI_EXCHANGE");
   if (env && std::string(env) == "0") return false;
   const bool neighbours = s.temporal && s.temporal->predict == TemporalSettings::Predict::neighbours;
-  return !neighbours && !s.spray.on && !s.field_vdb;
+  return !neighbours && !s.field_vdb;
 }
 
 uint64_t exchange_round_bytes(const JobSettings& s, uint64_t min_bytes) {
@@ -525,6 +526,14 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
                        plan.lattice.dx;
     depth_total = std::max<int64_t>(depth_total, int64_t(std::ceil(env / brick)) + 1);
   }
+  // --spray: a particle's cluster is known exactly from the particles within N·L of it (a
+  // cluster of fewer than N spans N − 2 links; a piece cut by the halo's edge and reaching it
+  // has N − 1 links or more: at least N members), so the classification is exact on every bin
+  // used above when the rank also holds the bins ⌈N·L / brick⌉ bricks further.
+  if (s.spray.on) {
+    const double brick = double(plan.brick_cells) * plan.lattice.dx;
+    depth_total += int64_t(std::ceil(double(s.spray.min_cluster) * s.spray.link * (1.0 + 1e-9) / brick));
+  }
   st.halo_bricks = depth_total;
   if (depth_total >= 255) throw Error(Stage::settings, "MPI exchange: a halo of 255 bricks or more");
   // dests[g]: the ranks holding global bin g.
@@ -554,7 +563,8 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
 
   // 5. The exchange, in rounds: each round a rank sends at most round_bytes / (2K) to each
   // rank, so it sends and receives at most round_bytes.
-  const Wire wire{in.ids, s.attributes.velocity, s.attributes.density};
+  // What the bins carry (the spray points' velocity too); alike on every rank (the input's).
+  const Wire wire{in.ids, in.carried.velocity, in.carried.density};
   const size_t bpp = wire.bytes();
   st.round_bytes = exchange_round_bytes(s, bpp * 2 * uint64_t(K));
   const size_t per_pair = std::max<size_t>(1, size_t(st.round_bytes / (2 * uint64_t(K)) / bpp));
@@ -564,7 +574,7 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
     for (int r : dests[g]) out_bins[size_t(r)].push_back(i);
   }
   auto held = std::make_unique<SpillBins>(
-      plan, s.spill, AttributeSet{in.ids, s.attributes.velocity, s.attributes.density});
+      plan, s.spill, AttributeSet{in.ids, in.carried.velocity, in.carried.density});
   struct Cursor {
     size_t bin = 0, at = 0;
   };
@@ -653,6 +663,111 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   st.seconds = seconds_since(t0);
   out.input = std::move(in);
   return out;
+}
+
+std::vector<bool> owned_bins(const SpillBins& held, const std::vector<bool>& owned) {
+  std::vector<std::pair<uint64_t, bool>> by_key(held.bricks().size());
+  for (size_t i = 0; i < by_key.size(); ++i) by_key[i] = {pack_index3(held.bricks()[i]), owned[i]};
+  std::sort(by_key.begin(), by_key.end());
+  std::vector<bool> out(held.bin_keys().size(), false);
+  for (size_t b = 0; b < out.size(); ++b) {
+    auto it = std::lower_bound(by_key.begin(), by_key.end(), std::make_pair(held.bin_keys()[b], false));
+    if (it == by_key.end() || it->first != held.bin_keys()[b])
+      throw Error(Stage::output, "MPI exchange: a held bin has no brick");
+    out[b] = it->second;
+  }
+  return out;
+}
+
+uint64_t fetch_spray_history(const SprayHistory& owned, const SpillBins& held,
+                             uint64_t round_bytes, const ShardSpec& shard, SprayHistory& local) {
+  const size_t K = size_t(shard.count);
+  std::vector<int64_t> want;
+  for (size_t b = 0; b < held.bin_keys().size(); ++b) {
+    BinHold hold;
+    const ParticleSpan p = held.bin(b, hold);
+    if (p.id) want.insert(want.end(), p.id, p.id + p.size);
+  }
+  std::sort(want.begin(), want.end());
+  want.erase(std::unique(want.begin(), want.end()), want.end());
+  std::vector<std::vector<uint32_t>> lists(K);
+  for (size_t i = 0; i < want.size(); ++i) lists[owner_of(want[i], K)].push_back(uint32_t(i));
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 8));
+  local = SprayHistory();
+  local.valid = owned.valid;  // alike on every rank (fresh, carried, loaded or reset together)
+  uint64_t answered = 0;
+  const uint64_t sent = alltoall_rounds(
+      lists, 8, per_pair, [&](uint32_t i, uint8_t* w) { std::memcpy(w, &want[i], 8); },
+      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>& recv_counts,
+          const std::vector<std::pair<size_t, size_t>>& sent_range) {
+        std::vector<uint8_t> answer(recv.size() / 8, 0), back;  // 0: settled fluid (no entry)
+        for (size_t k = 0; k < answer.size(); ++k) {
+          int64_t id;
+          std::memcpy(&id, &recv[8 * k], 8);
+          if (auto it = owned.state.find(id); it != owned.state.end()) answer[k] = it->second;
+        }
+        std::vector<uint64_t> answer_counts(K), back_counts;
+        for (size_t d = 0; d < K; ++d) answer_counts[d] = recv_counts[d] / 8;
+        answered += answer.size();
+        mpi_alltoallv(answer, answer_counts, back, back_counts);
+        size_t at = 0;
+        for (size_t d = 0; d < K; ++d)
+          for (size_t k = sent_range[d].first; k < sent_range[d].second; ++k, ++at)
+            if (back[at] != 0) local.state[want[lists[d][k]]] = back[at];
+      });
+  return sent + answered;
+}
+
+uint64_t route_spray_history(const SprayHistory& local_next, uint64_t round_bytes,
+                             const ShardSpec& shard, SprayHistory& owned) {
+  const size_t K = size_t(shard.count);
+  std::vector<std::pair<int64_t, uint8_t>> v(local_next.state.begin(), local_next.state.end());
+  std::sort(v.begin(), v.end());
+  std::vector<std::vector<uint32_t>> lists(K);
+  for (size_t i = 0; i < v.size(); ++i) lists[owner_of(v[i].first, K)].push_back(uint32_t(i));
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 9));
+  owned = SprayHistory();
+  owned.valid = local_next.valid;
+  return alltoall_rounds(
+      lists, 9, per_pair,
+      [&](uint32_t i, uint8_t* w) {
+        std::memcpy(w, &v[i].first, 8);
+        w[8] = v[i].second;
+      },
+      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>&, const auto&) {
+        for (size_t at = 0; at + 9 <= recv.size(); at += 9) {
+          int64_t id;
+          std::memcpy(&id, &recv[at], 8);
+          uint8_t& e = owned.state[id];
+          e = std::max(e, recv[at + 8]);  // a duplicated id: as one process (the maximum)
+        }
+      });
+}
+
+SprayHistory gather_spray_history(const SprayHistory& mine, uint64_t round_bytes,
+                                  const ShardSpec& shard) {
+  const size_t K = size_t(shard.count);
+  std::vector<std::pair<int64_t, uint8_t>> v(mine.state.begin(), mine.state.end());
+  std::vector<std::vector<uint32_t>> lists(K);
+  lists[0].resize(v.size());
+  for (size_t i = 0; i < v.size(); ++i) lists[0][i] = uint32_t(i);
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 9));
+  SprayHistory all;
+  all.valid = mine.valid;
+  alltoall_rounds(
+      lists, 9, per_pair,
+      [&](uint32_t i, uint8_t* w) {
+        std::memcpy(w, &v[i].first, 8);
+        w[8] = v[i].second;
+      },
+      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>&, const auto&) {
+        for (size_t at = 0; at + 9 <= recv.size(); at += 9) {
+          int64_t id;
+          std::memcpy(&id, &recv[at], 8);
+          all.state[id] = recv[at + 8];  // the owners' ids are disjoint
+        }
+      });
+  return all;
 }
 
 std::vector<TemporalRecord> gather_temporal_state(const std::vector<TemporalRecord>& mine,

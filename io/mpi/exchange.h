@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/spray_hysteresis.h"
 #include "io/job/read_and_bin.h"
 #include "io/job/shard.h"
 #include "io/job/stages.h"
@@ -71,6 +72,23 @@ inline size_t state_owner(int64_t id, size_t K) { return size_t(uint64_t(id) % K
 DistributedFrame read_and_exchange(const std::string& path, const ReconstructOptions& o,
                                    const JobSettings& s, const JobStages& stages,
                                    const ShardSpec& shard, TemporalFilter* temporal = nullptr);
+
+/// Per bin of `held`: whether its brick is one of this rank's (`owned`, per held.bricks()).
+std::vector<bool> owned_bins(const SpillBins& held, const std::vector<bool>& owned);
+
+/// --spray hysteresis under the exchange (collective, every frame, before the spray stage):
+/// `local` gets `owned`'s validity and the entries of the ids in the held bins, from their
+/// owners (one request round answered inside it: 8 B a request, 1 B an answer). Returns the
+/// bytes this rank sent.
+uint64_t fetch_spray_history(const SprayHistory& owned, const SpillBins& held,
+                             uint64_t round_bytes, const ShardSpec& shard, SprayHistory& local);
+/// After the stage: the entries the rank's own bins advanced (`local_next`) go to their
+/// owners, which keep the largest of a duplicated id (as one process) in `owned` (9 B each).
+uint64_t route_spray_history(const SprayHistory& local_next, uint64_t round_bytes,
+                             const ShardSpec& shard, SprayHistory& owned);
+/// Every rank's owned history, on rank 0 (empty elsewhere), for OUTDIR/state.
+SprayHistory gather_spray_history(const SprayHistory& mine, uint64_t round_bytes,
+                                  const ShardSpec& shard);
 
 /// The owned temporal states of every rank, merged by id on rank 0 (empty elsewhere), for
 /// OUTDIR/state: the records one process keeps. Collective; rounds of at most round_bytes.

@@ -686,3 +686,63 @@ TEST_CASE("shard: --temporal and --spray hysteresis over frames: in turn, at onc
   }
   fs::remove_all(d);
 }
+
+TEST_CASE("mpi: --spray hysteresis travels by id with the exchange, as one process",
+          "[cli][shard][mpi]") {
+  if (!have_mpirun()) return;
+  const fs::path d = fresh_dir("mpi_spray_id");
+  // The drifting ball (~33k particles) plus 400 droplets with ids 10^6 + i scattered anew
+  // every frame around it: isolated ones are spray, those near the surface attach, and the
+  // hysteresis holds the switching ones (binary PLY: the ranks read byte ranges).
+  write_ball_inputs(d, 20, 0.02);
+  write_moving_frames(d, "f_", 4, 5, [](int) { return 0.2 * 0.02; }, [](int f) { return 0.01 * f; });
+  for (int f = 0; f < 4; ++f) {
+    const fs::path p = d / ("f_" + std::to_string(f) + ".ply");
+    std::string b = slurp(p);
+    const size_t head = b.find("end_header\n") + 11, n = (b.size() - head) / 28;
+    const std::string count = "element vertex " + std::to_string(n);
+    b.replace(b.find(count), count.size(), "element vertex " + std::to_string(n + 400));
+    std::mt19937_64 rng(100 + uint64_t(f));
+    std::uniform_real_distribution<float> u(-0.55f, 0.55f);
+    for (int i = 0; i < 400; ++i) {
+      float rec[7] = {u(rng), u(rng), u(rng), 0, 0.1f, 0.f, 0.f};
+      const int32_t id = 1000000 + i;
+      std::memcpy(&rec[3], &id, 4);
+      b.append(reinterpret_cast<const char*>(rec), 28);
+    }
+    std::ofstream(p, std::ios::binary) << b;
+  }
+  const std::string args = "reconstruct " + (d / "f_{}.ply").string() +
+                           " --frames 0:3 -r 0.01 --quiet --brick-cells 16 --threads 1 "
+                           "--memory-limit 49M --spray-min-cluster 4 --spray remove ";
+  REQUIRE(run_cli(args + "-o " + (d / "one").string()).code == 0);
+  const auto ref = cache_with_state(d / "one");
+  for (int n : {2, 3}) {
+    const fs::path out = d / ("mpi" + std::to_string(n)), st = d / ("st" + std::to_string(n));
+    const std::string cmd =
+        "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
+        "SURFSTREAM_EXCHANGE_ROUND_BYTES=8192 mpirun -n " + std::to_string(n) + " --oversubscribe " +
+        std::string(SURFSTREAM_CLI_PATH) + " " + args + "-o " + out.string() + " --stats-json " +
+        st.string() + "{rank} >" + (d / "mpi.log").string() + " 2>&1";
+    const int code = std::system(cmd.c_str());
+    INFO(n << " ranks: " << slurp(d / "mpi.log"));
+    REQUIRE(code == 0);
+    CHECK(cache_with_state(out) == ref);
+    CHECK(verify_ok(out));
+    uint64_t state_bytes = 0, switching = 0;
+    for (int i = 0; i < n; ++i) {
+      const auto s = nlohmann::json::parse(slurp(st.string() + std::to_string(i)));
+      const auto& f = s["frames"][3];
+      CHECK(f["exchange"]["read_mode"] == "ranges");
+      CHECK(f["exchange"]["held_particles"].get<uint64_t>() < f["particles"].get<uint64_t>());
+      state_bytes += f["exchange"]["state_bytes"].get<uint64_t>();
+      const auto& h = f["spray"]["hysteresis"];
+      switching += h["held_fluid"].get<uint64_t>() + h["held_spray"].get<uint64_t>();
+    }
+    CHECK(state_bytes > 0);
+    CHECK(switching > 0);
+  }
+  const auto one = nlohmann::json::parse(slurp(d / "one" / "manifest.json"));
+  CHECK(one["frames"][3]["points"].size() > 1);  // several bricks hold spray
+  fs::remove_all(d);
+}
