@@ -174,6 +174,19 @@ uint64_t alltoall_rounds(const std::vector<std::vector<uint32_t>>& lists, size_t
 
 size_t owner_of(int64_t id, size_t K) { return state_owner(id, K); }
 
+// The ids in the held bins, ascending and unique.
+std::vector<int64_t> held_ids(const SpillBins& held) {
+  std::vector<int64_t> want;
+  for (size_t b = 0; b < held.bin_keys().size(); ++b) {
+    BinHold hold;
+    const ParticleSpan p = held.bin(b, hold);
+    if (p.id) want.insert(want.end(), p.id, p.id + p.size);
+  }
+  std::sort(want.begin(), want.end());
+  want.erase(std::unique(want.begin(), want.end()), want.end());
+  return want;
+}
+
 // A temporal record on the wire: id, x, xr (double), v, acc (float), age: 84 B.
 constexpr size_t kRecordBytes = 84;
 void pack_record(const TemporalRecord& r, uint8_t* w) {
@@ -338,14 +351,7 @@ uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, boo
     }
   std::vector<std::pair<int64_t, double>>().swap(mine);
   // 2. The d_i of the ids this rank holds, from their owners (a request round answered in it).
-  std::vector<int64_t> want;
-  for (size_t b = 0; b < held.bin_keys().size(); ++b) {
-    BinHold hold;
-    const ParticleSpan p = held.bin(b, hold);
-    if (p.id) want.insert(want.end(), p.id, p.id + p.size);
-  }
-  std::sort(want.begin(), want.end());
-  want.erase(std::unique(want.begin(), want.end()), want.end());
+  const std::vector<int64_t> want = held_ids(held);
   std::vector<double> got(want.size(), std::numeric_limits<double>::quiet_NaN());
   std::vector<std::vector<uint32_t>> lists(K);
   for (size_t i = 0; i < want.size(); ++i) lists[owner_of(want[i], K)].push_back(uint32_t(i));
@@ -682,14 +688,7 @@ std::vector<bool> owned_bins(const SpillBins& held, const std::vector<bool>& own
 uint64_t fetch_spray_history(const SprayHistory& owned, const SpillBins& held,
                              uint64_t round_bytes, const ShardSpec& shard, SprayHistory& local) {
   const size_t K = size_t(shard.count);
-  std::vector<int64_t> want;
-  for (size_t b = 0; b < held.bin_keys().size(); ++b) {
-    BinHold hold;
-    const ParticleSpan p = held.bin(b, hold);
-    if (p.id) want.insert(want.end(), p.id, p.id + p.size);
-  }
-  std::sort(want.begin(), want.end());
-  want.erase(std::unique(want.begin(), want.end()), want.end());
+  const std::vector<int64_t> want = held_ids(held);
   std::vector<std::vector<uint32_t>> lists(K);
   for (size_t i = 0; i < want.size(); ++i) lists[owner_of(want[i], K)].push_back(uint32_t(i));
   const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 8));
@@ -718,16 +717,14 @@ uint64_t fetch_spray_history(const SprayHistory& owned, const SpillBins& held,
   return sent + answered;
 }
 
-uint64_t route_spray_history(const SprayHistory& local_next, uint64_t round_bytes,
-                             const ShardSpec& shard, SprayHistory& owned) {
-  const size_t K = size_t(shard.count);
-  std::vector<std::pair<int64_t, uint8_t>> v(local_next.state.begin(), local_next.state.end());
-  std::sort(v.begin(), v.end());
-  std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < v.size(); ++i) lists[owner_of(v[i].first, K)].push_back(uint32_t(i));
-  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 9));
-  owned = SprayHistory();
-  owned.valid = local_next.valid;
+namespace {
+// Sends the (id, entry) pairs v[lists[d][k]] to every rank d (9 B each, rounds of at most
+// round_bytes); each received pair goes to got(id, entry). Returns the bytes sent.
+template <class Got>
+uint64_t send_spray_entries(const std::vector<std::pair<int64_t, uint8_t>>& v,
+                            const std::vector<std::vector<uint32_t>>& lists, uint64_t round_bytes,
+                            Got&& got) {
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * lists.size()) / 9));
   return alltoall_rounds(
       lists, 9, per_pair,
       [&](uint32_t i, uint8_t* w) {
@@ -738,35 +735,37 @@ uint64_t route_spray_history(const SprayHistory& local_next, uint64_t round_byte
         for (size_t at = 0; at + 9 <= recv.size(); at += 9) {
           int64_t id;
           std::memcpy(&id, &recv[at], 8);
-          uint8_t& e = owned.state[id];
-          e = std::max(e, recv[at + 8]);  // a duplicated id: as one process (the maximum)
+          got(id, recv[at + 8]);
         }
       });
+}
+}  // namespace
+
+uint64_t route_spray_history(const SprayHistory& local_next, uint64_t round_bytes,
+                             const ShardSpec& shard, SprayHistory& owned) {
+  const size_t K = size_t(shard.count);
+  std::vector<std::pair<int64_t, uint8_t>> v(local_next.state.begin(), local_next.state.end());
+  std::sort(v.begin(), v.end());
+  std::vector<std::vector<uint32_t>> lists(K);
+  for (size_t i = 0; i < v.size(); ++i) lists[owner_of(v[i].first, K)].push_back(uint32_t(i));
+  owned = SprayHistory();
+  owned.valid = local_next.valid;
+  return send_spray_entries(v, lists, round_bytes, [&](int64_t id, uint8_t e) {
+    uint8_t& o = owned.state[id];
+    o = std::max(o, e);  // a duplicated id: as one process (the maximum)
+  });
 }
 
 SprayHistory gather_spray_history(const SprayHistory& mine, uint64_t round_bytes,
                                   const ShardSpec& shard) {
-  const size_t K = size_t(shard.count);
   std::vector<std::pair<int64_t, uint8_t>> v(mine.state.begin(), mine.state.end());
-  std::vector<std::vector<uint32_t>> lists(K);
+  std::vector<std::vector<uint32_t>> lists(size_t(shard.count));
   lists[0].resize(v.size());
   for (size_t i = 0; i < v.size(); ++i) lists[0][i] = uint32_t(i);
-  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 9));
   SprayHistory all;
   all.valid = mine.valid;
-  alltoall_rounds(
-      lists, 9, per_pair,
-      [&](uint32_t i, uint8_t* w) {
-        std::memcpy(w, &v[i].first, 8);
-        w[8] = v[i].second;
-      },
-      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>&, const auto&) {
-        for (size_t at = 0; at + 9 <= recv.size(); at += 9) {
-          int64_t id;
-          std::memcpy(&id, &recv[at], 8);
-          all.state[id] = recv[at + 8];  // the owners' ids are disjoint
-        }
-      });
+  send_spray_entries(v, lists, round_bytes,
+                     [&](int64_t id, uint8_t e) { all.state[id] = e; });  // owners: disjoint ids
   return all;
 }
 

@@ -63,6 +63,15 @@ bool have_mpirun() {
 const std::string kScene =
     "reconstruct scene:dambreak:40000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 --threads 1 ";
 
+// `mpirun -n N surfstream ARGS` as root, oversubscribed, with ENV, output to LOG; the exit code.
+int run_mpirun(int n, const std::string& env, const std::string& args, const fs::path& log) {
+  const std::string cmd =
+      "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 " +
+      env + " mpirun -n " + std::to_string(n) + " --oversubscribe " + SURFSTREAM_CLI_PATH + " " +
+      args + " >" + log.string() + " 2>&1";
+  return std::system(cmd.c_str());
+}
+
 // The cache's files plus OUTDIR/state's (the carried state one process leaves).
 std::map<std::string, std::string> cache_with_state(const fs::path& dir) {
   auto files = cache_files(dir);
@@ -566,12 +575,8 @@ TEST_CASE("mpi: --temporal by id travels with the exchange, spilling, with --res
   if (!have_mpirun()) return;
   const fs::path d = fresh_dir("mpi_temporal_id");
   auto mpi = [&](int n, const std::string& args, const fs::path& st) {
-    const std::string cmd =
-        "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
-        "SURFSTREAM_EXCHANGE_ROUND_BYTES=8192 mpirun -n " + std::to_string(n) + " --oversubscribe " +
-        std::string(SURFSTREAM_CLI_PATH) + " " + args + " --stats-json " + st.string() + "{rank} >" +
-        (d / "mpi.log").string() + " 2>&1";
-    const int code = std::system(cmd.c_str());
+    const int code = run_mpirun(n, "SURFSTREAM_EXCHANGE_ROUND_BYTES=8192",
+                                args + " --stats-json " + st.string() + "{rank}", d / "mpi.log");
     INFO(args << ": " << slurp(d / "mpi.log"));
     REQUIRE(code == 0);
   };
@@ -719,12 +724,9 @@ TEST_CASE("mpi: --spray hysteresis travels by id with the exchange, as one proce
   const auto ref = cache_with_state(d / "one");
   for (int n : {2, 3}) {
     const fs::path out = d / ("mpi" + std::to_string(n)), st = d / ("st" + std::to_string(n));
-    const std::string cmd =
-        "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 "
-        "SURFSTREAM_EXCHANGE_ROUND_BYTES=8192 mpirun -n " + std::to_string(n) + " --oversubscribe " +
-        std::string(SURFSTREAM_CLI_PATH) + " " + args + "-o " + out.string() + " --stats-json " +
-        st.string() + "{rank} >" + (d / "mpi.log").string() + " 2>&1";
-    const int code = std::system(cmd.c_str());
+    const int code = run_mpirun(n, "SURFSTREAM_EXCHANGE_ROUND_BYTES=8192",
+                                args + "-o " + out.string() + " --stats-json " + st.string() + "{rank}",
+                                d / "mpi.log");
     INFO(n << " ranks: " << slurp(d / "mpi.log"));
     REQUIRE(code == 0);
     CHECK(cache_with_state(out) == ref);
