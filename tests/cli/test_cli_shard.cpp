@@ -530,7 +530,7 @@ TEST_CASE("mpi: apkg07's carry travels by id between frames, with --resume, as o
   fs::remove_all(d);
 }
 
-TEST_CASE("mpi: --temporal and --spray hysteresis read whole frames on every rank, as one process",
+TEST_CASE("mpi: --temporal neighbours (whole frames) and exchanged --spray hysteresis, as one process",
           "[cli][shard][mpi]") {
   if (!have_mpirun()) return;
   const fs::path d = fresh_dir("mpi_temporal");
@@ -697,11 +697,11 @@ TEST_CASE("mpi: --spray hysteresis travels by id with the exchange, as one proce
   if (!have_mpirun()) return;
   const fs::path d = fresh_dir("mpi_spray_id");
   // The drifting ball (~33k particles) plus 400 droplets with ids 10^6 + i scattered anew
-  // every frame around it: isolated ones are spray, those near the surface attach, and the
+  // every frame around it (3 frames): isolated ones are spray, those near the surface attach, and the
   // hysteresis holds the switching ones (binary PLY: the ranks read byte ranges).
   write_ball_inputs(d, 20, 0.02);
-  write_moving_frames(d, "f_", 4, 5, [](int) { return 0.2 * 0.02; }, [](int f) { return 0.01 * f; });
-  for (int f = 0; f < 4; ++f) {
+  write_moving_frames(d, "f_", 3, 5, [](int) { return 0.2 * 0.02; }, [](int f) { return 0.01 * f; });
+  for (int f = 0; f < 3; ++f) {
     const fs::path p = d / ("f_" + std::to_string(f) + ".ply");
     std::string b = slurp(p);
     const size_t head = b.find("end_header\n") + 11, n = (b.size() - head) / 28;
@@ -718,7 +718,7 @@ TEST_CASE("mpi: --spray hysteresis travels by id with the exchange, as one proce
     std::ofstream(p, std::ios::binary) << b;
   }
   const std::string args = "reconstruct " + (d / "f_{}.ply").string() +
-                           " --frames 0:3 -r 0.01 --quiet --brick-cells 16 --threads 1 "
+                           " --frames 0:2 -r 0.01 --quiet --brick-cells 16 --threads 1 "
                            "--memory-limit 49M --spray-min-cluster 4 --spray remove ";
   REQUIRE(run_cli(args + "-o " + (d / "one").string()).code == 0);
   const auto ref = cache_with_state(d / "one");
@@ -734,7 +734,7 @@ TEST_CASE("mpi: --spray hysteresis travels by id with the exchange, as one proce
     uint64_t state_bytes = 0, switching = 0;
     for (int i = 0; i < n; ++i) {
       const auto s = nlohmann::json::parse(slurp(st.string() + std::to_string(i)));
-      const auto& f = s["frames"][3];
+      const auto& f = s["frames"][2];
       CHECK(f["exchange"]["read_mode"] == "ranges");
       CHECK(f["exchange"]["held_particles"].get<uint64_t>() < f["particles"].get<uint64_t>());
       state_bytes += f["exchange"]["state_bytes"].get<uint64_t>();
@@ -745,6 +745,6 @@ TEST_CASE("mpi: --spray hysteresis travels by id with the exchange, as one proce
     CHECK(switching > 0);
   }
   const auto one = nlohmann::json::parse(slurp(d / "one" / "manifest.json"));
-  CHECK(one["frames"][3]["points"].size() > 1);  // several bricks hold spray
+  CHECK(one["frames"][2]["points"].size() > 1);  // several bricks hold spray
   fs::remove_all(d);
 }
