@@ -29,6 +29,7 @@ struct FrameInput {
   std::array<float, 4> attr_lo{}, attr_hi{};
   double read_s = 0, bin_s = 0;
   bool ids = false;  ///< the input carries particle ids
+  AttributeSet carried;  ///< what the bins carry besides positions (spray: the velocity)
   TemporalFrameStats temporal;  ///< what --temporal's filter did to this frame
   /// A distributed read (ReadShare): "ranges" (each process read its own particle range) or
   /// "rank 0" (the format has no fixed-size records: rank 0 read everything); empty otherwise.
@@ -41,6 +42,9 @@ struct FrameInput {
 /// select a range (ParticleReader::select_range), else rank 0 reads all and the others none.
 struct ReadShare {
   int rank = 0, ranks = 1;
+  /// Set: only the kept particles' ids are collected here, in input order (no bins): the
+  /// pass before a distributed --temporal read fetches the ids' state (exchange.h).
+  std::vector<int64_t>* ids_only = nullptr;
 };
 
 /// Reads and bins frame `path` (a file or "scene:…"). Throws Error(Stage::input) for unreadable

@@ -76,6 +76,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   if (shard.on()) mpi_barrier();  // MPI: every rank has seen the cache as it was at the start
   // MPI ranks exchange particles (io/mpi/exchange.h) unless the options span the frame.
   const bool exchange = shard.on() && mpi_world() && o.shard.empty() && exchange_supported(s);
+  // --temporal (by id alone) and spray hysteresis under the exchange: each rank keeps the
+  // state of the ids it owns.
+  if (exchange && (carriers.temporal() || carriers.spray_history()))
+    carriers.set_distributed(shard, exchange_round_bytes(s, 2 * uint64_t(shard.count) * 88));
   for (const auto& [index, path] : s.frames) {
     if (cache) {
       const FrameRecord* done_frame = cache->manifest().find_frame(index);
@@ -94,6 +98,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     if (fragment) {
       if (!cache) cache = std::make_unique<ChunkCacheWriter>(o.outdir, false, header, true, true);
       finish_shard_frame(*cache, index, shard);  // it may have died before composing
+      carriers.frame_on_disk(index);  // its state was written before the fragment
       ++sum.frames_resumed;
       field.skip_frame();
       continue;
@@ -106,7 +111,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     std::optional<DistributedFrame> dist;
     try {
       if (exchange) {
-        dist.emplace(read_and_exchange(path, o, s, stages, shard));
+        dist.emplace(read_and_exchange(path, o, s, stages, shard, carriers.temporal()));
         in = std::move(dist->input);
       } else {
         in = read_and_bin(path, o, s, plan, carriers.temporal());
@@ -184,7 +189,22 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     // gather without the spray particles.
     std::optional<SprayFrame> spray;
     if (s.spray.on) {
-      spray = run_spray_stage(s, bins, q, *cache, index, carriers.spray_history(), in.ids);
+      SprayHistory* history = carriers.spray_history();
+      if (dist) {  // exchanging: this rank's bins' point chunks; the history by id
+        std::vector<bool> own_bins = owned_bins(bins, dist->owned);
+        SprayHistory local;
+        const bool by_id = history && in.ids;
+        if (by_id)
+          dist->stats.state_bytes +=
+              fetch_spray_history(*history, bins, dist->stats.round_bytes, shard, local);
+        spray = run_spray_stage(s, bins, q, *cache, index, by_id ? &local : history, in.ids,
+                                &own_bins);
+        if (by_id)
+          dist->stats.state_bytes +=
+              route_spray_history(local, dist->stats.round_bytes, shard, *history);
+      } else {
+        spray = run_spray_stage(s, bins, q, *cache, index, history, in.ids);
+      }
       rec.points = spray->points;
     }
 
@@ -217,11 +237,12 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     for (size_t i = 0; i < empty.size(); ++i)
       if (empty[i]) rec.empty_bricks.push_back(bins.bricks()[i]);
     carriers.save(index, crash);  // before the manifest marks the frame complete
+    bool composed = true;
     if (shard.on())
-      complete_shard_frame(*cache, rec, shard);  // the fragment; the last shard composes
+      composed = complete_shard_frame(*cache, rec, shard);  // the fragment; the last composes
     else
       cache->complete_frame(std::move(rec));
-    carriers.frame_completed(index);
+    carriers.frame_completed(index, shard.on(), composed);
     journal.remove();
     progress.clear();
     if (!o.merged.empty())
