@@ -22,7 +22,8 @@ if (!bin || !cache) { console.error('usage: player_bench.mjs SURFSTREAM_BINARY C
 const { default: puppeteer } = await import(path.join(puppeteerDir, 'node_modules/puppeteer-core/lib/esm/puppeteer/puppeteer-core.js'));
 
 const manifest = JSON.parse(fs.readFileSync(path.join(cache, 'manifest.json'), 'utf8'));
-const maxLevel = Math.max(0, ...manifest.frames.flatMap((f) => f.chunks.flatMap((c) => (c.lod ?? []).map((l) => l.level))));
+const maxLevel = Math.max(0, ...manifest.frames.flatMap((f) => [...f.chunks, ...(f.lod_regions ?? [])]
+  .flatMap((c) => (c.lod ?? []).map((l) => l.level))));  // per brick or merged regions (--lod-region)
 
 const server = spawn(bin, ['serve', cache, '--port', '0', '--viewer', viewer], { stdio: ['ignore', 'pipe', 'inherit'] });
 const url = await new Promise((resolve, reject) => {

@@ -200,6 +200,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_option("--lod", o.lod,
                 "also store N coarser levels of detail per chunk (meshoptimizer, brick borders "
                 "kept; measured error in the manifest) (0 = off, up to 8)");
+  c->add_option("--lod-region", o.lod_region,
+                "with --lod: store each coarser level merged per R x R x R bricks (one chunk per "
+                "region and level, only the region's outer border kept): 1 (per brick), 2, 4 or 8 (1)");
   c->add_option("--merged", o.merged, "also write the welded mesh (.ply/.obj; {} per frame)");
   c->add_option("--field-vdb", o.field_vdb,
                 "also write the field's narrow band (|phi| < 3 dx) as an OpenVDB level set "
@@ -291,13 +294,20 @@ int info(const std::string& dir) {
     for (int l = 1; l <= frame_lod_levels(f); ++l) {  // reconstruct --lod
       uint64_t lt = 0, lb = 0;
       double err = 0;
-      for (const ChunkRecord& c : f.chunks) {
-        lt += c.lod[size_t(l) - 1].triangles;
-        lb += c.lod[size_t(l) - 1].bytes;
-        err = std::max(err, c.lod[size_t(l) - 1].error_dx);
-      }
-      std::printf("    level %d: %llu triangles, %.2f MB, error <= %.3f dx\n", l,
-                  (unsigned long long)lt, double(lb) / 1e6, err);
+      auto add = [&](const LodRecord& r) {
+        lt += r.triangles;
+        lb += r.bytes;
+        err = std::max(err, r.error_dx);
+      };
+      for (const ChunkRecord& c : f.chunks)
+        if (f.regions.empty()) add(c.lod[size_t(l) - 1]);
+      for (const RegionRecord& r : f.regions) add(r.lod[size_t(l) - 1]);
+      const std::string merged =
+          f.regions.empty() ? std::string()
+                            : ", " + std::to_string(f.regions.size()) + " chunks merged per " +
+                                  std::to_string(f.regions.front().bricks) + "^3 bricks";
+      std::printf("    level %d: %llu triangles, %.2f MB, error <= %.3f dx%s\n", l,
+                  (unsigned long long)lt, double(lb) / 1e6, err, merged.c_str());
     }
     if (!f.points.empty()) {
       uint64_t points = 0, pbytes = 0;

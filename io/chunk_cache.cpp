@@ -44,7 +44,8 @@ bool is_frame_dir_name(const std::string& s) {
 }
 
 bool is_chunk_name(const std::string& s) {
-  return s.size() > 6 && (s.rfind("b_", 0) == 0 || s.rfind("p_", 0) == 0) && s.ends_with(".drc");
+  return s.size() > 6 && (s.rfind("b_", 0) == 0 || s.rfind("p_", 0) == 0 || s.rfind("r_", 0) == 0) &&
+         s.ends_with(".drc");
 }
 
 [[noreturn]] void out_err(const fs::path& p, const std::string& what) {
@@ -124,6 +125,10 @@ std::string chunk_file_name(int64_t frame, const Index3& b) {
 }
 std::string lod_file_name(int64_t frame, const Index3& b, int level) {
   std::string f = chunk_file_name(frame, b);
+  return f.insert(f.size() - 4, ".l" + std::to_string(level));
+}
+std::string region_file_name(int64_t frame, const Index3& r, int level) {
+  std::string f = brick_file_name(frame, "r_", r);
   return f.insert(f.size() - 4, ".l" + std::to_string(level));
 }
 std::string point_file_name(int64_t frame, const Index3& b) {
@@ -256,6 +261,18 @@ bool ChunkCacheWriter::complete_frame_from(
                        std::to_string(bytes));
     }
   }
+  std::sort(rec.regions.begin(), rec.regions.end(),
+            [](const RegionRecord& a, const RegionRecord& b) { return a.region < b.region; });
+  for (const RegionRecord& r : rec.regions)
+    for (const LodRecord& l : r.lod) {
+      const fs::path p = outdir_ / l.file;
+      std::error_code ec;
+      const uintmax_t size = fs::file_size(p, ec);
+      if (ec) out_err(p, "chunk missing: " + ec.message());
+      if (size != l.bytes)
+        out_err(p, "chunk has " + std::to_string(size) + " bytes, expected " +
+                       std::to_string(l.bytes));
+    }
   rec.complete = true;
   // Chunks were written without per-file fsync: make them durable before the manifest that
   // marks the frame complete can reach the disk.
@@ -272,12 +289,17 @@ bool ChunkCacheWriter::complete_frame_from(
       for (const LodRecord& l : c.lod) keep.insert(l.file);
     }
     for (const ChunkRecord& c : rec.points) keep.insert(c.file);
+    for (const RegionRecord& r : rec.regions)
+      for (const LodRecord& l : r.lod) keep.insert(l.file);
     for (const std::vector<ChunkRecord>* old : {&it->chunks, &it->points})
       for (const ChunkRecord& c : *old) {
         if (!keep.count(c.file)) orphans.push_back(c.file);
         for (const LodRecord& l : c.lod)
           if (!keep.count(l.file)) orphans.push_back(l.file);
       }
+    for (const RegionRecord& r : it->regions)
+      for (const LodRecord& l : r.lod)
+        if (!keep.count(l.file)) orphans.push_back(l.file);
     *it = std::move(rec);
   } else {
     manifest_.frames.insert(it, std::move(rec));
@@ -318,7 +340,11 @@ void ChunkCacheReader::open(const fs::path& outdir) {
 }
 
 std::vector<uint8_t> ChunkCacheReader::read_chunk_verified(const ChunkRecord& rec) const {
-  const fs::path p = outdir_ / rec.file;
+  return read_chunk_file_verified(outdir_, rec);
+}
+
+std::vector<uint8_t> read_chunk_file_verified(const fs::path& outdir, const ChunkRecord& rec) {
+  const fs::path p = outdir / rec.file;
   std::ifstream in(p, std::ios::binary | std::ios::ate);
   if (!in) throw Error(Stage::input, p.string() + ": cannot open: " + std::strerror(errno));
   const std::streamoff size = in.tellg();
@@ -364,8 +390,14 @@ PointSet ChunkCacheReader::load_frame_points(int64_t index) const {
 
 void ChunkCacheReader::select_lod(int level) {
   if (level == 0) return;
-  for (FrameRecord& f : manifest_.frames)
+  for (FrameRecord& f : manifest_.frames) {
+    if (!f.regions.empty()) {
+      f.chunks = region_view(f, std::vector<int>(f.regions.size(), level));
+      f.regions.clear();
+      continue;
+    }
     for (ChunkRecord& c : f.chunks) c = lod_chunk(c, level);
+  }
 }
 
 DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
@@ -386,6 +418,10 @@ DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
       throw Error(Stage::input, (outdir_ / c.file).string() + ": " + e.what());
     }
   });
+  return weld_decoded_parts(parts);
+}
+
+DecodedMesh weld_decoded_parts(std::vector<DecodedMesh>& parts) {
   DecodedMesh all;
   bool normals = !parts.empty();
   size_t nv = 0, nt = 0;
@@ -450,6 +486,7 @@ DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
     out.attributes = std::move(attrs);
   }
   canonicalize_triangles(out.triangles);
+  parts.clear();
   return out;
 }
 

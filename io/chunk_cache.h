@@ -20,8 +20,15 @@ namespace surfstream {
 std::string chunk_file_name(int64_t frame, const Index3& brick);
 /// Relative path of a chunk's level of detail (reconstruct --lod): "frames/000036/b_1_-2_3.l2.drc".
 std::string lod_file_name(int64_t frame, const Index3& brick, int level);
+/// Relative path of a merged region's level (reconstruct --lod-region): "frames/000036/r_0_-1_0.l2.drc".
+std::string region_file_name(int64_t frame, const Index3& region, int level);
 /// Relative spray point chunk path: "frames/000036/p_1_-2_3.drc".
 std::string point_file_name(int64_t frame, const Index3& brick);
+
+/// The bytes of OUTDIR/rec.file; Error(Stage::input, "<file>: ...") when unreadable, when the
+/// size differs from rec.bytes or the XXH64 differs from rec.xxh64.
+std::vector<uint8_t> read_chunk_file_verified(const std::filesystem::path& outdir,
+                                              const ChunkRecord& rec);
 
 class ManifestLock;  // io/cache_lock.h
 
@@ -84,7 +91,9 @@ class ChunkCacheReader {
   const Manifest& manifest() const { return manifest_; }
   const std::filesystem::path& outdir() const { return outdir_; }
   /// From now on every mesh chunk record is its level `level` (lod_chunk; 0: unchanged), so
-  /// loads and exports read that level. Error(Stage::input) when a chunk lacks it.
+  /// loads and exports read that level; in a frame with merged regions (--lod-region) the
+  /// records are the regions' chunks of that level (region_view). Error(Stage::input) when a
+  /// chunk or region lacks it.
   void select_lod(int level);
 
   /// The chunk's bytes; Error(Stage::input, "<file>: ...") when unreadable, when the size
@@ -103,6 +112,12 @@ class ChunkCacheReader {
   std::filesystem::path outdir_;
   Manifest manifest_;
 };
+
+/// The chunks `parts` (decoded, in order) concatenated and welded by bit-identical position:
+/// normals kept only when every part has them, attributes those every part carries (a welded
+/// vertex keeps its first occurrence's values), triangles canonical (canonicalize_triangles).
+/// Empties `parts`.
+DecodedMesh weld_decoded_parts(std::vector<DecodedMesh>& parts);
 
 /// Rotates each triangle so its smallest index comes first (orientation kept) and sorts them:
 /// welded exports of the same surface are byte-identical whatever the brick split.

@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <map>
 #include <numeric>
 #include <sstream>
 #include <tuple>
@@ -228,6 +229,15 @@ void read_records(const json& arr, const std::string& where, bool points,
     if (out[k].brick == out[k - 1].brick) bad(where, "duplicate brick");
 }
 
+json lod_records_json(const std::vector<LodRecord>& lod) {
+  json jl = json::array();
+  for (const LodRecord& l : lod)
+    jl.push_back({{"level", l.level}, {"file", l.file}, {"vertices", l.vertices},
+                  {"triangles", l.triangles}, {"bytes", l.bytes}, {"bbox", bbox_json(l.bbox)},
+                  {"xxh64", hex16(l.xxh64)}, {"error_dx", l.error_dx}});
+  return jl;
+}
+
 json record_json(const ChunkRecord& c, bool points) {
   json j = {{"brick", index3_json(c.brick)}, {"file", c.file}};
   if (points) {
@@ -239,15 +249,30 @@ json record_json(const ChunkRecord& c, bool points) {
   j["bytes"] = c.bytes;
   j["bbox"] = bbox_json(c.bbox);
   j["xxh64"] = hex16(c.xxh64);
-  if (!c.lod.empty()) {
-    json jl = json::array();
-    for (const LodRecord& l : c.lod)
-      jl.push_back({{"level", l.level}, {"file", l.file}, {"vertices", l.vertices},
-                    {"triangles", l.triangles}, {"bytes", l.bytes}, {"bbox", bbox_json(l.bbox)},
-                    {"xxh64", hex16(l.xxh64)}, {"error_dx", l.error_dx}});
-    j["lod"] = std::move(jl);
-  }
+  if (!c.lod.empty()) j["lod"] = lod_records_json(c.lod);
   return j;
+}
+
+/// A frame's "lod_regions" array, sorted by region, unique regions, one region size.
+void read_region_records(const json& arr, const std::string& where,
+                         std::vector<RegionRecord>& out) {
+  if (!arr.is_array()) bad(where, "expected an array");
+  for (size_t k = 0; k < arr.size(); ++k) {
+    const json& jr = arr[k];
+    const std::string wr = where + "[" + std::to_string(k) + "]";
+    RegionRecord r;
+    r.region = get_index3(field(jr, "region", wr), wr + ".region");
+    const int64_t n = get_int(field(jr, "bricks", wr), wr + ".bricks");
+    if (n < 1 || n > 64) bad(wr + ".bricks", "must be 1..64");
+    r.bricks = int(n);
+    if (!out.empty() && out.front().bricks != r.bricks) bad(wr + ".bricks", "differs from the frame's other regions");
+    r.lod = read_lod_records(field(jr, "lod", wr), wr + ".lod");
+    out.push_back(std::move(r));
+  }
+  std::sort(out.begin(), out.end(),
+            [](const RegionRecord& a, const RegionRecord& b) { return a.region < b.region; });
+  for (size_t k = 1; k < out.size(); ++k)
+    if (out[k].region == out[k - 1].region) bad(where, "duplicate region");
 }
 
 }  // namespace
@@ -280,8 +305,55 @@ ChunkRecord lod_chunk(const ChunkRecord& c, int level) {
 int frame_lod_levels(const FrameRecord& f) {
   if (f.chunks.empty()) return 0;
   size_t n = SIZE_MAX;
+  if (!f.regions.empty()) {
+    for (const RegionRecord& r : f.regions) n = std::min(n, r.lod.size());
+    return int(n);
+  }
   for (const ChunkRecord& c : f.chunks) n = std::min(n, c.lod.size());
   return int(n);
+}
+
+Index3 region_of(const Index3& b, int bricks) {
+  Index3 r;
+  for (int a = 0; a < 3; ++a)
+    r[a] = b[a] >= 0 ? b[a] / bricks : -((-b[a] + bricks - 1) / bricks);
+  return r;
+}
+
+std::vector<ChunkRecord> region_view(const FrameRecord& f, const std::vector<int>& levels,
+                                     std::vector<int>* extent) {
+  std::map<Index3, size_t> slot;  // region -> index in f.regions
+  for (size_t i = 0; i < f.regions.size(); ++i) slot.emplace(f.regions[i].region, i);
+  std::vector<ChunkRecord> out;
+  std::vector<bool> emitted(f.regions.size(), false);
+  if (extent) extent->clear();
+  for (const ChunkRecord& c : f.chunks) {
+    auto it = f.regions.empty() ? slot.end() : slot.find(region_of(c.brick, f.regions[0].bricks));
+    const int level = it == slot.end() ? 0 : levels.at(it->second);
+    if (level == 0) {
+      out.push_back(c);
+      out.back().lod.clear();
+      if (extent) extent->push_back(1);
+      continue;
+    }
+    if (emitted[it->second]) continue;
+    emitted[it->second] = true;
+    const RegionRecord& r = f.regions[it->second];
+    if (level < 0 || size_t(level) > r.lod.size())
+      throw Error(Stage::input, "region " + std::to_string(r.region[0]) + "," +
+                                    std::to_string(r.region[1]) + "," + std::to_string(r.region[2]) +
+                                    " of frame " + std::to_string(f.index) +
+                                    " has no level of detail " + std::to_string(level));
+    const LodRecord& l = r.lod[size_t(level) - 1];
+    ChunkRecord m;
+    m.brick = r.region;
+    m.file = l.file;
+    std::tie(m.vertices, m.triangles, m.bytes, m.bbox, m.xxh64) =
+        std::tie(l.vertices, l.triangles, l.bytes, l.bbox, l.xxh64);
+    out.push_back(std::move(m));
+    if (extent) extent->push_back(r.bricks);
+  }
+  return out;
 }
 
 const FrameRecord* Manifest::find_frame(int64_t index) const {
@@ -358,6 +430,19 @@ void to_json(json& j, const Manifest& m) {
       json jp = json::array();
       for (const ChunkRecord* c : pts) jp.push_back(record_json(*c, true));
       jf["points"] = std::move(jp);
+    }
+    if (!f.regions.empty()) {
+      std::vector<const RegionRecord*> regs;
+      for (const RegionRecord& r : f.regions) regs.push_back(&r);
+      std::stable_sort(regs.begin(), regs.end(), [](const RegionRecord* a, const RegionRecord* b) {
+        return a->region < b->region;
+      });
+      json jr = json::array();
+      for (const RegionRecord* r : regs)
+        jr.push_back({{"region", index3_json(r->region)},
+                      {"bricks", r->bricks},
+                      {"lod", lod_records_json(r->lod)}});
+      jf["lod_regions"] = std::move(jr);
     }
     std::vector<Index3> empty = f.empty_bricks;
     std::sort(empty.begin(), empty.end());
@@ -444,6 +529,8 @@ void from_json(const json& j, Manifest& m) {
     read_records(field(jf, "chunks", w), w + ".chunks", false, f.chunks);
     if (auto it = jf.find("points"); it != jf.end() && !it->is_null())
       read_records(*it, w + ".points", true, f.points);
+    if (auto it = jf.find("lod_regions"); it != jf.end() && !it->is_null())
+      read_region_records(*it, w + ".lod_regions", f.regions);
     const json& empty = field(jf, "empty_bricks", w);
     if (!empty.is_array()) bad(w + ".empty_bricks", "expected an array");
     for (const json& b : empty) f.empty_bricks.push_back(get_index3(b, w + ".empty_bricks"));

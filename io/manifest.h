@@ -47,6 +47,19 @@ struct ChunkRecord {
   bool operator==(const ChunkRecord&) const = default;
 };
 
+/// Coarser levels of a region of R×R×R bricks merged into one chunk per level (reconstruct
+/// --lod N --lod-region R, io/job/lod_regions.h): bricks region·R .. region·R+R−1 per axis,
+/// welded from their decoded level-0 chunks and simplified with only the region's outer border
+/// kept, so any level welds with any level of a neighbouring region and with level-0 bricks.
+/// JSON: an entry of the frame's "lod_regions" array (omitted when empty; readers that do not
+/// know it draw level 0). A region's level k stands for all of its bricks' chunks.
+struct RegionRecord {
+  Index3 region{0, 0, 0};
+  int bricks = 2;              ///< R, bricks per axis
+  std::vector<LodRecord> lod;  ///< levels 1..N, files region_file_name(frame, region, level)
+  bool operator==(const RegionRecord&) const = default;
+};
+
 struct FrameRecord {
   int64_t index = 0;
   std::string source;  ///< input path
@@ -66,12 +79,24 @@ struct FrameRecord {
   /// count, `triangles` 0, file "frames/<frame>/p_i_j_k.drc". JSON "points" (version 2),
   /// omitted when empty.
   std::vector<ChunkRecord> points;
+  /// --lod-region: the merged coarser levels, sorted by region; mesh chunks then have no "lod".
+  std::vector<RegionRecord> regions;
 };
+
+/// The region (floor(brick / R) per axis) holding `brick`.
+Index3 region_of(const Index3& brick, int bricks);
+/// The frame's mesh chunks with each region of f.regions at its level `levels[r]` (parallel to
+/// f.regions; 0: the region's brick chunks themselves): a region at level k is one record
+/// (brick = the region index, its level's file, counts, bbox and hash). `extent` (optional)
+/// gets each record's bricks per axis (1 or R). Error(Stage::input) for a missing level.
+std::vector<ChunkRecord> region_view(const FrameRecord& f, const std::vector<int>& levels,
+                                     std::vector<int>* extent = nullptr);
 
 /// Level `level` of chunk c as a plain record (brick and level's file, counts, bbox, hash; no
 /// levels); level 0 is c itself without its levels. Error(Stage::input) when c lacks it.
 ChunkRecord lod_chunk(const ChunkRecord& c, int level);
-/// The coarsest level every mesh chunk of the frame has (0 without --lod).
+/// The coarsest level every mesh chunk (or, with regions, every region) of the frame has (0
+/// without --lod).
 int frame_lod_levels(const FrameRecord& f);
 
 /// Everything in the manifest but the frames.

@@ -54,6 +54,8 @@ struct ReconstructOptions {
   std::string boundary_vdb;        ///< solid boundary: OpenVDB level set (negative in solid)
   std::string boundary_mode = "closed";  ///< closed (keep wall faces) | open (drop them)
   int lod = 0;                     ///< coarser levels of detail per chunk (0 = off), 0..8
+  /// --lod-region R: levels 1..lod merged per R×R×R bricks (1 = per brick), 1, 2, 4 or 8
+  int lod_region = 1;
   int mesh_smoothing = 0;          ///< mesh smoothing iterations N (0 = off), 0..1000
   std::string mesh_smoothing_method = "laplacian";  ///< laplacian | taubin | weighted | chebyshev
   /// Constrained smoothing (constrained_smoothing.h): N mesh-smoothing steps (method above),

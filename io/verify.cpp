@@ -104,16 +104,19 @@ struct FrameContext {
   const FrameRecord* frame;
 };
 
-/// `level`: the record is that level of detail of its brick (lod_chunk).
-ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec, int level = 0) {
+/// `level`: the record is that level of detail of its brick (lod_chunk); `extent` > 1: of the
+/// merged region rec.brick of extent³ bricks (region_view).
+ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec, int level = 0,
+                     int extent = 1) {
   ChunkScan s;
   auto fault = [&](std::string what) { s.faults.push_back({rec.file, std::move(what)}); };
   const FrameRecord& f = *ctx.frame;
 
-  const std::string name =
-      level ? lod_file_name(f.index, rec.brick, level) : chunk_file_name(f.index, rec.brick);
+  const std::string name = extent > 1 ? region_file_name(f.index, rec.brick, level)
+                           : level     ? lod_file_name(f.index, rec.brick, level)
+                                       : chunk_file_name(f.index, rec.brick);
   if (rec.file != name)
-    fault("name: brick " + brick_str(rec.brick) + " of frame " + std::to_string(f.index) +
+    fault(std::string(extent > 1 ? "name: region " : "name: brick ") + brick_str(rec.brick) + " of frame " + std::to_string(f.index) +
           (level ? " level " + std::to_string(level) : std::string()) + " should be stored as " +
           name);
 
@@ -165,7 +168,7 @@ ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec, int level 
   const std::optional<Quantization>& q = f.quantization;
   const double step = q ? double(q->step) : 0.0;
   const Lattice& lat = *ctx.lattice;
-  const int64_t B = ctx.brick_cells;
+  const int64_t B = int64_t(ctx.brick_cells) * extent;
   std::array<double, 3> own_lo, own_hi;
   for (int a = 0; a < 3; ++a) {
     own_lo[a] = lat.world(a, rec.brick[a] * B - 1) - step;
@@ -310,7 +313,8 @@ ChunkScan scan_chunk(const FrameContext& ctx, const ChunkRecord& rec, int level 
 }
 
 bool is_chunk_name(const std::string& s) {
-  return s.size() > 6 && (s.rfind("b_", 0) == 0 || s.rfind("p_", 0) == 0) && s.ends_with(".drc");
+  return s.size() > 6 && (s.rfind("b_", 0) == 0 || s.rfind("p_", 0) == 0 || s.rfind("r_", 0) == 0) &&
+         s.ends_with(".drc");
 }
 
 /// A spray point chunk: name, size, hash, decoding, count, every point finite, in the record's
@@ -363,9 +367,12 @@ void check_points(const FrameContext& ctx, const ChunkRecord& rec, VerifyReport&
 }
 
 /// `levels` (null: every chunk at level 0) gives each chunk's level of detail: f's records
-/// are then those levels (lod_chunk) and its point chunks are not checked again.
+/// are then those levels (lod_chunk) and its point chunks are not checked again; `extents`
+/// (null: all 1) each record's bricks per axis (merged regions, region_view).
 void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord& f,
-                 tbb::task_arena& arena, VerifyReport& rep, const std::vector<int>* levels = nullptr) {
+                 tbb::task_arena& arena, VerifyReport& rep, const std::vector<int>* levels = nullptr,
+                 const std::vector<int>* extents = nullptr) {
+  auto extent = [&](size_t i) { return extents ? (*extents)[i] : 1; };
   const std::string frame_dir = fs::path(chunk_file_name(f.index, {0, 0, 0})).parent_path().generic_string();
   if (!f.chunks.empty() && !f.quantization)
     rep.faults.push_back({frame_dir, "frame: " + std::to_string(f.index) +
@@ -377,7 +384,7 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
     tbb::parallel_for(size_t(0), f.chunks.size(),
                       [&](size_t i) {
                         try {
-                          scans[i] = scan_chunk(ctx, f.chunks[i], levels ? (*levels)[i] : 0);
+                          scans[i] = scan_chunk(ctx, f.chunks[i], levels ? (*levels)[i] : 0, extent(i));
                         } catch (const std::exception& e) {  // e.g. out of memory
                           scans[i] = ChunkScan{};
                           scans[i].faults.push_back(
@@ -395,9 +402,9 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
     for (const ChunkRecord& pr : f.points) rep.points += pr.vertices;
   }
 
-  std::map<Index3, size_t> by_brick;
+  std::map<std::pair<Index3, int>, size_t> by_brick;
   for (size_t i = 0; i < f.chunks.size(); ++i) {
-    auto [it, fresh] = by_brick.emplace(f.chunks[i].brick, i);
+    auto [it, fresh] = by_brick.emplace(std::make_pair(f.chunks[i].brick, extent(i)), i);
     if (!fresh)
       scans[i].faults.push_back({f.chunks[i].file, "name: brick " + brick_str(f.chunks[i].brick) +
                                                        " is listed twice in frame " +
@@ -436,9 +443,10 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
     for (size_t i = 0; i < f.chunks.size(); ++i) {
       if (scans[i].decoded) continue;
       std::array<double, 6> box;
+      const int64_t E = B * extent(i);
       for (int a = 0; a < 3; ++a) {
-        box[a] = lat.world(a, f.chunks[i].brick[a] * B - 1) - step;
-        box[3 + a] = lat.world(a, (f.chunks[i].brick[a] + 1) * B + 1) + step;
+        box[a] = lat.world(a, f.chunks[i].brick[a] * E - 1) - step;
+        box[3 + a] = lat.world(a, (f.chunks[i].brick[a] + 1) * E + 1) + step;
       }
       excused.push_back(box);
     }
@@ -502,7 +510,7 @@ void check_frame(const fs::path& outdir, const Manifest& man, const FrameRecord&
   for (size_t i = 0; i < f.chunks.size(); ++i) {
     for (VerifyFault& x : scans[i].faults) rep.faults.push_back(std::move(x));
     const ChunkRecord& c = f.chunks[i];
-    if (empty.count(c.brick))
+    if (extent(i) == 1 && empty.count(c.brick))
       rep.faults.push_back({c.file, "name: brick " + brick_str(c.brick) +
                                         " is also listed as empty"});
     if (cracks[i])
@@ -556,6 +564,74 @@ void check_lod(const fs::path& outdir, const Manifest& man, const FrameRecord& f
     }
 }
 
+/// Merged regions (--lod-region): every region has as many levels as the others, lies inside
+/// its bricks' level-0 boxes and holds at least one chunk, every chunk's region is listed; then
+/// as check_lod with regions for bricks: each level as a frame of its own, and one mix per
+/// level (region (i,j,k) at level (i+j+k+L) mod (N+1), level 0 = its bricks' chunks).
+void check_regions(const fs::path& outdir, const Manifest& man, const FrameRecord& f,
+                   tbb::task_arena& arena, VerifyReport& rep) {
+  if (f.regions.empty()) return;
+  const int R = f.regions.front().bricks;
+  size_t most = 0;
+  for (const RegionRecord& r : f.regions) most = std::max(most, r.lod.size());
+  std::map<Index3, BBox> boxes;  // union of the region's level-0 boxes
+  for (const ChunkRecord& c : f.chunks) {
+    auto [it, fresh] = boxes.emplace(region_of(c.brick, R), c.bbox);
+    for (int a = 0; a < 3 && !fresh; ++a) {
+      it->second[0][a] = std::min(it->second[0][a], c.bbox[0][a]);
+      it->second[1][a] = std::max(it->second[1][a], c.bbox[1][a]);
+    }
+  }
+  std::set<Index3> listed;
+  for (const RegionRecord& r : f.regions) {
+    listed.insert(r.region);
+    const std::string where = "region " + brick_str(r.region) + " of frame " + std::to_string(f.index);
+    if (r.lod.size() != most)
+      rep.faults.push_back({where, "lod: " + std::to_string(r.lod.size()) +
+                                       " levels of detail, other regions of the frame have " +
+                                       std::to_string(most)});
+    auto it = boxes.find(r.region);
+    if (it == boxes.end()) {
+      rep.faults.push_back({where, "lod: region holds no mesh chunk"});
+      continue;
+    }
+    // Region levels are made of decoded level-0 positions; level-0 boxes are of the encoder's
+    // input: one quantization step apart at most.
+    const double step = f.quantization ? double(f.quantization->step) : 0.0;
+    for (const LodRecord& l : r.lod)
+      for (int a = 0; a < 3; ++a)
+        if (!(l.bbox[0][a] >= it->second[0][a] - step && l.bbox[1][a] <= it->second[1][a] + step)) {
+          rep.faults.push_back({l.file, "lod: bbox outside its bricks' level 0"});
+          break;
+        }
+  }
+  for (const auto& [region, box] : boxes)
+    if (!listed.count(region))
+      rep.faults.push_back({"region " + brick_str(region) + " of frame " + std::to_string(f.index),
+                            "lod: mesh chunks in a region the frame does not list"});
+  const int n = frame_lod_levels(f);
+  for (int mix = 0; mix < 2; ++mix)
+    for (int level = 1; level <= n; ++level) {
+      std::vector<int> region_levels(f.regions.size());
+      for (size_t i = 0; i < f.regions.size(); ++i) {
+        const Index3& b = f.regions[i].region;
+        region_levels[i] =
+            mix ? int((((b[0] + b[1] + b[2] + level) % (n + 1)) + n + 1) % (n + 1)) : level;
+      }
+      FrameRecord view = f;
+      std::vector<int> extents;
+      view.chunks = region_view(f, region_levels, &extents);
+      std::vector<int> levels(view.chunks.size(), 0);
+      for (size_t i = 0; i < view.chunks.size(); ++i)
+        if (extents[i] > 1) {
+          const Index3& b = view.chunks[i].brick;
+          for (size_t r = 0; r < f.regions.size(); ++r)
+            if (f.regions[r].region == b) levels[i] = region_levels[r];
+        }
+      check_frame(outdir, man, view, arena, rep, &levels, &extents);
+    }
+}
+
 void check_orphans(const fs::path& outdir, const Manifest& man, VerifyReport& rep) {
   std::set<std::string> listed;
   for (const FrameRecord& f : man.frames)
@@ -564,6 +640,9 @@ void check_orphans(const fs::path& outdir, const Manifest& man, VerifyReport& re
         listed.insert(c.file);
         for (const LodRecord& l : c.lod) listed.insert(l.file);
       }
+  for (const FrameRecord& f : man.frames)
+    for (const RegionRecord& r : f.regions)
+      for (const LodRecord& l : r.lod) listed.insert(l.file);
   std::vector<std::string> orphans;
   std::error_code ec;
   const fs::path frames = outdir / "frames";
@@ -602,6 +681,7 @@ VerifyReport verify_cache(const fs::path& outdir, int threads_hint) {
     ++rep.frames;
     check_frame(outdir, man, f, arena, rep);
     check_lod(outdir, man, f, arena, rep);
+    check_regions(outdir, man, f, arena, rep);
   }
   check_orphans(outdir, man, rep);
   return rep;

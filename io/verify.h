@@ -55,6 +55,10 @@ struct VerifyReport {
 ///  * levels of detail (--lod): every chunk has as many as the others, each level passes the
 ///    chunk checks above (name lod_file_name) and the seam check as a frame of its own, and so
 ///    does a mix of levels in which face neighbours differ ("lod: ..." for the level counts);
+///    merged regions (--lod-region) likewise: each region level passes the chunk checks (name
+///    region_file_name, owned box the region's cells) and the seam check with every region at
+///    that level and in a mix where face-neighbouring regions differ, level 0 being the
+///    region's brick chunks;
 ///  * seams: a frame's surface is closed and each chunk holds its brick's cells' triangles, so
 ///    a chunk is open exactly along its seams. Every open edge of a chunk (used by one of its
 ///    non-degenerate triangles; endpoints keyed by exact decoded position) must be an open

@@ -27,10 +27,12 @@ export function parseManifest(json, base = '') {
     const points = (f.points ?? []).map((c, i) => brickRecord(c, 'points', dx, chunks.length + i, f.index));
     for (const c of chunks) box.union(c.box);
     for (const c of points) box.union(c.box);
+    const regions = regionRecords(f.lod_regions, chunks, dx, chunks.length + points.length, f.index);
     frames.push({
       index: f.index,
       chunks,
       points,
+      regions,
       triangles: chunks.reduce((s, c) => s + c.levels[0].triangles, 0),
       pointCount: points.reduce((s, c) => s + c.levels[0].vertices, 0),
     });
@@ -57,6 +59,45 @@ function brickRecord(c, kind, dx, id, frame) {
   }
   levels.sort((a, b) => a.level - b.level);
   return { id, kind, frame, brick: Array.isArray(c.brick) ? c.brick : [0, 0, 0], box: new THREE.Box3(new THREE.Vector3(...lo), new THREE.Vector3(...hi)), levels };
+}
+
+/// A frame's merged regions (`reconstruct --lod N --lod-region R`: "lod_regions", docs/player.md):
+/// [{region, bricks: R, lod: [{level, file, ...}]}], region r covering bricks r·R .. r·R+R−1 per
+/// axis. Each becomes a record like a brick's whose level 0 stands for its bricks' own chunks
+/// (`members`, which get `region` set) and whose levels k ≥ 1 are the merged chunks; its box is
+/// the union of its bricks' boxes. Regions without a file of their own at level 1 are ignored.
+function regionRecords(list, chunks, dx, firstId, frame) {
+  if (!Array.isArray(list) || list.length === 0) return [];
+  const byKey = new Map();
+  let id = firstId;
+  for (const r of list) {
+    const R = Number(r?.bricks);
+    if (!Array.isArray(r?.region) || !(R >= 1) || !Array.isArray(r.lod)) continue;
+    const levels = [{ level: 0, file: null, vertices: 0, triangles: 0, bytes: 0, error: 0 }];
+    for (const l of r.lod) {
+      if (typeof l?.file !== 'string' || !(l.level > 0)) continue;
+      levels.push({ level: l.level, file: l.file, vertices: l.vertices ?? 0, triangles: l.triangles ?? 0,
+                    bytes: l.bytes ?? 0, error: (Number(l.error_dx) || 0) * dx });
+    }
+    if (levels.length < 2) continue;
+    levels.sort((a, b) => a.level - b.level);
+    byKey.set(`${R}:${r.region.join(',')}`, { id: id++, kind: 'mesh', frame, region: r.region, R,
+      brick: r.region.map((v) => v * R), box: new THREE.Box3(), levels, members: [] });
+  }
+  const sizes = [...new Set([...byKey.values()].map((g) => g.R))];
+  for (const c of chunks)
+    for (const R of sizes) {
+      const g = byKey.get(`${R}:${c.brick.map((v) => Math.floor(v / R)).join(',')}`);
+      if (!g) continue;
+      g.members.push(c);
+      g.box.union(c.box);
+      g.levels[0].vertices += c.levels[0].vertices;
+      g.levels[0].triangles += c.levels[0].triangles;
+      g.levels[0].bytes += c.levels[0].bytes;
+      c.region = g;
+      break;
+    }
+  return [...byKey.values()].filter((g) => g.members.length > 0);
 }
 
 /// The level (index into rec.levels) to draw for a brick: `forced` when given (clamped), else the

@@ -134,11 +134,20 @@ function plan(p) {
   const h = renderer.domElement.height;
   const out = [];
   let culled = 0;
-  for (const rec of [...f.chunks, ...f.points]) {
-    if (!frustum.intersectsBox(rec.box)) { culled++; continue; }
+  const brick = (rec) => {
+    if (!frustum.intersectsBox(rec.box)) { culled++; return; }
     const l = rec.kind === 'mesh' ? chooseLevel(rec, camera, h, opts.lodPx, opts.lod) : 0;
     out.push({ rec, lv: rec.levels[l] });
+  };
+  // Merged regions (--lod-region): a region at level k ≥ 1 is one chunk; at level 0 its bricks.
+  for (const g of f.regions ?? []) {
+    if (!frustum.intersectsBox(g.box)) { culled += g.members.length; continue; }
+    const l = chooseLevel(g, camera, h, opts.lodPx, opts.lod);
+    if (l === 0) for (const rec of g.members) brick(rec);
+    else out.push({ rec: g, lv: g.levels[l] });
   }
+  for (const rec of f.chunks) if (!rec.region) brick(rec);
+  for (const rec of f.points) brick(rec);
   out.culled = culled;
   return out;
 }

@@ -159,15 +159,15 @@ double one_sided(const BrickMesh& from, const TriangleGrid& to, bool faces = tru
 
 /// The level-0 vertices `tri` uses, ascending (keys stay ascending), as a canonical BrickMesh.
 BrickMesh compact(const BrickMesh& l0, const std::vector<uint32_t>& tri) {
-  std::vector<uint32_t> remap(l0.vertex_count(), UINT32_MAX);
-  for (uint32_t i : tri) remap[i] = 0;
+  // The used vertices ascending (sorted, unique): O(t log t), not O(level 0's vertices), so
+  // the many small components of a merged region cost what they hold.
+  std::vector<uint32_t> used(tri);
+  std::sort(used.begin(), used.end());
+  used.erase(std::unique(used.begin(), used.end()), used.end());
+  auto remap_of = [&](uint32_t v) {
+    return uint32_t(std::lower_bound(used.begin(), used.end(), v) - used.begin());
+  };
   BrickMesh m;
-  std::vector<uint32_t> used;
-  for (uint32_t v = 0; v < remap.size(); ++v)
-    if (remap[v] == 0) {
-      remap[v] = uint32_t(used.size());
-      used.push_back(v);
-    }
   m.keys.reserve(used.size());
   for (uint32_t v : used) {
     m.keys.push_back(l0.keys[v]);
@@ -185,7 +185,7 @@ BrickMesh compact(const BrickMesh& l0, const std::vector<uint32_t>& tri) {
   }
   std::vector<std::array<uint32_t, 3>> t(tri.size() / 3);
   for (size_t i = 0; i < t.size(); ++i) {
-    std::array<uint32_t, 3> x = {remap[tri[3 * i]], remap[tri[3 * i + 1]], remap[tri[3 * i + 2]]};
+    std::array<uint32_t, 3> x = {remap_of(tri[3 * i]), remap_of(tri[3 * i + 1]), remap_of(tri[3 * i + 2])};
     while (x[0] > x[1] || x[0] > x[2]) x = {x[1], x[2], x[0]};  // smallest first, same winding
     t[i] = x;
   }
@@ -197,7 +197,16 @@ BrickMesh compact(const BrickMesh& l0, const std::vector<uint32_t>& tri) {
 
 /// Triangles of each vertex-connected component, in triangle order; components ordered by
 /// their first triangle.
-std::vector<std::vector<uint32_t>> components(const std::vector<uint32_t>& tri, size_t nv) {
+std::vector<std::vector<uint32_t>> components(const std::vector<uint32_t>& tri_in, size_t) {
+  // Union-find over the vertices `tri_in` uses (local indices, ascending like the global ones,
+  // so roots and the component order are the same as over all vertices).
+  std::vector<uint32_t> used(tri_in);
+  std::sort(used.begin(), used.end());
+  used.erase(std::unique(used.begin(), used.end()), used.end());
+  std::vector<uint32_t> tri(tri_in.size());
+  for (size_t i = 0; i < tri.size(); ++i)
+    tri[i] = uint32_t(std::lower_bound(used.begin(), used.end(), tri_in[i]) - used.begin());
+  const size_t nv = used.size();
   std::vector<uint32_t> parent(nv);
   for (uint32_t v = 0; v < nv; ++v) parent[v] = v;
   auto find = [&](uint32_t v) {
@@ -217,7 +226,7 @@ std::vector<std::vector<uint32_t>> components(const std::vector<uint32_t>& tri, 
       slot[root] = uint32_t(out.size());
       out.emplace_back();
     }
-    out[slot[root]].insert(out[slot[root]].end(), &tri[t], &tri[t] + 3);
+    out[slot[root]].insert(out[slot[root]].end(), &tri_in[t], &tri_in[t] + 3);
   }
   return out;
 }
@@ -253,9 +262,14 @@ constexpr int kTries = 6;
 /// 0, compacted) simplified toward `ratio` of its triangles within meshoptimizer error `error`
 /// (world units); unchanged when every try breaks its topology or measures farther than
 /// `max_error` from `fine` (kTries tries, each doubling the target and scaling the error by 0.7).
-std::vector<uint32_t> simplify_component(const BrickMesh& l0, const std::vector<uint32_t>& tri,
-                                         const BrickMesh& fine, double ratio, double error,
-                                         double max_error, double cell) {
+struct Simplified {
+  std::vector<uint32_t> tri;
+  bool failed = false;  ///< every try broke topology or the error bound (tri unchanged)
+};
+
+Simplified simplify_component(const BrickMesh& l0, const std::vector<uint32_t>& tri,
+                              const BrickMesh& fine, double ratio, double error,
+                              double max_error, double cell, int tries = kTries) {
   // Local vertices, so meshoptimizer's O(vertices) set-up is this component's only.
   std::vector<uint32_t> global;
   std::unordered_map<uint32_t, uint32_t> local;
@@ -270,7 +284,7 @@ std::vector<uint32_t> simplify_component(const BrickMesh& l0, const std::vector<
     idx[i] = it->second;
   }
   const MeshReport base = analyze_mesh(pos, idx);
-  if (base.boundary_edges == 0 && tri.size() / 3 < kKeepComponentTriangles) return tri;
+  if (base.boundary_edges == 0 && tri.size() / 3 < kKeepComponentTriangles) return {tri, false};
   // The border must stay these very edges (a neighbour's open edges meet them exactly), and
   // no new edge may join two border vertices: the neighbour could add the same one on its
   // side, and the welded edge would have four triangles. So the ring of triangles touching
@@ -284,28 +298,80 @@ std::vector<uint32_t> simplify_component(const BrickMesh& l0, const std::vector<
     const bool r = on_border[idx[t]] || on_border[idx[t + 1]] || on_border[idx[t + 2]];
     (r ? ring : inner).insert((r ? ring : inner).end(), &idx[t], &idx[t] + 3);
   }
-  if (inner.empty()) return tri;
+  if (inner.empty()) return {tri, false};
   const float scale = meshopt_simplifyScale(pos.data(), global.size(), 3 * sizeof(float));
-  if (!(scale > 0)) return tri;
+  if (!(scale > 0)) return {tri, false};
   std::vector<uint32_t> dest(inner.size());
   double t = ratio * double(tri.size() / 3), e = error;
-  for (int attempt = 0; attempt < kTries; ++attempt) {
+  for (int attempt = 0; attempt < tries; ++attempt) {
     const double want_inner = std::max(1.0, t - double(ring.size() / 3));
     const size_t want = 3 * size_t(std::llround(want_inner));
     const size_t n = meshopt_simplify(dest.data(), inner.data(), inner.size(), pos.data(),
                                       global.size(), 3 * sizeof(float), want, float(e / scale),
                                       meshopt_SimplifyLockBorder, nullptr);
-    if (n == inner.size()) return tri;  // nothing to collapse within the error
+    if (n == inner.size()) return {tri, false};  // nothing to collapse within the error
     std::vector<uint32_t> cand = ring;
     cand.insert(cand.end(), dest.begin(), dest.begin() + n);
     if (same_topology(base, analyze_mesh(pos, cand)) && border_edges(cand) == border) {
       for (uint32_t& i : cand) i = global[i];
-      if (sampled_hausdorff(fine, compact(l0, cand), cell) <= max_error) return cand;
+      if (sampled_hausdorff(fine, compact(l0, cand), cell) <= max_error) return {cand, false};
     }
     t = std::min(2 * t, double(tri.size() / 3));
     e *= 0.7;
   }
-  return tri;
+  return {tri, true};
+}
+
+/// Components this large whose simplification fails are split in two (LodSettings::split).
+constexpr size_t kSplitTriangles = 2048;
+/// Halvings at most (a 4³-brick region of 64-cell bricks reaches about a brick's quarter).
+constexpr int kMaxSplitDepth = 10;
+
+/// simplify_component, and where it fails on a large part, the part cut in two at its
+/// bounding box's middle across the longest axis (triangles by centroid), each half simplified
+/// on its own with its cut border kept (the ring along it too), and so on down: the halves
+/// share the cut edges untouched, so the union keeps the topology. `fine_tri` (level-0
+/// triangles) is cut by the same plane and each half measured against its own level-0 half
+/// (both one-sided distances only grow: conservative), so the union keeps the error bound.
+/// Deterministic (positions only).
+std::vector<uint32_t> simplify_split(const BrickMesh& l0, const std::vector<uint32_t>& tri,
+                                     const std::vector<uint32_t>& fine_tri, const BrickMesh& fine,
+                                     double ratio, double error, double max_error, double cell,
+                                     int depth) {
+  const bool can_split = depth < kMaxSplitDepth && tri.size() / 3 >= kSplitTriangles;
+  Simplified r = simplify_component(l0, tri, fine, ratio, error, max_error, cell, can_split ? 2 : kTries);
+  if (!r.failed || !can_split) return std::move(r.tri);
+  std::array<double, 3> lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
+  for (uint32_t v : tri)
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], double(l0.positions[3 * size_t(v) + a]));
+      hi[a] = std::max(hi[a], double(l0.positions[3 * size_t(v) + a]));
+    }
+  int axis = 0;
+  for (int a = 1; a < 3; ++a)
+    if (hi[a] - lo[a] > hi[axis] - lo[axis]) axis = a;
+  const double mid = 0.5 * (lo[axis] + hi[axis]);
+  auto cut = [&](const std::vector<uint32_t>& t, std::vector<uint32_t> (&h)[2]) {
+    for (size_t i = 0; i < t.size(); i += 3) {
+      double c = 0;
+      for (int k = 0; k < 3; ++k) c += double(l0.positions[3 * size_t(t[i + k]) + axis]);
+      std::vector<uint32_t>& side = h[c / 3 < mid ? 0 : 1];
+      side.insert(side.end(), &t[i], &t[i] + 3);
+    }
+  };
+  std::vector<uint32_t> halves[2], fine_halves[2];
+  cut(tri, halves);
+  cut(fine_tri, fine_halves);
+  if (halves[0].empty() || halves[1].empty()) return std::move(r.tri);
+  std::vector<uint32_t> out;
+  out.reserve(tri.size());
+  for (int h = 0; h < 2; ++h) {
+    const std::vector<uint32_t> s =
+        simplify_split(l0, halves[h], fine_halves[h], compact(l0, fine_halves[h]), ratio, error,
+                       max_error, cell, depth + 1);
+    out.insert(out.end(), s.begin(), s.end());
+  }
+  return out;
 }
 
 }  // namespace
@@ -315,6 +381,7 @@ std::vector<LodLevel> build_lod_levels(const BrickMesh& level0, const LodSetting
   if (level0.empty() || s.levels <= 0) return out;
   // Each component is simplified on its own (each keeps its topology and cannot vanish).
   std::vector<std::vector<uint32_t>> parts = components(level0.triangles, level0.vertex_count());
+  const std::vector<std::vector<uint32_t>> fine_tri = s.split ? parts : std::vector<std::vector<uint32_t>>();
   std::vector<BrickMesh> fine(parts.size());
   for (size_t i = 0; i < parts.size(); ++i) fine[i] = compact(level0, parts[i]);
   double error = s.error_dx * s.dx, max_error = s.max_error_dx * s.dx;
@@ -323,7 +390,8 @@ std::vector<LodLevel> build_lod_levels(const BrickMesh& level0, const LodSetting
     if (k > 1) error *= 2, max_error *= 2;
     std::vector<uint32_t> all;
     for (size_t i = 0; i < parts.size(); ++i) {
-      parts[i] = simplify_component(level0, parts[i], fine[i], ratio, error, max_error, s.dx);
+      parts[i] = s.split ? simplify_split(level0, parts[i], fine_tri[i], fine[i], ratio, error, max_error, s.dx, 0)
+                         : simplify_component(level0, parts[i], fine[i], ratio, error, max_error, s.dx).tri;
       all.insert(all.end(), parts[i].begin(), parts[i].end());
     }
     LodLevel& level = out.emplace_back();

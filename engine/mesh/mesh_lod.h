@@ -23,6 +23,10 @@ struct LodSettings {
   /// A component whose simplification measures farther than this from level 0 (Δx; doubled
   /// per level) is retried closer to the previous level, finally kept as it was.
   double max_error_dx = 0.5;
+  /// A large component whose tries all fail is cut in two and each half simplified on its own
+  /// (recursively; the cuts kept like a border): merged regions (--lod-region) are few large
+  /// components, where one failing spot would keep the whole region. Off: per-brick bytes.
+  bool split = false;
 };
 
 inline constexpr int kMaxLodLevels = 8;

@@ -12,6 +12,7 @@
 #include "formats/draco_chunk.h"
 #include "formats/vdb_field_writer.h"
 #include "io/atomic_file.h"
+#include "io/job/lod_regions.h"
 #include "io/job/timing.h"
 #include "io/record_spill_file.h"
 #include "io/sequence.h"
@@ -27,20 +28,6 @@ constexpr size_t kTrimEveryBricks = 64;
 /// one at a time, so two of the largest never encode together (in a dam break 2.5 % of the
 /// chunks, 7 % of the triangles; a full flat brick of 64 cells has ~8k).
 constexpr size_t kLargeEncodeTriangles = 16384;
-
-BBox bbox_of(const BrickMesh& m) {
-  BBox box;
-  for (int a = 0; a < 3; ++a) {
-    box[0][a] = INFINITY;
-    box[1][a] = -INFINITY;
-  }
-  for (size_t v = 0; v < m.vertex_count(); ++v)
-    for (int a = 0; a < 3; ++a) {
-      box[0][a] = std::min(box[0][a], double(m.positions[3 * v + a]));
-      box[1][a] = std::max(box[1][a], double(m.positions[3 * v + a]));
-    }
-  return box;
-}
 
 }  // namespace
 
@@ -122,8 +109,8 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
       b.payload = encode_draco_chunk(b.mesh, q, kDracoMeshEncoder, attr_q, &decoded_vertices);
     }
     ChunkRecord rec = c.cache.write_chunk(index, b.brick, b.payload, decoded_vertices,
-                                          b.mesh.triangle_count(), bbox_of(b.mesh));
-    if (s.lod > 0) {  // --lod: the coarser levels, each its own chunk beside level 0
+                                          b.mesh.triangle_count(), bbox_of_mesh(b.mesh));
+    if (s.lod > 0 && s.lod_region <= 1) {  // --lod: the coarser levels, each its own chunk beside level 0
       std::vector<uint8_t>().swap(b.payload);
       std::unique_lock<std::mutex> one_large;
       if (b.mesh.triangle_count() > kLargeEncodeTriangles)
@@ -136,7 +123,7 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
         size_t level_vertices = 0;
         std::vector<uint8_t> drc = encode_draco_chunk(m, q, kDracoMeshEncoder, attr_q, &level_vertices);
         const ChunkRecord l = c.cache.write_chunk(index, b.brick, drc, level_vertices,
-                                                  m.triangle_count(), bbox_of(m),
+                                                  m.triangle_count(), bbox_of_mesh(m),
                                                   lod_file_name(index, b.brick, level));
         rec.lod.push_back({level, l.file, l.vertices, l.triangles, l.bytes, l.bbox, l.xxh64,
                            levels[k].error / plan.lattice.dx});

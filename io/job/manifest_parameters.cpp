@@ -116,6 +116,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   if (!o.spray.empty()) j["spray"] = spray_parameters(o);  // only when on: hashes unchanged
   if (o.temporal) j["temporal"] = temporal_parameters(o);
   if (o.lod > 0) j["lod"] = o.lod;  // only when on: hashes unchanged
+  if (o.lod > 0 && o.lod_region > 1) j["lod_region"] = o.lod_region;
   return j;
 }
 

@@ -86,7 +86,7 @@ BrickMemory frame_brick_memory(const JobSettings& s, const BrickPlan& plan, cons
   }
   // --lod: meshoptimizer's working arrays, the topology checks and the error grids, a level
   // mesh and its encoder (the level-0 payload is freed first): about the owned mesh again.
-  if (s.lod > 0) {
+  if (s.lod > 0 && s.lod_region <= 1) {  // --lod-region: after the bricks (lod_regions.h)
     const uint64_t lod_bytes = b.mesh_bytes;
     b.mesh_bytes += lod_bytes;
     b.per_brick += lod_bytes;

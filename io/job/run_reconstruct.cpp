@@ -16,6 +16,7 @@
 #include "io/job/frame_bricks.h"
 #include "io/job/frame_carriers.h"
 #include "io/job/job_stats.h"
+#include "io/job/lod_regions.h"
 #include "io/job/manifest_parameters.h"
 #include "io/job/memory_plan.h"
 #include "io/job/read_and_bin.h"
@@ -212,6 +213,18 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     bins.release_particles();
     trim_heap();
     rec.chunks = bricks.chunks.take();  // the manifest keeps every frame's records
+    nlohmann::json region_stats;
+    if (s.lod > 0 && s.lod_region > 1) {  // --lod-region: merged levels from the written chunks
+      const auto t_regions = JobClock::now();
+      if (shard.on())
+        throw Error(Stage::settings, "--lod-region cannot run sharded (a region needs all its bricks)");
+      rec.regions = write_lod_regions(*cache, index, rec.chunks, q, rec.attributes,
+                                      {.levels = s.lod, .bricks = s.lod_region,
+                                       .dx = plan.lattice.dx, .budget = mem.room});
+      trim_heap();
+      region_stats = {{"regions", rec.regions.size()}, {"bricks", s.lod_region},
+                      {"seconds", seconds_since(t_regions)}};
+    }
     const std::vector<bool>& empty = bricks.brick_empty;
     rec.empty_bricks.reserve(size_t(std::count(empty.begin(), empty.end(), true)));
     for (size_t i = 0; i < empty.size(); ++i)
@@ -249,6 +262,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                           {"bricks", std::count(owned.begin(), owned.end(), true)},
                           {"of_bricks", owned.size()}};
     if (dist) fs_json["exchange"] = dist->stats.json();
+    if (!region_stats.is_null()) fs_json["lod_regions"] = std::move(region_stats);
     if (spray) {
       fs_json["spray"] = spray->stats();
       spray->add_totals(sum);

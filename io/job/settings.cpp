@@ -93,6 +93,12 @@ void validate(const ReconstructOptions& o) {
     throw Error(Stage::settings, "--normal-smoothing needs --normals (field, area, grid or sph)");
   if (o.lod < 0 || o.lod > kMaxLodLevels)
     throw Error(Stage::settings, "--lod must be between 0 and " + std::to_string(kMaxLodLevels));
+  if (o.lod_region != 1 && o.lod_region != 2 && o.lod_region != 4 && o.lod_region != 8)
+    throw Error(Stage::settings, "--lod-region must be 1, 2, 4 or 8 bricks");
+  if (o.lod_region > 1 && o.lod == 0)
+    throw Error(Stage::settings, "--lod-region needs --lod N");
+  if (o.lod_region > 1 && !o.shard.empty())
+    throw Error(Stage::settings, "--lod-region cannot be combined with --shard (a region needs all its bricks)");
   if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
     throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
   one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted", "chebyshev"}, "--mesh-smoothing-method");
@@ -247,6 +253,7 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
   m.normal_smoothing = o.normal_smoothing;
   s.attributes = requested_attributes(o);
   s.lod = o.lod;
+  s.lod_region = o.lod_region;
   if (!o.spray.empty()) {
     if (o.spray != "remove" && o.spray != "keep")
       throw Error(Stage::settings, "--spray must be 'remove' or 'keep', not '" + o.spray + "'");

@@ -49,6 +49,7 @@ struct JobSettings {
   MeshSmoothingSettings mesh_smoothing;
   AttributeSet attributes;  ///< what --attributes carries onto the vertices (id unused)
   int lod = 0;              ///< --lod: coarser levels per chunk (engine/mesh/mesh_lod.h)
+  int lod_region = 1;       ///< --lod-region: levels merged per R³ bricks (io/job/lod_regions.h)
   int threads = 1;          ///< worker threads (0 resolved to all cores)
   bool pattern = false;     ///< the input is a frame pattern
   std::vector<std::pair<int64_t, std::string>> frames;  ///< (index, path) to process

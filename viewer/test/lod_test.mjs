@@ -91,5 +91,32 @@ check(!both.copied && both.normals === batch2.normals, 'normals kept when every 
 let tri = 0;
 for (const m of [whole, second, mixed]) for (const i of m.indices) tri = Math.max(tri, i < m.positions.length / 3 ? tri : Infinity);
 check(tri !== Infinity, 'every merged index addresses a vertex of its geometry');
+// Merged regions (--lod-region): bricks 0..3 in regions of 2; region 0 has levels 1 and 2,
+// region 1 one level; a malformed region and one holding no chunk are ignored.
+{
+  const rj = { ...json, frames: [{ index: 1, complete: true, empty_bricks: [],
+    chunks: [0, 1, 2, 3].map((i) => chunk(i)),
+    lod_regions: [
+      { region: [0, 0, 0], bricks: 2, lod: [
+        { level: 2, file: 'frames/000001/r_0_0_0.l2.drc', vertices: 20, triangles: 30, bytes: 100, error_dx: 1.5 },
+        { level: 1, file: 'frames/000001/r_0_0_0.l1.drc', vertices: 50, triangles: 80, bytes: 300, error_dx: 0.3 }] },
+      { region: [1, 0, 0], bricks: 2, lod: [{ level: 1, file: 'frames/000001/r_1_0_0.l1.drc', triangles: 90, error_dx: 0.2 }] },
+      { region: [5, 0, 0], bricks: 2, lod: [{ level: 1, file: 'frames/000001/r_5_0_0.l1.drc', triangles: 9 }] },
+      { region: 'x', bricks: 2, lod: [] }] }] };
+  const fr = parseManifest(rj).frames[0];
+  check(fr.regions.length === 2, 'regions read; malformed ones and those without chunks ignored');
+  const g0 = fr.regions[0];
+  check(g0.members.map((c) => c.brick[0]).join() === '0,1' && fr.chunks[2].region === fr.regions[1],
+        'each chunk belongs to its region (floor(brick / R))');
+  check(g0.levels.map((l) => l.level).join() === '0,1,2' && g0.levels[0].triangles === 392 && g0.levels[0].file === null,
+        "a region's level 0 stands for its bricks (their triangles summed, no file of its own)");
+  check(g0.box.min.x === 0 && Math.abs(g0.box.max.x - 1.28) < 1e-12, "a region's box is its bricks' union");
+  check(Math.abs(g0.levels[1].error - 0.3 * dx) < 1e-12, 'region errors in world units');
+  check(chooseLevel(g0, cam, H, 1.0, 5) === 2 && chooseLevel(fr.regions[1], cam, H, 1.0, 5) === 1,
+        'a forced level is clamped per region');
+  check(new Set(fr.regions.map((g) => g.id)).size === 2 && fr.regions.every((g) => g.id >= fr.chunks.length),
+        'region ids are unique and apart from the chunks\'');
+  check(fr.triangles === 4 * 196, 'frame totals stay level 0');
+}
 if (failed) { console.log(`FAIL player_lod: ${failed} check(s)`); process.exit(1); }
 console.log('PASS player_lod');

@@ -1,0 +1,170 @@
+// reconstruct --lod N --lod-region R (coarser levels merged per R³ bricks, io/job/lod_regions.h):
+// every level of a bricked ball welds into a closed 2-manifold, alone and mixed with level-0
+// bricks and other regions' levels; the manifest's error holds against the welded level 0
+// recomputed here; fewer chunks and fewer triangles than per-brick levels; verify checks the
+// regions (and catches a damaged one); export --lod K reads them; any thread count and a
+// resumed run give the same files; level 0 stays the plain cache's bytes.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "cache_helpers.h"
+#include "cli_helpers.h"
+#include "engine/mesh/mesh_lod.h"
+#include "engine/mesh/mesh_topology.h"
+#include "formats/draco_chunk.h"
+#include "io/chunk_cache.h"
+#include "io/verify.h"
+
+using namespace surfstream;
+using namespace surfstream::testing;
+namespace fs = std::filesystem;
+
+namespace {
+
+/// The records `recs`, decoded, concatenated and welded by position.
+DecodedMesh welded_records(const ChunkCacheReader& r, const std::vector<ChunkRecord>& recs) {
+  std::vector<DecodedMesh> parts;
+  for (const ChunkRecord& c : recs) parts.push_back(decode_draco_chunk(r.read_chunk_verified(c)));
+  return weld_decoded_parts(parts);
+}
+
+BrickMesh as_brick_mesh(const DecodedMesh& d) {
+  BrickMesh m;
+  m.positions = d.positions;
+  m.triangles = d.triangles;
+  m.keys.resize(d.vertex_count());
+  return m;
+}
+
+MeshReport report(const DecodedMesh& m) { return analyze_mesh(m.positions, m.triangles); }
+
+const std::string kBall = "reconstruct scene:ball:30000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 ";
+
+}  // namespace
+
+TEST_CASE("lod regions: every level welds closed alone and mixed, errors hold, fewer chunks",
+          "[lod][cli]") {
+  const fs::path d = fresh_dir("lod_regions");
+  REQUIRE(run_cli(kBall + "--lod 3 -o " + (d / "bricks").string()).code == 0);
+  REQUIRE(run_cli(kBall + "-o " + (d / "plain").string()).code == 0);
+  uint64_t brick_l1 = 0;
+  for (const ChunkRecord& c : ChunkCacheReader(d / "bricks").manifest().frames.at(0).chunks)
+    brick_l1 += c.lod.at(0).triangles;
+  for (int R : {2, 4}) {
+    CAPTURE(R);
+    const fs::path out = d / ("r" + std::to_string(R));
+    const RunResult run = run_cli(kBall + "--lod 3 --lod-region " + std::to_string(R) + " -o " +
+                                  out.string());
+    INFO(run.err);
+    REQUIRE(run.code == 0);
+    CHECK(chunk_hashes(out) == chunk_hashes(d / "plain"));  // level 0: the plain cache's bytes
+    ChunkCacheReader reader(out);
+    const Manifest& man = reader.manifest();
+    CHECK(man.header.parameters.at("lod_region") == R);
+    const FrameRecord& f = man.frames.at(0);
+    REQUIRE(f.regions.size() > 1);
+    CHECK(f.regions.size() < f.chunks.size());
+    REQUIRE(frame_lod_levels(f) == 3);
+    const double dx = man.header.lattice.dx;
+    const double step_dx = double(f.quantization->step) / dx;
+    std::vector<uint64_t> tris(4, 0);
+    for (const ChunkRecord& c : f.chunks) {
+      CHECK(c.lod.empty());
+      tris[0] += c.triangles;
+    }
+    for (size_t i = 0; i < f.regions.size(); ++i) {
+      const RegionRecord& g = f.regions[i];
+      CHECK(g.bricks == R);
+      std::vector<ChunkRecord> members;
+      for (const ChunkRecord& c : f.chunks)
+        if (region_of(c.brick, R) == g.region) members.push_back(c);
+      REQUIRE(!members.empty());
+      const BrickMesh l0 = as_brick_mesh(welded_records(reader, members));
+      for (int level = 1; level <= 3; ++level) {
+        const LodRecord& l = g.lod.at(size_t(level) - 1);
+        CHECK(l.file == region_file_name(f.index, g.region, level));
+        tris[size_t(level)] += l.triangles;
+        std::vector<int> levels(f.regions.size(), 0);
+        levels[i] = level;
+        std::vector<int> extent;
+        std::vector<ChunkRecord> one;
+        for (const ChunkRecord& c : region_view(f, levels, &extent))
+          if (c.file == l.file) one.push_back(c);
+        REQUIRE(one.size() == 1);
+        const double e = sampled_hausdorff(l0, as_brick_mesh(welded_records(reader, one)), dx) / dx;
+        CHECK(e <= l.error_dx + 2 * step_dx + 1e-9);
+        CHECK(l.error_dx <= 0.5 * (1 << (level - 1)) + 1e-12);
+      }
+    }
+    CAPTURE(tris[0], tris[1], tris[2], tris[3], brick_l1);
+    CHECK(tris[1] < tris[0]);
+    CHECK(tris[3] <= tris[2]);
+    CHECK(tris[1] < brick_l1);  // the merged interiors simplify past the brick borders
+    // Each level alone, and mixes: regions by parity at levels 0 and 3 (level 0 = bricks), and
+    // region index mod 4.
+    for (int mix = 0; mix < 6; ++mix) {
+      CAPTURE(mix);
+      std::vector<int> levels(f.regions.size());
+      for (size_t i = 0; i < levels.size(); ++i) {
+        const Index3& b = f.regions[i].region;
+        levels[i] = mix < 4 ? mix : mix == 4 ? int(((b[0] + b[1] + b[2]) % 2 + 2) % 2) * 3 : int(i % 4);
+      }
+      const MeshReport rep = report(welded_records(reader, region_view(f, levels)));
+      CHECK(rep.closed_manifold);
+      CHECK(rep.boundary_edges == 0);
+      CHECK(rep.nonmanifold_edges == 0);
+      CHECK(rep.nonmanifold_vertices == 0);
+      CHECK(rep.euler == 2);
+      if (mix < 4) CHECK(rep.triangles == tris[size_t(mix)]);
+    }
+    const VerifyReport v = verify_cache(out);
+    for (const VerifyFault& x : v.faults) UNSCOPED_INFO(x.file << ": " << x.what);
+    CHECK(v.ok());
+    CHECK(v.lod_chunks >= 3 * f.regions.size());
+    // export --lod 2 reads the merged level.
+    REQUIRE(run_cli("export " + out.string() + " --lod 2 -o " + (d / "l2.ply").string()).code == 0);
+    const std::string ply = slurp(d / "l2.ply");
+    CHECK(ply.find("element face " + std::to_string(tris[2]) + "\n") != std::string::npos);
+    const RunResult info = run_cli("info " + out.string());
+    CHECK(info.out.find("merged per " + std::to_string(R) + "^3 bricks") != std::string::npos);
+  }
+  // A damaged region level is reported; --lod-region without --lod is refused.
+  ChunkCacheReader reader(d / "r2");
+  const std::string victim = reader.manifest().frames.at(0).regions.at(0).lod.at(1).file;
+  fs::resize_file(d / "r2" / victim, fs::file_size(d / "r2" / victim) - 3);
+  const VerifyReport bad = verify_cache(d / "r2");
+  CHECK_FALSE(bad.ok());
+  bool named = false;
+  for (const VerifyFault& x : bad.faults) named = named || x.file == victim;
+  CHECK(named);
+  CHECK(run_cli(kBall + "--lod-region 2 -o " + (d / "nolod").string()).code != 0);
+  fs::remove_all(d);
+}
+
+TEST_CASE("lod regions: same files for any thread count and after a crash and resume",
+          "[lod][cli][resume]") {
+  const fs::path d = fresh_dir("lod_regions_det");
+  const std::string job = "reconstruct scene:ball:20000:jitter=0.3 -r 0.01 --quiet --brick-cells 8 "
+                          "--lod 2 --lod-region 2 ";
+  REQUIRE(run_cli(job + "--threads 1 -o " + (d / "t1").string()).code == 0);
+  REQUIRE(run_cli(job + "--threads 2 -o " + (d / "t2").string()).code == 0);
+  CHECK(slurp(d / "t1" / "manifest.json") == slurp(d / "t2" / "manifest.json"));
+  ChunkCacheReader ref(d / "t1");
+  const FrameRecord& f = ref.manifest().frames.at(0);
+  REQUIRE(!f.regions.empty());
+  const fs::path out = d / "crash";
+  CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=journal:9", job + "--threads 2 -o " + out.string()).code ==
+        128 + 9);
+  const RunResult r = run_cli(job + "--threads 2 -o " + out.string() + " --resume");
+  INFO(r.err);
+  REQUIRE(r.code == 0);
+  CHECK(slurp(out / "manifest.json") == slurp(d / "t1" / "manifest.json"));
+  for (const RegionRecord& g : f.regions)
+    for (const LodRecord& l : g.lod) {
+      CHECK(slurp(d / "t2" / l.file) == slurp(d / "t1" / l.file));
+      CHECK(slurp(out / l.file) == slurp(d / "t1" / l.file));
+    }
+  fs::remove_all(d);
+}
