@@ -3,7 +3,7 @@
 // loopback port, Debian's chromium (SwiftShader WebGL) driven by puppeteer-core opens the player;
 // checks: the page loads without errors, the canvas is not blank, the drawn triangle count of a
 // frame equals the manifest's, scrubbing to another frame changes it (to that frame's count);
-// levels of detail from chunks' "lod" arrays; spray point chunks drawn as points.
+// levels of detail from chunks' "lod" arrays and merged regions (--lod-region); spray point chunks drawn as points.
 // Usage: node viewer/test/player_test.mjs SURFSTREAM_BINARY [--cache DIR] [--keep]
 // Exit 0 pass, 1 fail, 77 skip (no chromium or no `npm ci --prefix viewer`): prints SKIP.
 import { spawn, spawnSync } from 'node:child_process';
@@ -174,6 +174,27 @@ try {
   check(sm.version === 2 && sprayPoints > 0 && sp.drawnPoints === sprayPoints &&
         sp.drawnTriangles === sm.frames[0].chunks.reduce((a, c) => a + c.triangles, 0),
         `spray: ${sp.drawnPoints} points drawn = manifest ${sprayPoints}, ${sp.drawnTriangles} triangles`);
+  pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
+  // Merged regions (--lod-region): a forced level draws each region's one chunk (its
+  // triangles the manifest's), the 0 px bound every brick at level 0.
+  const regionCache = path.join(path.dirname(lodCache), 'regions');
+  const rr = spawnSync(bin, ['reconstruct', 'scene:ball:8000:jitter=0.3', '-r', '0.01', '--brick-cells', '16',
+                             '--lod', '2', '--lod-region', '2', '-o', regionCache, '--threads', '2', '--quiet'],
+                       { encoding: 'utf8' });
+  if (rr.status !== 0) fail(`reconstruct --lod-region failed: ${rr.stderr}`);
+  const rm = JSON.parse(fs.readFileSync(path.join(regionCache, 'manifest.json'), 'utf8'));
+  const rf = rm.frames[0], regionUrl = await serve(regionCache);
+  for (const [query, level] of [['lod=1', 1], ['lod=2', 2], ['lodpx=0', 0]]) {
+    await page.goto(`${regionUrl}?${query}`, { waitUntil: 'load' });
+    await page.waitForFunction(() => window.surfstream?.state.ready || window.surfstream?.state.error, { timeout: 30000 });
+    const s = await page.evaluate(() => window.surfstream.seek(0));
+    const want = level === 0 ? rf.chunks.reduce((a, c) => a + c.triangles, 0)
+                             : rf.lod_regions.reduce((a, g) => a + g.lod[level - 1].triangles, 0);
+    const units = level === 0 ? rf.chunks.length : rf.lod_regions.length;
+    check(rf.lod_regions.length > 1 && s.levels[level] === units && s.drawnTriangles === want,
+          `regions ?${query}: ${JSON.stringify(s.levels)} (level ${level} for all ${units}), ` +
+          `${s.drawnTriangles} triangles (manifest ${want})`);
+  }
   pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
   check(pageErrors.length === 0, `no page errors${pageErrors.length ? ': ' + pageErrors.join(' | ') : ''}`);
 } catch (e) {
