@@ -2,8 +2,8 @@
 // every level of a bricked ball welds into a closed 2-manifold, alone and mixed with level-0
 // bricks and other regions' levels; the manifest's error holds against the welded level 0
 // recomputed here; fewer chunks and fewer triangles than per-brick levels; verify checks the
-// regions (and catches a damaged one); export --lod K reads them; any thread count and a
-// resumed run give the same files; level 0 stays the plain cache's bytes.
+// regions (and catches a damaged one); export --lod K reads them; level 0 stays the plain
+// cache's bytes. Threads and resume: test_cli_lod_usd.cpp.
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -140,31 +140,5 @@ TEST_CASE("lod regions: every level welds closed alone and mixed, errors hold, f
   for (const VerifyFault& x : bad.faults) named = named || x.file == victim;
   CHECK(named);
   CHECK(run_cli(kBall + "--lod-region 2 -o " + (d / "nolod").string()).code != 0);
-  fs::remove_all(d);
-}
-
-TEST_CASE("lod regions: same files for any thread count and after a crash and resume",
-          "[lod][cli][resume]") {
-  const fs::path d = fresh_dir("lod_regions_det");
-  const std::string job = "reconstruct scene:ball:20000:jitter=0.3 -r 0.01 --quiet --brick-cells 8 "
-                          "--lod 2 --lod-region 2 ";
-  REQUIRE(run_cli(job + "--threads 1 -o " + (d / "t1").string()).code == 0);
-  REQUIRE(run_cli(job + "--threads 2 -o " + (d / "t2").string()).code == 0);
-  CHECK(slurp(d / "t1" / "manifest.json") == slurp(d / "t2" / "manifest.json"));
-  ChunkCacheReader ref(d / "t1");
-  const FrameRecord& f = ref.manifest().frames.at(0);
-  REQUIRE(!f.regions.empty());
-  const fs::path out = d / "crash";
-  CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=journal:9", job + "--threads 2 -o " + out.string()).code ==
-        128 + 9);
-  const RunResult r = run_cli(job + "--threads 2 -o " + out.string() + " --resume");
-  INFO(r.err);
-  REQUIRE(r.code == 0);
-  CHECK(slurp(out / "manifest.json") == slurp(d / "t1" / "manifest.json"));
-  for (const RegionRecord& g : f.regions)
-    for (const LodRecord& l : g.lod) {
-      CHECK(slurp(d / "t2" / l.file) == slurp(d / "t1" / l.file));
-      CHECK(slurp(out / l.file) == slurp(d / "t1" / l.file));
-    }
   fs::remove_all(d);
 }

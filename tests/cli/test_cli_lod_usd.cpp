@@ -254,18 +254,38 @@ TEST_CASE("usd: a stage with one time sample per frame, and a one-frame usdz", "
 TEST_CASE("lod: a crashed --lod run resumes to the same files and manifest, other --lod refused",
           "[lod][cli][resume]") {
   const fs::path d = fresh_dir("lod_resume");
-  const std::string job = "reconstruct scene:ball:20000:jitter=0.3 -r 0.01 --quiet --brick-cells 8 "
-                          "--threads 2 --lod 2 -o ";
-  REQUIRE(run_cli(job + (d / "ref").string()).code == 0);
-  const fs::path out = d / "crash";
-  CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=journal:9", job + out.string()).code == 128 + 9);
-  const RunResult r = run_cli(job + out.string() + " --resume");
-  INFO(r.err);
-  REQUIRE(r.code == 0);
-  CHECK(slurp(out / "manifest.json") == slurp(d / "ref" / "manifest.json"));
-  ChunkCacheReader ref(d / "ref");
-  for (const ChunkRecord& c : ref.manifest().frames.at(0).chunks)
-    for (const LodRecord& l : c.lod) CHECK(slurp(out / l.file) == slurp(d / "ref" / l.file));
+  // Per-brick levels, and levels merged per 2³ bricks (--lod-region: also any thread count).
+  for (const std::string regions : {"", "--lod-region 2 "}) {
+    CAPTURE(regions);
+    const fs::path base = d / (regions.empty() ? "bricks" : "regions");
+    const std::string job = "reconstruct scene:ball:20000:jitter=0.3 -r 0.01 --quiet --brick-cells 8 "
+                            "--threads 2 --lod 2 " + regions + "-o ";
+    REQUIRE(run_cli(job + (base / "ref").string()).code == 0);
+    const fs::path out = base / "crash";
+    CHECK(run_cli_env("SURFSTREAM_CRASH_AFTER=journal:9", job + out.string()).code == 128 + 9);
+    const RunResult r = run_cli(job + out.string() + " --resume");
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+    CHECK(slurp(out / "manifest.json") == slurp(base / "ref" / "manifest.json"));
+    ChunkCacheReader ref(base / "ref");
+    const FrameRecord& f = ref.manifest().frames.at(0);
+    std::vector<std::string> files;
+    for (const ChunkRecord& c : f.chunks)
+      for (const LodRecord& l : c.lod) files.push_back(l.file);
+    for (const RegionRecord& g : f.regions)
+      for (const LodRecord& l : g.lod) files.push_back(l.file);
+    CHECK(files.size() >= 2 * (regions.empty() ? f.chunks.size() : f.regions.size()));
+    CHECK(regions.empty() == f.regions.empty());
+    if (!regions.empty()) {
+      std::string one = job;
+      one.replace(one.find("--threads 2"), 11, "--threads 1");
+      REQUIRE(run_cli(one + (base / "t1").string()).code == 0);
+      CHECK(slurp(base / "t1" / "manifest.json") == slurp(base / "ref" / "manifest.json"));
+      for (const std::string& file : files) CHECK(slurp(base / "t1" / file) == slurp(base / "ref" / file));
+    }
+    for (const std::string& file : files) CHECK(slurp(out / file) == slurp(base / "ref" / file));
+  }
+  const fs::path out = d / "bricks" / "crash";
   const RunResult other = run_cli("reconstruct scene:ball:20000:jitter=0.3 -r 0.01 --quiet "
                                   "--brick-cells 8 --threads 2 --lod 1 --resume -o " + out.string());
   CHECK(other.code == 1);
