@@ -18,6 +18,16 @@ inline DecodedMesh welded(const std::filesystem::path& dir, int64_t frame = -1) 
   return r.load_frame_welded(frame);
 }
 
+/// A decoded chunk as a BrickMesh (positions and triangles; keys only sized) for the LOD
+/// error measurement.
+inline BrickMesh as_brick_mesh(const DecodedMesh& d) {
+  BrickMesh m;
+  m.positions = d.positions;
+  m.triangles = d.triangles;
+  m.keys.resize(d.vertex_count());
+  return m;
+}
+
 /// "file:xxh64" of every chunk of every frame (of `frame` alone when it is >= 0).
 inline std::vector<std::string> chunk_hashes(const std::filesystem::path& dir, int64_t frame = -1) {
   ChunkCacheReader r(dir);

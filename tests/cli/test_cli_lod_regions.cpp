@@ -30,14 +30,6 @@ DecodedMesh welded_records(const ChunkCacheReader& r, const std::vector<ChunkRec
   return weld_decoded_parts(parts);
 }
 
-BrickMesh as_brick_mesh(const DecodedMesh& d) {
-  BrickMesh m;
-  m.positions = d.positions;
-  m.triangles = d.triangles;
-  m.keys.resize(d.vertex_count());
-  return m;
-}
-
 MeshReport report(const DecodedMesh& m) { return analyze_mesh(m.positions, m.triangles); }
 
 const std::string kBall = "reconstruct scene:ball:30000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 ";

@@ -23,14 +23,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-BrickMesh as_brick_mesh(const DecodedMesh& d) {
-  BrickMesh m;
-  m.positions = d.positions;
-  m.triangles = d.triangles;
-  m.keys.resize(d.vertex_count());
-  return m;
-}
-
 DecodedMesh decode(const ChunkCacheReader& r, const ChunkRecord& c) {
   return decode_draco_chunk(r.read_chunk_verified(c));
 }
