@@ -149,6 +149,11 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
                 "constrained smoothing: inner envelope radius in multiples of r (0.5)");
   c->add_option("--envelope-outer", o.envelope_outer,
                 "constrained smoothing: outer envelope radius in multiples of r (2.0)");
+  c->add_option("--coarse-fit", o.coarse_fit,
+                "two-level smoothing: before the mesh or constrained smoothing steps, move every "
+                "vertex by its 2 r coarse cells' offsets to algebraic spheres fitted within this "
+                "radius in multiples of r (following the lattice facets' width; 0 = off, 32 "
+                "measured)");
   c->add_option("--attributes", o.attributes,
                 "particle attributes interpolated onto the vertices and stored in the chunks: "
                 "velocity, density (comma-separated)")

@@ -62,6 +62,9 @@ struct ReconstructOptions {
   int constrained_smoothing = 0;
   double envelope_inner = 0.5;     ///< r_in in multiples of r, [0, envelope_outer)
   double envelope_outer = 2.0;     ///< r_out in multiples of r, (envelope_inner, 8]
+  /// The two-level smoother's coarse stage (coarse_fit.h): the largest fit radius in multiples
+  /// of r (0 = off; 32 measured), with mesh or constrained smoothing.
+  double coarse_fit = 0.0;
   /// Particle attributes interpolated onto the vertices and stored in the chunks
   /// (vertex_attributes.h): any of "velocity", "density" (each at most once). Empty = none.
   std::vector<std::string> attributes;

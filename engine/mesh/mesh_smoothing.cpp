@@ -44,6 +44,22 @@ int64_t mesh_ring_bricks(const MeshSmoothingSettings& s, int brick_cells) {
   return (d + brick_cells - 1) / brick_cells;
 }
 
+bool coarse_fit_on(const MeshSmoothingSettings& s) {
+  return s.iterations > 0 && s.coarse.on();
+}
+
+int64_t coarse_ring_cells(const MeshSmoothingSettings& s) {
+  if (!coarse_fit_on(s)) return 0;
+  const int64_t m = int64_t(std::ceil(2.0 * s.max_displacement_cells)) + 1 +
+                    (s.area_normals ? std::max(0, s.normal_smoothing) + 1 : 0);
+  return m + s.iterations + 1 + coarse_fit_reach_cells(s.coarse);
+}
+
+int64_t mesh_pass_reach_bricks(const MeshSmoothingSettings& s, int brick_cells) {
+  const int64_t c = (coarse_ring_cells(s) + brick_cells - 1) / brick_cells;
+  return std::max(mesh_ring_bricks(s, brick_cells), c);
+}
+
 namespace {
 
 /// SURFSTREAM_SIMD as the kernel picks read it: "sse" or "scalar" hold the kernels of this file
@@ -488,8 +504,16 @@ void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
   // the same order as the scalar form (SURFSTREAM_SIMD=sse or scalar picks those).
   ws.a.resize(kStride * reach + 1);
   double* cur = ws.a.data();
-  for (size_t i = 0; i < reach; ++i)
-    for (int c = 0; c < 3; ++c) cur[kStride * i + c] = mesh.positions[3 * size_t(order[i]) + c];
+  // x: the raw positions, plus the coarse stage's offsets when given (coarse_fit.h).
+  const double* off = ws.offsets && !ws.offsets->empty() ? ws.offsets->data() : nullptr;
+  auto start = [&](double* dst, size_t count) {
+    for (size_t i = 0; i < count; ++i)
+      for (int c = 0; c < 3; ++c) {
+        const size_t v = 3 * size_t(order[i]) + c;
+        dst[kStride * i + c] = off ? double(mesh.positions[v]) + off[v] : mesh.positions[v];
+      }
+  };
+  start(cur, reach);
   cur[kStride * reach] = 0.0;
   ws.b.assign(ws.a.begin(), ws.a.end());
   double* nxt = ws.b.data();
@@ -513,6 +537,9 @@ void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
   const bool envelope = ws.envelope && constrained_smoothing(s);
   if (envelope) {
     ws.raw.assign(cur, cur + kStride * moving);
+    if (off)  // the envelope's box and fall-back stay at the raw positions
+      for (size_t i = 0; i < moving; ++i)
+        for (int c = 0; c < 3; ++c) ws.raw[kStride * i + c] = mesh.positions[3 * size_t(order[i]) + c];
     build_envelope_state(*ws.envelope, ws.raw, moving, ws.envelope_state);
   }
   if (s.method == MeshSmoothingMethod::chebyshev) {
@@ -564,8 +591,7 @@ void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
       }
       if (pass == 0) {
         // Pass 2 needs x again: the compact raw copy (the positions of the mesh).
-        for (size_t i = 0; i < ring_end[size_t(n_iter - t)]; ++i)
-          for (int c = 0; c < 3; ++c) prev[kStride * i + c] = mesh.positions[3 * size_t(order[i]) + c];
+        start(prev, ring_end[size_t(n_iter - t)]);
       }
     }
   } else {

@@ -14,6 +14,7 @@
 
 #include "engine/lattice.h"
 #include "engine/mesh/brick_mesh.h"
+#include "engine/mesh/coarse_fit.h"
 #include "engine/mesh/constrained_smoothing.h"
 #include "engine/mesh/vertex_adjacency.h"
 #include "engine/particles.h"
@@ -68,6 +69,10 @@ struct MeshSmoothingSettings {
   /// K: normal-smoothing Jacobi steps (smooth_normals, vertex_normals.h) applied to the final
   /// normals, whatever their source. 0 = off. Range 0..1000.
   int normal_smoothing = 0;
+  /// The coarse stage of the two-level smoother (coarse_fit.h, lattice units): when on (and
+  /// iterations > 0), every moving vertex starts from its raw position plus the trilinear blend
+  /// of its coarse cells' offsets to their fitted spheres, then takes the N steps.
+  CoarseFitSettings coarse;
 };
 
 /// Whether the method reads the weighted neighbour counts (weighted, chebyshev).
@@ -90,6 +95,14 @@ bool needs_mesh_pass(const MeshSmoothingSettings& s);
 int64_t mesh_ring_cells(const MeshSmoothingSettings& s);
 /// Bricks (per axis) of raw mesh the smoothing pass gathers: ceil(mesh_ring_cells / B).
 int64_t mesh_ring_bricks(const MeshSmoothingSettings& s, int brick_cells);
+/// Whether the coarse stage runs (coarse.on() and iterations > 0).
+bool coarse_fit_on(const MeshSmoothingSettings& s);
+/// Lattice cells around a brick's owned cells whose coarse-cell sums its offsets read: the
+/// moving vertices (M + N rings, M as in mesh_ring_cells) plus coarse_fit_reach_cells. 0 = off.
+int64_t coarse_ring_cells(const MeshSmoothingSettings& s);
+/// Bricks (per axis) whose pass-1 output (raw mesh or coarse sums) a brick's pass 2 reads:
+/// max(mesh_ring_bricks, ceil(coarse_ring_cells / B)).
+int64_t mesh_pass_reach_bricks(const MeshSmoothingSettings& s, int brick_cells);
 
 /// A mesh stitched from several bricks' raw meshes: the union of vertices by key (ascending),
 /// triangles concatenated. neighbor_counts: empty or one value per vertex.
@@ -143,6 +156,9 @@ struct MeshSmoothingWorkspace {
   const EnvelopeParticles* envelope = nullptr;
   EnvelopeState envelope_state;
   std::vector<double> raw;
+  /// The coarse stage's offsets (world units, 3 per vertex of the mesh; set by the caller when
+  /// coarse_fit_on(s), else null or empty): added to the raw positions the steps start from.
+  const std::vector<double>* offsets = nullptr;
 };
 /// The same with the mesh's 1-ring adjacency already built (build_vertex_neighbours of
 /// mesh.triangles, vertex_adjacency.h) and a workspace. The N steps run on a compact copy of

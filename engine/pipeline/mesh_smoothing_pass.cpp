@@ -116,6 +116,24 @@ Groups make_groups(const std::vector<Index3>& bricks, int64_t g) {
   return out;
 }
 
+/// Per brick (indexed like bricks): the coarse-cell sums of its owned raw mesh (coarse_fit.h).
+using CoarseSums = std::vector<std::vector<CoarseCell>>;
+
+/// The coarse sums of every brick of the store (decoded once each).
+void coarse_sums_of_store(const BrickPlan& plan, const MeshSmoothingSettings& s,
+                          const RawMeshStore& store, CoarseSums& out) {
+  out.assign(store.size(), {});
+  if (!coarse_fit_on(s)) return;
+  tbb::parallel_for(size_t(0), store.size(), [&](size_t i) {
+    if (store.empty(i)) return;
+    BrickMesh m;
+    std::vector<float> counts;
+    std::vector<uint8_t> rec;
+    store.get(i, m, counts, rec);
+    coarse_cell_sums(plan.lattice, m, s.coarse.cell, out[i]);
+  });
+}
+
 struct Scratch {
   std::vector<size_t> near;
   std::vector<uint8_t> record;
@@ -136,7 +154,8 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
                     const std::vector<uint64_t>& keys, const std::vector<Index3>& bricks,
                     const RawMeshStore& store, const Index3& cube, int64_t G,
                     std::span<const size_t> members, std::span<BrickMesh* const> outs,
-                    Scratch& w, size_t* local_vertices, const BrickSource* particles) {
+                    Scratch& w, size_t* local_vertices, const BrickSource* particles,
+                    const CoarseSums* coarse) {
   bool any = false;
   std::vector<float> no_counts;
   for (size_t k = 0; k < members.size(); ++k) {
@@ -262,6 +281,35 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
       within(w.want, m + n);
       gather_envelope_particles(*particles, plan, s, L.positions, w.want, envelope);
       tw.smooth_ws.envelope = &envelope;
+    }
+    // The coarse stage (coarse_fit.h): the offsets of every vertex that moves, from the
+    // coarse sums of the bricks within coarse_ring_cells.
+    std::vector<double> offsets;
+    if (coarse_fit_on(s)) {
+      if (!coarse) throw Error(Stage::mesh, "the coarse fit needs the bricks' coarse sums");
+      const int64_t cr = coarse_ring_cells(s), C = s.coarse.cell;
+      Index3 clo, chi;
+      for (int a = 0; a < 3; ++a) {
+        clo[a] = floor_div(c0[a] - cr, C);
+        chi[a] = floor_div(c0[a] + span - 1 + cr, C);
+      }
+      CoarseFit fit(s.coarse);
+      std::vector<size_t> around;
+      group_bricks_around(keys, cube, G, (cr + B - 1) / B, around);
+      for (size_t j : around) fit.add((*coarse)[j], clo, chi);
+      offsets.assign(3 * nv, 0.0);
+      const double inv = 1.0 / plan.lattice.dx;
+      const double lim = s.max_displacement_cells;
+      for (size_t v = 0; v < nv; ++v) {
+        if (int64_t(w.delta[v]) > m + n) continue;
+        std::array<double, 3> x;
+        for (int a = 0; a < 3; ++a)
+          x[size_t(a)] = (double(L.positions[3 * v + a]) - plan.lattice.anchor[a]) * inv;
+        const std::array<double, 3> d = fit.offset(x);
+        for (int a = 0; a < 3; ++a)
+          offsets[3 * v + a] = std::clamp(d[size_t(a)], -lim, lim) * plan.lattice.dx;
+      }
+      tw.smooth_ws.offsets = &offsets;
     }
     if (lazy) {
       smooth_mesh_from_triangles(w.local, s, plan.lattice.dx, w.target, w.smoothed, tw.smooth_ws,
@@ -462,8 +510,10 @@ size_t smooth_one_brick(const BrickPlan& plan, const MeshSmoothingSettings& s,
   Scratch w;
   const size_t members[1] = {i};
   BrickMesh* outs[1] = {&out};
+  CoarseSums coarse;
+  coarse_sums_of_store(plan, s, store, coarse);
   return smooth_group(plan, s, q, brick_keys(bricks), bricks, store, bricks[i], 1, members, outs,
-                      w, local_vertices, particles);
+                      w, local_vertices, particles, &coarse);
 }
 
 MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
@@ -478,6 +528,8 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
   PipelineStats& stats = out.pipeline;
   const std::vector<uint64_t> keys = brick_keys(bricks);
   const Groups groups = make_groups(bricks, std::max<int64_t>(1, group_bricks));
+  CoarseSums coarse;
+  coarse_sums_of_store(plan, s, store, coarse);
   tbb::enumerable_thread_specific<Scratch> scratch;
   struct Times {
     double smooth = 0, finish = 0;
@@ -521,7 +573,7 @@ MeshSmoothingPassStats run_mesh_smoothing_pass(const BrickPlan& plan,
                 for (BrickResult* r : u->results) outs.push_back(&r->mesh);
                 t.reverted += smooth_group(plan, s, q, keys, bricks, store,
                                            groups.cube[u->group], groups.g, u->members, outs,
-                                           scratch.local(), &local, particles);
+                                           scratch.local(), &local, particles, &coarse);
                 scratch.local() = Scratch();  // as in run_bricks_smoothed
                 t.local = std::max(t.local, local);
                 const double t1 = thread_cpu_seconds();
@@ -563,6 +615,10 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   // RSS of G = 1 for the same CPU time.
   const int64_t G = 1;
   const int64_t reach = mesh_ring_bricks(s, plan.brick_cells);
+  // A group is ready once every brick layer within its reach is meshed: the raw meshes' ring
+  // and, with the coarse fit, the bricks whose coarse sums it reads (kept for the frame: small).
+  const int64_t ready_reach = mesh_pass_reach_bricks(s, plan.brick_cells);
+  CoarseSums coarse(coarse_fit_on(s) ? bricks.size() : 0);
   out.group_bricks = G;
   const std::vector<uint64_t> keys = brick_keys(bricks);
   const Groups groups = make_groups(bricks, G);
@@ -630,10 +686,10 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   size_t complete = 0, next_gl = 0, released = 0, active = 0;
   size_t stored = 0;  // brick layers up to the farthest one with a stored (meshed) brick
   std::deque<size_t> ready;
-  // Group layer gl needs the brick layers up to (glo + gl)·G + G − 1 + reach.
+  // Group layer gl needs the brick layers up to (glo + gl)·G + G − 1 + ready_reach.
   auto queue_ready = [&] {
     while (next_gl < glayers) {
-      const int64_t need = (glo + int64_t(next_gl)) * G + G - 1 + reach - lo[axis];
+      const int64_t need = (glo + int64_t(next_gl)) * G + G - 1 + ready_reach - lo[axis];
       if (int64_t(complete) <= std::min<int64_t>(need, int64_t(layers) - 1)) break;
       for (size_t gi : glayer_groups[next_gl]) ready.push_back(gi);
       ++next_gl;
@@ -704,7 +760,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     const double t0 = thread_cpu_seconds();
     size_t local = 0;
     t.reverted += smooth_group(plan, s, q, keys, bricks, store, groups.cube[gi], G, members, outs,
-                               w, &local, &source);
+                               w, &local, &source, &coarse);
     // The group's stitched mesh and position buffers go with it: kept per thread, the largest
     // group each thread ever saw stayed allocated under the encodes and under pass 1's bricks
     // (~7 MB of peak on the 1M dam break).
@@ -771,7 +827,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   // or else waits for a group or a brick to finish before it takes the next one: the store's
   // window stays a few layers wide instead of growing towards the whole frame. The wait is
   // bounded (a safety valve: a thread that times out goes back to meshing).
-  const size_t window = size_t(2 * reach + 2);
+  const size_t window = size_t(2 * ready_reach + 2);
   auto smooth_beside_first = [&] {
     for (;;) {
       drain(1, true, false);
@@ -810,6 +866,7 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     std::vector<float> counts;
     if (weighted && !b.mesh.empty())
       weighted_neighbor_counts(plan.lattice, gathered, count_radius, b.mesh.positions, counts);
+    if (!coarse.empty()) coarse_cell_sums(plan.lattice, b.mesh, s.coarse.cell, coarse[b.index]);
     store.put(b.index, b.mesh, counts);
     b.mesh = BrickMesh();
     {

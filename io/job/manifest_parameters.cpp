@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <variant>
 
+#include "engine/mesh/coarse_fit.h"
 #include "engine/mesh/constrained_smoothing.h"
 #include "engine/quantization.h"
 #include "engine/mesh/marching_cubes.h"
@@ -105,6 +106,9 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
     j["envelope"] = {o.envelope_inner, o.envelope_outer, kEnvelopeDisplacementCells,
                      kEnvelopeLambda};
   }
+  if (o.coarse_fit > 0)  // only when on
+    j["coarse_fit"] = {o.coarse_fit, kCoarseFitCell, kCoarseFitRhoMin, kCoarseFitRho0,
+                       kCoarseFitLayer};
   // `area` used to mean the grid gradient: caches written then must not resume as face normals.
   if (o.normals == "area") j["area_normals"] = "faces";
   if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;

@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "engine/error.h"
+#include "engine/mesh/coarse_fit.h"
 #include "engine/mesh/constrained_smoothing.h"
 #include "engine/mesh/mesh_lod.h"
 #include "engine/mesh/vertex_attributes.h"
@@ -100,6 +101,10 @@ void validate(const ReconstructOptions& o) {
     throw Error(Stage::settings, "--constrained-smoothing must be between 0 and 1000 iterations");
   if (o.constrained_smoothing > 0 && o.mesh_smoothing > 0)
     throw Error(Stage::settings, "give either --mesh-smoothing or --constrained-smoothing");
+  if (!(o.coarse_fit == 0 || (o.coarse_fit >= 4 && o.coarse_fit <= 128)))
+    throw Error(Stage::settings, "--coarse-fit must be 0 (off) or between 4 and 128 (r)");
+  if (o.coarse_fit > 0 && o.mesh_smoothing == 0 && o.constrained_smoothing == 0)
+    throw Error(Stage::settings, "--coarse-fit needs --mesh-smoothing or --constrained-smoothing");
   if (!(o.envelope_inner >= 0 && o.envelope_inner < o.envelope_outer && o.envelope_outer <= 8))
     throw Error(Stage::settings, "envelopes need 0 <= --envelope-inner < --envelope-outer <= 8");
   if (o.temporal) {
@@ -242,6 +247,15 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
                                                      : MeshSmoothingMethod::laplacian;
   if (o.constrained_smoothing > 0 && m.method != MeshSmoothingMethod::taubin)
     m.lambda = kEnvelopeLambda;
+  if (o.coarse_fit > 0) {  // coarse_fit.h, lattice units; C = 2 r, h = 2 r (the spacing)
+    CoarseFitSettings& c = m.coarse;
+    const double dx = s.lattice.dx;
+    c.cell = std::max(1, int(std::lround(kCoarseFitCell * r / dx)));
+    c.rho_max = o.coarse_fit * r / dx;
+    c.rho_min = std::min(c.rho_max, kCoarseFitRhoMin * r / dx);
+    c.rho0 = std::min(c.rho_max, kCoarseFitRho0 * r / dx);
+    c.layer = kCoarseFitLayer * r / dx;
+  }
   // Area normals and normal smoothing run in the mesh pass (they need the neighbours' meshes).
   m.area_normals = s.normals == NormalMode::area;
   m.normal_smoothing = o.normal_smoothing;

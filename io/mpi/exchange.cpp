@@ -359,7 +359,7 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   // within brick_reach() + Σ_{q>p} r_q of a meshed brick, and the rank holds the bins within
   // brick_reach() + Σ_p r_p.
   const int64_t ring =
-      needs_mesh_pass(s.mesh_smoothing) ? mesh_ring_bricks(s.mesh_smoothing, plan.brick_cells) : 0;
+      needs_mesh_pass(s.mesh_smoothing) ? mesh_pass_reach_bricks(s.mesh_smoothing, plan.brick_cells) : 0;
   std::vector<int64_t> pass_reach;
   if (const ParticleQuantity* q = stages.field().particle_quantity()) {
     for (int p = 0; p < q->passes(); ++p) {

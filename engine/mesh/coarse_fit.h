@@ -1,0 +1,94 @@
+// coarse_fit.h — the coarse stage of the two-level mesh smoother (issue #17): per coarse cell of
+// C lattice cells, fixed-point moments of the raw mesh's triangles (area, area·centroid, area
+// vector, …); per cell an algebraic sphere (Guennebaud & Gross 2007, APSS) fitted to the cells'
+// or blocks' moments within a radius that follows the facet width √(2h/κ); every vertex gets the
+// trilinear blend of the cells' normal offsets to their spheres (docs/methods.md).
+// Invariants: the per-brick sums are int64 (exact, order-free), blocks and fits read canonical
+// data in a fixed order, so a cell's offset depends only on the frame (not the bricking).
+// Cost: O(triangles) sums; per fit ~9³ block reads (the level keeps ρ/block in [4, 8)).
+#pragma once
+#include <cstdint>
+#include <span>
+#include <array>
+#include <unordered_map>
+#include <vector>
+
+#include "engine/lattice.h"
+#include "engine/mesh/brick_mesh.h"
+
+namespace surfstream {
+
+/// The job's choices, in multiples of r: coarse cell C, smallest and first fit radius, h.
+constexpr double kCoarseFitCell = 2.0;
+constexpr double kCoarseFitRhoMin = 4.0;
+constexpr double kCoarseFitRho0 = 8.0;
+constexpr double kCoarseFitLayer = 2.0;
+
+/// The coarse stage's parameters, lattice units (cells of Δx) except where said.
+struct CoarseFitSettings {
+  int cell = 0;            ///< C: coarse cell side in lattice cells; 0 = off
+  double rho_max = 0.0;    ///< largest fit radius
+  double rho_min = 0.0;    ///< smallest fit radius
+  double rho0 = 0.0;       ///< the curvature (first) fit's radius
+  double layer = 0.0;      ///< h: the particle layer spacing (facet width √(2h/κ))
+  double alpha = 2.5;      ///< ρ ≤ α·√(2h/κ)
+  double beta = 0.8;       ///< ρ ≤ β/κ
+  int power = 4;           ///< normal gate (ñ_c·ñ_b)₊^power
+  bool on() const { return cell > 0 && rho_max > 0.0; }
+};
+
+/// Fixed-point moments (units 2^-32 of Δx-based quantities) of the triangles whose centroid lies
+/// in one coarse cell, positions relative to the cell's lowest corner: a, a·x (3), A (3, the
+/// area vector), x·A, a·|x|².
+struct CoarseCell {
+  uint64_t key = 0;  ///< pack_index3 of the coarse cell index
+  int64_t m[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+};
+
+/// The coarse cells of one brick's owned raw mesh (each triangle belongs to exactly one brick),
+/// ascending by key. positions: world units.
+void coarse_cell_sums(const Lattice& lattice, const BrickMesh& mesh, int cell,
+                      std::vector<CoarseCell>& out);
+
+/// Lattice cells a vertex's offset reads around it: the interpolation (one coarse cell), the
+/// largest fit radius and the largest block (whose cells must all be gathered).
+int64_t coarse_fit_reach_cells(const CoarseFitSettings& s);
+
+/// The coarse cells (their sums merged over bricks) in a box, with the offsets of the cells,
+/// fitted on demand and kept. Only the cells within coarse_fit_reach_cells of the positions it
+/// is asked about must have been added (from every brick holding part of them).
+class CoarseFit {
+ public:
+  explicit CoarseFit(const CoarseFitSettings& s) : s_(s) {}
+  /// Adds the sums of one brick's cells within the coarse-cell box [lo, hi] (any order of
+  /// bricks: integer sums). All adds come before the first offset().
+  void add(std::span<const CoarseCell> cells, const Index3& lo, const Index3& hi);
+  /// The offset (lattice units) of a vertex at lattice-relative position x (raw position − anchor,
+  /// in Δx), the trilinear blend of its eight cells' offsets.
+  std::array<double, 3> offset(const std::array<double, 3>& x);
+
+ private:
+  struct Block {
+    int64_t m[9];
+  };
+  struct Level {  // blocks ascending by key, a dense index over their bounding box
+    std::vector<uint64_t> keys;
+    std::vector<Block> blocks;
+    Index3 lo{0, 0, 0}, size{0, 0, 0};
+    std::vector<int32_t> index;  // -1: none
+  };
+  void build();
+  const Block* find(int level, const Index3& k) const;
+  /// The normal offset of cell k's mean to its fitted sphere (0 when it has none).
+  std::array<double, 3> cell_offset(const Index3& k);
+  bool fit(const Index3& k, const double* mc, const double* nc, double rho, double* d,
+           double* kappa);
+
+  CoarseFitSettings s_;
+  std::unordered_map<uint64_t, Block> cells_;
+  Level levels_[3];
+  bool built_ = false;
+  std::unordered_map<uint64_t, std::array<double, 3>> memo_;
+};
+
+}  // namespace surfstream
