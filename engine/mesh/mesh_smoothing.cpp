@@ -536,11 +536,21 @@ void cone_jacobi(const LocalMesh& mesh, const MeshSmoothingSettings& s, double d
   // Constrained: every moving vertex's candidates from its raw position (constrained_smoothing.h).
   const bool envelope = ws.envelope && constrained_smoothing(s);
   if (envelope) {
-    ws.raw.assign(cur, cur + kStride * moving);
+    // With offsets the stepwise (non-Chebyshev) forms start from raw + offset projected into
+    // the band (else a vertex the first step cannot bring in would fall back to a start
+    // outside it): every vertex a step reads, so that a vertex's start does not depend on
+    // whether it moves in this mesh.
+    const bool pre = off && s.method != MeshSmoothingMethod::chebyshev;
+    const size_t held = pre ? reach : moving;
+    ws.raw.assign(cur, cur + kStride * held);
     if (off)  // the envelope's box and fall-back stay at the raw positions
-      for (size_t i = 0; i < moving; ++i)
+      for (size_t i = 0; i < held; ++i)
         for (int c = 0; c < 3; ++c) ws.raw[kStride * i + c] = mesh.positions[3 * size_t(order[i]) + c];
-    build_envelope_state(*ws.envelope, ws.raw, moving, ws.envelope_state);
+    build_envelope_state(*ws.envelope, ws.raw, held, ws.envelope_state);
+    if (pre) {
+      project_into_envelope(*ws.envelope, ws.envelope_state, ws.raw, reach, ws.raw.data(), cur);
+      std::copy(cur, cur + kStride * reach, nxt);
+    }
   }
   if (s.method == MeshSmoothingMethod::chebyshev) {
     // Twiced Chebyshev low-pass q = 2p − p² = p(2x − p(x)): pass 1 (n1 = N/2 steps) gives
