@@ -74,6 +74,16 @@ RECIPES += [{"name": "anisotropic-c115/chebyshev24", "tool": "surfstream", "meth
                                    "chebyshev"] + COMMON},
             {"name": "anisotropic-c115", "tool": "surfstream", "method": "anisotropic",
              "smoothing": "none", "args": ANISO_C115 + SMOOTHING[0][1] + COMMON}]
+# The two-level smoother (issue #17, session 14): --coarse-fit 32 before the Chebyshev steps,
+# unconstrained (24) and constrained (48).
+COARSE = ["--coarse-fit", "32"]
+RECIPES += [{"name": "zb05/chebyshev24-coarse32", "tool": "surfstream", "method": "zb05",
+             "smoothing": "chebyshev24-coarse32",
+             "args": METHODS[0][1] + ["--mesh-smoothing", "24", "--mesh-smoothing-method",
+                                      "chebyshev"] + COARSE + COMMON},
+            {"name": "zb05/chebyshev48-coarse32", "tool": "surfstream", "method": "zb05",
+             "smoothing": "chebyshev48-coarse32",
+             "args": METHODS[0][1] + SMOOTHING[4][1] + COARSE + COMMON}]
 # +spray: isolated particles and small clusters become point chunks (issue #19), default N.
 SPRAY = ["--spray", "remove", "--spray-min-cluster", "16", "--spray-link", "4",
          "--spray-hysteresis", "2", "--spray-rejoin-link", "2.5"]

@@ -234,10 +234,38 @@ bool CoarseFit::fit(const Index3& k, const double* mc, const double* nc, double 
   return true;
 }
 
-std::array<double, 3> CoarseFit::cell_offset(const Index3& k) {
+bool CoarseOffsetMemo::find(uint64_t key, std::array<float, 3>& out) const {
+  const Shard& sh = shards_[(key * 0x9E3779B97F4A7C15ull) >> 58];
+  std::lock_guard<std::mutex> lock(sh.m);
+  auto it = sh.map.find(key);
+  if (it == sh.map.end()) return false;
+  out = it->second;
+  return true;
+}
+
+void CoarseOffsetMemo::put(uint64_t key, const std::array<float, 3>& d) {
+  Shard& sh = shards_[(key * 0x9E3779B97F4A7C15ull) >> 58];
+  std::lock_guard<std::mutex> lock(sh.m);
+  sh.map.emplace(key, d);
+}
+
+size_t CoarseOffsetMemo::size() const {
+  size_t n = 0;
+  for (const Shard& sh : shards_) {
+    std::lock_guard<std::mutex> lock(sh.m);
+    n += sh.map.size();
+  }
+  return n;
+}
+
+std::array<float, 3> CoarseFit::cell_offset(const Index3& k) {
   const uint64_t key = pack_index3(k);
   if (auto it = memo_.find(key); it != memo_.end()) return it->second;
-  std::array<double, 3> out{0.0, 0.0, 0.0};
+  std::array<float, 3> out{0.0f, 0.0f, 0.0f};
+  if (shared_ && shared_->find(key, out)) {
+    memo_.emplace(key, out);
+    return out;
+  }
   const Block* b = find(0, k);
   if (b && b->m[0] > 0) {
     const double a = double(b->m[0]) * kUnfixed;
@@ -251,20 +279,32 @@ std::array<double, 3> CoarseFit::cell_offset(const Index3& k) {
     if (nn >= 0.25) {
       const double inv = 1.0 / std::sqrt(nn);
       for (double& v : nc) v *= inv;
-      double d[3], kappa = 0.0;
-      if (fit(k, mc, nc, s_.rho0, d, &kappa)) {
+      // ρ from the curvature κ of a first fit: min(α·√(2h/κ), β/κ) within [ρ_min, ρ_max].
+      auto radius = [&](double kappa) {
         double rho = s_.rho_max;
         if (kappa > 0.0)
           rho = std::min({rho, s_.alpha * std::sqrt(2.0 * s_.layer / kappa), s_.beta / kappa});
-        rho = std::clamp(rho, s_.rho_min, s_.rho_max);
-        if (fit(k, mc, nc, rho, d, &kappa)) {
-          const double along = d[0] * nc[0] + d[1] * nc[1] + d[2] * nc[2];
-          for (int c = 0; c < 3; ++c) out[size_t(c)] = along * nc[c];
+        return std::clamp(rho, s_.rho_min, s_.rho_max);
+      };
+      double d[3], kappa = 0.0;
+      bool ok = false;
+      if (s_.first == CoarseFitSettings::First::largest) {
+        // The first fit at ρ_max: where its curvature allows ρ_max (flat and large surfaces)
+        // it is the fit; else one more at the curvature's radius.
+        if (fit(k, mc, nc, s_.rho_max, d, &kappa)) {
+          const double rho = radius(kappa);
+          ok = rho >= s_.rho_max || fit(k, mc, nc, rho, d, &kappa);
         }
+      }
+      if (!ok && fit(k, mc, nc, s_.rho0, d, &kappa)) ok = fit(k, mc, nc, radius(kappa), d, &kappa);
+      if (ok) {
+        const double along = d[0] * nc[0] + d[1] * nc[1] + d[2] * nc[2];
+        for (int c = 0; c < 3; ++c) out[size_t(c)] = float(along * nc[c]);
       }
     }
   }
   memo_.emplace(key, out);
+  if (shared_) shared_->put(key, out);
   return out;
 }
 
@@ -284,7 +324,7 @@ std::array<double, 3> CoarseFit::offset(const std::array<double, 3>& x) {
     if (!c || c->m[0] <= 0) continue;
     const double w = ((o & 1) ? t[0] : 1.0 - t[0]) * ((o & 2) ? t[1] : 1.0 - t[1]) *
                      ((o & 4) ? t[2] : 1.0 - t[2]);
-    const std::array<double, 3> d = cell_offset(k);
+    const std::array<float, 3> d = cell_offset(k);
     for (int a = 0; a < 3; ++a) acc[a] += w * d[size_t(a)];
     ws += w;
   }

@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <span>
 #include <array>
+#include <mutex>
 #include <unordered_map>
 #include <vector>
 
@@ -34,6 +35,9 @@ struct CoarseFitSettings {
   double alpha = 2.5;      ///< ρ ≤ α·√(2h/κ)
   double beta = 0.8;       ///< ρ ≤ β/κ
   int power = 4;           ///< normal gate (ñ_c·ñ_b)₊^power
+  /// The curvature fit: at rho0 (then always a second fit), or at rho_max (a second fit only
+  /// where the curvature asks for a smaller radius, or at rho0 when it fails).
+  enum class First { rho0, largest } first = First::rho0;
   bool on() const { return cell > 0 && rho_max > 0.0; }
 };
 
@@ -54,12 +58,32 @@ void coarse_cell_sums(const Lattice& lattice, const BrickMesh& mesh, int cell,
 /// largest fit radius and the largest block (whose cells must all be gathered).
 int64_t coarse_fit_reach_cells(const CoarseFitSettings& s);
 
+/// The cells' offsets (float), shared by the groups of a frame: a cell's offset is a function of
+/// the frame's sums only, so whichever group fits it first stores the value every other would.
+/// Thread-safe (sharded locks).
+class CoarseOffsetMemo {
+ public:
+  bool find(uint64_t key, std::array<float, 3>& out) const;
+  void put(uint64_t key, const std::array<float, 3>& d);
+  size_t size() const;
+
+ private:
+  static constexpr size_t kShards = 64;
+  struct Shard {
+    mutable std::mutex m;
+    std::unordered_map<uint64_t, std::array<float, 3>> map;
+  };
+  Shard shards_[kShards];
+};
+
 /// The coarse cells (their sums merged over bricks) in a box, with the offsets of the cells,
 /// fitted on demand and kept. Only the cells within coarse_fit_reach_cells of the positions it
 /// is asked about must have been added (from every brick holding part of them).
 class CoarseFit {
  public:
-  explicit CoarseFit(const CoarseFitSettings& s) : s_(s) {}
+  /// memo: the frame's shared offsets (may be null).
+  explicit CoarseFit(const CoarseFitSettings& s, CoarseOffsetMemo* memo = nullptr)
+      : s_(s), shared_(memo) {}
   /// Adds the sums of one brick's cells within the coarse-cell box [lo, hi] (any order of
   /// bricks: integer sums). All adds come before the first offset().
   void add(std::span<const CoarseCell> cells, const Index3& lo, const Index3& hi);
@@ -80,7 +104,7 @@ class CoarseFit {
   void build();
   const Block* find(int level, const Index3& k) const;
   /// The normal offset of cell k's mean to its fitted sphere (0 when it has none).
-  std::array<double, 3> cell_offset(const Index3& k);
+  std::array<float, 3> cell_offset(const Index3& k);
   bool fit(const Index3& k, const double* mc, const double* nc, double rho, double* d,
            double* kappa);
 
@@ -88,7 +112,8 @@ class CoarseFit {
   std::unordered_map<uint64_t, Block> cells_;
   Level levels_[3];
   bool built_ = false;
-  std::unordered_map<uint64_t, std::array<double, 3>> memo_;
+  CoarseOffsetMemo* shared_ = nullptr;
+  std::unordered_map<uint64_t, std::array<float, 3>> memo_;
 };
 
 }  // namespace surfstream

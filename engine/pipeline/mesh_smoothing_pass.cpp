@@ -117,12 +117,18 @@ Groups make_groups(const std::vector<Index3>& bricks, int64_t g) {
 }
 
 /// Per brick (indexed like bricks): the coarse-cell sums of its owned raw mesh (coarse_fit.h).
-using CoarseSums = std::vector<std::vector<CoarseCell>>;
+struct CoarseSums {
+  std::vector<std::vector<CoarseCell>> bricks;  ///< per brick, ascending by key
+  CoarseOffsetMemo offsets;                     ///< the cells fitted so far
+  CoarseSums() = default;
+  explicit CoarseSums(size_t n) : bricks(n) {}
+  bool empty() const { return bricks.empty(); }
+};
 
 /// The coarse sums of every brick of the store (decoded once each).
 void coarse_sums_of_store(const BrickPlan& plan, const MeshSmoothingSettings& s,
                           const RawMeshStore& store, CoarseSums& out) {
-  out.assign(store.size(), {});
+  out.bricks.assign(store.size(), {});
   if (!coarse_fit_on(s)) return;
   tbb::parallel_for(size_t(0), store.size(), [&](size_t i) {
     if (store.empty(i)) return;
@@ -130,7 +136,7 @@ void coarse_sums_of_store(const BrickPlan& plan, const MeshSmoothingSettings& s,
     std::vector<float> counts;
     std::vector<uint8_t> rec;
     store.get(i, m, counts, rec);
-    coarse_cell_sums(plan.lattice, m, s.coarse.cell, out[i]);
+    coarse_cell_sums(plan.lattice, m, s.coarse.cell, out.bricks[i]);
   });
 }
 
@@ -155,7 +161,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
                     const RawMeshStore& store, const Index3& cube, int64_t G,
                     std::span<const size_t> members, std::span<BrickMesh* const> outs,
                     Scratch& w, size_t* local_vertices, const BrickSource* particles,
-                    const CoarseSums* coarse) {
+                    CoarseSums* coarse) {
   bool any = false;
   std::vector<float> no_counts;
   for (size_t k = 0; k < members.size(); ++k) {
@@ -293,10 +299,10 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
         clo[a] = floor_div(c0[a] - cr, C);
         chi[a] = floor_div(c0[a] + span - 1 + cr, C);
       }
-      CoarseFit fit(s.coarse);
+      CoarseFit fit(s.coarse, &coarse->offsets);
       std::vector<size_t> around;
       group_bricks_around(keys, cube, G, (cr + B - 1) / B, around);
-      for (size_t j : around) fit.add((*coarse)[j], clo, chi);
+      for (size_t j : around) fit.add(coarse->bricks[j], clo, chi);
       offsets.assign(3 * nv, 0.0);
       const double inv = 1.0 / plan.lattice.dx;
       const double lim = s.max_displacement_cells;
@@ -866,7 +872,8 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     std::vector<float> counts;
     if (weighted && !b.mesh.empty())
       weighted_neighbor_counts(plan.lattice, gathered, count_radius, b.mesh.positions, counts);
-    if (!coarse.empty()) coarse_cell_sums(plan.lattice, b.mesh, s.coarse.cell, coarse[b.index]);
+    if (!coarse.empty())
+      coarse_cell_sums(plan.lattice, b.mesh, s.coarse.cell, coarse.bricks[b.index]);
     store.put(b.index, b.mesh, counts);
     b.mesh = BrickMesh();
     {
