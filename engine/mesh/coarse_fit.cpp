@@ -11,15 +11,12 @@
 namespace surfstream {
 namespace {
 
-constexpr double kFixed = 4294967296.0;  // 2^32
-constexpr double kUnfixed = 1.0 / kFixed;
 constexpr int kLevels = 3;
 /// A fit at radius ρ reads the blocks of the largest level whose side is at most ρ/4.
 constexpr double kBlocksPerRadius = 4.0;
 /// Fewer contributing blocks than this: no fit (the cell keeps its position).
 constexpr int kMinBlocks = 6;
 
-int64_t fix(double v) { return std::llround(v * kFixed); }
 
 int level_for(double rho, int cell) {
   int l = 0;
@@ -29,12 +26,26 @@ int level_for(double rho, int cell) {
 
 }  // namespace
 
+int coarse_fixed_bits(int cell) {
+  // Largest |moment| of one cell: area ≤ 4·(√3/2)·C³, |x| ≤ √3·C.
+  const double c = double(std::max(cell, 1));
+  const double area = 4.0 * 0.8660254037844386 * c * c * c;
+  const double bound = area * std::max(1.0, 3.0 * c * c);
+  int bits = 0;
+  while (bits < 24 && bound * std::ldexp(1.0, bits + 1) < 2147483647.0) ++bits;
+  return bits;
+}
+
 void coarse_cell_sums(const Lattice& lattice, const BrickMesh& mesh, int cell,
                       std::vector<CoarseCell>& out) {
   out.clear();
   if (cell <= 0 || mesh.triangles.empty()) return;
   std::unordered_map<uint64_t, size_t> at;
   const double inv = 1.0 / lattice.dx;
+  const double scale = std::ldexp(1.0, coarse_fixed_bits(cell));
+  // Per cell in int64 (a triangle's rounding, then exact sums), stored as int32 (in range).
+  std::vector<std::array<int64_t, 9>> sum;
+  auto fix = [&](double v) { return std::llround(v * scale); };
   for (size_t t = 0; t < mesh.triangles.size(); t += 3) {
     double p[3][3];
     for (int k = 0; k < 3; ++k)
@@ -60,8 +71,11 @@ void coarse_cell_sums(const Lattice& lattice, const BrickMesh& mesh, int cell,
     }
     const uint64_t key = pack_index3(k);
     auto [it, fresh] = at.try_emplace(key, out.size());
-    if (fresh) out.push_back({key, {}});
-    int64_t* m = out[it->second].m;
+    if (fresh) {
+      out.push_back({key, {}});
+      sum.push_back({0, 0, 0, 0, 0, 0, 0, 0, 0});
+    }
+    int64_t* m = sum[it->second].data();
     m[0] += fix(area);
     for (int a = 0; a < 3; ++a) {
       m[1 + a] += fix(area * x[a]);
@@ -70,6 +84,8 @@ void coarse_cell_sums(const Lattice& lattice, const BrickMesh& mesh, int cell,
     m[7] += fix(x[0] * A[0] + x[1] * A[1] + x[2] * A[2]);
     m[8] += fix(area * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]));
   }
+  for (size_t i = 0; i < out.size(); ++i)
+    for (int q = 0; q < 9; ++q) out[i].m[q] = int32_t(sum[i][size_t(q)]);
   std::sort(out.begin(), out.end(),
             [](const CoarseCell& a, const CoarseCell& b) { return a.key < b.key; });
 }
@@ -80,42 +96,90 @@ int64_t coarse_fit_reach_cells(const CoarseFitSettings& s) {
   return 2 * int64_t(s.cell) + int64_t(std::ceil(s.rho_max)) + block + 1;
 }
 
-void CoarseFit::add(std::span<const CoarseCell> cells, const Index3& lo, const Index3& hi) {
-  for (const CoarseCell& c : cells) {
-    const Index3 k = unpack_index3(c.key);
-    if (k[0] < lo[0] || k[1] < lo[1] || k[2] < lo[2] || k[0] > hi[0] || k[1] > hi[1] ||
-        k[2] > hi[2])
-      continue;
-    Block& b = cells_.try_emplace(c.key, Block{{0, 0, 0, 0, 0, 0, 0, 0, 0}}).first->second;
-    for (int i = 0; i < 9; ++i) b.m[i] += c.m[i];
+void CoarseFit::Level::reset(const Index3& l, const Index3& h) {
+  lo = l;
+  for (int a = 0; a < 3; ++a) size[a] = std::max<int64_t>(0, h[a] - l[a] + 1);
+  index.assign(size_t(size[0] * size[1] * size[2]), -1);
+  at.clear();
+  blocks.clear();
+}
+
+int32_t* CoarseFit::Level::slot(const Index3& k) {
+  int64_t r[3];
+  for (int a = 0; a < 3; ++a) {
+    r[a] = k[a] - lo[a];
+    if (r[a] < 0 || r[a] >= size[a]) return nullptr;
   }
+  return &index[size_t((r[2] * size[1] + r[1]) * size[0] + r[0])];
+}
+
+void CoarseFit::add(std::span<const CoarseCell> cells, const Index3& lo, const Index3& hi) {
+  box_lo_ = lo;
+  box_hi_ = hi;
+  pending_.push_back(cells);
 }
 
 void CoarseFit::build() {
   built_ = true;
-  // Level 0: the cells, ascending by key (the fixed order every later sum follows).
-  std::vector<std::pair<uint64_t, Block>> sorted(cells_.begin(), cells_.end());
-  std::sort(sorted.begin(), sorted.end(),
-            [](const auto& a, const auto& b) { return a.first < b.first; });
-  cells_.clear();
-  for (int l = 0; l < kLevels; ++l) {
+  // Level 0: the cells within the box, a dense index over the bounding box of those present.
+  auto inside = [&](const Index3& k) {
+    for (int a = 0; a < 3; ++a)
+      if (k[a] < box_lo_[a] || k[a] > box_hi_[a]) return false;
+    return true;
+  };
+  Index3 lo{INT64_MAX, INT64_MAX, INT64_MAX}, hi{INT64_MIN, INT64_MIN, INT64_MIN};
+  for (std::span<const CoarseCell> cells : pending_)
+    for (const CoarseCell& c : cells) {
+      const Index3 k = unpack_index3(c.key);
+      if (!inside(k)) continue;
+      for (int a = 0; a < 3; ++a) {
+        lo[a] = std::min(lo[a], k[a]);
+        hi[a] = std::max(hi[a], k[a]);
+      }
+    }
+  if (lo[0] > hi[0]) lo = hi = {0, -1, 0};
+  {
+    Level& L = levels_[0];
+    L.reset(lo, hi);
+    for (int l = 1; l < kLevels; ++l) {
+      const int64_t f = int64_t(1) << l;
+      levels_[l].reset({floor_div(lo[0], f), floor_div(lo[1], f), floor_div(lo[2], f)},
+                       {floor_div(hi[0], f), floor_div(hi[1], f), floor_div(hi[2], f)});
+    }
+    for (std::span<const CoarseCell> cells : pending_)
+      for (const CoarseCell& c : cells) {
+        const Index3 k = unpack_index3(c.key);
+        if (!inside(k)) continue;
+        int32_t* i = L.slot(k);
+        if (*i < 0) {
+          *i = int32_t(L.blocks.size());
+          L.at.push_back(k);
+          L.blocks.push_back(Block{{0, 0, 0, 0, 0, 0, 0, 0, 0}});
+        }
+        int64_t* m = L.blocks[size_t(*i)].m;
+        for (int q = 0; q < 9; ++q) m[q] += c.m[q];
+      }
+    pending_.clear();
+  }
+  // Levels 1 and 2 from level 0 (integer sums: the order of the cells does not matter).
+  const Level& L0 = levels_[0];
+  for (int l = 1; l < kLevels; ++l) {
     Level& L = levels_[l];
-    std::unordered_map<uint64_t, size_t> at;
     const int64_t f = int64_t(1) << l;
-    for (const auto& [key, cb] : sorted) {
-      const Index3 k = unpack_index3(key);
+    for (size_t j = 0; j < L0.blocks.size(); ++j) {
+      const Index3& k = L0.at[j];
       const Index3 K{floor_div(k[0], f), floor_div(k[1], f), floor_div(k[2], f)};
-      const uint64_t bk = pack_index3(K);
-      auto [it, fresh] = at.try_emplace(bk, L.blocks.size());
-      if (fresh) {
-        L.keys.push_back(bk);
+      int32_t* i = L.slot(K);
+      if (*i < 0) {
+        *i = int32_t(L.blocks.size());
+        L.at.push_back(K);
         L.blocks.push_back(Block{{0, 0, 0, 0, 0, 0, 0, 0, 0}});
       }
-      int64_t* m = L.blocks[it->second].m;
+      int64_t* m = L.blocks[size_t(*i)].m;
       // The cell's moments about the block's corner (exact integer shift by t lattice cells).
       int64_t t[3];
       for (int a = 0; a < 3; ++a) t[a] = (k[a] - K[a] * f) * s_.cell;
-      const int64_t* c = cb.m;
+      const int64_t* c = L0.blocks[j].m;
       m[0] += c[0];
       for (int a = 0; a < 3; ++a) {
         m[1 + a] += c[1 + a] + t[a] * c[0];
@@ -125,24 +189,9 @@ void CoarseFit::build() {
       m[8] += c[8] + 2 * (t[0] * c[1] + t[1] * c[2] + t[2] * c[3]) +
               (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]) * c[0];
     }
-    if (L.keys.empty()) continue;
-    Index3 lo = unpack_index3(L.keys[0]), hi = lo;
-    for (uint64_t key : L.keys) {
-      const Index3 k = unpack_index3(key);
-      for (int a = 0; a < 3; ++a) {
-        lo[a] = std::min(lo[a], k[a]);
-        hi[a] = std::max(hi[a], k[a]);
-      }
-    }
-    L.lo = lo;
-    for (int a = 0; a < 3; ++a) L.size[a] = hi[a] - lo[a] + 1;
-    L.index.assign(size_t(L.size[0] * L.size[1] * L.size[2]), -1);
-    for (size_t i = 0; i < L.keys.size(); ++i) {
-      const Index3 k = unpack_index3(L.keys[i]);
-      L.index[size_t(((k[2] - lo[2]) * L.size[1] + (k[1] - lo[1])) * L.size[0] + (k[0] - lo[0]))] =
-          int32_t(i);
-    }
   }
+  memo_.assign(L0.blocks.size(), {0.0f, 0.0f, 0.0f});
+  known_.assign(L0.blocks.size(), 0);
 }
 
 const CoarseFit::Block* CoarseFit::find(int level, const Index3& k) const {
@@ -159,6 +208,7 @@ const CoarseFit::Block* CoarseFit::find(int level, const Index3& k) const {
 bool CoarseFit::fit(const Index3& k, const double* mc, const double* nc, double rho, double* d,
                     double* kappa) {
   const int l = level_for(rho, s_.cell);
+  const double kUnfixed = unfix_;
   const int64_t side = int64_t(s_.cell) << l;
   // x_c = k·C + mc (lattice cells); every block's corner relative to it.
   Index3 lo, hi;
@@ -259,14 +309,14 @@ size_t CoarseOffsetMemo::size() const {
 }
 
 std::array<float, 3> CoarseFit::cell_offset(const Index3& k) {
-  const uint64_t key = pack_index3(k);
-  if (auto it = memo_.find(key); it != memo_.end()) return it->second;
-  std::array<float, 3> out{0.0f, 0.0f, 0.0f};
-  if (shared_ && shared_->find(key, out)) {
-    memo_.emplace(key, out);
-    return out;
-  }
   const Block* b = find(0, k);
+  const size_t j = size_t(b - levels_[0].blocks.data());
+  if (known_[j]) return memo_[j];
+  const double kUnfixed = unfix_;
+  known_[j] = 1;
+  const uint64_t key = pack_index3(k);
+  std::array<float, 3>& out = memo_[j];
+  if (shared_ && shared_->find(key, out)) return out;
   if (b && b->m[0] > 0) {
     const double a = double(b->m[0]) * kUnfixed;
     double mc[3], nc[3], nn = 0.0;
@@ -303,7 +353,6 @@ std::array<float, 3> CoarseFit::cell_offset(const Index3& k) {
       }
     }
   }
-  memo_.emplace(key, out);
   if (shared_) shared_->put(key, out);
   return out;
 }

@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <span>
 #include <array>
+#include <cmath>
 #include <mutex>
 #include <unordered_map>
 #include <vector>
@@ -41,13 +42,16 @@ struct CoarseFitSettings {
   bool on() const { return cell > 0 && rho_max > 0.0; }
 };
 
-/// Fixed-point moments (units 2^-32 of Δx-based quantities) of the triangles whose centroid lies
-/// in one coarse cell, positions relative to the cell's lowest corner: a, a·x (3), A (3, the
-/// area vector), x·A, a·|x|².
+/// Fixed-point moments (units 2^-coarse_fixed_bits(C) of Δx-based quantities) of the triangles
+/// whose centroid lies in one coarse cell, positions relative to the cell's lowest corner: a,
+/// a·x (3), A (3, the area vector), x·A, a·|x|². int32: the bits are chosen so that no cell of
+/// a marching-cubes mesh (≤ 4 triangles of area ≤ √3/2 per lattice cell) can overflow.
 struct CoarseCell {
   uint64_t key = 0;  ///< pack_index3 of the coarse cell index
-  int64_t m[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+  int32_t m[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
 };
+/// The fraction bits of CoarseCell's moments for coarse cells of C lattice cells.
+int coarse_fixed_bits(int cell);
 
 /// The coarse cells of one brick's owned raw mesh (each triangle belongs to exactly one brick),
 /// ascending by key. positions: world units.
@@ -83,9 +87,10 @@ class CoarseFit {
  public:
   /// memo: the frame's shared offsets (may be null).
   explicit CoarseFit(const CoarseFitSettings& s, CoarseOffsetMemo* memo = nullptr)
-      : s_(s), shared_(memo) {}
-  /// Adds the sums of one brick's cells within the coarse-cell box [lo, hi] (any order of
-  /// bricks: integer sums). All adds come before the first offset().
+      : s_(s), shared_(memo), unfix_(std::ldexp(1.0, -coarse_fixed_bits(s.cell))) {}
+  /// Adds the sums of one brick's cells within the coarse-cell box [lo, hi] (the same box for
+  /// every add; any order of bricks: integer sums). `cells` must stay alive until the first
+  /// offset(), and all adds come before it.
   void add(std::span<const CoarseCell> cells, const Index3& lo, const Index3& hi);
   /// The offset (lattice units) of a vertex at lattice-relative position x (raw position − anchor,
   /// in Δx), the trilinear blend of its eight cells' offsets.
@@ -95,11 +100,13 @@ class CoarseFit {
   struct Block {
     int64_t m[9];
   };
-  struct Level {  // blocks ascending by key, a dense index over their bounding box
-    std::vector<uint64_t> keys;
+  struct Level {  // blocks in order of first sight, a dense index over the box
+    std::vector<Index3> at;
     std::vector<Block> blocks;
     Index3 lo{0, 0, 0}, size{0, 0, 0};
     std::vector<int32_t> index;  // -1: none
+    void reset(const Index3& lo, const Index3& hi);
+    int32_t* slot(const Index3& k);
   };
   void build();
   const Block* find(int level, const Index3& k) const;
@@ -109,11 +116,14 @@ class CoarseFit {
            double* kappa);
 
   CoarseFitSettings s_;
-  std::unordered_map<uint64_t, Block> cells_;
   Level levels_[3];
   bool built_ = false;
+  Index3 box_lo_{0, 0, 0}, box_hi_{-1, -1, -1};
+  std::vector<std::span<const CoarseCell>> pending_;  // the bricks' cells, summed by build()
   CoarseOffsetMemo* shared_ = nullptr;
-  std::unordered_map<uint64_t, std::array<float, 3>> memo_;
+  double unfix_ = 0.0;  // 2^-coarse_fixed_bits
+  std::vector<std::array<float, 3>> memo_;  // per level-0 block
+  std::vector<uint8_t> known_;
 };
 
 }  // namespace surfstream
