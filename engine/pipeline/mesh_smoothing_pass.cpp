@@ -4,8 +4,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <condition_variable>
 #include <deque>
 #include <memory>
@@ -937,13 +935,6 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
                     [&](size_t) { drain(out.second_in_flight, false, false); });
   out.second_pass_wall_s = since(t1);
   out.store_bytes = store.peak_resident_bytes();
-  if (std::getenv("SURFSTREAM_COARSE_STATS")) {  // TEMP
-    size_t cells = 0;
-    for (auto& b : coarse.bricks) cells += b.size();
-    fprintf(stderr, "coarse: %zu brick cells, %zu memo; store peak %llu total %llu\n", cells,
-            coarse.offsets.size(), (unsigned long long)store.peak_resident_bytes(),
-            (unsigned long long)store.total_bytes());
-  }
   out.store_total_bytes = store.total_bytes();
   out.store_spilled_bytes = store.spilled_bytes();
   out.store_spilled_records = store.spilled_records();

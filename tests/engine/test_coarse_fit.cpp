@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <random>
 #include <unistd.h>
 
 #include "engine/mesh/coarse_fit.h"
@@ -26,22 +27,19 @@ namespace {
 
 constexpr double kR = 0.01;  // particle radius; lattice spacing 2r, Δx = r/2
 
-struct Lcg {
-  uint64_t s = 0x9E3779B97F4A7C15ull;
-  double next(double a) {
-    s = s * 6364136223846793005ull + 1442695040888963407ull;
-    return a * (2.0 * double(s >> 11) / double(1ull << 53) - 1.0);
-  }
-};
+// ±a, uniform; std::mt19937_64's sequence is fixed by the standard.
+double jitter_of(std::mt19937_64& g, double a) {
+  return a * (2.0 * double(g() >> 11) / double(1ull << 53) - 1.0);
+}
 
 World box_lattice(int nx, int ny, int nz, double jitter) {
   World w;
-  Lcg g;
+  std::mt19937_64 g(17);
   for (int k = 0; k < nz; ++k)
     for (int j = 0; j < ny; ++j)
       for (int i = 0; i < nx; ++i) {
         std::array<double, 3> p{2 * kR * i, 2 * kR * j, 2 * kR * k};
-        for (double& x : p) x += g.next(jitter);
+        for (double& x : p) x += jitter_of(g, jitter);
         w.p.push_back(p);
       }
   return w;
@@ -149,9 +147,9 @@ TEST_CASE("coarse fit: bricked == monolithic on a jittered slab and ball", "[coa
   World slab = box_lattice(24, 24, 4, 0.3 * kR);
   World ball = from_scene_lattice(2 * kR, 0.09, {0.0, 0.0, 0.0});
   {
-    Lcg g;
+    std::mt19937_64 g(17);
     for (auto& p : ball.p)
-      for (double& x : p) x += g.next(0.4 * kR);
+      for (double& x : p) x += jitter_of(g, 0.4 * kR);
     ball.p.push_back({-0.16, 0.0, 0.03});
   }
   for (double rho : {16.0, 32.0}) {
@@ -208,9 +206,9 @@ TEST_CASE("coarse fit: with constrained smoothing every vertex stays in the enve
           "[coarsefit][constrained]") {
   World w = from_scene_lattice(2 * kR, 0.09, {0.0, 0.0, 0.0});
   {
-    Lcg g;
+    std::mt19937_64 g(17);
     for (auto& p : w.p)
-      for (double& x : p) x += g.next(0.6 * kR);
+      for (double& x : p) x += jitter_of(g, 0.6 * kR);
   }
   // The Laplacian form projects every step: no vertex out of the band (at 12 steps one vertex,
   // 0.28 r inside r_in raw, ends 0.002 r short of it; the projection is 4 rounds per step).
