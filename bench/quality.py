@@ -326,6 +326,10 @@ class Runner:
                 with_extra(recipe["args"], self.a.extra)
             if len(files) > 1:
                 cmd += ["--frames", f"{first}:{first + len(files) - 1}"]
+                # A window of a longer simulation (dam break 32:39): the cross-frame state
+                # starts at its first frame by choice, not from the frames before it.
+                if first > 0 and any(a in cmd for a in ("--temporal", "--spray-hysteresis")):
+                    cmd += ["--fresh-state"]
             p = sh_tool(cmd)
             if p.returncode != 0:
                 raise RuntimeError(f"{' '.join(cmd)}: {p.stderr.strip()}")

@@ -40,6 +40,8 @@ def run(a, n, work):
                 "--spray-hysteresis", str(a.hysteresis)]
         if a.rejoin:
             cmd += ["--spray-rejoin-link", str(a.rejoin)]
+        if a.hysteresis > 1:
+            cmd += ["--fresh-state"]  # a window of the simulation: the classes start fresh
     subprocess.run(cmd, check=True)
     subprocess.run([ss, "export", cache, "--all-frames", "-o", os.path.join(out, "m_{}.ply")],
                    check=True)

@@ -177,6 +177,9 @@ void add_reconstruct_options(CLI::App* c, ReconstructOptions& o, std::string& fr
   c->add_flag("--resume", o.resume,
               "continue an interrupted run (or extend a sequence) in an existing cache made with "
               "the same parameters");
+  c->add_flag("--fresh-state", o.fresh_state,
+              "with --temporal or spray hysteresis: let a run starting after the sequence's first "
+              "frame (no saved state of the frame before) start the state fresh instead of refusing");
   c->add_option("--shard", o.shard,
                 "I/N or auto (Slurm array task / mpirun rank): compute shard I of N's bricks; "
                 "the last shard composes manifest.json (docs/cluster.md)");

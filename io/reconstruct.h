@@ -77,6 +77,9 @@ struct ReconstructOptions {
   bool drop_invalid = false;       ///< skip NaN/Inf particles instead of failing
   bool overwrite = false;          ///< replace an existing cache in outdir
   bool resume = false;             ///< continue an interrupted run / extend a sequence
+  /// --temporal / spray hysteresis: let a range that starts after the sequence's start (no
+  /// state of the frame before it) start fresh instead of refusing (false)
+  bool fresh_state = false;
   std::string merged;              ///< also write the welded mesh (.ply/.obj; may hold {})
   /// Also write the field's narrow band as an OpenVDB level set (formats/vdb_field_writer.h;
   /// may hold {} per frame, required for a sequence). Resuming an interrupted frame with it

@@ -3,6 +3,7 @@
 
 #include <cstdio>
 #include <exception>
+#include <filesystem>
 #include <vector>
 
 #include "engine/error.h"
@@ -11,6 +12,7 @@
 #include "io/job/manifest_parameters.h"
 #include "io/job/memory_plan.h"
 #include "io/mpi/exchange.h"
+#include "io/sequence.h"
 
 namespace surfstream {
 
@@ -25,6 +27,24 @@ FrameCarriers::FrameCarriers(const ReconstructOptions& o, const JobSettings& s) 
 void FrameCarriers::reset() {
   if (temporal_) temporal_->reset();
   if (spray_) *spray_ = SprayHistory();
+}
+
+void FrameCarriers::check_range_start(const ChunkCacheWriter* cache) const {
+  if (!on_ || o_.fresh_state || s_.frames.empty() || !is_frame_pattern(o_.input)) return;
+  const int64_t first = s_.frames.front().first, pred = first - s_.frame_step;
+  if (pred < 0) return;
+  std::error_code ec;
+  if (!std::filesystem::exists(expand_frame_pattern(o_.input, pred), ec)) return;  // the start, or a gap
+  const FrameRecord* rec = cache ? cache->manifest().find_frame(pred) : nullptr;
+  if ((rec && rec->complete) || std::filesystem::exists(carried_state_path(o_.outdir, pred), ec)) return;
+  const char* what = temporal_ && spray_ ? "--temporal and --spray-hysteresis carry"
+                     : temporal_         ? "--temporal carries"
+                                         : "--spray-hysteresis carries";
+  throw Error(Stage::settings,
+              std::string(what) + " state from frame to frame, but the run starts at frame " +
+                  std::to_string(first) + " and the cache has no state of frame " + std::to_string(pred) +
+                  " (the input has it): run the frames before it first (chain ranges with --resume) or "
+                  "pass --fresh-state to start fresh");
 }
 
 void FrameCarriers::begin_frame(int64_t index, const ChunkCacheWriter* cache,

@@ -31,6 +31,12 @@ class FrameCarriers {
   TemporalFilter* temporal() { return temporal_.get(); }  ///< null without --temporal
   SprayHistory* spray_history() { return spray_.get(); }  ///< null without hysteresis
 
+  /// Before the first frame: refuses (Error(Stage::settings), one line) a range that starts
+  /// after the sequence's start — the input has the frame before it — without that frame's
+  /// state in the cache or OUTDIR/state (a job-array task run before its predecessor): its
+  /// state would start fresh and the frames differ from one run over the sequence. Passes
+  /// with --fresh-state (the user asks for the fresh start).
+  void check_range_start(const ChunkCacheWriter* cache) const;
   /// Before frame `index` is read: brings in the state it starts from (kept, loaded from
   /// OUTDIR/state, fresh, or reset on a gap, which is reported on stderr).
   void begin_frame(int64_t index, const ChunkCacheWriter* cache, ProgressLine& progress);

@@ -74,6 +74,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       seq_q = cache->manifest().frames.front().quantization;
   }
 
+  carriers.check_range_start(cache.get());  // a job-array range without its predecessor's state
   if (shard.on()) mpi_barrier();  // MPI: every rank has seen the cache as it was at the start
   // MPI ranks exchange particles (io/mpi/exchange.h) unless the options span the frame.
   const bool exchange = shard.on() && mpi_world() && o.shard.empty() && exchange_supported(s);

@@ -379,3 +379,37 @@ TEST_CASE("temporal: a gap in the frames resets the state and says so", "[cli][t
   CHECK(n.err.find("--temporal needs particle ids") != std::string::npos);
   fs::remove_all(s.d);
 }
+
+TEST_CASE("temporal: a range starting mid-sequence without the state before it is refused",
+          "[cli][temporal]") {
+  // A job-array task whose predecessor has not run: frame 2's state would start fresh and the
+  // frames would differ from one run over 0:3. Refused up front (no cache), unless --fresh-state.
+  Seq s = make_seq("temporal_range", 4, 0.08);
+  const std::string opts = "--temporal --brick-cells 1024 --domain -0.3,-0.3,-0.3,0.5,0.5,0.5";
+  const std::string seq = (s.d / "f_{}.ply").string() + " -r 0.01 --quiet --frames ";
+  s.in = seq + "2:3";
+  RunResult r = s.run("late", opts + " --resume");
+  CHECK(r.code == 1);
+  CHECK(count_lines(r.err) == 1);
+  CHECK(r.err.rfind("surfstream: settings: --temporal carries state from frame to frame", 0) == 0);
+  CHECK(r.err.find("no state of frame 1") != std::string::npos);
+  CHECK_FALSE(fs::exists(s.d / "late" / "manifest.json"));
+  RunResult sp = s.run("late_spray", "--spray --spray-hysteresis 2 --brick-cells 1024");
+  CHECK(sp.code == 1);
+  CHECK(sp.err.find("--spray-hysteresis carries state") != std::string::npos);
+  // Chained ranges (task 2 after task 1, --resume into one cache) equal one run over 0:3.
+  s.in = seq + "0:3";
+  REQUIRE(s.run("whole", opts).code == 0);
+  s.in = seq + "0:1";
+  REQUIRE(s.run("chained", opts + " --resume").code == 0);
+  s.in = seq + "2:3";
+  REQUIRE(s.run("chained", opts + " --resume").code == 0);
+  for (int f = 0; f < 4; ++f) CHECK(chunk_hashes(s.d / "chained", f) == chunk_hashes(s.d / "whole", f));
+  // --fresh-state: the user asks for the fresh start; frame 2 then starts the filter anew.
+  RunResult fresh = s.run("fresh", opts + " --fresh-state");
+  INFO(fresh.err);
+  REQUIRE(fresh.code == 0);
+  CHECK(s.stats("fresh")["frames"][0]["temporal"]["state"] == "fresh");
+  CHECK(chunk_hashes(s.d / "fresh", 2) != chunk_hashes(s.d / "whole", 2));
+  fs::remove_all(s.d);
+}
