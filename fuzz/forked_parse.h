@@ -13,7 +13,6 @@
 #include <poll.h>
 #include <signal.h>
 #include <sys/mman.h>
-#include <sys/syscall.h>
 #include <sys/wait.h>
 #include <unistd.h>
 #include <xxhash.h>
@@ -249,7 +248,7 @@ namespace detail {
 // parses, and answers one byte on `reply`.
 struct Child {
   pid_t pid = -1;
-  int cmd = -1, reply = -1, pidfd = -1;
+  int cmd = -1, reply = -1;
   std::string log_path;
 };
 inline Child& child() {
@@ -289,7 +288,6 @@ template <class Parse>
     sigemptyset(&sa.sa_mask);
     ::sigaction(sig, &sa, nullptr);
   }
-  ::signal(SIGPIPE, SIG_IGN);
   if (log_fd >= 0) { ::dup2(log_fd, 2); ::close(log_fd); }
   for (;;) {
     uint32_t n = 0;
@@ -331,13 +329,12 @@ void spawn(const std::string& log_path, Parse& parse) {
   ::close(to_child[0]);
   ::close(from_child[1]);
   c.pid = pid, c.cmd = to_child[1], c.reply = from_child[0], c.log_path = log_path;
-  c.pidfd = int(::syscall(SYS_pidfd_open, pid, 0));
 }
 
 inline void reap(int* status) {
   Child& c = child();
   if (c.pid > 0) ::waitpid(c.pid, status, 0);
-  for (int* fd : {&c.cmd, &c.reply, &c.pidfd})
+  for (int* fd : {&c.cmd, &c.reply})
     if (*fd >= 0) ::close(*fd), *fd = -1;
   c.pid = -1;
 }
