@@ -316,7 +316,7 @@ int frame_lod_levels(const FrameRecord& f) {
 Index3 region_of(const Index3& b, int bricks) {
   Index3 r;
   for (int a = 0; a < 3; ++a)
-    r[a] = b[a] >= 0 ? b[a] / bricks : -((-b[a] + bricks - 1) / bricks);
+    r[a] = floor_div(b[a], bricks);
   return r;
 }
 

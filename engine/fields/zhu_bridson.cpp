@@ -9,10 +9,7 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
-#include <string>
 #include <vector>
-#include <immintrin.h>
 
 #include "engine/error.h"
 #include "engine/fields/field_factory.h"

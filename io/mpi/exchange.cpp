@@ -173,8 +173,6 @@ uint64_t alltoall_rounds(const std::vector<std::vector<uint32_t>>& lists, size_t
   return sent;
 }
 
-size_t owner_of(int64_t id, size_t K) { return state_owner(id, K); }
-
 // The ids in the held bins, ascending and unique.
 std::vector<int64_t> held_ids(const SpillBins& held) {
   std::vector<int64_t> want;
@@ -219,7 +217,7 @@ uint64_t fetch_temporal_state(TemporalFilter& t, std::vector<int64_t> want, uint
   std::sort(want.begin(), want.end());
   want.erase(std::unique(want.begin(), want.end()), want.end());
   std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < want.size(); ++i) lists[owner_of(want[i], K)].push_back(uint32_t(i));
+  for (size_t i = 0; i < want.size(); ++i) lists[state_owner(want[i], K)].push_back(uint32_t(i));
   constexpr size_t kAnswer = 4 + kRecordBytes;  // found flag, record
   const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / kAnswer));
   std::vector<TemporalRecord> got(want.size());
@@ -276,7 +274,7 @@ uint64_t route_temporal_state(TemporalFilter& t, uint64_t round_bytes, size_t K,
   stats.duplicates += uint64_t(next.end() - last);
   next.erase(last, next.end());
   std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < next.size(); ++i) lists[owner_of(next[i].id, K)].push_back(uint32_t(i));
+  for (size_t i = 0; i < next.size(); ++i) lists[state_owner(next[i].id, K)].push_back(uint32_t(i));
   const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / kRecordBytes));
   std::vector<std::pair<uint32_t, TemporalRecord>> got;  // (source rank, record)
   const uint64_t sent = alltoall_rounds(
@@ -326,7 +324,7 @@ uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, boo
     std::shared_ptr<const DistanceCarry> rec = a->held();
     a->set_held(nullptr);
     std::vector<std::vector<uint32_t>> lists(K);
-    for (size_t i = 0; i < rec->id.size(); ++i) lists[owner_of(rec->id[i], K)].push_back(uint32_t(i));
+    for (size_t i = 0; i < rec->id.size(); ++i) lists[state_owner(rec->id[i], K)].push_back(uint32_t(i));
     const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 16));
     sent += alltoall_rounds(
         lists, 16, per_pair,
@@ -355,7 +353,7 @@ uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, boo
   const std::vector<int64_t> want = held_ids(held);
   std::vector<double> got(want.size(), std::numeric_limits<double>::quiet_NaN());
   std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < want.size(); ++i) lists[owner_of(want[i], K)].push_back(uint32_t(i));
+  for (size_t i = 0; i < want.size(); ++i) lists[state_owner(want[i], K)].push_back(uint32_t(i));
   const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 8));
   sent += alltoall_rounds(
       lists, 8, per_pair, [&](uint32_t i, uint8_t* w) { std::memcpy(w, &want[i], 8); },
@@ -684,7 +682,7 @@ uint64_t fetch_spray_history(const SprayHistory& owned, const SpillBins& held,
   const size_t K = size_t(shard.count);
   const std::vector<int64_t> want = held_ids(held);
   std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < want.size(); ++i) lists[owner_of(want[i], K)].push_back(uint32_t(i));
+  for (size_t i = 0; i < want.size(); ++i) lists[state_owner(want[i], K)].push_back(uint32_t(i));
   const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 8));
   local = SprayHistory();
   local.valid = owned.valid;  // alike on every rank (fresh, carried, loaded or reset together)
@@ -741,7 +739,7 @@ uint64_t route_spray_history(const SprayHistory& local_next, uint64_t round_byte
   std::vector<std::pair<int64_t, uint8_t>> v(local_next.state.begin(), local_next.state.end());
   std::sort(v.begin(), v.end());
   std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < v.size(); ++i) lists[owner_of(v[i].first, K)].push_back(uint32_t(i));
+  for (size_t i = 0; i < v.size(); ++i) lists[state_owner(v[i].first, K)].push_back(uint32_t(i));
   owned = SprayHistory();
   owned.valid = local_next.valid;
   return send_spray_entries(v, lists, round_bytes, [&](int64_t id, uint8_t e) {

@@ -49,9 +49,9 @@ struct DistributedFrame {
 };
 
 /// Whether this run's options can be exchanged (else every rank reads the whole frame):
-/// no --spray (a classification over the whole frame), no --temporal in neighbours mode (its
-/// fit reads every neighbour's displacement; --temporal-predict particle is exchanged), no
-/// --field-vdb, and not disabled by SURFSTREAM_MPI_EXCHANGE=0.
+/// no --temporal in neighbours mode (its fit reads every neighbour's displacement;
+/// --temporal-predict particle and --spray are exchanged), no --field-vdb, and not disabled by
+/// SURFSTREAM_MPI_EXCHANGE=0.
 bool exchange_supported(const JobSettings& s);
 
 /// Bound on one round's send + receive buffers per rank: max(256 KiB, usable memory / 16),
