@@ -7,6 +7,7 @@
 #include <memory>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_pipeline.h>
+#include <tbb/task_arena.h>
 
 #include "engine/error.h"
 #include "engine/mesh/sharp_features.h"
@@ -143,16 +144,25 @@ BrickResult* BrickFeeder::take(size_t i) {
   auto* r = new BrickResult;
   r->index = i;
   r->brick = bricks_[i];
-  const size_t now = ++in_flight_;
-  size_t prev = max_seen_.load();
-  while (now > prev && !max_seen_.compare_exchange_weak(prev, now)) {}
+  if (!count_computing_) count_in();
   return r;
 }
 
-void BrickFeeder::finish(BrickResult& r) const {
+void BrickFeeder::count_in() {
+  const size_t now = ++in_flight_;
+  size_t prev = max_seen_.load();
+  while (now > prev && !max_seen_.compare_exchange_weak(prev, now)) {}
+}
+
+void BrickFeeder::begin_compute() {
+  if (count_computing_) count_in();
+}
+
+void BrickFeeder::finish(BrickResult& r) {
   r.vertices = r.mesh.vertex_count();
   r.triangles = r.mesh.triangle_count();
   if (hooks_.finish) hooks_.finish(r);
+  if (count_computing_) --in_flight_;
 }
 
 void BrickFeeder::emit(BrickResult* r, PipelineStats& stats) {
@@ -164,7 +174,7 @@ void BrickFeeder::emit(BrickResult* r, PipelineStats& stats) {
   stats.triangles += r->triangles;
   if (hooks_.emit) hooks_.emit(*r);
   stats.emit_s += since(t0);
-  --in_flight_;
+  if (!count_computing_) --in_flight_;
 }
 
 HaloSpec derive_halo(const BrickStages& stages) {
@@ -228,10 +238,14 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
   tbb::enumerable_thread_specific<Times> times;
   if (!order.empty() && order.size() != bricks.size())
     throw Error(Stage::mesh, "run_bricks: the brick order is not a permutation");
-  BrickFeeder feeder(bricks, hooks, order);
+  // Waiting bricks (PipelineHooks::waiting_bricks) only where the threads bound the bricks
+  // being computed: each holds its slot of the memory plan only while computed.
+  const bool waiting = hooks.waiting_bricks > 0 && hooks.emit && hooks.finish &&
+                       max_in_flight >= size_t(tbb::this_task_arena::max_concurrency());
+  BrickFeeder feeder(bricks, hooks, order, waiting);
 
   tbb::parallel_pipeline(
-      max_in_flight,
+      waiting ? max_in_flight + hooks.waiting_bricks : max_in_flight,
       tbb::make_filter<void, BrickResult*>(
           tbb::filter_mode::serial_in_order,
           [&](tbb::flow_control& fc) -> BrickResult* {
@@ -244,6 +258,7 @@ PipelineStats run_bricks(const BrickPlan& plan, const BrickStages& stages,
               [&](BrickResult* r) -> BrickResult* {
                 ThreadScratch& s = scratch.local();
                 Times& t = times.local();
+                feeder.begin_compute();
                 const double t0 = thread_cpu_seconds();
                 source.gather(frame_source, r->brick, s.particles);
                 t.gather += thread_cpu_seconds() - t0;

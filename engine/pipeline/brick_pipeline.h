@@ -71,6 +71,12 @@ struct PipelineHooks {
   std::function<bool(int, size_t)> particle_bin;
   std::function<double(double)> reduce_node_reach;
   std::function<bool(size_t)> skip_raw;
+  /// Finished bricks that may wait for `emit` beyond max_in_flight: set only where `finish`
+  /// frees the brick's mesh and payload (the reconstruct job's does), so a waiting brick holds
+  /// a few bytes. Fast bricks then pass a slow one instead of idling behind it, while the
+  /// bricks being computed stay ≤ the arena's threads ≤ max_in_flight (run_bricks applies it
+  /// only then). Changes no output: emission stays serial in brick order.
+  size_t waiting_bricks = 0;
 };
 
 /// The per-brick computation: a field, node-grid stages in order, then marching cubes.
@@ -136,9 +142,11 @@ struct PipelineStats {
 class BrickFeeder {
  public:
   /// order: the positions in bricks, in the order next() hands them out (empty = ascending).
+  /// count_computing: max_in_flight() counts the bricks between begin_compute() and
+  /// finish() (run_bricks with waiting bricks) instead of those taken and not yet emitted.
   BrickFeeder(const std::vector<Index3>& bricks, const PipelineHooks& hooks,
-              std::span<const size_t> order = {})
-      : bricks_(bricks), hooks_(hooks), order_(order) {}
+              std::span<const size_t> order = {}, bool count_computing = false)
+      : bricks_(bricks), hooks_(hooks), order_(order), count_computing_(count_computing) {}
   /// The next brick, or nullptr when done or cancelled.
   BrickResult* next();
   /// For stages that pick their own order (the mesh-smoothing pass's groups): whether brick i
@@ -148,7 +156,9 @@ class BrickFeeder {
   bool poll_cancelled();
   BrickResult* take(size_t i);
   /// Records the mesh's counts in r, then runs hooks.finish (when set). Thread-safe.
-  void finish(BrickResult& r) const;
+  void finish(BrickResult& r);
+  /// With count_computing: brick r's computation starts (counted in flight until finish()).
+  void begin_compute();
   /// The serial last stage every brick pipeline shares: counts the brick into `stats` (from the
   /// counts finish() recorded), runs hooks.emit, frees the result and releases its slot.
   void emit(BrickResult* r, PipelineStats& stats);
@@ -161,7 +171,9 @@ class BrickFeeder {
   std::span<const size_t> order_;
   size_t next_ = 0;
   bool cancelled_ = false;
+  bool count_computing_ = false;
   std::atomic<size_t> in_flight_{0}, max_seen_{0};
+  void count_in();
 };
 
 /// The halo a frame's bricks are gathered with, given its per-particle pass: plan.halo, except

@@ -24,10 +24,17 @@ using Clock = JobClock;
 
 /// The brick stage returns free heap pages to the system every this many bricks.
 constexpr size_t kTrimEveryBricks = 64;
-/// Draco's encoder takes about 4x the raw mesh: chunks over this many triangles are encoded
-/// one at a time, so two of the largest never encode together (in a dam break 2.5 % of the
-/// chunks, 7 % of the triangles; a full flat brick of 64 cells has ~8k).
+/// Draco's encoder takes about 4x the raw mesh: chunks over this many triangles, and over what
+/// a brick's share of the memory plan covers (BrickMemory::mesh_triangles, 24 B² with the
+/// encoder: 98k at 64 cells), are encoded one at a time, so two meshes beyond their share
+/// never encode together. (Below that share each brick's encoder is in its own slot; the dam
+/// break's largest chunk has 46k triangles, and serialising those left a thread idle.)
 constexpr size_t kLargeEncodeTriangles = 16384;
+/// Finished bricks (a chunk record each: finish frees mesh and payload) that may wait behind a
+/// slow one for their turn to be emitted (PipelineHooks::waiting_bricks). With 2× threads
+/// tokens only, a brick with a large mesh left the other thread idle after a few more bricks
+/// (dam break 036: ~10 % of the brick stage's thread time in TBB's idle spin).
+constexpr size_t kWaitingBricks = 64;
 
 }  // namespace
 
@@ -99,12 +106,14 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
       if (!b.mesh.empty()) interpolate_vertex_attributes(plan.lattice, gathered, va, b.mesh);
     };
   std::mutex large_encode;
+  const size_t large_triangles =
+      std::max<size_t>(kLargeEncodeTriangles, size_t(c.memory.brick.mesh_triangles));
   hooks.finish = [&](BrickResult& b) {
     if (b.mesh.empty()) return;
     size_t decoded_vertices = 0;
     {
       std::unique_lock<std::mutex> one_large;
-      if (b.mesh.triangle_count() > kLargeEncodeTriangles)
+      if (b.mesh.triangle_count() > large_triangles)
         one_large = std::unique_lock<std::mutex>(large_encode);
       b.payload = encode_draco_chunk(b.mesh, q, kDracoMeshEncoder, attr_q, &decoded_vertices);
     }
@@ -113,7 +122,7 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
     if (s.lod > 0 && s.lod_region <= 1) {  // --lod: the coarser levels, each its own chunk beside level 0
       std::vector<uint8_t>().swap(b.payload);
       std::unique_lock<std::mutex> one_large;
-      if (b.mesh.triangle_count() > kLargeEncodeTriangles)
+      if (b.mesh.triangle_count() > large_triangles)
         one_large = std::unique_lock<std::mutex>(large_encode);
       const std::vector<LodLevel> levels =
           build_lod_levels(b.mesh, {.levels = s.lod, .dx = plan.lattice.dx});
@@ -140,6 +149,7 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
     std::vector<uint8_t>().swap(b.payload);
     c.crash.hit("chunks");
   };
+  hooks.waiting_bricks = kWaitingBricks;
   hooks.skip = [&](size_t i) { return bool(skip[i]); };
   if (c.needed) hooks.skip_raw = [&](size_t i) { return !(*c.needed)[i]; };
   if (c.pass_bins)

@@ -57,6 +57,7 @@ BrickMemory brick_memory(const BrickPlan& plan, const FieldMethod& field, size_t
       uint64_t(std::max({cells[0] * cells[1], cells[1] * cells[2], cells[0] * cells[2]}));
   const uint64_t tris = 24ull * face;
   m.mesh_bytes = tris * (40 + 4 * attr_floats) * 5;
+  m.mesh_triangles = tris;
   m.per_brick = m.node_bytes + m.particle_bytes + m.mesh_bytes;
   return m;
 }

@@ -17,6 +17,7 @@ namespace surfstream {
 /// What one brick in flight can need at most.
 struct BrickMemory {
   uint64_t per_brick = 0, node_bytes = 0, particle_bytes = 0, mesh_bytes = 0;
+  uint64_t mesh_triangles = 0;  ///< the triangles mesh_bytes covers, with Draco's encoder
 };
 
 /// The bound for the frame's bricks: node workspace, gathered particles (with quantities and
