@@ -12,6 +12,8 @@
 #include <cstring>
 #include <fcntl.h>
 #include <span>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 #include <sys/mman.h>
 #include <unistd.h>
 #include <xxhash.h>
@@ -611,17 +613,23 @@ void SpillBins::build_table() {
     totals_.assign(keys_.size(), 0);
     // Chains still buffered become plain arrays (at most the buffer budget), then the slabs
     // go back whole.
+    // The copies run in parallel (each bin its own arrays; a serial copy of a 1M-particle
+    // frame's bins left the other thread idle before the bricks), then sum in key order.
     buffered_ = 0;
+    std::vector<std::pair<const Bin*, LatticeParticles*>> copies;
     for (size_t i = 0; i < keys_.size(); ++i) {
       Bin& b = bins_.find(keys_[i])->second;
       if (b.total > UINT32_MAX) throw Error(Stage::output, "spill bins: a bin over 2^32 particles");
       totals_[i] = uint32_t(b.total);
-      if (b.buffered) {
-        LatticeParticles& p = resident_bins_[keys_[i]];
-        chain_to_particles(b.head, b.buffered, p);
-        buffered_ += buffer_bytes(p);
-      }
+      if (b.buffered) copies.push_back({&b, &resident_bins_[keys_[i]]});
     }
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, copies.size()),
+                      [&](const tbb::blocked_range<size_t>& r) {
+                        for (size_t j = r.begin(); j < r.end(); ++j)
+                          chain_to_particles(copies[j].first->head, copies[j].first->buffered,
+                                             *copies[j].second);
+                      });
+    for (const auto& c : copies) buffered_ += buffer_bytes(*c.second);
     stats_.buffer_high_water =  // the arrays and the slabs are both alive here
         std::max(stats_.buffer_high_water, slab_bytes_.load() + buffered_);
     std::unordered_map<uint64_t, Bin>().swap(bins_);
