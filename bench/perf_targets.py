@@ -5,7 +5,9 @@ zb05 (-c 0.5 --kernel-radius 4) and the OpenVDB pipeline (bench/openvdb_peer, th
 surface) on the shared dam break 036 and drop 016; per round the three tools run back to
 back, medians over --runs rounds. Prints wall-time ratios to OpenVDB (the targets' measure),
 the same ratios in process CPU time (user + sys of the child: robust on a loaded machine),
-bytes per triangle and PASS/FAIL per target. Driven by bench/perf_targets.sh."""
+bytes per triangle and PASS/FAIL per target. With --baseline DIR, that build's sph and zb05
+run in the same rounds too (before/after ratios from one interleaved run; targets are judged
+on --build only). Driven by bench/perf_targets.sh."""
 import argparse
 import json
 import os
@@ -53,12 +55,17 @@ def main():
                      ("--threads", {"type": int, "default": 0}), ("--tmp", {"default": "/tmp"}),
                      ("--data-dir", {"default": data}),
                      ("--frames", {"default": "", "help": "comma-separated subset of frame names"}),
+                     ("--baseline", {"default": "", "help": "a second build dir run interleaved"}),
                      ("--json", {"help": "write the raw per-run records here"})):
         ap.add_argument(flag, **kw)
     a = ap.parse_args()
     build = a.build if os.path.isabs(a.build) else os.path.join(REPO, a.build)
     ss, peer = (os.path.join(build, b) for b in ("surfstream", "openvdb_peer"))
-    for b in (ss, peer):
+    base = ""
+    if a.baseline:
+        bdir = a.baseline if os.path.isabs(a.baseline) else os.path.join(REPO, a.baseline)
+        base = os.path.join(bdir, "surfstream")
+    for b in (ss, peer) + ((base,) if base else ()):
         if not os.access(b, os.X_OK):
             sys.exit(f"perf_targets: need {b} (ninja -C {build} surfstream openvdb_peer)")
     thr = ["--threads", str(a.threads)] if a.threads else []
@@ -85,6 +92,9 @@ def main():
                 "openvdb": [peer, path, "--particle-radius", r, "--cell-size", "0.5",
                             "--kernel-radius", "4", "-o", ply] + thr,
             }
+            if base:
+                tools["sph@base"] = [base] + tools["sph"][1:]
+                tools["zb05@base"] = [base] + tools["zb05"][1:]
             for rnd in range(a.runs):
                 for tool, cmd in tools.items():
                     shutil.rmtree(out, ignore_errors=True)
@@ -110,14 +120,15 @@ def main():
             v_tot, v_cpu = pick("openvdb", "total"), pick("openvdb", "cpu")
             lines.append(f"{fr['name']}: openvdb_peer {v_tot:.2f} s (cpu {v_cpu:.2f} s), "
                          f"{int(pick('openvdb', 'triangles')):,} triangles")
-            for tool in ("sph", "zb05"):
+            for tool in ("sph", "zb05") + (("sph@base", "zb05@base") if base else ()):
                 tot, cpu, bpt = pick(tool, "total"), pick(tool, "cpu"), pick(tool, "bytes_per_triangle")
-                ratio, target = tot / v_tot, fr[tool]
+                ratio, target = tot / v_tot, fr[tool.split("@")[0]]
                 ok = ratio <= target
                 bok = bpt <= MAX_BYTES_PER_TRIANGLE
-                fails += (not ok) + (tool == "sph" and not bok)
+                if "@" not in tool:
+                    fails += (not ok) + (tool == "sph" and not bok)
                 lines.append(
-                    f"  {tool:5s} {tot:6.2f} s (cpu {cpu:.2f} s)  wall ratio {ratio:.3f} "
+                    f"  {tool:9s} {tot:6.2f} s (cpu {cpu:.2f} s)  wall ratio {ratio:.3f} "
                     f"{'PASS' if ok else 'FAIL'} (<= {target})  cpu ratio {cpu / v_cpu:.3f}  "
                     f"{bpt:.3f} bytes/tri"
                     + (f" {'PASS' if bok else 'FAIL'} (<= {MAX_BYTES_PER_TRIANGLE})" if tool == "sph" else "")

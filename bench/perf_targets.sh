@@ -5,6 +5,7 @@
 #
 #   bash bench/perf_targets.sh [--runs 3] [--build DIR] [--threads N] [--tmp DIR]
 #        [--data-dir DIR] [--frames dambreak/frame_036,drop/frame_016] [--json FILE]
+#        [--baseline OTHER_BUILD_DIR]
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 case "${1:-}" in -h|--help) awk 'NR>1 && !/^#/{exit} NR>1{sub(/^# ?/,"");print}' "${BASH_SOURCE[0]}"; exit 0 ;; esac

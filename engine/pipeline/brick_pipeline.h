@@ -1,5 +1,6 @@
 // brick_pipeline.h — the per-brick stages of one frame: gather → field → marching cubes → finish.
-// Bricks run in a TBB parallel_pipeline with at most `max_in_flight` bricks alive; `emit` sees
+// Bricks run in a TBB parallel_pipeline with at most `max_in_flight` bricks alive (plus, with
+// PipelineHooks::waiting_bricks, finished ones that freed their mesh); `emit` sees
 // finished bricks serially in brick order, so output never depends on thread count. Every
 // brick runs the same code path; node values are bit-identical wherever a node is computed.
 #pragma once
