@@ -21,16 +21,15 @@ struct Emitted {
 
 Emitted run(size_t waiting, size_t in_flight, int threads) {
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
-  const double r = 0.1;
+  // A ball of radius 1.2 sampled at 0.8 r, r = 0.1, cells of r/2, bricks of 8 cells (~500).
+  const ZhuBridsonField field({0.1, 0.4, 0.0});
   BrickPlan plan;
-  plan.lattice.dx = 0.5 * r;
   plan.brick_cells = 8;
-  ZhuBridsonField field({r, 4 * r, 0.0});
+  plan.lattice = Lattice{{0, 0, 0}, 0.05};
   BrickStages stages;
   stages.field = &field;
   plan.halo = derive_halo(stages);
-  World w = from_scene_lattice(0.8 * r, 1.2, {0.0, 0.0, 0.0});
-  InCoreBins bins(plan, to_lattice(w, plan.lattice));
+  InCoreBins bins(plan, to_lattice(from_scene_lattice(0.08, 1.2, {0, 0, 0}), plan.lattice));
   Emitted out;
   std::mutex m;
   std::vector<size_t> finished(bins.bricks().size(), 0);
