@@ -107,9 +107,14 @@ try {
         const st0 = { ...s.state.store.stats };
         const t0 = performance.now();
         const snap = await s.seek(p);
+        const submitted = performance.now() - t0;
+        // Drawn means finished: the seek resolves once the frame's commands are issued, while the
+        // GPU process (SwiftShader) may still be drawing. A 1-pixel readback waits for it.
+        const gl = document.getElementById('view').getContext('webgl2');
+        gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
         const ms = performance.now() - t0;
         const st = s.state.store.stats;
-        return { ms, snap, tris: st.decodeTriangles - st0.decodeTriangles, busy: st.decodeBusyMs - st0.decodeBusyMs,
+        return { ms, submitted, snap, tris: st.decodeTriangles - st0.decodeTriangles, busy: st.decodeBusyMs - st0.decodeBusyMs,
                  bytes: st.fetchBytes - st0.fetchBytes };
       }, p);
       times.push(res.ms);
@@ -119,7 +124,7 @@ try {
       rates.push(res.tris / (res.busy / 1000));
       snap = res.snap;
       console.log(`  LOD ${level} run ${r + 1}: frame ${res.snap.frame} scrub-to-drawn ${res.ms.toFixed(0)} ms ` +
-                  `(decoded at ${res.snap.lastLoad?.ms?.toFixed(0)} ms, then drawn), ` +
+                  `(decoded at ${res.snap.lastLoad?.ms?.toFixed(0)} ms, drawn at ${res.submitted.toFixed(0)} ms, finished), ` +
                   `${res.snap.drawnTriangles.toLocaleString()} triangles drawn, ${(res.bytes / 1e6).toFixed(2)} MB, ` +
                   `decode ${(res.tris / (res.busy / 1000) / 1e6).toFixed(2)} M triangles/s, browser CPU ${cpus[r].toFixed(2)} s ` +
                   `(${fmtTypes(types[r])}), ${res.snap.calls} draw calls, ${res.snap.groups} groups`);

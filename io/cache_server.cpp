@@ -188,6 +188,21 @@ ServedFile CacheServer::resolve(const std::string& path) {
   return r;
 }
 
+std::vector<ServedFile> CacheServer::resolve_batch(const std::vector<std::string>& names,
+                                                   int& status) {
+  std::vector<ServedFile> out;
+  status = names.empty() ? 400 : names.size() > kMaxBatch ? 413 : 200;
+  for (size_t k = 0; status == 200 && k < names.size(); ++k) {
+    ServedFile f = resolve("/cache/" + names[k]);
+    // The manifest itself is not a chunk: batches hold only files the manifest lists.
+    if (f.status == 200 && names[k] == kManifestFileName) f.status = 404;
+    if (f.status != 200) status = f.status;
+    out.push_back(std::move(f));
+  }
+  if (status != 200) out.clear();
+  return out;
+}
+
 int CacheServer::bind() {
   Impl& m = *impl_;
   // A browser keeps up to 6 connections per host open (plus speculative ones), each holding a
@@ -205,6 +220,42 @@ int CacheServer::bind() {
         res.set_content("forbidden host\n", "text/plain");
         return;
       }
+    }
+    if (req.path == "/cache/@batch") {  // many chunks in one response (the player's batches)
+      // The names in order, repeats kept (httplib's own params drop repeated pairs).
+      std::vector<std::string> names;
+      const size_t q = req.target.find('?');
+      const std::string query = q == std::string::npos ? "" : req.target.substr(q + 1);
+      for (size_t b = 0; b < query.size();) {
+        size_t e = query.find('&', b);
+        if (e == std::string::npos) e = query.size();
+        const std::string kv = query.substr(b, e - b);
+        if (kv.rfind("f=", 0) == 0) names.push_back(httplib::detail::decode_url(kv.substr(2), true));
+        b = e + 1;
+      }
+      int status = 0;
+      const std::vector<ServedFile> files = resolve_batch(names, status);
+      std::string body, sizes;
+      for (const ServedFile& f : files) {
+        bool ok = false;
+        const std::string data = read_whole(f.file, ok);
+        if (!ok) {
+          status = 500;
+          break;
+        }
+        body += data;
+        sizes += (sizes.empty() ? "" : ",") + std::to_string(data.size());
+      }
+      if (status != 200) {
+        res.status = status;
+        res.set_content(status == 400 ? "bad batch\n" : status == 413 ? "batch too large\n"
+                        : status == 500 ? "read failed\n" : "not found\n", "text/plain");
+        return;
+      }
+      const_cast<httplib::Request&>(req).ranges.clear();  // the whole batch, never a range of it
+      res.set_header("X-Surfstream-Sizes", sizes);
+      res.set_content(std::move(body), "application/octet-stream");
+      return;
     }
     const ServedFile f = resolve(req.path);
     if (f.status != 200) {

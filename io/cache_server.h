@@ -3,8 +3,9 @@
 // "/" and, under "/cache/", manifest.json plus every file the manifest lists (any "file" string
 // inside its frames); everything else is 404, malformed paths ('..', '.', empty or absolute
 // segments, backslashes) 400; GET/HEAD only, range requests, no listing, Host checked against
-// DNS rebinding when bound to loopback. Cost: one file read per request; manifest reloaded when
-// its size or mtime changes.
+// DNS rebinding when bound to loopback. GET /cache/@batch?f=A&f=B…: listed cache files
+// concatenated (sizes in X-Surfstream-Sizes), one request for many chunks. Cost: one file read
+// per file; manifest reloaded when its size or mtime changes.
 #pragma once
 #include <cstdint>
 #include <filesystem>
@@ -45,6 +46,10 @@ class CacheServer {
 
   /// The decision for a (percent-decoded) request path, without any socket.
   ServedFile resolve(const std::string& path);
+  /// A batch request's files (relative to the cache, as in the manifest), each resolved as
+  /// "/cache/" + name: all 200, else the first failing status (400/404; 413 beyond kMaxBatch).
+  std::vector<ServedFile> resolve_batch(const std::vector<std::string>& names, int& status);
+  static constexpr size_t kMaxBatch = 256;
   /// Player files listed but absent on disk (e.g. node_modules not installed).
   std::vector<std::string> missing_player_files() const;
 

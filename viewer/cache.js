@@ -182,6 +182,7 @@ export class ChunkStore {
     // Chunks are fetched past the HTTP cache ('no-store': the store above is the cache; each
     // response written to chromium's disk cache costs the network service CPU).
     this.cacheMode = 'no-store';
+    this.batchFetch = true;  // try `serve`'s GET <cache>@batch (draco_worker.js); false: per chunk
     this.arrived = [];         // batches decoded since the caller last took them (GPU staging)
     const wrapperUrl = new URL('draco_wasm_wrapper.js', decoder).href;
     const workerUrl = new URL('draco_worker.js', import.meta.url).href;
@@ -236,7 +237,7 @@ export class ChunkStore {
       w.queued += cost;
       this.jobs.set(id, { items, worker: w, cost });
       if (this.inflight.load++ === 0) this.inflight.loadSince = performance.now();
-      const msg = { type: 'batch', id, base: this.base, kind: items[0].kind, cacheMode: this.cacheMode,
+      const msg = { type: 'batch', id, base: this.base, kind: items[0].kind, cacheMode: this.cacheMode, batch: this.batchFetch,
                     items: items.map((it) => ({ file: it.lv.file, vertices: it.lv.vertices, triangles: it.lv.triangles })) };
       this.started.then(() => w.postMessage(msg), (err) => this.#done({ id, error: String(err?.message ?? err) }));
     }

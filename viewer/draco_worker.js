@@ -20,11 +20,7 @@ self.onmessage = (e) => {
   }
   if (m.type === 'batch') {
     const t0 = now();
-    // Start every fetch at once: the network stack pipelines them over its connections.
-    const bodies = m.items.map((it) => fetch(m.base + it.file, { cache: m.cacheMode }).then(async (res) => {
-      if (!res.ok) throw new Error(`${it.file}: HTTP ${res.status}`);
-      return new Int8Array(await res.arrayBuffer());
-    }).then((b) => ({ b }), (err) => ({ err: String(err?.message ?? err) })));
+    const bodies = fetchBodies(m);
     // Each chunk is decoded as soon as it and the chunks before it have arrived (in order), while
     // the rest are still in flight; batches decode one after another.
     const job = chain.then(() => ready).then(() => decodeBatch(m.kind, m.items, bodies)).then((out) => {
@@ -40,6 +36,49 @@ self.onmessage = (e) => {
     chain = job;
   }
 };
+
+// `surfstream serve` answers GET <cache>@batch?f=A&f=B… with the files concatenated (sizes in
+// X-Surfstream-Sizes): one request per batch instead of one per chunk (each request costs the
+// browser's network service and this worker more CPU than decoding a small chunk). Another
+// server answers 404 or without the header: then (remembered) one fetch per chunk.
+let batchEndpoint = null;  // null: untried; true / false once known
+const kBatchQuery = 6000;  // characters of query per request (the server's URI limit is 8192)
+
+/// Promises aligned with m.items: {b: Int8Array} or {err}.
+function fetchBodies(m) {
+  const single = (it) => fetch(m.base + it.file, { cache: m.cacheMode }).then(async (res) => {
+    if (!res.ok) throw new Error(`${it.file}: HTTP ${res.status}`);
+    return new Int8Array(await res.arrayBuffer());
+  }).then((b) => ({ b }), (err) => ({ err: String(err?.message ?? err) }));
+  // Start every fetch at once: the network stack pipelines them over its connections.
+  if (batchEndpoint === false || m.batch === false) return m.items.map(single);
+  const out = [];
+  for (let k = 0; k < m.items.length;) {
+    const part = [];
+    let len = 0;
+    while (k < m.items.length && part.length < 256 && (part.length === 0 || len < kBatchQuery)) {
+      const it = m.items[k++];
+      part.push(it);
+      len += encodeURIComponent(it.file).length + 3;
+    }
+    const q = part.map((it) => 'f=' + encodeURIComponent(it.file)).join('&');
+    const whole = fetch(`${m.base}@batch?${q}`, { cache: m.cacheMode }).then(async (res) => {
+      const sizes = res.headers.get('X-Surfstream-Sizes');
+      if (!res.ok || sizes === null) return null;  // not `surfstream serve` (or a file missing)
+      const buf = await res.arrayBuffer(), n = sizes.split(',').map(Number);
+      if (n.length !== part.length || n.reduce((a, b) => a + b, 0) !== buf.byteLength) throw new Error('@batch: sizes differ from the body');
+      batchEndpoint = true;
+      let at = 0;
+      return n.map((len) => { const b = new Int8Array(buf, at, len); at += len; return { b }; });
+    }).catch(() => null);
+    part.forEach((it, j) => out.push(whole.then((r) => {
+      if (r) return r[j];
+      if (batchEndpoint !== true) batchEndpoint = false;
+      return single(it);  // fallback: this chunk on its own (reports its own HTTP status)
+    })));
+  }
+  return out;
+}
 
 /// Absolute time (ms since the epoch, fractional): comparable across the page and its workers.
 function now() { return performance.timeOrigin + performance.now(); }
@@ -66,9 +105,13 @@ async function decodeBatch(kind, items, bodies) {
       fetchBytes += g.b.byteLength;
       const type = decoder.GetEncodedGeometryType(g.b);
       const geo = type === draco.TRIANGULAR_MESH ? new draco.Mesh() : new draco.PointCloud();
+      // The encoded bytes copied into the wasm heap with one set() (the wrapper's own copy of an
+      // array argument is an element-by-element loop); the binding takes the pointer as is.
+      const enc = draco._malloc(g.b.byteLength);
+      draco.HEAP8.set(g.b, enc);
       try {
-        const st = type === draco.TRIANGULAR_MESH ? decoder.DecodeArrayToMesh(g.b, g.b.byteLength, geo)
-                                                  : decoder.DecodeArrayToPointCloud(g.b, g.b.byteLength, geo);
+        const st = type === draco.TRIANGULAR_MESH ? decoder.DecodeArrayToMesh(enc, g.b.byteLength, geo)
+                                                  : decoder.DecodeArrayToPointCloud(enc, g.b.byteLength, geo);
         if (!st.ok() || geo.ptr === 0) throw new Error(`${items[k].file}: Draco: ${st.error_msg()}`);
         const cv = geo.num_points();
         const ct = type === draco.TRIANGULAR_MESH ? geo.num_faces() : 0;
@@ -96,6 +139,7 @@ async function decodeBatch(kind, items, bodies) {
       } catch (err) {
         chunks.push({ file: items[k].file, error: String(err?.message ?? err) });
       } finally {
+        draco._free(enc);
         draco.destroy(geo);
         decodeMs += now() - td;
       }

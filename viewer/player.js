@@ -21,6 +21,7 @@ const opts = {
   group: Math.max(1, Math.round(num('group', 4))),  // bricks per draw group and batch: group³
   normals: params.get('normals') === 'compute' ? 'compute' : 'flat',  // chunks without normals
   httpCache: params.get('httpcache') ?? 'no-store',  // fetch()'s cache mode for chunks
+  batchFetch: params.get('batch') !== '0',  // one request per batch (`serve`'s @batch), else per chunk
 };
 
 const canvas = document.getElementById('view');
@@ -401,6 +402,7 @@ async function main() {
   const decoder = new URL('node_modules/three/examples/jsm/libs/draco/', import.meta.url).href;
   state.store = new ChunkStore(manifest.base, decoder, opts.workers, opts.memMB * 1e6, opts.group);
   state.store.cacheMode = opts.httpCache;
+  state.store.batchFetch = opts.batchFetch;
   fitCamera(manifest.box, manifest.upAxis);
   ui.scrub.max = String(manifest.frames.length - 1);
   ui.play.onclick = () => (state.playing ? pause() : play());
@@ -420,7 +422,7 @@ async function main() {
 }
 
 window.surfstream = {
-  state, opts,
+  state, opts, _dbg: { renderer, scene, camera, THREE, group },
   get manifest() { return state.manifest; },
   seek: (p) => { pause(); seek(p); return drawnFrame(state.target); },
   seekFrame: (index) => {
@@ -429,6 +431,14 @@ window.surfstream = {
     return window.surfstream.seek(p);
   },
   play, pause, snapshot, pixelStats,
+  /// Draws the frame on screen `n` times, each finished (a 1-pixel readback); returns ms per draw.
+  redraw: (n = 1) => {
+    const gl = renderer.getContext(), px = new Uint8Array(4);
+    gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+    const t0 = performance.now();
+    for (let k = 0; k < n; ++k) { renderer.render(scene, camera); gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px); }
+    return (performance.now() - t0) / n;
+  },
   /// Drops every decoded chunk and the frame on screen (benches: the next seek loads cold).
   flush: () => {
     group.clear();

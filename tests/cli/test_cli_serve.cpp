@@ -126,6 +126,22 @@ TEST_CASE("serve: the resolver serves listed files only", "[serve]") {
                         "/cache/frames/../manifest.json", "/lib\\app.js", "etc/passwd", ""})
     CHECK(status(p) == 400);
   CHECK(status("/cache/" + fx.chunk + "/..") == 400);
+  // Batches (@batch): every name must be a file the manifest lists; the manifest is not one.
+  const std::string chunk2 = read_manifest(fx.cache / kManifestFileName).frames[0].chunks[1].file;
+  int st = 0;
+  auto files = server.resolve_batch({fx.chunk, chunk2}, st);
+  CHECK(st == 200);
+  REQUIRE(files.size() == 2);
+  CHECK(files[0].file == fx.cache / fx.chunk);
+  CHECK(files[1].file == fx.cache / chunk2);
+  const std::pair<std::vector<std::string>, int> bad_batches[] = {
+      {{}, 400}, {{fx.chunk, "../secret.txt"}, 400}, {{"/etc/passwd"}, 400},
+      {{fx.chunk, "secret.txt"}, 404}, {{"manifest.json"}, 404}, {{"frames"}, 404},
+      {std::vector<std::string>(CacheServer::kMaxBatch + 1, fx.chunk), 413}};
+  for (const auto& [names, code] : bad_batches) {
+    CHECK(server.resolve_batch(names, st).empty());
+    CHECK(st == code);
+  }
   // A cache rewritten under a running server: the new manifest's files are served.
   RunResult r = run_cli("reconstruct scene:ball:3000 -r 0.01 --brick-cells 8 --quiet --overwrite -o " +
                         fx.cache.string());
@@ -210,12 +226,28 @@ TEST_CASE("serve: over HTTP, loopback by default, SIGTERM exits 0", "[serve][cli
   REQUIRE(beyond);
   CHECK(beyond->status == 416);
 
+  // Several chunks in one response, in the order asked, with their sizes.
+  const std::string chunk2 = read_manifest(fx.cache / kManifestFileName).frames[0].chunks[1].file;
+  const std::string bytes2 = slurp(fx.cache / chunk2);
+  auto batch = c.Get(("/cache/@batch?f=" + fx.chunk + "&f=" + chunk2 + "&f=" + fx.chunk).c_str(),
+                     {{"Range", "bytes=0-3"}});  // ranges do not apply to a batch
+  REQUIRE(batch);
+  CHECK(batch->status == 200);
+  CHECK(batch->get_header_value("Content-Type") == "application/octet-stream");
+  CHECK(batch->get_header_value("X-Surfstream-Sizes") ==
+        std::to_string(bytes.size()) + "," + std::to_string(bytes2.size()) + "," +
+            std::to_string(bytes.size()));
+  CHECK(batch->body == bytes + bytes2 + bytes);
+
   // What must not be served, sent verbatim (no client-side normalisation).
   const std::pair<const char*, int> expected[] = {
       {"/cache/../secret.txt", 400}, {"/cache/%2e%2e/secret.txt", 400},
       {"/../../../../etc/passwd", 400}, {"//etc/passwd", 400}, {"/cache/%2Fetc%2Fpasswd", 400},
       {"/cache/frames/", 400}, {"/cache/", 400}, {"/cache/secret.txt", 404}, {"/secret.txt", 404},
-      {"/files.txt", 404}, {"/cache/frames", 404}, {"/", 200}};
+      {"/files.txt", 404}, {"/cache/frames", 404}, {"/", 200},
+      {"/cache/@batch", 400}, {"/cache/@batch?f=..%2Fsecret.txt", 400},
+      {"/cache/@batch?f=secret.txt", 404}, {"/cache/@batch?f=manifest.json", 404},
+      {"/@batch?f=manifest.json", 404}};
   for (const auto& [target, status] : expected) {
     INFO(target);
     CHECK(get_status(port, target) == status);
