@@ -172,7 +172,8 @@ export class ChunkStore {
     // decodeMs / fetchMs: summed per batch (queueing included); busyMs / decodeBusyMs: wall time
     // with any load / any decode in flight (throughput = amount / busy time).
     this.stats = { fetched: 0, fetchBytes: 0, decoded: 0, decodeTriangles: 0, decodePoints: 0,
-                   errors: 0, decodeMs: 0, fetchMs: 0, busyMs: 0, decodeBusyMs: 0, batches: 0 };
+                   errors: 0, decodeMs: 0, fetchMs: 0, busyMs: 0, decodeBusyMs: 0, batches: 0,
+                   requests: 0 };  // HTTP requests for chunks (one per batch with `serve`'s @batch)
     this.inflight = { load: 0, loadSince: 0 };
     this.decodeUntil = 0;  // end of the decode interval union so far (page clock)
     this.tick = 0;
@@ -259,6 +260,7 @@ export class ChunkStore {
       this.stats.decodeMs += t1 - t0;
       this.stats.fetchMs += r.fetchMs;
       this.stats.fetchBytes += r.fetchBytes;
+      this.stats.requests += r.requests ?? 0;
     }
     const byFile = new Map((r.chunks ?? []).map((c) => [c.file, c]));
     const batch = r.error ? null : { positions: r.positions, normals: r.normals, indices: r.indices,

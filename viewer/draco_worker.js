@@ -20,7 +20,8 @@ self.onmessage = (e) => {
   }
   if (m.type === 'batch') {
     const t0 = now();
-    const bodies = fetchBodies(m);
+    const requests = { n: 0 };
+    const bodies = fetchBodies(m, requests);
     // Each chunk is decoded as soon as it and the chunks before it have arrived (in order), while
     // the rest are still in flight; batches decode one after another.
     const job = chain.then(() => ready).then(() => decodeBatch(m.kind, m.items, bodies)).then((out) => {
@@ -28,6 +29,7 @@ self.onmessage = (e) => {
       out.decodeEnd = now();
       out.decodeStart = out.decodeEnd - out.decodeMs;
       out.id = m.id;
+      out.requests = requests.n;
       const transfer = [out.positions.buffer];
       if (out.normals) transfer.push(out.normals.buffer);
       if (out.indices) transfer.push(out.indices.buffer);
@@ -45,11 +47,11 @@ let batchEndpoint = null;  // null: untried; true / false once known
 const kBatchQuery = 6000;  // characters of query per request (the server's URI limit is 8192)
 
 /// Promises aligned with m.items: {b: Int8Array} or {err}.
-function fetchBodies(m) {
-  const single = (it) => fetch(m.base + it.file, { cache: m.cacheMode }).then(async (res) => {
+function fetchBodies(m, requests) {
+  const single = (it) => (requests.n++, fetch(m.base + it.file, { cache: m.cacheMode }).then(async (res) => {
     if (!res.ok) throw new Error(`${it.file}: HTTP ${res.status}`);
     return new Int8Array(await res.arrayBuffer());
-  }).then((b) => ({ b }), (err) => ({ err: String(err?.message ?? err) }));
+  }).then((b) => ({ b }), (err) => ({ err: String(err?.message ?? err) })));
   // Start every fetch at once: the network stack pipelines them over its connections.
   if (batchEndpoint === false || m.batch === false) return m.items.map(single);
   const out = [];
@@ -62,6 +64,7 @@ function fetchBodies(m) {
       len += encodeURIComponent(it.file).length + 3;
     }
     const q = part.map((it) => 'f=' + encodeURIComponent(it.file)).join('&');
+    requests.n++;
     const whole = fetch(`${m.base}@batch?${q}`, { cache: m.cacheMode }).then(async (res) => {
       const sizes = res.headers.get('X-Surfstream-Sizes');
       if (!res.ok || sizes === null) return null;  // not `surfstream serve` (or a file missing)

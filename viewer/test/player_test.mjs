@@ -8,6 +8,7 @@
 // Exit 0 pass, 1 fail, 77 skip (no chromium or no `npm ci --prefix viewer`): prints SKIP.
 import { spawn, spawnSync } from 'node:child_process';
 import fs from 'node:fs';
+import http from 'node:http';
 import os from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -71,6 +72,7 @@ const browser = await puppeteer.launch({
   defaultViewport: { width: 960, height: 640 },
 });
 const pageErrors = [];
+let plain = null;  // a static server without @batch
 const benign = /deprecat|GPU stall due to ReadPixels|GroupMarkerNotSet|Automatic fallback to software WebGL/i;
 try {
   const page = await browser.newPage();
@@ -79,7 +81,8 @@ try {
     if (m.type() === 'error' && !benign.test(m.text())) pageErrors.push(`console.error: ${m.text()}`);
   });
   page.on('requestfailed', (r) => pageErrors.push(`request failed: ${r.url()} ${r.failure()?.errorText}`));
-  page.on('response', (r) => { if (r.status() >= 400) pageErrors.push(`HTTP ${r.status()}: ${r.url()}`); });
+  page.on('response', (r) => { if (r.status() >= 400 && !r.url().includes('/@batch?')) pageErrors.push(`HTTP ${r.status()}: ${r.url()}`); });
+
   const t0 = Date.now();
   await page.goto(url, { waitUntil: 'load' });
   await page.waitForFunction(() => window.surfstream?.state.ready || window.surfstream?.state.error, { timeout: 30000 });
@@ -121,13 +124,33 @@ try {
   console.log(`playback: ${play.frames} frames in ${play.seconds.toFixed(2)} s, ${play.fps.toFixed(1)} fps, ${play.stalls} stall(s)`);
   pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
 
-  // One geometry per brick (group=1) and computed normals draw the same triangles.
-  for (const query of ['group=1', 'normals=compute&workers=1']) {
+  check(st.requests > 0 && st.requests < st.fetched,
+        `chunks fetched in batches (serve's @batch): ${st.requests} requests for ${st.fetched} chunks`);
+
+  // One geometry per brick (group=1), computed normals, one request per chunk (batch=0) and a
+  // static server without @batch (plain: the cache from a bare node server, which answers 404 to
+  // it; the worker falls back to one request per chunk) draw the same triangles.
+  plain = http.createServer((req, res) => {
+    const rel = decodeURIComponent(new URL(req.url, 'http://x').pathname).replace(/^\/+/, '');
+    const file = path.join(cache, rel);
+    res.setHeader('Access-Control-Allow-Origin', '*');
+    if (rel.includes('..') || !fs.existsSync(file) || !fs.statSync(file).isFile()) { res.statusCode = 404; res.end(); return; }
+    res.end(fs.readFileSync(file));
+  });
+  await new Promise((r) => plain.listen(0, '127.0.0.1', r));
+  const plainCache = `http://127.0.0.1:${plain.address().port}/`;
+  for (const query of ['group=1', 'normals=compute&workers=1', 'batch=0', `cache=${encodeURIComponent(plainCache)}`]) {
     await page.goto(`${url}?${query}`, { waitUntil: 'load' });
     await page.waitForFunction(() => window.surfstream?.state.ready || window.surfstream?.state.error, { timeout: 30000 });
     const s = await page.evaluate((p) => window.surfstream.seek(p), k);
     check(s.drawnTriangles === triangles[k] && (query !== 'group=1' || s.groups === s.bricks),
           `?${query}: ${s.drawnTriangles} triangles in ${s.groups} geometries for ${s.bricks} bricks`);
+    if (!query.startsWith('group') && !query.startsWith('normals')) {
+      // One request per chunk, plus (plain server) a refused @batch per batch sent before the
+      // first refusal came back.
+      check(s.store.requests >= s.store.fetched && s.store.requests <= s.store.fetched + s.store.batches,
+            `?${query}: ${s.store.requests} requests for ${s.store.fetched} chunks`);
+    }
     pageErrors.push(...(await page.evaluate(() => window.surfstream.state.errors)));
   }
 
@@ -200,6 +223,7 @@ try {
 } catch (e) {
   if (!process.exitCode) { console.error(`FAIL player_browser: ${e.stack ?? e}`); process.exitCode = 1; }
 } finally {
+  plain?.close();
   await browser.close();
   for (const server of servers) {
     if (server.exitCode !== null) continue;
