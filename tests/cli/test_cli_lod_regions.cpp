@@ -3,7 +3,8 @@
 // bricks and other regions' levels; the manifest's error holds against the welded level 0
 // recomputed here; fewer chunks and fewer triangles than per-brick levels; verify checks the
 // regions (and catches a damaged one); export --lod K reads them; level 0 stays the plain
-// cache's bytes. Threads and resume: test_cli_lod_usd.cpp.
+// cache's bytes; out of core (a memory limit that spills the bins) gives the in-memory run's
+// bytes. Threads and resume: test_cli_lod_usd.cpp.
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -132,5 +133,58 @@ TEST_CASE("lod regions: every level welds closed alone and mixed, errors hold, f
   for (const VerifyFault& x : bad.faults) named = named || x.file == victim;
   CHECK(named);
   CHECK(run_cli(kBall + "--lod-region 2 -o " + (d / "nolod").string()).code != 0);
+  fs::remove_all(d);
+}
+
+TEST_CASE("lod regions out of core equal in core, byte for byte", "[lod][cli][outofcore]") {
+  // The regions are built from the written level-0 chunks (lod_regions.h), so spilling the bins
+  // must not change a byte of any level; under the limit they also run one budget at a time.
+  const fs::path d = fresh_dir("lod_regions_ooc");
+  const std::string job = "reconstruct scene:ball:60000:jitter=0.3 -r 0.01 --quiet --brick-cells 16 "
+                          "--lod 2 --lod-region 2 ";
+  RunResult in = run_cli(job + "-o " + (d / "in").string() + " --stats-json " +
+                         (d / "in.json").string());
+  INFO(in.err);
+  REQUIRE(in.code == 0);
+  // The smallest workable limit (test_cli_boundary.cpp's probe) leaves (almost) nothing for
+  // resident bins: they spill.
+  std::string limit = "49M";
+  RunResult ooc;
+  for (int i = 0; i < 6; ++i) {
+    fs::remove_all(d / "ooc");
+    ooc = run_cli(job + "-o " + (d / "ooc").string() + " --memory-limit " + limit +
+                  " --stats-json " + (d / "ooc.json").string());
+    size_t at = ooc.err.find("smallest workable limit is ");
+    size_t skip = 27;
+    if (at == std::string::npos) {
+      at = ooc.err.find("use at least ");
+      skip = 13;
+    }
+    if (ooc.code == 0 || at == std::string::npos) break;
+    limit = ooc.err.substr(at + skip);
+    limit = limit.substr(0, limit.find_first_of(" \n;"));
+  }
+  INFO(ooc.err);
+  REQUIRE(ooc.code == 0);
+  const auto js_in = nlohmann::json::parse(slurp(d / "in.json"));
+  const auto js_ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
+  CHECK(js_in["frames"][0]["spill"]["flushes"] == 0);
+  CHECK(js_ooc["frames"][0]["spill"]["flushes"].get<int>() > 0);
+  CHECK(js_ooc["frames"][0]["lod_regions"]["regions"] == js_in["frames"][0]["lod_regions"]["regions"]);
+  const FrameRecord fi = ChunkCacheReader(d / "in").manifest().frames.at(0);
+  const FrameRecord fo = ChunkCacheReader(d / "ooc").manifest().frames.at(0);
+  REQUIRE(fi.regions.size() > 8);
+  CHECK(fo.chunks == fi.chunks);    // level 0: files, counts, boxes, hashes
+  CHECK(fo.regions == fi.regions);  // levels 1..2: files, counts, hashes, measured errors
+  size_t files = 0;
+  for (const RegionRecord& g : fi.regions)
+    for (const LodRecord& l : g.lod) {
+      CAPTURE(l.file);
+      CHECK(slurp(d / "ooc" / l.file) == slurp(d / "in" / l.file));
+      ++files;
+    }
+  for (const ChunkRecord& c : fi.chunks) CHECK(slurp(d / "ooc" / c.file) == slurp(d / "in" / c.file));
+  CHECK(files == 2 * fi.regions.size());
+  CHECK(verify_cache(d / "ooc").ok());
   fs::remove_all(d);
 }
