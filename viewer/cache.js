@@ -143,7 +143,7 @@ export function mergeChunks(parts) {
   for (const { c } of parts) { nv += c.vCount; ni += c.iCount; }
   const positions = new Float32Array(nv * 3);
   const nrm = normals ? new Float32Array(nv * 3) : null;
-  const indices = b0.indices ? new Uint32Array(ni) : null;
+  const indices = b0.indices ? new (nv <= 65536 ? Uint16Array : Uint32Array)(ni) : null;
   let v = 0, i = 0;
   for (const { batch, c } of parts) {
     positions.set(batch.positions.subarray(c.vStart * 3, (c.vStart + c.vCount) * 3), v * 3);

@@ -2,7 +2,8 @@
 // them): a batch message names several chunk files of one kind with their manifest counts; the
 // worker fetches them (in parallel, keep-alive), decodes each with the Draco decoder (wasm from
 // the `three` package) straight into one set of preallocated typed arrays for the whole batch
-// (positions, normals when a chunk has them, indices rebased to the batch) and posts them back in
+// (positions, normals when a chunk has them, indices rebased to the batch: 16-bit when the batch
+// has at most 65536 vertices) and posts them back in
 // one message (transferred). One round trip per batch instead of per chunk; no per-chunk arrays.
 /* global DracoDecoderModule */
 let draco = null;
@@ -93,7 +94,9 @@ async function decodeBatch(kind, items, bodies) {
   for (const it of items) { nv += it.vertices; ni += 3 * it.triangles; }
   let positions = new Float32Array(nv * 3);
   let normals = null;
-  let indices = kind === 'mesh' ? new Uint32Array(ni) : null;
+  // 16-bit indices when the batch's vertices allow (half the bytes to upload and for the GPU to
+  // read; the usual case at the player's default draw groups of 2³ bricks), else 32-bit.
+  let indices = kind === 'mesh' ? new (nv <= 65536 ? Uint16Array : Uint32Array)(ni) : null;
   let fetchBytes = 0;
   const chunks = [];
   let v = 0, i = 0;
@@ -122,6 +125,7 @@ async function decodeBatch(kind, items, bodies) {
         if ((v + cv) * 3 > positions.length) positions = grow(positions, (v + cv) * 3);
         if (normals && (v + cv) * 3 > normals.length) normals = grow(normals, (v + cv) * 3);
         if (indices && i + 3 * ct > indices.length) indices = grow(indices, i + 3 * ct);
+        if (indices instanceof Uint16Array && v + cv > 65536) indices = Uint32Array.from(indices);  // counts beyond the manifest's
         readFloats(decoder, geo, draco.POSITION, cv, positions, v * 3);
         const hasNormals = decoder.GetAttributeId(geo, draco.NORMAL) >= 0;
         if (hasNormals) {

@@ -91,6 +91,14 @@ check(!both.copied && both.normals === batch2.normals, 'normals kept when every 
 let tri = 0;
 for (const m of [whole, second, mixed]) for (const i of m.indices) tri = Math.max(tri, i < m.positions.length / 3 ? tri : Infinity);
 check(tri !== Infinity, 'every merged index addresses a vertex of its geometry');
+// Index width: 16-bit up to 65536 vertices (draco_worker.js does the same per batch), else 32.
+const big = (n) => { const b = { positions: new Float32Array(3 * n), normals: null, indices: new Uint16Array([0, 1, n - 1]),
+                                 chunks: [{ vStart: 0, vCount: n, iStart: 0, iCount: 3, normals: false }] };
+                     return { batch: b, c: b.chunks[0] }; };
+const wide = mergeChunks([big(35000), big(35000)]), narrow = mergeChunks([big(30000), big(30000)]);
+check(second.indices instanceof Uint16Array && narrow.indices instanceof Uint16Array && wide.indices instanceof Uint32Array &&
+      wide.indices.join() === '0,1,34999,35000,35001,69999' && narrow.indices.join() === '0,1,29999,30000,30001,59999',
+      'merged indices are 16-bit up to 65536 vertices, else 32-bit, rebased either way');
 // Merged regions (--lod-region): bricks 0..3 in regions of 2; region 0 has levels 1 and 2,
 // region 1 one level; a malformed region and one holding no chunk are ignored.
 {
