@@ -99,7 +99,8 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     }
     if (fragment) {
       if (!cache) cache = std::make_unique<ChunkCacheWriter>(o.outdir, false, header, true, true);
-      finish_shard_frame(*cache, index, shard);  // it may have died before composing
+      // It may have died before composing (the merged levels: what the bricks leave).
+      finish_shard_frame(*cache, index, shard, s.usable_memory - s.spill.cache_budget);
       carriers.frame_on_disk(index);  // its state was written before the fragment
       ++sum.frames_resumed;
       field.skip_frame();
@@ -235,10 +236,10 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     trim_heap();
     rec.chunks = bricks.chunks.take();  // the manifest keeps every frame's records
     nlohmann::json region_stats;
-    if (s.lod > 0 && s.lod_region > 1) {  // --lod-region: merged levels from the written chunks
+    // --lod-region: merged levels from the written chunks (sharded: by the composer, which
+    // has every shard's chunks; compose_shard_frame).
+    if (s.lod > 0 && s.lod_region > 1 && !shard.on()) {
       const auto t_regions = JobClock::now();
-      if (shard.on())
-        throw Error(Stage::settings, "--lod-region cannot run sharded (a region needs all its bricks)");
       rec.regions = write_lod_regions(*cache, index, rec.chunks, q, rec.attributes,
                                       {.levels = s.lod, .bricks = s.lod_region,
                                        .dx = plan.lattice.dx, .budget = mem.room});
@@ -253,7 +254,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     carriers.save(index, crash);  // before the manifest marks the frame complete
     bool composed = true;
     if (shard.on())
-      composed = complete_shard_frame(*cache, rec, shard);  // the fragment; the last composes
+      composed = complete_shard_frame(*cache, rec, shard, mem.room);  // the fragment; the last composes
     else
       cache->complete_frame(std::move(rec));
     carriers.frame_completed(index, shard.on(), composed);

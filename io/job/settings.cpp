@@ -98,8 +98,6 @@ void validate(const ReconstructOptions& o) {
     throw Error(Stage::settings, "--lod-region must be 1, 2, 4 or 8 bricks");
   if (o.lod_region > 1 && o.lod == 0)
     throw Error(Stage::settings, "--lod-region needs --lod N");
-  if (o.lod_region > 1 && !o.shard.empty())
-    throw Error(Stage::settings, "--lod-region cannot be combined with --shard (a region needs all its bricks)");
   if (o.mesh_smoothing < 0 || o.mesh_smoothing > 1000)
     throw Error(Stage::settings, "--mesh-smoothing must be between 0 and 1000 iterations");
   one_of(o.mesh_smoothing_method, {"laplacian", "taubin", "weighted", "chebyshev"}, "--mesh-smoothing-method");

@@ -13,6 +13,8 @@
 #include "engine/error.h"
 #include "engine/particle_bins.h"
 #include "io/atomic_file.h"
+#include "io/job/lod_regions.h"
+#include "io/memory_budget.h"
 #include "io/mpi/mpi_session.h"
 #include "io/spill_bins.h"
 
@@ -223,8 +225,12 @@ bool fragment_done(const fs::path& outdir, const ManifestHeader& header, int64_t
   }
 }
 
-bool compose_shard_frame(ChunkCacheWriter& cache, int64_t frame, int count) {
-  const std::string want = header_json(cache.manifest().header);
+bool compose_shard_frame(ChunkCacheWriter& cache, int64_t frame, int count,
+                         uint64_t region_budget) {
+  const ManifestHeader& header = cache.manifest().header;
+  const std::string want = header_json(header);
+  const int lod = header.parameters.value("lod", 0);
+  const int lod_region = header.parameters.value("lod_region", 1);
   return cache.complete_frame_from([&]() -> std::optional<FrameRecord> {
     std::optional<FrameRecord> out;
     for (int i = 0; i < count; ++i) {
@@ -263,13 +269,24 @@ bool compose_shard_frame(ChunkCacheWriter& cache, int64_t frame, int count) {
           throw Error(Stage::input, "frame " + std::to_string(frame) +
                                         ": the shards' fragments disagree on a spray point chunk");
       out->points.erase(std::unique(out->points.begin(), out->points.end()), out->points.end());
+      if (lod > 0 && lod_region > 1) {  // merged levels: from every shard's chunks (lod_regions.h)
+        if (!out->quantization)
+          throw Error(Stage::input, "frame " + std::to_string(frame) + ": --lod-region needs the "
+                                    "frame's quantization in its fragments");
+        std::vector<ChunkRecord> chunks = out->chunks;
+        std::sort(chunks.begin(), chunks.end(),
+                  [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
+        out->regions = write_lod_regions(cache, frame, chunks, *out->quantization, out->attributes,
+                                         {.levels = lod, .bricks = lod_region,
+                                          .dx = header.lattice.dx, .budget = region_budget});
+      }
     }
     return out;
   });
 }
 
 bool complete_shard_frame(ChunkCacheWriter& cache, const FrameRecord& rec,
-                          const ShardSpec& shard) {
+                          const ShardSpec& shard, uint64_t region_budget) {
   Manifest m;
   m.header = cache.manifest().header;
   FrameRecord& f = m.frames.emplace_back(rec);
@@ -279,13 +296,14 @@ bool complete_shard_frame(ChunkCacheWriter& cache, const FrameRecord& rec,
   // The chunks reach the disk before the fragment that lists them (like complete_frame).
   sync_filesystem(cache.outdir());
   write_manifest_atomic(fragment_path(cache.outdir(), rec.index, shard), m);
-  return finish_shard_frame(cache, rec.index, shard);
+  return finish_shard_frame(cache, rec.index, shard, region_budget);
 }
 
-bool finish_shard_frame(ChunkCacheWriter& cache, int64_t frame, const ShardSpec& shard) {
-  if (!mpi_world()) return compose_shard_frame(cache, frame, shard.count);
+bool finish_shard_frame(ChunkCacheWriter& cache, int64_t frame, const ShardSpec& shard,
+                        uint64_t region_budget) {
+  if (!mpi_world()) return compose_shard_frame(cache, frame, shard.count, region_budget);
   mpi_barrier();  // every rank's fragment is written
-  return mpi_world()->rank == 0 && compose_shard_frame(cache, frame, shard.count);
+  return mpi_world()->rank == 0 && compose_shard_frame(cache, frame, shard.count, region_budget);
 }
 
 MergeReport merge_shards(const fs::path& outdir) {
@@ -309,7 +327,9 @@ MergeReport merge_shards(const fs::path& outdir) {
   for (const auto& [frame, by_count] : found) {
     bool done = false;
     for (auto it = by_count.rbegin(); it != by_count.rend() && !done; ++it)
-      if (int(it->second.size()) == it->first) done = compose_shard_frame(cache, frame, it->first);
+      if (int(it->second.size()) == it->first)  // merged levels within the default budget
+        done = compose_shard_frame(cache, frame, it->first,
+                                   default_memory_limit() - kFixedOverheadBytes);
     if (done) {
       ++rep.frames;
       continue;

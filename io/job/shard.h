@@ -53,14 +53,20 @@ std::filesystem::path fragment_path(const std::filesystem::path& outdir, int64_t
 bool fragment_done(const std::filesystem::path& outdir, const ManifestHeader& header,
                    int64_t frame, const ShardSpec& shard);
 /// Writes the shard's fragment (atomically), then completes the frame in manifest.json when
-/// every shard's fragment is there. Returns whether this call completed it.
+/// every shard's fragment is there. Returns whether this call completed it. `region_budget`:
+/// the bytes the composer's merged levels (--lod-region) may take in flight.
 bool complete_shard_frame(ChunkCacheWriter& cache, const FrameRecord& rec,
-                          const ShardSpec& shard);
+                          const ShardSpec& shard, uint64_t region_budget);
 /// After the shard's fragment of `frame` is written (or found on resuming): under MPI every
 /// rank meets at a barrier and rank 0 composes; else compose_shard_frame.
-bool finish_shard_frame(ChunkCacheWriter& cache, int64_t frame, const ShardSpec& shard);
-/// Completes `frame` from its N fragments if all are present (under the cache lock).
-bool compose_shard_frame(ChunkCacheWriter& cache, int64_t frame, int count);
+bool finish_shard_frame(ChunkCacheWriter& cache, int64_t frame, const ShardSpec& shard,
+                        uint64_t region_budget);
+/// Completes `frame` from its N fragments if all are present (under the cache lock). With
+/// --lod-region (the header's "lod_region") the composer builds the merged levels from the
+/// composed frame's chunk files (a region needs bricks of several shards): they depend only on
+/// those files, so they are the bytes one process writes.
+bool compose_shard_frame(ChunkCacheWriter& cache, int64_t frame, int count,
+                         uint64_t region_budget);
 
 struct MergeReport {
   size_t frames = 0;                 ///< frames composed into manifest.json

@@ -1,6 +1,7 @@
 // Distributed runs (io/job/shard.h, io/cache_lock.h): a frame split into shards run one after
 // another, at the same time, killed and resumed, or as mpirun ranks composes a cache
-// byte-identical to one process (chunk files and manifest.json), `verify` passes; two
+// byte-identical to one process (chunk files and manifest.json; also with --lod-region, whose
+// merged levels the composer builds), `verify` passes; two
 // processes writing different frames of one cache at the same time keep both; what cannot be
 // sharded is refused with one line.
 #include <catch2/catch.hpp>
@@ -156,6 +157,39 @@ TEST_CASE("shard: sph with mesh smoothing out of core, and Slurm's array variabl
   CHECK(st["frames"][0]["spill"]["flushes"].get<int>() > 0);  // the limit forced spilling
   CHECK(cache_files(d / "sh") == ref);
   CHECK(verify_ok(d / "sh"));
+  fs::remove_all(d);
+}
+
+TEST_CASE("shard: --lod-region built by the composer, in turn, at once, merged, as mpirun ranks",
+          "[cli][shard][lod]") {
+  // A region's bricks lie in several shards: the process that composes the frame (the last
+  // shard, `merge`, MPI rank 0) builds the merged levels from the composed chunks.
+  const fs::path d = fresh_dir("shard_lod_regions");
+  const std::string job = "reconstruct scene:dambreak:20000:jitter=0.3 -r 0.01 --quiet "
+                          "--brick-cells 16 --threads 1 --lod 2 --lod-region 2 -o ";
+  REQUIRE(run_cli(job + (d / "one").string()).code == 0);
+  const auto ref = cache_files(d / "one");
+  REQUIRE(ChunkCacheReader(d / "one").manifest().frames.at(0).regions.size() > 4);
+  const fs::path seq = d / "seq";
+  for (int i = 0; i < 3; ++i) {
+    const RunResult r = run_cli(job + seq.string() + " --shard " + std::to_string(i) + "/3");
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+  }
+  CHECK(cache_files(seq) == ref);
+  CHECK(verify_ok(seq));
+  CHECK(run_cli("merge " + seq.string()).code == 0);
+  CHECK(cache_files(seq) == ref);
+  std::vector<std::string> args;
+  for (int i = 0; i < 2; ++i)
+    args.push_back(job + (d / "par").string() + " --shard " + std::to_string(i) + "/2");
+  for (int code : run_together(args)) CHECK(code == 0);
+  CHECK(cache_files(d / "par") == ref);
+  if (have_mpirun()) {
+    CHECK(run_mpirun(2, "", job + (d / "mpi").string(), d / "mpi.log") == 0);
+    INFO(slurp(d / "mpi.log"));
+    CHECK(cache_files(d / "mpi") == ref);
+  }
   fs::remove_all(d);
 }
 
