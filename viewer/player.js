@@ -422,7 +422,7 @@ async function main() {
 }
 
 window.surfstream = {
-  state, opts, _dbg: { renderer, scene, camera, THREE, group },
+  state, opts,
   get manifest() { return state.manifest; },
   seek: (p) => { pause(); seek(p); return drawnFrame(state.target); },
   seekFrame: (index) => {

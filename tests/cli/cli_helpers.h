@@ -73,6 +73,28 @@ inline RunResult run_cli_env(const std::string& env, const std::string& args) {
 
 inline RunResult run_cli(const std::string& args) { return run_cli_env("", args); }
 
+/// Runs `job + " --memory-limit L" + rest` at the smallest workable limit L: from 49M, each
+/// refusal's "smallest workable limit is X" / "use at least X" is tried next (at most 6 runs;
+/// `job` should overwrite its OUTDIR). Out of core tests: that limit leaves (almost) nothing
+/// for resident bins, so they spill.
+inline RunResult run_at_smallest_limit(const std::string& job, const std::string& rest = "") {
+  std::string limit = "49M";
+  RunResult r;
+  for (int i = 0; i < 6; ++i) {
+    r = run_cli(job + " --memory-limit " + limit + rest);
+    size_t at = r.err.find("smallest workable limit is ");
+    size_t skip = 27;
+    if (at == std::string::npos) {
+      at = r.err.find("use at least ");
+      skip = 13;
+    }
+    if (r.code == 0 || at == std::string::npos) break;
+    limit = r.err.substr(at + skip);
+    limit = limit.substr(0, limit.find_first_of(" \n;"));
+  }
+  return r;
+}
+
 /// Runs the CLI in the background, sends `signal` after `delay_s` seconds (the run may have
 /// finished by then), and waits for it.
 inline RunResult run_cli_killed(const std::string& args, const char* signal, double delay_s) {

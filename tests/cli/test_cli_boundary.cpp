@@ -319,23 +319,9 @@ TEST_CASE("cli: --boundary --sharp-features out of core equals in core",
   INFO(a.err);
   REQUIRE(a.code == 0);
   const auto in = nlohmann::json::parse(slurp(d / "in.json"));
-  // The smallest workable limit (test_cli_apkg07.cpp's probe) leaves (almost) nothing for
-  // resident bins: they spill.
-  std::string limit = "49M";
-  RunResult b;
-  for (int i = 0; i < 6; ++i) {
-    b = run_cli(job + "-o " + (d / "ooc").string() + " --memory-limit " + limit +
-                " --stats-json " + (d / "ooc.json").string());
-    size_t at = b.err.find("smallest workable limit is ");
-    size_t skip = 27;
-    if (at == std::string::npos) {
-      at = b.err.find("use at least ");
-      skip = 13;
-    }
-    if (b.code == 0 || at == std::string::npos) break;
-    limit = b.err.substr(at + skip);
-    limit = limit.substr(0, limit.find_first_of(" \n;"));
-  }
+  // The smallest workable limit leaves (almost) nothing for resident bins: they spill.
+  RunResult b = run_at_smallest_limit(job + "-o " + (d / "ooc").string(),
+                                      " --stats-json " + (d / "ooc.json").string());
   INFO(b.err);
   REQUIRE(b.code == 0);
   const auto h = chunk_hashes(d / "in");

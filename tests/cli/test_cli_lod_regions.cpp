@@ -146,31 +146,17 @@ TEST_CASE("lod regions out of core equal in core, byte for byte", "[lod][cli][ou
                          (d / "in.json").string());
   INFO(in.err);
   REQUIRE(in.code == 0);
-  // The smallest workable limit (test_cli_boundary.cpp's probe) leaves (almost) nothing for
-  // resident bins: they spill.
-  std::string limit = "49M";
-  RunResult ooc;
-  for (int i = 0; i < 6; ++i) {
-    fs::remove_all(d / "ooc");
-    ooc = run_cli(job + "-o " + (d / "ooc").string() + " --memory-limit " + limit +
-                  " --stats-json " + (d / "ooc.json").string());
-    size_t at = ooc.err.find("smallest workable limit is ");
-    size_t skip = 27;
-    if (at == std::string::npos) {
-      at = ooc.err.find("use at least ");
-      skip = 13;
-    }
-    if (ooc.code == 0 || at == std::string::npos) break;
-    limit = ooc.err.substr(at + skip);
-    limit = limit.substr(0, limit.find_first_of(" \n;"));
-  }
+  // The smallest workable limit leaves (almost) nothing for resident bins: they spill.
+  RunResult ooc = run_at_smallest_limit(job + "--overwrite -o " + (d / "ooc").string(),
+                                        " --stats-json " + (d / "ooc.json").string());
   INFO(ooc.err);
   REQUIRE(ooc.code == 0);
-  const auto js_in = nlohmann::json::parse(slurp(d / "in.json"));
-  const auto js_ooc = nlohmann::json::parse(slurp(d / "ooc.json"));
-  CHECK(js_in["frames"][0]["spill"]["flushes"] == 0);
-  CHECK(js_ooc["frames"][0]["spill"]["flushes"].get<int>() > 0);
-  CHECK(js_ooc["frames"][0]["lod_regions"]["regions"] == js_in["frames"][0]["lod_regions"]["regions"]);
+  auto frame0 = [&](const char* run) {
+    return nlohmann::json::parse(slurp(d / (std::string(run) + ".json")))["frames"][0];
+  };
+  CHECK(frame0("in")["spill"]["flushes"] == 0);
+  CHECK(frame0("ooc")["spill"]["flushes"].get<int>() > 0);
+  CHECK(frame0("ooc")["lod_regions"]["regions"] == frame0("in")["lod_regions"]["regions"]);
   const FrameRecord fi = ChunkCacheReader(d / "in").manifest().frames.at(0);
   const FrameRecord fo = ChunkCacheReader(d / "ooc").manifest().frames.at(0);
   REQUIRE(fi.regions.size() > 8);
