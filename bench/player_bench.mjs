@@ -1,7 +1,8 @@
 // player_bench.mjs — the web player in headless chromium (SwiftShader: software GL, so draw rates
 // are a floor): time from a scrub to the frame drawn (cold: nothing decoded; LOD 0 and, when the
 // cache has levels, the coarsest), decode throughput in the page (triangles/s over the worker
-// pool's busy time) and, for a sequence, playback fps and stalls from the prefetch ring.
+// pool's busy time), one redraw's cost (the frame drawn again, nothing decoded) and, for a
+// sequence, playback fps and stalls from the prefetch ring. "Drawn" = finished (a readback).
 // Usage: nice node bench/player_bench.mjs SURFSTREAM_BINARY CACHE_DIR [--runs N] [--query 'aa=1'] [--viewer DIR]
 // Needs `npm ci --prefix viewer` and /usr/bin/chromium (CHROMIUM overrides). docs/player.md.
 import { spawn } from 'node:child_process';
@@ -128,6 +129,13 @@ try {
                   `${res.snap.drawnTriangles.toLocaleString()} triangles drawn, ${(res.bytes / 1e6).toFixed(2)} MB, ` +
                   `decode ${(res.tris / (res.busy / 1000) / 1e6).toFixed(2)} M triangles/s, browser CPU ${cpus[r].toFixed(2)} s ` +
                   `(${fmtTypes(types[r])}), ${res.snap.calls} draw calls, ${res.snap.groups} groups`);
+    }
+    // One draw alone (no decode, no upload): the frame on screen drawn 3 times, each finished.
+    const cpuR = browserCpu();
+    const redrawMs = await page.evaluate(() => window.surfstream.redraw?.(3));
+    if (redrawMs !== undefined) {
+      const cd = cpuDelta(cpuR, browserCpu());
+      console.log(`  LOD ${level} redraw: ${redrawMs.toFixed(0)} ms per draw, browser CPU ${(cd.sum / 3).toFixed(2)} s per draw`);
     }
     console.log(`LOD ${level}: scrub-to-drawn median ${median(times).toFixed(0)} ms over ${runs}, decode median ` +
                 `${(median(rates) / 1e6).toFixed(2)} M triangles/s, browser CPU median ${median(cpus).toFixed(2)} s ` +
