@@ -199,6 +199,12 @@ std::vector<ServedFile> CacheServer::resolve_batch(const std::vector<std::string
     if (f.status != 200) status = f.status;
     out.push_back(std::move(f));
   }
+  uint64_t bytes = 0;  // a batch is read whole into memory: bounded
+  for (const ServedFile& f : out) {
+    std::error_code ec;
+    bytes += fs::file_size(f.file, ec);
+  }
+  if (status == 200 && bytes > kMaxBatchBytes) status = 413;
   if (status != 200) out.clear();
   return out;
 }

@@ -47,9 +47,11 @@ class CacheServer {
   /// The decision for a (percent-decoded) request path, without any socket.
   ServedFile resolve(const std::string& path);
   /// A batch request's files (relative to the cache, as in the manifest), each resolved as
-  /// "/cache/" + name: all 200, else the first failing status (400/404; 413 beyond kMaxBatch).
+  /// "/cache/" + name: all 200, else the first failing status (400/404; 413 beyond kMaxBatch
+  /// names or kMaxBatchBytes in all: the player then fetches those chunks one by one).
   std::vector<ServedFile> resolve_batch(const std::vector<std::string>& names, int& status);
   static constexpr size_t kMaxBatch = 256;
+  static constexpr uint64_t kMaxBatchBytes = 64ull << 20;
   /// Player files listed but absent on disk (e.g. node_modules not installed).
   std::vector<std::string> missing_player_files() const;
 
