@@ -1,7 +1,8 @@
 // player_bench.mjs — the web player in headless chromium (SwiftShader: software GL, so draw rates
 // are a floor): time from a scrub to the frame drawn (cold: nothing decoded; LOD 0 and, when the
 // cache has levels, the coarsest), decode throughput in the page (triangles/s over the worker
-// pool's busy time) and, for a sequence, playback fps and stalls from the prefetch ring.
+// pool's busy time), one redraw's cost (the frame drawn again, nothing decoded) and, for a
+// sequence, playback fps and stalls from the prefetch ring. "Drawn" = finished (a readback).
 // Usage: nice node bench/player_bench.mjs SURFSTREAM_BINARY CACHE_DIR [--runs N] [--query 'aa=1'] [--viewer DIR]
 // Needs `npm ci --prefix viewer` and /usr/bin/chromium (CHROMIUM overrides). docs/player.md.
 import { spawn } from 'node:child_process';
@@ -107,9 +108,14 @@ try {
         const st0 = { ...s.state.store.stats };
         const t0 = performance.now();
         const snap = await s.seek(p);
+        const submitted = performance.now() - t0;
+        // Drawn means finished: the seek resolves once the frame's commands are issued, while the
+        // GPU process (SwiftShader) may still be drawing. A 1-pixel readback waits for it.
+        const gl = document.getElementById('view').getContext('webgl2');
+        gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
         const ms = performance.now() - t0;
         const st = s.state.store.stats;
-        return { ms, snap, tris: st.decodeTriangles - st0.decodeTriangles, busy: st.decodeBusyMs - st0.decodeBusyMs,
+        return { ms, submitted, snap, tris: st.decodeTriangles - st0.decodeTriangles, busy: st.decodeBusyMs - st0.decodeBusyMs,
                  bytes: st.fetchBytes - st0.fetchBytes };
       }, p);
       times.push(res.ms);
@@ -119,10 +125,17 @@ try {
       rates.push(res.tris / (res.busy / 1000));
       snap = res.snap;
       console.log(`  LOD ${level} run ${r + 1}: frame ${res.snap.frame} scrub-to-drawn ${res.ms.toFixed(0)} ms ` +
-                  `(decoded at ${res.snap.lastLoad?.ms?.toFixed(0)} ms, then drawn), ` +
+                  `(decoded at ${res.snap.lastLoad?.ms?.toFixed(0)} ms, drawn at ${res.submitted.toFixed(0)} ms, finished), ` +
                   `${res.snap.drawnTriangles.toLocaleString()} triangles drawn, ${(res.bytes / 1e6).toFixed(2)} MB, ` +
                   `decode ${(res.tris / (res.busy / 1000) / 1e6).toFixed(2)} M triangles/s, browser CPU ${cpus[r].toFixed(2)} s ` +
                   `(${fmtTypes(types[r])}), ${res.snap.calls} draw calls, ${res.snap.groups} groups`);
+    }
+    // One draw alone (no decode, no upload): the frame on screen drawn 3 times, each finished.
+    const cpuR = browserCpu();
+    const redrawMs = await page.evaluate(() => window.surfstream.redraw?.(3));
+    if (redrawMs !== undefined) {
+      const cd = cpuDelta(cpuR, browserCpu());
+      console.log(`  LOD ${level} redraw: ${redrawMs.toFixed(0)} ms per draw, browser CPU ${(cd.sum / 3).toFixed(2)} s per draw`);
     }
     console.log(`LOD ${level}: scrub-to-drawn median ${median(times).toFixed(0)} ms over ${runs}, decode median ` +
                 `${(median(rates) / 1e6).toFixed(2)} M triangles/s, browser CPU median ${median(cpus).toFixed(2)} s ` +

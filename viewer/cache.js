@@ -143,7 +143,7 @@ export function mergeChunks(parts) {
   for (const { c } of parts) { nv += c.vCount; ni += c.iCount; }
   const positions = new Float32Array(nv * 3);
   const nrm = normals ? new Float32Array(nv * 3) : null;
-  const indices = b0.indices ? new Uint32Array(ni) : null;
+  const indices = b0.indices ? new (nv <= 65536 ? Uint16Array : Uint32Array)(ni) : null;
   let v = 0, i = 0;
   for (const { batch, c } of parts) {
     positions.set(batch.positions.subarray(c.vStart * 3, (c.vStart + c.vCount) * 3), v * 3);
@@ -172,7 +172,8 @@ export class ChunkStore {
     // decodeMs / fetchMs: summed per batch (queueing included); busyMs / decodeBusyMs: wall time
     // with any load / any decode in flight (throughput = amount / busy time).
     this.stats = { fetched: 0, fetchBytes: 0, decoded: 0, decodeTriangles: 0, decodePoints: 0,
-                   errors: 0, decodeMs: 0, fetchMs: 0, busyMs: 0, decodeBusyMs: 0, batches: 0 };
+                   errors: 0, decodeMs: 0, fetchMs: 0, busyMs: 0, decodeBusyMs: 0, batches: 0,
+                   requests: 0 };  // HTTP requests for chunks (one per batch with `serve`'s @batch)
     this.inflight = { load: 0, loadSince: 0 };
     this.decodeUntil = 0;  // end of the decode interval union so far (page clock)
     this.tick = 0;
@@ -182,6 +183,7 @@ export class ChunkStore {
     // Chunks are fetched past the HTTP cache ('no-store': the store above is the cache; each
     // response written to chromium's disk cache costs the network service CPU).
     this.cacheMode = 'no-store';
+    this.batchFetch = true;  // try `serve`'s GET <cache>@batch (draco_worker.js); false: per chunk
     this.arrived = [];         // batches decoded since the caller last took them (GPU staging)
     const wrapperUrl = new URL('draco_wasm_wrapper.js', decoder).href;
     const workerUrl = new URL('draco_worker.js', import.meta.url).href;
@@ -236,7 +238,7 @@ export class ChunkStore {
       w.queued += cost;
       this.jobs.set(id, { items, worker: w, cost });
       if (this.inflight.load++ === 0) this.inflight.loadSince = performance.now();
-      const msg = { type: 'batch', id, base: this.base, kind: items[0].kind, cacheMode: this.cacheMode,
+      const msg = { type: 'batch', id, base: this.base, kind: items[0].kind, cacheMode: this.cacheMode, batch: this.batchFetch,
                     items: items.map((it) => ({ file: it.lv.file, vertices: it.lv.vertices, triangles: it.lv.triangles })) };
       this.started.then(() => w.postMessage(msg), (err) => this.#done({ id, error: String(err?.message ?? err) }));
     }
@@ -258,6 +260,7 @@ export class ChunkStore {
       this.stats.decodeMs += t1 - t0;
       this.stats.fetchMs += r.fetchMs;
       this.stats.fetchBytes += r.fetchBytes;
+      this.stats.requests += r.requests ?? 0;
     }
     const byFile = new Map((r.chunks ?? []).map((c) => [c.file, c]));
     const batch = r.error ? null : { positions: r.positions, normals: r.normals, indices: r.indices,
