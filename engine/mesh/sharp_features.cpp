@@ -5,6 +5,7 @@
 #include <array>
 #include <cassert>
 #include <cmath>
+#include <unordered_map>
 #include <vector>
 
 #include "engine/eigen3.h"
@@ -65,6 +66,10 @@ class Extractor {
             raw_[n] = d >= s.solid->extension;  // BoundaryExtension left the node as it was
           }
     }
+    // Per node, once: whether the value meshed (at()) is below iso, for case_of.
+    below_.resize(size_t(box.count()));
+    for (size_t n = 0; n < below_.size(); ++n)
+      below_[n] = (s.solid ? cut_[n] : phi[n]) < iso_;
   }
 
   // The node value as stored (the fluid field).
@@ -87,13 +92,15 @@ class Extractor {
     if (i < 0 || j < 0 || k < 0 || i >= nx_ || j >= ny_ || k >= nz_) return -1;
     return (k * ny_ + j) * nx_ + i;
   }
-  // Both ends of a lattice edge more than Δx from the solid: the solid's term iso − k·s stays
-  // below iso along it (s is 1-Lipschitz), so the cut does not move the edge's crossing.
-  bool far_edge(const Index3& g, const Index3& h) const {
+  // No solid, or both nodes g, h inside the box with their per-node flag set.
+  bool both_nodes(const Index3& g, const Index3& h, const std::vector<uint8_t>& flag) const {
     if (!s_.solid) return true;
     const int64_t a = local(g[0], g[1], g[2]), b = local(h[0], h[1], h[2]);
-    return a >= 0 && b >= 0 && far_[size_t(a)] && far_[size_t(b)];
+    return a >= 0 && b >= 0 && flag[size_t(a)] && flag[size_t(b)];
   }
+  // Both ends of a lattice edge more than Δx from the solid: the solid's term iso − k·s stays
+  // below iso along it (s is 1-Lipschitz), so the cut does not move the edge's crossing.
+  bool far_edge(const Index3& g, const Index3& h) const { return both_nodes(g, h, far_); }
   // The node value meshed: the fluid field, cut by the solid.
   double at(int64_t i, int64_t j, int64_t k) const {
     if (!s_.solid) return raw(i, j, k);
@@ -115,6 +122,13 @@ class Extractor {
 
   int case_of(const Index3& c) const {
     int cs = 0;
+    const int64_t i = c[0] - box_.lo[0], j = c[1] - box_.lo[1], k = c[2] - box_.lo[2];
+    if (i >= 0 && j >= 0 && k >= 0 && i + 1 < nx_ && j + 1 < ny_ && k + 1 < nz_) {
+      const uint8_t* b = &below_[size_t((k * ny_ + j) * nx_ + i)];
+      const size_t y = size_t(nx_), z = size_t(nx_ * ny_);
+      return b[0] | b[1] << 1 | b[y] << 2 | b[y + 1] << 3 | b[z] << 4 | b[z + 1] << 5 |
+             b[z + y] << 6 | b[z + y + 1] << 7;
+    }
     for (int q = 0; q < 8; ++q)
       cs |= int(at(c[0] + (q & 1), c[1] + ((q >> 1) & 1), c[2] + ((q >> 2) & 1)) < iso_) << q;
     return cs;
@@ -192,15 +206,13 @@ class Extractor {
   // The analytic gradient applies to the edge: no solid, or both nodes left unextended (the
   // crossing is then the fluid field's own).
   bool analytic_edge(const Index3& g, int axis) const {
-    if (!s_.solid) return true;
     Index3 h = g;
     h[size_t(axis)] += 1;
-    const int64_t a = local(g[0], g[1], g[2]), b = local(h[0], h[1], h[2]);
-    return a >= 0 && b >= 0 && raw_[size_t(a)] && raw_[size_t(b)];
+    return both_nodes(g, h, raw_);
   }
 
   // Unit normal at the crossing of a lattice edge; false when degenerate. `analytic`: take the
-  // batched analytic gradient (prepare_analytic) where it has one.
+  // batched analytic gradient (prepare) where it has one.
   bool edge_normal(const Index3& g, int axis, double t, double n[3], bool analytic = false) const {
     t = std::clamp(t, 0.0, 1.0);
     if (s_.gradient) {
@@ -270,12 +282,29 @@ class Extractor {
     return cmin;
   }
 
-  // The batched analytic gradients: every edge of the candidate cells (grid normals spreading
-  // beyond θ/2) among the cells [lo − 1, lo + count] (the owned cells and the face neighbours
-  // the flips evaluate), evaluated in one call at their crossings. Which cells are candidates
-  // depends on each cell's own nodes only, so every brick that evaluates a cell gives it the
-  // same normals; returns the number of points evaluated.
-  size_t prepare_analytic(const Index3& lo, const Index3& count) {
+  // Index of cell c among the cells [lo − 1, lo + count] of prepare (the owned cells and the
+  // face neighbours the flips evaluate: the only cells evaluated).
+  size_t cell_index(const Index3& c) const {
+    size_t n = 0;
+    for (int a = 2; a >= 0; --a) {
+      const int64_t d = c[size_t(a)] - cells_lo_[size_t(a)];
+      assert(d >= 0 && d < cells_n_[size_t(a)]);
+      n = n * size_t(cells_n_[size_t(a)]) + size_t(d);
+    }
+    return n;
+  }
+
+  // Before any cell(): the cells [lo − 1, lo + count], and the batched analytic gradients:
+  // every edge of the candidate cells (grid normals spreading beyond θ/2) among them,
+  // evaluated in one call at their crossings. Which cells are candidates depends on each
+  // cell's own nodes only, so every brick that evaluates a cell gives it the same normals;
+  // returns the number of points evaluated.
+  size_t prepare(const Index3& lo, const Index3& count) {
+    for (int a = 0; a < 3; ++a) {
+      cells_lo_[size_t(a)] = lo[size_t(a)] - 1;
+      cells_n_[size_t(a)] = count[size_t(a)] + 2;
+    }
+    flags_.assign(size_t(cells_n_[0] * cells_n_[1] * cells_n_[2]), 0);
     if (!s_.gradients || !(s_.angle_deg > 0.0)) return 0;
     std::vector<uint64_t> keys;
     for (int64_t k = lo[2] - 1; k <= lo[2] + count[2]; ++k)
@@ -291,6 +320,7 @@ class Extractor {
           const int m = hermite(c, used, p, n, false);
           int ia, ib;
           if (m < 2 || !(widest(n, m, ia, ib) < cos_candidate_)) continue;
+          flags_[cell_index(c)] |= kCandidate;
           for (int e = 0; e < 12; ++e) {
             if (!used[e]) continue;
             Index3 g;
@@ -315,10 +345,29 @@ class Extractor {
     return akeys_.size();
   }
 
-  CellEval eval(const Index3& c) const {
+  // Cell c's evaluation (among prepare's cells), computed once: a feature cell's is kept, a
+  // plain cell's is its case alone.
+  CellEval cell(const Index3& c) {
+    CellEval plain;
+    plain.cs = case_of(c);
+    if (plain.cs == 0 || plain.cs == 255 || !(s_.angle_deg > 0.0)) return plain;
+    const size_t at = cell_index(c);
+    uint8_t& f = flags_[at];
+    if (f & kFeature) return features_.at(at);
+    if (f & kEvaluated) return plain;
+    const CellEval r = eval(c, plain.cs);
+    f |= kEvaluated;
+    if (r.feature) {
+      f |= kFeature;
+      features_.emplace(at, r);
+    }
+    return r;
+  }
+
+  // Cell c's Extended-MC data (case cs: neither empty nor full).
+  CellEval eval(const Index3& c, int cs) const {
     CellEval r;
-    r.cs = case_of(c);
-    if (r.cs == 0 || r.cs == 255 || !(s_.angle_deg > 0.0)) return r;
+    r.cs = cs;
     const int nt = table_.count[size_t(r.cs)];
     const int8_t* tri = table_.tri[size_t(r.cs)].data();
     // One polygon: the triangles connected through shared cell edges.
@@ -347,14 +396,9 @@ class Extractor {
     }
     bool analytic = false;
     if (s_.gradients && !akeys_.empty()) {
-      // A candidate cell (grid spread over all its edges beyond θ/2, prepare_analytic's rule)
-      // takes the analytic normals; any other stays plain, whatever its neighbours' edges hold.
-      bool all[12] = {};
-      for (int q = 0; q < 3 * nt; ++q) all[tri[q]] = true;
-      double p[12][3], n[12][3];
-      const int m = hermite(c, all, p, n, false);
-      int ia, ib;
-      if (m < 2 || !(widest(n, m, ia, ib) < cos_candidate_)) return r;
+      // A candidate cell (grid spread over all its edges beyond θ/2, prepare's test) takes the
+      // analytic normals; any other stays plain, whatever its neighbours' edges hold.
+      if (!(flags_[cell_index(c)] & kCandidate)) return r;
       analytic = true;
     }
     // Each polygon on its own (KBSS01): the first whose normals spread beyond the angle gets
@@ -485,8 +529,13 @@ class Extractor {
   std::vector<float> cut_;     // with a solid: the cut node values
   std::vector<uint8_t> far_;   // with a solid: node more than Δx from it
   std::vector<uint8_t> raw_;   // with a solid: node at least the extension from it (unchanged)
+  std::vector<uint8_t> below_;  // per node: the value meshed is below iso
   std::vector<uint64_t> akeys_;  // edges with a batched analytic gradient, ascending
   std::vector<float> anorm_;     // their unit normals, 3 per key
+  static constexpr uint8_t kCandidate = 1, kEvaluated = 2, kFeature = 4;
+  Index3 cells_lo_{0, 0, 0}, cells_n_{0, 0, 0};  // prepare's cells
+  std::vector<uint8_t> flags_;                   // per prepare's cell: k* bits
+  std::unordered_map<size_t, CellEval> features_;  // the feature cells evaluated, by cell_index
 };
 
 }  // namespace
@@ -504,7 +553,7 @@ void march_cubes_sharp(const Lattice& lattice, const NodeBox& box, std::span<con
   out.clear();
   assert(int64_t(phi.size()) == box.count());
   Extractor ex(lattice, box, phi, settings, sharp);
-  ex.prepare_analytic(cell_lo, cell_count);
+  ex.prepare(cell_lo, cell_count);
   const mc::CaseTable& table = ex.table();
   std::vector<uint64_t> corners;  // vertex keys, 3 per triangle
   struct Feature {
@@ -516,20 +565,14 @@ void march_cubes_sharp(const Lattice& lattice, const NodeBox& box, std::span<con
     for (int64_t j = 0; j < cell_count[1]; ++j)
       for (int64_t i = 0; i < cell_count[0]; ++i) {
         const Index3 c{cell_lo[0] + i, cell_lo[1] + j, cell_lo[2] + k};
-        const CellEval ce = ex.eval(c);
+        const CellEval ce = ex.cell(c);
         if (ce.cs == 0 || ce.cs == 255) continue;
-        if (!ce.feature) {
-          const int8_t* tri = table.tri[size_t(ce.cs)].data();
-          for (int t = 0; t < 3 * table.count[size_t(ce.cs)]; ++t)
-            corners.push_back(ex.edge_vertex_key(c, tri[t]));
-          continue;
-        }
-        {  // the cell's other polygons: plain marching cubes
-          const int8_t* tri = table.tri[size_t(ce.cs)].data();
-          for (int t = 0; t < table.count[size_t(ce.cs)]; ++t)
-            if (ce.comp_of[tri[3 * t]] != ce.comp)
-              for (int q = 0; q < 3; ++q) corners.push_back(ex.edge_vertex_key(c, tri[3 * t + q]));
-        }
+        // Plain marching cubes: a plain cell's triangles, a feature cell's other polygons.
+        const int8_t* tri = table.tri[size_t(ce.cs)].data();
+        for (int t = 0; t < table.count[size_t(ce.cs)]; ++t)
+          if (!ce.feature || ce.comp_of[tri[3 * t]] != ce.comp)
+            for (int q = 0; q < 3; ++q) corners.push_back(ex.edge_vertex_key(c, tri[3 * t + q]));
+        if (!ce.feature) continue;
         const uint64_t fk = edge_key(c[0], c[1], c[2], kFeatureAxis);
         features.push_back({fk, {ce.F[0], ce.F[1], ce.F[2]}});
         for (int q = 0; q < ce.boundary; ++q) {
@@ -543,7 +586,7 @@ void march_cubes_sharp(const Lattice& lattice, const NodeBox& box, std::span<con
           if (ex.common_face(ea, eb, u, side) && ex.face_crossings(ce.cs, u, side) == 2) {
             Index3 d = c;
             d[size_t(u)] += side ? 1 : -1;
-            const CellEval de = ex.eval(d);
+            const CellEval de = ex.cell(d);
             // The segment's polygon in d must be d's feature polygon (the test is symmetric).
             bool same = false;
             for (int e = 0; e < 12 && de.feature; ++e)

@@ -5,7 +5,8 @@
 // polygon is fanned around it, and a fan edge between two feature polygons is flipped (each cell
 // emits its half, decided from both cells' nodes alone: bricked == monolithic bit for bit).
 // Needs 2 nodes of halo beyond the owned cells (the neighbour ring and its gradient stencil).
-// Cost: plain MC plus O(feature cells · 7 cell evaluations) (+ one batched gradient call).
+// Cost: plain MC (node signs once per node) plus each non-empty cell evaluated once (+ one
+// batched gradient call).
 #pragma once
 #include <functional>
 #include <span>
