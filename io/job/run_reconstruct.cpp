@@ -81,7 +81,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   // --temporal (by id alone) and spray hysteresis under the exchange: each rank keeps the
   // state of the ids it owns.
   if (exchange && (carriers.temporal() || carriers.spray_history()))
-    carriers.set_distributed(shard, exchange_round_bytes(s, 2 * uint64_t(shard.count) * 88));
+    carriers.set_distributed(shard, state_round_bytes(s, size_t(shard.count)));
   for (const auto& [index, path] : s.frames) {
     if (cache) {
       const FrameRecord* done_frame = cache->manifest().find_frame(index);
@@ -142,12 +142,16 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const FrameMemoryPlan mem = plan_frame_memory(s, plan, field, in, carried_bytes);
     const double plan_s = seconds_since(t_plan);
     bool out_of_core = mem.out_of_core;
+    // Exchanging: the held bins' ids, for the carry's and the spray history's requests.
+    std::optional<HeldIds> held_ids;
+    if (dist) held_ids.emplace(bins);
     if (dist) {  // the ranks agree (a method's cross-frame state is on everywhere or nowhere),
       uint64_t any = out_of_core ? 1 : 0;  // and apkg07's carry goes to the ranks holding its ids
       mpi_sum(&any, 1);
       out_of_core = any > 0;
       dist->stats.carry_bytes =
-          exchange_carry(field, bins, in.ids, out_of_core, dist->stats.round_bytes, shard);
+          exchange_carry(field, *held_ids, in.ids, out_of_core, dist->stats.round_bytes, shard);
+      if (!(s.spray.on && carriers.spray_history() && in.ids)) held_ids.reset();  // no more
     }
     const FrameState state = field.begin_frame({in.ids, out_of_core});
     if (!state.note.empty() && !o.quiet) {
@@ -193,14 +197,14 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     if (s.spray.on) {
       SprayHistory* history = carriers.spray_history();
       if (dist) {  // exchanging: this rank's bins' point chunks; the history by id
-        std::vector<bool> own_bins = owned_bins(bins, dist->owned);
         SprayHistory local;
         const bool by_id = history && in.ids;
         if (by_id)
           dist->stats.state_bytes +=
-              fetch_spray_history(*history, bins, dist->stats.round_bytes, shard, local);
+              fetch_spray_history(*history, *held_ids, dist->stats.round_bytes, shard, local);
+        held_ids.reset();
         spray = run_spray_stage(s, bins, q, *cache, index, by_id ? &local : history, in.ids,
-                                &own_bins);
+                                &dist->owned_bins);
         if (by_id)
           dist->stats.state_bytes +=
               route_spray_history(local, dist->stats.round_bytes, shard, *history);

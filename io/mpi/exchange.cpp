@@ -23,6 +23,11 @@
 namespace surfstream {
 namespace {
 
+// A temporal record on the wire: id, x, xr (double), v, acc (float), age: 84 B; answered with
+// a found flag before it (the largest message of the per-id state's exchanges).
+constexpr size_t kRecordBytes = 84;
+constexpr size_t kStateAnswerBytes = 4 + kRecordBytes;
+
 /// One particle on the wire: x, y, z (float), then id (int64), velocity (3 float), density
 /// (float) as carried.
 struct Wire {
@@ -122,13 +127,17 @@ bool exchange_supported(const JobSettings& s) {
   return !neighbours && !s.field_vdb;
 }
 
-uint64_t exchange_round_bytes(const JobSettings& s, uint64_t min_bytes) {
+uint64_t exchange_round_bytes(const JobSettings& s, size_t K, size_t message_bytes) {
   // The round shares the limit with the staging and the held bins' buffers (a sixteenth each):
   // nothing else is alive yet. SURFSTREAM_EXCHANGE_ROUND_BYTES overrides it (tests: many rounds).
   uint64_t b = std::max<uint64_t>(256ull << 10, s.usable_memory / 16);
   if (const char* env = std::getenv("SURFSTREAM_EXCHANGE_ROUND_BYTES"))
     b = std::strtoull(env, nullptr, 10);
-  return std::max(b, min_bytes);
+  return std::max<uint64_t>(b, 2 * uint64_t(K) * message_bytes);
+}
+
+uint64_t state_round_bytes(const JobSettings& s, size_t K) {
+  return exchange_round_bytes(s, K, kStateAnswerBytes);
 }
 
 double reduce_node_reach(double mine) {
@@ -173,21 +182,75 @@ uint64_t alltoall_rounds(const std::vector<std::vector<uint32_t>>& lists, size_t
   return sent;
 }
 
-// The ids in the held bins, ascending and unique.
-std::vector<int64_t> held_ids(const SpillBins& held) {
-  std::vector<int64_t> want;
-  for (size_t b = 0; b < held.bin_keys().size(); ++b) {
-    BinHold hold;
-    const ParticleSpan p = held.bin(b, hold);
-    if (p.id) want.insert(want.end(), p.id, p.id + p.size);
-  }
-  std::sort(want.begin(), want.end());
-  want.erase(std::unique(want.begin(), want.end()), want.end());
-  return want;
+// Per rank: the indices i < n whose id_of(i) it owns (state_owner), ascending.
+template <class IdOf>
+std::vector<std::vector<uint32_t>> by_owner(size_t n, size_t K, IdOf&& id_of) {
+  std::vector<std::vector<uint32_t>> lists(K);
+  for (size_t i = 0; i < n; ++i) lists[state_owner(id_of(i), K)].push_back(uint32_t(i));
+  return lists;
 }
 
-// A temporal record on the wire: id, x, xr (double), v, acc (float), age: 84 B.
-constexpr size_t kRecordBytes = 84;
+// All n indices to rank 0.
+std::vector<std::vector<uint32_t>> to_rank0(size_t n, size_t K) {
+  std::vector<std::vector<uint32_t>> lists(K);
+  lists[0].resize(n);
+  for (size_t i = 0; i < n; ++i) lists[0][i] = uint32_t(i);
+  return lists;
+}
+
+// Sends the records lists[d][k] (`rec` bytes each, packed by pack(i, out)) to every rank d in
+// rounds of at most round_bytes; every received record goes to got(source rank, in), in rank
+// order. Returns the bytes sent.
+template <class Pack, class Got>
+uint64_t send_records(const std::vector<std::vector<uint32_t>>& lists, size_t rec,
+                      uint64_t round_bytes, Pack&& pack, Got&& got) {
+  const size_t K = lists.size();
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / rec));
+  return alltoall_rounds(lists, rec, per_pair, pack,
+                         [&](const std::vector<uint8_t>& recv,
+                             const std::vector<uint64_t>& recv_counts, const auto&) {
+                           size_t at = 0;
+                           for (size_t src = 0; src < K; ++src)
+                             for (uint64_t k = 0; k < recv_counts[src] / rec; ++k, at += rec)
+                               got(src, &recv[at]);
+                         });
+}
+
+// Asks the owners (state_owner) of the ids `want` for `ans` bytes each: the owner writes
+// answer(id, out) into a zeroed answer, and got(i, in) reads the one for want[i] (in rank
+// order, each round before the next). Rounds of at most round_bytes (8 B a request, ans B an
+// answer). Returns the bytes sent: {requests, answers}.
+template <class Answer, class Got>
+std::pair<uint64_t, uint64_t> ask_owners(const std::vector<int64_t>& want, size_t ans,
+                                         uint64_t round_bytes, size_t K, Answer&& answer,
+                                         Got&& got) {
+  const auto lists = by_owner(want.size(), K, [&](size_t i) { return want[i]; });
+  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / std::max<size_t>(8, ans)));
+  uint64_t answered = 0;
+  const uint64_t asked = alltoall_rounds(
+      lists, 8, per_pair, [&](uint32_t i, uint8_t* w) { std::memcpy(w, &want[i], 8); },
+      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>& recv_counts,
+          const std::vector<std::pair<size_t, size_t>>& sent_range) {
+        const size_t n = recv.size() / 8;
+        std::vector<uint8_t> reply(n * ans, 0), back;
+        for (size_t k = 0; k < n; ++k) {
+          int64_t id;
+          std::memcpy(&id, &recv[8 * k], 8);
+          answer(id, &reply[k * ans]);
+        }
+        std::vector<uint64_t> reply_counts(K), back_counts;
+        for (size_t d = 0; d < K; ++d) reply_counts[d] = recv_counts[d] / 8 * ans;
+        answered += reply.size();
+        mpi_alltoallv(reply, reply_counts, back, back_counts);
+        size_t at = 0;
+        for (size_t d = 0; d < K; ++d)
+          for (size_t k = sent_range[d].first; k < sent_range[d].second; ++k, at += ans)
+            got(lists[d][k], &back[at]);
+      });
+  return {asked, answered};
+}
+
+
 void pack_record(const TemporalRecord& r, uint8_t* w) {
   std::memcpy(w, &r.id, 8);
   std::memcpy(w + 8, r.x, 24);
@@ -216,44 +279,27 @@ uint64_t fetch_temporal_state(TemporalFilter& t, std::vector<int64_t> want, uint
   const std::vector<TemporalRecord> owned = t.take_previous();
   std::sort(want.begin(), want.end());
   want.erase(std::unique(want.begin(), want.end()), want.end());
-  std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < want.size(); ++i) lists[state_owner(want[i], K)].push_back(uint32_t(i));
-  constexpr size_t kAnswer = 4 + kRecordBytes;  // found flag, record
-  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / kAnswer));
   std::vector<TemporalRecord> got(want.size());
   std::vector<uint8_t> found(want.size(), 0);
-  uint64_t sent = 0;
-  sent += alltoall_rounds(
-      lists, 8, per_pair, [&](uint32_t i, uint8_t* w) { std::memcpy(w, &want[i], 8); },
-      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>& recv_counts,
-          const std::vector<std::pair<size_t, size_t>>& sent_range) {
-        const size_t n = recv.size() / 8;
-        std::vector<uint8_t> answer(n * kAnswer, 0), back;
-        for (size_t k = 0; k < n; ++k) {
-          int64_t id;
-          std::memcpy(&id, &recv[8 * k], 8);
-          TemporalRecord key;
-          key.id = id;
-          auto it = std::lower_bound(owned.begin(), owned.end(), key, by_id);
-          if (it == owned.end() || it->id != id) continue;
-          const uint32_t one = 1;
-          std::memcpy(&answer[k * kAnswer], &one, 4);
-          pack_record(*it, &answer[k * kAnswer + 4]);
-        }
-        std::vector<uint64_t> answer_counts(K), back_counts;
-        for (size_t d = 0; d < K; ++d) answer_counts[d] = recv_counts[d] / 8 * kAnswer;
-        sent += answer.size();
-        mpi_alltoallv(answer, answer_counts, back, back_counts);
-        size_t at = 0;
-        for (size_t d = 0; d < K; ++d)
-          for (size_t k = sent_range[d].first; k < sent_range[d].second; ++k, at += kAnswer) {
-            uint32_t flag;
-            std::memcpy(&flag, &back[at], 4);
-            if (!flag) continue;
-            found[lists[d][k]] = 1;
-            got[lists[d][k]] = unpack_record(&back[at + 4]);
-          }
+  const auto [asked, answered] = ask_owners(
+      want, kStateAnswerBytes, round_bytes, K,
+      [&](int64_t id, uint8_t* w) {  // found flag, record
+        TemporalRecord key;
+        key.id = id;
+        auto it = std::lower_bound(owned.begin(), owned.end(), key, by_id);
+        if (it == owned.end() || it->id != id) return;
+        const uint32_t one = 1;
+        std::memcpy(w, &one, 4);
+        pack_record(*it, w + 4);
+      },
+      [&](size_t i, const uint8_t* r) {
+        uint32_t flag;
+        std::memcpy(&flag, r, 4);
+        if (!flag) return;
+        found[i] = 1;
+        got[i] = unpack_record(r + 4);
       });
+  const uint64_t sent = asked + answered;
   std::vector<TemporalRecord> mine;
   mine.reserve(size_t(std::count(found.begin(), found.end(), 1)));
   for (size_t i = 0; i < want.size(); ++i)
@@ -273,20 +319,11 @@ uint64_t route_temporal_state(TemporalFilter& t, uint64_t round_bytes, size_t K,
                           [](const TemporalRecord& a, const TemporalRecord& b) { return a.id == b.id; });
   stats.duplicates += uint64_t(next.end() - last);
   next.erase(last, next.end());
-  std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < next.size(); ++i) lists[state_owner(next[i].id, K)].push_back(uint32_t(i));
-  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / kRecordBytes));
   std::vector<std::pair<uint32_t, TemporalRecord>> got;  // (source rank, record)
-  const uint64_t sent = alltoall_rounds(
-      lists, kRecordBytes, per_pair,
+  const uint64_t sent = send_records(
+      by_owner(next.size(), K, [&](size_t i) { return next[i].id; }), kRecordBytes, round_bytes,
       [&](uint32_t i, uint8_t* w) { pack_record(next[i], w); },
-      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>& recv_counts,
-          const auto&) {
-        size_t at = 0;
-        for (size_t src = 0; src < K; ++src)
-          for (uint64_t k = 0; k < recv_counts[src] / kRecordBytes; ++k, at += kRecordBytes)
-            got.emplace_back(uint32_t(src), unpack_record(&recv[at]));
-      });
+      [&](size_t src, const uint8_t* r) { got.emplace_back(uint32_t(src), unpack_record(r)); });
   std::vector<TemporalRecord>().swap(next);
   std::sort(got.begin(), got.end(), [](const auto& a, const auto& b) {
     return a.second.id != b.second.id ? a.second.id < b.second.id : a.first < b.first;
@@ -306,7 +343,22 @@ uint64_t route_temporal_state(TemporalFilter& t, uint64_t round_bytes, size_t K,
 
 }  // namespace
 
-uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, bool out_of_core,
+const std::vector<int64_t>& HeldIds::get() {
+  if (!ids_) {
+    std::vector<int64_t> want;
+    for (size_t b = 0; b < held_->bin_keys().size(); ++b) {
+      BinHold hold;
+      const ParticleSpan p = held_->bin(b, hold);
+      if (p.id) want.insert(want.end(), p.id, p.id + p.size);
+    }
+    std::sort(want.begin(), want.end());
+    want.erase(std::unique(want.begin(), want.end()), want.end());
+    ids_ = std::move(want);
+  }
+  return *ids_;
+}
+
+uint64_t exchange_carry(FieldMethod& field, HeldIds& held, bool ids, bool out_of_core,
                         uint64_t round_bytes, const ShardSpec& shard) {
   auto* a = dynamic_cast<AdamsField*>(&field);
   if (!a || !a->settings().carry || !ids || out_of_core) return 0;  // alike on every rank
@@ -323,22 +375,17 @@ uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, boo
   {
     std::shared_ptr<const DistanceCarry> rec = a->held();
     a->set_held(nullptr);
-    std::vector<std::vector<uint32_t>> lists(K);
-    for (size_t i = 0; i < rec->id.size(); ++i) lists[state_owner(rec->id[i], K)].push_back(uint32_t(i));
-    const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 16));
-    sent += alltoall_rounds(
-        lists, 16, per_pair,
+    sent += send_records(
+        by_owner(rec->id.size(), K, [&](size_t i) { return rec->id[i]; }), 16, round_bytes,
         [&](uint32_t i, uint8_t* w) {
           std::memcpy(w, &rec->id[i], 8);
           std::memcpy(w + 8, &rec->d[i], 8);
         },
-        [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>&, const auto&) {
-          for (size_t at = 0; at + 16 <= recv.size(); at += 16) {
-            std::pair<int64_t, double> e;
-            std::memcpy(&e.first, &recv[at], 8);
-            std::memcpy(&e.second, &recv[at + 8], 8);
-            mine.push_back(e);
-          }
+        [&](size_t, const uint8_t* r) {
+          std::pair<int64_t, double> e;
+          std::memcpy(&e.first, r, 8);
+          std::memcpy(&e.second, r + 8, 8);
+          mine.push_back(e);
         });
   }
   std::sort(mine.begin(), mine.end());  // the smallest d first on a duplicated id
@@ -350,29 +397,16 @@ uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, boo
     }
   std::vector<std::pair<int64_t, double>>().swap(mine);
   // 2. The d_i of the ids this rank holds, from their owners (a request round answered in it).
-  const std::vector<int64_t> want = held_ids(held);
+  const std::vector<int64_t>& want = held.get();
   std::vector<double> got(want.size(), std::numeric_limits<double>::quiet_NaN());
-  std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < want.size(); ++i) lists[state_owner(want[i], K)].push_back(uint32_t(i));
-  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 8));
-  sent += alltoall_rounds(
-      lists, 8, per_pair, [&](uint32_t i, uint8_t* w) { std::memcpy(w, &want[i], 8); },
-      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>& recv_counts,
-          const std::vector<std::pair<size_t, size_t>>& sent_range) {
-        std::vector<uint8_t> answer(recv.size()), back;
-        for (size_t at = 0; at + 8 <= recv.size(); at += 8) {
-          int64_t id;
-          std::memcpy(&id, &recv[at], 8);
-          const double d = table.find(id);
-          std::memcpy(&answer[at], &d, 8);
-        }
-        std::vector<uint64_t> back_counts;
-        mpi_alltoallv(answer, recv_counts, back, back_counts);
-        size_t at = 0;
-        for (size_t d = 0; d < K; ++d)
-          for (size_t k = sent_range[d].first; k < sent_range[d].second; ++k, at += 8)
-            std::memcpy(&got[lists[d][k]], &back[at], 8);
-      });
+  sent += ask_owners(  // the requests' bytes (the answers', as many, are not counted)
+              want, 8, round_bytes, K,
+              [&](int64_t id, uint8_t* w) {
+                const double d = table.find(id);
+                std::memcpy(w, &d, 8);
+              },
+              [&](size_t i, const uint8_t* r) { std::memcpy(&got[i], r, 8); })
+              .first;
   auto next = std::make_shared<DistanceCarry>();
   for (size_t i = 0; i < want.size(); ++i)
     if (!std::isnan(got[i])) {
@@ -434,7 +468,7 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
     return got;
   };
   // --temporal (by id alone): the ids of the share first, their records from their owners.
-  const uint64_t state_round = exchange_round_bytes(s, 2 * uint64_t(K) * (4 + kRecordBytes));
+  const uint64_t state_round = state_round_bytes(s, size_t(K));
   if (temporal) {
     std::vector<int64_t> ids;
     agreed_read(ReadShare{me, K, &ids});
@@ -564,7 +598,7 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   // What the bins carry (the spray points' velocity too); alike on every rank (the input's).
   const Wire wire{in.ids, in.carried.velocity, in.carried.density};
   const size_t bpp = wire.bytes();
-  st.round_bytes = exchange_round_bytes(s, bpp * 2 * uint64_t(K));
+  st.round_bytes = exchange_round_bytes(s, size_t(K), bpp);
   const size_t per_pair = std::max<size_t>(1, size_t(st.round_bytes / (2 * uint64_t(K)) / bpp));
   std::vector<std::vector<size_t>> out_bins(static_cast<size_t>(K));  // per rank: local bins it gets
   for (size_t i = 0; i < sb.bin_keys().size(); ++i) {
@@ -647,6 +681,12 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
     st.owned_bricks += out.owned[i];
     st.needed_bricks += out.needed[i];
   }
+  out.owned_bins.assign(hb.bin_keys().size(), false);
+  for (size_t i = 0; i < hb.bin_keys().size(); ++i) {  // a bin's key is its brick's
+    const size_t j = find_key(gbrick_keys, hb.bin_keys()[i]);
+    if (j == SIZE_MAX) throw Error(Stage::output, "MPI exchange: a held bin has no brick");
+    out.owned_bins[i] = shard_of[j] == me;
+  }
   out.pass_bins.assign(pass_reach.size(), std::vector<bool>(hb.bin_keys().size(), false));
   for (size_t p = 0; p < pass_reach.size(); ++p) {
     int64_t limit = plan.brick_reach();
@@ -663,50 +703,21 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
   return out;
 }
 
-std::vector<bool> owned_bins(const SpillBins& held, const std::vector<bool>& owned) {
-  std::vector<std::pair<uint64_t, bool>> by_key(held.bricks().size());
-  for (size_t i = 0; i < by_key.size(); ++i) by_key[i] = {pack_index3(held.bricks()[i]), owned[i]};
-  std::sort(by_key.begin(), by_key.end());
-  std::vector<bool> out(held.bin_keys().size(), false);
-  for (size_t b = 0; b < out.size(); ++b) {
-    auto it = std::lower_bound(by_key.begin(), by_key.end(), std::make_pair(held.bin_keys()[b], false));
-    if (it == by_key.end() || it->first != held.bin_keys()[b])
-      throw Error(Stage::output, "MPI exchange: a held bin has no brick");
-    out[b] = it->second;
-  }
-  return out;
-}
-
-uint64_t fetch_spray_history(const SprayHistory& owned, const SpillBins& held,
+uint64_t fetch_spray_history(const SprayHistory& owned, HeldIds& held,
                              uint64_t round_bytes, const ShardSpec& shard, SprayHistory& local) {
   const size_t K = size_t(shard.count);
-  const std::vector<int64_t> want = held_ids(held);
-  std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < want.size(); ++i) lists[state_owner(want[i], K)].push_back(uint32_t(i));
-  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / 8));
+  const std::vector<int64_t>& want = held.get();
   local = SprayHistory();
   local.valid = owned.valid;  // alike on every rank (fresh, carried, loaded or reset together)
-  uint64_t answered = 0;
-  const uint64_t sent = alltoall_rounds(
-      lists, 8, per_pair, [&](uint32_t i, uint8_t* w) { std::memcpy(w, &want[i], 8); },
-      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>& recv_counts,
-          const std::vector<std::pair<size_t, size_t>>& sent_range) {
-        std::vector<uint8_t> answer(recv.size() / 8, 0), back;  // 0: settled fluid (no entry)
-        for (size_t k = 0; k < answer.size(); ++k) {
-          int64_t id;
-          std::memcpy(&id, &recv[8 * k], 8);
-          if (auto it = owned.state.find(id); it != owned.state.end()) answer[k] = it->second;
-        }
-        std::vector<uint64_t> answer_counts(K), back_counts;
-        for (size_t d = 0; d < K; ++d) answer_counts[d] = recv_counts[d] / 8;
-        answered += answer.size();
-        mpi_alltoallv(answer, answer_counts, back, back_counts);
-        size_t at = 0;
-        for (size_t d = 0; d < K; ++d)
-          for (size_t k = sent_range[d].first; k < sent_range[d].second; ++k, ++at)
-            if (back[at] != 0) local.state[want[lists[d][k]]] = back[at];
+  const auto [asked, answered] = ask_owners(
+      want, 1, round_bytes, K,
+      [&](int64_t id, uint8_t* w) {  // 0: settled fluid (no entry)
+        if (auto it = owned.state.find(id); it != owned.state.end()) *w = it->second;
+      },
+      [&](size_t i, const uint8_t* r) {
+        if (*r != 0) local.state[want[i]] = *r;
       });
-  return sent + answered;
+  return asked + answered;
 }
 
 namespace {
@@ -716,19 +727,16 @@ template <class Got>
 uint64_t send_spray_entries(const std::vector<std::pair<int64_t, uint8_t>>& v,
                             const std::vector<std::vector<uint32_t>>& lists, uint64_t round_bytes,
                             Got&& got) {
-  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * lists.size()) / 9));
-  return alltoall_rounds(
-      lists, 9, per_pair,
+  return send_records(
+      lists, 9, round_bytes,
       [&](uint32_t i, uint8_t* w) {
         std::memcpy(w, &v[i].first, 8);
         w[8] = v[i].second;
       },
-      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>&, const auto&) {
-        for (size_t at = 0; at + 9 <= recv.size(); at += 9) {
-          int64_t id;
-          std::memcpy(&id, &recv[at], 8);
-          got(id, recv[at + 8]);
-        }
+      [&](size_t, const uint8_t* r) {
+        int64_t id;
+        std::memcpy(&id, r, 8);
+        got(id, r[8]);
       });
 }
 }  // namespace
@@ -738,10 +746,9 @@ uint64_t route_spray_history(const SprayHistory& local_next, uint64_t round_byte
   const size_t K = size_t(shard.count);
   std::vector<std::pair<int64_t, uint8_t>> v(local_next.state.begin(), local_next.state.end());
   std::sort(v.begin(), v.end());
-  std::vector<std::vector<uint32_t>> lists(K);
-  for (size_t i = 0; i < v.size(); ++i) lists[state_owner(v[i].first, K)].push_back(uint32_t(i));
   owned = SprayHistory();
   owned.valid = local_next.valid;
+  const auto lists = by_owner(v.size(), K, [&](size_t i) { return v[i].first; });
   return send_spray_entries(v, lists, round_bytes, [&](int64_t id, uint8_t e) {
     uint8_t& o = owned.state[id];
     o = std::max(o, e);  // a duplicated id: as one process (the maximum)
@@ -751,30 +758,20 @@ uint64_t route_spray_history(const SprayHistory& local_next, uint64_t round_byte
 SprayHistory gather_spray_history(const SprayHistory& mine, uint64_t round_bytes,
                                   const ShardSpec& shard) {
   std::vector<std::pair<int64_t, uint8_t>> v(mine.state.begin(), mine.state.end());
-  std::vector<std::vector<uint32_t>> lists(size_t(shard.count));
-  lists[0].resize(v.size());
-  for (size_t i = 0; i < v.size(); ++i) lists[0][i] = uint32_t(i);
   SprayHistory all;
   all.valid = mine.valid;
-  send_spray_entries(v, lists, round_bytes,
+  send_spray_entries(v, to_rank0(v.size(), size_t(shard.count)), round_bytes,
                      [&](int64_t id, uint8_t e) { all.state[id] = e; });  // owners: disjoint ids
   return all;
 }
 
 std::vector<TemporalRecord> gather_temporal_state(const std::vector<TemporalRecord>& mine,
                                                   uint64_t round_bytes, const ShardSpec& shard) {
-  const size_t K = size_t(shard.count);
-  std::vector<std::vector<uint32_t>> lists(K);
-  lists[0].resize(mine.size());
-  for (size_t i = 0; i < mine.size(); ++i) lists[0][i] = uint32_t(i);
-  const size_t per_pair = std::max<size_t>(1, size_t(round_bytes / (2 * K) / kRecordBytes));
   std::vector<TemporalRecord> all;
-  alltoall_rounds(
-      lists, kRecordBytes, per_pair, [&](uint32_t i, uint8_t* w) { pack_record(mine[i], w); },
-      [&](const std::vector<uint8_t>& recv, const std::vector<uint64_t>&, const auto&) {
-        for (size_t at = 0; at + kRecordBytes <= recv.size(); at += kRecordBytes)
-          all.push_back(unpack_record(&recv[at]));
-      });
+  send_records(
+      to_rank0(mine.size(), size_t(shard.count)), kRecordBytes, round_bytes,
+      [&](uint32_t i, uint8_t* w) { pack_record(mine[i], w); },
+      [&](size_t, const uint8_t* r) { all.push_back(unpack_record(r)); });
   std::sort(all.begin(), all.end(), by_id);  // the owners' ids are disjoint
   return all;
 }

@@ -10,6 +10,7 @@
 #pragma once
 #include <cstdint>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -43,6 +44,7 @@ struct DistributedFrame {
   FrameInput input;  ///< bins: the particles this rank holds; counts, boxes, ranges: the frame's
   std::vector<bool> owned;   ///< per brick of input.bins->bricks(): this rank writes its chunk
   std::vector<bool> needed;  ///< per brick: meshed here (owned, or in an owned brick's ring)
+  std::vector<bool> owned_bins;  ///< per bin of input.bins: its brick is owned
   /// Per pass of the field's per-particle quantity, per bin of input.bins: computed here.
   std::vector<std::vector<bool>> pass_bins;
   ExchangeStats stats;
@@ -55,8 +57,12 @@ struct DistributedFrame {
 bool exchange_supported(const JobSettings& s);
 
 /// Bound on one round's send + receive buffers per rank: max(256 KiB, usable memory / 16),
-/// or SURFSTREAM_EXCHANGE_ROUND_BYTES (tests), at least `min_bytes`.
-uint64_t exchange_round_bytes(const JobSettings& s, uint64_t min_bytes);
+/// or SURFSTREAM_EXCHANGE_ROUND_BYTES (tests), at least one `message_bytes` message per pair
+/// of the K ranks each way (2·K·message_bytes).
+uint64_t exchange_round_bytes(const JobSettings& s, size_t K, size_t message_bytes);
+/// The round bound of the carried per-id state's exchanges (--temporal, spray history): its
+/// largest message is a temporal answer (88 B).
+uint64_t state_round_bytes(const JobSettings& s, size_t K);
 
 /// The rank that keeps the carried per-id state of `id` between frames: id mod K.
 inline size_t state_owner(int64_t id, size_t K) { return size_t(uint64_t(id) % K); }
@@ -73,14 +79,23 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
                                    const JobSettings& s, const JobStages& stages,
                                    const ShardSpec& shard, TemporalFilter* temporal = nullptr);
 
-/// Per bin of `held`: whether its brick is one of this rank's (`owned`, per held.bricks()).
-std::vector<bool> owned_bins(const SpillBins& held, const std::vector<bool>& owned);
+/// The ids in a rank's held bins, ascending and unique: computed on first use, for the frame's
+/// requests to their owners (exchange_carry, then fetch_spray_history).
+class HeldIds {
+ public:
+  explicit HeldIds(const SpillBins& held) : held_(&held) {}
+  const std::vector<int64_t>& get();
+
+ private:
+  const SpillBins* held_;
+  std::optional<std::vector<int64_t>> ids_;
+};
 
 /// --spray hysteresis under the exchange (collective, every frame, before the spray stage):
 /// `local` gets `owned`'s validity and the entries of the ids in the held bins, from their
 /// owners (one request round answered inside it: 8 B a request, 1 B an answer). Returns the
 /// bytes this rank sent.
-uint64_t fetch_spray_history(const SprayHistory& owned, const SpillBins& held,
+uint64_t fetch_spray_history(const SprayHistory& owned, HeldIds& held,
                              uint64_t round_bytes, const ShardSpec& shard, SprayHistory& local);
 /// After the stage: the entries the rank's own bins advanced (`local_next`) go to their
 /// owners, which keep the largest of a duplicated id (as one process) in `owned` (9 B each).
@@ -104,7 +119,7 @@ std::vector<TemporalRecord> gather_temporal_state(const std::vector<TemporalReco
 /// on, the frame has ids and no rank is out of core (`out_of_core`: agreed by the caller);
 /// when a rank has no table (its previous frame was partial, or not computed) every rank drops
 /// its table. Returns the bytes this rank sent.
-uint64_t exchange_carry(FieldMethod& field, const SpillBins& held, bool ids, bool out_of_core,
+uint64_t exchange_carry(FieldMethod& field, HeldIds& held, bool ids, bool out_of_core,
                         uint64_t round_bytes, const ShardSpec& shard);
 
 /// The combined node reach of the ranks' per-particle passes (PipelineHooks::reduce_node_reach).
