@@ -28,6 +28,7 @@ HysteresisStats apply_spray_hysteresis(const BrickSource& src, SprayClassificati
     Out& o = out[i];
     const std::vector<uint32_t>& raw = c.spray[i];
     const std::vector<uint32_t>& loose = rejoin ? rejoin->spray[i] : raw;  // not attached
+    const bool recorded = !record || (*record)[i];  // a halo bin's classes serve the gathers only
     size_t next_raw = 0, next_loose = 0;
     for (size_t p = 0; p < s.size; ++p) {
       const bool out_raw = next_raw < raw.size() && raw[next_raw] == p;
@@ -60,7 +61,7 @@ HysteresisStats apply_spray_hysteresis(const BrickSource& src, SprayClassificati
         }
       }
       if (now & 1) o.spray.push_back(uint32_t(p));
-      if (now != 0) o.next.push_back({s.id[p], now});
+      if (now != 0 && recorded) o.next.push_back({s.id[p], now});
     }
   });
   HysteresisStats st;
@@ -70,7 +71,6 @@ HysteresisStats apply_spray_hysteresis(const BrickSource& src, SprayClassificati
   for (size_t i = 0; i < nb; ++i) {
     c.spray[i] = std::move(out[i].spray);
     c.spray_particles += c.spray[i].size();
-    if (record && !(*record)[i]) out[i].next.clear();
     for (const auto& [id, v] : out[i].next) {
       uint8_t& e = next.state[id];
       e = std::max(e, v);  // a duplicated id: the same result whatever the order

@@ -145,41 +145,43 @@ CarriedState read_carried_state(const fs::path& outdir, int64_t frame, uint64_t 
   return s;
 }
 
-void remove_other_carried_states(const fs::path& outdir, int64_t keep) {
+namespace {
+// Removes the entries of OUTDIR/state whose file name `gone` selects.
+template <class Gone>
+void remove_carried_states_if(const fs::path& outdir, Gone&& gone) {
   const fs::path dir = outdir / kStateDirName;
-  const std::string keep_name = carried_state_path(outdir, keep).filename().string();
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) return;
-  std::vector<fs::path> gone;
-  for (const auto& e : fs::directory_iterator(dir, ec)) {
-    const std::string n = e.path().filename().string();
-    if (n != keep_name && (n.rfind("frame_", 0) == 0)) gone.push_back(e.path());
-  }
-  for (const fs::path& p : gone) fs::remove(p, ec);
+  std::vector<fs::path> list;
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (gone(e.path().filename().string())) list.push_back(e.path());
+  for (const fs::path& p : list) fs::remove(p, ec);
+}
+}  // namespace
+
+void remove_other_carried_states(const fs::path& outdir, int64_t keep) {
+  const std::string keep_name = carried_state_path(outdir, keep).filename().string();
+  remove_carried_states_if(outdir, [&](const std::string& n) {
+    return n != keep_name && n.rfind("frame_", 0) == 0;
+  });
 }
 
 void remove_older_carried_states(const fs::path& outdir, int64_t keep) {
-  const fs::path dir = outdir / kStateDirName;
-  std::error_code ec;
-  if (!fs::is_directory(dir, ec)) return;
-  std::vector<fs::path> gone;
-  for (const auto& e : fs::directory_iterator(dir, ec)) {
-    const std::string n = e.path().filename().string();
+  remove_carried_states_if(outdir, [&](const std::string& n) {
     constexpr size_t kPre = 6, kSuf = 6;  // "frame_", ".state"
     if (n.size() <= kPre + kSuf || n.rfind("frame_", 0) != 0 ||
         n.compare(n.size() - kSuf, kSuf, ".state") != 0)
-      continue;
+      return false;
     const std::string num = n.substr(kPre, n.size() - kPre - kSuf);
     size_t used = 0;
     long long k = 0;
     try {
       k = std::stoll(num, &used);
     } catch (const std::exception&) {
-      continue;
+      return false;
     }
-    if (used == num.size() && k < keep) gone.push_back(e.path());
-  }
-  for (const fs::path& p : gone) fs::remove(p, ec);
+    return used == num.size() && k < keep;
+  });
 }
 
 }  // namespace surfstream

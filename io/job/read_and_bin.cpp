@@ -148,6 +148,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
     std::array<double, 3> lo{}, hi{};
     std::array<float, 4> attr_lo{}, attr_hi{};  // vx, vy, vz, density of the kept particles
     std::vector<TemporalRecord> carry;          // --temporal: the kept particles' next state
+    std::vector<int64_t> ids;                   // ids_only: the kept particles' ids
     TemporalFrameStats tstats;
     bool outside_lattice = false, missing_velocity = false, missing_density = false;
   };
@@ -217,6 +218,7 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                     keep.z.reserve(n);
                     if (with_id) keep.id.reserve(n);
                     blk->carry.clear();
+                    blk->ids.clear();
                     blk->tstats = {};
                     const bool vin = temporal_vin && b.vx.size() == n && b.vy.size() == n &&
                                      b.vz.size() == n;
@@ -237,6 +239,10 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                           ++blk->dropped_clip;
                           continue;
                         }
+                      }
+                      if (ids_only) {  // the ids alone
+                        blk->ids.push_back(ids ? b.id[i] : 0);
+                        continue;
                       }
                       if (collecting) {  // first pass: the filter's input only
                         TemporalRecord& rec = blk->carry.emplace_back();
@@ -308,7 +314,8 @@ FrameInput read_and_bin(const std::string& path, const ReconstructOptions& o,
                     if (blk->missing_velocity) throw missing(kVelocityAttribute);
                     if (blk->missing_density) throw missing(kDensityAttribute);
                     if (ids_only) {
-                      for (const TemporalRecord& r : blk->carry) share->ids_only->push_back(r.id);
+                      share->ids_only->insert(share->ids_only->end(), blk->ids.begin(),
+                                              blk->ids.end());
                       give(blk);
                       return;
                     }
