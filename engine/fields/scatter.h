@@ -53,6 +53,36 @@ inline void node_range(float u, float hw, int64_t count, int64_t& lo, int64_t& h
   hi = std::min<int64_t>(int64_t(std::ceil(u + hw)) + 1, count - 1);
 }
 
+/// The node bounds of a sphere (radius Rn in node units) around (px, py, pz): local coordinates
+/// u, the padded slab range [k0, k1]; false when the sphere misses the box. Shared by
+/// for_each_sphere_row and its lane variant (sphere_rows_lanes.inc), so both visit the same rows.
+struct SphereBounds {
+  float ux, uy, uz;
+  int64_t k0, k1;
+};
+__attribute__((always_inline)) inline bool sphere_bounds(const NodeAxes& n, float px, float py,
+                                                         float pz, float Rn, SphereBounds& b) {
+  b.ux = px * n.inv_dx - n.lo_n[0];
+  b.uy = py * n.inv_dx - n.lo_n[1];
+  b.uz = pz * n.inv_dx - n.lo_n[2];
+  int64_t j0, j1;
+  node_range(b.uz, Rn, n.nz, b.k0, b.k1);
+  node_range(b.uy, Rn, n.ny, j0, j1);
+  return !(j0 > j1 || b.k0 > b.k1 || b.ux + Rn + 1 < 0 || b.ux - Rn - 1 > float(n.nx));
+}
+
+/// Slab k of a sphere (sphere_bounds's b, R2 = R·R world): dz = pz − z_k, dz2 = dz² and the
+/// padded row range [j0, j1] it touches; false when it misses the slab.
+__attribute__((always_inline)) inline bool sphere_slab(const NodeAxes& n, const SphereBounds& b,
+                                                       float pz, float R2, int64_t k, float& dz,
+                                                       float& dz2, int64_t& j0, int64_t& j1) {
+  dz = pz - n.z[size_t(k)];
+  dz2 = dz * dz;
+  if (!(dz2 < R2)) return false;
+  node_range(b.uy, std::sqrt(std::max(0.0f, R2 - dz2)) * n.inv_dx, n.ny, j0, j1);
+  return true;
+}
+
 /// Calls row(offset, i0, i1, dy, dz, a) for every node row (j, k) of the box that the sphere of
 /// radius R (world, R2 = R·R as float) around (px, py, pz) touches; dy = py − y_j, dz = pz − z_k,
 /// a = dy² + dz² (float), [i0, i1] the padded x range. Same bounds logic as the ZB05 scatter.
@@ -61,24 +91,18 @@ inline void node_range(float u, float hw, int64_t count, int64_t& lo, int64_t& h
 template <class Row>
 __attribute__((always_inline)) inline void for_each_sphere_row(const NodeAxes& n, float px, float py, float pz, float R2,
                                 float Rn, Row&& row) {
-  const float ux = px * n.inv_dx - n.lo_n[0], uy = py * n.inv_dx - n.lo_n[1],
-              uz = pz * n.inv_dx - n.lo_n[2];
-  int64_t j0, j1, k0, k1;
-  node_range(uz, Rn, n.nz, k0, k1);
-  node_range(uy, Rn, n.ny, j0, j1);
-  if (j0 > j1 || k0 > k1 || ux + Rn + 1 < 0 || ux - Rn - 1 > float(n.nx)) return;
-  for (int64_t k = k0; k <= k1; ++k) {
-    const float dz = pz - n.z[size_t(k)];
-    const float dz2 = dz * dz;
-    if (!(dz2 < R2)) continue;
+  SphereBounds b;
+  if (!sphere_bounds(n, px, py, pz, Rn, b)) return;
+  for (int64_t k = b.k0; k <= b.k1; ++k) {
+    float dz, dz2;
     int64_t jj0, jj1;
-    node_range(uy, std::sqrt(std::max(0.0f, R2 - dz2)) * n.inv_dx, n.ny, jj0, jj1);
+    if (!sphere_slab(n, b, pz, R2, k, dz, dz2, jj0, jj1)) continue;
     for (int64_t j = jj0; j <= jj1; ++j) {
       const float dy = py - n.y[size_t(j)];
       const float a = dy * dy + dz2;
       if (!(a < R2)) continue;
       int64_t i0, i1;
-      node_range(ux, std::sqrt(R2 - a) * n.inv_dx, n.nx, i0, i1);
+      node_range(b.ux, std::sqrt(R2 - a) * n.inv_dx, n.nx, i0, i1);
       if (i0 > i1) continue;
       row(n.row_offset(j, k), int(i0), int(i1), dy, dz, a);
     }

@@ -9,24 +9,18 @@ __attribute__((always_inline)) inline void for_each_sphere_row_lanes(const scatt
                                                                      float px, float py, float pz,
                                                                      float R2, float Rn,
                                                                      Row&& row) {
-  const float ux = px * n.inv_dx - n.lo_n[0], uy = py * n.inv_dx - n.lo_n[1],
-              uz = pz * n.inv_dx - n.lo_n[2];
-  int64_t j0, j1, k0, k1;
-  scatter::node_range(uz, Rn, n.nz, k0, k1);
-  scatter::node_range(uy, Rn, n.ny, j0, j1);
-  if (j0 > j1 || k0 > k1 || ux + Rn + 1 < 0 || ux - Rn - 1 > float(n.nx)) return;
+  scatter::SphereBounds b;
+  if (!scatter::sphere_bounds(n, px, py, pz, Rn, b)) return;
   constexpr int W = L::kLanes;
   static_assert(W <= scatter::kRowBlockPad);
   alignas(64) float A[W], DY[W], LO[W], HI[W];
-  const L::V vpy = L::set1(py), vux = L::set1(ux), vR2 = L::set1(R2),
+  const L::V vpy = L::set1(py), vux = L::set1(b.ux), vR2 = L::set1(R2),
                       vinv = L::set1(n.inv_dx), one = L::set1(1.0f), zero = L::zero(),
                       vhi = L::set1(float(n.nx - 1));
-  for (int64_t k = k0; k <= k1; ++k) {
-    const float dz = pz - n.z[size_t(k)];
-    const float dz2 = dz * dz;
-    if (!(dz2 < R2)) continue;
+  for (int64_t k = b.k0; k <= b.k1; ++k) {
+    float dz, dz2;
     int64_t jj0, jj1;
-    scatter::node_range(uy, std::sqrt(std::max(0.0f, R2 - dz2)) * n.inv_dx, n.ny, jj0, jj1);
+    if (!scatter::sphere_slab(n, b, pz, R2, k, dz, dz2, jj0, jj1)) continue;
     const L::V vdz2 = L::set1(dz2);
     for (int64_t jb = jj0; jb <= jj1; jb += W) {
       const L::V dy = L::sub(vpy, L::load(n.y.data() + jb));
