@@ -10,6 +10,7 @@
 #include <numeric>
 
 #include "engine/error.h"
+#include "engine/radix_sort.h"
 #include "engine/record_spill.h"
 
 namespace surfstream {
@@ -128,8 +129,7 @@ std::vector<uint32_t> global_order_permutation(const Lattice& lattice, const Lat
     for (size_t i = 0; i < n; ++i) perm[i] = a[i].i;
     return perm;
   }
-  // Cell ranks (in place of the cells), then 11-bit digits (one histogram pass per digit,
-  // stable scatter).
+  // Cell ranks (in place of the cells), then their radix sort.
   for (size_t i = 0; i < n; ++i) {
     const uint64_t c = a[i].cell;
     a[i].cell = (((c >> 42) & m21) - lo[2]) * ext[1] * ext[0] +
@@ -137,21 +137,7 @@ std::vector<uint32_t> global_order_permutation(const Lattice& lattice, const Lat
   }
   std::vector<CellIndex> b(n);
   const int bits = std::max(1, int(std::bit_width(uint64_t(box) - 1)));
-  constexpr int kDigit = 11;
-  std::vector<uint32_t> count(size_t(1) << kDigit);
-  for (int shift = 0; shift < bits; shift += kDigit) {
-    std::fill(count.begin(), count.end(), 0u);
-    const uint64_t mask = (uint64_t(1) << kDigit) - 1;
-    for (size_t i = 0; i < n; ++i) ++count[(a[i].cell >> shift) & mask];
-    uint32_t sum = 0;
-    for (uint32_t& c : count) {
-      const uint32_t v = c;
-      c = sum;
-      sum += v;
-    }
-    for (size_t i = 0; i < n; ++i) b[count[(a[i].cell >> shift) & mask]++] = a[i];
-    a.swap(b);
-  }
+  radix_sort_bits(a.data(), b.data(), n, 0, bits, [](const CellIndex& c) { return c.cell; });
   // Runs of one cell (rare: cells are far smaller than the particle spacing) by `less`.
   for (size_t i = 0; i < n;) {
     size_t j = i + 1;

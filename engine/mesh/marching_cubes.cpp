@@ -6,41 +6,9 @@
 #include <vector>
 
 #include "engine/mesh/marching_cubes_table.h"
+#include "engine/radix_sort.h"
 
 namespace surfstream {
-
-namespace {
-
-// Stable LSD radix sort of a[0, n) by bits [lo_bit, hi_bit) of each value (tmp: n scratch
-// values). Elements equal in those bits keep their order, so values built in ascending order of
-// their bits below lo_bit come out exactly as std::sort would put them.
-void radix_sort_bits(uint64_t* a, uint64_t* tmp, size_t n, int lo_bit, int hi_bit) {
-  constexpr int kMaxDigit = 11;
-  const int bits = hi_bit - lo_bit;
-  if (bits <= 0 || n < 2) return;
-  const int passes = (bits + kMaxDigit - 1) / kMaxDigit;
-  const int width = (bits + passes - 1) / passes;
-  const uint64_t mask = (uint64_t(1) << width) - 1;
-  uint32_t count[size_t(1) << kMaxDigit];
-  uint64_t* src = a;
-  uint64_t* dst = tmp;
-  for (int p = 0; p < passes; ++p) {
-    const int shift = lo_bit + p * width;
-    std::fill(count, count + (mask + 1), 0u);
-    for (size_t i = 0; i < n; ++i) ++count[(src[i] >> shift) & mask];
-    uint32_t sum = 0;
-    for (uint64_t d = 0; d <= mask; ++d) {
-      const uint32_t c = count[d];
-      count[d] = sum;
-      sum += c;
-    }
-    for (size_t i = 0; i < n; ++i) dst[count[(src[i] >> shift) & mask]++] = src[i];
-    std::swap(src, dst);
-  }
-  if (src != a) std::copy(src, src + n, a);
-}
-
-}  // namespace
 
 void march_cubes(const Lattice& lattice, const NodeBox& box, std::span<const float> phi,
                  const Index3& cell_lo, const Index3& cell_count, const MeshingSettings& settings,
@@ -111,7 +79,7 @@ void march_cubes(const Lattice& lattice, const NodeBox& box, std::span<const flo
     // std::sort's order; tri_edges (not read again on this path) is the scratch.
     static_assert(sizeof(int64_t) == sizeof(uint64_t));
     radix_sort_bits(pairs.data(), reinterpret_cast<uint64_t*>(tri_edges.data()), corners,
-                    slot_bits, slot_bits + edge_bits);
+                    slot_bits, slot_bits + edge_bits, [](uint64_t v) { return v; });
     edges.reserve(corners / 4 + 16);
     for (size_t c = 0; c < corners; ++c) {
       const int64_t e = int64_t(pairs[c] >> slot_bits);
