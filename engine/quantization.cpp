@@ -89,10 +89,6 @@ double quantization_step(double dx) {
   return dx / kQuantizationCellDivisor;
 }
 
-double min_edge_fraction_for(double dx) {
-  return std::max(1.0 / 64.0, 0.75 * quantization_step(dx) / dx);
-}
-
 bool same(const Quantization& a, const Quantization& b) {
   return a.bits == b.bits && std::memcmp(&a.range, &b.range, sizeof(float)) == 0 &&
          std::memcmp(&a.step, &b.step, sizeof(float)) == 0 &&

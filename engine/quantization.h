@@ -30,10 +30,12 @@ inline constexpr double kQuantizationCellDivisor = 80.0;
 /// The step make_quantization uses for cell size dx: dx/N.
 double quantization_step(double dx);
 /// The marching-cubes clamp ε (MeshingSettings::min_edge_fraction) a job uses: 1/64 (the
-/// engine default), at least 0.75 steps. Raw vertices on distinct edges that share a node then
-/// differ by ≥ ε > half a step in a coordinate the other holds on a lattice plane, so they never
-/// quantize together (welding by exact position and the smoothing collapse rule rely on it).
-double min_edge_fraction_for(double dx);
+/// engine default), at least 0.75 steps for every Δx. Raw vertices on distinct edges that share
+/// a node then differ by ≥ ε > half a step in a coordinate the other holds on a lattice plane, so
+/// they never quantize together (welding by exact position and the smoothing collapse rule rely
+/// on it).
+inline constexpr double kMinEdgeFraction = 1.0 / 64.0;
+static_assert(kMinEdgeFraction >= 0.75 / kQuantizationCellDivisor);
 
 /// Grid covering the world box [domain_lo, domain_hi] (inclusive) for a lattice.
 /// step = lattice.dx/kQuantizationCellDivisor; origin[a] = anchor[a] + step·floor((domain_lo[a] −

@@ -16,7 +16,7 @@ struct MeshingSettings {
   /// Iso value of the field; inside is φ < iso. Units: those of the field.
   float iso = 0.0f;
   /// ε, the smallest crossing parameter along an edge, as a fraction of Δx. Jobs use
-  /// min_edge_fraction_for(Δx) (quantization.h), which is this default, 1/64 — 1.25 steps of the
+  /// kMinEdgeFraction (quantization.h), which is this default, 1/64 — 1.25 steps of the
   /// Δx/80 grid, which holds the lattice planes exactly: two raw vertices on distinct edges,
   /// ≥ ε from the node they share, never quantize together, so welding decoded chunks by exact
   /// position can never merge them. Range (0, 0.25).

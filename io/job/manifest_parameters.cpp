@@ -68,7 +68,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
                       {"brick_cells", o.brick_cells ? o.brick_cells : kDefaultBrickCells},
                       {"anchor", o.anchor},
                       {"drop_invalid", o.drop_invalid},
-                      {"min_edge_fraction", min_edge_fraction_for(o.cell_size * o.particle_radius)},
+                      {"min_edge_fraction", kMinEdgeFraction},
                       {"draco_speed", kDracoMeshEncoder.speed},
                       {"draco_edgebreaker", kDracoMeshEncoder.edgebreaker},
                       {"draco_position_prediction", kDracoMeshEncoder.position_prediction},

@@ -19,7 +19,7 @@ JobStages::JobStages(const JobSettings& s) : support_radius_(s.support_radius) {
   if (s.grid_smoothing) stages_.node_stages.push_back(&grid_smoothing_.emplace(*s.grid_smoothing));
   if (s.pde_smoothing) stages_.node_stages.push_back(&pde_.emplace(*s.pde_smoothing));
   stages_.normals = s.normals;
-  stages_.meshing.min_edge_fraction = min_edge_fraction_for(s.lattice.dx);
+  stages_.meshing.min_edge_fraction = kMinEdgeFraction;
   stages_.sharp_angle = s.sharp_angle;
   stages_.sharp_analytic = s.sharp_analytic;
   if (s.boundary.on) {  // solid_boundary.h: the extension is the last node stage

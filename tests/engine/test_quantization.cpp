@@ -31,8 +31,8 @@ TEST_CASE("quantization: step is dx/80, the clamp keeps raw vertices apart",
     CHECK(quantization_step(dx) == dx / 80);
     // The job's clamp is the engine default, > 0.75 steps: raw vertices on distinct edges
     // differ by more than half a step where the other lies on a lattice plane.
-    CHECK(min_edge_fraction_for(dx) == MeshingSettings{}.min_edge_fraction);
-    CHECK(min_edge_fraction_for(dx) * dx >= 0.75 * double(q.step));
+    CHECK(kMinEdgeFraction == MeshingSettings{}.min_edge_fraction);
+    CHECK(kMinEdgeFraction * dx >= 0.75 * double(q.step));
   }
 }
 
