@@ -30,13 +30,19 @@ bool uses_neighbor_counts(const MeshSmoothingSettings& s) {
                               s.method == MeshSmoothingMethod::chebyshev);
 }
 
+int64_t exact_position_rings(const MeshSmoothingSettings& s) {
+  return s.area_normals ? std::max(0, s.normal_smoothing) + 1 : 0;
+}
+
+int64_t collapse_margin_cells(const MeshSmoothingSettings& s) {
+  return int64_t(std::ceil(2.0 * s.max_displacement_cells)) + 1 + exact_position_rings(s);
+}
+
 int64_t mesh_ring_cells(const MeshSmoothingSettings& s) {
   if (!needs_mesh_pass(s)) return 0;
   const int64_t k = std::max(0, s.normal_smoothing);
-  const int64_t p = s.area_normals ? k + 1 : 0;
-  if (s.iterations <= 0) return std::max(p, k) + 1;
-  const int64_t m = int64_t(std::ceil(2.0 * s.max_displacement_cells)) + 1;
-  return std::max(int64_t(s.iterations) + m + 1 + p, k + 1);
+  if (s.iterations <= 0) return std::max(exact_position_rings(s), k) + 1;
+  return std::max(int64_t(s.iterations) + collapse_margin_cells(s) + 1, k + 1);
 }
 
 int64_t mesh_ring_bricks(const MeshSmoothingSettings& s, int brick_cells) {
@@ -50,9 +56,7 @@ bool coarse_fit_on(const MeshSmoothingSettings& s) {
 
 int64_t coarse_ring_cells(const MeshSmoothingSettings& s) {
   if (!coarse_fit_on(s)) return 0;
-  const int64_t m = int64_t(std::ceil(2.0 * s.max_displacement_cells)) + 1 +
-                    (s.area_normals ? std::max(0, s.normal_smoothing) + 1 : 0);
-  return m + s.iterations + 1 + coarse_fit_reach_cells(s.coarse);
+  return collapse_margin_cells(s) + s.iterations + 1 + coarse_fit_reach_cells(s.coarse);
 }
 
 int64_t mesh_pass_reach_bricks(const MeshSmoothingSettings& s, int brick_cells) {

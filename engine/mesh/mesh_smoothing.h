@@ -93,6 +93,11 @@ bool needs_mesh_pass(const MeshSmoothingSettings& s);
 /// smoothing the positions are the raw ones: max(P, K) + 1. A ring reaches at most one cell.
 /// This is NOT field halo: it is the brick neighbourhood of the smoothing pass (no field values).
 int64_t mesh_ring_cells(const MeshSmoothingSettings& s);
+/// P above: the rings around the owned vertices whose final positions are needed (0 without
+/// area normals).
+int64_t exact_position_rings(const MeshSmoothingSettings& s);
+/// M + P above: the cells around the owned vertices whose smoothed positions must be exact.
+int64_t collapse_margin_cells(const MeshSmoothingSettings& s);
 /// Bricks (per axis) of raw mesh the smoothing pass gathers: ceil(mesh_ring_cells / B).
 int64_t mesh_ring_bricks(const MeshSmoothingSettings& s, int brick_cells);
 /// Whether the coarse stage runs (coarse.on() and iterations > 0).

@@ -179,8 +179,8 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
   // final positions within P = K + 1 rings; deciding those (collapse rule) reads the exact
   // smoothed positions within M more.
   const int64_t n = s.iterations, k_nrm = std::max(0, s.normal_smoothing);
-  const int64_t p_pos = s.area_normals ? k_nrm + 1 : 0;
-  const int64_t m = int64_t(std::ceil(2.0 * s.max_displacement_cells)) + 1 + p_pos;
+  const int64_t p_pos = exact_position_rings(s);
+  const int64_t m = collapse_margin_cells(s);
   const bool need_raw_normals = !s.area_normals && k_nrm > 0;
   const int64_t B = plan.brick_cells, span = G * B;
   const Index3 b_lo{cube[0] * G, cube[1] * G, cube[2] * G};
