@@ -157,16 +157,24 @@ double one_sided(const BrickMesh& from, const TriangleGrid& to, bool faces = tru
   return worst;
 }
 
+/// The vertices a triangle list uses, ascending (sorted, unique), and a vertex's index among
+/// them: O(t log t), not O(level 0's vertices), so the many small components of a merged
+/// region cost what they hold. Local indices are ascending like the global ones.
+struct UsedVertices {
+  std::vector<uint32_t> used;
+  explicit UsedVertices(const std::vector<uint32_t>& tri) : used(tri) {
+    std::sort(used.begin(), used.end());
+    used.erase(std::unique(used.begin(), used.end()), used.end());
+  }
+  uint32_t local(uint32_t v) const {
+    return uint32_t(std::lower_bound(used.begin(), used.end(), v) - used.begin());
+  }
+};
+
 /// The level-0 vertices `tri` uses, ascending (keys stay ascending), as a canonical BrickMesh.
 BrickMesh compact(const BrickMesh& l0, const std::vector<uint32_t>& tri) {
-  // The used vertices ascending (sorted, unique): O(t log t), not O(level 0's vertices), so
-  // the many small components of a merged region cost what they hold.
-  std::vector<uint32_t> used(tri);
-  std::sort(used.begin(), used.end());
-  used.erase(std::unique(used.begin(), used.end()), used.end());
-  auto remap_of = [&](uint32_t v) {
-    return uint32_t(std::lower_bound(used.begin(), used.end(), v) - used.begin());
-  };
+  const UsedVertices uv(tri);
+  const std::vector<uint32_t>& used = uv.used;
   BrickMesh m;
   m.keys.reserve(used.size());
   for (uint32_t v : used) {
@@ -185,7 +193,7 @@ BrickMesh compact(const BrickMesh& l0, const std::vector<uint32_t>& tri) {
   }
   std::vector<std::array<uint32_t, 3>> t(tri.size() / 3);
   for (size_t i = 0; i < t.size(); ++i) {
-    std::array<uint32_t, 3> x = {remap_of(tri[3 * i]), remap_of(tri[3 * i + 1]), remap_of(tri[3 * i + 2])};
+    std::array<uint32_t, 3> x = {uv.local(tri[3 * i]), uv.local(tri[3 * i + 1]), uv.local(tri[3 * i + 2])};
     while (x[0] > x[1] || x[0] > x[2]) x = {x[1], x[2], x[0]};  // smallest first, same winding
     t[i] = x;
   }
@@ -197,16 +205,13 @@ BrickMesh compact(const BrickMesh& l0, const std::vector<uint32_t>& tri) {
 
 /// Triangles of each vertex-connected component, in triangle order; components ordered by
 /// their first triangle.
-std::vector<std::vector<uint32_t>> components(const std::vector<uint32_t>& tri_in, size_t) {
+std::vector<std::vector<uint32_t>> components(const std::vector<uint32_t>& tri_in) {
   // Union-find over the vertices `tri_in` uses (local indices, ascending like the global ones,
   // so roots and the component order are the same as over all vertices).
-  std::vector<uint32_t> used(tri_in);
-  std::sort(used.begin(), used.end());
-  used.erase(std::unique(used.begin(), used.end()), used.end());
+  const UsedVertices uv(tri_in);
   std::vector<uint32_t> tri(tri_in.size());
-  for (size_t i = 0; i < tri.size(); ++i)
-    tri[i] = uint32_t(std::lower_bound(used.begin(), used.end(), tri_in[i]) - used.begin());
-  const size_t nv = used.size();
+  for (size_t i = 0; i < tri.size(); ++i) tri[i] = uv.local(tri_in[i]);
+  const size_t nv = uv.used.size();
   std::vector<uint32_t> parent(nv);
   for (uint32_t v = 0; v < nv; ++v) parent[v] = v;
   auto find = [&](uint32_t v) {
@@ -380,7 +385,7 @@ std::vector<LodLevel> build_lod_levels(const BrickMesh& level0, const LodSetting
   std::vector<LodLevel> out;
   if (level0.empty() || s.levels <= 0) return out;
   // Each component is simplified on its own (each keeps its topology and cannot vanish).
-  std::vector<std::vector<uint32_t>> parts = components(level0.triangles, level0.vertex_count());
+  std::vector<std::vector<uint32_t>> parts = components(level0.triangles);
   const std::vector<std::vector<uint32_t>> fine_tri = s.split ? parts : std::vector<std::vector<uint32_t>>();
   std::vector<BrickMesh> fine(parts.size());
   for (size_t i = 0; i < parts.size(); ++i) fine[i] = compact(level0, parts[i]);
