@@ -284,22 +284,10 @@ bool ChunkCacheWriter::complete_frame_from(
   std::vector<std::string> orphans;
   if (it != manifest_.frames.end() && it->index == rec.index) {
     std::set<std::string> keep;
-    for (const ChunkRecord& c : rec.chunks) {
-      keep.insert(c.file);
-      for (const LodRecord& l : c.lod) keep.insert(l.file);
-    }
-    for (const ChunkRecord& c : rec.points) keep.insert(c.file);
-    for (const RegionRecord& r : rec.regions)
-      for (const LodRecord& l : r.lod) keep.insert(l.file);
-    for (const std::vector<ChunkRecord>* old : {&it->chunks, &it->points})
-      for (const ChunkRecord& c : *old) {
-        if (!keep.count(c.file)) orphans.push_back(c.file);
-        for (const LodRecord& l : c.lod)
-          if (!keep.count(l.file)) orphans.push_back(l.file);
-      }
-    for (const RegionRecord& r : it->regions)
-      for (const LodRecord& l : r.lod)
-        if (!keep.count(l.file)) orphans.push_back(l.file);
+    for_each_frame_file(rec, [&](const std::string& file) { keep.insert(file); });
+    for_each_frame_file(*it, [&](const std::string& file) {
+      if (!keep.count(file)) orphans.push_back(file);
+    });
     *it = std::move(rec);
   } else {
     manifest_.frames.insert(it, std::move(rec));

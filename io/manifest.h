@@ -85,6 +85,20 @@ struct FrameRecord {
 
 /// The region (floor(brick / R) per axis) holding `brick`.
 Index3 region_of(const Index3& brick, int bricks);
+
+/// Calls file(name) for every file a frame lists: each mesh chunk then its levels of detail,
+/// the point chunks (and their levels), then the merged regions' levels.
+template <class File>
+void for_each_frame_file(const FrameRecord& f, File&& file) {
+  for (const std::vector<ChunkRecord>* list : {&f.chunks, &f.points})
+    for (const ChunkRecord& c : *list) {
+      file(c.file);
+      for (const LodRecord& l : c.lod) file(l.file);
+    }
+  for (const RegionRecord& r : f.regions)
+    for (const LodRecord& l : r.lod) file(l.file);
+}
+
 /// The frame's mesh chunks with each region of f.regions at its level `levels[r]` (parallel to
 /// f.regions; 0: the region's brick chunks themselves): a region at level k is one record
 /// (brick = the region index, its level's file, counts, bbox and hash). `extent` (optional)

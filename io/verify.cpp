@@ -621,13 +621,11 @@ void check_regions(const fs::path& outdir, const Manifest& man, const FrameRecor
       FrameRecord view = f;
       std::vector<int> extents;
       view.chunks = region_view(f, region_levels, &extents);
+      std::map<Index3, int> level_of;  // region -> its level in this view (the last listed)
+      for (size_t r = 0; r < f.regions.size(); ++r) level_of[f.regions[r].region] = region_levels[r];
       std::vector<int> levels(view.chunks.size(), 0);
       for (size_t i = 0; i < view.chunks.size(); ++i)
-        if (extents[i] > 1) {
-          const Index3& b = view.chunks[i].brick;
-          for (size_t r = 0; r < f.regions.size(); ++r)
-            if (f.regions[r].region == b) levels[i] = region_levels[r];
-        }
+        if (extents[i] > 1) levels[i] = level_of.at(view.chunks[i].brick);
       check_frame(outdir, man, view, arena, rep, &levels, &extents);
     }
 }
@@ -635,14 +633,7 @@ void check_regions(const fs::path& outdir, const Manifest& man, const FrameRecor
 void check_orphans(const fs::path& outdir, const Manifest& man, VerifyReport& rep) {
   std::set<std::string> listed;
   for (const FrameRecord& f : man.frames)
-    for (const std::vector<ChunkRecord>* list : {&f.chunks, &f.points})
-      for (const ChunkRecord& c : *list) {
-        listed.insert(c.file);
-        for (const LodRecord& l : c.lod) listed.insert(l.file);
-      }
-  for (const FrameRecord& f : man.frames)
-    for (const RegionRecord& r : f.regions)
-      for (const LodRecord& l : r.lod) listed.insert(l.file);
+    for_each_frame_file(f, [&](const std::string& file) { listed.insert(file); });
   std::vector<std::string> orphans;
   std::error_code ec;
   const fs::path frames = outdir / "frames";
