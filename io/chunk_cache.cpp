@@ -331,6 +331,15 @@ std::vector<uint8_t> ChunkCacheReader::read_chunk_verified(const ChunkRecord& re
   return read_chunk_file_verified(outdir_, rec);
 }
 
+DecodedMesh read_mesh_chunk(const fs::path& outdir, const ChunkRecord& rec) {
+  const std::vector<uint8_t> bytes = read_chunk_file_verified(outdir, rec);
+  try {
+    return decode_draco_chunk(bytes);
+  } catch (const Error& e) {
+    throw Error(Stage::input, (outdir / rec.file).string() + ": " + e.what());
+  }
+}
+
 std::vector<uint8_t> read_chunk_file_verified(const fs::path& outdir, const ChunkRecord& rec) {
   const fs::path p = outdir / rec.file;
   std::ifstream in(p, std::ios::binary | std::ios::ate);
@@ -398,13 +407,7 @@ DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
                                   " is incomplete");
   std::vector<DecodedMesh> parts(f->chunks.size());
   tbb::parallel_for(size_t(0), f->chunks.size(), [&](size_t i) {
-    const ChunkRecord& c = f->chunks[i];
-    const std::vector<uint8_t> bytes = read_chunk_verified(c);
-    try {
-      parts[i] = decode_draco_chunk(bytes);
-    } catch (const Error& e) {
-      throw Error(Stage::input, (outdir_ / c.file).string() + ": " + e.what());
-    }
+    parts[i] = read_mesh_chunk(outdir_, f->chunks[i]);
   });
   return weld_decoded_parts(parts);
 }

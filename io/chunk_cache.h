@@ -29,6 +29,9 @@ std::string point_file_name(int64_t frame, const Index3& brick);
 /// size differs from rec.bytes or the XXH64 differs from rec.xxh64.
 std::vector<uint8_t> read_chunk_file_verified(const std::filesystem::path& outdir,
                                               const ChunkRecord& rec);
+/// The mesh chunk OUTDIR/rec.file read (read_chunk_file_verified) and decoded; a decode error
+/// is Error(Stage::input, "<file>: ...") too.
+DecodedMesh read_mesh_chunk(const std::filesystem::path& outdir, const ChunkRecord& rec);
 
 class ManifestLock;  // io/cache_lock.h
 

@@ -117,17 +117,8 @@ FrameBricksResult run_frame_bricks(const FrameBricks& c) {
         one_large = std::unique_lock<std::mutex>(large_encode);
       const std::vector<LodLevel> levels =
           build_lod_levels(b.mesh, {.levels = s.lod, .dx = plan.lattice.dx});
-      for (size_t k = 0; k < levels.size(); ++k) {
-        const BrickMesh& m = levels[k].mesh;
-        const int level = int(k) + 1;
-        size_t level_vertices = 0;
-        std::vector<uint8_t> drc = encode_draco_chunk(m, q, kDracoMeshEncoder, attr_q, &level_vertices);
-        const ChunkRecord l = c.cache.write_chunk(index, b.brick, drc, level_vertices,
-                                                  m.triangle_count(), bbox_of_mesh(m),
-                                                  lod_file_name(index, b.brick, level));
-        rec.lod.push_back({level, l.file, l.vertices, l.triangles, l.bytes, l.bbox, l.xxh64,
-                           levels[k].error / plan.lattice.dx});
-      }
+      rec.lod = write_lod_levels(c.cache, index, b.brick, false, levels, q, attr_q,
+                                 plan.lattice.dx);
     }
     {
       std::lock_guard<std::mutex> lock(written_mutex);

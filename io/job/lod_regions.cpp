@@ -30,6 +30,26 @@ BBox bbox_of_mesh(const BrickMesh& m) {
   return box;
 }
 
+std::vector<LodRecord> write_lod_levels(ChunkCacheWriter& cache, int64_t frame, const Index3& at,
+                                        bool region, const std::vector<LodLevel>& levels,
+                                        const Quantization& q,
+                                        const std::vector<AttributeQuantization>& attributes,
+                                        double dx) {
+  std::vector<LodRecord> out;
+  for (size_t k = 0; k < levels.size(); ++k) {
+    const BrickMesh& m = levels[k].mesh;
+    const int level = int(k) + 1;
+    size_t nv = 0;
+    const std::vector<uint8_t> drc = encode_draco_chunk(m, q, kDracoMeshEncoder, attributes, &nv);
+    const ChunkRecord l = cache.write_chunk(
+        frame, at, drc, nv, m.triangle_count(), bbox_of_mesh(m),
+        region ? region_file_name(frame, at, level) : lod_file_name(frame, at, level));
+    out.push_back({level, l.file, l.vertices, l.triangles, l.bytes, l.bbox, l.xxh64,
+                   levels[k].error / dx});
+  }
+  return out;
+}
+
 uint64_t lod_region_bytes(uint64_t vertices, uint64_t triangles) {
   // A mesh of v vertices and t triangles is ~40 B/vertex (position, normal, key, remap) and
   // 12 B/triangle: decoded parts + welded copy + the BrickMesh + per-component copies and
@@ -67,13 +87,7 @@ class ByteGate {
 BrickMesh welded_region(const std::filesystem::path& outdir, const std::vector<const ChunkRecord*>& recs) {
   std::vector<DecodedMesh> parts;
   parts.reserve(recs.size());
-  for (const ChunkRecord* c : recs) {
-    try {
-      parts.push_back(decode_draco_chunk(read_chunk_file_verified(outdir, *c)));
-    } catch (const Error& e) {
-      throw Error(Stage::input, (outdir / c->file).string() + ": " + e.what());
-    }
-  }
+  for (const ChunkRecord* c : recs) parts.push_back(read_mesh_chunk(outdir, *c));
   DecodedMesh w = weld_decoded_parts(parts);
   BrickMesh m;
   m.keys.resize(w.vertex_count());
@@ -124,16 +138,7 @@ std::vector<RegionRecord> write_lod_regions(ChunkCacheWriter& cache, int64_t fra
     const BrickMesh level0 = welded_region(cache.outdir(), regions[i].second);
     const std::vector<LodLevel> levels =
         build_lod_levels(level0, {.levels = s.levels, .dx = s.dx, .split = true});
-    for (size_t k = 0; k < levels.size(); ++k) {
-      const BrickMesh& m = levels[k].mesh;
-      const int level = int(k) + 1;
-      size_t nv = 0;
-      const std::vector<uint8_t> drc = encode_draco_chunk(m, q, kDracoMeshEncoder, attributes, &nv);
-      const ChunkRecord l = cache.write_chunk(frame, r.region, drc, nv, m.triangle_count(),
-                                              bbox_of_mesh(m), region_file_name(frame, r.region, level));
-      r.lod.push_back({level, l.file, l.vertices, l.triangles, l.bytes, l.bbox, l.xxh64,
-                       levels[k].error / s.dx});
-    }
+    r.lod = write_lod_levels(cache, frame, r.region, true, levels, q, attributes, s.dx);
   }, tbb::simple_partitioner());
   if (stop_requested())
     interrupted("in frame " + std::to_string(frame) + " while merging the levels of detail");

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "engine/mesh/mesh_lod.h"
 #include "engine/quantization.h"
 #include "io/chunk_cache.h"
 
@@ -23,6 +24,15 @@ struct LodRegionSettings {
 
 /// The bounding box of a mesh's positions.
 BBox bbox_of_mesh(const BrickMesh& m);
+
+/// Encodes each level (levels[k] is level k + 1) and writes it as a chunk of `frame` at `at`: a
+/// brick's (lod_file_name), or with `region` a region's (region_file_name). Their records,
+/// errors in Δx (`dx`).
+std::vector<LodRecord> write_lod_levels(ChunkCacheWriter& cache, int64_t frame, const Index3& at,
+                                        bool region, const std::vector<LodLevel>& levels,
+                                        const Quantization& q,
+                                        const std::vector<AttributeQuantization>& attributes,
+                                        double dx);
 
 /// Estimated peak bytes of one region with these level-0 counts (decoded parts, the welded
 /// mesh, the simplifier's and the error measurement's arrays, a level's encoder).
