@@ -284,22 +284,10 @@ bool ChunkCacheWriter::complete_frame_from(
   std::vector<std::string> orphans;
   if (it != manifest_.frames.end() && it->index == rec.index) {
     std::set<std::string> keep;
-    for (const ChunkRecord& c : rec.chunks) {
-      keep.insert(c.file);
-      for (const LodRecord& l : c.lod) keep.insert(l.file);
-    }
-    for (const ChunkRecord& c : rec.points) keep.insert(c.file);
-    for (const RegionRecord& r : rec.regions)
-      for (const LodRecord& l : r.lod) keep.insert(l.file);
-    for (const std::vector<ChunkRecord>* old : {&it->chunks, &it->points})
-      for (const ChunkRecord& c : *old) {
-        if (!keep.count(c.file)) orphans.push_back(c.file);
-        for (const LodRecord& l : c.lod)
-          if (!keep.count(l.file)) orphans.push_back(l.file);
-      }
-    for (const RegionRecord& r : it->regions)
-      for (const LodRecord& l : r.lod)
-        if (!keep.count(l.file)) orphans.push_back(l.file);
+    for_each_frame_file(rec, [&](const std::string& file) { keep.insert(file); });
+    for_each_frame_file(*it, [&](const std::string& file) {
+      if (!keep.count(file)) orphans.push_back(file);
+    });
     *it = std::move(rec);
   } else {
     manifest_.frames.insert(it, std::move(rec));
@@ -341,6 +329,15 @@ void ChunkCacheReader::open(const fs::path& outdir) {
 
 std::vector<uint8_t> ChunkCacheReader::read_chunk_verified(const ChunkRecord& rec) const {
   return read_chunk_file_verified(outdir_, rec);
+}
+
+DecodedMesh read_mesh_chunk(const fs::path& outdir, const ChunkRecord& rec) {
+  const std::vector<uint8_t> bytes = read_chunk_file_verified(outdir, rec);
+  try {
+    return decode_draco_chunk(bytes);
+  } catch (const Error& e) {
+    throw Error(Stage::input, (outdir / rec.file).string() + ": " + e.what());
+  }
 }
 
 std::vector<uint8_t> read_chunk_file_verified(const fs::path& outdir, const ChunkRecord& rec) {
@@ -410,13 +407,7 @@ DecodedMesh ChunkCacheReader::load_frame_welded(int64_t index) const {
                                   " is incomplete");
   std::vector<DecodedMesh> parts(f->chunks.size());
   tbb::parallel_for(size_t(0), f->chunks.size(), [&](size_t i) {
-    const ChunkRecord& c = f->chunks[i];
-    const std::vector<uint8_t> bytes = read_chunk_verified(c);
-    try {
-      parts[i] = decode_draco_chunk(bytes);
-    } catch (const Error& e) {
-      throw Error(Stage::input, (outdir_ / c.file).string() + ": " + e.what());
-    }
+    parts[i] = read_mesh_chunk(outdir_, f->chunks[i]);
   });
   return weld_decoded_parts(parts);
 }
