@@ -206,7 +206,7 @@ const CoarseFit::Block* CoarseFit::find(int level, const Index3& k) const {
 }
 
 bool CoarseFit::fit(const Index3& k, const double* mc, const double* nc, double rho, double* d,
-                    double* kappa) {
+                    double* kappa, double* misfit) {
   const int l = level_for(rho, s_.cell);
   const double kUnfixed = unfix_;
   const int64_t side = int64_t(s_.cell) << l;
@@ -218,13 +218,38 @@ bool CoarseFit::fit(const Index3& k, const double* mc, const double* nc, double 
     hi[a] = int64_t(std::floor((xc + rho) / double(side)));
   }
   const double rho2 = rho * rho;
-  double W = 0, P[3] = {0, 0, 0}, N[3] = {0, 0, 0}, PN = 0, PP = 0;
+  double W = 0, P[3] = {0, 0, 0}, N[3] = {0, 0, 0}, PN = 0, PP = 0, Q = 0;
   int used = 0;
-  for (int64_t z = lo[2]; z <= hi[2]; ++z)
-    for (int64_t y = lo[1]; y <= hi[1]; ++y)
-      for (int64_t x = lo[0]; x <= hi[0]; ++x) {
-        const Block* b = find(l, {x, y, z});
-        if (!b) continue;
+  // Only the blocks whose box meets the ball of radius ρ about x_c (a block's mean lies in its
+  // box up to the sums' rounding; the 0.01-cell margin keeps every block the mean test below
+  // could accept): rows of the level's
+  // dense index, clipped to the ball and to the index.
+  const Level& L = levels_[l];
+  const double sd = double(side), reach2 = (rho + 0.01) * (rho + 0.01);
+  double xc[3];
+  for (int a = 0; a < 3; ++a) xc[a] = double(k[a] * s_.cell) + mc[a];
+  auto gap = [&](int a, int64_t K) {  // distance from x_c to block K's interval along a
+    const double b0 = double(K) * sd, b1 = b0 + sd;
+    return xc[a] < b0 ? b0 - xc[a] : (xc[a] > b1 ? xc[a] - b1 : 0.0);
+  };
+  for (int64_t z = std::max(lo[2], L.lo[2]); z <= std::min(hi[2], L.lo[2] + L.size[2] - 1); ++z) {
+    const double gz = gap(2, z), rz = reach2 - gz * gz;
+    if (rz < 0.0) continue;
+    for (int64_t y = std::max(lo[1], L.lo[1]); y <= std::min(hi[1], L.lo[1] + L.size[1] - 1);
+         ++y) {
+      const double gy = gap(1, y), ry = rz - gy * gy;
+      if (ry < 0.0) continue;
+      const double half = std::sqrt(ry);
+      const int64_t x0 = std::max({lo[0], L.lo[0], int64_t(std::floor((xc[0] - half) / sd))});
+      const int64_t x1 = std::min({hi[0], L.lo[0] + L.size[0] - 1,
+                                   int64_t(std::floor((xc[0] + half) / sd))});
+      if (x0 > x1) continue;
+      const int32_t* row =
+          L.index.data() + size_t(((z - L.lo[2]) * L.size[1] + (y - L.lo[1])) * L.size[0]);
+      for (int64_t x = x0; x <= x1; ++x) {
+        const int32_t bi = row[x - L.lo[0]];
+        if (bi < 0) continue;
+        const Block* b = &L.blocks[size_t(bi)];
         const double a = double(b->m[0]) * kUnfixed;
         if (!(a > 0.0)) continue;
         const int64_t K[3] = {x, y, z};
@@ -247,6 +272,7 @@ bool CoarseFit::fit(const Index3& k, const double* mc, const double* nc, double 
         ++used;
         const double pn = double(b->m[7]) * kUnfixed, pp = double(b->m[8]) * kUnfixed;
         W += w * a;
+        Q += w * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) / a;
         PN += w * (pn + t[0] * n[0] + t[1] * n[1] + t[2] * n[2]);
         PP += w * (pp + 2.0 * (t[0] * p[0] + t[1] * p[1] + t[2] * p[2]) +
                    (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]) * a);
@@ -255,6 +281,8 @@ bool CoarseFit::fit(const Index3& k, const double* mc, const double* nc, double 
           N[c] += w * n[c];
         }
       }
+    }
+  }
   if (used < kMinBlocks || !(W > 0.0)) return false;
   double pb[3], nb[3], pdn = 0.0, pdp = 0.0;
   for (int c = 0; c < 3; ++c) {
@@ -281,6 +309,11 @@ bool CoarseFit::fit(const Index3& k, const double* mc, const double* nc, double 
   const double tau = disc >= 0.0 ? -2.0 * u0 / (un + std::sqrt(disc)) : -u0 / un;
   for (int c = 0; c < 3; ++c) d[c] = tau * u[c] / un;
   *kappa = 2.0 * std::fabs(u4) / un;
+  // The fit's residual: the weighted mean over the blocks of |∇s − n|² (area-weighted, with the
+  // blocks' mean normals: the normals' scatter within a block is the bumps', not the shape's).
+  double un_b = 0.0;
+  for (int c = 0; c < 3; ++c) un_b += u[c] * nb[c];
+  *misfit = uu + 4.0 * u4 * up + 4.0 * u4 * u4 * PP / W - 2.0 * un_b - 4.0 * u4 * PN / W + Q / W;
   return true;
 }
 
@@ -297,6 +330,14 @@ void CoarseOffsetMemo::put(uint64_t key, const std::array<float, 3>& d) {
   Shard& sh = shards_[(key * 0x9E3779B97F4A7C15ull) >> 58];
   std::lock_guard<std::mutex> lock(sh.m);
   sh.map.emplace(key, d);
+}
+
+void CoarseOffsetMemo::erase(std::span<const CoarseCell> cells) {
+  for (const CoarseCell& c : cells) {
+    Shard& sh = shards_[(c.key * 0x9E3779B97F4A7C15ull) >> 58];
+    std::lock_guard<std::mutex> lock(sh.m);
+    sh.map.erase(c.key);
+  }
 }
 
 size_t CoarseOffsetMemo::size() const {
@@ -336,17 +377,20 @@ std::array<float, 3> CoarseFit::cell_offset(const Index3& k) {
           rho = std::min({rho, s_.alpha * std::sqrt(2.0 * s_.layer / kappa), s_.beta / kappa});
         return std::clamp(rho, s_.rho_min, s_.rho_max);
       };
-      double d[3], kappa = 0.0;
+      double d[3], kappa = 0.0, misfit = 0.0;
       bool ok = false;
       if (s_.first == CoarseFitSettings::First::largest) {
         // The first fit at ρ_max: where its curvature allows ρ_max (flat and large surfaces)
         // it is the fit; else one more at the curvature's radius.
-        if (fit(k, mc, nc, s_.rho_max, d, &kappa)) {
+        if (fit(k, mc, nc, s_.rho_max, d, &kappa, &misfit)) {
           const double rho = radius(kappa);
-          ok = rho >= s_.rho_max || fit(k, mc, nc, rho, d, &kappa);
+          ok = rho >= s_.rho_max || fit(k, mc, nc, rho, d, &kappa, &misfit);
         }
       }
-      if (!ok && fit(k, mc, nc, s_.rho0, d, &kappa)) ok = fit(k, mc, nc, radius(kappa), d, &kappa);
+      if (!ok && fit(k, mc, nc, s_.rho0, d, &kappa, &misfit))
+        ok = fit(k, mc, nc, radius(kappa), d, &kappa, &misfit);
+      // A shape a sphere does not fit (an edge, a rim, a crease): no offset.
+      if (ok && s_.max_misfit > 0.0 && misfit > s_.max_misfit) ok = false;
       if (ok) {
         const double along = d[0] * nc[0] + d[1] * nc[1] + d[2] * nc[2];
         for (int c = 0; c < 3; ++c) out[size_t(c)] = float(along * nc[c]);

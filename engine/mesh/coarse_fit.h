@@ -36,6 +36,9 @@ struct CoarseFitSettings {
   double alpha = 2.5;      ///< ρ ≤ α·√(2h/κ)
   double beta = 0.8;       ///< ρ ≤ β/κ
   int power = 4;           ///< normal gate (ñ_c·ñ_b)₊^power
+  /// A fit whose residual (weighted mean |∇s − ñ_b|² over the blocks) exceeds this gives no
+  /// offset: a sphere does not fit there (an edge, a sheet's rim). 0 = no limit.
+  double max_misfit = 0.0;
   /// The curvature fit: at rho0 (then always a second fit), or at rho_max (a second fit only
   /// where the curvature asks for a smaller radius, or at rho0 when it fails).
   enum class First { rho0, largest } first = First::rho0;
@@ -69,6 +72,9 @@ class CoarseOffsetMemo {
  public:
   bool find(uint64_t key, std::array<float, 3>& out) const;
   void put(uint64_t key, const std::array<float, 3>& d);
+  /// Drops the offsets of these cells (a brick's, once no group left reads its sums: every
+  /// group that needs a cell's offset reads the sums of each brick holding part of it).
+  void erase(std::span<const CoarseCell> cells);
   size_t size() const;
 
  private:
@@ -113,7 +119,7 @@ class CoarseFit {
   /// The normal offset of cell k's mean to its fitted sphere (0 when it has none).
   std::array<float, 3> cell_offset(const Index3& k);
   bool fit(const Index3& k, const double* mc, const double* nc, double rho, double* d,
-           double* kappa);
+           double* kappa, double* misfit);
 
   CoarseFitSettings s_;
   Level levels_[3];

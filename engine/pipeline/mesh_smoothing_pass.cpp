@@ -2,6 +2,7 @@
 #include "engine/pipeline/mesh_smoothing_pass.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -120,9 +121,20 @@ Groups make_groups(const std::vector<Index3>& bricks, int64_t g) {
 struct CoarseSums {
   std::vector<std::vector<CoarseCell>> bricks;  ///< per brick, ascending by key
   CoarseOffsetMemo offsets;                     ///< the cells fitted so far
+  /// run_bricks_smoothed: per brick, the groups left that read its sums; once none is, its
+  /// sums and its cells' offsets are dropped (the window moves on, as the raw meshes' does).
+  std::vector<uint32_t> readers;
+  std::atomic<uint64_t> bytes{0};  ///< held now: the sums and (estimated) their offsets
   CoarseSums() = default;
   explicit CoarseSums(size_t n) : bricks(n) {}
   bool empty() const { return bricks.empty(); }
+  /// The bytes one cell holds: its sums and (a hash-map node) its offset.
+  static constexpr uint64_t kCellBytes = sizeof(CoarseCell) + 48;
+  void release(size_t j) {
+    offsets.erase(bricks[j]);
+    bytes -= bricks[j].size() * kCellBytes;
+    std::vector<CoarseCell>().swap(bricks[j]);
+  }
 };
 
 /// The coarse sums of every brick of the store (decoded once each).
@@ -684,6 +696,16 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     }
   }
   std::vector<size_t> layer_released(layers, 0);
+  // Readers of brick j's coarse sums: the groups within the coarse reach of it.
+  const int64_t coarse_reach =
+      coarse.empty() ? 0 : (coarse_ring_cells(s) + plan.brick_cells - 1) / plan.brick_cells;
+  if (!coarse.empty()) {
+    coarse.readers.assign(bricks.size(), 0);
+    for (size_t gi = 0; gi < groups.cube.size(); ++gi) {
+      group_bricks_around(keys, groups.cube[gi], G, coarse_reach, around);
+      for (size_t j : around) ++coarse.readers[j];
+    }
+  }
 
   // Shared state (under `m`): complete = leading brick layers fully meshed; next_gl = next
   // group layer to queue; released = leading brick layers whose raw meshes are all freed.
@@ -715,6 +737,11 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
         ++layer_released[size_t(bricks[j][axis] - lo[axis])];
     }
     while (released < layers && layer_released[released] == layer_total[released]) ++released;
+    if (!coarse.empty()) {
+      group_bricks_around(keys, groups.cube[gi], G, coarse_reach, around);
+      for (size_t j : around)
+        if (--coarse.readers[j] == 0) coarse.release(j);
+    }
   };
   // Keeps of brick j what the groups of later layers cut: from the next brick layer's first
   // cell − ring along the axis (the whole brick across it).
@@ -872,8 +899,10 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     std::vector<float> counts;
     if (weighted && !b.mesh.empty())
       weighted_neighbor_counts(plan.lattice, gathered, count_radius, b.mesh.positions, counts);
-    if (!coarse.empty())
+    if (!coarse.empty()) {
       coarse_cell_sums(plan.lattice, b.mesh, s.coarse.cell, coarse.bricks[b.index]);
+      coarse.bytes += coarse.bricks[b.index].size() * CoarseSums::kCellBytes;
+    }
     store.put(b.index, b.mesh, counts);
     b.mesh = BrickMesh();
     {
@@ -918,7 +947,8 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   // The groups left: as many in flight as the room next to the store holds.
   out.pass_bytes_per_group =
       std::max<uint64_t>(1, smoothing_pass_bytes_per_group(plan, s, bricks, store, G));
-  const uint64_t resident = store.resident_bytes();
+  // The coarse sums and offsets still held count against the room as the store does.
+  const uint64_t resident = store.resident_bytes() + coarse.bytes.load();
   const uint64_t room = budget_bytes > resident ? budget_bytes - resident : 0;
   out.second_in_flight =
       std::clamp<size_t>(size_t(room / out.pass_bytes_per_group), 1,
