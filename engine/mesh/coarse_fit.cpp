@@ -93,7 +93,9 @@ void coarse_cell_sums(const Lattice& lattice, const BrickMesh& mesh, int cell,
 int64_t coarse_fit_reach_cells(const CoarseFitSettings& s) {
   if (!s.on()) return 0;
   const int64_t block = int64_t(s.cell) << (kLevels - 1);
-  return 2 * int64_t(s.cell) + int64_t(std::ceil(s.rho_max)) + block + 1;
+  // The blend's cells lie within 2 C of a vertex, the weight's within 3 C.
+  const int64_t near = (s.misfit_hi > 0.0 ? 3 : 2) * int64_t(s.cell);
+  return near + int64_t(std::ceil(s.rho_max)) + block + 1;
 }
 
 void CoarseFit::Level::reset(const Index3& l, const Index3& h) {
@@ -190,7 +192,7 @@ void CoarseFit::build() {
               (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]) * c[0];
     }
   }
-  memo_.assign(L0.blocks.size(), {0.0f, 0.0f, 0.0f});
+  memo_.assign(L0.blocks.size(), {0.0f, 0.0f, 0.0f, 1.0f});
   known_.assign(L0.blocks.size(), 0);
 }
 
@@ -317,7 +319,7 @@ bool CoarseFit::fit(const Index3& k, const double* mc, const double* nc, double 
   return true;
 }
 
-bool CoarseOffsetMemo::find(uint64_t key, std::array<float, 3>& out) const {
+bool CoarseOffsetMemo::find(uint64_t key, CoarseOffset& out) const {
   const Shard& sh = shards_[(key * 0x9E3779B97F4A7C15ull) >> 58];
   std::lock_guard<std::mutex> lock(sh.m);
   auto it = sh.map.find(key);
@@ -326,7 +328,7 @@ bool CoarseOffsetMemo::find(uint64_t key, std::array<float, 3>& out) const {
   return true;
 }
 
-void CoarseOffsetMemo::put(uint64_t key, const std::array<float, 3>& d) {
+void CoarseOffsetMemo::put(uint64_t key, const CoarseOffset& d) {
   Shard& sh = shards_[(key * 0x9E3779B97F4A7C15ull) >> 58];
   std::lock_guard<std::mutex> lock(sh.m);
   sh.map.emplace(key, d);
@@ -349,14 +351,14 @@ size_t CoarseOffsetMemo::size() const {
   return n;
 }
 
-std::array<float, 3> CoarseFit::cell_offset(const Index3& k) {
+CoarseOffset CoarseFit::cell_offset(const Index3& k) {
   const Block* b = find(0, k);
   const size_t j = size_t(b - levels_[0].blocks.data());
   if (known_[j]) return memo_[j];
   const double kUnfixed = unfix_;
   known_[j] = 1;
   const uint64_t key = pack_index3(k);
-  std::array<float, 3>& out = memo_[j];
+  CoarseOffset& out = memo_[j];
   if (shared_ && shared_->find(key, out)) return out;
   if (b && b->m[0] > 0) {
     const double a = double(b->m[0]) * kUnfixed;
@@ -389,11 +391,15 @@ std::array<float, 3> CoarseFit::cell_offset(const Index3& k) {
       }
       if (!ok && fit(k, mc, nc, s_.rho0, d, &kappa, &misfit))
         ok = fit(k, mc, nc, radius(kappa), d, &kappa, &misfit);
-      // A shape a sphere does not fit (an edge, a rim, a crease): no offset.
-      if (ok && s_.max_misfit > 0.0 && misfit > s_.max_misfit) ok = false;
       if (ok) {
-        const double along = d[0] * nc[0] + d[1] * nc[1] + d[2] * nc[2];
+        // A shape a sphere does not fit (an edge, a rim, a crease): less or no offset and
+        // fine steps.
+        double weight = 1.0;
+        if (s_.misfit_hi > 0.0)
+          weight = std::clamp((s_.misfit_hi - misfit) / (s_.misfit_hi - s_.misfit_lo), 0.0, 1.0);
+        const double along = weight * (d[0] * nc[0] + d[1] * nc[1] + d[2] * nc[2]);
         for (int c = 0; c < 3; ++c) out[size_t(c)] = float(along * nc[c]);
+        out[3] = float(weight);
       }
     }
   }
@@ -401,28 +407,50 @@ std::array<float, 3> CoarseFit::cell_offset(const Index3& k) {
   return out;
 }
 
-std::array<double, 3> CoarseFit::offset(const std::array<double, 3>& x) {
+std::array<double, 4> CoarseFit::offset(const std::array<double, 3>& x, bool weight) {
   if (!built_) build();
   double f[3], t[3];
-  int64_t b[3];
+  Index3 b;
   for (int a = 0; a < 3; ++a) {
     f[a] = x[size_t(a)] / double(s_.cell) - 0.5;
     b[a] = int64_t(std::floor(f[a]));
     t[a] = f[a] - double(b[a]);
   }
+  if (b != last_) {
+    last_ = b;
+    for (int o = 0; o < 8; ++o) {
+      const Index3 k{b[0] + (o & 1), b[1] + ((o >> 1) & 1), b[2] + ((o >> 2) & 1)};
+      const Block* c = find(0, k);
+      near_in_[o] = c && c->m[0] > 0;
+      if (near_in_[o]) near_[o] = cell_offset(k);
+    }
+    weight_known_ = false;
+  }
+  // The weight: the least of the 4³ cells around (one more ring than the blend's), so that
+  // the fine steps, which spread over a few cells, are held back near an edge too.
+  if (weight && !weight_known_) {
+    weight_known_ = true;
+    weight_ = 1.0;
+    if (s_.misfit_hi > 0.0)
+      for (int64_t oz = -1; oz <= 2; ++oz)
+        for (int64_t oy = -1; oy <= 2; ++oy)
+          for (int64_t ox = -1; ox <= 2; ++ox) {
+            const Index3 k{b[0] + ox, b[1] + oy, b[2] + oz};
+            const Block* c = find(0, k);
+            if (c && c->m[0] > 0) weight_ = std::min(weight_, double(cell_offset(k)[3]));
+          }
+  }
   double acc[3] = {0.0, 0.0, 0.0}, ws = 0.0;
   for (int o = 0; o < 8; ++o) {
-    const Index3 k{b[0] + (o & 1), b[1] + ((o >> 1) & 1), b[2] + ((o >> 2) & 1)};
-    const Block* c = find(0, k);
-    if (!c || c->m[0] <= 0) continue;
+    if (!near_in_[o]) continue;
     const double w = ((o & 1) ? t[0] : 1.0 - t[0]) * ((o & 2) ? t[1] : 1.0 - t[1]) *
                      ((o & 4) ? t[2] : 1.0 - t[2]);
-    const std::array<float, 3> d = cell_offset(k);
+    const CoarseOffset& d = near_[o];
     for (int a = 0; a < 3; ++a) acc[a] += w * d[size_t(a)];
     ws += w;
   }
-  if (!(ws > 0.0)) return {0.0, 0.0, 0.0};
-  return {acc[0] / ws, acc[1] / ws, acc[2] / ws};
+  if (!(ws > 0.0)) return {0.0, 0.0, 0.0, weight_};
+  return {acc[0] / ws, acc[1] / ws, acc[2] / ws, weight_};
 }
 
 }  // namespace surfstream

@@ -25,6 +25,10 @@ constexpr double kCoarseFitCell = 2.0;
 constexpr double kCoarseFitRhoMin = 4.0;
 constexpr double kCoarseFitRho0 = 8.0;
 constexpr double kCoarseFitLayer = 2.0;
+/// The fit residual where the weight starts to fall, and where it reaches 0 (jittered spheres
+/// of 25 and 50 r: ≤ 0.04; box edges, sheet rims, a torus: 0.1–0.3).
+constexpr double kCoarseFitMisfitLo = 0.03;
+constexpr double kCoarseFitMisfitHi = 0.06;
 
 /// The coarse stage's parameters, lattice units (cells of Δx) except where said.
 struct CoarseFitSettings {
@@ -36,9 +40,11 @@ struct CoarseFitSettings {
   double alpha = 2.5;      ///< ρ ≤ α·√(2h/κ)
   double beta = 0.8;       ///< ρ ≤ β/κ
   int power = 4;           ///< normal gate (ñ_c·ñ_b)₊^power
-  /// A fit whose residual (weighted mean |∇s − ñ_b|² over the blocks) exceeds this gives no
-  /// offset: a sphere does not fit there (an edge, a sheet's rim). 0 = no limit.
-  double max_misfit = 0.0;
+  /// Where a sphere does not fit (an edge, a sheet's rim: the fit's residual, the weighted mean
+  /// |∇s − ñ_b|² over the blocks, above misfit_lo) the cell's weight falls linearly to 0 at
+  /// misfit_hi; its offset and the fine steps' displacement are scaled by the blended weight.
+  /// misfit_hi = 0: off (weight 1).
+  double misfit_lo = 0.0, misfit_hi = 0.0;
   /// The curvature fit: at rho0 (then always a second fit), or at rho_max (a second fit only
   /// where the curvature asks for a smaller radius, or at rho0 when it fails).
   enum class First { rho0, largest } first = First::rho0;
@@ -65,13 +71,16 @@ void coarse_cell_sums(const Lattice& lattice, const BrickMesh& mesh, int cell,
 /// largest fit radius and the largest block (whose cells must all be gathered).
 int64_t coarse_fit_reach_cells(const CoarseFitSettings& s);
 
+/// A cell's normal offset (lattice units) and its weight (CoarseFitSettings::misfit_hi).
+using CoarseOffset = std::array<float, 4>;
+
 /// The cells' offsets (float), shared by the groups of a frame: a cell's offset is a function of
 /// the frame's sums only, so whichever group fits it first stores the value every other would.
 /// Thread-safe (sharded locks).
 class CoarseOffsetMemo {
  public:
-  bool find(uint64_t key, std::array<float, 3>& out) const;
-  void put(uint64_t key, const std::array<float, 3>& d);
+  bool find(uint64_t key, CoarseOffset& out) const;
+  void put(uint64_t key, const CoarseOffset& d);
   /// Drops the offsets of these cells (a brick's, once no group left reads its sums: every
   /// group that needs a cell's offset reads the sums of each brick holding part of it).
   void erase(std::span<const CoarseCell> cells);
@@ -81,7 +90,7 @@ class CoarseOffsetMemo {
   static constexpr size_t kShards = 64;
   struct Shard {
     mutable std::mutex m;
-    std::unordered_map<uint64_t, std::array<float, 3>> map;
+    std::unordered_map<uint64_t, CoarseOffset> map;
   };
   Shard shards_[kShards];
 };
@@ -99,8 +108,9 @@ class CoarseFit {
   /// offset(), and all adds come before it.
   void add(std::span<const CoarseCell> cells, const Index3& lo, const Index3& hi);
   /// The offset (lattice units) of a vertex at lattice-relative position x (raw position − anchor,
-  /// in Δx), the trilinear blend of its eight cells' offsets.
-  std::array<double, 3> offset(const std::array<double, 3>& x);
+  /// in Δx), the trilinear blend of its eight cells' offsets, and (4th) the least weight of
+  /// the 4³ cells around them (1 where none is present; only when `weight`, else undefined).
+  std::array<double, 4> offset(const std::array<double, 3>& x, bool weight = false);
 
  private:
   struct Block {
@@ -117,7 +127,7 @@ class CoarseFit {
   void build();
   const Block* find(int level, const Index3& k) const;
   /// The normal offset of cell k's mean to its fitted sphere (0 when it has none).
-  std::array<float, 3> cell_offset(const Index3& k);
+  CoarseOffset cell_offset(const Index3& k);
   bool fit(const Index3& k, const double* mc, const double* nc, double rho, double* d,
            double* kappa, double* misfit);
 
@@ -128,7 +138,13 @@ class CoarseFit {
   std::vector<std::span<const CoarseCell>> pending_;  // the bricks' cells, summed by build()
   CoarseOffsetMemo* shared_ = nullptr;
   double unfix_ = 0.0;  // 2^-coarse_fixed_bits
-  std::vector<std::array<float, 3>> memo_;  // per level-0 block
+  std::vector<CoarseOffset> memo_;  // per level-0 block
+  // offset(): the last base cell's eight cells (consecutive vertices mostly share one).
+  Index3 last_{INT64_MIN, 0, 0};
+  CoarseOffset near_[8];
+  bool near_in_[8];
+  double weight_ = 1.0;
+  bool weight_known_ = false;
   std::vector<uint8_t> known_;
 };
 

@@ -303,6 +303,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     // The coarse stage (coarse_fit.h): the offsets of every vertex that moves, from the
     // coarse sums of the bricks within coarse_ring_cells.
     std::vector<double> offsets;
+    std::vector<float> weights;  // the coarse stage's per-vertex weights (when on)
     if (coarse_fit_on(s)) {
       if (!coarse) throw Error(Stage::mesh, "the coarse fit needs the bricks' coarse sums");
       const int64_t cr = coarse_ring_cells(s), C = s.coarse.cell;
@@ -318,14 +319,19 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
       offsets.assign(3 * nv, 0.0);
       const double inv = 1.0 / plan.lattice.dx;
       const double lim = s.max_displacement_cells;
+      // Constrained smoothing keeps its band instead (raw may lie out of it).
+      if (s.coarse.misfit_hi > 0.0 && !constrained_smoothing(s)) weights.assign(nv, 1.0f);
       for (size_t v = 0; v < nv; ++v) {
         if (int64_t(w.delta[v]) > m + n) continue;
         std::array<double, 3> x;
         for (int a = 0; a < 3; ++a)
           x[size_t(a)] = (double(L.positions[3 * v + a]) - plan.lattice.anchor[a]) * inv;
-        const std::array<double, 3> d = fit.offset(x);
+        // Only the target vertices' weights are used (after the steps).
+        const std::array<double, 4> d =
+            fit.offset(x, !weights.empty() && int64_t(w.delta[v]) <= m);
         for (int a = 0; a < 3; ++a)
           offsets[3 * v + a] = std::clamp(d[size_t(a)], -lim, lim) * plan.lattice.dx;
+        if (!weights.empty()) weights[v] = float(d[3]);
       }
       tw.smooth_ws.offsets = &offsets;
     }
@@ -338,6 +344,17 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     }
     tw.smooth_ws = MeshSmoothingWorkspace();
     envelope = EnvelopeParticles();
+    // Where the coarse stage's sphere does not fit (weight < 1: edges, rims) the smoothed
+    // position goes back towards the raw one (a function of the vertex and the frame's sums:
+    // exact like the smoothed one).
+    if (!weights.empty())
+      for (size_t v = 0; v < nv; ++v)
+        if (w.target[v] && weights[v] < 1.0f)
+          for (int a = 0; a < 3; ++a) {
+            const double r = L.positions[3 * v + a];
+            w.smoothed[3 * v + a] =
+                float(r + double(weights[v]) * (double(w.smoothed[3 * v + a]) - r));
+          }
     // Decide every vertex within P; count only the owned ones (2 = decide, 1 = also count).
     within(w.decide, p_pos);
     for (uint8_t& d : w.decide) d *= 2;

@@ -108,7 +108,7 @@ nlohmann::json output_parameters(const ReconstructOptions& o, const FieldMethod&
   }
   if (o.coarse_fit > 0)  // only when on
     j["coarse_fit"] = {o.coarse_fit, kCoarseFitCell, kCoarseFitRhoMin, kCoarseFitRho0,
-                       kCoarseFitLayer};
+                       kCoarseFitLayer, kCoarseFitMisfitLo, kCoarseFitMisfitHi};
   // `area` used to mean the grid gradient: caches written then must not resume as face normals.
   if (o.normals == "area") j["area_normals"] = "faces";
   if (o.normal_smoothing > 0) j["normal_smoothing"] = o.normal_smoothing;

@@ -261,6 +261,8 @@ JobSettings resolve_settings(const ReconstructOptions& o) {
     c.rho_min = std::min(c.rho_max, kCoarseFitRhoMin * r / dx);
     c.rho0 = std::min(c.rho_max, kCoarseFitRho0 * r / dx);
     c.layer = kCoarseFitLayer * r / dx;
+    c.misfit_lo = kCoarseFitMisfitLo;
+    c.misfit_hi = kCoarseFitMisfitHi;
   }
   // Area normals and normal smoothing run in the mesh pass (they need the neighbours' meshes).
   m.area_normals = s.normals == NormalMode::area;

@@ -54,6 +54,8 @@ CoarseFitSettings coarse(double rho_r) {
   c.rho_min = std::min(c.rho_max, kCoarseFitRhoMin * per_r);
   c.rho0 = std::min(c.rho_max, kCoarseFitRho0 * per_r);
   c.layer = kCoarseFitLayer * per_r;
+  c.misfit_lo = kCoarseFitMisfitLo;
+  c.misfit_hi = kCoarseFitMisfitHi;
   return c;
 }
 
@@ -225,4 +227,54 @@ TEST_CASE("coarse fit: with constrained smoothing every vertex stays in the enve
   const size_t out = out_of_band(c, w, cheb);
   INFO("out of the band: raw " << raw_out << ", smoothed " << out);
   CHECK(out <= raw_out);
+}
+
+TEST_CASE("coarse fit: where a sphere does not fit (a box's edges) the vertices stay nearer raw",
+          "[coarsefit]") {
+  // The misfit weight holds back the offset and the fine steps at the edges and corners of a
+  // jittered box; its faces are still smoothed; bricked == monolithic with the weights.
+  const World w = box_lattice(12, 12, 12, 0.3 * kR);
+  const KeyedMesh raw = run(w, 1 << 12, chebyshev(0, 0));
+  MeshSmoothingSettings on = chebyshev(24, 32), off = on;
+  off.coarse.misfit_lo = off.coarse.misfit_hi = 0.0;
+  const KeyedMesh a = run(w, 1 << 12, on), b = run(w, 1 << 12, off);
+  REQUIRE(a.triangles == raw.triangles);  // the same vertices, in key order
+  REQUIRE(b.triangles == raw.triangles);
+  double lo[3] = {1e9, 1e9, 1e9}, hi[3] = {-1e9, -1e9, -1e9};
+  const size_t nv = raw.positions.size() / 3;
+  for (size_t v = 0; v < nv; ++v)
+    for (int c = 0; c < 3; ++c) {
+      lo[c] = std::min(lo[c], double(raw.positions[3 * v + c]));
+      hi[c] = std::max(hi[c], double(raw.positions[3 * v + c]));
+    }
+  // Mean displacement from raw of the vertices within 2 r of two faces (edges) and of none
+  // (faces' interiors, 4 r in).
+  double edge[2] = {0, 0}, face[2] = {0, 0};
+  size_t ne = 0, nf = 0;
+  for (size_t v = 0; v < nv; ++v) {
+    int near = 0, inner = 0;
+    for (int c = 0; c < 3; ++c) {
+      const double x = raw.positions[3 * v + c];
+      near += std::min(x - lo[c], hi[c] - x) < 2 * kR;
+      inner += std::min(x - lo[c], hi[c] - x) > 4 * kR;
+    }
+    if (near < 2 && inner < 2) continue;
+    const KeyedMesh* m[2] = {&a, &b};
+    for (int i = 0; i < 2; ++i) {
+      double d2 = 0;
+      for (int c = 0; c < 3; ++c) {
+        const double d = double(m[i]->positions[3 * v + c]) - raw.positions[3 * v + c];
+        d2 += d * d;
+      }
+      (near >= 2 ? edge : face)[i] += std::sqrt(d2);
+    }
+    ++(near >= 2 ? ne : nf);
+  }
+  REQUIRE(ne > 100);
+  REQUIRE(nf > 100);
+  INFO("edges: " << edge[0] / ne / kR << " r with the weight, " << edge[1] / ne / kR
+                 << " r without; faces " << face[0] / nf / kR << " / " << face[1] / nf / kR);
+  CHECK(edge[0] < 0.5 * edge[1]);
+  CHECK(face[0] > 0.5 * face[1]);
+  check_bricked(w, on, {8, 17}, a);
 }
