@@ -2,7 +2,8 @@
 // C lattice cells, fixed-point moments of the raw mesh's triangles (area, area·centroid, area
 // vector, …); per cell an algebraic sphere (Guennebaud & Gross 2007, APSS) fitted to the cells'
 // or blocks' moments within a radius that follows the facet width √(2h/κ); every vertex gets the
-// trilinear blend of the cells' normal offsets to their spheres (docs/methods.md).
+// trilinear blend of the cells' normal offsets to their spheres; where the fit's residual says
+// a sphere does not fit (edges, rims) a weight holds offset and fine steps back (docs/methods.md).
 // Invariants: the per-brick sums are int64 (exact, order-free), blocks and fits read canonical
 // data in a fixed order, so a cell's offset depends only on the frame (not the bricking).
 // Cost: O(triangles) sums; per fit ~9³ block reads (the level keeps ρ/block in [4, 8)).
