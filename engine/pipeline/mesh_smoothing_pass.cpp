@@ -2,6 +2,7 @@
 #include "engine/pipeline/mesh_smoothing_pass.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -120,9 +121,20 @@ Groups make_groups(const std::vector<Index3>& bricks, int64_t g) {
 struct CoarseSums {
   std::vector<std::vector<CoarseCell>> bricks;  ///< per brick, ascending by key
   CoarseOffsetMemo offsets;                     ///< the cells fitted so far
+  /// run_bricks_smoothed: per brick, the groups left that read its sums; once none is, its
+  /// sums and its cells' offsets are dropped (the window moves on, as the raw meshes' does).
+  std::vector<uint32_t> readers;
+  std::atomic<uint64_t> bytes{0};  ///< held now: the sums and (estimated) their offsets
   CoarseSums() = default;
   explicit CoarseSums(size_t n) : bricks(n) {}
   bool empty() const { return bricks.empty(); }
+  /// The bytes one cell holds: its sums and (a hash-map node) its offset.
+  static constexpr uint64_t kCellBytes = sizeof(CoarseCell) + 48;
+  void release(size_t j) {
+    offsets.erase(bricks[j]);
+    bytes -= bricks[j].size() * kCellBytes;
+    std::vector<CoarseCell>().swap(bricks[j]);
+  }
 };
 
 /// The coarse sums of every brick of the store (decoded once each).
@@ -291,6 +303,7 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     // The coarse stage (coarse_fit.h): the offsets of every vertex that moves, from the
     // coarse sums of the bricks within coarse_ring_cells.
     std::vector<double> offsets;
+    std::vector<float> weights;  // the coarse stage's per-vertex weights (when on)
     if (coarse_fit_on(s)) {
       if (!coarse) throw Error(Stage::mesh, "the coarse fit needs the bricks' coarse sums");
       const int64_t cr = coarse_ring_cells(s), C = s.coarse.cell;
@@ -306,14 +319,19 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
       offsets.assign(3 * nv, 0.0);
       const double inv = 1.0 / plan.lattice.dx;
       const double lim = s.max_displacement_cells;
+      // Constrained smoothing keeps its band instead (raw may lie out of it).
+      if (s.coarse.misfit_hi > 0.0 && !constrained_smoothing(s)) weights.assign(nv, 1.0f);
       for (size_t v = 0; v < nv; ++v) {
         if (int64_t(w.delta[v]) > m + n) continue;
         std::array<double, 3> x;
         for (int a = 0; a < 3; ++a)
           x[size_t(a)] = (double(L.positions[3 * v + a]) - plan.lattice.anchor[a]) * inv;
-        const std::array<double, 3> d = fit.offset(x);
+        // Only the target vertices' weights are used (after the steps).
+        const std::array<double, 4> d =
+            fit.offset(x, !weights.empty() && int64_t(w.delta[v]) <= m);
         for (int a = 0; a < 3; ++a)
           offsets[3 * v + a] = std::clamp(d[size_t(a)], -lim, lim) * plan.lattice.dx;
+        if (!weights.empty()) weights[v] = float(d[3]);
       }
       tw.smooth_ws.offsets = &offsets;
     }
@@ -326,6 +344,17 @@ size_t smooth_group(const BrickPlan& plan, const MeshSmoothingSettings& s, const
     }
     tw.smooth_ws = MeshSmoothingWorkspace();
     envelope = EnvelopeParticles();
+    // Where the coarse stage's sphere does not fit (weight < 1: edges, rims) the smoothed
+    // position goes back towards the raw one (a function of the vertex and the frame's sums:
+    // exact like the smoothed one).
+    if (!weights.empty())
+      for (size_t v = 0; v < nv; ++v)
+        if (w.target[v] && weights[v] < 1.0f)
+          for (int a = 0; a < 3; ++a) {
+            const double r = L.positions[3 * v + a];
+            w.smoothed[3 * v + a] =
+                float(r + double(weights[v]) * (double(w.smoothed[3 * v + a]) - r));
+          }
     // Decide every vertex within P; count only the owned ones (2 = decide, 1 = also count).
     within(w.decide, p_pos);
     for (uint8_t& d : w.decide) d *= 2;
@@ -684,6 +713,16 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     }
   }
   std::vector<size_t> layer_released(layers, 0);
+  // Readers of brick j's coarse sums: the groups within the coarse reach of it.
+  const int64_t coarse_reach =
+      coarse.empty() ? 0 : (coarse_ring_cells(s) + plan.brick_cells - 1) / plan.brick_cells;
+  if (!coarse.empty()) {
+    coarse.readers.assign(bricks.size(), 0);
+    for (size_t gi = 0; gi < groups.cube.size(); ++gi) {
+      group_bricks_around(keys, groups.cube[gi], G, coarse_reach, around);
+      for (size_t j : around) ++coarse.readers[j];
+    }
+  }
 
   // Shared state (under `m`): complete = leading brick layers fully meshed; next_gl = next
   // group layer to queue; released = leading brick layers whose raw meshes are all freed.
@@ -715,6 +754,11 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
         ++layer_released[size_t(bricks[j][axis] - lo[axis])];
     }
     while (released < layers && layer_released[released] == layer_total[released]) ++released;
+    if (!coarse.empty()) {
+      group_bricks_around(keys, groups.cube[gi], G, coarse_reach, around);
+      for (size_t j : around)
+        if (--coarse.readers[j] == 0) coarse.release(j);
+    }
   };
   // Keeps of brick j what the groups of later layers cut: from the next brick layer's first
   // cell − ring along the axis (the whole brick across it).
@@ -872,8 +916,10 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
     std::vector<float> counts;
     if (weighted && !b.mesh.empty())
       weighted_neighbor_counts(plan.lattice, gathered, count_radius, b.mesh.positions, counts);
-    if (!coarse.empty())
+    if (!coarse.empty()) {
       coarse_cell_sums(plan.lattice, b.mesh, s.coarse.cell, coarse.bricks[b.index]);
+      coarse.bytes += coarse.bricks[b.index].size() * CoarseSums::kCellBytes;
+    }
     store.put(b.index, b.mesh, counts);
     b.mesh = BrickMesh();
     {
@@ -918,7 +964,8 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   // The groups left: as many in flight as the room next to the store holds.
   out.pass_bytes_per_group =
       std::max<uint64_t>(1, smoothing_pass_bytes_per_group(plan, s, bricks, store, G));
-  const uint64_t resident = store.resident_bytes();
+  // The coarse sums and offsets still held count against the room as the store does.
+  const uint64_t resident = store.resident_bytes() + coarse.bytes.load();
   const uint64_t room = budget_bytes > resident ? budget_bytes - resident : 0;
   out.second_in_flight =
       std::clamp<size_t>(size_t(room / out.pass_bytes_per_group), 1,
