@@ -143,16 +143,13 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
     const FrameMemoryPlan mem = plan_frame_memory(s, plan, field, in, carried_bytes);
     const double plan_s = seconds_since(t_plan);
     bool out_of_core = mem.out_of_core;
-    // Exchanging: the held bins' ids, for the carry's and the spray history's requests.
-    std::optional<HeldIds> held_ids;
-    if (dist) held_ids.emplace(bins);
     if (dist) {  // the ranks agree (a method's cross-frame state is on everywhere or nowhere),
       uint64_t any = out_of_core ? 1 : 0;  // and apkg07's carry goes to the ranks holding its ids
       mpi_sum(&any, 1);
       out_of_core = any > 0;
+      HeldIds held(bins);  // built only if the carry asks, freed here (not in the memory plan)
       dist->stats.carry_bytes =
-          exchange_carry(field, *held_ids, in.ids, out_of_core, dist->stats.round_bytes, shard);
-      if (!(s.spray.on && carriers.spray_history() && in.ids)) held_ids.reset();  // no more
+          exchange_carry(field, held, in.ids, out_of_core, dist->stats.round_bytes, shard);
     }
     const FrameState state = field.begin_frame({in.ids, out_of_core});
     if (!state.note.empty() && !o.quiet) {
@@ -200,10 +197,11 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
       if (dist) {  // exchanging: this rank's bins' point chunks; the history by id
         SprayHistory local;
         const bool by_id = history && in.ids;
-        if (by_id)
+        if (by_id) {
+          HeldIds held(bins);
           dist->stats.state_bytes +=
-              fetch_spray_history(*history, *held_ids, dist->stats.round_bytes, shard, local);
-        held_ids.reset();
+              fetch_spray_history(*history, held, dist->stats.round_bytes, shard, local);
+        }
         spray = run_spray_stage(s, bins, q, *cache, index, by_id ? &local : history, in.ids,
                                 &dist->owned_bins);
         if (by_id)

@@ -79,8 +79,8 @@ DistributedFrame read_and_exchange(const std::string& path, const ReconstructOpt
                                    const JobSettings& s, const JobStages& stages,
                                    const ShardSpec& shard, TemporalFilter* temporal = nullptr);
 
-/// The ids in a rank's held bins, ascending and unique: computed on first use, for the frame's
-/// requests to their owners (exchange_carry, then fetch_spray_history).
+/// The ids in a rank's held bins, ascending and unique: computed on first use, for one request
+/// round to their owners (exchange_carry or fetch_spray_history; each holds its own, briefly).
 class HeldIds {
  public:
   explicit HeldIds(const SpillBins& held) : held_(&held) {}
