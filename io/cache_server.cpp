@@ -5,6 +5,7 @@
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <atomic>
 #include <fstream>
 #include <mutex>
 #include <set>
@@ -107,6 +108,7 @@ struct CacheServer::Impl {
   std::mutex mutex;
   std::set<std::string> cache_files;  // relative to cache_dir; guarded by mutex
   struct stat manifest_stat {};
+  std::atomic<uint64_t> batch_bytes{0};  // batch bodies held now, all requests
   httplib::Server server;
 
   /// (Re)reads the manifest when it changed. Throws on a bad manifest at startup only.
@@ -241,26 +243,57 @@ int CacheServer::bind() {
       }
       int status = 0;
       const std::vector<ServedFile> files = resolve_batch(names, status);
-      std::string body, sizes;
+      // The body, reserved against the bytes all requests hold; released when the response
+      // (and its provider) is gone.
+      struct Body {
+        std::atomic<uint64_t>& held;
+        uint64_t reserved = 0;
+        std::string bytes;
+        explicit Body(std::atomic<uint64_t>& h) : held(h) {}
+        ~Body() { held.fetch_sub(reserved); }
+      };
+      auto body = std::make_shared<Body>(impl_->batch_bytes);
+      uint64_t want = 0;
       for (const ServedFile& f : files) {
-        bool ok = false;
-        const std::string data = read_whole(f.file, ok);
-        if (!ok) {
-          status = 500;
-          break;
+        std::error_code ec;
+        want += fs::file_size(f.file, ec);
+      }
+      if (status == 200) {
+        if (body->held.fetch_add(want) + want > kMaxBatchBytesInFlight) {
+          body->held.fetch_sub(want);
+          status = 503;
+        } else {
+          body->reserved = want;
+          body->bytes.reserve(want);
         }
-        body += data;
+      }
+      std::string sizes;
+      for (size_t k = 0; status == 200 && k < files.size(); ++k) {
+        bool ok = false;
+        const std::string data = read_whole(files[k].file, ok);
+        if (!ok) status = 500;
+        body->bytes += data;
         sizes += (sizes.empty() ? "" : ",") + std::to_string(data.size());
       }
+      res.set_header("X-Surfstream-Batch", "1");  // the player: this server has batches
       if (status != 200) {
         res.status = status;
-        res.set_content(status == 400 ? "bad batch\n" : status == 413 ? "batch too large\n"
-                        : status == 500 ? "read failed\n" : "not found\n", "text/plain");
+        res.set_content(status == 400   ? "bad batch\n"
+                        : status == 413 ? "batch too large\n"
+                        : status == 503 ? "busy: too many batches at once\n"
+                        : status == 500 ? "read failed\n"
+                                        : "not found\n",
+                        "text/plain");
         return;
       }
       const_cast<httplib::Request&>(req).ranges.clear();  // the whole batch, never a range of it
       res.set_header("X-Surfstream-Sizes", sizes);
-      res.set_content(std::move(body), "application/octet-stream");
+      const size_t length = body->bytes.size();
+      res.set_content_provider(length, "application/octet-stream",
+                               [body](size_t offset, size_t n, httplib::DataSink& sink) {
+                                 sink.write(body->bytes.data() + offset, n);
+                                 return true;
+                               });
       return;
     }
     const ServedFile f = resolve(req.path);

@@ -52,6 +52,8 @@ class CacheServer {
   std::vector<ServedFile> resolve_batch(const std::vector<std::string>& names, int& status);
   static constexpr size_t kMaxBatch = 256;
   static constexpr uint64_t kMaxBatchBytes = 64ull << 20;
+  /// Batch bodies held at once across all requests (beyond: 503, the player fetches singly).
+  static constexpr uint64_t kMaxBatchBytesInFlight = 2 * kMaxBatchBytes;
   /// Player files listed but absent on disk (e.g. node_modules not installed).
   std::vector<std::string> missing_player_files() const;
 

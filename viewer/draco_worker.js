@@ -68,7 +68,12 @@ function fetchBodies(m, requests) {
     requests.n++;
     const whole = fetch(`${m.base}@batch?${q}`, { cache: m.cacheMode }).then(async (res) => {
       const sizes = res.headers.get('X-Surfstream-Sizes');
-      if (!res.ok || sizes === null) return null;  // not `surfstream serve` (or a file missing)
+      if (!res.ok || sizes === null) {
+        // Not `surfstream serve`: no batches from now on. serve's own refusals (a missing file,
+        // too large, busy) fall back for this batch only.
+        if (res.headers.get('X-Surfstream-Batch') === null && batchEndpoint !== true) batchEndpoint = false;
+        return null;
+      }
       const buf = await res.arrayBuffer(), n = sizes.split(',').map(Number);
       if (n.length !== part.length || n.reduce((a, b) => a + b, 0) !== buf.byteLength) throw new Error('@batch: sizes differ from the body');
       batchEndpoint = true;
@@ -77,7 +82,6 @@ function fetchBodies(m, requests) {
     }).catch(() => null);
     part.forEach((it, j) => out.push(whole.then((r) => {
       if (r) return r[j];
-      if (batchEndpoint !== true) batchEndpoint = false;
       return single(it);  // fallback: this chunk on its own (reports its own HTTP status)
     })));
   }
