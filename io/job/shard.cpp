@@ -225,6 +225,22 @@ bool fragment_done(const fs::path& outdir, const ManifestHeader& header, int64_t
   }
 }
 
+namespace {
+/// The merged levels of `frame` when the cache already lists it complete with the same chunks
+/// (sorted by brick) and every region file is on disk at its size; none otherwise.
+std::optional<std::vector<RegionRecord>> regions_already_built(
+    const ChunkCacheWriter& cache, int64_t frame, const std::vector<ChunkRecord>& chunks) {
+  const FrameRecord* f = cache.manifest().find_frame(frame);
+  if (!f || !f->complete || f->regions.empty() || f->chunks != chunks) return std::nullopt;
+  for (const RegionRecord& r : f->regions)
+    for (const LodRecord& l : r.lod) {
+      std::error_code ec;
+      if (fs::file_size(cache.outdir() / l.file, ec) != l.bytes || ec) return std::nullopt;
+    }
+  return f->regions;
+}
+}  // namespace
+
 bool compose_shard_frame(ChunkCacheWriter& cache, int64_t frame, int count,
                          uint64_t region_budget) {
   const ManifestHeader& header = cache.manifest().header;
@@ -276,9 +292,14 @@ bool compose_shard_frame(ChunkCacheWriter& cache, int64_t frame, int count,
         std::vector<ChunkRecord> chunks = out->chunks;
         std::sort(chunks.begin(), chunks.end(),
                   [](const ChunkRecord& a, const ChunkRecord& b) { return a.brick < b.brick; });
-        out->regions = write_lod_regions(cache, frame, chunks, *out->quantization, out->attributes,
-                                         {.levels = lod, .bricks = lod_region,
-                                          .dx = header.lattice.dx, .budget = region_budget});
+        if (auto done = regions_already_built(cache, frame, chunks)) {
+          out->regions = std::move(*done);  // composed before (merge run again): not rebuilt
+        } else {
+          out->regions = write_lod_regions(cache, frame, chunks, *out->quantization,
+                                           out->attributes,
+                                           {.levels = lod, .bricks = lod_region,
+                                            .dx = header.lattice.dx, .budget = region_budget});
+        }
       }
     }
     return out;
@@ -328,8 +349,9 @@ MergeReport merge_shards(const fs::path& outdir) {
     bool done = false;
     for (auto it = by_count.rbegin(); it != by_count.rend() && !done; ++it)
       if (int(it->second.size()) == it->first)  // merged levels within the default budget
-        done = compose_shard_frame(cache, frame, it->first,
-                                   default_memory_limit() - kFixedOverheadBytes);
+        done = compose_shard_frame(
+            cache, frame, it->first,
+            default_memory_limit() - std::min<uint64_t>(default_memory_limit(), kFixedOverheadBytes));
     if (done) {
       ++rep.frames;
       continue;
