@@ -613,8 +613,7 @@ void SpillBins::build_table() {
     totals_.assign(keys_.size(), 0);
     // Chains still buffered become plain arrays (at most the buffer budget), then the slabs
     // go back whole.
-    // The copies run in parallel (each bin its own arrays; a serial copy of a 1M-particle
-    // frame's bins left the other thread idle before the bricks), then sum in key order.
+    // The copies run in parallel (each bin its own arrays), then sum in key order.
     buffered_ = 0;
     std::vector<std::pair<const Bin*, LatticeParticles*>> copies;
     for (size_t i = 0; i < keys_.size(); ++i) {

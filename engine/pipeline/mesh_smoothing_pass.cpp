@@ -651,7 +651,8 @@ SmoothedRunStats run_bricks_smoothed(const BrickPlan& plan, const BrickStages& s
   const int64_t G = 1;
   const int64_t reach = mesh_ring_bricks(s, plan.brick_cells);
   // A group is ready once every brick layer within its reach is meshed: the raw meshes' ring
-  // and, with the coarse fit, the bricks whose coarse sums it reads (kept for the frame: small).
+  // and, with the coarse fit, the bricks whose coarse sums it reads (freed once read by the
+  // last group that needs them).
   const int64_t ready_reach = mesh_pass_reach_bricks(s, plan.brick_cells);
   CoarseSums coarse(coarse_fit_on(s) ? bricks.size() : 0);
   out.group_bricks = G;

@@ -25,15 +25,13 @@ using Clock = JobClock;
 /// The brick stage returns free heap pages to the system every this many bricks.
 constexpr size_t kTrimEveryBricks = 64;
 /// Draco's encoder takes about 4x the raw mesh: chunks over this many triangles, and over what
-/// a brick's share of the memory plan covers (BrickMemory::mesh_triangles, 24 B² with the
-/// encoder: 98k at 64 cells), are encoded one at a time, so two meshes beyond their share
-/// never encode together. (Below that share each brick's encoder is in its own slot; the dam
-/// break's largest chunk has 46k triangles, and serialising those left a thread idle.)
+/// a brick's share of the memory plan covers (BrickMemory::mesh_triangles), are encoded one at
+/// a time, so two meshes beyond their share never encode together; below that share each
+/// brick's encoder is in its own slot (docs/performance.md, session 15).
 constexpr size_t kLargeEncodeTriangles = 16384;
 /// Finished bricks (a chunk record each: finish frees mesh and payload) that may wait behind a
-/// slow one for their turn to be emitted (PipelineHooks::waiting_bricks). With 2× threads
-/// tokens only, a brick with a large mesh left the other thread idle after a few more bricks
-/// (dam break 036: ~10 % of the brick stage's thread time in TBB's idle spin).
+/// slow one for their turn to be emitted (PipelineHooks::waiting_bricks), so that one slow
+/// brick does not leave the other threads idle.
 constexpr size_t kWaitingBricks = 64;
 
 }  // namespace
