@@ -191,7 +191,7 @@ ServedFile CacheServer::resolve(const std::string& path) {
 }
 
 std::vector<ServedFile> CacheServer::resolve_batch(const std::vector<std::string>& names,
-                                                   int& status) {
+                                                   int& status, uint64_t* total) {
   std::vector<ServedFile> out;
   status = names.empty() ? 400 : names.size() > kMaxBatch ? 413 : 200;
   for (size_t k = 0; status == 200 && k < names.size(); ++k) {
@@ -208,6 +208,7 @@ std::vector<ServedFile> CacheServer::resolve_batch(const std::vector<std::string
   }
   if (status == 200 && bytes > kMaxBatchBytes) status = 413;
   if (status != 200) out.clear();
+  if (total) *total = status == 200 ? bytes : 0;
   return out;
 }
 
@@ -242,7 +243,8 @@ int CacheServer::bind() {
         b = e + 1;
       }
       int status = 0;
-      const std::vector<ServedFile> files = resolve_batch(names, status);
+      uint64_t want = 0;
+      const std::vector<ServedFile> files = resolve_batch(names, status, &want);
       // The body, reserved against the bytes all requests hold; released when the response
       // (and its provider) is gone.
       struct Body {
@@ -253,11 +255,6 @@ int CacheServer::bind() {
         ~Body() { held.fetch_sub(reserved); }
       };
       auto body = std::make_shared<Body>(impl_->batch_bytes);
-      uint64_t want = 0;
-      for (const ServedFile& f : files) {
-        std::error_code ec;
-        want += fs::file_size(f.file, ec);
-      }
       if (status == 200) {
         if (body->held.fetch_add(want) + want > kMaxBatchBytesInFlight) {
           body->held.fetch_sub(want);

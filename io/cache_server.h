@@ -49,7 +49,9 @@ class CacheServer {
   /// A batch request's files (relative to the cache, as in the manifest), each resolved as
   /// "/cache/" + name: all 200, else the first failing status (400/404; 413 beyond kMaxBatch
   /// names or kMaxBatchBytes in all: the player then fetches those chunks one by one).
-  std::vector<ServedFile> resolve_batch(const std::vector<std::string>& names, int& status);
+  /// `bytes`, when given, gets the files' total size.
+  std::vector<ServedFile> resolve_batch(const std::vector<std::string>& names, int& status,
+                                        uint64_t* bytes = nullptr);
   static constexpr size_t kMaxBatch = 256;
   static constexpr uint64_t kMaxBatchBytes = 64ull << 20;
   /// Batch bodies held at once across all requests (beyond: 503, the player fetches singly).

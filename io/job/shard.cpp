@@ -345,13 +345,13 @@ MergeReport merge_shards(const fs::path& outdir) {
   const Manifest h = read_manifest(*first);
   ChunkCacheWriter cache(outdir, false, h.header, true, true);
   MergeReport rep;
+  const uint64_t limit = default_memory_limit();  // merged levels within the default budget
+  const uint64_t region_budget = limit - std::min(limit, kFixedOverheadBytes);
   for (const auto& [frame, by_count] : found) {
     bool done = false;
     for (auto it = by_count.rbegin(); it != by_count.rend() && !done; ++it)
-      if (int(it->second.size()) == it->first)  // merged levels within the default budget
-        done = compose_shard_frame(
-            cache, frame, it->first,
-            default_memory_limit() - std::min<uint64_t>(default_memory_limit(), kFixedOverheadBytes));
+      if (int(it->second.size()) == it->first)
+        done = compose_shard_frame(cache, frame, it->first, region_budget);
     if (done) {
       ++rep.frames;
       continue;
